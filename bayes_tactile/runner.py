@@ -68,6 +68,7 @@ from .sampler import (
     SamplingResult,
     autocorr_times,
     burn_and_thin,
+    check_checksum,
     read_checkpoint,
     run_ensembles,
 )
@@ -405,7 +406,11 @@ def verify_checkpoint(
     configuration's fingerprint, shapes, finite values, a random state), every stored
     log-posterior must equal the log-posterior recomputed at the stored parameters,
     and the acceptance counts must lie in ``0..steps``: a chain or log-probability
-    altered on disk is found even where HDF5 itself sees nothing wrong.
+    altered on disk is found even where HDF5 itself sees nothing wrong, and named by
+    ensemble, step and walker. Last, the SHA-256 stored with each ensemble is
+    recomputed (:func:`bayes_tactile.sampler.ensemble_checksum`), which finds what
+    those checks cannot: a changed byte of the random state, or of a float below
+    their margin.
 
     Parameters
     ----------
@@ -445,7 +450,9 @@ def verify_checkpoint(
             f"(fingerprint {found!r}, expected {fingerprint!r})"
         )
     try:
-        chains = read_checkpoint(path, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint)
+        chains = read_checkpoint(
+            path, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint, verify_checksum=False
+        )
     except CheckpointError:
         raise
     except Exception as err:
@@ -491,6 +498,9 @@ def verify_checkpoint(
                     f"{float(recomputed[i - start])!r} of the stored parameters "
                     "(the file was altered)"
                 )
+        # Last, what the checks above cannot see: a byte of the random state, or a
+        # change in a float below their margin.
+        check_checksum(path, k, c)
     return chains[0].steps
 
 

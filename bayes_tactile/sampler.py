@@ -37,6 +37,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
+import hashlib
 import os
 import shutil
 from collections.abc import Callable
@@ -75,6 +76,8 @@ class EnsembleChain:
     log_prob: np.ndarray
     accepted: np.ndarray
     random_state: Any
+    #: The SHA-256 stored with this ensemble in the checkpoint (None when not read from one).
+    checksum: str | None = None
 
     @property
     def steps(self) -> int:
@@ -241,14 +244,26 @@ def _group(k: int) -> str:
 
 
 def read_checkpoint(
-    path: Path, *, ensembles: int, walkers: int, ndim: int, fingerprint: str
+    path: Path,
+    *,
+    ensembles: int,
+    walkers: int,
+    ndim: int,
+    fingerprint: str,
+    verify_checksum: bool = True,
 ) -> list[EnsembleChain] | None:
     """Load a checkpoint, or None when there is none.
+
+    Every ensemble's group must carry the SHA-256 of :func:`ensemble_checksum`
+    written with it; with ``verify_checksum`` (the default) it is recomputed and
+    compared. A caller that makes more specific checks first (naming the step and
+    walker of an altered value) passes False and calls :func:`check_checksum` last.
 
     Raises
     ------
     CheckpointError
-        The file is unreadable, truncated, or belongs to another configuration.
+        The file is unreadable, truncated, altered (checksum), or belongs to another
+        configuration.
     """
     if not path.exists():
         return None
@@ -279,7 +294,19 @@ def read_checkpoint(
             state = backend.random_state
             if state is None:
                 raise CheckpointError(f"{path}: ensemble {k} has no random state")
-            chains.append(EnsembleChain(chain, log_prob, np.array(backend.accepted), state))
+            with h5py.File(path, "r") as f:
+                stored = f[_group(k)].attrs.get(CHECKSUM_ATTR)
+            if isinstance(stored, bytes):
+                stored = stored.decode("ascii", "replace")
+            if stored is None:
+                raise CheckpointError(
+                    f"{path}: ensemble {k} has no checksum (attribute {CHECKSUM_ATTR}): "
+                    "not written by this version of bayes_tactile, or edited"
+                )
+            c = EnsembleChain(chain, log_prob, np.array(backend.accepted), state, str(stored))
+            if verify_checksum:
+                check_checksum(path, k, c)
+            chains.append(c)
     except CheckpointError:
         raise
     except (
@@ -299,6 +326,56 @@ def read_checkpoint(
             f"{path}: ensembles have different lengths {[c.steps for c in chains]}"
         )
     return chains
+
+
+CHECKSUM_ATTR = "bayes_tactile_sha256"
+
+
+def ensemble_checksum(
+    iteration: int,
+    chain: np.ndarray,
+    log_prob: np.ndarray,
+    accepted: np.ndarray,
+    random_state: Any,
+) -> str:
+    """SHA-256 of everything a resume reads from one ensemble's checkpoint group.
+
+    Covers the step count, ``chain[:iteration]`` and ``log_prob[:iteration]``
+    (float64, C order), the acceptance counts and the five parts of the MT19937 state
+    (name, 624 keys, position, has-gauss flag, cached Gaussian). A byte changed in
+    any of them, including bits that leave the numbers plausible (a random-state key,
+    the low bits of a float), changes the digest.
+    """
+    h = hashlib.sha256()
+    h.update(f"iteration={int(iteration)};".encode())
+    for name, array in (
+        ("chain", chain[:iteration]),
+        ("log_prob", log_prob[:iteration]),
+        ("accepted", accepted),
+    ):
+        a = np.ascontiguousarray(np.asarray(array, dtype="<f8"))
+        h.update(f"{name}{a.shape};".encode())
+        h.update(a.tobytes())
+    kind, keys, pos, has_gauss, cached = tuple(random_state)
+    h.update(f"random_state={kind};{int(pos)};{int(has_gauss)};{float(cached)!r};".encode())
+    h.update(np.ascontiguousarray(np.asarray(keys, dtype="<u4")).tobytes())
+    return h.hexdigest()
+
+
+def check_checksum(path: Path, k: int, c: EnsembleChain) -> None:
+    """Raise :class:`CheckpointError` unless ``c`` matches the checksum stored with it."""
+    try:
+        actual = ensemble_checksum(c.steps, c.chain, c.log_prob, c.accepted, c.random_state)
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(
+            f"{path}: ensemble {k}: the random state is malformed ({err})"
+        ) from None
+    if c.checksum != actual:
+        raise CheckpointError(
+            f"{path}: ensemble {k}: checksum mismatch (stored {str(c.checksum)[:16]}..., "
+            f"computed {actual[:16]}...): the chain, log-probabilities, acceptance counts "
+            "or random state were altered on disk"
+        )
 
 
 def _write_checkpoint(
@@ -334,6 +411,9 @@ def _write_checkpoint(
                 for i, v in enumerate(c.random_state):
                     g.attrs[f"random_state_{i}"] = v
                 g.attrs["iteration"] = n
+                g.attrs[CHECKSUM_ATTR] = ensemble_checksum(
+                    n, c.chain, c.log_prob, c.accepted, c.random_state
+                )
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)

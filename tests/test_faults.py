@@ -103,6 +103,20 @@ def _edit(path, action):
         action(f)
 
 
+def _flip_lowest_mantissa_bit(path, offset):
+    """Flip the last bit of the little-endian float64 at ``offset`` (a change of 1 ulp)."""
+    raw = bytearray(path.read_bytes())
+    raw[offset] ^= 0x01
+    path.write_bytes(bytes(raw))
+
+
+def _change_random_state_key(f):
+    """Change one byte of one of the 624 MT19937 keys: still a valid state, another stream."""
+    keys = np.array(f["ensemble_1"].attrs["random_state_1"])
+    keys[100] ^= 0x01
+    f["ensemble_1"].attrs["random_state_1"] = keys
+
+
 DAMAGE = {
     "truncated to half": (
         lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
@@ -137,6 +151,22 @@ DAMAGE = {
     "a random state removed": (
         lambda p: _edit(p, lambda f: f["ensemble_0"].attrs.__delitem__("random_state_1")),
         "ensemble 0",
+    ),
+    "one byte of a random-state key changed": (
+        lambda p: _edit(p, _change_random_state_key),
+        "ensemble 1: checksum mismatch",
+    ),
+    "the random-state position edited": (
+        lambda p: _edit(p, lambda f: f["ensemble_0"].attrs.__setitem__("random_state_2", 7)),
+        "ensemble 0: checksum mismatch",
+    ),
+    "the last bit of a chain value flipped on disk": (
+        lambda p: _flip_lowest_mantissa_bit(p, _offset_of(p, "ensemble_0/chain", (60, 2, 1))),
+        "ensemble 0: checksum mismatch",
+    ),
+    "the checksum removed": (
+        lambda p: _edit(p, lambda f: f["ensemble_1"].attrs.__delitem__("bayes_tactile_sha256")),
+        "ensemble 1 has no checksum",
     ),
     "an ensemble removed": (
         lambda p: _edit(p, lambda f: f.__delitem__("ensemble_1")),
@@ -183,7 +213,12 @@ def test_every_damage_is_found_with_its_reason(case, copy_of_interrupted, verify
 # Every damage takes the same path from here; one case per kind of check.
 @pytest.mark.parametrize(
     "case",
-    ["truncated to half", "a log-probability overwritten on disk", "an acceptance count edited"],
+    [
+        "truncated to half",
+        "a log-probability overwritten on disk",
+        "an acceptance count edited",
+        "one byte of a random-state key changed",
+    ],
 )
 def test_damaged_checkpoint_is_moved_aside_and_the_run_starts_clean(
     case, run_file, copy_of_interrupted, reference, capsys
@@ -579,3 +614,28 @@ def test_run_files_hold_no_serialised_objects(run_file, tmp_path):
         with h5py.File(directory / name, "r") as f:
             f.visititems(visit)
     assert "f" in kinds
+
+
+def test_the_sampler_itself_refuses_a_checkpoint_whose_random_state_changed(copy_of_interrupted):
+    """``read_checkpoint`` (the sampler's own resume) checks the checksum by default."""
+    from bayes_tactile.sampler import ensemble_checksum, read_checkpoint
+
+    checkpoint = copy_of_interrupted / "chain.h5"
+    with h5py.File(checkpoint, "r") as f:
+        fingerprint = f.attrs["fingerprint"]
+        walkers, ndim = f["ensemble_0/chain"].shape[1:]
+    shape = dict(ensembles=2, walkers=walkers, ndim=ndim, fingerprint=fingerprint)
+    intact = read_checkpoint(checkpoint, **shape)
+    for c in intact:
+        assert c.checksum == ensemble_checksum(
+            c.steps, c.chain, c.log_prob, c.accepted, c.random_state
+        )
+    _edit(checkpoint, _change_random_state_key)
+    with pytest.raises(CheckpointError, match="ensemble 1: checksum mismatch"):
+        read_checkpoint(checkpoint, **shape)
+    # Read without the check, the altered state is a valid MT19937 state: only the
+    # checksum tells it apart.
+    altered = read_checkpoint(checkpoint, **shape, verify_checksum=False)
+    state = np.random.RandomState()
+    state.set_state(tuple(altered[1].random_state))
+    assert altered[1].random_state[1][100] != intact[1].random_state[1][100]
