@@ -428,7 +428,12 @@ def observation_noise(
             raise ValueError("family 'student_t' needs nu (degrees of freedom)")
         nu_b = _per_draw(nu, mean, "nu")
         eps = rng.standard_t(np.broadcast_to(nu_b, mean.shape))
-    return mean + scale * eps
+    if not (isinstance(eps, np.ndarray) and eps.ndim):
+        return mean + scale * eps
+    # mean + scale * eps in place: the same two roundings, without the temporaries.
+    eps *= scale
+    eps += mean
+    return eps
 
 
 def _per_draw(values: ArrayLike, mean: Array, name: str) -> Array:
@@ -493,7 +498,8 @@ def nan_bands(
     Returns
     -------
     quantiles : ndarray, shape (nprobs, n)
-        ``numpy.nanquantile`` where at least one draw is present, NaN elsewhere.
+        ``numpy.nanquantile`` (its default, linear method) where at least one draw
+        is present, NaN elsewhere.
     count : ndarray of int, shape (n,)
         Number of non-NaN draws at each point.
 
@@ -501,6 +507,15 @@ def nan_bands(
     ------
     ValueError
         Infinite values, or ``values`` not two-dimensional.
+
+    Notes
+    -----
+    One sort of every column (NaN sorts last), then numpy's own linear rule on the
+    ``count`` finite values of each column: virtual index ``(count - 1) p``, its floor
+    and the next order statistic, and numpy's two-sided ``_lerp``. The values are
+    those of ``numpy.nanquantile`` (tested equal), without its per-column
+    ``apply_along_axis``; a column's zeros of either sign may come out as the
+    other sign's zero.
     """
     values = np.asarray(values, dtype=float)
     if values.ndim != 2:
@@ -510,11 +525,42 @@ def nan_bands(
     p = _check_probs(probs)
     count = np.sum(~np.isnan(values), axis=0)
     out = np.full((p.size, values.shape[1]), np.nan)
-    present = count > 0
-    # Only columns with data: nanquantile would warn on all-NaN columns.
-    if present.any():
-        out[:, present] = np.nanquantile(values[:, present], p, axis=0)
+    present = np.flatnonzero(count > 0)
+    if present.size == 0:
+        return out, count
+    # Each column's draws as one contiguous row, sorted: NaN last, so a column's
+    # finite values are the first count[j] entries of its row.
+    rows = _transpose(values)
+    rows.sort(axis=1)
+    last = count[present] - 1
+    # numpy's "linear" method (numpy.lib._function_base_impl._quantile, _get_indexes,
+    # _get_gamma and _lerp), with each column's count as its sample size.
+    virtual = last * p[:, None]
+    previous = np.floor(virtual)
+    above = virtual >= last
+    previous[above] = -1.0
+    gamma = virtual - previous
+    lo = np.where(above, last, previous).astype(np.intp)
+    hi = np.where(above, last, previous + 1.0).astype(np.intp)
+    a, b = rows[present, lo], rows[present, hi]
+    diff_b_a = b - a
+    result = a + diff_b_a * gamma
+    np.subtract(b, diff_b_a * (1 - gamma), out=result, where=gamma >= 0.5)
+    out[:, present] = result
     return out, count
+
+
+def _transpose(values: Array) -> Array:
+    """A C-contiguous copy of ``values.T``, copied in blocks of rows.
+
+    A plain ``ascontiguousarray(values.T)`` strides over the whole array for every
+    output row; 64 input rows at a time stay in cache, about 2.5x faster for the
+    16,000 x 500 readings of the predictive bands.
+    """
+    out = np.empty(values.shape[::-1])
+    for start in range(0, values.shape[0], 64):
+        out[:, start : start + 64] = values[start : start + 64].T
+    return out
 
 
 def _count_nodes_le(nodes: Array, x: Array) -> NDArray[np.int_]:
@@ -577,9 +623,12 @@ def interpolate_to_force(F_curves: ArrayLike, y_curves: ArrayLike, F_grid: Array
     n_draws_, n_nodes = F.shape
     queries = np.broadcast_to(x, (n_draws_, x.size))
     right = np.clip(_count_nodes_le(F, queries), 1, n_nodes - 1)
-    rows = np.arange(n_draws_)[:, None]
-    F0, F1 = F[rows, right - 1], F[rows, right]
-    y0, y1 = y[rows, right - 1], y[rows, right]
+    # Flat indices into the raveled curves: take() gathers about 2x faster than
+    # indexing with (rows, right) pairs.
+    right += np.arange(0, n_draws_ * n_nodes, n_nodes)[:, None]
+    F_flat, y_flat = F.ravel(), y.ravel()
+    F0, F1 = F_flat.take(right - 1), F_flat.take(right)
+    y0, y1 = y_flat.take(right - 1), y_flat.take(right)
     out = y0 + (queries - F0) / (F1 - F0) * (y1 - y0)
     inside = (queries >= F[:, :1]) & (queries <= F[:, -1:])
     return np.where(inside, out, np.nan)
@@ -647,9 +696,21 @@ def bands_at_fixed_force(
     -------
     FixedForceBands
     """
+    _check_coverage(min_coverage)
+    return _fixed_force_bands(
+        interpolate_to_force(F_curves, y_curves, F_grid), F_grid, probs, min_coverage
+    )
+
+
+def _check_coverage(min_coverage: float) -> None:
     if not 0.0 <= min_coverage <= 1.0:
         raise ValueError(f"min_coverage = {min_coverage!r}: must lie in [0, 1]")
-    at_force = interpolate_to_force(F_curves, y_curves, F_grid)
+
+
+def _fixed_force_bands(
+    at_force: Array, F_grid: ArrayLike, probs: Sequence[float], min_coverage: float
+) -> FixedForceBands:
+    """:func:`bands_at_fixed_force` from the curves already interpolated to ``F_grid``."""
     quantiles, count = nan_bands(at_force, probs)
     size = at_force.shape[0]
     quantiles[:, count < min_coverage * size] = np.nan
@@ -765,7 +826,10 @@ def dC_bands_at_fixed_force(
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
     at_force = interpolate_to_force(F, dC, F_grid)
     new = _new_observations(rng, at_force, noise, sigma, nu, new_per_draw)
-    mean_bands = bands_at_fixed_force(F, dC, F_grid, probs, min_coverage)
+    # The mean band from the same interpolated curves (bands_at_fixed_force would
+    # interpolate them again); the checks come after the noise, as they did.
+    _check_coverage(min_coverage)
+    mean_bands = _fixed_force_bands(at_force, F_grid, probs, min_coverage)
     quantiles, _ = nan_bands(new, probs)
     quantiles[:, np.isnan(mean_bands.quantiles[0])] = np.nan
     observed = dataclasses.replace(mean_bands, quantiles=quantiles)
@@ -780,16 +844,27 @@ def _new_observations(
     nu: Array | None,
     per_draw: int,
 ) -> Array:
-    """``per_draw`` new observations per draw: shape (ndraws * per_draw, n)."""
+    """``per_draw`` new observations per draw: shape (ndraws * per_draw, n).
+
+    Rows ``d * per_draw`` to ``d * per_draw + per_draw - 1`` belong to draw ``d``. The
+    draw's mean is broadcast over a (ndraws, per_draw, n) view instead of repeated, so
+    the random numbers, drawn in the same C order, and the values are those of
+    ``observation_noise`` on the repeated arrays.
+    """
     per_draw = _check_count(per_draw, "new_per_draw")
-    return observation_noise(
+    mean = np.asarray(mean, dtype=float)
+    if mean.ndim != 2:
+        raise ValueError(f"mean has shape {mean.shape}; expected (ndraws, n)")
+    size, n = mean.shape
+    new = observation_noise(
         rng,
-        np.repeat(mean, per_draw, axis=0),
+        np.broadcast_to(mean[:, None, :], (size, per_draw, n)),
         noise.family,
         noise.noise,
-        np.repeat(sigma, per_draw),
-        None if nu is None else np.repeat(nu, per_draw),
+        sigma,
+        nu,
     )
+    return new.reshape(size * per_draw, n)
 
 
 # --------------------------------------------------------------------------- inversion

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import optimize, stats
 
 from bayes_tactile import model, predict
@@ -80,6 +82,77 @@ def test_nan_bands_count_and_match_nanquantile():
     np.testing.assert_allclose(quantiles[:, 1], np.quantile(values[10:, 1], (0.1, 0.5, 0.9)))
     np.testing.assert_allclose(quantiles[:, 0], np.quantile(values[:, 0], (0.1, 0.5, 0.9)))
     assert np.all(np.isnan(quantiles[:, 3]))
+
+
+def nanquantile_by_column(values, probs):
+    """numpy.nanquantile column by column; NaN for a column without finite values."""
+    out = np.full((len(probs), values.shape[1]), np.nan)
+    for j in range(values.shape[1]):
+        if np.isfinite(values[:, j]).any():
+            out[:, j] = np.nanquantile(values[:, j], probs)
+    return out
+
+
+def assert_quantiles_match(values, probs):
+    quantiles, count = predict.nan_bands(values, probs)
+    expected = nanquantile_by_column(values, probs)
+    np.testing.assert_array_equal(count, np.sum(~np.isnan(values), axis=0))
+    np.testing.assert_array_equal(np.isnan(quantiles), np.isnan(expected))
+    scale = np.nanmax(np.abs(values), axis=0, initial=0.0)
+    np.testing.assert_allclose(quantiles, expected, rtol=1e-12, atol=1e-300)
+    # To within rounding of the largest value in the column (a lerp across a sign
+    # change may cancel); in practice the values are numpy's bit for bit.
+    assert np.all(np.abs(quantiles - expected)[:, count > 0] <= 1e-15 * scale[count > 0])
+
+
+def test_nan_bands_equal_nanquantile_on_random_columns_with_nan():
+    rng = np.random.default_rng(7)
+    probs = (0.0, 0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99, 1.0, 1 / 3)
+    for ndraws in (1, 2, 3, 10, 101, 1000):
+        values = rng.normal(size=(ndraws, 40)) * rng.lognormal(0, 3, size=40)
+        values[rng.random(values.shape) < rng.uniform(0, 0.6, size=40)] = np.nan
+        values[:, 0] = np.nan  # no finite value
+        values[:, 1] = np.nan
+        values[rng.integers(ndraws), 1] = 2.5  # one finite value
+        values[:, 2] = 3.0  # ties only
+        values[: ndraws // 2, 3] = np.nan  # NaN at the start
+        values[ndraws // 2 :, 4] = np.nan  # and at the end
+        values[:, 5] = np.round(values[:, 5])  # ties among others
+        assert_quantiles_match(values, probs)
+        quantiles, count = predict.nan_bands(values, probs)
+        assert np.all(np.isnan(quantiles[:, 0])) and count[0] == 0
+        np.testing.assert_array_equal(quantiles[:, 1], 2.5)
+        np.testing.assert_array_equal(quantiles[:, 2], 3.0)
+
+
+def test_nan_bands_of_all_nan_or_empty_columns():
+    for shape in ((5, 3), (0, 3), (5, 0)):
+        quantiles, count = predict.nan_bands(np.full(shape, np.nan), (0.5, 0.9))
+        assert quantiles.shape == (2, shape[1]) and np.all(np.isnan(quantiles))
+        np.testing.assert_array_equal(count, np.zeros(shape[1]))
+
+
+def test_nan_bands_leave_their_input_unchanged():
+    values = np.random.default_rng(8).normal(size=(30, 4))
+    values[::3, 1] = np.nan
+    copy = values.copy()
+    predict.nan_bands(values)
+    np.testing.assert_array_equal(values, copy)
+
+
+@settings(max_examples=150)
+@given(
+    data=st.data(),
+    ndraws=st.integers(1, 40),
+    ncols=st.integers(1, 5),
+    probs=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=6),
+)
+def test_nan_bands_equal_nanquantile_property(data, ndraws, ncols, probs):
+    element = st.one_of(
+        st.floats(-1e6, 1e6, allow_subnormal=False), st.just(np.nan), st.sampled_from([0.0, 1.0])
+    )
+    flat = data.draw(st.lists(element, min_size=ndraws * ncols, max_size=ndraws * ncols))
+    assert_quantiles_match(np.array(flat, dtype=float).reshape(ndraws, ncols), probs)
 
 
 # ----------------------------------------------------------------------------- fixed force
@@ -400,3 +473,65 @@ def test_count_nodes_le_equals_a_brute_force_count():
     x[1, 0] = np.nan  # NaN counts every node
     expected = np.array([[np.sum(nodes[r] <= v) if np.isfinite(v) else nodes.shape[1] for v in x[r]] for r in range(50)])
     np.testing.assert_array_equal(_count_nodes_le(nodes, x), expected)
+
+
+# ----------------------------------------------------------------------------- same results
+
+
+def reference_observations(rng, mean, noise, sigma, nu, per_draw):
+    """The new observations as before: the means and noise parameters repeated."""
+    return predict.observation_noise(
+        rng,
+        np.repeat(mean, per_draw, axis=0),
+        noise.family,
+        noise.noise,
+        np.repeat(sigma, per_draw),
+        None if nu is None else np.repeat(nu, per_draw),
+    )
+
+
+@pytest.mark.parametrize("family", ["normal", "student_t"])
+@pytest.mark.parametrize("kind", ["absolute", "proportional"])
+@pytest.mark.parametrize("per_draw", [1, 3])
+def test_new_observations_equal_those_of_repeated_arrays(family, kind, per_draw):
+    rng = np.random.default_rng(9)
+    mean = rng.normal(size=(20, 7))
+    mean[3, 2:] = np.nan
+    sigma = rng.uniform(0.1, 1.0, 20)
+    nu = rng.uniform(2.5, 9.0, 20) if family == "student_t" else None
+    noise = predict.NoiseModel(family=family, noise=kind)
+    new = predict._new_observations(np.random.default_rng(10), mean, noise, sigma, nu, per_draw)
+    expected = reference_observations(np.random.default_rng(10), mean, noise, sigma, nu, per_draw)
+    assert new.shape == (20 * per_draw, 7)
+    np.testing.assert_array_equal(new, expected)  # bit for bit, NaN where the mean is NaN
+
+
+def test_dC_bands_at_fixed_force_equal_the_composition_of_the_public_functions():
+    # The bands as they were computed before: interpolation inside
+    # bands_at_fixed_force, a second one for the readings, repeated arrays and
+    # numpy.nanquantile. Same draws and seed: the same numbers.
+    draws = fake_posterior(np.random.default_rng(11), n=300)
+    draws["sigma_dC"] = draws["sigma_dC"] * 20
+    U = predict.default_U_grid(PAPER, n=120)
+    F_grid = np.linspace(0.1, 12.0, 60)  # below F(0+) and beyond some draws' range
+    probs = (0.05, 0.5, 0.95)
+    for coverage in (0.0, 0.99):
+        mean, observed = predict.dC_bands_at_fixed_force(
+            draws, PAPER, F_grid, np.random.default_rng(12), U_grid=U, probs=probs,
+            min_coverage=coverage, new_per_draw=3,
+        )  # fmt: skip
+        F, dC = predict.curves(draws, PAPER, U)
+        at_force = predict.interpolate_to_force(F, dC, F_grid)
+        noise, sigma, nu = predict.noise_parameters(draws, "dC")
+        new = reference_observations(np.random.default_rng(12), at_force, noise, sigma, nu, 3)
+        count = np.sum(~np.isnan(at_force), axis=0)
+        keep = (count > 0) & (count >= coverage * at_force.shape[0])
+        expected_mean = nanquantile_by_column(at_force, probs)
+        expected_mean[:, ~keep] = np.nan
+        expected_obs = nanquantile_by_column(new, probs)
+        expected_obs[:, ~keep] = np.nan
+        np.testing.assert_allclose(mean.quantiles, expected_mean, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(observed.quantiles, expected_obs, rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(mean.n_covering, count)
+        np.testing.assert_array_equal(observed.n_covering, count)
+        assert np.isnan(mean.quantiles[:, 0]).all() and np.isfinite(mean.quantiles[:, 5]).all()
