@@ -471,7 +471,12 @@ def test_count_nodes_le_equals_a_brute_force_count():
     x = rng.normal(size=(50, 30))
     x[0, :5] = nodes[0, :5]  # ties count the node
     x[1, 0] = np.nan  # NaN counts every node
-    expected = np.array([[np.sum(nodes[r] <= v) if np.isfinite(v) else nodes.shape[1] for v in x[r]] for r in range(50)])
+    expected = np.array(
+        [
+            [np.sum(nodes[r] <= v) if np.isfinite(v) else nodes.shape[1] for v in x[r]]
+            for r in range(50)
+        ]
+    )
     np.testing.assert_array_equal(_count_nodes_le(nodes, x), expected)
 
 
