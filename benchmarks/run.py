@@ -17,6 +17,13 @@ c. checkpoint cost: ``run_ensembles`` with and without its HDF5 checkpoint.
    Target: < 5 %.
 d. predictive bands: 4,000 draws x 500 force-grid points with
    ``predict.dC_bands_at_fixed_force``. Target: < 0.5 s.
+   Design comparison (section ``compare``): ``runs/compare-gaps.toml`` (transfer mode,
+   three gaps and an eight-value sweep, 4,000 draws) on the posterior of
+   ``runs/paper-table1.toml`` (``runs/paper-table1/`` if present, else one fitted
+   first, untimed): ``compare.compute_comparison`` (read the posterior, the metrics,
+   the summary; no files) and its parts, then the whole ``compare`` with its report
+   and figures, in this process and as ``bayes-tactile compare`` from a fresh
+   interpreter. Target: < 2 s for the comparison over three designs.
 e. scaling: log-posterior time against the number of data points (5 to 5,000) and
    walkers; the cost per walker and data point must stay flat.
 f. sampler options on the paper data: walkers x moves (de-snooker, stretch), each
@@ -409,12 +416,99 @@ def bench_bands(repeats: int) -> dict[str, Any]:
         F, dC = predict.curves(draws, cfg.design, predict.default_U_grid(cfg.design, n=400))
         return predict.bands_at_fixed_force(F, dC, F_grid)
 
+    wall = time_call(with_noise, number=1, repeats=repeats)  # after a warm-up call
+    cpu = []
+    for _ in range(repeats):  # CPU time of this process: steadier on a shared machine
+        with stopwatch() as t:
+            with_noise()
+        cpu.append(t["cpu"])
     return {
         "draws": n,
         "force_grid": F_grid.size,
-        "dC_bands_at_fixed_force_s": spread(time_call(with_noise, number=1, repeats=repeats)),
+        "dC_bands_at_fixed_force_s": spread(wall),
+        "dC_bands_at_fixed_force_cpu_s": spread(cpu),
         "bands_at_fixed_force_s": spread(time_call(mean_band, number=1, repeats=repeats)),
     }
+
+
+# -- d. design comparison ---------------------------------------------------------------
+
+COMPARE_FILE = ROOT / "runs" / "compare-gaps.toml"
+
+
+def _calibrated_run(workdir: Path) -> tuple[Path, float | None]:
+    """A finished run of runs/paper-table1.toml: its directory, and the seconds to fit it.
+
+    ``runs/paper-table1/`` (``make run``) when it holds one, else fitted in ``workdir``.
+    """
+    from bayes_tactile.runner import run
+
+    existing = ROOT / "runs" / "paper-table1"
+    if (existing / "summary.json").exists() and (existing / "posterior.nc").exists():
+        return existing, None
+    with stopwatch() as t:
+        run(RUN_FILE, out=workdir / "paper-table1", progress=False)
+    return workdir / "paper-table1", t["wall"]
+
+
+def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
+    from bayes_tactile import compare
+    from bayes_tactile.design_metrics import design_metrics
+
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        run_dir, fit_s = _calibrated_run(work)
+        # The comparison file as shipped, pointed at that posterior.
+        text = COMPARE_FILE.read_text(encoding="utf-8")
+        assert text.count('run = "paper-table1"') == 1
+        config_file = work / "compare-gaps.toml"
+        config_file.write_text(text.replace('run = "paper-table1"', f"run = {str(run_dir)!r}"))
+        cfg = compare.load_compare_config(config_file)
+        assert cfg.mode == "transfer" and len(cfg.designs) == 3
+
+        def core():
+            return compare.compute_comparison(cfg)
+
+        def read():
+            draws, _ = compare._read_run(cfg.calibration_run)
+            return compare._subsample(draws, cfg.draws, np.random.default_rng(cfg.seed))
+
+        draws = read()
+        no_sweep = dataclasses.replace(cfg, sweep_field=None, sweep_values=())
+
+        def three_designs():
+            return [design_metrics(draws, s.design, cfg.metrics, s.label) for s in cfg.designs]
+
+        def whole():
+            return compare.compare(cfg, out=work / "out", force=True)
+
+        out: dict[str, Any] = {
+            "config": str(COMPARE_FILE.relative_to(ROOT)),
+            "posterior": str(run_dir) if fit_s is None else "fitted for the benchmark",
+            "fit_s": fit_s,
+            "draws": int(next(iter(draws.values())).size),
+            "designs": len(cfg.designs),
+            "sweep_values": len(cfg.sweep_values),
+            "compute_comparison_s": spread(time_call(core, number=1, repeats=repeats)),
+            "compute_comparison_without_sweep_s": spread(
+                time_call(lambda: compare.compute_comparison(no_sweep), number=1, repeats=repeats)
+            ),
+            "read_posterior_s": spread(time_call(read, number=1, repeats=repeats)),
+            "metrics_three_designs_s": spread(time_call(three_designs, number=1, repeats=repeats)),
+            "compare_in_process_s": spread(time_call(whole, number=1, repeats=repeats)),
+        }
+        if cold:
+            # `bayes-tactile compare` from a fresh interpreter, timed from outside:
+            # start-up, imports (ArviZ, matplotlib), report and figures included.
+            command = [sys.executable, "-m", "bayes_tactile.cli", "compare", str(config_file)]
+            command += ["--out", str(work / "cold"), "--force"]
+            colds = []
+            for _ in range(max(1, repeats // 2)):
+                with stopwatch() as t:
+                    subprocess.run(command, check=True, capture_output=True)
+                colds.append(t["wall"])
+            out["compare_command_cold_s"] = spread(colds)
+    return out
 
 
 # -- e. scaling -----------------------------------------------------------------------------
@@ -576,11 +670,35 @@ def report(results: dict[str, Any]) -> str:
             "## d. predictive bands",
             "",
             f"{r['draws']} draws x {r['force_grid']} forces, dC_bands_at_fixed_force: "
-            f"{fmt(r['dC_bands_at_fixed_force_s'], ' s')}",
+            f"{fmt(r['dC_bands_at_fixed_force_s'], ' s')}"
+            + (
+                f", CPU {fmt(r['dC_bands_at_fixed_force_cpu_s'], ' s')}"
+                if "dC_bands_at_fixed_force_cpu_s" in r
+                else ""
+            ),
             "curves + bands_at_fixed_force (mean band only): "
             f"{fmt(r['bands_at_fixed_force_s'], ' s')}",
             "",
         ]
+    if "compare" in results:
+        r = results["compare"]
+        lines += [
+            f"## d. design comparison ({r['config']}, transfer)",
+            "",
+            f"posterior: {r['posterior']}"
+            + (f" ({r['fit_s']:.1f} s)" if r["fit_s"] is not None else ""),
+            f"{r['draws']} draws, {r['designs']} designs + a sweep of {r['sweep_values']}",
+            f"compute_comparison: {fmt(r['compute_comparison_s'], ' s')}",
+            f"compute_comparison without the sweep: "
+            f"{fmt(r['compute_comparison_without_sweep_s'], ' s')}",
+            f"  read + subsample the posterior: {fmt(r['read_posterior_s'], ' s')}",
+            f"  design_metrics of the three designs: {fmt(r['metrics_three_designs_s'], ' s')}",
+            f"compare() with report and figures: {fmt(r['compare_in_process_s'], ' s')}",
+        ]
+        if "compare_command_cold_s" in r:
+            cold = fmt(r["compare_command_cold_s"], " s")
+            lines.append(f"bayes-tactile compare, fresh interpreter: {cold}")
+        lines.append("")
     if "scaling" in results:
         lines += [
             "## e. scaling",
@@ -610,7 +728,7 @@ def report(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-SECTIONS = ("throughput", "converged", "checkpoint", "bands", "scaling", "options")
+SECTIONS = ("throughput", "converged", "checkpoint", "bands", "compare", "scaling", "options")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -624,7 +742,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--naive-steps", type=int, default=3000, help="steps of the naive emcee chain (0: skip)"
     )
-    parser.add_argument("--no-cold", action="store_true", help="skip the fresh-interpreter timing")
+    parser.add_argument("--no-cold", action="store_true", help="skip the fresh-interpreter timings")
     parser.add_argument("--seeds", type=int, default=3, help="seeds per sampler option (default 3)")
     parser.add_argument("--json", type=Path, help="also write the results as JSON here")
     args = parser.parse_args(argv)
@@ -639,6 +757,7 @@ def main(argv: list[str] | None = None) -> int:
         "converged": lambda: bench_converged(r, args.naive_steps, not args.no_cold),
         "checkpoint": lambda: bench_checkpoint(r),
         "bands": lambda: bench_bands(r),
+        "compare": lambda: bench_compare(r, not args.no_cold),
         "scaling": lambda: bench_scaling(r),
         "options": lambda: bench_options(args.seeds),
     }
