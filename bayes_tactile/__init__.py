@@ -10,7 +10,7 @@ from .data import Dataset, load_dataset
 from .design import PAPER, SensorDesign, load_design
 from .model import capacitance_change, contact_force, electrode_geometry
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "__version__",

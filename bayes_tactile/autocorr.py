@@ -24,7 +24,12 @@ import os
 import numpy as np
 from scipy import fft as _fft
 
-__all__ = ["integrated_time", "autocorrelation", "integrated_time_ensembles"]
+__all__ = [
+    "integrated_time",
+    "autocorrelation",
+    "integrated_time_ensembles",
+    "integrated_time_ensembles_and_pooled",
+]
 
 
 def _workers(workers: int | None = None) -> int:
@@ -36,12 +41,16 @@ def _workers(workers: int | None = None) -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _rho(chains: np.ndarray, lags: int | None = None, workers: int | None = None) -> np.ndarray:
-    """Walker-averaged normalised autocorrelation for lags ``0 .. lags - 1``.
+def _rho_sums(
+    chains: np.ndarray, lags: int | None = None, workers: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sums over walkers of the normalised autocorrelation, and the walkers counted.
 
-    (ensembles, steps, walkers, ndim) -> (ensembles, ndim, lags); all ``steps`` lags
-    when ``lags`` is None. Zero padding to ``steps + lags`` points makes the circular
-    correlation equal the linear one for those lags.
+    (ensembles, steps, walkers, ndim) -> ``(sums (ensembles, ndim, lags), counts
+    (ensembles, ndim))`` for lags ``0 .. lags - 1``; all ``steps`` lags when ``lags``
+    is None. Zero padding to ``steps + lags`` points makes the circular correlation
+    equal the linear one for those lags. A walker that never moved has no
+    autocorrelation and is not counted.
     """
     n = chains.shape[1]
     lags = n if lags is None else min(int(lags), n)
@@ -64,7 +73,6 @@ def _rho(chains: np.ndarray, lags: int | None = None, workers: int | None = None
     power = np.square(spectrum.real)
     power += np.square(spectrum.imag)
     del spectrum
-    # A walker that never moved has no autocorrelation; average over the others.
     moving = acov0 > 0
     weight = np.where(moving, 1.0 / np.where(moving, acov0, 1.0), 0.0)
     count = moving.sum(axis=1)  # (K, d)
@@ -72,8 +80,17 @@ def _rho(chains: np.ndarray, lags: int | None = None, workers: int | None = None
     # irfft(|F|^2) is the autocovariance sum_i x_i x_{i+t} (zero padding to n + lags
     # makes the circular correlation linear for these lags); the weights divide by acov(0).
     acf = _fft.irfft(weighted, n=size, axis=-1, workers=_workers(workers))[..., :lags]
+    return acf, count
+
+
+def _average(sums: np.ndarray, count: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count[..., None] > 0, acf / np.maximum(count, 1)[..., None], np.nan)
+        return np.where(count[..., None] > 0, sums / np.maximum(count, 1)[..., None], np.nan)
+
+
+def _rho(chains: np.ndarray, lags: int | None = None, workers: int | None = None) -> np.ndarray:
+    """Walker-averaged normalised autocorrelation, (ensembles, ndim, lags)."""
+    return _average(*_rho_sums(chains, lags, workers))
 
 
 def autocorrelation(chain: np.ndarray) -> np.ndarray:
@@ -128,21 +145,54 @@ def integrated_time_ensembles(
     ndarray, shape (ensembles, ndim)
         NaN for a parameter that never moves.
     """
+    return _integrated_times(chains, c, workers)[0]
+
+
+def integrated_time_ensembles_and_pooled(
+    chains: np.ndarray, c: float = 5.0, *, workers: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """tau of each ensemble, and tau of all ensembles' walkers together, from one transform.
+
+    The pooled value is emcee's estimator applied to the ``ensembles * walkers``
+    walkers as one set (the walker-averaged autocorrelation averaged over every
+    walker of every ensemble): what :func:`integrated_time` gives for the chains
+    concatenated along the walker axis. With K ensembles it averages K times as many
+    walkers as one ensemble's estimate, so it fluctuates about sqrt(K) times less
+    from check to check.
+
+    Returns
+    -------
+    (ndarray (ensembles, ndim), ndarray (ndim,))
+    """
+    return _integrated_times(chains, c, workers)
+
+
+def _integrated_times(
+    chains: np.ndarray, c: float, workers: int | None
+) -> tuple[np.ndarray, np.ndarray]:
     chains = np.asarray(chains, dtype=float)
     if chains.ndim != 4:
         raise ValueError(
             f"chains must be (ensembles, steps, walkers, ndim), got shape {chains.shape}"
         )
     n = chains.shape[1]
+
+    def both(lags: int | None) -> tuple[np.ndarray, np.ndarray, bool]:
+        sums, count = _rho_sums(chains, lags, workers)
+        each, found_each = _window_taus(_average(sums, count), c)
+        pooled, found_pooled = _window_taus(_average(sums.sum(axis=0), count.sum(axis=0)), c)
+        return each, pooled, found_each and found_pooled
+
     # The window M ~ c tau is far below the chain length once the chain is long enough
     # to be judged (50 tau); try the first quarter of the lags (a transform of 1.25 n
     # points instead of 2 n) and fall back to all lags when some window lies beyond.
     first = max(n // 4, 1)
     if first < n:
-        tau, found = _window_taus(_rho(chains, first, workers), c)
+        each, pooled, found = both(first)
         if found:
-            return tau
-    return _window_taus(_rho(chains, None, workers), c)[0]
+            return each, pooled
+    each, pooled, _ = both(None)
+    return each, pooled
 
 
 def integrated_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:

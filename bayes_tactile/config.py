@@ -71,6 +71,13 @@ class SamplerSettings:
         integrated autocorrelation time (emcee's guidance: 50).
     tau_rtol : float
         ... and the tau estimate changed by less than this fraction since the last check.
+    tau_stability : {"pooled", "each"}
+        Which tau estimates the ``tau_rtol`` condition is applied to: ``"pooled"``
+        (default), one estimate per parameter from the walkers of all ensembles
+        together; ``"each"``, every ensemble's own estimate of every parameter (the
+        rule of bayes_tactile 0.1.0, which waits on the noisiest of ``ensembles x
+        ndim`` estimates). The ``tau_factor`` length condition always holds for every
+        ensemble's own estimate.
     seed : int
         Root of every random stream of the run (numpy SeedSequence).
     init_scale : float
@@ -91,6 +98,7 @@ class SamplerSettings:
     max_steps: int = 40_000
     tau_factor: float = 50.0
     tau_rtol: float = 0.01
+    tau_stability: str = "pooled"
     seed: int = 1430
     init_scale: float = 1e-3
     prior_draws: int = 4000
@@ -131,6 +139,10 @@ class SamplerSettings:
         if self.max_steps < self.chunk:
             raise ConfigError(
                 f"sampler.max_steps = {self.max_steps} is below sampler.chunk = {self.chunk}"
+            )
+        if self.tau_stability not in ("pooled", "each"):
+            raise ConfigError(
+                f"sampler.tau_stability = {self.tau_stability!r}; allowed: 'pooled', 'each'"
             )
         if self.moves not in ("de-snooker", "stretch"):
             raise ConfigError(f"sampler.moves = {self.moves!r}; allowed: 'de-snooker', 'stretch'")

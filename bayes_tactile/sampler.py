@@ -9,9 +9,17 @@
   independent chains).
 * Run in chunks; after each chunk, estimate the integrated autocorrelation time
   tau of every parameter in every ensemble (``emcee.autocorr.integrated_time``).
-  Converged when every ensemble is longer than ``tau_factor * tau`` (50) and every
-  tau moved by less than ``tau_rtol`` (1%) since the previous check, as the emcee
-  documentation recommends; a cap on steps ends in status ``not_converged``.
+  Converged when every ensemble is longer than ``tau_factor * tau`` (50) of its own
+  tau and tau moved by less than ``tau_rtol`` (1%) since the previous check, as the
+  emcee documentation recommends; a cap on steps ends in status ``not_converged``.
+  The 1% condition is judged on the tau of each parameter estimated from the walkers
+  of all ensembles together (``tau_stability = "pooled"``): K times as many walkers
+  as one ensemble's estimate, so about sqrt(K) times less noise from check to check,
+  and one condition per parameter instead of K. Judged on every ensemble's own
+  estimate (``"each"``, the rule of 0.1.0), the rule waits on the noisiest of
+  ``K x ndim`` estimates: on the paper's data and five SBC datasets it stopped at a
+  median of 6,500 steps against 3,150 pooled, while the 50-tau length held from a
+  median of 2,600 (benchmarks/RESULTS.md).
 * Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble,
   readable with ``emcee.backends.HDFBackend(path, name="ensemble_0")``), written
   once per chunk in one batch rather than once per step (the backend reopens the
@@ -29,7 +37,7 @@ shuffle, proposal, one uniform per walker for the acceptance), so every chain is
 the one emcee itself would produce, bit for bit
 (tests/test_speed_equivalence.py). The chains live in preallocated storage that
 doubles when full (not a concatenation per chunk), and tau is estimated for all
-ensembles in one batched transform (:func:`~bayes_tactile.autocorr.integrated_time_ensembles`).
+ensembles in one batched transform (:func:`~bayes_tactile.autocorr.integrated_time_ensembles_and_pooled`).
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ import h5py
 import numpy as np
 from scipy import optimize
 
-from .autocorr import integrated_time, integrated_time_ensembles
+from .autocorr import integrated_time, integrated_time_ensembles_and_pooled
 from .config import SamplerSettings
 
 __all__ = [
@@ -564,8 +572,11 @@ def _lockstep_step(
                 sets[split] = e.coords[subset]
 
 
-def _tau_all(store: _ChainStore, n: int) -> np.ndarray:
-    return integrated_time_ensembles(store.chain[:, :n])
+def _tau_all(
+    store: _ChainStore, n: int, workers: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
+    return integrated_time_ensembles_and_pooled(store.chain[:, :n], workers=workers)
 
 
 def run_ensembles(
@@ -684,9 +695,9 @@ def run_ensembles(
         block_ends.append(resumed_from)
     for n in block_ends:
         if schedule.due(n) or n >= settings.max_steps:
-            tau = _tau_all(store, n)
+            tau, pooled = _tau_all(store, n)
             tau_history.append((n, tau))
-            if schedule.update(n, tau):
+            if schedule.update(n, tau, pooled):
                 return _result(names, current(), True, tau, tau_history, theta_map, resumed_from)
 
     tau = tau_history[-1][1] if tau_history else np.full((K, ndim), np.nan)
@@ -712,8 +723,8 @@ def run_ensembles(
         converged_n = False
         if schedule.due(n) or n >= settings.max_steps:
             # One core samples meanwhile; the transform takes the other.
-            tau_n = integrated_time_ensembles(store.chain[:, :n], workers=1)
-            converged_n = schedule.update(n, tau_n)
+            tau_n, pooled_n = _tau_all(store, n, workers=1)
+            converged_n = schedule.update(n, tau_n, pooled_n)
         at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged_n
         write = None
         if checkpoint is not None and at_chunk:
@@ -790,9 +801,11 @@ class _CheckSchedule:
     every 100), except that while the chain is clearly shorter than ``tau_factor``
     times the last estimate, the estimate (an FFT over the whole chain) is skipped
     until the chain could pass. Converged: ``steps > tau_factor * tau`` for every
-    parameter of every ensemble and every tau moved by less than ``tau_rtol`` since
-    the previous estimate. The schedule depends on the chain alone, so a resumed
-    run replays it exactly.
+    parameter of every ensemble, and the tau estimates moved by less than
+    ``tau_rtol`` since the previous estimate: the pooled estimate of each parameter
+    (``tau_stability = "pooled"``, the default) or every ensemble's own
+    (``"each"``). The schedule depends on the chain alone, so a resumed run replays
+    it exactly.
     """
 
     def __init__(self, settings: SamplerSettings) -> None:
@@ -803,10 +816,11 @@ class _CheckSchedule:
     def due(self, n: int) -> bool:
         return n >= self.next_check
 
-    def update(self, n: int, tau: np.ndarray) -> bool:
+    def update(self, n: int, tau: np.ndarray, pooled: np.ndarray) -> bool:
         s = self.settings
-        converged = _converged(n, tau, self.previous, s)
-        self.previous = tau
+        judged = pooled if s.tau_stability == "pooled" else tau
+        converged = _converged(n, tau, judged, self.previous, s)
+        self.previous = judged
         self.next_check = n + s.check_every
         if np.all(np.isfinite(tau)):
             needed = 0.9 * s.tau_factor * float(np.max(tau))
@@ -951,12 +965,17 @@ def _moves(name: str):
 
 
 def _converged(
-    n: int, tau: np.ndarray, previous: np.ndarray | None, settings: SamplerSettings
+    n: int,
+    tau: np.ndarray,
+    judged: np.ndarray,
+    previous: np.ndarray | None,
+    settings: SamplerSettings,
 ) -> bool:
-    if previous is None or not np.all(np.isfinite(tau)):
+    """Every ensemble longer than ``tau_factor`` tau, and the judged estimates stable."""
+    if previous is None or not (np.all(np.isfinite(tau)) and np.all(np.isfinite(judged))):
         return False
     long_enough = bool(np.all(n > settings.tau_factor * tau))
-    stable = bool(np.all(np.abs(tau - previous) / tau < settings.tau_rtol))
+    stable = bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
     return long_enough and stable
 
 

@@ -4,7 +4,11 @@ import emcee
 import numpy as np
 import pytest
 
-from bayes_tactile.autocorr import integrated_time
+from bayes_tactile.autocorr import (
+    integrated_time,
+    integrated_time_ensembles,
+    integrated_time_ensembles_and_pooled,
+)
 
 
 def ar1(rng, a, steps, walkers, ndim=1):
@@ -53,3 +57,21 @@ def test_two_dimensional_input_is_one_parameter():
     assert integrated_time(chain[..., 0]).shape == (1,)
     with pytest.raises(ValueError, match="steps, walkers"):
         integrated_time(np.zeros(10))
+
+
+@pytest.mark.parametrize("steps", [400, 3000])
+def test_pooled_tau_is_emcee_over_all_walkers_of_all_ensembles(steps):
+    """One transform gives each ensemble's tau and the pooled tau of the stopping rule."""
+    rng = np.random.default_rng(11)
+    K, W, d = 4, 10, 3
+    chains = np.stack([ar1(rng, a, steps, W, d) for a in (0.6, 0.7, 0.8, 0.9)])
+    each, pooled = integrated_time_ensembles_and_pooled(chains)
+    for k in range(K):
+        np.testing.assert_allclose(
+            each[k], emcee.autocorr.integrated_time(chains[k], tol=0, quiet=True), rtol=1e-10
+        )
+    everything = np.concatenate(list(chains), axis=1)  # (steps, K W, d)
+    np.testing.assert_allclose(
+        pooled, emcee.autocorr.integrated_time(everything, tol=0, quiet=True), rtol=1e-10
+    )
+    np.testing.assert_array_equal(each, integrated_time_ensembles(chains))

@@ -472,12 +472,18 @@ def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings
         n += steps
         if n >= next_check or n >= settings.max_steps:
             tau = np.array([integrated_time(c) for c in chains])
+            # The pooled estimate: emcee's estimator over the walkers of all ensembles.
+            judged = (
+                integrated_time(np.concatenate(chains, axis=1))
+                if settings.tau_stability == "pooled"
+                else tau
+            )
             done = (
                 previous is not None
                 and bool(np.all(n > settings.tau_factor * tau))
-                and bool(np.all(np.abs(tau - previous) / tau < settings.tau_rtol))
+                and bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
             )
-            previous, next_check = tau, n + settings.check_every
+            previous, next_check = judged, n + settings.check_every
             needed = 0.9 * settings.tau_factor * float(np.max(tau))
             if needed > next_check:
                 next_check = int(np.ceil(needed / settings.check_every) * settings.check_every)
@@ -503,10 +509,15 @@ def _small_problem():
 
 
 @pytest.mark.parametrize(
-    "moves, walkers, max_steps",
-    [("de-snooker", 8, 3000), ("stretch", 6, 3000), ("de-snooker", 18, 300)],
+    "moves, walkers, max_steps, stability",
+    [
+        ("de-snooker", 8, 3000, "pooled"),
+        ("de-snooker", 8, 3000, "each"),
+        ("stretch", 6, 3000, "pooled"),
+        ("de-snooker", 18, 300, "pooled"),
+    ],
 )
-def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps):
+def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps, stability):
     """Same chains, log-probabilities, acceptances and random states; same stopping step.
 
     18 walkers make snooker sub-ensembles of 5, 5, 4 and 4 (randint with rejection).
@@ -522,6 +533,7 @@ def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max
         max_steps=max_steps,
         moves=moves,
         tau_rtol=0.05,
+        tau_stability=stability,
         progress=False,
     )
     result = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
