@@ -28,6 +28,14 @@ e. scaling: log-posterior time against the number of data points (5 to 5,000) an
    walkers; the cost per walker and data point must stay flat.
 f. sampler options on the paper data: walkers x moves (de-snooker, stretch), each
    run with several seeds: steps to convergence, tau, ESS and ESS per second.
+g. campaigns and SBC (section ``campaign``): ``runs/sbc-default.toml`` with a few
+   replicates (``--campaign-replicates``, 12) run from nothing on one and on two
+   local workers: replicates per minute and the speed-up (target >= 1.8); then the
+   full SBC (``--sbc-replicates``, 200) once on two workers. Target: < 10 minutes.
+h. stopping rules (section ``stopping``): the paper's data and five SBC datasets,
+   each sampled for 12,000 steps with the stopping rule off; the step at which the
+   50-tau length holds, and at which the 1% tau-stability rule fires judged on each
+   ensemble's tau (0.1.0) and on the pooled tau (default), replayed on the same chain.
 
 Wall-clock and CPU time are both reported for the long runs: on a shared machine
 the CPU time of this process is the steadier figure.
@@ -511,6 +519,139 @@ def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
     return out
 
 
+# -- g. campaigns and SBC ---------------------------------------------------------------
+
+SBC_FILE = ROOT / "runs" / "sbc-default.toml"
+
+
+def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
+    """One ``run_sbc`` of runs/sbc-default.toml from nothing: every replicate is fitted."""
+    from bayes_tactile.sbc import run_sbc
+
+    with stopwatch() as t:
+        result = run_sbc(
+            SBC_FILE,
+            replicates=replicates,
+            out=out,
+            report_dir=out / "report",
+            workers=workers,
+            progress=False,
+        )
+    finished = sum(v for k, v in result.counts.items() if k in ("converged", "not_converged"))
+    assert finished == replicates, result.counts
+    return {"wall_s": t["wall"], "counts": dict(result.counts)}
+
+
+def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
+    """Replicates per minute with one and two local workers, and a full SBC.
+
+    The same ``replicates`` SBC replicates (same seeds, so the same fits) are run from
+    an empty folder with ``workers = 1`` and ``workers = 2``, interleaved; the wall time
+    covers the whole ``run_sbc`` (worker start-up, every fit, the rank analysis and
+    the report). ``full > 0`` then runs the SBC of the default configuration with
+    ``full`` replicates once on two workers.
+    """
+    one, two = [], []
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(repeats):
+            for workers, times in ((1, one), (2, two)):
+                times.append(_sbc_wall(replicates, workers, Path(d) / f"w{workers}-{i}")["wall_s"])
+        out: dict[str, Any] = {
+            "replicates": replicates,
+            "one_worker_s": spread(one),
+            "two_workers_s": spread(two),
+            "replicates_per_minute_one": spread([60 * replicates / t for t in one]),
+            "replicates_per_minute_two": spread([60 * replicates / t for t in two]),
+            "speedup_two_over_one": spread([a / b for a, b in zip(one, two, strict=True)]),
+        }
+        if full:
+            r = _sbc_wall(full, 2, Path(d) / "full")
+            out["full"] = {"replicates": full, "workers": 2, **r}
+    return out
+
+
+# -- h. stopping rules ---------------------------------------------------------------------
+
+
+def _first_stop(chain: np.ndarray, settings: Any) -> dict[str, int | None]:
+    """Steps at which each stopping rule first fires, checks every ``check_every`` steps.
+
+    ``chain``: (ensembles, steps, walkers, ndim). ``fifty``: every ensemble longer
+    than ``tau_factor`` of its own tau; ``each``: that, and every ensemble's tau of
+    every parameter moved < ``tau_rtol`` since the previous check (0.1.0's rule);
+    ``pooled``: that, judged on the pooled tau (the default rule).
+    """
+    from bayes_tactile.autocorr import integrated_time_ensembles_and_pooled
+
+    first: dict[str, int | None] = {"fifty": None, "each": None, "pooled": None}
+    previous = None
+    for n in range(settings.check_every, chain.shape[1] + 1, settings.check_every):
+        each, pooled = integrated_time_ensembles_and_pooled(chain[:, :n])
+        long_enough = bool(np.all(n > settings.tau_factor * each))
+        if long_enough and first["fifty"] is None:
+            first["fifty"] = n
+        if previous is not None and long_enough:
+            for name, now, before in (("each", each, previous[0]), ("pooled", pooled, previous[1])):
+                if first[name] is None and np.all(np.abs(now - before) / now < settings.tau_rtol):
+                    first[name] = n
+        previous = (each, pooled)
+    return first
+
+
+def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
+    """The stopping rules on fixed long chains: the paper's data and SBC datasets.
+
+    Each problem is sampled for ``steps`` steps with the default settings of its run
+    file (the stopping rule switched off), then every rule is replayed on the same
+    chain, so the rules are compared on identical draws.
+    """
+    from bayes_tactile.config import load_run_config
+    from bayes_tactile.data import load_dataset
+    from bayes_tactile.posterior import LogPosterior
+    from bayes_tactile.priors import load_prior
+    from bayes_tactile.sampler import run_ensembles
+    from bayes_tactile.sbc import load_sbc_config, plan_replicates
+
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        configs = [("paper-table1", load_run_config(RUN_FILE))]
+        sbc = load_sbc_config(SBC_FILE, replicates=datasets, out=Path(d) / "sbc")
+        for r in plan_replicates(sbc):
+            r.member.directory.mkdir(parents=True)
+            for name, data in r.member.files:
+                (r.member.directory / name).write_bytes(data)
+            configs.append((f"SBC replicate {r.index}", r.member.config))
+        for label, cfg in configs:
+            dataset, prior = load_dataset(cfg.dataset), load_prior(cfg.prior)
+            lp = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+            settings = dataclasses.replace(
+                cfg.sampler,
+                max_steps=steps,
+                chunk=steps,
+                check_every=steps,
+                tau_factor=1e12,  # never stops: the rules are replayed afterwards
+                progress=False,
+            )
+            with stopwatch() as t:
+                result = run_ensembles(
+                    lp,
+                    lp.sampler_names,
+                    lambda rng, n, lp=lp, prior=prior: lp.to_sampler(lp.pack(prior.sample(rng, n))),
+                    settings,
+                    mode_objective=lp.mode_objective,
+                )
+            chain = np.stack([c.chain for c in result.chains])
+            row = {"problem": label, **_first_stop(chain, cfg.sampler)}
+            row["ms_per_step"] = 1e3 * t["cpu"] / steps
+            rows.append(row)
+            print(row, file=sys.stderr, flush=True)
+    summary = {}
+    for name in ("fifty", "each", "pooled"):
+        values = [row[name] for row in rows if row[name] is not None]
+        summary[name] = spread([float(v) for v in values]) if values else None
+    return {"steps": steps, "rows": rows, "summary": summary}
+
+
 # -- e. scaling -----------------------------------------------------------------------------
 
 
@@ -724,11 +865,59 @@ def report(results: dict[str, Any]) -> str:
             cells += [fmt(row["wall_s"], " s"), fmt(row["min_ess_bulk"]), fmt(row["min_ess_per_s"])]
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         lines.append("")
+    if "campaign" in results:
+        r = results["campaign"]
+        lines += [
+            f"## g. campaigns and SBC (runs/sbc-default.toml, {r['replicates']} replicates)",
+            "",
+            f"one worker: {fmt(r['one_worker_s'], ' s')}, "
+            f"{fmt(r['replicates_per_minute_one'])} replicates/min",
+            f"two workers: {fmt(r['two_workers_s'], ' s')}, "
+            f"{fmt(r['replicates_per_minute_two'])} replicates/min",
+            f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')}",
+        ]
+        if "full" in r:
+            f = r["full"]
+            lines.append(
+                f"full SBC, {f['replicates']} replicates on {f['workers']} workers: "
+                f"{f['wall_s']:.0f} s ({f['wall_s'] / 60:.1f} min), {f['counts']}"
+            )
+        lines.append("")
+    if "stopping" in results:
+        r = results["stopping"]
+        lines += [
+            f"## h. stopping rules on fixed {r['steps']}-step chains",
+            "",
+            "| problem | 50 tau holds | + 1% rule, each ensemble (0.1.0) "
+            "| + 1% rule, pooled (default) | ms per step |",
+            "|---|---|---|---|---|",
+        ]
+        for row in r["rows"]:
+            cells = [row["problem"], row["fifty"], row["each"], row["pooled"]]
+            cells.append(f"{row['ms_per_step']:.2f}")
+            lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+        s = r["summary"]
+        lines.append(
+            "| median [range] | "
+            + " | ".join(fmt(s[k]) if s[k] else "-" for k in ("fifty", "each", "pooled"))
+            + " | |"
+        )
+        lines.append("")
     lines.append(f"load average at end {results.get('load_average_end')}")
     return "\n".join(lines)
 
 
-SECTIONS = ("throughput", "converged", "checkpoint", "bands", "compare", "scaling", "options")
+SECTIONS = (
+    "throughput",
+    "converged",
+    "checkpoint",
+    "bands",
+    "compare",
+    "scaling",
+    "options",
+    "campaign",
+    "stopping",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -744,6 +933,24 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-cold", action="store_true", help="skip the fresh-interpreter timings")
     parser.add_argument("--seeds", type=int, default=3, help="seeds per sampler option (default 3)")
+    parser.add_argument(
+        "--campaign-replicates",
+        type=int,
+        default=12,
+        help="SBC replicates per one- and two-worker timing (default 12)",
+    )
+    parser.add_argument(
+        "--sbc-replicates",
+        type=int,
+        default=200,
+        help="replicates of the full SBC timing on two workers (default 200; 0: skip)",
+    )
+    parser.add_argument(
+        "--stopping-datasets",
+        type=int,
+        default=5,
+        help="SBC datasets (besides the paper's) for the stopping-rule section (default 5)",
+    )
     parser.add_argument("--json", type=Path, help="also write the results as JSON here")
     args = parser.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
@@ -760,6 +967,10 @@ def main(argv: list[str] | None = None) -> int:
         "compare": lambda: bench_compare(r, not args.no_cold),
         "scaling": lambda: bench_scaling(r),
         "options": lambda: bench_options(args.seeds),
+        "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
+        "campaign": lambda: bench_campaign(
+            min(r, 3), args.campaign_replicates, args.sbc_replicates
+        ),
     }
     for name in SECTIONS:
         if name in only:
