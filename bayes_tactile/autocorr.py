@@ -151,7 +151,7 @@ def integrated_time_ensembles(
 def integrated_time_ensembles_and_pooled(
     chains: np.ndarray, c: float = 5.0, *, workers: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """tau of each ensemble, and tau of all ensembles' walkers together, from one transform.
+    """Tau of each ensemble, and tau of all ensembles' walkers together, from one transform.
 
     The pooled value is emcee's estimator applied to the ``ensembles * walkers``
     walkers as one set (the walker-averaged autocorrelation averaged over every

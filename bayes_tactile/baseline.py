@@ -123,7 +123,8 @@ def fit_baseline(dataset: Dataset, design: SensorDesign) -> BaselineFit:
     """
     if dataset.F is None or dataset.dC is None:
         raise ValueError(
-            f"{dataset.source}: the baseline needs both F and dC columns, found {dataset.observables()}"
+            f"{dataset.source}: the baseline needs both F and dC columns, "
+            f"found {dataset.observables()}"
         )
     mu0, mu0_se, f_rms = fit_force(dataset.U, dataset.F, design)
     (p, gamma), (p_se, gamma_se), c_rms = fit_capacitance(dataset.U, dataset.dC, design)

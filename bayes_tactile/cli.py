@@ -60,7 +60,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     header = ("parameter", "estimate", "std. error", "unit", "paper")
     widths = [max(len(str(r[i])) for r in (header, *rows)) for i in range(5)]
     for row in (header, *rows):
-        print("  ".join(str(c).ljust(w) for c, w in zip(row, widths)))
+        print("  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)))
     print(
         f"force rms residual: {fit.force_rms_N:.4f} N; capacitance rms residual: "
         f"{fit.capacitance_rms_F * 1e15:.4f} fF"
@@ -98,8 +98,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         )
     print(f"run directory: {outcome.directory}")
     print(
-        f"status: {summary['status']}; {summary['ensembles']} ensembles x {summary['walkers']} walkers x "
-        f"{summary['steps']} steps; burn-in {summary['burn_in']}, thin {summary['thin']}"
+        f"status: {summary['status']}; {summary['ensembles']} ensembles x "
+        f"{summary['walkers']} walkers x {summary['steps']} steps; "
+        f"burn-in {summary['burn_in']}, thin {summary['thin']}"
     )
     print(_parameter_table(summary))
     return 0
@@ -125,7 +126,7 @@ def _parameter_table(summary: dict) -> str:
             )
         )
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -180,10 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
         "run",
         help="Bayesian calibration with emcee (resumable)",
         description="Sample the posterior of C1, C2, q, gamma and the noise scales for a run file "
-        "(TOML, see runs/paper-table1.toml) with K independent emcee ensembles until every ensemble "
-        "is longer than 50 autocorrelation times. Writes chain.h5 (checkpoint), posterior.nc "
-        "(ArviZ), summary.json and the resolved config into the run directory. An interrupted run "
-        "resumes from its checkpoint; a finished one is kept unless --force.",
+        "(TOML, see runs/paper-table1.toml) with K independent emcee ensembles until every "
+        "ensemble is longer than 50 autocorrelation times. Writes chain.h5 (checkpoint), "
+        "posterior.nc (ArviZ), summary.json and the resolved config into the run directory. "
+        "An interrupted run resumes from its checkpoint; a finished one is kept unless --force.",
     )
     run.add_argument("config", help="run file (TOML)")
     run.add_argument(

@@ -202,15 +202,17 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         if mode == "separate" and not run:
             raise _err(
                 source,
-                f"{where} ({label!r}): mode 'separate' needs 'run', this design's calibrated run directory",
+                f"{where} ({label!r}): mode 'separate' needs 'run', "
+                "this design's calibrated run directory",
             )
         if mode == "joint" and not data:
             raise _err(
                 source, f"{where} ({label!r}): mode 'joint' needs 'data', this design's dataset"
             )
-        resolve = lambda v: (
-            None if v is None else (v if v == "paper-table1" else str((base / v).resolve()))
-        )  # noqa: E731
+
+        def resolve(v):
+            return None if v is None else (v if v == "paper-table1" else str((base / v).resolve()))
+
         designs.append(DesignSpec(label, design, resolve(run), resolve(data)))
 
     calibration_run = None
@@ -238,7 +240,8 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         if sweep_field not in SensorDesign.__dataclass_fields__:
             raise _err(
                 source,
-                f"sweep.field = {sweep_field!r}; allowed: {list(SensorDesign.__dataclass_fields__)}",
+                f"sweep.field = {sweep_field!r}; "
+                f"allowed: {list(SensorDesign.__dataclass_fields__)}",
             )
         sweep_values = tuple(float(v) for v in sweep.get("values", []))
         if len(sweep_values) < 2:
@@ -260,7 +263,8 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         if bad:
             raise _err(
                 source,
-                f"unknown key(s) {bad} in [joint]; allowed: ['likelihood', 'pooling', 'prior', 'sampler']",
+                f"unknown key(s) {bad} in [joint]; "
+                "allowed: ['likelihood', 'pooling', 'prior', 'sampler']",
             )
         try:
             joint_sampler = SamplerSettings(**joint.get("sampler", {}))
@@ -382,7 +386,8 @@ def _joint_draws(
     }
     if not result.converged:
         messages.append(
-            f"the joint fit did NOT converge in {result.steps} steps (tau_max {info['tau_max']:.1f})"
+            f"the joint fit did NOT converge in {result.steps} steps "
+            f"(tau_max {info['tau_max']:.1f})"
         )
     return per_design, info
 
@@ -418,7 +423,10 @@ def _pair_probability(a: np.ndarray, b: np.ndarray) -> float:
 def compute_comparison(
     cfg: CompareConfig, out_dir: Path | None = None
 ) -> tuple[dict[str, DesignMetrics], dict, list[str], dict]:
-    """Draws per design, their metrics and the summary (no files written except the joint checkpoint)."""
+    """Draws per design, their metrics and the summary.
+
+    No files are written except the joint checkpoint.
+    """
     rng = np.random.default_rng(cfg.seed)
     messages: list[str] = []
     provenance: dict[str, Any] = {}
@@ -435,10 +443,10 @@ def compute_comparison(
         if not summary.get("converged", False):
             messages.append(f"the calibration run {cfg.calibration_run} did NOT converge")
         messages.append(
-            "ASSUMPTION (transfer mode): q and gamma calibrated on one design are carried over to every "
-            "design; the paper's Fig. 12 shows they change with the electrode gap (q = 2.52, 2.10, 0.42; "
-            "gamma = -0.27, -0.07, 0.13 for D_e = 20, 50, 100 um), so differences between designs are "
-            "those of the parallel-plate geometry alone"
+            "ASSUMPTION (transfer mode): q and gamma calibrated on one design are carried over to "
+            "every design; the paper's Fig. 12 shows they change with the electrode gap "
+            "(q = 2.52, 2.10, 0.42; gamma = -0.27, -0.07, 0.13 for D_e = 20, 50, 100 um), so "
+            "differences between designs are those of the parallel-plate geometry alone"
         )
         for spec in cfg.designs:
             per_design[spec.label] = draws
@@ -464,14 +472,16 @@ def compute_comparison(
             }
         if len({h[1] for h in hashes.values()}) > 1:
             messages.append(
-                "the designs were calibrated under DIFFERENT prior files; differences may reflect the priors"
+                "the designs were calibrated under DIFFERENT prior files; "
+                "differences may reflect the priors"
             )
         if len({json.dumps(h[2], sort_keys=True) for h in hashes.values()}) > 1:
             messages.append("the designs were calibrated under DIFFERENT likelihoods")
         if len({h[0] for h in hashes.values()}) < len(hashes):
             messages.append("two or more designs were calibrated on the SAME data set")
         messages.append(
-            "separate mode: each design calibrated on its own data; posteriors are independent across designs"
+            "separate mode: each design calibrated on its own data; "
+            "posteriors are independent across designs"
         )
     else:
         assert out_dir is not None
@@ -491,7 +501,8 @@ def compute_comparison(
     labels = [spec.label for spec in cfg.designs]
     table = {
         label: {
-            name: dict(zip(("q05", "q50", "q95"), _quantiles(v))) for name, v in m.as_dict().items()
+            name: dict(zip(("q05", "q50", "q95"), _quantiles(v), strict=True))
+            for name, v in m.as_dict().items()
         }
         for label, m in metrics.items()
     }
@@ -610,7 +621,9 @@ def _cmd_compare(args) -> int:
     print("ranking by mean sensitivity over the force range:")
     for row in result.summary["ranking"]:
         print(
-            f"  {row['rank']}. {row['design']}: median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, P(best) = {row['P_best']:.3f}"
+            f"  {row['rank']}. {row['design']}: "
+            f"median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, "
+            f"P(best) = {row['P_best']:.3f}"
         )
     print(f"report: {result.directory / 'index.html'}")
     return 0
@@ -621,11 +634,11 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "compare",
         help="compare sensor designs under posterior uncertainty",
-        description="Propagate calibrated posteriors through several SensorDesigns (e.g. electrode gaps "
-        "D_e = 20, 50, 100 um) or a sweep over one field, and report dC-F bands, sensitivity, dynamic "
-        "range, dC at a force, force resolution, pairwise P(A more sensitive than B) and a ranking. "
-        "Modes: transfer (q, gamma carried over: an assumption), separate (one run per design), joint "
-        "(one fit with shared C1, C2).",
+        description="Propagate calibrated posteriors through several SensorDesigns (e.g. electrode "
+        "gaps D_e = 20, 50, 100 um) or a sweep over one field, and report dC-F bands, sensitivity, "
+        "dynamic range, dC at a force, force resolution, pairwise P(A more sensitive than B) and "
+        "a ranking. Modes: transfer (q, gamma carried over: an assumption), separate (one run per "
+        "design), joint (one fit with shared C1, C2).",
     )
     p.add_argument("config", help="comparison file (TOML), e.g. runs/compare-gaps.toml")
     p.add_argument(

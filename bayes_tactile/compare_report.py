@@ -44,7 +44,11 @@ def _design_data(cfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 def write_comparison_outputs(
     cfg, out_dir: Path, metrics, summary: dict[str, Any], per_design
 ) -> None:
-    """Write ``metrics.csv``, ``pairwise.csv``, ``ranking.csv``, ``sweep.csv``, figures and ``index.html``."""
+    """Write the comparison's tables, figures and report.
+
+    The tables are ``metrics.csv``, ``pairwise.csv``, ``ranking.csv`` and ``sweep.csv``;
+    the report is ``index.html``.
+    """
     from .compare import METRIC_INFO
     from .plots.compare import design_curves_figure, metric_intervals_figure, sweep_figure
     from .plots.io import save_figure
@@ -56,7 +60,7 @@ def write_comparison_outputs(
 
     metric_rows = []
     for label in labels:
-        for name, (title, scale, unit) in METRIC_INFO.items():
+        for name, (_title, scale, unit) in METRIC_INFO.items():
             q = table[label][name]
             metric_rows.append(
                 [label, name, unit, q["q05"] * scale, q["q50"] * scale, q["q95"] * scale]
@@ -126,17 +130,18 @@ def write_comparison_outputs(
     s.paragraph(f"Active mode: {cfg.mode}.")
     s.bullets(summary["messages"])
     s.paragraph(
-        "Within the paper's model the gap D_e enters eq. 12 only as (t_e/d_e - T_e/D_e)(U/D_e)^gamma "
-        "with d_e = D_e f(S_b), so for fixed q and gamma the whole curve scales as D_e^-(1 + gamma): "
-        "in transfer mode the gap changes the sensitivity but not the shape of the curve (the "
-        "dynamic-range force is the same for every gap)."
+        "Within the paper's model the gap D_e enters eq. 12 only as "
+        "(t_e/d_e - T_e/D_e)(U/D_e)^gamma with d_e = D_e f(S_b), so for fixed q and gamma the "
+        "whole curve scales as D_e^-(1 + gamma): in transfer mode the gap changes the sensitivity "
+        "but not the shape of the curve (the dynamic-range force is the same for every gap)."
     )
     s = report.section("Ranking")
     s.table(
         rank_rows,
         rank_header,
         caption="Ranked by the median mean sensitivity over the force range "
-        f"{cfg.metrics.force_range[0]:g}-{cfg.metrics.force_range[1]:g} N; P(most sensitive) over the posterior draws.",
+        f"{cfg.metrics.force_range[0]:g}-{cfg.metrics.force_range[1]:g} N; "
+        "P(most sensitive) over the posterior draws.",
     )
     s.table(
         pair_rows,
@@ -147,14 +152,17 @@ def write_comparison_outputs(
     s.figure(
         curves_files["png"],
         pdf=curves_files["pdf"],
-        caption="Capacitance decrease against force for every design: median and 50%/90% bands of the mean curve (parameter uncertainty).",
+        caption="Capacitance decrease against force for every design: median and 50%/90% "
+        "bands of the mean curve (parameter uncertainty).",
     )
     s = report.section("Metrics")
     m = cfg.metrics
     s.paragraph(
-        f"Low force {m.low_force:g} N; force range {m.force_range[0]:g}-{m.force_range[1]:g} N; dynamic range: "
-        f"force where the sensitivity has fallen to {m.sensitivity_fraction:g} of its low-force value; "
-        f"dC and force resolution at {m.force_at:g} N with a capacitance noise of {m.capacitance_noise * 1e15:g} fF."
+        f"Low force {m.low_force:g} N; "
+        f"force range {m.force_range[0]:g}-{m.force_range[1]:g} N; dynamic range: "
+        f"force where the sensitivity has fallen to {m.sensitivity_fraction:g} of its "
+        f"low-force value; dC and force resolution at {m.force_at:g} N with a capacitance "
+        f"noise of {m.capacitance_noise * 1e15:g} fF."
     )
     s.table(
         [[r[0], r[1], r[2], f"{r[4]:.4g}", f"[{r[3]:.4g}, {r[5]:.4g}]"] for r in metric_rows],

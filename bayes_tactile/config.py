@@ -134,7 +134,8 @@ class SamplerSettings:
                 raise ConfigError(f"sampler.{name} = {value!r}: must be a positive number")
         if self.chunk % self.check_every:
             raise ConfigError(
-                f"sampler.chunk = {self.chunk} must be a multiple of sampler.check_every = {self.check_every}"
+                f"sampler.chunk = {self.chunk} must be a multiple of "
+                f"sampler.check_every = {self.check_every}"
             )
         if self.max_steps < self.chunk:
             raise ConfigError(
@@ -255,7 +256,8 @@ def run_config_from_mapping(
         raise ConfigError(f"{source}: unknown key(s) {bad} in [data]; allowed: ['dataset']")
     if "dataset" not in data:
         raise ConfigError(
-            f"{source}: [data] needs 'dataset' (a shipped name {sorted(BUILTIN_DATASETS)} or a CSV path)"
+            f"{source}: [data] needs 'dataset' "
+            f"(a shipped name {sorted(BUILTIN_DATASETS)} or a CSV path)"
         )
     dataset = _resolve(
         data["dataset"], base, builtin=set(BUILTIN_DATASETS), source=source, key="data.dataset"
@@ -272,7 +274,8 @@ def run_config_from_mapping(
         raise ConfigError(f"{source}: unknown key(s) {bad} in [prior]; allowed: ['file']")
     if "file" not in prior_table:
         raise ConfigError(
-            f"{source}: [prior] needs 'file' (a shipped name {sorted(SHIPPED_PRIORS)} or a TOML path)"
+            f"{source}: [prior] needs 'file' "
+            f"(a shipped name {sorted(SHIPPED_PRIORS)} or a TOML path)"
         )
     prior = _resolve(
         prior_table["file"], base, builtin=set(SHIPPED_PRIORS), source=source, key="prior.file"

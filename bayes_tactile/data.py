@@ -196,7 +196,8 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         name, unit = match["name"], match["unit"].strip()
         if name not in _UNITS:
             raise DataError(
-                f"{source}: line {header_lineno}: unknown column {name!r}; allowed: {sorted(_UNITS)}"
+                f"{source}: line {header_lineno}: unknown column {name!r}; "
+                f"allowed: {sorted(_UNITS)}"
             )
         if name in names:
             raise DataError(f"{source}: line {header_lineno}: column {name!r} appears twice")
@@ -217,10 +218,11 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         cells = next(csv.reader([line]))
         if len(cells) != len(names):
             raise DataError(
-                f"{source}: line {lineno}: {len(cells)} values, expected {len(names)} ({', '.join(names)})"
+                f"{source}: line {lineno}: {len(cells)} values, "
+                f"expected {len(names)} ({', '.join(names)})"
             )
         row = []
-        for name, scale, cell in zip(names, scales, cells):
+        for name, scale, cell in zip(names, scales, cells, strict=True):
             text_value = cell.strip(" \t")
             if _NON_FINITE.fullmatch(text_value):
                 raise DataError(

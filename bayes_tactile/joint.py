@@ -73,7 +73,8 @@ class JointLogPosterior:
         for name in ("q", "gamma"):
             if name not in prior.free_names:
                 raise ValueError(
-                    f"{prior.source}: joint mode samples {name} per design; the prior must not fix it"
+                    f"{prior.source}: joint mode samples {name} per design; "
+                    "the prior must not fix it"
                 )
         self.prior = prior
         self.likelihood = likelihood
@@ -92,8 +93,9 @@ class JointLogPosterior:
             q_marginal, g_marginal = prior.marginal("q"), prior.marginal("gamma")
             if not isinstance(q_marginal, LogNormal) or not isinstance(g_marginal, Normal):
                 raise ValueError(
-                    f"{prior.source}: partial pooling takes its hyperpriors from a lognormal q and a "
-                    f"normal gamma; found {type(q_marginal).__name__} and {type(g_marginal).__name__}"
+                    f"{prior.source}: partial pooling takes its hyperpriors from a lognormal "
+                    f"q and a normal gamma; found {type(q_marginal).__name__} and "
+                    f"{type(g_marginal).__name__}"
                 )
             self._hyper = (
                 math.log(q_marginal.median),
@@ -110,7 +112,7 @@ class JointLogPosterior:
             ]
         )
         self.sampler_names = tuple(
-            f"log_{n}" if log else n for n, log in zip(names, self.log_scale)
+            f"log_{n}" if log else n for n, log in zip(names, self.log_scale, strict=True)
         )
         self._index = {n: i for i, n in enumerate(names)}
 
@@ -143,7 +145,7 @@ class JointLogPosterior:
             total = np.zeros(theta.shape[0])
             shared = {n: theta[:, self._index[n]] for n in self._shared}
             total += self.prior.log_prob(shared) if shared else 0.0
-            for d, part in enumerate(self.parts):
+            for d, _part in enumerate(self.parts):
                 local = {n: theta[:, self._index[f"{n}[{d}]"]] for n in self._local}
                 if self.pooling == "partial":
                     local_free = {k: v for k, v in local.items() if k not in ("q", "gamma")}

@@ -351,7 +351,11 @@ def summarise(
             {"steps": int(n), "tau_max": float(np.max(t))} for n, t in result.tau_history
         ],
         "theta_map": dict(
-            zip(log_posterior.names, map(float, log_posterior.to_natural(result.theta_map)))
+            zip(
+                log_posterior.names,
+                map(float, log_posterior.to_natural(result.theta_map)),
+                strict=True,
+            )
         ),
         "sampled": list(log_posterior.names),
         "fixed": {k: float(v) for k, v in log_posterior.fixed.items()},

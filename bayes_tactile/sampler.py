@@ -37,7 +37,8 @@ shuffle, proposal, one uniform per walker for the acceptance), so every chain is
 the one emcee itself would produce, bit for bit
 (tests/test_speed_equivalence.py). The chains live in preallocated storage that
 doubles when full (not a concatenation per chunk), and tau is estimated for all
-ensembles in one batched transform (:func:`~bayes_tactile.autocorr.integrated_time_ensembles_and_pooled`).
+ensembles in one batched transform
+(:func:`~bayes_tactile.autocorr.integrated_time_ensembles_and_pooled`).
 """
 
 from __future__ import annotations
@@ -575,7 +576,7 @@ def _lockstep_step(
 def _tau_all(
     store: _ChainStore, n: int, workers: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
+    """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
     return integrated_time_ensembles_and_pooled(store.chain[:, :n], workers=workers)
 
 

@@ -42,10 +42,12 @@ def _capacitance_se(p, gamma, design=PAPER):
         return dC - TABLE1_DC
 
     theta = np.array([p, gamma])
-    J = np.column_stack([
-        (residual(theta + dt) - residual(theta - dt)) / (2 * dt.sum())
-        for dt in (np.array([1e-6 * abs(p), 0.0]), np.array([0.0, 1e-6]))
-    ])
+    J = np.column_stack(
+        [
+            (residual(theta + dt) - residual(theta - dt)) / (2 * dt.sum())
+            for dt in (np.array([1e-6 * abs(p), 0.0]), np.array([0.0, 1e-6]))
+        ]
+    )
     r0 = residual(theta)
     cov = float(r0 @ r0) / (TABLE1_U.size - 2) * np.linalg.inv(J.T @ J)
     return np.sqrt(np.diag(cov))
@@ -107,8 +109,10 @@ def test_fit_table_output(capsys):
     ("args", "fragment"),
     [
         (["--data", "{tmp}/absent.csv"], "{tmp}/absent.csv: data file not found"),
-        (["--design", "{tmp}/bad.toml"],
-         "{tmp}/bad.toml [design]: unknown design key(s) ['D_gap']"),
+        (
+            ["--design", "{tmp}/bad.toml"],
+            "{tmp}/bad.toml [design]: unknown design key(s) ['D_gap']",
+        ),
         (["--data", "{tmp}/force.csv"], "the baseline needs both F and dC"),
     ],
 )
@@ -130,8 +134,12 @@ def test_fit_json_console_script(tmp_path):
     assert script.exists(), f"console script not installed beside {sys.executable}"
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
     proc = subprocess.run(
-        [str(script), "fit", "--json"], cwd=tmp_path, env=env,
-        capture_output=True, text=True, timeout=120,
+        [str(script), "fit", "--json"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     _check_values(json.loads(proc.stdout))

@@ -183,7 +183,7 @@ def test_separate_and_joint_recover_ranking_and_joint_is_more_precise(synthetic_
     info = joint.summary["provenance"]["joint"]
     assert info["converged"]
     # Known parameters recovered: truth inside the central 99.8% (about 3 sd).
-    for d, (gap, (q, gamma)) in enumerate(GAPS.items()):
+    for d, (_gap, (q, gamma)) in enumerate(GAPS.items()):
         for name, value in ((f"q[{d}]", q), (f"gamma[{d}]", gamma)):
             p = info["parameters"][name]
             assert abs(p["q50"] - value) < 3.1 * p["sd"], (name, p, value)

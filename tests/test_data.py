@@ -140,20 +140,27 @@ MALFORMED = {
     "NaN": ("U [um],F [N]\n30,nan\n", 2, "F = 'nan' is not a finite number"),
     "infinity": ("U [um],F [N]\n30,0.9\ninf,1.7\n", 3, "U = 'inf' is not a finite number"),
     "non-increasing U": (
-        "# c\nU [um],F [N]\n30,0.9\n\n60,1.7\n45,2.0\n", 6,
+        "# c\nU [um],F [N]\n30,0.9\n\n60,1.7\n45,2.0\n",
+        6,
         # Values are reported in SI, as the loader converted them (45 * 1e-6, 60 * 1e-6).
         f"U = {45 * 1e-6!r} m does not exceed the previous {60 * 1e-6!r} m; displacements"
         " must be strictly increasing",
     ),
     "duplicate U": (
-        "U [um],F [N]\n30,0.9\n30,1.0\n", 3, "(no duplicates)",
+        "U [um],F [N]\n30,0.9\n30,1.0\n",
+        3,
+        "(no duplicates)",
     ),
     "non-positive U": (
-        "U [um],F [N]\n\n# c\n-30,0.9\n30,1.0\n", 4, "displacements must be positive",
+        "U [um],F [N]\n\n# c\n-30,0.9\n30,1.0\n",
+        4,
+        "displacements must be positive",
     ),
     "zero U": ("U [um],F [N]\n0,0.9\n", 2, "U = 0.0 m; displacements must be positive"),
     "wrong number of values": (
-        _CONV + "U [um],F [N],dC [fF]\n30,0.9,1.3\n60,1.7\n", 4, "2 values, expected 3 (U, F, dC)",
+        _CONV + "U [um],F [N],dC [fF]\n30,0.9,1.3\n60,1.7\n",
+        4,
+        "2 values, expected 3 (U, F, dC)",
     ),
     "too many values": ("U [um],F [N]\n30,0.9,1\n", 2, "3 values, expected 2"),
 }
@@ -230,10 +237,44 @@ def test_not_utf8(tmp_path):
 # ---------------------------------------------------------------------------
 
 _TOKENS = [
-    "U [um]", "U [m]", "F [N]", "dC [fF]", "X [q]", "U", "[", "]", ",", ",", "\n", "\n",
-    "\r\n", "\r", "#", "# dC_convention: C0 - C\n", "# name:", ":", "30", "60", "-1", "0",
-    "1e400", "nan", "inf", "1_0", "0x1", ".", "e", "\"", "'", " ", "\t", "\x00", "\ufeff",
-    "\u2028", "\x85", "\xb5",
+    "U [um]",
+    "U [m]",
+    "F [N]",
+    "dC [fF]",
+    "X [q]",
+    "U",
+    "[",
+    "]",
+    ",",
+    ",",
+    "\n",
+    "\n",
+    "\r\n",
+    "\r",
+    "#",
+    "# dC_convention: C0 - C\n",
+    "# name:",
+    ":",
+    "30",
+    "60",
+    "-1",
+    "0",
+    "1e400",
+    "nan",
+    "inf",
+    "1_0",
+    "0x1",
+    ".",
+    "e",
+    '"',
+    "'",
+    " ",
+    "\t",
+    "\x00",
+    "\ufeff",
+    "\u2028",
+    "\x85",
+    "\xb5",
 ]
 _garbage_text = st.one_of(
     st.text(max_size=200),
@@ -277,7 +318,8 @@ def test_garbage_bytes_only_raise_data_error(garbage_dir, raw):
 @given(
     rows=st.lists(
         st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(), st.floats()),
-        min_size=0, max_size=6,
+        min_size=0,
+        max_size=6,
     ),
     convention=st.sampled_from(["", "# dC_convention: C0 - C\n", "# dC_convention: C - C0\n"]),
 )

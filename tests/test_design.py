@@ -14,8 +14,15 @@ FIELDS = [field.name for field in dataclasses.fields(SensorDesign)]
 # Section 3.1, in micrometres: H = 1000, 3 x 3 mm probe (half-length 1.5 mm, width 3 mm),
 # w_e = w_d = 1000, T_e = 100, T_p = 300, S_b = 600, D_e = 20, D_p = 1000.
 SECTION_3_1_UM = {
-    "H": 1000.0, "L_p": 1500.0, "w_p": 3000.0, "T_e": 100.0, "T_p": 300.0,
-    "S_b": 600.0, "D_e": 20.0, "D_p": 1000.0, "w_e": 1000.0,
+    "H": 1000.0,
+    "L_p": 1500.0,
+    "w_p": 3000.0,
+    "T_e": 100.0,
+    "T_p": 300.0,
+    "S_b": 600.0,
+    "D_e": 20.0,
+    "D_p": 1000.0,
+    "w_e": 1000.0,
 }
 
 

@@ -37,8 +37,19 @@ MU0_PAPER = 2.0 * (C10 + C01)
 Q_PAPER, GAMMA_PAPER = 0.2469, -0.2720
 
 # U/H values spanning the domain, up to a hair below its edge U/H < 0.8893.
-RATIOS = [1e-6, 1e-3, 0.03, 0.1, 0.3, 0.6, 0.8, 0.88, 0.889,
-          U_OVER_H_MAX * (1 - 1e-6), U_OVER_H_MAX * (1 - 1e-9)]
+RATIOS = [
+    1e-6,
+    1e-3,
+    0.03,
+    0.1,
+    0.3,
+    0.6,
+    0.8,
+    0.88,
+    0.889,
+    U_OVER_H_MAX * (1 - 1e-6),
+    U_OVER_H_MAX * (1 - 1e-9),
+]
 
 
 def _alpha(ratio: float) -> float:
@@ -207,8 +218,9 @@ def test_contact_force_reproduces_table1():
 def test_force_per_mu0_is_linear_factor():
     K = model.force_per_mu0(TABLE1_U, PAPER)
     # contact_force = mu0 * K: one multiplication, exact to 1 ulp.
-    np.testing.assert_allclose(model.contact_force(TABLE1_U, MU0_PAPER, PAPER), MU0_PAPER * K,
-                               rtol=2 * EPS, atol=0)
+    np.testing.assert_allclose(
+        model.contact_force(TABLE1_U, MU0_PAPER, PAPER), MU0_PAPER * K, rtol=2 * EPS, atol=0
+    )
 
 
 @settings(max_examples=60)
@@ -256,8 +268,14 @@ def test_capacitance_basis_factorisation():
     plate, log_ratio = model.capacitance_basis(TABLE1_U, PAPER)
     t_e, d_e = model.electrode_geometry(TABLE1_U, PAPER)
     # Eq. 12 written out by hand; a few operations, each 1 ulp: rtol 1e-13.
-    expected = (Q_PAPER * PAPER.eps_r * model.EPS_0 * PAPER.w_e
-                * (t_e / d_e - PAPER.T_e / PAPER.D_e) * (TABLE1_U / PAPER.D_e) ** GAMMA_PAPER)
+    expected = (
+        Q_PAPER
+        * PAPER.eps_r
+        * model.EPS_0
+        * PAPER.w_e
+        * (t_e / d_e - PAPER.T_e / PAPER.D_e)
+        * (TABLE1_U / PAPER.D_e) ** GAMMA_PAPER
+    )
     np.testing.assert_allclose(
         model.capacitance_change(TABLE1_U, Q_PAPER, GAMMA_PAPER, PAPER), expected, rtol=1e-13
     )
@@ -435,8 +453,12 @@ def test_core_imports_without_matplotlib_and_h5py(tmp_path):
     )
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": str(repo)}
     proc = subprocess.run(
-        [sys.executable, "-c", script], cwd=tmp_path, env=env,
-        capture_output=True, text=True, timeout=120,
+        [sys.executable, "-c", script],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert Path(proc.stdout.strip()) == repo / "bayes_tactile" / "model.py"

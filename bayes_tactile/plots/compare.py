@@ -1,4 +1,7 @@
-"""Figures of the design comparison: curves of every design on one axes, metric intervals, sweeps."""
+"""Figures of the design comparison.
+
+Curves of every design on one axes, metric intervals, sweeps.
+"""
 
 from __future__ import annotations
 
