@@ -29,7 +29,7 @@ e. scaling: log-posterior time against the number of data points (5 to 5,000) an
 f. sampler options on the paper data: walkers x moves (de-snooker, stretch), each
    run with several seeds: steps to convergence, tau, ESS and ESS per second.
 g. campaigns and SBC (section ``campaign``): ``runs/sbc-default.toml`` with a few
-   replicates (``--campaign-replicates``, 12) run from nothing on one and on two
+   replicates (``--campaign-replicates``, 24) run from nothing on one and on two
    local workers: replicates per minute and the speed-up (target >= 1.8); then the
    full SBC (``--sbc-replicates``, 200) once on two workers. Target: < 10 minutes.
 h. stopping rules (section ``stopping``): the paper's data and five SBC datasets,
@@ -525,9 +525,15 @@ SBC_FILE = ROOT / "runs" / "sbc-default.toml"
 
 
 def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
-    """One ``run_sbc`` of runs/sbc-default.toml from nothing: every replicate is fitted."""
-    from bayes_tactile.sbc import run_sbc
+    """One ``run_sbc`` of runs/sbc-default.toml from nothing: every replicate is fitted.
 
+    Returns the wall time of the whole call, the span of the fits (first start to
+    last end, from the members' records, 1 s resolution) and the CPU seconds of the
+    worker processes.
+    """
+    from bayes_tactile.sbc import _fit_span, run_sbc
+
+    before = os.times()
     with stopwatch() as t:
         result = run_sbc(
             SBC_FILE,
@@ -537,33 +543,68 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
             workers=workers,
             progress=False,
         )
+    after = os.times()
     finished = sum(v for k, v in result.counts.items() if k in ("converged", "not_converged"))
     assert finished == replicates, result.counts
-    return {"wall_s": t["wall"], "counts": dict(result.counts)}
+    _, _, span = _fit_span(sorted((out / "replicates").iterdir()))
+    children_cpu = (after.children_user - before.children_user) + (
+        after.children_system - before.children_system
+    )
+    return {
+        "wall_s": t["wall"],
+        "fits_span_s": span,
+        "workers_cpu_s": children_cpu,
+        "counts": dict(result.counts),
+    }
 
 
 def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
     """Replicates per minute with one and two local workers, and a full SBC.
 
     The same ``replicates`` SBC replicates (same seeds, so the same fits) are run from
-    an empty folder with ``workers = 1`` and ``workers = 2``, interleaved; the wall time
-    covers the whole ``run_sbc`` (worker start-up, every fit, the rank analysis and
-    the report). ``full > 0`` then runs the SBC of the default configuration with
-    ``full`` replicates once on two workers.
+    an empty folder with ``workers = 1`` and ``workers = 2``, interleaved. The wall
+    time covers the whole ``run_sbc`` (worker start-up, every fit, the rank analysis
+    and the report); the fits span covers the fits alone. ``full > 0`` then runs the
+    SBC of the default configuration with ``full`` replicates once on two workers.
     """
-    one, two = [], []
+    runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeats):
-            for workers, times in ((1, one), (2, two)):
-                times.append(_sbc_wall(replicates, workers, Path(d) / f"w{workers}-{i}")["wall_s"])
+            for workers in (1, 2):
+                runs[workers].append(_sbc_wall(replicates, workers, Path(d) / f"w{workers}-{i}"))
+        one, two = runs[1], runs[2]
+
+        def pick(rows, key):
+            return [row[key] for row in rows]
+
         out: dict[str, Any] = {
             "replicates": replicates,
-            "one_worker_s": spread(one),
-            "two_workers_s": spread(two),
-            "replicates_per_minute_one": spread([60 * replicates / t for t in one]),
-            "replicates_per_minute_two": spread([60 * replicates / t for t in two]),
-            "speedup_two_over_one": spread([a / b for a, b in zip(one, two, strict=True)]),
+            "one_worker_s": spread(pick(one, "wall_s")),
+            "two_workers_s": spread(pick(two, "wall_s")),
+            "one_worker_fits_span_s": spread(pick(one, "fits_span_s")),
+            "two_workers_fits_span_s": spread(pick(two, "fits_span_s")),
+            "replicates_per_minute_one": spread([60 * replicates / r["wall_s"] for r in one]),
+            "replicates_per_minute_two": spread([60 * replicates / r["wall_s"] for r in two]),
+            "speedup_two_over_one": spread(
+                [a["wall_s"] / b["wall_s"] for a, b in zip(one, two, strict=True)]
+            ),
+            "speedup_fits_two_over_one": spread(
+                [a["fits_span_s"] / b["fits_span_s"] for a, b in zip(one, two, strict=True)]
+            ),
         }
+        # Cores one fit keeps busy: CPU seconds of this process (the sampling thread and
+        # the tau and checkpoint threads) per second of wall time, for one replicate run
+        # here in-process.
+        from bayes_tactile.runner import run
+
+        first = sorted((Path(d) / "w1-0" / "replicates").iterdir())[0] / "run.toml"
+        busy = []
+        for i in range(repeats):
+            before, t0 = os.times(), time.perf_counter()
+            run(first, out=Path(d) / f"in-process-{i}", progress=False)
+            after, wall = os.times(), time.perf_counter() - t0
+            busy.append((after.user - before.user + after.system - before.system) / wall)
+        out["one_fit_cores_busy"] = spread(busy)
         if full:
             r = _sbc_wall(full, 2, Path(d) / "full")
             out["full"] = {"replicates": full, "workers": 2, **r}
@@ -874,7 +915,11 @@ def report(results: dict[str, Any]) -> str:
             f"{fmt(r['replicates_per_minute_one'])} replicates/min",
             f"two workers: {fmt(r['two_workers_s'], ' s')}, "
             f"{fmt(r['replicates_per_minute_two'])} replicates/min",
-            f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')}",
+            f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')} (whole call)",
+            f"fits alone: one worker {fmt(r['one_worker_fits_span_s'], ' s')}, two "
+            f"{fmt(r['two_workers_fits_span_s'], ' s')}, speed-up "
+            f"{fmt(r['speedup_fits_two_over_one'], 'x')}",
+            f"cores one fit keeps busy (CPU s per wall s): {fmt(r['one_fit_cores_busy'])}",
         ]
         if "full" in r:
             f = r["full"]
@@ -897,9 +942,14 @@ def report(results: dict[str, Any]) -> str:
             cells.append(f"{row['ms_per_step']:.2f}")
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         s = r["summary"]
+
+        def steps(k):
+            x = s[k]
+            return f"{x['median']:,.0f} [{x['min']:,.0f}-{x['max']:,.0f}]" if x else "-"
+
         lines.append(
             "| median [range] | "
-            + " | ".join(fmt(s[k]) if s[k] else "-" for k in ("fifty", "each", "pooled"))
+            + " | ".join(steps(k) for k in ("fifty", "each", "pooled"))
             + " | |"
         )
         lines.append("")
@@ -936,8 +986,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--campaign-replicates",
         type=int,
-        default=12,
-        help="SBC replicates per one- and two-worker timing (default 12)",
+        default=24,
+        help="SBC replicates per one- and two-worker timing (default 24)",
     )
     parser.add_argument(
         "--sbc-replicates",
