@@ -18,8 +18,8 @@
   and one condition per parameter instead of K. Judged on every ensemble's own
   estimate (``"each"``, the rule of 0.1.0), the rule waits on the noisiest of
   ``K x ndim`` estimates: on the paper's data and five SBC datasets it stopped at a
-  median of 6,500 steps against 3,150 pooled, while the 50-tau length held from a
-  median of 2,600 (benchmarks/RESULTS.md).
+  median of 6,100 steps against 2,300 pooled, while the 50-tau length held from a
+  median of 2,000 (benchmarks/RESULTS.md, section h).
 * Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble,
   readable with ``emcee.backends.HDFBackend(path, name="ensemble_0")``), written
   once per chunk in one batch rather than once per step (the backend reopens the
