@@ -284,6 +284,10 @@ def read_checkpoint(
                     f"{path}: checkpoint belongs to another configuration "
                     f"(fingerprint {found!r}, expected {fingerprint!r})"
                 )
+            stored_checksums = [
+                f[_group(k)].attrs.get(CHECKSUM_ATTR) if _group(k) in f else None
+                for k in range(ensembles)
+            ]
         chains = []
         for k in range(ensembles):
             backend = emcee.backends.HDFBackend(str(path), name=_group(k), read_only=True)
@@ -303,8 +307,7 @@ def read_checkpoint(
             state = backend.random_state
             if state is None:
                 raise CheckpointError(f"{path}: ensemble {k} has no random state")
-            with h5py.File(path, "r") as f:
-                stored = f[_group(k)].attrs.get(CHECKSUM_ATTR)
+            stored = stored_checksums[k]
             if isinstance(stored, bytes):
                 stored = stored.decode("ascii", "replace")
             if stored is None:
