@@ -274,7 +274,27 @@ def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array
 def _capacitance_basis_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
     t_e, d_e = _electrode_geometry_unchecked(U, design)
     plate = EPS_0 * design.w_e * (t_e / d_e - design.T_e / design.D_e)
-    return plate, np.log(U / design.D_e)
+    return plate, _log_ratio(U, design.D_e)
+
+
+def _log_ratio(U: Array, D: float) -> Array:
+    """``log(U / D)``; ``log(U) - log(D)`` where the quotient over- or underflows.
+
+    The quotient is the usual (and bit-for-bit unchanged) form; only at extreme
+    scales (U / D beyond the float range, e.g. a 1e308 m layer) would it overflow to
+    inf or underflow to 0, and the difference of logarithms is then exact enough.
+    """
+    with np.errstate(over="ignore", under="ignore"):
+        ratio = np.asarray(U, dtype=float) / D
+    representable = np.isfinite(ratio) & (ratio > 0.0)
+    if np.all(representable):
+        return np.log(ratio)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(
+            representable,
+            np.log(np.where(representable, ratio, 1.0)),
+            np.log(U) - np.log(D),
+        )
 
 
 def capacitance_basis(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from bayes_tactile import model
@@ -150,6 +150,22 @@ def designs(draw):
 
 @settings(max_examples=120)
 @given(values=designs(), seed=st.integers(0, 2**32 - 1))
+# Found by this test: a 1e308 m layer made U / D_e overflow in the capacitance basis.
+@example(
+    values={
+        "H": 1e308,
+        "L_p": 0.078125,
+        "w_p": 0.0625,
+        "T_e": 0.015625,
+        "T_p": 0.0625,
+        "S_b": 0.03125,
+        "D_e": 0.0078125,
+        "D_p": 0.0625,
+        "w_e": 0.0625,
+        "eps_r": 1.0,
+    },
+    seed=1,
+)
 def test_random_designs_refuse_or_give_finite_or_minus_inf(values, seed):
     try:
         design = SensorDesign(**values)
@@ -174,3 +190,17 @@ def test_random_designs_refuse_or_give_finite_or_minus_inf(values, seed):
     outside = dataset_from_arrays(np.array([0.5, 0.95]) * H, np.ones(2), -np.ones(2) * 1e-15)
     with pytest.raises(ValueError, match="outside the model's domain"):
         LogPosterior(outside, design, load_prior("weakly-informative"), DEFAULT_LIKELIHOOD)
+
+
+def test_log_ratio_of_the_capacitance_basis_never_overflows():
+    """log(U / D_e) is the quotient's log where it is representable, else log U - log D_e."""
+    from bayes_tactile.model import _log_ratio
+
+    U = np.array([30e-6, 150e-6, 1e307, 8e307, 1e-300])
+    with np.errstate(all="raise"):
+        got = _log_ratio(U, 1e-3)
+        tiny = _log_ratio(np.array([1e-300]), 1e300)
+    # Unchanged, bit for bit, where the quotient is representable.
+    np.testing.assert_array_equal(got[:2], np.log(U[:2] / 1e-3))
+    np.testing.assert_allclose(got[2:], np.log(U[2:]) - np.log(1e-3), rtol=1e-15)
+    np.testing.assert_allclose(tiny, np.log(1e-300) - np.log(1e300), rtol=1e-15)
