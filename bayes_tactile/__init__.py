@@ -5,12 +5,12 @@ The forward model is the semi-analytical one of Kalayeh & Charalambides (Sensors
 capacitance with the correction q (U/D_e)^gamma.
 """
 
-from .baseline import BaselineFit, fit_baseline
-from .data import Dataset, load_dataset
-from .design import PAPER, SensorDesign, load_design
-from .model import capacitance_change, contact_force, electrode_geometry
-
 __version__ = "0.2.0"
+
+from bayes_tactile.data.dataset import Dataset, load_dataset
+from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
+from bayes_tactile.physics.design import PAPER, SensorDesign, load_design
+from bayes_tactile.physics.model import capacitance_change, contact_force, electrode_geometry
 
 __all__ = [
     "__version__",

@@ -9,7 +9,7 @@ a. log-posterior throughput (walker-evaluations per second) at 32, 64 and 256
    (``model.contact_force``, ``model.capacitance_change``) and ``scipy.stats``
    densities at every call. Target: >= 100x at 64 walkers.
 b. time to a converged posterior for ``runs/paper-table1.toml``, from the call of
-   ``bayes_tactile.runner.run`` until ``summary.json`` is written, and the minimum
+   ``bayes_tactile.workflows.run.run`` until ``summary.json`` is written, and the minimum
    bulk ESS per second over mu0, q and gamma; the same for emcee driven naively
    (scalar log_prob, one ensemble, default stretch move, a fixed long chain, ESS
    from ArviZ). Targets: < 10 s; >= 20x the ESS per second.
@@ -135,10 +135,10 @@ def machine() -> dict[str, Any]:
 
 def paper_problem():
     """(run config, LogPosterior) of runs/paper-table1.toml."""
-    from bayes_tactile.config import load_run_config
-    from bayes_tactile.data import load_dataset
-    from bayes_tactile.posterior import LogPosterior
-    from bayes_tactile.priors import load_prior
+    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.workflows.config import load_run_config
 
     cfg = load_run_config(RUN_FILE, overrides={"progress": False})
     log_posterior = LogPosterior(
@@ -157,7 +157,7 @@ def naive_log_prob_factory(dataset, design, prior_file: str = "weakly-informativ
     """
     from scipy import stats
 
-    from bayes_tactile import model
+    from bayes_tactile.physics import model
 
     assert prior_file == "weakly-informative"
     U, F_obs, dC_obs = dataset.U, dataset.F, dataset.dC
@@ -235,7 +235,7 @@ def _min_ess(summary: dict[str, Any]) -> float:
 
 def bench_converged(repeats: int, naive_steps: int, cold: bool) -> dict[str, Any]:
     """Time to summary.json for the paper run; ``naive_steps = 0`` skips the naive emcee."""
-    from bayes_tactile.runner import run
+    from bayes_tactile.workflows.run import run
 
     # Warm-up: imports (ArviZ, h5netcdf) and first-call caches are not what is measured.
     with tempfile.TemporaryDirectory() as d:
@@ -268,7 +268,7 @@ def bench_converged(repeats: int, naive_steps: int, cold: bool) -> dict[str, Any
         # scipy, emcee and ArviZ included.
         code = (
             "import tempfile\n"
-            "from bayes_tactile.runner import run\n"
+            "from bayes_tactile.workflows.run import run\n"
             "with tempfile.TemporaryDirectory() as d:\n"
             f"    run({str(RUN_FILE)!r}, out=d + '/run', progress=False)\n"
         )
@@ -334,8 +334,8 @@ def bench_naive_emcee(steps: int, walkers: int = 32) -> dict[str, Any]:
 
 
 def bench_checkpoint(repeats: int) -> dict[str, Any]:
-    from bayes_tactile import sampler
-    from bayes_tactile.sampler import run_ensembles
+    from bayes_tactile.inference import sampler
+    from bayes_tactile.inference.sampler import run_ensembles
 
     cfg, lp = paper_problem()
     # Time inside the checkpoint writer itself (it runs in the bookkeeping thread,
@@ -396,8 +396,8 @@ def bench_checkpoint(repeats: int) -> dict[str, Any]:
 
 
 def bench_bands(repeats: int) -> dict[str, Any]:
-    from bayes_tactile import predict
-    from bayes_tactile.likelihood import DEFAULT_LIKELIHOOD
+    from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
+    from bayes_tactile.predict import core as predict
 
     cfg, _ = paper_problem()
     rng = np.random.default_rng(4)
@@ -449,7 +449,7 @@ def _calibrated_run(workdir: Path) -> tuple[Path, float | None]:
 
     ``runs/paper-table1/`` (``make run``) when it holds one, else fitted in ``workdir``.
     """
-    from bayes_tactile.runner import run
+    from bayes_tactile.workflows.run import run
 
     existing = ROOT / "runs" / "paper-table1"
     if (existing / "summary.json").exists() and (existing / "posterior.nc").exists():
@@ -460,8 +460,8 @@ def _calibrated_run(workdir: Path) -> tuple[Path, float | None]:
 
 
 def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
-    from bayes_tactile import compare
-    from bayes_tactile.design_metrics import design_metrics
+    from bayes_tactile.workflows.compare import core as compare
+    from bayes_tactile.workflows.compare.metrics import design_metrics
 
     with tempfile.TemporaryDirectory() as d:
         work = Path(d)
@@ -508,7 +508,7 @@ def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
         if cold:
             # `bayes-tactile compare` from a fresh interpreter, timed from outside:
             # start-up, imports (ArviZ, matplotlib), report and figures included.
-            command = [sys.executable, "-m", "bayes_tactile.cli", "compare", str(config_file)]
+            command = [sys.executable, "-m", "bayes_tactile.cli.app", "compare", str(config_file)]
             command += ["--out", str(work / "cold"), "--force"]
             colds = []
             for _ in range(max(1, repeats // 2)):
@@ -531,7 +531,7 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
     last end, from the members' records, 1 s resolution) and the CPU seconds of the
     worker processes.
     """
-    from bayes_tactile.sbc import _fit_span, run_sbc
+    from bayes_tactile.workflows.sbc.core import _fit_span, run_sbc
 
     before = os.times()
     with stopwatch() as t:
@@ -595,7 +595,7 @@ def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
         # Cores one fit keeps busy: CPU seconds of this process (the sampling thread and
         # the tau and checkpoint threads) per second of wall time, for one replicate run
         # here in-process.
-        from bayes_tactile.runner import run
+        from bayes_tactile.workflows.run import run
 
         first = sorted((Path(d) / "w1-0" / "replicates").iterdir())[0] / "run.toml"
         busy = []
@@ -622,7 +622,7 @@ def _first_stop(chain: np.ndarray, settings: Any) -> dict[str, int | None]:
     every parameter moved < ``tau_rtol`` since the previous check (0.1.0's rule);
     ``pooled``: that, judged on the pooled tau (the default rule).
     """
-    from bayes_tactile.autocorr import integrated_time_ensembles_and_pooled
+    from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
 
     first: dict[str, int | None] = {"fifty": None, "each": None, "pooled": None}
     previous = None
@@ -646,12 +646,12 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
     file (the stopping rule switched off), then every rule is replayed on the same
     chain, so the rules are compared on identical draws.
     """
-    from bayes_tactile.config import load_run_config
-    from bayes_tactile.data import load_dataset
-    from bayes_tactile.posterior import LogPosterior
-    from bayes_tactile.priors import load_prior
-    from bayes_tactile.sampler import run_ensembles
-    from bayes_tactile.sbc import load_sbc_config, plan_replicates
+    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.sampler import run_ensembles
+    from bayes_tactile.workflows.config import load_run_config
+    from bayes_tactile.workflows.sbc.core import load_sbc_config, plan_replicates
 
     rows = []
     with tempfile.TemporaryDirectory() as d:
@@ -697,10 +697,10 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
 
 
 def bench_scaling(repeats: int) -> dict[str, Any]:
-    from bayes_tactile import model
-    from bayes_tactile.data import dataset_from_arrays
-    from bayes_tactile.posterior import LogPosterior
-    from bayes_tactile.priors import load_prior
+    from bayes_tactile.data.dataset import dataset_from_arrays
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.physics import model
 
     cfg, _ = paper_problem()
     prior = load_prior(cfg.prior)
@@ -749,8 +749,8 @@ OPTIONS = (
 
 def bench_options(seeds: int) -> dict[str, Any]:
     """Each option run once per seed: the spread covers the chain, not only the clock."""
-    from bayes_tactile.config import load_run_config
-    from bayes_tactile.runner import run
+    from bayes_tactile.workflows.config import load_run_config
+    from bayes_tactile.workflows.run import run
 
     rows = []
     for moves, walkers in OPTIONS:

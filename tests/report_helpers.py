@@ -10,7 +10,7 @@ from __future__ import annotations
 import html.parser
 from pathlib import Path
 
-from bayes_tactile.runner import run
+from bayes_tactile.workflows.run import run
 
 from .calib_helpers import write_run
 

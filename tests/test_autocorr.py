@@ -4,7 +4,7 @@ import emcee
 import numpy as np
 import pytest
 
-from bayes_tactile.autocorr import (
+from bayes_tactile.inference.autocorr import (
     integrated_time,
     integrated_time_ensembles,
     integrated_time_ensembles_and_pooled,

@@ -1,6 +1,6 @@
 """Bad input at the command line: one clear line, exit status 2, nothing written.
 
-Every case goes through ``bayes_tactile.cli.main`` (a few through the installed
+Every case goes through ``bayes_tactile.cli.app.main`` (a few through the installed
 ``bayes-tactile`` script in a subprocess): the error is exactly one line on stderr
 that names the file, the line or key, and what is allowed; stdout stays empty; the
 folder holding the inputs is byte for byte the same afterwards (no run directory,
@@ -17,7 +17,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -28,10 +27,10 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import bayes_tactile
-from bayes_tactile.cli import main
-from bayes_tactile.config import ConfigError, load_run_config
-from bayes_tactile.data import DataError, load_dataset
-from bayes_tactile.runner import run_directory
+from bayes_tactile.cli.app import main
+from bayes_tactile.data.dataset import DataError, load_dataset
+from bayes_tactile.workflows.config import ConfigError, load_run_config
+from bayes_tactile.workflows.run import run_directory
 
 from .calib_helpers import toml_value
 from .fault_helpers import FAULT_LIKELIHOOD, FAULT_SAMPLER, one_line, tree
@@ -546,7 +545,7 @@ def test_design_file_missing(inputs, capsys):
 
 
 def test_finished_run_is_refused_without_force(inputs, capsys):
-    from bayes_tactile.runner import run
+    from bayes_tactile.workflows.run import run
 
     run(inputs / "run.toml")
     line = refused(["run", inputs / "run.toml"], inputs, capsys)
@@ -594,7 +593,9 @@ def test_installed_script_gives_one_line_and_status_2(case, inputs):
 # Property: random [sampler] tables are accepted or refused with a ConfigError
 # --------------------------------------------------------------------------------------
 
-_SAMPLER_KEYS = [f.name for f in dataclasses.fields(bayes_tactile.config.SamplerSettings)] + [
+_SAMPLER_KEYS = [
+    f.name for f in dataclasses.fields(bayes_tactile.workflows.config.SamplerSettings)
+] + [
     "walker",
     "steps",
 ]
@@ -686,7 +687,7 @@ def test_every_accepted_name_is_a_child_of_the_run_files_folder(tmp_path_factory
 
 
 def test_campaign_names_and_labels_stay_inside_the_output_folder(tmp_path):
-    from bayes_tactile.campaign import load_campaign
+    from bayes_tactile.workflows.campaign.core import load_campaign
 
     for bad in (
         'name = "../x"',
@@ -807,7 +808,7 @@ def test_the_package_never_evaluates_or_unpickles():
                     problems.append(f"{where}: {func.id}()")
                 if isinstance(func, ast.Attribute) and func.attr == "import_module":
                     # Only the CLI imports, and only its own fixed feature modules.
-                    if path.name != "cli.py":
+                    if path.relative_to(root).as_posix() != "cli/app.py":
                         problems.append(f"{where}: import_module()")
                 if any(
                     k.arg == "allow_pickle"
@@ -830,9 +831,12 @@ def test_the_package_never_evaluates_or_unpickles():
 
 
 def test_cli_imports_only_its_listed_feature_modules():
-    from bayes_tactile import cli
+    from bayes_tactile.cli import app as cli
 
-    assert all(isinstance(m, str) and m.isidentifier() for m in cli.COMMAND_MODULES)
+    assert all(
+        isinstance(m, str) and all(p.isidentifier() for p in m.split("."))
+        for m in cli.COMMAND_MODULES
+    )
     source = Path(cli.__file__).read_text(encoding="utf-8")
     assert 'importlib.import_module(f"bayes_tactile.{module}")' in source
-    assert os.path.basename(cli.__file__) == "cli.py"
+    assert Path(cli.__file__).parts[-2:] == ("cli", "app.py")

@@ -1,4 +1,4 @@
-"""Tests of the deterministic least-squares baseline, bayes_tactile.baseline (NOTES point 12)."""
+"""Tests of the deterministic least-squares baseline, bayes_tactile.inference.baseline (NOTES point 12)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bayes_tactile import model
-from bayes_tactile.baseline import fit_baseline, fit_capacitance, fit_force
-from bayes_tactile.data import dataset_from_arrays, load_dataset
-from bayes_tactile.design import PAPER
+from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.inference.baseline import fit_baseline, fit_capacitance, fit_force
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
 
 # Section 5.2 of the paper.
 Q_PAPER, GAMMA_PAPER = 0.2469, -0.2720

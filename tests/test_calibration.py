@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_tactile import model
-from bayes_tactile.data import load_dataset
-from bayes_tactile.design import PAPER
-from bayes_tactile.priors import load_prior
-from bayes_tactile.runner import ResultExistsError, run
+from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.workflows.run import ResultExistsError, run
 
 from .calib_helpers import FIXED_C2_Q_GAMMA, write_csv, write_prior, write_run
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_tactile import model
-from bayes_tactile.cli import main
-from bayes_tactile.design import PAPER
+from bayes_tactile.cli.app import main
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
 
 REQUIRED_KEYS = {"mu0_Pa", "q_eps_r", "gamma", "mu0_Pa_se", "q_eps_r_se", "gamma_se"}
 TABLE1_U = np.array([30.0, 60.0, 90.0, 120.0, 150.0]) * 1e-6

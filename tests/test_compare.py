@@ -8,12 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from bayes_tactile import model
-from bayes_tactile.compare import compare, load_compare_config
-from bayes_tactile.config import ConfigError
-from bayes_tactile.design import PAPER
-from bayes_tactile.design_metrics import MetricSettings, design_metrics
-from bayes_tactile.runner import ResultExistsError, run
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.workflows.compare.core import compare, load_compare_config
+from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
+from bayes_tactile.workflows.config import ConfigError
+from bayes_tactile.workflows.run import ResultExistsError, run
 
 from .calib_helpers import write_csv, write_run
 

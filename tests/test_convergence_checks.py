@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bayes_tactile import convergence
+from bayes_tactile.inference import convergence
 
 
 def _p(r_hat, ess_bulk, ess_tail, tau, fixed=False):

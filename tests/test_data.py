@@ -1,4 +1,4 @@
-"""Tests of the dataset loader, bayes_tactile.data (Table 1 and user CSV files)."""
+"""Tests of the dataset loader, bayes_tactile.data.dataset (Table 1 and user CSV files)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bayes_tactile import data
-from bayes_tactile.data import DataError, dataset_from_arrays, load_dataset
+from bayes_tactile.data import dataset as data
+from bayes_tactile.data.dataset import DataError, dataset_from_arrays, load_dataset
 
 # Table 1 as printed: U [um], F [N], |dC| [fF].
 TABLE1_U_UM = [30.0, 60.0, 90.0, 120.0, 150.0]
@@ -61,14 +61,14 @@ def test_paper_table1_ships_the_90um_force_as_published():
 
 def test_paper_table1_hash_and_provenance():
     ds = load_dataset("paper-table1")
-    raw = resources.files("bayes_tactile.datasets").joinpath("table1.csv").read_bytes()
+    raw = resources.files("bayes_tactile.data.datasets").joinpath("table1.csv").read_bytes()
     assert re.fullmatch(r"[0-9a-f]{64}", ds.sha256)
     assert ds.sha256 == hashlib.sha256(raw).hexdigest()
     assert "Table 1" in ds.metadata["source"]
 
 
 def test_copy_of_table1_loads_identically(tmp_path):
-    raw = resources.files("bayes_tactile.datasets").joinpath("table1.csv").read_bytes()
+    raw = resources.files("bayes_tactile.data.datasets").joinpath("table1.csv").read_bytes()
     path = tmp_path / "copy.csv"
     path.write_bytes(raw)
     builtin, copy = load_dataset("paper-table1"), load_dataset(path)

@@ -1,4 +1,4 @@
-"""Tests of the sensor geometry, bayes_tactile.design (section 3.1 of the paper)."""
+"""Tests of the sensor geometry, bayes_tactile.physics.design (section 3.1 of the paper)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,13 @@ import math
 
 import pytest
 
-from bayes_tactile.design import PAPER, DesignError, SensorDesign, design_from_mapping, load_design
+from bayes_tactile.physics.design import (
+    PAPER,
+    DesignError,
+    SensorDesign,
+    design_from_mapping,
+    load_design,
+)
 
 FIELDS = [field.name for field in dataclasses.fields(SensorDesign)]
 

@@ -18,9 +18,9 @@ import h5py
 import numpy as np
 import pytest
 
-from bayes_tactile.cli import main
-from bayes_tactile.runner import run, verify_checkpoint
-from bayes_tactile.sampler import CheckpointError
+from bayes_tactile.cli.app import main
+from bayes_tactile.inference.sampler import CheckpointError
+from bayes_tactile.workflows.run import run, verify_checkpoint
 
 from .fault_helpers import (
     assert_same_chain,
@@ -182,11 +182,11 @@ DAMAGE = {
 @pytest.fixture(scope="module")
 def verify(run_file):
     """``verify_checkpoint`` with the run's log-posterior, settings and fingerprint."""
-    from bayes_tactile.config import load_run_config
-    from bayes_tactile.data import load_dataset
-    from bayes_tactile.posterior import LogPosterior
-    from bayes_tactile.priors import load_prior
-    from bayes_tactile.runner import _fingerprint
+    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.workflows.config import load_run_config
+    from bayes_tactile.workflows.run import _fingerprint
 
     cfg = load_run_config(run_file)
     dataset, prior = load_dataset(cfg.dataset), load_prior(cfg.prior)
@@ -514,7 +514,7 @@ def test_permission_denied_is_one_line_and_leaves_the_directory_as_it_was(
 def test_a_run_that_fails_before_its_first_checkpoint_puts_a_forced_result_back(
     run_file, tmp_path, monkeypatch, capsys
 ):
-    from bayes_tactile import runner
+    from bayes_tactile.workflows import run as runner
 
     directory = tmp_path / "run"
     run(run_file, out=directory)
@@ -554,7 +554,7 @@ def test_results_load_and_resume_without_unpickling(
     import emcee
     import xarray as xr
 
-    from bayes_tactile.runner import load_finished
+    from bayes_tactile.workflows.run import load_finished
 
     _forbid_unpickling(monkeypatch)
     outcome = run(run_file, out=copy_of_interrupted)  # reads chain.h5 and resumes
@@ -618,7 +618,7 @@ def test_run_files_hold_no_serialised_objects(run_file, tmp_path):
 
 def test_the_sampler_itself_refuses_a_checkpoint_whose_random_state_changed(copy_of_interrupted):
     """``read_checkpoint`` (the sampler's own resume) checks the checksum by default."""
-    from bayes_tactile.sampler import ensemble_checksum, read_checkpoint
+    from bayes_tactile.inference.sampler import ensemble_checksum, read_checkpoint
 
     checkpoint = copy_of_interrupted / "chain.h5"
     with h5py.File(checkpoint, "r") as f:

@@ -18,16 +18,16 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from bayes_tactile import model
-from bayes_tactile.data import dataset_from_arrays, load_dataset
-from bayes_tactile.design import PAPER, U_OVER_H_MAX, DesignError, SensorDesign
-from bayes_tactile.likelihood import (
+from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
     ObservableLikelihood,
 )
-from bayes_tactile.posterior import LogPosterior
-from bayes_tactile.priors import load_prior
+from bayes_tactile.inference.posterior import LogPosterior
+from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER, U_OVER_H_MAX, DesignError, SensorDesign
 
 TABLE1 = load_dataset("paper-table1")
 SPECIAL = np.array(
@@ -194,7 +194,7 @@ def test_random_designs_refuse_or_give_finite_or_minus_inf(values, seed):
 
 def test_log_ratio_of_the_capacitance_basis_never_overflows():
     """log(U / D_e) is the quotient's log where it is representable, else log U - log D_e."""
-    from bayes_tactile.model import _log_ratio
+    from bayes_tactile.physics.model import _log_ratio
 
     U = np.array([30e-6, 150e-6, 1e307, 8e307, 1e-300])
     with np.errstate(all="raise"):

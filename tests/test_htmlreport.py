@@ -1,4 +1,4 @@
-"""Tests of bayes_tactile.htmlreport: well-formed, self-contained, escaped, atomic."""
+"""Tests of bayes_tactile.reporting.html: well-formed, self-contained, escaped, atomic."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bayes_tactile.htmlreport import Mark, Report, write_table_csv
+from bayes_tactile.reporting.html import Mark, Report, write_table_csv
 
 HOSTILE = "<script>alert(\"x\")</script> & 'quotes' </table></div>"
 VOID = {"meta", "img", "br", "hr", "link", "input"}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bayes_tactile import identifiability as ident
+from bayes_tactile.inference import identifiability as ident
 
 N = 40_000
 

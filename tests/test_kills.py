@@ -31,7 +31,7 @@ import h5py
 import numpy as np
 import pytest
 
-from bayes_tactile.runner import run
+from bayes_tactile.workflows.run import run
 
 from .calib_helpers import FIXED_C2_Q_GAMMA
 from .fault_helpers import RUN_SPECIFIC, assert_same_chain, read_chain, summary, write_fault_run
@@ -337,7 +337,7 @@ def _member_work_since(campaign, launched: float) -> bool:
 
 
 def test_a_campaign_killed_at_random_moments_runs_every_member_exactly_once(tmp_path):
-    from bayes_tactile.campaign import FINISHED, load_campaign, run_campaign
+    from bayes_tactile.workflows.campaign.core import FINISHED, load_campaign, run_campaign
 
     config = _campaign(tmp_path)
     out = tmp_path / "out"

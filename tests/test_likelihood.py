@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from bayes_tactile.likelihood import (
+from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodError,
     ObservableLikelihood,

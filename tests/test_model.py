@@ -1,4 +1,4 @@
-"""Tests of the forward model, bayes_tactile.model (eqs. 1-14 of Kalayeh & Charalambides 2018).
+"""Tests of the forward model, bayes_tactile.physics.model (eqs. 1-14 of Kalayeh & Charalambides 2018).
 
 Known answers come from the paper (section 3.1 geometry, Table 1, eq. 18) and from
 /work/shared/paper/NOTES.md; every tolerance carries a comment saying where it comes from.
@@ -19,8 +19,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
-from bayes_tactile import model
-from bayes_tactile.design import PAPER, U_OVER_H_MAX
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER, U_OVER_H_MAX
 
 EPS = np.finfo(float).eps
 H = PAPER.H
@@ -441,14 +441,14 @@ def test_core_imports_without_matplotlib_and_h5py(tmp_path):
             else:
                 raise SystemExit(f"the blocker let {name} through")
 
-        import bayes_tactile.model
-        import bayes_tactile.design
-        import bayes_tactile.data
-        import bayes_tactile.baseline
+        import bayes_tactile.physics.model
+        import bayes_tactile.physics.design
+        import bayes_tactile.data.dataset
+        import bayes_tactile.inference.baseline
 
         leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
         assert not leaked, leaked
-        print(bayes_tactile.model.__file__)
+        print(bayes_tactile.physics.model.__file__)
         """
     )
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": str(repo)}
@@ -461,4 +461,4 @@ def test_core_imports_without_matplotlib_and_h5py(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    assert Path(proc.stdout.strip()) == repo / "bayes_tactile" / "model.py"
+    assert Path(proc.stdout.strip()) == repo / "bayes_tactile" / "physics" / "model.py"

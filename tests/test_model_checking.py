@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_tactile import model, model_checking
-from bayes_tactile.data import dataset_from_arrays
-from bayes_tactile.design import PAPER
+from bayes_tactile.data.dataset import dataset_from_arrays
+from bayes_tactile.inference import model_checking
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
 
 U = np.array([30.0, 60.0, 90.0]) * 1e-6
 

@@ -1,4 +1,4 @@
-"""Tests of bayes_tactile.plots: artists, labels with units, no file I/O, rendering."""
+"""Tests of bayes_tactile.reporting.plots: artists, labels with units, no file I/O, rendering."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ import pytest
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
-from bayes_tactile import plots
-from bayes_tactile.data import load_dataset
-from bayes_tactile.design import PAPER
-from bayes_tactile.plots import io as plot_io
-from bayes_tactile.plots import style
+from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.reporting import plots
+from bayes_tactile.reporting.plots import io as plot_io
+from bayes_tactile.reporting.plots import style
 
 NOTE = "F(90 \u00b5m) < F(60 \u00b5m): suspicious"
 NAMES = ["mu0", "q", "gamma", "sigma_F", "sigma_dC"]
@@ -105,8 +105,8 @@ def test_importing_predict_does_not_import_matplotlib_or_h5py():
         "import sys\n"
         "sys.modules['matplotlib'] = None\n"  # any import of it now raises ImportError
         "sys.modules['h5py'] = None\n"
-        "import bayes_tactile.predict\n"
-        "import bayes_tactile.htmlreport\n"
+        "import bayes_tactile.predict.core\n"
+        "import bayes_tactile.reporting.html\n"
         "print('ok')\n"
     )
     result = subprocess.run(

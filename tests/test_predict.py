@@ -1,4 +1,4 @@
-"""Tests of bayes_tactile.predict: bands, fixed-force interpolation, curves, inversion."""
+"""Tests of bayes_tactile.predict.core: bands, fixed-force interpolation, curves, inversion."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize, stats
 
-from bayes_tactile import model, predict
-from bayes_tactile.design import PAPER
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.predict import core as predict
 
 TRUTH = {"mu0": 219.56e3, "q": 0.2469, "gamma": -0.2720}
 
@@ -464,7 +465,7 @@ def test_noise_model_from_likelihood_objects():
 
 
 def test_count_nodes_le_equals_a_brute_force_count():
-    from bayes_tactile.predict import _count_nodes_le
+    from bayes_tactile.predict.core import _count_nodes_le
 
     rng = np.random.default_rng(3)
     nodes = np.sort(rng.normal(size=(50, 40)), axis=1)

@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from bayes_tactile import calibration, predict
-from bayes_tactile.cli import main
-from bayes_tactile.rundir import load_run
+from bayes_tactile.cli.app import main
+from bayes_tactile.predict import core as predict
+from bayes_tactile.predict import readout as calibration
+from bayes_tactile.workflows.rundir import load_run
 
 from .report_helpers import small_run
 

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import integrate, stats
 
-from bayes_tactile import priors
-from bayes_tactile.priors import (
+from bayes_tactile.inference import priors
+from bayes_tactile.inference.priors import (
     DISTRIBUTIONS,
     MIN_CONSTRAINT_PROBABILITY,
     PARAMETERS,

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_tactile import report
-from bayes_tactile.cli import main
-from bayes_tactile.design import PAPER
-from bayes_tactile.rundir import RunDirectoryError, load_run
+from bayes_tactile.cli.app import main
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.reporting import report
+from bayes_tactile.workflows.rundir import RunDirectoryError, load_run
 
 from .report_helpers import parse, small_run
 
@@ -225,7 +225,7 @@ def test_tau_table_is_computed_from_the_chain(built, run_dir):
     assert lengths == sorted(set(lengths)) and lengths[-1] == 1500
     run = load_run(run_dir)
     chains, names = run.chains()
-    from bayes_tactile.autocorr import integrated_time
+    from bayes_tactile.inference.autocorr import integrated_time
 
     expected = np.max([integrated_time(c) for c in chains], axis=0)
     np.testing.assert_allclose([float(rows[-1][n]) for n in names], expected, rtol=1e-12)
@@ -319,7 +319,7 @@ def test_headline_rows_by_hand():
 
 
 def test_number_cells_and_file_links(tmp_path):
-    from bayes_tactile.htmlreport import Number, Report, write_table_csv
+    from bayes_tactile.reporting.html import Number, Report, write_table_csv
 
     page = Report("t")
     section = page.section("s")

@@ -18,14 +18,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_tactile import model
-from bayes_tactile.campaign import run_members
-from bayes_tactile.cli import main
-from bayes_tactile.config import ConfigError
-from bayes_tactile.data import load_dataset
-from bayes_tactile.design import PAPER
-from bayes_tactile.likelihood import LikelihoodConfig, ObservableLikelihood
-from bayes_tactile.sbc import (
+from bayes_tactile.cli.app import main
+from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.workflows.campaign.core import run_members
+from bayes_tactile.workflows.config import ConfigError
+from bayes_tactile.workflows.sbc.core import (
     chi_square_uniformity,
     dataset_csv,
     default_bins,

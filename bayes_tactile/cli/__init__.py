@@ -1,0 +1,5 @@
+"""The command line: ``bayes-tactile SUBCOMMAND``. argparse lives here and nowhere else."""
+
+from bayes_tactile.cli.app import main
+
+__all__ = ["main"]

@@ -1,0 +1,130 @@
+"""``bayes-tactile predict``: the force behind a capacitance reading, or the reading at a force.
+
+::
+
+    bayes-tactile predict RUN_DIR --dC 3.0            # capacitance fell by 3 fF
+    bayes-tactile predict RUN_DIR --dC -3.0 --signed  # the same, as C - C0
+    bayes-tactile predict RUN_DIR --force 2.5 --json  # C0 - C expected at 2.5 N
+
+A thin layer over :mod:`bayes_tactile.predict.readout`; see there for the sign
+convention (``--dC`` is the decrease ``C0 - C`` unless ``--signed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from bayes_tactile.predict.readout import (
+    CAPACITANCE_UNITS,
+    FORCE_UNITS,
+    capacitance_from_force,
+    force_from_capacitance,
+)
+
+__all__ = ["register"]
+
+
+def _handler(args: argparse.Namespace) -> int:
+    if args.dC is not None:
+        if args.unit is not None and args.unit not in CAPACITANCE_UNITS:
+            raise ValueError(f"--unit {args.unit} for --dC; allowed: {list(CAPACITANCE_UNITS)}")
+        prediction = force_from_capacitance(
+            args.run_dir,
+            args.dC,
+            unit=args.unit or "fF",
+            signed=args.signed,
+            level=args.level,
+            seed=args.seed,
+        )
+    else:
+        if args.signed:
+            raise ValueError(
+                "--signed describes a capacitance reading; it goes with --dC, not --force"
+            )
+        if args.unit is not None and args.unit not in FORCE_UNITS:
+            raise ValueError(f"--unit {args.unit} for --force; allowed: {list(FORCE_UNITS)}")
+        prediction = capacitance_from_force(
+            args.run_dir, args.force, unit=args.unit or "N", level=args.level, seed=args.seed
+        )
+    if not prediction.converged:
+        print(
+            f"WARNING: run {prediction.run_name} did NOT converge; this prediction is not "
+            "trustworthy",
+            file=sys.stderr,
+        )
+    if args.json:
+        print(json.dumps(prediction.to_dict(), indent=2))
+        return 0
+    print(_text(prediction))
+    return 0
+
+
+def _text(p: Any) -> str:
+    g = p.given
+    pct = f"{100 * p.level:g}%"
+    if p.quantity == "force":
+        what = (
+            f"applied force for a capacitance change {g['convention']} = {g['value']:g} {g['unit']}"
+        )
+    else:
+        what = f"capacitance decrease C0 - C of a new reading at F = {g['value']:g} {g['unit']}"
+    lines = [
+        f"{what} (run {p.run_name}):",
+        f"  median {p.median:.4g} {p.unit}, {pct} interval [{p.lower:.4g}, {p.upper:.4g}] {p.unit}",
+        f"  posterior predictive over {p.predictive.n_draws} posterior draws: parameter "
+        "uncertainty and measurement noise",
+    ]
+    if p.predictive.n_draws_reaching < p.predictive.n_draws:
+        lines.append(
+            f"  note: {p.predictive.n_draws_reaching} of {p.predictive.n_draws} draws' curves "
+            "reach this value within U <= 0.5 H"
+        )
+    return "\n".join(lines)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``predict`` subcommand to ``bayes-tactile``."""
+    parser = subparsers.add_parser(
+        "predict",
+        help="force from a capacitance reading, or the reading at a force",
+        description="Posterior predictive of the applied force behind a measured capacitance "
+        "change (--dC), or of the capacitance change at a known force (--force), with parameter "
+        "and measurement-noise uncertainty, from a finished run directory. This sensor loses "
+        "capacitance under load: --dC is the decrease C0 - C, a positive number as Table 1 lists "
+        "it; with --signed it is C - C0 (negative). A value whose sign would mean a capacitance "
+        "increase is refused. Capacitance outputs are the decrease C0 - C in fF.",
+    )
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="run directory (holds summary.json)")
+    given = parser.add_mutually_exclusive_group(required=True)
+    given.add_argument(
+        "--dC",
+        type=float,
+        metavar="VALUE",
+        help="measured capacitance change: the decrease C0 - C (default unit fF)",
+    )
+    given.add_argument(
+        "--force", type=float, metavar="VALUE", help="applied force (default unit N)"
+    )
+    parser.add_argument(
+        "--unit",
+        default=None,
+        help=f"unit of the value: {', '.join(CAPACITANCE_UNITS)} for --dC (default "
+        f"fF); {', '.join(FORCE_UNITS)} for --force (default N)",
+    )
+    parser.add_argument(
+        "--signed",
+        action="store_true",
+        help="--dC is the signed change C - C0 (negative for this sensor)",
+    )
+    parser.add_argument(
+        "--level",
+        type=float,
+        default=0.90,
+        help="probability of the central interval (default 0.90)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default: the run's)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(handler=_handler)

@@ -1,0 +1,222 @@
+"""Joint calibration of several sensor designs: shared material, design-specific correction.
+
+The PDMS is the same in every design, so C1 and C2 (and the force-noise scale) are
+shared; the capacitance correction q (U/D_e)^gamma of eq. 12 is design-dependent in
+the paper (Fig. 12), so each design d has its own ``q_d``, ``gamma_d`` and
+capacitance-noise scale. Two priors on ``(q_d, gamma_d)``:
+
+* ``pooling = "none"``: each design independently from the prior file's marginals;
+* ``pooling = "partial"``: a hierarchical prior, ``log q_d ~ N(mu_logq, tau_logq)``,
+  ``gamma_d ~ N(mu_gamma, tau_gamma)``, with ``mu_logq`` and ``mu_gamma`` from the
+  prior file's q (log-normal: its log-median and log-sd) and gamma (normal)
+  marginals and half-normal hyperpriors ``tau_logq ~ HN(1)``, ``tau_gamma ~ HN(0.5)``.
+
+The object has the interface the emcee driver needs (``__call__`` on sampler
+coordinates, ``mode_objective``, ``to_natural``/``to_sampler``, ``names``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.inference.likelihood import LikelihoodConfig
+from bayes_tactile.inference.posterior import LogPosterior
+from bayes_tactile.inference.priors import LogNormal, Normal
+from bayes_tactile.physics.design import SensorDesign
+
+__all__ = ["JointLogPosterior"]
+
+_HALF_NORMAL_CONST = 0.5 * math.log(2.0 / math.pi)
+
+
+def _halfnormal_logpdf(x: np.ndarray, scale: float) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        out = _HALF_NORMAL_CONST - math.log(scale) - 0.5 * (x / scale) ** 2
+    return np.where(x > 0, out, -np.inf)
+
+
+class JointLogPosterior:
+    """Log-posterior over several (dataset, design) pairs with shared C1, C2.
+
+    Parameters
+    ----------
+    members : sequence of (Dataset, SensorDesign)
+    prior : bayes_tactile.inference.priors.Prior
+        Supplies C1, C2, the noise priors, and the marginals of q and gamma.
+    likelihood : LikelihoodConfig
+        The same measurement model for every design.
+    pooling : {"none", "partial"}
+
+    Raises
+    ------
+    ValueError
+        Fewer than two designs, an unknown pooling, a fixed q or gamma in the prior,
+        or data the likelihood cannot use.
+    """
+
+    def __init__(
+        self,
+        members: Sequence[tuple[Dataset, SensorDesign]],
+        prior: Any,
+        likelihood: LikelihoodConfig,
+        pooling: str = "none",
+    ) -> None:
+        if len(members) < 2:
+            raise ValueError(f"joint mode needs at least two designs, got {len(members)}")
+        if pooling not in ("none", "partial"):
+            raise ValueError(f"joint.pooling = {pooling!r}; allowed: 'none', 'partial'")
+        for name in ("q", "gamma"):
+            if name not in prior.free_names:
+                raise ValueError(
+                    f"{prior.source}: joint mode samples {name} per design; "
+                    "the prior must not fix it"
+                )
+        self.prior = prior
+        self.likelihood = likelihood
+        self.pooling = pooling
+        self.parts = [LogPosterior(data, design, prior, likelihood) for data, design in members]
+        self.designs = [design for _, design in members]
+        self.n_designs = len(members)
+        base = self.parts[0].names
+        self._shared = [n for n in base if n in ("C1", "C2") or n.startswith(("sigma_F", "nu_F"))]
+        self._local = [n for n in base if n not in self._shared]
+        names = list(self._shared)
+        for d in range(self.n_designs):
+            names += [f"{n}[{d}]" for n in self._local]
+        if pooling == "partial":
+            names += ["mu_logq", "tau_logq", "mu_gamma", "tau_gamma"]
+            q_marginal, g_marginal = prior.marginal("q"), prior.marginal("gamma")
+            if not isinstance(q_marginal, LogNormal) or not isinstance(g_marginal, Normal):
+                raise ValueError(
+                    f"{prior.source}: partial pooling takes its hyperpriors from a lognormal "
+                    f"q and a normal gamma; found {type(q_marginal).__name__} and "
+                    f"{type(g_marginal).__name__}"
+                )
+            self._hyper = (
+                math.log(q_marginal.median),
+                q_marginal.sigma,
+                g_marginal.mu,
+                g_marginal.sigma,
+            )
+        self.names = tuple(names)
+        self.ndim = len(names)
+        self.log_scale = np.array(
+            [
+                not (n in ("C1", "C2", "mu_logq", "mu_gamma") or n.startswith("gamma["))
+                for n in names
+            ]
+        )
+        self.sampler_names = tuple(
+            f"log_{n}" if log else n for n, log in zip(names, self.log_scale, strict=True)
+        )
+        self._index = {n: i for i, n in enumerate(names)}
+
+    # -- coordinates --------------------------------------------------------------------
+    def to_natural(self, u: np.ndarray) -> np.ndarray:
+        """Sampler coordinates to natural parameters."""
+        u = np.asarray(u, dtype=float)
+        with np.errstate(over="ignore"):
+            return np.where(self.log_scale, np.exp(np.where(self.log_scale, u, 0.0)), u)
+
+    def to_sampler(self, theta: np.ndarray) -> np.ndarray:
+        """Natural parameters to sampler coordinates."""
+        theta = np.asarray(theta, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.log_scale, np.log(np.where(self.log_scale, theta, 1.0)), theta)
+
+    def member_theta(self, theta: np.ndarray, d: int) -> np.ndarray:
+        """Columns of design ``d``'s own log-posterior, (walkers, ndim_d)."""
+        cols = []
+        for name in self.parts[d].names:
+            key = name if name in self._shared else f"{name}[{d}]"
+            cols.append(theta[:, self._index[key]])
+        return np.column_stack(cols)
+
+    # -- densities ----------------------------------------------------------------------
+    def natural_log_posterior(self, theta: np.ndarray) -> np.ndarray:
+        """Log-posterior of natural parameters, (walkers,); -inf, never NaN."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        with np.errstate(all="ignore"):
+            total = np.zeros(theta.shape[0])
+            shared = {n: theta[:, self._index[n]] for n in self._shared}
+            total += self.prior.log_prob(shared) if shared else 0.0
+            for d, _part in enumerate(self.parts):
+                local = {n: theta[:, self._index[f"{n}[{d}]"]] for n in self._local}
+                if self.pooling == "partial":
+                    local_free = {k: v for k, v in local.items() if k not in ("q", "gamma")}
+                    if local_free:
+                        total += self.prior.log_prob(local_free)
+                else:
+                    total += self.prior.log_prob(local)
+            if self.pooling == "partial":
+                total += self._hierarchical(theta)
+            ok = np.isfinite(total) & np.all(np.isfinite(theta), axis=1)
+            out = np.full(theta.shape[0], -np.inf)
+            if np.any(ok):
+                ll = np.zeros(int(ok.sum()))
+                for d, part in enumerate(self.parts):
+                    ll += part.log_likelihood(self.member_theta(theta[ok], d))
+                out[ok] = np.where(np.isfinite(total[ok] + ll), total[ok] + ll, -np.inf)
+        return out
+
+    def _hierarchical(self, theta: np.ndarray) -> np.ndarray:
+        mu_lq0, s_lq0, mu_g0, s_g0 = self._hyper
+        col = lambda n: theta[:, self._index[n]]  # noqa: E731
+        mu_lq, tau_lq, mu_g, tau_g = (
+            col("mu_logq"),
+            col("tau_logq"),
+            col("mu_gamma"),
+            col("tau_gamma"),
+        )
+        out = (
+            -0.5 * ((mu_lq - mu_lq0) / s_lq0) ** 2
+            - 0.5 * ((mu_g - mu_g0) / s_g0) ** 2
+            + _halfnormal_logpdf(tau_lq, 1.0)
+            + _halfnormal_logpdf(tau_g, 0.5)
+        )
+        for d in range(self.n_designs):
+            q = col(f"q[{d}]")
+            g = col(f"gamma[{d}]")
+            with np.errstate(all="ignore"):
+                lq = np.log(q)
+                out = out + np.where(
+                    q > 0,
+                    -0.5 * ((lq - mu_lq) / tau_lq) ** 2 - np.log(tau_lq) - lq,
+                    -np.inf,
+                )
+            out = out - 0.5 * ((g - mu_g) / tau_g) ** 2 - np.log(tau_g)
+        return out
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """Log-density of sampler coordinates (with the log-transform Jacobian)."""
+        u = np.atleast_2d(np.asarray(u, dtype=float))
+        with np.errstate(invalid="ignore"):
+            jacobian = np.where(self.log_scale, u, 0.0).sum(axis=1)
+            out = self.natural_log_posterior(self.to_natural(u)) + jacobian
+        return np.where(np.isnan(out), -np.inf, out)
+
+    def mode_objective(self, u: np.ndarray) -> np.ndarray:
+        """Natural-scale density at ``to_natural(u)`` (the MAP search's objective)."""
+        return self.natural_log_posterior(self.to_natural(np.atleast_2d(u)))
+
+    def sample_prior(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` draws from the joint prior in sampler coordinates (MAP candidates)."""
+        draws = self.prior.sample(rng, n)
+        cols = {name: np.asarray(draws[name], dtype=float) for name in self._shared}
+        for d in range(self.n_designs):
+            own = self.prior.sample(rng, n)
+            for name in self._local:
+                cols[f"{name}[{d}]"] = np.asarray(own[name], dtype=float)
+        if self.pooling == "partial":
+            mu_lq0, s_lq0, mu_g0, s_g0 = self._hyper
+            cols["mu_logq"] = rng.normal(mu_lq0, s_lq0, n)
+            cols["tau_logq"] = np.abs(rng.normal(0, 1.0, n))
+            cols["mu_gamma"] = rng.normal(mu_g0, s_g0, n)
+            cols["tau_gamma"] = np.abs(rng.normal(0, 0.5, n))
+        theta = np.column_stack([cols[name] for name in self.names])
+        return self.to_sampler(theta)

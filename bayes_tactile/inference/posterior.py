@@ -1,0 +1,360 @@
+"""The log-posterior: prior + joint likelihood, vectorised over walkers.
+
+Everything that depends only on the data displacements (the force factor
+``F/mu0`` of eq. 10 and the two factors of eq. 12) is computed once, when the
+:class:`LogPosterior` is built; a call is a handful of array operations on a
+``(walkers, n_parameters)`` array, which is what emcee's ``vectorize=True`` passes.
+
+Parametrisation: the sampler sees ``u = (C1, C2, log q, gamma, log sigma..., log nu...)``:
+parameters that must be positive are sampled on the log scale (with the Jacobian in
+the density), which makes their heavy right tails (five data points say little
+about a noise scale) far easier for emcee and shortens the autocorrelation time.
+C1 and C2 stay linear: the force only sees ``mu0 = C1 - C2`` and emcee's moves are
+affine invariant, so sampling ``(mu0, C1 + C2)`` would give the same chain.
+Results are always reported on the natural scale.
+
+Speed: a call costs a few tens of microseconds for tens of walkers. The prior is
+compiled once (:mod:`bayes_tactile.inference.fastprior`) into one vectorised function of the
+parameter columns, each observable's log density is prepared once with its fixed
+constants (:func:`bayes_tactile.inference.likelihood.prepared_log_density`), and the
+parameters are handled as one contiguous ``(ndim, walkers)`` array. Every
+operation is that of the straightforward composition of ``Prior.log_prob`` and
+:func:`~bayes_tactile.inference.likelihood.log_density`, in the same order, so the values
+are the same bit for bit (tests/test_speed_equivalence.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.inference.fastprior import compile_prior
+from bayes_tactile.inference.likelihood import LikelihoodConfig, prepared_log_density
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import SensorDesign
+
+__all__ = ["LogPosterior", "derived_quantities", "MATERIAL_PARAMETERS", "REPORTED_PARAMETERS"]
+
+MATERIAL_PARAMETERS = ("C1", "C2", "q", "gamma")
+_NOISE_ORDER = ("sigma_F", "sigma_F_rel", "nu_F", "sigma_dC", "sigma_dC_rel", "nu_dC")
+#: Walkers x data points per block of the log-posterior: (walkers, n) temporaries of
+#: this many float64 (256 KiB) stay in a core's cache.
+_BLOCK_ELEMENTS = 1 << 15
+#: Parameters every result reports (the noise scales are appended per run).
+REPORTED_PARAMETERS = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+
+
+def derived_quantities(values: Mapping[str, np.ndarray], eps_r: float) -> dict[str, np.ndarray]:
+    """``mu0 = C1 - C2``, ``C10 = C1/2``, ``C01 = -C2/2`` (eq. 15) and ``q * eps_r``."""
+    C1 = np.asarray(values["C1"], dtype=float)
+    C2 = np.asarray(values["C2"], dtype=float)
+    return {
+        "mu0": C1 - C2,
+        "C10": 0.5 * C1,
+        "C01": -0.5 * C2,
+        "q_eps_r": np.asarray(values["q"], dtype=float) * eps_r,
+    }
+
+
+class LogPosterior:
+    """Unnormalised log-posterior of the calibration problem.
+
+    Parameters
+    ----------
+    dataset : Dataset
+        Measurements; must hold every observable the likelihood uses.
+    design : SensorDesign
+    prior : bayes_tactile.inference.priors.Prior
+        Must define every sampled noise parameter the likelihood needs.
+    likelihood : LikelihoodConfig
+
+    Attributes
+    ----------
+    names : tuple of str
+        Order of the sampled parameters (columns of ``theta``).
+    fixed : dict
+        Parameters held fixed (by the prior file or the likelihood), SI.
+
+    Raises
+    ------
+    ValueError
+        A displacement outside the model's domain, an observable missing from the
+        data, or a noise parameter missing from the prior.
+    """
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        design: SensorDesign,
+        prior: Any,
+        likelihood: LikelihoodConfig,
+    ) -> None:
+        self.dataset = dataset
+        self.design = design
+        self.prior = prior
+        self.likelihood = likelihood
+        for obs in likelihood.names():
+            if getattr(dataset, obs) is None:
+                raise ValueError(
+                    f"{dataset.source}: the likelihood uses {obs} but the data have no {obs} column"
+                )
+        U = model.check_displacement(dataset.U, design.H, name=f"{dataset.source}: U")
+        needed = likelihood.sampled_parameters()
+        prior.require(needed, prior.source)
+
+        prior_free = set(prior.free_names)
+        fixed: dict[str, float] = {k: float(v) for k, v in prior.fixed_values.items()}
+        names = [p for p in MATERIAL_PARAMETERS if p in prior_free]
+        names += [p for p in _NOISE_ORDER if p in needed and p in prior_free]
+        for obs in likelihood.observables:
+            if obs.sigma is not None:
+                fixed[obs.sigma_name] = obs.sigma
+            if obs.family == "student_t" and not obs.nu_sampled:
+                fixed[obs.nu_name] = float(obs.nu)
+        self.names: tuple[str, ...] = tuple(names)
+        self.fixed = fixed
+        self.ndim = len(self.names)
+        self.log_scale = np.array([n not in ("C1", "C2", "gamma") for n in self.names])
+        self.sampler_names = tuple(
+            f"log_{n}" if log else n for n, log in zip(self.names, self.log_scale, strict=True)
+        )
+        # Data-only factors (computed once per dataset).
+        self.U = U
+        self._K = model.force_per_mu0(U, design)
+        self._plate, self._log_ratio = model.capacitance_basis(U, design)
+        self._y = {
+            obs: np.asarray(getattr(dataset, obs), dtype=float) for obs in likelihood.names()
+        }
+        # Compiled once: the prior over the sampled columns (None: use prior.log_prob)
+        # and each observable's log density with its fixed sigma / nu constants.
+        self._column = {name: i for i, name in enumerate(self.names)}
+        self._compiled_prior = compile_prior(prior, self.names)
+        self._prior_fixed_columns = {
+            name: float(value) for name, value in prior.fixed_values.items()
+        }
+        self._densities = []
+        for obs in likelihood.observables:
+            nu = self.fixed.get(obs.nu_name) if obs.family == "student_t" else None
+            sigma = self.fixed.get(obs.sigma_name)
+            self._densities.append(
+                (
+                    obs,
+                    prepared_log_density(
+                        self._y[obs.observable], obs.family, obs.noise, sigma=sigma, nu=nu
+                    ),
+                )
+            )
+        self._eps_r = float(design.eps_r)
+
+    # -- parameter handling -------------------------------------------------------
+    def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """Split ``theta`` (walkers, ndim) into ``{name: (walkers, 1)}``, fixed ones as scalars."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        values: dict[str, Any] = {name: theta[:, i : i + 1] for i, name in enumerate(self.names)}
+        for name, value in self.fixed.items():
+            values.setdefault(name, value)
+        return values
+
+    def pack(self, values: Mapping[str, Any]) -> np.ndarray:
+        """Inverse of :meth:`unpack`: ``{name: (m,)}`` to an ``(m, ndim)`` array."""
+        return np.column_stack(
+            [np.asarray(values[name], dtype=float).ravel() for name in self.names]
+        )
+
+    # -- model ----------------------------------------------------------------------
+    def _get(self, columns: np.ndarray, name: str) -> Any:
+        """Return ``name`` from ``(ndim, walkers)`` columns as ``(walkers, 1)``, or its value."""
+        i = self._column.get(name)
+        return columns[i][:, None] if i is not None else self.fixed[name]
+
+    def _predictions(self, get) -> dict[str, np.ndarray]:
+        # No error state here: callers set it (overflow ends as -inf downstream).
+        out = {}
+        if "F" in self._y:
+            mu0 = np.asarray(get("C1")) - np.asarray(get("C2"))
+            out["F"] = mu0 * self._K
+        if "dC" in self._y:
+            q_eps_r = np.asarray(get("q")) * self._eps_r
+            out["dC"] = q_eps_r * self._plate * np.exp(np.asarray(get("gamma")) * self._log_ratio)
+        return out
+
+    def predictions(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """Model ``F`` (N) and ``dC`` (F, ``C - C0``) at the data displacements, (walkers, n)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._predictions(values.__getitem__)
+
+    def _pointwise(self, columns: np.ndarray) -> dict[str, np.ndarray]:
+        def get(name: str) -> Any:
+            return self._get(columns, name)
+
+        pred = self._predictions(get)
+        out = {}
+        for obs, density in self._densities:
+            nu = get(obs.nu_name) if obs.family == "student_t" else None
+            out[obs.observable] = density(pred[obs.observable], get(obs.sigma_name), nu)
+        return out
+
+    def _log_likelihood_columns(self, columns: np.ndarray) -> np.ndarray:
+        total = np.zeros(columns.shape[1])
+        for values in self._pointwise(columns).values():
+            total = total + values.sum(axis=1)
+        return total
+
+    def _summed_log_likelihood(self, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Joint log-likelihood per walker before invalid rows are set to -inf.
+
+        For absolute noise the pointwise values are summed unmasked: with a positive
+        scale they are finite, -inf or NaN, so a row's sum is finite exactly when
+        every term is, and then equals the sum of the masked values. Returns the sums
+        and a mask of walkers whose sampled absolute scale is positive (None when no
+        scale is sampled); the caller drops non-finite sums.
+        """
+
+        def get(name: str) -> Any:
+            return self._get(columns, name)
+
+        pred = self._predictions(get)
+        total = None
+        ok = None
+        for obs, density in self._densities:
+            nu = get(obs.nu_name) if obs.family == "student_t" else None
+            sigma = get(obs.sigma_name)
+            mean = pred[obs.observable]
+            if density.absolute:
+                values, scale = density.unmasked(mean, sigma, nu)
+                if obs.sigma is None:
+                    positive = scale[:, 0] > 0
+                    ok = positive if ok is None else ok & positive
+            else:
+                values = density(mean, sigma, nu)
+            row = values.sum(axis=1)
+            # 0 + first sum (as log_likelihood starts from zeros): only -0.0 differs.
+            total = row + 0.0 if total is None else total + row
+        if total is None:
+            total = np.zeros(columns.shape[1])
+        return total, ok
+
+    @staticmethod
+    def _columns(theta: np.ndarray) -> np.ndarray:
+        # One contiguous (ndim, walkers) copy: every column below is contiguous.
+        return np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=float)).T)
+
+    def pointwise_log_likelihood(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN."""
+        with np.errstate(all="ignore"):
+            return self._pointwise(self._columns(theta))
+
+    def log_likelihood(self, theta: np.ndarray) -> np.ndarray:
+        """Joint log-likelihood, shape (walkers,)."""
+        with np.errstate(all="ignore"):
+            return self._log_likelihood_columns(self._columns(theta))
+
+    def _log_prior_columns(self, columns: np.ndarray) -> np.ndarray:
+        if self._compiled_prior is not None:
+            return self._compiled_prior.evaluate(columns)
+        m = columns.shape[1]
+        values = {name: columns[i] for i, name in enumerate(self.names)}
+        for name, value in self._prior_fixed_columns.items():
+            values.setdefault(name, np.full(m, value))
+        out = np.asarray(self.prior.log_prob(values), dtype=float)
+        return np.where(np.isnan(out), -np.inf, out)
+
+    def log_prior(self, theta: np.ndarray) -> np.ndarray:
+        """Log prior density of the sampled parameters (plus the mu0 > 0 constraint), (walkers,)."""
+        with np.errstate(all="ignore"):
+            return self._log_prior_columns(self._columns(theta))
+
+    # -- sampler coordinates -----------------------------------------------------------
+    def to_natural(self, u: np.ndarray) -> np.ndarray:
+        """Sampler coordinates ``u`` (..., ndim) to natural parameters (SI)."""
+        u = np.asarray(u, dtype=float)
+        with np.errstate(over="ignore"):
+            return np.where(self.log_scale, np.exp(np.where(self.log_scale, u, 0.0)), u)
+
+    def to_sampler(self, theta: np.ndarray) -> np.ndarray:
+        """Natural parameters (..., ndim) to sampler coordinates (log of the positive ones)."""
+        theta = np.asarray(theta, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.log_scale, np.log(np.where(self.log_scale, theta, 1.0)), theta)
+
+    def _check_columns(self, x: np.ndarray) -> None:
+        if x.ndim != 2 or x.shape[-1] != self.ndim:
+            raise ValueError(f"theta has {x.shape[-1]} columns, expected {self.ndim} {self.names}")
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """Log-posterior density of the sampler coordinates ``u`` (walkers, ndim) or (ndim,).
+
+        Includes the Jacobian of the log transform; -inf, never NaN.
+        """
+        u = np.asarray(u, dtype=float)
+        single = u.ndim == 1
+        u = np.atleast_2d(u)
+        self._check_columns(u)
+        with np.errstate(all="ignore"):
+            logs = np.where(self.log_scale, u, 0.0)
+            jacobian = logs.sum(axis=1)
+            theta = np.where(self.log_scale, np.exp(logs), u)
+            out = self._natural(theta) + jacobian
+            out = np.where(np.isnan(out), -np.inf, out)
+        return out[0] if single else out
+
+    def mode_objective(self, u: np.ndarray) -> np.ndarray:
+        """Log-posterior density of the natural parameters at ``to_natural(u)`` (no Jacobian).
+
+        Maximising this finds the MAP of the natural parametrisation, which with flat
+        priors and Gaussian noise is the least-squares baseline.
+        """
+        return self.natural_log_posterior(self.to_natural(np.atleast_2d(u)))
+
+    def _natural(self, theta: np.ndarray) -> np.ndarray:
+        columns = self._columns(theta)
+        m = columns.shape[1]
+        rows = max(1, _BLOCK_ELEMENTS // max(1, self.U.size))
+        if m <= rows:
+            return self._natural_columns(columns)
+        # Many walkers times many data points: blocks of walkers keep the (walkers, n)
+        # temporaries in cache. Every walker's value is computed alone, so blocking
+        # changes no value.
+        return np.concatenate(
+            [
+                self._natural_columns(np.ascontiguousarray(columns[:, i : i + rows]))
+                for i in range(0, m, rows)
+            ]
+        )
+
+    def _natural_columns(self, columns: np.ndarray) -> np.ndarray:
+        # The likelihood is evaluated on every row and masked afterwards (values are
+        # per row, so this equals evaluating on the admissible rows only). A finite
+        # compiled prior implies finite parameters; prior and likelihood are -inf or
+        # NaN where invalid, so one finiteness test of the sum drops both.
+        lp = self._log_prior_columns(columns)
+        ll, ok_scale = self._summed_log_likelihood(columns)
+        total = lp + ll
+        ok = np.isfinite(total)
+        if self._compiled_prior is None:
+            ok &= np.isfinite(lp) & np.isfinite(columns).all(axis=0)
+        if ok_scale is not None:
+            ok &= ok_scale
+        return np.where(ok, total, -np.inf)
+
+    def natural_log_posterior(self, theta: np.ndarray) -> np.ndarray:
+        """Log-posterior of natural ``theta`` (walkers, ndim) or (ndim,); -inf, never NaN."""
+        theta = np.asarray(theta, dtype=float)
+        single = theta.ndim == 1
+        theta = np.atleast_2d(theta)
+        self._check_columns(theta)
+        # Extreme proposals overflow harmlessly to inf/-inf and end as -inf.
+        with np.errstate(all="ignore"):
+            result = self._natural(theta)
+        return result[0] if single else result
+
+    def describe(self) -> dict[str, Any]:
+        """Names, fixed values and the likelihood, for summaries."""
+        return {
+            "sampled": list(self.names),
+            "fixed": dict(self.fixed),
+            "likelihood": self.likelihood.to_dict(),
+        }

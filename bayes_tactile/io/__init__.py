@@ -1,0 +1,1 @@
+"""File plumbing shared by every layer: atomic writes, the directory lock, safe paths."""

@@ -1,0 +1,349 @@
+"""The semi-analytical forward model of Kalayeh & Charalambides (2018), as pure numpy.
+
+Finite flat-punch indentation of an incompressible Mooney-Rivlin layer (eqs. 1-10)
+and a parallel-plate capacitance with the empirical correction q (U/D_e)^gamma
+(eqs. 12-14). Every function broadcasts: a ``(walkers, 1)`` parameter array against
+``(n,)`` displacements gives ``(walkers, n)``. Nothing here reads files or plots.
+
+Sign conventions
+----------------
+* ``U > 0`` is the indentation depth of the punch (compression), metres.
+* :func:`contact_force` is positive in compression. Eq. 10 as printed is the
+  x2-component of the traction, which is negative in compression, so the force
+  returned here is minus eq. 10.
+* :func:`capacitance_change` is ``C - C0`` of eq. 12, negative for this sensor
+  (NOTES.md point 4): the gap widens and the electrode thins under load.
+
+Errata relied on (NOTES.md)
+---------------------------
+* Eq. 13 has the wrong sign; the physical reading
+  ``t_e = g(S_b + T_e) - g(S_b)`` is used (point 2).
+* In eq. 7, ``mu`` means ``mu0`` (point 11).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+
+__all__ = [
+    "EPS_0",
+    "U_OVER_H_MAX",
+    "alpha",
+    "f",
+    "f_prime",
+    "g",
+    "u1",
+    "u2",
+    "stretch",
+    "L_eff",
+    "pi_over_mu0",
+    "force_per_mu0",
+    "contact_force",
+    "electrode_geometry",
+    "capacitance_basis",
+    "capacitance_change",
+    "in_domain",
+    "check_displacement",
+]
+
+#: Vacuum permittivity, F/m (CODATA 2018).
+EPS_0 = 8.8541878128e-12
+
+# Empirical constants of eq. 4 and eq. 7 (from the authors' ref. [50]).
+_ALPHA_COEFF = 1.6718
+_ALPHA_EXPONENT = 0.5313
+_PI_0 = 1.4559
+_ZETA = 0.2056
+_XI = 2.6783
+
+Array = NDArray[np.float64]
+
+
+def in_domain(U: ArrayLike, H: float) -> NDArray[np.bool_]:
+    """Validity mask of the model's domain, ``0 < U/H < 0.8893`` and finite.
+
+    Parameters
+    ----------
+    U : array_like, metres
+        Punch displacements.
+    H : float, metres
+        Layer thickness.
+
+    Returns
+    -------
+    ndarray of bool, shape of ``U``
+        True where eq. 4 gives ``alpha * H < pi / 2`` (eq. 2 needs ``tan(alpha H)``).
+    """
+    ratio = np.asarray(U, dtype=float) / H
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(ratio) & (ratio > 0.0) & (ratio < U_OVER_H_MAX)
+
+
+def check_displacement(U: ArrayLike, H: float, name: str = "U") -> Array:
+    """Return ``U`` as a float array, or refuse values outside the model's domain.
+
+    Raises
+    ------
+    ValueError
+        If any value is NaN, infinite, ``<= 0`` or ``>= 0.8893 H``; the message names
+        the input, the first offending value and the valid range.
+    """
+    U = np.asarray(U, dtype=float)
+    ok = in_domain(U, H)
+    if not np.all(ok):
+        bad = float(U[~ok].flat[0]) if U.ndim else float(U)
+        raise ValueError(
+            f"{name} = {bad!r} m is outside the model's domain: need 0 < {name} < "
+            f"{U_OVER_H_MAX:.4f} H = {U_OVER_H_MAX * H:.6g} m, finite "
+            f"(eq. 4 needs alpha*H < pi/2)"
+        )
+    return U
+
+
+def alpha(U: ArrayLike, H: float) -> Array:
+    """Deformation parameter alpha, 1/m (eq. 4: alpha H = 1.6718 (U/H)^0.5313).
+
+    Parameters
+    ----------
+    U : array_like, metres
+        Punch displacement, ``0 < U/H < 0.8893``.
+    H : float, metres
+        Layer thickness.
+    """
+    return _ALPHA_COEFF * (np.asarray(U, dtype=float) / H) ** _ALPHA_EXPONENT / H
+
+
+def f(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
+    """Lateral stretch profile f(x2), dimensionless (eq. 2).
+
+    ``f = cos(alpha x2) + tan(alpha H) sin(alpha x2)``; ``f(0) = 1`` at the bonded
+    base and ``u1 = x1 (f - 1)`` (eq. 1a).
+    """
+    a = np.asarray(alpha_, dtype=float)
+    x2 = np.asarray(x2, dtype=float)
+    return np.cos(a * x2) + np.tan(a * H) * np.sin(a * x2)
+
+
+def f_prime(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
+    """Derivative df/dx2, 1/m (of eq. 2); zero at the free surface ``x2 = H``."""
+    a = np.asarray(alpha_, dtype=float)
+    x2 = np.asarray(x2, dtype=float)
+    return a * (np.tan(a * H) * np.cos(a * x2) - np.sin(a * x2))
+
+
+def g(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
+    """Current height g(x2) of the material at reference height x2, metres (eq. 3).
+
+    Eq. 3 written as one logarithm,
+    ``g = cos(aH)/a * log1p(2 t (1 + s) / (c (1 + s - c t)))`` with ``s = sin(aH)``,
+    ``c = cos(aH)``, ``t = tan(a x2 / 2)``, which is algebraically identical to the
+    printed difference of two logarithms but keeps full precision as ``a -> 0``.
+    ``c / (1 - s)`` is written as ``(1 + s) / c`` (``c^2 = 1 - s^2``): ``1 - s``
+    cancels catastrophically as ``aH -> pi/2`` (relative error ~1e-5 at
+    ``U/H = 0.8893 (1 - 1e-6)``, division by zero closer still), ``c`` does not.
+    Plane-strain incompressibility gives ``f g' = 1`` (NOTES.md point 1).
+    """
+    a = np.asarray(alpha_, dtype=float)
+    x2 = np.asarray(x2, dtype=float)
+    s = np.sin(a * H)
+    c = np.cos(a * H)
+    t = np.tan(0.5 * a * x2)
+    return c / a * np.log1p(2.0 * t * (1.0 + s) / (c * (1.0 + s - c * t)))
+
+
+def u1(x1: ArrayLike, x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
+    """Lateral displacement u1(x1, x2) = x1 (f(x2) - 1), metres (eq. 1a)."""
+    return np.asarray(x1, dtype=float) * (f(x2, alpha_, H) - 1.0)
+
+
+def u2(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
+    """Vertical displacement u2(x2) = g(x2) - x2, metres (eq. 1b); negative under load."""
+    return g(x2, alpha_, H) - np.asarray(x2, dtype=float)
+
+
+def stretch(alpha_: ArrayLike, H: float) -> Array:
+    """Stretch ratio lambda = f(H) = 1 / cos(alpha H) of the top surface (text after eq. 10)."""
+    return 1.0 / np.cos(np.asarray(alpha_, dtype=float) * H)
+
+
+def L_eff(alpha_: ArrayLike, H: float, L_p: float) -> Array:
+    """Effective contact half-length L_eff = cos(alpha H) L_p, metres (eq. 9)."""
+    return np.cos(np.asarray(alpha_, dtype=float) * H) * L_p
+
+
+def pi_over_mu0(U: ArrayLike, H: float, L_p: float) -> Array:
+    """Hydrostatic constant Pi / mu0, dimensionless (eq. 7; its ``mu`` is ``mu0``).
+
+    ``((zeta + L_p/H) exp(xi U/H) + (zeta - L_p/H) exp(-xi U/H)) Pi_0``.
+    """
+    r = np.asarray(U, dtype=float) / H
+    lh = L_p / H
+    return ((_ZETA + lh) * np.exp(_XI * r) + (_ZETA - lh) * np.exp(-_XI * r)) * _PI_0
+
+
+def _force_per_mu0_unchecked(U: Array, design: SensorDesign) -> Array:
+    a = alpha(U, design.H)
+    lam = stretch(a, design.H)
+    le = L_eff(a, design.H, design.L_p)
+    bracket = a**2 * le**2 * lam**2 / 6.0 + 0.5 / lam**2 - pi_over_mu0(U, design.H, design.L_p)
+    # Eq. 10 is the x2-traction resultant, negative in compression; report the
+    # compressive force as a positive number.
+    return -2.0 * design.w_p * le * lam * bracket
+
+
+def force_per_mu0(U: ArrayLike, design: SensorDesign) -> Array:
+    """Contact force per unit shear modulus, F / mu0, m^2 (eq. 10 with its sign flipped).
+
+    The force is linear in mu0 = C1 - C2 (NOTES.md point 6); this factor depends on
+    the displacements and the geometry only, so a likelihood computes it once.
+
+    Parameters
+    ----------
+    U : array_like, metres
+        Displacements, ``0 < U < 0.8893 H``.
+    design : SensorDesign
+
+    Raises
+    ------
+    ValueError
+        Displacement outside the model's domain.
+    """
+    return _force_per_mu0_unchecked(check_displacement(U, design.H), design)
+
+
+def contact_force(U: ArrayLike, mu0: ArrayLike, design: SensorDesign) -> Array:
+    """Contact force on the punch, newtons, positive in compression (eq. 10).
+
+    Parameters
+    ----------
+    U : array_like, shape (n,), metres
+        Punch displacements, ``0 < U < 0.8893 H``.
+    mu0 : array_like, pascals
+        Initial shear modulus ``C1 - C2``; broadcasts against ``U``
+        (``(walkers, 1)`` with ``(n,)`` gives ``(walkers, n)``).
+    design : SensorDesign
+
+    Returns
+    -------
+    ndarray, newtons
+
+    Raises
+    ------
+    ValueError
+        Displacement outside the model's domain.
+    """
+    return np.asarray(mu0, dtype=float) * force_per_mu0(U, design)
+
+
+def _electrode_geometry_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
+    a = alpha(U, design.H)
+    # Eq. 13 read physically (NOTES.md point 2): t_e = T_e + u2(S_b + T_e) - u2(S_b).
+    t_e = g(design.S_b + design.T_e, a, design.H) - g(design.S_b, a, design.H)
+    # Eq. 14: d_e = D_e - u1(D_p/2, S_b) + u1(D_p/2 + D_e, S_b) = D_e f(S_b).
+    d_e = design.D_e * f(design.S_b, a, design.H)
+    return t_e, d_e
+
+
+def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
+    """Current electrode thickness and gap ``(t_e, d_e)``, metres (eqs. 13, 14).
+
+    Eq. 13 is printed with the wrong sign (NOTES.md point 2); the physical reading
+    ``t_e = g(S_b + T_e) - g(S_b)`` is used, so the electrode thins under load.
+    Eq. 14 reduces to ``d_e = D_e f(S_b)``, so the gap widens.
+
+    Parameters
+    ----------
+    U : array_like, shape (n,), metres
+    design : SensorDesign
+
+    Returns
+    -------
+    t_e, d_e : ndarray, shape of ``U``, metres
+
+    Raises
+    ------
+    ValueError
+        Displacement outside the model's domain.
+    """
+    return _electrode_geometry_unchecked(check_displacement(U, design.H), design)
+
+
+def _capacitance_basis_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
+    t_e, d_e = _electrode_geometry_unchecked(U, design)
+    plate = EPS_0 * design.w_e * (t_e / d_e - design.T_e / design.D_e)
+    return plate, _log_ratio(U, design.D_e)
+
+
+def _log_ratio(U: Array, D: float) -> Array:
+    """``log(U / D)``; ``log(U) - log(D)`` where the quotient over- or underflows.
+
+    The quotient is the usual (and bit-for-bit unchanged) form; only at extreme
+    scales (U / D beyond the float range, e.g. a 1e308 m layer) would it overflow to
+    inf or underflow to 0, and the difference of logarithms is then exact enough.
+    """
+    with np.errstate(over="ignore", under="ignore"):
+        ratio = np.asarray(U, dtype=float) / D
+    representable = np.isfinite(ratio) & (ratio > 0.0)
+    if np.all(representable):
+        return np.log(ratio)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(
+            representable,
+            np.log(np.where(representable, ratio, 1.0)),
+            np.log(U) - np.log(D),
+        )
+
+
+def capacitance_basis(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
+    """Data-only factors of eq. 12: ``(eps0 w_e (t_e/d_e - T_e/D_e), log(U/D_e))``.
+
+    ``capacitance_change = q * eps_r * plate * exp(gamma * log_ratio)``; the two
+    factors depend on the displacements and the geometry only, so a likelihood
+    computes them once per dataset.
+
+    Returns
+    -------
+    plate : ndarray, farads
+        Negative for this sensor.
+    log_ratio : ndarray, dimensionless
+
+    Raises
+    ------
+    ValueError
+        Displacement outside the model's domain.
+    """
+    return _capacitance_basis_unchecked(check_displacement(U, design.H), design)
+
+
+def capacitance_change(U: ArrayLike, q: ArrayLike, gamma: ArrayLike, design: SensorDesign) -> Array:
+    """Capacitance change ``C - C0``, farads (eq. 12; negative for this sensor).
+
+    ``dC = q eps_r eps0 w_e (t_e/d_e - T_e/D_e) (U/D_e)^gamma`` with ``eps_r`` from
+    the design.
+
+    Parameters
+    ----------
+    U : array_like, shape (n,), metres
+        Displacements, ``0 < U < 0.8893 H``.
+    q : array_like, dimensionless
+        Correction amplitude; broadcasts against ``U``.
+    gamma : array_like, dimensionless
+        Correction exponent; broadcasts against ``U``.
+    design : SensorDesign
+
+    Returns
+    -------
+    ndarray, farads
+
+    Raises
+    ------
+    ValueError
+        Displacement outside the model's domain.
+    """
+    plate, log_ratio = capacitance_basis(U, design)
+    q = np.asarray(q, dtype=float)
+    gamma = np.asarray(gamma, dtype=float)
+    return q * design.eps_r * plate * np.exp(gamma * log_ratio)

@@ -1,0 +1,52 @@
+"""Predictions from a posterior: curves, bands, and readings turned into forces.
+
+:mod:`.core` holds the curves and bands; :mod:`.readout` the force behind a reading.
+"""
+
+from bayes_tactile.predict.core import (
+    DEFAULT_PROBS,
+    PAPER_PARAMETERS,
+    DisplacementBands,
+    FixedForceBands,
+    NoiseModel,
+    Predictive,
+    bands,
+    bands_at_fixed_force,
+    curves,
+    dC_bands_at_fixed_force,
+    default_U_grid,
+    displacement_bands,
+    interpolate_to_force,
+    mu0_draws,
+    n_draws,
+    nan_bands,
+    noise_parameters,
+    observation_noise,
+    predict_dC_from_force,
+    predict_force_from_dC,
+    q_eps_r_draws,
+)
+
+__all__ = [
+    "DEFAULT_PROBS",
+    "PAPER_PARAMETERS",
+    "NoiseModel",
+    "Predictive",
+    "FixedForceBands",
+    "DisplacementBands",
+    "n_draws",
+    "mu0_draws",
+    "q_eps_r_draws",
+    "noise_parameters",
+    "default_U_grid",
+    "curves",
+    "observation_noise",
+    "bands",
+    "nan_bands",
+    "interpolate_to_force",
+    "bands_at_fixed_force",
+    "displacement_bands",
+    "dC_bands_at_fixed_force",
+    "predict_force_from_dC",
+    "predict_dC_from_force",
+]

@@ -1,0 +1,1 @@
+"""Reports: the HTML builder, the run report and its sections, and the figures."""

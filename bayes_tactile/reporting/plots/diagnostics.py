@@ -1,0 +1,269 @@
+"""Sampler diagnostics figures: walker traces, autocorrelation times, Pareto k.
+
+Each function takes arrays, draws on ``ax`` or ``fig`` (or a new Figure) and returns
+the Figure; none writes a file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib import patheffects
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+from bayes_tactile.reporting.plots.style import (
+    PALETTE,
+    ROLE_COLORS,
+    figure_legend,
+    new_figure,
+    parameter_label,
+    parameter_scale,
+    parameter_symbol,
+    styled,
+)
+
+__all__ = ["trace_plot", "tau_plot", "pareto_k_plot"]
+
+
+def _as_ensembles(chains: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
+    if isinstance(chains, np.ndarray):
+        chains = [chains]
+    ensembles = [np.asarray(c, dtype=float) for c in chains]
+    if not ensembles:
+        raise ValueError("no chains given")
+    for i, c in enumerate(ensembles):
+        if c.ndim != 3:
+            raise ValueError(
+                f"ensemble {i} has shape {c.shape}; expected (nsteps, nwalkers, ndim) "
+                "as from emcee's get_chain()"
+            )
+        if c.shape[2] != ensembles[0].shape[2]:
+            raise ValueError(
+                f"ensemble {i} has {c.shape[2]} parameters, ensemble 0 has {ensembles[0].shape[2]}"
+            )
+    return ensembles
+
+
+@styled
+def trace_plot(
+    chains: np.ndarray | Sequence[np.ndarray],
+    names: Sequence[str],
+    *,
+    burn_in: int = 0,
+    max_walkers: int = 32,
+    stride: int = 1,
+    fig: Figure | None = None,
+) -> Figure:
+    """Walker traces, one panel per parameter, one colour per ensemble.
+
+    Each ensemble's walkers are thin lines (at most ``max_walkers``, evenly chosen)
+    and its median over walkers a thick line, so a stuck walker or an ensemble that
+    disagrees with the others stands out.
+
+    Parameters
+    ----------
+    chains : ndarray, shape (nsteps, nwalkers, ndim), or a sequence of them
+        One array per independent ensemble, in SI units (shown in display units:
+        kPa, fF).
+    names : sequence of str, length ndim
+    burn_in : int
+        Steps discarded as burn-in, shaded grey.
+    max_walkers : int
+    stride : int
+        The chains hold every ``stride``-th step (a long chain thinned for drawing);
+        the axis shows the original step numbers.
+    fig : Figure, optional
+        An empty figure to draw into.
+
+    Returns
+    -------
+    Figure
+    """
+    if isinstance(stride, bool) or int(stride) != stride or stride < 1:
+        raise ValueError(f"stride = {stride!r}: must be a positive integer")
+    ensembles = _as_ensembles(chains)
+    ndim = ensembles[0].shape[2]
+    if len(names) != ndim:
+        raise ValueError(f"{len(names)} names for {ndim} parameters")
+    if fig is None:
+        fig, axes = new_figure((7.0, 1.35 * ndim + 0.8), ndim, 1, sharex=True)
+    else:
+        axes = fig.subplots(ndim, 1, sharex=True, squeeze=True)
+    axes = np.atleast_1d(axes)
+    for j, (ax, name) in enumerate(zip(axes, names, strict=True)):
+        scale = parameter_scale(name)
+        if burn_in > 0:
+            ax.axvspan(
+                0,
+                burn_in,
+                color="#bbbbbb",
+                alpha=0.3,
+                lw=0,
+                label="burn-in (discarded)" if j == 0 else None,
+            )
+        # All walkers first, then each ensemble's median on top with a white halo.
+        for e, chain in enumerate(ensembles):
+            steps = np.arange(chain.shape[0]) * stride
+            chosen = np.linspace(0, chain.shape[1] - 1, min(max_walkers, chain.shape[1]))
+            segments = [
+                np.column_stack([steps, chain[:, w, j] * scale])
+                for w in np.unique(chosen.astype(int))
+            ]
+            ax.add_collection(
+                LineCollection(
+                    segments,
+                    colors=PALETTE[e % len(PALETTE)],
+                    linewidths=0.5,
+                    alpha=0.3,
+                    # Thousands of walker segments: raster in a PDF (megabytes as vectors).
+                    rasterized=True,
+                )
+            )
+        for e, chain in enumerate(ensembles):
+            label = f"ensemble {e + 1}" if j == 0 else None
+            ax.plot(
+                np.arange(chain.shape[0]) * stride,
+                np.median(chain[:, :, j], axis=1) * scale,
+                color=PALETTE[e % len(PALETTE)],
+                lw=1.4,
+                label=label,
+                path_effects=[patheffects.withStroke(linewidth=3.0, foreground="white")],
+            )
+        ax.autoscale_view()
+        ax.set_ylabel(parameter_label(name))
+    axes[-1].set_xlabel("step")
+    axes[-1].set_xlim(0, (max(c.shape[0] for c in ensembles) - 1) * stride)
+    figure_legend(fig, axes, ncols=min(len(ensembles) + 1, 6))
+    return fig
+
+
+@styled
+def tau_plot(
+    N: np.ndarray,
+    tau: np.ndarray,
+    names: Sequence[str] | None = None,
+    *,
+    ax: Axes | None = None,
+) -> Figure:
+    """Integrated autocorrelation time estimates against chain length, with ``N / 50``.
+
+    emcee's rule of thumb: an estimate ``tau`` is trustworthy once the chain is
+    longer than about 50 tau, that is once the curve lies below the ``N / 50`` line,
+    and it should flatten as N grows.
+
+    Parameters
+    ----------
+    N : ndarray, shape (m,)
+        Chain lengths (steps per walker) at which tau was estimated.
+    tau : ndarray, shape (m,) or (m, ndim), steps
+    names : sequence of str, optional
+    ax : Axes, optional
+
+    Returns
+    -------
+    Figure
+    """
+    N = np.asarray(N, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    if tau.ndim == 1:
+        tau = tau[:, None]
+    if N.ndim != 1 or tau.shape[0] != N.size:
+        raise ValueError(f"N {N.shape} and tau {tau.shape} must have the same length")
+    if np.any(N <= 0):
+        raise ValueError("chain lengths N must be positive")
+    names = list(names) if names is not None else [f"parameter {j}" for j in range(tau.shape[1])]
+    if len(names) != tau.shape[1]:
+        raise ValueError(f"{len(names)} names for {tau.shape[1]} parameters")
+    if ax is None:
+        fig, ax = new_figure((6.0, 4.2))
+    else:
+        fig = ax.get_figure(root=True)
+    markers = "osD^vP*X"
+    for j, name in enumerate(names):
+        ax.plot(
+            N,
+            tau[:, j],
+            marker=markers[j % len(markers)],
+            ms=4,
+            lw=1.2,
+            label=parameter_symbol(name),
+        )
+    ax.plot(
+        N,
+        N / 50.0,
+        color=ROLE_COLORS["reference"],
+        ls="--",
+        lw=1.2,
+        label="N / 50: estimates below it are reliable",
+    )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("chain length N (steps per walker)")
+    ax.set_ylabel("autocorrelation time \u03c4 (steps)")
+    ax.legend(loc="upper left", fontsize=7.5, ncols=2)
+    return fig
+
+
+@styled
+def pareto_k_plot(
+    khat: np.ndarray,
+    labels: Sequence[str] | None = None,
+    *,
+    threshold: float = 0.7,
+    ax: Axes | None = None,
+) -> Figure:
+    """Pareto shape ``k`` of each observation's PSIS-LOO importance weights.
+
+    Below 0.5 the leave-one-out estimate is reliable; above ``threshold`` (0.7, or
+    ArviZ's sample-size-dependent ``min(1 - 1/log10(S), 0.7)``) it is not, and that
+    observation is highly influential (often an outlier).
+
+    Parameters
+    ----------
+    khat : ndarray, shape (n,)
+    labels : sequence of str, optional
+        One per observation, e.g. ``"F, 90 µm"``.
+    threshold : float
+    ax : Axes, optional
+
+    Returns
+    -------
+    Figure
+    """
+    khat = np.asarray(khat, dtype=float)
+    if khat.ndim != 1:
+        raise ValueError(f"khat has shape {khat.shape}; expected (n,)")
+    labels = list(labels) if labels is not None else [str(i) for i in range(khat.size)]
+    if len(labels) != khat.size:
+        raise ValueError(f"{len(labels)} labels for {khat.size} observations")
+    if ax is None:
+        fig, ax = new_figure((max(4.5, 0.45 * khat.size + 2.0), 3.6))
+    else:
+        fig = ax.get_figure(root=True)
+    x = np.arange(khat.size)
+    classes = [
+        (khat <= 0.5, "k \u2264 0.5: reliable", ROLE_COLORS["mean"], "o"),
+        (
+            (khat > 0.5) & (khat <= threshold),
+            f"0.5 < k \u2264 {threshold:g}: acceptable",
+            ROLE_COLORS["observation"],
+            "s",
+        ),
+        (khat > threshold, f"k > {threshold:g}: unreliable", ROLE_COLORS["highlight"], "^"),
+    ]
+    for mask, label, color, marker in classes:
+        if mask.any():
+            ax.plot(x[mask], khat[mask], ls="none", marker=marker, ms=7, color=color, label=label)
+    ax.axhline(0.5, color=ROLE_COLORS["reference"], ls=":", lw=1.0)
+    ax.axhline(threshold, color=ROLE_COLORS["highlight"], ls="--", lw=1.0)
+    ax.axhline(1.0, color=ROLE_COLORS["reference"], ls="-.", lw=1.0)
+    ax.set_xticks(x, labels, rotation=45 if max(map(len, labels)) > 3 else 0, ha="right")
+    ax.set_ylim(min(-0.1, float(np.nanmin(khat)) - 0.1), max(1.1, float(np.nanmax(khat)) + 0.1))
+    ax.set_xlabel("observation")
+    ax.set_ylabel("Pareto shape k (PSIS-LOO, dimensionless)")
+    # Outside the axes: a legend inside could hide the very point that matters.
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5)
+    return fig

@@ -1,0 +1,80 @@
+"""Saving figures: the only file I/O of :mod:`bayes_tactile.reporting.plots`.
+
+Each file is written to a temporary file in the target folder and then renamed over
+the target (``os.replace``, atomic on POSIX and Windows), so a crash or a full disk
+never leaves a truncated figure where a good one was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from bayes_tactile.reporting.plots.style import style_context
+
+__all__ = ["save_figure"]
+
+
+def save_figure(
+    fig: Figure,
+    path_stem: str | os.PathLike[str],
+    *,
+    formats: tuple[str, ...] = ("png", "pdf"),
+    dpi: float = 200.0,
+) -> dict[str, Path]:
+    """Write ``fig`` as ``<path_stem>.png`` and ``<path_stem>.pdf``, atomically.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path_stem : str or path
+        Target without suffix; its folder must exist.
+    formats : tuple of str
+        Matplotlib output formats, default PNG and PDF.
+    dpi : float
+        Resolution of raster formats, dots per inch.
+
+    Returns
+    -------
+    dict of str to Path
+        The written file of each format.
+
+    Raises
+    ------
+    FileNotFoundError
+        The target folder does not exist.
+    ValueError
+        An empty ``formats`` or a suffix already on ``path_stem``.
+    """
+    stem = Path(path_stem)
+    if not formats:
+        raise ValueError("formats is empty; give at least one, e.g. ('png', 'pdf')")
+    if stem.suffix.lower().lstrip(".") in formats:
+        raise ValueError(f"{stem}: give the path without its suffix ({stem.with_suffix('')})")
+    if not stem.parent.is_dir():
+        raise FileNotFoundError(f"{stem.parent}: folder does not exist")
+    # Dates in the metadata would make identical figures differ byte for byte.
+    metadata = {
+        "png": {"Software": "bayes_tactile (matplotlib)"},
+        "pdf": {"Creator": "bayes_tactile (matplotlib)", "CreationDate": None},
+    }
+    written: dict[str, Path] = {}
+    for fmt in formats:
+        target = stem.with_name(f"{stem.name}.{fmt}")
+        handle, temp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(handle, "wb") as stream, style_context():
+                fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt))
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.replace(temp, target)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temp)
+            raise
+        written[fmt] = target
+    return written

@@ -1,0 +1,245 @@
+"""Figures of the parameter posterior: prior-versus-posterior marginals and a corner plot.
+
+Parameters are given in SI units and shown in display units (kPa, fF). With this
+model C1 and C2 are known one by one only through the prior (the force fixes
+mu0 = C1 - C2, NOTES.md point 6): their marginals stay close to the prior and the
+corner plot shows the ridge. Neither function writes a file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from bayes_tactile.reporting.plots.style import (
+    ROLE_COLORS,
+    figure_legend,
+    parameter_label,
+    parameter_scale,
+    styled,
+)
+
+__all__ = ["CORNER_LEVELS", "CORNER_CAPTION", "prior_posterior_marginals", "corner_plot"]
+
+#: Contour levels of :func:`corner_plot`: the mass inside 1 and 2 "sigma" of a 2-D
+#: normal, 1 - exp(-1/2) = 39.3% and 1 - exp(-2) = 86.5% (not 68% and 95%, which are
+#: the 1-D intervals and would mislead on a 2-D plot).
+CORNER_LEVELS = (1.0 - math.exp(-0.5), 1.0 - math.exp(-2.0))
+
+#: Caption to print with a corner plot.
+CORNER_CAPTION = (
+    "Posterior corner plot. Diagonal: marginal histograms (dashed lines: 5%, 50% and 95% "
+    "quantiles). Off-diagonal: contours enclosing 39% and 86% of the posterior mass, "
+    "that is 1 and 2 sigma of a two-dimensional normal (not 68% and 95%)."
+)
+
+Prior = np.ndarray | Callable[[np.ndarray], np.ndarray]
+
+
+def _grid_shape(n: int, ncols: int) -> tuple[int, int]:
+    ncols = min(ncols, n)
+    return math.ceil(n / ncols), ncols
+
+
+@styled
+def prior_posterior_marginals(
+    posterior: Mapping[str, Any],
+    prior: Mapping[str, Prior] | None = None,
+    names: Sequence[str] | None = None,
+    *,
+    bins: int = 40,
+    ncols: int = 3,
+    reference: Mapping[str, float] | None = None,
+    reference_label: str = "reference",
+    fig: Figure | None = None,
+) -> Figure:
+    """Marginal posterior of each parameter against its prior.
+
+    The posterior is a filled histogram (density); the prior is a line, from prior
+    draws (histogram) or a density function. Where the prior is far wider than the
+    posterior the axis is cut at six posterior widths and the panel says so.
+
+    Parameters
+    ----------
+    posterior : mapping of str to ndarray, shape (ndraws,), SI units
+    prior : mapping of str to ndarray or callable, optional
+        Per parameter, prior draws (SI) or a density ``pdf(x_SI) -> 1/SI``.
+    names : sequence of str, optional
+        Parameters to show (default: all of ``posterior``).
+    bins : int
+    ncols : int
+    reference : mapping of str to float, optional
+        Values to mark with a vertical line (e.g. the least-squares baseline), SI.
+    reference_label : str
+        Legend text of those lines.
+    fig : Figure, optional
+        An empty figure to draw into.
+
+    Returns
+    -------
+    Figure
+    """
+    names = list(names) if names is not None else list(posterior)
+    if not names:
+        raise ValueError("no parameters to show")
+    prior = prior or {}
+    nrows, ncols = _grid_shape(len(names), ncols)
+    if fig is None:
+        fig = Figure(figsize=(2.6 * ncols + 0.4, 2.2 * nrows + 0.5), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    for ax, name in zip(axes, names, strict=False):  # spare axes are hidden below
+        scale = parameter_scale(name)
+        post = np.asarray(posterior[name], dtype=float).ravel() * scale
+        lo, hi = np.quantile(post, [0.005, 0.995])
+        width = max(hi - lo, 1e-12 * max(abs(hi), 1.0))
+        x_lo, x_hi = lo - 0.5 * width, hi + 0.5 * width
+        spec = prior.get(name)
+        prior_draws = None
+        if spec is not None and not callable(spec):
+            prior_draws = np.asarray(spec, dtype=float).ravel() * scale
+            p_lo, p_hi = np.quantile(prior_draws, [0.005, 0.995])
+            x_lo, x_hi = min(x_lo, p_lo), max(x_hi, p_hi)
+        centre = 0.5 * (lo + hi)
+        cut = x_lo < centre - 6 * width or x_hi > centre + 6 * width
+        x_lo, x_hi = max(x_lo, centre - 6 * width), min(x_hi, centre + 6 * width)
+        # Posterior bins on its own range, so a wide prior does not coarsen it.
+        post_edges = np.linspace(lo - 0.1 * width, hi + 0.1 * width, bins + 1)
+        edges = np.linspace(x_lo, x_hi, bins + 1)
+        ax.hist(
+            post,
+            bins=post_edges,
+            density=True,
+            color=ROLE_COLORS["posterior"],
+            alpha=0.45,
+            label="posterior",
+        )
+        if prior_draws is not None:
+            # Density over all prior draws, so a cut axis does not inflate it.
+            counts, _ = np.histogram(prior_draws, bins=edges)
+            density = counts / (prior_draws.size * np.diff(edges))
+            ax.stairs(density, edges, color=ROLE_COLORS["prior"], lw=1.6, label="prior")
+        elif spec is not None:
+            x = np.linspace(x_lo, x_hi, 300)
+            ax.plot(
+                x,
+                np.asarray(spec(x / scale), dtype=float) / scale,
+                color=ROLE_COLORS["prior"],
+                lw=1.6,
+                label="prior",
+            )
+        if reference is not None and name in reference:
+            ax.axvline(
+                reference[name] * scale,
+                color=ROLE_COLORS["paper"],
+                ls="-.",
+                lw=1.3,
+                label=reference_label,
+            )
+        if cut:
+            ax.text(
+                0.98,
+                0.95,
+                "prior extends\nbeyond axis",
+                transform=ax.transAxes,
+                ha="right",
+                va="top",
+                fontsize=7,
+                color=ROLE_COLORS["prior"],
+            )
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_xlabel(parameter_label(name))
+        ax.set_yticks([])
+        ax.grid(False, axis="y")
+    for ax in axes[len(names) :]:
+        ax.set_visible(False)
+    axes[0].set_ylabel("density")
+    figure_legend(fig, axes)
+    return fig
+
+
+@styled
+def corner_plot(
+    draws: Mapping[str, Any],
+    names: Sequence[str] | None = None,
+    *,
+    truths: Mapping[str, float] | None = None,
+    bins: int = 30,
+    span: float = 0.995,
+    fig: Figure | None = None,
+) -> Figure:
+    """Corner plot of the posterior with 39% and 86% contours (:data:`CORNER_LEVELS`).
+
+    Uses ``corner.corner`` on a figure made here (no pyplot state). Parameters
+    without spread (fixed in the run) are left out. The contour levels are stated
+    in the title; :data:`CORNER_CAPTION` is a caption to print with it.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,), SI units
+    names : sequence of str, optional
+        Default: every entry of ``draws`` with spread.
+    truths : mapping of str to float, optional
+        Values to mark (e.g. the paper's fit), SI.
+    bins : int
+    span : float in (0, 1]
+        Central fraction of the draws each axis spans (corner's ``range``): a few
+        far-tail draws would otherwise squeeze the contours into a corner.
+    fig : Figure, optional
+        An empty figure to draw into.
+
+    Returns
+    -------
+    Figure
+
+    Raises
+    ------
+    ValueError
+        Fewer than two parameters with spread, or ``span`` outside (0, 1].
+    """
+    import corner  # imported here: it pulls in pyplot, which the rest of the package avoids
+
+    if not 0.0 < span <= 1.0:
+        raise ValueError(f"span = {span!r}: must lie in (0, 1]")
+    names = list(names) if names is not None else list(draws)
+    columns = [np.asarray(draws[n], dtype=float).ravel() * parameter_scale(n) for n in names]
+    keep = [i for i, c in enumerate(columns) if np.ptp(c) > 0]
+    if len(keep) < 2:
+        raise ValueError(f"a corner plot needs two parameters with spread; got {names}")
+    names = [names[i] for i in keep]
+    data = np.column_stack([columns[i] for i in keep])
+    k = len(names)
+    if fig is None:
+        # corner sets its own spacing with subplots_adjust: no layout engine here.
+        fig = Figure(figsize=(1.9 * k + 0.8, 1.9 * k + 0.8))
+    truth_values = None
+    if truths is not None:
+        truth_values = [truths[n] * parameter_scale(n) if n in truths else None for n in names]
+    corner.corner(
+        data,
+        fig=fig,
+        labels=[parameter_label(n) for n in names],
+        levels=CORNER_LEVELS,
+        bins=bins,
+        range=[span] * k if span < 1.0 else None,
+        quantiles=(0.05, 0.5, 0.95),
+        smooth=1.0,
+        plot_datapoints=False,
+        fill_contours=True,
+        color=ROLE_COLORS["posterior"],
+        truths=truth_values,
+        truth_color=ROLE_COLORS["paper"],
+        label_kwargs={"fontsize": 9},
+        max_n_ticks=4,
+    )
+    for ax in fig.axes:
+        ax.tick_params(labelsize=7.5)
+        ax.grid(False)
+    fig.suptitle(
+        "posterior; contours enclose 39% and 86% of the mass (1\u03c3 and 2\u03c3 of a 2-D normal)",
+        fontsize=10,
+    )
+    return fig

@@ -1,0 +1,1 @@
+"""Workflows a user runs: a calibration run, its run directory, compare, campaign, SBC."""

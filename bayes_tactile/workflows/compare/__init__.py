@@ -1,0 +1,1 @@
+"""Design comparison: how candidate electrode-gap designs behave under a posterior."""

@@ -1,0 +1,187 @@
+"""Files of a design comparison: CSV tables, figures (PNG + PDF) and a self-contained HTML page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.predict.core import interpolate_to_force, nan_bands
+from bayes_tactile.reporting.html import Report, write_table_csv
+from bayes_tactile.workflows.compare.metrics import curve_on_grid
+
+__all__ = ["write_comparison_outputs"]
+
+
+def _bands_by_design(cfg, per_design: dict[str, dict[str, np.ndarray]]):
+    curves = {
+        spec.label: curve_on_grid(per_design[spec.label], spec.design, 400) for spec in cfg.designs
+    }
+    F_lo = max(float(np.max(F[:, 0])) for _, F, _ in curves.values())
+    F_hi = min(float(np.min(F[:, -1])) for _, F, _ in curves.values())
+    F_hi = min(F_hi, 2.0 * cfg.metrics.F_max)
+    F_grid = np.linspace(F_lo, F_hi, 300)
+    bands = {}
+    for label, (_, F, mag) in curves.items():
+        q, _count = nan_bands(interpolate_to_force(F, mag, F_grid))
+        bands[label] = q
+    return F_grid, bands
+
+
+def _design_data(cfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    from bayes_tactile.data.dataset import load_dataset
+
+    out = {}
+    for spec in cfg.designs:
+        if spec.data:
+            ds = load_dataset(spec.data)
+            if ds.F is not None and ds.dC is not None:
+                out[spec.label] = (ds.F, -ds.dC)
+    return out
+
+
+def write_comparison_outputs(
+    cfg, out_dir: Path, metrics, summary: dict[str, Any], per_design
+) -> None:
+    """Write the comparison's tables, figures and report.
+
+    The tables are ``metrics.csv``, ``pairwise.csv``, ``ranking.csv`` and ``sweep.csv``;
+    the report is ``index.html``.
+    """
+    from bayes_tactile.reporting.plots.compare import (
+        design_curves_figure,
+        metric_intervals_figure,
+        sweep_figure,
+    )
+    from bayes_tactile.reporting.plots.io import save_figure
+    from bayes_tactile.workflows.compare.core import METRIC_INFO
+
+    figures = out_dir / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    labels = [spec.label for spec in cfg.designs]
+    table = summary["metrics"]
+
+    metric_rows = []
+    for label in labels:
+        for name, (_title, scale, unit) in METRIC_INFO.items():
+            q = table[label][name]
+            metric_rows.append(
+                [label, name, unit, q["q05"] * scale, q["q50"] * scale, q["q95"] * scale]
+            )
+    header = ["design", "metric", "unit", "q05", "median", "q95"]
+    write_table_csv(metric_rows, header, out_dir / "metrics.csv")
+    pair_rows = [[a, b, summary["pairwise"][a][b]] for a in labels for b in labels if a != b]
+    write_table_csv(
+        pair_rows, ["design A", "design B", "P(A more sensitive than B)"], out_dir / "pairwise.csv"
+    )
+    rank_rows = [
+        [r["rank"], r["design"], r["sensitivity_mean_q50_fF_per_N"], r["P_best"]]
+        for r in summary["ranking"]
+    ]
+    rank_header = ["rank", "design", "median mean sensitivity (fF/N)", "P(most sensitive)"]
+    write_table_csv(rank_rows, rank_header, out_dir / "ranking.csv")
+
+    F_grid, bands = _bands_by_design(cfg, per_design)
+    fig = design_curves_figure(F_grid, bands, mode=cfg.mode, data=_design_data(cfg))
+    curves_files = save_figure(fig, figures / "dC_force_by_design")
+    intervals = {
+        name: {
+            lab: (table[lab][name]["q05"], table[lab][name]["q50"], table[lab][name]["q95"])
+            for lab in labels
+        }
+        for name in METRIC_INFO
+    }
+    units = {name: (scale, unit) for name, (_, scale, unit) in METRIC_INFO.items()}
+    titles = {name: title for name, (title, _, _) in METRIC_INFO.items()}
+    fig = metric_intervals_figure(intervals, units, titles, mode=cfg.mode)
+    interval_files = save_figure(fig, figures / "metrics_by_design")
+    sweep_files = None
+    if "sweep" in summary:
+        sweep = summary["sweep"]
+        sweep_rows = []
+        for name, (_, scale, unit) in METRIC_INFO.items():
+            q = np.array(sweep["quantiles"][name])
+            for j, v in enumerate(sweep["values"]):
+                sweep_rows.append(
+                    [sweep["field"], v, sweep["units"], name, unit, *(q[:, j] * scale)]
+                )
+        write_table_csv(
+            sweep_rows,
+            ["field", "value", "field unit", "metric", "unit", "q05", "q25", "q50", "q75", "q95"],
+            out_dir / "sweep.csv",
+        )
+        fig = sweep_figure(
+            np.array(sweep["values"]),
+            {name: np.array(sweep["quantiles"][name]) for name in METRIC_INFO},
+            field_label=f"{sweep['field']} ({sweep['units']})",
+            units=units,
+            titles=titles,
+            mode=cfg.mode,
+        )
+        sweep_files = save_figure(fig, figures / "sweep")
+
+    report = Report(
+        f"Design comparison: {cfg.name}",
+        subtitle=f"mode: {cfg.mode} | bayes_tactile {summary['version']}",
+    )
+    for message in summary["messages"]:
+        if "NOT converge" in message:
+            report.banner(message, title="NOT CONVERGED", level="danger")
+        elif message.startswith("ASSUMPTION") or "DIFFERENT" in message or "SAME" in message:
+            report.banner(message, title="READ FIRST", level="warning")
+    s = report.section("What transfers between designs")
+    s.paragraph(f"Active mode: {cfg.mode}.")
+    s.bullets(summary["messages"])
+    s.paragraph(
+        "Within the paper's model the gap D_e enters eq. 12 only as "
+        "(t_e/d_e - T_e/D_e)(U/D_e)^gamma with d_e = D_e f(S_b), so for fixed q and gamma the "
+        "whole curve scales as D_e^-(1 + gamma): in transfer mode the gap changes the sensitivity "
+        "but not the shape of the curve (the dynamic-range force is the same for every gap)."
+    )
+    s = report.section("Ranking")
+    s.table(
+        rank_rows,
+        rank_header,
+        caption="Ranked by the median mean sensitivity over the force range "
+        f"{cfg.metrics.force_range[0]:g}-{cfg.metrics.force_range[1]:g} N; "
+        "P(most sensitive) over the posterior draws.",
+    )
+    s.table(
+        pair_rows,
+        ["design A", "design B", "P(A more sensitive than B)"],
+        caption="Pairwise probabilities on the mean sensitivity.",
+    )
+    s = report.section("Calibration curves")
+    s.figure(
+        curves_files["png"],
+        pdf=curves_files["pdf"],
+        caption="Capacitance decrease against force for every design: median and 50%/90% "
+        "bands of the mean curve (parameter uncertainty).",
+    )
+    s = report.section("Metrics")
+    m = cfg.metrics
+    s.paragraph(
+        f"Low force {m.low_force:g} N; "
+        f"force range {m.force_range[0]:g}-{m.force_range[1]:g} N; dynamic range: "
+        f"force where the sensitivity has fallen to {m.sensitivity_fraction:g} of its "
+        f"low-force value; dC and force resolution at {m.force_at:g} N with a capacitance "
+        f"noise of {m.capacitance_noise * 1e15:g} fF."
+    )
+    s.table(
+        [[r[0], r[1], r[2], f"{r[4]:.4g}", f"[{r[3]:.4g}, {r[5]:.4g}]"] for r in metric_rows],
+        ["design", "metric", "unit", "median", "90% interval"],
+    )
+    s.figure(
+        interval_files["png"],
+        pdf=interval_files["pdf"],
+        caption="Median and 90% credible interval of each metric.",
+    )
+    if sweep_files:
+        s = report.section("Sweep")
+        s.figure(
+            sweep_files["png"],
+            pdf=sweep_files["pdf"],
+            caption="Each metric against the swept field, with 50% and 90% bands.",
+        )
+    report.write(out_dir / "index.html")

@@ -1,0 +1,874 @@
+"""One calibration run: a run file in, a run directory out.
+
+The run directory holds
+
+* ``chain.h5``: the emcee HDF5 backend, one group per ensemble (the checkpoint);
+* ``posterior.nc``: ArviZ InferenceData (posterior with chain = ensemble,
+  sample_stats, log_likelihood per observation and observable, observed_data,
+  prior, constant_data);
+* ``summary.json``: convergence status and per-parameter statistics; written
+  last, so its presence marks a finished run;
+* ``config.json`` (the resolved configuration) and ``config.toml`` (the file as given).
+
+A finished run is never overwritten without ``force`` (which moves the old files to
+``replaced-<time>/``); a second process on the same directory is refused; an
+interrupted run resumes from ``chain.h5``.
+
+Faults (docs/faults.md lists each with the test that shows it):
+
+* Everything that can be refused from the inputs (files, keys, walkers against the
+  number of parameters, a posterior that is zero wherever the prior has mass) is
+  refused before the run directory is touched. A run that fails before its first
+  checkpoint leaves the directory as it found it.
+* A process killed at any moment leaves the last complete checkpoint; temporary
+  files of killed writers are removed by the next process (under the lock).
+* Before resuming, the checkpoint is verified: readable, of this configuration, and
+  every stored log-posterior equal to the log-posterior recomputed at the stored
+  parameters (a file altered on disk is not trusted). An untrusted ``chain.h5`` is
+  moved to ``replaced-<time>/`` and the run falls back to ``chain.h5.prev`` (the
+  checkpoint this run last resumed from, a hard link kept while the run is
+  unfinished) when that one verifies, or starts clean; the message says which.
+* A write that fails (disk full, read-only) raises
+  :class:`~bayes_tactile.io.files.OutputError` naming the file and what is intact.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+import sys
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile import __version__
+from bayes_tactile.data.dataset import Dataset, check_domain, load_dataset
+from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
+from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.sampler import (
+    CheckpointError,
+    SamplingResult,
+    autocorr_times,
+    burn_and_thin,
+    check_checksum,
+    read_checkpoint,
+    run_ensembles,
+)
+from bayes_tactile.io.files import (
+    OutputError,
+    atomic_path,
+    atomic_write_json,
+    atomic_write_text,
+    directory_lock,
+    move_aside,
+    remove_stale_temporaries,
+    safe_child,
+)
+from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+
+__all__ = [
+    "run",
+    "run_directory",
+    "load_finished",
+    "verify_checkpoint",
+    "RunOutcome",
+    "ResultExistsError",
+    "build_inference_data",
+    "summarise",
+    "RUN_FILES",
+]
+
+RUN_FILES = [
+    "summary.json",
+    "posterior.nc",
+    "chain.h5",
+    "chain.h5.prev",
+    "config.json",
+    "config.toml",
+]
+CHECKPOINT = "chain.h5"
+#: The checkpoint an unfinished run last resumed from (a hard link; its fallback).
+PREVIOUS = "chain.h5.prev"
+#: Prior draws at which the log-posterior must be finite somewhere before a run starts.
+START_DRAWS = 2000
+
+UNITS = {
+    "C1": "Pa",
+    "C2": "Pa",
+    "mu0": "Pa",
+    "C10": "Pa",
+    "C01": "Pa",
+    "q": "1",
+    "gamma": "1",
+    "q_eps_r": "1",
+    "sigma_F": "N",
+    "sigma_F_rel": "1",
+    "nu_F": "1",
+    "sigma_dC": "F",
+    "sigma_dC_rel": "1",
+    "nu_dC": "1",
+}
+
+
+class ResultExistsError(ValueError):
+    """A finished result is in the way (pass ``force=True`` to move it aside)."""
+
+
+@dataclasses.dataclass
+class RunOutcome:
+    """What :func:`run` did: the directory, the status and (when finished) the summary."""
+
+    directory: Path
+    status: str
+    summary: dict[str, Any] | None
+    sampling: SamplingResult | None
+    messages: list[str]
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, bayes_tactile and its numerical dependencies."""
+    out = {"python": platform.python_version(), "bayes_tactile": __version__}
+    for name in (
+        "numpy",
+        "scipy",
+        "emcee",
+        "arviz",
+        "h5py",
+        "h5netcdf",
+        "xarray",
+        "corner",
+        "matplotlib",
+    ):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:  # pragma: no cover
+            out[name] = "not installed"
+    return out
+
+
+def _fingerprint(cfg: RunConfig, dataset: Dataset, prior: Any) -> str:
+    text = json.dumps(
+        {
+            "config": cfg.config_hash(),
+            "data": dataset.sha256,
+            "prior": prior.sha256,
+            "version": __version__,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
+    """Kept draws, shape (ensembles, draws, ndim), step-major within an ensemble."""
+    kept = [c.chain[burn::thin] for c in result.chains]
+    return np.stack([k.reshape(-1, k.shape[-1]) for k in kept])
+
+
+def build_inference_data(
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    prior: Any,
+    *,
+    burn: int,
+    thin: int,
+    prior_draws: int,
+    rng: np.random.Generator,
+):
+    """Assemble the ArviZ InferenceData of a run (SI units; ``dC`` as ``C - C0``)."""
+    import arviz as az
+
+    # The chains hold sampler coordinates (log of the positive parameters).
+    draws = _posterior_draws(result, burn, thin)
+    K, S, D = draws.shape
+    flat = log_posterior.to_natural(draws.reshape(K * S, D))
+    names = log_posterior.names
+    eps_r = log_posterior.design.eps_r
+
+    values = {name: flat[:, i] for i, name in enumerate(names)}
+    for name, value in log_posterior.fixed.items():
+        values.setdefault(name, np.full(K * S, value))
+    values.update(derived_quantities(values, eps_r))
+    posterior = {name: v.reshape(K, S) for name, v in values.items()}
+
+    pointwise = log_posterior.pointwise_log_likelihood(flat)
+    log_likelihood = {obs: v.reshape(K, S, -1) for obs, v in pointwise.items()}
+    lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
+
+    prior_values = prior.sample(rng, prior_draws)
+    prior_values = {k: np.asarray(v, dtype=float) for k, v in prior_values.items()}
+    for name, value in log_posterior.fixed.items():
+        prior_values.setdefault(name, np.full(prior_draws, value))
+    prior_values.update(derived_quantities(prior_values, eps_r))
+    prior_group = {k: v.reshape(1, -1) for k, v in prior_values.items() if k in posterior}
+
+    dataset = log_posterior.dataset
+    observed = {obs: np.asarray(getattr(dataset, obs)) for obs in log_posterior.likelihood.names()}
+    constant = {"U": dataset.U}
+    constant.update(
+        {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
+    )
+    dims = {obs: ["obs_id"] for obs in ("F", "dC")}
+    dims["U"] = ["obs_id"]
+    coords = {"obs_id": np.arange(dataset.n)}
+    idata = az.from_dict(
+        posterior=posterior,
+        sample_stats={"lp": lp},
+        log_likelihood=log_likelihood,
+        observed_data=observed,
+        constant_data=constant,
+        prior=prior_group,
+        coords=coords,
+        dims=dims,
+    )
+    for name in idata.posterior.data_vars:
+        idata.posterior[name].attrs["units"] = UNITS.get(name, "1")
+    return idata
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    return {
+        "mean": float(np.mean(x)),
+        "sd": float(np.std(x, ddof=1)),
+        "q05": float(np.quantile(x, 0.05)),
+        "q50": float(np.quantile(x, 0.5)),
+        "q95": float(np.quantile(x, 0.95)),
+    }
+
+
+def summarise(
+    idata,
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    *,
+    burn: int,
+    thin: int,
+) -> dict[str, Any]:
+    """Per-parameter statistics, diagnostics and identifiability, as plain data."""
+    import arviz as az
+
+    post = idata.posterior
+    prior = idata.prior
+    names = [n for n in ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r") if n in post]
+    names += [n for n in log_posterior.names if n not in names]
+    # Diagnostics of quantities that vary (fixed parameters are constants).
+    varying = [n for n in names if np.ptp(post[n].values) > 0]
+    rhat = az.rhat(post, var_names=varying, method="rank")
+    ess_bulk = az.ess(post, var_names=varying, method="bulk")
+    ess_tail = az.ess(post, var_names=varying, method="tail")
+
+    # tau of every reported quantity, on the post-burn-in chains (max over ensembles).
+    eps_r = log_posterior.design.eps_r
+    tau_by_name: dict[str, float] = {}
+    per_ensemble = []
+    for c in result.chains:
+        chain = log_posterior.to_natural(c.chain[burn:])
+        vals = {n: chain[..., i] for i, n in enumerate(log_posterior.names)}
+        for name, value in log_posterior.fixed.items():
+            vals.setdefault(name, np.full(chain.shape[:2], value))
+        vals.update(derived_quantities(vals, eps_r))
+        per_ensemble.append(vals)
+    for name in names:
+        taus = []
+        for vals in per_ensemble:
+            series = vals[name]
+            if np.ptp(series) == 0:
+                taus.append(0.0)
+            else:
+                taus.append(float(autocorr_times(series[..., None])[0]))
+        tau_by_name[name] = max(taus)
+
+    parameters = {}
+    for name in names:
+        x = post[name].values.ravel()
+        entry = _stats(x)
+        fixed = name not in varying
+        entry.update(
+            {
+                "r_hat": None if fixed else float(rhat[name]),
+                "ess_bulk": None if fixed else float(ess_bulk[name]),
+                "ess_tail": None if fixed else float(ess_tail[name]),
+                "tau": tau_by_name[name],
+                "unit": UNITS.get(name, "1"),
+                "fixed": fixed,
+            }
+        )
+        if name in prior:
+            p = prior[name].values.ravel()
+            entry["prior"] = _stats(p)
+        parameters[name] = entry
+
+    identifiability = {}
+    C1p, C2p = post["C1"].values.ravel(), post["C2"].values.ravel()
+    C1r, C2r = prior["C1"].values.ravel(), prior["C2"].values.ravel()
+    for label, post_x, prior_x in (
+        ("C1_minus_C2", C1p - C2p, C1r - C2r),
+        ("C1_plus_C2", C1p + C2p, C1r + C2r),
+    ):
+        vp, vr = float(np.var(post_x, ddof=1)), float(np.var(prior_x, ddof=1))
+        identifiability[label] = {
+            "posterior_sd": vp**0.5,
+            "prior_sd": vr**0.5,
+            "contraction": 1.0 - vp / vr if vr > 0 and vp > 0 else None,
+        }
+    c_minus = identifiability["C1_minus_C2"]["contraction"]
+    c_plus = identifiability["C1_plus_C2"]["contraction"]
+    if c_minus is None or c_plus is None:
+        identifiability["statement"] = (
+            "C1 or C2 is fixed by the prior, so the C1 - C2 ridge is not explored in this run."
+        )
+    else:
+        identifiability["statement"] = (
+            "The force data determine mu0 = C1 - C2 (prior-to-posterior contraction "
+            f"{c_minus:.2f}); C1 + C2 is not seen by the model (eq. 10 depends on mu0 alone and "
+            f"the kinematics on U/H alone), so it follows the prior (contraction {c_plus:.2f}): "
+            "C1 and C2 one by one are known only through the prior."
+        )
+
+    acceptance = result.acceptance_fraction()
+    return {
+        "converged": bool(result.converged),
+        "status": result.status,
+        "parameters": parameters,
+        "identifiability": identifiability,
+        "acceptance_fraction": float(np.mean(acceptance)),
+        "acceptance_fraction_per_ensemble": [float(a) for a in acceptance],
+        "steps": int(result.steps),
+        "ensembles": len(result.chains),
+        "walkers": int(result.chains[0].chain.shape[1]),
+        "burn_in": int(burn),
+        "thin": int(thin),
+        "draws_per_ensemble": int(post.sizes["draw"]),
+        "tau_max": float(np.max(result.tau)),
+        "tau_history": [
+            {"steps": int(n), "tau_max": float(np.max(t))} for n, t in result.tau_history
+        ],
+        "theta_map": dict(
+            zip(
+                log_posterior.names,
+                map(float, log_posterior.to_natural(result.theta_map)),
+                strict=True,
+            )
+        ),
+        "sampled": list(log_posterior.names),
+        "fixed": {k: float(v) for k, v in log_posterior.fixed.items()},
+        "likelihood": log_posterior.likelihood.to_dict(),
+    }
+
+
+def run_directory(cfg: RunConfig, out: str | Path | None = None) -> Path:
+    """The run directory of ``cfg``: ``out``, or ``<run file's folder>/<name>``.
+
+    Raises
+    ------
+    ConfigError
+        ``cfg.name`` is not a plain directory name (``/``, ``..``, an absolute
+        path): a name from a file never leads outside the run file's folder.
+    """
+    if out is not None:
+        return Path(out)
+    check_run_name(cfg.name, cfg.source)
+    return safe_child(Path(cfg.source).resolve().parent, cfg.name)
+
+
+def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = None) -> RunOutcome:
+    """The outcome of a finished run, read from its ``summary.json`` (nothing is sampled).
+
+    Raises
+    ------
+    FileNotFoundError
+        The run directory holds no finished run.
+    """
+    cfg = config if isinstance(config, RunConfig) else load_run_config(config)
+    directory = run_directory(cfg, out)
+    summary = json.loads((directory / "summary.json").read_text(encoding="utf-8"))
+    return RunOutcome(directory, summary["status"], summary, None, [])
+
+
+def _write_netcdf(idata, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        idata.to_netcdf(str(tmp), engine="h5netcdf")
+
+
+class _ForeignCheckpoint(CheckpointError):
+    """A readable checkpoint of another configuration."""
+
+
+def verify_checkpoint(
+    path: str | Path, log_posterior: LogPosterior, settings: Any, fingerprint: str
+) -> int:
+    """Check a checkpoint before a run resumes from it; return its steps per ensemble.
+
+    Beyond :func:`bayes_tactile.inference.sampler.read_checkpoint` (readable, this
+    configuration's fingerprint, shapes, finite values, a random state), every stored
+    log-posterior must equal the log-posterior recomputed at the stored parameters,
+    and the acceptance counts must lie in ``0..steps``: a chain or log-probability
+    altered on disk is found even where HDF5 itself sees nothing wrong, and named by
+    ensemble, step and walker. Last, the SHA-256 stored with each ensemble is
+    recomputed (:func:`bayes_tactile.inference.sampler.ensemble_checksum`), which finds what
+    those checks cannot: a changed byte of the random state, or of a float below
+    their margin.
+
+    Parameters
+    ----------
+    path : path
+        ``chain.h5``; a missing file gives 0.
+    log_posterior : LogPosterior
+        The run's log-posterior (sampler coordinates).
+    settings : SamplerSettings
+    fingerprint : str
+
+    Returns
+    -------
+    int
+        Steps per ensemble (0: nothing to resume from).
+
+    Raises
+    ------
+    CheckpointError
+        The file cannot be trusted; the message says why.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        return 0
+    K, W, ndim = settings.ensembles, settings.walkers, len(log_posterior.sampler_names)
+    try:
+        with h5py.File(path, "r") as f:
+            found = f.attrs.get("fingerprint")
+    except Exception as err:  # h5py raises OSError, RuntimeError, ... for damaged files
+        raise CheckpointError(
+            f"{path}: not a readable HDF5 file ({type(err).__name__}: {err})"
+        ) from None
+    if found != fingerprint:
+        raise _ForeignCheckpoint(
+            f"{path}: checkpoint of another configuration "
+            f"(fingerprint {found!r}, expected {fingerprint!r})"
+        )
+    try:
+        chains = read_checkpoint(
+            path, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint, verify_checksum=False
+        )
+    except CheckpointError:
+        raise
+    except Exception as err:
+        raise CheckpointError(
+            f"{path}: checkpoint is corrupt ({type(err).__name__}: {err})"
+        ) from None
+    if not chains:
+        return 0
+    for k, c in enumerate(chains):
+        n = c.steps
+        accepted = np.asarray(c.accepted, dtype=float)
+        if accepted.shape != (W,) or not np.all(
+            (accepted >= 0) & (accepted <= n) & (accepted == np.round(accepted))
+        ):
+            raise CheckpointError(f"{path}: ensemble {k}: acceptance counts outside 0..{n}")
+        stored = np.asarray(c.log_prob, dtype=float)
+        if stored.shape != (n, W) or not np.all(np.isfinite(stored)):
+            raise CheckpointError(f"{path}: ensemble {k}: log-probabilities missing or not finite")
+        state = c.random_state
+        try:
+            sound = (
+                state[0] == "MT19937" and np.shape(state[1]) == (624,) and 0 <= int(state[2]) <= 624
+            )
+        except (TypeError, ValueError, IndexError):
+            sound = False
+        if not sound:
+            raise CheckpointError(f"{path}: ensemble {k}: the random state is not an MT19937 state")
+        flat = np.asarray(c.chain, dtype=float).reshape(n * W, ndim)
+        flat_lp = stored.reshape(n * W)
+        for start in range(0, n * W, 65536):
+            stop = min(start + 65536, n * W)
+            recomputed = np.asarray(log_posterior(flat[start:stop]), dtype=float)
+            expected = flat_lp[start:stop]
+            # The values are equal bit for bit (the log-posterior of a walker does not
+            # depend on the other rows); the margin only absorbs a change of summation
+            # order, far below what an altered byte of a float produces.
+            bad = ~(np.abs(recomputed - expected) <= 1e-11 * np.maximum(1.0, np.abs(expected)))
+            if bad.any():
+                i = start + int(np.flatnonzero(bad)[0])
+                raise CheckpointError(
+                    f"{path}: ensemble {k}, step {i // W + 1}, walker {i % W}: the stored "
+                    f"log-posterior {float(flat_lp[i])!r} is not the log-posterior "
+                    f"{float(recomputed[i - start])!r} of the stored parameters "
+                    "(the file was altered)"
+                )
+        # Last, what the checks above cannot see: a byte of the random state, or a
+        # change in a float below their margin.
+        check_checksum(path, k, c)
+    return chains[0].steps
+
+
+def _checkpoint_steps(path: Path) -> int:
+    """Steps per ensemble in a checkpoint that was written by this process (no verification)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return min(int(f[g].attrs["iteration"]) for g in f if g.startswith("ensemble_"))
+    except Exception:
+        return 0
+
+
+def _recover_checkpoint(
+    out_dir: Path,
+    log_posterior: LogPosterior,
+    cfg: RunConfig,
+    fingerprint: str,
+    note: Callable[[str], None],
+) -> int:
+    """Verify ``chain.h5`` (or fall back to ``chain.h5.prev``); return the steps to resume from."""
+    checkpoint, previous = out_dir / CHECKPOINT, out_dir / PREVIOUS
+    if not checkpoint.exists() and previous.exists():
+        os.replace(previous, checkpoint)
+        note(
+            f"{CHECKPOINT} is missing; using {PREVIOUS}, the checkpoint this run last resumed from"
+        )
+    try:
+        return verify_checkpoint(checkpoint, log_posterior, cfg.sampler, fingerprint)
+    except _ForeignCheckpoint as err:
+        bad = move_aside(out_dir, [CHECKPOINT, PREVIOUS, "config.json", "config.toml"])
+        note(
+            f"checkpoint not trusted ({err}); moved it and its configuration to {bad}; "
+            "starting clean"
+        )
+        return 0
+    except CheckpointError as err:
+        bad = move_aside(out_dir, [CHECKPOINT])
+        if not previous.exists():
+            note(
+                f"checkpoint not trusted ({err}); moved to {bad}; no earlier checkpoint: "
+                "starting clean"
+            )
+            return 0
+        try:
+            steps = verify_checkpoint(previous, log_posterior, cfg.sampler, fingerprint)
+        except CheckpointError as err_previous:
+            os.replace(previous, bad / PREVIOUS)
+            note(
+                f"checkpoint not trusted ({err}); moved to {bad}, with {PREVIOUS}, not trusted "
+                f"either ({err_previous}); starting clean"
+            )
+            return 0
+        os.replace(previous, checkpoint)
+        note(
+            f"checkpoint not trusted ({err}); moved to {bad}; falling back to {PREVIOUS}, the "
+            f"checkpoint at step {steps} of each ensemble"
+        )
+        return steps
+
+
+def _keep_previous(out_dir: Path) -> None:
+    """Hard-link the verified ``chain.h5`` as ``chain.h5.prev``, the run's fallback.
+
+    The sampler replaces ``chain.h5`` by a rename, never in place, so the link keeps
+    this state intact: no copy, and no extra space until the next checkpoint.
+    """
+    tmp = out_dir / f".{PREVIOUS}.tmp-{os.getpid()}"
+    try:
+        os.link(out_dir / CHECKPOINT, tmp)
+        os.replace(tmp, out_dir / PREVIOUS)
+    except OSError:
+        pass  # no hard links on this file system: no fallback, the run is unaffected
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
+def _check_startable(cfg: RunConfig, log_posterior: LogPosterior, prior: Any) -> None:
+    """Refuse, before anything is written, a run the sampler could not start."""
+    ndim = len(log_posterior.sampler_names)
+    walkers = cfg.sampler.walkers
+    if walkers < 2 * ndim:
+        raise ConfigError(
+            f"{cfg.source}: sampler.walkers = {walkers}: emcee needs at least 2 * {ndim} = "
+            f"{2 * ndim} walkers for the {ndim} sampled parameters {list(log_posterior.names)}"
+        )
+    if ndim == 0:
+        raise ConfigError(
+            f"{cfg.source}: the prior ({cfg.prior}) fixes every parameter: nothing to sample"
+        )
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.sampler.seed, 2]))
+    draws = log_posterior.to_sampler(log_posterior.pack(prior.sample(rng, START_DRAWS)))
+    if not np.any(np.isfinite(log_posterior(draws))):
+        raise ConfigError(
+            f"{cfg.source}: the log-posterior is -inf at all {START_DRAWS} draws from the prior "
+            f"({cfg.prior}): the data ({cfg.dataset}) sit where the prior has no mass under this "
+            "likelihood; widen the prior or the noise scale"
+        )
+
+
+def _undo(out_dir: Path, existed: bool, before: set[str], moved: Path | None) -> None:
+    """Put a run directory back as it was (a run that failed before its first checkpoint)."""
+    for name in ("config.json", "config.toml", PREVIOUS, ".lock"):
+        if name not in before:
+            with contextlib.suppress(OSError):
+                (out_dir / name).unlink()
+    if moved is not None:
+        for entry in moved.iterdir():
+            with contextlib.suppress(OSError):
+                os.replace(entry, out_dir / entry.name)
+        with contextlib.suppress(OSError):
+            moved.rmdir()
+    if not existed:
+        with contextlib.suppress(OSError):
+            out_dir.rmdir()
+
+
+def run(
+    config: str | Path | RunConfig,
+    *,
+    out: str | Path | None = None,
+    force: bool = False,
+    progress: bool | None = None,
+    stop_after_chunks: int | None = None,
+    command: list[str] | None = None,
+    on_message: Callable[[str], None] | None = None,
+) -> RunOutcome:
+    """Run (or resume) one calibration and write its run directory.
+
+    Parameters
+    ----------
+    config : path or RunConfig
+        Run file (TOML) or a parsed configuration.
+    out : path, optional
+        Run directory; default ``<run file's folder>/<name>``.
+    force : bool
+        Move a finished result aside (``replaced-<time>/``) and run again.
+    progress : bool, optional
+        Override the run file's progress bar setting.
+    stop_after_chunks : int, optional
+        Stop after this many chunks (the checkpoint is kept); for interruption tests.
+    command : list of str, optional
+        Command line to record.
+    on_message : callable, optional
+        Called with each message (checkpoint fallback, resume, moved results) when it
+        arises; the messages are also returned and stored in ``summary.json``.
+
+    Raises
+    ------
+    ResultExistsError
+        A finished result exists and ``force`` is false.
+    bayes_tactile.io.files.LockedError
+        Another process writes the directory.
+    bayes_tactile.io.files.OutputError
+        A file could not be written (disk full, read-only); the message names it and
+        what is intact.
+    ValueError
+        Invalid configuration, data or prior (file, key and reason named), or a run
+        that cannot start (too few walkers, a posterior that is zero at every prior
+        draw); nothing is written.
+    """
+    cfg = config if isinstance(config, RunConfig) else load_run_config(config)
+    out_dir = run_directory(cfg, out)
+    dataset = load_dataset(cfg.dataset)
+    check_domain(dataset, cfg.design.H)
+    prior = load_prior(cfg.prior)
+    log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    _check_startable(cfg, log_posterior, prior)
+    fingerprint = _fingerprint(cfg, dataset, prior)
+    messages: list[str] = []
+    show_progress = cfg.sampler.progress if progress is None else progress
+
+    def note(message: str) -> None:
+        messages.append(message)
+        if on_message is not None:
+            on_message(message)
+
+    existed = out_dir.is_dir()
+    before = set(os.listdir(out_dir)) if existed else set()
+    checkpoint = out_dir / CHECKPOINT
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(directory_lock(out_dir))
+        except OutputError:
+            if not existed:
+                with contextlib.suppress(OSError):
+                    out_dir.rmdir()
+            raise
+        moved = None
+        try:
+            remove_stale_temporaries(out_dir, RUN_FILES)
+            if (out_dir / "summary.json").exists() and not force:
+                raise ResultExistsError(
+                    f"{out_dir}: holds a finished run (summary.json); pass --force to move it to "
+                    "replaced-<time>/ and run again"
+                )
+            if force:
+                moved = move_aside(out_dir, RUN_FILES)
+                if moved is not None:
+                    note(f"moved the previous result to {moved}")
+            resume_from = _recover_checkpoint(out_dir, log_posterior, cfg, fingerprint, note)
+            resolved = cfg.to_dict()
+            resolved.update(
+                {
+                    "config_hash": cfg.config_hash(),
+                    "data_sha256": dataset.sha256,
+                    "prior_sha256": prior.sha256,
+                }
+            )
+            atomic_write_json(out_dir / "config.json", resolved)
+            if Path(cfg.source).is_file():
+                atomic_write_text(
+                    out_dir / "config.toml", Path(cfg.source).read_text(encoding="utf-8")
+                )
+            if resume_from:
+                _keep_previous(out_dir)
+                note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
+
+            result = _sample(
+                cfg,
+                log_posterior,
+                prior,
+                checkpoint,
+                fingerprint,
+                stop_after_chunks,
+                show_progress,
+                note,
+            )
+            if not (result.converged or result.steps >= cfg.sampler.max_steps):
+                return RunOutcome(out_dir, "interrupted", None, result, messages)
+            outcome = _finish(
+                cfg,
+                result,
+                log_posterior,
+                prior,
+                dataset,
+                fingerprint,
+                out_dir,
+                command,
+                messages,
+                note,
+            )
+        except BaseException:
+            if not checkpoint.exists():
+                _undo(out_dir, existed, before, moved)
+            raise
+        # Finished: the fallback is no longer needed.
+        with contextlib.suppress(OSError):
+            (out_dir / PREVIOUS).unlink()
+        return outcome
+
+
+def _sample(
+    cfg: RunConfig,
+    log_posterior: LogPosterior,
+    prior: Any,
+    checkpoint: Path,
+    fingerprint: str,
+    stop_after_chunks: int | None,
+    show_progress: bool,
+    note: Callable[[str], None],
+) -> SamplingResult:
+    """Run or resume the sampler; a checkpoint the sampler itself refuses is moved aside."""
+    out_dir = checkpoint.parent
+    bar = None
+    if show_progress:
+        from tqdm.auto import tqdm
+
+        total = cfg.sampler.max_steps * cfg.sampler.ensembles
+        bar = tqdm(total=total, desc=cfg.name, unit="step", leave=False)
+
+    def sample() -> SamplingResult:
+        return run_ensembles(
+            log_posterior,
+            log_posterior.sampler_names,
+            lambda rng, n: log_posterior.to_sampler(log_posterior.pack(prior.sample(rng, n))),
+            cfg.sampler,
+            mode_objective=log_posterior.mode_objective,
+            checkpoint=checkpoint,
+            fingerprint=fingerprint,
+            stop_after_chunks=stop_after_chunks,
+            progress_bar=bar,
+        )
+
+    try:
+        try:
+            return sample()
+        except CheckpointError as err:
+            bad = move_aside(out_dir, [CHECKPOINT, PREVIOUS])
+            note(f"checkpoint not trusted ({err}); moved to {bad}; starting clean")
+            return sample()
+    except OSError as err:
+        # The checkpoint is written through a copy (chain.h5.tmp) and a rename: the
+        # failed copy is removed, chain.h5 is the last complete checkpoint.
+        with contextlib.suppress(OSError):
+            (out_dir / f"{CHECKPOINT}.tmp").unlink()
+        steps = _checkpoint_steps(checkpoint) if checkpoint.exists() else 0
+        intact = (
+            f"the last complete checkpoint (step {steps} of each ensemble) is intact; free space "
+            "or make the directory writable and run again to resume"
+            if steps
+            else "no checkpoint was written"
+        )
+        raise OutputError(checkpoint, err, intact) from err
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _finish(
+    cfg: RunConfig,
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    prior: Any,
+    dataset: Dataset,
+    fingerprint: str,
+    out_dir: Path,
+    command: list[str] | None,
+    messages: list[str],
+    note: Callable[[str], None],
+) -> RunOutcome:
+    """Write posterior.nc, then summary.json (whose presence marks a finished run)."""
+    burn, thin = burn_and_thin(result.tau)
+    if burn >= result.steps:
+        burn, thin = result.steps // 2, 1
+        note("tau exceeds half the chain: burn-in set to half the chain (not converged)")
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.sampler.seed, 1]))
+    idata = build_inference_data(
+        result,
+        log_posterior,
+        prior,
+        burn=burn,
+        thin=thin,
+        prior_draws=cfg.sampler.prior_draws,
+        rng=rng,
+    )
+    rerun = (
+        f"{CHECKPOINT} holds the complete chain: free space or make the directory writable and run "
+        "again to write the results (nothing is sampled again)"
+    )
+    try:
+        _write_netcdf(idata, out_dir / "posterior.nc")
+    except OutputError as err:
+        raise OutputError(err.filename, err, rerun) from err
+    summary = summarise(idata, result, log_posterior, burn=burn, thin=thin)
+    summary.update(
+        {
+            "name": cfg.name,
+            "seed": cfg.sampler.seed,
+            "versions": versions(),
+            "config_hash": cfg.config_hash(),
+            "data_sha256": dataset.sha256,
+            "prior_sha256": prior.sha256,
+            "fingerprint": fingerprint,
+            "dataset": cfg.dataset,
+            "prior": cfg.prior,
+            "command": command if command is not None else list(sys.argv),
+            "messages": messages,
+        }
+    )
+    try:
+        atomic_write_json(out_dir / "summary.json", summary)
+    except OutputError as err:
+        raise OutputError(err.filename, err, rerun) from err
+    return RunOutcome(out_dir, result.status, summary, result, messages)
