@@ -1,0 +1,20 @@
+"""The one base class of the errors a user can cause.
+
+Every error that means "this input (file, key, value, directory) is not acceptable"
+derives from :class:`UserError`; the command line prints such an error as one line
+and exits with status 2. Anything else that escapes a command is a bug: it keeps its
+traceback and exit status 1.
+"""
+
+from __future__ import annotations
+
+__all__ = ["UserError"]
+
+
+class UserError(Exception):
+    """An input the package refuses, with a message naming file, key, value and what is allowed.
+
+    A mixin base: concrete errors also derive from :class:`ValueError` (bad values) or
+    :class:`OSError` (files that cannot be written), so ``except ValueError`` keeps
+    working for callers that used it before.
+    """

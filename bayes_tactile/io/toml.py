@@ -1,0 +1,280 @@
+"""The one TOML reader of bayes_tactile, its key check and typed getters, and the writer.
+
+Every TOML file the package reads (run, prior, sensor, compare, campaign and SBC
+files) goes through :func:`read_toml`, so each one has the same protection:
+
+* only a regular file is read (a FIFO would block for ever, ``/dev/zero`` would
+  never end), and at most ``max_bytes`` of it, counted while reading, not from
+  ``stat`` (which says 0 for device files);
+* text must be UTF-8 and valid TOML; a document nested so deep that the parser
+  recurses out is refused like any other invalid file;
+* every message starts with the file's path.
+
+:func:`check_keys` refuses unknown keys with the allowed ones named;
+:func:`get_table`, :func:`get_str`, :func:`get_int`, :func:`get_float` and
+:func:`get_bool` return a typed value or raise naming file, key and value.
+:func:`dumps_toml` writes TOML (via ``tomli_w``) and checks the text reads back equal.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from bayes_tactile.io.errors import UserError
+
+__all__ = [
+    "TomlError",
+    "DEFAULT_MAX_BYTES",
+    "read_toml",
+    "parse_toml",
+    "check_keys",
+    "get_table",
+    "get_str",
+    "get_int",
+    "get_float",
+    "get_bool",
+    "dumps_toml",
+]
+
+#: TOML inputs are short hand-written files; anything larger cannot be one.
+DEFAULT_MAX_BYTES = 1_000_000
+
+
+class TomlError(UserError, ValueError):
+    """A TOML file that cannot be read, or a key in it with an invalid value."""
+
+
+def read_bounded(path: Path, max_bytes: int, *, what: str, error: type[Exception]) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``, else ``error`` naming the file.
+
+    Refuses before reading anything that is not a regular file (a directory, a FIFO, a
+    device such as ``/dev/zero``), and counts the bytes while reading, so a file that
+    grows, or one whose size ``stat`` does not know, cannot exhaust memory.
+    """
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except (OSError, ValueError) as err:
+        raise error(f"{path}: cannot read {what} ({_reason(err)})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise error(f"{path}: is a directory; give a {what}")
+    if not stat.S_ISREG(info.st_mode):
+        raise error(f"{path}: not a regular file (a device, FIFO or socket); give a {what}")
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as handle:
+            data = handle.read(max_bytes + 1)
+    except OSError as err:
+        raise error(f"{path}: cannot read {what} ({_reason(err)})") from None
+    if len(data) > max_bytes:
+        raise error(f"{path}: larger than {max_bytes} bytes; a {what} is limited to {max_bytes}")
+    return data
+
+
+def _reason(err: BaseException) -> str:
+    return err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+
+
+def parse_toml(text: str, *, source: str, error: type[Exception] = TomlError) -> dict[str, Any]:
+    """Parse TOML ``text``; ``error`` names ``source`` and the parser's reason."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{source}: invalid TOML ({err})") from None
+    except RecursionError:
+        raise error(f"{source}: invalid TOML (nested too deeply to read)") from None
+
+
+def read_toml(
+    path: str | os.PathLike[str],
+    *,
+    what: str = "TOML file",
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    error: type[Exception] = TomlError,
+) -> dict[str, Any]:
+    """Read a TOML file with the protections of this module.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        What the file is ("run file", "prior file"), used in messages.
+    max_bytes : int
+        Refuse files larger than this.
+    error : exception type
+        Raised (with a one-line message starting with the path) for every failure.
+
+    Raises
+    ------
+    error
+        Missing, not a regular file, too large, not UTF-8, or not valid TOML.
+    """
+    path = Path(path)
+    data = read_bounded(path, max_bytes, what=what, error=error)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: not UTF-8 text ({err})") from None
+    return parse_toml(text, source=str(path), error=error)
+
+
+def _where(source: str, table: str | None) -> str:
+    return f"{source}: [{table}]" if table else f"{source}:"
+
+
+def check_keys(
+    mapping: Mapping[str, Any],
+    allowed: Iterable[str],
+    *,
+    source: str,
+    table: str | None = None,
+    required: Iterable[str] = (),
+    error: type[Exception] = TomlError,
+) -> None:
+    """Refuse keys of ``mapping`` not in ``allowed``, and missing ``required`` ones.
+
+    Messages read ``FILE: [TABLE] unknown key(s) ['x']; allowed: [...]``.
+    """
+    allowed = sorted(set(allowed))
+    unknown = sorted(set(mapping) - set(allowed))
+    if unknown:
+        raise error(f"{_where(source, table)} unknown key(s) {unknown}; allowed: {allowed}")
+    missing = [key for key in required if key not in mapping]
+    if missing:
+        raise error(f"{_where(source, table)} missing key(s) {missing}")
+
+
+def _key(table: str | None, key: str) -> str:
+    return f"{table}.{key}" if table else key
+
+
+_MISSING = object()
+
+
+def get_table(
+    mapping: Mapping[str, Any],
+    key: str,
+    *,
+    source: str,
+    error: type[Exception] = TomlError,
+) -> dict[str, Any]:
+    """``mapping[key]`` as a table (``{}`` if absent), else ``error``."""
+    value = mapping.get(key, {})
+    if not isinstance(value, dict):
+        raise error(f"{source}: [{key}] must be a table, not {type(value).__name__}")
+    return value
+
+
+def get_str(
+    mapping: Mapping[str, Any],
+    key: str,
+    *,
+    source: str,
+    table: str | None = None,
+    default: Any = _MISSING,
+    choices: Iterable[str] | None = None,
+    error: type[Exception] = TomlError,
+) -> str:
+    """``mapping[key]`` as a non-empty string (one of ``choices`` if given)."""
+    value = _value(mapping, key, default, source, table, error)
+    if not isinstance(value, str) or not value:
+        raise error(f"{source}: {_key(table, key)} = {value!r}: must be a non-empty string")
+    if choices is not None and value not in set(choices):
+        raise error(
+            f"{source}: {_key(table, key)} = {value!r}: must be one of {sorted(set(choices))}"
+        )
+    return value
+
+
+def get_int(
+    mapping: Mapping[str, Any],
+    key: str,
+    *,
+    source: str,
+    table: str | None = None,
+    default: Any = _MISSING,
+    minimum: int | None = None,
+    maximum: int | None = None,
+    error: type[Exception] = TomlError,
+) -> int:
+    """``mapping[key]`` as an integer in ``[minimum, maximum]`` (booleans refused)."""
+    value = _value(mapping, key, default, source, table, error)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise error(f"{source}: {_key(table, key)} = {value!r}: must be an integer")
+    _check_range(value, minimum, maximum, source, _key(table, key), error)
+    return value
+
+
+def get_float(
+    mapping: Mapping[str, Any],
+    key: str,
+    *,
+    source: str,
+    table: str | None = None,
+    default: Any = _MISSING,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    error: type[Exception] = TomlError,
+) -> float:
+    """``mapping[key]`` as a finite float in ``[minimum, maximum]`` (ints accepted)."""
+    value = _value(mapping, key, default, source, table, error)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise error(f"{source}: {_key(table, key)} = {value!r}: must be a number")
+    if not math.isfinite(value):
+        raise error(f"{source}: {_key(table, key)} = {value!r}: must be finite")
+    _check_range(value, minimum, maximum, source, _key(table, key), error)
+    return float(value)
+
+
+def get_bool(
+    mapping: Mapping[str, Any],
+    key: str,
+    *,
+    source: str,
+    table: str | None = None,
+    default: Any = _MISSING,
+    error: type[Exception] = TomlError,
+) -> bool:
+    """``mapping[key]`` as a boolean (``true``/``false``, not 0/1)."""
+    value = _value(mapping, key, default, source, table, error)
+    if not isinstance(value, bool):
+        raise error(f"{source}: {_key(table, key)} = {value!r}: must be true or false")
+    return value
+
+
+def _value(mapping, key, default, source, table, error):
+    if key in mapping:
+        return mapping[key]
+    if default is _MISSING:
+        raise error(f"{_where(source, table)} missing key {key!r}")
+    return default
+
+
+def _check_range(value, minimum, maximum, source, key, error):
+    if minimum is not None and value < minimum or maximum is not None and value > maximum:
+        low = "-inf" if minimum is None else minimum
+        high = "inf" if maximum is None else maximum
+        raise error(f"{source}: {key} = {value!r}: must lie in [{low}, {high}]")
+
+
+def dumps_toml(document: Mapping[str, Any]) -> str:
+    """TOML text of ``document`` (``tomli_w``), checked to read back equal.
+
+    Raises
+    ------
+    ValueError
+        The document holds something TOML cannot represent faithfully.
+    """
+    import tomli_w
+
+    text = tomli_w.dumps(dict(document))
+    if tomllib.loads(text) != dict(document):
+        raise ValueError("document does not survive a TOML round trip")
+    return text
