@@ -1,4 +1,4 @@
-"""Tests of the deterministic least-squares baseline, bayes_tactile.inference.baseline (NOTES point 12)."""
+"""Tests of the deterministic least-squares baseline, bayes_tactile.inference.baseline (docs/paper.md §12)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from bayes_tactile.physics.design import PAPER
 
 # Section 5.2 of the paper.
 Q_PAPER, GAMMA_PAPER = 0.2469, -0.2720
-# Stated mu0 (section 5.1); its own C10, C01 give 2 (70.25 + 39.53) = 219.56 kPa (NOTES 7).
+# Stated mu0 (section 5.1); its own C10, C01 give 2 (70.25 + 39.53) = 219.56 kPa (docs/paper.md §7).
 MU0_STATED, MU0_FROM_C = 224.02e3, 219.56e3
 
 
@@ -68,14 +68,14 @@ def test_capacitance_fit_reproduces_paper_q_and_gamma(fit):
     """q = 0.2469 (eps_r = 2.48) and gamma = -0.2720 to 2%.
 
     The paper's values are a least-squares fit to the same five points, printed to 4
-    digits; eps_r = 2.48 is itself inferred to ~0.2% (NOTES point 5). The fit's own
+    digits; eps_r = 2.48 is itself inferred to ~0.2% (docs/paper.md §5). The fit's own
     standard errors are ~8% (q) and ~18% (gamma), so 2% checks that the fit lands on
     the paper's minimum, not merely somewhere plausible.
     """
     assert fit.eps_r == 2.48
     assert fit.q == pytest.approx(Q_PAPER, rel=0.02)
     assert fit.gamma == pytest.approx(GAMMA_PAPER, rel=0.02)
-    # Only the product q eps_r is identifiable (NOTES point 5).
+    # Only the product q eps_r is identifiable (docs/paper.md §5).
     assert fit.q * fit.eps_r == pytest.approx(fit.q_eps_r, rel=1e-15)
     assert fit.q_se * fit.eps_r == pytest.approx(fit.q_eps_r_se, rel=1e-15)
 
@@ -93,7 +93,7 @@ def test_force_fit_near_stated_mu0(fit):
     """The closed-form least squares of eq. 10 over all five points lands near 224 kPa.
 
     Table 1's forces are printed to 4-5 digits (< 1e-4 relative); the paper minimised
-    the same squared error with Nelder-Mead (NOTES point 12). 0.5% covers the
+    the same squared error with Nelder-Mead (docs/paper.md §12). 0.5% covers the
     difference in procedure and is tight enough to tell 224.02 kPa from the 219.56 kPa
     of its own C10, C01 (2% apart).
     """
@@ -129,7 +129,7 @@ def test_residual_rms(table1, fit):
     assert fit.capacitance_rms_F == pytest.approx(
         np.sqrt(np.mean((table1.dC - dC_pred) ** 2)), rel=1e-9
     )
-    # The 90 um force (1.5792 N, NOTES point 8) dominates the force residual.
+    # The 90 um force (1.5792 N, docs/paper.md §8) dominates the force residual.
     resid = np.abs(table1.F - F_pred)
     assert int(np.argmax(resid)) == 2
 

@@ -88,7 +88,7 @@ def test_fit_json_design_changes_the_answer(capsys, tmp_path):
     design_file = tmp_path / "sensor.toml"
     design_file.write_text("[design]\neps_r = 2.8\n", encoding="utf-8")
     result = _fit_json(capsys, "--design", str(design_file))
-    # q eps_r is what the data determine (NOTES point 5): unchanged to the optimiser's
+    # q eps_r is what the data determine (docs/paper.md §5): unchanged to the optimiser's
     # conditioning (1e-8); q alone moves as 1/eps_r.
     baseline = _fit_json(capsys)
     assert result["q_eps_r"] == pytest.approx(baseline["q_eps_r"], rel=1e-8)

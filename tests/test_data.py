@@ -43,14 +43,14 @@ def test_paper_table1_in_si_units():
     assert ds.observables() == ("F", "dC")
     np.testing.assert_allclose(ds.U, np.array(TABLE1_U_UM) * 1e-6, rtol=ULP, atol=0)
     np.testing.assert_allclose(ds.F, TABLE1_F_N, rtol=0, atol=0)
-    # The file declares dC_convention C0 - C, so dC = C - C0 = -(table value) (NOTES point 4).
+    # The file declares dC_convention C0 - C, so dC = C - C0 = -(table value) (docs/paper.md §4).
     assert ds.metadata["dC_convention"] == "C0 - C"
     np.testing.assert_allclose(ds.dC, -np.array(TABLE1_DC_FF) * 1e-15, rtol=ULP, atol=0)
     assert np.all(ds.dC < 0)
 
 
 def test_paper_table1_ships_the_90um_force_as_published():
-    """NOTES point 8: 1.5792 N at 90 um, below the 60 um force, never corrected."""
+    """docs/paper.md §8: 1.5792 N at 90 um, below the 60 um force, never corrected."""
     ds = load_dataset("paper-table1")
     assert ds.F[2] == 1.5792
     assert ds.F[2] < ds.F[1]

@@ -37,7 +37,7 @@ def test_paper_design_is_section_3_1():
     for name, micrometres in SECTION_3_1_UM.items():
         # One unit conversion (x 1e-6): within an ulp or two.
         assert math.isclose(getattr(PAPER, name), micrometres * 1e-6, rel_tol=4e-16), name
-    # Not in the paper; NOTES point 5 (2.48 reproduces Table 1 with q = 0.2469).
+    # Not in the paper; docs/paper.md §5 (2.48 reproduces Table 1 with q = 0.2469).
     assert PAPER.eps_r == 2.48
 
 

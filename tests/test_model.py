@@ -1,7 +1,7 @@
 """Tests of the forward model, bayes_tactile.physics.model (eqs. 1-14 of Kalayeh & Charalambides 2018).
 
 Known answers come from the paper (section 3.1 geometry, Table 1, eq. 18) and from
-/work/shared/paper/NOTES.md; every tolerance carries a comment saying where it comes from.
+docs/paper.md; every tolerance carries a comment saying where it comes from.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ TABLE1_DC = np.array([1.3710, 2.5004, 3.0618, 3.8438, 4.6920]) * 1e-15
 # Eq. 18 (inverse FE analysis): C10, C01; eq. 15: mu0 = C1 - C2 = 2 (C10 + C01).
 C10, C01 = 70.25e3, 39.53e3
 MU0_PAPER = 2.0 * (C10 + C01)
-# Section 5.2: q, gamma; eps_r = 2.48 (NOTES point 5, the design's value).
+# Section 5.2: q, gamma; eps_r = 2.48 (docs/paper.md §5, the design's value).
 Q_PAPER, GAMMA_PAPER = 0.2469, -0.2720
 
 # U/H values spanning the domain, up to a hair below its edge U/H < 0.8893.
@@ -62,7 +62,7 @@ def _alpha(ratio: float) -> float:
 
 
 def test_domain_edge_constant():
-    # alpha H = 1.6718 (U/H)^0.5313 = pi/2 at the edge of the domain (NOTES point 10):
+    # alpha H = 1.6718 (U/H)^0.5313 = pi/2 at the edge of the domain (docs/paper.md §10):
     # the constant must reproduce pi/2 to rounding (a few ulps of the pow) and 0.8893.
     assert 1.6718 * U_OVER_H_MAX**0.5313 == pytest.approx(math.pi / 2, rel=4 * EPS)
     assert round(U_OVER_H_MAX, 4) == 0.8893
@@ -71,7 +71,7 @@ def test_domain_edge_constant():
 @pytest.mark.parametrize("ratio", RATIOS)
 @pytest.mark.parametrize("x_over_h", [1e-3, 0.1, 0.6, 0.7, 1.0])
 def test_g_equals_quadrature_of_inverse_f(ratio, x_over_h):
-    """Eq. 3: g(x2) is the integral of 1/f from 0 to x2 (NOTES point 1)."""
+    """Eq. 3: g(x2) is the integral of 1/f from 0 to x2 (docs/paper.md §1)."""
     a = _alpha(ratio)
     x2 = x_over_h * H
     # quad must beat 50 eps relative; ask for 1e-13. 1/f is analytic on [0, H] (f >= 1
@@ -112,7 +112,7 @@ def _five_point_derivative(fun, x, h):
 @pytest.mark.parametrize("ratio", [1e-3, 0.03, 0.1, 0.3, 0.6])
 @pytest.mark.parametrize("x_over_h", [0.05, 0.3, 0.6, 0.7, 0.95])
 def test_incompressibility_f_times_g_prime_is_one(ratio, x_over_h):
-    """Plane strain, incompressible: det F = f g' = 1 (NOTES point 1).
+    """Plane strain, incompressible: det F = f g' = 1 (docs/paper.md §1).
 
     Complex step is not available: the model casts its inputs to float. A 5-point
     stencil is used instead, with a tolerance derived from its error terms.
@@ -147,7 +147,7 @@ def test_f_prime_is_derivative_of_f(ratio):
 
 
 def test_top_surface_is_not_at_H_minus_U():
-    """NOTES point 9: g(H)/H = 0.9776 at U/H = 0.03, not 0.97 (model discrepancy)."""
+    """docs/paper.md §9: g(H)/H = 0.9776 at U/H = 0.03, not 0.97 (model discrepancy)."""
     a = _alpha(0.03)
     top = float(model.g(H, a, H)) / H
     # 0.9776 is printed to 4 decimals: half a unit of the last digit.
@@ -171,12 +171,12 @@ def test_stretch_and_effective_length():
 
 
 def test_electrode_geometry_at_30um_matches_notes():
-    """NOTES points 2, 3: t_e = 97.06 um, d_e = 20.58 um at U = 30 um."""
+    """docs/paper.md §2, §3: t_e = 97.06 um, d_e = 20.58 um at U = 30 um."""
     t_e, d_e = model.electrode_geometry(30e-6, PAPER)
     # Printed to 0.01 um: half a unit of the last digit.
     assert abs(float(t_e) * 1e6 - 97.06) <= 0.005
     assert abs(float(d_e) * 1e6 - 20.58) <= 0.005
-    # Eq. 13 as printed (wrong sign) gives T_e - (t_e - T_e) = 102.9 um (NOTES point 2).
+    # Eq. 13 as printed (wrong sign) gives T_e - (t_e - T_e) = 102.9 um (docs/paper.md §2).
     assert abs((2 * PAPER.T_e - float(t_e)) * 1e6 - 102.9) <= 0.05
 
 
@@ -194,7 +194,7 @@ def test_electrode_thins_and_gap_widens(ratio):
 
 
 def test_mu0_from_paper_constants():
-    # NOTES point 7: 2 (C10 + C01) = 219.56 kPa (the paper states 224.02).
+    # docs/paper.md §7: 2 (C10 + C01) = 219.56 kPa (the paper states 224.02).
     assert MU0_PAPER == pytest.approx(219.56e3, abs=0.005e3)
 
 
@@ -204,14 +204,14 @@ def test_contact_force_reproduces_table1():
     C10 and C01 came from a finite-element inverse analysis (eq. 18), not from a fit
     of eq. 10, so eq. 10's relative residuals against Table 1 are up to ~9% (8.7% at
     120 um). Tolerance 10%: that spread plus a small margin. The 90 um point
-    (1.5792 N, below the 60 um force, NOTES point 8) is 50% off and must fail it.
+    (1.5792 N, below the 60 um force, docs/paper.md §8) is 50% off and must fail it.
     """
     F = model.contact_force(TABLE1_U, MU0_PAPER, PAPER)
     rel = F / TABLE1_F - 1.0
     good = np.array([True, True, False, True, True])
     assert np.all(np.abs(rel[good]) <= 0.10), rel
     assert abs(rel[2]) > 0.10, rel
-    # 2.5792 N would sit on the trend (NOTES point 8).
+    # 2.5792 N would sit on the trend (docs/paper.md §8).
     assert abs(float(F[2]) / 2.5792 - 1.0) <= 0.10
 
 
@@ -244,10 +244,10 @@ def test_force_grows_with_indentation(r1, r2):
 
 
 def test_capacitance_change_is_negative_and_matches_table1():
-    """NOTES points 4, 5: C - C0 < 0; |dC| matches Table 1 with q = 0.2469, eps_r = 2.48.
+    """docs/paper.md §4, §5: C - C0 < 0; |dC| matches Table 1 with q = 0.2469, eps_r = 2.48.
 
     The paper's q, gamma are a two-parameter least-squares fit to these five points;
-    the residuals of that fit are 'a few per cent' (NOTES point 5), the largest 6.2%
+    the residuals of that fit are 'a few per cent' (docs/paper.md §5), the largest 6.2%
     at 60 um. Tolerance 7%: the largest residual plus the effect of the 4-digit
     rounding of q, gamma and the 3-digit eps_r (< 0.5%).
     """
@@ -340,7 +340,7 @@ def test_broadcasting_walkers_against_data(walkers, ratios, seed):
 @example(ratio=float(np.nextafter(U_OVER_H_MAX, 0.0)))
 @example(ratio=U_OVER_H_MAX * (1 - 1e-12))
 def test_outputs_finite_everywhere_in_domain(ratio):
-    """A sampler must never see NaN inside the domain (NOTES point 10)."""
+    """A sampler must never see NaN inside the domain (docs/paper.md §10)."""
     U = ratio * H
     if not model.in_domain(U, H):  # ratio*H/H may round across the edge
         return

@@ -417,7 +417,7 @@ def test_c10_and_c01_tables_become_c1_and_c2():
     assert isinstance(c2, Affine) and c2.scale == -2.0
     assert c1.mean == pytest.approx(140.5e3, rel=1e-12)
     assert c2.mean == pytest.approx(-79.06e3, rel=1e-12)
-    assert c1.mean - c2.mean == pytest.approx(219.56e3, rel=1e-12)  # NOTES.md point 7
+    assert c1.mean - c2.mean == pytest.approx(219.56e3, rel=1e-12)  # docs/paper.md §7
     # The marginals of the tables as written come back through the aliases.
     x = np.linspace(30e3, 110e3, 9)
     np.testing.assert_allclose(

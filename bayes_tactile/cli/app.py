@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
 def _cmd_fit(args: argparse.Namespace) -> int:
     from bayes_tactile.data.dataset import check_domain, load_dataset
     from bayes_tactile.inference.baseline import fit_baseline
+    from bayes_tactile.physics import paper
     from bayes_tactile.physics.design import PAPER, load_design
 
     dataset = load_dataset(args.data)
@@ -50,17 +51,17 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             f"{fit.mu0_Pa / 1e3:.2f}",
             f"{fit.mu0_Pa_se / 1e3:.2f}",
             "kPa",
-            "219.56 (eq. 18)",
+            f"{paper.PARAMETERS['mu0'] / 1e3:.2f} (eq. 18)",
         ),
         (
             "q * eps_r",
             f"{fit.q_eps_r:.4f}",
             f"{fit.q_eps_r_se:.4f}",
             "-",
-            f"{0.2469 * design.eps_r:.4f}",
+            f"{paper.Q * design.eps_r:.4f}",
         ),
-        (f"q (eps_r = {design.eps_r:g})", f"{fit.q:.4f}", f"{fit.q_se:.4f}", "-", "0.2469"),
-        ("gamma", f"{fit.gamma:.4f}", f"{fit.gamma_se:.4f}", "-", "-0.2720"),
+        (f"q (eps_r = {design.eps_r:g})", f"{fit.q:.4f}", f"{fit.q_se:.4f}", "-", f"{paper.Q}"),
+        ("gamma", f"{fit.gamma:.4f}", f"{fit.gamma_se:.4f}", "-", f"{paper.GAMMA:.4f}"),
     ]
     print(f"Deterministic least-squares baseline on {dataset.name} ({dataset.n} points, all used)")
     header = ("parameter", "estimate", "std. error", "unit", "paper")

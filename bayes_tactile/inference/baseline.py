@@ -1,9 +1,9 @@
-"""Deterministic baseline: the paper's own least-squares fits (NOTES.md point 12).
+"""Deterministic baseline: the paper's own least-squares fits (docs/paper.md §12).
 
 * mu0 from the force data: eq. 10 is linear in mu0, so the least-squares estimate
   is closed-form, ``mu0 = sum(K F) / sum(K^2)`` with ``K = F/mu0`` from the model.
 * ``q * eps_r`` and gamma from the capacitance data: non-linear least squares of
-  eq. 12 (the product is all the data can determine, NOTES.md point 5).
+  eq. 12 (the product is all the data can determine, docs/paper.md §5).
 
 Standard errors are the usual ``s^2 (J^T J)^-1`` with ``s^2 = RSS / (n - p)``.
 A Bayesian posterior with flat priors and Gaussian noise has its mode here.

@@ -3,7 +3,7 @@
 Pure functions of arrays (numpy and scipy only). The model sees the Mooney-Rivlin
 constants only through ``mu0 = C1 - C2`` (eq. 10) and the capacitance only through
 ``q * eps_r`` and ``gamma`` (eq. 12), so of the four material parameters the data
-can fix at most three combinations (NOTES.md points 5 and 6); the fourth,
+can fix at most three combinations (docs/paper.md §5, §6); the fourth,
 ``C1 + C2``, stays where the prior puts it. The functions here measure that from
 the draws instead of assuming it:
 

@@ -3,7 +3,7 @@
 Each observable (``F``, ``dC``) has its own :class:`ObservableLikelihood`:
 
 * ``family``: ``"normal"`` or ``"student_t"`` (heavy tails; a point like Table 1's
-  90 um force, NOTES.md point 8, is down-weighted instead of dragging mu0);
+  90 um force, docs/paper.md §8, is down-weighted instead of dragging mu0);
 * ``noise``: ``"absolute"`` (sd ``sigma`` in the observable's unit) or
   ``"proportional"`` (sd ``sigma_rel * |model|``);
 * ``sigma``: ``"sampled"`` (a parameter with a prior) or a fixed value, for a user
@@ -162,7 +162,7 @@ class LikelihoodConfig:
 
 
 #: The default for the paper's five points (README, "Why this likelihood"): the force
-#: has one suspicious point (90 um, NOTES.md point 8), so a Student-t with nu = 4
+#: has one suspicious point (90 um, docs/paper.md §8), so a Student-t with nu = 4
 #: (finite variance, heavy tails) keeps it from dragging mu0; nu is fixed because five
 #: points cannot determine a tail weight. The capacitance points sit on a smooth trend
 #: and are modelled as Gaussian. Both noise scales are unknown and sampled; absolute

@@ -19,8 +19,8 @@ A prior file has one table per parameter and optional top-level ``title`` and
 
 Inside, every distribution is on the canonical parameters in SI units:
 ``C1``, ``C2`` [Pa] (a ``[C10]`` or ``[C01]`` table becomes a distribution of
-``C1 = 2 C10`` or ``C2 = -2 C01`` through :class:`Affine`, eq. 15 and NOTES.md
-point 7), ``q``, ``gamma`` [-], and the noise parameters the likelihoods use:
+``C1 = 2 C10`` or ``C2 = -2 C01`` through :class:`Affine`, eq. 15 and docs/paper.md
+§7), ``q``, ``gamma`` [-], and the noise parameters the likelihoods use:
 ``sigma_F`` [N], ``sigma_F_rel`` [-], ``nu_F`` [-], ``sigma_dC`` [F],
 ``sigma_dC_rel`` [-], ``nu_dC`` [-].
 
@@ -33,8 +33,8 @@ with ``nu < 1`` has no mean); this is advice, not enforced.
 The joint prior is the product of the marginals restricted to the physical region
 ``mu0 = C1 - C2 > 0`` (the initial shear modulus, eq. 6) and to strictly positive
 ``q``, ``sigma_*`` and ``nu_*``. The force data constrain only ``C1 - C2`` and the
-capacitance data constrain only ``q * eps_r`` and ``gamma`` (NOTES.md points 5
-and 6), so ``C1`` and ``C2`` one by one are known only through this prior.
+capacitance data constrain only ``q * eps_r`` and ``gamma`` (docs/paper.md §5
+and §6), so ``C1`` and ``C2`` one by one are known only through this prior.
 
 Nothing here evaluates text from a file: the distributions come from a fixed
 registry, :data:`DISTRIBUTIONS`.
@@ -954,7 +954,7 @@ NOISE_PARAMETERS = PARAMETERS[4:]
 #: Parameters that must be strictly positive: the prior's support may not reach below 0.
 POSITIVE_PARAMETERS = ("q", *NOISE_PARAMETERS)
 #: Alternative tables: name -> (canonical name, factor) with canonical = factor * name
-#: (eq. 15: C1 = 2 C10, C2 = -2 C01; NOTES.md point 7).
+#: (eq. 15: C1 = 2 C10, C2 = -2 C01; docs/paper.md §7).
 ALIASES: Mapping[str, tuple[str, float]] = MappingProxyType(
     {"C10": ("C1", 2.0), "C01": ("C2", -2.0)}
 )

@@ -12,11 +12,13 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.physics import paper
+
 __all__ = ["SensorDesign", "PAPER", "design_from_mapping", "load_design", "DesignError"]
 
 #: Largest admissible U/H: eq. 4 gives alpha*H = 1.6718 (U/H)^0.5313 and eq. 2 needs
 #: tan(alpha*H), so alpha*H < pi/2, that is U/H < (pi / 2 / 1.6718)^(1 / 0.5313).
-U_OVER_H_MAX = (math.pi / 2.0 / 1.6718) ** (1.0 / 0.5313)
+U_OVER_H_MAX = (math.pi / 2.0 / paper.ALPHA_COEFF) ** (1.0 / paper.ALPHA_EXPONENT)
 
 
 class DesignError(ValueError):
@@ -65,7 +67,7 @@ class SensorDesign:
         Out-of-plane width of the electrodes.
     eps_r : float
         Relative permittivity of the dielectric. Only the product ``q * eps_r``
-        is identifiable from capacitance data (NOTES.md point 5).
+        is identifiable from capacitance data (docs/paper.md §5).
 
     Raises
     ------
@@ -125,21 +127,14 @@ class SensorDesign:
 
 #: Relative permittivity chosen for the paper's PDMS. The paper does not state it;
 #: with eps_r = 2.48 its q = 0.2469, gamma = -0.272 reproduce Table 1's dC to a few
-#: per cent (NOTES.md point 5), and 2.48 lies inside the 2.3-2.8 usually quoted for PDMS.
-PAPER_EPS_R = 2.48
+#: per cent (docs/paper.md §5), and 2.48 lies inside the 2.3-2.8 usually quoted for PDMS.
+PAPER_EPS_R = paper.EPS_R_CHOSEN
 
 #: The fabricated sensor of section 3.1: H = 1000 um, 3 x 3 mm probe, T_e = 100 um,
 #: T_p = 300 um, S_b = 600 um, D_e = 20 um, D_p = 1000 um, w_e = 1000 um.
 PAPER = SensorDesign(
-    H=1000e-6,
-    L_p=1.5e-3,
-    w_p=3.0e-3,
-    T_e=100e-6,
-    T_p=300e-6,
-    S_b=600e-6,
-    D_e=20e-6,
-    D_p=1000e-6,
-    w_e=1000e-6,
+    # value / 1e6 is the double nearest the decimal (as the literal 600e-6 would be).
+    **{name: value / 1e6 for name, value in paper.GEOMETRY_UM.items()},
     eps_r=PAPER_EPS_R,
 )
 

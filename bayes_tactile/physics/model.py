@@ -12,9 +12,9 @@ Sign conventions
   x2-component of the traction, which is negative in compression, so the force
   returned here is minus eq. 10.
 * :func:`capacitance_change` is ``C - C0`` of eq. 12, negative for this sensor
-  (NOTES.md point 4): the gap widens and the electrode thins under load.
+  (docs/paper.md §4): the gap widens and the electrode thins under load.
 
-Errata relied on (NOTES.md)
+Errata relied on (docs/paper.md)
 ---------------------------
 * Eq. 13 has the wrong sign; the physical reading
   ``t_e = g(S_b + T_e) - g(S_b)`` is used (point 2).
@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+from bayes_tactile.physics.paper import ALPHA_COEFF, ALPHA_EXPONENT
 
 __all__ = [
     "EPS_0",
@@ -53,8 +54,6 @@ __all__ = [
 EPS_0 = 8.8541878128e-12
 
 # Empirical constants of eq. 4 and eq. 7 (from the authors' ref. [50]).
-_ALPHA_COEFF = 1.6718
-_ALPHA_EXPONENT = 0.5313
 _PI_0 = 1.4559
 _ZETA = 0.2056
 _XI = 2.6783
@@ -113,7 +112,7 @@ def alpha(U: ArrayLike, H: float) -> Array:
     H : float, metres
         Layer thickness.
     """
-    return _ALPHA_COEFF * (np.asarray(U, dtype=float) / H) ** _ALPHA_EXPONENT / H
+    return ALPHA_COEFF * (np.asarray(U, dtype=float) / H) ** ALPHA_EXPONENT / H
 
 
 def f(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
@@ -144,7 +143,7 @@ def g(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
     ``c / (1 - s)`` is written as ``(1 + s) / c`` (``c^2 = 1 - s^2``): ``1 - s``
     cancels catastrophically as ``aH -> pi/2`` (relative error ~1e-5 at
     ``U/H = 0.8893 (1 - 1e-6)``, division by zero closer still), ``c`` does not.
-    Plane-strain incompressibility gives ``f g' = 1`` (NOTES.md point 1).
+    Plane-strain incompressibility gives ``f g' = 1`` (docs/paper.md §1).
     """
     a = np.asarray(alpha_, dtype=float)
     x2 = np.asarray(x2, dtype=float)
@@ -197,7 +196,7 @@ def _force_per_mu0_unchecked(U: Array, design: SensorDesign) -> Array:
 def force_per_mu0(U: ArrayLike, design: SensorDesign) -> Array:
     """Contact force per unit shear modulus, F / mu0, m^2 (eq. 10 with its sign flipped).
 
-    The force is linear in mu0 = C1 - C2 (NOTES.md point 6); this factor depends on
+    The force is linear in mu0 = C1 - C2 (docs/paper.md §6); this factor depends on
     the displacements and the geometry only, so a likelihood computes it once.
 
     Parameters
@@ -240,7 +239,7 @@ def contact_force(U: ArrayLike, mu0: ArrayLike, design: SensorDesign) -> Array:
 
 def _electrode_geometry_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
     a = alpha(U, design.H)
-    # Eq. 13 read physically (NOTES.md point 2): t_e = T_e + u2(S_b + T_e) - u2(S_b).
+    # Eq. 13 read physically (docs/paper.md §2): t_e = T_e + u2(S_b + T_e) - u2(S_b).
     t_e = g(design.S_b + design.T_e, a, design.H) - g(design.S_b, a, design.H)
     # Eq. 14: d_e = D_e - u1(D_p/2, S_b) + u1(D_p/2 + D_e, S_b) = D_e f(S_b).
     d_e = design.D_e * f(design.S_b, a, design.H)
@@ -250,7 +249,7 @@ def _electrode_geometry_unchecked(U: Array, design: SensorDesign) -> tuple[Array
 def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
     """Current electrode thickness and gap ``(t_e, d_e)``, metres (eqs. 13, 14).
 
-    Eq. 13 is printed with the wrong sign (NOTES.md point 2); the physical reading
+    Eq. 13 is printed with the wrong sign (docs/paper.md §2); the physical reading
     ``t_e = g(S_b + T_e) - g(S_b)`` is used, so the electrode thins under load.
     Eq. 14 reduces to ``d_e = D_e f(S_b)``, so the gap widens.
 

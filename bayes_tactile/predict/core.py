@@ -5,7 +5,7 @@ Posterior draws are a mapping ``name -> ndarray, shape (ndraws,)`` in SI units:
 
 * ``mu0`` (Pa); if absent, ``C1 - C2`` or ``2 (C10 + C01)`` (eq. 15).
 * ``q`` (dimensionless; multiplied by the design's ``eps_r``) or ``q_eps_r``; only
-  the product enters eq. 12 (NOTES.md point 5).
+  the product enters eq. 12 (docs/paper.md §5).
 * ``gamma`` (dimensionless).
 * Noise, per observable ``X`` in ``("F", "dC")``: ``sigma_X`` (absolute, in the
   observable's SI unit) or ``sigma_X_rel`` (a fraction of the model value), and
@@ -23,14 +23,13 @@ inverse predictions say so.
 from __future__ import annotations
 
 import dataclasses
-import types
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayes_tactile.physics import model
+from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 
 __all__ = [
@@ -62,12 +61,8 @@ Array = NDArray[np.float64]
 #: Quantiles of the default bands: the 90% and 50% central intervals and the median.
 DEFAULT_PROBS = (0.05, 0.25, 0.5, 0.75, 0.95)
 
-#: The paper's deterministic fit: mu0 = 2 (C10 + C01) with C10 = 70.25 kPa and
-#: C01 = 39.53 kPa (eq. 18; the paper's printed 224.02 kPa does not follow from them,
-#: NOTES.md point 7), q = 0.2469 and gamma = -0.2720 (section 5.2).
-PAPER_PARAMETERS: Mapping[str, float] = types.MappingProxyType(
-    {"mu0": 2.0 * (70.25e3 + 39.53e3), "q": 0.2469, "gamma": -0.2720}
-)
+#: The paper's deterministic fit (mu0, q, gamma), from :mod:`bayes_tactile.physics.paper`.
+PAPER_PARAMETERS: Mapping[str, float] = paper.PARAMETERS
 
 FAMILIES = ("normal", "student_t")
 NOISE_KINDS = ("absolute", "proportional")
@@ -138,7 +133,7 @@ def mu0_draws(draws: Mapping[str, ArrayLike]) -> Array:
 
 
 def q_eps_r_draws(draws: Mapping[str, ArrayLike], design: SensorDesign) -> Array:
-    """Return the identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; NOTES.md 5).
+    """Return the identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
 
     Taken from ``q_eps_r``, else ``q * design.eps_r``.
 

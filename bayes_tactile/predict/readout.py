@@ -12,7 +12,7 @@ units and the sign convention handled at the door. For a notebook::
 Sign convention
 ---------------
 This in-plane sensor *loses* capacitance under load (eq. 12 gives ``C - C0 < 0``;
-NOTES.md point 4). A reading is given, by default, as the size of the change, the
+docs/paper.md §4). A reading is given, by default, as the size of the change, the
 decrease ``C0 - C``, a positive number, as Table 1 lists it. With ``signed=True`` it
 is ``C - C0`` (negative). A negative value without ``signed=True``, or a positive one
 with it, would be a capacitance increase the model cannot produce; it is refused

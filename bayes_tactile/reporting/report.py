@@ -37,7 +37,7 @@ from bayes_tactile import __version__
 from bayes_tactile.data.dataset import dataset_from_arrays
 from bayes_tactile.inference import convergence, identifiability, model_checking
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
-from bayes_tactile.physics import model
+from bayes_tactile.physics import model, paper
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Mark, Number, Report, Section, write_table_csv
 from bayes_tactile.workflows.rundir import Run, load_run
@@ -57,19 +57,10 @@ DISPLAY_UNITS = {"Pa": ("kPa", 1e-3), "F": ("fF", 1e15), "N": ("N", 1.0), "1": (
 
 #: The paper's values (SI). C10 and C01 are eq. 18; C1 = 2 C10, C2 = -2 C01 and
 #: mu0 = C1 - C2 follow by eq. 15 (the paper prints mu0 = 224.02 kPa, which its own
-#: C10 and C01 do not give, NOTES.md point 7); q and gamma are section 5.2's.
-_C10, _C01 = 70.25e3, 39.53e3
-PAPER_VALUES: Mapping[str, float] = {
-    "C1": 2.0 * _C10,
-    "C2": -2.0 * _C01,
-    "C10": _C10,
-    "C01": _C01,
-    "mu0": predict.PAPER_PARAMETERS["mu0"],
-    "q": predict.PAPER_PARAMETERS["q"],
-    "gamma": predict.PAPER_PARAMETERS["gamma"],
-}
+#: C10 and C01 do not give, docs/paper.md §7); q and gamma are section 5.2's.
+PAPER_VALUES: Mapping[str, float] = paper.VALUES
 #: The paper's printed mu0 (section 4), Pa.
-PAPER_MU0_PRINTED = 224.02e3
+PAPER_MU0_PRINTED = paper.MU0_PRINTED
 
 _SYMBOLS = {
     "C1": "C1",
@@ -874,7 +865,7 @@ class _Builder:
                 f"The capacitance data fix q·εr = {fmt(p['q_eps_r']['q50'], 3)} and "
                 f"γ = {fmt(p['gamma']['q50'], 3)} (contractions {cq:.3f} and {cg:.3f}). "
                 f"q alone is q·εr divided by the assumed εr = {self.design.eps_r:g}: "
-                "the data cannot tell q from εr (NOTES point 5)."
+                "the data cannot tell q from εr (docs/paper.md §5)."
             )
         plus = ident.get("C1_plus_C2", {})
         if plus and "C1" in p and "C2" in p:
@@ -1262,18 +1253,19 @@ class _Builder:
         section.bullets(
             [
                 f"The empirical α of eq. 4 does not put the top surface at H − U: at U/H = 0.03, "
-                f"g(H)/H = {top:.4f}, not {1 - 0.03:.2f} (NOTES point 9). The kinematics are "
+                f"g(H)/H = {top:.4f}, not {1 - 0.03:.2f} (docs/paper.md §9). The kinematics are "
                 "approximate; residuals of a few per cent are the model's, not the sensor's.",
                 f"The force of eq. 10 does not go to zero as U → 0: F(0+) = μ0 K(0+) ≈ "
                 f"{F0:.3f} N for the paper's μ0 (eq. 7's hydrostatic term). Forces below it are "
                 "outside the model's range: a tiny capacitance change maps to about that force, "
                 "not to zero.",
                 f"The paper states μ0 = {PAPER_MU0_PRINTED / 1e3:.2f} kPa, but its own C10 = "
-                f"{_C10 / 1e3:.2f} kPa and C01 = {_C01 / 1e3:.2f} kPa give 2 (C10 + C01) = "
-                f"{PAPER_VALUES['mu0'] / 1e3:.2f} kPa (eq. 15; NOTES point 7). This report uses "
+                f"{paper.C10 / 1e3:.2f} kPa and C01 = {paper.C01 / 1e3:.2f} kPa give "
+                "2 (C10 + C01) = "
+                f"{PAPER_VALUES['mu0'] / 1e3:.2f} kPa (eq. 15; docs/paper.md §7). This report uses "
                 "the latter as the paper's value.",
                 "The relative permittivity εr is not given in the paper; the design assumes "
-                f"{self.design.eps_r:g}. Only q·εr is identifiable (NOTES point 5).",
+                f"{self.design.eps_r:g}. Only q·εr is identifiable (docs/paper.md §5).",
             ]
         )
 

@@ -4,7 +4,7 @@ Each function takes posterior draws (a mapping ``name -> ndarray, shape (ndraws,
 SI units, see :mod:`bayes_tactile.predict.core`), draws on ``ax`` (or a new Figure) and
 returns the Figure; none writes a file. Capacitance is shown as the decrease
 ``C0 - C`` in femtofarads, the positive number Table 1 lists (eq. 12 gives
-``C - C0 < 0``, NOTES.md point 4). Bands are central intervals, 50% (darker) and
+``C - C0 < 0``, docs/paper.md §4). Bands are central intervals, 50% (darker) and
 90% (lighter): of the mean curve in blue, and of a new reading in orange with
 dashed edges. The fills are opaque tints, so where bands overlap they keep the
 colours their legend shows; a new reading's band always contains the mean's.

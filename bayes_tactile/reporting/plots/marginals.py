@@ -2,7 +2,7 @@
 
 Parameters are given in SI units and shown in display units (kPa, fF). With this
 model C1 and C2 are known one by one only through the prior (the force fixes
-mu0 = C1 - C2, NOTES.md point 6): their marginals stay close to the prior and the
+mu0 = C1 - C2, docs/paper.md §6): their marginals stay close to the prior and the
 corner plot shows the ridge. Neither function writes a file.
 """
 

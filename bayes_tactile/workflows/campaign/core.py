@@ -1293,7 +1293,7 @@ def prior_sensitivity(
     reference member's posterior sd. ``|shift| < 1`` means the prior moves the
     answer by less than its own uncertainty. The same difference in units of the
     other member's posterior sd is reported too (``shifts_own``): a wide reference
-    prior makes a weakly identified parameter (C1 or C2 alone, NOTES.md point 6)
+    prior makes a weakly identified parameter (C1 or C2 alone, docs/paper.md §6)
     look stable in its own units although a narrow prior moves it by many of its
     sds. Fixed parameters have no shift (None).
 
@@ -1529,7 +1529,7 @@ def write_campaign_report(
                 "parameter and mu0 = C1 - C2, one row per finished member, colour and marker by "
                 "likelihood. "
                 "C1 and C2 one by one are fixed by the prior, not the data (only mu0 is; "
-                "NOTES.md point 6)."
+                "docs/paper.md §6)."
             ),
         )
 
@@ -1542,7 +1542,7 @@ def write_campaign_report(
         "the "
         "difference to the best model and dse its standard error; with five data points a "
         "difference below about 2 dse says little. Pareto k above 0.7 marks a LOO estimate that "
-        "cannot be trusted (often the 90 um force, NOTES.md point 8)."
+        "cannot be trusted (often the 90 um force, docs/paper.md §8)."
     )
     if not comparisons:
         section.paragraph("No group of finished members differs in the likelihood alone.")
@@ -1587,7 +1587,7 @@ def write_campaign_report(
         "Shift of each posterior median from the reference prior (the first in the campaign file), "
         "in units of the reference posterior sd, (median - median_ref) / sd_ref, and in units of "
         "the other member's posterior sd. |shift| < 1: the prior moves the answer by less than its "
-        "uncertainty. The data fix mu0 = C1 - C2 but not C1 and C2 one by one (NOTES.md point 6): "
+        "uncertainty. The data fix mu0 = C1 - C2 but not C1 and C2 one by one (docs/paper.md §6): "
         "those follow the prior, so a narrow prior can move them by many of its own sds while the "
         "shift in the wide reference's sd stays small."
     )
