@@ -531,7 +531,7 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
     last end, from the members' records, 1 s resolution) and the CPU seconds of the
     worker processes.
     """
-    from bayes_tactile.workflows.sbc.core import _fit_span, run_sbc
+    from bayes_tactile.workflows.sbc import fit_span, run_sbc
 
     before = os.times()
     with stopwatch() as t:
@@ -546,7 +546,7 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
     after = os.times()
     finished = sum(v for k, v in result.counts.items() if k in ("converged", "not_converged"))
     assert finished == replicates, result.counts
-    _, _, span = _fit_span(sorted((out / "replicates").iterdir()))
+    _, _, span = fit_span(sorted((out / "replicates").iterdir()))
     children_cpu = (after.children_user - before.children_user) + (
         after.children_system - before.children_system
     )
@@ -651,7 +651,7 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.inference.sampler import run_ensembles
     from bayes_tactile.workflows.config import load_run_config
-    from bayes_tactile.workflows.sbc.core import load_sbc_config, plan_replicates
+    from bayes_tactile.workflows.sbc import load_sbc_config, plan_replicates
 
     rows = []
     with tempfile.TemporaryDirectory() as d:

@@ -687,7 +687,7 @@ def test_every_accepted_name_is_a_child_of_the_run_files_folder(tmp_path_factory
 
 
 def test_campaign_names_and_labels_stay_inside_the_output_folder(tmp_path):
-    from bayes_tactile.workflows.campaign.core import load_campaign
+    from bayes_tactile.workflows.campaign import load_campaign
 
     for bad in (
         'name = "../x"',

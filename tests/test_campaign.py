@@ -20,14 +20,15 @@ from pathlib import Path
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.workflows.campaign.core import (
+from bayes_tactile.workflows.campaign import (
     FINISHED,
+    DaskExecutor,
+    LocalExecutor,
     finished_summary,
     load_campaign,
     member_status,
     run_campaign,
 )
-from bayes_tactile.workflows.campaign.executors import DaskExecutor, LocalExecutor
 from bayes_tactile.workflows.config import ConfigError
 
 from .calib_helpers import FIXED_C2_Q_GAMMA

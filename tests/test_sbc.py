@@ -23,9 +23,9 @@ from bayes_tactile.data.dataset import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.workflows.campaign.core import run_members
+from bayes_tactile.workflows.campaign import run_members
 from bayes_tactile.workflows.config import ConfigError
-from bayes_tactile.workflows.sbc.core import (
+from bayes_tactile.workflows.sbc import (
     chi_square_uniformity,
     dataset_csv,
     default_bins,

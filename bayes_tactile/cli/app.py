@@ -27,8 +27,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "workflows.compare.core",
     "reporting.report",
     "cli.predict",
-    "workflows.campaign.core",
-    "workflows.sbc.core",
+    "cli.campaign",
+    "cli.sbc",
 )
 
 

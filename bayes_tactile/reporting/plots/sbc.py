@@ -117,7 +117,7 @@ def ecdf_difference_plot(
     band : mapping
         ``z`` (evaluation points ``i / (L + 1)``), ``lower`` and ``upper`` (band on
         the count of ranks below ``i``), as in
-        :func:`bayes_tactile.workflows.sbc.core.uniformity_report`.
+        :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
     ncols : int
     fig : Figure, optional
 

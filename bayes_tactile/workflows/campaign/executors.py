@@ -18,22 +18,42 @@ At most ``window`` members are in flight at a time (default: the number of
 workers), so a member that waits in a queue has not been shipped yet and a large
 campaign does not pickle all of its tasks up front. A task that raises comes back
 as the exception object instead of a result; the caller records it and carries on.
+A local worker that dies takes its pool down: the pool is rebuilt and the lost
+tasks run again (see :meth:`Executor.imap_unordered`), so one member that is
+killed or crashes fails alone.
 """
 
 from __future__ import annotations
 
 import abc
+import collections
 import concurrent.futures
 import concurrent.futures.process
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-__all__ = ["Executor", "LocalExecutor", "DaskExecutor", "make_executor", "WORKER_PRELOAD"]
+__all__ = [
+    "Executor",
+    "LocalExecutor",
+    "DaskExecutor",
+    "WorkerLostError",
+    "make_executor",
+    "WORKER_PRELOAD",
+]
 
 #: Modules the forkserver imports once, before it forks any worker.
-WORKER_PRELOAD = ["bayes_tactile.workflows.campaign.core", "bayes_tactile.workflows.run", "arviz"]
+WORKER_PRELOAD = [
+    "bayes_tactile.workflows.campaign.execute",
+    "bayes_tactile.workflows.run",
+    "arviz",
+]
+
+
+class WorkerLostError(RuntimeError):
+    """The process running a task died (killed, out of memory, crashed), the task alone in it."""
 
 
 class Executor(abc.ABC):
@@ -76,6 +96,14 @@ class Executor(abc.ABC):
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
+    def _lost(self, outcome: Any) -> bool:
+        """Whether ``outcome`` says the workers died and must be replaced (see :meth:`_rebuild`)."""
+        return False
+
+    def _rebuild(self) -> str:
+        """Replace dead workers; return why they died (for the member it is blamed on)."""
+        raise NotImplementedError
+
     def imap_unordered(
         self, fn: Callable[[Any], Any], tasks: Iterable[Any], *, window: int | None = None
     ) -> Iterator[tuple[int, Any]]:
@@ -94,35 +122,81 @@ class Executor(abc.ABC):
         ------
         (int, object)
             The task's index and ``fn``'s return value, or the exception it raised
-            (also a worker that died: ``BrokenProcessPool``, Dask's ``KilledWorker``).
+            (also a worker that died: :class:`WorkerLostError`, Dask's ``KilledWorker``).
 
         Notes
         -----
+        A worker process that dies (SIGKILL, out of memory, a segmentation fault)
+        breaks a local pool, and every task in flight with it. The pool is rebuilt,
+        and the tasks that were in flight run again one at a time, each alone in
+        the pool: one that kills its worker again, alone, is the culprit and comes
+        back as :class:`WorkerLostError`; the others finish. Every task is thus run
+        at most twice, and a task is never blamed for another one's death.
+
         If the consumer stops early (an exception, ``KeyboardInterrupt``, ``break``),
         the tasks not yet started are cancelled.
         """
         window = max(1, int(window if window is not None else self.workers))
         pending = iter(enumerate(tasks))
-        running: dict[Any, int] = {}
+        running: dict[Any, tuple[int, Any]] = {}
+        suspects: collections.deque[tuple[int, Any]] = collections.deque()
+        alone = False  # the task in flight is a suspect, run by itself
 
         def fill() -> None:
+            nonlocal alone
+            if suspects:
+                if not running:
+                    index, task = suspects.popleft()
+                    running[self._submit(fn, task)] = (index, task)
+                    alone = True
+                return
+            alone = False
             while len(running) < window:
                 try:
                     index, task = next(pending)
                 except StopIteration:
                     return
-                running[self._submit(fn, task)] = index
+                running[self._submit(fn, task)] = (index, task)
 
         try:
             fill()
             while running:
-                for future in self._wait_first(set(running)):
-                    index = running.pop(future)
-                    yield index, self._outcome(future)
+                done = self._wait_first(set(running))
+                if any(self._lost(self._outcome(f)) for f in done):
+                    # The pool is broken: every task in flight fails with it shortly.
+                    done = self._wait_all(set(running))
+                    reason = self._rebuild()
+                    for future in done:
+                        index, task = running.pop(future)
+                        outcome = self._outcome(future)
+                        if not self._lost(outcome):
+                            yield index, outcome
+                        elif alone:
+                            yield (
+                                index,
+                                WorkerLostError(
+                                    f"{reason} while running it, twice (the second time alone "
+                                    "in a new pool)"
+                                ),
+                            )
+                        else:
+                            suspects.append((index, task))
+                    alone = False
+                else:
+                    for future in done:
+                        index, _ = running.pop(future)
+                        yield index, self._outcome(future)
                 fill()
         finally:
             if running:
                 self._cancel(set(running))
+
+    def _wait_all(self, futures: set[Any]) -> set[Any]:
+        """Block until every one of ``futures`` is done; return them."""
+        done: set[Any] = set()
+        while futures - done:
+            done |= self._wait_first(futures - done)
+        return done
 
 
 class LocalExecutor(Executor):
@@ -139,11 +213,17 @@ class LocalExecutor(Executor):
         if n < 1:
             raise ValueError(f"workers = {workers!r}: must be at least 1")
         self._workers = n
-        context = multiprocessing.get_context("forkserver")
+        self._context = multiprocessing.get_context("forkserver")
         # Effective only before the server starts (the first pool of this process).
-        context.set_forkserver_preload(WORKER_PRELOAD)
-        self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=n, mp_context=context)
+        self._context.set_forkserver_preload(WORKER_PRELOAD)
+        self._pool = self._new_pool()
+        self._processes: dict[int, Any] = {}
         self.description = f"local process pool ({n} worker{'s' if n > 1 else ''}, forkserver)"
+
+    def _new_pool(self) -> concurrent.futures.ProcessPoolExecutor:
+        return concurrent.futures.ProcessPoolExecutor(
+            max_workers=self._workers, mp_context=self._context
+        )
 
     @property
     def workers(self) -> int:
@@ -152,13 +232,14 @@ class LocalExecutor(Executor):
 
     def _submit(self, fn, task):
         try:
-            return self._pool.submit(fn, task)
+            future = self._pool.submit(fn, task)
         except concurrent.futures.process.BrokenProcessPool as err:
-            # A worker died (killed, out of memory): the pool takes no more work, and
-            # every task left is reported with that error instead of stopping the caller.
-            future: concurrent.futures.Future = concurrent.futures.Future()
+            future = concurrent.futures.Future()
             future.set_exception(err)
-            return future
+        # The worker processes (for the exit status of one that dies); the pool
+        # starts them on demand, so the set is read after every submission.
+        self._processes.update(getattr(self._pool, "_processes", None) or {})
+        return future
 
     def _wait_first(self, futures):
         done, _ = concurrent.futures.wait(futures, return_when=concurrent.futures.FIRST_COMPLETED)
@@ -167,6 +248,30 @@ class LocalExecutor(Executor):
     def _outcome(self, future):
         error = future.exception()
         return error if error is not None else future.result()
+
+    def _lost(self, outcome):
+        return isinstance(outcome, concurrent.futures.process.BrokenProcessPool)
+
+    def _rebuild(self) -> str:
+        """A new pool in place of the broken one; the dead worker's exit status as the reason."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        # The pool terminates (SIGTERM) the survivors of a broken pool; the dead one
+        # has another status: a signal (negative) or the code it exited with.
+        codes = [
+            p.exitcode
+            for p in self._processes.values()
+            if p.exitcode not in (None, 0, -signal.SIGTERM)
+        ]
+        self._processes = {}
+        self._pool = self._new_pool()
+        if not codes:
+            return "the worker process died"
+        code = codes[0]
+        if code < 0:
+            name = signal.Signals(-code).name
+            hint = " (as when the system runs out of memory)" if -code == signal.SIGKILL else ""
+            return f"the worker process was killed by {name}{hint}"
+        return f"the worker process exited with status {code}"
 
     def close(self) -> None:
         """Shut the pool down (queued tasks are cancelled, running ones finish)."""

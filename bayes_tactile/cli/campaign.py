@@ -1,0 +1,102 @@
+"""``bayes-tactile campaign``: a grid of runs in parallel (:mod:`bayes_tactile.workflows.campaign`).
+
+Also the executor options that ``bayes-tactile sbc`` shares (:func:`add_executor_arguments`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from bayes_tactile.workflows.campaign import member_status, run_campaign
+
+__all__ = ["positive_int", "add_executor_arguments", "register"]
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a positive integer, else an error naming the value."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text}: must be a positive integer")
+    return value
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``--scheduler``, ``--workers`` and ``--no-progress`` options (campaign, sbc)."""
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run on this dask.distributed scheduler (e.g. tcp://10.0.0.5:8786); every "
+        "worker must see the output folder at the same path. Default: a local process pool",
+    )
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="local worker processes (default: the number of CPUs); with --scheduler, "
+        "the most members in flight at once",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    """Run the campaign; exit status 1 if a member failed."""
+    result = run_campaign(
+        args.config,
+        out=args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.no_progress,
+        max_members=args.max_members,
+    )
+    counts = result.counts
+    print(
+        f"campaign {result.campaign.name}: {len(result.statuses)} members: "
+        + ", ".join(f"{n} {s}" for s, n in counts.items())
+        + f" ({result.wall_time_s:.1f} s)"
+    )
+    for name, status in result.statuses.items():
+        if status == "failed":
+            message = (
+                result.records.get(name, {}).get("message")
+                or member_status(next(m for m in result.campaign.members if m.name == name))[1]
+            )
+            print(f"FAILED {name}: {message}", file=sys.stderr)
+    print(f"table: {result.table}")
+    if result.report is not None:
+        print(f"report: {result.report}")
+    return 1 if counts.get("failed") else 0
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``campaign`` subcommand."""
+    parser = subparsers.add_parser(
+        "campaign",
+        help="a grid of runs (datasets x designs x priors x likelihoods x seeds), in parallel",
+        description="Run every member of a campaign file (TOML, see runs/campaign-priors.toml) "
+        "as an "
+        "ordinary run, on a local process pool or a dask.distributed cluster. Running it again "
+        "skips "
+        "finished members, resumes interrupted ones and retries failed ones. Writes campaign.csv, "
+        "campaign.json and report/index.html into the output folder. Exit status 1 if a member "
+        "failed.",
+    )
+    parser.add_argument("config", help="campaign file (TOML)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output folder (default: beside the campaign file, named after the campaign)",
+    )
+    add_executor_arguments(parser)
+    parser.add_argument(
+        "--max-members",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="start at most N unfinished members now (the rest wait for the next call)",
+    )
+    parser.set_defaults(handler=_cmd_campaign)

@@ -1,0 +1,108 @@
+"""``bayes-tactile sbc``: simulation-based calibration (see :mod:`bayes_tactile.workflows.sbc`)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from bayes_tactile.cli.campaign import add_executor_arguments, positive_int
+from bayes_tactile.workflows.sbc import run_sbc
+from bayes_tactile.workflows.sbc.outputs import verdict_text
+
+__all__ = ["register"]
+
+
+def _cmd_sbc(args: argparse.Namespace) -> int:
+    """Run the SBC; exit status 0 only when complete and calibrated."""
+    command = ["bayes-tactile", "sbc", args.config]
+    for flag, value in (
+        ("--replicates", args.replicates),
+        ("--out", args.out),
+        ("--report", args.report),
+        ("--scheduler", args.scheduler),
+        ("--workers", args.workers),
+    ):
+        if value is not None:
+            command += [flag, str(value)]
+    result = run_sbc(
+        args.config,
+        replicates=args.replicates,
+        out=args.out,
+        report_dir=args.report,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.no_progress,
+        max_members=args.max_members,
+        run=not args.no_run,
+        command=command,
+    )
+    u = result.report
+    print(
+        f"sbc {result.config.name}: {result.config.replicates} replicates: "
+        + ", ".join(f"{n} {s}" for s, n in result.counts.items())
+        + f" ({result.wall_time_s:.0f} s)"
+    )
+    if u is not None:
+        for p, v in u["parameters"].items():
+            print(
+                f"  {p:10s} chi2 = {v['chi2']:7.2f} (df {v['df']}), p = {v['p']:.3g}, Holm p = "
+                f"{v['p_holm']:.3g}"
+                f"  {'REJECTED' if v['rejected'] else v['decision']}"
+            )
+        verdict = {"calibrated": "calibrated", "miscalibrated": "MISCALIBRATED"}
+        print(
+            verdict.get(u["verdict"], verdict_text(u).upper()),
+            f"(level {u['alpha']:g}, Holm-corrected)",
+        )
+    print(f"results: {result.outputs['readme'].parent}")
+    return 0 if (u is not None and u["calibrated"] and result.complete) else 1
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sbc`` subcommand."""
+    parser = subparsers.add_parser(
+        "sbc",
+        help="simulation-based calibration of the whole pipeline (Talts et al. 2018)",
+        description="Draw parameters from the prior of a run file, simulate datasets with its "
+        "likelihood, fit "
+        "each with the full sampler and test the ranks of the true values for uniformity "
+        "(chi-square with "
+        "Holm's correction; ECDF bands of Säilynoja et al. 2022). Replicates run as a resumable "
+        "campaign. "
+        "Exit status 0 when every replicate finished, there are enough of them to test and no "
+        "parameter is rejected, else 1.",
+    )
+    parser.add_argument("config", help="SBC file (TOML, see runs/sbc-default.toml)")
+    parser.add_argument(
+        "--replicates",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="number of replicates (default: the file's)",
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="folder of the replicate runs (default: beside the SBC file, named after it)",
+    )
+    parser.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="folder of the result files (default: OUT/report), e.g. reports/sbc",
+    )
+    add_executor_arguments(parser)
+    parser.add_argument(
+        "--max-members",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="start at most N unfinished replicates now",
+    )
+    parser.add_argument(
+        "--no-run",
+        action="store_true",
+        help="only analyse the finished replicates (also while another process runs the rest)",
+    )
+    parser.set_defaults(handler=_cmd_sbc)

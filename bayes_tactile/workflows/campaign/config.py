@@ -1,0 +1,332 @@
+"""Campaign files: a grid of ordinary calibration runs, parsed and validated.
+
+A campaign file (TOML, see ``runs/campaign-priors.toml``) declares a grid::
+
+    name = "campaign-priors"
+    description = "..."
+    base = "paper-table1.toml"           # optional: a run file giving every default
+    datasets = ["paper-table1"]          # shipped names or CSV paths
+    priors = ["weakly-informative", "pdms-literature", "paper-fe"]
+    seeds = [1430]
+
+    [designs.paper]                      # label -> a run file's [design] table
+    [likelihoods.student_t]              # label -> a run file's [likelihood] table
+    F = { family = "student_t", nu = 4 }
+    [likelihoods.normal]
+    F = { family = "normal" }
+    [sampler]                            # overrides of the base's [sampler], every member
+    progress = false
+
+Members are the product datasets x designs x priors x likelihoods x seeds, in that
+order. Left out, ``datasets``, ``priors`` and ``seeds`` take the base run file's
+value, ``designs`` and ``likelihoods`` its table (label ``"base"``; without a base
+the paper's sensor, label ``"paper"``, and the default likelihood, ``"default"``).
+Relative paths are relative to the file that names them. Every member is built as a
+:class:`~bayes_tactile.workflows.config.RunConfig` and validated before anything runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from bayes_tactile.io.toml import check_keys, get_table, read_toml
+from bayes_tactile.workflows.campaign.members import CampaignError, Member, build_member
+from bayes_tactile.workflows.config import SamplerSettings
+
+__all__ = ["Campaign", "load_campaign", "campaign_from_mapping", "read_run_document"]
+
+_TOP_KEYS = {
+    "name",
+    "description",
+    "base",
+    "datasets",
+    "designs",
+    "priors",
+    "likelihoods",
+    "seeds",
+    "sampler",
+}
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,39}$")
+_NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+@dataclasses.dataclass(frozen=True)
+class Campaign:
+    """A parsed campaign: its members and where its outputs go.
+
+    Attributes
+    ----------
+    name, description, source : str
+    out : Path
+        Output folder (members under ``out / "members"``).
+    members : tuple of Member
+    axes : dict of str to list
+        The labels of every grid axis in file order (``prior``, ``likelihood``, ...);
+        the first prior is the reference of the sensitivity table.
+    """
+
+    name: str
+    description: str
+    source: str
+    out: Path
+    members: tuple[Member, ...]
+    axes: Mapping[str, list[Any]]
+
+
+def _string_list(document: Mapping[str, Any], key: str, source: str) -> list[str] | None:
+    if key not in document:
+        return None
+    value = document[key]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+        raise CampaignError(f"{source}: {key} = {value!r}: must be a non-empty list of strings")
+    if len(set(value)) != len(value):
+        raise CampaignError(f"{source}: {key} = {value!r} repeats an entry")
+    return value
+
+
+def _labelled_tables(document: Mapping[str, Any], key: str, source: str) -> dict[str, dict] | None:
+    if key not in document:
+        return None
+    value = document[key]
+    if not isinstance(value, Mapping) or not value:
+        raise CampaignError(f"{source}: [{key}] must hold at least one [{key}.LABEL] table")
+    for label, table in value.items():
+        if not _LABEL.match(label):
+            raise CampaignError(
+                f"{source}: [{key}.{label}]: a label is 1-40 letters, digits, '_' or '-', "
+                "starting with a letter or digit"
+            )
+        if not isinstance(table, Mapping):
+            raise CampaignError(f"{source}: {key}.{label} must be a table")
+    return {label: dict(table) for label, table in value.items()}
+
+
+def read_run_document(
+    path: str | Path, *, source: str = "", error: type[Exception] = CampaignError
+) -> tuple[dict[str, Any], Path]:
+    """Parse a run file as plain data; return it and its folder (for relative paths).
+
+    Parameters
+    ----------
+    path : path
+    source : str
+        The file that names this one, prefixed to messages.
+    error : exception type
+        Raised for every failure (a :class:`~bayes_tactile.io.errors.UserError`).
+
+    Raises
+    ------
+    error
+        Missing or unreadable file, not a regular file, invalid TOML.
+    """
+    path = Path(path).resolve()
+    try:
+        document = read_toml(path, what="run file", error=error)
+    except error as err:
+        raise error(f"{source}: {err}" if source else str(err)) from None
+    return document, path.parent
+
+
+def _resolve_input(value: str, base: Path, builtin: Iterable[str]) -> str:
+    return value if value in builtin else str((base / value).resolve())
+
+
+def _input_label(value: str) -> str:
+    return Path(value).stem if ("/" in value or value.endswith((".csv", ".toml"))) else value
+
+
+def _member_name(parts: Sequence[str]) -> str:
+    name = _NAME_CHARS.sub("-", ".".join(parts)).strip("-.") or "member"
+    if not name[0].isalnum():
+        name = "m" + name
+    return name[:100]
+
+
+def _unique_labels(labels: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for label in labels:
+        seen[label] = seen.get(label, 0) + 1
+        out.append(label if seen[label] == 1 else f"{label}-{seen[label]}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _Grid:
+    """The axes of a campaign, resolved (paths absolute) and labelled."""
+
+    datasets: list[str]
+    priors: list[str]
+    seeds: list[int]
+    designs: dict[str, dict]
+    likelihoods: dict[str, dict]
+    sampler: dict[str, Any]
+
+
+def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> _Grid:
+    """Every axis of the grid, the base run file's values where the campaign leaves one out."""
+    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+
+    base_doc: dict[str, Any] = {}
+    base_dir = base
+    if "base" in document:
+        base_file = document["base"]
+        if not isinstance(base_file, str) or not base_file:
+            raise CampaignError(f"{source}: base = {base_file!r}: must be a run file path")
+        base_doc, base_dir = read_run_document(base / base_file, source=f"{source}: base")
+
+    def base_table(key: str) -> dict[str, Any]:
+        return dict(
+            get_table(base_doc, key, source=f"{source}: base run file", error=CampaignError)
+        )
+
+    datasets = _string_list(document, "datasets", source)
+    if datasets is None:
+        if "dataset" not in base_table("data"):
+            raise CampaignError(
+                f"{source}: give datasets = [...] (or a base run file with [data] dataset)"
+            )
+        datasets = [_resolve_input(base_table("data")["dataset"], base_dir, BUILTIN_DATASETS)]
+    else:
+        datasets = [_resolve_input(d, base, BUILTIN_DATASETS) for d in datasets]
+    priors = _string_list(document, "priors", source)
+    if priors is None:
+        if "file" not in base_table("prior"):
+            raise CampaignError(
+                f"{source}: give priors = [...] (or a base run file with [prior] file)"
+            )
+        priors = [_resolve_input(base_table("prior")["file"], base_dir, SHIPPED_PRIORS)]
+    else:
+        priors = [_resolve_input(p, base, SHIPPED_PRIORS) for p in priors]
+
+    seeds = document.get("seeds")
+    if seeds is None:
+        seeds = [base_table("sampler").get("seed", SamplerSettings.seed)]
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
+        raise CampaignError(
+            f"{source}: seeds = {seeds!r}: must be a list of distinct non-negative integers"
+        )
+
+    designs = _labelled_tables(document, "designs", source)
+    if designs is None:
+        designs = {"base": base_table("design")} if "design" in base_doc else {"paper": {}}
+    likelihoods = _labelled_tables(document, "likelihoods", source)
+    if likelihoods is None:
+        likelihoods = (
+            {"base": base_table("likelihood")} if "likelihood" in base_doc else {"default": {}}
+        )
+    sampler = base_table("sampler")
+    sampler.update(get_table(document, "sampler", source=source, error=CampaignError))
+    return _Grid(datasets, priors, seeds, designs, likelihoods, sampler)
+
+
+def campaign_from_mapping(
+    document: Mapping[str, Any], *, source: str, base: Path, out: str | Path | None = None
+) -> Campaign:
+    """Validate a parsed campaign file and build its members.
+
+    Parameters
+    ----------
+    document : mapping
+        The parsed TOML.
+    source : str
+        The file, for messages.
+    base : Path
+        Folder of the campaign file (relative paths).
+    out : path, optional
+        Output folder; default ``base / name``.
+
+    Raises
+    ------
+    CampaignError
+        Unknown or ill-typed keys.
+    bayes_tactile.workflows.config.ConfigError
+        An invalid member (the member and key named).
+    """
+    check_keys(document, _TOP_KEYS, source=source, error=CampaignError)
+    name = document.get("name")
+    if not isinstance(name, str) or not _LABEL.match(name.replace(".", "-")):
+        raise CampaignError(
+            f"{source}: name = {name!r}: must be 1-40 letters, digits, '_', '-' or '.', starting "
+            "with a letter or digit (it names the output folder)"
+        )
+    description = document.get("description", "")
+    if not isinstance(description, str):
+        raise CampaignError(f"{source}: description = {description!r}: must be a string")
+    grid = _grid(document, source=source, base=base)
+    out_dir = Path(out) if out is not None else base / name
+    dataset_labels = _unique_labels([_input_label(d) for d in grid.datasets])
+    prior_labels = _unique_labels([_input_label(p) for p in grid.priors])
+    members = []
+    used_names: set[str] = set()
+    for dataset, dataset_label in zip(grid.datasets, dataset_labels, strict=True):
+        for design_label, design in grid.designs.items():
+            for prior, prior_label in zip(grid.priors, prior_labels, strict=True):
+                for likelihood_label, likelihood in grid.likelihoods.items():
+                    for seed in grid.seeds:
+                        settings = {
+                            "dataset": dataset_label,
+                            "design": design_label,
+                            "prior": prior_label,
+                            "likelihood": likelihood_label,
+                            "seed": seed,
+                        }
+                        member_name = _member_name(
+                            [dataset_label, design_label, prior_label, likelihood_label, f"s{seed}"]
+                        )
+                        while member_name in used_names:
+                            member_name = _member_name([member_name, "x"])
+                        used_names.add(member_name)
+                        run_doc: dict[str, Any] = {
+                            "name": member_name,
+                            "description": f"member of campaign {name}",
+                            "data": {"dataset": dataset},
+                            "prior": {"file": prior},
+                            "sampler": {**grid.sampler, "seed": seed},
+                        }
+                        if design:
+                            run_doc["design"] = design
+                        if likelihood:
+                            run_doc["likelihood"] = likelihood
+                        members.append(
+                            build_member(
+                                run_doc,
+                                root=out_dir / "members",
+                                settings=settings,
+                                source=f"{source} (member {member_name})",
+                                base=base,
+                            )
+                        )
+    axes = {
+        "dataset": dataset_labels,
+        "design": list(grid.designs),
+        "prior": prior_labels,
+        "likelihood": list(grid.likelihoods),
+        "seed": list(grid.seeds),
+    }
+    return Campaign(name, description, source, out_dir.resolve(), tuple(members), axes)
+
+
+def load_campaign(path: str | Path, *, out: str | Path | None = None) -> Campaign:
+    """Read and validate a campaign file.
+
+    Raises
+    ------
+    CampaignError
+        Missing file, not a regular file, invalid TOML, or any invalid key.
+    bayes_tactile.workflows.config.ConfigError
+        An invalid member.
+    """
+    path = Path(path)
+    document = read_toml(path, what="campaign file", error=CampaignError)
+    return campaign_from_mapping(document, source=str(path), base=path.resolve().parent, out=out)

@@ -1,0 +1,341 @@
+"""Running campaign members: in a worker process or on a Dask worker, one attempt each.
+
+Each member's directory keeps ``member.json``, one entry per attempt (time, wall
+time, status, host, message). A member that fails, whatever the cause (an invalid
+prior, a directory that cannot be created, a worker process killed under it), is
+recorded with its error and the others carry on. A member that already has a
+finished result of exactly its configuration is never run again, also when Dask
+reruns a task whose worker died after the run had finished: the finished attempt
+is recorded once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import os
+import socket
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from bayes_tactile.io.files import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    safe_child,
+)
+from bayes_tactile.workflows.campaign.executors import Executor, make_executor
+from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
+
+__all__ = ["MemberTask", "execute_member", "member_status", "run_members", "now"]
+
+
+@dataclasses.dataclass(frozen=True)
+class MemberTask:
+    """What a worker needs to run one member.
+
+    Attributes
+    ----------
+    member : Member
+    force : bool
+        Move a stale result aside first (a ``summary.json`` that is not this member's).
+    stop_after_chunks : int or None
+        Passed to :func:`bayes_tactile.workflows.run.run` (interruption tests).
+    command : tuple of str
+        Recorded in ``summary.json``; the same for every executor.
+    keep_checkpoint : bool
+        Keep ``chain.h5`` once the run has finished (False saves disk in SBC).
+    """
+
+    member: Member
+    force: bool = False
+    stop_after_chunks: int | None = None
+    command: tuple[str, ...] = ()
+    keep_checkpoint: bool = True
+
+
+def now() -> str:
+    """The time now, UTC, ISO 8601 to the second (as attempts and states record it)."""
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def _attempts(member: Member) -> list[dict[str, Any]]:
+    """The attempts on record for this member (none for another key or no readable file)."""
+    try:
+        record = json.loads((member.directory / "member.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    if not isinstance(record, dict) or record.get("key") != member.key:
+        return []
+    return list(record.get("attempts", []))
+
+
+def _record_attempt(member: Member, attempt: Mapping[str, Any]) -> None:
+    atomic_write_json(
+        member.directory / "member.json",
+        {
+            "name": member.name,
+            "key": member.key,
+            "settings": dict(member.settings),
+            "attempts": [*_attempts(member), dict(attempt)],
+        },
+    )
+
+
+def _attempt(started: str, t0: float, status: str, message: str) -> dict[str, Any]:
+    return {
+        "started": started,
+        "wall_time_s": time.perf_counter() - t0,
+        "status": status,
+        "message": message,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+    }
+
+
+def _already_finished(member: Member, summary: Mapping[str, Any], started: str, t0: float):
+    """The attempt that finished ``member``: the one on record, else one recorded now.
+
+    A run finished elsewhere (another campaign process; the same task on a Dask
+    worker that died after finishing it and before reporting, so Dask ran it
+    again) is one finished attempt, not two.
+    """
+    finished = [a for a in _attempts(member) if a.get("status") in FINISHED]
+    if finished:
+        return {"name": member.name, **finished[-1]}
+    attempt = _attempt(started, t0, summary["status"], "finished by another process")
+    _record_attempt(member, attempt)
+    return {"name": member.name, **attempt}
+
+
+def _run_in_directory(task: MemberTask) -> tuple[str, str]:
+    """Write the member's files and run it; return (status, message)."""
+    from bayes_tactile.workflows.run import run
+
+    member, directory = task.member, task.member.directory
+    for name, data in member.files:
+        target = safe_child(directory, name)
+        if not target.is_file() or target.read_bytes() != data:
+            atomic_write_bytes(target, data)
+    run_file = directory / "run.toml"
+    if not run_file.is_file() or run_file.read_text(encoding="utf-8") != member.run_file:
+        atomic_write_text(run_file, member.run_file)
+    outcome = run(
+        member.config,
+        out=directory,
+        force=task.force,
+        progress=False,
+        stop_after_chunks=task.stop_after_chunks,
+        command=list(task.command),
+    )
+    message = "; ".join(outcome.messages)
+    if outcome.summary is None:
+        return (
+            "interrupted",
+            message or "stopped before convergence; run the campaign again to resume",
+        )
+    if not task.keep_checkpoint:
+        (directory / "chain.h5").unlink(missing_ok=True)
+    return outcome.summary["status"], message
+
+
+def execute_member(task: MemberTask) -> dict[str, Any]:
+    """Run one member into its directory; never raises for a failing run.
+
+    Returns
+    -------
+    dict
+        ``name``, ``status`` (``converged``, ``not_converged``, ``interrupted`` or
+        ``failed``), ``message``, ``wall_time_s``, ``host``, ``pid``; the same entry
+        is appended to the directory's ``member.json`` (when the directory can be
+        written: a member whose directory cannot be created is returned as failed
+        and recorded by the caller's table only).
+    """
+    from bayes_tactile.workflows.run import ResultExistsError
+
+    member = task.member
+    started, t0 = now(), time.perf_counter()
+    trace = None
+    try:
+        member.directory.mkdir(parents=True, exist_ok=True)
+        summary = finished_summary(member)
+        if summary is not None and not task.force:
+            return _already_finished(member, summary, started, t0)
+        status, message = _run_in_directory(task)
+    except ResultExistsError:
+        # Another process finished it meanwhile: nothing was run here.
+        summary = finished_summary(member)
+        if summary is not None:
+            return _already_finished(member, summary, started, t0)
+        status, message = "failed", "a result of another configuration is in the way"
+    except Exception as err:  # a failing member is recorded, the campaign carries on
+        status, message = "failed", f"{type(err).__name__}: {err}"
+        trace = traceback.format_exc(limit=8)
+    attempt = _attempt(started, t0, status, message)
+    if trace:
+        attempt["traceback"] = trace
+    try:
+        _record_attempt(member, attempt)
+    except OSError as err:  # the directory itself is unusable: the caller keeps the record
+        attempt["message"] = f"{message} (member.json not written: {err})"
+    return {"name": member.name, **attempt}
+
+
+def member_status(
+    member: Member, record: Mapping[str, Any] | None = None
+) -> tuple[str, str, float, int]:
+    """State of a member on disk: (status, message, total wall time s, attempts).
+
+    ``converged`` / ``not_converged`` for a finished result of this member; otherwise
+    the last attempt's status (``failed``, ``interrupted``), or ``pending`` (never run).
+    The wall time adds up every attempt (an interrupted member's parts).
+
+    Parameters
+    ----------
+    member : Member
+    record : mapping, optional
+        This call's attempt (from :func:`run_members`), used when nothing is on disk
+        because the member's directory could not be written.
+    """
+    attempts = _attempts(member)
+    if not attempts and record is not None:
+        attempts = [dict(record)]
+    wall = float(sum(a.get("wall_time_s", 0.0) for a in attempts))
+    summary = finished_summary(member)
+    if summary is not None:
+        return summary["status"], "; ".join(summary.get("messages", [])), wall, len(attempts)
+    if attempts:
+        last = attempts[-1]
+        return last.get("status", "failed"), last.get("message", ""), wall, len(attempts)
+    return "pending", "", wall, 0
+
+
+def _worker_lost(member: Member, error: BaseException) -> dict[str, Any]:
+    """Record (here, not in the dead worker) that the process running ``member`` died."""
+    attempt = _attempt(now(), time.perf_counter(), "failed", "")
+    attempt["message"] = f"worker lost: {type(error).__name__}: {error}"
+    try:
+        member.directory.mkdir(parents=True, exist_ok=True)
+        _record_attempt(member, attempt)
+    except OSError as err:
+        attempt["message"] += f" (member.json not written: {err})"
+    return {"name": member.name, **attempt}
+
+
+def _tasks(
+    members: Sequence[Member],
+    max_members: int | None,
+    stop_after_chunks: int | None,
+    command: Sequence[str],
+    keep_checkpoint: bool,
+) -> list[MemberTask]:
+    """Tasks of the members without a finished result (at most ``max_members``)."""
+    todo = []
+    for member in members:
+        if finished_summary(member) is not None:
+            continue
+        try:
+            stale = (member.directory / "summary.json").exists()
+        except OSError:
+            stale = False
+        todo.append(
+            MemberTask(
+                member,
+                force=stale,
+                stop_after_chunks=stop_after_chunks,
+                command=tuple(command),
+                keep_checkpoint=keep_checkpoint,
+            )
+        )
+    return todo if max_members is None else todo[: max(0, int(max_members))]
+
+
+def run_members(
+    members: Sequence[Member],
+    *,
+    executor: Executor | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    max_members: int | None = None,
+    stop_after_chunks: int | None = None,
+    command: Sequence[str] = (),
+    keep_checkpoint: bool = True,
+    description: str = "members",
+    execute: Callable[[MemberTask], dict[str, Any]] = execute_member,
+) -> dict[str, dict[str, Any]]:
+    """Run every member that has no finished result; return this call's records by name.
+
+    Parameters
+    ----------
+    members : sequence of Member
+    executor : Executor, optional
+        Use this executor (left open); otherwise one is made from ``scheduler`` and
+        ``workers``
+        (:func:`~bayes_tactile.workflows.campaign.executors.make_executor`) only if something is
+        left to run, and closed after.
+    scheduler : str, optional
+        Address of a dask.distributed scheduler.
+    workers : int, optional
+        Local processes; with a scheduler, the most members in flight at once.
+    progress : bool
+        A progress bar over members (tqdm).
+    max_members : int, optional
+        Start at most this many members in this call (the rest stay pending).
+    stop_after_chunks : int, optional
+        Interrupt every member after this many chunks (tests of resuming).
+    command : sequence of str
+        Recorded in each summary.
+    keep_checkpoint : bool
+        Keep ``chain.h5`` after a member finishes.
+    description : str
+        Progress bar label.
+    execute : callable
+        What a worker runs per member: :func:`execute_member`, or a module-level
+        function that wraps it (the fault tests pass one that kills its own process).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Propagated after cancelling the members not yet started.
+    """
+    todo = _tasks(members, max_members, stop_after_chunks, command, keep_checkpoint)
+    records: dict[str, dict[str, Any]] = {}
+    if not todo:
+        return records
+
+    from tqdm.auto import tqdm
+
+    own = executor is None
+    ex = make_executor(scheduler, workers) if own else executor
+    bar = tqdm(
+        total=len(members),
+        initial=len(members) - len(todo),
+        desc=description,
+        unit="run",
+        disable=not progress,
+        leave=True,
+    )
+    failed = 0
+    try:
+        window = workers if (scheduler or not own) and workers else None
+        for index, result in ex.imap_unordered(execute, todo, window=window):
+            member = todo[index].member
+            if isinstance(result, KeyboardInterrupt):
+                raise result
+            if isinstance(result, BaseException):
+                # The worker itself died (killed process, lost Dask worker): record it here.
+                result = _worker_lost(member, result)
+            records[member.name] = result
+            failed += result["status"] == "failed"
+            bar.update(1)
+            if failed:
+                bar.set_postfix(failed=failed)
+    finally:
+        bar.close()
+        if own:
+            ex.close()
+    return records

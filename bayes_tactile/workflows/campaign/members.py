@@ -1,0 +1,235 @@
+"""Campaign members: one run each, its identity (hash of everything it depends on) and state.
+
+A :class:`Member` is a validated run configuration placed in its own directory,
+``<root>/<name>-<key[:12]>``, where ``key`` (:func:`member_key`) hashes the resolved
+configuration, the SHA-256 of the data and prior files and the package version, so
+a changed input never reuses a stale result (:func:`finished_summary` accepts a
+``summary.json`` only when every hash matches). Campaigns build members from their
+grid, simulation-based calibration from its replicates; both through
+:func:`build_member`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable, Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from bayes_tactile import __version__
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.files import safe_child
+from bayes_tactile.io.toml import dumps_toml
+from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
+
+__all__ = [
+    "CampaignError",
+    "FINISHED",
+    "Member",
+    "build_member",
+    "input_sha256",
+    "member_key",
+    "finished_summary",
+]
+
+#: Statuses of a member whose run directory holds a final result.
+FINISHED = ("converged", "not_converged")
+
+
+class CampaignError(UserError, ConfigError):
+    """An invalid campaign file or member (names the file, the key and what is allowed)."""
+
+
+def input_sha256(kind: str, value: str) -> str | None:
+    """SHA-256 of the bytes of a dataset or prior file, as the loaders compute it.
+
+    Parameters
+    ----------
+    kind : {"data", "prior"}
+    value : str
+        A shipped name or an absolute path (as in a resolved :class:`RunConfig`).
+
+    Returns
+    -------
+    str or None
+        None when the file cannot be read (the run itself then reports why).
+    """
+    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.inference.priors import PRIORS_DIR, SHIPPED_PRIORS
+
+    try:
+        if kind == "data" and value in BUILTIN_DATASETS:
+            raw = (
+                resources.files("bayes_tactile.data.datasets")
+                .joinpath(BUILTIN_DATASETS[value])
+                .read_bytes()
+            )
+        elif kind == "prior" and value in SHIPPED_PRIORS:
+            raw = (PRIORS_DIR / f"{value}.toml").read_bytes()
+        else:
+            raw = Path(value).read_bytes()
+    except OSError:
+        return None
+    return hashlib.sha256(raw).hexdigest()
+
+
+def member_key(config: RunConfig, data_sha256: str | None, prior_sha256: str | None) -> str:
+    """Identity of a member: SHA-256 of the resolved configuration, the inputs and the version."""
+    text = json.dumps(
+        {
+            "config": config.config_hash(),
+            "data": data_sha256,
+            "prior": prior_sha256,
+            "version": __version__,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One run of a campaign (or one replicate of a simulation-based calibration).
+
+    Attributes
+    ----------
+    name : str
+        The run's name (also the row label).
+    config : RunConfig
+        The resolved run; ``config.source`` is ``directory / "run.toml"``.
+    directory : Path
+        The run directory.
+    key : str
+        :func:`member_key` of the run: a finished result is reused only when it matches.
+    data_sha256, prior_sha256 : str or None
+        Hashes of the input files (None: unreadable; the run reports the error).
+    settings : dict
+        Labels of the grid point (``dataset``, ``design``, ``prior``, ``likelihood``,
+        ``seed``, ...), the table's first columns.
+    run_file : str
+        Text of ``run.toml``.
+    files : tuple of (str, bytes)
+        Extra files written into the directory before the run (a simulated dataset).
+    """
+
+    name: str
+    config: RunConfig
+    directory: Path
+    key: str
+    data_sha256: str | None
+    prior_sha256: str | None
+    settings: Mapping[str, Any]
+    run_file: str
+    files: tuple[tuple[str, bytes], ...] = ()
+
+
+def build_member(
+    document: Mapping[str, Any],
+    *,
+    root: Path,
+    settings: Mapping[str, Any],
+    source: str,
+    base: Path,
+    directory_name: Callable[[RunConfig, str], str] | None = None,
+    files: tuple[tuple[str, bytes], ...] = (),
+    data_sha256: str | None = None,
+) -> Member:
+    """Validate a run document and place it in ``root``.
+
+    Parameters
+    ----------
+    document : mapping
+        A run file's content (``name``, ``data``, ``prior``, ...).
+    root : Path
+        Folder of the member directories.
+    settings : mapping
+        Table columns of this member.
+    source : str
+        Where the document came from, for error messages.
+    base : Path
+        Folder relative paths in ``document`` are relative to.
+    directory_name : callable, optional
+        ``(config, key) -> name`` of the directory; default ``"<name>-<key[:12]>"``.
+    files : tuple of (str, bytes)
+        Written into the directory before the run.
+    data_sha256 : str, optional
+        Hash of the data when they are among ``files`` (otherwise read from the file).
+
+    Raises
+    ------
+    ConfigError
+        An invalid document (``source`` named), or a directory name that would leave ``root``.
+    """
+    config = run_config_from_mapping(dict(document), source=source, base=base)
+    data_sha = data_sha256 if data_sha256 is not None else input_sha256("data", config.dataset)
+    prior_sha = input_sha256("prior", config.prior)
+    key = member_key(config, data_sha, prior_sha)
+    name = directory_name(config, key) if directory_name else f"{config.name}-{key[:12]}"
+    try:
+        directory = safe_child(root, name)
+    except ValueError as err:
+        raise CampaignError(f"{source}: {err}") from None
+    run_document = _run_document(config)
+    config = dataclasses.replace(config, source=str(directory / "run.toml"))
+    return Member(
+        name=config.name,
+        config=config,
+        directory=directory,
+        key=key,
+        data_sha256=data_sha,
+        prior_sha256=prior_sha,
+        settings=dict(settings),
+        run_file=dumps_toml(run_document),
+        files=files,
+    )
+
+
+def _run_document(config: RunConfig) -> dict[str, Any]:
+    """Return the resolved run as a run file (absolute paths), for ``run.toml``."""
+    document: dict[str, Any] = {"name": config.name}
+    if config.description:
+        document["description"] = config.description
+    document["data"] = {"dataset": config.dataset}
+    if config.design_table:
+        document["design"] = dict(config.design_table)
+    document["prior"] = {"file": config.prior}
+    document["likelihood"] = _likelihood_table(config)
+    document["sampler"] = dataclasses.asdict(config.sampler)
+    return document
+
+
+def _likelihood_table(config: RunConfig) -> dict[str, Any]:
+    table: dict[str, Any] = {"observables": list(config.likelihood.names())}
+    for obs in config.likelihood.observables:
+        entry: dict[str, Any] = {"family": obs.family, "noise": obs.noise}
+        if obs.sigma is None:
+            entry["sigma"] = "sampled"
+        else:
+            entry["sigma"] = obs.sigma
+            # SI values: newtons, farads, or a fraction for proportional noise.
+            entry["sigma_unit"] = (
+                "1" if obs.noise == "proportional" else ("N" if obs.observable == "F" else "F")
+            )
+        if obs.family == "student_t":
+            entry["nu"] = "sampled" if obs.nu_sampled else obs.nu
+        table[obs.observable] = entry
+    return table
+
+
+def finished_summary(member: Member) -> dict[str, Any] | None:
+    """Return the member's ``summary.json`` if it is a finished result of exactly this member."""
+    path = member.directory / "summary.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    matches = (
+        summary.get("config_hash") == member.config.config_hash()
+        and summary.get("data_sha256") == member.data_sha256
+        and summary.get("prior_sha256") == member.prior_sha256
+        and summary.get("versions", {}).get("bayes_tactile") == __version__
+    )
+    return summary if matches else None

@@ -1,0 +1,174 @@
+"""Running a campaign: its members in parallel, then its table, state and report.
+
+Outputs in ``<out>``: ``campaign.csv`` (one row per member: settings, status, wall
+time, posterior quantiles, R-hat, ESS, elpd-LOO), ``campaign.json`` (the state of
+every member), and ``report/index.html``. They are written after every call, also
+one that was interrupted or in which members failed, so they always show where
+every member stands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from bayes_tactile import __version__
+from bayes_tactile.io.files import atomic_write_json, directory_lock
+from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
+from bayes_tactile.workflows.campaign.execute import now, run_members
+from bayes_tactile.workflows.campaign.executors import Executor
+from bayes_tactile.workflows.campaign.report import write_campaign_report
+from bayes_tactile.workflows.campaign.results import campaign_table, write_table
+
+__all__ = ["CampaignResult", "run_campaign"]
+
+
+@dataclasses.dataclass
+class CampaignResult:
+    """What :func:`run_campaign` did and wrote.
+
+    Attributes
+    ----------
+    campaign : Campaign
+    statuses : dict of str to str
+        Status of every member (by name) after this call.
+    records : dict
+        This call's attempts by member name (members skipped as finished are absent).
+    table : Path
+        ``campaign.csv``.
+    report : Path or None
+        ``report/index.html``.
+    wall_time_s : float
+    """
+
+    campaign: Campaign
+    statuses: dict[str, str]
+    records: dict[str, dict[str, Any]]
+    table: Path
+    report: Path | None
+    wall_time_s: float
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Number of members per status."""
+        out: dict[str, int] = {}
+        for status in self.statuses.values():
+            out[status] = out.get(status, 0) + 1
+        return out
+
+
+def _write_state(
+    campaign: Campaign,
+    details: Mapping[str, Any],
+    *,
+    started: str,
+    wall_time_s: float,
+    executor: str,
+) -> Path:
+    """``campaign.json``: where every member stands after this call."""
+    path = campaign.out / "campaign.json"
+    atomic_write_json(
+        path,
+        {
+            "name": campaign.name,
+            "source": campaign.source,
+            "version": __version__,
+            "started": started,
+            "wall_time_s": wall_time_s,
+            "executor": executor,
+            "members": [
+                {
+                    "name": m.name,
+                    "directory": os.path.relpath(m.directory, campaign.out),
+                    "key": m.key,
+                    "settings": dict(m.settings),
+                    "status": details[m.name]["status"],
+                    "message": details[m.name]["message"],
+                }
+                for m in campaign.members
+            ],
+        },
+    )
+    return path
+
+
+def run_campaign(
+    campaign: Campaign | str | Path,
+    *,
+    out: str | Path | None = None,
+    executor: Executor | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    max_members: int | None = None,
+    stop_after_chunks: int | None = None,
+    report: bool = True,
+    loo: bool = True,
+) -> CampaignResult:
+    """Run (or resume) a campaign and write its table and report.
+
+    Parameters
+    ----------
+    campaign : Campaign or path
+        A parsed campaign or its TOML file.
+    out : path, optional
+        Output folder (only with a path; default beside the file, named after the campaign).
+    executor, scheduler, workers, progress, max_members, stop_after_chunks
+        See :func:`run_members`.
+    report : bool
+        Write ``report/index.html``.
+    loo : bool
+        Compute elpd-LOO per member for the table.
+
+    Raises
+    ------
+    ConfigError
+        An invalid campaign file.
+    bayes_tactile.io.files.LockedError
+        Another process runs the same campaign folder.
+    """
+    if not isinstance(campaign, Campaign):
+        campaign = load_campaign(campaign, out=out)
+    t0 = time.perf_counter()
+    started = now()
+    command = ("bayes-tactile", "campaign", campaign.source)
+    records: dict[str, dict[str, Any]] = {}
+    with directory_lock(campaign.out):
+        try:
+            records = run_members(
+                campaign.members,
+                executor=executor,
+                scheduler=scheduler,
+                workers=workers,
+                progress=progress,
+                max_members=max_members,
+                stop_after_chunks=stop_after_chunks,
+                command=command,
+                description=f"campaign {campaign.name}",
+            )
+        finally:
+            # Even after an interruption the table shows where every member stands.
+            header, rows, details = campaign_table(
+                campaign.members, root=campaign.out, loo=loo, records=records
+            )
+            table = write_table(header, rows, campaign.out / "campaign.csv")
+        description = (
+            executor.description
+            if executor is not None
+            else f"dask.distributed cluster at {scheduler}"
+            if scheduler
+            else f"local process pool ({workers or os.cpu_count()} workers)"
+        )
+        page = None
+        if report:
+            page = write_campaign_report(
+                campaign, details, campaign.out / "report", executor=description
+            )
+        wall = time.perf_counter() - t0
+        _write_state(campaign, details, started=started, wall_time_s=wall, executor=description)
+    statuses = {m.name: details[m.name]["status"] for m in campaign.members}
+    return CampaignResult(campaign, statuses, records, table, page, wall)

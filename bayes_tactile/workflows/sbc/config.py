@@ -1,0 +1,304 @@
+"""SBC files: which run's pipeline is checked, how many replicates, how they are tested.
+
+An SBC file (TOML, see ``runs/sbc-default.toml``)::
+
+    name = "sbc-default"
+    run = "paper-table1.toml"        # the run file whose pipeline is checked
+    replicates = 200
+    draws = 99                        # L
+    seed = 2018
+    # parameters = [...]              # default: the sampled parameters and mu0
+    # displacements_um = [...]        # default: the run's dataset's displacements
+    # bins = 20                       # default: see default_bins
+    # alpha = 0.01
+    # keep_checkpoints = false        # delete chain.h5 once a replicate is finished
+    [sampler]                         # overrides of the run file's [sampler]
+    progress = false
+    [simulate.likelihood]             # optional: simulate with another noise model
+    F = { family = "normal", sigma = 0.3, sigma_unit = "N" }   # (a deliberate mismatch)
+
+``[simulate.likelihood]`` makes the simulation differ from the fit on purpose: an
+SBC that is blind to such a mismatch would be worthless, so the tests check that
+it is detected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from_mapping
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
+from bayes_tactile.workflows.campaign import read_run_document
+from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
+
+__all__ = ["SBCError", "SBCConfig", "load_sbc_config", "sbc_config_from_mapping"]
+
+_KEYS = {
+    "name",
+    "description",
+    "run",
+    "replicates",
+    "draws",
+    "seed",
+    "parameters",
+    "displacements_um",
+    "bins",
+    "alpha",
+    "keep_checkpoints",
+    "sampler",
+    "simulate",
+}
+
+
+class SBCError(UserError, ConfigError):
+    """An invalid SBC file (names the file, the key, the value and what is allowed)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SBCConfig:
+    """A parsed SBC file.
+
+    Attributes
+    ----------
+    name, description, source : str
+    run_document : dict
+        The run file under test (paths resolved), sampler overrides applied.
+    run_file : str
+        Its path.
+    run : RunConfig
+        Its validated configuration (the data are the run's own dataset).
+    replicates : int
+    draws : int
+        ``L``, posterior draws the rank is computed among.
+    seed : int
+        Root of the replicates' streams (``SeedSequence([seed, n])``).
+    parameters : tuple of str
+    U : ndarray, shape (m,), metres
+        Displacements of the simulated datasets.
+    bins : int or None
+    alpha : float
+    keep_checkpoints : bool
+    simulate_likelihood : LikelihoodConfig
+        The noise model of the simulation (the fit's unless ``[simulate.likelihood]``).
+    out : Path
+        Output folder.
+    """
+
+    name: str
+    description: str
+    source: str
+    run_document: dict[str, Any]
+    run: RunConfig
+    run_file: str
+    replicates: int
+    draws: int
+    seed: int
+    parameters: tuple[str, ...]
+    U: np.ndarray
+    bins: int | None
+    alpha: float
+    keep_checkpoints: bool
+    simulate_likelihood: LikelihoodConfig
+    out: Path
+
+    @property
+    def misspecified(self) -> bool:
+        """Whether the simulation's noise model differs from the fit's on purpose."""
+        return self.simulate_likelihood != self.run.likelihood
+
+
+def _run_under_test(
+    document: Mapping[str, Any], *, source: str, base: Path
+) -> tuple[dict[str, Any], RunConfig]:
+    """The run file named by ``run``, its paths resolved and ``[sampler]`` overrides applied."""
+    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+
+    run_file = document.get("run")
+    if not isinstance(run_file, str) or not run_file:
+        raise SBCError(f"{source}: run = {run_file!r}: give the run file under test")
+    run_doc, run_base = read_run_document(base / run_file, source=f"{source}: run", error=SBCError)
+    run_doc = dict(run_doc)
+    for table, key, builtin in (
+        ("data", "dataset", BUILTIN_DATASETS),
+        ("prior", "file", SHIPPED_PRIORS),
+    ):
+        sub = dict(run_doc.get(table, {})) if isinstance(run_doc.get(table, {}), Mapping) else {}
+        if isinstance(sub.get(key), str) and sub[key] not in builtin:
+            sub[key] = str((run_base / sub[key]).resolve())
+        run_doc[table] = sub
+    overrides = get_table(document, "sampler", source=source, error=SBCError)
+    run_doc["sampler"] = {**run_doc.get("sampler", {}), **overrides}
+    run_cfg = run_config_from_mapping(run_doc, source=f"{source} (run {run_file})", base=run_base)
+    return run_doc, run_cfg
+
+
+def _displacements(document: Mapping[str, Any], run_cfg: RunConfig, source: str) -> np.ndarray:
+    """``displacements_um`` in metres (default: the run's dataset's), inside the model's domain."""
+    from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+    from bayes_tactile.physics import model
+
+    if "displacements_um" in document:
+        values = document["displacements_um"]
+        if (
+            not isinstance(values, list)
+            or not values
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        ):
+            raise SBCError(f"{source}: displacements_um = {values!r}: must be a list of numbers")
+        U = np.asarray(values, dtype=float) * 1e-6
+    else:
+        U = load_dataset(run_cfg.dataset).U
+    try:
+        model.check_displacement(U, run_cfg.design.H, name=f"{source}: displacements")
+        dataset_from_arrays(U, F=np.ones_like(U), dC=np.ones_like(U), name="sbc")
+    except ValueError as err:
+        raise SBCError(str(err)) from None
+    return U
+
+
+def _simulation_likelihood(
+    document: Mapping[str, Any], run_cfg: RunConfig, source: str
+) -> LikelihoodConfig:
+    """The noise model of the simulation: ``[simulate.likelihood]``, else the fit's."""
+    simulate = get_table(document, "simulate", source=source, error=SBCError)
+    check_keys(simulate, {"likelihood"}, source=source, table="simulate", error=SBCError)
+    if "likelihood" not in simulate:
+        return run_cfg.likelihood
+    sim_likelihood = likelihood_from_mapping(
+        simulate["likelihood"], source=f"{source} [simulate.likelihood]"
+    )
+    if sim_likelihood.names() != run_cfg.likelihood.names():
+        raise SBCError(
+            f"{source}: [simulate.likelihood] simulates {list(sim_likelihood.names())} but "
+            f"the fit uses {list(run_cfg.likelihood.names())}; give the same observables"
+        )
+    return sim_likelihood
+
+
+def _parameters(
+    document: Mapping[str, Any], run_cfg: RunConfig, U: np.ndarray, sim: LikelihoodConfig, source
+) -> tuple[str, ...]:
+    """The parameters whose ranks are tested (default: the sampled ones and mu0)."""
+    from bayes_tactile.data.dataset import dataset_from_arrays
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import load_prior
+
+    prior = load_prior(run_cfg.prior)
+    prior.require(sim.sampled_parameters(), f"{source} [simulate.likelihood]")
+    dummy = dataset_from_arrays(U, F=np.ones_like(U), dC=-np.ones_like(U), name="sbc")
+    sampled = LogPosterior(dummy, run_cfg.design, prior, run_cfg.likelihood).names
+    default = list(sampled) + (["mu0"] if {"C1", "C2"} & set(sampled) else [])
+    parameters = document.get("parameters", default)
+    allowed = set(sampled) | {"mu0", "C10", "C01", "q_eps_r"}
+    if (
+        not isinstance(parameters, list)
+        or not parameters
+        or any(p not in allowed for p in parameters)
+    ):
+        raise SBCError(
+            f"{source}: parameters = {parameters!r}: must be a list drawn from the sampled "
+            f"parameters and their transforms {sorted(allowed)}"
+        )
+    return tuple(parameters)
+
+
+def sbc_config_from_mapping(
+    document: Mapping[str, Any],
+    *,
+    source: str,
+    base: Path,
+    replicates: int | None = None,
+    out: str | Path | None = None,
+) -> SBCConfig:
+    """Validate a parsed SBC file.
+
+    Raises
+    ------
+    SBCError
+        Unknown or ill-typed keys, displacements outside the model's domain,
+        unknown parameters, a simulation with other observables.
+    bayes_tactile.workflows.config.ConfigError
+        An invalid run file.
+    """
+    check_keys(document, _KEYS, source=source, error=SBCError)
+    name = document.get("name")
+    if (
+        not isinstance(name, str)
+        or not name
+        or not name[0].isalnum()
+        or not all(c.isalnum() or c in "_-." for c in name)
+        or len(name) > 60
+    ):
+        raise SBCError(
+            f"{source}: name = {name!r}: 1-60 letters, digits, '_', '-', '.', starting with "
+            "a letter or digit (it names the output folder)"
+        )
+    description = document.get("description", "")
+    if not isinstance(description, str):
+        raise SBCError(f"{source}: description = {description!r}: must be a string")
+    run_doc, run_cfg = _run_under_test(document, source=source, base=base)
+    ints = {"source": source, "error": SBCError}
+    if replicates is None:
+        replicates = get_int(document, "replicates", default=100, minimum=1, **ints)
+    if isinstance(replicates, bool) or not isinstance(replicates, int) or replicates < 1:
+        raise SBCError(f"{source}: replicates = {replicates!r}: must be a positive integer")
+    L = get_int(document, "draws", default=99, minimum=1, **ints)
+    seed = get_int(document, "seed", default=2018, minimum=0, **ints)
+    bins = document.get("bins")
+    if bins is not None and (
+        isinstance(bins, bool) or not isinstance(bins, int) or bins < 2 or (L + 1) % bins
+    ):
+        raise SBCError(
+            f"{source}: bins = {bins!r}: must be an integer >= 2 dividing draws + 1 = {L + 1}"
+        )
+    alpha = get_float(document, "alpha", default=0.01, **ints)
+    if not 0 < alpha < 0.5:
+        raise SBCError(f"{source}: alpha = {document['alpha']!r}: must be a number in (0, 0.5)")
+    keep = get_bool(document, "keep_checkpoints", default=False, **ints)
+    U = _displacements(document, run_cfg, source)
+    sim_likelihood = _simulation_likelihood(document, run_cfg, source)
+    out_dir = Path(out) if out is not None else base / name
+    return SBCConfig(
+        name=name,
+        description=description,
+        source=source,
+        run_document=run_doc,
+        run=run_cfg,
+        run_file=str((base / document["run"]).resolve()),
+        replicates=replicates,
+        draws=L,
+        seed=seed,
+        parameters=_parameters(document, run_cfg, U, sim_likelihood, source),
+        U=U,
+        bins=bins,
+        alpha=alpha,
+        keep_checkpoints=keep,
+        simulate_likelihood=sim_likelihood,
+        out=out_dir.resolve(),
+    )
+
+
+def load_sbc_config(
+    path: str | Path, *, replicates: int | None = None, out: str | Path | None = None
+) -> SBCConfig:
+    """Read and validate an SBC file (``replicates`` overrides the file's).
+
+    Raises
+    ------
+    SBCError
+        Missing file, not a regular file, invalid TOML, or any invalid key.
+    bayes_tactile.workflows.config.ConfigError
+        An invalid run file.
+    """
+    path = Path(path)
+    document = read_toml(path, what="SBC file", error=SBCError)
+    return sbc_config_from_mapping(
+        document, source=str(path), base=path.resolve().parent, replicates=replicates, out=out
+    )

@@ -1,0 +1,73 @@
+"""Ranks of the true values among posterior draws (Talts et al. 2018, section 4)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["thin_evenly", "rank_of_truth", "replicate_ranks"]
+
+
+def thin_evenly(draws: np.ndarray, L: int) -> np.ndarray:
+    """``L`` draws evenly spaced through ``draws`` (the first and the last included).
+
+    Parameters
+    ----------
+    draws : ndarray, shape (n,)
+        Posterior draws of one quantity, chains concatenated (``posterior.nc`` order:
+        ensemble, then step, then walker).
+    L : int
+        Draws to keep, ``1 <= L <= n``.
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``L`` draws.
+    """
+    draws = np.asarray(draws, dtype=float).ravel()
+    if L < 1 or draws.size < L:
+        raise ValueError(f"{draws.size} posterior draws, fewer than the L = {L} the ranks need")
+    index = np.round(np.linspace(0, draws.size - 1, L)).astype(int)
+    return draws[index]
+
+
+def rank_of_truth(draws: np.ndarray, truth: float, rng: np.random.Generator) -> int:
+    """Count the ``draws`` below ``truth`` (``0..len(draws)``); ties broken uniformly at random."""
+    draws = np.asarray(draws, dtype=float)
+    below = int(np.sum(draws < truth))
+    ties = int(np.sum(draws == truth))
+    return below + (int(rng.integers(0, ties + 1)) if ties else 0)
+
+
+def replicate_ranks(
+    directory: Path,
+    truth: Mapping[str, float],
+    parameters: Sequence[str],
+    L: int,
+    rng: np.random.Generator,
+) -> tuple[dict[str, int], int]:
+    """Ranks of the true values among ``L`` evenly thinned posterior draws of a finished replicate.
+
+    Returns
+    -------
+    ranks : dict of str to int
+    available : int
+        Posterior draws in ``posterior.nc`` before the thinning to ``L``.
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``L`` draws.
+    """
+    import h5py
+
+    # posterior.nc is netCDF-4, that is HDF5: one dataset (chain, draw) per variable in
+    # the group "posterior". Reading it with h5py is ten times faster than xarray.
+    with h5py.File(directory / "posterior.nc", "r") as f:
+        values = {p: np.asarray(f["posterior"][p][()], dtype=float).ravel() for p in parameters}
+    available = int(next(iter(values.values())).size)
+    return {
+        p: rank_of_truth(thin_evenly(values[p], L), truth[p], rng) for p in parameters
+    }, available

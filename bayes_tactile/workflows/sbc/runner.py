@@ -1,0 +1,222 @@
+"""Running an SBC: its replicates as campaign members, then the ranks and their tests.
+
+The replicates run through :func:`bayes_tactile.workflows.campaign.run_members`: in
+parallel, on a local pool or a Dask cluster, resumable, a failing replicate recorded
+and the others finished. Each finished replicate's posterior draws are thinned to
+``L`` evenly spaced ones, and the rank of each true value among them is recorded
+(:mod:`.ranks`); the ranks are tested for uniformity (:mod:`.uniformity`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.io.files import directory_lock
+from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
+from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
+from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
+from bayes_tactile.workflows.sbc.ranks import replicate_ranks
+from bayes_tactile.workflows.sbc.simulate import Replicate, plan_replicates
+from bayes_tactile.workflows.sbc.uniformity import uniformity_report
+
+__all__ = ["SBCResult", "run_sbc", "fit_span"]
+
+
+@dataclasses.dataclass
+class SBCResult:
+    """What :func:`run_sbc` found.
+
+    Attributes
+    ----------
+    config : SBCConfig
+    rows : list of dict
+        Per replicate: index, status, wall time, draws available, truth and rank per parameter.
+    ranks : dict of str to ndarray
+        Ranks of the finished replicates, per parameter.
+    report : dict or None
+        :func:`uniformity_report` (None when no replicate has finished).
+    wall_time_s : float
+        This call.
+    counts : dict of str to int
+        Replicates per status.
+    outputs : dict of str to Path
+        Files written.
+    """
+
+    config: SBCConfig
+    rows: list[dict[str, Any]]
+    ranks: dict[str, np.ndarray]
+    report: dict[str, Any] | None
+    wall_time_s: float
+    counts: dict[str, int]
+    outputs: dict[str, Path]
+
+    @property
+    def complete(self) -> bool:
+        """Every replicate has a finished fit."""
+        return (
+            self.counts.get("converged", 0) + self.counts.get("not_converged", 0)
+            == self.config.replicates
+        )
+
+
+def _analyse(cfg: SBCConfig, plan: Sequence[Replicate]):
+    """Rows, ranks per parameter, counts per status and the fits' total wall time."""
+    rows = []
+    ranks: dict[str, list[int]] = {p: [] for p in cfg.parameters}
+    counts: dict[str, int] = {}
+    replicate_wall = 0.0
+    for r in plan:
+        status, message, wall, attempts = member_status(r.member)
+        replicate_wall += wall
+        row: dict[str, Any] = {
+            "replicate": r.index,
+            "status": status,
+            "wall_time_s": wall,
+            "attempts": attempts,
+            "draws_available": None,
+            "message": message,
+            "directory": os.path.relpath(r.member.directory, cfg.out),
+        }
+        for p in cfg.parameters:
+            row[f"truth_{p}"] = r.truth[p]
+            row[f"rank_{p}"] = None
+        if status in FINISHED:
+            tie_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, r.index, 2]))
+            try:
+                found, available = replicate_ranks(
+                    r.member.directory, r.truth, cfg.parameters, cfg.draws, tie_rng
+                )
+            except (OSError, ValueError, KeyError) as err:
+                status = row["status"] = "failed"
+                row["message"] = f"ranks: {type(err).__name__}: {err}"
+            else:
+                row["draws_available"] = available
+                for p, rank in found.items():
+                    row[f"rank_{p}"] = rank
+                    ranks[p].append(rank)
+        counts[status] = counts.get(status, 0) + 1
+        rows.append(row)
+    rank_arrays = {p: np.asarray(v, dtype=int) for p, v in ranks.items()}
+    return rows, rank_arrays, counts, replicate_wall
+
+
+def run_sbc(
+    config: SBCConfig | str | Path,
+    *,
+    replicates: int | None = None,
+    out: str | Path | None = None,
+    report_dir: str | Path | None = None,
+    executor: Any = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    max_members: int | None = None,
+    command: Sequence[str] | None = None,
+    run: bool = True,
+) -> SBCResult:
+    """Run (or resume) an SBC and write its results.
+
+    Parameters
+    ----------
+    config : SBCConfig or path
+    replicates : int, optional
+        Override the file's number of replicates (only with a path).
+    out : path, optional
+        Output folder (only with a path).
+    report_dir : path, optional
+        Where the result files go (default ``<out>/report``).
+    executor, scheduler, workers, progress, max_members
+        See :func:`bayes_tactile.workflows.campaign.run_members`.
+    command : sequence of str, optional
+        The command line to record in the summary.
+    run : bool
+        Run the unfinished replicates; False only analyses the finished ones (also
+        while another process runs the rest).
+
+    Raises
+    ------
+    ConfigError
+        An invalid SBC or run file.
+    bayes_tactile.io.files.LockedError
+        Another process runs the same SBC folder.
+    """
+    cfg = (
+        config
+        if isinstance(config, SBCConfig)
+        else load_sbc_config(config, replicates=replicates, out=out)
+    )
+    t0 = time.perf_counter()
+    started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    plan = plan_replicates(cfg)
+    if run:
+        with directory_lock(cfg.out):
+            run_members(
+                [r.member for r in plan],
+                executor=executor,
+                scheduler=scheduler,
+                workers=workers,
+                progress=progress,
+                max_members=max_members,
+                command=("bayes-tactile", "sbc", cfg.source),
+                keep_checkpoint=cfg.keep_checkpoints,
+                description=f"sbc {cfg.name}",
+            )
+    # The analysis reads finished replicates only (their files are written atomically),
+    # so it needs no lock and may run while another process works on the rest.
+    rows, rank_arrays, counts, replicate_wall = _analyse(cfg, plan)
+    report = None
+    if rows and any(len(v) for v in rank_arrays.values()):
+        report = uniformity_report(
+            rank_arrays,
+            cfg.draws,
+            alpha=cfg.alpha,
+            bins=cfg.bins,
+            rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 2**31])),
+        )
+    wall = time.perf_counter() - t0
+    result = SBCResult(cfg, rows, rank_arrays, report, wall, counts, {})
+    folder = Path(report_dir) if report_dir is not None else cfg.out / "report"
+    result.outputs = write_sbc_outputs(
+        result,
+        folder,
+        started=started,
+        replicate_wall_time_s=replicate_wall,
+        span=fit_span([r.member.directory for r in plan]),
+        command=list(command) if command is not None else ["bayes-tactile", "sbc", cfg.source],
+    )
+    return result
+
+
+def fit_span(directories: Sequence[Path]) -> tuple[str | None, str | None, float]:
+    """First start, last end and elapsed seconds of the fits (all calls), from ``member.json``."""
+    starts, ends = [], []
+    for directory in directories:
+        try:
+            attempts = json.loads((directory / "member.json").read_text(encoding="utf-8"))[
+                "attempts"
+            ]
+        except (OSError, ValueError, KeyError):
+            continue
+        for a in attempts:
+            start = _dt.datetime.fromisoformat(a["started"])
+            starts.append(start)
+            ends.append(start + _dt.timedelta(seconds=float(a.get("wall_time_s", 0.0))))
+    if not starts:
+        return None, None, 0.0
+    first, last = min(starts), max(ends)
+    iso = "seconds"
+    return (
+        first.isoformat(timespec=iso),
+        last.isoformat(timespec=iso),
+        (last - first).total_seconds(),
+    )

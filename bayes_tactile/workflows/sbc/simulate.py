@@ -1,0 +1,165 @@
+"""SBC replicates: a truth drawn from the prior, a dataset simulated from it, a member to fit.
+
+For replicate ``n``: draw ``theta_n`` from the prior of the run file under test;
+simulate a dataset at the configured displacements with the likelihood's noise
+model (:func:`bayes_tactile.inference.likelihood.sample_noise`, the forward model of
+:mod:`bayes_tactile.physics.model`); and build the campaign member that fits it with
+the full pipeline (:func:`bayes_tactile.workflows.run.run`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile import __version__
+from bayes_tactile.inference.likelihood import LikelihoodConfig, sample_noise
+from bayes_tactile.workflows.campaign import Member, build_member, input_sha256
+from bayes_tactile.workflows.sbc.config import SBCConfig
+
+__all__ = ["simulate_observations", "dataset_csv", "Replicate", "plan_replicates"]
+
+
+def simulate_observations(
+    rng: np.random.Generator,
+    truth: Mapping[str, float],
+    U: np.ndarray,
+    design: Any,
+    likelihood: LikelihoodConfig,
+) -> dict[str, np.ndarray]:
+    """One dataset from the generative model: forward model plus the likelihood's noise.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    truth : mapping of str to float, SI
+        ``C1``, ``C2``, ``q``, ``gamma`` and the noise parameters the likelihood samples.
+    U : ndarray, shape (m,), metres
+    design : SensorDesign
+    likelihood : LikelihoodConfig
+        Noise model per observable (fixed sigma and nu are taken from it).
+
+    Returns
+    -------
+    dict of str to ndarray, shape (m,)
+        ``F`` in newtons (eq. 10) and ``dC = C - C0`` in farads (eq. 12), as used.
+    """
+    from bayes_tactile.physics import model
+
+    means = {
+        "F": lambda: model.contact_force(U, truth["C1"] - truth["C2"], design),
+        "dC": lambda: model.capacitance_change(U, truth["q"], truth["gamma"], design),
+    }
+    out = {}
+    for obs in likelihood.observables:
+        mean = np.asarray(means[obs.observable](), dtype=float)
+        sigma = obs.sigma if obs.sigma is not None else truth[obs.sigma_name]
+        nu = None
+        if obs.family == "student_t":
+            nu = truth[obs.nu_name] if obs.nu_sampled else obs.nu
+        out[obs.observable] = sample_noise(rng, mean, obs.family, obs.noise, sigma, nu)
+    return out
+
+
+def dataset_csv(
+    U: np.ndarray, observations: Mapping[str, np.ndarray], metadata: Mapping[str, str]
+) -> bytes:
+    """Write a dataset file: SI units, full precision, ``dC`` as ``C - C0``; read back exactly."""
+    units = {"F": "N", "dC": "F"}
+    names = [n for n in ("F", "dC") if n in observations]
+    lines = [f"# {k}: {v}" for k, v in metadata.items()]
+    lines.append("# dC_convention: C - C0")
+    lines.append(",".join(["U [m]", *(f"{n} [{units[n]}]" for n in names)]))
+    for i, u in enumerate(U):
+        lines.append(",".join([repr(float(u)), *(repr(float(observations[n][i])) for n in names)]))
+    return ("\n".join(lines) + "\n").encode()
+
+
+@dataclasses.dataclass(frozen=True)
+class Replicate:
+    """One SBC replicate: its campaign member, the true values and the tie-break seed."""
+
+    index: int
+    member: Member
+    truth: dict[str, float]
+
+
+def plan_replicates(cfg: SBCConfig) -> list[Replicate]:
+    """Draw every replicate's truth and dataset, and build its member (nothing runs).
+
+    Replicate ``n`` uses ``SeedSequence([seed, n])``: its first child draws the truth
+    and the noise, its second seeds the sampler, so replicates are independent of
+    one another and of how many there are.
+    """
+    from bayes_tactile.inference.posterior import derived_quantities
+    from bayes_tactile.inference.priors import load_prior
+
+    prior = load_prior(cfg.run.prior)
+    prior_sha = input_sha256("prior", cfg.run.prior)
+    root = cfg.out / "replicates"
+    template = {
+        k: v for k, v in cfg.run_document.items() if k not in ("name", "description", "data")
+    }
+    replicates = []
+    for n in range(cfg.replicates):
+        simulation, fit = np.random.SeedSequence([cfg.seed, n]).spawn(2)
+        rng = np.random.default_rng(simulation)
+        draw = prior.sample(rng, 1)
+        truth = {k: float(v[0]) for k, v in draw.items()}
+        truth.update(
+            {k: float(v) for k, v in derived_quantities(truth, cfg.run.design.eps_r).items()}
+        )
+        observations = simulate_observations(
+            rng, truth, cfg.U, cfg.run.design, cfg.simulate_likelihood
+        )
+        data = dataset_csv(
+            cfg.U,
+            observations,
+            {
+                "name": f"{cfg.name}-rep{n:04d}",
+                "source": f"simulated by SBC {cfg.name}, replicate {n}",
+            },
+        )
+        data_sha = hashlib.sha256(data).hexdigest()
+        sampler_seed = int(fit.generate_state(1, dtype=np.uint32)[0])
+        document = {
+            **template,
+            "name": f"{cfg.name}-rep{n:04d}",
+            "description": f"SBC {cfg.name} replicate {n}",
+            "sampler": {**template.get("sampler", {}), "seed": sampler_seed},
+        }
+        identity = hashlib.sha256(
+            json.dumps(
+                {
+                    "document": document,
+                    "data": data_sha,
+                    "prior": prior_sha,
+                    "version": __version__,
+                },
+                sort_keys=True,
+                default=str,
+            ).encode()
+        ).hexdigest()
+        directory_name = f"rep{n:04d}-{identity[:12]}"
+        document["data"] = {"dataset": str(root / directory_name / "data.csv")}
+        truth_json = json.dumps(
+            {"replicate": n, "seed": [cfg.seed, n], "sampler_seed": sampler_seed, "truth": truth},
+            indent=2,
+        ).encode()
+        member = build_member(
+            document,
+            root=root,
+            settings={"replicate": n, "sampler_seed": sampler_seed},
+            source=f"{cfg.source} (replicate {n})",
+            base=root,
+            directory_name=lambda _cfg, _key, name=directory_name: name,
+            files=(("data.csv", data), ("truth.json", truth_json)),
+            data_sha256=data_sha,
+        )
+        replicates.append(Replicate(n, member, truth))
+    return replicates
