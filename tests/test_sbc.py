@@ -32,12 +32,19 @@ from bayes_tactile.workflows.sbc import (
     ecdf_band_test,
     holm,
     load_sbc_config,
+    minimum_replicates,
     plan_replicates,
     rank_of_truth,
     run_sbc,
     simulate_observations,
     simultaneous_band,
     thin_evenly,
+    uniformity_report,
+)
+from bayes_tactile.workflows.sbc.uniformity import (
+    MISCALIBRATION_SD_RATIO,
+    chi_square_power,
+    narrow_posterior_rank_probabilities,
 )
 
 from .calib_helpers import FIXED_C2_Q_GAMMA
@@ -172,12 +179,14 @@ def _write_problem(folder: Path, *, simulate_sigma: float | None, name: str) -> 
     return path
 
 
-def test_sbc_of_the_correct_pipeline_is_uniform_and_resumable(tmp_path):
-    """30 replicates: the ranks pass the 1% test, their mean is L / 2, nothing runs twice.
+def test_sbc_of_the_correct_pipeline_is_not_rejected_and_resumable(tmp_path, capsys):
+    """30 replicates: the 1% test does not reject, their mean is L / 2, nothing runs twice.
 
     Tolerances: a calibrated pipeline is rejected with probability 1% (the test's
     level; the seeds are fixed, so the outcome is reproducible); the mean of N
     uniform ranks on 0..L has sd sqrt(((L + 1)^2 - 1) / 12 / N), and 4 sd is allowed.
+    30 replicates are below the minimum (72 for L = 19, one parameter), so the
+    verdict is "too few replicates", not "calibrated", everywhere it is shown.
     """
     config = _write_problem(tmp_path, simulate_sigma=None, name="sbc-ok")
     result = run_sbc(config, workers=2, progress=False)
@@ -188,15 +197,26 @@ def test_sbc_of_the_correct_pipeline_is_uniform_and_resumable(tmp_path):
     assert abs(ranks.mean() - L / 2) < 4 * sd_mean
     test = result.report["parameters"]["C1"]
     assert result.report["bins"] == 5 and sum(test["counts"]) == N_REPLICATES
-    assert not test["rejected"] and test["p_holm"] >= 0.01 and result.report["calibrated"]
-    assert test["ecdf_inside_band"]
+    assert not test["rejected"] and test["p_holm"] >= 0.01 and test["ecdf_inside_band"]
+    assert result.report["min_replicates"] == minimum_replicates(L, alpha=0.01, n_parameters=1)
+    assert result.report["min_replicates"] > N_REPLICATES
+    assert test["decision"] == "too few to test" and not result.report["calibrated"]
+    assert result.report["verdict"] == "too few replicates"
     for row in result.rows:
         assert row["draws_available"] >= L
         truth = json.loads((tmp_path / "sbc-ok" / row["directory"] / "truth.json").read_text())
         assert truth["truth"]["C1"] == row["truth_C1"]
     summary = json.loads(result.outputs["summary"].read_text())
     assert summary["uniformity"]["parameters"]["C1"]["p"] == test["p"]
-    assert "no parameter rejected" in result.outputs["readme"].read_text()
+    readme = result.outputs["readme"].read_text()
+    assert "too few replicates to test" in readme and "no parameter rejected" not in readme
+    page = result.outputs["report"].read_text(encoding="utf-8")
+    assert "TOO FEW REPLICATES TO TEST" in page and "PASS: uniform" not in page
+    # The command line says so too, and fails (analysis of the finished replicates only).
+    assert main(["sbc", str(config), "--no-run", "--no-progress"]) == 1
+    out = capsys.readouterr().out
+    assert "TOO FEW REPLICATES TO TEST: 30 finished" in out and "calibrated" not in out
+    assert "too few to test" in out and "uniform" not in out
 
     # Resumable: the same plan finds every replicate finished and runs nothing.
     assert run_members([r.member for r in plan_replicates(load_sbc_config(config))]) == {}
@@ -251,3 +271,58 @@ def test_sbc_file_refuses_other_observables(tmp_path):
     config.write_text(config.read_text() + '[simulate.likelihood]\nobservables = ["F", "dC"]\n')
     with pytest.raises(ConfigError, match="give the same observables"):
         load_sbc_config(config)
+
+
+def test_the_minimum_number_of_replicates_is_where_the_test_reaches_half_power():
+    """The derivation of minimum_replicates, checked against the test itself.
+
+    Ranks are drawn as SBC would see them with a posterior 1.5 times too narrow
+    (truth m + s Z, the L draws Normal(m, (s / 1.5)^2): rank ~ Binomial(L,
+    Phi(1.5 Z))), 4000 times, and the chi-square test of the report is applied.
+    Its rejection rate at the minimum must agree with chi_square_power and reach
+    50%, up to Monte Carlo error: 4 sd of a proportion near 0.5 over 4000 samples,
+    4 * 0.5 / sqrt(4000) = 0.032, plus the simulation error of chi_square_power
+    itself (0.0035). One replicate fewer, chi_square_power is below 50%.
+    """
+    rng = np.random.default_rng(14)
+    n_min = minimum_replicates(L, alpha=0.01, n_parameters=1)
+    assert n_min == 72  # the figure stated in the docstring
+    assert np.allclose(narrow_posterior_rank_probabilities(L, 1.0), 1 / (L + 1), atol=1e-12)
+    tolerance = 4 * 0.5 / np.sqrt(4000) + 0.0035
+
+    def rejection_rate(n: int) -> float:
+        z = rng.standard_normal((4000, n))
+        ranks = rng.binomial(L, stats.norm.cdf(MISCALIBRATION_SD_RATIO * z))
+        bins = default_bins(n, L)
+        return float(np.mean([chi_square_uniformity(r, L, bins)[2] < 0.01 for r in ranks]))
+
+    at_min = rejection_rate(n_min)
+    assert abs(at_min - chi_square_power(n_min, L, default_bins(n_min, L), 0.01)) < tolerance
+    assert at_min > 0.5 - tolerance
+    assert chi_square_power(n_min - 1, L, default_bins(n_min - 1, L), 0.01) < 0.5
+    assert chi_square_power(30, L, 5, 0.01) < 0.15  # why 30 replicates cannot pass
+    # Holm over seven parameters: each is tested at 1% / 7, so more replicates are needed.
+    assert minimum_replicates(L, alpha=0.01, n_parameters=7) > n_min
+    assert minimum_replicates(L, alpha=0.01, n_parameters=1, bins=2) is None
+
+
+def test_uniform_ranks_pass_only_from_the_minimum_number_of_replicates():
+    """The same uniform ranks: too few to test one replicate below the minimum, calibrated at it.
+
+    The ranks are uniform draws (seeded); the 1% test does not reject them (checked:
+    p_holm >= 0.01 on both sides), so only the number of replicates differs.
+    """
+    n_min = minimum_replicates(L, alpha=0.01, n_parameters=1)
+    ranks = np.random.default_rng(3).integers(0, L + 1, n_min)
+    below = uniformity_report({"C1": ranks[:-1]}, L, rng=np.random.default_rng(0), simulations=500)
+    at = uniformity_report({"C1": ranks}, L, rng=np.random.default_rng(0), simulations=500)
+    for report in (below, at):
+        assert report["min_replicates"] == n_min and report["parameters"]["C1"]["p_holm"] >= 0.01
+    assert below["verdict"] == "too few replicates" and not below["calibrated"]
+    assert below["parameters"]["C1"]["decision"] == "too few to test"
+    assert at["verdict"] == "calibrated" and at["calibrated"]
+    assert at["parameters"]["C1"]["decision"] == "uniform"
+    # A rejection counts whatever the number of replicates (the level holds for any n).
+    piled = np.repeat([0, L], 10)
+    few = uniformity_report({"C1": piled}, L, rng=np.random.default_rng(0), simulations=500)
+    assert few["verdict"] == "miscalibrated" and few["parameters"]["C1"]["decision"] == "rejected"

@@ -49,9 +49,12 @@ def _cmd_sbc(args: argparse.Namespace) -> int:
                 f"{v['p_holm']:.3g}"
                 f"  {'REJECTED' if v['rejected'] else v['decision']}"
             )
-        verdict = {"calibrated": "calibrated", "miscalibrated": "MISCALIBRATED"}
+        headline = {"calibrated": "calibrated", "miscalibrated": "MISCALIBRATED"}
+        too_few = verdict_text(u).replace(
+            "too few replicates to test", "TOO FEW REPLICATES TO TEST"
+        )
         print(
-            verdict.get(u["verdict"], verdict_text(u).upper()),
+            headline.get(u["verdict"], too_few),
             f"(level {u['alpha']:g}, Holm-corrected)",
         )
     print(f"results: {result.outputs['readme'].parent}")

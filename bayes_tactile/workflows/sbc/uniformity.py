@@ -300,7 +300,7 @@ def minimum_replicates(
     for ``n`` replicates (``bins``, else :func:`default_bins`). This is the
     smallest ``n`` at which that power reaches ``power``.
 
-    For the defaults (``ratio`` 1.5, 50%) and alpha = 1%: L = 19, one parameter: 71
+    For the defaults (``ratio`` 1.5, 50%) and alpha = 1%: L = 19, one parameter: 72
     replicates (30 give 11%); L = 99, seven parameters: 84 (200 give over 99%).
 
     Returns
@@ -369,6 +369,8 @@ def uniformity_report(
     n = len(next(iter(ranks.values()))) if names else 0
     if n == 0:
         raise ValueError("no ranks: no replicate has finished")
+    # The bins for every number of replicates: the given ones, else the default's.
+    needed = minimum_replicates(L, alpha=alpha, n_parameters=len(names), bins=bins)
     bins = bins or default_bins(n, L)
     band = simultaneous_band(n, L, alpha, rng, simulations=simulations)
     per = {}
@@ -384,7 +386,6 @@ def uniformity_report(
             "ecdf_p": p_ecdf,
             "counts": np.bincount(r // ((L + 1) // bins), minlength=bins).tolist(),
         }
-    needed = minimum_replicates(L, alpha=alpha, n_parameters=len(names), bins=bins)
     enough = needed is not None and n >= needed
     adjusted = holm([per[name]["p"] for name in names])
     for name, p_holm in zip(names, adjusted, strict=True):

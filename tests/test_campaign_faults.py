@@ -1,0 +1,134 @@
+"""Faults during a campaign (issue 15): a killed worker, a member directory that cannot
+be made, a Dask worker that dies after finishing a member and before reporting it.
+
+Everything is real: a forkserver process pool whose worker kills itself with
+SIGKILL (what the kernel's out-of-memory killer sends), a file where a member's
+directory must go, and a dask.distributed LocalCluster on 127.0.0.1 whose worker
+process is killed with SIGKILL. The members are the small force-only runs of
+test_campaign.py (about a second each); the killing is done by the function the
+worker runs per member (``run_members(..., execute=...)``), a module-level wrapper
+of :func:`execute_member` defined here, so the campaign code under test is the
+shipped one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+
+from bayes_tactile.cli.app import main
+from bayes_tactile.workflows.campaign import (
+    FINISHED,
+    DaskExecutor,
+    LocalExecutor,
+    MemberTask,
+    execute_member,
+    load_campaign,
+    member_status,
+    run_members,
+)
+
+from .test_campaign import _campaign_file, _prior
+
+#: The prior label of the member whose worker dies.
+VICTIM = "killer"
+
+
+def _kill_the_victim(task: MemberTask) -> dict:
+    """Run the member, except that the victim's process kills itself first, every time."""
+    if task.member.settings["prior"] == VICTIM:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return execute_member(task)
+
+
+def _finish_then_die_once(task: MemberTask) -> dict:
+    """Run the member, then (the first time only) kill the worker before it can report."""
+    record = execute_member(task)
+    marker = task.member.directory / "test-worker-died"
+    if not marker.exists():
+        marker.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return record
+
+
+def _three_members(folder, name: str):
+    for label, sd in (("narrow", 30.0), (VICTIM, 100.0), ("wide", 300.0)):
+        _prior(folder / f"{label}.toml", 140.0, sd)
+    priors = ["narrow.toml", f"{VICTIM}.toml", "wide.toml"]
+    return _campaign_file(folder, priors, likelihoods=("normal",), name=name)
+
+
+def _attempts(member) -> list[dict]:
+    return json.loads((member.directory / "member.json").read_text())["attempts"]
+
+
+def test_a_member_that_kills_its_worker_fails_alone(tmp_path):
+    campaign = load_campaign(_three_members(tmp_path, "killed"), out=tmp_path / "out")
+    by_prior = {m.settings["prior"]: m for m in campaign.members}
+    with LocalExecutor(2) as executor:
+        records = run_members(
+            campaign.members, executor=executor, progress=False, execute=_kill_the_victim
+        )
+        victim = records[by_prior[VICTIM].name]
+        assert victim["status"] == "failed"
+        assert "WorkerLostError" in victim["message"] and "SIGKILL" in victim["message"]
+        assert [a["status"] for a in _attempts(by_prior[VICTIM])] == ["failed"]
+        for label in ("narrow", "wide"):
+            member = by_prior[label]
+            assert records[member.name]["status"] in FINISHED, records[member.name]
+            # Perhaps broken off with the pool (no record: its process was ended) and run
+            # again alone: finished once, never blamed.
+            assert [a["status"] for a in _attempts(member)] == [records[member.name]["status"]]
+        # The rebuilt pool takes more work: the next call retries the failed member only.
+        again = run_members(campaign.members, executor=executor, progress=False)
+    assert list(again) == [by_prior[VICTIM].name]
+    assert member_status(by_prior[VICTIM])[0] in FINISHED
+
+
+def test_a_member_directory_that_cannot_be_made_fails_that_member_only(tmp_path, capsys):
+    config = _three_members(tmp_path, "blocked")
+    campaign = load_campaign(config)
+    blocked = next(m for m in campaign.members if m.settings["prior"] == VICTIM)
+    blocked.directory.parent.mkdir(parents=True)
+    blocked.directory.write_text("a file where the member's directory must go\n")
+
+    assert main(["campaign", str(config), "--workers", "2", "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert f"FAILED {blocked.name}: FileExistsError" in err
+    state = json.loads((campaign.out / "campaign.json").read_text())
+    statuses = {m["name"]: m["status"] for m in state["members"]}
+    assert statuses.pop(blocked.name) == "failed"
+    assert set(statuses.values()) <= set(FINISHED) and len(statuses) == 2
+    message = next(m["message"] for m in state["members"] if m["name"] == blocked.name)
+    assert "FileExistsError" in message and "member.json not written" in message
+    with open(campaign.out / "campaign.csv", newline="", encoding="utf-8") as fh:
+        rows = {r["member"]: r for r in csv.DictReader(fh)}
+    assert rows[blocked.name]["status"] == "failed" and rows[blocked.name]["attempts"] == "1"
+    page = (campaign.out / "report" / "index.html").read_text(encoding="utf-8")
+    assert "FAILED MEMBERS" in page and blocked.name in page
+
+
+def test_a_dask_worker_lost_after_finishing_leaves_one_finished_attempt(tmp_path):
+    from distributed import LocalCluster
+
+    config = _campaign_file(tmp_path, ["narrow.toml"], likelihoods=("normal",), name="lost")
+    _prior(tmp_path / "narrow.toml", 140.0, 30.0)
+    campaign = load_campaign(config, out=tmp_path / "out")
+    (member,) = campaign.members
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        with DaskExecutor(cluster.scheduler_address) as executor:
+            records = run_members(
+                campaign.members, executor=executor, progress=False, execute=_finish_then_die_once
+            )
+    # The task ran twice (the first worker died after the run), the member once.
+    assert (member.directory / "test-worker-died").is_file()
+    attempts = _attempts(member)
+    assert len(attempts) == 1 and attempts[0]["status"] in FINISHED, attempts
+    assert "another process" not in attempts[0]["message"]
+    assert records[member.name]["status"] == attempts[0]["status"]
+    assert records[member.name]["pid"] == attempts[0]["pid"]
+    assert member_status(member)[3] == 1
