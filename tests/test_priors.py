@@ -38,10 +38,12 @@ from bayes_tactile.inference.priors import (
     TruncNormal,
     Uniform,
     affine,
+    compile_prior,
     load_prior,
     prior_from_mapping,
     prior_from_toml,
 )
+from bayes_tactile.io.errors import UserError
 
 # --------------------------------------------------------------------------------------
 # Registry distributions against independent scipy references
@@ -169,11 +171,41 @@ def test_density_integrates_to_one(case):
 
 
 @pytest.mark.parametrize("case", CONTINUOUS)
-def test_logpdf_and_cdf_agree_with_scipy(case):
+def test_the_one_log_density_agrees_with_scipy_logpdf(case):
+    """The family's log density, per draw and through the compiled prior, against scipy.
+
+    Tolerance: the closed forms are a handful of float operations on both sides,
+    each within half an ulp (1.1e-16 relative), in algebraically different orders
+    (log x - log median against log(x / median), a precomputed log sigma); the
+    largest difference seen is 5e-16 of max(|logpdf|, 1). rtol = atol = 1e-12 leaves
+    room for another libm or scipy version, while any wrong constant or term (a
+    missing log 2, a sigma for a variance) is >= 1e-3.
+    """
     dist, (ref_logpdf, ref_cdf), _ = CASES[case]
     x = _interior(dist)
-    np.testing.assert_allclose(dist.logpdf(x), ref_logpdf(x), rtol=1e-10, atol=1e-10)
+    expected = ref_logpdf(x)
+    np.testing.assert_allclose(dist.logpdf(x), expected, rtol=1e-12, atol=1e-12)
+    # The compiled column evaluator calls the same density (here as the gamma marginal).
+    prior = Prior(
+        source="t",
+        parameters={"C1": Fixed(2.0), "C2": Fixed(1.0), "q": Fixed(1.0), "gamma": dist},
+    )
+    compiled = compile_prior(prior, ("gamma",))
+    np.testing.assert_array_equal(compiled(x[None, :]), dist.logpdf(x))
     np.testing.assert_allclose(dist.cdf(x), ref_cdf(x), rtol=1e-10, atol=1e-14)
+
+
+def test_halfnormal_small_quantiles_keep_their_precision():
+    # For u -> 0, ppf(u) = sigma sqrt(pi / 2) u (1 + O(u^2)); scipy's halfnorm.ppf
+    # rounds (1 + u) / 2 and returns 0 below u ~ 1e-16, which is why HalfNormal keeps
+    # its own erfinv quantile.
+    u = np.array([1e-20, 1e-12])
+    np.testing.assert_allclose(HalfNormal(2.0).ppf(u), 2.0 * math.sqrt(math.pi / 2) * u, rtol=1e-12)
+    np.testing.assert_allclose(HalfNormal(2.0).cdf(HalfNormal(2.0).ppf(u)), u, rtol=1e-12)
+
+
+def test_prior_error_is_a_user_error():
+    assert issubclass(PriorError, UserError) and issubclass(PriorError, ValueError)
 
 
 @pytest.mark.parametrize("case", CONTINUOUS)
@@ -530,7 +562,7 @@ def test_sample_is_reproducible_and_includes_fixed_values():
 def test_sample_refuses_a_hopeless_acceptance(monkeypatch):
     prior = load_prior("paper-fe")
     monkeypatch.setattr(
-        Prior, "_admissible", lambda self, values: np.zeros(len(next(iter(values.values()))), bool)
+        Prior, "admissible", lambda self, values: np.zeros(len(next(iter(values.values()))), bool)
     )
     with pytest.raises(PriorError, match="hopeless"):
         prior.sample(np.random.default_rng(0), 10)
@@ -704,11 +736,11 @@ def test_metadata_and_canonical_order():
 REFUSALS = {
     "unknown top-level key": (
         _minimal(top="foo = 1\n"),
-        ["unknown top-level key 'foo'", "allowed", "title"],
+        ["unknown key(s) ['foo']", "allowed", "'title'", "'C10'"],
     ),
     "unknown parameter": (
         _minimal(extra='\n[mu0]\nfixed = 1\nunit = "Pa"\n'),
-        ["unknown parameter table [mu0]", "allowed", "C10"],
+        ["unknown key(s) ['mu0']", "allowed", "'C10'"],
     ),
     "parameter not a table": (
         _minimal(q=None, top="q = 0.25\n"),
@@ -720,7 +752,7 @@ REFUSALS = {
     ),
     "unknown distribution": (
         _minimal(gamma='distribution = "cauchy"\nunit = "1"'),
-        ["[gamma] distribution = 'cauchy'", "unknown distribution", "'student_t'", "'truncnormal'"],
+        ["gamma.distribution = 'cauchy'", "must be one of", "'student_t'", "'truncnormal'"],
     ),
     "no distribution": (_minimal(gamma='unit = "1"'), ["[gamma] needs distribution"]),
     "fixed and distribution": (_minimal(gamma=GAMMA + "\nfixed = 0"), ["[gamma] has both"]),
@@ -734,27 +766,27 @@ REFUSALS = {
     ),
     "string for number": (
         _minimal(c1=C1.replace("sigma = 40", 'sigma = "40"')),
-        ["[C1] sigma = '40': must be a number"],
+        ["C1.sigma = '40': must be a number"],
     ),
     "bool for number": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = true")),
-        ["[C1] mu = True: must be a number"],
+        ["C1.mu = True: must be a number"],
     ),
     "nan": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = nan")),
-        ["[C1] mu = nan: must be a finite number"],
+        ["C1.mu = nan: must be finite"],
     ),
     "inf": (
         _minimal(c1=C1.replace("sigma = 40", "sigma = inf")),
-        ["[C1] sigma = inf: must be a finite number"],
+        ["C1.sigma = inf: must be finite"],
     ),
     "huge integer": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = " + "9" * 400)),
-        ["[C1] mu = 999", "must be a finite number"],
+        ["C1.mu = 999", "must be a finite number"],
     ),
     "overflow in SI": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = 1e306").replace('"kPa"', '"MPa"')),
-        ["[C1] mu = 1e+306 MPa overflows"],
+        ["C1.mu = 1e+306 MPa overflows"],
     ),
     "lower >= upper": (
         _minimal(gamma='distribution = "uniform"\nlower = 2\nupper = 1\nunit = "1"'),
@@ -774,13 +806,16 @@ REFUSALS = {
     ),
     "unknown unit": (
         _minimal(c1=C1.replace('"kPa"', '"GPa"')),
-        ["[C1] unit = 'GPa'", "allowed: ['Pa', 'kPa', 'MPa']"],
+        ["C1.unit = 'GPa'", "must be one of ['MPa', 'Pa', 'kPa']"],
     ),
     "unit for wrong parameter": (
         _minimal(gamma=GAMMA.replace('"1"', '"fF"')),
-        ["[gamma] unit = 'fF'", "allowed: ['1']"],
+        ["gamma.unit = 'fF'", "must be one of ['1']"],
     ),
-    "unit not a string": (_minimal(q=Q.replace('"1"', "1")), ["[q] unit = 1: must be a string"]),
+    "unit not a string": (
+        _minimal(q=Q.replace('"1"', "1")),
+        ["q.unit = 1: must be a non-empty string"],
+    ),
     "missing unit": (
         _minimal(gamma='distribution = "normal"\nmu = 0\nsigma = 1'),
         ["[gamma] has no unit", "['1']"],
@@ -825,11 +860,11 @@ REFUSALS = {
     ),
     "title not a string": (
         _minimal().replace('title = "test"', "title = 3"),
-        ["title = 3: must be a string"],
+        ["title = 3: must be a non-empty string"],
     ),
     "rationale not a string": (
         _minimal(gamma=GAMMA + "\nrationale = [1]"),
-        ["[gamma] rationale = [1]: must be a string"],
+        ["gamma.rationale = [1]: must be a non-empty string"],
     ),
     "invalid TOML": ("[C1\nmu = ", ["invalid TOML"]),
 }
@@ -862,7 +897,7 @@ def test_missing_file_and_unreadable_inputs(tmp_path):
         load_prior(missing)
     assert str(missing) in str(err.value) and "prior file not found" in str(err.value)
     assert "weakly-informative" in str(err.value)
-    with pytest.raises(PriorError, match="cannot read prior file"):
+    with pytest.raises(PriorError, match="is a directory"):
         load_prior(tmp_path)
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe\x00")

@@ -1,6 +1,6 @@
 """The optimised numerics equal straightforward references, bit for bit where promised.
 
-* The compiled prior (bayes_tactile.inference.fastprior) equals ``Prior.log_prob`` exactly, on
+* The compiled prior (bayes_tactile.inference.priors.compile_prior) equals ``Prior.log_prob`` exactly, on
   draws, support edges and hostile values (NaN, inf, huge, negative, subnormal),
   for every shipped prior and hand-written ones of every registry family.
 * ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and the
@@ -30,7 +30,6 @@ from scipy import special
 from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
 from bayes_tactile.inference import sampler
 from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
-from bayes_tactile.inference.fastprior import CompiledPrior, compile_prior
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
@@ -38,7 +37,15 @@ from bayes_tactile.inference.likelihood import (
     prepared_log_density,
 )
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import Affine, Prior, StudentT, load_prior, prior_from_toml
+from bayes_tactile.inference.priors import (
+    Affine,
+    CompiledPrior,
+    Prior,
+    StudentT,
+    compile_prior,
+    load_prior,
+    prior_from_toml,
+)
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.config import SamplerSettings, load_run_config

@@ -6,10 +6,17 @@ the paper (Fig. 12), so each design d has its own ``q_d``, ``gamma_d`` and
 capacitance-noise scale. Two priors on ``(q_d, gamma_d)``:
 
 * ``pooling = "none"``: each design independently from the prior file's marginals;
-* ``pooling = "partial"``: a hierarchical prior, ``log q_d ~ N(mu_logq, tau_logq)``,
-  ``gamma_d ~ N(mu_gamma, tau_gamma)``, with ``mu_logq`` and ``mu_gamma`` from the
-  prior file's q (log-normal: its log-median and log-sd) and gamma (normal)
-  marginals and half-normal hyperpriors ``tau_logq ~ HN(1)``, ``tau_gamma ~ HN(0.5)``.
+* ``pooling = "partial"``: a hierarchical prior, ``q_d ~ LogNormal(exp(mu_logq),
+  tau_logq)`` (that is, ``log q_d ~ N(mu_logq, tau_logq)``) and
+  ``gamma_d ~ N(mu_gamma, tau_gamma)``, with ``mu_logq ~ N(log median, sigma)`` and
+  ``mu_gamma ~ N(mu, sigma)`` from the prior file's q (log-normal) and gamma (normal)
+  marginals and the stated half-normal hyperpriors :data:`TAU_LOGQ_PRIOR` (scale 1)
+  and :data:`TAU_GAMMA_PRIOR` (scale 0.5).
+
+Every density is that of the prior package's distribution families
+(:mod:`bayes_tactile.inference.priors`); the per-design conditionals call the
+families' :meth:`~bayes_tactile.inference.priors.Distribution.log_density` with
+per-walker parameters.
 
 The object has the interface the emcee driver needs (``__call__`` on sampler
 coordinates, ``mode_objective``, ``to_natural``/``to_sampler``, ``names``).
@@ -26,18 +33,16 @@ import numpy as np
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import LogNormal, Normal
+from bayes_tactile.inference.priors import HalfNormal, LogNormal, Normal
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["JointLogPosterior"]
+__all__ = ["JointLogPosterior", "TAU_LOGQ_PRIOR", "TAU_GAMMA_PRIOR"]
 
-_HALF_NORMAL_CONST = 0.5 * math.log(2.0 / math.pi)
-
-
-def _halfnormal_logpdf(x: np.ndarray, scale: float) -> np.ndarray:
-    with np.errstate(all="ignore"):
-        out = _HALF_NORMAL_CONST - math.log(scale) - 0.5 * (x / scale) ** 2
-    return np.where(x > 0, out, -np.inf)
+#: Hyperprior of the between-design sd of ``log q_d`` (partial pooling): q varies by
+#: a factor of about 6 across the designs of Fig. 12, log(6) = 1.8, within 2 sd.
+TAU_LOGQ_PRIOR = HalfNormal(1.0)
+#: Hyperprior of the between-design sd of ``gamma_d``: Fig. 12 spans -0.27 to 0.13.
+TAU_GAMMA_PRIOR = HalfNormal(0.5)
 
 
 class JointLogPosterior:
@@ -97,12 +102,14 @@ class JointLogPosterior:
                     f"q and a normal gamma; found {type(q_marginal).__name__} and "
                     f"{type(g_marginal).__name__}"
                 )
-            self._hyper = (
-                math.log(q_marginal.median),
-                q_marginal.sigma,
-                g_marginal.mu,
-                g_marginal.sigma,
-            )
+            # (name, hyperprior) in sampling order: the population means from the
+            # prior file's marginals, the between-design sds from the stated defaults.
+            self._hyper = {
+                "mu_logq": Normal(math.log(q_marginal.median), q_marginal.sigma),
+                "tau_logq": TAU_LOGQ_PRIOR,
+                "mu_gamma": Normal(g_marginal.mu, g_marginal.sigma),
+                "tau_gamma": TAU_GAMMA_PRIOR,
+            }
         self.names = tuple(names)
         self.ndim = len(names)
         self.log_scale = np.array(
@@ -165,31 +172,29 @@ class JointLogPosterior:
         return out
 
     def _hierarchical(self, theta: np.ndarray) -> np.ndarray:
-        mu_lq0, s_lq0, mu_g0, s_g0 = self._hyper
-        col = lambda n: theta[:, self._index[n]]  # noqa: E731
-        mu_lq, tau_lq, mu_g, tau_g = (
-            col("mu_logq"),
-            col("tau_logq"),
-            col("mu_gamma"),
-            col("tau_gamma"),
-        )
-        out = (
-            -0.5 * ((mu_lq - mu_lq0) / s_lq0) ** 2
-            - 0.5 * ((mu_g - mu_g0) / s_g0) ** 2
-            + _halfnormal_logpdf(tau_lq, 1.0)
-            + _halfnormal_logpdf(tau_g, 0.5)
-        )
-        for d in range(self.n_designs):
-            q = col(f"q[{d}]")
-            g = col(f"gamma[{d}]")
-            with np.errstate(all="ignore"):
-                lq = np.log(q)
-                out = out + np.where(
-                    q > 0,
-                    -0.5 * ((lq - mu_lq) / tau_lq) ** 2 - np.log(tau_lq) - lq,
-                    -np.inf,
+        """Hyperpriors plus the per-design conditionals of q_d and gamma_d, (walkers,).
+
+        -inf (or NaN, dropped by the caller) outside the supports: ``tau <= 0``,
+        ``q_d <= 0``.
+        """
+
+        def col(name: str) -> np.ndarray:
+            return theta[:, self._index[name]]
+
+        out = np.zeros(theta.shape[0])
+        for name, hyperprior in self._hyper.items():
+            out = out + hyperprior.logpdf(col(name))
+        mu_lq, tau_lq = col("mu_logq"), col("tau_logq")
+        mu_g, tau_g = col("mu_gamma"), col("tau_gamma")
+        with np.errstate(all="ignore"):
+            log_tau_lq, log_tau_g = np.log(tau_lq), np.log(tau_g)
+            for d in range(self.n_designs):
+                q, g = col(f"q[{d}]"), col(f"gamma[{d}]")
+                log_q = LogNormal.log_density(
+                    q, log_median=mu_lq, sigma=tau_lq, log_sigma=log_tau_lq
                 )
-            out = out - 0.5 * ((g - mu_g) / tau_g) ** 2 - np.log(tau_g)
+                out = out + np.where(q > 0, log_q, -np.inf)
+                out = out + Normal.log_density(g, mu=mu_g, sigma=tau_g, log_sigma=log_tau_g)
         return out
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
@@ -213,10 +218,7 @@ class JointLogPosterior:
             for name in self._local:
                 cols[f"{name}[{d}]"] = np.asarray(own[name], dtype=float)
         if self.pooling == "partial":
-            mu_lq0, s_lq0, mu_g0, s_g0 = self._hyper
-            cols["mu_logq"] = rng.normal(mu_lq0, s_lq0, n)
-            cols["tau_logq"] = np.abs(rng.normal(0, 1.0, n))
-            cols["mu_gamma"] = rng.normal(mu_g0, s_g0, n)
-            cols["tau_gamma"] = np.abs(rng.normal(0, 0.5, n))
+            for name, hyperprior in self._hyper.items():
+                cols[name] = np.asarray(hyperprior.sample(rng, n), dtype=float)
         theta = np.column_stack([cols[name] for name in self.names])
         return self.to_sampler(theta)

@@ -14,8 +14,8 @@ affine invariant, so sampling ``(mu0, C1 + C2)`` would give the same chain.
 Results are always reported on the natural scale.
 
 Speed: a call costs a few tens of microseconds for tens of walkers. The prior is
-compiled once (:mod:`bayes_tactile.inference.fastprior`) into one vectorised function of the
-parameter columns, each observable's log density is prepared once with its fixed
+compiled once (:func:`bayes_tactile.inference.priors.compile_prior`) into one vectorised
+function of the parameter columns, each observable's log density is prepared once with its fixed
 constants (:func:`bayes_tactile.inference.likelihood.prepared_log_density`), and the
 parameters are handled as one contiguous ``(ndim, walkers)`` array. Every
 operation is that of the straightforward composition of ``Prior.log_prob`` and
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
-from bayes_tactile.inference.fastprior import compile_prior
 from bayes_tactile.inference.likelihood import LikelihoodConfig, prepared_log_density
+from bayes_tactile.inference.priors import compile_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 

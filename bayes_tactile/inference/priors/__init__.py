@@ -1,0 +1,94 @@
+"""Prior distributions of the model parameters, read from declarative TOML files.
+
+The package, in the style of bilby's prior package (without ``eval``):
+
+* :mod:`.registry`: the parameter registry, the one parameter order used everywhere,
+  units and the eq. 15 aliases ``C10``, ``C01``;
+* :mod:`.distributions`: the distribution families, each with ONE log density
+  (:meth:`Distribution.log_density`), vectorised over an array of values;
+* :mod:`.joint`: the joint prior :class:`Prior`, the product of the marginals
+  restricted to ``mu0 = C1 - C2 > 0`` and positive ``q``, ``sigma_*``, ``nu_*``;
+* :mod:`.compiled`: the joint prior compiled into one function of sampler columns
+  (:func:`compile_prior`), calling the same family densities;
+* :mod:`.files`: the TOML prior-file parser (:func:`load_prior`).
+
+Inside, every distribution is on the canonical parameters in SI units:
+``C1``, ``C2`` [Pa] (a ``[C10]`` or ``[C01]`` table becomes a distribution of
+``C1 = 2 C10`` or ``C2 = -2 C01`` through :class:`Affine`, eq. 15 and docs/paper.md
+§7), ``q``, ``gamma`` [-], and the noise parameters the likelihoods use:
+``sigma_F`` [N], ``sigma_F_rel`` [-], ``nu_F`` [-], ``sigma_dC`` [F],
+``sigma_dC_rel`` [-], ``nu_dC`` [-].
+
+Positivity is checked on the support, not on a sample: a prior for ``q``, ``sigma_*``
+or ``nu_*`` must have support in ``[0, inf)`` (uniform with ``lower >= 0``,
+lognormal, halfnormal, truncnormal with ``lower >= 0``, or fixed ``> 0``), and the
+value 0 itself gets ``-inf``. For ``nu_*`` put most of the mass above 1 (a Student-t
+with ``nu < 1`` has no mean); this is advice, not enforced.
+"""
+
+from __future__ import annotations
+
+from bayes_tactile.inference.priors.compiled import CompiledPrior, compile_prior
+from bayes_tactile.inference.priors.distributions import (
+    DISTRIBUTIONS,
+    Affine,
+    Distribution,
+    Fixed,
+    HalfNormal,
+    LogNormal,
+    Normal,
+    PriorError,
+    StudentT,
+    TruncNormal,
+    Uniform,
+    affine,
+)
+from bayes_tactile.inference.priors.files import (
+    MAX_BYTES,
+    PRIORS_DIR,
+    SHIPPED_PRIORS,
+    load_prior,
+    prior_from_mapping,
+    prior_from_toml,
+)
+from bayes_tactile.inference.priors.joint import MIN_CONSTRAINT_PROBABILITY, Prior, PriorEntry
+from bayes_tactile.inference.priors.registry import (
+    ALIASES,
+    NOISE_PARAMETERS,
+    PARAMETERS,
+    POSITIVE_PARAMETERS,
+    REQUIRED,
+    UNITS,
+)
+
+__all__ = [
+    "PriorError",
+    "Distribution",
+    "Uniform",
+    "Normal",
+    "LogNormal",
+    "TruncNormal",
+    "HalfNormal",
+    "StudentT",
+    "Fixed",
+    "Affine",
+    "affine",
+    "DISTRIBUTIONS",
+    "PARAMETERS",
+    "REQUIRED",
+    "NOISE_PARAMETERS",
+    "POSITIVE_PARAMETERS",
+    "ALIASES",
+    "UNITS",
+    "PRIORS_DIR",
+    "SHIPPED_PRIORS",
+    "MAX_BYTES",
+    "MIN_CONSTRAINT_PROBABILITY",
+    "PriorEntry",
+    "Prior",
+    "CompiledPrior",
+    "compile_prior",
+    "prior_from_mapping",
+    "prior_from_toml",
+    "load_prior",
+]

@@ -1,0 +1,441 @@
+"""The joint prior: the product of the marginals restricted to the physical region.
+
+The joint prior is the product of the marginals restricted to ``mu0 = C1 - C2 > 0``
+(the initial shear modulus, eq. 6) and to strictly positive ``q``, ``sigma_*`` and
+``nu_*``. The force data constrain only ``C1 - C2`` and the capacitance data
+constrain only ``q * eps_r`` and ``gamma`` (docs/paper.md §5 and §6), so ``C1`` and
+``C2`` one by one are known only through this prior.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import numbers
+from collections.abc import Iterable, Mapping
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import integrate
+
+from bayes_tactile.inference.priors.distributions import (
+    Affine,
+    Distribution,
+    Fixed,
+    PriorError,
+    affine,
+    check_rng,
+)
+from bayes_tactile.inference.priors.registry import (
+    ALIASES,
+    DESCRIPTIONS,
+    PARAMETERS,
+    POSITIVE_PARAMETERS,
+    REQUIRED,
+    SI_UNITS,
+    UNITS,
+)
+
+__all__ = ["MIN_CONSTRAINT_PROBABILITY", "PriorEntry", "Prior"]
+
+#: Below this prior probability of mu0 = C1 - C2 > 0 a prior is refused: sampling by
+#: rejection would be hopeless, and such a prior contradicts the physics it encodes.
+MIN_CONSTRAINT_PROBABILITY = 1e-4
+
+
+@dataclasses.dataclass(frozen=True)
+class PriorEntry:
+    """One parameter table as written in the file, for reports.
+
+    Attributes
+    ----------
+    name : str
+        Canonical parameter (``C1``, ..., ``nu_dC``).
+    table : str
+        The table as written (``C10`` for a ``C1`` given through eq. 15).
+    distribution : str
+        Registry name.
+    unit : str
+        The table's unit.
+    parameters_file : dict
+        Distribution parameters as written, in ``unit``.
+    parameters_si : dict
+        The same parameters in SI units (still for ``table``).
+    factor : float
+        ``name = factor * table``: 1, or 2 for ``C10``, -2 for ``C01``.
+    rationale, source : str
+    """
+
+    name: str
+    table: str
+    distribution: str
+    unit: str
+    parameters_file: Mapping[str, float]
+    parameters_si: Mapping[str, float]
+    factor: float = 1.0
+    rationale: str = ""
+    source: str = ""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Prior:
+    """The joint prior: independent marginals restricted to ``mu0 = C1 - C2 > 0``.
+
+    Parameters
+    ----------
+    source : str
+        Where the prior came from (a file path).
+    parameters : mapping of str to Distribution
+        Canonical name -> marginal in SI units, fixed parameters included.
+    metadata : mapping of str to str, optional
+        ``title`` and ``description`` from the file.
+    entries : mapping of str to PriorEntry, optional
+        Per parameter: the table as written, its unit, rationale and source.
+    sha256 : str, optional
+        Hash of the file's bytes.
+
+    Raises
+    ------
+    PriorError
+        On construction: an unknown or missing required parameter, a positive
+        parameter whose prior reaches below zero, or ``P(C1 - C2 > 0)`` below
+        :data:`MIN_CONSTRAINT_PROBABILITY`.
+
+    Notes
+    -----
+    :meth:`log_prob` is not renormalised by :attr:`constraint_probability`, and
+    :meth:`marginal` returns the marginal before the ``mu0 > 0`` restriction; the
+    two agree with the restricted prior exactly when the probability is 1.
+    """
+
+    source: str
+    parameters: Mapping[str, Distribution]
+    metadata: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    entries: Mapping[str, PriorEntry] = dataclasses.field(default_factory=dict)
+    sha256: str = ""
+
+    def __post_init__(self) -> None:
+        src = self.source
+        unknown = sorted(set(self.parameters) - set(PARAMETERS))
+        if unknown:
+            raise PriorError(f"{src}: unknown parameter(s) {unknown}; allowed: {list(PARAMETERS)}")
+        for name, dist in self.parameters.items():
+            if not isinstance(dist, Distribution):
+                raise PriorError(f"{src}: [{name}] = {dist!r}: not a registry distribution")
+        for name in REQUIRED:
+            if name not in self.parameters:
+                alias = next((a for a, (c, _) in ALIASES.items() if c == name), None)
+                table = f"[{name}] (or [{alias}])" if alias else f"[{name}]"
+                raise PriorError(
+                    f"{src}: missing required parameter table {table}; required: "
+                    "C1 (or C10), C2 (or C01), q, gamma"
+                )
+        ordered = {n: self.parameters[n] for n in PARAMETERS if n in self.parameters}
+        object.__setattr__(self, "parameters", MappingProxyType(ordered))
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        object.__setattr__(self, "entries", MappingProxyType(dict(self.entries)))
+        for name in POSITIVE_PARAMETERS:
+            if name in ordered:
+                self._check_positive(name, ordered[name])
+        p = self.constraint_probability
+        if not p >= MIN_CONSTRAINT_PROBABILITY:
+            c1, c2 = self._table("C1"), self._table("C2")
+            raise PriorError(
+                f"{src}: [{c1}] {ordered['C1']} and [{c2}] {ordered['C2']} give "
+                f"P(mu0 = C1 - C2 > 0) = {p:.3g} < {MIN_CONSTRAINT_PROBABILITY:g}: the prior "
+                "puts (almost) all its mass on a negative shear modulus; centre C1 above C2 "
+                "(C10 + C01 > 0)"
+            )
+
+    def _table(self, name: str) -> str:
+        entry = self.entries.get(name)
+        return entry.table if entry is not None else name
+
+    def _check_positive(self, name: str, dist: Distribution) -> None:
+        table = self._table(name)
+        if isinstance(dist, Fixed):
+            if not dist.value > 0:
+                raise PriorError(
+                    f"{self.source}: [{table}] fixed = {dist.value!r}: {name} must be > 0"
+                )
+            return
+        lo, _ = dist.support
+        if not lo >= 0:
+            raise PriorError(
+                f"{self.source}: [{table}] distribution {dist} has support starting at {lo!r}, "
+                f"which includes {name} <= 0; {name} must be positive: use uniform with "
+                "lower >= 0, lognormal, halfnormal, truncnormal with lower >= 0, or fixed > 0"
+            )
+
+    # -- names ---------------------------------------------------------------------
+    @property
+    def names(self) -> tuple[str, ...]:
+        """All parameters, fixed ones included, in canonical order."""
+        return tuple(self.parameters)
+
+    @property
+    def free_names(self) -> tuple[str, ...]:
+        """Parameters that are sampled (not fixed), in canonical order."""
+        return tuple(n for n, d in self.parameters.items() if not isinstance(d, Fixed))
+
+    @property
+    def fixed_values(self) -> dict[str, float]:
+        """``{name: value}`` of the fixed parameters, SI units."""
+        return {n: d.value for n, d in self.parameters.items() if isinstance(d, Fixed)}
+
+    def require(self, names: Iterable[str], source: str) -> None:
+        """Check that the prior defines every parameter in ``names``.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Canonical parameter names (for example ``("sigma_F", "nu_F")``).
+        source : str
+            Who needs them, for the message (for example ``"student-t force likelihood"``).
+
+        Raises
+        ------
+        PriorError
+            Naming the prior file and the missing parameter table(s).
+        """
+        names = tuple(names)
+        unknown = [n for n in names if n not in PARAMETERS]
+        if unknown:
+            raise PriorError(
+                f"{source}: asks for unknown parameter(s) {unknown}; allowed: {list(PARAMETERS)}"
+            )
+        missing = [n for n in names if n not in self.parameters]
+        if missing:
+            tables = ", ".join(f"[{n}]" for n in missing)
+            first = missing[0]
+            units = "/".join(UNITS[first])
+            raise PriorError(
+                f"{self.source}: {source} needs the parameter table(s) {tables}, which this "
+                f"prior does not define; add for example [{first}] with distribution = "
+                f'"halfnormal", sigma = ..., unit = "{units}" ({DESCRIPTIONS[first]})'
+            )
+
+    # -- densities and draws -------------------------------------------------------
+    @functools.cached_property
+    def constraint_probability(self) -> float:
+        """``P(C1 - C2 > 0)`` under the product of the two marginals.
+
+        Computed as ``integral_0^1 (1 - cdf_C1(ppf_C2(u))) du`` by adaptive quadrature,
+        a bounded monotone integrand on the unit interval. This is the acceptance
+        rate of :meth:`sample`.
+        """
+        c1, c2 = self.parameters["C1"], self.parameters["C2"]
+        with np.errstate(all="ignore"):
+            if isinstance(c2, Fixed):
+                return float(1.0 - c1.cdf(c2.value))
+            if isinstance(c1, Fixed):
+                return float(c2.cdf(c1.value))
+
+            def integrand(u: float) -> float:
+                return float(1.0 - c1.cdf(c2.ppf(u)))
+
+            # full_output also keeps quad's accuracy warnings out of the caller's way.
+            value = integrate.quad(
+                integrand, 0.0, 1.0, limit=200, epsabs=1e-12, epsrel=1e-10, full_output=1
+            )[0]
+        return float(min(max(value, 0.0), 1.0)) if math.isfinite(value) else math.nan
+
+    def admissible(self, values: Mapping[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
+        """Where ``values`` lie in the physical region, a boolean array.
+
+        Finite values, positive ``q``, ``sigma_*`` and ``nu_*``, and
+        ``mu0 = C1 - C2 > 0`` (a fixed ``C1`` or ``C2`` filling in for a missing one).
+        """
+        with np.errstate(all="ignore"):
+            shape = np.broadcast_shapes(*(np.shape(v) for v in values.values()))
+            ok = np.ones(shape, dtype=bool)
+            for value in values.values():
+                ok &= np.isfinite(value)
+            for name in POSITIVE_PARAMETERS:
+                if name in values:
+                    ok &= values[name] > 0
+            merged = {**self.fixed_values, **values}
+            if "C1" in merged and "C2" in merged:
+                ok &= (np.asarray(merged["C1"]) - np.asarray(merged["C2"])) > 0
+        return ok
+
+    def log_prob(self, values: Mapping[str, ArrayLike]) -> NDArray[np.float64]:
+        """Log prior density (up to the constant ``-log P(mu0 > 0)``).
+
+        Parameters
+        ----------
+        values : mapping of str to array_like
+            Canonical names to values in SI units; arrays broadcast together. Every
+            parameter present contributes its marginal log density (a fixed one 0 at
+            its value and ``-inf`` elsewhere); parameters left out contribute nothing.
+
+        Returns
+        -------
+        ndarray, the broadcast shape of the values
+            ``-inf`` where a value is outside its support, NaN or infinite, where a
+            positive parameter is not > 0, or where ``mu0 = C1 - C2 <= 0`` (using a
+            fixed ``C1`` or ``C2`` if the other is given); never NaN.
+
+        Raises
+        ------
+        PriorError
+            For a name this prior does not define, or values that do not broadcast.
+        """
+        unknown = sorted(set(values) - set(self.parameters))
+        if unknown:
+            raise PriorError(
+                f"{self.source}: log_prob got parameter(s) {unknown} that this prior does not "
+                f"define; it has {list(self.parameters)}"
+            )
+        arrays = {n: np.asarray(values[n], dtype=float) for n in self.parameters if n in values}
+        try:
+            shape = np.broadcast_shapes(*(a.shape for a in arrays.values()))
+        except ValueError:
+            shapes = {n: a.shape for n, a in arrays.items()}
+            raise PriorError(
+                f"{self.source}: log_prob values do not broadcast together: {shapes}"
+            ) from None
+        total = np.zeros(shape)
+        with np.errstate(all="ignore"):
+            for name, x in arrays.items():
+                total = total + self.parameters[name].logpdf(x)
+            total = np.where(self.admissible(arrays), total, -np.inf)
+            total[np.isnan(total)] = -np.inf
+        return total
+
+    def sample(self, rng: np.random.Generator, n: int) -> dict[str, NDArray[np.float64]]:
+        """Draw ``n`` independent samples from the restricted prior, by rejection.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+        n : int, >= 0
+
+        Returns
+        -------
+        dict of str to ndarray, shape (n,), SI units
+            Every parameter in canonical order; fixed ones as constant arrays.
+
+        Raises
+        ------
+        PriorError
+            If the acceptance turns out hopeless (below
+            :data:`MIN_CONSTRAINT_PROBABILITY`).
+        """
+        check_rng(rng)
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
+            raise ValueError(f"n = {n!r}: must be a non-negative integer")
+        n = int(n)
+        free = self.free_names
+        out = {name: np.empty(n) for name in free}
+        filled = 0
+        drawn = accepted = 0
+        p = max(self.constraint_probability, MIN_CONSTRAINT_PROBABILITY)
+        while filled < n:
+            batch = min(int(math.ceil((n - filled) / p * 1.1)) + 16, 10_000_000)
+            draws = {name: np.asarray(self.parameters[name].sample(rng, batch)) for name in free}
+            keep = np.flatnonzero(self.admissible(draws))
+            drawn += batch
+            accepted += keep.size
+            if drawn >= 10_000 and accepted < MIN_CONSTRAINT_PROBABILITY * drawn:
+                raise PriorError(
+                    f"{self.source}: rejection sampling accepted {accepted} of {drawn} draws "
+                    f"(mu0 = C1 - C2 > 0 and positive q, sigma_*, nu_*): hopeless below "
+                    f"{MIN_CONSTRAINT_PROBABILITY:g}"
+                )
+            keep = keep[: n - filled]
+            for name in free:
+                out[name][filled : filled + keep.size] = draws[name][keep]
+            filled += keep.size
+        fixed = self.fixed_values
+        return {
+            name: (out[name] if name in out else np.full(n, fixed[name])) for name in self.names
+        }
+
+    def marginal(self, name: str) -> Distribution:
+        """Return one parameter's marginal before the ``mu0 > 0`` restriction, SI units.
+
+        ``"C10"`` and ``"C01"`` are accepted too and give ``C1 / 2`` and ``-C2 / 2``.
+
+        Raises
+        ------
+        PriorError
+            For a parameter this prior does not define.
+        """
+        if name in ALIASES:
+            canonical, factor = ALIASES[name]
+            return affine(self.parameters[canonical], 1.0 / factor)
+        if name not in self.parameters:
+            raise PriorError(
+                f"{self.source}: no parameter {name!r} in this prior; it has "
+                f"{list(self.parameters)} (and C10, C01)"
+            )
+        return self.parameters[name]
+
+    # -- reports -------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Describe the prior for reports, JSON-ready.
+
+        Returns
+        -------
+        dict
+            ``source``, ``sha256``, ``title``, ``description``, ``constraint``,
+            ``constraint_probability`` and ``parameters``: per canonical name the
+            table as written, distribution, unit, parameters in the file's unit and in
+            SI, the eq. 15 transform (if any), the SI mean, sd and support of the
+            canonical marginal (``None`` for an infinite or undefined value), whether
+            it is fixed, rationale and source.
+        """
+
+        def finite_or_none(value: float) -> float | None:
+            value = float(value)
+            return value if math.isfinite(value) else None
+
+        parameters: dict[str, Any] = {}
+        for name, dist in self.parameters.items():
+            entry = self.entries.get(name)
+            if entry is None:
+                base = dist.base if isinstance(dist, Affine) else dist
+                entry = PriorEntry(
+                    name=name,
+                    table=name,
+                    distribution=base.kind,
+                    unit=SI_UNITS.get(name, "1"),
+                    parameters_file=base.parameters() if not isinstance(dist, Affine) else {},
+                    parameters_si=base.parameters() if not isinstance(dist, Affine) else {},
+                )
+            lo, hi = dist.support
+            parameters[name] = {
+                "name": name,
+                "table": entry.table,
+                "description": DESCRIPTIONS[name],
+                "fixed": isinstance(dist, Fixed),
+                "distribution": entry.distribution,
+                "unit": entry.unit,
+                "si_unit": SI_UNITS.get(name, "1"),
+                "parameters": {k: finite_or_none(v) for k, v in entry.parameters_file.items()},
+                "parameters_si": {k: finite_or_none(v) for k, v in entry.parameters_si.items()},
+                "transform": (
+                    None if entry.factor == 1.0 else f"{name} = {entry.factor:g} * {entry.table}"
+                ),
+                "marginal_si": str(dist),
+                "mean_si": finite_or_none(dist.mean),
+                "sd_si": finite_or_none(dist.std),
+                "support_si": [finite_or_none(lo), finite_or_none(hi)],
+                "rationale": entry.rationale,
+                "source": entry.source,
+            }
+        return {
+            "source": self.source,
+            "sha256": self.sha256,
+            "title": self.metadata.get("title", ""),
+            "description": self.metadata.get("description", ""),
+            "constraint": "mu0 = C1 - C2 > 0; q, sigma_*, nu_* > 0",
+            "constraint_probability": self.constraint_probability,
+            "free": list(self.free_names),
+            "fixed": dict(self.fixed_values),
+            "parameters": parameters,
+        }
