@@ -292,7 +292,7 @@ BAD_PRIORS = {
     ),
     "string for a number": (
         MATERIAL.replace("sigma = 40", 'sigma = "40"', 1),
-        ["[C1] sigma = '40': must be a number"],
+        ["C1.sigma = '40': must be a number"],
     ),
     "impossible bounds": (
         MATERIAL.replace(
@@ -340,7 +340,7 @@ def test_prior_file_missing_or_a_directory(inputs, capsys):
     (inputs / "priors").mkdir()
     for target, reason in (
         ("absent.toml", "prior file not found"),
-        ("priors", "cannot read prior file"),
+        ("priors", "is a directory; give a prior file"),
     ):
         (inputs / "run.toml").write_text(run_toml(prior=target), encoding="utf-8")
         line = refused(

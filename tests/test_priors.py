@@ -740,7 +740,7 @@ REFUSALS = {
     ),
     "unknown parameter": (
         _minimal(extra='\n[mu0]\nfixed = 1\nunit = "Pa"\n'),
-        ["unknown key(s) ['mu0']", "allowed", "'C10'"],
+        ["unknown parameter table [mu0]", "allowed", "C10"],
     ),
     "parameter not a table": (
         _minimal(q=None, top="q = 0.25\n"),

@@ -152,6 +152,9 @@ def _build(document: Mapping[str, Any], *, source: str, sha256: str) -> Prior:
     if not isinstance(document, Mapping):
         raise PriorError(f"{src}: a prior must be a table of parameter tables")
     tables = [*PARAMETERS, *ALIASES]
+    for key, value in document.items():
+        if isinstance(value, Mapping) and key not in tables:
+            raise PriorError(f"{src}: unknown parameter table [{key}]; allowed: {tables}")
     check_keys(document, [*_TOP_LEVEL, *tables], source=src, error=PriorError)
     metadata = {key: _text(document, key, src) for key in _TOP_LEVEL if key in document}
     for key in tables:
