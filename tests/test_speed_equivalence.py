@@ -1,8 +1,11 @@
 """The optimised numerics equal straightforward references, bit for bit where promised.
 
-* The compiled prior (bayes_tactile.inference.priors.compile_prior) equals ``Prior.log_prob`` exactly, on
-  draws, support edges and hostile values (NaN, inf, huge, negative, subnormal),
-  for every shipped prior and hand-written ones of every registry family.
+* The compiled prior (bayes_tactile.inference.priors.compile_prior) equals
+  ``Prior.log_prob`` exactly, on draws, support edges and hostile values (NaN, inf,
+  huge, negative, subnormal), for every shipped prior and hand-written ones of every
+  registry family. Both call the same family density (whose agreement with scipy is
+  tests/test_priors.py's); what this checks is the masks, the blocks of rows and the
+  order of the sum, which keep the paper run's chain unchanged.
 * ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and the
   pointwise log densities, written out here as a user would write it.
 * ``run_ensembles`` (ensembles in lockstep, one vectorised call per sub-step, faster
