@@ -209,8 +209,12 @@ def test_dask_cluster_gives_the_same_results_as_the_local_pool(local_result, inp
     config = _campaign_file(inputs, ["narrow.toml", "wide.toml"])
     campaign = load_campaign(config, out=tmp_path / "dask")
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster:
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+    ) as cluster:  # the dashboard on a free loopback port: 8787 may be taken
         with DaskExecutor(cluster.scheduler_address) as executor:
             assert executor.workers == 2
             result = run_campaign(campaign, executor=executor, progress=False, report=False)

@@ -118,8 +118,12 @@ def test_a_dask_worker_lost_after_finishing_leaves_one_finished_attempt(tmp_path
     campaign = load_campaign(config, out=tmp_path / "out")
     (member,) = campaign.members
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster:
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+    ) as cluster:  # the dashboard on a free loopback port: 8787 may be taken
         with DaskExecutor(cluster.scheduler_address) as executor:
             records = run_members(
                 campaign.members, executor=executor, progress=False, execute=_finish_then_die_once
