@@ -334,13 +334,13 @@ def bench_naive_emcee(steps: int, walkers: int = 32) -> dict[str, Any]:
 
 
 def bench_checkpoint(repeats: int) -> dict[str, Any]:
-    from bayes_tactile.inference import sampler
+    from bayes_tactile.inference.sampler import checkpoint as sampler_checkpoint
     from bayes_tactile.inference.sampler import run_ensembles
 
     cfg, lp = paper_problem()
     # Time inside the checkpoint writer itself (it runs in the bookkeeping thread,
     # overlapped with sampling, so the end-to-end difference can hide it).
-    writer = sampler._write_checkpoint
+    writer = sampler_checkpoint.write_checkpoint
     writes: list[float] = []
 
     def timed_writer(*args, **kwargs):
@@ -367,11 +367,11 @@ def bench_checkpoint(repeats: int) -> dict[str, Any]:
     with_ckpt, without, with_cpu, without_cpu, write_s = [], [], [], [], []
     for _ in range(repeats):  # interleaved, so drifts in machine load hit both
         writes.clear()
-        sampler._write_checkpoint = timed_writer
+        sampler_checkpoint.write_checkpoint = timed_writer
         try:
             w, c = one(True)
         finally:
-            sampler._write_checkpoint = writer
+            sampler_checkpoint.write_checkpoint = writer
         write_s.append(sum(writes))
         with_ckpt.append(w)
         with_cpu.append(c)

@@ -383,7 +383,7 @@ def test_disk_full_at_a_checkpoint_keeps_the_last_one_and_the_run_resumes(
         "directory writable and run again to resume"
     )
     assert checkpoint.read_bytes() == before
-    assert not (copy_of_interrupted / "chain.h5.tmp").exists()
+    assert not [p.name for p in copy_of_interrupted.iterdir() if ".tmp" in p.name]
     assert not (copy_of_interrupted / "summary.json").exists()
     # Space again: the run resumes and is the uninterrupted one.
     assert cli_run(run_file, copy_of_interrupted) == 0
@@ -392,24 +392,43 @@ def test_disk_full_at_a_checkpoint_keeps_the_last_one_and_the_run_resumes(
     assert_same_summary(copy_of_interrupted, reference["summary"])
 
 
-def test_disk_full_while_copying_the_checkpoint_removes_the_partial_copy(
+def test_disk_full_while_writing_the_checkpoint_removes_the_partial_temporary(
     run_file, copy_of_interrupted, monkeypatch, capsys
 ):
+    # The checkpoint is built in memory and written by one plain write to a temporary
+    # beside it; here that write stops after 1000 bytes. (A real full file system:
+    # tests/test_full_disk.py.)
+    from bayes_tactile.inference.sampler import checkpoint as module
+
     checkpoint = copy_of_interrupted / "chain.h5"
     before = checkpoint.read_bytes()
 
-    def copy_half_then_fail(src, dst, *args, **kwargs):
-        with open(src, "rb") as fin, open(dst, "wb") as fout:
-            fout.write(fin.read()[:1000])
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+    def open_half_then_fail(path, mode="r", *args, **kwargs):
+        fh = builtins.open(path, mode, *args, **kwargs)
+        if "w" not in mode:
+            return fh
 
-    monkeypatch.setattr(shutil, "copyfile", copy_half_then_fail)
+        class Half:
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                fh.close()
+
+            def write(self, data):
+                fh.write(bytes(data)[:1000])
+                fh.flush()
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+        return Half()
+
+    monkeypatch.setattr(module, "open", open_half_then_fail, raising=False)
     assert cli_run(run_file, copy_of_interrupted) == 2
     err = one_line(capsys.readouterr().err)
     assert "chain.h5: cannot write (No space left on device)" in err
     assert "step 100 of each ensemble) is intact" in err
     assert checkpoint.read_bytes() == before
-    assert not (copy_of_interrupted / "chain.h5.tmp").exists()
+    assert not [p.name for p in copy_of_interrupted.iterdir() if ".tmp" in p.name]
 
 
 def test_disk_full_at_the_posterior_keeps_the_chain_and_a_rerun_finishes_without_sampling(

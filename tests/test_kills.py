@@ -2,7 +2,7 @@
 
 * A run (``bayes-tactile run`` in a subprocess) is killed at 20 moments drawn from a
   seeded generator: at a random time, during the sampling, inside a checkpoint
-  write (the moment ``chain.h5.tmp`` appears) and inside the netCDF write (the moment
+  write (the moment ``.chain.h5.tmp-PID`` appears) and inside the netCDF write (the moment
   ``.posterior.nc.tmp-PID`` appears). After every kill the checkpoint on disk is a
   prefix of the uninterrupted chain, every restart says it resumed from exactly that
   checkpoint, and the last restart ends with the uninterrupted chain and summary.
@@ -86,7 +86,7 @@ def _plan(rng: np.random.Generator) -> list[tuple[str, float]]:
             plan.append((kind, float(rng.uniform(0.2, 3.0))))
         elif kind == "sampling":  # after the lock is taken
             plan.append((kind, float(rng.uniform(0.0, 0.8))))
-        elif kind == "checkpoint":  # the n-th appearance of chain.h5.tmp
+        elif kind == "checkpoint":  # the n-th appearance of .chain.h5.tmp-PID
             plan.append((kind, float(rng.integers(1, 4))))
         else:  # inside the netCDF write
             plan.append((kind, float(rng.uniform(0.0, 0.05))))
@@ -96,15 +96,17 @@ def _plan(rng: np.random.Generator) -> list[tuple[str, float]]:
 def _kill_when(proc, directory, kind, parameter):
     """Wait for the planned moment (or the netCDF write, whichever comes first); kill."""
     nc_tmp = f".posterior.nc.tmp-{proc.pid}"
+    # The checkpoint's temporary (bayes_tactile.io.files.atomic_path).
+    chain_tmp = f".chain.h5.tmp-{proc.pid}"
     t0 = time.monotonic()
     locked_at = None
-    appearances, present = 0, (directory / "chain.h5.tmp").exists()
+    appearances, present = 0, (directory / chain_tmp).exists()
     while True:
         assert proc.poll() is None, "the run finished before its planned kill"
         now = time.monotonic()
         assert now - t0 < TIMEOUT
         names = set(os.listdir(directory)) if directory.exists() else set()
-        tmp = "chain.h5.tmp" in names
+        tmp = chain_tmp in names
         if tmp and not present:
             appearances += 1
         present = tmp
@@ -129,7 +131,7 @@ def _kill_when(proc, directory, kind, parameter):
         return "netCDF write"
     if not _holds_lock(directory, proc.pid):
         return "start-up"
-    if "chain.h5.tmp" in names:
+    if chain_tmp in names:
         return "checkpoint write"
     if _steps(directory / "chain.h5") == KILL_SAMPLER["max_steps"]:
         return "after the last checkpoint"

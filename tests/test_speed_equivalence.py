@@ -39,9 +39,11 @@ from bayes_tactile.inference.likelihood import (
 )
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import Affine, Prior, StudentT, load_prior, prior_from_toml
+from bayes_tactile.inference.sampler import SamplerSettings
+from bayes_tactile.inference.sampler import moves as fast_moves
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.workflows.config import SamplerSettings, load_run_config
+from bayes_tactile.workflows.config import load_run_config
 from bayes_tactile.workflows.run import run
 
 TABLE1 = load_dataset("paper-table1")
@@ -554,8 +556,8 @@ def test_fast_moves_equal_emcee_moves(walkers):
     rng = np.random.default_rng(walkers)
     coords = rng.normal(size=(walkers, 5)) * np.exp(rng.normal(size=5))
     for ours, theirs, nsplits in (
-        (sampler._DEMove(), emcee.moves.DEMove(), 2),
-        (sampler._DESnookerMove(), emcee.moves.DESnookerMove(), 4),
+        (fast_moves.DEMove(), emcee.moves.DEMove(), 2),
+        (fast_moves.DESnookerMove(), emcee.moves.DESnookerMove(), 4),
     ):
         ours.setup(coords)
         theirs.setup(coords)
@@ -576,14 +578,14 @@ def test_fast_moves_equal_emcee_moves(walkers):
 
 
 def test_bounded_draws_consume_the_words_randint_and_shuffle_consume():
-    requests = [(n - 1, sampler._mask(n - 1)) for n in (1, 2, 3, 5, 7, 8, 9, 1000)] + [
+    requests = [(n - 1, fast_moves.gen_mask(n - 1)) for n in (1, 2, 3, 5, 7, 8, 9, 1000)] + [
         (2, 3),
         (1, 1),
     ]
     requests = requests * 50
     a = np.random.RandomState(np.random.MT19937(1))
     b = np.random.RandomState(np.random.MT19937(1))
-    ours = sampler._bounded_draws(a, requests)
+    ours = fast_moves.bounded_draws(a, requests)
     # Replay with the public calls: randint for the set draws, shuffle for the pairs.
     theirs = []
     i = 0
@@ -597,7 +599,7 @@ def test_bounded_draws_consume_the_words_randint_and_shuffle_consume():
                 (p, q)
                 for p in range(3)
                 for q in range(2)
-                if list(sampler._SHUFFLED_3[p, q]) == list(order)
+                if list(fast_moves.SHUFFLED_3[p, q]) == list(order)
             )
             theirs += [j2, j1]
             i += 2

@@ -8,7 +8,7 @@ traceback and exit status 1.
 
 from __future__ import annotations
 
-__all__ = ["UserError"]
+__all__ = ["UserError", "ConfigError"]
 
 
 class UserError(Exception):
@@ -17,4 +17,12 @@ class UserError(Exception):
     A mixin base: concrete errors also derive from :class:`ValueError` (bad values) or
     :class:`OSError` (files that cannot be written), so ``except ValueError`` keeps
     working for callers that used it before.
+    """
+
+
+class ConfigError(UserError, ValueError):
+    """An invalid run, comparison or campaign file or sampler setting.
+
+    The message names the file (where there is one), the key, the value and what is
+    allowed.
     """

@@ -57,9 +57,15 @@ from bayes_tactile.inference.sampler import (
     SamplingResult,
     autocorr_times,
     burn_and_thin,
-    check_checksum,
-    read_checkpoint,
     run_ensembles,
+)
+from bayes_tactile.inference.sampler.checkpoint import (
+    CHECKPOINT,
+    PREVIOUS,
+    keep_previous,
+    recover_checkpoint,
+    verify_checkpoint,
+    write_failure,
 )
 from bayes_tactile.io.files import (
     OutputError,
@@ -93,9 +99,6 @@ RUN_FILES = [
     "config.json",
     "config.toml",
 ]
-CHECKPOINT = "chain.h5"
-#: The checkpoint an unfinished run last resumed from (a hard link; its fallback).
-PREVIOUS = "chain.h5.prev"
 #: Prior draws at which the log-posterior must be finite somewhere before a run starts.
 START_DRAWS = 2000
 
@@ -393,195 +396,29 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
 
 
 def _write_netcdf(idata, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        idata.to_netcdf(str(tmp), engine="h5netcdf")
+    """Write ``idata`` as netCDF4 (ArviZ's groups, zlib as ``InferenceData.to_netcdf``).
 
-
-class _ForeignCheckpoint(CheckpointError):
-    """A readable checkpoint of another configuration."""
-
-
-def verify_checkpoint(
-    path: str | Path, log_posterior: LogPosterior, settings: Any, fingerprint: str
-) -> int:
-    """Check a checkpoint before a run resumes from it; return its steps per ensemble.
-
-    Beyond :func:`bayes_tactile.inference.sampler.read_checkpoint` (readable, this
-    configuration's fingerprint, shapes, finite values, a random state), every stored
-    log-posterior must equal the log-posterior recomputed at the stored parameters,
-    and the acceptance counts must lie in ``0..steps``: a chain or log-probability
-    altered on disk is found even where HDF5 itself sees nothing wrong, and named by
-    ensemble, step and walker. Last, the SHA-256 stored with each ensemble is
-    recomputed (:func:`bayes_tactile.inference.sampler.ensemble_checksum`), which finds what
-    those checks cannot: a changed byte of the random state, or of a float below
-    their margin.
-
-    Parameters
-    ----------
-    path : path
-        ``chain.h5``; a missing file gives 0.
-    log_posterior : LogPosterior
-        The run's log-posterior (sampler coordinates).
-    settings : SamplerSettings
-    fingerprint : str
-
-    Returns
-    -------
-    int
-        Steps per ensemble (0: nothing to resume from).
-
-    Raises
-    ------
-    CheckpointError
-        The file cannot be trusted; the message says why.
+    The file is built in memory and written with one plain write: HDF5 never writes
+    to the disk itself, so a full disk is an ordinary ``OSError`` (an
+    :class:`OutputError` naming the file) instead of an HDF5 error with an
+    unflushed file left open (which crashed the interpreter at exit).
     """
-    import h5py
+    import io
 
-    path = Path(path)
-    if not path.exists():
-        return 0
-    K, W, ndim = settings.ensembles, settings.walkers, len(log_posterior.sampler_names)
-    try:
-        with h5py.File(path, "r") as f:
-            found = f.attrs.get("fingerprint")
-    except Exception as err:  # h5py raises OSError, RuntimeError, ... for damaged files
-        raise CheckpointError(
-            f"{path}: not a readable HDF5 file ({type(err).__name__}: {err})"
-        ) from None
-    if found != fingerprint:
-        raise _ForeignCheckpoint(
-            f"{path}: checkpoint of another configuration "
-            f"(fingerprint {found!r}, expected {fingerprint!r})"
-        )
-    try:
-        chains = read_checkpoint(
-            path, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint, verify_checksum=False
-        )
-    except CheckpointError:
-        raise
-    except Exception as err:
-        raise CheckpointError(
-            f"{path}: checkpoint is corrupt ({type(err).__name__}: {err})"
-        ) from None
-    if not chains:
-        return 0
-    for k, c in enumerate(chains):
-        n = c.steps
-        accepted = np.asarray(c.accepted, dtype=float)
-        if accepted.shape != (W,) or not np.all(
-            (accepted >= 0) & (accepted <= n) & (accepted == np.round(accepted))
-        ):
-            raise CheckpointError(f"{path}: ensemble {k}: acceptance counts outside 0..{n}")
-        stored = np.asarray(c.log_prob, dtype=float)
-        if stored.shape != (n, W) or not np.all(np.isfinite(stored)):
-            raise CheckpointError(f"{path}: ensemble {k}: log-probabilities missing or not finite")
-        state = c.random_state
-        try:
-            sound = (
-                state[0] == "MT19937" and np.shape(state[1]) == (624,) and 0 <= int(state[2]) <= 624
-            )
-        except (TypeError, ValueError, IndexError):
-            sound = False
-        if not sound:
-            raise CheckpointError(f"{path}: ensemble {k}: the random state is not an MT19937 state")
-        flat = np.asarray(c.chain, dtype=float).reshape(n * W, ndim)
-        flat_lp = stored.reshape(n * W)
-        for start in range(0, n * W, 65536):
-            stop = min(start + 65536, n * W)
-            recomputed = np.asarray(log_posterior(flat[start:stop]), dtype=float)
-            expected = flat_lp[start:stop]
-            # The values are equal bit for bit (the log-posterior of a walker does not
-            # depend on the other rows); the margin only absorbs a change of summation
-            # order, far below what an altered byte of a float produces.
-            bad = ~(np.abs(recomputed - expected) <= 1e-11 * np.maximum(1.0, np.abs(expected)))
-            if bad.any():
-                i = start + int(np.flatnonzero(bad)[0])
-                raise CheckpointError(
-                    f"{path}: ensemble {k}, step {i // W + 1}, walker {i % W}: the stored "
-                    f"log-posterior {float(flat_lp[i])!r} is not the log-posterior "
-                    f"{float(recomputed[i - start])!r} of the stored parameters "
-                    "(the file was altered)"
-                )
-        # Last, what the checks above cannot see: a byte of the random state, or a
-        # change in a float below their margin.
-        check_checksum(path, k, c)
-    return chains[0].steps
-
-
-def _checkpoint_steps(path: Path) -> int:
-    """Steps per ensemble in a checkpoint that was written by this process (no verification)."""
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            return min(int(f[g].attrs["iteration"]) for g in f if g.startswith("ensemble_"))
-    except Exception:
-        return 0
-
-
-def _recover_checkpoint(
-    out_dir: Path,
-    log_posterior: LogPosterior,
-    cfg: RunConfig,
-    fingerprint: str,
-    note: Callable[[str], None],
-) -> int:
-    """Verify ``chain.h5`` (or fall back to ``chain.h5.prev``); return the steps to resume from."""
-    checkpoint, previous = out_dir / CHECKPOINT, out_dir / PREVIOUS
-    if not checkpoint.exists() and previous.exists():
-        os.replace(previous, checkpoint)
-        note(
-            f"{CHECKPOINT} is missing; using {PREVIOUS}, the checkpoint this run last resumed from"
-        )
-    try:
-        return verify_checkpoint(checkpoint, log_posterior, cfg.sampler, fingerprint)
-    except _ForeignCheckpoint as err:
-        bad = move_aside(out_dir, [CHECKPOINT, PREVIOUS, "config.json", "config.toml"])
-        note(
-            f"checkpoint not trusted ({err}); moved it and its configuration to {bad}; "
-            "starting clean"
-        )
-        return 0
-    except CheckpointError as err:
-        bad = move_aside(out_dir, [CHECKPOINT])
-        if not previous.exists():
-            note(
-                f"checkpoint not trusted ({err}); moved to {bad}; no earlier checkpoint: "
-                "starting clean"
-            )
-            return 0
-        try:
-            steps = verify_checkpoint(previous, log_posterior, cfg.sampler, fingerprint)
-        except CheckpointError as err_previous:
-            os.replace(previous, bad / PREVIOUS)
-            note(
-                f"checkpoint not trusted ({err}); moved to {bad}, with {PREVIOUS}, not trusted "
-                f"either ({err_previous}); starting clean"
-            )
-            return 0
-        os.replace(previous, checkpoint)
-        note(
-            f"checkpoint not trusted ({err}); moved to {bad}; falling back to {PREVIOUS}, the "
-            f"checkpoint at step {steps} of each ensemble"
-        )
-        return steps
-
-
-def _keep_previous(out_dir: Path) -> None:
-    """Hard-link the verified ``chain.h5`` as ``chain.h5.prev``, the run's fallback.
-
-    The sampler replaces ``chain.h5`` by a rename, never in place, so the link keeps
-    this state intact: no copy, and no extra space until the next checkpoint.
-    """
-    tmp = out_dir / f".{PREVIOUS}.tmp-{os.getpid()}"
-    try:
-        os.link(out_dir / CHECKPOINT, tmp)
-        os.replace(tmp, out_dir / PREVIOUS)
-    except OSError:
-        pass  # no hard links on this file system: no fallback, the run is unaffected
-    finally:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+    tree = idata.to_datatree()
+    encoding = {
+        node.path: {
+            name: {"zlib": True}
+            for name, var in node.dataset.variables.items()
+            if var.dtype.kind in "biufcS"
+        }
+        for node in tree.subtree
+        if node.has_data
+    }
+    buf = io.BytesIO()
+    tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(buf.getbuffer())
 
 
 def _check_startable(cfg: RunConfig, log_posterior: LogPosterior, prior: Any) -> None:
@@ -707,7 +544,14 @@ def run(
                 moved = move_aside(out_dir, RUN_FILES)
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
-            resume_from = _recover_checkpoint(out_dir, log_posterior, cfg, fingerprint, note)
+            resume_from = recover_checkpoint(
+                out_dir,
+                log_posterior,
+                cfg.sampler,
+                fingerprint,
+                note,
+                configuration=("config.json", "config.toml"),
+            )
             resolved = cfg.to_dict()
             resolved.update(
                 {
@@ -722,7 +566,7 @@ def run(
                     out_dir / "config.toml", Path(cfg.source).read_text(encoding="utf-8")
                 )
             if resume_from:
-                _keep_previous(out_dir)
+                keep_previous(out_dir)
                 note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
             result = _sample(
@@ -799,18 +643,8 @@ def _sample(
             note(f"checkpoint not trusted ({err}); moved to {bad}; starting clean")
             return sample()
     except OSError as err:
-        # The checkpoint is written through a copy (chain.h5.tmp) and a rename: the
-        # failed copy is removed, chain.h5 is the last complete checkpoint.
-        with contextlib.suppress(OSError):
-            (out_dir / f"{CHECKPOINT}.tmp").unlink()
-        steps = _checkpoint_steps(checkpoint) if checkpoint.exists() else 0
-        intact = (
-            f"the last complete checkpoint (step {steps} of each ensemble) is intact; free space "
-            "or make the directory writable and run again to resume"
-            if steps
-            else "no checkpoint was written"
-        )
-        raise OutputError(checkpoint, err, intact) from err
+        # The checkpoint writer removes its temporary; chain.h5 is the last complete one.
+        raise write_failure(checkpoint, err) from err
     finally:
         if bar is not None:
             bar.close()

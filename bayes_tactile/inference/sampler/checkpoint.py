@@ -1,0 +1,520 @@
+"""The HDF5 checkpoint ``chain.h5``: write, read, verify and recover.
+
+Layout: emcee's HDF5 backend (one group per ensemble, created by emcee's own
+``HDFBackend.reset``, readable with ``emcee.backends.HDFBackend(path,
+name="ensemble_0")``), plus the run's fingerprint on the file and a SHA-256 over
+everything a resume reads on every group.
+
+* Write (:func:`write_checkpoint`): once per chunk, the whole file is built in
+  memory (the last checkpoint's bytes, extended by the new steps) and then written
+  with plain file I/O through :func:`bayes_tactile.io.files.atomic_path` (a
+  temporary beside it, flushed, renamed over it). HDF5 never writes to the disk, so
+  a full disk is an ordinary ``OSError`` of one ``write``: no HDF5 object is left
+  open with unflushed data (the cause of the crash at interpreter exit, exit 139,
+  that writing in place gave), the temporary is removed, and the previous
+  checkpoint is intact. The failure is raised as :class:`~bayes_tactile.io.files.OutputError`
+  naming the file and the step the intact checkpoint holds.
+* Read (:func:`read_checkpoint`): shapes, finite values, a random state, the
+  checksum.
+* Verify (:func:`verify_checkpoint`): additionally every stored log-posterior is
+  recomputed, before a run resumes.
+* Recover (:func:`recover_checkpoint`): an untrusted ``chain.h5`` is moved to
+  ``replaced-<time>/`` and the run falls back to ``chain.h5.prev`` (a hard link to
+  the checkpoint this run last resumed from, :func:`keep_previous`) when that one
+  verifies, or starts clean.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import io
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import emcee
+import h5py
+import numpy as np
+
+from bayes_tactile.io.files import OutputError, atomic_path, move_aside
+
+__all__ = [
+    "CHECKPOINT",
+    "PREVIOUS",
+    "CHECKSUM_ATTR",
+    "CheckpointError",
+    "EnsembleChain",
+    "read_checkpoint",
+    "ensemble_checksum",
+    "check_checksum",
+    "write_checkpoint",
+    "write_failure",
+    "checkpoint_steps",
+    "verify_checkpoint",
+    "recover_checkpoint",
+    "keep_previous",
+]
+
+#: The checkpoint's name in a run directory.
+CHECKPOINT = "chain.h5"
+#: The checkpoint an unfinished run last resumed from (a hard link; its fallback).
+PREVIOUS = "chain.h5.prev"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be trusted (corrupt, truncated, or from another run)."""
+
+
+@dataclasses.dataclass
+class EnsembleChain:
+    """Chain of one ensemble: coordinates (steps, walkers, ndim), log-probabilities, acceptances."""
+
+    chain: np.ndarray
+    log_prob: np.ndarray
+    accepted: np.ndarray
+    random_state: Any
+    #: The SHA-256 stored with this ensemble in the checkpoint (None when not read from one).
+    checksum: str | None = None
+
+    @property
+    def steps(self) -> int:
+        """Number of stored steps."""
+        return int(self.chain.shape[0])
+
+
+def _group(k: int) -> str:
+    return f"ensemble_{k}"
+
+
+def read_checkpoint(
+    path: Path,
+    *,
+    ensembles: int,
+    walkers: int,
+    ndim: int,
+    fingerprint: str,
+    verify_checksum: bool = True,
+) -> list[EnsembleChain] | None:
+    """Load a checkpoint, or None when there is none.
+
+    Every ensemble's group must carry the SHA-256 of :func:`ensemble_checksum`
+    written with it; with ``verify_checksum`` (the default) it is recomputed and
+    compared. A caller that makes more specific checks first (naming the step and
+    walker of an altered value) passes False and calls :func:`check_checksum` last.
+
+    Raises
+    ------
+    CheckpointError
+        The file is unreadable, truncated, altered (checksum), or belongs to another
+        configuration.
+    """
+    if not path.exists():
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            found = f.attrs.get("fingerprint")
+            if found != fingerprint:
+                raise CheckpointError(
+                    f"{path}: checkpoint belongs to another configuration "
+                    f"(fingerprint {found!r}, expected {fingerprint!r})"
+                )
+            stored_checksums = [
+                f[_group(k)].attrs.get(CHECKSUM_ATTR) if _group(k) in f else None
+                for k in range(ensembles)
+            ]
+        chains = []
+        for k in range(ensembles):
+            backend = emcee.backends.HDFBackend(str(path), name=_group(k), read_only=True)
+            if backend.shape != (walkers, ndim):
+                raise CheckpointError(
+                    f"{path}: ensemble {k} has shape {backend.shape}, expected {(walkers, ndim)}"
+                )
+            n = backend.iteration
+            if n == 0:
+                return None
+            chain = backend.get_chain()
+            log_prob = backend.get_log_prob()
+            if chain.shape[0] != n or not np.all(np.isfinite(chain)):
+                raise CheckpointError(
+                    f"{path}: ensemble {k} chain is truncated or holds non-finite values"
+                )
+            state = backend.random_state
+            if state is None:
+                raise CheckpointError(f"{path}: ensemble {k} has no random state")
+            stored = stored_checksums[k]
+            if isinstance(stored, bytes):
+                stored = stored.decode("ascii", "replace")
+            if stored is None:
+                raise CheckpointError(
+                    f"{path}: ensemble {k} has no checksum (attribute {CHECKSUM_ATTR}): "
+                    "not written by this version of bayes_tactile, or edited"
+                )
+            c = EnsembleChain(chain, log_prob, np.array(backend.accepted), state, str(stored))
+            if verify_checksum:
+                check_checksum(path, k, c)
+            chains.append(c)
+    except CheckpointError:
+        raise
+    except (
+        OSError,
+        KeyError,
+        ValueError,
+        AttributeError,
+        RuntimeError,
+        TypeError,
+        IndexError,
+    ) as err:  # noqa: E501
+        raise CheckpointError(
+            f"{path}: checkpoint is corrupt or truncated ({type(err).__name__}: {err})"
+        ) from None
+    if len({c.steps for c in chains}) != 1:
+        raise CheckpointError(
+            f"{path}: ensembles have different lengths {[c.steps for c in chains]}"
+        )
+    return chains
+
+
+CHECKSUM_ATTR = "bayes_tactile_sha256"
+
+
+def ensemble_checksum(
+    iteration: int,
+    chain: np.ndarray,
+    log_prob: np.ndarray,
+    accepted: np.ndarray,
+    random_state: Any,
+) -> str:
+    """SHA-256 of everything a resume reads from one ensemble's checkpoint group.
+
+    Covers the step count, ``chain[:iteration]`` and ``log_prob[:iteration]``
+    (float64, C order), the acceptance counts and the five parts of the MT19937 state
+    (name, 624 keys, position, has-gauss flag, cached Gaussian). A byte changed in
+    any of them, including bits that leave the numbers plausible (a random-state key,
+    the low bits of a float), changes the digest.
+    """
+    h = hashlib.sha256()
+    h.update(f"iteration={int(iteration)};".encode())
+    for name, array in (
+        ("chain", chain[:iteration]),
+        ("log_prob", log_prob[:iteration]),
+        ("accepted", accepted),
+    ):
+        a = np.ascontiguousarray(np.asarray(array, dtype="<f8"))
+        h.update(f"{name}{a.shape};".encode())
+        h.update(a.tobytes())
+    kind, keys, pos, has_gauss, cached = tuple(random_state)
+    h.update(f"random_state={kind};{int(pos)};{int(has_gauss)};{float(cached)!r};".encode())
+    h.update(np.ascontiguousarray(np.asarray(keys, dtype="<u4")).tobytes())
+    return h.hexdigest()
+
+
+def check_checksum(path: Path, k: int, c: EnsembleChain) -> None:
+    """Raise :class:`CheckpointError` unless ``c`` matches the checksum stored with it."""
+    try:
+        actual = ensemble_checksum(c.steps, c.chain, c.log_prob, c.accepted, c.random_state)
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(
+            f"{path}: ensemble {k}: the random state is malformed ({err})"
+        ) from None
+    if c.checksum != actual:
+        raise CheckpointError(
+            f"{path}: ensemble {k}: checksum mismatch (stored {str(c.checksum)[:16]}..., "
+            f"computed {actual[:16]}...): the chain, log-probabilities, acceptance counts "
+            "or random state were altered on disk"
+        )
+
+
+def _image(
+    path: Path, chains: list[EnsembleChain], fingerprint: str, walkers: int, ndim: int
+) -> io.BytesIO:
+    """The checkpoint file extended by the new steps of ``chains``, built in memory.
+
+    The groups are created with emcee's own ``HDFBackend.reset`` (its layout and
+    attributes); every ensemble's steps beyond those stored are appended.
+    """
+    buf = io.BytesIO(path.read_bytes() if path.exists() else b"")
+    with h5py.File(buf, "a") as f:
+        f.attrs["fingerprint"] = fingerprint
+        f.attrs["format"] = "emcee HDFBackend groups, one per ensemble"
+        missing = [k for k in range(len(chains)) if _group(k) not in f]
+    for k in missing:
+        emcee.backends.HDFBackend(buf, name=_group(k)).reset(walkers, ndim)
+    with h5py.File(buf, "a") as f:
+        for k, c in enumerate(chains):
+            g = f[_group(k)]
+            have = int(g.attrs["iteration"])
+            n = c.steps
+            if n > have:
+                g["chain"].resize(n, axis=0)
+                g["log_prob"].resize(n, axis=0)
+                g["chain"][have:n] = c.chain[have:n]
+                g["log_prob"][have:n] = c.log_prob[have:n]
+                g["accepted"][:] = c.accepted
+                for i, v in enumerate(c.random_state):
+                    g.attrs[f"random_state_{i}"] = v
+                g.attrs["iteration"] = n
+                g.attrs[CHECKSUM_ATTR] = ensemble_checksum(
+                    n, c.chain, c.log_prob, c.accepted, c.random_state
+                )
+    return buf
+
+
+def write_checkpoint(
+    path: Path, chains: list[EnsembleChain], fingerprint: str, walkers: int, ndim: int
+) -> None:
+    """Write (or extend) the checkpoint ``path`` atomically.
+
+    The new file is built in memory (:func:`_image`, the previous checkpoint plus the
+    steps of ``chains`` beyond it) and written by :func:`~bayes_tactile.io.files.atomic_path`:
+    a kill or a failed write leaves the previous checkpoint, and HDF5 never holds
+    a file on disk open for writing.
+
+    Parameters
+    ----------
+    path : Path
+        ``chain.h5``.
+    chains : list of EnsembleChain
+        Every ensemble's chain from step 0 (steps already stored are not rewritten).
+    fingerprint : str
+        The configuration the checkpoint belongs to.
+    walkers, ndim : int
+        Shape of one step of one ensemble.
+
+    Raises
+    ------
+    OutputError
+        The file could not be written (disk full, read-only, no permission): names
+        ``path`` and the step of the checkpoint left intact; no temporary is left.
+    """
+    path = Path(path)
+    try:
+        buf = _image(path, chains, fingerprint, walkers, ndim)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+    except OSError as err:
+        raise write_failure(path, err) from err
+
+
+def write_failure(path: Path, error: OSError) -> OutputError:
+    """The :class:`OutputError` of a checkpoint ``path`` that could not be written."""
+    steps = checkpoint_steps(path) if path.exists() else 0
+    intact = (
+        f"the last complete checkpoint (step {steps} of each ensemble) is intact; free space "
+        "or make the directory writable and run again to resume"
+        if steps
+        else "no checkpoint was written"
+    )
+    return OutputError(path, error, intact)
+
+
+def checkpoint_steps(path: Path) -> int:
+    """Steps per ensemble in a checkpoint that was written by this process (no verification)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return min(int(f[g].attrs["iteration"]) for g in f if g.startswith("ensemble_"))
+    except Exception:
+        return 0
+
+
+# -- before a resume: verify, recover -------------------------------------------------
+
+
+class _ForeignCheckpoint(CheckpointError):
+    """A readable checkpoint of another configuration."""
+
+
+def verify_checkpoint(
+    path: str | Path,
+    log_posterior: Callable[[np.ndarray], np.ndarray],
+    settings: Any,
+    fingerprint: str,
+) -> int:
+    """Check a checkpoint before a run resumes from it; return its steps per ensemble.
+
+    Beyond :func:`read_checkpoint` (readable, this
+    configuration's fingerprint, shapes, finite values, a random state), every stored
+    log-posterior must equal the log-posterior recomputed at the stored parameters,
+    and the acceptance counts must lie in ``0..steps``: a chain or log-probability
+    altered on disk is found even where HDF5 itself sees nothing wrong, and named by
+    ensemble, step and walker. Last, the SHA-256 stored with each ensemble is
+    recomputed (:func:`ensemble_checksum`), which finds what
+    those checks cannot: a changed byte of the random state, or of a float below
+    their margin.
+
+    Parameters
+    ----------
+    path : path
+        ``chain.h5``; a missing file gives 0.
+    log_posterior : callable with ``sampler_names``
+        The run's vectorised log-posterior (sampler coordinates), e.g.
+        :class:`~bayes_tactile.inference.posterior.LogPosterior`.
+    settings : SamplerSettings
+    fingerprint : str
+
+    Returns
+    -------
+    int
+        Steps per ensemble (0: nothing to resume from).
+
+    Raises
+    ------
+    CheckpointError
+        The file cannot be trusted; the message says why.
+    """
+    path = Path(path)
+    if not path.exists():
+        return 0
+    K, W, ndim = settings.ensembles, settings.walkers, len(log_posterior.sampler_names)
+    try:
+        with h5py.File(path, "r") as f:
+            found = f.attrs.get("fingerprint")
+    except Exception as err:  # h5py raises OSError, RuntimeError, ... for damaged files
+        raise CheckpointError(
+            f"{path}: not a readable HDF5 file ({type(err).__name__}: {err})"
+        ) from None
+    if found != fingerprint:
+        raise _ForeignCheckpoint(
+            f"{path}: checkpoint of another configuration "
+            f"(fingerprint {found!r}, expected {fingerprint!r})"
+        )
+    try:
+        chains = read_checkpoint(
+            path, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint, verify_checksum=False
+        )
+    except CheckpointError:
+        raise
+    except Exception as err:
+        raise CheckpointError(
+            f"{path}: checkpoint is corrupt ({type(err).__name__}: {err})"
+        ) from None
+    if not chains:
+        return 0
+    for k, c in enumerate(chains):
+        n = c.steps
+        accepted = np.asarray(c.accepted, dtype=float)
+        if accepted.shape != (W,) or not np.all(
+            (accepted >= 0) & (accepted <= n) & (accepted == np.round(accepted))
+        ):
+            raise CheckpointError(f"{path}: ensemble {k}: acceptance counts outside 0..{n}")
+        stored = np.asarray(c.log_prob, dtype=float)
+        if stored.shape != (n, W) or not np.all(np.isfinite(stored)):
+            raise CheckpointError(f"{path}: ensemble {k}: log-probabilities missing or not finite")
+        state = c.random_state
+        try:
+            sound = (
+                state[0] == "MT19937" and np.shape(state[1]) == (624,) and 0 <= int(state[2]) <= 624
+            )
+        except (TypeError, ValueError, IndexError):
+            sound = False
+        if not sound:
+            raise CheckpointError(f"{path}: ensemble {k}: the random state is not an MT19937 state")
+        flat = np.asarray(c.chain, dtype=float).reshape(n * W, ndim)
+        flat_lp = stored.reshape(n * W)
+        for start in range(0, n * W, 65536):
+            stop = min(start + 65536, n * W)
+            recomputed = np.asarray(log_posterior(flat[start:stop]), dtype=float)
+            expected = flat_lp[start:stop]
+            # The values are equal bit for bit (the log-posterior of a walker does not
+            # depend on the other rows); the margin only absorbs a change of summation
+            # order, far below what an altered byte of a float produces.
+            bad = ~(np.abs(recomputed - expected) <= 1e-11 * np.maximum(1.0, np.abs(expected)))
+            if bad.any():
+                i = start + int(np.flatnonzero(bad)[0])
+                raise CheckpointError(
+                    f"{path}: ensemble {k}, step {i // W + 1}, walker {i % W}: the stored "
+                    f"log-posterior {float(flat_lp[i])!r} is not the log-posterior "
+                    f"{float(recomputed[i - start])!r} of the stored parameters "
+                    "(the file was altered)"
+                )
+        # Last, what the checks above cannot see: a byte of the random state, or a
+        # change in a float below their margin.
+        check_checksum(path, k, c)
+    return chains[0].steps
+
+
+def recover_checkpoint(
+    out_dir: Path,
+    log_posterior: Callable[[np.ndarray], np.ndarray],
+    settings: Any,
+    fingerprint: str,
+    note: Callable[[str], None],
+    *,
+    configuration: tuple[str, ...] = (),
+) -> int:
+    """Verify ``chain.h5`` (or fall back to ``chain.h5.prev``); return the steps to resume from.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The run directory (holds ``chain.h5`` and perhaps ``chain.h5.prev``).
+    log_posterior, settings, fingerprint
+        As for :func:`verify_checkpoint`.
+    note : callable
+        Receives one message for every file moved or fallen back to.
+    configuration : tuple of str
+        Files of ``out_dir`` that describe the configuration a checkpoint belongs to;
+        moved aside with a checkpoint of another configuration.
+
+    Returns
+    -------
+    int
+        Steps per ensemble to resume from (0: start clean).
+    """
+    checkpoint, previous = out_dir / CHECKPOINT, out_dir / PREVIOUS
+    if not checkpoint.exists() and previous.exists():
+        os.replace(previous, checkpoint)
+        note(
+            f"{CHECKPOINT} is missing; using {PREVIOUS}, the checkpoint this run last resumed from"
+        )
+    try:
+        return verify_checkpoint(checkpoint, log_posterior, settings, fingerprint)
+    except _ForeignCheckpoint as err:
+        bad = move_aside(out_dir, [CHECKPOINT, PREVIOUS, *configuration])
+        note(
+            f"checkpoint not trusted ({err}); moved it and its configuration to {bad}; "
+            "starting clean"
+        )
+        return 0
+    except CheckpointError as err:
+        bad = move_aside(out_dir, [CHECKPOINT])
+        if not previous.exists():
+            note(
+                f"checkpoint not trusted ({err}); moved to {bad}; no earlier checkpoint: "
+                "starting clean"
+            )
+            return 0
+        try:
+            steps = verify_checkpoint(previous, log_posterior, settings, fingerprint)
+        except CheckpointError as err_previous:
+            os.replace(previous, bad / PREVIOUS)
+            note(
+                f"checkpoint not trusted ({err}); moved to {bad}, with {PREVIOUS}, not trusted "
+                f"either ({err_previous}); starting clean"
+            )
+            return 0
+        os.replace(previous, checkpoint)
+        note(
+            f"checkpoint not trusted ({err}); moved to {bad}; falling back to {PREVIOUS}, the "
+            f"checkpoint at step {steps} of each ensemble"
+        )
+        return steps
+
+
+def keep_previous(out_dir: Path) -> None:
+    """Hard-link the verified ``chain.h5`` as ``chain.h5.prev``, the run's fallback.
+
+    The sampler replaces ``chain.h5`` by a rename, never in place, so the link keeps
+    this state intact: no copy, and no extra space until the next checkpoint.
+    """
+    tmp = out_dir / f".{PREVIOUS}.tmp-{os.getpid()}"
+    try:
+        os.link(out_dir / CHECKPOINT, tmp)
+        os.replace(tmp, out_dir / PREVIOUS)
+    except OSError:
+        pass  # no hard links on this file system: no fallback, the run is unaffected
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
