@@ -320,6 +320,9 @@ def run_ensembles(
     ------
     CheckpointError
         The checkpoint is corrupt or from another configuration.
+    bayes_tactile.io.errors.ConfigError
+        The chain of these settings with ``len(names)`` parameters would not fit in
+        this machine's memory.
     bayes_tactile.io.files.OutputError
         A checkpoint could not be written; names the file and the step left intact.
     RuntimeError
@@ -327,6 +330,7 @@ def run_ensembles(
     """
     check_emcee_version()
     ndim = len(names)
+    settings.check_memory(ndim)
     K, W = settings.ensembles, settings.walkers
     if W < 2 * ndim:
         raise ValueError(

@@ -1,13 +1,53 @@
-"""Settings of the emcee driver (the ``[sampler]`` table of a run file), checked on creation."""
+"""Settings of the emcee driver (the ``[sampler]`` table of a run file), checked on creation.
+
+Besides types and the relations between keys, the settings are refused when a run
+could not possibly complete on this machine, before any work is done:
+
+* **Memory.** The chain of a run is ``walkers x max_steps x parameters x 8 bytes x
+  ensembles`` (float64), and a run holds about :data:`PEAK_FACTOR` times that at its
+  peak: the chain store (doubled when full), the convergence check's transform over
+  the whole chain (zero-padded to twice its length, complex) and the checkpoint's
+  file image, built while sampling continues. The settings are refused when
+  ``PEAK_FACTOR`` times the smallest chain they can give (one parameter) exceeds the
+  machine's physical memory (``os.sysconf``); the driver repeats the check with the
+  actual number of parameters before it starts (:meth:`SamplerSettings.check_memory`).
+  ``prior_draws`` is bounded the same way: every draw stores every parameter and
+  derived quantity (:data:`PRIOR_DRAW_VALUES` float64 values).
+* **R-hat.** ``ensembles >= 2``: the convergence diagnostics and the summary's
+  ``r_hat`` compare independent ensembles, which needs two (a run with one sampled and
+  then failed when the summary was written). There is no switch to disable R-hat.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
+from bayes_tactile.inference.priors import PARAMETERS
 from bayes_tactile.io.errors import ConfigError
 
-__all__ = ["SamplerSettings"]
+__all__ = [
+    "SamplerSettings",
+    "PEAK_FACTOR",
+    "PRIOR_DRAW_VALUES",
+    "machine_memory",
+]
+
+#: Memory a run holds at its peak, in units of its chain's bytes (see the module docstring).
+PEAK_FACTOR = 8
+#: float64 values stored per prior draw: every parameter and the four derived quantities
+#: (mu0, C10, C01, q_eps_r).
+PRIOR_DRAW_VALUES = len(PARAMETERS) + 4
+
+
+def machine_memory() -> int | None:
+    """Physical memory of this machine, bytes (``os.sysconf``); None where it cannot be read."""
+    try:
+        pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+    return pages * size if pages > 0 and size > 0 else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,7 +57,8 @@ class SamplerSettings:
     Attributes
     ----------
     ensembles : int
-        Independent emcee ensembles (K >= 4 for a meaningful R-hat across them).
+        Independent emcee ensembles (at least 2, for R-hat across them; 4 or more
+        for a meaningful one).
     walkers : int
         Walkers per ensemble (even, at least twice the number of parameters).
     chunk : int
@@ -67,7 +108,7 @@ class SamplerSettings:
 
     def __post_init__(self) -> None:
         ints = {
-            "ensembles": 1,
+            "ensembles": 2,
             "walkers": 2,
             "chunk": 1,
             "check_every": 1,
@@ -77,7 +118,12 @@ class SamplerSettings:
         for name, low in ints.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ConfigError(f"sampler.{name} = {value!r}: must be an integer >= {low}")
+                why = (
+                    " (R-hat compares independent ensembles and needs two)"
+                    if name == "ensembles"
+                    else ""
+                )
+                raise ConfigError(f"sampler.{name} = {value!r}: must be an integer >= {low}{why}")
         if self.walkers % 2:
             raise ConfigError(
                 f"sampler.walkers = {self.walkers}: must be even (emcee's stretch move)"
@@ -109,3 +155,68 @@ class SamplerSettings:
             raise ConfigError(f"sampler.moves = {self.moves!r}; allowed: 'de-snooker', 'stretch'")
         if not isinstance(self.progress, bool):
             raise ConfigError(f"sampler.progress = {self.progress!r}: must be true or false")
+        self.check_memory(1)
+
+    def chain_bytes(self, parameters: int) -> int:
+        """Bytes of the chain: ``walkers x max_steps x parameters x 8 x ensembles``."""
+        return self.walkers * self.max_steps * parameters * 8 * self.ensembles
+
+    def check_memory(self, parameters: int, memory: int | None = None) -> None:
+        """Refuse settings whose run would not fit in memory with ``parameters`` sampled.
+
+        Parameters
+        ----------
+        parameters : int
+            Sampled parameters (ndim); 1 gives the smallest chain the settings allow.
+        memory : int, optional
+            Bytes available (default: :func:`machine_memory`; no check when unknown).
+
+        Raises
+        ------
+        ConfigError
+            Names the key furthest above its default, its value, the bytes needed and
+            the allowed range of that key with the other settings as given.
+        """
+        memory = machine_memory() if memory is None else memory
+        if memory is None:
+            return
+        budget = memory // PEAK_FACTOR
+        need = self.chain_bytes(parameters)
+        if need > budget:
+            defaults = {f.name: f.default for f in dataclasses.fields(self)}
+            key = max(
+                ("walkers", "max_steps", "ensembles"),
+                key=lambda k: getattr(self, k) / defaults[k],
+            )
+            per_unit = need // getattr(self, key)
+            top = budget // per_unit
+            low = {
+                "walkers": "2",
+                "max_steps": f"sampler.chunk ({self.chunk})",
+                "ensembles": "2",
+            }[key]
+            if key == "walkers":
+                top -= top % 2
+            also = (
+                f", so sampler.chunk must come down to {top} or less too"
+                if key == "max_steps" and self.chunk > top
+                else ""
+            )
+            raise ConfigError(
+                f"sampler.{key} = {getattr(self, key)}: the chain needs walkers x max_steps x "
+                f"parameters x 8 bytes x ensembles = {self.walkers} x {self.max_steps} x "
+                f"{parameters} x 8 x {self.ensembles} = {need:.3g} bytes and a run holds about "
+                f"{PEAK_FACTOR} times its chain ({PEAK_FACTOR * need:.3g} bytes), more than this "
+                f"machine's {memory:.3g} bytes of memory (os.sysconf); allowed with the other "
+                f"settings as given: {low} <= {key} <= {top}{also}"
+            )
+        prior_need = self.prior_draws * PRIOR_DRAW_VALUES * 8
+        if prior_need > budget:
+            top = budget // (PRIOR_DRAW_VALUES * 8)
+            raise ConfigError(
+                f"sampler.prior_draws = {self.prior_draws}: the prior draws need prior_draws x "
+                f"{PRIOR_DRAW_VALUES} values x 8 bytes = {prior_need:.3g} bytes and building "
+                f"them holds about {PEAK_FACTOR} times that ({PEAK_FACTOR * prior_need:.3g} "
+                "bytes), more than this machine's "
+                f"{memory:.3g} bytes of memory (os.sysconf); allowed: 1 <= prior_draws <= {top}"
+            )
