@@ -2,7 +2,7 @@
 
 The other disk-full tests (tests/test_faults.py) make one ``os`` call fail in-process;
 here the file system itself is full, so every layer (HDF5, netCDF, the atomic writes)
-meets a real ``ENOSPC``. Before 0.2 a full disk during a checkpoint made HDF5 fail on
+meets a real ``ENOSPC``. Before, a full disk during a checkpoint made HDF5 fail on
 the writer thread, left ``chain.h5.tmp`` filling the disk and crashed the interpreter
 at exit (status 139, no error line). Required: exit 2, one line naming the file and
 what is intact, no temporary left, and, once space is freed (the tmpfs remounted
