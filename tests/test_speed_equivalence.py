@@ -1,8 +1,11 @@
 """The optimised numerics equal straightforward references, bit for bit where promised.
 
-* The compiled prior (bayes_tactile.inference.fastprior) equals ``Prior.log_prob`` exactly, on
-  draws, support edges and hostile values (NaN, inf, huge, negative, subnormal),
-  for every shipped prior and hand-written ones of every registry family.
+* The compiled prior (bayes_tactile.inference.priors.compile_prior) equals
+  ``Prior.log_prob`` exactly, on draws, support edges and hostile values (NaN, inf,
+  huge, negative, subnormal), for every shipped prior and hand-written ones of every
+  registry family. Both call the same family density (whose agreement with scipy is
+  tests/test_priors.py's); what this checks is the masks, the blocks of rows and the
+  order of the sum, which keep the paper run's chain unchanged.
 * ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and the
   pointwise log densities, written out here as a user would write it.
 * ``run_ensembles`` (ensembles in lockstep, one vectorised call per sub-step, faster
@@ -30,7 +33,6 @@ from scipy import special
 from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
 from bayes_tactile.inference import sampler
 from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
-from bayes_tactile.inference.fastprior import CompiledPrior, compile_prior
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
@@ -38,7 +40,15 @@ from bayes_tactile.inference.likelihood import (
     prepared_log_density,
 )
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import Affine, Prior, StudentT, load_prior, prior_from_toml
+from bayes_tactile.inference.priors import (
+    Affine,
+    CompiledPrior,
+    Prior,
+    StudentT,
+    compile_prior,
+    load_prior,
+    prior_from_toml,
+)
 from bayes_tactile.inference.sampler import SamplerSettings
 from bayes_tactile.inference.sampler import moves as fast_moves
 from bayes_tactile.physics import model
