@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from bayes_tactile.io.errors import UserError
+
 __all__ = [
     "Dataset",
     "DataError",
@@ -62,7 +64,7 @@ _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 MAX_BYTES = 50_000_000
 
 
-class DataError(ValueError):
+class DataError(UserError, ValueError):
     """A data file that cannot be trusted: the message names the file, the row and the reason."""
 
 

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from scipy import special
 
+from bayes_tactile.io.errors import UserError
+
 __all__ = [
     "ObservableLikelihood",
     "LikelihoodConfig",
@@ -41,7 +43,7 @@ _UNITS = {"F": {"N": 1.0, "mN": 1e-3}, "dC": {"F": 1.0, "pF": 1e-12, "fF": 1e-15
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-class LikelihoodError(ValueError):
+class LikelihoodError(UserError, ValueError):
     """An invalid likelihood specification (names the source, key and allowed values)."""
 
 

@@ -59,6 +59,7 @@ import numpy as np
 from scipy import optimize
 
 from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles_and_pooled
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.workflows.config import SamplerSettings
 
 __all__ = [
@@ -73,7 +74,7 @@ __all__ = [
 ]
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint that cannot be trusted (corrupt, truncated, or from another run)."""
 
 

@@ -24,6 +24,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.io.errors import UserError
+
 __all__ = [
     "OutputError",
     "atomic_write_bytes",
@@ -41,11 +43,11 @@ __all__ = [
 _TMP_INFIX = ".tmp-"
 
 
-class LockedError(RuntimeError):
+class LockedError(UserError, RuntimeError):
     """Another process holds the directory."""
 
 
-class OutputError(OSError):
+class OutputError(UserError, OSError):
     """A file could not be written (disk full, read-only, no permission).
 
     ``errno`` and ``strerror`` are those of the underlying error; ``filename`` is

@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import paper
 
 __all__ = ["SensorDesign", "PAPER", "design_from_mapping", "load_design", "DesignError"]
@@ -21,7 +22,7 @@ __all__ = ["SensorDesign", "PAPER", "design_from_mapping", "load_design", "Desig
 U_OVER_H_MAX = (math.pi / 2.0 / paper.ALPHA_COEFF) ** (1.0 / paper.ALPHA_EXPONENT)
 
 
-class DesignError(ValueError):
+class DesignError(UserError, ValueError):
     """A sensor design that is not physical, or a design file that cannot be read."""
 
 

@@ -38,6 +38,7 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import PAPER, SensorDesign, design_from_mapping
 
 __all__ = [
@@ -50,7 +51,7 @@ __all__ = [
 ]
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """An invalid run, comparison or campaign file (names the file, the key and what is allowed)."""
 
 

@@ -61,6 +61,7 @@ from bayes_tactile.inference.sampler import (
     read_checkpoint,
     run_ensembles,
 )
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import (
     OutputError,
     atomic_path,
@@ -117,7 +118,7 @@ UNITS = {
 }
 
 
-class ResultExistsError(ValueError):
+class ResultExistsError(UserError, ValueError):
     """A finished result is in the way (pass ``force=True`` to move it aside)."""
 
 

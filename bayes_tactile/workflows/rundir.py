@@ -25,6 +25,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import SensorDesign
 
 __all__ = ["Run", "RunDirectoryError", "load_run", "LINEAR_PARAMETERS"]
@@ -37,7 +38,7 @@ LINEAR_PARAMETERS = ("C1", "C2", "gamma")
 _REQUIRED = ("summary.json", "config.json", "posterior.nc")
 
 
-class RunDirectoryError(ValueError):
+class RunDirectoryError(UserError, ValueError):
     """A run directory that is missing files or whose files disagree (names the file)."""
 
 
