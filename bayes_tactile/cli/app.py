@@ -1,82 +1,65 @@
 """Command line: ``bayes-tactile SUBCOMMAND ...``, a thin layer over the library.
 
-Every bad input ends with one line on stderr naming the file, the key or line and
-what is allowed, and exit status 2; so do bad arguments (without argparse's usage
-block: ``--help`` shows it) and a file that cannot be written (disk full, read-only
-file system, no permission: the line names the file and what is intact). An
-interrupt (Ctrl-C) ends with one line and status 130.
+Exit statuses:
+
+* 0: done.
+* 2: the input is refused (a :class:`~bayes_tactile.io.errors.UserError`: a bad file,
+  key or value, a finished result in the way, another process on the directory, a
+  file that cannot be written) or a bad argument: one line on stderr naming the file,
+  the key or line and what is allowed (argparse's usage block only with ``--help``).
+  An ``OSError`` the package did not name (a file system failing under it) is also
+  one line and 2: the machine's trouble, not the user's input, but not a bug either.
+* 1: anything else is a bug in this package: Python's traceback, kept whole.
+* 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), at any moment, imports included: one line;
+  every ``finally`` and cleanup has run, so a run resumes from its last checkpoint and
+  whatever a killed writer may leave (``.NAME.tmp-PID``) is cleared by the next run.
+
+Only the subcommand that runs is imported: ``--help`` and ``fit`` load neither the
+sampler, nor ArviZ, h5py, matplotlib or dask.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from typing import Any
 
 from bayes_tactile import __version__
+from bayes_tactile.io.errors import UserError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
+EXIT_BUG = 1
 EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
+#: 128 + the signal's number, as a shell reports a process the signal ended.
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+#: The commands this module defines itself (no feature module needed to run them).
+OWN_COMMANDS = ("fit", "run")
 
 #: Modules under bayes_tactile that add a subcommand through ``register(subparsers)``.
+#: Each imports its workflow inside the handler, so building the parser stays cheap.
+#: ``workflows.campaign.core`` and ``workflows.sbc.core`` register their own commands
+#: until ``cli.campaign`` and ``cli.sbc`` take them over.
 COMMAND_MODULES: tuple[str, ...] = (
-    "workflows.compare.core",
-    "reporting.report",
+    "cli.compare",
+    "cli.report",
     "cli.predict",
     "workflows.campaign.core",
     "workflows.sbc.core",
 )
 
 
-def _cmd_fit(args: argparse.Namespace) -> int:
-    from bayes_tactile.data.dataset import check_domain, load_dataset
-    from bayes_tactile.inference.baseline import fit_baseline
-    from bayes_tactile.physics import paper
-    from bayes_tactile.physics.design import PAPER, load_design
+def _cmd_fit(args: Any) -> int:
+    from bayes_tactile.cli.fit import run_fit
 
-    dataset = load_dataset(args.data)
-    design = load_design(args.design) if args.design else PAPER
-    check_domain(dataset, design.H)
-    fit = fit_baseline(dataset, design)
-    if args.json:
-        print(json.dumps(fit.to_dict(), indent=2))
-        return 0
-    rows = [
-        (
-            "mu0 = C1 - C2",
-            f"{fit.mu0_Pa / 1e3:.2f}",
-            f"{fit.mu0_Pa_se / 1e3:.2f}",
-            "kPa",
-            f"{paper.PARAMETERS['mu0'] / 1e3:.2f} (eq. 18)",
-        ),
-        (
-            "q * eps_r",
-            f"{fit.q_eps_r:.4f}",
-            f"{fit.q_eps_r_se:.4f}",
-            "-",
-            f"{paper.Q * design.eps_r:.4f}",
-        ),
-        (f"q (eps_r = {design.eps_r:g})", f"{fit.q:.4f}", f"{fit.q_se:.4f}", "-", f"{paper.Q}"),
-        ("gamma", f"{fit.gamma:.4f}", f"{fit.gamma_se:.4f}", "-", f"{paper.GAMMA:.4f}"),
-    ]
-    print(f"Deterministic least-squares baseline on {dataset.name} ({dataset.n} points, all used)")
-    header = ("parameter", "estimate", "std. error", "unit", "paper")
-    widths = [max(len(str(r[i])) for r in (header, *rows)) for i in range(5)]
-    for row in (header, *rows):
-        print("  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)))
-    print(
-        f"force rms residual: {fit.force_rms_N:.4f} N; capacitance rms residual: "
-        f"{fit.capacitance_rms_F * 1e15:.4f} fF"
-    )
-    print("note: the 90 um force (1.5792 N) lies below the 60 um force; see the data file's note.")
-    return 0
+    return run_fit(args.data, args.design, as_json=args.json)
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
+def _cmd_run(args: Any) -> int:
     from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 
     try:
@@ -136,29 +119,42 @@ def _parameter_table(summary: dict) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
 
 
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (subparsers inherit the class).
-
-    Abbreviated options are refused: ``--dat`` silently meaning ``--data`` would change
-    meaning the day another option starts with the same letters.
-    """
-
-    def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("allow_abbrev", False)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message: str):  # noqa: D102 - argparse's hook
-        line = f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)"
-        self.exit(EXIT_USAGE, line + "\n")
-
-
 def _one_line(text: str) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with one subparser per job."""
-    parser = _Parser(
+def _parser_class() -> type:
+    import argparse
+
+    class Parser(argparse.ArgumentParser):
+        """An argument parser whose errors are one line (subparsers inherit the class).
+
+        Abbreviated options are refused: ``--dat`` silently meaning ``--data`` would
+        change meaning the day another option starts with the same letters.
+        """
+
+        def __init__(self, *args, **kwargs) -> None:
+            kwargs.setdefault("allow_abbrev", False)
+            super().__init__(*args, **kwargs)
+
+        def error(self, message: str):  # noqa: D102 - argparse's hook
+            line = f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)"
+            self.exit(EXIT_USAGE, line + "\n")
+
+    return Parser
+
+
+def build_parser(command: str | None = None) -> Any:
+    """The argument parser with one subparser per job.
+
+    Parameters
+    ----------
+    command : str, optional
+        The subcommand about to run. One of :data:`OWN_COMMANDS` needs none of the
+        feature modules, which are then not imported; any other value (or None) builds
+        the whole parser, as ``--help`` shows it.
+    """
+    parser = _parser_class()(
         prog="bayes-tactile",
         description="Bayesian uncertainty quantification for the all-elastomer in-plane "
         "capacitive tactile sensor of Kalayeh & Charalambides (Sensors 2018).",
@@ -212,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.set_defaults(handler=_cmd_run)
 
+    if command in OWN_COMMANDS:
+        return parser
     # Each feature module registers its own subcommand: register(subparsers) adds a
     # parser whose defaults carry handler=callable(args) -> exit status.
     import importlib
@@ -221,21 +219,91 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status.
+def _command_word(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (its first word that is not an option)."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
-    0 on success; 2 for bad input, a refused run (a finished result in the way, another
-    process on the directory) and a file that cannot be written (``OSError``: disk
-    full, read-only, no permission), each with one line on stderr; 130 on Ctrl-C.
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``finally`` and cleanup runs."""
+
+
+class _Signals:
+    """SIGINT and SIGTERM as exceptions while ``main`` runs (main thread only).
+
+    The first signal raises :class:`KeyboardInterrupt` or :class:`Terminated`; later
+    ones are ignored, so the cleanup the first set off is not cut short. Once
+    interrupted, errors Python can only report as "Exception ignored in ..." (the
+    ``__del__`` of an object the interrupt left half-built) are dropped: they are
+    consequences of the interrupt, not news. An interrupt that landed inside such a
+    ``__del__`` (where Python reports instead of raising it) is raised again in the
+    main thread.
     """
-    parser = build_parser()
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+        self._hook = sys.unraisablehook
+        if threading.current_thread() is threading.main_thread():
+            for signum in EXIT_SIGNAL:
+                self._previous[signum] = signal.signal(signum, self._handle)
+            sys.unraisablehook = self._unraisable
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            return
+        self.signum = signum
+        raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
+
+    def _unraisable(self, unraisable: Any) -> None:
+        if self.signum is None:
+            self._hook(unraisable)
+        elif isinstance(unraisable.exc_value, KeyboardInterrupt):
+            import _thread
+
+            signum, self.signum = self.signum, None
+            _thread.interrupt_main(signum)
+
+    def restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        if self._previous:
+            sys.unraisablehook = self._hook
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (see the module's docstring)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    signals = _Signals()
+    try:
+        try:
+            return _dispatch(argv)
+        except KeyboardInterrupt as err:
+            signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
+            what = "interrupted" if signum == signal.SIGINT else "terminated (SIGTERM)"
+            prog = f"bayes-tactile {_command_word(argv) or ''}".rstrip()
+            print(f"{prog}: {what}; run the command again to resume", file=sys.stderr)
+            status = EXIT_SIGNAL[signum]
+        # The interrupted frames are released now: their half-built objects are
+        # collected while the unraisable hook still drops what they report.
+        import gc
+
+        gc.collect()
+        return status
+    finally:
+        signals.restore()
+
+
+def _dispatch(argv: list[str]) -> int:
+    command = _command_word(argv)
+    parser = build_parser(command)
     try:
         args, extra = parser.parse_known_args(argv)
     except SystemExit as stop:  # --help, --version, or a bad argument (already reported)
         return stop.code if isinstance(stop.code, int) else EXIT_USAGE
+    prog = f"bayes-tactile {args.command}"
     if extra:
         # Reported by the subcommand, whose --help lists what it takes.
-        prog = f"bayes-tactile {args.command}"
         print(
             f"{prog}: error: unrecognized arguments: {' '.join(extra)} (see {prog} --help)",
             file=sys.stderr,
@@ -247,16 +315,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         # The reader of stdout went away (``| head``): the job itself is done. As the
         # Python documentation advises, point stdout at devnull so the exit is quiet.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
-    except (ValueError, OSError, RuntimeError) as err:
-        print(f"bayes-tactile {args.command}: error: {_one_line(err)}", file=sys.stderr)
+        return EXIT_BUG
+    except (UserError, OSError) as err:
+        print(f"{prog}: error: {_one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
         print(
-            f"bayes-tactile {args.command}: interrupted; run the command again to resume",
+            f"{prog}: internal error (a bug in bayes_tactile {__version__}, not in your input); "
+            "please report it with the traceback above",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
+        return EXIT_BUG
 
 
 if __name__ == "__main__":  # pragma: no cover

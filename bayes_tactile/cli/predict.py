@@ -17,6 +17,7 @@ import json
 import sys
 from typing import Any
 
+from bayes_tactile.cli.errors import UsageError
 from bayes_tactile.predict.readout import (
     CAPACITANCE_UNITS,
     FORCE_UNITS,
@@ -30,7 +31,7 @@ __all__ = ["register"]
 def _handler(args: argparse.Namespace) -> int:
     if args.dC is not None:
         if args.unit is not None and args.unit not in CAPACITANCE_UNITS:
-            raise ValueError(f"--unit {args.unit} for --dC; allowed: {list(CAPACITANCE_UNITS)}")
+            raise UsageError(f"--unit {args.unit} for --dC; allowed: {list(CAPACITANCE_UNITS)}")
         prediction = force_from_capacitance(
             args.run_dir,
             args.dC,
@@ -41,11 +42,11 @@ def _handler(args: argparse.Namespace) -> int:
         )
     else:
         if args.signed:
-            raise ValueError(
+            raise UsageError(
                 "--signed describes a capacitance reading; it goes with --dC, not --force"
             )
         if args.unit is not None and args.unit not in FORCE_UNITS:
-            raise ValueError(f"--unit {args.unit} for --force; allowed: {list(FORCE_UNITS)}")
+            raise UsageError(f"--unit {args.unit} for --force; allowed: {list(FORCE_UNITS)}")
         prediction = capacitance_from_force(
             args.run_dir, args.force, unit=args.unit or "N", level=args.level, seed=args.seed
         )

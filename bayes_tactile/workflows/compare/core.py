@@ -60,7 +60,6 @@ __all__ = [
     "load_compare_config",
     "compare",
     "CompareResult",
-    "register",
 ]
 
 MODES = ("transfer", "separate", "joint")
@@ -611,40 +610,3 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return _jsonable(obj.item())
     return obj
-
-
-def _cmd_compare(args) -> int:
-    result = compare(args.config, out=args.out, force=args.force)
-    for message in result.messages:
-        print(message)
-    print(f"mode: {result.mode}")
-    print("ranking by mean sensitivity over the force range:")
-    for row in result.summary["ranking"]:
-        print(
-            f"  {row['rank']}. {row['design']}: "
-            f"median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, "
-            f"P(best) = {row['P_best']:.3f}"
-        )
-    print(f"report: {result.directory / 'index.html'}")
-    return 0
-
-
-def register(subparsers) -> None:
-    """Add ``bayes-tactile compare``."""
-    p = subparsers.add_parser(
-        "compare",
-        help="compare sensor designs under posterior uncertainty",
-        description="Propagate calibrated posteriors through several SensorDesigns (e.g. electrode "
-        "gaps D_e = 20, 50, 100 um) or a sweep over one field, and report dC-F bands, sensitivity, "
-        "dynamic range, dC at a force, force resolution, pairwise P(A more sensitive than B) and "
-        "a ranking. Modes: transfer (q, gamma carried over: an assumption), separate (one run per "
-        "design), joint (one fit with shared C1, C2).",
-    )
-    p.add_argument("config", help="comparison file (TOML), e.g. runs/compare-gaps.toml")
-    p.add_argument(
-        "--out", default=None, help="output directory (default: beside the file, named after it)"
-    )
-    p.add_argument(
-        "--force", action="store_true", help="move a finished comparison aside and run again"
-    )
-    p.set_defaults(handler=_cmd_compare)

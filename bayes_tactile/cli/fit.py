@@ -1,0 +1,175 @@
+"""``bayes-tactile fit``: the deterministic least-squares baseline as a table or JSON.
+
+Two checks of the data and the fit are printed with the table, each only where it
+applies: forces that do not increase with depth (named by depth and force in the data
+file's own units) and a fitted ``q * eps_r`` that is not positive. The paper's
+values stand beside the estimates only when the data are the paper's Table 1.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import sys
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import BUILTIN_DATASETS, DataError, Dataset
+
+__all__ = ["run_fit", "non_increasing_forces", "is_paper_table1", "column_units"]
+
+#: The dataset name of the paper's Table 1 (data/datasets/table1.csv).
+PAPER_DATASET = "paper-table1"
+#: A column header, ``NAME [UNIT]``, as the data loader accepts it.
+_HEADER_CELL = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
+#: SI value of one unit of each unit a data file may use for U and F.
+_SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "N": 1.0, "mN": 1e-3}
+
+
+def is_paper_table1(dataset: Dataset) -> bool:
+    """Whether ``dataset`` is the paper's Table 1: by its name, or by its declared source.
+
+    A file declares the paper as its source with a ``# source:`` line naming the
+    authors and Table 1, as the shipped ``table1.csv`` does.
+    """
+    if dataset.name == PAPER_DATASET:
+        return True
+    source = dataset.metadata.get("source", "")
+    return "Kalayeh" in source and "Charalambides" in source and "Table 1" in source
+
+
+def column_units(dataset: Dataset) -> dict[str, str]:
+    """The units of the data file's columns as its header writes them (``{"U": "um", ...}``).
+
+    The loader has accepted the header already; a dataset built from arrays (no file)
+    is shown in um and N.
+    """
+    default = {"U": "um", "F": "N", "dC": "fF"}
+    source = dataset.source
+    try:
+        if source.startswith("builtin:"):
+            name = BUILTIN_DATASETS[source.removeprefix("builtin:")]
+            text = resources.files("bayes_tactile.data.datasets").joinpath(name).read_text("utf-8")
+        else:
+            text = Path(source).read_text(encoding="utf-8")
+    except (OSError, KeyError, UnicodeDecodeError):
+        return default
+    lines = (line for line in text.removeprefix("\ufeff").splitlines() if line.strip())
+    header = next((line for line in lines if not line.strip().startswith("#")), "")
+    units = dict(default)
+    for cell in next(csv.reader([header]), []):
+        match = _HEADER_CELL.match(cell)
+        if match:
+            units[match["name"]] = match["unit"].strip()
+    return units
+
+
+def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
+    """Pairs ``(i - 1, i)`` of data rows (0-based) whose force does not grow with depth.
+
+    The displacements are strictly increasing (the loader's check), and the model's
+    force grows with indentation (eq. 10), so ``F[i] <= F[i - 1]`` is a measurement
+    the model cannot follow.
+    """
+    if dataset.F is None:
+        return []
+    return [(int(i) - 1, int(i)) for i in np.flatnonzero(np.diff(dataset.F) <= 0) + 1]
+
+
+def _in_unit(value_si: float, unit: str) -> str:
+    return f"{value_si / _SCALE.get(unit, 1.0):.10g} {unit}"
+
+
+def force_notes(dataset: Dataset) -> list[str]:
+    """One line per force that does not exceed the force one step shallower."""
+    pairs = non_increasing_forces(dataset)
+    if not pairs or dataset.F is None:
+        return []
+    units = column_units(dataset)
+    u, f = units["U"], units["F"]
+    notes = []
+    for before, at in pairs:
+        relation = "equals" if dataset.F[at] == dataset.F[before] else "lies below"
+        notes.append(
+            f"note: the {_in_unit(dataset.U[at], u)} force ({_in_unit(dataset.F[at], f)}) "
+            f"{relation} the {_in_unit(dataset.U[before], u)} force "
+            f"({_in_unit(dataset.F[before], f)}), although force grows with depth (eq. 10); "
+            "the fit uses it as measured"
+            + ("; see the data file's note" if "note" in dataset.metadata else "")
+        )
+    return notes
+
+
+def q_warning(fit: Any, source: str) -> str | None:
+    """A loud line when the fitted ``q * eps_r`` is not positive, else None."""
+    if fit.q_eps_r > 0:
+        return None
+    return (
+        f"WARNING: the fitted q * eps_r = {fit.q_eps_r:.4g} is not positive: the capacitance "
+        "change q eps_r eps_0 A/D_e (U/D_e)^gamma of eq. 12 would have the wrong sign or "
+        f"vanish. Check the dC column and its dC_convention in {source}; do not use this fit"
+    )
+
+
+def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
+    """Fit, print the table (or JSON) and the checks; the exit status (0)."""
+    from bayes_tactile.data.dataset import check_domain, load_dataset
+    from bayes_tactile.inference.baseline import fit_baseline
+    from bayes_tactile.physics.design import PAPER, load_design
+
+    dataset = load_dataset(data)
+    design = load_design(design_file) if design_file else PAPER
+    check_domain(dataset, design.H)
+    if dataset.F is None or dataset.dC is None:
+        # The baseline's own refusal is a plain ValueError; the data are what is wrong.
+        raise DataError(
+            f"{dataset.source}: the baseline needs both F and dC columns, "
+            f"found {dataset.observables()}"
+        )
+    fit = fit_baseline(dataset, design)
+    warning = q_warning(fit, dataset.source)
+    if as_json:
+        print(json.dumps(fit.to_dict(), indent=2))
+        if warning:
+            print(warning, file=sys.stderr)
+        return 0
+    print(f"Deterministic least-squares baseline on {dataset.name} ({dataset.n} points, all used)")
+    print(_table(fit, design, is_paper_table1(dataset)))
+    print(
+        f"force rms residual: {fit.force_rms_N:.4f} N; capacitance rms residual: "
+        f"{fit.capacitance_rms_F * 1e15:.4f} fF"
+    )
+    for note in force_notes(dataset):
+        print(note)
+    if warning:
+        print(warning)
+    return 0
+
+
+def _table(fit: Any, design: Any, paper_column: bool) -> str:
+    from bayes_tactile.physics import paper
+
+    rows = [
+        ("mu0 = C1 - C2", f"{fit.mu0_Pa / 1e3:.2f}", f"{fit.mu0_Pa_se / 1e3:.2f}", "kPa"),
+        ("q * eps_r", f"{fit.q_eps_r:.4f}", f"{fit.q_eps_r_se:.4f}", "-"),
+        (f"q (eps_r = {design.eps_r:g})", f"{fit.q:.4f}", f"{fit.q_se:.4f}", "-"),
+        ("gamma", f"{fit.gamma:.4f}", f"{fit.gamma_se:.4f}", "-"),
+    ]
+    header = ("parameter", "estimate", "std. error", "unit")
+    if paper_column:
+        header += ("paper",)
+        values = (
+            f"{paper.PARAMETERS['mu0'] / 1e3:.2f} (eq. 18)",
+            f"{paper.Q * design.eps_r:.4f}",
+            f"{paper.Q}",
+            f"{paper.GAMMA:.4f}",
+        )
+        rows = [(*row, value) for row, value in zip(rows, values, strict=True)]
+    widths = [max(len(r[i]) for r in (header, *rows)) for i in range(len(header))]
+    return "\n".join(
+        "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in (header, *rows)
+    )
