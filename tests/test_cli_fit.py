@@ -15,6 +15,8 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 
+from .fault_helpers import one_line
+
 REQUIRED_KEYS = {"mu0_Pa", "q_eps_r", "gamma", "mu0_Pa_se", "q_eps_r_se", "gamma_se"}
 TABLE1_U = np.array([30.0, 60.0, 90.0, 120.0, 150.0]) * 1e-6
 TABLE1_F = np.array([0.9021, 1.7351, 1.5792, 3.4213, 4.2637])
@@ -102,7 +104,100 @@ def test_fit_table_output(capsys):
     assert "paper-table1 (5 points, all used)" in out
     for label in ("mu0 = C1 - C2", "q * eps_r", "gamma", "219.56 (eq. 18)", "-0.2720"):
         assert label in out
-    assert "1.5792 N" in out  # the suspicious 90 um point is flagged
+    # Table 1's 90 um force lies below its 60 um force (docs/paper.md §8): named, once.
+    notes = [line for line in out.splitlines() if line.startswith("note:")]
+    assert notes == [
+        "note: the 90 um force (1.5792 N) lies below the 60 um force (1.7351 N), although "
+        "force grows with depth (eq. 10); the fit uses it as measured; see the data file's note"
+    ]
+    assert "WARNING" not in out
+
+
+def _write(path: Path, header: str, rows: list[str], *, name: str, source: str = "") -> str:
+    lines = [f"# name: {name}", "# dC_convention: C0 - C"]
+    lines += [f"# source: {source}"] if source else []
+    path.write_text("\n".join([*lines, header, *rows]) + "\n", encoding="utf-8")
+    return str(path)
+
+
+#: Table 1 with its 90 um force on the trend (2.5792 N): forces increase with depth.
+MONOTONE_ROWS = [
+    "30,0.9021,1.3710",
+    "60,1.7351,2.5004",
+    "90,2.5792,3.0618",
+    "120,3.4213,3.8438",
+    "150,4.2637,4.6920",
+]
+
+
+def _table_header(out: str) -> list[str]:
+    return next(line for line in out.splitlines() if line.startswith("parameter")).split()
+
+
+def test_fit_names_every_force_that_does_not_grow_in_the_files_units(capsys, tmp_path):
+    rows = ["0.03,900,1.3710", "0.06,1700,2.5004", "0.09,1600,3.0618", "0.12,3400,3.8438"]
+    rows.append("0.15,3400,4.6920")
+    data = _write(tmp_path / "mm.csv", "U [mm],F [mN],dC [fF]", rows, name="in-mm")
+    assert main(["fit", "--data", data]) == 0
+    out = capsys.readouterr().out
+    notes = [line for line in out.splitlines() if line.startswith("note:")]
+    assert notes == [
+        "note: the 0.09 mm force (1600 mN) lies below the 0.06 mm force (1700 mN), although "
+        "force grows with depth (eq. 10); the fit uses it as measured",
+        "note: the 0.15 mm force (3400 mN) equals the 0.12 mm force (3400 mN), although "
+        "force grows with depth (eq. 10); the fit uses it as measured",
+    ]
+
+
+def test_fit_says_nothing_about_forces_that_grow(capsys, tmp_path):
+    data = _write(tmp_path / "ok.csv", "U [um],F [N],dC [fF]", MONOTONE_ROWS, name="on-trend")
+    assert main(["fit", "--data", data]) == 0
+    out = capsys.readouterr().out
+    assert "note:" not in out and "WARNING" not in out
+    assert "on-trend (5 points, all used)" in out
+
+
+def test_the_paper_column_only_for_the_papers_table1(capsys, tmp_path):
+    paper_columns = ["parameter", "estimate", "std.", "error", "unit", "paper"]
+    assert main(["fit"]) == 0
+    assert _table_header(capsys.readouterr().out) == paper_columns
+    # Someone else's data: no column of the paper's numbers to mistake for a check.
+    data = _write(tmp_path / "ok.csv", "U [um],F [N],dC [fF]", MONOTONE_ROWS, name="on-trend")
+    assert main(["fit", "--data", data]) == 0
+    out = capsys.readouterr().out
+    assert _table_header(out) == paper_columns[:-1]
+    assert "(eq. 18)" not in out
+    # A file of another name that declares the paper's Table 1 as its source.
+    copy = _write(
+        tmp_path / "copy.csv",
+        "U [um],F [N],dC [fF]",
+        MONOTONE_ROWS,
+        name="my-copy",
+        source="Kalayeh & Charalambides, Sensors 2018, 18, 1430; Table 1",
+    )
+    assert main(["fit", "--data", copy]) == 0
+    out = capsys.readouterr().out
+    assert _table_header(out) == paper_columns
+    assert "219.56 (eq. 18)" in out
+
+
+def test_a_non_positive_q_is_said_loudly(capsys, tmp_path):
+    # Three tiny decreases and two large increases of the capacitance (the majority of
+    # the right sign): the least-squares q * eps_r comes out negative, about -0.007.
+    rows = ["30,0.9021,0.001", "60,1.7351,0.001", "90,2.5792,0.001"]
+    rows += ["120,3.4213,-3.8438", "150,4.2637,-4.6920"]
+    data = _write(tmp_path / "mixed.csv", "U [um],F [N],dC [fF]", rows, name="mixed")
+    assert main(["fit", "--data", data]) == 0
+    out = capsys.readouterr().out
+    warning = [line for line in out.splitlines() if line.startswith("WARNING")]
+    assert len(warning) == 1
+    assert "q * eps_r = -0.00" in warning[0] and "is not positive" in warning[0]
+    assert data in warning[0]
+    # With --json the warning goes to stderr, the JSON stays one object on stdout.
+    assert main(["fit", "--json", "--data", data]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["q_eps_r"] < 0
+    assert one_line(captured.err) == warning[0]
 
 
 @pytest.mark.parametrize(

@@ -10,9 +10,12 @@
 * A campaign (``bayes-tactile campaign``, a local process pool) is killed with its
   workers at random moments; run again, every member is done exactly once, with the
   result of its uninterrupted run.
+* A run sent SIGINT (Ctrl-C) or SIGTERM at nine moments, from its imports to the
+  netCDF write, says so in one line and exits 130 or 143; it leaves no temporary the
+  next run does not clear, and the last restart ends with the uninterrupted chain.
 * A second process on a run directory that another one is writing is refused.
 
-These take about a minute and are marked slow.
+These take about a minute and a half and are marked slow.
 """
 
 from __future__ import annotations
@@ -237,6 +240,116 @@ def test_a_run_killed_at_20_moments_ends_with_the_uninterrupted_chain(tmp_path):
     # The seeded plan lands in each window at least once.
     for window in ("checkpoint write", "netCDF write", "MAP search or sampling"):
         assert window in phases, phases
+
+
+# --------------------------------------------------------------------------------------
+# SIGINT and SIGTERM: one line, 130 / 143, nothing left behind, the same chain at the end
+# --------------------------------------------------------------------------------------
+
+#: (signal, moment, delay in s): the imports (once ``main`` holds the signals, while the
+#: sampler, h5py and ArviZ load), the sampling, two checkpoint writes and four netCDF
+#: writes (each restart after the last checkpoint writes posterior.nc again).
+SIGNAL_PLAN = [
+    (signal.SIGINT, "imports", 0.0),
+    (signal.SIGTERM, "imports", 0.15),
+    (signal.SIGTERM, "sampling", 0.3),
+    (signal.SIGINT, "checkpoint", 0.0),
+    (signal.SIGTERM, "checkpoint", 0.0),
+    (signal.SIGINT, "netcdf", 0.0),
+    (signal.SIGTERM, "netcdf", 0.0),
+    (signal.SIGINT, "netcdf", 0.01),
+    (signal.SIGTERM, "netcdf", 0.03),
+]
+SIGNAL_LINES = {
+    signal.SIGINT: (130, "bayes-tactile run: interrupted; run the command again to resume"),
+    signal.SIGTERM: (
+        143,
+        "bayes-tactile run: terminated (SIGTERM); run the command again to resume",
+    ),
+}
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """Has the process installed a SIGTERM handler (``main`` has started)?
+
+    Python catches SIGINT from its start-up on, SIGTERM only once ``cli.main`` holds
+    the signals; before that the interpreter itself is starting (see cli/app.py).
+    """
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = next(line for line in status.splitlines() if line.startswith("SigCgt:"))
+    return bool(int(caught.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
+
+
+def _signal_when(proc, directory, moment, delay):
+    """Return at the moment (polled every 0.5 ms), ``delay`` seconds after it."""
+    nc_tmp = f".posterior.nc.tmp-{proc.pid}"
+    t0 = time.monotonic()
+    while True:
+        assert proc.poll() is None, f"the run ended before its {moment} signal"
+        assert time.monotonic() - t0 < TIMEOUT
+        names = set(os.listdir(directory)) if directory.exists() else set()
+        if moment == "imports" and _catches_sigterm(proc.pid):
+            break
+        if moment == "sampling" and _holds_lock(directory, proc.pid):
+            break
+        if moment == "checkpoint" and "chain.h5.tmp" in names:
+            break
+        if moment == "netcdf" and nc_tmp in names:
+            break
+        time.sleep(0.0005)
+    time.sleep(delay)
+
+
+def test_sigint_and_sigterm_at_any_moment_give_one_line_and_a_resumable_run(tmp_path):
+    run_file = write_fault_run(tmp_path, name="signalled", **KILL_SAMPLER)
+    reference = run(run_file, out=tmp_path / "reference")
+    reference_chain = read_chain(reference.directory / "chain.h5")
+    directory = tmp_path / "signalled"
+    argv = ["run", run_file, "--out", directory, "--no-progress"]
+    for i, (signum, moment, delay) in enumerate(SIGNAL_PLAN):
+        before = _steps(directory / "chain.h5")
+        out_path, err_path = tmp_path / f"{i}.out", tmp_path / f"{i}.err"
+        with open(out_path, "wb") as out, open(err_path, "wb") as err:
+            proc = subprocess.Popen(
+                [str(SCRIPT), *map(str, argv)], stdout=out, stderr=err, start_new_session=True
+            )
+            _signal_when(proc, directory, moment, delay)
+            os.killpg(proc.pid, signum)
+            status = proc.wait(timeout=TIMEOUT)
+        where = (i, signal.Signals(signum).name, moment, delay)
+        stdout, stderr = out_path.read_text(), err_path.read_text()
+        expected_status, line = SIGNAL_LINES[signum]
+        assert (status, stderr) == (expected_status, line + "\n"), (where, stdout, stderr)
+        assert "Traceback" not in stdout and "Exception ignored" not in stdout, (where, stdout)
+        # A checkpoint copy cut short stays as chain.h5.tmp, which the next run clears
+        # (io.files.remove_stale_temporaries) and the sampler overwrites; the atomic
+        # writes' .NAME.tmp-PID files are removed on the way out.
+        names = sorted(os.listdir(directory)) if directory.exists() else []
+        assert [n for n in names if ".tmp" in n] in ([], ["chain.h5.tmp"]), (where, names)
+        after = _steps(directory / "chain.h5")
+        assert after >= before, where
+        if after:
+            assert_same_chain(directory / "chain.h5", reference_chain, steps=after)
+    final = subprocess.run(
+        [str(SCRIPT), *map(str, argv)], capture_output=True, text=True, timeout=TIMEOUT
+    )
+    assert final.returncode == 0, final.stderr
+    assert_same_chain(directory / "chain.h5", reference_chain)
+    got, expected = summary(directory), reference.summary
+    assert {k: v for k, v in got.items() if k not in RUN_SPECIFIC} == {
+        k: v for k, v in expected.items() if k not in RUN_SPECIFIC
+    }
+    assert sorted(p.name for p in directory.iterdir()) == [
+        ".lock",
+        "chain.h5",
+        "config.json",
+        "config.toml",
+        "posterior.nc",
+        "summary.json",
+    ]
 
 
 # --------------------------------------------------------------------------------------

@@ -235,13 +235,17 @@ class _Signals:
     ones are ignored, so the cleanup the first set off is not cut short. Once
     interrupted, errors Python can only report as "Exception ignored in ..." (the
     ``__del__`` of an object the interrupt left half-built) are dropped: they are
-    consequences of the interrupt, not news. An interrupt that landed inside such a
-    ``__del__`` (where Python reports instead of raising it) is raised again in the
-    main thread.
+    consequences of the interrupt, not news. An interrupt that landed inside a
+    ``__del__`` (where Python reports instead of raising it) is raised again 10 ms
+    later, by SIGALRM, in whatever the main thread runs then.
     """
+
+    #: Seconds until an interrupt swallowed by a finalizer is raised again.
+    REDELIVER_S = 0.01
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self._pending: int | None = None
         self._previous: dict[int, Any] = {}
         self._hook = sys.unraisablehook
         if threading.current_thread() is threading.main_thread():
@@ -255,16 +259,24 @@ class _Signals:
         self.signum = signum
         raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
 
+    def _redeliver(self, signum: int, frame: Any) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._handle(pending, frame)
+
     def _unraisable(self, unraisable: Any) -> None:
         if self.signum is None:
             self._hook(unraisable)
-        elif isinstance(unraisable.exc_value, KeyboardInterrupt):
-            import _thread
-
-            signum, self.signum = self.signum, None
-            _thread.interrupt_main(signum)
+        elif isinstance(unraisable.exc_value, KeyboardInterrupt) and self._pending is None:
+            # Not raised where it landed: raise it again once the finalizer is done.
+            self._pending, self.signum = self.signum, None
+            if signal.SIGALRM not in self._previous:
+                self._previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._redeliver)
+            signal.setitimer(signal.ITIMER_REAL, self.REDELIVER_S)
 
     def restore(self) -> None:
+        if signal.SIGALRM in self._previous:
+            signal.setitimer(signal.ITIMER_REAL, 0)
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
         if self._previous:

@@ -1,0 +1,199 @@
+"""What ``bayes-tactile`` does with an error and a signal, and what it imports to start.
+
+* A :class:`~bayes_tactile.io.errors.UserError` is one line and exit status 2.
+* Any other exception, a ``ValueError`` included, is a bug: its traceback and status 1.
+* SIGINT and SIGTERM are one line and 130 / 143; what the interrupt leaves half-built
+  reports nothing; an interrupt Python could only report (raised inside a ``__del__``)
+  still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
+* ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from bayes_tactile.cli.app import main
+from bayes_tactile.data.dataset import DataError
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.files import LockedError, OutputError
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import DesignError
+from bayes_tactile.workflows.config import ConfigError
+from bayes_tactile.workflows.run import ResultExistsError
+from bayes_tactile.workflows.rundir import RunDirectoryError
+
+from .fault_helpers import one_line
+
+HEAVY = ("arviz", "matplotlib", "emcee", "h5py", "dask")
+
+
+@pytest.mark.parametrize(
+    ("cls", "base"),
+    [
+        (DataError, ValueError),
+        (DesignError, ValueError),
+        (ConfigError, ValueError),
+        (RunDirectoryError, ValueError),
+        (ResultExistsError, ValueError),
+        (LockedError, RuntimeError),
+    ],
+)
+def test_user_facing_errors_are_user_errors_and_keep_their_builtin_base(cls, base):
+    assert issubclass(cls, UserError) and issubclass(cls, base)
+
+
+def test_an_output_error_is_a_user_error_and_an_oserror():
+    err = OutputError("/x/summary.json", OSError(28, "No space left on device"), "nothing")
+    assert isinstance(err, UserError) and isinstance(err, OSError)
+    assert str(err) == "/x/summary.json: cannot write (No space left on device); nothing"
+
+
+def test_a_user_error_is_one_line_and_status_2(capsys, tmp_path):
+    assert main(["fit", "--data", str(tmp_path / "absent.csv")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert one_line(captured.err).startswith(
+        f"bayes-tactile fit: error: {tmp_path / 'absent.csv'}: data file not found"
+    )
+
+
+@pytest.mark.parametrize("error", [TypeError, ValueError, RuntimeError])
+def test_a_bug_on_a_real_code_path_keeps_its_traceback_and_status_1(capsys, monkeypatch, error):
+    # The model's force, deep inside the least-squares fit, fails as a bug would: a
+    # ValueError that is no UserError is a bug too, not "bad input".
+    def broken(U, design):
+        raise error("injected bug in force_per_mu0")
+
+    monkeypatch.setattr(model, "force_per_mu0", broken)
+    assert main(["fit"]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert lines[0] == "Traceback (most recent call last):"
+    assert f"{error.__name__}: injected bug in force_per_mu0" in lines
+    assert any("inference/baseline.py" in line for line in lines)  # the real path
+    assert lines[-1].startswith("bayes-tactile fit: internal error (a bug in bayes_tactile")
+
+
+def test_a_bug_in_the_installed_script_is_a_traceback_and_status_1(tmp_path):
+    code = (
+        "import sys\n"
+        "from bayes_tactile.physics import model\n"
+        "def broken(U, design):\n"
+        "    raise TypeError('injected')\n"
+        "model.force_per_mu0 = broken\n"
+        "from bayes_tactile.cli import main\n"
+        "sys.exit(main(['fit']))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("Traceback (most recent call last):")
+    assert "TypeError: injected" in proc.stderr
+
+
+def _signal_inside(monkeypatch, action):
+    """Make the fit's force model call ``action()`` (which sends a signal) and then wait."""
+
+    def signalled(U, design):
+        action()
+        for _ in range(10_000_000):  # the handler runs between bytecodes, within a few
+            pass
+        raise AssertionError("the signal did not stop the command")
+
+    monkeypatch.setattr(model, "force_per_mu0", signalled)
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "line"),
+    [
+        (signal.SIGINT, 130, "bayes-tactile fit: interrupted; run the command again to resume"),
+        (
+            signal.SIGTERM,
+            143,
+            "bayes-tactile fit: terminated (SIGTERM); run the command again to resume",
+        ),
+    ],
+)
+def test_a_signal_is_one_line_and_128_plus_its_number(capsys, monkeypatch, signum, status, line):
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    hook = sys.unraisablehook
+
+    def twice():  # the second signal, during the cleanup of the first, is ignored
+        os.kill(os.getpid(), signum)
+        os.kill(os.getpid(), signum)
+
+    _signal_inside(monkeypatch, twice)
+    assert main(["fit"]) == status
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err == line + "\n"
+    # The caller's handlers are back (pytest's own Ctrl-C, the default SIGTERM).
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert sys.unraisablehook is hook
+
+
+class _HalfBuilt:
+    """Like h5netcdf's File cut short in ``__init__``: its ``__del__`` fails."""
+
+    def __init__(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(10_000_000):
+            pass
+        self._closed = False
+
+    def __del__(self):
+        if not self._closed:  # AttributeError: __init__ never got here
+            pass
+
+
+def test_what_an_interrupt_leaves_half_built_reports_nothing(capsys, monkeypatch):
+    _signal_inside(monkeypatch, _HalfBuilt)
+    assert main(["fit"]) == 143
+    assert one_line(capsys.readouterr().err).startswith("bayes-tactile fit: terminated")
+
+
+class _SignalledInDel:
+    def __del__(self):
+        # Python reports an exception raised in __del__ instead of raising it.
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10_000_000):
+            pass
+
+
+def test_an_interrupt_that_lands_in_a_del_still_ends_the_command(capsys, monkeypatch):
+    def drop_one():
+        _SignalledInDel()  # collected at once, inside this call
+
+    _signal_inside(monkeypatch, drop_one)
+    assert main(["fit"]) == 130
+    assert one_line(capsys.readouterr().err).startswith("bayes-tactile fit: interrupted")
+
+
+def _modules_after(argv: list[str], tmp_path) -> set[str]:
+    code = (
+        "import json, sys\n"
+        "from bayes_tactile.cli import main\n"
+        f"status = main({argv!r})\n"
+        "print(json.dumps([status, sorted(sys.modules)]), file=sys.stderr)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    status, modules = json.loads(proc.stderr.splitlines()[-1])
+    assert status == 0, proc.stderr
+    return {name.split(".")[0] for name in modules}
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["fit", "--json"]])
+def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_or_dask(tmp_path, argv):
+    loaded = _modules_after(argv, tmp_path)
+    assert "bayes_tactile" in loaded
+    assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
