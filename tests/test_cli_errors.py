@@ -197,3 +197,18 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_or_dask(tmp_path, 
     loaded = _modules_after(argv, tmp_path)
     assert "bayes_tactile" in loaded
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+
+
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (["compare", "{tmp}/absent.toml"], "{tmp}/absent.toml: comparison file not found"),
+        (["report", "{tmp}/absent-run"], "{tmp}/absent-run: no such run directory"),
+    ],
+)
+def test_compare_and_report_refuse_through_their_cli_modules(capsys, tmp_path, argv, line):
+    command = argv[0]
+    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert one_line(captured.err) == f"bayes-tactile {command}: error: " + line.format(tmp=tmp_path)
