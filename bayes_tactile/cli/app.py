@@ -10,9 +10,13 @@ Exit statuses:
   An ``OSError`` the package did not name (a file system failing under it) is also
   one line and 2: the machine's trouble, not the user's input, but not a bug either.
 * 1: anything else is a bug in this package: Python's traceback, kept whole.
-* 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), at any moment, imports included: one line;
-  every ``finally`` and cleanup has run, so a run resumes from its last checkpoint and
-  whatever a killed writer may leave (``.NAME.tmp-PID``) is cleared by the next run.
+* 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), from the moment :func:`main` starts (before
+  any subcommand's imports): one line; every ``finally`` and cleanup has run, so a run
+  resumes from its last checkpoint, and the one file an interrupt may leave (a
+  checkpoint copy cut short, ``chain.h5.tmp``) is cleared by the next run. Before
+  ``main``, while the interpreter itself starts (tens of milliseconds, no package code
+  yet, nothing written), SIGINT is Python's own KeyboardInterrupt and SIGTERM ends the
+  process as the signal does (a shell reports 143 too).
 
 Only the subcommand that runs is imported: ``--help`` and ``fit`` load neither the
 sampler, nor ArviZ, h5py, matplotlib or dask.
