@@ -67,6 +67,7 @@ from bayes_tactile.inference.sampler.checkpoint import (
     verify_checkpoint,
     write_failure,
 )
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import (
     OutputError,
     atomic_path,
@@ -120,7 +121,7 @@ UNITS = {
 }
 
 
-class ResultExistsError(ValueError):
+class ResultExistsError(UserError, ValueError):
     """A finished result is in the way (pass ``force=True`` to move it aside)."""
 
 

@@ -39,6 +39,7 @@ import emcee
 import h5py
 import numpy as np
 
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
 __all__ = [
@@ -64,7 +65,7 @@ CHECKPOINT = "chain.h5"
 PREVIOUS = "chain.h5.prev"
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint that cannot be trusted (corrupt, truncated, or from another run)."""
 
 
