@@ -15,6 +15,10 @@ from bayes_tactile.workflows.rundir import load_run
 from .report_helpers import small_run
 
 JSON_KEYS = {
+    "coverage",
+    "extrapolated",
+    "calibrated_U_um",
+    "median_U_um",
     "run",
     "converged",
     "given",

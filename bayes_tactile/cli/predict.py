@@ -5,6 +5,7 @@
     bayes-tactile predict RUN_DIR --dC 3.0            # capacitance fell by 3 fF
     bayes-tactile predict RUN_DIR --dC -3.0 --signed  # the same, as C - C0
     bayes-tactile predict RUN_DIR --force 2.5 --json  # C0 - C expected at 2.5 N
+    bayes-tactile predict RUN_DIR --dC-file readings.csv > forces.csv   # many readings
 
 A thin layer over :mod:`bayes_tactile.predict.readout`; see there for the sign
 convention (``--dC`` is the decrease ``C0 - C`` unless ``--signed``).
@@ -13,21 +14,92 @@ convention (``--dC`` is the decrease ``C0 - C`` unless ``--signed``).
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
+import warnings
 from typing import Any
 
 from bayes_tactile.predict.readout import (
     CAPACITANCE_UNITS,
     FORCE_UNITS,
+    ExtrapolationWarning,
+    ReadoutError,
     capacitance_from_force,
+    capacitances_from_forces,
     force_from_capacitance,
+    forces_from_capacitances,
+    read_values_csv,
+)
+
+_COLUMNS = (
+    "value",
+    "unit",
+    "convention",
+    "median",
+    "lower",
+    "upper",
+    "level",
+    "coverage",
+    "median_U_um",
+    "extrapolated",
+    "method",
+    "ess",
+    "status",
+    "reason",
 )
 
 __all__ = ["register"]
 
 
+def _batch(args: argparse.Namespace) -> int:
+    path = args.dC_file or args.force_file
+    quantity, unit, values = read_values_csv(path)
+    wanted = "dC" if args.dC_file else "F"
+    if quantity != wanted:
+        option = "--dC-file" if args.dC_file else "--force-file"
+        raise ReadoutError(f"{path}: header names {quantity!r}, but {option} expects {wanted!r}")
+    if wanted == "dC":
+        rows = forces_from_capacitances(
+            args.run_dir, values, unit=unit, signed=args.signed, level=args.level, seed=args.seed
+        )
+    else:
+        rows = capacitances_from_forces(
+            args.run_dir, values, unit=unit, level=args.level, seed=args.seed
+        )
+    outside = sum(bool(r.get("extrapolated")) for r in rows)
+    refused = sum(r["status"] != "ok" for r in rows)
+    if outside:
+        print(
+            f"WARNING: {outside} of {len(rows)} predictions lie outside the calibration data's "
+            "depths (column 'extrapolated'): the model is extrapolated there",
+            file=sys.stderr,
+        )
+    if refused:
+        print(
+            f"WARNING: {refused} of {len(rows)} values refused (column 'reason')", file=sys.stderr
+        )
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    writer = csv.DictWriter(sys.stdout, fieldnames=_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return 0
+
+
 def _handler(args: argparse.Namespace) -> int:
+    if args.dC_file or args.force_file:
+        return _batch(args)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ExtrapolationWarning)
+        status = _single(args)
+    for warning in caught:
+        print(f"WARNING: {warning.message}", file=sys.stderr)
+    return status
+
+
+def _single(args: argparse.Namespace) -> int:
     if args.dC is not None:
         if args.unit is not None and args.unit not in CAPACITANCE_UNITS:
             raise ValueError(f"--unit {args.unit} for --dC; allowed: {list(CAPACITANCE_UNITS)}")
@@ -107,6 +179,15 @@ def register(subparsers: Any) -> None:
     )
     given.add_argument(
         "--force", type=float, metavar="VALUE", help="applied force (default unit N)"
+    )
+    given.add_argument(
+        "--dC-file",
+        metavar="CSV",
+        help="many readings: a file with one column headed 'dC [fF]' (or pF, aF, F); one "
+        "output row each (CSV on stdout, or --json)",
+    )
+    given.add_argument(
+        "--force-file", metavar="CSV", help="many forces: one column headed 'F [N]' (or mN)"
     )
     parser.add_argument(
         "--unit",

@@ -29,6 +29,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.noise import (
+    NoiseModel,
+    noise_parameters,
+    observation_noise,
+    reading_log_density,
+)
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 
@@ -64,9 +71,6 @@ DEFAULT_PROBS = (0.05, 0.25, 0.5, 0.75, 0.95)
 #: The paper's deterministic fit (mu0, q, gamma), from :mod:`bayes_tactile.physics.paper`.
 PAPER_PARAMETERS: Mapping[str, float] = paper.PARAMETERS
 
-FAMILIES = ("normal", "student_t")
-NOISE_KINDS = ("absolute", "proportional")
-OBSERVABLES = ("F", "dC")
 _SI_UNIT = {"F": "N", "dC": "F"}
 
 #: Lower end of the displacement grids, as a fraction of H: the model is singular
@@ -76,226 +80,6 @@ _U_MIN_OVER_H = 1e-6
 
 
 # --------------------------------------------------------------------------- draws
-
-
-def _vector(draws: Mapping[str, ArrayLike], name: str) -> Array:
-    try:
-        raw = draws[name]
-    except KeyError:
-        raise KeyError(f"posterior draws have no {name!r}; present: {sorted(draws)}") from None
-    values = np.atleast_1d(np.asarray(raw, dtype=float))
-    if values.ndim != 1:
-        raise ValueError(f"draws[{name!r}] has shape {values.shape}; expected (ndraws,)")
-    if values.size == 0:
-        raise ValueError(f"draws[{name!r}] is empty")
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise ValueError(f"draws[{name!r}][{bad[0]}] = {values[bad[0]]!r} is not finite")
-    return values
-
-
-def n_draws(draws: Mapping[str, ArrayLike]) -> int:
-    """Return the number of draws, checking that every entry has the same length.
-
-    Raises
-    ------
-    ValueError
-        Entries of different lengths, naming two of them.
-    """
-    sizes = {name: np.atleast_1d(np.asarray(value)).shape[0] for name, value in draws.items()}
-    if not sizes:
-        raise ValueError("posterior draws are empty")
-    distinct = sorted(set(sizes.values()))
-    if len(distinct) > 1:
-        a = next(k for k, v in sizes.items() if v == distinct[0])
-        b = next(k for k, v in sizes.items() if v == distinct[-1])
-        raise ValueError(
-            f"posterior draws differ in length: {a!r} has {distinct[0]}, {b!r} has {distinct[-1]}"
-        )
-    return distinct[0]
-
-
-def mu0_draws(draws: Mapping[str, ArrayLike]) -> Array:
-    """Return the initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15).
-
-    Taken from ``mu0``, else from ``C1`` and ``C2``, else from ``C10`` and ``C01``.
-    """
-    if "mu0" in draws:
-        return _vector(draws, "mu0")
-    if "C1" in draws and "C2" in draws:
-        return _vector(draws, "C1") - _vector(draws, "C2")
-    if "C10" in draws and "C01" in draws:
-        return 2.0 * (_vector(draws, "C10") + _vector(draws, "C01"))
-    raise KeyError(
-        "posterior draws need 'mu0', or 'C1' and 'C2', or 'C10' and 'C01'; "
-        f"present: {sorted(draws)}"
-    )
-
-
-def q_eps_r_draws(draws: Mapping[str, ArrayLike], design: SensorDesign) -> Array:
-    """Return the identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
-
-    Taken from ``q_eps_r``, else ``q * design.eps_r``.
-
-    Raises
-    ------
-    ValueError
-        If both ``q`` and ``q_eps_r`` are given and disagree with ``design.eps_r``.
-    """
-    if "q_eps_r" in draws:
-        product = _vector(draws, "q_eps_r")
-        if "q" in draws and not np.allclose(
-            _vector(draws, "q") * design.eps_r, product, rtol=1e-9, atol=0.0
-        ):
-            raise ValueError(
-                f"draws 'q' and 'q_eps_r' disagree with the design's eps_r = {design.eps_r:g}"
-            )
-        return product
-    if "q" in draws:
-        return _vector(draws, "q") * design.eps_r
-    raise KeyError(f"posterior draws need 'q' or 'q_eps_r'; present: {sorted(draws)}")
-
-
-@dataclasses.dataclass(frozen=True)
-class NoiseModel:
-    """Observation noise of one observable.
-
-    Parameters
-    ----------
-    family : {"normal", "student_t"}
-        ``student_t`` has location the model value, scale ``sd`` below and ``nu``
-        degrees of freedom (``scipy.stats.t(df=nu, scale=sd)``); its standard
-        deviation is ``sd * sqrt(nu / (nu - 2))`` for ``nu > 2``.
-    noise : {"absolute", "proportional"}
-        ``sd = sigma`` (the observable's SI unit) or ``sd = sigma * |model|``.
-    sigma : float, optional
-        A fixed noise scale; None takes ``sigma_X`` / ``sigma_X_rel`` from the draws.
-    nu : float, optional
-        Fixed degrees of freedom; None takes ``nu_X`` from the draws.
-
-    Raises
-    ------
-    ValueError
-        Unknown family or noise kind, non-positive ``sigma`` or ``nu``.
-    """
-
-    family: str = "normal"
-    noise: str = "absolute"
-    sigma: float | None = None
-    nu: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.family not in FAMILIES:
-            raise ValueError(f"noise family {self.family!r}; allowed: {list(FAMILIES)}")
-        if self.noise not in NOISE_KINDS:
-            raise ValueError(f"noise kind {self.noise!r}; allowed: {list(NOISE_KINDS)}")
-        for name in ("sigma", "nu"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"NoiseModel.{name} = {value!r}: must be positive and finite")
-
-    def sigma_name(self, observable: str) -> str:
-        """Name of the noise scale in the draws: ``sigma_X`` or ``sigma_X_rel``."""
-        return f"sigma_{observable}" + ("_rel" if self.noise == "proportional" else "")
-
-
-def _noise_model(draws: Mapping[str, ArrayLike], observable: str, likelihood: Any) -> NoiseModel:
-    if observable not in OBSERVABLES:
-        raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
-    spec = likelihood
-    if isinstance(likelihood, Mapping) and observable in likelihood:
-        spec = likelihood[observable]
-    elif not isinstance(likelihood, Mapping) and callable(getattr(likelihood, "get", None)):
-        # A configuration holding one model per observable (likelihood.LikelihoodConfig).
-        spec = likelihood.get(observable)
-        if spec is None:
-            raise ValueError(f"the likelihood has no noise model for {observable}")
-    if isinstance(spec, NoiseModel):
-        return spec
-    if isinstance(spec, Mapping) and not (set(spec) & set(OBSERVABLES)):
-        return NoiseModel(**spec)
-    if hasattr(spec, "family") and hasattr(spec, "noise"):
-        # Any object with the same fields (likelihood.ObservableLikelihood).
-        return NoiseModel(
-            family=spec.family,
-            noise=spec.noise,
-            sigma=getattr(spec, "sigma", None),
-            nu=getattr(spec, "nu", None),
-        )
-    if spec is not None and not isinstance(spec, Mapping):
-        raise TypeError(
-            f"likelihood must be a NoiseModel, a mapping of its fields, or a mapping "
-            f"{{'F': ..., 'dC': ...}} of those; got {type(likelihood).__name__}"
-        )
-    # Infer from the parameter names of the draws.
-    absolute, relative = f"sigma_{observable}", f"sigma_{observable}_rel"
-    if absolute in draws and relative in draws:
-        raise ValueError(
-            f"draws have both {absolute!r} and {relative!r}; pass likelihood= to choose"
-        )
-    if absolute not in draws and relative not in draws:
-        raise KeyError(
-            f"no noise parameter for {observable}: the draws have neither {absolute!r} nor "
-            f"{relative!r}; pass likelihood=NoiseModel(sigma=...) for a fixed noise"
-        )
-    return NoiseModel(
-        family="student_t" if f"nu_{observable}" in draws else "normal",
-        noise="proportional" if relative in draws else "absolute",
-    )
-
-
-def noise_parameters(
-    draws: Mapping[str, ArrayLike], observable: str, likelihood: Any = None
-) -> tuple[NoiseModel, Array, Array | None]:
-    """Noise model and per-draw scale and degrees of freedom of one observable.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-    observable : {"F", "dC"}
-    likelihood : NoiseModel, mapping, LikelihoodConfig or None
-        A :class:`NoiseModel` (or a mapping of its fields, or any object with
-        ``family``, ``noise``, ``sigma`` and ``nu`` attributes such as
-        ``likelihood.ObservableLikelihood``), a mapping ``{"F": ..., "dC": ...}`` of
-        those or an object whose ``get(observable)`` returns one (such as
-        ``likelihood.LikelihoodConfig``), or None to infer the model from the names in
-        the draws (``sigma_X_rel`` means proportional, ``nu_X`` means Student-t).
-
-    Returns
-    -------
-    noise : NoiseModel
-    sigma : ndarray, shape (ndraws,)
-        Newtons or farads (absolute), or a fraction (proportional).
-    nu : ndarray, shape (ndraws,), or None
-        Degrees of freedom (Student-t only).
-
-    Raises
-    ------
-    KeyError
-        A needed noise parameter is missing from the draws.
-    """
-    noise = _noise_model(draws, observable, likelihood)
-    size = n_draws(draws)
-    if noise.sigma is not None:
-        sigma = np.full(size, float(noise.sigma))
-    else:
-        sigma = _vector(draws, noise.sigma_name(observable))
-    nu = None
-    if noise.family == "student_t":
-        if noise.nu is not None:
-            nu = np.full(size, float(noise.nu))
-        else:
-            nu = _vector(draws, f"nu_{observable}")
-    _check_positive(sigma, noise.sigma_name(observable))
-    if nu is not None:
-        _check_positive(nu, f"nu_{observable}")
-    return noise, sigma, nu
-
-
-def _check_positive(values: Array, name: str) -> None:
-    bad = np.flatnonzero(~(np.isfinite(values) & (values > 0)))
-    if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] = {values.flat[bad[0]]!r}: must be positive and finite")
 
 
 def _check_rng(rng: Any) -> np.random.Generator:
@@ -367,83 +151,8 @@ def curves(
     n_draws(draws)
     mu0 = mu0_draws(draws)[:, None]
     q_eps_r = q_eps_r_draws(draws, design)[:, None]
-    gamma = _vector(draws, "gamma")[:, None]
+    gamma = draw_vector(draws, "gamma")[:, None]
     return mu0 * K, q_eps_r * plate * np.exp(gamma * log_ratio)
-
-
-def observation_noise(
-    rng: np.random.Generator,
-    mean: ArrayLike,
-    family: str,
-    noise: str,
-    sigma: ArrayLike,
-    nu: ArrayLike | None = None,
-) -> Array:
-    """Draw new observations around ``mean``: ``mean + sd * eps``.
-
-    Parameters
-    ----------
-    rng : numpy.random.Generator
-    mean : array_like, shape (ndraws, n)
-        Model values (any unit); NaN entries stay NaN.
-    family : {"normal", "student_t"}
-        ``eps`` is standard normal or standard Student-t with ``nu`` degrees of freedom.
-    noise : {"absolute", "proportional"}
-        ``sd = sigma`` or ``sd = sigma * |mean|``.
-    sigma : array_like, shape (ndraws,) or scalar
-        Per-draw noise scale (unit of ``mean`` if absolute, a fraction if proportional).
-    nu : array_like, shape (ndraws,) or scalar, optional
-        Degrees of freedom, required for ``student_t``.
-
-    Returns
-    -------
-    ndarray, shape of ``mean``
-
-    Raises
-    ------
-    ValueError
-        Unknown family or noise kind, shapes that do not match, non-positive scale
-        or degrees of freedom, ``nu`` missing for Student-t.
-    """
-    rng = _check_rng(rng)
-    mean = np.asarray(mean, dtype=float)
-    if family not in FAMILIES:
-        raise ValueError(f"noise family {family!r}; allowed: {list(FAMILIES)}")
-    if noise not in NOISE_KINDS:
-        raise ValueError(f"noise kind {noise!r}; allowed: {list(NOISE_KINDS)}")
-    sigma_b = _per_draw(sigma, mean, "sigma")
-    if noise == "absolute":
-        scale = np.broadcast_to(sigma_b, mean.shape)
-    else:
-        scale = sigma_b * np.abs(mean)
-    if family == "normal":
-        eps = rng.standard_normal(mean.shape)
-    else:
-        if nu is None:
-            raise ValueError("family 'student_t' needs nu (degrees of freedom)")
-        nu_b = _per_draw(nu, mean, "nu")
-        eps = rng.standard_t(np.broadcast_to(nu_b, mean.shape))
-    if not (isinstance(eps, np.ndarray) and eps.ndim):
-        return mean + scale * eps
-    # mean + scale * eps in place: the same two roundings, without the temporaries.
-    eps *= scale
-    eps += mean
-    return eps
-
-
-def _per_draw(values: ArrayLike, mean: Array, name: str) -> Array:
-    values = np.asarray(values, dtype=float)
-    if values.ndim == 0:
-        out = values
-    elif values.ndim == 1 and mean.ndim >= 1 and values.shape[0] == mean.shape[0]:
-        out = values.reshape((-1,) + (1,) * (mean.ndim - 1))
-    else:
-        raise ValueError(
-            f"{name} has shape {values.shape}; expected a scalar or (ndraws,) = "
-            f"({mean.shape[0] if mean.ndim else 1},) to match mean {mean.shape}"
-        )
-    _check_positive(np.atleast_1d(out).ravel(), name)
-    return out
 
 
 # --------------------------------------------------------------------------- bands
@@ -962,20 +671,6 @@ def _check_count(value: int, name: str) -> int:
     return int(value)
 
 
-def _log_likelihood(
-    y: float, mean: Array, noise: NoiseModel, sigma: Array, nu: Array | None
-) -> Array:
-    """Log density of reading ``y`` given ``mean`` (ndraws, n), up to per-draw constants."""
-    scale = sigma[:, None] * (np.abs(mean) if noise.noise == "proportional" else 1.0)
-    with np.errstate(divide="ignore"):
-        log_scale = np.log(scale)
-        z2 = ((y - mean) / scale) ** 2
-    if noise.family == "normal":
-        return -log_scale - 0.5 * z2
-    assert nu is not None
-    return -log_scale - 0.5 * (nu[:, None] + 1.0) * np.log1p(z2 / nu[:, None])
-
-
 def _fC(value: float) -> str:
     return f"{value * 1e15:.4g} fF"
 
@@ -1059,7 +754,7 @@ def predict_force_from_dC(
     size = n_draws(draws)
     mu0 = mu0_draws(draws)
     q_eps_r = q_eps_r_draws(draws, design)[:, None]
-    gamma = _vector(draws, "gamma")[:, None]
+    gamma = draw_vector(draws, "gamma")[:, None]
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
 
     def mean_dC(U: Array) -> Array:
@@ -1084,7 +779,7 @@ def predict_force_from_dC(
         )
 
     # Refine around each draw's most likely displacement, width = noise / slope.
-    log_like = _log_likelihood(y, dC_coarse, noise, sigma, nu)
+    log_like = reading_log_density(y, dC_coarse, noise, sigma, nu)
     best = np.argmax(log_like, axis=1)[:, None]
     slope = np.take_along_axis(np.gradient(dC_coarse, coarse, axis=1), best, axis=1)
     mean_best = np.take_along_axis(dC_coarse, best, axis=1)
@@ -1096,7 +791,7 @@ def predict_force_from_dC(
     grid = np.sort(np.concatenate([common, np.clip(fine, U_lo, U_max)], axis=1), axis=1)
 
     K = model.force_per_mu0(grid, design)
-    log_like = _log_likelihood(y, mean_dC(grid), noise, sigma, nu)
+    log_like = reading_log_density(y, mean_dC(grid), noise, sigma, nu)
     density = np.exp(log_like - log_like.max(axis=1, keepdims=True))
     mass = 0.5 * (density[:, 1:] + density[:, :-1]) * np.diff(K, axis=1)
     cdf = np.cumsum(mass, axis=1)
@@ -1183,7 +878,7 @@ def predict_dC_from_force(
     size = n_draws(draws)
     mu0 = mu0_draws(draws)
     q_eps_r = q_eps_r_draws(draws, design)
-    gamma = _vector(draws, "gamma")
+    gamma = draw_vector(draws, "gamma")
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
 
     U_lo = _U_MIN_OVER_H * design.H

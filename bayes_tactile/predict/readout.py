@@ -25,15 +25,27 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import model
 from bayes_tactile.predict import core as predict
+from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.rundir import Run, load_run
 
 __all__ = [
+    "EXTRAPOLATION_MARGIN",
+    "ReadoutError",
+    "forces_from_capacitances",
+    "capacitances_from_forces",
+    "read_values_csv",
+    "ExtrapolationWarning",
     "CAPACITANCE_UNITS",
     "FORCE_UNITS",
     "Prediction",
@@ -48,10 +60,24 @@ FORCE_UNITS = {"N": 1.0, "mN": 1e-3}
 
 _DISPLAY = {"force": ("N", 1.0), "capacitance": ("fF", 1e15)}
 
-#: Least share of the posterior draws that must reach a force for a capacitance
-#: prediction: the others cannot produce it within 0 < U <= U_max, and the rest alone
-#: would give a prediction conditional on, say, only the softest sensors.
+#: Least share of the posterior draws whose mean curve must reach the given value
+#: (a reading or a force) within 0 < U <= U_max, in both directions: a prediction
+#: from the rest alone would be conditional on, say, only the softest sensors, or
+#: (for a reading) mixes in draws that put the force at the top of the prior's range.
 MIN_REACHING = 0.99
+
+
+#: A prediction is flagged as extrapolated when its median displacement lies outside
+#: the calibration data's depths by more than this share of their span.
+EXTRAPOLATION_MARGIN = 0.05
+
+
+class ReadoutError(UserError, ValueError):
+    """A reading or force the calibrated sensor cannot turn into a prediction."""
+
+
+class ExtrapolationWarning(UserWarning):
+    """A prediction whose displacement lies outside the depths the run was calibrated on."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +105,13 @@ class Prediction:
         Whether the run's sampler converged; predictions from a run that did not
         are not trustworthy.
     seed : int
+    coverage : float
+        Share of the posterior draws whose mean curve reaches the given value.
+    calibrated_U : tuple of float, metres
+        Smallest and largest depth of the calibration data.
+    extrapolated : bool
+        The prediction's median displacement lies outside ``calibrated_U``: the
+        model is used beyond the data that calibrated it.
     """
 
     quantity: str
@@ -92,6 +125,9 @@ class Prediction:
     run_name: str
     converged: bool
     seed: int
+    coverage: float = 1.0
+    calibrated_U: tuple[float, float] = (math.nan, math.nan)
+    extrapolated: bool = False
 
     @property
     def interval(self) -> tuple[float, float]:
@@ -122,24 +158,95 @@ class Prediction:
             "n_draws_reaching": p.n_draws_reaching,
             "n_samples": int(p.samples.size),
             "seed": self.seed,
+            "coverage": self.coverage,
+            "calibrated_U_um": [1e6 * u for u in self.calibrated_U],
+            "median_U_um": 1e6 * float(np.median(p.U)),
+            "extrapolated": self.extrapolated,
         }
+
+    def warning(self) -> str | None:
+        """One line saying the prediction is an extrapolation, or None."""
+        if not self.extrapolated:
+            return None
+        lo, hi = (1e6 * u for u in self.calibrated_U)
+        return (
+            f"{self.given['quantity']} {self.given['value']:g} {self.given['unit']} means a "
+            f"depth of about {1e6 * float(np.median(self.predictive.U)):.3g} um, outside the "
+            f"calibration data's {lo:.3g}-{hi:.3g} um: the model is extrapolated"
+        )
 
 
 def _as_run(run: Run | str | os.PathLike[str]) -> Run:
     return run if isinstance(run, Run) else load_run(run)
 
 
+def calibrated_depths(run: Run) -> tuple[float, float]:
+    """Smallest and largest displacement of the run's calibration data, metres."""
+    U = np.asarray(run.dataset.U, dtype=float)
+    return float(U.min()), float(U.max())
+
+
+def is_extrapolated(U: float, calibrated: tuple[float, float]) -> bool:
+    """Whether depth ``U`` lies outside ``calibrated`` by more than the margin."""
+    lo, hi = calibrated
+    margin = EXTRAPOLATION_MARGIN * (hi - lo)
+    return not lo - margin <= U <= hi + margin
+
+
+def _check_coverage(p: predict.Predictive, shown: str, run: Run) -> float:
+    """The one coverage rule of both directions: at least MIN_REACHING of the draws."""
+    share = p.n_draws_reaching / p.n_draws
+    if share >= MIN_REACHING:
+        return share
+    if p.quantity == "F":
+        hint = (
+            "the reading is beyond what most calibrated curves reach for 0 < U <= U_max "
+            "(a larger U_max extends it, if the sensor was pressed that deep)"
+        )
+    else:
+        mu0 = predict.mu0_draws(run.draws())
+        F0 = float(np.median(mu0)) * float(
+            model.force_per_mu0(np.array([1e-6 * run.design.H]), run.design)[0]
+        )
+        hint = (
+            "the model's force does not vanish as U -> 0 (eq. 7: F(0+) = "
+            f"{F0:.3g} N at the posterior median mu0), so smaller forces are outside its "
+            "range; larger ones need a larger U_max"
+        )
+    raise ReadoutError(
+        f"{shown}: only {100 * share:.3g}% of the posterior draws ({p.n_draws_reaching} of "
+        f"{p.n_draws}) reach this value within 0 < U <= U_max (at least "
+        f"{100 * MIN_REACHING:g}% needed); {hint}"
+    )
+
+
+def _finish(prediction: Prediction, run: Run, p: predict.Predictive, shown: str) -> Prediction:
+    coverage = _check_coverage(p, shown, run)
+    lo, hi = calibrated_depths(run)
+    median_U = float(np.median(p.U))
+    out = dataclasses.replace(
+        prediction,
+        coverage=coverage,
+        calibrated_U=(lo, hi),
+        extrapolated=is_extrapolated(median_U, (lo, hi)),
+    )
+    message = out.warning()
+    if message is not None:
+        warnings.warn(message, ExtrapolationWarning, stacklevel=3)
+    return out
+
+
 def _factor(unit: str, table: dict[str, float], what: str) -> float:
     try:
         return table[unit]
     except KeyError:
-        raise ValueError(f"unit {unit!r} for a {what}; allowed: {list(table)}") from None
+        raise ReadoutError(f"unit {unit!r} for a {what}; allowed: {list(table)}") from None
 
 
 def _finite(value: float, what: str) -> float:
     value = float(value)
     if not math.isfinite(value):
-        raise ValueError(f"{what} = {value!r} is not a finite number")
+        raise ReadoutError(f"{what} = {value!r} is not a finite number")
     return value
 
 
@@ -167,19 +274,19 @@ def reading_to_si(value: float, unit: str = "fF", *, signed: bool = False) -> fl
     factor = _factor(unit, CAPACITANCE_UNITS, "capacitance change")
     size = abs(value)
     if value == 0:
-        raise ValueError(
+        raise ReadoutError(
             "a capacitance change of 0 means no load; the model's force does not vanish as "
             "U -> 0 (eq. 7), so it has no force to give"
         )
     if not signed and value < 0:
-        raise ValueError(
+        raise ReadoutError(
             f"capacitance change {value:g} {unit} is negative, but it is read as the decrease "
             f"C0 - C (positive for this sensor, as Table 1 lists it). If the capacitance fell by "
             f"{size:g} {unit}, give {size:g}; to give the signed change C - C0 = {value:g} {unit}, "
             "add --signed (signed=True)"
         )
     if signed and value > 0:
-        raise ValueError(
+        raise ReadoutError(
             f"signed capacitance change C - C0 = {value:g} {unit} is positive: an increase, which "
             f"this sensor cannot produce under a normal load (eq. 12). If the capacitance fell by "
             f"{size:g} {unit}, give C - C0 = {-size:g} with --signed, or {size:g} without it"
@@ -235,7 +342,7 @@ def force_from_capacitance(
         )
     except ValueError as err:
         shown = f"C - C0 = {value:g}" if signed else f"C0 - C = {value:g}"
-        raise ValueError(f"reading {shown} {unit}: {err}") from None
+        raise ReadoutError(f"reading {shown} {unit}: {err}") from None
     given = {
         "quantity": "capacitance change",
         "value": float(value),
@@ -244,9 +351,11 @@ def force_from_capacitance(
         "value_si": dC,
         "unit_si": "F (C - C0)",
     }
-    return Prediction(
+    prediction = Prediction(
         "force", "N", p.median, p.lower, p.upper, p.level, given, p, run.name, run.converged, seed
     )
+    shown = f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}"
+    return _finish(prediction, run, p, shown)
 
 
 def capacitance_from_force(
@@ -288,17 +397,6 @@ def capacitance_from_force(
     p = predict.predict_dC_from_force(
         run.draws(), run.design, force, rng, run.likelihood, U_max=U_max, level=level
     )
-    if p.n_draws_reaching < MIN_REACHING * p.n_draws:
-        share = p.n_draws_reaching / p.n_draws
-        mu0 = predict.mu0_draws(run.draws(["mu0"]) if "mu0" in run.parameter_names else run.draws())
-        H = run.design.H
-        F0 = float(np.median(mu0)) * float(model.force_per_mu0(np.array([1e-6 * H]), run.design)[0])
-        raise ValueError(
-            f"F = {value:g} {unit}: only {100 * share:.3g}% of the posterior draws produce this "
-            f"force within 0 < U <= U_max (at least {100 * MIN_REACHING:g}% needed). The model's "
-            f"force does not vanish as U -> 0 (eq. 7: F(0+) = {F0:.3g} N at the posterior median "
-            "mu0), so smaller forces are outside its range; larger ones need a larger U_max"
-        )
     scale = _DISPLAY["capacitance"][1]
     given = {
         "quantity": "force",
@@ -308,7 +406,7 @@ def capacitance_from_force(
         "unit_si": "N",
     }
     # C0 - C = -(C - C0): the lower quantile of the decrease is minus the upper of C - C0.
-    return Prediction(
+    prediction = Prediction(
         "capacitance",
         "fF",
         -p.median * scale,
@@ -321,3 +419,154 @@ def capacitance_from_force(
         run.converged,
         seed,
     )
+    return _finish(prediction, run, p, f"F = {value:g} {unit}")
+
+
+# --------------------------------------------------------------------------- batches
+
+
+def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]]:
+    """Read a file of readings: one column headed ``dC [UNIT]`` or ``F [UNIT]``.
+
+    Lines starting with ``#`` and blank lines are skipped; every other line holds one
+    finite number.
+
+    Returns
+    -------
+    quantity : {"dC", "F"}
+    unit : str
+    values : list of float
+
+    Raises
+    ------
+    ReadoutError
+        Naming the file, the line and what is allowed.
+    """
+    data = read_bounded(Path(path), 50_000_000, what="readings file", error=ReadoutError)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ReadoutError(f"{path}: not UTF-8 text ({err})") from None
+    rows = [
+        (number, line.strip())
+        for number, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
+    if not rows:
+        raise ReadoutError(f"{path}: no header; the first line must be 'dC [fF]' or 'F [N]'")
+    number, header = rows[0]
+    match = re.fullmatch(r"(dC|F)\s*\[\s*(\w+)\s*\]", header.strip().strip('"'))
+    units = {"dC": CAPACITANCE_UNITS, "F": FORCE_UNITS}
+    if match is None or match.group(2) not in units[match.group(1)]:
+        raise ReadoutError(
+            f"{path}: line {number}: header {header!r}; allowed: 'dC [UNIT]' with UNIT one of "
+            f"{list(CAPACITANCE_UNITS)}, or 'F [UNIT]' with UNIT one of {list(FORCE_UNITS)}"
+        )
+    values = []
+    for number, line in rows[1:]:
+        try:
+            value = float(line)
+        except ValueError:
+            raise ReadoutError(f"{path}: line {number}: {line!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ReadoutError(f"{path}: line {number}: {line!r} is not a finite number")
+        values.append(value)
+    if not values:
+        raise ReadoutError(f"{path}: no readings below the header")
+    return match.group(1), match.group(2), values
+
+
+def _row(value: float, unit: str, level: float) -> dict[str, Any]:
+    return {"value": value, "unit": unit, "level": level, "status": "ok", "reason": ""}
+
+
+def forces_from_capacitances(
+    run: Run | str | os.PathLike[str],
+    values: list[float],
+    *,
+    unit: str = "fF",
+    signed: bool = False,
+    level: float = 0.90,
+    seed: int | None = None,
+) -> list[dict[str, Any]]:
+    """The force behind each of many capacitance readings, one row each.
+
+    Uses :class:`bayes_tactile.predict.batch.ForceReadout` (the grid method of
+    :func:`force_from_capacitance` where its importance weights are too few). A
+    reading that the coverage rule refuses becomes a row with ``status = "refused"``
+    and the reason; the others are predicted.
+
+    Returns
+    -------
+    list of dict
+        ``value``, ``unit``, ``convention``, ``median``, ``lower``, ``upper`` (N),
+        ``level``, ``coverage``, ``median_U_um``, ``extrapolated``, ``ess``,
+        ``method``, ``status``, ``reason``.
+    """
+    run = _as_run(run)
+    rng, _ = _rng(run, seed)
+    readout = ForceReadout(run.draws(), run.design, run.likelihood, rng)
+    calibrated = calibrated_depths(run)
+    rows = []
+    for value in values:
+        row = _row(value, unit, level) | {"convention": "C - C0" if signed else "C0 - C"}
+        try:
+            y = reading_to_si(value, unit, signed=signed)
+            coverage = readout.coverage(y)
+            row["coverage"] = coverage
+            if coverage < MIN_REACHING:
+                raise ReadoutError(
+                    f"only {100 * coverage:.3g}% of the posterior draws reach this reading "
+                    f"(at least {100 * MIN_REACHING:g}% needed)"
+                )
+            b = readout.predict(y, rng, level=level)
+        except ReadoutError as err:
+            rows.append(row | {"status": "refused", "reason": str(err)})
+            continue
+        rows.append(
+            row
+            | {
+                "median": b.median,
+                "lower": b.lower,
+                "upper": b.upper,
+                "median_U_um": 1e6 * b.median_U,
+                "extrapolated": is_extrapolated(b.median_U, calibrated),
+                "ess": b.ess,
+                "method": b.method,
+            }
+        )
+    return rows
+
+
+def capacitances_from_forces(
+    run: Run | str | os.PathLike[str],
+    values: list[float],
+    *,
+    unit: str = "N",
+    level: float = 0.90,
+    seed: int | None = None,
+) -> list[dict[str, Any]]:
+    """The capacitance decrease ``C0 - C`` (fF) expected at each of many forces, one row each."""
+    run = _as_run(run)
+    rows = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExtrapolationWarning)  # the row carries the flag
+        for value in values:
+            row = _row(value, unit, level)
+            try:
+                p = capacitance_from_force(run, value, unit=unit, level=level, seed=seed)
+            except ReadoutError as err:
+                rows.append(row | {"status": "refused", "reason": str(err)})
+                continue
+            rows.append(
+                row
+                | {
+                    "median": p.median,
+                    "lower": p.lower,
+                    "upper": p.upper,
+                    "coverage": p.coverage,
+                    "median_U_um": 1e6 * float(np.median(p.predictive.U)),
+                    "extrapolated": p.extrapolated,
+                }
+            )
+    return rows
