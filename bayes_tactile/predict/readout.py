@@ -394,9 +394,12 @@ def capacitance_from_force(
     run = _as_run(run)
     force = _finite(value, "force") * _factor(unit, FORCE_UNITS, "force")
     rng, seed = _rng(run, seed)
-    p = predict.predict_dC_from_force(
-        run.draws(), run.design, force, rng, run.likelihood, U_max=U_max, level=level
-    )
+    try:
+        p = predict.predict_dC_from_force(
+            run.draws(), run.design, force, rng, run.likelihood, U_max=U_max, level=level
+        )
+    except ValueError as err:
+        raise ReadoutError(f"F = {value:g} {unit}: {err}") from None
     scale = _DISPLAY["capacitance"][1]
     given = {
         "quantity": "force",
