@@ -91,8 +91,11 @@ def test_one_coverage_rule_in_both_directions(run_dir):
         readout.force_from_capacitance(run, 40.0)
     reach = readout.forces_from_capacitances(run, [40.0])[0]
     assert reach["status"] == "refused" and reach["coverage"] < readout.MIN_REACHING
-    with pytest.raises(readout.ReadoutError, match=r"only .*% of the posterior draws"):
+    with pytest.raises(readout.ReadoutError, match=r"outside the force range of every"):
         readout.capacitance_from_force(run, 0.01)
+    # Just above the smallest force some draws reach: refused by the same 99% rule.
+    with pytest.raises(readout.ReadoutError, match=r"only .*% of the posterior draws"):
+        readout.capacitance_from_force(run, 0.1)
 
 
 def test_a_reading_beyond_the_calibration_is_flagged_and_warned(run_dir):
