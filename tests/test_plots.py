@@ -13,8 +13,10 @@ import pytest
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import PAPER
+from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting import plots
 from bayes_tactile.reporting.plots import io as plot_io
 from bayes_tactile.reporting.plots import style
@@ -66,6 +68,33 @@ def chains():
     return out
 
 
+def force_bands(draws, seed=0):
+    """The calibration curve's bands at fixed force, as the report computes them."""
+    return predict.calibration_curve_bands(draws, PAPER, np.random.default_rng(seed))
+
+
+def displacement_bands(draws, seed=0):
+    U = predict.default_U_grid(PAPER, n=300)
+    return predict.displacement_bands(draws, PAPER, U, np.random.default_rng(seed))
+
+
+def residual_panels(draws, dataset, seed=0):
+    rng = np.random.default_rng(seed)
+    return [
+        predict.residual_bands(draws, PAPER, dataset.U, getattr(dataset, o), o, rng)
+        for o in dataset.observables()
+    ]
+
+
+def paper_curve(observable, against="U"):
+    """The paper's deterministic curve: (U, F or dC), or (F, dC) with ``against="F"``."""
+    U = predict.default_U_grid(PAPER, n=400)
+    F, dC = predict.curves(paper.PARAMETERS, PAPER, U)
+    if against == "F":
+        return F[0], dC[0]
+    return U, (F if observable == "F" else dC)[0]
+
+
 def all_figures(draws, table1, chains):
     """One of each figure, with the realistic fake posterior."""
     rng = np.random.default_rng(22)
@@ -77,14 +106,14 @@ def all_figures(draws, table1, chains):
     N = np.array([50, 100, 200, 300])
     return {
         "dC_force": plots.dC_force_bands(
-            draws, PAPER, rng, dataset=table1, highlight={"F": 2}, highlight_note=NOTE
+            *force_bands(draws), dataset=table1, highlight={"F": 2}, highlight_note=NOTE
         ),
         "force_displacement": plots.force_displacement_bands(
-            draws, PAPER, rng, dataset=table1, highlight=2
+            displacement_bands(draws), dataset=table1, highlight=2
         ),
-        "dC_displacement": plots.dC_displacement_bands(draws, PAPER, rng, dataset=table1),
+        "dC_displacement": plots.dC_displacement_bands(displacement_bands(draws), dataset=table1),
         "residual": plots.residual_plot(
-            draws, PAPER, table1, rng, highlight={"F": 2}, highlight_note=NOTE
+            residual_panels(draws, table1), highlight={"F": 2}, highlight_note=NOTE
         ),
         "trace": plots.trace_plot(chains, NAMES, burn_in=50),
         "tau": plots.tau_plot(N, np.column_stack([N / 40.0 + j for j in range(5)]), NAMES),
@@ -149,10 +178,10 @@ def legend_texts(fig):
 
 def test_dC_force_bands_draws_bands_data_paper_and_ring(draws, table1):
     fig = plots.dC_force_bands(
-        draws,
-        PAPER,
-        np.random.default_rng(0),
+        *force_bands(draws),
         dataset=table1,
+        reference=paper_curve("dC", against="F"),
+        reference_label="paper's fit",
         highlight={"F": 2},
         highlight_note=NOTE,
     )
@@ -192,28 +221,26 @@ def test_dC_force_bands_draws_bands_data_paper_and_ring(draws, table1):
 
 
 def test_dC_force_bands_without_paper_or_data(draws):
-    fig = plots.dC_force_bands(draws, PAPER, np.random.default_rng(1), paper=None)
+    fig = plots.dC_force_bands(*force_bands(draws, 1))
     ax = fig.axes[0]
     assert len(ax.lines) == 5  # median and four band edges only
     assert not any(label.startswith("paper") for label in legend_texts(fig))
 
 
 def test_displacement_figures_label_units(draws, table1):
-    fig = plots.force_displacement_bands(
-        draws, PAPER, np.random.default_rng(2), dataset=table1, highlight=2
-    )
+    fig = plots.force_displacement_bands(displacement_bands(draws, 2), dataset=table1, highlight=2)
     ax = fig.axes[0]
     assert "U (\u00b5m)" in ax.get_xlabel() and "(N)" in ax.get_ylabel()
     data = next(line for line in ax.lines if line.get_label() == "data")
     np.testing.assert_allclose(data.get_xdata(), table1.U * 1e6)
-    fig = plots.dC_displacement_bands(draws, PAPER, np.random.default_rng(3), dataset=table1)
+    fig = plots.dC_displacement_bands(displacement_bands(draws, 3), dataset=table1)
     assert "(fF)" in fig.axes[0].get_ylabel()
     assert len([c for c in fig.axes[0].collections if isinstance(c, PolyCollection)]) == 3
 
 
 def test_residual_plot_one_panel_per_observable(draws, table1):
     fig = plots.residual_plot(
-        draws, PAPER, table1, np.random.default_rng(4), highlight={"F": 2}, highlight_note=NOTE
+        residual_panels(draws, table1, 4), highlight={"F": 2}, highlight_note=NOTE
     )
     assert len(fig.axes) == 2
     assert "(N)" in fig.axes[0].get_ylabel() and "(fF)" in fig.axes[1].get_ylabel()
@@ -287,18 +314,16 @@ def test_pareto_k_plot_marks_thresholds():
         for line in ax.lines
         if len(set(line.get_ydata())) == 1 and len(line.get_ydata()) == 2
     )
-    assert levels == pytest.approx([0.5, 0.7, 1.0])
-    assert {
-        "k \u2264 0.5: reliable",
-        "0.5 < k \u2264 0.7: acceptable",
-        "k > 0.7: unreliable",
-    } == set(legend_texts(fig))
+    assert levels == pytest.approx([0.7, 1.0])  # ArviZ 0.23's good-k threshold and 1
+    assert {"k \u2264 0.70: good", "0.70 < k \u2264 1: bad"} == set(legend_texts(fig))
+    fig = plots.pareto_k_plot(np.array([0.1, 1.3]), ["a", "b"], threshold=0.6)
+    assert {"k \u2264 0.60: good", "k > 1: very bad"} == set(legend_texts(fig))
 
 
 def test_figures_draw_on_given_axes(draws):
     fig = Figure()
     ax = fig.subplots()
-    out = plots.dC_force_bands(draws, PAPER, np.random.default_rng(6), ax=ax)
+    out = plots.dC_force_bands(*force_bands(draws, 6), ax=ax)
     assert out is fig and len(fig.axes) == 1
 
 
@@ -360,3 +385,48 @@ def test_style_context_is_local():
     assert mpl.rcParams["font.size"] == size
     assert style.tint("#0072B2", 1.0) == "#0072b2" and style.tint("#0072B2", 0.0) == "#ffffff"
     assert len(set(style.PALETTE)) == 8
+
+
+# ----------------------------------------------------------------------------- data in view
+
+
+def data_points(fig):
+    """(x, y) of every data artist: circles of the data and the rings around them."""
+    out = []
+    for ax in fig.axes:
+        for line in ax.lines:
+            if line.get_marker() == "o" and line.get_linestyle() == "None":
+                out.append((ax, np.asarray(line.get_xdata()), np.asarray(line.get_ydata())))
+    return out
+
+
+def assert_data_inside(fig):
+    points = data_points(fig)
+    assert points, "no data artists found"
+    for ax, x, y in points:
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert np.all((x0 < x) & (x < x1)), (ax.get_xlabel(), x, (x0, x1))
+        assert np.all((y0 < y) & (y < y1)), (ax.get_ylabel(), y, (y0, y1))
+
+
+@pytest.mark.parametrize("case", ["table1", "wrong sign", "beyond the bands"])
+def test_every_data_point_lies_inside_the_axes(draws, table1, case):
+    if case == "table1":
+        data = table1
+    elif case == "wrong sign":
+        # dC declared with the opposite convention: C - C0 > 0, shown as C0 - C < 0,
+        # below the bands' zero line; the figure must still show every point.
+        data = dataset_from_arrays(table1.U, table1.F, -table1.dC, name="flipped")
+    else:
+        # Forces three times the bands' range and a negative one.
+        data = dataset_from_arrays(
+            table1.U, np.array([-0.5, 2.0, 30.0, 45.0, 60.0]), table1.dC * 4, name="far"
+        )
+    figures = [
+        plots.dC_force_bands(*force_bands(draws), dataset=data, highlight={"F": 2}),
+        plots.force_displacement_bands(displacement_bands(draws), dataset=data, highlight=2),
+        plots.dC_displacement_bands(displacement_bands(draws), dataset=data),
+        plots.residual_plot(residual_panels(draws, data), highlight={"F": 2}),
+    ]
+    for fig in figures:
+        assert_data_inside(fig)

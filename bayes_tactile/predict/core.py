@@ -52,7 +52,12 @@ __all__ = [
     "bands_at_fixed_force",
     "displacement_bands",
     "dC_bands_at_fixed_force",
+    "prob_index",
+    "calibration_curve_bands",
+    "ResidualBands",
+    "residual_bands",
     "predict_force_from_dC",
+    "predict_measured_force_from_dC",
     "predict_dC_from_force",
 ]
 
@@ -655,10 +660,18 @@ class FixedForceBands:
 
     def quantile(self, p: float) -> Array:
         """Return the band at probability ``p`` (one of ``probs``), shape (nF,)."""
-        return self.quantiles[_prob_index(self.probs, p)]
+        return self.quantiles[prob_index(self.probs, p)]
 
 
-def _prob_index(probs: Array, p: float) -> int:
+def prob_index(probs: ArrayLike, p: float) -> int:
+    """Return the row of ``probs`` that holds probability ``p`` (to 1e-12).
+
+    Raises
+    ------
+    KeyError
+        ``p`` is not among ``probs``.
+    """
+    probs = np.asarray(probs, dtype=float)
     hits = np.flatnonzero(np.isclose(probs, p, rtol=0, atol=1e-12))
     if hits.size == 0:
         raise KeyError(f"probability {p} not among the band's probs {probs.tolist()}")
@@ -743,7 +756,7 @@ class DisplacementBands:
 
     def get(self, name: str, p: float) -> Array:
         """Band ``name`` (``"F_mean"``, ``"F_obs"``, ``"dC_mean"``, ``"dC_obs"``) at ``p``."""
-        return getattr(self, name)[_prob_index(self.probs, p)]
+        return getattr(self, name)[prob_index(self.probs, p)]
 
 
 def displacement_bands(
@@ -829,6 +842,125 @@ def dC_bands_at_fixed_force(
     quantiles[:, np.isnan(mean_bands.quantiles[0])] = np.nan
     observed = dataclasses.replace(mean_bands, quantiles=quantiles)
     return mean_bands, observed
+
+
+def calibration_curve_bands(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    U_max: float | None = None,
+    F_max: float = np.inf,
+    n_force: int = 300,
+    min_coverage: float = 0.99,
+) -> tuple[FixedForceBands, FixedForceBands]:
+    """Bands of the calibration curve ``C - C0`` against force on the range the draws reach.
+
+    The force grid runs from where 99.5% of the draws' curves have started
+    (``F(0+)`` differs per draw, eq. 7) to where 99.5% still reach at ``U_max``,
+    cut at ``F_max``, so that every band point has at least ``min_coverage`` of
+    the draws; :func:`dC_bands_at_fixed_force` on that grid.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+    design : SensorDesign
+    rng : numpy.random.Generator
+        For the new readings.
+    likelihood : see :func:`noise_parameters`
+    U_max : float, metres, optional
+        Largest displacement of the curves, default ``0.5 H`` (the paper's range).
+    F_max : float, newtons
+        Upper end of the force grid (default: as far as the draws reach).
+    n_force : int
+        Points of the force grid.
+    min_coverage : float
+
+    Returns
+    -------
+    mean, observed : FixedForceBands
+        Quantiles in farads (``C - C0``) on the grid ``mean.F``, shape (n_force,).
+    """
+    U = default_U_grid(design, U_max, n=400)
+    F, _ = curves(draws, design, U)
+    F_lo = float(np.quantile(F[:, 0], 0.995))
+    F_hi = min(float(np.quantile(F[:, -1], 0.005)), float(F_max))
+    F_grid = np.linspace(F_lo, F_hi, _check_count(n_force, "n_force"))
+    return dC_bands_at_fixed_force(
+        draws, design, F_grid, rng, likelihood, U_grid=U, min_coverage=min_coverage
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualBands:
+    """Residuals of one observable's data and the predictive interval of a new value.
+
+    Attributes
+    ----------
+    observable : {"F", "dC"}
+    U : ndarray, shape (n,), metres
+    residual : ndarray, shape (n,)
+        Observation minus the posterior median of the mean curve (N or F, ``C - C0``).
+    probs : ndarray, shape (nprobs,)
+    quantiles : ndarray, shape (nprobs, n)
+        Quantiles of a new observation minus the same median.
+    """
+
+    observable: str
+    U: Array
+    residual: Array
+    probs: Array
+    quantiles: Array
+
+    def quantile(self, p: float) -> Array:
+        """Return the interval edge at probability ``p`` (one of ``probs``), shape (n,)."""
+        return self.quantiles[prob_index(self.probs, p)]
+
+
+def residual_bands(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    U: ArrayLike,
+    observed: ArrayLike,
+    observable: str,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    probs: Sequence[float] = (0.05, 0.25, 0.75, 0.95),
+) -> ResidualBands:
+    """Residuals of ``observed`` against the posterior median curve, with new-value intervals.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+    design : SensorDesign
+    U : array_like, shape (n,), metres
+    observed : array_like, shape (n,)
+        Newtons (``"F"``) or farads as ``C - C0`` (``"dC"``).
+    observable : {"F", "dC"}
+    rng : numpy.random.Generator
+    likelihood : see :func:`noise_parameters`
+    probs : sequence of float
+
+    Returns
+    -------
+    ResidualBands
+    """
+    if observable not in OBSERVABLES:
+        raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
+    U = np.asarray(U, dtype=float)
+    F, dC = curves(draws, design, U)
+    mean = F if observable == "F" else dC
+    noise, sigma, nu = noise_parameters(draws, observable, likelihood)
+    new = observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
+    centre = np.median(mean, axis=0)
+    return ResidualBands(
+        observable=observable,
+        U=U,
+        residual=np.asarray(observed, dtype=float) - centre,
+        probs=_check_probs(probs),
+        quantiles=np.quantile(new - centre, _check_probs(probs), axis=0),
+    )
 
 
 def _new_observations(
@@ -1117,6 +1249,67 @@ def predict_force_from_dC(
     reaching = np.count_nonzero((dC_coarse.min(axis=1) <= y) & (y <= dC_coarse.max(axis=1)))
     return _predictive(
         "F", (mu0[:, None] * K_sample).ravel(), U_sample.ravel(), index, level, size, reaching
+    )
+
+
+def predict_measured_force_from_dC(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    dC_obs: float,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    level: float = 0.90,
+    **kwargs: Any,
+) -> Predictive:
+    """Posterior predictive of a force *measurement* made with one capacitance reading.
+
+    :func:`predict_force_from_dC` gives the applied force behind the reading (its
+    uncertainty is the parameters' and the capacitance noise's); a force gauge
+    reading the same load adds its own noise. Each sample of the applied force
+    gets one draw of the force noise of the same posterior draw
+    (:func:`observation_noise`), so the interval is the one a measured force
+    should fall in, at the stated level, when the model holds.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        As for :func:`predict_force_from_dC`, plus the force noise
+        (``sigma_F`` or ``sigma_F_rel``, ``nu_F`` unless fixed by ``likelihood``).
+    design : SensorDesign
+    dC_obs : float, farads
+        The reading as ``C - C0``.
+    rng : numpy.random.Generator
+    likelihood : see :func:`noise_parameters` (both observables)
+    level : float
+    **kwargs
+        Passed to :func:`predict_force_from_dC` (``U_max``, ``samples_per_draw``, ...).
+
+    Returns
+    -------
+    Predictive
+        ``quantity = "F"``, samples of the measured force in newtons.
+    """
+    applied = predict_force_from_dC(draws, design, dC_obs, rng, likelihood, level=level, **kwargs)
+    noise, sigma, nu = noise_parameters(draws, "F", likelihood)
+    index = applied.draw_index
+    # One row per sample, with the noise of the draw behind it.
+    samples = observation_noise(
+        rng,
+        applied.samples[:, None],
+        noise.family,
+        noise.noise,
+        sigma[index],
+        None if nu is None else nu[index],
+    )[:, 0]
+    return _predictive(
+        "F",
+        samples,
+        applied.U,
+        index,
+        level,
+        applied.n_draws,
+        applied.n_draws_reaching,
     )
 
 

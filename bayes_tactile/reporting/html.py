@@ -141,10 +141,11 @@ class _Figure:
 class Section:
     """A section of a :class:`Report`: a heading and blocks in the order added.
 
-    Create through :meth:`Report.section`.
+    Create through :meth:`Report.section`, or standalone (``Section("Posterior")``)
+    and add with :meth:`Report.add`, which gives it its anchor.
     """
 
-    def __init__(self, heading: str, anchor: str) -> None:
+    def __init__(self, heading: str, anchor: str = "") -> None:
         self.heading = str(heading)
         self.anchor = anchor
         self._blocks: list[Any] = []
@@ -416,6 +417,12 @@ class Report:
     def section(self, heading: str) -> Section:
         """Start a new section and return it (blocks are added to it in order)."""
         section = Section(heading, _slug(str(heading), self._anchors))
+        self._sections.append(section)
+        return section
+
+    def add(self, section: Section) -> Section:
+        """Append a standalone section (its anchor is made unique here) and return it."""
+        section.anchor = _slug(section.heading, self._anchors)
         self._sections.append(section)
         return section
 

@@ -1,26 +1,29 @@
 """Figures of the sensor's response: posterior bands against force and displacement.
 
-Each function takes posterior draws (a mapping ``name -> ndarray, shape (ndraws,)``,
-SI units, see :mod:`bayes_tactile.predict.core`), draws on ``ax`` (or a new Figure) and
-returns the Figure; none writes a file. Capacitance is shown as the decrease
-``C0 - C`` in femtofarads, the positive number Table 1 lists (eq. 12 gives
-``C - C0 < 0``, docs/paper.md §4). Bands are central intervals, 50% (darker) and
-90% (lighter): of the mean curve in blue, and of a new reading in orange with
-dashed edges. The fills are opaque tints, so where bands overlap they keep the
-colours their legend shows; a new reading's band always contains the mean's.
+Each function takes bands already computed by :mod:`bayes_tactile.predict.core`
+(:class:`~bayes_tactile.predict.core.FixedForceBands`,
+:class:`~bayes_tactile.predict.core.DisplacementBands`,
+:class:`~bayes_tactile.predict.core.ResidualBands`, SI units), draws them on ``ax``
+(or a new Figure) and returns the Figure; none computes a prediction, draws a
+random number or writes a file. Every data point lies inside the axes, wherever
+it is (a capacitance of the wrong sign shows below zero instead of vanishing).
+Capacitance is shown as the decrease ``C0 - C`` in femtofarads, the positive
+number Table 1 lists (eq. 12 gives ``C - C0 < 0``, docs/paper.md §4). Bands are
+central intervals, 50% (darker) and 90% (lighter): of the mean curve in blue, and
+of a new reading in orange with dashed edges. The fills are opaque tints, so where
+bands overlap they keep the colours their legend shows; a new reading's band always
+contains the mean's.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from bayes_tactile.data.dataset import Dataset
-from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.plots.style import (
     MICRO,
@@ -40,6 +43,8 @@ __all__ = [
     "dC_displacement_bands",
     "residual_plot",
 ]
+
+Reference = tuple[np.ndarray, np.ndarray] | None
 
 FORCE_LABEL = "applied force F (N)"
 DISPLACEMENT_LABEL = f"punch displacement U ({MICRO}m)"
@@ -72,7 +77,7 @@ def _indices(highlight: Highlight, n: int, observable: str | None = None) -> lis
 
 
 def _at(quantiles: np.ndarray, probs: np.ndarray, p: float) -> np.ndarray:
-    return quantiles[predict._prob_index(np.asarray(probs), p)]
+    return quantiles[predict.prob_index(probs, p)]
 
 
 def _draw_bands(
@@ -173,16 +178,6 @@ def _draw_data(
         )
 
 
-def _paper_label(paper: Mapping[str, float]) -> str:
-    mu0 = predict.mu0_draws(paper)[0]
-    parts = [f"\u03bc0 = {mu0 / 1e3:.1f} kPa"]
-    if "q" in paper:
-        parts.append(f"q = {float(np.ravel(paper['q'])[0]):.4g}")
-    if "gamma" in paper:
-        parts.append(f"\u03b3 = {float(np.ravel(paper['gamma'])[0]):.4g}")
-    return "paper's fit:\n" + ", ".join(parts)
-
-
 def _finish(ax: Axes, xlabel: str, ylabel: str, title: str | None) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -199,6 +194,34 @@ def _finish(ax: Axes, xlabel: str, ylabel: str, title: str | None) -> None:
         frameon=False,
         columnspacing=1.2,
     )
+
+
+def _contain(ax: Axes, x: np.ndarray, y: np.ndarray, pad: float = 0.05) -> None:
+    """Widen the axes limits (never narrow them) so every finite point ``(x, y)`` is inside.
+
+    The padding is ``pad`` of the axis span, so a marker at the edge is not cut.
+    """
+    for values, get, put in ((x, ax.get_xlim, ax.set_xlim), (y, ax.get_ylim, ax.set_ylim)):
+        values = np.asarray(values, dtype=float)
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            continue
+        lo, hi = get()
+        span = max(hi, values.max()) - min(lo, values.min())
+        new_lo = min(lo, values.min() - pad * span) if values.min() <= lo else lo
+        new_hi = max(hi, values.max() + pad * span) if values.max() >= hi else hi
+        if (new_lo, new_hi) != (lo, hi):
+            put(new_lo, new_hi)
+
+
+def _reference_line(
+    ax: Axes, reference: tuple[np.ndarray, np.ndarray] | None, label: str | None
+) -> None:
+    """Draw a deterministic reference curve (e.g. the paper's fit) as a dash-dot line."""
+    if reference is None:
+        return
+    x, y = (np.asarray(v, dtype=float) for v in reference)
+    ax.plot(x, y, color=ROLE_COLORS["paper"], lw=1.4, ls="-.", label=label or "reference")
 
 
 def _mark_extrapolation(ax: Axes, x_last: float) -> None:
@@ -219,57 +242,40 @@ def _mark_extrapolation(ax: Axes, x_last: float) -> None:
 
 @styled
 def dC_force_bands(
-    draws: Mapping[str, Any],
-    design: SensorDesign,
-    rng: np.random.Generator,
+    mean: predict.FixedForceBands,
+    observed: predict.FixedForceBands,
     *,
     dataset: Dataset | None = None,
-    likelihood: Any = None,
-    U_max: float | None = None,
-    F_max: float | None = None,
-    paper: Mapping[str, float] | None = predict.PAPER_PARAMETERS,
+    reference: Reference = None,
+    reference_label: str | None = None,
     highlight: Highlight = None,
     highlight_note: str | None = None,
-    n_force: int = 300,
     title: str | None = None,
     ax: Axes | None = None,
 ) -> Figure:
     """Capacitance decrease against applied force: the calibration curve (cf. Fig. 11).
 
-    Bands at fixed force (:func:`bayes_tactile.predict.core.dC_bands_at_fixed_force`) of
-    the mean curve and of a new reading, the data labelled with their displacement,
-    the paper's deterministic curve and optionally a ringed data point. The reading's
-    band is at a known force; a data point also carries force noise, so it may sit
-    off the band horizontally (Table 1's 90 um point does).
+    Bands at fixed force of the mean curve and of a new reading (from
+    :func:`bayes_tactile.predict.core.calibration_curve_bands`), the data labelled
+    with their displacement, an optional reference curve and ringed data points.
+    The reading's band is at a known force; a data point also carries force noise,
+    so it may sit off the band horizontally.
 
     Parameters
     ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        ``mu0``, ``q`` (or ``q_eps_r``), ``gamma`` and the capacitance noise.
-    design : SensorDesign
-    rng : numpy.random.Generator
-        For the new readings.
+    mean, observed : FixedForceBands
+        ``C - C0`` in farads on the force grid ``mean.F`` (newtons).
     dataset : Dataset, optional
         Points ``(F, C0 - C)`` to overlay (needs both columns).
-    likelihood : optional
-        Noise model, see :func:`bayes_tactile.predict.core.noise_parameters`.
-    U_max : float, metres, optional
-        Largest displacement of the curves, default ``0.5 H`` (the paper's range).
-    F_max : float, newtons, optional
-        Right end of the force axis. Default: twice the largest measured force when
-        data are given (the measured range and as much extrapolation), else the
-        whole range; ``numpy.inf`` shows everything up to ``U_max`` (Fig. 11's range).
-        The bands stop where fewer than 99.5% of the draws reach.
-    paper : mapping, optional
-        Parameters of the overlaid deterministic curve (default the paper's fit);
-        None omits it.
+    reference : (ndarray, ndarray), optional
+        A deterministic curve ``(F in newtons, C - C0 in farads)``, e.g. the paper's fit.
+    reference_label : str, optional
+        Its legend text.
     highlight : int, sequence of int, or mapping, optional
         Indices of data points to ring (e.g. a suspicious one); a mapping
         ``{"F": 2}`` is read for the force.
     highlight_note : str, optional
         Legend text of the ring.
-    n_force : int
-        Points of the force grid.
     title : str, optional
     ax : matplotlib Axes, optional
 
@@ -277,109 +283,68 @@ def dC_force_bands(
     -------
     Figure
     """
-    fig, ax = _figure_and_axes(ax, (6.6, 5.4))
-    U = predict.default_U_grid(design, U_max, n=400)
-    F, _ = predict.curves(draws, design, U)
     if dataset is not None and (dataset.F is None or dataset.dC is None):
         raise ValueError(f"{dataset.name}: the dC-force figure needs both F and dC data")
-    if F_max is None:
-        F_max = 2.0 * float(dataset.F.max()) if dataset is not None else np.inf
-    # Where at least 99.5% of the draws reach, so every band point has >= 99% coverage.
-    F_lo = float(np.quantile(F[:, 0], 0.995))
-    F_hi = min(float(np.quantile(F[:, -1], 0.005)), float(F_max))
-    F_grid = np.linspace(F_lo, F_hi, n_force)
-    mean, observed = predict.dC_bands_at_fixed_force(
-        draws, design, F_grid, rng, likelihood, U_grid=U, min_coverage=0.99
-    )
+    fig, ax = _figure_and_axes(ax, (6.6, 5.4))
+    F_grid = np.asarray(mean.F, dtype=float)
+    F_hi = float(F_grid[-1])
     _draw_bands(ax, F_grid, mean.quantiles * _TO_FF, observed.quantiles * _TO_FF, mean.probs)
-    if paper is not None:
-        F_p, dC_p = predict.curves(paper, design, U)
-        keep = F_p[0] <= F_hi
-        ax.plot(
-            F_p[0][keep],
-            dC_p[0][keep] * _TO_FF,
-            color=ROLE_COLORS["paper"],
-            lw=1.4,
-            ls="-.",
-            label=_paper_label(paper),
-        )
+    if reference is not None:
+        F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
+        keep = F_r <= F_hi
+        _reference_line(ax, (F_r[keep], dC_r[keep] * _TO_FF), reference_label)
     if dataset is not None:
-        _draw_data(
-            ax,
-            dataset.F,
-            dataset.dC * _TO_FF,
-            dataset.U,
-            _indices(highlight, dataset.n, "F"),
-            highlight_note,
-        )
+        x, y = dataset.F, dataset.dC * _TO_FF
+        _draw_data(ax, x, y, dataset.U, _indices(highlight, dataset.n, "F"), highlight_note)
     _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
     ax.set_xlim(0.0, F_hi * 1.02)
     if dataset is not None:
-        _mark_extrapolation(ax, float(dataset.F.max()))
+        _contain(ax, x, y)
+        _mark_extrapolation(ax, float(np.max(x)))
     return fig
 
 
 def _displacement_figure(
     observable: str,
-    draws: Mapping[str, Any],
-    design: SensorDesign,
-    rng: np.random.Generator,
+    bands: predict.DisplacementBands,
     dataset: Dataset | None,
-    likelihood: Any,
-    U_max: float | None,
-    paper: Mapping[str, float] | None,
+    reference: Reference,
+    reference_label: str | None,
     highlight: Highlight,
     highlight_note: str | None,
     title: str | None,
     ax: Axes | None,
 ) -> Figure:
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
-    U = predict.default_U_grid(design, U_max, n=300)
-    result = predict.displacement_bands(draws, design, U, rng, likelihood)
     scale = 1.0 if observable == "F" else _TO_FF
-    mean = result.F_mean if observable == "F" else result.dC_mean
-    observed = result.F_obs if observable == "F" else result.dC_obs
-    x = U * _TO_UM
-    _draw_bands(ax, x, mean * scale, observed * scale, result.probs)
-    if paper is not None:
-        curve = predict.curves(paper, design, U)[0 if observable == "F" else 1]
-        ax.plot(
-            x,
-            curve[0] * scale,
-            color=ROLE_COLORS["paper"],
-            lw=1.4,
-            ls="-.",
-            label=_paper_label(paper),
-        )
+    mean = bands.F_mean if observable == "F" else bands.dC_mean
+    observed = bands.F_obs if observable == "F" else bands.dC_obs
+    x = bands.U * _TO_UM
+    _draw_bands(ax, x, mean * scale, observed * scale, bands.probs)
+    if reference is not None:
+        U_r, y_r = (np.asarray(v, dtype=float) for v in reference)
+        _reference_line(ax, (U_r * _TO_UM, y_r * scale), reference_label)
     if dataset is not None:
         values = dataset.F if observable == "F" else dataset.dC
         if values is None:
             raise ValueError(f"{dataset.name}: no {observable} data to overlay")
-        _draw_data(
-            ax,
-            dataset.U * _TO_UM,
-            values * scale,
-            None,
-            _indices(highlight, dataset.n, observable),
-            highlight_note,
-        )
+        xd, yd = dataset.U * _TO_UM, values * scale
+        _draw_data(ax, xd, yd, None, _indices(highlight, dataset.n, observable), highlight_note)
     ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL
     _finish(ax, DISPLACEMENT_LABEL, ylabel, title)
     if dataset is not None:
-        _mark_extrapolation(ax, float(dataset.U.max() * _TO_UM))
+        _contain(ax, xd, yd)
+        _mark_extrapolation(ax, float(np.max(xd)))
     return fig
 
 
 @styled
 def force_displacement_bands(
-    draws: Mapping[str, Any],
-    design: SensorDesign,
-    rng: np.random.Generator,
+    bands: predict.DisplacementBands,
     *,
     dataset: Dataset | None = None,
-    likelihood: Any = None,
-    U_max: float | None = None,
-    paper: Mapping[str, float] | None = predict.PAPER_PARAMETERS,
+    reference: Reference = None,
+    reference_label: str | None = None,
     highlight: Highlight = None,
     highlight_note: str | None = None,
     title: str | None = None,
@@ -387,39 +352,32 @@ def force_displacement_bands(
 ) -> Figure:
     """Contact force against displacement (eq. 10, cf. Fig. 10) with posterior bands.
 
-    Parameters are those of :func:`dC_force_bands`; the draws need ``mu0`` (or
-    ``C1``, ``C2``), ``q``, ``gamma`` and both noise models.
+    Parameters
+    ----------
+    bands : DisplacementBands
+        From :func:`bayes_tactile.predict.core.displacement_bands`.
+    dataset : Dataset, optional
+    reference : (ndarray, ndarray), optional
+        A deterministic curve ``(U in metres, F in newtons)``.
+    reference_label, highlight, highlight_note, title, ax
+        As for :func:`dC_force_bands`.
 
     Returns
     -------
     Figure
     """
     return _displacement_figure(
-        "F",
-        draws,
-        design,
-        rng,
-        dataset,
-        likelihood,
-        U_max,
-        paper,
-        highlight,
-        highlight_note,
-        title,
-        ax,
+        "F", bands, dataset, reference, reference_label, highlight, highlight_note, title, ax
     )
 
 
 @styled
 def dC_displacement_bands(
-    draws: Mapping[str, Any],
-    design: SensorDesign,
-    rng: np.random.Generator,
+    bands: predict.DisplacementBands,
     *,
     dataset: Dataset | None = None,
-    likelihood: Any = None,
-    U_max: float | None = None,
-    paper: Mapping[str, float] | None = predict.PAPER_PARAMETERS,
+    reference: Reference = None,
+    reference_label: str | None = None,
     highlight: Highlight = None,
     highlight_note: str | None = None,
     title: str | None = None,
@@ -427,36 +385,22 @@ def dC_displacement_bands(
 ) -> Figure:
     """Capacitance decrease ``C0 - C`` against displacement (eq. 12) with posterior bands.
 
-    Parameters are those of :func:`force_displacement_bands`.
+    Parameters are those of :func:`force_displacement_bands`; ``reference`` is
+    ``(U in metres, C - C0 in farads)``.
 
     Returns
     -------
     Figure
     """
     return _displacement_figure(
-        "dC",
-        draws,
-        design,
-        rng,
-        dataset,
-        likelihood,
-        U_max,
-        paper,
-        highlight,
-        highlight_note,
-        title,
-        ax,
+        "dC", bands, dataset, reference, reference_label, highlight, highlight_note, title, ax
     )
 
 
 @styled
 def residual_plot(
-    draws: Mapping[str, Any],
-    design: SensorDesign,
-    dataset: Dataset,
-    rng: np.random.Generator,
+    panels: Sequence[predict.ResidualBands],
     *,
-    likelihood: Any = None,
     highlight: Highlight = None,
     highlight_note: str | None = None,
     fig: Figure | None = None,
@@ -471,12 +415,9 @@ def residual_plot(
 
     Parameters
     ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-    design : SensorDesign
-    dataset : Dataset
-    rng : numpy.random.Generator
-    likelihood : optional
-        See :func:`bayes_tactile.predict.core.noise_parameters`.
+    panels : sequence of ResidualBands
+        From :func:`bayes_tactile.predict.core.residual_bands`, one per observable,
+        with probabilities 0.05, 0.25, 0.75 and 0.95.
     highlight : int, sequence of int, or mapping, optional
         Points to ring in every panel, or per observable (``{"F": 2}``).
     highlight_note : str, optional
@@ -487,24 +428,21 @@ def residual_plot(
     -------
     Figure
     """
-    observables = dataset.observables()
     if fig is None:
-        fig, axes = new_figure(
-            (6.6, 2.5 * len(observables) + 0.9), len(observables), 1, sharex=True
-        )
+        fig, axes = new_figure((6.6, 2.5 * len(panels) + 0.9), len(panels), 1, sharex=True)
     else:
-        axes = fig.subplots(len(observables), 1, sharex=True, squeeze=True)
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=True)
     axes = np.atleast_1d(axes)
-    F, dC = predict.curves(draws, design, dataset.U)
-    x = dataset.U * _TO_UM
-    for ax, name in zip(axes, observables, strict=True):
-        mean = F if name == "F" else dC
+    for ax, panel in zip(axes, panels, strict=True):
+        name = panel.observable
         scale, unit = (1.0, "N") if name == "F" else (_TO_FF, "fF")
-        noise, sigma, nu = predict.noise_parameters(draws, name, likelihood)
-        new = predict.observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
-        centre = np.median(mean, axis=0)
-        q05, q25, q75, q95 = np.quantile((new - centre) * scale, [0.05, 0.25, 0.75, 0.95], axis=0)
-        residual = (getattr(dataset, name) - centre) * scale
+        # C0 - C = -(C - C0): the quantile p of the one is minus the 1 - p of the other.
+        q05, q25, q75, q95 = sorted(
+            (panel.quantile(p) * scale for p in (0.05, 0.25, 0.75, 0.95)),
+            key=lambda edge: float(np.nanmean(edge)),
+        )
+        residual = panel.residual * scale
+        x = panel.U * _TO_UM
         ax.axhline(0.0, color=ROLE_COLORS["reference"], lw=0.8)
         ax.vlines(
             x, q05, q95, color=ROLE_COLORS["observation"], lw=1.5, label="new observation, 90%"
@@ -524,7 +462,7 @@ def residual_plot(
             label="observed \u2212 posterior median",
             zorder=5,
         )
-        chosen = _indices(highlight, dataset.n, name)
+        chosen = _indices(highlight, x.size, name)
         if chosen:
             ax.plot(
                 x[chosen],

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from matplotlib import ticker
 from matplotlib import patheffects
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
@@ -141,6 +142,12 @@ def trace_plot(
 
 
 @styled
+def _minor_label(value: float, _position: int) -> str:
+    """Label the minor ticks 2, 3, 5 of each decade (and their multiples), not the rest."""
+    mantissa = value / 10 ** np.floor(np.log10(value))
+    return f"{value:g}" if round(mantissa) in (2, 3, 5) else ""
+
+
 def tau_plot(
     N: np.ndarray,
     tau: np.ndarray,
@@ -201,6 +208,10 @@ def tau_plot(
     )
     ax.set_xscale("log")
     ax.set_yscale("log")
+    # Plain numbers (20, 40, 60) instead of 2 x 10^1 on the log axes.
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(ticker.FuncFormatter(_minor_label))
     ax.set_xlabel("chain length N (steps per walker)")
     ax.set_ylabel("autocorrelation time \u03c4 (steps)")
     ax.legend(loc="upper left", fontsize=7.5, ncols=2)
@@ -217,9 +228,10 @@ def pareto_k_plot(
 ) -> Figure:
     """Pareto shape ``k`` of each observation's PSIS-LOO importance weights.
 
-    Below 0.5 the leave-one-out estimate is reliable; above ``threshold`` (0.7, or
-    ArviZ's sample-size-dependent ``min(1 - 1/log10(S), 0.7)``) it is not, and that
-    observation is highly influential (often an outlier).
+    In ArviZ 0.23's categories: good up to ``threshold`` (ArviZ's sample-size
+    dependent ``min(1 - 1/log10(S), 0.7)``), bad up to 1, very bad above; a bad or
+    very bad observation's leave-one-out estimate is unreliable (the observation
+    is highly influential, often an outlier).
 
     Parameters
     ----------
@@ -227,6 +239,7 @@ def pareto_k_plot(
     labels : sequence of str, optional
         One per observation, e.g. ``"F, 90 µm"``.
     threshold : float
+        The good-k threshold.
     ax : Axes, optional
 
     Returns
@@ -245,21 +258,20 @@ def pareto_k_plot(
         fig = ax.get_figure(root=True)
     x = np.arange(khat.size)
     classes = [
-        (khat <= 0.5, "k \u2264 0.5: reliable", ROLE_COLORS["mean"], "o"),
+        (khat <= threshold, f"k \u2264 {threshold:.2f}: good", ROLE_COLORS["mean"], "o"),
         (
-            (khat > 0.5) & (khat <= threshold),
-            f"0.5 < k \u2264 {threshold:g}: acceptable",
+            (khat > threshold) & (khat <= 1.0),
+            f"{threshold:.2f} < k \u2264 1: bad",
             ROLE_COLORS["observation"],
             "s",
         ),
-        (khat > threshold, f"k > {threshold:g}: unreliable", ROLE_COLORS["highlight"], "^"),
+        (khat > 1.0, "k > 1: very bad", ROLE_COLORS["highlight"], "^"),
     ]
     for mask, label, color, marker in classes:
         if mask.any():
             ax.plot(x[mask], khat[mask], ls="none", marker=marker, ms=7, color=color, label=label)
-    ax.axhline(0.5, color=ROLE_COLORS["reference"], ls=":", lw=1.0)
-    ax.axhline(threshold, color=ROLE_COLORS["highlight"], ls="--", lw=1.0)
-    ax.axhline(1.0, color=ROLE_COLORS["reference"], ls="-.", lw=1.0)
+    ax.axhline(threshold, color=ROLE_COLORS["observation"], ls="--", lw=1.0)
+    ax.axhline(1.0, color=ROLE_COLORS["highlight"], ls="-.", lw=1.0)
     ax.set_xticks(x, labels, rotation=45 if max(map(len, labels)) > 3 else 0, ha="right")
     ax.set_ylim(min(-0.1, float(np.nanmin(khat)) - 0.1), max(1.1, float(np.nanmax(khat)) + 0.1))
     ax.set_xlabel("observation")

@@ -1,0 +1,275 @@
+"""What every report section shares: the loaded run with its precomputed draws, and formatting.
+
+A section is a function ``section(ctx, ...) -> html.Section`` (or a list of them);
+:class:`ReportContext` holds what they all read (the run, the posterior draws for
+bands, the generator, the least-squares baseline, the data's suspicious points,
+whether the data are the paper's) and writes their figures and tables into the
+report's ``figures/`` and ``tables/`` folders.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
+from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.reporting.html import Number, Section, write_table_csv
+from bayes_tactile.workflows.rundir import Run
+
+__all__ = [
+    "DISPLAY_UNITS",
+    "PAPER_DATASET",
+    "ReportContext",
+    "make_context",
+    "symbol",
+    "display",
+    "fmt",
+    "num",
+    "fixed3",
+    "um",
+    "is_paper_data",
+    "eps_r_statement",
+    "suspicious_forces",
+]
+
+#: Display unit and factor (display = SI x factor) of each SI unit in summary.json.
+DISPLAY_UNITS = {"Pa": ("kPa", 1e-3), "F": ("fF", 1e15), "N": ("N", 1.0), "1": ("1", 1.0)}
+#: Name of the shipped Table 1 data set (docs/paper.md §8).
+PAPER_DATASET = "paper-table1"
+
+_SYMBOLS = {
+    "C1": "C1",
+    "C2": "C2",
+    "C10": "C10",
+    "C01": "C01",
+    "mu0": "μ0 = C1 − C2",
+    "q": "q",
+    "gamma": "γ",
+    "q_eps_r": "q·εr",
+    "sigma_F": "σ_F (force noise)",
+    "sigma_F_rel": "σ_F,rel (force noise, relative)",
+    "nu_F": "ν_F (force tails)",
+    "sigma_dC": "σ_ΔC (capacitance noise)",
+    "sigma_dC_rel": "σ_ΔC,rel (capacitance noise, relative)",
+    "nu_dC": "ν_ΔC (capacitance tails)",
+}
+
+
+def symbol(name: str) -> str:
+    """Plain-text (Unicode) symbol of a parameter for tables."""
+    return _SYMBOLS.get(name, name)
+
+
+def display(name: str, summary: Mapping[str, Any]) -> tuple[str, float]:
+    """Display unit and factor of a parameter of ``summary``."""
+    unit = summary["parameters"][name].get("unit", "1")
+    return DISPLAY_UNITS.get(unit, (unit, 1.0))
+
+
+def fmt(value: float | None, digits: int = 4) -> str:
+    """Format a number with ``digits`` significant digits (an en dash for None or NaN)."""
+    if value is None or not np.isfinite(value):
+        return "–"
+    return f"{value:.{digits}g}"
+
+
+def num(value: float | None, digits: int = 4) -> Number | str:
+    """Return a right-aligned table number with ``digits`` significant digits (or an en dash)."""
+    if value is None or not np.isfinite(value):
+        return "–"
+    return Number(float(value), digits)
+
+
+def fixed3(value: float | None) -> Number | str:
+    """Show a contraction with three decimals (0.99998 as 1.000, not 1)."""
+    if value is None or not np.isfinite(value):
+        return "–"
+    return Number(float(value), 3, "f")
+
+
+def um(U: float) -> float:
+    """Metres to micrometres, rounded to 12 digits (90e-6 m is 90, not 89.99999999999999)."""
+    return float(f"{U * 1e6:.12g}")
+
+
+def is_paper_data(dataset: Dataset) -> bool:
+    """Whether ``dataset`` is the paper's Table 1.
+
+    True for the shipped data set (name ``paper-table1``) and for a data file whose
+    ``# source:`` line declares the paper's Table 1 (names Kalayeh and "Table 1").
+    Only then does the report compare with the paper's numbers and curves.
+    """
+    if dataset.name == PAPER_DATASET:
+        return True
+    source = str(dataset.metadata.get("source", "")).lower()
+    return "kalayeh" in source and "table 1" in source
+
+
+def _find_key(table: Any, key: str) -> Any:
+    if isinstance(table, Mapping):
+        if key in table:
+            return table[key]
+        for value in table.values():
+            found = _find_key(value, key)
+            if found is not None:
+                return found
+    return None
+
+
+def eps_r_statement(config: Mapping[str, Any], eps_r: float, paper_data: bool) -> str:
+    """One phrase on where the run's relative permittivity comes from.
+
+    For the paper's data: the paper does not give it (docs/paper.md §5). Otherwise the
+    run's own value, with its source when the configuration states one
+    (an ``eps_r_source`` key anywhere in ``config.json``).
+    """
+    if paper_data:
+        return f"εr = {eps_r:g}, assumed (not given in the paper; docs/paper.md §5)"
+    source = _find_key(config, "eps_r_source")
+    where = f"source: {source}" if source else "no source stated in the run's sensor design"
+    return f"εr = {eps_r:g} as set in the run's sensor design ({where})"
+
+
+def suspicious_forces(dataset: Dataset) -> list[int]:
+    """Indices of forces below the mean force at the next shallower depth.
+
+    Force must grow with indentation; a value below the one measured at a smaller
+    displacement is a suspicious point, whatever the data set. Depths are taken in
+    increasing order, repeats at one depth compared with the shallower depth's mean.
+    """
+    if dataset.F is None:
+        return []
+    U = np.asarray(dataset.U, dtype=float)
+    F = np.asarray(dataset.F, dtype=float)
+    depths = np.unique(U)
+    out = []
+    for shallower, deeper in zip(depths[:-1], depths[1:], strict=True):
+        reference = float(np.mean(F[U == shallower]))
+        out += [int(i) for i in np.flatnonzero((U == deeper) & (F < reference))]
+    return sorted(out)
+
+
+@dataclasses.dataclass
+class ReportContext:
+    """What the sections of one run's report read, and where they write.
+
+    Attributes
+    ----------
+    run : Run
+    figures, tables : Path
+        The report's ``figures/`` and ``tables/`` folders (created).
+    draws : dict of str to ndarray, shape (ndraws,)
+        At most ``max_draws`` posterior draws (SI) for bands and predictive checks.
+    rng : numpy.random.Generator
+        Seeded from the run's seed: the report of a run is reproducible.
+    fit : BaselineFit or None
+        The least-squares baseline (None where it does not apply).
+    suspicious : list of int
+        :func:`suspicious_forces` of the data.
+    paper_data : bool
+        :func:`is_paper_data`: only then the paper's values and curves are shown.
+    tau_factor : float
+        The run's convergence rule (chain longer than ``tau_factor`` tau).
+    """
+
+    run: Run
+    figures: Path
+    tables: Path
+    draws: dict[str, np.ndarray]
+    rng: np.random.Generator
+    fit: BaselineFit | None
+    suspicious: list[int]
+    paper_data: bool
+    tau_factor: float
+
+    @property
+    def design(self) -> SensorDesign:
+        """The run's design (shortcut for ``run.design``)."""
+        return self.run.design
+
+    @property
+    def dataset(self) -> Dataset:
+        """The run's dataset (shortcut for ``run.dataset``)."""
+        return self.run.dataset
+
+    @property
+    def summary(self) -> Mapping[str, Any]:
+        """The run's summary (shortcut for ``run.summary``)."""
+        return self.run.summary
+
+    @property
+    def likelihood(self) -> Any:
+        """The run's likelihood (shortcut for ``run.likelihood``)."""
+        return self.run.likelihood
+
+    def figure(self, section: Section, stem: str, fig: Any, caption: str) -> None:
+        """Write ``fig`` as ``figures/<stem>.png`` and ``.pdf`` and add it to ``section``."""
+        from bayes_tactile.reporting.plots import save_figure  # matplotlib only when drawing
+
+        written = save_figure(fig, self.figures / stem)
+        section.figure(written["png"], pdf=written["pdf"], caption=caption, alt=caption)
+
+    def table(
+        self,
+        section: Section,
+        stem: str,
+        header: Sequence[str],
+        rows: Sequence[Sequence[Any]],
+        *,
+        csv_header: Sequence[str] | None = None,
+        csv_rows: Sequence[Sequence[Any]] | None = None,
+        caption: str | None = None,
+    ) -> None:
+        """Add a table to ``section`` and write it as ``tables/<stem>.csv``.
+
+        The CSV gets ``csv_rows`` (full-precision numbers) when given, else the rows
+        shown.
+        """
+        section.table(rows, header=list(header), caption=caption)
+        write_table_csv(
+            csv_rows if csv_rows is not None else rows,
+            list(csv_header if csv_header is not None else header),
+            self.tables / f"{stem}.csv",
+        )
+        section.link(self.tables / f"{stem}.csv", f"table as CSV: tables/{stem}.csv")
+
+    def highlight(self) -> tuple[dict[str, list[int]] | None, str | None]:
+        """Points to ring in the figures and the legend text of the ring."""
+        if not self.suspicious:
+            return None, None
+        i = self.suspicious[0]
+        d = self.dataset
+        shallower = float(np.max(d.U[d.U < d.U[i]]))
+        note = f"F({d.U[i] * 1e6:g} µm) < F({shallower * 1e6:g} µm): suspicious"
+        if len(self.suspicious) > 1:
+            note = "force below the one at a shallower depth: suspicious"
+        return {"F": list(self.suspicious)}, note
+
+
+def make_context(run: Run, out_dir: Path, max_draws: int) -> ReportContext:
+    """Prepare the sections' shared state and the report's ``figures/`` and ``tables/``."""
+    figures, tables = out_dir / "figures", out_dir / "tables"
+    for folder in (figures, tables):
+        folder.mkdir(parents=True, exist_ok=True)
+    seed = int(run.summary.get("seed", 0))
+    try:
+        fit = fit_baseline(run.dataset, run.design)
+    except ValueError:
+        fit = None
+    return ReportContext(
+        run=run,
+        figures=figures,
+        tables=tables,
+        draws=run.draws(max_draws=max_draws),
+        rng=np.random.default_rng(np.random.SeedSequence([seed, 4])),
+        fit=fit,
+        suspicious=suspicious_forces(run.dataset),
+        paper_data=is_paper_data(run.dataset),
+        tau_factor=float(run.config.get("sampler", {}).get("tau_factor", 50.0)),
+    )

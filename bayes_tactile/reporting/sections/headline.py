@@ -1,0 +1,263 @@
+"""Section 1, the calibrated sensor in numbers, and the banners at the top of the page.
+
+The headline table shows every parameter's posterior median and 90% interval beside
+the least-squares baseline, and, for the paper's own data only, the paper's values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from bayes_tactile.inference import convergence, identifiability
+from bayes_tactile.inference.baseline import BaselineFit
+from bayes_tactile.physics import paper
+from bayes_tactile.reporting.html import Section
+from bayes_tactile.reporting.sections.common import (
+    ReportContext,
+    display,
+    eps_r_statement,
+    fmt,
+    num,
+    symbol,
+)
+
+__all__ = ["HEADLINE_ORDER", "headline_rows", "convergence_warning", "banners", "headline"]
+
+HEADLINE_ORDER = ("C1", "C2", "C10", "C01", "mu0", "q", "gamma", "q_eps_r")
+_CSV_HEADER = [
+    "name",
+    "symbol",
+    "unit",
+    "median",
+    "q05",
+    "q95",
+    "paper",
+    "least_squares",
+    "contraction",
+    "set_by",
+    "note",
+]
+
+
+def paper_value(name: str, eps_r: float) -> float | None:
+    """The paper's value of a parameter, SI (q·εr: its q times the run's εr), or None."""
+    if name == "q_eps_r":
+        return paper.VALUES["q"] * eps_r
+    return paper.VALUES.get(name)
+
+
+def _baseline_value(name: str, fit: BaselineFit | None) -> float | None:
+    if fit is None:
+        return None
+    return {
+        "mu0": fit.mu0_Pa,
+        "q": fit.q,
+        "gamma": fit.gamma,
+        "q_eps_r": fit.q_eps_r,
+        "sigma_F": fit.force_rms_N,
+        "sigma_dC": fit.capacitance_rms_F,
+    }.get(name)
+
+
+def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool) -> str:
+    likelihood = summary.get("likelihood", {})
+    if name in ("C1", "C2", "C10", "C01"):
+        return "the model sees only C1 − C2: this interval is the prior's"
+    if name == "mu0" and paper_data:
+        return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED / 1e3:.2f} kPa"
+    if name == "q":
+        where = "not given in the paper" if paper_data else "the run's value"
+        return f"for the assumed εr = {eps_r:g} ({where}); the data fix q·εr"
+    if name == "q_eps_r" and paper_data:
+        return f"paper: its q times εr = {eps_r:g}"
+    if name.startswith("sigma_"):
+        obs = "F" if name.startswith("sigma_F") else "dC"
+        spec = likelihood.get(obs, {})
+        kind = "Student-t scale" if spec.get("family") == "student_t" else "Gaussian sd"
+        if spec.get("family") == "student_t" and spec.get("nu") is not None:
+            kind += f" (ν = {spec['nu']:g})"
+        return f"{kind}; least squares: rms residual"
+    return ""
+
+
+def headline_rows(
+    summary: Mapping[str, Any],
+    eps_r: float,
+    fit: BaselineFit | None,
+    *,
+    paper_data: bool = False,
+) -> list[dict[str, Any]]:
+    """Return the headline table as plain data, one dict per parameter, display units.
+
+    Keys: ``name``, ``symbol``, ``unit``, ``median``, ``q05``, ``q95``, ``paper``,
+    ``least_squares``, ``contraction``, ``set_by``, ``note``. ``median``, ``q05`` and
+    ``q95`` are summary.json's ``q50``, ``q05``, ``q95`` times the display factor;
+    ``paper`` is None unless ``paper_data`` (the data are the paper's Table 1).
+    """
+    params = summary["parameters"]
+    names = [n for n in HEADLINE_ORDER if n in params]
+    names += [n for n in params if n not in names]
+    rows = []
+    for name in names:
+        p = params[name]
+        unit, factor = display(name, summary)
+        prior_sd = p.get("prior", {}).get("sd") if p.get("prior") else None
+        shrink = identifiability.contraction(p["sd"], prior_sd) if prior_sd else float("nan")
+        ref = paper_value(name, eps_r) if paper_data else None
+        base = _baseline_value(name, fit)
+        set_by = "fixed" if p.get("fixed") else identifiability.determined_by(shrink)
+        if name in ("C1", "C2", "C10", "C01"):
+            set_by = "the prior (individually)"
+        rows.append(
+            {
+                "name": name,
+                "symbol": symbol(name),
+                "unit": "–" if unit == "1" else unit,
+                "median": p["q50"] * factor,
+                "q05": p["q05"] * factor,
+                "q95": p["q95"] * factor,
+                "paper": None if ref is None else ref * factor,
+                "least_squares": None if base is None else base * factor,
+                "contraction": shrink,
+                "set_by": set_by,
+                "note": _note(name, summary, eps_r, paper_data),
+            }
+        )
+    return rows
+
+
+def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) -> str | None:
+    """Return the text of the NOT CONVERGED banner, or None for a converged run.
+
+    Parameters
+    ----------
+    summary : mapping
+        ``summary.json``; a missing ``converged`` counts as not converged.
+    tau_factor : float
+        The run's convergence rule (chain longer than ``tau_factor`` tau).
+    """
+    if summary.get("converged", False) is True:
+        return None
+    return (
+        f"The sampler stopped after {summary.get('steps')} steps per ensemble (status "
+        f"{summary.get('status')!r}) without meeting its convergence criterion: every ensemble "
+        f"longer than {tau_factor:g} autocorrelation times and the estimate stable (largest tau "
+        f"now {fmt(summary.get('tau_max'), 3)} steps). The intervals below may be too narrow or "
+        "in the wrong place: do not use them to calibrate a sensor. Run again with a larger "
+        "sampler.max_steps."
+    )
+
+
+def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
+    """The page's top banners as ``(message, title, level)``."""
+    s = ctx.summary
+    out = []
+    warning = convergence_warning(s, ctx.tau_factor)
+    if warning is not None:
+        out.append((warning, "NOT CONVERGED", "danger"))
+    failing = [
+        f"{c.quantity} {c.diagnostic}"
+        for row in convergence.parameter_checks(s, ctx.tau_factor)
+        for c in row
+        if c.passed is False
+    ]
+    if failing and s.get("converged", False):
+        out.append(
+            (
+                "Some diagnostics fail (see Diagnostics): "
+                + ", ".join(failing[:8])
+                + (" ..." if len(failing) > 8 else ""),
+                "CHECK THE DIAGNOSTICS",
+                "warning",
+            )
+        )
+    out += [(message, "NOTE", "warning") for message in ctx.run.messages]
+    return out
+
+
+def _one_line(rows: list[dict[str, Any]]) -> str:
+    by_name = {r["name"]: r for r in rows}
+    parts = []
+    for name in ("mu0", "q_eps_r", "gamma"):
+        r = by_name.get(name)
+        if r is None:
+            continue
+        unit = "" if r["unit"] == "–" else f" {r['unit']}"
+        interval = f"90%: {fmt(r['q05'])} to {fmt(r['q95'])}"
+        parts.append(f"{r['symbol']} = {fmt(r['median'])}{unit} ({interval})")
+    return "In one line: " + "; ".join(parts) + "." if parts else ""
+
+
+def _facts(ctx: ReportContext) -> list[str]:
+    """The likelihood, what was held fixed, εr, the sign convention and suspicious data."""
+    items = [
+        "likelihood: " + spec.describe()
+        for obs in ctx.likelihood.names()
+        if (spec := ctx.likelihood.get(obs)) is not None
+    ]
+    fixed = ctx.summary.get("fixed") or {}
+    if fixed:
+        items.append("held fixed: " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items()))
+    items.append(
+        "permittivity: "
+        + eps_r_statement(ctx.run.config, ctx.design.eps_r, ctx.paper_data)
+        + "; only q·εr is identifiable."
+    )
+    items.append(
+        "capacitance sign: the model's ΔC = C − C0 is negative (the gap widens under load); "
+        "tables and figures show the decrease C0 − C, a positive number."
+    )
+    d = ctx.dataset
+    for i in ctx.suspicious:
+        shallower = float(d.U[d.U < d.U[i]].max())
+        items.append(
+            f"data: the force at U = {d.U[i] * 1e6:g} µm ({d.F[i]:.4g} N) is below the force "
+            f"at {shallower * 1e6:g} µm ({float(d.F[d.U == shallower].mean()):.4g} N), though "
+            "force must grow with indentation; it is used as given (ringed in the figures)."
+        )
+    return items
+
+
+def headline(ctx: ReportContext) -> Section:
+    """Section 1: the headline table, in one line, and the facts a reader needs beside it."""
+    s = ctx.summary
+    section = Section("1. The calibrated sensor")
+    compared = "the paper's values and " if ctx.paper_data else ""
+    section.paragraph(
+        "Posterior medians and 90% credible intervals (5% and 95% quantiles) of every "
+        f"parameter, from {s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} "
+        f"draws (burn-in {s['burn_in']} steps, thinned by {s['thin']}), beside {compared}"
+        "the deterministic least-squares baseline (the paper's method: eq. 10 for "
+        "mu0 on the forces, eq. 12 for q·εr and γ on the capacitances). "
+        "'Set by' says whether the data or the prior determine the value "
+        "(prior-to-posterior contraction, section 4)."
+    )
+    rows = headline_rows(s, ctx.design.eps_r, ctx.fit, paper_data=ctx.paper_data)
+    columns = [
+        ("quantity", "symbol", str),
+        ("unit", "unit", str),
+        ("median", "median", num),
+        ("5%", "q05", num),
+        ("95%", "q95", num),
+        ("paper", "paper", num),
+        ("least squares", "least_squares", num),
+        ("set by", "set_by", str),
+        ("note", "note", str),
+    ]
+    csv_header = list(_CSV_HEADER)
+    if not ctx.paper_data:
+        columns = [c for c in columns if c[1] != "paper"]
+        csv_header.remove("paper")
+    section.paragraph(_one_line(rows))
+    ctx.table(
+        section,
+        "headline",
+        [c[0] for c in columns],
+        [[show(r[key]) for _, key, show in columns] for r in rows],
+        csv_header=csv_header,
+        csv_rows=[[r[k] for k in csv_header] for r in rows],
+        caption="Posterior median and 90% credible interval",
+    )
+    section.bullets(_facts(ctx))
+    return section
