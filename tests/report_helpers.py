@@ -1,18 +1,25 @@
-"""One small calibration run per test session, shared by the report and prediction tests.
+"""Small calibration runs per test session, shared by the report and prediction tests.
 
-The run is deliberately short (4 ensembles x 16 walkers x 1500 steps on Table 1): it
-takes seconds and does not converge (tau is about 70 steps, the rule needs the chain
+The runs are deliberately short (4 ensembles x 16 walkers x 1500 steps): they take
+seconds and do not converge (tau is about 70 steps, the rule needs the chain
 longer than 50 tau), which is what the report's NOT CONVERGED banner is for.
+:func:`small_run` fits Table 1; :func:`own_sensor_run` fits data simulated from the
+model for another sensor (D_e = 50 um, eight depths), as a user's own would be.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import html.parser
 from pathlib import Path
 
+import numpy as np
+
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER, SensorDesign
 from bayes_tactile.workflows.run import run
 
-from .calib_helpers import write_run
+from .calib_helpers import write_csv, write_run
 
 SMALL_SAMPLER = {
     "ensembles": 4,
@@ -36,6 +43,58 @@ def small_run(tmp_path_factory) -> Path:
         assert outcome.summary is not None
         _CACHE["small"] = outcome.directory
     return _CACHE["small"]
+
+
+#: The simulated sensor: the paper's geometry with a 50 um electrode gap, eps_r = 2.7.
+OWN_DESIGN_UM = {"D_e": 50.0, "eps_r": 2.7}
+#: The parameters and noise the own-sensor data are simulated with (SI).
+OWN_TRUTH = {"mu0": 180e3, "q": 0.3, "gamma": -0.1, "sigma_F": 0.05, "sigma_dC": 0.05e-15}
+#: Depths (um); the force at OWN_SUSPICIOUS_UM is set below the one before it, so
+#: the general check must find it (and only it).
+OWN_DEPTHS_UM = np.arange(20.0, 161.0, 20.0)
+OWN_SUSPICIOUS_UM = 100.0
+
+
+def own_design() -> SensorDesign:
+    """The simulated sensor's design (SI)."""
+    return dataclasses.replace(PAPER, D_e=OWN_DESIGN_UM["D_e"] * 1e-6, eps_r=OWN_DESIGN_UM["eps_r"])
+
+
+def own_sensor_data(directory: Path) -> Path:
+    """Write the simulated data set (seeded) and return its path."""
+    design = own_design()
+    U = OWN_DEPTHS_UM * 1e-6
+    rng = np.random.default_rng(50)
+    F = OWN_TRUTH["mu0"] * model.force_per_mu0(U, design)
+    dC = model.capacitance_change(U, OWN_TRUTH["q"], OWN_TRUTH["gamma"], design)
+    F = F + OWN_TRUTH["sigma_F"] * rng.standard_normal(U.size)
+    dC = dC + OWN_TRUTH["sigma_dC"] * rng.standard_normal(U.size)
+    i = int(np.flatnonzero(OWN_DEPTHS_UM == OWN_SUSPICIOUS_UM)[0])
+    F[i] = F[i - 1] - 0.1  # a force below the shallower one: a recording slip
+    return write_csv(directory, "own-50um", OWN_DEPTHS_UM, F, dC * 1e15)
+
+
+def own_sensor_run(tmp_path_factory) -> Path:
+    """Return the session's run on simulated data of another sensor, running it once."""
+    if "own" not in _CACHE:
+        root = tmp_path_factory.mktemp("own-run")
+        data = own_sensor_data(root)
+        config = write_run(
+            root,
+            name="own-sensor",
+            dataset=str(data),
+            sampler=SMALL_SAMPLER,
+            design={"base": "paper", "units": "um", **OWN_DESIGN_UM},
+            likelihood={
+                "observables": ["F", "dC"],
+                "F": {"family": "normal", "noise": "absolute", "sigma": "sampled"},
+                "dC": {"family": "normal", "noise": "absolute", "sigma": "sampled"},
+            },
+        )
+        outcome = run(config, out=root / "run", progress=False, command=["pytest"])
+        assert outcome.summary is not None
+        _CACHE["own"] = outcome.directory
+    return _CACHE["own"]
 
 
 class PageParser(html.parser.HTMLParser):
