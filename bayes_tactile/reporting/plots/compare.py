@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from bayes_tactile.reporting.plots.style import PALETTE, new_figure, styled
+from bayes_tactile.reporting.plots.style import PALETTE, contain_points, new_figure, styled
 
 __all__ = ["design_curves_figure", "metric_intervals_figure", "sweep_figure"]
 
@@ -65,10 +65,12 @@ def design_curves_figure(
                 F, mag * 1e15, "o", color=colour, mec="black", mew=0.6, ms=5, label=f"{label} data"
             )
     ax.set_xlabel("applied force F (N)")
-    ax.set_ylabel("capacitance decrease C0 - C (fF)")
+    ax.set_ylabel("capacitance decrease C0 \u2212 C (fF)")
     ax.set_title(f"Calibration curves by design, mode: {mode}")
     ax.set_xlim(F_grid[0], F_grid[-1])
     ax.set_ylim(bottom=0)
+    for F, mag in (data or {}).values():
+        contain_points(ax, F, mag * 1e15)  # a point beyond the bands stays in view
     ax.legend(fontsize=8, frameon=False, loc="upper left")
     return fig
 

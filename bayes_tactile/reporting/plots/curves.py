@@ -28,6 +28,7 @@ from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.plots.style import (
     MICRO,
     ROLE_COLORS,
+    contain_points,
     figure_legend,
     new_figure,
     styled,
@@ -196,24 +197,6 @@ def _finish(ax: Axes, xlabel: str, ylabel: str, title: str | None) -> None:
     )
 
 
-def _contain(ax: Axes, x: np.ndarray, y: np.ndarray, pad: float = 0.05) -> None:
-    """Widen the axes limits (never narrow them) so every finite point ``(x, y)`` is inside.
-
-    The padding is ``pad`` of the axis span, so a marker at the edge is not cut.
-    """
-    for values, get, put in ((x, ax.get_xlim, ax.set_xlim), (y, ax.get_ylim, ax.set_ylim)):
-        values = np.asarray(values, dtype=float)
-        values = values[np.isfinite(values)]
-        if values.size == 0:
-            continue
-        lo, hi = get()
-        span = max(hi, values.max()) - min(lo, values.min())
-        new_lo = min(lo, values.min() - pad * span) if values.min() <= lo else lo
-        new_hi = max(hi, values.max() + pad * span) if values.max() >= hi else hi
-        if (new_lo, new_hi) != (lo, hi):
-            put(new_lo, new_hi)
-
-
 def _reference_line(
     ax: Axes, reference: tuple[np.ndarray, np.ndarray] | None, label: str | None
 ) -> None:
@@ -299,7 +282,7 @@ def dC_force_bands(
     _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
     ax.set_xlim(0.0, F_hi * 1.02)
     if dataset is not None:
-        _contain(ax, x, y)
+        contain_points(ax, x, y)
         _mark_extrapolation(ax, float(np.max(x)))
     return fig
 
@@ -333,7 +316,7 @@ def _displacement_figure(
     ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL
     _finish(ax, DISPLACEMENT_LABEL, ylabel, title)
     if dataset is not None:
-        _contain(ax, xd, yd)
+        contain_points(ax, xd, yd)
         _mark_extrapolation(ax, float(np.max(xd)))
     return fig
 

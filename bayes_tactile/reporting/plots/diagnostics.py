@@ -140,13 +140,13 @@ def trace_plot(
     return fig
 
 
-@styled
 def _minor_label(value: float, _position: int) -> str:
     """Label the minor ticks 2, 3, 5 of each decade (and their multiples), not the rest."""
     mantissa = value / 10 ** np.floor(np.log10(value))
     return f"{value:g}" if round(mantissa) in (2, 3, 5) else ""
 
 
+@styled
 def tau_plot(
     N: np.ndarray,
     tau: np.ndarray,

@@ -17,6 +17,7 @@ from typing import Any, TypeVar
 import matplotlib as mpl
 import numpy as np
 from matplotlib import cycler
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "parameter_symbol",
     "tint",
     "figure_legend",
+    "contain_points",
     "MICRO",
 ]
 
@@ -207,3 +209,21 @@ def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None
         fig.legend(list(handles.values()), list(handles), loc="outside upper center", **options)
     else:
         np.atleast_1d(axes).ravel()[0].legend(list(handles.values()), list(handles), **options)
+
+
+def contain_points(ax: Axes, x: np.ndarray, y: np.ndarray, pad: float = 0.05) -> None:
+    """Widen the axes limits (never narrow them) so every finite point ``(x, y)`` is inside.
+
+    The padding is ``pad`` of the axis span, so a marker at the edge is not cut.
+    """
+    for values, get, put in ((x, ax.get_xlim, ax.set_xlim), (y, ax.get_ylim, ax.set_ylim)):
+        values = np.asarray(values, dtype=float)
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            continue
+        lo, hi = get()
+        span = max(hi, values.max()) - min(lo, values.min())
+        new_lo = min(lo, values.min() - pad * span) if values.min() <= lo else lo
+        new_hi = max(hi, values.max() + pad * span) if values.max() >= hi else hi
+        if (new_lo, new_hi) != (lo, hi):
+            put(new_lo, new_hi)

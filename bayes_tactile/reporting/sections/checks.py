@@ -163,8 +163,8 @@ def _observation_table(
     section.paragraph(
         "Per observation: the residual, the 90% interval of a new observation, the two-sided "
         "posterior predictive tail probability 2 min(P(y_rep ≤ y), P(y_rep ≥ y)) "
-        f"(marked below 0.05; with {len(checks)} values, about {0.1 * len(checks):.2g} below "
-        "0.1 are expected by chance), and the Pareto k of PSIS-LOO (Vehtari, Gelman & Gabry "
+        f"(marked below 0.05; of {len(checks)} values, about {0.1 * len(checks):.2g} fall "
+        "below 0.1 by chance alone), and the Pareto k of PSIS-LOO (Vehtari, Gelman & Gabry "
         f"2017) in ArviZ's categories: above {threshold:.2f} ('bad') the observation is so "
         "influential that leaving it out changes the posterior more than importance sampling "
         "can follow, and its leave-one-out estimate is unreliable. Capacitance in the decrease "
@@ -287,8 +287,7 @@ def _loo_table(
             for (o, i), k in zip(r.observations, r.pareto_k, strict=True)
             if np.isfinite(k) and k > threshold
         ]
-        if flagged:
-            flagged_any.append(f"{r.label}: " + ", ".join(flagged))
+        flagged_any += [f for f in flagged if f not in flagged_any]
         text = ", ".join(f"{n} {c}" for c, n in counts.items() if n)
         rows.append(
             [
@@ -325,7 +324,7 @@ def _loo_table(
     if flagged_any:
         section.banner(
             "Some leave-one-out estimates are unreliable (Pareto k above "
-            f"{threshold:.2f}): " + "; ".join(flagged_any) + ". The elpd rows that contain them "
+            f"{threshold:.2f}): " + ", ".join(flagged_any) + ". The elpd rows that contain them "
             "are approximate; the fit itself is not affected.",
             title="PARETO K WARNING",
             level="warning",

@@ -132,7 +132,7 @@ def eps_r_statement(config: Mapping[str, Any], eps_r: float, paper_data: bool) -
     if paper_data:
         return f"εr = {eps_r:g}, assumed (not given in the paper; docs/paper.md §5)"
     source = _find_key(config, "eps_r_source")
-    where = f"source: {source}" if source else "no source stated in the run's sensor design"
+    where = f"source: {source}" if source else "no source stated"
     return f"εr = {eps_r:g} as set in the run's sensor design ({where})"
 
 

@@ -15,7 +15,7 @@ from scipy import stats
 
 from bayes_tactile.physics import model, paper
 from bayes_tactile.predict import core as predict
-from bayes_tactile.reporting.html import Mark, Section
+from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, um
 
 __all__ = ["READ_BACK_DRAWS", "paper_label", "curves"]
@@ -213,7 +213,7 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
                 num(F, 5),
                 num(pred.median),
                 f"{fmt(pred.lower)} – {fmt(pred.upper)}",
-                Mark(inside, "inside" if inside else "outside"),
+                "inside" if inside else "outside",
             ]
         )
         csv_rows.append([um(d.U[i]), -dC * 1e15, F, pred.median, pred.lower, pred.upper, inside])
@@ -232,7 +232,8 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
         "same displacement. The readings are part of the calibration data, so this is a "
         f"consistency check, not a validation. {n_in} of {n} measured forces lie inside their "
         f"90% interval; a correct model puts {lo} to {hi} inside (the central 95% of a "
-        f"binomial({n}, 0.9) count). 'outside' marks a point, not a failed calibration."
+        f"binomial({n}, 0.9) count; about {0.1 * n:.2g} outside on average): a point "
+        "outside is worth a look, not a failed calibration."
     )
     ctx.table(
         section,

@@ -67,8 +67,9 @@ def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool)
     if name == "mu0" and paper_data:
         return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED / 1e3:.2f} kPa"
     if name == "q":
-        where = "not given in the paper" if paper_data else "the run's value"
-        return f"for the assumed εr = {eps_r:g} ({where}); the data fix q·εr"
+        if paper_data:
+            return f"for the assumed εr = {eps_r:g} (not given in the paper); the data fix q·εr"
+        return f"for the run's εr = {eps_r:g}; the data fix q·εr"
     if name == "q_eps_r" and paper_data:
         return f"paper: its q times εr = {eps_r:g}"
     if name.startswith("sigma_"):
@@ -229,7 +230,7 @@ def headline(ctx: ReportContext) -> Section:
         f"parameter, from {s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} "
         f"draws (burn-in {s['burn_in']} steps, thinned by {s['thin']}), beside {compared}"
         "the deterministic least-squares baseline (the paper's method: eq. 10 for "
-        "mu0 on the forces, eq. 12 for q·εr and γ on the capacitances). "
+        "μ0 on the forces, eq. 12 for q·εr and γ on the capacitances). "
         "'Set by' says whether the data or the prior determine the value "
         "(prior-to-posterior contraction, section 4)."
     )
@@ -260,4 +261,22 @@ def headline(ctx: ReportContext) -> Section:
         caption="Posterior median and 90% credible interval",
     )
     section.bullets(_facts(ctx))
+    _sensor_table(ctx, section)
     return section
+
+
+def _sensor_table(ctx: ReportContext, section: Section) -> None:
+    """The sensor geometry the run used, in micrometres (config.json holds it in metres)."""
+    fields = ctx.design.to_dict()
+    eps_r = fields.pop("eps_r")
+    rows = [[name, num(value * 1e6, 6), "µm"] for name, value in fields.items()]
+    rows.append(["eps_r", num(eps_r, 6), "–"])
+    ctx.table(
+        section,
+        "sensor",
+        ["quantity", "value", "unit"],
+        rows,
+        csv_header=["name", "value", "unit"],
+        csv_rows=[[n, v * 1e6, "um"] for n, v in fields.items()] + [["eps_r", eps_r, "1"]],
+        caption="Sensor geometry",
+    )
