@@ -135,7 +135,7 @@ def test_no_import_cycle():
         colour[node] = 1
         for nxt in sorted(edges[node]):
             if colour.get(nxt) == 1:
-                cycles.append(" -> ".join([*stack[stack.index(nxt):], nxt]))
+                cycles.append(" -> ".join([*stack[stack.index(nxt) :], nxt]))
             elif nxt not in colour:
                 visit(nxt, [*stack, nxt])
         colour[node] = 2
@@ -156,7 +156,7 @@ def test_no_private_name_crosses_modules():
 
 
 def _long_functions():
-    for module, (path, tree) in MODULES.items():
+    for module, (_path, tree) in MODULES.items():
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 length = node.end_lineno - node.lineno + 1
@@ -182,5 +182,7 @@ def test_module_size_or_a_stated_reason(module):
 
 def test_the_graph_sees_known_edges():
     # The test reads real imports: the model depends on the design, the CLI on the run.
-    assert any(t == "bayes_tactile.physics.design" for t, _, _ in GRAPH["bayes_tactile.physics.model"])
+    assert any(
+        t == "bayes_tactile.physics.design" for t, _, _ in GRAPH["bayes_tactile.physics.model"]
+    )
     assert GRAPH["bayes_tactile.cli.app"], "the CLI imports nothing?"
