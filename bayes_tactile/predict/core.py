@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
 from bayes_tactile.inference.noise import (
+    OBSERVABLES,
     NoiseModel,
     noise_parameters,
     observation_noise,
