@@ -539,12 +539,26 @@ def test_a_run_that_fails_before_its_first_checkpoint_puts_a_forced_result_back(
     run(run_file, out=directory)
     before = tree(tmp_path)
 
+    from bayes_tactile.io.errors import UserError
+
+    class StartError(UserError, RuntimeError):
+        pass
+
     def fail(*args, **kwargs):
-        raise RuntimeError("the MAP search found no finite start")
+        raise StartError("the MAP search found no finite start")
 
     monkeypatch.setattr(runner, "run_ensembles", fail)
     assert cli_run(run_file, directory, "--force") == 2
     assert one_line(capsys.readouterr().err).endswith("the MAP search found no finite start")
+    assert tree(tmp_path) == before
+
+    # A bug (any other exception) is exit 1 with its traceback, and the result is back too.
+    def bug(*args, **kwargs):
+        raise RuntimeError("an internal error")
+
+    monkeypatch.setattr(runner, "run_ensembles", bug)
+    assert cli_run(run_file, directory, "--force") == 1
+    assert "Traceback" in capsys.readouterr().err
     assert tree(tmp_path) == before
 
 

@@ -9,8 +9,6 @@ import argparse
 import sys
 from typing import Any
 
-from bayes_tactile.workflows.campaign import member_status, run_campaign
-
 __all__ = ["positive_int", "add_executor_arguments", "register"]
 
 
@@ -44,6 +42,8 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
     """Run the campaign; exit status 1 if a member failed."""
+    from bayes_tactile.workflows.campaign import member_status, run_campaign
+
     result = run_campaign(
         args.config,
         out=args.out,

@@ -6,14 +6,15 @@ import argparse
 from typing import Any
 
 from bayes_tactile.cli.campaign import add_executor_arguments, positive_int
-from bayes_tactile.workflows.sbc import run_sbc
-from bayes_tactile.workflows.sbc.outputs import verdict_text
 
 __all__ = ["register"]
 
 
 def _cmd_sbc(args: argparse.Namespace) -> int:
     """Run the SBC; exit status 0 only when complete and calibrated."""
+    from bayes_tactile.workflows.sbc import run_sbc
+    from bayes_tactile.workflows.sbc.outputs import verdict_text
+
     command = ["bayes-tactile", "sbc", args.config]
     for flag, value in (
         ("--replicates", args.replicates),

@@ -396,6 +396,14 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
     return RunOutcome(directory, summary["status"], summary, None, [])
 
 
+def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
+    if "dask" not in sys.modules:
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
 def _write_netcdf(idata, path: Path) -> None:
     """Write ``idata`` as netCDF4 (ArviZ's groups, zlib as ``InferenceData.to_netcdf``).
 
@@ -417,7 +425,11 @@ def _write_netcdf(idata, path: Path) -> None:
         if node.has_data
     }
     buf = io.BytesIO()
-    tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
+    # Inside a Dask worker xarray would take a distributed lock named by the target,
+    # which an in-memory buffer cannot be; nothing here is a dask array, so the
+    # synchronous scheduler (a local lock) is exact.
+    with _synchronous_dask():
+        tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(buf.getbuffer())
 
