@@ -117,13 +117,14 @@ BAD_DATA = {
     "missing columns": ("U [um]\n30\n60\n", ["line 1", "need at least one of the columns F, dC"]),
     "renamed column": (
         "U [um],Force [N]\n30,0.9\n",
-        ["line 1", "unknown column 'Force'", "allowed: ['F', 'U', 'dC']"],
+        ["line 1", "unknown column 'Force'", "allowed: ['C', 'F', 'U', 'dC'] with a unit"],
     ),
     "missing unit": ("U,F [N]\n30,0.9\n", ["line 1", "must be 'NAME [UNIT]'"]),
     "unknown unit": ("U [inch],F [N]\n30,0.9\n", ["line 1", "unknown unit 'inch' for U", "'um'"]),
     "micrometres written as metres": (
         "U [m],F [N]\n30,0.9\n60,1.7\n",
-        ["data row 1", "outside the model's domain", "check the unit in the U column's header"],
+        # The value as written and in the file's unit (issue 13), not 3e-05 m.
+        ["line 2: U = 30 m is outside the model's domain", "check the unit in the U column's"],
     ),
     "NaN": ("U [um],F [N]\n30,0.9\n60,NaN\n", ["line 3", "F = 'NaN' is not a finite number"]),
     "infinity": ("U [um],F [N]\n30,inf\n", ["line 2", "F = 'inf' is not a finite number"]),
@@ -138,13 +139,17 @@ BAD_DATA = {
     "full-width digits": ("U [um],F [N]\n\uff13\uff10,0.9\n", ["line 2", "is not a number"]),
     "decimal comma": ("U [um],F [N]\n30,0,9\n", ["line 2", "3 values, expected 2 (U, F)"]),
     "semicolons": ("U [um];F [N]\n30;0.9\n", ["line 1", "columns are separated by commas"]),
-    "duplicated displacement": (
-        "U [um],F [N]\n30,0.9\n30,1.0\n",
-        ["line 3", "does not exceed the previous", "(no duplicates)"],
-    ),
     "decreasing displacement": (
         "U [um],F [N]\n30,0.9\n90,1.6\n60,1.7\n",
-        ["line 4", "must be strictly increasing"],
+        ["line 4: U = 60 um is below the previous 90 um (line 3)", "must not decrease"],
+    ),
+    "negative force": ("U [um],F [N]\n30,0.9\n60,-1.7\n", ["line 3: F = -1.7 N;"]),
+    "wrong dC sign convention": (
+        "# dC_convention: C - C0\nU [um],dC [fF]\n30,1.37\n60,2.5\n",
+        [
+            "line 1: '# dC_convention: C - C0' makes C - C0 positive at 2 of 2 points",
+            "write '# dC_convention: C0 - C'",
+        ],
     ),
     "negative displacement": ("U [um],F [N]\n-30,0.9\n", ["line 2", "must be positive"]),
     "dC without its sign convention": (
@@ -443,7 +448,7 @@ BAD_RUNS = {
     ),
     "description not a string": (
         run_toml(extra="").replace('name = "bad-input"', 'name = "bad-input"\ndescription = 3'),
-        ["description must be a string"],
+        ["description = 3: must be a string"],
     ),
     "unknown design key": (
         run_toml(extra="[design]\nD_q = 3\n"),
@@ -477,7 +482,7 @@ def test_run_file_not_utf8_too_large_missing_or_a_directory(inputs, capsys):
         fh.truncate(2_000_000)
     expect(
         refused(["run", run_file], inputs, capsys),
-        f"{run_file}: file is 2000000 bytes; run files are limited to",
+        f"{run_file}: larger than 1000000 bytes; a run file is limited to 1000000",
     )
     expect(
         refused(["run", inputs / "absent.toml"], inputs, capsys),

@@ -152,7 +152,12 @@ def test_prior_recovery_with_likelihood_off(tmp_path):
     p_values = []
     rng = np.random.default_rng(11)
     for name in SHIPPED:
-        cfg = write_run(tmp_path, name=f"prior-{name}", prior=name, likelihood={"observables": []})
+        cfg = write_run(
+            tmp_path,
+            name=f"prior-{name}",
+            prior=name,
+            likelihood={"observables": [], "prior_only": True},
+        )
         outcome = run(cfg)
         assert outcome.summary["converged"], name
         post = posterior(outcome).posterior

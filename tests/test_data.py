@@ -115,8 +115,10 @@ def test_comments_blank_lines_and_spaces(tmp_path):
 def test_dataset_from_arrays_checks_like_the_loader():
     ds = dataset_from_arrays([1e-5, 2e-5], F=[0.1, 0.2], name="syn")
     assert ds.source == "arrays:syn" and ds.observables() == ("F",)
-    with pytest.raises(DataError, match=r"syn: row 2: U = 1e-05 m does not exceed"):
-        dataset_from_arrays([1e-5, 1e-5], F=[0.1, 0.2], name="syn")
+    # Repeats and several tests' displacements (unordered) are accepted from arrays.
+    assert dataset_from_arrays([2e-5, 1e-5, 1e-5], F=[0.2, 0.1, 0.1], name="syn").n == 3
+    with pytest.raises(DataError, match=r"syn: row 2: U = 0.0 m; displacements must be positive"):
+        dataset_from_arrays([1e-5, 0.0], F=[0.1, 0.2], name="syn")
     with pytest.raises(DataError, match=r"column F has shape \(1,\), expected \(2,\)"):
         dataset_from_arrays([1e-5, 2e-5], F=[0.1], name="syn")
     with pytest.raises(DataError, match=r"row 1: dC = nan is not a finite number"):
@@ -139,24 +141,43 @@ MALFORMED = {
     "text in a number": ("# c\nU [um],F [N]\n30,0.9\n60,heavy\n", 4, "F = 'heavy' is not a number"),
     "NaN": ("U [um],F [N]\n30,nan\n", 2, "F = 'nan' is not a finite number"),
     "infinity": ("U [um],F [N]\n30,0.9\ninf,1.7\n", 3, "U = 'inf' is not a finite number"),
-    "non-increasing U": (
+    "decreasing U": (
         "# c\nU [um],F [N]\n30,0.9\n\n60,1.7\n45,2.0\n",
         6,
-        # Values are reported in SI, as the loader converted them (45 * 1e-6, 60 * 1e-6).
-        f"U = {45 * 1e-6!r} m does not exceed the previous {60 * 1e-6!r} m; displacements"
-        " must be strictly increasing",
+        # The values as written, in the file's unit (not 4.4999999999999996e-05 m).
+        "U = 45 um is below the previous 60 um (line 5); loading displacements must not "
+        "decrease (repeated depths are fine): mark an unloading branch with a 'direction' column",
     ),
-    "duplicate U": (
-        "U [um],F [N]\n30,0.9\n30,1.0\n",
-        3,
-        "(no duplicates)",
+    "decreasing U within a test": (
+        "test,U [um],F [N]\n1,30,0.9\n2,20,0.5\n1,60,1.7\n1,45,2.0\n",
+        5,
+        "U = 45 um is below the previous 60 um (line 4) of test 1; loading",
+    ),
+    "unloading U that rises": (
+        "U [um],F [N],direction\n30,0.9,loading\n60,1.7,unloading\n90,1.6,unloading\n",
+        4,
+        "U = 90 um exceeds the previous 60 um (line 3) of the unloading rows",
+    ),
+    "negative force": ("U [um],F [mN]\n30,900\n60,-3.5\n", 3, "F = -3.5 mN; a contact force"),
+    "negative capacitance": (
+        "U [um],C [pF]\n0,-1.2\n30,1.0\n",
+        2,
+        "C = -1.2 pF; an absolute capacitance is positive",
+    ),
+    "unknown direction": ("U [um],F [N],direction\n30,0.9,up\n", 2, "direction = 'up'"),
+    "non-integer test": ("U [um],F [N],test\n30,0.9,A\n", 2, "test = 'A'; a test label"),
+    "label with a unit": ("U [um],F [N],test [1]\n30,0.9,1\n", 1, "'test' has no unit"),
+    "dC and C": (
+        "U [um],dC [fF],C [pF]\n30,0.9,1\n",
+        1,
+        "give either the capacitance change dC or the absolute capacitance C",
     ),
     "non-positive U": (
         "U [um],F [N]\n\n# c\n-30,0.9\n30,1.0\n",
         4,
         "displacements must be positive",
     ),
-    "zero U": ("U [um],F [N]\n0,0.9\n", 2, "U = 0.0 m; displacements must be positive"),
+    "zero U": ("U [um],F [N]\n0,0.9\n", 2, "U = 0 um; displacements must be positive"),
     "wrong number of values": (
         _CONV + "U [um],F [N],dC [fF]\n30,0.9,1.3\n60,1.7\n",
         4,
@@ -294,7 +315,7 @@ def _load_or_data_error(path):
         return
     # Whatever is accepted satisfies the documented invariants.
     assert ds.n >= 1 and ds.U.shape == (ds.n,)
-    assert np.all(np.isfinite(ds.U)) and np.all(ds.U > 0) and np.all(np.diff(ds.U) > 0)
+    assert np.all(np.isfinite(ds.U)) and np.all(ds.U > 0) and np.all(np.diff(ds.U) >= 0)
     assert ds.observables()
 
 

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 
+from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import (
     PAPER,
     DesignError,
     SensorDesign,
     design_from_mapping,
     load_design,
+    load_sensor,
 )
 
 FIELDS = [field.name for field in dataclasses.fields(SensorDesign)]
@@ -165,11 +168,13 @@ def test_unknown_key_refused_naming_file_and_key(tmp_path):
     [
         ('units = "inch"\n', "design.units = 'inch'"),
         ('base = "other"\n', "design.base = 'other'"),
-        ('H = "1000"\n', "design.H = '1000': must be a number"),
-        ("H = true\n", "design.H = True: must be a number"),
+        ('units = "um"\nH = "1000"\n', "design.H = '1000': must be a number"),
+        ('units = "um"\nH = true\n', "design.H = True: must be a number"),
+        ("H = 1000\n", "design.units is missing"),
         ('units = "um"\nS_b = 950\n', "S_b + T_e < H"),
-        # The message shows the value in SI after conversion (-5 um -> about -5e-06 m).
-        ('units = "um"\nD_e = -5\n', "SensorDesign.D_e = -4.99"),
+        # The value as written, in the file's unit (not -4.999999999999999e-06 m).
+        ('units = "um"\nD_e = -5\n', "design.D_e = -5 um"),
+        ('units = "um"\nS_b = 950\n', "S_b + T_e = 1050 um: the electrode must lie inside"),
         ('units = "um"\nD_e = -5\n', "must be positive and finite"),
     ],
 )
@@ -198,3 +203,71 @@ def test_design_from_mapping_source_in_messages():
     expected = r"^cfg\.toml \[sensor\]: unknown design key\(s\) \['x'\]"
     with pytest.raises(DesignError, match=expected):
         design_from_mapping({"x": 1.0}, source="cfg.toml [sensor]")
+
+
+# ---------------------------------------------------------------------------
+# Sensor files (sensors/*.toml) and plausibility (issue 13)
+# ---------------------------------------------------------------------------
+
+SENSORS = Path(__file__).resolve().parents[1] / "sensors"
+
+
+def test_shipped_paper_sensor_file_is_exactly_the_paper_design():
+    spec = load_sensor(SENSORS / "paper-20um.toml")
+    # Bit for bit (value / 1e6, as PAPER is built): the paper run's chain cannot move.
+    assert spec.design == PAPER
+    assert spec.units == "um" and spec.name == "paper-20um"
+    assert "docs/paper.md" in spec.eps_r_source
+    assert load_design(SENSORS / "paper-20um.toml") == PAPER
+
+
+def _sensor_text(**changes):
+    fields = {"units": '"um"', **{k: repr(v) for k, v in paper.GEOMETRY_UM.items()}}
+    fields.update({"eps_r": "2.5", "eps_r_source": '"datasheet"'})
+    fields.update(changes)
+    return "[sensor]\n" + "".join(f"{k} = {v}\n" for k, v in fields.items() if v is not None)
+
+
+@pytest.mark.parametrize(
+    ("changes", "fragment"),
+    [
+        ({"units": None}, "missing key(s) ['units']"),
+        ({"D_e": None}, "missing key(s) ['D_e']"),
+        ({"eps_r_source": None}, "missing key(s) ['eps_r_source']"),
+        ({"units": '"inch"'}, "sensor.units = 'inch': must be one of"),
+        # The 1.2 km sensor of the issue: lengths in um read as metres.
+        ({"units": '"m"'}, "H = 1000 m: outside the plausible 1 um to 10 cm"),
+        ({"D_e": "0.5"}, "D_e = 0.5 um: outside the plausible 1 um to 10 cm"),
+        ({"D_e": "400"}, "D_e = 400 um: the electrode-pillar gap must be well below"),
+        ({"w_e": "4000"}, "w_e = 4000 um: the electrode must lie under the punch"),
+        ({"D_p": "2990"}, "D_p / 2 + D_e = 1515 um: the electrode must sit under the punch"),
+        ({"eps_r": "0.9"}, "eps_r = 0.9: a dielectric has eps_r >= 1"),
+        ({"eps_r": "250"}, "eps_r = 250: a relative permittivity"),
+        ({"gap": "20"}, "unknown key(s) ['gap']"),
+    ],
+)
+def test_sensor_file_refusals_in_the_files_unit(tmp_path, changes, fragment):
+    path = tmp_path / "mine.toml"
+    path.write_text(_sensor_text(**changes), encoding="utf-8")
+    with pytest.raises(DesignError) as info:
+        load_sensor(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: "), message
+    assert fragment in message, message
+    assert "e-0" not in message  # never an SI float with rounding noise
+
+
+def test_sensor_file_in_millimetres(tmp_path):
+    geometry = {k: repr(v / 1000) for k, v in paper.GEOMETRY_UM.items()}
+    path = tmp_path / "mm.toml"
+    path.write_text(_sensor_text(units='"mm"', **geometry), encoding="utf-8")
+    design = load_sensor(path).design
+    for name, value in paper.GEOMETRY_UM.items():
+        assert math.isclose(getattr(design, name), value * 1e-6, rel_tol=4e-16), name
+
+
+def test_sensor_file_is_read_bounded(tmp_path):
+    with pytest.raises(DesignError, match="not a regular file"):
+        load_sensor("/dev/zero")
+    with pytest.raises(DesignError, match="sensor file not found"):
+        load_sensor(tmp_path / "absent.toml")

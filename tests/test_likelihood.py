@@ -82,9 +82,20 @@ def test_parse_fixed_sigma_units_and_sampled_nu():
     assert cfg.sampled_parameters() == ("sigma_dC_rel", "nu_dC")
 
 
-def test_observables_off():
-    cfg = likelihood_from_mapping({"observables": []}, source="run.toml")
+def test_observables_off_only_on_purpose():
+    # Issue 13: observables = [] silently fitted the prior; now it needs prior_only.
+    with pytest.raises(LikelihoodError, match=r"run.toml: likelihood.observables = \[\]: a run"):
+        likelihood_from_mapping({"observables": []}, source="run.toml")
+    cfg = likelihood_from_mapping({"observables": [], "prior_only": True}, source="run.toml")
     assert cfg.names() == () and cfg.sampled_parameters() == ()
+    with pytest.raises(LikelihoodError, match="prior_only = true with observables"):
+        likelihood_from_mapping({"observables": ["F"], "prior_only": True}, source="run.toml")
+
+
+def test_fixed_sigma_refused_in_the_users_unit():
+    table = {"F": {"sigma": -30, "sigma_unit": "mN"}}
+    with pytest.raises(LikelihoodError, match=r"likelihood.F.sigma = -30 mN: a fixed noise"):
+        likelihood_from_mapping(table, source="run.toml")
 
 
 @pytest.mark.parametrize(

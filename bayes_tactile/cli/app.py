@@ -33,14 +33,14 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from bayes_tactile.data.dataset import check_domain, load_dataset
+    from bayes_tactile.data.dataset import check_against_design, load_dataset
     from bayes_tactile.inference.baseline import fit_baseline
     from bayes_tactile.physics import paper
     from bayes_tactile.physics.design import PAPER, load_design
 
     dataset = load_dataset(args.data)
     design = load_design(args.design) if args.design else PAPER
-    check_domain(dataset, design.H)
+    check_against_design(dataset, design)
     fit = fit_baseline(dataset, design)
     if args.json:
         print(json.dumps(fit.to_dict(), indent=2))
@@ -77,8 +77,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from bayes_tactile.workflows.echo import echo_run_file
     from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 
+    print(echo_run_file(args.config), flush=True)  # refuses bad input before anything runs
     try:
         # --no-progress turns the bar off; without it the run file's setting holds.
         outcome = run(

@@ -1,7 +1,7 @@
-"""Measured datasets: displacement, force and capacitance change, in SI units.
+"""Measured datasets: displacement, force and capacitance, as a lab records them.
 
 A dataset is a CSV file with a ``#`` metadata block and a header naming each
-column's unit, for example::
+column's unit, for example (the paper's Table 1)::
 
     # name: paper-table1
     # source: Kalayeh & Charalambides 2018, Table 1
@@ -9,15 +9,40 @@ column's unit, for example::
     U [um],F [N],dC [fF]
     30,0.9021,1.3710
 
-``U`` is required and must be positive and strictly increasing; at least one of
-``F`` and ``dC`` must be present. A ``dC`` column needs ``dC_convention`` in the
-metadata, either ``C - C0`` or ``C0 - C``; the loader converts to ``C - C0``, the
-sign of eq. 12, so the model and the data are compared like with like. Published
-values are never corrected: a suspicious point is the analysis' business.
+Measured columns (``NAME [UNIT]``):
+
+* ``U`` (``m``, ``mm``, ``um``), required: punch displacement, positive;
+* ``F`` (``N``, ``mN``): contact force, not negative;
+* ``dC`` (``F``, ``pF``, ``fF``): capacitance change, with ``# dC_convention:``
+  ``C - C0`` or ``C0 - C`` in the metadata; the loader converts to ``C - C0``, the
+  sign of eq. 12, so the model and the data are compared like with like;
+* ``C`` (``F``, ``nF``, ``pF``, ``fF``): absolute capacitance as an LCR meter
+  exports it, instead of ``dC``. Each test needs a zero-displacement reading
+  (a loading row with ``U = 0``): its value (the mean of several) is that test's
+  baseline ``C0``, and ``dC = C - C0`` is what is fitted; the zero rows themselves
+  are not fitted (the model says nothing at ``U = 0``).
+
+At least one of ``F`` and a capacitance column must be present. Label columns
+(no unit), all optional:
+
+* ``test``: a positive integer naming the test (a mounting of the sensor; each has
+  its own baseline ``C0``);
+* ``repeat``: a positive integer naming a loading cycle within a test;
+* ``direction``: ``loading`` or ``unloading``. The fit uses the loading rows only
+  (the model has no hysteresis); the unloading rows are kept in
+  :attr:`Dataset.unloading` for a report to show beside them.
+
+Repeated depths are allowed and every row is an independent observation in the
+likelihood, never averaged. Within one test and repeat the loading rows must not
+decrease in ``U`` and the unloading rows must not increase: a decrease in a file
+without a ``direction`` column is an unmarked unloading branch or a new cycle, and
+is refused with that hint rather than fitted as loading.
 
 Numbers are plain ASCII decimals (``30``, ``0.9021``, ``1e-6``): Python's ``float``
 would also read ``1_0`` as 10 and non-ASCII digits, which in a measurement file are
-typing errors. A UTF-8 byte-order mark (a spreadsheet's export) is ignored.
+typing errors. A UTF-8 byte-order mark (a spreadsheet's export) is ignored. Every
+refusal names the file, the line and the value as written, in the file's unit.
+Published values are never corrected: a suspicious point is the analysis' business.
 """
 
 from __future__ import annotations
@@ -25,14 +50,18 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
-import io
 import math
 import re
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.toml import read_bounded
+from bayes_tactile.physics import model
 
 __all__ = [
     "Dataset",
@@ -40,17 +69,25 @@ __all__ = [
     "load_dataset",
     "dataset_from_arrays",
     "check_domain",
+    "check_sign",
+    "check_against_design",
     "BUILTIN_DATASETS",
+    "LABEL_COLUMNS",
 ]
 
 #: Datasets shipped inside the package, by name.
 BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
 
+# One multiplication by the scale per value (Table 1's U = 30 * 1e-6 exactly as before).
 _UNITS = {
     "U": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
     "F": {"N": 1.0, "mN": 1e-3},
     "dC": {"F": 1.0, "pF": 1e-12, "fF": 1e-15},
+    "C": {"F": 1.0, "nF": 1e-9, "pF": 1e-12, "fF": 1e-15},
 }
+#: Columns without a unit: which test, which loading cycle, which branch.
+LABEL_COLUMNS = ("test", "repeat", "direction")
+_DIRECTIONS = ("loading", "unloading")
 _CONVENTIONS = {"C - C0": 1.0, "C0 - C": -1.0}
 _HEADER = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
 # A decimal number in ASCII, as a CSV holds it. Python's float() also takes "1_000",
@@ -58,33 +95,51 @@ _HEADER = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
 # measurement file should not.
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_LABEL_NUMBER = re.compile(r"[1-9][0-9]{0,8}")
 #: Refuse files that cannot be a table of measurements (protects memory).
 MAX_BYTES = 50_000_000
 
 
-class DataError(ValueError):
-    """A data file that cannot be trusted: the message names the file, the row and the reason."""
+class DataError(UserError, ValueError):
+    """A data file that cannot be trusted: the message names the file, the line and the reason."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Measurements in SI units.
+    """Measurements in SI units: the rows the fit uses, and what the file said around them.
 
     Attributes
     ----------
     name : str
     U : ndarray, shape (n,), metres
-        Punch displacements, positive, strictly increasing.
+        Punch displacements of the fitted (loading, ``U > 0``) rows, positive;
+        repeated depths allowed, in file order.
     F : ndarray, shape (n,), newtons, or None
         Contact force, positive in compression.
     dC : ndarray, shape (n,), farads, or None
-        Capacitance change ``C - C0`` (eq. 12's sign, negative for this sensor).
+        Capacitance change ``C - C0`` (eq. 12's sign, negative for this sensor); for
+        an absolute ``C`` column, ``C`` minus the test's zero-displacement reading.
     metadata : dict
         The file's ``#`` block (source, conventions, notes).
     source : str
         Where the data came from (a path or ``builtin:NAME``).
     sha256 : str
         Hash of the file's bytes (reproducibility).
+    test, repeat : ndarray of int, shape (n,), or None
+        The label columns of the fitted rows (None: the file has no such column).
+    lines : tuple of int, length n, or None
+        File line of each fitted row (None for arrays), for messages.
+    units : dict
+        Each column's unit as the file wrote it (``{"U": "um", "C": "pF"}``).
+    capacitance : {"dC", "C", None}
+        Which capacitance column the file had.
+    baseline : dict or None
+        ``{test: C0}`` in farads, the zero-displacement readings subtracted from an
+        absolute ``C`` column (None otherwise); test 1 when there is no test column.
+    unloading : Dataset or None
+        The unloading rows (``direction = unloading``, ``U > 0``), for reports only.
+    metadata_lines : dict
+        File line of each metadata key (a message can point at ``dC_convention``).
     """
 
     name: str
@@ -94,15 +149,41 @@ class Dataset:
     metadata: dict[str, str]
     source: str
     sha256: str
+    test: NDArray[np.int64] | None = None
+    repeat: NDArray[np.int64] | None = None
+    lines: tuple[int, ...] | None = None
+    units: dict[str, str] = dataclasses.field(default_factory=dict)
+    capacitance: str | None = None
+    baseline: dict[int, float] | None = None
+    unloading: Dataset | None = None
+    metadata_lines: dict[str, int] = dataclasses.field(default_factory=dict)
 
     @property
     def n(self) -> int:
-        """Number of displacements."""
+        """Number of fitted observations (rows)."""
         return int(self.U.size)
+
+    @property
+    def n_tests(self) -> int:
+        """Number of distinct tests (1 without a ``test`` column)."""
+        return 1 if self.test is None else int(np.unique(self.test).size)
 
     def observables(self) -> tuple[str, ...]:
         """The observables present, from ``("F", "dC")``."""
         return tuple(name for name in ("F", "dC") if getattr(self, name) is not None)
+
+    def where(self, i: int) -> str:
+        """``"line 8"`` (a file) or ``"row 3"`` (arrays) for fitted row ``i``."""
+        return f"line {self.lines[i]}" if self.lines is not None else f"row {i + 1}"
+
+    def quote(self, column: str, value_si: float) -> str:
+        """``value_si`` in the file's unit for ``column``, e.g. ``"20 um"`` (no rounding noise)."""
+        unit = self.units.get(column)
+        if unit is None:
+            unit = {"U": "m", "F": "N", "dC": "F"}[column]
+            return f"{value_si:.12g} {unit}"
+        scale = _UNITS["C" if column == "dC" and self.capacitance == "C" else column][unit]
+        return f"{value_si / scale:.12g} {unit}"
 
 
 def dataset_from_arrays(
@@ -113,14 +194,34 @@ def dataset_from_arrays(
     name: str = "synthetic",
     metadata: dict[str, str] | None = None,
 ) -> Dataset:
-    """Build a dataset from SI arrays (``dC`` as ``C - C0``), with the loader's checks."""
+    """Build a dataset from SI arrays (``dC`` as ``C - C0``): finite, equal lengths, ``U > 0``.
+
+    Repeated and unordered displacements are accepted (a stored run of several tests).
+    """
     U = np.asarray(U, dtype=float)
     columns = {"U": U}
     if F is not None:
         columns["F"] = np.asarray(F, dtype=float)
     if dC is not None:
         columns["dC"] = np.asarray(dC, dtype=float)
-    _check_columns(columns, source=name, first_row=1)
+    n = U.size
+    if n == 0:
+        raise DataError(f"{name}: no data rows")
+    for key, values in columns.items():
+        if values.shape != (n,):
+            raise DataError(f"{name}: column {key} has shape {values.shape}, expected ({n},)")
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise DataError(
+                f"{name}: row {bad[0] + 1}: {key} = {float(values[bad[0]])!r} "
+                "is not a finite number"
+            )
+    nonpos = np.flatnonzero(U <= 0)
+    if nonpos.size:
+        raise DataError(
+            f"{name}: row {nonpos[0] + 1}: U = {float(U[nonpos[0]])!r} m; displacements "
+            "must be positive (compression)"
+        )
     text = repr({k: v.tolist() for k, v in columns.items()}).encode()
     return Dataset(
         name=name,
@@ -133,38 +234,107 @@ def dataset_from_arrays(
     )
 
 
-def _check_columns(columns: dict[str, np.ndarray], *, source: str, first_row: int) -> None:
-    U = columns["U"]
-    n = U.size
-    if n == 0:
-        raise DataError(f"{source}: no data rows")
-    for key, values in columns.items():
-        if values.shape != (n,):
-            raise DataError(f"{source}: column {key} has shape {values.shape}, expected ({n},)")
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
+@dataclasses.dataclass
+class _Column:
+    name: str
+    unit: str | None
+    values: list[Any] = dataclasses.field(default_factory=list)
+    texts: list[str] = dataclasses.field(default_factory=list)
+
+    def quote(self, i: int) -> str:
+        return f"{self.name} = {self.texts[i]}" + (f" {self.unit}" if self.unit else "")
+
+
+def _read_header(header_line: str, lineno: int, source: str) -> list[_Column]:
+    header = next(csv.reader([header_line]))
+    allowed = f"allowed: {sorted(_UNITS)} with a unit, or the labels {list(LABEL_COLUMNS)}"
+    columns: list[_Column] = []
+    for cell in header:
+        bare = cell.strip()
+        match = _HEADER.match(cell)
+        if bare in LABEL_COLUMNS:
+            name, unit = bare, None
+        elif match is None:
+            hint = ""
+            if len(header) == 1 and (";" in cell or "\t" in cell):
+                hint = "; columns are separated by commas"
             raise DataError(
-                f"{source}: row {first_row + bad[0]}: {key} = {float(values[bad[0]])!r} "
-                "is not a finite number"
+                f"{source}: line {lineno}: column header {bare!r} must be "
+                f"'NAME [UNIT]' with NAME one of {sorted(_UNITS)}, or one of the labels "
+                f"{list(LABEL_COLUMNS)}{hint}"
             )
-    nonpos = np.flatnonzero(U <= 0)
-    if nonpos.size:
+        else:
+            name, unit = match["name"], match["unit"].strip()
+            if name in LABEL_COLUMNS:
+                raise DataError(
+                    f"{source}: line {lineno}: the label column {name!r} has no unit; "
+                    f"write '{name}', not {bare!r}"
+                )
+            if name not in _UNITS:
+                raise DataError(f"{source}: line {lineno}: unknown column {name!r}; {allowed}")
+            if unit not in _UNITS[name]:
+                raise DataError(
+                    f"{source}: line {lineno}: unknown unit {unit!r} for {name}; "
+                    f"allowed: {list(_UNITS[name])}"
+                )
+        if any(c.name == name for c in columns):
+            raise DataError(
+                f"{source}: line {lineno}: column {name!r} appears twice (one column per "
+                "quantity, in one unit)"
+            )
+        columns.append(_Column(name, unit))
+    names = {c.name for c in columns}
+    if "U" not in names:
+        raise DataError(f"{source}: line {lineno}: missing column 'U [unit]' (displacement)")
+    if not names & {"F", "dC", "C"}:
         raise DataError(
-            f"{source}: row {first_row + nonpos[0]}: U = {float(U[nonpos[0]])!r} m; displacements "
-            "must be positive (compression)"
+            f"{source}: line {lineno}: need at least one of the columns F, dC (or C, "
+            "an absolute capacitance)"
         )
-    steps = np.flatnonzero(np.diff(U) <= 0)
-    if steps.size:
-        i = steps[0] + 1
+    if {"dC", "C"} <= names:
         raise DataError(
-            f"{source}: row {first_row + i}: U = {float(U[i])!r} m does not exceed the previous "
-            f"{float(U[i - 1])!r} m; displacements must be strictly increasing (no duplicates)"
+            f"{source}: line {lineno}: both dC and C columns; give either the capacitance "
+            "change dC or the absolute capacitance C, not both"
         )
+    return columns
 
 
-def _parse(text: str, *, source: str, sha256: str) -> Dataset:
+def _read_cell(column: _Column, cell: str, lineno: int, source: str) -> Any:
+    text = cell.strip(" \t")
+    if column.name == "direction":
+        if text not in _DIRECTIONS:
+            raise DataError(
+                f"{source}: line {lineno}: direction = {text!r}; allowed: {list(_DIRECTIONS)}"
+            )
+        return text
+    if column.unit is None:
+        if not _LABEL_NUMBER.fullmatch(text):
+            raise DataError(
+                f"{source}: line {lineno}: {column.name} = {text!r}; a {column.name} label "
+                "is a positive integer (1, 2, ...)"
+            )
+        return int(text)
+    if _NON_FINITE.fullmatch(text):
+        raise DataError(
+            f"{source}: line {lineno}: {column.name} = {cell.strip()!r} is not a finite number"
+        )
+    if not _NUMBER.fullmatch(text):
+        raise DataError(
+            f"{source}: line {lineno}: {column.name} = {text!r} is not a number "
+            "(digits, an optional '.', an optional exponent such as 1e-6)"
+        )
+    value = float(text)
+    if not math.isfinite(value):
+        raise DataError(
+            f"{source}: line {lineno}: {column.name} = {cell.strip()!r} is not a finite number"
+        )
+    return value
+
+
+def _split(text: str) -> tuple[dict[str, str], dict[str, int], list[tuple[int, str]]]:
     metadata: dict[str, str] = {}
-    body_lines: list[tuple[int, str]] = []
+    metadata_lines: dict[str, int] = {}
+    body: list[tuple[int, str]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if not stripped:
@@ -174,108 +344,190 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
             if ":" in content:
                 key, _, value = content.partition(":")
                 metadata[key.strip()] = value.strip()
+                metadata_lines[key.strip()] = lineno
             continue
-        body_lines.append((lineno, line))
-    if not body_lines:
+        body.append((lineno, line))
+    return metadata, metadata_lines, body
+
+
+def _check_values(columns: dict[str, _Column], linenos: list[int], source: str) -> None:
+    """Signs: U > 0 (U = 0 only as a baseline reading of a C file), F >= 0, C > 0."""
+    has_C = "C" in columns
+    for i, u in enumerate(columns["U"].values):
+        if u < 0 or (u == 0 and not has_C):
+            hint = (
+                "; a row at U = 0 is a baseline reading, used only with an absolute "
+                "'C [unit]' column"
+                if u == 0
+                else ""
+            )
+            raise DataError(
+                f"{source}: line {linenos[i]}: {columns['U'].quote(i)}; displacements must be "
+                f"positive (compression){hint}"
+            )
+    if "F" in columns:
+        for i, f in enumerate(columns["F"].values):
+            if f < 0:
+                raise DataError(
+                    f"{source}: line {linenos[i]}: {columns['F'].quote(i)}; a contact force is "
+                    "not negative (compression is positive)"
+                )
+    if has_C:
+        for i, c in enumerate(columns["C"].values):
+            if c <= 0:
+                raise DataError(
+                    f"{source}: line {linenos[i]}: {columns['C'].quote(i)}; an absolute "
+                    "capacitance is positive"
+                )
+
+
+def _check_order(
+    columns: dict[str, _Column], labels: dict[str, list[Any]], linenos: list[int], source: str
+) -> None:
+    """Within a test, repeat and direction: loading never decreases, unloading never rises."""
+    last: dict[tuple[Any, ...], int] = {}
+    U = columns["U"]
+    for i in range(len(linenos)):
+        key = (labels["test"][i], labels["repeat"][i], labels["direction"][i])
+        j = last.get(key)
+        last[key] = i
+        if j is None:
+            continue
+        loading = key[2] == "loading"
+        if (U.values[i] < U.values[j]) if loading else (U.values[i] > U.values[j]):
+            group = "".join(
+                f" {name} {labels[name][i]}" for name in ("test", "repeat") if name in columns
+            )
+            where = f" of{group}" if group else ""
+            if loading:
+                rule = (
+                    f"is below the previous {U.texts[j]} {U.unit} (line {linenos[j]}){where}; "
+                    "loading displacements must not decrease (repeated depths are fine): mark "
+                    "an unloading branch with a 'direction' column (loading/unloading) and a "
+                    "new cycle with a 'repeat' column"
+                )
+            else:
+                rule = (
+                    f"exceeds the previous {U.texts[j]} {U.unit} (line {linenos[j]}) of the "
+                    f"unloading rows{where}; unloading displacements must not increase"
+                )
+            raise DataError(f"{source}: line {linenos[i]}: {U.quote(i)} {rule}")
+
+
+def _baselines(
+    columns: dict[str, _Column], labels: dict[str, list[Any]], source: str
+) -> dict[int, float]:
+    """``{test: C0}`` (farads): each test's zero-displacement loading reading(s), averaged."""
+    C = columns["C"]
+    scale = _UNITS["C"][C.unit]
+    readings: dict[int, list[float]] = {t: [] for t in dict.fromkeys(labels["test"])}
+    for i, u in enumerate(columns["U"].values):
+        if u == 0 and labels["direction"][i] == "loading":
+            readings[labels["test"][i]].append(C.values[i] * scale)
+    for test, values in readings.items():
+        if not values:
+            which = f"test {test}" if "test" in columns else "the file"
+            raise DataError(
+                f"{source}: {which} has no zero-displacement reading: an absolute "
+                f"'C [{C.unit}]' column needs, in each test, a loading row at U = 0 whose C is "
+                "that test's baseline C0 (or give the change as a 'dC' column with its "
+                "'# dC_convention:')"
+            )
+    return {test: math.fsum(values) / len(values) for test, values in readings.items()}
+
+
+def _parse(text: str, *, source: str, sha256: str) -> Dataset:
+    metadata, metadata_lines, body = _split(text)
+    if not body:
         raise DataError(f"{source}: empty file: expected a header such as 'U [um],F [N],dC [fF]'")
-
-    header_lineno, header_line = body_lines[0]
-    header = next(csv.reader([header_line]))
-    names: list[str] = []
-    scales: list[float] = []
-    for cell in header:
-        match = _HEADER.match(cell)
-        if match is None:
-            hint = ""
-            if len(header) == 1 and (";" in cell or "\t" in cell):
-                hint = "; columns are separated by commas"
-            raise DataError(
-                f"{source}: line {header_lineno}: column header {cell.strip()!r} must be "
-                f"'NAME [UNIT]' with NAME one of {sorted(_UNITS)}{hint}"
-            )
-        name, unit = match["name"], match["unit"].strip()
-        if name not in _UNITS:
-            raise DataError(
-                f"{source}: line {header_lineno}: unknown column {name!r}; "
-                f"allowed: {sorted(_UNITS)}"
-            )
-        if name in names:
-            raise DataError(f"{source}: line {header_lineno}: column {name!r} appears twice")
-        if unit not in _UNITS[name]:
-            raise DataError(
-                f"{source}: line {header_lineno}: unknown unit {unit!r} for {name}; "
-                f"allowed: {list(_UNITS[name])}"
-            )
-        names.append(name)
-        scales.append(_UNITS[name][unit])
-    if "U" not in names:
-        raise DataError(f"{source}: line {header_lineno}: missing column 'U [unit]' (displacement)")
-    if "F" not in names and "dC" not in names:
-        raise DataError(f"{source}: line {header_lineno}: need at least one of the columns F, dC")
-
-    rows: list[list[float]] = []
-    for lineno, line in body_lines[1:]:
+    header_lineno, header_line = body[0]
+    columns = {c.name: c for c in _read_header(header_line, header_lineno, source)}
+    order = list(columns.values())
+    linenos: list[int] = []
+    for lineno, line in body[1:]:
         cells = next(csv.reader([line]))
-        if len(cells) != len(names):
+        if len(cells) != len(order):
             raise DataError(
                 f"{source}: line {lineno}: {len(cells)} values, "
-                f"expected {len(names)} ({', '.join(names)})"
+                f"expected {len(order)} ({', '.join(columns)})"
             )
-        row = []
-        for name, scale, cell in zip(names, scales, cells, strict=True):
-            text_value = cell.strip(" \t")
-            if _NON_FINITE.fullmatch(text_value):
-                raise DataError(
-                    f"{source}: line {lineno}: {name} = {cell.strip()!r} is not a finite number"
-                )
-            if not _NUMBER.fullmatch(text_value):
-                raise DataError(
-                    f"{source}: line {lineno}: {name} = {text_value!r} is not a number "
-                    "(digits, an optional '.', an optional exponent such as 1e-6)"
-                )
-            value = float(text_value)
-            if not math.isfinite(value):
-                raise DataError(
-                    f"{source}: line {lineno}: {name} = {cell.strip()!r} is not a finite number"
-                )
-            row.append(value * scale)
-        rows.append(row)
-    if not rows:
+        for column, cell in zip(order, cells, strict=True):
+            column.values.append(_read_cell(column, cell, lineno, source))
+            column.texts.append(cell.strip(" \t"))
+        linenos.append(lineno)
+    if not linenos:
         raise DataError(f"{source}: no data rows after the header")
+    n = len(linenos)
+    defaults = {"test": 1, "repeat": 1, "direction": "loading"}
+    labels = {
+        name: columns[name].values if name in columns else [value] * n
+        for name, value in defaults.items()
+    }
+    _check_values(columns, linenos, source)
+    _check_order(columns, labels, linenos, source)
 
-    table = np.array(rows, dtype=float)
-    columns = {name: table[:, j].copy() for j, name in enumerate(names)}
-    # Row numbers in messages below are file line numbers of the data rows.
-    data_linenos = [lineno for lineno, _ in body_lines[1:]]
-    try:
-        _check_columns(columns, source=source, first_row=0)
-    except DataError as err:
-        # Translate 0-based row indices into file line numbers.
-        message = str(err)
-        match = re.search(r": row (\d+):", message)
-        if match:
-            line = data_linenos[int(match[1])]
-            message = message.replace(f": row {match[1]}:", f": line {line}:", 1)
-        raise DataError(message) from None
-
-    if "dC" in columns:
+    si = {
+        name: np.array(c.values, dtype=float) * _UNITS[name][c.unit]
+        for name, c in columns.items()
+        if c.unit is not None
+    }
+    baseline = None
+    capacitance = "dC" if "dC" in columns else None
+    if "C" in columns:
+        if "dC_convention" in metadata:
+            raise DataError(
+                f"{source}: line {metadata_lines['dC_convention']}: dC_convention is for a dC "
+                "column; this file has an absolute C column (dC = C - C0 is computed from each "
+                "test's zero-displacement reading): remove the line"
+            )
+        baseline = _baselines(columns, labels, source)
+        si["dC"] = si.pop("C") - np.array([baseline[t] for t in labels["test"]])
+        capacitance = "C"
+    elif "dC" in columns:
         convention = metadata.get("dC_convention")
         if convention not in _CONVENTIONS:
             raise DataError(
                 f"{source}: metadata 'dC_convention' = {convention!r}; a dC column needs "
                 f"'# dC_convention: C - C0' or '# dC_convention: C0 - C'"
             )
-        columns["dC"] = columns["dC"] * _CONVENTIONS[convention]
+        si["dC"] = si["dC"] * _CONVENTIONS[convention]
 
-    return Dataset(
-        name=metadata.get("name", Path(source).stem),
-        U=columns["U"],
-        F=columns.get("F"),
-        dC=columns.get("dC"),
-        metadata=metadata,
-        source=source,
-        sha256=sha256,
-    )
+    U = si["U"]
+    direction = np.array(labels["direction"])
+    common = {
+        "name": metadata.get("name", Path(source).stem),
+        "metadata": metadata,
+        "source": source,
+        "sha256": sha256,
+        "units": {name: c.unit for name, c in columns.items() if c.unit is not None},
+        "capacitance": capacitance,
+        "baseline": baseline,
+        "metadata_lines": metadata_lines,
+    }
+
+    def subset(mask: np.ndarray, unloading: Dataset | None) -> Dataset:
+        index = np.flatnonzero(mask)
+        return Dataset(
+            U=U[index],
+            F=si["F"][index] if "F" in si else None,
+            dC=si["dC"][index] if "dC" in si else None,
+            test=np.array(labels["test"], dtype=np.int64)[index] if "test" in columns else None,
+            repeat=(
+                np.array(labels["repeat"], dtype=np.int64)[index] if "repeat" in columns else None
+            ),
+            lines=tuple(linenos[i] for i in index),
+            unloading=unloading,
+            **common,
+        )
+
+    back = (direction == "unloading") & (U > 0)
+    fitted = (direction == "loading") & (U > 0)
+    if not fitted.any():
+        raise DataError(
+            f"{source}: no loading rows with U > 0: the fit uses the loading rows "
+            "(the model has no hysteresis)"
+        )
+    return subset(fitted, subset(back, None) if back.any() else None)
 
 
 def load_dataset(name_or_path: str | Path) -> Dataset:
@@ -285,9 +537,11 @@ def load_dataset(name_or_path: str | Path) -> Dataset:
     ------
     DataError
         (a ``ValueError``) for a missing, unreadable, oversized, empty or malformed
-        file or a directory: missing column or unit, unknown unit, text or NaN in a
-        number, non-positive or non-increasing displacements, a dC column without its
-        sign convention. The message names the file, the line and the reason.
+        file, a directory, a device or FIFO: missing column or unit, unknown column or
+        unit, text or NaN in a number, a negative displacement or force, loading
+        displacements that decrease, a dC column without its sign convention, an
+        absolute C column without a zero-displacement reading. The message names the
+        file, the line and the value as written.
     """
     key = str(name_or_path)
     if key in BUILTIN_DATASETS:
@@ -300,33 +554,28 @@ def load_dataset(name_or_path: str | Path) -> Dataset:
     else:
         path = Path(name_or_path)
         try:
-            if path.is_dir():
-                raise DataError(f"{path}: is a directory; give a data file (CSV)")
-            size = path.stat().st_size
-            if size > MAX_BYTES:
-                raise DataError(
-                    f"{path}: file is {size} bytes; data files are limited to {MAX_BYTES}"
-                )
-            raw = path.read_bytes()
+            path.stat()
         except FileNotFoundError:
             raise DataError(
                 f"{path}: data file not found (built-in datasets: {sorted(BUILTIN_DATASETS)})"
             ) from None
-        except DataError:
-            raise
-        except (OSError, ValueError) as err:
-            # OSError: permissions, a name too long; ValueError: a NUL in the path.
-            reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
-            raise DataError(f"{path}: cannot read data file ({reason})") from None
+        except (OSError, ValueError):
+            pass  # read_bounded names the reason
+        else:
+            # A regular file's size is known before reading: refuse it unread.
+            size = path.stat().st_size if path.is_file() else 0
+            if size > MAX_BYTES:
+                raise DataError(
+                    f"{path}: file is {size} bytes; data files are limited to {MAX_BYTES}"
+                )
+        raw = read_bounded(path, MAX_BYTES, what="data file (CSV)", error=DataError)
         source = str(path)
     try:
         # A spreadsheet's UTF-8 export may begin with a byte-order mark: not part of the header.
         text = raw.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as err:
         raise DataError(f"{source}: not UTF-8 text ({err})") from None
-    return _parse(
-        io.StringIO(text).getvalue(), source=source, sha256=hashlib.sha256(raw).hexdigest()
-    )
+    return _parse(text, source=source, sha256=hashlib.sha256(raw).hexdigest())
 
 
 def check_domain(dataset: Dataset, H: float) -> None:
@@ -335,16 +584,64 @@ def check_domain(dataset: Dataset, H: float) -> None:
     Raises
     ------
     DataError
-        Naming the data file, the data row, the value and the allowed range.
+        Naming the data file, the line, the value in the file's unit and the allowed range.
     """
-    from bayes_tactile.physics.model import U_OVER_H_MAX, in_domain
+    for part in (dataset, dataset.unloading):
+        if part is None:
+            continue
+        outside = np.flatnonzero(~model.in_domain(part.U, H))
+        if outside.size:
+            i = int(outside[0])
+            limit = model.U_OVER_H_MAX * H
+            raise DataError(
+                f"{part.source}: {part.where(i)}: U = {part.quote('U', part.U[i])} is outside "
+                f"the model's domain 0 < U < {model.U_OVER_H_MAX:.4f} H = "
+                f"{part.quote('U', limit).split()[0]} {part.units.get('U', 'm')} of this sensor "
+                "(eq. 4); check the unit in the U column's header ('U [um]', 'U [mm]', 'U [m]') "
+                "and the sensor's H"
+            )
 
-    outside = np.flatnonzero(~in_domain(dataset.U, H))
-    if outside.size:
-        i = int(outside[0])
-        limit = U_OVER_H_MAX * H * 1e6
+
+def check_sign(dataset: Dataset, design: Any) -> None:
+    """Refuse a capacitance change of the sign the model cannot produce at most points.
+
+    Eq. 12 gives ``C - C0 = q eps_r plate(U) (U/D_e)^gamma`` with ``q > 0``: the sign
+    of ``plate`` (negative for this in-plane sensor) is the only one the model has. A
+    majority of points of the other sign is a flipped ``dC_convention`` (or a C
+    column of another electrode pair), which would otherwise "converge" to nonsense.
+
+    Raises
+    ------
+    DataError
+        Naming the ``dC_convention`` line and the convention to write instead.
+    """
+    if dataset.dC is None:
+        return
+    plate, _ = model.capacitance_basis(dataset.U, design)
+    wrong = int(np.count_nonzero(dataset.dC * plate < 0))
+    if 2 * wrong <= dataset.n:
+        return
+    model_sign = "negative" if np.median(plate) < 0 else "positive"
+    data_sign = "positive" if model_sign == "negative" else "negative"
+    if dataset.capacitance == "C":
         raise DataError(
-            f"{dataset.source}: data row {i + 1}: U = {dataset.U[i] * 1e6:.6g} um is outside "
-            f"the model's domain 0 < U < {U_OVER_H_MAX:.4f} H = {limit:.6g} um of this sensor "
-            "(eq. 4); check the unit in the U column's header ('U [um]', 'U [mm]', 'U [m]')"
+            f"{dataset.source}: C - C0 (C minus each test's zero-displacement reading) is "
+            f"{data_sign} at {wrong} of {dataset.n} points, but the model (eq. 12) gives "
+            f"C - C0 {model_sign} for this sensor; check that the C column is this sensor's "
+            "electrode pair and the sensor file is this sensor's"
         )
+    convention = dataset.metadata.get("dC_convention", "")
+    other = "C0 - C" if convention == "C - C0" else "C - C0"
+    line = dataset.metadata_lines.get("dC_convention")
+    where = f"line {line}: " if line is not None else ""
+    raise DataError(
+        f"{dataset.source}: {where}'# dC_convention: {convention}' makes C - C0 {data_sign} at "
+        f"{wrong} of {dataset.n} points, but the model (eq. 12) gives C - C0 {model_sign} for "
+        f"this sensor; if the dC column holds {other}, write '# dC_convention: {other}'"
+    )
+
+
+def check_against_design(dataset: Dataset, design: Any) -> None:
+    """:func:`check_domain` and :func:`check_sign`: the data fit this sensor before a fit starts."""
+    check_domain(dataset, design.H)
+    check_sign(dataset, design)

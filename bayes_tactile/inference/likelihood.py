@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from scipy import special
 
+from bayes_tactile.io.errors import UserError
+
 __all__ = [
     "ObservableLikelihood",
     "LikelihoodConfig",
@@ -41,7 +43,7 @@ _UNITS = {"F": {"N": 1.0, "mN": 1e-3}, "dC": {"F": 1.0, "pF": 1e-12, "fF": 1e-15
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-class LikelihoodError(ValueError):
+class LikelihoodError(UserError, ValueError):
     """An invalid likelihood specification (names the source, key and allowed values)."""
 
 
@@ -181,7 +183,9 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     """Parse a run file's ``[likelihood]`` table.
 
     ``[likelihood] observables = ["F", "dC"]`` (default: both) selects what is used
-    (``[]`` switches the likelihood off); ``[likelihood.F]`` and ``[likelihood.dC]``
+    (``[]`` is refused: a run without a likelihood silently fits the prior, unless
+    ``prior_only = true`` says that sampling the prior is the point, a check of the
+    sampler); ``[likelihood.F]`` and ``[likelihood.dC]``
     set ``family``, ``noise``, ``sigma`` (``"sampled"`` or a number in ``sigma_unit``;
     proportional noise takes a fraction), ``sigma_unit`` and ``nu`` (a number or
     ``"sampled"``). Unspecified keys take :data:`DEFAULT_LIKELIHOOD`'s values.
@@ -191,7 +195,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     LikelihoodError
         Unknown keys or values, naming ``source`` and what is allowed.
     """
-    allowed_top = {"observables", *OBSERVABLES}
+    allowed_top = {"observables", "prior_only", *OBSERVABLES}
     unknown = sorted(set(table) - allowed_top)
     if unknown:
         raise LikelihoodError(
@@ -202,6 +206,22 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
         raise LikelihoodError(
             f"{source}: likelihood.observables = {observables!r}; "
             f"allowed: a list drawn from {list(OBSERVABLES)}"
+        )
+    prior_only = table.get("prior_only", False)
+    if not isinstance(prior_only, bool):
+        raise LikelihoodError(
+            f"{source}: likelihood.prior_only = {prior_only!r}: must be true or false"
+        )
+    if prior_only and observables:
+        raise LikelihoodError(
+            f"{source}: likelihood.prior_only = true with observables = {observables!r}; "
+            "sampling the prior needs observables = []"
+        )
+    if not observables and not prior_only:
+        raise LikelihoodError(
+            f"{source}: likelihood.observables = []: a run needs at least one observable "
+            f"from {list(OBSERVABLES)} (with none, the 'posterior' is the prior and nothing "
+            "is learned from the data; to sample the prior on purpose add prior_only = true)"
         )
     if len(set(observables)) != len(observables):
         raise LikelihoodError(
@@ -235,12 +255,22 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
                         f"{source}: likelihood.{name}.sigma_unit = {unit!r}; "
                         f"a fixed absolute sigma needs one of {list(_UNITS[name])}"
                     )
+                if not (math.isfinite(sigma_raw) and sigma_raw > 0):
+                    raise LikelihoodError(
+                        f"{source}: likelihood.{name}.sigma = {sigma_raw!r} {unit}: "
+                        "a fixed noise scale must be positive and finite"
+                    )
                 sigma = float(sigma_raw) * _UNITS[name][unit]
             else:
                 if "sigma_unit" in sub and sub["sigma_unit"] != "1":
                     raise LikelihoodError(
                         f"{source}: likelihood.{name}.sigma_unit = {sub['sigma_unit']!r}; "
                         "proportional noise is a fraction of the model, unit '1'"
+                    )
+                if not (math.isfinite(sigma_raw) and sigma_raw > 0):
+                    raise LikelihoodError(
+                        f"{source}: likelihood.{name}.sigma = {sigma_raw!r} (a fraction of the "
+                        "model): a fixed noise scale must be positive and finite"
                     )
                 sigma = float(sigma_raw)
         else:

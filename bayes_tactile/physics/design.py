@@ -2,26 +2,47 @@
 
 All fields are SI (metres; ``eps_r`` is dimensionless). Field names follow the
 paper's symbols (section 3.1, Fig. 5) so a reader can look each one up.
+
+A sensor file (``sensors/*.toml``, see ``sensors/paper-20um.toml``) states one
+sensor once: a ``[sensor]`` table with ``units`` (``um``, ``mm`` or ``m``, required),
+every length, ``eps_r`` and ``eps_r_source`` (where the permittivity comes from).
+:func:`load_sensor` reads it; a run file points at it with ``[sensor] file = ...``.
+An inline ``[design]`` table (changes from the paper's sensor) needs ``units`` too
+as soon as it gives a length. Both are checked for plausibility before anything
+runs (:func:`plausibility_problem`: lengths between 1 um and 10 cm, the gap well
+below the layer, the electrode under the punch), with messages in the file's unit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.toml import check_keys, get_str, get_table, read_toml
 from bayes_tactile.physics import paper
 
-__all__ = ["SensorDesign", "PAPER", "design_from_mapping", "load_design", "DesignError"]
+__all__ = [
+    "SensorDesign",
+    "SensorSpec",
+    "PAPER",
+    "PAPER_SPEC",
+    "design_from_mapping",
+    "load_design",
+    "load_sensor",
+    "plausibility_problem",
+    "DesignError",
+]
 
 #: Largest admissible U/H: eq. 4 gives alpha*H = 1.6718 (U/H)^0.5313 and eq. 2 needs
 #: tan(alpha*H), so alpha*H < pi/2, that is U/H < (pi / 2 / 1.6718)^(1 / 0.5313).
 U_OVER_H_MAX = (math.pi / 2.0 / paper.ALPHA_COEFF) ** (1.0 / paper.ALPHA_EXPONENT)
 
 
-class DesignError(ValueError):
+class DesignError(UserError, ValueError):
     """A sensor design that is not physical, or a design file that cannot be read."""
 
 
@@ -39,6 +60,27 @@ _FIELD_DOC = {
     "w_e": "electrode out-of-plane width [m]",
     "eps_r": "relative permittivity of the dielectric (PDMS) [-]",
 }
+
+
+def _rule_problem(d: SensorDesign, q: Callable[[float], str]) -> str | None:
+    """The first broken physical rule of ``d``, lengths formatted by ``q``, or None."""
+    if d.eps_r < 1.0:
+        return f"eps_r = {d.eps_r!r}: a dielectric has eps_r >= 1"
+    if d.S_b + d.T_e >= d.H:
+        return (
+            f"S_b + T_e = {q(d.S_b + d.T_e)}: the electrode must lie inside the layer, "
+            f"S_b + T_e < H = {q(d.H)}"
+        )
+    if d.T_p > d.H:
+        return f"T_p = {q(d.T_p)}: the pillar must fit in the layer, T_p <= H = {q(d.H)}"
+    if d.D_p / 2.0 + d.D_e >= d.L_p:
+        # The kinematics (eqs. 1-4) describe the region under the punch near the
+        # symmetry plane (Fig. 3b); an electrode outside the punch is not modelled.
+        return (
+            f"D_p / 2 + D_e = {q(d.D_p / 2.0 + d.D_e)}: the electrode must sit under the "
+            f"punch, D_p / 2 + D_e < L_p = {q(d.L_p)}"
+        )
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,25 +142,9 @@ class SensorDesign:
                     f"({_FIELD_DOC[name]})"
                 )
             object.__setattr__(self, name, float(value))
-        if self.eps_r < 1.0:
-            raise DesignError(f"SensorDesign.eps_r = {self.eps_r!r}: a dielectric has eps_r >= 1")
-        if self.S_b + self.T_e >= self.H:
-            raise DesignError(
-                f"SensorDesign.S_b + T_e = {self.S_b + self.T_e!r} m: the electrode must lie "
-                f"inside the layer, S_b + T_e < H = {self.H!r} m"
-            )
-        if self.T_p > self.H:
-            raise DesignError(
-                f"SensorDesign.T_p = {self.T_p!r} m: the pillar must fit in the layer, "
-                f"T_p <= H = {self.H!r} m"
-            )
-        if self.D_p / 2.0 + self.D_e >= self.L_p:
-            # The kinematics (eqs. 1-4) describe the region under the punch near the
-            # symmetry plane (Fig. 3b); an electrode outside the punch is not modelled.
-            raise DesignError(
-                f"SensorDesign.D_p / 2 + D_e = {self.D_p / 2.0 + self.D_e!r} m: the electrode "
-                f"must sit under the punch, D_p / 2 + D_e < L_p = {self.L_p!r} m"
-            )
+        problem = _rule_problem(self, lambda x: f"{x!r} m")
+        if problem is not None:
+            raise DesignError(f"SensorDesign.{problem}")
 
     def to_dict(self) -> dict[str, float]:
         """Return the fields as a plain ``{name: value}`` dict (SI units)."""
@@ -138,19 +164,168 @@ PAPER = SensorDesign(
     eps_r=PAPER_EPS_R,
 )
 
-_UNIT_SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
+_SENSOR_NOTE = "the fabricated sensor of section 3.1 (docs/paper.md); eps_r chosen, see §5"
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorSpec:
+    """A sensor as a file states it: the design and what a report says about it.
+
+    Attributes
+    ----------
+    design : SensorDesign
+    name : str
+    units : str
+        The length unit the file wrote (``um``, ``mm``, ``m``); messages and the echo use it.
+    eps_r_source : str
+        Where ``eps_r`` comes from (a datasheet, a measurement, "chosen").
+    source : str
+        The file (and table) it was read from, or ``builtin:paper``.
+    """
+
+    design: SensorDesign
+    name: str
+    units: str
+    eps_r_source: str
+    source: str
+
+
+#: The paper's sensor as a spec (what a run without [sensor] or [design] uses).
+PAPER_SPEC = SensorSpec(
+    design=PAPER,
+    name="paper-20um",
+    units="um",
+    eps_r_source=f"not given in the paper: {PAPER_EPS_R} chosen (docs/paper.md §5)",
+    source="builtin:paper",
+)
+
+# Division by the decimal (value / 1e6) gives the double nearest the decimal, as the
+# literal 600e-6 would be, so sensors/paper-20um.toml reads back exactly PAPER.
+_UNIT_DIVISOR = {"m": 1.0, "mm": 1e3, "um": 1e6}
+#: Plausible lengths of a sensor of this kind (a layer, a punch, a gap), metres.
+LENGTH_RANGE = (1e-6, 0.1)
+#: "D_e well below H": the kinematics (eqs. 1-4) treat the gap as a thin slice of the layer.
+MAX_GAP_FRACTION = 0.2
+#: Relative permittivities of solid dielectrics lie far below this (PDMS: 2.3-2.8).
+MAX_EPS_R = 100.0
+
+
+def plausibility_problem(d: SensorDesign, units: str = "um") -> str | None:
+    """The first implausible feature of a design read from a file, in ``units``, or None.
+
+    Beyond the physical rules of :class:`SensorDesign`: every length between 1 um and
+    10 cm (a layer in metres read as micrometres is a kilometre), ``D_e <= H / 5``,
+    the electrode no wider than the punch (``w_e <= w_p``), ``eps_r <= 100``.
+    """
+    divisor = _UNIT_DIVISOR[units]
+
+    def q(x: float) -> str:
+        return f"{x * divisor:.6g} {units}"
+
+    low, high = LENGTH_RANGE
+    for name in _LENGTH_FIELDS:
+        value = getattr(d, name)
+        if not low <= value <= high:
+            return (
+                f"{name} = {q(value)}: outside the plausible 1 um to 10 cm of a "
+                f"{_FIELD_DOC[name].rsplit(' [', 1)[0]}; check 'units'"
+            )
+    problem = _rule_problem(d, q)
+    if problem is not None:
+        return problem
+    if d.D_e > MAX_GAP_FRACTION * d.H:
+        return (
+            f"D_e = {q(d.D_e)}: the electrode-pillar gap must be well below the layer "
+            f"thickness, D_e <= H / 5 = {q(MAX_GAP_FRACTION * d.H)}"
+        )
+    if d.w_e > d.w_p:
+        return f"w_e = {q(d.w_e)}: the electrode must lie under the punch, w_e <= w_p = {q(d.w_p)}"
+    if d.eps_r > MAX_EPS_R:
+        return f"eps_r = {d.eps_r:.6g}: a relative permittivity of a soft dielectric is below 100"
+    return None
+
+
+def _lengths(
+    table: dict[str, Any], units: str | None, *, source: str, table_name: str
+) -> dict[str, float]:
+    """SI fields from a table: numbers checked as written, lengths divided by the unit."""
+    changes: dict[str, float] = {}
+    for key in (*_LENGTH_FIELDS, "eps_r"):
+        if key not in table:
+            continue
+        value = table[key]
+        is_length = key in _LENGTH_FIELDS
+        unit = f" {units}" if is_length else ""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise DesignError(f"{source}: {table_name}.{key} = {value!r}: must be a number")
+        if not math.isfinite(value) or value <= 0:
+            raise DesignError(
+                f"{source}: {table_name}.{key} = {value!r}{unit}: must be positive and finite "
+                f"({_FIELD_DOC[key].rsplit(' [', 1)[0]})"
+            )
+        changes[key] = float(value) / _UNIT_DIVISOR[units] if is_length else float(value)
+    return changes
+
+
+def _units(table: dict[str, Any], *, source: str, table_name: str, needed: bool) -> str | None:
+    if "units" not in table:
+        if needed:
+            raise DesignError(
+                f"{source}: {table_name}.units is missing; state the unit of the lengths: "
+                f'units = "um" (or "mm", "m"); nothing is assumed'
+            )
+        return None
+    return get_str(
+        table, "units", source=source, table=table_name, choices=_UNIT_DIVISOR, error=DesignError
+    )
+
+
+def _checked(design_changes: dict[str, float], units: str, *, source: str) -> SensorDesign:
+    try:
+        design = dataclasses.replace(PAPER, **design_changes)
+    except DesignError:
+        design = None
+    if design is None:
+        # A broken cross-field rule: say it in the file's unit (the SI message is for code).
+        fields = {**PAPER.to_dict(), **design_changes}
+        probe = _Unchecked(**fields)
+        problem = _rule_problem(probe, lambda x: f"{x * _UNIT_DIVISOR[units]:.6g} {units}")
+        raise DesignError(f"{source}: {problem}")
+    problem = plausibility_problem(design, units)
+    if problem is not None:
+        raise DesignError(f"{source}: {problem}")
+    return design
+
+
+@dataclasses.dataclass(frozen=True)
+class _Unchecked:
+    """The fields of a design that failed its rules (to word the message)."""
+
+    H: float
+    L_p: float
+    w_p: float
+    T_e: float
+    T_p: float
+    S_b: float
+    D_e: float
+    D_p: float
+    w_e: float
+    eps_r: float
 
 
 def design_from_mapping(table: dict[str, Any], *, source: str = "<mapping>") -> SensorDesign:
-    """Build a design from a TOML-like table, starting from :data:`PAPER`.
+    """Build a design from an inline ``[design]`` table: changes from :data:`PAPER`.
 
-    The table may set ``base = "paper"`` (the default), ``units`` (one of ``m``,
-    ``mm``, ``um``; lengths only, default ``m``) and any :class:`SensorDesign` field.
+    The table may set ``base = "paper"`` (the default), ``name`` and any
+    :class:`SensorDesign` field; ``units`` (``um``, ``mm`` or ``m``) is required as
+    soon as a length is given (a missing unit once read metres: a 1.2 km sensor).
+    The result is checked by :func:`plausibility_problem`.
 
     Raises
     ------
     DesignError
-        Unknown key, wrong type or a non-physical design, naming ``source``.
+        Unknown key, missing unit, wrong type, a non-physical or implausible design,
+        naming ``source`` and the value as written.
     """
     allowed = {"base", "units", "name", *_LENGTH_FIELDS, "eps_r"}
     unknown = sorted(set(table) - allowed)
@@ -159,25 +334,59 @@ def design_from_mapping(table: dict[str, Any], *, source: str = "<mapping>") -> 
     base = table.get("base", "paper")
     if base != "paper":
         raise DesignError(f"{source}: design.base = {base!r}; allowed: 'paper'")
-    units = table.get("units", "m")
-    if units not in _UNIT_SCALE:
-        raise DesignError(f"{source}: design.units = {units!r}; allowed: {sorted(_UNIT_SCALE)}")
-    scale = _UNIT_SCALE[units]
-    changes: dict[str, float] = {}
-    for key, value in table.items():
-        if key in ("base", "units", "name"):
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise DesignError(f"{source}: design.{key} = {value!r}: must be a number")
-        changes[key] = float(value) * (scale if key in _LENGTH_FIELDS else 1.0)
-    try:
-        return dataclasses.replace(PAPER, **changes)
-    except DesignError as err:
-        raise DesignError(f"{source}: {err}") from None
+    has_length = any(key in table for key in _LENGTH_FIELDS)
+    units = _units(table, source=source, table_name="design", needed=has_length) or "um"
+    changes = _lengths(table, units, source=source, table_name="design")
+    return _checked(changes, units, source=source)
+
+
+def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:
+    """Build a :class:`SensorSpec` from a sensor file's ``[sensor]`` table (all stated).
+
+    Raises
+    ------
+    DesignError
+        Unknown or missing key (``units``, every length, ``eps_r``, ``eps_r_source``),
+        a non-physical or implausible design, naming ``source``.
+    """
+    required = ("units", *_LENGTH_FIELDS, "eps_r", "eps_r_source")
+    check_keys(
+        table,
+        {"name", "description", *required},
+        source=source,
+        table="sensor",
+        required=required,
+        error=DesignError,
+    )
+    units = _units(table, source=source, table_name="sensor", needed=True)
+    eps_r_source = get_str(table, "eps_r_source", source=source, table="sensor", error=DesignError)
+    name = get_str(
+        table, "name", source=source, table="sensor", default=Path(source).stem, error=DesignError
+    )
+    changes = _lengths(table, units, source=source, table_name="sensor")
+    design = _checked(changes, units, source=f"{source}: [sensor]")
+    return SensorSpec(
+        design=design, name=name, units=units, eps_r_source=eps_r_source, source=source
+    )
+
+
+def load_sensor(path: str | Path) -> SensorSpec:
+    """Read a sensor file (``sensors/*.toml``): a ``[sensor]`` table stating every field.
+
+    Raises
+    ------
+    DesignError
+        Missing or unreadable file, invalid TOML, no ``[sensor]`` table, or an invalid sensor.
+    """
+    path = Path(path)
+    document = read_toml(path, what="sensor file", error=DesignError)
+    check_keys(document, {"sensor"}, source=str(path), required=("sensor",), error=DesignError)
+    table = get_table(document, "sensor", source=str(path), error=DesignError)
+    return sensor_from_mapping(table, source=str(path))
 
 
 def load_design(path: str | Path, table: str = "design") -> SensorDesign:
-    """Load a design from the table ``[table]`` of a TOML file.
+    """Load a design from a sensor file (``[sensor]``) or the table ``[table]`` of a TOML file.
 
     Raises
     ------
@@ -185,12 +394,9 @@ def load_design(path: str | Path, table: str = "design") -> SensorDesign:
         Missing file, invalid TOML, missing table, or an invalid design.
     """
     path = Path(path)
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DesignError(f"{path}: design file not found") from None
-    except tomllib.TOMLDecodeError as err:
-        raise DesignError(f"{path}: invalid TOML: {err}") from None
+    document = read_toml(path, what="design file", error=DesignError)
+    if table == "design" and "sensor" in document and "design" not in document:
+        return load_sensor(path).design
     if table not in document or not isinstance(document[table], dict):
         raise DesignError(f"{path}: no [{table}] table")
     return design_from_mapping(document[table], source=f"{path} [{table}]")

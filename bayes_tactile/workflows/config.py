@@ -6,8 +6,8 @@ A run file::
     description = "..."
     [data]
     dataset = "paper-table1"         # a shipped name or a CSV path (relative to this file)
-    [design]                          # optional: fields of SensorDesign changed from the paper's
-    units = "um"
+    [sensor]
+    file = "../sensors/paper-20um.toml"   # the sensor file (relative to this file)
     [prior]
     file = "weakly-informative"       # a shipped name or a TOML path (relative to this file)
     [likelihood.F]                    # see bayes_tactile.inference.likelihood
@@ -18,8 +18,15 @@ A run file::
     walkers = 32
     seed = 1430
 
+The sensor is stated once, in a sensor file (``sensors/*.toml``, see
+:func:`bayes_tactile.physics.design.load_sensor`), which ``[sensor] file`` points
+at. An inline ``[design]`` table (changes from the paper's sensor, ``units``
+required as soon as it gives a length) is the alternative; giving both is refused,
+and giving neither means the paper's sensor of section 3.1.
+
 Unknown keys are refused with the file, the key and the allowed keys. No value is
-ever evaluated as code.
+ever evaluated as code. The file is read by :func:`bayes_tactile.io.toml.read_toml`
+(a regular file of at most 1 MB).
 """
 
 from __future__ import annotations
@@ -29,7 +36,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +44,15 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
-from bayes_tactile.physics.design import PAPER, SensorDesign, design_from_mapping
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.toml import check_keys, get_table, read_toml
+from bayes_tactile.physics.design import (
+    PAPER_SPEC,
+    SensorDesign,
+    SensorSpec,
+    design_from_mapping,
+    load_sensor,
+)
 
 __all__ = [
     "ConfigError",
@@ -50,7 +64,7 @@ __all__ = [
 ]
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """An invalid run, comparison or campaign file (names the file, the key and what is allowed)."""
 
 
@@ -168,6 +182,8 @@ class RunConfig:
     likelihood: LikelihoodConfig
     sampler: SamplerSettings
     source: str
+    #: The sensor as stated (name, units, eps_r's source); the echo and reports use it.
+    sensor: SensorSpec = PAPER_SPEC
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain data (what ``config.json`` holds)."""
@@ -189,7 +205,7 @@ class RunConfig:
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-_TOP_KEYS = {"name", "description", "data", "design", "prior", "likelihood", "sampler"}
+_TOP_KEYS = {"name", "description", "data", "sensor", "design", "prior", "likelihood", "sampler"}
 # ASCII only and matched in full (``$`` alone would let a trailing newline through):
 # the name becomes a directory, so it can hold no separator and cannot be '.' or '..'.
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
@@ -240,24 +256,17 @@ def run_config_from_mapping(
     from bayes_tactile.data.dataset import BUILTIN_DATASETS
     from bayes_tactile.inference.priors import SHIPPED_PRIORS
 
-    unknown = sorted(set(document) - _TOP_KEYS)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}")
+    check_keys(document, _TOP_KEYS, source=source, error=ConfigError)
     name = check_run_name(document.get("name"), source)
     description = document.get("description", "")
     if not isinstance(description, str):
-        raise ConfigError(f"{source}: description must be a string")
+        raise ConfigError(f"{source}: description = {description!r}: must be a string")
 
     def table(key: str) -> dict[str, Any]:
-        value = document.get(key, {})
-        if not isinstance(value, dict):
-            raise ConfigError(f"{source}: [{key}] must be a table")
-        return value
+        return get_table(document, key, source=source, error=ConfigError)
 
     data = table("data")
-    bad = sorted(set(data) - {"dataset"})
-    if bad:
-        raise ConfigError(f"{source}: unknown key(s) {bad} in [data]; allowed: ['dataset']")
+    check_keys(data, {"dataset"}, source=source, table="data", error=ConfigError)
     if "dataset" not in data:
         raise ConfigError(
             f"{source}: [data] needs 'dataset' "
@@ -267,15 +276,10 @@ def run_config_from_mapping(
         data["dataset"], base, builtin=set(BUILTIN_DATASETS), source=source, key="data.dataset"
     )
 
-    design_table = table("design")
-    design = (
-        design_from_mapping(design_table, source=f"{source} [design]") if design_table else PAPER
-    )
+    sensor, design_table = _sensor(document, table, source=source, base=base)
 
     prior_table = table("prior")
-    bad = sorted(set(prior_table) - {"file"})
-    if bad:
-        raise ConfigError(f"{source}: unknown key(s) {bad} in [prior]; allowed: ['file']")
+    check_keys(prior_table, {"file"}, source=source, table="prior", error=ConfigError)
     if "file" not in prior_table:
         raise ConfigError(
             f"{source}: [prior] needs 'file' "
@@ -307,13 +311,56 @@ def run_config_from_mapping(
         name=name,
         description=description,
         dataset=dataset,
-        design=design,
+        design=sensor.design,
         design_table=dict(design_table),
         prior=prior,
         likelihood=likelihood,
         sampler=sampler,
         source=source,
+        sensor=sensor,
     )
+
+
+def _sensor(document, table, *, source: str, base: Path) -> tuple[SensorSpec, dict[str, Any]]:
+    """The run's sensor: ``[sensor] file`` or an inline ``[design]``, never both.
+
+    Returns the spec and the equivalent ``[design]`` table (the sensor file's values
+    as written, so a campaign's copy of the run reads back the same design).
+    """
+    sensor_table = table("sensor")
+    design_table = table("design")
+    if sensor_table and design_table:
+        raise ConfigError(
+            f"{source}: both [sensor] and [design]; state the sensor once: a sensor file "
+            "([sensor] file = ...) or an inline [design] table"
+        )
+    if sensor_table:
+        check_keys(
+            sensor_table,
+            {"file"},
+            source=source,
+            table="sensor",
+            required=("file",),
+            error=ConfigError,
+        )
+        path = Path(
+            _resolve(sensor_table["file"], base, builtin=set(), source=source, key="sensor.file")
+        )
+        spec = load_sensor(path)
+        raw = read_toml(path, what="sensor file")["sensor"]
+        fields = ("units", *spec.design.to_dict())
+        return spec, {key: raw[key] for key in fields}
+    if design_table:
+        where = f"{source} [design]"
+        design = design_from_mapping(design_table, source=where)
+        name = design_table.get("name", "inline [design]")
+        units = design_table.get("units", "um")
+        eps = "eps_r from [design]" if "eps_r" in design_table else PAPER_SPEC.eps_r_source
+        spec = SensorSpec(
+            design=design, name=str(name), units=units, eps_r_source=eps, source=where
+        )
+        return spec, design_table
+    return PAPER_SPEC, {}
 
 
 def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -> RunConfig:
@@ -325,27 +372,7 @@ def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -
         Missing file, invalid TOML, or any invalid key (file, key and allowed values named).
     """
     path = Path(path)
-    try:
-        if path.is_dir():
-            raise ConfigError(f"{path}: is a directory; give a run file (TOML)")
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise ConfigError(f"{path}: file is {size} bytes; run files are limited to {MAX_BYTES}")
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: run file not found") from None
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{path}: not UTF-8 text ({err})") from None
-    except (OSError, ValueError) as err:
-        if isinstance(err, ConfigError):
-            raise
-        # OSError: permissions, a name too long; ValueError: a NUL in the path.
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
-        raise ConfigError(f"{path!s}: cannot read run file ({reason})") from None
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: invalid TOML: {err}") from None
+    document = read_toml(path, what="run file", max_bytes=MAX_BYTES, error=ConfigError)
     return run_config_from_mapping(
         document, source=str(path), base=path.resolve().parent, overrides=overrides
     )

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.data.dataset import Dataset, check_domain, load_dataset
+from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -671,7 +671,7 @@ def run(
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     out_dir = run_directory(cfg, out)
     dataset = load_dataset(cfg.dataset)
-    check_domain(dataset, cfg.design.H)
+    check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
     log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
     _check_startable(cfg, log_posterior, prior)

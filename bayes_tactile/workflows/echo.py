@@ -1,0 +1,152 @@
+""" "This is what I understood": the short echo of a run's inputs, printed before it starts.
+
+A new user's mistakes (lengths in the wrong unit, a flipped sign convention, the
+wrong data file) are visible in a dozen lines read before the sampler runs. The echo
+states the sensor's geometry in micrometres and its eps_r with the source, the
+data's depth, force and capacitance ranges in the file's own units, the number of
+tests, points and unloading rows, how dC's sign was read, and the likelihood and
+the prior in one line each.
+
+:func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
+report to render as a table; :func:`echo_lines` formats it; :func:`echo_run_file`
+loads a run file, checks the data against the sensor and returns the text.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
+from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS
+from bayes_tactile.physics.design import SensorSpec
+from bayes_tactile.workflows.config import RunConfig, load_run_config
+
+__all__ = ["understood", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
+
+#: Fields in the order of the paper's Fig. 5 description (section 3.1).
+GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
+_SI_UNIT = {"U": "m", "F": "N", "dC": "F"}
+
+
+def _range(dataset: Dataset, column: str, values: np.ndarray) -> str:
+    low, high = float(np.min(values)), float(np.max(values))
+    unit = dataset.units.get(column if column != "dC" or dataset.capacitance != "C" else "C")
+    lo, hi = dataset.quote(column, low), dataset.quote(column, high)
+    if unit is None:
+        unit = _SI_UNIT[column]
+    return f"{lo.split()[0]} to {hi.split()[0]} {unit}"
+
+
+def _capacitance_as_written(dataset: Dataset) -> str:
+    """The capacitance column's range as the file wrote it (sign convention undone)."""
+    if dataset.capacitance == "C":
+        tests = dataset.test if dataset.test is not None else np.ones(dataset.n, dtype=int)
+        C = dataset.dC + np.array([dataset.baseline[int(t)] for t in tests])
+        return "C " + _range(dataset, "dC", C) + " as written (loading, U > 0)"
+    convention = dataset.metadata.get("dC_convention")
+    written = -dataset.dC if convention == "C0 - C" else dataset.dC
+    note = f" as written ({convention})" if convention else ""
+    return "dC " + _range(dataset, "dC", written) + note
+
+
+def _sign_line(dataset: Dataset) -> str:
+    if dataset.capacitance == "C":
+        baselines = ", ".join(
+            f"test {test}: {dataset.quote('dC', c0)}"
+            for test, c0 in (dataset.baseline or {}).items()
+        )
+        return (
+            "absolute C; fitted dC = C - C0 with C0 the zero-displacement reading of each test "
+            f"({baselines}); the zero rows are not fitted"
+        )
+    convention = dataset.metadata.get("dC_convention")
+    if convention is None:
+        return "dC as C - C0 (eq. 12's sign)"
+    sign = "negative" if np.median(dataset.dC) < 0 else "positive"
+    return (
+        f"the file's dC is {convention} (dC_convention line); fitted as C - C0, "
+        f"{sign} here; eq. 12 gives C - C0 < 0 for this in-plane sensor"
+    )
+
+
+def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> dict[str, str]:
+    """What the run will do, as ``{label: one line}`` (in display order).
+
+    Parameters
+    ----------
+    cfg : RunConfig
+    dataset : Dataset
+        The data as loaded (fitted loading rows, unloading kept aside).
+    prior : bayes_tactile.inference.priors.Prior, optional
+        When given, the prior's line names its title and the sampled parameters.
+
+    Returns
+    -------
+    dict of str to str
+        Keys: sensor, geometry, eps_r, data, points, depth, force, capacitance,
+        dC sign, likelihood, prior (force/capacitance only when present).
+    """
+    spec: SensorSpec = cfg.sensor
+    design = cfg.design
+    geometry = ", ".join(f"{name} {getattr(design, name) * 1e6:.6g}" for name in GEOMETRY_ORDER)
+    out: dict[str, str] = {
+        "sensor": f"{spec.name} ({spec.source})",
+        "geometry": f"{geometry} um",
+        "eps_r": f"{design.eps_r:.6g} ({spec.eps_r_source})",
+        "data": f"{dataset.name} ({dataset.source})",
+    }
+    points = f"{dataset.n} loading points in {dataset.n_tests} test(s)"
+    distinct = int(np.unique(dataset.U).size)
+    if distinct < dataset.n:
+        points += f" at {distinct} depths (repeats are independent observations)"
+    if dataset.unloading is not None:
+        points += f"; {dataset.unloading.n} unloading points kept for the report, not fitted"
+    out["points"] = points
+    out["depth"] = "U " + _range(dataset, "U", dataset.U)
+    if dataset.F is not None:
+        out["force"] = "F " + _range(dataset, "F", dataset.F)
+    if dataset.dC is not None:
+        out["capacitance"] = _capacitance_as_written(dataset)
+        out["dC sign"] = _sign_line(dataset)
+    used = [obs.describe() for obs in cfg.likelihood.observables]
+    out["likelihood"] = "; ".join(used) if used else "none: the prior is sampled (prior_only)"
+    prior_name = Path(cfg.prior).stem
+    if prior is not None:
+        title = prior.metadata.get("title") if prior.metadata else None
+        free = set(prior.free_names)
+        sampled = [p for p in MATERIAL_PARAMETERS if p in free]
+        sampled += [p for p in cfg.likelihood.sampled_parameters() if p in free]
+        fixed = sorted(set(prior.fixed_values))
+        line = f"{title or prior_name}; sampled: {', '.join(sampled)}"
+        out["prior"] = line + (f"; fixed: {', '.join(fixed)}" if fixed else "")
+    else:
+        out["prior"] = prior_name
+    return out
+
+
+def echo_lines(info: dict[str, str]) -> list[str]:
+    """The echo as aligned ``label: text`` lines under a heading."""
+    width = max(len(label) for label in info)
+    return ["This is what I understood:"] + [
+        f"  {label.ljust(width)}  {text}" for label, text in info.items()
+    ]
+
+
+def echo_run_file(path: str | Path) -> str:
+    """Load a run file and its data, check them against the sensor, return the echo.
+
+    Raises
+    ------
+    bayes_tactile.io.errors.UserError
+        Any invalid input (run file, sensor, data, prior), before anything runs.
+    """
+    from bayes_tactile.inference.priors import load_prior
+
+    cfg = load_run_config(path)
+    dataset = load_dataset(cfg.dataset)
+    check_against_design(dataset, cfg.design)
+    prior = load_prior(cfg.prior)
+    return "\n".join(echo_lines(understood(cfg, dataset, prior)))
