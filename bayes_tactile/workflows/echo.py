@@ -1,4 +1,4 @@
-""" "This is what I understood": the short echo of a run's inputs, printed before it starts.
+"""What the package understood of a run's inputs: the short echo printed before it starts.
 
 A new user's mistakes (lengths in the wrong unit, a flipped sign convention, the
 wrong data file) are visible in a dozen lines read before the sampler runs. The echo
