@@ -490,7 +490,7 @@ def test_run_file_not_utf8_too_large_missing_or_a_directory(inputs, capsys):
     )
     expect(
         refused(["run", inputs], inputs, capsys),
-        f"{inputs}: is a directory; give a run file (TOML)",
+        f"{inputs}: is a directory; give a run file",
     )
 
 

@@ -77,10 +77,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from bayes_tactile.workflows.echo import echo_run_file
     from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 
-    print(echo_run_file(args.config), flush=True)  # refuses bad input before anything runs
     try:
         # --no-progress turns the bar off; without it the run file's setting holds.
         outcome = run(

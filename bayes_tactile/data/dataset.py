@@ -178,12 +178,12 @@ class Dataset:
 
     def quote(self, column: str, value_si: float) -> str:
         """``value_si`` in the file's unit for ``column``, e.g. ``"20 um"`` (no rounding noise)."""
-        unit = self.units.get(column)
+        key = "C" if column == "dC" and self.capacitance == "C" else column
+        unit = self.units.get(key)
         if unit is None:
             unit = {"U": "m", "F": "N", "dC": "F"}[column]
             return f"{value_si:.12g} {unit}"
-        scale = _UNITS["C" if column == "dC" and self.capacitance == "C" else column][unit]
-        return f"{value_si / scale:.12g} {unit}"
+        return f"{value_si / _UNITS[key][unit]:.12g} {unit}"
 
 
 def dataset_from_arrays(

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
-from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS
+from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS, LogPosterior
 from bayes_tactile.physics.design import SensorSpec
 from bayes_tactile.workflows.config import RunConfig, load_run_config
 
@@ -28,16 +28,12 @@ __all__ = ["understood", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
 
 #: Fields in the order of the paper's Fig. 5 description (section 3.1).
 GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
-_SI_UNIT = {"U": "m", "F": "N", "dC": "F"}
 
 
 def _range(dataset: Dataset, column: str, values: np.ndarray) -> str:
     low, high = float(np.min(values)), float(np.max(values))
-    unit = dataset.units.get(column if column != "dC" or dataset.capacitance != "C" else "C")
-    lo, hi = dataset.quote(column, low), dataset.quote(column, high)
-    if unit is None:
-        unit = _SI_UNIT[column]
-    return f"{lo.split()[0]} to {hi.split()[0]} {unit}"
+    lo, (hi, unit) = dataset.quote(column, low).split()[0], dataset.quote(column, high).split()
+    return f"{lo} to {hi} {unit}"
 
 
 def _capacitance_as_written(dataset: Dataset) -> str:
@@ -149,4 +145,7 @@ def echo_run_file(path: str | Path) -> str:
     dataset = load_dataset(cfg.dataset)
     check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
+    # The log-posterior's own checks (an observable the data lack, a noise scale the
+    # prior does not define) refuse here too, so a refusal never follows the echo.
+    LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
     return "\n".join(echo_lines(understood(cfg, dataset, prior)))

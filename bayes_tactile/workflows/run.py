@@ -72,6 +72,7 @@ from bayes_tactile.io.files import (
     safe_child,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.echo import echo_lines, understood
 
 __all__ = [
     "run",
@@ -725,6 +726,8 @@ def run(
                 _keep_previous(out_dir)
                 note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
+            # "This is what I understood", once every check has passed (issue 13).
+            note("\n".join(echo_lines(understood(cfg, dataset, prior))))
             result = _sample(
                 cfg,
                 log_posterior,
