@@ -66,9 +66,7 @@ def rows(rng: np.random.Generator) -> list[str]:
                         F, dC = HYSTERESIS["F"] * F, HYSTERESIS["dC"] * dC
                     F_obs = max(F + rng.normal(0.0, SIGMA_F), 0.0) if U > 0 else 0.0
                     C_obs = c0 + dC + rng.normal(0.0, SIGMA_C)
-                    out.append(
-                        f"{test},{repeat},{direction},{u_um},{F_obs:.4f},{C_obs * 1e12:.8f}"
-                    )
+                    out.append(f"{test},{repeat},{direction},{u_um},{F_obs:.4f},{C_obs * 1e12:.8f}")
     return out
 
 

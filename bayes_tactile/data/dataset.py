@@ -578,6 +578,12 @@ def load_dataset(name_or_path: str | Path) -> Dataset:
     return _parse(text, source=source, sha256=hashlib.sha256(raw).hexdigest())
 
 
+def _rounded(quoted: str) -> str:
+    """``"889.29847 um"`` to six significant digits (a limit, not a value the user wrote)."""
+    number, unit = quoted.split()
+    return f"{float(number):.6g} {unit}"
+
+
 def check_domain(dataset: Dataset, H: float) -> None:
     """Refuse displacements outside the model's domain, pointing at the units of the U column.
 
@@ -596,7 +602,7 @@ def check_domain(dataset: Dataset, H: float) -> None:
             raise DataError(
                 f"{part.source}: {part.where(i)}: U = {part.quote('U', part.U[i])} is outside "
                 f"the model's domain 0 < U < {model.U_OVER_H_MAX:.4f} H = "
-                f"{part.quote('U', limit).split()[0]} {part.units.get('U', 'm')} of this sensor "
+                f"{_rounded(part.quote('U', limit))} of this sensor "
                 "(eq. 4); check the unit in the U column's header ('U [um]', 'U [mm]', 'U [m]') "
                 "and the sensor's H"
             )
