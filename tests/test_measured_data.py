@@ -167,7 +167,7 @@ def test_domain_message_in_the_files_unit(tmp_path):
         check_against_design(load_dataset(path), PAPER)
     message = str(info.value)
     assert message.startswith(f"{path}: line 3: U = 2 mm is outside the model's domain")
-    assert "0.889298 mm" in message
+    assert "0.8893 H = 0.889324 mm of this sensor" in message
 
 
 # ---------------------------------------------------------------------------
