@@ -79,18 +79,18 @@ def test_nonphysical_design_and_bad_keys_are_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"S_b \+ T_e"):
         load_compare_config(bad)
     bad = _write_compare(
-        tmp_path / "d.toml", 'name = "d"\nmode = "sideways"\n[[designs]]\nD_e = 2e-5\n'
+        tmp_path / "d.toml", 'name = "d"\nmode = "sideways"\n[[designs]]\nunits = "m"\nD_e = 2e-5\n'
     )
     with pytest.raises(ConfigError, match="allowed: \\['transfer', 'separate', 'joint'\\]"):
         load_compare_config(bad)
     bad = _write_compare(
-        tmp_path / "e.toml", 'name = "e"\nmode = "separate"\n[[designs]]\nD_e = 2e-5\n'
+        tmp_path / "e.toml", 'name = "e"\nmode = "separate"\n[[designs]]\nunits = "m"\nD_e = 2e-5\n'
     )
     with pytest.raises(ConfigError, match="needs 'run'"):
         load_compare_config(bad)
     bad = _write_compare(
         tmp_path / "f.toml",
-        'name = "f"\nmode = "joint"\n[[designs]]\nD_e = 2e-5\ndata = "x.csv"\n[sweep]\nfield = "D_e"\nvalues = [1e-5, 2e-5]\n',
+        'name = "f"\nmode = "joint"\n[[designs]]\nunits = "m"\nD_e = 2e-5\ndata = "x.csv"\n[sweep]\nfield = "D_e"\nvalues = [1e-5, 2e-5]\n',
     )
     with pytest.raises(ConfigError, match="needs mode 'transfer'"):
         load_compare_config(bad)

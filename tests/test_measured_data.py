@@ -114,6 +114,15 @@ def test_only_unloading_rows_is_refused(tmp_path):
         load_dataset(path)
 
 
+def test_simulated_data_may_have_negative_forces_and_either_sign(tmp_path):
+    text = "# simulated: true\n# dC_convention: C - C0\nU [um],F [N],dC [fF]\n30,-0.2,0.1\n60,0.5,0.2\n"
+    ds = load_dataset(_write(tmp_path, text))
+    check_against_design(ds, PAPER)  # noise around a small mean: not a sign mistake
+    assert ds.F[0] == -0.2
+    with pytest.raises(DataError, match="F = -0.2 N; a contact force is not negative"):
+        load_dataset(_write(tmp_path, text.replace("# simulated: true\n", "")))
+
+
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
 def test_devices_and_fifos_are_refused_without_reading(tmp_path):
     # Issue 13: /dev/zero read until MemoryError; a FIFO blocked for ever.

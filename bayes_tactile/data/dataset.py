@@ -38,6 +38,11 @@ decrease in ``U`` and the unloading rows must not increase: a decrease in a file
 without a ``direction`` column is an unmarked unloading branch or a new cycle, and
 is refused with that hint rather than fitted as loading.
 
+A file generated from the model with noise (simulation-based calibration) says so
+with ``# simulated: true``: its forces may then be negative and its capacitance
+changes of either sign, as noise around a small mean makes them; the refusals of a
+negative force and of the wrong sign (:func:`check_sign`) are for measurements.
+
 Numbers are plain ASCII decimals (``30``, ``0.9021``, ``1e-6``): Python's ``float``
 would also read ``1_0`` as 10 and non-ASCII digits, which in a measurement file are
 typing errors. A UTF-8 byte-order mark (a spreadsheet's export) is ignored. Every
@@ -350,7 +355,9 @@ def _split(text: str) -> tuple[dict[str, str], dict[str, int], list[tuple[int, s
     return metadata, metadata_lines, body
 
 
-def _check_values(columns: dict[str, _Column], linenos: list[int], source: str) -> None:
+def _check_values(
+    columns: dict[str, _Column], linenos: list[int], source: str, *, simulated: bool
+) -> None:
     """Signs: U > 0 (U = 0 only as a baseline reading of a C file), F >= 0, C > 0."""
     has_C = "C" in columns
     for i, u in enumerate(columns["U"].values):
@@ -365,7 +372,7 @@ def _check_values(columns: dict[str, _Column], linenos: list[int], source: str) 
                 f"{source}: line {linenos[i]}: {columns['U'].quote(i)}; displacements must be "
                 f"positive (compression){hint}"
             )
-    if "F" in columns:
+    if "F" in columns and not simulated:
         for i, f in enumerate(columns["F"].values):
             if f < 0:
                 raise DataError(
@@ -463,7 +470,8 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         name: columns[name].values if name in columns else [value] * n
         for name, value in defaults.items()
     }
-    _check_values(columns, linenos, source)
+    simulated = metadata.get("simulated") == "true"
+    _check_values(columns, linenos, source, simulated=simulated)
     _check_order(columns, labels, linenos, source)
 
     si = {
@@ -621,7 +629,7 @@ def check_sign(dataset: Dataset, design: Any) -> None:
     DataError
         Naming the ``dC_convention`` line and the convention to write instead.
     """
-    if dataset.dC is None:
+    if dataset.dC is None or dataset.metadata.get("simulated") == "true":
         return
     plate, _ = model.capacitance_basis(dataset.U, design)
     wrong = int(np.count_nonzero(dataset.dC * plate < 0))

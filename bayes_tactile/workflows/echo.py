@@ -24,7 +24,7 @@ from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS, LogPosterior
 from bayes_tactile.physics.design import SensorSpec
 from bayes_tactile.workflows.config import RunConfig, load_run_config
 
-__all__ = ["understood", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
+__all__ = ["understood", "understood_inputs", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
 
 #: Fields in the order of the paper's Fig. 5 description (section 3.1).
 GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
@@ -68,16 +68,22 @@ def _sign_line(dataset: Dataset) -> str:
     )
 
 
-def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> dict[str, str]:
-    """What the run will do, as ``{label: one line}`` (in display order).
+def understood_inputs(
+    sensor: SensorSpec,
+    dataset: Dataset,
+    *,
+    likelihood: str,
+    prior: str,
+) -> dict[str, str]:
+    """What a fit of ``dataset`` with ``sensor`` will use, as ``{label: one line}``.
 
     Parameters
     ----------
-    cfg : RunConfig
+    sensor : SensorSpec
     dataset : Dataset
         The data as loaded (fitted loading rows, unloading kept aside).
-    prior : bayes_tactile.inference.priors.Prior, optional
-        When given, the prior's line names its title and the sampled parameters.
+    likelihood, prior : str
+        One line each (a least-squares baseline says so in ``likelihood``).
 
     Returns
     -------
@@ -85,13 +91,12 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
         Keys: sensor, geometry, eps_r, data, points, depth, force, capacitance,
         dC sign, likelihood, prior (force/capacitance only when present).
     """
-    spec: SensorSpec = cfg.sensor
-    design = cfg.design
+    design = sensor.design
     geometry = ", ".join(f"{name} {getattr(design, name) * 1e6:.6g}" for name in GEOMETRY_ORDER)
     out: dict[str, str] = {
-        "sensor": f"{spec.name} ({spec.source})",
+        "sensor": f"{sensor.name} ({sensor.source})",
         "geometry": f"{geometry} um",
-        "eps_r": f"{design.eps_r:.6g} ({spec.eps_r_source})",
+        "eps_r": f"{design.eps_r:.6g} ({sensor.eps_r_source})",
         "data": f"{dataset.name} ({dataset.source})",
     }
     points = f"{dataset.n} loading points in {dataset.n_tests} test(s)"
@@ -107,20 +112,33 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
     if dataset.dC is not None:
         out["capacitance"] = _capacitance_as_written(dataset)
         out["dC sign"] = _sign_line(dataset)
+    out["likelihood"] = likelihood
+    out["prior"] = prior
+    return out
+
+
+def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> dict[str, str]:
+    """:func:`understood_inputs` of a run: its sensor, likelihood and prior.
+
+    Parameters
+    ----------
+    cfg : RunConfig
+    dataset : Dataset
+    prior : bayes_tactile.inference.priors.Prior, optional
+        When given, the prior's line names its title and the sampled parameters.
+    """
     used = [obs.describe() for obs in cfg.likelihood.observables]
-    out["likelihood"] = "; ".join(used) if used else "none: the prior is sampled (prior_only)"
-    prior_name = Path(cfg.prior).stem
+    likelihood = "; ".join(used) if used else "none: the prior is sampled (prior_only)"
+    prior_line = Path(cfg.prior).stem
     if prior is not None:
         title = prior.metadata.get("title") if prior.metadata else None
         free = set(prior.free_names)
         sampled = [p for p in MATERIAL_PARAMETERS if p in free]
         sampled += [p for p in cfg.likelihood.sampled_parameters() if p in free]
         fixed = sorted(set(prior.fixed_values))
-        line = f"{title or prior_name}; sampled: {', '.join(sampled)}"
-        out["prior"] = line + (f"; fixed: {', '.join(fixed)}" if fixed else "")
-    else:
-        out["prior"] = prior_name
-    return out
+        prior_line = f"{title or prior_line}; sampled: {', '.join(sampled)}"
+        prior_line += f"; fixed: {', '.join(fixed)}" if fixed else ""
+    return understood_inputs(cfg.sensor, dataset, likelihood=likelihood, prior=prior_line)
 
 
 def echo_lines(info: dict[str, str]) -> list[str]:

@@ -726,8 +726,10 @@ def run(
                 _keep_previous(out_dir)
                 note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
-            # "This is what I understood", once every check has passed (issue 13).
-            note("\n".join(echo_lines(understood(cfg, dataset, prior))))
+            # "This is what I understood", once every check has passed (issue 13); shown,
+            # not kept among the run's messages (a report rebuilds it with understood()).
+            if on_message is not None:
+                on_message("\n".join(echo_lines(understood(cfg, dataset, prior))))
             result = _sample(
                 cfg,
                 log_posterior,
