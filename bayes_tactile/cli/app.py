@@ -32,15 +32,24 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+#: The fit's "likelihood" line of the echo.
+FIT_METHOD = "least squares: eq. 10 for mu0, eq. 12 for q * eps_r and gamma (unweighted)"
+
+
 def _cmd_fit(args: argparse.Namespace) -> int:
     from bayes_tactile.data.dataset import check_against_design, load_dataset
     from bayes_tactile.inference.baseline import fit_baseline
     from bayes_tactile.physics import paper
-    from bayes_tactile.physics.design import PAPER, load_design
+    from bayes_tactile.physics.design import PAPER_SPEC, load_sensor_spec
+    from bayes_tactile.workflows.echo import echo_lines, understood_inputs
 
     dataset = load_dataset(args.data)
-    design = load_design(args.design) if args.design else PAPER
+    spec = load_sensor_spec(args.design) if args.design else PAPER_SPEC
+    design = spec.design
     check_against_design(dataset, design)
+    if not args.json:
+        echo = understood_inputs(spec, dataset, likelihood=FIT_METHOD, prior="none")
+        print("\n".join(echo_lines(echo)))
     fit = fit_baseline(dataset, design)
     if args.json:
         print(json.dumps(fit.to_dict(), indent=2))
@@ -179,7 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument(
         "--design",
         default=None,
-        help="TOML file with a [design] table (default: the paper's sensor)",
+        help="sensor file (sensors/*.toml, a [sensor] table) or a TOML file with a [design] "
+        "table (default: the paper's sensor, sensors/paper-20um.toml)",
     )
     fit.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     fit.set_defaults(handler=_cmd_fit)

@@ -33,6 +33,7 @@ __all__ = [
     "design_from_mapping",
     "load_design",
     "load_sensor",
+    "load_sensor_spec",
     "plausibility_problem",
     "DesignError",
 ]
@@ -383,6 +384,30 @@ def load_sensor(path: str | Path) -> SensorSpec:
     check_keys(document, {"sensor"}, source=str(path), required=("sensor",), error=DesignError)
     table = get_table(document, "sensor", source=str(path), error=DesignError)
     return sensor_from_mapping(table, source=str(path))
+
+
+def load_sensor_spec(path: str | Path) -> SensorSpec:
+    """A sensor file (``[sensor]``) or a file with a ``[design]`` table, as a :class:`SensorSpec`.
+
+    Raises
+    ------
+    DesignError
+        As :func:`load_sensor` or :func:`load_design`.
+    """
+    path = Path(path)
+    document = read_toml(path, what="sensor file", error=DesignError)
+    if "sensor" in document and "design" not in document:
+        return load_sensor(path)
+    table = document.get("design")
+    design = load_design(path)
+    eps = "eps_r from [design]" if isinstance(table, dict) and "eps_r" in table else None
+    return SensorSpec(
+        design=design,
+        name=str(table.get("name", path.stem)) if isinstance(table, dict) else path.stem,
+        units=str(table.get("units", "um")) if isinstance(table, dict) else "um",
+        eps_r_source=eps or PAPER_SPEC.eps_r_source,
+        source=f"{path} [design]",
+    )
 
 
 def load_design(path: str | Path, table: str = "design") -> SensorDesign:
