@@ -201,7 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
         "(TOML, see runs/paper-table1.toml) with K independent emcee ensembles until every "
         "ensemble is longer than 50 autocorrelation times. Writes chain.h5 (checkpoint), "
         "posterior.nc (ArviZ), summary.json and the resolved config into the run directory. "
-        "An interrupted run resumes from its checkpoint; a finished one is kept unless --force.",
+        "An interrupted run resumes from its checkpoint; a finished one is kept unless --force. "
+        "Your own sensor: [data] dataset = a CSV, [sensor] file = a sensor file "
+        "(sensors/*.toml, units required); see runs/example-own-sensor.toml and the README, "
+        "'Your own sensor'. Before sampling it prints what it understood.",
     )
     run.add_argument("config", help="run file (TOML)")
     run.add_argument(
