@@ -30,6 +30,10 @@ _HEADER_CELL = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$"
 _SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "N": 1.0, "mN": 1e-3}
 
 
+#: The fit's "likelihood" line of the echo ("This is what I understood").
+FIT_METHOD = "least squares: eq. 10 for mu0, eq. 12 for q * eps_r and gamma (unweighted)"
+
+
 def is_paper_table1(dataset: Dataset) -> bool:
     """Whether ``dataset`` is the paper's Table 1: by its name, or by its declared source.
 
@@ -71,13 +75,19 @@ def column_units(dataset: Dataset) -> dict[str, str]:
 def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
     """Pairs ``(i - 1, i)`` of data rows (0-based) whose force does not grow with depth.
 
-    The displacements are strictly increasing (the loader's check), and the model's
-    force grows with indentation (eq. 10), so ``F[i] <= F[i - 1]`` is a measurement
-    the model cannot follow.
+    Consecutive rows of one test and repeat with a deeper displacement (the loader
+    allows repeated depths, and a new test starts over): the model's force grows with
+    indentation (eq. 10), so ``F[i] <= F[i - 1]`` there is a measurement the model
+    cannot follow.
     """
     if dataset.F is None:
         return []
-    return [(int(i) - 1, int(i)) for i in np.flatnonzero(np.diff(dataset.F) <= 0) + 1]
+    deeper = np.diff(dataset.U) > 0
+    for labels in (dataset.test, dataset.repeat):
+        if labels is not None:
+            deeper &= np.diff(labels) == 0
+    falling = deeper & (np.diff(dataset.F) <= 0)
+    return [(int(i) - 1, int(i)) for i in np.flatnonzero(falling) + 1]
 
 
 def _in_unit(value_si: float, unit: str) -> str:
@@ -117,13 +127,15 @@ def q_warning(fit: Any, source: str) -> str | None:
 
 def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
     """Fit, print the table (or JSON) and the checks; the exit status (0)."""
-    from bayes_tactile.data.dataset import check_domain, load_dataset
+    from bayes_tactile.data.dataset import check_against_design, load_dataset
     from bayes_tactile.inference.baseline import fit_baseline
-    from bayes_tactile.physics.design import PAPER, load_design
+    from bayes_tactile.physics.design import PAPER_SPEC, load_sensor_spec
+    from bayes_tactile.workflows.echo import echo_lines, understood_inputs
 
     dataset = load_dataset(data)
-    design = load_design(design_file) if design_file else PAPER
-    check_domain(dataset, design.H)
+    spec = load_sensor_spec(design_file) if design_file else PAPER_SPEC
+    design = spec.design
+    check_against_design(dataset, design)
     if dataset.F is None or dataset.dC is None:
         # The baseline's own refusal is a plain ValueError; the data are what is wrong.
         raise DataError(
@@ -137,6 +149,8 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
         if warning:
             print(warning, file=sys.stderr)
         return 0
+    echo = understood_inputs(spec, dataset, likelihood=FIT_METHOD, prior="none")
+    print("\n".join(echo_lines(echo)))
     print(f"Deterministic least-squares baseline on {dataset.name} ({dataset.n} points, all used)")
     print(_table(fit, design, is_paper_table1(dataset)))
     print(

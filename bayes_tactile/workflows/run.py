@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.data.dataset import Dataset, check_domain, load_dataset
+from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -79,6 +79,7 @@ from bayes_tactile.io.files import (
     safe_child,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.echo import echo_lines, understood
 
 __all__ = [
     "run",
@@ -521,7 +522,7 @@ def run(
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     out_dir = run_directory(cfg, out)
     dataset = load_dataset(cfg.dataset)
-    check_domain(dataset, cfg.design.H)
+    check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
     log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
     _check_startable(cfg, log_posterior, prior)
@@ -582,6 +583,10 @@ def run(
                 keep_previous(out_dir)
                 note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
+            # "This is what I understood", once every check has passed (issue 13); shown,
+            # not kept among the run's messages (a report rebuilds it with understood()).
+            if on_message is not None:
+                on_message("\n".join(echo_lines(understood(cfg, dataset, prior))))
             result = _sample(
                 cfg,
                 log_posterior,
