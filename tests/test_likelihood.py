@@ -12,8 +12,8 @@ from bayes_tactile.inference.likelihood import (
     ObservableLikelihood,
     likelihood_from_mapping,
     log_density,
-    sample_noise,
 )
+from bayes_tactile.inference.noise import observation_noise
 
 Y = np.array([0.9, 1.7, 1.6, 3.4, 4.3])
 MEAN = np.array([[0.91, 1.63, 2.37, 3.12, 3.90], [1.0, 2.0, 3.0, 4.0, 5.0]])
@@ -52,10 +52,10 @@ def test_never_nan(mean, sigma, nu, family, noise):
     assert np.all(np.isfinite(out) | (out == -np.inf))
 
 
-def test_sample_noise_moments():
+def test_observation_noise_moments():
     rng = np.random.default_rng(7)
     mean = np.full((200_000, 1), 2.0)
-    draws = sample_noise(rng, mean, "normal", "proportional", 0.1)
+    draws = observation_noise(rng, mean, "normal", "proportional", 0.1)
     # sd of the sample mean 0.2 / sqrt(n); sd of the sample sd ~ 0.2 / sqrt(2 n); 5 sd.
     n = draws.size
     assert abs(draws.mean() - 2.0) < 5 * 0.2 / np.sqrt(n)

@@ -35,7 +35,6 @@ __all__ = [
     "log_density",
     "prepared_log_density",
     "PreparedLogDensity",
-    "sample_noise",
 ]
 
 OBSERVABLES = ("F", "dC")
@@ -457,23 +456,3 @@ class PreparedLogDensity:
         """Pointwise log density, shape (walkers, n): finite or ``-inf``, never NaN."""
         out, scale = self.unmasked(mean, sigma, nu)
         return np.where(np.isfinite(out) & (scale > 0), out, -np.inf)
-
-
-def sample_noise(
-    rng: np.random.Generator,
-    mean: np.ndarray,
-    family: str,
-    noise: str,
-    sigma: np.ndarray | float,
-    nu: np.ndarray | float | None = None,
-) -> np.ndarray:
-    """Draw new observations around ``mean`` under the noise model.
-
-    Shapes as in :func:`log_density`.
-    """
-    scale = sigma * np.abs(mean) if noise == "proportional" else sigma * np.ones_like(mean)
-    if family == "normal":
-        eps = rng.standard_normal(np.shape(mean))
-    else:
-        eps = rng.standard_t(np.broadcast_to(nu, np.shape(mean)))
-    return mean + scale * eps
