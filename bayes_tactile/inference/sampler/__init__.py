@@ -11,26 +11,47 @@ The names of the former module ``bayes_tactile.inference.sampler`` are importabl
 from here.
 """
 
-from bayes_tactile.inference.sampler.checkpoint import (
-    CHECKSUM_ATTR,
-    CheckpointError,
-    EnsembleChain,
-    check_checksum,
-    ensemble_checksum,
-    read_checkpoint,
-    recover_checkpoint,
-    verify_checkpoint,
-    write_checkpoint,
-)
-from bayes_tactile.inference.sampler.driver import (
-    SamplingResult,
-    autocorr_times,
-    burn_and_thin,
-    find_map,
-    initial_ball,
-    run_ensembles,
-)
-from bayes_tactile.inference.sampler.settings import SamplerSettings
+import importlib
+from typing import Any
+
+#: Where each public name lives. Loaded on first use (PEP 562), so importing
+#: :mod:`.settings` (the run-file parser does) does not pull in emcee and h5py.
+_HOME = {
+    **dict.fromkeys(
+        (
+            "CHECKSUM_ATTR",
+            "CheckpointError",
+            "EnsembleChain",
+            "check_checksum",
+            "ensemble_checksum",
+            "read_checkpoint",
+            "recover_checkpoint",
+            "verify_checkpoint",
+            "write_checkpoint",
+        ),
+        "checkpoint",
+    ),
+    **dict.fromkeys(
+        (
+            "SamplingResult",
+            "autocorr_times",
+            "burn_and_thin",
+            "find_map",
+            "initial_ball",
+            "run_ensembles",
+        ),
+        "driver",
+    ),
+    "SamplerSettings": "settings",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = importlib.import_module(f"{__name__}.{_HOME[name]}")
+    return getattr(module, name)
+
 
 __all__ = [
     "SamplingResult",
