@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import arviz as az
 import numpy as np
 import pytest
@@ -67,19 +69,84 @@ def _idata(rng, extreme: bool = False):
     )
 
 
-def test_joint_loo_is_the_concatenation_of_the_observables():
-    results = {r.label: r for r in model_checking.loo(_idata(np.random.default_rng(9)))}
+def test_joint_loo_leaves_out_one_displacement():
+    idata = _idata(np.random.default_rng(9))
+    results = {r.label: r for r in model_checking.loo(idata)}
     assert set(results) == {"F", "dC", "joint"}
     joint = results["joint"]
-    assert joint.observations == tuple((o, i) for o in ("F", "dC") for i in range(3))
-    # Each observation's importance weights depend on its own log-likelihood only.
+    assert joint.observations == tuple(("F+dC", i) for i in range(3))
+    # The pointwise joint log-likelihood is the sum of the observables' at the same U.
+    ll = idata.log_likelihood
     np.testing.assert_allclose(
-        joint.elpd_i, np.concatenate([results["F"].elpd_i, results["dC"].elpd_i]), rtol=1e-12
+        model_checking.joint_log_likelihood(idata).values, ll["F"].values + ll["dC"].values
     )
-    np.testing.assert_allclose(
-        joint.pareto_k, np.concatenate([results["F"].pareto_k, results["dC"].pareto_k]), rtol=1e-12
+    summed = az.from_dict(
+        posterior={"theta": idata.posterior["theta"].values},
+        log_likelihood={"y": ll["F"].values + ll["dC"].values},
     )
-    assert joint.elpd == pytest.approx(results["F"].elpd + results["dC"].elpd, rel=1e-12)
+    direct = az.loo(summed, pointwise=True, var_name="y")
+    np.testing.assert_allclose(joint.elpd_i, np.asarray(direct["loo_i"]), rtol=1e-12)
+    assert joint.se == pytest.approx(float(direct["se"]), rel=1e-12)
+
+
+def _physical_idata(force_unit: float, capacitance_unit: float):
+    """Log-likelihoods of the same data and draws, with F and dC expressed in other units.
+
+    ``force_unit`` newtons and ``capacitance_unit`` farads are the units (1e-3: mN;
+    1e-15: fF): data, means and noise sd are divided by them, so each density is per
+    that unit.
+    """
+    rng = np.random.default_rng(11)
+    chains, draws_, n = 2, 800, 5
+    mu0 = rng.normal(220e3, 5e3, (chains, draws_, 1))
+    q = rng.normal(0.25, 0.01, (chains, draws_, 1))
+    sF, sC = 0.05, 0.05e-15
+    F_obs = model.contact_force(np.linspace(30, 150, n) * 1e-6, 220e3, PAPER)
+    dC_obs = -np.linspace(0.2, 1.4, n) * 1e-15
+    F_mean = F_obs * mu0 / 220e3
+    dC_mean = dC_obs * q / 0.25
+    a, b = force_unit, capacitance_unit
+    ll = {
+        "F": stats.norm.logpdf(F_obs / a + 0.03 / a, F_mean / a, sF / a),
+        "dC": stats.norm.logpdf(dC_obs / b, dC_mean / b + 0.02e-15 / b, sC / b),
+    }
+    return az.from_dict(
+        posterior={"mu0": mu0[..., 0], "q": q[..., 0]},
+        log_likelihood=ll,
+        dims={"F": ["obs_id"], "dC": ["obs_id"]},
+        coords={"obs_id": np.arange(n)},
+    )
+
+
+def test_joint_loo_standard_error_does_not_depend_on_units():
+    si = model_checking.joint_loo(_physical_idata(1.0, 1.0), reff=1.0)
+    other = model_checking.joint_loo(_physical_idata(1e-3, 1e-15), reff=1.0)
+    # A change of unit adds log(1e-3) + log(1e-15) to every pointwise log density: the
+    # importance weights, the Pareto k and the spread of elpd_i are unchanged; only
+    # elpd moves, by n times the constant. The tolerance is rounding of ~40 in the logs.
+    shift = np.log(1e-3) + np.log(1e-15)
+    assert other.se == pytest.approx(si.se, rel=1e-9)
+    assert other.p_loo == pytest.approx(si.p_loo, rel=1e-6, abs=1e-9)
+    np.testing.assert_allclose(other.pareto_k, si.pareto_k, rtol=1e-6, atol=1e-9)
+    assert other.elpd == pytest.approx(si.elpd + 5 * shift, rel=1e-12)
+
+    # The concatenation of the observables (2n points) would not be: its standard error
+    # is dominated by the gap between the force's and the capacitance's units.
+    def concatenated_se(idata):
+        ll = idata.log_likelihood
+        both = np.concatenate([ll["F"].values, ll["dC"].values], axis=-1)
+        data = az.from_dict(
+            posterior={"mu0": idata.posterior["mu0"].values}, log_likelihood={"y": both}
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # high k: not what is measured here
+            return float(az.loo(data, var_name="y", reff=1.0)["se"])
+
+    ratio = concatenated_se(_physical_idata(1e-3, 1e-15)) / concatenated_se(
+        _physical_idata(1.0, 1.0)
+    )
+    assert not 0.5 < ratio < 2.0, ratio  # 0.33 here: 20.4 in mN and fF against 61.9 in SI
+
 
 
 def test_high_pareto_k_is_recorded_not_raised():

@@ -203,8 +203,10 @@ def test_observation_checks_and_loo(built):
         assert math.isfinite(float(row["pareto_k"]))
     loo = {r["observations"]: r for r in _csv(index.parent / "tables" / "loo.csv")}
     assert set(loo) == {"F", "dC", "joint"}
-    total = float(loo["F"]["elpd_loo"]) + float(loo["dC"]["elpd_loo"])
-    assert float(loo["joint"]["elpd_loo"]) == pytest.approx(total, rel=1e-9)
+    # The joint LOO leaves out one displacement (its F and its dC) at a time: as many
+    # points as displacements, not the 2n values of both observables.
+    assert int(loo["joint"]["n"]) == int(loo["F"]["n"]) == len(checks) // 2
+    assert math.isfinite(float(loo["joint"]["se"]))
 
 
 def test_diagnostics_state_thresholds_and_marks(built):

@@ -1,13 +1,16 @@
 """Convergence checks of a finished run, each with its threshold and a pass/fail verdict.
 
-Pure functions of the summary's numbers and of chain arrays (numpy only).
+Pure functions of the summary's numbers and of chain arrays (numpy; ArviZ's ESS of one
+series in :func:`ensemble_ess`).
 
 Thresholds, and where they come from:
 
 * **R-hat < 1.01**: rank-normalised split R-hat across the independent ensembles
   (Vehtari, Gelman, Simpson, Carpenter & Buerkner 2021, Bayesian Analysis 16, 667).
 * **Bulk and tail ESS >= 400**: the same paper's recommendation (100 per chain with
-  four chains), enough for stable 5% and 95% quantiles.
+  four chains), enough for stable 5% and 95% quantiles. The ESS is the ensemble
+  sampler's (:func:`ensemble_ess`, method :data:`ESS_METHOD`), not ArviZ's on the
+  stored layout, which overstates it 1.5-2x.
 * **Chain length >= tau_factor x tau** (50 by default): emcee's guidance that the
   autocorrelation-time estimate is reliable, and the chain long enough, once it is
   longer than about 50 tau (emcee documentation, "Autocorrelation analysis").
@@ -29,6 +32,9 @@ import numpy as np
 from bayes_tactile.inference.autocorr import integrated_time
 
 __all__ = [
+    "ESS_METHOD",
+    "ensemble_ess",
+    "ensemble_mcse",
     "RHAT_MAX",
     "ESS_MIN",
     "ACCEPTANCE_RANGE",
@@ -44,6 +50,90 @@ RHAT_MAX = 1.01
 ESS_MIN = 400.0
 ACCEPTANCE_RANGE = (0.1, 0.7)
 DEFAULT_TAU_FACTOR = 50.0
+
+
+#: How :func:`ensemble_ess` counts, as stated in ``summary.json`` (``ess_method``).
+ESS_METHOD = (
+    "ensemble: each kept step's walker average is one draw of a chain per ensemble; "
+    "ArviZ's split-chain Geyer ESS of that series, scaled by var(draws) / var(walker "
+    "averages) (about the number of walkers); bulk on rank-normalised draws, tail the "
+    "smaller of the 5% and 95% quantile indicators"
+)
+
+
+def _walker_ess(values: np.ndarray) -> float:
+    """ESS of the mean of ``values`` (ensembles, steps, walkers) over every draw.
+
+    The walkers of one ensemble are neither independent chains nor interchangeable
+    draws of one chain: a walker's consecutive kept steps still correlate (thinning
+    by tau leaves rho(1) about exp(-2)), and in the stored layout (walkers
+    interleaved, step-major) that correlation sits at lag ``walkers``, beyond where
+    Geyer's truncation stops. The walker average ``g(t)`` of each step carries all of
+    the ensemble's information about the mean (its variance includes any correlation
+    between walkers), and its steps are a proper chain: ``Var(mean) = var(g) /
+    ESS_g``, so ``ESS = ESS_g var(values) / var(g)``.
+    """
+    K, S, _ = values.shape
+    g = values.mean(axis=2)
+    var_g, var_x = float(np.var(g)), float(np.var(values))
+    half = S // 2
+    if half < 2 or var_g <= 0.0 or var_x <= 0.0:
+        return float("nan")
+    import arviz as az
+
+    # Split chains (as ArviZ's bulk and tail ESS): a trend within an ensemble counts.
+    split = np.concatenate([g[:, :half], g[:, half : 2 * half]])
+    return float(az.ess(split, method="mean")) * var_x / var_g
+
+
+def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk") -> float:
+    """Effective sample size of draws of K independent ensembles of an ensemble sampler.
+
+    Parameters
+    ----------
+    draws : ndarray, shape (ensembles, steps * walkers)
+        Kept draws of one quantity in ``posterior.nc`` order (step-major within an
+        ensemble: draw ``s * walkers + w`` is walker ``w`` at kept step ``s``).
+    walkers : int
+        Walkers per ensemble.
+    method : {"bulk", "tail", "mean"}
+        ``"mean"``: ESS of the posterior mean (MCSE = sd / sqrt(ESS)); ``"bulk"``: of
+        the rank-normalised draws (Vehtari et al. 2021); ``"tail"``: the smaller of
+        the ESS of the indicators of the 5% and 95% quantiles.
+
+    Returns
+    -------
+    float
+        Draws; NaN for a quantity that does not vary or a chain too short (fewer
+        than 4 kept steps).
+    """
+    from scipy import special, stats
+
+    x = np.asarray(draws, dtype=float)
+    K = x.shape[0]
+    if x.shape[1] % walkers:
+        raise ValueError(f"{x.shape[1]} draws per ensemble is not a multiple of {walkers} walkers")
+    x = x.reshape(K, -1, walkers)
+    if method == "mean":
+        return _walker_ess(x)
+    if method == "bulk":
+        # ArviZ's rank normalisation: fractional ranks over all draws, normal quantiles.
+        ranks = stats.rankdata(x, axis=None).reshape(x.shape)
+        z = special.ndtri((ranks - 0.375) / (x.size + 0.25))
+        return _walker_ess(z)
+    if method == "tail":
+        lo, hi = np.quantile(x, [0.05, 0.95])
+        return min(_walker_ess((x <= lo).astype(float)), _walker_ess((x <= hi).astype(float)))
+    raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
+
+
+def ensemble_mcse(draws: np.ndarray, walkers: int) -> float:
+    """Monte Carlo standard error of the posterior mean, ``sd / sqrt(ESS_mean)``.
+
+    Same arguments and units as the draws; see :func:`ensemble_ess`.
+    """
+    x = np.asarray(draws, dtype=float)
+    return float(np.std(x, ddof=1) / np.sqrt(ensemble_ess(x, walkers, "mean")))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,10 +11,20 @@ ArviZ InferenceData held in memory.
   chance.
 * :func:`loo`: Pareto-smoothed importance-sampling leave-one-out cross-validation
   (Vehtari, Gelman & Gabry 2017, Statistics and Computing 27, 1413) through ArviZ,
-  per observable and jointly over all measured values. A Pareto ``k`` above 0.7
-  means the observation is so influential that its leave-one-out estimate is
-  unreliable. ``elpd`` values carry the units of the densities (1/N for the force,
-  1/F for the capacitance change): compare them only between runs on the same data.
+  per observable and jointly (:func:`joint_loo`). A Pareto ``k`` above 0.7 means
+  the observation is so influential that its leave-one-out estimate is unreliable.
+  ``elpd`` values carry the units of the densities (1/N for the force, 1/F for the
+  capacitance change): compare them only between runs on the same data.
+* :func:`joint_loo`: the one joint LOO of this package. The unit left out is a
+  displacement: pointwise ``log p(F_i, dC_i | theta) = log p(F_i | theta) + log
+  p(dC_i | theta)`` (the noises are independent given the parameters). A change of
+  unit (N to mN, F to fF) adds the same constant to every pointwise value, so the
+  standard error, ``p_loo`` and the Pareto k do not depend on the units; only
+  ``elpd`` shifts, by ``n`` times that constant. Concatenating the observables
+  instead (2n points, forces per newton next to capacitances per farad) gives a
+  standard error that is mostly the gap between the two unit systems.
+* PSIS's relative efficiency ``r_eff`` is the ensemble sampler's ESS over the
+  draws (:func:`relative_ess`), not ArviZ's on the interleaved layout.
 """
 
 from __future__ import annotations
@@ -37,6 +47,9 @@ __all__ = [
     "tail_probability",
     "LooResult",
     "loo",
+    "joint_loo",
+    "joint_log_likelihood",
+    "relative_ess",
 ]
 
 #: Pareto k above which a leave-one-out estimate is unreliable (Vehtari et al. 2017;
@@ -169,7 +182,8 @@ class LooResult:
     label : str
         ``"F"``, ``"dC"`` or ``"joint"``.
     observations : tuple of (str, int)
-        (observable, index in the data) of each pointwise entry.
+        (observable, index in the data) of each pointwise entry; for the joint
+        result the observable is ``"+".join(observables)`` (one displacement).
     elpd : float
         Expected log pointwise predictive density, summed.
     se : float
@@ -197,12 +211,35 @@ class LooResult:
         return int(np.sum(self.pareto_k > PARETO_K_MAX))
 
 
-def _loo_one(idata: Any, var_name: str, label: str, observations) -> LooResult:
+def relative_ess(idata: Any) -> float | None:
+    """PSIS's ``r_eff``: mean ensemble ESS of the posterior mean over the draws.
+
+    Uses :func:`bayes_tactile.inference.convergence.ensemble_ess` with the
+    posterior's ``walkers`` attribute; None (ArviZ's own estimate) for a file
+    without it.
+    """
+    from bayes_tactile.inference.convergence import ensemble_ess
+
+    post = idata.posterior
+    walkers = post.attrs.get("walkers")
+    if walkers is None:
+        return None
+    n = post.sizes["chain"] * post.sizes["draw"]
+    ess = [
+        ensemble_ess(np.asarray(post[v].values, dtype=float), int(walkers), "mean")
+        for v in post.data_vars
+        if float(np.ptp(post[v].values)) > 0
+    ]
+    ess = [e for e in ess if np.isfinite(e)]
+    return float(min(1.0, np.mean(ess) / n)) if ess else None
+
+
+def _loo_one(idata: Any, var_name: str, label: str, observations, reff=None) -> LooResult:
     import arviz as az
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = az.loo(idata, pointwise=True, var_name=var_name)
+        result = az.loo(idata, pointwise=True, var_name=var_name, reff=reff)
     messages = tuple(dict.fromkeys(str(w.message).split(". ")[0] for w in caught))
     return LooResult(
         label=label,
@@ -216,13 +253,62 @@ def _loo_one(idata: Any, var_name: str, label: str, observations) -> LooResult:
     )
 
 
-def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]:
-    """PSIS-LOO per observable and over all measured values together.
+def joint_log_likelihood(idata: Any, observables: Sequence[str] | None = None):
+    """Pointwise joint log-likelihood per displacement, ``sum_obs log p(y_obs,i | theta)``.
 
-    The joint result treats every measured value (each force and each capacitance
-    change) as one observation: the pointwise log-likelihoods of the observables are
-    concatenated, which is right because the noise of the two is independent given
-    the parameters.
+    Returns
+    -------
+    xarray.DataArray, shape (chain, draw, obs_id)
+        In log(1 / (N F)) for F and dC.
+    """
+    group = idata.log_likelihood
+    names = list(observables) if observables is not None else [str(v) for v in group.data_vars]
+    joint = group[names[0]]
+    for name in names[1:]:
+        joint = joint + group[name]
+    return joint
+
+
+def joint_loo(
+    idata: Any, observables: Sequence[str] | None = None, reff: float | None = None
+) -> LooResult:
+    """PSIS-LOO with one displacement (every observable measured there) left out at a time.
+
+    Parameters
+    ----------
+    idata : arviz.InferenceData
+        ``posterior`` and ``log_likelihood`` (variables ``F``, ``dC`` on ``obs_id``).
+    observables : sequence of str, optional
+        Default: every variable of the log-likelihood group.
+    reff : float, optional
+        PSIS relative efficiency; default :func:`relative_ess`.
+
+    Returns
+    -------
+    LooResult
+        Label ``"joint"``; its ``se``, ``p_loo`` and ``pareto_k`` do not depend on the
+        units of the observables (module docstring).
+    """
+    import arviz as az
+    import xarray as xr
+
+    names = (
+        list(observables)
+        if observables is not None
+        else [str(v) for v in idata.log_likelihood.data_vars]
+    )
+    joint = joint_log_likelihood(idata, names)
+    combined = az.InferenceData(
+        posterior=idata.posterior, log_likelihood=xr.Dataset({"joint": joint})
+    )
+    n = joint.sizes["obs_id"]
+    label = "+".join(names)
+    reff = relative_ess(idata) if reff is None else reff
+    return _loo_one(combined, "joint", "joint", [(label, i) for i in range(n)], reff)
+
+
+def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]:
+    """PSIS-LOO per observable, then jointly per displacement (:func:`joint_loo`).
 
     Parameters
     ----------
@@ -237,27 +323,15 @@ def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]
     list of LooResult
         One per observable, then ``"joint"`` when there are two or more.
     """
-    import arviz as az
-    import xarray as xr
-
     group = idata.log_likelihood
     observables = (
         list(observables) if observables is not None else [str(v) for v in group.data_vars]
     )
+    reff = relative_ess(idata)
     results = []
     for name in observables:
         n = group[name].sizes["obs_id"]
-        results.append(_loo_one(idata, name, name, [(name, i) for i in range(n)]))
+        results.append(_loo_one(idata, name, name, [(name, i) for i in range(n)], reff))
     if len(observables) > 1:
-        parts, observations = [], []
-        for name in observables:
-            values = group[name].rename({"obs_id": "observation"})
-            n = values.sizes["observation"]
-            parts.append(values.drop_vars("observation", errors="ignore"))
-            observations += [(name, i) for i in range(n)]
-        joint = xr.concat(parts, dim="observation")
-        combined = az.InferenceData(
-            posterior=idata.posterior, log_likelihood=xr.Dataset({"joint": joint})
-        )
-        results.append(_loo_one(combined, "joint", "joint", observations))
+        results.append(joint_loo(idata, observables, reff))
     return results

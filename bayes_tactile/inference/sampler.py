@@ -59,6 +59,7 @@ import numpy as np
 from scipy import optimize
 
 from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles_and_pooled
+from bayes_tactile.inference.chain_metadata import describe_ensemble
 from bayes_tactile.workflows.config import SamplerSettings
 
 __all__ = [
@@ -391,7 +392,12 @@ def check_checksum(path: Path, k: int, c: EnsembleChain) -> None:
 
 
 def _write_checkpoint(
-    path: Path, chains: list[EnsembleChain], fingerprint: str, walkers: int, ndim: int
+    path: Path,
+    chains: list[EnsembleChain],
+    fingerprint: str,
+    walkers: int,
+    ndim: int,
+    names: tuple[str, ...] = (),
 ) -> None:
     """Write (or extend) the checkpoint through a copy and an atomic rename.
 
@@ -412,6 +418,7 @@ def _write_checkpoint(
     with h5py.File(tmp, "a") as f:
         for k, c in enumerate(chains):
             g = f[_group(k)]
+            describe_ensemble(g, names)
             have = int(g.attrs["iteration"])
             n = c.steps
             if n > have:
@@ -732,7 +739,9 @@ def run_ensembles(
         at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged_n
         write = None
         if checkpoint is not None and at_chunk:
-            write = writer.submit(_write_checkpoint, checkpoint, snapshot, fingerprint, W, ndim)
+            write = writer.submit(
+                _write_checkpoint, checkpoint, snapshot, fingerprint, W, ndim, names
+            )
         return converged_n, tau_n, at_chunk, write
 
     # Pipelined by one block: the bookkeeping of block b (tau, the convergence

@@ -1046,7 +1046,10 @@ class _Builder:
         )
         loo = {r.label: r for r in model_checking.loo(self.run.idata)}
         joint = loo.get("joint") or next(iter(loo.values()))
-        k_of = {obs: k for obs, k in zip(joint.observations, joint.pareto_k, strict=True)}
+        # Each measured value's own k (its observable's LOO); the joint LOO leaves out
+        # a displacement, both observables at once.
+        each = [r for r in loo.values() if r.label != "joint"]
+        k_of = {o: k for r in each for o, k in zip(r.observations, r.pareto_k, strict=True)}
         rows, csv_rows = [], []
         for c in checks:
             scale, unit = (1.0, "N") if c.observable == "F" else (-1e15, "fF")
@@ -1127,26 +1130,30 @@ class _Builder:
             ],
             csv_rows=csv_rows,
         )
+        observations = [o for r in each for o in r.observations]
         labels = [
             ("F" if o == "F" else "C0−C") + f" {self.dataset.U[i] * 1e6:g} µm"
-            for o, i in joint.observations
+            for o, i in observations
         ]
-        fig = plots.pareto_k_plot(joint.pareto_k, labels, threshold=model_checking.PARETO_K_MAX)
+        fig = plots.pareto_k_plot(
+            np.array([k_of[o] for o in observations]),
+            labels,
+            threshold=model_checking.PARETO_K_MAX,
+        )
         self.figure(
             section,
             "pareto_k",
             fig,
-            "Pareto k of every measured value (PSIS-LOO over all observations together).",
+            "Pareto k of every measured value (PSIS-LOO of its observable).",
         )
-        section.bullets(self._checking_sentences(checks, joint))
+        section.bullets(self._checking_sentences(checks, k_of))
         self._loo_table(section, list(loo.values()))
         self._discrepancies(section)
 
     def _checking_sentences(
-        self, checks: list[model_checking.ObservationCheck], joint: model_checking.LooResult
+        self, checks: list[model_checking.ObservationCheck], k_of: dict[tuple[str, int], float]
     ) -> list[str]:
         out = []
-        k_of = dict(zip(joint.observations, joint.pareto_k, strict=True))
         family = {o: self.run.likelihood.get(o).family for o in self.run.likelihood.names()}
         for i in self.suspicious:
             c = next((c for c in checks if c.observable == "F" and c.index == i), None)
@@ -1154,11 +1161,7 @@ class _Builder:
                 continue
             k = k_of.get(("F", i), float("nan"))
             robust = family.get("F") == "student_t"
-            forces = [
-                kk
-                for (o, _), kk in zip(joint.observations, joint.pareto_k, strict=True)
-                if o == "F"
-            ]
+            forces = [kk for (o, _), kk in k_of.items() if o == "F"]
             highest = bool(forces) and k >= max(forces)
             text = (
                 f"The suspicious force at {c.U * 1e6:g} µm sits {abs(c.residual):.3g} N "
@@ -1178,12 +1181,14 @@ class _Builder:
                     text += f", which the point pulls {'down' if c.residual < 0 else 'up'}"
                 text += "."
             out.append(text)
-        worst = int(np.nanargmax(joint.pareto_k))
-        obs, i = joint.observations[worst]
+        keys = list(k_of)
+        ks = np.array([k_of[o] for o in keys])
+        worst = int(np.nanargmax(ks))
+        obs, i = keys[worst]
         label = "force" if obs == "F" else "capacitance change"
         out.append(
             f"The most influential value is the {label} at {self.dataset.U[i] * 1e6:g} µm "
-            f"(k = {joint.pareto_k[worst]:.2f}): "
+            f"(k = {ks[worst]:.2f}): "
             + (
                 "above 0.7, so its leave-one-out estimate, and the joint elpd, are unreliable"
                 + (
@@ -1191,7 +1196,7 @@ class _Builder:
                     if i in (0, self.dataset.n - 1)
                     else "."
                 )
-                if joint.pareto_k[worst] > model_checking.PARETO_K_MAX
+                if ks[worst] > model_checking.PARETO_K_MAX
                 else "every k is at most 0.7, so the leave-one-out estimates are usable."
             )
         )
@@ -1229,9 +1234,11 @@ class _Builder:
         section.subheading("PSIS-LOO")
         section.paragraph(
             "Expected log pointwise predictive density (elpd) of leave-one-out prediction, per "
-            "observable and over all measured values. Higher is better; compare runs on the same "
-            "data only (the densities are per newton and per farad, so F and ΔC values are not "
-            "comparable with each other). With five points per observable and three or more "
+            "observable and jointly, one displacement (its force and its capacitance change) "
+            "left out at a time; the joint standard error, p_loo and k do not depend on the "
+            "units. Higher is better; compare runs on the same data only (the densities are per "
+            "newton and per farad, so F and ΔC values are not comparable with each other). "
+            "With five points per observable and three or more "
             "parameters each, high k values are common: each point carries much of the fit."
         )
         self.table(

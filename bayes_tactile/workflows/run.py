@@ -4,8 +4,8 @@ The run directory holds
 
 * ``chain.h5``: the emcee HDF5 backend, one group per ensemble (the checkpoint);
 * ``posterior.nc``: ArviZ InferenceData (posterior with chain = ensemble,
-  sample_stats, log_likelihood per observation and observable, observed_data,
-  prior, constant_data);
+  posterior_predictive, sample_stats, log_likelihood per observation and observable,
+  observed_data, prior, constant_data; :mod:`bayes_tactile.workflows.posterior_file`);
 * ``summary.json``: convergence status and per-parameter statistics; written
   last, so its presence marks a finished run;
 * ``config.json`` (the resolved configuration) and ``config.toml`` (the file as given).
@@ -50,12 +50,11 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.data.dataset import Dataset, check_domain, load_dataset
-from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
+from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
     CheckpointError,
     SamplingResult,
-    autocorr_times,
     burn_and_thin,
     check_checksum,
     read_checkpoint,
@@ -72,6 +71,7 @@ from bayes_tactile.io.files import (
     safe_child,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.posterior_file import build_inference_data, summarise
 
 __all__ = [
     "run",
@@ -98,23 +98,6 @@ CHECKPOINT = "chain.h5"
 PREVIOUS = "chain.h5.prev"
 #: Prior draws at which the log-posterior must be finite somewhere before a run starts.
 START_DRAWS = 2000
-
-UNITS = {
-    "C1": "Pa",
-    "C2": "Pa",
-    "mu0": "Pa",
-    "C10": "Pa",
-    "C01": "Pa",
-    "q": "1",
-    "gamma": "1",
-    "q_eps_r": "1",
-    "sigma_F": "N",
-    "sigma_F_rel": "1",
-    "nu_F": "1",
-    "sigma_dC": "F",
-    "sigma_dC_rel": "1",
-    "nu_dC": "1",
-}
 
 
 class ResultExistsError(ValueError):
@@ -164,203 +147,6 @@ def _fingerprint(cfg: RunConfig, dataset: Dataset, prior: Any) -> str:
         sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
-    """Kept draws, shape (ensembles, draws, ndim), step-major within an ensemble."""
-    kept = [c.chain[burn::thin] for c in result.chains]
-    return np.stack([k.reshape(-1, k.shape[-1]) for k in kept])
-
-
-def build_inference_data(
-    result: SamplingResult,
-    log_posterior: LogPosterior,
-    prior: Any,
-    *,
-    burn: int,
-    thin: int,
-    prior_draws: int,
-    rng: np.random.Generator,
-):
-    """Assemble the ArviZ InferenceData of a run (SI units; ``dC`` as ``C - C0``)."""
-    import arviz as az
-
-    # The chains hold sampler coordinates (log of the positive parameters).
-    draws = _posterior_draws(result, burn, thin)
-    K, S, D = draws.shape
-    flat = log_posterior.to_natural(draws.reshape(K * S, D))
-    names = log_posterior.names
-    eps_r = log_posterior.design.eps_r
-
-    values = {name: flat[:, i] for i, name in enumerate(names)}
-    for name, value in log_posterior.fixed.items():
-        values.setdefault(name, np.full(K * S, value))
-    values.update(derived_quantities(values, eps_r))
-    posterior = {name: v.reshape(K, S) for name, v in values.items()}
-
-    pointwise = log_posterior.pointwise_log_likelihood(flat)
-    log_likelihood = {obs: v.reshape(K, S, -1) for obs, v in pointwise.items()}
-    lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
-
-    prior_values = prior.sample(rng, prior_draws)
-    prior_values = {k: np.asarray(v, dtype=float) for k, v in prior_values.items()}
-    for name, value in log_posterior.fixed.items():
-        prior_values.setdefault(name, np.full(prior_draws, value))
-    prior_values.update(derived_quantities(prior_values, eps_r))
-    prior_group = {k: v.reshape(1, -1) for k, v in prior_values.items() if k in posterior}
-
-    dataset = log_posterior.dataset
-    observed = {obs: np.asarray(getattr(dataset, obs)) for obs in log_posterior.likelihood.names()}
-    constant = {"U": dataset.U}
-    constant.update(
-        {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
-    )
-    dims = {obs: ["obs_id"] for obs in ("F", "dC")}
-    dims["U"] = ["obs_id"]
-    coords = {"obs_id": np.arange(dataset.n)}
-    idata = az.from_dict(
-        posterior=posterior,
-        sample_stats={"lp": lp},
-        log_likelihood=log_likelihood,
-        observed_data=observed,
-        constant_data=constant,
-        prior=prior_group,
-        coords=coords,
-        dims=dims,
-    )
-    for name in idata.posterior.data_vars:
-        idata.posterior[name].attrs["units"] = UNITS.get(name, "1")
-    return idata
-
-
-def _stats(x: np.ndarray) -> dict[str, float]:
-    return {
-        "mean": float(np.mean(x)),
-        "sd": float(np.std(x, ddof=1)),
-        "q05": float(np.quantile(x, 0.05)),
-        "q50": float(np.quantile(x, 0.5)),
-        "q95": float(np.quantile(x, 0.95)),
-    }
-
-
-def summarise(
-    idata,
-    result: SamplingResult,
-    log_posterior: LogPosterior,
-    *,
-    burn: int,
-    thin: int,
-) -> dict[str, Any]:
-    """Per-parameter statistics, diagnostics and identifiability, as plain data."""
-    import arviz as az
-
-    post = idata.posterior
-    prior = idata.prior
-    names = [n for n in ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r") if n in post]
-    names += [n for n in log_posterior.names if n not in names]
-    # Diagnostics of quantities that vary (fixed parameters are constants).
-    varying = [n for n in names if np.ptp(post[n].values) > 0]
-    rhat = az.rhat(post, var_names=varying, method="rank")
-    ess_bulk = az.ess(post, var_names=varying, method="bulk")
-    ess_tail = az.ess(post, var_names=varying, method="tail")
-
-    # tau of every reported quantity, on the post-burn-in chains (max over ensembles).
-    eps_r = log_posterior.design.eps_r
-    tau_by_name: dict[str, float] = {}
-    per_ensemble = []
-    for c in result.chains:
-        chain = log_posterior.to_natural(c.chain[burn:])
-        vals = {n: chain[..., i] for i, n in enumerate(log_posterior.names)}
-        for name, value in log_posterior.fixed.items():
-            vals.setdefault(name, np.full(chain.shape[:2], value))
-        vals.update(derived_quantities(vals, eps_r))
-        per_ensemble.append(vals)
-    for name in names:
-        taus = []
-        for vals in per_ensemble:
-            series = vals[name]
-            if np.ptp(series) == 0:
-                taus.append(0.0)
-            else:
-                taus.append(float(autocorr_times(series[..., None])[0]))
-        tau_by_name[name] = max(taus)
-
-    parameters = {}
-    for name in names:
-        x = post[name].values.ravel()
-        entry = _stats(x)
-        fixed = name not in varying
-        entry.update(
-            {
-                "r_hat": None if fixed else float(rhat[name]),
-                "ess_bulk": None if fixed else float(ess_bulk[name]),
-                "ess_tail": None if fixed else float(ess_tail[name]),
-                "tau": tau_by_name[name],
-                "unit": UNITS.get(name, "1"),
-                "fixed": fixed,
-            }
-        )
-        if name in prior:
-            p = prior[name].values.ravel()
-            entry["prior"] = _stats(p)
-        parameters[name] = entry
-
-    identifiability = {}
-    C1p, C2p = post["C1"].values.ravel(), post["C2"].values.ravel()
-    C1r, C2r = prior["C1"].values.ravel(), prior["C2"].values.ravel()
-    for label, post_x, prior_x in (
-        ("C1_minus_C2", C1p - C2p, C1r - C2r),
-        ("C1_plus_C2", C1p + C2p, C1r + C2r),
-    ):
-        vp, vr = float(np.var(post_x, ddof=1)), float(np.var(prior_x, ddof=1))
-        identifiability[label] = {
-            "posterior_sd": vp**0.5,
-            "prior_sd": vr**0.5,
-            "contraction": 1.0 - vp / vr if vr > 0 and vp > 0 else None,
-        }
-    c_minus = identifiability["C1_minus_C2"]["contraction"]
-    c_plus = identifiability["C1_plus_C2"]["contraction"]
-    if c_minus is None or c_plus is None:
-        identifiability["statement"] = (
-            "C1 or C2 is fixed by the prior, so the C1 - C2 ridge is not explored in this run."
-        )
-    else:
-        identifiability["statement"] = (
-            "The force data determine mu0 = C1 - C2 (prior-to-posterior contraction "
-            f"{c_minus:.2f}); C1 + C2 is not seen by the model (eq. 10 depends on mu0 alone and "
-            f"the kinematics on U/H alone), so it follows the prior (contraction {c_plus:.2f}): "
-            "C1 and C2 one by one are known only through the prior."
-        )
-
-    acceptance = result.acceptance_fraction()
-    return {
-        "converged": bool(result.converged),
-        "status": result.status,
-        "parameters": parameters,
-        "identifiability": identifiability,
-        "acceptance_fraction": float(np.mean(acceptance)),
-        "acceptance_fraction_per_ensemble": [float(a) for a in acceptance],
-        "steps": int(result.steps),
-        "ensembles": len(result.chains),
-        "walkers": int(result.chains[0].chain.shape[1]),
-        "burn_in": int(burn),
-        "thin": int(thin),
-        "draws_per_ensemble": int(post.sizes["draw"]),
-        "tau_max": float(np.max(result.tau)),
-        "tau_history": [
-            {"steps": int(n), "tau_max": float(np.max(t))} for n, t in result.tau_history
-        ],
-        "theta_map": dict(
-            zip(
-                log_posterior.names,
-                map(float, log_posterior.to_natural(result.theta_map)),
-                strict=True,
-            )
-        ),
-        "sampled": list(log_posterior.names),
-        "fixed": {k: float(v) for k, v in log_posterior.fixed.items()},
-        "likelihood": log_posterior.likelihood.to_dict(),
-    }
 
 
 def run_directory(cfg: RunConfig, out: str | Path | None = None) -> Path:

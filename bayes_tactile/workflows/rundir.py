@@ -26,6 +26,7 @@ import numpy as np
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.workflows.posterior_file import fixed_parameters, to_si
 
 __all__ = ["Run", "RunDirectoryError", "load_run", "LINEAR_PARAMETERS"]
 
@@ -84,8 +85,9 @@ class Run:
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        """Parameters of the posterior group, in file order."""
-        return tuple(str(n) for n in self.idata.posterior.data_vars)
+        """Parameters of the posterior group, in file order, then the fixed ones."""
+        names = [str(n) for n in self.idata.posterior.data_vars]
+        return tuple(names + [n for n in fixed_parameters(self.idata) if n not in names])
 
     def draws(
         self, names: Sequence[str] | None = None, max_draws: int | None = None
@@ -99,14 +101,16 @@ class Run:
         max_draws : int, optional
             Keep at most this many, evenly spaced through the ensembles (every
             ensemble contributes alike; deterministic, no random generator needed).
+
+        A fixed parameter (stored in ``constant_data``) comes as its value repeated.
         """
-        return _flatten(self.idata.posterior, names, max_draws)
+        return _flatten(self.idata.posterior, names, max_draws, fixed_parameters(self.idata))
 
     def prior_draws(self, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Draws of the prior stored with the run, ``{name: ndarray, shape (ndraws,)}``, SI."""
         if "prior" not in self.idata.groups():
             return {}
-        return _flatten(self.idata.prior, names, None)
+        return _flatten(self.idata.prior, names, None, fixed_parameters(self.idata))
 
     def chains(self) -> tuple[list[np.ndarray], tuple[str, ...]]:
         """Every step of every ensemble from ``chain.h5``, on the natural scale (SI).
@@ -157,7 +161,10 @@ class Run:
                     f"{path}: ensemble_{k} has {chain.shape[0]} steps, burn-in is {burn}"
                 )
             first = chain[burn, 0]
-            stored = np.array([float(post[n].values[k, 0]) for n in names])
+            fixed = fixed_parameters(self.idata)
+            stored = np.array(
+                [fixed[n] if n in fixed else float(to_si(post[n])[k, 0]) for n in names]
+            )
             if not np.allclose(first, stored, rtol=1e-9, atol=0.0):
                 raise RunDirectoryError(
                     f"{path}: ensemble_{k} does not match posterior.nc (first kept draw "
@@ -167,13 +174,25 @@ class Run:
 
 
 def _flatten(
-    group: Any, names: Sequence[str] | None, max_draws: int | None
+    group: Any,
+    names: Sequence[str] | None,
+    max_draws: int | None,
+    fixed: Mapping[str, float] | None = None,
 ) -> dict[str, np.ndarray]:
-    names = list(group.data_vars) if names is None else list(names)
-    missing = [n for n in names if n not in group]
+    """Draws of ``group`` in SI (``si_factor`` applied), fixed parameters repeated."""
+    fixed = dict(fixed or {})
+    present = [str(n) for n in group.data_vars]
+    if names is None:
+        names = present + [n for n in fixed if n not in present]
+    names = list(names)
+    missing = [n for n in names if n not in group and n not in fixed]
     if missing:
-        raise KeyError(f"no {missing} among {list(group.data_vars)}")
-    out = {str(n): np.asarray(group[n].values, dtype=float).reshape(-1) for n in names}
+        raise KeyError(f"no {missing} among {present + list(fixed)}")
+    size = int(np.prod([group.sizes[d] for d in ("chain", "draw")]))
+    out = {
+        str(n): to_si(group[n]).reshape(-1) if n in group else np.full(size, fixed[n])
+        for n in names
+    }
     if max_draws is not None and out:
         size = next(iter(out.values())).size
         if max_draws < size:

@@ -797,7 +797,12 @@ def replicate_ranks(
     # posterior.nc is netCDF-4, that is HDF5: one dataset (chain, draw) per variable in
     # the group "posterior". Reading it with h5py is ten times faster than xarray.
     with h5py.File(directory / "posterior.nc", "r") as f:
-        values = {p: np.asarray(f["posterior"][p][()], dtype=float).ravel() for p in parameters}
+        # A variable stored in another unit than SI (sigma_dC in fF) says its factor.
+        values = {
+            p: np.asarray(f["posterior"][p][()], dtype=float).ravel()
+            * float(f["posterior"][p].attrs.get("si_factor", 1.0))
+            for p in parameters
+        }
     available = int(next(iter(values.values())).size)
     return {
         p: rank_of_truth(thin_evenly(values[p], L), truth[p], rng) for p in parameters

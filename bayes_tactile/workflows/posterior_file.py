@@ -1,0 +1,333 @@
+"""``posterior.nc`` and the statistics of ``summary.json``, as the ecosystem reads them.
+
+The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
+(``az.summary``, ``az.plot_trace``, ``az.plot_ppc``, ``az.loo(idata, var_name="F")``):
+
+* ``posterior``: chain = ensemble, draw = kept step x walker (step-major: draw
+  ``s * walkers + w``; the group's attribute ``walkers`` says how many). Sampled and
+  derived quantities only, in SI units except where :data:`FILE_UNITS` says
+  otherwise (``sigma_dC`` in fF, so that ``az.summary`` shows it): each variable's
+  ``units`` attribute names its unit and ``si_factor`` the factor to SI.
+* ``posterior_predictive``: a new observation at every measured displacement for
+  every draw (with that draw's noise), in the units of ``observed_data``.
+* ``log_likelihood``: per observable and displacement.
+* ``observed_data``: ``F`` [N] and ``dC`` = ``C - C0`` [F], with ``U`` [m] as the
+  coordinate of ``obs_id``.
+* ``prior``: draws of the prior, with every fixed parameter at its fixed value.
+* ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
+  attribute ``fixed_parameter`` marks them).
+
+ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`):
+ArviZ's own ESS on this layout sees the walkers interleaved in one chain and
+overstates it 1.5-2x. R-hat is ArviZ's rank-normalised split R-hat across the
+independent ensembles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.inference.chain_metadata import SI_UNITS
+from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess
+from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
+from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
+from bayes_tactile.predict import core as predict
+
+__all__ = [
+    "UNITS",
+    "FILE_UNITS",
+    "posterior_draws",
+    "build_inference_data",
+    "summarise",
+    "to_si",
+    "fixed_parameters",
+]
+
+#: SI unit of every quantity (summary.json and the SI views of the file).
+UNITS = SI_UNITS
+#: Quantities stored in another unit than SI: name -> (unit, factor to SI).
+FILE_UNITS: Mapping[str, tuple[str, float]] = {"sigma_dC": ("fF", 1e-15)}
+_OBSERVED_UNITS = {"F": "N", "dC": "F"}
+_ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+
+
+def posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
+    """Kept draws, shape (ensembles, steps * walkers, ndim), step-major within an ensemble."""
+    kept = [c.chain[burn::thin] for c in result.chains]
+    return np.stack([k.reshape(-1, k.shape[-1]) for k in kept])
+
+
+def to_si(variable: Any) -> np.ndarray:
+    """Values of a ``posterior.nc`` variable (an xarray DataArray) in SI units."""
+    return np.asarray(variable.values, dtype=float) * float(variable.attrs.get("si_factor", 1.0))
+
+
+def fixed_parameters(idata: Any) -> dict[str, float]:
+    """The fixed parameters stored in ``constant_data`` (SI)."""
+    if "constant_data" not in idata.groups():
+        return {}
+    group = idata.constant_data
+    return {
+        str(n): float(to_si(group[n]).ravel()[0])
+        for n in group.data_vars
+        if group[n].attrs.get("fixed_parameter")
+    }
+
+
+def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {n: v / FILE_UNITS[n][1] if n in FILE_UNITS else v for n, v in group.items()}
+
+
+def _set_units(dataset: Any) -> None:
+    for name in dataset.data_vars:
+        unit, factor = FILE_UNITS.get(name, (UNITS.get(name, "1"), 1.0))
+        dataset[name].attrs["units"] = unit
+        dataset[name].attrs["si_factor"] = factor
+
+
+def _predictive(values, log_posterior: LogPosterior, rng: np.random.Generator, shape):
+    """A new observation of every observable at the data's U for every draw (SI)."""
+    dataset = log_posterior.dataset
+    F, dC = predict.curves(values, log_posterior.design, dataset.U)
+    out = {}
+    for obs in log_posterior.likelihood.names():
+        noise, sigma, nu = predict.noise_parameters(values, obs, log_posterior.likelihood.get(obs))
+        mean = F if obs == "F" else dC
+        new = predict.observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
+        out[obs] = np.asarray(new).reshape(*shape, -1)
+    return out
+
+
+def build_inference_data(
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    prior: Any,
+    *,
+    burn: int,
+    thin: int,
+    prior_draws: int,
+    rng: np.random.Generator,
+):
+    """Assemble the ArviZ InferenceData of a run (see the module docstring for the groups).
+
+    ``rng`` draws the prior (first, as before this module existed, so the stored
+    prior draws of a seed do not change) and then the posterior predictive.
+    """
+    import arviz as az
+
+    # The chains hold sampler coordinates (log of the positive parameters).
+    draws = posterior_draws(result, burn, thin)
+    K, S, D = draws.shape
+    flat = log_posterior.to_natural(draws.reshape(K * S, D))
+    names = log_posterior.names
+    eps_r = log_posterior.design.eps_r
+    fixed = dict(log_posterior.fixed)
+
+    values = {name: flat[:, i] for i, name in enumerate(names)}
+    for name, value in fixed.items():
+        values[name] = np.full(K * S, value)
+    values.update(derived_quantities(values, eps_r))
+    posterior = {n: v.reshape(K, S) for n, v in values.items() if n not in fixed}
+
+    pointwise = log_posterior.pointwise_log_likelihood(flat)
+    log_likelihood = {obs: v.reshape(K, S, -1) for obs, v in pointwise.items()}
+    lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
+
+    prior_values = prior.sample(rng, prior_draws)
+    prior_values = {k: np.asarray(v, dtype=float) for k, v in prior_values.items()}
+    # Fixed values are the fixed values: the prior file's distribution of a parameter
+    # the run fixes (nu_F = 4) is not what the run assumed.
+    for name, value in fixed.items():
+        prior_values[name] = np.full(prior_draws, value)
+    prior_values.update(derived_quantities(prior_values, eps_r))
+    prior_group = {k: v.reshape(1, -1) for k, v in prior_values.items() if k in posterior}
+    predictive = _predictive(values, log_posterior, rng, (K, S))
+
+    dataset = log_posterior.dataset
+    observed = {obs: np.asarray(getattr(dataset, obs)) for obs in log_posterior.likelihood.names()}
+    constant: dict[str, Any] = {"U": dataset.U}
+    constant.update(
+        {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
+    )
+    constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
+    dims = {obs: ["obs_id"] for obs in ("F", "dC")}
+    dims["U"] = ["obs_id"]
+    idata = az.from_dict(
+        posterior=_to_file(posterior),
+        posterior_predictive=predictive,
+        sample_stats={"lp": lp},
+        log_likelihood=log_likelihood,
+        observed_data=observed,
+        constant_data=constant,
+        prior=_to_file(prior_group),
+        coords={"obs_id": np.arange(dataset.n)},
+        dims=dims,
+    )
+    for group in (idata.posterior, idata.prior):
+        _set_units(group)
+    idata.posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
+    idata.posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
+    idata.posterior.attrs["ess_method"] = ESS_METHOD
+    for name in fixed:
+        idata.constant_data[name].attrs.update(
+            {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
+        )
+    idata.constant_data["U"].attrs["units"] = "m"
+    for group in ("observed_data", "posterior_predictive", "log_likelihood"):
+        ds = idata[group].assign_coords(U=("obs_id", np.asarray(dataset.U, dtype=float)))
+        ds["U"].attrs["units"] = "m"
+        for obs in ds.data_vars:
+            if group != "log_likelihood":
+                ds[obs].attrs["units"] = _OBSERVED_UNITS[obs]
+            else:
+                ds[obs].attrs["units"] = f"log(1/{_OBSERVED_UNITS[obs]})"
+        setattr(idata, group, ds)
+    if "dC" in observed:
+        idata.observed_data["dC"].attrs["long_name"] = "C - C0"
+    return idata
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    return {
+        "mean": float(np.mean(x)),
+        "sd": float(np.std(x, ddof=1)),
+        "q05": float(np.quantile(x, 0.05)),
+        "q50": float(np.quantile(x, 0.5)),
+        "q95": float(np.quantile(x, 0.95)),
+    }
+
+
+def _taus(result: SamplingResult, log_posterior: LogPosterior, names, burn: int) -> dict:
+    """Tau of every reported quantity on the post-burn-in chains (max over ensembles)."""
+    eps_r = log_posterior.design.eps_r
+    out = dict.fromkeys(names, 0.0)
+    for c in result.chains:
+        chain = log_posterior.to_natural(c.chain[burn:])
+        vals = {n: chain[..., i] for i, n in enumerate(log_posterior.names)}
+        for name, value in log_posterior.fixed.items():
+            vals[name] = np.full(chain.shape[:2], value)
+        vals.update(derived_quantities(vals, eps_r))
+        for name in names:
+            if np.ptp(vals[name]) > 0:
+                out[name] = max(out[name], float(autocorr_times(vals[name][..., None])[0]))
+    return out
+
+
+def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndarray]) -> dict:
+    out: dict[str, Any] = {}
+    for label, sign in (("C1_minus_C2", -1.0), ("C1_plus_C2", 1.0)):
+        post_x = post["C1"].ravel() + sign * post["C2"].ravel()
+        prior_x = prior["C1"].ravel() + sign * prior["C2"].ravel()
+        vp, vr = float(np.var(post_x, ddof=1)), float(np.var(prior_x, ddof=1))
+        out[label] = {
+            "posterior_sd": vp**0.5,
+            "prior_sd": vr**0.5,
+            "contraction": 1.0 - vp / vr if vr > 0 and vp > 0 else None,
+        }
+    c_minus = out["C1_minus_C2"]["contraction"]
+    c_plus = out["C1_plus_C2"]["contraction"]
+    if c_minus is None or c_plus is None:
+        out["statement"] = (
+            "C1 or C2 is fixed by the prior, so the C1 - C2 ridge is not explored in this run."
+        )
+    else:
+        out["statement"] = (
+            "The force data determine mu0 = C1 - C2 (prior-to-posterior contraction "
+            f"{c_minus:.2f}); C1 + C2 is not seen by the model (eq. 10 depends on mu0 alone and "
+            f"the kinematics on U/H alone), so it follows the prior (contraction {c_plus:.2f}): "
+            "C1 and C2 one by one are known only through the prior."
+        )
+    return out
+
+
+def summarise(
+    idata,
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    *,
+    burn: int,
+    thin: int,
+) -> dict[str, Any]:
+    """Per-parameter statistics, diagnostics and identifiability, as plain data (SI).
+
+    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's
+    (``ess_method`` in the result says how); ``r_hat`` is across the ensembles.
+    """
+    import arviz as az
+
+    post_group = idata.posterior
+    K, S = post_group.sizes["chain"], post_group.sizes["draw"]
+    walkers = int(result.chains[0].chain.shape[1])
+    fixed = {k: float(v) for k, v in log_posterior.fixed.items()}
+    post = {str(n): to_si(post_group[n]) for n in post_group.data_vars}
+    post.update({n: np.full((K, S), v) for n, v in fixed.items()})
+    prior = {str(n): to_si(idata.prior[n]) for n in idata.prior.data_vars}
+    prior.update({n: np.full(next(iter(prior.values())).shape, v) for n, v in fixed.items()})
+
+    names = [n for n in _ORDER if n in post]
+    names += [n for n in log_posterior.names if n not in names]
+    # Diagnostics of quantities that vary (fixed parameters are constants).
+    varying = [n for n in names if n not in fixed and np.ptp(post[n]) > 0]
+    rhat = az.rhat(post_group, var_names=varying, method="rank")
+    tau_by_name = _taus(result, log_posterior, names, burn)
+
+    parameters = {}
+    for name in names:
+        x = post[name]
+        entry = _stats(x.ravel())
+        is_fixed = name not in varying
+        if is_fixed:
+            ess_mean = ess_bulk = ess_tail = None
+        else:
+            ess_mean = ensemble_ess(x, walkers, "mean")
+            ess_bulk = ensemble_ess(x, walkers, "bulk")
+            ess_tail = ensemble_ess(x, walkers, "tail")
+        entry.update(
+            {
+                "r_hat": None if is_fixed else float(rhat[name]),
+                "ess_bulk": ess_bulk,
+                "ess_tail": ess_tail,
+                "ess_mean": ess_mean,
+                "mcse_mean": None if is_fixed else entry["sd"] / float(np.sqrt(ess_mean)),
+                "tau": tau_by_name[name],
+                "unit": UNITS.get(name, "1"),
+                "fixed": is_fixed,
+            }
+        )
+        if name in prior and name not in fixed:
+            entry["prior"] = _stats(prior[name].ravel())
+        parameters[name] = entry
+
+    acceptance = result.acceptance_fraction()
+    return {
+        "converged": bool(result.converged),
+        "status": result.status,
+        "parameters": parameters,
+        "ess_method": ESS_METHOD,
+        "identifiability": _identifiability(post, prior),
+        "acceptance_fraction": float(np.mean(acceptance)),
+        "acceptance_fraction_per_ensemble": [float(a) for a in acceptance],
+        "steps": int(result.steps),
+        "ensembles": len(result.chains),
+        "walkers": walkers,
+        "burn_in": int(burn),
+        "thin": int(thin),
+        "draws_per_ensemble": int(S),
+        "tau_max": float(np.max(result.tau)),
+        "tau_history": [
+            {"steps": int(n), "tau_max": float(np.max(t))} for n, t in result.tau_history
+        ],
+        "theta_map": dict(
+            zip(
+                log_posterior.names,
+                map(float, log_posterior.to_natural(result.theta_map)),
+                strict=True,
+            )
+        ),
+        "sampled": list(log_posterior.names),
+        "fixed": fixed,
+        "likelihood": log_posterior.likelihood.to_dict(),
+    }
