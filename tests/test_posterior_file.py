@@ -1,0 +1,116 @@
+"""posterior.nc and chain.h5 as the ecosystem reads them: plain ArviZ, emcee and h5py calls.
+
+On the session's small run (tests/report_helpers.py: Table 1, Student-t force noise
+with nu_F fixed at 4, the weakly-informative prior, which has a lognormal for nu_F).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import arviz as az
+import emcee
+import h5py
+import matplotlib
+import numpy as np
+import pytest
+
+from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
+from bayes_tactile.workflows.rundir import load_run
+
+from .report_helpers import small_run
+
+matplotlib.use("Agg")
+
+
+@pytest.fixture(scope="module")
+def directory(tmp_path_factory):
+    return small_run(tmp_path_factory)
+
+
+def _summary(directory):
+    return json.loads((directory / "summary.json").read_text(encoding="utf-8"))
+
+
+def test_fixed_parameters_are_their_fixed_values(directory):
+    summary = _summary(directory)
+    assert summary["fixed"] == {"nu_F": 4.0}
+    idata = az.from_netcdf(directory / "posterior.nc")
+    # Not a posterior variable and not drawn from the prior file's lognormal.
+    assert "nu_F" not in idata.posterior and "nu_F" not in idata.prior
+    assert float(idata.constant_data["nu_F"].values.ravel()[0]) == 4.0
+    assert idata.constant_data["nu_F"].attrs["fixed_parameter"] == 1
+    run = load_run(directory)
+    assert np.all(run.prior_draws(["nu_F"])["nu_F"] == 4.0)
+    assert np.all(run.draws(["nu_F"])["nu_F"] == 4.0)
+    assert "prior" not in summary["parameters"].get("nu_F", {})
+
+
+# ArviZ 0.23's plots call a matplotlib API that matplotlib 3.11 deprecates (a library
+# matter, not this file's).
+@pytest.mark.filterwarnings("ignore::matplotlib.MatplotlibDeprecationWarning")
+def test_plain_arviz_reads_the_file(directory):
+    summary = _summary(directory)
+    idata = az.from_netcdf(directory / "posterior.nc")
+    # sigma_dC in fF, so az.summary shows it; the unit and the factor to SI are attributes.
+    sigma = idata.posterior["sigma_dC"]
+    assert sigma.attrs["units"] == "fF" and sigma.attrs["si_factor"] == 1e-15
+    table = az.summary(idata, var_names=["mu0", "sigma_dC"], kind="stats", round_to="none")
+    assert table.loc["sigma_dC", "mean"] == pytest.approx(
+        summary["parameters"]["sigma_dC"]["mean"] * 1e15, rel=1e-12
+    )
+    assert table.loc["mu0", "mean"] == pytest.approx(summary["parameters"]["mu0"]["mean"])
+    assert idata.posterior["mu0"].attrs["units"] == "Pa"
+    # Observed data with units and U as the coordinate.
+    data = load_dataset("paper-table1")
+    assert idata.observed_data["F"].attrs["units"] == "N"
+    assert idata.observed_data["dC"].attrs["units"] == "F"
+    np.testing.assert_array_equal(idata.observed_data["U"].values, data.U)
+    assert idata.observed_data["U"].attrs["units"] == "m"
+    # A new observation per draw and displacement: az.plot_ppc works.
+    ppc = idata.posterior_predictive
+    assert ppc["F"].shape == idata.log_likelihood["F"].shape
+    # The predictive mean of F at each U is near the data (the noise sd is ~0.1 N; 1 N
+    # is a loose bound for five points and a fit that is not yet converged).
+    assert np.all(np.abs(ppc["F"].mean(("chain", "draw")).values - data.F) < 1.0)
+    axes = az.plot_ppc(idata, var_names=["F"], num_pp_samples=20, random_seed=1)
+    assert np.size(axes) >= 1
+    az.plot_trace(idata, var_names=["mu0", "sigma_dC"])
+    matplotlib.pyplot.close("all")
+    # PSIS-LOO per observable.
+    for obs in ("F", "dC"):
+        with warnings.catch_warnings():
+            # High Pareto k on five points is expected; not what is tested here.
+            warnings.simplefilter("ignore", UserWarning)
+            result = az.loo(idata, var_name=obs, reff=1.0)
+        assert np.isfinite(float(result["elpd_loo"]))
+
+
+def test_summary_ess_is_the_ensemble_estimate_of_the_file(directory):
+    summary = _summary(directory)
+    assert summary["ess_method"] == ESS_METHOD
+    idata = az.from_netcdf(directory / "posterior.nc")
+    assert idata.posterior.attrs["walkers"] == summary["walkers"]
+    mu0 = idata.posterior["mu0"].values
+    p = summary["parameters"]["mu0"]
+    assert p["ess_bulk"] == pytest.approx(ensemble_ess(mu0, summary["walkers"], "bulk"))
+    assert p["mcse_mean"] == pytest.approx(ensemble_mcse(mu0, summary["walkers"]))
+
+
+def test_chain_file_names_its_columns(directory):
+    summary = _summary(directory)
+    sampled = summary["sampled"]
+    path = directory / "chain.h5"
+    for k in range(summary["ensembles"]):
+        backend = emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True)
+        assert backend.get_chain().shape == (summary["steps"], summary["walkers"], len(sampled))
+    with h5py.File(path, "r") as f:
+        g = f["ensemble_0"]
+        assert list(g.attrs["parameters"]) == sampled
+        logs = {"q", "sigma_F", "sigma_dC"}
+        assert list(g.attrs["parameter_names"]) == [f"log_{n}" if n in logs else n for n in sampled]
+        assert list(g.attrs["transforms"]) == ["log" if n in logs else "identity" for n in sampled]
+        units = {"C1": "Pa", "C2": "Pa", "q": "1", "gamma": "1", "sigma_F": "N", "sigma_dC": "F"}
+        assert list(g.attrs["units"]) == [units[n] for n in sampled]
