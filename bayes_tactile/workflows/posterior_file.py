@@ -177,6 +177,8 @@ def build_inference_data(
         )
     idata.constant_data["U"].attrs["units"] = "m"
     for group in ("observed_data", "posterior_predictive", "log_likelihood"):
+        if group not in idata.groups():
+            continue  # the likelihood is off: prior recovery
         ds = idata[group].assign_coords(U=("obs_id", np.asarray(dataset.U, dtype=float)))
         ds["U"].attrs["units"] = "m"
         for obs in ds.data_vars:
