@@ -1045,7 +1045,6 @@ class _Builder:
             "same displacement. A point outside its thin bar is unusual under the fitted model.",
         )
         loo = {r.label: r for r in model_checking.loo(self.run.idata)}
-        joint = loo.get("joint") or next(iter(loo.values()))
         # Each measured value's own k (its observable's LOO); the joint LOO leaves out
         # a displacement, both observables at once.
         each = [r for r in loo.values() if r.label != "joint"]

@@ -800,7 +800,7 @@ def replicate_ranks(
         # A variable stored in another unit than SI (sigma_dC in fF) says its factor.
         values = {
             p: np.asarray(f["posterior"][p][()], dtype=float).ravel()
-            * float(f["posterior"][p].attrs.get("si_factor", 1.0))
+            * float(np.ravel(f["posterior"][p].attrs.get("si_factor", 1.0))[0])
             for p in parameters
         }
     available = int(next(iter(values.values())).size)
