@@ -12,8 +12,8 @@ from bayes_tactile.inference.likelihood import (
     ObservableLikelihood,
     likelihood_from_mapping,
     log_density,
-    sample_noise,
 )
+from bayes_tactile.inference.noise import observation_noise
 
 Y = np.array([0.9, 1.7, 1.6, 3.4, 4.3])
 MEAN = np.array([[0.91, 1.63, 2.37, 3.12, 3.90], [1.0, 2.0, 3.0, 4.0, 5.0]])
@@ -52,10 +52,10 @@ def test_never_nan(mean, sigma, nu, family, noise):
     assert np.all(np.isfinite(out) | (out == -np.inf))
 
 
-def test_sample_noise_moments():
+def test_observation_noise_moments():
     rng = np.random.default_rng(7)
     mean = np.full((200_000, 1), 2.0)
-    draws = sample_noise(rng, mean, "normal", "proportional", 0.1)
+    draws = observation_noise(rng, mean, "normal", "proportional", 0.1)
     # sd of the sample mean 0.2 / sqrt(n); sd of the sample sd ~ 0.2 / sqrt(2 n); 5 sd.
     n = draws.size
     assert abs(draws.mean() - 2.0) < 5 * 0.2 / np.sqrt(n)
@@ -82,9 +82,20 @@ def test_parse_fixed_sigma_units_and_sampled_nu():
     assert cfg.sampled_parameters() == ("sigma_dC_rel", "nu_dC")
 
 
-def test_observables_off():
-    cfg = likelihood_from_mapping({"observables": []}, source="run.toml")
+def test_observables_off_only_on_purpose():
+    # Issue 13: observables = [] silently fitted the prior; now it needs prior_only.
+    with pytest.raises(LikelihoodError, match=r"run.toml: likelihood.observables = \[\]: a run"):
+        likelihood_from_mapping({"observables": []}, source="run.toml")
+    cfg = likelihood_from_mapping({"observables": [], "prior_only": True}, source="run.toml")
     assert cfg.names() == () and cfg.sampled_parameters() == ()
+    with pytest.raises(LikelihoodError, match="prior_only = true with observables"):
+        likelihood_from_mapping({"observables": ["F"], "prior_only": True}, source="run.toml")
+
+
+def test_fixed_sigma_refused_in_the_users_unit():
+    table = {"F": {"sigma": -30, "sigma_unit": "mN"}}
+    with pytest.raises(LikelihoodError, match=r"likelihood.F.sigma = -30 mN: a fixed noise"):
+        likelihood_from_mapping(table, source="run.toml")
 
 
 @pytest.mark.parametrize(

@@ -148,7 +148,6 @@ def test_joint_loo_standard_error_does_not_depend_on_units():
     assert not 0.5 < ratio < 2.0, ratio  # 0.33 here: 20.4 in mN and fF against 61.9 in SI
 
 
-
 def test_high_pareto_k_is_recorded_not_raised():
     # pytest turns warnings into errors: ArviZ's high-k warning must be caught and kept.
     results = model_checking.loo(_idata(np.random.default_rng(10), extreme=True))

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.data.dataset import Dataset, check_domain, load_dataset
+from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -78,6 +78,7 @@ from bayes_tactile.io.files import (
     safe_child,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.echo import echo_lines, understood
 from bayes_tactile.workflows.posterior_file import build_inference_data, summarise
 
 __all__ = [
@@ -182,6 +183,14 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
     return RunOutcome(directory, summary["status"], summary, None, [])
 
 
+def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
+    if "dask" not in sys.modules:
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
 def _write_netcdf(idata, path: Path) -> None:
     """Write ``idata`` as netCDF4 (ArviZ's groups, zlib as ``InferenceData.to_netcdf``).
 
@@ -203,7 +212,11 @@ def _write_netcdf(idata, path: Path) -> None:
         if node.has_data
     }
     buf = io.BytesIO()
-    tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
+    # Inside a Dask worker xarray would take a distributed lock named by the target,
+    # which an in-memory buffer cannot be; nothing here is a dask array, so the
+    # synchronous scheduler (a local lock) is exact.
+    with _synchronous_dask():
+        tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(buf.getbuffer())
 
@@ -295,7 +308,7 @@ def run(
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     out_dir = run_directory(cfg, out)
     dataset = load_dataset(cfg.dataset)
-    check_domain(dataset, cfg.design.H)
+    check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
     log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
     _check_startable(cfg, log_posterior, prior)
@@ -356,6 +369,10 @@ def run(
                 keep_previous(out_dir)
                 note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
+            # "This is what I understood", once every check has passed (issue 13); shown,
+            # not kept among the run's messages (a report rebuilds it with understood()).
+            if on_message is not None:
+                on_message("\n".join(echo_lines(understood(cfg, dataset, prior))))
             result = _sample(
                 cfg,
                 log_posterior,

@@ -39,8 +39,8 @@ import emcee
 import h5py
 import numpy as np
 
-from bayes_tactile.io.errors import UserError
 from bayes_tactile.inference.chain_metadata import describe_ensemble
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
 __all__ = [

@@ -1,0 +1,169 @@
+"""What the package understood of a run's inputs: the short echo printed before it starts.
+
+A new user's mistakes (lengths in the wrong unit, a flipped sign convention, the
+wrong data file) are visible in a dozen lines read before the sampler runs. The echo
+states the sensor's geometry in micrometres and its eps_r with the source, the
+data's depth, force and capacitance ranges in the file's own units, the number of
+tests, points and unloading rows, how dC's sign was read, and the likelihood and
+the prior in one line each.
+
+:func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
+report to render as a table; :func:`echo_lines` formats it; :func:`echo_run_file`
+loads a run file, checks the data against the sensor and returns the text.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
+from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS, LogPosterior
+from bayes_tactile.physics.design import SensorSpec
+from bayes_tactile.workflows.config import RunConfig, load_run_config
+
+__all__ = ["understood", "understood_inputs", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
+
+#: Fields in the order of the paper's Fig. 5 description (section 3.1).
+GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
+
+
+def _range(dataset: Dataset, column: str, values: np.ndarray) -> str:
+    low, high = float(np.min(values)), float(np.max(values))
+    lo, (hi, unit) = dataset.quote(column, low).split()[0], dataset.quote(column, high).split()
+    return f"{lo} to {hi} {unit}"
+
+
+def _capacitance_as_written(dataset: Dataset) -> str:
+    """The capacitance column's range as the file wrote it (sign convention undone)."""
+    if dataset.capacitance == "C":
+        tests = dataset.test if dataset.test is not None else np.ones(dataset.n, dtype=int)
+        C = dataset.dC + np.array([dataset.baseline[int(t)] for t in tests])
+        return "C " + _range(dataset, "dC", C) + " as written (loading, U > 0)"
+    convention = dataset.metadata.get("dC_convention")
+    written = -dataset.dC if convention == "C0 - C" else dataset.dC
+    note = f" as written ({convention})" if convention else ""
+    return "dC " + _range(dataset, "dC", written) + note
+
+
+def _sign_line(dataset: Dataset) -> str:
+    if dataset.capacitance == "C":
+        baselines = ", ".join(
+            f"test {test}: {dataset.quote('dC', c0)}"
+            for test, c0 in (dataset.baseline or {}).items()
+        )
+        return (
+            "absolute C; fitted dC = C - C0 with C0 the zero-displacement reading of each test "
+            f"({baselines}); the zero rows are not fitted"
+        )
+    convention = dataset.metadata.get("dC_convention")
+    if convention is None:
+        return "dC as C - C0 (eq. 12's sign)"
+    sign = "negative" if np.median(dataset.dC) < 0 else "positive"
+    return (
+        f"the file's dC is {convention} (dC_convention line); fitted as C - C0, "
+        f"{sign} here; eq. 12 gives C - C0 < 0 for this in-plane sensor"
+    )
+
+
+def understood_inputs(
+    sensor: SensorSpec,
+    dataset: Dataset,
+    *,
+    likelihood: str,
+    prior: str,
+) -> dict[str, str]:
+    """What a fit of ``dataset`` with ``sensor`` will use, as ``{label: one line}``.
+
+    Parameters
+    ----------
+    sensor : SensorSpec
+    dataset : Dataset
+        The data as loaded (fitted loading rows, unloading kept aside).
+    likelihood, prior : str
+        One line each (a least-squares baseline says so in ``likelihood``).
+
+    Returns
+    -------
+    dict of str to str
+        Keys: sensor, geometry, eps_r, data, points, depth, force, capacitance,
+        dC sign, likelihood, prior (force/capacitance only when present).
+    """
+    design = sensor.design
+    geometry = ", ".join(f"{name} {getattr(design, name) * 1e6:.6g}" for name in GEOMETRY_ORDER)
+    out: dict[str, str] = {
+        "sensor": f"{sensor.name} ({sensor.source})",
+        "geometry": f"{geometry} um",
+        "eps_r": f"{design.eps_r:.6g} ({sensor.eps_r_source})",
+        "data": f"{dataset.name} ({dataset.source})",
+    }
+    points = f"{dataset.n} loading points in {dataset.n_tests} test(s)"
+    distinct = int(np.unique(dataset.U).size)
+    if distinct < dataset.n:
+        points += f" at {distinct} depths (repeats are independent observations)"
+    if dataset.unloading is not None:
+        points += f"; {dataset.unloading.n} unloading points kept for the report, not fitted"
+    out["points"] = points
+    out["depth"] = "U " + _range(dataset, "U", dataset.U)
+    if dataset.F is not None:
+        out["force"] = "F " + _range(dataset, "F", dataset.F)
+    if dataset.dC is not None:
+        out["capacitance"] = _capacitance_as_written(dataset)
+        out["dC sign"] = _sign_line(dataset)
+    out["likelihood"] = likelihood
+    out["prior"] = prior
+    return out
+
+
+def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> dict[str, str]:
+    """:func:`understood_inputs` of a run: its sensor, likelihood and prior.
+
+    Parameters
+    ----------
+    cfg : RunConfig
+    dataset : Dataset
+    prior : bayes_tactile.inference.priors.Prior, optional
+        When given, the prior's line names its title and the sampled parameters.
+    """
+    used = [obs.describe() for obs in cfg.likelihood.observables]
+    likelihood = "; ".join(used) if used else "none: the prior is sampled (prior_only)"
+    prior_line = Path(cfg.prior).stem
+    if prior is not None:
+        title = prior.metadata.get("title") if prior.metadata else None
+        free = set(prior.free_names)
+        sampled = [p for p in MATERIAL_PARAMETERS if p in free]
+        sampled += [p for p in cfg.likelihood.sampled_parameters() if p in free]
+        fixed = sorted(set(prior.fixed_values))
+        prior_line = f"{title or prior_line}; sampled: {', '.join(sampled)}"
+        prior_line += f"; fixed: {', '.join(fixed)}" if fixed else ""
+    return understood_inputs(cfg.sensor, dataset, likelihood=likelihood, prior=prior_line)
+
+
+def echo_lines(info: dict[str, str]) -> list[str]:
+    """The echo as aligned ``label: text`` lines under a heading."""
+    width = max(len(label) for label in info)
+    return ["This is what I understood:"] + [
+        f"  {label.ljust(width)}  {text}" for label, text in info.items()
+    ]
+
+
+def echo_run_file(path: str | Path) -> str:
+    """Load a run file and its data, check them against the sensor, return the echo.
+
+    Raises
+    ------
+    bayes_tactile.io.errors.UserError
+        Any invalid input (run file, sensor, data, prior), before anything runs.
+    """
+    from bayes_tactile.inference.priors import load_prior
+
+    cfg = load_run_config(path)
+    dataset = load_dataset(cfg.dataset)
+    check_against_design(dataset, cfg.design)
+    prior = load_prior(cfg.prior)
+    # The log-posterior's own checks (an observable the data lack, a noise scale the
+    # prior does not define) refuse here too, so a refusal never follows the echo.
+    LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    return "\n".join(echo_lines(understood(cfg, dataset, prior)))
