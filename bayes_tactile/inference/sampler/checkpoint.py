@@ -39,6 +39,7 @@ import emcee
 import h5py
 import numpy as np
 
+from bayes_tactile.inference.chain_metadata import describe_ensemble
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
@@ -229,7 +230,12 @@ def check_checksum(path: Path, k: int, c: EnsembleChain) -> None:
 
 
 def _image(
-    path: Path, chains: list[EnsembleChain], fingerprint: str, walkers: int, ndim: int
+    path: Path,
+    chains: list[EnsembleChain],
+    fingerprint: str,
+    walkers: int,
+    ndim: int,
+    names: tuple[str, ...] = (),
 ) -> io.BytesIO:
     """The checkpoint file extended by the new steps of ``chains``, built in memory.
 
@@ -246,6 +252,7 @@ def _image(
     with h5py.File(buf, "a") as f:
         for k, c in enumerate(chains):
             g = f[_group(k)]
+            describe_ensemble(g, names)
             have = int(g.attrs["iteration"])
             n = c.steps
             if n > have:
@@ -264,7 +271,12 @@ def _image(
 
 
 def write_checkpoint(
-    path: Path, chains: list[EnsembleChain], fingerprint: str, walkers: int, ndim: int
+    path: Path,
+    chains: list[EnsembleChain],
+    fingerprint: str,
+    walkers: int,
+    ndim: int,
+    names: tuple[str, ...] = (),
 ) -> None:
     """Write (or extend) the checkpoint ``path`` atomically.
 
@@ -283,6 +295,9 @@ def write_checkpoint(
         The configuration the checkpoint belongs to.
     walkers, ndim : int
         Shape of one step of one ensemble.
+    names : tuple of str
+        The columns (sampler coordinates), written as each group's attributes by
+        :func:`~bayes_tactile.inference.chain_metadata.describe_ensemble`.
 
     Raises
     ------
@@ -292,7 +307,7 @@ def write_checkpoint(
     """
     path = Path(path)
     try:
-        buf = _image(path, chains, fingerprint, walkers, ndim)
+        buf = _image(path, chains, fingerprint, walkers, ndim, names)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             fh.write(buf.getbuffer())
     except OSError as err:

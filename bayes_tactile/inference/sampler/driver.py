@@ -439,7 +439,13 @@ def run_ensembles(
             # Looked up on the module at each call: the checkpoint benchmark times the
             # writer by replacing it (benchmarks/run.py, section c).
             write = writer.submit(
-                checkpoint_module.write_checkpoint, checkpoint, snapshot, fingerprint, W, ndim
+                checkpoint_module.write_checkpoint,
+                checkpoint,
+                snapshot,
+                fingerprint,
+                W,
+                ndim,
+                names,
             )
         return converged_n, tau_n, at_chunk, write
 

@@ -315,7 +315,9 @@ def _loo_table(
     section.subheading("PSIS-LOO")
     section.paragraph(
         "Expected log pointwise predictive density (elpd) of leave-one-out prediction, per "
-        "observable and jointly. Higher is better; compare runs on the same data only. "
+        "observable and jointly, one displacement (its force and its capacitance change) "
+        "left out at a time, so that the joint standard error does not depend on the units. "
+        "Higher is better; compare runs on the same data only. "
         "The Pareto k column counts the values per ArviZ category (good ≤ "
         f"{threshold:.2f}, bad ≤ 1, very bad > 1) and names the others. With few points per "
         "observable and three or more parameters each, high k values are common: each point "
