@@ -5,9 +5,10 @@ capacitance) are left out together, so the pointwise log-likelihood of a draw is
 the sum of the observables' pointwise values, ``log p(F_i | theta) + log p(dC_i |
 theta)``, and PSIS-LOO (:func:`arviz.loo`) runs on that sum.
 
-This module is the campaign's one place for that joint LOO (:func:`member_loo`,
-with :func:`joint_loo_data` preparing the data that :func:`arviz.compare` also
-uses), kept apart so that it can be replaced by the package's shared joint LOO.
+The definition is the package's one joint LOO,
+:func:`bayes_tactile.inference.model_checking.joint_loo` (the report uses it too);
+this module shapes it into the campaign's table and prepares the data
+:func:`arviz.compare` uses.
 """
 
 from __future__ import annotations
@@ -20,46 +21,29 @@ from typing import Any
 
 import numpy as np
 
+from bayes_tactile.inference import model_checking
+
 __all__ = ["member_loo", "joint_loo_data", "arviz_messages"]
 
 
-def _joint_log_likelihood(idata):
-    """Sum of the observables' pointwise log-likelihoods per draw and displacement."""
-    ll = idata.log_likelihood
-    names = list(ll.data_vars)
-    joint = ll[names[0]]
-    for name in names[1:]:
-        joint = joint + ll[name]
-    return joint, names
-
-
 def joint_loo_data(directory: Path):
-    """Read a run's InferenceData and add the joint log-likelihood as ``log_likelihood.joint``."""
+    """Read a run's InferenceData and add the joint log-likelihood as ``log_likelihood.joint``.
+
+    The joint is :func:`bayes_tactile.inference.model_checking.joint_log_likelihood`
+    (one displacement, every observable measured there), as :func:`arviz.compare` needs it.
+    """
     import arviz as az
 
     idata = az.from_netcdf(str(directory / "posterior.nc"))
-    joint, names = _joint_log_likelihood(idata)
-    idata.log_likelihood["joint"] = joint
+    names = [str(v) for v in idata.log_likelihood.data_vars]
+    idata.log_likelihood["joint"] = model_checking.joint_log_likelihood(idata, names)
     return idata, names
-
-
-def _relative_ess(idata) -> float:
-    """Mean relative effective sample size of the varying posterior quantities (PSIS's r_eff)."""
-    import arviz as az
-
-    post = idata.posterior
-    varying = [v for v in post.data_vars if float(np.ptp(post[v].values)) > 0]
-    n = post.sizes["chain"] * post.sizes["draw"]
-    if not varying or post.sizes["chain"] < 2:
-        return 1.0
-    ess = az.ess(post, var_names=varying, method="mean")
-    return float(np.mean([float(ess[v]) for v in varying]) / n)
 
 
 def member_loo(
     directory: str | Path, *, loaded: tuple[Any, list[str]] | None = None
 ) -> dict[str, Any]:
-    """PSIS-LOO of a finished run: one displacement (all its observables) left out at a time.
+    """PSIS-LOO of a finished run: the package's one joint LOO (one displacement at a time).
 
     Parameters
     ----------
@@ -75,24 +59,20 @@ def member_loo(
         (k above ArviZ's threshold ``min(1 - 1/log10(S), 0.7)``), ``observables``,
         ``n_points`` and ``warnings`` (ArviZ's messages, kept instead of printed).
     """
-    import arviz as az
-
     idata, names = joint_loo_data(Path(directory)) if loaded is None else loaded
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        loo = az.loo(idata, var_name="joint", pointwise=True, reff=_relative_ess(idata))
+    loo = model_checking.joint_loo(idata, names)
     n_samples = idata.posterior.sizes["chain"] * idata.posterior.sizes["draw"]
     good_k = min(1 - 1 / np.log10(n_samples), 0.7)
     khat = np.asarray(loo.pareto_k)
     return {
-        "elpd_loo": float(loo.elpd_loo),
+        "elpd_loo": float(loo.elpd),
         "elpd_loo_se": float(loo.se),
         "p_loo": float(loo.p_loo),
         "pareto_k_max": float(np.max(khat)),
         "n_pareto_k_high": int(np.sum(khat > good_k)),
         "observables": names,
         "n_points": int(khat.size),
-        "warnings": arviz_messages(caught),
+        "warnings": sorted(loo.warnings),
     }
 
 
