@@ -1,11 +1,23 @@
-"""Safe file handling: atomic writes, a per-directory lock, moving old results aside.
+"""Safe file handling: atomic writes, a per-directory lock, our folders' marker.
 
-A result is written to a temporary name in the same directory, flushed to disk and
-renamed over the target (``os.replace`` is atomic on POSIX), so a reader sees the
-old file or the new one, never half of one; the directory is flushed after the
-rename, so the new name survives a power cut. A run directory is locked with
-``fcntl.flock`` for as long as a process writes it; a second process is refused,
-and a killed process releases the lock with its file descriptor.
+This module is the one home of atomic writes: :func:`atomic_path` is the primitive
+(every other writer of the package, text, bytes, JSON, HDF5, netCDF, figures, goes
+through it). A result is written to ``.NAME.tmp-PID`` beside ``NAME`` (the one
+temporary name the package uses), flushed to disk and renamed over the target
+(``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one,
+never half of one; the directory is flushed after the rename, so the new name
+survives a power cut. Files are created like any other file of the user: mode
+``0666`` minus the umask (never the ``0600`` of ``mkstemp``).
+
+A folder the package creates for its results (a run directory, a report folder)
+carries a marker file, :data:`MARKER`, naming its kind. :func:`check_output_directory`
+refuses to write into a folder that is neither new, empty nor marked (so a user's
+files are never overwritten, moved or deleted), and :func:`remove_stale_temporaries`
+only clears temporaries inside a marked folder.
+
+A run directory is locked with ``fcntl.flock`` for as long as a process writes it;
+a second process is refused, and a killed process releases the lock with its file
+descriptor.
 
 A write that fails (disk full, read-only file system, no permission) raises
 :class:`OutputError`, an ``OSError`` whose message names the file and what is
@@ -20,9 +32,12 @@ import errno
 import fcntl
 import json
 import os
-from collections.abc import Iterator
+import re
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+from bayes_tactile.io.errors import UserError
 
 __all__ = [
     "OutputError",
@@ -30,6 +45,12 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_json",
     "atomic_path",
+    "temporary_name",
+    "MARKER",
+    "ForeignDirectoryError",
+    "check_output_directory",
+    "marker_kind",
+    "write_marker",
     "directory_lock",
     "LockedError",
     "move_aside",
@@ -37,8 +58,16 @@ __all__ = [
     "remove_stale_temporaries",
 ]
 
-#: Name of a temporary file beside ``target`` (see :func:`atomic_path`).
+#: Name of a temporary file beside ``target`` (see :func:`temporary_name`).
 _TMP_INFIX = ".tmp-"
+#: The marker file of a folder this package created for its results.
+MARKER = ".bayes_tactile.json"
+#: Largest marker file read (it holds a few short keys).
+_MARKER_MAX_BYTES = 4096
+#: Temporary names of bayes_tactile 0.2.0 that :func:`remove_stale_temporaries` still
+#: knows: ``NAME.tmp`` (the checkpoint's copy) and ``.NAME.XXXXXXXX.tmp``
+#: (``tempfile.mkstemp`` of the report and figure writers).
+_MKSTEMP_NAME = re.compile(r"^\.(?P<base>.+)\.[A-Za-z0-9_]{8}\.tmp$")
 
 
 class LockedError(RuntimeError):
@@ -77,22 +106,41 @@ def _fsync_directory(directory: Path) -> None:
         os.close(fd)
 
 
+def temporary_name(target: str | Path) -> Path:
+    """The temporary file of an atomic write of ``target``: ``.NAME.tmp-PID`` beside it.
+
+    One process writes one target at a time (a run directory is locked; a report is
+    written by one process), so the process id makes the name unique.
+    """
+    target = Path(target)
+    return target.with_name(f".{target.name}{_TMP_INFIX}{os.getpid()}")
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it over ``target`` on success.
 
-    On an exception the temporary file is removed and ``target`` is untouched. A
-    process killed inside leaves only the temporary file (``.NAME.tmp-PID``), which
+    The path does not exist when it is yielded: the body creates it with any writer
+    that takes a file name (``h5py.File(tmp, "w")``, ``idata.to_netcdf(tmp)``,
+    ``fig.savefig(tmp)``, ``shutil.copyfile(target, tmp)`` then ``h5py.File(tmp, "a")``),
+    with the user's umask. On leaving, the file is flushed to disk, renamed over
+    ``target`` and the folder flushed. On an exception (or a KeyboardInterrupt) the
+    temporary file is removed and ``target`` is untouched. A process killed inside
+    leaves only the temporary file (:func:`temporary_name`), which
     :func:`remove_stale_temporaries` clears.
 
     Raises
     ------
+    FileNotFoundError
+        The folder of ``target`` does not exist (nothing is created).
     OutputError
         The temporary file could not be written, flushed or renamed; ``target``
         keeps its previous content.
     """
     target = Path(target)
-    tmp = target.with_name(f".{target.name}{_TMP_INFIX}{os.getpid()}")
+    if not target.parent.is_dir():
+        raise FileNotFoundError(f"{target.parent}: folder does not exist")
+    tmp = temporary_name(target)
     try:
         try:
             yield tmp
@@ -121,7 +169,7 @@ def atomic_write_bytes(target: str | Path, data: bytes) -> None:
 
 
 def atomic_write_text(target: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``target`` atomically."""
+    """Write ``text`` (UTF-8) to ``target`` atomically, newlines as given (no translation)."""
     atomic_write_bytes(target, text.encode("utf-8"))
 
 
@@ -149,7 +197,7 @@ def directory_lock(directory: str | Path) -> Iterator[Path]:
     try:
         directory.mkdir(parents=True, exist_ok=True)
         lock_path = directory / ".lock"
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)  # minus the umask
     except OSError as err:
         note = "cannot create or lock this directory; nothing was written"
         raise OutputError(directory, err, note) from err
@@ -219,9 +267,14 @@ def remove_stale_temporaries(directory: Path, names: list[str]) -> list[str]:
     """Remove temporary files that killed writers of ``names`` left in ``directory``.
 
     Only call this while holding :func:`directory_lock`: then no live process
-    writes these files. Covers ``.NAME.tmp-PID`` (:func:`atomic_path`) and
-    ``NAME.tmp`` (the checkpoint's copy). Returns the names removed.
+    writes these files. Nothing is removed from a folder without :data:`MARKER`
+    (a folder that is not ours holds no temporary of ours). Covers
+    ``.NAME.tmp-PID`` (:func:`temporary_name`, every writer of the package) and the
+    names of 0.2.0, ``NAME.tmp`` (its checkpoint copy) and ``.NAME.XXXXXXXX.tmp``
+    (its report and figure writers). Returns the names removed.
     """
+    if marker_kind(directory) is None:
+        return []
     wanted = set(names)
     removed = []
     for entry in os.scandir(directory):
@@ -230,8 +283,103 @@ def remove_stale_temporaries(directory: Path, names: list[str]) -> list[str]:
         if name.startswith(".") and _TMP_INFIX in name:
             base, _, pid = name[1:].rpartition(_TMP_INFIX)
             stale = stale or (base in wanted and pid.isdigit())
+        legacy = _MKSTEMP_NAME.match(name)
+        stale = stale or (legacy is not None and legacy["base"] in wanted)
         if stale and entry.is_file(follow_symlinks=False):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(entry.path)
             removed.append(name)
     return sorted(removed)
+
+
+# -- our folders ---------------------------------------------------------------------
+
+
+class ForeignDirectoryError(UserError, ValueError):
+    """An output folder that holds files and is not a folder of ours (no marker)."""
+
+
+def marker_kind(directory: str | Path) -> str | None:
+    """The kind (``"run"``, ``"report"``) in the :data:`MARKER` of ``directory``, or None.
+
+    None when there is no marker, or it is not a small regular file holding a JSON
+    object with a string ``kind`` (a damaged marker does not make a folder ours).
+    """
+    path = Path(directory) / MARKER
+    try:
+        if not path.is_file() or path.is_symlink() or path.stat().st_size > _MARKER_MAX_BYTES:
+            return None
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+def write_marker(directory: str | Path, kind: str, **info: Any) -> Path:
+    """Mark ``directory`` as a folder of ours of ``kind``; ``info`` is stored beside it."""
+    path = Path(directory) / MARKER
+    atomic_write_json(path, {"kind": kind, **info})
+    return path
+
+
+def check_output_directory(
+    directory: str | Path,
+    kind: str,
+    *,
+    what: str,
+    recognise: Callable[[Path], bool] | None = None,
+) -> str:
+    """Say whether results of ``kind`` may be written into ``directory``; refuse otherwise.
+
+    Parameters
+    ----------
+    directory : path
+    kind : str
+        The marker kind of the folder, e.g. ``"run"``.
+    what : str
+        What the folder is, for the message, e.g. ``"run directory"``.
+    recognise : callable, optional
+        ``recognise(directory)`` is true for a folder of ours written before markers
+        existed (judged by the content of its files, not their names alone).
+
+    Returns
+    -------
+    str
+        ``"new"`` (does not exist), ``"empty"``, ``"ours"`` (carries the marker of
+        ``kind``) or ``"unmarked"`` (recognised by ``recognise``); the caller writes
+        the marker (:func:`write_marker`) in every case but ``"ours"``.
+
+    Raises
+    ------
+    ForeignDirectoryError
+        A folder that holds files and is not ours, or is ours of another kind;
+        nothing was written.
+    OutputError
+        The folder cannot be listed.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        return "new"  # a file in the way is refused by whoever creates the folder
+    found = marker_kind(directory)
+    if found == kind:
+        return "ours"
+    if found is not None:
+        raise ForeignDirectoryError(
+            f"{directory}: a {found} folder of bayes_tactile, not a {what}; give a new or "
+            "empty folder (nothing was written)"
+        )
+    try:
+        with os.scandir(directory) as entries:
+            empty = next(entries, None) is None
+    except OSError as err:
+        raise OutputError(directory, err, "cannot list this folder; nothing was written") from err
+    if empty:
+        return "empty"
+    if recognise is not None and recognise(directory):
+        return "unmarked"
+    raise ForeignDirectoryError(
+        f"{directory}: not empty and not a {what} of bayes_tactile (it has no {MARKER}); "
+        "give a new or empty folder, so that no file of yours is overwritten (nothing was "
+        "written)"
+    )

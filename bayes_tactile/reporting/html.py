@@ -8,9 +8,9 @@ the PNG being deleted), and a figure's PDF is linked by a path relative to the
 page. Every piece of text is HTML-escaped, so a hostile string (``<script>``) in
 a parameter name, a file name or a message shows as text and never runs.
 
-Writes (:meth:`Report.write`, :func:`write_table_csv`) go to a temporary file in
-the target folder and are renamed over the target (``os.replace``), so a reader
-never sees half a file.
+Writes (:meth:`Report.write`, :func:`write_table_csv`) go through
+:func:`bayes_tactile.io.files.atomic_write_text` (a temporary file in the target
+folder renamed over the target), so a reader never sees half a file.
 
 Example::
 
@@ -33,12 +33,13 @@ import math
 import numbers
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Mark", "Number", "Report", "Section", "write_table_csv", "atomic_write_text"]
+from bayes_tactile.io.files import atomic_write_text
+
+__all__ = ["Mark", "Number", "Report", "Section", "write_table_csv"]
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _BANNER_LEVELS = ("danger", "warning", "info")
@@ -468,34 +469,6 @@ class Report:
         return path
 
 
-def atomic_write_text(
-    path: str | os.PathLike[str], text: str, *, newline: str | None = None
-) -> None:
-    """Write UTF-8 ``text`` to ``path`` through a temporary file and ``os.replace``.
-
-    Raises
-    ------
-    FileNotFoundError
-        The folder does not exist.
-    """
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise FileNotFoundError(f"{path.parent}: folder does not exist")
-    handle, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline=newline) as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        try:
-            os.unlink(temp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def _csv_cell(cell: Any) -> str:
     if cell is None:
         return ""
@@ -530,5 +503,5 @@ def write_table_csv(
             raise ValueError(f"row {i} has {len(row)} cells, the header {len(header)}")
         writer.writerow(_csv_cell(cell) for cell in row)
     path = Path(path)
-    atomic_write_text(path, buffer.getvalue(), newline="")
+    atomic_write_text(path, buffer.getvalue())  # written as is: the rows end in CRLF
     return path

@@ -1,19 +1,18 @@
 """Saving figures: the only file I/O of :mod:`bayes_tactile.reporting.plots`.
 
-Each file is written to a temporary file in the target folder and then renamed over
-the target (``os.replace``, atomic on POSIX and Windows), so a crash or a full disk
-never leaves a truncated figure where a good one was.
+Each file is written through :func:`bayes_tactile.io.files.atomic_path` (a temporary
+file in the target folder, renamed over the target), so a crash or a full disk never
+leaves a truncated figure where a good one was.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from bayes_tactile.io.files import atomic_path
 from bayes_tactile.reporting.plots.style import style_context
 
 __all__ = ["save_figure"]
@@ -65,16 +64,7 @@ def save_figure(
     written: dict[str, Path] = {}
     for fmt in formats:
         target = stem.with_name(f"{stem.name}.{fmt}")
-        handle, temp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(handle, "wb") as stream, style_context():
-                fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt))
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.replace(temp, target)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(temp)
-            raise
+        with atomic_path(target) as tmp, open(tmp, "wb") as stream, style_context():
+            fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt))
         written[fmt] = target
     return written
