@@ -26,8 +26,9 @@ FAULT_SAMPLER = {
     "prior_draws": 100,
     "progress": False,
 }
-#: summary.json entries that differ between two runs of one configuration.
-RUN_SPECIFIC = {"messages", "command"}
+#: summary.json entries that differ between two runs of one configuration (the
+#: integrity hashes cover posterior.nc, whose attributes hold the time it was written).
+RUN_SPECIFIC = {"messages", "command", "integrity"}
 
 
 def write_fault_run(directory: Path, name: str = "fault-run", **sampler) -> Path:

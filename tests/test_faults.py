@@ -20,7 +20,8 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.sampler import CheckpointError
-from bayes_tactile.workflows.run import run, verify_checkpoint
+from bayes_tactile.io.files import MARKER
+from bayes_tactile.workflows.run import mark_run_directory, run, verify_checkpoint
 
 from .fault_helpers import (
     assert_same_chain,
@@ -452,7 +453,8 @@ def test_disk_full_on_a_forced_rerun_keeps_the_previous_result(
         for k, v in tree(directory).items()
         if k.startswith(moved.name + "/")
     }
-    assert kept == {k: v for k, v in finished.items() if k != ".lock"}
+    # The lock and the marker are the directory's, not the result's: they stay.
+    assert kept == {k: v for k, v in finished.items() if k not in (".lock", MARKER)}
 
 
 def test_read_only_directory_refuses_and_changes_nothing(run_file, tmp_path, monkeypatch, capsys):
@@ -495,6 +497,7 @@ def test_permission_denied_is_one_line_and_leaves_the_directory_as_it_was(
 ):
     directory = tmp_path / "run"
     directory.mkdir()
+    mark_run_directory(directory)  # a run directory of ours, with a file of the user's
     (directory / "notes.txt").write_text("mine\n")
     before = tree(tmp_path)
     real_open = builtins.open

@@ -16,7 +16,7 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.reporting import report
-from bayes_tactile.workflows.rundir import RunDirectoryError, load_run
+from bayes_tactile.workflows.rundir import RunDirectoryError, load_run, seal_summary
 
 from .report_helpers import parse, small_run
 
@@ -171,7 +171,9 @@ def test_converged_run_has_no_banner(run_dir, tmp_path):
     shutil.copytree(run_dir, copy)
     path = copy / "summary.json"
     summary = json.loads(path.read_text())
-    path.write_text(json.dumps({**summary, "converged": True, "status": "converged"}))
+    # Sealed again as the run seals it: an edit the run did not make is refused.
+    edited = seal_summary({**summary, "converged": True, "status": "converged"}, copy)
+    path.write_text(json.dumps(edited))
     index = report.build_report(copy, tmp_path / "out", max_draws=300)
     page = parse(index.read_text(encoding="utf-8"))
     assert "NOT CONVERGED" not in page.top_banners

@@ -37,6 +37,7 @@ from bayes_tactile import __version__
 from bayes_tactile.data.dataset import dataset_from_arrays
 from bayes_tactile.inference import convergence, identifiability, model_checking
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
+from bayes_tactile.io.files import check_output_directory, write_marker
 from bayes_tactile.physics import model, paper
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Mark, Number, Report, Section, write_table_csv
@@ -1340,6 +1341,28 @@ def _non_monotone_forces(dataset: Any) -> list[int]:
     return [int(i) for i in np.flatnonzero(np.diff(dataset.F) < 0) + 1]
 
 
+#: Marker kind of a report folder (:data:`bayes_tactile.io.files.MARKER`).
+REPORT_KIND = "report"
+#: Largest index.html read to recognise a report of 0.2.0 (its pages are a few MB).
+_LEGACY_INDEX_MAX_BYTES = 64 * 1024 * 1024
+
+
+def _is_report_of_0_2_0(folder: Path) -> bool:
+    """Whether ``folder`` holds a report written before the marker existed.
+
+    Judged by content: its ``index.html`` is a page of this builder (its title and
+    its footer naming bayes_tactile), not merely a file called index.html.
+    """
+    index = folder / "index.html"
+    try:
+        if not index.is_file() or index.stat().st_size > _LEGACY_INDEX_MAX_BYTES:
+            return False
+        text = index.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return False
+    return "<h1>Calibration report: " in text and "<footer>bayes_tactile " in text
+
+
 def build_report(
     run_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str] | None = None,
@@ -1368,10 +1391,20 @@ def build_report(
     ------
     bayes_tactile.workflows.rundir.RunDirectoryError
         (a ``ValueError``) the run directory is incomplete or inconsistent.
+    bayes_tactile.io.files.ForeignDirectoryError
+        (a ``ValueError``) ``out_dir`` holds files and is not a report folder (it has
+        no marker and no report of 0.2.0); nothing is written.
     """
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(run.name)
+    # A folder of the user's (not empty, no report marker) is refused before anything
+    # is written: the report would overwrite its index.html, figures/ and tables/.
+    state = check_output_directory(
+        out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0
+    )
     out.mkdir(parents=True, exist_ok=True)
+    if state != "ours":
+        write_marker(out, REPORT_KIND, written_by=f"bayes_tactile {__version__}")
     builder = _Builder(run, out, max_draws)
     builder.banners()
     builder.headline()

@@ -14,6 +14,16 @@ A finished run is never overwritten without ``force`` (which moves the old files
 ``replaced-<time>/``); a second process on the same directory is refused; an
 interrupted run resumes from ``chain.h5``.
 
+The run directory carries the marker ``.bayes_tactile.json`` (kind ``run``), written
+when the run creates or first uses it. A folder that holds files and carries no
+marker is refused before anything is written (so ``--out`` at a folder of the
+user's, or at ``/``, overwrites, moves and deletes nothing); a run directory of
+bayes_tactile 0.2.0, which has no marker, is recognised by its ``config.json`` (the
+run writer's keys, and a ``config_hash`` that is the hash of its content) and marked
+on first use. ``summary.json`` carries the SHA-256 of ``posterior.nc``,
+``config.json`` and itself (:func:`bayes_tactile.workflows.rundir.seal_summary`),
+verified whenever a finished run is loaded.
+
 Faults (docs/faults.md lists each with the test that shows it):
 
 * Everything that can be refused from the inputs (files, keys, walkers against the
@@ -62,16 +72,21 @@ from bayes_tactile.inference.sampler import (
     run_ensembles,
 )
 from bayes_tactile.io.files import (
+    MARKER,
     OutputError,
     atomic_path,
     atomic_write_json,
     atomic_write_text,
+    check_output_directory,
     directory_lock,
+    marker_kind,
     move_aside,
     remove_stale_temporaries,
     safe_child,
+    write_marker,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.rundir import load_run, resolved_config_hash, seal_summary
 
 __all__ = [
     "run",
@@ -83,6 +98,8 @@ __all__ = [
     "build_inference_data",
     "summarise",
     "RUN_FILES",
+    "RUN_KIND",
+    "mark_run_directory",
 ]
 
 RUN_FILES = [
@@ -94,6 +111,10 @@ RUN_FILES = [
     "config.toml",
 ]
 CHECKPOINT = "chain.h5"
+#: Marker kind of a run directory (:data:`bayes_tactile.io.files.MARKER`).
+RUN_KIND = "run"
+#: Keys of the config.json the run writes (RunConfig.to_dict() and three hashes).
+_CONFIG_KEYS = {"name", "dataset", "design", "prior", "likelihood", "sampler", "config_hash"}
 #: The checkpoint an unfinished run last resumed from (a hard link; its fallback).
 PREVIOUS = "chain.h5.prev"
 #: Prior draws at which the log-posterior must be finite somewhere before a run starts.
@@ -388,8 +409,47 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
     """
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     directory = run_directory(cfg, out)
-    summary = json.loads((directory / "summary.json").read_text(encoding="utf-8"))
-    return RunOutcome(directory, summary["status"], summary, None, [])
+    finished = load_run(directory)  # verified: schema and the hashes of every file
+    summary = dict(finished.summary)
+    return RunOutcome(directory, summary["status"], summary, None, list(finished.messages))
+
+
+def _is_run_directory_of_0_2_0(directory: Path) -> bool:
+    """Whether ``directory`` is a run directory written before the marker existed.
+
+    Judged by content: ``config.json`` is a JSON object with the run writer's keys
+    whose ``config_hash`` is the hash of its own content (a file of the user's that
+    happens to be called config.json is not one).
+    """
+    try:
+        config = json.loads((directory / "config.json").read_text(encoding="utf-8"))
+        return (
+            isinstance(config, dict)
+            and _CONFIG_KEYS <= set(config)
+            and config["config_hash"] == resolved_config_hash(config)
+        )
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return False
+
+
+def mark_run_directory(directory: str | Path) -> None:
+    """Mark ``directory`` (which exists) as a run directory, if it is not marked yet.
+
+    For a caller that creates the run directory itself and puts its own files in it
+    before the run (a campaign member's run file and data).
+    """
+    if marker_kind(directory) != RUN_KIND:
+        write_marker(directory, RUN_KIND, written_by=f"bayes_tactile {__version__}")
+
+
+def _claim_run_directory(out_dir: Path) -> str:
+    """Refuse a run directory that is not ours, before anything is written.
+
+    Returns the state of :func:`bayes_tactile.io.files.check_output_directory`.
+    """
+    return check_output_directory(
+        out_dir, RUN_KIND, what="run directory", recognise=_is_run_directory_of_0_2_0
+    )
 
 
 def _write_netcdf(idata, path: Path) -> None:
@@ -609,7 +669,7 @@ def _check_startable(cfg: RunConfig, log_posterior: LogPosterior, prior: Any) ->
 
 def _undo(out_dir: Path, existed: bool, before: set[str], moved: Path | None) -> None:
     """Put a run directory back as it was (a run that failed before its first checkpoint)."""
-    for name in ("config.json", "config.toml", PREVIOUS, ".lock"):
+    for name in ("config.json", "config.toml", PREVIOUS, MARKER, ".lock"):
         if name not in before:
             with contextlib.suppress(OSError):
                 (out_dir / name).unlink()
@@ -658,6 +718,9 @@ def run(
     ------
     ResultExistsError
         A finished result exists and ``force`` is false.
+    bayes_tactile.io.files.ForeignDirectoryError
+        ``out`` holds files and is not a run directory (no marker, not one of 0.2.0);
+        nothing is written, moved or deleted.
     bayes_tactile.io.files.LockedError
         Another process writes the directory.
     bayes_tactile.io.files.OutputError
@@ -684,6 +747,7 @@ def run(
         if on_message is not None:
             on_message(message)
 
+    state = _claim_run_directory(out_dir)
     existed = out_dir.is_dir()
     before = set(os.listdir(out_dir)) if existed else set()
     checkpoint = out_dir / CHECKPOINT
@@ -697,6 +761,13 @@ def run(
             raise
         moved = None
         try:
+            if state != "ours":
+                mark_run_directory(out_dir)
+            if state == "unmarked":
+                note(
+                    f"{out_dir}: a run directory of bayes_tactile 0.2.0 (recognised by its "
+                    "config.json); marked it as a run directory"
+                )
             remove_stale_temporaries(out_dir, RUN_FILES)
             if (out_dir / "summary.json").exists() and not force:
                 raise ResultExistsError(
@@ -868,6 +939,8 @@ def _finish(
         }
     )
     try:
+        # Last: the hashes of posterior.nc and config.json as written, and of the summary.
+        summary = seal_summary(summary, out_dir)
         atomic_write_json(out_dir / "summary.json", summary)
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err

@@ -11,12 +11,30 @@ a notebook::
 
 Everything is in SI units and ``dC`` is ``C - C0`` (negative for this sensor), as in
 the run directory.
+
+A run directory is verified when it is loaded, so a damaged or edited file is
+refused with one line naming it instead of a traceback or a silently different
+answer:
+
+* every file is checked against the schema its writer produces (``summary.json`` a
+  JSON object with the statistics of every parameter, ``config.json`` a design,
+  likelihood and sampler the package accepts, ``posterior.nc`` readable in full, with
+  every sampled parameter, one chain per ensemble, the data and displacements);
+* ``summary.json`` carries ``integrity`` (written by :func:`seal_summary` at the end of
+  a run): the SHA-256 of the bytes of ``posterior.nc`` and ``config.json`` and of the
+  summary's own content, so an edited median, posterior or design is found;
+* a summary without ``integrity`` (a run of bayes_tactile 0.2.0) is still loaded:
+  ``config.json`` must have the configuration hash the summary records, and the
+  summary's quantiles must be those of ``posterior.nc``; a message says that the
+  files' bytes could not be checked.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,9 +43,21 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.workflows.config import SamplerSettings
 
-__all__ = ["Run", "RunDirectoryError", "load_run", "LINEAR_PARAMETERS"]
+__all__ = [
+    "Run",
+    "RunDirectoryError",
+    "load_run",
+    "verify_run",
+    "seal_summary",
+    "resolved_config_hash",
+    "file_sha256",
+    "INTEGRITY",
+    "LINEAR_PARAMETERS",
+]
 
 #: Parameters the sampler moves on their natural scale; every other sampled
 #: parameter (q, sigma_*, nu_*) is stored in ``chain.h5`` as its logarithm
@@ -35,9 +65,19 @@ __all__ = ["Run", "RunDirectoryError", "load_run", "LINEAR_PARAMETERS"]
 LINEAR_PARAMETERS = ("C1", "C2", "gamma")
 
 _REQUIRED = ("summary.json", "config.json", "posterior.nc")
+#: Key of ``summary.json`` holding the hashes that tie the run's files together.
+INTEGRITY = "integrity"
+#: Files whose bytes ``integrity`` hashes (``summary.json`` hashes its own content).
+SEALED_FILES = ("posterior.nc", "config.json")
+#: Keys of config.json that RunConfig.to_dict() does not produce (added by the run).
+_ADDED_CONFIG_KEYS = ("config_hash", "data_sha256", "prior_sha256")
+#: Relative tolerance of a summary quantile against the same quantile of posterior.nc:
+#: both are np.quantile of the same float64 draws, equal bit for bit; the margin only
+#: absorbs a JSON round trip (exact for float64) and a change of summation order.
+_QUANTILE_RTOL = 1e-12
 
 
-class RunDirectoryError(ValueError):
+class RunDirectoryError(UserError, ValueError):
     """A run directory that is missing files or whose files disagree (names the file)."""
 
 
@@ -184,9 +224,223 @@ def _flatten(
 
 def _read_json(path: Path) -> dict[str, Any]:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise RunDirectoryError(f"{path}: not valid JSON ({err})") from None
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, OSError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise RunDirectoryError(
+            f"{path}: not valid JSON, truncated or damaged ({type(err).__name__}: {err})"
+        ) from None
+    if not isinstance(data, dict):
+        raise RunDirectoryError(
+            f"{path}: holds a JSON {type(data).__name__}; the run writes a JSON object"
+        )
+    return data
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 (hex) of the bytes of ``path``, read in blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _content_sha256(summary: Mapping[str, Any]) -> str:
+    """SHA-256 of the summary without its ``integrity`` (canonical JSON: sorted, compact)."""
+    rest = {k: v for k, v in summary.items() if k != INTEGRITY}
+    text = json.dumps(rest, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def seal_summary(summary: Mapping[str, Any], directory: str | Path) -> dict[str, Any]:
+    """``summary`` with ``integrity``: hashes of posterior.nc, config.json and itself.
+
+    Called by the run just before it writes ``summary.json`` (after ``posterior.nc``
+    and ``config.json`` are final); the file bytes are hashed, not their content, so
+    the hash does not depend on what posterior.nc holds.
+    """
+    directory = Path(directory)
+    out = {k: v for k, v in summary.items() if k != INTEGRITY}
+    seal = {name: file_sha256(directory / name) for name in SEALED_FILES}
+    seal["summary.json"] = _content_sha256(out)
+    out[INTEGRITY] = seal
+    return out
+
+
+def resolved_config_hash(config: Mapping[str, Any]) -> str:
+    """The configuration hash of a ``config.json`` (as ``RunConfig.config_hash`` computes it).
+
+    Raises
+    ------
+    TypeError, KeyError, AttributeError
+        ``config`` is not a configuration (no ``sampler`` table, ...).
+    """
+    data = {k: v for k, v in config.items() if k not in _ADDED_CONFIG_KEYS}
+    data.pop("description", None)
+    data["sampler"] = {k: v for k, v in data["sampler"].items() if k != "progress"}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def _is_int(value: Any, low: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_summary(summary: Mapping[str, Any], path: Path) -> None:
+    """Refuse a summary.json that is not in the run writer's format (names the key)."""
+
+    def bad(key: str, allowed: str) -> RunDirectoryError:
+        shown = repr(summary.get(key, "<missing>"))
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        return RunDirectoryError(f"{path}: {key} = {shown}; the run writes {allowed}")
+
+    if not isinstance(summary.get("status"), str):
+        raise bad("status", "a string")
+    if not isinstance(summary.get("converged"), bool):
+        raise bad("converged", "true or false")
+    for key, low in (("ensembles", 1), ("walkers", 2), ("steps", 1), ("burn_in", 0), ("thin", 1)):
+        if not _is_int(summary.get(key), low):
+            raise bad(key, f"an integer >= {low}")
+    sampled = summary.get("sampled")
+    if not (isinstance(sampled, list) and sampled and all(isinstance(n, str) for n in sampled)):
+        raise bad("sampled", "a list of parameter names")
+    for key in ("name", "config_hash"):
+        if not isinstance(summary.get(key), str):
+            raise bad(key, "a string")
+    parameters = summary.get("parameters")
+    if not (isinstance(parameters, dict) and parameters):
+        raise bad("parameters", "an object of per-parameter statistics")
+    for name, entry in parameters.items():
+        if not isinstance(entry, dict):
+            raise RunDirectoryError(
+                f"{path}: parameters.{name} is not an object of statistics (mean, q05, q50, ...)"
+            )
+        for stat in ("mean", "sd", "q05", "q50", "q95"):
+            if not _is_number(entry.get(stat)):
+                raise RunDirectoryError(
+                    f"{path}: parameters.{name}.{stat} = {entry.get(stat, '<missing>')!r}; the "
+                    "run writes a finite number"
+                )
+        if not isinstance(entry.get("unit"), str):
+            raise RunDirectoryError(f"{path}: parameters.{name}.unit is not a string")
+    missing = [n for n in sampled if n not in parameters]
+    if missing:
+        raise RunDirectoryError(f"{path}: sampled parameters {missing} have no statistics")
+    if "messages" in summary and not (
+        isinstance(summary["messages"], list)
+        and all(isinstance(m, str) for m in summary["messages"])
+    ):
+        raise bad("messages", "a list of strings")
+
+
+def _check_integrity(summary: Mapping[str, Any], root: Path, messages: list[str]) -> bool:
+    """Compare the hashes in summary.json with the files; False for a summary without them."""
+    seal = summary.get(INTEGRITY)
+    if seal is None:
+        messages.append(
+            f"{root / 'summary.json'} has no file hashes (a run of bayes_tactile 0.2.0): the "
+            "configuration hash and the posterior quantiles were checked, the bytes of "
+            "posterior.nc and config.json could not be; run it again with --force to seal it"
+        )
+        return False
+    names = ("summary.json", *SEALED_FILES)
+    if not (isinstance(seal, dict) and all(isinstance(seal.get(n), str) for n in names)):
+        raise RunDirectoryError(
+            f"{root / 'summary.json'}: {INTEGRITY} is damaged; the run writes the SHA-256 of "
+            f"{list(names)}"
+        )
+    if _content_sha256(summary) != seal["summary.json"]:
+        raise RunDirectoryError(
+            f"{root / 'summary.json'}: edited since the run wrote it (its content no longer has "
+            f"the SHA-256 {seal['summary.json'][:12]}... recorded in it); its numbers cannot be "
+            "trusted: run again with --force"
+        )
+    for name in SEALED_FILES:
+        actual = file_sha256(root / name)
+        if actual != seal[name]:
+            raise RunDirectoryError(
+                f"{root / name}: changed since the run wrote it (SHA-256 {actual[:12]}..., "
+                f"summary.json records {seal[name][:12]}...); run again with --force"
+            )
+    return True
+
+
+def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, LikelihoodConfig]:
+    """Refuse a config.json whose design, likelihood or sampler the package would refuse."""
+    for key in ("name", "dataset", "prior", "config_hash"):
+        if not isinstance(config.get(key), str):
+            shown = repr(config.get(key, "<missing>"))[:60]
+            raise RunDirectoryError(f"{path}: {key} = {shown}; the run writes a string")
+    tables = {}
+    for key in ("design", "likelihood", "sampler"):
+        if not isinstance(config.get(key), dict):
+            raise RunDirectoryError(f"{path}: [{key}] is missing or not a table")
+        tables[key] = config[key]
+    try:
+        design = SensorDesign(**tables["design"])
+    except (TypeError, ValueError) as err:
+        raise RunDirectoryError(f"{path}: [design] is not usable ({err})") from None
+    likelihood = _likelihood(tables["likelihood"], path)
+    try:
+        SamplerSettings(**tables["sampler"])
+    except (TypeError, ValueError) as err:
+        raise RunDirectoryError(f"{path}: [sampler] is not usable ({err})") from None
+    return design, likelihood
+
+
+def _check_posterior(idata: Any, summary: Mapping[str, Any], path: Path, sealed: bool) -> None:
+    """Refuse a posterior.nc without what the loader's users read; compare quantiles."""
+    groups = set(idata.groups())
+    for group in ("posterior", "observed_data", "constant_data"):
+        if group not in groups:
+            raise RunDirectoryError(f"{path}: no {group} group (the run writes one)")
+    if "U" not in idata.constant_data:
+        raise RunDirectoryError(f"{path}: constant_data has no displacements U")
+    post = idata.posterior
+    missing = [n for n in summary["sampled"] if n not in post]
+    if missing:
+        raise RunDirectoryError(
+            f"{path}: the sampled parameters {missing} are missing from the posterior group "
+            f"(it holds {[str(n) for n in post.data_vars]})"
+        )
+    chains = int(post.sizes.get("chain", 0))
+    if chains != summary["ensembles"] or int(post.sizes.get("draw", 0)) < 1:
+        raise RunDirectoryError(
+            f"{path}: the posterior holds {chains} chains of {int(post.sizes.get('draw', 0))} "
+            f"draws; summary.json records {summary['ensembles']} ensembles"
+        )
+    if sealed:
+        return  # the hashes tie the quantiles to these draws already
+    for name, entry in summary["parameters"].items():
+        if name not in post:
+            continue
+        values = np.asarray(post[name].values, dtype=float).ravel()
+        for stat, level in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95)):
+            expected = float(np.quantile(values, level))
+            if not abs(entry[stat] - expected) <= _QUANTILE_RTOL * max(abs(expected), 1e-300):
+                raise RunDirectoryError(
+                    f"{path.with_name('summary.json')}: parameters.{name}.{stat} = "
+                    f"{entry[stat]!r} is not the {stat} {expected!r} of the draws in "
+                    "posterior.nc (one of the two was edited); run again with --force"
+                )
+
+
+def _read_posterior(path: Path) -> Any:
+    """posterior.nc loaded in full (a damaged compressed chunk is found here, named)."""
+    import arviz as az
+
+    try:
+        idata = az.from_netcdf(str(path), engine="h5netcdf")
+        for group in idata.groups():
+            idata[group].load()
+    except Exception as err:  # h5py and xarray raise OSError, ValueError, RuntimeError, ...
+        raise RunDirectoryError(
+            f"{path}: cannot read ({type(err).__name__}: {err})".splitlines()[0]
+        ) from None
+    return idata
 
 
 def _likelihood(table: Mapping[str, Any], source: Path) -> LikelihoodConfig:
@@ -194,7 +448,7 @@ def _likelihood(table: Mapping[str, Any], source: Path) -> LikelihoodConfig:
         return LikelihoodConfig(
             observables=tuple(ObservableLikelihood(**dict(spec)) for spec in table.values())
         )
-    except TypeError as err:
+    except (TypeError, ValueError) as err:
         raise RunDirectoryError(
             f"{source}: likelihood is not in the run writer's format ({err})"
         ) from None
@@ -225,8 +479,58 @@ def _dataset(
     return dataset_from_arrays(U, columns.get("F"), columns.get("dC"), name=Path(name).stem)
 
 
+def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, list[str]]:
+    """Read and verify a finished run directory's files (see the module docstring).
+
+    Returns
+    -------
+    summary, config : dict
+        ``summary.json`` and ``config.json``.
+    idata : arviz.InferenceData
+        ``posterior.nc``, loaded into memory.
+    messages : list of str
+        Warnings about what could not be checked (a summary of 0.2.0 without hashes).
+
+    Raises
+    ------
+    RunDirectoryError
+        (a ``ValueError``) a missing, damaged, edited or inconsistent file; one line
+        naming it, the key and what the run writes.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise RunDirectoryError(f"{root}: no such run directory")
+    for name in _REQUIRED:
+        if not (root / name).is_file():
+            hint = (
+                " (the run has not finished: run it again to resume)"
+                if name == "summary.json"
+                else ""
+            )
+            raise RunDirectoryError(f"{root}: missing {name}{hint}")
+    messages: list[str] = []
+    summary = _read_json(root / "summary.json")
+    _check_summary(summary, root / "summary.json")
+    sealed = _check_integrity(summary, root, messages)
+    config = _read_json(root / "config.json")
+    _check_config(config, root / "config.json")
+    try:
+        recomputed = resolved_config_hash(config)
+    except (TypeError, KeyError, AttributeError, ValueError):
+        recomputed = None
+    if not (summary["config_hash"] == config["config_hash"] == recomputed):
+        raise RunDirectoryError(
+            f"{root / 'config.json'}: not the configuration of this run (its content hashes "
+            f"to {str(recomputed)[:12]}..., it records {config['config_hash'][:12]}..., "
+            f"summary.json {summary['config_hash'][:12]}...); run again with --force"
+        )
+    idata = _read_posterior(root / "posterior.nc")
+    _check_posterior(idata, summary, root / "posterior.nc", sealed)
+    return summary, config, idata, messages
+
+
 def load_run(path: str | Path) -> Run:
-    """Read a finished run directory.
+    """Read and verify a finished run directory (:func:`verify_run`).
 
     Parameters
     ----------
@@ -242,33 +546,12 @@ def load_run(path: str | Path) -> Run:
     RunDirectoryError
         (a ``ValueError``) the directory does not exist or lacks ``summary.json``,
         ``config.json`` or ``posterior.nc`` (an unfinished run has no summary), or a
-        file is unreadable; the message names the file.
+        file is unreadable, not in its writer's format, or edited since the run (its
+        hash); the message names the file.
     """
-    import arviz as az
-
     root = Path(path)
-    if not root.is_dir():
-        raise RunDirectoryError(f"{root}: no such run directory")
-    for name in _REQUIRED:
-        if not (root / name).is_file():
-            hint = (
-                " (the run has not finished: run it again to resume)"
-                if name == "summary.json"
-                else ""
-            )
-            raise RunDirectoryError(f"{root}: missing {name}{hint}")
-    summary = _read_json(root / "summary.json")
-    config = _read_json(root / "config.json")
-    try:
-        design = SensorDesign(**config["design"])
-    except (KeyError, TypeError) as err:
-        raise RunDirectoryError(f"{root / 'config.json'}: no usable [design] ({err})") from None
-    likelihood = _likelihood(config.get("likelihood", {}), root / "config.json")
-    try:
-        idata = az.from_netcdf(str(root / "posterior.nc"), engine="h5netcdf")
-    except (OSError, ValueError) as err:
-        raise RunDirectoryError(f"{root / 'posterior.nc'}: cannot read ({err})") from None
-    messages: list[str] = []
+    summary, config, idata, messages = verify_run(root)
+    design, likelihood = _check_config(config, root / "config.json")
     dataset = _dataset(config, summary, idata, messages)
     return Run(
         path=root,

@@ -754,11 +754,14 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
         ``failed``), ``message``, ``wall_time_s``, ``host``, ``pid``; the same entry
         is appended to the directory's ``member.json``.
     """
-    from bayes_tactile.workflows.run import ResultExistsError, run
+    from bayes_tactile.workflows.run import ResultExistsError, mark_run_directory, run
 
     member = task.member
     directory = member.directory
     directory.mkdir(parents=True, exist_ok=True)
+    # The campaign made this run directory and puts the member's files in it: mark it
+    # as a run directory before they make it a folder that run() refuses.
+    mark_run_directory(directory)
     started = _now()
     t0 = time.perf_counter()
     status, message, trace = "failed", "", None
