@@ -333,7 +333,9 @@ def test_temporaries_of_killed_writers_are_removed_and_nothing_else(
         ".posterior.nc.tmp-4242",
         ".summary.json.tmp-17",
         ".config.json.tmp-9",
-        "chain.h5.tmp",
+        "..bayes_tactile.json.tmp-3",  # the marker's (.NAME.tmp-PID of .bayes_tactile.json)
+        "chain.h5.tmp",  # the checkpoint copy of 0.2.0
+        ".summary.json.k2x_9q0a.tmp",  # mkstemp of 0.2.0
     ]
     for name in leftovers:
         (copy_of_interrupted / name).write_bytes(b"half a file")

@@ -83,6 +83,7 @@ from bayes_tactile.io.files import (
     move_aside,
     remove_stale_temporaries,
     safe_child,
+    temporary_name,
     write_marker,
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
@@ -633,7 +634,7 @@ def _keep_previous(out_dir: Path) -> None:
     The sampler replaces ``chain.h5`` by a rename, never in place, so the link keeps
     this state intact: no copy, and no extra space until the next checkpoint.
     """
-    tmp = out_dir / f".{PREVIOUS}.tmp-{os.getpid()}"
+    tmp = temporary_name(out_dir / PREVIOUS)
     try:
         os.link(out_dir / CHECKPOINT, tmp)
         os.replace(tmp, out_dir / PREVIOUS)
@@ -768,7 +769,7 @@ def run(
                     f"{out_dir}: a run directory of bayes_tactile 0.2.0 (recognised by its "
                     "config.json); marked it as a run directory"
                 )
-            remove_stale_temporaries(out_dir, RUN_FILES)
+            remove_stale_temporaries(out_dir, [*RUN_FILES, MARKER])
             if (out_dir / "summary.json").exists() and not force:
                 raise ResultExistsError(
                     f"{out_dir}: holds a finished run (summary.json); pass --force to move it to "
