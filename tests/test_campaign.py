@@ -107,9 +107,14 @@ def local_result(inputs, tmp_path_factory):
 
 
 def _summaries(campaign) -> dict[str, dict]:
-    return {
+    """Every member's summary.json without its integrity hashes (they cover posterior.nc,
+    whose attributes hold the time it was written, so two equal runs differ there)."""
+    summaries = {
         m.name: json.loads((m.directory / "summary.json").read_text()) for m in campaign.members
     }
+    for summary in summaries.values():
+        summary.pop("integrity")
+    return summaries
 
 
 def _attempts(member) -> list[dict]:
@@ -266,8 +271,6 @@ def test_interrupted_campaign_completes_with_every_member_run_once(local_result,
     for name, summary in _summaries(campaign).items():
         expected = copy.deepcopy(reference[name])
         expected["messages"] = summary["messages"]
-        # The hashes cover posterior.nc, whose attributes hold the time it was written.
-        expected["integrity"] = summary["integrity"]
         assert summary == expected
 
 
