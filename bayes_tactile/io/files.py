@@ -70,11 +70,11 @@ _MARKER_MAX_BYTES = 4096
 _MKSTEMP_NAME = re.compile(r"^\.(?P<base>.+)\.[A-Za-z0-9_]{8}\.tmp$")
 
 
-class LockedError(RuntimeError):
+class LockedError(UserError, RuntimeError):
     """Another process holds the directory."""
 
 
-class OutputError(OSError):
+class OutputError(UserError, OSError):
     """A file could not be written (disk full, read-only, no permission).
 
     ``errno`` and ``strerror`` are those of the underlying error; ``filename`` is

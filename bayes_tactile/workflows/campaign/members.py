@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 from bayes_tactile import __version__
-from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import safe_child
 from bayes_tactile.io.toml import dumps_toml
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
@@ -39,7 +38,7 @@ __all__ = [
 FINISHED = ("converged", "not_converged")
 
 
-class CampaignError(UserError, ConfigError):
+class CampaignError(ConfigError):
     """An invalid campaign file or member (names the file, the key and what is allowed)."""
 
 

@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from_mapping
-from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
 from bayes_tactile.workflows.campaign import read_run_document
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
@@ -56,7 +55,7 @@ _KEYS = {
 }
 
 
-class SBCError(UserError, ConfigError):
+class SBCError(ConfigError):
     """An invalid SBC file (names the file, the key, the value and what is allowed)."""
 
 
