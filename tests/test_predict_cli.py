@@ -143,6 +143,6 @@ def test_reading_to_si_sign_convention():
     with pytest.raises(ValueError, match="increase"):
         calibration.reading_to_si(3.0, signed=True)
     with pytest.raises(ValueError, match="allowed"):
-        calibration.reading_to_si(3.0, "nF")
+        calibration.reading_to_si(3.0, "kF")
     with pytest.raises(ValueError, match="finite"):
         calibration.reading_to_si(float("nan"))

@@ -21,17 +21,8 @@ import warnings
 from typing import Any
 
 from bayes_tactile.cli.errors import UsageError
-from bayes_tactile.predict.readout import (
-    CAPACITANCE_UNITS,
-    FORCE_UNITS,
-    ExtrapolationWarning,
-    ReadoutError,
-    capacitance_from_force,
-    capacitances_from_forces,
-    force_from_capacitance,
-    forces_from_capacitances,
-    read_values_csv,
-)
+from bayes_tactile.physics.units import CAPACITANCE as CAPACITANCE_UNITS
+from bayes_tactile.physics.units import FORCE as FORCE_UNITS
 
 _COLUMNS = (
     "value",
@@ -54,18 +45,22 @@ __all__ = ["register"]
 
 
 def _batch(args: argparse.Namespace) -> int:
+    from bayes_tactile.predict import readout
+
     path = args.dC_file or args.force_file
-    quantity, unit, values = read_values_csv(path)
+    quantity, unit, values = readout.read_values_csv(path)
     wanted = "dC" if args.dC_file else "F"
     if quantity != wanted:
         option = "--dC-file" if args.dC_file else "--force-file"
-        raise ReadoutError(f"{path}: header names {quantity!r}, but {option} expects {wanted!r}")
+        raise readout.ReadoutError(
+            f"{path}: header names {quantity!r}, but {option} expects {wanted!r}"
+        )
     if wanted == "dC":
-        rows = forces_from_capacitances(
+        rows = readout.forces_from_capacitances(
             args.run_dir, values, unit=unit, signed=args.signed, level=args.level, seed=args.seed
         )
     else:
-        rows = capacitances_from_forces(
+        rows = readout.capacitances_from_forces(
             args.run_dir, values, unit=unit, level=args.level, seed=args.seed
         )
     outside = sum(bool(r.get("extrapolated")) for r in rows)
@@ -90,10 +85,12 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _handler(args: argparse.Namespace) -> int:
+    from bayes_tactile.predict import readout
+
     if args.dC_file or args.force_file:
         return _batch(args)
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ExtrapolationWarning)
+        warnings.simplefilter("always", readout.ExtrapolationWarning)
         status = _single(args)
     for warning in caught:
         print(f"WARNING: {warning.message}", file=sys.stderr)
@@ -101,10 +98,12 @@ def _handler(args: argparse.Namespace) -> int:
 
 
 def _single(args: argparse.Namespace) -> int:
+    from bayes_tactile.predict import readout
+
     if args.dC is not None:
         if args.unit is not None and args.unit not in CAPACITANCE_UNITS:
             raise UsageError(f"--unit {args.unit} for --dC; allowed: {list(CAPACITANCE_UNITS)}")
-        prediction = force_from_capacitance(
+        prediction = readout.force_from_capacitance(
             args.run_dir,
             args.dC,
             unit=args.unit or "fF",
@@ -119,7 +118,7 @@ def _single(args: argparse.Namespace) -> int:
             )
         if args.unit is not None and args.unit not in FORCE_UNITS:
             raise UsageError(f"--unit {args.unit} for --force; allowed: {list(FORCE_UNITS)}")
-        prediction = capacitance_from_force(
+        prediction = readout.capacitance_from_force(
             args.run_dir, args.force, unit=args.unit or "N", level=args.level, seed=args.seed
         )
     if not prediction.converged:

@@ -66,7 +66,7 @@ from numpy.typing import NDArray
 
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.toml import read_bounded
-from bayes_tactile.physics import model
+from bayes_tactile.physics import model, units
 
 __all__ = [
     "Dataset",
@@ -85,10 +85,10 @@ BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
 
 # One multiplication by the scale per value (Table 1's U = 30 * 1e-6 exactly as before).
 _UNITS = {
-    "U": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
-    "F": {"N": 1.0, "mN": 1e-3},
-    "dC": {"F": 1.0, "pF": 1e-12, "fF": 1e-15},
-    "C": {"F": 1.0, "nF": 1e-9, "pF": 1e-12, "fF": 1e-15},
+    "U": units.LENGTH,
+    "F": units.FORCE,
+    "dC": units.CAPACITANCE,
+    "C": units.CAPACITANCE,
 }
 #: Columns without a unit: which test, which loading cycle, which branch.
 LABEL_COLUMNS = ("test", "repeat", "direction")

@@ -25,6 +25,7 @@ import numpy as np
 from scipy import special
 
 from bayes_tactile.io.errors import UserError
+from bayes_tactile.physics import units
 
 __all__ = [
     "ObservableLikelihood",
@@ -38,7 +39,7 @@ __all__ = [
 ]
 
 OBSERVABLES = ("F", "dC")
-_UNITS = {"F": {"N": 1.0, "mN": 1e-3}, "dC": {"F": 1.0, "pF": 1e-12, "fF": 1e-15}}
+_UNITS = {"F": units.FORCE, "dC": units.CAPACITANCE}
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 

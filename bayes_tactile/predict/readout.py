@@ -34,7 +34,7 @@ import numpy as np
 
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.toml import read_bounded
-from bayes_tactile.physics import model
+from bayes_tactile.physics import model, units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.rundir import Run, load_run
@@ -54,9 +54,9 @@ __all__ = [
 ]
 
 #: Units accepted for a capacitance change (factor to farads).
-CAPACITANCE_UNITS = {"F": 1.0, "pF": 1e-12, "fF": 1e-15, "aF": 1e-18}
+CAPACITANCE_UNITS = units.CAPACITANCE
 #: Units accepted for a force (factor to newtons).
-FORCE_UNITS = {"N": 1.0, "mN": 1e-3}
+FORCE_UNITS = units.FORCE
 
 _DISPLAY = {"force": ("N", 1.0), "capacitance": ("fF", 1e15)}
 

@@ -11,7 +11,6 @@ The names of the former module ``bayes_tactile.inference.sampler`` are importabl
 from here.
 """
 
-import importlib
 from typing import Any
 
 #: Where each public name lives. Loaded on first use (PEP 562), so importing
@@ -49,7 +48,12 @@ _HOME = {
 def __getattr__(name: str) -> Any:
     if name not in _HOME:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = importlib.import_module(f"{__name__}.{_HOME[name]}")
+    if _HOME[name] == "checkpoint":
+        from bayes_tactile.inference.sampler import checkpoint as module
+    elif _HOME[name] == "driver":
+        from bayes_tactile.inference.sampler import driver as module
+    else:
+        from bayes_tactile.inference.sampler import settings as module
     return getattr(module, name)
 
 
