@@ -1,4 +1,4 @@
-"""Documented import path of :func:`run` (moved to :mod:`bayes_tactile.workflows.run`)."""
+"""Documented import path of :func:`run` (it lives in :mod:`bayes_tactile.workflows.run`)."""
 
 from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 

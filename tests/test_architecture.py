@@ -21,10 +21,20 @@ ROOT = Path(bayes_tactile.__file__).parent
 PACKAGE = "bayes_tactile"
 
 #: Layers from the bottom: a module may import its own layer and those below it.
-LAYERS = ("io", "physics", "data", "inference", "predict", "reporting", "workflows", "cli")
+LAYERS = (
+    "io",
+    "physics",
+    "data",
+    "inference",
+    "predict",
+    "rundir",
+    "reporting",
+    "workflows",
+    "cli",
+)
 #: Top-level modules outside the layers: the package face and the re-export shims of
 #: documented import paths. They sit above every layer and nothing imports them.
-FACADES = {"__init__", "runner", "compare", "rundir"}
+FACADES = {"__init__", "runner", "compare"}
 MAX_FUNCTION_LINES = 120
 MAX_MODULE_LINES = 600
 

@@ -24,9 +24,9 @@ from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import LockedError, OutputError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import DesignError
+from bayes_tactile.rundir.read import RunDirectoryError
 from bayes_tactile.workflows.config import ConfigError
 from bayes_tactile.workflows.run import ResultExistsError
-from bayes_tactile.workflows.rundir import RunDirectoryError
 
 from .fault_helpers import one_line
 

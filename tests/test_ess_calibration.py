@@ -23,7 +23,7 @@ from scipy import stats
 
 from bayes_tactile.inference.convergence import ensemble_mcse
 from bayes_tactile.inference.sampler import burn_and_thin, run_ensembles
-from bayes_tactile.workflows.config import SamplerSettings
+from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 RUNS, DIM, ENSEMBLES, WALKERS = 40, 6, 2, 16
 

@@ -10,16 +10,17 @@ import pytest
 from scipy import stats
 
 from bayes_tactile.data.dataset import dataset_from_arrays
-from bayes_tactile.inference import model_checking
+from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
+from bayes_tactile.predict import checks as predictive
 
 U = np.array([30.0, 60.0, 90.0]) * 1e-6
 
 
 def test_tail_probability_by_hand():
     samples = np.arange(100.0)[:, None] * np.ones((1, 3))
-    p = model_checking.tail_probability(samples, np.array([10.0, 49.5, -1.0]))
+    p = predictive.tail_probability(samples, np.array([10.0, 49.5, -1.0]))
     # 11 of 100 at or below 10, 90 at or above; 50 either side of 49.5; none below -1.
     np.testing.assert_allclose(p, [0.22, 1.0, 0.0])
 
@@ -38,7 +39,7 @@ def test_point_posterior_gives_normal_intervals_and_tail_probabilities():
     dC = model.capacitance_change(U, q, gamma, PAPER)
     z = stats.norm.ppf(0.95)
     data = dataset_from_arrays(U, F + z * sF, dC - 0.0 * sC)
-    checks = model_checking.predictive_checks(draws, PAPER, data, np.random.default_rng(8))
+    checks = predictive.predictive_checks(draws, PAPER, data, np.random.default_rng(8))
     assert [c.observable for c in checks] == ["F"] * 3 + ["dC"] * 3
     new = 4 * n
     # Quantile standard error sqrt(p (1 - p) / n) / pdf(z), in units of sigma; allow 5.

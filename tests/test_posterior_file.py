@@ -18,7 +18,7 @@ import pytest
 
 from bayes_tactile.data.dataset import load_dataset
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
-from bayes_tactile.workflows.rundir import load_run
+from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
 

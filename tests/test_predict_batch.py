@@ -15,9 +15,10 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.predict import core, readout
+from bayes_tactile.predict import core
 from bayes_tactile.predict.batch import ForceReadout
-from bayes_tactile.workflows.rundir import load_run
+from bayes_tactile.rundir import readout
+from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
 

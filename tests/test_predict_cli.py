@@ -9,8 +9,8 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.predict import core as predict
-from bayes_tactile.predict import readout as calibration
-from bayes_tactile.workflows.rundir import load_run
+from bayes_tactile.rundir import readout as calibration
+from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
 

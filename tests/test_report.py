@@ -16,7 +16,7 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.reporting import report
-from bayes_tactile.workflows.rundir import RunDirectoryError, load_run, seal_summary
+from bayes_tactile.rundir.read import RunDirectoryError, load_run, seal_summary
 
 from .report_helpers import parse, small_run
 

@@ -18,8 +18,8 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.io.files import MARKER
+from bayes_tactile.rundir.read import RunDirectoryError, load_run
 from bayes_tactile.workflows.run import run
-from bayes_tactile.workflows.rundir import RunDirectoryError, load_run
 
 from .fault_helpers import one_line, tree, write_fault_run
 

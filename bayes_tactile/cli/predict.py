@@ -7,7 +7,7 @@
     bayes-tactile predict RUN_DIR --force 2.5 --json  # C0 - C expected at 2.5 N
     bayes-tactile predict RUN_DIR --dC-file readings.csv > forces.csv   # many readings
 
-A thin layer over :mod:`bayes_tactile.predict.readout`; see there for the sign
+A thin layer over :mod:`bayes_tactile.rundir.readout`; see there for the sign
 convention (``--dC`` is the decrease ``C0 - C`` unless ``--signed``).
 """
 
@@ -45,7 +45,7 @@ __all__ = ["register"]
 
 
 def _batch(args: argparse.Namespace) -> int:
-    from bayes_tactile.predict import readout
+    from bayes_tactile.rundir import readout
 
     path = args.dC_file or args.force_file
     quantity, unit, values = readout.read_values_csv(path)
@@ -85,7 +85,7 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from bayes_tactile.predict import readout
+    from bayes_tactile.rundir import readout
 
     if args.dC_file or args.force_file:
         return _batch(args)
@@ -98,7 +98,7 @@ def _handler(args: argparse.Namespace) -> int:
 
 
 def _single(args: argparse.Namespace) -> int:
-    from bayes_tactile.predict import readout
+    from bayes_tactile.rundir import readout
 
     if args.dC is not None:
         if args.unit is not None and args.unit not in CAPACITANCE_UNITS:

@@ -16,9 +16,9 @@ determine; whether the sampler can be trusted; whether the model fits; how to
 reproduce it. A run whose sampler did not converge says so in a banner at the top.
 
 The numbers come from the run directory (``summary.json``, ``posterior.nc``,
-``chain.h5``) through :mod:`bayes_tactile.workflows.rundir`; the computations live in
+``chain.h5``) through :mod:`bayes_tactile.rundir.read`; the computations live in
 :mod:`~bayes_tactile.predict.core`, :mod:`~bayes_tactile.inference.identifiability`,
-:mod:`~bayes_tactile.inference.convergence` and :mod:`~bayes_tactile.inference.model_checking`, the
+:mod:`~bayes_tactile.inference.convergence` and :mod:`~bayes_tactile.inference.loo`, the
 figures in :mod:`~bayes_tactile.reporting.plots`, the page in :mod:`~bayes_tactile.reporting.html`.
 Each section is one module of :mod:`bayes_tactile.reporting.sections` (a function
 of the shared :class:`~bayes_tactile.reporting.sections.common.ReportContext`
@@ -48,7 +48,7 @@ from bayes_tactile.reporting.sections import (
 )
 from bayes_tactile.reporting.sections.common import DISPLAY_UNITS, ReportContext, make_context
 from bayes_tactile.reporting.sections.headline import convergence_warning, headline_rows
-from bayes_tactile.workflows.rundir import Run, load_run
+from bayes_tactile.rundir.read import Run, load_run
 
 __all__ = [
     "build_report",
@@ -144,7 +144,7 @@ def build_report(
 
     Raises
     ------
-    bayes_tactile.workflows.rundir.RunDirectoryError
+    bayes_tactile.rundir.read.RunDirectoryError
         (a ``ValueError``) the run directory is incomplete or inconsistent.
     bayes_tactile.io.files.ForeignDirectoryError
         (a ``ValueError``) ``out_dir`` holds files and is not a report folder (it has

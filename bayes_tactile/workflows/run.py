@@ -5,7 +5,7 @@ The run directory holds
 * ``chain.h5``: the emcee HDF5 backend, one group per ensemble (the checkpoint);
 * ``posterior.nc``: ArviZ InferenceData (posterior with chain = ensemble,
   posterior_predictive, sample_stats, log_likelihood per observation and observable,
-  observed_data, prior, constant_data; :mod:`bayes_tactile.workflows.posterior_file`);
+  observed_data, prior, constant_data; :mod:`bayes_tactile.rundir.posterior_file`);
 * ``summary.json``: convergence status and per-parameter statistics; written
   last, so its presence marks a finished run;
 * ``config.json`` (the resolved configuration) and ``config.toml`` (the file as given).
@@ -21,7 +21,7 @@ user's, or at ``/``, overwrites, moves and deletes nothing); a run directory of
 bayes_tactile 0.2.0, which has no marker, is recognised by its ``config.json`` (the
 run writer's keys, and a ``config_hash`` that is the hash of its content) and marked
 on first use. ``summary.json`` carries the SHA-256 of ``posterior.nc``,
-``config.json`` and itself (:func:`bayes_tactile.workflows.rundir.seal_summary`),
+``config.json`` and itself (:func:`bayes_tactile.rundir.read.seal_summary`),
 verified whenever a finished run is loaded.
 
 Faults (docs/faults.md lists each with the test that shows it):
@@ -91,10 +91,10 @@ from bayes_tactile.io.files import (
     safe_child,
     write_marker,
 )
+from bayes_tactile.rundir.posterior_file import build_inference_data, summarise
+from bayes_tactile.rundir.read import load_run, resolved_config_hash, seal_summary
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
-from bayes_tactile.workflows.posterior_file import build_inference_data, summarise
-from bayes_tactile.workflows.rundir import load_run, resolved_config_hash, seal_summary
 
 __all__ = [
     "run",

@@ -7,7 +7,7 @@ the compiled column evaluator of :mod:`bayes_tactile.inference.priors.compiled` 
 call it, so they agree bit for bit. Nothing here evaluates text from a file: a prior
 file can name only the families of :data:`DISTRIBUTIONS`.
 
-Longer than the project's ~600 lines on purpose: the base class and the eight
+Size: longer than the project's ~600 lines on purpose: the base class and the eight
 families (with :class:`Affine`, the eq. 15 change of variables) are one registry,
 and each family keeps its density, moments and scipy form side by side.
 """

@@ -9,7 +9,7 @@ category, good ``k <= good_k`` with ``good_k = min(1 - 1/log10(S), 0.7)`` for S
 posterior draws, bad ``good_k < k <= 1``, very bad ``k > 1``. A high k is a
 warning about one point's leave-one-out estimate, naming the point, not a failed
 calibration. The LOO numbers themselves come from
-:func:`bayes_tactile.inference.model_checking.loo`.
+:func:`bayes_tactile.inference.loo.loo`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from bayes_tactile.data.dataset import dataset_from_arrays
-from bayes_tactile.inference import model_checking
+from bayes_tactile.inference import loo as model_checking
+from bayes_tactile.predict import checks as predictive
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Mark, Section
 from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, um
@@ -68,7 +69,7 @@ def checking(ctx: ReportContext) -> Section:
     highlight, note = ctx.highlight()
     d, likelihood = ctx.dataset, ctx.likelihood
     used = [o for o in d.observables() if likelihood.get(o) is not None]
-    checks = model_checking.predictive_checks(
+    checks = predictive.predictive_checks(
         ctx.draws, ctx.design, d, ctx.rng, likelihood, observables=used
     )
     fitted = dataset_from_arrays(
@@ -121,7 +122,7 @@ def checking(ctx: ReportContext) -> Section:
 def _observation_table(
     ctx: ReportContext,
     section: Section,
-    checks: list[model_checking.ObservationCheck],
+    checks: list[predictive.ObservationCheck],
     k_of: dict[tuple[str, int], float],
     threshold: float,
 ) -> None:
@@ -203,7 +204,7 @@ def _observation_table(
 
 
 def _suspicious_sentence(
-    ctx: ReportContext, c: model_checking.ObservationCheck, k_of: dict[tuple[str, int], float]
+    ctx: ReportContext, c: predictive.ObservationCheck, k_of: dict[tuple[str, int], float]
 ) -> str:
     k = k_of.get(("F", c.index), float("nan"))
     forces = [kk for (o, _), kk in k_of.items() if o == "F"]
@@ -232,7 +233,7 @@ def _suspicious_sentence(
 
 def _sentences(
     ctx: ReportContext,
-    checks: list[model_checking.ObservationCheck],
+    checks: list[predictive.ObservationCheck],
     k_of: dict[tuple[str, int], float],
     threshold: float,
 ) -> list[str]:

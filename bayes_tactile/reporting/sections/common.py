@@ -20,7 +20,7 @@ from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.reporting.html import Number, Section, write_table_csv
-from bayes_tactile.workflows.rundir import Run
+from bayes_tactile.rundir.read import Run
 
 __all__ = [
     "DISPLAY_UNITS",

@@ -33,9 +33,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.toml import check_keys, get_table, read_toml
 from bayes_tactile.workflows.campaign.members import CampaignError, Member, build_member
-from bayes_tactile.workflows.config import SamplerSettings
 
 __all__ = ["Campaign", "load_campaign", "campaign_from_mapping", "read_run_document"]
 

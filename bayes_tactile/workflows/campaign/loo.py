@@ -6,7 +6,7 @@ the sum of the observables' pointwise values, ``log p(F_i | theta) + log p(dC_i 
 theta)``, and PSIS-LOO (:func:`arviz.loo`) runs on that sum.
 
 The definition is the package's one joint LOO,
-:func:`bayes_tactile.inference.model_checking.joint_loo` (the report uses it too);
+:func:`bayes_tactile.inference.loo.joint_loo` (the report uses it too);
 this module shapes it into the campaign's table and prepares the data
 :func:`arviz.compare` uses.
 """
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.inference import model_checking
+from bayes_tactile.inference import loo as model_checking
 
 __all__ = ["member_loo", "joint_loo_data", "arviz_messages"]
 
@@ -29,7 +29,7 @@ __all__ = ["member_loo", "joint_loo_data", "arviz_messages"]
 def joint_loo_data(directory: Path):
     """Read a run's InferenceData and add the joint log-likelihood as ``log_likelihood.joint``.
 
-    The joint is :func:`bayes_tactile.inference.model_checking.joint_log_likelihood`
+    The joint is :func:`bayes_tactile.inference.loo.joint_log_likelihood`
     (one displacement, every observable measured there), as :func:`arviz.compare` needs it.
     """
     import arviz as az

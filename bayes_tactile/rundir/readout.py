@@ -4,7 +4,7 @@ These are :func:`bayes_tactile.predict.core.predict_force_from_dC` and
 :func:`~bayes_tactile.predict.core.predict_dC_from_force` applied to a run directory, with
 units and the sign convention handled at the door. For a notebook::
 
-    from bayes_tactile.predict.readout import force_from_capacitance
+    from bayes_tactile.rundir.readout import force_from_capacitance
     p = force_from_capacitance("runs/paper-table1", 3.0)          # C0 - C = 3 fF
     p.median, p.interval                                          # newtons
     force_from_capacitance("runs/paper-table1", -3.0, signed=True)  # the same reading
@@ -37,7 +37,7 @@ from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import model, units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.predict.batch import ForceReadout
-from bayes_tactile.workflows.rundir import Run, load_run
+from bayes_tactile.rundir.read import Run, load_run
 
 __all__ = [
     "EXTRAPOLATION_MARGIN",
@@ -309,7 +309,7 @@ def force_from_capacitance(
     Parameters
     ----------
     run : Run or path
-        A run directory or a loaded :class:`~bayes_tactile.workflows.rundir.Run`.
+        A run directory or a loaded :class:`~bayes_tactile.rundir.read.Run`.
     value : float
         The reading: the decrease ``C0 - C`` (positive), or ``C - C0`` with ``signed``.
     unit : {"fF", "pF", "aF", "F"}

@@ -5,7 +5,7 @@ wrote (``summary.json``, ``config.json``, ``posterior.nc``, ``chain.h5``); the
 report and the prediction commands work on the :class:`Run` it returns, and so can
 a notebook::
 
-    from bayes_tactile.workflows.rundir import load_run
+    from bayes_tactile.rundir.read import load_run
     run = load_run("runs/paper-table1")
     draws = run.draws()              # {"mu0": (ndraws,), "q": ..., ...}, SI units
 
@@ -43,10 +43,10 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import SensorDesign
-from bayes_tactile.workflows.config import SamplerSettings
-from bayes_tactile.workflows.posterior_file import fixed_parameters, to_si
+from bayes_tactile.rundir.posterior_file import fixed_parameters, to_si
 
 __all__ = [
     "Run",
