@@ -1,6 +1,9 @@
 """Predictions from a posterior: curves, bands, and readings turned into forces.
 
-:mod:`.core` holds the curves and bands; :mod:`.readout` the force behind a reading.
+:mod:`.curves` holds the mean curves, :mod:`.bands` the quantiles over draws,
+:mod:`.predictive_bands` the bands of new observations, :mod:`.inversion` the force
+behind a reading and the reading at a force (all re-exported by :mod:`.core`);
+:mod:`.batch` many readings at once, :mod:`.checks` the posterior predictive checks.
 """
 
 from bayes_tactile.predict.core import (

@@ -1,6 +1,6 @@
 """Many readings at once: the force behind each of a batch of capacitance readings.
 
-:func:`bayes_tactile.predict.core.predict_force_from_dC` integrates each reading on
+:func:`bayes_tactile.predict.inversion.predict_force_from_dC` integrates each reading on
 a grid per posterior draw (exact to the grid, about a second per reading for 6,500
 draws). A lab turning a recorded trace into forces has thousands of readings, so
 this module does per reading only what depends on the reading, for all draws at once:
@@ -35,14 +35,13 @@ from bayes_tactile.inference.draws import mu0_draws, n_draws, q_eps_r_draws
 from bayes_tactile.inference.noise import noise_parameters, reading_log_density
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
-from bayes_tactile.predict.core import predict_force_from_dC
+from bayes_tactile.predict.curves import U_MIN_OVER_H
+from bayes_tactile.predict.inversion import predict_force_from_dC
 
 __all__ = ["BatchForce", "ForceReadout"]
 
 Array = NDArray[np.float64]
 
-#: Lower end of the displacement range, as in :mod:`bayes_tactile.predict.core`.
-_U_MIN_OVER_H = 1e-6
 #: Points of the 1-D tables of K(U), log|plate| and log(U/D_e): geometric nodes
 #: 1.3% apart in U, so linear interpolation errs by ~2e-5 relative, a thousandth of
 #: a typical capacitance noise.
@@ -119,7 +118,7 @@ class ForceReadout:
         self.mu0 = mu0_draws(draws)
         self.log_q = np.log(q_eps_r_draws(draws, design))
         self.gamma = np.asarray(draws["gamma"], dtype=float)
-        U = np.geomspace(_U_MIN_OVER_H * design.H, self.U_max, _TABLE)
+        U = np.geomspace(U_MIN_OVER_H * design.H, self.U_max, _TABLE)
         plate, log_ratio = model.capacitance_basis(U, design)
         self.table_U, self.table_K = U, model.force_per_mu0(U, design)
         self.table_A, self.table_B = np.log(np.abs(plate)), log_ratio

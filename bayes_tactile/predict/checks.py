@@ -19,7 +19,7 @@ import numpy as np
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.noise import noise_parameters, observation_noise
 from bayes_tactile.physics.design import SensorDesign
-from bayes_tactile.predict.core import curves
+from bayes_tactile.predict.curves import curves
 
 __all__ = ["ObservationCheck", "predictive_checks", "tail_probability"]
 

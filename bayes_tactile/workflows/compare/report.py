@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.predict.core import interpolate_to_force, nan_bands
+from bayes_tactile.predict.bands import interpolate_to_force, nan_bands
 from bayes_tactile.reporting.html import Report, write_table_csv
 from bayes_tactile.workflows.compare.metrics import curve_on_grid
 

@@ -1,0 +1,465 @@
+"""The calibration curve inverted: the force behind a reading, and the reading at a force.
+
+The model's force does not vanish as ``U -> 0``: eq. 7's hydrostatic term leaves
+``F(0+) = mu0 K(0+)`` with ``K(0+) = 2 w_p L_p (2 zeta Pi_0 - 1/2)``, about 0.195 N
+for the paper's sensor. Forces below that are outside the model's range, and the
+inverse predictions say so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.noise import (
+    NoiseModel,
+    noise_parameters,
+    observation_noise,
+    reading_log_density,
+)
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+from bayes_tactile.predict.bands import check_count, count_nodes_le
+from bayes_tactile.predict.curves import U_MIN_OVER_H, check_rng, check_U_max
+
+__all__ = [
+    "Predictive",
+    "predict_force_from_dC",
+    "predict_measured_force_from_dC",
+    "predict_dC_from_force",
+]
+
+Array = NDArray[np.float64]
+
+_SI_UNIT = {"F": "N", "dC": "F"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Predictive:
+    """Posterior predictive samples of one quantity, with their summary.
+
+    Attributes
+    ----------
+    quantity : str
+        ``"F"`` (applied force, newtons) or ``"dC"`` (a new ``C - C0`` reading, farads).
+    unit : str
+        SI unit of ``samples``.
+    samples : ndarray, shape (nsamples,)
+    U : ndarray, shape (nsamples,), metres
+        The displacement behind each sample.
+    draw_index : ndarray of int, shape (nsamples,)
+        The posterior draw behind each sample.
+    level : float
+        Probability of the central interval.
+    median, lower, upper : float
+        Median and central ``level`` interval of ``samples``.
+    n_draws : int
+        Posterior draws given.
+    n_draws_reaching : int
+        Draws whose mean curve reaches the input within ``0 < U <= U_max``. A force
+        prediction mixes every draw (one that cannot reach the reading puts its force
+        near the top of the prior's range); a capacitance prediction leaves out the
+        draws that cannot reach the force.
+    """
+
+    quantity: str
+    unit: str
+    samples: Array
+    U: Array
+    draw_index: NDArray[np.int_]
+    level: float
+    median: float
+    lower: float
+    upper: float
+    n_draws: int
+    n_draws_reaching: int
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """Central ``level`` interval ``(lower, upper)``."""
+        return self.lower, self.upper
+
+    def to_dict(self) -> dict[str, float | int | str]:
+        """Summary without the samples, for JSON."""
+        return {
+            "quantity": self.quantity,
+            "unit": self.unit,
+            "level": self.level,
+            "median": self.median,
+            "lower": self.lower,
+            "upper": self.upper,
+            "n_samples": int(self.samples.size),
+            "n_draws": self.n_draws,
+            "n_draws_reaching": self.n_draws_reaching,
+        }
+
+
+def _predictive(
+    quantity: str,
+    samples: Array,
+    U: Array,
+    index: NDArray[np.int_],
+    level: float,
+    n_total: int,
+    n_reaching: int,
+) -> Predictive:
+    lo, med, hi = np.quantile(samples, [0.5 - level / 2, 0.5, 0.5 + level / 2])
+    return Predictive(
+        quantity=quantity,
+        unit=_SI_UNIT[quantity],
+        samples=samples,
+        U=U,
+        draw_index=index,
+        level=float(level),
+        median=float(med),
+        lower=float(lo),
+        upper=float(hi),
+        n_draws=int(n_total),
+        n_draws_reaching=int(n_reaching),
+    )
+
+
+def _check_level(level: float) -> float:
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level = {level!r}: must lie strictly between 0 and 1")
+    return float(level)
+
+
+def _fC(value: float) -> str:
+    return f"{value * 1e15:.4g} fF"
+
+
+def predict_force_from_dC(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    dC_obs: float,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    U_max: float | None = None,
+    level: float = 0.90,
+    samples_per_draw: int = 4,
+    n_grid: int = 512,
+    n_refine: int = 256,
+) -> Predictive:
+    """Posterior predictive of the applied force behind one capacitance reading.
+
+    The calibration curve inverted with its parameter and noise uncertainty. For
+    each draw ``theta``, the displacement has the grid posterior
+
+        p(U | dC_obs, theta)  proportional to  p(dC_obs | dC(U; theta), sigma) p(U | theta),
+
+    and the force is ``F = mu0 K(U)`` (eq. 10). The prior is **uniform in force**
+    over the model's range, ``F in [mu0 K(0+), mu0 K(U_max)]``; since
+    ``F = mu0 K(U)``, that is uniform in ``K`` on the same interval for every draw.
+    The draws are mixed with equal weights: the one reading is not used to update
+    the calibration parameters (its information about them is negligible next to
+    the calibration data, and this keeps the force prior out of the parameters).
+
+    The grid per draw is ``n_grid`` displacements spread over ``(0, U_max]`` (which
+    carry heavy Student-t tails) joined with ``n_refine`` points within ten noise
+    widths of the draw's most likely displacement; the density is integrated by the
+    trapezoid rule in ``K`` and sampled exactly within each interval. For
+    ``U_max <= 0.5 H`` and plausible parameters the mean curve is monotone and the
+    posterior unimodal; beyond that ``|dC|`` peaks (near 0.75 H for the paper's
+    values) and a second, narrow mode is resolved only by the coarse grid.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        ``mu0``, ``q`` (or ``q_eps_r``), ``gamma`` and the capacitance noise.
+    design : SensorDesign
+    dC_obs : float, farads
+        The reading as ``C - C0`` (negative for this sensor: a decrease of 3 fF is
+        ``-3e-15``).
+    rng : numpy.random.Generator
+    likelihood : NoiseModel, mapping or None
+        Capacitance noise; see :func:`noise_parameters`.
+    U_max : float, metres, optional
+        Upper end of the force prior's range, default ``0.5 H`` (the paper's plotted
+        range); must lie inside the model's domain ``U < 0.8893 H``.
+    level : float
+        Probability of the central interval (default 0.90).
+    samples_per_draw : int
+    n_grid, n_refine : int
+        Grid sizes (see above).
+
+    Returns
+    -------
+    Predictive
+        ``quantity = "F"``, samples in newtons.
+
+    Raises
+    ------
+    ValueError
+        ``dC_obs`` positive (the model cannot produce a capacitance increase) or
+        beyond the range the draws' mean curves reach on ``(0, U_max]``; the message
+        names the value and the attainable range.
+    """
+    rng = check_rng(rng)
+    level = _check_level(level)
+    m = check_count(samples_per_draw, "samples_per_draw")
+    if n_grid < 8 or n_refine < 8:
+        raise ValueError(f"n_grid = {n_grid}, n_refine = {n_refine}: need at least 8 each")
+    y = float(dC_obs)
+    if not np.isfinite(y):
+        raise ValueError(f"dC_obs = {dC_obs!r} F is not finite")
+    U_max = check_U_max(U_max, design)
+    size = n_draws(draws)
+    mu0 = mu0_draws(draws)
+    q_eps_r = q_eps_r_draws(draws, design)[:, None]
+    gamma = draw_vector(draws, "gamma")[:, None]
+    noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
+
+    def mean_dC(U: Array) -> Array:
+        plate, log_ratio = model.capacitance_basis(U, design)
+        return q_eps_r * plate * np.exp(gamma * log_ratio)
+
+    U_lo = U_MIN_OVER_H * design.H
+    coarse = np.linspace(U_lo, U_max, n_grid)
+    dC_coarse = mean_dC(coarse)
+    _check_reading(y, dC_coarse, U_max, design)
+    grid = _refined_grid(y, coarse, dC_coarse, noise, sigma, nu, (U_lo, U_max), n_refine)
+    K = model.force_per_mu0(grid, design)
+    log_like = reading_log_density(y, mean_dC(grid), noise, sigma, nu)
+    density = np.exp(log_like - log_like.max(axis=1, keepdims=True))
+    K_sample, U_sample = _sample_linear_density(rng, K, grid, density, m)
+    index = np.repeat(np.arange(size), m)
+    reaching = np.count_nonzero((dC_coarse.min(axis=1) <= y) & (y <= dC_coarse.max(axis=1)))
+    return _predictive(
+        "F", (mu0[:, None] * K_sample).ravel(), U_sample.ravel(), index, level, size, reaching
+    )
+
+
+def _check_reading(y: float, dC_coarse: Array, U_max: float, design: SensorDesign) -> None:
+    """Refuse a reading of the wrong sign, or beyond what the draws' mean curves reach.
+
+    ``dC_coarse``, shape (ndraws, n_grid), farads: the mean curves on ``(0, U_max]``.
+    """
+    lowest, highest = float(dC_coarse.min()), float(dC_coarse.max())
+    if y > 0:
+        raise ValueError(
+            f"dC_obs = {y!r} F is positive, but dC is C - C0 and this sensor loses "
+            f"capacitance under load (eq. 12); a decrease of {_fC(y)} is dC_obs = {-y!r}"
+        )
+    if not lowest <= y <= highest:
+        raise ValueError(
+            f"dC_obs = {y!r} F ({_fC(y)}) is outside the range the posterior draws reach for "
+            f"0 < U <= U_max = {U_max * 1e6:g} um: [{lowest!r}, {highest!r}] F "
+            f"([{_fC(lowest)}, {_fC(highest)}]); a larger U_max "
+            f"(< {U_OVER_H_MAX * design.H * 1e6:.1f} um) extends the range"
+        )
+
+
+def _refined_grid(
+    y: float,
+    coarse: Array,
+    dC_coarse: Array,
+    noise: NoiseModel,
+    sigma: Array,
+    nu: Array | None,
+    U_range: tuple[float, float],
+    n_refine: int,
+) -> Array:
+    """Each draw's displacement grid, metres, shape (ndraws, n_grid + n_refine), sorted.
+
+    The common ``coarse`` grid, shape (n_grid,), joined with ``n_refine`` points within
+    ten noise widths (noise / slope of the mean curve ``dC_coarse``, shape
+    (ndraws, n_grid)) of the draw's most likely displacement, clipped to ``U_range``.
+    """
+    U_lo, U_max = U_range
+    log_like = reading_log_density(y, dC_coarse, noise, sigma, nu)
+    best = np.argmax(log_like, axis=1)[:, None]
+    slope = np.take_along_axis(np.gradient(dC_coarse, coarse, axis=1), best, axis=1)
+    mean_best = np.take_along_axis(dC_coarse, best, axis=1)
+    scale = sigma[:, None] * (np.abs(mean_best) if noise.noise == "proportional" else 1.0)
+    with np.errstate(divide="ignore"):
+        width = np.minimum(scale / np.abs(slope), U_max)
+    fine = coarse[best] + width * np.linspace(-10.0, 10.0, n_refine)
+    common = np.broadcast_to(coarse, (dC_coarse.shape[0], coarse.size))
+    return np.sort(np.concatenate([common, np.clip(fine, U_lo, U_max)], axis=1), axis=1)
+
+
+def _sample_linear_density(
+    rng: np.random.Generator, K: Array, grid: Array, density: Array, m: int
+) -> tuple[Array, Array]:
+    """``m`` samples per row of a density linear in ``K`` between the nodes.
+
+    ``K``, ``grid`` (metres) and ``density`` (unnormalised) have shape (ndraws, n);
+    the row's trapezoid CDF picks an interval, then the linear density is sampled
+    exactly within it. Returns ``K`` and the displacement of each sample, shape
+    (ndraws, m); two ``rng.random((ndraws, m))`` calls, in that order.
+    """
+    size = K.shape[0]
+    mass = 0.5 * (density[:, 1:] + density[:, :-1]) * np.diff(K, axis=1)
+    cdf = np.cumsum(mass, axis=1)
+    cdf /= cdf[:, -1:]
+    cdf[:, -1] = 1.0
+    interval = np.minimum(count_nodes_le(cdf, rng.random((size, m))), cdf.shape[1] - 1)
+
+    # Exact draw from the linear density within the interval (stable root of the CDF).
+    rows = np.arange(size)[:, None]
+    pa, pb = density[rows, interval], density[rows, interval + 1]
+    u = rng.random((size, m))
+    denominator = pa + np.sqrt(pa**2 + u * (pb**2 - pa**2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(denominator > 0, u * (pa + pb) / denominator, 0.0)
+    K_sample = K[rows, interval] + t * (K[rows, interval + 1] - K[rows, interval])
+    U_sample = grid[rows, interval] + t * (grid[rows, interval + 1] - grid[rows, interval])
+    return K_sample, U_sample
+
+
+def predict_measured_force_from_dC(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    dC_obs: float,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    level: float = 0.90,
+    **kwargs: Any,
+) -> Predictive:
+    """Posterior predictive of a force *measurement* made with one capacitance reading.
+
+    :func:`predict_force_from_dC` gives the applied force behind the reading (its
+    uncertainty is the parameters' and the capacitance noise's); a force gauge
+    reading the same load adds its own noise. Each sample of the applied force
+    gets one draw of the force noise of the same posterior draw
+    (:func:`observation_noise`), so the interval is the one a measured force
+    should fall in, at the stated level, when the model holds.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        As for :func:`predict_force_from_dC`, plus the force noise
+        (``sigma_F`` or ``sigma_F_rel``, ``nu_F`` unless fixed by ``likelihood``).
+    design : SensorDesign
+    dC_obs : float, farads
+        The reading as ``C - C0``.
+    rng : numpy.random.Generator
+    likelihood : see :func:`noise_parameters` (both observables)
+    level : float
+    **kwargs
+        Passed to :func:`predict_force_from_dC` (``U_max``, ``samples_per_draw``, ...).
+
+    Returns
+    -------
+    Predictive
+        ``quantity = "F"``, samples of the measured force in newtons.
+    """
+    applied = predict_force_from_dC(draws, design, dC_obs, rng, likelihood, level=level, **kwargs)
+    noise, sigma, nu = noise_parameters(draws, "F", likelihood)
+    index = applied.draw_index
+    # One row per sample, with the noise of the draw behind it.
+    samples = observation_noise(
+        rng,
+        applied.samples[:, None],
+        noise.family,
+        noise.noise,
+        sigma[index],
+        None if nu is None else nu[index],
+    )[:, 0]
+    return _predictive(
+        "F",
+        samples,
+        applied.U,
+        index,
+        level,
+        applied.n_draws,
+        applied.n_draws_reaching,
+    )
+
+
+def _invert_force(kappa: Array, design: SensorDesign, U_lo: float, U_max: float) -> Array:
+    """Solve ``K(U) = kappa`` by bisection (K strictly increasing in U), metres."""
+    lo = np.full(kappa.shape, U_lo)
+    hi = np.full(kappa.shape, U_max)
+    # 60 halvings take the bracket below 1e-18 of U_max: machine precision.
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        below = model.force_per_mu0(mid, design) < kappa
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def predict_dC_from_force(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    F_value: float,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    U_max: float | None = None,
+    level: float = 0.90,
+    samples_per_draw: int = 4,
+) -> Predictive:
+    """Posterior predictive of a new ``C - C0`` reading at a known applied force.
+
+    Per draw, ``U`` solves ``mu0 K(U) = F_value`` (eq. 10, monotone in U, by
+    bisection), then the reading is ``dC(U; theta)`` (eq. 12) plus that draw's noise.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+    design : SensorDesign
+    F_value : float, newtons
+    rng : numpy.random.Generator
+    likelihood : see :func:`noise_parameters` (capacitance noise).
+    U_max : float, metres, optional
+        Largest displacement considered, default ``0.5 H``.
+    level : float
+    samples_per_draw : int
+
+    Returns
+    -------
+    Predictive
+        ``quantity = "dC"``, samples in farads (``C - C0``). Draws that cannot reach
+        ``F_value`` within ``(0, U_max]`` are left out (``n_draws_reaching``).
+
+    Raises
+    ------
+    ValueError
+        ``F_value`` outside every draw's force range ``[mu0 K(0+), mu0 K(U_max)]``;
+        the message names the value and the attainable range.
+    """
+    rng = check_rng(rng)
+    level = _check_level(level)
+    m = check_count(samples_per_draw, "samples_per_draw")
+    F_value = float(F_value)
+    if not np.isfinite(F_value):
+        raise ValueError(f"F_value = {F_value!r} N is not finite")
+    U_max = check_U_max(U_max, design)
+    size = n_draws(draws)
+    mu0 = mu0_draws(draws)
+    q_eps_r = q_eps_r_draws(draws, design)
+    gamma = draw_vector(draws, "gamma")
+    noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
+
+    U_lo = U_MIN_OVER_H * design.H
+    K_lo, K_hi = model.force_per_mu0(np.array([U_lo, U_max]), design)
+    kappa = F_value / mu0
+    reach = (kappa >= K_lo) & (kappa <= K_hi)
+    if not reach.any():
+        raise ValueError(
+            f"F_value = {F_value!r} N is outside the force range of every posterior draw for "
+            f"0 < U <= U_max = {U_max * 1e6:g} um: [{float(mu0.min() * K_lo):.4g}, "
+            f"{float(mu0.max() * K_hi):.4g}] N (the model's force does not vanish as U -> 0, "
+            f"eq. 7)"
+        )
+    used = np.flatnonzero(reach)
+    U = _invert_force(kappa[used], design, U_lo, U_max)
+    plate, log_ratio = model.capacitance_basis(U, design)
+    mean = (q_eps_r[used] * plate * np.exp(gamma[used] * log_ratio))[:, None]
+    mean = np.broadcast_to(mean, (used.size, m))
+    new = observation_noise(
+        rng, mean, noise.family, noise.noise, sigma[used], None if nu is None else nu[used]
+    )
+    return _predictive(
+        "dC", new.ravel(), np.repeat(U, m), np.repeat(used, m), level, size, used.size
+    )
