@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bayes_tactile.data import dataset as data
+from bayes_tactile.data import csv_reader as data
 from bayes_tactile.data.dataset import DataError, dataset_from_arrays, load_dataset
 
 # Table 1 as printed: U [um], F [N], |dC| [fF].

@@ -1,0 +1,92 @@
+"""Checks of a dataset against a sensor design, before a fit starts.
+
+The model's domain in displacement (eq. 4) and the sign of the capacitance change
+(eq. 12): a wrong unit in the U column or a flipped ``dC_convention`` is refused
+with the line to fix, rather than fitted.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.data.measurements import DataError, Dataset
+from bayes_tactile.physics import model
+
+__all__ = ["check_domain", "check_sign", "check_against_design"]
+
+
+def _rounded(quoted: str) -> str:
+    """``"889.29847 um"`` to six significant digits (a limit, not a value the user wrote)."""
+    number, unit = quoted.split()
+    return f"{float(number):.6g} {unit}"
+
+
+def check_domain(dataset: Dataset, H: float) -> None:
+    """Refuse displacements outside the model's domain, pointing at the units of the U column.
+
+    Raises
+    ------
+    DataError
+        Naming the data file, the line, the value in the file's unit and the allowed range.
+    """
+    for part in (dataset, dataset.unloading):
+        if part is None:
+            continue
+        outside = np.flatnonzero(~model.in_domain(part.U, H))
+        if outside.size:
+            i = int(outside[0])
+            limit = model.U_OVER_H_MAX * H
+            raise DataError(
+                f"{part.source}: {part.where(i)}: U = {part.quote('U', part.U[i])} is outside "
+                f"the model's domain 0 < U < {model.U_OVER_H_MAX:.4f} H = "
+                f"{_rounded(part.quote('U', limit))} of this sensor "
+                "(eq. 4); check the unit in the U column's header ('U [um]', 'U [mm]', 'U [m]') "
+                "and the sensor's H"
+            )
+
+
+def check_sign(dataset: Dataset, design: Any) -> None:
+    """Refuse a capacitance change of the sign the model cannot produce at most points.
+
+    Eq. 12 gives ``C - C0 = q eps_r plate(U) (U/D_e)^gamma`` with ``q > 0``: the sign
+    of ``plate`` (negative for this in-plane sensor) is the only one the model has. A
+    majority of points of the other sign is a flipped ``dC_convention`` (or a C
+    column of another electrode pair), which would otherwise "converge" to nonsense.
+
+    Raises
+    ------
+    DataError
+        Naming the ``dC_convention`` line and the convention to write instead.
+    """
+    if dataset.dC is None or dataset.metadata.get("simulated") == "true":
+        return
+    plate, _ = model.capacitance_basis(dataset.U, design)
+    wrong = int(np.count_nonzero(dataset.dC * plate < 0))
+    if 2 * wrong <= dataset.n:
+        return
+    model_sign = "negative" if np.median(plate) < 0 else "positive"
+    data_sign = "positive" if model_sign == "negative" else "negative"
+    if dataset.capacitance == "C":
+        raise DataError(
+            f"{dataset.source}: C - C0 (C minus each test's zero-displacement reading) is "
+            f"{data_sign} at {wrong} of {dataset.n} points, but the model (eq. 12) gives "
+            f"C - C0 {model_sign} for this sensor; check that the C column is this sensor's "
+            "electrode pair and the sensor file is this sensor's"
+        )
+    convention = dataset.metadata.get("dC_convention", "")
+    other = "C0 - C" if convention == "C - C0" else "C - C0"
+    line = dataset.metadata_lines.get("dC_convention")
+    where = f"line {line}: " if line is not None else ""
+    raise DataError(
+        f"{dataset.source}: {where}'# dC_convention: {convention}' makes C - C0 {data_sign} at "
+        f"{wrong} of {dataset.n} points, but the model (eq. 12) gives C - C0 {model_sign} for "
+        f"this sensor; if the dC column holds {other}, write '# dC_convention: {other}'"
+    )
+
+
+def check_against_design(dataset: Dataset, design: Any) -> None:
+    """:func:`check_domain` and :func:`check_sign`: the data fit this sensor before a fit starts."""
+    check_domain(dataset, design.H)
+    check_sign(dataset, design)
