@@ -243,41 +243,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
         default = DEFAULT_LIKELIHOOD.get(name)
         family = sub.get("family", default.family)
         noise = sub.get("noise", default.noise)
-        sigma_raw = sub.get("sigma", "sampled")
-        sigma: float | None
-        if sigma_raw == "sampled":
-            sigma = None
-        elif isinstance(sigma_raw, (int, float)) and not isinstance(sigma_raw, bool):
-            if noise == "absolute":
-                unit = sub.get("sigma_unit")
-                if unit not in _UNITS[name]:
-                    raise LikelihoodError(
-                        f"{source}: likelihood.{name}.sigma_unit = {unit!r}; "
-                        f"a fixed absolute sigma needs one of {list(_UNITS[name])}"
-                    )
-                if not (math.isfinite(sigma_raw) and sigma_raw > 0):
-                    raise LikelihoodError(
-                        f"{source}: likelihood.{name}.sigma = {sigma_raw!r} {unit}: "
-                        "a fixed noise scale must be positive and finite"
-                    )
-                sigma = float(sigma_raw) * _UNITS[name][unit]
-            else:
-                if "sigma_unit" in sub and sub["sigma_unit"] != "1":
-                    raise LikelihoodError(
-                        f"{source}: likelihood.{name}.sigma_unit = {sub['sigma_unit']!r}; "
-                        "proportional noise is a fraction of the model, unit '1'"
-                    )
-                if not (math.isfinite(sigma_raw) and sigma_raw > 0):
-                    raise LikelihoodError(
-                        f"{source}: likelihood.{name}.sigma = {sigma_raw!r} (a fraction of the "
-                        "model): a fixed noise scale must be positive and finite"
-                    )
-                sigma = float(sigma_raw)
-        else:
-            raise LikelihoodError(
-                f"{source}: likelihood.{name}.sigma = {sigma_raw!r}; "
-                "allowed: 'sampled' or a positive number"
-            )
+        sigma = _sigma_from_table(sub, name, noise, source)
         nu_raw = sub.get("nu")
         if family == "student_t" and nu_raw is None:
             nu_raw = 4.0  # finite variance, heavy tails (see DEFAULT_LIKELIHOOD)
@@ -305,6 +271,46 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
         except LikelihoodError as err:
             raise LikelihoodError(f"{source}: {err}") from None
     return LikelihoodConfig(observables=tuple(result))
+
+
+def _sigma_from_table(sub: Mapping[str, Any], name: str, noise: str, source: str) -> float | None:
+    """A ``[likelihood.NAME]`` table's fixed noise scale in SI (or a fraction); None if sampled.
+
+    ``sigma`` is ``"sampled"`` (the default) or a positive number: in ``sigma_unit``
+    for absolute noise, a fraction of the model (unit ``"1"``) for proportional noise.
+    """
+    sigma_raw = sub.get("sigma", "sampled")
+    if sigma_raw == "sampled":
+        return None
+    if not isinstance(sigma_raw, (int, float)) or isinstance(sigma_raw, bool):
+        raise LikelihoodError(
+            f"{source}: likelihood.{name}.sigma = {sigma_raw!r}; "
+            "allowed: 'sampled' or a positive number"
+        )
+    if noise == "absolute":
+        unit = sub.get("sigma_unit")
+        if unit not in _UNITS[name]:
+            raise LikelihoodError(
+                f"{source}: likelihood.{name}.sigma_unit = {unit!r}; "
+                f"a fixed absolute sigma needs one of {list(_UNITS[name])}"
+            )
+        if not (math.isfinite(sigma_raw) and sigma_raw > 0):
+            raise LikelihoodError(
+                f"{source}: likelihood.{name}.sigma = {sigma_raw!r} {unit}: "
+                "a fixed noise scale must be positive and finite"
+            )
+        return float(sigma_raw) * _UNITS[name][unit]
+    if "sigma_unit" in sub and sub["sigma_unit"] != "1":
+        raise LikelihoodError(
+            f"{source}: likelihood.{name}.sigma_unit = {sub['sigma_unit']!r}; "
+            "proportional noise is a fraction of the model, unit '1'"
+        )
+    if not (math.isfinite(sigma_raw) and sigma_raw > 0):
+        raise LikelihoodError(
+            f"{source}: likelihood.{name}.sigma = {sigma_raw!r} (a fraction of the "
+            "model): a fixed noise scale must be positive and finite"
+        )
+    return float(sigma_raw)
 
 
 def log_density(
