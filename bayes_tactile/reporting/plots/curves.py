@@ -155,7 +155,9 @@ def _draw_data(
         zorder=5,
     )
     if U is not None:
-        for xi, yi, Ui in zip(x, y, U, strict=True):
+        # One label per depth: repeats and several tests share it (at their first point).
+        _, first = np.unique(np.asarray(U), return_index=True)
+        for xi, yi, Ui in zip(x[first], y[first], np.asarray(U)[first], strict=True):
             ax.annotate(
                 f"{Ui * _TO_UM:g} {MICRO}m",
                 (xi, yi),
