@@ -460,7 +460,9 @@ def _calibrated_run(workdir: Path) -> tuple[Path, float | None]:
 
 
 def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
+    from bayes_tactile.rundir import load_run
     from bayes_tactile.workflows.compare import core as compare
+    from bayes_tactile.workflows.compare.compute import run_draws, subsample_draws
     from bayes_tactile.workflows.compare.metrics import design_metrics
 
     with tempfile.TemporaryDirectory() as d:
@@ -478,8 +480,8 @@ def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
             return compare.compute_comparison(cfg)
 
         def read():
-            draws, _ = compare._read_run(cfg.calibration_run)
-            return compare._subsample(draws, cfg.draws, np.random.default_rng(cfg.seed))
+            draws = run_draws(load_run(cfg.calibration_run))
+            return subsample_draws(draws, cfg.draws, np.random.default_rng(cfg.seed))
 
         draws = read()
         no_sweep = dataclasses.replace(cfg, sweep_field=None, sweep_values=())

@@ -15,7 +15,13 @@ __all__ = ["register"]
 def _handler(args: argparse.Namespace) -> int:
     from bayes_tactile.workflows.compare.core import compare
 
-    result = compare(args.config, out=args.out, force=args.force)
+    # "This is what I understood" once the inputs are verified, before anything is computed.
+    result = compare(
+        args.config,
+        out=args.out,
+        force=args.force,
+        on_message=lambda message: print(message, flush=True),
+    )
     for message in result.messages:
         print(message)
     print(f"mode: {result.mode}")

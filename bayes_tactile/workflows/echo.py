@@ -21,10 +21,17 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
 from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS, LogPosterior
-from bayes_tactile.physics.design import SensorSpec
+from bayes_tactile.physics.design import SensorDesign, SensorSpec
 from bayes_tactile.workflows.config import RunConfig, load_run_config
 
-__all__ = ["understood", "understood_inputs", "echo_lines", "echo_run_file", "GEOMETRY_ORDER"]
+__all__ = [
+    "understood",
+    "understood_inputs",
+    "geometry_line",
+    "echo_lines",
+    "echo_run_file",
+    "GEOMETRY_ORDER",
+]
 
 #: Fields in the order of the paper's Fig. 5 description (section 3.1).
 GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
@@ -68,6 +75,11 @@ def _sign_line(dataset: Dataset) -> str:
     )
 
 
+def geometry_line(design: SensorDesign) -> str:
+    """Every length of ``design`` in micrometres, in the order of Fig. 5's description."""
+    return ", ".join(f"{name} {getattr(design, name) * 1e6:.6g}" for name in GEOMETRY_ORDER) + " um"
+
+
 def understood_inputs(
     sensor: SensorSpec,
     dataset: Dataset,
@@ -92,10 +104,9 @@ def understood_inputs(
         dC sign, likelihood, prior (force/capacitance only when present).
     """
     design = sensor.design
-    geometry = ", ".join(f"{name} {getattr(design, name) * 1e6:.6g}" for name in GEOMETRY_ORDER)
     out: dict[str, str] = {
         "sensor": f"{sensor.name} ({sensor.source})",
-        "geometry": f"{geometry} um",
+        "geometry": geometry_line(design),
         "eps_r": f"{design.eps_r:.6g} ({sensor.eps_r_source})",
         "data": f"{dataset.name} ({dataset.source})",
     }

@@ -27,12 +27,27 @@ from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 
 __all__ = [
+    "METRIC_INFO",
     "MetricSettings",
     "DesignMetrics",
     "design_metrics",
     "curve_on_grid",
     "force_range_check",
 ]
+
+
+#: Every metric of :class:`DesignMetrics`: (title, factor from SI to the shown unit, unit).
+METRIC_INFO = {
+    "sensitivity_low": ("sensitivity dC/dF at low force", 1e15, "fF/N"),
+    "sensitivity_mean": ("mean sensitivity over the range", 1e15, "fF/N"),
+    "dynamic_range_force": (
+        "dynamic range: force where\nsensitivity fell to the set fraction",
+        1.0,
+        "N",
+    ),
+    "dC_at_force": ("capacitance decrease C0 - C\nat the set force", 1e15, "fF"),
+    "force_resolution": ("force resolution at the set\nforce and capacitance noise", 1e3, "mN"),
+}
 
 
 @dataclasses.dataclass(frozen=True)

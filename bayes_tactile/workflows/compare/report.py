@@ -8,13 +8,21 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.predict.core import interpolate_to_force, nan_bands
-from bayes_tactile.reporting.html import Report, write_table_csv
-from bayes_tactile.workflows.compare.metrics import curve_on_grid
+from bayes_tactile.reporting.html import Report, Section, write_table_csv
+from bayes_tactile.workflows.compare.config import CompareConfig
+from bayes_tactile.workflows.compare.metrics import METRIC_INFO, curve_on_grid
 
 __all__ = ["write_comparison_outputs"]
 
+PAIR_HEADER = ["design A", "design B", "P(A more sensitive than B)"]
+RANK_HEADER = ["rank", "design", "median mean sensitivity (fF/N)", "P(most sensitive)"]
+SWEEP_HEADER = ["field", "value", "field unit", "metric", "unit", "q05", "q25", "q50", "q75", "q95"]
+#: Per metric: (factor from SI, unit) and its title, as the figures take them.
+UNITS = {name: (scale, unit) for name, (_, scale, unit) in METRIC_INFO.items()}
+TITLES = {name: title for name, (title, _, _) in METRIC_INFO.items()}
 
-def _bands_by_design(cfg, per_design: dict[str, dict[str, np.ndarray]]):
+
+def _bands_by_design(cfg: CompareConfig, per_design: dict[str, dict[str, np.ndarray]]):
     curves = {
         spec.label: curve_on_grid(per_design[spec.label], spec.design, 400) for spec in cfg.designs
     }
@@ -29,7 +37,7 @@ def _bands_by_design(cfg, per_design: dict[str, dict[str, np.ndarray]]):
     return F_grid, bands
 
 
-def _design_data(cfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _design_data(cfg: CompareConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     from bayes_tactile.data.dataset import load_dataset
 
     out = {}
@@ -41,27 +49,13 @@ def _design_data(cfg) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def write_comparison_outputs(
-    cfg, out_dir: Path, metrics, summary: dict[str, Any], per_design
-) -> None:
-    """Write the comparison's tables, figures and report.
+def _tables(cfg: CompareConfig, out_dir: Path, summary: dict[str, Any]) -> dict[str, list]:
+    """Write ``metrics.csv``, ``pairwise.csv`` and ``ranking.csv``; return their rows.
 
-    The tables are ``metrics.csv``, ``pairwise.csv``, ``ranking.csv`` and ``sweep.csv``;
-    the report is ``index.html``.
+    Metric rows are ``[design, metric, unit, q05, median, q95]`` in the shown unit.
     """
-    from bayes_tactile.reporting.plots.compare import (
-        design_curves_figure,
-        metric_intervals_figure,
-        sweep_figure,
-    )
-    from bayes_tactile.reporting.plots.io import save_figure
-    from bayes_tactile.workflows.compare.core import METRIC_INFO
-
-    figures = out_dir / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
     labels = [spec.label for spec in cfg.designs]
     table = summary["metrics"]
-
     metric_rows = []
     for label in labels:
         for name, (_title, scale, unit) in METRIC_INFO.items():
@@ -72,19 +66,27 @@ def write_comparison_outputs(
     header = ["design", "metric", "unit", "q05", "median", "q95"]
     write_table_csv(metric_rows, header, out_dir / "metrics.csv")
     pair_rows = [[a, b, summary["pairwise"][a][b]] for a in labels for b in labels if a != b]
-    write_table_csv(
-        pair_rows, ["design A", "design B", "P(A more sensitive than B)"], out_dir / "pairwise.csv"
-    )
+    write_table_csv(pair_rows, PAIR_HEADER, out_dir / "pairwise.csv")
     rank_rows = [
         [r["rank"], r["design"], r["sensitivity_mean_q50_fF_per_N"], r["P_best"]]
         for r in summary["ranking"]
     ]
-    rank_header = ["rank", "design", "median mean sensitivity (fF/N)", "P(most sensitive)"]
-    write_table_csv(rank_rows, rank_header, out_dir / "ranking.csv")
+    write_table_csv(rank_rows, RANK_HEADER, out_dir / "ranking.csv")
+    return {"metrics": metric_rows, "pairwise": pair_rows, "ranking": rank_rows}
 
+
+def _figures(
+    cfg: CompareConfig, figures: Path, summary: dict[str, Any], per_design
+) -> dict[str, dict[str, Path]]:
+    """The curves and metric-interval figures (PNG + PDF), by name."""
+    from bayes_tactile.reporting.plots.compare import design_curves_figure, metric_intervals_figure
+    from bayes_tactile.reporting.plots.io import save_figure
+
+    labels = [spec.label for spec in cfg.designs]
+    table = summary["metrics"]
     F_grid, bands = _bands_by_design(cfg, per_design)
     fig = design_curves_figure(F_grid, bands, mode=cfg.mode, data=_design_data(cfg))
-    curves_files = save_figure(fig, figures / "dC_force_by_design")
+    files = {"curves": save_figure(fig, figures / "dC_force_by_design")}
     intervals = {
         name: {
             lab: (table[lab][name]["q05"], table[lab][name]["q50"], table[lab][name]["q95"])
@@ -92,74 +94,53 @@ def write_comparison_outputs(
         }
         for name in METRIC_INFO
     }
-    units = {name: (scale, unit) for name, (_, scale, unit) in METRIC_INFO.items()}
-    titles = {name: title for name, (title, _, _) in METRIC_INFO.items()}
-    fig = metric_intervals_figure(intervals, units, titles, mode=cfg.mode)
-    interval_files = save_figure(fig, figures / "metrics_by_design")
-    sweep_files = None
-    if "sweep" in summary:
-        sweep = summary["sweep"]
-        sweep_rows = []
-        for name, (_, scale, unit) in METRIC_INFO.items():
-            q = np.array(sweep["quantiles"][name])
-            for j, v in enumerate(sweep["values"]):
-                sweep_rows.append(
-                    [sweep["field"], v, sweep["units"], name, unit, *(q[:, j] * scale)]
-                )
-        write_table_csv(
-            sweep_rows,
-            ["field", "value", "field unit", "metric", "unit", "q05", "q25", "q50", "q75", "q95"],
-            out_dir / "sweep.csv",
-        )
-        fig = sweep_figure(
-            np.array(sweep["values"]),
-            {name: np.array(sweep["quantiles"][name]) for name in METRIC_INFO},
-            field_label=f"{sweep['field']} ({sweep['units']})",
-            units=units,
-            titles=titles,
-            mode=cfg.mode,
-        )
-        sweep_files = save_figure(fig, figures / "sweep")
+    fig = metric_intervals_figure(intervals, UNITS, TITLES, mode=cfg.mode)
+    files["intervals"] = save_figure(fig, figures / "metrics_by_design")
+    return files
 
-    report = Report(
-        f"Design comparison: {cfg.name}",
-        subtitle=f"mode: {cfg.mode} | bayes_tactile {summary['version']}",
+
+def _sweep_outputs(
+    cfg: CompareConfig, out_dir: Path, figures: Path, sweep: dict[str, Any]
+) -> dict[str, Path]:
+    """Write ``sweep.csv`` and the sweep figure; return the figure's files."""
+    from bayes_tactile.reporting.plots.compare import sweep_figure
+    from bayes_tactile.reporting.plots.io import save_figure
+
+    rows = []
+    for name, (_, scale, unit) in METRIC_INFO.items():
+        q = np.array(sweep["quantiles"][name])
+        for j, v in enumerate(sweep["values"]):
+            rows.append([sweep["field"], v, sweep["units"], name, unit, *(q[:, j] * scale)])
+    write_table_csv(rows, SWEEP_HEADER, out_dir / "sweep.csv")
+    fig = sweep_figure(
+        np.array(sweep["values"]),
+        {name: np.array(sweep["quantiles"][name]) for name in METRIC_INFO},
+        field_label=f"{sweep['field']} ({sweep['units']})",
+        units=UNITS,
+        titles=TITLES,
+        mode=cfg.mode,
     )
-    for message in summary["messages"]:
+    return save_figure(fig, figures / "sweep")
+
+
+def _assumptions_section(report: Report, cfg: CompareConfig, messages: list[str]) -> None:
+    for message in messages:
         if "NOT converge" in message:
             report.banner(message, title="NOT CONVERGED", level="danger")
         elif message.startswith("ASSUMPTION") or "DIFFERENT" in message or "SAME" in message:
             report.banner(message, title="READ FIRST", level="warning")
     s = report.section("What transfers between designs")
     s.paragraph(f"Active mode: {cfg.mode}.")
-    s.bullets(summary["messages"])
+    s.bullets(messages)
     s.paragraph(
         "Within the paper's model the gap D_e enters eq. 12 only as "
         "(t_e/d_e - T_e/D_e)(U/D_e)^gamma with d_e = D_e f(S_b), so for fixed q and gamma the "
         "whole curve scales as D_e^-(1 + gamma): in transfer mode the gap changes the sensitivity "
         "but not the shape of the curve (the dynamic-range force is the same for every gap)."
     )
-    s = report.section("Ranking")
-    s.table(
-        rank_rows,
-        rank_header,
-        caption="Ranked by the median mean sensitivity over the force range "
-        f"{cfg.metrics.force_range[0]:g}-{cfg.metrics.force_range[1]:g} N; "
-        "P(most sensitive) over the posterior draws.",
-    )
-    s.table(
-        pair_rows,
-        ["design A", "design B", "P(A more sensitive than B)"],
-        caption="Pairwise probabilities on the mean sensitivity.",
-    )
-    s = report.section("Calibration curves")
-    s.figure(
-        curves_files["png"],
-        pdf=curves_files["pdf"],
-        caption="Capacitance decrease against force for every design: median and 50%/90% "
-        "bands of the mean curve (parameter uncertainty).",
-    )
-    s = report.section("Metrics")
+
+
+def _metrics_section(s: Section, cfg: CompareConfig, metric_rows: list, files: dict) -> None:
     m = cfg.metrics
     s.paragraph(
         f"Low force {m.low_force:g} N; "
@@ -173,15 +154,78 @@ def write_comparison_outputs(
         ["design", "metric", "unit", "median", "90% interval"],
     )
     s.figure(
-        interval_files["png"],
-        pdf=interval_files["pdf"],
+        files["png"],
+        pdf=files["pdf"],
         caption="Median and 90% credible interval of each metric.",
     )
-    if sweep_files:
+
+
+def _page(
+    cfg: CompareConfig,
+    out_dir: Path,
+    summary: dict[str, Any],
+    rows: dict[str, list],
+    files: dict[str, dict[str, Path]],
+) -> None:
+    """Write ``index.html``: assumptions first, then ranking, curves, metrics, sweep."""
+    report = Report(
+        f"Design comparison: {cfg.name}",
+        subtitle=f"mode: {cfg.mode} | bayes_tactile {summary['version']}",
+    )
+    _assumptions_section(report, cfg, summary["messages"])
+    s = report.section("Ranking")
+    s.table(
+        rows["ranking"],
+        RANK_HEADER,
+        caption="Ranked by the median mean sensitivity over the force range "
+        f"{cfg.metrics.force_range[0]:g}-{cfg.metrics.force_range[1]:g} N; "
+        "P(most sensitive) over the posterior draws.",
+    )
+    s.table(
+        rows["pairwise"], PAIR_HEADER, caption="Pairwise probabilities on the mean sensitivity."
+    )
+    s = report.section("Calibration curves")
+    s.figure(
+        files["curves"]["png"],
+        pdf=files["curves"]["pdf"],
+        caption="Capacitance decrease against force for every design: median and 50%/90% "
+        "bands of the mean curve (parameter uncertainty).",
+    )
+    _metrics_section(report.section("Metrics"), cfg, rows["metrics"], files["intervals"])
+    if "sweep" in files:
         s = report.section("Sweep")
         s.figure(
-            sweep_files["png"],
-            pdf=sweep_files["pdf"],
+            files["sweep"]["png"],
+            pdf=files["sweep"]["pdf"],
             caption="Each metric against the swept field, with 50% and 90% bands.",
         )
     report.write(out_dir / "index.html")
+
+
+def write_comparison_outputs(
+    cfg: CompareConfig, out_dir: Path, metrics, summary: dict[str, Any], per_design
+) -> None:
+    """Write the comparison's tables, figures and report.
+
+    The tables are ``metrics.csv``, ``pairwise.csv``, ``ranking.csv`` and ``sweep.csv``;
+    the report is ``index.html``.
+
+    Parameters
+    ----------
+    cfg : CompareConfig
+    out_dir : Path
+    metrics : dict of str to DesignMetrics
+        Unused beyond what ``summary`` holds; kept for the caller's signature.
+    summary : dict
+        :func:`~bayes_tactile.workflows.compare.compute.compute_comparison`'s summary
+        with ``messages`` and ``version`` added.
+    per_design : dict of str to dict
+        Posterior draws per design, ``{label: {name: (ndraws,)}}``, SI.
+    """
+    figures = out_dir / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    rows = _tables(cfg, out_dir, summary)
+    files = _figures(cfg, figures, summary, per_design)
+    if "sweep" in summary:
+        files["sweep"] = _sweep_outputs(cfg, out_dir, figures, summary["sweep"])
+    _page(cfg, out_dir, summary, rows, files)

@@ -1,0 +1,382 @@
+"""The computation of a design comparison: posterior draws per design, metrics, summary.
+
+Two steps, so that everything a user can get wrong is refused before anything runs:
+:func:`read_inputs` reads and verifies what the comparison takes its posterior from
+(finished run directories through :func:`bayes_tactile.rundir.load_run`, or the
+data, prior and likelihood of a joint fit); :func:`compute_comparison` draws,
+computes the metrics and summarises them. No files are written except the joint
+fit's checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile import __version__
+from bayes_tactile.rundir import Run, RunDirectoryError, load_run
+from bayes_tactile.workflows.compare.config import CompareConfig, sweep_design
+from bayes_tactile.workflows.compare.metrics import METRIC_INFO, DesignMetrics, design_metrics
+
+__all__ = [
+    "ComparisonInputs",
+    "read_inputs",
+    "run_draws",
+    "subsample_draws",
+    "summarise_metrics",
+    "sweep_summary",
+    "compute_comparison",
+    "POSTERIOR_NAMES",
+    "TRANSFER_ASSUMPTION",
+]
+
+#: The parameters the metrics need from a calibration run's posterior.
+POSTERIOR_NAMES = ("C1", "C2", "mu0", "q", "gamma")
+TRANSFER_ASSUMPTION = (
+    "ASSUMPTION (transfer mode): q and gamma calibrated on one design are carried over to "
+    "every design; the paper's Fig. 12 shows they change with the electrode gap "
+    "(q = 2.52, 2.10, 0.42; gamma = -0.27, -0.07, 0.13 for D_e = 20, 50, 100 um), so "
+    "differences between designs are those of the parallel-plate geometry alone"
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class ComparisonInputs:
+    """What a comparison takes its posterior from, read and verified.
+
+    Attributes
+    ----------
+    runs : dict of str to Run
+        Finished runs by the resolved directory the comparison file names
+        (transfer: the calibration run; separate: one per design).
+    joint : JointLogPosterior or None
+        The joint mode's posterior over every design's data.
+    joint_fingerprint : str
+        What the joint checkpoint is valid for (data, designs, prior, likelihood,
+        sampler, version), hashed.
+    """
+
+    runs: dict[str, Run]
+    joint: Any = None
+    joint_fingerprint: str = ""
+
+
+def _load(cfg: CompareConfig, run_dir: str, key: str) -> Run:
+    try:
+        return load_run(run_dir)
+    except RunDirectoryError as err:
+        raise RunDirectoryError(f"{cfg.source}: {key}: {err}") from None
+
+
+def _joint_inputs(cfg: CompareConfig) -> tuple[Any, str]:
+    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD, likelihood_from_mapping
+    from bayes_tactile.inference.multi_design import JointLogPosterior
+    from bayes_tactile.inference.priors import load_prior
+
+    prior = load_prior(cfg.joint_prior)
+    likelihood = (
+        likelihood_from_mapping(cfg.joint_likelihood, source=f"{cfg.source} [joint.likelihood]")
+        if cfg.joint_likelihood
+        else DEFAULT_LIKELIHOOD
+    )
+    members = [(load_dataset(spec.data), spec.design) for spec in cfg.designs]
+    target = JointLogPosterior(members, prior, likelihood, pooling=cfg.joint_pooling)
+    fingerprint = json.dumps(
+        {
+            "data": [m[0].sha256 for m in members],
+            "designs": [m[1].to_dict() for m in members],
+            "prior": prior.sha256,
+            "pooling": cfg.joint_pooling,
+            "likelihood": likelihood.to_dict(),
+            "sampler": dataclasses.asdict(cfg.joint_sampler),
+            "version": __version__,
+        },
+        sort_keys=True,
+    )
+    return target, hashlib.sha256(fingerprint.encode()).hexdigest()
+
+
+def read_inputs(cfg: CompareConfig) -> ComparisonInputs:
+    """Read and verify the runs (or the joint fit's inputs) a comparison uses.
+
+    Raises
+    ------
+    bayes_tactile.io.errors.UserError
+        A run directory that is missing, unfinished or damaged (named with the key of
+        the comparison file that points at it), or joint-mode data, prior or
+        likelihood that cannot be used.
+    """
+    if cfg.mode == "transfer":
+        return ComparisonInputs(
+            {cfg.calibration_run: _load(cfg, cfg.calibration_run, "calibration.run")}
+        )
+    if cfg.mode == "separate":
+        runs: dict[str, Run] = {}
+        for i, spec in enumerate(cfg.designs):
+            if spec.run not in runs:
+                runs[spec.run] = _load(cfg, spec.run, f"designs[{i}].run ({spec.label!r})")
+        return ComparisonInputs(runs)
+    target, fingerprint = _joint_inputs(cfg)
+    return ComparisonInputs({}, target, fingerprint)
+
+
+def run_draws(run: Run) -> dict[str, np.ndarray]:
+    """The posterior draws of ``run`` the metrics use, ``{name: (ndraws,)}``, SI."""
+    names = [n for n in POSTERIOR_NAMES if n in run.parameter_names]
+    return run.draws(names)
+
+
+def subsample_draws(
+    draws: dict[str, np.ndarray], n: int, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
+    """At most ``n`` of the draws, the same random subset of every parameter."""
+    size = next(iter(draws.values())).size
+    idx = rng.choice(size, size=min(n, size), replace=False)
+    return {k: v[idx] for k, v in draws.items()}
+
+
+def _run_notes(run: Run) -> list[str]:
+    """What the run loader noticed (a data file changed since the run, ...)."""
+    return [f"{run.path}: {message}" for message in run.messages]
+
+
+def _transfer_draws(cfg, inputs, rng, messages, provenance):
+    run = inputs.runs[cfg.calibration_run]
+    draws = subsample_draws(run_draws(run), cfg.draws, rng)
+    summary = run.summary
+    provenance["calibration"] = {
+        "run": cfg.calibration_run,
+        "data_sha256": summary.get("data_sha256"),
+        "prior_sha256": summary.get("prior_sha256"),
+        "converged": summary.get("converged"),
+    }
+    messages.extend(_run_notes(run))
+    if not summary.get("converged", False):
+        messages.append(f"the calibration run {cfg.calibration_run} did NOT converge")
+    messages.append(TRANSFER_ASSUMPTION)
+    return {spec.label: draws for spec in cfg.designs}
+
+
+def _separate_draws(cfg, inputs, rng, messages, provenance):
+    loaded = {spec.label: inputs.runs[spec.run] for spec in cfg.designs}
+    all_draws = {label: run_draws(run) for label, run in loaded.items()}
+    # The same number of draws for every design, so draws can be paired.
+    n = min([cfg.draws] + [next(iter(d.values())).size for d in all_draws.values()])
+    per_design, hashes = {}, {}
+    for spec in cfg.designs:
+        summary = loaded[spec.label].summary
+        per_design[spec.label] = subsample_draws(all_draws[spec.label], n, rng)
+        hashes[spec.label] = (
+            summary.get("data_sha256"),
+            summary.get("prior_sha256"),
+            summary.get("likelihood"),
+        )
+        messages.extend(_run_notes(loaded[spec.label]))
+        if not summary.get("converged", False):
+            messages.append(f"the run of {spec.label!r} ({spec.run}) did NOT converge")
+        provenance[spec.label] = {
+            "run": spec.run,
+            "data_sha256": hashes[spec.label][0],
+            "prior_sha256": hashes[spec.label][1],
+        }
+    if len({h[1] for h in hashes.values()}) > 1:
+        messages.append(
+            "the designs were calibrated under DIFFERENT prior files; "
+            "differences may reflect the priors"
+        )
+    if len({json.dumps(h[2], sort_keys=True) for h in hashes.values()}) > 1:
+        messages.append("the designs were calibrated under DIFFERENT likelihoods")
+    if len({h[0] for h in hashes.values()}) < len(hashes):
+        messages.append("two or more designs were calibrated on the SAME data set")
+    messages.append(
+        "separate mode: each design calibrated on its own data; "
+        "posteriors are independent across designs"
+    )
+    return per_design
+
+
+def _joint_fit(cfg, inputs, out_dir: Path, messages) -> tuple[list[dict[str, np.ndarray]], dict]:
+    from bayes_tactile.inference.sampler import burn_and_thin, run_ensembles
+
+    target = inputs.joint
+    result = run_ensembles(
+        target,
+        target.sampler_names,
+        target.sample_prior,
+        cfg.joint_sampler,
+        mode_objective=target.mode_objective,
+        checkpoint=out_dir / "joint-chain.h5",
+        fingerprint=inputs.joint_fingerprint,
+    )
+    burn, thin = burn_and_thin(result.tau)
+    kept = np.concatenate([c.chain[burn::thin].reshape(-1, target.ndim) for c in result.chains])
+    theta = target.to_natural(kept)
+    col = {n: theta[:, i] for i, n in enumerate(target.names)}
+    per_design = []
+    for d in range(target.n_designs):
+        draws = {"C1": col["C1"], "C2": col["C2"], "mu0": col["C1"] - col["C2"]}
+        for name in ("q", "gamma"):
+            draws[name] = col[f"{name}[{d}]"]
+        per_design.append(draws)
+    info = {
+        "converged": bool(result.converged),
+        "steps": int(result.steps),
+        "tau_max": float(np.max(result.tau)),
+        "pooling": cfg.joint_pooling,
+        "parameters": {
+            n: {
+                "q05": float(np.quantile(col[n], 0.05)),
+                "q50": float(np.median(col[n])),
+                "q95": float(np.quantile(col[n], 0.95)),
+                "sd": float(np.std(col[n], ddof=1)),
+            }
+            for n in target.names
+        },
+        "mu0_sd": float(np.std(col["C1"] - col["C2"], ddof=1)),
+    }
+    if not result.converged:
+        messages.append(
+            f"the joint fit did NOT converge in {result.steps} steps "
+            f"(tau_max {info['tau_max']:.1f})"
+        )
+    return per_design, info
+
+
+def _joint_draws(cfg, inputs, out_dir, rng, messages, provenance):
+    draws_list, info = _joint_fit(cfg, inputs, out_dir, messages)
+    provenance["joint"] = info
+    per_design = {
+        spec.label: subsample_draws(draws, cfg.draws, rng)
+        for spec, draws in zip(cfg.designs, draws_list, strict=True)
+    }
+    pooled = "partially pooled" if cfg.joint_pooling == "partial" else "independent priors"
+    messages.append(f"joint mode: shared C1, C2 across designs; q and gamma per design ({pooled})")
+    return per_design
+
+
+def _quantiles(x: np.ndarray) -> tuple[float, float, float]:
+    return float(np.quantile(x, 0.05)), float(np.median(x)), float(np.quantile(x, 0.95))
+
+
+def summarise_metrics(labels: list[str], metrics: dict[str, DesignMetrics]) -> dict[str, Any]:
+    """Quantiles of every metric, pairwise probabilities and the ranking.
+
+    Returns
+    -------
+    dict
+        ``metrics`` (``{design: {metric: {q05, q50, q95}}}``, SI), ``pairwise``
+        (``{A: {B: P(A more sensitive than B)}}``) and ``ranking`` (by the median mean
+        sensitivity, with P(most sensitive)).
+    """
+    table = {
+        label: {
+            name: dict(zip(("q05", "q50", "q95"), _quantiles(v), strict=True))
+            for name, v in m.as_dict().items()
+        }
+        for label, m in metrics.items()
+    }
+    for label, m in metrics.items():
+        table[label]["dynamic_range_force"]["censored_fraction"] = float(
+            np.mean(m.dynamic_range_censored)
+        )
+    # Pairwise probabilities on the mean sensitivity. In transfer and joint mode the
+    # designs share draws, so the comparison is per draw; in separate mode the
+    # posteriors are independent, and pairing by index is a draw from their product.
+    pairwise = {
+        a: {
+            b: float(np.mean(metrics[a].sensitivity_mean > metrics[b].sensitivity_mean))
+            for b in labels
+            if b != a
+        }
+        for a in labels
+    }
+    stack = np.vstack([metrics[label].sensitivity_mean for label in labels])
+    best = np.bincount(np.argmax(stack, axis=0), minlength=len(labels)) / stack.shape[1]
+    order = sorted(labels, key=lambda lab: -table[lab]["sensitivity_mean"]["q50"])
+    ranking = [
+        {
+            "rank": i + 1,
+            "design": lab,
+            "sensitivity_mean_q50_fF_per_N": table[lab]["sensitivity_mean"]["q50"] * 1e15,
+            "P_best": float(best[labels.index(lab)]),
+        }
+        for i, lab in enumerate(order)
+    ]
+    return {"metrics": table, "pairwise": pairwise, "ranking": ranking}
+
+
+def sweep_summary(cfg: CompareConfig, draws: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Quantiles (5, 25, 50, 75, 95 %) of every metric at each swept value.
+
+    ``quantiles[metric]`` has shape (5, n_values), SI.
+    """
+    rows: dict[str, list[np.ndarray]] = {name: [] for name in METRIC_INFO}
+    for v in cfg.sweep_values:
+        design = sweep_design(
+            cfg.sweep_field, v, cfg.sweep_units, source=f"sweep {cfg.sweep_field} = {v}"
+        )
+        m = design_metrics(
+            draws, design, cfg.metrics, f"{cfg.sweep_field} = {v:g} {cfg.sweep_units}"
+        )
+        for name, values in m.as_dict().items():
+            rows[name].append(np.quantile(values, [0.05, 0.25, 0.5, 0.75, 0.95]))
+    return {
+        "field": cfg.sweep_field,
+        "units": cfg.sweep_units,
+        "values": list(cfg.sweep_values),
+        "quantiles": {name: np.array(r).T.tolist() for name, r in rows.items()},
+    }
+
+
+def compute_comparison(
+    cfg: CompareConfig, out_dir: Path | None = None, inputs: ComparisonInputs | None = None
+) -> tuple[dict[str, DesignMetrics], dict, list[str], dict]:
+    """Draws per design, their metrics and the summary.
+
+    Parameters
+    ----------
+    cfg : CompareConfig
+    out_dir : Path, optional
+        Where the joint fit keeps its checkpoint (needed in joint mode).
+    inputs : ComparisonInputs, optional
+        From :func:`read_inputs` (read here when not given).
+
+    Returns
+    -------
+    metrics : dict of str to DesignMetrics
+    summary : dict
+        :func:`summarise_metrics`, ``sweep`` (:func:`sweep_summary`, with a sweep) and
+        ``provenance`` (the runs or the joint fit the draws come from).
+    messages : list of str
+        Assumptions and warnings, for every output.
+    per_design : dict of str to dict
+        The draws of every design, ``{label: {name: (ndraws,)}}``, SI.
+    """
+    inputs = read_inputs(cfg) if inputs is None else inputs
+    rng = np.random.default_rng(cfg.seed)
+    messages: list[str] = []
+    provenance: dict[str, Any] = {}
+    if cfg.mode == "transfer":
+        per_design = _transfer_draws(cfg, inputs, rng, messages, provenance)
+    elif cfg.mode == "separate":
+        per_design = _separate_draws(cfg, inputs, rng, messages, provenance)
+    else:
+        if out_dir is None:
+            raise ValueError("joint mode needs out_dir for the joint fit's checkpoint")
+        per_design = _joint_draws(cfg, inputs, out_dir, rng, messages, provenance)
+    metrics = {
+        spec.label: design_metrics(per_design[spec.label], spec.design, cfg.metrics, spec.label)
+        for spec in cfg.designs
+    }
+    labels = [spec.label for spec in cfg.designs]
+    summary = summarise_metrics(labels, metrics)
+    if cfg.sweep_field:
+        summary["sweep"] = sweep_summary(cfg, per_design[labels[0]])
+    summary["provenance"] = provenance
+    return metrics, summary, messages, per_design

@@ -1,0 +1,314 @@
+"""The comparison file (TOML, e.g. ``runs/compare-gaps.toml``) read and validated.
+
+The file is read by :func:`bayes_tactile.io.toml.read_toml` (a regular UTF-8 file of
+bounded size) and checked with its key check and typed getters; every refusal is a
+:class:`~bayes_tactile.io.errors.ConfigError` naming the file, the key, the value
+as written and what is allowed. The format is described in
+:mod:`bayes_tactile.workflows.compare.core`.
+
+Lengths are never assumed to be in some unit: a design table that gives a length
+needs ``units`` (:func:`~bayes_tactile.physics.design.design_from_mapping`), and so
+does a ``[sweep]`` over a length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from bayes_tactile.inference.sampler.settings import SamplerSettings
+from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
+from bayes_tactile.physics.design import SensorDesign, design_from_mapping
+from bayes_tactile.workflows.compare.metrics import MetricSettings
+
+__all__ = ["CompareConfig", "DesignSpec", "MODES", "load_compare_config", "sweep_design"]
+
+MODES = ("transfer", "separate", "joint")
+_TOP = {
+    "name",
+    "description",
+    "mode",
+    "calibration",
+    "metrics",
+    "designs",
+    "sweep",
+    "joint",
+    "draws",
+    "seed",
+}
+_DESIGN_EXTRA = {"label", "run", "data"}
+_JOINT_KEYS = {"prior", "pooling", "likelihood", "sampler"}
+#: Keys of [metrics] read as numbers, in the file's units (capacitance_noise in fF).
+_METRIC_FLOATS = ("low_force", "sensitivity_fraction", "force_at", "capacitance_noise")
+#: Comparison files are short; refuse anything that cannot be one (protects memory).
+MAX_BYTES = 1_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignSpec:
+    """One design of a comparison: its label, geometry and (mode-dependent) run or data."""
+
+    label: str
+    design: SensorDesign
+    run: str | None = None
+    data: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class CompareConfig:
+    """A validated comparison file (paths resolved against the file's folder)."""
+
+    name: str
+    description: str
+    mode: str
+    source: str
+    calibration_run: str | None
+    designs: tuple[DesignSpec, ...]
+    metrics: MetricSettings
+    sweep_field: str | None
+    sweep_values: tuple[float, ...]
+    sweep_units: str
+    joint_prior: str | None
+    joint_pooling: str
+    joint_likelihood: dict[str, Any]
+    joint_sampler: SamplerSettings | None
+    draws: int
+    seed: int
+
+
+def load_compare_config(path: str | Path) -> CompareConfig:
+    """Read and validate a comparison file.
+
+    Raises
+    ------
+    ConfigError
+        The file is missing or not TOML; unknown keys, a wrong mode, a non-physical
+        design (field and reason named), a length without ``units``, or a run/data
+        entry the mode needs but lacks.
+    """
+    path = Path(path)
+    source = str(path)
+    doc = read_toml(path, what="comparison file", max_bytes=MAX_BYTES, error=ConfigError)
+    base = path.resolve().parent
+    check_keys(doc, _TOP, source=source, error=ConfigError)
+    name = _name(doc, source)
+    mode = doc.get("mode", "transfer")
+    if mode not in MODES:
+        raise ConfigError(f"{source}: mode = {mode!r}; allowed: {list(MODES)}")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"{source}: description = {description!r}: must be a string")
+    sweep_field, sweep_values, sweep_units = _sweep(doc, mode, source)
+    joint = _joint_table(doc, mode, source)
+    return CompareConfig(
+        name=name,
+        description=description,
+        mode=mode,
+        source=source,
+        calibration_run=_calibration_run(doc, mode, source, base),
+        designs=_designs(doc, mode, source, base),
+        metrics=_metrics(doc, source),
+        sweep_field=sweep_field,
+        sweep_values=sweep_values,
+        sweep_units=sweep_units,
+        joint_prior=(
+            get_str(
+                joint,
+                "prior",
+                source=source,
+                table="joint",
+                default="weakly-informative",
+                error=ConfigError,
+            )
+            if mode == "joint"
+            else None
+        ),
+        joint_pooling=get_str(
+            joint,
+            "pooling",
+            source=source,
+            table="joint",
+            default="none",
+            choices=("none", "partial"),
+            error=ConfigError,
+        ),
+        joint_likelihood=dict(get_table(joint, "likelihood", source=source, error=ConfigError)),
+        joint_sampler=_joint_sampler(joint, source) if mode == "joint" else None,
+        draws=get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError),
+        seed=get_int(doc, "seed", source=source, default=2018, minimum=0, error=ConfigError),
+    )
+
+
+def _name(doc: dict[str, Any], source: str) -> str:
+    name = doc.get("name")
+    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+        raise ConfigError(
+            f"{source}: name = {name!r}: a plain name is needed (it names the output directory)"
+        )
+    return name
+
+
+def _path(value: Any, base: Path, source: str, key: str) -> str | None:
+    """``value`` resolved against ``base`` (``paper-table1`` is the shipped data set)."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value or "\x00" in value:
+        raise ConfigError(f"{source}: {key} = {value!r}: must be a path (a non-empty string)")
+    return value if value == "paper-table1" else str((base / value).resolve())
+
+
+def _metrics(doc: dict[str, Any], source: str) -> MetricSettings:
+    table = get_table(doc, "metrics", source=source, error=ConfigError)
+    allowed = {f.name for f in dataclasses.fields(MetricSettings)}
+    check_keys(table, allowed, source=source, table="metrics", error=ConfigError)
+    values: dict[str, Any] = {
+        key: get_float(table, key, source=source, table="metrics", error=ConfigError)
+        for key in _METRIC_FLOATS
+        if key in table
+    }
+    if "capacitance_noise" in values:
+        if values["capacitance_noise"] <= 0:
+            raise ConfigError(
+                f"{source}: metrics.capacitance_noise = {table['capacitance_noise']!r} fF: "
+                "must be positive"
+            )
+        values["capacitance_noise"] *= 1e-15  # fF -> F
+    if "U_points" in table:
+        values["U_points"] = get_int(
+            table, "U_points", source=source, table="metrics", minimum=50, error=ConfigError
+        )
+    if "force_range" in table:
+        pair = table["force_range"]
+        if not (
+            isinstance(pair, list)
+            and len(pair) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair)
+        ):
+            raise ConfigError(
+                f"{source}: metrics.force_range = {pair!r}: must be two forces [F_a, F_b] in N"
+            )
+        values["force_range"] = (float(pair[0]), float(pair[1]))
+    try:
+        return MetricSettings(**values)
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from None
+
+
+def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[DesignSpec, ...]:
+    tables = doc.get("designs", [])
+    if not isinstance(tables, list) or not tables:
+        raise ConfigError(f"{source}: needs at least one [[designs]] table")
+    designs: list[DesignSpec] = []
+    for i, table in enumerate(tables):
+        where = f"designs[{i}]"
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: {where} must be a table")
+        label = get_str(table, "label", source=source, table=where, default=f"design {i + 1}")
+        if any(spec.label == label for spec in designs):
+            raise ConfigError(f"{source}: {where}.label = {label!r} is used twice")
+        geometry = {k: v for k, v in table.items() if k not in _DESIGN_EXTRA}
+        try:
+            design = design_from_mapping(geometry, source=f"{source} {where}")
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+        run = _path(table.get("run"), base, source, f"{where}.run")
+        data = _path(table.get("data"), base, source, f"{where}.data")
+        if mode == "separate" and not run:
+            raise ConfigError(
+                f"{source}: {where} ({label!r}): mode 'separate' needs 'run', "
+                "this design's calibrated run directory"
+            )
+        if mode == "joint" and not data:
+            raise ConfigError(
+                f"{source}: {where} ({label!r}): mode 'joint' needs 'data', this design's dataset"
+            )
+        designs.append(DesignSpec(label, design, run, data))
+    if mode == "joint" and len(designs) < 2:
+        raise ConfigError(
+            f"{source}: mode 'joint' needs at least two [[designs]] (C1, C2 are shared "
+            f"between them), got {len(designs)}"
+        )
+    return tuple(designs)
+
+
+def _calibration_run(doc: dict[str, Any], mode: str, source: str, base: Path) -> str | None:
+    calibration = get_table(doc, "calibration", source=source, error=ConfigError)
+    check_keys(calibration, {"run"}, source=source, table="calibration", error=ConfigError)
+    if mode != "transfer":
+        return None
+    if "run" not in calibration:
+        raise ConfigError(
+            f"{source}: mode 'transfer' needs [calibration] run = <calibrated run directory>"
+        )
+    _path(calibration["run"], base, source, "calibration.run")  # type and NUL checks
+    return str((base / calibration["run"]).resolve())
+
+
+def _sweep(
+    doc: dict[str, Any], mode: str, source: str
+) -> tuple[str | None, tuple[float, ...], str]:
+    """``(field, values, units)`` of ``[sweep]``; ``(None, (), "m")`` without one."""
+    if "sweep" not in doc:
+        return None, (), "m"
+    sweep = get_table(doc, "sweep", source=source, error=ConfigError)
+    if mode != "transfer":
+        raise ConfigError(
+            f"{source}: [sweep] needs mode 'transfer': swept designs have no data of their own"
+        )
+    check_keys(sweep, {"field", "values", "units"}, source=source, table="sweep", error=ConfigError)
+    fields = list(SensorDesign.__dataclass_fields__)
+    field = sweep.get("field")
+    if field not in fields:
+        raise ConfigError(f"{source}: sweep.field = {field!r}; allowed: {fields}")
+    raw = sweep.get("values", [])
+    if not isinstance(raw, list) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in raw
+    ):
+        raise ConfigError(f"{source}: sweep.values = {raw!r}: must be a list of numbers")
+    values = tuple(float(v) for v in raw)
+    if len(values) < 2:
+        raise ConfigError(f"{source}: sweep.values needs at least two values")
+    units = get_str(sweep, "units", source=source, table="sweep", default="", error=ConfigError)
+    if not units and field != "eps_r":
+        raise ConfigError(
+            f"{source}: sweep.units is missing; state the unit of sweep.values ({field}): "
+            'units = "um" (or "mm", "m"); nothing is assumed'
+        )
+    units = "1" if field == "eps_r" else units
+    for v in values:  # every swept design must be physical
+        try:
+            sweep_design(field, v, units, source=f"{source} [sweep] {field} = {v:g}")
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+    return field, values, units
+
+
+def sweep_design(field: str, value: float, units: str, *, source: str) -> SensorDesign:
+    """The paper's design with ``field`` set to ``value`` (in ``units``; ``"1"`` for eps_r).
+
+    Raises
+    ------
+    bayes_tactile.physics.design.DesignError
+        The design is not physical or not plausible, naming ``source``.
+    """
+    table = {field: value} if field == "eps_r" else {"units": units, field: value}
+    return design_from_mapping(table, source=source)
+
+
+def _joint_table(doc: dict[str, Any], mode: str, source: str) -> dict[str, Any]:
+    joint = get_table(doc, "joint", source=source, error=ConfigError)
+    if mode == "joint":
+        check_keys(joint, _JOINT_KEYS, source=source, table="joint", error=ConfigError)
+    return joint
+
+
+def _joint_sampler(joint: dict[str, Any], source: str) -> SamplerSettings:
+    table = get_table(joint, "sampler", source=source, error=ConfigError)
+    fields = {f.name for f in dataclasses.fields(SamplerSettings)}
+    check_keys(table, fields, source=source, table="joint.sampler", error=ConfigError)
+    try:
+        return SamplerSettings(**table)
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"{source}: [joint.sampler]: {err}") from None
