@@ -8,8 +8,10 @@ import json
 import numpy as np
 import pytest
 
+from bayes_tactile.cli.app import main
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
+from bayes_tactile.rundir import RunDirectoryError
 from bayes_tactile.workflows.compare.core import compare, load_compare_config
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.config import ConfigError
@@ -226,3 +228,31 @@ def test_transfer_mode_outputs_and_no_silent_overwrite(synthetic_runs):
         compare(cfg)
     compare(cfg, force=True)
     assert list(out.glob("replaced-*/comparison.json"))
+
+
+def test_a_length_sweep_needs_units_and_a_missing_run_names_its_key(tmp_path):
+    body = 'name = "s"\n[calibration]\nrun = "{run}"\n[[designs]]\nunits = "um"\nD_e = 20\n'
+    bad = _write_compare(
+        tmp_path / "s.toml", body.format(run="x") + '[sweep]\nfield = "D_e"\nvalues = [10, 20]\n'
+    )
+    with pytest.raises(ConfigError, match=r"s\.toml: sweep\.units is missing"):
+        load_compare_config(bad)
+    missing = _write_compare(tmp_path / "m.toml", body.format(run="absent"))
+    with pytest.raises(RunDirectoryError, match=r"m\.toml: calibration\.run: .*absent: no such"):
+        compare(missing)
+
+
+def test_cli_echoes_designs_runs_and_metrics_before_it_computes(synthetic_runs, capsys):
+    tmp, _data, runs = synthetic_runs
+    cfg = _write_compare(
+        tmp / "echo.toml",
+        f'name = "echo"\n[calibration]\nrun = "{runs[20].directory}"\n'
+        + METRICS
+        + '[[designs]]\nlabel = "wide"\nunits = "mm"\nD_e = 0.06\n',
+    )
+    assert main(["compare", str(cfg)]) == 0
+    out = capsys.readouterr().out
+    echo = out[out.index("This is what I understood:") : out.index("ASSUMPTION")]
+    assert "'wide': H 1000," in echo and "D_e 60," in echo  # the file's mm shown in um
+    assert f"run run20 ({runs[20].directory})" in echo
+    assert "mean over 0.5-3 N" in echo and "at 2 N" in echo

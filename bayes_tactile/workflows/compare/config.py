@@ -270,8 +270,10 @@ def _sweep(
     values = tuple(float(v) for v in raw)
     if len(values) < 2:
         raise ConfigError(f"{source}: sweep.values needs at least two values")
-    units = get_str(sweep, "units", source=source, table="sweep", default="", error=ConfigError)
-    if not units and field != "eps_r":
+    units = "1"
+    if "units" in sweep:
+        units = get_str(sweep, "units", source=source, table="sweep", error=ConfigError)
+    elif field != "eps_r":
         raise ConfigError(
             f"{source}: sweep.units is missing; state the unit of sweep.values ({field}): "
             'units = "um" (or "mm", "m"); nothing is assumed'
