@@ -29,23 +29,12 @@
   state makes a resumed run continue the same stream, so it equals an uninterrupted
   run step for step.
 
-Speed: the K ensembles advance in lockstep, and the proposals of all K are sent to
-the vectorised log-posterior in one call per half-step (one call of ``K W / 2``
-walkers instead of K calls of ``W / 2``). Each ensemble keeps its own emcee move
-objects and its own random stream, consumed in exactly the order of emcee's
-``EnsembleSampler.sample`` and ``RedBlueMove.propose`` (move choice, split
-shuffle, proposal, one uniform per walker for the acceptance), so every chain is
-the one emcee itself would produce, bit for bit
-(tests/test_speed_equivalence.py; :mod:`bayes_tactile.inference.sampler.moves`,
-which refuses an emcee other than 3.1.6). The chains live in preallocated storage that
-doubles when full (not a concatenation per chunk), and tau is estimated for all
-ensembles in one batched transform
-(:func:`~bayes_tactile.inference.autocorr.integrated_time_ensembles_and_pooled`).
+The running ensembles (chain storage, the check schedule, the pipelined loop of
+lockstep steps) are :mod:`bayes_tactile.inference.sampler.lockstep`.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
@@ -55,18 +44,17 @@ import emcee
 import numpy as np
 from scipy import optimize
 
-from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles_and_pooled
-from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
+from bayes_tactile.inference.autocorr import integrated_time
 from bayes_tactile.inference.sampler.checkpoint import (
     CheckpointError,
     EnsembleChain,
     read_checkpoint,
 )
+from bayes_tactile.inference.sampler.lockstep import ChainStore, Lockstep, sample_pipelined
 from bayes_tactile.inference.sampler.moves import (
     Ensemble,
     check_emcee_version,
     evaluate,
-    lockstep_step,
     make_moves,
 )
 from bayes_tactile.inference.sampler.settings import SamplerSettings
@@ -224,58 +212,97 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
 def burn_and_thin(tau: np.ndarray) -> tuple[int, int]:
     """Burn-in ``2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
 
-    Thinning by the largest tau leaves near-independent draws, so effective sample
-    sizes estimated on the flattened draws are not inflated by the ensemble's
-    walker structure.
+    Parameters
+    ----------
+    tau : ndarray, shape (ensembles, ndim)
+        Autocorrelation times, steps.
+
+    Returns
+    -------
+    burn, thin : int
+        Steps dropped from the start of each ensemble; keep every ``thin``-th step.
+
+    Thinning only keeps the stored posterior small: the kept steps of a walker still
+    correlate (rho(1) about exp(-2)) and the walkers of one ensemble are not
+    independent, so the ESS is not that of independent draws. What accounts for the
+    correlation is the ensemble ESS of
+    :func:`bayes_tactile.inference.convergence.ensemble_ess`, computed on the walker
+    average of each kept step.
     """
     tau_max = float(np.max(tau))
     return int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
 
 
-# -- driver -------------------------------------------------------------------------
+def _start(
+    log_posterior: Callable[[np.ndarray], np.ndarray],
+    names: tuple[str, ...],
+    prior_sampler: Callable[[np.random.Generator, int], np.ndarray],
+    settings: SamplerSettings,
+    mode_objective: Callable[[np.ndarray], np.ndarray] | None,
+    checkpoint: Path | None,
+    fingerprint: str,
+) -> tuple[Lockstep, np.ndarray, int]:
+    """The start: the MAP, then a ball around it per ensemble, or the checkpoint's walkers.
 
-
-class _ChainStore:
-    """Chains of K ensembles in one preallocated array, doubled when full.
-
-    ``chain[k, :steps]`` is ensemble k's chain, shape (steps, walkers, ndim);
-    appending a step is a copy into place, never a concatenation of the whole chain.
+    Returns the ensembles, the MAP (ndim,) and the steps per ensemble resumed from.
     """
-
-    def __init__(self, K: int, W: int, ndim: int, capacity: int) -> None:
-        capacity = max(int(capacity), 1)
-        self.chain = np.empty((K, capacity, W, ndim))
-        self.log_prob = np.empty((K, capacity, W))
-        self.accepted = np.zeros((K, W))
-        self.steps = 0
-
-    def reserve(self, steps: int, limit: int) -> None:
-        """Make room for ``steps`` steps (doubling, capped at ``limit``)."""
-        capacity = self.chain.shape[1]
-        if steps <= capacity:
-            return
-        new = min(max(steps, 2 * capacity), max(limit, steps))
-        K, _, W, ndim = self.chain.shape
-        chain = np.empty((K, new, W, ndim))
-        log_prob = np.empty((K, new, W))
-        chain[:, : self.steps] = self.chain[:, : self.steps]
-        log_prob[:, : self.steps] = self.log_prob[:, : self.steps]
-        self.chain, self.log_prob = chain, log_prob
-
-    def ensemble_chains(self, states: list[Any]) -> list[EnsembleChain]:
-        """Return views of the stored steps, one EnsembleChain per ensemble."""
-        n = self.steps
-        return [
-            EnsembleChain(self.chain[k, :n], self.log_prob[k, :n], self.accepted[k].copy(), state)
-            for k, state in enumerate(states)
-        ]
-
-
-def _tau_all(
-    store: _ChainStore, n: int, workers: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
-    return integrated_time_ensembles_and_pooled(store.chain[:, :n], workers=workers)
+    K, W, ndim = settings.ensembles, settings.walkers, len(names)
+    init_seq, *ensemble_seqs = np.random.SeedSequence(settings.seed).spawn(K + 1)
+    prior_samples = prior_sampler(np.random.default_rng(init_seq), 2000)
+    theta_map = find_map(mode_objective or log_posterior, prior_samples)
+    _, scale = _prior_scale(prior_samples)
+    chains = (
+        read_checkpoint(checkpoint, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint)
+        if checkpoint
+        else None
+    )
+    resumed_from = chains[0].steps if chains else 0
+    store = ChainStore(K, W, ndim, min(settings.max_steps, max(resumed_from, settings.chunk)))
+    coords = np.empty((K, W, ndim))
+    log_prob = np.empty((K, W))
+    ensembles: list[Ensemble] = []
+    for k in range(K):
+        # The stream emcee's sampler would use: MT19937 from this ensemble's seed.
+        random = np.random.RandomState(np.random.MT19937(ensemble_seqs[k]))
+        if chains:
+            c = chains[k]
+            try:
+                random.set_state(tuple(c.random_state))
+            except (TypeError, ValueError) as err:
+                raise CheckpointError(
+                    f"{checkpoint}: ensemble {k} has an unusable random state ({err})"
+                ) from None
+            coords[k] = c.chain[-1]
+            log_prob[k] = c.log_prob[-1]
+            store.chain[k, :resumed_from] = c.chain
+            store.log_prob[k, :resumed_from] = c.log_prob
+            store.accepted[k] = c.accepted
+        else:
+            ball_rng = np.random.default_rng(ensemble_seqs[k].spawn(1)[0])
+            p0 = initial_ball(log_posterior, theta_map, settings.init_scale * scale, W, ball_rng)
+            if not emcee.ensemble.walkers_independent(p0):
+                raise ValueError(
+                    "Initial state has a large condition number. Make sure that your walkers are "
+                    "linearly independent for the best performance"
+                )
+            coords[k] = p0
+        ensembles.append(Ensemble(make_moves(settings.moves), random, coords[k], log_prob[k]))
+    store.steps = resumed_from
+    if not chains:
+        # The initial log-probabilities, as emcee computes them for a State without any.
+        log_prob[:] = evaluate(log_posterior, coords.reshape(K * W, ndim)).reshape(K, W)
+    lockstep = Lockstep(
+        log_posterior,
+        settings,
+        tuple(names),
+        store,
+        coords,
+        log_prob,
+        ensembles,
+        checkpoint,
+        fingerprint,
+    )
+    return lockstep, theta_map, resumed_from
 
 
 def run_ensembles(
@@ -331,235 +358,22 @@ def run_ensembles(
     check_emcee_version()
     ndim = len(names)
     settings.check_memory(ndim)
-    K, W = settings.ensembles, settings.walkers
+    W = settings.walkers
     if W < 2 * ndim:
         raise ValueError(
             f"sampler.walkers = {W}: emcee needs at least 2 * ndim = {2 * ndim} walkers"
         )
-    root = np.random.SeedSequence(settings.seed)
-    init_seq, *ensemble_seqs = root.spawn(K + 1)
-    init_rng = np.random.default_rng(init_seq)
-
-    prior_samples = prior_sampler(init_rng, 2000)
-    theta_map = find_map(mode_objective or log_posterior, prior_samples)
-    _, scale = _prior_scale(prior_samples)
-
-    chains = (
-        read_checkpoint(checkpoint, ensembles=K, walkers=W, ndim=ndim, fingerprint=fingerprint)
-        if checkpoint
-        else None
+    lockstep, theta_map, resumed_from = _start(
+        log_posterior, names, prior_sampler, settings, mode_objective, checkpoint, fingerprint
     )
-    resumed_from = chains[0].steps if chains else 0
-    store = _ChainStore(K, W, ndim, min(settings.max_steps, max(resumed_from, settings.chunk)))
-    coords = np.empty((K, W, ndim))
-    log_prob = np.empty((K, W))
-    ensembles: list[Ensemble] = []
-    for k in range(K):
-        # The stream emcee's sampler would use: MT19937 from this ensemble's seed.
-        random = np.random.RandomState(np.random.MT19937(ensemble_seqs[k]))
-        if chains:
-            c = chains[k]
-            try:
-                random.set_state(tuple(c.random_state))
-            except (TypeError, ValueError) as err:
-                raise CheckpointError(
-                    f"{checkpoint}: ensemble {k} has an unusable random state ({err})"
-                ) from None
-            coords[k] = c.chain[-1]
-            log_prob[k] = c.log_prob[-1]
-        else:
-            ball_rng = np.random.default_rng(ensemble_seqs[k].spawn(1)[0])
-            p0 = initial_ball(log_posterior, theta_map, settings.init_scale * scale, W, ball_rng)
-            if not emcee.ensemble.walkers_independent(p0):
-                raise ValueError(
-                    "Initial state has a large condition number. Make sure that your walkers are "
-                    "linearly independent for the best performance"
-                )
-            coords[k] = p0
-        ensembles.append(Ensemble(make_moves(settings.moves), random, coords[k], log_prob[k]))
-    if chains:
-        store.steps = resumed_from
-        for k, c in enumerate(chains):
-            store.chain[k, :resumed_from] = c.chain
-            store.log_prob[k, :resumed_from] = c.log_prob
-            store.accepted[k] = c.accepted
-    else:
-        # The initial log-probabilities, as emcee computes them for a State without any.
-        log_prob[:] = evaluate(log_posterior, coords.reshape(K * W, ndim)).reshape(K, W)
     if progress_bar is not None and resumed_from:
-        progress_bar.update(resumed_from * K)
-
-    def current() -> list[EnsembleChain]:
-        return store.ensemble_chains([e.random.get_state() for e in ensembles])
-
-    tau_history: list[tuple[int, np.ndarray]] = []
-    schedule = _CheckSchedule(settings)
-    # Replay the convergence checks of the steps already done, so a resumed run makes
-    # exactly the decisions an uninterrupted one would.
-    # Blocks end at multiples of check_every and at the step cap (the last block may
-    # be shorter), where the uninterrupted run also checks (see the loop below).
-    block_ends = list(range(settings.check_every, resumed_from + 1, settings.check_every))
-    if resumed_from >= settings.max_steps and block_ends[-1:] != [resumed_from]:
-        block_ends.append(resumed_from)
-    for n in block_ends:
-        if schedule.due(n) or n >= settings.max_steps:
-            tau, pooled = _tau_all(store, n)
-            tau_history.append((n, tau))
-            if schedule.update(n, tau, pooled):
-                return _result(names, current(), True, tau, tau_history, theta_map, resumed_from)
-
-    tau = tau_history[-1][1] if tau_history else np.full((K, ndim), np.nan)
-    step_accepted = np.zeros((K, W), dtype=bool)
-
-    def sample_block() -> int:
-        steps = min(settings.check_every, settings.max_steps - store.steps)
-        store.reserve(store.steps + steps, settings.max_steps)
-        for _ in range(steps):
-            lockstep_step(ensembles, log_posterior, step_accepted)
-            i = store.steps
-            store.chain[:, i] = coords
-            store.log_prob[:, i] = log_prob
-            store.accepted += step_accepted
-            store.steps = i + 1
-        return steps
-
-    def bookkeeping(
-        n: int, snapshot: list[EnsembleChain], writer: concurrent.futures.Executor
-    ) -> tuple[bool, np.ndarray | None, bool, concurrent.futures.Future | None]:
-        """Make the decisions after step n: tau (when due), convergence; queue the checkpoint."""
-        tau_n = None
-        converged_n = False
-        if schedule.due(n) or n >= settings.max_steps:
-            # One core samples meanwhile; the transform takes the other.
-            tau_n, pooled_n = _tau_all(store, n, workers=1)
-            converged_n = schedule.update(n, tau_n, pooled_n)
-        at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged_n
-        write = None
-        if checkpoint is not None and at_chunk:
-            # Looked up on the module at each call: the checkpoint benchmark times the
-            # writer by replacing it (benchmarks/run.py, section c).
-            write = writer.submit(
-                checkpoint_module.write_checkpoint,
-                checkpoint,
-                snapshot,
-                fingerprint,
-                W,
-                ndim,
-                names,
-            )
-        return converged_n, tau_n, at_chunk, write
-
-    # Pipelined by one block: the bookkeeping of block b (tau, the convergence
-    # decision) runs in a thread while block b + 1 is sampled, and the checkpoint of
-    # block b is written by a second thread, in order, without holding up either. The
-    # decisions are the ones a sequential loop makes, in the same order; when block b
-    # ends the run, block b + 1 is rolled back (walkers, log-probabilities, random
-    # states, acceptance counts), so the result is exactly the sequential one. The
-    # last checkpoint is on disk before this function returns; a failed write raises
-    # here at the next decision at the latest.
-    chunks_done = 0
-    converged = False
-    pending = None
-    writes: list[concurrent.futures.Future] = []
-    with (
-        concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile") as pool,
-        concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile-io") as writer,
-    ):
-        while True:
-            sampled = store.steps < settings.max_steps
-            if sampled:
-                if pending is not None:
-                    saved = (
-                        coords.copy(),
-                        log_prob.copy(),
-                        [e.random.get_state() for e in ensembles],
-                        store.accepted.copy(),
-                        store.steps,
-                    )
-                steps = sample_block()
-                block = (store.steps, steps, current())
-            if pending is not None:
-                n_done, steps_done, future = pending
-                converged, tau_n, at_chunk, write = future.result()
-                for done in [w for w in writes if w.done()]:
-                    done.result()  # raises if that checkpoint could not be written
-                    writes.remove(done)
-                if write is not None:
-                    writes.append(write)
-                if tau_n is not None:
-                    tau = tau_n
-                    tau_history.append((n_done, tau_n))
-                if progress_bar is not None:
-                    progress_bar.update(steps_done * K)
-                stop = converged
-                if at_chunk:
-                    chunks_done += 1
-                    stop = stop or (
-                        stop_after_chunks is not None and chunks_done >= stop_after_chunks
-                    )
-                if stop:
-                    if sampled:
-                        coords[:], log_prob[:], states, store.accepted[:], store.steps = saved
-                        for e, state in zip(ensembles, states, strict=True):
-                            e.random.set_state(state)
-                    break
-            if not sampled:
-                break
-            n, steps, snapshot = block
-            pending = (n, steps, pool.submit(bookkeeping, n, snapshot, writer))
-        for write in writes:
-            write.result()
-    return _result(names, current(), converged, tau, tau_history, theta_map, resumed_from)
-
-
-class _CheckSchedule:
-    """When to estimate tau, and whether the run has converged.
-
-    tau is estimated every ``check_every`` steps (emcee's documented practice is
-    every 100), except that while the chain is clearly shorter than ``tau_factor``
-    times the last estimate, the estimate (an FFT over the whole chain) is skipped
-    until the chain could pass. Converged: ``steps > tau_factor * tau`` for every
-    parameter of every ensemble, and the tau estimates moved by less than
-    ``tau_rtol`` since the previous estimate: the pooled estimate of each parameter
-    (``tau_stability = "pooled"``, the default) or every ensemble's own
-    (``"each"``). The schedule depends on the chain alone, so a resumed run replays
-    it exactly.
-    """
-
-    def __init__(self, settings: SamplerSettings) -> None:
-        self.settings = settings
-        self.next_check = settings.check_every
-        self.previous: np.ndarray | None = None
-
-    def due(self, n: int) -> bool:
-        return n >= self.next_check
-
-    def update(self, n: int, tau: np.ndarray, pooled: np.ndarray) -> bool:
-        s = self.settings
-        judged = pooled if s.tau_stability == "pooled" else tau
-        converged = _converged(n, tau, judged, self.previous, s)
-        self.previous = judged
-        self.next_check = n + s.check_every
-        if np.all(np.isfinite(tau)):
-            needed = 0.9 * s.tau_factor * float(np.max(tau))
-            if needed > self.next_check:
-                self.next_check = int(np.ceil(needed / s.check_every) * s.check_every)
-        return converged
-
-
-def _converged(
-    n: int,
-    tau: np.ndarray,
-    judged: np.ndarray,
-    previous: np.ndarray | None,
-    settings: SamplerSettings,
-) -> bool:
-    """Every ensemble longer than ``tau_factor`` tau, and the judged estimates stable."""
-    if previous is None or not (np.all(np.isfinite(tau)) and np.all(np.isfinite(judged))):
-        return False
-    long_enough = bool(np.all(n > settings.tau_factor * tau))
-    stable = bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
-    return long_enough and stable
+        progress_bar.update(resumed_from * settings.ensembles)
+    converged = lockstep.replay_checks(resumed_from) or sample_pipelined(
+        lockstep, stop_after_chunks, progress_bar
+    )
+    history = lockstep.tau_history
+    tau = history[-1][1] if history else np.full((settings.ensembles, ndim), np.nan)
+    return _result(names, lockstep.current(), converged, tau, history, theta_map, resumed_from)
 
 
 def _result(names, chains, converged, tau, history, theta_map, resumed_from) -> SamplingResult:

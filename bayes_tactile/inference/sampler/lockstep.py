@@ -1,0 +1,298 @@
+"""The K ensembles of one run in lockstep: chain storage, convergence checks, the loop.
+
+:func:`bayes_tactile.inference.sampler.driver.run_ensembles` starts a
+:class:`Lockstep` (from the MAP or a checkpoint) and runs it with
+:func:`sample_pipelined`, block by block, a convergence decision after each
+(:class:`CheckSchedule`) and a checkpoint at the end of each chunk.
+
+Speed: the K ensembles advance in lockstep, and the proposals of all K are sent to
+the vectorised log-posterior in one call per half-step (one call of ``K W / 2``
+walkers instead of K calls of ``W / 2``). Each ensemble keeps its own emcee move
+objects and its own random stream, consumed in exactly the order of emcee's
+``EnsembleSampler.sample`` and ``RedBlueMove.propose`` (move choice, split
+shuffle, proposal, one uniform per walker for the acceptance), so every chain is
+the one emcee itself would produce, bit for bit
+(tests/test_speed_equivalence.py; :mod:`bayes_tactile.inference.sampler.moves`,
+which refuses an emcee other than 3.1.6). The chains live in preallocated storage that
+doubles when full (not a concatenation per chunk), and tau is estimated for all
+ensembles in one batched transform
+(:func:`~bayes_tactile.inference.autocorr.integrated_time_ensembles_and_pooled`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
+from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
+from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
+from bayes_tactile.inference.sampler.moves import Ensemble, lockstep_step
+from bayes_tactile.inference.sampler.settings import SamplerSettings
+
+__all__ = ["ChainStore", "CheckSchedule", "Lockstep", "sample_pipelined"]
+
+
+class ChainStore:
+    """Chains of K ensembles in one preallocated array, doubled when full.
+
+    ``chain[k, :steps]`` is ensemble k's chain, shape (steps, walkers, ndim);
+    appending a step is a copy into place, never a concatenation of the whole chain.
+    """
+
+    def __init__(self, K: int, W: int, ndim: int, capacity: int) -> None:
+        capacity = max(int(capacity), 1)
+        self.chain = np.empty((K, capacity, W, ndim))
+        self.log_prob = np.empty((K, capacity, W))
+        self.accepted = np.zeros((K, W))
+        self.steps = 0
+
+    def reserve(self, steps: int, limit: int) -> None:
+        """Make room for ``steps`` steps (doubling, capped at ``limit``)."""
+        capacity = self.chain.shape[1]
+        if steps <= capacity:
+            return
+        new = min(max(steps, 2 * capacity), max(limit, steps))
+        K, _, W, ndim = self.chain.shape
+        chain = np.empty((K, new, W, ndim))
+        log_prob = np.empty((K, new, W))
+        chain[:, : self.steps] = self.chain[:, : self.steps]
+        log_prob[:, : self.steps] = self.log_prob[:, : self.steps]
+        self.chain, self.log_prob = chain, log_prob
+
+    def ensemble_chains(self, states: list[Any]) -> list[EnsembleChain]:
+        """Return views of the stored steps, one EnsembleChain per ensemble."""
+        n = self.steps
+        return [
+            EnsembleChain(self.chain[k, :n], self.log_prob[k, :n], self.accepted[k].copy(), state)
+            for k, state in enumerate(states)
+        ]
+
+
+def _tau_all(
+    store: ChainStore, n: int, workers: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
+    return integrated_time_ensembles_and_pooled(store.chain[:, :n], workers=workers)
+
+
+@dataclasses.dataclass
+class Lockstep:
+    """The K ensembles of one run in lockstep, their chains and their convergence checks.
+
+    ``coords`` (K, W, ndim) and ``log_prob`` (K, W) are the current walkers, shared
+    with the ensembles' views; ``tau_history`` holds every tau estimate made so far.
+    """
+
+    log_posterior: Callable[[np.ndarray], np.ndarray]
+    settings: SamplerSettings
+    names: tuple[str, ...]
+    store: ChainStore
+    coords: np.ndarray
+    log_prob: np.ndarray
+    ensembles: list[Ensemble]
+    checkpoint: Path | None
+    fingerprint: str
+    schedule: CheckSchedule = dataclasses.field(init=False)
+    tau_history: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.schedule = CheckSchedule(self.settings)
+        self.step_accepted = np.zeros(self.log_prob.shape, dtype=bool)
+
+    def current(self) -> list[EnsembleChain]:
+        """The chains so far with the ensembles' random states, one per ensemble."""
+        return self.store.ensemble_chains([e.random.get_state() for e in self.ensembles])
+
+    def sample_block(self) -> int:
+        """Advance ``check_every`` steps (fewer at the step cap); return how many."""
+        store, settings = self.store, self.settings
+        steps = min(settings.check_every, settings.max_steps - store.steps)
+        store.reserve(store.steps + steps, settings.max_steps)
+        for _ in range(steps):
+            lockstep_step(self.ensembles, self.log_posterior, self.step_accepted)
+            i = store.steps
+            store.chain[:, i] = self.coords
+            store.log_prob[:, i] = self.log_prob
+            store.accepted += self.step_accepted
+            store.steps = i + 1
+        return steps
+
+    def save(self) -> tuple[Any, ...]:
+        """What :meth:`restore` needs to undo the next block."""
+        states = [e.random.get_state() for e in self.ensembles]
+        store = self.store
+        return self.coords.copy(), self.log_prob.copy(), states, store.accepted.copy(), store.steps
+
+    def restore(self, saved: tuple[Any, ...]) -> None:
+        """Roll back to :meth:`save`'s walkers, random states and acceptance counts."""
+        store = self.store
+        self.coords[:], self.log_prob[:], states, store.accepted[:], store.steps = saved
+        for e, state in zip(self.ensembles, states, strict=True):
+            e.random.set_state(state)
+
+    def replay_checks(self, resumed_from: int) -> bool:
+        """Make the convergence checks of the steps already done; True if one converged.
+
+        A resumed run thus makes exactly the decisions an uninterrupted one would.
+        Blocks end at multiples of check_every and at the step cap (the last block may
+        be shorter), where the uninterrupted run also checks (:meth:`decide`).
+        """
+        every, cap = self.settings.check_every, self.settings.max_steps
+        block_ends = list(range(every, resumed_from + 1, every))
+        if resumed_from >= cap and block_ends[-1:] != [resumed_from]:
+            block_ends.append(resumed_from)
+        for n in block_ends:
+            if self.schedule.due(n) or n >= cap:
+                tau, pooled = _tau_all(self.store, n)
+                self.tau_history.append((n, tau))
+                if self.schedule.update(n, tau, pooled):
+                    return True
+        return False
+
+    def decide(
+        self, n: int, snapshot: list[EnsembleChain], writer: concurrent.futures.Executor
+    ) -> tuple[bool, np.ndarray | None, bool, concurrent.futures.Future | None]:
+        """Make the decisions after step n: tau (when due), convergence; queue the checkpoint.
+
+        Returns (converged, tau or None when not estimated, at a chunk's end, the write).
+        """
+        settings = self.settings
+        tau_n = None
+        converged = False
+        if self.schedule.due(n) or n >= settings.max_steps:
+            # One core samples meanwhile; the transform takes the other.
+            tau_n, pooled_n = _tau_all(self.store, n, workers=1)
+            converged = self.schedule.update(n, tau_n, pooled_n)
+        at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged
+        write = None
+        if self.checkpoint is not None and at_chunk:
+            # Looked up on the module at each call: the checkpoint benchmark times the
+            # writer by replacing it (benchmarks/run.py, section c).
+            write = writer.submit(
+                checkpoint_module.write_checkpoint,
+                self.checkpoint,
+                snapshot,
+                self.fingerprint,
+                settings.walkers,
+                len(self.names),
+                self.names,
+            )
+        return converged, tau_n, at_chunk, write
+
+
+class CheckSchedule:
+    """When to estimate tau, and whether the run has converged.
+
+    tau is estimated every ``check_every`` steps (emcee's documented practice is
+    every 100), except that while the chain is clearly shorter than ``tau_factor``
+    times the last estimate, the estimate (an FFT over the whole chain) is skipped
+    until the chain could pass. Converged: ``steps > tau_factor * tau`` for every
+    parameter of every ensemble, and the tau estimates moved by less than
+    ``tau_rtol`` since the previous estimate: the pooled estimate of each parameter
+    (``tau_stability = "pooled"``, the default) or every ensemble's own
+    (``"each"``). The schedule depends on the chain alone, so a resumed run replays
+    it exactly.
+    """
+
+    def __init__(self, settings: SamplerSettings) -> None:
+        self.settings = settings
+        self.next_check = settings.check_every
+        self.previous: np.ndarray | None = None
+
+    def due(self, n: int) -> bool:
+        """Whether tau is to be estimated after step n."""
+        return n >= self.next_check
+
+    def update(self, n: int, tau: np.ndarray, pooled: np.ndarray) -> bool:
+        """Record the estimates after step n, set the next check; True if converged.
+
+        ``tau`` is each ensemble's (ensembles, ndim), ``pooled`` all walkers' (ndim,).
+        """
+        s = self.settings
+        judged = pooled if s.tau_stability == "pooled" else tau
+        converged = _converged(n, tau, judged, self.previous, s)
+        self.previous = judged
+        self.next_check = n + s.check_every
+        if np.all(np.isfinite(tau)):
+            needed = 0.9 * s.tau_factor * float(np.max(tau))
+            if needed > self.next_check:
+                self.next_check = int(np.ceil(needed / s.check_every) * s.check_every)
+        return converged
+
+
+def _converged(
+    n: int,
+    tau: np.ndarray,
+    judged: np.ndarray,
+    previous: np.ndarray | None,
+    settings: SamplerSettings,
+) -> bool:
+    """Every ensemble longer than ``tau_factor`` tau, and the judged estimates stable."""
+    if previous is None or not (np.all(np.isfinite(tau)) and np.all(np.isfinite(judged))):
+        return False
+    long_enough = bool(np.all(n > settings.tau_factor * tau))
+    stable = bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
+    return long_enough and stable
+
+
+def sample_pipelined(lockstep: Lockstep, stop_after_chunks: int | None, progress_bar: Any) -> bool:
+    """Sample block after block until a decision ends the run; True if converged.
+
+    Pipelined by one block: the decisions of block b (tau, convergence) are made in a
+    thread while block b + 1 is sampled, and the checkpoint of block b is written by a
+    second thread, in order, without holding up either. The decisions are the ones a
+    sequential loop makes, in the same order; when block b ends the run, block b + 1
+    is rolled back (walkers, log-probabilities, random states, acceptance counts), so
+    the result is exactly the sequential one. The last checkpoint is on disk before
+    this returns; a failed write raises here at the next decision at the latest.
+    """
+    K, max_steps = lockstep.settings.ensembles, lockstep.settings.max_steps
+    chunks_done = 0
+    converged = False
+    pending = None
+    writes: list[concurrent.futures.Future] = []
+    with (
+        concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile") as pool,
+        concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile-io") as writer,
+    ):
+        while True:
+            sampled = lockstep.store.steps < max_steps
+            if sampled:
+                saved = lockstep.save() if pending is not None else None
+                steps = lockstep.sample_block()
+                block = (lockstep.store.steps, steps, lockstep.current())
+            if pending is not None:
+                n_done, steps_done, future = pending
+                converged, tau_n, at_chunk, write = future.result()
+                for done in [w for w in writes if w.done()]:
+                    done.result()  # raises if that checkpoint could not be written
+                    writes.remove(done)
+                if write is not None:
+                    writes.append(write)
+                if tau_n is not None:
+                    lockstep.tau_history.append((n_done, tau_n))
+                if progress_bar is not None:
+                    progress_bar.update(steps_done * K)
+                stop = converged
+                if at_chunk:
+                    chunks_done += 1
+                    stop = stop or (
+                        stop_after_chunks is not None and chunks_done >= stop_after_chunks
+                    )
+                if stop:
+                    if sampled:
+                        lockstep.restore(saved)
+                    break
+            if not sampled:
+                break
+            n, steps, snapshot = block
+            pending = (n, steps, pool.submit(lockstep.decide, n, snapshot, writer))
+        for write in writes:
+            write.result()
+    return converged
