@@ -25,7 +25,10 @@ independent ensembles.
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,6 +37,7 @@ from bayes_tactile.inference.chain_metadata import SI_UNITS
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
+from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
 
 __all__ = [
@@ -44,6 +48,7 @@ __all__ = [
     "summarise",
     "to_si",
     "fixed_parameters",
+    "write_posterior_file",
 ]
 
 #: SI unit of every quantity (summary.json and the SI views of the file).
@@ -333,3 +338,43 @@ def summarise(
         "fixed": fixed,
         "likelihood": log_posterior.likelihood.to_dict(),
     }
+
+
+def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
+    if "dask" not in sys.modules:
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
+def write_posterior_file(idata: Any, path: Path) -> None:
+    """Write ``idata`` to ``path`` (``posterior.nc``) as netCDF4, atomically.
+
+    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does.
+
+    The file is built in memory and written with one plain write: HDF5 never writes
+    to the disk itself, so a full disk is an ordinary ``OSError`` (an
+    :class:`~bayes_tactile.io.files.OutputError` naming the file) instead of an HDF5 error with an
+    unflushed file left open (which crashed the interpreter at exit).
+    """
+    import io
+
+    tree = idata.to_datatree()
+    encoding = {
+        node.path: {
+            name: {"zlib": True}
+            for name, var in node.dataset.variables.items()
+            if var.dtype.kind in "biufcS"
+        }
+        for node in tree.subtree
+        if node.has_data
+    }
+    buf = io.BytesIO()
+    # Inside a Dask worker xarray would take a distributed lock named by the target,
+    # which an in-memory buffer cannot be; nothing here is a dask array, so the
+    # synchronous scheduler (a local lock) is exact.
+    with _synchronous_dask():
+        tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(buf.getbuffer())

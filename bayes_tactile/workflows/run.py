@@ -80,7 +80,6 @@ from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import (
     MARKER,
     OutputError,
-    atomic_path,
     atomic_write_json,
     atomic_write_text,
     check_output_directory,
@@ -91,7 +90,11 @@ from bayes_tactile.io.files import (
     safe_child,
     write_marker,
 )
-from bayes_tactile.rundir.posterior_file import build_inference_data, summarise
+from bayes_tactile.rundir.posterior_file import (
+    build_inference_data,
+    summarise,
+    write_posterior_file,
+)
 from bayes_tactile.rundir.read import load_run, resolved_config_hash, seal_summary
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
@@ -243,44 +246,6 @@ def _claim_run_directory(out_dir: Path) -> str:
     )
 
 
-def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
-    if "dask" not in sys.modules:
-        return contextlib.nullcontext()
-    import dask
-
-    return dask.config.set(scheduler="synchronous")
-
-
-def _write_netcdf(idata, path: Path) -> None:
-    """Write ``idata`` as netCDF4 (ArviZ's groups, zlib as ``InferenceData.to_netcdf``).
-
-    The file is built in memory and written with one plain write: HDF5 never writes
-    to the disk itself, so a full disk is an ordinary ``OSError`` (an
-    :class:`OutputError` naming the file) instead of an HDF5 error with an
-    unflushed file left open (which crashed the interpreter at exit).
-    """
-    import io
-
-    tree = idata.to_datatree()
-    encoding = {
-        node.path: {
-            name: {"zlib": True}
-            for name, var in node.dataset.variables.items()
-            if var.dtype.kind in "biufcS"
-        }
-        for node in tree.subtree
-        if node.has_data
-    }
-    buf = io.BytesIO()
-    # Inside a Dask worker xarray would take a distributed lock named by the target,
-    # which an in-memory buffer cannot be; nothing here is a dask array, so the
-    # synchronous scheduler (a local lock) is exact.
-    with _synchronous_dask():
-        tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(buf.getbuffer())
-
-
 def _check_startable(cfg: RunConfig, log_posterior: LogPosterior, prior: Any) -> None:
     """Refuse, before anything is written, a run the sampler could not start."""
     ndim = len(log_posterior.sampler_names)
@@ -319,6 +284,96 @@ def _undo(out_dir: Path, existed: bool, before: set[str], moved: Path | None) ->
     if not existed:
         with contextlib.suppress(OSError):
             out_dir.rmdir()
+
+
+def _inputs(cfg: RunConfig) -> tuple[Dataset, Any, LogPosterior]:
+    """Read and check the data and prior of a run, before its directory is touched.
+
+    Returns the dataset, the prior and the log-posterior; raises the ValueError of
+    the first input refused (data against the design, prior, a run that cannot start).
+    """
+    dataset = load_dataset(cfg.dataset)
+    check_against_design(dataset, cfg.design)
+    prior = load_prior(cfg.prior)
+    log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    _check_startable(cfg, log_posterior, prior)
+    return dataset, prior, log_posterior
+
+
+def _lock(stack: contextlib.ExitStack, out_dir: Path, existed: bool) -> None:
+    """Hold the run directory's lock for ``stack``; a folder made only for it is removed."""
+    try:
+        stack.enter_context(directory_lock(out_dir))
+    except OutputError:
+        if not existed:
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
+        raise
+
+
+def _take_over(out_dir: Path, state: str, force: bool, note: Callable[[str], None]) -> None:
+    """Mark the locked run directory, clear dead temporaries, refuse a finished run.
+
+    ``state`` is :func:`_claim_run_directory`'s. A finished result is moved aside
+    (``force``) by the caller, which undoes the move if the run fails early.
+
+    Raises
+    ------
+    ResultExistsError
+        A finished result exists and ``force`` is false.
+    """
+    if state != "ours":
+        mark_run_directory(out_dir)
+    if state == "unmarked":
+        note(
+            f"{out_dir}: a run directory of bayes_tactile 0.2.0 (recognised by its "
+            "config.json); marked it as a run directory"
+        )
+    remove_stale_temporaries(out_dir, [*RUN_FILES, MARKER])
+    if (out_dir / "summary.json").exists() and not force:
+        raise ResultExistsError(
+            f"{out_dir}: holds a finished run (summary.json); pass --force to move it to "
+            "replaced-<time>/ and run again"
+        )
+
+
+def _resume_point(
+    out_dir: Path,
+    cfg: RunConfig,
+    dataset: Dataset,
+    prior: Any,
+    log_posterior: LogPosterior,
+    fingerprint: str,
+    note: Callable[[str], None],
+) -> int:
+    """Find the checkpoint to resume from, then write config.json and config.toml.
+
+    Returns the steps per ensemble of a trusted checkpoint (0: start clean); a
+    checkpoint resumed from is kept as ``chain.h5.prev`` until the run finishes.
+    """
+    resume_from = recover_checkpoint(
+        out_dir,
+        log_posterior,
+        cfg.sampler,
+        fingerprint,
+        note,
+        configuration=("config.json", "config.toml"),
+    )
+    resolved = cfg.to_dict()
+    resolved.update(
+        {
+            "config_hash": cfg.config_hash(),
+            "data_sha256": dataset.sha256,
+            "prior_sha256": prior.sha256,
+        }
+    )
+    atomic_write_json(out_dir / "config.json", resolved)
+    if Path(cfg.source).is_file():
+        atomic_write_text(out_dir / "config.toml", Path(cfg.source).read_text(encoding="utf-8"))
+    if resume_from:
+        keep_previous(out_dir)
+        note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
+    return resume_from
 
 
 def run(
@@ -370,11 +425,7 @@ def run(
     """
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     out_dir = run_directory(cfg, out)
-    dataset = load_dataset(cfg.dataset)
-    check_against_design(dataset, cfg.design)
-    prior = load_prior(cfg.prior)
-    log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
-    _check_startable(cfg, log_posterior, prior)
+    dataset, prior, log_posterior = _inputs(cfg)
     fingerprint = _fingerprint(cfg, dataset, prior)
     messages: list[str] = []
     show_progress = cfg.sampler.progress if progress is None else progress
@@ -389,57 +440,15 @@ def run(
     before = set(os.listdir(out_dir)) if existed else set()
     checkpoint = out_dir / CHECKPOINT
     with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(directory_lock(out_dir))
-        except OutputError:
-            if not existed:
-                with contextlib.suppress(OSError):
-                    out_dir.rmdir()
-            raise
+        _lock(stack, out_dir, existed)
         moved = None
         try:
-            if state != "ours":
-                mark_run_directory(out_dir)
-            if state == "unmarked":
-                note(
-                    f"{out_dir}: a run directory of bayes_tactile 0.2.0 (recognised by its "
-                    "config.json); marked it as a run directory"
-                )
-            remove_stale_temporaries(out_dir, [*RUN_FILES, MARKER])
-            if (out_dir / "summary.json").exists() and not force:
-                raise ResultExistsError(
-                    f"{out_dir}: holds a finished run (summary.json); pass --force to move it to "
-                    "replaced-<time>/ and run again"
-                )
+            _take_over(out_dir, state, force, note)
             if force:
                 moved = move_aside(out_dir, RUN_FILES)
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
-            resume_from = recover_checkpoint(
-                out_dir,
-                log_posterior,
-                cfg.sampler,
-                fingerprint,
-                note,
-                configuration=("config.json", "config.toml"),
-            )
-            resolved = cfg.to_dict()
-            resolved.update(
-                {
-                    "config_hash": cfg.config_hash(),
-                    "data_sha256": dataset.sha256,
-                    "prior_sha256": prior.sha256,
-                }
-            )
-            atomic_write_json(out_dir / "config.json", resolved)
-            if Path(cfg.source).is_file():
-                atomic_write_text(
-                    out_dir / "config.toml", Path(cfg.source).read_text(encoding="utf-8")
-                )
-            if resume_from:
-                keep_previous(out_dir)
-                note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
-
+            _resume_point(out_dir, cfg, dataset, prior, log_posterior, fingerprint, note)
             # "This is what I understood", once every check has passed (issue 13); shown,
             # not kept among the run's messages (a report rebuilds it with understood()).
             if on_message is not None:
@@ -557,7 +566,7 @@ def _finish(
         "again to write the results (nothing is sampled again)"
     )
     try:
-        _write_netcdf(idata, out_dir / "posterior.nc")
+        write_posterior_file(idata, out_dir / "posterior.nc")
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
     summary = summarise(idata, result, log_posterior, burn=burn, thin=thin)
