@@ -1,11 +1,11 @@
-# Two commands: `make run` and `make test`. Each builds .venv from the pinned
+# Two commands: `make run` and `make test` (and `make docs`, the documentation site). Each builds .venv from the pinned
 # requirements.lock on first use, installs the package into it, then does its job.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast bench lint clean-venv fit
+.PHONY: run test test-fast bench lint clean-venv fit docs
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -37,6 +37,14 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_tactile tests benchmarks
 	$(BIN)/ruff format --check bayes_tactile tests benchmarks
+
+# The documentation site (docs/_build/html/index.html), offline: warnings are errors,
+# the tutorial scripts run during the build (a failing one fails it), then every
+# internal link and anchor of the built HTML is checked without the network.
+docs: $(STAMP)
+	rm -rf docs/_build/html docs/reference/cli docs/tutorial
+	MPLBACKEND=Agg $(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	$(BIN)/python docs/check_links.py docs/_build/html
 
 clean-venv:
 	rm -rf $(VENV)

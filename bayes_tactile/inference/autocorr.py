@@ -6,7 +6,7 @@ summed to ``tau(M) = 1 + 2 sum_{t=1}^{M} rho(t)`` with the window ``M`` the firs
 lag where ``M >= c tau(M)`` (c = 5). emcee computes one FFT per walker and
 parameter in a Python loop and transforms back per walker. Here one real FFT
 covers every walker, parameter and ensemble, and the walker average is taken in
-the frequency domain: the inverse transform is linear, so
+the frequency domain: the inverse transform is linear, so::
 
     mean_w acov_w(t) / acov_w(0) = IFFT( sum_w |F_w|^2 / acov_w(0) )(t) / W,
 

@@ -15,7 +15,7 @@ Sign conventions
   (docs/paper.md §4): the gap widens and the electrode thins under load.
 
 Errata relied on (docs/paper.md)
----------------------------
+--------------------------------
 * Eq. 13 has the wrong sign; the physical reading
   ``t_e = g(S_b + T_e) - g(S_b)`` is used (point 2).
 * In eq. 7, ``mu`` means ``mu0`` (point 11).

@@ -1,0 +1,149 @@
+"""
+Calibrate the paper's sensor, predict a force, plot the curve
+==============================================================
+
+From nothing to a calibrated sensor in a few seconds: the paper's Table 1 (five
+depths, a force and a capacitance change at each), its 20 um sensor, the default
+likelihood (Student-t forces, Gaussian capacitance) and weakly-informative priors.
+The sampler settings are reduced so that the page builds quickly (2 ensembles of
+16 walkers, a low step cap); ``runs/paper-table1.toml`` is the full configuration
+(4 ensembles of 32 walkers), and ``make run`` runs it with its report.
+
+This script is executed at every build of the documentation: what it prints and
+plots below is what the current code does.
+"""
+
+# %%
+# A run file
+# ----------
+# A run is described by one TOML file. It names the data (a shipped dataset or a
+# CSV path), the sensor (a sensor file) and the prior, and chooses the likelihood
+# and the sampler settings. Paths are relative to the run file; here the run file
+# is written into a temporary folder, so the sensor file is given as an absolute
+# path.
+
+import tempfile
+from pathlib import Path
+
+import bayes_tactile
+
+repo = Path(bayes_tactile.__file__).resolve().parent.parent
+work = Path(tempfile.mkdtemp(prefix="bayes-tactile-tutorial-"))
+run_file = work / "tutorial.toml"
+run_file.write_text(
+    f"""
+name = "tutorial"
+
+[data]
+dataset = "paper-table1"
+
+[sensor]
+file = "{(repo / "sensors" / "paper-20um.toml").as_posix()}"
+
+[prior]
+file = "weakly-informative"
+
+[likelihood.F]
+family = "student_t"
+nu = 4
+
+[likelihood.dC]
+family = "normal"
+
+[sampler]
+ensembles = 2
+walkers = 16
+chunk = 500
+max_steps = 20000
+seed = 1430
+progress = false
+"""
+)
+
+# %%
+# The baseline: the paper's least squares
+# ---------------------------------------
+# ``bayes-tactile fit`` (here :func:`bayes_tactile.fit_baseline`) is the paper's
+# deterministic method: linear least squares of eq. 10 for ``mu0`` and non-linear
+# least squares of eq. 12 for ``q*eps_r`` and ``gamma``.
+
+data = bayes_tactile.load_dataset("paper-table1")
+baseline = bayes_tactile.fit_baseline(data, bayes_tactile.PAPER)
+print(f"mu0 = {baseline.mu0_Pa / 1e3:.1f} +- {baseline.mu0_Pa_se / 1e3:.1f} kPa")
+print(f"q = {baseline.q:.4f} +- {baseline.q_se:.4f}, gamma = {baseline.gamma:.4f} +- {baseline.gamma_se:.4f}")
+
+# %%
+# The Bayesian calibration
+# ------------------------
+# :func:`bayes_tactile.workflows.run.run` is what ``bayes-tactile run`` calls. It
+# prints what it understood, samples until converged (or the step cap) and writes
+# the run directory: ``chain.h5``, ``posterior.nc``, ``summary.json``,
+# ``config.json``.
+
+from bayes_tactile.workflows.run import run  # noqa: E402
+
+outcome = run(run_file, on_message=print)
+run_dir = work / "tutorial"
+print(sorted(p.name for p in run_dir.iterdir()))
+
+# %%
+# The summary: each parameter's posterior mean, sd and 90% interval, with R-hat
+# across the independent ensembles and the ensemble ESS.
+
+import json  # noqa: E402
+
+summary = json.loads((run_dir / "summary.json").read_text())
+print("status:", summary["status"])
+for name in ("mu0", "q", "gamma", "sigma_F", "sigma_dC"):
+    s = summary["parameters"][name]
+    print(
+        f"{name:9s} mean {s['mean']:.4g}  sd {s['sd']:.3g}  "
+        f"90% [{s['q05']:.4g}, {s['q95']:.4g}]  R-hat {s['r_hat']:.3f}  "
+        f"bulk ESS {s['ess_bulk']:.0f}"
+    )
+
+# %%
+# A prediction: the force behind a reading
+# ----------------------------------------
+# ``bayes-tactile predict RUN_DIR --dC 3`` (here
+# :func:`bayes_tactile.predict.readout.force_from_capacitance`): the force behind a
+# capacitance decrease of 3 fF, with its 90% predictive interval (parameter and
+# measurement noise).
+
+from bayes_tactile.predict.readout import force_from_capacitance  # noqa: E402
+from bayes_tactile.workflows.rundir import load_run  # noqa: E402
+
+calibrated = load_run(run_dir)
+prediction = force_from_capacitance(calibrated, 3.0, unit="fF")
+print(
+    f"C0 - C = 3 fF -> F = {prediction.median:.3f} N "
+    f"(90%: {prediction.lower:.3f} to {prediction.upper:.3f} N)"
+)
+
+# %%
+# A figure: the calibration curve with its uncertainty
+# ----------------------------------------------------
+# The posterior draws through the model (:func:`bayes_tactile.predict.core.curves`):
+# each draw gives a force-capacitance curve; the band is the 5-95% range of the
+# mean curve across draws, the points are Table 1.
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bayes_tactile import predict  # noqa: E402
+
+draws = calibrated.draws(max_draws=400)
+U = predict.default_U_grid(calibrated.design)
+F, dC = predict.curves(draws, calibrated.design, U)
+F_grid = np.linspace(0.2, 4.5, 200)
+dC_on_F = predict.interpolate_to_force(F, dC, F_grid)
+lo, mid, hi = np.nanquantile(-dC_on_F * 1e15, [0.05, 0.5, 0.95], axis=0)
+
+fig, ax = plt.subplots(figsize=(6, 4))
+ax.fill_between(F_grid, lo, hi, alpha=0.3, label="90% band of the mean curve")
+ax.plot(F_grid, mid, label="posterior median")
+ax.plot(data.F, -data.dC * 1e15, "ko", label="Table 1")
+ax.set_xlabel("force F [N]")
+ax.set_ylabel("capacitance decrease C0 - C [fF]")
+ax.legend()
+fig.tight_layout()
