@@ -38,12 +38,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check bayes_tactile tests benchmarks
 	$(BIN)/ruff format --check bayes_tactile tests benchmarks
 
-# The documentation site (docs/_build/html/index.html), offline: warnings are errors,
+# The documentation site (docs/_build/html/index.html), offline: warnings are errors
+# and every cross-reference must resolve (-n),
 # the tutorial scripts run during the build (a failing one fails it), then every
 # internal link and anchor of the built HTML is checked without the network.
 docs: $(STAMP)
 	rm -rf docs/_build/html docs/reference/cli docs/tutorial
-	MPLBACKEND=Agg $(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	MPLBACKEND=Agg $(BIN)/sphinx-build -n -W --keep-going -q -b html docs docs/_build/html
 	$(BIN)/python docs/check_links.py docs/_build/html
 
 clean-venv:

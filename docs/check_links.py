@@ -33,11 +33,17 @@ class _Page(HTMLParser):
                 continue
             if key in ("id", "name") and (key == "id" or tag == "a"):
                 self.ids.add(value)
-            elif key == "href" and tag in ("a", "link") or key == "src" and tag in (
-                "img",
-                "script",
-                "iframe",
-                "source",
+            elif (
+                key == "href"
+                and tag in ("a", "link")
+                or key == "src"
+                and tag
+                in (
+                    "img",
+                    "script",
+                    "iframe",
+                    "source",
+                )
             ):
                 self.links.append((value, self.getpos()[0]))
 

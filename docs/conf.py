@@ -32,6 +32,7 @@ extensions = [
     "numpydoc",
     "sphinx_gallery.gen_gallery",
     "cli_reference",
+    "reexports",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
@@ -40,13 +41,31 @@ root_doc = "index"
 exclude_patterns = ["_build", "examples"]
 suppress_warnings: list[str] = []
 
+# Every Python cross-reference must resolve (``make docs`` runs with -n -W): a renamed
+# function breaks the build. The build is offline, so there is no intersphinx; names
+# of other projects are written as links to them but cannot resolve, and only those
+# namespaces are exempt.
+nitpicky = True
+nitpick_ignore_regex = [
+    (
+        r"py:.*",
+        r"(abc|tomllib|concurrent|os|pathlib|argparse|dataclasses|numpy|scipy"
+        r"|emcee|arviz|h5py|xarray|dask|distributed|matplotlib|corner)(\..*)?",
+    ),
+]
+
 # MyST: heading anchors so that pages can link to a section (page.md#section).
 myst_enable_extensions = ["colon_fence", "deflist", "dollarmath"]
 myst_heading_anchors = 3
 
 # API from the docstrings (numpydoc format). Members are documented where they live;
 # class members are listed by autodoc, not by numpydoc's autosummary tables.
-autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_default_options = {
+    "members": True,
+    "undoc-members": False,
+    "show-inheritance": False,
+    "special-members": "__call__",
+}
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"  # numpydoc's Parameters sections carry types and units
 numpydoc_show_class_members = False

@@ -387,7 +387,7 @@ def capacitance_from_force(
     Raises
     ------
     ValueError
-        Unknown unit, or a force that fewer than :data:`MIN_REACHING` of the draws
+        Unknown unit, or a force that fewer than ``MIN_REACHING`` (99 %) of the draws
         can produce within ``0 < U <= U_max`` (the force does not vanish as U -> 0,
         eq. 7).
     """

@@ -1,6 +1,7 @@
+# ruff: noqa: D205, D400 - sphinx-gallery reads the title and its underline from the docstring
 """
-Calibrate the paper's sensor, predict a force, plot the curve
-==============================================================
+Calibrate the paper's sensor: report, prediction, design comparison
+====================================================================
 
 From nothing to a calibrated sensor in a few seconds: the paper's Table 1 (five
 depths, a force and a capacitance change at each), its 20 um sensor, the default
@@ -30,7 +31,7 @@ import bayes_tactile
 repo = Path(bayes_tactile.__file__).resolve().parent.parent
 work = Path(tempfile.mkdtemp(prefix="bayes-tactile-tutorial-"))
 run_file = work / "tutorial.toml"
-run_file.write_text(
+_ = run_file.write_text(
     f"""
 name = "tutorial"
 
@@ -63,14 +64,16 @@ progress = false
 # %%
 # The baseline: the paper's least squares
 # ---------------------------------------
-# ``bayes-tactile fit`` (here :func:`bayes_tactile.fit_baseline`) is the paper's
+# ``bayes-tactile fit`` (here :func:`bayes_tactile.inference.baseline.fit_baseline`, importable as
+# ``bayes_tactile.fit_baseline``) is the paper's
 # deterministic method: linear least squares of eq. 10 for ``mu0`` and non-linear
 # least squares of eq. 12 for ``q*eps_r`` and ``gamma``.
 
 data = bayes_tactile.load_dataset("paper-table1")
 baseline = bayes_tactile.fit_baseline(data, bayes_tactile.PAPER)
 print(f"mu0 = {baseline.mu0_Pa / 1e3:.1f} +- {baseline.mu0_Pa_se / 1e3:.1f} kPa")
-print(f"q = {baseline.q:.4f} +- {baseline.q_se:.4f}, gamma = {baseline.gamma:.4f} +- {baseline.gamma_se:.4f}")
+print(f"q = {baseline.q:.4f} +- {baseline.q_se:.4f}")
+print(f"gamma = {baseline.gamma:.4f} +- {baseline.gamma_se:.4f}")
 
 # %%
 # The Bayesian calibration
@@ -147,3 +150,69 @@ ax.set_xlabel("force F [N]")
 ax.set_ylabel("capacitance decrease C0 - C [fF]")
 ax.legend()
 fig.tight_layout()
+
+# %%
+# The report
+# ----------
+# ``bayes-tactile report RUN_DIR --out DIR`` (here
+# :func:`bayes_tactile.reporting.report.build_report`) writes a self-contained HTML
+# page with the headline numbers, the curves, the posterior, what the data determine,
+# the sampler's checks and whether the model fits (see the how-to on reading the
+# diagnostics). Fewer draws for the bands keep this page quick.
+
+from bayes_tactile.reporting.report import build_report  # noqa: E402
+
+index = build_report(run_dir, work / "report", max_draws=400)
+written = sorted(p.name for p in index.parent.iterdir())
+print(f"{index.name} and {len(written) - 1} figures and tables, e.g. {written[:4]}")
+
+# %%
+# A design comparison
+# -------------------
+# Which electrode gap should the next sensor have? ``bayes-tactile compare FILE``
+# (here :func:`bayes_tactile.workflows.compare.core.compare`) propagates the
+# posterior through candidate designs. In ``transfer`` mode q and gamma are carried
+# over from the calibrated 20 um sensor: an assumption the output flags.
+
+from bayes_tactile.workflows.compare.core import compare  # noqa: E402
+
+compare_file = work / "gaps.toml"
+compare_file.write_text(
+    """
+name = "gaps"
+mode = "transfer"
+
+[calibration]
+run = "tutorial"
+
+[metrics]
+low_force = 0.5
+force_range = [0.5, 4.0]
+sensitivity_fraction = 0.5
+force_at = 2.0
+capacitance_noise = 0.05
+
+[[designs]]
+label = "D_e = 20 um"
+units = "um"
+D_e = 20
+
+[[designs]]
+label = "D_e = 50 um"
+units = "um"
+D_e = 50
+"""
+)
+result = compare(compare_file)
+for label, m in result.metrics.items():
+    lo, mid, hi = np.quantile(m.sensitivity_low * 1e15, [0.05, 0.5, 0.95])
+    print(f"{label}: sensitivity at 0.5 N {mid:.3f} fF/N (90%: {lo:.3f} to {hi:.3f})")
+for message in result.messages:
+    print("note:", message)
+
+# %%
+# The temporary folder is removed; a real run lives beside its run file.
+
+import shutil  # noqa: E402
+
+shutil.rmtree(work)

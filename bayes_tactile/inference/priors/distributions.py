@@ -2,7 +2,7 @@
 
 Every family is a frozen dataclass in SI units with a single log density,
 :meth:`Distribution.log_density`, a static function vectorised over an array of
-values (and over arrays of its constants). The per-draw API (:meth:`logpdf`) and
+values (and over arrays of its constants). The per-draw API (:meth:`Distribution.logpdf`) and
 the compiled column evaluator of :mod:`bayes_tactile.inference.priors.compiled` both
 call it, so they agree bit for bit. Nothing here evaluates text from a file: a prior
 file can name only the families of :data:`DISTRIBUTIONS`.

@@ -280,7 +280,7 @@ def write_checkpoint(
 ) -> None:
     """Write (or extend) the checkpoint ``path`` atomically.
 
-    The new file is built in memory (:func:`_image`, the previous checkpoint plus the
+    The new file is built in memory (``_image``, the previous checkpoint plus the
     steps of ``chains`` beyond it) and written by :func:`~bayes_tactile.io.files.atomic_path`:
     a kill or a failed write leaves the previous checkpoint, and HDF5 never holds
     a file on disk open for writing.

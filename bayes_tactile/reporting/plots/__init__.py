@@ -1,7 +1,8 @@
 """Figures of bayes_tactile: one style, functions that take ``ax=``/``fig=`` and return the Figure.
 
-No function here writes a file except :func:`save_figure` (module :mod:`.io`), which
-writes PNG and PDF atomically. Figures are :class:`matplotlib.figure.Figure` objects
+No function here writes a file except
+:func:`~bayes_tactile.reporting.plots.io.save_figure`, which writes PNG and PDF
+atomically. Figures are :class:`matplotlib.figure.Figure` objects
 made without pyplot, so no global figure state is touched.
 """
 
