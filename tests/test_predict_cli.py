@@ -9,8 +9,8 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.predict import core as predict
-from bayes_tactile.predict import readout as calibration
-from bayes_tactile.workflows.rundir import load_run
+from bayes_tactile.rundir import readout as calibration
+from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
 
@@ -143,6 +143,6 @@ def test_reading_to_si_sign_convention():
     with pytest.raises(ValueError, match="increase"):
         calibration.reading_to_si(3.0, signed=True)
     with pytest.raises(ValueError, match="allowed"):
-        calibration.reading_to_si(3.0, "nF")
+        calibration.reading_to_si(3.0, "kF")
     with pytest.raises(ValueError, match="finite"):
         calibration.reading_to_si(float("nan"))

@@ -113,9 +113,12 @@ def _already_finished(member: Member, summary: Mapping[str, Any], started: str, 
 
 def _run_in_directory(task: MemberTask) -> tuple[str, str]:
     """Write the member's files and run it; return (status, message)."""
-    from bayes_tactile.workflows.run import run
+    from bayes_tactile.workflows.run import mark_run_directory, run
 
     member, directory = task.member, task.member.directory
+    # The campaign made this run directory and puts the member's files in it: mark it
+    # as a run directory first, or run() refuses a folder holding files not its own.
+    mark_run_directory(directory)
     for name, data in member.files:
         target = safe_child(directory, name)
         if not target.is_file() or target.read_bytes() != data:
