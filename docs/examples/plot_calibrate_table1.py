@@ -87,7 +87,7 @@ from bayes_tactile.workflows.run import run  # noqa: E402
 
 outcome = run(run_file, on_message=print)
 run_dir = work / "tutorial"
-print(sorted(p.name for p in run_dir.iterdir()))
+print(sorted(p.name for p in run_dir.iterdir() if not p.name.startswith(".")))
 
 # %%
 # The summary: each parameter's posterior mean, sd and 90% interval, with R-hat
@@ -109,12 +109,12 @@ for name in ("mu0", "q", "gamma", "sigma_F", "sigma_dC"):
 # A prediction: the force behind a reading
 # ----------------------------------------
 # ``bayes-tactile predict RUN_DIR --dC 3`` (here
-# :func:`bayes_tactile.predict.readout.force_from_capacitance`): the force behind a
+# :func:`bayes_tactile.rundir.readout.force_from_capacitance`): the force behind a
 # capacitance decrease of 3 fF, with its 90% predictive interval (parameter and
 # measurement noise).
 
-from bayes_tactile.predict.readout import force_from_capacitance  # noqa: E402
-from bayes_tactile.workflows.rundir import load_run  # noqa: E402
+from bayes_tactile.rundir import load_run  # noqa: E402
+from bayes_tactile.rundir.readout import force_from_capacitance  # noqa: E402
 
 calibrated = load_run(run_dir)
 prediction = force_from_capacitance(calibrated, 3.0, unit="fF")
@@ -154,17 +154,16 @@ fig.tight_layout()
 # %%
 # The report
 # ----------
-# ``bayes-tactile report RUN_DIR --out DIR`` (here
+# ``bayes-tactile report RUN_DIR --out DIR`` (the function
 # :func:`bayes_tactile.reporting.report.build_report`) writes a self-contained HTML
-# page with the headline numbers, the curves, the posterior, what the data determine,
-# the sampler's checks and whether the model fits (see the how-to on reading the
-# diagnostics). Fewer draws for the bands keep this page quick.
-
-from bayes_tactile.reporting.report import build_report  # noqa: E402
-
-index = build_report(run_dir, work / "report", max_draws=400)
-written = sorted(p.name for p in index.parent.iterdir())
-print(f"{index.name} and {len(written) - 1} figures and tables, e.g. {written[:4]}")
+# page with the headline numbers, the curves, the posterior, what the data
+# determine, the sampler's checks and whether the model fits; the how-to guide on
+# reading the diagnostics walks through it. It is not run here: its figures and
+# LOO take longer than the whole calibration.
+#
+# .. code-block:: sh
+#
+#     bayes-tactile report runs/paper-table1 --out reports/paper-table1
 
 # %%
 # A design comparison
