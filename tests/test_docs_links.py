@@ -50,3 +50,34 @@ def test_main_exits_1_on_a_broken_link_and_0_on_none(tmp_path, capsys):
     (tmp_path / "index.html").write_text('<a href="nope.html">x</a>')
     assert module.main([str(tmp_path)]) == 1
     assert "nope.html" in capsys.readouterr().err
+
+
+def test_every_module_is_in_the_api_reference():
+    """A new module of the library layers cannot be left out of docs/reference/api/.
+
+    The command line is documented from its parser (docs/reference/cli), the report's
+    sections and figures through the report; the package face and the two import-path
+    modules on the API index page; ``data.datasets`` holds files, not code.
+    """
+    import re
+
+    import bayes_tactile
+
+    root = Path(bayes_tactile.__file__).parent
+    pages = Path(__file__).resolve().parents[1] / "docs" / "reference" / "api"
+    documented = set()
+    for page in pages.glob("*.md"):
+        documented |= set(re.findall(r"automodule:: ([\w.]+)", page.read_text(encoding="utf-8")))
+    modules = set()
+    for path in root.rglob("*.py"):
+        parts = path.relative_to(root.parent).with_suffix("").parts
+        if parts[-1] == "__main__":
+            continue
+        modules.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    library = ("physics", "data", "inference", "predict", "rundir", "workflows", "io")
+    missing = sorted(
+        m
+        for m in modules - documented
+        if m.count(".") >= 1 and m.split(".")[1] in library and m != "bayes_tactile.data.datasets"
+    )
+    assert missing == []

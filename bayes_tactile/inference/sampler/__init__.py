@@ -2,7 +2,7 @@
 
 * :mod:`.driver`: :func:`run_ensembles` (the MAP start or the resume, then the run),
   :func:`burn_and_thin`;
-* :mod:`.lockstep`: the ensembles in lockstep: chain storage, the convergence checks,
+* :mod:`bayes_tactile.inference.sampler.lockstep`: the ensembles in lockstep: chain storage, the convergence checks,
   the pipelined loop of blocks and checkpoints;
 * :mod:`.moves`: emcee's moves and sample loop reproduced draw for draw, for emcee
   3.1.6 only (:func:`~.moves.check_emcee_version`);

@@ -36,8 +36,9 @@ What transfers between designs, named in every output:
 * ``joint``: one fit over the designs' data with shared C1, C2 and design-specific
   q, gamma (optionally partially pooled), :mod:`bayes_tactile.inference.multi_design`.
 
-The file is read by :mod:`.config`, the draws and metrics computed by :mod:`.compute`,
-the tables, figures and page written by :mod:`.report`; this module runs the three
+The file is read by :mod:`bayes_tactile.workflows.compare.config`, the draws and
+metrics computed by :mod:`bayes_tactile.workflows.compare.compute`, the tables, figures
+and page written by :mod:`bayes_tactile.workflows.compare.report`; this module runs the three
 in order (outputs depend on the computation, never the other way) and prints what it
 understood before the computation starts.
 """
