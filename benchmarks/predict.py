@@ -1,0 +1,126 @@
+"""i. Batch predictions: the force behind 1,000 readings, against the grid method.
+
+On a calibrated run of runs/paper-table1.toml (``runs/paper-table1/`` if present,
+else fitted first in a temporary folder, untimed):
+
+* ``load_run`` of the run directory;
+* ``bayes_tactile.rundir.readout.forces_from_capacitances`` of 1,000 readings on
+  the loaded run (``bayes_tactile.predict.batch.ForceReadout`` inside; its set-up
+  timed alone too). Target: < 2 s;
+* the grid method, ``bayes_tactile.predict.core.predict_force_from_dC`` (what
+  ``force_from_capacitance`` and a per-reading loop use), on a few of the same
+  readings: its time per reading, the time it would take for the 1,000, and the
+  ratio; the medians of both methods at those readings, as a check that they agree;
+* one reading from a fresh process, ``bayes-tactile predict RUN_DIR --dC 3``
+  (start-up, imports, loading the run). Target: < 3 s.
+"""
+
+from __future__ import annotations
+
+import collections
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import calibrated_run, spread, stopwatch, time_call
+
+#: Readings of the batch, and their range: C0 - C in fF, inside the 1.4-4.7 fF of
+#: Table 1's data, so every reading is within the calibrated depths.
+READINGS = 1000
+LOW_FF, HIGH_FF = 1.5, 4.5
+#: Readings the grid method is timed on (about a second each at 6,500 draws).
+GRID_READINGS = 3
+#: Targets, seconds.
+BATCH_TARGET_S = 2.0
+COLD_TARGET_S = 3.0
+
+
+def _grid_method(run: Any, values: list[float], repeats: int) -> dict[str, Any]:
+    """Seconds per reading of ``predict_force_from_dC``, and its medians (N) at ``values``."""
+    from bayes_tactile.predict.core import predict_force_from_dC
+    from bayes_tactile.rundir.readout import reading_to_si
+
+    draws = run.draws()
+    medians: list[float] = []
+
+    def grid() -> None:
+        medians.clear()
+        rng = np.random.default_rng(1)
+        for value in values:
+            p = predict_force_from_dC(draws, run.design, reading_to_si(value), rng, run.likelihood)
+            medians.append(p.median)
+
+    per_reading = [t / len(values) for t in time_call(grid, number=1, repeats=repeats)]
+    return {"per_reading_s": per_reading, "medians": list(medians)}
+
+
+def _cold(run_dir: Path, repeats: int) -> list[float]:
+    """Wall seconds of ``bayes-tactile predict RUN_DIR --dC 3`` in a fresh interpreter."""
+    command = [sys.executable, "-m", "bayes_tactile.cli", "predict", str(run_dir), "--dC", "3"]
+    walls = []
+    for _ in range(repeats):
+        with stopwatch() as t:
+            done = subprocess.run(command, check=True, capture_output=True, text=True)
+        assert done.stdout.strip(), done.stderr
+        walls.append(t["wall"])
+    return walls
+
+
+def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
+    """The batch read-out against the grid method, in the same run; see the module docstring."""
+    from bayes_tactile.predict.batch import ForceReadout
+    from bayes_tactile.rundir.read import load_run
+    from bayes_tactile.rundir.readout import forces_from_capacitances
+
+    with tempfile.TemporaryDirectory() as d:
+        run_dir, fit_s = calibrated_run(Path(d))
+        load_s = time_call(lambda: load_run(run_dir), number=1, repeats=repeats)
+        run = load_run(run_dir)
+        draws = run.draws()
+        values = [float(v) for v in np.linspace(LOW_FF, HIGH_FF, READINGS)]
+
+        def batch() -> list[dict[str, Any]]:
+            return forces_from_capacitances(run, values)
+
+        def setup() -> ForceReadout:
+            return ForceReadout(draws, run.design, run.likelihood, np.random.default_rng(0))
+
+        rows = batch()
+        refused = [row for row in rows if row["status"] != "ok"]
+        assert not refused, refused[0]
+        batch_s = time_call(batch, number=1, repeats=repeats)
+        setup_s = time_call(setup, number=1, repeats=repeats)
+        # The grid method on readings spread over the same range (its cost hardly
+        # depends on the reading), medians compared with the batch's at the same values.
+        picks = np.linspace(0, READINGS - 1, GRID_READINGS).round().astype(int)
+        grid = _grid_method(run, [values[i] for i in picks], repeats)
+        batch_medians = np.array([rows[i]["median"] for i in picks])
+        grid_medians = np.array(grid["medians"])
+        ratio = [READINGS * g / b for g, b in zip(grid["per_reading_s"], batch_s, strict=True)]
+        out: dict[str, Any] = {
+            "posterior": str(run_dir) if fit_s is None else "fitted for the benchmark",
+            "fit_s": fit_s,
+            "draws": int(next(iter(draws.values())).size),
+            "readings": READINGS,
+            "readings_fF": [LOW_FF, HIGH_FF],
+            "load_run_s": spread(load_s),
+            "batch_s": spread(batch_s),
+            "batch_target_s": BATCH_TARGET_S,
+            "force_readout_setup_s": spread(setup_s),
+            "batch_methods": dict(collections.Counter(row["method"] for row in rows)),
+            "grid_readings": GRID_READINGS,
+            "grid_per_reading_s": spread(grid["per_reading_s"]),
+            "grid_for_all_readings_s": spread([READINGS * g for g in grid["per_reading_s"]]),
+            "ratio_grid_over_batch": spread(ratio),
+            "median_max_rel_difference": float(
+                np.max(np.abs(batch_medians - grid_medians) / np.abs(grid_medians))
+            ),
+        }
+        if cold:
+            out["cold_command_s"] = spread(_cold(run_dir, repeats))
+            out["cold_target_s"] = COLD_TARGET_S
+    return out
