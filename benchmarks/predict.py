@@ -18,6 +18,7 @@ else fitted first in a temporary folder, untimed):
 from __future__ import annotations
 
 import collections
+import os
 import subprocess
 import sys
 import tempfile
@@ -27,6 +28,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import calibrated_run, spread, stopwatch, time_call
+
+Timings = tuple[list[float], list[float]]
 
 #: Readings of the batch, and their range: C0 - C in fF, inside the 1.4-4.7 fF of
 #: Table 1's data, so every reading is within the calibrated depths.
@@ -39,8 +42,22 @@ BATCH_TARGET_S = 2.0
 COLD_TARGET_S = 3.0
 
 
+def _timed(fn: Any, repeats: int) -> Timings:
+    """Wall and CPU seconds of each of ``repeats`` calls of ``fn`` (already warmed up).
+
+    On a shared machine the CPU time of this process is the steadier figure.
+    """
+    walls, cpus = [], []
+    for _ in range(repeats):
+        with stopwatch() as t:
+            fn()
+        walls.append(t["wall"])
+        cpus.append(t["cpu"])
+    return walls, cpus
+
+
 def _grid_method(run: Any, values: list[float], repeats: int) -> dict[str, Any]:
-    """Seconds per reading of ``predict_force_from_dC``, and its medians (N) at ``values``."""
+    """Wall and CPU seconds per reading of ``predict_force_from_dC``, its medians (N)."""
     from bayes_tactile.predict.core import predict_force_from_dC
     from bayes_tactile.rundir.readout import reading_to_si
 
@@ -54,20 +71,32 @@ def _grid_method(run: Any, values: list[float], repeats: int) -> dict[str, Any]:
             p = predict_force_from_dC(draws, run.design, reading_to_si(value), rng, run.likelihood)
             medians.append(p.median)
 
-    per_reading = [t / len(values) for t in time_call(grid, number=1, repeats=repeats)]
-    return {"per_reading_s": per_reading, "medians": list(medians)}
+    walls, cpus = _timed(grid, repeats)  # the batch before it did the imports
+    return {
+        "per_reading_s": [t / len(values) for t in walls],
+        "per_reading_cpu_s": [t / len(values) for t in cpus],
+        "medians": list(medians),
+    }
 
 
-def _cold(run_dir: Path, repeats: int) -> list[float]:
-    """Wall seconds of ``bayes-tactile predict RUN_DIR --dC 3`` in a fresh interpreter."""
+def _cold(run_dir: Path, repeats: int) -> Timings:
+    """Wall and CPU seconds of ``bayes-tactile predict RUN_DIR --dC 3`` in a fresh interpreter."""
     command = [sys.executable, "-m", "bayes_tactile.cli", "predict", str(run_dir), "--dC", "3"]
-    walls = []
+    walls, cpus = [], []
     for _ in range(repeats):
+        before = os.times()
         with stopwatch() as t:
             done = subprocess.run(command, check=True, capture_output=True, text=True)
+        after = os.times()
         assert done.stdout.strip(), done.stderr
         walls.append(t["wall"])
-    return walls
+        cpus.append(
+            after.children_user
+            - before.children_user
+            + after.children_system
+            - before.children_system
+        )
+    return walls, cpus
 
 
 def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
@@ -92,7 +121,7 @@ def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
         rows = batch()
         refused = [row for row in rows if row["status"] != "ok"]
         assert not refused, refused[0]
-        batch_s = time_call(batch, number=1, repeats=repeats)
+        batch_s, batch_cpu = _timed(batch, repeats)  # after the warm-up call above
         setup_s = time_call(setup, number=1, repeats=repeats)
         # The grid method on readings spread over the same range (its cost hardly
         # depends on the reading), medians compared with the batch's at the same values.
@@ -109,18 +138,28 @@ def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
             "readings_fF": [LOW_FF, HIGH_FF],
             "load_run_s": spread(load_s),
             "batch_s": spread(batch_s),
+            "batch_cpu_s": spread(batch_cpu),
             "batch_target_s": BATCH_TARGET_S,
             "force_readout_setup_s": spread(setup_s),
             "batch_methods": dict(collections.Counter(row["method"] for row in rows)),
             "grid_readings": GRID_READINGS,
             "grid_per_reading_s": spread(grid["per_reading_s"]),
+            "grid_per_reading_cpu_s": spread(grid["per_reading_cpu_s"]),
             "grid_for_all_readings_s": spread([READINGS * g for g in grid["per_reading_s"]]),
             "ratio_grid_over_batch": spread(ratio),
+            "ratio_grid_over_batch_cpu": spread(
+                [
+                    READINGS * g / b
+                    for g, b in zip(grid["per_reading_cpu_s"], batch_cpu, strict=True)
+                ]
+            ),
             "median_max_rel_difference": float(
                 np.max(np.abs(batch_medians - grid_medians) / np.abs(grid_medians))
             ),
         }
         if cold:
-            out["cold_command_s"] = spread(_cold(run_dir, repeats))
+            walls, cpus = _cold(run_dir, repeats)
+            out["cold_command_s"] = spread(walls)
+            out["cold_command_cpu_s"] = spread(cpus)
             out["cold_target_s"] = COLD_TARGET_S
     return out

@@ -195,6 +195,11 @@ def _against(s: dict[str, Any], target: float) -> str:
     return f"{fmt(s, ' s')} (target < {target:g} s: {verdict})"
 
 
+def _cpu(r: dict[str, Any], key: str) -> str:
+    """``, CPU <spread>`` when the section measured it (steadier on a loaded machine)."""
+    return f", CPU {fmt(r[key], ' s')}" if key in r else ""
+
+
 def _predict(r: dict[str, Any]) -> list[str]:
     lo, hi = r["readings_fF"]
     n, k = r["readings"], r["grid_readings"]
@@ -205,19 +210,27 @@ def _predict(r: dict[str, Any]) -> list[str]:
         _posterior_line(r) + f"; {r['draws']} draws",
         f"load_run: {fmt(r['load_run_s'], ' s')}",
         f"forces_from_capacitances, {n:,} readings on the loaded run: "
-        + _against(r["batch_s"], r["batch_target_s"]),
+        + _against(r["batch_s"], r["batch_target_s"])
+        + _cpu(r, "batch_cpu_s"),
         f"  of which ForceReadout set-up: {fmt(r['force_readout_setup_s'], ' s')}; "
         f"methods: {methods}",
         f"grid method (predict_force_from_dC), per reading over {k}: "
-        f"{fmt(r['grid_per_reading_s'], ' s')}; "
+        f"{fmt(r['grid_per_reading_s'], ' s')}{_cpu(r, 'grid_per_reading_cpu_s')}; "
         f"for {n:,}: {fmt(r['grid_for_all_readings_s'], ' s')}",
-        f"grid over batch: {fmt(r['ratio_grid_over_batch'], 'x')}; medians differ by at most "
+        f"grid over batch: {fmt(r['ratio_grid_over_batch'], 'x')}"
+        + (
+            f", CPU {fmt(r['ratio_grid_over_batch_cpu'], 'x')}"
+            if "ratio_grid_over_batch_cpu" in r
+            else ""
+        )
+        + f"; medians differ by at most "
         f"{r['median_max_rel_difference']:.2g} (relative) at those {k} readings",
     ]
     if "cold_command_s" in r:
         lines.append(
             "bayes-tactile predict RUN_DIR --dC 3, fresh process: "
             + _against(r["cold_command_s"], r["cold_target_s"])
+            + _cpu(r, "cold_command_cpu_s")
         )
     return lines + [""]
 
