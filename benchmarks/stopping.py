@@ -60,8 +60,12 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
     rows = []
     with tempfile.TemporaryDirectory() as d:
         configs = [("paper-table1", load_run_config(RUN_FILE))]
-        sbc = load_sbc_config(SBC_FILE, replicates=datasets, out=Path(d) / "sbc")
-        for r in plan_replicates(sbc):
+        # An SBC configuration needs at least one replicate: none planned for 0 datasets.
+        planned = []
+        if datasets:
+            sbc = load_sbc_config(SBC_FILE, replicates=datasets, out=Path(d) / "sbc")
+            planned = plan_replicates(sbc)
+        for r in planned:
             r.member.directory.mkdir(parents=True)
             for name, data in r.member.files:
                 (r.member.directory / name).write_bytes(data)
