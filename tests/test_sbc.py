@@ -326,3 +326,19 @@ def test_uniform_ranks_pass_only_from_the_minimum_number_of_replicates():
     piled = np.repeat([0, L], 10)
     few = uniformity_report({"C1": piled}, L, rng=np.random.default_rng(0), simulations=500)
     assert few["verdict"] == "miscalibrated" and few["parameters"]["C1"]["decision"] == "rejected"
+
+
+def test_a_run_file_with_a_relative_sensor_file_is_simulated_from_anywhere(tmp_path):
+    # The shipped runs/paper-table1.toml names its sensor as "../sensors/paper-20um.toml";
+    # the replicate run files are written elsewhere, so the path must be resolved
+    # against the run file's folder (it was looked for under the output folder).
+    from bayes_tactile.workflows.sbc.config import load_sbc_config
+
+    repo = Path(__file__).resolve().parents[1]
+    cfg = load_sbc_config(repo / "runs" / "sbc-default.toml", out=tmp_path / "out")
+    sensor = Path(cfg.run_document["sensor"]["file"])
+    assert sensor.is_absolute() and sensor == (repo / "sensors" / "paper-20um.toml").resolve()
+    assert (
+        cfg.run.sensor.design
+        == load_sbc_config(repo / "runs" / "sbc-default.toml").run.sensor.design
+    )

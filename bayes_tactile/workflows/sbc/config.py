@@ -127,8 +127,11 @@ def _run_under_test(
     for table, key, builtin in (
         ("data", "dataset", BUILTIN_DATASETS),
         ("prior", "file", SHIPPED_PRIORS),
+        ("sensor", "file", ()),
     ):
-        sub = dict(run_doc.get(table, {})) if isinstance(run_doc.get(table, {}), Mapping) else {}
+        if table not in run_doc:
+            continue  # an absent [sensor] stays absent (the run may have a [design])
+        sub = dict(run_doc[table]) if isinstance(run_doc[table], Mapping) else {}
         if isinstance(sub.get(key), str) and sub[key] not in builtin:
             sub[key] = str((run_base / sub[key]).resolve())
         run_doc[table] = sub
