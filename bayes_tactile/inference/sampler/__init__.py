@@ -2,8 +2,8 @@
 
 * :mod:`.driver`: :func:`run_ensembles` (the MAP start or the resume, then the run),
   :func:`burn_and_thin`;
-* :mod:`bayes_tactile.inference.sampler.lockstep`: the ensembles in lockstep: chain storage, the convergence checks,
-  the pipelined loop of blocks and checkpoints;
+* :mod:`bayes_tactile.inference.sampler.lockstep`: the ensembles in lockstep: chain
+  storage, the convergence checks, the pipelined loop of blocks and checkpoints;
 * :mod:`.moves`: emcee's moves and sample loop reproduced draw for draw, for emcee
   3.1.6 only (:func:`~.moves.check_emcee_version`);
 * :mod:`.checkpoint`: ``chain.h5``, written, read, verified and recovered;

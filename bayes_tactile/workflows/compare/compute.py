@@ -1,8 +1,8 @@
 """The computation of a design comparison: posterior draws per design, metrics, summary.
 
 Two steps, so that everything a user can get wrong is refused before anything runs:
-:func:`~bayes_tactile.workflows.compare.compute.read_inputs` reads and verifies what the comparison takes its posterior from
-(finished run directories through :func:`bayes_tactile.rundir.load_run`, or the
+:func:`~bayes_tactile.workflows.compare.compute.read_inputs` reads and verifies what
+the comparison takes its posterior from (finished run directories through :func:`bayes_tactile.rundir.load_run`, or the
 data, prior and likelihood of a joint fit); :func:`compute_comparison` draws,
 computes the metrics and summarises them. No files are written except the joint
 fit's checkpoint.
@@ -345,14 +345,16 @@ def compute_comparison(
     out_dir : Path, optional
         Where the joint fit keeps its checkpoint (needed in joint mode).
     inputs : ComparisonInputs, optional
-        From :func:`~bayes_tactile.workflows.compare.compute.read_inputs` (read here when not given).
+        From :func:`~bayes_tactile.workflows.compare.compute.read_inputs` (read here when
+        not given).
 
     Returns
     -------
     metrics : dict of str to DesignMetrics
     summary : dict
-        :func:`~bayes_tactile.workflows.compare.compute.summarise_metrics`, ``sweep`` (:func:`~bayes_tactile.workflows.compare.compute.sweep_summary`, with a sweep) and
-        ``provenance`` (the runs or the joint fit the draws come from).
+        :func:`~bayes_tactile.workflows.compare.compute.summarise_metrics`, ``sweep``
+        (:func:`~bayes_tactile.workflows.compare.compute.sweep_summary`, with a sweep)
+        and ``provenance`` (the runs or the joint fit the draws come from).
     messages : list of str
         Assumptions and warnings, for every output.
     per_design : dict of str to dict
