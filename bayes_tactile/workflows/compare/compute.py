@@ -3,7 +3,8 @@
 Two steps, so that everything a user can get wrong is refused before anything runs:
 :func:`~bayes_tactile.workflows.compare.compute.read_inputs` reads and verifies what
 the comparison takes its posterior from (finished run directories through
-:func:`bayes_tactile.rundir.load_run`, or the data, prior and likelihood of a joint fit); :func:`compute_comparison` draws,
+:func:`bayes_tactile.rundir.load_run`, or the data, prior and likelihood of a joint
+fit); :func:`compute_comparison` draws,
 computes the metrics and summarises them. No files are written except the joint
 fit's checkpoint.
 """
