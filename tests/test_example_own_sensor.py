@@ -13,7 +13,6 @@ import json
 import shutil
 from pathlib import Path
 
-import arviz as az
 import numpy as np
 import pytest
 from scipy import optimize
@@ -21,6 +20,7 @@ from scipy import optimize
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import load_sensor
+from bayes_tactile.rundir import load_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,8 +65,9 @@ def test_example_runs_reports_predicts_and_recovers_the_truth(tmp_path, capsys):
 
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     assert summary["converged"]
-    posterior = az.from_netcdf(run_dir / "posterior.nc").posterior
-    values = {name: posterior[name].values.ravel() for name in truth}
+    # Draws in SI (posterior.nc stores sigma_dC in fF, with its si_factor).
+    draws = load_run(run_dir).draws()
+    values = {name: np.asarray(draws[name]).ravel() for name in truth}
     # 99% central intervals: the data are one fixed draw, so each truth lies in its
     # 90% interval with probability 0.9; at 99% a chance miss among five parameters
     # has probability about 5%, and the check is deterministic for the fixed seed.

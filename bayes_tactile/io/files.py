@@ -62,6 +62,8 @@ __all__ = [
 _TMP_INFIX = ".tmp-"
 #: The marker file of a folder this package created for its results.
 MARKER = ".bayes_tactile.json"
+#: The lock file of a folder being written (:func:`directory_lock`).
+LOCK_NAME = ".lock"
 #: Largest marker file read (it holds a few short keys).
 _MARKER_MAX_BYTES = 4096
 #: Temporary names of bayes_tactile 0.2.0 that :func:`remove_stale_temporaries` still
@@ -196,7 +198,7 @@ def directory_lock(directory: str | Path) -> Iterator[Path]:
         raise OutputError(directory, in_the_way, "give a directory or a new path")
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        lock_path = directory / ".lock"
+        lock_path = directory / LOCK_NAME
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)  # minus the umask
     except OSError as err:
         note = "cannot create or lock this directory; nothing was written"
@@ -323,6 +325,14 @@ def write_marker(directory: str | Path, kind: str, **info: Any) -> Path:
     return path
 
 
+def _starting_entry(name: str) -> bool:
+    """The lock, or the marker's temporary: what a folder of ours holds while it starts."""
+    if name == LOCK_NAME:
+        return True
+    base, _, pid = name[1:].rpartition(_TMP_INFIX)
+    return name.startswith(".") and base == MARKER and pid.isdigit()
+
+
 def check_output_directory(
     directory: str | Path,
     kind: str,
@@ -370,8 +380,11 @@ def check_output_directory(
             "empty folder (nothing was written)"
         )
     try:
+        # A folder holding only the lock (and the marker being written) is one of ours
+        # being started by another process (it locks, then marks): not refused here,
+        # so that its lock gives the right message ("another process is writing").
         with os.scandir(directory) as entries:
-            empty = next(entries, None) is None
+            empty = all(_starting_entry(entry.name) for entry in entries)
     except OSError as err:
         raise OutputError(directory, err, "cannot list this folder; nothing was written") from err
     if empty:
