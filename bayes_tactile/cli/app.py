@@ -52,6 +52,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cli.predict",
     "cli.campaign",
     "cli.sbc",
+    "cli.plan",
 )
 
 

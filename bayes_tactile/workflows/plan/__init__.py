@@ -1,0 +1,1 @@
+"""Bayesian experimental design: which readings to take next (``bayes-tactile plan``)."""

@@ -1,0 +1,343 @@
+"""The next measurements for a sensor: the plan of readings with the largest EIG.
+
+From Python::
+
+    from bayes_tactile.workflows.plan.core import plan
+    result = plan("runs/plan-next.toml")          # writes runs/plan-next/
+    result.summary["plan"]["depths_um"]           # the chosen depths, one per reading
+
+or, without files, :func:`compute_plan` on draws, a design and a likelihood.
+
+Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoTorch):
+
+* the belief is the empirical distribution of the run's posterior draws (or of
+  draws from the prior); EIG is about the target (mu0, q*eps_r, gamma), in nats,
+  with the noise parameters marginalised (see :mod:`.eig`);
+* one reading is one indentation at a candidate depth giving every observable the
+  likelihood uses (force and capacitance), with the likelihood's noise model;
+* greedy sequential selection (:mod:`.select`), repeats allowed;
+* the outer sample size doubles (up to ``max_outer``) while a greedy step is not
+  resolved; what stays unresolved is reported, with the EIG it may cost;
+* an evenly spaced plan of the same size over the candidate range is evaluated on the
+  same draws as the baseline a designer would otherwise use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayes_tactile import __version__
+from bayes_tactile.inference.noise import noise_parameters
+from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.workflows.plan.config import PlanConfig, check_depths, load_plan_config
+from bayes_tactile.workflows.plan.eig import (
+    NestedMC,
+    ObservableArrays,
+    target_noise_correlation,
+)
+from bayes_tactile.workflows.plan.select import greedy, plan_counts
+
+__all__ = ["PlanResult", "observable_arrays", "compute_plan", "load_belief", "plan", "PLAN_FILES"]
+
+PLAN_FILES = ["plan.json", "eig.csv", "steps.csv", "plan.csv", "index.html", "figures"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanResult:
+    """What :func:`plan` wrote: the output directory and the summary (as in ``plan.json``)."""
+
+    directory: Path | None
+    summary: dict[str, Any]
+    messages: tuple[str, ...]
+
+
+def observable_arrays(
+    draws: Mapping[str, np.ndarray], depths: np.ndarray, design: SensorDesign, likelihood: Any
+) -> list[ObservableArrays]:
+    """Model values of every draw at every candidate depth, with each observable's noise.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        ``mu0`` [Pa], ``q``, ``gamma`` and the likelihood's noise parameters (SI).
+    depths : ndarray, shape (ncandidates,), metres
+    design : SensorDesign
+    likelihood : LikelihoodConfig
+
+    Returns
+    -------
+    list of ObservableArrays, one per observable of the likelihood, means of shape
+    (ndraws, ncandidates) in newtons (F) and farads (dC, ``C - C0``).
+    """
+    out = []
+    for name in likelihood.names():
+        noise, sigma, nu = noise_parameters(draws, name, likelihood)
+        if name == "F":
+            # Force is linear in mu0; its data-only factor is computed once.
+            mean = np.asarray(draws["mu0"])[:, None] * model.force_per_mu0(depths, design)[None, :]
+        else:
+            plate, log_ratio = model.capacitance_basis(depths, design)
+            amp = np.asarray(draws["q"]) * design.eps_r
+            mean = amp[:, None] * plate[None, :] * np.exp(np.outer(draws["gamma"], log_ratio))
+        out.append(ObservableArrays(name, mean, noise.family, noise.noise, sigma, nu))
+    return out
+
+
+def _estimate_row(est) -> dict[str, float]:
+    return {"eig": est.eig, "se": est.se, "eig_lower": est.eig_lower}
+
+
+def even_plan(ncandidates: int, readings: int) -> list[int]:
+    """Candidate indices of ``readings`` readings evenly spaced over the candidates."""
+    return [int(i) for i in np.round(np.linspace(0, ncandidates - 1, readings)).astype(int)]
+
+
+def compute_plan(
+    draws: Mapping[str, np.ndarray],
+    design: SensorDesign,
+    likelihood: Any,
+    depths: np.ndarray,
+    *,
+    readings: int,
+    outer: int = 1000,
+    inner: int = 1000,
+    max_outer: int | None = None,
+    max_se_fraction: float = 0.25,
+    seed: int = 2027,
+    workers: int = 2,
+) -> dict[str, Any]:
+    """The greedy plan and the EIG of every candidate, with Monte Carlo errors (no files).
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        The belief (posterior or prior draws), SI; ``mu0``, ``q``, ``gamma`` and noise.
+    design, likelihood : SensorDesign, LikelihoodConfig
+    depths : ndarray, shape (ncandidates,), metres
+    readings : int
+        The budget.
+    outer, inner, max_outer, max_se_fraction, seed, workers
+        See :mod:`bayes_tactile.workflows.plan.config`.
+
+    Returns
+    -------
+    dict
+        JSON-ready summary (depths in um, EIG in nats): ``per_candidate``, ``steps``,
+        ``plan``, ``even_plan``, ``monte_carlo``, ``messages``.
+    """
+    start = time.perf_counter()
+    depths = np.asarray(depths, dtype=float)
+    arrays = observable_arrays(draws, depths, design, likelihood)
+    max_outer = outer if max_outer is None else max_outer
+    n = outer
+    while True:
+        nmc = NestedMC(arrays, n, inner, seed)
+        steps = greedy(nmc, readings, max_se_fraction, workers)
+        if all(s.resolved for s in steps) or 2 * n > max_outer:
+            break
+        n *= 2
+    um = depths * 1e6
+    chosen = [s.choice for s in steps]
+    final = steps[-1].total
+    even = even_plan(depths.size, readings)
+    even_est = nmc.evaluate(even)
+    gain, gain_se = final.minus(even_est)
+    messages = _messages(steps, um, nmc, final, max_se_fraction)
+    sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
+    corr = target_noise_correlation(
+        {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
+        ("mu0", "q_eps_r", "gamma"),
+        sampled,
+    )
+    if corr > 0.3:
+        messages.append(
+            f"CAUTION: a noise parameter correlates with a target (|Spearman| = {corr:.2f}); the "
+            "noise marginalisation assumes them independent, so the EIG is approximate"
+        )
+    counts = plan_counts(chosen, depths.size)
+    return {
+        "per_candidate": [
+            {"depth_um": float(u), **_estimate_row(t)}
+            for u, t in zip(um, steps[0].totals, strict=True)
+        ],
+        "steps": [
+            {
+                "reading": s.index,
+                "depth_um": float(um[s.choice]),
+                "gain": float(s.gains[s.choice]),
+                "gain_se": float(s.gain_se[s.choice]),
+                "eig_total": s.total.eig,
+                "eig_total_se": s.total.se,
+                "runner_up_um": None if s.runner_up is None else float(um[s.runner_up]),
+                "margin": float(s.margin),
+                "margin_se": float(s.margin_se),
+                "resolved": s.resolved,
+                "loss_bound": float(s.loss_bound()),
+                "gains": [float(g) for g in s.gains],
+                "gains_se": [float(g) for g in s.gain_se],
+            }
+            for s in steps
+        ],
+        "plan": {
+            "order_um": [float(um[c]) for c in chosen],
+            "depths_um": [float(u) for u, k in zip(um, counts, strict=True) if k],
+            "repeats": [int(k) for k in counts if k],
+            **_estimate_row(final),
+            "resolved": all(s.resolved for s in steps),
+            "loss_bound": float(sum(s.loss_bound() for s in steps)),
+        },
+        "even_plan": {
+            "order_um": [float(um[c]) for c in even],
+            **_estimate_row(even_est),
+            "advantage": gain,
+            "advantage_se": gain_se,
+        },
+        "monte_carlo": {
+            "outer": nmc.N,
+            "inner": nmc.M,
+            "max_outer": max_outer,
+            "max_se_fraction": max_se_fraction,
+            "seed": seed,
+            "threads": workers,
+            "ndraws": int(next(iter(arrays)).mean.shape[0]),
+            "disjoint_inner_outer": nmc.disjoint,
+            "noise_fixed": nmc.noise_fixed,
+            "noise_target_correlation": corr,
+            "estimator": "nested Monte Carlo (Rainforth et al. 2018), paired common random numbers",
+        },
+        "candidates_um": [float(u) for u in um],
+        "readings": readings,
+        "observables": list(likelihood.names()),
+        "messages": messages,
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def _messages(steps, um, nmc, final, fraction) -> list[str]:
+    out = []
+    open_steps = [s for s in steps if not s.resolved]
+    if open_steps:
+        listed = ", ".join(
+            f"reading {s.index} ({um[s.choice]:g} vs {um[s.runner_up]:g} um: "
+            f"{s.margin:.3g} +/- {s.margin_se:.2g} nats)"
+            for s in open_steps
+        )
+        out.append(
+            f"NOT RESOLVED at N = {nmc.N} outer draws: {listed}; the Monte Carlo error exceeds "
+            f"{fraction:g} of the EIG difference that decides these choices, so either depth is "
+            f"as good within the error (at most {sum(s.loss_bound() for s in steps):.3g} nats lost)"
+        )
+    ceiling = float(np.log(nmc.M + 1.0))
+    gap = final.eig - final.eig_lower
+    if gap > 1.0 or final.eig_lower > ceiling - 1.0:
+        # The true EIG lies (in expectation, fixed noise) between the two estimates; a
+        # bracket wider than a nat, or a contrastive estimate near its ceiling
+        # log(M + 1), means the inner draws rarely explain a simulated reading.
+        out.append(
+            f"SATURATED: the plan's EIG is beyond what M = {nmc.M} inner draws can measure "
+            f"(prior-contrastive estimate {final.eig_lower:.3g} nats, ceiling log(M + 1) = "
+            f"{ceiling:.3g}; nested estimate {final.eig:.4g} +/- {final.se:.2g}); neither the "
+            "EIG nor the choice of depths is reliable. Raise monte_carlo.inner well above "
+            "exp(EIG), or take a few readings first and plan from that run's posterior"
+        )
+    elif gap > 2 * final.se:
+        out.append(
+            f"inner sample M = {nmc.M} is small for this plan: the nested estimate exceeds the "
+            f"prior-contrastive one by {gap:.3g} nats (> 2 SE); raise monte_carlo.inner"
+        )
+    return out
+
+
+def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict]:
+    """Draws, design and likelihood of the plan's belief, and a description of it."""
+    if cfg.run is not None:
+        from bayes_tactile.workflows.rundir import load_run
+
+        run = load_run(cfg.run)
+        draws = run.draws()
+        info = {"kind": "posterior", "run": str(run.path), "converged": run.converged}
+        return draws, run.design, run.likelihood, info
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.physics.design import load_sensor_spec
+
+    prior = load_prior(cfg.prior)
+    design = load_sensor_spec(cfg.sensor).design
+    prior.require(cfg.likelihood.sampled_parameters(), f"{cfg.source} [belief.likelihood]")
+    draws = prior.sample(np.random.default_rng([cfg.seed, 7]), cfg.max_outer + cfg.inner)
+    draws["mu0"] = draws["C1"] - draws["C2"]
+    return (
+        draws,
+        design,
+        cfg.likelihood,
+        {"kind": "prior", "prior": cfg.prior, "sensor": cfg.sensor},
+    )
+
+
+def plan(
+    config: str | Path | PlanConfig, *, out: str | Path | None = None, force: bool = False
+) -> PlanResult:
+    """Choose the next readings for a plan file and write its report, tables and figure.
+
+    Raises
+    ------
+    bayes_tactile.workflows.run.ResultExistsError
+        A finished plan is in the output directory and ``force`` is false.
+    PlanConfigError, RunDirectoryError, PriorError, DesignError
+        Invalid inputs (each a UserError naming the file).
+    """
+    from bayes_tactile.workflows.run import ResultExistsError
+
+    cfg = config if isinstance(config, PlanConfig) else load_plan_config(config)
+    draws, design, likelihood, belief = load_belief(cfg)
+    check_depths(cfg, design)
+    out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
+    with directory_lock(out_dir):
+        if (out_dir / "plan.json").exists():
+            if not force:
+                raise ResultExistsError(
+                    f"{out_dir}: holds a finished plan; pass --force to move it aside"
+                )
+            move_aside(out_dir, PLAN_FILES)
+        summary = compute_plan(
+            draws,
+            design,
+            likelihood,
+            np.array(cfg.depths),
+            readings=cfg.readings,
+            outer=cfg.outer,
+            inner=cfg.inner,
+            max_outer=cfg.max_outer,
+            max_se_fraction=cfg.max_se_fraction,
+            seed=cfg.seed,
+            workers=cfg.threads,
+        )
+        summary.update(
+            {
+                "name": cfg.name,
+                "description": cfg.description,
+                "source": cfg.source,
+                "belief": belief,
+                "design": design.to_dict(),
+                "version": __version__,
+                "targets": list(cfg.targets),
+            }
+        )
+        if belief.get("converged") is False:
+            summary["messages"].insert(
+                0,
+                "NOT CONVERGED: the run's chains did not converge; the posterior draws, and "
+                "so this plan, are not to be trusted",
+            )
+        from bayes_tactile.workflows.plan.outputs import write_plan_outputs
+
+        write_plan_outputs(summary, out_dir)
+        atomic_write_json(out_dir / "plan.json", summary)
+    return PlanResult(out_dir, summary, tuple(summary["messages"]))

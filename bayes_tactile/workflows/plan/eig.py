@@ -1,0 +1,296 @@
+"""Expected information gain of a measurement plan by nested Monte Carlo, pure numpy.
+
+The estimator of Rainforth et al. (2018, "On nesting Monte Carlo estimators", ICML),
+as ``pyro.contrib.oed.eig.nmc_eig`` writes it, for a plan of readings
+``d = (u_1, ..., u_k)`` (each reading one indentation depth giving the force and the
+capacitance the likelihood uses)::
+
+    EIG(d) ~ 1/N sum_n [ log p(y_n | theta_n, d) - log 1/M sum_m p(y_n | theta_m, eta_m, d) ]
+
+with ``(theta_n, eta_n)`` the N outer draws of the current belief (a posterior or a
+prior), ``y_n`` simulated from them with the package's noise model
+(:func:`bayes_tactile.inference.noise.observation_noise`), and the M inner draws
+``(theta_m, eta_m)`` independent of the outer ones. ``theta`` is the target, ``eta``
+the noise parameters (nuisance). When the noise is fixed ``log p(y_n | theta_n)`` is
+exact; when it is sampled it is itself estimated by ``log 1/M sum_m p(y_n | theta_n,
+eta_m)``, which assumes the noise parameters independent of the target under the
+current belief (:func:`target_noise_correlation` measures how far that holds).
+
+What is reported and why:
+
+* ``eig``: the NMC estimate; its inner bias is positive and O(1/M) (Jensen's
+  inequality on the marginal).
+* ``se``: the outer Monte Carlo standard error, ``sd(v_n) / sqrt(N)``.
+* ``eig_lower``: the prior-contrastive estimate (Foster et al. 2020), the own draw
+  added to the inner sum; a lower bound in expectation when the noise is fixed, so
+  ``eig - eig_lower`` bounds the inner bias.
+* differences between plans use common random numbers (the same outer draws and the
+  same standard noise for reading slot ``j`` whatever its depth), so their paired SE is
+  much smaller than the SEs of the two estimates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayes_tactile.inference.likelihood import log_density
+from bayes_tactile.inference.noise import observation_noise
+
+__all__ = [
+    "ObservableArrays",
+    "Estimate",
+    "NestedMC",
+    "log_mean_exp",
+    "target_noise_correlation",
+]
+
+Array = NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservableArrays:
+    """One observable's model values at the candidates and its noise, per draw.
+
+    Attributes
+    ----------
+    name : str
+        ``"F"`` or ``"dC"`` (any label for a toy model).
+    mean : ndarray, shape (ndraws, ncandidates)
+        Model value of each draw at each candidate (SI: newtons, farads).
+    family, noise : str
+        As in :class:`bayes_tactile.inference.noise.NoiseModel`.
+    sigma : ndarray, shape (ndraws,)
+        Noise scale per draw (SI, or a fraction for proportional noise).
+    nu : ndarray, shape (ndraws,), or None
+        Student-t degrees of freedom per draw.
+    """
+
+    name: str
+    mean: Array
+    family: str
+    noise: str
+    sigma: Array
+    nu: Array | None = None
+
+    @property
+    def noise_fixed(self) -> bool:
+        """Whether every draw has the same noise scale and degrees of freedom."""
+        same = bool(np.all(self.sigma == self.sigma[0]))
+        return same and (self.nu is None or bool(np.all(self.nu == self.nu[0])))
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """An EIG estimate from per-outer-sample values (nats).
+
+    Attributes
+    ----------
+    values : ndarray, shape (N,)
+        ``log p(y_n | theta_n) - log p(y_n)`` per outer sample.
+    lower : ndarray, shape (N,)
+        The prior-contrastive counterpart (own draw in the inner sum).
+    """
+
+    values: Array
+    lower: Array
+
+    @property
+    def eig(self) -> float:
+        """The NMC estimate, nats."""
+        return float(np.mean(self.values))
+
+    @property
+    def se(self) -> float:
+        """Outer Monte Carlo standard error of :attr:`eig`, nats."""
+        return float(np.std(self.values, ddof=1) / np.sqrt(self.values.size))
+
+    @property
+    def eig_lower(self) -> float:
+        """The prior-contrastive estimate, nats (a lower bound when the noise is fixed)."""
+        return float(np.mean(self.lower))
+
+    def minus(self, other: Estimate) -> tuple[float, float]:
+        """Paired difference ``self - other`` and its SE (common random numbers), nats."""
+        d = self.values - other.values
+        return float(np.mean(d)), float(np.std(d, ddof=1) / np.sqrt(d.size))
+
+
+def log_mean_exp(x: Array, axis: int = -1) -> Array:
+    """``log mean exp(x)`` along ``axis``, stable; ``-inf`` where every entry is ``-inf``."""
+    top = np.max(x, axis=axis, keepdims=True)
+    safe = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.mean(np.exp(x - safe), axis=axis)) + np.squeeze(safe, axis=axis)
+    return out
+
+
+def target_noise_correlation(
+    draws: Mapping[str, Array], targets: Sequence[str], noise: Sequence[str]
+) -> float:
+    """Largest absolute Spearman correlation between a target and a noise parameter.
+
+    The nuisance marginalisation of :class:`NestedMC` treats the noise parameters as
+    independent of the target; this says how far the draws are from that.
+    Returns 0 when there is no sampled noise parameter.
+    """
+
+    def ranks(x: Array) -> Array:
+        return np.argsort(np.argsort(x)).astype(float)
+
+    worst = 0.0
+    for t in targets:
+        for s in noise:
+            a, b = np.asarray(draws[t]), np.asarray(draws[s])
+            if np.ptp(a) == 0 or np.ptp(b) == 0:
+                continue
+            worst = max(worst, abs(float(np.corrcoef(ranks(a), ranks(b))[0, 1])))
+    return worst
+
+
+def _log_mean_exp_rows(x: Array) -> Array:
+    """``log mean exp`` over axis 0 of ``x`` (M, N), computed in place (``x`` is overwritten)."""
+    top = np.max(x, axis=0)
+    safe = np.where(np.isfinite(top), top, 0.0)
+    x -= safe
+    np.exp(x, out=x)
+    with np.errstate(divide="ignore"):
+        return np.log(np.mean(x, axis=0)) + safe
+
+
+class NestedMC:
+    """Nested Monte Carlo EIG of plans of readings, with a growing plan cached.
+
+    Parameters
+    ----------
+    observables : sequence of ObservableArrays
+        Every observable a reading gives; all with the same ``ndraws`` and candidates.
+    outer, inner : int
+        N and M. Drawn without replacement from the ``ndraws`` draws, disjoint when
+        ``ndraws >= N + M``; otherwise each set independently with replacement (the
+        belief is then the empirical distribution of the draws).
+    seed : int
+        Seeds the choice of draws and the standard noise of each reading slot.
+
+    Notes
+    -----
+    Memory and time per candidate evaluation are O(N M) per observable.
+    """
+
+    def __init__(
+        self, observables: Sequence[ObservableArrays], outer: int, inner: int, seed: int
+    ) -> None:
+        self.observables = tuple(observables)
+        size = self.observables[0].mean.shape[0]
+        self.ncandidates = self.observables[0].mean.shape[1]
+        self.seed = int(seed)
+        rng = np.random.default_rng([self.seed, 0])
+        if size >= outer + inner:
+            perm = rng.permutation(size)
+            self.outer, self.inner = perm[:outer], perm[outer : outer + inner]
+            self.disjoint = True
+        else:
+            self.outer = rng.choice(size, outer, replace=outer > size)
+            self.inner = rng.choice(size, inner, replace=inner > size)
+            self.disjoint = False
+        self.noise_fixed = all(o.noise_fixed for o in self.observables)
+        self.reset()
+
+    @property
+    def N(self) -> int:
+        """Outer sample size."""
+        return int(self.outer.size)
+
+    @property
+    def M(self) -> int:
+        """Inner sample size."""
+        return int(self.inner.size)
+
+    def reset(self) -> None:
+        """Forget the committed readings (an empty plan)."""
+        self.plan: list[int] = []
+        self._marg = np.zeros((self.M, self.N))
+        self._cond = None if self.noise_fixed else np.zeros((self.M, self.N))
+        self._own = np.zeros(self.N)
+
+    def _terms(self, c: int, slot: int) -> tuple[Array, Array | None, Array]:
+        """Log densities of a reading at candidate ``c`` in reading slot ``slot``.
+
+        Returns ``(marginal (M, N), conditional (M, N) or None, own (N,))``, inner draws
+        along the rows (the ``(walkers, n)`` layout of :func:`log_density`). The noise
+        of slot ``slot`` comes from a generator seeded by the slot alone, so every
+        candidate sees the same standard noise (common random numbers).
+        """
+        rng = np.random.default_rng([self.seed, 1, slot])
+        o_idx, i_idx = self.outer, self.inner
+        marg = np.zeros((self.M, self.N))
+        cond = None if self.noise_fixed else np.zeros((self.M, self.N))
+        own = np.zeros(self.N)
+        for obs in self.observables:
+            nu_o = None if obs.nu is None else obs.nu[o_idx]
+            nu_i = None if obs.nu is None else obs.nu[i_idx][:, None]
+            mean_o = obs.mean[o_idx, c]
+            sig_o = obs.sigma[o_idx]
+            y = observation_noise(rng, mean_o[:, None], obs.family, obs.noise, sig_o, nu_o)[:, 0]
+            sig_i = obs.sigma[i_idx][:, None]
+            fam, kind = obs.family, obs.noise
+            marg += log_density(y, obs.mean[i_idx, c][:, None], fam, kind, sig_i, nu_i)
+            nu_own = None if nu_o is None else nu_o[None, :]
+            own += log_density(y, mean_o[None, :], fam, kind, sig_o[None, :], nu_own)[0]
+            if cond is not None:
+                cond += log_density(y, mean_o[None, :], fam, kind, sig_i, nu_i)
+        return marg, cond, own
+
+    def _estimate(self, marg: Array, cond: Array | None, own: Array) -> Estimate:
+        """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten."""
+        log_marginal = _log_mean_exp_rows(marg)
+        log_cond = own if cond is None else _log_mean_exp_rows(cond)
+        values = log_cond - log_marginal
+        # Prior-contrastive: the own draw joins the M inner ones.
+        pooled = np.logaddexp(log_marginal + np.log(self.M), own) - np.log(self.M + 1.0)
+        lower = log_cond - pooled
+        if not np.all(np.isfinite(values)):
+            raise FloatingPointError(
+                "EIG estimate not finite: a simulated reading has zero density under every "
+                "inner draw; raise the inner sample size"
+            )
+        return Estimate(values, lower)
+
+    def current(self) -> Estimate:
+        """EIG of the committed readings."""
+        cond = None if self._cond is None else self._cond.copy()
+        return self._estimate(self._marg.copy(), cond, self._own)
+
+    def with_candidate(self, c: int) -> Estimate:
+        """EIG of the committed readings plus one reading at candidate ``c``."""
+        marg, cond, own = self._terms(c, len(self.plan))
+        marg += self._marg
+        if cond is not None:
+            cond += self._cond
+        return self._estimate(marg, cond, self._own + own)
+
+    def commit(self, c: int) -> None:
+        """Add a reading at candidate ``c`` to the plan."""
+        marg, cond, own = self._terms(c, len(self.plan))
+        self._marg += marg
+        if cond is not None:
+            self._cond += cond
+        self._own += own
+        self.plan.append(int(c))
+
+    def evaluate(self, plan: Sequence[int]) -> Estimate:
+        """EIG of a whole plan (candidate indices, one per reading), from scratch.
+
+        The committed plan is restored afterwards.
+        """
+        saved = (list(self.plan), self._marg, self._cond, self._own)
+        self.reset()
+        try:
+            for c in plan:
+                self.commit(c)
+            return self.current()
+        finally:
+            self.plan, self._marg, self._cond, self._own = saved
