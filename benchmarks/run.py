@@ -36,6 +36,9 @@ h. stopping rules (section ``stopping``): the paper's data and five SBC datasets
    each sampled for 12,000 steps with the stopping rule off; the step at which the
    50-tau length holds, and at which the 1% tau-stability rule fires judged on each
    ensemble's tau (0.1.0) and on the pooled tau (default), replayed on the same chain.
+i. measurement planning (section ``plan``): ``runs/plan-next.toml``, 20 candidate
+   depths and a budget of 8 readings on the paper's posterior, the whole ``plan``
+   with its report. Target: < 30 s on two cores.
 
 Wall-clock and CPU time are both reported for the long runs: on a shared machine
 the CPU time of this process is the steadier figure.
@@ -519,6 +522,49 @@ def bench_compare(repeats: int, cold: bool) -> dict[str, Any]:
     return out
 
 
+# -- i. measurement planning ----------------------------------------------------------
+
+PLAN_FILE = ROOT / "runs" / "plan-next.toml"
+
+
+def bench_plan(repeats: int) -> dict[str, Any]:
+    """``runs/plan-next.toml`` (20 candidate depths, 8 readings) on the paper's posterior.
+
+    The whole ``plan`` (greedy nested-MC EIG, tables, figure, page), timed in this
+    process; wall and CPU seconds (the CPU time covers both threads).
+    """
+    from bayes_tactile.workflows.plan.core import plan
+
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        run_dir, fit_s = _calibrated_run(work)
+        text = PLAN_FILE.read_text(encoding="utf-8")
+        assert text.count('run = "paper-table1"') == 1
+        config_file = work / "plan-next.toml"
+        config_file.write_text(text.replace('run = "paper-table1"', f"run = {str(run_dir)!r}"))
+        walls, cpus, last = [], [], None
+        for _ in range(repeats):
+            with stopwatch() as t:
+                last = plan(config_file, out=work / "out", force=True)
+            walls.append(t["wall"])
+            cpus.append(t["cpu"])
+        s = last.summary
+        return {
+            "config": str(PLAN_FILE.relative_to(ROOT)),
+            "candidates": len(s["candidates_um"]),
+            "readings": s["readings"],
+            "outer": s["monte_carlo"]["outer"],
+            "inner": s["monte_carlo"]["inner"],
+            "threads": s["monte_carlo"]["threads"],
+            "plan_um": s["plan"]["order_um"],
+            "eig": s["plan"]["eig"],
+            "eig_se": s["plan"]["se"],
+            "fit_s": fit_s,
+            "plan_wall_s": spread(walls),
+            "plan_cpu_s": spread(cpus),
+        }
+
+
 # -- g. campaigns and SBC ---------------------------------------------------------------
 
 SBC_FILE = ROOT / "runs" / "sbc-default.toml"
@@ -881,6 +927,18 @@ def report(results: dict[str, Any]) -> str:
             cold = fmt(r["compare_command_cold_s"], " s")
             lines.append(f"bayes-tactile compare, fresh interpreter: {cold}")
         lines.append("")
+    if "plan" in results:
+        r = results["plan"]
+        lines += [
+            f"## i. measurement plan ({r['config']})",
+            "",
+            f"{r['candidates']} candidate depths, {r['readings']} readings, N = {r['outer']}, "
+            f"M = {r['inner']}, {r['threads']} threads: plan EIG {r['eig']:.3f} +/- "
+            f"{r['eig_se']:.3f} nats at {', '.join(f'{u:g}' for u in r['plan_um'])} um",
+            f"plan() wall: {fmt(r['plan_wall_s'], ' s')} (target < 30 s); "
+            f"CPU: {fmt(r['plan_cpu_s'], ' s')}",
+            "",
+        ]
     if "scaling" in results:
         lines += [
             "## e. scaling",
@@ -967,6 +1025,7 @@ SECTIONS = (
     "options",
     "campaign",
     "stopping",
+    "plan",
 )
 
 
@@ -1018,6 +1077,7 @@ def main(argv: list[str] | None = None) -> int:
         "scaling": lambda: bench_scaling(r),
         "options": lambda: bench_options(args.seeds),
         "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
+        "plan": lambda: bench_plan(min(r, 3)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),

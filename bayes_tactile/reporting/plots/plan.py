@@ -69,7 +69,7 @@ def eig_depth_figure(
             "-",
             color=tint(PALETTE[1], shade),
             lw=1.0,
-            label="later readings (lighter: later)" if k == 0 else None,
+            label="later readings (darker: later)" if k == 0 else None,
         )
     for k, u in enumerate(chosen_um):
         i = int(np.argmin(np.abs(depths_um - u)))

@@ -16,8 +16,10 @@ Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoT
 * one reading is one indentation at a candidate depth giving every observable the
   likelihood uses (force and capacitance), with the likelihood's noise model;
 * greedy sequential selection (:mod:`.select`), repeats allowed;
-* the outer sample size doubles (up to ``max_outer``) while a greedy step is not
-  resolved; what stays unresolved is reported, with the EIG it may cost;
+* when a greedy step is not resolved, the outer sample size is doubled as often as
+  the SE's ``1 / sqrt(N)`` decay says it takes to resolve it, and the plan recomputed,
+  if that stays within ``max_outer``; what stays unresolved (near-ties of neighbouring
+  depths, typically) is reported, with the EIG it may cost;
 * an evenly spaced plan of the same size over the candidate range is evaluated on the
   same draws as the baseline a designer would otherwise use.
 """
@@ -45,7 +47,15 @@ from bayes_tactile.workflows.plan.eig import (
 )
 from bayes_tactile.workflows.plan.select import greedy, plan_counts
 
-__all__ = ["PlanResult", "observable_arrays", "compute_plan", "load_belief", "plan", "PLAN_FILES"]
+__all__ = [
+    "PlanResult",
+    "observable_arrays",
+    "outer_needed",
+    "compute_plan",
+    "load_belief",
+    "plan",
+    "PLAN_FILES",
+]
 
 PLAN_FILES = ["plan.json", "eig.csv", "steps.csv", "plan.csv", "index.html", "figures"]
 
@@ -89,6 +99,25 @@ def observable_arrays(
             mean = amp[:, None] * plate[None, :] * np.exp(np.outer(draws["gamma"], log_ratio))
         out.append(ObservableArrays(name, mean, noise.family, noise.noise, sigma, nu))
     return out
+
+
+def outer_needed(steps, n: int, max_se_fraction: float) -> int:
+    """Outer sample size at which every unresolved step would be resolved, doubling ``n``.
+
+    The paired SE falls as ``1 / sqrt(N)``: a step with margin ``m`` and SE ``s`` at
+    ``N = n`` is resolved at ``N >= n (s / (f m))^2``. Returns ``n`` when all are
+    resolved; a margin that is not positive needs an unbounded ``N``.
+    """
+    target = n
+    for s in steps:
+        if s.resolved:
+            continue
+        if not s.margin > 0:
+            return 2**62
+        target = max(target, int(np.ceil(n * (s.margin_se / (max_se_fraction * s.margin)) ** 2)))
+    while target > n and n < 2**62:
+        n *= 2
+    return n
 
 
 def _estimate_row(est) -> dict[str, float]:
@@ -141,9 +170,12 @@ def compute_plan(
     while True:
         nmc = NestedMC(arrays, n, inner, seed)
         steps = greedy(nmc, readings, max_se_fraction, workers)
-        if all(s.resolved for s in steps) or 2 * n > max_outer:
+        needed = outer_needed(steps, n, max_se_fraction)
+        if needed <= n or needed > max_outer:
+            # Resolved, or a near-tie more outer draws within max_outer cannot settle:
+            # reported as not resolved, with the EIG it may cost.
             break
-        n *= 2
+        n = needed
     um = depths * 1e6
     chosen = [s.choice for s in steps]
     final = steps[-1].total
@@ -151,6 +183,15 @@ def compute_plan(
     even_est = nmc.evaluate(even)
     gain, gain_se = final.minus(even_est)
     messages = _messages(steps, um, nmc, final, max_se_fraction)
+    for edge, word in ((depths.size - 1, "deepest"), (0, "shallowest")):
+        if depths.size > 2 and chosen.count(edge):
+            messages.append(
+                f"EDGE: {chosen.count(edge)} of the {readings} readings are at the {word} "
+                f"candidate ({um[edge]:g} um): depths beyond the candidate range may be more "
+                f"informative still; widen [candidates] if the sensor and the model's domain "
+                f"(U < {model.U_OVER_H_MAX:.4f} H = {model.U_OVER_H_MAX * design.H * 1e6:g} um) "
+                "allow"
+            )
     sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
     corr = target_noise_correlation(
         {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
