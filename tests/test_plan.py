@@ -20,7 +20,7 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
-from bayes_tactile.workflows.plan.core import compute_plan, plan
+from bayes_tactile.workflows.plan.core import compute_plan, outer_needed, plan
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
 from bayes_tactile.workflows.plan.select import exhaustive, greedy
 from bayes_tactile.workflows.rundir import load_run
@@ -102,6 +102,22 @@ def test_greedy_loss_against_exhaustive_paper_posterior(tmp_path_factory):
     # The maximum of 56 paired estimates is biased up by a few paired SE; greedy is
     # accepted within 4 paired SE plus 2% of the best EIG.
     assert loss <= 4 * loss_se + 0.02 * best.eig, (best_plan, loss, loss_se)
+
+
+def test_outer_size_grows_only_when_it_can_resolve_a_step():
+    from bayes_tactile.workflows.plan.select import Step
+
+    def step(margin, se, resolved):
+        return Step(1, 0, (), np.zeros(2), np.zeros(2), 1, margin, se, resolved)
+
+    # Resolved: nothing to do.
+    assert outer_needed([step(1.0, 0.1, True)], 1000, 0.25) == 1000
+    # SE 0.05 on a margin of 0.1 needs SE <= 0.025: N x 4 (SE falls as 1/sqrt(N)).
+    assert outer_needed([step(0.1, 0.05, False)], 1000, 0.25) == 4000
+    # Needs 2.5 x: doubled to the next power of two.
+    assert outer_needed([step(0.1, 0.04, False)], 1000, 0.25) == 4000
+    # A tie (margin 0) cannot be resolved by any N.
+    assert outer_needed([step(0.0, 0.01, False)], 1000, 0.25) > 10**12
 
 
 def test_plan_from_python_is_deterministic_and_thread_independent(tmp_path_factory):

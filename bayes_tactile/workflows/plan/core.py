@@ -52,6 +52,7 @@ __all__ = [
     "observable_arrays",
     "outer_needed",
     "compute_plan",
+    "even_plan",
     "load_belief",
     "plan",
     "PLAN_FILES",

@@ -17,6 +17,9 @@ from bayes_tactile.reporting.html import Report, write_table_csv
 
 __all__ = ["write_plan_outputs"]
 
+#: Messages shown as banners at the top of the page, not again among the assumptions.
+_BANNERS = ("NOT CONVERGED", "NOT RESOLVED", "SATURATED", "EDGE")
+
 
 def _fmt(value: float, se: float) -> str:
     return f"{value:.3f} \u00b1 {se:.3f}"
@@ -101,6 +104,8 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
             report.banner(message, title="EIG NOT MEASURABLE WITH THESE SAMPLES", level="danger")
         elif message.startswith("NOT RESOLVED"):
             report.banner(message, title="NOT RESOLVED", level="warning")
+        elif message.startswith("EDGE"):
+            report.banner(message, title="AT THE EDGE OF THE CANDIDATES", level="warning")
     s = report.section("The plan")
     readings = ", ".join(
         f"{u:g} um" + (f" x {k}" if k > 1 else "")
@@ -156,9 +161,5 @@ def _assumptions(summary: dict[str, Any]) -> list[str]:
         "Greedy selection: each reading is the best given the ones before; its loss against "
         "exhaustive search is measured in tests/test_plan.py on a small case.",
     ]
-    items += [
-        m
-        for m in summary["messages"]
-        if not m.startswith(("NOT CONVERGED", "NOT RESOLVED", "SATURATED"))
-    ]
+    items += [m for m in summary["messages"] if not m.startswith(_BANNERS)]
     return items
