@@ -253,3 +253,57 @@ def test_cli_plan_end_to_end(tmp_path_factory, tmp_path, capsys):
     assert main(["plan", str(path), "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
     assert main(["plan", str(path), "--out", str(out), "--force"]) == 0
+
+
+# -- the next sensor: designs against a specification -------------------------------------
+
+
+def test_designs_spec_probability_known_answers(tmp_path_factory):
+    """P(meets) is 1 for a spec every draw meets, 0 for one none can, and equals the
+    share of draws whose own metrics pass (design_metrics, computed directly)."""
+    import dataclasses
+
+    from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
+    from bayes_tactile.workflows.plan.designs import Spec, rank_designs
+
+    run = load_run(small_run(tmp_path_factory))
+    draws = run.draws(max_draws=400)
+    designs = {"20": run.design, "50": dataclasses.replace(run.design, D_e=50e-6)}
+    depths = np.array([40.0, 100.0]) * 1e-6
+    kw = dict(assumptions=("transfer",), outer=100, inner=100)
+    loose = Spec((0.5, 2.0), resolution=1e3, capacitance_noise=0.05e-15, dynamic_range=0.0)
+    tight = dataclasses.replace(loose, resolution=1e-9)
+    assert [
+        r["P_meets"]
+        for r in rank_designs(draws, run.design, run.likelihood, designs, loose, depths, **kw)
+    ] == [1.0, 1.0]
+    assert [
+        r["P_meets"]
+        for r in rank_designs(draws, run.design, run.likelihood, designs, tight, depths, **kw)
+    ] == [0.0, 0.0]
+    # Resolution at b = 2 N only (the worst point when the sensitivity saturates).
+    spec = dataclasses.replace(loose, force_range=(2.0, 2.0 + 1e-9), resolution=0.03)
+    settings = MetricSettings(
+        low_force=2.0, force_range=(2.0, 2.0 + 1e-9), force_at=2.0, capacitance_noise=0.05e-15
+    )
+    direct = np.mean(design_metrics(draws, run.design, settings).force_resolution <= 0.03)
+    row = rank_designs(draws, run.design, run.likelihood, {"20": run.design}, spec, depths, **kw)[0]
+    assert row["P_meets"] == pytest.approx(direct, abs=1e-12)
+
+
+def test_designs_trend_assumption_changes_only_other_gaps(tmp_path_factory):
+    import dataclasses
+
+    from bayes_tactile.workflows.plan.designs import design_draws
+
+    run = load_run(small_run(tmp_path_factory))
+    draws = run.draws(max_draws=400)
+    same = design_draws(draws, run.design, run.design, "trend")
+    assert np.array_equal(same["q"], draws["q"]) and np.array_equal(same["gamma"], draws["gamma"])
+    wider = dataclasses.replace(run.design, D_e=100e-6)
+    moved = design_draws(draws, run.design, wider, "trend")
+    # Fig. 12: q falls and gamma rises with the gap (slopes -1.1 and +0.25 per log D_e).
+    assert np.median(moved["q"]) < np.median(draws["q"])
+    assert np.median(moved["gamma"]) > np.median(draws["gamma"])
+    with pytest.raises(ValueError, match="assumption 'guess'"):
+        design_draws(draws, run.design, wider, "guess")
