@@ -20,7 +20,8 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.sampler import CheckpointError
-from bayes_tactile.workflows.run import run, verify_checkpoint
+from bayes_tactile.io.files import MARKER
+from bayes_tactile.workflows.run import mark_run_directory, run, verify_checkpoint
 
 from .fault_helpers import (
     assert_same_chain,
@@ -332,7 +333,9 @@ def test_temporaries_of_killed_writers_are_removed_and_nothing_else(
         ".posterior.nc.tmp-4242",
         ".summary.json.tmp-17",
         ".config.json.tmp-9",
-        "chain.h5.tmp",
+        "..bayes_tactile.json.tmp-3",  # the marker's (.NAME.tmp-PID of .bayes_tactile.json)
+        "chain.h5.tmp",  # the checkpoint copy of 0.2.0
+        ".summary.json.k2x_9q0a.tmp",  # mkstemp of 0.2.0
     ]
     for name in leftovers:
         (copy_of_interrupted / name).write_bytes(b"half a file")
@@ -471,7 +474,8 @@ def test_disk_full_on_a_forced_rerun_keeps_the_previous_result(
         for k, v in tree(directory).items()
         if k.startswith(moved.name + "/")
     }
-    assert kept == {k: v for k, v in finished.items() if k != ".lock"}
+    # The lock and the marker are the directory's, not the result's: they stay.
+    assert kept == {k: v for k, v in finished.items() if k not in (".lock", MARKER)}
 
 
 def test_read_only_directory_refuses_and_changes_nothing(run_file, tmp_path, monkeypatch, capsys):
@@ -514,6 +518,7 @@ def test_permission_denied_is_one_line_and_leaves_the_directory_as_it_was(
 ):
     directory = tmp_path / "run"
     directory.mkdir()
+    mark_run_directory(directory)  # a run directory of ours, with a file of the user's
     (directory / "notes.txt").write_text("mine\n")
     before = tree(tmp_path)
     real_open = builtins.open

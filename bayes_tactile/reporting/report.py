@@ -16,9 +16,9 @@ determine; whether the sampler can be trusted; whether the model fits; how to
 reproduce it. A run whose sampler did not converge says so in a banner at the top.
 
 The numbers come from the run directory (``summary.json``, ``posterior.nc``,
-``chain.h5``) through :mod:`bayes_tactile.workflows.rundir`; the computations live in
+``chain.h5``) through :mod:`bayes_tactile.rundir.read`; the computations live in
 :mod:`~bayes_tactile.predict.core`, :mod:`~bayes_tactile.inference.identifiability`,
-:mod:`~bayes_tactile.inference.convergence` and :mod:`~bayes_tactile.inference.model_checking`, the
+:mod:`~bayes_tactile.inference.convergence` and :mod:`~bayes_tactile.inference.loo`, the
 figures in :mod:`~bayes_tactile.reporting.plots`, the page in :mod:`~bayes_tactile.reporting.html`.
 Each section is one module of :mod:`bayes_tactile.reporting.sections` (a function
 of the shared :class:`~bayes_tactile.reporting.sections.common.ReportContext`
@@ -34,6 +34,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from bayes_tactile import __version__
+from bayes_tactile.io.files import check_output_directory, write_marker
 from bayes_tactile.physics import paper
 from bayes_tactile.reporting.html import Report, Section
 from bayes_tactile.reporting.sections import (
@@ -47,7 +48,7 @@ from bayes_tactile.reporting.sections import (
 )
 from bayes_tactile.reporting.sections.common import DISPLAY_UNITS, ReportContext, make_context
 from bayes_tactile.reporting.sections.headline import convergence_warning, headline_rows
-from bayes_tactile.workflows.rundir import Run, load_run
+from bayes_tactile.rundir.read import Run, load_run
 
 __all__ = [
     "build_report",
@@ -95,6 +96,28 @@ def _subtitle(run: Run) -> str:
     return " ".join(parts)
 
 
+#: Marker kind of a report folder (:data:`bayes_tactile.io.files.MARKER`).
+REPORT_KIND = "report"
+#: Largest index.html read to recognise a report of 0.2.0 (its pages are a few MB).
+_LEGACY_INDEX_MAX_BYTES = 64 * 1024 * 1024
+
+
+def _is_report_of_0_2_0(folder: Path) -> bool:
+    """Whether ``folder`` holds a report written before the marker existed.
+
+    Judged by content: its ``index.html`` is a page of this builder (its title and
+    its footer naming bayes_tactile), not merely a file called index.html.
+    """
+    index = folder / "index.html"
+    try:
+        if not index.is_file() or index.stat().st_size > _LEGACY_INDEX_MAX_BYTES:
+            return False
+        text = index.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return False
+    return "<h1>Calibration report: " in text and "<footer>bayes_tactile " in text
+
+
 def build_report(
     run_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str] | None = None,
@@ -121,12 +144,22 @@ def build_report(
 
     Raises
     ------
-    bayes_tactile.workflows.rundir.RunDirectoryError
+    bayes_tactile.rundir.read.RunDirectoryError
         (a ``ValueError``) the run directory is incomplete or inconsistent.
+    bayes_tactile.io.files.ForeignDirectoryError
+        (a ``ValueError``) ``out_dir`` holds files and is not a report folder (it has
+        no marker and no report of 0.2.0); nothing is written.
     """
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(run.name)
+    # A folder of the user's (not empty, no report marker) is refused before anything
+    # is written: the report would overwrite its index.html, figures/ and tables/.
+    state = check_output_directory(
+        out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0
+    )
     out.mkdir(parents=True, exist_ok=True)
+    if state != "ours":
+        write_marker(out, REPORT_KIND, written_by=f"bayes_tactile {__version__}")
     ctx = make_context(run, out, max_draws)
     page = Report(
         f"Calibration report: {run.name}",
