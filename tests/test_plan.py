@@ -19,11 +19,11 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
 from bayes_tactile.physics.design import PAPER
+from bayes_tactile.rundir import load_run
 from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
 from bayes_tactile.workflows.plan.core import compute_plan, outer_needed, plan
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
 from bayes_tactile.workflows.plan.select import exhaustive, greedy
-from bayes_tactile.workflows.rundir import load_run
 
 from .report_helpers import parse, small_run
 

@@ -25,11 +25,19 @@ import pytest
 from bayes_tactile.data.dataset import load_dataset
 from bayes_tactile.inference.noise import noise_parameters, observation_noise
 from bayes_tactile.physics import model
+from bayes_tactile.rundir import load_run
 from bayes_tactile.workflows.plan.core import compute_plan, even_plan
 from bayes_tactile.workflows.run import run
-from bayes_tactile.workflows.rundir import load_run
 
 from .calib_helpers import write_csv, write_run
+
+
+def write_simulated_csv(directory, name, U_um, F_N, dC_fF):
+    """write_csv marked ``# simulated: true``: noise may push a shallow force below 0."""
+    path = write_csv(directory, name, U_um, F_N, dC_fF)
+    path.write_text("# simulated: true\n" + path.read_text())
+    return path
+
 
 SEEDS = tuple(range(1, 25))
 DEPTHS_UM = np.linspace(10.0, 200.0, 20)
@@ -82,7 +90,7 @@ def test_recommended_plan_narrows_the_posterior_more_than_even_spacing(tmp_path)
             F, dC = simulate(truth, depths, posterior.likelihood, posterior.design, rng)
             U = np.concatenate([table1.U * 1e6, depths])
             order = np.argsort(U, kind="stable")
-            csv = write_csv(
+            csv = write_simulated_csv(
                 tmp_path,
                 f"{label}-{seed}",
                 U[order],

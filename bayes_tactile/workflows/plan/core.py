@@ -184,26 +184,8 @@ def compute_plan(
     even_est = nmc.evaluate(even)
     gain, gain_se = final.minus(even_est)
     messages = _messages(steps, um, nmc, final, max_se_fraction)
-    for edge, word in ((depths.size - 1, "deepest"), (0, "shallowest")):
-        if depths.size > 2 and chosen.count(edge):
-            messages.append(
-                f"EDGE: {chosen.count(edge)} of the {readings} readings are at the {word} "
-                f"candidate ({um[edge]:g} um): depths beyond the candidate range may be more "
-                f"informative still; widen [candidates] if the sensor and the model's domain "
-                f"(U < {model.U_OVER_H_MAX:.4f} H = {model.U_OVER_H_MAX * design.H * 1e6:g} um) "
-                "allow"
-            )
-    sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
-    corr = target_noise_correlation(
-        {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
-        ("mu0", "q_eps_r", "gamma"),
-        sampled,
-    )
-    if corr > 0.3:
-        messages.append(
-            f"CAUTION: a noise parameter correlates with a target (|Spearman| = {corr:.2f}); the "
-            "noise marginalisation assumes them independent, so the EIG is approximate"
-        )
+    messages += _edge_messages(chosen, um, readings, design)
+    corr = _noise_correlation(draws, likelihood, design, messages)
     counts = plan_counts(chosen, depths.size)
     return {
         "per_candidate": [
@@ -263,6 +245,37 @@ def compute_plan(
     }
 
 
+def _edge_messages(chosen: list[int], um: np.ndarray, readings: int, design) -> list[str]:
+    """EDGE messages: readings piled at the first or last candidate depth."""
+    out = []
+    for edge, word in ((um.size - 1, "deepest"), (0, "shallowest")):
+        if um.size > 2 and chosen.count(edge):
+            out.append(
+                f"EDGE: {chosen.count(edge)} of the {readings} readings are at the {word} "
+                f"candidate ({um[edge]:g} um): depths beyond the candidate range may be more "
+                f"informative still; widen [candidates] if the sensor and the model's domain "
+                f"(U < {model.U_OVER_H_MAX:.4f} H = {model.U_OVER_H_MAX * design.H * 1e6:g} um) "
+                "allow"
+            )
+    return out
+
+
+def _noise_correlation(draws, likelihood, design, messages: list[str]) -> float:
+    """Largest target-noise rank correlation; a CAUTION message when it is large."""
+    sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
+    corr = target_noise_correlation(
+        {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
+        ("mu0", "q_eps_r", "gamma"),
+        sampled,
+    )
+    if corr > 0.3:
+        messages.append(
+            f"CAUTION: a noise parameter correlates with a target (|Spearman| = {corr:.2f}); the "
+            "noise marginalisation assumes them independent, so the EIG is approximate"
+        )
+    return corr
+
+
 def _messages(steps, um, nmc, final, fraction) -> list[str]:
     out = []
     open_steps = [s for s in steps if not s.resolved]
@@ -301,7 +314,7 @@ def _messages(steps, um, nmc, final, fraction) -> list[str]:
 def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict]:
     """Draws, design and likelihood of the plan's belief, and a description of it."""
     if cfg.run is not None:
-        from bayes_tactile.workflows.rundir import load_run
+        from bayes_tactile.rundir import load_run
 
         run = load_run(cfg.run)
         draws = run.draws()
