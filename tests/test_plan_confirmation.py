@@ -9,12 +9,13 @@ model and appended to Table 1, and each data set is refitted. The posterior widt
 entropy minus the expected posterior entropy, so the expected difference of the
 two plans' posterior entropies is the difference of their EIGs.
 
-What must hold: the recommended plan gives the smaller width on average, by more
-than twice the Monte Carlo SE of that average over seeds. The issue asks for a
-margin larger than the seed-to-seed spread itself; that cannot hold here: the width
-of one refit varies with its data by about 0.8 nats (measured over 10 seeds, before
-common random numbers), more than the expected difference of the plans (their EIG
-difference, 0.65 nats), so the average over seeds is what is tested.
+What must hold (the issue's criterion): the recommended plan gives the smaller
+width on average, by a margin larger than the seed-to-seed spread (the sd of the
+paired differences over seeds); and the average agrees with the EIG difference the
+planner predicted, within 4 combined SE. Both plans see the same standard noise per
+seed (common random numbers); without that the spread of one refit's width (about
+0.8 nats over 10 seeds) hid the difference. Measured: 0.638 +/- 0.027 nats (sd
+0.13, every seed positive) against a predicted 0.646 +/- 0.044.
 """
 
 from __future__ import annotations
@@ -104,9 +105,12 @@ def test_recommended_plan_narrows_the_posterior_more_than_even_spacing(tmp_path)
             widths[label] = width(outcome.directory)
         diffs.append(widths["even"] - widths["recommended"])
     diffs = np.array(diffs)
-    se = float(np.std(diffs, ddof=1) / np.sqrt(diffs.size))
+    spread = float(np.std(diffs, ddof=1))
+    se = spread / np.sqrt(diffs.size)
     print(
         f"predicted {predicted:.3f} nats; measured {diffs.round(3)} "
-        f"mean {diffs.mean():.3f} +/- {se:.3f}"
+        f"mean {diffs.mean():.3f} +/- {se:.3f}, sd {spread:.3f}"
     )
-    assert diffs.mean() > 2 * se, (diffs, se, predicted)
+    assert diffs.mean() > spread, (diffs, spread, predicted)
+    band = 4 * np.hypot(se, summary["even_plan"]["advantage_se"])
+    assert abs(diffs.mean() - predicted) <= band, (diffs.mean(), predicted, band)
