@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from benchmarks.common import fmt
+from benchmarks.plan import plan_lines
 
 
 def _machine(m: dict[str, Any]) -> list[str]:
@@ -247,6 +248,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("campaign", _campaign),
     ("stopping", _stopping),
     ("predict", _predict),
+    ("plan", plan_lines),
 )
 
 

@@ -40,6 +40,8 @@ i. batch predictions (section ``predict``): ``rundir.readout.forces_from_capacit
    of 1,000 readings on a loaded paper run against the grid method
    (``predict.core.predict_force_from_dC``, per reading), and one reading of
    ``bayes-tactile predict RUN_DIR --dC 3`` from a fresh process. Targets: < 2 s; < 3 s.
+j. measurement planning (section ``plan``): ``runs/plan-next.toml``, 20 candidate
+   depths and a budget of 8 readings on the paper's posterior. Target: < 30 s.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -69,6 +71,7 @@ from benchmarks.common import machine
 from benchmarks.compare import bench_compare
 from benchmarks.converged import bench_converged
 from benchmarks.options import bench_options
+from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
 from benchmarks.reporting import report
 from benchmarks.scaling import bench_scaling
@@ -86,6 +89,7 @@ SECTIONS = (
     "campaign",
     "stopping",
     "predict",
+    "plan",
 )
 
 
@@ -138,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         "options": lambda: bench_options(args.seeds),
         "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
         "predict": lambda: bench_predict(r, not args.no_cold),
+        "plan": lambda: bench_plan(min(r, 3)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),
