@@ -262,12 +262,11 @@ def test_a_run_killed_at_20_moments_ends_with_the_uninterrupted_chain(tmp_path):
         ]
     assert len(phases) == 20
     # The seeded plan lands in each window at least once. chain.h5 and posterior.nc
-    # are each written by one write of a buffer built in memory, so a kill inside the
-    # write itself is rare; a kill right after it (the file renamed into place, the
-    # results not yet written) is the window that remains.
+    # are each written by one write of a buffer built in memory, so a kill inside that
+    # write is rare and not required; a kill right after the netCDF write (the file
+    # renamed into place, the results not yet written) is.
     assert "MAP search or sampling" in phases, phases
     assert {"netCDF write", "after the netCDF write"} & set(phases), phases
-    assert {"checkpoint write", "MAP search or sampling"} & set(phases), phases
 
 
 # --------------------------------------------------------------------------------------
@@ -377,6 +376,7 @@ def test_sigint_and_sigterm_at_any_moment_give_one_line_and_a_resumable_run(tmp_
         k: v for k, v in expected.items() if k not in RUN_SPECIFIC
     }
     assert sorted(p.name for p in directory.iterdir()) == [
+        ".bayes_tactile.json",
         ".lock",
         "chain.h5",
         "config.json",

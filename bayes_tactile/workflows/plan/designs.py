@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.likelihood import LikelihoodConfig
+from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.core import observable_arrays
@@ -41,12 +42,15 @@ from bayes_tactile.workflows.plan.eig import NestedMC
 
 __all__ = ["Spec", "FIG12", "ASSUMPTIONS", "design_draws", "meets_spec", "rank_designs"]
 
-#: The paper's Fig. 12 fits (docs/paper.md): D_e [m], q, gamma.
+#: The paper's Fig. 12 fits as arrays (from :data:`bayes_tactile.physics.paper.FIG12`):
+#: D_e [m], q, gamma.
 FIG12 = {
-    "D_e": np.array([20e-6, 50e-6, 100e-6]),
-    "q": np.array([2.52, 2.10, 0.42]),
-    "gamma": np.array([-0.27, -0.07, 0.13]),
+    "D_e": np.array([gap / 1e6 for gap in paper.FIG12]),
+    "q": np.array([fit["q"] for fit in paper.FIG12.values()]),
+    "gamma": np.array([fit["gamma"] for fit in paper.FIG12.values()]),
 }
+#: How q and gamma reach a design that was not calibrated: carried over unchanged
+#: (``"transfer"``), or shifted along the Fig. 12 trend with an uncertain slope (``"trend"``).
 ASSUMPTIONS = ("transfer", "trend")
 
 
@@ -160,7 +164,7 @@ def rank_designs(
     designs : label -> SensorDesign
     spec : Spec
     plan_depths : metres, one reading each, of the calibration whose EIG is reported
-    assumptions : subset of :data:`ASSUMPTIONS`
+    assumptions : subset of :data:`~bayes_tactile.workflows.plan.designs.ASSUMPTIONS`
 
     Returns
     -------
