@@ -32,7 +32,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
-from bayes_tactile.inference.posterior import LogPosterior
+from bayes_tactile.inference.posterior import LogPosterior, natural_to_sampler, sampler_to_natural
 from bayes_tactile.inference.priors import HalfNormal, LogNormal, Normal
 from bayes_tactile.physics.design import SensorDesign
 
@@ -126,15 +126,11 @@ class JointLogPosterior:
     # -- coordinates --------------------------------------------------------------------
     def to_natural(self, u: np.ndarray) -> np.ndarray:
         """Sampler coordinates to natural parameters."""
-        u = np.asarray(u, dtype=float)
-        with np.errstate(over="ignore"):
-            return np.where(self.log_scale, np.exp(np.where(self.log_scale, u, 0.0)), u)
+        return sampler_to_natural(u, self.log_scale)
 
     def to_sampler(self, theta: np.ndarray) -> np.ndarray:
         """Natural parameters to sampler coordinates."""
-        theta = np.asarray(theta, dtype=float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.log_scale, np.log(np.where(self.log_scale, theta, 1.0)), theta)
+        return natural_to_sampler(theta, self.log_scale)
 
     def member_theta(self, theta: np.ndarray, d: int) -> np.ndarray:
         """Columns of design ``d``'s own log-posterior, (walkers, ndim_d)."""

@@ -36,7 +36,14 @@ from bayes_tactile.inference.priors import compile_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["LogPosterior", "derived_quantities", "MATERIAL_PARAMETERS", "REPORTED_PARAMETERS"]
+__all__ = [
+    "LogPosterior",
+    "derived_quantities",
+    "sampler_to_natural",
+    "natural_to_sampler",
+    "MATERIAL_PARAMETERS",
+    "REPORTED_PARAMETERS",
+]
 
 MATERIAL_PARAMETERS = ("C1", "C2", "q", "gamma")
 _NOISE_ORDER = ("sigma_F", "sigma_F_rel", "nu_F", "sigma_dC", "sigma_dC_rel", "nu_dC")
@@ -57,6 +64,23 @@ def derived_quantities(values: Mapping[str, np.ndarray], eps_r: float) -> dict[s
         "C01": -0.5 * C2,
         "q_eps_r": np.asarray(values["q"], dtype=float) * eps_r,
     }
+
+
+def sampler_to_natural(u: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
+    """Sampler coordinates (..., ndim) to natural parameters: ``exp`` where ``log_scale``.
+
+    The one coordinate transform of the single- and multi-design posteriors.
+    """
+    u = np.asarray(u, dtype=float)
+    with np.errstate(over="ignore"):
+        return np.where(log_scale, np.exp(np.where(log_scale, u, 0.0)), u)
+
+
+def natural_to_sampler(theta: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
+    """Natural parameters (..., ndim) to sampler coordinates: ``log`` where ``log_scale``."""
+    theta = np.asarray(theta, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(log_scale, np.log(np.where(log_scale, theta, 1.0)), theta)
 
 
 class LogPosterior:
@@ -270,15 +294,11 @@ class LogPosterior:
     # -- sampler coordinates -----------------------------------------------------------
     def to_natural(self, u: np.ndarray) -> np.ndarray:
         """Sampler coordinates ``u`` (..., ndim) to natural parameters (SI)."""
-        u = np.asarray(u, dtype=float)
-        with np.errstate(over="ignore"):
-            return np.where(self.log_scale, np.exp(np.where(self.log_scale, u, 0.0)), u)
+        return sampler_to_natural(u, self.log_scale)
 
     def to_sampler(self, theta: np.ndarray) -> np.ndarray:
         """Natural parameters (..., ndim) to sampler coordinates (log of the positive ones)."""
-        theta = np.asarray(theta, dtype=float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.log_scale, np.log(np.where(self.log_scale, theta, 1.0)), theta)
+        return natural_to_sampler(theta, self.log_scale)
 
     def _check_columns(self, x: np.ndarray) -> None:
         if x.ndim != 2 or x.shape[-1] != self.ndim:
