@@ -430,3 +430,19 @@ def test_every_data_point_lies_inside_the_axes(draws, table1, case):
     ]
     for fig in figures:
         assert_data_inside(fig)
+
+
+def test_unloading_readings_are_drawn_beside_the_loading_data_and_inside_the_axes(draws, table1):
+    # Unloading (issue 13): shown, not fitted; a reading of it far off the curve must
+    # still be inside the axes.
+    unloading = dataset_from_arrays(
+        table1.U, table1.F * 0.8, table1.dC * np.array([1, 1, 1, 1, 3.0]), name="unloading"
+    )
+    fig = plots.dC_force_bands(*force_bands(draws), dataset=table1, unloading=unloading)
+    ax = fig.axes[0]
+    triangles = [line for line in ax.lines if line.get_marker() == "^"]
+    assert len(triangles) == 1 and triangles[0].get_label() == "unloading (not fitted)"
+    x, y = (np.asarray(v) for v in triangles[0].get_data())
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert np.all((x0 < x) & (x < x1)) and np.all((y0 < y) & (y < y1))
+    assert_data_inside(fig)

@@ -237,6 +237,7 @@ def dC_force_bands(
     highlight_note: str | None = None,
     title: str | None = None,
     ax: Axes | None = None,
+    unloading: Dataset | None = None,
 ) -> Figure:
     """Capacitance decrease against applied force: the calibration curve (cf. Fig. 11).
 
@@ -263,6 +264,9 @@ def dC_force_bands(
         Legend text of the ring.
     title : str, optional
     ax : matplotlib Axes, optional
+    unloading : Dataset, optional
+        Unloading readings (not fitted: the model has no hysteresis), drawn as grey
+        triangles beside the loading data.
 
     Returns
     -------
@@ -281,11 +285,28 @@ def dC_force_bands(
     if dataset is not None:
         x, y = dataset.F, dataset.dC * _TO_FF
         _draw_data(ax, x, y, dataset.U, _indices(highlight, dataset.n, "F"), highlight_note)
+    shown_unloading = unloading is not None and unloading.F is not None and unloading.dC is not None
+    if shown_unloading:
+        ux, uy = unloading.F, unloading.dC * _TO_FF
+        ax.plot(
+            ux,
+            uy,
+            ls="none",
+            marker="^",
+            ms=5,
+            mfc="none",
+            mec="0.45",
+            mew=1.0,
+            label="unloading (not fitted)",
+            zorder=4,
+        )
     _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
     ax.set_xlim(0.0, F_hi * 1.02)
     if dataset is not None:
         contain_points(ax, x, y)
         _mark_extrapolation(ax, float(np.max(x)))
+    if shown_unloading:
+        contain_points(ax, ux, uy)
     return fig
 
 

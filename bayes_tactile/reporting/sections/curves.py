@@ -72,6 +72,12 @@ def curves(ctx: ReportContext) -> Section:
         + (" Green dash-dot: the paper's deterministic fit." if ctx.paper_data else "")
         + " Circles: the data; right of the dotted line the curve is extrapolated."
     )
+    unloading_note = (
+        " Grey triangles: the unloading readings, shown and not fitted (the model has no "
+        "hysteresis)."
+        if d.unloading is not None
+        else ""
+    )
     if {"F", "dC"} <= used and d.F is not None and d.dC is not None:
         mean, observed = predict.calibration_curve_bands(ctx.draws, design, ctx.rng, likelihood)
         fig = plots.dC_force_bands(
@@ -79,6 +85,7 @@ def curves(ctx: ReportContext) -> Section:
             observed,
             reference=None if ref is None else (ref[0][0], ref[1][0]),
             reference_label=ref_label,
+            unloading=d.unloading,
             **common,
         )
         ctx.figure(
@@ -88,7 +95,8 @@ def curves(ctx: ReportContext) -> Section:
             "Capacitance decrease against applied force, the calibration curve (cf. the "
             "paper's Fig. 11), up to U = 0.5 H. Bands are quantiles at fixed force: each "
             "draw's curve, parametric in U, is interpolated onto one force grid. Data are "
-            f"labelled with their displacement. {bands_caption} The model's force does not "
+            f"labelled with their displacement. {bands_caption}{unloading_note} The model's "
+            "force does not "
             f"vanish as U → 0 (eq. 7): F(0+) ≈ {F0:.3g} N for the median μ0, so the curve "
             "starts there.",
         )
