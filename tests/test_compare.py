@@ -256,3 +256,22 @@ def test_cli_echoes_designs_runs_and_metrics_before_it_computes(synthetic_runs, 
     assert "'wide': H 1000," in echo and "D_e 60," in echo  # the file's mm shown in um
     assert f"run run20 ({runs[20].directory})" in echo
     assert "mean over 0.5-3 N" in echo and "at 2 N" in echo
+
+
+def test_joint_posterior_refusals_are_user_errors_not_bugs():
+    # A prior that fixes q, one design only, an unknown pooling: the user's input, so a
+    # ConfigError (one line, exit 2), not a ValueError shown as an internal error.
+    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
+    from bayes_tactile.inference.multi_design import JointLogPosterior
+    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.io.errors import UserError
+
+    data = load_dataset("paper-table1")
+    prior = load_prior("weakly-informative")
+    members = [(data, PAPER), (data, dataclasses.replace(PAPER, D_e=50e-6))]
+    with pytest.raises(ConfigError, match="at least two designs") as info:
+        JointLogPosterior(members[:1], prior, DEFAULT_LIKELIHOOD)
+    assert isinstance(info.value, UserError)
+    with pytest.raises(ConfigError, match="joint.pooling = 'full'"):
+        JointLogPosterior(members, prior, DEFAULT_LIKELIHOOD, pooling="full")

@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 from scipy import optimize
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.dataset import DataError, Dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
@@ -117,12 +117,13 @@ def fit_baseline(dataset: Dataset, design: SensorDesign) -> BaselineFit:
 
     Raises
     ------
+    DataError
+        If the dataset lacks force or capacitance data.
     ValueError
-        If the dataset lacks force or capacitance data, or a displacement lies
-        outside the model's domain.
+        A displacement outside the model's domain.
     """
     if dataset.F is None or dataset.dC is None:
-        raise ValueError(
+        raise DataError(
             f"{dataset.source}: the baseline needs both F and dC columns, "
             f"found {dataset.observables()}"
         )

@@ -34,6 +34,7 @@ from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.posterior import LogPosterior, natural_to_sampler, sampler_to_natural
 from bayes_tactile.inference.priors import HalfNormal, LogNormal, Normal
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics.design import SensorDesign
 
 __all__ = ["JointLogPosterior", "TAU_LOGQ_PRIOR", "TAU_GAMMA_PRIOR"]
@@ -72,12 +73,12 @@ class JointLogPosterior:
         pooling: str = "none",
     ) -> None:
         if len(members) < 2:
-            raise ValueError(f"joint mode needs at least two designs, got {len(members)}")
+            raise ConfigError(f"joint mode needs at least two designs, got {len(members)}")
         if pooling not in ("none", "partial"):
-            raise ValueError(f"joint.pooling = {pooling!r}; allowed: 'none', 'partial'")
+            raise ConfigError(f"joint.pooling = {pooling!r}; allowed: 'none', 'partial'")
         for name in ("q", "gamma"):
             if name not in prior.free_names:
-                raise ValueError(
+                raise ConfigError(
                     f"{prior.source}: joint mode samples {name} per design; "
                     "the prior must not fix it"
                 )
@@ -97,7 +98,7 @@ class JointLogPosterior:
             names += ["mu_logq", "tau_logq", "mu_gamma", "tau_gamma"]
             q_marginal, g_marginal = prior.marginal("q"), prior.marginal("gamma")
             if not isinstance(q_marginal, LogNormal) or not isinstance(g_marginal, Normal):
-                raise ValueError(
+                raise ConfigError(
                     f"{prior.source}: partial pooling takes its hyperpriors from a lognormal "
                     f"q and a normal gamma; found {type(q_marginal).__name__} and "
                     f"{type(g_marginal).__name__}"
