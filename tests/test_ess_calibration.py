@@ -52,10 +52,12 @@ def test_reported_mcse_matches_the_spread_of_independent_runs():
         result = run_ensembles(_log_density, tuple(f"x{i}" for i in range(DIM)), _prior, settings)
         assert result.converged
         burn, thin = burn_and_thin(result.tau)
-        # posterior.nc's layout: (ensembles, steps * walkers), step-major.
+        # Every post-burn-in step, (ensembles, steps * walkers), step-major; posterior.nc
+        # keeps every thin-th step of these.
+        full = np.stack([c.chain[burn:].reshape(-1, DIM) for c in result.chains])
         draws = np.stack([c.chain[burn::thin].reshape(-1, DIM) for c in result.chains])
         means.append(draws.mean(axis=(0, 1)))
-        new.append([ensemble_mcse(draws[..., j], WALKERS) for j in range(DIM)])
+        new.append([ensemble_mcse(full[..., j], WALKERS, thin=thin) for j in range(DIM)])
         old.append([float(az.mcse(draws[..., j], method="mean")) for j in range(DIM)])
     means, new, old = np.array(means), np.array(new), np.array(old)
     n = RUNS * DIM

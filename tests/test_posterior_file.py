@@ -88,15 +88,35 @@ def test_plain_arviz_reads_the_file(directory):
         assert np.isfinite(float(result["elpd_loo"]))
 
 
-def test_summary_ess_is_the_ensemble_estimate_of_the_file(directory):
+def test_summary_ess_is_the_ensemble_estimate_over_every_step(directory):
+    """summary.json's ESS is ensemble_ess of every post-burn-in step of chain.h5, read
+    at the thinning; posterior.nc holds every thin-th of those steps and the run's
+    relative ESS."""
     summary = _summary(directory)
     assert summary["ess_method"] == ESS_METHOD
     idata = az.from_netcdf(directory / "posterior.nc")
-    assert idata.posterior.attrs["walkers"] == summary["walkers"]
+    walkers, burn, thin = summary["walkers"], summary["burn_in"], summary["thin"]
+    assert idata.posterior.attrs["walkers"] == walkers
+    sampled = summary["sampled"]
+    full = []
+    for k in range(summary["ensembles"]):
+        backend = emcee.backends.HDFBackend(
+            str(directory / "chain.h5"), name=f"ensemble_{k}", read_only=True
+        )
+        chain = backend.get_chain()[burn:]
+        # mu0 = C1 - C2 (eq. 15); C1 and C2 are sampled as they are (no transform).
+        full.append(chain[..., sampled.index("C1")] - chain[..., sampled.index("C2")])
+    full = np.stack(full)  # (ensembles, steps, walkers)
     mu0 = idata.posterior["mu0"].values
+    np.testing.assert_allclose(mu0, full[:, ::thin].reshape(mu0.shape), rtol=1e-12)
     p = summary["parameters"]["mu0"]
-    assert p["ess_bulk"] == pytest.approx(ensemble_ess(mu0, summary["walkers"], "bulk"))
-    assert p["mcse_mean"] == pytest.approx(ensemble_mcse(mu0, summary["walkers"]))
+    flat = full.reshape(full.shape[0], -1)
+    assert p["ess_bulk"] == pytest.approx(ensemble_ess(flat, walkers, "bulk", thin=thin))
+    assert p["mcse_mean"] == pytest.approx(ensemble_mcse(flat, walkers, thin=thin))
+    ratios = [
+        q["ess_mean"] / mu0.size for q in summary["parameters"].values() if not q["fixed"]
+    ]
+    assert idata.posterior.attrs["relative_ess"] == pytest.approx(min(1.0, np.mean(ratios)))
 
 
 def test_chain_file_names_its_columns(directory):

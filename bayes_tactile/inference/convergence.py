@@ -10,7 +10,8 @@ Thresholds, and where they come from:
 * **Bulk and tail ESS >= 400**: the same paper's recommendation (100 per chain with
   four chains), enough for stable 5% and 95% quantiles. The ESS is the ensemble
   sampler's (:func:`ensemble_ess`, method :data:`ESS_METHOD`), not ArviZ's on the
-  stored layout, which overstates it 1.5-2x.
+  stored layout, which overstates it 1.2-1.7x on the paper's posterior
+  (docs/explanation/convergence.md).
 * **Chain length >= tau_factor x tau** (50 by default): emcee's guidance that the
   autocorrelation-time estimate is reliable, and the chain long enough, once it is
   longer than about 50 tau (emcee documentation, "Autocorrelation analysis").
@@ -54,48 +55,110 @@ DEFAULT_TAU_FACTOR = 50.0
 
 #: How :func:`ensemble_ess` counts, as stated in ``summary.json`` (``ess_method``).
 ESS_METHOD = (
-    "ensemble: each kept step's walker average is one draw of a chain per ensemble; "
-    "ArviZ's split-chain Geyer ESS of that series, scaled by var(draws) / var(walker "
-    "averages) (about the number of walkers); bulk on rank-normalised draws, tail the "
-    "smaller of the 5% and 95% quantile indicators"
+    "ensemble: the walker average of every post-burn-in step is one draw of a chain per "
+    "ensemble; its autocorrelation (split chains, pooled as in ArviZ, Geyer's initial "
+    "positive sequence) is estimated on every step and read at multiples of the "
+    "thinning, which gives the ESS of the mean over the kept steps; scaled by "
+    "var(draws) / var(walker averages) (about the number of walkers); bulk on "
+    "rank-normalised draws, tail the smaller of the 5% and 95% quantile indicators"
 )
 
 
-def _walker_ess(values: np.ndarray) -> float:
-    """ESS of the mean of ``values`` (ensembles, steps, walkers) over every draw.
+def _geyer_autocorrelation(chains: np.ndarray) -> tuple[np.ndarray, int]:
+    """Autocorrelation of several chains of one quantity, as ArviZ's ESS estimates it.
+
+    ``chains`` has shape (M, n). The autocovariance of each chain is averaged over the
+    chains and combined with the between-chain variance (the ``var+`` of Vehtari,
+    Gelman, Simpson, Carpenter & Buerkner 2021, eq. 10), so chains that have not mixed
+    lower the ESS; then Geyer's initial positive and initial monotone sequences, step
+    for step as in ArviZ 0.23's ``_ess``.
+
+    Returns
+    -------
+    rho : ndarray, shape (n,)
+        The adjusted autocorrelation, zero beyond the truncation.
+    max_t : int
+        The truncation lag: ``tau = -1 + 2 sum(rho[:max_t + 1]) + rho[max_t + 1]``.
+    """
+    M, n = chains.shape
+    x = chains - chains.mean(axis=1, keepdims=True)
+    f = np.fft.rfft(x, n=2 * n)
+    acov = (np.fft.irfft(f * np.conj(f), n=2 * n)[:, :n] / n).mean(axis=0)
+    mean_var = float(acov[0]) * n / (n - 1.0)
+    var_plus = mean_var * (n - 1.0) / n
+    if M > 1:
+        var_plus += float(chains.mean(axis=1).var(ddof=1))
+    raw = 1.0 - (mean_var - acov) / var_plus
+    rho = np.zeros(n)
+    rho[0], rho[1] = 1.0, raw[1]
+    even, odd, t = 1.0, raw[1], 1
+    while t < n - 3 and even + odd > 0.0:
+        even, odd = raw[t + 1], raw[t + 2]
+        if even + odd >= 0.0:
+            rho[t + 1], rho[t + 2] = even, odd
+        t += 2
+    max_t = t - 2
+    if even > 0.0:
+        rho[max_t + 1] = even
+    t = 1
+    while t <= max_t - 2:
+        if rho[t + 1] + rho[t + 2] > rho[t - 1] + rho[t]:
+            rho[t + 1] = rho[t + 2] = (rho[t - 1] + rho[t]) / 2.0
+        t += 2
+    return rho, max_t
+
+
+def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
+    """ESS of the mean of ``values[:, ::thin]`` over every kept draw.
+
+    ``values`` has shape (ensembles, steps, walkers) and holds every post-burn-in
+    step; the kept draws are every ``thin``-th step from the first.
 
     The walkers of one ensemble are neither independent chains nor interchangeable
-    draws of one chain: a walker's consecutive kept steps still correlate (thinning
-    by tau leaves rho(1) about exp(-2)), and in the stored layout (walkers
-    interleaved, step-major) that correlation sits at lag ``walkers``, beyond where
-    Geyer's truncation stops. The walker average ``g(t)`` of each step carries all of
-    the ensemble's information about the mean (its variance includes any correlation
+    draws of one chain. The walker average ``g(t)`` of each step carries all of the
+    ensemble's information about the mean (its variance includes any correlation
     between walkers), and its steps are a proper chain: ``Var(mean) = var(g) /
-    ESS_g``, so ``ESS = ESS_g var(values) / var(g)``.
+    ESS_g``, so ``ESS = ESS_g var(values) / var(g)``. ``g`` has slow modes, with an
+    autocorrelation time up to several times a walker's, so its autocorrelation is
+    estimated on every step (thousands, not the few dozen kept ones, on which
+    Geyer's estimate is biased high) and read at lags ``k * thin``:
+    ``ESS_g = K n_kept / (1 + 2 sum_k rho(k thin))``, which for ``thin = 1`` is
+    ArviZ's ``ess(method="mean")`` of ``g``.
     """
     K, S, _ = values.shape
     g = values.mean(axis=2)
     var_g, var_x = float(np.var(g)), float(np.var(values))
     half = S // 2
-    if half < 2 or var_g <= 0.0 or var_x <= 0.0:
+    n_kept = -(-S // thin)
+    if half < 4 or n_kept < 2 or var_g <= 0.0 or var_x <= 0.0:
         return float("nan")
-    import arviz as az
-
     # Split chains (as ArviZ's bulk and tail ESS): a trend within an ensemble counts.
-    split = np.concatenate([g[:, :half], g[:, half : 2 * half]])
-    return float(az.ess(split, method="mean")) * var_x / var_g
+    rho, max_t = _geyer_autocorrelation(np.concatenate([g[:, :half], g[:, half : 2 * half]]))
+    # Lags k * thin within the truncation; ArviZ's last, once-counted term where it falls.
+    lags = np.arange(thin, max_t + 1, thin)
+    tau = 1.0 + 2.0 * float(np.sum(rho[lags])) + (rho[max_t + 1] if (max_t + 1) % thin == 0 else 0.0)
+    tau = max(tau, 1.0 / np.log10(K * n_kept))
+    return K * n_kept / tau * var_x / var_g
 
 
-def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk") -> float:
+def ensemble_ess(
+    draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1
+) -> float:
     """Effective sample size of draws of K independent ensembles of an ensemble sampler.
 
     Parameters
     ----------
     draws : ndarray, shape (ensembles, steps * walkers)
-        Kept draws of one quantity in ``posterior.nc`` order (step-major within an
-        ensemble: draw ``s * walkers + w`` is walker ``w`` at kept step ``s``).
+        Draws of one quantity, step-major within an ensemble (draw ``s * walkers + w``
+        is walker ``w`` at step ``s``, as in ``posterior.nc``).
     walkers : int
         Walkers per ensemble.
+    thin : int
+        The draws are every post-burn-in step, of which every ``thin``-th (from the
+        first) is kept: the result is the ESS of the kept draws, with the
+        autocorrelation estimated on every step. ``thin = 1`` (the default) for draws
+        that are all there is, e.g. those of ``posterior.nc``; on a short series of
+        kept steps the estimate is biased high (see the module docstring).
     method : {"bulk", "tail", "mean"}
         ``"mean"``: ESS of the posterior mean (MCSE = sd / sqrt(ESS)); ``"bulk"``: of
         the rank-normalised draws (Vehtari et al. 2021); ``"tail"``: the smaller of
@@ -115,25 +178,29 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk") -> float
         raise ValueError(f"{x.shape[1]} draws per ensemble is not a multiple of {walkers} walkers")
     x = x.reshape(K, -1, walkers)
     if method == "mean":
-        return _walker_ess(x)
+        return _walker_ess(x, thin)
     if method == "bulk":
         # ArviZ's rank normalisation: fractional ranks over all draws, normal quantiles.
         ranks = stats.rankdata(x, axis=None).reshape(x.shape)
         z = special.ndtri((ranks - 0.375) / (x.size + 0.25))
-        return _walker_ess(z)
+        return _walker_ess(z, thin)
     if method == "tail":
         lo, hi = np.quantile(x, [0.05, 0.95])
-        return min(_walker_ess((x <= lo).astype(float)), _walker_ess((x <= hi).astype(float)))
+        return min(
+            _walker_ess((x <= lo).astype(float), thin), _walker_ess((x <= hi).astype(float), thin)
+        )
     raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
 
 
-def ensemble_mcse(draws: np.ndarray, walkers: int) -> float:
-    """Monte Carlo standard error of the posterior mean, ``sd / sqrt(ESS_mean)``.
+def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
+    """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``.
 
     Same arguments and units as the draws; see :func:`ensemble_ess`.
     """
     x = np.asarray(draws, dtype=float)
-    return float(np.std(x, ddof=1) / np.sqrt(ensemble_ess(x, walkers, "mean")))
+    K = x.shape[0]
+    kept = x.reshape(K, -1, walkers)[:, ::thin]
+    return float(np.std(kept, ddof=1) / np.sqrt(ensemble_ess(x, walkers, "mean", thin=thin)))
 
 
 @dataclasses.dataclass(frozen=True)

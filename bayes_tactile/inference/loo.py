@@ -85,13 +85,17 @@ class LooResult:
 def relative_ess(idata: Any) -> float | None:
     """PSIS's ``r_eff``: mean ensemble ESS of the posterior mean over the draws.
 
-    Uses :func:`bayes_tactile.inference.convergence.ensemble_ess` with the
-    posterior's ``walkers`` attribute; None (ArviZ's own estimate) for a file
-    without it.
+    The run's own figure (the posterior's ``relative_ess`` attribute, from every
+    post-burn-in step) when the file has it; otherwise
+    :func:`bayes_tactile.inference.convergence.ensemble_ess` on the kept draws with
+    the posterior's ``walkers`` attribute (files of 0.3.0); None (ArviZ's own
+    estimate) for a file without either.
     """
     from bayes_tactile.inference.convergence import ensemble_ess
 
     post = idata.posterior
+    if "relative_ess" in post.attrs:
+        return float(post.attrs["relative_ess"])
     walkers = post.attrs.get("walkers")
     if walkers is None:
         return None

@@ -17,9 +17,10 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
 * ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
   attribute ``fixed_parameter`` marks them).
 
-ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`):
-ArviZ's own ESS on this layout sees the walkers interleaved in one chain and
-overstates it 1.5-2x. R-hat is ArviZ's rank-normalised split R-hat across the
+ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`,
+on every post-burn-in step of chain.h5, read at the thinning; the attribute
+``relative_ess`` of ``posterior`` is the run's ESS per kept draw): ArviZ's own ESS on
+this layout sees the walkers interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's rank-normalised split R-hat across the
 independent ensembles.
 """
 
@@ -46,6 +47,7 @@ __all__ = [
     "posterior_draws",
     "build_inference_data",
     "summarise",
+    "store_relative_ess",
     "to_si",
     "fixed_parameters",
     "write_posterior_file",
@@ -207,20 +209,27 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
-def _taus(result: SamplingResult, log_posterior: LogPosterior, names, burn: int) -> dict:
-    """Tau of every reported quantity on the post-burn-in chains (max over ensembles)."""
-    eps_r = log_posterior.design.eps_r
-    out = dict.fromkeys(names, 0.0)
-    for c in result.chains:
-        chain = log_posterior.to_natural(c.chain[burn:])
-        vals = {n: chain[..., i] for i, n in enumerate(log_posterior.names)}
-        for name, value in log_posterior.fixed.items():
-            vals[name] = np.full(chain.shape[:2], value)
-        vals.update(derived_quantities(vals, eps_r))
-        for name in names:
-            if np.ptp(vals[name]) > 0:
-                out[name] = max(out[name], float(autocorr_times(vals[name][..., None])[0]))
-    return out
+def _post_burn_values(
+    result: SamplingResult, log_posterior: LogPosterior, names, burn: int
+) -> dict[str, np.ndarray]:
+    """Every post-burn-in step of every reported quantity, (ensembles, steps, walkers), SI.
+
+    The kept draws of ``posterior.nc`` are every ``thin``-th step of these from the first.
+    """
+    chains = np.stack([c.chain[burn:] for c in result.chains])
+    natural = log_posterior.to_natural(chains)
+    values = {n: natural[..., i] for i, n in enumerate(log_posterior.names)}
+    for name, value in log_posterior.fixed.items():
+        values[name] = np.full(natural.shape[:3], float(value))
+    values.update(derived_quantities(values, log_posterior.design.eps_r))
+    return {name: values[name] for name in names}
+
+
+def _tau(values: np.ndarray) -> float:
+    """Tau of one quantity (ensembles, steps, walkers): the largest over the ensembles, steps."""
+    if np.ptp(values) <= 0:
+        return 0.0
+    return max(float(autocorr_times(v[..., None])[0]) for v in values)
 
 
 def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndarray]) -> dict:
@@ -260,7 +269,8 @@ def summarise(
 ) -> dict[str, Any]:
     """Per-parameter statistics, diagnostics and identifiability, as plain data (SI).
 
-    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's
+    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's, of the
+    kept draws, with the autocorrelation estimated on every post-burn-in step
     (``ess_method`` in the result says how); ``r_hat`` is across the ensembles.
     """
     import arviz as az
@@ -279,7 +289,7 @@ def summarise(
     # Diagnostics of quantities that vary (fixed parameters are constants).
     varying = [n for n in names if n not in fixed and np.ptp(post[n]) > 0]
     rhat = az.rhat(post_group, var_names=varying, method="rank")
-    tau_by_name = _taus(result, log_posterior, names, burn)
+    every_step = _post_burn_values(result, log_posterior, names, burn)
 
     parameters = {}
     for name in names:
@@ -289,9 +299,11 @@ def summarise(
         if is_fixed:
             ess_mean = ess_bulk = ess_tail = None
         else:
-            ess_mean = ensemble_ess(x, walkers, "mean")
-            ess_bulk = ensemble_ess(x, walkers, "bulk")
-            ess_tail = ensemble_ess(x, walkers, "tail")
+            full = every_step[name].reshape(K, -1)
+            ess_mean, ess_bulk, ess_tail = (
+                ensemble_ess(full, walkers, method, thin=thin)
+                for method in ("mean", "bulk", "tail")
+            )
         entry.update(
             {
                 "r_hat": None if is_fixed else float(rhat[name]),
@@ -299,7 +311,7 @@ def summarise(
                 "ess_tail": ess_tail,
                 "ess_mean": ess_mean,
                 "mcse_mean": None if is_fixed else entry["sd"] / float(np.sqrt(ess_mean)),
-                "tau": tau_by_name[name],
+                "tau": _tau(every_step[name]),
                 "unit": UNITS.get(name, "1"),
                 "fixed": is_fixed,
             }
@@ -338,6 +350,25 @@ def summarise(
         "fixed": fixed,
         "likelihood": log_posterior.likelihood.to_dict(),
     }
+
+
+def store_relative_ess(idata: Any, summary: Mapping[str, Any]) -> None:
+    """Put the run's ESS per kept draw into ``posterior.nc`` (attributes of ``posterior``).
+
+    ``relative_ess`` is the mean over the sampled parameters of ``ess_mean / draws``
+    (PSIS's ``r_eff``, as ArviZ defines it) and ``relative_ess_min`` the smallest.
+    Both come from :func:`summarise`, whose ESS uses every post-burn-in step; the kept
+    draws alone cannot give it as well (:func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+    """
+    n = summary["ensembles"] * summary["draws_per_ensemble"]
+    ratios = [
+        p["ess_mean"] / n
+        for p in summary["parameters"].values()
+        if not p["fixed"] and p["ess_mean"] is not None and np.isfinite(p["ess_mean"])
+    ]
+    if ratios:
+        idata.posterior.attrs["relative_ess"] = float(min(1.0, np.mean(ratios)))
+        idata.posterior.attrs["relative_ess_min"] = float(min(1.0, np.min(ratios)))
 
 
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
