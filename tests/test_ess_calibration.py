@@ -11,7 +11,7 @@ sampler being affine invariant). The ratio ``sqrt(mean(mean^2)) / mean(MCSE)``
 therefore lies in ``[sqrt(chi2_{0.005}(RD) / RD), sqrt(chi2_{0.995}(RD) / RD)]``
 (99%): [0.883, 1.118] for R = 40, D = 6. ArviZ's ESS on the stored layout (each
 ensemble one chain, walkers interleaved: what summary.json reported before) gives
-1.24 on these seeds, outside the band; 100 runs gave 1.22 (old) and 1.05 (new).
+1.24 on these seeds, outside the band (100 runs: 1.22; 0.3.0's estimate on the kept steps, 1.05).
 """
 
 from __future__ import annotations
