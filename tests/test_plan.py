@@ -88,7 +88,7 @@ def test_greedy_loss_against_exhaustive_closed_form():
 def test_greedy_loss_against_exhaustive_paper_posterior(tmp_path_factory):
     """The same on the paper's posterior, both searches by nested MC on paired draws."""
     run = load_run(small_run(tmp_path_factory))
-    from bayes_tactile.workflows.plan.core import observable_arrays
+    from bayes_tactile.workflows.plan.eig import observable_arrays
 
     depths = np.array([20.0, 50.0, 80.0, 110.0, 140.0, 170.0]) * 1e-6
     arrays = observable_arrays(run.draws(), depths, run.design, run.likelihood)
@@ -264,7 +264,8 @@ def test_designs_spec_probability_known_answers(tmp_path_factory):
     import dataclasses
 
     from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
-    from bayes_tactile.workflows.plan.designs import Spec, rank_designs
+    from bayes_tactile.workflows.plan.config import Spec
+    from bayes_tactile.workflows.plan.designs import rank_designs
 
     run = load_run(small_run(tmp_path_factory))
     draws = run.draws(max_draws=400)

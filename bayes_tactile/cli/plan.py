@@ -19,6 +19,15 @@ def _handler(args: argparse.Namespace) -> int:
     for message in result.messages:
         print(message)
     s = result.summary
+    if "plan" in s:
+        _print_plan(s)
+    if "designs" in s:
+        _print_designs(s["designs"])
+    print(f"report: {result.directory / 'index.html'}")
+    return 0
+
+
+def _print_plan(s: dict[str, Any]) -> None:
     p, even, mc = s["plan"], s["even_plan"], s["monte_carlo"]
     print(f"plan of {s['readings']} readings (N = {mc['outer']}, M = {mc['inner']} draws):")
     for step in s["steps"]:
@@ -32,20 +41,34 @@ def _handler(args: argparse.Namespace) -> int:
         f"{even['eig']:.3f} +/- {even['se']:.3f} (difference {even['advantage']:.3f} "
         f"+/- {even['advantage_se']:.3f}); {s['seconds']:.1f} s"
     )
-    print(f"report: {result.directory / 'index.html'}")
-    return 0
+
+
+def _print_designs(d: dict[str, Any]) -> None:
+    for assumption in d["assumptions"]:
+        print(f"designs under '{assumption}' (P(meets spec) +/- SE; calibration EIG, nats):")
+        for r in (r for r in d["rows"] if r["assumption"] == assumption):
+            se = "n/a" if r["P_se"] is None else f"{r['P_se']:.3f}"
+            print(
+                f"  {r['rank']}. {r['label']}: P {r['P_meets']:.3f} +/- {se}, "
+                f"EIG {r['eig']:.3f} +/- {r['eig_se']:.3f}"
+            )
+    changes = d["ranking"]["changes"]
+    print("the ranking " + ("changes" if changes else "is the same") + " between assumptions")
 
 
 def register(subparsers: Any) -> None:
     """Add the ``plan`` subcommand to ``bayes-tactile``."""
     p = subparsers.add_parser(
         "plan",
-        help="choose the next indentation depths by expected information gain",
+        help="choose the next indentation depths (and sensor design) by expected information gain",
         description="Given a finished run (its posterior) or a prior and a sensor, candidate "
         "indentation depths and a budget of readings (repeats allowed), choose greedily the "
         "depths whose force and capacitance readings maximise the expected information gain "
         "about (mu0, q*eps_r, gamma), estimated by nested Monte Carlo with its standard error. "
-        "Writes eig.csv, plan.csv, steps.csv, plan.json, figures/ and index.html.",
+        "With [designs] and [spec], ranks candidate sensor designs by the posterior "
+        "probability of meeting the specification and by the EIG of their own calibration, "
+        "under each assumption on how q and gamma carry over. Writes eig.csv, plan.csv, "
+        "steps.csv, designs.csv, plan.json, figures/ and index.html.",
     )
     p.add_argument("config", help="plan file (TOML), e.g. runs/plan-next.toml")
     p.add_argument(

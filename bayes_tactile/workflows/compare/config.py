@@ -23,7 +23,16 @@ from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_t
 from bayes_tactile.physics.design import SensorDesign, design_from_mapping
 from bayes_tactile.workflows.compare.metrics import MetricSettings
 
-__all__ = ["CompareConfig", "DesignSpec", "MODES", "load_compare_config", "sweep_design"]
+__all__ = [
+    "CompareConfig",
+    "DesignSpec",
+    "MODES",
+    "load_compare_config",
+    "read_designs",
+    "read_sweep",
+    "sweep_design",
+    "sweep_label",
+]
 
 MODES = ("transfer", "separate", "joint")
 _TOP = {
@@ -38,7 +47,6 @@ _TOP = {
     "draws",
     "seed",
 }
-_DESIGN_EXTRA = {"label", "run", "data"}
 _JOINT_KEYS = {"prior", "pooling", "likelihood", "sampler"}
 #: Keys of [metrics] read as numbers, in the file's units (capacitance_noise in fF).
 _METRIC_FLOATS = ("low_force", "sensitivity_fraction", "force_at", "capacitance_noise")
@@ -196,25 +204,55 @@ def _metrics(doc: dict[str, Any], source: str) -> MetricSettings:
         raise ConfigError(f"{source}: {err}") from None
 
 
-def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[DesignSpec, ...]:
-    tables = doc.get("designs", [])
+def read_designs(
+    tables: Any, source: str, *, where: str = "designs", extra: frozenset[str] = frozenset()
+) -> list[tuple[str, SensorDesign, dict[str, Any]]]:
+    """Labelled designs of an array of tables (``[[designs]]``), each checked.
+
+    Parameters
+    ----------
+    tables : the TOML value at ``where`` (a non-empty list of tables is needed)
+    source : the file, for messages
+    where : the key as the user wrote it (``designs``, ``designs.list``)
+    extra : keys of a table that are not design fields (besides ``label``); returned
+
+    Returns
+    -------
+    list of (label, SensorDesign, extras)
+        ``label`` defaults to ``"design i"``; ``extras`` holds the ``extra`` keys given.
+
+    Raises
+    ------
+    ConfigError
+        No tables, a table that is not one, a label used twice, or a design that
+        :func:`~bayes_tactile.physics.design.design_from_mapping` refuses.
+    """
     if not isinstance(tables, list) or not tables:
-        raise ConfigError(f"{source}: needs at least one [[designs]] table")
-    designs: list[DesignSpec] = []
+        raise ConfigError(f"{source}: needs at least one [[{where}]] table")
+    out: list[tuple[str, SensorDesign, dict[str, Any]]] = []
     for i, table in enumerate(tables):
-        where = f"designs[{i}]"
+        at = f"{where}[{i}]"
         if not isinstance(table, dict):
-            raise ConfigError(f"{source}: {where} must be a table")
-        label = get_str(table, "label", source=source, table=where, default=f"design {i + 1}")
-        if any(spec.label == label for spec in designs):
-            raise ConfigError(f"{source}: {where}.label = {label!r} is used twice")
-        geometry = {k: v for k, v in table.items() if k not in _DESIGN_EXTRA}
+            raise ConfigError(f"{source}: {at} must be a table")
+        label = get_str(table, "label", source=source, table=at, default=f"design {i + 1}")
+        if any(seen == label for seen, _, _ in out):
+            raise ConfigError(f"{source}: {at}.label = {label!r} is used twice")
+        geometry = {k: v for k, v in table.items() if k not in extra | {"label"}}
         try:
-            design = design_from_mapping(geometry, source=f"{source} {where}")
+            design = design_from_mapping(geometry, source=f"{source} {at}")
         except ValueError as err:
             raise ConfigError(str(err)) from None
-        run = _path(table.get("run"), base, source, f"{where}.run")
-        data = _path(table.get("data"), base, source, f"{where}.data")
+        out.append((label, design, {k: v for k, v in table.items() if k in extra}))
+    return out
+
+
+def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[DesignSpec, ...]:
+    designs: list[DesignSpec] = []
+    read = read_designs(doc.get("designs", []), source, extra=frozenset({"run", "data"}))
+    for i, (label, design, extras) in enumerate(read):
+        where = f"designs[{i}]"
+        run = _path(extras.get("run"), base, source, f"{where}.run")
+        data = _path(extras.get("data"), base, source, f"{where}.data")
         if mode == "separate" and not run:
             raise ConfigError(
                 f"{source}: {where} ({label!r}): mode 'separate' needs 'run', "
@@ -257,34 +295,56 @@ def _sweep(
         raise ConfigError(
             f"{source}: [sweep] needs mode 'transfer': swept designs have no data of their own"
         )
-    check_keys(sweep, {"field", "values", "units"}, source=source, table="sweep", error=ConfigError)
+    return read_sweep(sweep, source)
+
+
+def read_sweep(
+    sweep: dict[str, Any], source: str, *, where: str = "sweep"
+) -> tuple[str, tuple[float, ...], str]:
+    """``(field, values, units)`` of a sweep table (``field``, ``values``, ``units``).
+
+    ``units`` is ``"1"`` for ``eps_r`` and required for a length; every swept design
+    is checked (:func:`sweep_design`).
+
+    Raises
+    ------
+    ConfigError
+        Unknown key or field, fewer than two values, a length without units, or a
+        swept design that is not physical, naming ``source`` and ``where``.
+    """
+    check_keys(sweep, {"field", "values", "units"}, source=source, table=where, error=ConfigError)
     fields = list(SensorDesign.__dataclass_fields__)
     field = sweep.get("field")
     if field not in fields:
-        raise ConfigError(f"{source}: sweep.field = {field!r}; allowed: {fields}")
+        raise ConfigError(f"{source}: {where}.field = {field!r}; allowed: {fields}")
     raw = sweep.get("values", [])
     if not isinstance(raw, list) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in raw
     ):
-        raise ConfigError(f"{source}: sweep.values = {raw!r}: must be a list of numbers")
+        raise ConfigError(f"{source}: {where}.values = {raw!r}: must be a list of numbers")
     values = tuple(float(v) for v in raw)
     if len(values) < 2:
-        raise ConfigError(f"{source}: sweep.values needs at least two values")
+        raise ConfigError(f"{source}: {where}.values needs at least two values")
     units = "1"
     if "units" in sweep:
-        units = get_str(sweep, "units", source=source, table="sweep", error=ConfigError)
+        units = get_str(sweep, "units", source=source, table=where, error=ConfigError)
     elif field != "eps_r":
         raise ConfigError(
-            f"{source}: sweep.units is missing; state the unit of sweep.values ({field}): "
+            f"{source}: {where}.units is missing; state the unit of {where}.values ({field}): "
             'units = "um" (or "mm", "m"); nothing is assumed'
         )
     units = "1" if field == "eps_r" else units
     for v in values:  # every swept design must be physical
         try:
-            sweep_design(field, v, units, source=f"{source} [sweep] {field} = {v:g}")
+            sweep_design(field, v, units, source=f"{source} [{where}] {field} = {v:g}")
         except ValueError as err:
             raise ConfigError(str(err)) from None
     return field, values, units
+
+
+def sweep_label(field: str, value: float, units: str) -> str:
+    """How a swept design is labelled in tables and pages: ``"D_e = 50 um"``."""
+    return f"{field} = {value:g}" + ("" if units == "1" else f" {units}")
 
 
 def sweep_design(field: str, value: float, units: str, *, source: str) -> SensorDesign:

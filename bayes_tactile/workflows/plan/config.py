@@ -24,6 +24,31 @@
     seed = 2027
     threads = 2                     # candidates evaluated in parallel (the result is the same)
 
+The next sensor (optional; a file may hold it alone, without [candidates] and [budget])::
+
+    [designs]                       # candidate designs, ranked against [spec]
+    assumptions = ["transfer", "trend"]   # how q, gamma reach an uncalibrated design
+    trend_sd = 1.0                  # "trend": sd of each draw's slope / Fig. 12's slope
+    outer = 500                     # nested MC of each design's calibration EIG
+    inner = 500
+    [[designs.list]]                # as compare's [[designs]]: label, units, any field
+    label = "paper"
+    units = "um"
+    D_e = 20
+    [designs.sweep]                 # and/or a sweep, as compare's [sweep]
+    field = "D_e"
+    units = "um"
+    values = [10, 30, 50, 100]
+    [designs.calibration]           # the calibration plan whose EIG is reported
+    units = "um"                    # as [candidates]: depths = [...] or start/stop/count,
+    depths = [30, 60, 90, 120, 150] # one reading (capacitance) at each
+    [spec]                          # forces in N, capacitance in fF
+    force_range = [0.5, 4.0]        # N: the resolution must hold over [a, b]
+    resolution = 0.05               # N: largest acceptable sigma_C / |dC/dF|
+    capacitance_noise = 0.05        # fF: sd of one capacitance reading
+    dynamic_range = 3.0             # N: smallest acceptable dynamic-range force
+    sensitivity_fraction = 0.5      # dynamic range: where the sensitivity has fallen to this
+
 Every refusal is a :class:`PlanConfigError` naming the file, the key, the value as
 written (depths in the file's unit) and what is allowed.
 """
@@ -41,7 +66,7 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
-from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import (
     check_keys,
     get_float,
@@ -51,20 +76,93 @@ from bayes_tactile.io.toml import (
     read_toml,
 )
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+from bayes_tactile.workflows.compare.config import (
+    read_designs,
+    read_sweep,
+    sweep_design,
+    sweep_label,
+)
 
-__all__ = ["PlanConfigError", "PlanConfig", "load_plan_config", "check_depths", "TARGETS"]
+__all__ = [
+    "PlanConfigError",
+    "PlanConfig",
+    "DesignsConfig",
+    "Spec",
+    "ASSUMPTIONS",
+    "load_plan_config",
+    "check_depths",
+    "check_design_depths",
+    "TARGETS",
+]
 
 #: The target parameters an EIG can be about: the identifiable combinations
 #: (docs/paper.md §5, §6): mu0 = C1 - C2 from the force, q*eps_r and gamma from eq. 12.
 TARGETS = ("mu0", "q_eps_r", "gamma")
 _UNITS = {"um": 1e-6, "mm": 1e-3}
-_TOP = {"name", "description", "belief", "candidates", "budget", "target", "monte_carlo"}
+_TOP = {
+    "name",
+    "description",
+    "belief",
+    "candidates",
+    "budget",
+    "target",
+    "monte_carlo",
+    "designs",
+    "spec",
+}
+#: How q and gamma reach a design that was not calibrated: carried over unchanged
+#: (``"transfer"``), or shifted along the paper's Fig. 12 trend with an uncertain slope
+#: (``"trend"``); see :mod:`bayes_tactile.workflows.plan.designs`.
+ASSUMPTIONS = ("transfer", "trend")
 #: Readings beyond this make the O(budget x candidates x N x M) cost a mistake, not a plan.
 MAX_READINGS = 200
 
 
-class PlanConfigError(UserError, ValueError):
+class PlanConfigError(ConfigError):
     """An invalid plan file (names the file, the key, the value and what is allowed)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A sensor specification (SI: newtons, farads).
+
+    Attributes
+    ----------
+    force_range : (float, float)
+        ``[a, b]``, N, over which the resolution must hold.
+    resolution : float
+        Largest acceptable force resolution ``sigma_C / (d|dC|/dF)``, N.
+    capacitance_noise : float
+        sd of one capacitance reading, F.
+    dynamic_range : float
+        Smallest acceptable dynamic-range force, N (the force where the sensitivity
+        has fallen to ``sensitivity_fraction`` of its value at ``a``).
+    sensitivity_fraction : float
+    """
+
+    force_range: tuple[float, float]
+    resolution: float
+    capacitance_noise: float
+    dynamic_range: float
+    sensitivity_fraction: float = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignsConfig:
+    """The next-sensor part of a plan file: designs, specification, calibration plan.
+
+    ``designs`` are ``(label, SensorDesign)``, the list's first, then the sweep's;
+    ``calibration_depths`` are metres (``calibration_units`` as written).
+    """
+
+    designs: tuple[tuple[str, SensorDesign], ...]
+    spec: Spec
+    calibration_depths: tuple[float, ...]
+    calibration_units: str
+    assumptions: tuple[str, ...]
+    trend_sd: float
+    outer: int
+    inner: int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,6 +186,7 @@ class PlanConfig:
     max_se_fraction: float
     seed: int
     threads: int = 2
+    designs: DesignsConfig | None = None
 
     @property
     def depths_in_units(self) -> tuple[float, ...]:
@@ -141,23 +240,32 @@ def _belief(doc: dict[str, Any], source: str, base: Path) -> tuple[Any, ...]:
 
 def _depths(doc: dict[str, Any], source: str) -> tuple[tuple[float, ...], str]:
     table = get_table(doc, "candidates", source=source, error=PlanConfigError)
+    return depth_list(table, source, "candidates")
+
+
+def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[float, ...], str]:
+    """Sorted depths (metres) and their unit as written, of a ``[candidates]``-like table.
+
+    ``units`` ("um" or "mm") and either ``depths = [...]`` or ``start``, ``stop``,
+    ``count``; ``where`` is the table's name as the user wrote it.
+    """
     check_keys(
         table,
         {"units", "depths", "start", "stop", "count"},
         source=source,
-        table="candidates",
+        table=where,
         required=("units",),
         error=PlanConfigError,
     )
     units = get_str(
-        table, "units", source=source, table="candidates", choices=_UNITS, error=PlanConfigError
+        table, "units", source=source, table=where, choices=_UNITS, error=PlanConfigError
     )
     if "depths" in table:
         if set(table) & {"start", "stop", "count"}:
-            raise _err(source, "[candidates] give depths = [...] or start/stop/count, not both")
+            raise _err(source, f"[{where}] give depths = [...] or start/stop/count, not both")
         raw = table["depths"]
         if not isinstance(raw, list) or not raw:
-            raise _err(source, f"candidates.depths = {raw!r}: must be a non-empty list of numbers")
+            raise _err(source, f"{where}.depths = {raw!r}: must be a non-empty list of numbers")
         values = []
         for i, v in enumerate(raw):
             if (
@@ -167,20 +275,19 @@ def _depths(doc: dict[str, Any], source: str) -> tuple[tuple[float, ...], str]:
                 or v <= 0
             ):
                 raise _err(
-                    source, f"candidates.depths[{i}] = {v!r} {units}: must be a positive number"
+                    source, f"{where}.depths[{i}] = {v!r} {units}: must be a positive number"
                 )
             values.append(float(v))
         if len(set(values)) != len(values):
-            raise _err(source, f"candidates.depths = {raw!r} {units}: repeats a depth")
+            raise _err(source, f"{where}.depths = {raw!r} {units}: repeats a depth")
     else:
-        kw = {"source": source, "table": "candidates", "error": PlanConfigError}
+        kw = {"source": source, "table": where, "error": PlanConfigError}
         start = get_float(table, "start", minimum=0.0, **kw)
         stop = get_float(table, "stop", **kw)
         count = get_int(table, "count", minimum=1, maximum=1000, **kw)
         if start <= 0 or stop <= start:
             raise _err(
-                source,
-                f"candidates.start = {start!r}, stop = {stop!r} {units}: need 0 < start < stop",
+                source, f"{where}.start = {start!r}, stop = {stop!r} {units}: need 0 < start < stop"
             )
         values = list(np.linspace(start, stop, count))
     return tuple(sorted(v * _UNITS[units] for v in values)), units
@@ -225,25 +332,12 @@ def load_plan_config(path: str | Path) -> PlanConfig:
         raise _err(source, f"name = {name!r}: a plain name is needed (it names the output folder)")
     description = str(doc.get("description", ""))
     run, prior, sensor, likelihood = _belief(doc, source, path.resolve().parent)
-    depths, units = _depths(doc, source)
-    budget = get_table(doc, "budget", source=source, error=PlanConfigError)
-    check_keys(
-        budget,
-        {"readings"},
-        source=source,
-        table="budget",
-        required=("readings",),
-        error=PlanConfigError,
-    )
-    readings = get_int(
-        budget,
-        "readings",
-        source=source,
-        table="budget",
-        minimum=1,
-        maximum=MAX_READINGS,
-        error=PlanConfigError,
-    )
+    designs = _designs(doc, source)
+    if designs is not None and not set(doc) & {"candidates", "budget"}:
+        depths, units, readings = (), "um", 0  # the next sensor only
+    else:
+        depths, units = _depths(doc, source)
+        readings = _readings(doc, source)
     target = get_table(doc, "target", source=source, error=PlanConfigError)
     check_keys(target, {"parameters"}, source=source, table="target", error=PlanConfigError)
     params = target.get("parameters", list(TARGETS))
@@ -270,6 +364,123 @@ def load_plan_config(path: str | Path) -> PlanConfig:
         max_se_fraction=fraction,
         seed=seed,
         threads=threads,
+        designs=designs,
+    )
+
+
+def _readings(doc: dict[str, Any], source: str) -> int:
+    budget = get_table(doc, "budget", source=source, error=PlanConfigError)
+    kw = {"source": source, "table": "budget", "error": PlanConfigError}
+    check_keys(budget, {"readings"}, required=("readings",), **kw)
+    return get_int(budget, "readings", minimum=1, maximum=MAX_READINGS, **kw)
+
+
+def _designs(doc: dict[str, Any], source: str) -> DesignsConfig | None:
+    """The ``[designs]`` and ``[spec]`` tables (both or neither), validated."""
+    if "designs" not in doc and "spec" not in doc:
+        return None
+    if "designs" not in doc or "spec" not in doc:
+        given, missing = ("designs", "spec") if "designs" in doc else ("spec", "designs")
+        raise _err(source, f"[{given}] needs [{missing}]: designs are ranked against a spec")
+    table = get_table(doc, "designs", source=source, error=PlanConfigError)
+    kw = {"source": source, "table": "designs", "error": PlanConfigError}
+    check_keys(
+        table,
+        {"assumptions", "trend_sd", "outer", "inner", "list", "sweep", "calibration"},
+        required=("calibration",),
+        **kw,
+    )
+    if not set(table) & {"list", "sweep"}:
+        raise _err(source, "[designs] needs [[designs.list]] tables, a [designs.sweep], or both")
+    try:
+        designs = _design_list(table, source)
+    except PlanConfigError:
+        raise
+    except ConfigError as err:  # compare's reader: the same message, the plan's class
+        raise PlanConfigError(str(err)) from None
+    assumptions = table.get("assumptions", list(ASSUMPTIONS))
+    if (
+        not isinstance(assumptions, list)
+        or not assumptions
+        or not set(assumptions) <= set(ASSUMPTIONS)
+        or len(set(assumptions)) != len(assumptions)
+    ):
+        raise _err(
+            source,
+            f"designs.assumptions = {assumptions!r}: allowed: a list of distinct values "
+            f"from {list(ASSUMPTIONS)}",
+        )
+    trend_sd = get_float(table, "trend_sd", default=1.0, minimum=0.0, maximum=10.0, **kw)
+    outer = get_int(table, "outer", default=500, minimum=10, maximum=100_000, **kw)
+    inner = get_int(table, "inner", default=500, minimum=10, maximum=100_000, **kw)
+    calibration = get_table(table, "calibration", source=source, error=PlanConfigError)
+    depths, units = depth_list(calibration, source, "designs.calibration")
+    return DesignsConfig(
+        designs=tuple(designs),
+        spec=_spec(doc, source),
+        calibration_depths=depths,
+        calibration_units=units,
+        assumptions=tuple(assumptions),
+        trend_sd=trend_sd,
+        outer=outer,
+        inner=inner,
+    )
+
+
+def _design_list(table: dict[str, Any], source: str) -> list[tuple[str, SensorDesign]]:
+    """``[[designs.list]]`` then ``[designs.sweep]``, by compare's readers."""
+    designs: list[tuple[str, SensorDesign]] = []
+    if "list" in table:
+        designs += [
+            (lab, d) for lab, d, _ in read_designs(table["list"], source, where="designs.list")
+        ]
+    if "sweep" in table:
+        sweep = get_table(table, "sweep", source=source, error=PlanConfigError)
+        field, values, units = read_sweep(sweep, source, where="designs.sweep")
+        for v in values:
+            label = sweep_label(field, v, units)
+            if any(label == seen for seen, _ in designs):
+                raise _err(
+                    source,
+                    f"designs.sweep value {v:g} gives the label {label!r}, already a "
+                    "[[designs.list]] label: drop one of them",
+                )
+            designs.append((label, sweep_design(field, v, units, source=source)))
+    return designs
+
+
+def _spec(doc: dict[str, Any], source: str) -> Spec:
+    """``[spec]``: forces in N, the capacitance noise in fF (stored in F)."""
+    table = get_table(doc, "spec", source=source, error=PlanConfigError)
+    keys = ("force_range", "resolution", "capacitance_noise", "dynamic_range")
+    kw = {"source": source, "table": "spec", "error": PlanConfigError}
+    check_keys(table, {*keys, "sensitivity_fraction"}, required=keys, **kw)
+    pair = table["force_range"]
+    if not (
+        isinstance(pair, list)
+        and len(pair) == 2
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair)
+        and 0 < pair[0] < pair[1]
+        and np.isfinite(pair[1])
+    ):
+        raise _err(
+            source, f"spec.force_range = {pair!r}: must be two forces [a, b] in N, 0 < a < b"
+        )
+    resolution = get_float(table, "resolution", **kw)
+    noise = get_float(table, "capacitance_noise", **kw)
+    dynamic = get_float(table, "dynamic_range", minimum=0.0, **kw)
+    fraction = get_float(table, "sensitivity_fraction", default=0.5, **kw)
+    for key, value, unit in (("resolution", resolution, "N"), ("capacitance_noise", noise, "fF")):
+        if not value > 0:
+            raise _err(source, f"spec.{key} = {table[key]!r} {unit}: must be positive")
+    if not 0 < fraction < 1:
+        raise _err(source, f"spec.sensitivity_fraction = {fraction!r}: must lie in (0, 1)")
+    return Spec(
+        force_range=(float(pair[0]), float(pair[1])),
+        resolution=resolution,
+        capacitance_noise=noise * 1e-15,  # fF -> F
+        dynamic_range=dynamic,
+        sensitivity_fraction=fraction,
     )
 
 
@@ -281,13 +492,40 @@ def check_depths(cfg: PlanConfig, design: SensorDesign) -> None:
     PlanConfigError
         Naming the file, the depth as written and the largest allowed, in the file's unit.
     """
-    scale = _UNITS[cfg.units]
+    _check_domain(cfg.source, "candidates", cfg.depths, cfg.units, design, "this sensor")
+
+
+def check_design_depths(cfg: PlanConfig) -> None:
+    """Refuse calibration depths of ``[designs.calibration]`` outside any design's domain.
+
+    Raises
+    ------
+    PlanConfigError
+        As :func:`check_depths`, naming the design.
+    """
+    if cfg.designs is None:
+        return
+    d = cfg.designs
+    for label, design in d.designs:
+        where = f"design {label!r}"
+        _check_domain(
+            cfg.source,
+            "designs.calibration",
+            d.calibration_depths,
+            d.calibration_units,
+            design,
+            where,
+        )
+
+
+def _check_domain(source, where, depths, units, design, what) -> None:
+    scale = _UNITS[units]
     limit = U_OVER_H_MAX * design.H
-    for i, depth in enumerate(cfg.depths):
+    for i, depth in enumerate(depths):
         if not depth < limit:
             raise _err(
-                cfg.source,
-                f"candidates depth {depth / scale:g} {cfg.units} (sorted #{i + 1}) is outside the "
+                source,
+                f"{where} depth {depth / scale:g} {units} (sorted #{i + 1}) is outside the "
                 f"model's domain: need 0 < depth < {U_OVER_H_MAX:.4f} H = {limit / scale:g} "
-                f"{cfg.units} for this sensor",
+                f"{units} for {what}",
             )

@@ -35,21 +35,25 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
-from bayes_tactile.workflows.plan.config import PlanConfig, check_depths, load_plan_config
+from bayes_tactile.workflows.plan.config import (
+    PlanConfig,
+    check_depths,
+    check_design_depths,
+    load_plan_config,
+)
+from bayes_tactile.workflows.plan.designs import compute_designs
 from bayes_tactile.workflows.plan.eig import (
     NestedMC,
-    ObservableArrays,
+    observable_arrays,
     target_noise_correlation,
 )
 from bayes_tactile.workflows.plan.select import greedy, plan_counts
 
 __all__ = [
     "PlanResult",
-    "observable_arrays",
     "outer_needed",
     "compute_plan",
     "even_plan",
@@ -58,7 +62,15 @@ __all__ = [
     "PLAN_FILES",
 ]
 
-PLAN_FILES = ["plan.json", "eig.csv", "steps.csv", "plan.csv", "index.html", "figures"]
+PLAN_FILES = [
+    "plan.json",
+    "eig.csv",
+    "steps.csv",
+    "plan.csv",
+    "designs.csv",
+    "index.html",
+    "figures",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,38 +80,6 @@ class PlanResult:
     directory: Path | None
     summary: dict[str, Any]
     messages: tuple[str, ...]
-
-
-def observable_arrays(
-    draws: Mapping[str, np.ndarray], depths: np.ndarray, design: SensorDesign, likelihood: Any
-) -> list[ObservableArrays]:
-    """Model values of every draw at every candidate depth, with each observable's noise.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        ``mu0`` [Pa], ``q``, ``gamma`` and the likelihood's noise parameters (SI).
-    depths : ndarray, shape (ncandidates,), metres
-    design : SensorDesign
-    likelihood : LikelihoodConfig
-
-    Returns
-    -------
-    list of ObservableArrays, one per observable of the likelihood, means of shape
-    (ndraws, ncandidates) in newtons (F) and farads (dC, ``C - C0``).
-    """
-    out = []
-    for name in likelihood.names():
-        noise, sigma, nu = noise_parameters(draws, name, likelihood)
-        if name == "F":
-            # Force is linear in mu0; its data-only factor is computed once.
-            mean = np.asarray(draws["mu0"])[:, None] * model.force_per_mu0(depths, design)[None, :]
-        else:
-            plate, log_ratio = model.capacitance_basis(depths, design)
-            amp = np.asarray(draws["q"]) * design.eps_r
-            mean = amp[:, None] * plate[None, :] * np.exp(np.outer(draws["gamma"], log_ratio))
-        out.append(ObservableArrays(name, mean, noise.family, noise.noise, sigma, nu))
-    return out
 
 
 def outer_needed(steps, n: int, max_se_fraction: float) -> int:
@@ -318,7 +298,14 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
 
         run = load_run(cfg.run)
         draws = run.draws()
-        info = {"kind": "posterior", "run": str(run.path), "converged": run.converged}
+        info = {
+            "kind": "posterior",
+            "run": str(run.path),
+            "converged": run.converged,
+            # All draws, in posterior.nc order: the layout behind an ensemble ESS.
+            "ensembles": int(run.summary["ensembles"]),
+            "walkers": int(run.summary["walkers"]),
+        }
         return draws, run.design, run.likelihood, info
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.physics.design import load_sensor_spec
@@ -353,6 +340,7 @@ def plan(
     cfg = config if isinstance(config, PlanConfig) else load_plan_config(config)
     draws, design, likelihood, belief = load_belief(cfg)
     check_depths(cfg, design)
+    check_design_depths(cfg)
     out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
     with directory_lock(out_dir):
         if (out_dir / "plan.json").exists():
@@ -361,19 +349,32 @@ def plan(
                     f"{out_dir}: holds a finished plan; pass --force to move it aside"
                 )
             move_aside(out_dir, PLAN_FILES)
-        summary = compute_plan(
-            draws,
-            design,
-            likelihood,
-            np.array(cfg.depths),
-            readings=cfg.readings,
-            outer=cfg.outer,
-            inner=cfg.inner,
-            max_outer=cfg.max_outer,
-            max_se_fraction=cfg.max_se_fraction,
-            seed=cfg.seed,
-            workers=cfg.threads,
-        )
+        summary: dict[str, Any] = {"messages": []}
+        if cfg.readings:
+            summary = compute_plan(
+                draws,
+                design,
+                likelihood,
+                np.array(cfg.depths),
+                readings=cfg.readings,
+                outer=cfg.outer,
+                inner=cfg.inner,
+                max_outer=cfg.max_outer,
+                max_se_fraction=cfg.max_se_fraction,
+                seed=cfg.seed,
+                workers=cfg.threads,
+            )
+        if cfg.designs is not None:
+            layout = (belief["ensembles"], belief["walkers"]) if "walkers" in belief else None
+            summary["designs"] = compute_designs(
+                cfg.designs,
+                draws,
+                design,
+                likelihood,
+                seed=cfg.seed,
+                source=cfg.source,
+                layout=layout,
+            )
         summary.update(
             {
                 "name": cfg.name,

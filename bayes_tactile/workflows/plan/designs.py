@@ -6,8 +6,13 @@ stated capacitance noise, and a dynamic range above ``dynamic_range`` N -- each 
 is given
 
 * ``P(meets)``: the posterior probability that it meets the specification, with the
-  binomial Monte Carlo SE ``sqrt(p (1 - p) / ndraws)`` (the run's draws are thinned
-  to about one per autocorrelation time, so ``ndraws`` stands for the effective size);
+  binomial Monte Carlo SE ``sqrt(p (1 - p) / ESS)``. The run's draws are thinned but
+  still correlated (a walker's consecutive kept steps, and the walkers of one
+  ensemble), so ``ESS`` is the effective sample size of the indicator "this draw
+  meets the spec" by the ensemble sampler's estimator
+  (:func:`~bayes_tactile.inference.convergence.ensemble_ess`, method ``"mean"``,
+  with the run's walkers per ensemble), at most ``ndraws``; for independent draws
+  (a prior) it is ``ndraws``;
 * the EIG about its own (q*eps_r, gamma) that a calibration of that design with a
   stated plan of depths would give (capacitance readings only: the force depends on
   mu0 alone, which the designs share), by :class:`~.eig.NestedMC`.
@@ -27,20 +32,29 @@ Both are reported side by side, so what the ranking hangs on is visible.
 
 from __future__ import annotations
 
-import dataclasses
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from bayes_tactile.inference.convergence import ensemble_ess
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
-from bayes_tactile.workflows.plan.core import observable_arrays
-from bayes_tactile.workflows.plan.eig import NestedMC
+from bayes_tactile.workflows.plan.config import ASSUMPTIONS, DesignsConfig, PlanConfigError, Spec
+from bayes_tactile.workflows.plan.eig import NestedMC, observable_arrays
 
-__all__ = ["Spec", "FIG12", "ASSUMPTIONS", "design_draws", "meets_spec", "rank_designs"]
+__all__ = [
+    "FIG12",
+    "compute_designs",
+    "design_draws",
+    "meets_spec",
+    "proportion_se",
+    "rank_designs",
+    "ranking_changes",
+]
 
 #: The paper's Fig. 12 fits as arrays (from :data:`bayes_tactile.physics.paper.FIG12`):
 #: D_e [m], q, gamma.
@@ -49,34 +63,6 @@ FIG12 = {
     "q": np.array([fit["q"] for fit in paper.FIG12.values()]),
     "gamma": np.array([fit["gamma"] for fit in paper.FIG12.values()]),
 }
-#: How q and gamma reach a design that was not calibrated: carried over unchanged
-#: (``"transfer"``), or shifted along the Fig. 12 trend with an uncertain slope (``"trend"``).
-ASSUMPTIONS = ("transfer", "trend")
-
-
-@dataclasses.dataclass(frozen=True)
-class Spec:
-    """A sensor specification (SI: newtons, farads).
-
-    Attributes
-    ----------
-    force_range : (float, float)
-        ``[a, b]``, N, over which the resolution must hold.
-    resolution : float
-        Largest acceptable force resolution ``sigma_C / (d|dC|/dF)``, N.
-    capacitance_noise : float
-        sd of one capacitance reading, F.
-    dynamic_range : float
-        Smallest acceptable dynamic-range force, N (the force where the sensitivity
-        has fallen to ``sensitivity_fraction`` of its value at ``a``).
-    sensitivity_fraction : float
-    """
-
-    force_range: tuple[float, float]
-    resolution: float
-    capacitance_noise: float
-    dynamic_range: float
-    sensitivity_fraction: float = 0.5
 
 
 def _trend_slopes() -> tuple[float, float]:
@@ -140,6 +126,40 @@ def meets_spec(draws: Mapping[str, np.ndarray], design: SensorDesign, spec: Spec
     return ok
 
 
+def proportion_se(ok: np.ndarray, layout: tuple[int, int] | None) -> tuple[float, float]:
+    """Monte Carlo SE of the share of draws with ``ok``, and the effective size behind it.
+
+    Parameters
+    ----------
+    ok : ndarray of bool, shape (ndraws,)
+        The indicator, draws in ``posterior.nc`` order flattened over ensembles
+        (as :meth:`bayes_tactile.rundir.read.Run.draws` gives them, all of them).
+    layout : (ensembles, walkers) or None
+        The run's ensembles and walkers per ensemble; None for independent draws.
+
+    Returns
+    -------
+    se : float
+        ``sqrt(p (1 - p) / ESS)``; 0 when every draw or none has ``ok`` (the SE of
+        a share that never varied is not estimable from the draws: 0 by convention).
+    ess : float
+        :func:`~bayes_tactile.inference.convergence.ensemble_ess` of the indicator,
+        method ``"mean"``, capped at ``ndraws`` (an ESS above it, from negative
+        autocorrelation, would claim more than the draws hold); ``ndraws`` without a
+        layout or when ``ok`` does not vary; NaN when the chains are too short to
+        estimate it (fewer than 4 kept steps), and then the SE is NaN too.
+    """
+    x = np.asarray(ok, dtype=float)
+    n = x.size
+    p = float(np.mean(x)) if n else 0.0
+    if layout is None or p in (0.0, 1.0):
+        ess = float(n)
+    else:
+        ensembles, walkers = layout
+        ess = min(ensemble_ess(x.reshape(ensembles, -1), walkers, "mean"), float(n))
+    return float(np.sqrt(p * (1.0 - p) / ess)) if ess > 0 else float("nan"), ess
+
+
 def rank_designs(
     draws: Mapping[str, np.ndarray],
     calibrated: SensorDesign,
@@ -153,6 +173,7 @@ def rank_designs(
     inner: int = 500,
     trend_sd: float = 1.0,
     seed: int = 2027,
+    layout: tuple[int, int] | None = None,
 ) -> list[dict[str, Any]]:
     """Rank designs by P(meets spec), then by the EIG of their own calibration.
 
@@ -164,12 +185,19 @@ def rank_designs(
     designs : label -> SensorDesign
     spec : Spec
     plan_depths : metres, one reading each, of the calibration whose EIG is reported
-    assumptions : subset of :data:`~bayes_tactile.workflows.plan.designs.ASSUMPTIONS`
+    assumptions : subset of :data:`~bayes_tactile.workflows.plan.config.ASSUMPTIONS`
+    outer, inner, seed : nested Monte Carlo of each calibration's EIG
+    trend_sd : float
+        ``"trend"``: sd of each draw's slope as a fraction of the fitted one.
+    layout : (ensembles, walkers), optional
+        Of the run the draws come from (all its draws, in order), for the effective
+        sample size behind ``P_se`` (:func:`proportion_se`); None: independent draws.
 
     Returns
     -------
     list of dict, best first within each assumption: ``label``, ``assumption``,
-    ``P_meets``, ``P_se`` (0 when no draw or every draw meets it; ``ndraws`` given),
+    ``P_meets``, ``P_se`` (``sqrt(p (1 - p) / P_ess)``, 0 when no draw or every draw
+    meets it), ``P_ess``, ``ndraws``,
     ``eig``, ``eig_se``, ``eig_lower`` (nats, about q*eps_r and gamma) and
     ``eig_saturated`` (the EIG is beyond what ``inner`` draws can measure).
     """
@@ -182,6 +210,7 @@ def rank_designs(
             d = design_draws(draws, calibrated, design, assumption, trend_sd=trend_sd, seed=seed)
             ok = meets_spec(d, design, spec)
             p = float(np.mean(ok))
+            p_se, ess = proportion_se(ok, layout)
             arrays = observable_arrays(d, depths, design, dC_only)
             est = NestedMC(arrays, outer, inner, seed).evaluate(range(depths.size))
             block.append(
@@ -190,7 +219,8 @@ def rank_designs(
                     "assumption": assumption,
                     "D_e_um": design.D_e * 1e6,
                     "P_meets": p,
-                    "P_se": float(np.sqrt(p * (1 - p) / ok.size)),
+                    "P_se": p_se,
+                    "P_ess": ess,
                     "ndraws": int(ok.size),
                     "eig": est.eig,
                     "eig_se": est.se,
@@ -206,3 +236,129 @@ def rank_designs(
             row["rank"] = rank
         rows += block
     return rows
+
+
+def ranking_changes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Whether the order of the designs differs between the assumptions of ``rows``.
+
+    Parameters
+    ----------
+    rows : the output of :func:`rank_designs`
+
+    Returns
+    -------
+    dict
+        ``orders`` (assumption -> labels, best first), ``changes`` (bool: the orders
+        differ), ``best`` (assumption -> the first label) and ``best_resolved``
+        (assumption -> whether the first design's P(meets) exceeds the second's by
+        more than 2 combined SEs, or its EIG does when the two P(meets) are equal;
+        True with a single design).
+    """
+    orders: dict[str, list[str]] = {}
+    resolved: dict[str, bool] = {}
+    for assumption in dict.fromkeys(r["assumption"] for r in rows):
+        block = sorted((r for r in rows if r["assumption"] == assumption), key=lambda r: r["rank"])
+        orders[assumption] = [r["label"] for r in block]
+        if len(block) < 2:
+            resolved[assumption] = True
+            continue
+        a, b = block[0], block[1]
+        if a["P_meets"] != b["P_meets"]:
+            se = float(np.hypot(a["P_se"], b["P_se"]))
+            resolved[assumption] = bool(a["P_meets"] - b["P_meets"] > 2 * se)
+        else:
+            se = float(np.hypot(a["eig_se"], b["eig_se"]))
+            resolved[assumption] = bool(a["eig"] - b["eig"] > 2 * se)
+    changes = len({tuple(o) for o in orders.values()}) > 1
+    return {
+        "orders": orders,
+        "changes": changes,
+        "best": {k: v[0] for k, v in orders.items()},
+        "best_resolved": resolved,
+    }
+
+
+def compute_designs(
+    cfg: DesignsConfig,
+    draws: Mapping[str, np.ndarray],
+    calibrated: SensorDesign,
+    likelihood: LikelihoodConfig,
+    *,
+    seed: int,
+    source: str,
+    layout: tuple[int, int] | None = None,
+) -> dict[str, Any]:
+    """The ``designs`` part of ``plan.json``: the ranking under each assumption.
+
+    Parameters
+    ----------
+    cfg : DesignsConfig
+        The plan file's ``[designs]`` and ``[spec]``.
+    draws, calibrated, likelihood : the belief (see :func:`rank_designs`)
+    seed : int
+        ``[monte_carlo] seed``.
+    source : str
+        The plan file, for messages.
+    layout : (ensembles, walkers), optional
+        See :func:`proportion_se`.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``rows`` (:func:`rank_designs`), ``ranking``
+        (:func:`ranking_changes`), ``spec`` in the file's units (N, fF),
+        ``calibration_um``, ``assumptions``, ``trend_sd``, ``outer``, ``inner``,
+        ``ess_layout``, ``seconds``.
+
+    Raises
+    ------
+    PlanConfigError
+        The spec's forces leave the model's domain for a design (naming the design,
+        ``spec.force_range`` and the attainable force).
+    """
+    start = time.perf_counter()
+    spec = cfg.spec
+    try:
+        rows = rank_designs(
+            draws,
+            calibrated,
+            likelihood,
+            dict(cfg.designs),
+            spec,
+            cfg.calibration_depths,
+            assumptions=cfg.assumptions,
+            outer=cfg.outer,
+            inner=cfg.inner,
+            trend_sd=cfg.trend_sd,
+            seed=seed,
+            layout=layout,
+        )
+    except PlanConfigError:
+        raise
+    except ValueError as err:  # design_metrics: a force beyond the model's domain
+        a, b = spec.force_range
+        raise PlanConfigError(
+            f"{source}: spec.force_range = [{a:g}, {b:g}] N (and dynamic_range): {err}"
+        ) from None
+    for row in rows:  # JSON has no NaN: an ESS the chains are too short for is null
+        for key in ("P_se", "P_ess"):
+            if not np.isfinite(row[key]):
+                row[key] = None
+    return {
+        "rows": rows,
+        "ranking": ranking_changes(rows),
+        "spec": {
+            "force_range_N": list(spec.force_range),
+            "resolution_N": spec.resolution,
+            "capacitance_noise_fF": spec.capacitance_noise * 1e15,
+            "dynamic_range_N": spec.dynamic_range,
+            "sensitivity_fraction": spec.sensitivity_fraction,
+        },
+        "calibration_um": [d * 1e6 for d in cfg.calibration_depths],
+        "assumptions": list(cfg.assumptions),
+        "trend_sd": cfg.trend_sd,
+        "outer": cfg.outer,
+        "inner": cfg.inner,
+        "ess_layout": None if layout is None else {"ensembles": layout[0], "walkers": layout[1]},
+        "seconds": time.perf_counter() - start,
+    }

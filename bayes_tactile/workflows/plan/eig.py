@@ -38,10 +38,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayes_tactile.inference.likelihood import log_density
-from bayes_tactile.inference.noise import observation_noise
+from bayes_tactile.inference.noise import noise_parameters, observation_noise
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import SensorDesign
 
 __all__ = [
     "ObservableArrays",
+    "observable_arrays",
     "Estimate",
     "NestedMC",
     "log_mean_exp",
@@ -81,6 +84,38 @@ class ObservableArrays:
         """Whether every draw has the same noise scale and degrees of freedom."""
         same = bool(np.all(self.sigma == self.sigma[0]))
         return same and (self.nu is None or bool(np.all(self.nu == self.nu[0])))
+
+
+def observable_arrays(
+    draws: Mapping[str, np.ndarray], depths: np.ndarray, design: SensorDesign, likelihood
+) -> list[ObservableArrays]:
+    """Model values of every draw at every candidate depth, with each observable's noise.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        ``mu0`` [Pa], ``q``, ``gamma`` and the likelihood's noise parameters (SI).
+    depths : ndarray, shape (ncandidates,), metres
+    design : SensorDesign
+    likelihood : LikelihoodConfig
+
+    Returns
+    -------
+    list of ObservableArrays, one per observable of the likelihood, means of shape
+    (ndraws, ncandidates) in newtons (F) and farads (dC, ``C - C0``).
+    """
+    out = []
+    for name in likelihood.names():
+        noise, sigma, nu = noise_parameters(draws, name, likelihood)
+        if name == "F":
+            # Force is linear in mu0; its data-only factor is computed once.
+            mean = np.asarray(draws["mu0"])[:, None] * model.force_per_mu0(depths, design)[None, :]
+        else:
+            plate, log_ratio = model.capacitance_basis(depths, design)
+            amp = np.asarray(draws["q"]) * design.eps_r
+            mean = amp[:, None] * plate[None, :] * np.exp(np.outer(draws["gamma"], log_ratio))
+        out.append(ObservableArrays(name, mean, noise.family, noise.noise, sigma, nu))
+    return out
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,7 +3,9 @@
 ``eig.csv``: EIG of one reading at each candidate depth, with its SE;
 ``steps.csv``: the gain of one more reading at every depth at every greedy step;
 ``plan.csv``: the chosen readings in order, with the cumulative EIG and whether
-each choice is resolved beyond Monte Carlo error; ``index.html``; ``figures/``.
+each choice is resolved beyond Monte Carlo error; ``designs.csv`` (with ``[designs]``):
+each design's P(meets spec) and calibration EIG under each assumption, with their
+Monte Carlo SEs; ``index.html``; ``figures/``.
 """
 
 from __future__ import annotations
@@ -77,21 +79,6 @@ def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, l
 
 def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
     """Write the plan's tables, figure and ``index.html`` into ``out_dir`` (it exists)."""
-    from bayes_tactile.reporting.plots.io import save_figure
-    from bayes_tactile.reporting.plots.plan import eig_depth_figure
-
-    figures = out_dir / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    eig_rows, eig_header, plan_rows, plan_header = _tables(summary, out_dir)
-    depths = np.array(summary["candidates_um"])
-    gains = np.array([s["gains"] for s in summary["steps"]])
-    gains_se = np.array([s["gains_se"] for s in summary["steps"]])
-    fig = eig_depth_figure(
-        depths, gains, gains_se, summary["plan"]["order_um"], summary["even_plan"]["order_um"]
-    )
-    files = save_figure(fig, figures / "eig_depth")
-
-    p, even, mc = summary["plan"], summary["even_plan"], summary["monte_carlo"]
     belief = summary["belief"]
     report = Report(
         f"Measurement plan: {summary['name']}",
@@ -106,6 +93,30 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
             report.banner(message, title="NOT RESOLVED", level="warning")
         elif message.startswith("EDGE"):
             report.banner(message, title="AT THE EDGE OF THE CANDIDATES", level="warning")
+    if "plan" in summary:
+        _measurement_sections(report, summary, out_dir)
+    if "designs" in summary:
+        _designs_section(report, summary["designs"], out_dir)
+    s = report.section("What the answer hangs on")
+    s.bullets(_assumptions(summary))
+    report.write(out_dir / "index.html")
+
+
+def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path) -> None:
+    from bayes_tactile.reporting.plots.io import save_figure
+    from bayes_tactile.reporting.plots.plan import eig_depth_figure
+
+    figures = out_dir / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    eig_rows, eig_header, plan_rows, plan_header = _tables(summary, out_dir)
+    depths = np.array(summary["candidates_um"])
+    gains = np.array([s["gains"] for s in summary["steps"]])
+    gains_se = np.array([s["gains_se"] for s in summary["steps"]])
+    fig = eig_depth_figure(
+        depths, gains, gains_se, summary["plan"]["order_um"], summary["even_plan"]["order_um"]
+    )
+    files = save_figure(fig, figures / "eig_depth")
+    p, even, mc = summary["plan"], summary["even_plan"], summary["monte_carlo"]
     s = report.section("The plan")
     readings = ", ".join(
         f"{u:g} um" + (f" x {k}" if k > 1 else "")
@@ -133,33 +144,167 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
         "readings per depth, chosen and evenly spaced.",
     )
     s.table(eig_rows, eig_header, caption="EIG of a single reading at each candidate depth.")
-    s = report.section("What the answer hangs on")
-    s.bullets(_assumptions(summary))
-    report.write(out_dir / "index.html")
+
+
+def _se(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _designs_section(report: Report, d: dict[str, Any], out_dir: Path) -> None:
+    """The ranking of the designs, per assumption side by side; ``designs.csv``."""
+    rows, assumptions = d["rows"], d["assumptions"]
+    by = {(r["label"], r["assumption"]): r for r in rows}
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    csv_header = [
+        "assumption",
+        "rank",
+        "design",
+        "D_e (um)",
+        "P(meets spec)",
+        "P SE",
+        "P ESS (draws)",
+        "calibration EIG (nats)",
+        "EIG SE (nats)",
+        "EIG prior-contrastive (nats)",
+        "EIG saturated",
+    ]
+    csv_rows = [
+        [
+            r["assumption"],
+            r["rank"],
+            r["label"],
+            r["D_e_um"],
+            r["P_meets"],
+            r["P_se"],
+            r["P_ess"],
+            r["eig"],
+            r["eig_se"],
+            r["eig_lower"],
+            "yes" if r["eig_saturated"] else "no",
+        ]
+        for r in rows
+    ]
+    write_table_csv(csv_rows, csv_header, out_dir / "designs.csv")
+    header = ["design", "D_e (um)"]
+    for a in assumptions:
+        header += [f"{a}: rank", f"{a}: P(meets) ± SE", f"{a}: EIG (nats) ± SE"]
+    first = assumptions[0]
+    table = []
+    for label in sorted(labels, key=lambda lab: by[(lab, first)]["rank"]):
+        line: list[Any] = [label, f"{by[(label, first)]['D_e_um']:g}"]
+        for a in assumptions:
+            r = by[(label, a)]
+            eig = _fmt(r["eig"], r["eig_se"]) + (" (saturated)" if r["eig_saturated"] else "")
+            line += [r["rank"], f"{r['P_meets']:.3f} ± {_se(r['P_se'])}", eig]
+        table.append(line)
+    spec = d["spec"]
+    a, b = spec["force_range_N"]
+    s = report.section("Which sensor to build next")
+    s.paragraph(
+        f"Specification: force resolution at most {spec['resolution_N']:g} N over "
+        f"[{a:g}, {b:g}] N (checked at five forces) with a capacitance noise of "
+        f"{spec['capacitance_noise_fF']:g} fF per reading, and a dynamic range of at least "
+        f"{spec['dynamic_range_N']:g} N (the force where the sensitivity has fallen to "
+        f"{spec['sensitivity_fraction']:g} of its value at {a:g} N). Each design is ranked by "
+        "the posterior probability that it meets it, then by the expected information "
+        "(nats) that its own calibration, one capacitance reading at each of "
+        + ", ".join(f"{u:g}" for u in d["calibration_um"])
+        + " um, would give about its q*eps_r and gamma."
+    )
+    s.paragraph(_decision_sentence(d))
+    s.table(
+        table,
+        header,
+        caption="Rows in the order of the first assumption. P(meets) SE: binomial, on the "
+        "effective sample size of the indicator (the run's correlated draws; ESS in "
+        "designs.csv). EIG SE: nested Monte Carlo with "
+        f"N = {d['outer']}, M = {d['inner']}. 'transfer': q and gamma carried over from the "
+        "calibrated sensor; 'trend': shifted along the paper's Fig. 12 fits, each draw's "
+        f"slope drawn with an sd of {d['trend_sd']:g} x the fitted slope. '(saturated)': the "
+        "EIG is beyond what the inner draws can measure.",
+    )
+
+
+def _decision_sentence(d: dict[str, Any]) -> str:
+    """What the decision hangs on: whether the ranking changes between the assumptions."""
+    ranking = d["ranking"]
+    best = ranking["best"]
+    shaky = [a for a, ok in ranking["best_resolved"].items() if not ok]
+    if len(best) == 1:
+        ((a, label),) = best.items()
+        text = f"Under the '{a}' assumption alone, {label!r} ranks first."
+    elif not ranking["changes"]:
+        text = (
+            f"The ranking is the same under every assumption ({', '.join(best)}): "
+            f"{next(iter(best.values()))!r} ranks first whether q and gamma transfer from the "
+            "calibrated gap or follow the Fig. 12 trend, so the decision does not hang on that "
+            "assumption."
+        )
+    else:
+        firsts = "; ".join(f"under '{a}', {label!r} first" for a, label in best.items())
+        same_first = len(set(best.values())) == 1
+        text = f"The ranking changes between the assumptions ({firsts}): " + (
+            "the first choice is the same, the order below it is not."
+            if same_first
+            else "the decision hangs on how q and gamma change with the gap; a "
+            "calibration of the candidate gap (or data at another gap) settles it."
+        )
+    if shaky:
+        text += (
+            " Under " + ", ".join(f"'{a}'" for a in shaky) + " the first two designs are tied "
+            "within 2 Monte Carlo SEs (of P(meets), or of the calibration EIG where P(meets) "
+            "is equal): either is as good a choice at this sample size."
+        )
+    return text
 
 
 def _assumptions(summary: dict[str, Any]) -> list[str]:
-    mc, belief = summary["monte_carlo"], summary["belief"]
+    belief = summary["belief"]
     source = belief.get("run") or belief.get("prior")
-    items = [
-        f"The belief is the {belief['kind']} ({source}) as {mc['ndraws']} draws: the plan is "
-        "only as good as that belief and the model (eqs. 10, 12) behind it.",
-        f"EIG by nested Monte Carlo (Rainforth et al. 2018) with N = {mc['outer']} outer and "
-        f"M = {mc['inner']} inner draws (seed {mc['seed']}); the nested estimate is biased "
-        "upward by O(1/M), the prior-contrastive one (in eig.csv) downward when the noise is "
-        "fixed.",
-        "Noise of each reading: the run's likelihood ("
-        + ", ".join(summary["observables"])
-        + ") with its noise scales drawn from the belief; "
-        + (
-            "they are fixed, so log p(y | target) is exact."
-            if mc["noise_fixed"]
-            else "they are marginalised assuming them independent of the target "
-            f"(largest |Spearman| target-noise correlation in the draws: "
-            f"{mc['noise_target_correlation']:.2f})."
-        ),
-        "Greedy selection: each reading is the best given the ones before; its loss against "
-        "exhaustive search is measured in tests/test_plan.py on a small case.",
-    ]
+    items = []
+    if "plan" in summary:
+        mc = summary["monte_carlo"]
+        items += [
+            f"The belief is the {belief['kind']} ({source}) as {mc['ndraws']} draws: the plan "
+            "is only as good as that belief and the model (eqs. 10, 12) behind it.",
+            f"EIG by nested Monte Carlo (Rainforth et al. 2018) with N = {mc['outer']} outer and "
+            f"M = {mc['inner']} inner draws (seed {mc['seed']}); the nested estimate is biased "
+            "upward by O(1/M), the prior-contrastive one (in eig.csv) downward when the noise "
+            "is fixed.",
+            "Noise of each reading: the run's likelihood ("
+            + ", ".join(summary["observables"])
+            + ") with its noise scales drawn from the belief; "
+            + (
+                "they are fixed, so log p(y | target) is exact."
+                if mc["noise_fixed"]
+                else "they are marginalised assuming them independent of the target "
+                f"(largest |Spearman| target-noise correlation in the draws: "
+                f"{mc['noise_target_correlation']:.2f})."
+            ),
+            "Greedy selection: each reading is the best given the ones before; its loss against "
+            "exhaustive search is measured in tests/test_plan.py on a small case.",
+        ]
+    if "designs" in summary:
+        items += [
+            f"Designs: the belief is the {belief['kind']} ({source}) of the calibrated sensor; "
+            "a design never calibrated gets its q and gamma by an assumption, shown side by "
+            "side ('transfer', 'trend'). mu0 is the elastomer's and shared by every design.",
+            "P(meets) SE: sqrt(p (1 - p) / ESS), ESS the ensemble sampler's effective sample "
+            "size of the indicator (ensemble_ess, method 'mean')"
+            + (
+                " with the run's walkers per ensemble; 0 when no draw or every draw meets it."
+                if summary["designs"]["ess_layout"]
+                else "; the prior's draws are independent, so ESS = draws."
+            ),
+        ]
+        rows = summary["designs"]["rows"]
+        saturated = list(dict.fromkeys(r["label"] for r in rows if r["eig_saturated"]))
+        if saturated:
+            items.append(
+                f"SATURATED calibration EIG for {', '.join(saturated)}: beyond what M = "
+                f"{summary['designs']['inner']} inner draws can measure (the nested estimate and "
+                "the prior-contrastive one in designs.csv differ by over a nat); the ranking by "
+                "EIG among those is not reliable. Raise designs.inner well above exp(EIG)."
+            )
     items += [m for m in summary["messages"] if not m.startswith(_BANNERS)]
     return items
