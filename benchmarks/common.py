@@ -106,6 +106,20 @@ def paper_problem():
     return cfg, log_posterior
 
 
+def synthetic_arrays(design, n: int, rng: np.random.Generator):
+    """Synthetic data of the paper's sensor: ``(U, F, dC)``, SI, ``n`` points.
+
+    U evenly from 10 to 400 um; F from mu0 = 220 kPa (eq. 10) and dC = C - C0 from
+    q = 0.25, gamma = -0.27 (eq. 12), each with 2 % relative Gaussian noise.
+    """
+    from bayes_tactile.physics import model
+
+    U = np.linspace(10e-6, 400e-6, n)
+    F = model.contact_force(U, 2.2e5, design) * (1 + 0.02 * rng.standard_normal(n))
+    dC = model.capacitance_change(U, 0.25, -0.27, design) * (1 + 0.02 * rng.standard_normal(n))
+    return U, F, dC
+
+
 def naive_log_prob_factory(dataset, design, prior_file: str = "weakly-informative"):
     """The log-posterior as a typical user writes it: one walker per call.
 

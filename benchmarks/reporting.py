@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from benchmarks.common import fmt
+from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
 
 
@@ -249,6 +250,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("stopping", _stopping),
     ("predict", _predict),
     ("plan", plan_lines),
+    ("peers", peers_lines),
 )
 
 

@@ -42,6 +42,11 @@ i. batch predictions (section ``predict``): ``rundir.readout.forces_from_capacit
    ``bayes-tactile predict RUN_DIR --dC 3`` from a fresh process. Targets: < 2 s; < 3 s.
 j. measurement planning (section ``plan``): ``runs/plan-next.toml``, 20 candidate
    depths and a budget of 8 readings on the paper's posterior. Target: < 30 s.
+k. peers (section ``peers``, ``benchmarks/peers.py``): time-to-quality (min bulk ESS
+   >= 400 over the data-informed parameters, R-hat < 1.01) from a fresh process of
+   ``bayes-tactile run`` against NumPyro and PyMC NUTS on the same posterior (log
+   densities checked equal), on the paper data and 50 and 500 synthetic points.
+   "peer not installed" without the ``bench`` extra. Target: >= 5x each.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -71,6 +76,8 @@ from benchmarks.common import machine
 from benchmarks.compare import bench_compare
 from benchmarks.converged import bench_converged
 from benchmarks.options import bench_options
+from benchmarks.peers import SIZES as PEER_SIZES
+from benchmarks.peers import bench_peers
 from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
 from benchmarks.reporting import report
@@ -90,6 +97,7 @@ SECTIONS = (
     "stopping",
     "predict",
     "plan",
+    "peers",
 )
 
 
@@ -124,6 +132,14 @@ def main(argv: list[str] | None = None) -> int:
         default=5,
         help="SBC datasets (besides the paper's) for the stopping-rule section (default 5)",
     )
+    parser.add_argument(
+        "--peer-sizes",
+        default=",".join(str(s) for s in PEER_SIZES),
+        help="data sizes of the peers section: 'paper' and/or numbers of points",
+    )
+    parser.add_argument(
+        "--peer-rounds", type=int, default=3, help="timed rounds per size in the peers section"
+    )
     parser.add_argument("--json", type=Path, help="also write the results as JSON here")
     args = parser.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
@@ -143,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
         "predict": lambda: bench_predict(r, not args.no_cold),
         "plan": lambda: bench_plan(min(r, 3)),
+        "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),
@@ -159,6 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=_jsonable))
     return 0
+
+
+def _peer_sizes(text: str) -> tuple:
+    return tuple(s if s == "paper" else int(s) for s in (t.strip() for t in text.split(",")) if s)
 
 
 def _jsonable(value: Any) -> Any:

@@ -10,6 +10,7 @@ import numpy as np
 from benchmarks.common import (
     paper_problem,
     spread,
+    synthetic_arrays,
     time_call,
 )
 
@@ -18,18 +19,13 @@ def bench_scaling(repeats: int) -> dict[str, Any]:
     from bayes_tactile.data.dataset import dataset_from_arrays
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
-    from bayes_tactile.physics import model
 
     cfg, _ = paper_problem()
     prior = load_prior(cfg.prior)
     rng = np.random.default_rng(6)
     rows = []
     for n in (5, 50, 500, 5000):
-        U = np.linspace(10e-6, 400e-6, n)
-        F = model.contact_force(U, 2.2e5, cfg.design) * (1 + 0.02 * rng.standard_normal(n))
-        dC = model.capacitance_change(U, 0.25, -0.27, cfg.design) * (
-            1 + 0.02 * rng.standard_normal(n)
-        )
+        U, F, dC = synthetic_arrays(cfg.design, n, rng)
         lp = LogPosterior(dataset_from_arrays(U, F, dC), cfg.design, prior, cfg.likelihood)
         centre = np.array(
             [1.4e5, -0.8e5, math.log(0.25), -0.27, math.log(0.05), math.log(0.02e-15)]
