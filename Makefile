@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast bench lint clean-venv fit docs
+.PHONY: run test test-fast bench bench-peers bench-peers-venv lint clean-venv fit docs
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -34,6 +34,25 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
 
+# Section k of the benchmarks (time-to-quality against NumPyro and PyMC) with the
+# peers installed: in a venv of its own (.venv-peers: requirements.lock plus the
+# `bench` extra, the lock's versions kept), so .venv never gets jax or pymc.
+# `make bench` in .venv reports "peer not installed" for that section.
+PEERS_VENV := .venv-peers
+PEERS_STAMP := $(PEERS_VENV)/.installed
+
+$(PEERS_STAMP): requirements.lock pyproject.toml
+	test -x $(PEERS_VENV)/bin/python || $(PYTHON) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/python -m pip install --quiet pip==26.3 setuptools==80.9.0
+	$(PEERS_VENV)/bin/python -m pip install --quiet -r requirements.lock
+	$(PEERS_VENV)/bin/python -m pip install --quiet -c requirements.lock --no-build-isolation -e ".[bench]"
+	touch $(PEERS_STAMP)
+
+bench-peers-venv: $(PEERS_STAMP)
+
+bench-peers: $(PEERS_STAMP)
+	$(PEERS_VENV)/bin/python -m benchmarks.run --only peers
+
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_tactile tests benchmarks
 	$(BIN)/ruff format --check bayes_tactile tests benchmarks
@@ -48,4 +67,4 @@ docs: $(STAMP)
 	$(BIN)/python docs/check_links.py docs/_build/html
 
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(PEERS_VENV)

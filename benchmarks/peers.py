@@ -298,13 +298,13 @@ def peers_lines(r: dict[str, Any]) -> list[str]:
     for size, s in r["sizes"].items():
         lines += [f"### {size} ({s['data_points']} data points)", ""]
         if "ours" not in s:
-            lines += ["no peer installed: not measured (the `bench` extra)", ""]
-            continue
-        o = s["ours"]
-        lines.append(
-            f"bayes_tactile run: wall {fmt(o['wall_s'], ' s')}, CPU {fmt(o['cpu_s'], ' s')}, "
-            f"min ESS {fmt(o['min_ess'])}, reached {o['reached']}/{o['runs']}"
-        )
+            lines.append("no peer installed, so nothing timed (`make bench-peers`)")
+        else:
+            o = s["ours"]
+            lines.append(
+                f"bayes_tactile run: wall {fmt(o['wall_s'], ' s')}, CPU {fmt(o['cpu_s'], ' s')}, "
+                f"min ESS {fmt(o['min_ess'])}, reached {o['reached']}/{o['runs']}"
+            )
         lines += [
             "",
             "| peer | density check | warm-up, draws | wall | CPU | reached | "
