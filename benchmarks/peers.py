@@ -29,6 +29,7 @@ each peer) so that the machine's load, shared with other work, hits all alike.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import math
@@ -264,15 +265,19 @@ def bench_size(size: Any, rounds: int, peers: list[str], workdir: Path) -> dict[
     return out
 
 
-def bench_peers(rounds: int, sizes=SIZES, peers=tuple(PEERS)) -> dict[str, Any]:
-    """Every size: the density checks, the ladder search, then ``rounds`` timed rounds."""
+def bench_peers(rounds: int, sizes=SIZES, peers=tuple(PEERS), workdir=None) -> dict[str, Any]:
+    """Every size: the density checks, the ladder search, then ``rounds`` timed rounds.
+
+    Files (problems, results, run folders) go to ``workdir``, a temporary folder if None.
+    """
     result: dict[str, Any] = {
         "target_ratio": TARGET_RATIO,
         "installed": {peer: installed(peer) for peer in PEERS},
         "versions": _versions(),
         "sizes": {},
     }
-    with tempfile.TemporaryDirectory() as d:
+    scratch = tempfile.TemporaryDirectory() if workdir is None else contextlib.nullcontext(workdir)
+    with scratch as d:
         for size in sizes:
             result["sizes"][str(size)] = bench_size(size, rounds, list(peers), Path(d))
     return result

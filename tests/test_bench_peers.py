@@ -21,8 +21,8 @@ def _no_peers():
         pytest.skip("a peer is installed here: the benchmark would run it (make bench-peers)")
 
 
-def test_reports_peer_not_installed():
-    result = peers.bench_peers(rounds=1, sizes=("paper",))
+def test_reports_peer_not_installed(tmp_path):
+    result = peers.bench_peers(rounds=1, sizes=("paper", 50), workdir=tmp_path)
     size = result["sizes"]["paper"]
     assert size["data_points"] == 5
     assert size["peers"] == {
@@ -30,8 +30,9 @@ def test_reports_peer_not_installed():
         "pymc": {"status": "peer not installed"},
     }
     assert "ours" not in size  # nothing to compare against: nothing timed
+    assert result["sizes"]["50"]["data_points"] == 50  # a synthetic run file was written
     text = "\n".join(peers.peers_lines(result))
-    assert text.count("peer not installed") == 2
+    assert text.count("peer not installed") == 4
 
 
 def test_expert_jacobian_is_the_change_of_variables():
