@@ -12,6 +12,7 @@ from typing import Any
 
 from benchmarks.common import fmt
 from benchmarks.plan import plan_lines
+from benchmarks.runscale import runscale_lines
 
 
 def _machine(m: dict[str, Any]) -> list[str]:
@@ -249,6 +250,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("stopping", _stopping),
     ("predict", _predict),
     ("plan", plan_lines),
+    ("runscale", runscale_lines),
 )
 
 

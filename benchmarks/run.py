@@ -42,6 +42,10 @@ i. batch predictions (section ``predict``): ``rundir.readout.forces_from_capacit
    ``bayes-tactile predict RUN_DIR --dC 3`` from a fresh process. Targets: < 2 s; < 3 s.
 j. measurement planning (section ``plan``): ``runs/plan-next.toml``, 20 candidate
    depths and a budget of 8 readings on the paper's posterior. Target: < 30 s.
+k. the whole run against data points (section ``runscale``): ``bayes-tactile run`` on
+   synthetic data of the paper's sensor at 5, 50 and 500 points, fresh interpreter,
+   CPU time, and in this process split into sampling, conversion, write and summary
+   with the size of ``posterior.nc``. Target: 500 points <= 1.5x five points.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -74,6 +78,7 @@ from benchmarks.options import bench_options
 from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
 from benchmarks.reporting import report
+from benchmarks.runscale import bench_runscale
 from benchmarks.scaling import bench_scaling
 from benchmarks.stopping import bench_stopping
 from benchmarks.throughput import bench_throughput
@@ -90,6 +95,7 @@ SECTIONS = (
     "stopping",
     "predict",
     "plan",
+    "runscale",
 )
 
 
@@ -143,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
         "predict": lambda: bench_predict(r, not args.no_cold),
         "plan": lambda: bench_plan(min(r, 3)),
+        "runscale": lambda: bench_runscale(min(r, 3)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),

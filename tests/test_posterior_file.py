@@ -17,7 +17,10 @@ import numpy as np
 import pytest
 
 from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
+from bayes_tactile.inference.posterior import LogPosterior
+from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
@@ -114,3 +117,88 @@ def test_chain_file_names_its_columns(directory):
         assert list(g.attrs["transforms"]) == ["log" if n in logs else "identity" for n in sampled]
         units = {"C1": "Pa", "C2": "Pa", "q": "1", "gamma": "1", "sigma_F": "N", "sigma_dC": "F"}
         assert list(g.attrs["units"]) == [units[n] for n in sampled]
+
+
+#: float32's rounding: |fl(x) - x| <= 2**-24 |x| (round to nearest, 24-bit significand).
+_F32_RTOL = 2.0**-24
+
+
+def _float64_log_likelihood(run):
+    """The pointwise log-likelihood recomputed in float64 from the stored posterior draws.
+
+    What ``posterior.nc`` held before it stored float32 (the same
+    ``LogPosterior.pointwise_log_likelihood`` of the same draws; sigma_dC makes a
+    round trip through fF, a change of one unit in the last place).
+    """
+    import xarray as xr
+
+    lp = LogPosterior(run.dataset, run.design, load_prior(run.summary["prior"]), run.likelihood)
+    draws = run.draws(lp.names)
+    theta = np.column_stack([draws[n] for n in lp.names])
+    stored = run.idata.log_likelihood
+    exact = lp.pointwise_log_likelihood(theta)
+    return xr.Dataset(
+        {obs: (stored[obs].dims, v.reshape(stored[obs].shape)) for obs, v in exact.items()},
+        coords=stored.coords,
+    )
+
+
+def _elpd_bound(stored, exact) -> float:
+    """How far elpd_loo can move when every pointwise value moves by at most its rounding.
+
+    An importance-sampling LOO estimate ``-log mean_s exp(-ll_is)`` moves by at most
+    ``max_s |d ll_is|`` at observation i; twice the sum over the observations leaves
+    room for PSIS's smoothing of the largest ratios, which are as perturbed.
+    """
+    d = np.abs(np.asarray(stored, dtype=float) - np.asarray(exact, dtype=float))
+    return 2.0 * float(np.sum(d.reshape(-1, d.shape[-1]).max(axis=0)))
+
+
+def test_pointwise_groups_are_float32_and_loo_agrees_with_float64(directory):
+    run = load_run(directory)
+    idata = run.idata
+    exact = _float64_log_likelihood(run)
+    with h5py.File(directory / "posterior.nc", "r") as f:
+        for group in ("log_likelihood", "posterior_predictive"):
+            for obs in ("F", "dC"):
+                # float32, uncompressed (their values are incompressible noise to zlib).
+                assert f[group][obs].dtype == np.float32 and f[group][obs].compression is None
+        assert f["posterior"]["C1"].dtype == np.float64
+        assert f["posterior"]["C1"].compression == "gzip"
+    for obs in ("F", "dC"):
+        stored = idata.log_likelihood[obs].values
+        # The stored values are the float64 ones rounded (atol: the fF round trip).
+        np.testing.assert_allclose(stored, exact[obs].values, rtol=_F32_RTOL, atol=1e-12)
+    # The package's LOO (in float64 from the stored values) against today's, computed
+    # on the float64 values: within the bound the rounding allows.
+    import arviz as az
+
+    in_float64 = az.InferenceData(posterior=idata.posterior, log_likelihood=exact)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # high k on five points
+        ours = model_checking.loo(idata)
+        today = model_checking.loo(in_float64)
+    for a, b in zip(ours, today, strict=True):
+        obs = ["F", "dC"] if a.label == "joint" else [a.label]
+        bound = sum(_elpd_bound(idata.log_likelihood[o], exact[o]) for o in obs)
+        assert bound < 1e-3  # rounding of values of magnitude < 100 (log(1/F) ~ 36)
+        assert abs(a.elpd - b.elpd) <= bound
+        # p_loo = lppd - elpd_loo: lppd moves by at most the same bound.
+        assert abs(a.p_loo - b.p_loo) <= 2 * bound
+        # se = sqrt(n var(elpd_i)): each elpd_i moves by at most the bound.
+        assert abs(a.se - b.se) <= np.sqrt(a.elpd_i.size) * bound
+        np.testing.assert_allclose(a.elpd_i, b.elpd_i, rtol=0, atol=bound)
+        # Pareto k is a fit to the largest ratios: 0.01 is far below its Monte Carlo
+        # error and the 0.7 threshold (3e-3 observed at 500 points, 11,000 draws).
+        np.testing.assert_allclose(a.pareto_k, b.pareto_k, rtol=0, atol=0.01)
+    # Plain ArviZ on the file computes in float32: the same within the bound plus a
+    # float32 pairwise sum over the S draws (relative 2**-24 log2(S) of each term).
+    S = idata.posterior.sizes["chain"] * idata.posterior.sizes["draw"]
+    for obs, b in zip(("F", "dC"), today[:2], strict=True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            plain = az.loo(idata, var_name=obs, reff=model_checking.relative_ess(idata))
+        scale = float(np.abs(exact[obs]).max())
+        sum_error = exact[obs].sizes["obs_id"] * _F32_RTOL * np.log2(S) * (scale + 1.0)
+        bound = _elpd_bound(idata.log_likelihood[obs], exact[obs]) + 2 * sum_error
+        assert abs(float(plain["elpd_loo"]) - b.elpd) <= bound

@@ -19,6 +19,9 @@ No files and no plotting. The posterior predictive checks per observation are in
   standard error that is mostly the gap between the two unit systems.
 * PSIS's relative efficiency ``r_eff`` is the ensemble sampler's ESS over the
   draws (:func:`relative_ess`), not ArviZ's on the interleaved layout.
+* The computation is in float64 whatever the stored type (``posterior.nc`` keeps the
+  pointwise values in float32, :mod:`bayes_tactile.rundir.posterior_file`): ArviZ
+  would otherwise smooth and sum in float32.
 """
 
 from __future__ import annotations
@@ -130,13 +133,13 @@ def joint_log_likelihood(idata: Any, observables: Sequence[str] | None = None):
     Returns
     -------
     xarray.DataArray, shape (chain, draw, obs_id)
-        In log(1 / (N F)) for F and dC.
+        In log(1 / (N F)) for F and dC; float64.
     """
     group = idata.log_likelihood
     names = list(observables) if observables is not None else [str(v) for v in group.data_vars]
-    joint = group[names[0]]
+    joint = group[names[0]].astype(np.float64)
     for name in names[1:]:
-        joint = joint + group[name]
+        joint = joint + group[name].astype(np.float64)
     return joint
 
 
@@ -194,15 +197,20 @@ def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]
     list of LooResult
         One per observable, then ``"joint"`` when there are two or more.
     """
+    import arviz as az
+
     group = idata.log_likelihood
     observables = (
         list(observables) if observables is not None else [str(v) for v in group.data_vars]
     )
     reff = relative_ess(idata)
+    in_float64 = az.InferenceData(
+        posterior=idata.posterior, log_likelihood=group[observables].astype(np.float64)
+    )
     results = []
     for name in observables:
         n = group[name].sizes["obs_id"]
-        results.append(_loo_one(idata, name, name, [(name, i) for i in range(n)], reff))
+        results.append(_loo_one(in_float64, name, name, [(name, i) for i in range(n)], reff))
     if len(observables) > 1:
         results.append(joint_loo(idata, observables, reff))
     return results

@@ -9,8 +9,8 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
   otherwise (``sigma_dC`` in fF, so that ``az.summary`` shows it): each variable's
   ``units`` attribute names its unit and ``si_factor`` the factor to SI.
 * ``posterior_predictive``: a new observation at every measured displacement for
-  every draw (with that draw's noise), in the units of ``observed_data``.
-* ``log_likelihood``: per observable and displacement.
+  every draw (with that draw's noise), in the units of ``observed_data``; float32.
+* ``log_likelihood``: per observable and displacement; float32 (:data:`POINTWISE_DTYPE`).
 * ``observed_data``: ``F`` [N] and ``dC`` = ``C - C0`` [F], with ``U`` [m] as the
   coordinate of ``obs_id``.
 * ``prior``: draws of the prior, with every fixed parameter at its fixed value.
@@ -21,6 +21,20 @@ ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.converg
 ArviZ's own ESS on this layout sees the walkers interleaved in one chain and
 overstates it 1.5-2x. R-hat is ArviZ's rank-normalised split R-hat across the
 independent ensembles.
+
+The two groups of one value per draw and observation (``log_likelihood``,
+``posterior_predictive``) are most of the file at many data points (at 500 points
+and 11,000 draws, 178 of the file's 180 MB in float64), so they are stored in
+float32 and uncompressed: their values are noise to zlib (it saved 9 % for 4.7 s
+of CPU at 500 points, more than the sampling). float32 rounds each value to
+2**-24 = 6e-8 relative: a pointwise log-likelihood of magnitude 40 (the
+capacitance's, in log(1/F)) moves by at most 2.4e-6, so ``elpd_loo`` moves by at
+most about the sum of those over the observations (1e-3 at 500 points; 1e-8 to
+3e-7 observed) against a standard error of order 10, and Pareto k by 0.003 (a fit
+to the largest ratios; the threshold is 0.7). The predictive draws move by 6e-8 of
+a value whose noise is a few per cent. :func:`bayes_tactile.inference.loo.loo`
+computes in float64 from the stored values; plain ``az.loo`` on the file computes
+in float32 and agrees with it to 1e-7 relative in ``elpd_loo``.
 """
 
 from __future__ import annotations
@@ -43,6 +57,7 @@ from bayes_tactile.predict import core as predict
 __all__ = [
     "UNITS",
     "FILE_UNITS",
+    "POINTWISE_DTYPE",
     "posterior_draws",
     "build_inference_data",
     "summarise",
@@ -55,6 +70,10 @@ __all__ = [
 UNITS = SI_UNITS
 #: Quantities stored in another unit than SI: name -> (unit, factor to SI).
 FILE_UNITS: Mapping[str, tuple[str, float]] = {"sigma_dC": ("fF", 1e-15)}
+#: Storage type of the groups with a value per draw and observation (module docstring).
+POINTWISE_DTYPE = np.float32
+#: Groups written without compression: float noise that zlib cannot shrink.
+_UNCOMPRESSED = ("/log_likelihood", "/posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
 
@@ -93,16 +112,59 @@ def _set_units(dataset: Any) -> None:
         dataset[name].attrs["si_factor"] = factor
 
 
+#: Draws per block of the per-draw, per-observation arrays: the temporaries of a
+#: block (a few hundred kB) stay in cache and are reused instead of being freshly
+#: mapped, and page-faulted, for every operation on an (11,000 x 500) array.
+_BLOCK = 512
+
+
+def _blocks(n: int):
+    return (slice(i, min(i + _BLOCK, n)) for i in range(0, n, _BLOCK))
+
+
+def _pointwise_log_likelihood(log_posterior: LogPosterior, flat: np.ndarray, shape):
+    """``log_posterior.pointwise_log_likelihood`` of every draw, in blocks, as float32.
+
+    Each value depends on its own draw and observation only, so the blocks give the
+    values of one call on every draw, bit for bit, before the rounding to float32.
+    """
+    n_obs = log_posterior.dataset.n
+    names = log_posterior.likelihood.names()
+    out = {obs: np.empty((len(flat), n_obs), POINTWISE_DTYPE) for obs in names}
+    for block in _blocks(len(flat)):
+        for obs, values in log_posterior.pointwise_log_likelihood(flat[block]).items():
+            out[obs][block] = values
+    return {obs: v.reshape(*shape, n_obs) for obs, v in out.items()}
+
+
 def _predictive(values, log_posterior: LogPosterior, rng: np.random.Generator, shape):
-    """A new observation of every observable at the data's U for every draw (SI)."""
+    """A new observation of every observable at the data's U for every draw (float32, SI).
+
+    Drawn in blocks of draws, one observable after the other: the random stream is
+    that of one draw of every value of ``F``, then of ``dC``.
+    """
     dataset = log_posterior.dataset
-    F, dC = predict.curves(values, log_posterior.design, dataset.U)
+    size = int(np.prod(shape))
+    means = {obs: np.empty((size, dataset.n)) for obs in ("F", "dC")}
+    for block in _blocks(size):
+        part = {name: v[block] for name, v in values.items()}
+        means["F"][block], means["dC"][block] = predict.curves(
+            part, log_posterior.design, dataset.U
+        )
     out = {}
     for obs in log_posterior.likelihood.names():
         noise, sigma, nu = predict.noise_parameters(values, obs, log_posterior.likelihood.get(obs))
-        mean = F if obs == "F" else dC
-        new = predict.observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
-        out[obs] = np.asarray(new).reshape(*shape, -1)
+        new = np.empty((size, dataset.n), POINTWISE_DTYPE)
+        for block in _blocks(size):
+            new[block] = predict.observation_noise(
+                rng,
+                means[obs][block],
+                noise.family,
+                noise.noise,
+                sigma[block],
+                None if nu is None else nu[block],
+            )
+        out[obs] = new.reshape(*shape, -1)
     return out
 
 
@@ -137,8 +199,7 @@ def build_inference_data(
     values.update(derived_quantities(values, eps_r))
     posterior = {n: v.reshape(K, S) for n, v in values.items() if n not in fixed}
 
-    pointwise = log_posterior.pointwise_log_likelihood(flat)
-    log_likelihood = {obs: v.reshape(K, S, -1) for obs, v in pointwise.items()}
+    log_likelihood = _pointwise_log_likelihood(log_posterior, flat, (K, S))
     lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
 
     prior_values = prior.sample(rng, prior_draws)
@@ -351,7 +412,8 @@ def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
 def write_posterior_file(idata: Any, path: Path) -> None:
     """Write ``idata`` to ``path`` (``posterior.nc``) as netCDF4, atomically.
 
-    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does.
+    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does, except
+    ``log_likelihood`` and ``posterior_predictive`` (module docstring: incompressible).
 
     The file is built in memory and written with one plain write: HDF5 never writes
     to the disk itself, so a full disk is an ordinary ``OSError`` (an
@@ -363,7 +425,7 @@ def write_posterior_file(idata: Any, path: Path) -> None:
     tree = idata.to_datatree()
     encoding = {
         node.path: {
-            name: {"zlib": True}
+            name: {"zlib": node.path not in _UNCOMPRESSED}
             for name, var in node.dataset.variables.items()
             if var.dtype.kind in "biufcS"
         }
