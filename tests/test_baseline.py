@@ -110,8 +110,9 @@ def test_standard_errors_match_independent_computation(table1, fit):
     assert fit.mu0_Pa_se == pytest.approx(mu0_se, rel=1e-12)
 
     se, J, r0 = independent_capacitance_se(table1.U, table1.dC, fit.q_eps_r, fit.gamma, PAPER)
-    # The baseline's Jacobian is MINPACK's forward difference (step sqrt(eps) |x|,
-    # error ~1e-8 relative); ours is central (~2e-10). 1e-6 covers both.
+    # The baseline's Jacobian is analytic (rounding only); this one is central
+    # differences (~2e-10 relative). 1e-6 is what MINPACK's forward differences,
+    # the baseline's Jacobian before, needed (~1e-8) and still holds.
     assert fit.q_eps_r_se == pytest.approx(se[0], rel=1e-6)
     assert fit.gamma_se == pytest.approx(se[1], rel=1e-6)
     # And the fit is a stationary point: the gradient J^T r vanishes relative to

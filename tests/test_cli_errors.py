@@ -30,7 +30,9 @@ from bayes_tactile.workflows.run import ResultExistsError
 
 from .fault_helpers import one_line
 
-HEAVY = ("arviz", "matplotlib", "emcee", "h5py", "dask")
+#: Packages --help and fit must not import (issue 16: each costs 0.1-0.7 s of CPU at
+#: start; scipy is 0.4 s for scipy.optimize, 0.7 s for scipy.stats).
+HEAVY = ("arviz", "xarray", "matplotlib", "emcee", "h5py", "dask", "scipy", "pandas")
 
 
 @pytest.mark.parametrize(
@@ -192,8 +194,8 @@ def _modules_after(argv: list[str], tmp_path) -> set[str]:
     return {name.split(".")[0] for name in modules}
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["fit", "--json"]])
-def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_or_dask(tmp_path, argv):
+@pytest.mark.parametrize("argv", [["--help"], ["fit", "--json"], ["fit"]])
+def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_path, argv):
     loaded = _modules_after(argv, tmp_path)
     assert "bayes_tactile" in loaded
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))

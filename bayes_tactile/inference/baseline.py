@@ -7,20 +7,24 @@
 
 Standard errors are the usual ``s^2 (J^T J)^-1`` with ``s^2 = RSS / (n - p)``.
 A Bayesian posterior with flat priors and Gaussian noise has its mode here.
+
+The two-parameter non-linear fit is a Levenberg-Marquardt iteration in numpy with
+the model's analytic Jacobian (:func:`levenberg_marquardt`), not scipy.optimize:
+``bayes-tactile fit`` then starts without importing scipy (0.4 s of CPU).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
-from scipy import optimize
 
 from bayes_tactile.data.dataset import DataError, Dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["BaselineFit", "fit_force", "fit_capacitance", "fit_baseline"]
+__all__ = ["BaselineFit", "fit_force", "fit_capacitance", "fit_baseline", "levenberg_marquardt"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,25 +95,101 @@ def fit_capacitance(
     y = dC * 1e15
     basis = plate * 1e15
 
-    def residual(theta: np.ndarray) -> np.ndarray:
-        return theta[0] * basis * np.exp(theta[1] * log_ratio) - y
+    def residual_and_jacobian(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        shape = basis * np.exp(theta[1] * log_ratio)
+        jacobian = np.column_stack([shape, theta[0] * shape * log_ratio])
+        return theta[0] * shape - y, jacobian
 
-    # Start from the log-linear fit, log(y/basis) = log p + gamma log_ratio.
+    # Starts: the log-linear fit, log(y/basis) = log p + gamma log_ratio (when every
+    # ratio is positive), and the best gamma of a grid with p at its least-squares
+    # value for that gamma (linear in p); the lower minimum wins. The grid keeps a
+    # start of mixed-sign data out of the flat basin gamma -> -inf, p -> 0.
+    starts = [_profile_start(basis, log_ratio, y)]
     ratio = y / basis
     if np.all(ratio > 0) and dC.size >= 2:
         slope, intercept = np.polyfit(log_ratio, np.log(ratio), 1)
-        start = np.array([np.exp(intercept), slope])
-    else:
-        start = np.array([1.0, 0.0])
-    result = optimize.least_squares(
-        residual, start, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
-    )
-    J = result.jac
-    resid = result.fun
+        starts.insert(0, np.array([np.exp(intercept), slope]))
+    fits = [levenberg_marquardt(residual_and_jacobian, start) for start in starts]
+    x, resid, J = min(fits, key=lambda fit: float(fit[1] @ fit[1]))
     dof = max(dC.size - 2, 1)
     s2 = float(resid @ resid) / dof
     cov = s2 * np.linalg.pinv(J.T @ J)
-    return result.x, np.sqrt(np.diag(cov)), float(np.sqrt(np.mean(resid**2))) * 1e-15
+    return x, np.sqrt(np.diag(cov)), float(np.sqrt(np.mean(resid**2))) * 1e-15
+
+
+def _profile_start(basis: np.ndarray, log_ratio: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``(p, gamma)`` minimising the sum of squares over a grid of gamma in [-10, 10]."""
+    gammas = np.linspace(-10.0, 10.0, 201)
+    shapes = basis * np.exp(gammas[:, None] * log_ratio)  # (201, n)
+    norms = np.einsum("gn,gn->g", shapes, shapes)
+    p = np.divide(shapes @ y, norms, out=np.zeros_like(norms), where=norms > 0)
+    rss = np.sum((p[:, None] * shapes - y) ** 2, axis=1)
+    if not np.any(np.isfinite(rss)):
+        return np.array([1.0, 0.0])
+    best = int(np.nanargmin(np.where(np.isfinite(rss), rss, np.nan)))
+    return np.array([p[best], gammas[best]])
+
+
+def levenberg_marquardt(
+    residual_and_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    start: np.ndarray,
+    *,
+    rtol: float = 1e-15,
+    max_iterations: int = 500,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimise ``|r(x)|^2`` by Levenberg-Marquardt with Marquardt's diagonal scaling.
+
+    Parameters
+    ----------
+    residual_and_jacobian : callable
+        ``x (p,) -> (r (n,), J (n, p))``, the residuals and their analytic Jacobian.
+    start : ndarray, shape (p,)
+    rtol : float
+        Stop when an accepted step changes no coordinate by more than ``rtol``
+        relative (plus ``rtol`` absolute), or the sum of squares is zero, or no step
+        lowers it any more (the damping grew past 1e16). Not on a small change of the
+        sum of squares: near the minimum it changes with the square of the step, so
+        ``x`` would be only ``sqrt(rtol)`` accurate.
+    max_iterations : int
+        Accepted and rejected steps together.
+
+    Returns
+    -------
+    x : ndarray, shape (p,)
+    r : ndarray, shape (n,)
+        Residuals at ``x``.
+    J : ndarray, shape (n, p)
+        Jacobian at ``x``.
+    """
+    x = np.asarray(start, dtype=float).copy()
+    r, J = residual_and_jacobian(x)
+    cost = float(r @ r)
+    damping = None
+    # Marquardt's scale: the largest diagonal of J^T J seen so far (More 1978), so a
+    # column that vanishes at one point (x[0] = 0) still gets a positive damping.
+    scale = np.zeros(x.size)
+    for _ in range(max_iterations):
+        if cost == 0.0:
+            break
+        JTJ, gradient = J.T @ J, J.T @ r
+        scale = np.maximum(scale, np.diag(JTJ))
+        scale = np.where(scale > 0, scale, 1.0)
+        damping = 1e-3 if damping is None else damping
+        step = np.linalg.solve(JTJ + damping * np.diag(scale), -gradient)
+        trial = x + step
+        r_trial, J_trial = residual_and_jacobian(trial)
+        cost_trial = float(r_trial @ r_trial)
+        if np.isfinite(cost_trial) and cost_trial <= cost:
+            small_step = bool(np.all(np.abs(step) <= rtol * (np.abs(x) + 1.0)))
+            x, r, J, cost = trial, r_trial, J_trial, cost_trial
+            damping = max(damping / 3.0, 1e-12)
+            if small_step:
+                break
+        else:
+            damping *= 4.0
+            if damping > 1e16:
+                break
+    return x, r, J
 
 
 def fit_baseline(dataset: Dataset, design: SensorDesign) -> BaselineFit:

@@ -10,19 +10,23 @@ the prior in one line each.
 :func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
 report to render as a table; :func:`echo_lines` formats it; :func:`echo_run_file`
 loads a run file, checks the data against the sensor and returns the text.
+
+The run-file reader and the log-posterior (with them scipy.stats) are imported only by
+the functions that use it: ``bayes-tactile fit`` prints the echo without it.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
-from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS, LogPosterior
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
-from bayes_tactile.workflows.config import RunConfig, load_run_config
+
+if TYPE_CHECKING:
+    from bayes_tactile.workflows.config import RunConfig
 
 __all__ = [
     "understood",
@@ -143,6 +147,8 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
     prior_line = Path(cfg.prior).stem
     if prior is not None:
         title = prior.metadata.get("title") if prior.metadata else None
+        from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS
+
         free = set(prior.free_names)
         sampled = [p for p in MATERIAL_PARAMETERS if p in free]
         sampled += [p for p in cfg.likelihood.sampled_parameters() if p in free]
@@ -168,7 +174,9 @@ def echo_run_file(path: str | Path) -> str:
     bayes_tactile.io.errors.UserError
         Any invalid input (run file, sensor, data, prior), before anything runs.
     """
+    from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.workflows.config import load_run_config
 
     cfg = load_run_config(path)
     dataset = load_dataset(cfg.dataset)
