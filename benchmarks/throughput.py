@@ -1,8 +1,11 @@
-"""a. Log-posterior throughput against the naive per-walker reference (>= 100x at 64 walkers)."""
+"""a. Log-posterior throughput against the naive per-walker reference (>= 100x at 64 walkers),
+and the sampler's overhead per step outside the log-posterior (< 100 us at 4 x 32 walkers)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -47,3 +50,77 @@ def bench_throughput(repeats: int) -> dict[str, Any]:
         time_call(lambda: lp(draws[:64]), number=500, repeats=repeats)
     )
     return out
+
+
+#: Issue 16, target 5: sampler time per step outside the log-posterior, 4 x 32 walkers.
+OVERHEAD_TARGET_S = 100e-6
+
+
+def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
+    """Time per lockstep step (4 ensembles x 32 walkers) outside the log-posterior.
+
+    The walkers start from the paper posterior (a ball around the MAP, run for
+    ``steps`` untimed steps), then ``Lockstep.sample_block`` advances them ``steps``
+    steps per repeat: the moves, the Metropolis tests, the random draws and the copy
+    of each step into the chain store; the tau estimates and checkpoints of a run
+    happen in other threads and are not included. The log-posterior is timed by a
+    wrapper (its calls and the wrapper's two clock reads are counted as log-posterior
+    time); the overhead is the rest. Wall and CPU time of the process.
+    """
+    from bayes_tactile.inference.sampler.driver import find_map, initial_ball
+    from bayes_tactile.inference.sampler.lockstep import ChainStore, Lockstep
+    from bayes_tactile.inference.sampler.moves import Ensemble, evaluate, make_moves
+
+    cfg, lp = paper_problem()
+    settings = dataclasses.replace(cfg.sampler, check_every=steps, max_steps=10 * steps)
+    K, W, ndim = settings.ensembles, settings.walkers, lp.ndim
+    rng = np.random.default_rng(settings.seed)
+    prior_draws = lp.to_sampler(lp.pack(lp.prior.sample(rng, 2000)))
+    theta_map = find_map(lp.mode_objective, prior_draws)
+    spent = {"wall": 0.0, "cpu": 0.0, "calls": 0}
+
+    def timed(u: np.ndarray) -> np.ndarray:
+        wall, cpu = time.perf_counter(), time.process_time()
+        out = lp(u)
+        spent["wall"] += time.perf_counter() - wall
+        spent["cpu"] += time.process_time() - cpu
+        spent["calls"] += 1
+        return out
+
+    coords = np.stack([initial_ball(lp, theta_map, 1e-3, W, rng) for _ in range(K)])
+    log_prob = evaluate(lp, coords.reshape(K * W, ndim)).reshape(K, W)
+    seqs = np.random.SeedSequence(settings.seed).spawn(K)
+    ensembles = [
+        Ensemble(
+            make_moves(settings.moves),
+            np.random.RandomState(np.random.MT19937(seqs[k])),
+            coords[k],
+            log_prob[k],
+        )
+        for k in range(K)
+    ]
+    store = ChainStore(K, W, ndim, settings.max_steps)
+    lockstep = Lockstep(timed, settings, lp.sampler_names, store, coords, log_prob, ensembles, None, "")
+    lockstep.sample_block()  # burn-in into the posterior, untimed
+    per_step: dict[str, list[float]] = {k: [] for k in ("wall", "cpu", "lp_wall", "lp_cpu")}
+    for _ in range(repeats):
+        spent.update(wall=0.0, cpu=0.0, calls=0)
+        wall, cpu = time.perf_counter(), time.process_time()
+        done = lockstep.sample_block()
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        per_step["wall"].append((wall - spent["wall"]) / done)
+        per_step["cpu"].append((cpu - spent["cpu"]) / done)
+        per_step["lp_wall"].append(spent["wall"] / done)
+        per_step["lp_cpu"].append(spent["cpu"] / done)
+    return {
+        "ensembles": K,
+        "walkers": W,
+        "moves": settings.moves,
+        "steps_per_repeat": steps,
+        "target_s": OVERHEAD_TARGET_S,
+        "overhead_wall_s": spread(per_step["wall"]),
+        "overhead_cpu_s": spread(per_step["cpu"]),
+        "log_posterior_wall_s": spread(per_step["lp_wall"]),
+        "log_posterior_cpu_s": spread(per_step["lp_cpu"]),
+        "log_posterior_calls_per_step": spent["calls"] / steps,
+    }

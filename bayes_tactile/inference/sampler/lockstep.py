@@ -115,7 +115,9 @@ class Lockstep:
         steps = min(settings.check_every, settings.max_steps - store.steps)
         store.reserve(store.steps + steps, settings.max_steps)
         for _ in range(steps):
-            lockstep_step(self.ensembles, self.log_posterior, self.step_accepted)
+            lockstep_step(
+                self.ensembles, self.log_posterior, self.step_accepted, self.coords, self.log_prob
+            )
             i = store.steps
             store.chain[:, i] = self.coords
             store.log_prob[:, i] = self.log_prob

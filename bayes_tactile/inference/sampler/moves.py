@@ -9,6 +9,13 @@ of ``DEMove`` and ``DESnookerMove``, the order of ``de._get_nondiagonal_pairs`` 
 numpy's masked-rejection ``randint``. Those are not emcee's public API, so they are
 tied to the one version they were checked against (tests/test_speed_equivalence.py):
 :func:`check_emcee_version` refuses any other before a run starts.
+
+Speed: the random draws are made ensemble by ensemble (each its own stream, in
+emcee's order), the arithmetic of the ensembles that chose the same move in one
+call per sub-step (:class:`MoveGroup`, ``propose_batch``), element by element as
+emcee computes it, so the chains stay emcee's bit for bit. What a step costs outside
+the log-posterior, and why it cannot reach 100 us this way: benchmarks/RESULTS.md,
+section a2.
 """
 
 from __future__ import annotations
@@ -28,11 +35,16 @@ __all__ = [
     "SHUFFLED_3",
     "gen_mask",
     "bounded_draws",
+    "bounded_draws_array",
+    "RequestPlan",
+    "draw_planned",
     "nondiagonal_pairs",
+    "rowwise_dot",
     "make_moves",
     "Ensemble",
     "evaluate",
     "lockstep_step",
+    "MoveGroup",
 ]
 
 #: The emcee release whose internals this module reproduces (requirements.lock).
@@ -81,6 +93,33 @@ class DEMove(emcee.moves.DEMove):
         gamma = self.g0 * (1 + self.sigma * random.randn(ns, 1))
         return s + gamma * diffs, np.zeros(ns, dtype=np.float64)
 
+    def propose_batch(
+        self, s: np.ndarray, c: np.ndarray, randoms: list[np.random.RandomState]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`get_proposal` of G ensembles at once, each with its own stream.
+
+        Parameters
+        ----------
+        s : ndarray, shape (G, ns, ndim)
+            The walkers to move.
+        c : ndarray, shape (G, nc, ndim)
+            Their complementary sets, concatenated as emcee concatenates them.
+        randoms : list of G RandomState
+
+        Returns
+        -------
+        q : ndarray, shape (G, ns, ndim)
+        factors : ndarray, shape (G, ns), zeros
+        """
+        G, ns, _ = s.shape
+        pairs = nondiagonal_pairs(c.shape[1])
+        picks = pairs[np.array([r.randint(0, pairs.shape[0], size=ns) for r in randoms])]
+        gauss = np.array([r.randn(ns, 1) for r in randoms])  # (G, ns, 1)
+        rows = np.arange(G)[:, None]
+        diffs = c[rows, picks[..., 1]] - c[rows, picks[..., 0]]
+        gamma = self.g0 * (1 + self.sigma * gauss)
+        return s + gamma * diffs, np.zeros((G, ns), dtype=np.float64)
+
 
 class DESnookerMove(emcee.moves.DESnookerMove):
     """emcee's ``DESnookerMove`` with the same draws and arithmetic, vectorised where exact.
@@ -88,40 +127,103 @@ class DESnookerMove(emcee.moves.DESnookerMove):
     Per walker emcee draws one ``randint`` per complementary set and shuffles the
     three picks; both are masked-rejection draws of 32-bit words from the
     ``RandomState``'s MT19937 (frozen by numpy's stream-compatibility policy), which
-    :func:`bounded_draws` reproduces for all walkers at once and shuffling the
-    pick indices orders them as emcee's shuffle orders the rows. The dot products
-    stay per-walker 1-D ``dot`` calls, as in emcee (a batched product may round
-    differently); the rest is done for all walkers at once. The proposal equals
-    emcee's bit for bit (tests/test_speed_equivalence.py).
+    :func:`bounded_draws_array` reproduces for all walkers at once and shuffling the
+    pick indices orders them as emcee's shuffle orders the rows. emcee's per-walker
+    1-D ``dot`` calls are one stacked ``matmul`` of ``(1, ndim) @ (ndim, 1)``
+    vectors (:func:`rowwise_dot`), which numpy computes with the same BLAS ``dot``
+    per row; the rest is done for all walkers, and of several ensembles
+    (:meth:`propose_batch`), at once. The proposal equals emcee's bit for bit
+    (tests/test_speed_equivalence.py).
     """
 
     def get_proposal(self, s, c, random):
         """Proposal for the walkers ``s`` from the complementary sets ``c`` (emcee's)."""
-        ns, ndim = s.shape
-        sizes = [len(cj) for cj in c]
+        sizes = np.array([len(cj) for cj in c])
         if min(sizes) == 0:
             # Fewer than four walkers: emcee's own move refuses (randint of an empty set).
             return super().get_proposal(s, c, random)
-        pool = np.concatenate(c, axis=0)
-        offsets = np.cumsum([0] + sizes[:-1])
-        # Per walker: randint(n_j) for the three sets, then shuffle's random_interval(2)
-        # and random_interval(1), i.e. (max, mask) = (n_j - 1, mask), (2, 3), (1, 1).
-        per_walker = [(n - 1, gen_mask(n - 1)) for n in sizes] + [(2, 3), (1, 1)]
-        values = np.array(bounded_draws(random, per_walker * ns), dtype=np.intp).reshape(ns, 5)
-        draws = values[:, :3] + offsets
-        # Slot k of walker i holds the pick from set orders[i, k].
+        q, factors = self.propose_batch(s[None], np.concatenate(c, axis=0)[None], sizes, [random])
+        return q[0], factors[0]
+
+    def propose_batch(
+        self,
+        s: np.ndarray,
+        c: np.ndarray,
+        sizes: np.ndarray,
+        randoms: list[np.random.RandomState],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`get_proposal` of G ensembles at once, each with its own stream.
+
+        Parameters
+        ----------
+        s : ndarray, shape (G, ns, ndim)
+            The walkers to move.
+        c : ndarray, shape (G, nc, ndim)
+            The three complementary sets of each ensemble, concatenated in order.
+        sizes : ndarray of int, shape (3,)
+            Their sizes (``sum(sizes) == nc``), all positive.
+        randoms : list of G RandomState
+
+        Returns
+        -------
+        q : ndarray, shape (G, ns, ndim)
+        factors : ndarray, shape (G, ns)
+        """
+        G, ns, ndim = s.shape
+        plan, offsets = _snooker_requests(tuple(sizes.tolist()), ns)
+        values = np.array([draw_planned(r, plan) for r in randoms])
+        values = values.astype(np.intp).reshape(G * ns, 5)
+        # Slot k of walker i holds the pick from set orders[i, k]: its index into c.
         orders = SHUFFLED_3[values[:, 3], values[:, 4]]
-        picks = pool[np.take_along_axis(draws, orders, axis=1)]
+        draws = (values[:, :3] + offsets).ravel()[orders + 3 * np.arange(G * ns)[:, None]]
+        nc = c.shape[1]
+        rows = (np.arange(G) * nc).repeat(ns)[:, None]
+        picks = c.reshape(G * nc, ndim)[draws + rows]  # (G * ns, 3, ndim)
+        s = s.reshape(G * ns, ndim)
         z, z1, z2 = picks[:, 0], picks[:, 1], picks[:, 2]
         delta = s - z
-        norm = np.sqrt(np.array([d.dot(d) for d in delta]))
+        norm = np.sqrt(rowwise_dot(delta, delta))
         u = delta / np.sqrt(norm)[:, None]
-        along = np.array([ui.dot(a) - ui.dot(b) for ui, a, b in zip(u, z1, z2, strict=True)])
+        along = rowwise_dot(u, z1) - rowwise_dot(u, z2)
         q = s + u * self.gammas * along[:, None]
         moved = q - z
-        distance = np.sqrt(np.array([m.dot(m) for m in moved]))
+        distance = np.sqrt(rowwise_dot(moved, moved))
         metropolis = np.log(distance) - np.log(norm)
-        return q, 0.5 * (ndim - 1.0) * metropolis
+        return q.reshape(G, ns, ndim), (0.5 * (ndim - 1.0) * metropolis).reshape(G, ns)
+
+
+@functools.lru_cache(maxsize=16)
+def _snooker_requests(sizes: tuple[int, ...], ns: int) -> tuple[RequestPlan, np.ndarray]:
+    """The snooker draws of ``ns`` walkers as a :class:`RequestPlan`, and the sets' offsets.
+
+    Per walker: ``randint(n_j)`` for the three sets, then shuffle's
+    ``random_interval(2)`` and ``random_interval(1)``, i.e. (max, mask) =
+    ``(n_j - 1, gen_mask(n_j - 1))``, ``(2, 3)``, ``(1, 1)``.
+    """
+    per_walker = [(n - 1, gen_mask(n - 1)) for n in sizes] + [(2, 3), (1, 1)]
+    tops, masks = np.tile(np.array(per_walker, dtype=np.uint64), (ns, 1)).T
+    offsets = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.intp)
+    offsets.flags.writeable = False  # shared by every call with these sizes
+    return RequestPlan(np.ascontiguousarray(tops), np.ascontiguousarray(masks)), offsets
+
+
+def rowwise_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``[a[i].dot(b[i]) for i]`` bit for bit, in one call.
+
+    A stack of ``(1, ndim) @ (ndim, 1)`` products: numpy's matmul loop calls the BLAS
+    ``dot`` that ``ndarray.dot`` calls for each pair of 1-D vectors, so the rounding
+    is the same; an ``einsum`` or ``(a * b).sum(1)`` sums in another order and
+    differs in the last bit for most rows (tests/test_speed_equivalence.py).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n, ndim)
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    return np.matmul(a[:, None, :], b[:, :, None])[:, 0, 0]
 
 
 def _shuffled_3() -> np.ndarray:
@@ -152,9 +254,7 @@ def bounded_draws(random: np.random.RandomState, requests: list[tuple[int, int]]
 
     ``RandomState.randint(n)`` (``max = n - 1``) and the ``random_interval(max)`` of
     ``shuffle`` each draw 32-bit words until ``word & mask <= max`` (no word when
-    ``max == 0``). Words are taken from the bit generator in blocks no larger than
-    the number of draws still to make, so exactly the words the individual calls
-    would consume are consumed.
+    ``max == 0``). :func:`bounded_draws_array` with the requests as a list of pairs.
 
     Parameters
     ----------
@@ -162,25 +262,98 @@ def bounded_draws(random: np.random.RandomState, requests: list[tuple[int, int]]
         Backed by MT19937 (32-bit words).
     requests : list of (max, mask)
     """
+    if not requests:
+        return []
+    tops, masks = np.array(requests, dtype=np.uint64).T
+    return bounded_draws_array(random, tops, masks).tolist()
+
+
+def bounded_draws_array(
+    random: np.random.RandomState, tops: np.ndarray, masks: np.ndarray
+) -> np.ndarray:
+    """:func:`bounded_draws` for requests given as arrays, vectorised over the requests.
+
+    Only a request with ``0 < max < mask`` can reject a word; the others take the
+    next word as it comes. So the stream is walked only at the requests that can
+    reject (in Python: a handful per call, e.g. shuffle's ``random_interval(2)`` of
+    the snooker move, which rejects 1 word in 4), counting the words they reject;
+    the ``i``-th request that draws takes word ``i`` plus the rejections up to and
+    including its own. Words are drawn only as far as the requests so far need them
+    plus one for each request still to come, so none is drawn that the one-by-one
+    calls would not consume: the bit generator ends in the state the individual
+    calls leave (tests/test_speed_equivalence.py).
+
+    Parameters
+    ----------
+    random : numpy.random.RandomState
+        Backed by MT19937 (32-bit words).
+    tops, masks : ndarray of uint64, shape (n,)
+        Each request's ``max`` and ``mask`` (numpy's ``gen_mask(max)``).
+
+    Returns
+    -------
+    ndarray of uint64, shape (n,)
+    """
+    return draw_planned(random, RequestPlan(tops, masks))
+
+
+class RequestPlan:
+    """What :func:`draw_planned` needs of a list of (max, mask) requests, computed once.
+
+    Attributes: ``n`` requests, the indices of those that draw (``max > 0``), their
+    masks, and ``rejecting``: (rank among the drawing ones, max, mask) of each that
+    can reject a word (``max < mask``), as Python ints for the walk.
+    """
+
+    def __init__(self, tops: np.ndarray, masks: np.ndarray) -> None:
+        self.n = tops.shape[0]
+        self.drawing = np.flatnonzero(tops)  # max == 0 draws no word and returns 0
+        top, self.mask = tops[self.drawing], masks[self.drawing]
+        rank = np.flatnonzero(top < self.mask)
+        self.rejecting = list(
+            zip(rank.tolist(), top[rank].tolist(), self.mask[rank].tolist(), strict=True)
+        )
+        self.positions = np.arange(self.drawing.size)
+
+
+def draw_planned(random: np.random.RandomState, plan: RequestPlan) -> np.ndarray:
+    """The values of :func:`bounded_draws_array` for a :class:`RequestPlan`."""
+    m = plan.drawing.size
+    out = np.zeros(plan.n, dtype=np.uint64)
+    if not m:
+        return out
     bit_generator = random._bit_generator
-    remaining = len(requests) - requests.count((0, 0))
-    words: list[int] = []
-    pos = 0
-    out = []
-    for top, mask in requests:
-        if top == 0:
-            out.append(0)
-            continue
+    words = bit_generator.random_raw(m)
+    if not plan.rejecting:
+        out[plan.drawing] = words & plan.mask
+        return out
+    pieces, stream = [words], words.tolist()
+    rejected = []
+    extra = 0
+    for i, top, mask in plan.rejecting:
+        start = extra
         while True:
-            if pos == len(words):
-                words = bit_generator.random_raw(remaining).tolist()
-                pos = 0
-            value = words[pos] & mask
-            pos += 1
-            if value <= top:
+            if i + extra >= len(stream):
+                # The words up to this one are needed, and one more for each
+                # request after it: never a word too many.
+                more = bit_generator.random_raw(m + extra - len(stream))
+                pieces.append(more)
+                stream += more.tolist()
+            if stream[i + extra] & mask <= top:
                 break
-        out.append(value)
-        remaining -= 1
+            extra += 1
+        if extra > start:
+            rejected.append((i, extra - start))
+    if not rejected:
+        out[plan.drawing] = words & plan.mask
+        return out
+    if len(stream) < m + extra:
+        pieces.append(bit_generator.random_raw(m + extra - len(stream)))
+    shift = np.zeros(m, dtype=np.intp)
+    for i, count in rejected:
+        shift[i] = count
+    words = np.concatenate(pieces) if len(pieces) > 1 else words
+    out[plan.drawing] = words[plan.positions + np.cumsum(shift)] & plan.mask
     return out
 
 
@@ -273,48 +446,147 @@ def lockstep_step(
     ensembles: list[Ensemble],
     log_posterior: Callable[[np.ndarray], np.ndarray],
     accepted: np.ndarray,
+    coords: np.ndarray,
+    log_prob: np.ndarray,
 ) -> None:
     """Advance every ensemble by one emcee step, one log-posterior call per sub-step.
 
     Per ensemble the random stream is consumed as in emcee 3.1's
     ``EnsembleSampler.sample`` / ``RedBlueMove.propose``: the move choice, the
-    shuffle of the split labels, then per sub-ensemble the proposal and one uniform
-    per walker for the Metropolis test ``factor + lp_new - lp_old > log(u)``.
-    ``accepted`` (ensembles, walkers) receives this step's acceptances.
+    shuffle of the split labels, then per sub-ensemble the proposal's draws and one
+    uniform per walker for the Metropolis test ``factor + lp_new - lp_old > log(u)``.
+    The streams are independent, so only each one's own order matters: the draws
+    are made ensemble by ensemble, the arithmetic for all ensembles that chose the
+    same move at once (:class:`MoveGroup`), element by element as emcee does it.
+
+    Parameters
+    ----------
+    ensembles : list of Ensemble
+        ``ensembles[k].coords`` and ``.log_prob`` are views of ``coords[k]`` and
+        ``log_prob[k]``.
+    accepted : ndarray of bool, shape (ensembles, walkers)
+        Receives this step's acceptances.
+    coords : ndarray, shape (ensembles, walkers, ndim)
+    log_prob : ndarray, shape (ensembles, walkers)
     """
     accepted[:] = False
-    plans = []
-    for e in ensembles:
+    groups: dict[Any, MoveGroup] = {}
+    for k, e in enumerate(ensembles):
         move = e.choose_move()
         move.setup(e.coords)
         inds = e.all_inds % move.nsplits
         if move.randomize_split:
             e.random.shuffle(inds)
-        masks = [inds == j for j in range(move.nsplits)]
-        # The sub-ensembles as emcee forms them; after each sub-step only the one
-        # just updated changes, so only it is gathered again.
-        sets = [e.coords[mask] for mask in masks]
-        plans.append((e, move, masks, sets))
-    for split in range(max(move.nsplits for _, move, _, _ in plans)):
-        active = []
-        for k, (e, move, masks, sets) in enumerate(plans):
-            if split >= move.nsplits:
-                continue
-            q, factors = move.get_proposal(sets[split], sets[:split] + sets[split + 1 :], e.random)
-            active.append((k, e, masks, sets, q, factors))
-        proposals = np.concatenate([a[4] for a in active]) if len(active) > 1 else active[0][4]
-        new_log_prob = evaluate(log_posterior, proposals)
+        key = _batch_key(move, k)
+        if key not in groups:
+            groups[key] = MoveGroup(move)
+        groups[key].add(k, e.random, inds)
+    active = list(groups.values())
+    for group in active:
+        group.index()
+    for split in range(max(group.move.nsplits for group in active)):
+        stepping = [group for group in active if split < group.move.nsplits]
+        proposals = [group.propose(split, coords) for group in stepping]
+        if len(proposals) == 1:
+            q_all = proposals[0][0].reshape(-1, coords.shape[-1])
+        else:
+            q_all = np.concatenate([q.reshape(-1, q.shape[-1]) for q, _ in proposals])
+        new_log_prob = evaluate(log_posterior, q_all)
         start = 0
-        for k, e, masks, sets, q, factors in active:
-            stop = start + q.shape[0]
-            lp = new_log_prob[start:stop]
+        for group, (q, factors) in zip(stepping, proposals, strict=True):
+            stop = start + factors.size
+            group.accept(q, factors, new_log_prob[start:stop], coords, log_prob, accepted)
             start = stop
-            subset = masks[split]
-            lnpdiff = factors + lp - e.log_prob[subset]
-            accept = lnpdiff > np.log(e.random.rand(q.shape[0]))
-            if accept.any():
-                walkers = e.all_inds[subset][accept]
-                accepted[k, walkers] = True
-                e.coords[walkers] = q[accept]
-                e.log_prob[walkers] = lp[accept]
-                sets[split] = e.coords[subset]
+
+
+def _batch_key(move: Any, k: int) -> Any:
+    """Moves whose proposals are computed together: ours, of equal parameters."""
+    if type(move) is DEMove:
+        return ("de", move.g0, move.sigma, move.nsplits, move.randomize_split)
+    if type(move) is DESnookerMove:
+        return ("snooker", move.gammas, move.nsplits, move.randomize_split)
+    return ("own", k)
+
+
+class MoveGroup:
+    """The ensembles that chose the same move in one step: their draws and arithmetic.
+
+    :meth:`add` each ensemble (after its move choice and split shuffle), :meth:`index`
+    once, then per sub-ensemble :meth:`propose` and, with the log-posterior of the
+    proposals, :meth:`accept`.
+    """
+
+    def __init__(self, move: Any) -> None:
+        self.move = move
+        self.ks: list[int] = []
+        self.randoms: list[np.random.RandomState] = []
+        self.labels: list[np.ndarray] = []
+
+    def add(self, k: int, random: np.random.RandomState, inds: np.ndarray) -> None:
+        """Ensemble ``k`` with its stream and its shuffled split labels (walkers,)."""
+        self.ks.append(k)
+        self.randoms.append(random)
+        self.labels.append(inds)
+
+    def index(self) -> None:
+        """Walker indices of each sub-ensemble and its complement, as emcee forms them.
+
+        ``state.coords[inds == j]`` lists the walkers of label j in index order, and
+        the complement concatenates the other labels' in label order: both are
+        blocks of the stable sort of the labels. Every ensemble of the group has
+        the same label counts (``arange(W) % nsplits``, shuffled).
+        """
+        labels = np.array(self.labels)  # (G, W)
+        self.order = np.argsort(labels, axis=1, kind="stable")
+        self.sizes = np.bincount(labels[0], minlength=self.move.nsplits)
+        self.bounds = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.rows = np.array(self.ks)[:, None]
+
+    def propose(self, split: int, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``."""
+        a, b = self.bounds[split], self.bounds[split + 1]
+        self.own = self.order[:, a:b]
+        other = np.concatenate([self.order[:, :a], self.order[:, b:]], axis=1)
+        move = self.move
+        s = coords[self.rows, self.own]
+        if type(move) is DEMove:
+            return move.propose_batch(s, coords[self.rows, other], self.randoms)
+        sizes = self.sizes[np.arange(move.nsplits) != split]
+        if type(move) is DESnookerMove and min(sizes) > 0:
+            return move.propose_batch(s, coords[self.rows, other], sizes, self.randoms)
+        # Any other red-blue move: its own get_proposal, one ensemble at a time.
+        blocks = [(self.bounds[j], self.bounds[j + 1]) for j in range(move.nsplits) if j != split]
+        out = []
+        for g, k in enumerate(self.ks):
+            c = [coords[k, self.order[g, lo:hi]] for lo, hi in blocks]
+            out.append(move.get_proposal(s[g], c, self.randoms[g]))
+        return np.stack([q for q, _ in out]), np.stack([f for _, f in out])
+
+    def accept(
+        self,
+        q: np.ndarray,
+        factors: np.ndarray,
+        new_log_prob: np.ndarray,
+        coords: np.ndarray,
+        log_prob: np.ndarray,
+        accepted: np.ndarray,
+    ) -> None:
+        """The Metropolis test (emcee's) of the last proposed sub-ensemble; update its walkers.
+
+        Parameters
+        ----------
+        q : ndarray, shape (G, ns, ndim)
+        factors, new_log_prob : ndarray, shape (G, ns) (``new_log_prob`` may be flat)
+        coords, log_prob, accepted
+            As :func:`lockstep_step`'s, updated in place.
+        """
+        own, rows = self.own, self.rows
+        new_log_prob = new_log_prob.reshape(factors.shape)
+        log_u = np.log(np.array([r.rand(own.shape[1]) for r in self.randoms]))
+        accept = factors + new_log_prob - log_prob[rows, own] > log_u
+        if accept.any():
+            g, i = np.nonzero(accept)
+            k, walkers = rows[g, 0], own[g, i]
+            accepted[k, walkers] = True
+            coords[k, walkers] = q[g, i]
+            log_prob[k, walkers] = new_log_prob[g, i]
