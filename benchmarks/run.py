@@ -7,7 +7,9 @@ a. log-posterior throughput (walker-evaluations per second) at 32, 64 and 256
    walkers, against a naive reference written the way a typical user would: a scalar
    ``log_prob(theta)`` per walker that recomputes the forward model
    (``model.contact_force``, ``model.capacitance_change``) and ``scipy.stats``
-   densities at every call. Target: >= 100x at 64 walkers.
+   densities at every call. Target: >= 100x at 64 walkers. Then (a2) the sampler's
+   time per step outside the log-posterior, 4 ensembles x 32 walkers, beside the
+   log-posterior's and that of emcee's random draws alone. Target: < 100 us (issue 16).
 b. time to a converged posterior for ``runs/paper-table1.toml``, from the call of
    ``bayes_tactile.workflows.run.run`` until ``summary.json`` is written, and the minimum
    bulk ESS per second over mu0, q and gamma; the same for emcee driven naively

@@ -49,6 +49,7 @@ def bench_throughput(repeats: int) -> dict[str, Any]:
     out["prior_draws_per_call_s_64"] = spread(
         time_call(lambda: lp(draws[:64]), number=500, repeats=repeats)
     )
+    out["sampler_overhead"] = bench_sampler_overhead(repeats)
     return out
 
 
@@ -72,7 +73,7 @@ def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
     from bayes_tactile.inference.sampler.moves import Ensemble, evaluate, make_moves
 
     cfg, lp = paper_problem()
-    settings = dataclasses.replace(cfg.sampler, check_every=steps, max_steps=10 * steps)
+    settings = dataclasses.replace(cfg.sampler, check_every=steps, max_steps=(repeats + 2) * steps)
     K, W, ndim = settings.ensembles, settings.walkers, lp.ndim
     rng = np.random.default_rng(settings.seed)
     prior_draws = lp.to_sampler(lp.pack(lp.prior.sample(rng, 2000)))
@@ -100,7 +101,9 @@ def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
         for k in range(K)
     ]
     store = ChainStore(K, W, ndim, settings.max_steps)
-    lockstep = Lockstep(timed, settings, lp.sampler_names, store, coords, log_prob, ensembles, None, "")
+    lockstep = Lockstep(
+        timed, settings, lp.sampler_names, store, coords, log_prob, ensembles, None, ""
+    )
     lockstep.sample_block()  # burn-in into the posterior, untimed
     per_step: dict[str, list[float]] = {k: [] for k in ("wall", "cpu", "lp_wall", "lp_cpu")}
     for _ in range(repeats):
@@ -123,4 +126,54 @@ def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
         "log_posterior_wall_s": spread(per_step["lp_wall"]),
         "log_posterior_cpu_s": spread(per_step["lp_cpu"]),
         "log_posterior_calls_per_step": spent["calls"] / steps,
+        "random_draws_cpu_s": spread(
+            [_draws_only(K, W, settings.seed, steps) for _ in range(repeats)]
+        ),
     }
+
+
+def _draws_only(K: int, W: int, seed: int, steps: int) -> float:
+    """CPU seconds per step of the random draws alone of an exact emcee step, K x W.
+
+    Per ensemble, as emcee 3.1.6 makes them (moves.py): the move choice, the split
+    shuffle, then per sub-ensemble the proposal's draws (DE: ``randint`` of the pairs
+    and ``randn``; snooker: its bounded draws) and one uniform per walker. Each is a
+    call on that ensemble's own RandomState; none depends on the walkers, but the
+    calls of one stream must come in this order, which is why they are not batched.
+    """
+    from bayes_tactile.inference.sampler.moves import (
+        Ensemble,
+        draw_planned,
+        make_moves,
+        snooker_plan,
+    )
+
+    walkers = np.zeros((W, 1))
+    ensembles = [
+        Ensemble(
+            make_moves("de-snooker"),
+            np.random.RandomState(np.random.MT19937(seed + k)),
+            walkers,
+            walkers[:, 0],
+        )
+        for k in range(K)
+    ]
+    half, quarter = W // 2, W // 4
+    npairs = half * (half - 1)
+    plan = snooker_plan((quarter,) * 3, quarter)[0]
+    cpu = time.process_time()
+    for _ in range(steps):
+        for e in ensembles:
+            move = e.choose_move()
+            inds = e.all_inds % move.nsplits
+            e.random.shuffle(inds)
+            if move.nsplits == 2:
+                for _ in range(2):
+                    e.random.randint(0, npairs, size=half)
+                    e.random.randn(half, 1)
+                    e.random.rand(half)
+            else:
+                for _ in range(4):
+                    draw_planned(e.random, plan)
+                    e.random.rand(quarter)
+    return (time.process_time() - cpu) / steps

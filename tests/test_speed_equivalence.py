@@ -587,14 +587,33 @@ def test_fast_moves_equal_emcee_moves(walkers):
         assert a.random_sample() == b.random_sample()
 
 
-def test_bounded_draws_consume_the_words_randint_and_shuffle_consume():
-    requests = [(n - 1, fast_moves.gen_mask(n - 1)) for n in (1, 2, 3, 5, 7, 8, 9, 1000)] + [
-        (2, 3),
-        (1, 1),
-    ]
-    requests = requests * 50
-    a = np.random.RandomState(np.random.MT19937(1))
-    b = np.random.RandomState(np.random.MT19937(1))
+@pytest.mark.parametrize("ndim", [1, 2, 6, 7, 17])
+def test_rowwise_dot_is_the_per_row_dot_bit_for_bit(ndim):
+    """The snooker move's one stacked matmul rounds as emcee's per-walker ``dot``s."""
+    rng = np.random.default_rng(ndim)
+    a = rng.normal(size=(2000, ndim)) * np.exp(3 * rng.normal(size=(2000, ndim)))
+    b = rng.normal(size=(2000, ndim))
+    theirs = np.array([x.dot(y) for x, y in zip(a, b, strict=True)])
+    np.testing.assert_array_equal(fast_moves.rowwise_dot(a, b), theirs)
+
+
+@pytest.mark.parametrize(
+    "sizes, repeats, seed",
+    [
+        ((1, 2, 3, 5, 7, 8, 9, 1000), 50, 1),
+        # Half the words rejected (513: mask 1023), and 3 in 8 (5: mask 7): several
+        # rejections in a row run past the words drawn so far.
+        ((513, 5, 513), 40, 2),
+        ((513,), 1, 3),
+        ((5, 1, 1, 513), 3, 4),
+        ((8, 8, 8), 8, 5),  # the snooker draws of 32 walkers
+    ],
+)
+def test_bounded_draws_consume_the_words_randint_and_shuffle_consume(sizes, repeats, seed):
+    requests = [(n - 1, fast_moves.gen_mask(n - 1)) for n in sizes] + [(2, 3), (1, 1)]
+    requests = requests * repeats
+    a = np.random.RandomState(np.random.MT19937(seed))
+    b = np.random.RandomState(np.random.MT19937(seed))
     ours = fast_moves.bounded_draws(a, requests)
     # Replay with the public calls: randint for the set draws, shuffle for the pairs.
     theirs = []
@@ -617,6 +636,7 @@ def test_bounded_draws_consume_the_words_randint_and_shuffle_consume():
             theirs.append(int(b.randint(top + 1)))
             i += 1
     assert ours == theirs
+    # The same number of words consumed: the streams continue alike.
     assert a.random_sample() == b.random_sample()
 
 

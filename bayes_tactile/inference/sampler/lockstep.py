@@ -13,7 +13,10 @@ objects and its own random stream, consumed in exactly the order of emcee's
 shuffle, proposal, one uniform per walker for the acceptance), so every chain is
 the one emcee itself would produce, bit for bit
 (tests/test_speed_equivalence.py; :mod:`bayes_tactile.inference.sampler.moves`,
-which refuses an emcee other than 3.1.6). The chains live in preallocated storage that
+which refuses an emcee other than 3.1.6). Within a step (:func:`lockstep_step`)
+the draws are made ensemble by ensemble, and the ensembles that chose the same
+move share one proposal and one Metropolis computation per sub-step
+(:class:`MoveGroup`). The chains live in preallocated storage that
 doubles when full (not a concatenation per chunk), and tau is estimated for all
 ensembles in one batched transform
 (:func:`~bayes_tactile.inference.autocorr.integrated_time_ensembles_and_pooled`).
@@ -32,10 +35,17 @@ import numpy as np
 from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
 from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
 from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
-from bayes_tactile.inference.sampler.moves import Ensemble, lockstep_step
+from bayes_tactile.inference.sampler.moves import DEMove, DESnookerMove, Ensemble, evaluate
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
-__all__ = ["ChainStore", "CheckSchedule", "Lockstep", "sample_pipelined"]
+__all__ = [
+    "ChainStore",
+    "CheckSchedule",
+    "Lockstep",
+    "sample_pipelined",
+    "lockstep_step",
+    "MoveGroup",
+]
 
 
 class ChainStore:
@@ -298,3 +308,153 @@ def sample_pipelined(lockstep: Lockstep, stop_after_chunks: int | None, progress
         for write in writes:
             write.result()
     return converged
+
+
+def lockstep_step(
+    ensembles: list[Ensemble],
+    log_posterior: Callable[[np.ndarray], np.ndarray],
+    accepted: np.ndarray,
+    coords: np.ndarray,
+    log_prob: np.ndarray,
+) -> None:
+    """Advance every ensemble by one emcee step, one log-posterior call per sub-step.
+
+    Per ensemble the random stream is consumed as in emcee 3.1's
+    ``EnsembleSampler.sample`` / ``RedBlueMove.propose``: the move choice, the
+    shuffle of the split labels, then per sub-ensemble the proposal's draws and one
+    uniform per walker for the Metropolis test ``factor + lp_new - lp_old > log(u)``.
+    The streams are independent, so only each one's own order matters: the draws
+    are made ensemble by ensemble, the arithmetic for all ensembles that chose the
+    same move at once (:class:`MoveGroup`), element by element as emcee does it.
+
+    Parameters
+    ----------
+    ensembles : list of Ensemble
+        ``ensembles[k].coords`` and ``.log_prob`` are views of ``coords[k]`` and
+        ``log_prob[k]``.
+    accepted : ndarray of bool, shape (ensembles, walkers)
+        Receives this step's acceptances.
+    coords : ndarray, shape (ensembles, walkers, ndim)
+    log_prob : ndarray, shape (ensembles, walkers)
+    """
+    accepted[:] = False
+    groups: dict[Any, MoveGroup] = {}
+    for k, e in enumerate(ensembles):
+        move = e.choose_move()
+        move.setup(e.coords)
+        inds = e.all_inds % move.nsplits
+        if move.randomize_split:
+            e.random.shuffle(inds)
+        key = _batch_key(move, k)
+        if key not in groups:
+            groups[key] = MoveGroup(move)
+        groups[key].add(k, e.random, inds)
+    active = list(groups.values())
+    for group in active:
+        group.index()
+    for split in range(max(group.move.nsplits for group in active)):
+        stepping = [group for group in active if split < group.move.nsplits]
+        proposals = [group.propose(split, coords) for group in stepping]
+        if len(proposals) == 1:
+            q_all = proposals[0][0].reshape(-1, coords.shape[-1])
+        else:
+            q_all = np.concatenate([q.reshape(-1, q.shape[-1]) for q, _ in proposals])
+        new_log_prob = evaluate(log_posterior, q_all)
+        start = 0
+        for group, (q, factors) in zip(stepping, proposals, strict=True):
+            stop = start + factors.size
+            group.accept(q, factors, new_log_prob[start:stop], coords, log_prob, accepted)
+            start = stop
+
+
+def _batch_key(move: Any, k: int) -> Any:
+    """Moves whose proposals are computed together: ours, of equal parameters."""
+    if type(move) is DEMove:
+        return ("de", move.g0, move.sigma, move.nsplits, move.randomize_split)
+    if type(move) is DESnookerMove:
+        return ("snooker", move.gammas, move.nsplits, move.randomize_split)
+    return ("own", k)
+
+
+class MoveGroup:
+    """The ensembles that chose the same move in one step: their draws and arithmetic.
+
+    :meth:`add` each ensemble (after its move choice and split shuffle), :meth:`index`
+    once, then per sub-ensemble :meth:`propose` and, with the log-posterior of the
+    proposals, :meth:`accept`.
+    """
+
+    def __init__(self, move: Any) -> None:
+        self.move = move
+        self.ks: list[int] = []
+        self.randoms: list[np.random.RandomState] = []
+        self.labels: list[np.ndarray] = []
+
+    def add(self, k: int, random: np.random.RandomState, inds: np.ndarray) -> None:
+        """Ensemble ``k`` with its stream and its shuffled split labels (walkers,)."""
+        self.ks.append(k)
+        self.randoms.append(random)
+        self.labels.append(inds)
+
+    def index(self) -> None:
+        """Walker indices of each sub-ensemble and its complement, as emcee forms them.
+
+        ``state.coords[inds == j]`` lists the walkers of label j in index order, and
+        the complement concatenates the other labels' in label order: both are
+        blocks of the stable sort of the labels. Every ensemble of the group has
+        the same label counts (``arange(W) % nsplits``, shuffled).
+        """
+        labels = np.array(self.labels)  # (G, W)
+        self.order = np.argsort(labels, axis=1, kind="stable")
+        self.sizes = np.bincount(labels[0], minlength=self.move.nsplits)
+        self.bounds = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.rows = np.array(self.ks)[:, None]
+
+    def propose(self, split: int, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``."""
+        a, b = self.bounds[split], self.bounds[split + 1]
+        self.own = self.order[:, a:b]
+        other = np.concatenate([self.order[:, :a], self.order[:, b:]], axis=1)
+        move = self.move
+        s = coords[self.rows, self.own]
+        if type(move) is DEMove:
+            return move.propose_batch(s, coords[self.rows, other], self.randoms)
+        sizes = self.sizes[np.arange(move.nsplits) != split]
+        if type(move) is DESnookerMove and min(sizes) > 0:
+            return move.propose_batch(s, coords[self.rows, other], sizes, self.randoms)
+        # Any other red-blue move: its own get_proposal, one ensemble at a time.
+        blocks = [(self.bounds[j], self.bounds[j + 1]) for j in range(move.nsplits) if j != split]
+        out = []
+        for g, k in enumerate(self.ks):
+            c = [coords[k, self.order[g, lo:hi]] for lo, hi in blocks]
+            out.append(move.get_proposal(s[g], c, self.randoms[g]))
+        return np.stack([q for q, _ in out]), np.stack([f for _, f in out])
+
+    def accept(
+        self,
+        q: np.ndarray,
+        factors: np.ndarray,
+        new_log_prob: np.ndarray,
+        coords: np.ndarray,
+        log_prob: np.ndarray,
+        accepted: np.ndarray,
+    ) -> None:
+        """The Metropolis test (emcee's) of the last proposed sub-ensemble; update its walkers.
+
+        Parameters
+        ----------
+        q : ndarray, shape (G, ns, ndim)
+        factors, new_log_prob : ndarray, shape (G, ns) (``new_log_prob`` may be flat)
+        coords, log_prob, accepted
+            As :func:`lockstep_step`'s, updated in place.
+        """
+        own, rows = self.own, self.rows
+        new_log_prob = new_log_prob.reshape(factors.shape)
+        log_u = np.log(np.array([r.rand(own.shape[1]) for r in self.randoms]))
+        accept = factors + new_log_prob - log_prob[rows, own] > log_u
+        if accept.any():
+            g, i = np.nonzero(accept)
+            k, walkers = rows[g, 0], own[g, i]
+            accepted[k, walkers] = True
+            coords[k, walkers] = q[g, i]
+            log_prob[k, walkers] = new_log_prob[g, i]
