@@ -122,6 +122,9 @@ def test_proportion_se_uses_the_ensemble_ess_of_the_indicator(tmp_path_factory):
     # Independent draws: the binomial SE on ndraws; a share that never varies: 0.
     assert proportion_se(ok, None) == pytest.approx((np.sqrt(p * (1 - p) / ok.size), ok.size))
     assert proportion_se(np.ones(ok.size, bool), (K, W))[0] == 0.0
+    # The run's smallest ESS per draw (from every step) caps what the kept draws claim.
+    capped = proportion_se(ok, (K, W, 0.1 * ess / ok.size))[1]
+    assert capped == pytest.approx(0.1 * ess)
     # A run's draws as load_run gives them: the layout is the run's, the ESS capped at n.
     run = load_run(small_run(tmp_path_factory))
     K, W = int(run.summary["ensembles"]), int(run.summary["walkers"])

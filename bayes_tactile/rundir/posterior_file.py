@@ -48,6 +48,7 @@ __all__ = [
     "build_inference_data",
     "summarise",
     "store_relative_ess",
+    "ess_per_draw",
     "to_si",
     "fixed_parameters",
     "write_posterior_file",
@@ -352,23 +353,33 @@ def summarise(
     }
 
 
-def store_relative_ess(idata: Any, summary: Mapping[str, Any]) -> None:
-    """Put the run's ESS per kept draw into ``posterior.nc`` (attributes of ``posterior``).
+def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
+    """The run's ESS of the mean per kept draw: (mean, smallest) over sampled parameters.
 
-    ``relative_ess`` is the mean over the sampled parameters of ``ess_mean / draws``
-    (PSIS's ``r_eff``, as ArviZ defines it) and ``relative_ess_min`` the smallest.
-    Both come from :func:`summarise`, whose ESS uses every post-burn-in step; the kept
-    draws alone cannot give it as well (:func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+    From ``summary.json`` (:func:`summarise`), whose ESS uses every post-burn-in step;
+    each capped at 1. None when the summary has no ESS (a run that did not vary).
     """
     n = summary["ensembles"] * summary["draws_per_ensemble"]
     ratios = [
         p["ess_mean"] / n
         for p in summary["parameters"].values()
-        if not p["fixed"] and p["ess_mean"] is not None and np.isfinite(p["ess_mean"])
+        if not p.get("fixed") and p.get("ess_mean") is not None and np.isfinite(p["ess_mean"])
     ]
-    if ratios:
-        idata.posterior.attrs["relative_ess"] = float(min(1.0, np.mean(ratios)))
-        idata.posterior.attrs["relative_ess_min"] = float(min(1.0, np.min(ratios)))
+    if not ratios:
+        return None
+    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
+
+
+def store_relative_ess(idata: Any, summary: Mapping[str, Any]) -> None:
+    """Put the run's ESS per kept draw into ``posterior.nc`` (attributes of ``posterior``).
+
+    ``relative_ess`` is :func:`ess_per_draw`'s mean (PSIS's ``r_eff``, as ArviZ
+    defines it) and ``relative_ess_min`` its smallest. The kept draws alone cannot
+    give them as well (:func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+    """
+    ratios = ess_per_draw(summary)
+    if ratios is not None:
+        idata.posterior.attrs["relative_ess"], idata.posterior.attrs["relative_ess_min"] = ratios
 
 
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:

@@ -295,6 +295,7 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
     """Draws, design and likelihood of the plan's belief, and a description of it."""
     if cfg.run is not None:
         from bayes_tactile.rundir import load_run
+        from bayes_tactile.rundir.posterior_file import ess_per_draw
 
         run = load_run(cfg.run)
         draws = run.draws()
@@ -305,6 +306,8 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
             # All draws, in posterior.nc order: the layout behind an ensemble ESS.
             "ensembles": int(run.summary["ensembles"]),
             "walkers": int(run.summary["walkers"]),
+            # The kept draws alone overstate an ensemble's ESS: the run's own caps it.
+            "ess_fraction": (ess_per_draw(run.summary) or (1.0, 1.0))[1],
         }
         return draws, run.design, run.likelihood, info
     from bayes_tactile.inference.priors import load_prior
@@ -365,7 +368,11 @@ def plan(
                 workers=cfg.threads,
             )
         if cfg.designs is not None:
-            layout = (belief["ensembles"], belief["walkers"]) if "walkers" in belief else None
+            layout = (
+                (belief["ensembles"], belief["walkers"], belief["ess_fraction"])
+                if "walkers" in belief
+                else None
+            )
             summary["designs"] = compute_designs(
                 cfg.designs,
                 draws,

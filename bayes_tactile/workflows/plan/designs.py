@@ -126,7 +126,7 @@ def meets_spec(draws: Mapping[str, np.ndarray], design: SensorDesign, spec: Spec
     return ok
 
 
-def proportion_se(ok: np.ndarray, layout: tuple[int, int] | None) -> tuple[float, float]:
+def proportion_se(ok: np.ndarray, layout: tuple[int, ...] | None) -> tuple[float, float]:
     """Monte Carlo SE of the share of draws with ``ok``, and the effective size behind it.
 
     Parameters
@@ -134,8 +134,11 @@ def proportion_se(ok: np.ndarray, layout: tuple[int, int] | None) -> tuple[float
     ok : ndarray of bool, shape (ndraws,)
         The indicator, draws in ``posterior.nc`` order flattened over ensembles
         (as :meth:`bayes_tactile.rundir.read.Run.draws` gives them, all of them).
-    layout : (ensembles, walkers) or None
-        The run's ensembles and walkers per ensemble; None for independent draws.
+    layout : (ensembles, walkers) or (ensembles, walkers, ess_fraction) or None
+        The run's ensembles and walkers per ensemble, and optionally the run's
+        smallest ESS per kept draw over its parameters (``relative_ess_min`` of
+        ``posterior.nc``, estimated on every post-burn-in step); None for
+        independent draws.
 
     Returns
     -------
@@ -145,7 +148,9 @@ def proportion_se(ok: np.ndarray, layout: tuple[int, int] | None) -> tuple[float
     ess : float
         :func:`~bayes_tactile.inference.convergence.ensemble_ess` of the indicator,
         method ``"mean"``, capped at ``ndraws`` (an ESS above it, from negative
-        autocorrelation, would claim more than the draws hold); ``ndraws`` without a
+        autocorrelation, would claim more than the draws hold) and at
+        ``ess_fraction * ndraws`` when given (the kept draws alone overstate the ESS
+        of the ensemble's slow modes, docs/explanation/convergence.md); ``ndraws`` without a
         layout or when ``ok`` does not vary; NaN when the chains are too short to
         estimate it (fewer than 4 kept steps), and then the SE is NaN too.
     """
@@ -155,8 +160,9 @@ def proportion_se(ok: np.ndarray, layout: tuple[int, int] | None) -> tuple[float
     if layout is None or p in (0.0, 1.0):
         ess = float(n)
     else:
-        ensembles, walkers = layout
-        ess = min(ensemble_ess(x.reshape(ensembles, -1), walkers, "mean"), float(n))
+        ensembles, walkers = layout[:2]
+        cap = float(n) * (float(layout[2]) if len(layout) > 2 else 1.0)
+        ess = min(ensemble_ess(x.reshape(ensembles, -1), walkers, "mean"), cap)
     return float(np.sqrt(p * (1.0 - p) / ess)) if ess > 0 else float("nan"), ess
 
 
