@@ -113,9 +113,7 @@ def test_summary_ess_is_the_ensemble_estimate_over_every_step(directory):
     flat = full.reshape(full.shape[0], -1)
     assert p["ess_bulk"] == pytest.approx(ensemble_ess(flat, walkers, "bulk", thin=thin))
     assert p["mcse_mean"] == pytest.approx(ensemble_mcse(flat, walkers, thin=thin))
-    ratios = [
-        q["ess_mean"] / mu0.size for q in summary["parameters"].values() if not q["fixed"]
-    ]
+    ratios = [q["ess_mean"] / mu0.size for q in summary["parameters"].values() if not q["fixed"]]
     assert idata.posterior.attrs["relative_ess"] == pytest.approx(min(1.0, np.mean(ratios)))
 
 

@@ -136,14 +136,14 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
     rho, max_t = _geyer_autocorrelation(np.concatenate([g[:, :half], g[:, half : 2 * half]]))
     # Lags k * thin within the truncation; ArviZ's last, once-counted term where it falls.
     lags = np.arange(thin, max_t + 1, thin)
-    tau = 1.0 + 2.0 * float(np.sum(rho[lags])) + (rho[max_t + 1] if (max_t + 1) % thin == 0 else 0.0)
+    tau = (
+        1.0 + 2.0 * float(np.sum(rho[lags])) + (rho[max_t + 1] if (max_t + 1) % thin == 0 else 0.0)
+    )
     tau = max(tau, 1.0 / np.log10(K * n_kept))
     return K * n_kept / tau * var_x / var_g
 
 
-def ensemble_ess(
-    draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1
-) -> float:
+def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1) -> float:
     """Effective sample size of draws of K independent ensembles of an ensemble sampler.
 
     Parameters

@@ -17,11 +17,12 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
 * ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
   attribute ``fixed_parameter`` marks them).
 
-ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`,
-on every post-burn-in step of chain.h5, read at the thinning; the attribute
-``relative_ess`` of ``posterior`` is the run's ESS per kept draw): ArviZ's own ESS on
-this layout sees the walkers interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's rank-normalised split R-hat across the
-independent ensembles.
+ESS and MCSE are the ensemble sampler's
+(:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step
+of chain.h5, read at the thinning; the attribute ``relative_ess`` of ``posterior`` is
+the run's ESS per kept draw): ArviZ's own ESS on this layout sees the walkers
+interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's
+rank-normalised split R-hat across the independent ensembles.
 """
 
 from __future__ import annotations
