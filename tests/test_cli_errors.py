@@ -214,3 +214,37 @@ def test_compare_and_report_refuse_through_their_cli_modules(capsys, tmp_path, a
     captured = capsys.readouterr()
     assert captured.out == ""
     assert one_line(captured.err) == f"bayes-tactile {command}: error: " + line.format(tmp=tmp_path)
+
+
+_SHUTTING_DOWN = r"""
+import atexit, sys, time
+from bayes_tactile.cli.app import main
+atexit.register(time.sleep, 3)  # the interpreter still shutting down after main
+sys.argv = ["bayes-tactile", "--version"]
+status = main()
+print("returned", flush=True)
+sys.exit(status)
+"""
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_after_the_work_is_done_still_gives_one_line(signum, status):
+    # From the process entry point (argv None) the handlers stay until exit: a signal
+    # during shutdown is the one line and 128 + its number, not -15 and silence.
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SHUTTING_DOWN],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    with proc:
+        for line in proc.stdout:  # the version, then "returned"
+            if line.strip() == "returned":
+                break
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=30)
+    what = "terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted"
+    assert (proc.returncode, err) == (
+        status,
+        f"bayes-tactile: {what}; run the command again to resume\n",
+    )

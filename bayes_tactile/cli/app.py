@@ -11,7 +11,7 @@ Exit statuses:
   one line and 2: the machine's trouble, not the user's input, but not a bug either.
 * 1: anything else is a bug in this package: Python's traceback, kept whole.
 * 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), from the moment :func:`main` starts (before
-  any subcommand's imports): one line; every ``finally`` and cleanup has run, so a run
+  any subcommand's imports) until the process exits (its shutdown included): one line; every ``finally`` and cleanup has run, so a run
   resumes from its last checkpoint, and the one file an interrupt may leave (a
   checkpoint copy cut short, ``chain.h5.tmp``) is cleared by the next run. Before
   ``main``, while the interpreter itself starts (tens of milliseconds, no package code
@@ -24,6 +24,7 @@ sampler, nor ArviZ, h5py, matplotlib or dask.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -40,6 +41,7 @@ EXIT_BUG = 1
 EXIT_USAGE = 2
 #: 128 + the signal's number, as a shell reports a process the signal ended.
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+_WHAT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)"}
 
 #: The commands this module defines itself (no feature module needed to run them).
 OWN_COMMANDS = ("fit", "run")
@@ -231,6 +233,10 @@ def _command_word(argv: Sequence[str]) -> str | None:
     return next((a for a in argv if not a.startswith("-")), None)
 
 
+def _quiet() -> contextlib.AbstractContextManager[Any]:
+    return contextlib.suppress(Exception)
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that every ``finally`` and cleanup runs."""
 
@@ -281,6 +287,25 @@ class _Signals:
                 self._previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._redeliver)
             signal.setitimer(signal.ITIMER_REAL, self.REDELIVER_S)
 
+    def finish(self, line: str) -> None:
+        """From now until the process exits a signal prints ``line`` and exits at once.
+
+        For the process entry point: after :func:`main` returns, the interpreter
+        still shuts down (finalizers, atexit), and a signal then would otherwise end
+        the process with no message (status -15 to a parent) or a traceback.
+        """
+
+        def late(signum: int, frame: Any) -> None:
+            for stream in (sys.stdout, sys.stderr):
+                with _quiet():
+                    stream.flush()
+            os.write(2, f"{line.format(what=_WHAT[signum])}\n".encode())
+            os._exit(EXIT_SIGNAL[signum])
+
+        if threading.current_thread() is threading.main_thread():
+            for signum in EXIT_SIGNAL:
+                signal.signal(signum, late)
+
     def restore(self) -> None:
         if signal.SIGALRM in self._previous:
             signal.setitimer(signal.ITIMER_REAL, 0)
@@ -291,17 +316,23 @@ class _Signals:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (see the module's docstring)."""
+    """Run the command line; returns the exit status (see the module's docstring).
+
+    With ``argv`` None (the process entry point) the signal handlers stay until the
+    process exits: a signal after the command's work still gives the one line.
+    """
+    entry_point = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
+    line = f"bayes-tactile {_command_word(argv) or ''}".rstrip() + (
+        ": {what}; run the command again to resume"
+    )
     signals = _Signals()
     try:
         try:
             return _dispatch(argv)
         except KeyboardInterrupt as err:
             signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
-            what = "interrupted" if signum == signal.SIGINT else "terminated (SIGTERM)"
-            prog = f"bayes-tactile {_command_word(argv) or ''}".rstrip()
-            print(f"{prog}: {what}; run the command again to resume", file=sys.stderr)
+            print(line.format(what=_WHAT[signum]), file=sys.stderr)
             status = EXIT_SIGNAL[signum]
         # The interrupted frames are released now: their half-built objects are
         # collected while the unraisable hook still drops what they report.
@@ -310,7 +341,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.collect()
         return status
     finally:
-        signals.restore()
+        if entry_point:
+            signals.finish(line)
+        else:
+            signals.restore()
 
 
 def _dispatch(argv: list[str]) -> int:

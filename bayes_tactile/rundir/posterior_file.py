@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,6 @@ __all__ = [
     "posterior_draws",
     "build_inference_data",
     "summarise",
-    "store_relative_ess",
     "ess_per_draw",
     "to_si",
     "fixed_parameters",
@@ -180,6 +179,7 @@ def build_inference_data(
     idata.posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
     idata.posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
     idata.posterior.attrs["ess_method"] = ESS_METHOD
+    _store_ess(idata.posterior, result, log_posterior, burn, thin)
     for name in fixed:
         idata.constant_data[name].attrs.update(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
@@ -302,10 +302,12 @@ def summarise(
             ess_mean = ess_bulk = ess_tail = None
         else:
             full = every_step[name].reshape(K, -1)
-            ess_mean, ess_bulk, ess_tail = (
-                ensemble_ess(full, walkers, method, thin=thin)
-                for method in ("mean", "bulk", "tail")
+            ess_bulk, ess_tail = (
+                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
             )
+            ess_mean = post_group[name].attrs.get("ess_mean")
+            if ess_mean is None:  # a derived quantity the file does not hold
+                ess_mean = ensemble_ess(full, walkers, "mean", thin=thin)
         entry.update(
             {
                 "r_hat": None if is_fixed else float(rhat[name]),
@@ -354,6 +356,14 @@ def summarise(
     }
 
 
+def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
+    """(mean, smallest) of ``ess / n`` over the finite values, each capped at 1."""
+    ratios = [e / n for e in ess if e is not None and np.isfinite(e)]
+    if not ratios:
+        return None
+    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
+
+
 def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
     """The run's ESS of the mean per kept draw: (mean, smallest) over sampled parameters.
 
@@ -361,26 +371,30 @@ def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
     each capped at 1. None when the summary has no ESS (a run that did not vary).
     """
     n = summary["ensembles"] * summary["draws_per_ensemble"]
-    ratios = [
-        p["ess_mean"] / n
-        for p in summary["parameters"].values()
-        if not p.get("fixed") and p.get("ess_mean") is not None and np.isfinite(p["ess_mean"])
-    ]
-    if not ratios:
-        return None
-    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
+    return _per_draw(
+        [p.get("ess_mean") for p in summary["parameters"].values() if not p.get("fixed")], n
+    )
 
 
-def store_relative_ess(idata: Any, summary: Mapping[str, Any]) -> None:
-    """Put the run's ESS per kept draw into ``posterior.nc`` (attributes of ``posterior``).
+def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int, thin: int):
+    """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
 
-    ``relative_ess`` is :func:`ess_per_draw`'s mean (PSIS's ``r_eff``, as ArviZ
-    defines it) and ``relative_ess_min`` its smallest. The kept draws alone cannot
-    give them as well (:func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+    The ESS of the mean of the kept draws, from every post-burn-in step
+    (:func:`~bayes_tactile.inference.convergence.ensemble_ess` with ``thin``); the kept
+    draws alone cannot give it as well. ``relative_ess`` is the mean over the
+    variables of ``ess_mean / draws`` (PSIS's ``r_eff``, as ArviZ defines it) and
+    ``relative_ess_min`` the smallest.
     """
-    ratios = ess_per_draw(summary)
+    names = [str(n) for n in posterior.data_vars if np.ptp(posterior[n].values) > 0]
+    every_step = _post_burn_values(result, log_posterior, names, burn)
+    K, walkers = len(result.chains), int(result.chains[0].chain.shape[1])
+    ess = {}
+    for name in names:
+        ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
+        posterior[name].attrs["ess_mean"] = float(ess[name])
+    ratios = _per_draw(list(ess.values()), K * posterior.sizes["draw"])
     if ratios is not None:
-        idata.posterior.attrs["relative_ess"], idata.posterior.attrs["relative_ess_min"] = ratios
+        posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
 
 
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:

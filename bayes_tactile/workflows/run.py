@@ -92,7 +92,6 @@ from bayes_tactile.io.files import (
 )
 from bayes_tactile.rundir.posterior_file import (
     build_inference_data,
-    store_relative_ess,
     summarise,
     write_posterior_file,
 )
@@ -566,12 +565,11 @@ def _finish(
         f"{CHECKPOINT} holds the complete chain: free space or make the directory writable and run "
         "again to write the results (nothing is sampled again)"
     )
-    summary = summarise(idata, result, log_posterior, burn=burn, thin=thin)
-    store_relative_ess(idata, summary)
     try:
         write_posterior_file(idata, out_dir / "posterior.nc")
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
+    summary = summarise(idata, result, log_posterior, burn=burn, thin=thin)
     summary.update(
         {
             "name": cfg.name,
