@@ -216,17 +216,30 @@ def predict_force_from_dC(
     gamma = draw_vector(draws, "gamma")[:, None]
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
 
-    def mean_dC(U: Array) -> Array:
-        plate, log_ratio = model.capacitance_basis(U, design)
-        return q_eps_r * plate * np.exp(gamma * log_ratio)
-
     U_lo = U_MIN_OVER_H * design.H
     coarse = np.linspace(U_lo, U_max, n_grid)
-    dC_coarse = mean_dC(coarse)
+    basis_coarse = model.capacitance_basis(coarse, design)
+    dC_coarse = q_eps_r * basis_coarse[0] * np.exp(gamma * basis_coarse[1])
     _check_reading(y, dC_coarse, U_max, design)
-    grid = _refined_grid(y, coarse, dC_coarse, noise, sigma, nu, (U_lo, U_max), n_refine)
-    K = model.force_per_mu0(grid, design)
-    log_like = reading_log_density(y, mean_dC(grid), noise, sigma, nu)
+    fine, log_like_coarse = _refined_points(
+        y, coarse, dC_coarse, noise, sigma, nu, (U_lo, U_max), n_refine
+    )
+    # The model is evaluated on the common coarse grid once and on each draw's own
+    # refinement points only (a third of the nodes), then both are merged in order:
+    # the same values, node for node, as evaluating it on the sorted joint grid.
+    order = np.argsort(np.concatenate([np.broadcast_to(coarse, (size, n_grid)), fine], axis=1))
+
+    def merged(on_coarse: Array, on_fine: Array) -> Array:
+        joint = np.concatenate([np.broadcast_to(on_coarse, (size, n_grid)), on_fine], axis=1)
+        return np.take_along_axis(joint, order, axis=1)
+
+    plate, log_ratio = model.capacitance_basis(fine, design)
+    log_like_fine = reading_log_density(
+        y, q_eps_r * plate * np.exp(gamma * log_ratio), noise, sigma, nu
+    )
+    grid = merged(coarse, fine)
+    K = merged(model.force_per_mu0(coarse, design), model.force_per_mu0(fine, design))
+    log_like = merged(log_like_coarse, log_like_fine)
     density = np.exp(log_like - log_like.max(axis=1, keepdims=True))
     K_sample, U_sample = _sample_linear_density(rng, K, grid, density, m)
     index = np.repeat(np.arange(size), m)
@@ -256,7 +269,7 @@ def _check_reading(y: float, dC_coarse: Array, U_max: float, design: SensorDesig
         )
 
 
-def _refined_grid(
+def _refined_points(
     y: float,
     coarse: Array,
     dC_coarse: Array,
@@ -265,12 +278,14 @@ def _refined_grid(
     nu: Array | None,
     U_range: tuple[float, float],
     n_refine: int,
-) -> Array:
-    """Each draw's displacement grid, metres, shape (ndraws, n_grid + n_refine), sorted.
+) -> tuple[Array, Array]:
+    """Each draw's refinement displacements, metres, shape (ndraws, n_refine), sorted.
 
-    The common ``coarse`` grid, shape (n_grid,), joined with ``n_refine`` points within
-    ten noise widths (noise / slope of the mean curve ``dC_coarse``, shape
-    (ndraws, n_grid)) of the draw's most likely displacement, clipped to ``U_range``.
+    ``n_refine`` points within ten noise widths (noise / slope of the mean curve
+    ``dC_coarse``, shape (ndraws, n_grid)) of the draw's most likely displacement on the
+    common ``coarse`` grid, shape (n_grid,), clipped to ``U_range``; the draw's grid is
+    both sets of points together, in order. Also returns the reading's log density on
+    the coarse grid, shape (ndraws, n_grid).
     """
     U_lo, U_max = U_range
     log_like = reading_log_density(y, dC_coarse, noise, sigma, nu)
@@ -281,8 +296,7 @@ def _refined_grid(
     with np.errstate(divide="ignore"):
         width = np.minimum(scale / np.abs(slope), U_max)
     fine = coarse[best] + width * np.linspace(-10.0, 10.0, n_refine)
-    common = np.broadcast_to(coarse, (dC_coarse.shape[0], coarse.size))
-    return np.sort(np.concatenate([common, np.clip(fine, U_lo, U_max)], axis=1), axis=1)
+    return np.clip(fine, U_lo, U_max), log_like
 
 
 def _sample_linear_density(
