@@ -15,6 +15,7 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import PAPER
+from bayes_tactile.predict import batch as batch_module
 from bayes_tactile.predict import core
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.rundir import readout
@@ -82,6 +83,51 @@ def test_two_roots_of_a_curve_that_peaks_are_both_found():
     n_batch = batch.ess if batch.method == "importance" else grid.samples.size
     se = 1.2533 * sd * math.sqrt(1 / n_batch + 1 / grid.samples.size)
     assert abs(batch.median - grid.median) < 4 * se
+
+
+def test_a_batch_gives_each_reading_what_it_gives_alone():
+    # predict_many finds the roots of many readings by one sorted search per draw,
+    # predict (one reading) by bisection of all draws at once; the weights and
+    # quantiles of a reading depend on that reading only. So: equal, exactly,
+    # including readings that meet a peaked curve twice (gamma = -0.9 for 1% of the
+    # draws: readings of 1.19-1.31 fF meet those curves twice).
+    draws = _draws()
+    draws["gamma"][::100] = -0.9
+    readout_ = ForceReadout(draws, PAPER, None, np.random.default_rng(1))
+    assert readout_.two_root_draws.size == 30 and batch_module._SEARCH_PER_DRAW < 40
+    ys = -np.linspace(0.8, 4.5, 40) * 1e-15
+    many = readout_.predict_many(ys, np.random.default_rng(2))
+    alone = [readout_.predict(y, np.random.default_rng(2)) for y in ys]
+    # A reading that falls back to the grid method draws from the rng in turn: the
+    # batch's stream differs from a fresh one; compare the importance rows.
+    same = [a == b for a, b in zip(many, alone, strict=True) if a.method == "importance"]
+    assert len(same) >= 35 and all(same)
+    peaked = readout_.two_root_draws
+    low = np.exp(readout_.second_root_above[peaked].min())  # |dC(U_max)|
+    twice = (-ys > low) & (-ys < np.exp(readout_.reach[1][peaked].max()))  # below the peak
+    assert twice.sum() >= 2
+    assert any(b.method == "importance" for b, t in zip(many, twice, strict=True) if t)
+    reversed_ = readout_.predict_many(ys[::-1], np.random.default_rng(2))[::-1]
+    assert [b for b in reversed_ if b.method == "importance"] == [
+        b for b in many if b.method == "importance"
+    ]
+
+
+def test_weighted_quantiles_equal_a_full_sort():
+    rng = np.random.default_rng(3)
+    for size in (1, 2, 7, 5000):
+        values = rng.standard_t(3, size) * 10 ** rng.uniform(-3, 3)
+        weights = rng.exponential(size=size) * (rng.random(size) < 0.9)
+        weights[0] += 1.0  # at least one positive weight
+        probs = (0.05, 0.5, 0.95)
+        order = np.argsort(values)
+        cdf = np.cumsum(weights[order])
+        at = np.minimum(np.searchsorted(cdf, np.array(probs) * cdf[-1]), size - 1)
+        expected = tuple(values[order][at])
+        # The binned search sums the weights in another order: a target that falls
+        # within rounding (1e-12 of the total) of a sample's cumulative weight may
+        # pick its neighbour; these draws have no such tie.
+        assert batch_module._weighted_quantiles(values, weights, probs) == expected
 
 
 def test_one_coverage_rule_in_both_directions(run_dir):

@@ -8,28 +8,37 @@ this module does per reading only what depends on the reading, for all draws at 
 * the force prior is uniform in force, hence uniform in ``K = F / mu0`` on
   ``[K(U_lo), K(U_max)]`` for every draw (eq. 10; ``K`` depends on the design only),
   and the draws are mixed with equal weights, as in the grid method;
-* per draw, the displacement at which the mean curve meets the reading is found by
-  bisection on a 1-D table of the data-only factors of eq. 12 (``log|plate|`` and
-  ``log(U/D_e)``, so ``log|dC| = log(q eps_r) + log|plate| + gamma log(U/D_e)``);
-* ``per_draw`` values of ``K`` are drawn from the linearised posterior around that
-  point (a Student-t or normal of the noise's family, widened by ``widen``) and
-  weighted by exact density over proposal density (the model evaluated by table
-  interpolation, relative error ~1e-7): self-normalised importance sampling within
-  each draw, exact in the limit of many samples. The effective sample size is
-  reported; below ``min_ess`` the reading falls back to the grid method, so
-  precision is never silently lost.
+* the model is read from 1-D tables of the data-only factors of eq. 12 (``log|plate|``
+  and ``log(U/D_e)``, so ``log|dC| = log(q eps_r) + log|plate| + gamma log(U/D_e)``)
+  and of ``K`` and ``U``, on geometric nodes in ``U``, at a fractional node index
+  ``s`` (linear between nodes: no search per sample);
+* per draw, the step where the mean curve meets the reading is found for a chunk of
+  readings at once (one sorted search per draw);
+* ``per_draw`` values of ``s`` per draw are drawn from a Student-t proposal around
+  that root, scaled by the linearised posterior's width, and weighted by exact
+  density (prior ``dK/ds`` times the reading's likelihood) over proposal density.
+  Each draw's weights are divided by its evidence under the linearised curve (with
+  the prior range's truncation), so each draw weighs 1 in the mixture without the
+  small-sample bias of normalising a draw by its own few samples; the weights then
+  average 1 per sample (``balance``), and are normalised over all samples.
 
-The two methods agree within the Monte Carlo error of the quantiles
-(``tests/test_predict_batch.py``).
+The effective sample size is reported; below ``min_ess``, or when the weights' mean
+departs from 1 by more than 5 % (the linearisation failing: a curve bent over the
+noise width), the reading falls back to the grid method, so precision is never
+silently lost. The two methods agree within the Monte Carlo error of the quantiles
+(``tests/test_predict_batch.py``); with 2 samples per draw the effective sample size
+is about 0.93 of the samples (12,000 for the paper run's 6,528 draws).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import special
 
 from bayes_tactile.inference.draws import mu0_draws, n_draws, q_eps_r_draws
 from bayes_tactile.inference.noise import noise_parameters, reading_log_density
@@ -91,9 +100,12 @@ class ForceReadout:
     U_max : float, metres, optional
         Upper end of the force prior's range, default ``0.5 H``.
     per_draw : int
-        Importance samples per draw and reading.
+        Importance samples per draw and reading (2: about 0.93 effective samples
+        each; the Monte Carlo error of a quantile falls as ``1 / sqrt(per_draw)``).
     widen : float
         Proposal scale over the linearised posterior's (heavier than needed is safe).
+        The proposal is a Student-t of ``PROPOSAL_NU`` degrees of freedom (or the
+        noise's, if fewer).
     """
 
     def __init__(
@@ -104,8 +116,8 @@ class ForceReadout:
         rng: np.random.Generator,
         *,
         U_max: float | None = None,
-        per_draw: int = 4,
-        widen: float = 1.5,
+        per_draw: int = 2,
+        widen: float = 1.0,
     ) -> None:
         self.design = design
         self.U_max = 0.5 * design.H if U_max is None else float(U_max)
@@ -122,21 +134,38 @@ class ForceReadout:
         plate, log_ratio = model.capacitance_basis(U, design)
         self.table_U, self.table_K = U, model.force_per_mu0(U, design)
         self.table_A, self.table_B = np.log(np.abs(plate)), log_ratio
+        # Steps between nodes: the tables are read at a fractional index s by
+        # table[i] + (s - i) step[i], i = floor(s), with no search.
+        self.step_U, self.step_K = np.diff(self.table_U), np.diff(self.table_K)
+        self.step_A, self.step_B = np.diff(self.table_A), np.diff(self.table_B)
+        self.log_step_K = np.log(self.step_K)
         g = self.table_A[None, :] + self.gamma[:, None] * self.table_B[None, :]
         # |dC| rises with U up to a peak (inside (0, U_max] only for strongly negative
-        # gamma); the bisection searches the rising part, and a reading above a draw's
-        # value at U_max has a second root on the falling part: the grid method then.
+        # gamma); the root search looks at the rising part, and a reading above a
+        # draw's value at U_max also meets the falling part: a two-root proposal then.
         self.peak = np.argmax(g, axis=1)
         self.second_root_above = np.where(self.peak < _TABLE - 1, g[:, -1] + self.log_q, np.inf)
         self.reach = (g[:, 0] + self.log_q, g[np.arange(self.size), self.peak] + self.log_q)
+        #: The draws whose |dC| peaks inside the range (a reading can meet them twice).
+        self.two_root_draws = np.flatnonzero(np.isfinite(self.second_root_above))
         # Standardised proposal draws, made once and shared by every reading (common
         # random numbers: a batch's readings differ only by what the reading changes).
+        # Stored sample-major, shape (per_draw, ndraws): the per-draw sums and maxima
+        # then run over the short outer axis, vectorised along the draws.
+        # The proposal is a Student-t of PROPOSAL_NU degrees of freedom (fewer if the
+        # noise has fewer): the curve bends over the noise width, so the posterior's
+        # tails are heavier than the linearised noise's, and a lighter-tailed proposal
+        # would give rare huge weights.
+        nu_noise = self.nu if self.noise.family == "student_t" else np.full(self.size, np.inf)
+        self.proposal_nu = np.minimum(nu_noise, PROPOSAL_NU)
         shape = (self.size, self.per_draw)
-        if self.noise.family == "student_t":
-            self.eps = rng.standard_t(np.broadcast_to(self.nu[:, None], shape))
-        else:
-            self.eps = rng.standard_normal(shape)
-        self.pick = rng.random(shape) < 0.5
+        eps = rng.standard_t(np.broadcast_to(self.proposal_nu[:, None], shape))
+        self.eps = np.ascontiguousarray(eps.T)
+        self.pick = np.ascontiguousarray((rng.random(shape) < 0.5).T)
+        self.log_kernel_eps = self._log_kernel(self.eps)
+        # log of (proposal's normalising constant / noise density's), per draw: both
+        # kernels are used without their constants.
+        self.log_constants = _log_t_constant(self.proposal_nu) - _log_t_constant(nu_noise)
 
     def coverage(self, y: float) -> float:
         """Share of the draws whose mean curve reaches ``y`` (``C - C0``, farads)."""
@@ -144,36 +173,87 @@ class ForceReadout:
         reaching = (self.reach[0] <= log_y) & (log_y <= self.reach[1])
         return float(np.count_nonzero(reaching)) / self.size
 
-    def _roots(self, log_y: float, rising: bool) -> tuple[Array, Array]:
-        """Per draw: K where the mean curve meets the reading, and |d|dC|/dK| there.
+    def _log_dC(self, node: NDArray[np.intp], rows: Any) -> Array:
+        """``log|dC|`` of the draws ``rows`` at table nodes ``node`` (rows first)."""
+        gamma, log_q = self.gamma[rows], self.log_q[rows]
+        if node.ndim == 2:
+            gamma, log_q = gamma[:, None], log_q[:, None]
+        return self.table_A[node] + gamma * self.table_B[node] + log_q
 
-        ``rising``: on the rising part (before the peak of |dC|), else the falling part.
+    def _steps(self, log_y: Array) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Per draw and reading, the table step holding the mean curve's root(s).
+
+        ``log_y``, shape (nreadings,): ``log|y|``. Returns ``rising`` and ``falling``,
+        shape (ndraws, nreadings): the lower node of the step where ``|dC|`` meets the
+        reading before its peak; and after it, for the draws ``two_root_draws`` only,
+        shape (len(two_root_draws), nreadings).
         """
-        target = log_y - self.log_q
-        sign = 1.0 if rising else -1.0
-        if rising:
-            lo, hi = np.zeros(self.size, dtype=np.intp), np.maximum(self.peak, 1)
-        else:
-            lo, hi = np.minimum(self.peak, _TABLE - 2), np.full(self.size, _TABLE - 1)
-        for _ in range(int(np.ceil(np.log2(_TABLE)))):
-            mid = (lo + hi) // 2
-            value = self.table_A[mid] + self.gamma * self.table_B[mid]
-            below = sign * (value - target) < 0
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        hi = np.minimum(lo + 1, _TABLE - 1)
-        lo = hi - 1
-        g_lo = self.table_A[lo] + self.gamma * self.table_B[lo]
-        g_hi = self.table_A[hi] + self.gamma * self.table_B[hi]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.nan_to_num(np.clip((target - g_lo) / (g_hi - g_lo), 0.0, 1.0))
-        K = self.table_K[lo] + t * (self.table_K[hi] - self.table_K[lo])
-        slope = np.exp(log_y) * np.abs(g_hi - g_lo) / (self.table_K[hi] - self.table_K[lo])
-        return K, np.maximum(slope, np.finfo(float).tiny)
+        size, n = self.size, log_y.size
+        everyone = np.arange(size)
+        top = np.maximum(self.peak, 1)
+        first = self._first_at_least(log_y, everyone, np.zeros(size, dtype=np.intp), top, 1.0)
+        rising = np.clip(first, 1, top[:, None], out=first)
+        rising -= 1
+        falling = np.empty((0, n), dtype=np.intp)
+        rows = self.two_root_draws
+        if np.any(self.second_root_above[rows] < log_y.max()):
+            # After the peak |dC| falls: searched negated. Used only where the reading
+            # lies above the draw's |dC(U_max)| (see _importance).
+            low = np.minimum(self.peak[rows], _TABLE - 2)
+            last = np.full(rows.size, _TABLE - 1)
+            first = self._first_at_least(-log_y, rows, low, last, -1.0)
+            falling = np.clip(first, low[:, None] + 1, _TABLE - 1) - 1
+        return rising, falling
 
-    def _mean_at(self, K: Array) -> Array:
-        A = np.interp(K, self.table_K, self.table_A)
-        B = np.interp(K, self.table_K, self.table_B)
-        return -np.exp(self.log_q[:, None] + A + self.gamma[:, None] * B)
+    def _first_at_least(
+        self,
+        key: Array,
+        rows: NDArray[np.intp],
+        lo: NDArray[np.intp],
+        hi: NDArray[np.intp],
+        sign: float,
+    ) -> NDArray[np.intp]:
+        """Per draw of ``rows``: the first node of ``lo..hi`` where ``sign log|dC| >= key``.
+
+        ``sign log|dC|`` must increase over ``lo..hi``. ``key``, shape (n,); ``rows``,
+        ``lo``, ``hi``, shape (nrows,). Returns node indices, shape (nrows, n), ``hi + 1``
+        where every node is below. A few keys: bisection of every draw at once; many:
+        one sorted search per draw (fewer operations per key). The same nodes either way.
+        """
+        if key.size <= _SEARCH_PER_DRAW:
+            shape = (rows.size, key.size)
+            left = np.broadcast_to(lo[:, None], shape).copy()
+            right = np.broadcast_to(hi[:, None] + 1, shape).copy()
+            active = left < right
+            while active.any():  # lower bound: value(left - 1) < key <= value(right)
+                mid = (left + right) // 2
+                value = sign * self._log_dC(np.minimum(mid, _TABLE - 1), rows)
+                below = active & (value < key)
+                left = np.where(below, mid + 1, left)
+                right = np.where(active & ~below, mid, right)
+                active = left < right
+            return left
+        out = np.empty((rows.size, key.size), dtype=np.intp)
+        nodes = np.arange(_TABLE)
+        for i, row in enumerate(rows):
+            curve = sign * self._log_dC(nodes[lo[i] : hi[i] + 1], row)
+            out[i] = lo[i] + np.searchsorted(curve, key)
+        return out
+
+    def _root(self, log_y: float, step: NDArray[np.intp], rows: Any) -> tuple[Array, Array]:
+        """Fractional node ``s`` where the draws ``rows`` meet the reading within ``step``.
+
+        Returns ``s`` and ``d|dC|/ds`` there (farads per table step), shape of ``step``;
+        ``log|dC|`` is linear within a step, and ``s`` is clipped to the step's ends when
+        the reading lies beyond them.
+        """
+        at_lo, at_hi = self._log_dC(step, rows), self._log_dC(step + 1, rows)
+        rise = at_hi - at_lo
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.clip((log_y - at_lo) / rise, 0.0, 1.0)
+        t[rise == 0.0] = 0.0  # a flat step (0/0)
+        slope = np.exp(log_y) * np.maximum(np.abs(rise), np.finfo(float).tiny)
+        return step + t, slope
 
     def predict(
         self,
@@ -183,58 +263,146 @@ class ForceReadout:
         level: float = 0.90,
         min_ess: float = 1000.0,
     ) -> BatchForce:
-        """The force behind one reading ``y = C - C0`` (farads, negative for this sensor)."""
+        """The force behind one reading ``y = C - C0`` (farads, negative for this sensor).
+
+        The same numbers as the reading's row of :meth:`predict_many`.
+        """
+        return self.predict_many([y], rng, level=level, min_ess=min_ess)[0]
+
+    def predict_many(
+        self,
+        ys: ArrayLike,
+        rng: np.random.Generator,
+        *,
+        level: float = 0.90,
+        min_ess: float = 1000.0,
+    ) -> list[BatchForce]:
+        """The force behind each reading of ``ys = C - C0``, shape (nreadings,), farads.
+
+        The roots' table steps are found for a chunk of readings at once; each
+        reading's importance weights and quantiles depend on that reading only (and on
+        the proposal draws shared by all), so a reading's result does not depend on
+        the others in the batch. ``rng`` serves the grid method of a reading with too
+        few effective samples, in the order of the readings.
+        """
+        ys = np.atleast_1d(np.asarray(ys, dtype=float))
+        out = []
+        for start in range(0, ys.size, _CHUNK):
+            chunk = ys[start : start + _CHUNK]
+            rising, falling = self._steps(np.log(-chunk))
+            out.extend(
+                self._importance(float(y), rising[:, r], falling[:, r], rng, level, min_ess)
+                for r, y in enumerate(chunk)
+            )
+        return out
+
+    def _importance(
+        self,
+        y: float,
+        rising: NDArray[np.intp],
+        falling: NDArray[np.intp],
+        rng: np.random.Generator,
+        level: float,
+        min_ess: float,
+    ) -> BatchForce:
+        """One reading: self-normalised importance sampling within each draw.
+
+        ``rising``, ``falling``: the steps of the roots, per draw, shape (ndraws,).
+        Samples are (per_draw, ndraws).
+        """
         log_y = float(np.log(-y))
-        # Draws whose |dC| peaks inside the range and falls back below the reading by
-        # U_max meet it twice: their proposal is an equal mixture around both roots.
-        K1, slope1 = self._roots(log_y, rising=True)
-        K2, slope2 = self._roots(log_y, rising=False)
-        two = log_y > self.second_root_above
+        s1, slope1 = self._root(log_y, rising, slice(None))
         scale = self.sigma * (-y if self.noise.noise == "proportional" else 1.0)
-        eps = self.eps
-        if self.noise.family == "student_t":
-            nu = self.nu[:, None]
+        width1 = self.widen * scale / slope1
+        # (s - s1) / width1 is eps itself: its kernel was evaluated once.
+        s = s1 + width1 * self.eps
+        log_q = self.log_kernel_eps - np.log(width1)
+        log_Z = self._log_evidence(s1, slope1, scale, slice(None))
+        two = np.flatnonzero(log_y > self.second_root_above)
+        if two.size:
+            # Draws whose |dC| peaks inside the range and falls back below the reading
+            # by U_max meet it twice: their proposal is an equal mixture around both.
+            slot = np.searchsorted(self.two_root_draws, two)  # its row of `falling`
+            s2, slope2 = self._root(log_y, falling[slot], two)
+            width2 = self.widen * scale[two] / slope2
+            eps, first = self.eps[:, two], s1[two]
+            s[:, two] = np.where(self.pick[:, two], s2 + width2 * eps, first + width1[two] * eps)
+            q1 = self._log_kernel((s[:, two] - first) / width1[two], two) - np.log(width1[two])
+            q2 = self._log_kernel((s[:, two] - s2) / width2, two) - np.log(width2)
+            log_q[:, two] = np.logaddexp(q1, q2) - np.log(2.0)
+            log_Z[two] = np.logaddexp(log_Z[two], self._log_evidence(s2, slope2, scale[two], two))
+        inside = (s >= 0.0) & (s <= _TABLE - 1)
+        s = np.clip(s, 0.0, _TABLE - 1)
+        node = np.minimum(s.astype(np.intp), _TABLE - 2)
+        t = s - node
+        A = self.table_A[node] + t * self.step_A[node]
+        B = self.table_B[node] + t * self.step_B[node]
+        K = self.table_K[node] + t * self.step_K[node]
+        mean = -np.exp(self.log_q + A + self.gamma * B)
+        # reading_log_density wants (ndraws, n): the transposed view, and back.
+        log_p = reading_log_density(y, mean.T, self.noise, self.sigma, self.nu).T
+        # The force prior is uniform in K, so its density per table step is dK/ds,
+        # constant within a step.
+        log_u = np.where(inside, log_p + self.log_step_K[node] - log_q, -np.inf)
+        log_Z = log_Z - self.log_constants
+        # Each draw has weight 1 in the mixture: its samples' weights are divided by
+        # its evidence, which the linearisation gives (unbiased for any per_draw, where
+        # dividing by the samples' own sum is not). A draw that does not reach the
+        # reading has no root to linearise about: its own samples' sum, then.
+        reaching = (self.reach[0] <= log_y) & (log_y <= self.reach[1])
+        if not reaching.all():
+            top = np.max(log_u, axis=0)  # -inf: no sample inside, the draw weighs 0
+            shift = np.where(np.isfinite(top), top, 0.0)
+            with np.errstate(divide="ignore"):
+                own = np.log(np.mean(np.exp(log_u - shift), axis=0)) + shift
+            log_Z = np.where(reaching, log_Z, own)
+        with np.errstate(invalid="ignore"):
+            w = np.nan_to_num(np.exp(log_u - log_Z))
+        total = float(w.sum())
+        ess = total**2 / float(np.sum(w * w)) if total > 0 else 0.0
+        # The weights average 1 per sample when the linearised evidence is right; far
+        # from it (a curve too bent over the noise width), the grid method instead.
+        balance = total / w.size
 
-            def log_kernel(z: Array) -> Array:
-                return -0.5 * (nu + 1.0) * np.log1p(z**2 / nu)
-        else:
-
-            def log_kernel(z: Array) -> Array:
-                return -0.5 * z**2
-
-        second = two[:, None] & self.pick
-        width1 = (self.widen * scale / slope1)[:, None]
-        width2 = (self.widen * scale / slope2)[:, None]
-        K_star = np.where(second, K2[:, None], K1[:, None])
-        width = np.where(second, width2, width1)
-        K = K_star + width * eps
-        q1 = log_kernel((K - K1[:, None]) / width1) - np.log(width1)
-        q2 = log_kernel((K - K2[:, None]) / width2) - np.log(width2)
-        log_q = np.where(two[:, None], np.logaddexp(q1, q2) - np.log(2.0), q1)
-        inside = (K >= self.table_K[0]) & (K <= self.table_K[-1])
-        K = np.clip(K, self.table_K[0], self.table_K[-1])
-        log_p = reading_log_density(y, self._mean_at(K), self.noise, self.sigma, self.nu)
-        log_w = np.where(inside, log_p - log_q, -np.inf)
-        peak = np.max(log_w, axis=1, keepdims=True)
-        ok = np.isfinite(peak[:, 0])
-        w = np.exp(log_w - np.where(np.isfinite(peak), peak, 0.0))
-        w[ok] /= w[ok].sum(axis=1, keepdims=True)
-        w[~ok] = 0.0
-        ess = float(w.sum() ** 2 / np.sum(w * w)) if ok.any() else 0.0
-        if ess < min_ess or ok.mean() < 0.99:
+        if ess < min_ess or not 1 - _BALANCE <= balance <= 1 + _BALANCE:
             return self._grid(y, rng, level)
-        force = (self.mu0[:, None] * K).ravel()
-        order = np.argsort(force)
-        cdf = np.cumsum(w.ravel()[order])
-        cdf /= cdf[-1]
-        probs = np.array([0.5 - level / 2, 0.5, 0.5 + level / 2])
-        at = np.minimum(np.searchsorted(cdf, probs), cdf.size - 1)
-        lower, median, upper = force[order][at]
-        U = np.interp(K, self.table_K, self.table_U).ravel()[order]
-        median_U = _weighted_median(U, w.ravel()[order])
-        return BatchForce(
-            float(median), float(lower), float(upper), median_U, self.coverage(y), ess, "importance"
+        w = w.ravel()
+        probs = (0.5 - level / 2, 0.5, 0.5 + level / 2)
+        lower, median, upper = _weighted_quantiles((self.mu0 * K).ravel(), w, probs)
+        # U rises with s (one table for every draw): the median s gives the median U.
+        (s_median,) = _weighted_quantiles(s.ravel(), w, (0.5,))
+        node_median = min(int(s_median), _TABLE - 2)
+        median_U = float(
+            self.table_U[node_median] + (s_median - node_median) * self.step_U[node_median]
         )
+        return BatchForce(median, lower, upper, median_U, self.coverage(y), ess, "importance")
+
+    def _log_evidence(self, s: Array, slope: Array, scale: Array, rows: Any) -> Array:
+        """Log of each draw's evidence for the reading under the linearised curve.
+
+        ``integral of p(y | K) dK`` over the prior's range when the mean curve is
+        linear through the root ``s`` with ``slope`` (farads per table step): ``dK/ds``
+        over the slope, times the noise distribution's mass inside the range; the
+        same constants dropped as in ``reading_log_density``. Shape (len(rows),).
+        """
+        width = scale / slope
+        ends = (np.array([0.0, _TABLE - 1])[:, None] - s) / width
+        if self.noise.family == "student_t":
+            nu = self.nu[rows]
+            mass = special.stdtr(nu, ends[1]) - special.stdtr(nu, ends[0])
+        else:
+            # Beyond 40 widths of both ends the normal's mass inside is 1 in floats.
+            mass = np.ones(s.shape)
+            near = np.flatnonzero(np.min(np.abs(ends), axis=0) < 40.0)
+            mass[near] = special.ndtr(ends[1, near]) - special.ndtr(ends[0, near])
+        node = np.minimum(s.astype(np.intp), _TABLE - 2)
+        with np.errstate(divide="ignore"):
+            return self.log_step_K[node] - np.log(slope) + np.log(mass)
+
+    def _log_kernel(self, z: Array, rows: Any = slice(None)) -> Array:
+        """Log density of the standardised proposal at ``z`` (per_draw, rows), no constant."""
+        nu = self.proposal_nu[rows]
+        return -0.5 * (nu + 1.0) * np.log1p(z**2 / nu)
 
     def _grid(self, y: float, rng: np.random.Generator, level: float) -> BatchForce:
         p = predict_force_from_dC(
@@ -245,7 +413,59 @@ class ForceReadout:
         )
 
 
-def _weighted_median(values: Array, weights: Array) -> float:
-    order = np.argsort(values)
-    cdf = np.cumsum(weights[order])
-    return float(values[order][np.searchsorted(cdf, 0.5 * cdf[-1])])
+#: Degrees of freedom of the Student-t proposal (or the noise's, if fewer).
+PROPOSAL_NU = 4.0
+
+
+def _log_t_constant(nu: Array) -> Array:
+    """Log of the integral of ``(1 + z^2 / nu)^(-(nu + 1) / 2)`` over z (``nu = inf``: normal)."""
+    nu = np.asarray(nu, dtype=float)
+    finite = np.isfinite(nu)
+    safe = np.where(finite, nu, 1.0)
+    t = 0.5 * np.log(safe * np.pi) + special.gammaln(safe / 2) - special.gammaln((safe + 1) / 2)
+    return np.where(finite, t, 0.5 * np.log(2 * np.pi))
+
+
+#: Readings above which the root search goes draw by draw (ForceReadout._first_at_least).
+_SEARCH_PER_DRAW = 16
+#: Largest departure of the mean importance weight from 1 before the grid method is used.
+_BALANCE = 0.05
+#: Readings whose root steps are found together (memory: ndraws x _CHUNK indices).
+_CHUNK = 1024
+
+
+#: Bins of the first pass of :func:`_weighted_quantiles`.
+_BINS = 1024
+
+
+def _weighted_quantiles(
+    values: Array, weights: Array, probs: tuple[float, ...]
+) -> tuple[float, ...]:
+    """The sample at each weighted quantile ``p`` of ``probs``.
+
+    That is the first sample, in sorted order, whose cumulative weight reaches ``p``
+    of the total. ``values`` and ``weights`` have shape (n,). The same samples as
+    sorting all ``n``, found faster: a weighted histogram of ``_BINS`` equal bins
+    finds the bin holding each quantile, and only those bins' samples are sorted.
+    """
+    lo, hi = float(values.min()), float(values.max())
+    if not hi > lo:
+        return tuple(lo for _ in probs)
+    index = np.minimum(((values - lo) * (_BINS / (hi - lo))).astype(np.intp), _BINS - 1)
+    cumulative = np.cumsum(np.bincount(index, weights=weights, minlength=_BINS))
+    targets = np.asarray(probs) * cumulative[-1]
+    bins = np.minimum(np.searchsorted(cumulative, targets), _BINS - 1)
+    wanted = np.zeros(_BINS, dtype=bool)
+    wanted[bins] = True
+    members = np.flatnonzero(wanted[index])  # every sample of the bins wanted, one pass
+    order = np.argsort(values[members])
+    members = members[order]
+    member_bins, member_values, member_weights = index[members], values[members], weights[members]
+    out = []
+    for k, target in zip(bins, targets, strict=True):
+        inside = member_bins == k
+        before = cumulative[k - 1] if k else 0.0
+        running = before + np.cumsum(member_weights[inside])
+        at = min(int(np.searchsorted(running, target)), running.size - 1)
+        out.append(float(member_values[inside][at]))
+    return tuple(out)

@@ -510,7 +510,8 @@ def forces_from_capacitances(
     rng, _ = _rng(run, seed)
     readout = ForceReadout(run.draws(), run.design, run.likelihood, rng)
     calibrated = calibrated_depths(run)
-    rows = []
+    rows: list[dict[str, Any]] = []
+    accepted: dict[int, float] = {}  # row -> C - C0 of each reading the coverage rule keeps
     for value in values:
         row = _row(value, unit, level) | {"convention": "C - C0" if signed else "C0 - C"}
         try:
@@ -522,22 +523,23 @@ def forces_from_capacitances(
                     f"only {100 * coverage:.3g}% of the posterior draws reach this reading "
                     f"(at least {100 * MIN_REACHING:g}% needed)"
                 )
-            b = readout.predict(y, rng, level=level)
         except ReadoutError as err:
-            rows.append(row | {"status": "refused", "reason": str(err)})
-            continue
-        rows.append(
-            row
-            | {
-                "median": b.median,
-                "lower": b.lower,
-                "upper": b.upper,
-                "median_U_um": 1e6 * b.median_U,
-                "extrapolated": is_extrapolated(b.median_U, calibrated),
-                "ess": b.ess,
-                "method": b.method,
-            }
-        )
+            row |= {"status": "refused", "reason": str(err)}
+        else:
+            accepted[len(rows)] = y
+        rows.append(row)
+    # Every accepted reading at once (the roots of all readings found together).
+    predicted = readout.predict_many(list(accepted.values()), rng, level=level)
+    for index, b in zip(accepted, predicted, strict=True):
+        rows[index] |= {
+            "median": b.median,
+            "lower": b.lower,
+            "upper": b.upper,
+            "median_U_um": 1e6 * b.median_U,
+            "extrapolated": is_extrapolated(b.median_U, calibrated),
+            "ess": b.ess,
+            "method": b.method,
+        }
     return rows
 
 
