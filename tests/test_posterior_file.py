@@ -114,3 +114,24 @@ def test_chain_file_names_its_columns(directory):
         assert list(g.attrs["transforms"]) == ["log" if n in logs else "identity" for n in sampled]
         units = {"C1": "Pa", "C2": "Pa", "q": "1", "gamma": "1", "sigma_F": "N", "sigma_dC": "F"}
         assert list(g.attrs["units"]) == [units[n] for n in sampled]
+
+
+def test_the_h5py_reader_sees_what_arviz_sees(directory):
+    # load_run reads posterior.nc with h5py alone (rundir.netcdf: no ArviZ import on
+    # the prediction path); every group, data variable, value, dimension and the
+    # attributes the package reads must be what ArviZ (xarray) gives, exactly.
+    idata = az.from_netcdf(directory / "posterior.nc")
+    light = load_run(directory).posterior_file
+    assert light.groups() == list(idata.groups())
+    for name in idata.groups():
+        group, expected = light[name], idata[name]
+        assert list(group.data_vars) == [str(n) for n in expected.data_vars]
+        assert {d: group.sizes[d] for d in expected.sizes} == dict(expected.sizes)
+        for variable in expected.data_vars:
+            assert np.array_equal(group[variable].values, expected[variable].values, equal_nan=True)
+            for key in ("units", "si_factor", "fixed_parameter"):
+                assert group[variable].attrs.get(key) == expected[variable].attrs.get(key)
+    # The InferenceData itself is still there, loaded on first use.
+    run = load_run(directory)
+    assert "idata" not in vars(run)
+    assert run.idata.posterior.sizes["chain"] == light.posterior.sizes["chain"]

@@ -39,6 +39,7 @@ from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
+from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
 
 __all__ = [
     "UNITS",
@@ -63,23 +64,6 @@ def posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
     """Kept draws, shape (ensembles, steps * walkers, ndim), step-major within an ensemble."""
     kept = [c.chain[burn::thin] for c in result.chains]
     return np.stack([k.reshape(-1, k.shape[-1]) for k in kept])
-
-
-def to_si(variable: Any) -> np.ndarray:
-    """Values of a ``posterior.nc`` variable (an xarray DataArray) in SI units."""
-    return np.asarray(variable.values, dtype=float) * float(variable.attrs.get("si_factor", 1.0))
-
-
-def fixed_parameters(idata: Any) -> dict[str, float]:
-    """The fixed parameters stored in ``constant_data`` (SI)."""
-    if "constant_data" not in idata.groups():
-        return {}
-    group = idata.constant_data
-    return {
-        str(n): float(to_si(group[n]).ravel()[0])
-        for n in group.data_vars
-        if group[n].attrs.get("fixed_parameter")
-    }
 
 
 def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

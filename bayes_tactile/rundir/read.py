@@ -32,6 +32,7 @@ answer:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -46,7 +47,13 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikel
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import SensorDesign
-from bayes_tactile.rundir.posterior_file import fixed_parameters, to_si
+from bayes_tactile.rundir.netcdf import (
+    PosteriorFile,
+    fixed_parameters,
+    read_inference_data,
+    read_posterior_file,
+    to_si,
+)
 
 __all__ = [
     "Run",
@@ -98,8 +105,8 @@ class Run:
     likelihood : LikelihoodConfig
     dataset : Dataset
         The data the run was fitted to (SI; ``dC`` as ``C - C0``).
-    idata : arviz.InferenceData
-        ``posterior.nc``, loaded into memory.
+    posterior_file : bayes_tactile.rundir.netcdf.PosteriorFile
+        ``posterior.nc``, read into memory without ArviZ (the draws come from here).
     messages : tuple of str
         What the loader noticed (a data or prior file changed since the run, ...).
     """
@@ -110,8 +117,17 @@ class Run:
     design: SensorDesign
     likelihood: LikelihoodConfig
     dataset: Dataset
-    idata: Any
+    posterior_file: PosteriorFile
     messages: tuple[str, ...] = ()
+
+    @functools.cached_property
+    def idata(self) -> Any:
+        """``posterior.nc`` as an ``arviz.InferenceData``, loaded in full on first use.
+
+        Importing ArviZ costs about a second of CPU, so :func:`load_run` reads the
+        file without it (:attr:`posterior_file`); the report and notebooks use this.
+        """
+        return _read_posterior(self.path / "posterior.nc", read_inference_data)
 
     @property
     def name(self) -> str:
@@ -126,8 +142,9 @@ class Run:
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """Parameters of the posterior group, in file order, then the fixed ones."""
-        names = [str(n) for n in self.idata.posterior.data_vars]
-        return tuple(names + [n for n in fixed_parameters(self.idata) if n not in names])
+        names = [str(n) for n in self.posterior_file.posterior.data_vars]
+        fixed = fixed_parameters(self.posterior_file)
+        return tuple(names + [n for n in fixed if n not in names])
 
     def draws(
         self, names: Sequence[str] | None = None, max_draws: int | None = None
@@ -144,13 +161,15 @@ class Run:
 
         A fixed parameter (stored in ``constant_data``) comes as its value repeated.
         """
-        return _flatten(self.idata.posterior, names, max_draws, fixed_parameters(self.idata))
+        posterior = self.posterior_file
+        return _flatten(posterior.posterior, names, max_draws, fixed_parameters(posterior))
 
     def prior_draws(self, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Draws of the prior stored with the run, ``{name: ndarray, shape (ndraws,)}``, SI."""
-        if "prior" not in self.idata.groups():
+        posterior = self.posterior_file
+        if "prior" not in posterior.groups():
             return {}
-        return _flatten(self.idata.prior, names, None, fixed_parameters(self.idata))
+        return _flatten(posterior.prior, names, None, fixed_parameters(posterior))
 
     def chains(self) -> tuple[list[np.ndarray], tuple[str, ...]]:
         """Every step of every ensemble from ``chain.h5``, on the natural scale (SI).
@@ -194,14 +213,14 @@ class Run:
 
     def _check_chains(self, chains: list[np.ndarray], names: tuple[str, ...], path: Path) -> None:
         burn = int(self.summary["burn_in"])
-        post = self.idata.posterior
+        post = self.posterior_file.posterior
         for k, chain in enumerate(chains):
             if chain.shape[0] <= burn:
                 raise RunDirectoryError(
                     f"{path}: ensemble_{k} has {chain.shape[0]} steps, burn-in is {burn}"
                 )
             first = chain[burn, 0]
-            fixed = fixed_parameters(self.idata)
+            fixed = fixed_parameters(self.posterior_file)
             stored = np.array(
                 [fixed[n] if n in fixed else float(to_si(post[n])[k, 0]) for n in names]
             )
@@ -410,15 +429,15 @@ def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, 
     return design, likelihood
 
 
-def _check_posterior(idata: Any, summary: Mapping[str, Any], path: Path, sealed: bool) -> None:
+def _check_posterior(posterior: Any, summary: Mapping[str, Any], path: Path, sealed: bool) -> None:
     """Refuse a posterior.nc without what the loader's users read; compare quantiles."""
-    groups = set(idata.groups())
+    groups = set(posterior.groups())
     for group in ("posterior", "observed_data", "constant_data"):
         if group not in groups:
             raise RunDirectoryError(f"{path}: no {group} group (the run writes one)")
-    if "U" not in idata.constant_data:
+    if "U" not in posterior.constant_data:
         raise RunDirectoryError(f"{path}: constant_data has no displacements U")
-    post = idata.posterior
+    post = posterior.posterior
     missing = [n for n in summary["sampled"] if n not in post]
     if missing:
         raise RunDirectoryError(
@@ -447,19 +466,14 @@ def _check_posterior(idata: Any, summary: Mapping[str, Any], path: Path, sealed:
                 )
 
 
-def _read_posterior(path: Path) -> Any:
-    """posterior.nc loaded in full (a damaged compressed chunk is found here, named)."""
-    import arviz as az
-
+def _read_posterior(path: Path, reader: Any = read_posterior_file) -> Any:
+    """posterior.nc read in full (a damaged compressed chunk is found here, named)."""
     try:
-        idata = az.from_netcdf(str(path), engine="h5netcdf")
-        for group in idata.groups():
-            idata[group].load()
+        return reader(path)
     except Exception as err:  # h5py and xarray raise OSError, ValueError, RuntimeError, ...
         raise RunDirectoryError(
             f"{path}: cannot read ({type(err).__name__}: {err})".splitlines()[0]
         ) from None
-    return idata
 
 
 def _likelihood(table: Mapping[str, Any], source: Path) -> LikelihoodConfig:
@@ -474,7 +488,7 @@ def _likelihood(table: Mapping[str, Any], source: Path) -> LikelihoodConfig:
 
 
 def _dataset(
-    config: Mapping[str, Any], summary: Mapping[str, Any], idata: Any, messages: list[str]
+    config: Mapping[str, Any], summary: Mapping[str, Any], posterior: Any, messages: list[str]
 ) -> Dataset:
     """Return the fitted data: the data file when unchanged, else the arrays in posterior.nc."""
     name = str(config.get("dataset", "data"))
@@ -492,8 +506,8 @@ def _dataset(
             f"data file {name} changed since the run (sha256 {dataset.sha256[:12]}... vs "
             f"{str(expected)[:12]}...); using the data stored in posterior.nc"
         )
-    observed = idata.observed_data
-    U = np.asarray(idata.constant_data["U"].values, dtype=float)
+    observed = posterior.observed_data
+    U = np.asarray(posterior.constant_data["U"].values, dtype=float)
     columns = {k: np.asarray(observed[k].values, dtype=float) for k in ("F", "dC") if k in observed}
     return dataset_from_arrays(U, columns.get("F"), columns.get("dC"), name=Path(name).stem)
 
@@ -505,8 +519,8 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
     -------
     summary, config : dict
         ``summary.json`` and ``config.json``.
-    idata : arviz.InferenceData
-        ``posterior.nc``, loaded into memory.
+    posterior : bayes_tactile.rundir.netcdf.PosteriorFile
+        ``posterior.nc``, read into memory (h5py; no ArviZ).
     messages : list of str
         Warnings about what could not be checked (a summary of 0.2.0 without hashes).
 
@@ -543,9 +557,9 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
             f"to {str(recomputed)[:12]}..., it records {config['config_hash'][:12]}..., "
             f"summary.json {summary['config_hash'][:12]}...); run again with --force"
         )
-    idata = _read_posterior(root / "posterior.nc")
-    _check_posterior(idata, summary, root / "posterior.nc", sealed)
-    return summary, config, idata, messages
+    posterior = _read_posterior(root / "posterior.nc")
+    _check_posterior(posterior, summary, root / "posterior.nc", sealed)
+    return summary, config, posterior, messages
 
 
 def load_run(path: str | Path) -> Run:
@@ -569,9 +583,9 @@ def load_run(path: str | Path) -> Run:
         hash); the message names the file.
     """
     root = Path(path)
-    summary, config, idata, messages = verify_run(root)
+    summary, config, posterior, messages = verify_run(root)
     design, likelihood = _check_config(config, root / "config.json")
-    dataset = _dataset(config, summary, idata, messages)
+    dataset = _dataset(config, summary, posterior, messages)
     return Run(
         path=root,
         summary=summary,
@@ -579,6 +593,6 @@ def load_run(path: str | Path) -> Run:
         design=design,
         likelihood=likelihood,
         dataset=dataset,
-        idata=idata,
+        posterior_file=posterior,
         messages=tuple(messages),
     )

@@ -28,38 +28,67 @@ with ``nu < 1`` has no mean); this is advice, not enforced.
 
 from __future__ import annotations
 
-from bayes_tactile.inference.priors.compiled import CompiledPrior, compile_prior
-from bayes_tactile.inference.priors.distributions import (
-    DISTRIBUTIONS,
-    Affine,
-    Distribution,
-    Fixed,
-    HalfNormal,
-    LogNormal,
-    Normal,
-    PriorError,
-    StudentT,
-    TruncNormal,
-    Uniform,
-    affine,
-)
-from bayes_tactile.inference.priors.files import (
-    MAX_BYTES,
-    PRIORS_DIR,
-    SHIPPED_PRIORS,
-    load_prior,
-    prior_from_mapping,
-    prior_from_toml,
-)
-from bayes_tactile.inference.priors.joint import MIN_CONSTRAINT_PROBABILITY, Prior, PriorEntry
-from bayes_tactile.inference.priors.registry import (
-    ALIASES,
-    NOISE_PARAMETERS,
-    PARAMETERS,
-    POSITIVE_PARAMETERS,
-    REQUIRED,
-    UNITS,
-)
+import importlib
+from typing import Any
+
+#: Where each public name lives. Loaded on first use (PEP 562), so importing the
+#: registry (the parameter names, as the sampler settings and a run directory's
+#: reader do) does not pull in scipy.stats with the distribution families.
+_HOME = {
+    **dict.fromkeys(("CompiledPrior", "compile_prior"), "compiled"),
+    **dict.fromkeys(
+        (
+            "DISTRIBUTIONS",
+            "Affine",
+            "Distribution",
+            "Fixed",
+            "HalfNormal",
+            "LogNormal",
+            "Normal",
+            "PriorError",
+            "StudentT",
+            "TruncNormal",
+            "Uniform",
+            "affine",
+        ),
+        "distributions",
+    ),
+    **dict.fromkeys(
+        (
+            "MAX_BYTES",
+            "PRIORS_DIR",
+            "SHIPPED_PRIORS",
+            "load_prior",
+            "prior_from_mapping",
+            "prior_from_toml",
+        ),
+        "files",
+    ),
+    **dict.fromkeys(("MIN_CONSTRAINT_PROBABILITY", "Prior", "PriorEntry"), "joint"),
+    **dict.fromkeys(
+        (
+            "ALIASES",
+            "NOISE_PARAMETERS",
+            "PARAMETERS",
+            "POSITIVE_PARAMETERS",
+            "REQUIRED",
+            "UNITS",
+        ),
+        "registry",
+    ),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = importlib.import_module(f"{__name__}.{_HOME[name]}")
+    return getattr(module, name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOME))
+
 
 __all__ = [
     "PriorError",

@@ -24,7 +24,7 @@ import dataclasses
 import math
 import os
 
-from bayes_tactile.inference.priors import PARAMETERS
+from bayes_tactile.inference.priors.registry import PARAMETERS
 from bayes_tactile.io.errors import ConfigError
 
 __all__ = [
