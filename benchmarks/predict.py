@@ -11,8 +11,14 @@ else fitted first in a temporary folder, untimed):
   ``force_from_capacitance`` and a per-reading loop use), on a few of the same
   readings: its time per reading, the time it would take for the 1,000, and the
   ratio; the medians of both methods at those readings, as a check that they agree;
+* the batch's Monte Carlo error: the effective sample sizes of the readings and the
+  standard error of a median they imply (``1.2533 sd / sqrt(ESS)``, ``sd`` from the
+  90% interval), relative to the median;
 * one reading from a fresh process, ``bayes-tactile predict RUN_DIR --dC 3``
   (start-up, imports, loading the run). Target: < 3 s.
+
+Each target is judged on wall and on CPU time; the machine is shared, so the load
+averages before and after the section are recorded with it.
 """
 
 from __future__ import annotations
@@ -105,6 +111,7 @@ def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
     from bayes_tactile.rundir.read import load_run
     from bayes_tactile.rundir.readout import forces_from_capacitances
 
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as d:
         run_dir, fit_s = calibrated_run(Path(d))
         load_s = time_call(lambda: load_run(run_dir), number=1, repeats=repeats)
@@ -156,10 +163,30 @@ def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
             "median_max_rel_difference": float(
                 np.max(np.abs(batch_medians - grid_medians) / np.abs(grid_medians))
             ),
+            **_monte_carlo_error(rows),
         }
         if cold:
             walls, cpus = _cold(run_dir, repeats)
             out["cold_command_s"] = spread(walls)
             out["cold_command_cpu_s"] = spread(cpus)
             out["cold_target_s"] = COLD_TARGET_S
+    out["load_average"] = [list(load_before), list(os.getloadavg())]
     return out
+
+
+def _monte_carlo_error(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Effective sample sizes of the importance rows and the median's standard error.
+
+    The standard error of a median from ``n`` effective samples of a near-normal
+    predictive is ``1.2533 sd / sqrt(n)``, ``sd`` = the 90% interval's width / 3.29.
+    """
+    used = [row for row in rows if row["method"] == "importance"]
+    if not used:
+        return {}
+    ess = np.array([row["ess"] for row in used])
+    sd = np.array([(row["upper"] - row["lower"]) / 3.29 for row in used])
+    relative = 1.2533 * sd / np.sqrt(ess) / np.array([row["median"] for row in used])
+    return {
+        "batch_ess": spread(ess.tolist()),
+        "batch_median_se_relative": spread(relative.tolist()),
+    }

@@ -196,6 +196,20 @@ def _against(s: dict[str, Any], target: float) -> str:
     return f"{fmt(s, ' s')} (target < {target:g} s: {verdict})"
 
 
+def _against_both(r: dict[str, Any], wall: str, cpu: str, target: float) -> str:
+    """Wall and CPU time beside the target, with the verdict of each."""
+    if cpu not in r:
+        return _against(r[wall], target)
+
+    def verdict(s: dict[str, Any]) -> str:
+        return "met" if s["median"] < target else "MISSED"
+
+    return (
+        f"wall {fmt(r[wall], ' s')}, CPU {fmt(r[cpu], ' s')} (target < {target:g} s: "
+        f"{verdict(r[cpu])} on CPU, {verdict(r[wall])} on wall)"
+    )
+
+
 def _cpu(r: dict[str, Any], key: str) -> str:
     """``, CPU <spread>`` when the section measured it (steadier on a loaded machine)."""
     return f", CPU {fmt(r[key], ' s')}" if key in r else ""
@@ -211,8 +225,7 @@ def _predict(r: dict[str, Any]) -> list[str]:
         _posterior_line(r) + f"; {r['draws']} draws",
         f"load_run: {fmt(r['load_run_s'], ' s')}",
         f"forces_from_capacitances, {n:,} readings on the loaded run: "
-        + _against(r["batch_s"], r["batch_target_s"])
-        + _cpu(r, "batch_cpu_s"),
+        + _against_both(r, "batch_s", "batch_cpu_s", r["batch_target_s"]),
         f"  of which ForceReadout set-up: {fmt(r['force_readout_setup_s'], ' s')}; "
         f"methods: {methods}",
         f"grid method (predict_force_from_dC), per reading over {k}: "
@@ -227,11 +240,22 @@ def _predict(r: dict[str, Any]) -> list[str]:
         + f"; medians differ by at most "
         f"{r['median_max_rel_difference']:.2g} (relative) at those {k} readings",
     ]
+    if "batch_ess" in r:
+        lines.append(
+            f"batch Monte Carlo error: ESS {fmt(r['batch_ess'], '', 3)} per reading; "
+            f"standard error of a median {fmt(r['batch_median_se_relative'], '', 2)} "
+            "(relative)"
+        )
     if "cold_command_s" in r:
         lines.append(
             "bayes-tactile predict RUN_DIR --dC 3, fresh process: "
-            + _against(r["cold_command_s"], r["cold_target_s"])
-            + _cpu(r, "cold_command_cpu_s")
+            + _against_both(r, "cold_command_s", "cold_command_cpu_s", r["cold_target_s"])
+        )
+    if "load_average" in r:
+        before, after = r["load_average"]
+        lines.append(
+            "load averages (1, 5, 15 min) before / after: "
+            + " / ".join(", ".join(f"{x:.2f}" for x in v) for v in (before, after))
         )
     return lines + [""]
 
