@@ -17,17 +17,19 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
 * ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
   attribute ``fixed_parameter`` marks them).
 
-ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`):
-ArviZ's own ESS on this layout sees the walkers interleaved in one chain and
-overstates it 1.5-2x. R-hat is ArviZ's rank-normalised split R-hat across the
-independent ensembles.
+ESS and MCSE are the ensemble sampler's
+(:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step
+of chain.h5, read at the thinning; the attribute ``relative_ess`` of ``posterior`` is
+the run's ESS per kept draw): ArviZ's own ESS on this layout sees the walkers
+interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's
+rank-normalised split R-hat across the independent ensembles.
 """
 
 from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +49,7 @@ __all__ = [
     "posterior_draws",
     "build_inference_data",
     "summarise",
+    "ess_per_draw",
     "to_si",
     "fixed_parameters",
     "write_posterior_file",
@@ -160,6 +163,7 @@ def build_inference_data(
     idata.posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
     idata.posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
     idata.posterior.attrs["ess_method"] = ESS_METHOD
+    _store_ess(idata.posterior, result, log_posterior, burn, thin)
     for name in fixed:
         idata.constant_data[name].attrs.update(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
@@ -191,20 +195,27 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
-def _taus(result: SamplingResult, log_posterior: LogPosterior, names, burn: int) -> dict:
-    """Tau of every reported quantity on the post-burn-in chains (max over ensembles)."""
-    eps_r = log_posterior.design.eps_r
-    out = dict.fromkeys(names, 0.0)
-    for c in result.chains:
-        chain = log_posterior.to_natural(c.chain[burn:])
-        vals = {n: chain[..., i] for i, n in enumerate(log_posterior.names)}
-        for name, value in log_posterior.fixed.items():
-            vals[name] = np.full(chain.shape[:2], value)
-        vals.update(derived_quantities(vals, eps_r))
-        for name in names:
-            if np.ptp(vals[name]) > 0:
-                out[name] = max(out[name], float(autocorr_times(vals[name][..., None])[0]))
-    return out
+def _post_burn_values(
+    result: SamplingResult, log_posterior: LogPosterior, names, burn: int
+) -> dict[str, np.ndarray]:
+    """Every post-burn-in step of every reported quantity, (ensembles, steps, walkers), SI.
+
+    The kept draws of ``posterior.nc`` are every ``thin``-th step of these from the first.
+    """
+    chains = np.stack([c.chain[burn:] for c in result.chains])
+    natural = log_posterior.to_natural(chains)
+    values = {n: natural[..., i] for i, n in enumerate(log_posterior.names)}
+    for name, value in log_posterior.fixed.items():
+        values[name] = np.full(natural.shape[:3], float(value))
+    values.update(derived_quantities(values, log_posterior.design.eps_r))
+    return {name: values[name] for name in names}
+
+
+def _tau(values: np.ndarray) -> float:
+    """Tau of one quantity (ensembles, steps, walkers): the largest over the ensembles, steps."""
+    if np.ptp(values) <= 0:
+        return 0.0
+    return max(float(autocorr_times(v[..., None])[0]) for v in values)
 
 
 def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndarray]) -> dict:
@@ -244,7 +255,8 @@ def summarise(
 ) -> dict[str, Any]:
     """Per-parameter statistics, diagnostics and identifiability, as plain data (SI).
 
-    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's
+    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's, of the
+    kept draws, with the autocorrelation estimated on every post-burn-in step
     (``ess_method`` in the result says how); ``r_hat`` is across the ensembles.
     """
     import arviz as az
@@ -263,7 +275,7 @@ def summarise(
     # Diagnostics of quantities that vary (fixed parameters are constants).
     varying = [n for n in names if n not in fixed and np.ptp(post[n]) > 0]
     rhat = az.rhat(post_group, var_names=varying, method="rank")
-    tau_by_name = _taus(result, log_posterior, names, burn)
+    every_step = _post_burn_values(result, log_posterior, names, burn)
 
     parameters = {}
     for name in names:
@@ -273,9 +285,13 @@ def summarise(
         if is_fixed:
             ess_mean = ess_bulk = ess_tail = None
         else:
-            ess_mean = ensemble_ess(x, walkers, "mean")
-            ess_bulk = ensemble_ess(x, walkers, "bulk")
-            ess_tail = ensemble_ess(x, walkers, "tail")
+            full = every_step[name].reshape(K, -1)
+            ess_bulk, ess_tail = (
+                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
+            )
+            ess_mean = post_group[name].attrs.get("ess_mean")
+            if ess_mean is None:  # a derived quantity the file does not hold
+                ess_mean = ensemble_ess(full, walkers, "mean", thin=thin)
         entry.update(
             {
                 "r_hat": None if is_fixed else float(rhat[name]),
@@ -283,7 +299,7 @@ def summarise(
                 "ess_tail": ess_tail,
                 "ess_mean": ess_mean,
                 "mcse_mean": None if is_fixed else entry["sd"] / float(np.sqrt(ess_mean)),
-                "tau": tau_by_name[name],
+                "tau": _tau(every_step[name]),
                 "unit": UNITS.get(name, "1"),
                 "fixed": is_fixed,
             }
@@ -322,6 +338,47 @@ def summarise(
         "fixed": fixed,
         "likelihood": log_posterior.likelihood.to_dict(),
     }
+
+
+def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
+    """(mean, smallest) of ``ess / n`` over the finite values, each capped at 1."""
+    ratios = [e / n for e in ess if e is not None and np.isfinite(e)]
+    if not ratios:
+        return None
+    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
+
+
+def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
+    """The run's ESS of the mean per kept draw: (mean, smallest) over sampled parameters.
+
+    From ``summary.json`` (:func:`summarise`), whose ESS uses every post-burn-in step;
+    each capped at 1. None when the summary has no ESS (a run that did not vary).
+    """
+    n = summary["ensembles"] * summary["draws_per_ensemble"]
+    return _per_draw(
+        [p.get("ess_mean") for p in summary["parameters"].values() if not p.get("fixed")], n
+    )
+
+
+def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int, thin: int):
+    """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
+
+    The ESS of the mean of the kept draws, from every post-burn-in step
+    (:func:`~bayes_tactile.inference.convergence.ensemble_ess` with ``thin``); the kept
+    draws alone cannot give it as well. ``relative_ess`` is the mean over the
+    variables of ``ess_mean / draws`` (PSIS's ``r_eff``, as ArviZ defines it) and
+    ``relative_ess_min`` the smallest.
+    """
+    names = [str(n) for n in posterior.data_vars if np.ptp(posterior[n].values) > 0]
+    every_step = _post_burn_values(result, log_posterior, names, burn)
+    K, walkers = len(result.chains), int(result.chains[0].chain.shape[1])
+    ess = {}
+    for name in names:
+        ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
+        posterior[name].attrs["ess_mean"] = float(ess[name])
+    ratios = _per_draw(list(ess.values()), K * posterior.sizes["draw"])
+    if ratios is not None:
+        posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
 
 
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
