@@ -220,3 +220,24 @@ def test_pointwise_groups_are_float32_and_loo_agrees_with_float64(directory):
         sum_error = exact[obs].sizes["obs_id"] * _F32_RTOL * np.log2(S) * (scale + 1.0)
         bound = _elpd_bound(idata.log_likelihood[obs], exact[obs]) + 2 * sum_error
         assert abs(float(plain["elpd_loo"]) - b.elpd) <= bound
+
+
+def test_the_h5py_reader_sees_what_arviz_sees(directory):
+    # load_run reads posterior.nc with h5py alone (rundir.netcdf: no ArviZ import on
+    # the prediction path); every group, data variable, value, dimension and the
+    # attributes the package reads must be what ArviZ (xarray) gives, exactly.
+    idata = az.from_netcdf(directory / "posterior.nc")
+    light = load_run(directory).posterior_file
+    assert light.groups() == list(idata.groups())
+    for name in idata.groups():
+        group, expected = light[name], idata[name]
+        assert list(group.data_vars) == [str(n) for n in expected.data_vars]
+        assert {d: group.sizes[d] for d in expected.sizes} == dict(expected.sizes)
+        for variable in expected.data_vars:
+            assert np.array_equal(group[variable].values, expected[variable].values, equal_nan=True)
+            for key in ("units", "si_factor", "fixed_parameter"):
+                assert group[variable].attrs.get(key) == expected[variable].attrs.get(key)
+    # The InferenceData itself is still there, loaded on first use.
+    run = load_run(directory)
+    assert "idata" not in vars(run)
+    assert run.idata.posterior.sizes["chain"] == light.posterior.sizes["chain"]
