@@ -216,35 +216,49 @@ def test_compare_and_report_refuse_through_their_cli_modules(capsys, tmp_path, a
     assert one_line(captured.err) == f"bayes-tactile {command}: error: " + line.format(tmp=tmp_path)
 
 
-_SHUTTING_DOWN = r"""
-import atexit, sys, time
+_ENTRY_POINT = r"""
+import atexit, pathlib, sys
 from bayes_tactile.cli.app import main
-atexit.register(time.sleep, 3)  # the interpreter still shutting down after main
+atexit.register(pathlib.Path(sys.argv[1]).write_text, "shut down")
 sys.argv = ["bayes-tactile", "--version"]
-status = main()
-print("returned", flush=True)
-sys.exit(status)
+sys.exit(main())
 """
+
+_LATE_SIGNAL = r"""
+import os, sys, time
+from bayes_tactile.cli import app
+app._Signals().finish("bayes-tactile run: {what}; run the command again to resume")
+print("ready", flush=True)
+time.sleep(30)
+"""
+
+
+def test_the_entry_point_ends_the_process_without_a_shutdown(tmp_path):
+    # No interpreter shutdown after main: nothing runs in which a signal would find
+    # Python's handlers gone (status -15 and no message).
+    marker = tmp_path / "atexit"
+    done = subprocess.run(
+        [sys.executable, "-c", _ENTRY_POINT, str(marker)], capture_output=True, text=True
+    )
+    assert (done.returncode, done.stderr) == (0, "")
+    assert done.stdout.startswith("bayes_tactile ")  # the version, flushed before the exit
+    assert not marker.exists()
 
 
 @pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_after_the_work_is_done_still_gives_one_line(signum, status):
-    # From the process entry point (argv None) the handlers stay until exit: a signal
-    # during shutdown is the one line and 128 + its number, not -15 and silence.
     proc = subprocess.Popen(
-        [sys.executable, "-c", _SHUTTING_DOWN],
+        [sys.executable, "-c", _LATE_SIGNAL],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
     with proc:
-        for line in proc.stdout:  # the version, then "returned"
-            if line.strip() == "returned":
-                break
+        assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
     what = "terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted"
     assert (proc.returncode, err) == (
         status,
-        f"bayes-tactile: {what}; run the command again to resume\n",
+        f"bayes-tactile run: {what}; run the command again to resume\n",
     )

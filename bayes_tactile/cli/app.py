@@ -11,9 +11,10 @@ Exit statuses:
   one line and 2: the machine's trouble, not the user's input, but not a bug either.
 * 1: anything else is a bug in this package: Python's traceback, kept whole.
 * 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), from the moment :func:`main` starts (before
-  any subcommand's imports) until the process exits (its shutdown included): one line; every ``finally`` and cleanup has run, so a run
-  resumes from its last checkpoint, and the one file an interrupt may leave (a
-  checkpoint copy cut short, ``chain.h5.tmp``) is cleared by the next run. Before
+  any subcommand's imports) until the process exits: one line; every ``finally``
+  and cleanup has run, so a run resumes from its last checkpoint, and the one file an
+  interrupt may leave (a checkpoint copy cut short, ``chain.h5.tmp``) is cleared by
+  the next run. Before
   ``main``, while the interpreter itself starts (tens of milliseconds, no package code
   yet, nothing written), SIGINT is Python's own KeyboardInterrupt and SIGTERM ends the
   process as the signal does (a shell reports 143 too).
@@ -288,19 +289,11 @@ class _Signals:
             signal.setitimer(signal.ITIMER_REAL, self.REDELIVER_S)
 
     def finish(self, line: str) -> None:
-        """From now until the process exits a signal prints ``line`` and exits at once.
-
-        For the process entry point: after :func:`main` returns, the interpreter
-        still shuts down (finalizers, atexit), and a signal then would otherwise end
-        the process with no message (status -15 to a parent) or a traceback.
-        """
+        """From now until the process exits a signal prints ``line`` and exits at once."""
 
         def late(signum: int, frame: Any) -> None:
-            for stream in (sys.stdout, sys.stderr):
-                with _quiet():
-                    stream.flush()
             os.write(2, f"{line.format(what=_WHAT[signum])}\n".encode())
-            os._exit(EXIT_SIGNAL[signum])
+            _exit_now(EXIT_SIGNAL[signum])
 
         if threading.current_thread() is threading.main_thread():
             for signum in EXIT_SIGNAL:
@@ -318,8 +311,10 @@ class _Signals:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module's docstring).
 
-    With ``argv`` None (the process entry point) the signal handlers stay until the
-    process exits: a signal after the command's work still gives the one line.
+    With ``argv`` None (the process entry point) the process ends here, once stdout
+    and stderr are flushed, without the interpreter's shutdown: every file is written
+    and closed and every thread and pool joined by then, and a signal during a
+    shutdown would find Python's handlers gone (status -15, no message).
     """
     entry_point = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -328,23 +323,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     signals = _Signals()
     try:
-        try:
-            return _dispatch(argv)
-        except KeyboardInterrupt as err:
-            signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
-            print(line.format(what=_WHAT[signum]), file=sys.stderr)
-            status = EXIT_SIGNAL[signum]
-        # The interrupted frames are released now: their half-built objects are
-        # collected while the unraisable hook still drops what they report.
-        import gc
-
-        gc.collect()
-        return status
+        status = _interruptible(argv, line)
     finally:
         if entry_point:
             signals.finish(line)
         else:
             signals.restore()
+    if entry_point:
+        _exit_now(status)
+    return status
+
+
+def _interruptible(argv: list[str], line: str) -> int:
+    """:func:`_dispatch`, with SIGINT and SIGTERM as the one line and 130 / 143."""
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt as err:
+        signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
+        print(line.format(what=_WHAT[signum]), file=sys.stderr)
+        status = EXIT_SIGNAL[signum]
+    # The interrupted frames are released now: their half-built objects are
+    # collected while the unraisable hook still drops what they report.
+    import gc
+
+    gc.collect()
+    return status
+
+
+def _exit_now(status: int) -> None:
+    """Flush stdout and stderr and end the process with ``status`` (no shutdown)."""
+    for stream in (sys.stdout, sys.stderr):
+        with _quiet():
+            stream.flush()
+    os._exit(status)
 
 
 def _dispatch(argv: list[str]) -> int:
