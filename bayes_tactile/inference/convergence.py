@@ -170,7 +170,7 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
         Draws; NaN for a quantity that does not vary or a chain too short (fewer
         than 4 kept steps).
     """
-    from scipy import special, stats
+    from scipy import special
 
     x = np.asarray(draws, dtype=float)
     K = x.shape[0]
@@ -180,9 +180,13 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
     if method == "mean":
         return _walker_ess(x, thin)
     if method == "bulk":
-        # ArviZ's rank normalisation: fractional ranks over all draws, normal quantiles.
-        ranks = stats.rankdata(x, axis=None).reshape(x.shape)
-        z = special.ndtri((ranks - 0.375) / (x.size + 0.25))
+        # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
+        # within the kept draws (the stored sample; every draw without thinning, and
+        # then this is exactly ArviZ's), the steps in between placed among them: one
+        # sort of the kept draws instead of one of every step.
+        kept = np.sort(x[:, ::thin], axis=None)
+        ranks = (np.searchsorted(kept, x, "left") + np.searchsorted(kept, x, "right") + 1) / 2
+        z = special.ndtri((ranks - 0.375) / (kept.size + 0.25))
         return _walker_ess(z, thin)
     if method == "tail":
         lo, hi = np.quantile(x, [0.05, 0.95])
