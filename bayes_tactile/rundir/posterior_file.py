@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -442,9 +442,31 @@ def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int,
         posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
 
 
+@contextlib.contextmanager
+def _without_distributed() -> Iterator[None]:
+    """Hide dask.distributed from xarray's writer while it runs.
+
+    To choose a lock, xarray's netCDF writer (and dask's ``get_scheduler`` under it)
+    imports ``distributed`` (about 0.7 s of CPU) to ask whether a distributed client
+    schedules the write. When nothing has loaded it, no client can exist: hidden, the
+    import fails and xarray takes its threaded lock, the answer it would reach anyway.
+    """
+    hidden = ("distributed", "dask.distributed")
+    for name in hidden:
+        sys.modules[name] = None  # type: ignore[assignment]  # importing it raises
+    try:
+        yield
+    finally:
+        for name in hidden:
+            sys.modules.pop(name, None)
+
+
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
-    if "dask" not in sys.modules:
-        return contextlib.nullcontext()
+    if "distributed" not in sys.modules:
+        return _without_distributed()
+    # Inside a Dask worker xarray would take a distributed lock named by the target,
+    # which an in-memory buffer cannot be; nothing here is a dask array, so the
+    # synchronous scheduler (a local lock) is exact.
     import dask
 
     return dask.config.set(scheduler="synchronous")
@@ -474,9 +496,6 @@ def write_posterior_file(idata: Any, path: Path) -> None:
         if node.has_data
     }
     buf = io.BytesIO()
-    # Inside a Dask worker xarray would take a distributed lock named by the target,
-    # which an in-memory buffer cannot be; nothing here is a dask array, so the
-    # synchronous scheduler (a local lock) is exact.
     with _synchronous_dask():
         tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
