@@ -80,6 +80,10 @@ POINTWISE_DTYPE = np.float32
 _UNCOMPRESSED = ("/log_likelihood", "/posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+#: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the
+#: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
+#: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
+_AFFINE_IMAGES = {"C10": "C1", "C01": "C2", "q_eps_r": "q"}
 
 
 def posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
@@ -338,6 +342,24 @@ def summarise(
     rhat = az.rhat(post_group, var_names=varying, method="rank")
     every_step = _post_burn_values(result, log_posterior, names, burn)
 
+    cache: dict[str, tuple[float, float, float]] = {}
+
+    def ess_of(name: str) -> tuple[float, float, float]:
+        """Bulk, tail and mean ESS; an affine image's are its source's (same ranks)."""
+        source = _AFFINE_IMAGES.get(name, name)
+        if source not in varying:
+            source = name
+        if source not in cache:
+            full = every_step[source].reshape(K, -1)
+            bulk, tail = (
+                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
+            )
+            mean = post_group[source].attrs.get("ess_mean")
+            if mean is None:  # a quantity the file does not hold
+                mean = ensemble_ess(full, walkers, "mean", thin=thin)
+            cache[source] = (bulk, tail, float(mean))
+        return cache[source]
+
     parameters = {}
     for name in names:
         x = post[name]
@@ -346,13 +368,7 @@ def summarise(
         if is_fixed:
             ess_mean = ess_bulk = ess_tail = None
         else:
-            full = every_step[name].reshape(K, -1)
-            ess_bulk, ess_tail = (
-                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
-            )
-            ess_mean = post_group[name].attrs.get("ess_mean")
-            if ess_mean is None:  # a derived quantity the file does not hold
-                ess_mean = ensemble_ess(full, walkers, "mean", thin=thin)
+            ess_bulk, ess_tail, ess_mean = ess_of(name)
         entry.update(
             {
                 "r_hat": None if is_fixed else float(rhat[name]),
