@@ -29,18 +29,27 @@ def _handler(args: argparse.Namespace) -> int:
 
 def _print_plan(s: dict[str, Any]) -> None:
     p, even, mc = s["plan"], s["even_plan"], s["monte_carlo"]
+    u = s.get("utility", {"kind": "eig", "unit": "nats", "label": "EIG"})
+    unit, label = u["unit"], u["label"]
     print(f"plan of {s['readings']} readings (N = {mc['outer']}, M = {mc['inner']} draws):")
+    if u["kind"] != "eig":
+        print(f"target: {u['what']}")
     for step in s["steps"]:
         flag = "" if step["resolved"] else "  (not resolved)"
         print(
             f"  {step['reading']}. {step['depth_um']:g} um: gain {step['gain']:.3f} "
-            f"+/- {step['gain_se']:.3f} nats, plan EIG {step['eig_total']:.3f}{flag}"
+            f"+/- {step['gain_se']:.3f} {unit}, plan {label} {step['total']:.3f}{flag}"
         )
     print(
-        f"EIG {p['eig']:.3f} +/- {p['se']:.3f} nats; evenly spaced plan "
-        f"{even['eig']:.3f} +/- {even['se']:.3f} (difference {even['advantage']:.3f} "
+        f"{label} {p['value']:.3f} +/- {p['se']:.3f} {unit}; evenly spaced plan "
+        f"{even['value']:.3f} +/- {even['se']:.3f} (difference {even['advantage']:.3f} "
         f"+/- {even['advantage_se']:.3f}); {s['seconds']:.1f} s"
     )
+    if u["kind"] != "eig":
+        print(
+            f"read-back width {u['width_before']:.3f} N today, {p['width']:.3f} +/- "
+            f"{p['width_se']:.3f} N after the plan (median ESS {p['ess_median']:.0f})"
+        )
 
 
 def _print_designs(d: dict[str, Any]) -> None:
@@ -64,11 +73,13 @@ def register(subparsers: Any) -> None:
         description="Given a finished run (its posterior) or a prior and a sensor, candidate "
         "indentation depths and a budget of readings (repeats allowed), choose greedily the "
         "depths whose force and capacitance readings maximise the expected information gain "
-        "about (mu0, q*eps_r, gamma), estimated by nested Monte Carlo with its standard error. "
+        "about (mu0, q*eps_r, gamma), estimated by nested Monte Carlo with its standard error, "
+        "or (with [target] force_interval) the expected reduction of the width of the force "
+        "read back from a capacitance reading over a force range. "
         "With [designs] and [spec], ranks candidate sensor designs by the posterior "
         "probability of meeting the specification and by the EIG of their own calibration, "
-        "under each assumption on how q and gamma carry over. Writes eig.csv, plan.csv, "
-        "steps.csv, designs.csv, plan.json, figures/ and index.html.",
+        "under each assumption on how q and gamma carry over. Writes eig.csv (or width.csv), "
+        "plan.csv, steps.csv, designs.csv, plan.json, figures/ and index.html.",
     )
     p.add_argument("config", help="plan file (TOML), e.g. runs/plan-next.toml")
     p.add_argument(

@@ -131,18 +131,33 @@ class ForceReadout:
         self.reach = (g[:, 0] + self.log_q, g[np.arange(self.size), self.peak] + self.log_q)
         # Standardised proposal draws, made once and shared by every reading (common
         # random numbers: a batch's readings differ only by what the reading changes).
+        self.eps, self.pick = self._proposal(rng)
+
+    def _proposal(self, rng: np.random.Generator) -> tuple[Array, NDArray[np.bool_]]:
+        """Standardised proposal draws (ndraws, per_draw) and the choice between two roots."""
         shape = (self.size, self.per_draw)
         if self.noise.family == "student_t":
-            self.eps = rng.standard_t(np.broadcast_to(self.nu[:, None], shape))
+            eps = rng.standard_t(np.broadcast_to(self.nu[:, None], shape))
         else:
-            self.eps = rng.standard_normal(shape)
-        self.pick = rng.random(shape) < 0.5
+            eps = rng.standard_normal(shape)
+        return eps, rng.random(shape) < 0.5
 
     def coverage(self, y: float) -> float:
         """Share of the draws whose mean curve reaches ``y`` (``C - C0``, farads)."""
         log_y = np.log(-y)
         reaching = (self.reach[0] <= log_y) & (log_y <= self.reach[1])
         return float(np.count_nonzero(reaching)) / self.size
+
+    def mean_reading(self, K: ArrayLike) -> Array:
+        """Mean reading ``C - C0`` (farads) of every draw at ``K = F / mu0``.
+
+        ``K`` has shape (..., ndraws), the draws along the last axis; table
+        interpolation as in :meth:`predict`.
+        """
+        K = np.asarray(K, dtype=float)
+        A = np.interp(K, self.table_K, self.table_A)
+        B = np.interp(K, self.table_K, self.table_B)
+        return -np.exp(self.log_q + A + self.gamma * B)
 
     def _roots(self, log_y: float, rising: bool) -> tuple[Array, Array]:
         """Per draw: K where the mean curve meets the reading, and |d|dC|/dK| there.
@@ -171,19 +186,33 @@ class ForceReadout:
         return K, np.maximum(slope, np.finfo(float).tiny)
 
     def _mean_at(self, K: Array) -> Array:
-        A = np.interp(K, self.table_K, self.table_A)
-        B = np.interp(K, self.table_K, self.table_B)
-        return -np.exp(self.log_q[:, None] + A + self.gamma[:, None] * B)
+        """:meth:`mean_reading` of ``K`` shaped (ndraws, per_draw)."""
+        return self.mean_reading(K.T).T
 
-    def predict(
-        self,
-        y: float,
-        rng: np.random.Generator,
-        *,
-        level: float = 0.90,
-        min_ess: float = 1000.0,
-    ) -> BatchForce:
-        """The force behind one reading ``y = C - C0`` (farads, negative for this sensor)."""
+    def importance_samples(
+        self, y: float, rng: np.random.Generator | None = None
+    ) -> tuple[Array, Array]:
+        """Importance samples of ``K = F / mu0`` behind one reading, per draw.
+
+        The proposal and weights of :meth:`predict` (module docstring): per draw,
+        ``per_draw`` values of ``K`` around the root(s) of the mean curve, weighted by
+        exact over proposal density and normalised within the draw, so every draw has
+        total weight 1 (the draws mixed with equal weights) or 0 (no sample inside the
+        force prior's range).
+
+        Parameters
+        ----------
+        y : float
+            The reading ``C - C0``, farads (negative).
+        rng : numpy.random.Generator, optional
+            Fresh standardised proposal draws for this reading; default the shared
+            ones (common random numbers across readings, as :meth:`predict` uses).
+
+        Returns
+        -------
+        K : ndarray, shape (ndraws, per_draw), metres^2 (``F / mu0``, eq. 10)
+        w : ndarray, shape (ndraws, per_draw)
+        """
         log_y = float(np.log(-y))
         # Draws whose |dC| peaks inside the range and falls back below the reading by
         # U_max meet it twice: their proposal is an equal mixture around both roots.
@@ -191,7 +220,7 @@ class ForceReadout:
         K2, slope2 = self._roots(log_y, rising=False)
         two = log_y > self.second_root_above
         scale = self.sigma * (-y if self.noise.noise == "proportional" else 1.0)
-        eps = self.eps
+        eps, pick = (self.eps, self.pick) if rng is None else self._proposal(rng)
         if self.noise.family == "student_t":
             nu = self.nu[:, None]
 
@@ -202,7 +231,7 @@ class ForceReadout:
             def log_kernel(z: Array) -> Array:
                 return -0.5 * z**2
 
-        second = two[:, None] & self.pick
+        second = two[:, None] & pick
         width1 = (self.widen * scale / slope1)[:, None]
         width2 = (self.widen * scale / slope2)[:, None]
         K_star = np.where(second, K2[:, None], K1[:, None])
@@ -220,6 +249,19 @@ class ForceReadout:
         w = np.exp(log_w - np.where(np.isfinite(peak), peak, 0.0))
         w[ok] /= w[ok].sum(axis=1, keepdims=True)
         w[~ok] = 0.0
+        return K, w
+
+    def predict(
+        self,
+        y: float,
+        rng: np.random.Generator,
+        *,
+        level: float = 0.90,
+        min_ess: float = 1000.0,
+    ) -> BatchForce:
+        """The force behind one reading ``y = C - C0`` (farads, negative for this sensor)."""
+        K, w = self.importance_samples(y)
+        ok = np.any(w > 0, axis=1)
         ess = float(w.sum() ** 2 / np.sum(w * w)) if ok.any() else 0.0
         if ess < min_ess or ok.mean() < 0.99:
             return self._grid(y, rng, level)

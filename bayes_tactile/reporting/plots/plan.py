@@ -28,22 +28,27 @@ def eig_depth_figure(
     even_um: Sequence[float],
     *,
     z: float = 2.0,
+    ylabel: str = "expected information gain\nof one more reading (nats)",
+    title: str = "Which depth to measure next: EIG about (\u03bc0, q\u03b5r, \u03b3)",
+    chosen_label: str = "chosen plan (greedy EIG)",
     fig: Figure | None = None,
 ) -> Figure:
-    """EIG gain of one more reading against depth at each greedy step; readings per depth.
+    """Gain of one more reading against depth at each greedy step; readings per depth.
 
     Parameters
     ----------
     depths_um : ndarray, shape (ncandidates,), micrometres
-    gains : ndarray, shape (readings, ncandidates), nats
+    gains : ndarray, shape (readings, ncandidates), nats (or the utility's unit)
         Gain of one more reading at each depth, at each greedy step (row 0: the first
         reading, i.e. the EIG of a single reading).
-    gains_se : ndarray, shape (readings, ncandidates), nats
+    gains_se : ndarray, shape (readings, ncandidates), as ``gains``
         Monte Carlo standard errors of ``gains``.
     chosen_um, even_um : sequence of float, micrometres
         Depth of each reading of the chosen plan and of the evenly spaced plan.
     z : float
         Half-width of the error band in SE.
+    ylabel, title, chosen_label : str
+        What the gain is (default: the EIG, nats; the width target passes its own).
     """
     if fig is None:
         fig, (top, bottom) = new_figure((7.0, 6.0), 2, 1, sharex=True, height_ratios=[2.2, 1.0])
@@ -83,8 +88,8 @@ def eig_depth_figure(
             mew=0.5,
             label="chosen at each step" if k == 0 else None,
         )
-    top.set_ylabel("expected information gain\nof one more reading (nats)")
-    top.set_title("Which depth to measure next: EIG about (\u03bc0, q\u03b5r, \u03b3)")
+    top.set_ylabel(ylabel)
+    top.set_title(title)
     top.set_ylim(bottom=min(0.0, float(np.min(gains - z * gains_se))))
     top.legend(fontsize=8, frameon=False, loc="best")
 
@@ -96,7 +101,7 @@ def eig_depth_figure(
         chosen_n,
         width,
         color=ROLE_COLORS["highlight"],
-        label="chosen plan (greedy EIG)",
+        label=chosen_label,
     )
     bottom.bar(
         depths_um + width / 2,

@@ -14,8 +14,12 @@
     depths = [10, 20, 30]           # or start = 10, stop = 200, count = 20
     [budget]
     readings = 8                    # repeats of a depth allowed
-    [target]
-    parameters = ["mu0", "q_eps_r", "gamma"]
+    [target]                        # one of:
+    parameters = ["mu0", "q_eps_r", "gamma"]      # EIG about the parameters (default)
+    # force_interval = {range = [0.5, 4.0], forces = 4, level = 0.90}
+    #                               # a decision quantity: the expected reduction of the
+    #                               # width of the force read back from a capacitance
+    #                               # reading, averaged over [a, b] N (plan/decision.py)
     [monte_carlo]
     outer = 1000                    # N, outer draws
     inner = 1000                    # M, inner draws
@@ -23,6 +27,7 @@
     max_se_fraction = 0.25          # resolved: SE(best - runner-up) <= 0.25 (best - runner-up)
     seed = 2027
     threads = 2                     # candidates evaluated in parallel (the result is the same)
+    min_ess = 100                   # force_interval: warn (COLLAPSED) below this median ESS
 
 The next sensor (optional; a file may hold it alone, without [candidates] and [budget])::
 
@@ -86,6 +91,7 @@ from bayes_tactile.workflows.compare.config import (
 __all__ = [
     "PlanConfigError",
     "PlanConfig",
+    "ForceInterval",
     "DesignsConfig",
     "Spec",
     "ASSUMPTIONS",
@@ -120,6 +126,25 @@ MAX_READINGS = 200
 
 class PlanConfigError(ConfigError):
     """An invalid plan file (names the file, the key, the value and what is allowed)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ForceInterval:
+    """The decision target: the width of the force read back over a force range.
+
+    Attributes
+    ----------
+    force_range : (float, float)
+        ``[a, b]``, N.
+    forces : int
+        Forces at the midpoints of equal cells of ``[a, b]`` (the average over it).
+    level : float
+        Probability of the central interval whose width is the target.
+    """
+
+    force_range: tuple[float, float]
+    forces: int = 4
+    level: float = 0.90
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +212,8 @@ class PlanConfig:
     seed: int
     threads: int = 2
     designs: DesignsConfig | None = None
+    force_interval: ForceInterval | None = None
+    min_ess: float = 100.0
 
     @property
     def depths_in_units(self) -> tuple[float, ...]:
@@ -293,11 +320,11 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
     return tuple(sorted(v * _UNITS[units] for v in values)), units
 
 
-def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float, int, int]:
+def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float, int, int, float]:
     table = get_table(doc, "monte_carlo", source=source, error=PlanConfigError)
     check_keys(
         table,
-        {"outer", "inner", "max_outer", "max_se_fraction", "seed", "threads"},
+        {"outer", "inner", "max_outer", "max_se_fraction", "seed", "threads", "min_ess"},
         source=source,
         table="monte_carlo",
         error=PlanConfigError,
@@ -311,7 +338,14 @@ def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float
         raise _err(source, f"monte_carlo.max_se_fraction = {fraction!r}: must lie in (0, 1]")
     seed = get_int(table, "seed", default=2027, minimum=0, **kw)
     threads = get_int(table, "threads", default=2, minimum=1, maximum=64, **kw)
-    return outer, inner, max_outer, fraction, seed, threads
+    min_ess = get_float(table, "min_ess", default=100.0, minimum=1.0, **kw)
+    if min_ess > inner:
+        raise _err(
+            source,
+            f"monte_carlo.min_ess = {table['min_ess']!r}: must be at most inner = {inner} (the "
+            "ESS of M reweighted draws is at most M)",
+        )
+    return outer, inner, max_outer, fraction, seed, threads, min_ess
 
 
 def load_plan_config(path: str | Path) -> PlanConfig:
@@ -338,14 +372,8 @@ def load_plan_config(path: str | Path) -> PlanConfig:
     else:
         depths, units = _depths(doc, source)
         readings = _readings(doc, source)
-    target = get_table(doc, "target", source=source, error=PlanConfigError)
-    check_keys(target, {"parameters"}, source=source, table="target", error=PlanConfigError)
-    params = target.get("parameters", list(TARGETS))
-    if not isinstance(params, list) or sorted(params) != sorted(TARGETS):
-        # A subset would make the others nuisance parameters entering the mean, an
-        # O(N M candidates) forward evaluation per step; not supported yet.
-        raise _err(source, f"target.parameters = {params!r}: allowed: {list(TARGETS)} (all three)")
-    outer, inner, max_outer, fraction, seed, threads = _monte_carlo(doc, source)
+    force_interval = _target(doc, source)
+    outer, inner, max_outer, fraction, seed, threads, min_ess = _monte_carlo(doc, source)
     return PlanConfig(
         name=name,
         description=description,
@@ -365,7 +393,40 @@ def load_plan_config(path: str | Path) -> PlanConfig:
         seed=seed,
         threads=threads,
         designs=designs,
+        force_interval=force_interval,
+        min_ess=min_ess,
     )
+
+
+def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
+    """``[target]``: the parameters (EIG) or a force interval (None for the parameters)."""
+    target = get_table(doc, "target", source=source, error=PlanConfigError)
+    kw = {"source": source, "table": "target", "error": PlanConfigError}
+    check_keys(target, {"parameters", "force_interval"}, **kw)
+    if "force_interval" not in target:
+        params = target.get("parameters", list(TARGETS))
+        if not isinstance(params, list) or sorted(params) != sorted(TARGETS):
+            # A subset would make the others nuisance parameters entering the mean, an
+            # O(N M candidates) forward evaluation per step; not supported yet.
+            raise _err(
+                source, f"target.parameters = {params!r}: allowed: {list(TARGETS)} (all three)"
+            )
+        return None
+    if "parameters" in target:
+        raise _err(
+            source,
+            "[target] give parameters = [...] (EIG) or force_interval = {...} (the read-back "
+            "width), not both: greedy selection maximises one utility",
+        )
+    table = get_table(target, "force_interval", source=source, error=PlanConfigError)
+    kw = {"source": source, "table": "target.force_interval", "error": PlanConfigError}
+    check_keys(table, {"range", "forces", "level"}, required=("range",), **kw)
+    pair = _force_pair(table["range"], source, "target.force_interval.range")
+    forces = get_int(table, "forces", default=4, minimum=1, maximum=50, **kw)
+    level = get_float(table, "level", default=0.90, **kw)
+    if not 0.5 <= level < 1:
+        raise _err(source, f"target.force_interval.level = {level!r}: must lie in [0.5, 1)")
+    return ForceInterval(pair, forces, level)
 
 
 def _readings(doc: dict[str, Any], source: str) -> int:
@@ -449,13 +510,8 @@ def _design_list(table: dict[str, Any], source: str) -> list[tuple[str, SensorDe
     return designs
 
 
-def _spec(doc: dict[str, Any], source: str) -> Spec:
-    """``[spec]``: forces in N, the capacitance noise in fF (stored in F)."""
-    table = get_table(doc, "spec", source=source, error=PlanConfigError)
-    keys = ("force_range", "resolution", "capacitance_noise", "dynamic_range")
-    kw = {"source": source, "table": "spec", "error": PlanConfigError}
-    check_keys(table, {*keys, "sensitivity_fraction"}, required=keys, **kw)
-    pair = table["force_range"]
+def _force_pair(pair: Any, source: str, key: str) -> tuple[float, float]:
+    """A force range ``[a, b]`` in N as written, ``0 < a < b``."""
     if not (
         isinstance(pair, list)
         and len(pair) == 2
@@ -463,9 +519,17 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
         and 0 < pair[0] < pair[1]
         and np.isfinite(pair[1])
     ):
-        raise _err(
-            source, f"spec.force_range = {pair!r}: must be two forces [a, b] in N, 0 < a < b"
-        )
+        raise _err(source, f"{key} = {pair!r}: must be two forces [a, b] in N, 0 < a < b")
+    return float(pair[0]), float(pair[1])
+
+
+def _spec(doc: dict[str, Any], source: str) -> Spec:
+    """``[spec]``: forces in N, the capacitance noise in fF (stored in F)."""
+    table = get_table(doc, "spec", source=source, error=PlanConfigError)
+    keys = ("force_range", "resolution", "capacitance_noise", "dynamic_range")
+    kw = {"source": source, "table": "spec", "error": PlanConfigError}
+    check_keys(table, {*keys, "sensitivity_fraction"}, required=keys, **kw)
+    pair = _force_pair(table["force_range"], source, "spec.force_range")
     resolution = get_float(table, "resolution", **kw)
     noise = get_float(table, "capacitance_noise", **kw)
     dynamic = get_float(table, "dynamic_range", minimum=0.0, **kw)
@@ -476,7 +540,7 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
     if not 0 < fraction < 1:
         raise _err(source, f"spec.sensitivity_fraction = {fraction!r}: must lie in (0, 1)")
     return Spec(
-        force_range=(float(pair[0]), float(pair[1])),
+        force_range=pair,
         resolution=resolution,
         capacitance_noise=noise * 1e-15,  # fF -> F
         dynamic_range=dynamic,

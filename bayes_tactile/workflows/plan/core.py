@@ -39,10 +39,18 @@ from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.workflows.plan.config import (
+    ForceInterval,
     PlanConfig,
     check_depths,
     check_design_depths,
     load_plan_config,
+)
+from bayes_tactile.workflows.plan.decision import (
+    ForceWidthMC,
+    WidthEstimate,
+    check_force_interval,
+    force_nodes,
+    readout_arrays,
 )
 from bayes_tactile.workflows.plan.designs import compute_designs
 from bayes_tactile.workflows.plan.eig import (
@@ -65,6 +73,7 @@ __all__ = [
 PLAN_FILES = [
     "plan.json",
     "eig.csv",
+    "width.csv",
     "steps.csv",
     "plan.csv",
     "designs.csv",
@@ -102,12 +111,67 @@ def outer_needed(steps, n: int, max_se_fraction: float) -> int:
 
 
 def _estimate_row(est) -> dict[str, float]:
-    return {"eig": est.eig, "se": est.se, "eig_lower": est.eig_lower}
+    """JSON fields of an estimate: ``value`` and ``se`` (the utility) and its own details."""
+    if isinstance(est, WidthEstimate):
+        return {
+            "value": est.value,
+            "se": est.se,
+            "width": est.width,
+            "width_se": est.width_se,
+            "width_by_force": [float(w) for w in est.by_force],
+            "ess_median": float(np.median(est.ess)),
+            "ess_min": float(np.min(est.ess)),
+        }
+    return {"value": est.eig, "eig": est.eig, "se": est.se, "eig_lower": est.eig_lower}
 
 
 def even_plan(ncandidates: int, readings: int) -> list[int]:
     """Candidate indices of ``readings`` readings evenly spaced over the candidates."""
     return [int(i) for i in np.round(np.linspace(0, ncandidates - 1, readings)).astype(int)]
+
+
+def _estimator(arrays, draws, design, likelihood, inner, seed, force_interval):
+    """A function of N giving the utility's estimator: NestedMC, or ForceWidthMC."""
+    if force_interval is None:
+        return lambda n: NestedMC(arrays, n, inner, seed)
+    forces = force_nodes(force_interval.force_range, force_interval.forces)
+
+    def readout(outer_idx, inner_idx):
+        return readout_arrays(
+            draws,
+            design,
+            likelihood,
+            forces,
+            outer_idx,
+            inner_idx,
+            seed=seed,
+            level=force_interval.level,
+        )
+
+    return lambda n: ForceWidthMC(arrays, n, inner, seed, readout)
+
+
+def _utility(force_interval) -> dict[str, Any]:
+    """What the plan maximises, for the summary (and so the page and the command)."""
+    if force_interval is None:
+        return {
+            "kind": "eig",
+            "unit": "nats",
+            "label": "EIG",
+            "what": "expected information gain about (mu0, q*eps_r, gamma)",
+        }
+    a, b = force_interval.force_range
+    pct = f"{100 * force_interval.level:g}%"
+    return {
+        "kind": "force_interval",
+        "unit": "N",
+        "label": "width reduction",
+        "what": f"expected reduction of the width of the {pct} force interval read back from "
+        f"a capacitance reading, averaged over [{a:g}, {b:g}] N",
+        "range_N": [a, b],
+        "forces_N": [float(f) for f in force_nodes((a, b), force_interval.forces)],
+        "level": force_interval.level,
+    }
 
 
 def compute_plan(
@@ -123,8 +187,10 @@ def compute_plan(
     max_se_fraction: float = 0.25,
     seed: int = 2027,
     workers: int = 2,
+    force_interval: ForceInterval | None = None,
+    min_ess: float = 100.0,
 ) -> dict[str, Any]:
-    """The greedy plan and the EIG of every candidate, with Monte Carlo errors (no files).
+    """The greedy plan and the utility of every candidate, with Monte Carlo errors (no files).
 
     Parameters
     ----------
@@ -134,62 +200,59 @@ def compute_plan(
     depths : ndarray, shape (ncandidates,), metres
     readings : int
         The budget.
-    outer, inner, max_outer, max_se_fraction, seed, workers
+    outer, inner, max_outer, max_se_fraction, seed, workers, min_ess
         See :mod:`bayes_tactile.workflows.plan.config`.
+    force_interval : ForceInterval, optional
+        The target: None for the EIG about the parameters, else the expected reduction
+        of the force read-back width (:mod:`bayes_tactile.workflows.plan.decision`).
 
     Returns
     -------
     dict
-        JSON-ready summary (depths in um, EIG in nats): ``per_candidate``, ``steps``,
+        JSON-ready summary (depths in um; the utility's ``value`` and ``se`` in the
+        unit of ``utility``: nats, or N): ``utility``, ``per_candidate``, ``steps``,
         ``plan``, ``even_plan``, ``monte_carlo``, ``messages``.
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=float)
     arrays = observable_arrays(draws, depths, design, likelihood)
+    make = _estimator(arrays, draws, design, likelihood, inner, seed, force_interval)
     max_outer = outer if max_outer is None else max_outer
     n = outer
     while True:
-        nmc = NestedMC(arrays, n, inner, seed)
+        nmc = make(n)
         steps = greedy(nmc, readings, max_se_fraction, workers)
         needed = outer_needed(steps, n, max_se_fraction)
         if needed <= n or needed > max_outer:
             # Resolved, or a near-tie more outer draws within max_outer cannot settle:
-            # reported as not resolved, with the EIG it may cost.
+            # reported as not resolved, with the utility it may cost.
             break
         n = needed
+    utility = _utility(force_interval)
     um = depths * 1e6
     chosen = [s.choice for s in steps]
     final = steps[-1].total
     even = even_plan(depths.size, readings)
     even_est = nmc.evaluate(even)
     gain, gain_se = final.minus(even_est)
-    messages = _messages(steps, um, nmc, final, max_se_fraction)
+    messages = _messages(steps, um, nmc, final, max_se_fraction, utility["unit"])
+    if force_interval is None:
+        messages += _saturation_messages(nmc, final)
+        corr = _noise_correlation(draws, likelihood, design, messages)
+    else:
+        messages += _collapse_messages(nmc, final, min_ess)
+        utility["width_before_by_force"] = [float(w) for w in np.mean(nmc.before, axis=1)]
+        utility["width_before"] = float(np.mean(nmc.before))
+        corr = None
     messages += _edge_messages(chosen, um, readings, design)
-    corr = _noise_correlation(draws, likelihood, design, messages)
     counts = plan_counts(chosen, depths.size)
     return {
+        "utility": utility,
         "per_candidate": [
             {"depth_um": float(u), **_estimate_row(t)}
             for u, t in zip(um, steps[0].totals, strict=True)
         ],
-        "steps": [
-            {
-                "reading": s.index,
-                "depth_um": float(um[s.choice]),
-                "gain": float(s.gains[s.choice]),
-                "gain_se": float(s.gain_se[s.choice]),
-                "eig_total": s.total.eig,
-                "eig_total_se": s.total.se,
-                "runner_up_um": None if s.runner_up is None else float(um[s.runner_up]),
-                "margin": float(s.margin),
-                "margin_se": float(s.margin_se),
-                "resolved": s.resolved,
-                "loss_bound": float(s.loss_bound()),
-                "gains": [float(g) for g in s.gains],
-                "gains_se": [float(g) for g in s.gain_se],
-            }
-            for s in steps
-        ],
+        "steps": [_step_row(s, um, force_interval is None) for s in steps],
         "plan": {
             "order_um": [float(um[c]) for c in chosen],
             "depths_um": [float(u) for u, k in zip(um, counts, strict=True) if k],
@@ -215,7 +278,11 @@ def compute_plan(
             "disjoint_inner_outer": nmc.disjoint,
             "noise_fixed": nmc.noise_fixed,
             "noise_target_correlation": corr,
-            "estimator": "nested Monte Carlo (Rainforth et al. 2018), paired common random numbers",
+            "min_ess": min_ess if force_interval is not None else None,
+            "estimator": "nested Monte Carlo (Rainforth et al. 2018), paired common random numbers"
+            if force_interval is None
+            else "preposterior simulation, self-normalised importance sampling of the inner "
+            "draws, the readout's importance samples; paired common random numbers",
         },
         "candidates_um": [float(u) for u in um],
         "readings": readings,
@@ -223,6 +290,46 @@ def compute_plan(
         "messages": messages,
         "seconds": time.perf_counter() - start,
     }
+
+
+def _step_row(s, um: np.ndarray, eig: bool) -> dict[str, Any]:
+    """One greedy step for the summary; ``eig_total`` too for the EIG target."""
+    row = {
+        "reading": s.index,
+        "depth_um": float(um[s.choice]),
+        "gain": float(s.gains[s.choice]),
+        "gain_se": float(s.gain_se[s.choice]),
+        "total": s.total.value,
+        "total_se": s.total.se,
+        "runner_up_um": None if s.runner_up is None else float(um[s.runner_up]),
+        "margin": float(s.margin),
+        "margin_se": float(s.margin_se),
+        "resolved": s.resolved,
+        "loss_bound": float(s.loss_bound()),
+        "gains": [float(g) for g in s.gains],
+        "gains_se": [float(g) for g in s.gain_se],
+    }
+    if eig:
+        row["eig_total"], row["eig_total_se"] = s.total.eig, s.total.se
+    else:
+        row["ess_median"] = float(np.median(s.total.ess))
+    return row
+
+
+def _collapse_messages(nmc, final, min_ess: float) -> list[str]:
+    """COLLAPSED: the plan's reweighted inner draws rest on too few of them."""
+    median = float(np.median(final.ess))
+    if median >= min_ess:
+        return []
+    share = float(np.mean(final.ess < min_ess))
+    return [
+        f"COLLAPSED: after the plan the M = {nmc.M} inner draws reweighted by the simulated "
+        f"readings have a median effective sample size of {median:.3g} (below min_ess = "
+        f"{min_ess:g} for {100 * share:.3g}% of the outer draws): the posterior widths rest on "
+        f"a few draws and are biased low, by O(1/ESS); the width reduction and the choice of "
+        "depths are not reliable. Raise monte_carlo.inner, or plan fewer readings and plan "
+        "again from the run that takes them"
+    ]
 
 
 def _edge_messages(chosen: list[int], um: np.ndarray, readings: int, design) -> list[str]:
@@ -256,20 +363,27 @@ def _noise_correlation(draws, likelihood, design, messages: list[str]) -> float:
     return corr
 
 
-def _messages(steps, um, nmc, final, fraction) -> list[str]:
-    out = []
+def _messages(steps, um, nmc, final, fraction, unit: str) -> list[str]:
+    """NOT RESOLVED: greedy steps the Monte Carlo error may have swapped."""
     open_steps = [s for s in steps if not s.resolved]
-    if open_steps:
-        listed = ", ".join(
-            f"reading {s.index} ({um[s.choice]:g} vs {um[s.runner_up]:g} um: "
-            f"{s.margin:.3g} +/- {s.margin_se:.2g} nats)"
-            for s in open_steps
-        )
-        out.append(
-            f"NOT RESOLVED at N = {nmc.N} outer draws: {listed}; the Monte Carlo error exceeds "
-            f"{fraction:g} of the EIG difference that decides these choices, so either depth is "
-            f"as good within the error (at most {sum(s.loss_bound() for s in steps):.3g} nats lost)"
-        )
+    if not open_steps:
+        return []
+    listed = ", ".join(
+        f"reading {s.index} ({um[s.choice]:g} vs {um[s.runner_up]:g} um: "
+        f"{s.margin:.3g} +/- {s.margin_se:.2g} {unit})"
+        for s in open_steps
+    )
+    return [
+        f"NOT RESOLVED at N = {nmc.N} outer draws: {listed}; the Monte Carlo error exceeds "
+        f"{fraction:g} of the utility difference that decides these choices, so either depth "
+        f"is as good within the error (at most {sum(s.loss_bound() for s in steps):.3g} {unit} "
+        "lost)"
+    ]
+
+
+def _saturation_messages(nmc, final) -> list[str]:
+    """SATURATED, or a small inner sample: the EIG bracket of the plan."""
+    out = []
     ceiling = float(np.log(nmc.M + 1.0))
     gap = final.eig - final.eig_lower
     if gap > 1.0 or final.eig_lower > ceiling - 1.0:
@@ -341,6 +455,8 @@ def plan(
     draws, design, likelihood, belief = load_belief(cfg)
     check_depths(cfg, design)
     check_design_depths(cfg)
+    if cfg.force_interval is not None and cfg.readings:
+        check_force_interval(cfg, draws, design, likelihood)
     out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
     with directory_lock(out_dir):
         if (out_dir / "plan.json").exists():
@@ -363,6 +479,8 @@ def plan(
                 max_se_fraction=cfg.max_se_fraction,
                 seed=cfg.seed,
                 workers=cfg.threads,
+                force_interval=cfg.force_interval,
+                min_ess=cfg.min_ess,
             )
         if cfg.designs is not None:
             layout = (belief["ensembles"], belief["walkers"]) if "walkers" in belief else None
@@ -383,7 +501,7 @@ def plan(
                 "belief": belief,
                 "design": design.to_dict(),
                 "version": __version__,
-                "targets": list(cfg.targets),
+                "targets": list(cfg.targets) if cfg.force_interval is None else ["force_interval"],
             }
         )
         if belief.get("converged") is False:

@@ -139,6 +139,11 @@ class Estimate:
         return float(np.mean(self.values))
 
     @property
+    def value(self) -> float:
+        """The utility greedy selection maximises: :attr:`eig`, nats."""
+        return self.eig
+
+    @property
     def se(self) -> float:
         """Outer Monte Carlo standard error of :attr:`eig`, nats."""
         return float(np.std(self.values, ddof=1) / np.sqrt(self.values.size))
@@ -213,7 +218,13 @@ class NestedMC:
     Notes
     -----
     Memory and time per candidate evaluation are O(N M) per observable.
+    Subclasses replace :meth:`_estimate` to turn the summed log densities into
+    another utility (:class:`bayes_tactile.workflows.plan.decision.ForceWidthMC`);
+    one that needs no ``log p(y | theta)`` sets :attr:`uses_conditional` false.
     """
+
+    #: Whether :meth:`_estimate` needs the conditional term (sampled noise only).
+    uses_conditional = True
 
     def __init__(
         self, observables: Sequence[ObservableArrays], outer: int, inner: int, seed: int
@@ -232,6 +243,7 @@ class NestedMC:
             self.inner = rng.choice(size, inner, replace=inner > size)
             self.disjoint = False
         self.noise_fixed = all(o.noise_fixed for o in self.observables)
+        self._with_cond = self.uses_conditional and not self.noise_fixed
         self.reset()
 
     @property
@@ -248,7 +260,7 @@ class NestedMC:
         """Forget the committed readings (an empty plan)."""
         self.plan: list[int] = []
         self._marg = np.zeros((self.M, self.N))
-        self._cond = None if self.noise_fixed else np.zeros((self.M, self.N))
+        self._cond = np.zeros((self.M, self.N)) if self._with_cond else None
         self._own = np.zeros(self.N)
 
     def _terms(self, c: int, slot: int) -> tuple[Array, Array | None, Array]:
@@ -262,7 +274,7 @@ class NestedMC:
         rng = np.random.default_rng([self.seed, 1, slot])
         o_idx, i_idx = self.outer, self.inner
         marg = np.zeros((self.M, self.N))
-        cond = None if self.noise_fixed else np.zeros((self.M, self.N))
+        cond = np.zeros((self.M, self.N)) if self._with_cond else None
         own = np.zeros(self.N)
         for obs in self.observables:
             nu_o = None if obs.nu is None else obs.nu[o_idx]
@@ -280,7 +292,12 @@ class NestedMC:
         return marg, cond, own
 
     def _estimate(self, marg: Array, cond: Array | None, own: Array) -> Estimate:
-        """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten."""
+        """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten.
+
+        ``marg[m, n]`` is ``log p(y_n | theta_m, eta_m)`` of the plan's simulated
+        readings under inner draw ``m``: also the log importance weight of that draw
+        in the posterior after ``y_n``.
+        """
         log_marginal = _log_mean_exp_rows(marg)
         log_cond = own if cond is None else _log_mean_exp_rows(cond)
         values = log_cond - log_marginal

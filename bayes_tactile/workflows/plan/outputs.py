@@ -1,6 +1,7 @@
 """Files of a measurement plan: CSV tables, the EIG figure (PNG + PDF), an HTML page.
 
-``eig.csv``: EIG of one reading at each candidate depth, with its SE;
+``eig.csv``: EIG of one reading at each candidate depth, with its SE (``width.csv``
+instead for a force-interval target: the expected width reduction, in N);
 ``steps.csv``: the gain of one more reading at every depth at every greedy step;
 ``plan.csv``: the chosen readings in order, with the cumulative EIG and whether
 each choice is resolved beyond Monte Carlo error; ``designs.csv`` (with ``[designs]``):
@@ -20,41 +21,71 @@ from bayes_tactile.reporting.html import Report, write_table_csv
 __all__ = ["write_plan_outputs"]
 
 #: Messages shown as banners at the top of the page, not again among the assumptions.
-_BANNERS = ("NOT CONVERGED", "NOT RESOLVED", "SATURATED", "EDGE")
+_BANNERS = ("NOT CONVERGED", "NOT RESOLVED", "SATURATED", "COLLAPSED", "EDGE")
 
 
 def _fmt(value: float, se: float) -> str:
     return f"{value:.3f} \u00b1 {se:.3f}"
 
 
-def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, list]:
-    eig_header = [
+#: The EIG target, for a summary written before the width target existed.
+_EIG = {"kind": "eig", "unit": "nats", "label": "EIG"}
+
+
+def _per_candidate_table(summary: dict[str, Any], out_dir: Path) -> tuple[list, list]:
+    """``eig.csv`` (the EIG target) or ``width.csv`` (the force-interval target)."""
+    if summary.get("utility", _EIG)["kind"] == "eig":
+        header = [
+            "depth (um)",
+            "EIG of one reading (nats)",
+            "SE (nats)",
+            "prior-contrastive (nats)",
+        ]
+        rows = [
+            [r["depth_um"], r["eig"], r["se"], r["eig_lower"]] for r in summary["per_candidate"]
+        ]
+        write_table_csv(rows, header, out_dir / "eig.csv")
+        return rows, header
+    header = [
         "depth (um)",
-        "EIG of one reading (nats)",
-        "SE (nats)",
-        "prior-contrastive (nats)",
+        "width reduction of one reading (N)",
+        "SE (N)",
+        "width after (N)",
+        "width after SE (N)",
+        "median ESS",
     ]
-    eig_rows = [
-        [r["depth_um"], r["eig"], r["se"], r["eig_lower"]] for r in summary["per_candidate"]
+    rows = [
+        [r["depth_um"], r["value"], r["se"], r["width"], r["width_se"], r["ess_median"]]
+        for r in summary["per_candidate"]
     ]
-    write_table_csv(eig_rows, eig_header, out_dir / "eig.csv")
+    write_table_csv(rows, header, out_dir / "width.csv")
+    return rows, header
+
+
+def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, list]:
+    u = summary.get("utility", _EIG)
+    unit, label = u["unit"], u["label"]
+    gain = "EIG gain" if u["kind"] == "eig" else "width reduction"
+    first_rows, first_header = _per_candidate_table(summary, out_dir)
     steps_rows = [
-        [s["reading"], u, g, se]
+        [s["reading"], d, g, se]
         for s in summary["steps"]
-        for u, g, se in zip(summary["candidates_um"], s["gains"], s["gains_se"], strict=True)
+        for d, g, se in zip(summary["candidates_um"], s["gains"], s["gains_se"], strict=True)
     ]
     write_table_csv(
-        steps_rows, ["reading", "depth (um)", "EIG gain (nats)", "SE (nats)"], out_dir / "steps.csv"
+        steps_rows,
+        ["reading", "depth (um)", f"{gain} ({unit})", f"SE ({unit})"],
+        out_dir / "steps.csv",
     )
     plan_header = [
         "reading",
         "depth (um)",
-        "gain (nats)",
+        f"gain ({unit})",
         "gain SE",
-        "plan EIG (nats)",
-        "plan EIG SE",
+        f"plan {label} ({unit})",
+        f"plan {label} SE",
         "runner-up (um)",
-        "margin (nats)",
+        f"margin ({unit})",
         "margin SE",
         "resolved",
     ]
@@ -64,8 +95,8 @@ def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, l
             s["depth_um"],
             s["gain"],
             s["gain_se"],
-            s["eig_total"],
-            s["eig_total_se"],
+            s["total"],
+            s["total_se"],
             s["runner_up_um"],
             s["margin"],
             s["margin_se"],
@@ -74,7 +105,7 @@ def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, l
         for s in summary["steps"]
     ]
     write_table_csv(plan_rows, plan_header, out_dir / "plan.csv")
-    return eig_rows, eig_header, plan_rows, plan_header
+    return first_rows, first_header, plan_rows, plan_header
 
 
 def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
@@ -89,6 +120,8 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
             report.banner(message, title="NOT CONVERGED", level="danger")
         elif message.startswith("SATURATED"):
             report.banner(message, title="EIG NOT MEASURABLE WITH THESE SAMPLES", level="danger")
+        elif message.startswith("COLLAPSED"):
+            report.banner(message, title="IMPORTANCE WEIGHTS COLLAPSED", level="danger")
         elif message.startswith("NOT RESOLVED"):
             report.banner(message, title="NOT RESOLVED", level="warning")
         elif message.startswith("EDGE"):
@@ -108,34 +141,46 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
 
     figures = out_dir / "figures"
     figures.mkdir(parents=True, exist_ok=True)
-    eig_rows, eig_header, plan_rows, plan_header = _tables(summary, out_dir)
+    first_rows, first_header, plan_rows, plan_header = _tables(summary, out_dir)
+    u = summary.get("utility", _EIG)
+    eig = u["kind"] == "eig"
+    unit = u["unit"]
     depths = np.array(summary["candidates_um"])
     gains = np.array([s["gains"] for s in summary["steps"]])
     gains_se = np.array([s["gains_se"] for s in summary["steps"]])
+    labels = {} if eig else _width_labels(u)
     fig = eig_depth_figure(
-        depths, gains, gains_se, summary["plan"]["order_um"], summary["even_plan"]["order_um"]
+        depths,
+        gains,
+        gains_se,
+        summary["plan"]["order_um"],
+        summary["even_plan"]["order_um"],
+        **labels,
     )
     files = save_figure(fig, figures / "eig_depth")
     p, even, mc = summary["plan"], summary["even_plan"], summary["monte_carlo"]
     s = report.section("The plan")
     readings = ", ".join(
-        f"{u:g} um" + (f" x {k}" if k > 1 else "")
-        for u, k in zip(p["depths_um"], p["repeats"], strict=True)
+        f"{d:g} um" + (f" x {k}" if k > 1 else "")
+        for d, k in zip(p["depths_um"], p["repeats"], strict=True)
     )
+    what = u.get("what", "expected information gain about (mu0, q*eps_r, gamma)")
     s.paragraph(
         f"Take {summary['readings']} readings (force and capacitance at each): {readings}. "
-        f"Expected information gain about (mu0, q*eps_r, gamma): {_fmt(p['eig'], p['se'])} nats "
+        f"{what[0].upper() + what[1:]}: {_fmt(p['value'], p['se'])} {unit} "
         f"(Monte Carlo SE); an evenly spaced plan of the same size over "
-        f"{depths[0]:g}-{depths[-1]:g} um gives {_fmt(even['eig'], even['se'])} nats, "
-        f"{_fmt(even['advantage'], even['advantage_se'])} nats less (paired SE)."
+        f"{depths[0]:g}-{depths[-1]:g} um gives {_fmt(even['value'], even['se'])} {unit}, "
+        f"{_fmt(even['advantage'], even['advantage_se'])} {unit} less (paired SE)."
     )
+    if not eig:
+        _width_paragraph_and_table(s, u, p, even)
     s.table(
         plan_rows,
         plan_header,
         caption="Greedy order. A choice is resolved when the SE of its margin over the runner-up "
         f"is at most {mc['max_se_fraction']:g} of the margin.",
     )
-    s = report.section("EIG against depth")
+    s = report.section("EIG against depth" if eig else "Width reduction against depth")
     s.figure(
         files["png"],
         pdf=files["pdf"],
@@ -143,7 +188,59 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
         "its Monte Carlo band) and at later steps; triangles mark the chosen depths. Bottom: "
         "readings per depth, chosen and evenly spaced.",
     )
-    s.table(eig_rows, eig_header, caption="EIG of a single reading at each candidate depth.")
+    s.table(
+        first_rows,
+        first_header,
+        caption="EIG of a single reading at each candidate depth."
+        if eig
+        else "Expected width reduction of a single reading at each candidate depth, the "
+        "expected width after it, and the median effective sample size of the reweighted "
+        "inner draws.",
+    )
+
+
+def _width_labels(u: dict[str, Any]) -> dict[str, str]:
+    a, b = u["range_N"]
+    pct = f"{100 * u['level']:g}%"
+    return {
+        "ylabel": f"expected reduction of the {pct}\nforce read-back width (N)",
+        "title": f"Which depth to measure next: the force read back over [{a:g}, {b:g}] N",
+        "chosen_label": "chosen plan (greedy width reduction)",
+    }
+
+
+def _width_paragraph_and_table(s, u: dict[str, Any], p: dict, even: dict) -> None:
+    """The force-interval target: what the width is, and the widths at each force."""
+    pct = f"{100 * u['level']:g}%"
+    s.paragraph(
+        f"The target is the width of the {pct} interval of the force read back from one "
+        "capacitance reading (as bayes-tactile predict reads it) at each of "
+        + ", ".join(f"{f:.3g}" for f in u["forces_N"])
+        + " N, averaged: today "
+        f"{u['width_before']:.3f} N, after the plan {_fmt(p['width'], p['width_se'])} N, "
+        f"after the evenly spaced plan {_fmt(even['width'], even['width_se'])} N. Only the "
+        "part of the width from the calibration's uncertainty can shrink; the reading's own "
+        "noise through the curve's slope stays. Estimated by simulating the plan's readings "
+        "from each outer draw and reweighting the inner draws by their likelihood "
+        f"(self-normalised importance sampling; median effective sample size after the plan "
+        f"{p['ess_median']:.0f}, least {p['ess_min']:.0f})."
+    )
+    rows = [
+        [f"{f:.3g}", f"{b:.3f}", f"{a:.3f}", f"{e:.3f}"]
+        for f, b, a, e in zip(
+            u["forces_N"],
+            u["width_before_by_force"],
+            p["width_by_force"],
+            even["width_by_force"],
+            strict=True,
+        )
+    ]
+    s.table(
+        rows,
+        ["force (N)", "width today (N)", "after the plan (N)", "after the even plan (N)"],
+        caption=f"Expected width of the {pct} force read-back at each force (mean over the "
+        "outer draws: the truth and the use-time reading simulated from each).",
+    )
 
 
 def _se(value: float | None) -> str:
@@ -258,15 +355,15 @@ def _decision_sentence(d: dict[str, Any]) -> str:
     return text
 
 
-def _assumptions(summary: dict[str, Any]) -> list[str]:
-    belief = summary["belief"]
-    source = belief.get("run") or belief.get("prior")
-    items = []
-    if "plan" in summary:
-        mc = summary["monte_carlo"]
+def _plan_assumptions(summary: dict[str, Any], belief: dict, source: str) -> list[str]:
+    mc = summary["monte_carlo"]
+    u = summary.get("utility", _EIG)
+    items = [
+        f"The belief is the {belief['kind']} ({source}) as {mc['ndraws']} draws: the plan "
+        "is only as good as that belief and the model (eqs. 10, 12) behind it.",
+    ]
+    if u["kind"] == "eig":
         items += [
-            f"The belief is the {belief['kind']} ({source}) as {mc['ndraws']} draws: the plan "
-            "is only as good as that belief and the model (eqs. 10, 12) behind it.",
             f"EIG by nested Monte Carlo (Rainforth et al. 2018) with N = {mc['outer']} outer and "
             f"M = {mc['inner']} inner draws (seed {mc['seed']}); the nested estimate is biased "
             "upward by O(1/M), the prior-contrastive one (in eig.csv) downward when the noise "
@@ -281,9 +378,36 @@ def _assumptions(summary: dict[str, Any]) -> list[str]:
                 f"(largest |Spearman| target-noise correlation in the draws: "
                 f"{mc['noise_target_correlation']:.2f})."
             ),
-            "Greedy selection: each reading is the best given the ones before; its loss against "
-            "exhaustive search is measured in tests/test_plan.py on a small case.",
         ]
+    else:
+        items += [
+            f"Width reduction by preposterior simulation with N = {mc['outer']} outer draws (the "
+            f"truth, the plan's readings and one use-time reading per force) and M = "
+            f"{mc['inner']} inner draws reweighted by the simulated readings' likelihood (seed "
+            f"{mc['seed']}); widths from weighted quantiles carry an O(1/ESS) bias, so a median "
+            f"ESS below {mc['min_ess']:g} is flagged. The inner draws are shared by the outer "
+            "ones, so their own error is not in the SE.",
+            "The read-back is the readout's (importance samples of the force behind a reading "
+            "per draw, force prior uniform in F/mu0 up to U = 0.5 H, the draws mixed with equal "
+            "weights); the forces are the midpoints of "
+            f"{len(u['forces_N'])} equal cells of [{u['range_N'][0]:g}, {u['range_N'][1]:g}] N, "
+            "equally weighted. Noise of each reading: the run's likelihood ("
+            + ", ".join(summary["observables"])
+            + ") with its noise scales drawn from the belief, jointly with the parameters.",
+        ]
+    items.append(
+        "Greedy selection: each reading is the best given the ones before; its loss against "
+        "exhaustive search is measured in tests/test_plan.py on a small case."
+    )
+    return items
+
+
+def _assumptions(summary: dict[str, Any]) -> list[str]:
+    belief = summary["belief"]
+    source = belief.get("run") or belief.get("prior")
+    items = []
+    if "plan" in summary:
+        items += _plan_assumptions(summary, belief, source)
     if "designs" in summary:
         items += [
             f"Designs: the belief is the {belief['kind']} ({source}) of the calibrated sensor; "

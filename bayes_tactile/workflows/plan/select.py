@@ -1,15 +1,18 @@
 """Choosing the readings: greedy sequential selection, and exhaustive search to judge it.
 
 Greedy selection adds, one reading at a time, the candidate depth whose reading
-raises the plan's EIG most (repeats allowed). EIG is not submodular in general for a
-non-linear model, so greedy is not guaranteed within ``1 - 1/e`` of the optimum; its
-loss against exhaustive search over every multiset is what :func:`exhaustive` measures
-on a small case (tests/test_plan.py).
+raises the plan's utility most (repeats allowed): the EIG of
+:class:`~bayes_tactile.workflows.plan.eig.NestedMC`, or the expected reduction of the
+force read-back width of :class:`~bayes_tactile.workflows.plan.decision.ForceWidthMC`
+(any estimator with the same methods, whose estimates have ``value`` and ``minus``).
+Neither is submodular in general for a non-linear model, so greedy is not guaranteed
+within ``1 - 1/e`` of the optimum; its loss against exhaustive search over every
+multiset is what :func:`exhaustive` measures on a small case (tests/test_plan.py).
 
 A step is *resolved* when the SE of the paired difference between the best and the
 runner-up candidate is at most ``max_se_fraction`` of that difference: the Monte
 Carlo error cannot then have swapped them. An unresolved step is reported as such;
-the EIG lost by picking the wrong one of the two is then at most the difference plus
+the utility lost by picking the wrong one of the two is then at most the difference plus
 a few SE, and :attr:`Step.loss_bound` states it.
 """
 
@@ -39,7 +42,8 @@ class Step:
     choice : int
         Candidate index chosen.
     totals : tuple of Estimate
-        EIG of the plan so far plus one reading at each candidate, nats.
+        Utility (EIG, nats; or width reduction, N) of the plan so far plus one
+        reading at each candidate.
     gains : ndarray, shape (ncandidates,)
         Gain of each candidate over the plan before this step, nats.
     gain_se : ndarray, shape (ncandidates,)
@@ -47,7 +51,7 @@ class Step:
     runner_up : int or None
         The second-best candidate (None with one candidate).
     margin, margin_se : float
-        EIG of best minus runner-up and its paired SE, nats.
+        Utility of best minus runner-up and its paired SE.
     resolved : bool
         ``margin_se <= max_se_fraction * margin``.
     """
@@ -64,11 +68,11 @@ class Step:
 
     @property
     def total(self) -> Estimate:
-        """EIG of the plan up to and including this step."""
+        """Utility of the plan up to and including this step."""
         return self.totals[self.choice]
 
     def loss_bound(self, z: float = 2.0) -> float:
-        """EIG this step may lose to Monte Carlo error: 0 when resolved, else margin + z SE."""
+        """Utility this step may lose to MC error: 0 when resolved, else margin + z SE."""
         return 0.0 if self.resolved else max(0.0, self.margin) + z * self.margin_se
 
 
@@ -109,7 +113,7 @@ def _step(nmc: NestedMC, k: int, max_se_fraction: float, pool: Executor | None) 
     before = nmc.current()
     mapper = map if pool is None else pool.map
     totals = tuple(mapper(nmc.with_candidate, range(nmc.ncandidates)))
-    means = np.array([t.eig for t in totals])
+    means = np.array([t.value for t in totals])
     order = np.argsort(-means, kind="stable")
     best = int(order[0])
     pairs = [t.minus(before) for t in totals]
@@ -130,7 +134,7 @@ def count_plans(ncandidates: int, budget: int) -> int:
 
 
 def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Estimate]]:
-    """EIG of every plan of ``budget`` readings (repeats allowed), best first.
+    """Utility of every plan of ``budget`` readings (repeats allowed), best first.
 
     Each plan is evaluated in sorted order with the same outer draws and reading-slot
     noise, so differences between plans are paired. The committed plan of ``nmc``
@@ -140,7 +144,7 @@ def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Estima
         (plan, nmc.evaluate(plan))
         for plan in itertools.combinations_with_replacement(range(nmc.ncandidates), budget)
     ]
-    rows.sort(key=lambda row: -row[1].eig)
+    rows.sort(key=lambda row: -row[1].value)
     return rows
 
 

@@ -1,0 +1,394 @@
+"""A decision quantity as the target: the width of the force read back from a reading.
+
+A calibrated sensor is used to read forces: a capacitance reading ``y`` at an unknown
+force ``F`` is turned into the posterior predictive of ``F`` (the readout of
+:mod:`bayes_tactile.rundir.readout` and :class:`bayes_tactile.predict.batch.ForceReadout`).
+What a designer of the next calibration readings wants is that this read-back be
+narrow over the forces the sensor will see. The utility of a plan ``d`` is::
+
+    u(d) = E_{theta_n, y_d} [ 1/J sum_j ( W_j(belief) - W_j(belief | y_d) ) ]
+
+the expected reduction of the width ``W_j`` of the central ``level`` interval of the
+force read back from a reading at ``F_j``, averaged over ``J`` forces at the midpoints
+of ``J`` equal cells of ``[a, b]`` (the force range, uniform weight in force). It is in
+newtons; 0 for the empty plan; larger is better (a Bayes risk reduction, the
+decision-theoretic counterpart of the EIG, Lindley 1972; Chaloner & Verdinelli 1995).
+
+Estimator (every choice where the issue is silent):
+
+* preposterior simulation: for each outer draw ``theta_n`` of the belief, the plan's
+  readings ``y_d`` are simulated (the same simulated readings, noise and common random
+  numbers as :class:`~bayes_tactile.workflows.plan.eig.NestedMC`, of which
+  :class:`ForceWidthMC` is a subclass), and so is one use-time reading ``y_nj`` at each
+  force ``F_j`` (the truth is ``theta_n``; its own noise, from the likelihood's
+  capacitance noise model);
+* the posterior after ``y_d`` is the M inner draws reweighted by ``p(y_d | theta_m)``
+  (self-normalised importance sampling with the belief as proposal). Its effective
+  sample size ``(sum w)^2 / sum w^2`` per outer draw is reported; when its median falls
+  below ``min_ess`` (default 100) the weights have collapsed onto a few draws, the
+  widths carry an O(1/ESS) bias (of quantiles of a weighted sample; a few percent of
+  the width at ESS 100) and the planner says so (``COLLAPSED``);
+* the read-back of ``y_nj`` is the readout's own
+  (:meth:`bayes_tactile.predict.batch.ForceReadout.importance_samples`: per inner draw,
+  ``per_draw`` forces around the root of its mean curve, importance-weighted by the
+  exact reading density; no second forward model), with the readout's conventions
+  (force prior uniform in ``K = F / mu0``, the draws mixed with equal weights before
+  the plan's data). The plan changes only the draws' weights: the width is the
+  distance between the weighted ``(1 - level)/2`` and ``(1 + level)/2`` quantiles of
+  those samples, computed as the readout computes them (weighted CDF of the sorted
+  samples). The samples and their order do not depend on the plan, so they are
+  drawn and sorted once; fresh proposal draws per reading, so the readout's own
+  sampling error differs between outer draws and is inside the outer SE;
+* Monte Carlo SE: ``sd / sqrt(N)`` over the outer draws of the per-draw reduction;
+  differences between plans are paired (common random numbers), as for the EIG. The
+  inner draws are shared by every outer draw (as for the EIG), so their own error is
+  not in it; it is small against the outer SE when the ESS is large;
+* tests/test_plan_decision.py checks the estimator on a linear-Gaussian toy where
+  the read-back is normal and its width after ``n`` readings is closed form.
+
+The width of the readout interval has two parts, the reading's own noise through the
+slope of the calibration curve and the spread of the curves between draws; only the
+second shrinks with calibration data, so ``W(belief | y_d)`` tends to the noise floor,
+not to 0. A quantile interval, as the readout reports, not ``3.29 sd``: a few draws
+whose curve is flat near the reading put heavy tails on the read-back, and a variance
+would make them the whole story (for a short run of Table 1, 8-19 N against the
+readout's 1-1.5 N at 2-4 N).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayes_tactile.inference.draws import mu0_draws
+from bayes_tactile.inference.noise import observation_noise
+from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.predict.batch import ForceReadout
+from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
+from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
+
+__all__ = [
+    "ReadoutArrays",
+    "readout_arrays",
+    "WidthEstimate",
+    "ForceWidthMC",
+    "force_nodes",
+    "check_force_interval",
+]
+
+Array = NDArray[np.float64]
+
+
+def force_nodes(force_range: tuple[float, float], count: int) -> Array:
+    """Midpoints of ``count`` equal cells of ``[a, b]``, newtons, shape (count,)."""
+    a, b = force_range
+    return a + (np.arange(count) + 0.5) * (b - a) / count
+
+
+@dataclasses.dataclass(frozen=True)
+class ReadoutArrays:
+    """The read-back of one use-time reading per (force, outer draw), as weighted samples.
+
+    Plan-independent, computed once; a plan changes only the weights of the inner
+    draws. Per ``(j, n)`` the samples are sorted by force.
+
+    Attributes
+    ----------
+    forces : ndarray, shape (J,), newtons
+        The true forces of the use-time readings.
+    value : ndarray of float32, shape (J, N, S), newtons
+        Read-back force samples of the reading at ``F_j`` made under outer draw ``n``,
+        minus ``F_j``, ascending along the last axis.
+    draw : ndarray of int32, shape (J, N, S)
+        The inner draw (0 to M - 1) behind each sample.
+    weight : ndarray of float32, shape (J, N, S)
+        The sample's weight within its draw (before the plan's data).
+    level : float
+        Probability of the central interval whose width is the target.
+    """
+
+    forces: Array
+    value: NDArray[np.float32]
+    draw: NDArray[np.int32]
+    weight: NDArray[np.float32]
+    level: float
+
+    @classmethod
+    def from_samples(
+        cls, forces: Array, samples: Array, weight: Array, level: float
+    ) -> ReadoutArrays:
+        """From samples of shape (J, N, M, per_draw), newtons, and their weights."""
+        forces = np.asarray(forces, dtype=float)
+        J, N, M, per = np.shape(samples)
+        value = (np.asarray(samples, dtype=float) - forces[:, None, None, None]).reshape(
+            J, N, M * per
+        )
+        draw = np.broadcast_to(np.repeat(np.arange(M, dtype=np.int32), per), value.shape)
+        order = np.argsort(value, axis=-1, kind="stable")
+        return cls(
+            forces,
+            np.take_along_axis(value, order, axis=-1).astype(np.float32),
+            np.take_along_axis(draw, order, axis=-1),
+            np.take_along_axis(
+                np.asarray(weight, dtype=float).reshape(J, N, M * per), order, axis=-1
+            ).astype(np.float32),
+            float(level),
+        )
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(J, N, M)``."""
+        return self.value.shape[0], self.value.shape[1], int(self.draw.max()) + 1
+
+
+def readout_arrays(
+    draws: Mapping[str, np.ndarray],
+    design: SensorDesign,
+    likelihood: object,
+    forces: Array,
+    outer: np.ndarray,
+    inner: np.ndarray,
+    *,
+    seed: int,
+    level: float = 0.90,
+) -> ReadoutArrays:
+    """The sensor's read-back samples (module docstring) for the given draws.
+
+    Parameters
+    ----------
+    draws : mapping of str to ndarray, shape (ndraws,)
+        The belief, SI (``mu0`` or ``C1``/``C2``, ``q``, ``gamma``, capacitance noise).
+    design, likelihood : SensorDesign, LikelihoodConfig
+    forces : ndarray, shape (J,), newtons
+    outer, inner : ndarray of int, shapes (N,), (M,)
+        Indices of the outer (truth) and inner (posterior) draws.
+    seed : int
+        Seeds the noise of the use-time readings and the readout's proposal.
+    level : float
+
+    Returns
+    -------
+    ReadoutArrays
+    """
+
+    def pick(idx: np.ndarray) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v)[idx] for k, v in draws.items()}
+
+    rng = np.random.default_rng([seed, 3])
+    truth = ForceReadout(pick(outer), design, likelihood, rng, per_draw=1)
+    # The readout's own settings (per_draw, widen), as validated against its grid
+    # method in tests/test_predict_batch.py.
+    read = ForceReadout(pick(inner), design, likelihood, rng)
+    per_draw = read.per_draw
+    forces = np.asarray(forces, dtype=float)
+    mean_true = truth.mean_reading(forces[:, None] / truth.mu0[None, :])  # (J, N)
+    noisy = observation_noise(
+        np.random.default_rng([seed, 4]),
+        mean_true.T,
+        truth.noise.family,
+        truth.noise.noise,
+        truth.sigma,
+        truth.nu,
+    ).T
+    # A reading of the wrong sign would be a capacitance increase: kept just below 0.
+    y = np.minimum(noisy, -np.finfo(float).tiny)
+    J, N, M = forces.size, outer.size, inner.size
+    samples = np.empty((J, N, M, per_draw))
+    weight = np.empty((J, N, M, per_draw))
+    # Fresh proposal draws per reading: the readout's sampling error then differs
+    # between outer draws and is inside the outer SE (shared draws would bias every
+    # outer draw alike).
+    proposal = np.random.default_rng([seed, 5])
+    for j in range(J):
+        for n in range(N):
+            K, w = read.importance_samples(float(y[j, n]), proposal)
+            samples[j, n] = read.mu0[:, None] * K
+            weight[j, n] = w
+    return ReadoutArrays.from_samples(forces, samples, weight, level)
+
+
+def check_force_interval(
+    cfg: PlanConfig, draws: Mapping[str, np.ndarray], design: SensorDesign, likelihood: object
+) -> None:
+    """Refuse a force-interval target the belief cannot read back.
+
+    The readout needs the capacitance observable, and (its coverage rule,
+    :data:`bayes_tactile.rundir.readout.MIN_REACHING`) at least 99% of the draws must
+    produce both ends of the range within the readout's force prior, ``mu0 K(U_lo)`` to
+    ``mu0 K(U_max = 0.5 H)`` per draw: the model's force does not vanish as ``U -> 0``
+    (eq. 7).
+
+    Raises
+    ------
+    PlanConfigError
+        Naming the file, ``target.force_interval.range`` as written and what is allowed.
+    """
+    from bayes_tactile.physics import model
+    from bayes_tactile.predict.curves import U_MIN_OVER_H
+    from bayes_tactile.rundir.readout import MIN_REACHING
+
+    fi = cfg.force_interval
+    if fi is None:
+        return
+    a, b = fi.force_range
+    key = f"{cfg.source}: target.force_interval.range = [{a:g}, {b:g}] N"
+    if "dC" not in likelihood.names():
+        raise PlanConfigError(
+            f"{key}: the read-back force needs capacitance readings, and the belief's "
+            f"likelihood has only {list(likelihood.names())}; allowed: a run fitting dC"
+        )
+    K_lo, K_hi = model.force_per_mu0(np.array([U_MIN_OVER_H, 0.5]) * design.H, design)
+    mu0 = mu0_draws(draws)
+    low, high = mu0 * K_lo, mu0 * K_hi
+    # The forces every draw but the 1% can produce: [99th pct of F(0+), 1st pct of F(U_max)].
+    least = float(np.quantile(low, MIN_REACHING))
+    most = float(np.quantile(high, 1 - MIN_REACHING))
+    for end, share, side in ((a, np.mean(low <= a), "below"), (b, np.mean(high >= b), "above")):
+        if share < MIN_REACHING:
+            raise PlanConfigError(
+                f"{key}: only {100 * share:.3g}% of the belief's draws can produce {end:g} N "
+                f"within 0 < U <= 0.5 H (at least {100 * MIN_REACHING:g}% needed; the model's "
+                f"force does not vanish as U -> 0, eq. 7, and the readout stops at 0.5 H), "
+                f"{side} the range they can; allowed: a range within [{least:.3g}, {most:.3g}] N"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class WidthEstimate:
+    """The expected reduction of the read-back width of a plan, from per-outer-draw values.
+
+    Attributes
+    ----------
+    values : ndarray, shape (N,), newtons
+        ``1/J sum_j (W_nj(before) - W_nj(after))`` per outer draw.
+    after : ndarray, shape (N,), newtons
+        ``1/J sum_j W_nj(after)``.
+    ess : ndarray, shape (N,)
+        Effective sample size of the inner draws' importance weights after the plan.
+    by_force : ndarray, shape (J,), newtons
+        Expected width after the plan at each force.
+    """
+
+    values: Array
+    after: Array
+    ess: Array
+    by_force: Array
+
+    @property
+    def value(self) -> float:
+        """The expected width reduction, N (what greedy selection maximises)."""
+        return float(np.mean(self.values))
+
+    @property
+    def se(self) -> float:
+        """Outer Monte Carlo SE of :attr:`value`, N."""
+        return float(np.std(self.values, ddof=1) / np.sqrt(self.values.size))
+
+    @property
+    def width(self) -> float:
+        """Expected read-back width after the plan, averaged over the forces, N."""
+        return float(np.mean(self.after))
+
+    @property
+    def width_se(self) -> float:
+        """Outer Monte Carlo SE of :attr:`width`, N."""
+        return float(np.std(self.after, ddof=1) / np.sqrt(self.after.size))
+
+    def minus(self, other: WidthEstimate) -> tuple[float, float]:
+        """Paired difference ``self - other`` and its SE (common random numbers), N."""
+        d = self.values - other.values
+        return float(np.mean(d)), float(np.std(d, ddof=1) / np.sqrt(d.size))
+
+
+class ForceWidthMC(NestedMC):
+    """Expected reduction of the force read-back width of plans of readings.
+
+    Parameters
+    ----------
+    observables : sequence of ObservableArrays
+        The calibration readings' observables, as for :class:`NestedMC`.
+    outer, inner, seed
+        As for :class:`NestedMC` (the same draws and noise for the same seed).
+    readout : callable
+        ``readout(outer_indices, inner_indices) -> ReadoutArrays``: the use-time
+        read-back (:func:`readout_arrays` for the sensor, a closed form for a toy).
+
+    Notes
+    -----
+    Time per candidate evaluation: O(N M) per observable, as the EIG, plus
+    O(J N M per_draw) for the widths; memory 12 J N M per_draw bytes for the
+    read-back samples.
+    """
+
+    uses_conditional = False
+
+    def __init__(
+        self,
+        observables: Sequence[ObservableArrays],
+        outer: int,
+        inner: int,
+        seed: int,
+        readout: Callable[[np.ndarray, np.ndarray], ReadoutArrays],
+    ) -> None:
+        super().__init__(observables, outer, inner, seed)
+        self.readout = readout(self.outer, self.inner)
+        shape = (self.readout.forces.size, self.N, self.M)
+        if self.readout.shape != shape:
+            raise ValueError(f"readout arrays for (J, N, M) = {self.readout.shape}; need {shape}")
+        self._rows = np.arange(self.N)
+        # Index of (outer n, inner draw) in the flattened (N, M) weights, per sample.
+        index = np.int32 if self.N * self.M < 2**31 else np.int64
+        self._flat = (
+            self.readout.draw.astype(index) + (self._rows * self.M).astype(index)[None, :, None]
+        )
+        self.before = self.widths(np.zeros((self.M, self.N)))[0]
+
+    def widths(self, log_lik: Array) -> tuple[Array, Array]:
+        """Read-back widths per force and outer draw, and the ESS, for given log weights.
+
+        Parameters
+        ----------
+        log_lik : ndarray, shape (M, N)
+            Log importance weight of inner draw ``m`` given outer draw ``n``'s data.
+
+        Returns
+        -------
+        widths : ndarray, shape (J, N), newtons
+        ess : ndarray, shape (N,)
+        """
+        top = np.max(log_lik, axis=0)
+        if not np.all(np.isfinite(top)):
+            raise FloatingPointError(
+                "width estimate not finite: a simulated plan has zero density under every "
+                "inner draw; raise the inner sample size"
+            )
+        w = np.exp(log_lik - top)
+        ess = w.sum(axis=0) ** 2 / np.sum(w * w, axis=0)
+        by_outer = np.ascontiguousarray(w.T, dtype=np.float32).ravel()  # (N M,)
+        r = self.readout
+        lo_p, hi_p = 0.5 - r.level / 2, 0.5 + r.level / 2
+        out = np.empty((r.forces.size, self.N))
+        last = r.value.shape[2] - 1
+        for j in range(r.forces.size):
+            # The readout's quantiles: the first sample whose weighted CDF reaches p.
+            # float32 sums: a relative error ~1e-7 per term moves a quantile by far
+            # less than one sample.
+            cdf = np.take(by_outer, self._flat[j]) * r.weight[j]
+            np.cumsum(cdf, axis=1, out=cdf)
+            total = cdf[:, -1:]
+            lo = np.minimum(np.count_nonzero(cdf < lo_p * total, axis=1), last)
+            hi = np.minimum(np.count_nonzero(cdf < hi_p * total, axis=1), last)
+            out[j] = r.value[j][self._rows, hi] - r.value[j][self._rows, lo]
+        return out, ess
+
+    def _estimate(self, marg: Array, cond: Array | None, own: Array) -> WidthEstimate:
+        after, ess = self.widths(marg)
+        return WidthEstimate(
+            np.mean(self.before - after, axis=0),
+            np.mean(after, axis=0),
+            ess,
+            np.mean(after, axis=1),
+        )
