@@ -255,3 +255,11 @@ def test_cli_force_interval_end_to_end(tmp_path_factory, tmp_path, capsys):
     page = parse((out / "index.html").read_text())
     assert not page.errors
     assert page.h2[:3] == ["The plan", "Width reduction against depth", "What the answer hangs on"]
+
+
+def test_shipped_plan_file_parses():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "runs" / "plan-next-force.toml"
+    cfg = load_plan_config(path)
+    assert cfg.force_interval.force_range == (0.5, 4.0) and cfg.readings == 3

@@ -240,7 +240,7 @@ def compute_plan(
         messages += _saturation_messages(nmc, final)
         corr = _noise_correlation(draws, likelihood, design, messages)
     else:
-        messages += _collapse_messages(nmc, final, min_ess)
+        messages += _collapse_messages(nmc, steps, min_ess)
         utility["width_before_by_force"] = [float(w) for w in np.mean(nmc.before, axis=1)]
         utility["width_before"] = float(np.mean(nmc.before))
         corr = None
@@ -316,19 +316,27 @@ def _step_row(s, um: np.ndarray, eig: bool) -> dict[str, Any]:
     return row
 
 
-def _collapse_messages(nmc, final, min_ess: float) -> list[str]:
+def _collapse_messages(nmc, steps, min_ess: float) -> list[str]:
     """COLLAPSED: the plan's reweighted inner draws rest on too few of them."""
-    median = float(np.median(final.ess))
-    if median >= min_ess:
+    medians = [float(np.median(s.total.ess)) for s in steps]
+    if medians[-1] >= min_ess:
         return []
-    share = float(np.mean(final.ess < min_ess))
+    first = next(k for k, m in enumerate(medians) if m < min_ess)
+    share = float(np.mean(steps[-1].total.ess < min_ess))
     return [
-        f"COLLAPSED: after the plan the M = {nmc.M} inner draws reweighted by the simulated "
-        f"readings have a median effective sample size of {median:.3g} (below min_ess = "
-        f"{min_ess:g} for {100 * share:.3g}% of the outer draws): the posterior widths rest on "
-        f"a few draws and are biased low, by O(1/ESS); the width reduction and the choice of "
-        "depths are not reliable. Raise monte_carlo.inner, or plan fewer readings and plan "
-        "again from the run that takes them"
+        f"COLLAPSED: from reading {first + 1} on, the M = {nmc.M} inner draws reweighted by "
+        f"the simulated readings have a median effective sample size below min_ess = "
+        f"{min_ess:g} ({medians[-1]:.3g} after the plan, below it for {100 * share:.3g}% of "
+        "the outer draws): the widths rest on a few draws and carry an O(1/ESS) bias, so the "
+        f"width reduction and the choices from reading {first + 1} on are not reliable. Take "
+        f"the first {first} reading(s) and plan again from the run that fits them, or raise "
+        "monte_carlo.inner"
+        if first
+        else f"COLLAPSED: the M = {nmc.M} inner draws reweighted by the simulated readings "
+        f"have a median effective sample size of {medians[-1]:.3g} after the plan (below "
+        f"min_ess = {min_ess:g} from the first reading on): the widths rest on a few draws "
+        "and carry an O(1/ESS) bias, so neither the width reduction nor the choice of depths "
+        "is reliable. Raise monte_carlo.inner"
     ]
 
 

@@ -104,6 +104,10 @@ def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, l
         ]
         for s in summary["steps"]
     ]
+    if u["kind"] != "eig":
+        plan_header.append("median ESS")
+        for row, s in zip(plan_rows, summary["steps"], strict=True):
+            row.append(f"{s['ess_median']:.0f}")
     write_table_csv(plan_rows, plan_header, out_dir / "plan.csv")
     return first_rows, first_header, plan_rows, plan_header
 
