@@ -12,6 +12,7 @@ from typing import Any
 
 from benchmarks.common import fmt
 from benchmarks.plan import plan_lines
+from benchmarks.runscale import runscale_lines
 
 
 def _machine(m: dict[str, Any]) -> list[str]:
@@ -34,7 +35,35 @@ def _throughput(r: dict[str, Any]) -> list[str]:
     for w, row in r["walkers"].items():
         ours, naive = row["ours_walker_evals_per_s"], row["naive_walker_evals_per_s"]
         lines.append(f"| {w} | {fmt(ours)} | {fmt(naive)} | {fmt(row['speedup'], 'x')} |")
+    lines.append("")
+    if "sampler_overhead" in r:
+        lines += _sampler_overhead(r["sampler_overhead"])
     return lines + [""]
+
+
+def _sampler_overhead(o: dict[str, Any]) -> list[str]:
+    us = {
+        key: {k: v * 1e6 if k != "n" else v for k, v in o[key].items()}
+        for key in o
+        if key.endswith("_cpu_s") or key.endswith("_wall_s")
+    }
+    cpu = o["overhead_cpu_s"]["median"]
+    verdict = "met" if cpu < o["target_s"] else "**missed**"
+    return [
+        f"### a2. sampler overhead per step ({o['ensembles']} x {o['walkers']} walkers, "
+        f"{o['moves']}, {o['steps_per_repeat']} steps per repeat)",
+        "",
+        "| per step | CPU | wall |",
+        "|---|---|---|",
+        f"| outside the log-posterior | {fmt(us['overhead_cpu_s'], ' us')} | "
+        f"{fmt(us['overhead_wall_s'], ' us')} |",
+        f"| the log-posterior ({o['log_posterior_calls_per_step']:.2f} calls) | "
+        f"{fmt(us['log_posterior_cpu_s'], ' us')} | {fmt(us['log_posterior_wall_s'], ' us')} |",
+        f"| of the overhead: emcee's random draws alone | "
+        f"{fmt(us['random_draws_cpu_s'], ' us')} | - |",
+        "",
+        f"target: overhead < {o['target_s'] * 1e6:.0f} us (CPU): {verdict}",
+    ]
 
 
 def _converged(r: dict[str, Any]) -> list[str]:
@@ -196,6 +225,20 @@ def _against(s: dict[str, Any], target: float) -> str:
     return f"{fmt(s, ' s')} (target < {target:g} s: {verdict})"
 
 
+def _against_both(r: dict[str, Any], wall: str, cpu: str, target: float) -> str:
+    """Wall and CPU time beside the target, with the verdict of each."""
+    if cpu not in r:
+        return _against(r[wall], target)
+
+    def verdict(s: dict[str, Any]) -> str:
+        return "met" if s["median"] < target else "MISSED"
+
+    return (
+        f"wall {fmt(r[wall], ' s')}, CPU {fmt(r[cpu], ' s')} (target < {target:g} s: "
+        f"{verdict(r[cpu])} on CPU, {verdict(r[wall])} on wall)"
+    )
+
+
 def _cpu(r: dict[str, Any], key: str) -> str:
     """``, CPU <spread>`` when the section measured it (steadier on a loaded machine)."""
     return f", CPU {fmt(r[key], ' s')}" if key in r else ""
@@ -211,8 +254,7 @@ def _predict(r: dict[str, Any]) -> list[str]:
         _posterior_line(r) + f"; {r['draws']} draws",
         f"load_run: {fmt(r['load_run_s'], ' s')}",
         f"forces_from_capacitances, {n:,} readings on the loaded run: "
-        + _against(r["batch_s"], r["batch_target_s"])
-        + _cpu(r, "batch_cpu_s"),
+        + _against_both(r, "batch_s", "batch_cpu_s", r["batch_target_s"]),
         f"  of which ForceReadout set-up: {fmt(r['force_readout_setup_s'], ' s')}; "
         f"methods: {methods}",
         f"grid method (predict_force_from_dC), per reading over {k}: "
@@ -227,11 +269,22 @@ def _predict(r: dict[str, Any]) -> list[str]:
         + f"; medians differ by at most "
         f"{r['median_max_rel_difference']:.2g} (relative) at those {k} readings",
     ]
+    if "batch_ess" in r:
+        lines.append(
+            f"batch Monte Carlo error: ESS {fmt(r['batch_ess'], '', 3)} per reading; "
+            f"standard error of a median {fmt(r['batch_median_se_relative'], '', 2)} "
+            "(relative)"
+        )
     if "cold_command_s" in r:
         lines.append(
             "bayes-tactile predict RUN_DIR --dC 3, fresh process: "
-            + _against(r["cold_command_s"], r["cold_target_s"])
-            + _cpu(r, "cold_command_cpu_s")
+            + _against_both(r, "cold_command_s", "cold_command_cpu_s", r["cold_target_s"])
+        )
+    if "load_average" in r:
+        before, after = r["load_average"]
+        lines.append(
+            "load averages (1, 5, 15 min) before / after: "
+            + " / ".join(", ".join(f"{x:.2f}" for x in v) for v in (before, after))
         )
     return lines + [""]
 
@@ -249,6 +302,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("stopping", _stopping),
     ("predict", _predict),
     ("plan", plan_lines),
+    ("runscale", runscale_lines),
 )
 
 

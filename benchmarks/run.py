@@ -7,7 +7,9 @@ a. log-posterior throughput (walker-evaluations per second) at 32, 64 and 256
    walkers, against a naive reference written the way a typical user would: a scalar
    ``log_prob(theta)`` per walker that recomputes the forward model
    (``model.contact_force``, ``model.capacitance_change``) and ``scipy.stats``
-   densities at every call. Target: >= 100x at 64 walkers.
+   densities at every call. Target: >= 100x at 64 walkers. Then (a2) the sampler's
+   time per step outside the log-posterior, 4 ensembles x 32 walkers, beside the
+   log-posterior's and that of emcee's random draws alone. Target: < 100 us (issue 16).
 b. time to a converged posterior for ``runs/paper-table1.toml``, from the call of
    ``bayes_tactile.workflows.run.run`` until ``summary.json`` is written, and the minimum
    bulk ESS per second over mu0, q and gamma; the same for emcee driven naively
@@ -42,6 +44,10 @@ i. batch predictions (section ``predict``): ``rundir.readout.forces_from_capacit
    ``bayes-tactile predict RUN_DIR --dC 3`` from a fresh process. Targets: < 2 s; < 3 s.
 j. measurement planning (section ``plan``): ``runs/plan-next.toml``, 20 candidate
    depths and a budget of 8 readings on the paper's posterior. Target: < 30 s.
+k. the whole run against data points (section ``runscale``): ``bayes-tactile run`` on
+   synthetic data of the paper's sensor at 5, 50 and 500 points, fresh interpreter,
+   CPU time, and in this process split into sampling, conversion, write and summary
+   with the size of ``posterior.nc``. Target: 500 points <= 1.5x five points.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -74,6 +80,7 @@ from benchmarks.options import bench_options
 from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
 from benchmarks.reporting import report
+from benchmarks.runscale import bench_runscale
 from benchmarks.scaling import bench_scaling
 from benchmarks.stopping import bench_stopping
 from benchmarks.throughput import bench_throughput
@@ -90,6 +97,7 @@ SECTIONS = (
     "stopping",
     "predict",
     "plan",
+    "runscale",
 )
 
 
@@ -143,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         "stopping": lambda: bench_stopping(args.stopping_datasets, 12_000),
         "predict": lambda: bench_predict(r, not args.no_cold),
         "plan": lambda: bench_plan(min(r, 3)),
+        "runscale": lambda: bench_runscale(min(r, 3)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),

@@ -136,14 +136,14 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
     rho, max_t = _geyer_autocorrelation(np.concatenate([g[:, :half], g[:, half : 2 * half]]))
     # Lags k * thin within the truncation; ArviZ's last, once-counted term where it falls.
     lags = np.arange(thin, max_t + 1, thin)
-    tau = 1.0 + 2.0 * float(np.sum(rho[lags])) + (rho[max_t + 1] if (max_t + 1) % thin == 0 else 0.0)
+    tau = (
+        1.0 + 2.0 * float(np.sum(rho[lags])) + (rho[max_t + 1] if (max_t + 1) % thin == 0 else 0.0)
+    )
     tau = max(tau, 1.0 / np.log10(K * n_kept))
     return K * n_kept / tau * var_x / var_g
 
 
-def ensemble_ess(
-    draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1
-) -> float:
+def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1) -> float:
     """Effective sample size of draws of K independent ensembles of an ensemble sampler.
 
     Parameters
@@ -170,7 +170,7 @@ def ensemble_ess(
         Draws; NaN for a quantity that does not vary or a chain too short (fewer
         than 4 kept steps).
     """
-    from scipy import special, stats
+    from scipy import special
 
     x = np.asarray(draws, dtype=float)
     K = x.shape[0]
@@ -180,9 +180,13 @@ def ensemble_ess(
     if method == "mean":
         return _walker_ess(x, thin)
     if method == "bulk":
-        # ArviZ's rank normalisation: fractional ranks over all draws, normal quantiles.
-        ranks = stats.rankdata(x, axis=None).reshape(x.shape)
-        z = special.ndtri((ranks - 0.375) / (x.size + 0.25))
+        # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
+        # within the kept draws (the stored sample; every draw without thinning, and
+        # then this is exactly ArviZ's), the steps in between placed among them: one
+        # sort of the kept draws instead of one of every step.
+        kept = np.sort(x[:, ::thin], axis=None)
+        ranks = (np.searchsorted(kept, x, "left") + np.searchsorted(kept, x, "right") + 1) / 2
+        z = special.ndtri((ranks - 0.375) / (kept.size + 0.25))
         return _walker_ess(z, thin)
     if method == "tail":
         lo, hi = np.quantile(x, [0.05, 0.95])

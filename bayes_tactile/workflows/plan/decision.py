@@ -33,7 +33,10 @@ Estimator (every choice where the issue is silent):
   ``per_draw`` forces around the root of its mean curve, importance-weighted by the
   exact reading density; no second forward model), with the readout's conventions
   (force prior uniform in ``K = F / mu0``, the draws mixed with equal weights before
-  the plan's data). The plan changes only the draws' weights: the width is the
+  the plan's data; a draw whose evidence-normalised weights are far from 1, where the
+  readout itself would use its grid method, is normalised within itself, and the
+  share of (reading, draw) pairs so treated is reported). The plan changes only the draws'
+  weights: the width is the
   distance between the weighted ``(1 - level)/2`` and ``(1 + level)/2`` quantiles of
   those samples, computed as the readout computes them (weighted CDF of the sorted
   samples). The samples and their order do not depend on the plan, so they are
@@ -108,6 +111,9 @@ class ReadoutArrays:
         The sample's weight within its draw (before the plan's data).
     level : float
         Probability of the central interval whose width is the target.
+    renormalised : float
+        Share of the (reading, inner draw) pairs whose weights were normalised within
+        the draw (:func:`readout_arrays`).
     """
 
     forces: Array
@@ -115,6 +121,7 @@ class ReadoutArrays:
     draw: NDArray[np.int32]
     weight: NDArray[np.float32]
     level: float
+    renormalised: float = 0.0
 
     @classmethod
     def from_samples(
@@ -202,12 +209,24 @@ def readout_arrays(
     # between outer draws and is inside the outer SE (shared draws would bias every
     # outer draw alike).
     proposal = np.random.default_rng([seed, 5])
+    refit = 0
     for j in range(J):
         for n in range(N):
             K, w = read.importance_samples(float(y[j, n]), proposal)
+            # Each draw should weigh 1 in the mixture; its evidence-normalised weights
+            # do on average (they sum to per_draw), but where the linearised evidence
+            # is far off (a curve bent over the noise width: the readout then uses its
+            # grid method) one sample can carry half the mixture. Those draws are
+            # normalised within themselves instead.
+            total = w.sum(axis=1)
+            off = (total > 0) & ((total > 2 * per_draw) | (total < per_draw / 2))
+            if off.any():
+                refit += int(np.count_nonzero(off))
+                w[off] *= per_draw / total[off, None]
             samples[j, n] = read.mu0[:, None] * K
             weight[j, n] = w
-    return ReadoutArrays.from_samples(forces, samples, weight, level)
+    arrays = ReadoutArrays.from_samples(forces, samples, weight, level)
+    return dataclasses.replace(arrays, renormalised=refit / (J * N * M))
 
 
 def check_force_interval(

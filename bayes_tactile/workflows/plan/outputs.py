@@ -393,7 +393,10 @@ def _plan_assumptions(summary: dict[str, Any], belief: dict, source: str) -> lis
             "ones, so their own error is not in the SE.",
             "The read-back is the readout's (importance samples of the force behind a reading "
             "per draw, force prior uniform in F/mu0 up to U = 0.5 H, the draws mixed with equal "
-            "weights); the forces are the midpoints of "
+            "weights; for "
+            f"{100 * u.get('renormalised_share', 0.0):.2g}% of the (reading, draw) pairs the "
+            "weights were far from 1, where the readout would use its grid method, and were "
+            "normalised within the draw); the forces are the midpoints of "
             f"{len(u['forces_N'])} equal cells of [{u['range_N'][0]:g}, {u['range_N'][1]:g}] N, "
             "equally weighted. Noise of each reading: the run's likelihood ("
             + ", ".join(summary["observables"])
