@@ -310,13 +310,45 @@ class ForceReadout:
         ``rising``, ``falling``: the steps of the roots, per draw, shape (ndraws,).
         Samples are (per_draw, ndraws).
         """
+        s, K, w = self._weights(y, rising, falling, self.eps, self.pick, self.log_kernel_eps)
+        total = float(w.sum())
+        ess = total**2 / float(np.sum(w * w)) if total > 0 else 0.0
+        # The weights average 1 per sample when the linearised evidence is right; far
+        # from it (a curve too bent over the noise width), the grid method instead.
+        balance = total / w.size
+        if ess < min_ess or not 1 - _BALANCE <= balance <= 1 + _BALANCE:
+            return self._grid(y, rng, level)
+        w = w.ravel()
+        probs = (0.5 - level / 2, 0.5, 0.5 + level / 2)
+        lower, median, upper = _weighted_quantiles((self.mu0 * K).ravel(), w, probs)
+        # U rises with s (one table for every draw): the median s gives the median U.
+        (s_median,) = _weighted_quantiles(s.ravel(), w, (0.5,))
+        node_median = min(int(s_median), _TABLE - 2)
+        median_U = float(
+            self.table_U[node_median] + (s_median - node_median) * self.step_U[node_median]
+        )
+        return BatchForce(median, lower, upper, median_U, self.coverage(y), ess, "importance")
+
+    def _weights(
+        self,
+        y: float,
+        rising: NDArray[np.intp],
+        falling: NDArray[np.intp],
+        eps: Array,
+        pick: NDArray[np.bool_],
+        log_kernel_eps: Array,
+    ) -> tuple[Array, Array, Array]:
+        """Samples ``s`` and ``K`` behind one reading and their weights, (per_draw, ndraws).
+
+        From the standardised proposal draws ``eps``, ``pick`` and ``eps``'s log kernel.
+        """
         log_y = float(np.log(-y))
         s1, slope1 = self._root(log_y, rising, slice(None))
         scale = self.sigma * (-y if self.noise.noise == "proportional" else 1.0)
         width1 = self.widen * scale / slope1
         # (s - s1) / width1 is eps itself: its kernel was evaluated once.
-        s = s1 + width1 * self.eps
-        log_q = self.log_kernel_eps - np.log(width1)
+        s = s1 + width1 * eps
+        log_q = log_kernel_eps - np.log(width1)
         log_Z = self._log_evidence(s1, slope1, scale, slice(None))
         two = np.flatnonzero(log_y > self.second_root_above)
         if two.size:
@@ -325,8 +357,8 @@ class ForceReadout:
             slot = np.searchsorted(self.two_root_draws, two)  # its row of `falling`
             s2, slope2 = self._root(log_y, falling[slot], two)
             width2 = self.widen * scale[two] / slope2
-            eps, first = self.eps[:, two], s1[two]
-            s[:, two] = np.where(self.pick[:, two], s2 + width2 * eps, first + width1[two] * eps)
+            eps2, first = eps[:, two], s1[two]
+            s[:, two] = np.where(pick[:, two], s2 + width2 * eps2, first + width1[two] * eps2)
             q1 = self._log_kernel((s[:, two] - first) / width1[two], two) - np.log(width1[two])
             q2 = self._log_kernel((s[:, two] - s2) / width2, two) - np.log(width2)
             log_q[:, two] = np.logaddexp(q1, q2) - np.log(2.0)
@@ -358,24 +390,53 @@ class ForceReadout:
             log_Z = np.where(reaching, log_Z, own)
         with np.errstate(invalid="ignore"):
             w = np.nan_to_num(np.exp(log_u - log_Z))
-        total = float(w.sum())
-        ess = total**2 / float(np.sum(w * w)) if total > 0 else 0.0
-        # The weights average 1 per sample when the linearised evidence is right; far
-        # from it (a curve too bent over the noise width), the grid method instead.
-        balance = total / w.size
+        return s, K, w
 
-        if ess < min_ess or not 1 - _BALANCE <= balance <= 1 + _BALANCE:
-            return self._grid(y, rng, level)
-        w = w.ravel()
-        probs = (0.5 - level / 2, 0.5, 0.5 + level / 2)
-        lower, median, upper = _weighted_quantiles((self.mu0 * K).ravel(), w, probs)
-        # U rises with s (one table for every draw): the median s gives the median U.
-        (s_median,) = _weighted_quantiles(s.ravel(), w, (0.5,))
-        node_median = min(int(s_median), _TABLE - 2)
-        median_U = float(
-            self.table_U[node_median] + (s_median - node_median) * self.step_U[node_median]
-        )
-        return BatchForce(median, lower, upper, median_U, self.coverage(y), ess, "importance")
+    def importance_samples(
+        self, y: float, rng: np.random.Generator | None = None
+    ) -> tuple[Array, Array]:
+        """Importance samples of ``K = F / mu0`` behind one reading, per draw.
+
+        The samples and weights :meth:`predict` takes its quantiles from (module
+        docstring): per draw, ``per_draw`` values of ``K`` around the root(s) of its
+        mean curve, weighted by exact over proposal density and divided by the draw's
+        evidence, so each draw weighs about 1 in the mixture (0 if it cannot produce
+        the reading inside the force prior's range).
+
+        Parameters
+        ----------
+        y : float
+            The reading ``C - C0``, farads (negative).
+        rng : numpy.random.Generator, optional
+            Fresh standardised proposal draws for this reading; default the shared
+            ones (common random numbers across readings, as :meth:`predict` uses).
+
+        Returns
+        -------
+        K : ndarray, shape (ndraws, per_draw), square metres (``F / mu0``, eq. 10)
+        w : ndarray, shape (ndraws, per_draw)
+        """
+        rising, falling = self._steps(np.log(-np.array([float(y)])))
+        if rng is None:
+            eps, pick, kernel = self.eps, self.pick, self.log_kernel_eps
+        else:
+            shape = (self.per_draw, self.size)
+            eps = rng.standard_t(np.broadcast_to(self.proposal_nu[None, :], shape))
+            pick = rng.random(shape) < 0.5
+            kernel = self._log_kernel(eps)
+        _, K, w = self._weights(float(y), rising[:, 0], falling[:, 0], eps, pick, kernel)
+        return K.T, w.T
+
+    def mean_reading(self, K: ArrayLike) -> Array:
+        """Mean reading ``C - C0`` (farads) of every draw at ``K = F / mu0``.
+
+        ``K`` has shape (..., ndraws), the draws along the last axis; read from the
+        tables linearly between nodes, as the importance weights read them.
+        """
+        K = np.asarray(K, dtype=float)
+        A = np.interp(K, self.table_K, self.table_A)
+        B = np.interp(K, self.table_K, self.table_B)
+        return -np.exp(self.log_q + A + self.gamma * B)
 
     def _log_evidence(self, s: Array, slope: Array, scale: Array, rows: Any) -> Array:
         """Log of each draw's evidence for the reading under the linearised curve.
