@@ -315,6 +315,8 @@ def _signal_when(proc, directory, moment, delay):
     nc_tmp = f".posterior.nc.tmp-{proc.pid}"
     chain_tmp = f".chain.h5.tmp-{proc.pid}"
     first_inode = _inode(directory / "chain.h5")
+    # A posterior.nc an earlier, interrupted process wrote is not this one's moment.
+    first_nc = _inode(directory / "posterior.nc")
     t0 = time.monotonic()
     while True:
         assert proc.poll() is None, f"the run ended before its {moment} signal"
@@ -324,13 +326,15 @@ def _signal_when(proc, directory, moment, delay):
             break
         if moment == "sampling" and _holds_lock(directory, proc.pid):
             break
-        # The temporaries live for milliseconds (one write each); a new chain.h5 inode
-        # or posterior.nc itself marks the moment just after, if polling missed them.
+        # The temporaries live for milliseconds (one write each); a new chain.h5 or
+        # posterior.nc inode marks the moment just after, if polling missed them.
         if moment == "checkpoint" and (
             chain_tmp in names or _inode(directory / "chain.h5") not in (None, first_inode)
         ):
             break
-        if moment == "netcdf" and (nc_tmp in names or "posterior.nc" in names):
+        if moment == "netcdf" and (
+            nc_tmp in names or _inode(directory / "posterior.nc") not in (None, first_nc)
+        ):
             break
         time.sleep(0.0005)
     time.sleep(delay)

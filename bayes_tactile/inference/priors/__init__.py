@@ -28,7 +28,6 @@ with ``nu < 1`` has no mean); this is advice, not enforced.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 #: Where each public name lives. Loaded on first use (PEP 562), so importing the
@@ -82,7 +81,18 @@ _HOME = {
 def __getattr__(name: str) -> Any:
     if name not in _HOME:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = importlib.import_module(f"{__name__}.{_HOME[name]}")
+    # Static imports, one per home (no import by computed name: tests/test_bad_input.py).
+    home = _HOME[name]
+    if home == "compiled":
+        from bayes_tactile.inference.priors import compiled as module
+    elif home == "distributions":
+        from bayes_tactile.inference.priors import distributions as module
+    elif home == "files":
+        from bayes_tactile.inference.priors import files as module
+    elif home == "joint":
+        from bayes_tactile.inference.priors import joint as module
+    else:
+        from bayes_tactile.inference.priors import registry as module
     return getattr(module, name)
 
 
