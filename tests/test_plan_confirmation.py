@@ -14,8 +14,12 @@ width on average, by a margin larger than the seed-to-seed spread (the sd of the
 paired differences over seeds); and the average agrees with the EIG difference the
 planner predicted, within 4 combined SE. Both plans see the same standard noise per
 seed (common random numbers); without that the spread of one refit's width (about
-0.8 nats over 10 seeds) hid the difference. Measured: 0.638 +/- 0.027 nats (sd
-0.13, every seed positive) against a predicted 0.646 +/- 0.044.
+0.8 nats over 10 seeds) hid the difference. Measured over 24 seeds: 0.638 +/- 0.027
+nats (sd 0.13, every seed positive) against a predicted 0.646 +/- 0.044. Eight seeds
+keep the power: a mean of 0.64 against an sd of 0.13 passes "mean > sd" with five
+sd to spare, and a planner whose plan were no better than the even one (mean 0)
+fails it unless chance moves the mean of 8 paired differences by sqrt(8) ~ 2.8 of
+its SE (one-sided p ~ 0.013, t with 7 degrees of freedom); the agreement band is then 4 x hypot(0.046, 0.044) ~ 0.25 nats.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ def write_simulated_csv(directory, name, U_um, F_N, dC_fF):
     return path
 
 
-SEEDS = tuple(range(1, 25))
+SEEDS = tuple(range(1, 9))
 DEPTHS_UM = np.linspace(10.0, 200.0, 20)
 READINGS = 8
 TARGET = ("mu0", "q_eps_r", "gamma")
