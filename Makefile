@@ -25,11 +25,12 @@ run: $(STAMP)
 fit: $(STAMP)
 	$(BIN)/bayes-tactile fit
 
+# Two workers (pytest-xdist), each test file on one of them (module fixtures built once).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
