@@ -11,7 +11,9 @@ is given
   ensemble), so ``ESS`` is the effective sample size of the indicator "this draw
   meets the spec" by the ensemble sampler's estimator
   (:func:`~bayes_tactile.inference.convergence.ensemble_ess`, method ``"mean"``,
-  with the run's walkers per ensemble), at most ``ndraws``; for independent draws
+  with the run's walkers per ensemble), at most ``ndraws`` times the run's smallest
+  ESS per draw over its parameters (the kept draws alone overstate a slow ensemble
+  mode's correlation, docs/explanation/convergence.md); for independent draws
   (a prior) it is ``ndraws``;
 * the EIG about its own (q*eps_r, gamma) that a calibration of that design with a
   stated plan of depths would give (capacitance readings only: the force depends on

@@ -423,7 +423,9 @@ def _assumptions(summary: dict[str, Any]) -> list[str]:
             "P(meets) SE: sqrt(p (1 - p) / ESS), ESS the ensemble sampler's effective sample "
             "size of the indicator (ensemble_ess, method 'mean')"
             + (
-                " with the run's walkers per ensemble; 0 when no draw or every draw meets it."
+                " with the run's walkers per ensemble, at most the run's smallest ESS per "
+                "draw over its parameters (summary.json, estimated on every step); 0 when "
+                "no draw or every draw meets it."
                 if summary["designs"]["ess_layout"]
                 else "; the prior's draws are independent, so ESS = draws."
             ),
