@@ -146,7 +146,7 @@ class ForceReadout:
         self.peak = np.argmax(g, axis=1)
         self.second_root_above = np.where(self.peak < _TABLE - 1, g[:, -1] + self.log_q, np.inf)
         self.reach = (g[:, 0] + self.log_q, g[np.arange(self.size), self.peak] + self.log_q)
-        #: The draws whose |dC| peaks inside the range (a reading can meet them twice).
+        #: The draws whose ``|dC|`` peaks inside the range (a reading can meet them twice).
         self.two_root_draws = np.flatnonzero(np.isfinite(self.second_root_above))
         # Standardised proposal draws, made once and shared by every reading (common
         # random numbers: a batch's readings differ only by what the reading changes).

@@ -41,6 +41,7 @@ from bayes_tactile.rundir.read import Run, load_run
 
 __all__ = [
     "EXTRAPOLATION_MARGIN",
+    "MIN_REACHING",
     "ReadoutError",
     "forces_from_capacitances",
     "capacitances_from_forces",

@@ -218,12 +218,12 @@ class NestedMC:
     Notes
     -----
     Memory and time per candidate evaluation are O(N M) per observable.
-    Subclasses replace :meth:`_estimate` to turn the summed log densities into
+    Subclasses replace ``_estimate`` to turn the summed log densities into
     another utility (:class:`bayes_tactile.workflows.plan.decision.ForceWidthMC`);
     one that needs no ``log p(y | theta)`` sets :attr:`uses_conditional` false.
     """
 
-    #: Whether :meth:`_estimate` needs the conditional term (sampled noise only).
+    #: Whether ``_estimate`` needs the conditional term (sampled noise only).
     uses_conditional = True
 
     def __init__(
