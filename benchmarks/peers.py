@@ -1,4 +1,4 @@
-"""k. Peers: time-to-quality against NumPyro and PyMC (target: >= 5x each).
+"""l. Peers: time-to-quality against NumPyro and PyMC (target: >= 5x each).
 
 Time-to-quality is the wall and CPU time of one fresh process (interpreter start,
 imports, compilation, sampling and the ESS / R-hat of the result), from nothing
@@ -14,12 +14,12 @@ to a posterior with min bulk ESS >= 400 over the data-informed parameters
 
 Sizes: the paper's five points (runs/paper-table1.toml) and 50 and 500 points of
 synthetic data of the paper's sensor (``common.synthetic_arrays``, as the scaling
-section), with the same prior and likelihood. Every peer gets the package's
-data-only factors (``model.force_per_mu0``, ``model.capacitance_basis``), and
-before timing its log density is checked against :class:`LogPosterior` at
-:data:`CHECK_POINTS` random points, in the coordinates NUTS samples with the stated
-Jacobian (``peer_models.unconstrained_from_package``): equal up to a constant to
-:data:`CHECK_RTOL` relative, or the section fails.
+section, in the files of ``runscale.write_problem``), with the same prior and
+likelihood. Every peer gets the package's data-only factors (``model.force_per_mu0``,
+``model.capacitance_basis``), and before timing its log density is checked against
+:class:`LogPosterior` at :data:`CHECK_POINTS` random points, in the coordinates NUTS
+samples with the stated Jacobian (``peer_models.unconstrained_from_package``): equal
+up to a constant to :data:`CHECK_RTOL` relative, or the section fails.
 
 A peer that does not import says "peer not installed" (the optional ``bench``
 extra; ``make bench-peers-venv`` builds a venv with it, beside the main one, and
@@ -42,8 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import ROOT, RUN_FILE, fmt, spread, stopwatch, synthetic_arrays
+from benchmarks.common import ROOT, RUN_FILE, fmt, spread, stopwatch
 from benchmarks.peer_models import PRIOR_FAMILIES, QUALITY_PARAMETERS
+from benchmarks.runscale import write_problem
 
 TARGET_RATIO = 5.0
 MIN_ESS, MAX_RHAT = 400.0, 1.01
@@ -87,23 +88,10 @@ def build_problem(size: Any, workdir: Path) -> tuple[Path, Any, dict[str, Any]]:
     from bayes_tactile.data.dataset import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
-    from bayes_tactile.io.toml import dumps_toml, read_toml
     from bayes_tactile.physics import model
     from bayes_tactile.workflows.config import load_run_config
-    from bayes_tactile.workflows.sbc.simulate import dataset_csv
 
-    run_file = RUN_FILE
-    if size != "paper":
-        cfg = load_run_config(RUN_FILE, overrides={"progress": False})
-        U, F, dC = synthetic_arrays(cfg.design, size, np.random.default_rng(6))
-        csv = workdir / f"synthetic-{size}.csv"
-        csv.write_bytes(dataset_csv(U, {"F": F, "dC": dC}, {"name": f"synthetic-{size}"}))
-        document = read_toml(RUN_FILE)
-        document["name"] = f"synthetic-{size}"
-        document["data"] = {"dataset": str(csv)}
-        document["sensor"] = {"file": str((RUN_FILE.parent / document["sensor"]["file"]).resolve())}
-        run_file = workdir / f"synthetic-{size}.toml"
-        run_file.write_text(dumps_toml(document))
+    run_file = RUN_FILE if size == "paper" else write_problem(workdir, size)
     cfg = load_run_config(run_file, overrides={"progress": False})
     dataset, prior = load_dataset(cfg.dataset), load_prior(cfg.prior)
     lp = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
@@ -297,7 +285,7 @@ def _versions() -> dict[str, str]:
 
 def peers_lines(r: dict[str, Any]) -> list[str]:
     """The report of this section (Markdown lines)."""
-    lines = [f"## k. peers: time-to-quality (ESS >= {MIN_ESS:.0f}, R-hat < {MAX_RHAT})", ""]
+    lines = [f"## l. peers: time-to-quality (ESS >= {MIN_ESS:.0f}, R-hat < {MAX_RHAT})", ""]
     lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in r["versions"].items()))
     lines.append("")
     for size, s in r["sizes"].items():

@@ -9,26 +9,41 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
   otherwise (``sigma_dC`` in fF, so that ``az.summary`` shows it): each variable's
   ``units`` attribute names its unit and ``si_factor`` the factor to SI.
 * ``posterior_predictive``: a new observation at every measured displacement for
-  every draw (with that draw's noise), in the units of ``observed_data``.
-* ``log_likelihood``: per observable and displacement.
+  every draw (with that draw's noise), in the units of ``observed_data``; float32.
+* ``log_likelihood``: per observable and displacement; float32 (:data:`POINTWISE_DTYPE`).
 * ``observed_data``: ``F`` [N] and ``dC`` = ``C - C0`` [F], with ``U`` [m] as the
   coordinate of ``obs_id``.
 * ``prior``: draws of the prior, with every fixed parameter at its fixed value.
 * ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
   attribute ``fixed_parameter`` marks them).
 
-ESS and MCSE are the ensemble sampler's (:func:`~bayes_tactile.inference.convergence.ensemble_ess`,
-on every post-burn-in step of chain.h5, read at the thinning; the attribute
-``relative_ess`` of ``posterior`` is the run's ESS per kept draw): ArviZ's own ESS on
-this layout sees the walkers interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's rank-normalised split R-hat across the
-independent ensembles.
+ESS and MCSE are the ensemble sampler's
+(:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step
+of chain.h5, read at the thinning; the attribute ``relative_ess`` of ``posterior`` is
+the run's ESS per kept draw): ArviZ's own ESS on this layout sees the walkers
+interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's
+rank-normalised split R-hat across the independent ensembles.
+
+The two groups of one value per draw and observation (``log_likelihood``,
+``posterior_predictive``) are most of the file at many data points (at 500 points
+and 11,000 draws, 178 of the file's 180 MB in float64), so they are stored in
+float32 and uncompressed: their values are noise to zlib (it saved 9 % for 4.7 s
+of CPU at 500 points, more than the sampling). float32 rounds each value to
+2**-24 = 6e-8 relative: a pointwise log-likelihood of magnitude 40 (the
+capacitance's, in log(1/F)) moves by at most 2.4e-6, so ``elpd_loo`` moves by at
+most about the sum of those over the observations (1e-3 at 500 points; 1e-8 to
+3e-7 observed) against a standard error of order 10, and Pareto k by 0.003 (a fit
+to the largest ratios; the threshold is 0.7). The predictive draws move by 6e-8 of
+a value whose noise is a few per cent. :func:`bayes_tactile.inference.loo.loo`
+computes in float64 from the stored values; plain ``az.loo`` on the file computes
+in float32 and agrees with it to 1e-7 relative in ``elpd_loo``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,14 +55,16 @@ from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
+from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
 
 __all__ = [
     "UNITS",
     "FILE_UNITS",
+    "POINTWISE_DTYPE",
     "posterior_draws",
     "build_inference_data",
     "summarise",
-    "store_relative_ess",
+    "ess_per_draw",
     "to_si",
     "fixed_parameters",
     "write_posterior_file",
@@ -57,31 +74,22 @@ __all__ = [
 UNITS = SI_UNITS
 #: Quantities stored in another unit than SI: name -> (unit, factor to SI).
 FILE_UNITS: Mapping[str, tuple[str, float]] = {"sigma_dC": ("fF", 1e-15)}
+#: Storage type of the groups with a value per draw and observation (module docstring).
+POINTWISE_DTYPE = np.float32
+#: Groups written without compression: float noise that zlib cannot shrink.
+_UNCOMPRESSED = ("/log_likelihood", "/posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+#: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the
+#: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
+#: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
+_AFFINE_IMAGES = {"C10": "C1", "C01": "C2", "q_eps_r": "q"}
 
 
 def posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
     """Kept draws, shape (ensembles, steps * walkers, ndim), step-major within an ensemble."""
     kept = [c.chain[burn::thin] for c in result.chains]
     return np.stack([k.reshape(-1, k.shape[-1]) for k in kept])
-
-
-def to_si(variable: Any) -> np.ndarray:
-    """Values of a ``posterior.nc`` variable (an xarray DataArray) in SI units."""
-    return np.asarray(variable.values, dtype=float) * float(variable.attrs.get("si_factor", 1.0))
-
-
-def fixed_parameters(idata: Any) -> dict[str, float]:
-    """The fixed parameters stored in ``constant_data`` (SI)."""
-    if "constant_data" not in idata.groups():
-        return {}
-    group = idata.constant_data
-    return {
-        str(n): float(to_si(group[n]).ravel()[0])
-        for n in group.data_vars
-        if group[n].attrs.get("fixed_parameter")
-    }
 
 
 def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -95,16 +103,59 @@ def _set_units(dataset: Any) -> None:
         dataset[name].attrs["si_factor"] = factor
 
 
+#: Draws per block of the per-draw, per-observation arrays: the temporaries of a
+#: block (a few hundred kB) stay in cache and are reused instead of being freshly
+#: mapped, and page-faulted, for every operation on an (11,000 x 500) array.
+_BLOCK = 512
+
+
+def _blocks(n: int):
+    return (slice(i, min(i + _BLOCK, n)) for i in range(0, n, _BLOCK))
+
+
+def _pointwise_log_likelihood(log_posterior: LogPosterior, flat: np.ndarray, shape):
+    """``log_posterior.pointwise_log_likelihood`` of every draw, in blocks, as float32.
+
+    Each value depends on its own draw and observation only, so the blocks give the
+    values of one call on every draw, bit for bit, before the rounding to float32.
+    """
+    n_obs = log_posterior.dataset.n
+    names = log_posterior.likelihood.names()
+    out = {obs: np.empty((len(flat), n_obs), POINTWISE_DTYPE) for obs in names}
+    for block in _blocks(len(flat)):
+        for obs, values in log_posterior.pointwise_log_likelihood(flat[block]).items():
+            out[obs][block] = values
+    return {obs: v.reshape(*shape, n_obs) for obs, v in out.items()}
+
+
 def _predictive(values, log_posterior: LogPosterior, rng: np.random.Generator, shape):
-    """A new observation of every observable at the data's U for every draw (SI)."""
+    """A new observation of every observable at the data's U for every draw (float32, SI).
+
+    Drawn in blocks of draws, one observable after the other: the random stream is
+    that of one draw of every value of ``F``, then of ``dC``.
+    """
     dataset = log_posterior.dataset
-    F, dC = predict.curves(values, log_posterior.design, dataset.U)
+    size = int(np.prod(shape))
+    means = {obs: np.empty((size, dataset.n)) for obs in ("F", "dC")}
+    for block in _blocks(size):
+        part = {name: v[block] for name, v in values.items()}
+        means["F"][block], means["dC"][block] = predict.curves(
+            part, log_posterior.design, dataset.U
+        )
     out = {}
     for obs in log_posterior.likelihood.names():
         noise, sigma, nu = predict.noise_parameters(values, obs, log_posterior.likelihood.get(obs))
-        mean = F if obs == "F" else dC
-        new = predict.observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
-        out[obs] = np.asarray(new).reshape(*shape, -1)
+        new = np.empty((size, dataset.n), POINTWISE_DTYPE)
+        for block in _blocks(size):
+            new[block] = predict.observation_noise(
+                rng,
+                means[obs][block],
+                noise.family,
+                noise.noise,
+                sigma[block],
+                None if nu is None else nu[block],
+            )
+        out[obs] = new.reshape(*shape, -1)
     return out
 
 
@@ -139,8 +190,7 @@ def build_inference_data(
     values.update(derived_quantities(values, eps_r))
     posterior = {n: v.reshape(K, S) for n, v in values.items() if n not in fixed}
 
-    pointwise = log_posterior.pointwise_log_likelihood(flat)
-    log_likelihood = {obs: v.reshape(K, S, -1) for obs, v in pointwise.items()}
+    log_likelihood = _pointwise_log_likelihood(log_posterior, flat, (K, S))
     lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
 
     prior_values = prior.sample(rng, prior_draws)
@@ -178,6 +228,7 @@ def build_inference_data(
     idata.posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
     idata.posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
     idata.posterior.attrs["ess_method"] = ESS_METHOD
+    _store_ess(idata.posterior, result, log_posterior, burn, thin)
     for name in fixed:
         idata.constant_data[name].attrs.update(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
@@ -291,6 +342,24 @@ def summarise(
     rhat = az.rhat(post_group, var_names=varying, method="rank")
     every_step = _post_burn_values(result, log_posterior, names, burn)
 
+    cache: dict[str, tuple[float, float, float]] = {}
+
+    def ess_of(name: str) -> tuple[float, float, float]:
+        """Bulk, tail and mean ESS; an affine image's are its source's (same ranks)."""
+        source = _AFFINE_IMAGES.get(name, name)
+        if source not in varying:
+            source = name
+        if source not in cache:
+            full = every_step[source].reshape(K, -1)
+            bulk, tail = (
+                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
+            )
+            mean = post_group[source].attrs.get("ess_mean")
+            if mean is None:  # a quantity the file does not hold
+                mean = ensemble_ess(full, walkers, "mean", thin=thin)
+            cache[source] = (bulk, tail, float(mean))
+        return cache[source]
+
     parameters = {}
     for name in names:
         x = post[name]
@@ -299,11 +368,7 @@ def summarise(
         if is_fixed:
             ess_mean = ess_bulk = ess_tail = None
         else:
-            full = every_step[name].reshape(K, -1)
-            ess_mean, ess_bulk, ess_tail = (
-                ensemble_ess(full, walkers, method, thin=thin)
-                for method in ("mean", "bulk", "tail")
-            )
+            ess_bulk, ess_tail, ess_mean = ess_of(name)
         entry.update(
             {
                 "r_hat": None if is_fixed else float(rhat[name]),
@@ -352,28 +417,72 @@ def summarise(
     }
 
 
-def store_relative_ess(idata: Any, summary: Mapping[str, Any]) -> None:
-    """Put the run's ESS per kept draw into ``posterior.nc`` (attributes of ``posterior``).
+def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
+    """(mean, smallest) of ``ess / n`` over the finite values, each capped at 1."""
+    ratios = [e / n for e in ess if e is not None and np.isfinite(e)]
+    if not ratios:
+        return None
+    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
 
-    ``relative_ess`` is the mean over the sampled parameters of ``ess_mean / draws``
-    (PSIS's ``r_eff``, as ArviZ defines it) and ``relative_ess_min`` the smallest.
-    Both come from :func:`summarise`, whose ESS uses every post-burn-in step; the kept
-    draws alone cannot give it as well (:func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+
+def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
+    """The run's ESS of the mean per kept draw: (mean, smallest) over sampled parameters.
+
+    From ``summary.json`` (:func:`summarise`), whose ESS uses every post-burn-in step;
+    each capped at 1. None when the summary has no ESS (a run that did not vary).
     """
     n = summary["ensembles"] * summary["draws_per_ensemble"]
-    ratios = [
-        p["ess_mean"] / n
-        for p in summary["parameters"].values()
-        if not p["fixed"] and p["ess_mean"] is not None and np.isfinite(p["ess_mean"])
-    ]
-    if ratios:
-        idata.posterior.attrs["relative_ess"] = float(min(1.0, np.mean(ratios)))
-        idata.posterior.attrs["relative_ess_min"] = float(min(1.0, np.min(ratios)))
+    return _per_draw(
+        [p.get("ess_mean") for p in summary["parameters"].values() if not p.get("fixed")], n
+    )
+
+
+def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int, thin: int):
+    """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
+
+    The ESS of the mean of the kept draws, from every post-burn-in step
+    (:func:`~bayes_tactile.inference.convergence.ensemble_ess` with ``thin``); the kept
+    draws alone cannot give it as well. ``relative_ess`` is the mean over the
+    variables of ``ess_mean / draws`` (PSIS's ``r_eff``, as ArviZ defines it) and
+    ``relative_ess_min`` the smallest.
+    """
+    names = [str(n) for n in posterior.data_vars if np.ptp(posterior[n].values) > 0]
+    every_step = _post_burn_values(result, log_posterior, names, burn)
+    K, walkers = len(result.chains), int(result.chains[0].chain.shape[1])
+    ess = {}
+    for name in names:
+        ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
+        posterior[name].attrs["ess_mean"] = float(ess[name])
+    ratios = _per_draw(list(ess.values()), K * posterior.sizes["draw"])
+    if ratios is not None:
+        posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
+
+
+@contextlib.contextmanager
+def _without_distributed() -> Iterator[None]:
+    """Hide dask.distributed from xarray's writer while it runs.
+
+    To choose a lock, xarray's netCDF writer (and dask's ``get_scheduler`` under it)
+    imports ``distributed`` (about 0.7 s of CPU) to ask whether a distributed client
+    schedules the write. When nothing has loaded it, no client can exist: hidden, the
+    import fails and xarray takes its threaded lock, the answer it would reach anyway.
+    """
+    hidden = ("distributed", "dask.distributed")
+    for name in hidden:
+        sys.modules[name] = None  # type: ignore[assignment]  # importing it raises
+    try:
+        yield
+    finally:
+        for name in hidden:
+            sys.modules.pop(name, None)
 
 
 def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
-    if "dask" not in sys.modules:
-        return contextlib.nullcontext()
+    if "distributed" not in sys.modules:
+        return _without_distributed()
+    # Inside a Dask worker xarray would take a distributed lock named by the target,
+    # which an in-memory buffer cannot be; nothing here is a dask array, so the
+    # synchronous scheduler (a local lock) is exact.
     import dask
 
     return dask.config.set(scheduler="synchronous")
@@ -382,7 +491,8 @@ def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
 def write_posterior_file(idata: Any, path: Path) -> None:
     """Write ``idata`` to ``path`` (``posterior.nc``) as netCDF4, atomically.
 
-    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does.
+    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does, except
+    ``log_likelihood`` and ``posterior_predictive`` (module docstring: incompressible).
 
     The file is built in memory and written with one plain write: HDF5 never writes
     to the disk itself, so a full disk is an ordinary ``OSError`` (an
@@ -394,7 +504,7 @@ def write_posterior_file(idata: Any, path: Path) -> None:
     tree = idata.to_datatree()
     encoding = {
         node.path: {
-            name: {"zlib": True}
+            name: {"zlib": node.path not in _UNCOMPRESSED}
             for name, var in node.dataset.variables.items()
             if var.dtype.kind in "biufcS"
         }
@@ -402,9 +512,6 @@ def write_posterior_file(idata: Any, path: Path) -> None:
         if node.has_data
     }
     buf = io.BytesIO()
-    # Inside a Dask worker xarray would take a distributed lock named by the target,
-    # which an in-memory buffer cannot be; nothing here is a dask array, so the
-    # synchronous scheduler (a local lock) is exact.
     with _synchronous_dask():
         tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
