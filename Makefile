@@ -35,7 +35,7 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
 
-# Section k of the benchmarks (time-to-quality against NumPyro and PyMC) with the
+# Section l (peers) of the benchmarks (time-to-quality against NumPyro and PyMC) with the
 # peers installed: in a venv of its own (.venv-peers: requirements.lock plus the
 # `bench` extra, the lock's versions kept), so .venv never gets jax or pymc.
 # `make bench` in .venv reports "peer not installed" for that section.
