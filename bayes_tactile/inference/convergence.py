@@ -57,8 +57,8 @@ DEFAULT_TAU_FACTOR = 50.0
 ESS_METHOD = (
     "ensemble: the walker average of every post-burn-in step is one draw of a chain per "
     "ensemble; its autocorrelation (split chains, pooled as in ArviZ, Geyer's initial "
-    "positive sequence) is estimated on every step and read at multiples of the "
-    "thinning, which gives the ESS of the mean over the kept steps; scaled by "
+    "positive and monotone sequences) is estimated on every step and read at multiples "
+    "of the thinning, which gives the ESS of the mean over the kept steps; scaled by "
     "var(draws) / var(walker averages) (about the number of walkers); bulk on "
     "rank-normalised draws, tail the smaller of the 5% and 95% quantile indicators"
 )
@@ -123,7 +123,8 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
     estimated on every step (thousands, not the few dozen kept ones, on which
     Geyer's estimate is biased high) and read at lags ``k * thin``:
     ``ESS_g = K n_kept / (1 + 2 sum_k rho(k thin))``, which for ``thin = 1`` is
-    ArviZ's ``ess(method="mean")`` of ``g``.
+    ArviZ's ``ess(method="mean")`` of ``g`` (for an odd number of steps ArviZ counts
+    the draws of its split halves, one per ensemble fewer than the mean uses).
     """
     K, S, _ = values.shape
     g = values.mean(axis=2)
@@ -133,7 +134,8 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
     if half < 4 or n_kept < 2 or var_g <= 0.0 or var_x <= 0.0:
         return float("nan")
     # Split chains (as ArviZ's bulk and tail ESS): a trend within an ensemble counts.
-    rho, max_t = _geyer_autocorrelation(np.concatenate([g[:, :half], g[:, half : 2 * half]]))
+    # ArviZ's halves: the first and the last (an odd middle step left out).
+    rho, max_t = _geyer_autocorrelation(np.concatenate([g[:, :half], g[:, S - half :]]))
     # Lags k * thin within the truncation; ArviZ's last, once-counted term where it falls.
     lags = np.arange(thin, max_t + 1, thin)
     tau = (
