@@ -28,7 +28,7 @@ from bayes_tactile.rundir.read import RunDirectoryError
 from bayes_tactile.workflows.config import ConfigError
 from bayes_tactile.workflows.run import ResultExistsError
 
-from .fault_helpers import one_line
+from .fault_helpers import one_line, write_fault_run
 
 #: Packages --help and fit must not import (issue 16: each costs 0.1-0.7 s of CPU at
 #: start; scipy is 0.4 s for scipy.optimize, 0.7 s for scipy.stats).
@@ -199,6 +199,15 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     loaded = _modules_after(argv, tmp_path)
     assert "bayes_tactile" in loaded
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+
+
+def test_a_run_writes_its_files_without_arviz_or_matplotlib(tmp_path):
+    # posterior.nc's groups are built with xarray in ArviZ's layout (rundir.groups):
+    # ArviZ, and the pyplot it loads, would be most of a short run's start-up.
+    run_file = write_fault_run(tmp_path)
+    loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path)
+    assert (tmp_path / "fault-run" / "posterior.nc").exists()
+    assert loaded.isdisjoint({"arviz", "matplotlib"}), sorted(loaded & {"arviz", "matplotlib"})
 
 
 @pytest.mark.parametrize(

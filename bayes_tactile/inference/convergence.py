@@ -36,6 +36,7 @@ __all__ = [
     "ESS_METHOD",
     "ensemble_ess",
     "ensemble_mcse",
+    "rank_rhat",
     "RHAT_MAX",
     "ESS_MIN",
     "ACCEPTANCE_RANGE",
@@ -196,6 +197,51 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
             _walker_ess((x <= lo).astype(float), thin), _walker_ess((x <= hi).astype(float), thin)
         )
     raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
+
+
+def _average_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of every value of ``x`` (ties share their mean rank), shape of ``x``."""
+    flat = x.ravel()
+    order = np.argsort(flat, kind="stable")
+    ordered = flat[order]
+    starts = np.flatnonzero(np.concatenate(([True], ordered[1:] != ordered[:-1])))
+    counts = np.diff(np.append(starts, flat.size))
+    ranks = np.empty(flat.size)
+    ranks[order] = np.repeat(starts + (counts + 1) / 2.0, counts)
+    return ranks.reshape(x.shape)
+
+
+def _z_scale(x: np.ndarray) -> np.ndarray:
+    from scipy import special
+
+    return special.ndtri((_average_ranks(x) - 0.375) / (x.size + 0.25))
+
+
+def _rhat_of(x: np.ndarray) -> float:
+    n = x.shape[1]
+    between = n * float(np.var(x.mean(axis=1), ddof=1))
+    within = float(np.mean(np.var(x, axis=1, ddof=1)))
+    return float(np.sqrt((between / within + n - 1) / n))
+
+
+def rank_rhat(chains: np.ndarray) -> float:
+    """Rank-normalised split R-hat of one quantity across independent chains.
+
+    ``chains`` has shape (chains, draws): here the ensembles, each one chain of its
+    draws. The larger of the bulk and the folded (tail) R-hat of the split,
+    rank-normalised chains (Vehtari et al. 2021), step for step as ArviZ 0.23's
+    ``rhat(method="rank")``; NaN for fewer than 2 chains or 4 draws, or a quantity
+    that does not vary.
+    """
+    x = np.asarray(chains, dtype=float)
+    if x.ndim != 2 or x.shape[0] < 2 or x.shape[1] < 4 or not np.all(np.isfinite(x)):
+        return float("nan")
+    if float(np.ptp(x)) == 0.0:
+        return float("nan")
+    half = x.shape[1] // 2
+    split = np.concatenate([x[:, :half], x[:, x.shape[1] - half :]])
+    folded = np.abs(split - np.median(split))
+    return max(_rhat_of(_z_scale(split)), _rhat_of(_z_scale(folded)))
 
 
 def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:

@@ -50,11 +50,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.chain_metadata import SI_UNITS
-from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess
+from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, rank_rhat
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
+from bayes_tactile.rundir.groups import group, tree
 from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
 
 __all__ = [
@@ -80,6 +81,8 @@ POINTWISE_DTYPE = np.float32
 _UNCOMPRESSED = ("/log_likelihood", "/posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+#: Dim names of the trailing axes (every observation of the data, ``obs_id``).
+_DIMS = {"F": ["obs_id"], "dC": ["obs_id"], "U": ["obs_id"]}
 #: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the
 #: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
 #: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
@@ -169,13 +172,13 @@ def build_inference_data(
     prior_draws: int,
     rng: np.random.Generator,
 ):
-    """Assemble the ArviZ InferenceData of a run (see the module docstring for the groups).
+    """The groups of a run's ``posterior.nc`` (module docstring), as an ``xarray.DataTree``.
 
+    In ArviZ's layout (:mod:`bayes_tactile.rundir.groups`), built without importing
+    ArviZ; ``arviz.from_datatree`` turns it into an ArviZ 0.23 ``InferenceData``.
     ``rng`` draws the prior (first, as before this module existed, so the stored
     prior draws of a seed do not change) and then the posterior predictive.
     """
-    import arviz as az
-
     # The chains hold sampler coordinates (log of the positive parameters).
     draws = posterior_draws(result, burn, thin)
     K, S, D = draws.shape
@@ -210,44 +213,48 @@ def build_inference_data(
         {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
     )
     constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
-    dims = {obs: ["obs_id"] for obs in ("F", "dC")}
-    dims["U"] = ["obs_id"]
-    idata = az.from_dict(
-        posterior=_to_file(posterior),
-        posterior_predictive=predictive,
-        sample_stats={"lp": lp},
-        log_likelihood=log_likelihood,
-        observed_data=observed,
-        constant_data=constant,
-        prior=_to_file(prior_group),
-        coords={"obs_id": np.arange(dataset.n)},
-        dims=dims,
-    )
-    for group in (idata.posterior, idata.prior):
-        _set_units(group)
-    idata.posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
-    idata.posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
-    idata.posterior.attrs["ess_method"] = ESS_METHOD
-    _store_ess(idata.posterior, result, log_posterior, burn, thin)
-    for name in fixed:
-        idata.constant_data[name].attrs.update(
+    layout = {"coords": {"obs_id": np.arange(dataset.n)}, "dims": _DIMS}
+    groups = {
+        "posterior": group(_to_file(posterior), **layout),
+        "posterior_predictive": group(predictive, **layout),
+        "log_likelihood": group(log_likelihood, **layout),
+        "sample_stats": group({"lp": lp}, **layout),
+        "prior": group(_to_file(prior_group), **layout),
+        "observed_data": group(observed, sampled=False, **layout),
+        "constant_data": group(constant, sampled=False, **layout),
+    }
+    # As az.from_dict: a group with nothing in it is left out (the likelihood off).
+    groups = {name: ds for name, ds in groups.items() if ds.data_vars}
+    _annotate(groups, result, log_posterior, burn, thin)
+    return tree(groups)
+
+
+def _annotate(groups: dict[str, Any], result: SamplingResult, log_posterior, burn, thin):
+    """Units, the ESS, the fixed parameters and U on the groups of :func:`build_inference_data`."""
+    for name in ("posterior", "prior"):
+        _set_units(groups[name])
+    posterior = groups["posterior"]
+    posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
+    posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
+    posterior.attrs["ess_method"] = ESS_METHOD
+    _store_ess(posterior, result, log_posterior, burn, thin)
+    for name in log_posterior.fixed:
+        groups["constant_data"][name].attrs.update(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
         )
-    idata.constant_data["U"].attrs["units"] = "m"
-    for group in ("observed_data", "posterior_predictive", "log_likelihood"):
-        if group not in idata.groups():
+    groups["constant_data"]["U"].attrs["units"] = "m"
+    U = np.asarray(log_posterior.dataset.U, dtype=float)
+    for name in ("observed_data", "posterior_predictive", "log_likelihood"):
+        if name not in groups:
             continue  # the likelihood is off: prior recovery
-        ds = idata[group].assign_coords(U=("obs_id", np.asarray(dataset.U, dtype=float)))
+        ds = groups[name].assign_coords(U=("obs_id", U))
         ds["U"].attrs["units"] = "m"
         for obs in ds.data_vars:
-            if group != "log_likelihood":
-                ds[obs].attrs["units"] = _OBSERVED_UNITS[obs]
-            else:
-                ds[obs].attrs["units"] = f"log(1/{_OBSERVED_UNITS[obs]})"
-        setattr(idata, group, ds)
-    if "dC" in observed:
-        idata.observed_data["dC"].attrs["long_name"] = "C - C0"
-    return idata
+            unit = _OBSERVED_UNITS[obs]
+            ds[obs].attrs["units"] = unit if name != "log_likelihood" else f"log(1/{unit})"
+        groups[name] = ds
+    if "dC" in groups.get("observed_data", {}):
+        groups["observed_data"]["dC"].attrs["long_name"] = "C - C0"
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -310,6 +317,12 @@ def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndar
     return out
 
 
+def _dataset(idata: Any, name: str) -> Any:
+    """Group ``name`` as an ``xarray.Dataset``, of a DataTree or an InferenceData."""
+    node = idata[name]
+    return node.to_dataset() if hasattr(node, "subtree") else node
+
+
 def summarise(
     idata,
     result: SamplingResult,
@@ -322,24 +335,24 @@ def summarise(
 
     ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's, of the
     kept draws, with the autocorrelation estimated on every post-burn-in step
-    (``ess_method`` in the result says how); ``r_hat`` is across the ensembles.
+    (``ess_method`` in the result says how); ``r_hat`` is across the ensembles
+    (:func:`~bayes_tactile.inference.convergence.rank_rhat`). ``idata``: what
+    :func:`build_inference_data` returns, or an ArviZ ``InferenceData``.
     """
-    import arviz as az
-
-    post_group = idata.posterior
+    post_group, prior_group = _dataset(idata, "posterior"), _dataset(idata, "prior")
     K, S = post_group.sizes["chain"], post_group.sizes["draw"]
     walkers = int(result.chains[0].chain.shape[1])
     fixed = {k: float(v) for k, v in log_posterior.fixed.items()}
     post = {str(n): to_si(post_group[n]) for n in post_group.data_vars}
     post.update({n: np.full((K, S), v) for n, v in fixed.items()})
-    prior = {str(n): to_si(idata.prior[n]) for n in idata.prior.data_vars}
+    prior = {str(n): to_si(prior_group[n]) for n in prior_group.data_vars}
     prior.update({n: np.full(next(iter(prior.values())).shape, v) for n, v in fixed.items()})
 
     names = [n for n in _ORDER if n in post]
     names += [n for n in log_posterior.names if n not in names]
     # Diagnostics of quantities that vary (fixed parameters are constants).
     varying = [n for n in names if n not in fixed and np.ptp(post[n]) > 0]
-    rhat = az.rhat(post_group, var_names=varying, method="rank")
+    rhat = {n: rank_rhat(np.asarray(post_group[n].values, dtype=float)) for n in varying}
     every_step = _post_burn_values(result, log_posterior, names, burn)
 
     cache: dict[str, tuple[float, float, float]] = {}
@@ -501,7 +514,7 @@ def write_posterior_file(idata: Any, path: Path) -> None:
     """
     import io
 
-    tree = idata.to_datatree()
+    tree = idata if not hasattr(idata, "to_datatree") else idata.to_datatree()
     encoding = {
         node.path: {
             name: {"zlib": node.path not in _UNCOMPRESSED}
