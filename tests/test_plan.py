@@ -20,11 +20,12 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.rundir import load_run
-from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
+from bayes_tactile.workflows.plan.config import PlanConfigError
 from bayes_tactile.workflows.plan.core import compute_plan, outer_needed, plan
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
 from bayes_tactile.workflows.plan.select import exhaustive, greedy
 
+from .plan_helpers import assert_refused, write_plan
 from .report_helpers import parse, small_run
 
 # -- a linear-Gaussian toy: EIG in closed form -----------------------------------------
@@ -178,12 +179,6 @@ inner = 200
 """
 
 
-def write_plan(tmp_path, text: str):
-    path = tmp_path / "p.toml"
-    path.write_text(text)
-    return path
-
-
 @pytest.mark.parametrize(
     "old, new, fragments",
     [
@@ -201,14 +196,7 @@ def write_plan(tmp_path, text: str):
     ],
 )
 def test_bad_plan_file_refused_naming_file_key_value(tmp_path, old, new, fragments):
-    assert old in GOOD
-    path = write_plan(tmp_path, GOOD.replace(old, new, 1))
-    with pytest.raises(PlanConfigError) as err:
-        load_plan_config(path)
-    message = str(err.value)
-    assert message.startswith(str(path)) and "\n" not in message
-    for fragment in fragments:
-        assert fragment in message, message
+    assert_refused(tmp_path, GOOD, old, new, fragments)
 
 
 def test_depth_outside_the_model_domain_refused_in_the_file_unit(tmp_path):

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
+from bayes_tactile.workflows.plan.config import load_plan_config
 from bayes_tactile.workflows.plan.core import compute_plan
 from bayes_tactile.workflows.plan.decision import (
     ForceWidthMC,
@@ -38,6 +38,7 @@ from bayes_tactile.workflows.plan.decision import (
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
 from bayes_tactile.workflows.plan.select import greedy
 
+from .plan_helpers import assert_refused, write_plan
 from .report_helpers import parse, small_run
 
 TAU, SIG, S, PER = 1.0, 0.7, 0.5, 2
@@ -166,12 +167,6 @@ inner = 200
 """
 
 
-def write_plan(tmp_path, text: str):
-    path = tmp_path / "p.toml"
-    path.write_text(text)
-    return path
-
-
 @pytest.mark.parametrize(
     "old, new, fragments",
     [
@@ -206,14 +201,7 @@ def write_plan(tmp_path, text: str):
     ],
 )
 def test_bad_force_interval_refused_naming_file_key_value(tmp_path, old, new, fragments):
-    assert old in GOOD
-    path = write_plan(tmp_path, GOOD.replace(old, new, 1))
-    with pytest.raises(PlanConfigError) as err:
-        load_plan_config(path)
-    message = str(err.value)
-    assert message.startswith(str(path)) and "\n" not in message
-    for fragment in fragments:
-        assert fragment in message, message
+    assert_refused(tmp_path, GOOD, old, new, fragments)
 
 
 def test_good_force_interval_parsed(tmp_path):

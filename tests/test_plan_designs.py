@@ -19,6 +19,7 @@ from bayes_tactile.rundir import load_run
 from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
 from bayes_tactile.workflows.plan.designs import proportion_se, ranking_changes
 
+from .plan_helpers import assert_refused, write_plan
 from .report_helpers import parse, small_run
 
 GOOD = """
@@ -45,12 +46,6 @@ values = [30, 60]
 units = "um"
 depths = [40, 100]
 """
-
-
-def write_plan(tmp_path, text: str):
-    path = tmp_path / "p.toml"
-    path.write_text(text)
-    return path
 
 
 def test_designs_part_parsed_in_si_with_compare_labels(tmp_path):
@@ -83,14 +78,7 @@ def test_designs_part_parsed_in_si_with_compare_labels(tmp_path):
     ],
 )
 def test_bad_designs_part_refused_naming_file_key_value(tmp_path, old, new, fragments):
-    assert old in GOOD
-    path = write_plan(tmp_path, GOOD.replace(old, new, 1))
-    with pytest.raises(PlanConfigError) as err:
-        load_plan_config(path)
-    message = str(err.value)
-    assert message.startswith(str(path)) and "\n" not in message
-    for fragment in fragments:
-        assert fragment in message, message
+    assert_refused(tmp_path, GOOD, old, new, fragments)
 
 
 def test_designs_without_spec_and_calibration_depth_outside_domain_refused(tmp_path):
