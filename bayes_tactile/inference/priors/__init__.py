@@ -100,34 +100,5 @@ def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_HOME))
 
 
-__all__ = [
-    "PriorError",
-    "Distribution",
-    "Uniform",
-    "Normal",
-    "LogNormal",
-    "TruncNormal",
-    "HalfNormal",
-    "StudentT",
-    "Fixed",
-    "Affine",
-    "affine",
-    "DISTRIBUTIONS",
-    "PARAMETERS",
-    "REQUIRED",
-    "NOISE_PARAMETERS",
-    "POSITIVE_PARAMETERS",
-    "ALIASES",
-    "UNITS",
-    "PRIORS_DIR",
-    "SHIPPED_PRIORS",
-    "MAX_BYTES",
-    "MIN_CONSTRAINT_PROBABILITY",
-    "PriorEntry",
-    "Prior",
-    "CompiledPrior",
-    "compile_prior",
-    "prior_from_mapping",
-    "prior_from_toml",
-    "load_prior",
-]
+#: Every name above, each loaded from its home on first use.
+__all__ = list(_HOME)
