@@ -96,6 +96,14 @@ def test_nonphysical_design_and_bad_keys_are_refused(tmp_path):
     )
     with pytest.raises(ConfigError, match="needs mode 'transfer'"):
         load_compare_config(bad)
+    # Farads written where [metrics] capacitance_noise is in fF.
+    bad = _write_compare(
+        tmp_path / "g.toml",
+        'name = "g"\nmode = "transfer"\n[calibration]\nrun = "x"\n[[designs]]\nunits = "um"\n'
+        "D_e = 20\n[metrics]\ncapacitance_noise = 5e-17\n",
+    )
+    with pytest.raises(ConfigError, match=r"metrics.capacitance_noise = 5e-17 fF: must lie in"):
+        load_compare_config(bad)
 
 
 TRUTH = {"mu0": 230e3, "sigma_F": 0.08, "sigma_dC": 0.05e-15}

@@ -64,6 +64,12 @@ def test_designs_part_parsed_in_si_with_compare_labels(tmp_path):
     [
         ("resolution = 1000.0", "resolution = -1", ["spec.resolution", "-1", "N", "positive"]),
         ("capacitance_noise = 0.05", "capacitance_noise = 0", ["spec.capacitance_noise", "fF"]),
+        # Farads written where the key is in fF: refused, not a sensor 1e15 times quieter.
+        (
+            "capacitance_noise = 0.05",
+            "capacitance_noise = 5e-17",
+            ["spec.capacitance_noise", "5e-17 fF", "not in F"],
+        ),
         ("force_range = [0.5, 2.0]", "force_range = [2.0, 0.5]", ["spec.force_range", "0 < a < b"]),
         ("dynamic_range = 0.0\n", "", ["[spec]", "dynamic_range"]),
         ("[designs]", '[designs]\nassumptions = ["guess"]', ["designs.assumptions", "'guess'"]),

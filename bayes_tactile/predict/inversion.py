@@ -257,15 +257,14 @@ def _check_reading(y: float, dC_coarse: Array, U_max: float, design: SensorDesig
     lowest, highest = float(dC_coarse.min()), float(dC_coarse.max())
     if y > 0:
         raise ValueError(
-            f"dC_obs = {y!r} F is positive, but dC is C - C0 and this sensor loses "
-            f"capacitance under load (eq. 12); a decrease of {_fC(y)} is dC_obs = {-y!r}"
+            f"dC_obs = {y:.4g} F is positive, but dC is C - C0 and this sensor loses "
+            f"capacitance under load (eq. 12); a decrease of {_fC(y)} is dC_obs = {-y:.4g}"
         )
     if not lowest <= y <= highest:
         raise ValueError(
-            f"dC_obs = {y!r} F ({_fC(y)}) is outside the range the posterior draws reach for "
-            f"0 < U <= U_max = {U_max * 1e6:g} um: [{lowest!r}, {highest!r}] F "
-            f"([{_fC(lowest)}, {_fC(highest)}]); a larger U_max "
-            f"(< {U_OVER_H_MAX * design.H * 1e6:.1f} um) extends the range"
+            f"dC_obs = {y:.4g} F ({_fC(y)}) is outside the range the posterior draws reach for "
+            f"0 < U <= U_max = {U_max * 1e6:g} um: [{_fC(lowest)}, {_fC(highest)}]; a larger "
+            f"U_max (< {U_OVER_H_MAX * design.H * 1e6:.1f} um) extends the range"
         )
 
 

@@ -21,6 +21,7 @@ from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
 from bayes_tactile.physics.design import SensorDesign, design_from_mapping
+from bayes_tactile.physics.units import capacitance_noise_problem
 from bayes_tactile.workflows.compare.metrics import MetricSettings
 
 __all__ = [
@@ -177,10 +178,11 @@ def _metrics(doc: dict[str, Any], source: str) -> MetricSettings:
         if key in table
     }
     if "capacitance_noise" in values:
-        if values["capacitance_noise"] <= 0:
+        problem = capacitance_noise_problem(values["capacitance_noise"])
+        if problem:
             raise ConfigError(
                 f"{source}: metrics.capacitance_noise = {table['capacitance_noise']!r} fF: "
-                "must be positive"
+                + problem
             )
         values["capacitance_noise"] *= 1e-15  # fF -> F
     if "U_points" in table:

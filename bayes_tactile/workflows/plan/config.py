@@ -81,6 +81,7 @@ from bayes_tactile.io.toml import (
     read_toml,
 )
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+from bayes_tactile.physics.units import capacitance_noise_problem
 from bayes_tactile.workflows.compare.config import (
     read_designs,
     read_sweep,
@@ -534,9 +535,11 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
     noise = get_float(table, "capacitance_noise", **kw)
     dynamic = get_float(table, "dynamic_range", minimum=0.0, **kw)
     fraction = get_float(table, "sensitivity_fraction", default=0.5, **kw)
-    for key, value, unit in (("resolution", resolution, "N"), ("capacitance_noise", noise, "fF")):
-        if not value > 0:
-            raise _err(source, f"spec.{key} = {table[key]!r} {unit}: must be positive")
+    if not resolution > 0:
+        raise _err(source, f"spec.resolution = {table['resolution']!r} N: must be positive")
+    problem = capacitance_noise_problem(noise)
+    if problem:
+        raise _err(source, f"spec.capacitance_noise = {table['capacitance_noise']!r} fF: {problem}")
     if not 0 < fraction < 1:
         raise _err(source, f"spec.sensitivity_fraction = {fraction!r}: must lie in (0, 1)")
     return Spec(
