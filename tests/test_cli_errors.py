@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
@@ -179,6 +180,42 @@ def test_an_interrupt_that_lands_in_a_del_still_ends_the_command(capsys, monkeyp
     assert one_line(capsys.readouterr().err).startswith("bayes-tactile fit: interrupted")
 
 
+#: Two ways a library's import takes a signal that lands inside it: an import-time
+#: fallback that catches everything, and a C extension's initialisation, which turns
+#: the exception into an ImportError (pybind11) or a SystemError.
+_IMPORT_BODIES = {
+    "swallows": "try:\n    SIGNAL_AND_WAIT\nexcept BaseException:\n    pass\n",
+    "converts": (
+        "try:\n    SIGNAL_AND_WAIT\n"
+        "except BaseException as err:\n    raise ImportError('initialization failed') from err\n"
+    ),
+}
+
+
+@pytest.mark.parametrize("how", sorted(_IMPORT_BODIES))
+def test_a_signal_inside_an_import_ends_the_command_once_the_import_is_done(
+    capsys, monkeypatch, tmp_path, how
+):
+    wait = "import os, signal; os.kill(os.getpid(), signal.SIGTERM); [0 for _ in range(3_000_000)]"
+    name = f"library_that_{how}"
+    (tmp_path / f"{name}.py").write_text(
+        _IMPORT_BODIES[how].replace("SIGNAL_AND_WAIT", wait) + "IMPORTED = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    imported = []
+
+    def import_it():
+        imported.append(importlib.import_module(name).IMPORTED)
+
+    _signal_inside(monkeypatch, import_it)
+    assert main(["fit"]) == 143
+    assert imported == [True]  # the import finished, then the signal was raised
+    assert capsys.readouterr().err == (
+        "bayes-tactile fit: terminated (SIGTERM); run the command again to resume\n"
+    )
+    monkeypatch.delitem(sys.modules, name)
+
+
 def _modules_after(argv: list[str], tmp_path) -> set[str]:
     code = (
         "import json, sys\n"
@@ -235,8 +272,8 @@ sys.exit(main())
 
 _LATE_SIGNAL = r"""
 import os, sys, time
-from bayes_tactile.cli import app
-app._Signals().finish("bayes-tactile run: {what}; run the command again to resume")
+from bayes_tactile.cli import signals
+signals.Signals().finish("bayes-tactile run: {what}; run the command again to resume")
 print("ready", flush=True)
 time.sleep(30)
 """

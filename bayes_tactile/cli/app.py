@@ -14,7 +14,8 @@ Exit statuses:
   any subcommand's imports) until the process exits: one line; every ``finally``
   and cleanup has run, so a run resumes from its last checkpoint, and the one file an
   interrupt may leave (a checkpoint copy cut short, ``chain.h5.tmp``) is cleared by
-  the next run. Before
+  the next run. A signal landing inside an import is raised once that import is
+  done (see :mod:`bayes_tactile.cli.signals`). Before
   ``main``, while the interpreter itself starts (tens of milliseconds, no package code
   yet, nothing written), SIGINT is Python's own KeyboardInterrupt and SIGTERM ends the
   process as the signal does (a shell reports 143 too).
@@ -25,24 +26,20 @@ sampler, nor ArviZ, h5py, matplotlib or dask.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import sys
-import threading
 from collections.abc import Sequence
 from typing import Any
 
 from bayes_tactile import __version__
+from bayes_tactile.cli.signals import EXIT_SIGNAL, WHAT, Signals, Terminated, exit_now
 from bayes_tactile.io.errors import UserError
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 EXIT_BUG = 1
 EXIT_USAGE = 2
-#: 128 + the signal's number, as a shell reports a process the signal ended.
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
-_WHAT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)"}
 
 #: The commands this module defines itself (no feature module needed to run them).
 OWN_COMMANDS = ("fit", "run")
@@ -234,80 +231,6 @@ def _command_word(argv: Sequence[str]) -> str | None:
     return next((a for a in argv if not a.startswith("-")), None)
 
 
-def _quiet() -> contextlib.AbstractContextManager[Any]:
-    return contextlib.suppress(Exception)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised like Ctrl-C so that every ``finally`` and cleanup runs."""
-
-
-class _Signals:
-    """SIGINT and SIGTERM as exceptions while ``main`` runs (main thread only).
-
-    The first signal raises :class:`KeyboardInterrupt` or :class:`Terminated`; later
-    ones are ignored, so the cleanup the first set off is not cut short. Once
-    interrupted, errors Python can only report as "Exception ignored in ..." (the
-    ``__del__`` of an object the interrupt left half-built) are dropped: they are
-    consequences of the interrupt, not news. An interrupt that landed inside a
-    ``__del__`` (where Python reports instead of raising it) is raised again 10 ms
-    later, by SIGALRM, in whatever the main thread runs then.
-    """
-
-    #: Seconds until an interrupt swallowed by a finalizer is raised again.
-    REDELIVER_S = 0.01
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._pending: int | None = None
-        self._previous: dict[int, Any] = {}
-        self._hook = sys.unraisablehook
-        if threading.current_thread() is threading.main_thread():
-            for signum in EXIT_SIGNAL:
-                self._previous[signum] = signal.signal(signum, self._handle)
-            sys.unraisablehook = self._unraisable
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None:
-            return
-        self.signum = signum
-        raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
-
-    def _redeliver(self, signum: int, frame: Any) -> None:
-        pending, self._pending = self._pending, None
-        if pending is not None:
-            self._handle(pending, frame)
-
-    def _unraisable(self, unraisable: Any) -> None:
-        if self.signum is None:
-            self._hook(unraisable)
-        elif isinstance(unraisable.exc_value, KeyboardInterrupt) and self._pending is None:
-            # Not raised where it landed: raise it again once the finalizer is done.
-            self._pending, self.signum = self.signum, None
-            if signal.SIGALRM not in self._previous:
-                self._previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._redeliver)
-            signal.setitimer(signal.ITIMER_REAL, self.REDELIVER_S)
-
-    def finish(self, line: str) -> None:
-        """From now until the process exits a signal prints ``line`` and exits at once."""
-
-        def late(signum: int, frame: Any) -> None:
-            os.write(2, f"{line.format(what=_WHAT[signum])}\n".encode())
-            _exit_now(EXIT_SIGNAL[signum])
-
-        if threading.current_thread() is threading.main_thread():
-            for signum in EXIT_SIGNAL:
-                signal.signal(signum, late)
-
-    def restore(self) -> None:
-        if signal.SIGALRM in self._previous:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-        if self._previous:
-            sys.unraisablehook = self._hook
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module's docstring).
 
@@ -321,41 +244,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     line = f"bayes-tactile {_command_word(argv) or ''}".rstrip() + (
         ": {what}; run the command again to resume"
     )
-    signals = _Signals()
+    signals = Signals()
     try:
-        status = _interruptible(argv, line)
+        status = _interruptible(argv, line, signals)
     finally:
         if entry_point:
             signals.finish(line)
         else:
             signals.restore()
     if entry_point:
-        _exit_now(status)
+        exit_now(status)
     return status
 
 
-def _interruptible(argv: list[str], line: str) -> int:
-    """:func:`_dispatch`, with SIGINT and SIGTERM as the one line and 130 / 143."""
+def _interruptible(argv: list[str], line: str, signals: Signals) -> int:
+    """:func:`_dispatch`, with SIGINT and SIGTERM as the one line and 130 / 143.
+
+    A signal whose exception a library swallowed, or that was still waiting to be
+    raised when the command ended, ends the command the same way.
+    """
     try:
-        return _dispatch(argv)
+        status = _dispatch(argv)
     except KeyboardInterrupt as err:
         signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
-        print(line.format(what=_WHAT[signum]), file=sys.stderr)
-        status = EXIT_SIGNAL[signum]
+    else:
+        if (signum := signals.received()) is None:
+            return status
+    print(line.format(what=WHAT[signum]), file=sys.stderr)
+    status = EXIT_SIGNAL[signum]
     # The interrupted frames are released now: their half-built objects are
     # collected while the unraisable hook still drops what they report.
     import gc
 
     gc.collect()
     return status
-
-
-def _exit_now(status: int) -> None:
-    """Flush stdout and stderr and end the process with ``status`` (no shutdown)."""
-    for stream in (sys.stdout, sys.stderr):
-        with _quiet():
-            stream.flush()
-    os._exit(status)
 
 
 def _dispatch(argv: list[str]) -> int:
