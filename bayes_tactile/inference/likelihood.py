@@ -41,6 +41,10 @@ __all__ = [
 OBSERVABLES = ("F", "dC")
 _UNITS = {"F": units.FORCE, "dC": units.CAPACITANCE}
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+#: Largest (walkers, n) array of observations kept broadcast per shape (128 KiB), and
+#: how many shapes (a lockstep run sends about ten numbers of walkers).
+_CACHED_ELEMENTS = 1 << 14
+_CACHED_SHAPES = 64
 
 
 class LikelihoodError(UserError, ValueError):
@@ -401,6 +405,7 @@ class PreparedLogDensity:
         nu: float | None = None,
     ) -> None:
         self.y = np.asarray(y, dtype=float)
+        self._y_full: dict[tuple[int, ...], np.ndarray] = {}
         self.student = family != "normal"
         self.absolute = noise != "proportional"
         self.fixed_sigma = None if sigma is None else float(sigma)
@@ -439,7 +444,14 @@ class PreparedLogDensity:
         else:
             scale = sigma * np.abs(mean)
             log_scale = np.log(scale)
-        z = (self.y - mean) / scale
+        y = self._y_full.get(mean.shape)
+        if y is None:
+            # The observations broadcast to (walkers, n) once per shape: a subtraction
+            # of equal shapes costs a third of one that broadcasts y over the walkers.
+            y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
+            if y.size <= _CACHED_ELEMENTS and len(self._y_full) < _CACHED_SHAPES:
+                self._y_full[mean.shape] = y
+        z = (y - mean) / scale
         if not self.student:
             out = -0.5 * z * z - log_scale - _LOG_SQRT_2PI
         elif self.fixed_nu is not None:

@@ -142,6 +142,7 @@ class LogPosterior:
         self.fixed = fixed
         self.ndim = len(self.names)
         self.log_scale = np.array([n not in ("C1", "C2", "gamma") for n in self.names])
+        self._linear_rows = ~self.log_scale[:, None]
         self.sampler_names = tuple(
             f"log_{n}" if log else n for n, log in zip(self.names, self.log_scale, strict=True)
         )
@@ -172,6 +173,23 @@ class LogPosterior:
                 )
             )
         self._eps_r = float(design.eps_r)
+        # Per observable: (name, density, sigma, nu (None: normal), whether the sampled
+        # absolute scale's positivity is checked), parameters as rows or fixed values.
+        self._plan = [
+            (
+                obs.observable,
+                density,
+                self._ref(obs.sigma_name),
+                self._ref(obs.nu_name) if obs.family == "student_t" else None,
+                density.absolute and obs.sigma is None,
+            )
+            for obs, density in self._densities
+        ]
+        self._model_refs = {
+            name: self._ref(name)
+            for name in MATERIAL_PARAMETERS
+            if name in self._column or name in self.fixed
+        }
 
     # -- parameter handling -------------------------------------------------------
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
@@ -235,21 +253,21 @@ class LogPosterior:
         every term is, and then equals the sum of the masked values. Returns the sums
         and a mask of walkers whose sampled absolute scale is positive (None when no
         scale is sampled); the caller drops non-finite sums.
+
+        The parameters are found through ``_plan`` and ``_model_refs`` (a row or a
+        fixed value per name, made once), not looked up by name per call.
         """
-
-        def get(name: str) -> Any:
-            return self._get(columns, name)
-
-        pred = self._predictions(get)
+        refs, param = self._model_refs, self._param
+        pred = self._predictions(lambda name: param(columns, refs[name]))
         total = None
         ok = None
-        for obs, density in self._densities:
-            nu = get(obs.nu_name) if obs.family == "student_t" else None
-            sigma = get(obs.sigma_name)
-            mean = pred[obs.observable]
+        for observable, density, sigma_ref, nu_ref, check_scale in self._plan:
+            sigma = self._param(columns, sigma_ref)
+            nu = None if nu_ref is None else self._param(columns, nu_ref)
+            mean = pred[observable]
             if density.absolute:
                 values, scale = density.unmasked(mean, sigma, nu)
-                if obs.sigma is None:
+                if check_scale:
                     positive = scale[:, 0] > 0
                     ok = positive if ok is None else ok & positive
             else:
@@ -260,6 +278,17 @@ class LogPosterior:
         if total is None:
             total = np.zeros(columns.shape[1])
         return total, ok
+
+    @staticmethod
+    def _param(columns: np.ndarray, ref: tuple[int | None, Any]) -> Any:
+        """``_get`` of a planned parameter: ``(walkers, 1)`` view of its row, or its value."""
+        i, value = ref
+        return columns[i][:, None] if i is not None else value
+
+    def _ref(self, name: str) -> tuple[int | None, Any]:
+        """Where ``_get`` finds ``name``: its row, or (None, its fixed value)."""
+        i = self._column.get(name)
+        return (i, None) if i is not None else (None, self.fixed[name])
 
     @staticmethod
     def _columns(theta: np.ndarray) -> np.ndarray:
@@ -314,12 +343,21 @@ class LogPosterior:
         u = np.atleast_2d(u)
         self._check_columns(u)
         with np.errstate(all="ignore"):
-            logs = np.where(self.log_scale, u, 0.0)
-            jacobian = logs.sum(axis=1)
-            theta = np.where(self.log_scale, np.exp(logs), u)
-            out = self._natural(theta) + jacobian
-            out = np.where(np.isnan(out), -np.inf, out)
+            jacobian = np.where(self.log_scale, u, 0.0).sum(axis=1)
+            out = self._natural(self._sampler_columns(u), jacobian)
         return out[0] if single else out
+
+    def _sampler_columns(self, u: np.ndarray) -> np.ndarray:
+        """Natural ``(ndim, walkers)`` columns of sampler coordinates ``u`` (walkers, ndim).
+
+        ``to_natural`` in the layout the model uses: ``exp`` of every entry of one
+        contiguous copy (as ``to_natural`` takes it of one contiguous array, so the
+        same numpy loop computes it), the linear rows copied back over theirs.
+        """
+        columns = np.ascontiguousarray(u.T)
+        theta = np.exp(columns)
+        np.copyto(theta, columns, where=self._linear_rows)
+        return theta
 
     def mode_objective(self, u: np.ndarray) -> np.ndarray:
         """Log-posterior density of the natural parameters at ``to_natural(u)`` (no Jacobian).
@@ -327,29 +365,41 @@ class LogPosterior:
         Maximising this finds the MAP of the natural parametrisation, which with flat
         priors and Gaussian noise is the least-squares baseline.
         """
-        return self.natural_log_posterior(self.to_natural(np.atleast_2d(u)))
+        u = np.atleast_2d(np.asarray(u, dtype=float))
+        self._check_columns(u)
+        with np.errstate(all="ignore"):
+            return self._natural(self._sampler_columns(u))
 
-    def _natural(self, theta: np.ndarray) -> np.ndarray:
-        columns = self._columns(theta)
+    def _natural(self, columns: np.ndarray, jacobian: np.ndarray | None = None) -> np.ndarray:
+        """Log-posterior of natural ``(ndim, walkers)`` columns, plus ``jacobian`` if given."""
         m = columns.shape[1]
         rows = max(1, _BLOCK_ELEMENTS // max(1, self.U.size))
         if m <= rows:
-            return self._natural_columns(columns)
+            return self._natural_columns(columns, jacobian)
         # Many walkers times many data points: blocks of walkers keep the (walkers, n)
         # temporaries in cache. Every walker's value is computed alone, so blocking
         # changes no value.
         return np.concatenate(
             [
-                self._natural_columns(np.ascontiguousarray(columns[:, i : i + rows]))
+                self._natural_columns(
+                    np.ascontiguousarray(columns[:, i : i + rows]),
+                    None if jacobian is None else jacobian[i : i + rows],
+                )
                 for i in range(0, m, rows)
             ]
         )
 
-    def _natural_columns(self, columns: np.ndarray) -> np.ndarray:
+    def _natural_columns(
+        self, columns: np.ndarray, jacobian: np.ndarray | None = None
+    ) -> np.ndarray:
         # The likelihood is evaluated on every row and masked afterwards (values are
         # per row, so this equals evaluating on the admissible rows only). A finite
         # compiled prior implies finite parameters; prior and likelihood are -inf or
         # NaN where invalid, so one finiteness test of the sum drops both.
+        # The Jacobian is added after that test: where the sum is finite the
+        # parameters are, so it is finite or -inf (exp(u) finite: u < inf, not NaN)
+        # and the value is never NaN; elsewhere the value is -inf, as it was when the
+        # Jacobian was added to the masked value and NaN set to -inf.
         lp = self._log_prior_columns(columns)
         ll, ok_scale = self._summed_log_likelihood(columns)
         total = lp + ll
@@ -358,6 +408,8 @@ class LogPosterior:
             ok &= np.isfinite(lp) & np.isfinite(columns).all(axis=0)
         if ok_scale is not None:
             ok &= ok_scale
+        if jacobian is not None:
+            total += jacobian
         return np.where(ok, total, -np.inf)
 
     def natural_log_posterior(self, theta: np.ndarray) -> np.ndarray:
@@ -368,7 +420,7 @@ class LogPosterior:
         self._check_columns(theta)
         # Extreme proposals overflow harmlessly to inf/-inf and end as -inf.
         with np.errstate(all="ignore"):
-            result = self._natural(theta)
+            result = self._natural(self._columns(theta))
         return result[0] if single else result
 
     def describe(self) -> dict[str, Any]:

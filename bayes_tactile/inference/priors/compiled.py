@@ -9,12 +9,20 @@ and returns a function of a ``(ndim, walkers)`` array that evaluates the margina
 each family on whole columns, combines the support, finiteness, positivity and
 ``mu0 = C1 - C2 > 0`` conditions into one mask and applies it once.
 
-There is no second copy of any density here: each family's block calls the family's
-own :meth:`~bayes_tactile.inference.priors.Distribution.log_density`, with the
-constants of its marginals (:attr:`~bayes_tactile.inference.priors.Distribution.constants`)
-stacked as ``(k, 1)`` columns. The marginals are added in the canonical order, so on
-the valid entries the result equals ``Prior.log_prob`` bit for bit
-(tests/test_speed_equivalence.py); the invalid entries are ``-inf`` in both.
+Each family's block calls the family's own
+:meth:`~bayes_tactile.inference.priors.Distribution.log_density`, with the constants of
+its marginals (:attr:`~bayes_tactile.inference.priors.Distribution.constants`) stacked
+as ``(k, 1)`` columns, except the four quadratic families (plain ``Normal``,
+``TruncNormal``, ``HalfNormal``, ``LogNormal``, all the marginals of the shipped priors):
+a call costs about one microsecond per numpy operation whatever the number of
+walkers, and evaluated family by family they take some thirty operations, so
+:class:`_Quadratic` evaluates all of them at once on the whole array, as the same
+operations in the same order with per-row constants (an operation that is the
+identity on a row, such as ``- 0.0``, stands in where a family has none). That is
+the one place that restates those four densities; tests/test_speed_equivalence.py
+checks it against each family's ``log_density`` bit for bit. The marginals are
+added in the canonical order, so on the valid entries the result equals
+``Prior.log_prob`` bit for bit; the invalid entries are ``-inf`` in both.
 
 A distribution outside the registry (a user subclass) keeps its own ``logpdf``; a
 prior object that is not a :class:`~bayes_tactile.inference.priors.Prior` is not
@@ -30,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayes_tactile.inference.priors.distributions import (
+    HALF_LOG_2PI,
     Affine,
     Distribution,
     HalfNormal,
@@ -49,6 +58,24 @@ Array = NDArray[np.float64]
 
 #: Families evaluated as blocks of rows (exact types: a subclass may change the density).
 FAMILIES = (Uniform, Normal, TruncNormal, LogNormal, HalfNormal, StudentT)
+#: Families whose plain marginals :class:`_Quadratic` evaluates together.
+QUADRATIC = (Normal, TruncNormal, HalfNormal, LogNormal)
+#: Per-row constants are kept broadcast to (ndim, walkers) for up to this many walkers
+#: and this many distinct walker counts (a lockstep run sends about ten: every
+#: combination of the ensembles' moves per sub-step).
+_CACHED_WALKERS = 1024
+_CACHED_SIZES = 64
+
+
+def _runs(rows: list[int]) -> list[tuple[int, int]]:
+    """Sorted row indices as ``(start, stop)`` runs of consecutive rows."""
+    runs: list[tuple[int, int]] = []
+    for i in sorted(rows):
+        if runs and runs[-1][1] == i:
+            runs[-1] = (runs[-1][0], i + 1)
+        else:
+            runs.append((i, i + 1))
+    return runs
 
 
 def _and(a: NDArray[np.bool_] | None, b: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
@@ -105,6 +132,86 @@ class _Family:
         return value, valid
 
 
+class _Quadratic:
+    """The plain quadratic marginals, all rows of the ``(ndim, walkers)`` array at once.
+
+    With ``g = log x`` (LogNormal) or ``x`` (the others), ``z = (g - c) / sigma`` and
+    ``w = (0.5 z) z``, the four densities of distributions.py are, operation for
+    operation (``(-0.5 z) z`` is ``-w`` exactly: rounding is symmetric in sign):
+
+    * Normal: ``((-w) - log_sigma) - HALF_LOG_2PI`` (``c = mu``);
+    * TruncNormal: the same, then ``- log_mass``;
+    * HalfNormal: ``log_norm - w``, which is ``((-w) - (-log_norm)) - 0.0`` (``c = 0``,
+      ``x - 0.0`` and ``v - 0.0`` are ``x`` and ``v``, signed zeros included);
+    * LogNormal: ``(((-g) - log_sigma) - HALF_LOG_2PI) - w`` (``c = log_median``).
+
+    So one subtraction, division and so on covers every row, with per-row constants
+    ``c``, ``sigma``, ``a`` and ``b`` (``((p - a) - b)``); the LogNormal rows take their
+    logarithm and their own ``p`` and last subtraction, the TruncNormal rows their
+    ``- log_mass``, on runs of consecutive rows (slices: no gather, and the logarithm
+    sees contiguous rows as the family's own block does). Rows of other families get
+    neutral constants and are overwritten by the caller.
+    """
+
+    def __init__(self, ndim: int, dists: dict[int, Distribution]) -> None:
+        c, sigma, a, b = np.zeros(ndim), np.ones(ndim), np.zeros(ndim), np.zeros(ndim)
+        log_rows, trunc = [], {}
+        for i, d in dists.items():
+            k = d.constants
+            sigma[i] = k["sigma"]
+            if type(d) is HalfNormal:
+                a[i] = -k["log_norm"]
+                continue
+            c[i] = k["log_median"] if type(d) is LogNormal else k["mu"]
+            a[i], b[i] = k["log_sigma"], HALF_LOG_2PI
+            if type(d) is LogNormal:
+                log_rows.append(i)
+            elif type(d) is TruncNormal:
+                trunc[i] = k["log_mass"]
+        self.c, self.sigma, self.a, self.b = (v[:, None] for v in (c, sigma, a, b))
+        self.log_runs = _runs(log_rows)
+        self.trunc_runs = [
+            (lo, hi, np.array([trunc[i] for i in range(lo, hi)])[:, None])
+            for lo, hi in _runs(list(trunc))
+        ]
+
+    def __call__(self, columns: Array, full: dict[int, tuple[Array, ...]]) -> Array:
+        """``(ndim, walkers)`` log densities of the quadratic rows (others: garbage).
+
+        ``full`` caches the constants broadcast to ``(ndim, walkers)`` per number of
+        walkers (an operation on equal shapes costs half one that broadcasts a column).
+        """
+        m = columns.shape[1]
+        constants = full.get(m)
+        if constants is None:
+            constants = tuple(
+                np.ascontiguousarray(np.broadcast_to(v, columns.shape))
+                for v in (self.c, self.sigma, self.a, self.b)
+            )
+            if m <= _CACHED_WALKERS and len(full) < _CACHED_SIZES:
+                full[m] = constants
+        c, sigma, a, b = constants
+        z = np.subtract(columns, c)
+        logs = []
+        for lo, hi in self.log_runs:
+            g = np.log(columns[lo:hi])
+            np.subtract(g, c[lo:hi], out=z[lo:hi])
+            logs.append(g)
+        np.divide(z, sigma, out=z)
+        w = np.multiply(z, 0.5)
+        np.multiply(w, z, out=w)
+        p = np.negative(w)
+        for (lo, hi), g in zip(self.log_runs, logs, strict=True):
+            np.negative(g, out=p[lo:hi])
+        np.subtract(p, a, out=p)
+        np.subtract(p, b, out=p)
+        for lo, hi in self.log_runs:
+            np.subtract(p[lo:hi], w[lo:hi], out=p[lo:hi])
+        for lo, hi, log_mass in self.trunc_runs:
+            np.subtract(p[lo:hi], log_mass, out=p[lo:hi])
+        return p
+
+
 class CompiledPrior:
     """``Prior.log_prob`` of fixed sampled columns, as one vectorised function.
 
@@ -156,6 +263,7 @@ class CompiledPrior:
         lo_closed = np.full(self.ndim, -np.inf)
         hi_closed = np.full(self.ndim, np.inf)
         plain: dict[int, Distribution] = {}
+        quadratic: dict[int, Distribution] = {}
         for name in order:
             i, dist = index[name], prior.parameters[name]
             base, scale = dist, 1.0
@@ -164,7 +272,9 @@ class CompiledPrior:
                 lo_closed[i], hi_closed[i] = dist.support
             elif type(dist) in FAMILIES:
                 plain[i] = dist
-            if type(base) in FAMILIES:
+            if type(dist) in QUADRATIC:
+                quadratic[i] = dist
+            elif type(base) in FAMILIES:
                 rows, dists, scales = groups.setdefault(type(base), ([], [], []))
                 rows.append(i)
                 dists.append(base)
@@ -174,12 +284,15 @@ class CompiledPrior:
             if name in POSITIVE_PARAMETERS:
                 lo_open[i] = 0.0
         self._families = [_Family(cls, *group) for cls, group in groups.items()]
+        self._quadratic = _Quadratic(self.ndim, quadratic) if quadratic else None
+        # Per number of walkers: constants and bounds broadcast to (ndim, walkers).
+        self._full_constants: dict[int, tuple[Array, ...]] = {}
+        self._bounds: dict[int, tuple[Array, ...]] = {}
         # The supports of plain marginals of families without affine rows join the
         # comparison of the whole array (with affine rows the family checks on y).
-        for family in self._families:
-            if family.affine:
-                continue
-            for i in family.rows.tolist():
+        own_rows = [family.rows.tolist() for family in self._families if not family.affine]
+        for rows in [list(quadratic), *own_rows]:
+            for i in rows:
                 lo, hi = plain[i].support
                 if plain[i].lower_open:
                     lo_open[i] = max(lo_open[i], lo)
@@ -195,6 +308,11 @@ class CompiledPrior:
             if np.isfinite(lo_closed).any() or np.isfinite(hi_closed).any()
             else None
         )
+        # x < inf is tested only with generic rows: every registry density is -inf at
+        # x = +inf or has a finite upper end (Uniform, a closed bound above), none is
+        # +inf at a finite x, and x = NaN or -inf fails x > lo_open; so an x = +inf
+        # that passes the other tests leaves a sum of -inf, and the result is -inf
+        # either way (tests/test_speed_equivalence.py, hostile values).
         # The fixed values are finite, and positive where they must be (checked by
         # Prior); what remains of the admissibility test is mu0 = C1 - C2 > 0.
         # As Prior.log_prob, the restriction applies when both are sampled or fixed.
@@ -203,6 +321,11 @@ class CompiledPrior:
         self._mu0 = all(
             i is not None or "C" + n in fixed for n, (i, _) in (("1", self._c1), ("2", self._c2))
         )
+        # Tested as C1 > C2: C1 - C2 > 0 is that for every pair of doubles (with gradual
+        # underflow the difference of unequal finite numbers is never 0; inf - inf and
+        # NaN fail both).
+        # C1 - C2 > 0 is C1 > C2 for every pair of doubles (gradual underflow: a
+        # difference of unequal finite numbers is never 0; inf - inf and NaN fail both).
 
     @staticmethod
     def _value(columns: Array, ref: tuple[int | None, float]) -> Array | float:
@@ -210,20 +333,38 @@ class CompiledPrior:
         return columns[i] if i is not None else value
 
     def evaluate(self, columns: Array) -> Array:
-        """As :meth:`__call__`, without setting the floating-point error state."""
+        """As :meth:`__call__`, without setting the floating-point error state.
+
+        ``columns`` must be C-contiguous (``__call__`` makes it so): the logarithms
+        then see contiguous rows, as the family blocks do.
+        """
         m = columns.shape[1]
-        valid = ((columns > self._lo_open) & (columns < np.inf)).all(axis=0)
+        bounds = self._bounds.get(m)
+        if bounds is None:
+            bounds = tuple(
+                np.ascontiguousarray(np.broadcast_to(v, columns.shape))
+                for v in (self._lo_open, *(self._closed or ()))
+            )
+            if m <= _CACHED_WALKERS and len(self._bounds) < _CACHED_SIZES:
+                self._bounds[m] = bounds
+        ok = np.greater(columns, bounds[0])
+        if self._generic:
+            ok &= np.less(columns, np.inf)
         if self._closed is not None:
-            lower, upper = self._closed
-            valid &= ((columns >= lower) & (columns <= upper)).all(axis=0)
+            ok &= np.greater_equal(columns, bounds[1])
+            ok &= np.less_equal(columns, bounds[2])
+        valid = np.logical_and.reduce(ok, axis=0)
         if self._mu0:
-            valid &= np.asarray(self._value(columns, self._c1) - self._value(columns, self._c2) > 0)
-        terms = np.empty((self.ndim, m))
+            valid &= np.greater(self._value(columns, self._c1), self._value(columns, self._c2))
+        if self._quadratic is not None:
+            terms = self._quadratic(columns, self._full_constants)
+        else:
+            terms = np.empty((self.ndim, m))
         for family in self._families:
-            value, ok = family(columns)
+            value, family_ok = family(columns)
             terms[family.rows] = value
-            if ok is not None:
-                valid &= ok
+            if family_ok is not None:
+                valid &= family_ok
         for i, dist in self._generic:
             # Distribution.logpdf is -inf outside the support and never NaN.
             terms[i] = dist.logpdf(columns[i])
@@ -232,7 +373,7 @@ class CompiledPrior:
         elif self.ndim == 1:
             total = terms[0]
         else:
-            total = (terms if self._identity_order else terms[self._order]).sum(axis=0)
+            total = np.add.reduce(terms if self._identity_order else terms[self._order], axis=0)
         out = np.where(valid, total, -np.inf)
         if self._generic:
             out[np.isnan(out)] = -np.inf

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -386,6 +387,7 @@ class MoveGroup:
 
     def __init__(self, move: Any) -> None:
         self.move = move
+        self.layout: _SplitLayout
         self.ks: list[int] = []
         self.randoms: list[np.random.RandomState] = []
         self.labels: list[np.ndarray] = []
@@ -402,28 +404,30 @@ class MoveGroup:
         ``state.coords[inds == j]`` lists the walkers of label j in index order, and
         the complement concatenates the other labels' in label order: both are
         blocks of the stable sort of the labels. Every ensemble of the group has
-        the same label counts (``arange(W) % nsplits``, shuffled).
+        the same label counts (``arange(W) % nsplits``, shuffled), so the blocks'
+        bounds depend on ``(W, nsplits)`` alone (:func:`_split_layout`).
         """
         labels = np.array(self.labels)  # (G, W)
         self.order = np.argsort(labels, axis=1, kind="stable")
-        self.sizes = np.bincount(labels[0], minlength=self.move.nsplits)
-        self.bounds = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.layout = _split_layout(labels.shape[1], self.move.nsplits)
         self.rows = np.array(self.ks)[:, None]
 
     def propose(self, split: int, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``."""
-        a, b = self.bounds[split], self.bounds[split + 1]
+        layout = self.layout
+        a, b = layout.bounds[split], layout.bounds[split + 1]
         self.own = self.order[:, a:b]
-        other = np.concatenate([self.order[:, :a], self.order[:, b:]], axis=1)
+        other = self.order[:, layout.others[split]]
         move = self.move
         s = coords[self.rows, self.own]
         if type(move) is DEMove:
             return move.propose_batch(s, coords[self.rows, other], self.randoms)
-        sizes = self.sizes[np.arange(move.nsplits) != split]
-        if type(move) is DESnookerMove and min(sizes) > 0:
+        if type(move) is DESnookerMove and layout.all_others_filled[split]:
+            sizes = layout.other_sizes[split]
             return move.propose_batch(s, coords[self.rows, other], sizes, self.randoms)
         # Any other red-blue move: its own get_proposal, one ensemble at a time.
-        blocks = [(self.bounds[j], self.bounds[j + 1]) for j in range(move.nsplits) if j != split]
+        bounds = layout.bounds
+        blocks = [(bounds[j], bounds[j + 1]) for j in range(move.nsplits) if j != split]
         out = []
         for g, k in enumerate(self.ks):
             c = [coords[k, self.order[g, lo:hi]] for lo, hi in blocks]
@@ -458,3 +462,36 @@ class MoveGroup:
             accepted[k, walkers] = True
             coords[k, walkers] = q[g, i]
             log_prob[k, walkers] = new_log_prob[g, i]
+
+
+@dataclasses.dataclass(frozen=True)
+class _SplitLayout:
+    """Where each sub-ensemble sits in the stable sort of ``W`` split labels.
+
+    ``bounds[j]:bounds[j + 1]`` are label j's positions; ``others[j]`` the positions
+    of the other labels in label order (emcee's complementary sets, concatenated),
+    ``other_sizes[j]`` their sizes and ``all_others_filled[j]`` whether none is empty.
+    """
+
+    bounds: tuple[int, ...]
+    others: tuple[np.ndarray, ...]
+    other_sizes: tuple[np.ndarray, ...]
+    all_others_filled: tuple[bool, ...]
+
+
+@functools.lru_cache(maxsize=32)
+def _split_layout(W: int, nsplits: int) -> _SplitLayout:
+    """The layout of ``arange(W) % nsplits`` (any shuffle of it has the same counts)."""
+    sizes = np.bincount(np.arange(W) % nsplits, minlength=nsplits)
+    bounds = tuple(int(b) for b in np.concatenate([[0], np.cumsum(sizes)]))
+    others, other_sizes = [], []
+    for j in range(nsplits):
+        idx = np.concatenate([np.arange(bounds[0], bounds[j]), np.arange(bounds[j + 1], W)])
+        idx.flags.writeable = False  # shared by every step with this layout
+        rest = sizes[np.arange(nsplits) != j]
+        rest.flags.writeable = False
+        others.append(idx)
+        other_sizes.append(rest)
+    return _SplitLayout(
+        bounds, tuple(others), tuple(other_sizes), tuple(bool(min(r) > 0) for r in other_sizes)
+    )
