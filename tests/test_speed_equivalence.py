@@ -259,6 +259,13 @@ def test_compiled_prior_equals_prior_log_prob_bit_for_bit(name):
     assert not np.isnan(got).any()
     assert np.isfinite(got).mean() > 0.05 and np.isneginf(got).mean() > 0.05
     np.testing.assert_array_equal(got, expected)
+    # Walker counts whose broadcast constants are cached (4000 is not) give the same.
+    # One walker with 8 or more rows is left out: numpy sums a contiguous (ndim, 1)
+    # column pairwise (8 accumulators) rather than row after row, so the last bit can
+    # differ from Prior.log_prob's sequential sum (as it always has; ndim <= 7 is exact).
+    for m in (1, 3, 64, 64, 1024):
+        if m > 1 or len(names) < 8:
+            np.testing.assert_array_equal(compiled(cols[:, :m]), expected[:m])
     # Any subset of the free parameters in any order (LogPosterior samples a subset).
     order = list(rng.permutation(len(names)))[: max(1, len(names) - 2)]
     if "C1" in names and "C1" not in [names[i] for i in order]:
@@ -395,6 +402,31 @@ def test_log_posterior_equals_the_plain_composition(prior_name, likelihood):
     # One walker at a time gives the same numbers (nothing depends on the batch).
     for i in rng.choice(u.shape[0], size=20, replace=False):
         assert lp(u[i]) == got[i] or (np.isneginf(lp(u[i])) and np.isneginf(got[i]))
+    # The MAP's objective is the natural log-posterior at to_natural(u), batched
+    # (walker counts below and above the compiled prior's cache of broadcast
+    # constants) and one point at a time as Nelder-Mead calls it.
+    with np.errstate(all="ignore"):
+        natural = lp.natural_log_posterior(lp.to_natural(u))
+    np.testing.assert_array_equal(lp.mode_objective(u), natural)
+    for m in (1, 2, 64, 1500):
+        np.testing.assert_array_equal(lp(u[:m]), got[:m])
+        np.testing.assert_array_equal(lp.mode_objective(u[:m]), natural[:m])
+    for i in rng.choice(u.shape[0], size=20, replace=False):
+        np.testing.assert_array_equal(lp.mode_objective(u[i][None, :]), natural[i : i + 1])
+
+
+def test_log_posterior_in_blocks_of_walkers_equals_the_plain_composition():
+    """More walkers than one block (32768 elements of walkers x points): the Jacobian
+    is added block by block, and the values are still the plain composition's."""
+    prior = PRIORS["weakly-informative"]
+    lp = LogPosterior(TABLE1, PAPER, prior, DEFAULT_LIKELIHOOD)
+    m = 2 * (32768 // TABLE1.U.size) + 17
+    cols = hostile_columns(prior, lp.names, np.random.default_rng(11), m=m)
+    with np.errstate(all="ignore"):
+        u = lp.to_sampler(cols.T)
+    got = lp(u)
+    np.testing.assert_array_equal(got, reference_log_posterior(lp, u))
+    assert np.isfinite(got).mean() > 0.05
 
 
 def test_prepared_log_density_equals_the_formula_with_scale_per_observation():

@@ -338,6 +338,10 @@ def lockstep_step(
     coords : ndarray, shape (ensembles, walkers, ndim)
     log_prob : ndarray, shape (ensembles, walkers)
     """
+    for a in (coords, log_prob, accepted):
+        if not a.flags.c_contiguous:
+            # MoveGroup updates the walkers through flat views of these arrays.
+            raise ValueError("lockstep_step needs C-contiguous coords, log_prob and accepted")
     accepted[:] = False
     groups: dict[Any, MoveGroup] = {}
     for k, e in enumerate(ensembles):
@@ -411,20 +415,28 @@ class MoveGroup:
         self.order = np.argsort(labels, axis=1, kind="stable")
         self.layout = _split_layout(labels.shape[1], self.move.nsplits)
         self.rows = np.array(self.ks)[:, None]
+        # Row ``k * W + i`` of the (K * W, ndim) walkers is walker i of ensemble k.
+        self.flat_order = self.order + self.rows * labels.shape[1]
 
     def propose(self, split: int, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``."""
+        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``.
+
+        ``coords`` (K, W, ndim) must be C-contiguous (its walkers are gathered as rows
+        of one (K * W, ndim) view).
+        """
         layout = self.layout
         a, b = layout.bounds[split], layout.bounds[split + 1]
-        self.own = self.order[:, a:b]
-        other = self.order[:, layout.others[split]]
+        self.own = self.flat_order[:, a:b]
+        walkers = coords.reshape(-1, coords.shape[-1])
         move = self.move
-        s = coords[self.rows, self.own]
+        s = walkers[self.own]
         if type(move) is DEMove:
-            return move.propose_batch(s, coords[self.rows, other], self.randoms)
+            return move.propose_batch(
+                s, walkers[self.flat_order[:, layout.others[split]]], self.randoms
+            )
         if type(move) is DESnookerMove and layout.all_others_filled[split]:
-            sizes = layout.other_sizes[split]
-            return move.propose_batch(s, coords[self.rows, other], sizes, self.randoms)
+            c = walkers[self.flat_order[:, layout.others[split]]]
+            return move.propose_batch(s, c, layout.other_sizes[split], self.randoms)
         # Any other red-blue move: its own get_proposal, one ensemble at a time.
         bounds = layout.bounds
         blocks = [(bounds[j], bounds[j + 1]) for j in range(move.nsplits) if j != split]
@@ -450,18 +462,19 @@ class MoveGroup:
         q : ndarray, shape (G, ns, ndim)
         factors, new_log_prob : ndarray, shape (G, ns) (``new_log_prob`` may be flat)
         coords, log_prob, accepted
-            As :func:`lockstep_step`'s, updated in place.
+            As :func:`lockstep_step`'s (C-contiguous), updated in place through flat
+            views: walker ``(k, i)`` is entry ``k * W + i``.
         """
-        own, rows = self.own, self.rows
+        own = self.own
         new_log_prob = new_log_prob.reshape(factors.shape)
         log_u = np.log(np.array([r.rand(own.shape[1]) for r in self.randoms]))
-        accept = factors + new_log_prob - log_prob[rows, own] > log_u
+        flat_log_prob = log_prob.reshape(-1)
+        accept = factors + new_log_prob - flat_log_prob[own] > log_u
         if accept.any():
-            g, i = np.nonzero(accept)
-            k, walkers = rows[g, 0], own[g, i]
-            accepted[k, walkers] = True
-            coords[k, walkers] = q[g, i]
-            log_prob[k, walkers] = new_log_prob[g, i]
+            chosen = own[accept]
+            accepted.reshape(-1)[chosen] = True
+            coords.reshape(-1, coords.shape[-1])[chosen] = q[accept]
+            flat_log_prob[chosen] = new_log_prob[accept]
 
 
 @dataclasses.dataclass(frozen=True)
