@@ -11,6 +11,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import subprocess
+import sys
 import tomllib
 
 import numpy as np
@@ -220,6 +222,73 @@ def test_to_scipy_is_the_same_distribution(case):
     if math.isfinite(dist.var):
         np.testing.assert_allclose(frozen.mean(), dist.mean, rtol=1e-7, atol=1e-12)
         np.testing.assert_allclose(frozen.var(), dist.var, rtol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "dist",
+    [
+        Uniform(-1.5, 2.5),
+        Uniform(0.1, 0.3),
+        Normal(3.0, 0.7),
+        Normal(0.0, 1e6),  # the weakly-informative C1 and C2 (1000 kPa)
+        LogNormal(2.0, 0.4),
+        LogNormal(10.0, 0.8),
+        HalfNormal(1.3),
+        HalfNormal(5e-16),
+        StudentT(10.0, -1.0, 0.5),
+        StudentT(1.5, 0.0, 2.0),
+    ],
+    ids=str,
+)
+def test_closed_form_cdf_and_ppf_are_scipys_bit_for_bit(dist):
+    # cdf and ppf are written with scipy.special so that a run need not import
+    # scipy.stats; the probability of mu0 > 0 (quadrature over them) and hence the
+    # prior draws of posterior.nc depend on them, so they must be scipy's numbers
+    # exactly, not merely close (HalfNormal's ppf is its own erfinv form on purpose:
+    # test_halfnormal_small_quantiles_keep_their_precision). Affine's cdf and ppf are
+    # its base's, never a scipy distribution's; TruncNormal's are scipy's own.
+    frozen = dist.to_scipy()
+    rng = np.random.default_rng(16)
+    u = np.concatenate(
+        [
+            rng.uniform(size=2000),
+            np.geomspace(1e-300, 0.5, 200),
+            1.0 - np.geomspace(1e-16, 0.5, 200),
+            [0.0, 1.0, np.nextafter(0.0, 1.0), np.nextafter(1.0, 0.0), -0.1, 1.1, np.nan],
+        ]
+    )
+    lo, hi = dist.support
+    x = frozen.ppf(u[(u > 0) & (u < 1)])
+    x = np.concatenate(
+        [
+            x,
+            x * (1 + 1e-12),
+            rng.normal(size=500) * 10.0 ** rng.uniform(-20, 20, size=500),
+            [lo, hi, np.nextafter(lo, -np.inf), np.nextafter(lo, np.inf), 0.0, -0.0, np.nan],
+            [-np.inf, np.inf, 1e308, -1e308, 5e-324],
+        ]
+    )
+    with np.errstate(all="ignore"):
+        theirs_cdf = np.clip(frozen.cdf(x), 0.0, 1.0)
+        theirs_ppf = frozen.ppf(u)
+    np.testing.assert_array_equal(dist.cdf(x), theirs_cdf)
+    if not isinstance(dist, HalfNormal):
+        np.testing.assert_array_equal(dist.ppf(u), np.clip(theirs_ppf, lo, hi))
+
+
+def test_the_registry_imports_no_scipy_stats():
+    # scipy.stats costs about half a second of a run's start-up; it is imported only
+    # for to_scipy and the truncated normal.
+    code = (
+        "import sys\n"
+        "from bayes_tactile.inference.priors import load_prior\n"
+        "p = load_prior('weakly-informative')\n"
+        "p.sample(__import__('numpy').random.default_rng(1), 100)\n"
+        "p.to_dict()\n"
+        "print('scipy.stats' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
 
 
 @pytest.mark.parametrize("case", [c for c in CONTINUOUS if CASES[c][2] is not None])

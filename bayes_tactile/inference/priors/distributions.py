@@ -10,6 +10,15 @@ file can name only the families of :data:`DISTRIBUTIONS`.
 Size: longer than the project's ~600 lines on purpose: the base class and the eight
 families (with :class:`Affine`, the eq. 15 change of variables) are one registry,
 and each family keeps its density, moments and scipy form side by side.
+
+Import cost: ``scipy.stats`` (about half a second) is imported only by
+:meth:`Distribution.to_scipy` and what needs it (the truncated normal's ``cdf``,
+``ppf``, moments and draws). The ``cdf`` and ``ppf`` of the other families are the
+``scipy.special`` expressions that scipy 1.17's ``rv_continuous.cdf``/``ppf``
+evaluate (standardise with ``loc``/``scale``, the family's ``_cdf``/``_ppf``,
+``* scale + loc``), so they give scipy's numbers bit for bit
+(tests/test_priors.py); a run, which needs a prior's ``cdf``/``ppf`` for the
+probability of ``mu0 > 0``, does not import ``scipy.stats``.
 """
 
 from __future__ import annotations
@@ -24,7 +33,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special, stats
+from scipy import special
 
 from bayes_tactile.io.errors import UserError
 
@@ -107,7 +116,9 @@ class Distribution:
     columns with the constants of several marginals stacked as ``(k, 1)`` columns.
     Both therefore give the same numbers bit for bit.
 
-    :meth:`cdf` and :meth:`ppf` use :meth:`to_scipy` unless a family needs more.
+    :meth:`cdf` and :meth:`ppf` use :meth:`to_scipy` unless a family gives its
+    closed form (``_cdf``/``_ppf``: scipy's own expressions, without importing
+    ``scipy.stats``).
     All methods are vectorised over float arrays of any shape.
     """
 
@@ -349,7 +360,17 @@ class Uniform(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.uniform(loc=lower, scale=upper - lower)``."""
+        from scipy import stats
+
         return stats.uniform(loc=self.lower, scale=self.width)
+
+    def _cdf(self, x):
+        # scipy.stats.uniform's cdf: (x - loc) / scale (its _cdf is the identity).
+        return (x - self.lower) / self.width
+
+    def _ppf(self, u):
+        # scipy.stats.uniform's ppf: _ppf(q) * scale + loc, _ppf the identity.
+        return u * self.width + self.lower
 
     @functools.cached_property
     def constants(self) -> dict[str, float]:
@@ -402,7 +423,17 @@ class Normal(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.norm(loc=mu, scale=sigma)``."""
+        from scipy import stats
+
         return stats.norm(loc=self.mu, scale=self.sigma)
+
+    def _cdf(self, x):
+        # scipy.stats.norm's cdf: ndtr((x - loc) / scale).
+        return special.ndtr((x - self.mu) / self.sigma)
+
+    def _ppf(self, u):
+        # scipy.stats.norm's ppf: ndtri(q) * scale + loc.
+        return special.ndtri(u) * self.sigma + self.mu
 
     @functools.cached_property
     def constants(self) -> dict[str, float]:
@@ -463,7 +494,17 @@ class LogNormal(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.lognorm(sigma, scale=median)``."""
+        from scipy import stats
+
         return stats.lognorm(self.sigma, scale=self.median)
+
+    def _cdf(self, x):
+        # scipy.stats.lognorm's cdf: ndtr(log((x - 0) / scale) / s); x - 0 is x.
+        return special.ndtr(np.log(x / self.median) / self.sigma)
+
+    def _ppf(self, u):
+        # scipy.stats.lognorm's ppf: exp(s ndtri(q)) * scale + 0; + 0 changes nothing.
+        return np.exp(self.sigma * special.ndtri(u)) * self.median
 
     @functools.cached_property
     def constants(self) -> dict[str, float]:
@@ -556,6 +597,8 @@ class TruncNormal(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.truncnorm(a, b, loc=mu, scale=sigma)`` with standardised bounds."""
+        from scipy import stats
+
         a, b = self._standard_bounds
         return stats.truncnorm(a, b, loc=self.mu, scale=self.sigma)
 
@@ -614,7 +657,13 @@ class HalfNormal(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.halfnorm(scale=sigma)``."""
+        from scipy import stats
+
         return stats.halfnorm(scale=self.sigma)
+
+    def _cdf(self, x):
+        # scipy.stats.halfnorm's cdf: erf(((x - 0) / scale) / sqrt(2)); x - 0 is x.
+        return special.erf((x / self.sigma) / np.sqrt(2))
 
     @functools.cached_property
     def constants(self) -> dict[str, float]:
@@ -693,7 +742,17 @@ class StudentT(Distribution):
 
     def to_scipy(self) -> Any:
         """``scipy.stats.t(nu, loc=mu, scale=sigma)``."""
+        from scipy import stats
+
         return stats.t(self.nu, loc=self.mu, scale=self.sigma)
+
+    def _cdf(self, x):
+        # scipy.stats.t's cdf: stdtr(df, (x - loc) / scale).
+        return special.stdtr(self.nu, (x - self.mu) / self.sigma)
+
+    def _ppf(self, u):
+        # scipy.stats.t's ppf: stdtrit(df, q) * scale + loc.
+        return special.stdtrit(self.nu, u) * self.sigma + self.mu
 
     @functools.cached_property
     def constants(self) -> dict[str, float]:
@@ -781,50 +840,71 @@ class Fixed(Distribution):
         return np.full(() if size is None else size, self.value)
 
 
-class _AffineGen(stats.rv_continuous):
-    """scipy.stats form of ``X = scale * Y`` for any non-zero scale (loc/scale cannot negate)."""
+@functools.cache
+def _affine_gen() -> type:
+    """The ``rv_continuous`` subclass behind :meth:`Affine.to_scipy`, built on first use.
 
-    def __init__(self, base: Any = None, factor: float = 1.0, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self._base = base
-        self._factor = factor
+    Defined here rather than at module level so that importing the registry does not
+    import ``scipy.stats`` (a run never builds a scipy distribution). It is still
+    reachable, and so picklable, as ``distributions._AffineGen`` (module
+    ``__getattr__``).
+    """
+    from scipy import stats
 
-    def _updated_ctor_param(self) -> dict[str, Any]:
-        # rv_frozen rebuilds the generator from its constructor parameters.
-        params = super()._updated_ctor_param()
-        params.update(base=self._base, factor=self._factor)
-        return params
+    class _AffineGen(stats.rv_continuous):
+        """scipy.stats form of ``X = scale * Y``, any non-zero scale (loc/scale cannot negate)."""
 
-    def _y(self, x):
-        return np.asarray(x, dtype=float) / self._factor
+        def __init__(self, base: Any = None, factor: float = 1.0, **kwargs: Any) -> None:
+            super().__init__(**kwargs)
+            self._base = base
+            self._factor = factor
 
-    def _pdf(self, x):
-        return self._base.pdf(self._y(x)) / abs(self._factor)
+        def _updated_ctor_param(self) -> dict[str, Any]:
+            # rv_frozen rebuilds the generator from its constructor parameters.
+            params = super()._updated_ctor_param()
+            params.update(base=self._base, factor=self._factor)
+            return params
 
-    def _logpdf(self, x):
-        return self._base.logpdf(self._y(x)) - math.log(abs(self._factor))
+        def _y(self, x):
+            return np.asarray(x, dtype=float) / self._factor
 
-    def _cdf(self, x):
-        base = self._base
-        return base.cdf(self._y(x)) if self._factor > 0 else base.sf(self._y(x))
+        def _pdf(self, x):
+            return self._base.pdf(self._y(x)) / abs(self._factor)
 
-    def _sf(self, x):
-        base = self._base
-        return base.sf(self._y(x)) if self._factor > 0 else base.cdf(self._y(x))
+        def _logpdf(self, x):
+            return self._base.logpdf(self._y(x)) - math.log(abs(self._factor))
 
-    def _ppf(self, u):
-        base = self._base
-        return self._factor * (base.ppf(u) if self._factor > 0 else base.isf(u))
+        def _cdf(self, x):
+            base = self._base
+            return base.cdf(self._y(x)) if self._factor > 0 else base.sf(self._y(x))
 
-    def _isf(self, u):
-        base = self._base
-        return self._factor * (base.isf(u) if self._factor > 0 else base.ppf(u))
+        def _sf(self, x):
+            base = self._base
+            return base.sf(self._y(x)) if self._factor > 0 else base.cdf(self._y(x))
 
-    def _rvs(self, size=None, random_state=None):
-        return self._factor * self._base.rvs(size=size, random_state=random_state)
+        def _ppf(self, u):
+            base = self._base
+            return self._factor * (base.ppf(u) if self._factor > 0 else base.isf(u))
 
-    def _stats(self):
-        return self._factor * self._base.mean(), self._factor**2 * self._base.var(), None, None
+        def _isf(self, u):
+            base = self._base
+            return self._factor * (base.isf(u) if self._factor > 0 else base.ppf(u))
+
+        def _rvs(self, size=None, random_state=None):
+            return self._factor * self._base.rvs(size=size, random_state=random_state)
+
+        def _stats(self):
+            return self._factor * self._base.mean(), self._factor**2 * self._base.var(), None, None
+
+    _AffineGen.__qualname__ = "_AffineGen"
+    return _AffineGen
+
+
+def __getattr__(name: str) -> Any:
+    # PEP 562: the scipy generator class is built on first use (see _affine_gen).
+    if name == "_AffineGen":
+        return _affine_gen()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -890,7 +970,7 @@ class Affine(Distribution):
             kwds["scale"] = self.scale * kwds.get("scale", 1.0)
             return frozen.dist(*frozen.args, **kwds)
         lo, hi = self.support
-        return _AffineGen(base=frozen, factor=self.scale, a=lo, b=hi, name="affine")()
+        return _affine_gen()(base=frozen, factor=self.scale, a=lo, b=hi, name="affine")()
 
     def logpdf(self, x: ArrayLike) -> NDArray[np.float64] | np.float64:
         """Log density ``logpdf_Y(x / scale) - log|scale|``; ``-inf`` never NaN."""

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import integrate
 
 from bayes_tactile.inference.priors.distributions import (
     Affine,
@@ -236,6 +235,10 @@ class Prior:
 
             def integrand(u: float) -> float:
                 return float(1.0 - c1.cdf(c2.ppf(u)))
+
+            # Here, not at the top: only this quadrature needs scipy.integrate (which
+            # imports scipy.optimize), not a reader of a prior file.
+            from scipy import integrate
 
             # full_output also keeps quad's accuracy warnings out of the caller's way.
             value = integrate.quad(
