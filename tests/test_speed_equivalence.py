@@ -21,11 +21,13 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import math
 import zlib
 from pathlib import Path
 
 import emcee
+import h5py
 import numpy as np
 import pytest
 from scipy import special
@@ -585,6 +587,179 @@ def test_fast_moves_equal_emcee_moves(walkers):
             np.testing.assert_array_equal(qa, qb)
             np.testing.assert_array_equal(fa, fb)
         assert a.random_sample() == b.random_sample()
+
+
+def _same_proposals(ours, theirs, coords, nsplits, seed, repeats=20):
+    """Both moves, fed the same sub-ensembles and streams, propose the same bits."""
+    ours.setup(coords)
+    theirs.setup(coords)
+    a = np.random.RandomState(np.random.MT19937(seed))
+    b = np.random.RandomState(np.random.MT19937(seed))
+    for repeat in range(repeats):
+        inds = np.arange(len(coords)) % nsplits
+        a.shuffle(inds)
+        b.shuffle(inds.copy())
+        sets = [coords[inds == j] for j in range(nsplits)]
+        split = repeat % nsplits
+        c = sets[:split] + sets[split + 1 :]
+        qa, fa = ours.get_proposal(sets[split], c, a)
+        qb, fb = theirs.get_proposal(sets[split], c, b)
+        np.testing.assert_array_equal(qa, qb)
+        np.testing.assert_array_equal(fa, fb)
+    assert a.random_sample() == b.random_sample()
+
+
+@pytest.mark.parametrize(
+    "walkers, a, ndim", [(6, None, 3), (16, None, 5), (17, 1.3, 4), (8, 3.0, 1)]
+)
+def test_stretch_move_equals_emcee_stretch_move(walkers, a, ndim):
+    # The moves are written out (moves.py) so that a run need not import emcee.
+    rng = np.random.default_rng(walkers)
+    coords = rng.normal(size=(walkers, ndim)) * np.exp(rng.normal(size=ndim))
+    kwargs = {} if a is None else {"a": a}
+    ours, theirs = fast_moves.StretchMove(**kwargs), emcee.moves.StretchMove(**kwargs)
+    _same_proposals(ours, theirs, coords, 2, walkers)
+
+
+def test_written_out_moves_have_emcee_defaults_and_parameters():
+    coords = np.zeros((10, 5))
+    cases = [
+        ("StretchMove", {}, ("a",)),
+        ("StretchMove", {"a": 1.5, "nsplits": 3, "randomize_split": False}, ("a",)),
+        ("DEMove", {}, ("sigma", "gamma0", "g0")),
+        ("DEMove", {"sigma": 0.1, "gamma0": 0.3, "live_dangerously": True}, ("sigma", "g0")),
+        ("DESnookerMove", {}, ("gammas",)),
+        ("DESnookerMove", {"gammas": 2.0, "nsplits": 2}, ("gammas",)),  # always 4 splits
+    ]
+    for name, kwargs, extra in cases:
+        ours, theirs = getattr(fast_moves, name)(**kwargs), getattr(emcee.moves, name)(**kwargs)
+        ours.setup(coords)
+        theirs.setup(coords)
+        for attr in ("nsplits", "randomize_split", "live_dangerously", *extra):
+            mine, emcees = getattr(ours, attr), getattr(theirs, attr)
+            assert mine == emcees and type(mine) is type(emcees), (name, kwargs, attr)
+
+
+@pytest.mark.parametrize("walkers", [2, 3, 5])
+def test_snooker_move_with_small_sub_ensembles_is_emcees(walkers):
+    # Fewer than four walkers leave a sub-ensemble empty: emcee's loop refuses
+    # (randint of an empty set) unless there is no walker to move; ours must too,
+    # having drawn the same words.
+    rng = np.random.default_rng(walkers)
+    coords = rng.normal(size=(walkers, 2))
+    ours, theirs = fast_moves.DESnookerMove(), emcee.moves.DESnookerMove()
+    a = np.random.RandomState(np.random.MT19937(walkers))
+    b = np.random.RandomState(np.random.MT19937(walkers))
+    for split in range(4):
+        inds = np.arange(walkers) % 4
+        sets = [coords[inds == j] for j in range(4)]
+        c = sets[:split] + sets[split + 1 :]
+        outcomes = []
+        for move, random in ((ours, a), (theirs, b)):
+            try:
+                outcomes.append(move.get_proposal(sets[split], c, random))
+            except ValueError as err:
+                outcomes.append(str(err))
+        if isinstance(outcomes[1], str):
+            assert outcomes[0] == outcomes[1]
+        else:
+            for x, y in zip(outcomes[0], outcomes[1], strict=True):
+                np.testing.assert_array_equal(x, y)
+        assert a.random_sample() == b.random_sample()
+
+
+def test_walkers_independent_is_emcees_on_degenerate_starts():
+    rng = np.random.default_rng(7)
+    good = rng.normal(size=(16, 4)) * [1e3, 1.0, 1e-6, 10.0]
+    noise = rng.normal(size=16)
+
+    def edited(fn):
+        c = good.copy()
+        fn(c)
+        return c
+
+    cases = {
+        "independent": good,
+        "nan": edited(lambda c: c.__setitem__((3, 1), np.nan)),
+        "inf": edited(lambda c: c.__setitem__((0, 0), -np.inf)),
+        "constant column": edited(lambda c: c.__setitem__((slice(None), 2), 3.0)),
+        "duplicated column": edited(lambda c: c.__setitem__((slice(None), 3), c[:, 1])),
+        "collinear columns": edited(
+            lambda c: c.__setitem__((slice(None), 3), 2 * c[:, 1] - c[:, 0])
+        ),
+        "one walker": good[:1],
+        "fewer walkers than parameters": good[:3],
+        "one parameter": good[:, :1],
+        "huge": good * 1e300,
+        "tiny": good * 1e-300,
+    }
+    # Around the threshold cond <= 1e8: a column that nearly repeats another.
+    for eps in (1e-6, 1e-7, 3e-8, 1e-8, 3e-9, 1e-10):
+        cases[f"nearly collinear {eps:g}"] = edited(
+            lambda c, eps=eps: c.__setitem__((slice(None), 3), c[:, 1] + eps * noise)
+        )
+    verdicts = {}
+    for name, coords in cases.items():
+        theirs = emcee.ensemble.walkers_independent(coords.copy())
+        assert fast_moves.walkers_independent(coords.copy()) == theirs, name
+        verdicts[name] = bool(theirs)
+    assert verdicts["independent"] and verdicts["nearly collinear 1e-06"]
+    assert not verdicts["nearly collinear 1e-10"] and not verdicts["constant column"]
+
+
+def test_checkpoint_groups_are_laid_out_as_emcees_hdf_backend_reset_makes_them(tmp_path):
+    # chain.h5 is written with h5py alone (no emcee import in a run); its groups must
+    # be what emcee.backends.HDFBackend.reset creates, so emcee's reader reads them.
+    walkers, ndim, steps = 6, 3, 4
+    rng = np.random.default_rng(3)
+    chains = [
+        sampler.EnsembleChain(
+            rng.normal(size=(steps, walkers, ndim)),
+            rng.normal(size=(steps, walkers)),
+            rng.integers(0, steps, size=walkers).astype(float),
+            np.random.RandomState(np.random.MT19937(k)).get_state(),
+        )
+        for k in range(2)
+    ]
+    ours = tmp_path / "chain.h5"
+    sampler.write_checkpoint(ours, chains, "fingerprint", walkers, ndim, ("a", "b", "c"))
+    theirs = tmp_path / "emcee.h5"
+    emcee.backends.HDFBackend(str(theirs), name="ensemble_0").reset(walkers, ndim)
+    with h5py.File(ours, "r") as f, h5py.File(theirs, "r") as g:
+        reference = g["ensemble_0"]
+        for k in range(2):
+            group = f[f"ensemble_{k}"]
+            for name, value in reference.attrs.items():
+                if name != "iteration":
+                    assert group.attrs[name] == value and type(group.attrs[name]) is type(value)
+            assert type(group.attrs["iteration"]) is type(reference.attrs["iteration"])
+            for name, dataset in reference.items():
+                mine = group[name]
+                assert (mine.dtype, mine.maxshape, mine.chunks, mine.compression) == (
+                    dataset.dtype,
+                    dataset.maxshape,
+                    dataset.chunks,
+                    dataset.compression,
+                )
+    for k, c in enumerate(chains):
+        backend = emcee.backends.HDFBackend(str(ours), name=f"ensemble_{k}", read_only=True)
+        np.testing.assert_array_equal(backend.get_chain(), c.chain)
+        np.testing.assert_array_equal(backend.get_log_prob(), c.log_prob)
+        np.testing.assert_array_equal(backend.accepted, c.accepted)
+        state = backend.random_state
+        assert state[0] == c.random_state[0] and np.array_equal(state[1], c.random_state[1])
+    back = sampler.read_checkpoint(
+        ours, ensembles=2, walkers=walkers, ndim=ndim, fingerprint="fingerprint"
+    )
+    for mine, c in zip(back, chains, strict=True):
+        np.testing.assert_array_equal(mine.chain, c.chain)
+        assert tuple(mine.random_state[2:]) == tuple(c.random_state[2:])
+
+
+def test_the_emcee_version_is_read_from_the_installed_metadata():
+    # Without importing emcee (a run does not): the same version emcee reports.
+    assert importlib.metadata.version("emcee") == emcee.__version__ == fast_moves.EMCEE_VERSION
+    fast_moves.check_emcee_version()
 
 
 @pytest.mark.parametrize("ndim", [1, 2, 6, 7, 17])

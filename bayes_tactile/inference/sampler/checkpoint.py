@@ -1,8 +1,9 @@
 """The HDF5 checkpoint ``chain.h5``: write, read, verify and recover.
 
-Layout: emcee's HDF5 backend (one group per ensemble, created by emcee's own
-``HDFBackend.reset``, readable with ``emcee.backends.HDFBackend(path,
-name="ensemble_0")``), plus the run's fingerprint on the file and a SHA-256 over
+Layout: emcee's HDF5 backend (one group per ensemble, created as emcee 3.1.6's
+``HDFBackend.reset`` creates it, readable with ``emcee.backends.HDFBackend(path,
+name="ensemble_0")``; written and read here with h5py alone, so a run does not import
+emcee), plus the run's fingerprint on the file and a SHA-256 over
 everything a resume reads on every group.
 
 * Write (:func:`write_checkpoint`): once per chunk, the whole file is built in
@@ -35,11 +36,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import emcee
 import h5py
 import numpy as np
 
 from bayes_tactile.inference.chain_metadata import describe_ensemble
+from bayes_tactile.inference.sampler.moves import EMCEE_VERSION
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
@@ -91,6 +92,47 @@ def _group(k: int) -> str:
     return f"ensemble_{k}"
 
 
+# emcee's HDFBackend (3.1.6, emcee/backends/hdf.py) reproduced: what the checkpoint
+# writes and reads of a group, with h5py directly, so that a run does not import
+# emcee (its __init__ imports scipy.stats). tests/test_posterior_file.py reads the
+# checkpoint with emcee's own HDFBackend; tests/test_speed_equivalence.py compares
+# the groups written with emcee's reset.
+
+
+def _reset_group(file: Any, name: str, walkers: int, ndim: int) -> None:
+    """``emcee.backends.HDFBackend(file, name=name).reset(walkers, ndim)``, call for call."""
+    with h5py.File(file, "a") as f:
+        if name in f:
+            del f[name]
+        g = f.create_group(name)
+        # HDFBackend writes emcee.__version__: the one check_emcee_version requires.
+        g.attrs["version"] = EMCEE_VERSION
+        g.attrs["nwalkers"] = walkers
+        g.attrs["ndim"] = ndim
+        g.attrs["has_blobs"] = False
+        g.attrs["iteration"] = 0
+        g.create_dataset("accepted", data=np.zeros(walkers))
+        g.create_dataset(
+            "chain", (0, walkers, ndim), maxshape=(None, walkers, ndim), dtype=np.float64
+        )
+        g.create_dataset("log_prob", (0, walkers), maxshape=(None, walkers), dtype=np.float64)
+
+
+def _stored(group: Any, name: str) -> np.ndarray:
+    """``HDFBackend.get_value(name)``: the first ``iteration`` rows of a dataset."""
+    iteration = group.attrs["iteration"]
+    if iteration <= 0:
+        # HDFBackend.get_value's refusal (read_checkpoint reports it as corrupt).
+        raise AttributeError("You must run the sampler with 'store == True' first")
+    return group[name][0:iteration:1]
+
+
+def _random_state(group: Any) -> list[Any] | None:
+    """``HDFBackend.random_state``: the ``random_state_*`` attributes in sorted order."""
+    elements = [v for k, v in sorted(group.attrs.items()) if k.startswith("random_state_")]
+    return elements if len(elements) else None
+
+
 def read_checkpoint(
     path: Path,
     *,
@@ -123,41 +165,38 @@ def read_checkpoint(
                     f"{path}: checkpoint belongs to another configuration "
                     f"(fingerprint {found!r}, expected {fingerprint!r})"
                 )
-            stored_checksums = [
-                f[_group(k)].attrs.get(CHECKSUM_ATTR) if _group(k) in f else None
-                for k in range(ensembles)
-            ]
-        chains = []
-        for k in range(ensembles):
-            backend = emcee.backends.HDFBackend(str(path), name=_group(k), read_only=True)
-            if backend.shape != (walkers, ndim):
-                raise CheckpointError(
-                    f"{path}: ensemble {k} has shape {backend.shape}, expected {(walkers, ndim)}"
-                )
-            n = backend.iteration
-            if n == 0:
-                return None
-            chain = backend.get_chain()
-            log_prob = backend.get_log_prob()
-            if chain.shape[0] != n or not np.all(np.isfinite(chain)):
-                raise CheckpointError(
-                    f"{path}: ensemble {k} chain is truncated or holds non-finite values"
-                )
-            state = backend.random_state
-            if state is None:
-                raise CheckpointError(f"{path}: ensemble {k} has no random state")
-            stored = stored_checksums[k]
-            if isinstance(stored, bytes):
-                stored = stored.decode("ascii", "replace")
-            if stored is None:
-                raise CheckpointError(
-                    f"{path}: ensemble {k} has no checksum (attribute {CHECKSUM_ATTR}): "
-                    "not written by this version of bayes_tactile, or edited"
-                )
-            c = EnsembleChain(chain, log_prob, np.array(backend.accepted), state, str(stored))
-            if verify_checksum:
-                check_checksum(path, k, c)
-            chains.append(c)
+            chains = []
+            for k in range(ensembles):
+                group = f[_group(k)]
+                stored = group.attrs.get(CHECKSUM_ATTR)
+                shape = (group.attrs["nwalkers"], group.attrs["ndim"])
+                if shape != (walkers, ndim):
+                    raise CheckpointError(
+                        f"{path}: ensemble {k} has shape {shape}, expected {(walkers, ndim)}"
+                    )
+                n = group.attrs["iteration"]
+                if n == 0:
+                    return None
+                chain, log_prob = _stored(group, "chain"), _stored(group, "log_prob")
+                if chain.shape[0] != n or not np.all(np.isfinite(chain)):
+                    raise CheckpointError(
+                        f"{path}: ensemble {k} chain is truncated or holds non-finite values"
+                    )
+                state = _random_state(group)
+                if state is None:
+                    raise CheckpointError(f"{path}: ensemble {k} has no random state")
+                if isinstance(stored, bytes):
+                    stored = stored.decode("ascii", "replace")
+                if stored is None:
+                    raise CheckpointError(
+                        f"{path}: ensemble {k} has no checksum (attribute {CHECKSUM_ATTR}): "
+                        "not written by this version of bayes_tactile, or edited"
+                    )
+                accepted = np.array(group["accepted"][...])
+                c = EnsembleChain(chain, log_prob, accepted, state, str(stored))
+                if verify_checksum:
+                    check_checksum(path, k, c)
+                chains.append(c)
     except CheckpointError:
         raise
     except (
@@ -239,8 +278,9 @@ def _image(
 ) -> io.BytesIO:
     """The checkpoint file extended by the new steps of ``chains``, built in memory.
 
-    The groups are created with emcee's own ``HDFBackend.reset`` (its layout and
-    attributes); every ensemble's steps beyond those stored are appended.
+    The groups are created as emcee's ``HDFBackend.reset`` creates them (its layout
+    and attributes, :func:`_reset_group`); every ensemble's steps beyond those
+    stored are appended.
     """
     buf = io.BytesIO(path.read_bytes() if path.exists() else b"")
     with h5py.File(buf, "a") as f:
@@ -248,7 +288,7 @@ def _image(
         f.attrs["format"] = "emcee HDFBackend groups, one per ensemble"
         missing = [k for k in range(len(chains)) if _group(k) not in f]
     for k in missing:
-        emcee.backends.HDFBackend(buf, name=_group(k)).reset(walkers, ndim)
+        _reset_group(buf, _group(k), walkers, ndim)
     with h5py.File(buf, "a") as f:
         for k, c in enumerate(chains):
             g = f[_group(k)]

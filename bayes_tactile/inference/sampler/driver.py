@@ -40,9 +40,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import emcee
 import numpy as np
-from scipy import optimize
 
 from bayes_tactile.inference.autocorr import integrated_time
 from bayes_tactile.inference.sampler.checkpoint import (
@@ -56,6 +54,7 @@ from bayes_tactile.inference.sampler.moves import (
     check_emcee_version,
     evaluate,
     make_moves,
+    walkers_independent,
 )
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
@@ -150,6 +149,10 @@ def find_map(
     def objective(z: np.ndarray) -> float:
         value = log_posterior((centre + scale * z)[None, :])[0]
         return -value if np.isfinite(value) else 1e300
+
+    # Here, not at the top: of the driver's users only the MAP needs it (rundir's
+    # readers import the driver for SamplingResult and autocorr_times).
+    from scipy import optimize
 
     best_z, best = None, np.inf
     for i in order:
@@ -280,7 +283,7 @@ def _start(
         else:
             ball_rng = np.random.default_rng(ensemble_seqs[k].spawn(1)[0])
             p0 = initial_ball(log_posterior, theta_map, settings.init_scale * scale, W, ball_rng)
-            if not emcee.ensemble.walkers_independent(p0):
+            if not walkers_independent(p0):
                 raise ValueError(
                     "Initial state has a large condition number. Make sure that your walkers are "
                     "linearly independent for the best performance"

@@ -10,6 +10,15 @@ numpy's masked-rejection ``randint``. Those are not emcee's public API, so they 
 tied to the one version they were checked against (tests/test_speed_equivalence.py):
 :func:`check_emcee_version` refuses any other before a run starts.
 
+Self-contained: the moves (:class:`RedBlueMove`, :class:`StretchMove`,
+:class:`DEMove`, :class:`DESnookerMove`) and :func:`walkers_independent` are emcee
+3.1.6's (``emcee/moves/red_blue.py``, ``stretch.py``, ``de.py``, ``de_snooker.py``,
+``emcee/ensemble.py``; MIT licence, D. Foreman-Mackey and contributors) with the same
+defaults and arithmetic, written here so that a run does not import emcee: its
+``__init__`` imports ``emcee.moves.kde`` and with it ``scipy.stats`` (half a
+second of a run's start-up). tests/test_speed_equivalence.py compares each with
+emcee's own.
+
 Speed: the random draws are made ensemble by ensemble (each its own stream, in
 emcee's order), the arithmetic of the ensembles that chose the same move in one
 call per sub-step (``propose_batch``; the step is
@@ -22,15 +31,17 @@ section a2.
 from __future__ import annotations
 
 import functools
+import importlib.metadata
 from collections.abc import Callable
 from typing import Any
 
-import emcee
 import numpy as np
 
 __all__ = [
     "EMCEE_VERSION",
     "check_emcee_version",
+    "RedBlueMove",
+    "StretchMove",
     "DEMove",
     "DESnookerMove",
     "SHUFFLED_3",
@@ -41,6 +52,7 @@ __all__ = [
     "draw_planned",
     "snooker_plan",
     "nondiagonal_pairs",
+    "walkers_independent",
     "rowwise_dot",
     "make_moves",
     "Ensemble",
@@ -57,7 +69,8 @@ def check_emcee_version(version: str | None = None) -> None:
     Parameters
     ----------
     version : str, optional
-        The version to check (default: the installed ``emcee.__version__``).
+        The version to check (default: the installed distribution's, from its
+        metadata: importing emcee would import ``scipy.stats``).
 
     Raises
     ------
@@ -65,7 +78,11 @@ def check_emcee_version(version: str | None = None) -> None:
         Another version: its sample loop or moves may consume the random stream
         differently, so the chains would silently stop being emcee's.
     """
-    version = emcee.__version__ if version is None else version
+    if version is None:
+        try:
+            version = importlib.metadata.version("emcee")
+        except importlib.metadata.PackageNotFoundError:
+            version = "(none)"
     if version != EMCEE_VERSION:
         raise RuntimeError(
             f"emcee {version} is installed; bayes_tactile's lockstep sampler reproduces the "
@@ -74,14 +91,88 @@ def check_emcee_version(version: str | None = None) -> None:
         )
 
 
-class DEMove(emcee.moves.DEMove):
+class RedBlueMove:
+    """emcee 3.1.6's ``RedBlueMove``: the parameters the lockstep step reads.
+
+    emcee's ``propose`` (split, shuffle, proposals, Metropolis test) is
+    :func:`bayes_tactile.inference.sampler.lockstep.lockstep_step`; a subclass gives
+    :meth:`get_proposal` and, where it needs one, :meth:`setup`.
+
+    Parameters
+    ----------
+    nsplits : int
+        Number of sub-ensembles (emcee's default 2).
+    randomize_split : bool
+        Shuffle the walkers between sub-ensembles every step (emcee's default True).
+    live_dangerously : bool
+        Kept for emcee's signature; the driver refuses fewer than ``2 ndim`` walkers.
+    """
+
+    def __init__(
+        self, nsplits: int = 2, randomize_split: bool = True, live_dangerously: bool = False
+    ) -> None:
+        self.nsplits = int(nsplits)
+        self.live_dangerously = live_dangerously
+        self.randomize_split = randomize_split
+
+    def setup(self, coords: np.ndarray) -> None:
+        """Per-step setup from the current coordinates (walkers, ndim); none here."""
+
+    def get_proposal(
+        self, s: np.ndarray, c: list[np.ndarray], random: np.random.RandomState
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Proposals (ns, ndim) and log proposal factors (ns,) for the walkers ``s``."""
+        raise NotImplementedError("The proposal must be implemented by subclasses")
+
+
+class StretchMove(RedBlueMove):
+    """emcee 3.1.6's ``StretchMove`` (Goodman & Weare 2010), its draws and arithmetic.
+
+    Parameters
+    ----------
+    a : float
+        The stretch scale (emcee's default 2.0).
+    **kwargs
+        :class:`RedBlueMove`'s.
+    """
+
+    def __init__(self, a: float = 2.0, **kwargs: Any) -> None:
+        self.a = a
+        super().__init__(**kwargs)
+
+    def get_proposal(self, s, c, random):
+        """Stretch by ``z``, ``g(z) ~ 1/sqrt(z)`` on ``[1/a, a]``, towards one other walker."""
+        c = np.concatenate(c, axis=0)
+        Ns, Nc = len(s), len(c)
+        ndim = s.shape[1]
+        zz = ((self.a - 1.0) * random.rand(Ns) + 1) ** 2.0 / self.a
+        factors = (ndim - 1.0) * np.log(zz)
+        rint = random.randint(Nc, size=(Ns,))
+        return c[rint] - (c[rint] - s) * zz[:, None], factors
+
+
+class DEMove(RedBlueMove):
     """emcee's ``DEMove`` with the same draws and arithmetic, less overhead per call.
+
+    emcee 3.1.6's defaults: ``sigma = 1e-5``, ``gamma0 = 2.38 / sqrt(2 ndim)`` (set by
+    :meth:`setup` when not given).
 
     ``random.choice(n, size, replace=True)`` is ``random.randint(0, n, size)`` in
     ``RandomState`` (the same stream), and ``np.diff(c[pairs], axis=1)`` is
     ``c[pairs[:, 1]] - c[pairs[:, 0]]``; the proposal is emcee's bit for bit
     (tests/test_speed_equivalence.py).
     """
+
+    def __init__(self, sigma: float = 1.0e-5, gamma0: float | None = None, **kwargs: Any) -> None:
+        self.sigma = sigma
+        self.gamma0 = gamma0
+        super().__init__(**kwargs)
+
+    def setup(self, coords):
+        """``g0 = gamma0``, or emcee's ``2.38 / sqrt(2 ndim)`` (Nelson et al. 2013)."""
+        self.g0 = self.gamma0
+        if self.g0 is None:
+            self.g0 = 2.38 / np.sqrt(2 * coords.shape[1])
 
     def get_proposal(self, s, c, random):
         """Proposal for the walkers ``s`` from the complementary sets ``c`` (emcee's)."""
@@ -121,8 +212,11 @@ class DEMove(emcee.moves.DEMove):
         return s + gamma * diffs, np.zeros((G, ns), dtype=np.float64)
 
 
-class DESnookerMove(emcee.moves.DESnookerMove):
+class DESnookerMove(RedBlueMove):
     """emcee's ``DESnookerMove`` with the same draws and arithmetic, vectorised where exact.
+
+    emcee 3.1.6's defaults: ``gammas = 1.7`` (Ter Braak & Vrugt 2008), four
+    sub-ensembles whatever ``nsplits`` is passed.
 
     Per walker emcee draws one ``randint`` per complementary set and shuffles the
     three picks; both are masked-rejection draws of 32-bit words from the
@@ -136,14 +230,38 @@ class DESnookerMove(emcee.moves.DESnookerMove):
     (tests/test_speed_equivalence.py).
     """
 
+    def __init__(self, gammas: float = 1.7, **kwargs: Any) -> None:
+        self.gammas = gammas
+        kwargs["nsplits"] = 4
+        super().__init__(**kwargs)
+
     def get_proposal(self, s, c, random):
         """Proposal for the walkers ``s`` from the complementary sets ``c`` (emcee's)."""
         sizes = np.array([len(cj) for cj in c])
         if min(sizes) == 0:
-            # Fewer than four walkers: emcee's own move refuses (randint of an empty set).
-            return super().get_proposal(s, c, random)
+            # Fewer than four walkers: emcee's own loop, which refuses (randint of an
+            # empty set) unless there is no walker to move.
+            return self._per_walker(s, c, random)
         q, factors = self.propose_batch(s[None], np.concatenate(c, axis=0)[None], sizes, [random])
         return q[0], factors[0]
+
+    def _per_walker(self, s, c, random):
+        # emcee 3.1.6's DESnookerMove.get_proposal, verbatim.
+        Ns = len(s)
+        Nc = list(map(len, c))
+        ndim = s.shape[1]
+        q = np.empty_like(s)
+        metropolis = np.empty(Ns, dtype=np.float64)
+        for i in range(Ns):
+            w = np.array([c[j][random.randint(Nc[j])] for j in range(3)])
+            random.shuffle(w)
+            z, z1, z2 = w
+            delta = s[i] - z
+            norm = np.linalg.norm(delta)
+            u = delta / np.sqrt(norm)
+            q[i] = s[i] + u * self.gammas * (np.dot(u, z1) - np.dot(u, z2))
+            metropolis[i] = np.log(np.linalg.norm(q[i] - z)) - np.log(norm)
+        return q, 0.5 * (ndim - 1.0) * metropolis
 
     def propose_batch(
         self,
@@ -364,8 +482,31 @@ def nondiagonal_pairs(n: int) -> np.ndarray:
     return np.column_stack([np.concatenate([rows, cols]), np.concatenate([cols, rows])])
 
 
+def walkers_independent(coords: np.ndarray) -> bool:
+    """Whether a start is usable: emcee 3.1.6's ``emcee.ensemble.walkers_independent``.
+
+    False for a non-finite coordinate or a parameter with the same value in every
+    walker; otherwise whether the condition number of the centred walkers, each
+    column scaled by its largest magnitude and then to unit norm, is at most 1e8.
+
+    Parameters
+    ----------
+    coords : ndarray, shape (walkers, ndim)
+    """
+    if not np.all(np.isfinite(coords)):
+        return False
+    C = coords - np.mean(coords, axis=0)[None, :]
+    C_colmax = np.amax(np.abs(C), axis=0)
+    if np.any(C_colmax == 0):
+        return False
+    C /= C_colmax
+    C_colsum = np.sqrt(np.sum(C**2, axis=0))
+    C /= C_colsum
+    return bool(np.linalg.cond(C.astype(float)) <= 1e8)
+
+
 def make_moves(name: str):
-    """Return the emcee moves: the stretch move (None), or differential evolution with snooker."""
+    """Return the moves: the stretch move (None), or differential evolution with snooker."""
     if name == "stretch":
         return None
     # emcee documentation's mixture for correlated, non-Gaussian targets.
@@ -385,11 +526,13 @@ class Ensemble:
         self, moves: Any, random: np.random.RandomState, coords: np.ndarray, log_prob: np.ndarray
     ) -> None:
         if moves is None:
-            moves = [(emcee.moves.StretchMove(), 1.0)]
+            moves = [(StretchMove(), 1.0)]
         self.moves, weights = zip(*moves, strict=True)
         for move in self.moves:
-            if not isinstance(move, emcee.moves.RedBlueMove):
-                raise TypeError(f"the lockstep driver runs emcee red-blue moves, not {move!r}")
+            if not isinstance(move, RedBlueMove):
+                raise TypeError(
+                    f"the lockstep driver runs the red-blue moves of {__name__}, not {move!r}"
+                )
         # As EnsembleSampler.__init__: weights as a float array summing to one.
         self.weights = np.atleast_1d(weights).astype(float)
         self.weights /= np.sum(self.weights)
