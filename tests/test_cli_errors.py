@@ -5,7 +5,8 @@
 * SIGINT and SIGTERM are one line and 130 / 143; what the interrupt leaves half-built
   reports nothing; an interrupt Python could only report (raised inside a ``__del__``)
   still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
-* ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask.
+* ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask;
+  a run neither ArviZ, matplotlib, scipy.stats, emcee nor (without a progress bar) tqdm.
 """
 
 from __future__ import annotations
@@ -216,7 +217,8 @@ def test_a_signal_inside_an_import_ends_the_command_once_the_import_is_done(
     monkeypatch.delitem(sys.modules, name)
 
 
-def _modules_after(argv: list[str], tmp_path) -> set[str]:
+def _modules_after(argv: list[str], tmp_path, *, top_level: bool = True) -> set[str]:
+    """The modules a fresh interpreter holds after ``main(argv)`` (top-level packages only)."""
     code = (
         "import json, sys\n"
         "from bayes_tactile.cli import main\n"
@@ -228,7 +230,7 @@ def _modules_after(argv: list[str], tmp_path) -> set[str]:
     )
     status, modules = json.loads(proc.stderr.splitlines()[-1])
     assert status == 0, proc.stderr
-    return {name.split(".")[0] for name in modules}
+    return {name.split(".")[0] for name in modules} if top_level else set(modules)
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["fit", "--json"], ["fit"]])
@@ -238,13 +240,21 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_or_matplotlib(tmp_path):
+def test_a_run_writes_its_files_without_arviz_matplotlib_scipy_stats_emcee_or_tqdm(tmp_path):
     # posterior.nc's groups are built with xarray in ArviZ's layout (rundir.groups):
     # ArviZ, and the pyplot it loads, would be most of a short run's start-up.
+    # scipy.stats (0.5-0.7 s) is left to the priors' to_scipy, emcee (whose __init__
+    # imports scipy.stats) to the sampler's moves and checkpoint written out in
+    # bayes_tactile, tqdm to the progress bar.
     run_file = write_fault_run(tmp_path)
-    loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path)
+    loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path, top_level=False)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
-    assert loaded.isdisjoint({"arviz", "matplotlib"}), sorted(loaded & {"arviz", "matplotlib"})
+    assert (tmp_path / "fault-run" / "chain.h5").exists()
+    top = {name.split(".")[0] for name in loaded}
+    unwanted = {"arviz", "matplotlib", "emcee", "tqdm"}
+    assert top.isdisjoint(unwanted), sorted(top & unwanted)
+    assert "scipy.stats" not in loaded, sorted(n for n in loaded if n.startswith("scipy.stats"))
+    assert "scipy.special" in loaded  # the likelihood's: the check above would see scipy.stats
 
 
 @pytest.mark.parametrize(
