@@ -14,6 +14,7 @@ from benchmarks.common import fmt
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
 from benchmarks.runscale import runscale_lines
+from benchmarks.startup import startup_lines
 
 
 def _machine(m: dict[str, Any]) -> list[str]:
@@ -305,6 +306,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("plan", plan_lines),
     ("runscale", runscale_lines),
     ("peers", peers_lines),
+    ("startup", startup_lines),
 )
 
 

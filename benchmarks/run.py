@@ -53,6 +53,10 @@ l. peers (section ``peers``, ``benchmarks/peers.py``): time-to-quality (min bulk
    ``bayes-tactile run`` against NumPyro and PyMC NUTS on the same posterior (log
    densities checked equal), on the paper data and 50 and 500 synthetic points.
    "peer not installed" without the ``bench`` extra. Target: >= 5x each.
+m. fresh processes (section ``startup``, ``benchmarks/startup.py``): ``bayes-tactile
+   --help``, ``bayes-tactile fit`` and ``bayes-tactile run runs/paper-table1.toml``,
+   each in a new interpreter, wall and CPU, and where the run's time goes
+   (``benchmarks/phases.py``). Targets: < 0.5 s, < 0.5 s, < 1.5 s (issue 16).
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -89,6 +93,7 @@ from benchmarks.predict import bench_predict
 from benchmarks.reporting import report
 from benchmarks.runscale import bench_runscale
 from benchmarks.scaling import bench_scaling
+from benchmarks.startup import bench_startup
 from benchmarks.stopping import bench_stopping
 from benchmarks.throughput import bench_throughput
 
@@ -106,6 +111,7 @@ SECTIONS = (
     "plan",
     "runscale",
     "peers",
+    "startup",
 )
 
 
@@ -169,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         "plan": lambda: bench_plan(min(r, 3)),
         "runscale": lambda: bench_runscale(min(r, 3)),
         "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
+        "startup": lambda: bench_startup(r),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),
