@@ -272,7 +272,7 @@ class LogPosterior:
                     ok = positive if ok is None else ok & positive
             else:
                 values = density(mean, sigma, nu)
-            row = values.sum(axis=1)
+            row = np.add.reduce(values, axis=1)  # values.sum(axis=1), without its wrapper
             # 0 + first sum (as log_likelihood starts from zeros): only -0.0 differs.
             total = row + 0.0 if total is None else total + row
         if total is None:
@@ -343,7 +343,7 @@ class LogPosterior:
         u = np.atleast_2d(u)
         self._check_columns(u)
         with np.errstate(all="ignore"):
-            jacobian = np.where(self.log_scale, u, 0.0).sum(axis=1)
+            jacobian = np.add.reduce(np.where(self.log_scale, u, 0.0), axis=1)
             out = self._natural(self._sampler_columns(u), jacobian)
         return out[0] if single else out
 
