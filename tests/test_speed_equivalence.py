@@ -261,11 +261,11 @@ def test_compiled_prior_equals_prior_log_prob_bit_for_bit(name):
     assert not np.isnan(got).any()
     assert np.isfinite(got).mean() > 0.05 and np.isneginf(got).mean() > 0.05
     np.testing.assert_array_equal(got, expected)
-    # Walker counts whose broadcast constants are cached (4000 is not) give the same.
+    # Walker counts whose broadcast constants are cached (up to 512) give the same.
     # One walker with 8 or more rows is left out: numpy sums a contiguous (ndim, 1)
     # column pairwise (8 accumulators) rather than row after row, so the last bit can
     # differ from Prior.log_prob's sequential sum (as it always has; ndim <= 7 is exact).
-    for m in (1, 3, 64, 64, 1024):
+    for m in (1, 3, 64, 64, 512, 1024):
         if m > 1 or len(names) < 8:
             np.testing.assert_array_equal(compiled(cols[:, :m]), expected[:m])
     # Any subset of the free parameters in any order (LogPosterior samples a subset).

@@ -44,7 +44,7 @@ _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 #: Largest (walkers, n) array of observations kept broadcast per shape (128 KiB), and
 #: how many shapes (a lockstep run sends about ten numbers of walkers).
 _CACHED_ELEMENTS = 1 << 14
-_CACHED_SHAPES = 64
+_CACHED_SHAPES = 32
 
 
 class LikelihoodError(UserError, ValueError):

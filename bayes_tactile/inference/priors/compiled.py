@@ -63,8 +63,8 @@ QUADRATIC = (Normal, TruncNormal, HalfNormal, LogNormal)
 #: Per-row constants are kept broadcast to (ndim, walkers) for up to this many walkers
 #: and this many distinct walker counts (a lockstep run sends about ten: every
 #: combination of the ensembles' moves per sub-step).
-_CACHED_WALKERS = 1024
-_CACHED_SIZES = 64
+_CACHED_WALKERS = 512
+_CACHED_SIZES = 32
 
 
 def _runs(rows: list[int]) -> list[tuple[int, int]]:
