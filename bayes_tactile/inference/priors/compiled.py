@@ -20,7 +20,8 @@ walkers, and evaluated family by family they take some thirty operations, so
 operations in the same order with per-row constants (an operation that is the
 identity on a row, such as ``- 0.0``, stands in where a family has none). That is
 the one place that restates those four densities; tests/test_speed_equivalence.py
-checks it against each family's ``log_density`` bit for bit. The marginals are
+checks it bit for bit against ``Prior.log_prob`` (which calls each family's
+``log_density``) for priors with every family, on hostile values. The marginals are
 added in the canonical order, so on the valid entries the result equals
 ``Prior.log_prob`` bit for bit; the invalid entries are ``-inf`` in both.
 
@@ -230,11 +231,12 @@ class CompiledPrior:
 
     Notes
     -----
-    Marginals of the same family are evaluated as one block; the per-marginal
-    values are then added in the canonical order (a reduction over rows,
-    sequential in numpy), as ``Prior.log_prob`` adds them. Finiteness, positivity
-    of ``q``, ``sigma_*``, ``nu_*`` and the closed support of an affine marginal
-    are one comparison of the whole ``(ndim, walkers)`` array with per-row bounds.
+    Marginals of the same family are evaluated as one block (the quadratic
+    families as one, :class:`_Quadratic`); the per-marginal values are then added
+    in the canonical order (a reduction over rows, sequential in numpy for two or
+    more walkers), as ``Prior.log_prob`` adds them. Positivity of ``q``,
+    ``sigma_*``, ``nu_*`` and the closed support of an affine marginal are one
+    comparison of the whole ``(ndim, walkers)`` array with per-row bounds.
     """
 
     def __init__(self, prior: Prior, names: Sequence[str]) -> None:
@@ -301,18 +303,17 @@ class CompiledPrior:
                 hi_closed[i] = min(hi_closed[i], hi)
         # x > lo_open implies x >= lo_closed when lo_open >= lo_closed: drop the latter.
         lo_closed[lo_open >= lo_closed] = -np.inf
-        # (x > lo_open) & (x < inf) is finiteness plus positivity in one pass.
+        # x > lo_open is positivity and excludes NaN and -inf. x < inf is tested only
+        # with generic rows: every registry density is -inf at x = +inf or has a finite
+        # upper end (Uniform, a closed bound above), none is +inf at a finite x, so an
+        # x = +inf that passes the other tests leaves a sum of -inf, and the result is
+        # -inf either way (tests/test_speed_equivalence.py, hostile values).
         self._lo_open = lo_open[:, None]
         self._closed = (
             (lo_closed[:, None], hi_closed[:, None])
             if np.isfinite(lo_closed).any() or np.isfinite(hi_closed).any()
             else None
         )
-        # x < inf is tested only with generic rows: every registry density is -inf at
-        # x = +inf or has a finite upper end (Uniform, a closed bound above), none is
-        # +inf at a finite x, and x = NaN or -inf fails x > lo_open; so an x = +inf
-        # that passes the other tests leaves a sum of -inf, and the result is -inf
-        # either way (tests/test_speed_equivalence.py, hostile values).
         # The fixed values are finite, and positive where they must be (checked by
         # Prior); what remains of the admissibility test is mu0 = C1 - C2 > 0.
         # As Prior.log_prob, the restriction applies when both are sampled or fixed.
@@ -324,8 +325,6 @@ class CompiledPrior:
         # Tested as C1 > C2: C1 - C2 > 0 is that for every pair of doubles (with gradual
         # underflow the difference of unequal finite numbers is never 0; inf - inf and
         # NaN fail both).
-        # C1 - C2 > 0 is C1 > C2 for every pair of doubles (gradual underflow: a
-        # difference of unequal finite numbers is never 0; inf - inf and NaN fail both).
 
     @staticmethod
     def _value(columns: Array, ref: tuple[int | None, float]) -> Array | float:
