@@ -45,6 +45,7 @@ from bayes_tactile.inference.priors import (
     prior_from_mapping,
     prior_from_toml,
 )
+from bayes_tactile.inference.priors.distributions import HALF_LOG_2PI, quadratic_log_density
 from bayes_tactile.io.errors import UserError
 
 # --------------------------------------------------------------------------------------
@@ -195,6 +196,131 @@ def test_the_one_log_density_agrees_with_scipy_logpdf(case):
     compiled = compile_prior(prior, ("gamma",))
     np.testing.assert_array_equal(compiled(x[None, :]), dist.logpdf(x))
     np.testing.assert_allclose(dist.cdf(x), ref_cdf(x), rtol=1e-10, atol=1e-14)
+
+
+QUADRATIC_CASES = [
+    c for c in CONTINUOUS if type(CASES[c][0]) in (Normal, TruncNormal, HalfNormal, LogNormal)
+]
+#: Signed zeros, subnormals, the largest doubles, infinities and NaN of both signs.
+HOSTILE = np.array(
+    [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, 1e150, -1e150, 1.7976931348623157e308]
+    + [-1.7976931348623157e308, np.inf, -np.inf, np.nan, -np.nan]
+)
+
+
+def _hostile(dist, rng, n=4000):
+    """Interior points, wide misses on both sides and :data:`HOSTILE`, shuffled."""
+    x = np.concatenate(
+        [
+            _interior(dist, 400),
+            rng.normal(size=n) * 10.0 * (abs(dist.mean) + dist.std),
+            np.exp(rng.uniform(-740.0, 709.0, n)) * rng.choice([-1.0, 1.0], n),
+            np.repeat(HOSTILE, 20),
+        ]
+    )
+    return rng.permutation(x)
+
+
+def _assert_same_doubles(got, expected):
+    """Equal bit for bit (so signed zeros too), NaN where the other is NaN.
+
+    A NaN's sign bit is not compared: np.log of a negative number gives +NaN or -NaN
+    depending on whether numpy's SIMD loop or the C library evaluates it (an array
+    or a 0-d value), and no caller sees it (logpdf and the compiled prior return -inf).
+    """
+    got, expected = np.asarray(got, dtype=float), np.asarray(expected, dtype=float)
+    assert got.shape == expected.shape
+    nan = np.isnan(expected)
+    np.testing.assert_array_equal(np.isnan(got), nan)
+    np.testing.assert_array_equal(got[~nan].view(np.uint64), expected[~nan].view(np.uint64))
+
+
+@pytest.mark.parametrize("case", QUADRATIC_CASES)
+def test_quadratic_families_agree_with_scipy_on_hostile_values(case):
+    """logpdf of the four quadratic families against scipy, far tails and edges included.
+
+    Tolerance as in test_the_one_log_density_agrees_with_scipy_logpdf: a handful of
+    correctly rounded operations on both sides in different orders, so a relative
+    difference of a few 1e-16 of max(|logpdf|, 1) (the largest seen: 2.4e-16); the far
+    tails reach |logpdf| ~ 1e305, hence rtol. Outside the support and for NaN both
+    are -inf (scipy: NaN for NaN input). Left out, where scipy is the one that is off:
+    subnormal x (lognorm's log(s x) loses bits there, and is -inf at 5e-324) and x
+    within 1e-9 sigma of a finite support end but not on it (truncnorm standardises
+    first, and (x - mu) / sigma can round onto the end from outside).
+    """
+    dist, (ref_logpdf, _), _ = CASES[case]
+    x = _hostile(dist, np.random.default_rng(len(case)))
+    near_end = np.zeros(x.shape, dtype=bool)
+    for end in dist.support:
+        if math.isfinite(end):
+            near_end |= (x != end) & (np.abs(x - end) < 1e-9 * dist.std)
+    x = x[~near_end & ~((x != 0.0) & (np.abs(x) < np.finfo(float).tiny))]
+    with np.errstate(all="ignore"):
+        expected = np.asarray(ref_logpdf(x), dtype=float)
+    expected[np.isnan(expected)] = -np.inf
+    got = dist.logpdf(x)
+    assert np.isfinite(got).sum() >= 400 and np.isneginf(got).mean() > 0.05
+    np.testing.assert_array_equal(np.isneginf(got), np.isneginf(expected))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("case", QUADRATIC_CASES)
+def test_a_quadratic_log_density_has_the_same_bits_in_every_layout(case):
+    """One value per point whatever the shape of x and of the constants, bit for bit.
+
+    Scalar constants on a 1-d x (what logpdf passes), (k, 1) columns on a (k, n) block
+    (the compiled prior's family blocks), per-entry arrays (the hierarchical
+    conditionals of multi_design) and 0-d calls give the same doubles bit for bit.
+    """
+    dist = CASES[case][0]
+    family, k = type(dist), dist.constants
+    x = _hostile(dist, np.random.default_rng(7 + len(case)), n=1000)[:2000]
+    with np.errstate(all="ignore"):
+        flat = family.log_density(x, **k)
+        block = family.log_density(
+            x.reshape(8, -1), **{n: np.full((8, 1), v) for n, v in k.items()}
+        )
+        per_entry = family.log_density(x, **{n: np.full(x.shape, v) for n, v in k.items()})
+        zero_d = [family.log_density(v, **k) for v in x[:300]]
+    assert isinstance(zero_d[0], np.float64)
+    _assert_same_doubles(block.ravel(), flat)
+    _assert_same_doubles(per_entry, flat)
+    _assert_same_doubles(zero_d, flat[:300])
+
+
+def test_quadratic_rows_are_each_familys_own_log_density_bit_for_bit():
+    """The layout of the compiled prior: stacked per-row constants, LogNormal runs as slices.
+
+    Rows of all four families interleaved (LogNormal in a run of one and one of two
+    rows, TruncNormal rows apart), with the constants the kernel's docstring gives and
+    ``log_mass`` 0 off the TruncNormal rows: each row is its family's own
+    ``log_density`` bit for bit, hostile values included.
+    """
+    dists = [
+        Normal(3.0, 0.7),
+        LogNormal(2.0, 0.4),
+        TruncNormal(0.0, 1.0, lower=-0.5, upper=2.0),
+        HalfNormal(1.3),
+        LogNormal(1e-3, 2.0),
+        LogNormal(5e5, 0.1),
+        TruncNormal(1.0, 2.0, lower=0.0),
+    ]
+    rng = np.random.default_rng(11)
+    x = np.array([_hostile(d, rng, n=600)[:1000] for d in dists])
+    constants = np.zeros((5, len(dists)))  # c, sigma, a, b, log_mass per row
+    for i, d in enumerate(dists):
+        k = d.constants
+        if type(d) is HalfNormal:
+            constants[:, i] = 0.0, k["sigma"], -k["log_norm"], 0.0, 0.0
+        else:
+            c = k["log_median"] if type(d) is LogNormal else k["mu"]
+            log_mass = k.get("log_mass", 0.0)
+            constants[:, i] = c, k["sigma"], k["log_sigma"], HALF_LOG_2PI, log_mass
+    full = [np.ascontiguousarray(np.broadcast_to(v[:, None], x.shape)) for v in constants]
+    with np.errstate(all="ignore"):
+        got = quadratic_log_density(x, *full[:4], log=[slice(1, 2), slice(4, 6)], log_mass=full[4])
+        for i, d in enumerate(dists):
+            _assert_same_doubles(got[i], type(d).log_density(x[i], **d.constants))
 
 
 def test_halfnormal_small_quantiles_keep_their_precision():

@@ -141,6 +141,56 @@ HAND_WRITTEN = {
         sigma = 0.8
         unit = "1"
     """,
+    # The four quadratic families interleaved: TruncNormal rows apart, LogNormal rows
+    # alone and in a run of three (the slices of quadratic_log_density), HalfNormal.
+    "quadratic-families-interleaved": """
+        [C1]
+        distribution = "normal"
+        mu = 150.0
+        sigma = 80.0
+        unit = "kPa"
+        [C2]
+        distribution = "truncnormal"
+        mu = -80.0
+        sigma = 30.0
+        upper = 0.0
+        unit = "kPa"
+        [q]
+        distribution = "lognormal"
+        median = 0.3
+        sigma = 1.0
+        unit = "1"
+        [gamma]
+        distribution = "normal"
+        mu = -0.27
+        sigma = 0.3
+        unit = "1"
+        [sigma_F]
+        distribution = "halfnormal"
+        sigma = 0.5
+        unit = "N"
+        [nu_F]
+        distribution = "truncnormal"
+        mu = 5.0
+        sigma = 5.0
+        lower = 1.0
+        unit = "1"
+        [sigma_dC]
+        distribution = "lognormal"
+        median = 0.5
+        sigma = 1.0
+        unit = "fF"
+        [sigma_dC_rel]
+        distribution = "lognormal"
+        median = 0.05
+        sigma = 0.5
+        unit = "1"
+        [nu_dC]
+        distribution = "lognormal"
+        median = 10.0
+        sigma = 0.8
+        unit = "1"
+    """,
     "student-t-moduli-fixed-q": """
         [C1]
         distribution = "student_t"

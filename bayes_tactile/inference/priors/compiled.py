@@ -16,14 +16,17 @@ as ``(k, 1)`` columns, except the four quadratic families (plain ``Normal``,
 ``TruncNormal``, ``HalfNormal``, ``LogNormal``, all the marginals of the shipped priors):
 a call costs about one microsecond per numpy operation whatever the number of
 walkers, and evaluated family by family they take some thirty operations, so
-:class:`_Quadratic` evaluates all of them at once on the whole array, as the same
-operations in the same order with per-row constants (an operation that is the
-identity on a row, such as ``- 0.0``, stands in where a family has none). That is
-the one place that restates those four densities; tests/test_speed_equivalence.py
-checks it bit for bit against ``Prior.log_prob`` (which calls each family's
-``log_density``) for priors with every family, on hostile values. The marginals are
-added in the canonical order, so on the valid entries the result equals
-``Prior.log_prob`` bit for bit; the invalid entries are ``-inf`` in both.
+:class:`_Quadratic` evaluates all of them at once on the whole array. It calls
+:func:`~bayes_tactile.inference.priors.distributions.quadratic_log_density`, the
+kernel that those four families' ``log_density`` call with their own constants,
+with per-row constants (an operation that is the identity on a row, such as
+``- 0.0``, stands in where a family has none): the densities are written only
+there, and this module keeps the broadcast constants and the row layout.
+tests/test_speed_equivalence.py checks the result bit for bit against
+``Prior.log_prob`` (which calls each family's ``log_density``) for priors with every
+family, on hostile values. The marginals are added in the canonical order, so on
+the valid entries the result equals ``Prior.log_prob`` bit for bit; the invalid
+entries are ``-inf`` in both.
 
 A distribution outside the registry (a user subclass) keeps its own ``logpdf``; a
 prior object that is not a :class:`~bayes_tactile.inference.priors.Prior` is not
@@ -49,6 +52,7 @@ from bayes_tactile.inference.priors.distributions import (
     StudentT,
     TruncNormal,
     Uniform,
+    quadratic_log_density,
 )
 from bayes_tactile.inference.priors.joint import Prior
 from bayes_tactile.inference.priors.registry import POSITIVE_PARAMETERS
@@ -136,81 +140,63 @@ class _Family:
 class _Quadratic:
     """The plain quadratic marginals, all rows of the ``(ndim, walkers)`` array at once.
 
-    With ``g = log x`` (LogNormal) or ``x`` (the others), ``z = (g - c) / sigma`` and
-    ``w = (0.5 z) z``, the four densities of distributions.py are, operation for
-    operation (``(-0.5 z) z`` is ``-w`` exactly: rounding is symmetric in sign):
-
-    * Normal: ``((-w) - log_sigma) - HALF_LOG_2PI`` (``c = mu``);
-    * TruncNormal: the same, then ``- log_mass``;
-    * HalfNormal: ``log_norm - w``, which is ``((-w) - (-log_norm)) - 0.0`` (``c = 0``,
-      ``x - 0.0`` and ``v - 0.0`` are ``x`` and ``v``, signed zeros included);
-    * LogNormal: ``(((-g) - log_sigma) - HALF_LOG_2PI) - w`` (``c = log_median``).
-
-    So one subtraction, division and so on covers every row, with per-row constants
-    ``c``, ``sigma``, ``a`` and ``b`` (``((p - a) - b)``); the LogNormal rows take their
-    logarithm and their own ``p`` and last subtraction, the TruncNormal rows their
-    ``- log_mass``, on runs of consecutive rows (slices: no gather, and the logarithm
-    sees contiguous rows as the family's own block does). Rows of other families get
-    neutral constants and are overwritten by the caller.
+    One call of :func:`~bayes_tactile.inference.priors.distributions.quadratic_log_density`,
+    the sequence of operations that each of the four families' ``log_density`` is,
+    with per-row constants ``c``, ``sigma``, ``a``, ``b`` and ``log_mass`` (0 off the
+    TruncNormal rows, None without any): the LogNormal rows are passed as runs of
+    consecutive rows (slices: no gather, and the logarithm sees contiguous rows as the
+    family's own block does). Rows of other families get neutral constants and are
+    overwritten by the caller. The constants are broadcast to ``(ndim, walkers)`` once
+    per number of walkers (an operation on equal shapes costs half one that broadcasts
+    a column).
     """
 
     def __init__(self, ndim: int, dists: dict[int, Distribution]) -> None:
         c, sigma, a, b = np.zeros(ndim), np.ones(ndim), np.zeros(ndim), np.zeros(ndim)
-        log_rows, trunc = [], {}
+        log_mass = np.zeros(ndim)
+        log_rows = []
         for i, d in dists.items():
             k = d.constants
             sigma[i] = k["sigma"]
             if type(d) is HalfNormal:
-                a[i] = -k["log_norm"]
+                a[i] = -k["log_norm"]  # as HalfNormal.log_density passes it
                 continue
             c[i] = k["log_median"] if type(d) is LogNormal else k["mu"]
             a[i], b[i] = k["log_sigma"], HALF_LOG_2PI
             if type(d) is LogNormal:
                 log_rows.append(i)
             elif type(d) is TruncNormal:
-                trunc[i] = k["log_mass"]
-        self.c, self.sigma, self.a, self.b = (v[:, None] for v in (c, sigma, a, b))
-        self.log_runs = _runs(log_rows)
-        self.trunc_runs = [
-            (lo, hi, np.array([trunc[i] for i in range(lo, hi)])[:, None])
-            for lo, hi in _runs(list(trunc))
-        ]
+                log_mass[i] = k["log_mass"]
+        rows = [c, sigma, a, b]
+        self.trunc = any(type(d) is TruncNormal for d in dists.values())
+        if self.trunc:
+            rows.append(log_mass)
+        self.rows = tuple(v[:, None] for v in rows)
+        self.log_runs = [slice(lo, hi) for lo, hi in _runs(log_rows)]
 
     def __call__(self, columns: Array, full: dict[int, tuple[Array, ...]]) -> Array:
         """``(ndim, walkers)`` log densities of the quadratic rows (others: garbage).
 
         ``full`` caches the constants broadcast to ``(ndim, walkers)`` per number of
-        walkers (an operation on equal shapes costs half one that broadcasts a column).
+        walkers.
         """
         m = columns.shape[1]
         constants = full.get(m)
         if constants is None:
             constants = tuple(
-                np.ascontiguousarray(np.broadcast_to(v, columns.shape))
-                for v in (self.c, self.sigma, self.a, self.b)
+                np.ascontiguousarray(np.broadcast_to(v, columns.shape)) for v in self.rows
             )
             if m <= _CACHED_WALKERS and len(full) < _CACHED_SIZES:
                 full[m] = constants
-        c, sigma, a, b = constants
-        z = np.subtract(columns, c)
-        logs = []
-        for lo, hi in self.log_runs:
-            g = np.log(columns[lo:hi])
-            np.subtract(g, c[lo:hi], out=z[lo:hi])
-            logs.append(g)
-        np.divide(z, sigma, out=z)
-        w = np.multiply(z, 0.5)
-        np.multiply(w, z, out=w)
-        p = np.negative(w)
-        for (lo, hi), g in zip(self.log_runs, logs, strict=True):
-            np.negative(g, out=p[lo:hi])
-        np.subtract(p, a, out=p)
-        np.subtract(p, b, out=p)
-        for lo, hi in self.log_runs:
-            np.subtract(p[lo:hi], w[lo:hi], out=p[lo:hi])
-        for lo, hi, log_mass in self.trunc_runs:
-            np.subtract(p[lo:hi], log_mass, out=p[lo:hi])
-        return p
+        return quadratic_log_density(
+            columns,
+            constants[0],
+            constants[1],
+            constants[2],
+            constants[3],
+            log=self.log_runs,
+            log_mass=constants[4] if self.trunc else None,
+        )
 
 
 class CompiledPrior:

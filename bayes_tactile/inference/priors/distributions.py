@@ -4,7 +4,10 @@ Every family is a frozen dataclass in SI units with a single log density,
 :meth:`Distribution.log_density`, a static function vectorised over an array of
 values (and over arrays of its constants). The per-draw API (:meth:`Distribution.logpdf`) and
 the compiled column evaluator of :mod:`bayes_tactile.inference.priors.compiled` both
-call it, so they agree bit for bit. Nothing here evaluates text from a file: a prior
+call it, so they agree bit for bit. The four quadratic families (normal, truncated
+normal, half-normal, log-normal) are one sequence of operations with their own
+constants, :func:`quadratic_log_density`, which the compiled prior also calls on all
+their rows at once. Nothing here evaluates text from a file: a prior
 file can name only the families of :data:`DISTRIBUTIONS`.
 
 Size: longer than the project's ~600 lines on purpose: the base class and the eight
@@ -27,7 +30,7 @@ import dataclasses
 import functools
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import Any, ClassVar
 
@@ -40,6 +43,7 @@ from bayes_tactile.io.errors import UserError
 __all__ = [
     "PriorError",
     "HALF_LOG_2PI",
+    "quadratic_log_density",
     "Distribution",
     "Uniform",
     "Normal",
@@ -64,6 +68,89 @@ class PriorError(UserError, ValueError):
 
 #: ``log(2 pi) / 2``, the normal density's constant.
 HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def quadratic_log_density(
+    x: ArrayLike,
+    c: ArrayLike,
+    sigma: ArrayLike,
+    a: ArrayLike,
+    b: ArrayLike,
+    *,
+    log: bool | Sequence[slice] = False,
+    log_mass: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """The log density of the four quadratic families: the one sequence of operations.
+
+    With ``g = log x`` (the LogNormal form) or ``g = x``, ``z = (g - c) / sigma`` and
+    ``h = (z * -0.5) * z``, the value is ``(h - a) - b`` for ``g = x`` and
+    ``(((-g) - a) - b) + h`` for ``g = log x``, then ``- log_mass`` if given. The
+    families pass their constants:
+
+    * ``Normal``: ``c = mu``, ``a = log sigma``, ``b = HALF_LOG_2PI``;
+    * ``TruncNormal``: the same and its ``log_mass``;
+    * ``HalfNormal``: ``c = 0``, ``a = -log_norm``, ``b = 0`` (``x - 0.0``,
+      ``v - 0.0`` and ``h - (-log_norm) = log_norm + h`` are exact, signed zeros
+      included);
+    * ``LogNormal``: ``c = log median``, ``a = log sigma``, ``b = HALF_LOG_2PI``,
+      ``log=True``.
+
+    The compiled prior (:mod:`bayes_tactile.inference.priors.compiled`) passes the
+    constants of all its quadratic marginals as the rows of ``(ndim, walkers)``
+    arrays, its LogNormal rows as slices and a ``log_mass`` that is 0 off the
+    TruncNormal rows (``v - 0.0`` is ``v``), so it evaluates each marginal with the
+    operations of the family's own ``log_density`` and agrees with it bit for bit.
+
+    Parameters
+    ----------
+    x : ndarray of float, any shape, SI units
+        Values inside the support (elsewhere the result has no meaning).
+    c, sigma, a, b : float or ndarray
+        Constants that broadcast to the shape of ``x - c`` (scalars, ``(k, 1)``
+        columns for a ``(k, walkers)`` block, or arrays of ``x``'s shape): the
+        intermediate arrays are updated in place.
+    log : bool or sequence of slice
+        Whether ``g = log x`` (True: everywhere), or the runs of rows (slices of
+        axis 0) where it is; with slices, ``c`` is an array of ``x``'s shape.
+    log_mass : float or ndarray, optional
+        Subtracted last (the truncated normal's ``log P(lower <= X <= upper)``).
+
+    Returns
+    -------
+    ndarray, the shape of ``x - c``
+        A numpy scalar for a 0-d ``x``, as numpy's ufuncs give.
+
+    Notes
+    -----
+    ``h`` is ``-w`` for ``w = (z * 0.5) * z`` and ``v + h`` is ``v - w``, exactly
+    (rounding is symmetric in sign); written with ``h`` a NaN keeps its sign bit, as
+    in ``-0.5 * z * z``.
+    """
+    x = np.asarray(x)
+    if x.ndim == 0:  # a ufunc of 0-d arrays returns a scalar, which out= cannot take
+        return quadratic_log_density(x.reshape(1), c, sigma, a, b, log=log, log_mass=log_mass)[0]
+    runs: Sequence[Any] = (...,) if log is True else (log or ())
+    z = np.subtract(x, c)
+    logs = []
+    for rows in runs:
+        g = np.log(x[rows])
+        # A scalar c is the same on every row.
+        np.subtract(g, c[rows] if type(c) is np.ndarray else c, out=z[rows])
+        logs.append(g)
+    np.divide(z, sigma, out=z)
+    h = np.multiply(z, -0.5)
+    np.multiply(h, z, out=h)
+    # p starts as h, or -g on the LogNormal rows (which add h last: a copy keeps it).
+    p = h.copy() if runs else h
+    for rows, g in zip(runs, logs, strict=True):
+        np.negative(g, out=p[rows])
+    np.subtract(p, a, out=p)
+    np.subtract(p, b, out=p)
+    for rows in runs:
+        np.add(p[rows], h[rows], out=p[rows])
+    if log_mass is not None:
+        np.subtract(p, log_mass, out=p)
+    return p
 
 
 def _real(kind: str, name: str, value: Any, *, allow_infinite: bool = False) -> float:
@@ -170,12 +257,13 @@ class Distribution:
         x : ndarray of float, any shape, SI units
             Values inside the support (elsewhere the result has no meaning).
         **constants : float or ndarray
-            As :attr:`constants` gives them; arrays broadcast against ``x`` (the
-            compiled prior passes ``(k, 1)`` columns for ``k`` marginals at once).
+            As :attr:`constants` gives them; arrays that broadcast to the shape of
+            ``x`` (the compiled prior passes ``(k, 1)`` columns for ``k`` marginals
+            at once; the quadratic families update arrays of that shape in place).
 
         Returns
         -------
-        ndarray, the broadcast shape of ``x`` and the constants
+        ndarray, the shape of ``x``
         """
         raise NotImplementedError
 
@@ -443,8 +531,7 @@ class Normal(Distribution):
     @staticmethod
     def log_density(x, *, mu, sigma, log_sigma):
         """``-z^2 / 2 - log(sigma) - log(2 pi) / 2`` with ``z = (x - mu) / sigma``."""
-        z = (x - mu) / sigma
-        return -0.5 * z * z - log_sigma - HALF_LOG_2PI
+        return quadratic_log_density(x, mu, sigma, log_sigma, HALF_LOG_2PI)
 
     def _sample(self, rng, size):
         return rng.normal(self.mu, self.sigma, size)
@@ -518,9 +605,7 @@ class LogNormal(Distribution):
     @staticmethod
     def log_density(x, *, log_median, sigma, log_sigma):
         """``-log x - log(sigma) - log(2 pi) / 2 - z^2 / 2``, ``z = log(x / median) / sigma``."""
-        log_x = np.log(x)
-        z = (log_x - log_median) / sigma
-        return -log_x - log_sigma - HALF_LOG_2PI - 0.5 * z * z
+        return quadratic_log_density(x, log_median, sigma, log_sigma, HALF_LOG_2PI, log=True)
 
     def _sample(self, rng, size):
         return rng.lognormal(math.log(self.median), self.sigma, size)
@@ -615,7 +700,7 @@ class TruncNormal(Distribution):
     @staticmethod
     def log_density(x, *, mu, sigma, log_sigma, log_mass):
         """The normal's log density minus the log mass of ``[lower, upper]``."""
-        return Normal.log_density(x, mu=mu, sigma=sigma, log_sigma=log_sigma) - log_mass
+        return quadratic_log_density(x, mu, sigma, log_sigma, HALF_LOG_2PI, log_mass=log_mass)
 
     def _sample(self, rng, size):
         return self._frozen.rvs(size=size, random_state=rng)
@@ -676,8 +761,7 @@ class HalfNormal(Distribution):
     @staticmethod
     def log_density(x, *, sigma, log_norm):
         """``log(2 / pi) / 2 - log(sigma) - (x / sigma)^2 / 2``."""
-        z = x / sigma
-        return log_norm - 0.5 * z * z
+        return quadratic_log_density(x, 0.0, sigma, -log_norm, 0.0)
 
     def _ppf(self, u):
         # scipy's halfnorm.ppf(u) = ndtri((1 + u) / 2) rounds to 0 below u ~ 1e-16;
