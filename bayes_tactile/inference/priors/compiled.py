@@ -168,13 +168,12 @@ class _Quadratic:
             elif type(d) is TruncNormal:
                 log_mass[i] = k["log_mass"]
         rows = [c, sigma, a, b]
-        self.trunc = any(type(d) is TruncNormal for d in dists.values())
-        if self.trunc:
+        if any(type(d) is TruncNormal for d in dists.values()):
             rows.append(log_mass)
         self.rows = tuple(v[:, None] for v in rows)
         self.log_runs = [slice(lo, hi) for lo, hi in _runs(log_rows)]
 
-    def __call__(self, columns: Array, full: dict[int, tuple[Array, ...]]) -> Array:
+    def __call__(self, columns: Array, full: dict[int, tuple[Array | None, ...]]) -> Array:
         """``(ndim, walkers)`` log densities of the quadratic rows (others: garbage).
 
         ``full`` caches the constants broadcast to ``(ndim, walkers)`` per number of
@@ -186,17 +185,12 @@ class _Quadratic:
             constants = tuple(
                 np.ascontiguousarray(np.broadcast_to(v, columns.shape)) for v in self.rows
             )
+            if len(constants) == 4:
+                constants += (None,)  # no TruncNormal row: no - log_mass
             if m <= _CACHED_WALKERS and len(full) < _CACHED_SIZES:
                 full[m] = constants
-        return quadratic_log_density(
-            columns,
-            constants[0],
-            constants[1],
-            constants[2],
-            constants[3],
-            log=self.log_runs,
-            log_mass=constants[4] if self.trunc else None,
-        )
+        c, sigma, a, b, log_mass = constants
+        return quadratic_log_density(columns, c, sigma, a, b, log=self.log_runs, log_mass=log_mass)
 
 
 class CompiledPrior:
@@ -274,7 +268,7 @@ class CompiledPrior:
         self._families = [_Family(cls, *group) for cls, group in groups.items()]
         self._quadratic = _Quadratic(self.ndim, quadratic) if quadratic else None
         # Per number of walkers: constants and bounds broadcast to (ndim, walkers).
-        self._full_constants: dict[int, tuple[Array, ...]] = {}
+        self._full_constants: dict[int, tuple[Array | None, ...]] = {}
         self._bounds: dict[int, tuple[Array, ...]] = {}
         # The supports of plain marginals of families without affine rows join the
         # comparison of the whole array (with affine rows the family checks on y).

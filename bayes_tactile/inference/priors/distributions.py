@@ -126,30 +126,33 @@ def quadratic_log_density(
     (rounding is symmetric in sign); written with ``h`` a NaN keeps its sign bit, as
     in ``-0.5 * z * z``.
     """
-    x = np.asarray(x)
-    if x.ndim == 0:  # a ufunc of 0-d arrays returns a scalar, which out= cannot take
-        return quadratic_log_density(x.reshape(1), c, sigma, a, b, log=log, log_mass=log_mass)[0]
+    if type(x) is not np.ndarray or not x.ndim:
+        x = np.asarray(x)
+        if not x.ndim:  # a ufunc of 0-d arrays returns a scalar, which out= cannot take
+            one = quadratic_log_density(x.reshape(1), c, sigma, a, b, log=log, log_mass=log_mass)
+            return one[0]
     runs: Sequence[Any] = (...,) if log is True else (log or ())
+    # The third positional argument of a ufunc is out= (a keyword costs ~25 ns a call).
     z = np.subtract(x, c)
     logs = []
     for rows in runs:
         g = np.log(x[rows])
         # A scalar c is the same on every row.
-        np.subtract(g, c[rows] if type(c) is np.ndarray else c, out=z[rows])
+        np.subtract(g, c[rows] if type(c) is np.ndarray else c, z[rows])
         logs.append(g)
-    np.divide(z, sigma, out=z)
+    np.divide(z, sigma, z)
     h = np.multiply(z, -0.5)
-    np.multiply(h, z, out=h)
+    np.multiply(h, z, h)
     # p starts as h, or -g on the LogNormal rows (which add h last: a copy keeps it).
     p = h.copy() if runs else h
     for rows, g in zip(runs, logs, strict=True):
-        np.negative(g, out=p[rows])
-    np.subtract(p, a, out=p)
-    np.subtract(p, b, out=p)
+        np.negative(g, p[rows])
+    np.subtract(p, a, p)
+    np.subtract(p, b, p)
     for rows in runs:
-        np.add(p[rows], h[rows], out=p[rows])
+        np.add(p[rows], h[rows], p[rows])
     if log_mass is not None:
-        np.subtract(p, log_mass, out=p)
+        np.subtract(p, log_mass, p)
     return p
 
 
