@@ -1,11 +1,18 @@
-"""InferenceData groups laid out as ArviZ 0.23 lays them out, built with xarray alone.
+"""InferenceData groups laid out as ArviZ 0.23 lays them out, in numpy, and their netCDF-4 writer.
 
-A run writes ``posterior.nc`` from these groups instead of from ``az.from_dict``:
-importing ArviZ costs more CPU than the whole conversion (it loads matplotlib's
-pyplot and scipy.stats), and a run needs none of it. Plain ArviZ reads the file as
-before (``az.from_netcdf``); ``tests/test_rundir_groups.py`` checks each group against
-``arviz.data.base.dict_to_dataset`` on the same arrays (identical but for the
-creation time).
+A run builds ``posterior.nc``'s groups as plain numpy (:class:`Group`, :func:`layout`)
+and writes them with h5netcdf's own API (:func:`write_netcdf`): importing ArviZ costs
+more CPU than the whole conversion (it loads matplotlib's pyplot and scipy.stats), and
+xarray with pandas (about 0.3 s), and the dask.array that xarray's array-type checks
+import, would be most of what a run does after sampling. Plain ArviZ reads the file as
+before (``az.from_netcdf``); :func:`to_dataset` and :func:`tree` give the groups as
+xarray objects to whoever needs them (imported only there).
+
+``tests/test_rundir_groups.py`` checks each group against
+``arviz.data.base.dict_to_dataset`` on the same arrays (identical but for the creation
+time), and that the file :func:`write_netcdf` writes opens in xarray identical to the
+one xarray's own writer (``DataTree.to_netcdf``, engine h5netcdf) writes of the same
+groups, down to the HDF5 layout (dimension ids, chunks, compression, fill values).
 
 The layout, as ArviZ's ``numpy_to_data_array``:
 
@@ -20,14 +27,15 @@ The layout, as ArviZ's ``numpy_to_data_array``:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from importlib import metadata
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["group", "tree"]
+__all__ = ["Group", "Variable", "layout", "group", "to_dataset", "tree", "write_netcdf"]
 
 
 def _arviz_version() -> str:
@@ -37,14 +45,72 @@ def _arviz_version() -> str:
         return "unknown"
 
 
-def group(
+@dataclasses.dataclass
+class Variable:
+    """One variable of a group: its dim names, values and attributes (as ``xarray.Variable``)."""
+
+    dims: tuple[str, ...]
+    values: np.ndarray
+    attrs: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+class Group:
+    """One group in memory: data variables, coordinates and attributes, in order.
+
+    Offers the part of ``xarray.Dataset`` the run's summary reads, as
+    :class:`bayes_tactile.rundir.netcdf.Group` does for a file: ``data_vars``,
+    ``name in group``, ``group[name].values`` and ``.attrs``, ``group.sizes``,
+    ``group.attrs``.
+
+    Parameters
+    ----------
+    data_vars, coords : mapping of str to Variable
+        Data variables and coordinates (dimension coordinates first, then the
+        others, e.g. ``U`` on ``obs_id``).
+    attrs : mapping
+        The group's attributes.
+    """
+
+    def __init__(
+        self,
+        data_vars: Mapping[str, Variable],
+        coords: Mapping[str, Variable],
+        attrs: Mapping[str, Any],
+    ) -> None:
+        self.data_vars = dict(data_vars)
+        self.coords = dict(coords)
+        self.attrs = dict(attrs)
+
+    @property
+    def sizes(self) -> dict[str, int]:
+        """Length of each dimension, in order of first use."""
+        out: dict[str, int] = {}
+        for var in (*self.data_vars.values(), *self.coords.values()):
+            out.update(zip(var.dims, var.values.shape, strict=True))
+        return out
+
+    def variables(self) -> dict[str, Variable]:
+        """Every variable, data variables first (xarray's ``Dataset.variables`` order)."""
+        return {**self.data_vars, **self.coords}
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.data_vars or name in self.coords
+
+    def __getitem__(self, name: str) -> Variable:
+        return self.data_vars[name] if name in self.data_vars else self.coords[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.data_vars)
+
+
+def layout(
     data: Mapping[str, Any],
     *,
     sampled: bool = True,
     coords: Mapping[str, Any] | None = None,
     dims: Mapping[str, Sequence[str]] | None = None,
-) -> Any:
-    """One group as an ``xarray.Dataset`` in ArviZ's layout (module docstring).
+) -> Group:
+    """One group in ArviZ's layout (module docstring), as numpy.
 
     Parameters
     ----------
@@ -55,8 +121,6 @@ def group(
     coords, dims : mappings, optional
         Coordinate values by dim name; dim names of each variable's trailing axes.
     """
-    import xarray as xr
-
     coords, dims = dict(coords or {}), dict(dims or {})
     lead = ["chain", "draw"] if sampled else []
     variables, values = {}, {}
@@ -66,21 +130,128 @@ def group(
         given = list(dims.get(name, []))
         trailing = array.ndim - len(lead)
         names = lead + given + [f"{name}_dim_{i}" for i in range(len(given), trailing)]
-        variables[name] = (names, array)
+        variables[name] = Variable(tuple(names), array)
         for dim, size in zip(names, array.shape, strict=True):
-            values.setdefault(dim, np.asarray(coords[dim]) if dim in coords else np.arange(size))
-    dataset = xr.Dataset(variables, coords=values)
-    dataset.attrs.update(
-        {
-            "created_at": datetime.datetime.now(datetime.UTC).isoformat(),
-            "arviz_version": _arviz_version(),
-        }
+            if dim not in values:
+                value = np.asarray(coords[dim]) if dim in coords else np.arange(size)
+                values[dim] = Variable((dim,), value)
+    attrs = {
+        "created_at": datetime.datetime.now(datetime.UTC).isoformat(),
+        "arviz_version": _arviz_version(),
+    }
+    return Group(variables, values, attrs)
+
+
+def to_dataset(group: Group) -> Any:
+    """``group`` as an ``xarray.Dataset`` (what ArviZ's ``dict_to_dataset`` builds)."""
+    import xarray as xr
+
+    def triple(var: Variable) -> tuple:
+        return (var.dims, var.values, dict(var.attrs))
+
+    return xr.Dataset(
+        {n: triple(v) for n, v in group.data_vars.items()},
+        coords={n: triple(v) for n, v in group.coords.items()},
+        attrs=dict(group.attrs),
     )
-    return dataset
+
+
+def group(
+    data: Mapping[str, Any],
+    *,
+    sampled: bool = True,
+    coords: Mapping[str, Any] | None = None,
+    dims: Mapping[str, Sequence[str]] | None = None,
+) -> Any:
+    """One group as an ``xarray.Dataset`` in ArviZ's layout: ``to_dataset(layout(...))``."""
+    return to_dataset(layout(data, sampled=sampled, coords=coords, dims=dims))
 
 
 def tree(groups: Mapping[str, Any]) -> Any:
-    """The groups as one ``xarray.DataTree``, in the order given (ArviZ's ``to_datatree``)."""
+    """The groups (:class:`Group` or ``xarray.Dataset``) as one ``xarray.DataTree``.
+
+    In the order given (ArviZ's ``to_datatree``).
+    """
     import xarray as xr
 
-    return xr.DataTree.from_dict(dict(groups))
+    return xr.DataTree.from_dict(
+        {n: to_dataset(g) if isinstance(g, Group) else g for n, g in groups.items()}
+    )
+
+
+def _encoded_attrs(group: Group) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """Each variable's attributes and the group's as xarray's CF encoder writes them.
+
+    A data variable gets ``coordinates``: the non-dimension coordinates whose dims
+    are among its own, sorted; one that no variable names goes to the group's.
+    """
+    attrs = {name: dict(var.attrs) for name, var in group.variables().items()}
+    extra = [n for n, v in group.coords.items() if v.dims != (n,)]
+    written: set[str] = set()
+    for name, var in group.data_vars.items():
+        if "coordinates" in attrs[name]:
+            written.update(str(attrs[name]["coordinates"]).split())
+            continue
+        named = sorted(c for c in extra if set(group.coords[c].dims) <= set(var.dims))
+        if named:
+            attrs[name]["coordinates"] = " ".join(named)
+            written.update(named)
+    group_attrs = dict(group.attrs)
+    unnamed = sorted(set(extra) - written)
+    if unnamed and "coordinates" not in group_attrs:
+        group_attrs["coordinates"] = " ".join(unnamed)
+    return attrs, group_attrs
+
+
+def write_netcdf(
+    groups: Mapping[str, Group], target: str | IO[bytes], *, uncompressed: Collection[str] = ()
+) -> None:
+    """Write ``groups`` as netCDF-4 groups of one file, as xarray's h5netcdf writer does.
+
+    The same h5netcdf calls in the same order as ``DataTree.to_netcdf(target,
+    engine="h5netcdf", encoding=...)`` with ``zlib`` on every variable of a group
+    not in ``uncompressed`` (the module docstring says how that is checked):
+    dimensions in order of first use, then each variable (data variables first) with
+    NaN as the fill value of a float, gzip and h5py's chunking where compressed, its
+    attributes, then its values.
+
+    Parameters
+    ----------
+    groups : mapping of str to Group
+        The groups, in file order; a group's variables must be numeric.
+    target : path or binary file object
+        Where the file goes (an ``io.BytesIO`` for the in-memory write).
+    uncompressed : collection of str
+        Names of the groups written without compression.
+
+    Raises
+    ------
+    TypeError
+        A variable that is not numeric (strings and objects are not written here).
+    """
+    import h5netcdf
+
+    with h5netcdf.File(target, "w", invalid_netcdf=False, format="NETCDF4") as root:
+        for name, group in groups.items():
+            node = root.create_group(name)
+            attrs, group_attrs = _encoded_attrs(group)
+            for key, value in group_attrs.items():
+                node.attrs[key] = value
+            for dim, size in group.sizes.items():
+                node.dimensions[dim] = size
+            kwargs = {"chunks": None} | ({} if name in uncompressed else {"compression": "gzip"})
+            for var_name, var in group.variables().items():
+                dtype = var.values.dtype
+                if dtype.kind not in "iuf":
+                    raise TypeError(f"{name}/{var_name}: dtype {dtype} is not written here")
+                fill = dtype.type(np.nan) if dtype.kind == "f" else None
+                created = node.create_variable(
+                    var_name,
+                    dimensions=var.dims,
+                    dtype=dtype,
+                    fillvalue=fill,
+                    **(kwargs if var.values.shape else {}),
+                )
+                for key, value in attrs[var_name].items():
+                    created.attrs[key] = value
+                created[...] = var.values

@@ -41,9 +41,7 @@ in float32 and agrees with it to 1e-7 relative in ``elpd_loo``.
 
 from __future__ import annotations
 
-import contextlib
-import sys
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +53,7 @@ from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
-from bayes_tactile.rundir.groups import group, tree
+from bayes_tactile.rundir.groups import Group, Variable, layout, write_netcdf
 from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
 
 __all__ = [
@@ -64,6 +62,7 @@ __all__ = [
     "POINTWISE_DTYPE",
     "posterior_draws",
     "build_inference_data",
+    "post_burn_values",
     "summarise",
     "ess_per_draw",
     "to_si",
@@ -78,7 +77,7 @@ FILE_UNITS: Mapping[str, tuple[str, float]] = {"sigma_dC": ("fF", 1e-15)}
 #: Storage type of the groups with a value per draw and observation (module docstring).
 POINTWISE_DTYPE = np.float32
 #: Groups written without compression: float noise that zlib cannot shrink.
-_UNCOMPRESSED = ("/log_likelihood", "/posterior_predictive")
+_UNCOMPRESSED = ("log_likelihood", "posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
 #: Dim names of the trailing axes (every observation of the data, ``obs_id``).
@@ -99,11 +98,11 @@ def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {n: v / FILE_UNITS[n][1] if n in FILE_UNITS else v for n, v in group.items()}
 
 
-def _set_units(dataset: Any) -> None:
-    for name in dataset.data_vars:
+def _set_units(group: Group) -> None:
+    for name, var in group.data_vars.items():
         unit, factor = FILE_UNITS.get(name, (UNITS.get(name, "1"), 1.0))
-        dataset[name].attrs["units"] = unit
-        dataset[name].attrs["si_factor"] = factor
+        var.attrs["units"] = unit
+        var.attrs["si_factor"] = factor
 
 
 #: Draws per block of the per-draw, per-observation arrays: the temporaries of a
@@ -171,13 +170,17 @@ def build_inference_data(
     thin: int,
     prior_draws: int,
     rng: np.random.Generator,
-):
-    """The groups of a run's ``posterior.nc`` (module docstring), as an ``xarray.DataTree``.
+    every_step: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, Group]:
+    """The groups of a run's ``posterior.nc`` (module docstring), in file order.
 
-    In ArviZ's layout (:mod:`bayes_tactile.rundir.groups`), built without importing
-    ArviZ; ``arviz.from_datatree`` turns it into an ArviZ 0.23 ``InferenceData``.
-    ``rng`` draws the prior (first, as before this module existed, so the stored
-    prior draws of a seed do not change) and then the posterior predictive.
+    In ArviZ's layout, as numpy (:class:`bayes_tactile.rundir.groups.Group`), built
+    without importing ArviZ or xarray; :func:`bayes_tactile.rundir.groups.tree` makes
+    an ``xarray.DataTree`` of them, which ``arviz.from_datatree`` turns into an ArviZ
+    0.23 ``InferenceData``. ``rng`` draws the prior (first, as before this module
+    existed, so the stored prior draws of a seed do not change) and then the posterior
+    predictive. ``every_step``: :func:`post_burn_values` of the run, when the caller
+    has it (computed here otherwise).
     """
     # The chains hold sampler coordinates (log of the positive parameters).
     draws = posterior_draws(result, burn, thin)
@@ -213,23 +216,31 @@ def build_inference_data(
         {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
     )
     constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
-    layout = {"coords": {"obs_id": np.arange(dataset.n)}, "dims": _DIMS}
+    shape = {"coords": {"obs_id": np.arange(dataset.n)}, "dims": _DIMS}
     groups = {
-        "posterior": group(_to_file(posterior), **layout),
-        "posterior_predictive": group(predictive, **layout),
-        "log_likelihood": group(log_likelihood, **layout),
-        "sample_stats": group({"lp": lp}, **layout),
-        "prior": group(_to_file(prior_group), **layout),
-        "observed_data": group(observed, sampled=False, **layout),
-        "constant_data": group(constant, sampled=False, **layout),
+        "posterior": layout(_to_file(posterior), **shape),
+        "posterior_predictive": layout(predictive, **shape),
+        "log_likelihood": layout(log_likelihood, **shape),
+        "sample_stats": layout({"lp": lp}, **shape),
+        "prior": layout(_to_file(prior_group), **shape),
+        "observed_data": layout(observed, sampled=False, **shape),
+        "constant_data": layout(constant, sampled=False, **shape),
     }
     # As az.from_dict: a group with nothing in it is left out (the likelihood off).
-    groups = {name: ds for name, ds in groups.items() if ds.data_vars}
-    _annotate(groups, result, log_posterior, burn, thin)
-    return tree(groups)
+    groups = {name: g for name, g in groups.items() if g.data_vars}
+    if every_step is None:
+        every_step = post_burn_values(result, log_posterior, burn)
+    _annotate(groups, result, log_posterior, thin, every_step)
+    return groups
 
 
-def _annotate(groups: dict[str, Any], result: SamplingResult, log_posterior, burn, thin):
+def _annotate(
+    groups: dict[str, Group],
+    result: SamplingResult,
+    log_posterior: LogPosterior,
+    thin: int,
+    every_step: Mapping[str, np.ndarray],
+) -> None:
     """Units, the ESS, the fixed parameters and U on the groups of :func:`build_inference_data`."""
     for name in ("posterior", "prior"):
         _set_units(groups[name])
@@ -237,7 +248,7 @@ def _annotate(groups: dict[str, Any], result: SamplingResult, log_posterior, bur
     posterior.attrs["walkers"] = int(result.chains[0].chain.shape[1])
     posterior.attrs["draw_order"] = "step-major: draw = kept step * walkers + walker"
     posterior.attrs["ess_method"] = ESS_METHOD
-    _store_ess(posterior, result, log_posterior, burn, thin)
+    _store_ess(posterior, len(result.chains), posterior.attrs["walkers"], thin, every_step)
     for name in log_posterior.fixed:
         groups["constant_data"][name].attrs.update(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
@@ -247,12 +258,11 @@ def _annotate(groups: dict[str, Any], result: SamplingResult, log_posterior, bur
     for name in ("observed_data", "posterior_predictive", "log_likelihood"):
         if name not in groups:
             continue  # the likelihood is off: prior recovery
-        ds = groups[name].assign_coords(U=("obs_id", U))
-        ds["U"].attrs["units"] = "m"
-        for obs in ds.data_vars:
+        group = groups[name]
+        group.coords["U"] = Variable(("obs_id",), U, {"units": "m"})
+        for obs, var in group.data_vars.items():
             unit = _OBSERVED_UNITS[obs]
-            ds[obs].attrs["units"] = unit if name != "log_likelihood" else f"log(1/{unit})"
-        groups[name] = ds
+            var.attrs["units"] = unit if name != "log_likelihood" else f"log(1/{unit})"
     if "dC" in groups.get("observed_data", {}):
         groups["observed_data"]["dC"].attrs["long_name"] = "C - C0"
 
@@ -267,12 +277,15 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
-def _post_burn_values(
-    result: SamplingResult, log_posterior: LogPosterior, names, burn: int
+def post_burn_values(
+    result: SamplingResult, log_posterior: LogPosterior, burn: int
 ) -> dict[str, np.ndarray]:
-    """Every post-burn-in step of every reported quantity, (ensembles, steps, walkers), SI.
+    """Every post-burn-in step of every quantity, (ensembles, steps, walkers), SI.
 
-    The kept draws of ``posterior.nc`` are every ``thin``-th step of these from the first.
+    The sampled parameters, the fixed ones (constant) and the derived quantities. The
+    kept draws of ``posterior.nc`` are every ``thin``-th step of these from the first;
+    the ESS and tau of the run are estimated on them. :func:`build_inference_data`
+    and :func:`summarise` both need them: computed once by the caller, given to both.
     """
     chains = np.stack([c.chain[burn:] for c in result.chains])
     natural = log_posterior.to_natural(chains)
@@ -280,7 +293,7 @@ def _post_burn_values(
     for name, value in log_posterior.fixed.items():
         values[name] = np.full(natural.shape[:3], float(value))
     values.update(derived_quantities(values, log_posterior.design.eps_r))
-    return {name: values[name] for name in names}
+    return values
 
 
 def _tau(values: np.ndarray) -> float:
@@ -318,7 +331,7 @@ def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndar
 
 
 def _dataset(idata: Any, name: str) -> Any:
-    """Group ``name`` as an ``xarray.Dataset``, of a DataTree or an InferenceData."""
+    """Group ``name`` of the groups, a DataTree or an InferenceData (``.data_vars``, ``[n]``)."""
     node = idata[name]
     return node.to_dataset() if hasattr(node, "subtree") else node
 
@@ -330,6 +343,7 @@ def summarise(
     *,
     burn: int,
     thin: int,
+    every_step: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Per-parameter statistics, diagnostics and identifiability, as plain data (SI).
 
@@ -337,7 +351,9 @@ def summarise(
     kept draws, with the autocorrelation estimated on every post-burn-in step
     (``ess_method`` in the result says how); ``r_hat`` is across the ensembles
     (:func:`~bayes_tactile.inference.convergence.rank_rhat`). ``idata``: what
-    :func:`build_inference_data` returns, or an ArviZ ``InferenceData``.
+    :func:`build_inference_data` returns, its ``xarray.DataTree`` or an ArviZ
+    ``InferenceData``. ``every_step``: :func:`post_burn_values` of the run, when the
+    caller has it (computed here otherwise).
     """
     post_group, prior_group = _dataset(idata, "posterior"), _dataset(idata, "prior")
     K, S = post_group.sizes["chain"], post_group.sizes["draw"]
@@ -353,7 +369,8 @@ def summarise(
     # Diagnostics of quantities that vary (fixed parameters are constants).
     varying = [n for n in names if n not in fixed and np.ptp(post[n]) > 0]
     rhat = {n: rank_rhat(np.asarray(post_group[n].values, dtype=float)) for n in varying}
-    every_step = _post_burn_values(result, log_posterior, names, burn)
+    if every_step is None:
+        every_step = post_burn_values(result, log_posterior, burn)
 
     cache: dict[str, tuple[float, float, float]] = {}
 
@@ -450,7 +467,9 @@ def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
     )
 
 
-def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int, thin: int):
+def _store_ess(
+    posterior: Group, K: int, walkers: int, thin: int, every_step: Mapping[str, np.ndarray]
+) -> None:
     """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
 
     The ESS of the mean of the kept draws, from every post-burn-in step
@@ -459,53 +478,22 @@ def _store_ess(posterior: Any, result: SamplingResult, log_posterior, burn: int,
     variables of ``ess_mean / draws`` (PSIS's ``r_eff``, as ArviZ defines it) and
     ``relative_ess_min`` the smallest.
     """
-    names = [str(n) for n in posterior.data_vars if np.ptp(posterior[n].values) > 0]
-    every_step = _post_burn_values(result, log_posterior, names, burn)
-    K, walkers = len(result.chains), int(result.chains[0].chain.shape[1])
     ess = {}
-    for name in names:
-        ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
-        posterior[name].attrs["ess_mean"] = float(ess[name])
+    for name, var in posterior.data_vars.items():
+        if np.ptp(var.values) > 0:
+            ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
+            var.attrs["ess_mean"] = float(ess[name])
     ratios = _per_draw(list(ess.values()), K * posterior.sizes["draw"])
     if ratios is not None:
         posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
 
 
-@contextlib.contextmanager
-def _without_distributed() -> Iterator[None]:
-    """Hide dask.distributed from xarray's writer while it runs.
+def write_posterior_file(groups: Mapping[str, Group], path: Path) -> None:
+    """Write the groups of :func:`build_inference_data` to ``path`` (``posterior.nc``), atomically.
 
-    To choose a lock, xarray's netCDF writer (and dask's ``get_scheduler`` under it)
-    imports ``distributed`` (about 0.7 s of CPU) to ask whether a distributed client
-    schedules the write. When nothing has loaded it, no client can exist: hidden, the
-    import fails and xarray takes its threaded lock, the answer it would reach anyway.
-    """
-    hidden = ("distributed", "dask.distributed")
-    for name in hidden:
-        sys.modules[name] = None  # type: ignore[assignment]  # importing it raises
-    try:
-        yield
-    finally:
-        for name in hidden:
-            sys.modules.pop(name, None)
-
-
-def _synchronous_dask() -> contextlib.AbstractContextManager[Any]:
-    if "distributed" not in sys.modules:
-        return _without_distributed()
-    # Inside a Dask worker xarray would take a distributed lock named by the target,
-    # which an in-memory buffer cannot be; nothing here is a dask array, so the
-    # synchronous scheduler (a local lock) is exact.
-    import dask
-
-    return dask.config.set(scheduler="synchronous")
-
-
-def write_posterior_file(idata: Any, path: Path) -> None:
-    """Write ``idata`` to ``path`` (``posterior.nc``) as netCDF4, atomically.
-
-    ArviZ's groups, compressed with zlib as ``InferenceData.to_netcdf`` does, except
-    ``log_likelihood`` and ``posterior_predictive`` (module docstring: incompressible).
+    netCDF-4 as ``InferenceData.to_netcdf`` writes it (:func:`~bayes_tactile.rundir.groups.write_netcdf`),
+    compressed with zlib except ``log_likelihood`` and ``posterior_predictive``
+    (module docstring: incompressible).
 
     The file is built in memory and written with one plain write: HDF5 never writes
     to the disk itself, so a full disk is an ordinary ``OSError`` (an
@@ -514,18 +502,7 @@ def write_posterior_file(idata: Any, path: Path) -> None:
     """
     import io
 
-    tree = idata if not hasattr(idata, "to_datatree") else idata.to_datatree()
-    encoding = {
-        node.path: {
-            name: {"zlib": node.path not in _UNCOMPRESSED}
-            for name, var in node.dataset.variables.items()
-            if var.dtype.kind in "biufcS"
-        }
-        for node in tree.subtree
-        if node.has_data
-    }
     buf = io.BytesIO()
-    with _synchronous_dask():
-        tree.to_netcdf(buf, engine="h5netcdf", encoding=encoding)
+    write_netcdf(groups, buf, uncompressed=_UNCOMPRESSED)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(buf.getbuffer())

@@ -92,6 +92,7 @@ from bayes_tactile.io.files import (
 )
 from bayes_tactile.rundir.posterior_file import (
     build_inference_data,
+    post_burn_values,
     summarise,
     write_posterior_file,
 )
@@ -552,7 +553,9 @@ def _finish(
         burn, thin = result.steps // 2, 1
         note("tau exceeds half the chain: burn-in set to half the chain (not converged)")
     rng = np.random.default_rng(np.random.SeedSequence([cfg.sampler.seed, 1]))
-    idata = build_inference_data(
+    # The ESS of the file and of the summary are estimated on every post-burn-in step.
+    every_step = post_burn_values(result, log_posterior, burn)
+    groups = build_inference_data(
         result,
         log_posterior,
         prior,
@@ -560,16 +563,17 @@ def _finish(
         thin=thin,
         prior_draws=cfg.sampler.prior_draws,
         rng=rng,
+        every_step=every_step,
     )
     rerun = (
         f"{CHECKPOINT} holds the complete chain: free space or make the directory writable and run "
         "again to write the results (nothing is sampled again)"
     )
     try:
-        write_posterior_file(idata, out_dir / "posterior.nc")
+        write_posterior_file(groups, out_dir / "posterior.nc")
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
-    summary = summarise(idata, result, log_posterior, burn=burn, thin=thin)
+    summary = summarise(groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step)
     summary.update(
         {
             "name": cfg.name,
