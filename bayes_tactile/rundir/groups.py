@@ -203,17 +203,97 @@ def _encoded_attrs(group: Group) -> tuple[dict[str, dict[str, Any]], dict[str, A
     return attrs, group_attrs
 
 
+#: The name HDF5 gives a dimension scale that is not (yet) a netCDF variable (netCDF-C's).
+_NOT_A_VARIABLE = b"This is a netCDF dimension but not a netCDF variable."
+
+
+def _attribute(value: Any) -> Any:
+    """An attribute value as netCDF-4 stores it: a non-string scalar as a 1-element array."""
+    if np.isscalar(value) and np.asarray(value).dtype.kind not in "SU":
+        return np.atleast_1d(value)
+    return value
+
+
+def _write_group(node: Any, group: Group, compress: bool, next_dimid: int) -> int:
+    """Write ``group`` into the new HDF5 group ``node``; return the next free dimension id.
+
+    Step for step what h5netcdf 1.8 does under xarray's writer (module docstring): the
+    group's attributes; each dimension as a placeholder dimension scale (float32, no
+    values) carrying its ``_Netcdf4Dimid``; then each variable in order. A data
+    variable is attached to its dimensions' scales; a dimension's coordinate variable
+    replaces its placeholder (detached, deleted, recreated with the values' dtype,
+    made a scale and attached again to what referred to it). Then ``_Netcdf4Coordinates``
+    (the dimension ids), ``_Netcdf4Dimid`` (the first dimension's, as netCDF-C does on
+    the first write), ``_FillValue`` (NaN for floats), the variable's own attributes
+    and its values.
+    """
+    attrs, group_attrs = _encoded_attrs(group)
+    for key, value in group_attrs.items():
+        node.attrs[key] = _attribute(value)
+    scales: dict[str, Any] = {}
+    for dim, size in group.sizes.items():
+        scale = node.create_dataset(dim, shape=(size,), dtype=">f4", track_order=True)
+        scale.attrs["_Netcdf4Dimid"] = np.array(next_dimid, dtype=np.int32)
+        scale.make_scale(_NOT_A_VARIABLE + bytes(f"{size:10}", "ascii"))
+        scales[dim] = scale
+        next_dimid += 1
+    kwargs = {"chunks": None} | ({"compression": "gzip"} if compress else {})
+    for name, var in group.variables().items():
+        dtype = var.values.dtype
+        if dtype.kind not in "iuf":
+            raise TypeError(f"{node.name}/{name}: dtype {dtype} is not written here")
+        fill = dtype.type(np.nan) if dtype.kind == "f" else None
+        refs: list = []
+        if name in scales:  # the coordinate variable of a dimension
+            placeholder = scales[name]
+            refs = list(placeholder.attrs.get("REFERENCE_LIST", []))
+            dimid = placeholder.attrs["_Netcdf4Dimid"]
+            for ref, axis in refs:
+                node[ref].dims[axis].detach_scale(placeholder)
+            del node[name]
+        created = node.create_dataset(
+            name,
+            var.values.shape,
+            dtype=dtype,
+            fillvalue=fill,
+            track_order=True,
+            **(kwargs if var.values.shape else {}),
+        )
+        if name in scales:
+            created.attrs["_Netcdf4Dimid"] = np.array(dimid, dtype=np.int32)
+            created.make_scale(name)
+            for ref, axis in refs:
+                node[ref].dims[axis].attach_scale(created)
+            scales[name] = created
+        else:
+            for axis, dim in enumerate(var.dims):
+                created.dims[axis].attach_scale(scales[dim])
+        ids = [int(scales[dim].attrs["_Netcdf4Dimid"]) for dim in var.dims]
+        if ids:
+            created.attrs["_Netcdf4Coordinates"] = np.array(ids, dtype=np.int32)
+            if not created.attrs.get("_Netcdf4Dimid", False):  # 0 is rewritten, as there
+                created.attrs["_Netcdf4Dimid"] = scales[var.dims[0]].attrs["_Netcdf4Dimid"]
+        if fill is not None:
+            created.attrs["_FillValue"] = np.atleast_1d(fill)
+        for key, value in attrs[name].items():
+            created.attrs[key] = _attribute(value)
+        created[...] = var.values
+    return next_dimid
+
+
 def write_netcdf(
     groups: Mapping[str, Group], target: str | IO[bytes], *, uncompressed: Collection[str] = ()
 ) -> None:
-    """Write ``groups`` as netCDF-4 groups of one file, as xarray's h5netcdf writer does.
+    """Write ``groups`` as the netCDF-4 groups of one file, as xarray's h5netcdf writer does.
 
-    The same h5netcdf calls in the same order as ``DataTree.to_netcdf(target,
-    engine="h5netcdf", encoding=...)`` with ``zlib`` on every variable of a group
-    not in ``uncompressed`` (the module docstring says how that is checked):
-    dimensions in order of first use, then each variable (data variables first) with
-    NaN as the fill value of a float, gzip and h5py's chunking where compressed, its
-    attributes, then its values.
+    The file ``DataTree.to_netcdf(target, engine="h5netcdf", encoding=...)`` writes with
+    ``zlib`` on every variable of a group not in ``uncompressed``, built with h5py
+    directly: h5netcdf's bookkeeping costs about 3.5 ms per variable (0.24 s for a
+    run's 67), h5py alone a tenth of that. Dimensions in order of first use, numbered
+    across the file; variables in order (data variables first) with NaN as the fill
+    value of a float, gzip (level 4) and h5py's chunking where compressed, no chunks
+    where not. The root's ``_NCProperties`` names this package as the writer. The
+    module docstring says how the file is checked against xarray's.
 
     Parameters
     ----------
@@ -229,29 +309,20 @@ def write_netcdf(
     TypeError
         A variable that is not numeric (strings and objects are not written here).
     """
-    import h5netcdf
+    import h5py
 
-    with h5netcdf.File(target, "w", invalid_netcdf=False, format="NETCDF4") as root:
+    from bayes_tactile import __version__
+
+    # track_order: h5netcdf's default with h5py >= 3.7 (netCDF-C needs creation order).
+    with h5py.File(target, "w", track_order=True) as root:
+        dimid = 0
         for name, group in groups.items():
-            node = root.create_group(name)
-            attrs, group_attrs = _encoded_attrs(group)
-            for key, value in group_attrs.items():
-                node.attrs[key] = value
-            for dim, size in group.sizes.items():
-                node.dimensions[dim] = size
-            kwargs = {"chunks": None} | ({} if name in uncompressed else {"compression": "gzip"})
-            for var_name, var in group.variables().items():
-                dtype = var.values.dtype
-                if dtype.kind not in "iuf":
-                    raise TypeError(f"{name}/{var_name}: dtype {dtype} is not written here")
-                fill = dtype.type(np.nan) if dtype.kind == "f" else None
-                created = node.create_variable(
-                    var_name,
-                    dimensions=var.dims,
-                    dtype=dtype,
-                    fillvalue=fill,
-                    **(kwargs if var.values.shape else {}),
-                )
-                for key, value in attrs[var_name].items():
-                    created.attrs[key] = value
-                created[...] = var.values
+            node = root.create_group(name, track_order=True)
+            dimid = _write_group(node, group, name not in uncompressed, dimid)
+        properties = (
+            f"version=2,bayes_tactile={__version__},"
+            f"hdf5={h5py.version.hdf5_version},h5py={h5py.__version__}"
+        )
+        root.attrs["_NCProperties"] = np.array(
+            properties, dtype=h5py.string_dtype(encoding="ascii", length=len(properties))
+        )
