@@ -491,9 +491,9 @@ def _store_ess(
 def write_posterior_file(groups: Mapping[str, Group], path: Path) -> None:
     """Write the groups of :func:`build_inference_data` to ``path`` (``posterior.nc``), atomically.
 
-    netCDF-4 as ``InferenceData.to_netcdf`` writes it (:func:`~bayes_tactile.rundir.groups.write_netcdf`),
-    compressed with zlib except ``log_likelihood`` and ``posterior_predictive``
-    (module docstring: incompressible).
+    netCDF-4 as ``InferenceData.to_netcdf`` writes it
+    (:func:`~bayes_tactile.rundir.groups.write_netcdf`), compressed with zlib except
+    ``log_likelihood`` and ``posterior_predictive`` (module docstring: incompressible).
 
     The file is built in memory and written with one plain write: HDF5 never writes
     to the disk itself, so a full disk is an ordinary ``OSError`` (an
