@@ -238,13 +238,16 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_or_matplotlib(tmp_path):
-    # posterior.nc's groups are built with xarray in ArviZ's layout (rundir.groups):
-    # ArviZ, and the pyplot it loads, would be most of a short run's start-up.
+def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_pandas_or_dask(tmp_path):
+    # posterior.nc's groups are built as numpy in ArviZ's layout and written with h5py
+    # (rundir.groups): ArviZ, and the pyplot it loads, would be most of a short run's
+    # start-up, and xarray with pandas, the dask.array its array checks import and
+    # h5netcdf's bookkeeping most of what the run does after sampling.
     run_file = write_fault_run(tmp_path)
     loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
-    assert loaded.isdisjoint({"arviz", "matplotlib"}), sorted(loaded & {"arviz", "matplotlib"})
+    unused = {"arviz", "matplotlib", "xarray", "pandas", "dask", "distributed", "h5netcdf"}
+    assert loaded.isdisjoint(unused), sorted(loaded & unused)
 
 
 @pytest.mark.parametrize(

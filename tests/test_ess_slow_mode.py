@@ -76,3 +76,20 @@ def test_without_thinning_it_is_arviz_ess_of_the_walker_average():
     # ArviZ's "mean" ESS splits each chain in halves itself, as ensemble_ess does.
     expected = float(az.ess(g, method="mean")) * x.var() / g.var()
     assert np.isclose(ensemble_ess(x.reshape(K, -1), 8, "mean"), expected, rtol=1e-12, atol=0)
+
+
+def test_bulk_ranks_are_the_kept_draws_ranks_of_every_step_exactly():
+    # The bulk ESS is the mean ESS of the normal scores of the average ranks of every
+    # step among the kept draws: written out here with one binary search per value
+    # (ties included: values rounded to 0.05 of a unit sd), it must be the same number
+    # to the last bit as ensemble_ess's running counts and quantile lookup.
+    from scipy import special
+
+    rng = np.random.default_rng(3)
+    x = np.round(np.swapaxes(_ar1(rng, 30.0, 1.0, (K, 8, 600)), 1, 2), 1)
+    for thin in (1, 7):
+        kept = np.sort(x[:, ::thin], axis=None)
+        ranks = (np.searchsorted(kept, x, "left") + np.searchsorted(kept, x, "right") + 1) / 2
+        z = special.ndtri((ranks - 0.375) / (kept.size + 0.25))
+        direct = ensemble_ess(z.reshape(K, -1), 8, "mean", thin=thin)
+        assert ensemble_ess(x.reshape(K, -1), 8, "bulk", thin=thin) == direct
