@@ -35,6 +35,7 @@ from bayes_tactile.inference.autocorr import integrated_time
 __all__ = [
     "ESS_METHOD",
     "ensemble_ess",
+    "ensemble_bulk_tail_ess",
     "ensemble_mcse",
     "rank_rhat",
     "RHAT_MAX",
@@ -146,7 +147,7 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
     return K * n_kept / tau * var_x / var_g
 
 
-def _count_below(ordered: np.ndarray, x: np.ndarray) -> np.ndarray:
+def _count_below(ordered: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``searchsorted(ordered, x, "left") + searchsorted(ordered, x, "right")``, shape of ``x``.
 
     Twice the average rank of each value of ``x`` among ``ordered`` (sorted), less one:
@@ -157,6 +158,7 @@ def _count_below(ordered: np.ndarray, x: np.ndarray) -> np.ndarray:
     ``ordered`` falls in ``ascending``, one argsort of ``x`` and two searches of the
     few kept draws instead of a binary search per value of ``x`` (370,000 steps among
     6,500 kept draws: 12 ms instead of 70). Exact integers, so the same counts.
+    Also returns ``x`` sorted (flat).
     """
     flat = x.ravel()
     order = np.argsort(flat)
@@ -166,7 +168,15 @@ def _count_below(ordered: np.ndarray, x: np.ndarray) -> np.ndarray:
     falls += np.bincount(np.searchsorted(ascending, ordered, "right"), minlength=n + 1)[:n]
     counts = np.empty(n, dtype=np.intp)
     counts[order] = np.cumsum(falls)
-    return counts.reshape(x.shape)
+    return counts.reshape(x.shape), ascending
+
+
+def _by_walker(draws: np.ndarray, walkers: int) -> np.ndarray:
+    """(ensembles, steps * walkers) step-major draws as (ensembles, steps, walkers), float."""
+    x = np.asarray(draws, dtype=float)
+    if x.shape[1] % walkers:
+        raise ValueError(f"{x.shape[1]} draws per ensemble is not a multiple of {walkers} walkers")
+    return x.reshape(x.shape[0], -1, walkers)
 
 
 def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1) -> float:
@@ -196,33 +206,53 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
         Draws; NaN for a quantity that does not vary or a chain too short (fewer
         than 4 kept steps).
     """
-    from scipy import special
-
-    x = np.asarray(draws, dtype=float)
-    K = x.shape[0]
-    if x.shape[1] % walkers:
-        raise ValueError(f"{x.shape[1]} draws per ensemble is not a multiple of {walkers} walkers")
-    x = x.reshape(K, -1, walkers)
+    x = _by_walker(draws, walkers)
     if method == "mean":
         return _walker_ess(x, thin)
     if method == "bulk":
-        # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
-        # within the kept draws (the stored sample; every draw without thinning, and
-        # then this is exactly ArviZ's), the steps in between placed among them: one
-        # sort of the kept draws instead of one of every step.
-        kept = np.sort(x[:, ::thin], axis=None)
-        # A rank is one of 2 * kept.size + 1 half-integers: the normal quantile of
-        # each, looked up, is the same number as computed per value, at 1/28 the cost.
-        counts = np.arange(2 * kept.size + 1)
-        quantiles = special.ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
-        z = quantiles[_count_below(kept, x)]
-        return _walker_ess(z, thin)
+        return _bulk(x, thin)[0]
     if method == "tail":
-        lo, hi = np.quantile(x, [0.05, 0.95])
-        return min(
-            _walker_ess((x <= lo).astype(float), thin), _walker_ess((x <= hi).astype(float), thin)
-        )
+        return _tail(x, np.quantile(x, [0.05, 0.95]), thin)
     raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
+
+
+def _bulk(x: np.ndarray, thin: int) -> tuple[float, np.ndarray]:
+    """Bulk ESS of ``x`` (ensembles, steps, walkers), and ``x`` sorted (flat)."""
+    from scipy import special
+
+    # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
+    # within the kept draws (the stored sample; every draw without thinning, and
+    # then this is exactly ArviZ's), the steps in between placed among them: one
+    # sort of the kept draws instead of one of every step.
+    kept = np.sort(x[:, ::thin], axis=None)
+    # A rank is one of 2 * kept.size + 1 half-integers: the normal quantile of
+    # each, looked up, is the same number as computed per value, at 1/28 the cost.
+    counts = np.arange(2 * kept.size + 1)
+    quantiles = special.ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
+    below, ascending = _count_below(kept, x)
+    return _walker_ess(quantiles[below], thin), ascending
+
+
+def _tail(x: np.ndarray, quantiles: np.ndarray, thin: int) -> float:
+    """Tail ESS of ``x`` (ensembles, steps, walkers) given its 5% and 95% quantiles."""
+    lo, hi = quantiles
+    return min(
+        _walker_ess((x <= lo).astype(float), thin), _walker_ess((x <= hi).astype(float), thin)
+    )
+
+
+def ensemble_bulk_tail_ess(
+    draws: np.ndarray, walkers: int, *, thin: int = 1
+) -> tuple[float, float]:
+    """``ensemble_ess(draws, walkers, "bulk")`` and ``"tail"``, the same numbers, from one sort.
+
+    The bulk ESS sorts every value; the tail's quantiles are taken of the sorted
+    values (``np.quantile`` depends on the values only, so the same quantiles, at a
+    third of the cost). Parameters as :func:`ensemble_ess`.
+    """
+    x = _by_walker(draws, walkers)
+    bulk, ascending = _bulk(x, thin)
+    return bulk, _tail(x, np.quantile(ascending, [0.05, 0.95]), thin)
 
 
 def _average_ranks(x: np.ndarray) -> np.ndarray:

@@ -230,12 +230,16 @@ def _write_group(node: Any, group: Group, compress: bool, next_dimid: int) -> in
     attrs, group_attrs = _encoded_attrs(group)
     for key, value in group_attrs.items():
         node.attrs[key] = _attribute(value)
+    # What h5netcdf reads back from the file (each scale's _Netcdf4Dimid and
+    # REFERENCE_LIST, in attachment order) is kept here instead: the same values.
     scales: dict[str, Any] = {}
+    dimids: dict[str, int] = {}
+    attached: dict[str, list[tuple[Any, int]]] = {}
     for dim, size in group.sizes.items():
         scale = node.create_dataset(dim, shape=(size,), dtype=">f4", track_order=True)
         scale.attrs["_Netcdf4Dimid"] = np.array(next_dimid, dtype=np.int32)
         scale.make_scale(_NOT_A_VARIABLE + bytes(f"{size:10}", "ascii"))
-        scales[dim] = scale
+        scales[dim], dimids[dim], attached[dim] = scale, next_dimid, []
         next_dimid += 1
     kwargs = {"chunks": None} | ({"compression": "gzip"} if compress else {})
     for name, var in group.variables().items():
@@ -243,13 +247,10 @@ def _write_group(node: Any, group: Group, compress: bool, next_dimid: int) -> in
         if dtype.kind not in "iuf":
             raise TypeError(f"{node.name}/{name}: dtype {dtype} is not written here")
         fill = dtype.type(np.nan) if dtype.kind == "f" else None
-        refs: list = []
-        if name in scales:  # the coordinate variable of a dimension
-            placeholder = scales[name]
-            refs = list(placeholder.attrs.get("REFERENCE_LIST", []))
-            dimid = placeholder.attrs["_Netcdf4Dimid"]
-            for ref, axis in refs:
-                node[ref].dims[axis].detach_scale(placeholder)
+        coordinate = name in scales  # the coordinate variable of a dimension
+        if coordinate:
+            for dataset, axis in attached[name]:
+                dataset.dims[axis].detach_scale(scales[name])
             del node[name]
         created = node.create_dataset(
             name,
@@ -259,20 +260,22 @@ def _write_group(node: Any, group: Group, compress: bool, next_dimid: int) -> in
             track_order=True,
             **(kwargs if var.values.shape else {}),
         )
-        if name in scales:
-            created.attrs["_Netcdf4Dimid"] = np.array(dimid, dtype=np.int32)
+        if coordinate:
+            created.attrs["_Netcdf4Dimid"] = np.array(dimids[name], dtype=np.int32)
             created.make_scale(name)
-            for ref, axis in refs:
-                node[ref].dims[axis].attach_scale(created)
+            for dataset, axis in attached[name]:
+                dataset.dims[axis].attach_scale(created)
             scales[name] = created
         else:
             for axis, dim in enumerate(var.dims):
                 created.dims[axis].attach_scale(scales[dim])
-        ids = [int(scales[dim].attrs["_Netcdf4Dimid"]) for dim in var.dims]
-        if ids:
-            created.attrs["_Netcdf4Coordinates"] = np.array(ids, dtype=np.int32)
-            if not created.attrs.get("_Netcdf4Dimid", False):  # 0 is rewritten, as there
-                created.attrs["_Netcdf4Dimid"] = scales[var.dims[0]].attrs["_Netcdf4Dimid"]
+                attached[dim].append((created, axis))
+        if var.dims:
+            ids = np.array([dimids[dim] for dim in var.dims], dtype=np.int32)
+            created.attrs["_Netcdf4Coordinates"] = ids
+            # Set unless already there and non-zero (h5netcdf's test; 0 is rewritten).
+            if not (coordinate and dimids[name]):
+                created.attrs["_Netcdf4Dimid"] = ids[0]
         if fill is not None:
             created.attrs["_FillValue"] = np.atleast_1d(fill)
         for key, value in attrs[name].items():

@@ -48,7 +48,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.chain_metadata import SI_UNITS
-from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, rank_rhat
+from bayes_tactile.inference.convergence import (
+    ESS_METHOD,
+    ensemble_bulk_tail_ess,
+    ensemble_ess,
+    rank_rhat,
+)
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
@@ -86,6 +91,10 @@ _DIMS = {"F": ["obs_id"], "dC": ["obs_id"], "U": ["obs_id"]}
 #: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
 #: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
 _AFFINE_IMAGES = {"C10": "C1", "C01": "C2", "q_eps_r": "q"}
+#: Derived quantities that are a parameter times +-1/2 (eq. 15): scaling by a power of
+#: two and negation commute with every rounding of the autocorrelation estimate (sums,
+#: the FFT, the normalisation), so their tau is their source's exactly.
+_HALVES = {"C10": "C1", "C01": "C2"}
 
 
 def posterior_draws(result: SamplingResult, burn: int, thin: int) -> np.ndarray:
@@ -381,14 +390,21 @@ def summarise(
             source = name
         if source not in cache:
             full = every_step[source].reshape(K, -1)
-            bulk, tail = (
-                ensemble_ess(full, walkers, method, thin=thin) for method in ("bulk", "tail")
-            )
+            bulk, tail = ensemble_bulk_tail_ess(full, walkers, thin=thin)
             mean = post_group[source].attrs.get("ess_mean")
             if mean is None:  # a quantity the file does not hold
                 mean = ensemble_ess(full, walkers, "mean", thin=thin)
             cache[source] = (bulk, tail, float(mean))
         return cache[source]
+
+    taus: dict[str, float] = {}
+
+    def tau_of(name: str) -> float:
+        """Tau; a power-of-two multiple's is its source's (the same number, bit for bit)."""
+        source = _HALVES.get(name, name)
+        if source not in taus:
+            taus[source] = _tau(every_step[source])
+        return taus[source]
 
     parameters = {}
     for name in names:
@@ -406,7 +422,7 @@ def summarise(
                 "ess_tail": ess_tail,
                 "ess_mean": ess_mean,
                 "mcse_mean": None if is_fixed else entry["sd"] / float(np.sqrt(ess_mean)),
-                "tau": _tau(every_step[name]),
+                "tau": tau_of(name),
                 "unit": UNITS.get(name, "1"),
                 "fixed": is_fixed,
             }
