@@ -75,3 +75,15 @@ def test_pooled_tau_is_emcee_over_all_walkers_of_all_ensembles(steps):
         pooled, emcee.autocorr.integrated_time(everything, tol=0, quiet=True), rtol=1e-10
     )
     np.testing.assert_array_equal(each, integrated_time_ensembles(chains))
+
+
+def test_a_power_of_two_multiple_has_the_same_tau_bit_for_bit():
+    # The run's summary gives C10 = C1 / 2 and C01 = -C2 / 2 their source's tau
+    # (rundir.posterior_file): scaling by a power of two and negation commute with every
+    # rounding of the estimate (the means, the FFT, the normalisation by acov(0)). Values
+    # of the order of the Mooney-Rivlin constants (1e5 Pa) and the chain's length.
+    rng = np.random.default_rng(4)
+    chain = 2.0e5 + 3.0e4 * ar1(rng, 0.97, 2886, 32, 2)
+    tau = integrated_time(chain)
+    assert np.array_equal(integrated_time(0.5 * chain), tau)
+    assert np.array_equal(integrated_time(-0.5 * chain), tau)

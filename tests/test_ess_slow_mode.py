@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-from bayes_tactile.inference.convergence import ensemble_ess
+from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess, ensemble_ess
 
 K, STEPS, WALKERS, THIN, R = 4, 2500, 32, 50, 400
 SLOW_TAU, SLOW_VAR, FAST_TAU = 1500.0, 0.01, 50.0
@@ -93,3 +93,14 @@ def test_bulk_ranks_are_the_kept_draws_ranks_of_every_step_exactly():
         z = special.ndtri((ranks - 0.375) / (kept.size + 0.25))
         direct = ensemble_ess(z.reshape(K, -1), 8, "mean", thin=thin)
         assert ensemble_ess(x.reshape(K, -1), 8, "bulk", thin=thin) == direct
+
+
+def test_bulk_and_tail_from_one_sort_are_ensemble_ess_bulk_and_tail():
+    rng = np.random.default_rng(5)
+    x = np.round(np.swapaxes(_ar1(rng, 30.0, 1.0, (K, 8, 600)), 1, 2), 2).reshape(K, -1)
+    for thin in (1, 7):
+        both = ensemble_bulk_tail_ess(x, 8, thin=thin)
+        assert both == (
+            ensemble_ess(x, 8, "bulk", thin=thin),
+            ensemble_ess(x, 8, "tail", thin=thin),
+        )
