@@ -3,9 +3,10 @@
 Run in a fresh interpreter by section ``startup`` (``benchmarks/startup.py``); prints
 one JSON object: the seconds (wall and CPU) of the imports of
 :mod:`bayes_tactile.workflows.run`, then of each phase of
-:func:`bayes_tactile.workflows.run.run` (the MAP search, the sampling, the groups of
-posterior.nc, its write, the summary) and of the run as a whole; "other" is the run
-less its phases (reading the inputs, the lock, chain.h5's last write, summary.json).
+:func:`bayes_tactile.workflows.run.run` (the MAP search, the sampling, the post-burn-in
+values, the groups of posterior.nc, its write, the summary) and of the run as a whole;
+"other" is the run less its phases (reading the inputs, the lock, chain.h5's last
+write, summary.json).
 Each phase is timed by wrapping its function wherever a module of the package holds
 it; a phase whose function does not exist is left out.
 """
@@ -22,6 +23,7 @@ from typing import Any
 PHASES = (
     ("bayes_tactile.inference.sampler.driver", "find_map", "MAP search"),
     ("bayes_tactile.inference.sampler.lockstep", "sample_pipelined", "sampling"),
+    ("bayes_tactile.rundir.posterior_file", "post_burn_values", "post-burn-in values"),
     ("bayes_tactile.rundir.posterior_file", "build_inference_data", "posterior.nc groups"),
     ("bayes_tactile.rundir.posterior_file", "write_posterior_file", "posterior.nc write"),
     ("bayes_tactile.rundir.posterior_file", "summarise", "summary"),
