@@ -164,8 +164,10 @@ def _count_below(ordered: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.nda
     order = np.argsort(flat)
     ascending = flat[order]
     n = flat.size
-    falls = np.bincount(np.searchsorted(ascending, ordered, "left"), minlength=n + 1)[:n]
-    falls += np.bincount(np.searchsorted(ascending, ordered, "right"), minlength=n + 1)[:n]
+    falls = np.concatenate(
+        [np.searchsorted(ascending, ordered, "left"), np.searchsorted(ascending, ordered, "right")]
+    )
+    falls = np.bincount(falls, minlength=n + 1)[:n]
     counts = np.empty(n, dtype=np.intp)
     counts[order] = np.cumsum(falls)
     return counts.reshape(x.shape), ascending

@@ -296,8 +296,11 @@ def post_burn_values(
     the ESS and tau of the run are estimated on them. :func:`build_inference_data`
     and :func:`summarise` both need them: computed once by the caller, given to both.
     """
-    chains = np.stack([c.chain[burn:] for c in result.chains])
-    natural = log_posterior.to_natural(chains)
+    # One ensemble at a time (the transform is elementwise: the same numbers and the
+    # same (ensembles, steps, walkers, ndim) array): its temporaries are a quarter of
+    # the size, and the run's time no longer varies with how fast the system hands
+    # out 50 MB of fresh pages (25-110 ms before, 25 ms now on the paper run).
+    natural = np.stack([log_posterior.to_natural(c.chain[burn:]) for c in result.chains])
     values = {n: natural[..., i] for i, n in enumerate(log_posterior.names)}
     for name, value in log_posterior.fixed.items():
         values[name] = np.full(natural.shape[:3], float(value))
