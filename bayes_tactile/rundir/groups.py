@@ -1,18 +1,21 @@
 """InferenceData groups laid out as ArviZ 0.23 lays them out, in numpy, and their netCDF-4 writer.
 
 A run builds ``posterior.nc``'s groups as plain numpy (:class:`Group`, :func:`layout`)
-and writes them with h5netcdf's own API (:func:`write_netcdf`): importing ArviZ costs
-more CPU than the whole conversion (it loads matplotlib's pyplot and scipy.stats), and
-xarray with pandas (about 0.3 s), and the dask.array that xarray's array-type checks
-import, would be most of what a run does after sampling. Plain ArviZ reads the file as
-before (``az.from_netcdf``); :func:`to_dataset` and :func:`tree` give the groups as
-xarray objects to whoever needs them (imported only there).
+and writes them with h5py (:func:`write_netcdf`), doing what xarray's h5netcdf writer
+does: importing ArviZ costs more CPU than the whole conversion (it loads matplotlib's
+pyplot and scipy.stats), and xarray with pandas (about 0.3 s), the dask.array that
+xarray's array-type checks import and h5netcdf's bookkeeping (3.5 ms a variable)
+would be most of what a run does after sampling. Plain ArviZ reads the file as before
+(``az.from_netcdf``); :func:`to_dataset` and :func:`tree` give the groups as xarray
+objects to whoever needs them (imported only there).
 
 ``tests/test_rundir_groups.py`` checks each group against
 ``arviz.data.base.dict_to_dataset`` on the same arrays (identical but for the creation
-time), and that the file :func:`write_netcdf` writes opens in xarray identical to the
-one xarray's own writer (``DataTree.to_netcdf``, engine h5netcdf) writes of the same
-groups, down to the HDF5 layout (dimension ids, chunks, compression, fill values).
+time), and that the file :func:`write_netcdf` writes is the one xarray's own writer
+(``DataTree.to_netcdf``, engine h5netcdf) writes of the same groups: identical opened
+in xarray, and in HDF5 the same objects in the same order with the same dtypes,
+chunks, filters, fill values, dimension scales and attributes (in order), but for the
+root's ``_NCProperties``, which names the writer.
 
 The layout, as ArviZ's ``numpy_to_data_array``:
 
@@ -291,8 +294,10 @@ def write_netcdf(
 
     The file ``DataTree.to_netcdf(target, engine="h5netcdf", encoding=...)`` writes with
     ``zlib`` on every variable of a group not in ``uncompressed``, built with h5py
-    directly: h5netcdf's bookkeeping costs about 3.5 ms per variable (0.24 s for a
-    run's 67), h5py alone a tenth of that. Dimensions in order of first use, numbered
+    directly: h5netcdf's bookkeeping costs about 3.5 ms per variable (0.24 s for the
+    paper run's 67), the file is written here in 0.06 s, 0.03 s of it zlib's. The same
+    h5py calls h5netcdf makes, in its order (``_write_group``); what it reads back
+    from the file is kept in Python. Dimensions in order of first use, numbered
     across the file; variables in order (data variables first) with NaN as the fill
     value of a float, gzip (level 4) and h5py's chunking where compressed, no chunks
     where not. The root's ``_NCProperties`` names this package as the writer. The
