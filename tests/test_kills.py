@@ -91,8 +91,8 @@ def _plan(rng: np.random.Generator) -> list[tuple[str, float]]:
             plan.append((kind, float(rng.uniform(0.0, 0.8))))
         elif kind == "checkpoint":  # the n-th appearance of .chain.h5.tmp-PID
             plan.append((kind, float(rng.integers(1, 4))))
-        else:  # inside the netCDF write
-            plan.append((kind, float(rng.uniform(0.0, 0.05))))
+        else:  # inside the netCDF write, or after it before the results (26-34 ms later)
+            plan.append((kind, float(rng.uniform(0.0, 0.02))))
     return plan
 
 
@@ -275,7 +275,9 @@ def test_a_run_killed_at_20_moments_ends_with_the_uninterrupted_chain(tmp_path):
 
 #: (signal, moment, delay in s): the imports (once ``main`` holds the signals, while the
 #: sampler, h5py and ArviZ load), the sampling, two checkpoint writes and four netCDF
-#: writes (each restart after the last checkpoint writes posterior.nc again).
+#: writes (each restart after the last checkpoint writes posterior.nc again). The
+#: results follow posterior.nc by 26-34 ms on this run (the summary, summary.json) and
+#: the process exits 7-10 ms later: a delay past about 20 ms would land after the run.
 SIGNAL_PLAN = [
     (signal.SIGINT, "imports", 0.0),
     (signal.SIGTERM, "imports", 0.15),
@@ -285,7 +287,7 @@ SIGNAL_PLAN = [
     (signal.SIGINT, "netcdf", 0.0),
     (signal.SIGTERM, "netcdf", 0.0),
     (signal.SIGINT, "netcdf", 0.01),
-    (signal.SIGTERM, "netcdf", 0.03),
+    (signal.SIGTERM, "netcdf", 0.015),
 ]
 SIGNAL_LINES = {
     signal.SIGINT: (130, "bayes-tactile run: interrupted; run the command again to resume"),
