@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -337,6 +338,10 @@ def lockstep_step(
     coords : ndarray, shape (ensembles, walkers, ndim)
     log_prob : ndarray, shape (ensembles, walkers)
     """
+    for a in (coords, log_prob, accepted):
+        if not a.flags.c_contiguous:
+            # MoveGroup updates the walkers through flat views of these arrays.
+            raise ValueError("lockstep_step needs C-contiguous coords, log_prob and accepted")
     accepted[:] = False
     groups: dict[Any, MoveGroup] = {}
     for k, e in enumerate(ensembles):
@@ -386,6 +391,7 @@ class MoveGroup:
 
     def __init__(self, move: Any) -> None:
         self.move = move
+        self.layout: _SplitLayout
         self.ks: list[int] = []
         self.randoms: list[np.random.RandomState] = []
         self.labels: list[np.ndarray] = []
@@ -402,28 +408,38 @@ class MoveGroup:
         ``state.coords[inds == j]`` lists the walkers of label j in index order, and
         the complement concatenates the other labels' in label order: both are
         blocks of the stable sort of the labels. Every ensemble of the group has
-        the same label counts (``arange(W) % nsplits``, shuffled).
+        the same label counts (``arange(W) % nsplits``, shuffled), so the blocks'
+        bounds depend on ``(W, nsplits)`` alone (:func:`_split_layout`).
         """
         labels = np.array(self.labels)  # (G, W)
         self.order = np.argsort(labels, axis=1, kind="stable")
-        self.sizes = np.bincount(labels[0], minlength=self.move.nsplits)
-        self.bounds = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.layout = _split_layout(labels.shape[1], self.move.nsplits)
         self.rows = np.array(self.ks)[:, None]
+        # Row ``k * W + i`` of the (K * W, ndim) walkers is walker i of ensemble k.
+        self.flat_order = self.order + self.rows * labels.shape[1]
 
     def propose(self, split: int, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``."""
-        a, b = self.bounds[split], self.bounds[split + 1]
-        self.own = self.order[:, a:b]
-        other = np.concatenate([self.order[:, :a], self.order[:, b:]], axis=1)
+        """Proposals (G, ns, ndim) and log proposal factors (G, ns) for sub-ensemble ``split``.
+
+        ``coords`` (K, W, ndim) must be C-contiguous (its walkers are gathered as rows
+        of one (K * W, ndim) view).
+        """
+        layout = self.layout
+        a, b = layout.bounds[split], layout.bounds[split + 1]
+        self.own = self.flat_order[:, a:b]
+        walkers = coords.reshape(-1, coords.shape[-1])
         move = self.move
-        s = coords[self.rows, self.own]
+        s = walkers[self.own]
         if type(move) is DEMove:
-            return move.propose_batch(s, coords[self.rows, other], self.randoms)
-        sizes = self.sizes[np.arange(move.nsplits) != split]
-        if type(move) is DESnookerMove and min(sizes) > 0:
-            return move.propose_batch(s, coords[self.rows, other], sizes, self.randoms)
+            return move.propose_batch(
+                s, walkers[self.flat_order[:, layout.others[split]]], self.randoms
+            )
+        if type(move) is DESnookerMove and layout.all_others_filled[split]:
+            c = walkers[self.flat_order[:, layout.others[split]]]
+            return move.propose_batch(s, c, layout.other_sizes[split], self.randoms)
         # Any other red-blue move: its own get_proposal, one ensemble at a time.
-        blocks = [(self.bounds[j], self.bounds[j + 1]) for j in range(move.nsplits) if j != split]
+        bounds = layout.bounds
+        blocks = [(bounds[j], bounds[j + 1]) for j in range(move.nsplits) if j != split]
         out = []
         for g, k in enumerate(self.ks):
             c = [coords[k, self.order[g, lo:hi]] for lo, hi in blocks]
@@ -446,15 +462,49 @@ class MoveGroup:
         q : ndarray, shape (G, ns, ndim)
         factors, new_log_prob : ndarray, shape (G, ns) (``new_log_prob`` may be flat)
         coords, log_prob, accepted
-            As :func:`lockstep_step`'s, updated in place.
+            As :func:`lockstep_step`'s (C-contiguous), updated in place through flat
+            views: walker ``(k, i)`` is entry ``k * W + i``.
         """
-        own, rows = self.own, self.rows
+        own = self.own
         new_log_prob = new_log_prob.reshape(factors.shape)
         log_u = np.log(np.array([r.rand(own.shape[1]) for r in self.randoms]))
-        accept = factors + new_log_prob - log_prob[rows, own] > log_u
+        flat_log_prob = log_prob.reshape(-1)
+        accept = factors + new_log_prob - flat_log_prob[own] > log_u
         if accept.any():
-            g, i = np.nonzero(accept)
-            k, walkers = rows[g, 0], own[g, i]
-            accepted[k, walkers] = True
-            coords[k, walkers] = q[g, i]
-            log_prob[k, walkers] = new_log_prob[g, i]
+            chosen = own[accept]
+            accepted.reshape(-1)[chosen] = True
+            coords.reshape(-1, coords.shape[-1])[chosen] = q[accept]
+            flat_log_prob[chosen] = new_log_prob[accept]
+
+
+@dataclasses.dataclass(frozen=True)
+class _SplitLayout:
+    """Where each sub-ensemble sits in the stable sort of ``W`` split labels.
+
+    ``bounds[j]:bounds[j + 1]`` are label j's positions; ``others[j]`` the positions
+    of the other labels in label order (emcee's complementary sets, concatenated),
+    ``other_sizes[j]`` their sizes and ``all_others_filled[j]`` whether none is empty.
+    """
+
+    bounds: tuple[int, ...]
+    others: tuple[np.ndarray, ...]
+    other_sizes: tuple[np.ndarray, ...]
+    all_others_filled: tuple[bool, ...]
+
+
+@functools.lru_cache(maxsize=32)
+def _split_layout(W: int, nsplits: int) -> _SplitLayout:
+    """The layout of ``arange(W) % nsplits`` (any shuffle of it has the same counts)."""
+    sizes = np.bincount(np.arange(W) % nsplits, minlength=nsplits)
+    bounds = tuple(int(b) for b in np.concatenate([[0], np.cumsum(sizes)]))
+    others, other_sizes = [], []
+    for j in range(nsplits):
+        idx = np.concatenate([np.arange(bounds[0], bounds[j]), np.arange(bounds[j + 1], W)])
+        idx.flags.writeable = False  # shared by every step with this layout
+        rest = sizes[np.arange(nsplits) != j]
+        rest.flags.writeable = False
+        others.append(idx)
+        other_sizes.append(rest)
+    return _SplitLayout(
+        bounds, tuple(others), tuple(other_sizes), tuple(bool(min(r) > 0) for r in other_sizes)
+    )
