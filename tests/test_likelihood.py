@@ -124,3 +124,15 @@ def test_refusals_name_file_and_key(table, fragment):
 def test_describe_mentions_choices():
     text = ObservableLikelihood("F", family="student_t", nu=4.0).describe()
     assert "Student-t (nu = 4)" in text and "sigma sampled" in text
+
+
+@pytest.mark.parametrize("kind", ["absolute", "proportional"])
+def test_observations_and_means_broadcast_to_a_grid_as_numpy_broadcasts_them(kind):
+    # The plan evaluates n observations against m means as an (m, n) grid: y of shape
+    # (n,) and means of shape (m, 1). The cached (walkers, n) copy of y must not be
+    # taken for that shape (it was, and raised a broadcast error).
+    y, mean = np.array([1.0, 2.0, 3.5]), np.array([[1.2], [2.9]])
+    got = log_density(y, mean, "normal", kind, 0.3)
+    scale = 0.3 if kind == "absolute" else 0.3 * np.abs(mean)
+    assert got.shape == (2, 3)
+    np.testing.assert_allclose(got, stats.norm.logpdf(y, mean, scale), rtol=1e-13)

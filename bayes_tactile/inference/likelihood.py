@@ -445,7 +445,9 @@ class PreparedLogDensity:
             scale = sigma * np.abs(mean)
             log_scale = np.log(scale)
         y = self._y_full.get(mean.shape)
-        if y is None:
+        if y is None and np.broadcast_shapes(self.y.shape, mean.shape) != mean.shape:
+            y = self.y  # y broadcasts mean too (the plan's grids): no copy to cache
+        elif y is None:
             # The observations broadcast to (walkers, n) once per shape: a subtraction
             # of equal shapes costs a third of one that broadcasts y over the walkers.
             y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
