@@ -6,7 +6,8 @@
   reports nothing; an interrupt Python could only report (raised inside a ``__del__``)
   still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
 * ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask;
-  a run neither ArviZ, matplotlib, scipy.stats, emcee nor (without a progress bar) tqdm.
+  a run neither ArviZ, matplotlib, xarray, pandas, dask, h5netcdf, scipy.stats, emcee
+  nor (without a progress bar) tqdm.
 """
 
 from __future__ import annotations
@@ -240,9 +241,11 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_matplotlib_scipy_stats_emcee_or_tqdm(tmp_path):
-    # posterior.nc's groups are built with xarray in ArviZ's layout (rundir.groups):
-    # ArviZ, and the pyplot it loads, would be most of a short run's start-up.
+def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_scipy_stats_or_emcee(tmp_path):
+    # posterior.nc's groups are built as numpy in ArviZ's layout and written with h5py
+    # (rundir.groups): ArviZ, and the pyplot it loads, would be most of a short run's
+    # start-up, and xarray with pandas, the dask.array its array checks import and
+    # h5netcdf's bookkeeping most of what the run does after sampling.
     # scipy.stats (0.5-0.7 s) is left to the priors' to_scipy, emcee (whose __init__
     # imports scipy.stats) to the sampler's moves and checkpoint written out in
     # bayes_tactile, tqdm to the progress bar.
@@ -252,6 +255,7 @@ def test_a_run_writes_its_files_without_arviz_matplotlib_scipy_stats_emcee_or_tq
     assert (tmp_path / "fault-run" / "chain.h5").exists()
     top = {name.split(".")[0] for name in loaded}
     unwanted = {"arviz", "matplotlib", "emcee", "tqdm"}
+    unwanted |= {"xarray", "pandas", "dask", "distributed", "h5netcdf"}
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
     assert "scipy.stats" not in loaded, sorted(n for n in loaded if n.startswith("scipy.stats"))
     assert "scipy.special" in loaded  # the likelihood's: the check above would see scipy.stats
