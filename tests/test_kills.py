@@ -274,7 +274,7 @@ def test_a_run_killed_at_20_moments_ends_with_the_uninterrupted_chain(tmp_path):
 # --------------------------------------------------------------------------------------
 
 #: (signal, moment, delay in s): the imports (once ``main`` holds the signals, while the
-#: sampler, h5py and ArviZ load), the sampling, two checkpoint writes and four netCDF
+#: sampler, scipy and h5py load), the sampling, two checkpoint writes and four netCDF
 #: writes (each restart after the last checkpoint writes posterior.nc again). The
 #: results follow posterior.nc by 26-34 ms on this run (the summary, summary.json) and
 #: the process exits 7-10 ms later: a delay past about 20 ms would land after the run.
