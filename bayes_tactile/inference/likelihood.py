@@ -423,21 +423,45 @@ class PreparedLogDensity:
                 self.fixed_half_nu_plus_1 = 0.5 * (self.fixed_nu + 1.0)
 
     def unmasked(
-        self, mean: np.ndarray, sigma: np.ndarray | float, nu: np.ndarray | float | None = None
+        self,
+        mean: np.ndarray,
+        sigma: np.ndarray | float,
+        nu: np.ndarray | float | None = None,
+        *,
+        out: np.ndarray | None = None,
+        scratch: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | float]:
         """Pointwise values before invalid ones are set to ``-inf``, and the scale.
 
         Where the scale is positive the values are finite, ``-inf`` or NaN (never
         ``+inf``), so a sum over observations is finite exactly when every term is.
 
+        The elementwise passes write into one array (``out``, or a new one) instead of
+        a temporary each: the same ufuncs in the same order on the same operands, so
+        the values are those of the formula written out (tests/test_speed_equivalence.py).
+
+        Parameters
+        ----------
+        mean, sigma, nu
+            See :func:`log_density`.
+        out : ndarray, optional
+            Written with the values and returned; it must have the values' shape,
+            ``(walkers, n)``, and may be ``mean`` itself (whose values are then lost:
+            the posterior passes its predictions, which it reduces at once).
+        scratch : ndarray, optional
+            An array of the values' shape, not ``out``, for the normal density's one
+            temporary (``-0.5 * z``); its contents are overwritten.
+
         Returns
         -------
         values : ndarray, shape (walkers, n)
+            ``out`` when given.
         scale : ndarray or float
             ``sigma`` for absolute noise, ``sigma |mean|`` for proportional noise.
         """
         if self.fixed_sigma is not None:
             sigma = self.fixed_sigma
+        # The scale is taken before ``out`` (possibly ``mean``) is written.
         if self.absolute:
             scale = sigma
             log_scale = self.fixed_log_sigma if self.fixed_sigma is not None else np.log(sigma)
@@ -445,31 +469,52 @@ class PreparedLogDensity:
             scale = sigma * np.abs(mean)
             log_scale = np.log(scale)
         y = self._y_full.get(mean.shape)
-        if y is None and np.broadcast_shapes(self.y.shape, mean.shape) != mean.shape:
-            y = self.y  # y broadcasts mean too (the plan's grids): no copy to cache
-        elif y is None:
-            # The observations broadcast to (walkers, n) once per shape: a subtraction
-            # of equal shapes costs a third of one that broadcasts y over the walkers.
-            y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
-            if y.size <= _CACHED_ELEMENTS and len(self._y_full) < _CACHED_SHAPES:
+        if y is None:
+            y = self.y
+            if (
+                mean.size <= _CACHED_ELEMENTS
+                and len(self._y_full) < _CACHED_SHAPES
+                and np.broadcast_shapes(self.y.shape, mean.shape) == mean.shape
+            ):
+                # The observations broadcast to (walkers, n) once per small shape: a
+                # subtraction of equal shapes costs a third of one that broadcasts y
+                # over the walkers when n is small; for large n the two cost the same.
+                y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
                 self._y_full[mean.shape] = y
-        z = (y - mean) / scale
-        if not self.student:
-            out = -0.5 * z * z - log_scale - _LOG_SQRT_2PI
-        elif self.fixed_nu is not None:
-            out = (
-                self.fixed_log_norm
-                - log_scale
-                - self.fixed_half_nu_plus_1 * np.log1p(z * z / self.fixed_nu)
+        if out is None:
+            out = np.empty(
+                np.broadcast_shapes(
+                    y.shape, mean.shape, np.shape(scale), np.shape(log_scale), np.shape(nu)
+                )
             )
+        # z = (y - mean) / scale, in ``out``.
+        z = np.subtract(y, mean, out=out)
+        np.divide(z, scale, out=z)
+        if not self.student:
+            # -0.5 * z * z - log_scale - _LOG_SQRT_2PI, left to right.
+            half_z = np.multiply(-0.5, z, out=scratch)
+            np.multiply(half_z, z, out=z)
+            np.subtract(z, log_scale, out=z)
+            return np.subtract(z, _LOG_SQRT_2PI, out=z), scale
+        if self.fixed_nu is not None:
+            # (log_norm - log_scale) - half_nu_plus_1 * log1p(z * z / nu): the first
+            # difference is per walker, as Python evaluates it.
+            lead = self.fixed_log_norm - log_scale
+            nu = self.fixed_nu
+            half_nu_plus_1 = self.fixed_half_nu_plus_1
         else:
             log_norm = (
                 special.gammaln(0.5 * (nu + 1.0))
                 - special.gammaln(0.5 * nu)
                 - 0.5 * np.log(nu * math.pi)
             )
-            out = log_norm - log_scale - 0.5 * (nu + 1.0) * np.log1p(z * z / nu)
-        return out, scale
+            lead = log_norm - log_scale
+            half_nu_plus_1 = 0.5 * (nu + 1.0)
+        np.multiply(z, z, out=z)
+        np.divide(z, nu, out=z)
+        np.log1p(z, out=z)
+        np.multiply(half_nu_plus_1, z, out=z)
+        return np.subtract(lead, z, out=z), scale
 
     def __call__(
         self, mean: np.ndarray, sigma: np.ndarray | float, nu: np.ndarray | float | None = None

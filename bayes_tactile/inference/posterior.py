@@ -25,6 +25,7 @@ are the same bit for bit (tests/test_speed_equivalence.py).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -50,6 +51,8 @@ _NOISE_ORDER = ("sigma_F", "sigma_F_rel", "nu_F", "sigma_dC", "sigma_dC_rel", "n
 #: Walkers x data points per block of the log-posterior: (walkers, n) temporaries of
 #: this many float64 (256 KiB) stay in a core's cache.
 _BLOCK_ELEMENTS = 1 << 15
+#: Sets of (walkers, n) buffers kept per LogPosterior (each at most 3 x 256 KiB).
+_CACHED_BUFFERS = 16
 #: Parameters every result reports (the noise scales are appended per run).
 REPORTED_PARAMETERS = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
 
@@ -185,6 +188,7 @@ class LogPosterior:
             )
             for obs, density in self._densities
         ]
+        self._buffer_cache: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._model_refs = {
             name: self._ref(name)
             for name in MATERIAL_PARAMETERS
@@ -212,15 +216,37 @@ class LogPosterior:
         i = self._column.get(name)
         return columns[i][:, None] if i is not None else self.fixed[name]
 
-    def _predictions(self, get) -> dict[str, np.ndarray]:
+    def _predictions(
+        self, get, buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Model ``F`` and ``dC``; with ``buffers`` (F, dC, scratch) written into them.
+
+        The buffers are ``(walkers, n)`` and the caller's until it calls again: every
+        parameter is ``(walkers, 1)`` or a scalar, so each prediction broadcasts into
+        them (a scalar's row repeated: the same values). The operations are those of
+        the formulas in the same order either way.
+        """
         # No error state here: callers set it (overflow ends as -inf downstream).
         out = {}
         if "F" in self._y:
             mu0 = np.asarray(get("C1")) - np.asarray(get("C2"))
-            out["F"] = mu0 * self._K
+            out["F"] = np.multiply(mu0, self._K, out=None if buffers is None else buffers[0])
         if "dC" in self._y:
+            # q_eps_r * plate * exp(gamma * log_ratio), the exponential and the product
+            # written in place instead of into two more temporaries.
             q_eps_r = np.asarray(get("q")) * self._eps_r
-            out["dC"] = q_eps_r * self._plate * np.exp(np.asarray(get("gamma")) * self._log_ratio)
+            gamma = np.asarray(get("gamma"))
+            if buffers is None:
+                factor = q_eps_r * self._plate
+                growth = gamma * self._log_ratio
+            else:
+                factor = np.multiply(q_eps_r, self._plate, out=buffers[1])
+                growth = np.multiply(gamma, self._log_ratio, out=buffers[2])
+            np.exp(growth, out=growth)
+            if factor.shape == growth.shape:
+                out["dC"] = np.multiply(factor, growth, out=factor)
+            else:  # q or gamma fixed: one factor is (n,)
+                out["dC"] = factor * growth
         return out
 
     def predictions(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -258,7 +284,8 @@ class LogPosterior:
         fixed value per name, made once), not looked up by name per call.
         """
         refs, param = self._model_refs, self._param
-        pred = self._predictions(lambda name: param(columns, refs[name]))
+        buffers = self._buffers(columns.shape[1])
+        pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
         total = None
         ok = None
         for observable, density, sigma_ref, nu_ref, check_scale in self._plan:
@@ -266,7 +293,12 @@ class LogPosterior:
             nu = None if nu_ref is None else self._param(columns, nu_ref)
             mean = pred[observable]
             if density.absolute:
-                values, scale = density.unmasked(mean, sigma, nu)
+                # The predictions are this call's and reduced below: the values overwrite
+                # them (scratch: the normal density's one temporary).
+                if buffers is None:
+                    values, scale = density.unmasked(mean, sigma, nu)
+                else:
+                    values, scale = density.unmasked(mean, sigma, nu, out=mean, scratch=buffers[2])
                 if check_scale:
                     positive = scale[:, 0] > 0
                     ok = positive if ok is None else ok & positive
@@ -278,6 +310,23 @@ class LogPosterior:
         if total is None:
             total = np.zeros(columns.shape[1])
         return total, ok
+
+    def _buffers(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Three ``(m, n)`` arrays kept per thread and number of walkers, or None.
+
+        A fresh 256 KiB array costs more in page faults (the allocator hands freed
+        memory back) than the elementwise pass that fills it; these are reused by
+        :meth:`_summed_log_likelihood`, which consumes them before it returns. Per
+        thread, so concurrent calls never share one; at most ``_CACHED_BUFFERS`` sets
+        (a lockstep run sends about ten numbers of walkers), then None (fresh arrays).
+        """
+        key = (threading.get_ident(), m)
+        found = self._buffer_cache.get(key)
+        if found is None and len(self._buffer_cache) < _CACHED_BUFFERS:
+            shape = (m, self.U.size)
+            found = (np.empty(shape), np.empty(shape), np.empty(shape))
+            self._buffer_cache[key] = found
+        return found
 
     @staticmethod
     def _param(columns: np.ndarray, ref: tuple[int | None, Any]) -> Any:
