@@ -174,6 +174,16 @@ def _options(r: dict[str, Any]) -> list[str]:
     return lines + [""]
 
 
+#: Issue 16, target 4: two workers at least this much faster than one, and the
+#: 200-replicate SBC on two workers in under this many seconds.
+SPEEDUP_TARGET = 1.9
+SBC_TARGET_S = 180.0
+
+
+def _verdict(met: bool) -> str:
+    return "met" if met else "MISSED"
+
+
 def _campaign(r: dict[str, Any]) -> list[str]:
     lines = [
         f"## g. campaigns and SBC (runs/sbc-default.toml, {r['replicates']} replicates)",
@@ -182,17 +192,26 @@ def _campaign(r: dict[str, Any]) -> list[str]:
         f"{fmt(r['replicates_per_minute_one'])} replicates/min",
         f"two workers: {fmt(r['two_workers_s'], ' s')}, "
         f"{fmt(r['replicates_per_minute_two'])} replicates/min",
-        f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')} (whole call)",
+        f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')} (whole call; "
+        f"target >= {SPEEDUP_TARGET:g}x (issue 16): "
+        f"{_verdict(r['speedup_two_over_one']['median'] >= SPEEDUP_TARGET)})",
         f"fits alone: one worker {fmt(r['one_worker_fits_span_s'], ' s')}, two "
         f"{fmt(r['two_workers_fits_span_s'], ' s')}, speed-up "
         f"{fmt(r['speedup_fits_two_over_one'], 'x')}",
-        f"cores one fit keeps busy (CPU s per wall s): {fmt(r['one_fit_cores_busy'])}",
+        f"cores one fit keeps busy (CPU s per wall s): {fmt(r['one_fit_cores_busy'])}; "
+        f"so two workers on two cores gain at most "
+        f"{2 / r['one_fit_cores_busy']['median']:.2f}x",
     ]
     if "full" in r:
         f = r["full"]
         lines.append(
             f"full SBC, {f['replicates']} replicates on {f['workers']} workers: "
             f"{f['wall_s']:.0f} s ({f['wall_s'] / 60:.1f} min), {f['counts']}"
+            + (
+                f" (target < {SBC_TARGET_S:g} s (issue 16): {_verdict(f['wall_s'] < SBC_TARGET_S)})"
+                if (f["replicates"], f["workers"]) == (200, 2)
+                else ""
+            )
         )
     return lines + [""]
 
