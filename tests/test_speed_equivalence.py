@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import importlib.metadata
 import math
@@ -937,6 +938,36 @@ def test_synthetic_dataset_sizes_do_not_change_per_walker_values():
     whole = lp(u)
     parts = np.concatenate([lp(u[i : i + 7]) for i in range(0, 300, 7)])
     np.testing.assert_array_equal(whole, parts)
+
+
+def test_reused_buffers_leave_no_trace_between_calls_or_threads():
+    """At 500 points the log-posterior writes into (walkers, n) buffers kept per thread
+    and walker count: calls of 64 walkers in any order, and from two threads at once,
+    equal the plain composition bit for bit; the pointwise values handed out are not
+    overwritten by a later call."""
+    U = np.linspace(20e-6, 300e-6, 500)
+    rng = np.random.default_rng(3)
+    F = model.contact_force(U, 2.2e5, PAPER) * (1 + 0.05 * rng.normal(size=U.size))
+    dC = model.capacitance_change(U, 0.25, -0.27, PAPER) * (1 + 0.05 * rng.normal(size=U.size))
+    prior = PRIORS["weakly-informative"]
+    lp = LogPosterior(dataset_from_arrays(U, F, dC), PAPER, prior, _config("default"))
+    with np.errstate(all="ignore"):
+        u = lp.to_sampler(hostile_columns(prior, lp.names, rng, m=640).T)
+    expected = reference_log_posterior(lp, u)
+    assert np.isfinite(expected).sum() > 100
+    blocks = [u[i : i + 64] for i in range(0, 640, 64)]
+    pointwise = lp.pointwise_log_likelihood(lp.to_natural(blocks[0]))
+    kept = {k: v.copy() for k, v in pointwise.items()}
+
+    def evaluate(order):
+        return {i: lp(blocks[i]) for i in order}
+
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(evaluate, [list(range(10)) * 3, list(range(9, -1, -1)) * 3]))
+    for got in runs:
+        np.testing.assert_array_equal(np.concatenate([got[i] for i in range(10)]), expected)
+    for k, v in kept.items():
+        np.testing.assert_array_equal(pointwise[k], v)
 
 
 # -- sampler options -------------------------------------------------------------------

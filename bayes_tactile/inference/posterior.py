@@ -17,7 +17,10 @@ Speed: a call costs a few tens of microseconds for tens of walkers. The prior is
 compiled once (:func:`bayes_tactile.inference.priors.compile_prior`) into one vectorised
 function of the parameter columns, each observable's log density is prepared once with its fixed
 constants (:func:`bayes_tactile.inference.likelihood.prepared_log_density`), and the
-parameters are handled as one contiguous ``(ndim, walkers)`` array. Every
+parameters are handled as one contiguous ``(ndim, walkers)`` array. The predictions
+and the densities' elementwise passes write into ``(walkers, n)`` buffers kept per
+thread and walker count (at hundreds of data points a fresh temporary costs more in
+page faults than its arithmetic). Every
 operation is that of the straightforward composition of ``Prior.log_prob`` and
 :func:`~bayes_tactile.inference.likelihood.log_density`, in the same order, so the values
 are the same bit for bit (tests/test_speed_equivalence.py).
