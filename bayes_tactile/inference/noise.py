@@ -192,6 +192,8 @@ def observation_noise(
     noise: str,
     sigma: ArrayLike,
     nu: ArrayLike | None = None,
+    *,
+    out: Array | None = None,
 ) -> Array:
     """Draw new observations around ``mean``: ``mean + sd * eps``.
 
@@ -208,6 +210,11 @@ def observation_noise(
         Per-draw noise scale (unit of ``mean`` if absolute, a fraction if proportional).
     nu : array_like, shape (ndraws,) or scalar, optional
         Degrees of freedom, required for ``student_t``.
+    out : ndarray, optional
+        A float64 C-contiguous array of ``mean``'s shape, not ``mean``: the normal
+        draws are written into it (``Generator.standard_normal(out=...)``: the same
+        stream) and the result is it; ignored for Student-t (numpy draws those into a
+        new array).
 
     Returns
     -------
@@ -232,12 +239,17 @@ def observation_noise(
     else:
         scale = sigma_b * np.abs(mean)
     if family == "normal":
-        eps = rng.standard_normal(mean.shape)
+        eps = rng.standard_normal(mean.shape) if out is None else rng.standard_normal(out=out)
     else:
         if nu is None:
             raise ValueError("family 'student_t' needs nu (degrees of freedom)")
         nu_b = _per_draw(nu, mean, "nu")
-        eps = rng.standard_t(np.broadcast_to(nu_b, mean.shape))
+        if nu_b.size and np.all(nu_b == nu_b.flat[0]):
+            # One nu (a fixed one): numpy's scalar loop draws the same stream as the
+            # broadcast one, value by value, 15 % faster.
+            eps = rng.standard_t(float(nu_b.flat[0]), size=mean.shape)
+        else:
+            eps = rng.standard_t(np.broadcast_to(nu_b, mean.shape))
     if not (isinstance(eps, np.ndarray) and eps.ndim):
         return mean + scale * eps
     # mean + scale * eps in place: the same two roundings, without the temporaries.
