@@ -482,6 +482,52 @@ def test_log_posterior_in_blocks_of_walkers_equals_the_plain_composition():
     assert np.isfinite(got).mean() > 0.05
 
 
+@pytest.mark.parametrize("prior_name, likelihood", COMBINATIONS)
+def test_pointwise_into_equals_pointwise_log_likelihood_and_predictions(prior_name, likelihood):
+    """The conversion's buffered path (posterior.nc's log_likelihood and the predictive's
+    means): the fresh-array values bit for bit, masked values included, in float64 and
+    rounded once to float32; twice in a row (the buffers are reused)."""
+    prior = PRIORS[prior_name]
+    lp = LogPosterior(TABLE1, PAPER, prior, _config(likelihood))
+    cols = hostile_columns(prior, lp.names, np.random.default_rng(5), m=600)
+    theta = cols.T
+    expected = lp.pointwise_log_likelihood(theta)
+    with np.errstate(all="ignore"):
+        means = lp.predictions(lp.unpack(theta))
+    for dtype in (np.float64, np.float32, np.float64):
+        out = {obs: np.empty((len(theta), TABLE1.n), dtype) for obs in expected}
+        got = lp.pointwise_into(theta, out)
+        for obs, values in expected.items():
+            np.testing.assert_array_equal(out[obs], values.astype(dtype))
+            np.testing.assert_array_equal(got[obs], means[obs])
+    assert set(lp.pointwise_into(theta)) == set(expected)
+
+
+@pytest.mark.parametrize("family, nu", [("normal", None), ("student_t", 4.0), ("student_t", "var")])
+def test_observation_noise_into_a_buffer_and_with_one_nu_draws_the_same_stream(family, nu):
+    from bayes_tactile.inference.noise import observation_noise
+
+    mean = np.linspace(1.0, 2.0, 40 * 7).reshape(40, 7)
+    sigma = np.linspace(0.1, 0.2, 40)
+    if nu == "var":
+        nu = np.linspace(2.0, 9.0, 40)
+    elif nu is not None:
+        nu = np.full(40, nu)
+    plain = np.random.default_rng(3)
+    # The broadcast draws observation_noise made before it took out= and a scalar nu.
+    eps = (
+        plain.standard_normal(mean.shape)
+        if family == "normal"
+        else plain.standard_t(np.broadcast_to(nu[:, None], mean.shape))
+    )
+    expected = mean + sigma[:, None] * eps
+    rng = np.random.default_rng(3)
+    buffer = np.empty(mean.shape)
+    got = observation_noise(rng, mean, family, "absolute", sigma, nu, out=buffer)
+    np.testing.assert_array_equal(got, expected)
+    assert plain.random() == rng.random()  # the same number of words consumed
+
+
 def test_prepared_log_density_equals_the_formula_with_scale_per_observation():
     rng = np.random.default_rng(3)
     y = rng.normal(size=7)

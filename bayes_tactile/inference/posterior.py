@@ -314,22 +314,80 @@ class LogPosterior:
             total = np.zeros(columns.shape[1])
         return total, ok
 
-    def _buffers(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Three ``(m, n)`` arrays kept per thread and number of walkers, or None.
+    def _buffers(self, m: int) -> tuple[np.ndarray, ...] | None:
+        """Four ``(m, n)`` arrays kept per thread and number of walkers, or None.
 
         A fresh 256 KiB array costs more in page faults (the allocator hands freed
         memory back) than the elementwise pass that fills it; these are reused by
-        :meth:`_summed_log_likelihood`, which consumes them before it returns. Per
-        thread, so concurrent calls never share one; at most ``_CACHED_BUFFERS`` sets
-        (a lockstep run sends about ten numbers of walkers), then None (fresh arrays).
+        :meth:`_summed_log_likelihood` (the first three: predictions and scratch),
+        which consumes them before it returns, and by :meth:`pointwise_into` (all
+        four: the fourth holds the pointwise values; never touched, so never paged
+        in, by the sampler). Per thread, so concurrent calls never share one; at most
+        ``_CACHED_BUFFERS`` sets (a lockstep run sends about ten numbers of walkers),
+        then None (fresh arrays).
         """
         key = (threading.get_ident(), m)
         found = self._buffer_cache.get(key)
         if found is None and len(self._buffer_cache) < _CACHED_BUFFERS:
             shape = (m, self.U.size)
-            found = (np.empty(shape), np.empty(shape), np.empty(shape))
+            found = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape))
             self._buffer_cache[key] = found
         return found
+
+    @property
+    def block_walkers(self) -> int:
+        """Walkers per block of a many-walker call: ``(walkers, n)`` float64 of 256 KiB."""
+        return max(1, _BLOCK_ELEMENTS // max(1, self.U.size))
+
+    def pointwise_into(
+        self, theta: np.ndarray, log_likelihood: Mapping[str, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Model predictions of ``theta`` and, into ``log_likelihood``, the pointwise values.
+
+        The values of :meth:`predictions` and :meth:`pointwise_log_likelihood`, bit for
+        bit (the same operations in the same order; the mask set in place), without
+        their fresh ``(walkers, n)`` arrays: for converting thousands of draws at
+        hundreds of data points in blocks of :attr:`block_walkers`.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (walkers, ndim)
+            Natural parameters.
+        log_likelihood : mapping of str to ndarray, shape (walkers, n), optional
+            One array per observable of the likelihood, any float dtype: written with
+            each observation's log-likelihood (-inf, never NaN) as assignment casts
+            (float32: the float64 value rounded once).
+
+        Returns
+        -------
+        dict of str to ndarray, shape (walkers, n)
+            ``F`` (N) and ``dC`` (F) of the likelihood's observables, in buffers kept
+            per thread: the caller's until its next call on this LogPosterior.
+        """
+        with np.errstate(all="ignore"):
+            columns = self._columns(theta)
+            refs, param = self._model_refs, self._param
+            buffers = self._buffers(columns.shape[1])
+            pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
+            if log_likelihood is None:
+                return pred
+            for observable, density, sigma_ref, nu_ref, _ in self._plan:
+                sigma = param(columns, sigma_ref)
+                nu = None if nu_ref is None else param(columns, nu_ref)
+                if buffers is None:
+                    values, scale = density.unmasked(pred[observable], sigma, nu)
+                else:
+                    values, scale = density.unmasked(
+                        pred[observable], sigma, nu, out=buffers[3], scratch=buffers[2]
+                    )
+                # density(...)'s np.where(finite & scale > 0, values, -inf), in place
+                # (and skipped where every value is kept: the usual case).
+                ok = np.isfinite(values)
+                ok &= scale > 0
+                if not ok.all():
+                    np.copyto(values, -np.inf, where=~ok)
+                log_likelihood[observable][...] = values
+            return pred
 
     @staticmethod
     def _param(columns: np.ndarray, ref: tuple[int | None, Any]) -> Any:
@@ -425,7 +483,7 @@ class LogPosterior:
     def _natural(self, columns: np.ndarray, jacobian: np.ndarray | None = None) -> np.ndarray:
         """Log-posterior of natural ``(ndim, walkers)`` columns, plus ``jacobian`` if given."""
         m = columns.shape[1]
-        rows = max(1, _BLOCK_ELEMENTS // max(1, self.U.size))
+        rows = self.block_walkers
         if m <= rows:
             return self._natural_columns(columns, jacobian)
         # Many walkers times many data points: blocks of walkers keep the (walkers, n)

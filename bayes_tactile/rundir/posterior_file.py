@@ -114,60 +114,55 @@ def _set_units(group: Group) -> None:
         var.attrs["si_factor"] = factor
 
 
-#: Draws per block of the per-draw, per-observation arrays: the temporaries of a
-#: block (a few hundred kB) stay in cache and are reused instead of being freshly
-#: mapped, and page-faulted, for every operation on an (11,000 x 500) array.
-_BLOCK = 512
+def _pointwise_groups(
+    values: Mapping[str, np.ndarray],
+    flat: np.ndarray,
+    log_posterior: LogPosterior,
+    rng: np.random.Generator,
+    shape: tuple[int, int],
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``log_likelihood`` and ``posterior_predictive`` of every draw, float32, SI.
 
+    ``flat``: the natural parameters of the draws (draws, ndim); ``values``: the same
+    draws by name. The log-likelihood is ``log_posterior.pointwise_log_likelihood``
+    of every draw; the predictive a new observation of every observable at the
+    data's U for every draw, drawn around the same model means
+    (:meth:`~bayes_tactile.inference.posterior.LogPosterior.pointwise_into`: the
+    values of ``predict.curves`` of the draws, bit for bit), one observable after the
+    other: the random stream is that of one draw of every value of the first (``F``),
+    then of the next (``dC``). The log-likelihood is computed in the first
+    observable's pass (it draws nothing), from the same predictions.
 
-def _blocks(n: int):
-    return (slice(i, min(i + _BLOCK, n)) for i in range(0, n, _BLOCK))
-
-
-def _pointwise_log_likelihood(log_posterior: LogPosterior, flat: np.ndarray, shape):
-    """``log_posterior.pointwise_log_likelihood`` of every draw, in blocks, as float32.
-
-    Each value depends on its own draw and observation only, so the blocks give the
-    values of one call on every draw, bit for bit, before the rounding to float32.
-    """
-    n_obs = log_posterior.dataset.n
-    names = log_posterior.likelihood.names()
-    out = {obs: np.empty((len(flat), n_obs), POINTWISE_DTYPE) for obs in names}
-    for block in _blocks(len(flat)):
-        for obs, values in log_posterior.pointwise_log_likelihood(flat[block]).items():
-            out[obs][block] = values
-    return {obs: v.reshape(*shape, n_obs) for obs, v in out.items()}
-
-
-def _predictive(values, log_posterior: LogPosterior, rng: np.random.Generator, shape):
-    """A new observation of every observable at the data's U for every draw (float32, SI).
-
-    Drawn in blocks of draws, one observable after the other: the random stream is
-    that of one draw of every value of ``F``, then of ``dC``.
+    In blocks of draws (``block_walkers``: the (draws, n) float64 temporaries of a
+    block, 256 KiB, stay in cache and are reused instead of being freshly mapped and
+    page-faulted; each value depends on its own draw and observation only, so the
+    blocks change no value), each block's float64 values rounded once to float32 as
+    they are written into the output.
     """
     dataset = log_posterior.dataset
-    size = int(np.prod(shape))
-    means = {obs: np.empty((size, dataset.n)) for obs in ("F", "dC")}
-    for block in _blocks(size):
-        part = {name: v[block] for name, v in values.items()}
-        means["F"][block], means["dC"][block] = predict.curves(
-            part, log_posterior.design, dataset.U
-        )
-    out = {}
-    for obs in log_posterior.likelihood.names():
+    size, n = len(flat), dataset.n
+    names = log_posterior.likelihood.names()
+    log_likelihood = {obs: np.empty((size, n), POINTWISE_DTYPE) for obs in names}
+    predictive = {obs: np.empty((size, n), POINTWISE_DTYPE) for obs in names}
+    rows = log_posterior.block_walkers
+    blocks = [slice(i, min(i + rows, size)) for i in range(0, size, rows)]
+    eps = np.empty((min(rows, size), n))  # the normal draws of a block
+    for first, obs in zip([True, *([False] * len(names))], names, strict=False):
         noise, sigma, nu = predict.noise_parameters(values, obs, log_posterior.likelihood.get(obs))
-        new = np.empty((size, dataset.n), POINTWISE_DTYPE)
-        for block in _blocks(size):
-            new[block] = predict.observation_noise(
+        for block in blocks:
+            part = {o: v[block] for o, v in log_likelihood.items()} if first else None
+            means = log_posterior.pointwise_into(flat[block], part)
+            predictive[obs][block] = predict.observation_noise(
                 rng,
-                means[obs][block],
+                means[obs],
                 noise.family,
                 noise.noise,
                 sigma[block],
                 None if nu is None else nu[block],
+                out=eps[: block.stop - block.start],
             )
-        out[obs] = new.reshape(*shape, -1)
-    return out
+    reshape = {obs: v.reshape(*shape, n) for obs, v in log_likelihood.items()}
+    return reshape, {obs: v.reshape(*shape, n) for obs, v in predictive.items()}
 
 
 def build_inference_data(
@@ -205,7 +200,6 @@ def build_inference_data(
     values.update(derived_quantities(values, eps_r))
     posterior = {n: v.reshape(K, S) for n, v in values.items() if n not in fixed}
 
-    log_likelihood = _pointwise_log_likelihood(log_posterior, flat, (K, S))
     lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
 
     prior_values = prior.sample(rng, prior_draws)
@@ -216,7 +210,8 @@ def build_inference_data(
         prior_values[name] = np.full(prior_draws, value)
     prior_values.update(derived_quantities(prior_values, eps_r))
     prior_group = {k: v.reshape(1, -1) for k, v in prior_values.items() if k in posterior}
-    predictive = _predictive(values, log_posterior, rng, (K, S))
+    # After the prior: the predictive draws from rng next (the log-likelihood draws nothing).
+    log_likelihood, predictive = _pointwise_groups(values, flat, log_posterior, rng, (K, S))
 
     dataset = log_posterior.dataset
     observed = {obs: np.asarray(getattr(dataset, obs)) for obs in log_posterior.likelihood.names()}
