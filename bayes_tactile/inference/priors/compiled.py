@@ -16,7 +16,7 @@ as ``(k, 1)`` columns, except the four quadratic families (plain ``Normal``,
 ``TruncNormal``, ``HalfNormal``, ``LogNormal``, all the marginals of the shipped priors):
 a call costs about one microsecond per numpy operation whatever the number of
 walkers, and evaluated family by family they take some thirty operations, so
-:class:`_Quadratic` evaluates all of them at once on the whole array. It calls
+``_Quadratic`` evaluates all of them at once on the whole array. It calls
 :func:`~bayes_tactile.inference.priors.distributions.quadratic_log_density`, the
 kernel that those four families' ``log_density`` call with their own constants,
 with per-row constants (an operation that is the identity on a row, such as
@@ -63,7 +63,7 @@ Array = NDArray[np.float64]
 
 #: Families evaluated as blocks of rows (exact types: a subclass may change the density).
 FAMILIES = (Uniform, Normal, TruncNormal, LogNormal, HalfNormal, StudentT)
-#: Families whose plain marginals :class:`_Quadratic` evaluates together.
+#: Families whose plain marginals ``_Quadratic`` evaluates together.
 QUADRATIC = (Normal, TruncNormal, HalfNormal, LogNormal)
 #: Per-row constants are kept broadcast to (ndim, walkers) for up to this many walkers
 #: and this many distinct walker counts (a lockstep run sends about ten: every
@@ -212,7 +212,7 @@ class CompiledPrior:
     Notes
     -----
     Marginals of the same family are evaluated as one block (the quadratic
-    families as one, :class:`_Quadratic`); the per-marginal values are then added
+    families as one, ``_Quadratic``); the per-marginal values are then added
     in the canonical order (a reduction over rows, sequential in numpy for two or
     more walkers), as ``Prior.log_prob`` adds them. Positivity of ``q``,
     ``sigma_*``, ``nu_*`` and the closed support of an affine marginal are one

@@ -409,7 +409,7 @@ class MoveGroup:
         the complement concatenates the other labels' in label order: both are
         blocks of the stable sort of the labels. Every ensemble of the group has
         the same label counts (``arange(W) % nsplits``, shuffled), so the blocks'
-        bounds depend on ``(W, nsplits)`` alone (:func:`_split_layout`).
+        bounds depend on ``(W, nsplits)`` alone (``_split_layout``).
         """
         labels = np.array(self.labels)  # (G, W)
         self.order = np.argsort(labels, axis=1, kind="stable")
