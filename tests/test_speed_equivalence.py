@@ -700,22 +700,7 @@ def test_fast_moves_equal_emcee_moves(walkers):
         (fast_moves.DEMove(), emcee.moves.DEMove(), 2),
         (fast_moves.DESnookerMove(), emcee.moves.DESnookerMove(), 4),
     ):
-        ours.setup(coords)
-        theirs.setup(coords)
-        a = np.random.RandomState(np.random.MT19937(walkers))
-        b = np.random.RandomState(np.random.MT19937(walkers))
-        for repeat in range(20):
-            inds = np.arange(walkers) % nsplits
-            a.shuffle(inds)
-            b.shuffle(inds.copy())
-            sets = [coords[inds == j] for j in range(nsplits)]
-            split = repeat % nsplits
-            c = sets[:split] + sets[split + 1 :]
-            qa, fa = ours.get_proposal(sets[split], c, a)
-            qb, fb = theirs.get_proposal(sets[split], c, b)
-            np.testing.assert_array_equal(qa, qb)
-            np.testing.assert_array_equal(fa, fb)
-        assert a.random_sample() == b.random_sample()
+        _same_proposals(ours, theirs, coords, nsplits, walkers)
 
 
 def _same_proposals(ours, theirs, coords, nsplits, seed, repeats=20):
