@@ -71,7 +71,7 @@ from bayes_tactile.inference.noise import observation_noise
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
-from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
+from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays, standard_error
 
 __all__ = [
     "ReadoutArrays",
@@ -304,7 +304,7 @@ class WidthEstimate:
     @property
     def se(self) -> float:
         """Outer Monte Carlo SE of :attr:`value`, N."""
-        return float(np.std(self.values, ddof=1) / np.sqrt(self.values.size))
+        return standard_error(self.values)
 
     @property
     def width(self) -> float:
@@ -314,12 +314,12 @@ class WidthEstimate:
     @property
     def width_se(self) -> float:
         """Outer Monte Carlo SE of :attr:`width`, N."""
-        return float(np.std(self.after, ddof=1) / np.sqrt(self.after.size))
+        return standard_error(self.after)
 
     def minus(self, other: WidthEstimate) -> tuple[float, float]:
         """Paired difference ``self - other`` and its SE (common random numbers), N."""
         d = self.values - other.values
-        return float(np.mean(d)), float(np.std(d, ddof=1) / np.sqrt(d.size))
+        return float(np.mean(d)), standard_error(d)
 
 
 class ForceWidthMC(NestedMC):

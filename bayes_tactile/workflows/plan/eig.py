@@ -43,6 +43,7 @@ from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
 __all__ = [
+    "standard_error",
     "ObservableArrays",
     "observable_arrays",
     "Estimate",
@@ -146,7 +147,7 @@ class Estimate:
     @property
     def se(self) -> float:
         """Outer Monte Carlo standard error of :attr:`eig`, nats."""
-        return float(np.std(self.values, ddof=1) / np.sqrt(self.values.size))
+        return standard_error(self.values)
 
     @property
     def eig_lower(self) -> float:
@@ -156,7 +157,12 @@ class Estimate:
     def minus(self, other: Estimate) -> tuple[float, float]:
         """Paired difference ``self - other`` and its SE (common random numbers), nats."""
         d = self.values - other.values
-        return float(np.mean(d)), float(np.std(d, ddof=1) / np.sqrt(d.size))
+        return float(np.mean(d)), standard_error(d)
+
+
+def standard_error(values: Array) -> float:
+    """Monte Carlo SE of the mean of independent outer draws: ``sd / sqrt(n)``."""
+    return float(np.std(values, ddof=1) / np.sqrt(values.size))
 
 
 def log_mean_exp(x: Array, axis: int = -1) -> Array:
