@@ -432,7 +432,7 @@ BAD_RUNS = {
     ),
     "unknown moves": (
         run_toml(sampler={"moves": "hmc"}),
-        ["sampler.moves = 'hmc'; allowed: 'de-snooker', 'stretch'"],
+        ["sampler.moves = 'hmc'; allowed: 'adaptive', 'de-snooker', 'stretch'"],
     ),
     "sampler not a table": (
         "sampler = 3\n" + run_toml().split("[sampler]")[0],

@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.physics import paper
+from bayes_tactile.inference.draws import mu0_draws
+from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import batch as batch_module
 from bayes_tactile.predict import core
 from bayes_tactile.predict.batch import ForceReadout
+from bayes_tactile.predict.curves import U_MIN_OVER_H
 from bayes_tactile.rundir import readout
 from bayes_tactile.rundir.read import load_run
 
@@ -140,9 +142,12 @@ def test_one_coverage_rule_in_both_directions(run_dir):
     assert reach["status"] == "refused" and reach["coverage"] < readout.MIN_REACHING
     with pytest.raises(readout.ReadoutError, match=r"outside the force range of every"):
         readout.capacitance_from_force(run, 0.01)
-    # Just above the smallest force some draws reach: refused by the same 99% rule.
+    # Just above the smallest force some draws reach (the 0.5% quantile of each draw's
+    # smallest force, mu0 K(U -> 0+)): refused by the same 99% rule.
+    K_lo = model.force_per_mu0(np.array([U_MIN_OVER_H * run.design.H]), run.design)[0]
+    lowest = mu0_draws(run.draws()) * K_lo
     with pytest.raises(readout.ReadoutError, match=r"only .*% of the posterior draws"):
-        readout.capacitance_from_force(run, 0.1)
+        readout.capacitance_from_force(run, float(np.quantile(lowest, 0.005)))
 
 
 def test_a_reading_beyond_the_calibration_is_flagged_and_warned(run_dir):

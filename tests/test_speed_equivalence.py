@@ -54,6 +54,7 @@ from bayes_tactile.inference.priors import (
 )
 from bayes_tactile.inference.sampler import SamplerSettings
 from bayes_tactile.inference.sampler import moves as fast_moves
+from bayes_tactile.inference.sampler import adapt
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.config import load_run_config
@@ -573,6 +574,26 @@ def _stock_moves(name):
     return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
 
 
+class _EmceeIndependence(emcee.moves.RedBlueMove):
+    """The adaptive moves' independence proposal as an emcee red-blue move (one split)."""
+
+    def __init__(self, ours):
+        super().__init__(nsplits=1, randomize_split=False)
+        self.ours = ours
+
+    def get_proposal(self, s, c, random):
+        return self.ours.get_proposal(s, c, random)
+
+
+def _stock_adapted_moves(chain, adapt_steps):
+    """Phase 2 of the adaptive moves, written plainly: a Student-t fitted to the walkers
+    of steps adapt_steps // 2 to adapt_steps, 75% of steps, and emcee's DE mixture."""
+    x = chain[adapt_steps // 2 : adapt_steps].reshape(-1, chain.shape[-1])
+    chol = np.linalg.cholesky(np.cov(x.T))
+    t = _EmceeIndependence(adapt.IndependenceMove(x.mean(axis=0), chol, df=5.0))
+    return [(emcee.moves.DEMove(), 0.2), (emcee.moves.DESnookerMove(), 0.05), (t, 0.75)]
+
+
 def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings):
     """The driver written plainly: one emcee.EnsembleSampler per ensemble, stock moves,
     run_mcmc block by block, concatenated chains, tau per ensemble."""
@@ -599,9 +620,25 @@ def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings
         states.append(emcee.State(p0, random_state=s.random_state))
         chains.append(np.empty((0, W, ndim)))
     accepted = [np.zeros(W) for _ in range(K)]
-    previous, next_check, n = None, settings.check_every, 0
+    origin = (
+        settings.adapt_steps
+        if settings.moves == "adaptive"
+        and settings.max_steps >= settings.adapt_steps + settings.check_every
+        else 0
+    )
+    previous, next_check, n = None, origin + settings.check_every, 0
     while n < settings.max_steps:
         steps = min(settings.check_every, settings.max_steps - n)
+        if origin and n == origin:
+            for k in range(K):
+                # A new sampler with phase 2's moves continues the same stream.
+                samplers[k] = emcee.EnsembleSampler(
+                    W,
+                    ndim,
+                    log_posterior,
+                    vectorize=True,
+                    moves=_stock_adapted_moves(chains[k], origin),
+                )
         for k, s in enumerate(samplers):
             s.reset()
             states[k] = s.run_mcmc(states[k], steps, progress=False, skip_initial_state_check=n > 0)
@@ -609,20 +646,20 @@ def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings
             accepted[k] = accepted[k] + s.backend.accepted
         n += steps
         if n >= next_check or n >= settings.max_steps:
-            tau = np.array([integrated_time(c) for c in chains])
+            tau = np.array([integrated_time(c[origin:]) for c in chains])
             # The pooled estimate: emcee's estimator over the walkers of all ensembles.
             judged = (
-                integrated_time(np.concatenate(chains, axis=1))
+                integrated_time(np.concatenate([c[origin:] for c in chains], axis=1))
                 if settings.tau_stability == "pooled"
                 else tau
             )
             done = (
                 previous is not None
-                and bool(np.all(n > settings.tau_factor * tau))
+                and bool(np.all(n - origin > settings.tau_factor * tau))
                 and bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
             )
             previous, next_check = judged, n + settings.check_every
-            needed = 0.9 * settings.tau_factor * float(np.max(tau))
+            needed = origin + 0.9 * settings.tau_factor * float(np.max(tau))
             if needed > next_check:
                 next_check = int(np.ceil(needed / settings.check_every) * settings.check_every)
             if done:
@@ -653,6 +690,9 @@ def _small_problem():
         ("de-snooker", 8, 3000, "each"),
         ("stretch", 6, 3000, "pooled"),
         ("de-snooker", 18, 300, "pooled"),
+        ("adaptive", 8, 3000, "pooled"),
+        ("adaptive", 18, 600, "each"),
+        ("adaptive", 8, 350, "pooled"),  # too short to adapt: de-snooker throughout
     ],
 )
 def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps, stability):

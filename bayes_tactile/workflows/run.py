@@ -548,7 +548,7 @@ def _finish(
     note: Callable[[str], None],
 ) -> RunOutcome:
     """Write posterior.nc, then summary.json (whose presence marks a finished run)."""
-    burn, thin = burn_and_thin(result.tau)
+    burn, thin = burn_and_thin(result.tau, result.origin)
     if burn >= result.steps:
         burn, thin = result.steps // 2, 1
         note("tau exceeds half the chain: burn-in set to half the chain (not converged)")

@@ -6,6 +6,8 @@
   storage, the convergence checks, the pipelined loop of blocks and checkpoints;
 * :mod:`.moves`: emcee's moves and sample loop reproduced draw for draw, for emcee
   3.1.6 only (:func:`~.moves.check_emcee_version`);
+* :mod:`.adapt`: the default ``"adaptive"`` moves' second phase, an independence
+  Student-t proposal fitted to each ensemble's first phase;
 * :mod:`.checkpoint`: ``chain.h5``, written, read, verified and recovered;
 * :mod:`.settings`: :class:`SamplerSettings`, checked against the machine's memory.
 

@@ -85,6 +85,9 @@ class SamplingResult:
     theta_map : ndarray, shape (ndim,)
     resumed_from : int
         Steps per ensemble found in the checkpoint (0 for a fresh run).
+    origin : int
+        First step of the chain the convergence checks judged (the adaptive moves'
+        ``adapt_steps``, else 0); steps before it are burn-in.
     """
 
     names: tuple[str, ...]
@@ -95,6 +98,7 @@ class SamplingResult:
     tau_history: list[tuple[int, np.ndarray]]
     theta_map: np.ndarray
     resumed_from: int
+    origin: int = 0
 
     @property
     def steps(self) -> int:
@@ -212,13 +216,15 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
     return integrated_time(chain)
 
 
-def burn_and_thin(tau: np.ndarray) -> tuple[int, int]:
-    """Burn-in ``2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
+def burn_and_thin(tau: np.ndarray, origin: int = 0) -> tuple[int, int]:
+    """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
 
     Parameters
     ----------
     tau : ndarray, shape (ensembles, ndim)
         Autocorrelation times, steps.
+    origin : int
+        Steps before the chain the checks judged (the adaptive moves' first phase).
 
     Returns
     -------
@@ -233,7 +239,7 @@ def burn_and_thin(tau: np.ndarray) -> tuple[int, int]:
     average of each kept step.
     """
     tau_max = float(np.max(tau))
-    return int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
+    return int(origin) + int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
 
 
 def _start(
@@ -376,10 +382,14 @@ def run_ensembles(
     )
     history = lockstep.tau_history
     tau = history[-1][1] if history else np.full((settings.ensembles, ndim), np.nan)
-    return _result(names, lockstep.current(), converged, tau, history, theta_map, resumed_from)
+    return _result(
+        names, lockstep.current(), converged, tau, history, theta_map, resumed_from, lockstep.origin
+    )
 
 
-def _result(names, chains, converged, tau, history, theta_map, resumed_from) -> SamplingResult:
+def _result(
+    names, chains, converged, tau, history, theta_map, resumed_from, origin=0
+) -> SamplingResult:
     return SamplingResult(
         names=tuple(names),
         chains=chains,
@@ -389,4 +399,5 @@ def _result(names, chains, converged, tau, history, theta_map, resumed_from) -> 
         tau_history=history,
         theta_map=theta_map,
         resumed_from=resumed_from,
+        origin=origin,
     )

@@ -36,7 +36,14 @@ import numpy as np
 from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
 from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
 from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
-from bayes_tactile.inference.sampler.moves import DEMove, DESnookerMove, Ensemble, evaluate
+from bayes_tactile.inference.sampler.adapt import adapted_moves
+from bayes_tactile.inference.sampler.moves import (
+    DEMove,
+    DESnookerMove,
+    Ensemble,
+    evaluate,
+    make_moves,
+)
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 __all__ = [
@@ -86,10 +93,10 @@ class ChainStore:
 
 
 def _tau_all(
-    store: ChainStore, n: int, workers: int | None = None
+    store: ChainStore, n: int, origin: int = 0, workers: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), after n steps."""
-    return integrated_time_ensembles_and_pooled(store.chain[:, :n], workers=workers)
+    """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), steps origin to n."""
+    return integrated_time_ensembles_and_pooled(store.chain[:, origin:n], workers=workers)
 
 
 @dataclasses.dataclass
@@ -98,6 +105,9 @@ class Lockstep:
 
     ``coords`` (K, W, ndim) and ``log_prob`` (K, W) are the current walkers, shared
     with the ensembles' views; ``tau_history`` holds every tau estimate made so far.
+    ``origin`` is the first step of the chain the convergence checks judge: 0, or
+    ``adapt_steps`` with the adaptive moves, whose first phase is burn-in
+    (:mod:`bayes_tactile.inference.sampler.adapt`).
     """
 
     log_posterior: Callable[[np.ndarray], np.ndarray]
@@ -113,8 +123,22 @@ class Lockstep:
     tau_history: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.schedule = CheckSchedule(self.settings)
+        settings = self.settings
+        self.origin = settings.adapt_at
+        self.adapted = False
+        self.schedule = CheckSchedule(settings, self.origin)
         self.step_accepted = np.zeros(self.log_prob.shape, dtype=bool)
+
+    def _ensure_moves(self) -> None:
+        """Switch to the adaptive moves' second phase once ``origin`` steps are stored.
+
+        The proposal is a function of the stored chain alone, so a resumed run (whose
+        stored chain is the same) refits it bit for bit.
+        """
+        if self.origin and not self.adapted and self.store.steps >= self.origin:
+            for k, e in enumerate(self.ensembles):
+                e.set_moves(adapted_moves(self.store.chain[k, : self.store.steps], self.origin))
+            self.adapted = True
 
     def current(self) -> list[EnsembleChain]:
         """The chains so far with the ensembles' random states, one per ensemble."""
@@ -126,6 +150,7 @@ class Lockstep:
         steps = min(settings.check_every, settings.max_steps - store.steps)
         store.reserve(store.steps + steps, settings.max_steps)
         for _ in range(steps):
+            self._ensure_moves()
             lockstep_step(
                 self.ensembles, self.log_posterior, self.step_accepted, self.coords, self.log_prob
             )
@@ -148,6 +173,10 @@ class Lockstep:
         self.coords[:], self.log_prob[:], states, store.accepted[:], store.steps = saved
         for e, state in zip(self.ensembles, states, strict=True):
             e.random.set_state(state)
+        if self.adapted and store.steps < self.origin:
+            for e in self.ensembles:
+                e.set_moves(make_moves(self.settings.moves))
+            self.adapted = False
 
     def replay_checks(self, resumed_from: int) -> bool:
         """Make the convergence checks of the steps already done; True if one converged.
@@ -162,7 +191,7 @@ class Lockstep:
             block_ends.append(resumed_from)
         for n in block_ends:
             if self.schedule.due(n) or n >= cap:
-                tau, pooled = _tau_all(self.store, n)
+                tau, pooled = _tau_all(self.store, n, self.origin)
                 self.tau_history.append((n, tau))
                 if self.schedule.update(n, tau, pooled):
                     return True
@@ -180,7 +209,7 @@ class Lockstep:
         converged = False
         if self.schedule.due(n) or n >= settings.max_steps:
             # One core samples meanwhile; the transform takes the other.
-            tau_n, pooled_n = _tau_all(self.store, n, workers=1)
+            tau_n, pooled_n = _tau_all(self.store, n, self.origin, workers=1)
             converged = self.schedule.update(n, tau_n, pooled_n)
         at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged
         write = None
@@ -210,13 +239,20 @@ class CheckSchedule:
     ``tau_rtol`` since the previous estimate: the pooled estimate of each parameter
     (``tau_stability = "pooled"``, the default) or every ensemble's own
     (``"each"``). The schedule depends on the chain alone, so a resumed run replays
-    it exactly.
+    it exactly. ``steps`` count from ``origin`` (the adaptive moves' burn-in is not
+    part of the chain judged); checks are made at multiples of ``check_every``.
     """
 
-    def __init__(self, settings: SamplerSettings) -> None:
+    def __init__(self, settings: SamplerSettings, origin: int = 0) -> None:
         self.settings = settings
-        self.next_check = settings.check_every
+        self.origin = origin
+        self.next_check = self._block_end(origin + 1)
         self.previous: np.ndarray | None = None
+
+    def _block_end(self, n: float) -> int:
+        """The first multiple of ``check_every`` at or after step n."""
+        every = self.settings.check_every
+        return int(np.ceil(n / every) * every)
 
     def due(self, n: int) -> bool:
         """Whether tau is to be estimated after step n."""
@@ -229,13 +265,13 @@ class CheckSchedule:
         """
         s = self.settings
         judged = pooled if s.tau_stability == "pooled" else tau
-        converged = _converged(n, tau, judged, self.previous, s)
+        converged = _converged(n - self.origin, tau, judged, self.previous, s)
         self.previous = judged
         self.next_check = n + s.check_every
         if np.all(np.isfinite(tau)):
-            needed = 0.9 * s.tau_factor * float(np.max(tau))
+            needed = self.origin + 0.9 * s.tau_factor * float(np.max(tau))
             if needed > self.next_check:
-                self.next_check = int(np.ceil(needed / s.check_every) * s.check_every)
+                self.next_check = self._block_end(needed)
         return converged
 
 
@@ -506,5 +542,5 @@ def _split_layout(W: int, nsplits: int) -> _SplitLayout:
         others.append(idx)
         other_sizes.append(rest)
     return _SplitLayout(
-        bounds, tuple(others), tuple(other_sizes), tuple(bool(min(r) > 0) for r in other_sizes)
+        bounds, tuple(others), tuple(other_sizes), tuple(bool(np.all(r > 0)) for r in other_sizes)
     )

@@ -506,9 +506,15 @@ def walkers_independent(coords: np.ndarray) -> bool:
 
 
 def make_moves(name: str):
-    """Return the moves: the stretch move (None), or differential evolution with snooker."""
+    """Return the moves: the stretch move (None), or differential evolution with snooker.
+
+    ``"adaptive"`` starts with differential evolution and snooker too; its second
+    phase is :func:`bayes_tactile.inference.sampler.adapt.adapted_moves`.
+    """
     if name == "stretch":
         return None
+    if name not in ("de-snooker", "adaptive"):
+        raise ValueError(f"unknown moves {name!r}")
     # emcee documentation's mixture for correlated, non-Gaussian targets.
     return [(DEMove(), 0.8), (DESnookerMove(), 0.2)]
 
@@ -525,6 +531,14 @@ class Ensemble:
     def __init__(
         self, moves: Any, random: np.random.RandomState, coords: np.ndarray, log_prob: np.ndarray
     ) -> None:
+        self.random = random
+        self.coords = coords
+        self.log_prob = log_prob
+        self.all_inds = np.arange(self.coords.shape[0])
+        self.set_moves(moves)
+
+    def set_moves(self, moves: Any) -> None:
+        """Use these (move, weight) pairs from the next step on (None: the stretch move)."""
         if moves is None:
             moves = [(StretchMove(), 1.0)]
         self.moves, weights = zip(*moves, strict=True)
@@ -539,10 +553,6 @@ class Ensemble:
         # RandomState.choice(moves, p=weights) draws one uniform and searches this cdf.
         self.cdf = self.weights.cumsum()
         self.cdf /= self.cdf[-1]
-        self.random = random
-        self.coords = coords
-        self.log_prob = log_prob
-        self.all_inds = np.arange(self.coords.shape[0])
 
     def choose_move(self) -> Any:
         """``self._random.choice(self._moves, p=self._weights)`` of emcee's sample loop."""

@@ -85,9 +85,18 @@ class SamplerSettings:
         Radius of the initial ball around the MAP, in units of the prior's scale.
     prior_draws : int
         Draws from the prior stored in ``posterior.nc``.
-    moves : {"de-snooker", "stretch"}
-        emcee proposal: differential evolution (80%) with snooker updates (20%), or
-        the default stretch move.
+    moves : {"adaptive", "de-snooker", "stretch"}
+        Proposal. ``"adaptive"`` (default): differential evolution with snooker for
+        ``adapt_steps`` steps (burn-in), then mostly an independence Student-t
+        proposal fitted to each ensemble's own walkers
+        (:mod:`bayes_tactile.inference.sampler.adapt`). ``"de-snooker"``: emcee's
+        differential evolution (80%) with snooker updates (20%) throughout;
+        ``"stretch"``: emcee's default stretch move. The last two give exactly the
+        chains of emcee 3.1.6.
+    adapt_steps : int
+        Length of the adaptive moves' first phase (not kept, not judged by the
+        convergence checks); ignored by the other moves, and by a run whose
+        ``max_steps`` is below ``adapt_steps + check_every`` (:attr:`adapt_at`).
     progress : bool
         Show a progress bar.
     """
@@ -103,7 +112,8 @@ class SamplerSettings:
     seed: int = 1430
     init_scale: float = 1e-3
     prior_draws: int = 4000
-    moves: str = "de-snooker"
+    moves: str = "adaptive"
+    adapt_steps: int = 300
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -114,6 +124,7 @@ class SamplerSettings:
             "check_every": 1,
             "max_steps": 1,
             "prior_draws": 1,
+            "adapt_steps": 2,
         }
         for name, low in ints.items():
             value = getattr(self, name)
@@ -151,11 +162,27 @@ class SamplerSettings:
             raise ConfigError(
                 f"sampler.tau_stability = {self.tau_stability!r}; allowed: 'pooled', 'each'"
             )
-        if self.moves not in ("de-snooker", "stretch"):
-            raise ConfigError(f"sampler.moves = {self.moves!r}; allowed: 'de-snooker', 'stretch'")
+        if self.moves not in ("adaptive", "de-snooker", "stretch"):
+            raise ConfigError(
+                f"sampler.moves = {self.moves!r}; allowed: 'adaptive', 'de-snooker', 'stretch'"
+            )
+
         if not isinstance(self.progress, bool):
             raise ConfigError(f"sampler.progress = {self.progress!r}: must be true or false")
         self.check_memory(1)
+
+    @property
+    def adapt_at(self) -> int:
+        """The step at which the adaptive moves fit their proposal; 0 when they do not.
+
+        ``adapt_steps`` with ``moves = "adaptive"``, unless the step cap leaves no
+        ``check_every`` steps after it: so short a run keeps differential evolution
+        with snooker throughout (``"de-snooker"``), as it would have no chain left to
+        judge.
+        """
+        if self.moves != "adaptive" or self.max_steps < self.adapt_steps + self.check_every:
+            return 0
+        return self.adapt_steps
 
     def chain_bytes(self, parameters: int) -> int:
         """Bytes of the chain: ``walkers x max_steps x parameters x 8 x ensembles``."""

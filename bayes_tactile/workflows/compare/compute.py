@@ -215,7 +215,7 @@ def _joint_fit(cfg, inputs, out_dir: Path, messages) -> tuple[list[dict[str, np.
         checkpoint=out_dir / "joint-chain.h5",
         fingerprint=inputs.joint_fingerprint,
     )
-    burn, thin = burn_and_thin(result.tau)
+    burn, thin = burn_and_thin(result.tau, result.origin)
     kept = np.concatenate([c.chain[burn::thin].reshape(-1, target.ndim) for c in result.chains])
     theta = target.to_natural(kept)
     col = {n: theta[:, i] for i, n in enumerate(target.names)}
