@@ -52,9 +52,8 @@ from bayes_tactile.inference.priors import (
     load_prior,
     prior_from_toml,
 )
-from bayes_tactile.inference.sampler import SamplerSettings
+from bayes_tactile.inference.sampler import SamplerSettings, adapt
 from bayes_tactile.inference.sampler import moves as fast_moves
-from bayes_tactile.inference.sampler import adapt
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.config import load_run_config

@@ -35,8 +35,8 @@ import numpy as np
 
 from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
 from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
-from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
 from bayes_tactile.inference.sampler.adapt import adapted_moves
+from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
 from bayes_tactile.inference.sampler.moves import (
     DEMove,
     DESnookerMove,
