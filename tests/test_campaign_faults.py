@@ -136,3 +136,22 @@ def test_a_dask_worker_lost_after_finishing_leaves_one_finished_attempt(tmp_path
     assert records[member.name]["status"] == attempts[0]["status"]
     assert records[member.name]["pid"] == attempts[0]["pid"]
     assert member_status(member)[3] == 1
+
+
+def test_temporaries_a_killed_campaign_left_in_a_member_directory_are_removed(tmp_path):
+    """A campaign killed while writing a member's run.toml or member.json leaves
+    ``.NAME.tmp-PID`` beside them (io/files.py's atomic writes); the next campaign
+    removes them, under the member directory's lock, and nothing else."""
+    campaign = load_campaign(_three_members(tmp_path, "stale"), out=tmp_path / "out")
+    member = campaign.members[0]
+    member.directory.mkdir(parents=True)
+    stale = [".run.toml.tmp-99999999", ".member.json.tmp-99999999"]
+    for name in stale:
+        (member.directory / name).write_text("half written\n")
+    (member.directory / "notes.txt").write_text("the user's, kept\n")
+    with LocalExecutor(1) as executor:
+        records = run_members([member], executor=executor, progress=False)
+    assert records[member.name]["status"] in FINISHED, records[member.name]
+    left = {p.name for p in member.directory.iterdir()}
+    assert not left & set(stale)
+    assert "notes.txt" in left

@@ -467,7 +467,10 @@ def _campaign(directory: Path) -> Path:
         "walkers": 8,
         "chunk": 100,
         "check_every": 100,
-        "max_steps": 600,
+        # Long enough (about a second a member) for the kills below to land inside
+        # members; never converged, so each member runs all of them.
+        "max_steps": 2000,
+        "tau_factor": 1000,
         "prior_draws": 100,
         "progress": False,
     }

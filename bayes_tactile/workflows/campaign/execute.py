@@ -25,6 +25,8 @@ from bayes_tactile.io.files import (
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
+    directory_lock,
+    remove_stale_temporaries,
     safe_child,
 )
 from bayes_tactile.workflows.campaign.executors import Executor, make_executor
@@ -111,6 +113,25 @@ def _already_finished(member: Member, summary: Mapping[str, Any], started: str, 
     return {"name": member.name, **attempt}
 
 
+def _write_member_files(member: Member) -> None:
+    """Write the member's input files and ``run.toml``, under the directory's lock.
+
+    The lock (released before the run takes it) makes it safe to remove what a writer
+    killed here left: the temporaries of these files and of ``member.json``.
+    """
+    directory = member.directory
+    with directory_lock(directory):
+        names = [name for name, _ in member.files]
+        remove_stale_temporaries(directory, [*names, "run.toml", "member.json"])
+        for name, data in member.files:
+            target = safe_child(directory, name)
+            if not target.is_file() or target.read_bytes() != data:
+                atomic_write_bytes(target, data)
+        run_file = directory / "run.toml"
+        if not run_file.is_file() or run_file.read_text(encoding="utf-8") != member.run_file:
+            atomic_write_text(run_file, member.run_file)
+
+
 def _run_in_directory(task: MemberTask) -> tuple[str, str]:
     """Write the member's files and run it; return (status, message)."""
     from bayes_tactile.workflows.run import mark_run_directory, run
@@ -119,13 +140,7 @@ def _run_in_directory(task: MemberTask) -> tuple[str, str]:
     # The campaign made this run directory and puts the member's files in it: mark it
     # as a run directory first, or run() refuses a folder holding files not its own.
     mark_run_directory(directory)
-    for name, data in member.files:
-        target = safe_child(directory, name)
-        if not target.is_file() or target.read_bytes() != data:
-            atomic_write_bytes(target, data)
-    run_file = directory / "run.toml"
-    if not run_file.is_file() or run_file.read_text(encoding="utf-8") != member.run_file:
-        atomic_write_text(run_file, member.run_file)
+    _write_member_files(member)
     outcome = run(
         member.config,
         out=directory,
