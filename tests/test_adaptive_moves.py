@@ -8,14 +8,16 @@ that their posteriors match closed forms and quadrature, tests/test_calibration.
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 import pytest
 from scipy import stats
 
 from bayes_tactile.inference.convergence import ensemble_ess
 from bayes_tactile.inference.sampler import SamplerSettings, adapt
-from bayes_tactile.inference.sampler.lockstep import lockstep_step
-from bayes_tactile.inference.sampler.moves import DEMove, DESnookerMove, Ensemble
+from bayes_tactile.inference.sampler.lockstep import SecondPhase
+from bayes_tactile.inference.sampler.moves import Ensemble
 
 
 def _proposal(ndim=3, seed=0):
@@ -62,35 +64,51 @@ def test_draws_follow_the_proposal():
 def test_a_target_equal_to_the_proposal_accepts_every_proposal():
     """With p = q the acceptance ratio p(y) q(x) / (p(x) q(y)) is 1: a factor of the wrong
     sign (log q(y) - log q(x)) would reject about half the proposals."""
-    move = _proposal()
-    ensembles, coords, log_prob = _ensembles(2, 32, 3, lambda k: [(move, 1.0)], move.log_density)
+    moves = [_proposal(seed=k) for k in range(2)]
+    proposals = adapt.Proposals(moves)
+
+    def target(x):  # each ensemble's own proposal density, ensembles of 32 rows
+        x = x.reshape(2, 32, 3)
+        return proposals.log_density(x).reshape(-1)
+
+    ensembles, coords, log_prob = _ensembles(2, 32, 3, lambda k: None, target)
     accepted = np.zeros((2, 32), dtype=bool)
+    randoms = [e.random for e in ensembles]
     for _ in range(20):
-        lockstep_step(ensembles, move.log_density, accepted, coords, log_prob)
+        proposals.step(randoms, target, accepted, coords, log_prob)
         assert accepted.all()
-    np.testing.assert_array_equal(log_prob, move.log_density(coords))
+    np.testing.assert_array_equal(log_prob.reshape(-1), target(coords))
+    # The kept log-density of the current walkers is what a fresh evaluation gives.
+    np.testing.assert_array_equal(proposals.current, proposals.log_density(coords))
 
 
-def test_a_proposal_unlike_the_target_leaves_the_target_invariant():
-    """Target N(0, I) in 2-D, proposal shifted by 0.7 and 0.6 times as wide, mixed with
-    DE as the adaptive phase 2 is. Mean and variance equal the target's within 4 Monte
-    Carlo standard errors (the ensemble ESS of every post-burn-in step); the factor's sign
-    flipped gives mean 0.4-0.5 and variance 0.5, over 10 standard errors away."""
+def test_the_second_phase_leaves_a_target_unlike_the_proposal_invariant():
+    """Target N(0, I) in 2-D, proposals shifted by 0.7 and 0.6 times as wide, the cycle of
+    phase 2 (independence, DE, snooker). Mean and second moment equal the target's
+    within 4 Monte Carlo standard errors (the ensemble ESS of the mean over every
+    post-burn-in step); the factor's sign flipped gives a mean about 0.5, over 50
+    standard errors away."""
     ndim, K, W = 2, 4, 32
-    proposal = adapt.IndependenceMove(np.full(ndim, 0.7), 0.6 * np.eye(ndim), df=5.0)
+    proposals = adapt.Proposals(
+        [adapt.IndependenceMove(np.full(ndim, 0.7), 0.6 * np.eye(ndim)) for _ in range(K)]
+    )
 
     def target(x):
         return -0.5 * np.sum(x * x, axis=-1)
 
-    def moves(k):
-        return [(DEMove(), 0.2), (DESnookerMove(), 0.05), (proposal, 0.75)]
-
-    ensembles, coords, log_prob = _ensembles(K, W, ndim, moves, target, seed=5)
-    accepted = np.zeros((K, W), dtype=bool)
+    ensembles, coords, log_prob = _ensembles(K, W, ndim, lambda k: None, target, seed=5)
+    lockstep = types.SimpleNamespace(
+        ensembles=ensembles,
+        log_posterior=target,
+        step_accepted=np.zeros((K, W), dtype=bool),
+        coords=coords,
+        log_prob=log_prob,
+    )
+    second = SecondPhase(proposals)
     steps = 4000
     chain = np.empty((K, steps, W, ndim))
     for i in range(steps):
-        lockstep_step(ensembles, target, accepted, coords, log_prob)
+        second.step(i, lockstep)
         chain[:, i] = coords
     kept = chain[:, 200:]
     for j in range(ndim):
@@ -101,24 +119,28 @@ def test_a_proposal_unlike_the_target_leaves_the_target_invariant():
         assert abs((x * x).mean() - 1) < 4 * (x * x).std() / np.sqrt(ess_sq), j
 
 
+def test_the_cycle_is_three_independence_steps_in_four():
+    counts = {kind: adapt.CYCLE.count(kind) for kind in set(adapt.CYCLE)}
+    assert counts == {"t": 15, "de": 4, "snooker": 1}
+    assert [adapt.cycle_move(i) for i in (0, 3, 19, 20, 23)] == ["t", "de", "snooker", "t", "de"]
+
+
 def test_fit_uses_the_second_half_of_the_first_phase():
     rng = np.random.default_rng(2)
-    chain = rng.normal(size=(400, 16, 3))
-    chain[:150] += 100.0  # the first half of phase 1 is not used
-    moves = adapt.adapted_moves(chain, 300)
-    (de, w_de), (snooker, w_sn), (t, w_t) = moves
-    assert isinstance(de, DEMove) and isinstance(snooker, DESnookerMove)
-    assert (w_de, w_sn, w_t) == pytest.approx((0.2, 0.05, 0.75))
-    x = chain[150:300].reshape(-1, 3)
-    np.testing.assert_array_equal(t.mean, x.mean(axis=0))
-    np.testing.assert_allclose(t.chol @ t.chol.T, np.cov(x.T), rtol=1e-12)
+    chains = rng.normal(size=(2, 400, 16, 3))
+    chains[:, :150] += 100.0  # the first half of phase 1 is not used
+    proposals = adapt.fit_proposals(chains, 300)
+    for k, move in enumerate(proposals.moves):
+        x = chains[k, 150:300].reshape(-1, 3)
+        np.testing.assert_array_equal(move.mean, x.mean(axis=0))
+        np.testing.assert_allclose(move.chol @ move.chol.T, np.cov(x.T), rtol=1e-12)
+        assert move.df == adapt.DEGREES_OF_FREEDOM
 
 
-def test_walkers_that_did_not_spread_keep_differential_evolution_alone():
-    chain = np.random.default_rng(3).normal(size=(300, 16, 3))
-    chain[..., 2] = 1.0  # one parameter never moved: singular covariance
-    moves = adapt.adapted_moves(chain, 300)
-    assert [type(m) for m, _ in moves] == [DEMove, DESnookerMove]
+def test_walkers_that_did_not_spread_leave_differential_evolution_alone():
+    chains = np.random.default_rng(3).normal(size=(2, 300, 16, 3))
+    chains[1, ..., 2] = 1.0  # one parameter of one ensemble never moved: singular
+    assert adapt.fit_proposals(chains, 300) is None
     assert adapt.fit_independence_move(np.full((10, 3), np.nan)) is None
 
 

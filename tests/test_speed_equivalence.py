@@ -573,24 +573,44 @@ def _stock_moves(name):
     return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
 
 
-class _EmceeIndependence(emcee.moves.RedBlueMove):
-    """The adaptive moves' independence proposal as an emcee red-blue move (one split)."""
+def _plain_fits(chains, origin):
+    """Phase 2's proposals written plainly: the mean and Cholesky factor of the covariance
+    of each ensemble's walkers at steps origin // 2 to origin; None if one fails."""
+    fits = []
+    for chain in chains:
+        x = chain[origin // 2 : origin].reshape(-1, chain.shape[-1])
+        try:
+            chol = np.linalg.cholesky(np.cov(x.T))
+        except np.linalg.LinAlgError:
+            return None
+        fits.append(adapt.IndependenceMove(x.mean(axis=0), chol, df=5.0))
+    return fits
 
-    def __init__(self, ours):
-        super().__init__(nsplits=1, randomize_split=False)
-        self.ours = ours
 
-    def get_proposal(self, s, c, random):
-        return self.ours.get_proposal(s, c, random)
-
-
-def _stock_adapted_moves(chain, adapt_steps):
-    """Phase 2 of the adaptive moves, written plainly: a Student-t fitted to the walkers
-    of steps adapt_steps // 2 to adapt_steps, 75% of steps, and emcee's DE mixture."""
-    x = chain[adapt_steps // 2 : adapt_steps].reshape(-1, chain.shape[-1])
-    chol = np.linalg.cholesky(np.cov(x.T))
-    t = _EmceeIndependence(adapt.IndependenceMove(x.mean(axis=0), chol, df=5.0))
-    return [(emcee.moves.DEMove(), 0.2), (emcee.moves.DESnookerMove(), 0.05), (t, 0.75)]
+def _plain_second_phase_step(step, fits, log_posterior, states, randoms, accepted):
+    """One step of phase 2, ensemble by ensemble: the independence move as its
+    Metropolis-Hastings test reads, or emcee's own sampler with DEMove or DESnookerMove
+    alone, drawing from the ensemble's stream."""
+    kind = adapt.CYCLE[step % len(adapt.CYCLE)]
+    for k, state in enumerate(states):
+        coords, log_prob, random = state.coords, state.log_prob, randoms[k]
+        W, ndim = coords.shape
+        if kind == "t" and fits is not None:
+            q, factors = fits[k].get_proposal(coords, [], random)
+            new = log_posterior(q)
+            accept = factors + new - log_prob > np.log(random.rand(W))
+            coords, log_prob = coords.copy(), log_prob.copy()
+            coords[accept], log_prob[accept] = q[accept], new[accept]
+            states[k] = emcee.State(coords, log_prob=log_prob)
+            accepted[k] = accepted[k] + accept
+            continue
+        move = emcee.moves.DESnookerMove() if kind == "snooker" else emcee.moves.DEMove()
+        s = emcee.EnsembleSampler(W, ndim, log_posterior, vectorize=True, moves=[(move, 1.0)])
+        s._random = random  # the ensemble's stream, shared
+        states[k] = s.run_mcmc(
+            emcee.State(coords, log_prob=log_prob), 1, progress=False, skip_initial_state_check=True
+        )
+        accepted[k] = accepted[k] + s.backend.accepted
 
 
 def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings):
@@ -626,24 +646,31 @@ def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings
         else 0
     )
     previous, next_check, n = None, origin + settings.check_every, 0
+    fits = None
     while n < settings.max_steps:
         steps = min(settings.check_every, settings.max_steps - n)
-        if origin and n == origin:
-            for k in range(K):
-                # A new sampler with phase 2's moves continues the same stream.
-                samplers[k] = emcee.EnsembleSampler(
-                    W,
-                    ndim,
-                    log_posterior,
-                    vectorize=True,
-                    moves=_stock_adapted_moves(chains[k], origin),
+        if origin and n >= origin:
+            if n == origin:
+                fits = _plain_fits(chains, origin)
+            randoms = [s._random for s in samplers]
+            for i in range(steps):
+                _plain_second_phase_step(
+                    n + i - origin, fits, log_posterior, states, randoms, accepted
                 )
-        for k, s in enumerate(samplers):
-            s.reset()
-            states[k] = s.run_mcmc(states[k], steps, progress=False, skip_initial_state_check=n > 0)
-            chains[k] = np.concatenate([chains[k], s.get_chain()])
-            accepted[k] = accepted[k] + s.backend.accepted
-        n += steps
+                for k in range(K):
+                    chains[k] = np.concatenate([chains[k], states[k].coords[None]])
+            n += steps
+            for k in range(K):
+                states[k].random_state = randoms[k].get_state()
+        else:
+            for k, s in enumerate(samplers):
+                s.reset()
+                states[k] = s.run_mcmc(
+                    states[k], steps, progress=False, skip_initial_state_check=n > 0
+                )
+                chains[k] = np.concatenate([chains[k], s.get_chain()])
+                accepted[k] = accepted[k] + s.backend.accepted
+            n += steps
         if n >= next_check or n >= settings.max_steps:
             tau = np.array([integrated_time(c[origin:]) for c in chains])
             # The pooled estimate: emcee's estimator over the walkers of all ensembles.

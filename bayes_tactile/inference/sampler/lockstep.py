@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
+from bayes_tactile.inference.sampler import adapt
 from bayes_tactile.inference.sampler import checkpoint as checkpoint_module
-from bayes_tactile.inference.sampler.adapt import adapted_moves
 from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
 from bayes_tactile.inference.sampler.moves import (
     DEMove,
@@ -53,6 +53,7 @@ __all__ = [
     "sample_pipelined",
     "lockstep_step",
     "MoveGroup",
+    "SecondPhase",
 ]
 
 
@@ -125,20 +126,25 @@ class Lockstep:
     def __post_init__(self) -> None:
         settings = self.settings
         self.origin = settings.adapt_at
-        self.adapted = False
+        self.second: SecondPhase | None = None
         self.schedule = CheckSchedule(settings, self.origin)
         self.step_accepted = np.zeros(self.log_prob.shape, dtype=bool)
 
-    def _ensure_moves(self) -> None:
-        """Switch to the adaptive moves' second phase once ``origin`` steps are stored.
+    def step(self) -> None:
+        """Advance every ensemble by one step: phase 1's moves, or phase 2's from ``origin``.
 
-        The proposal is a function of the stored chain alone, so a resumed run (whose
-        stored chain is the same) refits it bit for bit.
+        Phase 2's proposals are fitted when it begins, from the stored chain alone, so
+        a resumed run (whose stored chain is the same) refits them bit for bit.
         """
-        if self.origin and not self.adapted and self.store.steps >= self.origin:
-            for k, e in enumerate(self.ensembles):
-                e.set_moves(adapted_moves(self.store.chain[k, : self.store.steps], self.origin))
-            self.adapted = True
+        i = self.store.steps
+        if not self.origin or i < self.origin:
+            lockstep_step(
+                self.ensembles, self.log_posterior, self.step_accepted, self.coords, self.log_prob
+            )
+            return
+        if self.second is None:
+            self.second = SecondPhase(adapt.fit_proposals(self.store.chain[:, :i], self.origin))
+        self.second.step(i - self.origin, self)
 
     def current(self) -> list[EnsembleChain]:
         """The chains so far with the ensembles' random states, one per ensemble."""
@@ -150,10 +156,7 @@ class Lockstep:
         steps = min(settings.check_every, settings.max_steps - store.steps)
         store.reserve(store.steps + steps, settings.max_steps)
         for _ in range(steps):
-            self._ensure_moves()
-            lockstep_step(
-                self.ensembles, self.log_posterior, self.step_accepted, self.coords, self.log_prob
-            )
+            self.step()
             i = store.steps
             store.chain[:, i] = self.coords
             store.log_prob[:, i] = self.log_prob
@@ -173,10 +176,12 @@ class Lockstep:
         self.coords[:], self.log_prob[:], states, store.accepted[:], store.steps = saved
         for e, state in zip(self.ensembles, states, strict=True):
             e.random.set_state(state)
-        if self.adapted and store.steps < self.origin:
+        if self.second is not None and store.steps < self.origin:
             for e in self.ensembles:
                 e.set_moves(make_moves(self.settings.moves))
-            self.adapted = False
+            self.second = None
+        elif self.second is not None and self.second.proposals is not None:
+            self.second.proposals.forget()
 
     def replay_checks(self, resumed_from: int) -> bool:
         """Make the convergence checks of the steps already done; True if one converged.
@@ -226,6 +231,44 @@ class Lockstep:
                 self.names,
             )
         return converged, tau_n, at_chunk, write
+
+
+class SecondPhase:
+    """Phase 2 of the adaptive moves (:mod:`bayes_tactile.inference.sampler.adapt`).
+
+    ``proposals``: each ensemble's independence proposal, or None (a fit failed: a
+    differential-evolution step wherever the cycle has an independence step).
+    """
+
+    def __init__(self, proposals: adapt.Proposals | None) -> None:
+        self.proposals = proposals
+        self.moves = {"de": [(DEMove(), 1.0)], "snooker": [(DESnookerMove(), 1.0)]}
+
+    def step(self, step: int, lockstep: Lockstep) -> None:
+        """Make phase 2's step number ``step`` (from 0) of every ensemble."""
+        kind = adapt.cycle_move(step)
+        ensembles = lockstep.ensembles
+        if kind == "t" and self.proposals is not None:
+            self.proposals.step(
+                [e.random for e in ensembles],
+                lockstep.log_posterior,
+                lockstep.step_accepted,
+                lockstep.coords,
+                lockstep.log_prob,
+            )
+            return
+        if self.proposals is not None:
+            self.proposals.forget()
+        moves = self.moves["snooker" if kind == "snooker" else "de"]
+        for e in ensembles:
+            e.set_moves(moves)
+        lockstep_step(
+            ensembles,
+            lockstep.log_posterior,
+            lockstep.step_accepted,
+            lockstep.coords,
+            lockstep.log_prob,
+        )
 
 
 class CheckSchedule:

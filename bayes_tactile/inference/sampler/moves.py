@@ -509,7 +509,7 @@ def make_moves(name: str):
     """Return the moves: the stretch move (None), or differential evolution with snooker.
 
     ``"adaptive"`` starts with differential evolution and snooker too; its second
-    phase is :func:`bayes_tactile.inference.sampler.adapt.adapted_moves`.
+    phase is :class:`bayes_tactile.inference.sampler.lockstep.SecondPhase`.
     """
     if name == "stretch":
         return None
