@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from bayes_tactile.inference.convergence import ensemble_ess
-from bayes_tactile.inference.sampler import burn_and_thin
 from bayes_tactile.workflows.config import load_run_config
 from bayes_tactile.workflows.run import run
 
@@ -57,7 +56,7 @@ def collect(seeds: int, first_seed: int = 5000) -> list[tuple[np.ndarray, int, i
         with tempfile.TemporaryDirectory() as d:
             outcome = run(cfg, out=Path(d) / "run", progress=False, command=[])
         result = outcome.sampling
-        burn, thin = burn_and_thin(result.tau)
+        burn, thin = result.burn_and_thin()
         chains = np.stack([c.chain for c in result.chains])
         out.append((chains, burn, thin, [str(n) for n in result.names]))
         print(f"seed {first_seed + s}: {result.steps} steps, burn {burn}, thin {thin}", flush=True)

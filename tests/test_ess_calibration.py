@@ -9,9 +9,11 @@ If the MCSE is right, each coordinate's mean over a run is ~ N(0, MCSE^2), so
 of freedom (the coordinates' errors are uncorrelated by the target's symmetry, the
 sampler being affine invariant). The ratio ``sqrt(mean(mean^2)) / mean(MCSE)``
 therefore lies in ``[sqrt(chi2_{0.005}(RD) / RD), sqrt(chi2_{0.995}(RD) / RD)]``
-(99%): [0.883, 1.118] for R = 40, D = 6. ArviZ's ESS on the stored layout (each
-ensemble one chain, walkers interleaved: what summary.json reported before) gives
-1.24 on these seeds, outside the band (100 runs: 1.22; 0.3.0's estimate on the kept steps, 1.05).
+(99%): [0.883, 1.118] for R = 40, D = 6. With the default adaptive moves the reported
+MCSE gives 1.08 on these seeds. ArviZ's ESS on the stored layout (each ensemble one
+chain, walkers interleaved: what summary.json reported before 0.4.0) gives 1.15,
+outside the band (with the de-snooker moves of 0.5.0: 1.24; 100 runs: 1.22; 0.3.0's
+estimate on the kept steps, 1.05).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import pytest
 from scipy import stats
 
 from bayes_tactile.inference.convergence import ensemble_mcse
-from bayes_tactile.inference.sampler import burn_and_thin, run_ensembles
+from bayes_tactile.inference.sampler import run_ensembles
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 RUNS, DIM, ENSEMBLES, WALKERS = 40, 6, 2, 16
@@ -51,7 +53,7 @@ def test_reported_mcse_matches_the_spread_of_independent_runs():
         )
         result = run_ensembles(_log_density, tuple(f"x{i}" for i in range(DIM)), _prior, settings)
         assert result.converged
-        burn, thin = burn_and_thin(result.tau)
+        burn, thin = result.burn_and_thin()
         # Every post-burn-in step, (ensembles, steps * walkers), step-major; posterior.nc
         # keeps every thin-th step of these.
         full = np.stack([c.chain[burn:].reshape(-1, DIM) for c in result.chains])

@@ -65,7 +65,6 @@ from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
     CheckpointError,
     SamplingResult,
-    burn_and_thin,
     run_ensembles,
 )
 from bayes_tactile.inference.sampler.checkpoint import (
@@ -548,7 +547,7 @@ def _finish(
     note: Callable[[str], None],
 ) -> RunOutcome:
     """Write posterior.nc, then summary.json (whose presence marks a finished run)."""
-    burn, thin = burn_and_thin(result.tau, result.origin)
+    burn, thin = result.burn_and_thin()
     if burn >= result.steps:
         burn, thin = result.steps // 2, 1
         note("tau exceeds half the chain: burn-in set to half the chain (not converged)")

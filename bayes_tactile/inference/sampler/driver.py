@@ -105,6 +105,10 @@ class SamplingResult:
         """Steps per ensemble."""
         return self.chains[0].steps
 
+    def burn_and_thin(self) -> tuple[int, int]:
+        """Burn-in and thinning of this result (:func:`burn_and_thin` with its origin)."""
+        return burn_and_thin(self.tau, self.origin)
+
     def acceptance_fraction(self) -> np.ndarray:
         """Mean acceptance fraction per ensemble, shape (ensembles,)."""
         return np.array([c.accepted.mean() / max(c.steps, 1) for c in self.chains])
@@ -216,7 +220,7 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
     return integrated_time(chain)
 
 
-def burn_and_thin(tau: np.ndarray, origin: int = 0) -> tuple[int, int]:
+def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
     """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
 
     Parameters
@@ -224,7 +228,9 @@ def burn_and_thin(tau: np.ndarray, origin: int = 0) -> tuple[int, int]:
     tau : ndarray, shape (ensembles, ndim)
         Autocorrelation times, steps.
     origin : int
-        Steps before the chain the checks judged (the adaptive moves' first phase).
+        Steps before the chain the checks judged (:attr:`SamplingResult.origin`: the
+        adaptive moves' first phase, else 0). Required: forgetting it would keep the
+        adaptive moves' first phase as draws.
 
     Returns
     -------

@@ -203,7 +203,7 @@ def _separate_draws(cfg, inputs, rng, messages, provenance):
 
 
 def _joint_fit(cfg, inputs, out_dir: Path, messages) -> tuple[list[dict[str, np.ndarray]], dict]:
-    from bayes_tactile.inference.sampler import burn_and_thin, run_ensembles
+    from bayes_tactile.inference.sampler import run_ensembles
 
     target = inputs.joint
     result = run_ensembles(
@@ -215,7 +215,7 @@ def _joint_fit(cfg, inputs, out_dir: Path, messages) -> tuple[list[dict[str, np.
         checkpoint=out_dir / "joint-chain.h5",
         fingerprint=inputs.joint_fingerprint,
     )
-    burn, thin = burn_and_thin(result.tau, result.origin)
+    burn, thin = result.burn_and_thin()
     kept = np.concatenate([c.chain[burn::thin].reshape(-1, target.ndim) for c in result.chains])
     theta = target.to_natural(kept)
     col = {n: theta[:, i] for i, n in enumerate(target.names)}
