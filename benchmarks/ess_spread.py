@@ -89,12 +89,40 @@ def table(runs) -> list[str]:
     return lines
 
 
+def standardised_spread(runs, name: str) -> tuple[float, int]:
+    """Mean square of each ensemble's mean about the grand mean, in reported MCSEs.
+
+    An ensemble's MCSE is ``sd / sqrt(ESS / K)``, with ``ESS`` the reported ESS of the
+    mean of its run (:func:`~bayes_tactile.inference.convergence.ensemble_ess`, shared
+    evenly by the run's K ensembles) and ``sd`` that of its run's kept draws. If the
+    reported ESS is right, the value is ``chi2(n - 1) / (n - 1)`` distributed (n
+    ensembles; mean 1), and it is the factor by which the reported ESS overstates
+    the true one. Returns the value and n.
+    """
+    means, mcse = [], []
+    for chains, burn, thin, names in runs:
+        K, _, W, _ = chains.shape
+        full = _quantity(chains[:, burn:], names, name)
+        kept = full[:, ::thin]
+        ess = ensemble_ess(full.reshape(K, -1), W, "mean", thin=thin)
+        means.extend(kept.mean(axis=(1, 2)))
+        mcse.extend([kept.std() / np.sqrt(ess / K)] * K)
+    means, mcse = np.array(means), np.array(mcse)
+    z = (means - means.mean()) / mcse
+    return float(np.sum(z**2) / (z.size - 1)), int(z.size)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=48)
     args = parser.parse_args(argv)
+    runs = collect(args.seeds)
     print("ESS of the mean per kept draw:")
-    print("\n".join(table(collect(args.seeds))))
+    print("\n".join(table(runs)))
+    print("Mean square of the ensemble means about their mean, in reported MCSEs (1 if right):")
+    for name in QUANTITIES:
+        value, n = standardised_spread(runs, name)
+        print(f"{name:9s} {value:.2f} over {n} ensembles")
 
 
 if __name__ == "__main__":

@@ -38,27 +38,35 @@ def _ensembles(K, W, ndim, moves, log_posterior, seed=0):
     return ensembles, coords, log_prob
 
 
-def test_log_density_is_the_multivariate_t_up_to_a_constant():
+def test_log_density_is_the_mixture_of_two_multivariate_t_up_to_a_constant():
     move = _proposal()
     x = np.random.default_rng(1).normal(size=(200, 3)) * 3
     scale = move.chol @ move.chol.T
-    theirs = stats.multivariate_t(loc=move.mean, shape=scale, df=5.0).logpdf(x)
+    w, c = adapt.WIDE_WEIGHT, adapt.WIDE_SCALE
+    narrow = stats.multivariate_t(loc=move.mean, shape=scale, df=5.0).logpdf(x)
+    wide = stats.multivariate_t(loc=move.mean, shape=c**2 * scale, df=5.0).logpdf(x)
+    theirs = np.logaddexp(np.log(1 - w) + narrow, np.log(w) + wide)
     diff = move.log_density(x) - theirs
     np.testing.assert_allclose(diff, diff[0], rtol=0, atol=1e-11)
 
 
 def test_draws_follow_the_proposal():
-    """Squared Mahalanobis radius / ndim of a multivariate t(df) is F(ndim, df).
-
-    KS test on 20,000 draws at the 0.1% level: a wrong scale (chisquare(df) not
-    divided by df) or a transposed Cholesky factor fail it by orders of magnitude.
-    """
+    """Squared Mahalanobis radius / ndim of a multivariate t(df) is F(ndim, df); of the
+    mixture, (1 - w) F(r) + w F(r / c^2). KS test on 20,000 draws at the 0.1% level: a
+    wrong scale (chisquare(df) not divided by df), a transposed Cholesky factor or the
+    wide part left out fail it by orders of magnitude."""
     move = _proposal()
     random = np.random.RandomState(np.random.MT19937(3))
     y, _ = move.get_proposal(np.zeros((20_000, 3)), [], random)
     z = (y - move.mean) @ np.linalg.inv(move.chol).T
     r2 = np.sum(z * z, axis=1) / 3
-    assert stats.kstest(r2, stats.f(3, 5.0).cdf).pvalue > 1e-3
+    w, c = adapt.WIDE_WEIGHT, adapt.WIDE_SCALE
+    f = stats.f(3, 5.0)
+
+    def cdf(r):
+        return (1 - w) * f.cdf(r) + w * f.cdf(r / c**2)
+
+    assert stats.kstest(r2, cdf).pvalue > 1e-3
 
 
 def test_a_target_equal_to_the_proposal_accepts_every_proposal():

@@ -9,7 +9,8 @@
 2. **From then on** the moves of :data:`CYCLE`, repeated: three steps in four an
    independence Metropolis-Hastings proposal for every walker, a multivariate
    Student-t (:data:`DEGREES_OF_FREEDOM`) with the mean and covariance of the
-   ensemble's own second half of phase 1 (:func:`fit_independence_move`); every
+   ensemble's own second half of phase 1 (:func:`fit_independence_move`), mixed with
+   a wider copy of itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); every
    fourth step emcee's differential-evolution move (every fifth of those its snooker
    move), which keeps the chain irreducible however the fit turned out.
 
@@ -46,6 +47,8 @@ from bayes_tactile.inference.sampler.moves import RedBlueMove, evaluate
 __all__ = [
     "CYCLE",
     "DEGREES_OF_FREEDOM",
+    "WIDE_WEIGHT",
+    "WIDE_SCALE",
     "IndependenceMove",
     "fit_independence_move",
     "fit_proposals",
@@ -59,10 +62,21 @@ CYCLE = ("t", "t", "t", "de") * 4 + ("t", "t", "t", "snooker")
 #: Degrees of freedom of the Student-t proposal: tails heavier than a Gaussian's, so
 #: the proposal covers a posterior somewhat wider or more skewed than its fit.
 DEGREES_OF_FREEDOM = 5.0
+#: The proposal is a defensive mixture (Hesterberg 1995): with probability
+#: :data:`WIDE_WEIGHT` the draw comes from the same Student-t :data:`WIDE_SCALE` times
+#: as wide. That bounds the importance weight p/q in the posterior's tails, where a
+#: single fitted t leaves walkers stuck for hundreds of steps (on the paper's
+#: posterior, a curved (q, gamma, sigma_dC) tail): such rare long stays are what the
+#: ESS estimate cannot see. Without the wide part the reported ESS of q and gamma was
+#: 1.14-1.59 times the one measured over the 192 independent ensembles of 48 seeds
+#: (two sets of seeds); with it 1.02-1.21 times (three sets), as with the de-snooker
+#: moves (1.05-1.16; benchmarks/RESULTS.md, sections l. and n.).
+WIDE_WEIGHT = 0.3
+WIDE_SCALE = 2.5
 
 
 class IndependenceMove(RedBlueMove):
-    """Independence Metropolis-Hastings: a multivariate Student-t, the same for every walker.
+    """Independence Metropolis-Hastings from the defensive Student-t mixture, for every walker.
 
     A red-blue move with one sub-ensemble and no shuffle (so emcee, or the lockstep
     step, can run it as any other). Its arithmetic is :class:`Proposals`' for one
@@ -111,19 +125,33 @@ class Proposals:
         self.current: np.ndarray | None = None
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
-        """Log-density (K, walkers), up to a constant, of ``x[k]`` (K, walkers, ndim)."""
+        """Log-density (K, walkers), up to a constant, of ``x[k]`` (K, walkers, ndim).
+
+        The mixture ``(1 - WIDE_WEIGHT) t(x) + WIDE_WEIGHT t_wide(x)``, both Student-t
+        with the fitted mean, the wide one with its scale times :data:`WIDE_SCALE`.
+        """
         z = (x - self.mean) @ self.inverse_t
+        r2 = np.einsum("...i,...i->...", z, z) / self.df
         ndim = self.mean.shape[-1]
-        return -0.5 * (self.df + ndim) * np.log1p(np.einsum("...i,...i->...", z, z) / self.df)
+        power = -0.5 * (self.df + ndim)
+        narrow = power * np.log1p(r2)
+        wide = power * np.log1p(r2 / WIDE_SCALE**2) - ndim * np.log(WIDE_SCALE)
+        return np.logaddexp(np.log1p(-WIDE_WEIGHT) + narrow, np.log(WIDE_WEIGHT) + wide)
 
     def propose(
         self, walkers: int, randoms: list[np.random.RandomState]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Draws (K, walkers, ndim), each ensemble's from its stream, and their log-densities."""
+        """Draws (K, walkers, ndim), each ensemble's from its stream, and their log-densities.
+
+        Per walker, in each stream's order: ``ndim`` normals, one chi-square (the t's
+        scale) and one uniform (the wide component below :data:`WIDE_WEIGHT`).
+        """
         ndim = self.mean.shape[-1]
         z = np.array([r.randn(walkers, ndim) for r in randoms])
         w = np.array([r.chisquare(self.df, walkers) for r in randoms])
-        y = self.mean + (z / np.sqrt(w / self.df)[..., None]) @ self.chol_t
+        wide = np.array([r.rand(walkers) for r in randoms]) < WIDE_WEIGHT
+        scale = np.where(wide, WIDE_SCALE, 1.0) / np.sqrt(w / self.df)
+        y = self.mean + (z * scale[..., None]) @ self.chol_t
         return y, self.log_density(y)
 
     def forget(self) -> None:
