@@ -38,16 +38,17 @@ def _throughput(r: dict[str, Any]) -> list[str]:
         ours, naive = row["ours_walker_evals_per_s"], row["naive_walker_evals_per_s"]
         lines.append(f"| {w} | {fmt(ours)} | {fmt(naive)} | {fmt(row['speedup'], 'x')} |")
     lines.append("")
-    if "sampler_overhead" in r:
-        lines += _sampler_overhead(r["sampler_overhead"])
-    return lines + [""]
+    for key in ("sampler_overhead", "sampler_overhead_de_snooker"):
+        if key in r:
+            lines += _sampler_overhead(r[key]) + [""]
+    return lines
 
 
 def _sampler_overhead(o: dict[str, Any]) -> list[str]:
     us = {
         key: {k: v * 1e6 if k != "n" else v for k, v in o[key].items()}
         for key in o
-        if key.endswith("_cpu_s") or key.endswith("_wall_s")
+        if (key.endswith("_cpu_s") or key.endswith("_wall_s")) and o[key] is not None
     }
     cpu = o["overhead_cpu_s"]["median"]
     verdict = "met" if cpu < o["target_s"] else "**missed**"
@@ -61,8 +62,14 @@ def _sampler_overhead(o: dict[str, Any]) -> list[str]:
         f"{fmt(us['overhead_wall_s'], ' us')} |",
         f"| the log-posterior ({o['log_posterior_calls_per_step']:.2f} calls) | "
         f"{fmt(us['log_posterior_cpu_s'], ' us')} | {fmt(us['log_posterior_wall_s'], ' us')} |",
-        f"| of the overhead: emcee's random draws alone | "
-        f"{fmt(us['random_draws_cpu_s'], ' us')} | - |",
+        *(
+            [
+                f"| of the overhead: emcee's random draws alone | "
+                f"{fmt(us['random_draws_cpu_s'], ' us')} | - |"
+            ]
+            if "random_draws_cpu_s" in us
+            else []
+        ),
         "",
         f"target: overhead < {o['target_s'] * 1e6:.0f} us (CPU): {verdict}",
     ]

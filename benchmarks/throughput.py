@@ -50,6 +50,7 @@ def bench_throughput(repeats: int) -> dict[str, Any]:
         time_call(lambda: lp(draws[:64]), number=500, repeats=repeats)
     )
     out["sampler_overhead"] = bench_sampler_overhead(repeats)
+    out["sampler_overhead_de_snooker"] = bench_sampler_overhead(repeats, moves="de-snooker")
     return out
 
 
@@ -57,10 +58,14 @@ def bench_throughput(repeats: int) -> dict[str, Any]:
 OVERHEAD_TARGET_S = 100e-6
 
 
-def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
+def bench_sampler_overhead(
+    repeats: int, steps: int = 500, moves: str | None = None
+) -> dict[str, Any]:
     """Time per lockstep step (4 ensembles x 32 walkers) outside the log-posterior.
 
-    The walkers start from the paper posterior (a ball around the MAP, run for
+    ``moves``: the run file's (default: ``"adaptive"``, whose timed steps are all of
+    its second phase, after the untimed first block), or another. The walkers start
+    from the paper posterior (a ball around the MAP, run for
     ``steps`` untimed steps), then ``Lockstep.sample_block`` advances them ``steps``
     steps per repeat: the moves, the Metropolis tests, the random draws and the copy
     of each step into the chain store; the tau estimates and checkpoints of a run
@@ -73,7 +78,12 @@ def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
     from bayes_tactile.inference.sampler.moves import Ensemble, evaluate, make_moves
 
     cfg, lp = paper_problem()
-    settings = dataclasses.replace(cfg.sampler, check_every=steps, max_steps=(repeats + 2) * steps)
+    settings = dataclasses.replace(
+        cfg.sampler,
+        check_every=steps,
+        max_steps=(repeats + 2) * steps,
+        moves=moves or cfg.sampler.moves,
+    )
     K, W, ndim = settings.ensembles, settings.walkers, lp.ndim
     rng = np.random.default_rng(settings.seed)
     prior_draws = lp.to_sampler(lp.pack(lp.prior.sample(rng, 2000)))
@@ -128,7 +138,9 @@ def bench_sampler_overhead(repeats: int, steps: int = 500) -> dict[str, Any]:
         "log_posterior_calls_per_step": spent["calls"] / steps,
         "random_draws_cpu_s": spread(
             [_draws_only(K, W, settings.seed, steps) for _ in range(repeats)]
-        ),
+        )
+        if settings.moves == "de-snooker"
+        else None,
     }
 
 

@@ -1097,8 +1097,15 @@ def test_resuming_at_a_step_cap_off_the_check_grid_replays_the_last_check(tmp_pa
     """max_steps = 1050 with checks every 100: the last block has 50 steps and ends in a
     check and a checkpoint; resuming from that checkpoint replays the same checks."""
     lp, prior_sampler = _small_problem()
+    # tau_factor 1000: never converged, so both runs end at the cap.
     settings = SamplerSettings(
-        ensembles=2, walkers=6, chunk=500, check_every=100, max_steps=1050, progress=False
+        ensembles=2,
+        walkers=6,
+        chunk=500,
+        check_every=100,
+        max_steps=1050,
+        tau_factor=1000,
+        progress=False,
     )
     path = tmp_path / "chain.h5"
     first = sampler.run_ensembles(
