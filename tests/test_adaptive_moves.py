@@ -165,3 +165,23 @@ def test_walkers_that_did_not_spread_leave_differential_evolution_alone():
 def test_adaptation_step_follows_the_settings(settings, adapt_at):
     """A cap that leaves no check_every steps after adapt_steps keeps de-snooker throughout."""
     assert SamplerSettings(**settings).adapt_at == adapt_at
+
+
+def test_thinning_keeps_at_most_max_kept_draws():
+    """A short tau would keep 4 x 32 x (3000 - 340) / 17 = 20,000 draws: the thinning is
+    raised to keep at most MAX_KEPT_DRAWS; a long tau keeps its own thinning."""
+    from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
+    from bayes_tactile.inference.sampler.driver import MAX_KEPT_DRAWS, SamplingResult
+
+    chains = [EnsembleChain(np.zeros((3000, 32, 2)), np.zeros((3000, 32)), np.zeros(32), None)]
+    for tau, expected_thin in ((17.0, None), (80.0, 80)):
+        result = SamplingResult(
+            ("a", "b"), chains * 4, True, "converged", np.full((4, 2), tau), [], np.zeros(2), 0, 300
+        )
+        burn, thin = result.burn_and_thin()
+        assert burn == 300 + int(np.ceil(2 * tau))
+        kept = 4 * 32 * len(range(burn, 3000, thin))
+        if expected_thin is None:
+            assert kept <= MAX_KEPT_DRAWS < 4 * 32 * len(range(burn, 3000, thin - 1))
+        else:
+            assert thin == expected_thin

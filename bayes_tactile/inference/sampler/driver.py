@@ -36,6 +36,7 @@ lockstep steps) are :mod:`bayes_tactile.inference.sampler.lockstep`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,7 @@ __all__ = [
     "run_ensembles",
     "autocorr_times",
     "burn_and_thin",
+    "MAX_KEPT_DRAWS",
 ]
 
 
@@ -106,8 +108,19 @@ class SamplingResult:
         return self.chains[0].steps
 
     def burn_and_thin(self) -> tuple[int, int]:
-        """Burn-in and thinning of this result (:func:`burn_and_thin` with its origin)."""
-        return burn_and_thin(self.tau, self.origin)
+        """Burn-in and thinning of this result.
+
+        :func:`burn_and_thin` with its origin, the thinning raised where needed to keep
+        at most :data:`MAX_KEPT_DRAWS` draws.
+        """
+        burn, thin = burn_and_thin(self.tau, self.origin)
+        walkers = self.chains[0].chain.shape[1] if self.chains else 0
+        steps = self.steps - burn
+        if steps > 0 and walkers:
+            # At most this many kept steps: ceil(steps / thin) <= kept_steps.
+            kept_steps = max(1, MAX_KEPT_DRAWS // (len(self.chains) * walkers))
+            thin = max(thin, math.ceil(steps / kept_steps))
+        return burn, thin
 
     def acceptance_fraction(self) -> np.ndarray:
         """Mean acceptance fraction per ensemble, shape (ensembles,)."""
@@ -218,6 +231,14 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
         short chains, the 50-tau rule is applied by the caller.
     """
     return integrated_time(chain)
+
+
+#: Most draws ``posterior.nc`` keeps (all ensembles): thinning by tau alone would keep
+#: 13,000 on the paper's posterior with the adaptive moves (tau about 18) and 30,000
+#: at 500 data points, where the pointwise log-likelihood and the predictive make
+#: the file 270 MB; the ESS of what is kept is reported either way (estimated on
+#: every step, read at the thinning, :func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+MAX_KEPT_DRAWS = 8000
 
 
 def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
