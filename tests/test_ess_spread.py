@@ -6,8 +6,8 @@ it matters, on ``runs/paper-table1.toml`` with its default sampler: 48 seeds (50
 the package reports (benchmarks/ess_spread.py, ``standardised_spread``); if the reported
 ESS is right their mean square is chi2(n - 1) / (n - 1) with n = 192. The band is that
 distribution's 0.125% and 99.875% quantiles ([0.72, 1.34]: 99.75% for each of the four
-quantities, 99% for all four together). The default moves give 0.93-1.10 on three sets
-of 48 seeds. What the test can show: an ESS overstated about 1.6 times or more (the
+quantities, 99% for all four together). The default moves give 0.88-1.21 on these
+seeds and 0.87-1.04 on seeds 6000-6047. What the test can show: an ESS overstated about 1.6 times or more (the
 statistic's sd is about 0.1 when the means are Gaussian, more when rare long stays in
 the tails make them heavy-tailed); smaller overstatements are the benchmark's to
 measure (``python -m benchmarks.ess_spread``, RESULTS.md sections l. and n.). About

@@ -69,8 +69,8 @@ DEGREES_OF_FREEDOM = 5.0
 #: posterior, a curved (q, gamma, sigma_dC) tail): such rare long stays are what the
 #: ESS estimate cannot see. Without the wide part the reported ESS of q and gamma was
 #: 1.14-1.59 times the one measured over the 192 independent ensembles of 48 seeds
-#: (two sets of seeds); with it 1.02-1.21 times (three sets), as with the de-snooker
-#: moves (1.05-1.16; benchmarks/RESULTS.md, sections l. and n.).
+#: (two sets of seeds); with it 0.88-1.25 times for every quantity checked (two sets),
+#: as with the de-snooker moves (0.93-1.16; benchmarks/RESULTS.md, sections l., n.).
 WIDE_WEIGHT = 0.3
 WIDE_SCALE = 2.5
 
