@@ -72,6 +72,8 @@ DEGREES_OF_FREEDOM = 5.0
 #: (two sets of seeds); with it 0.88-1.25 times for every quantity checked (two sets),
 #: as with the de-snooker moves (0.93-1.16; benchmarks/RESULTS.md, sections l., n.).
 WIDE_WEIGHT = 0.3
+#: How much wider the wide component of the proposal is than the fitted t (its scale
+#: matrix times the square of this).
 WIDE_SCALE = 2.5
 
 
