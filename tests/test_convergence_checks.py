@@ -63,3 +63,20 @@ def test_tau_of_ar1_chains():
     assert tau[-1, 0] == pytest.approx(9.0, rel=0.06)
     with pytest.raises(ValueError, match="outside"):
         convergence.tau_against_length(chains, [30_000])
+
+
+def test_tau_against_length_leaves_out_the_first_phase():
+    """With ``start`` (summary.json's first_phase_steps) the lengths count from there: a
+    first phase of a different process (here a constant drift) does not enter."""
+    from bayes_tactile.inference.autocorr import integrated_time
+
+    rng = np.random.default_rng(3)
+    chains = [rng.standard_normal((1300, 8, 2)) for _ in range(2)]
+    for c in chains:
+        c[:300] += np.linspace(0.0, 50.0, 300)[:, None, None]  # a first phase that drifts
+    tau = convergence.tau_against_length(chains, [500, 1000], start=300)
+    expected = np.max([integrated_time(c[300:1300]) for c in chains], axis=0)
+    np.testing.assert_array_equal(tau[-1], expected)
+    assert np.all(tau < 2.0)  # white noise after the first phase
+    with pytest.raises(ValueError, match="outside"):
+        convergence.tau_against_length(chains, [1001], start=300)

@@ -226,12 +226,15 @@ def test_tau_table_is_computed_from_the_chain(built, run_dir):
     index = built[0]
     rows = _csv(index.parent / "tables" / "tau_against_length.csv")
     lengths = [int(r["N"]) for r in rows]
-    assert lengths == sorted(set(lengths)) and lengths[-1] == 1500
     run = load_run(run_dir)
     chains, names = run.chains()
+    # The chain after the adaptive moves' first phase, as the run's checks judge it.
+    start = json.loads((run_dir / "summary.json").read_text())["first_phase_steps"]
+    assert start == 300
+    assert lengths == sorted(set(lengths)) and lengths[-1] == chains[0].shape[0] - start
     from bayes_tactile.inference.autocorr import integrated_time
 
-    expected = np.max([integrated_time(c) for c in chains], axis=0)
+    expected = np.max([integrated_time(c[start:]) for c in chains], axis=0)
     np.testing.assert_allclose([float(rows[-1][n]) for n in names], expected, rtol=1e-12)
 
 

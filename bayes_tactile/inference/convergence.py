@@ -437,15 +437,22 @@ def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
     return np.unique(np.append(grid, steps))
 
 
-def tau_against_length(chains: Sequence[np.ndarray], lengths: Sequence[int]) -> np.ndarray:
-    """Integrated autocorrelation time on the first ``N`` steps, for each ``N``.
+def tau_against_length(
+    chains: Sequence[np.ndarray], lengths: Sequence[int], start: int = 0
+) -> np.ndarray:
+    """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``.
 
     Parameters
     ----------
     chains : sequence of ndarray, shape (steps, walkers, ndim)
         One per ensemble.
     lengths : sequence of int
-        Chain lengths N (steps per walker), each at most the shortest chain.
+        Chain lengths N (steps per walker), each at most the shortest chain less
+        ``start``.
+    start : int
+        First step of the chain judged: the adaptive moves' first phase
+        (``summary.json``'s ``first_phase_steps``) is left out, as the run's own
+        convergence checks leave it out.
 
     Returns
     -------
@@ -458,11 +465,11 @@ def tau_against_length(chains: Sequence[np.ndarray], lengths: Sequence[int]) -> 
     ValueError
         A length beyond the chains or below 2.
     """
-    shortest = min(c.shape[0] for c in chains)
+    shortest = min(c.shape[0] for c in chains) - int(start)
     out = []
     for n in lengths:
         n = int(n)
         if not 2 <= n <= shortest:
             raise ValueError(f"chain length {n} outside [2, {shortest}]")
-        out.append(np.max([integrated_time(c[:n]) for c in chains], axis=0))
+        out.append(np.max([integrated_time(c[start : start + n]) for c in chains], axis=0))
     return np.asarray(out)

@@ -442,6 +442,9 @@ def summarise(
         "ensembles": len(result.chains),
         "walkers": walkers,
         "burn_in": int(burn),
+        # The adaptive moves' first phase (0 for other moves): tau, the 50-tau length
+        # and the tau history are those of the chain after it.
+        "first_phase_steps": int(result.origin),
         "thin": int(thin),
         "draws_per_ensemble": int(S),
         "tau_max": float(np.max(result.tau)),

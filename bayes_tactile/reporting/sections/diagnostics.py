@@ -108,14 +108,21 @@ def diagnostics(ctx: ReportContext) -> Section:
         "ensemble's median. Grey: burn-in, discarded. Well-mixed ensembles overlap and show "
         "no trend after the burn-in." + (f" One step in {stride} is drawn." if stride > 1 else ""),
     )
-    lengths = convergence.length_grid(chains[0].shape[0])
-    tau = convergence.tau_against_length(chains, lengths)
+    start = int(s.get("first_phase_steps", 0))
+    lengths = convergence.length_grid(chains[0].shape[0] - start)
+    tau = convergence.tau_against_length(chains, lengths, start)
     fig = plots.tau_plot(lengths, tau, names)
+    after = (
+        f" after the adaptive moves' first {start} steps (burn-in; the run's convergence "
+        "checks leave them out too)"
+        if start
+        else ""
+    )
     ctx.figure(
         section,
         "tau",
         fig,
-        "Integrated autocorrelation time estimated on the first N steps of each ensemble "
+        f"Integrated autocorrelation time estimated on the first N steps of each ensemble{after} "
         "(the largest over the ensembles; natural scale of each parameter) against N. The "
         "estimate is reliable, and the chain long enough, below the dashed N/50 line; it "
         "should level off as N grows.",
