@@ -61,6 +61,31 @@ def _launch(argv, log):
 def _kill(proc):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=TIMEOUT)
+    _wait_until_gone(proc.pid)
+
+
+def _wait_until_gone(pgid: int) -> None:
+    """Wait until no live process of group ``pgid`` is left (zombies do not count).
+
+    SIGKILL reaches a campaign's pool workers too, but they die in their own time: a
+    worker still exiting holds its member directory's lock, and a rerun started at
+    once would find that member locked ("another process is writing this directory").
+    """
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline:
+        alive = False
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                alive = True
+                break
+        if not alive:
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"processes of group {pgid} still alive after {TIMEOUT} s")
 
 
 def _holds_lock(directory, pid):
