@@ -126,6 +126,11 @@ BAD_DATA = {
         # The value as written and in the file's unit (issue 13), not 3e-05 m.
         ["line 2: U = 30 m is outside the model's domain", "check the unit in the U column's"],
     ),
+    "metres written as micrometres": (
+        "U [um],F [N]\n3e-05,0.9\n6e-05,1.7\n",
+        # Would converge, to a q thousands of times too large (design_checks.py).
+        ["line 3: the deepest displacement is U = 6e-05 um, below 0.0001 H", "U column's"],
+    ),
     "NaN": ("U [um],F [N]\n30,0.9\n60,NaN\n", ["line 3", "F = 'NaN' is not a finite number"]),
     "infinity": ("U [um],F [N]\n30,inf\n", ["line 2", "F = 'inf' is not a finite number"]),
     "text in a number": (

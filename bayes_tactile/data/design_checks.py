@@ -14,7 +14,20 @@ import numpy as np
 from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics import model
 
-__all__ = ["check_domain", "check_sign", "check_against_design"]
+__all__ = [
+    "check_domain",
+    "check_depth_scale",
+    "check_sign",
+    "check_against_design",
+    "MIN_DEEPEST_OVER_H",
+]
+
+#: The deepest loading displacement must reach this fraction of the layer thickness
+#: H (0.1 um for the paper's 1 mm layer): shallower, a flat punch on an elastomer
+#: measures its surface roughness, not the layer; a whole U column that shallow is a
+#: unit slip (metres or millimetres written under 'U [um]'), which would otherwise
+#: "converge" to a q thousands of times too large.
+MIN_DEEPEST_OVER_H = 1e-4
 
 
 def _rounded(quoted: str) -> str:
@@ -45,6 +58,30 @@ def check_domain(dataset: Dataset, H: float) -> None:
                 "(eq. 4); check the unit in the U column's header ('U [um]', 'U [mm]', 'U [m]') "
                 "and the sensor's H"
             )
+
+
+def check_depth_scale(dataset: Dataset, H: float) -> None:
+    """Refuse a U column whose deepest loading displacement is below ``MIN_DEEPEST_OVER_H H``.
+
+    Raises
+    ------
+    DataError
+        Naming the data file, the deepest value in the file's unit, the least allowed
+        and the header to check.
+    """
+    if dataset.U.size == 0:
+        return
+    i = int(np.argmax(dataset.U))
+    least = MIN_DEEPEST_OVER_H * H
+    if dataset.U[i] >= least:
+        return
+    raise DataError(
+        f"{dataset.source}: {dataset.where(i)}: the deepest displacement is U = "
+        f"{dataset.quote('U', dataset.U[i])}, below {MIN_DEEPEST_OVER_H:g} H = "
+        f"{_rounded(dataset.quote('U', least))} of this sensor, shallower than a flat punch "
+        "can indent an elastomer layer measurably; check the unit in the U column's header "
+        "('U [um]', 'U [mm]', 'U [m]') and the sensor's H"
+    )
 
 
 def check_sign(dataset: Dataset, design: Any) -> None:
@@ -87,6 +124,10 @@ def check_sign(dataset: Dataset, design: Any) -> None:
 
 
 def check_against_design(dataset: Dataset, design: Any) -> None:
-    """:func:`check_domain` and :func:`check_sign`: the data fit this sensor before a fit starts."""
+    """:func:`check_domain`, :func:`check_depth_scale` and :func:`check_sign`.
+
+    The data fit this sensor before a fit starts.
+    """
     check_domain(dataset, design.H)
+    check_depth_scale(dataset, design.H)
     check_sign(dataset, design)
