@@ -1,8 +1,8 @@
 """The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
 
-* Start: the MAP (scipy.optimize, Nelder-Mead in prior-scaled coordinates, from the
-  best of many prior draws), then a small Gaussian ball; every walker must start
-  with a finite log-posterior.
+* Start: the MAP (Nelder-Mead in prior-scaled coordinates from the best of many
+  prior draws, the starts' simplices batched: :mod:`bayes_tactile.inference.optimise`),
+  then a small Gaussian ball; every walker must start with a finite log-posterior.
 * K independent ensembles, each its own emcee ``EnsembleSampler`` with its own
   random stream from ``numpy.random.SeedSequence(seed).spawn``; R-hat is computed
   across ensembles, never across the walkers of one ensemble (they are not
@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.autocorr import integrated_time
+from bayes_tactile.inference.optimise import nelder_mead
 from bayes_tactile.inference.sampler.checkpoint import (
     CheckpointError,
     EnsembleChain,
@@ -141,7 +142,7 @@ def find_map(
     *,
     n_starts: int = 4,
 ) -> np.ndarray:
-    """Maximum a-posteriori point by Nelder-Mead from the best prior draws.
+    """Maximum a-posteriori point by Nelder-Mead from the best prior draws, all at once.
 
     Parameters
     ----------
@@ -167,26 +168,13 @@ def find_map(
         )
     order = finite[np.argsort(lp[finite])[::-1][:n_starts]]
 
-    def objective(z: np.ndarray) -> float:
-        value = log_posterior((centre + scale * z)[None, :])[0]
-        return -value if np.isfinite(value) else 1e300
+    def objective(z: np.ndarray) -> np.ndarray:
+        value = log_posterior(centre + scale * z)
+        return np.where(np.isfinite(value), -value, 1e300)
 
-    # Here, not at the top: of the driver's users only the MAP needs it (rundir's
-    # readers import the driver for SamplingResult and autocorr_times).
-    from scipy import optimize
-
-    best_z, best = None, np.inf
-    for i in order:
-        z0 = (prior_samples[i] - centre) / scale
-        res = optimize.minimize(
-            objective,
-            z0,
-            method="Nelder-Mead",
-            options={"maxiter": 4000 * len(z0), "xatol": 1e-8, "fatol": 1e-10, "adaptive": True},
-        )
-        if res.fun < best:
-            best, best_z = res.fun, res.x
-    return centre + scale * best_z
+    starts = (prior_samples[order] - centre) / scale
+    result = nelder_mead(objective, starts, xatol=1e-8, fatol=1e-10)
+    return centre + scale * result.x[int(np.argmin(result.fun))]
 
 
 def initial_ball(
