@@ -87,3 +87,14 @@ def test_a_power_of_two_multiple_has_the_same_tau_bit_for_bit():
     tau = integrated_time(chain)
     assert np.array_equal(integrated_time(0.5 * chain), tau)
     assert np.array_equal(integrated_time(-0.5 * chain), tau)
+
+
+def test_transform_length_is_scipys_next_fast_len_for_real_input():
+    # numpy has no next_fast_len: the padded length is the smallest 5-smooth number
+    # >= steps + lags, which is what scipy.fft.next_fast_len(n, real=True) returns.
+    from scipy import fft
+
+    from bayes_tactile.inference.autocorr import _next_fast_len
+
+    sizes = [*range(1, 20_001), 2**20 + 1, 3**13 - 1, 5**9 + 7, 10**9 + 7, 2**40 + 1]
+    assert [_next_fast_len(n) for n in sizes] == [fft.next_fast_len(n, real=True) for n in sizes]

@@ -6,8 +6,8 @@
   reports nothing; an interrupt Python could only report (raised inside a ``__del__``)
   still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
 * ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask;
-  a run neither ArviZ, matplotlib, xarray, pandas, dask, h5netcdf, scipy.stats, emcee
-  nor (without a progress bar) tqdm.
+  a run neither ArviZ, matplotlib, xarray, pandas, dask, h5netcdf, scipy, emcee nor
+  (without a progress bar) tqdm, and with a progress bar not asyncio.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -241,24 +242,69 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_scipy_stats_or_emcee(tmp_path):
+def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_scipy_or_emcee(tmp_path):
     # posterior.nc's groups are built as numpy in ArviZ's layout and written with h5py
     # (rundir.groups): ArviZ, and the pyplot it loads, would be most of a short run's
     # start-up, and xarray with pandas, the dask.array its array checks import and
     # h5netcdf's bookkeeping most of what the run does after sampling.
-    # scipy.stats (0.5-0.7 s) is left to the priors' to_scipy, emcee (whose __init__
-    # imports scipy.stats) to the sampler's moves and checkpoint written out in
+    # scipy (any submodule: 0.1-0.3 s for scipy 1.17's array-API layer, 0.5-0.7 s for
+    # scipy.stats) is left to the priors' to_scipy and non-normal families, emcee (whose
+    # __init__ imports scipy.stats) to the sampler's moves and checkpoint written out in
     # bayes_tactile, tqdm to the progress bar.
     run_file = write_fault_run(tmp_path)
     loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path, top_level=False)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
     assert (tmp_path / "fault-run" / "chain.h5").exists()
+    assert "bayes_tactile.inference.likelihood" in loaded  # the listing holds submodules
     top = {name.split(".")[0] for name in loaded}
-    unwanted = {"arviz", "matplotlib", "emcee", "tqdm"}
+    unwanted = {"arviz", "matplotlib", "emcee", "tqdm", "scipy"}
     unwanted |= {"xarray", "pandas", "dask", "distributed", "h5netcdf"}
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
-    assert "scipy.stats" not in loaded, sorted(n for n in loaded if n.startswith("scipy.stats"))
-    assert "scipy.special" in loaded  # the likelihood's: the check above would see scipy.stats
+
+
+_SHIPPED_RUN = r"""
+import json, sys
+import bayes_tactile.workflows.run
+import bayes_tactile.inference.autocorr, bayes_tactile.inference.convergence
+import bayes_tactile.inference.likelihood, bayes_tactile.inference.posterior
+import bayes_tactile.inference.priors.compiled, bayes_tactile.inference.priors.files
+import bayes_tactile.inference.sampler.driver, bayes_tactile.inference.sampler.lockstep
+import bayes_tactile.rundir.posterior_file
+imported = sorted(sys.modules)
+from bayes_tactile.cli import main
+status = main(["run", sys.argv[1], "--out", sys.argv[2]])
+print(json.dumps([status, imported, sorted(sys.modules)]), file=sys.stderr)
+"""
+
+
+def test_the_shipped_run_imports_no_scipy_and_its_progress_bar_no_asyncio(tmp_path):
+    # Any scipy submodule imports scipy._lib._array_api, whose numpy clone imports
+    # numpy.f2py, numpy.testing and more: 0.1-0.3 s of a 2 s run. The default run (a
+    # Student-t likelihood of fixed nu, normal, log-normal and half-normal priors, R-hat
+    # and ESS in the summary) needs none of it. tqdm.auto would import asyncio.
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            _SHIPPED_RUN,
+            str(repo / "runs" / "paper-table1.toml"),
+            str(tmp_path / "paper-table1"),
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    status, imported, loaded = json.loads(proc.stderr.splitlines()[-1])
+    assert status == 0, proc.stderr
+    assert (tmp_path / "paper-table1" / "summary.json").exists()
+    for modules in (imported, loaded):
+        assert "bayes_tactile.inference.likelihood" in modules
+        scipy = [n for n in modules if n.split(".")[0] == "scipy"]
+        assert not scipy, scipy
+    assert "tqdm" in loaded  # the progress bar was shown
+    assert "asyncio" not in loaded
 
 
 @pytest.mark.parametrize(

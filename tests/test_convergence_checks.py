@@ -80,3 +80,45 @@ def test_tau_against_length_leaves_out_the_first_phase():
     assert np.all(tau < 2.0)  # white noise after the first phase
     with pytest.raises(ValueError, match="outside"):
         convergence.tau_against_length(chains, [1001], start=300)
+
+
+def test_normal_quantile_is_scipy_ndtri_to_rounding_from_1e_300_to_1_minus_1e_16():
+    from scipy import special
+
+    # Dense in each of AS241's three branches: |p - 1/2| <= 0.425, r = sqrt(-log(min(p,
+    # 1 - p))) <= 5 (p down to 1.4e-11) and the far tails, on both sides.
+    p = np.concatenate(
+        [
+            np.logspace(-300, -1, 200_001),
+            np.linspace(0.0, 1.0, 200_000)[1:-1],
+            1.0 - np.logspace(-16, -1, 100_001),
+        ]
+    )
+    p = p[p != 0.5]  # 0 there, checked exactly below
+    ours, theirs = convergence._ndtri(p), special.ndtri(p)
+    # Wichura states AS241 accurate to about 1e-16 relative, and scipy's ndtri is of the
+    # same order; each then loses a few ulp (2.2e-16) to rounding in doubles (eight-term
+    # Horner sums, a division, a log and a square root in the tails). The two differ
+    # by up to 1.05e-15 here (about 5 ulp near p = 0.14, x = -1.08, where a 50-digit
+    # Newton solution puts AS241 at 4e-16 and ndtri at 6e-16 to 8e-16 from the truth).
+    np.testing.assert_allclose(ours, theirs, rtol=1.5e-15, atol=0)
+    # Symmetry, exact: for p in (1/2, 1), 1 - p is exact, and so are both values of
+    # p - 1/2 (AS241's q) and min(p, 1 - p) (its r).
+    upper = p[p > 0.5]
+    np.testing.assert_array_equal(convergence._ndtri(1.0 - upper), -convergence._ndtri(upper))
+
+
+def test_normal_quantile_keeps_ndtris_edge_values_and_shape():
+    from scipy import special
+
+    edges = np.array(
+        [0.0, 1.0, 0.5, -0.0, -1e-300, -1.0, 1.0 + 2**-52, 2.0, np.nan, np.inf, -np.inf]
+    )
+    ours = convergence._ndtri(edges)
+    np.testing.assert_array_equal(ours, special.ndtri(edges))
+    assert ours[0] == -np.inf and ours[1] == np.inf and ours[2] == 0.0
+    assert np.all(np.isnan(ours[4:]))
+    assert convergence._ndtri(np.full((2, 3), 0.975)).shape == (2, 3)
+    assert convergence._ndtri(np.zeros(0)).shape == (0,)
+    tiny = np.array([5e-324, 1e-310, 1.0 - 2**-53])  # subnormals and the largest p < 1
+    np.testing.assert_allclose(convergence._ndtri(tiny), special.ndtri(tiny), rtol=1.5e-15)

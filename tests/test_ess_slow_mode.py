@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess, ensemble_ess
+from bayes_tactile.inference.convergence import _ndtri, ensemble_bulk_tail_ess, ensemble_ess
 
 K, STEPS, WALKERS, THIN, R = 4, 2500, 32, 50, 400
 SLOW_TAU, SLOW_VAR, FAST_TAU = 1500.0, 0.01, 50.0
@@ -83,14 +83,12 @@ def test_bulk_ranks_are_the_kept_draws_ranks_of_every_step_exactly():
     # step among the kept draws: written out here with one binary search per value
     # (ties included: values rounded to 0.05 of a unit sd), it must be the same number
     # to the last bit as ensemble_ess's running counts and quantile lookup.
-    from scipy import special
-
     rng = np.random.default_rng(3)
     x = np.round(np.swapaxes(_ar1(rng, 30.0, 1.0, (K, 8, 600)), 1, 2), 1)
     for thin in (1, 7):
         kept = np.sort(x[:, ::thin], axis=None)
         ranks = (np.searchsorted(kept, x, "left") + np.searchsorted(kept, x, "right") + 1) / 2
-        z = special.ndtri((ranks - 0.375) / (kept.size + 0.25))
+        z = _ndtri((ranks - 0.375) / (kept.size + 0.25))  # the module's normal quantile
         direct = ensemble_ess(z.reshape(K, -1), 8, "mean", thin=thin)
         assert ensemble_ess(x.reshape(K, -1), 8, "bulk", thin=thin) == direct
 

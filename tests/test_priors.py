@@ -402,19 +402,25 @@ def test_closed_form_cdf_and_ppf_are_scipys_bit_for_bit(dist):
         np.testing.assert_array_equal(dist.ppf(u), np.clip(theirs_ppf, lo, hi))
 
 
-def test_the_registry_imports_no_scipy_stats():
-    # scipy.stats costs about half a second of a run's start-up; it is imported only
-    # for to_scipy and the truncated normal.
+def test_the_registry_imports_no_scipy_for_normal_lognormal_and_halfnormal_priors():
+    # scipy.stats costs about half a second of a run's start-up, any scipy submodule
+    # 0.1-0.3 s (scipy 1.17's array-API layer); scipy.stats is imported only for
+    # to_scipy and the truncated normal, scipy.special only by the cdf/ppf that call
+    # it. The weakly-informative prior's density (compiled and per draw), draws and
+    # P(mu0 > 0) (two normals: a closed form) need neither.
     code = (
         "import sys\n"
-        "from bayes_tactile.inference.priors import load_prior\n"
+        "import numpy as np\n"
+        "from bayes_tactile.inference.priors import compile_prior, load_prior\n"
         "p = load_prior('weakly-informative')\n"
-        "p.sample(__import__('numpy').random.default_rng(1), 100)\n"
+        "draws = p.sample(np.random.default_rng(1), 100)\n"
+        "p.log_prob(draws)\n"
+        "compile_prior(p, p.names)(np.array([draws[n] for n in p.names]))\n"
         "p.to_dict()\n"
-        "print('scipy.stats' in sys.modules)\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False", out.stderr
+    assert out.stdout.strip() == "[]", out.stderr
 
 
 @pytest.mark.parametrize("case", [c for c in CONTINUOUS if CASES[c][2] is not None])
@@ -714,6 +720,37 @@ def test_weakly_informative_constraint_probability_is_one_half():
     prior = load_prior("weakly-informative")
     # Two identical zero-centred normals: P(C1 > C2) = 1/2 exactly.
     assert prior.constraint_probability == pytest.approx(0.5, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("mu1", "s1", "mu2", "s2"),
+    [
+        (0.0, 1e6, 0.0, 1e6),  # weakly-informative, SI
+        (50e3, 60e3, 30e3, 20e3),
+        (140.5e3, 40e3, -79.06e3, 30e3),
+        (-1e5, 1e5, -2e5, 3e4),
+        (1.0, 2.0, -0.5, 0.3),
+        (0.0, 1.0, 2.0, 1.0),
+    ],
+)
+def test_two_normals_constraint_probability_is_the_closed_form_and_the_quadrature(
+    monkeypatch, mu1, s1, mu2, s2
+):
+    calls = []
+    quad = integrate.quad
+    monkeypatch.setattr(integrate, "quad", lambda *a, **k: calls.append(1) or quad(*a, **k))
+    base = load_prior("weakly-informative").parameters
+    normals = Prior("normals", {**base, "C1": Normal(mu1, s1), "C2": Normal(mu2, s2)})
+    closed = normals.constraint_probability
+    assert calls == []  # Phi((mu1 - mu2) / hypot(s1, s2)), no quadrature
+    # The same two normals as a prior file's C10 and C01 tables (C1 = 2 C10, C2 = -2 C01):
+    # affine marginals, so the quadrature.
+    c1, c2 = Affine(Normal(mu1 / 2, s1 / 2), 2.0), Affine(Normal(-mu2 / 2, s2 / 2), -2.0)
+    quadrature = Prior("affine", {**base, "C1": c1, "C2": c2}).constraint_probability
+    assert calls
+    assert closed == pytest.approx(quadrature, abs=1e-12, rel=0)
+    x = (mu1 - mu2) / math.hypot(s1, s2)
+    assert closed == pytest.approx(stats.norm.cdf(x), rel=1e-15, abs=0)
 
 
 def test_constraint_probability_matches_monte_carlo():

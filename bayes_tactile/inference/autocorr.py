@@ -15,14 +15,16 @@ zero-lag autocovariance ``acov_w(0) = sum_i (x_i - mean)^2`` is summed directly.
 The result is the same estimator; it agrees with emcee's to rounding, about
 1e-15 relative (tests/test_autocorr.py), and is what makes the driver's frequent
 convergence checks cheap.
+
+The transforms are numpy's (``numpy.fft``, pocketfft, as emcee's own estimator
+uses), not ``scipy.fft``: any scipy submodule costs a run 0.1-0.3 s of imports
+(scipy 1.17's array-API layer). numpy's FFT runs on one thread and is fast for any
+5-smooth length, which ``_next_fast_len`` picks.
 """
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
-from scipy import fft as _fft
 
 __all__ = [
     "integrated_time",
@@ -32,18 +34,21 @@ __all__ = [
 ]
 
 
-def _workers(workers: int | None = None) -> int:
-    if workers is not None:
-        return max(1, int(workers))
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(1, os.cpu_count() or 1)
+def _next_fast_len(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c >= n``, for n >= 1: a length pocketfft transforms fast."""
+    n = int(n)
+    best = 1 << (n - 1).bit_length()  # the smallest power of two >= n
+    odd5 = 1
+    while odd5 < best:
+        odd = odd5
+        while odd < best:  # odd = 3^b 5^c; times the smallest power of two reaching n
+            best = min(best, odd << (-(-n // odd) - 1).bit_length())
+            odd *= 3
+        odd5 *= 5
+    return best
 
 
-def _rho_sums(
-    chains: np.ndarray, lags: int | None = None, workers: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def _rho_sums(chains: np.ndarray, lags: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sums over walkers of the normalised autocorrelation, and the walkers counted.
 
     (ensembles, steps, walkers, ndim) -> ``(sums (ensembles, ndim, lags), counts
@@ -55,7 +60,7 @@ def _rho_sums(
     n = chains.shape[1]
     lags = n if lags is None else min(int(lags), n)
     K, _, W, d = chains.shape
-    size = _fft.next_fast_len(n + lags, real=True)
+    size = _next_fast_len(n + lags)
     # Centre straight into a zero-padded buffer with the steps last and contiguous,
     # so the FFT runs along contiguous memory and needs no padding copy of its own.
     padded = np.empty((K, W, d, size))
@@ -67,8 +72,7 @@ def _rho_sums(
         out=centred,
     )
     acov0 = np.einsum("kwdn,kwdn->kwd", centred, centred)
-    # The transform may overwrite its input: nothing reads the buffer afterwards.
-    spectrum = _fft.rfft(padded, axis=-1, workers=_workers(workers), overwrite_x=True)
+    spectrum = np.fft.rfft(padded, axis=-1)
     del padded, centred
     power = np.square(spectrum.real)
     power += np.square(spectrum.imag)
@@ -79,7 +83,7 @@ def _rho_sums(
     weighted = np.einsum("kwdf,kwd->kdf", power, weight)
     # irfft(|F|^2) is the autocovariance sum_i x_i x_{i+t} (zero padding to n + lags
     # makes the circular correlation linear for these lags); the weights divide by acov(0).
-    acf = _fft.irfft(weighted, n=size, axis=-1, workers=_workers(workers))[..., :lags]
+    acf = np.fft.irfft(weighted, n=size, axis=-1)[..., :lags]
     return acf, count
 
 
@@ -88,9 +92,9 @@ def _average(sums: np.ndarray, count: np.ndarray) -> np.ndarray:
         return np.where(count[..., None] > 0, sums / np.maximum(count, 1)[..., None], np.nan)
 
 
-def _rho(chains: np.ndarray, lags: int | None = None, workers: int | None = None) -> np.ndarray:
+def _rho(chains: np.ndarray, lags: int | None = None) -> np.ndarray:
     """Walker-averaged normalised autocorrelation, (ensembles, ndim, lags)."""
-    return _average(*_rho_sums(chains, lags, workers))
+    return _average(*_rho_sums(chains, lags))
 
 
 def autocorrelation(chain: np.ndarray) -> np.ndarray:
@@ -124,9 +128,7 @@ def _window_taus(rho: np.ndarray, c: float) -> tuple[np.ndarray, bool]:
     return np.take_along_axis(taus, window[..., None], axis=-1)[..., 0], bool(np.all(found))
 
 
-def integrated_time_ensembles(
-    chains: np.ndarray, c: float = 5.0, *, workers: int | None = None
-) -> np.ndarray:
+def integrated_time_ensembles(chains: np.ndarray, c: float = 5.0) -> np.ndarray:
     """Integrated autocorrelation time of each parameter of each ensemble, in steps.
 
     One batched transform for all ensembles; each ensemble's value is what
@@ -137,19 +139,17 @@ def integrated_time_ensembles(
     chains : ndarray, shape (ensembles, steps, walkers, ndim)
     c : float
         Window constant of Sokal's automatic windowing (emcee's default, 5).
-    workers : int, optional
-        Threads of the transform (default: the CPUs this process may use).
 
     Returns
     -------
     ndarray, shape (ensembles, ndim)
         NaN for a parameter that never moves.
     """
-    return _integrated_times(chains, c, workers)[0]
+    return _integrated_times(chains, c)[0]
 
 
 def integrated_time_ensembles_and_pooled(
-    chains: np.ndarray, c: float = 5.0, *, workers: int | None = None
+    chains: np.ndarray, c: float = 5.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tau of each ensemble, and tau of all ensembles' walkers together, from one transform.
 
@@ -158,18 +158,16 @@ def integrated_time_ensembles_and_pooled(
     walker of every ensemble): what :func:`integrated_time` gives for the chains
     concatenated along the walker axis. With K ensembles it averages K times as many
     walkers as one ensemble's estimate, so it fluctuates about sqrt(K) times less
-    from check to check.
+    from check to check. ``c`` as in :func:`integrated_time_ensembles`.
 
     Returns
     -------
     (ndarray (ensembles, ndim), ndarray (ndim,))
     """
-    return _integrated_times(chains, c, workers)
+    return _integrated_times(chains, c)
 
 
-def _integrated_times(
-    chains: np.ndarray, c: float, workers: int | None
-) -> tuple[np.ndarray, np.ndarray]:
+def _integrated_times(chains: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
     chains = np.asarray(chains, dtype=float)
     if chains.ndim != 4:
         raise ValueError(
@@ -178,7 +176,7 @@ def _integrated_times(
     n = chains.shape[1]
 
     def both(lags: int | None) -> tuple[np.ndarray, np.ndarray, bool]:
-        sums, count = _rho_sums(chains, lags, workers)
+        sums, count = _rho_sums(chains, lags)
         each, found_each = _window_taus(_average(sums, count), c)
         pooled, found_pooled = _window_taus(_average(sums.sum(axis=0), count.sum(axis=0)), c)
         return each, pooled, found_each and found_pooled

@@ -11,7 +11,8 @@ Each observable (``F``, ``dC``) has its own :class:`ObservableLikelihood`:
 * ``nu`` (Student-t only): a fixed number of degrees of freedom or ``"sampled"``.
 
 Noise-parameter names: ``sigma_F`` [N] / ``sigma_F_rel`` [-], ``nu_F``;
-``sigma_dC`` [F] / ``sigma_dC_rel`` [-], ``nu_dC``. Pure numpy/scipy.
+``sigma_dC`` [F] / ``sigma_dC_rel`` [-], ``nu_dC``. Pure numpy (``scipy.special``
+only for a sampled ``nu``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from scipy import special
 
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import units
@@ -416,8 +416,8 @@ class PreparedLogDensity:
             )
             if self.fixed_nu is not None:
                 self.fixed_log_norm = (
-                    special.gammaln(0.5 * (self.fixed_nu + 1.0))
-                    - special.gammaln(0.5 * self.fixed_nu)
+                    math.lgamma(0.5 * (self.fixed_nu + 1.0))
+                    - math.lgamma(0.5 * self.fixed_nu)
                     - 0.5 * np.log(self.fixed_nu * math.pi)
                 )
                 self.fixed_half_nu_plus_1 = 0.5 * (self.fixed_nu + 1.0)
@@ -503,6 +503,10 @@ class PreparedLogDensity:
             nu = self.fixed_nu
             half_nu_plus_1 = self.fixed_half_nu_plus_1
         else:
+            # Imported here, not at the top: a sampled nu (an array over walkers) is
+            # rare, and scipy's import costs a run 0.1-0.3 s; a fixed nu uses math.lgamma.
+            from scipy import special
+
             log_norm = (
                 special.gammaln(0.5 * (nu + 1.0))
                 - special.gammaln(0.5 * nu)

@@ -501,7 +501,7 @@ def _sample(
     out_dir = checkpoint.parent
     bar = None
     if show_progress:
-        from tqdm.auto import tqdm
+        from tqdm import tqdm
 
         total = cfg.sampler.max_steps * cfg.sampler.ensembles
         bar = tqdm(total=total, desc=cfg.name, unit="step", leave=False)

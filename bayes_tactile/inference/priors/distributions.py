@@ -20,8 +20,11 @@ Import cost: ``scipy.stats`` (about half a second) is imported only by
 ``scipy.special`` expressions that scipy 1.17's ``rv_continuous.cdf``/``ppf``
 evaluate (standardise with ``loc``/``scale``, the family's ``_cdf``/``_ppf``,
 ``* scale + loc``), so they give scipy's numbers bit for bit
-(tests/test_priors.py); a run, which needs a prior's ``cdf``/``ppf`` for the
-probability of ``mu0 > 0``, does not import ``scipy.stats``.
+(tests/test_priors.py). ``scipy.special`` too is imported only inside the methods
+that call it (any scipy submodule costs 0.1-0.3 s of imports): the densities and
+draws are numpy and ``math``, so a run whose ``C1`` and ``C2`` priors are normal (the
+probability of ``mu0 > 0`` then has a closed form) and whose other priors are normal,
+log-normal or half-normal imports no scipy.
 """
 
 from __future__ import annotations
@@ -36,8 +39,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special
 
+# No scipy here: the methods that need scipy.special import it (see "Import cost" above).
 from bayes_tactile.io.errors import UserError
 
 __all__ = [
@@ -519,10 +522,14 @@ class Normal(Distribution):
         return stats.norm(loc=self.mu, scale=self.sigma)
 
     def _cdf(self, x):
+        from scipy import special
+
         # scipy.stats.norm's cdf: ndtr((x - loc) / scale).
         return special.ndtr((x - self.mu) / self.sigma)
 
     def _ppf(self, u):
+        from scipy import special
+
         # scipy.stats.norm's ppf: ndtri(q) * scale + loc.
         return special.ndtri(u) * self.sigma + self.mu
 
@@ -589,10 +596,14 @@ class LogNormal(Distribution):
         return stats.lognorm(self.sigma, scale=self.median)
 
     def _cdf(self, x):
+        from scipy import special
+
         # scipy.stats.lognorm's cdf: ndtr(log((x - 0) / scale) / s); x - 0 is x.
         return special.ndtr(np.log(x / self.median) / self.sigma)
 
     def _ppf(self, u):
+        from scipy import special
+
         # scipy.stats.lognorm's ppf: exp(s ndtri(q)) * scale + 0; + 0 changes nothing.
         return np.exp(self.sigma * special.ndtri(u)) * self.median
 
@@ -661,6 +672,8 @@ class TruncNormal(Distribution):
 
     @functools.cached_property
     def _log_mass(self) -> float:
+        from scipy import special
+
         # log(Phi(b) - Phi(a)), computed in the tail that keeps precision.
         a, b = self._standard_bounds
         if a > 0:
@@ -750,6 +763,8 @@ class HalfNormal(Distribution):
         return stats.halfnorm(scale=self.sigma)
 
     def _cdf(self, x):
+        from scipy import special
+
         # scipy.stats.halfnorm's cdf: erf(((x - 0) / scale) / sqrt(2)); x - 0 is x.
         return special.erf((x / self.sigma) / np.sqrt(2))
 
@@ -767,6 +782,8 @@ class HalfNormal(Distribution):
         return quadratic_log_density(x, 0.0, sigma, -log_norm, 0.0)
 
     def _ppf(self, u):
+        from scipy import special
+
         # scipy's halfnorm.ppf(u) = ndtri((1 + u) / 2) rounds to 0 below u ~ 1e-16;
         # erfinv keeps the relative precision (tests/test_priors.py, small-u quantiles).
         return self.sigma * math.sqrt(2.0) * special.erfinv(u)
@@ -802,10 +819,10 @@ class StudentT(Distribution):
 
     @functools.cached_property
     def _log_norm(self) -> float:
-        nu = self.nu
+        nu = self.nu  # a float (validated > 0): math.lgamma, no scipy.special
         return float(
-            special.gammaln(0.5 * (nu + 1.0))
-            - special.gammaln(0.5 * nu)
+            math.lgamma(0.5 * (nu + 1.0))
+            - math.lgamma(0.5 * nu)
             - 0.5 * math.log(nu * math.pi)
             - math.log(self.sigma)
         )
@@ -834,10 +851,14 @@ class StudentT(Distribution):
         return stats.t(self.nu, loc=self.mu, scale=self.sigma)
 
     def _cdf(self, x):
+        from scipy import special
+
         # scipy.stats.t's cdf: stdtr(df, (x - loc) / scale).
         return special.stdtr(self.nu, (x - self.mu) / self.sigma)
 
     def _ppf(self, u):
+        from scipy import special
+
         # scipy.stats.t's ppf: stdtrit(df, q) * scale + loc.
         return special.stdtrit(self.nu, u) * self.sigma + self.mu
 

@@ -24,6 +24,7 @@ from bayes_tactile.inference.priors.distributions import (
     Affine,
     Distribution,
     Fixed,
+    Normal,
     PriorError,
     affine,
     check_rng,
@@ -43,6 +44,28 @@ __all__ = ["MIN_CONSTRAINT_PROBABILITY", "PriorEntry", "Prior"]
 #: Below this prior probability of mu0 = C1 - C2 > 0 a prior is refused: sampling by
 #: rejection would be hopeless, and such a prior contradicts the physics it encodes.
 MIN_CONSTRAINT_PROBABILITY = 1e-4
+
+
+def _normal_difference_probability(c1: Normal, c2: Normal) -> float:
+    """``P(C1 - C2 > 0) = Phi(x) = erfc(-x / sqrt(2)) / 2``, ``x = (mu1 - mu2) / hypot(s1, s2)``."""
+    x = (c1.mu - c2.mu) / math.hypot(c1.sigma, c2.sigma)
+    return 0.5 * math.erfc(-x / math.sqrt(2.0))
+
+
+def _quadrature_probability(c1: Distribution, c2: Distribution) -> float:
+    """``P(C1 - C2 > 0) = integral_0^1 (1 - cdf_C1(ppf_C2(u))) du`` by adaptive quadrature."""
+
+    def integrand(u: float) -> float:
+        return float(1.0 - c1.cdf(c2.ppf(u)))
+
+    # Here, not at the top: only this quadrature needs scipy.integrate (which imports
+    # scipy.optimize), not a reader of a prior file nor a prior of two normals.
+    from scipy import integrate
+
+    # full_output also keeps quad's accuracy warnings out of the caller's way.
+    return float(
+        integrate.quad(integrand, 0.0, 1.0, limit=200, epsabs=1e-12, epsrel=1e-10, full_output=1)[0]
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -222,9 +245,11 @@ class Prior:
     def constraint_probability(self) -> float:
         """``P(C1 - C2 > 0)`` under the product of the two marginals.
 
-        Computed as ``integral_0^1 (1 - cdf_C1(ppf_C2(u))) du`` by adaptive quadrature,
-        a bounded monotone integrand on the unit interval. This is the acceptance
-        rate of :meth:`sample`.
+        For two normals ``C1 - C2`` is normal, and the probability is the closed form
+        ``Phi((mu1 - mu2) / sqrt(sigma1^2 + sigma2^2))``; for any other pair,
+        ``integral_0^1 (1 - cdf_C1(ppf_C2(u))) du`` by adaptive quadrature, a bounded
+        monotone integrand on the unit interval. This is the acceptance rate of
+        :meth:`sample`.
         """
         c1, c2 = self.parameters["C1"], self.parameters["C2"]
         with np.errstate(all="ignore"):
@@ -232,18 +257,11 @@ class Prior:
                 return float(1.0 - c1.cdf(c2.value))
             if isinstance(c1, Fixed):
                 return float(c2.cdf(c1.value))
-
-            def integrand(u: float) -> float:
-                return float(1.0 - c1.cdf(c2.ppf(u)))
-
-            # Here, not at the top: only this quadrature needs scipy.integrate (which
-            # imports scipy.optimize), not a reader of a prior file.
-            from scipy import integrate
-
-            # full_output also keeps quad's accuracy warnings out of the caller's way.
-            value = integrate.quad(
-                integrand, 0.0, 1.0, limit=200, epsabs=1e-12, epsrel=1e-10, full_output=1
-            )[0]
+            # The registry's normal exactly (a subclass may change its cdf).
+            if type(c1) is Normal and type(c2) is Normal:
+                value = _normal_difference_probability(c1, c2)
+            else:
+                value = _quadrature_probability(c1, c2)
         return float(min(max(value, 0.0), 1.0)) if math.isfinite(value) else math.nan
 
     def admissible(self, values: Mapping[str, NDArray[np.float64]]) -> NDArray[np.bool_]:

@@ -325,7 +325,7 @@ def run_members(
     if not todo:
         return records
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     own = executor is None
     ex = make_executor(scheduler, workers) if own else executor
