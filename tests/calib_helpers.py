@@ -5,13 +5,10 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-# Test runs keep the 50-tau length rule but accept a 5% change of the tau estimate
-# between checks (the default run file: 1%). With few walkers the tau estimate
-# itself fluctuates by several per cent from check to check, so the 1% rule mostly
-# buys extra length; the statistical tests derive their tolerances from each run's
-# own ESS, so they stay valid for whatever length the run reaches.
+# Test runs use the default convergence rule (sampler.stop = "ess": the 50-tau length
+# and an ESS of 400) with fewer walkers; the statistical tests derive their tolerances
+# from each run's own ESS, so they stay valid for whatever length the run reaches.
 FAST_SAMPLER = {
-    "tau_rtol": 0.05,
     "ensembles": 4,
     "walkers": 16,
     "chunk": 500,

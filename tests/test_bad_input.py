@@ -435,6 +435,29 @@ BAD_RUNS = {
         run_toml(sampler={"tau_factor": 0}),
         ["sampler.tau_factor = 0: must be a positive number"],
     ),
+    "unknown stopping rule": (
+        run_toml(sampler={"stop": "tau"}),
+        ["sampler.stop = 'tau'; allowed: 'ess', 'tau-stable'"],
+    ),
+    "tau_rtol with the ESS rule": (
+        run_toml(sampler={"tau_rtol": 0.01}),
+        [
+            "sampler.tau_rtol = 0.01 applies only to sampler.stop = 'tau-stable', but "
+            "sampler.stop = 'ess'"
+        ],
+    ),
+    "tau_stability with the ESS rule": (
+        run_toml(sampler={"stop": "ess", "tau_stability": "each"}),
+        ["sampler.tau_stability = 'each' applies only to sampler.stop = 'tau-stable'"],
+    ),
+    "ess_target with the tau-stable rule": (
+        run_toml(sampler={"stop": "tau-stable", "ess_target": 1000}),
+        ["sampler.ess_target = 1000 applies only to sampler.stop = 'ess'"],
+    ),
+    "zero ESS target": (
+        run_toml(sampler={"ess_target": 0}),
+        ["sampler.ess_target = 0: must be a positive number"],
+    ),
     "unknown moves": (
         run_toml(sampler={"moves": "hmc"}),
         ["sampler.moves = 'hmc'; allowed: 'adaptive', 'de-snooker', 'stretch'"],

@@ -44,7 +44,9 @@ pytestmark = pytest.mark.slow
 SCRIPT = Path(sys.executable).with_name("bayes-tactile")
 #: 30 checkpoints of 50 steps, about three seconds of sampling: the kills spread over
 #: the start-up, the sampling and its checkpoint writes, and the writing of results.
-KILL_SAMPLER = {"chunk": 50, "check_every": 50, "max_steps": 1500}
+#: tau_factor 1000 keeps the run from converging before its step cap (with the default
+#: rule it converged after a few hundred steps, before the later signals' moments).
+KILL_SAMPLER = {"chunk": 50, "check_every": 50, "max_steps": 1500, "tau_factor": 1000}
 KILLS_PER_SEQUENCE = 10
 TIMEOUT = 120.0
 

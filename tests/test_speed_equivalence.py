@@ -36,6 +36,7 @@ from scipy import special
 from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
 from bayes_tactile.inference import sampler
 from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
+from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
@@ -392,9 +393,11 @@ def reference_log_posterior(lp: LogPosterior, u: np.ndarray) -> np.ndarray:
                 dens = -0.5 * z * z - np.log(scale) - 0.5 * math.log(2.0 * math.pi)
             else:
                 nu = col[obs.nu_name]
+                # A fixed nu (a float) by math.lgamma, a sampled one (walkers, 1) by scipy.
+                log_gamma = math.lgamma if isinstance(nu, float) else special.gammaln
                 dens = (
-                    special.gammaln(0.5 * (nu + 1.0))
-                    - special.gammaln(0.5 * nu)
+                    log_gamma(0.5 * (nu + 1.0))
+                    - log_gamma(0.5 * nu)
                     - 0.5 * np.log(nu * math.pi)
                     - np.log(scale)
                     - 0.5 * (nu + 1.0) * np.log1p(z * z / nu)
@@ -547,8 +550,8 @@ def test_prepared_log_density_equals_the_formula_with_scale_per_observation():
                 ref = -0.5 * z * z - np.log(scale) - 0.5 * math.log(2 * math.pi)
             else:
                 ref = (
-                    special.gammaln(0.5 * (4.0 + 1.0))
-                    - special.gammaln(0.5 * 4.0)
+                    math.lgamma(0.5 * (4.0 + 1.0))
+                    - math.lgamma(0.5 * 4.0)
                     - 0.5 * np.log(4.0 * math.pi)
                     - np.log(scale)
                     - 0.5 * (4.0 + 1.0) * np.log1p(z * z / 4.0)
@@ -613,6 +616,21 @@ def _plain_second_phase_step(step, fits, log_posterior, states, randoms, accepte
         accepted[k] = accepted[k] + s.backend.accepted
 
 
+def _plain_kept_ess(chains, n, tau, origin):
+    """The smallest bulk or tail ESS of the draws a run stopping at step n keeps: burn-in
+    origin + 2 tau, thinning tau raised to keep at most 8,000 draws."""
+    K, W, ndim = len(chains), chains[0].shape[1], chains[0].shape[2]
+    tau_max = float(np.max(tau))
+    burn = origin + math.ceil(2 * tau_max)
+    thin = max(1, math.ceil(tau_max), math.ceil((n - burn) / max(1, 8000 // (K * W))))
+    if n - burn < 4 * thin:
+        return math.nan
+    draws = np.stack([c[burn:n] for c in chains])  # (K, steps, W, ndim)
+    return min(
+        min(ensemble_bulk_tail_ess(draws[..., j].reshape(K, -1), W, thin=thin)) for j in range(ndim)
+    )
+
+
 def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings):
     """The driver written plainly: one emcee.EnsembleSampler per ensemble, stock moves,
     run_mcmc block by block, concatenated chains, tau per ensemble."""
@@ -673,18 +691,25 @@ def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings
             n += steps
         if n >= next_check or n >= settings.max_steps:
             tau = np.array([integrated_time(c[origin:]) for c in chains])
-            # The pooled estimate: emcee's estimator over the walkers of all ensembles.
-            judged = (
-                integrated_time(np.concatenate([c[origin:] for c in chains], axis=1))
-                if settings.tau_stability == "pooled"
-                else tau
-            )
-            done = (
-                previous is not None
-                and bool(np.all(n - origin > settings.tau_factor * tau))
-                and bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
-            )
-            previous, next_check = judged, n + settings.check_every
+            long_enough = bool(np.all(n - origin > settings.tau_factor * tau))
+            if settings.stop == "ess":
+                done = (
+                    long_enough and _plain_kept_ess(chains, n, tau, origin) >= settings.ess_target
+                )
+            else:
+                # The pooled estimate: emcee's estimator over the walkers of all ensembles.
+                judged = (
+                    integrated_time(np.concatenate([c[origin:] for c in chains], axis=1))
+                    if settings.tau_stability == "pooled"
+                    else tau
+                )
+                done = (
+                    previous is not None
+                    and long_enough
+                    and bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
+                )
+                previous = judged
+            next_check = n + settings.check_every
             needed = origin + 0.9 * settings.tau_factor * float(np.max(tau))
             if needed > next_check:
                 next_check = int(np.ceil(needed / settings.check_every) * settings.check_every)
@@ -710,25 +735,34 @@ def _small_problem():
 
 
 @pytest.mark.parametrize(
-    "moves, walkers, max_steps, stability",
+    "moves, walkers, max_steps, rule",
     [
         ("de-snooker", 8, 3000, "pooled"),
         ("de-snooker", 8, 3000, "each"),
+        ("de-snooker", 8, 3000, "ess"),
         ("stretch", 6, 3000, "pooled"),
         ("de-snooker", 18, 300, "pooled"),
         ("adaptive", 8, 3000, "pooled"),
+        ("adaptive", 8, 3000, "ess"),
         ("adaptive", 18, 600, "each"),
         ("adaptive", 8, 350, "pooled"),  # too short to adapt: de-snooker throughout
     ],
 )
-def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps, stability):
+def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps, rule):
     """Same chains, log-probabilities, acceptances and random states; same stopping step.
 
-    18 walkers make snooker sub-ensembles of 5, 5, 4 and 4 (randint with rejection).
+    ``rule``: ``"ess"`` (``stop = "ess"``), or the ``tau_stability`` of ``stop =
+    "tau-stable"``. 18 walkers make snooker sub-ensembles of 5, 5, 4 and 4 (randint
+    with rejection).
     """
     lp, prior_sampler = _small_problem()
     # tau_rtol = 5%: converges within a few thousand steps (the 1% default waits
     # long for the estimate of a short tau to settle).
+    rule_settings = (
+        {"stop": "ess"}
+        if rule == "ess"
+        else {"stop": "tau-stable", "tau_rtol": 0.05, "tau_stability": rule}
+    )
     settings = SamplerSettings(
         ensembles=3,
         walkers=walkers,
@@ -736,9 +770,8 @@ def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max
         check_every=100,
         max_steps=max_steps,
         moves=moves,
-        tau_rtol=0.05,
-        tau_stability=stability,
         progress=False,
+        **rule_settings,
     )
     result = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
     chains, accepted, states, converged = reference_run(

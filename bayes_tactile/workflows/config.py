@@ -46,7 +46,7 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
-from bayes_tactile.inference.sampler.settings import SamplerSettings
+from bayes_tactile.inference.sampler.settings import SamplerSettings, check_rule_keys
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import check_keys, get_table, read_toml
 from bayes_tactile.physics.design import (
@@ -92,7 +92,7 @@ class RunConfig:
             "design": self.design.to_dict(),
             "prior": self.prior,
             "likelihood": self.likelihood.to_dict(),
-            "sampler": dataclasses.asdict(self.sampler),
+            "sampler": self.sampler.to_table(),
         }
 
     def config_hash(self) -> str:
@@ -200,6 +200,7 @@ def run_config_from_mapping(
     bad = sorted(set(sampler_table) - fields)
     if bad:
         raise ConfigError(f"{source}: unknown key(s) {bad} in [sampler]; allowed: {sorted(fields)}")
+    check_rule_keys(sampler_table, source)
     try:
         sampler = SamplerSettings(**sampler_table)
     except ConfigError as err:

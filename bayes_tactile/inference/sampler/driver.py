@@ -7,19 +7,15 @@
   random stream from ``numpy.random.SeedSequence(seed).spawn``; R-hat is computed
   across ensembles, never across the walkers of one ensemble (they are not
   independent chains).
-* Run in chunks; after each chunk, estimate the integrated autocorrelation time
-  tau of every parameter in every ensemble (``emcee.autocorr.integrated_time``).
-  Converged when every ensemble is longer than ``tau_factor * tau`` (50) of its own
-  tau and tau moved by less than ``tau_rtol`` (1%) since the previous check, as the
-  emcee documentation recommends; a cap on steps ends in status ``not_converged``.
-  The 1% condition is judged on the tau of each parameter estimated from the walkers
-  of all ensembles together (``tau_stability = "pooled"``): K times as many walkers
-  as one ensemble's estimate, so about sqrt(K) times less noise from check to check,
-  and one condition per parameter instead of K. Judged on every ensemble's own
-  estimate (``"each"``, the rule of 0.1.0), the rule waits on the noisiest of
-  ``K x ndim`` estimates: on the paper's data and five SBC datasets it stopped at a
-  median of 6,100 steps against 2,300 pooled, while the 50-tau length held from a
-  median of 2,000 (benchmarks/RESULTS.md, section h).
+* Run in blocks of ``check_every`` steps; after each, estimate the integrated
+  autocorrelation time tau of every parameter in every ensemble (emcee's estimator,
+  :mod:`bayes_tactile.inference.autocorr`). Converged (``sampler.stop = "ess"``) when
+  every ensemble is longer than ``tau_factor * tau`` (50) of its own tau and the bulk
+  and tail ESS of every sampled parameter, over the draws the run would keep, reach
+  ``ess_target`` (400); ``"tau-stable"`` is the rule of 0.6 (the same length, and tau
+  moved by less than ``tau_rtol`` since the previous check). The rules and why:
+  :mod:`bayes_tactile.inference.sampler.schedule`. A cap on steps ends in status
+  ``not_converged``.
 * Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble),
   written once per chunk in one batch rather than once per step (the backend reopens
   the file on every step, which dominates a cheap model), by a writer thread, through
@@ -36,7 +32,6 @@ lockstep steps) are :mod:`bayes_tactile.inference.sampler.lockstep`.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -50,6 +45,7 @@ from bayes_tactile.inference.sampler.checkpoint import (
     EnsembleChain,
     read_checkpoint,
 )
+from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS, burn_and_thin, kept_steps
 from bayes_tactile.inference.sampler.lockstep import ChainStore, Lockstep, sample_pipelined
 from bayes_tactile.inference.sampler.moves import (
     Ensemble,
@@ -114,14 +110,8 @@ class SamplingResult:
         :func:`burn_and_thin` with its origin, the thinning raised where needed to keep
         at most :data:`MAX_KEPT_DRAWS` draws.
         """
-        burn, thin = burn_and_thin(self.tau, self.origin)
         walkers = self.chains[0].chain.shape[1] if self.chains else 0
-        steps = self.steps - burn
-        if steps > 0 and walkers:
-            # At most this many kept steps: ceil(steps / thin) <= kept_steps.
-            kept_steps = max(1, MAX_KEPT_DRAWS // (len(self.chains) * walkers))
-            thin = max(thin, math.ceil(steps / kept_steps))
-        return burn, thin
+        return kept_steps(self.tau, self.origin, self.steps, len(self.chains), walkers)
 
     def acceptance_fraction(self) -> np.ndarray:
         """Mean acceptance fraction per ensemble, shape (ensembles,)."""
@@ -219,42 +209,6 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
         short chains, the 50-tau rule is applied by the caller.
     """
     return integrated_time(chain)
-
-
-#: Most draws ``posterior.nc`` keeps (all ensembles): thinning by tau alone would keep
-#: 13,000 on the paper's posterior with the adaptive moves (tau about 18) and 30,000
-#: at 500 data points, where the pointwise log-likelihood and the predictive make
-#: the file 270 MB; the ESS of what is kept is reported either way (estimated on
-#: every step, read at the thinning, :func:`~bayes_tactile.inference.convergence.ensemble_ess`).
-MAX_KEPT_DRAWS = 8000
-
-
-def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
-    """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
-
-    Parameters
-    ----------
-    tau : ndarray, shape (ensembles, ndim)
-        Autocorrelation times, steps.
-    origin : int
-        Steps before the chain the checks judged (:attr:`SamplingResult.origin`: the
-        adaptive moves' first phase, else 0). Required: forgetting it would keep the
-        adaptive moves' first phase as draws.
-
-    Returns
-    -------
-    burn, thin : int
-        Steps dropped from the start of each ensemble; keep every ``thin``-th step.
-
-    Thinning only keeps the stored posterior small: the kept steps of a walker still
-    correlate (rho(1) about exp(-2)) and the walkers of one ensemble are not
-    independent, so the ESS is not that of independent draws. What accounts for the
-    correlation is the ensemble ESS of
-    :func:`bayes_tactile.inference.convergence.ensemble_ess`, computed on the walker
-    average of each kept step.
-    """
-    tau_max = float(np.max(tau))
-    return int(origin) + int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
 
 
 def _start(

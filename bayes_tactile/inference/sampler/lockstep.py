@@ -3,7 +3,8 @@
 :func:`bayes_tactile.inference.sampler.driver.run_ensembles` starts a
 :class:`Lockstep` (from the MAP or a checkpoint) and runs it with
 :func:`sample_pipelined`, block by block, a convergence decision after each
-(:class:`CheckSchedule`) and a checkpoint at the end of each chunk.
+(:class:`~bayes_tactile.inference.sampler.schedule.CheckSchedule`) and a checkpoint at
+the end of each chunk.
 
 Speed: the K ensembles advance in lockstep, and the proposals of all K are sent to
 the vectorised log-posterior in one call per half-step (one call of ``K W / 2``
@@ -44,11 +45,11 @@ from bayes_tactile.inference.sampler.moves import (
     evaluate,
     make_moves,
 )
+from bayes_tactile.inference.sampler.schedule import CheckSchedule, kept_ess
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 __all__ = [
     "ChainStore",
-    "CheckSchedule",
     "Lockstep",
     "sample_pipelined",
     "lockstep_step",
@@ -93,11 +94,9 @@ class ChainStore:
         ]
 
 
-def _tau_all(
-    store: ChainStore, n: int, origin: int = 0, workers: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def _tau_all(store: ChainStore, n: int, origin: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Tau of every ensemble (K, ndim) and of all walkers pooled (ndim,), steps origin to n."""
-    return integrated_time_ensembles_and_pooled(store.chain[:, origin:n], workers=workers)
+    return integrated_time_ensembles_and_pooled(store.chain[:, origin:n])
 
 
 @dataclasses.dataclass
@@ -198,9 +197,13 @@ class Lockstep:
             if self.schedule.due(n) or n >= cap:
                 tau, pooled = _tau_all(self.store, n, self.origin)
                 self.tau_history.append((n, tau))
-                if self.schedule.update(n, tau, pooled):
+                if self.schedule.update(n, tau, pooled, self._ess(n, tau)):
                     return True
         return False
+
+    def _ess(self, n: int, tau: np.ndarray) -> Callable[[], float]:
+        """The smallest ESS of the draws kept at step n, computed when called."""
+        return lambda: kept_ess(self.store.chain, n, tau, self.origin)
 
     def decide(
         self, n: int, snapshot: list[EnsembleChain], writer: concurrent.futures.Executor
@@ -213,9 +216,9 @@ class Lockstep:
         tau_n = None
         converged = False
         if self.schedule.due(n) or n >= settings.max_steps:
-            # One core samples meanwhile; the transform takes the other.
-            tau_n, pooled_n = _tau_all(self.store, n, self.origin, workers=1)
-            converged = self.schedule.update(n, tau_n, pooled_n)
+            # One core samples meanwhile; the transform (single-threaded) takes the other.
+            tau_n, pooled_n = _tau_all(self.store, n, self.origin)
+            converged = self.schedule.update(n, tau_n, pooled_n, self._ess(n, tau_n))
         at_chunk = n % settings.chunk == 0 or n >= settings.max_steps or converged
         write = None
         if self.checkpoint is not None and at_chunk:
@@ -269,68 +272,6 @@ class SecondPhase:
             lockstep.coords,
             lockstep.log_prob,
         )
-
-
-class CheckSchedule:
-    """When to estimate tau, and whether the run has converged.
-
-    tau is estimated every ``check_every`` steps (emcee's documented practice is
-    every 100), except that while the chain is clearly shorter than ``tau_factor``
-    times the last estimate, the estimate (an FFT over the whole chain) is skipped
-    until the chain could pass. Converged: ``steps > tau_factor * tau`` for every
-    parameter of every ensemble, and the tau estimates moved by less than
-    ``tau_rtol`` since the previous estimate: the pooled estimate of each parameter
-    (``tau_stability = "pooled"``, the default) or every ensemble's own
-    (``"each"``). The schedule depends on the chain alone, so a resumed run replays
-    it exactly. ``steps`` count from ``origin`` (the adaptive moves' burn-in is not
-    part of the chain judged); checks are made at multiples of ``check_every``.
-    """
-
-    def __init__(self, settings: SamplerSettings, origin: int = 0) -> None:
-        self.settings = settings
-        self.origin = origin
-        self.next_check = self._block_end(origin + 1)
-        self.previous: np.ndarray | None = None
-
-    def _block_end(self, n: float) -> int:
-        """The first multiple of ``check_every`` at or after step n."""
-        every = self.settings.check_every
-        return int(np.ceil(n / every) * every)
-
-    def due(self, n: int) -> bool:
-        """Whether tau is to be estimated after step n."""
-        return n >= self.next_check
-
-    def update(self, n: int, tau: np.ndarray, pooled: np.ndarray) -> bool:
-        """Record the estimates after step n, set the next check; True if converged.
-
-        ``tau`` is each ensemble's (ensembles, ndim), ``pooled`` all walkers' (ndim,).
-        """
-        s = self.settings
-        judged = pooled if s.tau_stability == "pooled" else tau
-        converged = _converged(n - self.origin, tau, judged, self.previous, s)
-        self.previous = judged
-        self.next_check = n + s.check_every
-        if np.all(np.isfinite(tau)):
-            needed = self.origin + 0.9 * s.tau_factor * float(np.max(tau))
-            if needed > self.next_check:
-                self.next_check = self._block_end(needed)
-        return converged
-
-
-def _converged(
-    n: int,
-    tau: np.ndarray,
-    judged: np.ndarray,
-    previous: np.ndarray | None,
-    settings: SamplerSettings,
-) -> bool:
-    """Every ensemble longer than ``tau_factor`` tau, and the judged estimates stable."""
-    if previous is None or not (np.all(np.isfinite(tau)) and np.all(np.isfinite(judged))):
-        return False
-    long_enough = bool(np.all(n > settings.tau_factor * tau))
-    stable = bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
-    return long_enough and stable
 
 
 def sample_pipelined(lockstep: Lockstep, stop_after_chunks: int | None, progress_bar: Any) -> bool:

@@ -196,7 +196,7 @@ def _run_document(config: RunConfig) -> dict[str, Any]:
         document["design"] = dict(config.design_table)
     document["prior"] = {"file": config.prior}
     document["likelihood"] = _likelihood_table(config)
-    document["sampler"] = dataclasses.asdict(config.sampler)
+    document["sampler"] = config.sampler.to_table()
     return document
 
 

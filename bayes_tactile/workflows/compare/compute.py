@@ -95,7 +95,7 @@ def _joint_inputs(cfg: CompareConfig) -> tuple[Any, str]:
             "prior": prior.sha256,
             "pooling": cfg.joint_pooling,
             "likelihood": likelihood.to_dict(),
-            "sampler": dataclasses.asdict(cfg.joint_sampler),
+            "sampler": cfg.joint_sampler.to_table(),
             "version": __version__,
         },
         sort_keys=True,

@@ -1,0 +1,68 @@
+"""Which steps of a run are kept: the burn-in, the thinning, and the cap on kept draws.
+
+One place for the layout of the stored posterior, used by the finished run
+(:meth:`bayes_tactile.inference.sampler.driver.SamplingResult.burn_and_thin`) and by the
+convergence check of ``sampler.stop = "ess"``
+(:class:`bayes_tactile.inference.sampler.lockstep.CheckSchedule`), which judges the ESS of
+exactly the draws the run would keep if it stopped there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["MAX_KEPT_DRAWS", "burn_and_thin", "kept_steps"]
+
+#: Most draws ``posterior.nc`` keeps (all ensembles): thinning by tau alone would keep
+#: 13,000 on the paper's posterior with the adaptive moves (tau about 18) and 30,000
+#: at 500 data points, where the pointwise log-likelihood and the predictive make
+#: the file 270 MB; the ESS of what is kept is reported either way (estimated on
+#: every step, read at the thinning, :func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+MAX_KEPT_DRAWS = 8000
+
+
+def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
+    """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (ensembles, ndim)
+        Autocorrelation times, steps.
+    origin : int
+        Steps before the chain the checks judged (:attr:`SamplingResult.origin`: the
+        adaptive moves' first phase, else 0). Required: forgetting it would keep the
+        adaptive moves' first phase as draws.
+
+    Returns
+    -------
+    burn, thin : int
+        Steps dropped from the start of each ensemble; keep every ``thin``-th step.
+
+    Thinning only keeps the stored posterior small: the kept steps of a walker still
+    correlate (rho(1) about exp(-2)) and the walkers of one ensemble are not
+    independent, so the ESS is not that of independent draws. What accounts for the
+    correlation is the ensemble ESS of
+    :func:`bayes_tactile.inference.convergence.ensemble_ess`, computed on the walker
+    average of each kept step.
+    """
+    tau_max = float(np.max(tau))
+    return int(origin) + int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
+
+
+def kept_steps(
+    tau: np.ndarray, origin: int, steps: int, ensembles: int, walkers: int
+) -> tuple[int, int]:
+    """Burn-in and thinning of a chain of ``steps`` steps: :func:`burn_and_thin`, capped.
+
+    The thinning is raised where needed to keep at most :data:`MAX_KEPT_DRAWS` draws of
+    all ``ensembles`` with ``walkers`` walkers each.
+    """
+    burn, thin = burn_and_thin(tau, origin)
+    after = steps - burn
+    if after > 0 and walkers and ensembles:
+        # At most this many kept steps: ceil(after / thin) <= most.
+        most = max(1, MAX_KEPT_DRAWS // (ensembles * walkers))
+        thin = max(thin, math.ceil(after / most))
+    return burn, thin

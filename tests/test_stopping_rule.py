@@ -1,0 +1,144 @@
+"""The convergence rules of sampler.stop (bayes_tactile.inference.sampler.schedule)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
+from bayes_tactile.inference.sampler import SamplerSettings
+from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS, kept_steps
+from bayes_tactile.inference.sampler.schedule import CheckSchedule, kept_ess
+from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.workflows.config import load_run_config
+from bayes_tactile.workflows.run import run
+
+REPO = Path(__file__).resolve().parent.parent
+
+TAU = np.full((4, 2), 10.0)
+
+
+def _never() -> float:
+    raise AssertionError("the ESS must not be computed before the length condition holds")
+
+
+def test_ess_rule_needs_the_length_first():
+    schedule = CheckSchedule(SamplerSettings(), origin=300)
+    # 400 steps after the origin, 50 tau = 500: too short, and the ESS is not computed.
+    assert not schedule.update(700, TAU, TAU[0], _never)
+    assert schedule.next_check == 800  # 0.9 * 50 * 10 = 450 steps after the origin
+    assert not schedule.update(800, TAU, TAU[0], _never)  # 500 is not > 500
+
+
+def test_ess_rule_then_the_target():
+    settings = SamplerSettings(ess_target=1000.0)
+    schedule = CheckSchedule(settings, origin=300)
+    assert not schedule.update(900, TAU, TAU[0], lambda: 999.0)
+    assert schedule.update(1000, TAU, TAU[0], lambda: 1000.0)
+    assert not CheckSchedule(settings, origin=300).update(900, TAU, TAU[0], lambda: math.nan)
+
+
+def test_ess_rule_converges_at_its_first_check():
+    """No stability condition: the first check that finds the length condition may stop."""
+    assert CheckSchedule(SamplerSettings(), origin=0).update(600, TAU, TAU[0], lambda: 500.0)
+    with pytest.raises(ValueError, match="needs the ESS"):
+        CheckSchedule(SamplerSettings(), origin=0).update(600, TAU, TAU[0])
+
+
+def test_tau_stable_rule_needs_two_checks_and_ignores_the_ess():
+    settings = SamplerSettings(stop="tau-stable")
+    schedule = CheckSchedule(settings, origin=0)
+    assert not schedule.update(600, TAU, TAU[0], _never)  # no previous estimate
+    assert schedule.update(700, TAU, TAU[0] * 1.009, _never)  # moved 0.9% < 1%
+    assert not schedule.update(800, TAU, TAU[0] * 1.03, _never)  # moved 2%
+
+
+def test_kept_ess_is_the_ess_of_the_kept_draws():
+    rng = np.random.default_rng(7)
+    K, n, W = 4, 600, 8
+    chain = rng.standard_normal((K, n + 50, W, 2))  # steps beyond n are ignored
+    chain[..., 1] = np.cumsum(chain[..., 1], axis=1) * 0.1 + chain[..., 1]
+    tau = np.array([[1.0, 20.0]] * K)
+    burn, thin = kept_steps(tau, 100, n, K, W)
+    assert (burn, thin) == (140, 20)
+    expected = min(
+        min(ensemble_bulk_tail_ess(chain[:, burn:n, :, j].reshape(K, -1), W, thin=thin))
+        for j in range(2)
+    )
+    assert kept_ess(chain, n, tau, 100) == expected
+    # Fewer than 4 kept steps: no ESS.
+    assert math.isnan(kept_ess(chain, 200, tau, 100))
+
+
+def test_kept_steps_caps_the_draws():
+    burn, thin = kept_steps(np.full((4, 1), 2.0), 300, 10_300, 4, 32)
+    assert burn == 304
+    assert len(range(burn, 10_300, thin)) * 4 * 32 <= MAX_KEPT_DRAWS
+
+
+def test_settings_refuse_what_the_rule_does_not_read():
+    with pytest.raises(ConfigError, match="sampler.tau_rtol = 0.05 applies only to"):
+        SamplerSettings(tau_rtol=0.05)
+    with pytest.raises(ConfigError, match="sampler.ess_target = 1000.0 applies only to"):
+        SamplerSettings(stop="tau-stable", ess_target=1000.0)
+    with pytest.raises(ConfigError, match="at most 8000"):
+        SamplerSettings(ess_target=9000.0)
+    assert "tau_rtol" not in SamplerSettings().to_table()
+    assert "ess_target" not in SamplerSettings(stop="tau-stable").to_table()
+    assert SamplerSettings(stop="tau-stable").to_table()["tau_rtol"] == 0.01
+
+
+def _paper_run(tmp_path, **sampler):
+    cfg = load_run_config(REPO / "runs" / "paper-table1.toml", {"progress": False, **sampler})
+    outcome = run(cfg, out=tmp_path / "run", progress=False, command=[])
+    return outcome, json.loads((tmp_path / "run" / "summary.json").read_text())
+
+
+def _check_steps(summary):
+    return [h["steps"] for h in summary["tau_history"]]
+
+
+def test_paper_run_stops_at_the_first_long_enough_check(tmp_path):
+    """The ESS of the kept draws is far above 400 once the chain is 50 tau long."""
+    outcome, summary = _paper_run(tmp_path)
+    result = outcome.sampling
+    origin = summary["first_phase_steps"]
+    assert summary["converged"]
+    tau_factor = SamplerSettings().tau_factor
+    history = summary["tau_history"]
+    assert result.steps - origin > tau_factor * summary["tau_max"]
+    # At the check before, the length condition failed (tau_max is every ensemble's).
+    assert not history[-2]["steps"] - origin > tau_factor * history[-2]["tau_max"]
+    sampled = [p for p in summary["sampled"]]
+    assert (
+        min(
+            min(summary["parameters"][p]["ess_bulk"], summary["parameters"][p]["ess_tail"])
+            for p in sampled
+        )
+        >= 400
+    )
+
+
+def test_a_higher_target_runs_on_until_it_is_met(tmp_path):
+    """ess_target binds: the run goes past the first long-enough check to reach it, and
+    the ESS summary.json reports for the sampled parameters is the one judged."""
+    target = 5000.0
+    outcome, summary = _paper_run(tmp_path, ess_target=target)
+    result = outcome.sampling
+    origin = summary["first_phase_steps"]
+    assert summary["converged"]
+    history = summary["tau_history"]
+    long_enough = [h["steps"] for h in history if h["steps"] - origin > 50 * h["tau_max"]]
+    assert result.steps > long_enough[0]
+    reported = min(
+        min(summary["parameters"][p]["ess_bulk"], summary["parameters"][p]["ess_tail"])
+        for p in summary["sampled"]
+    )
+    chains = np.stack([c.chain for c in result.chains])
+    judged = kept_ess(chains, result.steps, result.tau, origin)
+    assert reported == pytest.approx(judged, rel=1e-9)
+    assert judged >= target
