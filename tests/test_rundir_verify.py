@@ -231,3 +231,21 @@ def test_the_commands_use_a_run_of_0_2_0(legacy, run_file, tmp_path, capsys):
     args = ["run", str(run_file), "--out", str(directory), "--no-progress"]
     assert main([*args, "--if-finished", "skip"]) == 0
     assert "keeping it (--if-finished skip)" in capsys.readouterr().out
+
+
+def test_a_run_of_0_6_with_its_own_tau_rtol_still_loads(legacy, tmp_path):
+    """0.6 and earlier wrote no sampler.stop: their one rule read tau_rtol, which 0.7
+    refuses beside stop = "ess" (the default) in a run file, not in a finished run."""
+    from bayes_tactile.rundir.read import resolved_config_hash
+
+    directory = tmp_path / "run"
+    shutil.copytree(legacy, directory)
+    config = json.loads((directory / "config.json").read_text())
+    sampler = config["sampler"]
+    sampler.pop("stop")
+    sampler.pop("ess_target")
+    sampler.update(tau_rtol=0.05, tau_stability="pooled")
+    config["config_hash"] = resolved_config_hash(config)
+    (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    _edit_json(directory / "summary.json", lambda s: {**s, "config_hash": config["config_hash"]})
+    assert load_run(directory).config["sampler"]["tau_rtol"] == 0.05
