@@ -422,8 +422,7 @@ def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, 
     except (TypeError, ValueError) as err:
         raise RunDirectoryError(f"{path}: [design] is not usable ({err})") from None
     likelihood = _likelihood(tables["likelihood"], path)
-    # A run of bayes_tactile 0.6 or earlier records no stop rule: it had only the
-    # 1% tau-stability rule, and its tau_rtol is that rule's.
+    # Runs of 0.6 and earlier record no stop rule: theirs was the tau-stable one.
     sampler = {"stop": "tau-stable", **tables["sampler"]}
     try:
         SamplerSettings(**sampler)
