@@ -873,3 +873,35 @@ def test_cli_imports_only_its_listed_feature_modules():
     source = Path(cli.__file__).read_text(encoding="utf-8")
     assert 'importlib.import_module(f"bayes_tactile.{module}")' in source
     assert Path(cli.__file__).parts[-2:] == ("cli", "app.py")
+
+
+# --------------------------------------------------------------------------------------
+# Forces in the wrong unit: warned about, with the header to check
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "factor, expected",
+    [
+        (1.0, None),
+        (1000.0, "about 224 MPa (least squares of F on the model's force per unit mu0), above"),
+        (1e-4, "about 2.24e-05 MPa (least squares of F on the model's force per unit mu0), below"),
+    ],
+)
+def test_forces_in_the_wrong_unit_are_warned_about(factor, expected):
+    """The paper's forces (mu0 = 223.7 kPa by least squares, docs/paper.md) in mN under
+    'F [N]' imply 224 MPa, beyond any elastomer; 1e-4 of them 22 Pa, softer than gels."""
+    from bayes_tactile.data.design_checks import force_scale_warnings
+    from bayes_tactile.physics.design import PAPER
+
+    table1 = load_dataset("paper-table1")
+    dataset = dataclasses.replace(table1, F=table1.F * factor)
+    warnings = force_scale_warnings(dataset, PAPER)
+    if expected is None:
+        assert warnings == []
+        return
+    (line,) = warnings
+    assert expected in line
+    assert line.endswith("check the unit in the F column's header")
+    simulated = dataclasses.replace(dataset, metadata={**dataset.metadata, "simulated": "true"})
+    assert force_scale_warnings(simulated, PAPER) == []

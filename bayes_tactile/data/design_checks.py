@@ -19,7 +19,9 @@ __all__ = [
     "check_depth_scale",
     "check_sign",
     "check_against_design",
+    "force_scale_warnings",
     "MIN_DEEPEST_OVER_H",
+    "MU0_RANGE",
 ]
 
 #: The deepest loading displacement must reach this fraction of the layer thickness
@@ -28,6 +30,13 @@ __all__ = [
 #: unit slip (metres or millimetres written under 'U [um]'), which would otherwise
 #: "converge" to a q thousands of times too large.
 MIN_DEEPEST_OVER_H = 1e-4
+
+
+#: The initial shear moduli mu0 = C1 - C2 (Pa) that elastomers and gels span, from
+#: the softest hydrogels (about 100 Pa) to the stiffest polyurethane elastomers (tens
+#: of MPa); PDMS lies near 0.1-1 MPa. Forces that imply a mu0 outside it are most
+#: likely in the wrong unit: mN written under 'F [N]' make mu0 1000 times too large.
+MU0_RANGE = (100.0, 50e6)
 
 
 def _rounded(quoted: str) -> str:
@@ -131,3 +140,38 @@ def check_against_design(dataset: Dataset, design: Any) -> None:
     check_domain(dataset, design.H)
     check_depth_scale(dataset, design.H)
     check_sign(dataset, design)
+
+
+def force_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
+    """Warnings when the forces imply a shear modulus outside :data:`MU0_RANGE`.
+
+    The force is linear in mu0, ``F = mu0 K(U)``
+    (:func:`~bayes_tactile.physics.model.force_per_mu0`), so the data alone give the
+    least-squares ``mu0 = sum(F K) / sum(K^2)``, before any prior. A stiffness that far
+    outside elastomers' is possible in principle, so this warns (the run goes on)
+    rather than refuses. Simulated data are not checked.
+
+    Returns
+    -------
+    list of str
+        One line per problem (none or one), naming the data file, the estimate, the
+        range and the header to check.
+    """
+    if dataset.F is None or dataset.metadata.get("simulated") == "true":
+        return []
+    K = model.force_per_mu0(dataset.U, design)
+    mu0 = float(np.dot(dataset.F, K) / np.dot(K, K))
+    low, high = MU0_RANGE
+    if low <= mu0 <= high:
+        return []
+    if mu0 > high:
+        side = f"above the {high / 1e6:g} MPa of the stiffest elastomers"
+        slip = "forces in mN under an 'F [N]' header make it 1000 times too large"
+    else:
+        side = f"below the {low:g} Pa of the softest gels"
+        slip = "forces in N under an 'F [mN]' header make it 1000 times too small"
+    return [
+        f"{dataset.source}: the forces imply a shear modulus mu0 = C1 - C2 of about "
+        f"{mu0 / 1e6:.3g} MPa (least squares of F on the model's force per unit mu0), "
+        f"{side}; {slip}: check the unit in the F column's header"
+    ]

@@ -60,6 +60,7 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
+from bayes_tactile.data.design_checks import force_scale_warnings
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -449,6 +450,8 @@ def run(
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
             _resume_point(out_dir, cfg, dataset, prior, log_posterior, fingerprint, note)
+            for warning in force_scale_warnings(dataset, cfg.design):
+                note(f"WARNING: {warning}")
             # "This is what I understood", once every check has passed (issue 13); shown,
             # not kept among the run's messages (a report rebuilds it with understood()).
             if on_message is not None:
