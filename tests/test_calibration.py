@@ -290,6 +290,9 @@ def test_resumed_run_equals_uninterrupted_run_step_for_step(tmp_path):
     assert first.status == "interrupted" and first.summary is None
     resumed = run(cfg_b)
     assert resumed.sampling.resumed_from == 400
+    # Both reach the convergence rule's decision (the ESS of the kept draws included),
+    # the resumed one after replaying the checks of the steps it resumed from.
+    assert whole.status == resumed.status == "converged"
     with (
         h5py.File(whole.directory / "chain.h5") as fa,
         h5py.File(resumed.directory / "chain.h5") as fb,
