@@ -113,7 +113,7 @@ def test_paper_run_stops_at_the_first_long_enough_check(tmp_path):
     assert result.steps - origin > tau_factor * summary["tau_max"]
     # At the check before, the length condition failed (tau_max is every ensemble's).
     assert not history[-2]["steps"] - origin > tau_factor * history[-2]["tau_max"]
-    sampled = [p for p in summary["sampled"]]
+    sampled = summary["sampled"]
     assert (
         min(
             min(summary["parameters"][p]["ess_bulk"], summary["parameters"][p]["ess_tail"])

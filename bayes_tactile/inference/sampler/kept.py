@@ -3,7 +3,7 @@
 One place for the layout of the stored posterior, used by the finished run
 (:meth:`bayes_tactile.inference.sampler.driver.SamplingResult.burn_and_thin`) and by the
 convergence check of ``sampler.stop = "ess"``
-(:class:`bayes_tactile.inference.sampler.lockstep.CheckSchedule`), which judges the ESS of
+(:class:`bayes_tactile.inference.sampler.schedule.CheckSchedule`), which judges the ESS of
 exactly the draws the run would keep if it stopped there.
 """
 
