@@ -44,11 +44,12 @@ __all__ = [
     "WORKER_PRELOAD",
 ]
 
-#: Modules the forkserver imports once, before it forks any worker.
+#: Modules the forkserver imports once, before it forks any worker: what a member's
+#: run imports, and no more. A run writes posterior.nc without ArviZ, whose import
+#: (about 1-2 s) would otherwise delay the first fit of every campaign.
 WORKER_PRELOAD = [
     "bayes_tactile.workflows.campaign.execute",
     "bayes_tactile.workflows.run",
-    "arviz",
 ]
 
 
