@@ -1,4 +1,4 @@
-"""g. Campaigns and SBC: replicates per minute on one and two workers (>= 1.8x), a full SBC."""
+"""g. Campaigns and SBC: replicates per minute on one and two workers (>= 1.9x), a full SBC."""
 
 from __future__ import annotations
 
@@ -18,13 +18,12 @@ from benchmarks.common import (
 def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
     """One ``run_sbc`` of runs/sbc-default.toml from nothing: every replicate is fitted.
 
-    Returns the wall time of the whole call, the span of the fits (first start to
-    last end, from the members' records, 1 s resolution) and the CPU seconds of the
-    worker processes.
+    Returns the wall time of the whole call and the span of the fits (first start to
+    last end, from the members' records: start times to the second, durations to the
+    microsecond).
     """
     from bayes_tactile.workflows.sbc import fit_span, run_sbc
 
-    before = os.times()
     with stopwatch() as t:
         result = run_sbc(
             SBC_FILE,
@@ -34,19 +33,10 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
             workers=workers,
             progress=False,
         )
-    after = os.times()
     finished = sum(v for k, v in result.counts.items() if k in ("converged", "not_converged"))
     assert finished == replicates, result.counts
     _, _, span = fit_span(sorted((out / "replicates").iterdir()))
-    children_cpu = (after.children_user - before.children_user) + (
-        after.children_system - before.children_system
-    )
-    return {
-        "wall_s": t["wall"],
-        "fits_span_s": span,
-        "workers_cpu_s": children_cpu,
-        "counts": dict(result.counts),
-    }
+    return {"wall_s": t["wall"], "fits_span_s": span, "counts": dict(result.counts)}
 
 
 def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
@@ -56,7 +46,10 @@ def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
     an empty folder with ``workers = 1`` and ``workers = 2``, interleaved. The wall
     time covers the whole ``run_sbc`` (worker start-up, every fit, the rank analysis
     and the report); the fits span covers the fits alone. ``full > 0`` then runs the
-    SBC of the default configuration with ``full`` replicates once on two workers.
+    SBC of the default configuration with ``full`` replicates on one worker and then
+    on two: the speed-up of a campaign of the size target 4 names, whose serial part
+    (the pool's start, the rank analysis, the report's figures: a few seconds) is
+    the small share it is in use, not the 15-20% it is of a 24-replicate call.
     """
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as d:
@@ -97,6 +90,8 @@ def bench_campaign(repeats: int, replicates: int, full: int) -> dict[str, Any]:
             busy.append((after.user - before.user + after.system - before.system) / wall)
         out["one_fit_cores_busy"] = spread(busy)
         if full:
+            one_full = _sbc_wall(full, 1, Path(d) / "full-1")
             r = _sbc_wall(full, 2, Path(d) / "full")
             out["full"] = {"replicates": full, "workers": 2, **r}
+            out["full_one_worker"] = {"replicates": full, "workers": 1, **one_full}
     return out

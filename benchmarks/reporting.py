@@ -192,6 +192,11 @@ def _verdict(met: bool) -> str:
 
 
 def _campaign(r: dict[str, Any]) -> list[str]:
+    serial = [
+        r["one_worker_s"]["median"] - r["one_worker_fits_span_s"]["median"],
+        r["two_workers_s"]["median"] - r["two_workers_fits_span_s"]["median"],
+    ]
+    small = r["speedup_two_over_one"]["median"]
     lines = [
         f"## g. campaigns and SBC (runs/sbc-default.toml, {r['replicates']} replicates)",
         "",
@@ -199,18 +204,21 @@ def _campaign(r: dict[str, Any]) -> list[str]:
         f"{fmt(r['replicates_per_minute_one'])} replicates/min",
         f"two workers: {fmt(r['two_workers_s'], ' s')}, "
         f"{fmt(r['replicates_per_minute_two'])} replicates/min",
-        f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')} (whole call; "
-        f"target >= {SPEEDUP_TARGET:g}x (issue 16): "
-        f"{_verdict(r['speedup_two_over_one']['median'] >= SPEEDUP_TARGET)})",
+        f"speed-up of two workers over one: {fmt(r['speedup_two_over_one'], 'x')} (whole call, "
+        f"{r['replicates']} replicates, of which {serial[0]:.1f} s and {serial[1]:.1f} s do not "
+        "divide over workers: the pool's start, the rank analysis, the report)"
+        + (
+            ""
+            if "full" in r
+            else f"; target >= {SPEEDUP_TARGET:g}x: {_verdict(small >= SPEEDUP_TARGET)}"
+        ),
         f"fits alone: one worker {fmt(r['one_worker_fits_span_s'], ' s')}, two "
         f"{fmt(r['two_workers_fits_span_s'], ' s')}, speed-up "
         f"{fmt(r['speedup_fits_two_over_one'], 'x')}",
-        f"cores one fit keeps busy (CPU s per wall s): {fmt(r['one_fit_cores_busy'])}; "
-        f"so two workers on two cores gain at most "
-        f"{2 / r['one_fit_cores_busy']['median']:.2f}x",
+        f"cores one fit keeps busy (CPU s per wall s): {fmt(r['one_fit_cores_busy'])}",
     ]
     if "full" in r:
-        f = r["full"]
+        f, one = r["full"], r["full_one_worker"]
         lines.append(
             f"full SBC, {f['replicates']} replicates on {f['workers']} workers: "
             f"{f['wall_s']:.0f} s ({f['wall_s'] / 60:.1f} min), {f['counts']}"
@@ -219,6 +227,12 @@ def _campaign(r: dict[str, Any]) -> list[str]:
                 if (f["replicates"], f["workers"]) == (200, 2)
                 else ""
             )
+        )
+        speedup = one["wall_s"] / f["wall_s"]
+        lines.append(
+            f"the same on one worker: {one['wall_s']:.0f} s; two workers over one "
+            f"{speedup:.2f}x whole call, {one['fits_span_s'] / f['fits_span_s']:.2f}x the fits "
+            f"(target >= {SPEEDUP_TARGET:g}x (issue 16): {_verdict(speedup >= SPEEDUP_TARGET)})"
         )
     return lines + [""]
 

@@ -32,8 +32,10 @@ f. sampler options on the paper data: walkers x moves (de-snooker, stretch), eac
    run with several seeds: steps to convergence, tau, ESS and ESS per second.
 g. campaigns and SBC (section ``campaign``): ``runs/sbc-default.toml`` with a few
    replicates (``--campaign-replicates``, 24) run from nothing on one and on two
-   local workers: replicates per minute and the speed-up (target >= 1.8); then the
-   full SBC (``--sbc-replicates``, 200) once on two workers. Target: < 10 minutes.
+   local workers: replicates per minute and the speed-up; then the full SBC
+   (``--sbc-replicates``, 200) on one worker and on two. Targets (issue 16): the
+   200-replicate SBC on two workers under 3 minutes, and two workers at least 1.9x
+   one (judged on the full SBC's whole call when it runs).
 h. stopping rules (section ``stopping``): the paper's data and five SBC datasets,
    each sampled for 12,000 steps with the stopping rule off; the step at which the
    50-tau length holds, and at which the 1% tau-stability rule fires judged on each

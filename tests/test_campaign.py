@@ -29,6 +29,7 @@ from bayes_tactile.workflows.campaign import (
     member_status,
     run_campaign,
 )
+from bayes_tactile.workflows.campaign.executors import available_cores
 from bayes_tactile.workflows.config import ConfigError
 
 from .calib_helpers import FIXED_C2_Q_GAMMA
@@ -119,6 +120,22 @@ def _summaries(campaign) -> dict[str, dict]:
 
 def _attempts(member) -> list[dict]:
     return json.loads((member.directory / "member.json").read_text())["attempts"]
+
+
+def _overlap_in_worker(task: int) -> bool:
+    from bayes_tactile.inference.sampler.lockstep import overlaps
+
+    return overlaps()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_local_workers_overlap_sampling_and_decisions_only_with_a_core_to_spare(workers):
+    # With as many workers as cores, a run's decision thread has no core of its own,
+    # and the block sampled meanwhile is work thrown away when the run stops there.
+    expected = workers < available_cores()
+    with LocalExecutor(workers) as executor:
+        seen = [r for _, r in executor.imap_unordered(_overlap_in_worker, range(2 * workers))]
+    assert seen == [expected] * (2 * workers)
 
 
 def test_campaign_file_builds_the_grid_inside_its_folder(inputs, tmp_path):

@@ -55,6 +55,7 @@ from bayes_tactile.inference.priors import (
 )
 from bayes_tactile.inference.sampler import SamplerSettings, adapt
 from bayes_tactile.inference.sampler import moves as fast_moves
+from bayes_tactile.inference.sampler.lockstep import set_overlap
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.config import load_run_config
@@ -789,6 +790,48 @@ def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max
         assert (
             mine[0] == theirs[0] and np.array_equal(mine[1], theirs[1]) and mine[2:] == theirs[2:]
         )
+
+
+@pytest.mark.parametrize(
+    "moves, rule_settings",
+    [
+        ("adaptive", {"stop": "ess"}),
+        ("de-snooker", {"stop": "tau-stable", "tau_rtol": 0.05, "tau_stability": "pooled"}),
+    ],
+)
+def test_a_run_without_overlap_is_the_run_with_it(moves, rule_settings):
+    # A campaign worker with no spare core turns the overlap off (set_overlap): its
+    # runs make their decisions before sampling on, with nothing to roll back. The
+    # chains, acceptances, random states, tau history and stopping step are the same.
+    lp, prior_sampler = _small_problem()
+    settings = SamplerSettings(
+        ensembles=3,
+        walkers=8,
+        chunk=200,
+        check_every=100,
+        max_steps=3000,
+        moves=moves,
+        progress=False,
+        **rule_settings,
+    )
+    overlapped = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
+    set_overlap(False)
+    try:
+        alone = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
+    finally:
+        set_overlap(True)
+    assert overlapped.converged and alone.converged and overlapped.steps == alone.steps < 3000
+    for a, b in zip(overlapped.chains, alone.chains, strict=True):
+        np.testing.assert_array_equal(a.chain, b.chain)
+        np.testing.assert_array_equal(a.log_prob, b.log_prob)
+        np.testing.assert_array_equal(a.accepted, b.accepted)
+        assert a.random_state[0] == b.random_state[0]
+        np.testing.assert_array_equal(a.random_state[1], b.random_state[1])
+        assert a.random_state[2:] == b.random_state[2:]
+    assert len(overlapped.tau_history) == len(alone.tau_history)
+    for (n, tau), (m, tau_alone) in zip(overlapped.tau_history, alone.tau_history, strict=True):
+        assert n == m
+        np.testing.assert_array_equal(tau, tau_alone)
 
 
 @pytest.mark.parametrize("walkers", [16, 18, 20, 40])

@@ -52,6 +52,8 @@ __all__ = [
     "ChainStore",
     "Lockstep",
     "sample_pipelined",
+    "set_overlap",
+    "overlaps",
     "lockstep_step",
     "MoveGroup",
     "SecondPhase",
@@ -274,61 +276,102 @@ class SecondPhase:
         )
 
 
+#: Whether :func:`sample_pipelined` samples the next block while the decisions of the
+#: last are made (:func:`set_overlap`).
+_overlap = True
+
+
+def set_overlap(enabled: bool) -> None:
+    """Set whether this process's runs overlap sampling with their decisions (default True).
+
+    The overlap puts a run's tau and ESS estimates on a spare core while the next block
+    is sampled; the block is rolled back when the decision ends the run. A process that
+    has no spare core (a campaign's worker when there are as many workers as cores)
+    gains nothing from it and does that block's work for nothing: about 100 steps, 5-8%
+    of a short run's CPU. The chains and every decision are the same either way.
+    """
+    global _overlap
+    _overlap = bool(enabled)
+
+
+def overlaps() -> bool:
+    """Whether this process's runs overlap sampling with their decisions (:func:`set_overlap`)."""
+    return _overlap
+
+
 def sample_pipelined(lockstep: Lockstep, stop_after_chunks: int | None, progress_bar: Any) -> bool:
     """Sample block after block until a decision ends the run; True if converged.
 
-    Pipelined by one block: the decisions of block b (tau, convergence) are made in a
-    thread while block b + 1 is sampled, and the checkpoint of block b is written by a
-    second thread, in order, without holding up either. The decisions are the ones a
-    sequential loop makes, in the same order; when block b ends the run, block b + 1
-    is rolled back (walkers, log-probabilities, random states, acceptance counts), so
-    the result is exactly the sequential one. The last checkpoint is on disk before
-    this returns; a failed write raises here at the next decision at the latest.
+    Pipelined by one block (unless :func:`set_overlap` turned it off): the decisions of
+    block b (tau, convergence) are made in a thread while block b + 1 is sampled, and
+    the checkpoint of block b is written by a second thread, in order, without holding
+    up either. The decisions are the ones a sequential loop makes, in the same order;
+    when block b ends the run, block b + 1 is rolled back (walkers, log-probabilities,
+    random states, acceptance counts), so the result is exactly the sequential one. The
+    last checkpoint is on disk before this returns; a failed write raises here at the
+    next decision at the latest.
     """
-    K, max_steps = lockstep.settings.ensembles, lockstep.settings.max_steps
-    chunks_done = 0
-    converged = False
+    max_steps = lockstep.settings.max_steps
+    decisions = _Decisions(lockstep, stop_after_chunks, progress_bar)
     pending = None
-    writes: list[concurrent.futures.Future] = []
     with (
         concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile") as pool,
         concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bayes-tactile-io") as writer,
     ):
         while True:
             sampled = lockstep.store.steps < max_steps
+            if pending is not None and not _overlap:
+                if decisions.stop(pending):
+                    break
+                pending = None
             if sampled:
                 saved = lockstep.save() if pending is not None else None
                 steps = lockstep.sample_block()
                 block = (lockstep.store.steps, steps, lockstep.current())
-            if pending is not None:
-                n_done, steps_done, future = pending
-                converged, tau_n, at_chunk, write = future.result()
-                for done in [w for w in writes if w.done()]:
-                    done.result()  # raises if that checkpoint could not be written
-                    writes.remove(done)
-                if write is not None:
-                    writes.append(write)
-                if tau_n is not None:
-                    lockstep.tau_history.append((n_done, tau_n))
-                if progress_bar is not None:
-                    progress_bar.update(steps_done * K)
-                stop = converged
-                if at_chunk:
-                    chunks_done += 1
-                    stop = stop or (
-                        stop_after_chunks is not None and chunks_done >= stop_after_chunks
-                    )
-                if stop:
-                    if sampled:
-                        lockstep.restore(saved)
-                    break
+            if pending is not None and decisions.stop(pending):
+                if sampled:
+                    lockstep.restore(saved)
+                break
             if not sampled:
                 break
             n, steps, snapshot = block
             pending = (n, steps, pool.submit(lockstep.decide, n, snapshot, writer))
-        for write in writes:
+        decisions.finish()
+    return decisions.converged
+
+
+class _Decisions:
+    """What :func:`sample_pipelined` does with each block's decisions, in block order."""
+
+    def __init__(self, lockstep: Lockstep, stop_after_chunks: int | None, bar: Any) -> None:
+        self.lockstep, self.stop_after_chunks, self.bar = lockstep, stop_after_chunks, bar
+        self.chunks_done = 0
+        self.converged = False
+        self.writes: list[concurrent.futures.Future] = []
+
+    def stop(self, pending: tuple[int, int, concurrent.futures.Future]) -> bool:
+        """Take a block's decisions (waiting for them); True if the run ends there."""
+        n_done, steps_done, future = pending
+        self.converged, tau_n, at_chunk, write = future.result()
+        for done in [w for w in self.writes if w.done()]:
+            done.result()  # raises if that checkpoint could not be written
+            self.writes.remove(done)
+        if write is not None:
+            self.writes.append(write)
+        if tau_n is not None:
+            self.lockstep.tau_history.append((n_done, tau_n))
+        if self.bar is not None:
+            self.bar.update(steps_done * self.lockstep.settings.ensembles)
+        if not at_chunk:
+            return self.converged
+        self.chunks_done += 1
+        limit = self.stop_after_chunks
+        return self.converged or (limit is not None and self.chunks_done >= limit)
+
+    def finish(self) -> None:
+        """Wait for the checkpoints still being written (raises if one failed)."""
+        for write in self.writes:
             write.result()
-    return converged
 
 
 def lockstep_step(

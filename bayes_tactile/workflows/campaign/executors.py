@@ -7,8 +7,10 @@ members finish. Two implementations share that code path:
 * :class:`LocalExecutor`: a :class:`concurrent.futures.ProcessPoolExecutor` on this
   machine, with the ``forkserver`` start method. Workers are forked from a clean
   server process (never from the caller, which may hold threads, open HDF5 files or
-  a Dask client), and the server imports the numerical stack once, so a worker
-  starts in milliseconds rather than the seconds an import of ArviZ takes.
+  a Dask client), and the server imports what a member's run needs once, so a
+  worker starts in milliseconds. With as many workers as cores, a worker's runs do
+  not overlap their sampling with their decisions
+  (:func:`~bayes_tactile.inference.sampler.lockstep.set_overlap`): no core is spare.
 * :class:`DaskExecutor`: an existing ``dask.distributed`` cluster, reached through
   ``Client(address)``. Every worker must see the campaign's output folder at the
   same path (a shared file system), since members write their run directories
@@ -42,6 +44,7 @@ __all__ = [
     "WorkerLostError",
     "make_executor",
     "WORKER_PRELOAD",
+    "available_cores",
 ]
 
 #: Modules the forkserver imports once, before it forks any worker: what a member's
@@ -200,17 +203,32 @@ class Executor(abc.ABC):
         return done
 
 
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity; ``os.cpu_count()`` where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _start_worker(overlap: bool) -> None:
+    """A local worker's initialiser: whether its runs overlap sampling and decisions."""
+    from bayes_tactile.inference.sampler.lockstep import set_overlap
+
+    set_overlap(overlap)
+
+
 class LocalExecutor(Executor):
     """A process pool on this machine (``forkserver`` start method).
 
     Parameters
     ----------
     workers : int, optional
-        Processes (default ``os.cpu_count()``).
+        Processes (default: :func:`available_cores`).
     """
 
     def __init__(self, workers: int | None = None) -> None:
-        n = int(workers) if workers is not None else (os.cpu_count() or 1)
+        n = int(workers) if workers is not None else available_cores()
         if n < 1:
             raise ValueError(f"workers = {workers!r}: must be at least 1")
         self._workers = n
@@ -223,7 +241,10 @@ class LocalExecutor(Executor):
 
     def _new_pool(self) -> concurrent.futures.ProcessPoolExecutor:
         return concurrent.futures.ProcessPoolExecutor(
-            max_workers=self._workers, mp_context=self._context
+            max_workers=self._workers,
+            mp_context=self._context,
+            initializer=_start_worker,
+            initargs=(self._workers < available_cores(),),
         )
 
     @property
