@@ -68,6 +68,30 @@ def stopwatch():
         result["cpu"] = time.process_time() - cpu
 
 
+def host_speed(repeats: int = 5) -> dict[str, float]:
+    """Time a fixed workload: the host's own speed, to tell a change of code from the host's.
+
+    The shared hosts these benchmarks run on drift by up to 2x within hours with the
+    same code. Two figures, each the median of ``repeats``: a pure-Python loop of
+    1,000,000 additions (ms), and one small numpy operation (a 5 x 5 slice times a
+    scalar plus a scalar, us): the interpreter and numpy's dispatch, which set most
+    of a short run's time.
+    """
+    loops, ops = [], []
+    x = np.ones((200, 200))
+    for _ in range(repeats):
+        t = time.perf_counter()
+        total = 0
+        for i in range(1_000_000):
+            total += i
+        loops.append(1e3 * (time.perf_counter() - t))
+        t = time.perf_counter()
+        for _ in range(10_000):
+            x[:5, :5] * 2.0 + 1.0
+        ops.append(1e6 * (time.perf_counter() - t) / 20_000)
+    return {"python_loop_ms": float(np.median(loops)), "numpy_op_us": float(np.median(ops))}
+
+
 def machine() -> dict[str, Any]:
     def run(cmd: list[str]) -> str:
         try:
@@ -85,6 +109,7 @@ def machine() -> dict[str, Any]:
         "nproc": run(["nproc"]),
         "lscpu": "\n".join(run(["lscpu"]).splitlines()[:10]),
         "load_average": os.getloadavg(),
+        "host_speed": host_speed(),
         "versions": versions,
     }
 

@@ -20,6 +20,9 @@ from benchmarks.startup import startup_lines
 def _machine(m: dict[str, Any]) -> list[str]:
     lines = [
         f"nproc {m['nproc']}; load average at start {m['load_average']}",
+        f"host speed (a fixed workload; compare across sessions): a Python loop of 1e6 "
+        f"additions {m['host_speed']['python_loop_ms']:.0f} ms, a small numpy operation "
+        f"{m['host_speed']['numpy_op_us']:.2f} us",
         "```",
         m["lscpu"],
         "```",
@@ -357,4 +360,10 @@ def report(results: dict[str, Any]) -> str:
         if name in results:
             lines += section(results[name])
     lines.append(f"load average at end {results.get('load_average_end')}")
+    end = results.get("host_speed_end")
+    if end:
+        lines.append(
+            f"host speed at end: a Python loop of 1e6 additions {end['python_loop_ms']:.0f} ms, "
+            f"a small numpy operation {end['numpy_op_us']:.2f} us"
+        )
     return "\n".join(lines)

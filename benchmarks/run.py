@@ -84,7 +84,7 @@ import numpy as np
 from benchmarks.bands import bench_bands
 from benchmarks.campaign import bench_campaign
 from benchmarks.checkpoint import bench_checkpoint
-from benchmarks.common import machine
+from benchmarks.common import host_speed, machine
 from benchmarks.compare import bench_compare
 from benchmarks.converged import bench_converged
 from benchmarks.options import bench_options
@@ -190,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:  # partial results survive a failure in a later section
                 args.json.write_text(json.dumps(results, indent=1, default=_jsonable))
     results["load_average_end"] = os.getloadavg()
+    results["host_speed_end"] = host_speed()
     print(report(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=_jsonable))
