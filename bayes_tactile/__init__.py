@@ -5,7 +5,7 @@ The forward model is the semi-analytical one of Kalayeh & Charalambides (Sensors
 capacitance with the correction q (U/D_e)^gamma.
 """
 
-__version__ = "0.7.0"
+__version__ = "0.7.1"
 
 # The re-exports are loaded on first use (PEP 562): ``import bayes_tactile``, which the
 # command line does before anything else, then costs no numpy or scipy and
