@@ -19,6 +19,7 @@ import os
 import signal
 
 from bayes_tactile.cli.app import main
+from bayes_tactile.io.files import directory_lock
 from bayes_tactile.workflows.campaign import (
     FINISHED,
     DaskExecutor,
@@ -155,3 +156,22 @@ def test_temporaries_a_killed_campaign_left_in_a_member_directory_are_removed(tm
     left = {p.name for p in member.directory.iterdir()}
     assert not left & set(stale)
     assert "notes.txt" in left
+
+
+def test_a_member_another_process_holds_is_reported_interrupted_not_failed(tmp_path):
+    """A worker of a campaign killed a moment ago may still hold a member's directory
+    when the campaign is run again: that member was not attempted, so it is reported
+    as interrupted (to be run again), with the holder named, and its member.json is
+    left to the holder."""
+    campaign = load_campaign(_three_members(tmp_path, "held"), out=tmp_path / "out")
+    member = campaign.members[0]
+    with directory_lock(member.directory), LocalExecutor(1) as executor:
+        records = run_members([member], executor=executor, progress=False)
+    record = records[member.name]
+    assert record["status"] == "interrupted", record
+    assert f"pid {os.getpid()}" in record["message"], record["message"]
+    assert "run the campaign again" in record["message"]
+    assert not (member.directory / "member.json").exists()
+    with LocalExecutor(1) as executor:  # once the holder is gone, the member runs
+        records = run_members([member], executor=executor, progress=False)
+    assert records[member.name]["status"] in FINISHED, records[member.name]

@@ -22,6 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from bayes_tactile.io.files import (
+    LockedError,
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
@@ -170,7 +171,8 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
         ``failed``), ``message``, ``wall_time_s``, ``host``, ``pid``; the same entry
         is appended to the directory's ``member.json`` (when the directory can be
         written: a member whose directory cannot be created is returned as failed
-        and recorded by the caller's table only).
+        and recorded by the caller's table only). A member whose directory another
+        process holds is returned as ``interrupted``, not run and not recorded there.
     """
     from bayes_tactile.workflows.run import ResultExistsError
 
@@ -189,6 +191,12 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
         if summary is not None:
             return _already_finished(member, summary, started, t0)
         status, message = "failed", "a result of another configuration is in the way"
+    except LockedError as err:
+        # Another process runs this member (a worker of a campaign killed a moment ago,
+        # not yet gone): nothing was attempted here, and its member.json is that
+        # process's to write.
+        message = f"not run in this call: {err}; run the campaign again once it has finished"
+        return {"name": member.name, **_attempt(started, t0, "interrupted", message)}
     except Exception as err:  # a failing member is recorded, the campaign carries on
         status, message = "failed", f"{type(err).__name__}: {err}"
         trace = traceback.format_exc(limit=8)
