@@ -195,7 +195,7 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
         # Another process runs this member (a worker of a campaign killed a moment ago,
         # not yet gone): nothing was attempted here, and its member.json is that
         # process's to write.
-        message = f"not run in this call: {err}; run the campaign again once it has finished"
+        message = f"not run in this call: {err}, then run the campaign again"
         return {"name": member.name, **_attempt(started, t0, "interrupted", message)}
     except Exception as err:  # a failing member is recorded, the campaign carries on
         status, message = "failed", f"{type(err).__name__}: {err}"
