@@ -20,7 +20,7 @@ from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
 from bayes_tactile.workflows.campaign.execute import now, run_members
-from bayes_tactile.workflows.campaign.executors import Executor
+from bayes_tactile.workflows.campaign.executors import Executor, available_cores
 from bayes_tactile.workflows.campaign.report import write_campaign_report
 from bayes_tactile.workflows.campaign.results import campaign_table, write_table
 
@@ -161,7 +161,7 @@ def run_campaign(
             if executor is not None
             else f"dask.distributed cluster at {scheduler}"
             if scheduler
-            else f"local process pool ({workers or os.cpu_count()} workers)"
+            else f"local process pool ({workers or available_cores()} workers)"
         )
         page = None
         if report:
