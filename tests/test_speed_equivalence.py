@@ -735,6 +735,11 @@ def _small_problem():
     return lp, prior_sampler
 
 
+def _same_random_state(mine, theirs) -> bool:
+    """Two ``RandomState.get_state()`` tuples are equal (the key is an array)."""
+    return mine[0] == theirs[0] and np.array_equal(mine[1], theirs[1]) and mine[2:] == theirs[2:]
+
+
 @pytest.mark.parametrize(
     "moves, walkers, max_steps, rule",
     [
@@ -786,10 +791,7 @@ def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max
     ):
         np.testing.assert_array_equal(c.chain, ref_chain)
         np.testing.assert_array_equal(c.accepted, ref_acc)
-        mine, theirs = c.random_state, ref_state.random_state
-        assert (
-            mine[0] == theirs[0] and np.array_equal(mine[1], theirs[1]) and mine[2:] == theirs[2:]
-        )
+        assert _same_random_state(c.random_state, ref_state.random_state)
 
 
 @pytest.mark.parametrize(
@@ -825,9 +827,7 @@ def test_a_run_without_overlap_is_the_run_with_it(moves, rule_settings):
         np.testing.assert_array_equal(a.chain, b.chain)
         np.testing.assert_array_equal(a.log_prob, b.log_prob)
         np.testing.assert_array_equal(a.accepted, b.accepted)
-        assert a.random_state[0] == b.random_state[0]
-        np.testing.assert_array_equal(a.random_state[1], b.random_state[1])
-        assert a.random_state[2:] == b.random_state[2:]
+        assert _same_random_state(a.random_state, b.random_state)
     assert len(overlapped.tau_history) == len(alone.tau_history)
     for (n, tau), (m, tau_alone) in zip(overlapped.tau_history, alone.tau_history, strict=True):
         assert n == m
