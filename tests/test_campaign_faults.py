@@ -17,6 +17,10 @@ import csv
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.io.files import directory_lock
@@ -175,3 +179,53 @@ def test_a_member_another_process_holds_is_reported_interrupted_not_failed(tmp_p
     with LocalExecutor(1) as executor:  # once the holder is gone, the member runs
         records = run_members([member], executor=executor, progress=False)
     assert records[member.name]["status"] in FINISHED, records[member.name]
+
+
+def _worker_pid(_task: object) -> int:
+    return os.getpid()
+
+
+def _busy(seconds: float) -> None:
+    import time
+
+    time.sleep(seconds)
+
+
+def test_workers_of_a_killed_campaign_end_instead_of_waiting_forever(tmp_path):
+    """SIGKILL of the process that started the pool (the OOM killer, kill -9) leaves
+    its workers without anyone to give them tasks; they exit within a second or two,
+    instead of holding their memory (and the forkserver) until the machine reboots."""
+    code = (
+        "import os, signal, threading, time\n"
+        "from bayes_tactile.workflows.campaign import LocalExecutor\n"
+        "from tests.test_campaign_faults import _busy, _worker_pid\n"
+        "ex = LocalExecutor(2)\n"
+        "pids = {pid for _, pid in ex.imap_unordered(_worker_pid, range(8))}\n"
+        "for pid in sorted(pids): print(pid, flush=True)\n"
+        "busy = lambda: list(ex.imap_unordered(_busy, [60, 60]))\n"
+        "threading.Thread(target=busy, daemon=True).start()\n"
+        "time.sleep(0.5)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    pids = [int(line) for line in proc.stdout.split()]
+    assert pids, proc.stderr
+    deadline = time.monotonic() + 20
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in pids if _running(pid)]
+    assert not alive, f"workers {alive} outlived the killed campaign"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as stat:  # a zombie has ended: only its entry is left
+        return stat.read().split(")")[-1].split()[0] != "Z"

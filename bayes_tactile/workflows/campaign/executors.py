@@ -34,6 +34,7 @@ import concurrent.futures.process
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -212,10 +213,27 @@ def available_cores() -> int:
 
 
 def _start_worker(overlap: bool) -> None:
-    """A local worker's initialiser: whether its runs overlap sampling and decisions."""
+    """A local worker's initialiser: the overlap setting, and an end with the pool's owner.
+
+    ``overlap``: whether the worker's runs overlap sampling and decisions.
+    """
     from bayes_tactile.inference.sampler.lockstep import set_overlap
 
     set_overlap(overlap)
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_end_with, args=(parent,), daemon=True).start()
+
+
+def _end_with(parent: Any) -> None:
+    """Exit once ``parent`` has ended (killed, out of memory).
+
+    Its pool's workers would otherwise wait for tasks forever, each holding its memory
+    and the forkserver with it. A member cut short here is resumed from its
+    checkpoint by the next call, as after any kill.
+    """
+    parent.join()
+    os._exit(1)
 
 
 class LocalExecutor(Executor):
