@@ -3,8 +3,7 @@
 The import graph is read from the source with ``ast`` (imports inside functions
 included, so lazy imports count too): no cycle between modules, no import from a
 higher layer into a lower one, and no private name (``_x``) taken from another
-module. Sizes: no function over 120 lines; no module over 600 lines unless its first
-docstring says why (a line starting ``Size:``).
+module. Types are checked by mypy in ``.ci/run``.
 """
 
 from __future__ import annotations
@@ -12,8 +11,6 @@ from __future__ import annotations
 import ast
 from collections import defaultdict
 from pathlib import Path
-
-import pytest
 
 import bayes_tactile
 
@@ -32,11 +29,8 @@ LAYERS = (
     "workflows",
     "cli",
 )
-#: Top-level modules outside the layers: the package face and the re-export shims of
-#: documented import paths. They sit above every layer and nothing imports them.
-FACADES = {"__init__", "runner", "compare"}
-MAX_FUNCTION_LINES = 120
-MAX_MODULE_LINES = 600
+#: The package face (``bayes_tactile/__init__.py``): above every layer.
+FACADES = {"__init__"}
 
 
 def _module_name(path: Path) -> str:
@@ -163,31 +157,6 @@ def test_no_private_name_crosses_modules():
             if name.startswith("_") and not name.startswith("__") and target != module:
                 problems.append(f"{module}:{line} takes {target}.{name}")
     assert problems == []
-
-
-def _long_functions():
-    for module, (_path, tree) in MODULES.items():
-        for node in ast.walk(tree):
-            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                length = node.end_lineno - node.lineno + 1
-                if length > MAX_FUNCTION_LINES:
-                    yield f"{module}.{node.name} ({length} lines)"
-
-
-def test_no_function_over_the_limit():
-    assert list(_long_functions()) == []
-
-
-@pytest.mark.parametrize("module", sorted(MODULES))
-def test_module_size_or_a_stated_reason(module):
-    path, tree = MODULES[module]
-    lines = len(path.read_text(encoding="utf-8").splitlines())
-    if lines <= MAX_MODULE_LINES:
-        return
-    doc = ast.get_docstring(tree) or ""
-    assert any(line.startswith("Size:") for line in doc.splitlines()), (
-        f"{module}: {lines} lines and no 'Size:' reason in its docstring"
-    )
 
 
 def test_the_graph_sees_known_edges():

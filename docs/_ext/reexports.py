@@ -6,8 +6,10 @@ for :class:`bayes_tactile.inference.priors.joint.Prior`) or by a short name from
 package's own docstring (``compile_prior`` in :mod:`bayes_tactile.inference.priors`).
 On a ``missing-reference``, this imports the name as written (in the current module,
 then in each parent package) and, if it is the very object documented elsewhere under
-the same short name, links there. A name that resolves to nothing documented stays
-unresolved, and the build (``-n -W``) fails on it.
+the same short name, links there. The API reference documents only the public names
+(``bayes_tactile.__all__``): a name of the package's internals that exists is shown
+as written, unlinked; a name that imports to nothing stays unresolved, and the build
+(``-n -W``) fails on it, so a renamed function still breaks the build.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ def _resolve(app, env, node, contnode):
     short = target.rsplit(".", 1)[-1]
     documented = [name for name in domain.objects if name.rsplit(".", 1)[-1] == short]
     if not documented:
-        return None
+        return _internal(target, node, contnode)
     candidates = _candidates(target, node.get("py:module"), node.get("py:class"))
     wanted = [obj for obj in map(lookup, candidates) if obj is not _MISSING]
     if not wanted:
@@ -74,6 +76,14 @@ def _resolve(app, env, node, contnode):
             ref = domain.resolve_xref(env, node["refdoc"], app.builder, role, name, node, contnode)
             if ref is not None:
                 return ref
+    return None
+
+
+def _internal(target, node, contnode):
+    """The text of a reference to an existing, undocumented name of the package."""
+    for name in _candidates(target, node.get("py:module"), node.get("py:class")):
+        if name.startswith("bayes_tactile") and lookup(name) is not _MISSING:
+            return contnode
     return None
 
 
