@@ -15,6 +15,7 @@ as written, unlinked; a name that imports to nothing stays unresolved, and the b
 from __future__ import annotations
 
 import importlib
+import sys
 from typing import Any
 
 __all__ = ["setup", "lookup"]
@@ -60,6 +61,12 @@ def _resolve(app, env, node, contnode):
     documented = [name for name in domain.objects if name.rsplit(".", 1)[-1] == short]
     if not documented:
         return _internal(target, node, contnode)
+    return _documented(app, env, node, contnode, domain, target, documented) or _internal(
+        target, node, contnode
+    )
+
+
+def _documented(app, env, node, contnode, domain, target, documented):
     candidates = _candidates(target, node.get("py:module"), node.get("py:class"))
     wanted = [obj for obj in map(lookup, candidates) if obj is not _MISSING]
     if not wanted:
@@ -80,10 +87,18 @@ def _resolve(app, env, node, contnode):
 
 
 def _internal(target, node, contnode):
-    """The text of a reference to an existing, undocumented name of the package."""
+    """The text of a reference to an existing, undocumented name of the package.
+
+    The name as written (a module, or a name in the current module or a parent), or a
+    short name defined in one of the package's modules that the build imported.
+    """
     for name in _candidates(target, node.get("py:module"), node.get("py:class")):
         if name.startswith("bayes_tactile") and lookup(name) is not _MISSING:
             return contnode
+    if "." not in target:
+        for module_name, module in list(sys.modules.items()):
+            if module_name.startswith("bayes_tactile") and hasattr(module, target):
+                return contnode
     return None
 
 
