@@ -1,16 +1,19 @@
-# Two commands: `make run` and `make test` (and `make docs`, the documentation site). Each builds .venv from the pinned
-# requirements.lock on first use, installs the package into it, then does its job.
+# Two commands: `make run` and `make test` (and `make docs`, the documentation site). Each builds .venv from the
+# lock of the Python it runs (requirements/pyX.Y.lock) on first use, installs the package into it, then does its job.
+# `make test-all` runs the suite on every supported Python line (3.11 and 3.13), each in a venv of its own.
 PYTHON ?= python3
-VENV := .venv
+VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+PY_LINE := $(shell $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+LOCK := requirements/py$(PY_LINE).lock
 
-.PHONY: run test test-fast bench bench-peers bench-peers-venv lint clean-venv fit docs
+.PHONY: run test test-all test-fast bench bench-peers bench-peers-venv lint clean-venv fit docs
 
-$(STAMP): requirements.lock pyproject.toml
+$(STAMP): $(LOCK) pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet pip==26.3 setuptools==80.9.0
-	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet -r $(LOCK)
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
@@ -29,6 +32,18 @@ fit: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
+# Every supported Python line: the interpreters are found by scripts/find_python.sh
+# (PATH, then pyenv); a missing one fails loudly.
+test-all:
+	$(MAKE) test PYTHON="$$(scripts/find_python.sh 3.11)" VENV=.venv-py3.11
+	$(MAKE) test PYTHON="$$(scripts/find_python.sh 3.13)" VENV=.venv-py3.13
+
+# A Python line without a lock: say how to write one.
+requirements/py%.lock:
+	@echo "no lock file for Python $* ($@); supported: 3.11 and 3.13." >&2
+	@echo "write one with: python3 scripts/lock.py <python$*>" >&2
+	@false
+
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
 
@@ -36,17 +51,17 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
 
 # Section l (peers) of the benchmarks (time-to-quality against NumPyro and PyMC) with the
-# peers installed: in a venv of its own (.venv-peers: requirements.lock plus the
+# peers installed: in a venv of its own (.venv-peers: the lock plus the
 # `bench` extra, the lock's versions kept), so .venv never gets jax or pymc.
 # `make bench` in .venv reports "peer not installed" for that section.
 PEERS_VENV := .venv-peers
 PEERS_STAMP := $(PEERS_VENV)/.installed
 
-$(PEERS_STAMP): requirements.lock pyproject.toml
+$(PEERS_STAMP): $(LOCK) pyproject.toml
 	test -x $(PEERS_VENV)/bin/python || $(PYTHON) -m venv $(PEERS_VENV)
 	$(PEERS_VENV)/bin/python -m pip install --quiet pip==26.3 setuptools==80.9.0
-	$(PEERS_VENV)/bin/python -m pip install --quiet -r requirements.lock
-	$(PEERS_VENV)/bin/python -m pip install --quiet -c requirements.lock --no-build-isolation -e ".[bench]"
+	$(PEERS_VENV)/bin/python -m pip install --quiet -r $(LOCK)
+	$(PEERS_VENV)/bin/python -m pip install --quiet -c $(LOCK) --no-build-isolation -e ".[bench]"
 	touch $(PEERS_STAMP)
 
 bench-peers-venv: $(PEERS_STAMP)
