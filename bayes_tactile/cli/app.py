@@ -53,6 +53,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cli.campaign",
     "cli.sbc",
     "cli.plan",
+    "cli.example",
 )
 
 

@@ -45,6 +45,7 @@ from bayes_tactile.inference.priors.distributions import (
 )
 from bayes_tactile.inference.priors.joint import Prior, PriorEntry
 from bayes_tactile.inference.priors.registry import ALIASES, PARAMETERS, UNITS
+from bayes_tactile.io.shipped import shipped_dir
 from bayes_tactile.io.toml import check_keys, get_float, get_str, parse_toml, read_bounded
 
 __all__ = [
@@ -56,8 +57,8 @@ __all__ = [
     "load_prior",
 ]
 
-#: Folder of the shipped prior files (the repository's ``priors/``).
-PRIORS_DIR = Path(__file__).resolve().parents[3] / "priors"
+#: Folder of the shipped prior files (the repository's ``priors/``, package data).
+PRIORS_DIR = shipped_dir("priors")
 #: Names accepted by :func:`load_prior` in place of a path.
 SHIPPED_PRIORS = ("weakly-informative", "pdms-literature", "paper-fe")
 #: Prior files are short hand-written files; anything larger cannot be one.
@@ -224,7 +225,7 @@ def load_prior(path_or_name: str | os.PathLike[str]) -> Prior:
     path_or_name : str or path-like
         A path to a TOML file, or one of :data:`SHIPPED_PRIORS`
         (``"weakly-informative"``, ``"pdms-literature"``, ``"paper-fe"``), resolved to
-        ``PRIORS_DIR / f"{name}.toml"``, the repository's ``priors/`` folder.
+        ``PRIORS_DIR / f"{name}.toml"``, shipped inside the package.
 
     Returns
     -------

@@ -1,0 +1,34 @@
+"""``bayes-tactile example NAME DEST``: copy a worked example into a folder of one's own."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from bayes_tactile.io.shipped import EXAMPLES, copy_example
+
+__all__ = ["register"]
+
+
+def _handler(args: argparse.Namespace) -> int:
+    run_file = copy_example(args.name, args.dest)
+    run_dir = run_file.with_suffix("")
+    print(f"copied the example {args.name!r} into {args.dest}; run it with")
+    print(f"  bayes-tactile run {run_file}")
+    print(f"  bayes-tactile report {run_dir} --out {args.dest}/reports/{args.name}")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``example`` subcommand to ``bayes-tactile``."""
+    parser = subparsers.add_parser(
+        "example",
+        help="copy a worked example (run file, sensor file, data) into a folder",
+        description="Copy a worked example into DEST: DEST/runs/NAME.toml and the sensor "
+        "and data files it names, in the layout its relative paths expect. Nothing in DEST "
+        "is overwritten. The examples: paper-table1 (the paper's Table 1, D_e = 20 um) and "
+        "example-own-sensor (a 50 um sensor of one's own, absolute capacitance, repeats).",
+    )
+    parser.add_argument("name", choices=EXAMPLES, metavar="NAME", help=", ".join(EXAMPLES))
+    parser.add_argument("dest", metavar="DEST", help="folder to copy into (created if absent)")
+    parser.set_defaults(handler=_handler)
