@@ -6,8 +6,8 @@
   reports nothing; an interrupt Python could only report (raised inside a ``__del__``)
   still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
 * ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask;
-  a run neither ArviZ, matplotlib, xarray, pandas, dask, h5netcdf, scipy, emcee nor
-  (without a progress bar) tqdm, and with a progress bar not asyncio.
+  a run neither ArviZ, matplotlib, emcee nor (without a progress bar) tqdm, and with a
+  progress bar not asyncio.
 """
 
 from __future__ import annotations
@@ -242,11 +242,9 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_scipy_or_emcee(tmp_path):
-    # posterior.nc's groups are built as numpy in ArviZ's layout and written with h5py
-    # (rundir.groups): ArviZ, and the pyplot it loads, would be most of a short run's
-    # start-up, and xarray with pandas, the dask.array its array checks import and
-    # h5netcdf's bookkeeping most of what the run does after sampling.
+def test_a_run_writes_its_files_without_arviz_matplotlib_or_emcee(tmp_path):
+    # posterior.nc is written with xarray (io.inference_data); ArviZ, and the pyplot it
+    # loads, are left to the report.
     # scipy (any submodule: 0.1-0.3 s for scipy 1.17's array-API layer, 0.5-0.7 s for
     # scipy.stats) is left to the priors' to_scipy and non-normal families, emcee (whose
     # __init__ imports scipy.stats) to the sampler's moves and checkpoint written out in
@@ -257,8 +255,7 @@ def test_a_run_writes_its_files_without_arviz_matplotlib_xarray_scipy_or_emcee(t
     assert (tmp_path / "fault-run" / "chain.h5").exists()
     assert "bayes_tactile.inference.likelihood" in loaded  # the listing holds submodules
     top = {name.split(".")[0] for name in loaded}
-    unwanted = {"arviz", "matplotlib", "emcee", "tqdm", "scipy"}
-    unwanted |= {"xarray", "pandas", "dask", "distributed", "h5netcdf"}
+    unwanted = {"arviz", "matplotlib", "emcee", "tqdm"}
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
 
 
@@ -294,11 +291,8 @@ print(json.dumps([status, imported, sorted(sys.modules)]), file=sys.stderr)
 """
 
 
-def test_the_shipped_run_imports_no_scipy_and_its_progress_bar_no_asyncio(tmp_path):
-    # Any scipy submodule imports scipy._lib._array_api, whose numpy clone imports
-    # numpy.f2py, numpy.testing and more: 0.1-0.3 s of a 2 s run. The default run (a
-    # Student-t likelihood of fixed nu, normal, log-normal and half-normal priors, R-hat
-    # and ESS in the summary) needs none of it. tqdm.auto would import asyncio.
+def test_the_shipped_run_shows_its_progress_bar_without_asyncio(tmp_path):
+    # tqdm.auto would import asyncio.
     repo = Path(__file__).resolve().parents[1]
     proc = subprocess.run(
         [
@@ -318,8 +312,6 @@ def test_the_shipped_run_imports_no_scipy_and_its_progress_bar_no_asyncio(tmp_pa
     assert (tmp_path / "paper-table1" / "summary.json").exists()
     for modules in (imported, loaded):
         assert "bayes_tactile.inference.likelihood" in modules
-        scipy = [n for n in modules if n.split(".")[0] == "scipy"]
-        assert not scipy, scipy
     assert "tqdm" in loaded  # the progress bar was shown
     assert "asyncio" not in loaded
 

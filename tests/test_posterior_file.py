@@ -21,6 +21,7 @@ from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.io import inference_data
 from bayes_tactile.rundir.read import load_run
 
 from .report_helpers import small_run
@@ -222,22 +223,23 @@ def test_pointwise_groups_are_float32_and_loo_agrees_with_float64(directory):
         assert abs(float(plain["elpd_loo"]) - b.elpd) <= bound
 
 
-def test_the_h5py_reader_sees_what_arviz_sees(directory):
-    # load_run reads posterior.nc with h5py alone (rundir.netcdf: no ArviZ import on
-    # the prediction path); every group, data variable, value, dimension and the
-    # attributes the package reads must be what ArviZ (xarray) gives, exactly.
+def test_load_run_reads_what_arviz_reads(directory):
+    # load_run reads posterior.nc with xarray (a DataTree); every group, data variable,
+    # value, dimension and attribute is what plain ArviZ reads from the file.
     idata = az.from_netcdf(directory / "posterior.nc")
-    light = load_run(directory).posterior_file
-    assert light.groups() == list(idata.groups())
-    for name in idata.groups():
-        group, expected = light[name], idata[name]
+    run = load_run(directory)
+    tree = run.posterior_file
+    names = inference_data.group_names(idata)
+    assert inference_data.group_names(tree) == names
+    for name in names:
+        group, expected = tree[name], idata[name]
         assert list(group.data_vars) == [str(n) for n in expected.data_vars]
-        assert {d: group.sizes[d] for d in expected.sizes} == dict(expected.sizes)
+        assert dict(group.sizes) == dict(expected.sizes)
+        assert group.attrs == expected.attrs
         for variable in expected.data_vars:
             assert np.array_equal(group[variable].values, expected[variable].values, equal_nan=True)
-            for key in ("units", "si_factor", "fixed_parameter"):
-                assert group[variable].attrs.get(key) == expected[variable].attrs.get(key)
-    # The InferenceData itself is still there, loaded on first use.
-    run = load_run(directory)
+            assert group[variable].attrs == expected[variable].attrs
+    # Run.idata: the installed ArviZ's own type, on the same arrays, made on first use.
     assert "idata" not in vars(run)
-    assert run.idata.posterior.sizes["chain"] == light.posterior.sizes["chain"]
+    assert type(run.idata) is type(idata)
+    np.testing.assert_array_equal(run.idata.posterior["mu0"].values, tree.posterior["mu0"].values)

@@ -1,11 +1,11 @@
 """A finished run directory is verified on load: schema of every file, and the hashes
 that tie summary.json, posterior.nc and config.json together.
 
-Every damage is applied to a sealed run (summary.json carries ``integrity``) and to the
-same run made to look like one of 0.2.0 (no marker, no hashes), and read through
-``load_run`` and the three commands that load a finished run: ``predict``, ``report``
-and ``run --if-finished skip``. Each is refused with one line that names the damaged
-file; nothing is written.
+Every damage is applied to a sealed run (summary.json carries ``integrity``) and read
+through ``load_run`` and the three commands that load a finished run: ``predict``,
+``report`` and ``run --if-finished skip``. Each is refused with one line that names the
+damaged file; nothing is written. A run directory of an older layout (0.2, 0.3, 0.6)
+is refused with its version and what to do.
 """
 
 from __future__ import annotations
@@ -17,8 +17,12 @@ import h5py
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.io.files import MARKER
-from bayes_tactile.rundir.read import RunDirectoryError, load_run
+from bayes_tactile.rundir.read import (
+    RunDirectoryError,
+    load_run,
+    resolved_config_hash,
+    seal_summary,
+)
 from bayes_tactile.workflows.run import run
 
 from .fault_helpers import one_line, tree, write_fault_run
@@ -32,18 +36,6 @@ def run_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def sealed(run_file, tmp_path_factory):
     return run(run_file, out=tmp_path_factory.mktemp("sealed") / "run").directory
-
-
-@pytest.fixture(scope="module")
-def legacy(sealed, tmp_path_factory):
-    """The same run as bayes_tactile 0.2.0 wrote it: no marker, no hashes."""
-    directory = tmp_path_factory.mktemp("legacy") / "run"
-    shutil.copytree(sealed, directory)
-    (directory / MARKER).unlink()
-    summary = json.loads((directory / "summary.json").read_text())
-    summary.pop("integrity")
-    (directory / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return directory
 
 
 def _edit_json(path, change):
@@ -98,91 +90,71 @@ def _break_a_compressed_chunk(path):
         fh.write(b"\xff" * 16)
 
 
-#: damage -> (file, how, message of a sealed run, message of a 0.2.0 run)
+#: damage -> (file, how, message)
 DAMAGE = {
     "summary.json as a JSON list": (
         "summary.json",
         lambda p: p.write_text("[1, 2]\n"),
-        "summary.json: holds a JSON list; the run writes a JSON object",
         "summary.json: holds a JSON list; the run writes a JSON object",
     ),
     "summary.json without parameters": (
         "summary.json",
         lambda p: _edit_json(p, _without("parameters")),
         "summary.json: parameters = '<missing>'; the run writes an object",
-        "summary.json: parameters = '<missing>'; the run writes an object",
     ),
     "summary.json truncated": (
         "summary.json",
         _truncate,
-        "summary.json: not valid JSON, truncated or damaged",
         "summary.json: not valid JSON, truncated or damaged",
     ),
     "a summary median edited": (
         "summary.json",
         lambda p: _edit_json(p, _scale_median),
         "summary.json: edited since the run wrote it",
-        "parameters.mu0.q50 = ",
     ),
     "config.json with a wrong type": (
         "config.json",
         lambda p: _edit_json(p, _set_design("H", "1 mm")),
         "config.json: changed since the run wrote it",
-        "config.json: [design] is not usable (SensorDesign.H = '1 mm': must be a real number",
     ),
     "the design edited": (
         "config.json",
         lambda p: _edit_json(p, _set_design("H", 1.1e-3)),
         "config.json: changed since the run wrote it",
-        "config.json: not the configuration of this run",
     ),
     "a posterior variable deleted": (
         "posterior.nc",
         _delete_variable,
         "posterior.nc: changed since the run wrote it",
-        "posterior.nc: the sampled parameters ['gamma'] are missing from the posterior group",
     ),
     "posterior draws edited": (
         "posterior.nc",
         _edit_posterior,
         "posterior.nc: changed since the run wrote it",
-        "of the draws in posterior.nc (one of the two was edited)",
     ),
     "a compressed chunk damaged": (
         "posterior.nc",
         _break_a_compressed_chunk,
         "posterior.nc: changed since the run wrote it",
-        "posterior.nc: cannot read",
     ),
 }
 
 
-@pytest.fixture(params=["sealed", "0.2.0"])
-def kind(request):
-    return request.param
-
-
-def _damaged(case, kind, sealed, legacy, tmp_path):
-    name, damage, sealed_message, legacy_message = DAMAGE[case]
+def _damaged(case, sealed, tmp_path):
+    name, damage, message = DAMAGE[case]
     directory = tmp_path / "run"
-    shutil.copytree(sealed if kind == "sealed" else legacy, directory)
+    shutil.copytree(sealed, directory)
     damage(directory / name)
-    return directory, name, sealed_message if kind == "sealed" else legacy_message
+    return directory, name, message
 
 
-def test_an_intact_run_loads_without_a_message(sealed, legacy):
+def test_an_intact_run_loads_without_a_message(sealed):
     assert load_run(sealed).messages == ()
-    (message,) = load_run(legacy).messages
-    assert message.endswith(
-        "summary.json has no file hashes (a run of bayes_tactile 0.2.0): the configuration hash "
-        "and the posterior quantiles were checked, the bytes of posterior.nc and config.json "
-        "could not be; run it again with --force to seal it"
-    )
 
 
 @pytest.mark.parametrize("case", list(DAMAGE))
-def test_load_run_refuses_each_damage_naming_the_file(case, kind, sealed, legacy, tmp_path):
-    directory, name, message = _damaged(case, kind, sealed, legacy, tmp_path)
+def test_load_run_refuses_each_damage_naming_the_file(case, sealed, tmp_path):
+    directory, name, message = _damaged(case, sealed, tmp_path)
     with pytest.raises(RunDirectoryError) as raised:
         load_run(directory)
     text = str(raised.value)
@@ -194,10 +166,22 @@ def test_load_run_refuses_each_damage_naming_the_file(case, kind, sealed, legacy
 @pytest.mark.parametrize("command", ["predict", "report", "run --if-finished skip"])
 @pytest.mark.parametrize("case", list(DAMAGE))
 def test_the_commands_refuse_each_damage_in_one_line(
-    case, command, kind, sealed, legacy, run_file, tmp_path, capsys
+    case, command, sealed, run_file, tmp_path, capsys
 ):
-    directory, name, message = _damaged(case, kind, sealed, legacy, tmp_path)
-    argv = {
+    directory, name, message = _damaged(case, sealed, tmp_path)
+    argv = _argv(command, directory, run_file, tmp_path)
+    before = tree(directory)
+    assert main(argv) == 2
+    err = one_line(capsys.readouterr().err)
+    assert err.startswith(f"bayes-tactile {argv[0]}: error: {directory}")
+    assert message in err and name in err
+    assert not (tmp_path / "report").exists()
+    if command != "run --if-finished skip":
+        assert tree(directory) == before
+
+
+def _argv(command, directory, run_file, tmp_path):
+    return {
         "predict": ["predict", str(directory), "--dC", "3"],
         "report": ["report", str(directory), "--out", str(tmp_path / "report")],
         "run --if-finished skip": [
@@ -210,42 +194,65 @@ def test_the_commands_refuse_each_damage_in_one_line(
             "skip",
         ],
     }[command]
-    if kind == "0.2.0" and command.startswith("run") and name == "config.json":
-        # Without a marker, config.json is what shows the folder is a run directory of
-        # 0.2.0: an edited one makes it a folder the run does not know, refused as such.
-        message = "not empty and not a run directory of bayes_tactile"
-    before = tree(directory)
-    assert main(argv) == 2
-    err = one_line(capsys.readouterr().err)
-    assert err.startswith(f"bayes-tactile {argv[0]}: error: {directory}")
-    assert message in err and (name in err or "not a run directory" in err)
-    assert not (tmp_path / "report").exists()
-    if command != "run --if-finished skip":
-        assert tree(directory) == before
 
 
-def test_the_commands_use_a_run_of_0_2_0(legacy, run_file, tmp_path, capsys):
-    directory = tmp_path / "run"
-    shutil.copytree(legacy, directory)
-    assert main(["predict", str(directory), "--dC", "3"]) == 0
-    args = ["run", str(run_file), "--out", str(directory), "--no-progress"]
-    assert main([*args, "--if-finished", "skip"]) == 0
-    assert "keeping it (--if-finished skip)" in capsys.readouterr().out
+def _of_0_2(directory):
+    """summary.json without file hashes, as bayes_tactile 0.2 wrote it."""
+    _edit_json(directory / "summary.json", _without("integrity"))
 
 
-def test_a_run_of_0_6_with_its_own_tau_rtol_still_loads(legacy, tmp_path):
-    """0.6 and earlier wrote no sampler.stop: their one rule read tau_rtol, which 0.7
-    refuses beside stop = "ess" (the default) in a run file, not in a finished run."""
-    from bayes_tactile.rundir.read import resolved_config_hash
-
-    directory = tmp_path / "run"
-    shutil.copytree(legacy, directory)
+def _of_0_6(directory):
+    """config.json without a stop rule (0.6 and earlier: theirs was tau-stable)."""
     config = json.loads((directory / "config.json").read_text())
-    sampler = config["sampler"]
-    sampler.pop("stop")
-    sampler.pop("ess_target")
-    sampler.update(tau_rtol=0.05, tau_stability="pooled")
+    config["sampler"].pop("stop")
     config["config_hash"] = resolved_config_hash(config)
     (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     _edit_json(directory / "summary.json", lambda s: {**s, "config_hash": config["config_hash"]})
-    assert load_run(directory).config["sampler"]["tau_rtol"] == 0.05
+    _reseal(directory)
+
+
+def _of_0_3(directory):
+    """posterior.nc without the run's relative_ess (0.3 and earlier)."""
+    with h5py.File(directory / "posterior.nc", "a") as f:
+        del f["posterior"].attrs["relative_ess"]
+    _reseal(directory)
+
+
+def _reseal(directory):
+    summary = json.loads((directory / "summary.json").read_text())
+    (directory / "summary.json").write_text(json.dumps(seal_summary(summary, directory)))
+
+
+OLD_LAYOUTS = {
+    "0.2": (_of_0_2, "summary.json: no file hashes: a run directory of bayes_tactile 0.2,"),
+    "0.3 or earlier": (
+        _of_0_3,
+        "posterior.nc: the posterior has no relative_ess: a run directory of bayes_tactile "
+        "0.3 or earlier,",
+    ),
+    "0.6 or earlier": (
+        _of_0_6,
+        "config.json: [sampler] records no stop rule: a run directory of bayes_tactile 0.6 "
+        "or earlier,",
+    ),
+}
+
+
+@pytest.mark.parametrize("command", ["load_run", "predict", "report"])
+@pytest.mark.parametrize("version", list(OLD_LAYOUTS))
+def test_a_run_directory_of_an_older_layout_is_refused_naming_its_version(
+    version, command, sealed, run_file, tmp_path, capsys
+):
+    make_old, message = OLD_LAYOUTS[version]
+    directory = tmp_path / "run"
+    shutil.copytree(sealed, directory)
+    make_old(directory)
+    advice = "run it again with this version (bayes-tactile run RUN_FILE --force)"
+    if command == "load_run":
+        with pytest.raises(RunDirectoryError) as raised:
+            load_run(directory)
+        text = str(raised.value)
+    else:
+        assert main(_argv(command, directory, run_file, tmp_path)) == 2
+        text = one_line(capsys.readouterr().err)
+    assert message in text and advice in text and str(directory) in text

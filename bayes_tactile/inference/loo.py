@@ -1,4 +1,4 @@
-"""PSIS-LOO of a posterior held in memory (ArviZ InferenceData): per observable and jointly.
+"""PSIS-LOO of a posterior held in memory (a DataTree or InferenceData): per observable and jointly.
 
 No files and no plotting. The posterior predictive checks per observation are in
 :mod:`bayes_tactile.predict.checks`.
@@ -27,11 +27,12 @@ No files and no plotting. The posterior predictive checks per observation are in
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from bayes_tactile.io import inference_data
 
 __all__ = [
     "PARETO_K_MAX",
@@ -86,48 +87,29 @@ class LooResult:
 
 
 def relative_ess(idata: Any) -> float | None:
-    """PSIS's ``r_eff``: mean ensemble ESS of the posterior mean over the draws.
+    """PSIS's ``r_eff``: the run's mean ensemble ESS of the posterior mean over the draws.
 
-    The run's own figure (the posterior's ``relative_ess`` attribute, from every
-    post-burn-in step) when the file has it; otherwise
-    :func:`bayes_tactile.inference.convergence.ensemble_ess` on the kept draws with
-    the posterior's ``walkers`` attribute (files of 0.3.0); None (ArviZ's own
-    estimate) for a file without either.
+    The posterior's ``relative_ess`` attribute (from every post-burn-in step,
+    :mod:`bayes_tactile.rundir.posterior_file`); None (ArviZ's own estimate) for a
+    posterior without it.
     """
-    from bayes_tactile.inference.convergence import ensemble_ess
-
-    post = idata.posterior
-    if "relative_ess" in post.attrs:
-        return float(post.attrs["relative_ess"])
-    walkers = post.attrs.get("walkers")
-    if walkers is None:
-        return None
-    n = post.sizes["chain"] * post.sizes["draw"]
-    ess = [
-        ensemble_ess(np.asarray(post[v].values, dtype=float), int(walkers), "mean")
-        for v in post.data_vars
-        if float(np.ptp(post[v].values)) > 0
-    ]
-    ess = [e for e in ess if np.isfinite(e)]
-    return float(min(1.0, np.mean(ess) / n)) if ess else None
+    value = idata.posterior.attrs.get("relative_ess")
+    return None if value is None else float(value)
 
 
-def _loo_one(idata: Any, var_name: str, label: str, observations, reff=None) -> LooResult:
-    import arviz as az
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = az.loo(idata, pointwise=True, var_name=var_name, reff=reff)
-    messages = tuple(dict.fromkeys(str(w.message).split(". ")[0] for w in caught))
+def _loo_one(
+    posterior: Any, group: Any, var_name: str, label: str, observations, reff=None
+) -> LooResult:
+    result = inference_data.loo(posterior, group, var_name, reff)
     return LooResult(
         label=label,
         observations=tuple(observations),
-        elpd=float(result["elpd_loo"]),
-        se=float(result["se"]),
-        p_loo=float(result["p_loo"]),
-        elpd_i=np.asarray(result["loo_i"]).ravel(),
-        pareto_k=np.asarray(result["pareto_k"]).ravel(),
-        warnings=messages,
+        elpd=result["elpd"],
+        se=result["se"],
+        p_loo=result["p_loo"],
+        elpd_i=result["elpd_i"],
+        pareto_k=result["pareto_k"],
+        warnings=result["warnings"],
     )
 
 
@@ -154,7 +136,7 @@ def joint_loo(
 
     Parameters
     ----------
-    idata : arviz.InferenceData
+    idata : xarray.DataTree or arviz.InferenceData
         ``posterior`` and ``log_likelihood`` (variables ``F``, ``dC`` on ``obs_id``).
     observables : sequence of str, optional
         Default: every variable of the log-likelihood group.
@@ -167,22 +149,17 @@ def joint_loo(
         Label ``"joint"``; its ``se``, ``p_loo`` and ``pareto_k`` do not depend on the
         units of the observables (module docstring).
     """
-    import arviz as az
-    import xarray as xr
-
     names = (
         list(observables)
         if observables is not None
         else [str(v) for v in idata.log_likelihood.data_vars]
     )
-    joint = joint_log_likelihood(idata, names)
-    combined = az.InferenceData(
-        posterior=idata.posterior, log_likelihood=xr.Dataset({"joint": joint})
-    )
+    joint = joint_log_likelihood(idata, names).to_dataset(name="joint")
     n = joint.sizes["obs_id"]
     label = "+".join(names)
     reff = relative_ess(idata) if reff is None else reff
-    return _loo_one(combined, "joint", "joint", [(label, i) for i in range(n)], reff)
+    observations = [(label, i) for i in range(n)]
+    return _loo_one(idata.posterior, joint, "joint", "joint", observations, reff)
 
 
 def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]:
@@ -190,7 +167,7 @@ def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]
 
     Parameters
     ----------
-    idata : arviz.InferenceData
+    idata : xarray.DataTree or arviz.InferenceData
         With ``posterior`` and ``log_likelihood`` groups (variables ``F``, ``dC``,
         dimension ``obs_id``).
     observables : sequence of str, optional
@@ -201,20 +178,17 @@ def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]
     list of LooResult
         One per observable, then ``"joint"`` when there are two or more.
     """
-    import arviz as az
-
     group = idata.log_likelihood
     observables = (
         list(observables) if observables is not None else [str(v) for v in group.data_vars]
     )
     reff = relative_ess(idata)
-    in_float64 = az.InferenceData(
-        posterior=idata.posterior, log_likelihood=group[observables].astype(np.float64)
-    )
     results = []
     for name in observables:
-        n = group[name].sizes["obs_id"]
-        results.append(_loo_one(in_float64, name, name, [(name, i) for i in range(n)], reff))
+        one = group[name].astype(np.float64).to_dataset(name=name)
+        n = one.sizes["obs_id"]
+        observations = [(name, i) for i in range(n)]
+        results.append(_loo_one(idata.posterior, one, name, name, observations, reff))
     if len(observables) > 1:
         results.append(joint_loo(idata, observables, reff))
     return results

@@ -41,6 +41,7 @@ in float32 and agrees with it to 1e-7 relative in ``elpd_loo``.
 
 from __future__ import annotations
 
+import datetime
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -56,10 +57,9 @@ from bayes_tactile.inference.convergence import (
 )
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
+from bayes_tactile.io import inference_data
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.predict import core as predict
-from bayes_tactile.rundir.groups import Group, Variable, layout, write_netcdf
-from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
 
 __all__ = [
     "UNITS",
@@ -72,6 +72,7 @@ __all__ = [
     "ess_per_draw",
     "to_si",
     "fixed_parameters",
+    "read_posterior_file",
     "write_posterior_file",
 ]
 
@@ -107,7 +108,37 @@ def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {n: v / FILE_UNITS[n][1] if n in FILE_UNITS else v for n, v in group.items()}
 
 
-def _set_units(group: Group) -> None:
+def _group(
+    data: Mapping[str, Any], *, sampled: bool = True, coords: Mapping[str, Any], dims: Mapping
+) -> Any:
+    """One group as an ``xarray.Dataset`` in ArviZ's layout (``az.from_dict``'s).
+
+    Sampled groups: dims ``(chain, draw, *rest)``; others at least one dim. ``rest``
+    dims are named by ``dims[var]``, else ``{var}_dim_{i}``; every dim has a
+    coordinate, ``coords[dim]`` where given, else ``0 .. n - 1``. The attributes
+    ``created_at`` (UTC, ISO 8601) and ``arviz_version``, as ArviZ's converters set them.
+    """
+    import xarray as xr
+
+    lead = ["chain", "draw"] if sampled else []
+    variables, values = {}, {}
+    for name, raw in data.items():
+        array = np.atleast_2d(raw) if sampled else np.atleast_1d(raw)
+        given = list(dims.get(name, []))
+        names = (
+            lead + given + [f"{name}_dim_{i}" for i in range(len(given), array.ndim - len(lead))]
+        )
+        variables[name] = (names, array)
+        for dim, size in zip(names, array.shape, strict=True):
+            values.setdefault(dim, np.asarray(coords[dim]) if dim in coords else np.arange(size))
+    attrs = {
+        "created_at": datetime.datetime.now(datetime.UTC).isoformat(),
+        "arviz_version": inference_data.arviz_version(),
+    }
+    return xr.Dataset(variables, coords=values, attrs=attrs)
+
+
+def _set_units(group: Any) -> None:
     for name, var in group.data_vars.items():
         unit, factor = FILE_UNITS.get(name, (UNITS.get(name, "1"), 1.0))
         var.attrs["units"] = unit
@@ -175,17 +206,16 @@ def build_inference_data(
     prior_draws: int,
     rng: np.random.Generator,
     every_step: Mapping[str, np.ndarray] | None = None,
-) -> dict[str, Group]:
-    """The groups of a run's ``posterior.nc`` (module docstring), in file order.
+) -> Any:
+    """The groups of a run's ``posterior.nc`` (module docstring) as an ``xarray.DataTree``.
 
-    In ArviZ's layout, as numpy (:class:`bayes_tactile.rundir.groups.Group`), built
-    without importing ArviZ or xarray; :func:`bayes_tactile.rundir.groups.tree` makes
-    an ``xarray.DataTree`` of them, which ``arviz.from_datatree`` turns into an ArviZ
-    0.23 ``InferenceData``. ``rng`` draws the prior (first, as before this module
-    existed, so the stored prior draws of a seed do not change) and then the posterior
+    In ArviZ's layout, in file order: ArviZ 1.x works on the tree as it is, ArviZ 0.23
+    through ``az.from_datatree``. ``rng`` draws the prior first, then the posterior
     predictive. ``every_step``: :func:`post_burn_values` of the run, when the caller
     has it (computed here otherwise).
     """
+    import xarray as xr
+
     # The chains hold sampler coordinates (log of the positive parameters).
     draws = posterior_draws(result, burn, thin)
     K, S, D = draws.shape
@@ -222,24 +252,24 @@ def build_inference_data(
     constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
     shape = {"coords": {"obs_id": np.arange(dataset.n)}, "dims": _DIMS}
     groups = {
-        "posterior": layout(_to_file(posterior), **shape),
-        "posterior_predictive": layout(predictive, **shape),
-        "log_likelihood": layout(log_likelihood, **shape),
-        "sample_stats": layout({"lp": lp}, **shape),
-        "prior": layout(_to_file(prior_group), **shape),
-        "observed_data": layout(observed, sampled=False, **shape),
-        "constant_data": layout(constant, sampled=False, **shape),
+        "posterior": _group(_to_file(posterior), **shape),
+        "posterior_predictive": _group(predictive, **shape),
+        "log_likelihood": _group(log_likelihood, **shape),
+        "sample_stats": _group({"lp": lp}, **shape),
+        "prior": _group(_to_file(prior_group), **shape),
+        "observed_data": _group(observed, sampled=False, **shape),
+        "constant_data": _group(constant, sampled=False, **shape),
     }
     # As az.from_dict: a group with nothing in it is left out (the likelihood off).
     groups = {name: g for name, g in groups.items() if g.data_vars}
     if every_step is None:
         every_step = post_burn_values(result, log_posterior, burn)
     _annotate(groups, result, log_posterior, thin, every_step)
-    return groups
+    return xr.DataTree.from_dict(groups)
 
 
 def _annotate(
-    groups: dict[str, Group],
+    groups: dict[str, Any],
     result: SamplingResult,
     log_posterior: LogPosterior,
     thin: int,
@@ -263,7 +293,7 @@ def _annotate(
         if name not in groups:
             continue  # the likelihood is off: prior recovery
         group = groups[name]
-        group.coords["U"] = Variable(("obs_id",), U, {"units": "m"})
+        group.coords["U"] = ("obs_id", U, {"units": "m"})
         for obs, var in group.data_vars.items():
             unit = _OBSERVED_UNITS[obs]
             var.attrs["units"] = unit if name != "log_likelihood" else f"log(1/{unit})"
@@ -485,7 +515,7 @@ def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
 
 
 def _store_ess(
-    posterior: Group, K: int, walkers: int, thin: int, every_step: Mapping[str, np.ndarray]
+    posterior: Any, K: int, walkers: int, thin: int, every_step: Mapping[str, np.ndarray]
 ) -> None:
     """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
 
@@ -505,21 +535,44 @@ def _store_ess(
         posterior.attrs["relative_ess"], posterior.attrs["relative_ess_min"] = ratios
 
 
-def write_posterior_file(groups: Mapping[str, Group], path: Path) -> None:
-    """Write the groups of :func:`build_inference_data` to ``path`` (``posterior.nc``), atomically.
+def write_posterior_file(tree: Any, path: Path) -> None:
+    """Write the tree of :func:`build_inference_data` to ``path`` (``posterior.nc``), atomically.
 
-    netCDF-4 as ``InferenceData.to_netcdf`` writes it
-    (:func:`~bayes_tactile.rundir.groups.write_netcdf`), compressed with zlib except
-    ``log_likelihood`` and ``posterior_predictive`` (module docstring: incompressible).
+    netCDF-4 through xarray (:func:`bayes_tactile.io.inference_data.write`), compressed
+    with zlib except ``log_likelihood`` and ``posterior_predictive`` (module docstring:
+    incompressible).
 
     The file is built in memory and written with one plain write: HDF5 never writes
     to the disk itself, so a full disk is an ordinary ``OSError`` (an
     :class:`~bayes_tactile.io.files.OutputError` naming the file) instead of an HDF5 error with an
-    unflushed file left open (which crashed the interpreter at exit).
+    unflushed file left open.
     """
-    import io
-
-    buf = io.BytesIO()
-    write_netcdf(groups, buf, uncompressed=_UNCOMPRESSED)
+    groups = {name: tree[name].to_dataset() for name in inference_data.group_names(tree)}
+    data = inference_data.write(groups, uncompressed=_UNCOMPRESSED)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(buf.getbuffer())
+        fh.write(data)
+
+
+def read_posterior_file(path: str | Path) -> Any:
+    """A ``posterior.nc`` as an ``xarray.DataTree``, loaded in full."""
+    return inference_data.read(path)
+
+
+def to_si(variable: Any) -> np.ndarray:
+    """Values of a ``posterior.nc`` variable (an xarray ``DataArray``) in SI."""
+    return np.asarray(variable.values, dtype=float) * float(variable.attrs.get("si_factor", 1.0))
+
+
+def fixed_parameters(posterior: Any) -> dict[str, float]:
+    """The fixed parameters stored in ``constant_data`` (SI).
+
+    ``posterior``: a ``posterior.nc`` as a ``DataTree`` or an ``arviz.InferenceData``.
+    """
+    if "constant_data" not in inference_data.group_names(posterior):
+        return {}
+    group = posterior["constant_data"]
+    return {
+        str(n): float(to_si(group[n]).ravel()[0])
+        for n in group.data_vars
+        if group[n].attrs.get("fixed_parameter")
+    }

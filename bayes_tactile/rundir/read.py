@@ -22,11 +22,11 @@ answer:
   every sampled parameter, one chain per ensemble, the data and displacements);
 * ``summary.json`` carries ``integrity`` (written by :func:`seal_summary` at the end of
   a run): the SHA-256 of the bytes of ``posterior.nc`` and ``config.json`` and of the
-  summary's own content, so an edited median, posterior or design is found;
-* a summary without ``integrity`` (a run of bayes_tactile 0.2.0) is still loaded:
-  ``config.json`` must have the configuration hash the summary records, and the
-  summary's quantiles must be those of ``posterior.nc``; a message says that the
-  files' bytes could not be checked.
+  summary's own content, so an edited median, posterior or design is found.
+
+A run directory of a layout this version does not read (bayes_tactile 0.6 and
+earlier: no file hashes, no stop rule, no ``relative_ess``) is refused with the
+version it comes from and the command that makes a new one.
 """
 
 from __future__ import annotations
@@ -45,15 +45,10 @@ import numpy as np
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.inference.sampler.settings import SamplerSettings
+from bayes_tactile.io import inference_data
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.design import SensorDesign
-from bayes_tactile.rundir.netcdf import (
-    PosteriorFile,
-    fixed_parameters,
-    read_inference_data,
-    read_posterior_file,
-    to_si,
-)
+from bayes_tactile.rundir.posterior_file import fixed_parameters, read_posterior_file, to_si
 
 __all__ = [
     "Run",
@@ -79,10 +74,8 @@ INTEGRITY = "integrity"
 SEALED_FILES = ("posterior.nc", "config.json")
 #: Keys of config.json that RunConfig.to_dict() does not produce (added by the run).
 _ADDED_CONFIG_KEYS = ("config_hash", "data_sha256", "prior_sha256")
-#: Relative tolerance of a summary quantile against the same quantile of posterior.nc:
-#: both are np.quantile of the same float64 draws, equal bit for bit; the margin only
-#: absorbs a JSON round trip (exact for float64) and a change of summation order.
-_QUANTILE_RTOL = 1e-12
+#: Keys of config.json that describe and do not change the run (not in its hash).
+_COSMETIC_CONFIG_KEYS = ("description", "sensor")
 
 
 class RunDirectoryError(UserError, ValueError):
@@ -105,8 +98,8 @@ class Run:
     likelihood : LikelihoodConfig
     dataset : Dataset
         The data the run was fitted to (SI; ``dC`` as ``C - C0``).
-    posterior_file : bayes_tactile.rundir.netcdf.PosteriorFile
-        ``posterior.nc``, read into memory without ArviZ (the draws come from here).
+    posterior_file : xarray.DataTree
+        ``posterior.nc``, read into memory (the draws come from here).
     messages : tuple of str
         What the loader noticed (a data or prior file changed since the run, ...).
     """
@@ -117,17 +110,17 @@ class Run:
     design: SensorDesign
     likelihood: LikelihoodConfig
     dataset: Dataset
-    posterior_file: PosteriorFile
+    posterior_file: Any
     messages: tuple[str, ...] = ()
 
     @functools.cached_property
     def idata(self) -> Any:
-        """``posterior.nc`` as an ``arviz.InferenceData``, loaded in full on first use.
+        """``posterior.nc`` as the installed ArviZ's type (InferenceData on 0.23, DataTree on 1.x).
 
-        Importing ArviZ costs about a second of CPU, so :func:`load_run` reads the
-        file without it (:attr:`posterior_file`); the report and notebooks use this.
+        The same arrays as :attr:`posterior_file`
+        (:func:`bayes_tactile.io.inference_data.to_arviz`).
         """
-        return _read_posterior(self.path / "posterior.nc", read_inference_data)
+        return inference_data.to_arviz(self.posterior_file)
 
     @property
     def name(self) -> str:
@@ -167,7 +160,7 @@ class Run:
     def prior_draws(self, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Draws of the prior stored with the run, ``{name: ndarray, shape (ndraws,)}``, SI."""
         posterior = self.posterior_file
-        if "prior" not in posterior.groups():
+        if "prior" not in inference_data.group_names(posterior):
             return {}
         return _flatten(posterior.prior, names, None, fixed_parameters(posterior))
 
@@ -313,8 +306,8 @@ def resolved_config_hash(config: Mapping[str, Any]) -> str:
     TypeError, KeyError, AttributeError
         ``config`` is not a configuration (no ``sampler`` table, ...).
     """
-    data = {k: v for k, v in config.items() if k not in _ADDED_CONFIG_KEYS}
-    data.pop("description", None)
+    skip = (*_ADDED_CONFIG_KEYS, *_COSMETIC_CONFIG_KEYS)
+    data = {k: v for k, v in config.items() if k not in skip}
     data["sampler"] = {k: v for k, v in data["sampler"].items() if k != "progress"}
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
@@ -374,16 +367,20 @@ def _check_summary(summary: Mapping[str, Any], path: Path) -> None:
         raise bad("messages", "a list of strings")
 
 
-def _check_integrity(summary: Mapping[str, Any], root: Path, messages: list[str]) -> bool:
-    """Compare the hashes in summary.json with the files; False for a summary without them."""
+def _old_layout(path: Path, what: str, version: str) -> RunDirectoryError:
+    """The refusal of a run directory of an older layout: its version and what to do."""
+    return RunDirectoryError(
+        f"{path}: {what}: a run directory of bayes_tactile {version}, whose layout this "
+        "version does not read; run it again with this version "
+        "(bayes-tactile run RUN_FILE --force)"
+    )
+
+
+def _check_integrity(summary: Mapping[str, Any], root: Path) -> None:
+    """Compare the hashes in summary.json with the files."""
     seal = summary.get(INTEGRITY)
     if seal is None:
-        messages.append(
-            f"{root / 'summary.json'} has no file hashes (a run of bayes_tactile 0.2.0): the "
-            "configuration hash and the posterior quantiles were checked, the bytes of "
-            "posterior.nc and config.json could not be; run it again with --force to seal it"
-        )
-        return False
+        raise _old_layout(root / "summary.json", "no file hashes", "0.2")
     names = ("summary.json", *SEALED_FILES)
     if not (isinstance(seal, dict) and all(isinstance(seal.get(n), str) for n in names)):
         raise RunDirectoryError(
@@ -422,18 +419,18 @@ def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, 
     except (TypeError, ValueError) as err:
         raise RunDirectoryError(f"{path}: [design] is not usable ({err})") from None
     likelihood = _likelihood(tables["likelihood"], path)
-    # Runs of 0.6 and earlier record no stop rule: theirs was the tau-stable one.
-    sampler = {"stop": "tau-stable", **tables["sampler"]}
+    if "stop" not in tables["sampler"]:
+        raise _old_layout(path, "[sampler] records no stop rule", "0.6 or earlier")
     try:
-        SamplerSettings(**sampler)
+        SamplerSettings(**tables["sampler"])
     except (TypeError, ValueError) as err:
         raise RunDirectoryError(f"{path}: [sampler] is not usable ({err})") from None
     return design, likelihood
 
 
-def _check_posterior(posterior: Any, summary: Mapping[str, Any], path: Path, sealed: bool) -> None:
-    """Refuse a posterior.nc without what the loader's users read; compare quantiles."""
-    groups = set(posterior.groups())
+def _check_posterior(posterior: Any, summary: Mapping[str, Any], path: Path) -> None:
+    """Refuse a posterior.nc without what the loader's users read."""
+    groups = set(inference_data.group_names(posterior))
     for group in ("posterior", "observed_data", "constant_data"):
         if group not in groups:
             raise RunDirectoryError(f"{path}: no {group} group (the run writes one)")
@@ -452,26 +449,15 @@ def _check_posterior(posterior: Any, summary: Mapping[str, Any], path: Path, sea
             f"{path}: the posterior holds {chains} chains of {int(post.sizes.get('draw', 0))} "
             f"draws; summary.json records {summary['ensembles']} ensembles"
         )
-    if sealed:
-        return  # the hashes tie the quantiles to these draws already
-    for name, entry in summary["parameters"].items():
-        if name not in post:
-            continue
-        values = np.asarray(post[name].values, dtype=float).ravel()
-        for stat, level in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95)):
-            expected = float(np.quantile(values, level))
-            if not abs(entry[stat] - expected) <= _QUANTILE_RTOL * max(abs(expected), 1e-300):
-                raise RunDirectoryError(
-                    f"{path.with_name('summary.json')}: parameters.{name}.{stat} = "
-                    f"{entry[stat]!r} is not the {stat} {expected!r} of the draws in "
-                    "posterior.nc (one of the two was edited); run again with --force"
-                )
+    varies = any(np.ptp(post[n].values) > 0 for n in post.data_vars)
+    if varies and "relative_ess" not in post.attrs:
+        raise _old_layout(path, "the posterior has no relative_ess", "0.3 or earlier")
 
 
-def _read_posterior(path: Path, reader: Any = read_posterior_file) -> Any:
+def _read_posterior(path: Path) -> Any:
     """posterior.nc read in full (a damaged compressed chunk is found here, named)."""
     try:
-        return reader(path)
+        return read_posterior_file(path)
     except Exception as err:  # h5py and xarray raise OSError, ValueError, RuntimeError, ...
         raise RunDirectoryError(
             f"{path}: cannot read ({type(err).__name__}: {err})".splitlines()[0]
@@ -521,10 +507,10 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
     -------
     summary, config : dict
         ``summary.json`` and ``config.json``.
-    posterior : bayes_tactile.rundir.netcdf.PosteriorFile
-        ``posterior.nc``, read into memory (h5py; no ArviZ).
+    posterior : xarray.DataTree
+        ``posterior.nc``, read into memory.
     messages : list of str
-        Warnings about what could not be checked (a summary of 0.2.0 without hashes).
+        What the loader noticed (empty here; :func:`load_run` adds to it).
 
     Raises
     ------
@@ -546,7 +532,7 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
     messages: list[str] = []
     summary = _read_json(root / "summary.json")
     _check_summary(summary, root / "summary.json")
-    sealed = _check_integrity(summary, root, messages)
+    _check_integrity(summary, root)
     config = _read_json(root / "config.json")
     _check_config(config, root / "config.json")
     try:
@@ -560,7 +546,7 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
             f"summary.json {summary['config_hash'][:12]}...); run again with --force"
         )
     posterior = _read_posterior(root / "posterior.nc")
-    _check_posterior(posterior, summary, root / "posterior.nc", sealed)
+    _check_posterior(posterior, summary, root / "posterior.nc")
     return summary, config, posterior, messages
 
 

@@ -35,8 +35,6 @@ re-exported too.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import re
 from pathlib import Path
 from typing import Any
@@ -56,6 +54,7 @@ from bayes_tactile.physics.design import (
     design_from_mapping,
     load_sensor,
 )
+from bayes_tactile.rundir.read import resolved_config_hash
 
 __all__ = [
     "ConfigError",
@@ -84,23 +83,28 @@ class RunConfig:
     sensor: SensorSpec = PAPER_SPEC
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved configuration as plain data (what ``config.json`` holds)."""
+        """The resolved configuration as plain data (what ``config.json`` holds).
+
+        ``sensor``: the sensor's name and where its ``eps_r`` comes from, as stated
+        (the report quotes ``eps_r_source``).
+        """
         return {
             "name": self.name,
             "description": self.description,
             "dataset": self.dataset,
             "design": self.design.to_dict(),
+            "sensor": {"name": self.sensor.name, "eps_r_source": self.sensor.eps_r_source},
             "prior": self.prior,
             "likelihood": self.likelihood.to_dict(),
             "sampler": self.sampler.to_table(),
         }
 
     def config_hash(self) -> str:
-        """SHA-256 of the resolved configuration, excluding cosmetic fields."""
-        data = self.to_dict()
-        data.pop("description")
-        data["sampler"].pop("progress")
-        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+        """SHA-256 of the resolved configuration, excluding cosmetic fields.
+
+        :func:`bayes_tactile.rundir.read.resolved_config_hash` of :meth:`to_dict`.
+        """
+        return resolved_config_hash(self.to_dict())
 
 
 _TOP_KEYS = {"name", "description", "data", "sensor", "design", "prior", "likelihood", "sampler"}

@@ -22,19 +22,18 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference import loo as model_checking
+from bayes_tactile.io import inference_data
 
 __all__ = ["member_loo", "joint_loo_data", "arviz_messages"]
 
 
 def joint_loo_data(directory: Path):
-    """Read a run's InferenceData and add the joint log-likelihood as ``log_likelihood.joint``.
+    """A run's ``posterior.nc`` (a DataTree) with the joint log-likelihood ``log_likelihood.joint``.
 
     The joint is :func:`bayes_tactile.inference.loo.joint_log_likelihood`
     (one displacement, every observable measured there), as :func:`arviz.compare` needs it.
     """
-    import arviz as az
-
-    idata = az.from_netcdf(str(directory / "posterior.nc"))
+    idata = inference_data.read(directory / "posterior.nc")
     names = [str(v) for v in idata.log_likelihood.data_vars]
     idata.log_likelihood["joint"] = model_checking.joint_log_likelihood(idata, names)
     return idata, names

@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.io import inference_data
 from bayes_tactile.workflows.campaign.execute import member_status
 from bayes_tactile.workflows.campaign.loo import arviz_messages, joint_loo_data, member_loo
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
@@ -248,8 +249,6 @@ def compare_likelihoods(
         Per group: ``group`` (label), ``rows`` (per likelihood: rank, elpd_loo, p_loo,
         elpd_diff, dse, weight, se, warning) or ``note``.
     """
-    import arviz as az
-
     out = []
     for key, group in _groups(members, "likelihood").items():
         if len(group) < 2:
@@ -277,7 +276,7 @@ def compare_likelihoods(
             continue
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            table = az.compare(datas, ic="loo", var_name="joint")
+            table = inference_data.compare(datas, var_name="joint")
         rows = []
         for name, r in table.iterrows():
             rows.append(

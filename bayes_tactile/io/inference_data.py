@@ -1,0 +1,179 @@
+"""``posterior.nc`` through xarray, and the ArviZ calls whose spelling differs between ArviZ lines.
+
+The file is an ``xarray.DataTree`` in netCDF-4 (engine h5netcdf), one group per
+InferenceData group: what ArviZ 0.23 (``az.from_netcdf`` gives an ``InferenceData``)
+and ArviZ 1.x (``az.from_netcdf`` gives the ``DataTree``) both read. :func:`write` and
+:func:`read` use xarray alone, so the file is the same whichever ArviZ is installed.
+
+Where the two ArviZ lines differ, this module is the one place that knows it:
+
+* :func:`to_arviz`: the tree as the installed ArviZ's own type (an ``InferenceData``
+  on 0.23, the ``DataTree`` itself on 1.x);
+* :func:`loo`: PSIS-LOO (0.23: ``az.loo`` on an ``InferenceData``, its result keyed
+  ``elpd_loo``, ``p_loo``, ``loo_i``; 1.x: ``arviz_stats.loo`` on a ``DataTree``, its
+  result with the attributes ``elpd``, ``p``, ``elpd_i``);
+* :func:`compare`: ``az.compare`` (0.23: ``ic="loo"``, ``var_name``; 1.x: the
+  log-likelihood variable is the only one of its group).
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Collection, Mapping
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["arviz_version", "group_names", "read", "write", "to_arviz", "loo", "compare"]
+
+
+@functools.cache
+def arviz_version() -> str:
+    """The installed ArviZ's version (``"unknown"`` without ArviZ)."""
+    try:
+        return metadata.version("arviz")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _arviz_1() -> bool:
+    major = arviz_version().split(".")[0]
+    return major.isdigit() and int(major) >= 1
+
+
+def group_names(tree: Any) -> list[str]:
+    """Names of the groups of a ``DataTree`` or an ``InferenceData``, in order."""
+    children = getattr(tree, "children", None)
+    return list(children) if children is not None else list(tree.groups())
+
+
+def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> memoryview | bytes:
+    """The netCDF-4 bytes of ``groups`` (name -> ``xarray.Dataset``), in the order given.
+
+    Every numeric variable is compressed with zlib, but those of the groups named in
+    ``uncompressed``; floats have NaN as their fill value (xarray's default).
+    """
+    import xarray as xr
+
+    tree = xr.DataTree.from_dict(dict(groups))
+    encoding = {
+        f"/{name}": {var: {"zlib": True} for var in group.variables}
+        for name, group in groups.items()
+        if name not in uncompressed
+    }
+    return tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
+
+
+def read(path: str | Path) -> Any:
+    """``path`` as an ``xarray.DataTree``, every group loaded into memory, the file closed.
+
+    Raises
+    ------
+    OSError, ValueError, RuntimeError, KeyError
+        A file that is not netCDF-4 or a dataset that cannot be read (a damaged chunk).
+    """
+    import xarray as xr
+
+    with xr.open_datatree(path, engine="h5netcdf") as tree:
+        return tree.load()
+
+
+def to_arviz(tree: Any) -> Any:
+    """``tree`` as the installed ArviZ's own type: ``InferenceData`` (0.23) or the tree (1.x)."""
+    if _arviz_1():
+        return tree
+    import arviz as az
+
+    return az.from_datatree(tree)
+
+
+def _dataset(group: Any) -> Any:
+    """A DataTree node as its ``xarray.Dataset``; a Dataset as it is."""
+    import xarray as xr
+
+    return group.to_dataset() if isinstance(group, xr.DataTree) else group
+
+
+def loo(
+    posterior: Any, log_likelihood: Any, var_name: str, reff: float | None = None
+) -> dict[str, Any]:
+    """PSIS-LOO of ``log_likelihood[var_name]`` with the installed ArviZ.
+
+    Parameters
+    ----------
+    posterior, log_likelihood : xarray.Dataset (or DataTree nodes)
+        The two groups the computation needs.
+    var_name : str
+    reff : float, optional
+        PSIS's relative efficiency; ArviZ's own estimate when None.
+
+    Returns
+    -------
+    dict
+        ``elpd``, ``se``, ``p_loo`` (floats), ``elpd_i``, ``pareto_k`` (arrays) and
+        ``warnings``: the first sentences of what ArviZ warned about.
+    """
+    import arviz as az
+    import xarray as xr
+
+    posterior, log_likelihood = _dataset(posterior), _dataset(log_likelihood)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if _arviz_1():
+            tree = xr.DataTree.from_dict({"posterior": posterior, "log_likelihood": log_likelihood})
+            result = az.loo(tree, pointwise=True, var_name=var_name, reff=reff)
+            out = {
+                "elpd": result.elpd,
+                "se": result.se,
+                "p_loo": result.p,
+                "elpd_i": result.elpd_i,
+                "pareto_k": result.pareto_k,
+            }
+        else:
+            idata = az.InferenceData(posterior=posterior, log_likelihood=log_likelihood)
+            result = az.loo(idata, pointwise=True, var_name=var_name, reff=reff)
+            out = {
+                "elpd": result["elpd_loo"],
+                "se": result["se"],
+                "p_loo": result["p_loo"],
+                "elpd_i": result["loo_i"],
+                "pareto_k": result["pareto_k"],
+            }
+    messages = tuple(
+        dict.fromkeys(
+            str(w.message).split(". ")[0]
+            for w in caught
+            if not issubclass(w.category, (DeprecationWarning, FutureWarning))
+        )
+    )
+    return {
+        "elpd": float(out["elpd"]),
+        "se": float(out["se"]),
+        "p_loo": float(out["p_loo"]),
+        "elpd_i": np.asarray(out["elpd_i"]).ravel(),
+        "pareto_k": np.asarray(out["pareto_k"]).ravel(),
+        "warnings": messages,
+    }
+
+
+def compare(datas: Mapping[str, Any], var_name: str) -> Any:
+    """``az.compare`` of the runs ``datas`` (name -> tree) on ``log_likelihood[var_name]``.
+
+    Returns ArviZ's table (a ``pandas.DataFrame`` indexed by name, best first) with
+    0.23's columns whatever the ArviZ: ``rank``, ``elpd_loo``, ``p_loo``,
+    ``elpd_diff``, ``dse``, ``se``, ``weight``, ``warning`` (1.x names the first two
+    ``elpd`` and ``p`` and gives its warnings as the text ``diag_elpd``; it is asked
+    for unrounded values).
+    """
+    import arviz as az
+
+    if not _arviz_1():
+        data = {n: to_arviz(t) for n, t in datas.items()}
+        return az.compare(data, ic="loo", var_name=var_name)
+    table = az.compare(dict(datas), var_name=var_name, round_to=None)
+    table = table.rename(columns={"elpd": "elpd_loo", "p": "p_loo"})
+    table["warning"] = table["diag_elpd"].astype(str).str.strip().ne("")
+    return table
