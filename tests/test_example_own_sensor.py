@@ -8,6 +8,7 @@ must recover them.
 
 from __future__ import annotations
 
+import html
 import importlib.util
 import json
 import shutil
@@ -20,7 +21,10 @@ from scipy import optimize
 from bayes_tactile.cli.app import main
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import load_sensor
+from bayes_tactile.reporting.sections.common import eps_r_statement
 from bayes_tactile.rundir import load_run
+from bayes_tactile.rundir.read import resolved_config_hash
+from bayes_tactile.workflows.config import load_run_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,6 +57,22 @@ def _example_tree(tmp_path: Path) -> Path:
     return tmp_path / "runs" / "example-own-sensor.toml"
 
 
+#: What sensors/example-50um.toml states as the source of its eps_r.
+STATED = "example value: a PDMS (Sylgard 184) datasheet's 2.65 at 100 kHz"
+
+
+def test_the_sensor_files_eps_r_source_reaches_config_json_and_the_report(tmp_path):
+    config = load_run_config(_example_tree(tmp_path))
+    resolved = config.to_dict()
+    assert resolved["sensor"]["name"] == load_sensor(ROOT / "sensors" / "example-50um.toml").name
+    assert resolved["sensor"]["eps_r_source"].startswith(STATED)
+    statement = eps_r_statement(resolved, config.design.eps_r, paper_data=False)
+    assert statement.startswith(f"εr = 2.65 as set in the run's sensor design (source: {STATED}")
+    # Where eps_r comes from describes the run and does not change it: not in the hash.
+    resolved["sensor"]["eps_r_source"] = "measured"
+    assert resolved_config_hash(resolved) == config.config_hash()
+
+
 @pytest.mark.slow
 def test_example_runs_reports_predicts_and_recovers_the_truth(tmp_path, capsys):
     truth = _generator().TRUTH
@@ -77,7 +97,9 @@ def test_example_runs_reports_predicts_and_recovers_the_truth(tmp_path, capsys):
 
     report_dir = tmp_path / "report"
     assert main(["report", str(run_dir), "--out", str(report_dir)]) == 0
-    assert (report_dir / "index.html").stat().st_size > 0
+    page = (report_dir / "index.html").read_text(encoding="utf-8")
+    assert html.escape(f"source: {STATED}") in page  # the report escapes text as html.escape
+    assert "no source stated" not in page
 
     # The force behind a 3 fF capacitance decrease, from the generating parameters.
     design = load_sensor(ROOT / "sensors" / "example-50um.toml").design
