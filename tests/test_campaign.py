@@ -22,14 +22,12 @@ import pytest
 from bayes_tactile.cli.app import main
 from bayes_tactile.workflows.campaign import (
     FINISHED,
-    DaskExecutor,
-    LocalExecutor,
     finished_summary,
     load_campaign,
+    local_pool,
     member_status,
     run_campaign,
 )
-from bayes_tactile.workflows.campaign.executors import available_cores
 from bayes_tactile.workflows.config import ConfigError
 
 from .calib_helpers import FIXED_C2_Q_GAMMA
@@ -103,7 +101,7 @@ def local_result(inputs, tmp_path_factory):
     """The 2 priors x 2 likelihoods campaign on the local pool, with its report."""
     config = _campaign_file(inputs, ["narrow.toml", "wide.toml"])
     out = tmp_path_factory.mktemp("local") / "out"
-    with LocalExecutor(2) as executor:
+    with local_pool(2) as executor:
         return run_campaign(load_campaign(config, out=out), executor=executor, progress=False)
 
 
@@ -120,22 +118,6 @@ def _summaries(campaign) -> dict[str, dict]:
 
 def _attempts(member) -> list[dict]:
     return json.loads((member.directory / "member.json").read_text())["attempts"]
-
-
-def _overlap_in_worker(task: int) -> bool:
-    from bayes_tactile.inference.sampler.lockstep import overlaps
-
-    return overlaps()
-
-
-@pytest.mark.parametrize("workers", [1, 2])
-def test_local_workers_overlap_sampling_and_decisions_only_with_a_core_to_spare(workers):
-    # With as many workers as cores, a run's decision thread has no core of its own,
-    # and the block sampled meanwhile is work thrown away when the run stops there.
-    expected = workers < available_cores()
-    with LocalExecutor(workers) as executor:
-        seen = [r for _, r in executor.imap_unordered(_overlap_in_worker, range(2 * workers))]
-    assert seen == [expected] * (2 * workers)
 
 
 def test_campaign_file_builds_the_grid_inside_its_folder(inputs, tmp_path):
@@ -237,12 +219,14 @@ def test_dask_cluster_gives_the_same_results_as_the_local_pool(local_result, inp
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",
     ) as cluster:  # the dashboard on a free loopback port: 8787 may be taken
-        with DaskExecutor(cluster.scheduler_address) as executor:
-            assert executor.workers == 2
-            result = run_campaign(campaign, executor=executor, progress=False, report=False)
+        result = run_campaign(
+            campaign, scheduler=cluster.scheduler_address, progress=False, report=False
+        )
         with Client(cluster.scheduler_address) as client:
             worker_pids = set(client.run(os.getpid).values())
     assert result.statuses == local_result.statuses
+    state = json.loads((campaign.out / "campaign.json").read_text())
+    assert state["executor"] == f"dask.distributed cluster at {cluster.scheduler_address}"
     # Every member ran in a Dask worker process, not here and not in a local pool.
     assert {_attempts(m)[0]["pid"] for m in campaign.members} <= worker_pids
     assert _summaries(campaign) == _summaries(local_result.campaign)
@@ -251,7 +235,7 @@ def test_dask_cluster_gives_the_same_results_as_the_local_pool(local_result, inp
 def test_interrupted_campaign_completes_with_every_member_run_once(local_result, inputs, tmp_path):
     config = _campaign_file(inputs, ["narrow.toml", "wide.toml"])
     campaign = load_campaign(config, out=tmp_path / "resumed")
-    with LocalExecutor(2) as executor:
+    with local_pool(2) as executor:  # one pool for the three calls
         # Half of the members start, and each is stopped after its first chunk.
         first = run_campaign(
             campaign,

@@ -26,8 +26,6 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.io.files import directory_lock
 from bayes_tactile.workflows.campaign import (
     FINISHED,
-    DaskExecutor,
-    LocalExecutor,
     MemberTask,
     execute_member,
     load_campaign,
@@ -72,22 +70,19 @@ def _attempts(member) -> list[dict]:
 def test_a_member_that_kills_its_worker_fails_alone(tmp_path):
     campaign = load_campaign(_three_members(tmp_path, "killed"), out=tmp_path / "out")
     by_prior = {m.settings["prior"]: m for m in campaign.members}
-    with LocalExecutor(2) as executor:
-        records = run_members(
-            campaign.members, executor=executor, progress=False, execute=_kill_the_victim
-        )
-        victim = records[by_prior[VICTIM].name]
-        assert victim["status"] == "failed"
-        assert "WorkerLostError" in victim["message"] and "SIGKILL" in victim["message"]
-        assert [a["status"] for a in _attempts(by_prior[VICTIM])] == ["failed"]
-        for label in ("narrow", "wide"):
-            member = by_prior[label]
-            assert records[member.name]["status"] in FINISHED, records[member.name]
-            # Perhaps broken off with the pool (no record: its process was ended) and run
-            # again alone: finished once, never blamed.
-            assert [a["status"] for a in _attempts(member)] == [records[member.name]["status"]]
-        # The rebuilt pool takes more work: the next call retries the failed member only.
-        again = run_members(campaign.members, executor=executor, progress=False)
+    records = run_members(campaign.members, workers=2, progress=False, execute=_kill_the_victim)
+    victim = records[by_prior[VICTIM].name]
+    assert victim["status"] == "failed"
+    assert victim["message"].startswith("worker lost: BrokenProcessPool"), victim["message"]
+    assert [a["status"] for a in _attempts(by_prior[VICTIM])] == ["failed"]
+    for label in ("narrow", "wide"):
+        member = by_prior[label]
+        assert records[member.name]["status"] in FINISHED, records[member.name]
+        # Perhaps broken off with the pool (no record: its process was ended) and run
+        # again alone: finished once, never blamed.
+        assert [a["status"] for a in _attempts(member)] == [records[member.name]["status"]]
+    # The next call retries the failed member only.
+    again = run_members(campaign.members, workers=2, progress=False)
     assert list(again) == [by_prior[VICTIM].name]
     assert member_status(by_prior[VICTIM])[0] in FINISHED
 
@@ -129,10 +124,12 @@ def test_a_dask_worker_lost_after_finishing_leaves_one_finished_attempt(tmp_path
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",
     ) as cluster:  # the dashboard on a free loopback port: 8787 may be taken
-        with DaskExecutor(cluster.scheduler_address) as executor:
-            records = run_members(
-                campaign.members, executor=executor, progress=False, execute=_finish_then_die_once
-            )
+        records = run_members(
+            campaign.members,
+            scheduler=cluster.scheduler_address,
+            progress=False,
+            execute=_finish_then_die_once,
+        )
     # The task ran twice (the first worker died after the run), the member once.
     assert (member.directory / "test-worker-died").is_file()
     attempts = _attempts(member)
@@ -154,8 +151,7 @@ def test_temporaries_a_killed_campaign_left_in_a_member_directory_are_removed(tm
     for name in stale:
         (member.directory / name).write_text("half written\n")
     (member.directory / "notes.txt").write_text("the user's, kept\n")
-    with LocalExecutor(1) as executor:
-        records = run_members([member], executor=executor, progress=False)
+    records = run_members([member], workers=1, progress=False)
     assert records[member.name]["status"] in FINISHED, records[member.name]
     left = {p.name for p in member.directory.iterdir()}
     assert not left & set(stale)
@@ -169,15 +165,15 @@ def test_a_member_another_process_holds_is_reported_interrupted_not_failed(tmp_p
     left to the holder."""
     campaign = load_campaign(_three_members(tmp_path, "held"), out=tmp_path / "out")
     member = campaign.members[0]
-    with directory_lock(member.directory), LocalExecutor(1) as executor:
-        records = run_members([member], executor=executor, progress=False)
+    with directory_lock(member.directory):
+        records = run_members([member], workers=1, progress=False)
     record = records[member.name]
     assert record["status"] == "interrupted", record
     assert f"pid {os.getpid()}" in record["message"], record["message"]
     assert "run the campaign again" in record["message"]
     assert not (member.directory / "member.json").exists()
-    with LocalExecutor(1) as executor:  # once the holder is gone, the member runs
-        records = run_members([member], executor=executor, progress=False)
+    # Once the holder is gone, the member runs.
+    records = run_members([member], workers=1, progress=False)
     assert records[member.name]["status"] in FINISHED, records[member.name]
 
 
@@ -196,15 +192,13 @@ def test_workers_of_a_killed_campaign_end_instead_of_waiting_forever(tmp_path):
     its workers without anyone to give them tasks; they exit within a second or two,
     instead of holding their memory (and the forkserver) until the machine reboots."""
     code = (
-        "import os, signal, threading, time\n"
-        "from bayes_tactile.workflows.campaign import LocalExecutor\n"
+        "import os, signal\n"
+        "from bayes_tactile.workflows.campaign import local_pool\n"
         "from tests.test_campaign_faults import _busy, _worker_pid\n"
-        "ex = LocalExecutor(2)\n"
-        "pids = {pid for _, pid in ex.imap_unordered(_worker_pid, range(8))}\n"
+        "pool = local_pool(2)\n"
+        "pids = set(pool.map(_worker_pid, range(8)))\n"
         "for pid in sorted(pids): print(pid, flush=True)\n"
-        "busy = lambda: list(ex.imap_unordered(_busy, [60, 60]))\n"
-        "threading.Thread(target=busy, daemon=True).start()\n"
-        "time.sleep(0.5)\n"
+        "busy = [pool.submit(_busy, 60) for _ in range(2)]\n"
         "os.kill(os.getpid(), signal.SIGKILL)\n"
     )
     root = Path(__file__).resolve().parents[1]

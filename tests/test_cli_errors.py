@@ -259,23 +259,6 @@ def test_a_run_writes_its_files_without_arviz_matplotlib_or_emcee(tmp_path):
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
 
 
-def test_campaign_workers_preload_nothing_a_run_does_not_import():
-    # The forkserver imports WORKER_PRELOAD before the first worker exists: every second
-    # of it delays a campaign's first fit, on one worker as on many. ArviZ (1-2 s) was
-    # once preloaded, though a run writes posterior.nc without it.
-    code = (
-        "import json, sys\n"
-        "from bayes_tactile.workflows.campaign.executors import WORKER_PRELOAD\n"
-        "for name in WORKER_PRELOAD: __import__(name)\n"
-        "print(json.dumps(sorted(sys.modules)))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    top = {name.split(".")[0] for name in json.loads(out.stdout)}
-    assert "bayes_tactile" in top
-    unwanted = {"arviz", "matplotlib", "emcee", "scipy", "xarray", "pandas", "dask"}
-    assert top.isdisjoint(unwanted), sorted(top & unwanted)
-
-
 _SHIPPED_RUN = r"""
 import json, sys
 import bayes_tactile.workflows.run

@@ -3,7 +3,7 @@
 A campaign file (TOML, see ``runs/campaign-priors.toml`` and
 :mod:`~bayes_tactile.workflows.campaign.config`) declares a grid of runs; each
 member is an ordinary run in its own directory (:mod:`.members`), executed on a
-local process pool or a Dask cluster (:mod:`.executors`, :mod:`.execute`), and
+local process pool or a Dask cluster (:mod:`.execute`), and
 the campaign writes a table, its state and a report (:mod:`.results`,
 :mod:`.loo`, :mod:`.report`, :mod:`.runner`).
 
@@ -27,15 +27,9 @@ from bayes_tactile.workflows.campaign.config import (
 from bayes_tactile.workflows.campaign.execute import (
     MemberTask,
     execute_member,
+    local_pool,
     member_status,
     run_members,
-)
-from bayes_tactile.workflows.campaign.executors import (
-    DaskExecutor,
-    Executor,
-    LocalExecutor,
-    WorkerLostError,
-    make_executor,
 )
 from bayes_tactile.workflows.campaign.loo import member_loo
 from bayes_tactile.workflows.campaign.members import (
@@ -59,13 +53,9 @@ __all__ = [
     "Campaign",
     "CampaignError",
     "CampaignResult",
-    "DaskExecutor",
-    "Executor",
     "FINISHED",
-    "LocalExecutor",
     "Member",
     "MemberTask",
-    "WorkerLostError",
     "build_member",
     "campaign_from_mapping",
     "campaign_table",
@@ -73,8 +63,8 @@ __all__ = [
     "execute_member",
     "finished_summary",
     "input_sha256",
+    "local_pool",
     "load_campaign",
-    "make_executor",
     "member_key",
     "member_loo",
     "member_status",

@@ -1,24 +1,33 @@
-"""Running campaign members: in a worker process or on a Dask worker, one attempt each.
+"""Running campaign members: in a local process pool or on a Dask cluster, one attempt each.
 
-Each member's directory keeps ``member.json``, one entry per attempt (time, wall
-time, status, host, message). A member that fails, whatever the cause (an invalid
-prior, a directory that cannot be created, a worker process killed under it), is
-recorded with its error and the others carry on. A member that already has a
-finished result of exactly its configuration is never run again, also when Dask
-reruns a task whose worker died after the run had finished: the finished attempt
-is recorded once.
+:func:`run_members` hands the members to a :mod:`concurrent.futures` executor: a
+``ProcessPoolExecutor`` on this machine (:func:`local_pool`) or the executor of a
+``dask.distributed`` client (``Client(address).get_executor()``; Dask is imported only
+then). Each member's directory keeps ``member.json``, one entry per attempt (time,
+wall time, status, host, message). A member that fails, whatever the cause (an
+invalid prior, a directory that cannot be created, a worker process killed under
+it), is recorded with its error and the others carry on. A member that already has
+a finished result of exactly its configuration is never run again, also when Dask
+reruns a task whose worker died after the run had finished: the finished attempt is
+recorded once.
 """
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
+import contextlib
 import dataclasses
 import datetime as _dt
 import json
+import multiprocessing
 import os
 import socket
+import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from bayes_tactile.io.files import (
@@ -30,10 +39,17 @@ from bayes_tactile.io.files import (
     remove_stale_temporaries,
     safe_child,
 )
-from bayes_tactile.workflows.campaign.executors import Executor, make_executor
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
 
-__all__ = ["MemberTask", "execute_member", "member_status", "run_members", "now"]
+__all__ = [
+    "MemberTask",
+    "available_cores",
+    "execute_member",
+    "local_pool",
+    "member_status",
+    "now",
+    "run_members",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,6 +267,40 @@ def _worker_lost(member: Member, error: BaseException) -> dict[str, Any]:
     return {"name": member.name, **attempt}
 
 
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity; ``os.cpu_count()`` where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _end_with_parent() -> None:
+    """A local worker's initialiser: exit once the process that started the pool has ended.
+
+    A pool's workers would otherwise wait for tasks forever when its owner is killed
+    (SIGKILL, out of memory), each holding its memory. A member cut short here is
+    resumed from its checkpoint by the next call, as after any kill.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
+
+
+def local_pool(workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:
+    """The local process pool campaigns run on.
+
+    ``workers`` processes (default :func:`available_cores`), started by a ``forkserver``
+    (never forked from the caller, which may hold threads, open HDF5 files or a Dask
+    client); each exits when the process that made the pool ends.
+    """
+    return concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers or available_cores(),
+        mp_context=multiprocessing.get_context("forkserver"),
+        initializer=_end_with_parent,
+    )
+
+
 def _tasks(
     members: Sequence[Member],
     max_members: int | None,
@@ -279,10 +329,81 @@ def _tasks(
     return todo if max_members is None else todo[: max(0, int(max_members))]
 
 
+def _outcome(future: concurrent.futures.Future) -> Any:
+    """The result of a done future, or the exception it raised (or why it was cancelled)."""
+    if future.cancelled():
+        return concurrent.futures.CancelledError("the task was cancelled")
+    error = future.exception()
+    return error if error is not None else future.result()
+
+
+def _outcomes(
+    pool: concurrent.futures.Executor,
+    renew: Callable[[], concurrent.futures.Executor] | None,
+    execute: Callable[[MemberTask], dict[str, Any]],
+    tasks: Sequence[MemberTask],
+    window: int,
+) -> Iterator[tuple[MemberTask, Any]]:
+    """Run ``execute`` on every task, at most ``window`` at once; yield (task, outcome).
+
+    The outcome is ``execute``'s return value or the exception it raised. A worker
+    process that dies (SIGKILL, out of memory, a segmentation fault) breaks a local
+    pool and every task in flight with it. ``renew`` then makes a new pool, and the
+    tasks that were in flight run again one at a time, each alone in it: one that
+    breaks the pool again, alone, comes back as the ``BrokenProcessPool`` error; the
+    others finish. A task is thus run at most twice and never blamed for another's
+    death. Without ``renew`` (a pool the caller made) the error is raised. Tasks not
+    yet started when the consumer stops early are cancelled.
+    """
+    queue = collections.deque(tasks)
+    suspects: collections.deque[MemberTask] = collections.deque()
+    running: dict[concurrent.futures.Future, MemberTask] = {}
+    alone = False  # the task in flight is a suspect, run by itself
+
+    def submit(task: MemberTask) -> None:
+        try:
+            future = pool.submit(execute, task)
+        except BrokenProcessPool as err:  # the pool broke after its last task finished
+            future = concurrent.futures.Future()
+            future.set_exception(err)
+        running[future] = task
+
+    try:
+        while queue or suspects or running:
+            if suspects:
+                if not running:
+                    submit(suspects.popleft())
+                    alone = True
+            else:
+                alone = False
+                while queue and len(running) < window:
+                    submit(queue.popleft())
+            done, _ = concurrent.futures.wait(
+                running, return_when=concurrent.futures.FIRST_COMPLETED
+            )
+            broken = [e for e in map(_outcome, done) if isinstance(e, BrokenProcessPool)]
+            if broken:
+                if renew is None:
+                    raise broken[0]
+                # Every task in flight fails with the pool, shortly.
+                done, _ = concurrent.futures.wait(running)
+                pool.shutdown(wait=True, cancel_futures=True)
+                pool = renew()
+            for future in done:
+                task, outcome = running.pop(future), _outcome(future)
+                if isinstance(outcome, BrokenProcessPool) and not alone:
+                    suspects.append(task)
+                else:
+                    yield task, outcome
+    finally:
+        for future in running:
+            future.cancel()
+
+
 def run_members(
     members: Sequence[Member],
     *,
-    executor: Executor | None = None,
+    executor: concurrent.futures.Executor | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
@@ -298,15 +419,20 @@ def run_members(
     Parameters
     ----------
     members : sequence of Member
-    executor : Executor, optional
-        Use this executor (left open); otherwise one is made from ``scheduler`` and
-        ``workers``
-        (:func:`~bayes_tactile.workflows.campaign.executors.make_executor`) only if something is
-        left to run, and closed after.
+    executor : concurrent.futures.Executor, optional
+        Run on this executor (left open): a ``ProcessPoolExecutor`` (see
+        :func:`local_pool`) or a ``dask.distributed`` client's
+        ``client.get_executor(pure=False)``. A process pool passed here is not
+        replaced if a worker dies: the ``BrokenProcessPool`` error is raised.
+        Otherwise an executor is made only if something is left to run, and closed
+        after: a client of the scheduler at ``scheduler``, else :func:`local_pool`.
     scheduler : str, optional
-        Address of a dask.distributed scheduler.
+        Address of a dask.distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
+        Every worker must see the members' directories at the same path.
     workers : int, optional
-        Local processes; with a scheduler, the most members in flight at once.
+        Local processes (default :func:`available_cores`); with a scheduler or an
+        executor, the most members in flight at once (default: the cluster's
+        threads; with an executor, every member).
     progress : bool
         A progress bar over members (tqdm).
     max_members : int, optional
@@ -327,6 +453,8 @@ def run_members(
     ------
     KeyboardInterrupt
         Propagated after cancelling the members not yet started.
+    OSError
+        No scheduler answers at ``scheduler`` within 30 s.
     """
     todo = _tasks(members, max_members, stop_after_chunks, command, keep_checkpoint)
     records: dict[str, dict[str, Any]] = {}
@@ -335,33 +463,46 @@ def run_members(
 
     from tqdm import tqdm
 
-    own = executor is None
-    ex = make_executor(scheduler, workers) if own else executor
-    bar = tqdm(
-        total=len(members),
-        initial=len(members) - len(todo),
-        desc=description,
-        unit="run",
-        disable=not progress,
-        leave=True,
-    )
-    failed = 0
-    try:
-        window = workers if (scheduler or not own) and workers else None
-        for index, result in ex.imap_unordered(execute, todo, window=window):
-            member = todo[index].member
+    with contextlib.ExitStack() as stack:
+        renew = None
+        if executor is not None:
+            pool, window = executor, workers or len(todo)
+        elif scheduler:
+            from distributed import Client
+
+            client = stack.enter_context(Client(scheduler, timeout=30, set_as_default=False))
+            # pure=False: two identical tasks are two runs (Dask would otherwise merge them).
+            pool = client.get_executor(pure=False)
+            window = workers or max(1, sum(client.nthreads().values()))
+        else:
+            window = workers or available_cores()
+
+            def renew() -> concurrent.futures.Executor:
+                new = local_pool(window)
+                stack.callback(new.shutdown, wait=True, cancel_futures=True)
+                return new
+
+            pool = renew()
+        bar = stack.enter_context(
+            tqdm(
+                total=len(members),
+                initial=len(members) - len(todo),
+                desc=description,
+                unit="run",
+                disable=not progress,
+                leave=True,
+            )
+        )
+        failed = 0
+        for task, result in _outcomes(pool, renew, execute, todo, window):
             if isinstance(result, KeyboardInterrupt):
                 raise result
             if isinstance(result, BaseException):
                 # The worker itself died (killed process, lost Dask worker): record it here.
-                result = _worker_lost(member, result)
-            records[member.name] = result
+                result = _worker_lost(task.member, result)
+            records[task.member.name] = result
             failed += result["status"] == "failed"
             bar.update(1)
             if failed:
                 bar.set_postfix(failed=failed)
-    finally:
-        bar.close()
-        if own:
-            ex.close()
     return records

@@ -9,6 +9,7 @@ every member stands.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import os
 import time
@@ -19,8 +20,7 @@ from typing import Any
 from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
-from bayes_tactile.workflows.campaign.execute import now, run_members
-from bayes_tactile.workflows.campaign.executors import Executor, available_cores
+from bayes_tactile.workflows.campaign.execute import available_cores, now, run_members
 from bayes_tactile.workflows.campaign.report import write_campaign_report
 from bayes_tactile.workflows.campaign.results import campaign_table, write_table
 
@@ -100,7 +100,7 @@ def run_campaign(
     campaign: Campaign | str | Path,
     *,
     out: str | Path | None = None,
-    executor: Executor | None = None,
+    executor: concurrent.futures.Executor | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
@@ -157,7 +157,7 @@ def run_campaign(
             )
             table = write_table(header, rows, campaign.out / "campaign.csv")
         description = (
-            executor.description
+            f"the caller's {type(executor).__name__}"
             if executor is not None
             else f"dask.distributed cluster at {scheduler}"
             if scheduler

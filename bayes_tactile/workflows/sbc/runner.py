@@ -9,6 +9,7 @@ and the others finished. Each finished replicate's posterior draws are thinned t
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import datetime as _dt
 import json
@@ -116,7 +117,7 @@ def run_sbc(
     replicates: int | None = None,
     out: str | Path | None = None,
     report_dir: str | Path | None = None,
-    executor: Any = None,
+    executor: concurrent.futures.Executor | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
