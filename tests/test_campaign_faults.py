@@ -74,6 +74,7 @@ def test_a_member_that_kills_its_worker_fails_alone(tmp_path):
     victim = records[by_prior[VICTIM].name]
     assert victim["status"] == "failed"
     assert victim["message"].startswith("worker lost: BrokenProcessPool"), victim["message"]
+    assert "(twice, the second time alone)" in victim["message"], victim["message"]
     assert [a["status"] for a in _attempts(by_prior[VICTIM])] == ["failed"]
     for label in ("narrow", "wide"):
         member = by_prior[label]

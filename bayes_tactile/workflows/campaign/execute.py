@@ -350,8 +350,8 @@ def _outcomes(
     process that dies (SIGKILL, out of memory, a segmentation fault) breaks a local
     pool and every task in flight with it. ``renew`` then makes a new pool, and the
     tasks that were in flight run again one at a time, each alone in it: one that
-    breaks the pool again, alone, comes back as the ``BrokenProcessPool`` error; the
-    others finish. A task is thus run at most twice and never blamed for another's
+    breaks the pool again, alone, comes back as a ``BrokenProcessPool`` error that
+    says so; the others finish. A task is thus run at most twice and never blamed for another's
     death. Without ``renew`` (a pool the caller made) the error is raised. Tasks not
     yet started when the consumer stops early are cancelled.
     """
@@ -391,10 +391,12 @@ def _outcomes(
                 pool = renew()
             for future in done:
                 task, outcome = running.pop(future), _outcome(future)
-                if isinstance(outcome, BrokenProcessPool) and not alone:
-                    suspects.append(task)
-                else:
+                if not isinstance(outcome, BrokenProcessPool):
                     yield task, outcome
+                elif alone:
+                    yield task, BrokenProcessPool(f"{outcome} (twice, the second time alone)")
+                else:
+                    suspects.append(task)
     finally:
         for future in running:
             future.cancel()
