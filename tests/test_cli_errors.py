@@ -7,7 +7,7 @@
   still ends the command. (Real processes signalled mid-run: tests/test_kills.py.)
 * ``--help`` and ``fit`` import neither the sampler nor ArviZ, matplotlib, h5py or dask;
   a run neither ArviZ, matplotlib, emcee nor (without a progress bar) tqdm, and with a
-  progress bar not asyncio.
+  progress bar the plain one (``tqdm``, not ``tqdm.auto``).
 """
 
 from __future__ import annotations
@@ -274,8 +274,9 @@ print(json.dumps([status, imported, sorted(sys.modules)]), file=sys.stderr)
 """
 
 
-def test_the_shipped_run_shows_its_progress_bar_without_asyncio(tmp_path):
-    # tqdm.auto would import asyncio.
+def test_the_shipped_run_shows_the_plain_progress_bar(tmp_path):
+    # Not tqdm.auto (it imports tqdm.asyncio). asyncio itself is imported by xarray's
+    # Dataset (async loading), which writes posterior.nc.
     repo = Path(__file__).resolve().parents[1]
     proc = subprocess.run(
         [
@@ -296,7 +297,7 @@ def test_the_shipped_run_shows_its_progress_bar_without_asyncio(tmp_path):
     for modules in (imported, loaded):
         assert "bayes_tactile.inference.likelihood" in modules
     assert "tqdm" in loaded  # the progress bar was shown
-    assert "asyncio" not in loaded
+    assert "tqdm.auto" not in loaded and "tqdm.asyncio" not in loaded
 
 
 @pytest.mark.parametrize(
