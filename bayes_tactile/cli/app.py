@@ -99,13 +99,13 @@ def _cmd_run(args: Any) -> int:
     return 0
 
 
-_DISPLAY = {"Pa": (1e-3, "kPa"), "N": (1.0, "N"), "F": (1e15, "fF"), "1": (1.0, "")}
-
-
 def _parameter_table(summary: dict) -> str:
+    from bayes_tactile.physics import units
+
     rows = [("parameter", "median", "90% interval", "unit", "r_hat", "ess_bulk")]
     for name, p in summary["parameters"].items():
-        scale, unit = _DISPLAY.get(p["unit"], (1.0, p["unit"]))
+        unit, scale = units.display(p["unit"])
+        unit = "" if unit == "1" else unit
         rhat = "-" if p["r_hat"] is None else f"{p['r_hat']:.3f}"
         ess = "-" if p["ess_bulk"] is None else f"{p['ess_bulk']:.0f}"
         rows.append(

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import BUILTIN_DATASETS, DataError, Dataset
+from bayes_tactile.physics.units import FORCE, LENGTH
 
 __all__ = ["run_fit", "non_increasing_forces", "is_paper_table1", "column_units"]
 
@@ -27,7 +28,7 @@ PAPER_DATASET = "paper-table1"
 #: A column header, ``NAME [UNIT]``, as the data loader accepts it.
 _HEADER_CELL = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
 #: SI value of one unit of each unit a data file may use for U and F.
-_SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "N": 1.0, "mN": 1e-3}
+_SCALE = {**LENGTH, **FORCE}
 
 
 #: The fit's "likelihood" line of the echo ("This is what I understood").

@@ -66,6 +66,7 @@ import numpy as np
 
 from bayes_tactile.data.measurements import COLUMN_UNITS, LABEL_COLUMNS, DataError, Dataset
 from bayes_tactile.io.toml import read_bounded
+from bayes_tactile.physics import units
 
 __all__ = ["load_dataset", "BUILTIN_DATASETS", "MAX_BYTES"]
 
@@ -73,7 +74,6 @@ __all__ = ["load_dataset", "BUILTIN_DATASETS", "MAX_BYTES"]
 BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
 
 _DIRECTIONS = ("loading", "unloading")
-_CONVENTIONS = {"C - C0": 1.0, "C0 - C": -1.0}
 _HEADER = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
 # A decimal number in ASCII, as a CSV holds it. Python's float() also takes "1_000",
 # non-ASCII digits ("\uff13\uff10") and surrounding whitespace of any kind; a
@@ -339,12 +339,12 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         capacitance = "C"
     elif "dC" in columns:
         convention = metadata.get("dC_convention")
-        if convention not in _CONVENTIONS:
+        if convention not in units.CONVENTIONS:
             raise DataError(
                 f"{source}: metadata 'dC_convention' = {convention!r}; a dC column needs "
                 f"'# dC_convention: C - C0' or '# dC_convention: C0 - C'"
             )
-        si["dC"] = si["dC"] * _CONVENTIONS[convention]
+        si["dC"] = units.signed_change(si["dC"], convention)
 
     U = si["U"]
     direction = np.array(labels["direction"])

@@ -24,6 +24,7 @@ from typing import Any
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.toml import check_keys, get_str, get_table, read_toml
 from bayes_tactile.physics import paper
+from bayes_tactile.physics.units import LENGTH
 
 __all__ = [
     "SensorDesign",
@@ -201,8 +202,9 @@ PAPER_SPEC = SensorSpec(
 )
 
 # Division by the decimal (value / 1e6) gives the double nearest the decimal, as the
-# literal 600e-6 would be, so sensors/paper-20um.toml reads back exactly PAPER.
-_UNIT_DIVISOR = {"m": 1.0, "mm": 1e3, "um": 1e6}
+# literal 600e-6 would be, so sensors/paper-20um.toml reads back exactly PAPER. The
+# reciprocals of the length factors are these decimals exactly.
+_UNIT_DIVISOR = {unit: 1.0 / factor for unit, factor in LENGTH.items()}
 #: Plausible lengths of a sensor of this kind (a layer, a punch, a gap), metres.
 LENGTH_RANGE = (1e-6, 0.1)
 #: "D_e well below H": the kinematics (eqs. 1-4) treat the gap as a thin slice of the layer.

@@ -1,15 +1,46 @@
-"""The units a user may write, and the factor from each to SI (value_SI = value x factor).
+"""Units: those a user may write per quantity, their factors to SI and display, the dC sign.
 
-One table per quantity, used by every reader (data files, likelihood tables, readings
-given to ``predict``), so a unit accepted in one place is accepted everywhere.
+One table per quantity (:data:`QUANTITIES`), used by every reader (data files, sensor
+and plan files, prior files, likelihood tables, readings given to ``predict``), so a
+unit accepted in one place is accepted everywhere: ``value_SI = value x factor``.
+
+The report shows each SI unit in one display unit (:data:`DISPLAY`, ``display =
+SI x factor``); code that writes a number for a reader multiplies by the named factors
+:data:`TO_UM`, :data:`TO_FF`, :data:`TO_KPA` rather than by a literal.
+
+The capacitance change is fitted as ``dC = C - C0`` (eq. 12's sign, negative for this
+in-plane sensor); Table 1, the report and ``predict`` show the decrease ``C0 - C``.
+:func:`signed_change` and :func:`decrease` are the one place that sign is turned.
 """
 
 from __future__ import annotations
 
 import types
 from collections.abc import Mapping
+from typing import TypeVar
 
-__all__ = ["LENGTH", "FORCE", "CAPACITANCE", "CAPACITANCE_NOISE_RANGE", "capacitance_noise_problem"]
+__all__ = [
+    "LENGTH",
+    "FORCE",
+    "CAPACITANCE",
+    "PRESSURE",
+    "DIMENSIONLESS",
+    "QUANTITIES",
+    "DISPLAY",
+    "TO_UM",
+    "TO_FF",
+    "TO_KPA",
+    "CONVENTIONS",
+    "factor",
+    "unit_problem",
+    "display",
+    "signed_change",
+    "decrease",
+    "SHOWN_UNITS",
+    "shown",
+    "CAPACITANCE_NOISE_RANGE",
+    "capacitance_noise_problem",
+]
 
 #: Lengths (displacements, geometry), to metres.
 LENGTH: Mapping[str, float] = types.MappingProxyType({"m": 1.0, "mm": 1e-3, "um": 1e-6})
@@ -19,6 +50,96 @@ FORCE: Mapping[str, float] = types.MappingProxyType({"N": 1.0, "mN": 1e-3})
 CAPACITANCE: Mapping[str, float] = types.MappingProxyType(
     {"F": 1.0, "nF": 1e-9, "pF": 1e-12, "fF": 1e-15, "aF": 1e-18}
 )
+#: Pressures and moduli (the Mooney-Rivlin constants), to pascals.
+PRESSURE: Mapping[str, float] = types.MappingProxyType({"Pa": 1.0, "kPa": 1e3, "MPa": 1e6})
+#: Dimensionless quantities.
+DIMENSIONLESS: Mapping[str, float] = types.MappingProxyType({"1": 1.0})
+
+#: The allowed units of each quantity, by the quantity's name.
+QUANTITIES: Mapping[str, Mapping[str, float]] = types.MappingProxyType(
+    {
+        "length": LENGTH,
+        "force": FORCE,
+        "capacitance": CAPACITANCE,
+        "pressure": PRESSURE,
+        "dimensionless": DIMENSIONLESS,
+    }
+)
+
+#: Factor from metres to micrometres, the display unit of lengths.
+TO_UM = 1e6
+#: Factor from farads to femtofarads, the display unit of capacitances.
+TO_FF = 1e15
+#: Factor from pascals to kilopascals, the display unit of moduli.
+TO_KPA = 1e-3
+#: Display unit and factor (display = SI x factor) of each SI unit.
+DISPLAY: Mapping[str, tuple[str, float]] = types.MappingProxyType(
+    {
+        "m": ("um", TO_UM),
+        "N": ("N", 1.0),
+        "F": ("fF", TO_FF),
+        "Pa": ("kPa", TO_KPA),
+        "1": ("1", 1.0),
+    }
+)
+
+#: The sign conventions a data file may state for its dC column, and the factor that
+#: turns each into ``C - C0``.
+CONVENTIONS: Mapping[str, float] = types.MappingProxyType({"C - C0": 1.0, "C0 - C": -1.0})
+
+_T = TypeVar("_T")
+
+
+def unit_problem(quantity: str, unit: str) -> str | None:
+    """Why ``unit`` is not a unit of ``quantity`` (listing the allowed ones); None if it is."""
+    table = QUANTITIES[quantity]
+    if unit in table:
+        return None
+    return f"unit {unit!r} is not a {quantity} unit; allowed: {list(table)}"
+
+
+def factor(quantity: str, unit: str) -> float:
+    """Factor from ``unit`` to SI for ``quantity`` (``KeyError`` with the allowed units)."""
+    problem = unit_problem(quantity, unit)
+    if problem is not None:
+        raise KeyError(problem)
+    return QUANTITIES[quantity][unit]
+
+
+def display(si_unit: str) -> tuple[str, float]:
+    """Display unit and factor of a quantity in ``si_unit`` (itself and 1 if it has none)."""
+    return DISPLAY.get(si_unit, (si_unit, 1.0))
+
+
+def signed_change(value: _T, convention: str = "C0 - C") -> _T:
+    """Turn a capacitance change between ``C - C0`` and ``convention`` (either way).
+
+    ``convention`` is ``"C0 - C"`` (the decrease, Table 1's sign) or ``"C - C0"``; the
+    factor is +-1, so the same call gives ``C - C0`` from a value written in
+    ``convention`` and the value in ``convention`` from ``C - C0``.
+    """
+    return value * CONVENTIONS[convention]  # type: ignore[operator,no-any-return]
+
+
+def decrease(dC: _T) -> _T:
+    """The capacitance decrease ``C0 - C`` from ``dC = C - C0`` (same unit)."""
+    return -dC  # type: ignore[operator,no-any-return]
+
+
+#: Display unit of each observable as :func:`shown` gives it.
+SHOWN_UNITS: Mapping[str, str] = types.MappingProxyType({"F": "N", "dC": "fF"})
+
+
+def shown(observable: str, value: _T) -> _T:
+    """An observable as shown: ``F`` in N; ``dC`` as the decrease ``C0 - C`` in fF.
+
+    ``value`` is SI (``dC`` as ``C - C0``). The decrease reverses order: the quantile
+    at ``p`` of ``C - C0`` is the one at ``1 - p`` of ``C0 - C``.
+    """
+    if observable == "dC":
+        return decrease(value) * TO_FF  # type: ignore[operator,no-any-return]
+    return value
+
 
 #: Plausible sd of one capacitance reading, F: from 1 zF (far below any readout's
 #: resolution) to 1 pF (more than a sensor's whole signal). Outside it the value was
@@ -31,6 +152,6 @@ def capacitance_noise_problem(value_fF: float) -> str | None:
     lo, hi = CAPACITANCE_NOISE_RANGE
     if not value_fF > 0:
         return "must be positive"
-    if not lo <= value_fF * 1e-15 <= hi:
-        return f"must lie in [{lo * 1e15:g}, {hi * 1e15:g}] fF (the key is in fF, not in F)"
+    if not lo <= value_fF / TO_FF <= hi:
+        return f"must lie in [{lo * TO_FF:g}, {hi * TO_FF:g}] fF (the key is in fF, not in F)"
     return None

@@ -59,7 +59,7 @@ CAPACITANCE_UNITS = units.CAPACITANCE
 #: Units accepted for a force (factor to newtons).
 FORCE_UNITS = units.FORCE
 
-_DISPLAY = {"force": ("N", 1.0), "capacitance": ("fF", 1e15)}
+_DISPLAY = {"force": units.display("N"), "capacitance": units.display("F")}
 
 #: Least share of the posterior draws whose mean curve must reach the given value
 #: (a reading or a force) within 0 < U <= U_max, in both directions: a prediction
@@ -292,7 +292,7 @@ def reading_to_si(value: float, unit: str = "fF", *, signed: bool = False) -> fl
             f"this sensor cannot produce under a normal load (eq. 12). If the capacitance fell by "
             f"{size:g} {unit}, give C - C0 = {-size:g} with --signed, or {size:g} without it"
         )
-    return (value if signed else -value) * factor
+    return units.signed_change(value, "C - C0" if signed else "C0 - C") * factor
 
 
 def force_from_capacitance(

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
+from bayes_tactile.physics import units
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
 
 if TYPE_CHECKING:
@@ -54,7 +55,7 @@ def _capacitance_as_written(dataset: Dataset) -> str:
         C = dataset.dC + np.array([dataset.baseline[int(t)] for t in tests])
         return "C " + _range(dataset, "dC", C) + " as written (loading, U > 0)"
     convention = dataset.metadata.get("dC_convention")
-    written = -dataset.dC if convention == "C0 - C" else dataset.dC
+    written = units.signed_change(dataset.dC, convention or "C - C0")
     note = f" as written ({convention})" if convention else ""
     return "dC " + _range(dataset, "dC", written) + note
 

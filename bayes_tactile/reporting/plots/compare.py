@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from bayes_tactile.physics.units import TO_FF
 from bayes_tactile.reporting.plots.style import PALETTE, contain_points, new_figure, styled
 
 __all__ = ["design_curves_figure", "metric_intervals_figure", "sweep_figure"]
@@ -56,13 +57,15 @@ def design_curves_figure(
         ax = fig.subplots()
     for i, (label, q) in enumerate(bands.items()):
         colour = PALETTE[i % len(PALETTE)]
-        ax.fill_between(F_grid, q[0] * 1e15, q[4] * 1e15, color=colour, alpha=0.18, lw=0)
-        ax.fill_between(F_grid, q[1] * 1e15, q[3] * 1e15, color=colour, alpha=0.35, lw=0)
-        ax.plot(F_grid, q[2] * 1e15, color=colour, lw=1.8, label=f"{label} (median, 50%/90% bands)")
+        ax.fill_between(F_grid, q[0] * TO_FF, q[4] * TO_FF, color=colour, alpha=0.18, lw=0)
+        ax.fill_between(F_grid, q[1] * TO_FF, q[3] * TO_FF, color=colour, alpha=0.35, lw=0)
+        ax.plot(
+            F_grid, q[2] * TO_FF, color=colour, lw=1.8, label=f"{label} (median, 50%/90% bands)"
+        )
         if data and label in data:
             F, mag = data[label]
             ax.plot(
-                F, mag * 1e15, "o", color=colour, mec="black", mew=0.6, ms=5, label=f"{label} data"
+                F, mag * TO_FF, "o", color=colour, mec="black", mew=0.6, ms=5, label=f"{label} data"
             )
     ax.set_xlabel("applied force F (N)")
     ax.set_ylabel("capacitance decrease C0 \u2212 C (fF)")
@@ -70,7 +73,7 @@ def design_curves_figure(
     ax.set_xlim(F_grid[0], F_grid[-1])
     ax.set_ylim(bottom=0)
     for F, mag in (data or {}).values():
-        contain_points(ax, F, mag * 1e15)  # a point beyond the bands stays in view
+        contain_points(ax, F, mag * TO_FF)  # a point beyond the bands stays in view
     ax.legend(fontsize=8, frameon=False, loc="upper left")
     return fig
 

@@ -24,6 +24,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.physics import units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.plots.style import (
     MICRO,
@@ -51,8 +52,7 @@ FORCE_LABEL = "applied force F (N)"
 DISPLACEMENT_LABEL = f"punch displacement U ({MICRO}m)"
 CAPACITANCE_LABEL = "capacitance decrease C0 \u2212 C (fF)"
 
-_TO_FF = -1e15  # C - C0 in farads -> C0 - C in femtofarads
-_TO_UM = 1e6
+_TO_UM = units.TO_UM
 
 Highlight = int | Sequence[int] | Mapping[str, int | Sequence[int]] | None
 
@@ -277,17 +277,23 @@ def dC_force_bands(
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     F_grid = np.asarray(mean.F, dtype=float)
     F_hi = float(F_grid[-1])
-    _draw_bands(ax, F_grid, mean.quantiles * _TO_FF, observed.quantiles * _TO_FF, mean.probs)
+    _draw_bands(
+        ax,
+        F_grid,
+        units.shown("dC", mean.quantiles),
+        units.shown("dC", observed.quantiles),
+        mean.probs,
+    )
     if reference is not None:
         F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
         keep = F_r <= F_hi
-        _reference_line(ax, (F_r[keep], dC_r[keep] * _TO_FF), reference_label)
+        _reference_line(ax, (F_r[keep], units.shown("dC", dC_r[keep])), reference_label)
     if dataset is not None:
-        x, y = dataset.F, dataset.dC * _TO_FF
+        x, y = dataset.F, units.shown("dC", dataset.dC)
         _draw_data(ax, x, y, dataset.U, _indices(highlight, dataset.n, "F"), highlight_note)
     shown_unloading = unloading is not None and unloading.F is not None and unloading.dC is not None
     if shown_unloading:
-        ux, uy = unloading.F, unloading.dC * _TO_FF
+        ux, uy = unloading.F, units.shown("dC", unloading.dC)
         ax.plot(
             ux,
             uy,
@@ -322,19 +328,20 @@ def _displacement_figure(
     ax: Axes | None,
 ) -> Figure:
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
-    scale = 1.0 if observable == "F" else _TO_FF
     mean = bands.F_mean if observable == "F" else bands.dC_mean
     observed = bands.F_obs if observable == "F" else bands.dC_obs
     x = bands.U * _TO_UM
-    _draw_bands(ax, x, mean * scale, observed * scale, bands.probs)
+    _draw_bands(
+        ax, x, units.shown(observable, mean), units.shown(observable, observed), bands.probs
+    )
     if reference is not None:
         U_r, y_r = (np.asarray(v, dtype=float) for v in reference)
-        _reference_line(ax, (U_r * _TO_UM, y_r * scale), reference_label)
+        _reference_line(ax, (U_r * _TO_UM, units.shown(observable, y_r)), reference_label)
     if dataset is not None:
         values = dataset.F if observable == "F" else dataset.dC
         if values is None:
             raise ValueError(f"{dataset.name}: no {observable} data to overlay")
-        xd, yd = dataset.U * _TO_UM, values * scale
+        xd, yd = dataset.U * _TO_UM, units.shown(observable, values)
         _draw_data(ax, xd, yd, None, _indices(highlight, dataset.n, observable), highlight_note)
     ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL
     _finish(ax, DISPLACEMENT_LABEL, ylabel, title)
@@ -441,13 +448,13 @@ def residual_plot(
     axes = np.atleast_1d(axes)
     for ax, panel in zip(axes, panels, strict=True):
         name = panel.observable
-        scale, unit = (1.0, "N") if name == "F" else (_TO_FF, "fF")
+        unit = units.SHOWN_UNITS[name]
         # C0 - C = -(C - C0): the quantile p of the one is minus the 1 - p of the other.
         q05, q25, q75, q95 = sorted(
-            (panel.quantile(p) * scale for p in (0.05, 0.25, 0.75, 0.95)),
+            (units.shown(name, panel.quantile(p)) for p in (0.05, 0.25, 0.75, 0.95)),
             key=lambda edge: float(np.nanmean(edge)),
         )
-        residual = panel.residual * scale
+        residual = units.shown(name, panel.residual)
         x = panel.U * _TO_UM
         ax.axhline(0.0, color=ROLE_COLORS["reference"], lw=0.8)
         ax.vlines(

@@ -20,6 +20,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import dataset_from_arrays
 from bayes_tactile.inference import loo as model_checking
+from bayes_tactile.physics import units
 from bayes_tactile.predict import checks as predictive
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Mark, Section
@@ -53,7 +54,7 @@ def _n_samples(ctx: ReportContext) -> int:
 
 
 def _point(ctx: ReportContext, observable: str, index: int) -> str:
-    depth = f"{ctx.dataset.U[index] * 1e6:g} µm"
+    depth = f"{ctx.dataset.U[index] * units.TO_UM:g} µm"
     if observable == "F":
         return f"F at {depth}"
     if observable == "dC":
@@ -103,7 +104,7 @@ def checking(ctx: ReportContext) -> Section:
     shown = [(c.observable, c.index) for c in checks]
     fig = plots.pareto_k_plot(
         [k_of.get(o, np.nan) for o in shown],
-        [("F" if o == "F" else "C0−C") + f" {d.U[i] * 1e6:g} µm" for o, i in shown],
+        [("F" if o == "F" else "C0−C") + f" {d.U[i] * units.TO_UM:g} µm" for o, i in shown],
         threshold=threshold,
     )
     ctx.figure(
@@ -128,8 +129,11 @@ def _observation_table(
 ) -> None:
     rows, csv_rows = [], []
     for c in checks:
-        scale, unit = (1.0, "N") if c.observable == "F" else (-1e15, "fF")
-        lo, hi = sorted((c.lower * scale, c.upper * scale))
+        unit = units.SHOWN_UNITS[c.observable]
+        observed, residual, *ends = (
+            units.shown(c.observable, v) for v in (c.observed, c.residual, c.lower, c.upper)
+        )
+        lo, hi = sorted(ends)
         k = k_of.get((c.observable, c.index), float("nan"))
         suspicious = c.observable == "F" and c.index in ctx.suspicious
         usual = c.tail_probability >= 0.05
@@ -137,8 +141,8 @@ def _observation_table(
             [
                 _point(ctx, c.observable, c.index) + (" (suspicious)" if suspicious else ""),
                 unit,
-                num(c.observed * scale, 5),
-                num(c.residual * scale, 3),
+                num(observed, 5),
+                num(residual, 3),
                 f"{fmt(lo)} – {fmt(hi)}",
                 num(c.tail_probability, 2),
                 Mark(usual, "" if usual else "unusual"),
@@ -152,8 +156,8 @@ def _observation_table(
                 c.index,
                 um(c.U),
                 unit,
-                c.observed * scale,
-                c.residual * scale,
+                observed,
+                residual,
                 lo,
                 hi,
                 c.tail_probability,
@@ -210,7 +214,7 @@ def _suspicious_sentence(
     forces = [kk for (o, _), kk in k_of.items() if o == "F"]
     highest = bool(forces) and k >= max(forces)
     text = (
-        f"The suspicious force at {c.U * 1e6:g} µm sits {abs(c.residual):.3g} N "
+        f"The suspicious force at {c.U * units.TO_UM:g} µm sits {abs(c.residual):.3g} N "
         f"{'below' if c.residual < 0 else 'above'} the posterior median curve (tail "
         f"probability {c.tail_probability:.2g}, Pareto k {k:.2g}"
         + (", the highest among the forces" if highest else "")
@@ -222,8 +226,8 @@ def _suspicious_sentence(
         if post is not None:
             text += (
                 " The Student-t force likelihood treats it as an outlier instead of bending "
-                f"the curve to it: μ0 = {post / 1e3:.4g} kPa, against "
-                f"{ctx.fit.mu0_Pa / 1e3:.4g} kPa from least squares"
+                f"the curve to it: μ0 = {post * units.TO_KPA:.4g} kPa, against "
+                f"{ctx.fit.mu0_Pa * units.TO_KPA:.4g} kPa from least squares"
             )
             if (c.residual < 0) == (ctx.fit.mu0_Pa < post):
                 text += f", which the point pulls {'down' if c.residual < 0 else 'up'}"

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from bayes_tactile.physics import model, paper
+from bayes_tactile.physics import model, paper, units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, um
@@ -30,7 +30,7 @@ def paper_label() -> str:
     """Legend text of the paper's deterministic fit (section 5.2, eq. 15)."""
     p = paper.PARAMETERS
     gamma = f"{p['gamma']:.4g}".replace("-", "\u2212")
-    return f"paper's fit:\nμ0 = {p['mu0'] / 1e3:.1f} kPa, q = {p['q']:.4g}, γ = {gamma}"
+    return f"paper's fit:\nμ0 = {p['mu0'] * units.TO_KPA:.1f} kPa, q = {p['q']:.4g}, γ = {gamma}"
 
 
 def _plot_likelihood(ctx: ReportContext) -> dict[str, object]:
@@ -147,12 +147,12 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
     mean, observed = predict.dC_bands_at_fixed_force(
         ctx.draws, ctx.design, grid, ctx.rng, ctx.likelihood, U_grid=U
     )
-    to_fF = -1e15  # C - C0 in farads -> C0 - C in fF; quantile p of C - C0 is 1 - p of C0 - C
+    # C0 - C in fF; the quantile p of C - C0 is the 1 - p of C0 - C.
     csv_rows, shown = [], []
     F_min, F_max = float(ctx.dataset.F.min()), float(ctx.dataset.F.max())
     for j, force in enumerate(grid):
-        m = [mean.quantile(p)[j] * to_fF for p in (0.95, 0.75, 0.5, 0.25, 0.05)]
-        o = [observed.quantile(p)[j] * to_fF for p in (0.95, 0.5, 0.05)]
+        m = [units.shown("dC", mean.quantile(p)[j]) for p in (0.95, 0.75, 0.5, 0.25, 0.05)]
+        o = [units.shown("dC", observed.quantile(p)[j]) for p in (0.95, 0.5, 0.05)]
         where = "measured" if F_min <= force <= F_max else "extrapolated"
         csv_rows.append([float(force), *m, *o, where])
         if np.isclose(force, round(force)):
@@ -216,15 +216,17 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
         inside = pred.lower <= F <= pred.upper
         rows.append(
             [
-                num(d.U[i] * 1e6, 4),
-                num(-dC * 1e15, 5),
+                num(d.U[i] * units.TO_UM, 4),
+                num(units.shown("dC", dC), 5),
                 num(F, 5),
                 num(pred.median),
                 f"{fmt(pred.lower)} – {fmt(pred.upper)}",
                 "inside" if inside else "outside",
             ]
         )
-        csv_rows.append([um(d.U[i]), -dC * 1e15, F, pred.median, pred.lower, pred.upper, inside])
+        csv_rows.append(
+            [um(d.U[i]), units.shown("dC", dC), F, pred.median, pred.lower, pred.upper, inside]
+        )
     if not rows:
         return
     n_in = sum(bool(r[-1]) for r in csv_rows)
@@ -277,7 +279,7 @@ def _data_table(ctx: ReportContext, section: Section) -> None:
     d = ctx.dataset
     section.subheading("The data")
     if ctx.suspicious:
-        where = ", ".join(f"{d.U[i] * 1e6:g} µm" for i in ctx.suspicious)
+        where = ", ".join(f"{d.U[i] * units.TO_UM:g} µm" for i in ctx.suspicious)
         section.banner(
             f"The force at U = {where} is below the force at a shallower depth, though force "
             "must grow with indentation."
@@ -293,9 +295,14 @@ def _data_table(ctx: ReportContext, section: Section) -> None:
         dC = None if d.dC is None else float(d.dC[i])
         flag = "force below a shallower one" if i in ctx.suspicious else ""
         rows.append(
-            [num(d.U[i] * 1e6), num(F, 5), num(None if dC is None else -dC * 1e15, 5), flag]
+            [
+                num(d.U[i] * units.TO_UM),
+                num(F, 5),
+                num(None if dC is None else units.shown("dC", dC), 5),
+                flag,
+            ]
         )
-        csv_rows.append([um(d.U[i]), F, None if dC is None else -dC * 1e15, flag])
+        csv_rows.append([um(d.U[i]), F, None if dC is None else units.shown("dC", dC), flag])
     source = d.metadata.get("source", d.source)
     ctx.table(
         section,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from bayes_tactile.inference import identifiability
+from bayes_tactile.physics.units import TO_KPA
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fixed3, fmt, num
 from bayes_tactile.reporting.sections.headline import headline_rows
@@ -56,8 +57,8 @@ def determined(ctx: ReportContext) -> Section:
                 [
                     label,
                     "kPa",
-                    num(entry["prior_sd"] * 1e-3),
-                    num(entry["posterior_sd"] * 1e-3),
+                    num(entry["prior_sd"] * TO_KPA),
+                    num(entry["posterior_sd"] * TO_KPA),
                     fixed3(c),
                     identifiability.determined_by(c),
                 ]
@@ -66,8 +67,8 @@ def determined(ctx: ReportContext) -> Section:
                 [
                     key,
                     "kPa",
-                    entry["prior_sd"] * 1e-3,
-                    entry["posterior_sd"] * 1e-3,
+                    entry["prior_sd"] * TO_KPA,
+                    entry["posterior_sd"] * TO_KPA,
                     c,
                     identifiability.determined_by(c),
                 ]
@@ -153,10 +154,10 @@ def _sentences(ctx: ReportContext, d: identifiability.Directions | None) -> list
     minus = ident.get("C1_minus_C2", {})
     if "mu0" in p and minus:
         out.append(
-            f"The force data fix μ0 = C1 − C2 = {fmt(p['mu0']['q50'] * 1e-3)} kPa "
-            f"(90%: {fmt(p['mu0']['q05'] * 1e-3)} to {fmt(p['mu0']['q95'] * 1e-3)} kPa): its "
-            f"sd fell from {fmt(minus['prior_sd'] * 1e-3, 3)} kPa in the prior to "
-            f"{fmt(minus['posterior_sd'] * 1e-3, 3)} kPa (contraction "
+            f"The force data fix μ0 = C1 − C2 = {fmt(p['mu0']['q50'] * TO_KPA)} kPa "
+            f"(90%: {fmt(p['mu0']['q05'] * TO_KPA)} to {fmt(p['mu0']['q95'] * TO_KPA)} kPa): its "
+            f"sd fell from {fmt(minus['prior_sd'] * TO_KPA, 3)} kPa in the prior to "
+            f"{fmt(minus['posterior_sd'] * TO_KPA, 3)} kPa (contraction "
             f"{minus.get('contraction', float('nan')):.3f})."
         )
     if "q_eps_r" in p and "gamma" in p and p["q_eps_r"].get("prior") and p["gamma"].get("prior"):
@@ -175,8 +176,8 @@ def _sentences(ctx: ReportContext, d: identifiability.Directions | None) -> list
             "C1 and C2 one by one come from the prior: the model sees only their difference "
             "(eq. 10 depends on μ0 alone, the capacitance on neither), so C1 + C2 keeps "
             f"its prior spread (contraction {fmt(cp, 2)}), and the 90% intervals of C1 "
-            f"({fmt(p['C1']['q05'] * 1e-3)} to {fmt(p['C1']['q95'] * 1e-3)} kPa) and C2 "
-            f"({fmt(p['C2']['q05'] * 1e-3)} to {fmt(p['C2']['q95'] * 1e-3)} kPa) are the "
+            f"({fmt(p['C1']['q05'] * TO_KPA)} to {fmt(p['C1']['q95'] * TO_KPA)} kPa) and C2 "
+            f"({fmt(p['C2']['q05'] * TO_KPA)} to {fmt(p['C2']['q95'] * TO_KPA)} kPa) are the "
             "prior's, cut by the measured difference. A different prior gives different C1 "
             "and C2 and the same μ0."
         )

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from bayes_tactile.physics import model, paper
+from bayes_tactile.physics.units import TO_KPA
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, eps_r_statement
@@ -37,9 +38,9 @@ def discrepancies(ctx: ReportContext, section: Section) -> Section:
     ]
     if ctx.paper_data:
         items.append(
-            f"The paper states μ0 = {paper.MU0_PRINTED / 1e3:.2f} kPa, but its own C10 = "
-            f"{paper.C10 / 1e3:.2f} kPa and C01 = {paper.C01 / 1e3:.2f} kPa give "
-            f"2 (C10 + C01) = {paper.VALUES['mu0'] / 1e3:.2f} kPa (eq. 15; docs/paper.md §7). "
+            f"The paper states μ0 = {paper.MU0_PRINTED * TO_KPA:.2f} kPa, but its own C10 = "
+            f"{paper.C10 * TO_KPA:.2f} kPa and C01 = {paper.C01 * TO_KPA:.2f} kPa give "
+            f"2 (C10 + C01) = {paper.VALUES['mu0'] * TO_KPA:.2f} kPa (eq. 15; docs/paper.md §7). "
             "This report uses the latter as the paper's value."
         )
     items.append(

@@ -10,7 +10,7 @@
     # sensor = "../sensors/paper-20um.toml"   # with its sensor file
     # [belief.likelihood]           # prior only: the run file's [likelihood] keys
     [candidates]
-    units = "um"                    # "um" or "mm"
+    units = "um"                    # "um", "mm" or "m"
     depths = [10, 20, 30]           # or start = 10, stop = 200, count = 20
     [budget]
     readings = 8                    # repeats of a depth allowed
@@ -81,7 +81,7 @@ from bayes_tactile.io.toml import (
     read_toml,
 )
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
-from bayes_tactile.physics.units import capacitance_noise_problem
+from bayes_tactile.physics.units import LENGTH, capacitance_noise_problem
 from bayes_tactile.workflows.compare.config import (
     read_designs,
     read_sweep,
@@ -105,7 +105,7 @@ __all__ = [
 #: The target parameters an EIG can be about: the identifiable combinations
 #: (docs/paper.md §5, §6): mu0 = C1 - C2 from the force, q*eps_r and gamma from eq. 12.
 TARGETS = ("mu0", "q_eps_r", "gamma")
-_UNITS = {"um": 1e-6, "mm": 1e-3}
+_UNITS = LENGTH
 _TOP = {
     "name",
     "description",
@@ -274,7 +274,7 @@ def _depths(doc: dict[str, Any], source: str) -> tuple[tuple[float, ...], str]:
 def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[float, ...], str]:
     """Sorted depths (metres) and their unit as written, of a ``[candidates]``-like table.
 
-    ``units`` ("um" or "mm") and either ``depths = [...]`` or ``start``, ``stop``,
+    ``units`` ("um", "mm" or "m") and either ``depths = [...]`` or ``start``, ``stop``,
     ``count``; ``where`` is the table's name as the user wrote it.
     """
     check_keys(
