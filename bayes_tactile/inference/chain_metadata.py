@@ -16,30 +16,14 @@ log-probabilities, the acceptances and the random state only).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from types import MappingProxyType
 from typing import Any
+
+from bayes_tactile.physics import parameters
 
 __all__ = ["SI_UNITS", "describe_ensemble"]
 
 #: SI unit of every parameter and derived quantity of a run.
-SI_UNITS: Mapping[str, str] = MappingProxyType(
-    {
-        "C1": "Pa",
-        "C2": "Pa",
-        "mu0": "Pa",
-        "C10": "Pa",
-        "C01": "Pa",
-        "q": "1",
-        "gamma": "1",
-        "q_eps_r": "1",
-        "sigma_F": "N",
-        "sigma_F_rel": "1",
-        "nu_F": "1",
-        "sigma_dC": "F",
-        "sigma_dC_rel": "1",
-        "nu_dC": "1",
-    }
-)
+SI_UNITS: Mapping[str, str] = parameters.SI_UNITS
 
 
 def describe_ensemble(group: Any, sampler_names: Sequence[str]) -> None:

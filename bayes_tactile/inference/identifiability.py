@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
+from bayes_tactile.physics import parameters
+
 __all__ = [
     "DIRECTION_PARAMETERS",
     "DATA_DETERMINED",
@@ -38,7 +40,7 @@ __all__ = [
 #: The material parameters of the eigen-analysis; q on the log scale (it is positive,
 #: log-normal under the shipped priors, and only the product q * eps_r is seen, so
 #: log q differs from log(q * eps_r) by a constant).
-DIRECTION_PARAMETERS = ("C1", "C2", "q", "gamma")
+DIRECTION_PARAMETERS = parameters.MATERIAL
 
 #: Contraction at or above which a quantity is said to be determined by the data.
 DATA_DETERMINED = 0.9

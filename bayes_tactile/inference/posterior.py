@@ -37,7 +37,7 @@ import numpy as np
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, prepared_log_density
 from bayes_tactile.inference.priors import compile_prior
-from bayes_tactile.physics import model
+from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
 
 __all__ = [
@@ -49,15 +49,15 @@ __all__ = [
     "REPORTED_PARAMETERS",
 ]
 
-MATERIAL_PARAMETERS = ("C1", "C2", "q", "gamma")
-_NOISE_ORDER = ("sigma_F", "sigma_F_rel", "nu_F", "sigma_dC", "sigma_dC_rel", "nu_dC")
+MATERIAL_PARAMETERS = parameters.MATERIAL
+_NOISE_ORDER = parameters.NOISE
 #: Walkers x data points per block of the log-posterior: (walkers, n) temporaries of
 #: this many float64 (256 KiB) stay in a core's cache.
 _BLOCK_ELEMENTS = 1 << 15
 #: Sets of (walkers, n) buffers kept per LogPosterior (each at most 3 x 256 KiB).
 _CACHED_BUFFERS = 16
 #: Parameters every result reports (the noise scales are appended per run).
-REPORTED_PARAMETERS = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+REPORTED_PARAMETERS = parameters.REPORTED
 
 
 def derived_quantities(values: Mapping[str, np.ndarray], eps_r: float) -> dict[str, np.ndarray]:
@@ -147,7 +147,7 @@ class LogPosterior:
         self.names: tuple[str, ...] = tuple(names)
         self.fixed = fixed
         self.ndim = len(self.names)
-        self.log_scale = np.array([n not in ("C1", "C2", "gamma") for n in self.names])
+        self.log_scale = np.array([n not in parameters.LINEAR for n in self.names])
         self._linear_rows = ~self.log_scale[:, None]
         self.sampler_names = tuple(
             f"log_{n}" if log else n for n, log in zip(self.names, self.log_scale, strict=True)

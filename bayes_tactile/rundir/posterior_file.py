@@ -57,6 +57,7 @@ from bayes_tactile.inference.convergence import (
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
 from bayes_tactile.inference.sampler import SamplingResult, autocorr_times
 from bayes_tactile.io.files import atomic_path
+from bayes_tactile.physics import parameters
 from bayes_tactile.predict import core as predict
 from bayes_tactile.rundir.groups import Group, Variable, layout, write_netcdf
 from bayes_tactile.rundir.netcdf import fixed_parameters, to_si
@@ -84,7 +85,7 @@ POINTWISE_DTYPE = np.float32
 #: Groups written without compression: float noise that zlib cannot shrink.
 _UNCOMPRESSED = ("log_likelihood", "posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
-_ORDER = ("C1", "C2", "q", "gamma", "mu0", "C10", "C01", "q_eps_r")
+_ORDER = parameters.REPORTED
 #: Dim names of the trailing axes (every observation of the data, ``obs_id``).
 _DIMS = {"F": ["obs_id"], "dC": ["obs_id"], "U": ["obs_id"]}
 #: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the

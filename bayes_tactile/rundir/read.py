@@ -46,6 +46,7 @@ from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_datase
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import UserError
+from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.rundir.netcdf import (
     PosteriorFile,
@@ -67,10 +68,9 @@ __all__ = [
     "LINEAR_PARAMETERS",
 ]
 
-#: Parameters the sampler moves on their natural scale; every other sampled
-#: parameter (q, sigma_*, nu_*) is stored in ``chain.h5`` as its logarithm
-#: (:class:`bayes_tactile.inference.posterior.LogPosterior`, ``sampler_names``).
-LINEAR_PARAMETERS = ("C1", "C2", "gamma")
+#: Parameters the sampler moves on their natural scale; every other sampled parameter
+#: is stored in ``chain.h5`` as its logarithm (``physics.parameters``, ``scale``).
+LINEAR_PARAMETERS = parameters.LINEAR
 
 _REQUIRED = ("summary.json", "config.json", "posterior.nc")
 #: Key of ``summary.json`` holding the hashes that tie the run's files together.

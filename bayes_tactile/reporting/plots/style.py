@@ -20,12 +20,13 @@ from matplotlib import cycler
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from bayes_tactile.physics import parameters
+
 __all__ = [
     "OKABE_ITO",
     "PALETTE",
     "ROLE_COLORS",
     "RC_PARAMS",
-    "PARAMETER_DISPLAY",
     "style_context",
     "styled",
     "new_figure",
@@ -110,34 +111,19 @@ RC_PARAMS: dict[str, Any] = {
     "pdf.fonttype": 42,  # embed TrueType: editable text in the PDF
 }
 
-#: Display label, unit and scale (display = SI * scale) of each parameter name.
-PARAMETER_DISPLAY: dict[str, tuple[str, str, float]] = {
-    "mu0": (r"$\mu_0 = C_1 - C_2$", "kPa", 1e-3),
-    "C1": (r"$C_1$", "kPa", 1e-3),
-    "C2": (r"$C_2$", "kPa", 1e-3),
-    "C10": (r"$C_{10}$", "kPa", 1e-3),
-    "C01": (r"$C_{01}$", "kPa", 1e-3),
-    "q": (r"$q$", "", 1.0),
-    "q_eps_r": (r"$q\,\varepsilon_r$", "", 1.0),
-    "gamma": (r"$\gamma$", "", 1.0),
-    "sigma_F": (r"$\sigma_F$", "N", 1.0),
-    "sigma_F_rel": (r"$\sigma_{F,\mathrm{rel}}$", "", 1.0),
-    "nu_F": (r"$\nu_F$", "", 1.0),
-    "sigma_dC": (r"$\sigma_{\Delta C}$", "fF", 1e15),
-    "sigma_dC_rel": (r"$\sigma_{\Delta C,\mathrm{rel}}$", "", 1.0),
-    "nu_dC": (r"$\nu_{\Delta C}$", "", 1.0),
-}
-
 
 def parameter_label(name: str) -> str:
     """Return the axis label of a parameter with its display unit, e.g. ``mu0 (kPa)``."""
-    label, unit, _ = PARAMETER_DISPLAY.get(name, (name, "", 1.0))
-    return f"{label} ({unit})" if unit else label
+    p = parameters.get(name)
+    if p is None:
+        return name
+    return f"{p.latex} ({p.display_unit})" if p.display_unit != "1" else p.latex
 
 
 def parameter_symbol(name: str) -> str:
     """Return the display symbol of a parameter without its unit (the name if unknown)."""
-    return PARAMETER_DISPLAY.get(name, (name, "", 1.0))[0]
+    p = parameters.get(name)
+    return name if p is None else p.latex
 
 
 def tint(color: str, amount: float) -> str:
@@ -152,7 +138,8 @@ def tint(color: str, amount: float) -> str:
 
 def parameter_scale(name: str) -> float:
     """Return the factor from SI to the display unit of a parameter (1 if unknown)."""
-    return PARAMETER_DISPLAY.get(name, (name, "", 1.0))[2]
+    p = parameters.get(name)
+    return 1.0 if p is None else p.display_factor
 
 
 @contextlib.contextmanager

@@ -18,6 +18,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
+from bayes_tactile.physics import parameters, units
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.reporting.html import Number, Section, write_table_csv
 from bayes_tactile.rundir.read import Run
@@ -39,37 +40,21 @@ __all__ = [
 ]
 
 #: Display unit and factor (display = SI x factor) of each SI unit in summary.json.
-DISPLAY_UNITS = {"Pa": ("kPa", 1e-3), "F": ("fF", 1e15), "N": ("N", 1.0), "1": ("1", 1.0)}
+DISPLAY_UNITS = units.DISPLAY
 #: Name of the shipped Table 1 data set (docs/paper.md §8).
 PAPER_DATASET = "paper-table1"
-
-_SYMBOLS = {
-    "C1": "C1",
-    "C2": "C2",
-    "C10": "C10",
-    "C01": "C01",
-    "mu0": "μ0 = C1 − C2",
-    "q": "q",
-    "gamma": "γ",
-    "q_eps_r": "q·εr",
-    "sigma_F": "σ_F (force noise)",
-    "sigma_F_rel": "σ_F,rel (force noise, relative)",
-    "nu_F": "ν_F (force tails)",
-    "sigma_dC": "σ_ΔC (capacitance noise)",
-    "sigma_dC_rel": "σ_ΔC,rel (capacitance noise, relative)",
-    "nu_dC": "ν_ΔC (capacitance tails)",
-}
 
 
 def symbol(name: str) -> str:
     """Plain-text (Unicode) symbol of a parameter for tables."""
-    return _SYMBOLS.get(name, name)
+    p = parameters.get(name)
+    return name if p is None else p.text
 
 
 def display(name: str, summary: Mapping[str, Any]) -> tuple[str, float]:
     """Display unit and factor of a parameter of ``summary``."""
     unit = summary["parameters"][name].get("unit", "1")
-    return DISPLAY_UNITS.get(unit, (unit, 1.0))
+    return units.display(unit)
 
 
 def fmt(value: float | None, digits: int = 4) -> str:
@@ -95,7 +80,7 @@ def fixed3(value: float | None) -> Number | str:
 
 def um(U: float) -> float:
     """Metres to micrometres, rounded to 12 digits (90e-6 m is 90, not 89.99999999999999)."""
-    return float(f"{U * 1e6:.12g}")
+    return float(f"{U * units.TO_UM:.12g}")
 
 
 def is_paper_data(dataset: Dataset) -> bool:
@@ -246,7 +231,7 @@ class ReportContext:
         i = self.suspicious[0]
         d = self.dataset
         shallower = float(np.max(d.U[d.U < d.U[i]]))
-        note = f"F({d.U[i] * 1e6:g} µm) < F({shallower * 1e6:g} µm): suspicious"
+        note = f"F({d.U[i] * units.TO_UM:g} µm) < F({shallower * units.TO_UM:g} µm): suspicious"
         if len(self.suspicious) > 1:
             note = "force below the one at a shallower depth: suspicious"
         return {"F": list(self.suspicious)}, note

@@ -11,7 +11,8 @@ from typing import Any
 
 from bayes_tactile.inference import convergence, identifiability
 from bayes_tactile.inference.baseline import BaselineFit
-from bayes_tactile.physics import paper
+from bayes_tactile.physics import paper, parameters
+from bayes_tactile.physics.units import TO_KPA, TO_UM
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import (
     ReportContext,
@@ -24,7 +25,7 @@ from bayes_tactile.reporting.sections.common import (
 
 __all__ = ["HEADLINE_ORDER", "headline_rows", "convergence_warning", "banners", "headline"]
 
-HEADLINE_ORDER = ("C1", "C2", "C10", "C01", "mu0", "q", "gamma", "q_eps_r")
+HEADLINE_ORDER = parameters.REPORTED
 _CSV_HEADER = [
     "name",
     "symbol",
@@ -65,7 +66,7 @@ def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool)
     if name in ("C1", "C2", "C10", "C01"):
         return "the model sees only C1 − C2: this interval is the prior's"
     if name == "mu0" and paper_data:
-        return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED / 1e3:.2f} kPa"
+        return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED * TO_KPA:.2f} kPa"
     if name == "q":
         if paper_data:
             return f"for the assumed εr = {eps_r:g} (not given in the paper); the data fix q·εr"
@@ -97,8 +98,7 @@ def headline_rows(
     ``paper`` is None unless ``paper_data`` (the data are the paper's Table 1).
     """
     params = summary["parameters"]
-    names = [n for n in HEADLINE_ORDER if n in params]
-    names += [n for n in params if n not in names]
+    names = parameters.order(params)
     rows = []
     for name in names:
         p = params[name]
@@ -213,8 +213,8 @@ def _facts(ctx: ReportContext) -> list[str]:
     for i in ctx.suspicious:
         shallower = float(d.U[d.U < d.U[i]].max())
         items.append(
-            f"data: the force at U = {d.U[i] * 1e6:g} µm ({d.F[i]:.4g} N) is below the force "
-            f"at {shallower * 1e6:g} µm ({float(d.F[d.U == shallower].mean()):.4g} N), though "
+            f"data: the force at U = {d.U[i] * TO_UM:g} µm ({d.F[i]:.4g} N) is below the force "
+            f"at {shallower * TO_UM:g} µm ({float(d.F[d.U == shallower].mean()):.4g} N), though "
             "force must grow with indentation; it is used as given (ringed in the figures)."
         )
     return items
@@ -269,7 +269,7 @@ def _sensor_table(ctx: ReportContext, section: Section) -> None:
     """The sensor geometry the run used, in micrometres (config.json holds it in metres)."""
     fields = ctx.design.to_dict()
     eps_r = fields.pop("eps_r")
-    rows = [[name, num(value * 1e6, 6), "µm"] for name, value in fields.items()]
+    rows = [[name, num(value * TO_UM, 6), "µm"] for name, value in fields.items()]
     rows.append(["eps_r", num(eps_r, 6), "–"])
     ctx.table(
         section,
@@ -277,6 +277,6 @@ def _sensor_table(ctx: ReportContext, section: Section) -> None:
         ["quantity", "value", "unit"],
         rows,
         csv_header=["name", "value", "unit"],
-        csv_rows=[[n, v * 1e6, "um"] for n, v in fields.items()] + [["eps_r", eps_r, "1"]],
+        csv_rows=[[n, v * TO_UM, "um"] for n, v in fields.items()] + [["eps_r", eps_r, "1"]],
         caption="Sensor geometry",
     )

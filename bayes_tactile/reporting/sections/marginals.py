@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from bayes_tactile.physics import parameters
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext
 from bayes_tactile.reporting.sections.headline import headline_rows, paper_value
 
 __all__ = ["CORNER", "posterior"]
 
-CORNER = ("C1", "C2", "q", "gamma", "mu0")
+CORNER = (*parameters.MATERIAL, "mu0")
 
 
 def posterior(ctx: ReportContext) -> Section:

@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.physics import parameters as parameter_table
 from bayes_tactile.workflows.campaign.execute import member_status
 from bayes_tactile.workflows.campaign.loo import arviz_messages, joint_loo_data, member_loo
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
@@ -25,29 +26,10 @@ __all__ = [
     "write_table",
 ]
 
-#: Parameters in the order tables and figures show them (others follow).
-_ORDER = (
-    "mu0",
-    "C1",
-    "C2",
-    "C10",
-    "C01",
-    "q",
-    "q_eps_r",
-    "gamma",
-    "sigma_F",
-    "sigma_F_rel",
-    "nu_F",
-    "sigma_dC",
-    "sigma_dC_rel",
-    "nu_dC",
-)
-
 
 def parameter_order(names: Iterable[str]) -> list[str]:
     """``names`` without repeats, in the order tables and figures show parameters."""
-    names = list(dict.fromkeys(names))
-    return [n for n in _ORDER if n in names] + [n for n in names if n not in _ORDER]
+    return parameter_table.order(names)
 
 
 def member_details(

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
+from bayes_tactile.physics import parameters
 from bayes_tactile.rundir import Run, RunDirectoryError, load_run
 from bayes_tactile.workflows.compare.config import CompareConfig, sweep_design
 from bayes_tactile.workflows.compare.metrics import METRIC_INFO, DesignMetrics, design_metrics
@@ -37,7 +38,7 @@ __all__ = [
 ]
 
 #: The parameters the metrics need from a calibration run's posterior.
-POSTERIOR_NAMES = ("C1", "C2", "mu0", "q", "gamma")
+POSTERIOR_NAMES = (*parameters.MATERIAL, "mu0")
 TRANSFER_ASSUMPTION = (
     "ASSUMPTION (transfer mode): q and gamma calibrated on one design are carried over to "
     "every design; the paper's Fig. 12 shows they change with the electrode gap "
