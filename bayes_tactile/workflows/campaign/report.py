@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
+from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign.config import Campaign
 from bayes_tactile.workflows.campaign.members import Member
 from bayes_tactile.workflows.campaign.results import (
@@ -144,7 +145,8 @@ def _forest_section(
             for n, e in details[m.name]["summary"]["parameters"].items()
             if not e.get("fixed")
         )
-        names = [n for n in names if n not in ("C10", "C01", "q_eps_r")]  # transforms of C1, C2, q
+        # mu0 and the sampled parameters; not the other transforms of C1, C2, q
+        names = [n for n in names if n == "mu0" or n not in DERIVED]
         intervals = {
             n: np.array(
                 [

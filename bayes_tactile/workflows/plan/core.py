@@ -39,6 +39,7 @@ from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.workflows.plan.config import (
+    TARGETS,
     ForceInterval,
     PlanConfig,
     check_depths,
@@ -361,7 +362,7 @@ def _noise_correlation(draws, likelihood, design, messages: list[str]) -> float:
     sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
     corr = target_noise_correlation(
         {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
-        ("mu0", "q_eps_r", "gamma"),
+        TARGETS,
         sampled,
     )
     if corr > 0.3:

@@ -33,6 +33,7 @@ import numpy as np
 
 from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from_mapping
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
+from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign import read_run_document
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
 
@@ -198,7 +199,7 @@ def _parameters(
     sampled = LogPosterior(dummy, run_cfg.design, prior, run_cfg.likelihood).names
     default = list(sampled) + (["mu0"] if {"C1", "C2"} & set(sampled) else [])
     parameters = document.get("parameters", default)
-    allowed = set(sampled) | {"mu0", "C10", "C01", "q_eps_r"}
+    allowed = set(sampled) | set(DERIVED)
     if (
         not isinstance(parameters, list)
         or not parameters
