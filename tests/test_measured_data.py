@@ -9,6 +9,7 @@ and messages quoting SI floats with rounding noise (now the value as written).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.data.dataset import DataError, check_against_design, load_dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, DesignError, load_sensor
+from bayes_tactile.reporting.sections.common import eps_r_statement
+from bayes_tactile.rundir.read import resolved_config_hash
 from bayes_tactile.workflows.config import load_run_config
 from bayes_tactile.workflows.echo import echo_lines, echo_run_file, understood
 
@@ -263,3 +266,26 @@ def test_echo_of_the_example_as_a_dict():
     assert info["capacitance"].startswith("C 1.79") and info["capacitance"].count("pF") == 1
     assert "test 1: 1.8123" in info["dC sign"] and "pF" in info["dC sign"]
     assert echo_lines(info)[0] == "This is what I understood:"
+
+
+def test_the_sensor_files_eps_r_source_reaches_the_resolved_configuration():
+    cfg = load_run_config(ROOT / "runs" / "example-own-sensor.toml")
+    stated = load_sensor(ROOT / "sensors" / "example-50um.toml").eps_r_source
+    resolved = cfg.to_dict()
+    assert resolved["eps_r_source"] == stated
+    statement = eps_r_statement(resolved, cfg.design.eps_r, paper_data=False)
+    assert statement == f"εr = 2.65 as set in the run's sensor design (source: {stated})"
+    assert "no source stated" not in statement
+    # Where eps_r comes from is cosmetic: it does not change the configuration hash,
+    # and the hash recomputed from config.json (which holds it) is the run's.
+    other = dataclasses.replace(cfg, sensor=dataclasses.replace(cfg.sensor, eps_r_source="x"))
+    assert other.config_hash() == cfg.config_hash()
+    assert resolved_config_hash(resolved) == cfg.config_hash()
+
+
+def test_a_configuration_without_eps_r_source_says_no_source_stated():
+    cfg = load_run_config(ROOT / "runs" / "example-own-sensor.toml")
+    resolved = cfg.to_dict()
+    del resolved["eps_r_source"]  # a config.json written before it was recorded
+    statement = eps_r_statement(resolved, cfg.design.eps_r, paper_data=False)
+    assert statement.endswith("(no source stated)")

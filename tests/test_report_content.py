@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import html
+import json
 
 import numpy as np
 import pytest
@@ -169,3 +170,44 @@ def test_force_read_back_covers_90_percent_of_model_generated_points():
     # The interval of the applied force alone (the old read-back) misses the force
     # noise and covers far less: the reason the report once marked clean points FAIL.
     assert inside_applied < lo, (inside_applied, n)
+
+
+def test_a_sensor_files_eps_r_source_reaches_config_json_and_the_report(tmp_path):
+    """The stated branch, end to end: [sensor] file -> config.json -> the report's text."""
+    from pathlib import Path
+
+    from bayes_tactile.physics.design import load_sensor
+    from bayes_tactile.workflows.run import run
+
+    from .calib_helpers import toml_value
+    from .report_helpers import SMALL_SAMPLER
+
+    root = Path(__file__).resolve().parents[1]
+    sensor = root / "sensors" / "example-50um.toml"
+    stated = load_sensor(sensor).eps_r_source
+    lines = [
+        'name = "stated-eps"',
+        "[data]",
+        f"dataset = {toml_value(str(root / 'data' / 'example-own-sensor.csv'))}",
+        "[sensor]",
+        f"file = {toml_value(str(sensor))}",
+        "[prior]",
+        'file = "weakly-informative"',
+        "[likelihood]",
+        'observables = ["F", "dC"]',
+        "[likelihood.F]",
+        'family = "normal"\nnoise = "absolute"\nsigma = "sampled"',
+        "[likelihood.dC]",
+        'family = "normal"\nnoise = "absolute"\nsigma = "sampled"',
+        "[sampler]",
+        *(f"{k} = {toml_value(v)}" for k, v in SMALL_SAMPLER.items()),
+    ]
+    config = tmp_path / "stated-eps.toml"
+    config.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    outcome = run(config, out=tmp_path / "run", progress=False, command=["pytest"])
+    written = json.loads((outcome.directory / "config.json").read_text(encoding="utf-8"))
+    assert written["eps_r_source"] == stated
+    index = report.build_report(outcome.directory, tmp_path / "report", max_draws=500)
+    text = html.unescape(index.read_text(encoding="utf-8"))
+    assert f"(source: {stated})" in text
+    assert "no source stated" not in text

@@ -315,6 +315,7 @@ def resolved_config_hash(config: Mapping[str, Any]) -> str:
     """
     data = {k: v for k, v in config.items() if k not in _ADDED_CONFIG_KEYS}
     data.pop("description", None)
+    data.pop("eps_r_source", None)
     data["sampler"] = {k: v for k, v in data["sampler"].items() if k != "progress"}
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 

@@ -93,12 +93,18 @@ class RunConfig:
             "prior": self.prior,
             "likelihood": self.likelihood.to_dict(),
             "sampler": self.sampler.to_table(),
+            "eps_r_source": self.sensor.eps_r_source,
         }
 
     def config_hash(self) -> str:
-        """SHA-256 of the resolved configuration, excluding cosmetic fields."""
+        """SHA-256 of the resolved configuration, excluding cosmetic fields.
+
+        The cosmetic fields are the description, the sampler's progress setting and
+        where eps_r comes from (the sensor file's ``eps_r_source``, for the report).
+        """
         data = self.to_dict()
         data.pop("description")
+        data.pop("eps_r_source")
         data["sampler"].pop("progress")
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
