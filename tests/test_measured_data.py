@@ -19,6 +19,7 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.data.dataset import DataError, check_against_design, load_dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, DesignError, load_sensor
+from bayes_tactile.reporting.sections.common import eps_r_statement
 from bayes_tactile.workflows.config import load_run_config
 from bayes_tactile.workflows.echo import echo_lines, echo_run_file, understood
 
@@ -263,3 +264,11 @@ def test_echo_of_the_example_as_a_dict():
     assert info["capacitance"].startswith("C 1.79") and info["capacitance"].count("pF") == 1
     assert "test 1: 1.8123" in info["dC sign"] and "pF" in info["dC sign"]
     assert echo_lines(info)[0] == "This is what I understood:"
+
+
+def test_a_configuration_without_eps_r_source_says_no_source_stated():
+    cfg = load_run_config(ROOT / "runs" / "example-own-sensor.toml")
+    resolved = cfg.to_dict()
+    del resolved["sensor"]  # a config.json written before the sensor was recorded
+    statement = eps_r_statement(resolved, cfg.design.eps_r, paper_data=False)
+    assert statement.endswith("(no source stated)")
