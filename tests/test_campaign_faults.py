@@ -224,3 +224,18 @@ def _running(pid: int) -> bool:
         return False
     with open(f"/proc/{pid}/stat") as stat:  # a zombie has ended: only its entry is left
         return stat.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_a_scheduler_without_dask_installed_is_refused_before_anything_runs(
+    tmp_path, capsys, monkeypatch
+):
+    # An entry of None in sys.modules makes `import distributed` raise ImportError,
+    # as it does where the optional `dask` extra is not installed.
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    config = _three_members(tmp_path, "no-dask")
+    argv = ["campaign", str(config), "--scheduler", "tcp://127.0.0.1:8786", "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler tcp://127.0.0.1:8786" in err
+    assert "pip install 'bayes_tactile[dask]'" in err
+    assert not load_campaign(config).out.exists()

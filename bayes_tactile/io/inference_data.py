@@ -18,7 +18,9 @@ Where the two ArviZ lines differ, this module is the one place that knows it:
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import sys
 import warnings
 from collections.abc import Collection, Mapping
 from importlib import metadata
@@ -64,7 +66,23 @@ def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> m
         for name, group in groups.items()
         if name not in uncompressed
     }
-    return tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
+    with _local_write_lock():
+        return tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
+
+
+def _local_write_lock() -> contextlib.AbstractContextManager:
+    """Make xarray lock the write with a lock of this process.
+
+    Inside a dask.distributed worker, xarray takes a cluster-wide lock named after the
+    file it writes; here that is an in-memory buffer, which the scheduler cannot name
+    (the write fails with "Semaphore or Lock ... not known"). The bytes belong to this
+    process alone, so Dask's synchronous scheduler, whose lock is a local one, is the
+    right setting for the duration of the write.
+    """
+    dask = sys.modules.get("dask")
+    if dask is None:
+        return contextlib.nullcontext()
+    return dask.config.set(scheduler="synchronous")
 
 
 def read(path: str | Path) -> Any:

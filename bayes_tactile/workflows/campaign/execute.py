@@ -39,6 +39,7 @@ from bayes_tactile.io.files import (
     remove_stale_temporaries,
     safe_child,
 )
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
 
 __all__ = [
@@ -48,8 +49,26 @@ __all__ = [
     "local_pool",
     "member_status",
     "now",
+    "require_distributed",
     "run_members",
 ]
+
+
+def require_distributed(scheduler: str) -> type:
+    """``distributed.Client``, or a :class:`UserError` saying how to install it.
+
+    Campaigns on a cluster need the optional ``dask`` extra; local campaigns do not.
+    """
+    try:
+        from distributed import Client
+    except ImportError as error:
+        raise UserError(
+            f"--scheduler {scheduler}: running on a dask.distributed cluster needs Dask, "
+            f"which is not installed here ({error}); install it with "
+            "pip install 'bayes_tactile[dask]', or leave out --scheduler to run on this "
+            "machine's cores"
+        ) from None
+    return Client
 
 
 @dataclasses.dataclass(frozen=True)
@@ -470,9 +489,8 @@ def run_members(
         if executor is not None:
             pool, window = executor, workers or len(todo)
         elif scheduler:
-            from distributed import Client
-
-            client = stack.enter_context(Client(scheduler, timeout=30, set_as_default=False))
+            client_class = require_distributed(scheduler)
+            client = stack.enter_context(client_class(scheduler, timeout=30, set_as_default=False))
             # pure=False: two identical tasks are two runs (Dask would otherwise merge them).
             pool = client.get_executor(pure=False)
             window = workers or max(1, sum(client.nthreads().values()))

@@ -20,7 +20,12 @@ from typing import Any
 from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
-from bayes_tactile.workflows.campaign.execute import available_cores, now, run_members
+from bayes_tactile.workflows.campaign.execute import (
+    available_cores,
+    now,
+    require_distributed,
+    run_members,
+)
 from bayes_tactile.workflows.campaign.report import write_campaign_report
 from bayes_tactile.workflows.campaign.results import campaign_table, write_table
 
@@ -126,11 +131,15 @@ def run_campaign(
 
     Raises
     ------
+    bayes_tactile.io.errors.UserError
+        ``scheduler`` given and Dask (the ``dask`` extra) not installed.
     ConfigError
         An invalid campaign file.
     bayes_tactile.io.files.LockedError
         Another process runs the same campaign folder.
     """
+    if scheduler:
+        require_distributed(scheduler)
     if not isinstance(campaign, Campaign):
         campaign = load_campaign(campaign, out=out)
     t0 = time.perf_counter()

@@ -23,6 +23,7 @@ import numpy as np
 
 from bayes_tactile.io.files import directory_lock
 from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
+from bayes_tactile.workflows.campaign.execute import require_distributed
 from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
 from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
 from bayes_tactile.workflows.sbc.ranks import replicate_ranks
@@ -146,11 +147,15 @@ def run_sbc(
 
     Raises
     ------
+    bayes_tactile.io.errors.UserError
+        ``scheduler`` given and Dask (the ``dask`` extra) not installed.
     ConfigError
         An invalid SBC or run file.
     bayes_tactile.io.files.LockedError
         Another process runs the same SBC folder.
     """
+    if scheduler:
+        require_distributed(scheduler)
     cfg = (
         config
         if isinstance(config, SBCConfig)
