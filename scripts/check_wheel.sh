@@ -17,7 +17,7 @@ echo "check_wheel: Python $line in $work"
 
 "$python" -m venv "$work/build-env"
 "$work/build-env/bin/python" -m pip install --quiet pip==26.3 build==1.3.0
-"$work/build-env/bin/python" -m build --sdist --wheel --outdir "$work/dist" "$root" >/dev/null
+"$work/build-env/bin/python" -m build --outdir "$work/dist" "$root" >/dev/null
 wheel=$(ls "$work"/dist/bayes_tactile-*.whl)
 echo "check_wheel: built $(basename "$wheel") and $(basename "$(ls "$work"/dist/*.tar.gz)")"
 for shipped in shipped/priors/weakly-informative.toml shipped/sensors/paper-20um.toml \
@@ -40,4 +40,16 @@ cd "$work/lab"
 test -s reports/paper-table1/index.html
 "$bt" predict runs/paper-table1 --dC 3 --unit fF
 "$work/user/bin/python" -m bayes_tactile --version
+# Without the `dask` extra, a cluster is refused with how to install it.
+"$work/user/bin/python" - <<'PY'
+from bayes_tactile.io.errors import UserError
+from bayes_tactile.workflows.campaign.execute import require_distributed
+
+try:
+    require_distributed("tcp://127.0.0.1:8786")
+except UserError as error:
+    assert "pip install 'bayes_tactile[dask]'" in str(error), error
+else:
+    raise SystemExit("check_wheel: distributed is installed without the dask extra")
+PY
 echo "check_wheel: the quick start passed from the wheel on Python $line"
