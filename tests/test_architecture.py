@@ -29,8 +29,9 @@ LAYERS = (
     "workflows",
     "cli",
 )
-#: The package face (``bayes_tactile/__init__.py``): above every layer.
-FACADES = {"__init__"}
+#: The package face (``bayes_tactile/__init__.py``) and ``python -m bayes_tactile``
+#: (``__main__.py``): above every layer.
+FACADES = {"__init__", "__main__"}
 
 
 def _module_name(path: Path) -> str:

@@ -840,8 +840,9 @@ def test_the_package_never_evaluates_or_unpickles():
                 if isinstance(func, ast.Name) and func.id in _FORBIDDEN_CALLS:
                     problems.append(f"{where}: {func.id}()")
                 if isinstance(func, ast.Attribute) and func.attr == "import_module":
-                    # Only the CLI imports, and only its own fixed feature modules.
-                    if path.relative_to(root).as_posix() != "cli/app.py":
+                    # Only the CLI (its own fixed feature modules) and the package face
+                    # (the fixed homes of the public names) import by name.
+                    if path.relative_to(root).as_posix() not in ("cli/app.py", "__init__.py"):
                         problems.append(f"{where}: import_module()")
                 if any(
                     k.arg == "allow_pickle"
@@ -873,6 +874,14 @@ def test_cli_imports_only_its_listed_feature_modules():
     source = Path(cli.__file__).read_text(encoding="utf-8")
     assert 'importlib.import_module(f"bayes_tactile.{module}")' in source
     assert Path(cli.__file__).parts[-2:] == ("cli", "app.py")
+
+
+def test_the_package_face_imports_only_its_fixed_homes():
+    source = Path(bayes_tactile.__file__).read_text(encoding="utf-8")
+    assert 'importlib.import_module(f"bayes_tactile.{_HOME[name]}")' in source
+    assert all(
+        all(p.isidentifier() for p in home.split(".")) for home in bayes_tactile._HOME.values()
+    )
 
 
 # --------------------------------------------------------------------------------------

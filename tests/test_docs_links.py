@@ -52,32 +52,18 @@ def test_main_exits_1_on_a_broken_link_and_0_on_none(tmp_path, capsys):
     assert "nope.html" in capsys.readouterr().err
 
 
-def test_every_module_is_in_the_api_reference():
-    """A new module of the library layers cannot be left out of docs/reference/api/.
+def test_the_api_reference_documents_exactly_the_public_api():
+    """docs/reference/api/index.md has one entry per name of ``bayes_tactile.__all__``.
 
-    The command line is documented from its parser (docs/reference/cli), the report's
-    sections and figures through the report; the package face and the two import-path
-    modules on the API index page; ``data.datasets`` holds files, not code.
+    A name added to the public API cannot be left out of the reference, and an
+    internal name cannot be published there.
     """
     import re
 
     import bayes_tactile
 
-    root = Path(bayes_tactile.__file__).parent
-    pages = Path(__file__).resolve().parents[1] / "docs" / "reference" / "api"
-    documented = set()
-    for page in pages.glob("*.md"):
-        documented |= set(re.findall(r"automodule:: ([\w.]+)", page.read_text(encoding="utf-8")))
-    modules = set()
-    for path in root.rglob("*.py"):
-        parts = path.relative_to(root.parent).with_suffix("").parts
-        if parts[-1] == "__main__":
-            continue
-        modules.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
-    library = ("physics", "data", "inference", "predict", "rundir", "workflows", "io")
-    missing = sorted(
-        m
-        for m in modules - documented
-        if m.count(".") >= 1 and m.split(".")[1] in library and m != "bayes_tactile.data.datasets"
-    )
-    assert missing == []
+    page = (ROOT / "docs" / "reference" / "api" / "index.md").read_text(encoding="utf-8")
+    entries = re.findall(r"^\.\. auto(?:function|class|data):: bayes_tactile\.(\w+)$", page, re.M)
+    assert len(entries) == len(set(entries))
+    # __version__ is named in the page's text, not as an entry.
+    assert sorted(entries) == sorted(n for n in bayes_tactile.__all__ if n != "__version__")

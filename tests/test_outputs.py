@@ -273,7 +273,7 @@ def test_stale_temporaries_are_cleared_only_in_a_marked_folder(tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# A run directory of 0.2.0 (no marker, no hashes) keeps working
+# A run directory of 0.2.0 (no marker, no hashes): resumed if interrupted, refused if finished
 # --------------------------------------------------------------------------------------
 
 
@@ -299,14 +299,23 @@ def test_an_interrupted_run_of_0_2_0_resumes_and_is_marked(run_file, tmp_path, c
     assert "integrity" in json.loads((directory / "summary.json").read_text())
 
 
-def test_a_finished_run_of_0_2_0_is_kept_and_marked(run_file, tmp_path, capsys):
+def test_a_finished_run_of_0_2_0_is_refused_and_kept_then_replaced_with_force(
+    run_file, tmp_path, capsys
+):
+    """Its files are not read (no file hashes); it is kept until --force moves it aside."""
     directory = tmp_path / "run"
     run(run_file, out=directory)
     _as_0_2_0(directory)
     summary = (directory / "summary.json").read_bytes()
     args = ["run", str(run_file), "--out", str(directory), "--no-progress"]
-    assert main([*args, "--if-finished", "skip"]) == 0
-    assert "keeping it (--if-finished skip)" in capsys.readouterr().out
+    assert main([*args, "--if-finished", "skip"]) == 2
+    err = one_line(capsys.readouterr().err)
+    assert "a run directory of bayes_tactile 0.2, whose layout this version does not read" in err
+    assert "(bayes-tactile run RUN_FILE --force)" in err
     assert (directory / "summary.json").read_bytes() == summary
+    assert main([*args, "--force"]) == 0
+    (moved,) = directory.glob("replaced-*")
+    assert (moved / "summary.json").read_bytes() == summary
     assert marker_kind(directory) == "run"
-    np.testing.assert_equal(sorted(p.name for p in directory.glob("replaced-*")), [])
+    assert "integrity" in json.loads((directory / "summary.json").read_text())
+

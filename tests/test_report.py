@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
+from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.reporting import report
 from bayes_tactile.rundir.read import RunDirectoryError, load_run, seal_summary
@@ -124,8 +125,10 @@ def test_headline_numbers_equal_summary_json(built, run_dir):
     index, _, page, _ = built
     summary = json.loads((run_dir / "summary.json").read_text())
     rows = _csv(index.parent / "tables" / "headline.csv")
-    first = ["C1", "C2", "C10", "C01", "mu0", "q", "gamma", "q_eps_r"]
-    assert [r["name"] for r in rows][:8] == first
+    # The parameter table's order: the material parameters, then the derived ones.
+    first = list(parameters.REPORTED)
+    assert first[:4] == ["C1", "C2", "q", "gamma"] and "mu0" in first[4:]
+    assert [r["name"] for r in rows][: len(first)] == first
     assert {r["name"] for r in rows} == set(summary["parameters"])
     html_rows = page.tables[0][1:]
     assert len(html_rows) == len(rows)
