@@ -9,11 +9,14 @@ from scipy import stats
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodError,
-    ObservableLikelihood,
     likelihood_from_mapping,
-    log_density,
 )
-from bayes_tactile.inference.noise import observation_noise
+from bayes_tactile.inference.noise import FAMILIES, NOISE_KINDS, NoiseModel
+
+
+def log_density(y, mean, family, noise, sigma, nu=None):
+    return NoiseModel(family=family, noise=noise).log_density(y, mean, sigma, nu)
+
 
 Y = np.array([0.9, 1.7, 1.6, 3.4, 4.3])
 MEAN = np.array([[0.91, 1.63, 2.37, 3.12, 3.90], [1.0, 2.0, 3.0, 4.0, 5.0]])
@@ -55,7 +58,7 @@ def test_never_nan(mean, sigma, nu, family, noise):
 def test_observation_noise_moments():
     rng = np.random.default_rng(7)
     mean = np.full((200_000, 1), 2.0)
-    draws = observation_noise(rng, mean, "normal", "proportional", 0.1)
+    draws = NoiseModel(noise="proportional").rvs(rng, mean, 0.1)
     # sd of the sample mean 0.2 / sqrt(n); sd of the sample sd ~ 0.2 / sqrt(2 n); 5 sd.
     n = draws.size
     assert abs(draws.mean() - 2.0) < 5 * 0.2 / np.sqrt(n)
@@ -122,7 +125,7 @@ def test_refusals_name_file_and_key(table, fragment):
 
 
 def test_describe_mentions_choices():
-    text = ObservableLikelihood("F", family="student_t", nu=4.0).describe()
+    text = NoiseModel("F", family="student_t", nu=4.0).describe()
     assert "Student-t (nu = 4)" in text and "sigma sampled" in text
 
 
@@ -136,3 +139,45 @@ def test_observations_and_means_broadcast_to_a_grid_as_numpy_broadcasts_them(kin
     scale = 0.3 if kind == "absolute" else 0.3 * np.abs(mean)
     assert got.shape == (2, 3)
     np.testing.assert_allclose(got, stats.norm.logpdf(y, mean, scale), rtol=1e-13)
+
+
+# Every family with every kind of scale, at a shape where the tails are heavy.
+_FAMILY_CASES = [(family, kind) for family in sorted(FAMILIES) for kind in NOISE_KINDS]
+
+
+@pytest.mark.parametrize("family, kind", _FAMILY_CASES)
+def test_each_family_density_integrates_to_one(family, kind):
+    from scipy import integrate
+
+    model = NoiseModel(family=family, noise=kind, nu=3.0 if FAMILIES[family].shape else None)
+    mean, sigma = -2.0, 0.4  # proportional: sd 0.8
+
+    def density(y):
+        return float(np.exp(model.log_density(np.array([y]), np.array([[mean]]), sigma)[0, 0]))
+
+    total, error = integrate.quad(density, -np.inf, np.inf, epsabs=1e-12, epsrel=1e-10)
+    # quad's own error estimate is below 1e-9; one part in 1e-7 is far above it.
+    assert error < 1e-9
+    assert total == pytest.approx(1.0, abs=1e-7)
+
+
+@pytest.mark.parametrize("family, kind", _FAMILY_CASES)
+def test_each_family_simulation_matches_its_density(family, kind):
+    # Kolmogorov-Smirnov test of 20,000 draws against the cdf that integrates the
+    # density (checked above); alpha = 1e-3 per case, a fixed seed.
+    from scipy import integrate
+
+    model = NoiseModel(family=family, noise=kind, nu=3.0 if FAMILIES[family].shape else None)
+    mean, sigma = -2.0, 0.4
+    draws = model.rvs(np.random.default_rng(11), np.full((1, 20_000), mean), sigma)[0]
+    assert stats.kstest(draws, lambda y: model.cdf(y, mean, sigma)).pvalue > 1e-3
+    # The cdf is the density's integral (so the simulation is checked against the
+    # density itself), and the quantile function its inverse.
+    for y in (-3.1, -2.0, -1.2):
+        mass, _ = integrate.quad(
+            lambda t: float(np.exp(model.log_density([t], [[mean]], sigma)[0, 0])),
+            -np.inf,
+            y,
+        )
+        assert model.cdf(y, mean, sigma) == pytest.approx(mass, abs=1e-9)
+        assert model.ppf(model.cdf(y, mean, sigma), mean, sigma) == pytest.approx(y, rel=1e-9)

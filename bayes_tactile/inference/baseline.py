@@ -96,7 +96,7 @@ def fit_capacitance(
     basis = plate * 1e15
 
     def residual_and_jacobian(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        shape = basis * np.exp(theta[1] * log_ratio)
+        shape = model.capacitance_from_basis((basis, log_ratio), 1.0, theta[1])
         jacobian = np.column_stack([shape, theta[0] * shape * log_ratio])
         return theta[0] * shape - y, jacobian
 
@@ -120,7 +120,7 @@ def fit_capacitance(
 def _profile_start(basis: np.ndarray, log_ratio: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``(p, gamma)`` minimising the sum of squares over a grid of gamma in [-10, 10]."""
     gammas = np.linspace(-10.0, 10.0, 201)
-    shapes = basis * np.exp(gammas[:, None] * log_ratio)  # (201, n)
+    shapes = model.capacitance_from_basis((basis, log_ratio), 1.0, gammas[:, None])  # (201, n)
     norms = np.einsum("gn,gn->g", shapes, shapes)
     p = np.divide(shapes @ y, norms, out=np.zeros_like(norms), where=norms > 0)
     rss = np.sum((p[:, None] * shapes - y) ** 2, axis=1)

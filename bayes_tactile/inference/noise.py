@@ -1,42 +1,62 @@
-"""The one observation-noise model: its parameters, its density and its simulation.
+"""The observation-noise model: one type for the likelihood, predictions, SBC and plan.
 
 An observable ``X`` in ``("F", "dC")`` is measured as ``model + sd * eps`` with
-``eps`` standard normal or standard Student-t (``nu`` degrees of freedom) and
-``sd = sigma`` (absolute, the observable's SI unit) or ``sd = sigma * |model|``
-(proportional). The likelihood of the calibration
-(:func:`bayes_tactile.inference.likelihood.log_density`), the predictive draws of new
-readings (bands, read-back, posterior predictive checks) and the data simulated for
-SBC all use this module.
+``eps`` from a standardised noise *family* (standard normal, or standard Student-t
+with ``nu`` degrees of freedom) and ``sd = sigma`` (absolute, the observable's SI
+unit) or ``sd = sigma * |model|`` (proportional). :class:`NoiseModel` holds one
+observable's choice and owns, through its family, the three things every user of
+the noise needs: the log density (the calibration likelihood, the inversion of a
+reading, the plan's EIG), simulation (SBC datasets, predictive bands, posterior
+predictive checks) and the predictive distribution of a new observation (its cdf
+and quantiles per draw).
+
+A new family is one subclass of :class:`Family` registered in :data:`FAMILIES`
+below; nothing else branches on the family's name.
+
+Noise-parameter names: ``sigma_F`` [N] / ``sigma_F_rel`` [-], ``nu_F``;
+``sigma_dC`` [F] / ``sigma_dC_rel`` [-], ``nu_dC``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import special, stats
 
 from bayes_tactile.inference.draws import draw_vector, n_draws
+from bayes_tactile.io.errors import UserError
 
 __all__ = [
     "FAMILIES",
     "NOISE_KINDS",
     "OBSERVABLES",
+    "Family",
+    "LikelihoodError",
     "NoiseModel",
+    "PreparedLogDensity",
     "resolve_noise_model",
     "noise_parameters",
     "observation_noise",
-    "reading_log_density",
     "check_positive",
 ]
 
 Array = NDArray[np.float64]
 
-FAMILIES = ("normal", "student_t")
 NOISE_KINDS = ("absolute", "proportional")
 OBSERVABLES = ("F", "dC")
+#: Largest (walkers, n) array of observations kept broadcast per shape (128 KiB), and
+#: how many shapes (a lockstep run sends about ten numbers of walkers).
+_CACHED_ELEMENTS = 1 << 14
+_CACHED_SHAPES = 32
+
+
+class LikelihoodError(UserError, ValueError):
+    """An invalid noise or likelihood specification (names the source, key and allowed values)."""
 
 
 def check_positive(values: Array, name: str) -> None:
@@ -46,216 +66,347 @@ def check_positive(values: Array, name: str) -> None:
         raise ValueError(f"{name}[{bad[0]}] = {values.flat[bad[0]]!r}: must be positive and finite")
 
 
+class Family:
+    """A standardised noise distribution ``eps`` (location 0, scale 1).
+
+    Subclasses give the scipy distribution and the log density written in place
+    (the likelihood's hot path). ``shape`` names the family's shape parameter (its
+    per-draw values are ``{shape}_X`` in the draws), None for none.
+    """
+
+    name = ""
+    label = ""  # for reports: "Gaussian", "Student-t"
+    scale_label = ""  # what sigma is: "Gaussian sd", "Student-t scale"
+    heavy_tailed = False
+    shape: str | None = None
+    #: The shape parameter a run file's table gets when it names none.
+    default_shape: float | None = None
+
+    def distribution(self, shape: ArrayLike | None) -> Any:
+        """The standardised ``scipy.stats`` distribution (frozen)."""
+        raise NotImplementedError
+
+    def log_normaliser(self, shape: Any) -> Any:
+        """``log`` of the standardised density at 0 (its normalising constant)."""
+        return self.distribution(shape).logpdf(0.0)
+
+    def log_pdf_into(
+        self, z: Array, log_scale: Any, shape: Any, log_norm: Any, scratch: Array | None
+    ) -> Array:
+        """``log pdf(z) - log_scale`` written into ``z`` (``log_norm``: the normaliser)."""
+        raise NotImplementedError
+
+    def rvs(self, rng: np.random.Generator, size: tuple[int, ...], shape: Any, out: Any) -> Array:
+        """Standard draws of ``size`` (``out``: an array to draw into, where supported)."""
+        return np.asarray(self.distribution(shape).rvs(size=size, random_state=rng))
+
+    def cdf(self, z: ArrayLike, shape: Any) -> Array:
+        """Standardised cdf."""
+        return self.distribution(shape).cdf(z)
+
+    def ppf(self, p: ArrayLike, shape: Any) -> Array:
+        """Standardised quantile function."""
+        return self.distribution(shape).ppf(p)
+
+
+class _Normal(Family):
+    name, label, scale_label = "normal", "Gaussian", "Gaussian sd"
+
+    def distribution(self, shape: ArrayLike | None) -> Any:
+        return stats.norm()
+
+    def log_pdf_into(self, z, log_scale, shape, log_norm, scratch):
+        # -0.5 * z * z - log_scale + log_norm, left to right.
+        half_z = np.multiply(-0.5, z, out=scratch)
+        np.multiply(half_z, z, out=z)
+        np.subtract(z, log_scale, out=z)
+        return np.add(z, log_norm, out=z)
+
+    def rvs(self, rng, size, shape, out):
+        return rng.standard_normal(size) if out is None else rng.standard_normal(out=out)
+
+    def cdf(self, z, shape):
+        return special.ndtr(z)
+
+    def ppf(self, p, shape):
+        return special.ndtri(p)
+
+
+class _StudentT(Family):
+    name, label, scale_label = "student_t", "Student-t", "Student-t scale"
+    heavy_tailed = True
+    shape = "nu"
+    default_shape = 4.0  # finite variance, heavy tails (likelihood.DEFAULT_LIKELIHOOD)
+
+    def distribution(self, shape: ArrayLike | None) -> Any:
+        return stats.t(shape)
+
+    def log_pdf_into(self, z, log_scale, shape, log_norm, scratch):
+        # (log_norm - log_scale) - (nu + 1)/2 * log1p(z * z / nu).
+        lead = log_norm - log_scale
+        np.multiply(z, z, out=z)
+        np.divide(z, shape, out=z)
+        np.log1p(z, out=z)
+        np.multiply(0.5 * (shape + 1.0), z, out=z)
+        return np.subtract(lead, z, out=z)
+
+    def rvs(self, rng, size, shape, out):
+        shape = np.asarray(shape, dtype=float)
+        if shape.size and np.all(shape == shape.flat[0]):
+            # One nu (a fixed one): numpy's scalar loop draws the same stream as the
+            # broadcast one, value by value.
+            return rng.standard_t(float(shape.flat[0]), size=size)
+        return rng.standard_t(np.broadcast_to(shape, size))
+
+    def cdf(self, z, shape):
+        return special.stdtr(shape, z)
+
+    def ppf(self, p, shape):
+        return special.stdtrit(shape, p)
+
+
+#: The noise families by name; a new family is registered here.
+FAMILIES: dict[str, Family] = {f.name: f for f in (_Normal(), _StudentT())}
+
+
+def _allowed(values: Any) -> str:
+    return ", ".join(repr(v) for v in values)
+
+
 @dataclasses.dataclass(frozen=True)
 class NoiseModel:
-    """Observation noise of one observable.
+    """Observation noise of one observable: family, scale kind and fixed values.
 
     Parameters
     ----------
-    family : {"normal", "student_t"}
-        ``student_t`` has location the model value, scale ``sd`` below and ``nu``
-        degrees of freedom (``scipy.stats.t(df=nu, scale=sd)``); its standard
-        deviation is ``sd * sqrt(nu / (nu - 2))`` for ``nu > 2``.
+    observable : {"F", "dC"}, optional
+        The observable (names the parameters ``sigma_X``, ``nu_X``); None for a model
+        not yet attached to one (:func:`resolve_noise_model` attaches it).
+    family : str
+        A key of :data:`FAMILIES`: ``"normal"`` or ``"student_t"`` (location the model
+        value, scale ``sd``, ``nu`` degrees of freedom: ``scipy.stats.t(df=nu,
+        scale=sd)``, standard deviation ``sd * sqrt(nu / (nu - 2))`` for ``nu > 2``).
     noise : {"absolute", "proportional"}
         ``sd = sigma`` (the observable's SI unit) or ``sd = sigma * |model|``.
     sigma : float, optional
         A fixed noise scale; None takes ``sigma_X`` / ``sigma_X_rel`` from the draws.
     nu : float, optional
-        Fixed degrees of freedom; None takes ``nu_X`` from the draws.
+        Fixed degrees of freedom (Student-t); None takes ``nu_X`` from the draws.
+    nu_sampled : bool
+        Whether ``nu`` is a sampled parameter: set for a Student-t whose ``nu`` is None.
 
     Raises
     ------
-    ValueError
-        Unknown family or noise kind, non-positive ``sigma`` or ``nu``.
+    LikelihoodError
+        Unknown observable, family or noise kind; non-positive ``sigma`` or ``nu``;
+        ``nu`` given to a family without it.
     """
 
+    observable: str | None = None
     family: str = "normal"
     noise: str = "absolute"
     sigma: float | None = None
     nu: float | None = None
+    nu_sampled: bool = False
 
     def __post_init__(self) -> None:
+        where = f"likelihood.{self.observable}" if self.observable else "NoiseModel"
+        if self.observable is not None and self.observable not in OBSERVABLES:
+            raise LikelihoodError(f"observable {self.observable!r}; allowed: {list(OBSERVABLES)}")
         if self.family not in FAMILIES:
-            raise ValueError(f"noise family {self.family!r}; allowed: {list(FAMILIES)}")
+            raise LikelihoodError(
+                f"{where}.family = {self.family!r}; allowed: {_allowed(FAMILIES)}"
+            )
         if self.noise not in NOISE_KINDS:
-            raise ValueError(f"noise kind {self.noise!r}; allowed: {list(NOISE_KINDS)}")
-        for name in ("sigma", "nu"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"NoiseModel.{name} = {value!r}: must be positive and finite")
+            raise LikelihoodError(
+                f"{where}.noise = {self.noise!r} (noise kind); allowed: {_allowed(NOISE_KINDS)}"
+            )
+        if self.sigma is not None and not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise LikelihoodError(f"{where}.sigma = {self.sigma!r}; must be positive and finite")
+        if self.dist.shape is None:
+            if self.nu is not None or self.nu_sampled:
+                raise LikelihoodError(
+                    f"{where}.nu is set but family is {self.family!r}; nu needs 'student_t'"
+                )
+            return
+        if self.nu is None:
+            object.__setattr__(self, "nu_sampled", True)
+        elif self.nu_sampled or not (math.isfinite(self.nu) and self.nu > 0):
+            raise LikelihoodError(
+                f"{where}.nu = {self.nu!r}; {self.dist.label} needs nu > 0 or 'sampled'"
+            )
 
-    def sigma_name(self, observable: str) -> str:
-        """Name of the noise scale in the draws: ``sigma_X`` or ``sigma_X_rel``."""
-        return f"sigma_{observable}" + ("_rel" if self.noise == "proportional" else "")
+    @property
+    def dist(self) -> Family:
+        """The standardised family of the noise."""
+        return FAMILIES[self.family]
 
+    @property
+    def proportional(self) -> bool:
+        """Whether the scale is ``sigma * |model|``."""
+        return self.noise == "proportional"
 
-def resolve_noise_model(
-    draws: Mapping[str, ArrayLike], observable: str, likelihood: Any
-) -> NoiseModel:
-    """The :class:`NoiseModel` of ``observable``: given, or inferred from the draws' names."""
-    if observable not in OBSERVABLES:
-        raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
-    spec = likelihood
-    if isinstance(likelihood, Mapping) and observable in likelihood:
-        spec = likelihood[observable]
-    elif not isinstance(likelihood, Mapping) and callable(getattr(likelihood, "get", None)):
-        # A configuration holding one model per observable (likelihood.LikelihoodConfig).
-        spec = likelihood.get(observable)
-        if spec is None:
-            raise ValueError(f"the likelihood has no noise model for {observable}")
-    if isinstance(spec, NoiseModel):
-        return spec
-    if isinstance(spec, Mapping) and not (set(spec) & set(OBSERVABLES)):
-        return NoiseModel(**spec)
-    if hasattr(spec, "family") and hasattr(spec, "noise"):
-        # Any object with the same fields (likelihood.ObservableLikelihood).
-        return NoiseModel(
-            family=spec.family,
-            noise=spec.noise,
-            sigma=getattr(spec, "sigma", None),
-            nu=getattr(spec, "nu", None),
-        )
-    if spec is not None and not isinstance(spec, Mapping):
-        raise TypeError(
-            f"likelihood must be a NoiseModel, a mapping of its fields, or a mapping "
-            f"{{'F': ..., 'dC': ...}} of those; got {type(likelihood).__name__}"
-        )
-    # Infer from the parameter names of the draws.
-    absolute, relative = f"sigma_{observable}", f"sigma_{observable}_rel"
-    if absolute in draws and relative in draws:
-        raise ValueError(
-            f"draws have both {absolute!r} and {relative!r}; pass likelihood= to choose"
-        )
-    if absolute not in draws and relative not in draws:
-        raise KeyError(
-            f"no noise parameter for {observable}: the draws have neither {absolute!r} nor "
-            f"{relative!r}; pass likelihood=NoiseModel(sigma=...) for a fixed noise"
-        )
-    return NoiseModel(
-        family="student_t" if f"nu_{observable}" in draws else "normal",
-        noise="proportional" if relative in draws else "absolute",
-    )
+    @property
+    def sigma_name(self) -> str:
+        """Name of the noise-scale parameter (``sigma_F``, ``sigma_dC_rel``, ...)."""
+        return f"sigma_{self._observable()}" + ("_rel" if self.proportional else "")
 
+    @property
+    def nu_name(self) -> str:
+        """Name of the shape parameter (``nu_F`` or ``nu_dC``), for families with one."""
+        return f"{self.dist.shape or 'nu'}_{self._observable()}"
 
-def noise_parameters(
-    draws: Mapping[str, ArrayLike], observable: str, likelihood: Any = None
-) -> tuple[NoiseModel, Array, Array | None]:
-    """Noise model and per-draw scale and degrees of freedom of one observable.
+    def _observable(self) -> str:
+        if self.observable is None:
+            raise ValueError("this noise model has no observable: its parameters have no name")
+        return self.observable
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-    observable : {"F", "dC"}
-    likelihood : NoiseModel, mapping, LikelihoodConfig or None
-        A :class:`NoiseModel` (or a mapping of its fields, or any object with
-        ``family``, ``noise``, ``sigma`` and ``nu`` attributes such as
-        ``likelihood.ObservableLikelihood``), a mapping ``{"F": ..., "dC": ...}`` of
-        those or an object whose ``get(observable)`` returns one (such as
-        ``likelihood.LikelihoodConfig``), or None to infer the model from the names in
-        the draws (``sigma_X_rel`` means proportional, ``nu_X`` means Student-t).
+    def sampled_parameters(self) -> tuple[str, ...]:
+        """Noise parameters this observable needs from the prior."""
+        names = []
+        if self.sigma is None:
+            names.append(self.sigma_name)
+        if self.dist.shape is not None and self.nu_sampled:
+            names.append(self.nu_name)
+        return tuple(names)
 
-    Returns
-    -------
-    noise : NoiseModel
-    sigma : ndarray, shape (ndraws,)
-        Newtons or farads (absolute), or a fraction (proportional).
-    nu : ndarray, shape (ndraws,), or None
-        Degrees of freedom (Student-t only).
+    def fixed_parameters(self) -> dict[str, float]:
+        """The noise parameters this model fixes, by name."""
+        out = {}
+        if self.sigma is not None:
+            out[self.sigma_name] = float(self.sigma)
+        if self.dist.shape is not None and self.nu is not None:
+            out[self.nu_name] = float(self.nu)
+        return out
 
-    Raises
-    ------
-    KeyError
-        A needed noise parameter is missing from the draws.
-    """
-    noise = resolve_noise_model(draws, observable, likelihood)
-    size = n_draws(draws)
-    if noise.sigma is not None:
-        sigma = np.full(size, float(noise.sigma))
-    else:
-        sigma = draw_vector(draws, noise.sigma_name(observable))
-    nu = None
-    if noise.family == "student_t":
-        if noise.nu is not None:
-            nu = np.full(size, float(noise.nu))
+    def describe(self) -> str:
+        """One line for reports, e.g. ``F: Student-t (nu = 4), absolute noise, sigma sampled``."""
+        family = self.dist.label
+        if self.dist.shape is not None:
+            family += " (nu sampled)" if self.nu_sampled else f" (nu = {self.nu:g})"
+        sigma = "sigma sampled" if self.sigma is None else f"sigma fixed at {self.sigma:.4g}"
+        return f"{self.observable}: {family}, {self.noise} noise, {sigma}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (for configs and reports)."""
+        return dataclasses.asdict(self)
+
+    # -- per draw -----------------------------------------------------------------
+    def parameters(self, draws: Mapping[str, ArrayLike]) -> tuple[Array, Array | None]:
+        """Per-draw scale and shape, shape (ndraws,) each: fixed values or the draws'.
+
+        Raises
+        ------
+        KeyError
+            A needed noise parameter is missing from the draws.
+        ValueError
+            A scale or shape that is not positive and finite.
+        """
+        size = n_draws(draws)
+        if self.sigma is not None:
+            sigma = np.full(size, float(self.sigma))
         else:
-            nu = draw_vector(draws, f"nu_{observable}")
-    check_positive(sigma, noise.sigma_name(observable))
-    if nu is not None:
-        check_positive(nu, f"nu_{observable}")
-    return noise, sigma, nu
+            sigma = draw_vector(draws, self.sigma_name)
+        check_positive(sigma, self.sigma_name)
+        if self.dist.shape is None:
+            return sigma, None
+        if self.nu is not None:
+            nu = np.full(size, float(self.nu))
+        else:
+            nu = draw_vector(draws, self.nu_name)
+        check_positive(nu, self.nu_name)
+        return sigma, nu
 
+    def scale(self, mean: Any, sigma: Any) -> Any:
+        """The noise's scale: ``sigma`` (absolute) or ``sigma * |mean|`` (proportional)."""
+        return sigma * np.abs(mean) if self.proportional else sigma
 
-def observation_noise(
-    rng: np.random.Generator,
-    mean: ArrayLike,
-    family: str,
-    noise: str,
-    sigma: ArrayLike,
-    nu: ArrayLike | None = None,
-    *,
-    out: Array | None = None,
-) -> Array:
-    """Draw new observations around ``mean``: ``mean + sd * eps``.
+    def log_density(
+        self, y: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: ArrayLike | None = None
+    ) -> Array:
+        """Log density of observations ``y`` given the model ``mean``, broadcast.
 
-    Parameters
-    ----------
-    rng : numpy.random.Generator
-    mean : array_like, shape (ndraws, n)
-        Model values (any unit); NaN entries stay NaN.
-    family : {"normal", "student_t"}
-        ``eps`` is standard normal or standard Student-t with ``nu`` degrees of freedom.
-    noise : {"absolute", "proportional"}
-        ``sd = sigma`` or ``sd = sigma * |mean|``.
-    sigma : array_like, shape (ndraws,) or scalar
-        Per-draw noise scale (unit of ``mean`` if absolute, a fraction if proportional).
-    nu : array_like, shape (ndraws,) or scalar, optional
-        Degrees of freedom, required for ``student_t``.
-    out : ndarray, optional
-        A float64 C-contiguous array of ``mean``'s shape, not ``mean``: the normal
-        draws are written into it (``Generator.standard_normal(out=...)``: the same
-        stream) and the result is it; ignored for Student-t (numpy draws those into a
-        new array).
+        ``sigma`` and ``nu`` broadcast against ``mean`` (``(walkers, 1)`` with
+        ``(walkers, n)``); the result is finite or ``-inf`` (a non-positive scale),
+        never NaN.
+        """
+        mean = np.asarray(mean, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return self.prepare(y)(mean, np.asarray(sigma, dtype=float), nu)
 
-    Returns
-    -------
-    ndarray, shape of ``mean``
+    def prepare(
+        self, y: ArrayLike, *, sigma: float | None = None, nu: float | None = None
+    ) -> PreparedLogDensity:
+        """:meth:`log_density` of fixed observations ``y``, the fixed constants computed once.
 
-    Raises
-    ------
-    ValueError
-        Unknown family or noise kind, shapes that do not match, non-positive scale
-        or degrees of freedom, ``nu`` missing for Student-t.
-    """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    mean = np.asarray(mean, dtype=float)
-    if family not in FAMILIES:
-        raise ValueError(f"noise family {family!r}; allowed: {list(FAMILIES)}")
-    if noise not in NOISE_KINDS:
-        raise ValueError(f"noise kind {noise!r}; allowed: {list(NOISE_KINDS)}")
-    sigma_b = _per_draw(sigma, mean, "sigma")
-    if noise == "absolute":
-        scale = np.broadcast_to(sigma_b, mean.shape)
-    else:
-        scale = sigma_b * np.abs(mean)
-    if family == "normal":
-        eps = rng.standard_normal(mean.shape) if out is None else rng.standard_normal(out=out)
-    else:
+        ``sigma`` and ``nu`` fix values the model leaves to the draws (a prior that
+        fixes them); the model's own fixed values come first.
+        """
+        return PreparedLogDensity(self, y, sigma=sigma, nu=nu)
+
+    def rvs(
+        self,
+        rng: np.random.Generator,
+        mean: ArrayLike,
+        sigma: ArrayLike,
+        nu: ArrayLike | None = None,
+        *,
+        out: Array | None = None,
+    ) -> Array:
+        """New observations around ``mean``: ``mean + sd * eps``.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+        mean : array_like, shape (ndraws, ...)
+            Model values (any unit); NaN entries stay NaN.
+        sigma, nu : array_like, shape (ndraws,) or scalar
+            Per-draw scale (unit of ``mean`` if absolute, a fraction if proportional)
+            and shape (Student-t; None takes the model's fixed ``nu``).
+        out : ndarray, optional
+            A float64 C-contiguous array of ``mean``'s shape, not ``mean``, which a
+            family that can (the normal) draws into; the result is then ``out``.
+
+        Raises
+        ------
+        ValueError
+            Shapes that do not match, a non-positive scale or shape, a missing shape.
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        mean = np.asarray(mean, dtype=float)
+        scale = self.scale(mean, _per_draw(sigma, mean, "sigma"))
+        shape = None
+        if self.dist.shape is not None:
+            nu = self.nu if nu is None else nu
+            if nu is None:
+                raise ValueError(f"family {self.family!r} needs nu (degrees of freedom)")
+            shape = _per_draw(nu, mean, "nu")
+        eps = self.dist.rvs(rng, mean.shape, shape, out)
+        if not (isinstance(eps, np.ndarray) and eps.ndim):
+            return mean + scale * eps
+        # mean + scale * eps in place: the same two roundings, without the temporaries.
+        eps *= scale
+        eps += mean
+        return eps
+
+    def cdf(self, y: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: Any = None) -> Array:
+        """Probability that a new observation is at most ``y``, per draw (broadcast)."""
+        mean = np.asarray(mean, dtype=float)
+        return self.dist.cdf((np.asarray(y) - mean) / self.scale(mean, sigma), self._nu(nu))
+
+    def ppf(self, p: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: Any = None) -> Array:
+        """Quantile ``p`` of a new observation, per draw (broadcast)."""
+        mean = np.asarray(mean, dtype=float)
+        return mean + self.scale(mean, sigma) * self.dist.ppf(p, self._nu(nu))
+
+    def _nu(self, nu: Any) -> Any:
+        if self.dist.shape is None:
+            return None
+        nu = self.nu if nu is None else nu
         if nu is None:
-            raise ValueError("family 'student_t' needs nu (degrees of freedom)")
-        nu_b = _per_draw(nu, mean, "nu")
-        if nu_b.size and np.all(nu_b == nu_b.flat[0]):
-            # One nu (a fixed one): numpy's scalar loop draws the same stream as the
-            # broadcast one, value by value, 15 % faster.
-            eps = rng.standard_t(float(nu_b.flat[0]), size=mean.shape)
-        else:
-            eps = rng.standard_t(np.broadcast_to(nu_b, mean.shape))
-    if not (isinstance(eps, np.ndarray) and eps.ndim):
-        return mean + scale * eps
-    # mean + scale * eps in place: the same two roundings, without the temporaries.
-    eps *= scale
-    eps += mean
-    return eps
+            raise ValueError(f"family {self.family!r} needs nu (degrees of freedom)")
+        return nu
 
 
 def _per_draw(values: ArrayLike, mean: Array, name: str) -> Array:
@@ -273,15 +424,201 @@ def _per_draw(values: ArrayLike, mean: Array, name: str) -> Array:
     return out
 
 
-def reading_log_density(
-    y: float, mean: Array, noise: NoiseModel, sigma: Array, nu: Array | None
+class PreparedLogDensity:
+    """A noise model's log density of fixed observations, its fixed constants computed once.
+
+    At construction: the family's normaliser of a fixed ``nu`` and the ``log sigma``
+    of a fixed absolute scale. For absolute noise the division and the logarithm are
+    taken per walker, ``(walkers, 1)``, not per observation. Calls set no
+    floating-point error state (a caller in a hot loop sets it once).
+    """
+
+    def __init__(
+        self,
+        model: NoiseModel,
+        y: ArrayLike,
+        *,
+        sigma: float | None = None,
+        nu: float | None = None,
+    ) -> None:
+        self.model = model
+        self.family = model.dist
+        self.y = np.asarray(y, dtype=float)
+        self._y_full: dict[tuple[int, ...], np.ndarray] = {}
+        self.absolute = not model.proportional
+        sigma = model.sigma if model.sigma is not None else sigma
+        nu = model.nu if model.nu is not None else nu
+        self.fixed_sigma = None if sigma is None else float(sigma)
+        self.fixed_nu = None if nu is None or self.family.shape is None else float(nu)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.fixed_log_sigma = (
+                np.log(self.fixed_sigma) if self.fixed_sigma is not None and self.absolute else None
+            )
+        self.fixed_log_norm = (
+            self.family.log_normaliser(self.fixed_nu)
+            if self.family.shape is None or self.fixed_nu is not None
+            else None
+        )
+
+    def unmasked(
+        self,
+        mean: np.ndarray,
+        sigma: np.ndarray | float | None,
+        nu: np.ndarray | float | None = None,
+        *,
+        out: np.ndarray | None = None,
+        scratch: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray | float]:
+        """Pointwise values before invalid ones are set to ``-inf``, and the scale.
+
+        Where the scale is positive the values are finite, ``-inf`` or NaN (never
+        ``+inf``), so a sum over observations is finite exactly when every term is.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (walkers, n)
+        sigma, nu : ndarray, shape (walkers, 1), or scalar
+            Ignored when the model fixes them.
+        out : ndarray, optional
+            Written with the values and returned; it must have the values' shape and
+            may be ``mean`` itself (whose values are then lost).
+        scratch : ndarray, optional
+            An array of the values' shape, not ``out``, for a family's temporary.
+
+        Returns
+        -------
+        values : ndarray, shape (walkers, n)
+        scale : ndarray or float
+        """
+        if self.fixed_sigma is not None:
+            sigma = self.fixed_sigma
+        # The scale is taken before ``out`` (possibly ``mean``) is written.
+        if self.absolute:
+            scale = sigma
+            log_scale = self.fixed_log_sigma if self.fixed_sigma is not None else np.log(sigma)
+        else:
+            scale = sigma * np.abs(mean)
+            log_scale = np.log(scale)
+        if self.fixed_log_norm is not None:
+            nu, log_norm = self.fixed_nu, self.fixed_log_norm
+        else:
+            log_norm = self.family.log_normaliser(nu)
+        y = self._y_full.get(mean.shape)
+        if y is None:
+            y = self.y
+            if (
+                mean.size <= _CACHED_ELEMENTS
+                and len(self._y_full) < _CACHED_SHAPES
+                and np.broadcast_shapes(self.y.shape, mean.shape) == mean.shape
+            ):
+                # The observations broadcast to (walkers, n) once per small shape: a
+                # subtraction of equal shapes costs a third of one that broadcasts y
+                # over the walkers when n is small.
+                y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
+                self._y_full[mean.shape] = y
+        if out is None:
+            out = np.empty(
+                np.broadcast_shapes(
+                    y.shape, mean.shape, np.shape(scale), np.shape(log_scale), np.shape(nu)
+                )
+            )
+        # z = (y - mean) / scale, in ``out``.
+        z = np.subtract(y, mean, out=out)
+        np.divide(z, scale, out=z)
+        return self.family.log_pdf_into(z, log_scale, nu, log_norm, scratch), scale
+
+    def __call__(
+        self,
+        mean: np.ndarray,
+        sigma: np.ndarray | float | None,
+        nu: np.ndarray | float | None = None,
+    ) -> np.ndarray:
+        """Pointwise log density, shape (walkers, n): finite or ``-inf``, never NaN."""
+        out, scale = self.unmasked(mean, sigma, nu)
+        return np.where(np.isfinite(out) & (scale > 0), out, -np.inf)
+
+
+def resolve_noise_model(
+    draws: Mapping[str, ArrayLike], observable: str, likelihood: Any
+) -> NoiseModel:
+    """The :class:`NoiseModel` of ``observable``, attached to it.
+
+    ``likelihood`` is a :class:`NoiseModel`, a mapping of its fields, a mapping
+    ``{"F": ..., "dC": ...}`` of those, a configuration with ``get(observable)``
+    (:class:`~bayes_tactile.inference.likelihood.LikelihoodConfig`), or None to infer
+    the model from the names in the draws (``sigma_X_rel`` means proportional, a
+    family's shape parameter such as ``nu_X`` means that family).
+    """
+    if observable not in OBSERVABLES:
+        raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
+    spec = likelihood
+    if isinstance(likelihood, Mapping) and observable in likelihood:
+        spec = likelihood[observable]
+    elif not isinstance(likelihood, (Mapping, NoiseModel)) and hasattr(likelihood, "get"):
+        spec = likelihood.get(observable)
+        if spec is None:
+            raise ValueError(f"the likelihood has no noise model for {observable}")
+    if isinstance(spec, Mapping) and not (set(spec) & set(OBSERVABLES)):
+        spec = NoiseModel(**spec)
+    if isinstance(spec, NoiseModel):
+        if spec.observable == observable:
+            return spec
+        return dataclasses.replace(spec, observable=observable)
+    if spec is not None and not isinstance(spec, Mapping):
+        raise TypeError(
+            f"likelihood must be a NoiseModel, a mapping of its fields, or a mapping "
+            f"{{'F': ..., 'dC': ...}} of those; got {type(likelihood).__name__}"
+        )
+    # Infer from the parameter names of the draws.
+    absolute, relative = f"sigma_{observable}", f"sigma_{observable}_rel"
+    if absolute in draws and relative in draws:
+        raise ValueError(
+            f"draws have both {absolute!r} and {relative!r}; pass likelihood= to choose"
+        )
+    if absolute not in draws and relative not in draws:
+        raise KeyError(
+            f"no noise parameter for {observable}: the draws have neither {absolute!r} nor "
+            f"{relative!r}; pass likelihood=NoiseModel(sigma=...) for a fixed noise"
+        )
+    family = next(
+        (f.name for f in FAMILIES.values() if f.shape and f"{f.shape}_{observable}" in draws),
+        "normal",
+    )
+    return NoiseModel(
+        observable, family=family, noise="proportional" if relative in draws else "absolute"
+    )
+
+
+def noise_parameters(
+    draws: Mapping[str, ArrayLike], observable: str, likelihood: Any = None
+) -> tuple[NoiseModel, Array, Array | None]:
+    """Noise model of one observable and its per-draw scale and shape.
+
+    See :func:`resolve_noise_model` for ``likelihood`` and :meth:`NoiseModel.parameters`.
+
+    Returns
+    -------
+    noise : NoiseModel
+    sigma : ndarray, shape (ndraws,)
+        Newtons or farads (absolute), or a fraction (proportional).
+    nu : ndarray, shape (ndraws,), or None
+        Degrees of freedom (Student-t only).
+    """
+    noise = resolve_noise_model(draws, observable, likelihood)
+    return (noise, *noise.parameters(draws))
+
+
+def observation_noise(
+    rng: np.random.Generator,
+    mean: ArrayLike,
+    family: str,
+    noise: str,
+    sigma: ArrayLike,
+    nu: ArrayLike | None = None,
+    *,
+    out: Array | None = None,
 ) -> Array:
-    """Log density of reading ``y`` given ``mean`` (ndraws, n), up to per-draw constants."""
-    scale = sigma[:, None] * (np.abs(mean) if noise.noise == "proportional" else 1.0)
-    with np.errstate(divide="ignore"):
-        log_scale = np.log(scale)
-        z2 = ((y - mean) / scale) ** 2
-    if noise.family == "normal":
-        return -log_scale - 0.5 * z2
-    assert nu is not None
-    return -log_scale - 0.5 * (nu[:, None] + 1.0) * np.log1p(z2 / nu[:, None])
+    """:meth:`NoiseModel.rvs` of the model ``NoiseModel(family=family, noise=noise)``."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    return NoiseModel(family=family, noise=noise).rvs(rng, mean, sigma, nu, out=out)

@@ -16,14 +16,13 @@ Results are always reported on the natural scale.
 Speed: a call costs a few tens of microseconds for tens of walkers. The prior is
 compiled once (:func:`bayes_tactile.inference.priors.compile_prior`) into one vectorised
 function of the parameter columns, each observable's log density is prepared once with its fixed
-constants (:func:`bayes_tactile.inference.likelihood.prepared_log_density`), and the
+constants (:meth:`bayes_tactile.inference.noise.NoiseModel.prepare`), and the
 parameters are handled as one contiguous ``(ndim, walkers)`` array. The predictions
 and the densities' elementwise passes write into ``(walkers, n)`` buffers kept per
 thread and walker count (at hundreds of data points a fresh temporary costs more in
-page faults than its arithmetic). Every
-operation is that of the straightforward composition of ``Prior.log_prob`` and
-:func:`~bayes_tactile.inference.likelihood.log_density`, in the same order, so the values
-are the same bit for bit (tests/test_speed_equivalence.py).
+page faults than its arithmetic). The operations are those of the straightforward
+composition of ``Prior.log_prob`` and :meth:`~bayes_tactile.inference.noise.NoiseModel.log_density`,
+in the same order.
 """
 
 from __future__ import annotations
@@ -35,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
-from bayes_tactile.inference.likelihood import LikelihoodConfig, prepared_log_density
+from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.priors import compile_prior
 from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
@@ -140,10 +139,7 @@ class LogPosterior:
         names = [p for p in MATERIAL_PARAMETERS if p in prior_free]
         names += [p for p in _NOISE_ORDER if p in needed and p in prior_free]
         for obs in likelihood.observables:
-            if obs.sigma is not None:
-                fixed[obs.sigma_name] = obs.sigma
-            if obs.family == "student_t" and not obs.nu_sampled:
-                fixed[obs.nu_name] = float(obs.nu)
+            fixed.update(obs.fixed_parameters())
         self.names: tuple[str, ...] = tuple(names)
         self.fixed = fixed
         self.ndim = len(self.names)
@@ -166,18 +162,17 @@ class LogPosterior:
         self._prior_fixed_columns = {
             name: float(value) for name, value in prior.fixed_values.items()
         }
-        self._densities = []
-        for obs in likelihood.observables:
-            nu = self.fixed.get(obs.nu_name) if obs.family == "student_t" else None
-            sigma = self.fixed.get(obs.sigma_name)
-            self._densities.append(
-                (
-                    obs,
-                    prepared_log_density(
-                        self._y[obs.observable], obs.family, obs.noise, sigma=sigma, nu=nu
-                    ),
-                )
+        self._densities = [
+            (
+                obs,
+                obs.prepare(
+                    self._y[obs.observable],
+                    sigma=self.fixed.get(obs.sigma_name),
+                    nu=self.fixed.get(obs.nu_name) if obs.dist.shape is not None else None,
+                ),
             )
+            for obs in likelihood.observables
+        ]
         self._eps_r = float(design.eps_r)
         # Per observable: (name, density, sigma, nu (None: normal), whether the sampled
         # absolute scale's positivity is checked), parameters as rows or fixed values.
@@ -186,7 +181,7 @@ class LogPosterior:
                 obs.observable,
                 density,
                 self._ref(obs.sigma_name),
-                self._ref(obs.nu_name) if obs.family == "student_t" else None,
+                self._ref(obs.nu_name) if obs.dist.shape is not None else None,
                 density.absolute and obs.sigma is None,
             )
             for obs, density in self._densities
@@ -235,21 +230,14 @@ class LogPosterior:
             mu0 = np.asarray(get("C1")) - np.asarray(get("C2"))
             out["F"] = np.multiply(mu0, self._K, out=None if buffers is None else buffers[0])
         if "dC" in self._y:
-            # q_eps_r * plate * exp(gamma * log_ratio), the exponential and the product
-            # written in place instead of into two more temporaries.
             q_eps_r = np.asarray(get("q")) * self._eps_r
-            gamma = np.asarray(get("gamma"))
-            if buffers is None:
-                factor = q_eps_r * self._plate
-                growth = gamma * self._log_ratio
-            else:
-                factor = np.multiply(q_eps_r, self._plate, out=buffers[1])
-                growth = np.multiply(gamma, self._log_ratio, out=buffers[2])
-            np.exp(growth, out=growth)
-            if factor.shape == growth.shape:
-                out["dC"] = np.multiply(factor, growth, out=factor)
-            else:  # q or gamma fixed: one factor is (n,)
-                out["dC"] = factor * growth
+            out["dC"] = model.capacitance_from_basis(
+                (self._plate, self._log_ratio),
+                q_eps_r,
+                get("gamma"),
+                out=None if buffers is None else buffers[1],
+                scratch=None if buffers is None else buffers[2],
+            )
         return out
 
     def predictions(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -264,7 +252,7 @@ class LogPosterior:
         pred = self._predictions(get)
         out = {}
         for obs, density in self._densities:
-            nu = get(obs.nu_name) if obs.family == "student_t" else None
+            nu = get(obs.nu_name) if obs.dist.shape is not None else None
             out[obs.observable] = density(pred[obs.observable], get(obs.sigma_name), nu)
         return out
 

@@ -45,6 +45,7 @@ __all__ = [
     "contact_force",
     "electrode_geometry",
     "capacitance_basis",
+    "capacitance_from_basis",
     "capacitance_change",
     "in_domain",
     "check_displacement",
@@ -342,7 +343,47 @@ def capacitance_change(U: ArrayLike, q: ArrayLike, gamma: ArrayLike, design: Sen
     ValueError
         Displacement outside the model's domain.
     """
-    plate, log_ratio = capacitance_basis(U, design)
     q = np.asarray(q, dtype=float)
+    return capacitance_from_basis(capacitance_basis(U, design), q * design.eps_r, gamma)
+
+
+def capacitance_from_basis(
+    basis: tuple[Array, Array],
+    q_eps_r: ArrayLike,
+    gamma: ArrayLike,
+    *,
+    out: Array | None = None,
+    scratch: Array | None = None,
+) -> Array:
+    """Eq. 12 from its data-only factors and the draws: ``q_eps_r * plate * (U/D_e)^gamma``.
+
+    The one place eq. 12 is composed; every prediction of ``C - C0`` calls it.
+
+    Parameters
+    ----------
+    basis : (plate, log_ratio)
+        What :func:`capacitance_basis` returns at the displacements, shape (n,).
+    q_eps_r : array_like
+        ``q * eps_r`` (only the product enters, docs/paper.md §5); broadcasts against
+        the basis (``(ndraws, 1)`` with ``(n,)`` gives ``(ndraws, n)``).
+    gamma : array_like
+        Correction exponent; broadcasts as ``q_eps_r``.
+    out, scratch : ndarray, optional
+        Two distinct arrays of the result's shape: the amplitude is written into
+        ``out`` (the result) and ``(U/D_e)^gamma`` into ``scratch``, instead of into
+        fresh temporaries; the same operations in the same order either way.
+
+    Returns
+    -------
+    ndarray, farads
+        ``(q_eps_r * plate) * exp(gamma * log_ratio)``.
+    """
+    plate, log_ratio = basis
+    q_eps_r = np.asarray(q_eps_r, dtype=float)
     gamma = np.asarray(gamma, dtype=float)
-    return q * design.eps_r * plate * np.exp(gamma * log_ratio)
+    if out is None or scratch is None:
+        return q_eps_r * plate * np.exp(gamma * log_ratio)
+    factor = np.multiply(q_eps_r, plate, out=out)
+    growth = np.multiply(gamma, log_ratio, out=scratch)
+    np.exp(growth, out=growth)
+    return np.multiply(factor, growth, out=factor)

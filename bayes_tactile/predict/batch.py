@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special
+from scipy import stats
 
 from bayes_tactile.inference.draws import mu0_draws, n_draws, q_eps_r_draws
-from bayes_tactile.inference.noise import noise_parameters, reading_log_density
+from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 from bayes_tactile.predict.curves import U_MIN_OVER_H
@@ -156,16 +156,13 @@ class ForceReadout:
         # noise has fewer): the curve bends over the noise width, so the posterior's
         # tails are heavier than the linearised noise's, and a lighter-tailed proposal
         # would give rare huge weights.
-        nu_noise = self.nu if self.noise.family == "student_t" else np.full(self.size, np.inf)
+        nu_noise = self.nu if self.nu is not None else np.full(self.size, np.inf)
         self.proposal_nu = np.minimum(nu_noise, PROPOSAL_NU)
         shape = (self.size, self.per_draw)
         eps = rng.standard_t(np.broadcast_to(self.proposal_nu[:, None], shape))
         self.eps = np.ascontiguousarray(eps.T)
         self.pick = np.ascontiguousarray((rng.random(shape) < 0.5).T)
         self.log_kernel_eps = self._log_kernel(self.eps)
-        # log of (proposal's normalising constant / noise density's), per draw: both
-        # kernels are used without their constants.
-        self.log_constants = _log_t_constant(self.proposal_nu) - _log_t_constant(nu_noise)
 
     def coverage(self, y: float) -> float:
         """Share of the draws whose mean curve reaches ``y`` (``C - C0``, farads)."""
@@ -344,7 +341,7 @@ class ForceReadout:
         """
         log_y = float(np.log(-y))
         s1, slope1 = self._root(log_y, rising, slice(None))
-        scale = self.sigma * (-y if self.noise.noise == "proportional" else 1.0)
+        scale = self.noise.scale(y, self.sigma)
         width1 = self.widen * scale / slope1
         # (s - s1) / width1 is eps itself: its kernel was evaluated once.
         s = s1 + width1 * eps
@@ -371,12 +368,12 @@ class ForceReadout:
         B = self.table_B[node] + t * self.step_B[node]
         K = self.table_K[node] + t * self.step_K[node]
         mean = -np.exp(self.log_q + A + self.gamma * B)
-        # reading_log_density wants (ndraws, n): the transposed view, and back.
-        log_p = reading_log_density(y, mean.T, self.noise, self.sigma, self.nu).T
+        # The noise's density wants the draws first, (ndraws, n): the transposed view.
+        nu = None if self.nu is None else self.nu[:, None]
+        log_p = self.noise.log_density(y, mean.T, self.sigma[:, None], nu).T
         # The force prior is uniform in K, so its density per table step is dK/ds,
         # constant within a step.
         log_u = np.where(inside, log_p + self.log_step_K[node] - log_q, -np.inf)
-        log_Z = log_Z - self.log_constants
         # Each draw has weight 1 in the mixture: its samples' weights are divided by
         # its evidence, which the linearisation gives (unbiased for any per_draw, where
         # dividing by the samples' own sum is not). A draw that does not reach the
@@ -443,27 +440,20 @@ class ForceReadout:
 
         ``integral of p(y | K) dK`` over the prior's range when the mean curve is
         linear through the root ``s`` with ``slope`` (farads per table step): ``dK/ds``
-        over the slope, times the noise distribution's mass inside the range; the
-        same constants dropped as in ``reading_log_density``. Shape (len(rows),).
+        over the slope, times the noise distribution's mass inside the range.
+        Shape (len(rows),).
         """
         width = scale / slope
         ends = (np.array([0.0, _TABLE - 1])[:, None] - s) / width
-        if self.noise.family == "student_t":
-            nu = self.nu[rows]
-            mass = special.stdtr(nu, ends[1]) - special.stdtr(nu, ends[0])
-        else:
-            # Beyond 40 widths of both ends the normal's mass inside is 1 in floats.
-            mass = np.ones(s.shape)
-            near = np.flatnonzero(np.min(np.abs(ends), axis=0) < 40.0)
-            mass[near] = special.ndtr(ends[1, near]) - special.ndtr(ends[0, near])
+        nu = None if self.nu is None else self.nu[rows]
+        mass = self.noise.dist.cdf(ends[1], nu) - self.noise.dist.cdf(ends[0], nu)
         node = np.minimum(s.astype(np.intp), _TABLE - 2)
         with np.errstate(divide="ignore"):
             return self.log_step_K[node] - np.log(slope) + np.log(mass)
 
     def _log_kernel(self, z: Array, rows: Any = slice(None)) -> Array:
-        """Log density of the standardised proposal at ``z`` (per_draw, rows), no constant."""
-        nu = self.proposal_nu[rows]
-        return -0.5 * (nu + 1.0) * np.log1p(z**2 / nu)
+        """Log density of the standardised proposal at ``z`` (per_draw, rows)."""
+        return stats.t.logpdf(z, self.proposal_nu[rows])
 
     def _grid(self, y: float, rng: np.random.Generator, level: float) -> BatchForce:
         p = predict_force_from_dC(
@@ -476,15 +466,6 @@ class ForceReadout:
 
 #: Degrees of freedom of the Student-t proposal (or the noise's, if fewer).
 PROPOSAL_NU = 4.0
-
-
-def _log_t_constant(nu: Array) -> Array:
-    """Log of the integral of ``(1 + z^2 / nu)^(-(nu + 1) / 2)`` over z (``nu = inf``: normal)."""
-    nu = np.asarray(nu, dtype=float)
-    finite = np.isfinite(nu)
-    safe = np.where(finite, nu, 1.0)
-    t = 0.5 * np.log(safe * np.pi) + special.gammaln(safe / 2) - special.gammaln((safe + 1) / 2)
-    return np.where(finite, t, 0.5 * np.log(2 * np.pi))
 
 
 #: Readings above which the root search goes draw by draw (ForceReadout._first_at_least).

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
-from bayes_tactile.inference.noise import noise_parameters, observation_noise
+from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.curves import curves
 
@@ -111,11 +111,9 @@ def predictive_checks(
         mean = F if name == "F" else dC
         noise, sigma, nu = noise_parameters(draws, name, likelihood)
         repeats = np.repeat(mean, new_per_draw, axis=0)
-        new = observation_noise(
+        new = noise.rvs(
             rng,
             repeats,
-            noise.family,
-            noise.noise,
             np.repeat(sigma, new_per_draw),
             None if nu is None else np.repeat(nu, new_per_draw),
         )

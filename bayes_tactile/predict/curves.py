@@ -121,9 +121,9 @@ def curves(
     if U.ndim != 1:
         raise ValueError(f"U_grid has shape {U.shape}; expected (nU,)")
     K = model.force_per_mu0(U, design)
-    plate, log_ratio = model.capacitance_basis(U, design)
+    basis = model.capacitance_basis(U, design)
     n_draws(draws)
     mu0 = mu0_draws(draws)[:, None]
     q_eps_r = q_eps_r_draws(draws, design)[:, None]
     gamma = draw_vector(draws, "gamma")[:, None]
-    return mu0 * K, q_eps_r * plate * np.exp(gamma * log_ratio)
+    return mu0 * K, model.capacitance_from_basis(basis, q_eps_r, gamma)

@@ -16,12 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
-from bayes_tactile.inference.noise import (
-    NoiseModel,
-    noise_parameters,
-    observation_noise,
-    reading_log_density,
-)
+from bayes_tactile.inference.noise import NoiseModel, noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 from bayes_tactile.predict.bands import check_count, count_nodes_le
@@ -219,7 +214,7 @@ def predict_force_from_dC(
     U_lo = U_MIN_OVER_H * design.H
     coarse = np.linspace(U_lo, U_max, n_grid)
     basis_coarse = model.capacitance_basis(coarse, design)
-    dC_coarse = q_eps_r * basis_coarse[0] * np.exp(gamma * basis_coarse[1])
+    dC_coarse = model.capacitance_from_basis(basis_coarse, q_eps_r, gamma)
     _check_reading(y, dC_coarse, U_max, design)
     fine, log_like_coarse = _refined_points(
         y, coarse, dC_coarse, noise, sigma, nu, (U_lo, U_max), n_refine
@@ -233,10 +228,8 @@ def predict_force_from_dC(
         joint = np.concatenate([np.broadcast_to(on_coarse, (size, n_grid)), on_fine], axis=1)
         return np.take_along_axis(joint, order, axis=1)
 
-    plate, log_ratio = model.capacitance_basis(fine, design)
-    log_like_fine = reading_log_density(
-        y, q_eps_r * plate * np.exp(gamma * log_ratio), noise, sigma, nu
-    )
+    dC_fine = model.capacitance_from_basis(model.capacitance_basis(fine, design), q_eps_r, gamma)
+    log_like_fine = noise.log_density(y, dC_fine, *_per_row(sigma, nu))
     grid = merged(coarse, fine)
     K = merged(model.force_per_mu0(coarse, design), model.force_per_mu0(fine, design))
     log_like = merged(log_like_coarse, log_like_fine)
@@ -287,15 +280,20 @@ def _refined_points(
     the coarse grid, shape (ndraws, n_grid).
     """
     U_lo, U_max = U_range
-    log_like = reading_log_density(y, dC_coarse, noise, sigma, nu)
+    log_like = noise.log_density(y, dC_coarse, *_per_row(sigma, nu))
     best = np.argmax(log_like, axis=1)[:, None]
     slope = np.take_along_axis(np.gradient(dC_coarse, coarse, axis=1), best, axis=1)
     mean_best = np.take_along_axis(dC_coarse, best, axis=1)
-    scale = sigma[:, None] * (np.abs(mean_best) if noise.noise == "proportional" else 1.0)
+    scale = noise.scale(mean_best, sigma[:, None])
     with np.errstate(divide="ignore"):
         width = np.minimum(scale / np.abs(slope), U_max)
     fine = coarse[best] + width * np.linspace(-10.0, 10.0, n_refine)
     return np.clip(fine, U_lo, U_max), log_like
+
+
+def _per_row(sigma: Array, nu: Array | None) -> tuple[Array, Array | None]:
+    """Per-draw noise parameters as columns, (ndraws, 1), against (ndraws, n) means."""
+    return sigma[:, None], None if nu is None else nu[:, None]
 
 
 def _sample_linear_density(
@@ -343,7 +341,7 @@ def predict_measured_force_from_dC(
     uncertainty is the parameters' and the capacitance noise's); a force gauge
     reading the same load adds its own noise. Each sample of the applied force
     gets one draw of the force noise of the same posterior draw
-    (:func:`observation_noise`), so the interval is the one a measured force
+    (:meth:`NoiseModel.rvs`), so the interval is the one a measured force
     should fall in, at the stated level, when the model holds.
 
     Parameters
@@ -369,13 +367,8 @@ def predict_measured_force_from_dC(
     noise, sigma, nu = noise_parameters(draws, "F", likelihood)
     index = applied.draw_index
     # One row per sample, with the noise of the draw behind it.
-    samples = observation_noise(
-        rng,
-        applied.samples[:, None],
-        noise.family,
-        noise.noise,
-        sigma[index],
-        None if nu is None else nu[index],
+    samples = noise.rvs(
+        rng, applied.samples[:, None], sigma[index], None if nu is None else nu[index]
     )[:, 0]
     return _predictive(
         "F",
@@ -467,12 +460,10 @@ def predict_dC_from_force(
         )
     used = np.flatnonzero(reach)
     U = _invert_force(kappa[used], design, U_lo, U_max)
-    plate, log_ratio = model.capacitance_basis(U, design)
-    mean = (q_eps_r[used] * plate * np.exp(gamma[used] * log_ratio))[:, None]
+    basis = model.capacitance_basis(U, design)
+    mean = model.capacitance_from_basis(basis, q_eps_r[used], gamma[used])[:, None]
     mean = np.broadcast_to(mean, (used.size, m))
-    new = observation_noise(
-        rng, mean, noise.family, noise.noise, sigma[used], None if nu is None else nu[used]
-    )
+    new = noise.rvs(rng, mean, sigma[used], None if nu is None else nu[used])
     return _predictive(
         "dC", new.ravel(), np.repeat(U, m), np.repeat(used, m), level, size, used.size
     )

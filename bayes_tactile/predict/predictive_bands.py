@@ -1,7 +1,7 @@
 """Posterior predictive bands: new observations of force and capacitance, with their noise.
 
 The mean curves (:mod:`.curves`) of every draw, plus that draw's observation noise
-(:func:`bayes_tactile.inference.noise.observation_noise`), summarised by the
+(:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`), summarised by the
 quantiles of :mod:`.bands`: against displacement, at fixed forces (the
 calibration curve) and as residuals of measured data.
 """
@@ -15,12 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayes_tactile.inference.noise import (
-    OBSERVABLES,
-    NoiseModel,
-    noise_parameters,
-    observation_noise,
-)
+from bayes_tactile.inference.noise import OBSERVABLES, NoiseModel, noise_parameters
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.bands import (
     DEFAULT_PROBS,
@@ -87,7 +82,7 @@ def displacement_bands(
     """Bands of the mean curves and of new observations at each displacement.
 
     ``new_per_draw`` new observations per draw and displacement, with that draw's
-    noise (:func:`observation_noise`; more per draw smooth the band's Monte Carlo
+    noise (:meth:`NoiseModel.rvs`; more per draw smooth the band's Monte Carlo
     jitter); see :func:`noise_parameters` for ``likelihood``.
 
     Returns
@@ -268,7 +263,7 @@ def residual_bands(
     F, dC = curves(draws, design, U)
     mean = F if observable == "F" else dC
     noise, sigma, nu = noise_parameters(draws, observable, likelihood)
-    new = observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)
+    new = noise.rvs(rng, mean, sigma, nu)
     centre = np.median(mean, axis=0)
     return ResidualBands(
         observable=observable,
@@ -292,19 +287,12 @@ def _new_observations(
     Rows ``d * per_draw`` to ``d * per_draw + per_draw - 1`` belong to draw ``d``. The
     draw's mean is broadcast over a (ndraws, per_draw, n) view instead of repeated, so
     the random numbers, drawn in the same C order, and the values are those of
-    ``observation_noise`` on the repeated arrays.
+    ``noise.rvs`` on the repeated arrays.
     """
     per_draw = check_count(per_draw, "new_per_draw")
     mean = np.asarray(mean, dtype=float)
     if mean.ndim != 2:
         raise ValueError(f"mean has shape {mean.shape}; expected (ndraws, n)")
     size, n = mean.shape
-    new = observation_noise(
-        rng,
-        np.broadcast_to(mean[:, None, :], (size, per_draw, n)),
-        noise.family,
-        noise.noise,
-        sigma,
-        nu,
-    )
+    new = noise.rvs(rng, np.broadcast_to(mean[:, None, :], (size, per_draw, n)), sigma, nu)
     return new.reshape(size * per_draw, n)

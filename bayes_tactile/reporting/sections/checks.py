@@ -221,12 +221,12 @@ def _suspicious_sentence(
         + ")."
     )
     spec = ctx.likelihood.get("F")
-    if spec is not None and spec.family == "student_t" and ctx.fit is not None:
+    if spec is not None and spec.dist.heavy_tailed and ctx.fit is not None:
         post = ctx.summary["parameters"].get("mu0", {}).get("q50")
         if post is not None:
             text += (
-                " The Student-t force likelihood treats it as an outlier instead of bending "
-                f"the curve to it: μ0 = {post * units.TO_KPA:.4g} kPa, against "
+                f" The {spec.dist.label} force likelihood treats it as an outlier instead of "
+                f"bending the curve to it: μ0 = {post * units.TO_KPA:.4g} kPa, against "
                 f"{ctx.fit.mu0_Pa * units.TO_KPA:.4g} kPa from least squares"
             )
             if (c.residual < 0) == (ctx.fit.mu0_Pa < post):

@@ -11,6 +11,7 @@ from typing import Any
 
 from bayes_tactile.inference import convergence, identifiability
 from bayes_tactile.inference.baseline import BaselineFit
+from bayes_tactile.inference.noise import FAMILIES
 from bayes_tactile.physics import paper, parameters
 from bayes_tactile.physics.units import TO_KPA, TO_UM
 from bayes_tactile.reporting.html import Section
@@ -76,9 +77,10 @@ def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool)
     if name.startswith("sigma_"):
         obs = "F" if name.startswith("sigma_F") else "dC"
         spec = likelihood.get(obs, {})
-        kind = "Student-t scale" if spec.get("family") == "student_t" else "Gaussian sd"
-        if spec.get("family") == "student_t" and spec.get("nu") is not None:
-            kind += f" (ν = {spec['nu']:g})"
+        family = FAMILIES[spec.get("family", "normal")]
+        kind = family.scale_label
+        if family.shape is not None and spec.get(family.shape) is not None:
+            kind += f" (ν = {spec[family.shape]:g})"
         return f"{kind}; least squares: rms residual"
     return ""
 

@@ -120,11 +120,11 @@ def curve_on_grid(draws: Mapping[str, np.ndarray], design: SensorDesign, n: int 
     """
     U = _U_grid(design, n)
     K = model.force_per_mu0(U, design)
-    plate, log_ratio = model.capacitance_basis(U, design)
     mu0 = np.asarray(draws["mu0"], dtype=float)[:, None]
     q_eps_r = np.asarray(draws["q"], dtype=float)[:, None] * design.eps_r
     gamma = np.asarray(draws["gamma"], dtype=float)[:, None]
-    return U, mu0 * K, -(q_eps_r * plate * np.exp(gamma * log_ratio))
+    basis = model.capacitance_basis(U, design)
+    return U, mu0 * K, -model.capacitance_from_basis(basis, q_eps_r, gamma)
 
 
 def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:

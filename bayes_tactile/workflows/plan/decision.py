@@ -67,7 +67,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayes_tactile.inference.draws import mu0_draws
-from bayes_tactile.inference.noise import observation_noise
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
@@ -192,14 +191,7 @@ def readout_arrays(
     per_draw = read.per_draw
     forces = np.asarray(forces, dtype=float)
     mean_true = truth.mean_reading(forces[:, None] / truth.mu0[None, :])  # (J, N)
-    noisy = observation_noise(
-        np.random.default_rng([seed, 4]),
-        mean_true.T,
-        truth.noise.family,
-        truth.noise.noise,
-        truth.sigma,
-        truth.nu,
-    ).T
+    noisy = truth.noise.rvs(np.random.default_rng([seed, 4]), mean_true.T, truth.sigma, truth.nu).T
     # A reading of the wrong sign would be a capacitance increase: kept just below 0.
     y = np.minimum(noisy, -np.finfo(float).tiny)
     J, N, M = forces.size, outer.size, inner.size

@@ -9,7 +9,7 @@ capacitance the likelihood uses)::
 
 with ``(theta_n, eta_n)`` the N outer draws of the current belief (a posterior or a
 prior), ``y_n`` simulated from them with the package's noise model
-(:func:`bayes_tactile.inference.noise.observation_noise`), and the M inner draws
+(:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`), and the M inner draws
 ``(theta_m, eta_m)`` independent of the outer ones. ``theta`` is the target, ``eta``
 the noise parameters (nuisance). When the noise is fixed ``log p(y_n | theta_n)`` is
 exact; when it is sampled it is itself estimated by ``log 1/M sum_m p(y_n | theta_n,
@@ -37,8 +37,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from bayes_tactile.inference.likelihood import log_density
-from bayes_tactile.inference.noise import noise_parameters, observation_noise
+from bayes_tactile.inference.noise import NoiseModel, noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
@@ -65,8 +64,8 @@ class ObservableArrays:
         ``"F"`` or ``"dC"`` (any label for a toy model).
     mean : ndarray, shape (ndraws, ncandidates)
         Model value of each draw at each candidate (SI: newtons, farads).
-    family, noise : str
-        As in :class:`bayes_tactile.inference.noise.NoiseModel`.
+    model : NoiseModel
+        The observable's noise (its density and simulation).
     sigma : ndarray, shape (ndraws,)
         Noise scale per draw (SI, or a fraction for proportional noise).
     nu : ndarray, shape (ndraws,), or None
@@ -75,8 +74,7 @@ class ObservableArrays:
 
     name: str
     mean: Array
-    family: str
-    noise: str
+    model: NoiseModel
     sigma: Array
     nu: Array | None = None
 
@@ -112,10 +110,11 @@ def observable_arrays(
             # Force is linear in mu0; its data-only factor is computed once.
             mean = np.asarray(draws["mu0"])[:, None] * model.force_per_mu0(depths, design)[None, :]
         else:
-            plate, log_ratio = model.capacitance_basis(depths, design)
             amp = np.asarray(draws["q"]) * design.eps_r
-            mean = amp[:, None] * plate[None, :] * np.exp(np.outer(draws["gamma"], log_ratio))
-        out.append(ObservableArrays(name, mean, noise.family, noise.noise, sigma, nu))
+            gamma = np.asarray(draws["gamma"], dtype=float)
+            basis = model.capacitance_basis(depths, design)
+            mean = model.capacitance_from_basis(basis, amp[:, None], gamma[:, None])
+        out.append(ObservableArrays(name, mean, noise, sigma, nu))
     return out
 
 
@@ -273,7 +272,7 @@ class NestedMC:
         """Log densities of a reading at candidate ``c`` in reading slot ``slot``.
 
         Returns ``(marginal (M, N), conditional (M, N) or None, own (N,))``, inner draws
-        along the rows (the ``(walkers, n)`` layout of :func:`log_density`). The noise
+        along the rows (the ``(walkers, n)`` layout of the likelihood). The noise
         of slot ``slot`` comes from a generator seeded by the slot alone, so every
         candidate sees the same standard noise (common random numbers).
         """
@@ -287,14 +286,15 @@ class NestedMC:
             nu_i = None if obs.nu is None else obs.nu[i_idx][:, None]
             mean_o = obs.mean[o_idx, c]
             sig_o = obs.sigma[o_idx]
-            y = observation_noise(rng, mean_o[:, None], obs.family, obs.noise, sig_o, nu_o)[:, 0]
+            y = obs.model.rvs(rng, mean_o[:, None], sig_o, nu_o)[:, 0]
             sig_i = obs.sigma[i_idx][:, None]
-            fam, kind = obs.family, obs.noise
-            marg += log_density(y, obs.mean[i_idx, c][:, None], fam, kind, sig_i, nu_i)
-            nu_own = None if nu_o is None else nu_o[None, :]
-            own += log_density(y, mean_o[None, :], fam, kind, sig_o[None, :], nu_own)[0]
-            if cond is not None:
-                cond += log_density(y, mean_o[None, :], fam, kind, sig_i, nu_i)
+            density = obs.model.prepare(y)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                marg += density(obs.mean[i_idx, c][:, None], sig_i, nu_i)
+                nu_own = None if nu_o is None else nu_o[None, :]
+                own += density(mean_o[None, :], sig_o[None, :], nu_own)[0]
+                if cond is not None:
+                    cond += density(mean_o[None, :], sig_i, nu_i)
         return marg, cond, own
 
     def _estimate(self, marg: Array, cond: Array | None, own: Array) -> Estimate:

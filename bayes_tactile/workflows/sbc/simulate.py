@@ -2,7 +2,7 @@
 
 For replicate ``n``: draw ``theta_n`` from the prior of the run file under test;
 simulate a dataset at the configured displacements with the likelihood's noise
-model (:func:`bayes_tactile.inference.noise.observation_noise`, the forward model of
+model (:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`, the forward model of
 :mod:`bayes_tactile.physics.model`); and build the campaign member that fits it with
 the full pipeline (:func:`bayes_tactile.workflows.run.run`).
 """
@@ -19,7 +19,6 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.inference.likelihood import LikelihoodConfig
-from bayes_tactile.inference.noise import observation_noise
 from bayes_tactile.workflows.campaign import Member, build_member, input_sha256
 from bayes_tactile.workflows.sbc.config import SBCConfig
 
@@ -59,11 +58,9 @@ def simulate_observations(
     out = {}
     for obs in likelihood.observables:
         mean = np.asarray(means[obs.observable](), dtype=float)
-        sigma = obs.sigma if obs.sigma is not None else truth[obs.sigma_name]
-        nu = None
-        if obs.family == "student_t":
-            nu = truth[obs.nu_name] if obs.nu_sampled else obs.nu
-        out[obs.observable] = observation_noise(rng, mean, obs.family, obs.noise, sigma, nu)
+        values = {**truth, **obs.fixed_parameters()}
+        nu = values[obs.nu_name] if obs.dist.shape is not None else None
+        out[obs.observable] = obs.rvs(rng, mean, values[obs.sigma_name], nu)
     return out
 
 
