@@ -18,6 +18,7 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
+from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.rundir import load_run
 from bayes_tactile.workflows.plan.config import PlanConfigError
@@ -51,10 +52,10 @@ def toy_nmc(n: int, m: int, *, two: bool = False, seed: int = 3) -> NestedMC:
     rng = np.random.default_rng(seed)
     theta = rng.standard_normal((n + m, 2)) @ np.linalg.cholesky(SIGMA_PRIOR).T
     size = n + m
-    arrays = [ObservableArrays("y", theta @ X.T, "normal", "absolute", np.full(size, NOISE_SD))]
+    arrays = [ObservableArrays("y", theta @ X.T, NoiseModel(), np.full(size, NOISE_SD))]
     if two:
         arrays.append(
-            ObservableArrays("y2", theta @ X2.T, "normal", "absolute", np.full(size, NOISE_SD2))
+            ObservableArrays("y2", theta @ X2.T, NoiseModel(), np.full(size, NOISE_SD2))
         )
     return NestedMC(arrays, n, m, seed=seed)
 

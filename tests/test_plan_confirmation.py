@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from bayes_tactile.data.dataset import load_dataset
-from bayes_tactile.inference.noise import noise_parameters, observation_noise
+from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.rundir import load_run
 from bayes_tactile.workflows.plan.core import compute_plan, even_plan
@@ -69,7 +69,7 @@ def simulate(truth: dict, depths_um: np.ndarray, likelihood, design, rng) -> tup
             mean = truth["mu0"][:, None] * model.force_per_mu0(U, design)[None, :]
         else:
             mean = model.capacitance_change(U, truth["q"][:, None], truth["gamma"][:, None], design)
-        out.append(observation_noise(rng, mean, noise.family, noise.noise, sigma, nu)[0])
+        out.append(noise.rvs(rng, mean, sigma, nu)[0])
     return out[0], out[1] * 1e15
 
 

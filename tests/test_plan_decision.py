@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
+from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.workflows.plan.config import load_plan_config
 from bayes_tactile.workflows.plan.core import compute_plan
 from bayes_tactile.workflows.plan.decision import (
@@ -55,14 +56,14 @@ def exact_width(plan) -> float:
 
 def toy(n: int = 600, m: int = 1500, seed: int = 3) -> ForceWidthMC:
     size = n + m
-    dummy = [ObservableArrays("z", np.zeros((size, 1)), "normal", "absolute", np.ones(size))]
+    dummy = [ObservableArrays("z", np.zeros((size, 1)), NoiseModel(), np.ones(size))]
     split = NestedMC(dummy, n, m, seed)  # the same outer / inner split for this seed
     theta = np.empty(size)
     theta[split.outer] = TAU * np.random.default_rng(1).standard_normal(n)
     grid = (np.arange(m) + 0.5) / m
     theta[split.inner] = TAU * np.array([NormalDist().inv_cdf(p) for p in grid])
     obs = [
-        ObservableArrays("z", theta[:, None] * X[None, :], "normal", "absolute", np.full(size, SIG))
+        ObservableArrays("z", theta[:, None] * X[None, :], NoiseModel(), np.full(size, SIG))
     ]
 
     def readout(o, i):

@@ -447,22 +447,20 @@ def test_observation_bands_of_a_point_posterior_are_mean_plus_normal_quantiles()
 
 
 def test_noise_model_from_likelihood_objects():
-    # Any object with family/noise/sigma/nu, or a configuration with get(observable),
-    # such as the likelihood module's ObservableLikelihood and LikelihoodConfig.
-    class Observable:
-        family, noise, sigma, nu = "student_t", "absolute", None, 4.0
+    # A configuration with get(observable) (the likelihood's LikelihoodConfig), whose
+    # entries are noise models; the model is attached to the observable asked for.
+    from bayes_tactile.inference.likelihood import LikelihoodConfig
 
-    class Config:
-        def get(self, observable):
-            return Observable() if observable == "F" else None
-
+    config = LikelihoodConfig((predict.NoiseModel("F", family="student_t", nu=4.0),))
     draws = {"sigma_F": [0.2, 0.3]}
-    noise, sigma, nu = predict.noise_parameters(draws, "F", Config())
-    assert (noise.family, noise.noise) == ("student_t", "absolute")
+    noise, sigma, nu = predict.noise_parameters(draws, "F", config)
+    assert (noise.family, noise.noise, noise.observable) == ("student_t", "absolute", "F")
     np.testing.assert_array_equal(nu, [4.0, 4.0])
     np.testing.assert_array_equal(sigma, [0.2, 0.3])
     with pytest.raises(ValueError, match="no noise model for dC"):
-        predict.noise_parameters(draws, "dC", Config())
+        predict.noise_parameters(draws, "dC", config)
+    with pytest.raises(TypeError, match="likelihood must be a NoiseModel"):
+        predict.noise_parameters(draws, "F", object())
 
 
 def test_count_nodes_le_equals_a_brute_force_count():

@@ -69,9 +69,9 @@ def check_positive(values: Array, name: str) -> None:
 class Family:
     """A standardised noise distribution ``eps`` (location 0, scale 1).
 
-    Subclasses give the scipy distribution and the log density written in place
-    (the likelihood's hot path). ``shape`` names the family's shape parameter (its
-    per-draw values are ``{shape}_X`` in the draws), None for none.
+    A subclass gives at least its ``scipy.stats`` distribution; the methods below
+    default to it. ``shape`` names the family's shape parameter (its per-draw values
+    are ``{shape}_X`` in the draws), None for none.
     """
 
     name = ""
@@ -93,8 +93,13 @@ class Family:
     def log_pdf_into(
         self, z: Array, log_scale: Any, shape: Any, log_norm: Any, scratch: Array | None
     ) -> Array:
-        """``log pdf(z) - log_scale`` written into ``z`` (``log_norm``: the normaliser)."""
-        raise NotImplementedError
+        """``log pdf(z) - log_scale`` written into ``z`` (``log_norm``: the normaliser).
+
+        The families below write it in place, the likelihood's hot path; by default
+        it is the scipy distribution's ``logpdf``.
+        """
+        z[...] = self.distribution(shape).logpdf(z) - log_scale
+        return z
 
     def rvs(self, rng: np.random.Generator, size: tuple[int, ...], shape: Any, out: Any) -> Array:
         """Standard draws of ``size`` (``out``: an array to draw into, where supported)."""
