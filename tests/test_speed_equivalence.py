@@ -6,8 +6,9 @@
   registry family. Both call the same family density (whose agreement with scipy is
   tests/test_priors.py's); what this checks is the masks, the blocks of rows and the
   order of the sum, which keep the paper run's chain unchanged.
-* ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and the
-  pointwise log densities, written out here as a user would write it.
+* ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and each
+  observable's ``NoiseModel.log_density``, written out here as a user would write it:
+  what this checks is the buffers, the masks, the blocks of walkers and the Jacobian.
 * ``run_ensembles`` (ensembles in lockstep, one vectorised call per sub-step, faster
   DE and snooker proposals, pipelined bookkeeping) produces the chains of emcee's own
   ``EnsembleSampler`` with emcee's own moves, run ensemble by ensemble, and stops at
@@ -41,8 +42,8 @@ from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
     ObservableLikelihood,
-    prepared_log_density,
 )
+from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import (
     Affine,
@@ -356,7 +357,9 @@ def test_priors_that_cannot_be_compiled_are_left_to_their_own_log_prob():
 
 
 def reference_log_posterior(lp: LogPosterior, u: np.ndarray) -> np.ndarray:
-    """The log-posterior written out plainly: prior.log_prob plus summed log densities."""
+    """The log-posterior written out plainly: ``prior.log_prob`` plus each observable's
+    summed ``NoiseModel.log_density`` (whose agreement with scipy.stats is
+    tests/test_likelihood.py's), plus the Jacobian."""
     u = np.atleast_2d(np.asarray(u, dtype=float))
     m = u.shape[0]
     with np.errstate(all="ignore"):
@@ -385,25 +388,8 @@ def reference_log_posterior(lp: LogPosterior, u: np.ndarray) -> np.ndarray:
                     * plate
                     * np.exp(np.asarray(col["gamma"]) * log_ratio)
                 )
-            sigma = col[obs.sigma_name]
-            scale = (
-                sigma * np.abs(mean) if obs.noise == "proportional" else sigma * np.ones_like(mean)
-            )
-            z = (y - mean) / scale
-            if obs.family == "normal":
-                dens = -0.5 * z * z - np.log(scale) - 0.5 * math.log(2.0 * math.pi)
-            else:
-                nu = col[obs.nu_name]
-                # A fixed nu (a float) by math.lgamma, a sampled one (walkers, 1) by scipy.
-                log_gamma = math.lgamma if isinstance(nu, float) else special.gammaln
-                dens = (
-                    log_gamma(0.5 * (nu + 1.0))
-                    - log_gamma(0.5 * nu)
-                    - 0.5 * np.log(nu * math.pi)
-                    - np.log(scale)
-                    - 0.5 * (nu + 1.0) * np.log1p(z * z / nu)
-                )
-            dens = np.where(np.isfinite(dens) & (scale > 0), dens, -np.inf)
+            nu = col[obs.nu_name] if obs.dist.shape is not None else None
+            dens = obs.log_density(y, mean, col[obs.sigma_name], nu)
             total = total + dens.sum(axis=1)
         ok = np.isfinite(log_prior) & np.all(np.isfinite(theta), axis=1)
         out = np.where(ok, log_prior + total, -np.inf)
@@ -532,7 +518,7 @@ def test_observation_noise_into_a_buffer_and_with_one_nu_draws_the_same_stream(f
     assert plain.random() == rng.random()  # the same number of words consumed
 
 
-def test_prepared_log_density_equals_the_formula_with_scale_per_observation():
+def test_a_prepared_log_density_equals_the_formula_with_scale_per_observation():
     rng = np.random.default_rng(3)
     y = rng.normal(size=7)
     mean = rng.normal(size=(50, 7))
@@ -551,19 +537,19 @@ def test_prepared_log_density_equals_the_formula_with_scale_per_observation():
                 ref = -0.5 * z * z - np.log(scale) - 0.5 * math.log(2 * math.pi)
             else:
                 ref = (
-                    math.lgamma(0.5 * (4.0 + 1.0))
-                    - math.lgamma(0.5 * 4.0)
+                    special.gammaln(0.5 * (4.0 + 1.0))
+                    - special.gammaln(0.5 * 4.0)
                     - 0.5 * np.log(4.0 * math.pi)
                     - np.log(scale)
                     - 0.5 * (4.0 + 1.0) * np.log1p(z * z / 4.0)
                 )
             ref = np.where(np.isfinite(ref) & (scale > 0), ref, -np.inf)
-            fixed_nu = prepared_log_density(y, family, noise, nu=4.0)(mean, sigma)
+            fixed_nu = NoiseModel(family=family, noise=noise).prepare(y, nu=4.0)(mean, sigma)
         np.testing.assert_array_equal(fixed_nu, ref)
     with np.errstate(all="ignore"):
-        sampled = prepared_log_density(y, "student_t", "absolute")(mean, sigma, nu)
-        fixed_sigma = prepared_log_density(y, "normal", "absolute", sigma=0.7)(mean, None)
-        plain = prepared_log_density(y, "normal", "absolute")(mean, 0.7 * np.ones((50, 1)))
+        sampled = NoiseModel(family="student_t").prepare(y)(mean, sigma, nu)
+        fixed_sigma = NoiseModel().prepare(y, sigma=0.7)(mean, None)
+        plain = NoiseModel().prepare(y)(mean, 0.7 * np.ones((50, 1)))
     assert np.isfinite(sampled[1:7]).all() and np.isneginf(sampled[0]).all()
     np.testing.assert_array_equal(fixed_sigma, plain)
 
