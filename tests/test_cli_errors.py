@@ -264,7 +264,7 @@ import json, sys
 import bayes_tactile.workflows.run
 import bayes_tactile.inference.autocorr, bayes_tactile.inference.convergence
 import bayes_tactile.inference.likelihood, bayes_tactile.inference.posterior
-import bayes_tactile.inference.priors.compiled, bayes_tactile.inference.priors.files
+import bayes_tactile.inference.priors.joint, bayes_tactile.inference.priors.files
 import bayes_tactile.inference.sampler.driver, bayes_tactile.inference.sampler.lockstep
 import bayes_tactile.rundir.posterior_file
 imported = sorted(sys.modules)

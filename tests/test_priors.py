@@ -11,8 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
@@ -40,12 +38,10 @@ from bayes_tactile.inference.priors import (
     TruncNormal,
     Uniform,
     affine,
-    compile_prior,
     load_prior,
     prior_from_mapping,
     prior_from_toml,
 )
-from bayes_tactile.inference.priors.distributions import HALF_LOG_2PI, quadratic_log_density
 from bayes_tactile.io.errors import UserError
 
 # --------------------------------------------------------------------------------------
@@ -175,7 +171,7 @@ def test_density_integrates_to_one(case):
 
 @pytest.mark.parametrize("case", CONTINUOUS)
 def test_the_one_log_density_agrees_with_scipy_logpdf(case):
-    """The family's log density, per draw and through the compiled prior, against scipy.
+    """The family's log density, per draw and through the joint prior, against scipy.
 
     Tolerance: the closed forms are a handful of float operations on both sides,
     each within half an ulp (1.1e-16 relative), in algebraically different orders
@@ -188,13 +184,14 @@ def test_the_one_log_density_agrees_with_scipy_logpdf(case):
     x = _interior(dist)
     expected = ref_logpdf(x)
     np.testing.assert_allclose(dist.logpdf(x), expected, rtol=1e-12, atol=1e-12)
-    # The compiled column evaluator calls the same density (here as the gamma marginal).
+    # The joint prior's column blocks call the same density (here as the gamma marginal).
     prior = Prior(
         source="t",
         parameters={"C1": Fixed(2.0), "C2": Fixed(1.0), "q": Fixed(1.0), "gamma": dist},
     )
-    compiled = compile_prior(prior, ("gamma",))
-    np.testing.assert_array_equal(compiled(x[None, :]), dist.logpdf(x))
+    np.testing.assert_allclose(
+        prior.log_density(x[:, None], ("gamma",)), expected, rtol=1e-12, atol=1e-12
+    )
     np.testing.assert_allclose(dist.cdf(x), ref_cdf(x), rtol=1e-10, atol=1e-14)
 
 
@@ -226,7 +223,7 @@ def _assert_same_doubles(got, expected):
 
     A NaN's sign bit is not compared: np.log of a negative number gives +NaN or -NaN
     depending on whether numpy's SIMD loop or the C library evaluates it (an array
-    or a 0-d value), and no caller sees it (logpdf and the compiled prior return -inf).
+    or a 0-d value), and no caller sees it (logpdf and the joint prior return -inf).
     """
     got, expected = np.asarray(got, dtype=float), np.asarray(expected, dtype=float)
     assert got.shape == expected.shape
@@ -266,20 +263,18 @@ def test_quadratic_families_agree_with_scipy_on_hostile_values(case):
 
 @pytest.mark.parametrize("case", QUADRATIC_CASES)
 def test_a_quadratic_log_density_has_the_same_bits_in_every_layout(case):
-    """One value per point whatever the shape of x and of the constants, bit for bit.
+    """One value per point whatever the shape of x and of the parameters, bit for bit.
 
-    Scalar constants on a 1-d x (what logpdf passes), (k, 1) columns on a (k, n) block
-    (the compiled prior's family blocks), per-entry arrays (the hierarchical
-    conditionals of multi_design) and 0-d calls give the same doubles bit for bit.
+    Scalar parameters on a 1-d x (what logpdf passes), (k,) rows on an (n, k) block
+    (the joint prior's family blocks, Prior.log_density), per-entry arrays (the
+    hierarchical conditionals of multi_design) and 0-d calls give the same doubles.
     """
     dist = CASES[case][0]
-    family, k = type(dist), dist.constants
+    family, k = type(dist), dist.parameters()
     x = _hostile(dist, np.random.default_rng(7 + len(case)), n=1000)[:2000]
     with np.errstate(all="ignore"):
         flat = family.log_density(x, **k)
-        block = family.log_density(
-            x.reshape(8, -1), **{n: np.full((8, 1), v) for n, v in k.items()}
-        )
+        block = family.log_density(x.reshape(-1, 8), **{n: np.full(8, v) for n, v in k.items()})
         per_entry = family.log_density(x, **{n: np.full(x.shape, v) for n, v in k.items()})
         zero_d = [family.log_density(v, **k) for v in x[:300]]
     assert isinstance(zero_d[0], np.float64)
@@ -288,44 +283,9 @@ def test_a_quadratic_log_density_has_the_same_bits_in_every_layout(case):
     _assert_same_doubles(zero_d, flat[:300])
 
 
-def test_quadratic_rows_are_each_familys_own_log_density_bit_for_bit():
-    """The layout of the compiled prior: stacked per-row constants, LogNormal runs as slices.
-
-    Rows of all four families interleaved (LogNormal in a run of one and one of two
-    rows, TruncNormal rows apart), with the constants the kernel's docstring gives and
-    ``log_mass`` 0 off the TruncNormal rows: each row is its family's own
-    ``log_density`` bit for bit, hostile values included.
-    """
-    dists = [
-        Normal(3.0, 0.7),
-        LogNormal(2.0, 0.4),
-        TruncNormal(0.0, 1.0, lower=-0.5, upper=2.0),
-        HalfNormal(1.3),
-        LogNormal(1e-3, 2.0),
-        LogNormal(5e5, 0.1),
-        TruncNormal(1.0, 2.0, lower=0.0),
-    ]
-    rng = np.random.default_rng(11)
-    x = np.array([_hostile(d, rng, n=600)[:1000] for d in dists])
-    constants = np.zeros((5, len(dists)))  # c, sigma, a, b, log_mass per row
-    for i, d in enumerate(dists):
-        k = d.constants
-        if type(d) is HalfNormal:
-            constants[:, i] = 0.0, k["sigma"], -k["log_norm"], 0.0, 0.0
-        else:
-            c = k["log_median"] if type(d) is LogNormal else k["mu"]
-            log_mass = k.get("log_mass", 0.0)
-            constants[:, i] = c, k["sigma"], k["log_sigma"], HALF_LOG_2PI, log_mass
-    full = [np.ascontiguousarray(np.broadcast_to(v[:, None], x.shape)) for v in constants]
-    with np.errstate(all="ignore"):
-        got = quadratic_log_density(x, *full[:4], log=[slice(1, 2), slice(4, 6)], log_mass=full[4])
-        for i, d in enumerate(dists):
-            _assert_same_doubles(got[i], type(d).log_density(x[i], **d.constants))
-
-
 def test_halfnormal_small_quantiles_keep_their_precision():
     # For u -> 0, ppf(u) = sigma sqrt(pi / 2) u (1 + O(u^2)); scipy's halfnorm.ppf
-    # rounds (1 + u) / 2 and returns 0 below u ~ 1e-16, which is why HalfNormal keeps
+    # rounds (1 + u) / 2 and returns 0 below u ~ 1e-16, which is why HalfNormal has
     # its own erfinv quantile.
     u = np.array([1e-20, 1e-12])
     np.testing.assert_allclose(HalfNormal(2.0).ppf(u), 2.0 * math.sqrt(math.pi / 2) * u, rtol=1e-12)
@@ -334,93 +294,6 @@ def test_halfnormal_small_quantiles_keep_their_precision():
 
 def test_prior_error_is_a_user_error():
     assert issubclass(PriorError, UserError) and issubclass(PriorError, ValueError)
-
-
-@pytest.mark.parametrize("case", CONTINUOUS)
-def test_to_scipy_is_the_same_distribution(case):
-    dist = CASES[case][0]
-    frozen = dist.to_scipy()
-    x = _interior(dist)
-    u = np.linspace(0.01, 0.99, 17)
-    np.testing.assert_allclose(frozen.logpdf(x), dist.logpdf(x), rtol=1e-10, atol=1e-10)
-    np.testing.assert_allclose(frozen.cdf(x), dist.cdf(x), rtol=1e-10, atol=1e-14)
-    np.testing.assert_allclose(frozen.ppf(u), dist.ppf(u), rtol=1e-9)
-    if math.isfinite(dist.var):
-        np.testing.assert_allclose(frozen.mean(), dist.mean, rtol=1e-7, atol=1e-12)
-        np.testing.assert_allclose(frozen.var(), dist.var, rtol=1e-7)
-
-
-@pytest.mark.parametrize(
-    "dist",
-    [
-        Uniform(-1.5, 2.5),
-        Uniform(0.1, 0.3),
-        Normal(3.0, 0.7),
-        Normal(0.0, 1e6),  # the weakly-informative C1 and C2 (1000 kPa)
-        LogNormal(2.0, 0.4),
-        LogNormal(10.0, 0.8),
-        HalfNormal(1.3),
-        HalfNormal(5e-16),
-        StudentT(10.0, -1.0, 0.5),
-        StudentT(1.5, 0.0, 2.0),
-    ],
-    ids=str,
-)
-def test_closed_form_cdf_and_ppf_are_scipys_bit_for_bit(dist):
-    # cdf and ppf are written with scipy.special so that a run need not import
-    # scipy.stats; the probability of mu0 > 0 (quadrature over them) and hence the
-    # prior draws of posterior.nc depend on them, so they must be scipy's numbers
-    # exactly, not merely close (HalfNormal's ppf is its own erfinv form on purpose:
-    # test_halfnormal_small_quantiles_keep_their_precision). Affine's cdf and ppf are
-    # its base's, never a scipy distribution's; TruncNormal's are scipy's own.
-    frozen = dist.to_scipy()
-    rng = np.random.default_rng(16)
-    u = np.concatenate(
-        [
-            rng.uniform(size=2000),
-            np.geomspace(1e-300, 0.5, 200),
-            1.0 - np.geomspace(1e-16, 0.5, 200),
-            [0.0, 1.0, np.nextafter(0.0, 1.0), np.nextafter(1.0, 0.0), -0.1, 1.1, np.nan],
-        ]
-    )
-    lo, hi = dist.support
-    x = frozen.ppf(u[(u > 0) & (u < 1)])
-    x = np.concatenate(
-        [
-            x,
-            x * (1 + 1e-12),
-            rng.normal(size=500) * 10.0 ** rng.uniform(-20, 20, size=500),
-            [lo, hi, np.nextafter(lo, -np.inf), np.nextafter(lo, np.inf), 0.0, -0.0, np.nan],
-            [-np.inf, np.inf, 1e308, -1e308, 5e-324],
-        ]
-    )
-    with np.errstate(all="ignore"):
-        theirs_cdf = np.clip(frozen.cdf(x), 0.0, 1.0)
-        theirs_ppf = frozen.ppf(u)
-    np.testing.assert_array_equal(dist.cdf(x), theirs_cdf)
-    if not isinstance(dist, HalfNormal):
-        np.testing.assert_array_equal(dist.ppf(u), np.clip(theirs_ppf, lo, hi))
-
-
-def test_the_registry_imports_no_scipy_for_normal_lognormal_and_halfnormal_priors():
-    # scipy.stats costs about half a second of a run's start-up, any scipy submodule
-    # 0.1-0.3 s (scipy 1.17's array-API layer); scipy.stats is imported only for
-    # to_scipy and the truncated normal, scipy.special only by the cdf/ppf that call
-    # it. The weakly-informative prior's density (compiled and per draw), draws and
-    # P(mu0 > 0) (two normals: a closed form) need neither.
-    code = (
-        "import sys\n"
-        "import numpy as np\n"
-        "from bayes_tactile.inference.priors import compile_prior, load_prior\n"
-        "p = load_prior('weakly-informative')\n"
-        "draws = p.sample(np.random.default_rng(1), 100)\n"
-        "p.log_prob(draws)\n"
-        "compile_prior(p, p.names)(np.array([draws[n] for n in p.names]))\n"
-        "p.to_dict()\n"
-        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stderr
 
 
 @pytest.mark.parametrize("case", [c for c in CONTINUOUS if CASES[c][2] is not None])
@@ -438,7 +311,8 @@ def test_sample_moments_within_monte_carlo_error(case):
     assert x.shape == (n,)
     lo, hi = dist.support
     assert np.all((x >= lo) & (x <= hi))
-    frozen = dist.to_scipy()
+    # The excess kurtosis is the base's for an affine marginal (scale-invariant).
+    frozen = (dist.base if isinstance(dist, Affine) else dist).frozen
     var = dist.var
     # Fourth central moment from the excess kurtosis: mu4 = (kurt + 3) var^2.
     mu4 = (float(frozen.stats(moments="k")) + 3.0) * var**2
@@ -488,7 +362,7 @@ def test_fixed_is_a_point_mass():
     np.testing.assert_array_equal(dist.ppf([0.0, 0.5, 1.0]), [0.25, 0.25, 0.25])
     assert np.isnan(dist.ppf(2.0))
     assert (dist.mean, dist.var, dist.support) == (0.25, 0.0, (0.25, 0.25))
-    assert dist.to_scipy() is None
+    assert dist.frozen is None
 
 
 def test_scalar_in_scalar_out_and_shapes_preserved():
@@ -702,6 +576,61 @@ def test_shipped_file_states_units_rationale_and_source(name):
     assert prior.metadata["title"] == name
     by_name = load_prior(name)
     assert by_name.sha256 == prior.sha256 and by_name.to_dict() == prior.to_dict()
+
+
+#: scipy.stats distributions of the registry's parameters (SI), written here from
+#: scipy's own parameterisations.
+_SCIPY = {
+    "uniform": lambda lower, upper: stats.uniform(lower, upper - lower),
+    "normal": lambda mu, sigma: stats.norm(mu, sigma),
+    "lognormal": lambda median, sigma: stats.lognorm(sigma, scale=median),
+    "truncnormal": lambda mu, sigma, lower, upper: stats.truncnorm(
+        (lower - mu) / sigma, (upper - mu) / sigma, loc=mu, scale=sigma
+    ),
+    "halfnormal": lambda sigma: stats.halfnorm(scale=sigma),
+    "student_t": lambda nu, mu, sigma: stats.t(nu, mu, sigma),
+}
+
+
+def _scipy_log_prior(prior, values):
+    """Sum over the free parameters of scipy.stats' logpdf, and each term's magnitude."""
+    total = magnitude = 0.0
+    for name in prior.free_names:
+        dist, scale = prior.parameters[name], 1.0
+        if isinstance(dist, Affine):
+            dist, scale = dist.base, dist.scale
+        frozen = _SCIPY[dist.kind](**dist.parameters())
+        term = frozen.logpdf(values[name] / scale) - math.log(abs(scale))
+        total, magnitude = total + term, magnitude + np.abs(term)
+    return total, magnitude
+
+
+@pytest.mark.parametrize("name", SHIPPED_PRIORS)
+def test_shipped_prior_log_density_is_scipys(name):
+    """The shipped files' joint log density is the sum of scipy.stats' marginal logpdfs.
+
+    Tolerance: each marginal is a few correctly rounded operations on both sides, in
+    different orders (log sigma and log(2 pi) / 2 added first or last, log x - log
+    median against log(x / median), the affine marginals' -log|scale| added once), and
+    the joint prior sums the ten of them in another order; each step rounds by half an
+    ulp of its partial result, so the two sums differ by a few eps (2.2e-16) times the
+    sum of the terms' magnitudes (the largest difference seen: 3.5e-16 of it). 1e-13 of
+    it leaves room for another libm or scipy version; a wrong constant or term moves
+    the sum by >= 1e-3.
+    """
+    prior = load_prior(name)
+    values = prior.sample(np.random.default_rng(21), 3000)
+    expected, magnitude = _scipy_log_prior(prior, values)
+    got = prior.log_prob(values)
+    assert np.all(np.isfinite(got))
+    assert np.all(np.abs(got - expected) <= 1e-13 * magnitude)
+    columns = np.stack([values[n] for n in prior.names], axis=-1)
+    np.testing.assert_array_equal(prior.log_density(columns), got)
+    # Outside the prior: mu0 = C1 - C2 <= 0, a non-positive scale, a NaN.
+    swapped = {**values, "C1": values["C2"], "C2": values["C1"]}
+    assert np.all(prior.log_prob(swapped) == -np.inf)
+    assert np.all(prior.log_prob({**values, "q": -values["q"]}) == -np.inf)
+    assert np.all(prior.log_prob({**values, "sigma_F": np.full(3000, np.nan)}) == -np.inf)
 
 
 def test_pdms_literature_implied_mu0_matches_its_comment():

@@ -1,11 +1,11 @@
 """The optimised numerics equal straightforward references, bit for bit where promised.
 
-* The compiled prior (bayes_tactile.inference.priors.compile_prior) equals
-  ``Prior.log_prob`` exactly, on draws, support edges and hostile values (NaN, inf,
-  huge, negative, subnormal), for every shipped prior and hand-written ones of every
-  registry family. Both call the same family density (whose agreement with scipy is
-  tests/test_priors.py's); what this checks is the masks, the blocks of rows and the
-  order of the sum, which keep the paper run's chain unchanged.
+* The joint prior's column density (``Prior.log_density``) equals the sum of the
+  marginals' ``logpdf`` restricted by ``Prior.admissible``, on draws, support edges
+  and hostile values (NaN, inf, huge, negative, subnormal), for every shipped prior
+  and hand-written ones of every registry family. Both call the same family density
+  (whose agreement with scipy is tests/test_priors.py's); what this checks is the
+  masks, the blocks of columns and the Jacobians of the affine marginals.
 * ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and each
   observable's ``NoiseModel.log_density``, written out here as a user would write it:
   what this checks is the buffers, the masks, the blocks of walkers and the Jacobian.
@@ -47,10 +47,8 @@ from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import (
     Affine,
-    CompiledPrior,
     Prior,
     StudentT,
-    compile_prior,
     load_prior,
     prior_from_toml,
 )
@@ -145,8 +143,8 @@ HAND_WRITTEN = {
         sigma = 0.8
         unit = "1"
     """,
-    # The four quadratic families interleaved: TruncNormal rows apart, LogNormal rows
-    # alone and in a run of three (the slices of quadratic_log_density), HalfNormal.
+    # Four families interleaved: TruncNormal columns apart, LogNormal columns alone
+    # and in a run of three, HalfNormal.
     "quadratic-families-interleaved": """
         [C1]
         distribution = "normal"
@@ -242,10 +240,11 @@ HAND_WRITTEN = {
 
 @dataclasses.dataclass(frozen=True)
 class SkewedStudentT(StudentT):
-    """A user subclass outside the registry: the compiler must keep its own logpdf."""
+    """A user subclass outside the registry: the joint prior must call its own density."""
 
-    def _logpdf(self, x):
-        return super()._logpdf(x) + np.where(x > self.mu, 0.1, -0.1)
+    @staticmethod
+    def log_density(x, nu, mu, sigma):
+        return StudentT.log_density(x, nu, mu, sigma) + np.where(x > mu, 0.1, -0.1)
 
 
 def all_priors() -> dict[str, Prior]:
@@ -294,34 +293,48 @@ def hostile_columns(prior: Prior, names: tuple[str, ...], rng, m: int = 4000) ->
     return cols
 
 
-def generic_log_prior(prior: Prior, names, cols) -> np.ndarray:
+def marginal_terms(prior: Prior, names, cols) -> tuple[np.ndarray, np.ndarray]:
+    """Each marginal's ``logpdf`` on its column, (ndim, m), and ``Prior.admissible``."""
     values = {n: cols[i] for i, n in enumerate(names)}
+    terms = np.array([prior.parameters[n].logpdf(cols[i]) for i, n in enumerate(names)])
     for n, v in prior.fixed_values.items():
         values.setdefault(n, np.full(cols.shape[1], v))
-    return np.asarray(prior.log_prob(values), dtype=float)
+    return terms, prior.admissible(values)
+
+
+def assert_is_the_sum_of_the_marginals(got, terms, admissible):
+    """``got`` is -inf exactly where a term is or the values are not admissible, and
+    elsewhere the terms' sum to within the rounding of a sum in another order.
+
+    Tolerance: ``Prior.log_density`` adds the same per-marginal values by family block
+    and the affine marginals' ``-log|scale|`` once for all, a different order from the
+    canonical one; each of the ``ndim`` additions rounds by at most half an ulp of a
+    partial sum, so the two differ by at most ``ndim * eps * sum(|terms|)`` (eps the
+    double's machine epsilon, 2.2e-16). Each affine marginal's logpdf itself rounds
+    ``-log|scale|`` into its term, one more half ulp per term, within the same bound.
+    """
+    ok = np.all(np.isfinite(terms), axis=0) & admissible
+    assert not np.isnan(got).any()
+    np.testing.assert_array_equal(np.isneginf(got), ~ok)
+    expected = terms[:, ok].sum(axis=0)
+    bound = terms.shape[0] * np.finfo(float).eps * np.abs(terms[:, ok]).sum(axis=0)
+    assert np.all(np.abs(got[ok] - expected) <= bound), np.max(np.abs(got[ok] - expected) / bound)
 
 
 @pytest.mark.parametrize("name", list(PRIORS))
-def test_compiled_prior_equals_prior_log_prob_bit_for_bit(name):
+def test_the_joint_prior_density_is_the_sum_of_the_marginals(name):
     prior = PRIORS[name]
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     names = prior.free_names
-    compiled = compile_prior(prior, names)
-    assert isinstance(compiled, CompiledPrior)
     cols = hostile_columns(prior, names, rng)
     with np.errstate(all="ignore"):
-        expected = generic_log_prior(prior, names, cols)
-    got = compiled(cols)
-    assert not np.isnan(got).any()
+        terms, admissible = marginal_terms(prior, names, cols)
+    got = prior.log_density(cols.T, names)
     assert np.isfinite(got).mean() > 0.05 and np.isneginf(got).mean() > 0.05
-    np.testing.assert_array_equal(got, expected)
-    # Walker counts whose broadcast constants are cached (up to 512) give the same.
-    # One walker with 8 or more rows is left out: numpy sums a contiguous (ndim, 1)
-    # column pairwise (8 accumulators) rather than row after row, so the last bit can
-    # differ from Prior.log_prob's sequential sum (as it always has; ndim <= 7 is exact).
-    for m in (1, 3, 64, 64, 512, 1024):
-        if m > 1 or len(names) < 8:
-            np.testing.assert_array_equal(compiled(cols[:, :m]), expected[:m])
+    assert_is_the_sum_of_the_marginals(got, terms, admissible)
+    # Any number of rows gives the same values (nothing depends on the batch).
+    for m in (1, 3, 64, 512):
+        np.testing.assert_array_equal(prior.log_density(cols.T[:m], names), got[:m])
     # Any subset of the free parameters in any order (LogPosterior samples a subset).
     order = list(rng.permutation(len(names)))[: max(1, len(names) - 2)]
     if "C1" in names and "C1" not in [names[i] for i in order]:
@@ -330,27 +343,8 @@ def test_compiled_prior_equals_prior_log_prob_bit_for_bit(name):
         order.append(names.index("C2"))
     sub = tuple(names[i] for i in order)
     with np.errstate(all="ignore"):
-        expected = generic_log_prior(prior, sub, cols[order])
-    np.testing.assert_array_equal(compile_prior(prior, sub)(cols[order]), expected)
-
-
-def test_priors_that_cannot_be_compiled_are_left_to_their_own_log_prob():
-    class Duck:
-        source = "duck"
-
-        def log_prob(self, values):  # pragma: no cover - never called here
-            return 0.0
-
-    assert compile_prior(Duck(), ("C1",)) is None
-
-    class Tilted(Prior):
-        def log_prob(self, values):
-            return super().log_prob(values) + 1.0
-
-    base = load_prior("weakly-informative")
-    assert compile_prior(Tilted(source="t", parameters=base.parameters), ("C1", "C2")) is None
-    fixed_q = PRIORS["student-t-moduli-fixed-q"]
-    assert compile_prior(fixed_q, ("C1", "q")) is None  # q is fixed, not sampled
+        terms, admissible = marginal_terms(prior, sub, cols[order])
+    assert_is_the_sum_of_the_marginals(prior.log_density(cols[order].T, sub), terms, admissible)
 
 
 # -- log-posterior -------------------------------------------------------------------
@@ -446,8 +440,8 @@ def test_log_posterior_equals_the_plain_composition(prior_name, likelihood):
     for i in rng.choice(u.shape[0], size=20, replace=False):
         assert lp(u[i]) == got[i] or (np.isneginf(lp(u[i])) and np.isneginf(got[i]))
     # The MAP's objective is the natural log-posterior at to_natural(u), batched
-    # (walker counts below and above the compiled prior's cache of broadcast
-    # constants) and one point at a time as Nelder-Mead calls it.
+    # (walker counts below and above the observations' cache of broadcast arrays)
+    # and one point at a time as Nelder-Mead calls it.
     with np.errstate(all="ignore"):
         natural = lp.natural_log_posterior(lp.to_natural(u))
     np.testing.assert_array_equal(lp.mode_objective(u), natural)

@@ -14,9 +14,11 @@ capacitance-noise scale. Two priors on ``(q_d, gamma_d)``:
   and :data:`TAU_GAMMA_PRIOR` (scale 0.5).
 
 Every density is that of the prior package's distribution families
-(:mod:`bayes_tactile.inference.priors`); the per-design conditionals call the
-families' :meth:`~bayes_tactile.inference.priors.Distribution.log_density` with
-per-walker parameters.
+(:mod:`bayes_tactile.inference.priors`): the hyperpriors are the families'
+``logpdf``, the per-design conditionals call their
+:meth:`~bayes_tactile.inference.priors.Distribution.log_density` with per-walker
+parameters (the log-normal one of ``q_d`` as the normal density of ``log q_d``
+minus ``log q_d``).
 
 The object has the interface the emcee driver needs (``__call__`` on sampler
 coordinates, ``mode_objective``, ``to_natural``/``to_sampler``, ``names``).
@@ -179,19 +181,17 @@ class JointLogPosterior:
             return theta[:, self._index[name]]
 
         out = np.zeros(theta.shape[0])
-        for name, hyperprior in self._hyper.items():
-            out = out + hyperprior.logpdf(col(name))
         mu_lq, tau_lq = col("mu_logq"), col("tau_logq")
         mu_g, tau_g = col("mu_gamma"), col("tau_gamma")
         with np.errstate(all="ignore"):
-            log_tau_lq, log_tau_g = np.log(tau_lq), np.log(tau_g)
+            for name, hyperprior in self._hyper.items():
+                out = out + hyperprior.logpdf(col(name))
             for d in range(self.n_designs):
                 q, g = col(f"q[{d}]"), col(f"gamma[{d}]")
-                log_q = LogNormal.log_density(
-                    q, log_median=mu_lq, sigma=tau_lq, log_sigma=log_tau_lq
-                )
-                out = out + np.where(q > 0, log_q, -np.inf)
-                out = out + Normal.log_density(g, mu=mu_g, sigma=tau_g, log_sigma=log_tau_g)
+                log_q = np.log(q)
+                lognormal_q = Normal.log_density(log_q, mu=mu_lq, sigma=tau_lq) - log_q
+                out = out + np.where(q > 0, lognormal_q, -np.inf)
+                out = out + Normal.log_density(g, mu=mu_g, sigma=tau_g)
         return out
 
     def __call__(self, u: np.ndarray) -> np.ndarray:

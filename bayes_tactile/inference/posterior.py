@@ -13,16 +13,14 @@ C1 and C2 stay linear: the force only sees ``mu0 = C1 - C2`` and emcee's moves a
 affine invariant, so sampling ``(mu0, C1 + C2)`` would give the same chain.
 Results are always reported on the natural scale.
 
-Speed: a call costs a few tens of microseconds for tens of walkers. The prior is
-compiled once (:func:`bayes_tactile.inference.priors.compile_prior`) into one vectorised
-function of the parameter columns, each observable's log density is prepared once with its fixed
+Speed: the prior is the joint prior's one vectorised density over the parameter
+columns (:meth:`bayes_tactile.inference.priors.Prior.log_density`), each observable's
+log density is prepared once with its fixed
 constants (:meth:`bayes_tactile.inference.noise.NoiseModel.prepare`), and the
 parameters are handled as one contiguous ``(ndim, walkers)`` array. The predictions
 and the densities' elementwise passes write into ``(walkers, n)`` buffers kept per
 thread and walker count (at hundreds of data points a fresh temporary costs more in
-page faults than its arithmetic). The operations are those of the straightforward
-composition of ``Prior.log_prob`` and :meth:`~bayes_tactile.inference.noise.NoiseModel.log_density`,
-in the same order.
+page faults than its arithmetic).
 """
 
 from __future__ import annotations
@@ -35,7 +33,6 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
-from bayes_tactile.inference.priors import compile_prior
 from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
 
@@ -155,13 +152,8 @@ class LogPosterior:
         self._y = {
             obs: np.asarray(getattr(dataset, obs), dtype=float) for obs in likelihood.names()
         }
-        # Compiled once: the prior over the sampled columns (None: use prior.log_prob)
-        # and each observable's log density with its fixed sigma / nu constants.
+        # Each observable's log density with its fixed sigma / nu constants.
         self._column = {name: i for i, name in enumerate(self.names)}
-        self._compiled_prior = compile_prior(prior, self.names)
-        self._prior_fixed_columns = {
-            name: float(value) for name, value in prior.fixed_values.items()
-        }
         self._densities = [
             (
                 obs,
@@ -404,14 +396,7 @@ class LogPosterior:
             return self._log_likelihood_columns(self._columns(theta))
 
     def _log_prior_columns(self, columns: np.ndarray) -> np.ndarray:
-        if self._compiled_prior is not None:
-            return self._compiled_prior.evaluate(columns)
-        m = columns.shape[1]
-        values = {name: columns[i] for i, name in enumerate(self.names)}
-        for name, value in self._prior_fixed_columns.items():
-            values.setdefault(name, np.full(m, value))
-        out = np.asarray(self.prior.log_prob(values), dtype=float)
-        return np.where(np.isnan(out), -np.inf, out)
+        return self.prior.log_density(columns.T, self.names)
 
     def log_prior(self, theta: np.ndarray) -> np.ndarray:
         """Log prior density of the sampled parameters (plus the mu0 > 0 constraint), (walkers,)."""
@@ -492,7 +477,7 @@ class LogPosterior:
     ) -> np.ndarray:
         # The likelihood is evaluated on every row and masked afterwards (values are
         # per row, so this equals evaluating on the admissible rows only). A finite
-        # compiled prior implies finite parameters; prior and likelihood are -inf or
+        # prior implies finite parameters; prior and likelihood are -inf or
         # NaN where invalid, so one finiteness test of the sum drops both.
         # The Jacobian is added after that test: where the sum is finite the
         # parameters are, so it is finite or -inf (exp(u) finite: u < inf, not NaN)
@@ -502,8 +487,6 @@ class LogPosterior:
         ll, ok_scale = self._summed_log_likelihood(columns)
         total = lp + ll
         ok = np.isfinite(total)
-        if self._compiled_prior is None:
-            ok &= np.isfinite(lp) & np.isfinite(columns).all(axis=0)
         if ok_scale is not None:
             ok &= ok_scale
         if jacobian is not None:

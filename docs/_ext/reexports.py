@@ -3,7 +3,7 @@
 The package documents each object once, where it is defined, but its docstrings
 also name objects by their documented import paths (``bayes_tactile.inference.priors.Prior``
 for :class:`bayes_tactile.inference.priors.joint.Prior`) or by a short name from a
-package's own docstring (``compile_prior`` in :mod:`bayes_tactile.inference.priors`).
+package's own docstring (``load_prior`` in :mod:`bayes_tactile.inference.priors`).
 On a ``missing-reference``, this imports the name as written (in the current module,
 then in each parent package) and, if it is the very object documented elsewhere under
 the same short name, links there. The API reference documents only the public names

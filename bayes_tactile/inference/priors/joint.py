@@ -5,6 +5,13 @@ The joint prior is the product of the marginals restricted to ``mu0 = C1 - C2 > 
 ``nu_*``. The force data constrain only ``C1 - C2`` and the capacitance data
 constrain only ``q * eps_r`` and ``gamma`` (docs/paper.md §5 and §6), so ``C1`` and
 ``C2`` one by one are known only through this prior.
+
+:meth:`Prior.log_density` is the one joint density, vectorised over an ``(n, ndim)``
+array: per family, one call of the family's
+:meth:`~bayes_tactile.inference.priors.Distribution.log_density` on the block of
+columns of that family, with the marginals' parameters as rows; one comparison of the
+array with per-column bounds for the supports and positivity. :meth:`Prior.log_prob`
+(a mapping of arrays) and the log-posterior call it.
 """
 
 from __future__ import annotations
@@ -13,12 +20,13 @@ import dataclasses
 import functools
 import math
 import numbers
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import integrate, special
 
 from bayes_tactile.inference.priors.distributions import (
     Affine,
@@ -44,12 +52,8 @@ __all__ = ["MIN_CONSTRAINT_PROBABILITY", "PriorEntry", "Prior"]
 #: Below this prior probability of mu0 = C1 - C2 > 0 a prior is refused: sampling by
 #: rejection would be hopeless, and such a prior contradicts the physics it encodes.
 MIN_CONSTRAINT_PROBABILITY = 1e-4
-
-
-def _normal_difference_probability(c1: Normal, c2: Normal) -> float:
-    """``P(C1 - C2 > 0) = Phi(x) = erfc(-x / sqrt(2)) / 2``, ``x = (mu1 - mu2) / hypot(s1, s2)``."""
-    x = (c1.mu - c2.mu) / math.hypot(c1.sigma, c2.sigma)
-    return 0.5 * math.erfc(-x / math.sqrt(2.0))
+#: The smallest positive double: ``y >= TINY`` is ``y > 0``.
+_TINY = float(np.nextafter(0.0, 1.0))
 
 
 def _quadrature_probability(c1: Distribution, c2: Distribution) -> float:
@@ -58,13 +62,88 @@ def _quadrature_probability(c1: Distribution, c2: Distribution) -> float:
     def integrand(u: float) -> float:
         return float(1.0 - c1.cdf(c2.ppf(u)))
 
-    # Here, not at the top: only this quadrature needs scipy.integrate (which imports
-    # scipy.optimize), not a reader of a prior file nor a prior of two normals.
-    from scipy import integrate
-
     # full_output also keeps quad's accuracy warnings out of the caller's way.
     return float(
         integrate.quad(integrand, 0.0, 1.0, limit=200, epsabs=1e-12, epsrel=1e-10, full_output=1)[0]
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """How :meth:`Prior.log_density` reads the columns ``names`` of an ``(n, ndim)`` array.
+
+    A column holds ``x = scale * y`` with ``y`` of the family's distribution (scale 1
+    off the eq. 15 affine marginals). ``y`` must lie in ``[lower, upper]`` per column:
+    the family's support, an open end as the next double, positivity as ``y >= TINY``
+    (or ``y <= -TINY`` for a negative scale). With a scale, ``x`` must also lie in the
+    mapped support ``[x_lower, x_upper]``: ``x / scale`` can underflow onto an end of
+    the base's support from outside the marginal's (``5e-324 / -2 = -0.0``).
+    """
+
+    scale: NDArray[np.float64] | None  # None: every scale is 1
+    log_jacobian: float  # -sum log|scale|
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64] | None  # None: every upper end is +inf
+    x_lower: NDArray[np.float64] | None  # None: no scale
+    x_upper: NDArray[np.float64] | None
+    blocks: tuple[tuple[Callable[..., Any], NDArray[np.intp], dict[str, Any]], ...]
+    #: (column or None, fixed value) of C1 and C2, or None when mu0 > 0 is not tested.
+    mu0: tuple[int | None, float, int | None, float] | None
+
+
+def _layout(prior: Prior, names: tuple[str, ...]) -> _Layout:
+    unknown = [n for n in names if n not in prior.parameters]
+    if unknown or len(set(names)) != len(names):
+        raise PriorError(
+            f"{prior.source}: parameter(s) {unknown or list(names)} are not defined by this "
+            f"prior or repeated; it has {list(prior.parameters)}"
+        )
+    scale, lower, upper = np.ones(len(names)), np.empty(len(names)), np.empty(len(names))
+    x_lower, x_upper = np.empty(len(names)), np.empty(len(names))
+    groups: dict[type, tuple[list[int], list[Distribution]]] = {}
+    for i, name in enumerate(names):
+        dist = prior.parameters[name]
+        base = dist.base if isinstance(dist, Affine) else dist
+        scale[i] = dist.scale if isinstance(dist, Affine) else 1.0
+        lo, hi = base.support
+        lower[i] = np.nextafter(lo, np.inf) if base.lower_open else lo
+        upper[i] = hi
+        x_lower[i], x_upper[i] = dist.support
+        if dist.lower_open:
+            x_lower[i] = np.nextafter(x_lower[i], np.inf)
+        if base.lower_open and scale[i] < 0:  # the open end maps onto the upper one
+            x_upper[i] = np.nextafter(x_upper[i], -np.inf)
+        if name in POSITIVE_PARAMETERS:
+            if scale[i] > 0:
+                lower[i] = max(lower[i], _TINY)
+            else:
+                upper[i] = min(upper[i], -_TINY)
+        columns, dists = groups.setdefault(type(base), ([], []))
+        columns.append(i)
+        dists.append(base)
+    blocks = tuple(
+        (
+            cls.log_density,
+            np.array(columns, dtype=np.intp),
+            {k: np.array([d.parameters()[k] for d in dists]) for k in dists[0].parameters()},
+        )
+        for cls, (columns, dists) in groups.items()
+    )
+    fixed = prior.fixed_values
+    mu0 = None
+    if all(n in names or n in fixed for n in ("C1", "C2")):
+        i1, i2 = (names.index(n) if n in names else None for n in ("C1", "C2"))
+        mu0 = (i1, fixed.get("C1", math.nan), i2, fixed.get("C2", math.nan))
+    scaled = not np.all(scale == 1.0)
+    return _Layout(
+        scale=scale if scaled else None,
+        log_jacobian=-float(np.sum(np.log(np.abs(scale)))),
+        lower=lower,
+        upper=None if np.all(upper == np.inf) else upper,
+        x_lower=x_lower if scaled else None,
+        x_upper=x_upper if scaled else None,
+        blocks=blocks,
+        mu0=mu0,
     )
 
 
@@ -138,6 +217,10 @@ class Prior:
     metadata: Mapping[str, str] = dataclasses.field(default_factory=dict)
     entries: Mapping[str, PriorEntry] = dataclasses.field(default_factory=dict)
     sha256: str = ""
+    #: The layouts of :meth:`log_density`, per tuple of column names.
+    _layouts: dict[tuple[str, ...], _Layout] = dataclasses.field(
+        default_factory=dict, init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         src = self.source
@@ -259,7 +342,7 @@ class Prior:
                 return float(c2.cdf(c1.value))
             # The registry's normal exactly (a subclass may change its cdf).
             if type(c1) is Normal and type(c2) is Normal:
-                value = _normal_difference_probability(c1, c2)
+                value = special.ndtr((c1.mu - c2.mu) / math.hypot(c1.sigma, c2.sigma))
             else:
                 value = _quadrature_probability(c1, c2)
         return float(min(max(value, 0.0), 1.0)) if math.isfinite(value) else math.nan
@@ -283,22 +366,57 @@ class Prior:
                 ok &= (np.asarray(merged["C1"]) - np.asarray(merged["C2"])) > 0
         return ok
 
-    def log_prob(self, values: Mapping[str, ArrayLike]) -> NDArray[np.float64]:
-        """Log prior density (up to the constant ``-log P(mu0 > 0)``).
+    def log_density(self, x: ArrayLike, names: Sequence[str] | None = None) -> NDArray[np.float64]:
+        """The joint log prior density (up to the constant ``-log P(mu0 > 0)``).
 
         Parameters
         ----------
-        values : mapping of str to array_like
-            Canonical names to values in SI units; arrays broadcast together. Every
-            parameter present contributes its marginal log density (a fixed one 0 at
-            its value and ``-inf`` elsewhere); parameters left out contribute nothing.
+        x : array_like, shape (..., ndim), SI units
+            One parameter per column.
+        names : sequence of str, optional
+            The parameters of the columns, any of the prior's (fixed ones included);
+            the default is :attr:`names`. A fixed ``C1`` or ``C2`` that is not a
+            column takes its value in ``mu0 = C1 - C2 > 0``.
 
         Returns
         -------
-        ndarray, the broadcast shape of the values
-            ``-inf`` where a value is outside its support, NaN or infinite, where a
-            positive parameter is not > 0, or where ``mu0 = C1 - C2 <= 0`` (using a
-            fixed ``C1`` or ``C2`` if the other is given); never NaN.
+        ndarray, shape (...)
+            The sum of the marginal log densities; ``-inf`` where a value is outside
+            its support, NaN or infinite, where a positive parameter is not > 0, or
+            where ``mu0 <= 0``; never NaN.
+
+        Raises
+        ------
+        PriorError
+            For a name this prior does not define.
+        """
+        names = self.names if names is None else tuple(names)
+        layout = self._layouts.get(names)
+        if layout is None:
+            layout = self._layouts[names] = _layout(self, names)
+        x = np.asarray(x, dtype=float)
+        with np.errstate(all="ignore"):
+            y = x if layout.scale is None else x / layout.scale
+            ok = y >= layout.lower
+            if layout.upper is not None:
+                ok &= y <= layout.upper
+            if layout.x_lower is not None:
+                ok &= (x >= layout.x_lower) & (x <= layout.x_upper)
+            ok = np.logical_and.reduce(ok, axis=-1)
+            if layout.mu0 is not None:
+                i1, v1, i2, v2 = layout.mu0
+                c1 = x[..., i1] if i1 is not None else v1
+                ok &= c1 > (x[..., i2] if i2 is not None else v2)
+            total = np.full(ok.shape, layout.log_jacobian)
+            for log_density, columns, parameters in layout.blocks:
+                total += log_density(y[..., columns], **parameters).sum(axis=-1)
+            return np.where(ok, total, -np.inf)
+
+    def log_prob(self, values: Mapping[str, ArrayLike]) -> NDArray[np.float64]:
+        """:meth:`log_density` of a mapping of names to arrays that broadcast together.
+
+        Every parameter present contributes its marginal log density (a fixed one 0 at
+        its value and ``-inf`` elsewhere); parameters left out contribute nothing.
 
         Raises
         ------
@@ -311,21 +429,17 @@ class Prior:
                 f"{self.source}: log_prob got parameter(s) {unknown} that this prior does not "
                 f"define; it has {list(self.parameters)}"
             )
-        arrays = {n: np.asarray(values[n], dtype=float) for n in self.parameters if n in values}
+        names = tuple(n for n in self.parameters if n in values)
         try:
-            shape = np.broadcast_shapes(*(a.shape for a in arrays.values()))
+            arrays = np.broadcast_arrays(*(np.asarray(values[n], dtype=float) for n in names))
         except ValueError:
-            shapes = {n: a.shape for n, a in arrays.items()}
+            shapes = {n: np.shape(values[n]) for n in names}
             raise PriorError(
                 f"{self.source}: log_prob values do not broadcast together: {shapes}"
             ) from None
-        total = np.zeros(shape)
-        with np.errstate(all="ignore"):
-            for name, x in arrays.items():
-                total = total + self.parameters[name].logpdf(x)
-            total = np.where(self.admissible(arrays), total, -np.inf)
-            total[np.isnan(total)] = -np.inf
-        return total
+        if not names:
+            return np.zeros(())
+        return self.log_density(np.stack(arrays, axis=-1), names)
 
     def sample(self, rng: np.random.Generator, n: int) -> dict[str, NDArray[np.float64]]:
         """Draw ``n`` independent samples from the restricted prior, by rejection.
