@@ -38,6 +38,23 @@ def test_student_t_proportional_equals_scipy():
     np.testing.assert_allclose(got, expected, rtol=1e-12)
 
 
+def test_student_t_normaliser_is_scipys_at_large_nu():
+    """The noise's Student-t normaliser, fixed and sampled nu, against scipy.stats.t.
+
+    Tolerance: both sides are log(poch(nu / 2, 1 / 2)) - log(pi nu) / 2 and the same
+    per-point terms, a handful of correctly rounded operations (rtol 1e-13, as for the
+    normal above); a normaliser written as a difference of two gammaln is off by
+    4e-10 of |logpdf| ~ 10 at nu = 1e6.
+    """
+    sigma = np.array([[0.1], [0.2], [0.3]])
+    nu = np.array([[1e6], [3e7], [30.0]])
+    expected = stats.t(nu, loc=MEAN[:1], scale=sigma).logpdf(Y)
+    sampled = log_density(Y, np.repeat(MEAN[:1], 3, axis=0), "student_t", "absolute", sigma, nu)
+    np.testing.assert_allclose(sampled, expected, rtol=1e-13)
+    fixed = NoiseModel(family="student_t", nu=1e6).prepare(Y)(MEAN[:1], sigma[:1])
+    np.testing.assert_allclose(fixed, expected[:1], rtol=1e-13)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     st.floats(allow_nan=True, allow_infinity=True),

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special, stats
 
 from bayes_tactile.inference.draws import draw_vector, n_draws
+from bayes_tactile.inference.priors.distributions import student_t_log_normaliser
 from bayes_tactile.io.errors import UserError
 
 __all__ = [
@@ -145,6 +146,9 @@ class _StudentT(Family):
 
     def distribution(self, shape: ArrayLike | None) -> Any:
         return stats.t(shape)
+
+    def log_normaliser(self, shape):
+        return student_t_log_normaliser(shape)
 
     def log_pdf_into(self, z, log_scale, shape, log_norm, scratch):
         # (log_norm - log_scale) - (nu + 1)/2 * log1p(z * z / nu).

@@ -424,10 +424,14 @@ class StudentT(Distribution):
 def student_t_log_normaliser(nu: Any) -> Any:
     """``log Gamma((nu + 1) / 2) - log Gamma(nu / 2) - log(pi nu) / 2``, vectorised.
 
-    The log density at 0 of the standard Student-t with ``nu`` degrees of freedom,
-    the normaliser of :class:`StudentT`.
+    The log density at 0 of the standard Student-t with ``nu`` degrees of freedom:
+    the one normaliser of the prior family :class:`StudentT` and of the Student-t
+    observation noise (:mod:`bayes_tactile.inference.noise`). The ratio of the gamma
+    functions is ``poch(nu / 2, 1 / 2)``, as scipy.stats.t writes it: the difference
+    of two ``gammaln`` of about ``(nu / 2) log(nu / 2)`` each loses that times the
+    double's epsilon (4e-10 at ``nu = 1e6``), the Pochhammer symbol does not.
     """
-    return special.gammaln(0.5 * (nu + 1.0)) - special.gammaln(0.5 * nu) - 0.5 * np.log(np.pi * nu)
+    return np.log(special.poch(0.5 * nu, 0.5)) - 0.5 * (np.log(nu) + math.log(math.pi))
 
 
 @dataclasses.dataclass(frozen=True)
