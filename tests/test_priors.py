@@ -261,8 +261,8 @@ def test_quadratic_families_agree_with_scipy_on_hostile_values(case):
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("case", QUADRATIC_CASES)
-def test_a_quadratic_log_density_has_the_same_bits_in_every_layout(case):
+@pytest.mark.parametrize("case", [c for c in CONTINUOUS if not isinstance(CASES[c][0], Affine)])
+def test_a_family_log_density_has_the_same_bits_in_every_layout(case):
     """One value per point whatever the shape of x and of the parameters, bit for bit.
 
     Scalar parameters on a 1-d x (what logpdf passes), (k,) rows on an (n, k) block
