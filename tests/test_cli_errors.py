@@ -245,10 +245,8 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
 def test_a_run_writes_its_files_without_arviz_matplotlib_or_emcee(tmp_path):
     # posterior.nc is written with xarray (io.inference_data); ArviZ, and the pyplot it
     # loads, are left to the report.
-    # scipy (any submodule: 0.1-0.3 s for scipy 1.17's array-API layer, 0.5-0.7 s for
-    # scipy.stats) is left to the priors' to_scipy and non-normal families, emcee (whose
-    # __init__ imports scipy.stats) to the sampler's moves and checkpoint written out in
-    # bayes_tactile, tqdm to the progress bar.
+    # emcee is left to the sampler's moves and checkpoint written out in bayes_tactile,
+    # tqdm to the progress bar.
     run_file = write_fault_run(tmp_path)
     loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path, top_level=False)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
