@@ -17,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "bayes_tactile"
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Count the library's lines; exit 1 above ``--max``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max", type=int, default=None, help="fail above this many lines")
     args = parser.parse_args(argv)

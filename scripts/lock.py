@@ -23,6 +23,7 @@ TOOLS = ("pip==26.3", "setuptools==80.9.0")
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Write the lock of the Python line of ``python``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("python", help="interpreter of the Python line to lock")
     parser.add_argument("--upgrade", action="store_true", help="ignore the existing lock")

@@ -15,7 +15,6 @@ import shutil
 import stat
 
 import h5py
-import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
@@ -318,4 +317,3 @@ def test_a_finished_run_of_0_2_0_is_refused_and_kept_then_replaced_with_force(
     assert (moved / "summary.json").read_bytes() == summary
     assert marker_kind(directory) == "run"
     assert "integrity" in json.loads((directory / "summary.json").read_text())
-

@@ -54,9 +54,7 @@ def toy_nmc(n: int, m: int, *, two: bool = False, seed: int = 3) -> NestedMC:
     size = n + m
     arrays = [ObservableArrays("y", theta @ X.T, NoiseModel(), np.full(size, NOISE_SD))]
     if two:
-        arrays.append(
-            ObservableArrays("y2", theta @ X2.T, NoiseModel(), np.full(size, NOISE_SD2))
-        )
+        arrays.append(ObservableArrays("y2", theta @ X2.T, NoiseModel(), np.full(size, NOISE_SD2)))
     return NestedMC(arrays, n, m, seed=seed)
 
 

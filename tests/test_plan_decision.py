@@ -62,9 +62,7 @@ def toy(n: int = 600, m: int = 1500, seed: int = 3) -> ForceWidthMC:
     theta[split.outer] = TAU * np.random.default_rng(1).standard_normal(n)
     grid = (np.arange(m) + 0.5) / m
     theta[split.inner] = TAU * np.array([NormalDist().inv_cdf(p) for p in grid])
-    obs = [
-        ObservableArrays("z", theta[:, None] * X[None, :], NoiseModel(), np.full(size, SIG))
-    ]
+    obs = [ObservableArrays("z", theta[:, None] * X[None, :], NoiseModel(), np.full(size, SIG))]
 
     def readout(o, i):
         rng = np.random.default_rng(9)

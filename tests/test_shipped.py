@@ -33,8 +33,12 @@ def test_package_data_covers_every_shipped_file():
     patterns = patterns["tool"]["setuptools"]["package-data"]["bayes_tactile"]
     shipped = ROOT / "bayes_tactile" / "shipped"
     covered = {p for pattern in patterns for p in ROOT.joinpath("bayes_tactile").glob(pattern)}
-    for kind, suffixes in (("priors", {".toml"}), ("sensors", {".toml"}), ("runs", {".toml"}),
-                           ("data", {".csv"})):
+    for kind, suffixes in (
+        ("priors", {".toml"}),
+        ("sensors", {".toml"}),
+        ("runs", {".toml"}),
+        ("data", {".csv"}),
+    ):
         for path in (ROOT / kind).iterdir():
             if path.suffix in suffixes:
                 assert shipped / kind / path.name in covered, path
@@ -63,7 +67,10 @@ def test_an_example_over_existing_files_is_refused_and_nothing_is_copied(tmp_pat
     data = sorted((tmp_path / "data").iterdir())
     for path in data:
         path.unlink()
-    with pytest.raises(UserError, match="already holds .*example-own-sensor.toml, .*example-50um.toml; nothing copied"):
+    with pytest.raises(
+        UserError,
+        match="already holds .*example-own-sensor.toml, .*example-50um.toml; nothing copied",
+    ):
         copy_example("example-own-sensor", tmp_path)
     assert run_file.read_text(encoding="utf-8") == "# the user's edits\n"
     assert not any(path.exists() for path in data)

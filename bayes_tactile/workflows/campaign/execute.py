@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import (
     LockedError,
     atomic_write_bytes,
@@ -39,7 +40,6 @@ from bayes_tactile.io.files import (
     remove_stale_temporaries,
     safe_child,
 )
-from bayes_tactile.io.errors import UserError
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
 
 __all__ = [
