@@ -317,3 +317,19 @@ def test_a_finished_run_of_0_2_0_is_refused_and_kept_then_replaced_with_force(
     assert (moved / "summary.json").read_bytes() == summary
     assert marker_kind(directory) == "run"
     assert "integrity" in json.loads((directory / "summary.json").read_text())
+
+
+def test_every_file_of_a_run_names_the_version_that_wrote_it(run_file, tmp_path):
+    from bayes_tactile import __version__
+
+    directory = tmp_path / "run"
+    run(run_file, out=directory)
+    written_by = f"bayes_tactile {__version__}"
+    assert json.loads((directory / "config.json").read_text())["written_by"] == written_by
+    summary = json.loads((directory / "summary.json").read_text())
+    assert summary["versions"]["bayes_tactile"] == __version__
+    assert json.loads((directory / MARKER).read_text())["written_by"] == written_by
+    with h5py.File(directory / "posterior.nc") as nc:
+        for group in ("posterior", "sample_stats", "observed_data"):
+            assert nc[group].attrs["inference_library"] == "bayes_tactile"
+            assert nc[group].attrs["inference_library_version"] == __version__

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from bayes_tactile import __version__
 from bayes_tactile.inference.chain_metadata import SI_UNITS
 from bayes_tactile.inference.convergence import (
     ESS_METHOD,
@@ -117,7 +118,9 @@ def _group(
     Sampled groups: dims ``(chain, draw, *rest)``; others at least one dim. ``rest``
     dims are named by ``dims[var]``, else ``{var}_dim_{i}``; every dim has a
     coordinate, ``coords[dim]`` where given, else ``0 .. n - 1``. The attributes
-    ``created_at`` (UTC, ISO 8601) and ``arviz_version``, as ArviZ's converters set them.
+    ``created_at`` (UTC, ISO 8601), ``arviz_version``, ``inference_library`` and
+    ``inference_library_version`` (bayes_tactile and its version), as ArviZ's
+    converters set them.
     """
     import xarray as xr
 
@@ -135,6 +138,8 @@ def _group(
     attrs = {
         "created_at": datetime.datetime.now(datetime.UTC).isoformat(),
         "arviz_version": inference_data.arviz_version(),
+        "inference_library": "bayes_tactile",
+        "inference_library_version": __version__,
     }
     return xr.Dataset(variables, coords=values, attrs=attrs)
 

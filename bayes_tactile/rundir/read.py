@@ -73,7 +73,7 @@ INTEGRITY = "integrity"
 #: Files whose bytes ``integrity`` hashes (``summary.json`` hashes its own content).
 SEALED_FILES = ("posterior.nc", "config.json")
 #: Keys of config.json that RunConfig.to_dict() does not produce (added by the run).
-_ADDED_CONFIG_KEYS = ("config_hash", "data_sha256", "prior_sha256")
+_ADDED_CONFIG_KEYS = ("config_hash", "data_sha256", "prior_sha256", "written_by")
 #: Keys of config.json that describe and do not change the run (not in its hash).
 _COSMETIC_CONFIG_KEYS = ("description", "sensor")
 

@@ -366,6 +366,7 @@ def _resume_point(
             "config_hash": cfg.config_hash(),
             "data_sha256": dataset.sha256,
             "prior_sha256": prior.sha256,
+            "written_by": f"bayes_tactile {__version__}",
         }
     )
     atomic_write_json(out_dir / "config.json", resolved)
