@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import warnings
 
-import arviz as az
 import numpy as np
 import pytest
 from scipy import stats
@@ -14,6 +13,8 @@ from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import checks as predictive
+
+from . import arviz_helpers
 
 U = np.array([30.0, 60.0, 90.0]) * 1e-6
 
@@ -62,9 +63,8 @@ def _idata(rng, extreme: bool = False):
     }
     if extreme:
         ll["F"][..., 0] = rng.standard_t(1.0, (chains, draws_)) * 20.0
-    return az.from_dict(
-        posterior={"theta": rng.standard_normal((chains, draws_))},
-        log_likelihood=ll,
+    return arviz_helpers.from_dict(
+        {"posterior": {"theta": rng.standard_normal((chains, draws_))}, "log_likelihood": ll},
         dims={"F": ["obs_id"], "dC": ["obs_id"]},
         coords={"obs_id": np.arange(n)},
     )
@@ -81,13 +81,15 @@ def test_joint_loo_leaves_out_one_displacement():
     np.testing.assert_allclose(
         model_checking.joint_log_likelihood(idata).values, ll["F"].values + ll["dC"].values
     )
-    summed = az.from_dict(
-        posterior={"theta": idata.posterior["theta"].values},
-        log_likelihood={"y": ll["F"].values + ll["dC"].values},
+    summed = arviz_helpers.from_dict(
+        {
+            "posterior": {"theta": idata.posterior["theta"].values},
+            "log_likelihood": {"y": ll["F"].values + ll["dC"].values},
+        }
     )
-    direct = az.loo(summed, pointwise=True, var_name="y")
-    np.testing.assert_allclose(joint.elpd_i, np.asarray(direct["loo_i"]), rtol=1e-12)
-    assert joint.se == pytest.approx(float(direct["se"]), rel=1e-12)
+    direct = arviz_helpers.loo(summed, var_name="y")
+    np.testing.assert_allclose(joint.elpd_i, direct["elpd_i"], rtol=1e-12)
+    assert joint.se == pytest.approx(direct["se"], rel=1e-12)
 
 
 def _physical_idata(force_unit: float, capacitance_unit: float):
@@ -111,9 +113,8 @@ def _physical_idata(force_unit: float, capacitance_unit: float):
         "F": stats.norm.logpdf(F_obs / a + 0.03 / a, F_mean / a, sF / a),
         "dC": stats.norm.logpdf(dC_obs / b, dC_mean / b + 0.02e-15 / b, sC / b),
     }
-    return az.from_dict(
-        posterior={"mu0": mu0[..., 0], "q": q[..., 0]},
-        log_likelihood=ll,
+    return arviz_helpers.from_dict(
+        {"posterior": {"mu0": mu0[..., 0], "q": q[..., 0]}, "log_likelihood": ll},
         dims={"F": ["obs_id"], "dC": ["obs_id"]},
         coords={"obs_id": np.arange(n)},
     )
@@ -136,12 +137,12 @@ def test_joint_loo_standard_error_does_not_depend_on_units():
     def concatenated_se(idata):
         ll = idata.log_likelihood
         both = np.concatenate([ll["F"].values, ll["dC"].values], axis=-1)
-        data = az.from_dict(
-            posterior={"mu0": idata.posterior["mu0"].values}, log_likelihood={"y": both}
+        data = arviz_helpers.from_dict(
+            {"posterior": {"mu0": idata.posterior["mu0"].values}, "log_likelihood": {"y": both}}
         )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # high k: not what is measured here
-            return float(az.loo(data, var_name="y", reff=1.0)["se"])
+            return arviz_helpers.loo(data, var_name="y", reff=1.0)["se"]
 
     ratio = concatenated_se(_physical_idata(1e-3, 1e-15)) / concatenated_se(
         _physical_idata(1.0, 1.0)
@@ -153,6 +154,8 @@ def test_high_pareto_k_is_recorded_not_raised():
     # pytest turns warnings into errors: ArviZ's high-k warning must be caught and kept.
     results = model_checking.loo(_idata(np.random.default_rng(10), extreme=True))
     force = results[0]
-    assert force.pareto_k[0] > model_checking.PARETO_K_MAX
+    # ArviZ 0.23 estimates a k above the threshold; ArviZ 1.x gives NaN (the largest
+    # ratios overflow): either way the observation is counted as unreliable.
+    assert not force.pareto_k[0] <= model_checking.PARETO_K_MAX
     assert force.n_bad >= 1
     assert any("Pareto" in w for w in force.warnings)

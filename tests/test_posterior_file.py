@@ -24,6 +24,7 @@ from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.io import inference_data
 from bayes_tactile.rundir.read import load_run
 
+from . import arviz_helpers
 from .report_helpers import small_run
 
 matplotlib.use("Agg")
@@ -73,14 +74,14 @@ def test_plain_arviz_reads_the_file(directory):
     assert idata.observed_data["dC"].attrs["units"] == "F"
     np.testing.assert_array_equal(idata.observed_data["U"].values, data.U)
     assert idata.observed_data["U"].attrs["units"] == "m"
-    # A new observation per draw and displacement: az.plot_ppc works.
+    # A new observation per draw and displacement: ArviZ's predictive plot works.
     ppc = idata.posterior_predictive
     assert ppc["F"].shape == idata.log_likelihood["F"].shape
     # The predictive mean of F at each U is near the data (the noise sd is ~0.1 N; 1 N
     # is a loose bound for five points and a fit that is not yet converged).
     assert np.all(np.abs(ppc["F"].mean(("chain", "draw")).values - data.F) < 1.0)
-    axes = az.plot_ppc(idata, var_names=["F"], num_pp_samples=20, random_seed=1)
-    assert np.size(axes) >= 1
+    arviz_helpers.plot_predictive(idata, "F")
+    assert matplotlib.pyplot.get_fignums()
     az.plot_trace(idata, var_names=["mu0", "sigma_dC"])
     matplotlib.pyplot.close("all")
     # PSIS-LOO per observable.
@@ -88,8 +89,8 @@ def test_plain_arviz_reads_the_file(directory):
         with warnings.catch_warnings():
             # High Pareto k on five points is expected; not what is tested here.
             warnings.simplefilter("ignore", UserWarning)
-            result = az.loo(idata, var_name=obs, reff=1.0)
-        assert np.isfinite(float(result["elpd_loo"]))
+            result = arviz_helpers.loo(idata, var_name=obs, reff=1.0)
+        assert np.isfinite(result["elpd"])
 
 
 def test_summary_ess_is_the_ensemble_estimate_over_every_step(directory):
@@ -190,9 +191,8 @@ def test_pointwise_groups_are_float32_and_loo_agrees_with_float64(directory):
         np.testing.assert_allclose(stored, exact[obs].values, rtol=_F32_RTOL, atol=1e-12)
     # The package's LOO (in float64 from the stored values) against today's, computed
     # on the float64 values: within the bound the rounding allows.
-    import arviz as az
 
-    in_float64 = az.InferenceData(posterior=idata.posterior, log_likelihood=exact)
+    in_float64 = arviz_helpers.with_groups(posterior=idata.posterior, log_likelihood=exact)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # high k on five points
         ours = model_checking.loo(idata)
@@ -216,11 +216,11 @@ def test_pointwise_groups_are_float32_and_loo_agrees_with_float64(directory):
     for obs, b in zip(("F", "dC"), today[:2], strict=True):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            plain = az.loo(idata, var_name=obs, reff=model_checking.relative_ess(idata))
+            plain = arviz_helpers.loo(idata, obs, reff=model_checking.relative_ess(idata))
         scale = float(np.abs(exact[obs]).max())
         sum_error = exact[obs].sizes["obs_id"] * _F32_RTOL * np.log2(S) * (scale + 1.0)
         bound = _elpd_bound(idata.log_likelihood[obs], exact[obs]) + 2 * sum_error
-        assert abs(float(plain["elpd_loo"]) - b.elpd) <= bound
+        assert abs(plain["elpd"] - b.elpd) <= bound
 
 
 def test_load_run_reads_what_arviz_reads(directory):

@@ -82,8 +82,13 @@ class LooResult:
 
     @property
     def n_bad(self) -> int:
-        """Observations with ``k > PARETO_K_MAX``."""
-        return int(np.sum(self.pareto_k > PARETO_K_MAX))
+        """Observations with ``k > PARETO_K_MAX``, or whose ``k`` could not be estimated.
+
+        ArviZ 1.x gives NaN where the largest importance ratios overflow (one draw's
+        log-likelihood thousands above the rest); its estimate is then as unreliable
+        as one with a high ``k``.
+        """
+        return int(np.sum(~(self.pareto_k <= PARETO_K_MAX)))
 
 
 def relative_ess(idata: Any) -> float | None:

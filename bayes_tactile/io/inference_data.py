@@ -132,7 +132,8 @@ def loo(
     -------
     dict
         ``elpd``, ``se``, ``p_loo`` (floats), ``elpd_i``, ``pareto_k`` (arrays) and
-        ``warnings``: the first sentences of what ArviZ warned about.
+        ``warnings``: the first sentences of what ArviZ warned about, and one for
+        observations whose Pareto k ArviZ could not estimate (NaN).
     """
     import arviz as az
     import xarray as xr
@@ -167,12 +168,22 @@ def loo(
             if not issubclass(w.category, (DeprecationWarning, FutureWarning))
         )
     )
+    pareto_k = np.asarray(out["pareto_k"]).ravel()
+    unestimated = int(np.isnan(pareto_k).sum())
+    if unestimated:
+        # ArviZ 1.x gives NaN, without a warning, where the largest importance ratios
+        # overflow; ArviZ 0.23 estimates a high k there and warns.
+        messages += (
+            f"Estimated shape parameter of Pareto distribution could not be computed for "
+            f"{unestimated} of {pareto_k.size} observations (their importance ratios "
+            "overflow): their LOO estimates are unreliable",
+        )
     return {
         "elpd": float(out["elpd"]),
         "se": float(out["se"]),
         "p_loo": float(out["p_loo"]),
         "elpd_i": np.asarray(out["elpd_i"]).ravel(),
-        "pareto_k": np.asarray(out["pareto_k"]).ravel(),
+        "pareto_k": pareto_k,
         "warnings": messages,
     }
 
