@@ -52,7 +52,7 @@ def group_names(tree: Any) -> list[str]:
     return list(children) if children is not None else list(tree.groups())
 
 
-def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> memoryview | bytes:
+def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> bytes:
     """The netCDF-4 bytes of ``groups`` (name -> ``xarray.Dataset``), in the order given.
 
     Every numeric variable is compressed with zlib, but those of the groups named in
@@ -67,7 +67,14 @@ def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> m
         if name not in uncompressed
     }
     with _local_write_lock():
-        return tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
+        view = tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
+    # xarray returns a view of its in-memory file; copied out and released here, so the
+    # buffer is not finalised later with the view still open (a BufferError that the
+    # garbage collector would report as an unraisable exception).
+    data = bytes(view)
+    if isinstance(view, memoryview):
+        view.release()
+    return data
 
 
 def _local_write_lock() -> contextlib.AbstractContextManager:

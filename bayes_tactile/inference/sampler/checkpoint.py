@@ -348,8 +348,10 @@ def write_checkpoint(
     path = Path(path)
     try:
         buf = _image(path, chains, fingerprint, walkers, ndim, names)
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            fh.write(buf.getbuffer())
+        # The view is released on the way out, also when the write fails (a disk
+        # full): a view left open would stop the buffer from being freed cleanly.
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh, buf.getbuffer() as view:
+            fh.write(view)
     except OSError as err:
         raise write_failure(path, err) from err
 
