@@ -1,14 +1,9 @@
-"""The vectorised autocorrelation-time estimator."""
+"""The autocorrelation-time estimator (emcee's, bayes_tactile.inference.autocorr)."""
 
-import emcee
 import numpy as np
 import pytest
 
-from bayes_tactile.inference.autocorr import (
-    integrated_time,
-    integrated_time_ensembles,
-    integrated_time_ensembles_and_pooled,
-)
+from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
 
 
 def ar1(rng, a, steps, walkers, ndim=1):
@@ -18,15 +13,6 @@ def ar1(rng, a, steps, walkers, ndim=1):
     for t in range(1, steps):
         x[t] = a * x[t - 1] + eps[t]
     return x
-
-
-def test_equals_emcee_estimator():
-    rng = np.random.default_rng(1)
-    chain = ar1(rng, 0.9, 3000, 16, 3)
-    ours = integrated_time(chain)
-    theirs = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
-    # Same estimator, different FFT length: agreement to rounding.
-    np.testing.assert_allclose(ours, theirs, rtol=1e-10)
 
 
 @pytest.mark.parametrize("a", [0.5, 0.8, 0.95])
@@ -59,22 +45,13 @@ def test_two_dimensional_input_is_one_parameter():
         integrated_time(np.zeros(10))
 
 
-@pytest.mark.parametrize("steps", [400, 3000])
-def test_pooled_tau_is_emcee_over_all_walkers_of_all_ensembles(steps):
-    """One transform gives each ensemble's tau and the pooled tau of the stopping rule."""
+def test_each_ensemble_has_its_own_tau():
     rng = np.random.default_rng(11)
-    K, W, d = 4, 10, 3
-    chains = np.stack([ar1(rng, a, steps, W, d) for a in (0.6, 0.7, 0.8, 0.9)])
-    each, pooled = integrated_time_ensembles_and_pooled(chains)
-    for k in range(K):
-        np.testing.assert_allclose(
-            each[k], emcee.autocorr.integrated_time(chains[k], tol=0, quiet=True), rtol=1e-10
-        )
-    everything = np.concatenate(list(chains), axis=1)  # (steps, K W, d)
-    np.testing.assert_allclose(
-        pooled, emcee.autocorr.integrated_time(everything, tol=0, quiet=True), rtol=1e-10
-    )
-    np.testing.assert_array_equal(each, integrated_time_ensembles(chains))
+    chains = np.stack([ar1(rng, a, 3000, 10, 2) for a in (0.6, 0.9)])
+    each = integrated_time_ensembles(chains)
+    assert each.shape == (2, 2)
+    np.testing.assert_array_equal(each[1], integrated_time(chains[1]))
+    assert np.all(each[1] > 2 * each[0])
 
 
 def test_a_power_of_two_multiple_has_the_same_tau_bit_for_bit():
@@ -87,14 +64,3 @@ def test_a_power_of_two_multiple_has_the_same_tau_bit_for_bit():
     tau = integrated_time(chain)
     assert np.array_equal(integrated_time(0.5 * chain), tau)
     assert np.array_equal(integrated_time(-0.5 * chain), tau)
-
-
-def test_transform_length_is_scipys_next_fast_len_for_real_input():
-    # numpy has no next_fast_len: the padded length is the smallest 5-smooth number
-    # >= steps + lags, which is what scipy.fft.next_fast_len(n, real=True) returns.
-    from scipy import fft
-
-    from bayes_tactile.inference.autocorr import _next_fast_len
-
-    sizes = [*range(1, 20_001), 2**20 + 1, 3**13 - 1, 5**9 + 7, 10**9 + 7, 2**40 + 1]
-    assert [_next_fast_len(n) for n in sizes] == [fft.next_fast_len(n, real=True) for n in sizes]

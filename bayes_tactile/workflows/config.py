@@ -44,7 +44,7 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
-from bayes_tactile.inference.sampler.settings import SamplerSettings, check_rule_keys
+from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import check_keys, get_table, read_toml
 from bayes_tactile.physics.design import (
@@ -204,7 +204,6 @@ def run_config_from_mapping(
     bad = sorted(set(sampler_table) - fields)
     if bad:
         raise ConfigError(f"{source}: unknown key(s) {bad} in [sampler]; allowed: {sorted(fields)}")
-    check_rule_keys(sampler_table, source)
     try:
         sampler = SamplerSettings(**sampler_table)
     except ConfigError as err:

@@ -6,59 +6,57 @@
    (:func:`~bayes_tactile.inference.sampler.moves.make_moves` ``("de-snooker")``),
    which needs no knowledge of the posterior's scale. This phase is burn-in: it is
    never kept, and the convergence checks ignore it.
-2. **From then on** the moves of :data:`CYCLE`, repeated: three steps in four an
-   independence Metropolis-Hastings proposal for every walker, a multivariate
-   Student-t (:data:`DEGREES_OF_FREEDOM`) with the mean and covariance of the
-   ensemble's own second half of phase 1 (:func:`fit_independence_move`), mixed with
-   a wider copy of itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); every
-   fourth step emcee's differential-evolution move (every fifth of those its snooker
-   move), which keeps the chain irreducible however the fit turned out.
+2. **From then on** the moves of :func:`second_phase_moves`, chosen at random each
+   step by emcee's sampler with the weights :data:`PHASE_2_WEIGHTS`: mostly an
+   independence Metropolis-Hastings proposal for every walker
+   (:class:`IndependenceMove`, an ``emcee.moves.MHMove``), a multivariate Student-t
+   (:data:`DEGREES_OF_FREEDOM`) with the mean and covariance of the ensemble's own
+   second half of phase 1 (:func:`fit_independence_move`), mixed with a wider copy of
+   itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); otherwise emcee's
+   differential-evolution move or its snooker move, which keep the chain irreducible
+   however the fit turned out.
 
 Why it is exact: the proposal is frozen at the end of phase 1, a function of that
-phase alone, and every move of the cycle leaves the posterior invariant: the
+phase alone, and every move of the mixture leaves the posterior invariant: the
 independence step accepts with ``min(1, p(y) q(x) / (p(x) q(y)))`` (``factor = log
 q(x) - log q(y)`` in emcee's convention), the differential-evolution steps are
-emcee's. A fixed cycle of invariant kernels is invariant, so phase 2 samples the
-posterior (the moves of a step are the same for every ensemble and follow from the
-step number alone, so a resumed run makes the same ones). Each ensemble fits its own
-proposal, from its own walkers, and draws from its own stream, so the ensembles stay
-independent and R-hat across them keeps its meaning.
+emcee's. A mixture of invariant kernels chosen independently of the state is
+invariant, so phase 2 samples the posterior. Each ensemble fits its own proposal,
+from its own walkers, so the ensembles stay independent and R-hat across them keeps
+its meaning.
 
-Why it is faster: on the paper's posterior the integrated autocorrelation time of the
-de-snooker mixture is about 57 steps, phase 2's about 15-20 (benchmarks/RESULTS.md,
-section n.); and an independence step costs one log-posterior call for all
+Why it is faster: on the paper's posterior the integrated autocorrelation time of
+phase 2 is a fraction of the de-snooker mixture's (benchmarks/RESULTS.md, section
+n.); and an independence step costs one log-posterior call for all
 ensembles' walkers together, against two (four for snooker) for the red-blue moves.
 Where the Student-t is a poor description of the posterior (several modes, a
 boundary), the independence steps are mostly rejected, tau is longer and the
 convergence rule waits longer: the answer stays right, only slower.
 
-The random draws come from each ensemble's own stream (``RandomState``), so a resumed
-run refits the same proposal from the stored chain and continues bit for bit.
+The draws come from the sampler's stream, stored in every checkpoint, so a resumed
+run refits the same proposal from the stored chain and continues the same chain.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
+from emcee.moves import DEMove, DESnookerMove, Move, MHMove
 
-from bayes_tactile.inference.sampler.moves import RedBlueMove, evaluate
+from bayes_tactile.inference.sampler.moves import EnsembleBlocks
 
 __all__ = [
-    "CYCLE",
+    "PHASE_2_WEIGHTS",
     "DEGREES_OF_FREEDOM",
     "WIDE_WEIGHT",
     "WIDE_SCALE",
     "IndependenceMove",
     "fit_independence_move",
     "fit_proposals",
-    "Proposals",
-    "cycle_move",
+    "second_phase_moves",
 ]
 
-#: Phase 2's moves, step after step, repeated: ``"t"`` the independence step, ``"de"``
-#: emcee's DEMove, ``"snooker"`` its DESnookerMove (75%, 20% and 5% of the steps).
-CYCLE = ("t", "t", "t", "de") * 4 + ("t", "t", "t", "snooker")
+#: Weights of phase 2's moves: the independence step, emcee's DEMove, its DESnookerMove.
+PHASE_2_WEIGHTS = {"t": 0.75, "de": 0.2, "snooker": 0.05}
 #: Degrees of freedom of the Student-t proposal: tails heavier than a Gaussian's, so
 #: the proposal covers a posterior somewhat wider or more skewed than its fit.
 DEGREES_OF_FREEDOM = 5.0
@@ -77,138 +75,89 @@ WIDE_WEIGHT = 0.3
 WIDE_SCALE = 2.5
 
 
-class IndependenceMove(RedBlueMove):
-    """Independence Metropolis-Hastings from the defensive Student-t mixture, for every walker.
 
-    A red-blue move with one sub-ensemble and no shuffle (so emcee, or the lockstep
-    step, can run it as any other). Its arithmetic is :class:`Proposals`' for one
-    ensemble, so one ensemble's step equals its part of :meth:`Proposals.step`
-    bit for bit.
+
+class IndependenceMove(MHMove):
+    """Independence Metropolis-Hastings from a defensive Student-t mixture per ensemble.
+
+    An ``emcee.moves.MHMove`` over ``K`` blocks of walkers (walker ``k * W + i`` is
+    walker ``i`` of ensemble ``k``): every walker proposes from its own ensemble's
+    proposal, independently of its position.
 
     Parameters
     ----------
-    mean : ndarray, shape (ndim,)
-    chol : ndarray, shape (ndim, ndim)
-        Lower Cholesky factor of the proposal's scale matrix.
+    mean : ndarray, shape (K, ndim) or (ndim,)
+    chol : ndarray, shape (K, ndim, ndim) or (ndim, ndim)
+        Lower Cholesky factors of the proposals' scale matrices.
     df : float
         Degrees of freedom.
+    accepted : ndarray, shape (K * W,), optional
+        Acceptance counts, incremented by every step of this move.
     """
 
-    def __init__(self, mean: np.ndarray, chol: np.ndarray, df: float = DEGREES_OF_FREEDOM):
-        super().__init__(nsplits=1, randomize_split=False)
-        self.mean = np.array(mean, dtype=float)
-        self.chol = np.array(chol, dtype=float)
+    def __init__(
+        self,
+        mean: np.ndarray,
+        chol: np.ndarray,
+        df: float = DEGREES_OF_FREEDOM,
+        accepted: np.ndarray | None = None,
+    ) -> None:
+        self.mean = np.atleast_2d(np.asarray(mean, dtype=float))
+        ndim = self.mean.shape[-1]
+        self.chol = np.asarray(chol, dtype=float).reshape(-1, ndim, ndim)
+        self.inverse_t = np.linalg.inv(self.chol).transpose(0, 2, 1)
         self.df = float(df)
-        self.stacked = Proposals([self])
+        self.accepted = accepted
+        super().__init__(self.get_proposal, ndim=ndim)
+
+    def _blocks(self, x: np.ndarray) -> np.ndarray:
+        return x.reshape(self.mean.shape[0], -1, self.mean.shape[1])
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
-        """Log-density of the proposal at ``x`` (walkers, ndim), up to a constant."""
-        return self.stacked.log_density(x[None])[0]
-
-    def get_proposal(self, s: np.ndarray, c: list[np.ndarray], random: np.random.RandomState):
-        """Independent draws for the walkers ``s``; factor ``log q(s) - log q(draw)``."""
-        y, log_q = self.stacked.propose(s.shape[0], [random])
-        return y[0], self.log_density(s) - log_q[0]
-
-
-class Proposals:
-    """The independence proposals of K ensembles, stacked: one step of all at once.
-
-    Keeps the proposal's log-density at the current walkers (:meth:`step` updates it;
-    :meth:`forget` after any other move changed the walkers).
-    """
-
-    def __init__(self, moves: list[IndependenceMove]) -> None:
-        self.moves = moves
-        self.mean = np.stack([m.mean for m in moves])[:, None, :]  # (K, 1, ndim)
-        self.chol_t = np.stack([m.chol.T for m in moves])  # (K, ndim, ndim)
-        self.inverse_t = np.stack([np.linalg.inv(m.chol).T for m in moves])
-        self.df = moves[0].df
-        self.current: np.ndarray | None = None
-
-    def log_density(self, x: np.ndarray) -> np.ndarray:
-        """Log-density (K, walkers), up to a constant, of ``x[k]`` (K, walkers, ndim).
+        """Log-density, up to a constant, of each walker's proposal at ``x`` (K * W, ndim).
 
         The mixture ``(1 - WIDE_WEIGHT) t(x) + WIDE_WEIGHT t_wide(x)``, both Student-t
         with the fitted mean, the wide one with its scale times :data:`WIDE_SCALE`.
         """
-        z = (x - self.mean) @ self.inverse_t
+        z = (self._blocks(x) - self.mean[:, None]) @ self.inverse_t
         r2 = np.einsum("...i,...i->...", z, z) / self.df
         ndim = self.mean.shape[-1]
         power = -0.5 * (self.df + ndim)
         narrow = power * np.log1p(r2)
         wide = power * np.log1p(r2 / WIDE_SCALE**2) - ndim * np.log(WIDE_SCALE)
-        return np.logaddexp(np.log1p(-WIDE_WEIGHT) + narrow, np.log(WIDE_WEIGHT) + wide)
+        mixture = np.logaddexp(np.log1p(-WIDE_WEIGHT) + narrow, np.log(WIDE_WEIGHT) + wide)
+        return mixture.reshape(-1)
 
-    def propose(
-        self, walkers: int, randoms: list[np.random.RandomState]
+    def get_proposal(
+        self, coords: np.ndarray, random: np.random.RandomState
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Draws (K, walkers, ndim), each ensemble's from its stream, and their log-densities.
-
-        Per walker, in each stream's order: ``ndim`` normals, one chi-square (the t's
-        scale) and one uniform (the wide component below :data:`WIDE_WEIGHT`).
-        """
-        ndim = self.mean.shape[-1]
-        z = np.array([r.randn(walkers, ndim) for r in randoms])
-        w = np.array([r.chisquare(self.df, walkers) for r in randoms])
-        wide = np.array([r.rand(walkers) for r in randoms]) < WIDE_WEIGHT
+        """Draws for the walkers ``coords`` (K * W, ndim); factors ``log q(x) - log q(y)``."""
+        shape = self._blocks(coords).shape
+        z = random.randn(*shape)
+        w = random.chisquare(self.df, shape[:2])
+        wide = random.rand(*shape[:2]) < WIDE_WEIGHT
         scale = np.where(wide, WIDE_SCALE, 1.0) / np.sqrt(w / self.df)
-        y = self.mean + (z * scale[..., None]) @ self.chol_t
-        return y, self.log_density(y)
+        y = self.mean[:, None] + (z * scale[..., None]) @ self.chol.transpose(0, 2, 1)
+        y = y.reshape(coords.shape)
+        return y, self.log_density(coords) - self.log_density(y)
 
-    def forget(self) -> None:
-        """The walkers were moved by another move: recompute the log-density when needed."""
-        self.current = None
-
-    def step(
-        self,
-        randoms: list[np.random.RandomState],
-        log_posterior: Callable[[np.ndarray], np.ndarray],
-        accepted: np.ndarray,
-        coords: np.ndarray,
-        log_prob: np.ndarray,
-    ) -> None:
-        """One independence Metropolis-Hastings step of every walker of every ensemble.
-
-        Per ensemble, from its stream: the proposal's draws (:meth:`propose`), then,
-        after one log-posterior call for all proposals, one uniform per walker for the
-        test ``factor + lp_new - lp_old > log(u)`` (the red-blue moves' test, in the
-        same order of operations).
-
-        Parameters
-        ----------
-        randoms : one RandomState per ensemble
-        accepted : ndarray of bool, shape (ensembles, walkers)
-            Receives this step's acceptances.
-        coords : ndarray, shape (ensembles, walkers, ndim)
-        log_prob : ndarray, shape (ensembles, walkers)
-            Updated in place.
-        """
-        K, W, ndim = coords.shape
-        q, log_q = self.propose(W, randoms)
-        if self.current is None:
-            self.current = self.log_density(coords)
-        factors = self.current - log_q
-        new_log_prob = evaluate(log_posterior, q.reshape(K * W, ndim)).reshape(K, W)
-        log_u = np.log(np.array([r.rand(W) for r in randoms]))
-        accept = factors + new_log_prob - log_prob > log_u
-        accepted[:] = accept
-        coords[accept] = q[accept]
-        log_prob[accept] = new_log_prob[accept]
-        self.current[accept] = log_q[accept]
+    def propose(self, model, state):
+        """emcee's ``MHMove.propose``, counting the acceptances."""
+        state, accepted = super().propose(model, state)
+        if self.accepted is not None:
+            self.accepted += accepted
+        return state, accepted
 
 
-def fit_independence_move(draws: np.ndarray) -> IndependenceMove | None:
-    """The Student-t proposal with the mean and covariance of ``draws`` (m, ndim).
+def fit_independence_move(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Mean and Cholesky factor of the covariance of ``draws`` (m, ndim).
 
     Returns None when the covariance is not positive definite (walkers that have not
-    spread in some direction): the ensemble then keeps the differential-evolution
-    moves alone, which are right, only slower.
+    spread in some direction).
     """
     draws = np.asarray(draws, dtype=float)
     if draws.shape[0] <= draws.shape[1] or not np.all(np.isfinite(draws)):
         return None
-    mean = draws.mean(axis=0)
     covariance = np.atleast_2d(np.cov(draws, rowvar=False))
     try:
         chol = np.linalg.cholesky(covariance)
@@ -216,24 +165,37 @@ def fit_independence_move(draws: np.ndarray) -> IndependenceMove | None:
         return None
     if not np.all(np.isfinite(chol)) or np.min(np.diag(chol)) <= 0:
         return None
-    return IndependenceMove(mean, chol)
+    return draws.mean(axis=0), chol
 
 
-def fit_proposals(chains: np.ndarray, adapt_steps: int) -> Proposals | None:
+def fit_proposals(
+    chains: np.ndarray, adapt_steps: int, accepted: np.ndarray | None = None
+) -> IndependenceMove | None:
     """Each ensemble's proposal, from its chain (ensembles, steps >= adapt_steps, walkers, ndim).
 
     Fitted to steps ``adapt_steps // 2`` to ``adapt_steps`` of every walker. None when
-    any ensemble's fit fails (:func:`fit_independence_move`): phase 2 then makes a
-    differential-evolution step wherever :data:`CYCLE` has an independence step, for
-    every ensemble, which is right, only slower.
+    any ensemble's fit fails (:func:`fit_independence_move`): phase 2 then keeps
+    differential evolution alone, which is right, only slower.
     """
     ndim = chains.shape[-1]
     fits = [
         fit_independence_move(c[adapt_steps // 2 : adapt_steps].reshape(-1, ndim)) for c in chains
     ]
-    return None if any(f is None for f in fits) else Proposals(fits)
+    if any(f is None for f in fits):
+        return None
+    return IndependenceMove(
+        np.stack([m for m, _ in fits]), np.stack([c for _, c in fits]), accepted=accepted
+    )
 
 
-def cycle_move(step: int) -> str:
-    """The move of phase 2's step ``step`` (0 for its first): an entry of :data:`CYCLE`."""
-    return CYCLE[step % len(CYCLE)]
+def second_phase_moves(
+    proposal: IndependenceMove | None, ensembles: int, accepted: np.ndarray | None = None
+) -> list[tuple[Move, float]]:
+    """Phase 2's ``(move, weight)`` list: :data:`PHASE_2_WEIGHTS`; DE and snooker alone
+    (0.8, 0.2) when ``proposal`` is None."""
+    de = EnsembleBlocks(DEMove(), ensembles, accepted)
+    snooker = EnsembleBlocks(DESnookerMove(), ensembles, accepted)
+    if proposal is None:
+        return [(de, 0.8), (snooker, 0.2)]
+    w = PHASE_2_WEIGHTS
+    return [(proposal, w["t"]), (de, w["de"]), (snooker, w["snooker"])]

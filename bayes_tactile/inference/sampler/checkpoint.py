@@ -1,10 +1,12 @@
 """The HDF5 checkpoint ``chain.h5``: write, read, verify and recover.
 
-Layout: emcee's HDF5 backend (one group per ensemble, created as emcee 3.1.6's
-``HDFBackend.reset`` creates it, readable with ``emcee.backends.HDFBackend(path,
-name="ensemble_0")``; written and read here with h5py alone, so a run does not import
-emcee), plus the run's fingerprint on the file and a SHA-256 over
-everything a resume reads on every group.
+Layout: emcee's HDF5 backend, one group per ensemble (created by emcee's
+``HDFBackend.reset``, readable with ``emcee.backends.HDFBackend(path,
+name="ensemble_0")``), plus the run's fingerprint on the file and a SHA-256 over
+everything a resume reads on every group. Each group stores the sampler's random
+state (the K ensembles share one ``EnsembleSampler``, so the states are equal).
+emcee's backend itself opens the file on every step; this writer adds the steps of a
+whole chunk at once, atomically.
 
 * Write (:func:`write_checkpoint`): once per chunk, the whole file is built in
   memory (the last checkpoint's bytes, extended by the new steps) and then written
@@ -36,11 +38,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import emcee
 import h5py
 import numpy as np
 
 from bayes_tactile.inference.chain_metadata import describe_ensemble
-from bayes_tactile.inference.sampler.moves import EMCEE_VERSION
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
@@ -92,30 +94,9 @@ def _group(k: int) -> str:
     return f"ensemble_{k}"
 
 
-# emcee's HDFBackend (3.1.6, emcee/backends/hdf.py) reproduced: what the checkpoint
-# writes and reads of a group, with h5py directly, so that a run does not import
-# emcee (its __init__ imports scipy.stats). tests/test_posterior_file.py reads the
-# checkpoint with emcee's own HDFBackend; tests/test_speed_equivalence.py compares
-# the groups written with emcee's reset.
-
-
 def _reset_group(file: Any, name: str, walkers: int, ndim: int) -> None:
-    """``emcee.backends.HDFBackend(file, name=name).reset(walkers, ndim)``, call for call."""
-    with h5py.File(file, "a") as f:
-        if name in f:
-            del f[name]
-        g = f.create_group(name)
-        # HDFBackend writes emcee.__version__: the one check_emcee_version requires.
-        g.attrs["version"] = EMCEE_VERSION
-        g.attrs["nwalkers"] = walkers
-        g.attrs["ndim"] = ndim
-        g.attrs["has_blobs"] = False
-        g.attrs["iteration"] = 0
-        g.create_dataset("accepted", data=np.zeros(walkers))
-        g.create_dataset(
-            "chain", (0, walkers, ndim), maxshape=(None, walkers, ndim), dtype=np.float64
-        )
-        g.create_dataset("log_prob", (0, walkers), maxshape=(None, walkers), dtype=np.float64)
+    """Create the group ``name`` of ``file`` with emcee's ``HDFBackend.reset``."""
+    emcee.backends.HDFBackend(file, name=name).reset(walkers, ndim)
 
 
 def _stored(group: Any, name: str) -> np.ndarray:

@@ -1,32 +1,25 @@
 """The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
 
-* Start: the MAP (Nelder-Mead in prior-scaled coordinates from the best of many
-  prior draws, the starts' simplices batched: :mod:`bayes_tactile.inference.optimise`),
-  then a small Gaussian ball; every walker must start with a finite log-posterior.
-* K independent ensembles, each its own emcee ``EnsembleSampler`` with its own
-  random stream from ``numpy.random.SeedSequence(seed).spawn``; R-hat is computed
-  across ensembles, never across the walkers of one ensemble (they are not
-  independent chains).
+* Start: the MAP (``scipy.optimize.minimize``, Nelder-Mead in prior-scaled
+  coordinates from the best of many prior draws), then a small Gaussian ball per
+  ensemble; every walker must start with a finite log-posterior.
+* K independent ensembles in one ``emcee.EnsembleSampler`` (``vectorize=True``) of
+  ``K * W`` walkers, whose moves act within each ensemble's block of W walkers
+  (:mod:`bayes_tactile.inference.sampler.moves`), so the proposals of all K go to the
+  log-posterior in one call per half-step and the ensembles stay independent; R-hat
+  is computed across ensembles, never across the walkers of one ensemble.
 * Run in blocks of ``check_every`` steps; after each, estimate the integrated
-  autocorrelation time tau of every parameter in every ensemble (emcee's estimator,
-  :mod:`bayes_tactile.inference.autocorr`). Converged (``sampler.stop = "ess"``) when
-  every ensemble is longer than ``tau_factor * tau`` (50) of its own tau and the bulk
-  and tail ESS of every sampled parameter, over the draws the run would keep, reach
-  ``ess_target`` (400); ``"tau-stable"`` is the rule of 0.6 (the same length, and tau
-  moved by less than ``tau_rtol`` since the previous check). The rules and why:
-  :mod:`bayes_tactile.inference.sampler.schedule`. A cap on steps ends in status
+  autocorrelation time tau of every parameter in every ensemble (emcee's estimator).
+  Converged when every ensemble is longer than ``tau_factor * tau`` (50) of its own
+  tau and the bulk and tail ESS of every sampled parameter, over the draws the run
+  would keep, reach ``ess_target`` (400)
+  (:mod:`bayes_tactile.inference.sampler.schedule`). A cap on steps ends in status
   ``not_converged``.
 * Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble),
-  written once per chunk in one batch rather than once per step (the backend reopens
-  the file on every step, which dominates a cheap model), by a writer thread, through
-  a temporary and an atomic rename (:mod:`bayes_tactile.inference.sampler.checkpoint`).
-  A write that fails raises its :class:`~bayes_tactile.io.files.OutputError` here, in
-  the calling thread, at the next decision or before this returns. The stored random
-  state makes a resumed run continue the same stream, so it equals an uninterrupted
-  run step for step.
-
-The running ensembles (chain storage, the check schedule, the pipelined loop of
-lockstep steps) are :mod:`bayes_tactile.inference.sampler.lockstep`.
+  written once per chunk, through a temporary and an atomic rename
+  (:mod:`bayes_tactile.inference.sampler.checkpoint`), with the sampler's random
+  state, so a resumed run continues the same stream and equals an uninterrupted run
+  step for step.
 """
 
 from __future__ import annotations
@@ -36,24 +29,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import emcee
 import numpy as np
+import scipy.optimize
 
-from bayes_tactile.inference.autocorr import integrated_time
-from bayes_tactile.inference.optimise import nelder_mead
+from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
+from bayes_tactile.inference.sampler import adapt
 from bayes_tactile.inference.sampler.checkpoint import (
     CheckpointError,
     EnsembleChain,
     read_checkpoint,
+    write_checkpoint,
 )
 from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS, burn_and_thin, kept_steps
-from bayes_tactile.inference.sampler.lockstep import ChainStore, Lockstep, sample_pipelined
-from bayes_tactile.inference.sampler.moves import (
-    Ensemble,
-    check_emcee_version,
-    evaluate,
-    make_moves,
-    walkers_independent,
-)
+from bayes_tactile.inference.sampler.moves import make_moves
+from bayes_tactile.inference.sampler.schedule import CheckSchedule, kept_ess
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 __all__ = [
@@ -132,7 +122,10 @@ def find_map(
     *,
     n_starts: int = 4,
 ) -> np.ndarray:
-    """Maximum a-posteriori point by Nelder-Mead from the best prior draws, all at once.
+    """Maximum a-posteriori point: ``scipy.optimize.minimize`` (Nelder-Mead) from the best prior draws.
+
+    The search runs in prior-scaled coordinates (centre and spread of the prior draws)
+    from each of the ``n_starts`` draws of highest log-posterior; the best result wins.
 
     Parameters
     ----------
@@ -141,7 +134,6 @@ def find_map(
     prior_samples : ndarray, shape (m, ndim)
         Draws from the prior (starting candidates and the coordinate scale).
     n_starts : int
-        Optimisations from the ``n_starts`` best candidates; the best result wins.
 
     Raises
     ------
@@ -158,13 +150,20 @@ def find_map(
         )
     order = finite[np.argsort(lp[finite])[::-1][:n_starts]]
 
-    def objective(z: np.ndarray) -> np.ndarray:
-        value = log_posterior(centre + scale * z)
-        return np.where(np.isfinite(value), -value, 1e300)
+    def objective(z: np.ndarray) -> float:
+        value = float(log_posterior((centre + scale * z)[None])[0])
+        return -value if np.isfinite(value) else 1e300
 
-    starts = (prior_samples[order] - centre) / scale
-    result = nelder_mead(objective, starts, xatol=1e-8, fatol=1e-10)
-    return centre + scale * result.x[int(np.argmin(result.fun))]
+    results = [
+        scipy.optimize.minimize(
+            objective,
+            (prior_samples[i] - centre) / scale,
+            method="Nelder-Mead",
+            options={"xatol": 1e-8, "fatol": 1e-10},
+        )
+        for i in order
+    ]
+    return centre + scale * min(results, key=lambda r: r.fun).x
 
 
 def initial_ball(
@@ -211,6 +210,129 @@ def autocorr_times(chain: np.ndarray) -> np.ndarray:
     return integrated_time(chain)
 
 
+class ChainStore:
+    """Chains of K ensembles in one preallocated array, doubled when full.
+
+    ``chain[k, :steps]`` is ensemble k's chain, shape (steps, walkers, ndim);
+    appending a step is a copy into place, never a concatenation of the whole chain.
+    """
+
+    def __init__(self, K: int, W: int, ndim: int, capacity: int) -> None:
+        capacity = max(int(capacity), 1)
+        self.chain = np.empty((K, capacity, W, ndim))
+        self.log_prob = np.empty((K, capacity, W))
+        self.accepted = np.zeros(K * W)
+        self.steps = 0
+
+    def reserve(self, steps: int, limit: int) -> None:
+        """Make room for ``steps`` steps (doubling, capped at ``limit``)."""
+        capacity = self.chain.shape[1]
+        if steps <= capacity:
+            return
+        new = min(max(steps, 2 * capacity), max(limit, steps))
+        K, _, W, ndim = self.chain.shape
+        chain, log_prob = np.empty((K, new, W, ndim)), np.empty((K, new, W))
+        chain[:, : self.steps] = self.chain[:, : self.steps]
+        log_prob[:, : self.steps] = self.log_prob[:, : self.steps]
+        self.chain, self.log_prob = chain, log_prob
+
+    def append(self, state: emcee.State) -> None:
+        """Store the walkers of ``state`` (K * W walkers) as the next step."""
+        K, _, W, ndim = self.chain.shape
+        self.chain[:, self.steps] = state.coords.reshape(K, W, ndim)
+        self.log_prob[:, self.steps] = state.log_prob.reshape(K, W)
+        self.steps += 1
+
+    def ensemble_chains(self, random_state: Any) -> list[EnsembleChain]:
+        """Views of the stored steps, one EnsembleChain per ensemble, with the sampler's state."""
+        n, K = self.steps, self.chain.shape[0]
+        accepted = self.accepted.reshape(K, -1)
+        return [
+            EnsembleChain(self.chain[k, :n], self.log_prob[k, :n], accepted[k].copy(), random_state)
+            for k in range(K)
+        ]
+
+
+class _Run:
+    """One run's sampler, chains and convergence checks, block by block."""
+
+    def __init__(
+        self,
+        log_posterior: Callable[[np.ndarray], np.ndarray],
+        settings: SamplerSettings,
+        names: tuple[str, ...],
+        store: ChainStore,
+        state: emcee.State,
+    ) -> None:
+        self.log_posterior, self.settings, self.names = log_posterior, settings, names
+        self.store, self.state = store, state
+        self.origin = settings.adapt_at
+        self.schedule = CheckSchedule(settings, self.origin)
+        self.tau_history: list[tuple[int, np.ndarray]] = []
+        self.sampler: emcee.EnsembleSampler | None = None
+        self.phase = -1
+        # emcee checks that a fresh start's walkers are linearly independent.
+        self.check_start = store.steps == 0
+
+    def _sampler(self) -> emcee.EnsembleSampler:
+        """The sampler of the current phase: phase 1 before ``origin``, phase 2 from it."""
+        s, store = self.settings, self.store
+        phase = int(bool(self.origin) and store.steps >= self.origin)
+        if phase != self.phase:
+            K = s.ensembles
+            if phase:
+                # Fitted from the stored chain alone, so a resumed run refits the same.
+                chains = store.chain[:, : store.steps]
+                proposal = adapt.fit_proposals(chains, self.origin, store.accepted)
+                moves = adapt.second_phase_moves(proposal, K, store.accepted)
+            else:
+                moves = make_moves(s.moves, K, store.accepted)
+            self.sampler = emcee.EnsembleSampler(
+                K * s.walkers, len(self.names), self.log_posterior, moves=moves, vectorize=True
+            )
+            self.phase = phase
+        assert self.sampler is not None
+        return self.sampler
+
+    def sample_block(self) -> None:
+        """Advance to the next multiple of ``check_every`` (or ``origin``, or the cap)."""
+        s, store = self.settings, self.store
+        end = min((store.steps // s.check_every + 1) * s.check_every, s.max_steps)
+        if self.origin and store.steps < self.origin:
+            end = min(end, self.origin)
+        store.reserve(end, s.max_steps)
+        for state in self._sampler().sample(
+            self.state,
+            iterations=end - store.steps,
+            store=False,
+            skip_initial_state_check=not self.check_start,
+        ):
+            store.append(state)
+        self.state = state
+        self.check_start = False
+
+    def check(self, n: int) -> bool:
+        """The convergence check after step n, when due; True if converged."""
+        if not (self.schedule.due(n) or n >= self.settings.max_steps):
+            return False
+        store, origin = self.store, self.origin
+        tau = integrated_time_ensembles(store.chain[:, origin:n])
+        self.tau_history.append((n, tau))
+        return self.schedule.update(n, tau, lambda: kept_ess(store.chain, n, tau, origin))
+
+    def replay_checks(self, resumed_from: int) -> bool:
+        """Make the checks of the steps already done; True if one converged.
+
+        A resumed run thus makes exactly the decisions an uninterrupted one would:
+        at multiples of check_every and at the step cap.
+        """
+        every, cap = self.settings.check_every, self.settings.max_steps
+        ends = list(range(every, resumed_from + 1, every))
+        if resumed_from >= cap and ends[-1:] != [resumed_from]:
+            ends.append(resumed_from)
+        return any(self.check(n) for n in ends)
+
+
 def _start(
     log_posterior: Callable[[np.ndarray], np.ndarray],
     names: tuple[str, ...],
@@ -219,13 +341,13 @@ def _start(
     mode_objective: Callable[[np.ndarray], np.ndarray] | None,
     checkpoint: Path | None,
     fingerprint: str,
-) -> tuple[Lockstep, np.ndarray, int]:
+) -> tuple[_Run, np.ndarray, int]:
     """The start: the MAP, then a ball around it per ensemble, or the checkpoint's walkers.
 
-    Returns the ensembles, the MAP (ndim,) and the steps per ensemble resumed from.
+    Returns the run, the MAP (ndim,) and the steps per ensemble resumed from.
     """
     K, W, ndim = settings.ensembles, settings.walkers, len(names)
-    init_seq, *ensemble_seqs = np.random.SeedSequence(settings.seed).spawn(K + 1)
+    init_seq, stream_seq, *ball_seqs = np.random.SeedSequence(settings.seed).spawn(K + 2)
     prior_samples = prior_sampler(np.random.default_rng(init_seq), 2000)
     theta_map = find_map(mode_objective or log_posterior, prior_samples)
     _, scale = _prior_scale(prior_samples)
@@ -236,51 +358,32 @@ def _start(
     )
     resumed_from = chains[0].steps if chains else 0
     store = ChainStore(K, W, ndim, min(settings.max_steps, max(resumed_from, settings.chunk)))
-    coords = np.empty((K, W, ndim))
-    log_prob = np.empty((K, W))
-    ensembles: list[Ensemble] = []
-    for k in range(K):
-        # The stream emcee's sampler would use: MT19937 from this ensemble's seed.
-        random = np.random.RandomState(np.random.MT19937(ensemble_seqs[k]))
-        if chains:
-            c = chains[k]
-            try:
-                random.set_state(tuple(c.random_state))
-            except (TypeError, ValueError) as err:
-                raise CheckpointError(
-                    f"{checkpoint}: ensemble {k} has an unusable random state ({err})"
-                ) from None
-            coords[k] = c.chain[-1]
-            log_prob[k] = c.log_prob[-1]
+    if chains:
+        for k, c in enumerate(chains):
             store.chain[k, :resumed_from] = c.chain
             store.log_prob[k, :resumed_from] = c.log_prob
-            store.accepted[k] = c.accepted
-        else:
-            ball_rng = np.random.default_rng(ensemble_seqs[k].spawn(1)[0])
-            p0 = initial_ball(log_posterior, theta_map, settings.init_scale * scale, W, ball_rng)
-            if not walkers_independent(p0):
-                raise ValueError(
-                    "Initial state has a large condition number. Make sure that your walkers are "
-                    "linearly independent for the best performance"
-                )
-            coords[k] = p0
-        ensembles.append(Ensemble(make_moves(settings.moves), random, coords[k], log_prob[k]))
-    store.steps = resumed_from
-    if not chains:
-        # The initial log-probabilities, as emcee computes them for a State without any.
-        log_prob[:] = evaluate(log_posterior, coords.reshape(K * W, ndim)).reshape(K, W)
-    lockstep = Lockstep(
-        log_posterior,
-        settings,
-        tuple(names),
-        store,
-        coords,
-        log_prob,
-        ensembles,
-        checkpoint,
-        fingerprint,
-    )
-    return lockstep, theta_map, resumed_from
+            store.accepted.reshape(K, W)[k] = c.accepted
+        store.steps = resumed_from
+        random = np.random.RandomState()
+        try:
+            random.set_state(tuple(chains[0].random_state))
+        except (TypeError, ValueError) as err:
+            raise CheckpointError(f"{checkpoint}: unusable random state ({err})") from None
+        state = emcee.State(
+            store.chain[:, resumed_from - 1].reshape(K * W, ndim),
+            log_prob=store.log_prob[:, resumed_from - 1].reshape(K * W),
+            random_state=random.get_state(),
+        )
+    else:
+        balls = [
+            initial_ball(
+                log_posterior, theta_map, settings.init_scale * scale, W, np.random.default_rng(seq)
+            )
+            for seq in ball_seqs
+        ]
+        random = np.random.RandomState(np.random.MT19937(stream_seq))
+        state = emcee.State(np.concatenate(balls), random_state=random.get_state())
+    return _Run(log_posterior, settings, tuple(names), store, state), theta_map, resumed_from
 
 
 def run_ensembles(
@@ -330,10 +433,7 @@ def run_ensembles(
         this machine's memory.
     bayes_tactile.io.files.OutputError
         A checkpoint could not be written; names the file and the step left intact.
-    RuntimeError
-        emcee is not the version :mod:`~bayes_tactile.inference.sampler.moves` reproduces.
     """
-    check_emcee_version()
     ndim = len(names)
     settings.check_memory(ndim)
     W = settings.walkers
@@ -341,32 +441,47 @@ def run_ensembles(
         raise ValueError(
             f"sampler.walkers = {W}: emcee needs at least 2 * ndim = {2 * ndim} walkers"
         )
-    lockstep, theta_map, resumed_from = _start(
+    run, theta_map, resumed_from = _start(
         log_posterior, names, prior_sampler, settings, mode_objective, checkpoint, fingerprint
     )
+    store = run.store
     if progress_bar is not None and resumed_from:
         progress_bar.update(resumed_from * settings.ensembles)
-    converged = lockstep.replay_checks(resumed_from) or sample_pipelined(
-        lockstep, stop_after_chunks, progress_bar
-    )
-    history = lockstep.tau_history
+    converged = run.replay_checks(resumed_from)
+    chunks = 0
+    while not converged and store.steps < settings.max_steps:
+        before = store.steps
+        run.sample_block()
+        n = store.steps
+        if progress_bar is not None:
+            progress_bar.update((n - before) * settings.ensembles)
+        if n % settings.check_every and n < settings.max_steps:
+            continue  # the end of phase 1 between two checks
+        converged = run.check(n)
+        if n % settings.chunk and n < settings.max_steps and not converged:
+            continue
+        if checkpoint is not None:
+            write_checkpoint(
+                checkpoint,
+                store.ensemble_chains(run.state.random_state),
+                fingerprint,
+                W,
+                ndim,
+                tuple(names),
+            )
+        chunks += 1
+        if stop_after_chunks is not None and chunks >= stop_after_chunks:
+            break
+    history = run.tau_history
     tau = history[-1][1] if history else np.full((settings.ensembles, ndim), np.nan)
-    return _result(
-        names, lockstep.current(), converged, tau, history, theta_map, resumed_from, lockstep.origin
-    )
-
-
-def _result(
-    names, chains, converged, tau, history, theta_map, resumed_from, origin=0
-) -> SamplingResult:
     return SamplingResult(
         names=tuple(names),
-        chains=chains,
+        chains=store.ensemble_chains(run.state.random_state),
         converged=converged,
         status="converged" if converged else "not_converged",
         tau=tau,
         tau_history=history,
         theta_map=theta_map,
         resumed_from=resumed_from,
-        origin=origin,
+        origin=run.origin,
     )

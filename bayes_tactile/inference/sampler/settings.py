@@ -32,11 +32,9 @@ from bayes_tactile.io.errors import ConfigError
 __all__ = [
     "SamplerSettings",
     "STOP_RULES",
-    "RULE_KEYS",
     "PEAK_FACTOR",
     "PRIOR_DRAW_VALUES",
     "machine_memory",
-    "check_rule_keys",
 ]
 
 #: Memory a run holds at its peak, in units of its chain's bytes (see the module docstring).
@@ -47,29 +45,7 @@ PRIOR_DRAW_VALUES = len(PARAMETERS) + 4
 
 
 #: The convergence rules of ``sampler.stop``.
-STOP_RULES = ("ess", "tau-stable")
-#: The keys that only one rule reads: a run file that sets one of them with the other
-#: rule is refused (:func:`check_rule_keys`), as the setting would be ignored.
-RULE_KEYS = {"ess": ("ess_target",), "tau-stable": ("tau_rtol", "tau_stability")}
-
-
-def check_rule_keys(table: dict, source: str) -> None:
-    """Refuse a ``[sampler]`` table that sets a key its ``stop`` rule does not read.
-
-    Raises
-    ------
-    ConfigError
-        Names the key, the rule given and the rule that reads it.
-    """
-    stop = table.get("stop", SamplerSettings.stop)
-    for rule, keys in RULE_KEYS.items():
-        for key in keys:
-            if rule != stop and key in table:
-                raise ConfigError(
-                    f"{source}: sampler.{key} = {table[key]!r} applies only to sampler.stop = "
-                    f"{rule!r}, but sampler.stop = {stop!r}: remove it, or set "
-                    f"sampler.stop = {rule!r}"
-                )
+STOP_RULES = ("ess",)
 
 
 def machine_memory() -> int | None:
@@ -98,31 +74,18 @@ class SamplerSettings:
         Steps between convergence checks (emcee's documentation checks every 100).
     max_steps : int
         Cap on steps per ensemble; reaching it ends with status "not_converged".
-    stop : {"ess", "tau-stable"}
-        The convergence rule. Both need every ensemble (after the adaptive moves'
-        first phase) longer than ``tau_factor`` times its integrated autocorrelation
-        time, the condition under which that estimate is reliable. ``"ess"``
-        (default): and the bulk and the tail ESS of every sampled parameter, over the
-        draws the run would keep, at least ``ess_target``. ``"tau-stable"``: and the
-        tau estimates moved by less than ``tau_rtol`` since the previous check (the
-        rule of bayes_tactile 0.6 and earlier, after emcee's documentation).
+    stop : {"ess"}
+        The convergence rule: every ensemble (after the adaptive moves' first phase)
+        longer than ``tau_factor`` times its integrated autocorrelation time, the
+        condition under which that estimate is reliable, and the bulk and the tail
+        ESS of every sampled parameter, over the draws the run would keep, at least
+        ``ess_target``.
     tau_factor : float
         The length condition: every ensemble longer than ``tau_factor`` times its
         integrated autocorrelation time (emcee's guidance: 50).
     ess_target : float
-        With ``stop = "ess"``: the smallest bulk and tail ESS accepted (default
-        400, the threshold of the convergence checks, ``convergence.ESS_MIN``).
-    tau_rtol : float
-        With ``stop = "tau-stable"``: the largest relative change of the tau
-        estimates since the last check.
-    tau_stability : {"pooled", "each"}
-        With ``stop = "tau-stable"``: which tau estimates the ``tau_rtol`` condition
-        is applied to: ``"pooled"``
-        (default), one estimate per parameter from the walkers of all ensembles
-        together; ``"each"``, every ensemble's own estimate of every parameter (the
-        rule of bayes_tactile 0.1.0, which waits on the noisiest of ``ensembles x
-        ndim`` estimates). The ``tau_factor`` length condition always holds for every
-        ensemble's own estimate.
+        The smallest bulk and tail ESS accepted (default 400, the threshold of the
+        convergence checks, ``convergence.ESS_MIN``).
     seed : int
         Root of every random stream of the run (numpy SeedSequence).
     init_scale : float
@@ -135,8 +98,7 @@ class SamplerSettings:
         proposal fitted to each ensemble's own walkers
         (:mod:`bayes_tactile.inference.sampler.adapt`). ``"de-snooker"``: emcee's
         differential evolution (80%) with snooker updates (20%) throughout;
-        ``"stretch"``: emcee's default stretch move. The last two give exactly the
-        chains of emcee 3.1.6.
+        ``"stretch"``: emcee's default stretch move.
     adapt_steps : int
         Length of the adaptive moves' first phase (not kept, not judged by the
         convergence checks); ignored by the other moves, and by a run whose
@@ -153,8 +115,6 @@ class SamplerSettings:
     stop: str = "ess"
     tau_factor: float = 50.0
     ess_target: float = ESS_MIN
-    tau_rtol: float = 0.01
-    tau_stability: str = "pooled"
     seed: int = 1430
     init_scale: float = 1e-3
     prior_draws: int = 4000
@@ -187,7 +147,7 @@ class SamplerSettings:
             )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"sampler.seed = {self.seed!r}: must be a non-negative integer")
-        for name in ("tau_factor", "ess_target", "tau_rtol", "init_scale"):
+        for name in ("tau_factor", "ess_target", "init_scale"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
@@ -213,11 +173,6 @@ class SamplerSettings:
             raise ConfigError(
                 f"sampler.stop = {self.stop!r}; allowed: " + ", ".join(map(repr, STOP_RULES))
             )
-        self._check_rule_defaults()
-        if self.tau_stability not in ("pooled", "each"):
-            raise ConfigError(
-                f"sampler.tau_stability = {self.tau_stability!r}; allowed: 'pooled', 'each'"
-            )
         if self.moves not in ("adaptive", "de-snooker", "stretch"):
             raise ConfigError(
                 f"sampler.moves = {self.moves!r}; allowed: 'adaptive', 'de-snooker', 'stretch'"
@@ -227,26 +182,9 @@ class SamplerSettings:
             raise ConfigError(f"sampler.progress = {self.progress!r}: must be true or false")
         self.check_memory(1)
 
-    def _check_rule_defaults(self) -> None:
-        """Refuse a value, other than its default, of a key the ``stop`` rule does not read."""
-        defaults = {f.name: f.default for f in dataclasses.fields(self)}
-        for rule, keys in RULE_KEYS.items():
-            for key in keys:
-                if rule != self.stop and getattr(self, key) != defaults[key]:
-                    raise ConfigError(
-                        f"sampler.{key} = {getattr(self, key)!r} applies only to sampler.stop = "
-                        f"{rule!r}, but sampler.stop = {self.stop!r}"
-                    )
-
     def to_table(self) -> dict:
-        """The settings as a ``[sampler]`` table: every key but those the rule does not read.
-
-        What a run's resolved configuration (and its hash) and a campaign member's run
-        file hold: a key the rule ignores would not change the run, and a run file
-        that sets one is refused (:func:`check_rule_keys`).
-        """
-        unread = {k for rule, keys in RULE_KEYS.items() if rule != self.stop for k in keys}
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in unread}
+        """The settings as a ``[sampler]`` table (a run's resolved configuration and its hash)."""
+        return dataclasses.asdict(self)
 
     @property
     def adapt_at(self) -> int:

@@ -17,7 +17,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from bayes_tactile.inference.sampler.settings import SamplerSettings, check_rule_keys
+from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
 from bayes_tactile.physics.design import SensorDesign, design_from_mapping
@@ -372,7 +372,6 @@ def _joint_sampler(joint: dict[str, Any], source: str) -> SamplerSettings:
     table = get_table(joint, "sampler", source=source, error=ConfigError)
     fields = {f.name for f in dataclasses.fields(SamplerSettings)}
     check_keys(table, fields, source=source, table="joint.sampler", error=ConfigError)
-    check_rule_keys(table, f"{source} [joint.sampler]")
     try:
         return SamplerSettings(**table)
     except (ValueError, TypeError) as err:
