@@ -437,22 +437,15 @@ BAD_RUNS = {
     ),
     "unknown stopping rule": (
         run_toml(sampler={"stop": "tau"}),
-        ["sampler.stop = 'tau'; allowed: 'ess', 'tau-stable'"],
+        ["sampler.stop = 'tau'; allowed: 'ess'"],
     ),
-    "tau_rtol with the ESS rule": (
+    "the tau-stable rule": (
+        run_toml(sampler={"stop": "tau-stable"}),
+        ["sampler.stop = 'tau-stable'; allowed: 'ess'"],
+    ),
+    "tau_rtol": (
         run_toml(sampler={"tau_rtol": 0.01}),
-        [
-            "sampler.tau_rtol = 0.01 applies only to sampler.stop = 'tau-stable', but "
-            "sampler.stop = 'ess'"
-        ],
-    ),
-    "tau_stability with the ESS rule": (
-        run_toml(sampler={"stop": "ess", "tau_stability": "each"}),
-        ["sampler.tau_stability = 'each' applies only to sampler.stop = 'tau-stable'"],
-    ),
-    "ess_target with the tau-stable rule": (
-        run_toml(sampler={"stop": "tau-stable", "ess_target": 1000}),
-        ["sampler.ess_target = 1000 applies only to sampler.stop = 'ess'"],
+        ["unknown key(s) ['tau_rtol'] in [sampler]"],
     ),
     "zero ESS target": (
         run_toml(sampler={"ess_target": 0}),

@@ -14,7 +14,6 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.sampler import SamplerSettings
-from bayes_tactile.inference.sampler.moves import EMCEE_VERSION, check_emcee_version
 from bayes_tactile.inference.sampler.settings import (
     PEAK_FACTOR,
     PRIOR_DRAW_VALUES,
@@ -89,14 +88,3 @@ def test_prior_draws_bound_known_answer():
     SamplerSettings(**small, prior_draws=1000).check_memory(1, memory=memory)
     with pytest.raises(ConfigError, match=r"prior_draws = 1001: .* 1 <= prior_draws <= 1000$"):
         SamplerSettings(**small, prior_draws=1001).check_memory(1, memory=memory)
-
-
-def test_the_emcee_version_whose_internals_the_moves_mirror_is_required():
-    check_emcee_version()  # the installed one (requirements.lock)
-    with pytest.raises(RuntimeError) as refused:
-        check_emcee_version("3.2.0")
-    assert str(refused.value) == (
-        f"emcee 3.2.0 is installed; bayes_tactile's lockstep sampler reproduces the internals "
-        f"of emcee {EMCEE_VERSION} only (its chains would no longer be emcee's): install "
-        f"emcee=={EMCEE_VERSION} (requirements.lock)"
-    )

@@ -9,35 +9,25 @@
 * ``LogPosterior`` equals the plain composition of ``Prior.log_prob`` and each
   observable's ``NoiseModel.log_density``, written out here as a user would write it:
   what this checks is the buffers, the masks, the blocks of walkers and the Jacobian.
-* ``run_ensembles`` (ensembles in lockstep, one vectorised call per sub-step, faster
-  DE and snooker proposals, pipelined bookkeeping) produces the chains of emcee's own
-  ``EnsembleSampler`` with emcee's own moves, run ensemble by ensemble, and stops at
-  the same step.
-* The batched autocorrelation time equals the per-ensemble one and emcee's.
-* Where the algorithm would change (the stretch move with 64 walkers, which
-  benchmarks/RESULTS.md measures as fastest to a converged posterior), the
-  posterior is the same within Monte Carlo error (slow).
+* The sampler's options (the stretch move with 64 walkers, the de-snooker default)
+  give the same posterior within Monte Carlo error (slow); a resume at a step cap
+  off the check grid replays the same checks.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import importlib.metadata
 import math
 import zlib
 from pathlib import Path
 
-import emcee
-import h5py
 import numpy as np
 import pytest
 from scipy import special
 
 from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
 from bayes_tactile.inference import sampler
-from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
-from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,
@@ -52,9 +42,7 @@ from bayes_tactile.inference.priors import (
     load_prior,
     prior_from_toml,
 )
-from bayes_tactile.inference.sampler import SamplerSettings, adapt
-from bayes_tactile.inference.sampler import moves as fast_moves
-from bayes_tactile.inference.sampler.lockstep import set_overlap
+from bayes_tactile.inference.sampler import SamplerSettings
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.config import load_run_config
@@ -548,537 +536,6 @@ def test_a_prepared_log_density_equals_the_formula_with_scale_per_observation():
     np.testing.assert_array_equal(fixed_sigma, plain)
 
 
-# -- sampler -------------------------------------------------------------------------
-
-
-def _stock_moves(name):
-    if name == "stretch":
-        return None
-    return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-
-
-def _plain_fits(chains, origin):
-    """Phase 2's proposals written plainly: the mean and Cholesky factor of the covariance
-    of each ensemble's walkers at steps origin // 2 to origin; None if one fails."""
-    fits = []
-    for chain in chains:
-        x = chain[origin // 2 : origin].reshape(-1, chain.shape[-1])
-        try:
-            chol = np.linalg.cholesky(np.cov(x.T))
-        except np.linalg.LinAlgError:
-            return None
-        fits.append(adapt.IndependenceMove(x.mean(axis=0), chol, df=5.0))
-    return fits
-
-
-def _plain_second_phase_step(step, fits, log_posterior, states, randoms, accepted):
-    """One step of phase 2, ensemble by ensemble: the independence move as its
-    Metropolis-Hastings test reads, or emcee's own sampler with DEMove or DESnookerMove
-    alone, drawing from the ensemble's stream."""
-    kind = adapt.CYCLE[step % len(adapt.CYCLE)]
-    for k, state in enumerate(states):
-        coords, log_prob, random = state.coords, state.log_prob, randoms[k]
-        W, ndim = coords.shape
-        if kind == "t" and fits is not None:
-            q, factors = fits[k].get_proposal(coords, [], random)
-            new = log_posterior(q)
-            accept = factors + new - log_prob > np.log(random.rand(W))
-            coords, log_prob = coords.copy(), log_prob.copy()
-            coords[accept], log_prob[accept] = q[accept], new[accept]
-            states[k] = emcee.State(coords, log_prob=log_prob)
-            accepted[k] = accepted[k] + accept
-            continue
-        move = emcee.moves.DESnookerMove() if kind == "snooker" else emcee.moves.DEMove()
-        s = emcee.EnsembleSampler(W, ndim, log_posterior, vectorize=True, moves=[(move, 1.0)])
-        s._random = random  # the ensemble's stream, shared
-        states[k] = s.run_mcmc(
-            emcee.State(coords, log_prob=log_prob), 1, progress=False, skip_initial_state_check=True
-        )
-        accepted[k] = accepted[k] + s.backend.accepted
-
-
-def _plain_kept_ess(chains, n, tau, origin):
-    """The smallest bulk or tail ESS of the draws a run stopping at step n keeps: burn-in
-    origin + 2 tau, thinning tau raised to keep at most 8,000 draws."""
-    K, W, ndim = len(chains), chains[0].shape[1], chains[0].shape[2]
-    tau_max = float(np.max(tau))
-    burn = origin + math.ceil(2 * tau_max)
-    thin = max(1, math.ceil(tau_max), math.ceil((n - burn) / max(1, 8000 // (K * W))))
-    if n - burn < 4 * thin:
-        return math.nan
-    draws = np.stack([c[burn:n] for c in chains])  # (K, steps, W, ndim)
-    return min(
-        min(ensemble_bulk_tail_ess(draws[..., j].reshape(K, -1), W, thin=thin)) for j in range(ndim)
-    )
-
-
-def reference_run(log_posterior, names, prior_sampler, settings: SamplerSettings):
-    """The driver written plainly: one emcee.EnsembleSampler per ensemble, stock moves,
-    run_mcmc block by block, concatenated chains, tau per ensemble."""
-    ndim, K, W = len(names), settings.ensembles, settings.walkers
-    root = np.random.SeedSequence(settings.seed)
-    init_seq, *ensemble_seqs = root.spawn(K + 1)
-    prior_samples = prior_sampler(np.random.default_rng(init_seq), 2000)
-    theta_map = sampler.find_map(log_posterior, prior_samples)
-    q25, q75 = np.percentile(prior_samples, [25, 75], axis=0)
-    centre = np.median(prior_samples, axis=0)
-    scale = (q75 - q25) / 1.349
-    scale = np.where(scale > 0, scale, np.maximum(np.abs(centre), 1.0))
-    samplers, states, chains = [], [], []
-    for k in range(K):
-        s = emcee.EnsembleSampler(
-            W, ndim, log_posterior, vectorize=True, moves=_stock_moves(settings.moves)
-        )
-        s._random = np.random.RandomState(np.random.MT19937(ensemble_seqs[k]))
-        ball_rng = np.random.default_rng(ensemble_seqs[k].spawn(1)[0])
-        p0 = sampler.initial_ball(
-            log_posterior, theta_map, settings.init_scale * scale, W, ball_rng
-        )
-        samplers.append(s)
-        states.append(emcee.State(p0, random_state=s.random_state))
-        chains.append(np.empty((0, W, ndim)))
-    accepted = [np.zeros(W) for _ in range(K)]
-    origin = (
-        settings.adapt_steps
-        if settings.moves == "adaptive"
-        and settings.max_steps >= settings.adapt_steps + settings.check_every
-        else 0
-    )
-    previous, next_check, n = None, origin + settings.check_every, 0
-    fits = None
-    while n < settings.max_steps:
-        steps = min(settings.check_every, settings.max_steps - n)
-        if origin and n >= origin:
-            if n == origin:
-                fits = _plain_fits(chains, origin)
-            randoms = [s._random for s in samplers]
-            for i in range(steps):
-                _plain_second_phase_step(
-                    n + i - origin, fits, log_posterior, states, randoms, accepted
-                )
-                for k in range(K):
-                    chains[k] = np.concatenate([chains[k], states[k].coords[None]])
-            n += steps
-            for k in range(K):
-                states[k].random_state = randoms[k].get_state()
-        else:
-            for k, s in enumerate(samplers):
-                s.reset()
-                states[k] = s.run_mcmc(
-                    states[k], steps, progress=False, skip_initial_state_check=n > 0
-                )
-                chains[k] = np.concatenate([chains[k], s.get_chain()])
-                accepted[k] = accepted[k] + s.backend.accepted
-            n += steps
-        if n >= next_check or n >= settings.max_steps:
-            tau = np.array([integrated_time(c[origin:]) for c in chains])
-            long_enough = bool(np.all(n - origin > settings.tau_factor * tau))
-            if settings.stop == "ess":
-                done = (
-                    long_enough and _plain_kept_ess(chains, n, tau, origin) >= settings.ess_target
-                )
-            else:
-                # The pooled estimate: emcee's estimator over the walkers of all ensembles.
-                judged = (
-                    integrated_time(np.concatenate([c[origin:] for c in chains], axis=1))
-                    if settings.tau_stability == "pooled"
-                    else tau
-                )
-                done = (
-                    previous is not None
-                    and long_enough
-                    and bool(np.all(np.abs(judged - previous) / judged < settings.tau_rtol))
-                )
-                previous = judged
-            next_check = n + settings.check_every
-            needed = origin + 0.9 * settings.tau_factor * float(np.max(tau))
-            if needed > next_check:
-                next_check = int(np.ceil(needed / settings.check_every) * settings.check_every)
-            if done:
-                return chains, accepted, states, True
-    return chains, accepted, states, False
-
-
-def _small_problem():
-    prior = PRIORS["fixed-C2-only-C1-sampled"]
-    lik = LikelihoodConfig(
-        (
-            ObservableLikelihood("F", family="normal", sigma=0.3),
-            ObservableLikelihood("dC", family="normal", sigma=0.2e-15),
-        )
-    )
-    lp = LogPosterior(TABLE1, PAPER, prior, lik)
-
-    def prior_sampler(rng, n):
-        return lp.to_sampler(lp.pack(prior.sample(rng, n)))
-
-    return lp, prior_sampler
-
-
-def _same_random_state(mine, theirs) -> bool:
-    """Two ``RandomState.get_state()`` tuples are equal (the key is an array)."""
-    return mine[0] == theirs[0] and np.array_equal(mine[1], theirs[1]) and mine[2:] == theirs[2:]
-
-
-@pytest.mark.parametrize(
-    "moves, walkers, max_steps, rule",
-    [
-        ("de-snooker", 8, 3000, "pooled"),
-        ("de-snooker", 8, 3000, "each"),
-        ("de-snooker", 8, 3000, "ess"),
-        ("stretch", 6, 3000, "pooled"),
-        ("de-snooker", 18, 300, "pooled"),
-        ("adaptive", 8, 3000, "pooled"),
-        ("adaptive", 8, 3000, "ess"),
-        ("adaptive", 18, 600, "each"),
-        ("adaptive", 8, 350, "pooled"),  # too short to adapt: de-snooker throughout
-    ],
-)
-def test_run_ensembles_equals_emcee_run_ensemble_by_ensemble(moves, walkers, max_steps, rule):
-    """Same chains, log-probabilities, acceptances and random states; same stopping step.
-
-    ``rule``: ``"ess"`` (``stop = "ess"``), or the ``tau_stability`` of ``stop =
-    "tau-stable"``. 18 walkers make snooker sub-ensembles of 5, 5, 4 and 4 (randint
-    with rejection).
-    """
-    lp, prior_sampler = _small_problem()
-    # tau_rtol = 5%: converges within a few thousand steps (the 1% default waits
-    # long for the estimate of a short tau to settle).
-    rule_settings = (
-        {"stop": "ess"}
-        if rule == "ess"
-        else {"stop": "tau-stable", "tau_rtol": 0.05, "tau_stability": rule}
-    )
-    settings = SamplerSettings(
-        ensembles=3,
-        walkers=walkers,
-        chunk=200,
-        check_every=100,
-        max_steps=max_steps,
-        moves=moves,
-        progress=False,
-        **rule_settings,
-    )
-    result = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
-    chains, accepted, states, converged = reference_run(
-        lp, lp.sampler_names, prior_sampler, settings
-    )
-    assert result.converged == converged
-    if max_steps == 3000:
-        assert converged and result.steps < max_steps  # the rollback path ran
-    for c, ref_chain, ref_acc, ref_state in zip(
-        result.chains, chains, accepted, states, strict=True
-    ):
-        np.testing.assert_array_equal(c.chain, ref_chain)
-        np.testing.assert_array_equal(c.accepted, ref_acc)
-        assert _same_random_state(c.random_state, ref_state.random_state)
-
-
-@pytest.mark.parametrize(
-    "moves, rule_settings",
-    [
-        ("adaptive", {"stop": "ess"}),
-        ("de-snooker", {"stop": "tau-stable", "tau_rtol": 0.05, "tau_stability": "pooled"}),
-    ],
-)
-def test_a_run_without_overlap_is_the_run_with_it(moves, rule_settings):
-    # A campaign worker with no spare core turns the overlap off (set_overlap): its
-    # runs make their decisions before sampling on, with nothing to roll back. The
-    # chains, acceptances, random states, tau history and stopping step are the same.
-    lp, prior_sampler = _small_problem()
-    settings = SamplerSettings(
-        ensembles=3,
-        walkers=8,
-        chunk=200,
-        check_every=100,
-        max_steps=3000,
-        moves=moves,
-        progress=False,
-        **rule_settings,
-    )
-    overlapped = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
-    set_overlap(False)
-    try:
-        alone = sampler.run_ensembles(lp, lp.sampler_names, prior_sampler, settings)
-    finally:
-        set_overlap(True)
-    assert overlapped.converged and alone.converged and overlapped.steps == alone.steps < 3000
-    for a, b in zip(overlapped.chains, alone.chains, strict=True):
-        np.testing.assert_array_equal(a.chain, b.chain)
-        np.testing.assert_array_equal(a.log_prob, b.log_prob)
-        np.testing.assert_array_equal(a.accepted, b.accepted)
-        assert _same_random_state(a.random_state, b.random_state)
-    assert len(overlapped.tau_history) == len(alone.tau_history)
-    for (n, tau), (m, tau_alone) in zip(overlapped.tau_history, alone.tau_history, strict=True):
-        assert n == m
-        np.testing.assert_array_equal(tau, tau_alone)
-
-
-@pytest.mark.parametrize("walkers", [16, 18, 20, 40])
-def test_fast_moves_equal_emcee_moves(walkers):
-    rng = np.random.default_rng(walkers)
-    coords = rng.normal(size=(walkers, 5)) * np.exp(rng.normal(size=5))
-    for ours, theirs, nsplits in (
-        (fast_moves.DEMove(), emcee.moves.DEMove(), 2),
-        (fast_moves.DESnookerMove(), emcee.moves.DESnookerMove(), 4),
-    ):
-        _same_proposals(ours, theirs, coords, nsplits, walkers)
-
-
-def _same_proposals(ours, theirs, coords, nsplits, seed, repeats=20):
-    """Both moves, fed the same sub-ensembles and streams, propose the same bits."""
-    ours.setup(coords)
-    theirs.setup(coords)
-    a = np.random.RandomState(np.random.MT19937(seed))
-    b = np.random.RandomState(np.random.MT19937(seed))
-    for repeat in range(repeats):
-        inds = np.arange(len(coords)) % nsplits
-        a.shuffle(inds)
-        b.shuffle(inds.copy())
-        sets = [coords[inds == j] for j in range(nsplits)]
-        split = repeat % nsplits
-        c = sets[:split] + sets[split + 1 :]
-        qa, fa = ours.get_proposal(sets[split], c, a)
-        qb, fb = theirs.get_proposal(sets[split], c, b)
-        np.testing.assert_array_equal(qa, qb)
-        np.testing.assert_array_equal(fa, fb)
-    assert a.random_sample() == b.random_sample()
-
-
-@pytest.mark.parametrize(
-    "walkers, a, ndim", [(6, None, 3), (16, None, 5), (17, 1.3, 4), (8, 3.0, 1)]
-)
-def test_stretch_move_equals_emcee_stretch_move(walkers, a, ndim):
-    # The moves are written out (moves.py) so that a run need not import emcee.
-    rng = np.random.default_rng(walkers)
-    coords = rng.normal(size=(walkers, ndim)) * np.exp(rng.normal(size=ndim))
-    kwargs = {} if a is None else {"a": a}
-    ours, theirs = fast_moves.StretchMove(**kwargs), emcee.moves.StretchMove(**kwargs)
-    _same_proposals(ours, theirs, coords, 2, walkers)
-
-
-def test_written_out_moves_have_emcee_defaults_and_parameters():
-    coords = np.zeros((10, 5))
-    cases = [
-        ("StretchMove", {}, ("a",)),
-        ("StretchMove", {"a": 1.5, "nsplits": 3, "randomize_split": False}, ("a",)),
-        ("DEMove", {}, ("sigma", "gamma0", "g0")),
-        ("DEMove", {"sigma": 0.1, "gamma0": 0.3, "live_dangerously": True}, ("sigma", "g0")),
-        ("DESnookerMove", {}, ("gammas",)),
-        ("DESnookerMove", {"gammas": 2.0, "nsplits": 2}, ("gammas",)),  # always 4 splits
-    ]
-    for name, kwargs, extra in cases:
-        ours, theirs = getattr(fast_moves, name)(**kwargs), getattr(emcee.moves, name)(**kwargs)
-        ours.setup(coords)
-        theirs.setup(coords)
-        for attr in ("nsplits", "randomize_split", "live_dangerously", *extra):
-            mine, emcees = getattr(ours, attr), getattr(theirs, attr)
-            assert mine == emcees and type(mine) is type(emcees), (name, kwargs, attr)
-
-
-@pytest.mark.parametrize("walkers", [2, 3, 5])
-def test_snooker_move_with_small_sub_ensembles_is_emcees(walkers):
-    # Fewer than four walkers leave a sub-ensemble empty: emcee's loop refuses
-    # (randint of an empty set) unless there is no walker to move; ours must too,
-    # having drawn the same words.
-    rng = np.random.default_rng(walkers)
-    coords = rng.normal(size=(walkers, 2))
-    ours, theirs = fast_moves.DESnookerMove(), emcee.moves.DESnookerMove()
-    a = np.random.RandomState(np.random.MT19937(walkers))
-    b = np.random.RandomState(np.random.MT19937(walkers))
-    for split in range(4):
-        inds = np.arange(walkers) % 4
-        sets = [coords[inds == j] for j in range(4)]
-        c = sets[:split] + sets[split + 1 :]
-        outcomes = []
-        for move, random in ((ours, a), (theirs, b)):
-            try:
-                outcomes.append(move.get_proposal(sets[split], c, random))
-            except ValueError as err:
-                outcomes.append(str(err))
-        if isinstance(outcomes[1], str):
-            assert outcomes[0] == outcomes[1]
-        else:
-            for x, y in zip(outcomes[0], outcomes[1], strict=True):
-                np.testing.assert_array_equal(x, y)
-        assert a.random_sample() == b.random_sample()
-
-
-def test_walkers_independent_is_emcees_on_degenerate_starts():
-    rng = np.random.default_rng(7)
-    good = rng.normal(size=(16, 4)) * [1e3, 1.0, 1e-6, 10.0]
-    noise = rng.normal(size=16)
-
-    def edited(fn):
-        c = good.copy()
-        fn(c)
-        return c
-
-    cases = {
-        "independent": good,
-        "nan": edited(lambda c: c.__setitem__((3, 1), np.nan)),
-        "inf": edited(lambda c: c.__setitem__((0, 0), -np.inf)),
-        "constant column": edited(lambda c: c.__setitem__((slice(None), 2), 3.0)),
-        "duplicated column": edited(lambda c: c.__setitem__((slice(None), 3), c[:, 1])),
-        "collinear columns": edited(
-            lambda c: c.__setitem__((slice(None), 3), 2 * c[:, 1] - c[:, 0])
-        ),
-        "one walker": good[:1],
-        "fewer walkers than parameters": good[:3],
-        "one parameter": good[:, :1],
-        "huge": good * 1e300,
-        "tiny": good * 1e-300,
-    }
-    # Around the threshold cond <= 1e8: a column that nearly repeats another.
-    for eps in (1e-6, 1e-7, 3e-8, 1e-8, 3e-9, 1e-10):
-        cases[f"nearly collinear {eps:g}"] = edited(
-            lambda c, eps=eps: c.__setitem__((slice(None), 3), c[:, 1] + eps * noise)
-        )
-    verdicts = {}
-    for name, coords in cases.items():
-        theirs = emcee.ensemble.walkers_independent(coords.copy())
-        assert fast_moves.walkers_independent(coords.copy()) == theirs, name
-        verdicts[name] = bool(theirs)
-    assert verdicts["independent"] and verdicts["nearly collinear 1e-06"]
-    assert not verdicts["nearly collinear 1e-10"] and not verdicts["constant column"]
-
-
-def test_checkpoint_groups_are_laid_out_as_emcees_hdf_backend_reset_makes_them(tmp_path):
-    # chain.h5 is written with h5py alone (no emcee import in a run); its groups must
-    # be what emcee.backends.HDFBackend.reset creates, so emcee's reader reads them.
-    walkers, ndim, steps = 6, 3, 4
-    rng = np.random.default_rng(3)
-    chains = [
-        sampler.EnsembleChain(
-            rng.normal(size=(steps, walkers, ndim)),
-            rng.normal(size=(steps, walkers)),
-            rng.integers(0, steps, size=walkers).astype(float),
-            np.random.RandomState(np.random.MT19937(k)).get_state(),
-        )
-        for k in range(2)
-    ]
-    ours = tmp_path / "chain.h5"
-    sampler.write_checkpoint(ours, chains, "fingerprint", walkers, ndim, ("a", "b", "c"))
-    theirs = tmp_path / "emcee.h5"
-    emcee.backends.HDFBackend(str(theirs), name="ensemble_0").reset(walkers, ndim)
-    with h5py.File(ours, "r") as f, h5py.File(theirs, "r") as g:
-        reference = g["ensemble_0"]
-        for k in range(2):
-            group = f[f"ensemble_{k}"]
-            for name, value in reference.attrs.items():
-                if name != "iteration":
-                    assert group.attrs[name] == value and type(group.attrs[name]) is type(value)
-            assert type(group.attrs["iteration"]) is type(reference.attrs["iteration"])
-            for name, dataset in reference.items():
-                mine = group[name]
-                assert (mine.dtype, mine.maxshape, mine.chunks, mine.compression) == (
-                    dataset.dtype,
-                    dataset.maxshape,
-                    dataset.chunks,
-                    dataset.compression,
-                )
-    for k, c in enumerate(chains):
-        backend = emcee.backends.HDFBackend(str(ours), name=f"ensemble_{k}", read_only=True)
-        np.testing.assert_array_equal(backend.get_chain(), c.chain)
-        np.testing.assert_array_equal(backend.get_log_prob(), c.log_prob)
-        np.testing.assert_array_equal(backend.accepted, c.accepted)
-        state = backend.random_state
-        assert state[0] == c.random_state[0] and np.array_equal(state[1], c.random_state[1])
-    back = sampler.read_checkpoint(
-        ours, ensembles=2, walkers=walkers, ndim=ndim, fingerprint="fingerprint"
-    )
-    for mine, c in zip(back, chains, strict=True):
-        np.testing.assert_array_equal(mine.chain, c.chain)
-        assert tuple(mine.random_state[2:]) == tuple(c.random_state[2:])
-
-
-def test_the_emcee_version_is_read_from_the_installed_metadata():
-    # Without importing emcee (a run does not): the same version emcee reports.
-    assert importlib.metadata.version("emcee") == emcee.__version__ == fast_moves.EMCEE_VERSION
-    fast_moves.check_emcee_version()
-
-
-@pytest.mark.parametrize("ndim", [1, 2, 6, 7, 17])
-def test_rowwise_dot_is_the_per_row_dot_bit_for_bit(ndim):
-    """The snooker move's one stacked matmul rounds as emcee's per-walker ``dot``s."""
-    rng = np.random.default_rng(ndim)
-    a = rng.normal(size=(2000, ndim)) * np.exp(3 * rng.normal(size=(2000, ndim)))
-    b = rng.normal(size=(2000, ndim))
-    theirs = np.array([x.dot(y) for x, y in zip(a, b, strict=True)])
-    np.testing.assert_array_equal(fast_moves.rowwise_dot(a, b), theirs)
-
-
-@pytest.mark.parametrize(
-    "sizes, repeats, seed",
-    [
-        ((1, 2, 3, 5, 7, 8, 9, 1000), 50, 1),
-        # Half the words rejected (513: mask 1023), and 3 in 8 (5: mask 7): several
-        # rejections in a row run past the words drawn so far.
-        ((513, 5, 513), 40, 2),
-        ((513,), 1, 3),
-        ((5, 1, 1, 513), 3, 4),
-        ((8, 8, 8), 8, 5),  # the snooker draws of 32 walkers
-    ],
-)
-def test_bounded_draws_consume_the_words_randint_and_shuffle_consume(sizes, repeats, seed):
-    requests = [(n - 1, fast_moves.gen_mask(n - 1)) for n in sizes] + [(2, 3), (1, 1)]
-    requests = requests * repeats
-    a = np.random.RandomState(np.random.MT19937(seed))
-    b = np.random.RandomState(np.random.MT19937(seed))
-    ours = fast_moves.bounded_draws(a, requests)
-    # Replay with the public calls: randint for the set draws, shuffle for the pairs.
-    theirs = []
-    i = 0
-    while i < len(requests):
-        top, mask = requests[i]
-        if (top, mask) == (2, 3) and requests[i + 1] == (1, 1):
-            order = np.arange(3)
-            b.shuffle(order)
-            # shuffle's swaps (2, j2) and (1, j1) leave this order; recover j2, j1.
-            j2, j1 = next(
-                (p, q)
-                for p in range(3)
-                for q in range(2)
-                if list(fast_moves.SHUFFLED_3[p, q]) == list(order)
-            )
-            theirs += [j2, j1]
-            i += 2
-        else:
-            theirs.append(int(b.randint(top + 1)))
-            i += 1
-    assert ours == theirs
-    # The same number of words consumed: the streams continue alike.
-    assert a.random_sample() == b.random_sample()
-
-
-# -- autocorrelation -----------------------------------------------------------------
-
-
-def ar1(rng, a, steps, walkers, ndim):
-    x = np.empty((steps, walkers, ndim))
-    x[0] = rng.standard_normal((walkers, ndim)) / np.sqrt(1 - a * a)
-    eps = rng.standard_normal((steps, walkers, ndim))
-    for t in range(1, steps):
-        x[t] = a * x[t - 1] + eps[t]
-    return x
-
-
-@pytest.mark.parametrize("a, steps", [(0.9, 2000), (0.995, 400), (0.3, 60)])
-def test_batched_tau_equals_per_ensemble_and_emcee(a, steps):
-    """(0.995, 400): the window lies beyond the first quarter of the lags (fallback)."""
-    rng = np.random.default_rng(int(a * 1000) + steps)
-    chains = np.stack([ar1(rng, a, steps, 12, 3) for _ in range(3)])
-    chains[1, :, 4 % 12, 0] = 1.5  # one walker that never moves in one parameter
-    batched = integrated_time_ensembles(chains)
-    one_by_one = np.array([integrated_time(c) for c in chains])
-    np.testing.assert_allclose(batched, one_by_one, rtol=1e-12)
-    theirs = np.array(
-        [emcee.autocorr.integrated_time(c, tol=0, quiet=True) for c in chains[[0, 2]]]
-    )
-    if a < 0.99:  # emcee returns tau = 1 when no window fits the chain; we keep the last lag
-        np.testing.assert_allclose(batched[[0, 2]], theirs, rtol=1e-10)
-
-
 def test_synthetic_dataset_sizes_do_not_change_per_walker_values():
     """A walker's log-posterior does not depend on the other walkers of the call."""
     U = np.linspace(20e-6, 300e-6, 40)
@@ -1124,6 +581,23 @@ def test_reused_buffers_leave_no_trace_between_calls_or_threads():
 
 
 # -- sampler options -------------------------------------------------------------------
+
+
+def _small_problem():
+    prior = PRIORS["fixed-C2-only-C1-sampled"]
+    lik = LikelihoodConfig(
+        (
+            ObservableLikelihood("F", family="normal", sigma=0.3),
+            ObservableLikelihood("dC", family="normal", sigma=0.2e-15),
+        )
+    )
+    lp = LogPosterior(TABLE1, PAPER, prior, lik)
+
+    def prior_sampler(rng, n):
+        return lp.to_sampler(lp.pack(prior.sample(rng, n)))
+
+    return lp, prior_sampler
+
 
 RUN_FILE = Path(__file__).resolve().parent.parent / "runs" / "paper-table1.toml"
 

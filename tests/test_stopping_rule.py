@@ -29,32 +29,22 @@ def _never() -> float:
 def test_ess_rule_needs_the_length_first():
     schedule = CheckSchedule(SamplerSettings(), origin=300)
     # 400 steps after the origin, 50 tau = 500: too short, and the ESS is not computed.
-    assert not schedule.update(700, TAU, TAU[0], _never)
+    assert not schedule.update(700, TAU, _never)
     assert schedule.next_check == 800  # 0.9 * 50 * 10 = 450 steps after the origin
-    assert not schedule.update(800, TAU, TAU[0], _never)  # 500 is not > 500
+    assert not schedule.update(800, TAU, _never)  # 500 is not > 500
 
 
 def test_ess_rule_then_the_target():
     settings = SamplerSettings(ess_target=1000.0)
     schedule = CheckSchedule(settings, origin=300)
-    assert not schedule.update(900, TAU, TAU[0], lambda: 999.0)
-    assert schedule.update(1000, TAU, TAU[0], lambda: 1000.0)
-    assert not CheckSchedule(settings, origin=300).update(900, TAU, TAU[0], lambda: math.nan)
+    assert not schedule.update(900, TAU, lambda: 999.0)
+    assert schedule.update(1000, TAU, lambda: 1000.0)
+    assert not CheckSchedule(settings, origin=300).update(900, TAU, lambda: math.nan)
 
 
 def test_ess_rule_converges_at_its_first_check():
     """No stability condition: the first check that finds the length condition may stop."""
-    assert CheckSchedule(SamplerSettings(), origin=0).update(600, TAU, TAU[0], lambda: 500.0)
-    with pytest.raises(ValueError, match="needs the ESS"):
-        CheckSchedule(SamplerSettings(), origin=0).update(600, TAU, TAU[0])
-
-
-def test_tau_stable_rule_needs_two_checks_and_ignores_the_ess():
-    settings = SamplerSettings(stop="tau-stable")
-    schedule = CheckSchedule(settings, origin=0)
-    assert not schedule.update(600, TAU, TAU[0], _never)  # no previous estimate
-    assert schedule.update(700, TAU, TAU[0] * 1.009, _never)  # moved 0.9% < 1%
-    assert not schedule.update(800, TAU, TAU[0] * 1.03, _never)  # moved 2%
+    assert CheckSchedule(SamplerSettings(), origin=0).update(600, TAU, lambda: 500.0)
 
 
 def test_kept_ess_is_the_ess_of_the_kept_draws():
@@ -80,16 +70,10 @@ def test_kept_steps_caps_the_draws():
     assert len(range(burn, 10_300, thin)) * 4 * 32 <= MAX_KEPT_DRAWS
 
 
-def test_settings_refuse_what_the_rule_does_not_read():
-    with pytest.raises(ConfigError, match="sampler.tau_rtol = 0.05 applies only to"):
-        SamplerSettings(tau_rtol=0.05)
-    with pytest.raises(ConfigError, match="sampler.ess_target = 1000.0 applies only to"):
-        SamplerSettings(stop="tau-stable", ess_target=1000.0)
-    with pytest.raises(ConfigError, match="at most 8000"):
-        SamplerSettings(ess_target=9000.0)
-    assert "tau_rtol" not in SamplerSettings().to_table()
-    assert "ess_target" not in SamplerSettings(stop="tau-stable").to_table()
-    assert SamplerSettings(stop="tau-stable").to_table()["tau_rtol"] == 0.01
+def test_the_tau_stable_rule_is_refused_naming_the_allowed_rule():
+    with pytest.raises(ConfigError, match="sampler.stop = 'tau-stable'; allowed: 'ess'"):
+        SamplerSettings(stop="tau-stable")
+    assert SamplerSettings().to_table()["stop"] == "ess"
 
 
 def _paper_run(tmp_path, **sampler):

@@ -40,7 +40,7 @@ run refits the same proposal from the stored chain and continues the same chain.
 from __future__ import annotations
 
 import numpy as np
-from emcee.moves import DEMove, DESnookerMove, Move, MHMove
+from emcee.moves import DEMove, DESnookerMove, MHMove, Move
 
 from bayes_tactile.inference.sampler.moves import EnsembleBlocks
 
@@ -73,8 +73,6 @@ WIDE_WEIGHT = 0.3
 #: How much wider the wide component of the proposal is than the fitted t (its scale
 #: matrix times the square of this).
 WIDE_SCALE = 2.5
-
-
 
 
 class IndependenceMove(MHMove):
@@ -142,7 +140,7 @@ class IndependenceMove(MHMove):
         return y, self.log_density(coords) - self.log_density(y)
 
     def propose(self, model, state):
-        """emcee's ``MHMove.propose``, counting the acceptances."""
+        """Propose as ``MHMove.propose`` does, counting the acceptances."""
         state, accepted = super().propose(model, state)
         if self.accepted is not None:
             self.accepted += accepted
@@ -191,8 +189,10 @@ def fit_proposals(
 def second_phase_moves(
     proposal: IndependenceMove | None, ensembles: int, accepted: np.ndarray | None = None
 ) -> list[tuple[Move, float]]:
-    """Phase 2's ``(move, weight)`` list: :data:`PHASE_2_WEIGHTS`; DE and snooker alone
-    (0.8, 0.2) when ``proposal`` is None."""
+    """Phase 2's ``(move, weight)`` list, :data:`PHASE_2_WEIGHTS`.
+
+    Differential evolution and snooker alone (0.8, 0.2) when ``proposal`` is None.
+    """
     de = EnsembleBlocks(DEMove(), ensembles, accepted)
     snooker = EnsembleBlocks(DESnookerMove(), ensembles, accepted)
     if proposal is None:

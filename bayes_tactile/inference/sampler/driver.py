@@ -122,7 +122,7 @@ def find_map(
     *,
     n_starts: int = 4,
 ) -> np.ndarray:
-    """Maximum a-posteriori point: ``scipy.optimize.minimize`` (Nelder-Mead) from the best prior draws.
+    """Maximum a-posteriori point: scipy's Nelder-Mead from the best prior draws.
 
     The search runs in prior-scaled coordinates (centre and spread of the prior draws)
     from each of the ``n_starts`` draws of highest log-posterior; the best result wins.

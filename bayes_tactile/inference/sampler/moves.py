@@ -60,7 +60,9 @@ class EnsembleBlocks(Move):
             proposals, factors, rows = [], [], []
             for k in range(K):
                 sets = [blocks[k][labels[k] == j] for j in range(move.nsplits)]
-                q, f = move.get_proposal(sets[split], sets[:split] + sets[split + 1 :], model.random)
+                q, f = move.get_proposal(
+                    sets[split], sets[:split] + sets[split + 1 :], model.random
+                )
                 proposals.append(q)
                 factors.append(f)
                 rows.append(k * W + np.flatnonzero(labels[k] == split))
@@ -70,7 +72,9 @@ class EnsembleBlocks(Move):
             accepted[idx] = factor + new_log_prob - state.log_prob[idx] > log_u
             subset = np.zeros(n, dtype=bool)
             subset[idx] = True  # idx ascends, the order of q
-            state = self.update(state, State(q, log_prob=new_log_prob, blobs=new_blobs), accepted, subset)
+            state = self.update(
+                state, State(q, log_prob=new_log_prob, blobs=new_blobs), accepted, subset
+            )
         if self.accepted is not None:
             self.accepted += accepted
         return state, accepted
