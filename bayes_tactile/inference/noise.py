@@ -51,7 +51,8 @@ Array = NDArray[np.float64]
 NOISE_KINDS = ("absolute", "proportional")
 OBSERVABLES = ("F", "dC")
 #: Largest (walkers, n) array of observations kept broadcast per shape (128 KiB), and
-#: how many shapes (a lockstep run sends about ten numbers of walkers).
+#: how many shapes (a run sends a few numbers of walkers: one point in the MAP search,
+#: a sub-step's split of every ensemble, all walkers).
 _CACHED_ELEMENTS = 1 << 14
 _CACHED_SHAPES = 32
 

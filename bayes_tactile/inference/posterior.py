@@ -303,8 +303,9 @@ class LogPosterior:
         which consumes them before it returns, and by :meth:`pointwise_into` (all
         four: the fourth holds the pointwise values; never touched, so never paged
         in, by the sampler). Per thread, so concurrent calls never share one; at most
-        ``_CACHED_BUFFERS`` sets (a lockstep run sends about ten numbers of walkers),
-        then None (fresh arrays).
+        ``_CACHED_BUFFERS`` sets (a run sends a few numbers of walkers: one point in
+        the MAP search, a sub-step's split of every ensemble, all walkers), then None
+        (fresh arrays).
         """
         key = (threading.get_ident(), m)
         found = self._buffer_cache.get(key)

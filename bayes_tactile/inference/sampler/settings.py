@@ -7,7 +7,7 @@ could not possibly complete on this machine, before any work is done:
   ensembles`` (float64), and a run holds about :data:`PEAK_FACTOR` times that at its
   peak: the chain store (doubled when full), the convergence check's transform over
   the whole chain (zero-padded to twice its length, complex) and the checkpoint's
-  file image, built while sampling continues. The settings are refused when
+  file image, built in memory before it is written. The settings are refused when
   ``PEAK_FACTOR`` times the smallest chain they can give (one parameter) exceeds the
   machine's physical memory (``os.sysconf``); the driver repeats the check with the
   actual number of parameters before it starts (:meth:`SamplerSettings.check_memory`).
