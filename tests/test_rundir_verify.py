@@ -256,3 +256,23 @@ def test_a_run_directory_of_an_older_layout_is_refused_naming_its_version(
         assert main(_argv(command, directory, run_file, tmp_path)) == 2
         text = one_line(capsys.readouterr().err)
     assert message in text and advice in text and str(directory) in text
+
+
+def test_a_finished_run_of_the_tau_stable_rule_still_loads(sealed, tmp_path, capsys):
+    """A run file refuses the retired stop = "tau-stable" and its keys; a finished run of
+    0.7 that records them still loads, and the commands use it."""
+    directory = tmp_path / "run"
+    shutil.copytree(sealed, directory)
+    config = json.loads((directory / "config.json").read_text())
+    sampler = config["sampler"]
+    sampler.pop("ess_target")
+    sampler.update(stop="tau-stable", tau_rtol=0.05, tau_stability="pooled")
+    config["config_hash"] = resolved_config_hash(config)
+    (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    _edit_json(directory / "summary.json", lambda s: {**s, "config_hash": config["config_hash"]})
+    _reseal(directory)
+    loaded = load_run(directory)
+    assert loaded.messages == ()
+    assert loaded.config["sampler"]["stop"] == "tau-stable"
+    assert loaded.config["sampler"]["tau_rtol"] == 0.05
+    assert main(["predict", str(directory), "--dC", "3"]) == 0

@@ -403,6 +403,10 @@ def _check_integrity(summary: Mapping[str, Any], root: Path) -> None:
     return True
 
 
+#: Keys of the retired tau-stable stopping rule, which finished runs may record.
+_RETIRED_SAMPLER_KEYS = ("tau_rtol", "tau_stability")
+
+
 def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, LikelihoodConfig]:
     """Refuse a config.json whose design, likelihood or sampler the package would refuse."""
     for key in ("name", "dataset", "prior", "config_hash"):
@@ -421,8 +425,14 @@ def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, 
     likelihood = _likelihood(tables["likelihood"], path)
     if "stop" not in tables["sampler"]:
         raise _old_layout(path, "[sampler] records no stop rule", "0.6 or earlier")
+    # A finished run of 0.7 may record the retired stop = "tau-stable" with its keys
+    # tau_rtol and tau_stability: nothing is sampled from a finished run, so its other
+    # settings are checked under the ess rule.
+    sampler = {k: v for k, v in tables["sampler"].items() if k not in _RETIRED_SAMPLER_KEYS}
+    if sampler["stop"] == "tau-stable":
+        sampler["stop"] = "ess"
     try:
-        SamplerSettings(**tables["sampler"])
+        SamplerSettings(**sampler)
     except (TypeError, ValueError) as err:
         raise RunDirectoryError(f"{path}: [sampler] is not usable ({err})") from None
     return design, likelihood
