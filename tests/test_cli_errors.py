@@ -242,18 +242,18 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_matplotlib_or_emcee(tmp_path):
+def test_a_run_writes_its_files_without_arviz_or_matplotlib(tmp_path):
     # posterior.nc is written with xarray (io.inference_data); ArviZ, and the pyplot it
-    # loads, are left to the report.
-    # emcee is left to the sampler's moves and checkpoint written out in bayes_tactile,
-    # tqdm to the progress bar.
+    # loads, are left to the report. emcee (which imports scipy.stats and tqdm) and
+    # scipy.optimize are the sampler's: its EnsembleSampler, the MAP search's
+    # Nelder-Mead.
     run_file = write_fault_run(tmp_path)
     loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path, top_level=False)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
     assert (tmp_path / "fault-run" / "chain.h5").exists()
     assert "bayes_tactile.inference.likelihood" in loaded  # the listing holds submodules
     top = {name.split(".")[0] for name in loaded}
-    unwanted = {"arviz", "matplotlib", "emcee", "tqdm"}
+    unwanted = {"arviz", "matplotlib"}
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
 
 
@@ -263,7 +263,7 @@ import bayes_tactile.workflows.run
 import bayes_tactile.inference.autocorr, bayes_tactile.inference.convergence
 import bayes_tactile.inference.likelihood, bayes_tactile.inference.posterior
 import bayes_tactile.inference.priors.joint, bayes_tactile.inference.priors.files
-import bayes_tactile.inference.sampler.driver, bayes_tactile.inference.sampler.lockstep
+import bayes_tactile.inference.sampler.driver
 import bayes_tactile.rundir.posterior_file
 imported = sorted(sys.modules)
 from bayes_tactile.cli import main
@@ -294,7 +294,9 @@ def test_the_shipped_run_shows_the_plain_progress_bar(tmp_path):
     assert (tmp_path / "paper-table1" / "summary.json").exists()
     for modules in (imported, loaded):
         assert "bayes_tactile.inference.likelihood" in modules
-    assert "tqdm" in loaded  # the progress bar was shown
+    # The progress bar was shown: its description, the run's name (tqdm itself is
+    # imported by emcee either way).
+    assert "paper-table1: " in proc.stderr
     assert "tqdm.auto" not in loaded and "tqdm.asyncio" not in loaded
 
 
