@@ -65,14 +65,6 @@ def _sampler_overhead(o: dict[str, Any]) -> list[str]:
         f"{fmt(us['overhead_wall_s'], ' us')} |",
         f"| the log-posterior ({o['log_posterior_calls_per_step']:.2f} calls) | "
         f"{fmt(us['log_posterior_cpu_s'], ' us')} | {fmt(us['log_posterior_wall_s'], ' us')} |",
-        *(
-            [
-                f"| of the overhead: emcee's random draws alone | "
-                f"{fmt(us['random_draws_cpu_s'], ' us')} | - |"
-            ]
-            if "random_draws_cpu_s" in us
-            else []
-        ),
         "",
         f"target: overhead < {o['target_s'] * 1e6:.0f} us (CPU): {verdict}",
     ]

@@ -61,27 +61,29 @@ OVERHEAD_TARGET_S = 100e-6
 def bench_sampler_overhead(
     repeats: int, steps: int = 500, moves: str | None = None
 ) -> dict[str, Any]:
-    """Time per lockstep step (4 ensembles x 32 walkers) outside the log-posterior.
+    """Time per step (4 ensembles x 32 walkers) outside the log-posterior.
 
     ``moves``: the run file's (default: ``"adaptive"``, whose timed steps are all of
-    its second phase, after the untimed first block), or another. The walkers start
-    from the paper posterior (a ball around the MAP, run for
-    ``steps`` untimed steps), then ``Lockstep.sample_block`` advances them ``steps``
-    steps per repeat: the moves, the Metropolis tests, the random draws and the copy
-    of each step into the chain store; the tau estimates and checkpoints of a run
-    happen in other threads and are not included. The log-posterior is timed by a
-    wrapper (its calls and the wrapper's two clock reads are counted as log-posterior
-    time); the overhead is the rest. Wall and CPU time of the process.
+    its second phase), or another. The walkers start from a ball around the MAP and
+    run untimed blocks of ``steps`` steps until they are at least ``steps`` steps
+    and one block past the adaptive moves' first phase (so the proposal's fit is
+    untimed too), then the driver's ``_Run.sample_block`` advances them ``steps``
+    steps per repeat: emcee's sampler with the moves, the Metropolis tests,
+    the random draws and the copy of each step into the chain store; the tau
+    estimates and checkpoints of a run are not included. The log-posterior is timed
+    by a wrapper (its calls and the wrapper's two clock reads are counted as
+    log-posterior time); the overhead is the rest. Wall and CPU time of the process.
     """
-    from bayes_tactile.inference.sampler.driver import find_map, initial_ball
-    from bayes_tactile.inference.sampler.lockstep import ChainStore, Lockstep
-    from bayes_tactile.inference.sampler.moves import Ensemble, evaluate, make_moves
+    import emcee
+
+    from bayes_tactile.inference.sampler.driver import ChainStore, _Run, find_map, initial_ball
 
     cfg, lp = paper_problem()
     settings = dataclasses.replace(
         cfg.sampler,
         check_every=steps,
-        max_steps=(repeats + 2) * steps,
+        chunk=steps,
+        max_steps=(repeats + 2) * steps + cfg.sampler.adapt_steps,
         moves=moves or cfg.sampler.moves,
     )
     K, W, ndim = settings.ensembles, settings.walkers, lp.ndim
@@ -98,33 +100,28 @@ def bench_sampler_overhead(
         spent["calls"] += 1
         return out
 
-    coords = np.stack([initial_ball(lp, theta_map, 1e-3, W, rng) for _ in range(K)])
-    log_prob = evaluate(lp, coords.reshape(K * W, ndim)).reshape(K, W)
-    seqs = np.random.SeedSequence(settings.seed).spawn(K)
-    ensembles = [
-        Ensemble(
-            make_moves(settings.moves),
-            np.random.RandomState(np.random.MT19937(seqs[k])),
-            coords[k],
-            log_prob[k],
-        )
-        for k in range(K)
-    ]
+    coords = np.concatenate([initial_ball(lp, theta_map, 1e-3, W, rng) for _ in range(K)])
+    random = np.random.RandomState(np.random.MT19937(np.random.SeedSequence(settings.seed)))
+    state = emcee.State(coords, random_state=random.get_state())
     store = ChainStore(K, W, ndim, settings.max_steps)
-    lockstep = Lockstep(
-        timed, settings, lp.sampler_names, store, coords, log_prob, ensembles, None, ""
-    )
-    lockstep.sample_block()  # burn-in into the posterior, untimed
-    per_step: dict[str, list[float]] = {k: [] for k in ("wall", "cpu", "lp_wall", "lp_cpu")}
+    run = _Run(timed, settings, lp.sampler_names, store, state)
+    while store.steps < steps or store.steps <= run.origin:
+        run.sample_block()  # burn-in into the posterior (and phase 1), untimed
+    per_step: dict[str, list[float]] = {
+        k: [] for k in ("wall", "cpu", "lp_wall", "lp_cpu", "calls")
+    }
     for _ in range(repeats):
         spent.update(wall=0.0, cpu=0.0, calls=0)
+        before = store.steps
         wall, cpu = time.perf_counter(), time.process_time()
-        done = lockstep.sample_block()
+        run.sample_block()
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        done = store.steps - before
         per_step["wall"].append((wall - spent["wall"]) / done)
         per_step["cpu"].append((cpu - spent["cpu"]) / done)
         per_step["lp_wall"].append(spent["wall"] / done)
         per_step["lp_cpu"].append(spent["cpu"] / done)
+        per_step["calls"].append(spent["calls"] / done)
     return {
         "ensembles": K,
         "walkers": W,
@@ -135,57 +132,5 @@ def bench_sampler_overhead(
         "overhead_cpu_s": spread(per_step["cpu"]),
         "log_posterior_wall_s": spread(per_step["lp_wall"]),
         "log_posterior_cpu_s": spread(per_step["lp_cpu"]),
-        "log_posterior_calls_per_step": spent["calls"] / steps,
-        "random_draws_cpu_s": spread(
-            [_draws_only(K, W, settings.seed, steps) for _ in range(repeats)]
-        )
-        if settings.moves == "de-snooker"
-        else None,
+        "log_posterior_calls_per_step": float(np.mean(per_step["calls"])),
     }
-
-
-def _draws_only(K: int, W: int, seed: int, steps: int) -> float:
-    """CPU seconds per step of the random draws alone of an exact emcee step, K x W.
-
-    Per ensemble, as emcee 3.1.6 makes them (moves.py): the move choice, the split
-    shuffle, then per sub-ensemble the proposal's draws (DE: ``randint`` of the pairs
-    and ``randn``; snooker: its bounded draws) and one uniform per walker. Each is a
-    call on that ensemble's own RandomState; none depends on the walkers, but the
-    calls of one stream must come in this order, which is why they are not batched.
-    """
-    from bayes_tactile.inference.sampler.moves import (
-        Ensemble,
-        draw_planned,
-        make_moves,
-        snooker_plan,
-    )
-
-    walkers = np.zeros((W, 1))
-    ensembles = [
-        Ensemble(
-            make_moves("de-snooker"),
-            np.random.RandomState(np.random.MT19937(seed + k)),
-            walkers,
-            walkers[:, 0],
-        )
-        for k in range(K)
-    ]
-    half, quarter = W // 2, W // 4
-    npairs = half * (half - 1)
-    plan = snooker_plan((quarter,) * 3, quarter)[0]
-    cpu = time.process_time()
-    for _ in range(steps):
-        for e in ensembles:
-            move = e.choose_move()
-            inds = e.all_inds % move.nsplits
-            e.random.shuffle(inds)
-            if move.nsplits == 2:
-                for _ in range(2):
-                    e.random.randint(0, npairs, size=half)
-                    e.random.randn(half, 1)
-                    e.random.rand(half)
-            else:
-                for _ in range(4):
-                    draw_planned(e.random, plan)
-                    e.random.rand(quarter)
-    return (time.process_time() - cpu) / steps
