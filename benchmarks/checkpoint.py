@@ -20,8 +20,8 @@ def bench_checkpoint(repeats: int) -> dict[str, Any]:
     from bayes_tactile.inference.sampler import run_ensembles
 
     cfg, lp = paper_problem()
-    # Time inside the checkpoint writer itself (it runs in the bookkeeping thread,
-    # overlapped with sampling, so the end-to-end difference can hide it).
+    # Time inside the checkpoint writer itself, beside the end-to-end difference (which
+    # the machine's load can hide).
     writer = sampler_checkpoint.write_checkpoint
     writes: list[float] = []
 

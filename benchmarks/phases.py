@@ -5,10 +5,12 @@ one JSON object: the seconds (wall and CPU) of the imports of
 :mod:`bayes_tactile.workflows.run`, then of each phase of
 :func:`bayes_tactile.workflows.run.run` (the MAP search, the sampling, the post-burn-in
 values, the groups of posterior.nc, its write, the summary) and of the run as a whole;
+the sampling and the convergence checks are the driver's ``_Run`` methods;
 "other" is the run less its phases (reading the inputs, the lock, chain.h5's last
 write, summary.json).
 Each phase is timed by wrapping its function wherever a module of the package holds
-it; a phase whose function does not exist is left out.
+it (a method, ``Class.name``, on its class); a phase whose function does not exist is
+left out.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Any
 #: (module, function, phase), in the order a run calls them.
 PHASES = (
     ("bayes_tactile.inference.sampler.driver", "find_map", "MAP search"),
-    ("bayes_tactile.inference.sampler.lockstep", "sample_pipelined", "sampling"),
+    ("bayes_tactile.inference.sampler.driver", "_Run.sample_block", "sampling"),
+    ("bayes_tactile.inference.sampler.driver", "_Run.check", "convergence checks"),
     ("bayes_tactile.rundir.posterior_file", "post_burn_values", "post-burn-in values"),
     ("bayes_tactile.rundir.posterior_file", "build_inference_data", "posterior.nc groups"),
     ("bayes_tactile.rundir.posterior_file", "write_posterior_file", "posterior.nc write"),
@@ -47,6 +50,13 @@ def _wrap(times: dict[str, list[float]]) -> None:
     """Replace each phase's function by a timed one, wherever the package binds it."""
     for module_name, name, phase in PHASES:
         module = sys.modules.get(module_name)
+        if "." in name:
+            owner, method = name.split(".")
+            cls = getattr(module, owner, None)
+            function = getattr(cls, method, None)
+            if function is not None:
+                setattr(cls, method, _timed(function, phase, times))
+            continue
         function = getattr(module, name, None)
         if function is None:
             continue
@@ -60,7 +70,7 @@ def _wrap(times: dict[str, list[float]]) -> None:
 def main(argv: list[str] | None = None) -> int:
     run_file, out = argv if argv is not None else sys.argv[1:]
     wall, cpu = time.perf_counter(), time.process_time()
-    from bayes_tactile.inference.sampler import driver, lockstep  # noqa: F401
+    from bayes_tactile.inference.sampler import driver  # noqa: F401
     from bayes_tactile.workflows.run import run
 
     times: dict[str, list[float]] = {

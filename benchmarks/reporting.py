@@ -236,8 +236,8 @@ def _stopping(r: dict[str, Any]) -> list[str]:
     lines = [
         f"## h. stopping rules on fixed {r['steps']}-step chains",
         "",
-        "| problem | 50 tau holds | + 1% rule, each ensemble (0.1.0) "
-        "| + 1% rule, pooled (default) | ms per step |",
+        "| problem | 50 tau holds (the length condition of stop = \"ess\") "
+        "| + 1% rule, each ensemble (0.1.0) | + 1% rule, pooled (0.2-0.6) | ms per step |",
         "|---|---|---|---|---|",
     ]
     for row in r["rows"]:

@@ -17,27 +17,33 @@ from benchmarks.common import (
     stopwatch,
 )
 
+#: The tau-stability rules' largest change of tau between two checks, relative.
+TAU_RTOL = 0.01
+
 
 def _first_stop(chain: np.ndarray, settings: Any) -> dict[str, int | None]:
     """Steps at which each stopping rule first fires, checks every ``check_every`` steps.
 
     ``chain``: (ensembles, steps, walkers, ndim). ``fifty``: every ensemble longer
-    than ``tau_factor`` of its own tau; ``each``: that, and every ensemble's tau of
-    every parameter moved < ``tau_rtol`` since the previous check (0.1.0's rule);
-    ``pooled``: that, judged on the pooled tau (the default rule).
+    than ``tau_factor`` of its own tau (the package's rule without its ESS condition);
+    ``each``: that, and every ensemble's tau of every parameter moved < ``TAU_RTOL``
+    since the previous check (0.1.0's rule); ``pooled``: that, judged on the tau of
+    all ensembles' walkers pooled (the rule of 0.2-0.6).
     """
-    from bayes_tactile.inference.autocorr import integrated_time_ensembles_and_pooled
+    from bayes_tactile.inference.autocorr import integrated_time, integrated_time_ensembles
 
     first: dict[str, int | None] = {"fifty": None, "each": None, "pooled": None}
     previous = None
+    K, _, W, ndim = chain.shape
     for n in range(settings.check_every, chain.shape[1] + 1, settings.check_every):
-        each, pooled = integrated_time_ensembles_and_pooled(chain[:, :n])
+        each = integrated_time_ensembles(chain[:, :n])
+        pooled = integrated_time(chain[:, :n].transpose(1, 0, 2, 3).reshape(n, K * W, ndim))
         long_enough = bool(np.all(n > settings.tau_factor * each))
         if long_enough and first["fifty"] is None:
             first["fifty"] = n
         if previous is not None and long_enough:
             for name, now, before in (("each", each, previous[0]), ("pooled", pooled, previous[1])):
-                if first[name] is None and np.all(np.abs(now - before) / now < settings.tau_rtol):
+                if first[name] is None and np.all(np.abs(now - before) / now < TAU_RTOL):
                     first[name] = n
         previous = (each, pooled)
     return first
