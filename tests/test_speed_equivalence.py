@@ -606,8 +606,17 @@ RUN_FILE = Path(__file__).resolve().parent.parent / "runs" / "paper-table1.toml"
 def test_stretch_with_64_walkers_and_the_de_snooker_default_give_the_same_posterior(tmp_path):
     """The option benchmarks/RESULTS.md finds fastest to a converged posterior (stretch
     move, 64 walkers) and the de-snooker x 32 default sample the same paper posterior:
-    means and sds agree within 4 Monte Carlo standard errors (from each run's ESS)."""
-    summaries = {}
+    means and sds agree within 4 Monte Carlo standard errors (from each run's ESS).
+
+    The standard error of a mean is sd / sqrt(ESS); that of an sd, relative, is
+    sqrt((kurtosis - 1) / (4 ESS)) (the variance of a sample variance is
+    (kurtosis - 1) sigma^4 / n), with each run's kurtosis from its kept draws: 1 /
+    (2 ESS) for a normal marginal, about 1.8 times that for mu0, whose posterior has
+    a kurtosis of 6-7."""
+    from bayes_tactile.rundir.read import load_run
+
+    names = ("mu0", "q", "gamma", "C1", "C2", "sigma_F", "sigma_dC")
+    summaries, kurtosis = {}, {}
     for moves, walkers in (("de-snooker", 32), ("stretch", 64)):
         cfg = load_run_config(
             RUN_FILE, overrides={"moves": moves, "walkers": walkers, "progress": False}
@@ -615,12 +624,18 @@ def test_stretch_with_64_walkers_and_the_de_snooker_default_give_the_same_poster
         outcome = run(cfg, out=tmp_path / moves)
         assert outcome.summary["converged"]
         summaries[moves] = outcome.summary["parameters"]
-    for name in ("mu0", "q", "gamma", "C1", "C2", "sigma_F", "sigma_dC"):
+        draws = load_run(tmp_path / moves).draws(names)
+        kurtosis[moves] = {
+            name: float(np.mean((x - x.mean()) ** 4) / np.var(x) ** 2)
+            for name, x in draws.items()
+        }
+    for name in names:
         a, b = summaries["de-snooker"][name], summaries["stretch"][name]
         mean_se = math.sqrt(a["sd"] ** 2 / a["ess_bulk"] + b["sd"] ** 2 / b["ess_bulk"])
         assert abs(a["mean"] - b["mean"]) < 4 * mean_se, (name, a, b)
-        sd_rel_se = math.sqrt(1 / (2 * a["ess_bulk"]) + 1 / (2 * b["ess_bulk"]))
-        assert abs(a["sd"] / b["sd"] - 1) < 4 * sd_rel_se, (name, a, b)
+        ka, kb = kurtosis["de-snooker"][name], kurtosis["stretch"][name]
+        sd_rel_se = math.sqrt((ka - 1) / (4 * a["ess_bulk"]) + (kb - 1) / (4 * b["ess_bulk"]))
+        assert abs(a["sd"] / b["sd"] - 1) < 4 * sd_rel_se, (name, a, b, ka, kb)
 
 
 def test_resuming_at_a_step_cap_off_the_check_grid_replays_the_last_check(tmp_path):
