@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
@@ -26,6 +28,8 @@ from bayes_tactile.rundir.read import (
 from bayes_tactile.workflows.run import run
 
 from .fault_helpers import one_line, tree, write_fault_run
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -276,3 +280,27 @@ def test_a_finished_run_of_the_tau_stable_rule_still_loads(sealed, tmp_path, cap
     assert loaded.config["sampler"]["stop"] == "tau-stable"
     assert loaded.config["sampler"]["tau_rtol"] == 0.05
     assert main(["predict", str(directory), "--dC", "3"]) == 0
+
+
+def test_a_check_with_a_walker_that_never_moved_is_recorded_without_a_tau(tmp_path):
+    """emcee's tau estimator is NaN when one walker's parameter is constant over the
+    window (each walker's autocorrelation is normalised by its variance); such a check
+    is not converged, and summary.json (strict JSON) records its tau_max as null.
+    Seed 5005 of the paper run (the first of benchmarks/ess_spread.py's seeds with
+    one) has a walker that never moves between the end of the adaptive moves' first
+    phase and its first check; every entry is checked against the chain."""
+    from bayes_tactile.workflows.config import load_run_config
+
+    cfg = load_run_config(ROOT / "runs" / "paper-table1.toml", {"seed": 5005, "progress": False})
+    outcome = run(cfg, out=tmp_path / "run", progress=False, command=[])
+    result = outcome.sampling
+    chains = np.stack([c.chain for c in result.chains])
+    history = outcome.summary["tau_history"]
+    assert [h["steps"] for h in history] == [n for n, _ in result.tau_history]
+    for entry in history:
+        window = chains[:, result.origin : entry["steps"]]
+        stuck = bool(np.any(np.ptp(window, axis=1) == 0))
+        assert (entry["tau_max"] is None) == stuck, entry
+    assert any(h["tau_max"] is None for h in history)
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["tau_history"] == history
+    assert load_run(tmp_path / "run").messages == ()

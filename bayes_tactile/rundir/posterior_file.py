@@ -484,8 +484,11 @@ def summarise(
         "thin": int(thin),
         "draws_per_ensemble": int(S),
         "tau_max": float(np.max(result.tau)),
+        # A check whose window holds a walker that never moved has no tau (emcee's
+        # estimator normalises each walker's autocorrelation by its variance): null.
         "tau_history": [
-            {"steps": int(n), "tau_max": float(np.max(t))} for n, t in result.tau_history
+            {"steps": int(n), "tau_max": float(np.max(t)) if np.all(np.isfinite(t)) else None}
+            for n, t in result.tau_history
         ],
         "theta_map": dict(
             zip(
