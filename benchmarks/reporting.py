@@ -65,14 +65,6 @@ def _sampler_overhead(o: dict[str, Any]) -> list[str]:
         f"{fmt(us['overhead_wall_s'], ' us')} |",
         f"| the log-posterior ({o['log_posterior_calls_per_step']:.2f} calls) | "
         f"{fmt(us['log_posterior_cpu_s'], ' us')} | {fmt(us['log_posterior_wall_s'], ' us')} |",
-        *(
-            [
-                f"| of the overhead: emcee's random draws alone | "
-                f"{fmt(us['random_draws_cpu_s'], ' us')} | - |"
-            ]
-            if "random_draws_cpu_s" in us
-            else []
-        ),
         "",
         f"target: overhead < {o['target_s'] * 1e6:.0f} us (CPU): {verdict}",
     ]
@@ -244,8 +236,8 @@ def _stopping(r: dict[str, Any]) -> list[str]:
     lines = [
         f"## h. stopping rules on fixed {r['steps']}-step chains",
         "",
-        "| problem | 50 tau holds | + 1% rule, each ensemble (0.1.0) "
-        "| + 1% rule, pooled (default) | ms per step |",
+        "| problem | 50 tau holds (the length condition of stop = \"ess\") "
+        "| + 1% rule, each ensemble (0.1.0) | + 1% rule, pooled (0.2-0.6) | ms per step |",
         "|---|---|---|---|---|",
     ]
     for row in r["rows"]:
