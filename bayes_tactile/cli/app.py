@@ -2,7 +2,8 @@
 
 Exit statuses:
 
-* 0: done.
+* 0: done; also when the reader of stdout goes away first (``bayes-tactile fit |
+  head -1``): nothing more is written and nothing is said.
 * 2: the input is refused (a :class:`~bayes_tactile.io.errors.UserError`: a bad file,
   key or value, a finished result in the way, another process on the directory, a
   file that cannot be written) or a bad argument: one line on stderr naming the file,
@@ -33,11 +34,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from bayes_tactile import __version__
+from bayes_tactile.cli.output import add_json_argument, add_quiet_argument
 from bayes_tactile.cli.signals import EXIT_SIGNAL, WHAT, Signals, Terminated, exit_now
 from bayes_tactile.io.errors import UserError
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
+EXIT_OK = 0
 EXIT_BUG = 1
 EXIT_USAGE = 2
 
@@ -60,36 +63,39 @@ COMMAND_MODULES: tuple[str, ...] = (
 def _cmd_fit(args: Any) -> int:
     from bayes_tactile.cli.fit import run_fit
 
-    return run_fit(args.data, args.design, as_json=args.json)
+    return run_fit(args.data, args.design, as_json=args.json, quiet=args.quiet)
 
 
 def _cmd_run(args: Any) -> int:
+    from bayes_tactile.cli.output import note, notes, print_json
     from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 
     try:
-        # --no-progress turns the bar off; without it the run file's setting holds.
+        # --no-progress (or --quiet) turns the bar off; else the run file's setting holds.
         outcome = run(
             args.config,
             out=args.out,
             force=args.force,
-            progress=False if args.no_progress else None,
+            progress=False if (args.no_progress or args.quiet) else None,
             command=["bayes-tactile", *sys.argv[1:]],
-            on_message=lambda message: print(message, flush=True),
+            on_message=notes(args),
         )
     except ResultExistsError as err:
         if args.if_finished != "skip":
             raise
         outcome = load_finished(args.config, out=args.out)
-        print(f"{err}\nkeeping it (--if-finished skip); its summary:")
+        note(f"{err}\nkeeping it (--if-finished skip)")
     summary = outcome.summary
+    if args.json:
+        print_json({"directory": outcome.directory, "status": outcome.status, "summary": summary})
+        if summary is not None and not summary["converged"]:
+            note(_not_converged(summary))
+        return 0
     if summary is None:
         print(f"{outcome.directory}: stopped before convergence; run again to resume")
         return 0
     if not summary["converged"]:
-        print(
-            f"WARNING: NOT CONVERGED after {summary['steps']} steps per ensemble "
-            f"(tau_max = {summary['tau_max']:.1f}); do not use these results"
-        )
+        print(_not_converged(summary))
     print(f"run directory: {outcome.directory}")
     print(
         f"status: {summary['status']}; {summary['ensembles']} ensembles x "
@@ -98,6 +104,13 @@ def _cmd_run(args: Any) -> int:
     )
     print(_parameter_table(summary))
     return 0
+
+
+def _not_converged(summary: dict) -> str:
+    return (
+        f"WARNING: NOT CONVERGED after {summary['steps']} steps per ensemble "
+        f"(tau_max = {summary['tau_max']:.1f}); do not use these results"
+    )
 
 
 def _parameter_table(summary: dict) -> str:
@@ -158,12 +171,15 @@ def build_parser(command: str | None = None) -> Any:
         feature modules, which are then not imported; any other value (or None) builds
         the whole parser, as ``--help`` shows it.
     """
+    import argparse
+
     parser = _parser_class()(
         prog="bayes-tactile",
         description="Bayesian uncertainty quantification for the all-elastomer in-plane "
         "capacitive tactile sensor of Kalayeh & Charalambides (Sensors 2018).",
     )
     parser.add_argument("--version", action="version", version=f"bayes_tactile {__version__}")
+    add_quiet_argument(parser, default=False)
     sub = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
 
     fit = sub.add_parser(
@@ -182,7 +198,7 @@ def build_parser(command: str | None = None) -> Any:
         help="sensor file (sensors/*.toml, a [sensor] table) or a TOML file with a [design] "
         "table (default: the paper's sensor, sensors/paper-20um.toml)",
     )
-    fit.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    add_json_argument(fit, "the estimates")
     fit.set_defaults(handler=_cmd_fit)
 
     run = sub.add_parser(
@@ -214,16 +230,19 @@ def build_parser(command: str | None = None) -> Any:
         help="what to do when the run directory holds a finished run: refuse (default) or keep it "
         "and print its summary",
     )
+    add_json_argument(run, "the run directory, its status and summary.json")
     run.set_defaults(handler=_cmd_run)
 
-    if command in OWN_COMMANDS:
-        return parser
-    # Each feature module registers its own subcommand: register(subparsers) adds a
-    # parser whose defaults carry handler=callable(args) -> exit status.
-    import importlib
+    if command not in OWN_COMMANDS:
+        # Each feature module registers its own subcommand: register(subparsers) adds a
+        # parser whose defaults carry handler=callable(args) -> exit status.
+        import importlib
 
-    for module in COMMAND_MODULES:
-        importlib.import_module(f"bayes_tactile.{module}").register(sub)
+        for module in COMMAND_MODULES:
+            importlib.import_module(f"bayes_tactile.{module}").register(sub)
+    # --quiet after the subcommand too; absent there, the main parser's value holds.
+    for subparser in sub.choices.values():
+        add_quiet_argument(subparser, default=argparse.SUPPRESS)
     return parser
 
 
@@ -248,6 +267,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signals = Signals()
     try:
         status = _interruptible(argv, line, signals)
+    except BrokenPipeError:
+        # Outside a subcommand's handler: writing an argparse message, or a line above.
+        status = _pipe_closed()
     finally:
         if entry_point:
             signals.finish(line)
@@ -281,6 +303,32 @@ def _interruptible(argv: list[str], line: str, signals: Signals) -> int:
     return status
 
 
+def _reader_gone() -> bool:
+    """Whether stdout is a pipe whose reader has closed it (a broken pipe elsewhere, not)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        events = poller.poll(0)
+    except (AttributeError, OSError, ValueError):  # no poll() (Windows), or no fd
+        return True
+    return any(mask & (select.POLLERR | select.POLLHUP) for _fd, mask in events)
+
+
+def _pipe_closed() -> int:
+    """The reader of stdout went away (``| head``): a quiet exit 0.
+
+    The reader has what it wanted. As the Python documentation advises (signal
+    module, "Note on SIGPIPE"), stdout is pointed at devnull, so the flush at exit
+    finds no closed pipe to complain about.
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_OK
+
+
 def _dispatch(argv: list[str]) -> int:
     command = _command_word(argv)
     parser = build_parser(command)
@@ -298,11 +346,11 @@ def _dispatch(argv: list[str]) -> int:
         return EXIT_USAGE
     try:
         return int(args.handler(args))
-    except BrokenPipeError:
-        # The reader of stdout went away (``| head``): the job itself is done. As the
-        # Python documentation advises, point stdout at devnull so the exit is quiet.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_BUG
+    except BrokenPipeError as err:
+        if _reader_gone():
+            return _pipe_closed()
+        print(f"{prog}: error: {_one_line(err)}", file=sys.stderr)
+        return EXIT_USAGE
     except (UserError, OSError) as err:
         print(f"{prog}: error: {_one_line(err)}", file=sys.stderr)
         return EXIT_USAGE

@@ -9,6 +9,8 @@ import argparse
 import sys
 from typing import Any
 
+from bayes_tactile.cli.output import add_json_argument
+
 __all__ = ["positive_int", "add_executor_arguments", "register"]
 
 
@@ -42,6 +44,7 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
     """Run the campaign; exit status 1 if a member failed."""
+    from bayes_tactile.cli.output import print_json
     from bayes_tactile.workflows.campaign import member_status, run_campaign
 
     result = run_campaign(
@@ -49,22 +52,37 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         out=args.out,
         scheduler=args.scheduler,
         workers=args.workers,
-        progress=not args.no_progress,
+        progress=not (args.no_progress or args.quiet),
         max_members=args.max_members,
     )
     counts = result.counts
+    failed = {
+        name: result.records.get(name, {}).get("message")
+        or member_status(next(m for m in result.campaign.members if m.name == name))[1]
+        for name, status in result.statuses.items()
+        if status == "failed"
+    }
+    for name, message in failed.items():
+        print(f"FAILED {name}: {message}", file=sys.stderr)
+    if args.json:
+        print_json(
+            {
+                "campaign": result.campaign.name,
+                "members": len(result.statuses),
+                "counts": counts,
+                "statuses": result.statuses,
+                "failed": failed,
+                "wall_time_s": result.wall_time_s,
+                "table": result.table,
+                "report": result.report,
+            }
+        )
+        return 1 if counts.get("failed") else 0
     print(
         f"campaign {result.campaign.name}: {len(result.statuses)} members: "
         + ", ".join(f"{n} {s}" for s, n in counts.items())
         + f" ({result.wall_time_s:.1f} s)"
     )
-    for name, status in result.statuses.items():
-        if status == "failed":
-            message = (
-                result.records.get(name, {}).get("message")
-                or member_status(next(m for m in result.campaign.members if m.name == name))[1]
-            )
-            print(f"FAILED {name}: {message}", file=sys.stderr)
     print(f"table: {result.table}")
     if result.report is not None:
         print(f"report: {result.report}")
@@ -99,4 +117,5 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="start at most N unfinished members now (the rest wait for the next call)",
     )
+    add_json_argument(parser, "every member's status and the paths of the table and report")
     parser.set_defaults(handler=_cmd_campaign)

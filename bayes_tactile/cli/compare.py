@@ -9,19 +9,23 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from bayes_tactile.cli.output import add_json_argument
+
 __all__ = ["register"]
 
 
 def _handler(args: argparse.Namespace) -> int:
+    from bayes_tactile.cli.output import notes, print_json
     from bayes_tactile.workflows.compare.core import compare
 
-    # "This is what I understood" once the inputs are verified, before anything is computed.
-    result = compare(
-        args.config,
-        out=args.out,
-        force=args.force,
-        on_message=lambda message: print(message, flush=True),
-    )
+    # "This is what I understood" on stderr once the inputs are verified, before
+    # anything is computed.
+    result = compare(args.config, out=args.out, force=args.force, on_message=notes(args))
+    report = result.directory / "index.html"
+    if args.json:
+        # comparison.json's content (ranking, metrics, pairwise, messages) and the paths.
+        print_json({**result.summary, "directory": result.directory, "report": report})
+        return 0
     for message in result.messages:
         print(message)
     print(f"mode: {result.mode}")
@@ -32,7 +36,7 @@ def _handler(args: argparse.Namespace) -> int:
             f"median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, "
             f"P(best) = {row['P_best']:.3f}"
         )
-    print(f"report: {result.directory / 'index.html'}")
+    print(f"report: {report}")
     return 0
 
 
@@ -54,4 +58,5 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--force", action="store_true", help="move a finished comparison aside and run again"
     )
+    add_json_argument(p, "comparison.json (ranking, metrics, messages) and the report's path")
     p.set_defaults(handler=_handler)

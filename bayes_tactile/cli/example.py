@@ -3,19 +3,41 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
+from bayes_tactile.cli.output import add_json_argument, print_json
 from bayes_tactile.io.shipped import EXAMPLES, copy_example
 
 __all__ = ["register"]
 
 
+def _files(folder: str) -> set[str]:
+    return {str(p) for p in Path(folder).rglob("*") if p.is_file()}
+
+
 def _handler(args: argparse.Namespace) -> int:
+    before = _files(args.dest)
     run_file = copy_example(args.name, args.dest)
     run_dir = run_file.with_suffix("")
+    report = f"{args.dest}/reports/{args.name}"
+    if args.json:
+        print_json(
+            {
+                "example": args.name,
+                "dest": args.dest,
+                "run_file": run_file,
+                "copied": sorted(_files(args.dest) - before),
+                "commands": [
+                    ["bayes-tactile", "run", str(run_file)],
+                    ["bayes-tactile", "report", str(run_dir), "--out", report],
+                ],
+            }
+        )
+        return 0
     print(f"copied the example {args.name!r} into {args.dest}; run it with")
     print(f"  bayes-tactile run {run_file}")
-    print(f"  bayes-tactile report {run_dir} --out {args.dest}/reports/{args.name}")
+    print(f"  bayes-tactile report {run_dir} --out {report}")
     return 0
 
 
@@ -31,4 +53,5 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("name", choices=EXAMPLES, metavar="NAME", help=", ".join(EXAMPLES))
     parser.add_argument("dest", metavar="DEST", help="folder to copy into (created if absent)")
+    add_json_argument(parser, "the files copied and the commands that run the example")
     parser.set_defaults(handler=_handler)

@@ -126,8 +126,12 @@ def q_warning(fit: Any, source: str) -> str | None:
     )
 
 
-def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
-    """Fit, print the table (or JSON) and the checks; the exit status (0)."""
+def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = False) -> int:
+    """Fit, print the table (or JSON) and the checks; the exit status (0).
+
+    The echo of the inputs goes to stderr (unless ``quiet``), before the fit; stdout
+    carries the table, or with ``as_json`` only the JSON object.
+    """
     from bayes_tactile.data.dataset import check_against_design, load_dataset
     from bayes_tactile.inference.baseline import fit_baseline
     from bayes_tactile.physics.design import PAPER_SPEC, load_sensor_spec
@@ -143,6 +147,9 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
             f"{dataset.source}: the baseline needs both F and dC columns, "
             f"found {dataset.observables()}"
         )
+    if not quiet:
+        echo = understood_inputs(spec, dataset, likelihood=FIT_METHOD, prior="none")
+        print("\n".join(echo_lines(echo)), file=sys.stderr, flush=True)
     fit = fit_baseline(dataset, design)
     warning = q_warning(fit, dataset.source)
     if as_json:
@@ -150,8 +157,6 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool) -> int:
         if warning:
             print(warning, file=sys.stderr)
         return 0
-    echo = understood_inputs(spec, dataset, likelihood=FIT_METHOD, prior="none")
-    print("\n".join(echo_lines(echo)))
     print(f"Deterministic least-squares baseline on {dataset.name} ({dataset.n} points, all used)")
     print(_table(fit, design, is_paper_table1(dataset)))
     print(

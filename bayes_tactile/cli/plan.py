@@ -9,13 +9,26 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from bayes_tactile.cli.output import add_json_argument
+
 __all__ = ["register"]
 
 
 def _handler(args: argparse.Namespace) -> int:
+    from bayes_tactile.cli.output import print_json
     from bayes_tactile.workflows.plan.core import plan
 
     result = plan(args.config, out=args.out, force=args.force)
+    if args.json:
+        # plan.json's content (steps, plan, designs, messages) and the paths.
+        print_json(
+            {
+                **result.summary,
+                "directory": result.directory,
+                "report": result.directory / "index.html",
+            }
+        )
+        return 0
     for message in result.messages:
         print(message)
     s = result.summary
@@ -86,4 +99,5 @@ def register(subparsers: Any) -> None:
         "--out", default=None, help="output directory (default: beside the file, named after it)"
     )
     p.add_argument("--force", action="store_true", help="move a finished plan aside and run again")
+    add_json_argument(p, "plan.json (steps, plan, designs, messages) and the report's path")
     p.set_defaults(handler=_handler)

@@ -11,18 +11,27 @@ import json
 from pathlib import Path
 from typing import Any
 
+from bayes_tactile.cli.output import add_json_argument
+
 __all__ = ["register"]
 
 
 def _handler(args: argparse.Namespace) -> int:
+    from bayes_tactile.cli.output import note, print_json
     from bayes_tactile.reporting.report import build_report
 
     path = build_report(args.run_dir, args.out)
     run_converged = json.loads((Path(args.run_dir) / "summary.json").read_text()).get(
         "converged", False
     )
+    warning = "WARNING: the run did NOT converge; the report says so at the top"
+    if args.json:
+        print_json({"report": path, "run_dir": args.run_dir, "converged": bool(run_converged)})
+        if not run_converged:
+            note(warning)
+        return 0
     if not run_converged:
-        print("WARNING: the run did NOT converge; the report says so at the top")
+        print(warning)
     print(f"report: {path}")
     return 0
 
@@ -45,4 +54,5 @@ def register(subparsers: Any) -> None:
         default=None,
         help="output folder (default: reports/<run name>/ under the current directory)",
     )
+    add_json_argument(parser, "where the report went and whether the run converged")
     parser.set_defaults(handler=_handler)

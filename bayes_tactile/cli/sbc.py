@@ -6,12 +6,14 @@ import argparse
 from typing import Any
 
 from bayes_tactile.cli.campaign import add_executor_arguments, positive_int
+from bayes_tactile.cli.output import add_json_argument
 
 __all__ = ["register"]
 
 
 def _cmd_sbc(args: argparse.Namespace) -> int:
     """Run the SBC; exit status 0 only when complete and calibrated."""
+    from bayes_tactile.cli.output import print_json
     from bayes_tactile.workflows.sbc import run_sbc
     from bayes_tactile.workflows.sbc.outputs import verdict_text
 
@@ -32,12 +34,29 @@ def _cmd_sbc(args: argparse.Namespace) -> int:
         report_dir=args.report,
         scheduler=args.scheduler,
         workers=args.workers,
-        progress=not args.no_progress,
+        progress=not (args.no_progress or args.quiet),
         max_members=args.max_members,
         run=not args.no_run,
         command=command,
     )
     u = result.report
+    status = 0 if (u is not None and u["calibrated"] and result.complete) else 1
+    if args.json:
+        print_json(
+            {
+                "sbc": result.config.name,
+                "replicates": result.config.replicates,
+                "counts": result.counts,
+                "complete": result.complete,
+                "wall_time_s": result.wall_time_s,
+                "verdict": None if u is None else u["verdict"],
+                "calibrated": bool(u is not None and u["calibrated"]),
+                "uniformity": u,
+                "results": result.outputs["readme"].parent,
+                "outputs": result.outputs,
+            }
+        )
+        return status
     print(
         f"sbc {result.config.name}: {result.config.replicates} replicates: "
         + ", ".join(f"{n} {s}" for s, n in result.counts.items())
@@ -59,7 +78,7 @@ def _cmd_sbc(args: argparse.Namespace) -> int:
             f"(level {u['alpha']:g}, Holm-corrected)",
         )
     print(f"results: {result.outputs['readme'].parent}")
-    return 0 if (u is not None and u["calibrated"] and result.complete) else 1
+    return status
 
 
 def register(subparsers: Any) -> None:
@@ -109,4 +128,5 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="only analyse the finished replicates (also while another process runs the rest)",
     )
+    add_json_argument(parser, "the replicates' counts, the uniformity tests and the verdict")
     parser.set_defaults(handler=_cmd_sbc)

@@ -36,7 +36,11 @@ __all__ = [
     "echo_lines",
     "echo_run_file",
     "GEOMETRY_ORDER",
+    "ECHO_HEADING",
 ]
+
+#: The echo's first line; the command line tells the echo from other messages by it.
+ECHO_HEADING = "This is what I understood:"
 
 #: Fields in the order of the paper's Fig. 5 description (section 3.1).
 GEOMETRY_ORDER = ("H", "L_p", "w_p", "T_e", "T_p", "S_b", "D_e", "D_p", "w_e")
@@ -162,7 +166,7 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
 def echo_lines(info: dict[str, str]) -> list[str]:
     """The echo as aligned ``label: text`` lines under a heading."""
     width = max(len(label) for label in info)
-    return ["This is what I understood:"] + [
+    return [ECHO_HEADING] + [
         f"  {label.ljust(width)}  {text}" for label, text in info.items()
     ]
 

@@ -1,0 +1,84 @@
+"""Where the command line writes: results on stdout, everything else on stderr.
+
+stdout carries the results only: a table, or with ``--json`` one JSON document, so
+``bayes-tactile fit > fit.txt`` or ``bayes-tactile run FILE --json | jq`` receives
+nothing else. The echo ("This is what I understood"), notes (a run resumed, a result
+moved aside) and warnings go to stderr. ``--quiet`` (``-q``) drops the echo; the
+subcommands turn their progress bars off with it. Notes and warnings are still shown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "add_json_argument",
+    "add_quiet_argument",
+    "notes",
+    "note",
+    "print_json",
+    "jsonable",
+]
+
+
+def add_json_argument(parser: Any, what: str) -> None:
+    """Add ``--json``: print ``what`` as one JSON document on stdout instead of text."""
+    parser.add_argument(
+        "--json", action="store_true", help=f"print {what} as one JSON document on stdout"
+    )
+
+
+def add_quiet_argument(parser: Any, *, default: Any) -> None:
+    """Add ``-q/--quiet`` to ``parser`` (the main parser and every subcommand's)."""
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        default=default,
+        help="no echo of the inputs ('This is what I understood') and no progress bar; "
+        "notes and warnings still go to stderr",
+    )
+
+
+def note(message: str) -> None:
+    """Write one message (a note, a warning, the echo) on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def notes(args: Any) -> Callable[[str], None]:
+    """An ``on_message`` callback for a workflow: messages on stderr, the echo unless quiet."""
+    from bayes_tactile.workflows.echo import ECHO_HEADING
+
+    quiet = bool(getattr(args, "quiet", False))
+
+    def show(message: str) -> None:
+        if quiet and message.startswith(ECHO_HEADING):
+            return
+        note(message)
+
+    return show
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with paths as strings, numpy values as Python's and non-finite floats as None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy scalars and arrays
+        return jsonable(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def print_json(document: Any) -> None:
+    """Print ``document`` as one JSON document on stdout (strict JSON: no NaN)."""
+    print(json.dumps(jsonable(document), indent=2, allow_nan=False))
