@@ -49,6 +49,7 @@ from bayes_tactile.io import inference_data
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.rundir import display
 from bayes_tactile.rundir.posterior_file import fixed_parameters, read_posterior_file, to_si
 
 __all__ = [
@@ -112,6 +113,24 @@ class Run:
     dataset: Dataset
     posterior_file: Any
     messages: tuple[str, ...] = ()
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, str, str, str]]]:
+        s = self.summary
+        fields = {
+            "name": self.name,
+            "path": str(self.path),
+            "status": s.get("status"),
+            "converged": self.converged,
+            "draws": f"{s.get('ensembles')} ensembles x {s.get('walkers')} walkers x "
+            f"{s.get('steps')} steps",
+        }
+        return fields, display.parameter_rows(s)
+
+    def __repr__(self) -> str:
+        return display.headline_repr("Run", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("Run", *self._headline())
 
     @functools.cached_property
     def idata(self) -> Any:

@@ -37,6 +37,7 @@ from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import model, units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.predict.batch import ForceReadout
+from bayes_tactile.rundir import display
 from bayes_tactile.rundir.read import Run, load_run
 
 __all__ = [
@@ -129,6 +130,28 @@ class Prediction:
     coverage: float = 1.0
     calibrated_U: tuple[float, float] = (math.nan, math.nan)
     extrapolated: bool = False
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
+        g = self.given
+        given = f"{g.get('quantity')} {g.get('value'):g} {g.get('unit')}"
+        if g.get("convention"):
+            given += f" ({g['convention']})"
+        fields = {
+            "run": self.run_name,
+            "given": given,
+            "converged": self.converged,
+            "extrapolated": self.extrapolated,
+        }
+        quantity = "force" if self.quantity == "force" else "capacitance decrease C0 - C"
+        row = (quantity, f"{self.median:.4g}", f"[{self.lower:.4g}, {self.upper:.4g}]", self.unit)
+        header = ("quantity", "median", f"{100 * self.level:g}% interval", "unit")
+        return fields, [row], header
+
+    def __repr__(self) -> str:
+        return display.headline_repr("Prediction", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("Prediction", *self._headline())
 
     @property
     def interval(self) -> tuple[float, float]:

@@ -90,6 +90,7 @@ from bayes_tactile.io.files import (
     safe_child,
     write_marker,
 )
+from bayes_tactile.rundir import display
 from bayes_tactile.rundir.posterior_file import (
     build_inference_data,
     post_burn_values,
@@ -143,6 +144,19 @@ class RunOutcome:
     summary: dict[str, Any] | None
     sampling: SamplingResult | None
     messages: list[str]
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, str, str, str]]]:
+        fields: dict[str, Any] = {"directory": str(self.directory), "status": self.status}
+        if self.summary is not None:
+            fields["converged"] = bool(self.summary.get("converged"))
+        fields["messages"] = len(self.messages)
+        return fields, display.parameter_rows(self.summary)
+
+    def __repr__(self) -> str:
+        return display.headline_repr("RunOutcome", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("RunOutcome", *self._headline())
 
 
 def versions() -> dict[str, str]:

@@ -55,6 +55,7 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
+from bayes_tactile.rundir import display
 from bayes_tactile.workflows.compare.compute import (
     ComparisonInputs,
     compute_comparison,
@@ -101,6 +102,42 @@ class CompareResult:
     metrics: dict[str, DesignMetrics]
     summary: dict[str, Any]
     messages: list[str]
+
+    #: The columns of the headline table (the ranking).
+    HEADER = ("rank", "design", "mean sensitivity", "90% interval", "unit", "P(best)")
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
+        fields = {
+            "name": self.summary.get("name"),
+            "directory": str(self.directory),
+            "mode": self.mode,
+            "designs": len(self.metrics),
+            "messages": len(self.messages),
+        }
+        table = self.summary.get("metrics", {})
+        rows = []
+        for r in self.summary.get("ranking", []):
+            q = table.get(r["design"], {}).get("sensitivity_mean", {})
+            interval = (
+                f"[{q['q05'] * 1e15:.4g}, {q['q95'] * 1e15:.4g}]" if "q05" in q else "-"
+            )
+            rows.append(
+                (
+                    str(r["rank"]),
+                    str(r["design"]),
+                    f"{r['sensitivity_mean_q50_fF_per_N']:.4g}",
+                    interval,
+                    "fF/N",
+                    f"{r['P_best']:.3f}",
+                )
+            )
+        return fields, rows, self.HEADER
+
+    def __repr__(self) -> str:
+        return display.headline_repr("CompareResult", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("CompareResult", *self._headline())
 
 
 def _posterior_line(cfg: CompareConfig, spec: DesignSpec, inputs: ComparisonInputs) -> str:
