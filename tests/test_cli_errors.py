@@ -77,7 +77,7 @@ def test_a_bug_on_a_real_code_path_keeps_its_traceback_and_status_1(capsys, monk
         raise error("injected bug in force_per_mu0")
 
     monkeypatch.setattr(model, "force_per_mu0", broken)
-    assert main(["fit"]) == 1
+    assert main(["fit", "--quiet"]) == 1
     captured = capsys.readouterr()
     assert captured.out == ""
     lines = captured.err.splitlines()
@@ -95,7 +95,7 @@ def test_a_bug_in_the_installed_script_is_a_traceback_and_status_1(tmp_path):
         "    raise TypeError('injected')\n"
         "model.force_per_mu0 = broken\n"
         "from bayes_tactile.cli import main\n"
-        "sys.exit(main(['fit']))\n"
+        "sys.exit(main(['fit', '--quiet']))\n"
     )
     proc = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
@@ -137,7 +137,7 @@ def test_a_signal_is_one_line_and_128_plus_its_number(capsys, monkeypatch, signu
         os.kill(os.getpid(), signum)
 
     _signal_inside(monkeypatch, twice)
-    assert main(["fit"]) == status
+    assert main(["fit", "--quiet"]) == status
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err == line + "\n"
@@ -162,7 +162,7 @@ class _HalfBuilt:
 
 def test_what_an_interrupt_leaves_half_built_reports_nothing(capsys, monkeypatch):
     _signal_inside(monkeypatch, _HalfBuilt)
-    assert main(["fit"]) == 143
+    assert main(["fit", "--quiet"]) == 143
     assert one_line(capsys.readouterr().err).startswith("bayes-tactile fit: terminated")
 
 
@@ -179,7 +179,7 @@ def test_an_interrupt_that_lands_in_a_del_still_ends_the_command(capsys, monkeyp
         _SignalledInDel()  # collected at once, inside this call
 
     _signal_inside(monkeypatch, drop_one)
-    assert main(["fit"]) == 130
+    assert main(["fit", "--quiet"]) == 130
     assert one_line(capsys.readouterr().err).startswith("bayes-tactile fit: interrupted")
 
 
@@ -211,7 +211,7 @@ def test_a_signal_inside_an_import_ends_the_command_once_the_import_is_done(
         imported.append(importlib.import_module(name).IMPORTED)
 
     _signal_inside(monkeypatch, import_it)
-    assert main(["fit"]) == 143
+    assert main(["fit", "--quiet"]) == 143
     assert imported == [True]  # the import finished, then the signal was raised
     assert capsys.readouterr().err == (
         "bayes-tactile fit: terminated (SIGTERM); run the command again to resume\n"

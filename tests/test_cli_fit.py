@@ -194,7 +194,7 @@ def test_a_non_positive_q_is_said_loudly(capsys, tmp_path):
     assert "q * eps_r = -0.00" in warning[0] and "is not positive" in warning[0]
     assert data in warning[0]
     # With --json the warning goes to stderr, the JSON stays one object on stdout.
-    assert main(["fit", "--json", "--data", data]) == 0
+    assert main(["fit", "--json", "--quiet", "--data", data]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["q_eps_r"] < 0
     assert one_line(captured.err) == warning[0]

@@ -259,8 +259,11 @@ def test_cli_echoes_designs_runs_and_metrics_before_it_computes(synthetic_runs, 
         + '[[designs]]\nlabel = "wide"\nunits = "mm"\nD_e = 0.06\n',
     )
     assert main(["compare", str(cfg)]) == 0
-    out = capsys.readouterr().out
-    echo = out[out.index("This is what I understood:") : out.index("ASSUMPTION")]
+    captured = capsys.readouterr()
+    # The echo on stderr; the results, the transfer assumption first, on stdout.
+    assert "This is what I understood:" not in captured.out
+    assert captured.out.startswith("ASSUMPTION")
+    echo = captured.err[captured.err.index("This is what I understood:") :]
     assert "'wide': H 1000," in echo and "D_e 60," in echo  # the file's mm shown in um
     assert f"run run20 ({runs[20].directory})" in echo
     assert "mean over 0.5-3 N" in echo and "at 2 N" in echo

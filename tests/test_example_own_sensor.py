@@ -78,9 +78,9 @@ def test_example_runs_reports_predicts_and_recovers_the_truth(tmp_path, capsys):
     truth = _generator().TRUTH
     run_file = _example_tree(tmp_path)
     assert main(["run", str(run_file), "--no-progress"]) == 0
-    out = capsys.readouterr().out
-    assert "This is what I understood:" in out
-    assert "32 loading points in 2 test(s) at 8 depths" in out
+    err = capsys.readouterr().err
+    assert "This is what I understood:" in err
+    assert "32 loading points in 2 test(s) at 8 depths" in err
     run_dir = run_file.parent / "example-own-sensor"
 
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))

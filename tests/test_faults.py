@@ -230,7 +230,7 @@ def test_damaged_checkpoint_is_moved_aside_and_the_run_starts_clean(
     damaged = checkpoint.read_bytes()
 
     assert cli_run(run_file, copy_of_interrupted) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     notice = next(line for line in out.splitlines() if line.startswith("checkpoint not trusted"))
     assert str(checkpoint) in notice and reason in notice, notice
     assert notice.endswith("no earlier checkpoint: starting clean")
@@ -252,7 +252,7 @@ def test_a_directory_in_place_of_the_checkpoint_is_moved_aside(
     checkpoint.mkdir()
     (checkpoint / "notes.txt").write_text("kept\n")
     assert cli_run(run_file, copy_of_interrupted) == 0
-    assert "starting clean" in capsys.readouterr().out
+    assert "starting clean" in capsys.readouterr().err
     (moved,) = replaced_dirs(copy_of_interrupted)
     assert (moved / "chain.h5" / "notes.txt").read_text() == "kept\n"
     assert_same_chain(checkpoint, reference["chain"])
@@ -264,7 +264,7 @@ def test_checkpoint_of_another_configuration_is_moved_aside_with_its_configurati
     other = write_fault_run(tmp_path, seed=7)  # same name and folder layout, another seed
     old_config = (copy_of_interrupted / "config.json").read_bytes()
     assert cli_run(other, copy_of_interrupted) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "checkpoint of another configuration" in out
     assert "moved it and its configuration to" in out and out.count("starting clean") == 1
     (moved,) = replaced_dirs(copy_of_interrupted)
@@ -288,7 +288,7 @@ def test_falls_back_to_the_checkpoint_it_last_resumed_from(
     checkpoint = copy_of_interrupted / "chain.h5"
     checkpoint.write_bytes(checkpoint.read_bytes()[:4096])
     assert cli_run(run_file, copy_of_interrupted) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "falling back to chain.h5.prev, the checkpoint at step 100 of each ensemble" in out
     assert "resumed from the checkpoint at step 100 of each ensemble" in out
     assert_same_chain(checkpoint, reference["chain"])
@@ -303,7 +303,7 @@ def test_a_missing_checkpoint_is_replaced_by_the_previous_one(
     _resume_one_chunk(run_file, copy_of_interrupted)
     (copy_of_interrupted / "chain.h5").unlink()
     assert cli_run(run_file, copy_of_interrupted) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "chain.h5 is missing; using chain.h5.prev" in out
     assert "resumed from the checkpoint at step 100 of each ensemble" in out
     assert_same_chain(copy_of_interrupted / "chain.h5", reference["chain"])
@@ -314,7 +314,7 @@ def test_both_checkpoints_damaged_starts_clean(run_file, copy_of_interrupted, re
     for name in ("chain.h5", "chain.h5.prev"):
         (copy_of_interrupted / name).write_text("overwritten\n")
     assert cli_run(run_file, copy_of_interrupted) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "with chain.h5.prev, not trusted either" in out and out.count("starting clean") == 1
     (moved,) = replaced_dirs(copy_of_interrupted)
     assert sorted(p.name for p in moved.iterdir()) == ["chain.h5", "chain.h5.prev"]
@@ -390,7 +390,7 @@ def test_disk_full_at_a_checkpoint_keeps_the_last_one_and_the_run_resumes(
     assert not (copy_of_interrupted / "summary.json").exists()
     # Space again: the run resumes and is the uninterrupted one.
     assert cli_run(run_file, copy_of_interrupted) == 0
-    assert "resumed from the checkpoint at step 100" in capsys.readouterr().out
+    assert "resumed from the checkpoint at step 100" in capsys.readouterr().err
     assert_same_chain(checkpoint, reference["chain"])
     assert_same_summary(copy_of_interrupted, reference["summary"])
 
@@ -451,7 +451,7 @@ def test_disk_full_at_the_posterior_keeps_the_chain_and_a_rerun_finishes_without
     assert not [n for n in names if ".tmp" in n]
     assert_same_chain(copy_of_interrupted / "chain.h5", reference["chain"])
     assert cli_run(run_file, copy_of_interrupted) == 0
-    assert "resumed from the checkpoint at step 200" in capsys.readouterr().out
+    assert "resumed from the checkpoint at step 200" in capsys.readouterr().err
     assert_same_summary(copy_of_interrupted, reference["summary"])
 
 
@@ -468,7 +468,7 @@ def test_disk_full_on_a_forced_rerun_keeps_the_previous_result(
     captured = capsys.readouterr()
     assert "summary.json: cannot write (No space left on device)" in one_line(captured.err)
     (moved,) = replaced_dirs(directory)
-    assert f"moved the previous result to {moved}" in captured.out
+    assert f"moved the previous result to {moved}" in captured.err
     kept = {
         k.removeprefix(moved.name + "/"): v
         for k, v in tree(directory).items()

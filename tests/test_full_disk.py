@@ -129,7 +129,7 @@ def test_full_disk_at_a_later_checkpoint_keeps_the_first_and_the_resume_is_unint
     tmpfs.resize(fs, 4 * _pages(ref["checkpoint"]) + 2 * _pages(ref["posterior"]) + SMALL_FILES)
     done = _cli(run_file, directory)
     assert done.returncode == 0, done.stderr
-    assert "resumed from the checkpoint at step 50 of each ensemble" in done.stdout
+    assert "resumed from the checkpoint at step 50 of each ensemble" in done.stderr
     assert_same_chain(directory / "chain.h5", ref["chain"])
     assert_same_summary(directory, ref["summary"])
     assert _leftovers(directory) == []
@@ -182,7 +182,7 @@ def test_full_disk_at_the_posterior_keeps_the_chain_and_the_rerun_writes_the_res
     tmpfs.resize(fs, 2 * checkpoint + 2 * _pages(ref["posterior"]) + SMALL_FILES)
     done = _cli(run_file, directory)
     assert done.returncode == 0, done.stderr
-    assert "resumed from the checkpoint at step 200 of each ensemble" in done.stdout
+    assert "resumed from the checkpoint at step 200 of each ensemble" in done.stderr
     assert_same_chain(directory / "chain.h5", ref["chain"])
     assert_same_summary(directory, ref["summary"])
     assert _leftovers(directory) == []

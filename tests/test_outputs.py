@@ -291,7 +291,7 @@ def test_an_interrupted_run_of_0_2_0_resumes_and_is_marked(run_file, tmp_path, c
     run(run_file, out=directory, stop_after_chunks=2)
     _as_0_2_0(directory)
     assert main(["run", str(run_file), "--out", str(directory), "--no-progress"]) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "a run directory of bayes_tactile 0.2.0 (recognised by its config.json)" in out
     assert "resumed from the checkpoint at step 100" in out
     assert marker_kind(directory) == "run"
