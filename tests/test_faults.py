@@ -378,7 +378,7 @@ def test_disk_full_at_a_checkpoint_keeps_the_last_one_and_the_run_resumes(
     before = checkpoint.read_bytes()
     with monkeypatch.context() as patch:
         _refuse(patch, "replace", errno.ENOSPC, _named("chain.h5"))
-        assert cli_run(run_file, copy_of_interrupted) == 2
+        assert cli_run(run_file, copy_of_interrupted, "--quiet") == 2
     err = one_line(capsys.readouterr().err)
     assert err == (
         f"bayes-tactile run: error: {checkpoint}: cannot write (No space left on device); the last "
@@ -426,7 +426,7 @@ def test_disk_full_while_writing_the_checkpoint_removes_the_partial_temporary(
         return Half()
 
     monkeypatch.setattr(module, "open", open_half_then_fail, raising=False)
-    assert cli_run(run_file, copy_of_interrupted) == 2
+    assert cli_run(run_file, copy_of_interrupted, "--quiet") == 2
     err = one_line(capsys.readouterr().err)
     assert "chain.h5: cannot write (No space left on device)" in err
     assert "step 100 of each ensemble) is intact" in err
@@ -439,7 +439,7 @@ def test_disk_full_at_the_posterior_keeps_the_chain_and_a_rerun_finishes_without
 ):
     with monkeypatch.context() as patch:
         _refuse(patch, "replace", errno.ENOSPC, _named("posterior.nc"))
-        assert cli_run(run_file, copy_of_interrupted) == 2
+        assert cli_run(run_file, copy_of_interrupted, "--quiet") == 2
     err = one_line(capsys.readouterr().err)
     target = copy_of_interrupted / "posterior.nc"
     assert err.startswith(
@@ -466,7 +466,7 @@ def test_disk_full_on_a_forced_rerun_keeps_the_previous_result(
         _refuse(patch, "replace", errno.ENOSPC, lambda p: p == str(directory / "summary.json"))
         assert cli_run(run_file, directory, "--force") == 2
     captured = capsys.readouterr()
-    assert "summary.json: cannot write (No space left on device)" in one_line(captured.err)
+    assert "summary.json: cannot write (No space left on device)" in captured.err.splitlines()[-1]
     (moved,) = replaced_dirs(directory)
     assert f"moved the previous result to {moved}" in captured.err
     kept = {
@@ -553,7 +553,7 @@ def test_a_run_that_fails_before_its_first_checkpoint_puts_a_forced_result_back(
         raise StartError("the MAP search found no finite start")
 
     monkeypatch.setattr(runner, "run_ensembles", fail)
-    assert cli_run(run_file, directory, "--force") == 2
+    assert cli_run(run_file, directory, "--force", "--quiet") == 2
     assert one_line(capsys.readouterr().err).endswith("the MAP search found no finite start")
     assert tree(tmp_path) == before
 

@@ -74,9 +74,9 @@ def tmpfs(tmp_path):
         subprocess.run(["umount", str(directory)], check=True)
 
 
-def _cli(run_file: Path, directory: Path) -> subprocess.CompletedProcess:
+def _cli(run_file: Path, directory: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [str(SCRIPT), "run", str(run_file), "--out", str(directory), "--no-progress"],
+        [str(SCRIPT), "run", str(run_file), "--out", str(directory), "--no-progress", *extra],
         capture_output=True,
         text=True,
         timeout=TIMEOUT,
@@ -116,7 +116,7 @@ def test_full_disk_at_a_later_checkpoint_keeps_the_first_and_the_resume_is_unint
     # replacement on disk at once (about twice as much), which does not.
     fs = tmpfs(_pages(first) + SMALL_FILES + 12 * PAGE)
     directory = fs / "run"
-    done = _cli(run_file, directory)
+    done = _cli(run_file, directory, "--quiet")
     assert done.returncode == 2, done.stderr
     assert one_line(done.stderr) == (
         f"bayes-tactile run: error: {directory / 'chain.h5'}: cannot write (No space left on "
@@ -141,7 +141,7 @@ def test_full_disk_at_the_first_checkpoint_leaves_nothing_and_the_rerun_is_unint
     run_file, ref = default_run
     fs = tmpfs(_pages(ref["first_checkpoint"]) // 2)
     directory = fs / "run"
-    done = _cli(run_file, directory)
+    done = _cli(run_file, directory, "--quiet")
     assert done.returncode == 2, done.stderr
     assert one_line(done.stderr) == (
         f"bayes-tactile run: error: {directory / 'chain.h5'}: cannot write (No space left on "
@@ -168,7 +168,7 @@ def test_full_disk_at_the_posterior_keeps_the_chain_and_the_rerun_writes_the_res
     # posterior.nc's temporary beside the complete chain does not.
     fs = tmpfs(2 * checkpoint + SMALL_FILES + 12 * PAGE)
     directory = fs / "run"
-    done = _cli(run_file, directory)
+    done = _cli(run_file, directory, "--quiet")
     assert done.returncode == 2, done.stderr
     assert one_line(done.stderr) == (
         f"bayes-tactile run: error: {directory / 'posterior.nc'}: cannot write (No space left "

@@ -70,6 +70,7 @@ def _cmd_run(args: Any) -> int:
     from bayes_tactile.cli.output import note, notes, print_json
     from bayes_tactile.workflows.run import ResultExistsError, load_finished, run
 
+    show = notes(args)
     try:
         # --no-progress (or --quiet) turns the bar off; else the run file's setting holds.
         outcome = run(
@@ -78,13 +79,13 @@ def _cmd_run(args: Any) -> int:
             force=args.force,
             progress=False if (args.no_progress or args.quiet) else None,
             command=["bayes-tactile", *sys.argv[1:]],
-            on_message=notes(args),
+            on_message=show,
         )
     except ResultExistsError as err:
         if args.if_finished != "skip":
             raise
         outcome = load_finished(args.config, out=args.out)
-        note(f"{err}\nkeeping it (--if-finished skip)")
+        show(f"{err}\nkeeping it (--if-finished skip)")
     summary = outcome.summary
     if args.json:
         print_json({"directory": outcome.directory, "status": outcome.status, "summary": summary})

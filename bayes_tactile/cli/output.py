@@ -3,8 +3,9 @@
 stdout carries the results only: a table, or with ``--json`` one JSON document, so
 ``bayes-tactile fit > fit.txt`` or ``bayes-tactile run FILE --json | jq`` receives
 nothing else. The echo ("This is what I understood"), notes (a run resumed, a result
-moved aside) and warnings go to stderr. ``--quiet`` (``-q``) drops the echo; the
-subcommands turn their progress bars off with it. Notes and warnings are still shown.
+moved aside) and warnings go to stderr. ``--quiet`` (``-q``) drops the echo and the
+notes, and the subcommands turn their progress bars off with it: what is left on
+stderr is warnings and errors.
 """
 
 from __future__ import annotations
@@ -40,8 +41,8 @@ def add_quiet_argument(parser: Any, *, default: Any) -> None:
         "--quiet",
         action="store_true",
         default=default,
-        help="no echo of the inputs ('This is what I understood') and no progress bar; "
-        "notes and warnings still go to stderr",
+        help="no echo of the inputs ('This is what I understood'), no notes and no "
+        "progress bar: only warnings and errors on stderr",
     )
 
 
@@ -51,13 +52,15 @@ def note(message: str) -> None:
 
 
 def notes(args: Any) -> Callable[[str], None]:
-    """An ``on_message`` callback for a workflow: messages on stderr, the echo unless quiet."""
-    from bayes_tactile.workflows.echo import ECHO_HEADING
+    """An ``on_message`` callback for a workflow: each message on stderr.
 
+    With ``--quiet`` only the warnings (``WARNING: ...``) are shown; the echo and the
+    notes (a run resumed, a result moved aside) are not.
+    """
     quiet = bool(getattr(args, "quiet", False))
 
     def show(message: str) -> None:
-        if quiet and message.startswith(ECHO_HEADING):
+        if quiet and not message.startswith("WARNING"):
             return
         note(message)
 

@@ -39,7 +39,7 @@ __all__ = [
     "ECHO_HEADING",
 ]
 
-#: The echo's first line; the command line tells the echo from other messages by it.
+#: The echo's first line.
 ECHO_HEADING = "This is what I understood:"
 
 #: Fields in the order of the paper's Fig. 5 description (section 3.1).
