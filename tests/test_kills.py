@@ -374,7 +374,7 @@ def test_sigint_and_sigterm_at_any_moment_give_one_line_and_a_resumable_run(tmp_
     reference = run(run_file, out=tmp_path / "reference")
     reference_chain = read_chain(reference.directory / "chain.h5")
     directory = tmp_path / "signalled"
-    argv = ["run", run_file, "--out", directory, "--no-progress"]
+    argv = ["run", run_file, "--out", directory, "--no-progress", "--quiet"]
     for i, (signum, moment, delay) in enumerate(SIGNAL_PLAN):
         before = _steps(directory / "chain.h5")
         out_path, err_path = tmp_path / f"{i}.out", tmp_path / f"{i}.err"
