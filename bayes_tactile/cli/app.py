@@ -115,26 +115,15 @@ def _not_converged(summary: dict) -> str:
 
 
 def _parameter_table(summary: dict) -> str:
-    from bayes_tactile.physics import units
+    """The headline table of a run (:mod:`bayes_tactile.rundir.display`) with R-hat and ESS."""
+    from bayes_tactile.rundir import display
 
-    rows = [("parameter", "median", "90% interval", "unit", "r_hat", "ess_bulk")]
-    for name, p in summary["parameters"].items():
-        unit, scale = units.display(p["unit"])
-        unit = "" if unit == "1" else unit
+    rows = []
+    for row, p in zip(display.parameter_rows(summary), summary["parameters"].values(), strict=True):
         rhat = "-" if p["r_hat"] is None else f"{p['r_hat']:.3f}"
         ess = "-" if p["ess_bulk"] is None else f"{p['ess_bulk']:.0f}"
-        rows.append(
-            (
-                name,
-                f"{p['q50'] * scale:.4g}",
-                f"[{p['q05'] * scale:.4g}, {p['q95'] * scale:.4g}]",
-                unit,
-                rhat,
-                ess,
-            )
-        )
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+        rows.append((*row, rhat, ess))
+    return display.text_table(rows, (*display.HEADER, "r_hat", "ess_bulk"))
 
 
 def _one_line(text: str) -> str:
