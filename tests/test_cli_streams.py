@@ -121,12 +121,11 @@ def test_every_subcommand_takes_json_and_quiet():
 def test_report_json_names_the_report(tiny):
     folder, _, run_dir = tiny
     out = folder / "report"
-    doc = _document(cli("report", str(run_dir), "--out", str(out), "--json", cwd=folder))
+    done = cli("report", str(run_dir), "--out", str(out), "--json", cwd=folder)
+    doc = _document(done)
     assert Path(doc["report"]) == out / "index.html" and (out / "index.html").is_file()
     assert doc["converged"] is False
-    assert "WARNING: the run did NOT converge" in cli(
-        "report", str(run_dir), "--out", str(folder / "report2"), "--json", cwd=folder
-    ).stderr
+    assert done.stderr == "WARNING: the run did NOT converge; the report says so at the top\n"
 
 
 def test_compare_json_is_the_comparison_and_the_echo_is_on_stderr(tiny):
@@ -212,7 +211,7 @@ def test_a_closed_pipe_on_stdout_ends_quietly_with_status_0(tmp_path, python, re
 
 
 def test_a_shell_pipe_into_head_ends_with_status_0(tmp_path):
-    line = " ".join(command("fit", python=("-u",))) + " | head -c 1; echo \" ${PIPESTATUS[0]}\""
+    line = " ".join(command("fit", python=("-u",))) + ' | head -c 1; echo " ${PIPESTATUS[0]}"'
     done = subprocess.run(
         ["bash", "-c", line],
         cwd=tmp_path,

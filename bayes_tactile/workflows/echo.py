@@ -166,9 +166,7 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
 def echo_lines(info: dict[str, str]) -> list[str]:
     """The echo as aligned ``label: text`` lines under a heading."""
     width = max(len(label) for label in info)
-    return [ECHO_HEADING] + [
-        f"  {label.ljust(width)}  {text}" for label, text in info.items()
-    ]
+    return [ECHO_HEADING] + [f"  {label.ljust(width)}  {text}" for label, text in info.items()]
 
 
 def echo_run_file(path: str | Path) -> str:

@@ -118,9 +118,7 @@ class CompareResult:
         rows = []
         for r in self.summary.get("ranking", []):
             q = table.get(r["design"], {}).get("sensitivity_mean", {})
-            interval = (
-                f"[{q['q05'] * 1e15:.4g}, {q['q95'] * 1e15:.4g}]" if "q05" in q else "-"
-            )
+            interval = f"[{q['q05'] * 1e15:.4g}, {q['q95'] * 1e15:.4g}]" if "q05" in q else "-"
             rows.append(
                 (
                     str(r["rank"]),
