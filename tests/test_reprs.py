@@ -11,12 +11,12 @@ import html.parser
 
 import pytest
 
-from bayes_tactile import compare, load_run, run
+from bayes_tactile import compare, load_run, plan, run, run_campaign, run_sbc
 from bayes_tactile.rundir import display
 from bayes_tactile.rundir.readout import force_from_capacitance
 from bayes_tactile.workflows.run import RunOutcome
 
-from .stream_helpers import compare_file, tiny_run_file
+from .stream_helpers import compare_file, force_only_files, plan_file, tiny_run_file
 
 PARAMETERS = ("C1", "C2", "q", "gamma", "mu0", "sigma_F", "sigma_dC")
 
@@ -107,6 +107,32 @@ def test_a_comparison_is_its_ranking(outcome, tmp_path):
     cells = _cells(result._repr_html_())
     assert cells.th[:3] == ["rank", "design", "mean sensitivity"]
     assert {"narrow", "wide"} <= set(cells.td) and "fF/N" in cells.td
+
+
+def test_a_plan_is_its_readings(outcome, tmp_path):
+    result = plan(plan_file(tmp_path, outcome.directory))
+    text = repr(result)
+    assert len(text) < display.MAX_REPR
+    assert text.startswith("PlanResult(name='next', ") and "nats" in text
+    cells = _cells(result._repr_html_())
+    assert cells.th == ["reading", "depth (um)", "gain", "SE", "unit"]
+    depths = [f"{step['depth_um']:g}" for step in result.summary["steps"]]
+    assert len(depths) == 2 and set(depths) <= set(cells.td)
+
+
+def test_a_campaign_and_an_sbc_are_their_statuses(tmp_path):
+    files = force_only_files(tmp_path)
+    campaign = run_campaign(files["campaign"], workers=1, progress=False)
+    text = repr(campaign)
+    assert len(text) < display.MAX_REPR
+    assert text.startswith("CampaignResult(name='campaign', members=1, ")
+    (member,) = campaign.statuses
+    assert [member, campaign.statuses[member]] == _cells(campaign._repr_html_()).td
+    sbc = run_sbc(files["sbc"], run=False, progress=False)
+    text = repr(sbc)
+    assert text.startswith("SBCResult(name='sbc', replicates=2, counts='2 pending'")
+    assert "verdict=None" in text and len(text) < display.MAX_REPR
+    assert "<table>" not in sbc._repr_html_()  # nothing finished: nothing tested
 
 
 def test_long_fields_and_many_rows_are_cut():

@@ -19,6 +19,7 @@ from typing import Any
 
 from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock
+from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
 from bayes_tactile.workflows.campaign.execute import (
     available_cores,
@@ -64,6 +65,22 @@ class CampaignResult:
         for status in self.statuses.values():
             out[status] = out.get(status, 0) + 1
         return out
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
+        fields = {
+            "name": self.campaign.name,
+            "members": len(self.statuses),
+            "counts": ", ".join(f"{n} {s}" for s, n in self.counts.items()),
+            "table": str(self.table),
+        }
+        rows = [(name, status) for name, status in self.statuses.items()]
+        return fields, rows, ("member", "status")
+
+    def __repr__(self) -> str:
+        return display.headline_repr("CampaignResult", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("CampaignResult", *self._headline())
 
 
 def _write_state(

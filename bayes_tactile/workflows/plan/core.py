@@ -38,6 +38,7 @@ from bayes_tactile import __version__
 from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.rundir import display
 from bayes_tactile.workflows.plan.config import (
     TARGETS,
     ForceInterval,
@@ -90,6 +91,39 @@ class PlanResult:
     directory: Path | None
     summary: dict[str, Any]
     messages: tuple[str, ...]
+
+    #: The columns of the headline table (one row per reading of the plan).
+    HEADER = ("reading", "depth (um)", "gain", "SE", "unit")
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
+        s = self.summary
+        unit = s.get("utility", {}).get("unit", "nats")
+        fields: dict[str, Any] = {
+            "name": s.get("name"),
+            "directory": None if self.directory is None else str(self.directory),
+        }
+        if "plan" in s:
+            fields["value"] = f"{s['plan']['value']:.4g} +/- {s['plan']['se']:.2g} {unit}"
+        if "designs" in s:
+            fields["designs"] = len(s["designs"].get("rows", []))
+        fields["messages"] = len(self.messages)
+        rows = [
+            (
+                str(step["reading"]),
+                f"{step['depth_um']:g}",
+                f"{step['gain']:.4g}",
+                f"{step['gain_se']:.2g}",
+                unit,
+            )
+            for step in s.get("steps", [])
+        ]
+        return fields, rows, self.HEADER
+
+    def __repr__(self) -> str:
+        return display.headline_repr("PlanResult", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("PlanResult", *self._headline())
 
 
 def outer_needed(steps, n: int, max_se_fraction: float) -> int:

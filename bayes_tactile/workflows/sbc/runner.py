@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.io.files import directory_lock
+from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
 from bayes_tactile.workflows.campaign.execute import require_distributed
 from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
@@ -69,6 +70,35 @@ class SBCResult:
             self.counts.get("converged", 0) + self.counts.get("not_converged", 0)
             == self.config.replicates
         )
+
+    #: The columns of the headline table (one row per tested parameter).
+    HEADER = ("parameter", "chi2", "df", "Holm p", "decision")
+
+    def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
+        u = self.report
+        fields = {
+            "name": self.config.name,
+            "replicates": self.config.replicates,
+            "counts": ", ".join(f"{n} {s}" for s, n in self.counts.items()),
+            "verdict": None if u is None else u["verdict"],
+        }
+        rows = [
+            (
+                str(name),
+                f"{v['chi2']:.3g}",
+                str(v["df"]),
+                f"{v['p_holm']:.3g}",
+                "rejected" if v["rejected"] else str(v["decision"]),
+            )
+            for name, v in ({} if u is None else u["parameters"]).items()
+        ]
+        return fields, rows, self.HEADER
+
+    def __repr__(self) -> str:
+        return display.headline_repr("SBCResult", *self._headline())
+
+    def _repr_html_(self) -> str:
+        return display.headline_html("SBCResult", *self._headline())
 
 
 def _analyse(cfg: SBCConfig, plan: Sequence[Replicate]):
