@@ -185,17 +185,27 @@ def test_example_json_lists_what_was_copied(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("python", "read"),
-    [(("-u",), 0), (("-u",), 1), ((), 0)],
-    ids=["unbuffered-closed-at-once", "unbuffered-one-byte-read", "buffered-closed-at-once"],
+    ("argv", "python", "read"),
+    [
+        (("-q", "fit"), ("-u",), 0),
+        (("-q", "fit"), ("-u",), 1),
+        (("-q", "fit"), (), 0),
+        (("--help",), ("-u",), 0),
+    ],
+    ids=[
+        "unbuffered-closed-at-once",
+        "unbuffered-one-byte-read",
+        "buffered-closed-at-once",
+        "help-closed-at-once",
+    ],
 )
-def test_a_closed_pipe_on_stdout_ends_quietly_with_status_0(tmp_path, python, read):
+def test_a_closed_pipe_on_stdout_ends_quietly_with_status_0(tmp_path, argv, python, read):
     # Unbuffered, the first print after the close meets the broken pipe inside the
-    # command; buffered, the flush at the exit does.
+    # command (or inside argparse, for --help); buffered, the flush at the exit does.
     err = tmp_path / "stderr.txt"
     with err.open("w") as stderr:
         proc = subprocess.Popen(
-            command("-q", "fit", python=python),
+            command(*argv, python=python),
             cwd=tmp_path,
             env=environment(),
             stdout=subprocess.PIPE,
