@@ -307,7 +307,7 @@ def test_a_finished_run_of_0_2_0_is_refused_and_kept_then_replaced_with_force(
     _as_0_2_0(directory)
     summary = (directory / "summary.json").read_bytes()
     args = ["run", str(run_file), "--out", str(directory), "--no-progress"]
-    assert main([*args, "--if-finished", "skip"]) == 2
+    assert main([*args, "--if-finished", "skip", "--quiet"]) == 2
     err = one_line(capsys.readouterr().err)
     assert "a run directory of bayes_tactile 0.2, whose layout this version does not read" in err
     assert "(bayes-tactile run RUN_FILE --force)" in err
