@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import re
 import os
 import signal
 import subprocess
@@ -298,6 +299,13 @@ def test_the_shipped_run_shows_the_plain_progress_bar(tmp_path):
     # imported by emcee either way).
     assert "paper-table1: " in proc.stderr
     assert "tqdm.auto" not in loaded and "tqdm.asyncio" not in loaded
+    # Its total is the steps the run made once it converged (not the step cap times
+    # the ensembles), and it says what the stopping rule waited for.
+    summary = json.loads((tmp_path / "paper-table1" / "summary.json").read_text())
+    steps = summary["tau_history"][-1]["steps"]
+    assert f"{steps}/{steps}" in proc.stderr
+    assert "finding the MAP start" in proc.stderr
+    assert re.search(r"ESS \d+ of 400", proc.stderr)
 
 
 @pytest.mark.parametrize(

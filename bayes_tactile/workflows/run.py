@@ -519,10 +519,11 @@ def _sample(
     out_dir = checkpoint.parent
     bar = None
     if show_progress:
-        from tqdm import tqdm
+        from bayes_tactile.io.progress import progress_bar
 
-        total = cfg.sampler.max_steps * cfg.sampler.ensembles
-        bar = tqdm(total=total, desc=cfg.name, unit="step", leave=False)
+        # Steps per ensemble; the total is set once the stopping rule can expect one.
+        bar = progress_bar(total=None, desc=cfg.name, unit="step", leave=False)
+        bar.set_postfix_str("finding the MAP start")
 
     def sample() -> SamplingResult:
         return run_ensembles(

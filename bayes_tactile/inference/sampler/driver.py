@@ -333,6 +333,19 @@ class _Run:
         return any(self.check(n) for n in ends)
 
 
+def _show(bar: Any, schedule: Any, steps: int, done: int | None = None) -> None:
+    """Advance ``bar`` by ``steps``; its total and postfix from ``schedule``."""
+    if bar is None:
+        return
+    total = done if done is not None else schedule.expected_steps
+    if total is not None and total != bar.total:
+        bar.total = max(total, bar.n + steps)
+    bar.set_postfix_str(schedule.describe(), refresh=False)
+    bar.update(steps)
+    if done is not None:
+        bar.refresh()  # the last state is shown, however soon after the previous one
+
+
 def _start(
     log_posterior: Callable[[np.ndarray], np.ndarray],
     names: tuple[str, ...],
@@ -422,7 +435,10 @@ def run_ensembles(
         Identifies the configuration the checkpoint belongs to.
     stop_after_chunks : int, optional
         Stop (unconverged) after this many chunks in this call; for interruption tests.
-    progress_bar : object with ``update(n)``, optional
+    progress_bar : tqdm, optional
+        Counts the steps per ensemble. Its total is what the stopping rule expects
+        (the length condition on the last tau estimate; the step cap at most), none
+        before the first estimate; its postfix says what the rule waits for.
 
     Raises
     ------
@@ -445,19 +461,18 @@ def run_ensembles(
         log_posterior, names, prior_sampler, settings, mode_objective, checkpoint, fingerprint
     )
     store = run.store
-    if progress_bar is not None and resumed_from:
-        progress_bar.update(resumed_from * settings.ensembles)
     converged = run.replay_checks(resumed_from)
+    _show(progress_bar, run.schedule, resumed_from)
     chunks = 0
     while not converged and store.steps < settings.max_steps:
         before = store.steps
         run.sample_block()
         n = store.steps
-        if progress_bar is not None:
-            progress_bar.update((n - before) * settings.ensembles)
         if n % settings.check_every and n < settings.max_steps:
+            _show(progress_bar, run.schedule, n - before)
             continue  # the end of phase 1 between two checks
         converged = run.check(n)
+        _show(progress_bar, run.schedule, n - before, done=n if converged else None)
         if n % settings.chunk and n < settings.max_steps and not converged:
             continue
         if checkpoint is not None:

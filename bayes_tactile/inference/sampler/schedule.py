@@ -43,6 +43,20 @@ class CheckSchedule:
         self.settings = settings
         self.origin = origin
         self.next_check = self._block_end(origin + 1)
+        #: The step at which the length condition would hold on the last tau estimate
+        #: (None before a finite estimate).
+        self.expected_steps: int | None = None
+        #: The smallest bulk or tail ESS of the last check that computed it (None before).
+        self.last_ess: float | None = None
+
+    def describe(self) -> str:
+        """What the rule waits for, in a few words (for a progress display)."""
+        s = self.settings
+        if self.last_ess is not None:
+            return f"ESS {self.last_ess:.0f} of {s.ess_target:g}"
+        if self.expected_steps is not None:
+            return f"tau: about {self.expected_steps} steps needed"
+        return "sampling"
 
     def _block_end(self, n: float) -> int:
         """The first multiple of ``check_every`` at or after step n."""
@@ -63,9 +77,13 @@ class CheckSchedule:
         s = self.settings
         finite = bool(np.all(np.isfinite(tau)))
         long_enough = finite and bool(np.all(n - self.origin > s.tau_factor * tau))
-        converged = long_enough and ess() >= s.ess_target
+        if long_enough:
+            self.last_ess = ess()
+        converged = long_enough and self.last_ess >= s.ess_target
         self.next_check = n + s.check_every
         if finite:
+            expected = self.origin + s.tau_factor * float(np.max(tau))
+            self.expected_steps = min(self._block_end(expected), s.max_steps)
             needed = self.origin + 0.9 * s.tau_factor * float(np.max(tau))
             if needed > self.next_check:
                 self.next_check = self._block_end(needed)

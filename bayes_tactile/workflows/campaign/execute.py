@@ -482,7 +482,7 @@ def run_members(
     if not todo:
         return records
 
-    from tqdm import tqdm
+    from bayes_tactile.io.progress import progress_bar
 
     with contextlib.ExitStack() as stack:
         renew = None
@@ -504,7 +504,7 @@ def run_members(
 
             pool = renew()
         bar = stack.enter_context(
-            tqdm(
+            progress_bar(
                 total=len(members),
                 initial=len(members) - len(todo),
                 desc=description,
