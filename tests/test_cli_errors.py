@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import importlib
 import json
-import re
 import os
+import re
 import signal
 import subprocess
 import sys

@@ -626,8 +626,7 @@ def test_stretch_with_64_walkers_and_the_de_snooker_default_give_the_same_poster
         summaries[moves] = outcome.summary["parameters"]
         draws = load_run(tmp_path / moves).draws(names)
         kurtosis[moves] = {
-            name: float(np.mean((x - x.mean()) ** 4) / np.var(x) ** 2)
-            for name, x in draws.items()
+            name: float(np.mean((x - x.mean()) ** 4) / np.var(x) ** 2) for name, x in draws.items()
         }
     for name in names:
         a, b = summaries["de-snooker"][name], summaries["stretch"][name]

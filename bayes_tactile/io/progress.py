@@ -1,4 +1,4 @@
-"""The progress bars of runs, campaigns and SBC: tqdm's notebook bar under a Jupyter kernel, its text bar elsewhere."""
+"""Progress bars of runs and campaigns: tqdm's notebook bar in Jupyter, its text bar elsewhere."""
 
 from __future__ import annotations
 
