@@ -136,9 +136,10 @@ def test_one_coverage_rule_in_both_directions(run_dir):
     run = load_run(run_dir)
     # Beyond every draw's curve the grid method refuses first; between the envelope and
     # 99% of the draws the coverage rule does (both are ReadoutErrors naming the reading).
+    # 400 fF: about 85 times the largest reading of the data (4.7 fF).
     with pytest.raises(readout.ReadoutError, match=r"outside the range the posterior draws"):
-        readout.force_from_capacitance(run, 40.0)
-    reach = readout.forces_from_capacitances(run, [40.0])[0]
+        readout.force_from_capacitance(run, 400.0)
+    reach = readout.forces_from_capacitances(run, [400.0])[0]
     assert reach["status"] == "refused" and reach["coverage"] < readout.MIN_REACHING
     with pytest.raises(readout.ReadoutError, match=r"outside the force range of every"):
         readout.capacitance_from_force(run, 0.01)
