@@ -78,7 +78,7 @@ lint: $(STAMP)
 # the tutorial scripts run during the build (a failing one fails it), then every
 # internal link and anchor of the built HTML is checked without the network.
 docs: $(STAMP)
-	rm -rf docs/_build/html docs/reference/cli docs/tutorial
+	rm -rf docs/_build/html docs/reference/cli docs/tutorial docs/sg_execution_times.rst
 	MPLBACKEND=Agg $(BIN)/sphinx-build -n -W --keep-going -q -b html docs docs/_build/html
 	$(BIN)/python docs/check_links.py docs/_build/html
 

@@ -3,8 +3,10 @@
 ``sphinx-build -b linkcheck`` reaches the network; this reads only the files in the
 build folder. For every ``href`` and ``src`` in every page that is not an external URL
 (``http:``, ``https:``, ``mailto:``), the target file must exist in the build, and a
-``#fragment`` must be an ``id`` (or ``name``) in the target page. Exit status 1 with
-one line per broken link, 0 when all resolve.
+``#fragment`` must be an ``id`` (or ``name``) in the target page. The site works
+offline: a page that loads a script, a stylesheet or an image from the network
+(``src`` of ``script``/``img``/``iframe``/``source``, ``href`` of ``link``) is a broken
+link too. Exit status 1 with one line per broken link, 0 when all resolve.
 
 Usage: ``python docs/check_links.py docs/_build/html``
 """
@@ -17,6 +19,8 @@ from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 EXTERNAL = ("http", "https", "mailto", "ftp", "data", "javascript")
+#: Schemes a browser fetches from the network.
+_NETWORK = ("http", "https", "ftp")
 
 
 class _Page(HTMLParser):
@@ -26,6 +30,8 @@ class _Page(HTMLParser):
         super().__init__(convert_charrefs=True)
         self.links: list[tuple[str, int]] = []
         self.ids: set[str] = set()
+        #: What the page would fetch from the network to render (scripts, styles, images).
+        self.fetched: list[tuple[str, int]] = []
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         for key, value in attrs:
@@ -46,6 +52,8 @@ class _Page(HTMLParser):
                 )
             ):
                 self.links.append((value, self.getpos()[0]))
+                if tag != "a" and (value.startswith("//") or urlsplit(value).scheme in _NETWORK):
+                    self.fetched.append((value, self.getpos()[0]))
 
 
 def _parse(path: Path) -> _Page:
@@ -59,6 +67,10 @@ def check(root: Path) -> list[str]:
     pages = {p.resolve(): _parse(p) for p in sorted(root.rglob("*.html"))}
     broken = []
     for path, page in pages.items():
+        for link, line in page.fetched:
+            broken.append(
+                f"{path.relative_to(root.resolve())}:{line}: fetched from the network {link}"
+            )
         for link, line in page.links:
             parts = urlsplit(link)
             if parts.scheme in EXTERNAL or link.startswith("//"):
@@ -90,7 +102,7 @@ def main(argv: list[str]) -> int:
     for message in broken:
         print(message, file=sys.stderr)
     n_pages = len(list(root.rglob("*.html")))
-    print(f"link check: {n_pages} pages, {len(broken)} broken internal links")
+    print(f"link check: {n_pages} pages, {len(broken)} broken links")
     return 1 if broken else 0
 
 

@@ -8,6 +8,7 @@ ignores, so they cannot drift from the code.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from pathlib import Path
@@ -17,6 +18,9 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE / "_ext"))
 os.environ.setdefault("MPLBACKEND", "Agg")
+# A quiet build: matplotlib's PDF backend subsets fonts through fontTools, which logs
+# every table it prunes at INFO.
+logging.getLogger("fontTools").setLevel(logging.WARNING)
 
 import bayes_tactile  # noqa: E402
 
@@ -89,6 +93,8 @@ sphinx_gallery_conf = {
     "backreferences_dir": None,
     "reset_modules": ("matplotlib",),
     "plot_gallery": "True",
+    # The computation-times pages load jQuery and DataTables from CDNs; the site is offline.
+    "write_computation_times": False,
 }
 
 html_theme = "furo"

@@ -25,6 +25,8 @@ for shipped in shipped/priors/weakly-informative.toml shipped/sensors/paper-20um
     "$python" -m zipfile -l "$wheel" | grep -q "bayes_tactile/$shipped" \
         || { echo "check_wheel: the wheel lacks bayes_tactile/$shipped" >&2; exit 1; }
 done
+"$python" -m zipfile -l "$wheel" | grep -q "dist-info/licenses/LICENSE" \
+    || { echo "check_wheel: the wheel lacks its LICENSE" >&2; exit 1; }
 
 "$python" -m venv "$work/user"
 "$work/user/bin/python" -m pip install --quiet pip==26.3

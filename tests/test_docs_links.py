@@ -32,6 +32,19 @@ def test_intact_links_and_external_urls_pass(tmp_path):
     assert _check_links().check(site) == []
 
 
+def test_a_page_that_fetches_from_the_network_is_reported(tmp_path):
+    site = _site(
+        tmp_path,
+        '<script src="https://cdn.example.org/jquery.min.js"></script>'
+        '<link rel="stylesheet" href="//cdn.example.org/style.css">'
+        '<img src="http://example.org/figure.png">'
+        '<a href="https://example.org/">a link is not fetched</a>',
+    )
+    broken = _check_links().check(site)
+    assert len(broken) == 3
+    assert all("fetched from the network" in b for b in broken)
+
+
 def test_a_missing_page_anchor_or_image_is_reported(tmp_path):
     site = _site(
         tmp_path,

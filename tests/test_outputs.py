@@ -329,6 +329,8 @@ def test_every_file_of_a_run_names_the_version_that_wrote_it(run_file, tmp_path)
     summary = json.loads((directory / "summary.json").read_text())
     assert summary["versions"]["bayes_tactile"] == __version__
     assert json.loads((directory / MARKER).read_text())["written_by"] == written_by
+    with h5py.File(directory / "chain.h5") as chain:
+        assert chain.attrs["written_by"] == written_by
     with h5py.File(directory / "posterior.nc") as nc:
         for group in ("posterior", "sample_stats", "observed_data"):
             assert nc[group].attrs["inference_library"] == "bayes_tactile"

@@ -83,3 +83,11 @@ def test_the_example_command(tmp_path, capsys):
     assert main(["example", "no-such-example", str(tmp_path / "other")]) == 2
     assert "invalid choice: 'no-such-example'" in capsys.readouterr().err
     assert not (tmp_path / "other").exists()
+
+
+def test_the_licence_file_is_the_declared_licence():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    assert project["license"] == "BSD-3-Clause" and project["license-files"] == ["LICENSE"]
+    text = (ROOT / "LICENSE").read_text(encoding="utf-8")
+    assert "Redistribution and use in source and binary forms" in text
+    assert "Neither the name of the copyright holder nor the names of its" in text

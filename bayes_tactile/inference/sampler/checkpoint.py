@@ -42,6 +42,7 @@ import emcee
 import h5py
 import numpy as np
 
+from bayes_tactile import __version__
 from bayes_tactile.inference.chain_metadata import describe_ensemble
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
@@ -267,6 +268,7 @@ def _image(
     with h5py.File(buf, "a") as f:
         f.attrs["fingerprint"] = fingerprint
         f.attrs["format"] = "emcee HDFBackend groups, one per ensemble"
+        f.attrs["written_by"] = f"bayes_tactile {__version__}"
         missing = [k for k in range(len(chains)) if _group(k) not in f]
     for k in missing:
         _reset_group(buf, _group(k), walkers, ndim)
