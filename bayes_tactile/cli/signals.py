@@ -14,6 +14,10 @@ SIGALRM, in whatever the main thread runs then:
   outermost import has finished (a second at most, while a subcommand loads).
 * **a finalizer** (``__del__``), where Python reports an exception ("Exception
   ignored in ...") instead of raising it.
+* **emcee's call of the log-posterior** (``emcee.ensemble._FunctionWrapper``), which
+  prints the parameters and a traceback of any exception raised inside it before
+  passing it on. The interrupt waits until the call returns (well under a
+  millisecond), so it lands between two evaluations.
 
 Once interrupted, errors Python can only report as "Exception ignored in ..." (the
 ``__del__`` of an object the interrupt left half-built) are dropped: they are
@@ -51,10 +55,17 @@ def exit_now(status: int) -> None:
     os._exit(status)
 
 
-def _importing(frame: FrameType | None) -> bool:
-    """Whether ``frame`` (where a signal landed) is inside an import."""
+#: emcee's wrapper of the log-posterior: its file, as it ends, and the method.
+_EMCEE_CALL = (os.path.join("emcee", "ensemble.py"), "__call__")
+
+
+def _cannot_take_it(frame: FrameType | None) -> bool:
+    """Whether ``frame`` (where a signal landed) is inside an import or emcee's call."""
     while frame is not None:
-        if frame.f_code.co_filename.startswith("<frozen importlib"):
+        code = frame.f_code
+        if code.co_filename.startswith("<frozen importlib"):
+            return True
+        if code.co_name == _EMCEE_CALL[1] and code.co_filename.endswith(_EMCEE_CALL[0]):
             return True
         frame = frame.f_back
     return False
@@ -86,7 +97,7 @@ class Signals:
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.signum is not None:
             return
-        if _importing(frame):
+        if _cannot_take_it(frame):
             self._retry(signum)
             return
         self.signum = signum
