@@ -3,10 +3,18 @@
 The model's domain in displacement (eq. 4) and the sign of the capacitance change
 (eq. 12): a wrong unit in the U column or a flipped ``dC_convention`` is refused
 with the line to fix, rather than fitted.
+
+Scales that are possible but implausible for this sensor give warnings instead
+(:func:`scale_warnings`): forces that imply a shear modulus no elastomer has,
+capacitance changes that imply a correction factor q far from any this sensor's
+eq. 12 can have, and a U column so shallow that it reads as millimetres written
+under ``U [um]``. :func:`fitted_warnings` says the same of a finished run's
+posterior medians of q and mu0.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -20,8 +28,15 @@ __all__ = [
     "check_sign",
     "check_against_design",
     "force_scale_warnings",
+    "capacitance_scale_warnings",
+    "depth_scale_warnings",
+    "scale_warnings",
+    "fitted_warnings",
     "MIN_DEEPEST_OVER_H",
+    "WARN_DEEPEST_OVER_H",
     "MU0_RANGE",
+    "Q_RANGE",
+    "GAMMA_RANGE",
 ]
 
 #: The deepest loading displacement must reach this fraction of the layer thickness
@@ -31,12 +46,35 @@ __all__ = [
 #: "converge" to a q thousands of times too large.
 MIN_DEEPEST_OVER_H = 1e-4
 
+#: A deepest loading displacement below this fraction of H is warned about: a depth
+#: inside the model's domain (U < 0.8893 H, eq. 4) written in millimetres under a
+#: 'U [um]' header reads 1000 times too shallow, below 0.8893e-3 H; so every such
+#: column lies under this bound (1 um for the paper's 1 mm layer), and a measured
+#: calibration rarely stays that shallow.
+WARN_DEEPEST_OVER_H = 1e-3
+
 
 #: The initial shear moduli mu0 = C1 - C2 (Pa) that elastomers and gels span, from
 #: the softest hydrogels (about 100 Pa) to the stiffest polyurethane elastomers (tens
 #: of MPa); PDMS lies near 0.1-1 MPa. Forces that imply a mu0 outside it are most
 #: likely in the wrong unit: mN written under 'F [N]' make mu0 1000 times too large.
 MU0_RANGE = (100.0, 50e6)
+
+#: The correction factors q of eq. 12 this sensor can plausibly have: two decades
+#: either side of q = 1, where eq. 12 is the parallel-plate change of the electrode
+#: itself. A change 100 times the parallel-plate one would need the fringe field of
+#: an electrode 100 times wider; one 100 times smaller, 99% of the change lost. The
+#: paper's values, 0.2469 (section 5.2) to 2.52 (Fig. 12), lie within one decade of
+#: 1; a capacitance 1000 times off (fF values under 'C [pF]', pF under 'C [fF]')
+#: moves them outside (247 to 2520, 2.5e-4 to 2.5e-3).
+Q_RANGE = (0.01, 100.0)
+
+#: The exponents gamma of eq. 12's correction (U/D_e)^gamma searched when the data
+#: alone are fitted: the paper's -0.27 to 0.13 (section 5.2, Fig. 12) widened to the
+#: weakly-informative prior's one standard deviation (priors/weakly-informative.toml).
+GAMMA_RANGE = (-1.0, 1.0)
+#: Grid of gamma over :data:`GAMMA_RANGE` (steps of 0.01).
+_GAMMA_GRID = np.linspace(*GAMMA_RANGE, 201)
 
 
 def _rounded(quoted: str) -> str:
@@ -175,3 +213,194 @@ def force_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
         f"{mu0 / 1e6:.3g} MPa (least squares of F on the model's force per unit mu0), "
         f"{side}; {slip}: check the unit in the F column's header"
     ]
+
+
+def _q_from_capacitance(dataset: Dataset, design: Any) -> tuple[float, float, np.ndarray] | None:
+    """Least-squares q of eq. 12 from the data's dC alone: ``(q_low, q_high, gammas)``.
+
+    q is linear in eq. 12 (``dC = q b(U, gamma)``, ``b = eps_r plate (U/D_e)^gamma``),
+    so for each gamma of the grid over :data:`GAMMA_RANGE` it is
+    ``sum(dC b) / sum(b^2)``. With two or more distinct depths the gamma of the
+    smallest residual is taken (``q_low == q_high``, ``gammas`` that one gamma); at
+    one depth gamma and q trade off exactly, and the whole grid's q range is
+    returned. None without capacitance data.
+    """
+    if dataset.dC is None or dataset.dC.size == 0:
+        return None
+    plate, log_ratio = model.capacitance_basis(dataset.U, design)
+    b = design.eps_r * plate[None, :] * np.exp(_GAMMA_GRID[:, None] * log_ratio[None, :])
+    q = (b @ dataset.dC) / np.einsum("gn,gn->g", b, b)
+    if np.unique(dataset.U).size < 2:
+        return float(np.min(q)), float(np.max(q)), _GAMMA_GRID
+    residual = np.sum((dataset.dC[None, :] - q[:, None] * b) ** 2, axis=1)
+    best = int(np.argmin(residual))
+    return float(q[best]), float(q[best]), _GAMMA_GRID[best : best + 1]
+
+
+def capacitance_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
+    """Warnings when the capacitance changes imply a q of eq. 12 outside :data:`Q_RANGE`.
+
+    Like :func:`force_scale_warnings` for the force: q from the data alone
+    (:func:`_q_from_capacitance`), before any prior, compared with the q this
+    sensor's eq. 12 can plausibly have. A capacitance column 1000 times off (fF
+    values under 'C [pF]', pF under 'C [fF]') lands far outside; so do depths in mm
+    under 'U [um]'. A warning, not a refusal: such a q is not impossible. Simulated
+    data are not checked; a change of the wrong sign is :func:`check_sign`'s.
+
+    Returns
+    -------
+    list of str
+        One line per problem (none or one), naming the data file, the column, the
+        largest change as written with its line, the changes eq. 12 gives there for
+        q in :data:`Q_RANGE`, the implied q and the header to check.
+    """
+    if dataset.metadata.get("simulated") == "true":
+        return []
+    fit = _q_from_capacitance(dataset, design)
+    if fit is None:
+        return []
+    q_low, q_high, gammas = fit
+    low, high = Q_RANGE
+    if q_low <= 0 or low <= q_low <= high or low <= q_high <= high or q_low < low < q_high:
+        return []
+    key = "C" if dataset.capacitance == "C" else "dC"
+    unit = dataset.units.get(key, "F")
+    column = f"'{key} [{unit}]'"
+    if q_low > high:
+        side = f"above the plausible {high:g}"
+        slip = (
+            f"values in a unit 1000 times smaller than the header's (fF under '{key} [pF]', "
+            f"pF under '{key} [nF]') make q 1000 times too large, and so do depths in mm "
+            "under 'U [um]'"
+        )
+        header = f"the units in the {key} and U columns' headers"
+    else:
+        side = f"below the plausible {low:g}"
+        slip = (
+            f"values in a unit 1000 times larger than the header's (pF under '{key} [fF]', "
+            f"nF under '{key} [pF]') make q 1000 times too small"
+        )
+        header = f"the unit in the {key} column's header"
+    i = int(np.argmax(np.abs(dataset.dC)))
+    plate, log_ratio = model.capacitance_basis(dataset.U[i : i + 1], design)
+    per_q = design.eps_r * plate[0] * np.exp(gammas * log_ratio[0])
+    small, large = low * float(np.min(np.abs(per_q))), high * float(np.max(np.abs(per_q)))
+    sign = -1.0 if plate[0] < 0 else 1.0
+    implied = f"q = {q_low:.3g}" if q_low == q_high else f"q = {q_low:.3g} to {q_high:.3g}"
+    how = (
+        f"gamma = {gammas[0]:.2f}"
+        if gammas.size == 1
+        else f"gamma anywhere in {GAMMA_RANGE[0]:g} to {GAMMA_RANGE[1]:g} (one depth)"
+    )
+    return [
+        f"{dataset.source}: the capacitance changes in the {column} column imply {implied} "
+        f"(least squares of eq. 12 on them alone, {how}), {side} for this sensor's eq. 12 "
+        f"(q from {low:g} to {high:g}): at {dataset.where(i)}, U = "
+        f"{dataset.quote('U', dataset.U[i])}, C - C0 = {dataset.quote('dC', dataset.dC[i])}, "
+        f"where eq. 12 gives {_rounded(dataset.quote('dC', sign * small))} to "
+        f"{_rounded(dataset.quote('dC', sign * large))}; {slip}: check {header}"
+    ]
+
+
+def depth_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
+    """A warning when the deepest loading displacement is below ``WARN_DEEPEST_OVER_H H``.
+
+    Depths in millimetres under a 'U [um]' header (:data:`WARN_DEEPEST_OVER_H`).
+    Shallower still, below ``MIN_DEEPEST_OVER_H H``, :func:`check_depth_scale` refuses.
+
+    Returns
+    -------
+    list of str
+        One line per problem (none or one), naming the data file, the line, the
+        deepest value as written, the bound for this sensor and the header to check.
+    """
+    if dataset.U.size == 0:
+        return []
+    i = int(np.argmax(dataset.U))
+    least = WARN_DEEPEST_OVER_H * design.H
+    if dataset.U[i] >= least:
+        return []
+    unit = dataset.units.get("U", "m")
+    return [
+        f"{dataset.source}: {dataset.where(i)}: the deepest displacement in the 'U [{unit}]' "
+        f"column is U = {dataset.quote('U', dataset.U[i])}, below {WARN_DEEPEST_OVER_H:g} H = "
+        f"{_rounded(dataset.quote('U', least))} of this sensor (H = "
+        f"{_rounded(dataset.quote('U', design.H))}); depths in mm under a 'U [um]' header "
+        f"read 1000 times too shallow, below {model.U_OVER_H_MAX / 1000:.4g} H for any depth "
+        "the model covers: check the unit in the U column's header"
+    ]
+
+
+def scale_warnings(dataset: Dataset, design: Any) -> list[str]:
+    """Every scale warning of ``dataset`` against ``design``, one line each.
+
+    :func:`force_scale_warnings`, :func:`depth_scale_warnings` and
+    :func:`capacitance_scale_warnings`, in that order.
+    """
+    return [
+        *force_scale_warnings(dataset, design),
+        *depth_scale_warnings(dataset, design),
+        *capacitance_scale_warnings(dataset, design),
+    ]
+
+
+def fitted_warnings(parameters: Mapping[str, Mapping[str, Any]], source: str) -> list[str]:
+    """Warnings when a run's posterior median of q or mu0 lies outside its plausible range.
+
+    The same ranges as the data's checks (:data:`Q_RANGE`, :data:`MU0_RANGE`): a run
+    can pass them with a prior that pulls the data's estimate back, or come out
+    beyond them where the data alone were inside. Either way the calibration is not
+    of an elastomer sensor of this kind and the message says so.
+
+    Parameters
+    ----------
+    parameters : mapping
+        ``summary.json``'s ``parameters``: per name ``q05``, ``q50``, ``q95`` (SI).
+    source : str
+        The data file, named in the message.
+
+    Returns
+    -------
+    list of str
+        One line per parameter outside its range: the median, the 90% interval, the
+        range and the headers to check.
+    """
+    out = []
+    checks = (
+        (
+            "q",
+            "q",
+            Q_RANGE,
+            1.0,
+            "",
+            "the correction factor of eq. 12",
+            "a capacitance 1000 times off (fF under 'C [pF]', pF under 'C [fF]') or depths "
+            "in mm under 'U [um]'",
+            "the C (or dC) and U columns' headers",
+        ),
+        (
+            "mu0",
+            "mu0 = C1 - C2",
+            MU0_RANGE,
+            1e-3,
+            " kPa",
+            "elastomers' and gels' shear moduli",
+            "forces 1000 times off (mN under 'F [N]', N under 'F [mN]')",
+            "the F column's header",
+        ),
+    )
+    for name, label, (low, high), scale, unit, what, slip, header in checks:
+        p = parameters.get(name)
+        if p is None or p.get("q50") is None:
+            continue
+        median = float(p["q50"])
+        if low <= median <= high:
+            continue
+        side = "above" if median > high else "below"
+        out.append(
+            f"the fitted {label} = {median * scale:.4g}{unit} (posterior median; 90% interval "
+            f"{float(p['q05']) * scale:.4g} to {float(p['q95']) * scale:.4g}{unit}) lies {side} "
+            f"the plausible {low * scale:g} to {high * scale:g}{unit} of {what}; {slip} give "
+            f"such a value: check {header} in {source} before using this calibration"
+        )
+    return out

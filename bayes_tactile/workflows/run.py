@@ -60,7 +60,7 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
-from bayes_tactile.data.design_checks import force_scale_warnings
+from bayes_tactile.data.design_checks import fitted_warnings, scale_warnings
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -465,7 +465,7 @@ def run(
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
             _resume_point(out_dir, cfg, dataset, prior, log_posterior, fingerprint, note)
-            for warning in force_scale_warnings(dataset, cfg.design):
+            for warning in scale_warnings(dataset, cfg.design):
                 note(f"WARNING: {warning}")
             # "This is what I understood", once every check has passed (issue 13); shown,
             # not kept among the run's messages (a report rebuilds it with understood()).
@@ -592,6 +592,10 @@ def _finish(
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
     summary = summarise(groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step)
+    if dataset.metadata.get("simulated") != "true":
+        # Data drawn from the prior may sit anywhere it has mass: not checked.
+        for warning in fitted_warnings(summary["parameters"], dataset.source):
+            note(f"WARNING: {warning}")
     summary.update(
         {
             "name": cfg.name,

@@ -175,6 +175,13 @@ def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
                 "warning",
             )
         )
+    # The run's own warnings (data in an implausible unit, a fitted q or mu0 outside
+    # what this kind of sensor can have) as loud as a failed convergence.
+    out += [
+        (message.removeprefix("WARNING: "), "WARNING", "danger")
+        for message in s.get("messages", [])
+        if message.startswith("WARNING: ")
+    ]
     out += [(message, "NOTE", "warning") for message in ctx.run.messages]
     return out
 
