@@ -173,3 +173,42 @@ def test_fitted_values_outside_the_plausible_ranges_are_named():
     )
     (low,) = fitted_warnings({"q": p(0.00045, 0.0004, 0.0005)}, "d.csv")
     assert "lies below the plausible 0.01 to 100" in low
+
+
+# --------------------------------------------------------------------------------------
+# Too little data, refused before sampling; a tared load cell accepted
+# --------------------------------------------------------------------------------------
+
+
+def test_a_two_point_file_is_refused_with_the_reason(tmp_path, capsys):
+    data = tmp_path / "data.csv"
+    data.write_text("U [um],F [N],C [pF]\n0,0,1.8123\n100,4.04,1.80926\n200,7.99,1.80686\n")
+    run_file = _run_file(tmp_path, data)
+    assert main(["run", str(run_file), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        f"{data}: 2 loading point(s) (U > 0) at 2 distinct depth(s) cannot identify the 3 "
+        "parameters the dC likelihood fits (q, gamma, sigma_dC): it needs at least 3 loading "
+        "points (U > 0)"
+    ) in err
+    assert not (tmp_path / "slip").exists()  # refused before anything was written
+
+
+def test_one_depth_cannot_give_gamma(tmp_path, capsys):
+    data = tmp_path / "data.csv"
+    data.write_text(
+        "repeat,U [um],F [N],C [pF]\n"
+        + "".join(f"{r},0,0,1.8123\n{r},100,4.0{r},1.8092{r}\n" for r in range(1, 6))
+    )
+    run_file = _run_file(tmp_path, data)
+    assert main(["run", str(run_file), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "5 loading point(s) (U > 0) at 1 distinct depth(s)" in err
+    assert "at least 2 distinct depths: at one depth (U/D_e)^gamma is a constant" in err
+    # With gamma not sampled (fixed by the prior) one depth is enough for q.
+    from bayes_tactile.inference.data_requirements import check_enough_data
+    from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
+
+    check_enough_data(
+        load_dataset(data), ("C1", "C2", "q", "sigma_F", "sigma_dC"), DEFAULT_LIKELIHOOD
+    )

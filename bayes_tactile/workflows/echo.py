@@ -177,6 +177,7 @@ def echo_run_file(path: str | Path) -> str:
     bayes_tactile.io.errors.UserError
         Any invalid input (run file, sensor, data, prior), before anything runs.
     """
+    from bayes_tactile.inference.data_requirements import check_enough_data
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.workflows.config import load_run_config
@@ -186,6 +187,8 @@ def echo_run_file(path: str | Path) -> str:
     check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
     # The log-posterior's own checks (an observable the data lack, a noise scale the
-    # prior does not define) refuse here too, so a refusal never follows the echo.
-    LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    # prior does not define) and the count of points refuse here too, so a refusal
+    # never follows the echo.
+    log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    check_enough_data(dataset, log_posterior.names, cfg.likelihood)
     return "\n".join(echo_lines(understood(cfg, dataset, prior)))

@@ -61,6 +61,7 @@ import numpy as np
 from bayes_tactile import __version__
 from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
 from bayes_tactile.data.design_checks import fitted_warnings, scale_warnings
+from bayes_tactile.inference.data_requirements import check_enough_data
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.inference.sampler import (
@@ -311,6 +312,7 @@ def _inputs(cfg: RunConfig) -> tuple[Dataset, Any, LogPosterior]:
     check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
     log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
+    check_enough_data(dataset, log_posterior.names, cfg.likelihood)
     _check_startable(cfg, log_posterior, prior)
     return dataset, prior, log_posterior
 
