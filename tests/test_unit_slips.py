@@ -212,3 +212,22 @@ def test_one_depth_cannot_give_gamma(tmp_path, capsys):
     check_enough_data(
         load_dataset(data), ("C1", "C2", "q", "sigma_F", "sigma_dC"), DEFAULT_LIKELIHOOD
     )
+
+
+def test_a_negative_force_at_zero_depth_is_accepted_with_a_note(tmp_path):
+    text = EXAMPLE.read_text(encoding="utf-8").replace(
+        "1,1,loading,0,0.0000,1.81229461", "1,1,loading,0,-0.0031,1.81229461"
+    )
+    path = tmp_path / "tared.csv"
+    path.write_text(text, encoding="utf-8")
+    dataset = load_dataset(path)
+    assert dataset.notes == (
+        f"{path}: line 7: F = -0.0031 N at U = 0 um accepted: a row at U = 0 is a baseline "
+        "reading, not fitted (a tared load cell may read slightly below zero there)",
+    )
+    assert dataset.n == load_dataset(EXAMPLE).n and (dataset.F > 0).all()
+    # Below zero where the force is fitted stays a refusal.
+    bad = tmp_path / "bad.csv"
+    bad.write_text(text.replace("1,1,loading,25,1.2847,", "1,1,loading,25,-1.2847,"))
+    with pytest.raises(DataError, match=r"line 8: F = -1.2847 N; a contact force is not negative"):
+        load_dataset(bad)

@@ -12,7 +12,9 @@ column's unit, for example (the paper's Table 1)::
 Measured columns (``NAME [UNIT]``):
 
 * ``U`` (``m``, ``mm``, ``um``), required: punch displacement, positive;
-* ``F`` (``N``, ``mN``): contact force, not negative;
+* ``F`` (``N``, ``mN``): contact force, not negative (except at ``U = 0``, a
+  baseline row that is not fitted: a tared load cell's reading a little below zero
+  there is accepted with a note, :attr:`Dataset.notes`);
 * ``dC`` (``F``, ``pF``, ``fF``): capacitance change, with ``# dC_convention:``
   ``C - C0`` or ``C0 - C`` in the metadata; the loader converts to ``C - C0``, the
   sign of eq. 12, so the model and the data are compared like with like;
@@ -203,8 +205,14 @@ def _split(text: str) -> tuple[dict[str, str], dict[str, int], list[tuple[int, s
 
 def _check_values(
     columns: dict[str, _Column], linenos: list[int], source: str, *, simulated: bool
-) -> None:
-    """Signs: U > 0 (U = 0 only as a baseline reading of a C file), F >= 0, C > 0."""
+) -> list[str]:
+    """Signs: U > 0 (U = 0 only as a baseline reading of a C file), F >= 0, C > 0.
+
+    A negative force at ``U = 0`` (a load cell tared with the punch resting on the
+    surface reads a little below zero) is not fitted, so it is accepted; the returned
+    notes say so, one per such row.
+    """
+    notes: list[str] = []
     has_C = "C" in columns
     for i, u in enumerate(columns["U"].values):
         if u < 0 or (u == 0 and not has_C):
@@ -220,7 +228,13 @@ def _check_values(
             )
     if "F" in columns and not simulated:
         for i, f in enumerate(columns["F"].values):
-            if f < 0:
+            if f < 0 and columns["U"].values[i] == 0:
+                notes.append(
+                    f"{source}: line {linenos[i]}: {columns['F'].quote(i)} at "
+                    f"{columns['U'].quote(i)} accepted: a row at U = 0 is a baseline reading, "
+                    "not fitted (a tared load cell may read slightly below zero there)"
+                )
+            elif f < 0:
                 raise DataError(
                     f"{source}: line {linenos[i]}: {columns['F'].quote(i)}; a contact force is "
                     "not negative (compression is positive)"
@@ -232,6 +246,7 @@ def _check_values(
                     f"{source}: line {linenos[i]}: {columns['C'].quote(i)}; an absolute "
                     "capacitance is positive"
                 )
+    return notes
 
 
 def _check_order(
@@ -317,7 +332,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         for name, value in defaults.items()
     }
     simulated = metadata.get("simulated") == "true"
-    _check_values(columns, linenos, source, simulated=simulated)
+    notes = _check_values(columns, linenos, source, simulated=simulated)
     _check_order(columns, labels, linenos, source)
 
     si = {
@@ -357,6 +372,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         "capacitance": capacitance,
         "baseline": baseline,
         "metadata_lines": metadata_lines,
+        "notes": tuple(notes),
     }
 
     def subset(mask: np.ndarray, unloading: Dataset | None) -> Dataset:

@@ -69,6 +69,9 @@ class Dataset:
         The unloading rows (``direction = unloading``, ``U > 0``), for reports only.
     metadata_lines : dict
         File line of each metadata key (a message can point at ``dC_convention``).
+    notes : tuple of str
+        What the loader accepted but a user should know (a negative force at
+        ``U = 0``, which is not fitted), one line each naming the file and line.
     """
 
     name: str
@@ -86,6 +89,7 @@ class Dataset:
     baseline: dict[int, float] | None = None
     unloading: Dataset | None = None
     metadata_lines: dict[str, int] = dataclasses.field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:

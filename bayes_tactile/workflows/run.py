@@ -467,6 +467,8 @@ def run(
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
             _resume_point(out_dir, cfg, dataset, prior, log_posterior, fingerprint, note)
+            for text in dataset.notes:
+                note(f"note: {text}")
             for warning in scale_warnings(dataset, cfg.design):
                 note(f"WARNING: {warning}")
             # "This is what I understood", once every check has passed (issue 13); shown,
