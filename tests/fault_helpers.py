@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import stat
 from pathlib import Path
 
 import h5py
@@ -88,14 +89,20 @@ def assert_same_summary(directory: Path, reference: dict) -> None:
 
 
 def tree(root: Path) -> dict[str, str]:
-    """Every file and folder under ``root`` (hidden ones too) with a hash of its bytes."""
+    """Every file and folder under ``root`` (hidden ones too) with a hash of its bytes.
+
+    What is neither a folder nor a regular file (a FIFO another test made, a dangling
+    link) is recorded by its kind: opening a FIFO would block for ever.
+    """
     out = {}
     for path in sorted(root.rglob("*")):
         key = str(path.relative_to(root))
         if path.is_dir():
             out[key] = "dir"
-        else:
+        elif path.is_file():
             out[key] = hashlib.sha256(path.read_bytes()).hexdigest()
+        else:
+            out[key] = f"mode {stat.S_IFMT(path.lstat().st_mode):o}"
     return out
 
 
