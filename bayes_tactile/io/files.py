@@ -15,9 +15,12 @@ refuses to write into a folder that is neither new, empty nor marked (so a user'
 files are never overwritten, moved or deleted), and :func:`remove_stale_temporaries`
 only clears temporaries inside a marked folder.
 
-A run directory is locked with ``fcntl.flock`` for as long as a process writes it;
-a second process is refused, and a killed process releases the lock with its file
-descriptor.
+Every folder the package writes (a run directory, a report, a plan, a comparison, a
+campaign, an SBC) is locked with ``fcntl.flock`` on its ``.lock`` file for as long
+as a process writes it; a second process is refused, and a killed process releases
+the lock with its file descriptor. The lock file is never followed: a ``.lock`` that
+is a symbolic link, not a regular file, or holds anything but a process id is not a
+lock of ours and is refused untouched.
 
 A write that fails (disk full, read-only file system, no permission) raises
 :class:`OutputError`, an ``OSError`` whose message names the file and what is
@@ -33,6 +36,7 @@ import fcntl
 import json
 import os
 import re
+import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -49,6 +53,7 @@ __all__ = [
     "MARKER",
     "ForeignDirectoryError",
     "check_output_directory",
+    "output_directory",
     "marker_kind",
     "write_marker",
     "directory_lock",
@@ -180,14 +185,87 @@ def atomic_write_json(target: str | Path, obj: Any) -> None:
     atomic_write_text(target, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
+#: Largest lock file of ours: a process id and nothing else.
+_LOCK_MAX_BYTES = 32
+#: How the lock file is opened: never through a symbolic link (O_NOFOLLOW), never
+#: waiting on a FIFO put in its place (O_NONBLOCK), created if missing but never
+#: truncated on opening (no O_TRUNC: what it holds is judged first).
+_LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+
+
+def _lock_content(fd: int) -> str | None:
+    """What the open lock file holds, if it is a lock of ours (else None).
+
+    A lock of ours is a regular file holding a process id, or nothing (just created,
+    or its writer stopped before writing the id).
+    """
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_size > _LOCK_MAX_BYTES:
+        return None
+    text = os.pread(fd, _LOCK_MAX_BYTES + 1, 0).decode("ascii", errors="replace").strip()
+    return text if text == "" or text.isdigit() else None
+
+
+def _is_our_lock(path: Path) -> bool:
+    """Whether ``path`` is a lock file of ours (read without following a link)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return False
+    try:
+        return _lock_content(fd) is not None
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
+def _not_our_lock(lock_path: Path, what: str) -> ForeignDirectoryError:
+    return ForeignDirectoryError(
+        f"{lock_path}: {what}, not a lock file of bayes_tactile; move it away or give "
+        "another folder (it was not opened or changed; nothing was written)"
+    )
+
+
+def _open_lock(directory: Path) -> int:
+    """Open (or create) the lock file of ``directory``; refuse one that is not ours."""
+    lock_path = directory / LOCK_NAME
+    try:
+        fd = os.open(lock_path, _LOCK_FLAGS, 0o666)  # minus the umask
+    except OSError as err:
+        if lock_path.is_symlink():  # ELOOP on Linux, EMLINK on the BSDs
+            raise _not_our_lock(lock_path, "a symbolic link") from None
+        if err.errno == errno.EISDIR:
+            raise _not_our_lock(lock_path, "a folder") from None
+        note = "cannot create or lock this directory; nothing was written"
+        raise OutputError(directory, err, note) from err
+    try:
+        content = _lock_content(fd)
+    except OSError as err:
+        os.close(fd)
+        note = "cannot create or lock this directory; nothing was written"
+        raise OutputError(directory, err, note) from err
+    if content is None:
+        os.close(fd)
+        raise _not_our_lock(lock_path, "a file holding something other than a process id")
+    return fd
+
+
 @contextlib.contextmanager
 def directory_lock(directory: str | Path) -> Iterator[Path]:
     """Hold an exclusive lock on ``directory`` (created if missing).
+
+    The lock is ``directory/.lock``, opened without following a symbolic link and
+    without truncating it; it holds the process id of the holder once locked.
 
     Raises
     ------
     LockedError
         Another process holds the lock.
+    ForeignDirectoryError
+        ``.lock`` is not a lock file of ours (a symbolic link, a folder, a FIFO, a
+        file holding anything but a process id); it is left as it is and nothing
+        was written.
     OutputError
         The directory cannot be created or locked (read-only, no permission, a file
         in the way); nothing was written.
@@ -198,11 +276,10 @@ def directory_lock(directory: str | Path) -> Iterator[Path]:
         raise OutputError(directory, in_the_way, "give a directory or a new path")
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        lock_path = directory / LOCK_NAME
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)  # minus the umask
     except OSError as err:
         note = "cannot create or lock this directory; nothing was written"
         raise OutputError(directory, err, note) from err
+    fd = _open_lock(directory)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -325,12 +402,47 @@ def write_marker(directory: str | Path, kind: str, **info: Any) -> Path:
     return path
 
 
-def _starting_entry(name: str) -> bool:
-    """The lock, or the marker's temporary: what a folder of ours holds while it starts."""
+def _starting_entry(entry: os.DirEntry[str]) -> bool:
+    """The lock, or the marker's temporary: what a folder of ours holds while it starts.
+
+    A ``.lock`` counts only if it is a lock file of ours (a regular file holding a
+    process id or nothing); a symbolic link or a file of the user's named so does not.
+    """
+    name = entry.name
     if name == LOCK_NAME:
-        return True
+        return _is_our_lock(Path(entry.path))
     base, _, pid = name[1:].rpartition(_TMP_INFIX)
-    return name.startswith(".") and base == MARKER and pid.isdigit()
+    return name.startswith(".") and base == MARKER and pid.isdigit() and entry.is_file(
+        follow_symlinks=False
+    )
+
+
+def _describe(path: Path) -> str:
+    """What ``path``, which exists and is no folder, is, for a message."""
+    if path.is_symlink() and not path.exists():
+        return "a symbolic link to nothing"
+    if path.is_file():
+        return "a file"
+    return "not a folder"
+
+
+def _never_an_output_folder(directory: Path) -> str | None:
+    """Why ``directory`` (a folder, maybe through a link) may never hold results, or None.
+
+    The root folder and the user's home folder (``$HOME``) are refused whatever they
+    hold, also when reached through a symbolic link.
+    """
+    try:
+        resolved = directory.resolve()
+    except (OSError, RuntimeError):  # a loop of links
+        return "a loop of symbolic links"
+    if resolved == Path(resolved.anchor):
+        return "the root folder"
+    try:
+        home = Path.home().resolve()
+    except (OSError, RuntimeError, KeyError):  # no HOME and no password entry
+        return None
+    return "your home folder" if resolved == home else None
 
 
 def check_output_directory(
@@ -363,14 +475,32 @@ def check_output_directory(
     Raises
     ------
     ForeignDirectoryError
-        A folder that holds files and is not ours, or is ours of another kind;
-        nothing was written.
+        A folder that holds files and is not ours, or is ours of another kind; a path
+        that is a file (or a link to nothing); the root folder or the home folder,
+        whatever they hold. Nothing was written.
     OutputError
         The folder cannot be listed.
+
+    Notes
+    -----
+    A symbolic link to a folder is judged by the folder it points to, as ``cp`` and
+    ``git`` treat a link given as a destination: a link to a folder of ours (or an
+    empty one) is used, a link to a folder of the user's is refused.
     """
     directory = Path(directory)
+    if os.path.lexists(directory) and not directory.is_dir():
+        raise ForeignDirectoryError(
+            f"{directory}: {_describe(directory)}, not a folder; give a new or empty folder "
+            f"for the {what} (nothing was written)"
+        )
     if not directory.is_dir():
-        return "new"  # a file in the way is refused by whoever creates the folder
+        return "new"
+    reason = _never_an_output_folder(directory)
+    if reason is not None:
+        raise ForeignDirectoryError(
+            f"{directory}: {reason}, never a {what}; give a new or empty folder inside it "
+            "(nothing was written)"
+        )
     found = marker_kind(directory)
     if found == kind:
         return "ours"
@@ -384,7 +514,7 @@ def check_output_directory(
         # being started by another process (it locks, then marks): not refused here,
         # so that its lock gives the right message ("another process is writing").
         with os.scandir(directory) as entries:
-            empty = all(_starting_entry(entry.name) for entry in entries)
+            empty = all(_starting_entry(entry) for entry in entries)
     except OSError as err:
         raise OutputError(directory, err, "cannot list this folder; nothing was written") from err
     if empty:
@@ -396,3 +526,32 @@ def check_output_directory(
         "give a new or empty folder, so that no file of yours is overwritten (nothing was "
         "written)"
     )
+
+
+@contextlib.contextmanager
+def output_directory(
+    directory: str | Path,
+    kind: str,
+    *,
+    what: str,
+    recognise: Callable[[Path], bool] | None = None,
+) -> Iterator[str]:
+    """Claim ``directory`` for results of ``kind``, lock it and mark it, for the body.
+
+    :func:`check_output_directory` first (a folder that is not ours is refused before
+    anything is written, the folder not even created), then :func:`directory_lock`
+    (which creates it), then :func:`write_marker` unless the folder is already ours.
+    Yields the state of :func:`check_output_directory`.
+
+    Raises
+    ------
+    ForeignDirectoryError, LockedError, OutputError
+        As :func:`check_output_directory` and :func:`directory_lock`.
+    """
+    from bayes_tactile import __version__
+
+    state = check_output_directory(directory, kind, what=what, recognise=recognise)
+    with directory_lock(directory):
+        if state != "ours":
+            write_marker(directory, kind, written_by=f"bayes_tactile {__version__}")
+        yield state
