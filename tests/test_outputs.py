@@ -181,7 +181,7 @@ def test_run_refuses_a_folder_of_the_users_and_touches_nothing(run_file, tmp_pat
 def test_run_refuses_the_root_folder(run_file, capsys):
     before = sorted(os.listdir("/"))
     assert main(["run", str(run_file), "--out", "/", "--no-progress"]) == 2
-    assert "/: not empty and not a run directory" in one_line(capsys.readouterr().err)
+    assert "/: the root folder, never a run directory" in one_line(capsys.readouterr().err)
     assert sorted(os.listdir("/")) == before
 
 

@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import check_output_directory, write_marker
+from bayes_tactile.io.files import output_directory
 from bayes_tactile.physics import paper
 from bayes_tactile.reporting.html import Report, Section
 from bayes_tactile.reporting.sections import (
@@ -148,18 +148,23 @@ def build_report(
         (a ``ValueError``) the run directory is incomplete or inconsistent.
     bayes_tactile.io.files.ForeignDirectoryError
         (a ``ValueError``) ``out_dir`` holds files and is not a report folder (it has
-        no marker and no report of 0.2.0); nothing is written.
+        no marker and no report of 0.2.0), or is a file, the root or the home folder;
+        nothing is written.
+    bayes_tactile.io.files.LockedError
+        Another process writes a report into ``out_dir``.
     """
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(run.name)
     # A folder of the user's (not empty, no report marker) is refused before anything
-    # is written: the report would overwrite its index.html, figures/ and tables/.
-    state = check_output_directory(
-        out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    if state != "ours":
-        write_marker(out, REPORT_KIND, written_by=f"bayes_tactile {__version__}")
+    # is written: the report would overwrite its index.html, figures/ and tables/. The
+    # folder's lock is held while the report is written: a second report into the
+    # same folder is refused, not mixed with this one.
+    with output_directory(out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0):
+        return _write_report(run, out, max_draws)
+
+
+def _write_report(run: Run, out: Path, max_draws: int) -> Path:
+    """Write the page, figures and tables of ``run`` into the locked folder ``out``."""
     ctx = make_context(run, out, max_draws)
     page = Report(
         f"Calibration report: {run.name}",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import json
 import os
 import time
 from collections.abc import Mapping
@@ -18,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, directory_lock
+from bayes_tactile.io.files import atomic_write_json, marker_kind, output_directory
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
 from bayes_tactile.workflows.campaign.execute import (
@@ -81,6 +82,34 @@ class CampaignResult:
 
     def _repr_html_(self) -> str:
         return display.headline_html("CampaignResult", *self._headline())
+
+
+#: The marker kind of a campaign's folder (its members are run directories, kind "run").
+CAMPAIGN_KIND = "campaign"
+#: Keys of every campaign.json (0.7 and later).
+_STATE_KEYS = {"name", "source", "version", "members"}
+
+
+def _is_campaign_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` is a campaign folder written before it carried a marker.
+
+    Judged by content: a ``campaign.json`` holding a JSON object with every key a
+    campaign writes, or (a first call interrupted before writing it) a ``members/``
+    folder holding a run directory of ours.
+    """
+    try:
+        state = json.loads((folder / "campaign.json").read_text(encoding="utf-8"))
+        if isinstance(state, dict) and _STATE_KEYS <= set(state):
+            return True
+    except (OSError, ValueError):
+        pass
+    members = folder / "members"
+    try:
+        return members.is_dir() and not members.is_symlink() and any(
+            marker_kind(entry) == "run" for entry in members.iterdir() if entry.is_dir()
+        )
+    except OSError:
+        return False
 
 
 def _write_state(
@@ -154,6 +183,9 @@ def run_campaign(
         An invalid campaign file.
     bayes_tactile.io.files.LockedError
         Another process runs the same campaign folder.
+    bayes_tactile.io.files.ForeignDirectoryError
+        The campaign folder holds files and is not a campaign folder of ours, or is a
+        file, the root or the home folder; nothing is written.
     """
     if scheduler:
         require_distributed(scheduler)
@@ -163,7 +195,9 @@ def run_campaign(
     started = now()
     command = ("bayes-tactile", "campaign", campaign.source)
     records: dict[str, dict[str, Any]] = {}
-    with directory_lock(campaign.out):
+    with output_directory(
+        campaign.out, CAMPAIGN_KIND, what="campaign folder", recognise=_is_campaign_of_0_7
+    ):
         try:
             records = run_members(
                 campaign.members,

@@ -46,6 +46,7 @@ understood before the computation starts.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -54,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
+from bayes_tactile.io.files import atomic_write_json, move_aside, output_directory
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.compare.compute import (
     ComparisonInputs,
@@ -91,6 +92,24 @@ COMPARE_FILES = [
     "sweep.csv",
     "figures",
 ]
+
+
+#: The marker kind of a comparison's output folder.
+COMPARE_KIND = "comparison"
+#: Keys of every comparison.json (0.7 and later): how a folder without a marker is known.
+_COMPARISON_KEYS = {"name", "mode", "messages", "source", "version"}
+
+
+def _is_comparison_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` is a comparison written before its folder carried a marker.
+
+    Judged by its ``comparison.json``: a JSON object with every key a comparison writes.
+    """
+    try:
+        summary = json.loads((folder / "comparison.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and _COMPARISON_KEYS <= set(summary)
 
 
 @dataclasses.dataclass
@@ -199,6 +218,11 @@ def compare(
     ------
     bayes_tactile.workflows.run.ResultExistsError
         A finished comparison is in the output directory and ``force`` is false.
+    bayes_tactile.io.files.ForeignDirectoryError
+        The output folder holds files and is not a comparison folder, or is a file,
+        the root or the home folder; nothing is written.
+    bayes_tactile.io.files.LockedError
+        Another process writes the output folder.
     bayes_tactile.io.errors.UserError
         Invalid configuration, a design outside the model's validity, or a run
         directory that is missing, unfinished or damaged.
@@ -207,7 +231,9 @@ def compare(
 
     cfg = config if isinstance(config, CompareConfig) else load_compare_config(config)
     out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
-    with directory_lock(out_dir):
+    with output_directory(
+        out_dir, COMPARE_KIND, what="comparison folder", recognise=_is_comparison_of_0_7
+    ):
         if (out_dir / "comparison.json").exists() and not force:
             raise ResultExistsError(
                 f"{out_dir}: holds a finished comparison; pass --force to move it aside"

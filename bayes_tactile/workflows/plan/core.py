@@ -27,6 +27,7 @@ Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoT
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, directory_lock, move_aside
+from bayes_tactile.io.files import atomic_write_json, move_aside, output_directory
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.rundir import display
@@ -484,15 +485,42 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
     )
 
 
+#: The marker kind of a plan's output folder (:func:`bayes_tactile.io.files.write_marker`).
+PLAN_KIND = "plan"
+#: Keys of every plan.json (0.7 and later): how a plan folder without a marker is known.
+_PLAN_KEYS = {"name", "source", "belief", "design", "version", "targets", "messages"}
+
+
+def _is_plan_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` is a plan folder written before plan folders carried a marker.
+
+    Judged by its ``plan.json``: a JSON object with every key a plan writes.
+    """
+    try:
+        summary = json.loads((folder / "plan.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and _PLAN_KEYS <= set(summary)
+
+
 def plan(
     config: str | Path | PlanConfig, *, out: str | Path | None = None, force: bool = False
 ) -> PlanResult:
     """Choose the next readings for a plan file and write its report, tables and figure.
 
+    The output folder is refused before anything is written unless it is new, empty,
+    or a plan folder of ours (:func:`bayes_tactile.io.files.output_directory`); it is
+    locked while the plan is written.
+
     Raises
     ------
     bayes_tactile.workflows.run.ResultExistsError
         A finished plan is in the output directory and ``force`` is false.
+    bayes_tactile.io.files.ForeignDirectoryError
+        The output folder holds files and is not a plan folder, or is a file, the
+        root or the home folder; nothing is written.
+    bayes_tactile.io.files.LockedError
+        Another process writes the output folder.
     PlanConfigError, RunDirectoryError, PriorError, DesignError
         Invalid inputs (each a UserError naming the file).
     """
@@ -505,7 +533,7 @@ def plan(
     if cfg.force_interval is not None and cfg.readings:
         check_force_interval(cfg, draws, design, likelihood)
     out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
-    with directory_lock(out_dir):
+    with output_directory(out_dir, PLAN_KIND, what="plan folder", recognise=_is_plan_of_0_7):
         if (out_dir / "plan.json").exists():
             if not force:
                 raise ResultExistsError(

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.io.files import directory_lock
+from bayes_tactile.io.files import check_output_directory, marker_kind, output_directory
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
 from bayes_tactile.workflows.campaign.execute import require_distributed
@@ -32,6 +32,44 @@ from bayes_tactile.workflows.sbc.simulate import Replicate, plan_replicates
 from bayes_tactile.workflows.sbc.uniformity import uniformity_report
 
 __all__ = ["SBCResult", "run_sbc", "fit_span"]
+
+
+#: The marker kinds of an SBC's folder (its replicates are run directories) and of
+#: its results folder (``ranks.csv``, ``sbc.json``, the page; default ``<out>/report``).
+SBC_KIND = "sbc"
+RESULTS_KIND = "sbc-results"
+_WHAT = "simulation-based calibration folder"
+_WHAT_RESULTS = "simulation-based calibration results folder"
+#: Keys of every sbc.json (0.7 and later).
+_SUMMARY_KEYS = {"name", "source", "replicates", "draws_L", "counts", "uniformity"}
+
+
+def _is_sbc_results_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` holds SBC results written before the folder carried a marker.
+
+    Judged by its ``sbc.json``: a JSON object with every key an SBC writes.
+    """
+    try:
+        summary = json.loads((folder / "sbc.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and _SUMMARY_KEYS <= set(summary)
+
+
+def _is_sbc_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` is an SBC folder written before it carried a marker.
+
+    Judged by content: a ``replicates/`` folder holding a run directory of ours, or
+    SBC results in ``report/``.
+    """
+    replicates = folder / "replicates"
+    try:
+        if replicates.is_dir() and not replicates.is_symlink():
+            if any(marker_kind(e) == "run" for e in replicates.iterdir() if e.is_dir()):
+                return True
+    except OSError:
+        return False
+    return _is_sbc_results_of_0_7(folder / "report")
 
 
 @dataclasses.dataclass
@@ -182,7 +220,10 @@ def run_sbc(
     ConfigError
         An invalid SBC or run file.
     bayes_tactile.io.files.LockedError
-        Another process runs the same SBC folder.
+        Another process runs the same SBC folder, or writes the same results folder.
+    bayes_tactile.io.files.ForeignDirectoryError
+        The SBC folder or the results folder holds files and is not such a folder of
+        ours, or is a file, the root or the home folder; nothing is written.
     """
     if scheduler:
         require_distributed(scheduler)
@@ -193,9 +234,16 @@ def run_sbc(
     )
     t0 = time.perf_counter()
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    folder = Path(report_dir) if report_dir is not None else cfg.out / "report"
+    # Both folders are judged before anything is written (a results folder of the
+    # user's is refused now, not after the replicates have run).
+    state = check_output_directory(cfg.out, SBC_KIND, what=_WHAT, recognise=_is_sbc_of_0_7)
+    check_output_directory(
+        folder, RESULTS_KIND, what=_WHAT_RESULTS, recognise=_is_sbc_results_of_0_7
+    )
     plan = plan_replicates(cfg)
     if run:
-        with directory_lock(cfg.out):
+        with output_directory(cfg.out, SBC_KIND, what=_WHAT, recognise=_is_sbc_of_0_7):
             run_members(
                 [r.member for r in plan],
                 executor=executor,
@@ -207,6 +255,11 @@ def run_sbc(
                 keep_checkpoint=cfg.keep_checkpoints,
                 description=f"sbc {cfg.name}",
             )
+    elif state != "ours" and (state != "new" or report_dir is None):
+        # Only analysed: the folder is marked (under its lock, released at once), as it
+        # holds the default results folder or replicates of an SBC without a marker.
+        with output_directory(cfg.out, SBC_KIND, what=_WHAT, recognise=_is_sbc_of_0_7):
+            pass
     # The analysis reads finished replicates only (their files are written atomically),
     # so it needs no lock and may run while another process works on the rest.
     rows, rank_arrays, counts, replicate_wall = _analyse(cfg, plan)
@@ -221,15 +274,17 @@ def run_sbc(
         )
     wall = time.perf_counter() - t0
     result = SBCResult(cfg, rows, rank_arrays, report, wall, counts, {})
-    folder = Path(report_dir) if report_dir is not None else cfg.out / "report"
-    result.outputs = write_sbc_outputs(
-        result,
-        folder,
-        started=started,
-        replicate_wall_time_s=replicate_wall,
-        span=fit_span([r.member.directory for r in plan]),
-        command=list(command) if command is not None else ["bayes-tactile", "sbc", cfg.source],
-    )
+    with output_directory(
+        folder, RESULTS_KIND, what=_WHAT_RESULTS, recognise=_is_sbc_results_of_0_7
+    ):
+        result.outputs = write_sbc_outputs(
+            result,
+            folder,
+            started=started,
+            replicate_wall_time_s=replicate_wall,
+            span=fit_span([r.member.directory for r in plan]),
+            command=list(command) if command is not None else ["bayes-tactile", "sbc", cfg.source],
+        )
     return result
 
 
