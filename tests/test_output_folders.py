@@ -168,7 +168,7 @@ def test_a_path_that_is_a_file_is_refused_and_kept(command, inputs, tmp_path, ca
     path.write_text("my results, not a folder\n")
     what = WHAT[command][0]
     assert _refused(command, inputs, path, tmp_path, capsys) == (
-        f"{_named(command, path)}: a file, not a folder; give a new or empty folder for the "
+        f"{_named(command, path)}: a file, not a folder; give a new or empty folder as the "
         f"{what} (nothing was written)"
     )
 
@@ -349,9 +349,7 @@ def test_a_plan_folder_of_ours_is_reused_and_force_moves_only_the_plans_files(
         ("sbc-results", {"sbc.json": '{"name": "mine"}'}, False),
     ],
 )
-def test_folders_of_0_7_without_a_marker_are_known_by_their_content(
-    command, files, ours, tmp_path
-):
+def test_folders_of_0_7_without_a_marker_are_known_by_their_content(command, files, ours, tmp_path):
     """Written before these folders carried a marker: recognised (and resumed), not refused;
     a folder of the user's holding files of those names is refused."""
     from bayes_tactile.workflows.campaign.runner import _is_campaign_of_0_7

@@ -412,8 +412,11 @@ def _starting_entry(entry: os.DirEntry[str]) -> bool:
     if name == LOCK_NAME:
         return _is_our_lock(Path(entry.path))
     base, _, pid = name[1:].rpartition(_TMP_INFIX)
-    return name.startswith(".") and base == MARKER and pid.isdigit() and entry.is_file(
-        follow_symlinks=False
+    return (
+        name.startswith(".")
+        and base == MARKER
+        and pid.isdigit()
+        and entry.is_file(follow_symlinks=False)
     )
 
 
@@ -423,7 +426,7 @@ def _describe(path: Path) -> str:
         return "a symbolic link to nothing"
     if path.is_file():
         return "a file"
-    return "not a folder"
+    return "a special file (a FIFO, socket or device)"
 
 
 def _never_an_output_folder(directory: Path) -> str | None:
@@ -432,15 +435,12 @@ def _never_an_output_folder(directory: Path) -> str | None:
     The root folder and the user's home folder (``$HOME``) are refused whatever they
     hold, also when reached through a symbolic link.
     """
-    try:
-        resolved = directory.resolve()
-    except (OSError, RuntimeError):  # a loop of links
-        return "a loop of symbolic links"
+    resolved = directory.resolve()
     if resolved == Path(resolved.anchor):
         return "the root folder"
     try:
         home = Path.home().resolve()
-    except (OSError, RuntimeError, KeyError):  # no HOME and no password entry
+    except (OSError, RuntimeError, KeyError):  # no $HOME and no password entry
         return None
     return "your home folder" if resolved == home else None
 
@@ -491,7 +491,7 @@ def check_output_directory(
     if os.path.lexists(directory) and not directory.is_dir():
         raise ForeignDirectoryError(
             f"{directory}: {_describe(directory)}, not a folder; give a new or empty folder "
-            f"for the {what} (nothing was written)"
+            f"as the {what} (nothing was written)"
         )
     if not directory.is_dir():
         return "new"

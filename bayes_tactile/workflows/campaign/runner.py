@@ -105,8 +105,10 @@ def _is_campaign_of_0_7(folder: Path) -> bool:
         pass
     members = folder / "members"
     try:
-        return members.is_dir() and not members.is_symlink() and any(
-            marker_kind(entry) == "run" for entry in members.iterdir() if entry.is_dir()
+        return (
+            members.is_dir()
+            and not members.is_symlink()
+            and any(marker_kind(entry) == "run" for entry in members.iterdir() if entry.is_dir())
         )
     except OSError:
         return False
