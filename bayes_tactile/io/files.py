@@ -44,6 +44,7 @@ from typing import Any
 from bayes_tactile.io.errors import UserError
 
 __all__ = [
+    "written_json_holds",
     "OutputError",
     "atomic_write_bytes",
     "atomic_write_text",
@@ -376,6 +377,19 @@ def remove_stale_temporaries(directory: Path, names: list[str]) -> list[str]:
 
 class ForeignDirectoryError(UserError, ValueError):
     """An output folder that holds files and is not a folder of ours (no marker)."""
+
+
+def written_json_holds(folder: Path, name: str, keys: set[str]) -> bool:
+    """Whether ``folder / name`` is a JSON object with every key of ``keys``.
+
+    How a folder written before folders carried a marker is known by its content: the
+    summary file its command writes, with that command's keys.
+    """
+    try:
+        summary = json.loads((folder / name).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and keys <= set(summary)
 
 
 def marker_kind(directory: str | Path) -> str | None:

@@ -46,7 +46,6 @@ understood before the computation starts.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -55,7 +54,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, move_aside, output_directory
+from bayes_tactile.io.files import (
+    atomic_write_json,
+    move_aside,
+    output_directory,
+    written_json_holds,
+)
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.compare.compute import (
     ComparisonInputs,
@@ -105,11 +109,7 @@ def _is_comparison_of_0_7(folder: Path) -> bool:
 
     Judged by its ``comparison.json``: a JSON object with every key a comparison writes.
     """
-    try:
-        summary = json.loads((folder / "comparison.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(summary, dict) and _COMPARISON_KEYS <= set(summary)
+    return written_json_holds(folder, "comparison.json", _COMPARISON_KEYS)
 
 
 @dataclasses.dataclass

@@ -27,7 +27,6 @@ Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoT
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,7 +35,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, move_aside, output_directory
+from bayes_tactile.io.files import (
+    atomic_write_json,
+    move_aside,
+    output_directory,
+    written_json_holds,
+)
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.rundir import display
@@ -496,11 +500,7 @@ def _is_plan_of_0_7(folder: Path) -> bool:
 
     Judged by its ``plan.json``: a JSON object with every key a plan writes.
     """
-    try:
-        summary = json.loads((folder / "plan.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(summary, dict) and _PLAN_KEYS <= set(summary)
+    return written_json_holds(folder, "plan.json", _PLAN_KEYS)
 
 
 def plan(

@@ -21,7 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.io.files import check_output_directory, marker_kind, output_directory
+from bayes_tactile.io.files import (
+    check_output_directory,
+    marker_kind,
+    output_directory,
+    written_json_holds,
+)
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
 from bayes_tactile.workflows.campaign.execute import require_distributed
@@ -49,11 +54,7 @@ def _is_sbc_results_of_0_7(folder: Path) -> bool:
 
     Judged by its ``sbc.json``: a JSON object with every key an SBC writes.
     """
-    try:
-        summary = json.loads((folder / "sbc.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(summary, dict) and _SUMMARY_KEYS <= set(summary)
+    return written_json_holds(folder, "sbc.json", _SUMMARY_KEYS)
 
 
 def _is_sbc_of_0_7(folder: Path) -> bool:
