@@ -557,7 +557,11 @@ def test_out_that_is_a_file(inputs, capsys):
     target = inputs / "results.txt"
     target.write_text("keep me\n")
     line = refused(["run", inputs / "run.toml", "--out", target], inputs, capsys)
-    expect(line, f"{target}: cannot write (it exists and is not a directory); give a directory")
+    expect(
+        line,
+        f"{target}: a file, not a folder; give a new or empty folder as the run directory",
+        "(nothing was written)",
+    )
 
 
 def test_design_file_missing(inputs, capsys):
@@ -591,7 +595,7 @@ SUBPROCESS_CASES = {
     ),
     "out is a file": (
         ["run", "{dir}/run.toml", "--out", "{dir}/data.csv"],
-        "it exists and is not a directory",
+        "{dir}/data.csv: a file, not a folder; give a new or empty folder",
     ),
 }
 

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.io.files import directory_lock
+from bayes_tactile.io.files import directory_lock, write_marker
 from bayes_tactile.workflows.campaign import (
     FINISHED,
     MemberTask,
@@ -32,6 +32,7 @@ from bayes_tactile.workflows.campaign import (
     member_status,
     run_members,
 )
+from bayes_tactile.workflows.campaign.runner import CAMPAIGN_KIND
 
 from .test_campaign import _campaign_file, _prior
 
@@ -92,7 +93,9 @@ def test_a_member_directory_that_cannot_be_made_fails_that_member_only(tmp_path,
     config = _three_members(tmp_path, "blocked")
     campaign = load_campaign(config)
     blocked = next(m for m in campaign.members if m.settings["prior"] == VICTIM)
+    # The campaign's own folder (marked), with a file where one member's folder goes.
     blocked.directory.parent.mkdir(parents=True)
+    write_marker(campaign.out, CAMPAIGN_KIND)
     blocked.directory.write_text("a file where the member's directory must go\n")
 
     assert main(["campaign", str(config), "--workers", "2", "--no-progress"]) == 1
