@@ -64,8 +64,7 @@ progress = false
 # %%
 # The baseline: the paper's least squares
 # ---------------------------------------
-# ``bayes-tactile fit`` (here :func:`bayes_tactile.inference.baseline.fit_baseline`, importable as
-# ``bayes_tactile.fit_baseline``) is the paper's
+# ``bayes-tactile fit`` (here :func:`bayes_tactile.fit_baseline`) is the paper's
 # deterministic method: linear least squares of eq. 10 for ``mu0`` and non-linear
 # least squares of eq. 12 for ``q*eps_r`` and ``gamma``.
 
@@ -78,14 +77,11 @@ print(f"gamma = {baseline.gamma:.4f} +- {baseline.gamma_se:.4f}")
 # %%
 # The Bayesian calibration
 # ------------------------
-# :func:`bayes_tactile.workflows.run.run` is what ``bayes-tactile run`` calls. It
-# prints what it understood, samples until converged (or the step cap) and writes
-# the run directory: ``chain.h5``, ``posterior.nc``, ``summary.json``,
-# ``config.json``.
+# :func:`bayes_tactile.run` is what ``bayes-tactile run`` calls. It prints what it
+# understood, samples until converged (or the step cap) and writes the run
+# directory: ``chain.h5``, ``posterior.nc``, ``summary.json``, ``config.json``.
 
-from bayes_tactile.workflows.run import run  # noqa: E402
-
-outcome = run(run_file, on_message=print)
+outcome = bayes_tactile.run(run_file, on_message=print)
 run_dir = work / "tutorial"
 print(sorted(p.name for p in run_dir.iterdir() if not p.name.startswith(".")))
 
@@ -109,19 +105,17 @@ for name in ("mu0", "q", "gamma", "sigma_F", "sigma_dC"):
 # A prediction: the force behind a reading
 # ----------------------------------------
 # ``bayes-tactile predict RUN_DIR --dC 3`` (here
-# :func:`bayes_tactile.rundir.readout.force_from_capacitance`): the force behind a
-# capacitance decrease of 3 fF, with its 90% predictive interval (parameter and
+# :func:`bayes_tactile.forces_from_capacitances`): the force behind a capacitance
+# decrease of 1, 3 and 4.5 fF, each with its 90% predictive interval (parameter and
 # measurement noise).
 
-from bayes_tactile.rundir import load_run  # noqa: E402
-from bayes_tactile.rundir.readout import force_from_capacitance  # noqa: E402
-
-calibrated = load_run(run_dir)
-prediction = force_from_capacitance(calibrated, 3.0, unit="fF")
-print(
-    f"C0 - C = 3 fF -> F = {prediction.median:.3f} N "
-    f"(90%: {prediction.lower:.3f} to {prediction.upper:.3f} N)"
-)
+calibrated = bayes_tactile.load_run(run_dir)
+for row in bayes_tactile.forces_from_capacitances(calibrated, [1.0, 3.0, 4.5], unit="fF"):
+    beyond = " (beyond the calibration depths)" if row["extrapolated"] else ""
+    print(
+        f"C0 - C = {row['value']:g} fF -> F = {row['median']:.3f} N "
+        f"(90%: {row['lower']:.3f} to {row['upper']:.3f} N){beyond}"
+    )
 
 # %%
 # A figure: the calibration curve with its uncertainty
@@ -152,6 +146,29 @@ ax.legend()
 fig.tight_layout()
 
 # %%
+# A figure: what the data determine
+# ---------------------------------
+# The data fix ``mu0 = C1 - C2`` and ``q * eps_r`` and ``gamma``; ``C1`` and ``C2``
+# one by one are the prior's (the model sees only their difference). The joint
+# posterior of ``q`` and ``gamma``, each dot a draw, beside the marginal of ``mu0``
+# with the paper's value.
+
+from bayes_tactile.physics import paper  # noqa: E402
+
+fig, (left, right) = plt.subplots(1, 2, figsize=(8, 3.5))
+left.plot(draws["q"], draws["gamma"], ".", ms=2, alpha=0.5)
+left.set_xlabel("q")
+left.set_ylabel("gamma")
+left.set_title("q and gamma trade off")
+mu0 = (draws["C1"] - draws["C2"]) / 1e3
+right.hist(mu0, bins=40, density=True, alpha=0.6)
+right.axvline(paper.VALUES["mu0"] / 1e3, color="k", ls="--", label="the paper's mu0")
+right.set_xlabel("mu0 = C1 - C2 [kPa]")
+right.set_ylabel("posterior density")
+right.legend()
+fig.tight_layout()
+
+# %%
 # The report
 # ----------
 # ``bayes-tactile report RUN_DIR --out DIR`` (the function
@@ -172,8 +189,6 @@ fig.tight_layout()
 # (here :func:`bayes_tactile.workflows.compare.core.compare`) propagates the
 # posterior through candidate designs. In ``transfer`` mode q and gamma are carried
 # over from the calibrated 20 um sensor: an assumption the output flags.
-
-from bayes_tactile.workflows.compare.core import compare  # noqa: E402
 
 compare_file = work / "gaps.toml"
 compare_file.write_text(
@@ -202,12 +217,25 @@ units = "um"
 D_e = 50
 """
 )
-result = compare(compare_file)
+result = bayes_tactile.compare(compare_file)
 for label, m in result.metrics.items():
     lo, mid, hi = np.quantile(m.sensitivity_low * 1e15, [0.05, 0.5, 0.95])
     print(f"{label}: sensitivity at 0.5 N {mid:.3f} fF/N (90%: {lo:.3f} to {hi:.3f})")
 for message in result.messages:
     print("note:", message)
+
+# %%
+# The two designs' sensitivities as distributions: each is the posterior pushed
+# through that design's geometry, so the comparison carries the calibration's
+# uncertainty.
+
+fig, ax = plt.subplots(figsize=(6, 3.5))
+for label, m in result.metrics.items():
+    ax.hist(m.sensitivity_low * 1e15, bins=40, density=True, alpha=0.5, label=label)
+ax.set_xlabel("sensitivity at 0.5 N [fF/N]")
+ax.set_ylabel("posterior density")
+ax.legend()
+fig.tight_layout()
 
 # %%
 # The temporary folder is removed; a real run lives beside its run file.
