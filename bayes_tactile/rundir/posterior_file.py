@@ -329,8 +329,7 @@ def post_burn_values(
     """
     # One ensemble at a time (the transform is elementwise: the same numbers and the
     # same (ensembles, steps, walkers, ndim) array): its temporaries are a quarter of
-    # the size, and the run's time no longer varies with how fast the system hands
-    # out 50 MB of fresh pages (25-110 ms before, 25 ms now on the paper run).
+    # the size, so the run does not wait on the system for tens of MB of fresh pages.
     natural = np.stack([log_posterior.to_natural(c.chain[burn:]) for c in result.chains])
     values = {n: natural[..., i] for i, n in enumerate(log_posterior.names)}
     for name, value in log_posterior.fixed.items():
