@@ -160,7 +160,9 @@ def test_a_reading_beyond_the_calibration_is_flagged_and_warned(run_dir):
     assert inside.n_draws  # the run predicts
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        far = readout.force_from_capacitance(run, 0.2)  # far shallower than any data point
+        far = readout.force_from_capacitance(
+            run, 0.6
+        )  # shallower than any data point, above the noise
     assert far.extrapolated and far.to_dict()["extrapolated"] is True
     assert any(issubclass(w.category, readout.ExtrapolationWarning) for w in caught)
     assert readout.is_extrapolated(0.5 * (lo + hi), (lo, hi)) is False
@@ -201,3 +203,24 @@ def test_bad_readings_files_are_refused_with_file_and_line(tmp_path, text, needl
     with pytest.raises(readout.ReadoutError, match=needle) as info:
         readout.read_values_csv(path)
     assert str(info.value).startswith(str(path))
+
+
+def test_a_reading_within_the_capacitance_noise_is_refused_naming_the_resolution(run_dir):
+    """At zero change a reading is noise alone: with the small run's Gaussian dC noise,
+    90% of such readings lie within z_0.95 sigma_dC of 0 (sigma_dC: the posterior
+    median). A reading inside that is refused in both directions of use; one outside
+    it is predicted."""
+    from scipy import stats
+
+    run = load_run(run_dir)
+    assert run.likelihood.get("dC").family == "normal"
+    floor = stats.norm.ppf(0.95) * float(np.median(run.draws()["sigma_dC"]))
+    assert readout.noise_floor(run) == pytest.approx(floor, rel=1e-12)
+    inside = 0.5 * floor * 1e15
+    with pytest.raises(readout.ReadoutError, match=r"within the capacitance noise") as err:
+        readout.force_from_capacitance(run, inside)
+    assert f"resolves at the 90% level is {floor * 1e15:.3g} fF" in str(err.value)
+    (row,) = readout.forces_from_capacitances(run, [inside])
+    assert row["status"] == "refused" and "cannot be told from no load" in row["reason"]
+    above = readout.forces_from_capacitances(run, [3.0])[0]
+    assert above["status"] == "ok" and above["lower"] > 0

@@ -43,6 +43,7 @@ from bayes_tactile.rundir.read import Run, load_run
 __all__ = [
     "EXTRAPOLATION_MARGIN",
     "MIN_REACHING",
+    "noise_floor",
     "ReadoutError",
     "forces_from_capacitances",
     "capacitances_from_forces",
@@ -244,6 +245,32 @@ def _check_coverage(p: predict.Predictive, shown: str, run: Run) -> float:
     )
 
 
+def noise_floor(run: Run, level: float = 0.90) -> float | None:
+    """Half-width (F) of the central ``level`` interval of a reading at zero change.
+
+    The run's capacitance noise model at a mean change of 0, per posterior draw, its
+    median over the draws. None when the noise is proportional to the change (no
+    floor) or the run has no capacitance likelihood.
+    """
+    noise = run.likelihood.get("dC")
+    if noise is None or noise.proportional:
+        return None
+    sigma, nu = noise.parameters(run.draws())
+    return float(np.median(noise.ppf(0.5 + level / 2, 0.0, sigma, nu)))
+
+
+def _check_above_noise(run: Run, dC: float, level: float, shown: str) -> None:
+    """Refuse a reading that cannot be told from no change at all, naming the resolution."""
+    floor = noise_floor(run, level)
+    if floor is not None and abs(dC) <= floor:
+        raise ReadoutError(
+            f"{shown}: within the capacitance noise: at zero change {100 * level:g}% of "
+            f"readings fall within +-{floor * 1e15:.3g} fF (the run's dC noise, posterior "
+            "median), so this reading cannot be told from no load; the smallest reading "
+            f"this calibration resolves at the {100 * level:g}% level is {floor * 1e15:.3g} fF"
+        )
+
+
 def _finish(prediction: Prediction, run: Run, p: predict.Predictive, shown: str) -> Prediction:
     coverage = _check_coverage(p, shown, run)
     lo, hi = calibrated_depths(run)
@@ -355,10 +382,14 @@ def force_from_capacitance(
     Raises
     ------
     ValueError
-        Ambiguous sign, unknown unit, a reading outside the calibrated curves' range.
+        Ambiguous sign, unknown unit, a reading outside the calibrated curves' range, or
+        a reading within the capacitance noise of zero change (:func:`noise_floor`).
     """
     run = _as_run(run)
     dC = reading_to_si(value, unit, signed=signed)
+    _check_above_noise(
+        run, dC, level, f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}"
+    )
     rng, seed = _rng(run, seed)
     try:
         p = predict.predict_force_from_dC(
@@ -520,8 +551,9 @@ def forces_from_capacitances(
 
     Uses :class:`bayes_tactile.predict.batch.ForceReadout` (the grid method of
     :func:`force_from_capacitance` where its importance weights are too few). A
-    reading that the coverage rule refuses becomes a row with ``status = "refused"``
-    and the reason; the others are predicted.
+    reading that the coverage rule refuses, or one within the capacitance noise of zero
+    (:func:`noise_floor`), becomes a row with ``status = "refused"`` and the reason; the
+    others are predicted.
 
     Returns
     -------
@@ -534,12 +566,18 @@ def forces_from_capacitances(
     rng, _ = _rng(run, seed)
     readout = ForceReadout(run.draws(), run.design, run.likelihood, rng)
     calibrated = calibrated_depths(run)
+    floor = noise_floor(run, level)
     rows: list[dict[str, Any]] = []
     accepted: dict[int, float] = {}  # row -> C - C0 of each reading the coverage rule keeps
     for value in values:
         row = _row(value, unit, level) | {"convention": "C - C0" if signed else "C0 - C"}
         try:
             y = reading_to_si(value, unit, signed=signed)
+            if floor is not None and abs(y) <= floor:
+                raise ReadoutError(
+                    f"within the capacitance noise (+-{floor * 1e15:.3g} fF at zero change, "
+                    f"{100 * level:g}%): cannot be told from no load"
+                )
             coverage = readout.coverage(y)
             row["coverage"] = coverage
             if coverage < MIN_REACHING:
