@@ -259,9 +259,8 @@ def noise_floor(run: Run, level: float = 0.90) -> float | None:
     return float(np.median(noise.ppf(0.5 + level / 2, 0.0, sigma, nu)))
 
 
-def _check_above_noise(run: Run, dC: float, level: float, shown: str) -> None:
-    """Refuse a reading that cannot be told from no change at all, naming the resolution."""
-    floor = noise_floor(run, level)
+def _check_above_noise(floor: float | None, dC: float, level: float, shown: str) -> None:
+    """Refuse a reading within ``floor`` (:func:`noise_floor`) of no change, naming it."""
     if floor is not None and abs(dC) <= floor:
         raise ReadoutError(
             f"{shown}: within the capacitance noise: at zero change {100 * level:g}% of "
@@ -388,7 +387,10 @@ def force_from_capacitance(
     run = _as_run(run)
     dC = reading_to_si(value, unit, signed=signed)
     _check_above_noise(
-        run, dC, level, f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}"
+        noise_floor(run, level),
+        dC,
+        level,
+        f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}",
     )
     rng, seed = _rng(run, seed)
     try:
@@ -573,11 +575,7 @@ def forces_from_capacitances(
         row = _row(value, unit, level) | {"convention": "C - C0" if signed else "C0 - C"}
         try:
             y = reading_to_si(value, unit, signed=signed)
-            if floor is not None and abs(y) <= floor:
-                raise ReadoutError(
-                    f"within the capacitance noise (+-{floor * 1e15:.3g} fF at zero change, "
-                    f"{100 * level:g}%): cannot be told from no load"
-                )
+            _check_above_noise(floor, y, level, f"reading {row['convention']} = {value:g} {unit}")
             coverage = readout.coverage(y)
             row["coverage"] = coverage
             if coverage < MIN_REACHING:
