@@ -24,6 +24,7 @@ FAULT_SAMPLER = {
     "chunk": 50,
     "check_every": 50,
     "max_steps": 200,
+    "stop_early": False,  # a fixed length
     "prior_draws": 100,
     "progress": False,
 }

@@ -26,6 +26,7 @@ TINY_SAMPLER = {
     "chunk": 100,
     "check_every": 100,
     "max_steps": 300,
+    "stop_early": False,
     "prior_draws": 200,
     "progress": False,
     "seed": 3,

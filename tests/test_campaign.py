@@ -38,6 +38,7 @@ SAMPLER = {
     "chunk": 100,
     "check_every": 100,
     "max_steps": 300,
+    "stop_early": False,
     "prior_draws": 100,
     "progress": False,
 }

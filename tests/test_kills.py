@@ -46,7 +46,13 @@ SCRIPT = Path(sys.executable).with_name("bayes-tactile")
 #: the start-up, the sampling and its checkpoint writes, and the writing of results.
 #: tau_factor 1000 keeps the run from converging before its step cap (with the default
 #: rule it converged after a few hundred steps, before the later signals' moments).
-KILL_SAMPLER = {"chunk": 50, "check_every": 50, "max_steps": 1500, "tau_factor": 1000}
+KILL_SAMPLER = {
+    "chunk": 50,
+    "check_every": 50,
+    "max_steps": 1500,
+    "tau_factor": 1000,
+    "stop_early": False,
+}
 KILLS_PER_SEQUENCE = 10
 TIMEOUT = 120.0
 
@@ -497,6 +503,7 @@ def _campaign(directory: Path) -> Path:
         # Long enough (about a second a member) for the kills below to land inside
         # members; never converged, so each member runs all of them.
         "max_steps": 2000,
+        "stop_early": False,
         "tau_factor": 1000,
         "prior_draws": 100,
         "progress": False,

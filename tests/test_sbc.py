@@ -59,6 +59,7 @@ SAMPLER = {
     "chunk": 300,
     "check_every": 100,
     "max_steps": 300,
+    "stop_early": False,
     "prior_draws": 100,
     "progress": False,
 }

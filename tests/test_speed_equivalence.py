@@ -649,6 +649,7 @@ def test_resuming_at_a_step_cap_off_the_check_grid_replays_the_last_check(tmp_pa
         check_every=100,
         max_steps=1050,
         tau_factor=1000,
+        stop_early=False,
         progress=False,
     )
     path = tmp_path / "chain.h5"

@@ -126,3 +126,83 @@ def test_a_higher_target_runs_on_until_it_is_met(tmp_path):
     judged = kept_ess(chains, result.steps, result.tau, origin)
     assert reported == pytest.approx(judged, rel=1e-9)
     assert judged >= target
+
+
+# A run that cannot meet the rule within max_steps stops early (schedule.stop_reason).
+
+
+def test_a_tau_beyond_the_budget_stops_the_run_at_the_second_check():
+    settings = SamplerSettings(max_steps=10_000)
+    schedule = CheckSchedule(settings, origin=0)
+    long_tau = np.full((4, 2), 250.0)  # 50 tau = 12500 steps > the 10000 of the budget
+    assert not schedule.update(2000, long_tau, _never)
+    assert schedule.stop_reason is None  # one estimate may be a transient
+    assert schedule.next_check == 2100  # confirmed at the next block, not skipped
+    assert not schedule.update(2100, long_tau, _never)
+    assert "50 x tau = 12500 steps" in schedule.stop_reason
+    assert "step 2100 of max_steps = 10000" in schedule.stop_reason
+
+
+def test_a_shortfall_that_does_not_repeat_does_not_stop():
+    schedule = CheckSchedule(SamplerSettings(max_steps=10_000), origin=0)
+    schedule.update(2000, np.full((4, 2), 250.0), _never)
+    schedule.update(2100, np.full((4, 2), 150.0), _never)  # 7500 steps: within the budget
+    schedule.update(2200, np.full((4, 2), 250.0), _never)
+    assert schedule.stop_reason is None
+
+
+def test_an_ess_that_projects_below_the_target_stops_the_run():
+    # Length condition holds (50 x 10 < 1000); ESS 100 after 1000 steps projects to
+    # 100 x 3700 / 1000 = 370 < 400 at max_steps.
+    schedule = CheckSchedule(SamplerSettings(max_steps=4000), origin=300)
+    assert not schedule.update(1300, TAU, lambda: 100.0)
+    assert not schedule.update(1400, TAU, lambda: 100.0)
+    assert "projects to" in schedule.stop_reason and "ess_target = 400" in schedule.stop_reason
+    # Ten times the ESS projects past the target: the run goes on.
+    schedule = CheckSchedule(SamplerSettings(max_steps=4000), origin=300)
+    schedule.update(1300, TAU, lambda: 1000.0)
+    schedule.update(1400, TAU, lambda: 1000.0)
+    assert schedule.stop_reason is None
+
+
+def _thin_ring(z: np.ndarray) -> np.ndarray:
+    """A ring of relative width 1e-3: the stretch move crawls round it, tau grows with n."""
+    r = np.hypot(z[:, 0], z[:, 1])
+    return -0.5 * ((r - 1.0) / 1e-3) ** 2
+
+
+def _on_ring(rng: np.random.Generator, n: int) -> np.ndarray:
+    angle = rng.uniform(0.0, 2.0 * np.pi, n)
+    return np.c_[np.cos(angle), np.sin(angle)]
+
+
+def test_a_run_that_cannot_mix_stops_early_keeps_its_chain_and_stays_stopped(tmp_path):
+    from bayes_tactile.inference.sampler import run_ensembles
+    from bayes_tactile.inference.sampler.checkpoint import read_checkpoint
+
+    settings = SamplerSettings(
+        ensembles=2, walkers=8, chunk=1000, check_every=100, max_steps=10_000,
+        moves="stretch", progress=False, seed=1,
+    )  # fmt: skip
+    checkpoint = tmp_path / "chain.h5"
+    first = run_ensembles(_thin_ring, ("x", "y"), _on_ring, settings, checkpoint=checkpoint)
+    assert first.status == "not_converged" and not first.converged
+    assert first.steps < settings.max_steps
+    assert "50 x tau" in first.stop_reason
+    # The chain so far is on disk, at the step of the stop (not the last chunk's).
+    kept = read_checkpoint(checkpoint, ensembles=2, walkers=8, ndim=2, fingerprint="")
+    assert kept[0].steps == first.steps
+    # A rerun replays the checks, stops at the same step and samples nothing.
+    again = run_ensembles(_thin_ring, ("x", "y"), _on_ring, settings, checkpoint=checkpoint)
+    assert again.resumed_from == again.steps == first.steps
+    assert again.stop_reason == first.stop_reason
+
+
+def test_a_run_stopped_early_says_why_in_summary_json(tmp_path):
+    """The paper's data with an ESS target the budget cannot reach (the draws' ESS grows
+    about linearly with the chain): stopped before max_steps, the reason recorded."""
+    outcome, summary = _paper_run(tmp_path, ess_target=4000.0, max_steps=3000)
+    assert summary["status"] == "not_converged" and not summary["converged"]
+    assert summary["steps"] < 3000
+    assert "ess_target = 4000" in summary["stop_reason"]
+    assert outcome.sampling.stop_reason == summary["stop_reason"]

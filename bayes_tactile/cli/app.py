@@ -108,9 +108,12 @@ def _cmd_run(args: Any) -> int:
 
 
 def _not_converged(summary: dict) -> str:
+    reason = summary.get("stop_reason")
     return (
         f"WARNING: NOT CONVERGED after {summary['steps']} steps per ensemble "
-        f"(tau_max = {summary['tau_max']:.1f}); do not use these results"
+        f"(tau_max = {summary['tau_max']:.1f})"
+        + (f", {reason}" if reason else "")
+        + "; do not use these results"
     )
 
 

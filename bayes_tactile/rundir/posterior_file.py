@@ -468,6 +468,8 @@ def summarise(
     return {
         "converged": bool(result.converged),
         "status": result.status,
+        # Why the sampler stopped before max_steps without converging, or null.
+        "stop_reason": result.stop_reason,
         "parameters": parameters,
         "ess_method": ESS_METHOD,
         "identifiability": _identifiability(post, prior),

@@ -485,7 +485,8 @@ def run(
                 show_progress,
                 note,
             )
-            if not (result.converged or result.steps >= cfg.sampler.max_steps):
+            done = result.steps >= cfg.sampler.max_steps or result.stop_reason is not None
+            if not (result.converged or done):
                 return RunOutcome(out_dir, "interrupted", None, result, messages)
             outcome = _finish(
                 cfg,

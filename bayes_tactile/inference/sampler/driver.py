@@ -14,7 +14,8 @@
   tau and the bulk and tail ESS of every sampled parameter, over the draws the run
   would keep, reach ``ess_target`` (400)
   (:mod:`bayes_tactile.inference.sampler.schedule`). A cap on steps ends in status
-  ``not_converged``.
+  ``not_converged``; so does a run whose estimates show the rule cannot be met
+  within the cap, stopped early with the reason (``stop_reason``) and its chain kept.
 * Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble),
   written once per chunk, through a temporary and an atomic rename
   (:mod:`bayes_tactile.inference.sampler.checkpoint`), with the sampler's random
@@ -77,6 +78,9 @@ class SamplingResult:
     origin : int
         First step of the chain the convergence checks judged (the adaptive moves'
         ``adapt_steps``, else 0); steps before it are burn-in.
+    stop_reason : str or None
+        Why the run stopped before ``max_steps`` without converging (the rule cannot
+        be met within it, :mod:`~bayes_tactile.inference.sampler.schedule`); None otherwise.
     """
 
     names: tuple[str, ...]
@@ -88,6 +92,7 @@ class SamplingResult:
     theta_map: np.ndarray
     resumed_from: int
     origin: int = 0
+    stop_reason: str | None = None
 
     @property
     def steps(self) -> int:
@@ -324,13 +329,18 @@ class _Run:
         """Make the checks of the steps already done; True if one converged.
 
         A resumed run thus makes exactly the decisions an uninterrupted one would:
-        at multiples of check_every and at the step cap.
+        at multiples of check_every and at the step cap, up to an early stop.
         """
         every, cap = self.settings.check_every, self.settings.max_steps
         ends = list(range(every, resumed_from + 1, every))
         if resumed_from >= cap and ends[-1:] != [resumed_from]:
             ends.append(resumed_from)
-        return any(self.check(n) for n in ends)
+        for n in ends:
+            if self.check(n):
+                return True
+            if self.schedule.stop_reason is not None:
+                return False
+        return False
 
 
 def _show(bar: Any, schedule: Any, steps: int, done: int | None = None) -> None:
@@ -411,7 +421,10 @@ def run_ensembles(
     stop_after_chunks: int | None = None,
     progress_bar: Any = None,
 ) -> SamplingResult:
-    """Sample until converged or the step cap, checkpointing after every chunk.
+    """Sample until converged, the step cap or an early stop, checkpointing every chunk.
+
+    The chain of a run stopped early (the rule cannot be met within the cap) is
+    checkpointed at that step, so a rerun replays the checks and stops there again.
 
     Parameters
     ----------
@@ -464,7 +477,8 @@ def run_ensembles(
     converged = run.replay_checks(resumed_from)
     _show(progress_bar, run.schedule, resumed_from)
     chunks = 0
-    while not converged and store.steps < settings.max_steps:
+    schedule = run.schedule
+    while not converged and schedule.stop_reason is None and store.steps < settings.max_steps:
         before = store.steps
         run.sample_block()
         n = store.steps
@@ -472,8 +486,10 @@ def run_ensembles(
             _show(progress_bar, run.schedule, n - before)
             continue  # the end of phase 1 between two checks
         converged = run.check(n)
-        _show(progress_bar, run.schedule, n - before, done=n if converged else None)
-        if n % settings.chunk and n < settings.max_steps and not converged:
+        stopped = converged or schedule.stop_reason is not None
+        _show(progress_bar, run.schedule, n - before, done=n if stopped else None)
+        finished = converged or schedule.stop_reason is not None or n >= settings.max_steps
+        if n % settings.chunk and not finished:
             continue
         if checkpoint is not None:
             write_checkpoint(
@@ -499,4 +515,5 @@ def run_ensembles(
         theta_map=theta_map,
         resumed_from=resumed_from,
         origin=run.origin,
+        stop_reason=schedule.stop_reason,
     )

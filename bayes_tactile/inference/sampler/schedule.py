@@ -13,7 +13,24 @@ rank-based, so the same for ``q`` as for the sampled ``log q``). How the reporte
 ESS compares with the spread of independent ensembles: benchmarks/RESULTS.md,
 section o.
 
-The schedule depends on the chain alone, so a resumed run replays it exactly.
+A run that cannot meet the rule within ``max_steps`` is stopped early
+(``sampler.stop_early``, on by default), its chain kept
+and marked not converged, with the reason (:attr:`CheckSchedule.stop_reason`). Either
+projection must fall short at :data:`SHORT_CHECKS` consecutive checks (after a first
+shortfall the next check is the next block, not skipped):
+
+* **tau.** The length condition needs ``origin + tau_factor * max(tau)`` steps, beyond
+  ``max_steps``. An estimate from a chain shorter than ``tau_factor`` tau errs low (the
+  automatic window cuts the autocorrelation sum short, emcee's documentation), so a
+  projection past the budget from it is conservative. A parameter the data do not
+  identify wanders through its prior and its tau grows with the chain: this is how a
+  two-point data file or forces in the wrong unit show.
+* **ESS.** Once the length condition holds, the ESS grows in proportion to the chain
+  after ``origin``; the ESS now times ``(max_steps - origin) / (n - origin)`` is below
+  ``ess_target``.
+
+The schedule depends on the chain alone, so a resumed run replays it exactly (a run
+stopped early stops again at the same step, without sampling).
 """
 
 from __future__ import annotations
@@ -26,7 +43,11 @@ from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
 from bayes_tactile.inference.sampler.kept import kept_steps
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
-__all__ = ["CheckSchedule", "kept_ess"]
+__all__ = ["CheckSchedule", "SHORT_CHECKS", "kept_ess"]
+
+#: Consecutive checks whose projection must fall short of the rule before a run is
+#: stopped early (one estimate may be a transient of the walkers' spread).
+SHORT_CHECKS = 2
 
 
 class CheckSchedule:
@@ -48,6 +69,9 @@ class CheckSchedule:
         self.expected_steps: int | None = None
         #: The smallest bulk or tail ESS of the last check that computed it (None before).
         self.last_ess: float | None = None
+        #: Why the run cannot converge within ``max_steps`` (None while it can).
+        self.stop_reason: str | None = None
+        self._short = 0
 
     def describe(self) -> str:
         """What the rule waits for, in a few words (for a progress display)."""
@@ -87,7 +111,39 @@ class CheckSchedule:
             needed = self.origin + 0.9 * s.tau_factor * float(np.max(tau))
             if needed > self.next_check:
                 self.next_check = self._block_end(needed)
+        shortfall = None if converged or not finite else self._shortfall(n, tau, long_enough)
+        self._short = self._short + 1 if shortfall else 0
+        if self._short and s.stop_early:
+            self.next_check = n + s.check_every  # confirmed at the next block, not skipped
+        if s.stop_early and self._short >= SHORT_CHECKS and n < s.max_steps:
+            self.stop_reason = (
+                f"stopped early at step {n} of max_steps = {s.max_steps}: {shortfall}; the "
+                "data or their units may not identify the parameters (check the echo of "
+                "the data), or raise sampler.max_steps"
+            )
         return converged
+
+    def _shortfall(self, n: int, tau: np.ndarray, long_enough: bool) -> str | None:
+        """Why the rule cannot be met by ``max_steps`` on the estimates at step n, or None."""
+        s = self.settings
+        budget = s.max_steps - self.origin
+        tau_max = float(np.max(tau))
+        if s.tau_factor * tau_max > budget:
+            return (
+                f"the largest tau is {tau_max:.0f} steps, so the length condition needs "
+                f"{s.tau_factor:g} x tau = {s.tau_factor * tau_max:.0f} steps after step "
+                f"{self.origin}, more than the {budget} the budget leaves"
+            )
+        ess = self.last_ess
+        if long_enough and ess is not None and np.isfinite(ess):
+            projected = ess * budget / (n - self.origin)
+            if projected < s.ess_target:
+                return (
+                    f"the smallest bulk or tail ESS is {ess:.0f} after {n - self.origin} "
+                    f"steps, which projects to {projected:.0f} at max_steps, below "
+                    f"ess_target = {s.ess_target:g}"
+                )
+        return None
 
 
 def kept_ess(chain: np.ndarray, n: int, tau: np.ndarray, origin: int) -> float:

@@ -80,6 +80,10 @@ class SamplerSettings:
         condition under which that estimate is reliable, and the bulk and the tail
         ESS of every sampled parameter, over the draws the run would keep, at least
         ``ess_target``.
+    stop_early : bool
+        Stop a run, not converged and with the reason, once its estimates show the rule
+        cannot be met within ``max_steps`` (:mod:`~bayes_tactile.inference.sampler.schedule`);
+        false samples to ``max_steps`` whatever the estimates (a run of a fixed length).
     tau_factor : float
         The length condition: every ensemble longer than ``tau_factor`` times its
         integrated autocorrelation time (emcee's guidance: 50).
@@ -113,6 +117,7 @@ class SamplerSettings:
     check_every: int = 100
     max_steps: int = 40_000
     stop: str = "ess"
+    stop_early: bool = True
     tau_factor: float = 50.0
     ess_target: float = ESS_MIN
     seed: int = 1430
@@ -178,8 +183,11 @@ class SamplerSettings:
                 f"sampler.moves = {self.moves!r}; allowed: 'adaptive', 'de-snooker', 'stretch'"
             )
 
-        if not isinstance(self.progress, bool):
-            raise ConfigError(f"sampler.progress = {self.progress!r}: must be true or false")
+        for name in ("progress", "stop_early"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"sampler.{name} = {getattr(self, name)!r}: must be true or false"
+                )
         self.check_memory(1)
 
     def to_table(self) -> dict:

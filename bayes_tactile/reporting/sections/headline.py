@@ -142,6 +142,11 @@ def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) ->
     """
     if summary.get("converged", False) is True:
         return None
+    if summary.get("stop_reason"):
+        return (
+            f"The sampler {summary['stop_reason']}. The chain so far is kept, NOT converged: "
+            "do not use the intervals below to calibrate a sensor."
+        )
     return (
         f"The sampler stopped after {summary.get('steps')} steps per ensemble (status "
         f"{summary.get('status')!r}) without meeting its convergence criterion: every ensemble "
