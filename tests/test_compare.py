@@ -74,11 +74,13 @@ def _write_compare(path, body):
 
 
 def test_nonphysical_design_and_bad_keys_are_refused(tmp_path):
+    # A non-physical design is refused once the run's sensor is known
+    # (tests/test_designs_from_run_sensor.py); a key or unit error at once.
     bad = _write_compare(
         tmp_path / "c.toml",
-        'name = "c"\nmode = "transfer"\n[calibration]\nrun = "x"\n[[designs]]\nunits = "um"\nS_b = 950\n',
+        'name = "c"\nmode = "transfer"\n[calibration]\nrun = "x"\n[[designs]]\nS_b = 950\n',
     )
-    with pytest.raises(ConfigError, match=r"S_b \+ T_e"):
+    with pytest.raises(ConfigError, match=r"units is missing"):
         load_compare_config(bad)
     bad = _write_compare(
         tmp_path / "d.toml", 'name = "d"\nmode = "sideways"\n[[designs]]\nunits = "m"\nD_e = 2e-5\n'

@@ -198,11 +198,27 @@ def test_a_run_that_cannot_mix_stops_early_keeps_its_chain_and_stays_stopped(tmp
     assert again.stop_reason == first.stop_reason
 
 
-def test_a_run_stopped_early_says_why_in_summary_json(tmp_path):
-    """The paper's data with an ESS target the budget cannot reach (the draws' ESS grows
-    about linearly with the chain): stopped before max_steps, the reason recorded."""
-    outcome, summary = _paper_run(tmp_path, ess_target=4000.0, max_steps=3000)
+def test_a_run_stopped_early_says_why_once_and_in_summary_json(tmp_path, capsys):
+    """tau_factor 1000 asks for a chain of 1000 tau, beyond the 2000 steps of the budget:
+    the run stops at a check before the cap; the console says why once, summary.json too,
+    and a rerun finds the finished run."""
+    from bayes_tactile.cli.app import main
+
+    from .fault_helpers import write_fault_run
+
+    run_file = write_fault_run(
+        tmp_path, max_steps=2000, chunk=500, tau_factor=1000, stop_early=True
+    )
+    assert main(["run", str(run_file), "--out", str(tmp_path / "run")]) == 0
+    shown = capsys.readouterr()
+    assert (shown.out + shown.err).count("stopped early at step") == 1
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["status"] == "not_converged" and not summary["converged"]
-    assert summary["steps"] < 3000
-    assert "ess_target = 4000" in summary["stop_reason"]
-    assert outcome.sampling.stop_reason == summary["stop_reason"]
+    assert summary["steps"] < 2000
+    assert f"stopped early at step {summary['steps']}" in summary["stop_reason"]
+    assert "1000 x tau" in summary["stop_reason"]
+    assert (tmp_path / "run" / "chain.h5").is_file()
+    # A rerun finds the finished run (it does not sample again).
+    assert main(["run", str(run_file), "--out", str(tmp_path / "run")]) == 2
+    assert "holds a finished run" in capsys.readouterr().err
+    assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary

@@ -31,6 +31,7 @@ __all__ = [
     "SensorSpec",
     "PAPER",
     "PAPER_SPEC",
+    "design_changes",
     "design_from_mapping",
     "load_design",
     "load_sensor",
@@ -283,14 +284,16 @@ def _units(table: dict[str, Any], *, source: str, table_name: str, needed: bool)
     )
 
 
-def _checked(design_changes: dict[str, float], units: str, *, source: str) -> SensorDesign:
+def _checked(
+    design_changes: dict[str, float], units: str, *, source: str, base: SensorDesign = PAPER
+) -> SensorDesign:
     try:
-        design = dataclasses.replace(PAPER, **design_changes)
+        design = dataclasses.replace(base, **design_changes)
     except DesignError:
         design = None
     if design is None:
         # A broken cross-field rule: say it in the file's unit (the SI message is for code).
-        fields = {**PAPER.to_dict(), **design_changes}
+        fields = {**base.to_dict(), **design_changes}
         probe = _Unchecked(**fields)
         problem = _rule_problem(probe, lambda x: f"{x * _UNIT_DIVISOR[units]:.6g} {units}")
         raise DesignError(f"{source}: {problem}")
@@ -316,10 +319,14 @@ class _Unchecked:
     eps_r: float
 
 
-def design_from_mapping(table: dict[str, Any], *, source: str = "<mapping>") -> SensorDesign:
-    """Build a design from an inline ``[design]`` table: changes from :data:`PAPER`.
+def design_from_mapping(
+    table: dict[str, Any], *, source: str = "<mapping>", base: SensorDesign = PAPER
+) -> SensorDesign:
+    """Build a design from an inline ``[design]`` table: changes from ``base``.
 
-    The table may set ``base = "paper"`` (the default), ``name`` and any
+    ``base`` is :data:`PAPER` for a run file's ``[design]``; a comparison or plan
+    file's designs change the sensor of the run they start from. The table may set
+    ``base = "paper"`` (for a run file, the only value), ``name`` and any
     :class:`SensorDesign` field; ``units`` (``um``, ``mm`` or ``m``) is required as
     soon as a length is given (a missing unit once read metres: a 1.2 km sensor).
     The result is checked by :func:`plausibility_problem`.
@@ -330,6 +337,19 @@ def design_from_mapping(table: dict[str, Any], *, source: str = "<mapping>") -> 
         Unknown key, missing unit, wrong type, a non-physical or implausible design,
         naming ``source`` and the value as written.
     """
+    changes, units = design_changes(table, source=source)
+    return _checked(changes, units, source=source, base=base)
+
+
+def design_changes(table: dict[str, Any], *, source: str) -> tuple[dict[str, float], str]:
+    """The SI changes of a ``[design]`` table and its unit, keys, types and units checked.
+
+    Raises
+    ------
+    DesignError
+        Unknown key, ``base`` other than ``"paper"``, a length without ``units``, a
+        value that is not a positive finite number.
+    """
     allowed = {"base", "units", "name", *_LENGTH_FIELDS, "eps_r"}
     unknown = sorted(set(table) - allowed)
     if unknown:
@@ -339,8 +359,7 @@ def design_from_mapping(table: dict[str, Any], *, source: str = "<mapping>") -> 
         raise DesignError(f"{source}: design.base = {base!r}; allowed: 'paper'")
     has_length = any(key in table for key in _LENGTH_FIELDS)
     units = _units(table, source=source, table_name="design", needed=has_length) or "um"
-    changes = _lengths(table, units, source=source, table_name="design")
-    return _checked(changes, units, source=source)
+    return _lengths(table, units, source=source, table_name="design"), units
 
 
 def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:

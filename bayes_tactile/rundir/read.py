@@ -48,7 +48,7 @@ from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io import inference_data
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import parameters
-from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.physics.design import PAPER, SensorDesign, SensorSpec
 from bayes_tactile.rundir import display
 from bayes_tactile.rundir.posterior_file import fixed_parameters, read_posterior_file, to_si
 
@@ -145,6 +145,18 @@ class Run:
     def name(self) -> str:
         """The run's name (from the run file)."""
         return str(self.summary.get("name") or self.config.get("name") or self.path.name)
+
+    @property
+    def sensor(self) -> SensorSpec:
+        """The sensor the run calibrated: its design and name, ``source`` the run."""
+        stated = self.config.get("sensor") or {}
+        return SensorSpec(
+            design=self.design,
+            name=str(stated.get("name", "paper-20um" if self.design == PAPER else "unnamed")),
+            units="um",
+            eps_r_source=str(stated.get("eps_r_source", "")),
+            source=f"run {self.path}",
+        )
 
     @property
     def converged(self) -> bool:

@@ -37,6 +37,7 @@ def design_curves_figure(
     *,
     mode: str,
     data: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    data_end: float | None = None,
     fig: Figure | None = None,
 ) -> Figure:
     """Capacitance decrease against force, median and 50%/90% bands, one colour per design.
@@ -50,6 +51,9 @@ def design_curves_figure(
         The comparison mode, named in the title.
     data : mapping label -> (F [N], C0 - C [F]), optional
         Measured points of a design.
+    data_end : float, optional
+        The largest force of the calibration data, N: marked, the curves beyond it
+        are extrapolated.
     """
     if fig is None:
         fig, ax = new_figure((7.0, 4.6))
@@ -72,6 +76,14 @@ def design_curves_figure(
     ax.set_title(f"Calibration curves by design, mode: {mode}")
     ax.set_xlim(F_grid[0], F_grid[-1])
     ax.set_ylim(bottom=0)
+    if data_end is not None:
+        ax.axvline(data_end, color="0.3", ls="--", lw=1.0)
+        ax.axvspan(data_end, max(F_grid[-1], data_end), color="0.5", alpha=0.08, lw=0)
+        ax.annotate(
+            f"calibration data end ({data_end:.3g} N)",
+            (data_end, 0.02), xycoords=("data", "axes fraction"), rotation=90,
+            ha="right", va="bottom", fontsize=7, color="0.3",
+        )  # fmt: skip
     for F, mag in (data or {}).values():
         contain_points(ax, F, mag * TO_FF)  # a point beyond the bands stays in view
     ax.legend(fontsize=8, frameon=False, loc="upper left")
@@ -125,6 +137,7 @@ def sweep_figure(
     units: Mapping[str, tuple[float, str]],
     titles: Mapping[str, str],
     mode: str,
+    calibrated: float | None = None,
     fig: Figure | None = None,
 ) -> Figure:
     """Each metric against the swept field: median with 50% and 90% bands.
@@ -134,6 +147,8 @@ def sweep_figure(
     values : ndarray, shape (k,)
         Swept values in the axis unit of ``field_label``.
     quantiles : mapping metric -> ndarray, shape (5, k), SI
+    calibrated : float, optional
+        The calibrated sensor's value of the field (where the data are), marked.
     """
     metrics: Sequence[str] = list(quantiles)
     axes = _grid(fig, len(metrics), height=3.0)
@@ -144,6 +159,8 @@ def sweep_figure(
         ax.fill_between(values, q[0], q[4], color=PALETTE[0], alpha=0.18, lw=0, label="90%")
         ax.fill_between(values, q[1], q[3], color=PALETTE[0], alpha=0.35, lw=0, label="50%")
         ax.plot(values, q[2], "o-", color=PALETTE[0], ms=3, label="median")
+        if calibrated is not None:
+            ax.axvline(calibrated, color="0.3", ls="--", lw=1.0, label="calibrated sensor")
         ax.set_xlabel(field_label)
         ax.set_ylabel(unit)
         ax.set_title(titles[metric], fontsize=9)

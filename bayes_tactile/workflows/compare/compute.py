@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import parameters
 from bayes_tactile.rundir import Run, RunDirectoryError, load_run
 from bayes_tactile.workflows.compare.config import CompareConfig, sweep_design
@@ -28,6 +29,7 @@ from bayes_tactile.workflows.compare.metrics import METRIC_INFO, DesignMetrics, 
 __all__ = [
     "ComparisonInputs",
     "read_inputs",
+    "resolve_designs",
     "run_draws",
     "subsample_draws",
     "summarise_metrics",
@@ -61,11 +63,15 @@ class ComparisonInputs:
     joint_fingerprint : str
         What the joint checkpoint is valid for (data, designs, prior, likelihood,
         sampler, version), hashed.
+    config : CompareConfig or None
+        The comparison with every design's geometry on its base sensor
+        (:func:`resolve_designs`).
     """
 
     runs: dict[str, Run]
     joint: Any = None
     joint_fingerprint: str = ""
+    config: CompareConfig | None = None
 
 
 def _load(cfg: CompareConfig, run_dir: str, key: str) -> Run:
@@ -115,17 +121,55 @@ def read_inputs(cfg: CompareConfig) -> ComparisonInputs:
         likelihood that cannot be used.
     """
     if cfg.mode == "transfer":
-        return ComparisonInputs(
-            {cfg.calibration_run: _load(cfg, cfg.calibration_run, "calibration.run")}
-        )
+        runs = {cfg.calibration_run: _load(cfg, cfg.calibration_run, "calibration.run")}
+        return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
     if cfg.mode == "separate":
         runs: dict[str, Run] = {}
         for i, spec in enumerate(cfg.designs):
             if spec.run not in runs:
                 runs[spec.run] = _load(cfg, spec.run, f"designs[{i}].run ({spec.label!r})")
-        return ComparisonInputs(runs)
+        return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
+    cfg = resolve_designs(cfg, {})
     target, fingerprint = _joint_inputs(cfg)
-    return ComparisonInputs({}, target, fingerprint)
+    return ComparisonInputs({}, target, fingerprint, config=cfg)
+
+
+def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
+    """``cfg`` with every design's geometry on the sensor of the run it starts from.
+
+    ``transfer``: the calibration run's sensor (also the sweep's); ``separate``: each
+    design's own run's sensor, which the design must be; ``joint``: the paper's
+    sensor, or the sensor file a design names as ``base``.
+
+    Raises
+    ------
+    ConfigError
+        A design (or swept design) that is not physical on its base, a ``base`` that
+        contradicts the run's sensor, or a separate-mode design other than its run's
+        sensor.
+    """
+    designs = []
+    base = None
+    for i, spec in enumerate(cfg.designs):
+        if cfg.mode == "transfer":
+            base = runs[cfg.calibration_run].sensor
+            design = spec.changes.on(base)
+        elif cfg.mode == "separate":
+            run = runs[spec.run]
+            design = spec.changes.on(run.sensor)
+            if design != run.design:
+                raise ConfigError(
+                    f"{cfg.source}: designs[{i}] ({spec.label!r}) changes the sensor of its own "
+                    f"run {run.path}; in mode 'separate' a design is its run's sensor "
+                    "(drop the changed fields)"
+                )
+        else:
+            design = spec.changes.on(None)
+        designs.append(dataclasses.replace(spec, design=design))
+    cfg = dataclasses.replace(cfg, designs=tuple(designs), base=base)
+    for v in cfg.sweep_values:  # every swept design must be physical on the base
+        sweep_design(cfg.sweep_field, v, cfg.sweep_units, source=f"{cfg.source} [sweep]", base=base)
+    return cfg
 
 
 def run_draws(run: Run) -> dict[str, np.ndarray]:
@@ -321,7 +365,11 @@ def sweep_summary(cfg: CompareConfig, draws: dict[str, np.ndarray]) -> dict[str,
     rows: dict[str, list[np.ndarray]] = {name: [] for name in METRIC_INFO}
     for v in cfg.sweep_values:
         design = sweep_design(
-            cfg.sweep_field, v, cfg.sweep_units, source=f"sweep {cfg.sweep_field} = {v}"
+            cfg.sweep_field,
+            v,
+            cfg.sweep_units,
+            source=f"sweep {cfg.sweep_field} = {v}",
+            base=cfg.base,
         )
         m = design_metrics(
             draws, design, cfg.metrics, f"{cfg.sweep_field} = {v:g} {cfg.sweep_units}"
@@ -363,6 +411,7 @@ def compute_comparison(
         The draws of every design, ``{label: {name: (ndraws,)}}``, SI.
     """
     inputs = read_inputs(cfg) if inputs is None else inputs
+    cfg = inputs.config or cfg
     rng = np.random.default_rng(cfg.seed)
     messages: list[str] = []
     provenance: dict[str, Any] = {}
@@ -383,4 +432,41 @@ def compute_comparison(
     if cfg.sweep_field:
         summary["sweep"] = sweep_summary(cfg, per_design[labels[0]])
     summary["provenance"] = provenance
+    summary["designs"] = {spec.label: design_geometry(spec.design) for spec in cfg.designs}
+    if cfg.base is not None:
+        summary["base_sensor"] = {"name": cfg.base.name, **design_geometry(cfg.base.design)}
+    summary["calibration_data"] = calibration_data(cfg, inputs)
+    messages.extend(_beyond_data(cfg, summary["calibration_data"]))
     return metrics, summary, messages, per_design
+
+
+def design_geometry(design: Any) -> dict[str, float]:
+    """Every field of ``design``: lengths in um (``<field>_um``), ``eps_r``."""
+    return {
+        (k if k == "eps_r" else f"{k}_um"): (v if k == "eps_r" else v * 1e6)
+        for k, v in design.to_dict().items()
+    }
+
+
+def calibration_data(cfg: CompareConfig, inputs: ComparisonInputs) -> dict[str, dict[str, float]]:
+    """Where each run's data end: ``{run: {U_min_um, U_max_um, F_max_N}}`` (F if fitted)."""
+    out = {}
+    for path, run in inputs.runs.items():
+        ds = run.dataset
+        entry = {"U_min_um": float(np.min(ds.U)) * 1e6, "U_max_um": float(np.max(ds.U)) * 1e6}
+        if ds.F is not None:
+            entry["F_max_N"] = float(np.max(ds.F))
+        out[str(path)] = entry
+    return out
+
+
+def _beyond_data(cfg: CompareConfig, data: dict[str, dict[str, float]]) -> list[str]:
+    """A message when the metrics' forces lie beyond every run's largest fitted force."""
+    reach = [d["F_max_N"] for d in data.values() if "F_max_N" in d]
+    top = max(cfg.metrics.force_range[1], cfg.metrics.force_at, cfg.metrics.low_force)
+    if reach and top > max(reach):
+        return [
+            f"EXTRAPOLATED: the metrics read forces up to {top:g} N; the calibration data end "
+            f"at {max(reach):.3g} N (marked on the figures)"
+        ]
+    return []

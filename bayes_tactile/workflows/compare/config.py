@@ -9,6 +9,13 @@ as written and what is allowed. The format is described in
 Lengths are never assumed to be in some unit: a design table that gives a length
 needs ``units`` (:func:`~bayes_tactile.physics.design.design_from_mapping`), and so
 does a ``[sweep]`` over a length.
+
+A design (and every swept design) changes the fields it names of the sensor of the run
+it starts from (:class:`DesignChanges`): the calibration run in mode ``transfer``, the
+design's own run in mode ``separate`` (where the design is that run's sensor), and, in
+mode ``joint``, which has no run, the paper's sensor or a sensor file named by
+``base``. The run's sensor wins: a ``base`` that names another sensor than the run's
+is refused, naming both.
 """
 
 from __future__ import annotations
@@ -20,17 +27,28 @@ from typing import Any
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
-from bayes_tactile.physics.design import SensorDesign, design_from_mapping
+from bayes_tactile.physics.design import (
+    PAPER_SPEC,
+    DesignError,
+    SensorDesign,
+    SensorSpec,
+    design_changes,
+    design_from_mapping,
+    load_sensor_spec,
+)
 from bayes_tactile.physics.units import capacitance_noise_problem
 from bayes_tactile.workflows.compare.metrics import MetricSettings
+from bayes_tactile.workflows.echo import geometry_line
 
 __all__ = [
     "CompareConfig",
+    "DesignChanges",
     "DesignSpec",
     "MODES",
     "load_compare_config",
     "read_designs",
     "read_sweep",
+    "sweep_changes",
     "sweep_design",
     "sweep_label",
 ]
@@ -56,13 +74,75 @@ MAX_BYTES = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True)
+class DesignChanges:
+    """A design as a comparison or plan file states it: fields changed from a base sensor.
+
+    Attributes
+    ----------
+    table : mapping
+        ``units`` and the :class:`~bayes_tactile.physics.design.SensorDesign` fields
+        as written.
+    base : str or None
+        None: the sensor of the run the file starts from; ``"paper"`` or a sensor
+        file (resolved path) named explicitly, which must be that run's sensor.
+    source : str
+        The file and table, for messages.
+    """
+
+    table: dict[str, Any]
+    base: str | None
+    source: str
+
+    def stated_base(self) -> SensorSpec | None:
+        """The sensor ``base`` names (None without one)."""
+        if self.base is None:
+            return None
+        if self.base == "paper":
+            return PAPER_SPEC
+        try:
+            return load_sensor_spec(self.base)
+        except DesignError as err:
+            raise ConfigError(f"{self.source}: base: {err}") from None
+
+    def on(self, sensor: SensorSpec | None) -> SensorDesign:
+        """The design: these changes of ``sensor`` (the run's; None: no run, ``base``).
+
+        Raises
+        ------
+        ConfigError
+            ``base`` names a sensor other than ``sensor`` (both named, with the fields
+            that differ), or the design is not physical or plausible (in the file's unit).
+        """
+        stated = self.stated_base()
+        if sensor is None:
+            sensor = stated or PAPER_SPEC
+        elif stated is not None and stated.design != sensor.design:
+            raise ConfigError(
+                f"{self.source}: base = {self.base!r} ({stated.name}: "
+                f"{geometry_line(stated.design)}, eps_r {stated.design.eps_r:.6g}) is not the "
+                f"sensor of the run it starts from, {sensor.name} ({sensor.source}: "
+                f"{geometry_line(sensor.design)}, eps_r {sensor.design.eps_r:.6g}); its "
+                "posterior belongs to the run's sensor: drop base to derive the design from it"
+            )
+        try:
+            return design_from_mapping(self.table, source=self.source, base=sensor.design)
+        except ValueError as err:
+            raise ConfigError(f"{err} (changing sensor {sensor.name})") from None
+
+
+@dataclasses.dataclass(frozen=True)
 class DesignSpec:
-    """One design of a comparison: its label, geometry and (mode-dependent) run or data."""
+    """One design of a comparison: its label, changes, (mode-dependent) run or data.
+
+    ``design`` is the geometry once the base sensor is known
+    (:func:`~bayes_tactile.workflows.compare.compute.resolve_designs`), None before.
+    """
 
     label: str
-    design: SensorDesign
+    changes: DesignChanges
     run: str | None = None
     data: str | None = None
+    design: SensorDesign | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +165,8 @@ class CompareConfig:
     joint_sampler: SamplerSettings | None
     draws: int
     seed: int
+    #: The sensor the designs and the sweep change, once known (None before).
+    base: SensorSpec | None = None
 
 
 def load_compare_config(path: str | Path) -> CompareConfig:
@@ -207,31 +289,40 @@ def _metrics(doc: dict[str, Any], source: str) -> MetricSettings:
 
 
 def read_designs(
-    tables: Any, source: str, *, where: str = "designs", extra: frozenset[str] = frozenset()
-) -> list[tuple[str, SensorDesign, dict[str, Any]]]:
-    """Labelled designs of an array of tables (``[[designs]]``), each checked.
+    tables: Any,
+    source: str,
+    *,
+    folder: Path,
+    where: str = "designs",
+    extra: frozenset[str] = frozenset(),
+) -> list[tuple[str, DesignChanges, dict[str, Any]]]:
+    """Labelled designs of an array of tables (``[[designs]]``), as changes of a base.
 
     Parameters
     ----------
     tables : the TOML value at ``where`` (a non-empty list of tables is needed)
     source : the file, for messages
+    folder : the file's folder (a ``base`` sensor file is relative to it)
     where : the key as the user wrote it (``designs``, ``designs.list``)
     extra : keys of a table that are not design fields (besides ``label``); returned
 
     Returns
     -------
-    list of (label, SensorDesign, extras)
+    list of (label, DesignChanges, extras)
         ``label`` defaults to ``"design i"``; ``extras`` holds the ``extra`` keys given.
+        Each table is checked against the paper's sensor for keys, types and units
+        here; as a design, once its base sensor is known (:meth:`DesignChanges.on`).
 
     Raises
     ------
     ConfigError
-        No tables, a table that is not one, a label used twice, or a design that
+        No tables, a table that is not one, a label used twice, a ``base`` that is
+        not a string, or a key, type or unit that
         :func:`~bayes_tactile.physics.design.design_from_mapping` refuses.
     """
     if not isinstance(tables, list) or not tables:
         raise ConfigError(f"{source}: needs at least one [[{where}]] table")
-    out: list[tuple[str, SensorDesign, dict[str, Any]]] = []
+    out: list[tuple[str, DesignChanges, dict[str, Any]]] = []
     for i, table in enumerate(tables):
         at = f"{where}[{i}]"
         if not isinstance(table, dict):
@@ -239,19 +330,29 @@ def read_designs(
         label = get_str(table, "label", source=source, table=at, default=f"design {i + 1}")
         if any(seen == label for seen, _, _ in out):
             raise ConfigError(f"{source}: {at}.label = {label!r} is used twice")
-        geometry = {k: v for k, v in table.items() if k not in extra | {"label"}}
-        try:
-            design = design_from_mapping(geometry, source=f"{source} {at}")
+        geometry = {k: v for k, v in table.items() if k not in extra | {"label", "base"}}
+        base = table.get("base")
+        if base is not None:
+            if not isinstance(base, str) or not base or "\x00" in base:
+                raise ConfigError(
+                    f"{source}: {at}.base = {base!r}: allowed: 'paper' or a sensor file"
+                )
+            base = base if base == "paper" else str((folder / base).resolve())
+        try:  # keys, types and units; the design itself once its base is known
+            design_changes(geometry, source=f"{source} {at}")
         except ValueError as err:
             raise ConfigError(str(err)) from None
-        out.append((label, design, {k: v for k, v in table.items() if k in extra}))
+        changes = DesignChanges(geometry, base, f"{source} {at}")
+        out.append((label, changes, {k: v for k, v in table.items() if k in extra}))
     return out
 
 
 def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[DesignSpec, ...]:
     designs: list[DesignSpec] = []
-    read = read_designs(doc.get("designs", []), source, extra=frozenset({"run", "data"}))
-    for i, (label, design, extras) in enumerate(read):
+    read = read_designs(
+        doc.get("designs", []), source, folder=base, extra=frozenset({"run", "data"})
+    )
+    for i, (label, changes, extras) in enumerate(read):
         where = f"designs[{i}]"
         run = _path(extras.get("run"), base, source, f"{where}.run")
         data = _path(extras.get("data"), base, source, f"{where}.data")
@@ -264,7 +365,7 @@ def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[D
             raise ConfigError(
                 f"{source}: {where} ({label!r}): mode 'joint' needs 'data', this design's dataset"
             )
-        designs.append(DesignSpec(label, design, run, data))
+        designs.append(DesignSpec(label, changes, run, data))
     if mode == "joint" and len(designs) < 2:
         raise ConfigError(
             f"{source}: mode 'joint' needs at least two [[designs]] (C1, C2 are shared "
@@ -306,13 +407,13 @@ def read_sweep(
     """``(field, values, units)`` of a sweep table (``field``, ``values``, ``units``).
 
     ``units`` is ``"1"`` for ``eps_r`` and required for a length; every swept design
-    is checked (:func:`sweep_design`).
+    is checked as a design once its base sensor is known (:func:`sweep_design`).
 
     Raises
     ------
     ConfigError
         Unknown key or field, fewer than two values, a length without units, or a
-        swept design that is not physical, naming ``source`` and ``where``.
+        unit not allowed, naming ``source`` and ``where``.
     """
     check_keys(sweep, {"field", "values", "units"}, source=source, table=where, error=ConfigError)
     fields = list(SensorDesign.__dataclass_fields__)
@@ -336,9 +437,11 @@ def read_sweep(
             'units = "um" (or "mm", "m"); nothing is assumed'
         )
     units = "1" if field == "eps_r" else units
-    for v in values:  # every swept design must be physical
+    for v in values:  # keys, types and units; each design once its base is known
         try:
-            sweep_design(field, v, units, source=f"{source} [{where}] {field} = {v:g}")
+            design_changes(
+                sweep_changes(field, v, units, source="").table, source=f"{source} [{where}]"
+            )
         except ValueError as err:
             raise ConfigError(str(err)) from None
     return field, values, units
@@ -349,16 +452,23 @@ def sweep_label(field: str, value: float, units: str) -> str:
     return f"{field} = {value:g}" + ("" if units == "1" else f" {units}")
 
 
-def sweep_design(field: str, value: float, units: str, *, source: str) -> SensorDesign:
-    """The paper's design with ``field`` set to ``value`` (in ``units``; ``"1"`` for eps_r).
+def sweep_changes(field: str, value: float, units: str, *, source: str) -> DesignChanges:
+    """The swept design ``field = value`` as changes of the run's sensor."""
+    table = {field: value} if field == "eps_r" else {"units": units, field: value}
+    return DesignChanges(table, None, source)
+
+
+def sweep_design(
+    field: str, value: float, units: str, *, source: str, base: SensorSpec
+) -> SensorDesign:
+    """The design ``base`` with ``field`` set to ``value`` (in ``units``; ``"1"`` for eps_r).
 
     Raises
     ------
-    bayes_tactile.physics.design.DesignError
-        The design is not physical or not plausible, naming ``source``.
+    ConfigError
+        The design is not physical or not plausible, naming ``source`` and ``base``.
     """
-    table = {field: value} if field == "eps_r" else {"units": units, field: value}
-    return design_from_mapping(table, source=source)
+    return sweep_changes(field, value, units, source=source).on(base)
 
 
 def _joint_table(doc: dict[str, Any], mode: str, source: str) -> dict[str, Any]:

@@ -171,7 +171,9 @@ def understood_comparison(cfg: CompareConfig, inputs: ComparisonInputs) -> dict[
     """What a comparison will compute, as ``{label: one line}`` for :func:`echo_lines`.
 
     Every design's geometry in um (and eps_r), the run (or joint fit) its posterior
-    comes from, the sweep and the metrics' settings in the file's units.
+    comes from, the sweep (and the sensor whose other fields it keeps) and the
+    metrics' settings in the file's units. ``cfg`` has its designs resolved
+    (:func:`~bayes_tactile.workflows.compare.compute.resolve_designs`).
     """
     out = {"comparison": f"{cfg.name}, mode {cfg.mode} ({cfg.source})"}
     for i, spec in enumerate(cfg.designs, start=1):
@@ -183,6 +185,11 @@ def understood_comparison(cfg: CompareConfig, inputs: ComparisonInputs) -> dict[
         values = ", ".join(f"{v:g}" for v in cfg.sweep_values)
         unit = "" if cfg.sweep_units == "1" else f" {cfg.sweep_units}"
         out["sweep"] = f"{cfg.sweep_field} = {values}{unit} (posterior of design 1)"
+        if cfg.base is not None:
+            out["sweep"] += (
+                f", every other field of sensor {cfg.base.name}: "
+                f"{geometry_line(cfg.base.design)}; eps_r {cfg.base.design.eps_r:.6g}"
+            )
     m = cfg.metrics
     out["metrics"] = (
         f"sensitivity at {m.low_force:g} N and mean over {m.force_range[0]:g}-"
@@ -239,6 +246,7 @@ def compare(
                 f"{out_dir}: holds a finished comparison; pass --force to move it aside"
             )
         inputs = read_inputs(cfg)
+        cfg = inputs.config or cfg  # every design on the sensor of its run
         if on_message is not None:
             on_message("\n".join(echo_lines(understood_comparison(cfg, inputs))))
         if (out_dir / "comparison.json").exists():

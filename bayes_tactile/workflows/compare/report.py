@@ -7,10 +7,12 @@ from typing import Any
 
 import numpy as np
 
+from bayes_tactile.physics.units import LENGTH
 from bayes_tactile.predict.bands import interpolate_to_force, nan_bands
 from bayes_tactile.reporting.html import Report, Section, write_table_csv
 from bayes_tactile.workflows.compare.config import CompareConfig
 from bayes_tactile.workflows.compare.metrics import METRIC_INFO, curve_on_grid
+from bayes_tactile.workflows.echo import GEOMETRY_ORDER as GEOMETRY_FIELDS
 
 __all__ = ["write_comparison_outputs"]
 
@@ -85,7 +87,10 @@ def _figures(
     labels = [spec.label for spec in cfg.designs]
     table = summary["metrics"]
     F_grid, bands = _bands_by_design(cfg, per_design)
-    fig = design_curves_figure(F_grid, bands, mode=cfg.mode, data=_design_data(cfg))
+    reach = [d["F_max_N"] for d in summary["calibration_data"].values() if "F_max_N" in d]
+    fig = design_curves_figure(
+        F_grid, bands, mode=cfg.mode, data=_design_data(cfg), data_end=max(reach, default=None)
+    )
     files = {"curves": save_figure(fig, figures / "dC_force_by_design")}
     intervals = {
         name: {
@@ -112,6 +117,7 @@ def _sweep_outputs(
         for j, v in enumerate(sweep["values"]):
             rows.append([sweep["field"], v, sweep["units"], name, unit, *(q[:, j] * scale)])
     write_table_csv(rows, SWEEP_HEADER, out_dir / "sweep.csv")
+    scale = 1.0 if sweep["units"] == "1" else 1.0 / LENGTH[sweep["units"]]
     fig = sweep_figure(
         np.array(sweep["values"]),
         {name: np.array(sweep["quantiles"][name]) for name in METRIC_INFO},
@@ -119,6 +125,7 @@ def _sweep_outputs(
         units=UNITS,
         titles=TITLES,
         mode=cfg.mode,
+        calibrated=getattr(cfg.base.design, sweep["field"]) * scale if cfg.base else None,
     )
     return save_figure(fig, figures / "sweep")
 
@@ -138,6 +145,44 @@ def _assumptions_section(report: Report, cfg: CompareConfig, messages: list[str]
         "whole curve scales as D_e^-(1 + gamma): in transfer mode the gap changes the sensitivity "
         "but not the shape of the curve (the dynamic-range force is the same for every gap)."
     )
+
+
+def _designs_section(s: Section, cfg: CompareConfig, summary: dict[str, Any]) -> None:
+    """Every design's full geometry, the sweep's base sensor, where the data end."""
+    header = ["design", *(f"{f} (um)" for f in GEOMETRY_FIELDS), "eps_r"]
+    rows = [
+        [label, *(f"{g[f + '_um']:.6g}" for f in GEOMETRY_FIELDS), f"{g['eps_r']:.6g}"]
+        for label, g in summary["designs"].items()
+    ]
+    base = summary.get("base_sensor")
+    if base is not None and cfg.sweep_field:
+        rows.append(
+            [
+                f"sweep: {cfg.sweep_field} varied on {base['name']}",
+                *(
+                    "swept" if f == cfg.sweep_field else f"{base[f + '_um']:.6g}"
+                    for f in GEOMETRY_FIELDS
+                ),
+                "swept" if cfg.sweep_field == "eps_r" else f"{base['eps_r']:.6g}",
+            ]
+        )
+    where = (
+        f"changes of sensor {base['name']}, the calibration run's"
+        if base is not None
+        else "as stated (mode 'separate': each design is its own run's sensor; 'joint': "
+        "changes of the paper's sensor or of the sensor file named by base)"
+    )
+    s.table(rows, header, caption=f"Every design's geometry: {where}.")
+    data = [
+        f"{path}: depths {d['U_min_um']:.4g}-{d['U_max_um']:.4g} um"
+        + (f", forces up to {d['F_max_N']:.3g} N" if "F_max_N" in d else "")
+        for path, d in summary["calibration_data"].items()
+    ]
+    if data:
+        s.paragraph(
+            "Where the calibration data end (marked on the figures; beyond, the curves "
+            "are extrapolated): " + "; ".join(data) + "."
+        )
 
 
 def _metrics_section(s: Section, cfg: CompareConfig, metric_rows: list, files: dict) -> None:
@@ -173,6 +218,7 @@ def _page(
         subtitle=f"mode: {cfg.mode} | bayes_tactile {summary['version']}",
     )
     _assumptions_section(report, cfg, summary["messages"])
+    _designs_section(report.section("Designs"), cfg, summary)
     s = report.section("Ranking")
     s.table(
         rows["ranking"],

@@ -80,12 +80,13 @@ from bayes_tactile.io.toml import (
     get_table,
     read_toml,
 )
-from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
+from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign, SensorSpec
 from bayes_tactile.physics.units import LENGTH, capacitance_noise_problem
 from bayes_tactile.workflows.compare.config import (
+    DesignChanges,
     read_designs,
     read_sweep,
-    sweep_design,
+    sweep_changes,
     sweep_label,
 )
 
@@ -97,6 +98,7 @@ __all__ = [
     "Spec",
     "ASSUMPTIONS",
     "load_plan_config",
+    "resolve_designs",
     "check_depths",
     "check_design_depths",
     "TARGETS",
@@ -177,11 +179,14 @@ class Spec:
 class DesignsConfig:
     """The next-sensor part of a plan file: designs, specification, calibration plan.
 
-    ``designs`` are ``(label, SensorDesign)``, the list's first, then the sweep's;
+    ``changes`` are ``(label, DesignChanges)``, the list's first, then the sweep's:
+    changes of the sensor of the plan's belief (the run's, or the prior's sensor
+    file); ``designs`` are ``(label, SensorDesign)`` once that sensor is known
+    (:func:`resolve_designs`, empty before), ``base`` that sensor.
     ``calibration_depths`` are metres (``calibration_units`` as written).
     """
 
-    designs: tuple[tuple[str, SensorDesign], ...]
+    changes: tuple[tuple[str, DesignChanges], ...]
     spec: Spec
     calibration_depths: tuple[float, ...]
     calibration_units: str
@@ -189,6 +194,8 @@ class DesignsConfig:
     trend_sd: float
     outer: int
     inner: int
+    designs: tuple[tuple[str, SensorDesign], ...] = ()
+    base: SensorSpec | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,7 +374,7 @@ def load_plan_config(path: str | Path) -> PlanConfig:
         raise _err(source, f"name = {name!r}: a plain name is needed (it names the output folder)")
     description = str(doc.get("description", ""))
     run, prior, sensor, likelihood = _belief(doc, source, path.resolve().parent)
-    designs = _designs(doc, source)
+    designs = _designs(doc, source, path)
     if designs is not None and not set(doc) & {"candidates", "budget"}:
         depths, units, readings = (), "um", 0  # the next sensor only
     else:
@@ -437,7 +444,7 @@ def _readings(doc: dict[str, Any], source: str) -> int:
     return get_int(budget, "readings", minimum=1, maximum=MAX_READINGS, **kw)
 
 
-def _designs(doc: dict[str, Any], source: str) -> DesignsConfig | None:
+def _designs(doc: dict[str, Any], source: str, path: Path) -> DesignsConfig | None:
     """The ``[designs]`` and ``[spec]`` tables (both or neither), validated."""
     if "designs" not in doc and "spec" not in doc:
         return None
@@ -455,7 +462,7 @@ def _designs(doc: dict[str, Any], source: str) -> DesignsConfig | None:
     if not set(table) & {"list", "sweep"}:
         raise _err(source, "[designs] needs [[designs.list]] tables, a [designs.sweep], or both")
     try:
-        designs = _design_list(table, source)
+        designs = _design_list(table, source, path.resolve().parent)
     except PlanConfigError:
         raise
     except ConfigError as err:  # compare's reader: the same message, the plan's class
@@ -478,7 +485,7 @@ def _designs(doc: dict[str, Any], source: str) -> DesignsConfig | None:
     calibration = get_table(table, "calibration", source=source, error=PlanConfigError)
     depths, units = depth_list(calibration, source, "designs.calibration")
     return DesignsConfig(
-        designs=tuple(designs),
+        changes=tuple(designs),
         spec=_spec(doc, source),
         calibration_depths=depths,
         calibration_units=units,
@@ -489,12 +496,17 @@ def _designs(doc: dict[str, Any], source: str) -> DesignsConfig | None:
     )
 
 
-def _design_list(table: dict[str, Any], source: str) -> list[tuple[str, SensorDesign]]:
+def _design_list(
+    table: dict[str, Any], source: str, folder: Path
+) -> list[tuple[str, DesignChanges]]:
     """``[[designs.list]]`` then ``[designs.sweep]``, by compare's readers."""
-    designs: list[tuple[str, SensorDesign]] = []
+    designs: list[tuple[str, DesignChanges]] = []
     if "list" in table:
         designs += [
-            (lab, d) for lab, d, _ in read_designs(table["list"], source, where="designs.list")
+            (lab, d)
+            for lab, d, _ in read_designs(
+                table["list"], source, folder=folder, where="designs.list"
+            )
         ]
     if "sweep" in table:
         sweep = get_table(table, "sweep", source=source, error=PlanConfigError)
@@ -507,8 +519,27 @@ def _design_list(table: dict[str, Any], source: str) -> list[tuple[str, SensorDe
                     f"designs.sweep value {v:g} gives the label {label!r}, already a "
                     "[[designs.list]] label: drop one of them",
                 )
-            designs.append((label, sweep_design(field, v, units, source=source)))
+            where = f"{source} [designs.sweep] {field} = {v:g}"
+            designs.append((label, sweep_changes(field, v, units, source=where)))
     return designs
+
+
+def resolve_designs(cfg: PlanConfig, sensor: SensorSpec) -> PlanConfig:
+    """``cfg`` with every design of ``[designs]`` on ``sensor``, the belief's sensor.
+
+    Raises
+    ------
+    PlanConfigError
+        A design not physical on ``sensor``, or a ``base`` naming another sensor.
+    """
+    if cfg.designs is None:
+        return cfg
+    try:
+        designs = tuple((label, c.on(sensor)) for label, c in cfg.designs.changes)
+    except ConfigError as err:
+        raise PlanConfigError(str(err)) from None
+    resolved = dataclasses.replace(cfg.designs, designs=designs, base=sensor)
+    return dataclasses.replace(cfg, designs=resolved)
 
 
 def _force_pair(pair: Any, source: str, key: str) -> tuple[float, float]:

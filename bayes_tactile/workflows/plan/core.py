@@ -42,7 +42,7 @@ from bayes_tactile.io.files import (
     written_json_holds,
 )
 from bayes_tactile.physics import model
-from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.physics.design import SensorDesign, SensorSpec
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.plan.config import (
     TARGETS,
@@ -51,6 +51,7 @@ from bayes_tactile.workflows.plan.config import (
     check_depths,
     check_design_depths,
     load_plan_config,
+    resolve_designs,
 )
 from bayes_tactile.workflows.plan.decision import (
     ForceWidthMC,
@@ -454,6 +455,13 @@ def _saturation_messages(nmc, final) -> list[str]:
     return out
 
 
+def belief_sensor(belief: dict[str, Any], design: SensorDesign) -> SensorSpec:
+    """The sensor of the plan's belief (the run's or the prior's sensor file) as a spec."""
+    if belief["kind"] == "posterior":
+        return SensorSpec(design, belief["sensor_name"], "um", "", f"run {belief['run']}")
+    return SensorSpec(design, Path(belief["sensor"]).stem, "um", "", belief["sensor"])
+
+
 def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict]:
     """Draws, design and likelihood of the plan's belief, and a description of it."""
     if cfg.run is not None:
@@ -472,6 +480,14 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
             # The kept draws alone overstate an ensemble's ESS: the run's own caps it.
             "ess_fraction": (ess_per_draw(run.summary) or (1.0, 1.0))[1],
         }
+        info["sensor_name"] = run.sensor.name
+        # Where the calibration data end (the designs' page marks it).
+        info["data"] = {
+            "U_min_um": float(np.min(run.dataset.U)) * 1e6,
+            "U_max_um": float(np.max(run.dataset.U)) * 1e6,
+        }
+        if run.dataset.F is not None:
+            info["data"]["F_max_N"] = float(np.max(run.dataset.F))
         return draws, run.design, run.likelihood, info
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.physics.design import load_sensor_spec
@@ -528,6 +544,7 @@ def plan(
 
     cfg = config if isinstance(config, PlanConfig) else load_plan_config(config)
     draws, design, likelihood, belief = load_belief(cfg)
+    cfg = resolve_designs(cfg, belief_sensor(belief, design))
     check_depths(cfg, design)
     check_design_depths(cfg)
     if cfg.force_interval is not None and cfg.readings:
@@ -572,6 +589,15 @@ def plan(
                 source=cfg.source,
                 layout=layout,
             )
+            data = belief.get("data")
+            summary["designs"]["calibration_data"] = data
+            spec = cfg.designs.spec
+            top = max(spec.force_range[1], spec.dynamic_range)
+            if data and "F_max_N" in data and top > data["F_max_N"]:
+                summary["messages"].append(
+                    f"EXTRAPOLATED: the specification reads forces up to {top:g} N; the "
+                    f"calibration data end at {data['F_max_N']:.3g} N"
+                )
         summary.update(
             {
                 "name": cfg.name,

@@ -352,9 +352,17 @@ def compute_designs(
         for key in ("P_se", "P_ess"):
             if not np.isfinite(row[key]):
                 row[key] = None
+    from bayes_tactile.workflows.compare.compute import design_geometry
+
+    base = cfg.base
     return {
         "rows": rows,
         "ranking": ranking_changes(rows),
+        # Every design's full geometry, and the sensor the designs change (the belief's).
+        "geometry": {label: design_geometry(d) for label, d in cfg.designs},
+        "base_sensor": None
+        if base is None
+        else {"name": base.name, "source": base.source, **design_geometry(base.design)},
         "spec": {
             "force_range_N": list(spec.force_range),
             "resolution_N": spec.resolution,

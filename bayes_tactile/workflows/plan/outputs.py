@@ -324,6 +324,30 @@ def _designs_section(report: Report, d: dict[str, Any], out_dir: Path) -> None:
         f"slope drawn with an sd of {d['trend_sd']:g} x the fitted slope. '(saturated)': the "
         "EIG is beyond what the inner draws can measure.",
     )
+    _geometry_table(s, d)
+
+
+def _geometry_table(s: Any, d: dict[str, Any]) -> None:
+    """Every design's full geometry; the sensor they change; where the data end."""
+    from bayes_tactile.workflows.echo import GEOMETRY_ORDER
+
+    geometry = d.get("geometry") or {}
+    header = ["design", *(f"{f} (um)" for f in GEOMETRY_ORDER), "eps_r"]
+    rows = [
+        [label, *(f"{g[f + '_um']:.6g}" for f in GEOMETRY_ORDER), f"{g['eps_r']:.6g}"]
+        for label, g in geometry.items()
+    ]
+    base = d.get("base_sensor")
+    where = f"changes of sensor {base['name']} ({base['source']})" if base else "as stated"
+    s.table(rows, header, caption=f"Every design's geometry: {where}.")
+    data = d.get("calibration_data")
+    if data:
+        line = (
+            f"The calibration data end at depths {data['U_min_um']:.4g}-{data['U_max_um']:.4g} um"
+        )
+        if "F_max_N" in data:
+            line += f" and forces up to {data['F_max_N']:.3g} N"
+        s.paragraph(line + "; the specification's forces beyond them are extrapolated.")
 
 
 def _decision_sentence(d: dict[str, Any]) -> str:

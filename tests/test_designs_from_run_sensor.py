@@ -1,0 +1,149 @@
+"""compare and plan build every design and sweep from the sensor of the run they start from.
+
+A run calibrates a sensor of another geometry than the paper's (H, w_e, eps_r, ...
+all changed), on data simulated from the model at known parameters; the comparison's
+and the plan's designs must be that sensor with only the named field changed, and the
+metrics those of that geometry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.physics import model
+from bayes_tactile.physics.design import PAPER
+from bayes_tactile.workflows.compare.compute import run_draws, subsample_draws
+from bayes_tactile.workflows.compare.core import compare
+from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
+from bayes_tactile.workflows.plan.core import plan
+
+from .calib_helpers import write_csv, write_run
+
+#: The user's own sensor, in um (eps_r dimensionless): every field but T_e differs
+#: from the paper's.
+OWN = {"H": 2000, "L_p": 2000, "w_p": 2500, "T_p": 500, "S_b": 1200, "D_e": 50,
+       "D_p": 800, "w_e": 800, "eps_r": 2.7}  # fmt: skip
+OWN_DESIGN = dataclasses.replace(
+    PAPER, **{k: (v if k == "eps_r" else v / 1e6) for k, v in OWN.items()}
+)
+#: Fixed noise scales (four sampled parameters) and a short chain: the test is about
+#: geometry, not convergence.
+LIKELIHOOD = {
+    "F": {"family": "normal", "sigma": 0.05, "sigma_unit": "N"},
+    "dC": {"family": "normal", "sigma": 0.05, "sigma_unit": "fF"},
+}
+SAMPLER = {"ensembles": 2, "walkers": 8, "chunk": 200, "check_every": 100,
+           "max_steps": 400, "prior_draws": 200, "stop_early": False}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def own_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("own")
+    rng = np.random.default_rng(5)
+    U = np.linspace(30e-6, 300e-6, 8)
+    F = model.contact_force(U, 230e3, OWN_DESIGN) + rng.normal(0, 0.05, U.size)
+    dC = model.capacitance_change(U, 0.3, -0.2, OWN_DESIGN) + rng.normal(0, 0.05e-15, U.size)
+    data = write_csv(tmp, "own", U * 1e6, F, dC * 1e15)
+    cfg = write_run(
+        tmp, name="own", dataset=str(data), likelihood=LIKELIHOOD, sampler=SAMPLER,
+        design={"units": "um", **OWN},
+    )  # fmt: skip
+    from bayes_tactile.workflows.run import run
+
+    return tmp, run(cfg)
+
+
+def _compare_file(tmp, body=""):
+    path = tmp / "compare-own.toml"
+    path.write_text(
+        'name = "compare-own"\nmode = "transfer"\ndraws = 200\n[calibration]\nrun = "own"\n'
+        "[metrics]\nlow_force = 0.3\nforce_range = [0.3, 1.0]\nforce_at = 0.8\n"
+        '[[designs]]\nlabel = "D_e = 30 um"\nunits = "um"\nD_e = 30\n' + body
+        + '[sweep]\nfield = "D_e"\nunits = "um"\nvalues = [30, 80]\n'
+    )  # fmt: skip
+    return path
+
+
+def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_run, tmp_path):
+    tmp, outcome = own_run
+    result = compare(_compare_file(tmp), out=tmp_path / "c")
+    own30 = dataclasses.replace(OWN_DESIGN, D_e=30e-6)
+    geometry = result.summary["designs"]["D_e = 30 um"]
+    assert geometry["H_um"] == pytest.approx(2000) and geometry["w_e_um"] == pytest.approx(800)
+    assert geometry["eps_r"] == 2.7 and geometry["D_e_um"] == pytest.approx(30)
+    assert geometry == pytest.approx(
+        {
+            (k if k == "eps_r" else f"{k}_um"): (v if k == "eps_r" else v * 1e6)
+            for k, v in own30.to_dict().items()
+        },
+        rel=1e-12,
+    )
+    base = result.summary["base_sensor"]
+    assert base["H_um"] == pytest.approx(2000) and base["D_e_um"] == pytest.approx(50)
+    # The metrics are those of the own sensor's geometry, draw for draw.
+    from bayes_tactile.rundir import load_run
+
+    draws = subsample_draws(run_draws(load_run(outcome.directory)), 200,
+                            np.random.default_rng(2018))  # fmt: skip
+    settings = MetricSettings(low_force=0.3, force_range=(0.3, 1.0), force_at=0.8)
+    expected = design_metrics(draws, own30, settings).sensitivity_mean
+    got = result.summary["metrics"]["D_e = 30 um"]["sensitivity_mean"]["q50"]
+    assert got == pytest.approx(float(np.median(expected)), rel=1e-12)
+    paper30 = design_metrics(draws, dataclasses.replace(PAPER, D_e=30e-6), settings)
+    # The paper's geometry with the gap changed gives another value (about 4% apart).
+    assert got != pytest.approx(float(np.median(paper30.sensitivity_mean)), rel=1e-3)
+    # The sweep's 30 um point is the listed 30 um design.
+    sweep = result.summary["sweep"]["quantiles"]["sensitivity_mean"]
+    assert sweep[2][0] == pytest.approx(got, rel=1e-12)
+    assert (tmp_path / "c" / "figures" / "sweep.png").is_file()
+    page = (tmp_path / "c" / "index.html").read_text()
+    assert "calibration data end" in page.lower() or "calibration data" in page
+
+
+def test_a_base_that_contradicts_the_runs_sensor_is_refused(own_run, tmp_path):
+    tmp, _ = own_run
+    path = _compare_file(tmp, '[[designs]]\nlabel = "paper 30"\nbase = "paper"\nunits = "um"\n'
+                               "D_e = 30\n")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"base = 'paper' \(paper-20um: H 1000.*is not the "
+                       r"sensor of the run it starts from"):  # fmt: skip
+        compare(path, out=tmp_path / "c")
+    assert not (tmp_path / "c" / "comparison.json").exists()
+
+
+def test_a_design_judged_on_the_runs_sensor_not_the_papers(own_run, tmp_path):
+    """D_e = 300 um is over H / 5 of the paper's 1000 um layer, within it for H = 2000 um;
+    S_b = 1900 um puts the electrode outside the own 2000 um layer."""
+    tmp, _ = own_run
+    path = tmp / "wide.toml"
+    path.write_text(
+        'name = "wide"\nmode = "transfer"\n[calibration]\nrun = "own"\n'
+        '[[designs]]\nunits = "um"\nD_e = 300\n[[designs]]\nunits = "um"\nS_b = 1950\n'
+    )
+    with pytest.raises(ConfigError, match=r"S_b \+ T_e = 2050 um.*changing sensor"):
+        compare(path, out=tmp_path / "w")
+
+
+def test_plan_designs_are_the_runs_sensor_with_the_gap_changed(own_run, tmp_path):
+    tmp, _ = own_run
+    path = tmp / "plan-own.toml"
+    path.write_text(
+        'name = "plan-own"\n[belief]\nrun = "own"\n[monte_carlo]\nseed = 3\n'
+        "[spec]\nforce_range = [0.3, 1.0]\nresolution = 0.05\ncapacitance_noise = 0.05\n"
+        "dynamic_range = 0.5\n[designs]\nassumptions = [\"transfer\"]\nouter = 10\ninner = 10\n"
+        '[[designs.list]]\nlabel = "own, D_e = 30 um"\nunits = "um"\nD_e = 30\n'
+        '[designs.sweep]\nfield = "w_e"\nunits = "um"\nvalues = [600, 700]\n'
+        '[designs.calibration]\nunits = "um"\ndepths = [100, 200]\n'
+    )  # fmt: skip
+    result = plan(path, out=tmp_path / "p")
+    geometry = result.summary["designs"]["geometry"]
+    for label, changed in (("own, D_e = 30 um", {"D_e": 30}), ("w_e = 600 um", {"w_e": 600})):
+        expected = {**OWN, "T_e": PAPER.T_e * 1e6, **changed}
+        for field, value in expected.items():
+            key = field if field == "eps_r" else f"{field}_um"
+            assert geometry[label][key] == pytest.approx(value, rel=1e-12), (label, field)
+    assert result.summary["designs"]["base_sensor"]["H_um"] == pytest.approx(2000)
+    assert result.summary["designs"]["calibration_data"]["U_max_um"] == pytest.approx(300)
