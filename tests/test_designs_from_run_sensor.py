@@ -9,6 +9,7 @@ metrics those of that geometry.
 from __future__ import annotations
 
 import dataclasses
+import html
 
 import numpy as np
 import pytest
@@ -16,7 +17,13 @@ import pytest
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.workflows.compare.compute import run_draws, subsample_draws
+from bayes_tactile.workflows.compare.compute import (
+    compute_comparison,
+    read_inputs,
+    run_draws,
+    subsample_draws,
+)
+from bayes_tactile.workflows.compare.config import load_compare_config
 from bayes_tactile.workflows.compare.core import compare
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.core import plan
@@ -57,22 +64,25 @@ def own_run(tmp_path_factory):
     return tmp, run(cfg)
 
 
-def _compare_file(tmp, body=""):
-    path = tmp / "compare-own.toml"
+def _compare_file(tmp, body="", *, sweep=False):
+    path = tmp / ("compare-own-sweep.toml" if sweep else "compare-own.toml")
     path.write_text(
         'name = "compare-own"\nmode = "transfer"\ndraws = 200\n[calibration]\nrun = "own"\n'
         "[metrics]\nlow_force = 0.3\nforce_range = [0.3, 1.0]\nforce_at = 0.8\n"
         '[[designs]]\nlabel = "D_e = 30 um"\nunits = "um"\nD_e = 30\n' + body
-        + '[sweep]\nfield = "D_e"\nunits = "um"\nvalues = [30, 80]\n'
+        + ('[sweep]\nfield = "D_e"\nunits = "um"\nvalues = [30, 80]\n' if sweep else "")
     )  # fmt: skip
     return path
 
 
-def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_run, tmp_path):
+def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_run):
+    """The computation alone (the page and its figures: test_compare_page_shows_...)."""
     tmp, outcome = own_run
-    result = compare(_compare_file(tmp), out=tmp_path / "c")
+    cfg = load_compare_config(_compare_file(tmp, sweep=True))
+    inputs = read_inputs(cfg)
+    _, summary, messages, _ = compute_comparison(inputs.config, inputs=inputs)
     own30 = dataclasses.replace(OWN_DESIGN, D_e=30e-6)
-    geometry = result.summary["designs"]["D_e = 30 um"]
+    geometry = summary["designs"]["D_e = 30 um"]
     assert geometry["H_um"] == pytest.approx(2000) and geometry["w_e_um"] == pytest.approx(800)
     assert geometry["eps_r"] == 2.7 and geometry["D_e_um"] == pytest.approx(30)
     assert geometry == pytest.approx(
@@ -82,26 +92,47 @@ def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_
         },
         rel=1e-12,
     )
-    base = result.summary["base_sensor"]
+    base = summary["base_sensor"]
     assert base["H_um"] == pytest.approx(2000) and base["D_e_um"] == pytest.approx(50)
     # The metrics are those of the own sensor's geometry, draw for draw.
-    from bayes_tactile.rundir import load_run
-
-    draws = subsample_draws(run_draws(load_run(outcome.directory)), 200,
+    draws = subsample_draws(run_draws(inputs.runs[cfg.calibration_run]), 200,
                             np.random.default_rng(2018))  # fmt: skip
     settings = MetricSettings(low_force=0.3, force_range=(0.3, 1.0), force_at=0.8)
     expected = design_metrics(draws, own30, settings).sensitivity_mean
-    got = result.summary["metrics"]["D_e = 30 um"]["sensitivity_mean"]["q50"]
-    assert got == pytest.approx(float(np.median(expected)), rel=1e-12)
-    paper30 = design_metrics(draws, dataclasses.replace(PAPER, D_e=30e-6), settings)
+    got = summary["metrics"]["D_e = 30 um"]["sensitivity_mean"]["q50"]
+    assert got == pytest.approx(float(np.median(expected)), rel=1e-12, abs=0)
     # The paper's geometry with the gap changed gives another value (about 4% apart).
-    assert got != pytest.approx(float(np.median(paper30.sensitivity_mean)), rel=1e-3)
-    # The sweep's 30 um point is the listed 30 um design.
-    sweep = result.summary["sweep"]["quantiles"]["sensitivity_mean"]
-    assert sweep[2][0] == pytest.approx(got, rel=1e-12)
-    assert (tmp_path / "c" / "figures" / "sweep.png").is_file()
-    page = (tmp_path / "c" / "index.html").read_text()
-    assert "calibration data end" in page.lower() or "calibration data" in page
+    paper30 = design_metrics(draws, dataclasses.replace(PAPER, D_e=30e-6), settings)
+    assert got != pytest.approx(float(np.median(paper30.sensitivity_mean)), rel=1e-3, abs=0)
+    # The sweep's 30 um point is the listed 30 um design, on the same sensor.
+    sweep = summary["sweep"]["quantiles"]["sensitivity_mean"]
+    assert sweep[2][0] == pytest.approx(got, rel=1e-12, abs=0)
+    # Where the data end: the depths and the largest force of the run's data.
+    data = summary["calibration_data"][cfg.calibration_run]
+    assert data["U_max_um"] == pytest.approx(300)
+    assert data["F_max_N"] == pytest.approx(float(np.max(outcome_forces(outcome))))
+    assert any(m.startswith("EXTRAPOLATED") for m in messages) == (data["F_max_N"] < 1.0)
+
+
+def outcome_forces(outcome):
+    from bayes_tactile.rundir import load_run
+
+    return load_run(outcome.directory).dataset.F
+
+
+def test_compare_page_shows_every_geometry_and_where_the_data_end(own_run, tmp_path, capsys):
+    tmp, _ = own_run
+    from bayes_tactile.cli.app import main
+
+    assert main(["compare", str(_compare_file(tmp)), "--out", str(tmp_path / "c")]) == 0
+    echo = capsys.readouterr().err  # "what I understood", before the computation
+    assert (
+        "H 2000, L_p 2000, w_p 2500, T_e 100, T_p 500, S_b 1200, D_e 30, D_p 800, w_e 800 um"
+        in echo
+    )
+    page = html.unescape((tmp_path / "c" / "index.html").read_text())
+    assert "Every design's geometry: changes of the calibration run's sensor" in page
+    assert "Where the calibration data end" in page
 
 
 def test_a_base_that_contradicts_the_runs_sensor_is_refused(own_run, tmp_path):

@@ -15,8 +15,9 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.convergence import ensemble_ess
+from bayes_tactile.physics.design import PAPER_SPEC
 from bayes_tactile.rundir import load_run
-from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config
+from bayes_tactile.workflows.plan.config import PlanConfigError, load_plan_config, resolve_designs
 from bayes_tactile.workflows.plan.designs import proportion_se, ranking_changes
 
 from .plan_helpers import assert_refused, write_plan
@@ -50,7 +51,9 @@ depths = [40, 100]
 
 def test_designs_part_parsed_in_si_with_compare_labels(tmp_path):
     cfg = load_plan_config(write_plan(tmp_path, GOOD))
-    d = cfg.designs
+    assert [label for label, _ in cfg.designs.changes] == ["twenty", "D_e = 30 um", "D_e = 60 um"]
+    assert cfg.designs.designs == ()  # geometry once the belief's sensor is known
+    d = resolve_designs(cfg, PAPER_SPEC).designs  # a run of the paper's sensor
     assert cfg.readings == 0 and cfg.depths == ()  # the next sensor only
     assert [label for label, _ in d.designs] == ["twenty", "D_e = 30 um", "D_e = 60 um"]
     assert [design.D_e for _, design in d.designs] == pytest.approx([20e-6, 30e-6, 60e-6])
@@ -192,6 +195,6 @@ def test_shipped_sensor_plan_file_parses():
     path = Path(__file__).resolve().parents[1] / "runs" / "plan-next-sensor.toml"
     cfg = load_plan_config(path)
     assert cfg.readings == 0 and cfg.designs is not None
-    labels = [label for label, _ in cfg.designs.designs]
+    labels = [label for label, _ in cfg.designs.changes]
     assert labels[0] == "paper, D_e = 20 um" and len(labels) == 7
     assert cfg.designs.spec.force_range == (0.5, 2.0)

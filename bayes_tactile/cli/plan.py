@@ -76,6 +76,13 @@ def _print_designs(d: dict[str, Any]) -> None:
             )
     changes = d["ranking"]["changes"]
     print("the ranking " + ("changes" if changes else "is the same") + " between assumptions")
+    from bayes_tactile.workflows.echo import GEOMETRY_ORDER
+
+    base = d.get("base_sensor")
+    print("geometry of every design" + (f" (changes of sensor {base['name']}):" if base else ":"))
+    for label, g in (d.get("geometry") or {}).items():
+        lengths = ", ".join(f"{f} {g[f + '_um']:.6g}" for f in GEOMETRY_ORDER)
+        print(f"  {label}: {lengths} um; eps_r {g['eps_r']:.6g}")
 
 
 def register(subparsers: Any) -> None:

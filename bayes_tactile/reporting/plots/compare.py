@@ -52,8 +52,8 @@ def design_curves_figure(
     data : mapping label -> (F [N], C0 - C [F]), optional
         Measured points of a design.
     data_end : float, optional
-        The largest force of the calibration data, N: marked, the curves beyond it
-        are extrapolated.
+        The largest force of the calibration data, N: marked (the curves beyond it
+        are extrapolated), or named in the legend when beyond the axis.
     """
     if fig is None:
         fig, ax = new_figure((7.0, 4.6))
@@ -76,14 +76,15 @@ def design_curves_figure(
     ax.set_title(f"Calibration curves by design, mode: {mode}")
     ax.set_xlim(F_grid[0], F_grid[-1])
     ax.set_ylim(bottom=0)
-    if data_end is not None:
-        ax.axvline(data_end, color="0.3", ls="--", lw=1.0)
-        ax.axvspan(data_end, max(F_grid[-1], data_end), color="0.5", alpha=0.08, lw=0)
-        ax.annotate(
-            f"calibration data end ({data_end:.3g} N)",
-            (data_end, 0.02), xycoords=("data", "axes fraction"), rotation=90,
-            ha="right", va="bottom", fontsize=7, color="0.3",
+    if data_end is not None and data_end < F_grid[-1]:
+        ax.axvline(
+            data_end, color="0.3", ls="--", lw=1.0,
+            label=f"calibration data end ({data_end:.3g} N); beyond: extrapolated",
         )  # fmt: skip
+        ax.axvspan(data_end, F_grid[-1], color="0.5", alpha=0.08, lw=0)
+    elif data_end is not None:  # every force shown lies within the data: said in the legend
+        ax.plot([], [], ls="--", color="0.3", lw=1.0,
+                label=f"calibration data reach {data_end:.3g} N (beyond this axis)")  # fmt: skip
     for F, mag in (data or {}).values():
         contain_points(ax, F, mag * TO_FF)  # a point beyond the bands stays in view
     ax.legend(fontsize=8, frameon=False, loc="upper left")

@@ -31,6 +31,7 @@ def eig_depth_figure(
     ylabel: str = "expected information gain\nof one more reading (nats)",
     title: str = "Which depth to measure next: EIG about (\u03bc0, q\u03b5r, \u03b3)",
     chosen_label: str = "chosen plan (greedy EIG)",
+    data_end_um: float | None = None,
     fig: Figure | None = None,
 ) -> Figure:
     """Gain of one more reading against depth at each greedy step; readings per depth.
@@ -49,6 +50,8 @@ def eig_depth_figure(
         Half-width of the error band in SE.
     ylabel, title, chosen_label : str
         What the gain is (default: the EIG, nats; the width target passes its own).
+    data_end_um : float, optional
+        The deepest depth of the calibration data the belief comes from, marked.
     """
     if fig is None:
         fig, (top, bottom) = new_figure((7.0, 6.0), 2, 1, sharex=True, height_ratios=[2.2, 1.0])
@@ -88,6 +91,11 @@ def eig_depth_figure(
             mew=0.5,
             label="chosen at each step" if k == 0 else None,
         )
+    if data_end_um is not None:
+        for ax in (top, bottom):
+            ax.axvline(data_end_um, color="0.3", ls="--", lw=1.0)
+        top.plot([], [], ls="--", color="0.3", lw=1.0,
+                 label=f"calibration data end ({data_end_um:.4g} um)")  # fmt: skip
     top.set_ylabel(ylabel)
     top.set_title(title)
     top.set_ylim(bottom=min(0.0, float(np.min(gains - z * gains_se))))

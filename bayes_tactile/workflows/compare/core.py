@@ -15,7 +15,9 @@ A comparison file (TOML, e.g. ``runs/compare-gaps.toml``)::
     [[designs]]
     label = "D_e = 20 um"
     units = "um"                      # lengths below in um
-    D_e = 20                          # any SensorDesign field; the rest from the paper
+    D_e = 20                          # any SensorDesign field; the rest from the run's sensor
+    # base = "paper"                  # optional: a statement of that sensor (or a sensor
+                                      # file); naming another sensor is refused
     run = "..."                       # separate mode: this design's calibrated run directory
     data = "..."                      # joint mode: this design's dataset
     [sweep]                           # optional, transfer mode only

@@ -134,7 +134,9 @@ def _assumptions_section(report: Report, cfg: CompareConfig, messages: list[str]
     for message in messages:
         if "NOT converge" in message:
             report.banner(message, title="NOT CONVERGED", level="danger")
-        elif message.startswith("ASSUMPTION") or "DIFFERENT" in message or "SAME" in message:
+        elif message.startswith(("ASSUMPTION", "EXTRAPOLATED")) or any(
+            word in message for word in ("DIFFERENT", "SAME")
+        ):
             report.banner(message, title="READ FIRST", level="warning")
     s = report.section("What transfers between designs")
     s.paragraph(f"Active mode: {cfg.mode}.")
@@ -167,7 +169,7 @@ def _designs_section(s: Section, cfg: CompareConfig, summary: dict[str, Any]) ->
             ]
         )
     where = (
-        f"changes of sensor {base['name']}, the calibration run's"
+        f"changes of the calibration run's sensor ({base['name']})"
         if base is not None
         else "as stated (mode 'separate': each design is its own run's sensor; 'joint': "
         "changes of the paper's sensor or of the sensor file named by base)"

@@ -159,6 +159,7 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
         gains_se,
         summary["plan"]["order_um"],
         summary["even_plan"]["order_um"],
+        data_end_um=(summary["belief"].get("data") or {}).get("U_max_um"),
         **labels,
     )
     files = save_figure(fig, figures / "eig_depth")
@@ -338,8 +339,8 @@ def _geometry_table(s: Any, d: dict[str, Any]) -> None:
         for label, g in geometry.items()
     ]
     base = d.get("base_sensor")
-    where = f"changes of sensor {base['name']} ({base['source']})" if base else "as stated"
-    s.table(rows, header, caption=f"Every design's geometry: {where}.")
+    where = f"changes of the belief's sensor ({base['name']}, {base['source']})" if base else ""
+    s.table(rows, header, caption=f"Every design's geometry: {where}." if where else None)
     data = d.get("calibration_data")
     if data:
         line = (
