@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import json
 
 import numpy as np
 import pytest
@@ -17,12 +18,8 @@ import pytest
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.workflows.compare.compute import (
-    compute_comparison,
-    read_inputs,
-    run_draws,
-    subsample_draws,
-)
+from bayes_tactile.rundir import load_run
+from bayes_tactile.workflows.compare.compute import run_draws, subsample_draws
 from bayes_tactile.workflows.compare.config import load_compare_config
 from bayes_tactile.workflows.compare.core import compare
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
@@ -75,12 +72,26 @@ def _compare_file(tmp, body="", *, sweep=False):
     return path
 
 
-def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_run):
-    """The computation alone (the page and its figures: test_compare_page_shows_...)."""
+def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(
+    own_run, tmp_path, capsys
+):
+    """comparison.json (--json), the echo and the page, from one comparison."""
+    from bayes_tactile.cli.app import main
+
     tmp, outcome = own_run
-    cfg = load_compare_config(_compare_file(tmp, sweep=True))
-    inputs = read_inputs(cfg)
-    _, summary, messages, _ = compute_comparison(inputs.config, inputs=inputs)
+    path = _compare_file(tmp, sweep=True)
+    assert main(["compare", str(path), "--out", str(tmp_path / "c"), "--json"]) == 0
+    shown = capsys.readouterr()
+    summary, messages = json.loads(shown.out), json.loads(shown.out)["messages"]
+    # The echo ("what I understood", before the computation) gives the full geometry.
+    assert (
+        "H 2000, L_p 2000, w_p 2500, T_e 100, T_p 500, S_b 1200, D_e 30, D_p 800, w_e 800 um"
+        in shown.err
+    )
+    page = html.unescape((tmp_path / "c" / "index.html").read_text())
+    assert "Every design's geometry: changes of the calibration run's sensor" in page
+    assert "Where the calibration data end" in page
+    cfg = load_compare_config(path)
     own30 = dataclasses.replace(OWN_DESIGN, D_e=30e-6)
     geometry = summary["designs"]["D_e = 30 um"]
     assert geometry["H_um"] == pytest.approx(2000) and geometry["w_e_um"] == pytest.approx(800)
@@ -95,7 +106,7 @@ def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_
     base = summary["base_sensor"]
     assert base["H_um"] == pytest.approx(2000) and base["D_e_um"] == pytest.approx(50)
     # The metrics are those of the own sensor's geometry, draw for draw.
-    draws = subsample_draws(run_draws(inputs.runs[cfg.calibration_run]), 200,
+    draws = subsample_draws(run_draws(load_run(outcome.directory)), 200,
                             np.random.default_rng(2018))  # fmt: skip
     settings = MetricSettings(low_force=0.3, force_range=(0.3, 1.0), force_at=0.8)
     expected = design_metrics(draws, own30, settings).sensitivity_mean
@@ -110,29 +121,8 @@ def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(own_
     # Where the data end: the depths and the largest force of the run's data.
     data = summary["calibration_data"][cfg.calibration_run]
     assert data["U_max_um"] == pytest.approx(300)
-    assert data["F_max_N"] == pytest.approx(float(np.max(outcome_forces(outcome))))
+    assert data["F_max_N"] == pytest.approx(float(np.max(load_run(outcome.directory).dataset.F)))
     assert any(m.startswith("EXTRAPOLATED") for m in messages) == (data["F_max_N"] < 1.0)
-
-
-def outcome_forces(outcome):
-    from bayes_tactile.rundir import load_run
-
-    return load_run(outcome.directory).dataset.F
-
-
-def test_compare_page_shows_every_geometry_and_where_the_data_end(own_run, tmp_path, capsys):
-    tmp, _ = own_run
-    from bayes_tactile.cli.app import main
-
-    assert main(["compare", str(_compare_file(tmp)), "--out", str(tmp_path / "c")]) == 0
-    echo = capsys.readouterr().err  # "what I understood", before the computation
-    assert (
-        "H 2000, L_p 2000, w_p 2500, T_e 100, T_p 500, S_b 1200, D_e 30, D_p 800, w_e 800 um"
-        in echo
-    )
-    page = html.unescape((tmp_path / "c" / "index.html").read_text())
-    assert "Every design's geometry: changes of the calibration run's sensor" in page
-    assert "Where the calibration data end" in page
 
 
 def test_a_base_that_contradicts_the_runs_sensor_is_refused(own_run, tmp_path):
