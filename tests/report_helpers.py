@@ -25,6 +25,7 @@ SMALL_SAMPLER = {
     "ensembles": 4,
     "walkers": 16,
     "max_steps": 1500,
+    "stop_early": False,  # the full 1500 steps, not converged
     "check_every": 100,
     "chunk": 500,
     "prior_draws": 1000,

@@ -152,8 +152,8 @@ def test_a_shortfall_that_does_not_repeat_does_not_stop():
 
 
 def test_an_ess_that_projects_below_the_target_stops_the_run():
-    # Length condition holds (50 x 10 < 1000); ESS 100 after 1000 steps projects to
-    # 100 x 3700 / 1000 = 370 < 400 at max_steps.
+    # Length condition holds (50 x 10 < 1000); the burn-in ends at 300 + 2 x 10 = 320,
+    # so ESS 100 on 980 steps projects to 100 x 3680 / 980 = 376 < 400 at max_steps.
     schedule = CheckSchedule(SamplerSettings(max_steps=4000), origin=300)
     assert not schedule.update(1300, TAU, lambda: 100.0)
     assert not schedule.update(1400, TAU, lambda: 100.0)
@@ -222,3 +222,12 @@ def test_a_run_stopped_early_says_why_once_and_in_summary_json(tmp_path, capsys)
     assert main(["run", str(run_file), "--out", str(tmp_path / "run")]) == 2
     assert "holds a finished run" in capsys.readouterr().err
     assert json.loads((tmp_path / "run" / "summary.json").read_text()) == summary
+
+
+def test_the_report_says_why_a_run_stopped_early():
+    from bayes_tactile.reporting.sections.headline import convergence_warning
+
+    reason = "stopped early at step 800 of max_steps = 40000: the largest tau is ..."
+    summary = {"converged": False, "status": "not_converged", "steps": 800, "stop_reason": reason}
+    warning = convergence_warning(summary, 50.0)
+    assert warning.startswith(f"The sampler {reason}.") and "NOT converged" in warning

@@ -14,8 +14,7 @@ ESS compares with the spread of independent ensembles: benchmarks/RESULTS.md,
 section o.
 
 A run that cannot meet the rule within ``max_steps`` is stopped early
-(``sampler.stop_early``, on by default), its chain kept
-and marked not converged, with the reason (:attr:`CheckSchedule.stop_reason`). Either
+(``sampler.stop_early``, on by default), its chain kept and marked not converged, with the reason (:attr:`CheckSchedule.stop_reason`). Either
 projection must fall short at :data:`SHORT_CHECKS` consecutive checks (after a first
 shortfall the next check is the next block, not skipped):
 
@@ -25,9 +24,9 @@ shortfall the next check is the next block, not skipped):
   projection past the budget from it is conservative. A parameter the data do not
   identify wanders through its prior and its tau grows with the chain: this is how a
   two-point data file or forces in the wrong unit show.
-* **ESS.** Once the length condition holds, the ESS grows in proportion to the chain
-  after ``origin``; the ESS now times ``(max_steps - origin) / (n - origin)`` is below
-  ``ess_target``.
+* **ESS.** Once the length condition holds, the ESS of the kept draws grows in
+  proportion to the chain after the burn-in ``burn`` (``origin + 2 max(tau)``); the ESS
+  now times ``(max_steps - burn) / (n - burn)`` is below ``ess_target``.
 
 The schedule depends on the chain alone, so a resumed run replays it exactly (a run
 stopped early stops again at the same step, without sampling).
@@ -40,7 +39,7 @@ from collections.abc import Callable
 import numpy as np
 
 from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
-from bayes_tactile.inference.sampler.kept import kept_steps
+from bayes_tactile.inference.sampler.kept import burn_and_thin, kept_steps
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
 __all__ = ["CheckSchedule", "SHORT_CHECKS", "kept_ess"]
@@ -135,13 +134,14 @@ class CheckSchedule:
                 f"{self.origin}, more than the {budget} the budget leaves"
             )
         ess = self.last_ess
-        if long_enough and ess is not None and np.isfinite(ess):
-            projected = ess * budget / (n - self.origin)
+        burn = burn_and_thin(tau, self.origin)[0]
+        if long_enough and ess is not None and np.isfinite(ess) and n > burn:
+            projected = ess * (s.max_steps - burn) / (n - burn)
             if projected < s.ess_target:
                 return (
-                    f"the smallest bulk or tail ESS is {ess:.0f} after {n - self.origin} "
-                    f"steps, which projects to {projected:.0f} at max_steps, below "
-                    f"ess_target = {s.ess_target:g}"
+                    f"the smallest bulk or tail ESS is {ess:.0f} on the {n - burn} steps "
+                    f"after the burn-in, which projects to {projected:.0f} at max_steps, "
+                    f"below ess_target = {s.ess_target:g}"
                 )
         return None
 

@@ -110,8 +110,8 @@ class DesignChanges:
         Raises
         ------
         ConfigError
-            ``base`` names a sensor other than ``sensor`` (both named, with the fields
-            that differ), or the design is not physical or plausible (in the file's unit).
+            ``base`` names a sensor other than ``sensor`` (both named, with their
+            geometries), or the design is not physical or plausible (in the file's unit).
         """
         stated = self.stated_base()
         if sensor is None:
