@@ -19,9 +19,14 @@ from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.rundir import load_run
-from bayes_tactile.workflows.compare.compute import run_draws, subsample_draws
+from bayes_tactile.workflows.compare.compute import (
+    read_inputs,
+    run_draws,
+    subsample_draws,
+    sweep_summary,
+)
 from bayes_tactile.workflows.compare.config import load_compare_config
-from bayes_tactile.workflows.compare.core import compare
+from bayes_tactile.workflows.compare.core import compare, understood_comparison
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.core import plan
 
@@ -79,7 +84,7 @@ def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(
     from bayes_tactile.cli.app import main
 
     tmp, outcome = own_run
-    path = _compare_file(tmp, sweep=True)
+    path = _compare_file(tmp)
     assert main(["compare", str(path), "--out", str(tmp_path / "c"), "--json"]) == 0
     shown = capsys.readouterr()
     summary, messages = json.loads(shown.out), json.loads(shown.out)["messages"]
@@ -115,9 +120,13 @@ def test_compare_designs_and_sweep_are_the_runs_sensor_with_the_gap_changed(
     # The paper's geometry with the gap changed gives another value (about 4% apart).
     paper30 = design_metrics(draws, dataclasses.replace(PAPER, D_e=30e-6), settings)
     assert got != pytest.approx(float(np.median(paper30.sensitivity_mean)), rel=1e-3, abs=0)
-    # The sweep's 30 um point is the listed 30 um design, on the same sensor.
-    sweep = summary["sweep"]["quantiles"]["sensitivity_mean"]
+    # A sweep's 30 um point is the listed 30 um design, on the same sensor (computed
+    # without its figure; test_compare writes one), and the echo names that sensor.
+    inputs = read_inputs(load_compare_config(_compare_file(tmp, sweep=True)))
+    sweep = sweep_summary(inputs.config, draws)["quantiles"]["sensitivity_mean"]
     assert sweep[2][0] == pytest.approx(got, rel=1e-12, abs=0)
+    line = understood_comparison(inputs.config, inputs)["sweep"]
+    assert "every other field of sensor" in line and "H 2000," in line and "eps_r 2.7" in line
     # Where the data end: the depths and the largest force of the run's data.
     data = summary["calibration_data"][cfg.calibration_run]
     assert data["U_max_um"] == pytest.approx(300)
