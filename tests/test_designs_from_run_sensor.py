@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,8 @@ from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metri
 from bayes_tactile.workflows.plan.core import plan
 
 from .calib_helpers import write_csv, write_run
+
+REPO = Path(__file__).resolve().parents[1]
 
 #: The user's own sensor, in um (eps_r dimensionless): every field but T_e differs
 #: from the paper's.
@@ -142,6 +145,27 @@ def test_a_base_that_contradicts_the_runs_sensor_is_refused(own_run, tmp_path):
                        r"sensor of the run it starts from"):  # fmt: skip
         compare(path, out=tmp_path / "c")
     assert not (tmp_path / "c" / "comparison.json").exists()
+    # A sensor file stating the run's own sensor is accepted as its base; one of
+    # another sensor (the shipped example) is refused, relative to the file's folder.
+    lengths = "".join(f"{k} = {v}\n" for k, v in OWN.items() if k != "eps_r")
+    (tmp / "own-sensor.toml").write_text(
+        f'[sensor]\nunits = "um"\n{lengths}T_e = 100\neps_r = 2.7\neps_r_source = "stated"\n'
+    )
+    for base, accepted in (
+        ("own-sensor.toml", True),
+        (str(REPO / "sensors/example-50um.toml"), False),
+    ):
+        path = _compare_file(
+            tmp, f'[[designs]]\nlabel = "b"\nbase = "{base}"\nunits = "um"\nD_e = 30\n'
+        )
+        cfg = load_compare_config(path)
+        if accepted:
+            assert read_inputs(cfg).config.designs[1].design == dataclasses.replace(
+                OWN_DESIGN, D_e=30e-6
+            )
+        else:
+            with pytest.raises(ConfigError, match=r"example-50um: H 1200.*is not the sensor"):
+                read_inputs(cfg)
 
 
 def test_a_design_judged_on_the_runs_sensor_not_the_papers(own_run, tmp_path):
