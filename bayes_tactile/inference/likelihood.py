@@ -144,7 +144,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
         noise = sub.get("noise", default.noise)
         sigma = _sigma_from_table(sub, name, noise, source)
         nu_raw = sub.get("nu")
-        dist = FAMILIES.get(family)
+        dist = FAMILIES.get(family) if isinstance(family, str) else None
         if dist is not None and dist.shape is not None and nu_raw is None:
             nu_raw = dist.default_shape
         nu_sampled = nu_raw == "sampled"

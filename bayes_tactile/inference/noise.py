@@ -223,11 +223,11 @@ class NoiseModel:
         where = f"likelihood.{self.observable}" if self.observable else "NoiseModel"
         if self.observable is not None and self.observable not in OBSERVABLES:
             raise LikelihoodError(f"observable {self.observable!r}; allowed: {list(OBSERVABLES)}")
-        if self.family not in FAMILIES:
+        if not isinstance(self.family, str) or self.family not in FAMILIES:
             raise LikelihoodError(
                 f"{where}.family = {self.family!r}; allowed: {_allowed(FAMILIES)}"
             )
-        if self.noise not in NOISE_KINDS:
+        if not isinstance(self.noise, str) or self.noise not in NOISE_KINDS:
             raise LikelihoodError(
                 f"{where}.noise = {self.noise!r} (noise kind); allowed: {_allowed(NOISE_KINDS)}"
             )

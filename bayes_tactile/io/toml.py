@@ -7,7 +7,11 @@ files) goes through :func:`read_toml`, so each one has the same protection:
   never end), and at most ``max_bytes`` of it, counted while reading, not from
   ``stat`` (which says 0 for device files);
 * text must be UTF-8 and valid TOML; a document nested so deep that the parser
-  recurses out is refused like any other invalid file;
+  recurses out is refused like any other invalid file, and so is an integer outside
+  64 bits (TOML 1.0: "if an integer cannot be represented losslessly, an error must
+  be thrown"; ``tomllib`` reads any size) and a NUL character in a key or string
+  (valid TOML, but no name, label or path of the package can hold one: the
+  operating system ends a path there);
 * every message starts with the file's path.
 
 :func:`check_keys` refuses unknown keys with the allowed ones named;
@@ -85,11 +89,48 @@ def _reason(err: BaseException) -> str:
 def parse_toml(text: str, *, source: str, error: type[Exception] = TomlError) -> dict[str, Any]:
     """Parse TOML ``text``; ``error`` names ``source`` and the parser's reason."""
     try:
-        return tomllib.loads(text)
+        document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise error(f"{source}: invalid TOML ({err})") from None
+    except ValueError as err:
+        # Python's own limit on converting digits to an int (4300 by default).
+        reason = str(err).split(";")[0]
+        raise error(f"{source}: invalid TOML (an integer too long to read: {reason})") from None
     except RecursionError:
         raise error(f"{source}: invalid TOML (nested too deeply to read)") from None
+    found = _unrepresentable(document, "")
+    if found is not None:
+        raise error(f"{source}: {found[0]}{' = ' if found[0][:4] != 'key ' else ': '}{found[1]}")
+    return document
+
+
+#: TOML integers are 64-bit signed (TOML 1.0, "Integer").
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _unrepresentable(node: Any, where: str) -> tuple[str, str] | None:
+    """The first key (dotted, with list indices) holding an integer outside 64 bits or a
+    NUL character, and what is wrong with it; None if there is none."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            name = f"{where}.{key}" if where else str(key)
+            if "\x00" in key:
+                return f"key {name!r}", "a key cannot hold a NUL character"
+            found = _unrepresentable(value, name)
+            if found is not None:
+                return found
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            found = _unrepresentable(value, f"{where}[{i}]")
+            if found is not None:
+                return found
+    elif isinstance(node, str) and "\x00" in node:
+        return where, f"{node!r}: a string cannot hold a NUL character"
+    elif isinstance(node, int) and not isinstance(node, bool):
+        if not INT64_MIN <= node <= INT64_MAX:
+            value = str(node) if abs(node) < 10**40 else f"an integer of {node.bit_length()} bits"
+            return where, f"{value}: a TOML integer must lie in [{INT64_MIN}, {INT64_MAX}] (64 bits)"
+    return None
 
 
 def read_toml(

@@ -413,7 +413,11 @@ def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
     check_keys(target, {"parameters", "force_interval"}, **kw)
     if "force_interval" not in target:
         params = target.get("parameters", list(TARGETS))
-        if not isinstance(params, list) or sorted(params) != sorted(TARGETS):
+        if (
+            not isinstance(params, list)
+            or not all(isinstance(p, str) for p in params)
+            or sorted(params) != sorted(TARGETS)
+        ):
             # A subset would make the others nuisance parameters entering the mean, an
             # O(N M candidates) forward evaluation per step; not supported yet.
             raise _err(

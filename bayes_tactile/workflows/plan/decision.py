@@ -257,13 +257,20 @@ def check_force_interval(
     # The forces every draw but the 1% can produce: [99th pct of F(0+), 1st pct of F(U_max)].
     least = float(np.quantile(low, MIN_REACHING))
     most = float(np.quantile(high, 1 - MIN_REACHING))
+    allowed = (
+        f"a range within [{least:.3g}, {most:.3g}] N"
+        if least < most
+        else f"no range under this belief (the forces its draws reach share none: 99% reach "
+        f"only above {least:.3g} N at U -> 0 or only below {most:.3g} N at 0.5 H); a narrower "
+        "belief, such as a finished run"
+    )
     for end, share, side in ((a, np.mean(low <= a), "below"), (b, np.mean(high >= b), "above")):
         if share < MIN_REACHING:
             raise PlanConfigError(
                 f"{key}: only {100 * share:.3g}% of the belief's draws can produce {end:g} N "
                 f"within 0 < U <= 0.5 H (at least {100 * MIN_REACHING:g}% needed; the model's "
                 f"force does not vanish as U -> 0, eq. 7, and the readout stops at 0.5 H), "
-                f"{side} the range they can; allowed: a range within [{least:.3g}, {most:.3g}] N"
+                f"{side} the range they can; allowed: {allowed}"
             )
 
 

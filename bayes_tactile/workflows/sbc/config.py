@@ -56,6 +56,12 @@ _KEYS = {
 }
 
 
+#: The most replicates an SBC file may ask for: each is a full calibration, and the
+#: replicates are planned (truth and data drawn) before any runs, so a count beyond
+#: any study (10^9) would keep the command busy for ever before it said a word.
+MAX_REPLICATES = 100_000
+
+
 class SBCError(ConfigError):
     """An invalid SBC file (names the file, the key, the value and what is allowed)."""
 
@@ -203,7 +209,7 @@ def _parameters(
     if (
         not isinstance(parameters, list)
         or not parameters
-        or any(p not in allowed for p in parameters)
+        or any(not isinstance(p, str) or p not in allowed for p in parameters)
     ):
         raise SBCError(
             f"{source}: parameters = {parameters!r}: must be a list drawn from the sampled "
@@ -249,9 +255,17 @@ def sbc_config_from_mapping(
     run_doc, run_cfg = _run_under_test(document, source=source, base=base)
     ints = {"source": source, "error": SBCError}
     if replicates is None:
-        replicates = get_int(document, "replicates", default=100, minimum=1, **ints)
-    if isinstance(replicates, bool) or not isinstance(replicates, int) or replicates < 1:
-        raise SBCError(f"{source}: replicates = {replicates!r}: must be a positive integer")
+        replicates = get_int(
+            document, "replicates", default=100, minimum=1, maximum=MAX_REPLICATES, **ints
+        )
+    if (
+        isinstance(replicates, bool)
+        or not isinstance(replicates, int)
+        or not 1 <= replicates <= MAX_REPLICATES
+    ):
+        raise SBCError(
+            f"{source}: replicates = {replicates!r}: must be an integer in [1, {MAX_REPLICATES}]"
+        )
     L = get_int(document, "draws", default=99, minimum=1, **ints)
     seed = get_int(document, "seed", default=2018, minimum=0, **ints)
     bins = document.get("bins")
