@@ -570,6 +570,9 @@ def _read_sbc(path: Path, ctx: Context) -> None:
     from bayes_tactile.workflows.sbc.simulate import plan_replicates
 
     cfg = load_sbc_config(path, out=path.parent / "out")
+    if cfg.replicates > 100_000:
+        # Planned one by one before the first word; 10^9 of them never finish.
+        raise Silent(f"{path}: replicates = {cfg.replicates} accepted")
     if not 0 < cfg.alpha < 1:
         raise Silent(f"{path}: alpha = {cfg.alpha!r} accepted")
     # Planning is linear in the replicate count, which the reader bounds; 20 of them
@@ -635,6 +638,12 @@ def _read_predict_args(path: Path, ctx: Context) -> None:
     numbers = [float(x) for x in re.findall(r"[-+]?(?:\d+\.?\d*(?:e[-+]?\d+)?|nan|inf)", text)]
     if any(not math.isfinite(x) for x in numbers):
         raise Silent(f"predict {argv[2:]}: printed a non-finite number: {text!r}")
+    from bayes_tactile.data.csv_reader import _NUMBER
+
+    for name in ("--dC", "--force", "--level"):
+        value = _option(argv, name)
+        if value is not None and _NUMBER.fullmatch(value.strip()) is None:
+            raise Silent(f"predict {name} {value!r} read as a number")
     level = _option(argv, "--level")
     if level is not None and not (0 < float(level) < 1):
         raise Silent(f"predict --level {level} accepted")
@@ -652,7 +661,8 @@ def _option(argv: list[str], name: str) -> str | None:
 PREDICT_OPTIONS = ["--dC", "--force", "--unit", "--signed", "--level", "--seed", "--json"]
 PREDICT_VALUES = ["3.0", "-3.0", "0", "-0", "1e-30", "1e308", "nan", "inf", "-inf", "fF",
                   "pF", "N", "mN", "kN", "0.9", "1", "0", "1.5", "-1", "2**64", "5", "-5",
-                  "18446744073709551616", "1e3", "abc", "", "0.5", "0.999999"]  # fmt: skip
+                  "18446744073709551616", "1e3", "abc", "", "0.5", "0.999999", "\uff13",
+                  "1_0", "0x1", " 3", "\u0663"]  # fmt: skip
 
 
 @st.composite

@@ -33,8 +33,16 @@ from .report_helpers import small_run
 
 SCRIPT = Path(sys.executable).with_name("bayes-tactile")
 
-#: Cases per kind in the suite: 13 kinds x 20 cases run in about 25 s of CPU.
-EXAMPLES = 20
+#: Kinds whose reader loads the finished run (about half a second a case) run fewer.
+SLOW = ("compare", "batch", "predict-args")
+FAST = [k for k in fuzz_inputs.KINDS if k not in SLOW]
+
+FUZZ = settings(
+    derandomize=True,
+    database=None,
+    deadline=None,  # the worker's time bound detects a hang, not a deadline on speed
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 @pytest.fixture(scope="module")
@@ -49,19 +57,24 @@ def worker(ctx):
     w.close()
 
 
-@pytest.mark.parametrize("kind", list(fuzz_inputs.KINDS))
-@settings(
-    max_examples=EXAMPLES,
-    derandomize=True,
-    database=None,
-    deadline=None,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
-@given(data=st.data())
-def test_mutated_input_is_refused_cleanly_or_accepted_correctly(kind, data, ctx, worker):
+def _one_case(kind, data, ctx, worker) -> None:
     content = data.draw(fuzz_inputs.strategy(kind, ctx), label="input")
     outcome, detail = worker.run(kind, content)
     assert outcome in ("refused", "accepted"), f"{outcome}: {detail}"
+
+
+@pytest.mark.parametrize("kind", FAST)
+@settings(FUZZ, max_examples=25)
+@given(data=st.data())
+def test_mutated_file_is_refused_cleanly_or_accepted_correctly(kind, data, ctx, worker):
+    _one_case(kind, data, ctx, worker)
+
+
+@pytest.mark.parametrize("kind", SLOW)
+@settings(FUZZ, max_examples=8)
+@given(data=st.data())
+def test_mutated_run_input_is_refused_cleanly_or_accepted_correctly(kind, data, ctx, worker):
+    _one_case(kind, data, ctx, worker)
 
 
 # --------------------------------------------------------------------------------------
@@ -128,13 +141,6 @@ def test_found_by_the_fuzzer_is_now_refused(case, ctx, worker):
 # The verdicts are the command line's exit statuses
 # --------------------------------------------------------------------------------------
 
-SPOILED = {
-    "run": ("run", "run.toml", b'name = "x"\n[sampler]\nwalkers = -3\n'),
-    "prior": ("run", "run.toml", None),
-    "data": ("run", "run.toml", None),
-}
-
-
 def _spoiled_run(folder: Path, what: str) -> Path:
     fuzz_inputs._prepare_campaign_folder(folder)
     text = fuzz_inputs.RUN_SEED
@@ -151,16 +157,16 @@ def _spoiled_run(folder: Path, what: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("what", ["run", "prior", "data"])
-def test_a_refused_input_is_exit_2_with_one_line_in_process(what, tmp_path, ctx, worker, capsys):
+@pytest.mark.parametrize(
+    "what, named", [("run", "run.toml"), ("prior", "prior.toml"), ("data", "data.csv")]
+)
+def test_a_refused_input_is_exit_2_with_one_line_in_process(what, named, tmp_path, capsys):
     path = _spoiled_run(tmp_path, what)
-    outcome, detail = worker.run("run", path.read_bytes()) if what == "run" else ("refused", "")
-    assert outcome == "refused", detail
     status = main(["run", str(path), "--out", str(tmp_path / "out")])
     captured = capsys.readouterr()
-    assert status == 2
+    assert status == 2 and captured.out == ""
     line = one_line(captured.err)
-    assert line.startswith("bayes-tactile run: error: ") and ".toml" in line or ".csv" in line
+    assert line.startswith("bayes-tactile run: error: ") and named in line, line
     assert not (tmp_path / "out").exists()
 
 
@@ -168,7 +174,11 @@ def test_predict_verdicts_are_the_exit_statuses(ctx, capsys):
     run_dir = str(ctx.run_dir)
     assert main(["predict", run_dir, "--dC", "3.0"]) == 0
     assert "median" in capsys.readouterr().out
-    for argv in (["--dC", "nan"], ["--force", "2", "--level", "1.5"], ["--dC", "3", "--unit", "N"]):
+    for argv in (
+        ["--dC", "nan"],
+        ["--dC", "\uff13"],  # a full-width 3: float() takes it, a data file does not
+        ["--dC", "3", "--seed", "-5"],  # was numpy's ValueError, exit 1
+    ):
         assert main(["predict", run_dir, *argv]) == 2, argv
         assert one_line(capsys.readouterr().err).startswith("bayes-tactile predict")
 
@@ -181,15 +191,15 @@ def test_the_installed_script_gives_the_same_statuses(tmp_path, ctx):
     assert bad.returncode == 2 and bad.stdout == ""
     assert "sampler.walkers" in one_line(bad.stderr)
     readings = tmp_path / "readings.csv"
-    readings.write_text(fuzz_inputs.BATCH_SEED, encoding="utf-8")
-    good = subprocess.run(
+    readings.write_text("dC [fF]\n3.0\n1_0\n", encoding="utf-8")
+    batch = subprocess.run(
         [str(SCRIPT), "predict", str(ctx.run_dir), "--dC-file", str(readings)],
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert good.returncode == 0, good.stderr
-    assert len(good.stdout.splitlines()) == 5  # the header and one row per reading
+    assert batch.returncode == 2 and batch.stdout == ""
+    assert "readings.csv: line 3: '1_0' is not a number" in one_line(batch.stderr)
 
 
 # --------------------------------------------------------------------------------------

@@ -44,6 +44,24 @@ _COLUMNS = (
 __all__ = ["register"]
 
 
+def _number(text: str) -> float:
+    """A number argument written as a data file writes one (``read_number``): not
+    ``1_0``, ``0x10`` or full-width digits, which ``float`` would take; nor NaN or inf."""
+    from bayes_tactile.data.csv_reader import read_number
+
+    try:
+        return read_number(text.strip())
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r} {err}") from None
+
+
+def _seed(text: str) -> int:
+    """A seed: a non-negative integer in ASCII digits (numpy refuses negative seeds)."""
+    if not text.strip().isascii() or not text.strip().isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a non-negative integer")
+    return int(text)
+
+
 def _batch(args: argparse.Namespace) -> int:
     from bayes_tactile.rundir import readout
 
@@ -173,12 +191,12 @@ def register(subparsers: Any) -> None:
     given = parser.add_mutually_exclusive_group(required=True)
     given.add_argument(
         "--dC",
-        type=float,
+        type=_number,
         metavar="VALUE",
         help="measured capacitance change: the decrease C0 - C (default unit fF)",
     )
     given.add_argument(
-        "--force", type=float, metavar="VALUE", help="applied force (default unit N)"
+        "--force", type=_number, metavar="VALUE", help="applied force (default unit N)"
     )
     given.add_argument(
         "--dC-file",
@@ -202,10 +220,12 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--level",
-        type=float,
+        type=_number,
         default=0.90,
         help="probability of the central interval (default 0.90)",
     )
-    parser.add_argument("--seed", type=int, default=None, help="random seed (default: the run's)")
+    parser.add_argument(
+        "--seed", type=_seed, default=None, help="random seed (default: the run's)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=_handler)

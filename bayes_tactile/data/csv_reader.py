@@ -70,7 +70,7 @@ from bayes_tactile.data.measurements import COLUMN_UNITS, LABEL_COLUMNS, DataErr
 from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import units
 
-__all__ = ["load_dataset", "BUILTIN_DATASETS", "MAX_BYTES"]
+__all__ = ["load_dataset", "read_number", "BUILTIN_DATASETS", "MAX_BYTES"]
 
 #: Datasets shipped inside the package, by name.
 BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
@@ -167,20 +167,32 @@ def _read_cell(column: _Column, cell: str, lineno: int, source: str) -> Any:
                 "is a positive integer (1, 2, ...)"
             )
         return int(text)
+    try:
+        return read_number(text)
+    except ValueError as err:
+        shown = cell.strip() if "finite" in str(err) else text
+        raise DataError(f"{source}: line {lineno}: {column.name} = {shown!r} {err}") from None
+
+
+def read_number(text: str) -> float:
+    """A finite number as a data file writes one: ASCII digits, an optional '.', an
+    optional exponent (``30``, ``1.5``, ``-2e-3``); not ``1_000``, ``0x10``, full-width or
+    other scripts' digits, which Python's ``float`` would take.
+
+    Raises
+    ------
+    ValueError
+        "is not a finite number" (NaN, infinities, overflow) or "is not a number (...)".
+    """
     if _NON_FINITE.fullmatch(text):
-        raise DataError(
-            f"{source}: line {lineno}: {column.name} = {cell.strip()!r} is not a finite number"
-        )
+        raise ValueError("is not a finite number")
     if not _NUMBER.fullmatch(text):
-        raise DataError(
-            f"{source}: line {lineno}: {column.name} = {text!r} is not a number "
-            "(digits, an optional '.', an optional exponent such as 1e-6)"
+        raise ValueError(
+            "is not a number (digits, an optional '.', an optional exponent such as 1e-6)"
         )
     value = float(text)
     if not math.isfinite(value):
-        raise DataError(
-            f"{source}: line {lineno}: {column.name} = {cell.strip()!r} is not a finite number"
-        )
+        raise ValueError("is not a finite number")
     return value
 
 

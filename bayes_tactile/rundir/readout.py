@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from bayes_tactile.data.csv_reader import read_number
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import model, units
@@ -525,12 +526,9 @@ def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]
     values = []
     for number, line in rows[1:]:
         try:
-            value = float(line)
-        except ValueError:
-            raise ReadoutError(f"{path}: line {number}: {line!r} is not a number") from None
-        if not math.isfinite(value):
-            raise ReadoutError(f"{path}: line {number}: {line!r} is not a finite number")
-        values.append(value)
+            values.append(read_number(line))
+        except ValueError as err:
+            raise ReadoutError(f"{path}: line {number}: {line!r} {err}") from None
     if not values:
         raise ReadoutError(f"{path}: no readings below the header")
     return match.group(1), match.group(2), values

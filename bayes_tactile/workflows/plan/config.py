@@ -475,6 +475,7 @@ def _designs(doc: dict[str, Any], source: str, path: Path) -> DesignsConfig | No
     if (
         not isinstance(assumptions, list)
         or not assumptions
+        or not all(isinstance(a, str) for a in assumptions)
         or not set(assumptions) <= set(ASSUMPTIONS)
         or len(set(assumptions)) != len(assumptions)
     ):
