@@ -757,7 +757,9 @@ def strategy(kind: str, ctx: Context) -> st.SearchStrategy[bytes]:
 def _names_input(message: str, path: Path, kind: str) -> bool:
     if kind == "predict-args":
         return message.startswith("bayes-tactile predict") or "--" in message or "run" in message
-    return path.name in message or str(path.parent) in message
+    # The mutated file, or a file it points at (a run's sensor file, named first).
+    head = message.split(":", 1)[0].split(" (")[0]
+    return path.name in message or str(path.parent) in message or Path(head).exists()
 
 
 def attempt(kind: str, content: bytes, ctx: Context) -> tuple[str, str]:

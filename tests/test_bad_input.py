@@ -687,9 +687,15 @@ def test_run_names_that_are_not_plain_folder_names_are_refused(name, inputs, cap
     (inputs / "run.toml").write_text(run_toml(name=name), encoding="utf-8")
     outside = tree(inputs.parent)
     line = refused(["run", inputs / "run.toml"], inputs, capsys)
-    expect(
-        line, "name = ", "must be 1-100 characters of letters, digits", "it names the run directory"
-    )
+    if "\x00" in name:  # refused by the TOML reader, before the name is looked at
+        expect(line, "name = ", "a string cannot hold a NUL character")
+    else:
+        expect(
+            line,
+            "name = ",
+            "must be 1-100 characters of letters, digits",
+            "it names the run directory",
+        )
     assert tree(inputs.parent) == outside
     assert not Path("/tmp/escape").exists()
 
