@@ -318,9 +318,9 @@ def _text(path: Path) -> str:
 def _table1_csv() -> str:
     from bayes_tactile.data.dataset import BUILTIN_DATASETS
 
-    return (ROOT / "bayes_tactile" / "data" / "datasets" / BUILTIN_DATASETS["paper-table1"]).read_text(
-        encoding="utf-8"
-    )
+    return (
+        ROOT / "bayes_tactile" / "data" / "datasets" / BUILTIN_DATASETS["paper-table1"]
+    ).read_text(encoding="utf-8")
 
 
 RUN_SEED = """\
@@ -498,8 +498,11 @@ def _plan_force_seed(ctx: Context) -> bytes:
 
 
 def _read_plan(path: Path, ctx: Context) -> None:
-    from bayes_tactile.workflows.plan.config import check_depths, check_design_depths
-    from bayes_tactile.workflows.plan.config import load_plan_config
+    from bayes_tactile.workflows.plan.config import (
+        check_depths,
+        check_design_depths,
+        load_plan_config,
+    )
     from bayes_tactile.workflows.plan.core import check_force_interval, load_belief
 
     cfg = load_plan_config(path)
@@ -739,7 +742,9 @@ KINDS: dict[str, Kind] = {
         ),
         Kind("sbc", "sbc.toml", lambda c: SBC_SEED.encode(), mutated_toml, _read_sbc),
         Kind("batch", "readings.csv", lambda c: BATCH_SEED.encode(), mutated_csv, _read_batch),
-        Kind("predict-args", "argv.txt", lambda c: b"--dC\n3.0\n", predict_argv, _read_predict_args),
+        Kind(
+            "predict-args", "argv.txt", lambda c: b"--dC\n3.0\n", predict_argv, _read_predict_args
+        ),
     )
 }
 
@@ -848,7 +853,8 @@ class Worker:
 
 def campaign_counts(examples: int, seed: int, kinds: list[str]) -> dict[str, dict[str, int]]:
     """Run ``examples`` cases per kind (Hypothesis-generated, fixed ``seed``)."""
-    from hypothesis import HealthCheck, given, seed as hseed, settings
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import seed as hseed
 
     with tempfile.TemporaryDirectory(prefix="fuzz-ctx-") as tmp:
         ctx = make_context(Path(tmp))

@@ -81,6 +81,7 @@ def test_mutated_run_input_is_refused_cleanly_or_accepted_correctly(kind, data, 
 # Inputs the fuzzer found: each was a traceback, a hang or a silent acceptance
 # --------------------------------------------------------------------------------------
 
+
 def _sensor_with(line: str) -> bytes:
     text = (fuzz_inputs.SHIPPED / "sensors" / "example-50um.toml").read_text(encoding="utf-8")
     return text.replace("w_e = 1500", line).encode()
@@ -140,6 +141,7 @@ def test_found_by_the_fuzzer_is_now_refused(case, ctx, worker):
 # --------------------------------------------------------------------------------------
 # The verdicts are the command line's exit statuses
 # --------------------------------------------------------------------------------------
+
 
 def _spoiled_run(folder: Path, what: str) -> Path:
     fuzz_inputs._prepare_campaign_folder(folder)
@@ -213,7 +215,9 @@ def _never_returns(path: Path, ctx) -> None:
 
 
 def test_a_reader_that_never_returns_is_a_hang_and_the_worker_recovers(ctx, monkeypatch):
-    probe = fuzz_inputs.Kind("probe", "x.txt", lambda c: b"", lambda t: st.just(b""), _never_returns)
+    probe = fuzz_inputs.Kind(
+        "probe", "x.txt", lambda c: b"", lambda t: st.just(b""), _never_returns
+    )
     monkeypatch.setitem(fuzz_inputs.KINDS, "probe", probe)
     w = fuzz_inputs.Worker(ctx, timeout=1.0)  # forked after the probe is registered
     try:

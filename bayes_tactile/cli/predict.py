@@ -45,8 +45,10 @@ __all__ = ["register"]
 
 
 def _number(text: str) -> float:
-    """A number argument written as a data file writes one (``read_number``): not
-    ``1_0``, ``0x10`` or full-width digits, which ``float`` would take; nor NaN or inf."""
+    """A number argument, read as a data file reads one (``read_number``).
+
+    Not ``1_0``, ``0x10`` or full-width digits, which ``float`` would take; nor NaN or inf.
+    """
     from bayes_tactile.data.csv_reader import read_number
 
     try:
@@ -224,8 +226,6 @@ def register(subparsers: Any) -> None:
         default=0.90,
         help="probability of the central interval (default 0.90)",
     )
-    parser.add_argument(
-        "--seed", type=_seed, default=None, help="random seed (default: the run's)"
-    )
+    parser.add_argument("--seed", type=_seed, default=None, help="random seed (default: the run's)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=_handler)

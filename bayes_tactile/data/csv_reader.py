@@ -175,9 +175,11 @@ def _read_cell(column: _Column, cell: str, lineno: int, source: str) -> Any:
 
 
 def read_number(text: str) -> float:
-    """A finite number as a data file writes one: ASCII digits, an optional '.', an
-    optional exponent (``30``, ``1.5``, ``-2e-3``); not ``1_000``, ``0x10``, full-width or
-    other scripts' digits, which Python's ``float`` would take.
+    """A finite number as a data file writes one.
+
+    ASCII digits, an optional '.', an optional exponent (``30``, ``1.5``, ``-2e-3``);
+    not ``1_000``, ``0x10``, full-width or other scripts' digits, which Python's
+    ``float`` would take.
 
     Raises
     ------

@@ -100,7 +100,7 @@ def parse_toml(text: str, *, source: str, error: type[Exception] = TomlError) ->
         raise error(f"{source}: invalid TOML (nested too deeply to read)") from None
     found = _unrepresentable(document, "")
     if found is not None:
-        raise error(f"{source}: {found[0]}{' = ' if found[0][:4] != 'key ' else ': '}{found[1]}")
+        raise error(f"{source}: {found}")
     return document
 
 
@@ -108,14 +108,17 @@ def parse_toml(text: str, *, source: str, error: type[Exception] = TomlError) ->
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
-def _unrepresentable(node: Any, where: str) -> tuple[str, str] | None:
-    """The first key (dotted, with list indices) holding an integer outside 64 bits or a
-    NUL character, and what is wrong with it; None if there is none."""
+def _unrepresentable(node: Any, where: str) -> str | None:
+    """Where TOML holds what the package refuses to read, and why; None if nowhere.
+
+    The first key (dotted, with list indices) holding an integer outside 64 bits or a
+    NUL character, with its value and what is wrong with it.
+    """
     if isinstance(node, dict):
         for key, value in node.items():
             name = f"{where}.{key}" if where else str(key)
             if "\x00" in key:
-                return f"key {name!r}", "a key cannot hold a NUL character"
+                return f"key {name!r}: a key cannot hold a NUL character"
             found = _unrepresentable(value, name)
             if found is not None:
                 return found
@@ -125,11 +128,13 @@ def _unrepresentable(node: Any, where: str) -> tuple[str, str] | None:
             if found is not None:
                 return found
     elif isinstance(node, str) and "\x00" in node:
-        return where, f"{node!r}: a string cannot hold a NUL character"
+        return f"{where} = {node!r}: a string cannot hold a NUL character"
     elif isinstance(node, int) and not isinstance(node, bool):
         if not INT64_MIN <= node <= INT64_MAX:
-            value = str(node) if abs(node) < 10**40 else f"an integer of {node.bit_length()} bits"
-            return where, f"{value}: a TOML integer must lie in [{INT64_MIN}, {INT64_MAX}] (64 bits)"
+            bits = node.bit_length()
+            value = str(node) if bits < 128 else f"an integer of {bits} bits"
+            allowed = f"[{INT64_MIN}, {INT64_MAX}] (64 bits)"
+            return f"{where} = {value}: a TOML integer must lie in {allowed}"
     return None
 
 
