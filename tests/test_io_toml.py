@@ -14,6 +14,7 @@ from bayes_tactile.io.toml import (
     get_float,
     get_int,
     get_str,
+    parse_toml,
     read_toml,
 )
 
@@ -70,3 +71,28 @@ def test_writer_round_trips():
     import tomllib
 
     assert tomllib.loads(dumps_toml(document)) == document
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a = 9223372036854775808", "a = 9223372036854775808: a TOML integer must lie in"),
+        ("[t]\nb = [1, -9223372036854775809]", "t.b[1] = -9223372036854775809"),
+        ("c = 1" + "0" * 400, "c = an integer of 1329 bits"),
+        ("c = " + "9" * 5000, "an integer too long to read"),
+        ('p = "a\\u0000b"', "p = 'a\\x00b': a string cannot hold a NUL character"),
+        ('"k\\u0000" = 1', "key 'k\\x00': a key cannot hold a NUL character"),
+    ],
+)
+def test_what_toml_allows_but_no_input_can_hold_is_refused_naming_the_key(text, message):
+    # TOML 1.0: an integer that cannot be represented losslessly must be an error
+    # (tomllib reads any size); no name, label or path can hold a NUL.
+    with pytest.raises(TomlError) as info:
+        parse_toml(text, source="f.toml")
+    assert str(info.value).startswith("f.toml: ") and message in str(info.value)
+    assert len(str(info.value).splitlines()) == 1
+
+
+def test_the_64_bit_integers_themselves_are_read():
+    text = "a = 9223372036854775807\nb = -9223372036854775808"
+    assert parse_toml(text, source="f.toml") == {"a": 2**63 - 1, "b": -(2**63)}
