@@ -195,6 +195,9 @@ def test_cli_dC_file_csv_and_json(run_dir, tmp_path, capsys):
         ("dC [fF]\n", "no readings"),
         ("dC [fF]\n1\nabc\n", "line 3: 'abc' is not a number"),
         ("dC [fF]\nnan\n", "not a finite number"),
+        # float() reads these as 10 and 3; a data file does not (csv_reader.read_number).
+        ("dC [fF]\n1_0\n", "line 2: '1_0' is not a number"),
+        ("dC [fF]\n\uff13\n", "line 2: '\uff13' is not a number"),
     ],
 )
 def test_bad_readings_files_are_refused_with_file_and_line(tmp_path, text, needle):
