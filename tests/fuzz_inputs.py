@@ -13,8 +13,8 @@ the point where the command would start computing. A case ends in one of:
 * ``traceback``: any other exception (the CLI's exit 1, a bug);
 * ``hang``: the reader had not answered within :data:`CASE_TIMEOUT` seconds.
 
-The readers run in one worker process (forked, so it shares the imports) that is
-killed and replaced on a hang: a reader stuck in C code holding the GIL cannot stop a
+The readers run in one worker process (started by a fork server) that is killed
+and replaced on a hang: a reader stuck in C code holding the GIL cannot stop a
 thread, but a process is stopped by the kill. ``python -m tests.fuzz_inputs`` runs many
 more cases than the suite and prints the counts per kind.
 """
@@ -749,6 +749,18 @@ KINDS: dict[str, Kind] = {
 }
 
 
+def _never_returns(path: Path, ctx: Context) -> None:
+    """A reader that hangs: it waits for a file nothing writes."""
+    import time
+
+    while not (path.parent / "never-written").exists():
+        time.sleep(0.05)
+
+
+#: Readers that test the harness itself (not inputs of the command line).
+PROBES = {"hang": Kind("hang", "x.txt", lambda c: b"", lambda t: st.just(b""), _never_returns)}
+
+
 def strategy(kind: str, ctx: Context) -> st.SearchStrategy[bytes]:
     k = KINDS[kind]
     return k.mutate(k.seed(ctx).decode("utf-8"))
@@ -776,12 +788,13 @@ def attempt(kind: str, content: bytes, ctx: Context) -> tuple[str, str]:
     with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp:
         folder = Path(tmp)
         _prepare_campaign_folder(folder)
-        path = folder / KINDS[kind].filename
+        reader = KINDS.get(kind) or PROBES[kind]
+        path = folder / reader.filename
         path.write_bytes(content)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                KINDS[kind].read(path, ctx)
+                reader.read(path, ctx)
         except Silent as err:
             return "silent", str(err)
         except UserError as err:
@@ -811,12 +824,16 @@ def _serve(tasks, results, ctx: Context) -> None:
 
 
 class Worker:
-    """One forked reader process; :meth:`run` kills and replaces it on a hang."""
+    """One reader process; :meth:`run` kills and replaces it on a hang.
+
+    Started by a fork server, never by forking the caller: a test process may hold
+    threads (a lock held by one of them at the fork would hang the child).
+    """
 
     def __init__(self, ctx: Context, timeout: float = CASE_TIMEOUT) -> None:
         self.ctx = ctx
         self.timeout = timeout
-        self.mp = multiprocessing.get_context("fork")
+        self.mp = multiprocessing.get_context("forkserver")
         self._start()
 
     def _start(self) -> None:

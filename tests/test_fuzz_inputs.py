@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -209,19 +208,10 @@ def test_the_installed_script_gives_the_same_statuses(tmp_path, ctx):
 # --------------------------------------------------------------------------------------
 
 
-def _never_returns(path: Path, ctx) -> None:
-    while not (path.parent / "never-written").exists():
-        time.sleep(0.05)
-
-
-def test_a_reader_that_never_returns_is_a_hang_and_the_worker_recovers(ctx, monkeypatch):
-    probe = fuzz_inputs.Kind(
-        "probe", "x.txt", lambda c: b"", lambda t: st.just(b""), _never_returns
-    )
-    monkeypatch.setitem(fuzz_inputs.KINDS, "probe", probe)
-    w = fuzz_inputs.Worker(ctx, timeout=1.0)  # forked after the probe is registered
+def test_a_reader_that_never_returns_is_a_hang_and_the_worker_recovers(ctx):
+    w = fuzz_inputs.Worker(ctx, timeout=1.0)
     try:
-        assert w.run("probe", b"")[0] == "hang"
+        assert w.run("hang", b"")[0] == "hang"
         assert w.run("sensor", b"[sensor]\n")[0] == "refused"  # a fresh worker answers
     finally:
         w.close()
