@@ -26,11 +26,9 @@ import copy
 import dataclasses
 import math
 import multiprocessing
-import os
 import queue
 import shutil
 import string
-import sys
 import tempfile
 import tomllib
 import traceback
@@ -930,5 +928,3 @@ if __name__ == "__main__":
     parser.add_argument("kinds", nargs="*", default=list(KINDS))
     args = parser.parse_args()
     print(table(campaign_counts(args.examples, args.seed, args.kinds)))
-    sys.stdout.flush()
-    os._exit(0)
