@@ -416,8 +416,7 @@ def _read_compare(path: Path, ctx: Context) -> None:
     from bayes_tactile.workflows.compare.compute import read_inputs
     from bayes_tactile.workflows.compare.config import load_compare_config
 
-    cfg = load_compare_config(path)
-    read_inputs(cfg)
+    cfg = read_inputs(load_compare_config(path)).config  # designs on the run's sensor
     for spec in cfg.designs:
         check_design(spec.design, str(path))
     m = cfg.metrics
