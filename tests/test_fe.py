@@ -1,0 +1,126 @@
+"""Tests of the finite-element reference, bayes_tactile.physics.fe (the ``fe`` extra).
+
+Every check is against something known exactly: the second derivative of the strain
+energy (finite differences), scikit-fem's own assembly, homogeneous deformations
+with closed forms (the patch test), the thin-layer limit of a flat punch on a bonded
+incompressible layer, and the plane-strain reduction of Mooney-Rivlin to mu0 alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+fe = pytest.importorskip(
+    "bayes_tactile.physics.fe",
+    reason="the finite-element tests need the fe extra (pip install 'bayes_tactile[fe]')",
+    exc_type=ImportError,
+)
+
+from bayes_tactile.physics import paper  # noqa: E402
+from bayes_tactile.physics.design import PAPER  # noqa: E402
+
+MATERIAL = fe.Material(paper.VALUES["C1"], paper.VALUES["C2"])
+
+
+def test_tangent_is_the_derivative_of_the_stress():
+    rng = np.random.default_rng(3)
+    F = np.eye(2)[:, :, None, None] + 0.2 * rng.normal(size=(2, 2, 3, 1))
+    p = rng.normal(size=(3, 1)) * MATERIAL.mu0
+    _, A = fe.stress_and_tangent(F, p, MATERIAL)
+    h = 1e-6
+    for k in range(2):
+        for l in range(2):
+            step = np.zeros_like(F)
+            step[k, l] = h
+            up = fe.stress_and_tangent(F + step, p, MATERIAL)[0]
+            down = fe.stress_and_tangent(F - step, p, MATERIAL)[0]
+            # Central differences: truncation O(h^2 |A'''|) ~ 1e-12 relative, round-off
+            # eps |P| / h ~ 1e-10 relative; 1e-7 leaves three orders for either.
+            np.testing.assert_allclose((up - down) / (2 * h), A[:, :, k, l], rtol=0,
+                                       atol=1e-7 * np.abs(A).max())
+
+
+def test_reference_configuration_is_stress_free():
+    P, _ = fe.stress_and_tangent(np.eye(2)[:, :, None], np.zeros(1), MATERIAL)
+    assert np.abs(P).max() < 1e-10 * MATERIAL.mu0
+
+
+def test_vectorised_tangent_equals_scikit_fem_assembly():
+    from skfem import asm
+
+    fem = fe.build_mesh(PAPER, level=1)
+    problem = fe._Problem(fem, MATERIAL)
+    rng = np.random.default_rng(0)
+    x = 1e-2 * rng.normal(size=problem.nu + problem.np)
+    _, _, A, _ = problem.fields(x)
+    ours = problem.tangent_uu(A)
+    theirs = asm(fe._k_uu, fem.basis_u, A=A)
+    # The same sums in another order: round-off only.
+    assert abs(ours - theirs).max() <= 1e-12 * abs(theirs).max()
+
+
+@pytest.mark.parametrize("C2", [paper.VALUES["C2"], 0.0, -0.5 * paper.VALUES["C1"]])
+def test_patch_test_large_strain_uniaxial_compression(C2):
+    # Plane-strain uniaxial compression of an incompressible Mooney-Rivlin block:
+    # lambda1 = 1 / lambda, and W = (C10 + C01)(I1 - 3) = mu0 / 2 (I1 - 3) in plane
+    # strain, so P22 = mu0 (lambda - lambda^-3) whatever the split of mu0 into C1, C2.
+    mu0 = MATERIAL.mu0
+    material = fe.Material(mu0 + C2, C2)
+    lam = np.array([0.95, 0.8, 0.6])
+    P22 = fe.solve_homogeneous(material, lam)
+    # The homogeneous field is in the element space: exact to Newton's tolerance.
+    np.testing.assert_allclose(P22, mu0 * (lam - lam**-3), rtol=1e-9)
+
+
+def test_confined_compression_small_strain_is_the_p_wave_modulus():
+    # Uniaxial strain eps of a compressible solid: sigma = (kappa + 4 mu / 3) eps.
+    material = fe.Material(MATERIAL.C1, MATERIAL.C2, bulk=50.0 * MATERIAL.mu0)
+    eps = 1e-5
+    P22 = fe.solve_homogeneous(material, [1.0 - eps], confined=True)
+    # Geometric and material nonlinearity enter at O(eps) relative: 1e-4 is 10 eps.
+    np.testing.assert_allclose(P22, -(material.bulk + 4 * material.mu0 / 3) * eps, rtol=1e-4)
+
+
+def test_thin_layer_limit_of_the_bonded_punch():
+    # A rigid punch bonded to a thin incompressible layer bonded to its base (the
+    # lubrication limit, L_p >> H): the pressure is parabolic, p'' = -12 mu U / H^3,
+    # so F / w_p = 8 mu0 U L_p^3 / H^3. The layer's free edges add O(H / L_p):
+    # extrapolated linearly in H / L_p from L_p / H = 10 and 20, the ratio must be 1.
+    ratios = []
+    for lp_over_h in (10.0, 20.0):
+        design = dataclasses.replace(PAPER, L_p=lp_over_h * PAPER.H)
+        U = 1e-5 * PAPER.H
+        curve = fe.solve_indentation(design, MATERIAL, [U], contact="bonded", level=1,
+                                     corner_radius=0.0, length=design.L_p + 6 * PAPER.H)
+        ratios.append(curve.force[0] / (8 * MATERIAL.mu0 * U * lp_over_h**3 * design.w_p))
+    limit = 2 * ratios[1] - ratios[0]
+    assert ratios[0] > ratios[1] > 1.0
+    # The O((H / L_p)^2) remainder at L_p / H = 10-20 and the level-1 mesh: 2 %.
+    assert abs(limit - 1.0) < 0.02, ratios
+
+
+def test_force_depends_on_mu0_alone_in_the_incompressible_limit():
+    # Plane strain and J = 1 make I1 = I2: the force, like eq. 10, sees C1 - C2 only.
+    # The mixed elements hold J = 1 in the mean over each element's pressure space,
+    # not pointwise, so a shift of C1 and C2 by the same amount changes the force by
+    # the discrete incompressibility error alone, which falls under refinement.
+    U = [60e-6]
+    split = fe.Material(MATERIAL.C1 + 50e3, MATERIAL.C2 + 50e3)
+    change = []
+    for level in (1, 2):
+        a = fe.solve_indentation(PAPER, MATERIAL, U, contact="bonded", level=level)
+        b = fe.solve_indentation(PAPER, split, U, contact="bonded", level=level)
+        change.append(abs(b.force[0] / a.force[0] - 1.0))
+    assert change[1] < change[0] < 2e-3, change
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(ValueError, match="contact"):
+        fe.solve_indentation(PAPER, MATERIAL, [30e-6], contact="frictionless")
+    with pytest.raises(ValueError, match="ascending"):
+        fe.solve_indentation(PAPER, MATERIAL, [60e-6, 30e-6])
+    with pytest.raises(ValueError, match="shear modulus"):
+        fe.Material(1e3, 2e3)
