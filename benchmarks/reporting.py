@@ -14,6 +14,7 @@ from benchmarks.common import fmt
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
 from benchmarks.runscale import runscale_lines
+from benchmarks.fe import fe_lines
 from benchmarks.startup import startup_lines
 
 
@@ -342,6 +343,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("runscale", runscale_lines),
     ("peers", peers_lines),
     ("startup", startup_lines),
+    ("fe", fe_lines),
 )
 
 

@@ -59,6 +59,9 @@ m. fresh processes (section ``startup``, ``benchmarks/startup.py``): ``bayes-tac
    --help``, ``bayes-tactile fit`` and ``bayes-tactile run runs/paper-table1.toml``,
    each in a new interpreter, wall and CPU, and where the run's time goes
    (``benchmarks/phases.py``). Targets: < 0.5 s, < 0.5 s, < 1.5 s (issue 16).
+n. finite-element reference (section ``fe``, ``benchmarks/fe.py``): one bonded-punch
+   solve of the paper's sensor to 150 um on the model-check's mesh, and the three-mesh
+   study. Target: <= 10 s. "fe extra not installed" without scikit-fem.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -87,6 +90,7 @@ from benchmarks.checkpoint import bench_checkpoint
 from benchmarks.common import host_speed, machine
 from benchmarks.compare import bench_compare
 from benchmarks.converged import bench_converged
+from benchmarks.fe import bench_fe
 from benchmarks.options import bench_options
 from benchmarks.peers import SIZES as PEER_SIZES
 from benchmarks.peers import bench_peers
@@ -114,6 +118,7 @@ SECTIONS = (
     "runscale",
     "peers",
     "startup",
+    "fe",
 )
 
 
@@ -178,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         "runscale": lambda: bench_runscale(min(r, 3)),
         "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
         "startup": lambda: bench_startup(r),
+        "fe": lambda: bench_fe(r),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),

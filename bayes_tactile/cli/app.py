@@ -57,6 +57,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cli.sbc",
     "cli.plan",
     "cli.example",
+    "cli.model_check",
 )
 
 
