@@ -43,7 +43,8 @@ def test_groups_partition_the_table_in_its_order():
     assert not set(parameters.LINEAR) & set(parameters.POSITIVE)
     # The values the hand-written lists held before the table.
     assert parameters.MATERIAL == ("C1", "C2", "q", "gamma")
-    assert parameters.LINEAR == ("C1", "C2", "gamma")
+    # The model-discrepancy parameters are relative errors of either sign.
+    assert parameters.LINEAR == ("C1", "C2", "gamma", "delta_F", "delta_dC")
 
 
 def test_order_keeps_the_table_order_then_unknown_names_as_given():

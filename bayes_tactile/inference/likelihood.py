@@ -23,6 +23,7 @@ __all__ = [
     "LikelihoodConfig",
     "LikelihoodError",
     "likelihood_from_mapping",
+    "discrepancy_name",
     "DEFAULT_LIKELIHOOD",
 ]
 
@@ -41,6 +42,8 @@ class LikelihoodConfig:
     """
 
     observables: tuple[NoiseModel, ...]
+    #: Observables whose model carries a relative discrepancy ``delta_<obs>``.
+    discrepancy: tuple[str, ...] = ()
 
     def names(self) -> tuple[str, ...]:
         """Return the observables used, in order."""
@@ -55,7 +58,8 @@ class LikelihoodConfig:
 
     def sampled_parameters(self) -> tuple[str, ...]:
         """Noise parameters needed from the prior, in a fixed order."""
-        return tuple(p for o in self.observables for p in o.sampled_parameters())
+        noise = tuple(p for o in self.observables for p in o.sampled_parameters())
+        return noise + tuple(discrepancy_name(o) for o in self.discrepancy)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict, keyed by observable."""
@@ -94,7 +98,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     LikelihoodError
         Unknown keys or values, naming ``source`` and what is allowed.
     """
-    allowed_top = {"observables", "prior_only", *OBSERVABLES}
+    allowed_top = {"observables", "prior_only", "discrepancy", *OBSERVABLES}
     unknown = sorted(set(table) - allowed_top)
     if unknown:
         raise LikelihoodError(
@@ -170,7 +174,44 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
             )
         except LikelihoodError as err:
             raise LikelihoodError(f"{source}: {err}") from None
-    return LikelihoodConfig(observables=tuple(result))
+    return LikelihoodConfig(
+        observables=tuple(result),
+        discrepancy=_discrepancy_from_table(table, observables, source),
+    )
+
+
+# -- model discrepancy ---------------------------------------------------------------
+# ``[likelihood] discrepancy = ["F"]`` (default ``[]``): the analytical model of that
+# observable is taken to be wrong by a systematic relative error ``delta_<obs>``,
+# one number for the whole data set (the model's error is smooth in U, not noise), so
+# the likelihood sees ``model (1 + delta_<obs>)``. ``delta_<obs>`` is sampled; its
+# prior (a table in the prior file, e.g. a normal of sd 0.1) states how wrong the
+# model may be, which ``bayes-tactile model-check`` can inform.
+
+
+def discrepancy_name(observable: str) -> str:
+    """The parameter of ``observable``'s model discrepancy, ``delta_<observable>``."""
+    return f"delta_{observable}"
+
+
+def _discrepancy_from_table(
+    table: Mapping[str, Any], observables: list[str], source: str
+) -> tuple[str, ...]:
+    raw = table.get("discrepancy", [])
+    if not isinstance(raw, list) or any(o not in OBSERVABLES for o in raw) or len(set(raw)) < len(
+        raw
+    ):
+        raise LikelihoodError(
+            f"{source}: likelihood.discrepancy = {raw!r}; allowed: a list without repeats "
+            f"drawn from {list(OBSERVABLES)}"
+        )
+    unused = [o for o in raw if o not in observables]
+    if unused:
+        raise LikelihoodError(
+            f"{source}: likelihood.discrepancy = {raw!r} names {unused}, which "
+            f"likelihood.observables = {observables!r} does not use"
+        )
+    return tuple(o for o in OBSERVABLES if o in raw)
 
 
 def _sigma_from_table(sub: Mapping[str, Any], name: str, noise: str, source: str) -> float | None:

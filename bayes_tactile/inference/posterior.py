@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
-from bayes_tactile.inference.likelihood import LikelihoodConfig
+from bayes_tactile.inference.likelihood import LikelihoodConfig, discrepancy_name
 from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
 
@@ -184,6 +184,10 @@ class LogPosterior:
             for name in MATERIAL_PARAMETERS
             if name in self._column or name in self.fixed
         }
+        # Model discrepancy: the observables whose prediction is scaled by (1 + delta).
+        self._discrepancy = {obs: discrepancy_name(obs) for obs in likelihood.discrepancy}
+        for name in self._discrepancy.values():
+            self._model_refs[name] = self._ref(name)
 
     # -- parameter handling -------------------------------------------------------
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
@@ -230,6 +234,9 @@ class LogPosterior:
                 out=None if buffers is None else buffers[1],
                 scratch=None if buffers is None else buffers[2],
             )
+        for observable, name in self._discrepancy.items():
+            # In place: the prediction is this call's (or the caller's buffer).
+            out[observable] *= 1.0 + np.asarray(get(name))
         return out
 
     def predictions(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:

@@ -229,6 +229,26 @@ _ROWS = (
         "ν_ΔC (capacitance tails)",
         "degrees of freedom of a Student-t capacitance likelihood",
     ),
+    # Model discrepancy (off by default; ``[likelihood] discrepancy``): a systematic
+    # relative error of the analytical model, shared by every point of the data.
+    _p(
+        "delta_F",
+        "dimensionless",
+        "noise",
+        "linear",
+        r"$\delta_F$",
+        "δ_F (model error, force)",
+        "relative model error of eq. 10's force: the likelihood sees F_model (1 + delta_F)",
+    ),
+    _p(
+        "delta_dC",
+        "dimensionless",
+        "noise",
+        "linear",
+        r"$\delta_{\Delta C}$",
+        "δ_ΔC (model error, capacitance)",
+        "relative model error of eq. 12's dC: the likelihood sees dC_model (1 + delta_dC)",
+    ),
 )
 
 #: Every parameter and derived quantity by name, in the one order.

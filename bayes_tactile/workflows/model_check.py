@@ -196,7 +196,6 @@ def model_check(
     )
     with output_directory(directory, KIND, what="model-check folder"):
         _write(directory, rows, spec, C1, C2, source, summary, finest)
-    say(summary)
     return ModelCheck(directory=directory, rows=rows, C1=C1, C2=C2, source=source,
                       summary=summary)
 
@@ -229,7 +228,7 @@ def _write(directory: Path, rows: list[dict[str, float]], spec: SensorSpec, C1: 
         "force. The bonded punch is the stiffer bound of the contact; the frictionless "
         "bound is not computed."
     )
-    section.figure(written["png"], pdf=written["pdf"].relative_to(directory),
+    section.figure(written["png"], pdf=written["pdf"],
                    caption="Left: force. Middle: eq. 10's relative error with its mesh bar. "
                    "Right: electrode thickness and gap, FE against eqs. 13-14.")
     section.table(
