@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -60,7 +59,6 @@ from numpy.typing import ArrayLike, NDArray
 from bayes_tactile.physics.design import SensorDesign
 
 try:
-    import skfem
     from skfem import (
         Basis,
         BilinearForm,
@@ -670,6 +668,8 @@ class MeshStudy:
     error : ndarray, newtons
         Estimated discretisation error of the finest mesh's force: its distance to the
         extrapolation or to the middle mesh's force, whichever is larger.
+    finest : FECurve
+        The finest mesh's solution (its electrode geometry and iterations).
     """
 
     U: Array
@@ -678,14 +678,15 @@ class MeshStudy:
     order: Array
     extrapolated: Array
     error: Array
+    finest: FECurve
 
 
 def mesh_convergence(design: SensorDesign, material: Material, U: ArrayLike, *,
                      level: int = 1, **options) -> MeshStudy:
     """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson)."""
     levels = (level, 2 * level, 4 * level)
-    forces = np.array([solve_indentation(design, material, U, level=k, **options).force
-                       for k in levels])
+    curves = [solve_indentation(design, material, U, level=k, **options) for k in levels]
+    forces = np.array([curve.force for curve in curves])
     d1, d2 = forces[0] - forces[1], forces[1] - forces[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         order = np.where(d1 * d2 > 0.0, np.log2(d1 / d2), np.nan)
@@ -693,4 +694,4 @@ def mesh_convergence(design: SensorDesign, material: Material, U: ArrayLike, *,
         extrapolated = np.where(usable, forces[2] - d2 / (2.0 ** order - 1.0), forces[2])
     error = np.maximum(np.abs(extrapolated - forces[2]), np.abs(d2))
     return MeshStudy(U=np.asarray(U, dtype=float), levels=levels, forces=forces, order=order,
-                     extrapolated=extrapolated, error=error)
+                     extrapolated=extrapolated, error=error, finest=curves[-1])

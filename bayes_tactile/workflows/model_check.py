@@ -1,4 +1,4 @@
-"""How far is the analytical model from the finite-element reference? (``model-check``)
+"""How far the analytical model is from the finite-element reference (``model-check``).
 
 For one sensor and one material (C1, C2 given, or the posterior median of a finished
 run), the bonded-punch FE force (:mod:`bayes_tactile.physics.fe`) on three meshes,
@@ -149,7 +149,8 @@ def model_check(
     spec = load_sensor_spec(sensor)
     C1, C2, source = _material(run, C1, C2)
     U = _depths(spec, depths_um)
-    directory = Path(out) if out is not None else Path.cwd() / "reports" / f"model-check-{spec.name}"
+    default = Path.cwd() / "reports" / f"model-check-{spec.name}"
+    directory = Path(out) if out is not None else default
     table = directory / CSV_NAME
     if table.exists() and not force:
         raise ModelCheckError(
@@ -165,7 +166,7 @@ def model_check(
     design = spec.design
     material = fe.Material(C1, C2)
     study = fe.mesh_convergence(design, material, U, level=BASE_LEVEL)
-    finest = fe.solve_indentation(design, material, U, level=study.levels[-1])
+    finest = study.finest
     F_model = model.contact_force(U, material.mu0, design)
     t_e, d_e = model.electrode_geometry(U, design)
     rows = []
