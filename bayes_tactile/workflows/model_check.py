@@ -141,10 +141,10 @@ def model_check(
     """
     try:
         from bayes_tactile.physics import fe
-    except ImportError as error:
+    except ImportError:
         raise ModelCheckError(
-            "model-check needs the finite-element extra: pip install 'bayes_tactile[fe]' "
-            f"({error})"
+            "model-check needs the finite-element extra (scikit-fem): "
+            "pip install 'bayes_tactile[fe]'"
         ) from None
     spec = load_sensor_spec(sensor)
     C1, C2, source = _material(run, C1, C2)
