@@ -12,7 +12,9 @@ Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoT
 
 * the belief is the empirical distribution of the run's posterior draws (or of
   draws from the prior); EIG is about the target (mu0, q*eps_r, gamma), in nats,
-  with the noise parameters marginalised (see :mod:`.eig`);
+  with the noise parameters marginalised given the target: under a posterior by
+  quadrature of the conditional noise posterior (the run's data and prior), under a
+  prior by its own noise draws (see :mod:`.eig`);
 * one reading is one indentation at a candidate depth giving every observable the
   likelihood uses (force and capacitance), with the likelihood's noise model;
 * greedy sequential selection (:mod:`.select`), repeats allowed;
@@ -64,7 +66,7 @@ from bayes_tactile.workflows.plan.designs import compute_designs
 from bayes_tactile.workflows.plan.eig import (
     NestedMC,
     observable_arrays,
-    target_noise_correlation,
+    posterior_noise_nodes,
 )
 from bayes_tactile.workflows.plan.select import greedy, plan_counts
 
@@ -230,6 +232,7 @@ def compute_plan(
     workers: int = 2,
     force_interval: ForceInterval | None = None,
     min_ess: float = 100.0,
+    log_posterior: Any = None,
 ) -> dict[str, Any]:
     """The greedy plan and the utility of every candidate, with Monte Carlo errors (no files).
 
@@ -246,6 +249,11 @@ def compute_plan(
     force_interval : ForceInterval, optional
         The target: None for the EIG about the parameters, else the expected reduction
         of the force read-back width (:mod:`bayes_tactile.workflows.plan.decision`).
+    log_posterior : LogPosterior, optional
+        The posterior the draws come from (its data, prior and likelihood): the noise
+        is then integrated given each draw's target
+        (:func:`~bayes_tactile.workflows.plan.eig.posterior_noise_nodes`). None: draws
+        of a product prior, whose noise is independent of the target.
 
     Returns
     -------
@@ -256,7 +264,12 @@ def compute_plan(
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=float)
-    arrays = observable_arrays(draws, depths, design, likelihood)
+    nodes = (
+        posterior_noise_nodes(log_posterior, draws)
+        if log_posterior is not None and force_interval is None
+        else {}
+    )
+    arrays = observable_arrays(draws, depths, design, likelihood, nodes)
     make = _estimator(arrays, draws, design, likelihood, inner, seed, force_interval)
     max_outer = outer if max_outer is None else max_outer
     n = outer
@@ -279,13 +292,11 @@ def compute_plan(
     messages = _messages(steps, um, nmc, final, max_se_fraction, utility["unit"])
     if force_interval is None:
         messages += _saturation_messages(nmc, final)
-        corr = _noise_correlation(draws, likelihood, design, messages)
     else:
         messages += _collapse_messages(nmc, steps, min_ess)
         utility["width_before_by_force"] = [float(w) for w in np.mean(nmc.before, axis=1)]
         utility["width_before"] = float(np.mean(nmc.before))
         utility["renormalised_share"] = nmc.readout.renormalised
-        corr = None
     messages += _edge_messages(chosen, um, readings, design)
     counts = plan_counts(chosen, depths.size)
     return {
@@ -319,7 +330,7 @@ def compute_plan(
             "ndraws": int(next(iter(arrays)).mean.shape[0]),
             "disjoint_inner_outer": nmc.disjoint,
             "noise_fixed": nmc.noise_fixed,
-            "noise_target_correlation": corr,
+            "noise_given_target": _noise_given_target(arrays, nmc, force_interval),
             "min_ess": min_ess if force_interval is not None else None,
             "estimator": "nested Monte Carlo (Rainforth et al. 2018), paired common random numbers"
             if force_interval is None
@@ -397,20 +408,15 @@ def _edge_messages(chosen: list[int], um: np.ndarray, readings: int, design) -> 
     return out
 
 
-def _noise_correlation(draws, likelihood, design, messages: list[str]) -> float:
-    """Largest target-noise rank correlation; a CAUTION message when it is large."""
-    sampled = [k for k in likelihood.sampled_parameters() if np.ptp(np.asarray(draws[k])) > 0]
-    corr = target_noise_correlation(
-        {**draws, "q_eps_r": np.asarray(draws["q"]) * design.eps_r},
-        TARGETS,
-        sampled,
-    )
-    if corr > 0.3:
-        messages.append(
-            f"CAUTION: a noise parameter correlates with a target (|Spearman| = {corr:.2f}); the "
-            "noise marginalisation assumes them independent, so the EIG is approximate"
-        )
-    return corr
+def _noise_given_target(arrays, nmc, force_interval) -> str | None:
+    """How the EIG's conditional term marginalises the noise, for the summary."""
+    if force_interval is not None:
+        return None
+    if nmc.noise_fixed:
+        return "fixed"
+    if all(o.nodes is not None or o.noise_fixed for o in arrays):
+        return "quadrature of the conditional noise posterior given each draw's target"
+    return "the inner draws' noise (independent of the target under a product prior)"
 
 
 def _messages(steps, um, nmc, final, fraction, unit: str) -> list[str]:
@@ -462,8 +468,12 @@ def belief_sensor(belief: dict[str, Any], design: SensorDesign) -> SensorSpec:
     return SensorSpec(design, Path(belief["sensor"]).stem, "um", "", belief["sensor"])
 
 
-def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict]:
-    """Draws, design and likelihood of the plan's belief, and a description of it."""
+def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict, Any]:
+    """Draws, design and likelihood of the plan's belief, a description, and its log-posterior.
+
+    The log-posterior is the run's (None for a prior belief): the EIG integrates the
+    noise given the target under it.
+    """
     if cfg.run is not None:
         from bayes_tactile.rundir import load_run
         from bayes_tactile.rundir.posterior_file import ess_per_draw
@@ -488,7 +498,7 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
         }
         if run.dataset.F is not None:
             info["data"]["F_max_N"] = float(np.max(run.dataset.F))
-        return draws, run.design, run.likelihood, info
+        return draws, run.design, run.likelihood, info, _run_log_posterior(run)
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.physics.design import load_sensor_spec
 
@@ -502,7 +512,37 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
         design,
         cfg.likelihood,
         {"kind": "prior", "prior": cfg.prior, "sensor": cfg.sensor},
+        None,
     )
+
+
+def _run_log_posterior(run) -> Any:
+    """The run's log-posterior (its data, design, prior and likelihood), for the noise given the target.
+
+    Raises
+    ------
+    PlanConfigError
+        The run's prior file is gone or changed since the run (its SHA-256 differs).
+    """
+    from bayes_tactile.inference.posterior import LogPosterior
+    from bayes_tactile.inference.priors import PriorError, load_prior
+    from bayes_tactile.workflows.plan.config import PlanConfigError
+
+    where = run.summary.get("prior", run.config.get("prior"))
+    try:
+        prior = load_prior(where)
+    except PriorError as err:
+        raise PlanConfigError(
+            f"{run.path / 'summary.json'}: prior = {where!r} cannot be read ({err}); the EIG "
+            "integrates the noise given the target under the run's prior"
+        ) from None
+    recorded = run.summary.get("prior_sha256")
+    if recorded is not None and prior.sha256 != recorded:
+        raise PlanConfigError(
+            f"{run.path / 'summary.json'}: prior = {where!r} changed since the run (SHA-256 "
+            f"{prior.sha256[:12]}..., the run records {recorded[:12]}...); run again"
+        )
+    return LogPosterior(run.dataset, run.design, prior, run.likelihood)
 
 
 #: The marker kind of a plan's output folder (:func:`bayes_tactile.io.files.write_marker`).
@@ -543,7 +583,7 @@ def plan(
     from bayes_tactile.workflows.run import ResultExistsError
 
     cfg = config if isinstance(config, PlanConfig) else load_plan_config(config)
-    draws, design, likelihood, belief = load_belief(cfg)
+    draws, design, likelihood, belief, log_posterior = load_belief(cfg)
     cfg = resolve_designs(cfg, belief_sensor(belief, design))
     check_depths(cfg, design)
     check_design_depths(cfg)
@@ -573,6 +613,7 @@ def plan(
                 workers=cfg.threads,
                 force_interval=cfg.force_interval,
                 min_ess=cfg.min_ess,
+                log_posterior=log_posterior,
             )
         if cfg.designs is not None:
             layout = (

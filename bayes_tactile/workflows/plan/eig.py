@@ -11,10 +11,22 @@ with ``(theta_n, eta_n)`` the N outer draws of the current belief (a posterior o
 prior), ``y_n`` simulated from them with the package's noise model
 (:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`), and the M inner draws
 ``(theta_m, eta_m)`` independent of the outer ones. ``theta`` is the target, ``eta``
-the noise parameters (nuisance). When the noise is fixed ``log p(y_n | theta_n)`` is
-exact; when it is sampled it is itself estimated by ``log 1/M sum_m p(y_n | theta_n,
-eta_m)``, which assumes the noise parameters independent of the target under the
-current belief (:func:`target_noise_correlation` measures how far that holds).
+the noise parameters (nuisance), so the conditional term is the noise marginalised
+given the target::
+
+    p(y_n | theta_n) = integral p(y_n | theta_n, eta) p(eta | theta_n) d eta.
+
+Under a posterior the noise depends on the target (a draw far from the centre fits
+the data worse and carries a larger noise scale), so ``p(eta | theta_n)`` is the
+conditional noise posterior ``p(eta | theta_n, D) ~ p(D | theta_n, eta) p(eta)``.
+Each observable's noise parameters (a scale, and the degrees of freedom when those
+are sampled) are integrated on a grid, :class:`NoiseNodes`: the log-posterior of
+the draw's own parameters with its noise replaced by each node, normalised over the
+nodes (:func:`posterior_noise_nodes`). The observables' noise parameters are
+conditionally independent given the target (separate likelihood factors, a product
+prior), so each has its own grid. An observable without nodes takes the inner
+draws' noise ``eta_m``, which is exact when the noise is independent of the target,
+as under a product prior (a plan from the prior); a fixed noise needs neither.
 
 What is reported and why:
 
@@ -48,7 +60,8 @@ __all__ = [
     "Estimate",
     "NestedMC",
     "log_mean_exp",
-    "target_noise_correlation",
+    "NoiseNodes",
+    "posterior_noise_nodes",
 ]
 
 Array = NDArray[np.float64]
@@ -70,6 +83,9 @@ class ObservableArrays:
         Noise scale per draw (SI, or a fraction for proportional noise).
     nu : ndarray, shape (ndraws,), or None
         Student-t degrees of freedom per draw.
+    nodes : NoiseNodes, optional
+        The noise integrated given each draw's target (a posterior belief); None: the
+        inner draws' noise stands for it (noise independent of the target, or fixed).
     """
 
     name: str
@@ -77,6 +93,7 @@ class ObservableArrays:
     model: NoiseModel
     sigma: Array
     nu: Array | None = None
+    nodes: NoiseNodes | None = None
 
     @property
     def noise_fixed(self) -> bool:
@@ -86,7 +103,11 @@ class ObservableArrays:
 
 
 def observable_arrays(
-    draws: Mapping[str, np.ndarray], depths: np.ndarray, design: SensorDesign, likelihood
+    draws: Mapping[str, np.ndarray],
+    depths: np.ndarray,
+    design: SensorDesign,
+    likelihood,
+    nodes: Mapping[str, NoiseNodes] | None = None,
 ) -> list[ObservableArrays]:
     """Model values of every draw at every candidate depth, with each observable's noise.
 
@@ -97,6 +118,10 @@ def observable_arrays(
     depths : ndarray, shape (ncandidates,), metres
     design : SensorDesign
     likelihood : LikelihoodConfig
+    nodes : mapping of str to NoiseNodes, optional
+        Each observable's noise given the draws' targets
+        (:func:`posterior_noise_nodes`); an observable not in it takes the inner
+        draws' noise.
 
     Returns
     -------
@@ -114,7 +139,7 @@ def observable_arrays(
             gamma = np.asarray(draws["gamma"], dtype=float)
             basis = model.capacitance_basis(depths, design)
             mean = model.capacitance_from_basis(basis, amp[:, None], gamma[:, None])
-        out.append(ObservableArrays(name, mean, noise, sigma, nu))
+        out.append(ObservableArrays(name, mean, noise, sigma, nu, (nodes or {}).get(name)))
     return out
 
 
@@ -173,27 +198,94 @@ def log_mean_exp(x: Array, axis: int = -1) -> Array:
     return out
 
 
-def target_noise_correlation(
-    draws: Mapping[str, Array], targets: Sequence[str], noise: Sequence[str]
-) -> float:
-    """Largest absolute Spearman correlation between a target and a noise parameter.
+@dataclasses.dataclass(frozen=True)
+class NoiseNodes:
+    """One observable's noise integrated on a grid, given each draw's target.
 
-    The nuisance marginalisation of :class:`NestedMC` treats the noise parameters as
-    independent of the target; this says how far the draws are from that.
-    Returns 0 when there is no sampled noise parameter.
+    Attributes
+    ----------
+    sigma : ndarray, shape (G,)
+        The noise scale at each node (as :attr:`ObservableArrays.sigma`).
+    nu : ndarray, shape (G,), or None
+        Degrees of freedom at each node (sampled ``nu``), else None.
+    log_weight : ndarray, shape (ndraws, G)
+        ``log`` of the quadrature weight times ``p(eta_g | theta_n, D)`` per draw,
+        normalised over the nodes (each row's ``logsumexp`` is 0).
     """
 
-    def ranks(x: Array) -> Array:
-        return np.argsort(np.argsort(x)).astype(float)
+    sigma: Array
+    nu: Array | None
+    log_weight: Array
 
-    worst = 0.0
-    for t in targets:
-        for s in noise:
-            a, b = np.asarray(draws[t]), np.asarray(draws[s])
-            if np.ptp(a) == 0 or np.ptp(b) == 0:
-                continue
-            worst = max(worst, abs(float(np.corrcoef(ranks(a), ranks(b))[0, 1])))
-    return worst
+
+#: Nodes of a sampled noise scale (log-spaced), and of sampled degrees of freedom.
+SIGMA_NODES, NU_NODES = 96, 16
+#: (nodes, widening factor) of a sampled scale (True) and degrees of freedom (False).
+_GRID = {True: (SIGMA_NODES, 3.0), False: (NU_NODES, 2.0)}
+
+
+def _log_grid(values: Array, size: int, widen: float) -> Array:
+    """``size`` log-spaced nodes over the draws' range widened by ``widen`` each side."""
+    lo, hi = float(np.min(values)), float(np.max(values))
+    return np.geomspace(lo / widen, hi * widen, size)
+
+
+def posterior_noise_nodes(
+    log_posterior, draws: Mapping[str, np.ndarray]
+) -> dict[str, NoiseNodes]:
+    """The conditional noise posterior of every observable with sampled noise, on a grid.
+
+    For draw ``n`` and node ``g`` of an observable's noise: the log-posterior of the
+    draw's parameters with that observable's noise replaced by the node, plus the
+    log Jacobian of the log-spaced grid, normalised over the nodes. The other
+    observables' noise cancels in the normalisation (separate likelihood factors and
+    prior terms), so this is ``p(eta_g | theta_n, D)`` times the node's weight.
+
+    Parameters
+    ----------
+    log_posterior : LogPosterior
+        The belief's: the run's data, design, prior and likelihood.
+    draws : mapping of str to ndarray, shape (ndraws,)
+        The posterior draws (natural scale, SI), every sampled parameter.
+
+    Returns
+    -------
+    dict
+        Observable name to :class:`NoiseNodes`; observables with fixed noise absent.
+    """
+    names = log_posterior.names
+    theta = np.column_stack([np.asarray(draws[n], dtype=float) for n in names])
+    out = {}
+    for obs in log_posterior.likelihood.observables:
+        sampled = [p for p in obs.sampled_parameters() if p in names]
+        if not sampled:
+            continue
+        # The scale over three times the draws' range each side (the conditional of a
+        # draw far from the centre sits above the marginal's range); nu over twice.
+        grids = {
+            p: _log_grid(theta[:, names.index(p)], *_GRID[p == obs.sigma_name]) for p in sampled
+        }
+        mesh = np.meshgrid(*grids.values(), indexing="ij")
+        nodes = {p: m.ravel() for p, m in zip(grids, mesh, strict=True)}
+        G = next(iter(nodes.values())).size
+        log_w = np.empty((theta.shape[0], G))
+        for g in range(G):
+            t = theta.copy()
+            jac = 0.0
+            for p, v in nodes.items():
+                t[:, names.index(p)] = v[g]
+                jac += np.log(v[g])
+            log_w[:, g] = log_posterior.natural_log_posterior(t) + jac
+        log_w -= log_mean_exp(log_w, axis=1)[:, None] + np.log(G)
+        fixed = log_posterior.fixed
+        sigma = nodes.get(obs.sigma_name)
+        if sigma is None:
+            sigma = np.full(G, float(fixed[obs.sigma_name]))
+        nu = nodes.get(obs.nu_name)
+        if nu is None and obs.dist.shape is not None:
+            nu = np.full(G, float(fixed[obs.nu_name]))
+        out[obs.observable] = NoiseNodes(sigma=sigma, nu=nu, log_weight=log_w)
+    return out
 
 
 def _log_mean_exp_rows(x: Array) -> Array:
@@ -265,22 +357,30 @@ class NestedMC:
         """Forget the committed readings (an empty plan)."""
         self.plan: list[int] = []
         self._marg = np.zeros((self.M, self.N))
-        self._cond = np.zeros((self.M, self.N)) if self._with_cond else None
+        self._cond = self._zero_cond() if self._with_cond else None
         self._own = np.zeros(self.N)
 
-    def _terms(self, c: int, slot: int) -> tuple[Array, Array | None, Array]:
+    def _zero_cond(self) -> list[Array]:
+        """Empty conditional terms: the inner draws' noise first, then each observable's nodes."""
+        rows = [self.M] + [o.nodes.sigma.size for o in self.observables if o.nodes is not None]
+        return [np.zeros((r, self.N)) for r in rows]
+
+    def _terms(self, c: int, slot: int) -> tuple[Array, list[Array] | None, Array]:
         """Log densities of a reading at candidate ``c`` in reading slot ``slot``.
 
-        Returns ``(marginal (M, N), conditional (M, N) or None, own (N,))``, inner draws
-        along the rows (the ``(walkers, n)`` layout of the likelihood). The noise
+        Returns ``(marginal (M, N), conditional or None, own (N,))``, inner draws
+        along the rows (the ``(walkers, n)`` layout of the likelihood). The
+        conditional is a list: ``(M, N)`` under the inner draws' noise (observables
+        without nodes), then ``(G, N)`` at each observable's noise nodes. The noise
         of slot ``slot`` comes from a generator seeded by the slot alone, so every
         candidate sees the same standard noise (common random numbers).
         """
         rng = np.random.default_rng([self.seed, 1, slot])
         o_idx, i_idx = self.outer, self.inner
         marg = np.zeros((self.M, self.N))
-        cond = np.zeros((self.M, self.N)) if self._with_cond else None
+        cond = self._zero_cond() if self._with_cond else None
         own = np.zeros(self.N)
+        k = 0
         for obs in self.observables:
             nu_o = None if obs.nu is None else obs.nu[o_idx]
             nu_i = None if obs.nu is None else obs.nu[i_idx][:, None]
@@ -293,11 +393,28 @@ class NestedMC:
                 marg += density(obs.mean[i_idx, c][:, None], sig_i, nu_i)
                 nu_own = None if nu_o is None else nu_o[None, :]
                 own += density(mean_o[None, :], sig_o[None, :], nu_own)[0]
-                if cond is not None:
-                    cond += density(mean_o[None, :], sig_i, nu_i)
+                if cond is None:
+                    continue
+                if obs.nodes is None:
+                    cond[0] += density(mean_o[None, :], sig_i, nu_i)
+                else:
+                    k += 1
+                    nodes = obs.nodes
+                    nu_g = None if nodes.nu is None else nodes.nu[:, None]
+                    cond[k] += density(mean_o[None, :], nodes.sigma[:, None], nu_g)
         return marg, cond, own
 
-    def _estimate(self, marg: Array, cond: Array | None, own: Array) -> Estimate:
+    def _log_conditional(self, cond: list[Array]) -> Array:
+        """``log p(y_n | theta_n)`` from the conditional terms (overwritten), shape (N,)."""
+        out = _log_mean_exp_rows(cond[0])
+        with_nodes = [o.nodes for o in self.observables if o.nodes is not None]
+        for nodes, terms in zip(with_nodes, cond[1:], strict=True):
+            terms += nodes.log_weight[self.outer].T
+            # The weights are normalised: log sum exp = log mean exp + log G.
+            out += _log_mean_exp_rows(terms) + np.log(terms.shape[0])
+        return out
+
+    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> Estimate:
         """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten.
 
         ``marg[m, n]`` is ``log p(y_n | theta_m, eta_m)`` of the plan's simulated
@@ -305,7 +422,7 @@ class NestedMC:
         in the posterior after ``y_n``.
         """
         log_marginal = _log_mean_exp_rows(marg)
-        log_cond = own if cond is None else _log_mean_exp_rows(cond)
+        log_cond = own if cond is None else self._log_conditional(cond)
         values = log_cond - log_marginal
         # Prior-contrastive: the own draw joins the M inner ones.
         pooled = np.logaddexp(log_marginal + np.log(self.M), own) - np.log(self.M + 1.0)
@@ -319,7 +436,7 @@ class NestedMC:
 
     def current(self) -> Estimate:
         """EIG of the committed readings."""
-        cond = None if self._cond is None else self._cond.copy()
+        cond = None if self._cond is None else [c.copy() for c in self._cond]
         return self._estimate(self._marg.copy(), cond, self._own)
 
     def with_candidate(self, c: int) -> Estimate:
@@ -327,7 +444,8 @@ class NestedMC:
         marg, cond, own = self._terms(c, len(self.plan))
         marg += self._marg
         if cond is not None:
-            cond += self._cond
+            for mine, committed in zip(cond, self._cond, strict=True):
+                mine += committed
         return self._estimate(marg, cond, self._own + own)
 
     def commit(self, c: int) -> None:
@@ -335,7 +453,8 @@ class NestedMC:
         marg, cond, own = self._terms(c, len(self.plan))
         self._marg += marg
         if cond is not None:
-            self._cond += cond
+            for committed, new in zip(self._cond, cond, strict=True):
+                committed += new
         self._own += own
         self.plan.append(int(c))
 

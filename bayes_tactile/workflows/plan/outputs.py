@@ -403,9 +403,7 @@ def _plan_assumptions(summary: dict[str, Any], belief: dict, source: str) -> lis
             + (
                 "they are fixed, so log p(y | target) is exact."
                 if mc["noise_fixed"]
-                else "they are marginalised assuming them independent of the target "
-                f"(largest |Spearman| target-noise correlation in the draws: "
-                f"{mc['noise_target_correlation']:.2f})."
+                else f"they are marginalised given the target, by {mc['noise_given_target']}."
             ),
         ]
     else:
