@@ -19,6 +19,10 @@ No files and no plotting. The posterior predictive checks per observation are in
   standard error that is mostly the gap between the two unit systems.
 * PSIS's relative efficiency ``r_eff`` is the ensemble sampler's ESS over the
   draws (:func:`relative_ess`), not ArviZ's on the interleaved layout.
+* How settled each point's Pareto k label is: the k of each point in each
+  independent ensemble (chain) alone, :attr:`LooResult.pareto_k_ensembles`. A point
+  whose ensembles fall on both sides of :data:`PARETO_K_MAX` has a label decided by
+  the Monte Carlo error, not by the data (:meth:`LooResult.unsettled`).
 * The computation is in float64 whatever the stored type (``posterior.nc`` keeps the
   pointwise values in float32, :mod:`bayes_tactile.rundir.posterior_file`): ArviZ
   would otherwise smooth and sum in float32.
@@ -69,6 +73,9 @@ class LooResult:
     pareto_k : ndarray, shape (n,)
     warnings : tuple of str
         What ArviZ warned about (high k, ...).
+    pareto_k_ensembles : ndarray, shape (ensembles, n), or None
+        The Pareto k of each point from each ensemble's draws alone (None for a
+        single ensemble): the spread of a point's k between independent samplers.
     """
 
     label: str
@@ -79,6 +86,19 @@ class LooResult:
     elpd_i: np.ndarray
     pareto_k: np.ndarray
     warnings: tuple[str, ...]
+    pareto_k_ensembles: np.ndarray | None = None
+
+    def unsettled(self, threshold: float = PARETO_K_MAX) -> np.ndarray:
+        """Points whose ensembles' k fall on both sides of ``threshold`` (a bool per point).
+
+        Their good/bad label is within the Monte Carlo error of k; False everywhere
+        with a single ensemble (nothing to compare).
+        """
+        k = self.pareto_k_ensembles
+        if k is None:
+            return np.zeros(self.pareto_k.size, dtype=bool)
+        above = ~(k <= threshold)
+        return np.any(above, axis=0) & ~np.all(above, axis=0)
 
     @property
     def n_bad(self) -> int:
@@ -106,6 +126,17 @@ def _loo_one(
     posterior: Any, group: Any, var_name: str, label: str, observations, reff=None
 ) -> LooResult:
     result = inference_data.loo(posterior, group, var_name, reff)
+    chains = int(posterior.sizes.get("chain", 1))
+    by_ensemble = None
+    if chains > 1:
+        by_ensemble = np.array(
+            [
+                inference_data.loo(
+                    posterior.isel(chain=[c]), group.isel(chain=[c]), var_name, reff
+                )["pareto_k"]
+                for c in range(chains)
+            ]
+        )
     return LooResult(
         label=label,
         observations=tuple(observations),
@@ -115,6 +146,7 @@ def _loo_one(
         elpd_i=result["elpd_i"],
         pareto_k=result["pareto_k"],
         warnings=result["warnings"],
+        pareto_k_ensembles=by_ensemble,
     )
 
 

@@ -284,9 +284,18 @@ def _loo_table(
     threshold: float,
 ) -> None:
     rows, csv_rows = [], []
-    flagged_any = []
+    flagged_any, unsettled_any = [], []
     for r in results:
         counts = k_counts(r.pareto_k, threshold)
+        spread = r.pareto_k_ensembles
+        unsettled = [
+            _point(ctx, o, i)
+            + f" (k = {r.pareto_k[j]:.2f}; {spread.shape[0]} ensembles alone "
+            f"{np.nanmin(spread[:, j]):.2f}–{np.nanmax(spread[:, j]):.2f})"
+            for j, (o, i) in enumerate(r.observations)
+            if r.unsettled(threshold)[j]
+        ]
+        unsettled_any += [f"{r.label}: {u}" for u in unsettled]
         flagged = [
             _point(ctx, o, i) + f" (k = {k:.2f})"
             for (o, i), k in zip(r.observations, r.pareto_k, strict=True)
@@ -301,7 +310,9 @@ def _loo_table(
                 num(r.elpd, 5),
                 num(r.se, 3),
                 num(r.p_loo, 3),
-                text + ("; " + ", ".join(flagged) if flagged else ""),
+                text
+                + ("; " + ", ".join(flagged) if flagged else "")
+                + ("; label not settled: " + ", ".join(unsettled) if unsettled else ""),
             ]
         )
         csv_rows.append(
@@ -315,6 +326,7 @@ def _loo_table(
                 counts["good"],
                 counts["bad"],
                 counts["very bad"],
+                len(unsettled),
             ]
         )
     section.subheading("PSIS-LOO")
@@ -326,8 +338,20 @@ def _loo_table(
         "The Pareto k column counts the values per ArviZ category (good ≤ "
         f"{threshold:.2f}, bad ≤ 1, very bad > 1) and names the others. With few points per "
         "observable and three or more parameters each, high k values are common: each point "
-        "carries much of the fit."
+        "carries much of the fit. Each point's k is also computed from each independent "
+        "ensemble's draws alone: a point whose ensembles fall on both sides of "
+        f"{threshold:.2f} has its label decided by the Monte Carlo error of k, not by the "
+        "data, and is named as not settled."
     )
+    if unsettled_any:
+        section.banner(
+            "The good/bad label of these points is within the Monte Carlo error of their "
+            "Pareto k (the run's ensembles alone fall on both sides of "
+            f"{threshold:.2f}): " + "; ".join(unsettled_any) + ". Treat them as near the "
+            "threshold: a longer run or more ensembles settles the label.",
+            title="PARETO K NOT SETTLED",
+            level="warning",
+        )
     if flagged_any:
         section.banner(
             "Some leave-one-out estimates are unreliable (Pareto k above "
@@ -351,6 +375,7 @@ def _loo_table(
             "n_good",
             "n_bad",
             "n_very_bad",
+            "n_unsettled",
         ],
         csv_rows=csv_rows,
     )
