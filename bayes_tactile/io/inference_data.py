@@ -12,6 +12,9 @@ Where the two ArviZ lines differ, this module is the one place that knows it:
 * :func:`loo`: PSIS-LOO (0.23: ``az.loo`` on an ``InferenceData``, its result keyed
   ``elpd_loo``, ``p_loo``, ``loo_i``; 1.x: ``arviz_stats.loo`` on a ``DataTree``, its
   result with the attributes ``elpd``, ``p``, ``elpd_i``);
+* :func:`quantile_ess_mcse`: the ESS and Monte Carlo SE of quantiles (0.23:
+  ``az.ess`` and ``az.mcse`` with ``method="quantile"``; 1.x: ``arviz_stats.ess`` and
+  ``arviz_stats.mcse``, the same arguments);
 * :func:`compare`: ``az.compare`` (0.23: ``ic="loo"``, ``var_name``; 1.x: the
   log-likelihood variable is the only one of its group).
 """
@@ -29,7 +32,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["arviz_version", "group_names", "read", "write", "to_arviz", "loo", "compare"]
+__all__ = [
+    "arviz_version",
+    "group_names",
+    "read",
+    "write",
+    "to_arviz",
+    "loo",
+    "quantile_ess_mcse",
+    "compare",
+]
 
 
 @functools.cache
@@ -193,6 +205,28 @@ def loo(
         "pareto_k": pareto_k,
         "warnings": messages,
     }
+
+
+def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[float, float]]:
+    """ArviZ's ESS and Monte Carlo SE of each quantile ``prob`` of ``chains`` (chain, draw).
+
+    ``ess(method="quantile", prob=p)``: the ESS of the indicator ``x <= q_p`` on split
+    chains; ``mcse(method="quantile", prob=p)``: half the width of the central 68%
+    interval of the quantile from that ESS (Vehtari et al. 2021, section 4.3). Same
+    units as the draws. One ``(ess, mcse)`` per ``prob``.
+    """
+    x = np.asarray(chains, dtype=float)
+    if _arviz_1():
+        import arviz_stats as stats
+    else:
+        import arviz as stats
+    return [
+        (
+            float(np.asarray(stats.ess(x, method="quantile", prob=float(p)))),
+            float(np.asarray(stats.mcse(x, method="quantile", prob=float(p)))),
+        )
+        for p in probs
+    ]
 
 
 def compare(datas: Mapping[str, Any], var_name: str) -> Any:

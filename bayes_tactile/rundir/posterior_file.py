@@ -317,6 +317,32 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
+#: The reported quantiles (``q05``, ``q50``, ``q95`` of :func:`_stats`).
+QUANTILES = (0.05, 0.5, 0.95)
+
+
+def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str, float]]:
+    """ESS and Monte Carlo SE of each reported quantile of one quantity's kept draws.
+
+    ``draws`` (ensembles, steps * walkers), step-major as in ``posterior.nc``: each
+    walker's series is one chain for ArviZ (the interleaved walkers of one ensemble
+    are not one chain's successive draws). Keyed ``q05``, ``q50``, ``q95``: ``ess``
+    (draws) and ``mcse`` (the draws' unit), through
+    :func:`bayes_tactile.io.inference_data.quantile_ess_mcse`.
+    """
+    x = _by_walker_chains(draws, walkers)
+    out = {}
+    for p, (ess, mcse) in zip(QUANTILES, inference_data.quantile_ess_mcse(x, QUANTILES), strict=True):
+        out[f"q{round(100 * p):02d}"] = {"ess": ess, "mcse": mcse}
+    return out
+
+
+def _by_walker_chains(draws: np.ndarray, walkers: int) -> np.ndarray:
+    """(ensembles, steps * walkers) step-major to (ensembles * walkers, steps)."""
+    K = draws.shape[0]
+    return draws.reshape(K, -1, walkers).transpose(0, 2, 1).reshape(K * walkers, -1)
+
+
 def post_burn_values(
     result: SamplingResult, log_posterior: LogPosterior, burn: int
 ) -> dict[str, np.ndarray]:
@@ -460,6 +486,10 @@ def summarise(
                 "fixed": is_fixed,
             }
         )
+        if not is_fixed:
+            entry["quantile_mcse"] = quantile_diagnostics(
+                np.asarray(post_group[name].values, dtype=float), walkers
+            )
         if name in prior and name not in fixed:
             entry["prior"] = _stats(prior[name].ravel())
         parameters[name] = entry
