@@ -1,20 +1,23 @@
 """The quantile MCSE of summary.json against the run-to-run spread of the quantiles.
 
-30 independent emcee ensembles (12 walkers, stretch move, 500 kept steps) on a
-standard normal: the variance of each reported quantile (5%, 50%, 95%) across the
-runs over the mean squared MCSE the run reports. With 30 runs the sample variance
-over the true one is chi-square(29) / 29, so the ratio lies in [0.46, 1.81] with
-probability 0.99 (chi2.ppf(0.005, 29) / 29 and chi2.ppf(0.995, 29) / 29) when the
-MCSE is right; the mean of 30 squared MCSEs adds a few per cent.
+60 independent ensembles (12 walkers each, emcee's stretch move within each block of
+walkers, :class:`EnsembleBlocks`, 500 kept steps) on a standard normal: the variance
+of each reported quantile (5%, 50%, 95%) across the ensembles over the mean squared
+MCSE each reports. With 60 runs the sample variance over the true one is
+chi-square(59) / 59, so the ratio lies in [0.62, 1.50] with probability 0.99
+(chi2.ppf(0.005, 59) / 59 and chi2.ppf(0.995, 59) / 59) when the MCSE is right; the
+mean of 60 squared MCSEs adds a few per cent.
 """
 
 import emcee
 import numpy as np
+from emcee.moves import StretchMove
 from scipy import stats
 
+from bayes_tactile.inference.sampler.moves import EnsembleBlocks
 from bayes_tactile.rundir.posterior_file import quantile_diagnostics
 
-RUNS, WALKERS, STEPS, BURN = 30, 12, 500, 100
+RUNS, WALKERS, STEPS, BURN = 60, 12, 500, 100
 
 
 def _log_density(x):
@@ -22,17 +25,20 @@ def _log_density(x):
 
 
 def test_quantile_mcse_matches_spread_over_independent_runs():
-    quantiles, mcse2 = [], []
-    for r in range(RUNS):
-        sampler = emcee.EnsembleSampler(WALKERS, 1, _log_density, vectorize=True)
-        sampler.random_state = np.random.RandomState(r).get_state()
-        start = np.random.default_rng(r).standard_normal((WALKERS, 1))
-        sampler.run_mcmc(start, STEPS + BURN)
-        draws = sampler.get_chain()[BURN:, :, 0].reshape(1, -1)  # step-major, 1 ensemble
-        quantiles.append(np.quantile(draws, [0.05, 0.5, 0.95]))
-        d = quantile_diagnostics(draws, WALKERS)
-        mcse2.append([d[k]["mcse"] ** 2 for k in ("q05", "q50", "q95")])
-        assert all(d[k]["ess"] > 0 for k in d)
+    sampler = emcee.EnsembleSampler(
+        RUNS * WALKERS, 1, _log_density, vectorize=True,
+        moves=[(EnsembleBlocks(StretchMove(), RUNS), 1.0)],
+    )
+    sampler.random_state = np.random.RandomState(4).get_state()
+    start = np.random.default_rng(4).standard_normal((RUNS * WALKERS, 1))
+    sampler.run_mcmc(start, STEPS + BURN)
+    chain = sampler.get_chain()[BURN:, :, 0].reshape(STEPS, RUNS, WALKERS)
+    # Every ensemble's draws as one quantity of its own: (1, steps * walkers) each.
+    draws = chain.transpose(1, 0, 2).reshape(RUNS, 1, -1)
+    quantiles = np.quantile(draws, [0.05, 0.5, 0.95], axis=(1, 2)).T
+    d = quantile_diagnostics(draws, WALKERS)
+    mcse2 = np.column_stack([d[k]["mcse"] ** 2 for k in ("q05", "q50", "q95")])
+    assert all(np.all(d[k]["ess"] > 0) for k in d)
     ratio = np.var(quantiles, axis=0, ddof=1) / np.mean(mcse2, axis=0)
     lo, hi = stats.chi2.ppf([0.005, 0.995], RUNS - 1) / (RUNS - 1)
     assert np.all((lo < ratio) & (ratio < hi)), ratio

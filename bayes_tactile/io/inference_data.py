@@ -207,23 +207,33 @@ def loo(
     }
 
 
-def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[float, float]]:
-    """ArviZ's ESS and Monte Carlo SE of each quantile ``prob`` of ``chains`` (chain, draw).
+def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
+    """ArviZ's ESS and Monte Carlo SE of each quantile ``prob`` of ``chains`` (chain, draw, ...).
 
     ``ess(method="quantile", prob=p)``: the ESS of the indicator ``x <= q_p`` on split
     chains; ``mcse(method="quantile", prob=p)``: half the width of the central 68%
     interval of the quantile from that ESS (Vehtari et al. 2021, section 4.3). Same
-    units as the draws. One ``(ess, mcse)`` per ``prob``.
+    units as the draws. One ``(ess, mcse)`` per ``prob``, floats for (chain, draw)
+    input, arrays of the trailing shape otherwise (one ArviZ call for them all).
     """
     x = np.asarray(chains, dtype=float)
     if _arviz_1():
-        import arviz_stats as stats
+        import arviz_stats
+
+        ess, mcse, data = arviz_stats.ess, arviz_stats.mcse, x
     else:
-        import arviz as stats
+        import arviz as az
+
+        ess, mcse, data = az.ess, az.mcse, az.convert_to_dataset({"x": x})
+
+    def values(result: Any) -> Any:
+        out = np.asarray(result["x"] if not isinstance(result, np.ndarray | float) else result)
+        return float(out) if out.ndim == 0 else out
+
     return [
         (
-            float(np.asarray(stats.ess(x, method="quantile", prob=float(p)))),
-            float(np.asarray(stats.mcse(x, method="quantile", prob=float(p)))),
+            values(ess(data, method="quantile", prob=float(p))),
+            values(mcse(data, method="quantile", prob=float(p))),
         )
         for p in probs
     ]

@@ -328,9 +328,14 @@ def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str,
     walker's series is one chain for ArviZ (the interleaved walkers of one ensemble
     are not one chain's successive draws). Keyed ``q05``, ``q50``, ``q95``: ``ess``
     (draws) and ``mcse`` (the draws' unit), through
-    :func:`bayes_tactile.io.inference_data.quantile_ess_mcse`.
+    :func:`bayes_tactile.io.inference_data.quantile_ess_mcse`. Draws of shape
+    (quantities, ensembles, steps * walkers) give arrays, one value per quantity.
     """
-    x = _by_walker_chains(draws, walkers)
+    x = np.asarray(draws, dtype=float)
+    if x.ndim == 3:
+        x = np.stack([_by_walker_chains(q, walkers) for q in x], axis=-1)
+    else:
+        x = _by_walker_chains(x, walkers)
     out = {}
     for p, (ess, mcse) in zip(QUANTILES, inference_data.quantile_ess_mcse(x, QUANTILES), strict=True):
         out[f"q{round(100 * p):02d}"] = {"ess": ess, "mcse": mcse}
