@@ -15,6 +15,9 @@ Where the two ArviZ lines differ, this module is the one place that knows it:
 * :func:`quantile_ess_mcse`: the ESS and Monte Carlo SE of quantiles (0.23:
   ``az.ess`` and ``az.mcse`` with ``method="quantile"``; 1.x: ``arviz_stats.ess`` and
   ``arviz_stats.mcse``, the same arguments);
+* :func:`pareto_k`: the Pareto k of importance log-weights (0.23: ``az.psislw`` of
+  the log-weights; 1.x: the ``azstats.psislw`` accessor of an ``xarray.DataArray``,
+  which takes a log-likelihood, the log-weights' negative, as LOO's ratios are);
 * :func:`compare`: ``az.compare`` (0.23: ``ic="loo"``, ``var_name``; 1.x: the
   log-likelihood variable is the only one of its group).
 """
@@ -40,6 +43,7 @@ __all__ = [
     "to_arviz",
     "loo",
     "quantile_ess_mcse",
+    "pareto_k",
     "compare",
 ]
 
@@ -237,6 +241,27 @@ def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
         )
         for p in probs
     ]
+
+
+def pareto_k(log_weights: np.ndarray, reff: float = 1.0) -> float:
+    """PSIS's Pareto k of the importance weights ``exp(log_weights)`` (one set, 1-D).
+
+    ``reff``: the relative efficiency of the draws (1 for independent ones). Above
+    0.7 the weights' tail is too heavy for importance sampling to be trusted
+    (Vehtari et al. 2024, "Pareto smoothed importance sampling").
+    """
+    x = np.asarray(log_weights, dtype=float).ravel()
+    if _arviz_1():
+        import arviz_stats  # noqa: F401  (registers the azstats accessor)
+        import xarray as xr
+
+        ratios = xr.DataArray(-x[None, :], dims=("chain", "draw"))
+        _, k = ratios.azstats.psislw(r_eff=reff)
+    else:
+        import arviz as az
+
+        _, k = az.psislw(x, reff=reff)
+    return float(np.asarray(k))
 
 
 def compare(datas: Mapping[str, Any], var_name: str) -> Any:

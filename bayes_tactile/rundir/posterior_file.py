@@ -517,6 +517,12 @@ def summarise(
         # The adaptive moves' first phase (0 for other moves): tau, the 50-tau length
         # and the tau history are those of the chain after it.
         "first_phase_steps": int(result.origin),
+        # The independence proposal's Pareto k per ensemble, and phase 2's moves
+        # (inference.sampler.adapt.proposal_pareto_k, proposal_mode).
+        "proposal_pareto_k": None
+        if result.proposal_k is None
+        else [float(k) for k in result.proposal_k],
+        "proposal_mode": result.proposal_mode,
         "thin": int(thin),
         "draws_per_ensemble": int(S),
         "tau_max": float(np.max(result.tau)),

@@ -69,6 +69,7 @@ from bayes_tactile.inference.sampler import (
     SamplingResult,
     run_ensembles,
 )
+from bayes_tactile.inference.sampler.adapt import PROPOSAL_K_GOOD, PROPOSAL_K_MAX
 from bayes_tactile.inference.sampler.checkpoint import (
     CHECKPOINT,
     PREVIOUS,
@@ -597,6 +598,19 @@ def _finish(
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
     summary = summarise(groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step)
+    if result.proposal_k is not None and result.proposal_mode != "independence":
+        k = max(result.proposal_k)
+        note(
+            "note: the independence proposal fitted to the burn-in has lighter tails than "
+            f"the posterior (Pareto k of its importance weights {k:.2f} > "
+            + (
+                f"{PROPOSAL_K_MAX}): after the burn-in the run used differential evolution "
+                "and snooker moves alone"
+                if result.proposal_mode == "differential evolution"
+                else f"{PROPOSAL_K_GOOD}): half of the steps after the burn-in are "
+                "differential evolution, which follows the walkers into the tails"
+            )
+        )
     if dataset.metadata.get("simulated") != "true":
         # Data drawn from the prior may sit anywhere it has mass: not checked.
         for warning in fitted_warnings(summary["parameters"], dataset.source):

@@ -33,6 +33,19 @@ Where the Student-t is a poor description of the posterior (several modes, a
 boundary), the independence steps are mostly rejected, tau is longer and the
 convergence rule waits longer: the answer stays right, only slower.
 
+When the proposal cannot be trusted: an independence proposal is only as good as
+its tails. Where the posterior's tail is heavier than the proposal's (a funnel's wide
+end, a heavy-tailed marginal), the importance weight ``p(x) / q(x)`` is unbounded
+there, walkers that reach it stay for long runs of rejections, and the tail is
+under-sampled in a way R-hat and the ESS do not see. :func:`proposal_pareto_k`
+measures it before phase 2: PSIS's Pareto k of ``log p(x) - log q(x)`` over the
+draws the proposal was fitted to (Vehtari et al. 2024: above 0.7 the weights' tail is
+too heavy for importance sampling; above 0.5 they have no finite variance). Above
+:data:`PROPOSAL_K_MAX` for any ensemble, phase 2 keeps differential evolution and
+snooker alone (emcee's moves, which need no fitted tail); between
+:data:`PROPOSAL_K_GOOD` and it, half of phase 2's steps are differential evolution
+(:data:`MIXED_WEIGHTS`); the run says which (:func:`proposal_mode`).
+
 The draws come from the sampler's stream, stored in every checkpoint, so a resumed
 run refits the same proposal from the stored chain and continues the same chain.
 """
@@ -52,8 +65,22 @@ __all__ = [
     "IndependenceMove",
     "fit_independence_move",
     "fit_proposals",
+    "PROPOSAL_K_MAX",
+    "proposal_pareto_k",
+    "PROPOSAL_K_GOOD",
+    "MIXED_WEIGHTS",
+    "proposal_mode",
     "second_phase_moves",
 ]
+
+#: Pareto k of the proposal's importance weights above which phase 2 does without it.
+PROPOSAL_K_MAX = 0.7
+#: Pareto k above which the proposal's weights have no finite variance (k >= 1/2):
+#: phase 2 then mixes in more of emcee's moves, :data:`MIXED_WEIGHTS`.
+PROPOSAL_K_GOOD = 0.5
+#: Phase 2's weights when ``PROPOSAL_K_GOOD < k <= PROPOSAL_K_MAX``: the
+#: differential-evolution moves, which follow the walkers into a tail, half the steps.
+MIXED_WEIGHTS = {"t": 0.4, "de": 0.5, "snooker": 0.1}
 
 #: Weights of phase 2's moves: the independence step, emcee's DEMove, its DESnookerMove.
 PHASE_2_WEIGHTS = {"t": 0.75, "de": 0.2, "snooker": 0.05}
@@ -186,16 +213,62 @@ def fit_proposals(
     )
 
 
-def second_phase_moves(
-    proposal: IndependenceMove | None, ensembles: int, accepted: np.ndarray | None = None
-) -> list[tuple[Move, float]]:
-    """Phase 2's ``(move, weight)`` list, :data:`PHASE_2_WEIGHTS`.
+def proposal_pareto_k(
+    proposal: IndependenceMove, chains: np.ndarray, log_prob: np.ndarray, adapt_steps: int
+) -> np.ndarray:
+    """Each ensemble's Pareto k of ``log p(x) - log q(x)`` over the draws its proposal fits.
 
-    Differential evolution and snooker alone (0.8, 0.2) when ``proposal`` is None.
+    Parameters
+    ----------
+    proposal : IndependenceMove
+        From :func:`fit_proposals` on the same ``chains`` and ``adapt_steps``.
+    chains : ndarray, shape (ensembles, steps >= adapt_steps, walkers, ndim)
+    log_prob : ndarray, shape (ensembles, steps >= adapt_steps, walkers)
+        The log-posterior of every stored walker (sampler coordinates).
+    adapt_steps : int
+
+    Returns
+    -------
+    ndarray, shape (ensembles,)
+        PSIS's k (:func:`bayes_tactile.io.inference_data.pareto_k`, the draws taken as
+        independent); above :data:`PROPOSAL_K_MAX` the proposal's tails are lighter
+        than the posterior's where the posterior has mass.
+    """
+    from bayes_tactile.io.inference_data import pareto_k
+
+    K, _, W, ndim = chains.shape
+    x = chains[:, adapt_steps // 2 : adapt_steps]
+    lp = log_prob[:, adapt_steps // 2 : adapt_steps].reshape(K, -1)
+    # log_density takes walker-major blocks (K * n, ndim): ensemble k's rows together.
+    lq = proposal.log_density(x.reshape(-1, ndim)).reshape(K, -1)
+    return np.array([pareto_k(lp[k] - lq[k]) for k in range(K)])
+
+
+def proposal_mode(k: np.ndarray | None) -> str:
+    """``"independence"``, ``"mixed"`` or ``"differential evolution"`` for the largest ``k``.
+
+    None (no proposal fitted): differential evolution.
+    """
+    if k is None or np.any(~(k <= PROPOSAL_K_MAX)):
+        return "differential evolution"
+    return "mixed" if np.any(k > PROPOSAL_K_GOOD) else "independence"
+
+
+def second_phase_moves(
+    proposal: IndependenceMove | None,
+    ensembles: int,
+    accepted: np.ndarray | None = None,
+    mode: str = "independence",
+) -> list[tuple[Move, float]]:
+    """Phase 2's ``(move, weight)`` list, :data:`PHASE_2_WEIGHTS` (``mode`` "mixed":
+    :data:`MIXED_WEIGHTS`).
+
+    Differential evolution and snooker alone (0.8, 0.2) when ``proposal`` is None or
+    ``mode`` is ``"differential evolution"``.
     """
     de = EnsembleBlocks(DEMove(), ensembles, accepted)
     snooker = EnsembleBlocks(DESnookerMove(), ensembles, accepted)
-    if proposal is None:
+    if proposal is None or mode == "differential evolution":
         return [(de, 0.8), (snooker, 0.2)]
-    w = PHASE_2_WEIGHTS
+    w = MIXED_WEIGHTS if mode == "mixed" else PHASE_2_WEIGHTS
     return [(proposal, w["t"]), (de, w["de"]), (snooker, w["snooker"])]

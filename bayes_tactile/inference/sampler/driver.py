@@ -81,6 +81,14 @@ class SamplingResult:
     stop_reason : str or None
         Why the run stopped before ``max_steps`` without converging (the rule cannot
         be met within it, :mod:`~bayes_tactile.inference.sampler.schedule`); None otherwise.
+    proposal_k : ndarray, shape (ensembles,), or None
+        The independence proposal's Pareto k per ensemble
+        (:func:`~bayes_tactile.inference.sampler.adapt.proposal_pareto_k`); None when
+        phase 2 was not reached or no proposal could be fitted.
+    proposal_mode : str or None
+        Phase 2's moves (:func:`~bayes_tactile.inference.sampler.adapt.proposal_mode`):
+        ``"independence"``, ``"mixed"`` (more differential evolution, k above 0.5) or
+        ``"differential evolution"`` (k above 0.7, or no fit); None without phase 2.
     """
 
     names: tuple[str, ...]
@@ -93,6 +101,8 @@ class SamplingResult:
     resumed_from: int
     origin: int = 0
     stop_reason: str | None = None
+    proposal_k: np.ndarray | None = None
+    proposal_mode: str | None = None
 
     @property
     def steps(self) -> int:
@@ -276,6 +286,8 @@ class _Run:
         self.tau_history: list[tuple[int, np.ndarray]] = []
         self.sampler: emcee.EnsembleSampler | None = None
         self.phase = -1
+        self.proposal_k: np.ndarray | None = None
+        self.proposal_mode: str | None = None
         # emcee checks that a fresh start's walkers are linearly independent.
         self.check_start = store.steps == 0
 
@@ -289,7 +301,15 @@ class _Run:
                 # Fitted from the stored chain alone, so a resumed run refits the same.
                 chains = store.chain[:, : store.steps]
                 proposal = adapt.fit_proposals(chains, self.origin, store.accepted)
-                moves = adapt.second_phase_moves(proposal, K, store.accepted)
+                if proposal is not None:
+                    self.proposal_k = adapt.proposal_pareto_k(
+                        proposal, chains, store.log_prob[:, : store.steps], self.origin
+                    )
+                # Tails lighter than the posterior's: more of emcee's moves, or those alone.
+                self.proposal_mode = adapt.proposal_mode(self.proposal_k)
+                moves = adapt.second_phase_moves(
+                    proposal, K, store.accepted, self.proposal_mode
+                )
             else:
                 moves = make_moves(s.moves, K, store.accepted)
             self.sampler = emcee.EnsembleSampler(
@@ -516,4 +536,6 @@ def run_ensembles(
         resumed_from=resumed_from,
         origin=run.origin,
         stop_reason=schedule.stop_reason,
+        proposal_k=run.proposal_k,
+        proposal_mode=run.proposal_mode,
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from bayes_tactile.inference import convergence
 from bayes_tactile.reporting.html import Mark, Section
-from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, symbol
+from bayes_tactile.reporting.sections.common import ReportContext, display, fmt, num, symbol
 
 __all__ = ["TRACE_POINTS", "diagnostics"]
 
@@ -82,6 +82,8 @@ def diagnostics(ctx: ReportContext) -> Section:
         "C10, C01 and q·εr are fixed multiples of C1, C2 and q and share their "
         "diagnostics. τ here is of the kept draws, the largest over the ensembles."
     )
+    _quantile_table(ctx, section, sampled)
+    _proposal_note(section, s)
     checks = convergence.acceptance_checks(s.get("acceptance_fraction_per_ensemble", []))
     ctx.table(
         section,
@@ -140,3 +142,67 @@ def diagnostics(ctx: ReportContext) -> Section:
         csv_rows=[[int(n), *t.tolist()] for n, t in zip(lengths, tau, strict=True)],
     )
     return section
+
+
+#: The reported quantiles, as summary.json keys them.
+_QUANTILE_KEYS = (("q05", "5%"), ("q50", "50%"), ("q95", "95%"))
+
+
+def _quantile_table(ctx: ReportContext, section: Section, sampled: set[str]) -> None:
+    """Each reported quantile with its Monte Carlo SE and its own ESS (each tail alone)."""
+    s = ctx.summary
+    rows, csv_rows = [], []
+    for name, p in s["parameters"].items():
+        q = p.get("quantile_mcse")
+        if name not in sampled or not q:
+            continue
+        unit, factor = display(name, s)
+        cells, raw = [], []
+        for key, _ in _QUANTILE_KEYS:
+            cells += [f"{fmt(p[key] * factor)} ± {fmt(q[key]['mcse'] * factor, 2)}", num(q[key]["ess"], 4)]
+            raw += [p[key], q[key]["mcse"], q[key]["ess"]]
+        rows.append([symbol(name), unit, *cells])
+        csv_rows.append([name, p.get("unit", "1"), *raw])
+    if not rows:
+        return
+    header = ["quantity", "unit"]
+    csv_header = ["name", "unit"]
+    for key, label in _QUANTILE_KEYS:
+        header += [f"{label} quantile ± MCSE", f"ESS {label}"]
+        csv_header += [key, f"{key}_mcse", f"{key}_ess"]
+    section.paragraph(
+        "Monte Carlo error of each reported quantile: ArviZ's quantile ESS (of the "
+        "indicator below the quantile, so each tail has its own) and MCSE (Vehtari et al. "
+        "2021, §4.3), each walker one chain. A tail ESS far below the bulk's means that "
+        "tail's quantile is the least certain figure of the row."
+    )
+    ctx.table(section, "quantile_mcse", header, rows, csv_header=csv_header, csv_rows=csv_rows)
+
+
+def _proposal_note(section: Section, s) -> None:
+    """Whether the run's independence proposal could be trusted in the tails."""
+    k = s.get("proposal_pareto_k")
+    if not k:
+        return
+    shown = ", ".join(f"{x:.2f}" for x in k)
+    mode = s.get("proposal_mode", "independence")
+    text = (
+        "Independence proposal after the burn-in: Pareto k of its importance weights "
+        f"(posterior over proposal) on the burn-in draws it was fitted to, per ensemble: "
+        f"{shown}. "
+    )
+    if mode == "independence":
+        section.paragraph(text + "At most 0.5: its tails cover the posterior's.")
+        return
+    section.banner(
+        text
+        + (
+            "Above 0.7: its tails are lighter than the posterior's, so after the burn-in "
+            "the run used differential-evolution and snooker moves alone."
+            if mode == "differential evolution"
+            else "Above 0.5 (the weights have no finite variance): half of the steps after "
+            "the burn-in are differential evolution, which follows the walkers into the tails."
+        ),
+        title="PROPOSAL TAILS",
+        level="warning",
+    )
