@@ -79,7 +79,11 @@ def test_eig_with_noise_given_target_matches_quadrature(belief, c):
 
     def estimate(with_nodes):
         obs = ObservableArrays(
-            "F", mean, LIKELIHOOD.observables[0], draws["sigma_F"], None,
+            "F",
+            mean,
+            LIKELIHOOD.observables[0],
+            draws["sigma_F"],
+            None,
             nodes if with_nodes else None,
         )
         return NestedMC([obs], 1500, 1500, seed=3).evaluate([c])

@@ -26,7 +26,10 @@ def _log_density(x):
 
 def test_quantile_mcse_matches_spread_over_independent_runs():
     sampler = emcee.EnsembleSampler(
-        RUNS * WALKERS, 1, _log_density, vectorize=True,
+        RUNS * WALKERS,
+        1,
+        _log_density,
+        vectorize=True,
         moves=[(EnsembleBlocks(StretchMove(), RUNS), 1.0)],
     )
     sampler.random_state = np.random.RandomState(4).get_state()

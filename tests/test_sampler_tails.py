@@ -15,9 +15,12 @@ from scipy import stats
 
 from bayes_tactile.inference.convergence import ensemble_ess
 from bayes_tactile.inference.sampler.adapt import (
+    MIXED_WEIGHTS,
     PROPOSAL_K_MAX,
     IndependenceMove,
+    proposal_mode,
     proposal_pareto_k,
+    second_phase_moves,
 )
 from bayes_tactile.inference.sampler.driver import run_ensembles
 from bayes_tactile.inference.sampler.settings import SamplerSettings
@@ -94,8 +97,6 @@ def test_proposal_pareto_k_flags_tails_lighter_than_the_posterior():
 
 
 def test_proposal_mode_follows_the_pareto_k():
-    from bayes_tactile.inference.sampler.adapt import MIXED_WEIGHTS, proposal_mode, second_phase_moves
-
     assert proposal_mode(np.array([0.2, 0.4])) == "independence"
     assert proposal_mode(np.array([0.2, 0.6])) == "mixed"
     assert proposal_mode(np.array([0.2, 0.9])) == "differential evolution"

@@ -337,7 +337,8 @@ def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str,
     else:
         x = _by_walker_chains(x, walkers)
     out = {}
-    for p, (ess, mcse) in zip(QUANTILES, inference_data.quantile_ess_mcse(x, QUANTILES), strict=True):
+    results = inference_data.quantile_ess_mcse(x, QUANTILES)
+    for p, (ess, mcse) in zip(QUANTILES, results, strict=True):
         out[f"q{round(100 * p):02d}"] = {"ess": ess, "mcse": mcse}
     return out
 

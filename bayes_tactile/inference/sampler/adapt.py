@@ -260,11 +260,10 @@ def second_phase_moves(
     accepted: np.ndarray | None = None,
     mode: str = "independence",
 ) -> list[tuple[Move, float]]:
-    """Phase 2's ``(move, weight)`` list, :data:`PHASE_2_WEIGHTS` (``mode`` "mixed":
-    :data:`MIXED_WEIGHTS`).
+    """Phase 2's ``(move, weight)`` list: :data:`PHASE_2_WEIGHTS`, or :data:`MIXED_WEIGHTS`.
 
-    Differential evolution and snooker alone (0.8, 0.2) when ``proposal`` is None or
-    ``mode`` is ``"differential evolution"``.
+    ``mode`` is :func:`proposal_mode`'s. Differential evolution and snooker alone
+    (0.8, 0.2) when ``proposal`` is None or ``mode`` is ``"differential evolution"``.
     """
     de = EnsembleBlocks(DEMove(), ensembles, accepted)
     snooker = EnsembleBlocks(DESnookerMove(), ensembles, accepted)

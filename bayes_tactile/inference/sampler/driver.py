@@ -307,9 +307,7 @@ class _Run:
                     )
                 # Tails lighter than the posterior's: more of emcee's moves, or those alone.
                 self.proposal_mode = adapt.proposal_mode(self.proposal_k)
-                moves = adapt.second_phase_moves(
-                    proposal, K, store.accepted, self.proposal_mode
-                )
+                moves = adapt.second_phase_moves(proposal, K, store.accepted, self.proposal_mode)
             else:
                 moves = make_moves(s.moves, K, store.accepted)
             self.sampler = emcee.EnsembleSampler(

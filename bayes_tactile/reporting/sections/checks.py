@@ -289,8 +289,7 @@ def _loo_table(
         counts = k_counts(r.pareto_k, threshold)
         spread = r.pareto_k_ensembles
         unsettled = [
-            _point(ctx, o, i)
-            + f" (k = {r.pareto_k[j]:.2f}; {spread.shape[0]} ensembles alone "
+            _point(ctx, o, i) + f" (k = {r.pareto_k[j]:.2f}; {spread.shape[0]} ensembles alone "
             f"{np.nanmin(spread[:, j]):.2f}–{np.nanmax(spread[:, j]):.2f})"
             for j, (o, i) in enumerate(r.observations)
             if r.unsettled(threshold)[j]

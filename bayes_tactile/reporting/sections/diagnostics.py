@@ -159,7 +159,8 @@ def _quantile_table(ctx: ReportContext, section: Section, sampled: set[str]) -> 
         unit, factor = display(name, s)
         cells, raw = [], []
         for key, _ in _QUANTILE_KEYS:
-            cells += [f"{fmt(p[key] * factor)} ± {fmt(q[key]['mcse'] * factor, 2)}", num(q[key]["ess"], 4)]
+            value = f"{fmt(p[key] * factor)} ± {fmt(q[key]['mcse'] * factor, 2)}"
+            cells += [value, num(q[key]["ess"], 4)]
             raw += [p[key], q[key]["mcse"], q[key]["ess"]]
         rows.append([symbol(name), unit, *cells])
         csv_rows.append([name, p.get("unit", "1"), *raw])

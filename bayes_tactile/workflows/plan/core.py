@@ -47,7 +47,6 @@ from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.plan.config import (
-    TARGETS,
     ForceInterval,
     PlanConfig,
     check_depths,
@@ -517,7 +516,7 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
 
 
 def _run_log_posterior(run) -> Any:
-    """The run's log-posterior (its data, design, prior and likelihood), for the noise given the target.
+    """The run's log-posterior (data, design, prior, likelihood): the noise given the target.
 
     Raises
     ------

@@ -230,9 +230,7 @@ def _log_grid(values: Array, size: int, widen: float) -> Array:
     return np.geomspace(lo / widen, hi * widen, size)
 
 
-def posterior_noise_nodes(
-    log_posterior, draws: Mapping[str, np.ndarray]
-) -> dict[str, NoiseNodes]:
+def posterior_noise_nodes(log_posterior, draws: Mapping[str, np.ndarray]) -> dict[str, NoiseNodes]:
     """The conditional noise posterior of every observable with sampled noise, on a grid.
 
     For draw ``n`` and node ``g`` of an observable's noise: the log-posterior of the
