@@ -228,19 +228,25 @@ def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
     else:
         import arviz as az
 
-        ess, mcse, data = az.ess, az.mcse, az.convert_to_dataset({"x": x})
+        ess, mcse = az.ess, az.mcse
 
     def values(result: Any) -> Any:
         out = np.asarray(result["x"] if not isinstance(result, np.ndarray | float) else result)
         return float(out) if out.ndim == 0 else out
 
-    return [
-        (
-            values(ess(data, method="quantile", prob=float(p))),
-            values(mcse(data, method="quantile", prob=float(p))),
-        )
-        for p in probs
-    ]
+    with warnings.catch_warnings():
+        # Each walker is a chain: more chains than kept draws per walker is the layout,
+        # not a transposed array (what ArviZ's converter warns about).
+        warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
+        if not _arviz_1():
+            data = az.convert_to_dataset({"x": x})
+        return [
+            (
+                values(ess(data, method="quantile", prob=float(p))),
+                values(mcse(data, method="quantile", prob=float(p))),
+            )
+            for p in probs
+        ]
 
 
 def pareto_k(log_weights: np.ndarray, reff: float = 1.0) -> float:
