@@ -281,8 +281,9 @@ def test_student_t_is_more_robust_to_the_90um_force(tmp_path):
 
 
 def test_resumed_run_equals_uninterrupted_run_step_for_step(tmp_path):
-    # The cap well above the 1,300 steps this seed converges in: both runs decide by the rule.
-    sampler = {"chunk": 200, "check_every": 100, "max_steps": 2400, "walkers": 16}
+    # The cap well above the steps this seed converges in (its proposal's Pareto k puts
+    # phase 2 in the mixed moves): both runs decide by the rule.
+    sampler = {"chunk": 200, "check_every": 100, "max_steps": 4800, "walkers": 16}
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     whole = run(write_run(tmp_path / "a", sampler=sampler))

@@ -471,6 +471,10 @@ def summarise(
             taus[source] = _tau(every_step[source])
         return taus[source]
 
+    # Every varying quantity's quantile ESS and MCSE in one ArviZ call per quantile (SI).
+    quantiles = (
+        quantile_diagnostics(np.stack([post[n] for n in varying]), walkers) if varying else {}
+    )
     parameters = {}
     for name in names:
         x = post[name]
@@ -493,9 +497,10 @@ def summarise(
             }
         )
         if not is_fixed:
-            entry["quantile_mcse"] = quantile_diagnostics(
-                np.asarray(post_group[name].values, dtype=float), walkers
-            )
+            j = varying.index(name)
+            entry["quantile_mcse"] = {
+                key: {k: float(v[j]) for k, v in q.items()} for key, q in quantiles.items()
+            }
         if name in prior and name not in fixed:
             entry["prior"] = _stats(prior[name].ravel())
         parameters[name] = entry
