@@ -505,7 +505,7 @@ def _read_plan(path: Path, ctx: Context) -> None:
     cfg = load_plan_config(path)
     if cfg.max_outer + cfg.inner > 10**6:
         raise Silent(f"{path}: {cfg.max_outer + cfg.inner} prior draws accepted")
-    draws, design, likelihood, _ = load_belief(cfg)
+    draws, design, likelihood, _, _ = load_belief(cfg)
     check_depths(cfg, design)
     check_design_depths(cfg)
     if cfg.force_interval is not None and cfg.readings:
