@@ -36,6 +36,7 @@ import fcntl
 import json
 import os
 import re
+import shutil
 import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -62,6 +63,7 @@ __all__ = [
     "move_aside",
     "safe_child",
     "remove_stale_temporaries",
+    "staged_outputs",
 ]
 
 #: Name of a temporary file beside ``target`` (see :func:`temporary_name`).
@@ -72,6 +74,8 @@ MARKER = ".bayes_tactile.json"
 LOCK_NAME = ".lock"
 #: Largest marker file read (it holds a few short keys).
 _MARKER_MAX_BYTES = 4096
+#: Name of the folder in which a command stages its outputs (:func:`staged_outputs`).
+_STAGE = ".staging"
 #: Temporary names of bayes_tactile 0.2.0 that :func:`remove_stale_temporaries` still
 #: knows: ``NAME.tmp`` (the checkpoint's copy) and ``.NAME.XXXXXXXX.tmp``
 #: (``tempfile.mkstemp`` of the report and figure writers).
@@ -565,7 +569,115 @@ def output_directory(
     from bayes_tactile import __version__
 
     state = check_output_directory(directory, kind, what=what, recognise=recognise)
+    directory = Path(directory)
     with directory_lock(directory):
-        if state != "ours":
-            write_marker(directory, kind, written_by=f"bayes_tactile {__version__}")
-        yield state
+        try:
+            if state != "ours":
+                write_marker(directory, kind, written_by=f"bayes_tactile {__version__}")
+            _remove_stale_stages(directory)
+            yield state
+        except BaseException:
+            if state in ("new", "empty"):
+                _put_back(directory, remove=state == "new")
+            raise
+
+
+def _stage_of(directory: Path, pid: int | None = None) -> Path:
+    """The staging folder ``.staging.tmp-PID`` of :func:`staged_outputs` in ``directory``."""
+    return directory / f"{_STAGE}{_TMP_INFIX}{os.getpid() if pid is None else pid}"
+
+
+def _is_stage(entry: os.DirEntry[str]) -> bool:
+    base, _, pid = entry.name.rpartition(_TMP_INFIX)
+    return base == _STAGE and pid.isdigit() and entry.is_dir(follow_symlinks=False)
+
+
+def _remove_stale_stages(directory: Path) -> None:
+    """Remove staging folders of killed writers (the caller holds the lock: none is live)."""
+    if marker_kind(directory) is None:
+        return
+    with os.scandir(directory) as entries:
+        stale = [Path(e.path) for e in entries if _is_stage(e)]
+    for stage in stale:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _put_back(directory: Path, *, remove: bool) -> None:
+    """After a failure, take back what claiming a new or empty folder put into it.
+
+    Only when the folder holds nothing but the lock, the marker and temporaries of
+    ours (outputs are staged, so a failure leaves no other file): they are removed,
+    and the folder too when it was new. A folder holding anything else (the finished
+    members of an interrupted campaign) is kept as it is, to be resumed.
+    """
+    try:
+        with os.scandir(directory) as entries:
+            names = {e.name: e for e in entries}
+    except OSError:
+        return
+    ours = {LOCK_NAME, MARKER}
+    for name, entry in names.items():
+        if name in ours or _is_stage(entry):
+            continue
+        base, _, pid = name[1:].rpartition(_TMP_INFIX)
+        if not (name.startswith(".") and base and pid.isdigit()):
+            return  # something else is there: keep the folder as it is
+    for entry in names.values():
+        with contextlib.suppress(OSError):
+            if _is_stage(entry):
+                shutil.rmtree(entry.path)
+            else:
+                os.unlink(entry.path)
+    if remove:
+        with contextlib.suppress(OSError):
+            directory.rmdir()
+
+
+@contextlib.contextmanager
+def staged_outputs(directory: str | Path, *, last: tuple[str, ...] = ()) -> Iterator[Path]:
+    """Yield a folder in which a command writes its outputs; move them into ``directory``.
+
+    The folder is ``directory/.staging.tmp-PID`` (same file system, so every move is
+    a rename). On success each entry is renamed into ``directory``, those named in
+    ``last`` (the file that marks the result finished, such as ``plan.json``) after
+    the others; an output folder (``figures/``) replaces the previous one whole. On
+    an exception the staging folder is removed and ``directory`` holds no new output;
+    a process killed inside leaves only the staging folder, which the next command
+    on the folder removes (:func:`output_directory`). Call inside
+    :func:`output_directory` (the folder is locked and ours).
+
+    Raises
+    ------
+    OutputError
+        The staging folder cannot be made, or an output cannot be moved into place.
+    """
+    directory = Path(directory)
+    stage = _stage_of(directory)
+    shutil.rmtree(stage, ignore_errors=True)
+    try:
+        stage.mkdir()
+    except OSError as err:
+        raise OutputError(stage, err, "nothing was written") from err
+    try:
+        try:
+            yield stage
+        except OutputError as err:
+            # Named by where the output goes, not by the staging folder.
+            inside = Path(str(err.filename))
+            if stage in inside.parents:
+                raise OutputError(directory / inside.relative_to(stage), err, err.note) from err
+            raise
+        order = {name: i + 1 for i, name in enumerate(last)}
+        names = sorted(os.listdir(stage), key=lambda name: order.get(name, 0))
+        for name in names:
+            target = directory / name
+            try:
+                if target.is_dir() and not target.is_symlink():
+                    os.replace(target, stage / f".previous-{name}")
+                os.replace(stage / name, target)
+            except OSError as err:
+                note = "the outputs before it were moved into place"
+                raise OutputError(target, err, note) from err
+        _fsync_directory(directory)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

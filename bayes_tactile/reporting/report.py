@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import output_directory
+from bayes_tactile.io.files import output_directory, staged_outputs
 from bayes_tactile.physics import paper
 from bayes_tactile.reporting.html import Report, Section
 from bayes_tactile.reporting.sections import (
@@ -160,7 +160,11 @@ def build_report(
     # folder's lock is held while the report is written: a second report into the
     # same folder is refused, not mixed with this one.
     with output_directory(out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0):
-        return _write_report(run, out, max_draws)
+        # Staged and moved into place at the end, the page last: a failure or a kill
+        # leaves the previous report (or none), never half of one.
+        with staged_outputs(out, last=("index.html",)) as stage:
+            _write_report(run, stage, max_draws)
+        return out / "index.html"
 
 
 def _write_report(run: Run, out: Path, max_draws: int) -> Path:

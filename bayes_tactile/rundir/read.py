@@ -61,6 +61,9 @@ __all__ = [
     "resolved_config_hash",
     "file_sha256",
     "INTEGRITY",
+    "FAILED",
+    "non_finite_entries",
+    "without_non_finite",
     "LINEAR_PARAMETERS",
 ]
 
@@ -69,6 +72,8 @@ __all__ = [
 LINEAR_PARAMETERS = parameters.LINEAR
 
 _REQUIRED = ("summary.json", "config.json", "posterior.nc")
+#: The ``status`` of a run whose results hold a non-finite value (``failure`` says which).
+FAILED = "failed"
 #: Key of ``summary.json`` holding the hashes that tie the run's files together.
 INTEGRITY = "integrity"
 #: Files whose bytes ``integrity`` hashes (``summary.json`` hashes its own content).
@@ -329,6 +334,34 @@ def seal_summary(summary: Mapping[str, Any], directory: str | Path) -> dict[str,
     return out
 
 
+def non_finite_entries(value: Any, where: str = "") -> list[str]:
+    """The keys (``parameters.C1.r_hat``, ``tau[0]``) of ``value`` holding NaN or infinity."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [where or "value"]
+    if isinstance(value, Mapping):
+        found = []
+        for key, item in value.items():
+            found += non_finite_entries(item, f"{where}.{key}" if where else str(key))
+        return found
+    if isinstance(value, (list, tuple)):
+        found = []
+        for i, item in enumerate(value):
+            found += non_finite_entries(item, f"{where}[{i}]")
+        return found
+    return []
+
+
+def without_non_finite(value: Any) -> Any:
+    """``value`` with every NaN or infinity replaced by None (JSON ``null``)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {key: without_non_finite(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [without_non_finite(item) for item in value]
+    return value
+
+
 def resolved_config_hash(config: Mapping[str, Any]) -> str:
     """The configuration hash of a ``config.json`` (as ``RunConfig.config_hash`` computes it).
 
@@ -361,6 +394,11 @@ def _check_summary(summary: Mapping[str, Any], path: Path) -> None:
 
     if not isinstance(summary.get("status"), str):
         raise bad("status", "a string")
+    if summary["status"] == FAILED:
+        raise RunDirectoryError(
+            f"{path}: the run failed ({summary.get('failure', 'no reason recorded')}); it has "
+            "no results to read: change the run file and run again with --force"
+        )
     if not isinstance(summary.get("converged"), bool):
         raise bad("converged", "true or false")
     for key, low in (("ensembles", 1), ("walkers", 2), ("steps", 1), ("burn_in", 0), ("thin", 1)):

@@ -99,7 +99,14 @@ from bayes_tactile.rundir.posterior_file import (
     summarise,
     write_posterior_file,
 )
-from bayes_tactile.rundir.read import load_run, resolved_config_hash, seal_summary
+from bayes_tactile.rundir.read import (
+    FAILED,
+    load_run,
+    non_finite_entries,
+    resolved_config_hash,
+    seal_summary,
+    without_non_finite,
+)
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
 
@@ -110,6 +117,7 @@ __all__ = [
     "verify_checkpoint",
     "RunOutcome",
     "ResultExistsError",
+    "RunFailedError",
     "build_inference_data",
     "summarise",
     "RUN_FILES",
@@ -135,6 +143,10 @@ START_DRAWS = 2000
 
 class ResultExistsError(UserError, ValueError):
     """A finished result is in the way (pass ``force=True`` to move it aside)."""
+
+
+class RunFailedError(UserError, ValueError):
+    """The run's results hold a non-finite value: recorded as a failed run, stated once."""
 
 
 @dataclasses.dataclass
@@ -349,10 +361,23 @@ def _take_over(out_dir: Path, state: str, force: bool, note: Callable[[str], Non
         )
     remove_stale_temporaries(out_dir, [*RUN_FILES, MARKER])
     if (out_dir / "summary.json").exists() and not force:
+        failure = _recorded_failure(out_dir / "summary.json")
+        what = "a finished run" if failure is None else f"a failed run ({failure})"
         raise ResultExistsError(
-            f"{out_dir}: holds a finished run (summary.json); pass --force to move it to "
+            f"{out_dir}: holds {what} (summary.json); pass --force to move it to "
             "replaced-<time>/ and run again"
         )
+
+
+def _recorded_failure(path: Path) -> str | None:
+    """The ``failure`` a failed run's summary.json records, or None for any other file."""
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if isinstance(summary, dict) and summary.get("status") == FAILED:
+        return str(summary.get("failure", "no reason recorded"))
+    return None
 
 
 def _resume_point(
@@ -630,10 +655,33 @@ def _finish(
             "messages": messages,
         }
     )
+    failure = _non_finite_failure(summary)
+    if failure is not None:
+        summary = without_non_finite(summary)
+        summary.update({"status": FAILED, "converged": False, "failure": failure})
+        summary["messages"] = [*messages, f"FAILED: {failure}"]
     try:
         # Last: the hashes of posterior.nc and config.json as written, and of the summary.
         summary = seal_summary(summary, out_dir)
         atomic_write_json(out_dir / "summary.json", summary)
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
+    if failure is not None:
+        raise RunFailedError(
+            f"{out_dir}: the run failed: {failure}; summary.json records it (status "
+            f"'{FAILED}'), so it is not resumed; change the run file and run again with --force"
+        )
     return RunOutcome(out_dir, result.status, summary, result, messages)
+
+
+def _non_finite_failure(summary: dict[str, Any]) -> str | None:
+    """Why a run whose summary holds NaN or infinity failed, naming the values; else None."""
+    bad = non_finite_entries(summary)
+    if not bad:
+        return None
+    shown = ", ".join(bad[:4]) + (f" and {len(bad) - 4} more" if len(bad) > 4 else "")
+    return (
+        f"its results hold {len(bad)} non-finite value(s) (NaN or infinity: {shown}); a chain "
+        "too short for its estimates (sampler.check_every, chunk, max_steps) or a prior whose "
+        "scale overflows a float gives these"
+    )

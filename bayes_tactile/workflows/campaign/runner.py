@@ -19,7 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from bayes_tactile import __version__
-from bayes_tactile.io.files import atomic_write_json, marker_kind, output_directory
+from bayes_tactile.io.files import (
+    atomic_write_json,
+    marker_kind,
+    output_directory,
+    staged_outputs,
+)
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
 from bayes_tactile.workflows.campaign.execute import (
@@ -121,9 +126,10 @@ def _write_state(
     started: str,
     wall_time_s: float,
     executor: str,
+    folder: Path | None = None,
 ) -> Path:
-    """``campaign.json``: where every member stands after this call."""
-    path = campaign.out / "campaign.json"
+    """``campaign.json`` (in ``folder``, default the campaign's): where every member stands."""
+    path = (campaign.out if folder is None else folder) / "campaign.json"
     atomic_write_json(
         path,
         {
@@ -226,11 +232,20 @@ def run_campaign(
             else f"local process pool ({workers or available_cores()} workers)"
         )
         page = None
-        if report:
-            page = write_campaign_report(
-                campaign, details, campaign.out / "report", executor=description
+        # The report and campaign.json are staged and moved into place at the end,
+        # campaign.json last: a failure or a kill leaves the previous ones, never half.
+        with staged_outputs(campaign.out, last=("campaign.json",)) as stage:
+            if report:
+                write_campaign_report(campaign, details, stage / "report", executor=description)
+                page = campaign.out / "report" / "index.html"
+            wall = time.perf_counter() - t0
+            _write_state(
+                campaign,
+                details,
+                started=started,
+                wall_time_s=wall,
+                executor=description,
+                folder=stage,
             )
-        wall = time.perf_counter() - t0
-        _write_state(campaign, details, started=started, wall_time_s=wall, executor=description)
     statuses = {m.name: details[m.name]["status"] for m in campaign.members}
     return CampaignResult(campaign, statuses, records, table, page, wall)

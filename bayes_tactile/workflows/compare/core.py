@@ -60,6 +60,7 @@ from bayes_tactile.io.files import (
     atomic_write_json,
     move_aside,
     output_directory,
+    staged_outputs,
     written_json_holds,
 )
 from bayes_tactile.rundir import display
@@ -251,8 +252,6 @@ def compare(
         cfg = inputs.config or cfg  # every design on the sensor of its run
         if on_message is not None:
             on_message("\n".join(echo_lines(understood_comparison(cfg, inputs))))
-        if (out_dir / "comparison.json").exists():
-            move_aside(out_dir, COMPARE_FILES)
         metrics, summary, messages, per_design = compute_comparison(cfg, out_dir, inputs)
         summary.update(
             {
@@ -263,8 +262,13 @@ def compare(
                 "version": __version__,
             }
         )
-        write_comparison_outputs(cfg, out_dir, metrics, summary, per_design)
-        atomic_write_json(out_dir / "comparison.json", _jsonable(summary))
+        # Staged and moved into place at the end, comparison.json last: a failure or a
+        # kill leaves no partial comparison (and a --force the previous one in place).
+        with staged_outputs(out_dir, last=("comparison.json",)) as stage:
+            write_comparison_outputs(cfg, stage, metrics, summary, per_design)
+            atomic_write_json(stage / "comparison.json", _jsonable(summary))
+            if (out_dir / "comparison.json").exists():
+                move_aside(out_dir, COMPARE_FILES)
     return CompareResult(out_dir, cfg.mode, metrics, summary, messages)
 
 

@@ -41,6 +41,7 @@ from bayes_tactile.io.files import (
     atomic_write_json,
     move_aside,
     output_directory,
+    staged_outputs,
     written_json_holds,
 )
 from bayes_tactile.physics import model
@@ -354,7 +355,8 @@ def _step_row(s, um: np.ndarray, eig: bool) -> dict[str, Any]:
         "total": s.total.value,
         "total_se": s.total.se,
         "runner_up_um": None if s.runner_up is None else float(um[s.runner_up]),
-        "margin": float(s.margin),
+        # One candidate has no runner-up and no margin over it (JSON has no infinity).
+        "margin": None if s.runner_up is None else float(s.margin),
         "margin_se": float(s.margin_se),
         "resolved": s.resolved,
         "loss_bound": float(s.loss_bound()),
@@ -595,7 +597,6 @@ def plan(
                 raise ResultExistsError(
                     f"{out_dir}: holds a finished plan; pass --force to move it aside"
                 )
-            move_aside(out_dir, PLAN_FILES)
         summary: dict[str, Any] = {"messages": []}
         if cfg.readings:
             summary = compute_plan(
@@ -657,6 +658,11 @@ def plan(
             )
         from bayes_tactile.workflows.plan.outputs import write_plan_outputs
 
-        write_plan_outputs(summary, out_dir)
-        atomic_write_json(out_dir / "plan.json", summary)
+        # Staged and moved into place at the end, plan.json last: a failure or a kill
+        # leaves no partial plan (and a --force leaves the previous one where it was).
+        with staged_outputs(out_dir, last=("plan.json",)) as stage:
+            write_plan_outputs(summary, stage)
+            atomic_write_json(stage / "plan.json", summary)
+            if force:
+                move_aside(out_dir, PLAN_FILES)
     return PlanResult(out_dir, summary, tuple(summary["messages"]))

@@ -25,6 +25,7 @@ from bayes_tactile.io.files import (
     check_output_directory,
     marker_kind,
     output_directory,
+    staged_outputs,
     written_json_holds,
 )
 from bayes_tactile.rundir import display
@@ -278,14 +279,22 @@ def run_sbc(
     with output_directory(
         folder, RESULTS_KIND, what=_WHAT_RESULTS, recognise=_is_sbc_results_of_0_7
     ):
-        result.outputs = write_sbc_outputs(
-            result,
-            folder,
-            started=started,
-            replicate_wall_time_s=replicate_wall,
-            span=fit_span([r.member.directory for r in plan]),
-            command=list(command) if command is not None else ["bayes-tactile", "sbc", cfg.source],
-        )
+        # Staged and moved into place at the end, sbc.json last: no partial results.
+        with staged_outputs(folder, last=("sbc.json",)) as stage:
+            staged = write_sbc_outputs(
+                result,
+                stage,
+                started=started,
+                replicate_wall_time_s=replicate_wall,
+                span=fit_span([r.member.directory for r in plan]),
+                command=list(command)
+                if command is not None
+                else ["bayes-tactile", "sbc", cfg.source],
+            )
+        result.outputs = {
+            key: folder / Path(path).relative_to(stage) if isinstance(path, Path) else path
+            for key, path in staged.items()
+        }
     return result
 
 
