@@ -141,7 +141,25 @@ DAMAGE = {
         _break_a_compressed_chunk,
         "posterior.nc: changed since the run wrote it",
     ),
+    "the run file as given edited": (
+        "config.toml",
+        lambda p: p.write_text(p.read_text().replace("walkers = 8", "walkers = 80")),
+        "config.toml: changed since the run wrote it",
+    ),
+    "the run file as given a link to a file outside": (
+        "config.toml",
+        lambda p: _link_outside(p, "root:x:0:0:root:/root:/bin/bash\n"),
+        "config.toml: a symbolic link, not the file the run wrote",
+    ),
 }
+
+
+def _link_outside(path, text):
+    """Replace ``path`` by a symbolic link to a file outside the run holding ``text``."""
+    outside = path.parent.parent / f"outside-{path.name}"
+    outside.write_text(text)
+    path.unlink()
+    path.symlink_to(outside)
 
 
 def _damaged(case, sealed, tmp_path):
@@ -304,3 +322,57 @@ def test_a_check_with_a_walker_that_never_moved_is_recorded_without_a_tau(tmp_pa
     assert any(h["tau_max"] is None for h in history)
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["tau_history"] == history
     assert load_run(tmp_path / "run").messages == ()
+
+
+def _edit_chain(path):
+    with h5py.File(path, "a") as f:
+        f["ensemble_0/chain"][5, 0, 0] += 1.0
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (_edit_chain, "chain.h5: changed since the run wrote it"),
+        (lambda p: _link_outside(p, "not a chain"), "chain.h5: a symbolic link"),
+    ],
+    ids=["edited", "a link"],
+)
+def test_a_chain_not_the_sealed_one_is_refused_by_the_report_and_its_reader(
+    damage, message, sealed, tmp_path, capsys
+):
+    # chain.h5 is sealed with the run (summary.json integrity): the report's traces and
+    # autocorrelation times come from it, so an edited one is refused, not drawn.
+    assert "chain.h5" in json.loads((sealed / "summary.json").read_text())["integrity"]
+    directory = tmp_path / "run"
+    shutil.copytree(sealed, directory)
+    damage(directory / "chain.h5")
+    with pytest.raises(RunDirectoryError, match=message):
+        load_run(directory).chains()
+    assert main(["report", str(directory), "--out", str(tmp_path / "report")]) == 2
+    assert message in one_line(capsys.readouterr().err)
+    assert not (tmp_path / "report").exists()
+
+
+def test_files_a_seal_does_not_cover_are_not_read_or_shown(sealed, tmp_path):
+    # A run sealed before chain.h5 and config.toml were: neither is used (no traces,
+    # no "run file as given"), and nothing of a file outside reaches the page.
+    directory = tmp_path / "run"
+    shutil.copytree(sealed, directory)
+    summary = json.loads((directory / "summary.json").read_text())
+    for name in ("chain.h5", "config.toml"):
+        summary["integrity"].pop(name)
+    summary.pop("integrity")
+    sealed_again = seal_summary(summary, directory)
+    for name in ("chain.h5", "config.toml"):
+        sealed_again["integrity"].pop(name)
+    from bayes_tactile.rundir.read import _content_sha256
+
+    sealed_again["integrity"]["summary.json"] = _content_sha256(sealed_again)
+    (directory / "summary.json").write_text(json.dumps(sealed_again))
+    (directory / "config.toml").write_text('name = "secret-line"\n')
+    with pytest.raises(RunDirectoryError, match="not covered by this run's seal"):
+        load_run(directory).chains()
+    assert main(["report", str(directory), "--out", str(tmp_path / "report")]) == 0
+    page = (tmp_path / "report" / "index.html").read_text()
+    assert "secret-line" not in page and "Run file as given" not in page
+    assert "NO TRACES" in page

@@ -68,39 +68,52 @@ def _batch(args: argparse.Namespace) -> int:
     from bayes_tactile.rundir import readout
 
     path = args.dC_file or args.force_file
-    quantity, unit, values = readout.read_values_csv(path)
+    quantity, unit, values = readout.iter_values_csv(path)
     wanted = "dC" if args.dC_file else "F"
     if quantity != wanted:
         option = "--dC-file" if args.dC_file else "--force-file"
         raise readout.ReadoutError(
             f"{path}: header names {quantity!r}, but {option} expects {wanted!r}"
         )
+    # A first pass checks every line (nothing kept), so a bad line is refused before any
+    # row is printed; the second streams the values into the predictions.
+    for _ in values:
+        pass
+    quantity, unit, values = readout.iter_values_csv(path)
     if wanted == "dC":
-        rows = readout.forces_from_capacitances(
+        rows = readout.iter_forces_from_capacitances(
             args.run_dir, values, unit=unit, signed=args.signed, level=args.level, seed=args.seed
         )
     else:
-        rows = readout.capacitances_from_forces(
+        rows = readout.iter_capacitances_from_forces(
             args.run_dir, values, unit=unit, level=args.level, seed=args.seed
         )
-    outside = sum(bool(r.get("extrapolated")) for r in rows)
-    refused = sum(r["status"] != "ok" for r in rows)
+    # Streamed: each chunk's rows are printed as they are predicted (any number of readings
+    # in bounded memory); the counts are told at the end.
+    total = outside = refused = 0
+    writer = None
+    for row in rows:
+        if args.json:
+            item = json.dumps(row, indent=2).replace("\n", "\n  ")
+            sys.stdout.write(("[\n  " if total == 0 else ",\n  ") + item)
+        else:
+            if writer is None:
+                writer = csv.DictWriter(sys.stdout, fieldnames=_COLUMNS, extrasaction="ignore")
+                writer.writeheader()
+            writer.writerow(row)
+        total += 1
+        outside += bool(row.get("extrapolated"))
+        refused += row["status"] != "ok"
+    if args.json:
+        sys.stdout.write("\n]\n")
     if outside:
         print(
-            f"WARNING: {outside} of {len(rows)} predictions lie outside the calibration data's "
+            f"WARNING: {outside} of {total} predictions lie outside the calibration data's "
             "depths (column 'extrapolated'): the model is extrapolated there",
             file=sys.stderr,
         )
     if refused:
-        print(
-            f"WARNING: {refused} of {len(rows)} values refused (column 'reason')", file=sys.stderr
-        )
-    if args.json:
-        print(json.dumps(rows, indent=2))
-        return 0
-    writer = csv.DictWriter(sys.stdout, fieldnames=_COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
+        print(f"WARNING: {refused} of {total} values refused (column 'reason')", file=sys.stderr)
     return 0
 
 

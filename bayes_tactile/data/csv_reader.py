@@ -67,6 +67,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.measurements import COLUMN_UNITS, LABEL_COLUMNS, DataError, Dataset
+from bayes_tactile.io.limits import DATA_ROW_BYTES, DATA_ROW_PEAK, check_memory
 from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import units
 
@@ -454,6 +455,16 @@ def load_dataset(name_or_path: str | Path) -> Dataset:
                 )
         raw = read_bounded(path, MAX_BYTES, what="data file (CSV)", error=DataError)
         source = str(path)
+        # Counted before the rows are parsed: every row of a run costs its posterior file.
+        check_memory(
+            f"{source}: lines after the header",
+            raw.count(b"\n") - raw.endswith(b"\n"),
+            bytes_each=DATA_ROW_BYTES,
+            peak=DATA_ROW_PEAK,
+            what="data rows (posterior.nc keeps 8000 draws of the log-likelihood and the "
+            "predictive of each row's F and dC)",
+            error=DataError,
+        )
     try:
         # A spreadsheet's UTF-8 export may begin with a byte-order mark: not part of the header.
         text = raw.decode("utf-8").removeprefix("\ufeff")

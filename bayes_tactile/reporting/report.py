@@ -48,7 +48,7 @@ from bayes_tactile.reporting.sections import (
 )
 from bayes_tactile.reporting.sections.common import DISPLAY_UNITS, ReportContext, make_context
 from bayes_tactile.reporting.sections.headline import convergence_warning, headline_rows
-from bayes_tactile.rundir.read import Run, load_run
+from bayes_tactile.rundir.read import Run, load_run, sealed_file
 
 __all__ = [
     "build_report",
@@ -154,6 +154,9 @@ def build_report(
         Another process writes a report into ``out_dir``.
     """
     run = load_run(run_dir)
+    # The traces and autocorrelation times come from chain.h5: one that is not the
+    # file the run sealed is refused before anything is computed or written.
+    sealed_file(run.summary, run.path, "chain.h5")
     out = Path(out_dir) if out_dir is not None else default_out_dir(run.name)
     # A folder of the user's (not empty, no report marker) is refused before anything
     # is written: the report would overwrite its index.html, figures/ and tables/. The

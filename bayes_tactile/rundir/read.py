@@ -55,11 +55,13 @@ from bayes_tactile.rundir.posterior_file import fixed_parameters, read_posterior
 __all__ = [
     "Run",
     "RunDirectoryError",
+    "ChangedFileError",
     "load_run",
     "verify_run",
     "seal_summary",
     "resolved_config_hash",
     "file_sha256",
+    "sealed_file",
     "INTEGRITY",
     "FAILED",
     "non_finite_entries",
@@ -78,6 +80,10 @@ FAILED = "failed"
 INTEGRITY = "integrity"
 #: Files whose bytes ``integrity`` hashes (``summary.json`` hashes its own content).
 SEALED_FILES = ("posterior.nc", "config.json")
+#: Files ``integrity`` also hashes when the run wrote them: the checkpoint (the report's
+#: traces and autocorrelation times) and the run file as given (shown in the report).
+#: A seal without them (bayes_tactile 0.8.0 before they were sealed) leaves them unread.
+SEALED_IF_PRESENT = ("chain.h5", "config.toml")
 #: Keys of config.json that RunConfig.to_dict() does not produce (added by the run).
 _ADDED_CONFIG_KEYS = ("config_hash", "data_sha256", "prior_sha256", "written_by")
 #: Keys of config.json that describe and do not change the run (not in its hash).
@@ -86,6 +92,10 @@ _COSMETIC_CONFIG_KEYS = ("description", "sensor")
 
 class RunDirectoryError(UserError, ValueError):
     """A run directory that is missing files or whose files disagree (names the file)."""
+
+
+class ChangedFileError(RunDirectoryError):
+    """A file of a finished run that is not the one the run sealed (edited, or a link)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -212,16 +222,25 @@ class Run:
 
         Raises
         ------
+        ChangedFileError
+            ``chain.h5`` is not the file the run sealed (edited, or a link).
         RunDirectoryError
-            ``chain.h5`` missing, unreadable, of another shape, or not the chain
-            behind ``posterior.nc`` (checked on the first kept draw of each ensemble).
+            ``chain.h5`` missing, not sealed, unreadable, of another shape, or not the
+            chain behind ``posterior.nc`` (checked on the first kept draw of each
+            ensemble).
         """
         import emcee
 
         path = self.path / "chain.h5"
         names = tuple(self.summary["sampled"])
-        if not path.is_file():
+        if not path.is_file() and not path.is_symlink():
             raise RunDirectoryError(f"{path}: no chain file (traces need it)")
+        if sealed_file(self.summary, self.path, "chain.h5") is None:
+            raise RunDirectoryError(
+                f"{path}: not covered by this run's seal (summary.json records no SHA-256 of "
+                "it: a run of an earlier version), so it is not read; run again with --force "
+                "for traces"
+            )
         log_scale = np.array([n not in LINEAR_PARAMETERS for n in names])
         chains = []
         for k in range(int(self.summary["ensembles"])):
@@ -324,11 +343,16 @@ def seal_summary(summary: Mapping[str, Any], directory: str | Path) -> dict[str,
 
     Called by the run just before it writes ``summary.json`` (after ``posterior.nc``
     and ``config.json`` are final); the file bytes are hashed, not their content, so
-    the hash does not depend on what posterior.nc holds.
+    the hash does not depend on what posterior.nc holds. ``chain.h5`` and
+    ``config.toml`` are hashed too when the run wrote them (:data:`SEALED_IF_PRESENT`).
     """
     directory = Path(directory)
     out = {k: v for k, v in summary.items() if k != INTEGRITY}
     seal = {name: file_sha256(directory / name) for name in SEALED_FILES}
+    for name in SEALED_IF_PRESENT:
+        path = directory / name
+        if path.is_file() and not path.is_symlink():
+            seal[name] = file_sha256(path)
     seal["summary.json"] = _content_sha256(out)
     out[INTEGRITY] = seal
     return out
@@ -469,7 +493,40 @@ def _check_integrity(summary: Mapping[str, Any], root: Path) -> None:
                 f"{root / name}: changed since the run wrote it (SHA-256 {actual[:12]}..., "
                 f"summary.json records {seal[name][:12]}...); run again with --force"
             )
+    sealed_file(summary, root, "config.toml")
     return True
+
+
+def sealed_file(summary: Mapping[str, Any], root: Path, name: str) -> Path | None:
+    """``root / name`` if it is the file the run sealed; None if it is absent or unsealed.
+
+    For the files of :data:`SEALED_IF_PRESENT`, which a reader uses only through this:
+    a file the seal does not cover (absent when the run finished, or a run sealed
+    before they were) is not read, so an edited or foreign file is never shown as the
+    run's.
+
+    Raises
+    ------
+    ChangedFileError
+        ``name`` is a symbolic link (whatever it points to), or its bytes are not those
+        the run sealed.
+    """
+    path = root / name
+    if path.is_symlink():
+        raise ChangedFileError(
+            f"{path}: a symbolic link, not the file the run wrote; it is not read (move it "
+            "away, or run again with --force)"
+        )
+    expected = summary.get(INTEGRITY, {}).get(name)
+    if not path.is_file() or not isinstance(expected, str):
+        return None
+    actual = file_sha256(path)
+    if actual != expected:
+        raise ChangedFileError(
+            f"{path}: changed since the run wrote it (SHA-256 {actual[:12]}..., summary.json "
+            f"records {expected[:12]}...); it is not read: run again with --force"
+        )
+    return path
 
 
 #: Keys of the retired tau-stable stopping rule, which finished runs may record.

@@ -23,10 +23,12 @@ Capacitance outputs are always the decrease ``C0 - C``.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import os
 import re
 import warnings
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,10 @@ __all__ = [
     "forces_from_capacitances",
     "capacitances_from_forces",
     "read_values_csv",
+    "iter_values_csv",
+    "iter_forces_from_capacitances",
+    "iter_capacitances_from_forces",
+    "STREAM_CHUNK",
     "ExtrapolationWarning",
     "CAPACITANCE_UNITS",
     "FORCE_UNITS",
@@ -490,7 +496,7 @@ def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]
     """Read a file of readings: one column headed ``dC [UNIT]`` or ``F [UNIT]``.
 
     Lines starting with ``#`` and blank lines are skipped; every other line holds one
-    finite number.
+    finite number. :func:`iter_values_csv` gives the values one at a time.
 
     Returns
     -------
@@ -503,19 +509,47 @@ def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]
     ReadoutError
         Naming the file, the line and what is allowed.
     """
-    data = read_bounded(Path(path), 50_000_000, what="readings file", error=ReadoutError)
+    quantity, unit, values = iter_values_csv(path)
+    return quantity, unit, list(values)
+
+
+#: Largest readings file (bytes): a recorded trace of a few million readings.
+MAX_READINGS_BYTES = 50_000_000
+
+
+def _lines(text: str) -> Iterator[tuple[int, str]]:
+    """``(line number, line)`` of ``text``, one at a time (no list of every line)."""
+    start, number = 0, 0
+    while start < len(text):
+        end = text.find("\n", start)
+        end = len(text) if end < 0 else end
+        number += 1
+        yield number, text[start:end]
+        start = end + 1
+
+
+def iter_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, Iterator[float]]:
+    """:func:`read_values_csv` with the values given one at a time, as they are read.
+
+    The header is read and checked at once; a bad value further down raises
+    :class:`ReadoutError` when the iterator reaches it. Memory stays that of the file's
+    text, however many readings it holds.
+    """
+    data = read_bounded(Path(path), MAX_READINGS_BYTES, what="readings file", error=ReadoutError)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as err:
         raise ReadoutError(f"{path}: not UTF-8 text ({err})") from None
-    rows = [
+    del data
+    rows = (
         (number, line.strip())
-        for number, line in enumerate(text.splitlines(), start=1)
+        for number, line in _lines(text)
         if line.strip() and not line.lstrip().startswith("#")
-    ]
-    if not rows:
+    )
+    first = next(rows, None)
+    if first is None:
         raise ReadoutError(f"{path}: no header; the first line must be 'dC [fF]' or 'F [N]'")
-    number, header = rows[0]
+    number, header = first
     match = re.fullmatch(r"(dC|F)\s*\[\s*(\w+)\s*\]", header.strip().strip('"'))
     units = {"dC": CAPACITANCE_UNITS, "F": FORCE_UNITS}
     if match is None or match.group(2) not in units[match.group(1)]:
@@ -523,15 +557,18 @@ def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]
             f"{path}: line {number}: header {header!r}; allowed: 'dC [UNIT]' with UNIT one of "
             f"{list(CAPACITANCE_UNITS)}, or 'F [UNIT]' with UNIT one of {list(FORCE_UNITS)}"
         )
-    values = []
-    for number, line in rows[1:]:
-        try:
-            values.append(read_number(line))
-        except ValueError as err:
-            raise ReadoutError(f"{path}: line {number}: {line!r} {err}") from None
-    if not values:
+    second = next(rows, None)
+    if second is None:
         raise ReadoutError(f"{path}: no readings below the header")
-    return match.group(1), match.group(2), values
+
+    def values() -> Iterator[float]:
+        for number, line in itertools.chain([second], rows):
+            try:
+                yield read_number(line)
+            except ValueError as err:
+                raise ReadoutError(f"{path}: line {number}: {line!r} {err}") from None
+
+    return match.group(1), match.group(2), values()
 
 
 def _row(value: float, unit: str, level: float) -> dict[str, Any]:
@@ -540,7 +577,7 @@ def _row(value: float, unit: str, level: float) -> dict[str, Any]:
 
 def forces_from_capacitances(
     run: Run | str | os.PathLike[str],
-    values: list[float],
+    values: Iterable[float],
     *,
     unit: str = "fF",
     signed: bool = False,
@@ -562,11 +599,56 @@ def forces_from_capacitances(
         ``level``, ``coverage``, ``median_U_um``, ``extrapolated``, ``ess``,
         ``method``, ``status``, ``reason``.
     """
+    return list(
+        iter_forces_from_capacitances(run, values, unit=unit, signed=signed, level=level, seed=seed)
+    )
+
+
+#: Readings predicted together by the streaming read-outs (their rows are then given).
+STREAM_CHUNK = 4096
+
+
+def iter_forces_from_capacitances(
+    run: Run | str | os.PathLike[str],
+    values: Iterable[float],
+    *,
+    unit: str = "fF",
+    signed: bool = False,
+    level: float = 0.90,
+    seed: int | None = None,
+) -> Iterator[dict[str, Any]]:
+    """:func:`forces_from_capacitances` one row at a time, :data:`STREAM_CHUNK` readings at once.
+
+    The rows are those of :func:`forces_from_capacitances` (a reading's result does
+    not depend on the others in its chunk, and the random streams run in the
+    readings' order), so any number of readings is predicted in bounded memory.
+    """
     run = _as_run(run)
     rng, _ = _rng(run, seed)
     readout = ForceReadout(run.draws(), run.design, run.likelihood, rng)
     calibrated = calibrated_depths(run)
     floor = noise_floor(run, level)
+    for chunk in _chunks(values, STREAM_CHUNK):
+        yield from _force_rows(readout, rng, calibrated, floor, chunk, unit, signed, level)
+
+
+def _chunks(values: Iterable[float], size: int) -> Iterator[list[float]]:
+    iterator = iter(values)
+    while chunk := list(itertools.islice(iterator, size)):
+        yield chunk
+
+
+def _force_rows(
+    readout: ForceReadout,
+    rng: np.random.Generator,
+    calibrated: Any,
+    floor: float,
+    values: list[float],
+    unit: str,
+    signed: bool,
+    level: float,
+) -> list[dict[str, Any]]:
+    """The rows of one chunk of readings (see :func:`iter_forces_from_capacitances`)."""
     rows: list[dict[str, Any]] = []
     accepted: dict[int, float] = {}  # row -> C - C0 of each reading the coverage rule keeps
     for value in values:
@@ -603,15 +685,26 @@ def forces_from_capacitances(
 
 def capacitances_from_forces(
     run: Run | str | os.PathLike[str],
-    values: list[float],
+    values: Iterable[float],
     *,
     unit: str = "N",
     level: float = 0.90,
     seed: int | None = None,
 ) -> list[dict[str, Any]]:
     """The capacitance decrease ``C0 - C`` (fF) expected at each of many forces, one row each."""
+    return list(iter_capacitances_from_forces(run, values, unit=unit, level=level, seed=seed))
+
+
+def iter_capacitances_from_forces(
+    run: Run | str | os.PathLike[str],
+    values: Iterable[float],
+    *,
+    unit: str = "N",
+    level: float = 0.90,
+    seed: int | None = None,
+) -> Iterator[dict[str, Any]]:
+    """:func:`capacitances_from_forces` one row at a time (bounded memory for any number)."""
     run = _as_run(run)
-    rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExtrapolationWarning)  # the row carries the flag
         for value in values:
@@ -619,9 +712,9 @@ def capacitances_from_forces(
             try:
                 p = capacitance_from_force(run, value, unit=unit, level=level, seed=seed)
             except ReadoutError as err:
-                rows.append(row | {"status": "refused", "reason": str(err)})
+                yield row | {"status": "refused", "reason": str(err)}
                 continue
-            rows.append(
+            yield (
                 row
                 | {
                     "median": p.median,
@@ -632,4 +725,3 @@ def capacitances_from_forces(
                     "extrapolated": p.extrapolated,
                 }
             )
-    return rows

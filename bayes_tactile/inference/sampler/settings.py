@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 from bayes_tactile.inference.convergence import ESS_MIN
 from bayes_tactile.inference.priors.registry import PARAMETERS
 from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS
 from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.io.limits import machine_memory
 
 __all__ = [
     "SamplerSettings",
@@ -46,15 +46,6 @@ PRIOR_DRAW_VALUES = len(PARAMETERS) + 4
 
 #: The convergence rules of ``sampler.stop``.
 STOP_RULES = ("ess",)
-
-
-def machine_memory() -> int | None:
-    """Physical memory of this machine, bytes (``os.sysconf``); None where it cannot be read."""
-    try:
-        pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):
-        return None
-    return pages * size if pages > 0 and size > 0 else None
 
 
 @dataclasses.dataclass(frozen=True)

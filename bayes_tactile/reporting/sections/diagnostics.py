@@ -9,6 +9,7 @@ from __future__ import annotations
 from bayes_tactile.inference import convergence
 from bayes_tactile.reporting.html import Mark, Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fmt, num, symbol
+from bayes_tactile.rundir.read import ChangedFileError
 
 __all__ = ["TRACE_POINTS", "diagnostics"]
 
@@ -95,6 +96,8 @@ def diagnostics(ctx: ReportContext) -> Section:
     )
     try:
         chains, names = ctx.run.chains()
+    except ChangedFileError:
+        raise  # an edited checkpoint is refused, not drawn from
     except ValueError as err:
         section.banner(str(err), title="NO TRACES", level="warning")
         return section

@@ -10,6 +10,7 @@ import json
 from bayes_tactile import __version__
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext
+from bayes_tactile.rundir.read import sealed_file
 
 __all__ = ["reproducibility"]
 
@@ -45,8 +46,9 @@ def reproducibility(ctx: ReportContext) -> Section:
     if s.get("messages"):
         section.subheading("Messages of the run")
         section.bullets(s["messages"])
-    toml = ctx.run.path / "config.toml"
-    if toml.is_file():
+    # Only the run file the run sealed is shown (verified when the run was loaded).
+    toml = sealed_file(ctx.run.summary, ctx.run.path, "config.toml")
+    if toml is not None:
         section.subheading("Run file as given (config.toml)")
         section.preformatted(toml.read_text(encoding="utf-8"))
     section.subheading("Resolved configuration (config.json)")

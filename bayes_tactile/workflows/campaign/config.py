@@ -28,12 +28,14 @@ Relative paths are relative to the file that names them. Every member is built a
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from bayes_tactile.inference.sampler.settings import SamplerSettings
+from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_table, read_toml
 from bayes_tactile.workflows.campaign.members import CampaignError, Member, build_member
 
@@ -264,6 +266,18 @@ def campaign_from_mapping(
     if not isinstance(description, str):
         raise CampaignError(f"{source}: description = {description!r}: must be a string")
     grid = _grid(document, source=source, base=base)
+    # Every member is built (its run configuration and data) before any runs.
+    count = math.prod(
+        len(axis)
+        for axis in (grid.datasets, grid.designs, grid.priors, grid.likelihoods, grid.seeds)
+    )
+    check_memory(
+        f"{source}: members (datasets x designs x priors x likelihoods x seeds)",
+        count,
+        bytes_each=RUN_MEMBER_BYTES,
+        what="planned members",
+        error=CampaignError,
+    )
     out_dir = Path(out) if out is not None else base / name
     dataset_labels = _unique_labels([_input_label(d) for d in grid.datasets])
     prior_labels = _unique_labels([_input_label(p) for p in grid.priors])

@@ -21,11 +21,13 @@ is refused, naming both.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.io.limits import CURVE_POINT_S, check_time
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
 from bayes_tactile.physics.design import (
     PAPER_SPEC,
@@ -191,7 +193,24 @@ def load_compare_config(path: str | Path) -> CompareConfig:
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{source}: description = {description!r}: must be a string")
-    sweep_field, sweep_values, sweep_units = _sweep(doc, mode, source)
+    designs = _designs(doc, mode, source, base)
+    metrics = _metrics(doc, source)
+    draws = get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError)
+
+    def limit(swept: int) -> None:
+        # Each design and swept value evaluates the model at every draw and grid point;
+        # checked before the swept designs are.
+        check_time(
+            f"{source}: designs and [sweep] values",
+            len(designs) + swept,
+            seconds_each=draws * metrics.U_points * CURVE_POINT_S,
+            what=f"designs of {draws} draws x {metrics.U_points} curve points",
+            low=2,
+            error=ConfigError,
+        )
+
+    limit(0)
+    sweep_field, sweep_values, sweep_units = _sweep(doc, mode, source, limit)
     joint = _joint_table(doc, mode, source)
     return CompareConfig(
         name=name,
@@ -199,8 +218,8 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         mode=mode,
         source=source,
         calibration_run=_calibration_run(doc, mode, source, base),
-        designs=_designs(doc, mode, source, base),
-        metrics=_metrics(doc, source),
+        designs=designs,
+        metrics=metrics,
         sweep_field=sweep_field,
         sweep_values=sweep_values,
         sweep_units=sweep_units,
@@ -227,7 +246,7 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         ),
         joint_likelihood=dict(get_table(joint, "likelihood", source=source, error=ConfigError)),
         joint_sampler=_joint_sampler(joint, source) if mode == "joint" else None,
-        draws=get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError),
+        draws=draws,
         seed=get_int(doc, "seed", source=source, default=2018, minimum=0, error=ConfigError),
     )
 
@@ -388,7 +407,7 @@ def _calibration_run(doc: dict[str, Any], mode: str, source: str, base: Path) ->
 
 
 def _sweep(
-    doc: dict[str, Any], mode: str, source: str
+    doc: dict[str, Any], mode: str, source: str, limit: Callable[[int], None] | None = None
 ) -> tuple[str | None, tuple[float, ...], str]:
     """``(field, values, units)`` of ``[sweep]``; ``(None, (), "m")`` without one."""
     if "sweep" not in doc:
@@ -398,16 +417,21 @@ def _sweep(
         raise ConfigError(
             f"{source}: [sweep] needs mode 'transfer': swept designs have no data of their own"
         )
-    return read_sweep(sweep, source)
+    return read_sweep(sweep, source, limit=limit)
 
 
 def read_sweep(
-    sweep: dict[str, Any], source: str, *, where: str = "sweep"
+    sweep: dict[str, Any],
+    source: str,
+    *,
+    where: str = "sweep",
+    limit: Callable[[int], None] | None = None,
 ) -> tuple[str, tuple[float, ...], str]:
     """``(field, values, units)`` of a sweep table (``field``, ``values``, ``units``).
 
     ``units`` is ``"1"`` for ``eps_r`` and required for a length; every swept design
-    is checked as a design once its base sensor is known (:func:`sweep_design`).
+    is checked as a design once its base sensor is known (:func:`sweep_design`), after
+    ``limit(number of values)`` (a bound that raises) when given.
 
     Raises
     ------
@@ -428,6 +452,8 @@ def read_sweep(
     values = tuple(float(v) for v in raw)
     if len(values) < 2:
         raise ConfigError(f"{source}: {where}.values needs at least two values")
+    if limit is not None:
+        limit(len(values))  # the bound on the count, before each value is checked
     units = "1"
     if "units" in sweep:
         units = get_str(sweep, "units", source=source, table=where, error=ConfigError)

@@ -72,6 +72,7 @@ from bayes_tactile.inference.likelihood import (
     likelihood_from_mapping,
 )
 from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.io.limits import NESTED_MC_BYTES, check_memory
 from bayes_tactile.io.toml import (
     check_keys,
     get_float,
@@ -346,6 +347,15 @@ def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float
         raise _err(source, f"monte_carlo.max_se_fraction = {fraction!r}: must lie in (0, 1]")
     seed = get_int(table, "seed", default=2027, minimum=0, **kw)
     threads = get_int(table, "threads", default=2, minimum=1, maximum=64, **kw)
+    # Each thread evaluates a candidate over inner x outer pairs of draws (up to max_outer).
+    check_memory(
+        f"{source}: monte_carlo.inner x max_outer x threads",
+        inner * max_outer * threads,
+        bytes_each=NESTED_MC_BYTES,
+        what="pairs of draws of the nested Monte Carlo",
+        low=100,
+        error=PlanConfigError,
+    )
     min_ess = get_float(table, "min_ess", default=100.0, minimum=1.0, **kw)
     if min_ess > inner:
         raise _err(

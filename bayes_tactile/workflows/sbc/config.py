@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from_mapping
+from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
 from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign import read_run_document
@@ -254,18 +255,23 @@ def sbc_config_from_mapping(
         raise SBCError(f"{source}: description = {description!r}: must be a string")
     run_doc, run_cfg = _run_under_test(document, source=source, base=base)
     ints = {"source": source, "error": SBCError}
+    where = f"{source}: replicates"
     if replicates is None:
         replicates = get_int(
             document, "replicates", default=100, minimum=1, maximum=MAX_REPLICATES, **ints
         )
+    else:
+        where = f"--replicates (over {source})"
     if (
         isinstance(replicates, bool)
         or not isinstance(replicates, int)
         or not 1 <= replicates <= MAX_REPLICATES
     ):
-        raise SBCError(
-            f"{source}: replicates = {replicates!r}: must be an integer in [1, {MAX_REPLICATES}]"
-        )
+        raise SBCError(f"{where} = {replicates!r}: must be an integer in [1, {MAX_REPLICATES}]")
+    # Every replicate is planned (its truth, data and run configuration) before any runs.
+    check_memory(
+        where, replicates, bytes_each=RUN_MEMBER_BYTES, what="planned replicates", error=SBCError
+    )
     L = get_int(document, "draws", default=99, minimum=1, **ints)
     seed = get_int(document, "seed", default=2018, minimum=0, **ints)
     bins = document.get("bins")
