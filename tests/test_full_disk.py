@@ -186,3 +186,25 @@ def test_full_disk_at_the_posterior_keeps_the_chain_and_the_rerun_writes_the_res
     assert_same_chain(directory / "chain.h5", ref["chain"])
     assert_same_summary(directory, ref["summary"])
     assert _leftovers(directory) == []
+
+
+@pytest.mark.parametrize("kib", [8, 24, 48])
+def test_a_plan_into_a_full_disk_leaves_no_partial_folder(kib, tmpfs, tmp_path, capsys):
+    # Too small at the marker (8 KiB), at a table (24 KiB), at the figure (48 KiB) of a
+    # plan needing about 400 KiB: one line naming the file, and the plan folder is gone
+    # (its outputs were staged, the folder was new); with room the same plan succeeds.
+    from bayes_tactile.cli.app import main
+
+    from .test_failed_runs import _plan_file
+
+    disk = tmpfs(kib * 1024)
+    plan_file = _plan_file(tmp_path, "depths = [30, 60]")
+    out = disk / "plan"
+    assert main(["plan", str(plan_file), "--out", str(out)]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith(f"bayes-tactile plan: error: {out}/"), line
+    assert "cannot write (No space left on device)" in line and ".staging" not in line
+    assert list(disk.iterdir()) == []
+    tmpfs.resize(disk, 4 * 1024 * 1024)
+    assert main(["plan", str(plan_file), "--out", str(out)]) == 0
+    assert (out / "plan.json").is_file() and (out / "figures" / "eig_depth.png").is_file()

@@ -308,13 +308,16 @@ def _annotate(
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
-    return {
-        "mean": float(np.mean(x)),
-        "sd": float(np.std(x, ddof=1)),
-        "q05": float(np.quantile(x, 0.05)),
-        "q50": float(np.quantile(x, 0.5)),
-        "q95": float(np.quantile(x, 0.95)),
-    }
+    # Draws near the float range overflow to inf or NaN here, without a warning: the
+    # run then fails, naming the statistic (workflows.run).
+    with np.errstate(over="ignore", invalid="ignore"):
+        return {
+            "mean": float(np.mean(x)),
+            "sd": float(np.std(x, ddof=1)),
+            "q05": float(np.quantile(x, 0.05)),
+            "q50": float(np.quantile(x, 0.5)),
+            "q95": float(np.quantile(x, 0.95)),
+        }
 
 
 #: The reported quantiles (``q05``, ``q50``, ``q95`` of :func:`_stats`).

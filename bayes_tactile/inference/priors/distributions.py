@@ -184,9 +184,14 @@ class Distribution:
             return _scalar_or_array(np.clip(self.frozen.ppf(u), *self.support))
 
     def sample(self, rng: np.random.Generator, size: int | tuple[int, ...] | None = None) -> Any:
-        """Independent draws of shape ``size`` (``None``: one value), SI units."""
+        """Independent draws of shape ``size`` (``None``: one value), SI units.
+
+        A draw beyond the float range (a scale near 1e308) is infinite, without a
+        warning: a run whose results hold one fails, naming the value.
+        """
         check_rng(rng)
-        return _scalar_or_array(self.frozen.rvs(size=size, random_state=rng))
+        with np.errstate(over="ignore"):
+            return _scalar_or_array(self.frozen.rvs(size=size, random_state=rng))
 
     @property
     def mean(self) -> float:
