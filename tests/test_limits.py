@@ -126,7 +126,8 @@ def test_a_nested_monte_carlo_beyond_memory_is_refused(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     folder = tmp_path_factory.mktemp("limits")
-    return run(write_fault_run(folder), out=folder / "run").directory
+    # One checkpoint of 50 steps: a finished run to read, the shortest the sampler allows.
+    return run(write_fault_run(folder, max_steps=50), out=folder / "run").directory
 
 
 def test_readings_are_read_in_memory_of_the_file_not_of_its_lines(tmp_path):

@@ -370,9 +370,18 @@ def test_files_a_seal_does_not_cover_are_not_read_or_shown(sealed, tmp_path):
     sealed_again["integrity"]["summary.json"] = _content_sha256(sealed_again)
     (directory / "summary.json").write_text(json.dumps(sealed_again))
     (directory / "config.toml").write_text('name = "secret-line"\n')
+    loaded = load_run(directory)
     with pytest.raises(RunDirectoryError, match="not covered by this run's seal"):
-        load_run(directory).chains()
-    assert main(["report", str(directory), "--out", str(tmp_path / "report")]) == 0
-    page = (tmp_path / "report" / "index.html").read_text()
+        loaded.chains()
+    # The report's sections that read them: provenance shows no run file, diagnostics
+    # no traces (the whole page is rendered by test_report.py).
+    from bayes_tactile.reporting.sections.common import make_context
+    from bayes_tactile.reporting.sections.diagnostics import diagnostics
+    from bayes_tactile.reporting.sections.provenance import reproducibility
+
+    ctx = make_context(loaded, tmp_path / "report", max_draws=200)
+    page = reproducibility(ctx)._render(None) + diagnostics(ctx)._render(None)
     assert "secret-line" not in page and "Run file as given" not in page
-    assert "NO TRACES" in page
+    assert "NO TRACES" in page and "not covered by this run" in page
+    intact = reproducibility(make_context(load_run(sealed), tmp_path / "r2", 200))._render(None)
+    assert "Run file as given (config.toml)" in intact
