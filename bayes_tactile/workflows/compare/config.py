@@ -193,18 +193,24 @@ def load_compare_config(path: str | Path) -> CompareConfig:
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{source}: description = {description!r}: must be a string")
-    designs = _designs(doc, mode, source, base)
-    metrics = _metrics(doc, source)
-    draws = get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError)
+    draws = _raw_int(doc.get("draws"), 4000)
+    metrics_table = doc.get("metrics")
+    U_points = _raw_int(
+        metrics_table.get("U_points") if isinstance(metrics_table, dict) else None,
+        MetricSettings.U_points,
+    )
+    designs = doc.get("designs")
+    count = len(designs) if isinstance(designs, list) else 0
 
     def limit(swept: int) -> None:
         # Each design and swept value evaluates the model at every draw and grid point;
-        # checked before the swept designs are.
+        # checked before the swept designs are (with the values as written: a bad one
+        # is refused by its own check below).
         check_time(
             f"{source}: designs and [sweep] values",
-            len(designs) + swept,
-            seconds_each=draws * metrics.U_points * CURVE_POINT_S,
-            what=f"designs of {draws} draws x {metrics.U_points} curve points",
+            count + swept,
+            seconds_each=draws * U_points * CURVE_POINT_S,
+            what=f"designs of {draws} draws x {U_points} curve points",
             low=2,
             error=ConfigError,
         )
@@ -218,8 +224,8 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         mode=mode,
         source=source,
         calibration_run=_calibration_run(doc, mode, source, base),
-        designs=designs,
-        metrics=metrics,
+        designs=_designs(doc, mode, source, base),
+        metrics=_metrics(doc, source),
         sweep_field=sweep_field,
         sweep_values=sweep_values,
         sweep_units=sweep_units,
@@ -246,7 +252,7 @@ def load_compare_config(path: str | Path) -> CompareConfig:
         ),
         joint_likelihood=dict(get_table(joint, "likelihood", source=source, error=ConfigError)),
         joint_sampler=_joint_sampler(joint, source) if mode == "joint" else None,
-        draws=draws,
+        draws=get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError),
         seed=get_int(doc, "seed", source=source, default=2018, minimum=0, error=ConfigError),
     )
 
@@ -404,6 +410,12 @@ def _calibration_run(doc: dict[str, Any], mode: str, source: str, base: Path) ->
         )
     _path(calibration["run"], base, source, "calibration.run")  # type and NUL checks
     return str((base / calibration["run"]).resolve())
+
+
+def _raw_int(value: Any, default: int) -> int:
+    """``value`` if it is a positive integer as written, else ``default`` (for a bound)."""
+    ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+    return value if ok else default
 
 
 def _sweep(
