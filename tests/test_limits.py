@@ -56,8 +56,11 @@ def test_a_billion_sbc_replicates_are_refused_before_any_is_planned(tmp_path, ca
     line = _refused(
         ["sbc", str(problem), "--replicates", "1000000000", "--no-progress"], tmp_path, capsys
     )
-    assert "--replicates (over " in line and "= 1000000000: planned replicates take" in line
-    assert "bytes of memory (os.sysconf); allowed: 1 <= value <= " in line
+    # The file's cap (MAX_REPLICATES) comes first; the memory bound holds below it on a
+    # machine of less than 100,000 x 64 kB = 6.4 GB (test_check_memory_... covers it).
+    assert (
+        "--replicates (over " in line and "= 1000000000: must be an integer in [1, 100000]" in line
+    )
 
 
 def test_a_campaign_grid_beyond_memory_is_refused_before_its_members_are_built(tmp_path, capsys):
