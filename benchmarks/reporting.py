@@ -10,11 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from benchmarks.baseline import baseline_lines
 from benchmarks.common import fmt
+from benchmarks.fe import fe_lines
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
 from benchmarks.runscale import runscale_lines
-from benchmarks.fe import fe_lines
 from benchmarks.startup import startup_lines
 
 
@@ -237,7 +238,7 @@ def _stopping(r: dict[str, Any]) -> list[str]:
     lines = [
         f"## h. stopping rules on fixed {r['steps']}-step chains",
         "",
-        "| problem | 50 tau holds (the length condition of stop = \"ess\") "
+        '| problem | 50 tau holds (the length condition of stop = "ess") '
         "| + 1% rule, each ensemble (0.1.0) | + 1% rule, pooled (0.2-0.6) | ms per step |",
         "|---|---|---|---|---|",
     ]
@@ -344,6 +345,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("peers", peers_lines),
     ("startup", startup_lines),
     ("fe", fe_lines),
+    ("baseline", baseline_lines),
 )
 
 

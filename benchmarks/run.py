@@ -62,6 +62,10 @@ m. fresh processes (section ``startup``, ``benchmarks/startup.py``): ``bayes-tac
 n. finite-element reference (section ``fe``, ``benchmarks/fe.py``): one bonded-punch
    solve of the paper's sensor to 150 um on the model-check's mesh, and the three-mesh
    study. Target: <= 10 s. "fe extra not installed" without scikit-fem.
+o. baselines (section ``baseline``, ``benchmarks/baseline.py``): a run of absolute C
+   with three baselines C0 (each a parameter, integrated out) against the same data
+   given as dC, CPU time of the whole run in this process and the log-posterior per
+   call. Target: <= 1.5x.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -85,6 +89,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.bands import bench_bands
+from benchmarks.baseline import bench_baseline
 from benchmarks.campaign import bench_campaign
 from benchmarks.checkpoint import bench_checkpoint
 from benchmarks.common import host_speed, machine
@@ -119,6 +124,7 @@ SECTIONS = (
     "peers",
     "startup",
     "fe",
+    "baseline",
 )
 
 
@@ -184,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
         "startup": lambda: bench_startup(r),
         "fe": lambda: bench_fe(r),
+        "baseline": lambda: bench_baseline(min(r, 3)),
         "campaign": lambda: bench_campaign(
             min(r, 3), args.campaign_replicates, args.sbc_replicates
         ),

@@ -94,6 +94,13 @@ def test_example_runs_reports_predicts_and_recovers_the_truth(tmp_path, capsys):
     for name, value in truth.items():
         low, high = np.quantile(values[name], [0.005, 0.995])
         assert low <= value <= high, (name, value, low, high)
+    # Each test's baseline C0, a parameter measured by its zero readings: the same
+    # 99% intervals hold the generator's C0 (seven checks in all, about 7% chance miss).
+    C0 = draws["C0"]
+    for j, (test, value) in enumerate(sorted(_generator().BASELINES.items())):
+        low, high = np.quantile(C0[:, j], [0.005, 0.995])
+        assert low <= value <= high, (test, value, low, high)
+        assert f"C0[{test}]" in summary["parameters"]
 
     report_dir = tmp_path / "report"
     assert main(["report", str(run_dir), "--out", str(report_dir)]) == 0

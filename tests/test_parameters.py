@@ -30,13 +30,14 @@ def test_every_row_has_a_known_quantity_an_si_unit_and_labels():
         assert p.display_factor > 0
         assert p.latex.startswith("$") and p.latex.endswith("$"), name
         assert p.text and p.description
-        assert p.kind in ("material", "derived", "noise")
+        assert p.kind in ("material", "derived", "noise", "baseline")
         assert p.scale in ("linear", "log")
 
 
 def test_groups_partition_the_table_in_its_order():
     together = parameters.MATERIAL + parameters.DERIVED + parameters.NOISE
-    assert together == tuple(parameters.TABLE)
+    assert together + parameters.BASELINE == tuple(parameters.TABLE)
+    assert parameters.BASELINE == ("C0", "C0_drift")
     assert parameters.SAMPLED == parameters.MATERIAL + parameters.NOISE
     assert parameters.REPORTED == parameters.MATERIAL + parameters.DERIVED
     assert set(parameters.LINEAR) | set(parameters.POSITIVE) == set(parameters.SAMPLED)

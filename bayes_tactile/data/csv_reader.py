@@ -20,16 +20,22 @@ Measured columns (``NAME [UNIT]``):
   sign of eq. 12, so the model and the data are compared like with like;
 * ``C`` (``F``, ``nF``, ``pF``, ``fF``): absolute capacitance as an LCR meter
   exports it, instead of ``dC``. Each test needs a zero-displacement reading
-  (a loading row with ``U = 0``): its value (the mean of several) is that test's
-  baseline ``C0``, and ``dC = C - C0`` is what is fitted; the zero rows themselves
-  are not fitted (the model says nothing at ``U = 0``).
+  (a loading row with ``U = 0``). The test's baseline ``C0`` is a parameter of the
+  likelihood, one per test, and its zero reading(s) are observations of it with
+  the capacitance noise (:class:`~bayes_tactile.inference.noise.BaselineDensity`):
+  every point of a test shares ``C0``'s uncertainty. :attr:`Dataset.dC` holds
+  ``C`` minus the mean of the test's zero readings (the frame ``C0`` is measured
+  from); :attr:`Dataset.zero_readings` the readings themselves.
 
 At least one of ``F`` and a capacitance column must be present. Label columns
 (no unit), all optional:
 
 * ``test``: a positive integer naming the test (a mounting of the sensor; each has
   its own baseline ``C0``);
-* ``repeat``: a positive integer naming a loading cycle within a test;
+* ``repeat``: a positive integer naming a loading cycle within a test (the same
+  mounting, so the same ``C0``: a repeat's zero readings are further readings of
+  its test's baseline, and a drift between them is the run file's
+  ``[likelihood.baseline] drift``);
 * ``direction``: ``loading`` or ``unloading``. The fit uses the loading rows only
   (the model has no hysteresis); the unloading rows are kept in
   :attr:`Dataset.unloading` for a report to show beside them.
@@ -42,8 +48,9 @@ is refused with that hint rather than fitted as loading.
 
 A file generated from the model with noise (simulation-based calibration) says so
 with ``# simulated: true``: its forces may then be negative and its capacitance
-changes of either sign, as noise around a small mean makes them; the refusals of a
-negative force and of the wrong sign
+changes (or absolute capacitances) of either sign, as noise around a small mean, or
+a large simulated change, makes them; the refusals of a negative force, a
+non-positive ``C`` and the wrong sign
 (:func:`~bayes_tactile.data.design_checks.check_sign`) are for measurements.
 
 Numbers are plain ASCII decimals (``30``, ``0.9021``, ``1e-6``): Python's ``float``
@@ -253,7 +260,9 @@ def _check_values(
                     f"{source}: line {linenos[i]}: {columns['F'].quote(i)}; a contact force is "
                     "not negative (compression is positive)"
                 )
-    if has_C:
+    if has_C and not simulated:
+        # A simulated file's readings are C0 plus the model's change and noise, which a
+        # large simulated change takes below zero; a measured capacitance is positive.
         for i, c in enumerate(columns["C"].values):
             if c <= 0:
                 raise DataError(
@@ -296,16 +305,32 @@ def _check_order(
             raise DataError(f"{source}: line {linenos[i]}: {U.quote(i)} {rule}")
 
 
+def _reading_order(labels: dict[str, list[Any]]) -> np.ndarray:
+    """Each row's position among its test's rows in the file (0, 1, ...; every direction)."""
+    seen: dict[Any, int] = {}
+    order = np.empty(len(labels["test"]), dtype=np.int64)
+    for i, test in enumerate(labels["test"]):
+        order[i] = seen.get(test, 0)
+        seen[test] = order[i] + 1
+    return order
+
+
 def _baselines(
     columns: dict[str, _Column], labels: dict[str, list[Any]], source: str
-) -> dict[int, float]:
-    """``{test: C0}`` (farads): each test's zero-displacement loading reading(s), averaged."""
+) -> tuple[dict[int, float], dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Each test's zero-displacement loading readings (farads): their mean, values and order.
+
+    Returns ``({test: mean}, {test: readings}, {test: reading order})``.
+    """
     C = columns["C"]
     scale = COLUMN_UNITS["C"][C.unit]
+    order = _reading_order(labels)
     readings: dict[int, list[float]] = {t: [] for t in dict.fromkeys(labels["test"])}
+    positions: dict[int, list[int]] = {t: [] for t in readings}
     for i, u in enumerate(columns["U"].values):
         if u == 0 and labels["direction"][i] == "loading":
             readings[labels["test"][i]].append(C.values[i] * scale)
+            positions[labels["test"][i]].append(int(order[i]))
     for test, values in readings.items():
         if not values:
             which = f"test {test}" if "test" in columns else "the file"
@@ -315,7 +340,11 @@ def _baselines(
                 "that test's baseline C0 (or give the change as a 'dC' column with its "
                 "'# dC_convention:')"
             )
-    return {test: math.fsum(values) / len(values) for test, values in readings.items()}
+    return (
+        {test: math.fsum(values) / len(values) for test, values in readings.items()},
+        {test: np.array(values) for test, values in readings.items()},
+        {test: np.array(p, dtype=np.int64) for test, p in positions.items()},
+    )
 
 
 def _parse(text: str, *, source: str, sha256: str) -> Dataset:
@@ -354,7 +383,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         for name, c in columns.items()
         if c.unit is not None
     }
-    baseline = None
+    baseline = zero_readings = zero_order = reading_order = None
     capacitance = "dC" if "dC" in columns else None
     if "C" in columns:
         if "dC_convention" in metadata:
@@ -363,7 +392,8 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
                 "column; this file has an absolute C column (dC = C - C0 is computed from each "
                 "test's zero-displacement reading): remove the line"
             )
-        baseline = _baselines(columns, labels, source)
+        baseline, zero_readings, zero_order = _baselines(columns, labels, source)
+        reading_order = _reading_order(labels)
         si["dC"] = si.pop("C") - np.array([baseline[t] for t in labels["test"]])
         capacitance = "C"
     elif "dC" in columns:
@@ -385,6 +415,8 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         "units": {name: c.unit for name, c in columns.items() if c.unit is not None},
         "capacitance": capacitance,
         "baseline": baseline,
+        "zero_readings": zero_readings,
+        "zero_order": zero_order,
         "metadata_lines": metadata_lines,
         "notes": tuple(notes),
     }
@@ -400,6 +432,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
                 np.array(labels["repeat"], dtype=np.int64)[index] if "repeat" in columns else None
             ),
             lines=tuple(linenos[i] for i in index),
+            order=None if reading_order is None else reading_order[index],
             unloading=unloading,
             **common,
         )

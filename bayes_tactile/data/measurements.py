@@ -63,8 +63,19 @@ class Dataset:
     capacitance : {"dC", "C", None}
         Which capacitance column the file had.
     baseline : dict or None
-        ``{test: C0}`` in farads, the zero-displacement readings subtracted from an
-        absolute ``C`` column (None otherwise); test 1 when there is no test column.
+        ``{test: C0}`` in farads, the mean of each test's zero-displacement readings,
+        subtracted from an absolute ``C`` column to give :attr:`dC` (None otherwise);
+        test 1 when there is no test column. The likelihood treats ``C0`` as unknown
+        (:class:`~bayes_tactile.inference.noise.BaselineDensity`):
+        this mean only fixes the frame its offset is measured from.
+    zero_readings : dict or None
+        ``{test: ndarray}`` in farads, each test's zero-displacement loading readings
+        of an absolute ``C`` column, in file order (None otherwise).
+    order : ndarray of int, shape (n,), or None
+        Reading order of each fitted row within its test (0 for the test's first
+        row in the file, every direction counted), for a baseline drift; with
+        ``zero_order`` (``{test: ndarray}``) the same for the zero readings. None
+        without an absolute ``C`` column.
     unloading : Dataset or None
         The unloading rows (``direction = unloading``, ``U > 0``), for reports only.
     metadata_lines : dict
@@ -87,6 +98,9 @@ class Dataset:
     units: dict[str, str] = dataclasses.field(default_factory=dict)
     capacitance: str | None = None
     baseline: dict[int, float] | None = None
+    zero_readings: dict[int, NDArray[np.float64]] | None = None
+    order: NDArray[np.int64] | None = None
+    zero_order: dict[int, NDArray[np.int64]] | None = None
     unloading: Dataset | None = None
     metadata_lines: dict[str, int] = dataclasses.field(default_factory=dict)
     notes: tuple[str, ...] = ()

@@ -15,7 +15,13 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from bayes_tactile.inference.noise import FAMILIES, OBSERVABLES, LikelihoodError, NoiseModel
+from bayes_tactile.inference.noise import (
+    FAMILIES,
+    OBSERVABLES,
+    BaselineConfig,
+    LikelihoodError,
+    NoiseModel,
+)
 from bayes_tactile.physics import units
 
 __all__ = [
@@ -25,6 +31,7 @@ __all__ = [
     "likelihood_from_mapping",
     "discrepancy_name",
     "DEFAULT_LIKELIHOOD",
+    "BaselineConfig",
 ]
 
 _UNITS = {"F": units.FORCE, "dC": units.CAPACITANCE}
@@ -39,11 +46,13 @@ class LikelihoodConfig:
     """The joint likelihood: one noise model per observable used.
 
     An empty ``observables`` switches the likelihood off (the posterior is the prior).
+    ``baseline``: how an absolute-``C`` file's baselines enter (unused for ``dC`` data).
     """
 
     observables: tuple[NoiseModel, ...]
     #: Observables whose model carries a relative discrepancy ``delta_<obs>``.
     discrepancy: tuple[str, ...] = ()
+    baseline: BaselineConfig = BaselineConfig()
 
     def names(self) -> tuple[str, ...]:
         """Return the observables used, in order."""
@@ -98,7 +107,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     LikelihoodError
         Unknown keys or values, naming ``source`` and what is allowed.
     """
-    allowed_top = {"observables", "prior_only", "discrepancy", *OBSERVABLES}
+    allowed_top = {"observables", "prior_only", "discrepancy", "baseline", *OBSERVABLES}
     unknown = sorted(set(table) - allowed_top)
     if unknown:
         raise LikelihoodError(
@@ -177,6 +186,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     return LikelihoodConfig(
         observables=tuple(result),
         discrepancy=_discrepancy_from_table(table, observables, source),
+        baseline=_baseline_from_table(table.get("baseline", {}), source),
     )
 
 
@@ -198,8 +208,10 @@ def _discrepancy_from_table(
     table: Mapping[str, Any], observables: list[str], source: str
 ) -> tuple[str, ...]:
     raw = table.get("discrepancy", [])
-    if not isinstance(raw, list) or any(o not in OBSERVABLES for o in raw) or len(set(raw)) < len(
-        raw
+    if (
+        not isinstance(raw, list)
+        or any(o not in OBSERVABLES for o in raw)
+        or len(set(raw)) < len(raw)
     ):
         raise LikelihoodError(
             f"{source}: likelihood.discrepancy = {raw!r}; allowed: a list without repeats "
@@ -212,6 +224,60 @@ def _discrepancy_from_table(
             f"likelihood.observables = {observables!r} does not use"
         )
     return tuple(o for o in OBSERVABLES if o in raw)
+
+
+_BASELINE_KEYS = {"zero_noise", "zero_noise_unit", "drift", "prior_sd", "prior_unit"}
+
+
+def _baseline_from_table(sub: Any, source: str) -> BaselineConfig:
+    """``[likelihood.baseline]``: the zero readings' noise, a drift, a prior on ``C0``.
+
+    ``zero_noise`` is ``"same"`` (the default: the capacitance noise, sigma_dC) or a
+    positive number in ``zero_noise_unit`` (a meter's stated settling noise);
+    ``drift`` true adds a linear drift per test in reading order (default false);
+    ``prior_sd`` is ``"flat"`` (the default) or a positive number in ``prior_unit``:
+    a Gaussian prior on each ``C0`` about its zero readings.
+    """
+    if not isinstance(sub, Mapping):
+        raise LikelihoodError(f"{source}: likelihood.baseline must be a table")
+    bad = sorted(set(sub) - _BASELINE_KEYS)
+    if bad:
+        raise LikelihoodError(
+            f"{source}: unknown key(s) {bad} in [likelihood.baseline]; "
+            f"allowed: {sorted(_BASELINE_KEYS)}"
+        )
+    drift = sub.get("drift", False)
+    if not isinstance(drift, bool):
+        raise LikelihoodError(
+            f"{source}: likelihood.baseline.drift = {drift!r}: must be true or false"
+        )
+
+    def scale(key: str, default: str) -> float | None:
+        value = sub.get(key, default)
+        if value == default:
+            return None
+        unit_key = key.replace("_sd", "") + "_unit" if key == "prior_sd" else key + "_unit"
+        unit = sub.get(unit_key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise LikelihoodError(
+                f"{source}: likelihood.baseline.{key} = {value!r}; "
+                f"allowed: {default!r} or a positive number with {unit_key}"
+            )
+        if unit not in _UNITS["dC"]:
+            raise LikelihoodError(
+                f"{source}: likelihood.baseline.{unit_key} = {unit!r}; "
+                f"a number for {key} needs one of {list(_UNITS['dC'])}"
+            )
+        if not (math.isfinite(value) and value > 0):
+            raise LikelihoodError(
+                f"{source}: likelihood.baseline.{key} = {value!r} {unit}: "
+                "must be positive and finite"
+            )
+        return float(value) * _UNITS["dC"][unit]
+
+    return BaselineConfig(
+        zero_noise=scale("zero_noise", "same"), drift=drift, prior_sd=scale("prior_sd", "flat")
+    )
 
 
 def _sigma_from_table(sub: Mapping[str, Any], name: str, noise: str, source: str) -> float | None:

@@ -40,6 +40,8 @@ __all__ = [
     "LikelihoodError",
     "NoiseModel",
     "PreparedLogDensity",
+    "BaselineConfig",
+    "BaselineDensity",
     "resolve_noise_model",
     "noise_parameters",
     "observation_noise",
@@ -632,3 +634,241 @@ def observation_noise(
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     return NoiseModel(family=family, noise=noise).rvs(rng, mean, sigma, nu, out=out)
+
+
+@dataclasses.dataclass(frozen=True)
+class BaselineConfig:
+    """How the baseline ``C0`` of an absolute-capacitance file enters the likelihood.
+
+    Attributes
+    ----------
+    zero_noise : float or None
+        Standard deviation of a zero-displacement reading, farads; None: the same
+        noise as every other capacitance reading (the ``dC`` noise model's sigma).
+    drift : bool
+        A linear drift per test in reading order, ``C0 + b * s`` with ``s`` the
+        reading's position among the test's rows counted from its first zero
+        reading; ``b`` (farads per reading) has a flat prior.
+    prior_sd : float or None
+        A Gaussian prior on each ``C0``, centred on the mean of its test's zero
+        readings, with this standard deviation in farads; None: a flat prior, the
+        zero readings being the information about ``C0``.
+    """
+
+    zero_noise: float | None = None
+    drift: bool = False
+    prior_sd: float | None = None
+
+    def describe(self) -> str:
+        """One line for the echo and reports."""
+        noise = (
+            "the capacitance noise (sigma_dC)"
+            if self.zero_noise is None
+            else f"a stated sd of {self.zero_noise * 1e15:.4g} fF"
+        )
+        prior = (
+            "a flat prior"
+            if self.prior_sd is None
+            else f"a Gaussian prior of sd {self.prior_sd * 1e15:.4g} fF about the zero readings"
+        )
+        drift = ", plus a linear drift per test in reading order" if self.drift else ""
+        return (
+            f"C0 of each test a parameter ({prior}{drift}), its zero reading(s) observations "
+            f"of it with {noise}; integrated out exactly in the likelihood, drawn per draw"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (SI)."""
+        return dataclasses.asdict(self)
+
+
+class BaselineDensity:
+    """The unknown baselines of an absolute-``C`` dataset, integrated out of the likelihood.
+
+    For test ``t`` with linear baseline parameters ``beta_t`` (``C0_t``'s offset
+    from the mean of its zero readings, and a drift per reading with
+    :attr:`BaselineConfig.drift`), the loading readings are ``y_i = f_i + a_i .
+    beta_t + sigma * eps_i`` (``f``: the model's ``dC``; ``a_i = (1, s_i)``) and the
+    zero readings ``z_k = a_k . beta_t + sigma_z * eps_k``: Gaussian and linear in
+    ``beta``. With a flat (or Gaussian) prior on ``beta`` the integral over ``beta``
+    is closed-form, so the marginal likelihood of the other parameters is exact:
+
+        log L = sum_i log N(y_i; f_i, sigma) + sum_k log N(z_k; 0, sigma_z)
+                + sum_t [b_t' M_t^-1 b_t / 2 - log det(M_t / 2 pi) / 2] (+ the prior's normaliser)
+
+    with ``M_t = sum a a' / sd^2`` (plus the prior's precision) and
+    ``b_t = sum a r / sd^2`` (``r``: ``y - f`` or ``z``). Given the other parameters
+    ``beta_t`` is Gaussian, mean ``M_t^-1 b_t`` and covariance ``M_t^-1``
+    (:meth:`conditional`), which is how the baselines' posterior draws are made.
+
+    Parameters
+    ----------
+    model : NoiseModel
+        The ``dC`` noise model: Gaussian with absolute noise (the only family for which
+        the integral is Gaussian).
+    dataset : Dataset
+        With ``capacitance == "C"``: its ``dC``, ``zero_readings``, ``order``.
+    config : BaselineConfig
+    """
+
+    def __init__(self, model: NoiseModel, dataset: Any, config: BaselineConfig) -> None:
+        if model.family != "normal" or model.proportional:
+            raise LikelihoodError(
+                f"{dataset.source}: an absolute 'C' column has an unknown baseline C0 per test, "
+                "integrated out of a Gaussian likelihood: likelihood.dC needs family = "
+                f"'normal' and noise = 'absolute' (got {model.family!r}, {model.noise!r}); "
+                "or give the change as a 'dC' column"
+            )
+        self.model = model
+        self.config = config
+        tests = list(dataset.zero_readings)
+        self.tests = tuple(int(t) for t in tests)
+        T, p = len(tests), 2 if config.drift else 1
+        self.p = p
+        test = dataset.test if dataset.test is not None else np.full(dataset.n, tests[0])
+        where = {t: i for i, t in enumerate(tests)}
+        index = np.array([where[int(t)] for t in test])
+        origin = {t: int(dataset.zero_order[t].min()) for t in tests}
+        s = np.array([dataset.order[i] - origin[int(t)] for i, t in enumerate(test)], float)
+        # G: (n, T * p), row i holds a_i in its test's columns.
+        G = np.zeros((dataset.n, T * p))
+        G[np.arange(dataset.n), index * p] = 1.0
+        if p == 2:
+            G[np.arange(dataset.n), index * p + 1] = s
+        self._G = G
+        self._yG = np.asarray(dataset.dC, dtype=float) @ G
+        self._GL = np.einsum("ni,nj->ij", G, G).reshape(T, p, T, p)[
+            np.arange(T), :, np.arange(T), :
+        ]
+        z = []
+        GZ = np.zeros((T, p, p))
+        Zb = np.zeros((T, p))
+        for i, t in enumerate(tests):
+            values = np.asarray(dataset.zero_readings[t], dtype=float) - dataset.baseline[t]
+            a = np.ones((values.size, p))
+            if p == 2:
+                a[:, 1] = dataset.zero_order[t] - origin[t]
+            GZ[i] = a.T @ a
+            Zb[i] = a.T @ values
+            z.append(values)
+        self.zeros = np.concatenate(z)
+        self.means = np.array([dataset.baseline[t] for t in tests])
+        self._GZ, self._Zb = GZ, Zb
+        self._prior_precision = np.zeros((p, p))
+        self._prior_norm = 0.0
+        if config.prior_sd is not None:
+            self._prior_precision[0, 0] = 1.0 / config.prior_sd**2
+            self._prior_norm = -0.5 * T * math.log(2 * math.pi * config.prior_sd**2)
+        # The Gaussian integral's (2 pi)^(p/2) per test, the prior's normaliser and the
+        # normal family's normaliser of each zero reading.
+        k = self.zeros.size
+        self._ZZ = float(self.zeros @ self.zeros)
+        self._constant = (
+            0.5 * T * p * math.log(2 * math.pi)
+            + self._prior_norm
+            + k * float(model.dist.log_normaliser(None))
+        )
+        # Without a drift: the counts and sums of each test, (T,).
+        self._nL, self._nZ = self._GL[:, 0, 0], GZ[:, 0, 0]
+        self._Zb1 = Zb[:, 0]
+        self._same_flat = p == 1 and config.zero_noise is None and config.prior_sd is None
+        if self._same_flat:
+            N = self._nL + self._nZ
+            self._c, self._inv_N, self._T_minus_k = self._yG + self._Zb1, 1.0 / N, T - k
+            self._constant -= 0.5 * float(np.log(N).sum())
+        if config.zero_noise is not None:
+            sz = config.zero_noise
+            self._fixed_zeros = -0.5 * self._ZZ / sz**2 - k * math.log(sz)
+
+    def _system(self, f: Array, sigma: Any) -> tuple[Array, Array, Array]:
+        """``M`` (walkers, T, p, p), ``b`` (walkers, T, p) and the zero readings' sd."""
+        sigma = np.asarray(sigma, dtype=float).reshape(-1, 1)
+        sigma_z = sigma if self.config.zero_noise is None else self.config.zero_noise
+        w, wz = 1.0 / (sigma * sigma), 1.0 / (sigma_z * sigma_z)
+        T, p = len(self.tests), self.p
+        w4 = w[:, :, None, None]
+        wz4 = wz[:, :, None, None] if np.ndim(wz) else wz
+        M = w4 * self._GL + wz4 * self._GZ + self._prior_precision
+        wz3 = wz[:, :, None] if np.ndim(wz) else wz
+        b = (w * (self._yG - f @ self._G)).reshape(-1, T, p) + wz3 * self._Zb
+        return M, b, sigma_z
+
+    @staticmethod
+    def _solve(M: Array, b: Array) -> tuple[Array, Array, Array]:
+        """``M^-1 b``, ``M^-1`` and ``log det M`` of (.., p, p) systems with p = 1 or 2."""
+        if M.shape[-1] == 1:
+            inv = 1.0 / M
+            return inv[..., 0] * b, inv, np.log(M[..., 0, 0])
+        a, c, d = M[..., 0, 0], M[..., 0, 1], M[..., 1, 1]
+        det = a * d - c * c
+        inv = np.stack([np.stack([d, -c], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
+        return np.einsum("...ij,...j->...i", inv, b), inv, np.log(det)
+
+    def log_correction(self, f: Array, sigma: Any) -> Array:
+        """What the baselines add to the loading points' summed log density, per walker.
+
+        ``f``: the model's ``dC`` at the loading points (walkers, n); ``sigma``: the
+        ``dC`` noise sd, (walkers, 1) or a scalar. The zero readings' own density, and
+        the Gaussian integral over each test's ``beta``.
+
+        The zero readings' Gaussian density enters through its sufficient statistics
+        (their count and sum of squares, with the normal family's normaliser), and one
+        baseline per test (no drift, the usual case) is solved as scalars; with the
+        zero readings' noise that of the others and a flat prior, ``M_t = N_t / sigma^2``
+        and the whole correction is ``(T - k) log sigma + (sum_t c_t^2 / N_t - Z) /
+        (2 sigma^2)`` plus a constant (``c_t``: the test's residual and zero-reading sum,
+        ``Z``: the zero readings' sum of squares, ``k`` their count).
+        """
+        sigma = np.asarray(sigma, dtype=float).reshape(-1, 1)
+        if self.p == 2:
+            return self._log_correction_drift(f, sigma)
+        fG = f @ self._G
+        if self._same_flat:
+            c = self._c - fG
+            quad = (c * c) @ self._inv_N
+            return (
+                self._T_minus_k * np.log(sigma[:, 0])
+                + 0.5 * (quad - self._ZZ) / (sigma[:, 0] * sigma[:, 0])
+                + self._constant
+            )
+        w = 1.0 / (sigma * sigma)
+        if self.config.zero_noise is None:
+            wz = w
+            zeros = -0.5 * self._ZZ * w[:, 0] - self.zeros.size * np.log(sigma[:, 0])
+        else:
+            wz = 1.0 / self.config.zero_noise**2
+            zeros = self._fixed_zeros
+        M = w * self._nL + (wz * self._nZ + self._prior_precision[0, 0])
+        b = w * (self._yG - fG) + wz * self._Zb1
+        quad = np.add.reduce(b * b / M, axis=1)
+        log_det = np.add.reduce(np.log(M), axis=1)
+        return zeros + 0.5 * quad - 0.5 * log_det + self._constant
+
+    def _log_correction_drift(self, f: Array, sigma: Array) -> Array:
+        """:meth:`log_correction` with a drift: 2 x 2 systems per test and walker."""
+        M, b, sigma_z = self._system(f, sigma)
+        mean, _, log_det_t = self._solve(M, b)
+        quad = np.einsum("wti,wti->w", b, mean)
+        zeros = -0.5 * self._ZZ / (sigma_z * sigma_z) - self.zeros.size * np.log(sigma_z)
+        return np.ravel(zeros) + 0.5 * quad - 0.5 * log_det_t.sum(axis=1) + self._constant
+
+    def conditional(self, f: Array, sigma: Any) -> tuple[Array, Array]:
+        """Mean (walkers, T, p) and covariance (walkers, T, p, p) of ``beta`` given the rest."""
+        M, b, _ = self._system(f, sigma)
+        mean, cov, _ = self._solve(M, b)
+        return mean, cov
+
+    def draw(self, rng: np.random.Generator, f: Array, sigma: Any) -> Array:
+        """One draw of ``beta`` (walkers, T, p) from its conditional per walker."""
+        mean, cov = self.conditional(f, sigma)
+        chol = np.linalg.cholesky(cov)
+        eps = rng.standard_normal(mean.shape)
+        return mean + np.einsum("...ij,...j->...i", chol, eps)
+
+    def offsets(self, beta: Array) -> Array:
+        """The baseline term ``a_i . beta_t`` at every loading point, (walkers, n)."""
+        return beta.reshape(beta.shape[0], -1) @ self._G.T
+
+    def C0(self, beta: Array) -> Array:
+        """Each test's ``C0`` (walkers, T), farads: the zero readings' mean plus the offset."""
+        return self.means + beta[..., 0]

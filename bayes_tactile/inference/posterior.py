@@ -33,6 +33,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, discrepancy_name
+from bayes_tactile.inference.noise import BaselineDensity
 from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
 
@@ -103,6 +104,10 @@ class LogPosterior:
         Order of the sampled parameters (columns of ``theta``).
     fixed : dict
         Parameters held fixed (by the prior file or the likelihood), SI.
+    baseline : BaselineDensity or None
+        For an absolute ``C`` column with ``dC`` in the likelihood: each test's
+        baseline ``C0``, integrated out of the likelihood exactly (its draws are made
+        afterwards from its conditional, :meth:`baseline_draws`); None otherwise.
 
     Raises
     ------
@@ -179,6 +184,11 @@ class LogPosterior:
             for obs, density in self._densities
         ]
         self._buffer_cache: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+        self.baseline: BaselineDensity | None = None
+        if "dC" in self._y and dataset.capacitance == "C":
+            dC = likelihood.get("dC")
+            self.baseline = BaselineDensity(dC, dataset, likelihood.baseline)
+            self._baseline_sigma = self._ref(dC.sigma_name)
         self._model_refs = {
             name: self._ref(name)
             for name in MATERIAL_PARAMETERS
@@ -244,11 +254,15 @@ class LogPosterior:
         with np.errstate(over="ignore", invalid="ignore"):
             return self._predictions(values.__getitem__)
 
-    def _pointwise(self, columns: np.ndarray) -> dict[str, np.ndarray]:
+    def _pointwise(
+        self, columns: np.ndarray, offsets: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
         def get(name: str) -> Any:
             return self._get(columns, name)
 
         pred = self._predictions(get)
+        if offsets is not None and "dC" in pred:
+            pred["dC"] = pred["dC"] + offsets
         out = {}
         for obs, density in self._densities:
             nu = get(obs.nu_name) if obs.dist.shape is not None else None
@@ -259,6 +273,11 @@ class LogPosterior:
         total = np.zeros(columns.shape[1])
         for values in self._pointwise(columns).values():
             total = total + values.sum(axis=1)
+        if self.baseline is not None:
+            f = self._predictions(lambda name: self._get(columns, name))["dC"]
+            total = total + self.baseline.log_correction(
+                f, self._param(columns, self._baseline_sigma)
+            )
         return total
 
     def _summed_log_likelihood(self, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -282,6 +301,10 @@ class LogPosterior:
             sigma = self._param(columns, sigma_ref)
             nu = None if nu_ref is None else self._param(columns, nu_ref)
             mean = pred[observable]
+            extra = None
+            if observable == "dC" and self.baseline is not None:
+                # Before the density overwrites the predictions.
+                extra = self.baseline.log_correction(mean, sigma)
             if density.absolute:
                 # The predictions are this call's and reduced below: the values overwrite
                 # them (scratch: the normal density's one temporary).
@@ -295,6 +318,8 @@ class LogPosterior:
             else:
                 values = density(mean, sigma, nu)
             row = np.add.reduce(values, axis=1)  # values.sum(axis=1), without its wrapper
+            if extra is not None:
+                row = row + extra
             # 0 + first sum (as log_likelihood starts from zeros): only -0.0 differs.
             total = row + 0.0 if total is None else total + row
         if total is None:
@@ -328,7 +353,10 @@ class LogPosterior:
         return max(1, _BLOCK_ELEMENTS // max(1, self.U.size))
 
     def pointwise_into(
-        self, theta: np.ndarray, log_likelihood: Mapping[str, np.ndarray] | None = None
+        self,
+        theta: np.ndarray,
+        log_likelihood: Mapping[str, np.ndarray] | None = None,
+        offsets: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
         """Model predictions of ``theta`` and, into ``log_likelihood``, the pointwise values.
 
@@ -345,6 +373,10 @@ class LogPosterior:
             One array per observable of the likelihood, any float dtype: written with
             each observation's log-likelihood (-inf, never NaN) as assignment casts
             (float32: the float64 value rounded once).
+        offsets : ndarray, shape (walkers, n), optional
+            The baseline term of each draw at each point (:meth:`baseline_draws`),
+            added to the model's ``dC``: the values are then those given the draw's
+            ``C0``.
 
         Returns
         -------
@@ -357,6 +389,8 @@ class LogPosterior:
             refs, param = self._model_refs, self._param
             buffers = self._buffers(columns.shape[1])
             pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
+            if offsets is not None and "dC" in pred:
+                pred["dC"] += offsets
             if log_likelihood is None:
                 return pred
             for observable, density, sigma_ref, nu_ref, _ in self._plan:
@@ -393,10 +427,37 @@ class LogPosterior:
         # One contiguous (ndim, walkers) copy: every column below is contiguous.
         return np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=float)).T)
 
-    def pointwise_log_likelihood(self, theta: np.ndarray) -> dict[str, np.ndarray]:
-        """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN."""
+    def pointwise_log_likelihood(
+        self, theta: np.ndarray, offsets: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN.
+
+        ``offsets`` (walkers, n): the baseline term added to the model's ``dC``
+        (:meth:`baseline_draws`); the values are then those given each draw's ``C0``.
+        """
         with np.errstate(all="ignore"):
-            return self._pointwise(self._columns(theta))
+            return self._pointwise(self._columns(theta), offsets)
+
+    def baseline_draws(
+        self, theta: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One draw of each test's baseline parameters per row of natural ``theta``.
+
+        Returns ``beta`` (walkers, tests, p): ``C0``'s offset from the mean of the
+        test's zero readings (and the drift per reading when the run has one), drawn
+        from its Gaussian conditional given the row's other parameters; and the
+        baseline term at every data point, (walkers, n).
+        """
+        if self.baseline is None:
+            raise ValueError(
+                f"{self.dataset.source}: no baseline parameters (not an absolute C file)"
+            )
+        with np.errstate(all="ignore"):
+            columns = self._columns(theta)
+            f = self._predictions(lambda name: self._get(columns, name))["dC"]
+            sigma = self._param(columns, self._baseline_sigma)
+        beta = self.baseline.draw(rng, f, sigma)
+        return beta, self.baseline.offsets(beta)
 
     def log_likelihood(self, theta: np.ndarray) -> np.ndarray:
         """Joint log-likelihood, shape (walkers,)."""

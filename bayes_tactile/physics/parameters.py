@@ -25,6 +25,7 @@ __all__ = [
     "MATERIAL",
     "DERIVED",
     "NOISE",
+    "BASELINE",
     "SAMPLED",
     "REPORTED",
     "LINEAR",
@@ -34,7 +35,7 @@ __all__ = [
     "order",
 ]
 
-Kind = Literal["material", "derived", "noise"]
+Kind = Literal["material", "derived", "noise", "baseline"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,11 +48,13 @@ class Parameter:
         The internal name (keys of draws, prior tables, posterior.nc variables).
     quantity : str
         A key of :data:`bayes_tactile.physics.units.QUANTITIES` (its allowed units).
-    kind : {"material", "derived", "noise"}
+    kind : {"material", "derived", "noise", "baseline"}
         Its identifiability class: a material parameter is a direction of the
         eigen-analysis (``inference.identifiability``) and is required by every prior;
         a derived quantity is a function of them; a noise parameter belongs to a
-        likelihood.
+        likelihood; a baseline parameter (one per test of an absolute-capacitance
+        file) is integrated out of the likelihood and drawn from its conditional
+        (``inference.noise.BaselineDensity``), never sampled by the ensemble.
     scale : {"linear", "log"}
         The coordinate it is sampled and analysed in (log: strictly positive).
     latex : str
@@ -249,6 +252,24 @@ _ROWS = (
         "δ_ΔC (model error, capacitance)",
         "relative model error of eq. 12's dC: the likelihood sees dC_model (1 + delta_dC)",
     ),
+    _p(
+        "C0",
+        "capacitance",
+        "baseline",
+        "linear",
+        r"$C_0$",
+        "C0 (baseline)",
+        "a test's baseline capacitance at zero displacement (absolute C data)",
+    ),
+    _p(
+        "C0_drift",
+        "capacitance",
+        "baseline",
+        "linear",
+        r"$\dot C_0$",
+        "C0 drift (per reading)",
+        "a test's baseline drift per reading in reading order (absolute C data)",
+    ),
 )
 
 #: Every parameter and derived quantity by name, in the one order.
@@ -265,6 +286,8 @@ MATERIAL = _names("material")
 DERIVED = _names("derived")
 #: The observation-noise parameters.
 NOISE = _names("noise")
+#: The baselines of an absolute-capacitance file, one per test.
+BASELINE = _names("baseline")
 #: What a prior may define and a sampler draw: the canonical sampled order.
 SAMPLED = _names("material", "noise")
 #: What every run reports (the noise scales are added per run).

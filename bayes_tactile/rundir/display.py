@@ -10,6 +10,7 @@ Each text is shorter than :data:`MAX_REPR` characters (a long name is cut).
 from __future__ import annotations
 
 import html
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -43,6 +44,9 @@ def parameter_rows(summary: Mapping[str, Any] | None) -> list[tuple[str, str, st
         return []
     rows = []
     for name, p in dict(summary.get("parameters") or {}).items():
+        if "test" in p:
+            rows.append(_baseline_row(str(name), p))
+            continue
         unit, scale = units.display(p["unit"])
         rows.append(
             (
@@ -53,6 +57,19 @@ def parameter_rows(summary: Mapping[str, Any] | None) -> list[tuple[str, str, st
             )
         )
     return rows
+
+
+def _baseline_row(name: str, p: Mapping[str, Any]) -> tuple[str, str, str, str]:
+    """A test's baseline: a capacitance of ~pF known to ~0.01 fF, in pF to its sd's digits."""
+    scale = 1e12 if name.startswith("C0[") else 1e15
+    unit = "pF" if scale == 1e12 else "fF"
+    sd = abs(p["sd"]) * scale
+    digits = 4 if not sd > 0 else max(0, min(12, 1 - math.floor(math.log10(sd))))
+
+    def show(x: float) -> str:
+        return f"{x * scale:.{digits}f}"
+
+    return name, show(p["q50"]), f"[{show(p['q05'])}, {show(p['q95'])}]", unit
 
 
 def text_table(rows: Sequence[Sequence[str]], header: Sequence[str] = HEADER) -> str:

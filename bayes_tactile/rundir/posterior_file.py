@@ -81,7 +81,11 @@ __all__ = [
 #: SI unit of every quantity (summary.json and the SI views of the file).
 UNITS = SI_UNITS
 #: Quantities stored in another unit than SI: name -> (unit, factor to SI).
-FILE_UNITS: Mapping[str, tuple[str, float]] = {"sigma_dC": ("fF", 1e-15)}
+FILE_UNITS: Mapping[str, tuple[str, float]] = {
+    "sigma_dC": ("fF", 1e-15),
+    "C0": ("pF", 1e-12),
+    "C0_drift": ("fF", 1e-15),
+}
 #: Storage type of the groups with a value per draw and observation (module docstring).
 POINTWISE_DTYPE = np.float32
 #: Groups written without compression: float noise that zlib cannot shrink.
@@ -89,7 +93,16 @@ _UNCOMPRESSED = ("log_likelihood", "posterior_predictive")
 _OBSERVED_UNITS = {"F": "N", "dC": "F"}
 _ORDER = parameters.REPORTED
 #: Dim names of the trailing axes (every observation of the data, ``obs_id``).
-_DIMS = {"F": ["obs_id"], "dC": ["obs_id"], "U": ["obs_id"]}
+_DIMS = {
+    "F": ["obs_id"],
+    "dC": ["obs_id"],
+    "U": ["obs_id"],
+    "C0": ["test"],
+    "C0_drift": ["test"],
+    "C0_zero_mean": ["test"],
+    "C_zero": ["zero_id"],
+    "C_zero_test": ["zero_id"],
+}
 #: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the
 #: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
 #: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
@@ -157,8 +170,13 @@ def _pointwise_groups(
     log_posterior: LogPosterior,
     rng: np.random.Generator,
     shape: tuple[int, int],
+    offsets: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """``log_likelihood`` and ``posterior_predictive`` of every draw, float32, SI.
+
+    ``offsets`` (draws, n): each draw's baseline term of an absolute-``C`` file
+    (:meth:`~bayes_tactile.inference.posterior.LogPosterior.baseline_draws`), so that
+    both groups are those given the draw's ``C0``.
 
     ``flat``: the natural parameters of the draws (draws, ndim); ``values``: the same
     draws by name. The log-likelihood is ``log_posterior.pointwise_log_likelihood``
@@ -188,7 +206,9 @@ def _pointwise_groups(
         noise, sigma, nu = predict.noise_parameters(values, obs, log_posterior.likelihood.get(obs))
         for block in blocks:
             part = {o: v[block] for o, v in log_likelihood.items()} if first else None
-            means = log_posterior.pointwise_into(flat[block], part)
+            means = log_posterior.pointwise_into(
+                flat[block], part, None if offsets is None else offsets[block]
+            )
             predictive[obs][block] = predict.observation_noise(
                 rng,
                 means[obs],
@@ -246,8 +266,18 @@ def build_inference_data(
         prior_values[name] = np.full(prior_draws, value)
     prior_values.update(derived_quantities(prior_values, eps_r))
     prior_group = {k: v.reshape(1, -1) for k, v in prior_values.items() if k in posterior}
-    # After the prior: the predictive draws from rng next (the log-likelihood draws nothing).
-    log_likelihood, predictive = _pointwise_groups(values, flat, log_posterior, rng, (K, S))
+    offsets = None
+    baseline = log_posterior.baseline
+    if baseline is not None:
+        # After the prior: each draw's baselines from their conditional given the draw.
+        beta, offsets = log_posterior.baseline_draws(flat, rng)
+        posterior["C0"] = baseline.C0(beta).reshape(K, S, -1)
+        if baseline.p == 2:
+            posterior["C0_drift"] = beta[..., 1].reshape(K, S, -1)
+    # Then the predictive draws from rng (the log-likelihood draws nothing).
+    log_likelihood, predictive = _pointwise_groups(
+        values, flat, log_posterior, rng, (K, S), offsets
+    )
 
     dataset = log_posterior.dataset
     observed = {obs: np.asarray(getattr(dataset, obs)) for obs in log_posterior.likelihood.names()}
@@ -256,7 +286,15 @@ def build_inference_data(
         {f"design_{k}": np.asarray(v) for k, v in log_posterior.design.to_dict().items()}
     )
     constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
-    shape = {"coords": {"obs_id": np.arange(dataset.n)}, "dims": _DIMS}
+    coords: dict[str, Any] = {"obs_id": np.arange(dataset.n)}
+    if baseline is not None:
+        coords["test"] = np.array(baseline.tests)
+        constant["C0_zero_mean"] = baseline.means
+        constant["C_zero"] = np.concatenate([dataset.zero_readings[t] for t in baseline.tests])
+        constant["C_zero_test"] = np.repeat(
+            baseline.tests, [dataset.zero_readings[t].size for t in baseline.tests]
+        )
+    shape = {"coords": coords, "dims": _DIMS}
     groups = {
         "posterior": _group(_to_file(posterior), **shape),
         "posterior_predictive": _group(predictive, **shape),
@@ -294,6 +332,12 @@ def _annotate(
             {"units": UNITS.get(name, "1"), "si_factor": 1.0, "fixed_parameter": 1}
         )
     groups["constant_data"]["U"].attrs["units"] = "m"
+    for name, what in (
+        ("C0_zero_mean", "mean of the test's zero-displacement readings of C"),
+        ("C_zero", "the zero-displacement readings of C (observations of C0)"),
+    ):
+        if name in groups["constant_data"]:
+            groups["constant_data"][name].attrs.update({"units": "F", "long_name": what})
     U = np.asarray(log_posterior.dataset.U, dtype=float)
     for name in ("observed_data", "posterior_predictive", "log_likelihood"):
         if name not in groups:
@@ -433,7 +477,7 @@ def summarise(
     K, S = post_group.sizes["chain"], post_group.sizes["draw"]
     walkers = int(result.chains[0].chain.shape[1])
     fixed = {k: float(v) for k, v in log_posterior.fixed.items()}
-    post = {str(n): to_si(post_group[n]) for n in post_group.data_vars}
+    post = {str(n): to_si(post_group[n]) for n in post_group.data_vars if n not in _PER_TEST}
     post.update({n: np.full((K, S), v) for n, v in fixed.items()})
     prior = {str(n): to_si(prior_group[n]) for n in prior_group.data_vars}
     prior.update({n: np.full(next(iter(prior.values())).shape, v) for n, v in fixed.items()})
@@ -505,6 +549,9 @@ def summarise(
             entry["prior"] = _stats(prior[name].ravel())
         parameters[name] = entry
 
+    for name in _PER_TEST:
+        if name in post_group.data_vars:
+            parameters.update(_per_test_entries(post_group[name], walkers, thin))
     acceptance = result.acceptance_fraction()
     return {
         "converged": bool(result.converged),
@@ -548,7 +595,69 @@ def summarise(
         "sampled": list(log_posterior.names),
         "fixed": fixed,
         "likelihood": log_posterior.likelihood.to_dict(),
+        **_baseline_summary(log_posterior),
     }
+
+
+def _baseline_summary(log_posterior: LogPosterior) -> dict[str, Any]:
+    """``{"baseline": ...}`` of an absolute-``C`` run: how C0 is treated, the zero readings."""
+    baseline = log_posterior.baseline
+    if baseline is None:
+        return {}
+    dataset = log_posterior.dataset
+    return {
+        "baseline": {
+            "treatment": baseline.config.describe(),
+            **baseline.config.to_dict(),
+            "zero_readings": {
+                str(t): [float(c) for c in dataset.zero_readings[t]] for t in baseline.tests
+            },
+        }
+    }
+
+
+#: Variables with one value per test (dim ``test``): summarised per test as ``C0[t]``.
+_PER_TEST = parameters.BASELINE
+
+
+def _per_test_entries(variable: Any, walkers: int, thin: int) -> dict[str, dict[str, Any]]:
+    """``{"C0[t]": statistics}`` of a per-test variable, SI.
+
+    Drawn from its conditional per kept draw (not a chain of its own), so its ESS and
+    tau are estimated on the kept draws (``thin`` steps apart: tau in steps).
+    """
+    out = {}
+    values = to_si(variable)
+    K, S = values.shape[:2]
+    for j, test in enumerate(np.asarray(variable["test"].values)):
+        entry = _stats(values[..., j].ravel())
+        # A baseline of ~pF known to ~0.01 fF: its diagnostics (shift invariant) on the
+        # offset from its mean, whose spread is not lost beside the value.
+        x = values[..., j] - entry["mean"]
+        bulk, tail = ensemble_bulk_tail_ess(x, walkers, thin=1)
+        mean = ensemble_ess(x, walkers, "mean", thin=1)
+
+        def finite(value: float) -> float | None:
+            # Too few kept steps (a short run) give no estimate: null, as in JSON.
+            value = float(value)
+            return value if np.isfinite(value) else None
+
+        mean = finite(mean)
+        entry.update(
+            {
+                "r_hat": finite(rank_rhat(x)),
+                "ess_bulk": finite(bulk),
+                "ess_tail": finite(tail),
+                "ess_mean": mean,
+                "mcse_mean": None if mean is None else entry["sd"] / float(np.sqrt(mean)),
+                "tau": finite(_tau(x.reshape(K, S // walkers, walkers)) * thin),
+                "unit": UNITS.get(variable.name, "1"),
+                "fixed": False,
+                "test": int(test),
+            }
+        )
+        out[f"{variable.name}[{int(test)}]"] = entry
+    return out
 
 
 def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
@@ -567,7 +676,12 @@ def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
     """
     n = summary["ensembles"] * summary["draws_per_ensemble"]
     return _per_draw(
-        [p.get("ess_mean") for p in summary["parameters"].values() if not p.get("fixed")], n
+        [
+            p.get("ess_mean")
+            for p in summary["parameters"].values()
+            if not p.get("fixed") and "test" not in p  # a test's C0 is drawn, not sampled
+        ],
+        n,
     )
 
 
@@ -584,7 +698,9 @@ def _store_ess(
     """
     ess = {}
     for name, var in posterior.data_vars.items():
-        if np.ptp(var.values) > 0:
+        # The baselines are drawn per kept draw, not chained: the sampled parameters'
+        # ESS is the draws' (summarise gives each test's C0 its own).
+        if name not in _PER_TEST and np.ptp(var.values) > 0:
             ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
             var.attrs["ess_mean"] = float(ess[name])
     ratios = _per_draw(list(ess.values()), K * posterior.sizes["draw"])

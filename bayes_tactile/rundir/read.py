@@ -262,7 +262,10 @@ def _flatten(
     max_draws: int | None,
     fixed: Mapping[str, float] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Draws of ``group`` in SI (``si_factor`` applied), fixed parameters repeated."""
+    """Draws of ``group`` in SI (``si_factor`` applied), fixed parameters repeated.
+
+    A per-test variable (an absolute-C run's ``C0``) comes as (ndraws, tests).
+    """
     fixed = dict(fixed or {})
     present = [str(n) for n in group.data_vars]
     if names is None:
@@ -273,11 +276,12 @@ def _flatten(
         raise KeyError(f"no {missing} among {present + list(fixed)}")
     size = int(np.prod([group.sizes[d] for d in ("chain", "draw")]))
     out = {
-        str(n): to_si(group[n]).reshape(-1) if n in group else np.full(size, fixed[n])
+        str(n): to_si(group[n]).reshape(size, *group[n].shape[2:])
+        if n in group
+        else np.full(size, fixed[n])
         for n in names
     }
     if max_draws is not None and out:
-        size = next(iter(out.values())).size
         if max_draws < size:
             keep = np.unique(np.linspace(0, size - 1, int(max_draws)).round().astype(int))
             out = {n: v[keep] for n, v in out.items()}

@@ -68,11 +68,12 @@ def _sign_line(dataset: Dataset) -> str:
     if dataset.capacitance == "C":
         baselines = ", ".join(
             f"test {test}: {dataset.quote('dC', c0)}"
+            + (f" (mean of {n} readings)" if (n := dataset.zero_readings[test].size) > 1 else "")
             for test, c0 in (dataset.baseline or {}).items()
         )
         return (
-            "absolute C; fitted dC = C - C0 with C0 the zero-displacement reading of each test "
-            f"({baselines}); the zero rows are not fitted"
+            "absolute C; dC = C - C0 per test, C0 measured by the zero-displacement "
+            f"reading(s) ({baselines}); the zero rows are not loading points"
         )
     convention = dataset.metadata.get("dC_convention")
     if convention is None:
@@ -160,7 +161,14 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
         fixed = sorted(set(prior.fixed_values))
         prior_line = f"{title or prior_line}; sampled: {', '.join(sampled)}"
         prior_line += f"; fixed: {', '.join(fixed)}" if fixed else ""
-    return understood_inputs(cfg.sensor, dataset, likelihood=likelihood, prior=prior_line)
+    info = understood_inputs(cfg.sensor, dataset, likelihood=likelihood, prior=prior_line)
+    if dataset.capacitance == "C" and "dC" in cfg.likelihood.names():
+        info = {
+            **{k: v for k, v in info.items() if k != "prior"},
+            "baseline": cfg.likelihood.baseline.describe(),
+            "prior": info["prior"],
+        }
+    return info
 
 
 def echo_lines(info: dict[str, str]) -> list[str]:

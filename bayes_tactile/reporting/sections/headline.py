@@ -6,6 +6,7 @@ the least-squares baseline, and, for the paper's own data only, the paper's valu
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -104,6 +105,8 @@ def headline_rows(
     rows = []
     for name in names:
         p = params[name]
+        if "test" in p:
+            continue  # a test's baseline C0: its own table (_baseline_table)
         unit, factor = display(name, summary)
         prior_sd = p.get("prior", {}).get("sd") if p.get("prior") else None
         shrink = identifiability.contraction(p["sd"], prior_sd) if prior_sd else float("nan")
@@ -275,8 +278,69 @@ def headline(ctx: ReportContext) -> Section:
         caption="Posterior median and 90% credible interval",
     )
     section.bullets(_facts(ctx))
+    _baseline_table(ctx, section)
     _sensor_table(ctx, section)
     return section
+
+
+def _baseline_table(ctx: ReportContext, section: Section) -> None:
+    """Each test's baseline C0: its posterior beside its zero-displacement reading(s)."""
+    baseline = ctx.summary.get("baseline")
+    if not baseline:
+        return
+    section.paragraph(
+        "Baselines (absolute C): " + baseline["treatment"] + ". Each test's C0 posterior "
+        "beside the zero-displacement reading(s) that measure it; every point of a test "
+        "shares its C0's uncertainty."
+    )
+    params = ctx.summary["parameters"]
+    rows, csv_rows = [], []
+    for test, readings in baseline["zero_readings"].items():
+        p = params.get(f"C0[{test}]")
+        if p is None:
+            continue
+        sd = p["sd"] * 1e12
+        digits = max(0, min(12, 1 - math.floor(math.log10(sd)))) if sd > 0 else 6
+
+        def pf(x: float, digits: int = digits) -> str:
+            return f"{x * 1e12:.{digits}f}"
+
+        rows.append(
+            [
+                test,
+                ", ".join(pf(c) for c in readings),
+                pf(math.fsum(readings) / len(readings)),
+                pf(p["q50"]),
+                f"[{pf(p['q05'])}, {pf(p['q95'])}]",
+                f"{p['sd'] * 1e15:.3g}",
+            ]
+        )
+        csv_rows.append(
+            [
+                test,
+                ";".join(repr(c * 1e12) for c in readings),
+                p["q50"] * 1e12,
+                p["q05"] * 1e12,
+                p["q95"] * 1e12,
+                p["sd"] * 1e15,
+            ]
+        )
+    ctx.table(
+        section,
+        "baselines",
+        [
+            "test",
+            "zero reading(s) [pF]",
+            "their mean [pF]",
+            "C0 median [pF]",
+            "C0 90% interval [pF]",
+            "C0 sd [fF]",
+        ],
+        rows,
+        csv_header=["test", "zero_readings_pF", "C0_q50_pF", "C0_q05_pF", "C0_q95_pF", "C0_sd_fF"],
+        csv_rows=csv_rows,
+        caption="Each test's baseline C0: posterior and the zero readings",
+    )
 
 
 def _sensor_table(ctx: ReportContext, section: Section) -> None:

@@ -94,6 +94,12 @@ class SBCConfig:
         The noise model of the simulation (the fit's unless ``[simulate.likelihood]``).
     out : Path
         Output folder.
+    layout : Dataset or None
+        The run's dataset when it has an absolute ``C`` column (and no
+        ``displacements_um``): the simulated files are then absolute ``C`` with its
+        tests, zero readings and reading order, and each test's true ``C0`` the mean
+        of its zero readings (under ``C0``'s flat prior the other parameters'
+        posterior does not depend on ``C0``'s value, so it is not ranked).
     """
 
     name: str
@@ -112,6 +118,7 @@ class SBCConfig:
     keep_checkpoints: bool
     simulate_likelihood: LikelihoodConfig
     out: Path
+    layout: Any = None
 
     @property
     def misspecified(self) -> bool:
@@ -281,6 +288,19 @@ def sbc_config_from_mapping(
     keep = get_bool(document, "keep_checkpoints", default=False, **ints)
     U = _displacements(document, run_cfg, source)
     sim_likelihood = _simulation_likelihood(document, run_cfg, source)
+    layout = None
+    if "displacements_um" not in document and "dC" in run_cfg.likelihood.names():
+        from bayes_tactile.data.dataset import load_dataset
+
+        dataset = load_dataset(run_cfg.dataset)
+        if dataset.capacitance == "C":
+            if run_cfg.likelihood.baseline.prior_sd is not None:
+                raise SBCError(
+                    f"{source}: the run's [likelihood.baseline] prior_sd centres C0's prior on "
+                    "the data's zero readings, which a simulation cannot draw from; SBC an "
+                    "absolute-C run with the flat prior"
+                )
+            layout = dataset
     out_dir = Path(out) if out is not None else base / name
     return SBCConfig(
         name=name,
@@ -299,6 +319,7 @@ def sbc_config_from_mapping(
         keep_checkpoints=keep,
         simulate_likelihood=sim_likelihood,
         out=out_dir.resolve(),
+        layout=layout,
     )
 
 

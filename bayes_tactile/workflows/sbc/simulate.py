@@ -22,7 +22,13 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.workflows.campaign import Member, build_member, input_sha256
 from bayes_tactile.workflows.sbc.config import SBCConfig
 
-__all__ = ["simulate_observations", "dataset_csv", "Replicate", "plan_replicates"]
+__all__ = [
+    "simulate_observations",
+    "dataset_csv",
+    "absolute_dataset_csv",
+    "Replicate",
+    "plan_replicates",
+]
 
 
 def simulate_observations(
@@ -79,6 +85,63 @@ def dataset_csv(
     return ("\n".join(lines) + "\n").encode()
 
 
+def absolute_dataset_csv(
+    rng: np.random.Generator,
+    layout: Any,
+    observations: Mapping[str, np.ndarray],
+    truth: Mapping[str, float],
+    likelihood: LikelihoodConfig,
+    metadata: Mapping[str, str],
+) -> bytes:
+    """An absolute-``C`` file in ``layout``'s tests, zero readings and reading order.
+
+    The loading readings are ``C0 + dC`` (``observations["dC"]``, already noisy); the
+    zero readings ``C0`` plus the dC noise model's noise with the zero readings' sd
+    (``[likelihood.baseline] zero_noise``, else the true ``sigma_dC``), drawn from
+    ``rng`` after the observations. ``C0`` of each test: the mean of its zero
+    readings in ``layout``. Rows in reading order per test, a new ``repeat`` label
+    where the depth falls (a new loading cycle); forces of the zero rows 0.
+    """
+    noise = likelihood.get("dC")
+    baseline = likelihood.baseline
+    values = {**truth, **noise.fixed_parameters()}
+    sigma_z = baseline.zero_noise if baseline.zero_noise is not None else values[noise.sigma_name]
+    test = (
+        layout.test if layout.test is not None else np.full(layout.n, next(iter(layout.baseline)))
+    )
+    rows: list[tuple[int, int, float, float, float]] = []  # test, order, U, F, C
+    F = observations.get("F")
+    for i in range(layout.n):
+        t = int(test[i])
+        f = 0.0 if F is None else float(F[i])
+        rows.append(
+            (
+                t,
+                int(layout.order[i]),
+                float(layout.U[i]),
+                f,
+                layout.baseline[t] + float(observations["dC"][i]),
+            )
+        )
+    for t, readings in layout.zero_readings.items():
+        z = noise.rvs(rng, np.full(readings.size, layout.baseline[t]), sigma_z)
+        for order, c in zip(layout.zero_order[t], z, strict=True):
+            rows.append((int(t), int(order), 0.0, 0.0, float(c)))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    lines = [f"# {k}: {v}" for k, v in metadata.items()]
+    lines.append("# simulated: true")
+    has_F = F is not None
+    lines.append("test,repeat,U [m]," + ("F [N]," if has_F else "") + "C [F]")
+    cycle, last = {}, {}
+    for t, _, u, f, c in rows:
+        if t not in cycle or u < last[t]:
+            cycle[t] = cycle.get(t, 0) + 1
+        last[t] = u
+        cells = [str(t), str(cycle[t]), repr(u)] + ([repr(f)] if has_F else []) + [repr(c)]
+        lines.append(",".join(cells))
+    return ("\n".join(lines) + "\n").encode()
+
+
 @dataclasses.dataclass(frozen=True)
 class Replicate:
     """One SBC replicate: its campaign member, the true values and the tie-break seed."""
@@ -116,14 +179,16 @@ def plan_replicates(cfg: SBCConfig) -> list[Replicate]:
         observations = simulate_observations(
             rng, truth, cfg.U, cfg.run.design, cfg.simulate_likelihood
         )
-        data = dataset_csv(
-            cfg.U,
-            observations,
-            {
-                "name": f"{cfg.name}-rep{n:04d}",
-                "source": f"simulated by SBC {cfg.name}, replicate {n}",
-            },
-        )
+        metadata = {
+            "name": f"{cfg.name}-rep{n:04d}",
+            "source": f"simulated by SBC {cfg.name}, replicate {n}",
+        }
+        if cfg.layout is None:
+            data = dataset_csv(cfg.U, observations, metadata)
+        else:
+            data = absolute_dataset_csv(
+                rng, cfg.layout, observations, truth, cfg.simulate_likelihood, metadata
+            )
         data_sha = hashlib.sha256(data).hexdigest()
         sampler_seed = int(fit.generate_state(1, dtype=np.uint32)[0])
         document = {
