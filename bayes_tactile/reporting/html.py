@@ -25,6 +25,7 @@ Example::
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
 import dataclasses
 import html
@@ -33,7 +34,7 @@ import math
 import numbers
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -192,6 +193,7 @@ class Section:
         header: Sequence[str] | None = None,
         *,
         caption: str | None = None,
+        collapsed: str | None = None,
     ) -> Section:
         """Add a table.
 
@@ -202,6 +204,8 @@ class Section:
             (empty) or :class:`Mark`.
         header : sequence of str, optional
         caption : str, optional
+        collapsed : str, optional
+            Show the table collapsed (``<details>``) under this summary line.
 
         Raises
         ------
@@ -212,8 +216,21 @@ class Section:
         widths = {len(row) for row in rows} | ({len(header)} if header is not None else set())
         if len(widths) > 1:
             raise ValueError(f"table rows and header differ in length: {sorted(widths)}")
+        if collapsed is not None:
+            self._blocks.append(("details", str(collapsed)))
         self._blocks.append(("table", (rows, list(header) if header else None, caption)))
+        if collapsed is not None:
+            self._blocks.append(("/details", None))
         return self
+
+    @contextlib.contextmanager
+    def details(self, summary: str) -> Iterator[Section]:
+        """Collapse what is added inside the ``with`` block under the line ``summary``."""
+        self._blocks.append(("details", str(summary)))
+        try:
+            yield self
+        finally:
+            self._blocks.append(("/details", None))
 
     def figure(
         self,
@@ -269,6 +286,10 @@ class Section:
                 parts.append("<ul>" + "".join(f"<li>{_e(i)}</li>" for i in content) + "</ul>")
             elif kind == "banner":
                 parts.append(_banner_html(*content))
+            elif kind == "details":
+                parts.append(f"<details><summary>{_e(content)}</summary>")
+            elif kind == "/details":
+                parts.append("</details>")
             elif kind == "table":
                 parts.append(_table_html(*content))
             elif kind == "figure":
@@ -357,6 +378,8 @@ td.mark-fail .mark-word { color: #a33b00; }
 figure { margin: 1em 0; }
 figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.9em; color: #333; }
+details { margin: 0.6em 0; }
+summary { cursor: pointer; color: #0b4f8a; }
 a.pdf { font-weight: bold; margin-left: 0.4em; }
 p.file { font-size: 0.85em; margin-top: -0.4em; }
 pre { background: #f6f6f6; padding: 0.6em; overflow-x: auto; }

@@ -10,6 +10,7 @@ from bayes_tactile.reporting.plots.curves import (
     dC_displacement_bands,
     dC_force_bands,
     force_displacement_bands,
+    read_back_plot,
     residual_plot,
 )
 from bayes_tactile.reporting.plots.diagnostics import pareto_k_plot, tau_plot, trace_plot
@@ -27,6 +28,7 @@ __all__ = [
     "force_displacement_bands",
     "dC_displacement_bands",
     "residual_plot",
+    "read_back_plot",
     "trace_plot",
     "tau_plot",
     "pareto_k_plot",

@@ -30,6 +30,7 @@ from bayes_tactile.reporting.plots.style import (
     MICRO,
     ROLE_COLORS,
     contain_points,
+    data_groups,
     figure_legend,
     new_figure,
     styled,
@@ -44,6 +45,9 @@ __all__ = [
     "force_displacement_bands",
     "dC_displacement_bands",
     "residual_plot",
+    "read_back_plot",
+    "data_limits",
+    "EXTRAPOLATED_SHARE",
 ]
 
 Reference = tuple[np.ndarray, np.ndarray] | None
@@ -136,36 +140,27 @@ def _draw_data(
     ax: Axes,
     x: np.ndarray,
     y: np.ndarray,
-    U: np.ndarray | None,
+    dataset: Dataset | None,
     highlight: list[int],
     highlight_note: str | None,
     legend: bool = True,
 ) -> None:
-    """Draw the data as open circles, optionally labelled with their displacement ``U``."""
-    ax.plot(
-        x,
-        y,
-        ls="none",
-        marker="o",
-        ms=6,
-        mfc="white",
-        mec=ROLE_COLORS["data"],
-        mew=1.5,
-        label="data" if legend else None,
-        zorder=5,
-    )
-    if U is not None:
-        # One label per depth: repeats and several tests share it (at their first point).
-        _, first = np.unique(np.asarray(U), return_index=True)
-        for xi, yi, Ui in zip(x[first], y[first], np.asarray(U)[first], strict=True):
-            ax.annotate(
-                f"{Ui * _TO_UM:g} {MICRO}m",
-                (xi, yi),
-                xytext=(7, -11),
-                textcoords="offset points",
-                fontsize=8,
-                zorder=6,
-            )
+    """Draw the data as open markers: a colour per test, a marker per repeat."""
+    test = None if dataset is None else dataset.test
+    repeat = None if dataset is None else dataset.repeat
+    for group in data_groups(test, repeat, np.asarray(x).size):
+        ax.plot(
+            x[group.index],
+            y[group.index],
+            ls="none",
+            marker=group.marker,
+            ms=6,
+            mfc="white",
+            mec=group.color,
+            mew=1.5,
+            label=group.label if legend else None,
+            zorder=5,
+        )
     if highlight:
         ax.plot(
             x[highlight],
@@ -181,11 +176,92 @@ def _draw_data(
         )
 
 
+def _draw_unloading(ax: Axes, x: np.ndarray, y: np.ndarray) -> None:
+    """Draw unloading readings as grey triangles: shown, not fitted (no hysteresis in the model)."""
+    ax.plot(
+        x,
+        y,
+        ls="none",
+        marker="^",
+        ms=5,
+        mfc="none",
+        mec="0.45",
+        mew=1.0,
+        label="unloading (not fitted)",
+        zorder=4,
+    )
+
+
+#: Shown beyond the largest measured value, as a share of the data's span: enough to
+#: see where the curve goes, marked as extrapolation.
+EXTRAPOLATED_SHARE = 0.25
+#: Margin around the data, as a share of the axis span.
+MARGIN = 0.06
+
+
+def data_limits(values: np.ndarray, *, beyond: float = 0.0) -> tuple[float, float]:
+    """Axis limits that follow ``values``: their range plus a margin (and ``beyond`` more above).
+
+    The axis starts at zero when the data start within a third of their span of it
+    (a calibration read from no load), else just below the smallest value.
+    """
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    lo, hi = float(values.min()), float(values.max())
+    span = hi - lo if hi > lo else max(abs(hi), 1e-300)
+    top = hi + (beyond + MARGIN) * span
+    bottom = lo - MARGIN * span
+    if 0.0 <= lo < span / 3.0 or (bottom < 0.0 <= lo):
+        bottom = 0.0
+    return bottom, top
+
+
+def _frame(
+    ax: Axes,
+    x_data: np.ndarray,
+    y_data: np.ndarray,
+    x_curve: np.ndarray,
+    y_curves: Sequence[np.ndarray],
+) -> None:
+    """Limit the axes to the data plus a margin and the extrapolated share beyond them.
+
+    The y range also holds the bands where they are visible (over the x range shown).
+    """
+    x_lo, x_hi = data_limits(x_data, beyond=EXTRAPOLATED_SHARE)
+    visible = (x_curve >= x_lo) & (x_curve <= x_hi)
+    band = np.concatenate([np.asarray(c, dtype=float)[visible] for c in y_curves])
+    y_lo, y_hi = data_limits(np.concatenate([np.asarray(y_data, dtype=float), band]))
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi)
+
+
+def _label_depths(ax: Axes, x: np.ndarray, y: np.ndarray, U: np.ndarray) -> None:
+    """Label points with their displacement, one label per depth, never two overlapping.
+
+    A depth's label goes at its first point; a label closer than about two label
+    heights to one already placed (in axes coordinates) is left out.
+    """
+    _, first = np.unique(np.asarray(U), return_index=True)
+    to_axes = ax.transData + ax.transAxes.inverted()
+    placed: list[np.ndarray] = []
+    for i in sorted(first, key=lambda k: U[k]):
+        at = to_axes.transform((x[i], y[i]))
+        if any(abs(at[0] - p[0]) < 0.11 and abs(at[1] - p[1]) < 0.05 for p in placed):
+            continue
+        placed.append(at)
+        ax.annotate(
+            f"{U[i] * _TO_UM:g} {MICRO}m",
+            (x[i], y[i]),
+            xytext=(7, -11),
+            textcoords="offset points",
+            fontsize=8,
+            zorder=6,
+        )
+
+
 def _finish(ax: Axes, xlabel: str, ylabel: str, title: str | None) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_xlim(left=0.0)
-    ax.set_ylim(bottom=0.0)
     if title:
         ax.set_title(title)
     # Below the axes: inside, the legend would cover bands or data, whatever the corner.
@@ -210,10 +286,14 @@ def _reference_line(
 
 
 def _mark_extrapolation(ax: Axes, x_last: float) -> None:
-    """Draw a dotted line at the largest measured value; beyond it is extrapolation."""
+    """Shade the axes beyond the largest measured value: there the curve is extrapolated."""
+    right = ax.get_xlim()[1]
+    if right <= x_last:
+        return
+    ax.axvspan(x_last, right, color="#eeeeee", lw=0, zorder=0.5, label="extrapolated (no data)")
     ax.axvline(x_last, color=ROLE_COLORS["reference"], ls=":", lw=1.0, zorder=4)
     ax.annotate(
-        "beyond the data \u2192",
+        "extrapolated \u2192",
         (x_last, 1.0),
         xycoords=("data", "axes fraction"),
         xytext=(4, -4),
@@ -277,42 +357,36 @@ def dC_force_bands(
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     F_grid = np.asarray(mean.F, dtype=float)
     F_hi = float(F_grid[-1])
-    _draw_bands(
-        ax,
-        F_grid,
-        units.shown("dC", mean.quantiles),
-        units.shown("dC", observed.quantiles),
-        mean.probs,
-    )
+    shown_mean = units.shown("dC", mean.quantiles)
+    shown_observed = units.shown("dC", observed.quantiles)
+    _draw_bands(ax, F_grid, shown_mean, shown_observed, mean.probs)
     if reference is not None:
         F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
         keep = F_r <= F_hi
         _reference_line(ax, (F_r[keep], units.shown("dC", dC_r[keep])), reference_label)
-    if dataset is not None:
-        x, y = dataset.F, units.shown("dC", dataset.dC)
-        _draw_data(ax, x, y, dataset.U, _indices(highlight, dataset.n, "F"), highlight_note)
     shown_unloading = unloading is not None and unloading.F is not None and unloading.dC is not None
     if shown_unloading:
         ux, uy = unloading.F, units.shown("dC", unloading.dC)
-        ax.plot(
-            ux,
-            uy,
-            ls="none",
-            marker="^",
-            ms=5,
-            mfc="none",
-            mec="0.45",
-            mew=1.0,
-            label="unloading (not fitted)",
-            zorder=4,
-        )
-    _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
-    ax.set_xlim(0.0, F_hi * 1.02)
+        _draw_unloading(ax, ux, uy)
     if dataset is not None:
+        x, y = dataset.F, units.shown("dC", dataset.dC)
+        _draw_data(ax, x, y, dataset, _indices(highlight, dataset.n, "F"), highlight_note)
+        _frame(
+            ax,
+            x,
+            y,
+            F_grid,
+            [_at(shown_observed, observed.probs, p) for p in (0.05, 0.95)],
+        )
+        if shown_unloading:
+            contain_points(ax, ux, uy)
         contain_points(ax, x, y)
         _mark_extrapolation(ax, float(np.max(x)))
-    if shown_unloading:
-        contain_points(ax, ux, uy)
+        _label_depths(ax, x, y, dataset.U)
+    else:
+        ax.set_xlim(0.0, F_hi * 1.02)
+        ax.set_ylim(bottom=0.0)
+    _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
     return fig
 
 
@@ -329,25 +403,35 @@ def _displacement_figure(
 ) -> Figure:
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     mean = bands.F_mean if observable == "F" else bands.dC_mean
-    observed = bands.F_obs if observable == "F" else bands.dC_obs
+    observed = units.shown(observable, bands.F_obs if observable == "F" else bands.dC_obs)
     x = bands.U * _TO_UM
-    _draw_bands(
-        ax, x, units.shown(observable, mean), units.shown(observable, observed), bands.probs
-    )
+    _draw_bands(ax, x, units.shown(observable, mean), observed, bands.probs)
     if reference is not None:
         U_r, y_r = (np.asarray(v, dtype=float) for v in reference)
         _reference_line(ax, (U_r * _TO_UM, units.shown(observable, y_r)), reference_label)
+    unloading = None if dataset is None else dataset.unloading
+    if unloading is not None and getattr(unloading, observable) is not None:
+        _draw_unloading(
+            ax, unloading.U * _TO_UM, units.shown(observable, getattr(unloading, observable))
+        )
     if dataset is not None:
         values = dataset.F if observable == "F" else dataset.dC
         if values is None:
             raise ValueError(f"{dataset.name}: no {observable} data to overlay")
         xd, yd = dataset.U * _TO_UM, units.shown(observable, values)
-        _draw_data(ax, xd, yd, None, _indices(highlight, dataset.n, observable), highlight_note)
-    ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL
-    _finish(ax, DISPLACEMENT_LABEL, ylabel, title)
-    if dataset is not None:
+        _draw_data(ax, xd, yd, dataset, _indices(highlight, dataset.n, observable), highlight_note)
+        _frame(ax, xd, yd, x, [_at(observed, bands.probs, p) for p in (0.05, 0.95)])
+        if unloading is not None and getattr(unloading, observable) is not None:
+            contain_points(
+                ax, unloading.U * _TO_UM, units.shown(observable, getattr(unloading, observable))
+            )
         contain_points(ax, xd, yd)
         _mark_extrapolation(ax, float(np.max(xd)))
+    else:
+        ax.set_xlim(left=0.0)
+        ax.set_ylim(bottom=0.0)
+    ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL
+    _finish(ax, DISPLACEMENT_LABEL, ylabel, title)
     return fig
 
 
@@ -417,6 +501,8 @@ def residual_plot(
     highlight: Highlight = None,
     highlight_note: str | None = None,
     fig: Figure | None = None,
+    test: np.ndarray | None = None,
+    repeat: np.ndarray | None = None,
 ) -> Figure:
     """Residual of each observation with the posterior predictive interval of a new one.
 
@@ -436,6 +522,8 @@ def residual_plot(
     highlight_note : str, optional
     fig : Figure, optional
         An empty figure to draw into.
+    test, repeat : ndarray of int, optional
+        The data's test and repeat labels: a colour per test, a marker per repeat.
 
     Returns
     -------
@@ -463,18 +551,20 @@ def residual_plot(
         ax.vlines(
             x, q25, q75, color=ROLE_COLORS["observation"], lw=6.0, label="new observation, 50%"
         )
-        ax.plot(
-            x,
-            residual,
-            ls="none",
-            marker="o",
-            ms=6,
-            mfc="white",
-            mec=ROLE_COLORS["data"],
-            mew=1.5,
-            label="observed \u2212 posterior median",
-            zorder=5,
-        )
+        for group in data_groups(test, repeat, x.size):
+            ax.plot(
+                x[group.index],
+                residual[group.index],
+                ls="none",
+                marker=group.marker,
+                ms=6,
+                mfc="white",
+                mec=group.color,
+                mew=1.5,
+                label="observed \u2212 posterior median"
+                + ("" if group.label == "data" else f" ({group.label})"),
+                zorder=5,
+            )
         chosen = _indices(highlight, x.size, name)
         if chosen:
             ax.plot(
@@ -495,3 +585,94 @@ def residual_plot(
     figure_legend(fig, axes, ncols=2)
     axes[-1].set_xlabel(DISPLACEMENT_LABEL)
     return fig
+
+
+@styled
+def read_back_plot(
+    F_measured: np.ndarray,
+    median: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    test: np.ndarray | None = None,
+    repeat: np.ndarray | None = None,
+    highlight: Sequence[int] = (),
+    highlight_note: str | None = None,
+    fig: Figure | None = None,
+) -> Figure:
+    """The accuracy of a force read from a capacitance reading, at the calibration's readings.
+
+    Left: the width of the 90% interval of the force read back from each reading,
+    against the measured force (how precisely the sensor reads a force there).
+    Right: measured minus predicted force (median) with the 90% interval around it
+    (a point whose bar misses zero lies outside its interval); a colour per test and
+    a marker per repeat, so a per-test offset shows as a group off zero.
+
+    Parameters
+    ----------
+    F_measured, median, lower, upper : ndarray, shape (n,), newtons
+        Measured force and the read-back's median and 90% interval of each reading.
+    test, repeat : ndarray of int, optional
+    highlight : sequence of int
+        Rows to ring (a suspicious force).
+    highlight_note : str, optional
+    fig : Figure, optional
+
+    Returns
+    -------
+    Figure
+    """
+    F, med, lo, hi = (np.asarray(v, dtype=float) for v in (F_measured, median, lower, upper))
+    if fig is None:
+        fig, axes = new_figure((8.8, 3.6), 1, 2)
+    else:
+        axes = fig.subplots(1, 2, squeeze=True)
+    width_ax, diff_ax = axes
+    diff = F - med
+    for ax in axes:
+        ax.set_xlim(*data_limits(F))
+        ax.set_xlabel("measured force F (N)")
+    diff_ax.axhline(0.0, color=ROLE_COLORS["reference"], lw=0.8)
+    diff_ax.vlines(
+        F, lo - med, hi - med, color=ROLE_COLORS["observation"], lw=1.5, label="read-back, 90%"
+    )
+    for group in data_groups(test, repeat, F.size):
+        i = group.index
+        style = {
+            "ls": "none",
+            "marker": group.marker,
+            "ms": 6,
+            "mfc": "white",
+            "mec": group.color,
+            "mew": 1.5,
+            "zorder": 5,
+        }
+        width_ax.plot(F[i], (hi - lo)[i], label=group.label, **style)
+        diff_ax.plot(F[i], diff[i], **style)
+    chosen = list(highlight)
+    if chosen:
+        ring = {
+            "ls": "none",
+            "marker": "o",
+            "ms": 13,
+            "mfc": "none",
+            "mec": ROLE_COLORS["highlight"],
+            "mew": 2.0,
+            "zorder": 6,
+        }
+        width_ax.plot(
+            F[chosen], (hi - lo)[chosen], label=highlight_note or "suspicious point", **ring
+        )
+        diff_ax.plot(F[chosen], diff[chosen], **ring)
+    width_ax.set_ylim(*data_limits(np.concatenate([[0.0], hi - lo])))
+    width_ax.set_ylabel("read-back 90% interval width (N)")
+    diff_ax.set_ylim(*_symmetric(np.concatenate([diff, lo - med, hi - med])))
+    diff_ax.set_ylabel("measured \u2212 read-back median (N)")
+    figure_legend(fig, axes, ncols=4)
+    return fig
+
+
+def _symmetric(values: np.ndarray) -> tuple[float, float]:
+    """Limits symmetric about zero holding ``values`` with a margin."""
+    top = float(np.nanmax(np.abs(values))) * (1.0 + 2.0 * MARGIN)
+    return -top, top

@@ -53,7 +53,7 @@ def trace_plot(
     names: Sequence[str],
     *,
     burn_in: int = 0,
-    max_walkers: int = 32,
+    max_walkers: int = 16,
     stride: int = 1,
     fig: Figure | None = None,
 ) -> Figure:
@@ -112,16 +112,17 @@ def trace_plot(
                 np.column_stack([steps, chain[:, w, j] * scale])
                 for w in np.unique(chosen.astype(int))
             ]
-            ax.add_collection(
-                LineCollection(
-                    segments,
-                    colors=PALETTE[e % len(PALETTE)],
-                    linewidths=0.5,
-                    alpha=0.3,
-                    # Thousands of walker segments: raster in a PDF (megabytes as vectors).
-                    rasterized=True,
-                )
+            walkers = LineCollection(
+                segments,
+                colors=PALETTE[e % len(PALETTE)],
+                linewidths=0.5,
+                alpha=0.3,
+                # Thousands of walker segments: raster in a PDF (megabytes as vectors).
+                rasterized=True,
             )
+            # Inside the axes by construction: the layout need not measure every segment.
+            walkers.set_in_layout(False)
+            ax.add_collection(walkers)
         for e, chain in enumerate(ensembles):
             label = f"ensemble {e + 1}" if j == 0 else None
             ax.plot(

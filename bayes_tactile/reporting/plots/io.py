@@ -61,10 +61,13 @@ def save_figure(
         "png": {"Software": "bayes_tactile (matplotlib)"},
         "pdf": {"Creator": "bayes_tactile (matplotlib)", "CreationDate": None},
     }
+    # A figure with a layout engine is laid out to its edges; cropping it ("tight")
+    # would draw it once more only to measure it.
+    crop = None if fig.get_layout_engine() is not None else "tight"
     written: dict[str, Path] = {}
     for fmt in formats:
         target = stem.with_name(f"{stem.name}.{fmt}")
         with atomic_path(target) as tmp, open(tmp, "wb") as stream, style_context():
-            fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt))
+            fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt), bbox_inches=crop)
         written[fmt] = target
     return written

@@ -10,6 +10,7 @@ so the global ``rcParams`` are restored when a figure function returns.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
@@ -36,6 +37,8 @@ __all__ = [
     "tint",
     "figure_legend",
     "contain_points",
+    "data_groups",
+    "DataGroup",
     "MICRO",
 ]
 
@@ -78,6 +81,66 @@ ROLE_COLORS = {
     "reference": "#555555",  # guide lines (thresholds, N/50)
 }
 
+#: Colours of the tests in data points (the bands' blue and orange left out), and
+#: markers of the repeats: a test's points share a colour, a repeat's a shape.
+TEST_COLORS = tuple(
+    OKABE_ITO[name]
+    for name in ("black", "vermillion", "bluish_green", "reddish_purple", "sky_blue", "yellow")
+)
+REPEAT_MARKERS = ("o", "s", "D", "v", "P", "X", "^", "<")
+
+
+@dataclasses.dataclass(frozen=True)
+class DataGroup:
+    """The data points of one test and repeat, and how every figure draws them.
+
+    Attributes
+    ----------
+    label : str
+        ``"test 2, repeat 1"`` (only the labels the data have), or ``"data"``.
+    index : ndarray of int
+        Rows of the data set in the group.
+    color, marker : str
+    """
+
+    label: str
+    index: np.ndarray
+    color: str
+    marker: str
+
+
+def data_groups(test: np.ndarray | None, repeat: np.ndarray | None, n: int) -> list[DataGroup]:
+    """Split ``n`` data points by their test and repeat labels (None: the column is absent).
+
+    A data set without either column is one group labelled ``"data"`` (black circles);
+    otherwise each test gets a colour of :data:`TEST_COLORS` and each repeat a marker
+    of :data:`REPEAT_MARKERS`, the same in every figure of a report.
+    """
+    tests = np.ones(n, dtype=int) if test is None else np.asarray(test)
+    repeats = np.ones(n, dtype=int) if repeat is None else np.asarray(repeat)
+    test_ids, repeat_ids = list(np.unique(tests)), list(np.unique(repeats))
+    if len(test_ids) == 1 and len(repeat_ids) == 1:
+        return [DataGroup("data", np.arange(n), TEST_COLORS[0], REPEAT_MARKERS[0])]
+    groups = []
+    for t in test_ids:
+        for r in repeat_ids:
+            index = np.flatnonzero((tests == t) & (repeats == r))
+            if index.size == 0:
+                continue
+            parts = ([f"test {t}"] if len(test_ids) > 1 else []) + (
+                [f"repeat {r}"] if len(repeat_ids) > 1 else []
+            )
+            groups.append(
+                DataGroup(
+                    ", ".join(parts),
+                    index,
+                    TEST_COLORS[test_ids.index(t) % len(TEST_COLORS)],
+                    REPEAT_MARKERS[repeat_ids.index(r) % len(REPEAT_MARKERS)],
+                )
+            )
+    return groups
+
+
 #: The micro sign used in unit labels ("µm").
 MICRO = "\u00b5"
 
@@ -107,8 +170,13 @@ RC_PARAMS: dict[str, Any] = {
     "hatch.linewidth": 0.8,
     "figure.dpi": 100,
     "savefig.dpi": 200,
-    "savefig.bbox": "tight",
-    "pdf.fonttype": 42,  # embed TrueType: editable text in the PDF
+    # Constrained layout already fits labels and outside legends into the figure;
+    # save_figure crops only figures drawn without a layout engine.
+    "savefig.bbox": None,
+    # Type 3 glyphs (matplotlib's default): the PDF's text stays text (searchable,
+    # copyable); Type 42 would subset the TrueType font into every file, the largest
+    # single cost of writing a report's figures.
+    "pdf.fonttype": 3,
 }
 
 

@@ -23,8 +23,15 @@ from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.physics import units
 from bayes_tactile.predict import checks as predictive
 from bayes_tactile.predict import core as predict
-from bayes_tactile.reporting.html import Mark, Section
-from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, um
+from bayes_tactile.reporting.html import Section
+from bayes_tactile.reporting.sections.common import (
+    ReportContext,
+    fmt,
+    num,
+    predictive_checks,
+    um,
+    unusual_statement,
+)
 from bayes_tactile.reporting.sections.discrepancies import discrepancies
 
 __all__ = ["good_k", "k_category", "k_counts", "checking"]
@@ -70,9 +77,7 @@ def checking(ctx: ReportContext) -> Section:
     highlight, note = ctx.highlight()
     d, likelihood = ctx.dataset, ctx.likelihood
     used = [o for o in d.observables() if likelihood.get(o) is not None]
-    checks = predictive.predictive_checks(
-        ctx.draws, ctx.design, d, ctx.rng, likelihood, observables=used
-    )
+    checks = predictive_checks(ctx)
     fitted = dataset_from_arrays(
         d.U, d.F if "F" in used else None, d.dC if "dC" in used else None, name=d.name
     )
@@ -82,7 +87,9 @@ def checking(ctx: ReportContext) -> Section:
         )
         for o in fitted.observables()
     ]
-    fig = plots.residual_plot(panels, highlight=highlight, highlight_note=note)
+    fig = plots.residual_plot(
+        panels, highlight=highlight, highlight_note=note, test=d.test, repeat=d.repeat
+    )
     ctx.figure(
         section,
         "residuals",
@@ -145,7 +152,7 @@ def _observation_table(
                 num(residual, 3),
                 f"{fmt(lo)} – {fmt(hi)}",
                 num(c.tail_probability, 2),
-                Mark(usual, "" if usual else "unusual"),
+                "" if usual else "unusual",
                 num(k, 2),
                 k_category(k, threshold),
             ]
@@ -168,8 +175,8 @@ def _observation_table(
     section.paragraph(
         "Per observation: the residual, the 90% interval of a new observation, the two-sided "
         "posterior predictive tail probability 2 min(P(y_rep ≤ y), P(y_rep ≥ y)) "
-        f"(marked below 0.05; of {len(checks)} values, about {0.1 * len(checks):.2g} fall "
-        "below 0.1 by chance alone), and the Pareto k of PSIS-LOO (Vehtari, Gelman & Gabry "
+        f"(marked below 0.05: {unusual_statement([c.tail_probability for c in checks])}), "
+        "and the Pareto k of PSIS-LOO (Vehtari, Gelman & Gabry "
         f"2017) in ArviZ's categories: above {threshold:.2f} ('bad') the observation is so "
         "influential that leaving it out changes the posterior more than importance sampling "
         "can follow, and its leave-one-out estimate is unreliable. Capacitance in the decrease "
@@ -185,7 +192,7 @@ def _observation_table(
             "residual",
             "new observation, 90%",
             "tail prob.",
-            "p ≥ 0.05",
+            "p < 0.05",
             "Pareto k",
             "k category",
         ],
@@ -204,6 +211,7 @@ def _observation_table(
             "k_category",
         ],
         csv_rows=csv_rows,
+        summary="Every observation's check",
     )
 
 

@@ -37,7 +37,60 @@ __all__ = [
     "is_paper_data",
     "eps_r_statement",
     "suspicious_forces",
+    "binomial_range",
+    "unusual_statement",
+    "predictive_checks",
+    "COLLAPSE_ROWS",
 ]
+
+#: Tables longer than this are collapsed under a summary line (the CSV has every row).
+COLLAPSE_ROWS = 12
+#: Tail probability below which an observation is called unusual.
+UNUSUAL = 0.05
+
+
+def binomial_range(n: int, p: float) -> tuple[int, int]:
+    """Range ``[lo, hi]`` of a binomial(n, p) count holding at least 95% of its mass."""
+    from scipy import stats
+
+    return int(stats.binom.ppf(0.025, n, p)), int(stats.binom.ppf(0.975, n, p))
+
+
+def unusual_statement(tail_probabilities: Sequence[float], level: float = UNUSUAL) -> str:
+    """How unusual the unusual observations are, given how many there are.
+
+    Under a correct model a two-sided predictive tail probability is about uniform,
+    so of ``m`` observations a binomial(m, ``level``) count falls below ``level`` by
+    chance; the sentence gives the count, the number expected and the chance of at
+    least that many.
+    """
+    from scipy import stats
+
+    p = np.asarray(tail_probabilities, dtype=float)
+    p = p[np.isfinite(p)]
+    m, k = int(p.size), int(np.sum(p < level))
+    chance = float(stats.binom.sf(k - 1, m, level)) if k else 1.0
+    expected = f"{level * m:.2g} expected by chance"
+    if k == 0:
+        return f"none of {m} observations unusual (tail probability < {level:g}; {expected})"
+    return (
+        f"{k} of {m} observations unusual (tail probability < {level:g}; {expected}, "
+        f"at least {k} with chance {chance:.2g})"
+    )
+
+
+def predictive_checks(ctx: ReportContext) -> list[Any]:
+    """The posterior predictive check of every fitted value (computed once per report)."""
+    if "predictive_checks" not in ctx.cache:
+        from bayes_tactile.predict import checks as predictive
+
+        d, likelihood = ctx.dataset, ctx.likelihood
+        used = [o for o in d.observables() if likelihood.get(o) is not None]
+        ctx.cache["predictive_checks"] = predictive.predictive_checks(
+            ctx.draws, ctx.design, d, ctx.rng, likelihood, observables=used
+        )
+    return ctx.cache["predictive_checks"]
+
 
 #: Display unit and factor (display = SI x factor) of each SI unit in summary.json.
 DISPLAY_UNITS = units.DISPLAY
@@ -172,6 +225,8 @@ class ReportContext:
     suspicious: list[int]
     paper_data: bool
     tau_factor: float
+    #: Results two sections share (the predictive checks, the read-back), computed once.
+    cache: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def design(self) -> SensorDesign:
@@ -210,13 +265,19 @@ class ReportContext:
         csv_header: Sequence[str] | None = None,
         csv_rows: Sequence[Sequence[Any]] | None = None,
         caption: str | None = None,
+        summary: str | None = None,
     ) -> None:
         """Add a table to ``section`` and write it as ``tables/<stem>.csv``.
 
         The CSV gets ``csv_rows`` (full-precision numbers) when given, else the rows
-        shown.
+        shown. A table of more than :data:`COLLAPSE_ROWS` rows is collapsed under
+        ``summary`` (default: its caption and row count), as ArviZ's and bilby's
+        result pages keep per-sample tables out of the way of the summary.
         """
-        section.table(rows, header=list(header), caption=caption)
+        collapsed = None
+        if len(rows) > COLLAPSE_ROWS:
+            collapsed = f"{summary or caption or stem}: {len(rows)} rows (click to show)"
+        section.table(rows, header=list(header), caption=caption, collapsed=collapsed)
         write_table_csv(
             csv_rows if csv_rows is not None else rows,
             list(csv_header if csv_header is not None else header),

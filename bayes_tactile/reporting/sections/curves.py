@@ -1,7 +1,10 @@
 """Section 2, the calibration curve: bands, calibration table, force read-back, data.
 
-The curves against force and displacement with their bands, the calibration
-table, the force read back from each reading, and the data.
+The calibration curve against force and the read-back figure are drawn here for
+section 1 (:func:`calibration_figure`, :func:`read_back_figure`); section 2 has the
+curves against displacement, the calibration table, the force read back from each
+reading, and the data. Every axis follows the data (plus a margin and a shaded
+strip of extrapolation beyond them), not the model's whole range.
 
 Every prediction is computed here with :mod:`bayes_tactile.predict.core` and handed
 to the figures in :mod:`bayes_tactile.reporting.plots`, which only draw. The
@@ -10,15 +13,30 @@ paper's deterministic curve is drawn for the paper's own data only.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
-from scipy import stats
 
 from bayes_tactile.physics import model, paper, units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Section
-from bayes_tactile.reporting.sections.common import ReportContext, fmt, num, um
+from bayes_tactile.reporting.sections.common import (
+    ReportContext,
+    binomial_range,
+    fmt,
+    num,
+    um,
+)
 
-__all__ = ["READ_BACK_DRAWS", "paper_label", "curves"]
+__all__ = [
+    "READ_BACK_DRAWS",
+    "ReadBack",
+    "read_back",
+    "calibration_figure",
+    "read_back_figure",
+    "paper_label",
+    "curves",
+]
 
 #: Posterior draws for the force read-back: each inversion builds a (draws, 768)
 #: grid; with 2000 draws the intervals' Monte Carlo error stays near 1% of their width.
@@ -42,8 +60,187 @@ def _plot_likelihood(ctx: ReportContext) -> dict[str, object]:
     }
 
 
+#: The curves reach this far beyond the data (a share of the largest measured value),
+#: enough to fill the axes' extrapolated strip.
+_REACH = 1.4
+
+
+@dataclasses.dataclass(frozen=True)
+class ReadBack:
+    """The force read back from each calibration reading, beside the force measured.
+
+    Attributes
+    ----------
+    index : ndarray of int
+        Rows of the data set read back (a reading outside the curve's range is left out).
+    F, median, lower, upper : ndarray, newtons
+        Measured force; the read-back's median and 90% interval.
+    """
+
+    index: np.ndarray
+    F: np.ndarray
+    median: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Readings read back."""
+        return int(self.index.size)
+
+    @property
+    def inside(self) -> np.ndarray:
+        """Whether each measured force lies inside its 90% interval."""
+        return (self.lower <= self.F) & (self.F <= self.upper)
+
+    @property
+    def n_inside(self) -> int:
+        """Measured forces inside their 90% interval."""
+        return int(np.sum(self.inside))
+
+
+def read_back(ctx: ReportContext) -> ReadBack | None:
+    """The read-back of every reading (computed once per report; None without F and dC)."""
+    if "read_back" in ctx.cache:
+        return ctx.cache["read_back"]
+    d = ctx.dataset
+    result = None
+    if {"F", "dC"} <= set(ctx.likelihood.names()) and d.F is not None and d.dC is not None:
+        draws = {k: v[:: max(1, v.size // READ_BACK_DRAWS)] for k, v in ctx.draws.items()}
+        rows = []
+        for i in range(d.n):
+            try:
+                pred = predict.predict_measured_force_from_dC(
+                    draws, ctx.design, float(d.dC[i]), ctx.rng, ctx.likelihood
+                )
+            except ValueError:
+                continue
+            rows.append((i, float(d.F[i]), pred.median, pred.lower, pred.upper))
+        if rows:
+            index, F, med, lo, hi = (np.array(c) for c in zip(*rows, strict=True))
+            result = ReadBack(index.astype(int), F, med, lo, hi)
+    ctx.cache["read_back"] = result
+    return result
+
+
+def _plot_range(ctx: ReportContext) -> tuple[float, float]:
+    """Largest displacement and force the curves are computed to: the data's, and beyond."""
+    d = ctx.dataset
+    U_max = min(0.5 * ctx.design.H, _REACH * float(np.max(d.U)))
+    F_max = _REACH * float(np.max(d.F)) if d.F is not None else np.inf
+    return U_max, F_max
+
+
+def calibration_figure(ctx: ReportContext, section: Section) -> None:
+    """The calibration curve C0 − C against force over the data's range, extrapolation shaded."""
+    from bayes_tactile.reporting import plots  # matplotlib only when drawing
+
+    d, design = ctx.dataset, ctx.design
+    if not ({"F", "dC"} <= set(ctx.likelihood.names()) and d.F is not None and d.dC is not None):
+        return
+    highlight, note = ctx.highlight()
+    U_max, F_max = _plot_range(ctx)
+    # The force grid needs curves that reach F_max: twice the data's depth, within 0.5 H.
+    U_curve = min(0.5 * design.H, 2.0 * float(np.max(d.U)))
+    mean, observed = predict.calibration_curve_bands(
+        ctx.draws, design, ctx.rng, _plot_likelihood(ctx), U_max=U_curve, F_max=F_max
+    )
+    ref = None
+    if ctx.paper_data:
+        U_ref = predict.default_U_grid(design, U_curve, n=300)
+        F_ref, dC_ref = predict.curves(paper.PARAMETERS, design, U_ref)
+        ref = (F_ref[0], dC_ref[0])
+    fig = plots.dC_force_bands(
+        mean,
+        observed,
+        dataset=d,
+        highlight=highlight,
+        highlight_note=note,
+        reference=ref,
+        reference_label=paper_label() if ctx.paper_data else None,
+        unloading=d.unloading,
+    )
+    K0 = float(model.force_per_mu0(np.array([1e-6 * design.H]), design)[0])
+    F0 = float(np.median(predict.mu0_draws(ctx.draws))) * K0
+    ctx.figure(
+        section,
+        "dC_force",
+        fig,
+        "The calibration curve: capacitance decrease against applied force (cf. the paper's "
+        "Fig. 11) over the data's range; in the grey strip beyond the largest measured force "
+        "the curve is extrapolated. Bands are quantiles at fixed force. "
+        + _bands_caption(ctx)
+        + " Depth labels: the displacement of a point (one per depth, none overlapping)."
+        + _unloading_note(ctx)
+        + f" The model's force does not vanish as U → 0 (eq. 7): F(0+) ≈ {F0:.3g} N for the "
+        "median μ0.",
+    )
+
+
+def read_back_figure(ctx: ReportContext, section: Section) -> None:
+    """How accurately a force is read from a reading: interval width and error, by test."""
+    from bayes_tactile.reporting import plots  # matplotlib only when drawing
+
+    back = read_back(ctx)
+    if back is None:
+        return
+    d = ctx.dataset
+    test = None if d.test is None else d.test[back.index]
+    repeat = None if d.repeat is None else d.repeat[back.index]
+    ring = [k for k, i in enumerate(back.index) if i in ctx.suspicious]
+    fig = plots.read_back_plot(
+        back.F,
+        back.median,
+        back.lower,
+        back.upper,
+        test=test,
+        repeat=repeat,
+        highlight=ring,
+        highlight_note=ctx.highlight()[1],
+    )
+    lo, hi = binomial_range(back.n, 0.9)
+    ctx.figure(
+        section,
+        "force_read_back",
+        fig,
+        "Reading a force from a capacitance (bayes-tactile predict RUN_DIR --dC VALUE) at "
+        "each calibration reading. Left: the width of the 90% interval of the force read "
+        "back, against the force measured: the sensor's resolution in force there. Right: "
+        "measured minus read-back median, with the 90% interval (orange bar); a bar that "
+        f"misses zero is a force outside its interval. {back.n_inside} of {back.n} lie "
+        f"inside; a correct model puts {lo} to {hi} inside (the central 95% of a "
+        f"binomial({back.n}, 0.9) count). The readings are part of the calibration data: a "
+        "consistency check, not a validation.",
+    )
+
+
+def _bands_caption(ctx: ReportContext) -> str:
+    return (
+        "Blue fills: 50% and 90% bands of the mean curve (parameter uncertainty); orange "
+        "lines: 50% (dotted) and 90% (dashed) bands of a new reading (parameter uncertainty "
+        "plus measurement noise)."
+        + (" Green dash-dot: the paper's deterministic fit." if ctx.paper_data else "")
+        + " Markers: the data"
+        + (
+            ", a colour per test and a shape per repeat"
+            if ctx.dataset.test is not None or ctx.dataset.repeat is not None
+            else ""
+        )
+        + "."
+    )
+
+
+def _unloading_note(ctx: ReportContext) -> str:
+    if ctx.dataset.unloading is None:
+        return ""
+    return (
+        " Grey triangles: the unloading readings, shown and not fitted (the model has no "
+        "hysteresis)."
+    )
+
+
 def curves(ctx: ReportContext) -> Section:
-    """Section 2: the three curves with bands, the calibration table, read-back, data."""
+    """Section 2: the curves against displacement, the calibration table, read-back, data."""
     from bayes_tactile.reporting import plots  # matplotlib only when drawing
 
     section = Section("2. Calibration curve with predictive bands")
@@ -59,51 +256,21 @@ def curves(ctx: ReportContext) -> Section:
         )
     likelihood = _plot_likelihood(ctx)
     d, design = ctx.dataset, ctx.design
+    section.paragraph(
+        "The calibration curve against force and the read-back accuracy are in section 1; "
+        "here are the curves against displacement, the calibration table, the read-back "
+        "of every reading and the data."
+    )
     common = {"dataset": d, "highlight": highlight, "highlight_note": note}
-    U_ref = predict.default_U_grid(design, n=400)
+    U_max, _ = _plot_range(ctx)
+    U_ref = predict.default_U_grid(design, U_max, n=200)
     ref = predict.curves(paper.PARAMETERS, design, U_ref) if ctx.paper_data else None
     ref_label = paper_label() if ctx.paper_data else None
-    K0 = float(model.force_per_mu0(np.array([1e-6 * design.H]), design)[0])
-    F0 = float(np.median(predict.mu0_draws(ctx.draws))) * K0
-    bands_caption = (
-        "Blue fills: 50% and 90% bands of the mean curve (parameter uncertainty); orange "
-        "lines: 50% (dotted) and 90% (dashed) bands of a new reading (parameter uncertainty "
-        "plus measurement noise)."
-        + (" Green dash-dot: the paper's deterministic fit." if ctx.paper_data else "")
-        + " Circles: the data; right of the dotted line the curve is extrapolated."
-    )
-    unloading_note = (
-        " Grey triangles: the unloading readings, shown and not fitted (the model has no "
-        "hysteresis)."
-        if d.unloading is not None
-        else ""
-    )
     if {"F", "dC"} <= used and d.F is not None and d.dC is not None:
-        mean, observed = predict.calibration_curve_bands(ctx.draws, design, ctx.rng, likelihood)
-        fig = plots.dC_force_bands(
-            mean,
-            observed,
-            reference=None if ref is None else (ref[0][0], ref[1][0]),
-            reference_label=ref_label,
-            unloading=d.unloading,
-            **common,
-        )
-        ctx.figure(
-            section,
-            "dC_force",
-            fig,
-            "Capacitance decrease against applied force, the calibration curve (cf. the "
-            "paper's Fig. 11), up to U = 0.5 H. Bands are quantiles at fixed force: each "
-            "draw's curve, parametric in U, is interpolated onto one force grid. Data are "
-            f"labelled with their displacement. {bands_caption}{unloading_note} The model's "
-            "force does not "
-            f"vanish as U → 0 (eq. 7): F(0+) ≈ {F0:.3g} N for the median μ0, so the curve "
-            "starts there.",
-        )
         _calibration_table(ctx, section)
-        _read_back(ctx, section)
+        _read_back_table(ctx, section)
     bands = predict.displacement_bands(
-        ctx.draws, design, predict.default_U_grid(design, n=300), ctx.rng, likelihood
+        ctx.draws, design, predict.default_U_grid(design, U_max, n=200), ctx.rng, likelihood
     )
     if "F" in used:
         fig = plots.force_displacement_bands(
@@ -116,7 +283,8 @@ def curves(ctx: ReportContext) -> Section:
             section,
             "force_displacement",
             fig,
-            "Contact force against punch displacement (eq. 10, cf. Fig. 10). " + bands_caption,
+            "Contact force against punch displacement (eq. 10, cf. Fig. 10); grey strip: "
+            "extrapolated beyond the data. " + _bands_caption(ctx) + _unloading_note(ctx),
         )
     if "dC" in used:
         fig = plots.dC_displacement_bands(
@@ -129,19 +297,33 @@ def curves(ctx: ReportContext) -> Section:
             section,
             "dC_displacement",
             fig,
-            "Capacitance decrease against punch displacement (eq. 12). " + bands_caption,
+            "Capacitance decrease against punch displacement (eq. 12); grey strip: "
+            "extrapolated beyond the data. " + _bands_caption(ctx) + _unloading_note(ctx),
         )
     _data_table(ctx, section)
     return section
 
 
+def _nice_step(span: float, rows: int = 8) -> float:
+    """A 1-2-5 step that cuts ``span`` into about ``rows`` pieces."""
+    raw = span / rows
+    exponent = np.floor(np.log10(raw))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * 10**exponent >= raw:
+            return float(m * 10**exponent)
+    return float(10 ** (exponent + 1))
+
+
 def _calibration_table(ctx: ReportContext, section: Section) -> None:
-    """C0 - C expected at round forces, of the mean curve and of a new reading."""
-    U = predict.default_U_grid(ctx.design, n=400)
+    """C0 - C expected at round forces over the data's range (and a little beyond)."""
+    U_max = min(0.5 * ctx.design.H, 2.0 * float(np.max(ctx.dataset.U)))
+    U = predict.default_U_grid(ctx.design, U_max, n=400)
     F, _ = predict.curves(ctx.draws, ctx.design, U)
-    F_lo, F_hi = float(np.quantile(F[:, 0], 0.995)), float(np.quantile(F[:, -1], 0.005))
-    step = 0.5 if F_hi < 20 else float(np.ceil(F_hi / 40))
-    grid = np.arange(np.ceil(F_lo / step) * step, F_hi, step)
+    F_lo, F_reach = float(np.quantile(F[:, 0], 0.995)), float(np.quantile(F[:, -1], 0.005))
+    F_min, F_max = float(ctx.dataset.F.min()), float(ctx.dataset.F.max())
+    step = _nice_step(F_max - F_min)
+    start = max(F_lo, F_min - step)
+    grid = np.arange(np.ceil(start / step) * step, min(F_reach, F_max + 2.5 * step), step)
     if grid.size == 0:
         return
     mean, observed = predict.dC_bands_at_fixed_force(
@@ -149,28 +331,26 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
     )
     # C0 - C in fF; the quantile p of C - C0 is the 1 - p of C0 - C.
     csv_rows, shown = [], []
-    F_min, F_max = float(ctx.dataset.F.min()), float(ctx.dataset.F.max())
     for j, force in enumerate(grid):
         m = [units.shown("dC", mean.quantile(p)[j]) for p in (0.95, 0.75, 0.5, 0.25, 0.05)]
         o = [units.shown("dC", observed.quantile(p)[j]) for p in (0.95, 0.5, 0.05)]
         where = "measured" if F_min <= force <= F_max else "extrapolated"
         csv_rows.append([float(force), *m, *o, where])
-        if np.isclose(force, round(force)):
-            shown.append(
-                [
-                    num(force, 3),
-                    num(m[2]),
-                    f"{fmt(m[0])} – {fmt(m[4])}",
-                    f"{fmt(o[0])} – {fmt(o[2])}",
-                    where,
-                ]
-            )
+        shown.append(
+            [
+                num(force, 3),
+                num(m[2]),
+                f"{fmt(m[0])} – {fmt(m[4])}",
+                f"{fmt(o[0])} – {fmt(o[2])}",
+                where,
+            ]
+        )
     section.subheading("Calibration table")
     section.paragraph(
         "Capacitance decrease C0 − C expected at a given applied force: median and 90% "
-        "interval of the mean curve and of one new reading (whole newtons shown; the CSV has "
-        f"every {step:g} N). 'Measured' forces lie within the calibration data "
-        f"({F_min:.3g} to {F_max:.3g} N); the others are the model's extrapolation."
+        f"interval of the mean curve and of one new reading, every {step:g} N over the data's "
+        f"range ({F_min:.3g} to {F_max:.3g} N, 'measured') and a little beyond it "
+        "('extrapolated': the model's, not the data's)."
     )
     ctx.table(
         section,
@@ -199,40 +379,33 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
     )
 
 
-def _read_back(ctx: ReportContext, section: Section) -> None:
-    """The force measurement expected from each reading, against the one measured."""
-    draws = {k: v[:: max(1, v.size // READ_BACK_DRAWS)] for k, v in ctx.draws.items()}
+def _read_back_table(ctx: ReportContext, section: Section) -> None:
+    """The force read back from each reading, against the one measured (section 1's figure)."""
+    back = read_back(ctx)
+    if back is None:
+        return
     d = ctx.dataset
+    labels = _labels(ctx)
     rows, csv_rows = [], []
-    for i in range(d.n):
-        dC = float(d.dC[i])
-        try:
-            pred = predict.predict_measured_force_from_dC(
-                draws, ctx.design, dC, ctx.rng, ctx.likelihood
-            )
-        except ValueError:
-            continue
-        F = float(d.F[i])
-        inside = pred.lower <= F <= pred.upper
+    for k, i in enumerate(back.index):
+        dC = units.shown("dC", float(d.dC[i]))
+        inside = bool(back.inside[k])
         rows.append(
-            [
+            labels(i)
+            + [
                 num(d.U[i] * units.TO_UM, 4),
-                num(units.shown("dC", dC), 5),
-                num(F, 5),
-                num(pred.median),
-                f"{fmt(pred.lower)} – {fmt(pred.upper)}",
+                num(dC, 5),
+                num(back.F[k], 5),
+                num(back.median[k]),
+                f"{fmt(back.lower[k])} – {fmt(back.upper[k])}",
                 "inside" if inside else "outside",
             ]
         )
         csv_rows.append(
-            [um(d.U[i]), units.shown("dC", dC), F, pred.median, pred.lower, pred.upper, inside]
+            labels(i)
+            + [um(d.U[i]), dC, back.F[k], back.median[k], back.lower[k], back.upper[k], inside]
         )
-    if not rows:
-        return
-    n_in = sum(bool(r[-1]) for r in csv_rows)
-    n = len(csv_rows)
-    # A binomial(n, 0.9) count: its central ~95% range, what a correct model gives.
-    lo, hi = _binomial_range(n, 0.9)
+    lo, hi = binomial_range(back.n, 0.9)
     section.subheading("The force read back from each measured capacitance change")
     section.paragraph(
         "The calibration curve inverted (bayes-tactile predict RUN_DIR --dC VALUE), plus the "
@@ -240,15 +413,17 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
         "show at each reading, with parameter, capacitance-noise and force-noise uncertainty "
         "and a force prior uniform over the model's range, against the force measured at the "
         "same displacement. The readings are part of the calibration data, so this is a "
-        f"consistency check, not a validation. {n_in} of {n} measured forces lie inside their "
-        f"90% interval; a correct model puts {lo} to {hi} inside (the central 95% of a "
-        f"binomial({n}, 0.9) count; about {0.1 * n:.2g} outside on average): a point "
-        "outside is worth a look, not a failed calibration."
+        f"consistency check, not a validation. {back.n_inside} of {back.n} measured forces lie "
+        f"inside their 90% interval; a correct model puts {lo} to {hi} inside (the central 95% "
+        f"of a binomial({back.n}, 0.9) count; about {0.1 * back.n:.2g} outside on average): a "
+        "point outside is worth a look, not a failed calibration."
     )
+    header = _label_header(ctx)
     ctx.table(
         section,
         "force_read_back",
-        [
+        header
+        + [
             "U (µm)",
             "measured C0 − C (fF)",
             "measured F (N)",
@@ -257,7 +432,8 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
             "measured F in interval",
         ],
         rows,
-        csv_header=[
+        csv_header=header
+        + [
             "U_um",
             "C0_minus_C_fF",
             "F_measured_N",
@@ -267,12 +443,21 @@ def _read_back(ctx: ReportContext, section: Section) -> None:
             "inside_90",
         ],
         csv_rows=csv_rows,
+        summary=f"Read-back of every reading ({back.n_inside} of {back.n} inside 90%)",
     )
 
 
-def _binomial_range(n: int, p: float) -> tuple[int, int]:
-    """Range ``[lo, hi]`` of a binomial(n, p) count holding at least 95% of its mass."""
-    return int(stats.binom.ppf(0.025, n, p)), int(stats.binom.ppf(0.975, n, p))
+def _label_header(ctx: ReportContext) -> list[str]:
+    """The label columns the data have: test, repeat."""
+    d = ctx.dataset
+    return [name for name in ("test", "repeat") if getattr(d, name) is not None]
+
+
+def _labels(ctx: ReportContext):
+    """A function of a row giving its label cells (test, repeat), as the data have them."""
+    d = ctx.dataset
+    columns = [getattr(d, name) for name in ("test", "repeat") if getattr(d, name) is not None]
+    return lambda i: [int(c[i]) for c in columns]
 
 
 def _data_table(ctx: ReportContext, section: Section) -> None:
@@ -289,27 +474,34 @@ def _data_table(ctx: ReportContext, section: Section) -> None:
             title="SUSPICIOUS DATA POINT",
             level="warning",
         )
+    labels = _labels(ctx)
     rows, csv_rows = [], []
     for i in range(d.n):
         F = None if d.F is None else float(d.F[i])
         dC = None if d.dC is None else float(d.dC[i])
         flag = "force below a shallower one" if i in ctx.suspicious else ""
         rows.append(
-            [
+            labels(i)
+            + [
                 num(d.U[i] * units.TO_UM),
                 num(F, 5),
                 num(None if dC is None else units.shown("dC", dC), 5),
                 flag,
             ]
         )
-        csv_rows.append([um(d.U[i]), F, None if dC is None else units.shown("dC", dC), flag])
+        csv_rows.append(
+            labels(i) + [um(d.U[i]), F, None if dC is None else units.shown("dC", dC), flag]
+        )
     source = d.metadata.get("source", d.source)
+    header = _label_header(ctx)
     ctx.table(
         section,
         "data",
-        ["U (µm)", "F (N)", "C0 − C (fF)", "flag"],
+        header + ["U (µm)", "F (N)", "C0 − C (fF)", "flag"],
         rows,
-        csv_header=["U_um", "F_N", "C0_minus_C_fF", "flag"],
+        csv_header=header + ["U_um", "F_N", "C0_minus_C_fF", "flag"],
         csv_rows=csv_rows,
         caption=f"{d.name}: {source}",
+        summary=f"The {d.n} fitted readings"
+        + (f" ({len(ctx.suspicious)} flagged)" if ctx.suspicious else ""),
     )

@@ -12,8 +12,9 @@ from bayes_tactile.reporting.sections.common import ReportContext, display, fmt,
 
 __all__ = ["TRACE_POINTS", "diagnostics"]
 
-#: At most this many steps per walker are drawn in the traces.
-TRACE_POINTS = 1500
+#: At most this many steps per walker are drawn in the traces: the figure is about
+#: 800 px wide on the page, so more steps than pixels only cost drawing time.
+TRACE_POINTS = 600
 
 
 def _mark(check: convergence.Check) -> Mark:

@@ -1,7 +1,11 @@
-"""Section 1, the calibrated sensor in numbers, and the banners at the top of the page.
+"""Section 1, what the calibration says about the sensor, and the banners at the top of the page.
 
-The headline table shows every parameter's posterior median and 90% interval beside
-the least-squares baseline, and, for the paper's own data only, the paper's values.
+The first screen of the report: a one-line verdict of the checks, the quantities the
+data determine (median and 90% interval beside the least-squares baseline and, for
+the paper's own data only, the paper's values), the calibration curve over the
+data's range, the accuracy of a force read back from a reading, then the quantities
+the prior sets, each with the reason. Like the summary of an ArviZ or bilby result,
+the numbers a reader acts on come first and the sampler's details later.
 """
 
 from __future__ import annotations
@@ -17,14 +21,31 @@ from bayes_tactile.physics.units import TO_KPA, TO_UM
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import (
     ReportContext,
+    binomial_range,
     display,
     eps_r_statement,
     fmt,
     num,
+    predictive_checks,
     symbol,
+    unusual_statement,
+)
+from bayes_tactile.reporting.sections.curves import (
+    calibration_figure,
+    read_back,
+    read_back_figure,
 )
 
-__all__ = ["HEADLINE_ORDER", "headline_rows", "convergence_warning", "banners", "headline"]
+__all__ = [
+    "HEADLINE_ORDER",
+    "RIDGE",
+    "headline_rows",
+    "split_rows",
+    "verdict",
+    "convergence_warning",
+    "banners",
+    "headline",
+]
 
 HEADLINE_ORDER = parameters.REPORTED
 _CSV_HEADER = [
@@ -234,21 +255,86 @@ def _facts(ctx: ReportContext) -> list[str]:
     return items
 
 
-def headline(ctx: ReportContext) -> Section:
-    """Section 1: the headline table, in one line, and the facts a reader needs beside it."""
-    s = ctx.summary
-    section = Section("1. The calibrated sensor")
-    compared = "the paper's values and " if ctx.paper_data else ""
-    section.paragraph(
-        "Posterior medians and 90% credible intervals (5% and 95% quantiles) of every "
-        f"parameter, from {s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} "
-        f"draws (burn-in {s['burn_in']} steps, thinned by {s['thin']}), beside {compared}"
-        "the deterministic least-squares baseline (the paper's method: eq. 10 for "
-        "μ0 on the forces, eq. 12 for q·εr and γ on the capacitances). "
-        "'Set by' says whether the data or the prior determine the value "
-        "(prior-to-posterior contraction, section 4)."
+#: The parameters the model sees only through μ0 = C1 − C2 = 2 (C10 + C01) (eq. 10):
+#: whatever the data, their individual intervals are the prior's.
+RIDGE = ("C1", "C2", "C10", "C01")
+#: The identified quantities in the order a reader asks for them: the stiffness, the
+#: capacitance response, then the noise. Parameters not named here (a per-test
+#: offset, a baseline C0 of each test when it is sampled) follow the noise.
+IDENTIFIED_FIRST = ("mu0", "q_eps_r", "gamma", "q", "sigma_F", "sigma_dC")
+
+
+def split_rows(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The headline rows as (identified, set by the prior), each in reading order.
+
+    Set by the prior: the ridge parameters (:data:`RIDGE`) and any quantity whose
+    prior-to-posterior contraction says the prior determines it; the rest are
+    identified, :data:`IDENTIFIED_FIRST` first.
+    """
+    prior = [r for r in rows if r["name"] in RIDGE or r["set_by"] == "the prior"]
+    identified = [r for r in rows if r not in prior]
+    rank = {name: k for k, name in enumerate(IDENTIFIED_FIRST)}
+    identified.sort(key=lambda r: rank.get(r["name"], len(rank)))
+    return identified, prior
+
+
+def _prior_reason(row: dict[str, Any]) -> str:
+    if row["name"] in RIDGE:
+        return (
+            "the model sees only μ0 = C1 − C2 (eq. 10): the data fix the difference, not "
+            "each term, so this interval is the prior's"
+        )
+    return (
+        f"the data narrow the prior little (contraction {fmt(row['contraction'], 2)}, "
+        "section 4): this interval is mostly the prior's"
     )
+
+
+def verdict(ctx: ReportContext) -> str:
+    """One line on the checks: convergence, the read-back coverage, unusual observations."""
+    s = ctx.summary
+    parts = []
+    failing = [
+        c
+        for row in convergence.parameter_checks(s, ctx.tau_factor)
+        for c in row
+        if c.passed is False
+    ]
+    if s.get("converged", False) is not True:
+        parts.append("the sampler did NOT converge (banner above)")
+    elif failing:
+        parts.append(f"the sampler converged, {len(failing)} diagnostics fail (section 5)")
+    else:
+        parts.append("the sampler converged and every diagnostic passes (section 5)")
+    back = read_back(ctx)
+    if back is not None and back.n:
+        lo, hi = binomial_range(back.n, 0.9)
+        usual = "as expected" if lo <= back.n_inside <= hi else "fewer than expected"
+        if back.n_inside > hi:
+            usual = "more than expected: the intervals may be wide"
+        parts.append(
+            f"{back.n_inside} of {back.n} measured forces inside their 90% read-back interval "
+            f"({usual}: a correct model gives {lo} to {hi})"
+        )
+    checks = predictive_checks(ctx)
+    if checks:
+        parts.append(unusual_statement([c.tail_probability for c in checks]) + " (section 6)")
+    return "Checks: " + "; ".join(parts) + "."
+
+
+def headline(ctx: ReportContext) -> Section:
+    """Section 1: what the calibration says about the sensor, on the page's first screen.
+
+    The verdict of the checks in one line; the identified quantities with their
+    intervals; the calibration curve over the data's range; the accuracy of a force
+    read from a reading; then the quantities the prior sets, with the reason, and
+    the run's facts (collapsed).
+    """
+    s = ctx.summary
+    section = Section("1. What the calibration says about your sensor")
+    section.paragraph(verdict(ctx))
     rows = headline_rows(s, ctx.design.eps_r, ctx.fit, paper_data=ctx.paper_data)
+    identified, prior = split_rows(rows)
     columns = [
         ("quantity", "symbol", str),
         ("unit", "unit", str),
@@ -264,18 +350,42 @@ def headline(ctx: ReportContext) -> Section:
     if not ctx.paper_data:
         columns = [c for c in columns if c[1] != "paper"]
         csv_header.remove("paper")
+    compared = "the paper's values and " if ctx.paper_data else ""
     section.paragraph(_one_line(rows))
     ctx.table(
         section,
         "headline",
         [c[0] for c in columns],
-        [[show(r[key]) for _, key, show in columns] for r in rows],
+        [[show(r[key]) for _, key, show in columns] for r in identified],
         csv_header=csv_header,
-        csv_rows=[[r[k] for k in csv_header] for r in rows],
-        caption="Posterior median and 90% credible interval",
+        csv_rows=[[r[k] for k in csv_header] for r in identified],
+        caption="What the data determine: posterior median and 90% credible interval",
     )
-    section.bullets(_facts(ctx))
-    _sensor_table(ctx, section)
+    section.paragraph(
+        "Medians and 90% credible intervals (5% and 95% quantiles), from "
+        f"{s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} draws (burn-in "
+        f"{s['burn_in']} steps, thinned by {s['thin']}), beside {compared}the deterministic "
+        "least-squares baseline (the paper's method: eq. 10 for μ0 on the forces, eq. 12 for "
+        "q·εr and γ on the capacitances). 'Set by' is the prior-to-posterior contraction "
+        "(section 4)."
+    )
+    # The calibration curve and the read-back accuracy: the figures a user reads the
+    # sensor with (section 2 has their tables and the curves against displacement).
+    calibration_figure(ctx, section)
+    read_back_figure(ctx, section)
+    prior_columns = [c for c in columns if c[1] not in ("least_squares", "set_by", "note")]
+    ctx.table(
+        section,
+        "prior_set",
+        [c[0] for c in prior_columns] + ["why the data do not set it"],
+        [[show(r[key]) for _, key, show in prior_columns] + [_prior_reason(r)] for r in prior],
+        csv_header=csv_header,
+        csv_rows=[[r[k] for k in csv_header] for r in prior],
+        caption="Set by the prior, not by the data",
+    )
+    with section.details("The run: likelihood, permittivity, sign convention, sensor geometry"):
+        section.bullets(_facts(ctx))
+        _sensor_table(ctx, section)
     return section
 
 
