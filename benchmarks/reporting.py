@@ -13,6 +13,7 @@ from typing import Any
 from benchmarks.common import fmt
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
+from benchmarks.report_time import report_time_lines
 from benchmarks.runscale import runscale_lines
 from benchmarks.fe import fe_lines
 from benchmarks.startup import startup_lines
@@ -341,6 +342,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("predict", _predict),
     ("plan", plan_lines),
     ("runscale", runscale_lines),
+    ("report", report_time_lines),
     ("peers", peers_lines),
     ("startup", startup_lines),
     ("fe", fe_lines),

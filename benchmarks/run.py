@@ -62,6 +62,10 @@ m. fresh processes (section ``startup``, ``benchmarks/startup.py``): ``bayes-tac
 n. finite-element reference (section ``fe``, ``benchmarks/fe.py``): one bonded-punch
    solve of the paper's sensor to 150 um on the model-check's mesh, and the three-mesh
    study. Target: <= 10 s. "fe extra not installed" without scikit-fem.
+o. the report (section ``report``, ``benchmarks/report_time.py``): ``bayes-tactile
+   report`` of the paper run and of a 500-point run, fresh interpreter, this tree and
+   the commit before the report's redesign in the same session, with the CPU of each
+   report section. Target: the paper run's report <= 5 s.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -96,6 +100,7 @@ from benchmarks.peers import SIZES as PEER_SIZES
 from benchmarks.peers import bench_peers
 from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
+from benchmarks.report_time import bench_report_time
 from benchmarks.reporting import report
 from benchmarks.runscale import bench_runscale
 from benchmarks.scaling import bench_scaling
@@ -116,6 +121,7 @@ SECTIONS = (
     "predict",
     "plan",
     "runscale",
+    "report",
     "peers",
     "startup",
     "fe",
@@ -181,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         "predict": lambda: bench_predict(r, not args.no_cold),
         "plan": lambda: bench_plan(min(r, 3)),
         "runscale": lambda: bench_runscale(min(r, 3)),
+        "report": lambda: bench_report_time(min(r, 3)),
         "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
         "startup": lambda: bench_startup(r),
         "fe": lambda: bench_fe(r),

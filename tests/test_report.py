@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.reporting import report
 from bayes_tactile.rundir.read import RunDirectoryError, load_run, seal_summary
@@ -23,6 +22,7 @@ from .report_helpers import parse, small_run
 
 FIGURES = (
     "dC_force",
+    "force_read_back",
     "force_displacement",
     "dC_displacement",
     "corner",
@@ -33,7 +33,7 @@ FIGURES = (
     "pareto_k",
 )
 SECTIONS = (
-    "1. The calibrated sensor",
+    "1. What the calibration says about your sensor",
     "2. Calibration curve with predictive bands",
     "3. Posterior: corner plot and prior against posterior",
     "4. What the data determine",
@@ -121,28 +121,49 @@ def test_sections_come_in_the_issue_order(built):
     assert tuple(built[2].h2) == SECTIONS
 
 
+def _headline(index: Path) -> tuple[list[dict[str, str]], list[dict[str, str]]]:
+    """The identified quantities' rows and the prior-set ones, as the CSVs hold them."""
+    tables = index.parent / "tables"
+    return _csv(tables / "headline.csv"), _csv(tables / "prior_set.csv")
+
+
 def test_headline_numbers_equal_summary_json(built, run_dir):
     index, _, page, _ = built
     summary = json.loads((run_dir / "summary.json").read_text())
-    rows = _csv(index.parent / "tables" / "headline.csv")
-    # The parameter table's order: the material parameters, then the derived ones.
-    first = list(parameters.REPORTED)
-    assert first[:4] == ["C1", "C2", "q", "gamma"] and "mu0" in first[4:]
-    assert [r["name"] for r in rows][: len(first)] == first
-    assert {r["name"] for r in rows} == set(summary["parameters"])
-    html_rows = page.tables[0][1:]
-    assert len(html_rows) == len(rows)
-    for row, shown in zip(rows, html_rows, strict=True):
-        p = summary["parameters"][row["name"]]
-        factor = {"Pa": 1e-3, "F": 1e15, "N": 1.0, "1": 1.0}[p["unit"]]
-        for column, key, cell in (("median", "q50", 2), ("q05", "q05", 3), ("q95", "q95", 4)):
-            expected = p[key] * factor
-            assert float(row[column]) == pytest.approx(expected, rel=1e-12, abs=0.0)
-            assert shown[cell] == f"{expected:.4g}", (row["name"], column)
+    identified, prior = _headline(index)
+    # What the reader sees first: the identified quantities, stiffness first; the
+    # ridge parameters (seen by the model only through mu0 = C1 - C2) in their own table.
+    assert [r["name"] for r in identified][:3] == ["mu0", "q_eps_r", "gamma"]
+    assert {"C1", "C2", "C10", "C01"} <= {r["name"] for r in prior}
+    assert not {"C1", "C2", "C10", "C01"} & {r["name"] for r in identified}
+    names = [r["name"] for r in identified + prior]
+    assert sorted(names) == sorted(summary["parameters"])
+    # The page's first two tables are these two, in this order.
+    for table, rows in zip(page.tables[:2], (identified, prior), strict=True):
+        html_rows = table[1:]
+        assert len(html_rows) == len(rows)
+        for row, shown in zip(rows, html_rows, strict=True):
+            p = summary["parameters"][row["name"]]
+            factor = {"Pa": 1e-3, "F": 1e15, "N": 1.0, "1": 1.0}[p["unit"]]
+            for column, key, cell in (("median", "q50", 2), ("q05", "q05", 3), ("q95", "q95", 4)):
+                expected = p[key] * factor
+                assert float(row[column]) == pytest.approx(expected, rel=1e-12, abs=0.0)
+                assert shown[cell] == f"{expected:.4g}", (row["name"], column)
+
+
+def test_identified_quantities_come_before_the_prior_set_ones_on_the_page(built):
+    _, text, _, _ = built
+    identified = text.index("What the data determine: posterior median")
+    prior = text.index("Set by the prior, not by the data")
+    assert identified < prior
+    # Between them: the calibration curve and the read-back figure (the first screen).
+    between = text[identified:prior]
+    assert between.count("<img") == 2
+    assert text.index("Checks: ") < identified  # the one-line verdict above them
 
 
 def test_headline_shows_paper_values_and_the_baseline(built):
-    rows = {r["name"]: r for r in _csv(built[0].parent / "tables" / "headline.csv")}
+    rows = {r["name"]: r for r in sum(_headline(built[0]), [])}
     assert float(rows["mu0"]["paper"]) == pytest.approx(219.56)
     assert float(rows["C10"]["paper"]) == pytest.approx(70.25)
     assert float(rows["C2"]["paper"]) == pytest.approx(-79.06)

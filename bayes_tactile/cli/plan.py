@@ -60,8 +60,8 @@ def _print_plan(s: dict[str, Any]) -> None:
     )
     if u["kind"] != "eig":
         print(
-            f"read-back width {u['width_before']:.3f} N today, {p['width']:.3f} +/- "
-            f"{p['width_se']:.3f} N after the plan (median ESS {p['ess_median']:.0f})"
+            f"read-back width {u['width_before']:.3g} N today, {p['width']:.3g} +/- "
+            f"{p['width_se']:.2g} N after the plan (median ESS {p['ess_median']:.0f})"
         )
 
 
@@ -70,10 +70,13 @@ def _print_designs(d: dict[str, Any]) -> None:
         print(f"designs under '{assumption}' (P(meets spec) +/- SE; calibration EIG, nats):")
         for r in (r for r in d["rows"] if r["assumption"] == assumption):
             se = "n/a" if r["P_se"] is None else f"{r['P_se']:.3f}"
-            print(
-                f"  {r['rank']}. {r['label']}: P {r['P_meets']:.3f} +/- {se}, "
-                f"EIG {r['eig']:.3f} +/- {r['eig_se']:.3f}"
+            # The report's word for an EIG beyond what the inner draws can measure.
+            eig = (
+                f"EIG saturated (at least {r['eig_lower']:.3g})"
+                if r.get("eig_saturated")
+                else f"EIG {r['eig']:.3f} +/- {r['eig_se']:.3f}"
             )
+            print(f"  {r['rank']}. {r['label']}: P {r['P_meets']:.3f} +/- {se}, {eig}")
     changes = d["ranking"]["changes"]
     print("the ranking " + ("changes" if changes else "is the same") + " between assumptions")
     from bayes_tactile.workflows.echo import GEOMETRY_ORDER

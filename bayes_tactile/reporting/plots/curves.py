@@ -354,7 +354,15 @@ def dC_force_bands(
     """
     if dataset is not None and (dataset.F is None or dataset.dC is None):
         raise ValueError(f"{dataset.name}: the dC-force figure needs both F and dC data")
-    fig, ax = _figure_and_axes(ax, (6.6, 5.4))
+    low = None
+    if ax is None and dataset is not None:
+        # Below the curve, the same bands and data minus the posterior median: a
+        # calibration precise to a line's width still shows its bands there.
+        fig, (ax, low) = new_figure(
+            (6.6, 6.6), 2, 1, sharex=True, gridspec_kw={"height_ratios": [3.0, 1.3]}
+        )
+    else:
+        fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     F_grid = np.asarray(mean.F, dtype=float)
     F_hi = float(F_grid[-1])
     shown_mean = units.shown("dC", mean.quantiles)
@@ -383,11 +391,57 @@ def dC_force_bands(
         contain_points(ax, x, y)
         _mark_extrapolation(ax, float(np.max(x)))
         _label_depths(ax, x, y, dataset.U)
+        if low is not None:
+            _draw_about_median(
+                low,
+                F_grid,
+                shown_mean,
+                shown_observed,
+                mean.probs,
+                x,
+                y,
+                dataset,
+                _indices(highlight, dataset.n, "F"),
+            )
     else:
         ax.set_xlim(0.0, F_hi * 1.02)
         ax.set_ylim(bottom=0.0)
-    _finish(ax, FORCE_LABEL, CAPACITANCE_LABEL, title)
+    _finish(ax, FORCE_LABEL if low is None else "", CAPACITANCE_LABEL, title)
+    if low is not None:
+        low.set_xlabel(FORCE_LABEL)
+        # The legend below the lower panel, where it hides nothing.
+        legend = ax.get_legend()
+        if legend is not None:
+            legend.remove()
+        figure_legend(fig, [ax, low], ncols=3, loc="outside lower center")
     return fig
+
+
+def _draw_about_median(
+    ax: Axes,
+    F_grid: np.ndarray,
+    mean: np.ndarray,
+    observed: np.ndarray,
+    probs: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    dataset: Dataset,
+    highlight: list[int],
+) -> None:
+    """The bands and the data minus the posterior median curve (the lower panel)."""
+    median = _at(mean, probs, 0.5)
+    _draw_bands(ax, F_grid, mean - median, observed - median, probs, legend=False)
+    offset = y - np.interp(x, F_grid, median)
+    _draw_data(ax, x, offset, dataset, highlight, None, legend=False)
+    ax.axhline(0.0, color=ROLE_COLORS["reference"], lw=0.8)
+    x_lo, x_hi = ax.get_xlim()
+    visible = (F_grid >= x_lo) & (F_grid <= x_hi)
+    edges = [_at(observed, probs, p)[visible] - median[visible] for p in (0.05, 0.95)]
+    # Room for the ring of a suspicious point at the edge.
+    top = float(np.nanmax(np.abs(np.concatenate([offset, *edges])))) * 1.2
+    ax.set_ylim(-top, top)
+    ax.axvspan(float(np.max(x)), x_hi, color="#eeeeee", lw=0, zorder=0.5)
+    ax.set_ylabel("minus median (fF)")
 
 
 def _displacement_figure(

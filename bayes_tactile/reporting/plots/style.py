@@ -249,8 +249,9 @@ def new_figure(
 def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None:
     """One legend for all ``axes``, above them, with each label once.
 
-    With constrained layout the legend sits outside the axes ("outside upper
-    center"), where it can hide no data; otherwise it goes on the first axes.
+    With constrained layout the legend sits outside the axes (``loc``, default
+    "outside upper center"), where it can hide no data; otherwise it goes on the
+    first axes.
     """
     handles: dict[str, Any] = {}
     for ax in np.atleast_1d(axes).ravel():
@@ -258,10 +259,11 @@ def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None
             handles.setdefault(label, handle)
     if not handles:
         return
+    loc = kwargs.pop("loc", "outside upper center")
     options = {"ncols": min(ncols, len(handles)), "fontsize": 8, "frameon": False, **kwargs}
     engine = fig.get_layout_engine()
     if engine is not None and type(engine).__name__ == "ConstrainedLayoutEngine":
-        fig.legend(list(handles.values()), list(handles), loc="outside upper center", **options)
+        fig.legend(list(handles.values()), list(handles), loc=loc, **options)
     else:
         np.atleast_1d(axes).ravel()[0].legend(list(handles.values()), list(handles), **options)
 
