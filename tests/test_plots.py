@@ -190,7 +190,9 @@ def test_dC_force_bands_draws_bands_data_paper_and_ring(draws, table1):
     assert len(fills) == 3  # new reading 90% (pale), mean 90%, mean 50%
     # median + 4 edges of the new-reading bands + paper + data + ring + the extrapolation line
     assert len(ax.lines) == 9
-    assert "(N)" in ax.get_xlabel() and "force" in ax.get_xlabel()
+    # The force axis is labelled under the lower panel (the bands about the median).
+    assert len(fig.axes) == 2 and fig.axes[1].get_shared_x_axes().joined(ax, fig.axes[1])
+    assert "(N)" in fig.axes[1].get_xlabel() and "force" in fig.axes[1].get_xlabel()
     assert "C0 \u2212 C (fF)" in ax.get_ylabel() and "decrease" in ax.get_ylabel()
     labels = legend_texts(fig)
     for expected in (

@@ -47,13 +47,19 @@ def _as_ensembles(chains: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]
     return ensembles
 
 
+#: z-order of the walker lines in a trace panel. In a PDF everything below it plus a
+#: half (the walkers, the burn-in shading, the grid) is one raster image per panel;
+#: the ensemble medians, the axes and the text stay vectors.
+_WALKER_ZORDER = 1.0
+
+
 @styled
 def trace_plot(
     chains: np.ndarray | Sequence[np.ndarray],
     names: Sequence[str],
     *,
     burn_in: int = 0,
-    max_walkers: int = 16,
+    max_walkers: int = 8,
     stride: int = 1,
     fig: Figure | None = None,
 ) -> Figure:
@@ -118,7 +124,7 @@ def trace_plot(
                 linewidths=0.5,
                 alpha=0.3,
                 # Thousands of walker segments: raster in a PDF (megabytes as vectors).
-                rasterized=True,
+                zorder=_WALKER_ZORDER,
             )
             # Inside the axes by construction: the layout need not measure every segment.
             walkers.set_in_layout(False)
@@ -133,6 +139,7 @@ def trace_plot(
                 label=label,
                 path_effects=[patheffects.withStroke(linewidth=3.0, foreground="white")],
             )
+        ax.set_rasterization_zorder(_WALKER_ZORDER + 0.5)
         ax.autoscale_view()
         ax.set_ylabel(parameter_label(name))
     axes[-1].set_xlabel("step")

@@ -248,11 +248,16 @@ class ReportContext:
         """The run's likelihood (shortcut for ``run.likelihood``)."""
         return self.run.likelihood
 
-    def figure(self, section: Section, stem: str, fig: Any, caption: str) -> None:
-        """Write ``fig`` as ``figures/<stem>.png`` and ``.pdf`` and add it to ``section``."""
+    def figure(
+        self, section: Section, stem: str, fig: Any, caption: str, *, dpi: float = 200.0
+    ) -> None:
+        """Write ``fig`` as ``figures/<stem>.png`` and ``.pdf`` and add it to ``section``.
+
+        ``dpi``: resolution of the PNG (and of any raster part of the PDF).
+        """
         from bayes_tactile.reporting.plots import save_figure  # matplotlib only when drawing
 
-        written = save_figure(fig, self.figures / stem)
+        written = save_figure(fig, self.figures / stem, dpi=dpi)
         section.figure(written["png"], pdf=written["pdf"], caption=caption, alt=caption)
 
     def table(

@@ -10,11 +10,13 @@ from bayes_tactile.inference import convergence
 from bayes_tactile.reporting.html import Mark, Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fmt, num, symbol
 
-__all__ = ["TRACE_POINTS", "diagnostics"]
+__all__ = ["TRACE_POINTS", "TRACE_DPI", "diagnostics"]
 
 #: At most this many steps per walker are drawn in the traces: the figure is about
 #: 800 px wide on the page, so more steps than pixels only cost drawing time.
 TRACE_POINTS = 600
+#: Resolution of the trace figure (the others are 200 dpi).
+TRACE_DPI = 110.0
 
 
 def _mark(check: convergence.Check) -> Mark:
@@ -110,6 +112,9 @@ def diagnostics(ctx: ReportContext) -> Section:
         "Walker traces, one colour per ensemble: thin lines are walkers, thick lines the "
         "ensemble's median. Grey: burn-in, discarded. Well-mixed ensembles overlap and show "
         "no trend after the burn-in." + (f" One step in {stride} is drawn." if stride > 1 else ""),
+        # Thousands of overlapping translucent lines compress poorly: at 200 dpi the
+        # image alone is megabytes and most of the figure's writing time.
+        dpi=TRACE_DPI,
     )
     start = int(s.get("first_phase_steps", 0))
     lengths = convergence.length_grid(chains[0].shape[0] - start)
