@@ -376,7 +376,7 @@ td.mark-na { background: #f0f0f0; }
 td.mark-pass .mark-word { color: #00664a; }
 td.mark-fail .mark-word { color: #a33b00; }
 figure { margin: 1em 0; }
-figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figure img { max-width: min(100%, 46em); height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.9em; color: #333; }
 details { margin: 0.6em 0; }
 summary { cursor: pointer; color: #0b4f8a; }

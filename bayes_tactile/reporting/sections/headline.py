@@ -361,14 +361,6 @@ def headline(ctx: ReportContext) -> Section:
         csv_rows=[[r[k] for k in csv_header] for r in identified],
         caption="What the data determine: posterior median and 90% credible interval",
     )
-    section.paragraph(
-        "Medians and 90% credible intervals (5% and 95% quantiles), from "
-        f"{s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} draws (burn-in "
-        f"{s['burn_in']} steps, thinned by {s['thin']}), beside {compared}the deterministic "
-        "least-squares baseline (the paper's method: eq. 10 for μ0 on the forces, eq. 12 for "
-        "q·εr and γ on the capacitances). 'Set by' is the prior-to-posterior contraction "
-        "(section 4)."
-    )
     # The calibration curve and the read-back accuracy: the figures a user reads the
     # sensor with (section 2 has their tables and the curves against displacement).
     calibration_figure(ctx, section)
@@ -382,6 +374,14 @@ def headline(ctx: ReportContext) -> Section:
         csv_header=csv_header,
         csv_rows=[[r[k] for k in csv_header] for r in prior],
         caption="Set by the prior, not by the data",
+    )
+    section.paragraph(
+        "Medians and 90% credible intervals (5% and 95% quantiles), from "
+        f"{s['ensembles']} ensembles x {s.get('draws_per_ensemble', '?')} draws (burn-in "
+        f"{s['burn_in']} steps, thinned by {s['thin']}), beside {compared}the deterministic "
+        "least-squares baseline (the paper's method: eq. 10 for μ0 on the forces, eq. 12 for "
+        "q·εr and γ on the capacitances). 'Set by' is the prior-to-posterior contraction "
+        "(section 4)."
     )
     with section.details("The run: likelihood, permittivity, sign convention, sensor geometry"):
         section.bullets(_facts(ctx))
