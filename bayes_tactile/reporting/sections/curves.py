@@ -30,6 +30,7 @@ from bayes_tactile.reporting.sections.common import (
 
 __all__ = [
     "READ_BACK_DRAWS",
+    "READ_BACK_READINGS",
     "ReadBack",
     "read_back",
     "calibration_figure",
@@ -41,6 +42,8 @@ __all__ = [
 #: Posterior draws for the force read-back: each inversion builds a (draws, 768)
 #: grid; with 2000 draws the intervals' Monte Carlo error stays near 1% of their width.
 READ_BACK_DRAWS = 2000
+#: At most this many readings are read back (evenly chosen through the data set).
+READ_BACK_READINGS = 100
 _PLACEHOLDER_SIGMA = {"F": 1e-3, "dC": 1e-18}
 
 
@@ -108,7 +111,10 @@ def read_back(ctx: ReportContext) -> ReadBack | None:
     if {"F", "dC"} <= set(ctx.likelihood.names()) and d.F is not None and d.dC is not None:
         draws = {k: v[:: max(1, v.size // READ_BACK_DRAWS)] for k, v in ctx.draws.items()}
         rows = []
-        for i in range(d.n):
+        # Every reading up to READ_BACK_READINGS, else that many evenly through the file:
+        # each inversion costs a (draws, 768) grid.
+        chosen = np.unique(np.linspace(0, d.n - 1, min(d.n, READ_BACK_READINGS)).round())
+        for i in chosen.astype(int):
             try:
                 pred = predict.predict_measured_force_from_dC(
                     draws, ctx.design, float(d.dC[i]), ctx.rng, ctx.likelihood
@@ -207,10 +213,21 @@ def read_back_figure(ctx: ReportContext, section: Section) -> None:
         "each calibration reading. Left: the width of the 90% interval of the force read "
         "back, against the force measured: the sensor's resolution in force there. Right: "
         "measured minus read-back median, with the 90% interval (orange bar); a bar that "
-        f"misses zero is a force outside its interval. {back.n_inside} of {back.n} lie "
+        f"misses zero is a force outside its interval.{_subset(ctx, back)} "
+        f"{back.n_inside} of {back.n} lie "
         f"inside; a correct model puts {lo} to {hi} inside (the central 95% of a "
         f"binomial({back.n}, 0.9) count). The readings are part of the calibration data: a "
         "consistency check, not a validation.",
+    )
+
+
+def _subset(ctx: ReportContext, back: ReadBack) -> str:
+    """`` Shown: n of N readings, ...`` when the read-back leaves readings out."""
+    if back.n == ctx.dataset.n:
+        return ""
+    return (
+        f" Shown: {back.n} of the {ctx.dataset.n} readings (at most {READ_BACK_READINGS}, evenly "
+        "chosen through the data; a reading beyond every draw's curve is left out)."
     )
 
 
@@ -413,7 +430,8 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
         "show at each reading, with parameter, capacitance-noise and force-noise uncertainty "
         "and a force prior uniform over the model's range, against the force measured at the "
         "same displacement. The readings are part of the calibration data, so this is a "
-        f"consistency check, not a validation. {back.n_inside} of {back.n} measured forces lie "
+        f"consistency check, not a validation.{_subset(ctx, back)} {back.n_inside} of "
+        f"{back.n} measured forces lie "
         f"inside their 90% interval; a correct model puts {lo} to {hi} inside (the central 95% "
         f"of a binomial({back.n}, 0.9) count; about {0.1 * back.n:.2g} outside on average): a "
         "point outside is worth a look, not a failed calibration."
