@@ -1,4 +1,4 @@
-"""n. ``bayes-tactile report`` of the paper run and of a 500-point run: the 5 s target.
+"""o. ``bayes-tactile report`` of the paper run and of a 500-point run: the 5 s target.
 
 Both runs are made once (``runs/paper-table1.toml``, and the 500-point synthetic
 problem of section k.); then the whole ``report`` command is timed in a fresh
@@ -131,7 +131,7 @@ def bench_report_time(repeats: int, before: str | None = BEFORE) -> dict[str, An
 def report_time_lines(r: dict[str, Any]) -> list[str]:
     """Markdown lines of :func:`bench_report_time`'s results."""
     lines = [
-        "## n. bayes-tactile report, fresh interpreter (wall, CPU)",
+        "## o. bayes-tactile report, fresh interpreter (wall, CPU)",
         "",
         f"this tree against {r['before']} (before the first-screen redesign), same session",
         "",
