@@ -11,11 +11,11 @@ from collections.abc import Callable
 from typing import Any
 
 from benchmarks.common import fmt
+from benchmarks.fe import fe_lines
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
 from benchmarks.report_time import report_time_lines
 from benchmarks.runscale import runscale_lines
-from benchmarks.fe import fe_lines
 from benchmarks.startup import startup_lines
 
 
@@ -238,7 +238,7 @@ def _stopping(r: dict[str, Any]) -> list[str]:
     lines = [
         f"## h. stopping rules on fixed {r['steps']}-step chains",
         "",
-        "| problem | 50 tau holds (the length condition of stop = \"ess\") "
+        '| problem | 50 tau holds (the length condition of stop = "ess") '
         "| + 1% rule, each ensemble (0.1.0) | + 1% rule, pooled (0.2-0.6) | ms per step |",
         "|---|---|---|---|---|",
     ]
