@@ -71,8 +71,13 @@ def fe_lines(r: dict[str, Any]) -> list[str]:
         f"{verdict})"
     )
     s = r["study"]
-    lines += ["", "| U (um) | " + " | ".join(f"F level {k} (N)" for k in s["levels"])
-              + " | observed order | extrapolated (N) |", "|---" * (len(s["levels"]) + 3) + "|"]
+    lines += [
+        "",
+        "| U (um) | "
+        + " | ".join(f"F level {k} (N)" for k in s["levels"])
+        + " | observed order | extrapolated (N) |",
+        "|---" * (len(s["levels"]) + 3) + "|",
+    ]
     for i, U in enumerate(DEPTHS * 1e6):
         row = [f"{U:.0f}"] + [f"{f[i]:.4f}" for f in s["forces_N"]]
         row += [f"{s['order'][i]:.2f}", f"{s['extrapolated_N'][i]:.4f}"]

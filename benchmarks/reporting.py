@@ -15,6 +15,7 @@ from benchmarks.common import fmt
 from benchmarks.fe import fe_lines
 from benchmarks.peers import peers_lines
 from benchmarks.plan import plan_lines
+from benchmarks.report_time import report_time_lines
 from benchmarks.runscale import runscale_lines
 from benchmarks.startup import startup_lines
 
@@ -342,6 +343,7 @@ SECTION_ORDER: tuple[tuple[str, Callable[[dict[str, Any]], list[str]]], ...] = (
     ("predict", _predict),
     ("plan", plan_lines),
     ("runscale", runscale_lines),
+    ("report", report_time_lines),
     ("peers", peers_lines),
     ("startup", startup_lines),
     ("fe", fe_lines),

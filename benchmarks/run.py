@@ -66,6 +66,10 @@ o. baselines (section ``baseline``, ``benchmarks/baseline.py``): a run of absolu
    with three baselines C0 (each a parameter, integrated out) against the same data
    given as dC, CPU time of the whole run in this process and the log-posterior per
    call. Target: <= 1.5x.
+p. the report (section ``report``, ``benchmarks/report_time.py``): ``bayes-tactile
+   report`` of the paper run and of a 500-point run, fresh interpreter, this tree and
+   the commit before the report's redesign in the same session, with the CPU of each
+   report section. Target: the paper run's report <= 5 s.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
@@ -101,6 +105,7 @@ from benchmarks.peers import SIZES as PEER_SIZES
 from benchmarks.peers import bench_peers
 from benchmarks.plan import bench_plan
 from benchmarks.predict import bench_predict
+from benchmarks.report_time import bench_report_time
 from benchmarks.reporting import report
 from benchmarks.runscale import bench_runscale
 from benchmarks.scaling import bench_scaling
@@ -121,6 +126,7 @@ SECTIONS = (
     "predict",
     "plan",
     "runscale",
+    "report",
     "peers",
     "startup",
     "fe",
@@ -187,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "predict": lambda: bench_predict(r, not args.no_cold),
         "plan": lambda: bench_plan(min(r, 3)),
         "runscale": lambda: bench_runscale(min(r, 3)),
+        "report": lambda: bench_report_time(min(r, 3)),
         "peers": lambda: bench_peers(args.peer_rounds, _peer_sizes(args.peer_sizes)),
         "startup": lambda: bench_startup(r),
         "fe": lambda: bench_fe(r),

@@ -32,12 +32,22 @@ def test_delta_scales_the_model_exactly():
     with_term = _posterior(["F", "dC"])
     without = _posterior([])
     rng = np.random.default_rng(0)
-    values = {"C1": 150e3, "C2": -70e3, "q": 0.25, "gamma": -0.27, "sigma_F": 0.3,
-              "sigma_dC": 0.2e-15}
+    values = {
+        "C1": 150e3,
+        "C2": -70e3,
+        "q": 0.25,
+        "gamma": -0.27,
+        "sigma_F": 0.3,
+        "sigma_dC": 0.2e-15,
+    }
     for delta_F, delta_dC in rng.normal(0.0, 0.2, size=(5, 2)):
         theta = with_term.pack({**values, "delta_F": delta_F, "delta_dC": delta_dC})
-        scaled = dict(values, C1=values["C1"] * (1 + delta_F), C2=values["C2"] * (1 + delta_F),
-                      q=values["q"] * (1 + delta_dC))
+        scaled = dict(
+            values,
+            C1=values["C1"] * (1 + delta_F),
+            C2=values["C2"] * (1 + delta_F),
+            q=values["q"] * (1 + delta_dC),
+        )
         expected = without.log_likelihood(without.pack(scaled))
         # The same numbers through one more multiplication: round-off only.
         np.testing.assert_allclose(with_term.log_likelihood(theta), expected, rtol=1e-12)

@@ -39,8 +39,9 @@ def test_tangent_is_the_derivative_of_the_stress():
             down = fe.stress_and_tangent(F - step, p, MATERIAL)[0]
             # Central differences: truncation O(h^2 |A'''|) ~ 1e-12 relative, round-off
             # eps |P| / h ~ 1e-10 relative; 1e-7 leaves three orders for either.
-            np.testing.assert_allclose((up - down) / (2 * h), A[:, :, k, l], rtol=0,
-                                       atol=1e-7 * np.abs(A).max())
+            np.testing.assert_allclose(
+                (up - down) / (2 * h), A[:, :, k, l], rtol=0, atol=1e-7 * np.abs(A).max()
+            )
 
 
 def test_reference_configuration_is_stress_free():
@@ -93,8 +94,15 @@ def test_thin_layer_limit_of_the_bonded_punch():
     for lp_over_h in (10.0, 20.0):
         design = dataclasses.replace(PAPER, L_p=lp_over_h * PAPER.H)
         U = 1e-5 * PAPER.H
-        curve = fe.solve_indentation(design, MATERIAL, [U], contact="bonded", level=1,
-                                     corner_radius=0.0, length=design.L_p + 6 * PAPER.H)
+        curve = fe.solve_indentation(
+            design,
+            MATERIAL,
+            [U],
+            contact="bonded",
+            level=1,
+            corner_radius=0.0,
+            length=design.L_p + 6 * PAPER.H,
+        )
         ratios.append(curve.force[0] / (8 * MATERIAL.mu0 * U * lp_over_h**3 * design.w_p))
     limit = 2 * ratios[1] - ratios[0]
     assert ratios[0] > ratios[1] > 1.0

@@ -80,9 +80,13 @@ def _interval(U, F, prior, likelihood, seed, delta_start):
     jitter = 1.0 + 1e-3 * rng.normal(size=walkers)
     start = {"C1": jitter * s_hat / (1.0 + delta) + lp.fixed["C2"], "delta_F": delta}
     p0 = lp.to_sampler(lp.pack(start))
-    sampler = emcee.EnsembleSampler(walkers, lp.ndim, lp, vectorize=True,
-                                    moves=[(emcee.moves.DEMove(), 0.8),
-                                           (emcee.moves.DESnookerMove(), 0.2)])
+    sampler = emcee.EnsembleSampler(
+        walkers,
+        lp.ndim,
+        lp,
+        vectorize=True,
+        moves=[(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)],
+    )
     sampler.random_state = np.random.RandomState(seed).get_state()
     sampler.run_mcmc(p0, 1000, progress=False)
     draws = lp.to_natural(sampler.get_chain(discard=400, flat=True))
@@ -121,8 +125,10 @@ def test_coverage_of_mu0_under_fe_data():
     # independent data sets: binomial(SEEDS, 0.9) quantiles.
     low, high = stats.binom.ppf([0.025, 0.975], SEEDS, 0.9)
     for name, (hits, n, width) in table.items():
-        print(f"{name}: {hits}/{n} ({hits / n:.2f}), median width {100 * width:.1f}% of mu0; "
-              f"band {low:.0f}-{high:.0f}")
+        print(
+            f"{name}: {hits}/{n} ({hits / n:.2f}), median width {100 * width:.1f}% of mu0; "
+            f"band {low:.0f}-{high:.0f}"
+        )
     assert table["no discrepancy"][0] < low
     assert table["delta_F ~ N(0, 0.1) (shipped prior)"][0] < low
     assert low <= table["delta_F ~ N(0.85, 0.35) (from model-check)"][0] <= high

@@ -39,9 +39,17 @@ def _handler(args: argparse.Namespace) -> int:
     )
     report = result.directory / "index.html"
     if args.json:
-        print_json({"summary": result.summary, "C1_Pa": result.C1, "C2_Pa": result.C2,
-                    "material": result.source, "rows": result.rows,
-                    "directory": result.directory, "report": report})
+        print_json(
+            {
+                "summary": result.summary,
+                "C1_Pa": result.C1,
+                "C2_Pa": result.C2,
+                "material": result.source,
+                "rows": result.rows,
+                "directory": result.directory,
+                "report": report,
+            }
+        )
         return 0
     print(result.summary)
     print(f"table: {result.directory / 'model_check.csv'}")
@@ -63,10 +71,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--run", default=None, help="finished run: its posterior medians of C1, C2")
     p.add_argument("--C1", type=float, default=None, help="Mooney-Rivlin C1, kPa")
     p.add_argument("--C2", type=float, default=None, help="Mooney-Rivlin C2, kPa")
-    p.add_argument("--depths", type=_depths, default=None,
-                   help="depths in um, comma-separated (default 0.03 H to 0.15 H, 5 steps)")
-    p.add_argument("--out", default=None,
-                   help="output folder (default: reports/model-check-<sensor name>)")
+    p.add_argument(
+        "--depths",
+        type=_depths,
+        default=None,
+        help="depths in um, comma-separated (default 0.03 H to 0.15 H, 5 steps)",
+    )
+    p.add_argument(
+        "--out", default=None, help="output folder (default: reports/model-check-<sensor name>)"
+    )
     p.add_argument("--force", action="store_true", help="replace a finished check in --out")
     add_json_argument(p, "the summary, the material, the rows and the paths")
     p.set_defaults(handler=_handler)

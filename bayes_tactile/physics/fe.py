@@ -192,8 +192,9 @@ def stress_and_tangent(F: Array, p: Array, material: Material) -> tuple[Array, A
     eye4 = np.einsum("ik,jl->ijkl", _I2, _I2)
     A = (
         2.0 * W_a * eye4[..., None, None]
-        + 2.0 * W_aJ * (np.einsum("ij...,kl...->ijkl...", F, cof)
-                        + np.einsum("ij...,kl...->ijkl...", cof, F))
+        + 2.0
+        * W_aJ
+        * (np.einsum("ij...,kl...->ijkl...", F, cof) + np.einsum("ij...,kl...->ijkl...", cof, F))
         + W_JJ * np.einsum("ij...,kl...->ijkl...", cof, cof)
         + W_J * _DCOF[..., None, None]
     )
@@ -247,8 +248,12 @@ class FEMesh:
         return int(self.basis_u.N + self.basis_p.N)
 
 
-def build_mesh(design: SensorDesign, level: int = DEFAULT_LEVEL, length_over_H: float = 10.0,
-               length: float | None = None) -> FEMesh:
+def build_mesh(
+    design: SensorDesign,
+    level: int = DEFAULT_LEVEL,
+    length_over_H: float = 10.0,
+    length: float | None = None,
+) -> FEMesh:
     """A tensor-product mesh of ``[0, L] x [0, H]``, graded toward the punch edge and the top.
 
     Level ``k`` has ``6k`` elements under the punch (graded toward ``L_p``), ``8k``
@@ -316,8 +321,9 @@ class _Problem:
         # Gradients of every local displacement shape function at the quadrature
         # points, (n_local, 2, 2, elements, points), and the global dof of each.
         self.grads = np.stack([phi[0].grad for phi in bu.basis])
-        self.rows = np.broadcast_to(bu.element_dofs[:, None, :], self.grads.shape[:1] * 2
-                                    + bu.element_dofs.shape[1:])
+        self.rows = np.broadcast_to(
+            bu.element_dofs[:, None, :], self.grads.shape[:1] * 2 + bu.element_dofs.shape[1:]
+        )
         self.cols = np.swapaxes(self.rows, 0, 1)
         self.nu = fem.basis_u.N
         self.np = fem.basis_p.N
@@ -355,8 +361,9 @@ class _Problem:
         AG = np.einsum("ijkleq,bkleq->bijeq", A, G)
         local = np.einsum("aijeq,bijeq,eq->abe", G, AG, self.fem.basis_u.dx)
         n = self.nu
-        return coo_matrix((local.ravel(), (self.rows.ravel(), self.cols.ravel())),
-                          shape=(n, n)).tocsr()
+        return coo_matrix(
+            (local.ravel(), (self.rows.ravel(), self.cols.ravel())), shape=(n, n)
+        ).tocsr()
 
     def residual(self, x: Array) -> Array:
         bu, bp = self.fem.basis_u, self.fem.basis_p
@@ -364,8 +371,9 @@ class _Problem:
         return np.concatenate([asm(_r_u, bu, P=P), asm(_r_p, bp, g=g)])
 
 
-def _newton(problem: _Problem, x: Array, fixed: Array, values: Array, *, tol: float,
-            max_iter: int) -> tuple[Array, int]:
+def _newton(
+    problem: _Problem, x: Array, fixed: Array, values: Array, *, tol: float, max_iter: int
+) -> tuple[Array, int]:
     """Newton's method from the converged state ``x`` to the Dirichlet values ``values``.
 
     The first iteration is the consistent linearised predictor: the increment of the
@@ -527,8 +535,12 @@ def solve_indentation(
     if contact not in CONTACTS:
         raise ValueError(f"contact = {contact!r}; allowed: {list(CONTACTS)}")
     targets = np.asarray(U, dtype=float).ravel()
-    if targets.size == 0 or not np.all(np.isfinite(targets)) or np.any(targets <= 0.0) \
-            or np.any(np.diff(targets) <= 0.0):
+    if (
+        targets.size == 0
+        or not np.all(np.isfinite(targets))
+        or np.any(targets <= 0.0)
+        or np.any(np.diff(targets) <= 0.0)
+    ):
         raise ValueError(f"U = {targets!r}: depths must be positive, finite and ascending")
     H, L_p = design.H, design.L_p
     r = H / 20.0 if corner_radius is None else float(corner_radius)
@@ -545,6 +557,7 @@ def solve_indentation(
     symmetry = c1[np.abs(X[0, c1]) < atol]
     top2 = c2[(np.abs(X[1, c2] - H) < atol) & (X[0, c2] <= L_p + atol)]
     top1 = c1[(np.abs(X[1, c1] - H) < atol) & (X[0, c1] <= L_p + atol)]
+
     # Height of the punch's face above its flat part, at each top dof (rounded corner).
     def rise(x1: Array) -> Array:
         if r == 0.0:
@@ -559,9 +572,12 @@ def solve_indentation(
         push2 = depth - rise2
         pressed2 = push2 > 0.0
         pressed1 = depth - rise1 > 0.0
-        parts = [(base, np.zeros(base.size)), (symmetry, np.zeros(symmetry.size)),
-                 (top2[pressed2], -push2[pressed2]),
-                 (top1[pressed1], np.zeros(int(pressed1.sum())))]
+        parts = [
+            (base, np.zeros(base.size)),
+            (symmetry, np.zeros(symmetry.size)),
+            (top2[pressed2], -push2[pressed2]),
+            (top1[pressed1], np.zeros(int(pressed1.sum()))),
+        ]
         dofs = np.concatenate([d for d, _ in parts])
         vals = np.concatenate([v for _, v in parts])
         dofs, first = np.unique(dofs, return_index=True)
@@ -576,8 +592,9 @@ def solve_indentation(
     probe = bu.probes(points / H)
     forces, t_e, d_e, u_pts, newton = [], [], [], [], []
     path = _steps(targets / H, max_step_over_H)
-    for depth_over_H, x, iterations in _march(problem, path, lambda d: dirichlet(d * H),
-                                              tol=tol, max_iter=max_iter):
+    for depth_over_H, x, iterations in _march(
+        problem, path, lambda d: dirichlet(d * H), tol=tol, max_iter=max_iter
+    ):
         depth = depth_over_H * H
         newton.append(iterations)
         if not np.any(np.isclose(depth, targets, rtol=1e-12, atol=0.0)):
@@ -607,8 +624,13 @@ def solve_indentation(
 
 
 def solve_homogeneous(
-    material: Material, stretches: ArrayLike, *, confined: bool = False, elements: int = 2,
-    max_step: float = 0.05, tol: float = 1e-10,
+    material: Material,
+    stretches: ArrayLike,
+    *,
+    confined: bool = False,
+    elements: int = 2,
+    max_step: float = 0.05,
+    tol: float = 1e-10,
 ) -> Array:
     """Nominal stress ``P22`` of a unit block compressed between frictionless plates, Pa.
 
@@ -623,8 +645,13 @@ def solve_homogeneous(
     x = np.linspace(0.0, 1.0, elements + 1)
     mesh = MeshQuad.init_tensor(x, x)
     basis_u = Basis(mesh, ElementVector(ElementQuad2()), intorder=4)
-    fem = FEMesh(level=elements, length=1.0, mesh=mesh, basis_u=basis_u,
-                 basis_p=basis_u.with_element(ElementQuad1()))
+    fem = FEMesh(
+        level=elements,
+        length=1.0,
+        mesh=mesh,
+        basis_u=basis_u,
+        basis_p=basis_u.with_element(ElementQuad1()),
+    )
     problem = _Problem(fem, material)
     c1, c2 = _components(basis_u)
     X = basis_u.doflocs
@@ -681,8 +708,9 @@ class MeshStudy:
     finest: FECurve
 
 
-def mesh_convergence(design: SensorDesign, material: Material, U: ArrayLike, *,
-                     level: int = 1, **options) -> MeshStudy:
+def mesh_convergence(
+    design: SensorDesign, material: Material, U: ArrayLike, *, level: int = 1, **options
+) -> MeshStudy:
     """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson)."""
     levels = (level, 2 * level, 4 * level)
     curves = [solve_indentation(design, material, U, level=k, **options) for k in levels]
@@ -691,7 +719,14 @@ def mesh_convergence(design: SensorDesign, material: Material, U: ArrayLike, *,
     with np.errstate(divide="ignore", invalid="ignore"):
         order = np.where(d1 * d2 > 0.0, np.log2(d1 / d2), np.nan)
         usable = np.isfinite(order) & (order >= 0.1)
-        extrapolated = np.where(usable, forces[2] - d2 / (2.0 ** order - 1.0), forces[2])
+        extrapolated = np.where(usable, forces[2] - d2 / (2.0**order - 1.0), forces[2])
     error = np.maximum(np.abs(extrapolated - forces[2]), np.abs(d2))
-    return MeshStudy(U=np.asarray(U, dtype=float), levels=levels, forces=forces, order=order,
-                     extrapolated=extrapolated, error=error, finest=curves[-1])
+    return MeshStudy(
+        U=np.asarray(U, dtype=float),
+        levels=levels,
+        forces=forces,
+        order=order,
+        extrapolated=extrapolated,
+        error=error,
+        finest=curves[-1],
+    )

@@ -78,15 +78,16 @@ def _material(run: str | None, C1: float | None, C2: float | None) -> tuple[floa
         from bayes_tactile.rundir.read import load_run
 
         draws = load_run(run).draws(["C1", "C2"])
-        return float(np.median(draws["C1"])), float(np.median(draws["C2"])), (
-            f"posterior median of the run {run}"
+        return (
+            float(np.median(draws["C1"])),
+            float(np.median(draws["C2"])),
+            (f"posterior median of the run {run}"),
         )
     if C1 is None or C2 is None:
         raise ModelCheckError("give the material: --run RUN, or both --C1 and --C2 (kPa)")
     if not (np.isfinite(C1) and np.isfinite(C2)) or C1 - C2 <= 0.0:
         raise ModelCheckError(
-            f"--C1 {C1 / 1e3:g} --C2 {C2 / 1e3:g} kPa: need finite values with "
-            f"mu0 = C1 - C2 > 0"
+            f"--C1 {C1 / 1e3:g} --C2 {C2 / 1e3:g} kPa: need finite values with mu0 = C1 - C2 > 0"
         )
     return C1, C2, "given"
 
@@ -197,12 +198,19 @@ def model_check(
     )
     with output_directory(directory, KIND, what="model-check folder"):
         _write(directory, rows, spec, C1, C2, source, summary, finest)
-    return ModelCheck(directory=directory, rows=rows, C1=C1, C2=C2, source=source,
-                      summary=summary)
+    return ModelCheck(directory=directory, rows=rows, C1=C1, C2=C2, source=source, summary=summary)
 
 
-def _write(directory: Path, rows: list[dict[str, float]], spec: SensorSpec, C1: float,
-           C2: float, source: str, summary: str, finest: Any) -> None:
+def _write(
+    directory: Path,
+    rows: list[dict[str, float]],
+    spec: SensorSpec,
+    C1: float,
+    C2: float,
+    source: str,
+    summary: str,
+    finest: Any,
+) -> None:
     from bayes_tactile import __version__
     from bayes_tactile.reporting.html import Report, Section
 
@@ -229,9 +237,12 @@ def _write(directory: Path, rows: list[dict[str, float]], spec: SensorSpec, C1: 
         "force. The bonded punch is the stiffer bound of the contact; the frictionless "
         "bound is not computed."
     )
-    section.figure(written["png"], pdf=written["pdf"],
-                   caption="Left: force. Middle: eq. 10's relative error with its mesh bar. "
-                   "Right: electrode thickness and gap, FE against eqs. 13-14.")
+    section.figure(
+        written["png"],
+        pdf=written["pdf"],
+        caption="Left: force. Middle: eq. 10's relative error with its mesh bar. "
+        "Right: electrode thickness and gap, FE against eqs. 13-14.",
+    )
     section.table(
         [[f"{r[h]:.4g}" for h in HEADER] for r in rows],
         header=list(HEADER),
@@ -241,8 +252,10 @@ def _write(directory: Path, rows: list[dict[str, float]], spec: SensorSpec, C1: 
     page.write(directory / "index.html")
     # The table last: its presence marks a finished check.
     with atomic_path(directory / CSV_NAME) as tmp, open(tmp, "w", newline="") as stream:
-        stream.write(f"# bayes_tactile model check ({__version__}): sensor {spec.name}, "
-                     f"C1 = {C1:.6g} Pa, C2 = {C2:.6g} Pa ({source})\n")
+        stream.write(
+            f"# bayes_tactile model check ({__version__}): sensor {spec.name}, "
+            f"C1 = {C1:.6g} Pa, C2 = {C2:.6g} Pa ({source})\n"
+        )
         writer = csv.DictWriter(stream, fieldnames=HEADER)
         writer.writeheader()
         for row in rows:
@@ -257,14 +270,22 @@ def _figure(rows: list[dict[str, float]], stem: Path) -> dict[str, Path]:
     col = {h: np.array([r[h] for r in rows]) for h in HEADER}
     fig, axes = new_figure((10.0, 3.4), 1, 3)
     ax = axes[0]
-    ax.errorbar(U, col[HEADER[1]], yerr=col[HEADER[2]], marker="o", capsize=3,
-                label="FE, bonded punch")
+    ax.errorbar(
+        U, col[HEADER[1]], yerr=col[HEADER[2]], marker="o", capsize=3, label="FE, bonded punch"
+    )
     ax.plot(U, col[HEADER[4]], marker="s", label="eq. 10")
     ax.set_xlabel("U (um)")
     ax.set_ylabel("F (N)")
     ax = axes[1]
-    ax.errorbar(U, 100 * col[HEADER[5]], yerr=100 * col[HEADER[6]], marker="o", capsize=3,
-                color="C3", label="eq. 10 / FE - 1")
+    ax.errorbar(
+        U,
+        100 * col[HEADER[5]],
+        yerr=100 * col[HEADER[6]],
+        marker="o",
+        capsize=3,
+        color="C3",
+        label="eq. 10 / FE - 1",
+    )
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_xlabel("U (um)")
     ax.set_ylabel("relative error of eq. 10 (%)")

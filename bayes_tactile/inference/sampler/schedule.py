@@ -14,8 +14,8 @@ ESS compares with the spread of independent ensembles: benchmarks/RESULTS.md,
 section o.
 
 A run that cannot meet the rule within ``max_steps`` is stopped early
-(``sampler.stop_early``, on by default), its chain kept and marked not converged, with the reason (:attr:`CheckSchedule.stop_reason`). Either
-projection must fall short at :data:`SHORT_CHECKS` consecutive checks (after a first
+(``sampler.stop_early``, on by default), its chain kept and marked not converged,
+with the reason (:attr:`CheckSchedule.stop_reason`). Either projection must fall short at :data:`SHORT_CHECKS` consecutive checks (after a first
 shortfall the next check is the next block, not skipped):
 
 * **tau.** The length condition needs ``origin + tau_factor * max(tau)`` steps, beyond
