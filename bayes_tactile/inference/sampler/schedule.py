@@ -15,8 +15,9 @@ section o.
 
 A run that cannot meet the rule within ``max_steps`` is stopped early
 (``sampler.stop_early``, on by default), its chain kept and marked not converged,
-with the reason (:attr:`CheckSchedule.stop_reason`). Either projection must fall short at :data:`SHORT_CHECKS` consecutive checks (after a first
-shortfall the next check is the next block, not skipped):
+with the reason (:attr:`CheckSchedule.stop_reason`). Either projection must fall
+short at :data:`SHORT_CHECKS` consecutive checks (after a first shortfall the next
+check is the next block, not skipped):
 
 * **tau.** The length condition needs ``origin + tau_factor * max(tau)`` steps, beyond
   ``max_steps``. An estimate from a chain shorter than ``tau_factor`` tau errs low (the
