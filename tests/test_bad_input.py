@@ -897,12 +897,13 @@ def test_the_package_face_imports_only_its_fixed_homes():
     [
         (1.0, None),
         (1000.0, "about 224 MPa (least squares of F on the model's force per unit mu0), above"),
-        (1e-4, "about 2.24e-05 MPa (least squares of F on the model's force per unit mu0), below"),
+        (1e-3, "about 0.224 kPa (least squares of F on the model's force per unit mu0), below"),
     ],
 )
 def test_forces_in_the_wrong_unit_are_warned_about(factor, expected):
     """The paper's forces (mu0 = 223.7 kPa by least squares, docs/paper.md) in mN under
-    'F [N]' imply 224 MPa, beyond any elastomer; 1e-4 of them 22 Pa, softer than gels."""
+    'F [N]' imply 224 MPa, beyond any elastomer; in N under 'F [mN]' 224 Pa, softer than
+    the softest silicone gel."""
     from bayes_tactile.data.design_checks import force_scale_warnings
     from bayes_tactile.physics.design import PAPER
 

@@ -168,7 +168,7 @@ def test_fitted_values_outside_the_plausible_ranges_are_named():
     )
     assert mu0_line.startswith("the fitted mu0 = C1 - C2 = 2.1e+08 kPa")
     assert (
-        "lies above the plausible 0.1 to 50000 kPa of elastomers' and gels' shear moduli"
+        "lies above the plausible 1 to 50000 kPa of elastomers' and gels' shear moduli"
         in mu0_line
     )
     (low,) = fitted_warnings({"q": p(0.00045, 0.0004, 0.0005)}, "d.csv")

@@ -54,11 +54,13 @@ MIN_DEEPEST_OVER_H = 1e-4
 WARN_DEEPEST_OVER_H = 1e-3
 
 
-#: The initial shear moduli mu0 = C1 - C2 (Pa) that elastomers and gels span, from
-#: the softest hydrogels (about 100 Pa) to the stiffest polyurethane elastomers (tens
-#: of MPa); PDMS lies near 0.1-1 MPa. Forces that imply a mu0 outside it are most
-#: likely in the wrong unit: mN written under 'F [N]' make mu0 1000 times too large.
-MU0_RANGE = (100.0, 50e6)
+#: The initial shear moduli mu0 = C1 - C2 (Pa) that a sensor's elastomer can have,
+#: from the softest silicone gels (about 1 kPa) to the stiffest polyurethane
+#: elastomers (tens of MPa); PDMS lies near 0.1-1 MPa. Forces that imply a mu0
+#: outside it are most likely in the wrong unit: mN written under 'F [N]' make mu0
+#: 1000 times too large, N under 'F [mN]' 1000 times too small (the paper's forces so
+#: read imply about 220 Pa).
+MU0_RANGE = (1e3, 50e6)
 
 #: The correction factors q of eq. 12 this sensor can plausibly have: two decades
 #: either side of q = 1, where eq. 12 is the parallel-plate change of the electrode
@@ -203,14 +205,16 @@ def force_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
     if low <= mu0 <= high:
         return []
     if mu0 > high:
+        value = f"{mu0 / 1e6:.3g} MPa"
         side = f"above the {high / 1e6:g} MPa of the stiffest elastomers"
         slip = "forces in mN under an 'F [N]' header make it 1000 times too large"
     else:
-        side = f"below the {low:g} Pa of the softest gels"
+        value = f"{mu0 / 1e3:.3g} kPa"
+        side = f"below the {low / 1e3:g} kPa of the softest silicone gels"
         slip = "forces in N under an 'F [mN]' header make it 1000 times too small"
     return [
         f"{dataset.source}: the forces imply a shear modulus mu0 = C1 - C2 of about "
-        f"{mu0 / 1e6:.3g} MPa (least squares of F on the model's force per unit mu0), "
+        f"{value} (least squares of F on the model's force per unit mu0), "
         f"{side}; {slip}: check the unit in the F column's header"
     ]
 
