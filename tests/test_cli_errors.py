@@ -243,19 +243,24 @@ def test_help_and_fit_import_no_sampler_arviz_matplotlib_h5py_dask_or_scipy(tmp_
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
-def test_a_run_writes_its_files_without_arviz_or_matplotlib(tmp_path):
-    # posterior.nc is written with xarray (io.inference_data); ArviZ, and the pyplot it
-    # loads, are left to the report. emcee (which imports scipy.stats and tqdm) and
+def test_a_run_writes_its_files_without_the_plotting_libraries(tmp_path):
+    # posterior.nc is written with xarray (io.inference_data); the run's ArviZ calls
+    # are statistics (the proposal's Pareto k, the quantiles' ESS and MCSE), the
+    # figures are the report's. emcee (which imports scipy.stats and tqdm) and
     # scipy.optimize are the sampler's: its EnsembleSampler, the MAP search's
-    # Nelder-Mead.
+    # Nelder-Mead. ArviZ 0.23 imports matplotlib's pyplot with itself; 1.x's
+    # arviz_stats does not, so there a run loads no matplotlib at all.
     run_file = write_fault_run(tmp_path)
     loaded = _modules_after(["run", str(run_file), "--no-progress"], tmp_path, top_level=False)
     assert (tmp_path / "fault-run" / "posterior.nc").exists()
     assert (tmp_path / "fault-run" / "chain.h5").exists()
     assert "bayes_tactile.inference.likelihood" in loaded  # the listing holds submodules
     top = {name.split(".")[0] for name in loaded}
-    unwanted = {"arviz", "matplotlib"}
+    unwanted = {"corner", "arviz_plots"}
+    if "arviz_stats" in top:
+        unwanted.add("matplotlib")
     assert top.isdisjoint(unwanted), sorted(top & unwanted)
+    assert not any(name.startswith("bayes_tactile.reporting") for name in loaded)
 
 
 _SHIPPED_RUN = r"""

@@ -228,10 +228,11 @@ def test_paper_run_file_uses_the_shipped_sensor_file_and_keeps_its_hash():
     cfg = load_run_config(ROOT / "runs" / "paper-table1.toml")
     assert cfg.design == PAPER and cfg.sensor.name == "paper-20um"
     # The resolved configuration (what config.json and the fingerprint hold) is that of
-    # the run file before it pointed at sensors/paper-20um.toml, with 0.7.0's sampler
-    # defaults (stop = "ess", ess_target = 400, and no tau_rtol / tau_stability, which
-    # that rule does not read; 0.6.0: 83fbabe9..., before: 65df8d40...).
-    assert cfg.config_hash() == "f294cd67428cae9f485a0095dc31f3507d10924fb20bc80790bed0ad4049d448"
+    # the run file before it pointed at sensors/paper-20um.toml, with 0.8.0's sampler
+    # defaults (stop = "ess", ess_target = 400, stop_early = true, and no tau_rtol /
+    # tau_stability, which that rule does not read; 0.7.0, before stop_early:
+    # f294cd67..., 0.6.0: 83fbabe9..., before: 65df8d40...).
+    assert cfg.config_hash() == "aa6f9709c93329842734084bf2bd6c5eda274adeba3d8dac07e5aeb5ecef1c97"
 
 
 # ---------------------------------------------------------------------------

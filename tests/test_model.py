@@ -302,10 +302,16 @@ def test_vectorised_equals_elementwise(ratios):
         # numpy's SIMD array loops for sin/cos/tan/log may differ from the scalar
         # path by an ulp or two; amplified by a few operations: rtol 1e-13.
         np.testing.assert_allclose(F[i], model.contact_force(u, MU0_PAPER, PAPER), rtol=1e-13)
-        np.testing.assert_allclose(
-            dC[i], model.capacitance_change(u, Q_PAPER, GAMMA_PAPER, PAPER), rtol=1e-13
-        )
         te_i, de_i = model.electrode_geometry(u, PAPER)
+        # Eq. 12's t_e/d_e - T_e/D_e cancels at small U: an ulp of either ratio is a
+        # relative error of dC larger by their ratio to the difference (its condition).
+        plate = PAPER.T_e / PAPER.D_e
+        condition = max(1.0, plate / abs(te_i / de_i - plate))
+        np.testing.assert_allclose(
+            dC[i],
+            model.capacitance_change(u, Q_PAPER, GAMMA_PAPER, PAPER),
+            rtol=1e-13 * condition,
+        )
         np.testing.assert_allclose(t_e[i], te_i, rtol=1e-13)
         np.testing.assert_allclose(d_e[i], de_i, rtol=1e-13)
 

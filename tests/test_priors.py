@@ -943,7 +943,7 @@ REFUSALS = {
     ),
     "huge integer": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = " + "9" * 400)),
-        ["C1.mu = 999", "must be a finite number"],
+        ["C1.mu = an integer of 1329 bits", "a TOML integer must lie in", "(64 bits)"],
     ),
     "overflow in SI": (
         _minimal(c1=C1.replace("mu = 140.5", "mu = 1e306").replace('"kPa"', '"MPa"')),

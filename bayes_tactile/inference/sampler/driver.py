@@ -521,6 +521,10 @@ def run_ensembles(
         chunks += 1
         if stop_after_chunks is not None and chunks >= stop_after_chunks:
             break
+    if run.origin and store.steps >= run.origin:
+        # A run resumed at or after its end has not built phase 2's moves; the
+        # proposal and its Pareto k come from the stored chain, as in the first run.
+        run._sampler()
     history = run.tau_history
     tau = history[-1][1] if history else np.full((settings.ensembles, ndim), np.nan)
     return SamplingResult(
