@@ -144,11 +144,22 @@ def _draw_data(
     highlight: list[int],
     highlight_note: str | None,
     legend: bool = True,
+    *,
+    test: np.ndarray | None = None,
+    repeat: np.ndarray | None = None,
+    label: str | None = None,
 ) -> None:
-    """Draw the data as open markers: a colour per test, a marker per repeat."""
-    test = None if dataset is None else dataset.test
-    repeat = None if dataset is None else dataset.repeat
+    """Draw the data as open markers: a colour per test, a marker per repeat.
+
+    The groups come from ``dataset`` or, without one, from ``test`` and ``repeat``;
+    ``label`` names what the points are, the group in brackets after it.
+    """
+    if dataset is not None:
+        test, repeat = dataset.test, dataset.repeat
     for group in data_groups(test, repeat, np.asarray(x).size):
+        name = group.label
+        if label is not None:
+            name = label + ("" if group.label == "data" else f" ({group.label})")
         ax.plot(
             x[group.index],
             y[group.index],
@@ -158,7 +169,7 @@ def _draw_data(
             mfc="white",
             mec=group.color,
             mew=1.5,
-            label=group.label if legend else None,
+            label=name if legend else None,
             zorder=5,
         )
     if highlight:
@@ -605,34 +616,17 @@ def residual_plot(
         ax.vlines(
             x, q25, q75, color=ROLE_COLORS["observation"], lw=6.0, label="new observation, 50%"
         )
-        for group in data_groups(test, repeat, x.size):
-            ax.plot(
-                x[group.index],
-                residual[group.index],
-                ls="none",
-                marker=group.marker,
-                ms=6,
-                mfc="white",
-                mec=group.color,
-                mew=1.5,
-                label="observed \u2212 posterior median"
-                + ("" if group.label == "data" else f" ({group.label})"),
-                zorder=5,
-            )
-        chosen = _indices(highlight, x.size, name)
-        if chosen:
-            ax.plot(
-                x[chosen],
-                residual[chosen],
-                ls="none",
-                marker="o",
-                ms=13,
-                mfc="none",
-                mec=ROLE_COLORS["highlight"],
-                mew=2.0,
-                label=highlight_note or "suspicious point",
-                zorder=6,
-            )
+        _draw_data(
+            ax,
+            x,
+            residual,
+            None,
+            _indices(highlight, x.size, name),
+            highlight_note,
+            test=test,
+            repeat=repeat,
+            label="observed \u2212 posterior median",
+        )
         quantity = "force F" if name == "F" else "C0 \u2212 C"
         ax.set_ylabel(f"residual of {quantity} ({unit})")
         ax.margins(y=0.12)  # room for the ring of a point at the edge
