@@ -179,7 +179,7 @@ def _options(r: dict[str, Any]) -> list[str]:
     return lines + [""]
 
 
-#: Issue 16, target 4: two workers at least this much faster than one, and the
+#: Two workers at least this much faster than one, and the
 #: 200-replicate SBC on two workers in under this many seconds.
 SPEEDUP_TARGET = 1.9
 SBC_TARGET_S = 180.0
@@ -221,7 +221,7 @@ def _campaign(r: dict[str, Any]) -> list[str]:
             f"full SBC, {f['replicates']} replicates on {f['workers']} workers: "
             f"{f['wall_s']:.0f} s ({f['wall_s'] / 60:.1f} min), {f['counts']}"
             + (
-                f" (target < {SBC_TARGET_S:g} s (issue 16): {_verdict(f['wall_s'] < SBC_TARGET_S)})"
+                f" (target < {SBC_TARGET_S:g} s: {_verdict(f['wall_s'] < SBC_TARGET_S)})"
                 if (f["replicates"], f["workers"]) == (200, 2)
                 else ""
             )
@@ -230,7 +230,7 @@ def _campaign(r: dict[str, Any]) -> list[str]:
         lines.append(
             f"the same on one worker: {one['wall_s']:.0f} s; two workers over one "
             f"{speedup:.2f}x whole call, {one['fits_span_s'] / f['fits_span_s']:.2f}x the fits "
-            f"(target >= {SPEEDUP_TARGET:g}x (issue 16): {_verdict(speedup >= SPEEDUP_TARGET)})"
+            f"(target >= {SPEEDUP_TARGET:g}x: {_verdict(speedup >= SPEEDUP_TARGET)})"
         )
     return lines + [""]
 

@@ -9,7 +9,7 @@ a. log-posterior throughput (walker-evaluations per second) at 32, 64 and 256
    (``model.contact_force``, ``model.capacitance_change``) and ``scipy.stats``
    densities at every call. Target: >= 100x at 64 walkers. Then (a2) the sampler's
    time per step outside the log-posterior, 4 ensembles x 32 walkers, beside the
-   log-posterior's and that of emcee's random draws alone. Target: < 100 us (issue 16).
+   log-posterior's and that of emcee's random draws alone. Target: < 100 us.
 b. time to a converged posterior for ``runs/paper-table1.toml``, from the call of
    ``bayes_tactile.workflows.run.run`` until ``summary.json`` is written, and the minimum
    bulk ESS per second over mu0, q and gamma; the same for emcee driven naively
@@ -33,7 +33,7 @@ f. sampler options on the paper data: walkers x moves (de-snooker, stretch), eac
 g. campaigns and SBC (section ``campaign``): ``runs/sbc-default.toml`` with a few
    replicates (``--campaign-replicates``, 24) run from nothing on one and on two
    local workers: replicates per minute and the speed-up; then the full SBC
-   (``--sbc-replicates``, 200) on one worker and on two. Targets (issue 16): the
+   (``--sbc-replicates``, 200) on one worker and on two. Targets: the
    200-replicate SBC on two workers under 3 minutes, and two workers at least 1.9x
    one (judged on the full SBC's whole call when it runs).
 h. stopping rules (section ``stopping``): the paper's data and five SBC datasets,
@@ -58,7 +58,7 @@ l. peers (section ``peers``, ``benchmarks/peers.py``): time-to-quality (min bulk
 m. fresh processes (section ``startup``, ``benchmarks/startup.py``): ``bayes-tactile
    --help``, ``bayes-tactile fit`` and ``bayes-tactile run runs/paper-table1.toml``,
    each in a new interpreter, wall and CPU, and where the run's time goes
-   (``benchmarks/phases.py``). Targets: < 0.5 s, < 0.5 s, < 1.5 s (issue 16).
+   (``benchmarks/phases.py``). Targets: < 0.5 s, < 0.5 s, < 1.5 s.
 n. finite-element reference (section ``fe``, ``benchmarks/fe.py``): one bonded-punch
    solve of the paper's sensor to 150 um on the model-check's mesh, and the three-mesh
    study. Target: <= 10 s. "fe extra not installed" without scikit-fem.

@@ -10,7 +10,7 @@ Synthetic data of the paper's sensor, made as section e. makes them (U from 10 t
   conversion (``build_inference_data``), write (``write_posterior_file``) and summary
   (``summarise``), and the size of ``posterior.nc``.
 
-Target (issue 16, 3.): the whole command at 500 points costs at most 1.5x what it
+Target: the whole command at 500 points costs at most 1.5x what it
 costs at 5 points, CPU time.
 """
 

@@ -1,4 +1,4 @@
-"""Fresh processes (issue 16, 1.): ``--help``, ``fit`` and the paper run, with targets.
+"""Fresh processes: ``--help``, ``fit`` and the paper run, with targets.
 
 Each command runs in a new interpreter, timed from outside: wall seconds and the CPU
 seconds of the child (user + system, from ``getrusage``). Targets: ``bayes-tactile
@@ -72,7 +72,7 @@ def bench_startup(repeats: int) -> dict[str, Any]:
 
 def startup_lines(r: dict[str, Any]) -> list[str]:
     """The report of :func:`bench_startup`: each command beside its target, the phases."""
-    lines = ["## m. fresh processes (issue 16, 1.)", ""]
+    lines = ["## m. fresh processes", ""]
     for key, label in (
         ("--help", "bayes-tactile --help"),
         ("fit", "bayes-tactile fit"),

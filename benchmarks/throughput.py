@@ -54,7 +54,7 @@ def bench_throughput(repeats: int) -> dict[str, Any]:
     return out
 
 
-#: Issue 16, target 5: sampler time per step outside the log-posterior, 4 x 32 walkers.
+#: Sampler time per step outside the log-posterior, 4 x 32 walkers.
 OVERHEAD_TARGET_S = 100e-6
 
 

@@ -123,7 +123,7 @@ BAD_DATA = {
     "unknown unit": ("U [inch],F [N]\n30,0.9\n", ["line 1", "unknown unit 'inch' for U", "'um'"]),
     "micrometres written as metres": (
         "U [m],F [N]\n30,0.9\n60,1.7\n",
-        # The value as written and in the file's unit (issue 13), not 3e-05 m.
+        # The value as written and in the file's unit, not 3e-05 m.
         ["line 2: U = 30 m is outside the model's domain", "check the unit in the U column's"],
     ),
     "metres written as micrometres": (

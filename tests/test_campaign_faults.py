@@ -1,4 +1,4 @@
-"""Faults during a campaign (issue 15): a killed worker, a member directory that cannot
+"""Faults during a campaign: a killed worker, a member directory that cannot
 be made, a Dask worker that dies after finishing a member and before reporting it.
 
 Everything is real: a forkserver process pool whose worker kills itself with

@@ -35,7 +35,7 @@ from bayes_tactile.workflows.run import ResultExistsError
 
 from .fault_helpers import one_line, write_fault_run
 
-#: Packages --help and fit must not import (issue 16: each costs 0.1-0.7 s of CPU at
+#: Packages --help and fit must not import (each costs 0.1-0.7 s of CPU at
 #: start; scipy is 0.4 s for scipy.optimize, 0.7 s for scipy.stats).
 HEAVY = ("arviz", "xarray", "matplotlib", "emcee", "h5py", "dask", "scipy", "pandas")
 

@@ -206,7 +206,7 @@ def test_design_from_mapping_source_in_messages():
 
 
 # ---------------------------------------------------------------------------
-# Sensor files (sensors/*.toml) and plausibility (issue 13)
+# Sensor files (sensors/*.toml) and plausibility
 # ---------------------------------------------------------------------------
 
 SENSORS = Path(__file__).resolve().parents[1] / "sensors"

@@ -103,7 +103,7 @@ def test_parse_fixed_sigma_units_and_sampled_nu():
 
 
 def test_observables_off_only_on_purpose():
-    # Issue 13: observables = [] silently fitted the prior; now it needs prior_only.
+    # observables = [] silently fitted the prior; now it needs prior_only.
     with pytest.raises(LikelihoodError, match=r"run.toml: likelihood.observables = \[\]: a run"):
         likelihood_from_mapping({"observables": []}, source="run.toml")
     cfg = likelihood_from_mapping({"observables": [], "prior_only": True}, source="run.toml")

@@ -1,6 +1,6 @@
-"""Data as a lab records them, sensor files, the echo, and the silent mistakes of issue 13.
+"""Data as a lab records them, sensor files, the echo, and the silent mistakes a lab's files made.
 
-Each silent mistake listed at the top of issue 13 that this part of the package owns
+Each silent mistake that this part of the package owns
 is a test here: repeats refused (now accepted), a ``[design]`` without ``units``
 read as metres (now refused), the opposite ``dC_convention`` "converging" (now
 refused), ``observables = []`` fitting the prior (now refused, tests/test_likelihood.py),
@@ -39,7 +39,7 @@ def _write(tmp_path, text: str, name: str = "data.csv") -> Path:
 
 
 def test_repeated_depths_are_independent_observations(tmp_path):
-    # Issue 13: "displacements must be strictly increasing" refused two readings at one depth.
+    # "displacements must be strictly increasing" refused two readings at one depth.
     path = _write(tmp_path, "U [um],F [N]\n30,0.90\n30,0.92\n60,1.70\n60,1.74\n")
     ds = load_dataset(path)
     assert ds.n == 4  # never averaged
@@ -126,7 +126,7 @@ def test_simulated_data_may_have_negative_forces_and_either_sign(tmp_path):
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
 def test_devices_and_fifos_are_refused_without_reading(tmp_path):
-    # Issue 13: /dev/zero read until MemoryError; a FIFO blocked for ever.
+    # /dev/zero read until MemoryError; a FIFO blocked for ever.
     with pytest.raises(DataError, match=r"^/dev/zero: not a regular file"):
         load_dataset("/dev/zero")
     fifo = tmp_path / "pipe.csv"
@@ -141,7 +141,7 @@ def test_devices_and_fifos_are_refused_without_reading(tmp_path):
 
 
 def test_wrong_sign_convention_is_refused_naming_the_line(tmp_path):
-    # Issue 13: the opposite convention "converged" to q * eps_r = 0.083, exit 0.
+    # the opposite convention "converged" to q * eps_r = 0.083, exit 0.
     text = (
         "# name: flipped\n# dC_convention: C - C0\nU [um],F [N],dC [fF]\n"
         "30,0.9021,1.3710\n60,1.7351,2.5004\n90,1.5792,3.0618\n"
@@ -195,7 +195,7 @@ def _run_file(tmp_path, body: str) -> Path:
 
 
 def test_inline_design_without_units_is_refused(tmp_path, capsys):
-    # Issue 13: a [design] without units read metres: a 1.2 km sensor, "converged", exit 0.
+    # a [design] without units read metres: a 1.2 km sensor, "converged", exit 0.
     path = _run_file(tmp_path, "[design]\nH = 1200\nD_e = 50\n")
     assert main(["run", str(path)]) == 2
     err = capsys.readouterr().err

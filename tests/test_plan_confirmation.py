@@ -1,4 +1,4 @@
-"""Simulated confirmation of a measurement plan (issue 17), with the full sampler (slow).
+"""Simulated confirmation of a measurement plan, with the full sampler (slow).
 
 For the paper's sensor: the plan chosen by ``compute_plan`` on the Table 1
 posterior and an evenly spaced plan of the same size (8 readings over 10-200 um).

@@ -435,7 +435,7 @@ def test_every_data_point_lies_inside_the_axes(draws, table1, case):
 
 
 def test_unloading_readings_are_drawn_beside_the_loading_data_and_inside_the_axes(draws, table1):
-    # Unloading (issue 13): shown, not fitted; a reading of it far off the curve must
+    # Unloading: shown, not fitted; a reading of it far off the curve must
     # still be inside the axes.
     unloading = dataset_from_arrays(
         table1.U, table1.F * 0.8, table1.dC * np.array([1, 1, 1, 1, 3.0]), name="unloading"

@@ -1,4 +1,4 @@
-"""Sampler settings that could not complete are refused before any work (issue 15, point 7).
+"""Sampler settings that could not complete are refused before any work.
 
 ``walkers = 2000000000``, ``prior_draws = 100000000000``, ``chunk = max_steps =
 100000000000`` and ``ensembles = 1000000000`` would allocate TiB (or hang spawning

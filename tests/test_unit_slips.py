@@ -1,10 +1,10 @@
-"""Unit slips and too little data caught before sampling (issue 26).
+"""Unit slips and too little data caught before sampling.
 
 Each slip of the issue is made here by rescaling one column of the shipped example
 (data/example-own-sensor.csv, generated for sensors/example-50um.toml with q = 0.3,
 gamma = -0.15, mu0 = 210 kPa) and writing it to a temporary file: fF values under
 'C [pF]', pF values under 'C [fF]', depths in mm under 'U [um]'. Before this
-change each of them was fitted without a word (issue 26: q = 450.8, q = 0.00045,
+change each of them was fitted without a word (q = 450.8, q = 0.00045,
 mu0 = 1,856 kPa and q = 236, all "converged"); a 2-point file sampled for 12
 minutes to NOT CONVERGED; a tared load cell's negative force at U = 0 refused the
 whole file.
@@ -168,8 +168,7 @@ def test_fitted_values_outside_the_plausible_ranges_are_named():
     )
     assert mu0_line.startswith("the fitted mu0 = C1 - C2 = 2.1e+08 kPa")
     assert (
-        "lies above the plausible 1 to 50000 kPa of elastomers' and gels' shear moduli"
-        in mu0_line
+        "lies above the plausible 1 to 50000 kPa of elastomers' and gels' shear moduli" in mu0_line
     )
     (low,) = fitted_warnings({"q": p(0.00045, 0.0004, 0.0005)}, "d.csv")
     assert "lies below the plausible 0.01 to 100" in low

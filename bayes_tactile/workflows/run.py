@@ -497,7 +497,7 @@ def run(
                 note(f"note: {text}")
             for warning in scale_warnings(dataset, cfg.design):
                 note(f"WARNING: {warning}")
-            # "This is what I understood", once every check has passed (issue 13); shown,
+            # "This is what I understood", once every check has passed; shown,
             # not kept among the run's messages (a report rebuilds it with understood()).
             if on_message is not None:
                 on_message("\n".join(echo_lines(understood(cfg, dataset, prior))))

@@ -1,4 +1,4 @@
-"""The next sensor (issue 17, point 2, first part): designs against a specification.
+"""The next sensor: designs against a specification.
 
 For candidate designs (any :class:`SensorDesign` field changed, D_e typically) and a
 specification -- force resolution better than ``resolution`` N over ``[a, b]`` N at a
