@@ -28,9 +28,10 @@ run: $(STAMP)
 fit: $(STAMP)
 	$(BIN)/bayes-tactile fit
 
-# Two workers (pytest-xdist), each test file on one of them (module fixtures built once).
+# Two workers (pytest-xdist), each test file on one of them (module fixtures built once),
+# the files in the order tests/conftest.py gives (those with slow tests first).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder
 
 # Every supported Python line: the interpreters are found by scripts/find_python.sh
 # (PATH, then pyenv); a missing one fails loudly.
@@ -45,7 +46,7 @@ requirements/py%.lock:
 	@false
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
