@@ -107,3 +107,21 @@ def test_proposal_mode_follows_the_pareto_k():
     assert [w for _, w in mixed] == list(MIXED_WEIGHTS.values())
     alone = second_phase_moves(proposal, 1, mode="differential evolution")
     assert [w for _, w in alone] == [0.8, 0.2]
+
+
+def test_weights_too_uneven_to_fit_give_a_k_the_run_counts_as_untrusted():
+    # Log-weights spanning thousands of nats (a proposal far narrower than the
+    # posterior): ArviZ 0.23 gives k = inf, 1.x NaN (its weights overflowed before the
+    # shift to a largest log-weight of 0; now its tail fit has nothing to fit). Either
+    # way not finite: the mode is differential evolution, and summary.json holds null
+    # for it, so the run is not failed for a non-finite result.
+    from bayes_tactile.io.inference_data import pareto_k
+
+    rng = np.random.default_rng(3)
+    log_w = 300.0 * np.abs(stats.t.rvs(3, size=4000, random_state=rng))
+    k = pareto_k(log_w)
+    assert not np.isfinite(k)
+    assert proposal_mode(np.array([0.3, k])) == "differential evolution"
+    # Any constant factor leaves k as it is: the shift is exact.
+    moderate = np.abs(rng.standard_normal(4000))
+    assert pareto_k(moderate) == pytest.approx(pareto_k(moderate + 700.0), abs=1e-9)

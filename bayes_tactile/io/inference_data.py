@@ -254,15 +254,24 @@ def pareto_k(log_weights: np.ndarray, reff: float = 1.0) -> float:
 
     ``reff``: the relative efficiency of the draws (1 for independent ones). Above
     0.7 the weights' tail is too heavy for importance sampling to be trusted
-    (Vehtari et al. 2024, "Pareto smoothed importance sampling").
+    (Vehtari et al. 2024, "Pareto smoothed importance sampling"). Weights so uneven
+    that their tail cannot be fitted give a k that is not finite (ArviZ 0.23: inf,
+    1.x: NaN); a caller counts it as above 0.7.
     """
     x = np.asarray(log_weights, dtype=float).ravel()
+    # k is that of the weights' tail shape, the same for any constant factor: shifted
+    # to a largest log-weight of 0, the weights cannot overflow (ArviZ 1.x's psislw
+    # gives a k of NaN where they do).
+    x = x - np.max(x)
     if _arviz_1():
         import arviz_stats  # noqa: F401  (registers the azstats accessor)
         import xarray as xr
 
         ratios = xr.DataArray(-x[None, :], dims=("chain", "draw"))
-        _, k = ratios.azstats.psislw(r_eff=reff)
+        try:
+            _, k = ratios.azstats.psislw(r_eff=reff)
+        except ValueError:  # "All tail values are the same": no tail to fit
+            return float("nan")
     else:
         import arviz as az
 

@@ -575,9 +575,11 @@ def summarise(
         "first_phase_steps": int(result.origin),
         # The independence proposal's Pareto k per ensemble, and phase 2's moves
         # (inference.sampler.adapt.proposal_pareto_k, proposal_mode).
+        # A k that could not be estimated (not finite) is null; its ensemble counted
+        # the proposal as untrusted (adapt.proposal_mode).
         "proposal_pareto_k": None
         if result.proposal_k is None
-        else [float(k) for k in result.proposal_k],
+        else [float(k) if np.isfinite(k) else None for k in result.proposal_k],
         "proposal_mode": result.proposal_mode,
         "thin": int(thin),
         "draws_per_ensemble": int(S),
