@@ -125,3 +125,16 @@ def test_weights_too_uneven_to_fit_give_a_k_the_run_counts_as_untrusted():
     # Any constant factor leaves k as it is: the shift is exact.
     moderate = np.abs(rng.standard_normal(4000))
     assert pareto_k(moderate) == pytest.approx(pareto_k(moderate + 700.0), abs=1e-9)
+
+
+def test_the_report_names_a_k_beyond_estimation():
+    from bayes_tactile.reporting.html import Report
+    from bayes_tactile.reporting.sections.diagnostics import _proposal_note
+
+    report = Report("run")
+    section = report.section("Sampler diagnostics")
+    summary = {"proposal_pareto_k": [0.31, None], "proposal_mode": "differential evolution"}
+    _proposal_note(section, summary)
+    html = report.render()
+    assert "0.31, beyond estimation" in html
+    assert "differential-evolution and snooker moves alone" in html

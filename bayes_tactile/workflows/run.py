@@ -624,10 +624,12 @@ def _finish(
         raise OutputError(err.filename, err, rerun) from err
     summary = summarise(groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step)
     if result.proposal_k is not None and result.proposal_mode != "independence":
-        k = max(result.proposal_k)
+        k = np.asarray(result.proposal_k, dtype=float)
+        # A k that is not finite: weights too uneven for their tail to be fitted.
+        shown = f"{np.max(k):.2f}" if np.all(np.isfinite(k)) else "beyond estimation"
         note(
             "note: the independence proposal fitted to the burn-in has lighter tails than "
-            f"the posterior (Pareto k of its importance weights {k:.2f} > "
+            f"the posterior (Pareto k of its importance weights {shown} > "
             + (
                 f"{PROPOSAL_K_MAX}): after the burn-in the run used differential evolution "
                 "and snooker moves alone"

@@ -194,7 +194,8 @@ def _proposal_note(section: Section, s) -> None:
     k = s.get("proposal_pareto_k")
     if not k:
         return
-    shown = ", ".join(f"{x:.2f}" for x in k)
+    # null: weights too uneven for their tail to be fitted (counted as above 0.7).
+    shown = ", ".join("beyond estimation" if x is None else f"{x:.2f}" for x in k)
     mode = s.get("proposal_mode", "independence")
     text = (
         "Independence proposal after the burn-in: Pareto k of its importance weights "
