@@ -40,8 +40,9 @@ __all__ = [
 #: CPU time a command that is not a campaign may take by its sizes alone: one hour.
 TIME_BUDGET_S = 3600.0
 #: Memory a planned campaign member or SBC replicate holds (its run configuration, its
-#: data and, for SBC, its simulated truth and ranks): peak of ``tracemalloc`` over
-#: planning 50 and 200 replicates of ``runs/sbc-default.toml``, 23-32 kB each, rounded up.
+#: data and, for SBC, its simulated truth and ranks): the ``tracemalloc`` peak of
+#: planning ``runs/sbc-default.toml``'s replicates, rounded up (benchmarks/RESULTS.md,
+#: "size bounds").
 RUN_MEMBER_BYTES = 64_000
 #: Memory per data row of a run: ``posterior.nc`` keeps up to ``MAX_KEPT_DRAWS`` (8000)
 #: draws of the pointwise log-likelihood and predictive of each of two observables,
@@ -51,7 +52,8 @@ DATA_ROW_BYTES = 8000 * 2 * 2 * 8
 #: file image): about 3 times the arrays at the peak.
 DATA_ROW_PEAK = 3
 #: CPU per point of a design's curve in a comparison (``draws x U_points`` points per
-#: design): 37 ns measured for 4000 draws x 600 points on the paper's design, rounded up.
+#: design): the measured cost on the paper's design, rounded up (benchmarks/RESULTS.md,
+#: "size bounds").
 CURVE_POINT_S = 4e-8
 #: Memory per (inner draw x outer draw) pair of a plan's nested Monte Carlo, per
 #: thread: the log densities of the marginal and the conditional and a scratch copy,
