@@ -119,13 +119,13 @@ def bench_predict(repeats: int, cold: bool) -> dict[str, Any]:
         draws = run.draws()
         values = [float(v) for v in np.linspace(LOW_FF, HIGH_FF, READINGS)]
 
-        def batch() -> list[dict[str, Any]]:
+        def batch() -> Any:  # a pandas.DataFrame, one row per reading
             return forces_from_capacitances(run, values)
 
         def setup() -> ForceReadout:
             return ForceReadout(draws, run.design, run.likelihood, np.random.default_rng(0))
 
-        rows = batch()
+        rows = batch().to_dict("records")
         refused = [row for row in rows if row["status"] != "ok"]
         assert not refused, refused[0]
         batch_s, batch_cpu = _timed(batch, repeats)  # after the warm-up call above

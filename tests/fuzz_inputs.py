@@ -604,7 +604,7 @@ def _read_batch(path: Path, ctx: Context) -> None:
         if quantity == "dC"
         else readout.capacitances_from_forces(ctx.run_dir, values, unit=unit)
     )
-    for row in rows:
+    for row in rows.to_dict("records"):
         if row["status"] == "ok" and not all(
             math.isfinite(row[k]) for k in ("median", "lower", "upper")
         ):

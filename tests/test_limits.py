@@ -18,6 +18,7 @@ import math
 import tracemalloc
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bayes_tactile.cli.app import main
@@ -158,14 +159,15 @@ def test_streamed_predictions_equal_one_batch_and_a_bad_line_prints_nothing(
     batch = readout.forces_from_capacitances(finished, values, seed=3)
     monkeypatch.setattr(readout, "STREAM_CHUNK", 2)  # four chunks of the seven
     streamed = list(readout.iter_forces_from_capacitances(finished, iter(values), seed=3))
-    assert json.dumps(streamed) == json.dumps(batch)
+    # The table of the whole batch holds the streamed rows (NaN where a refused one has none).
+    assert batch.equals(pd.DataFrame.from_records(streamed, columns=batch.columns))
     path = tmp_path / "r.csv"
     path.write_text("dC [fF]\n" + "\n".join(map(str, values)) + "\n")
     assert main(["predict", str(finished), "--dC-file", str(path), "--json", "--seed", "3"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert [r["median"] for r in printed if r["status"] == "ok"] == [
-        r["median"] for r in batch if r["status"] == "ok"
-    ]
+    assert [r["median"] for r in printed if r["status"] == "ok"] == list(
+        batch["median"][batch["status"] == "ok"]
+    )
     assert np.all(np.isfinite([r["median"] for r in printed if r["status"] == "ok"]))
     path.write_text("dC [fF]\n" + "2.0\n" * 5 + "two\n")
     assert main(["predict", str(finished), "--dC-file", str(path)]) == 2

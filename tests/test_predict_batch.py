@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.inference.draws import mu0_draws
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import batch as batch_module
@@ -139,14 +138,14 @@ def test_one_coverage_rule_in_both_directions(run_dir):
     # 400 fF: about 85 times the largest reading of the data (4.7 fF).
     with pytest.raises(readout.ReadoutError, match=r"outside the range the posterior draws"):
         readout.force_from_capacitance(run, 400.0)
-    reach = readout.forces_from_capacitances(run, [400.0])[0]
+    reach = readout.forces_from_capacitances(run, [400.0]).iloc[0]
     assert reach["status"] == "refused" and reach["coverage"] < readout.MIN_REACHING
     with pytest.raises(readout.ReadoutError, match=r"outside the force range of every"):
         readout.capacitance_from_force(run, 0.01)
     # Just above the smallest force some draws reach (the 0.5% quantile of each draw's
     # smallest force, mu0 K(U -> 0+)): refused by the same 99% rule.
     K_lo = model.force_per_mu0(np.array([U_MIN_OVER_H * run.design.H]), run.design)[0]
-    lowest = mu0_draws(run.draws()) * K_lo
+    lowest = run.draws().mu0 * K_lo
     with pytest.raises(readout.ReadoutError, match=r"only .*% of the posterior draws"):
         readout.capacitance_from_force(run, float(np.quantile(lowest, 0.005)))
 
@@ -169,7 +168,7 @@ def test_a_reading_beyond_the_calibration_is_flagged_and_warned(run_dir):
 
 
 def test_batch_rows_refuse_per_reading_and_keep_the_rest(run_dir):
-    rows = readout.forces_from_capacitances(run_dir, [2.0, 40.0, -1.0, 3.0])
+    rows = readout.forces_from_capacitances(run_dir, [2.0, 40.0, -1.0, 3.0]).to_dict("records")
     assert [r["status"] for r in rows] == ["ok", "refused", "refused", "ok"]
     assert rows[0]["lower"] < rows[0]["median"] < rows[0]["upper"]
     assert "0." in rows[1]["reason"] or "%" in rows[1]["reason"]
@@ -223,7 +222,7 @@ def test_a_reading_within_the_capacitance_noise_is_refused_naming_the_resolution
     with pytest.raises(readout.ReadoutError, match=r"within the capacitance noise") as err:
         readout.force_from_capacitance(run, inside)
     assert f"resolves at the 90% level is {floor * 1e15:.3g} fF" in str(err.value)
-    (row,) = readout.forces_from_capacitances(run, [inside])
+    (row,) = readout.forces_from_capacitances(run, [inside]).to_dict("records")
     assert row["status"] == "refused" and "cannot be told from no load" in row["reason"]
-    above = readout.forces_from_capacitances(run, [3.0])[0]
+    above = readout.forces_from_capacitances(run, [3.0]).iloc[0]
     assert above["status"] == "ok" and above["lower"] > 0

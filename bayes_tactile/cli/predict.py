@@ -24,23 +24,6 @@ from bayes_tactile.cli.errors import UsageError
 from bayes_tactile.physics.units import CAPACITANCE as CAPACITANCE_UNITS
 from bayes_tactile.physics.units import FORCE as FORCE_UNITS
 
-_COLUMNS = (
-    "value",
-    "unit",
-    "convention",
-    "median",
-    "lower",
-    "upper",
-    "level",
-    "coverage",
-    "median_U_um",
-    "extrapolated",
-    "method",
-    "ess",
-    "status",
-    "reason",
-)
-
 __all__ = ["register"]
 
 
@@ -98,7 +81,9 @@ def _batch(args: argparse.Namespace) -> int:
             sys.stdout.write(("[\n  " if total == 0 else ",\n  ") + item)
         else:
             if writer is None:
-                writer = csv.DictWriter(sys.stdout, fieldnames=_COLUMNS, extrasaction="ignore")
+                writer = csv.DictWriter(
+                    sys.stdout, fieldnames=readout.COLUMNS, extrasaction="ignore"
+                )
                 writer.writeheader()
             writer.writerow(row)
         total += 1

@@ -1,97 +1,175 @@
-"""Posterior draws as the predictions and checks read them.
+"""Posterior draws as the predictions and checks read them: one validated, immutable type.
 
-A mapping ``name -> ndarray, shape (ndraws,)`` in SI units; the derived quantities
-the forward model needs (``mu0``, ``q * eps_r``) are computed here, once.
+:class:`Draws` is a read-only mapping ``name -> ndarray, shape (ndraws,)`` (a per-test
+baseline ``C0``: ``(ndraws, tests)``) in SI units, checked once when it is made: every
+entry finite, of one length, positive where :mod:`bayes_tactile.physics.parameters`
+says it must be, and the forward model's parameters present. The derived quantities
+the forward model needs (``mu0``, ``q * eps_r``) are computed once and kept.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["draw_vector", "n_draws", "mu0_draws", "q_eps_r_draws"]
+__all__ = ["Draws"]
 
 Array = NDArray[np.float64]
 
 
-def draw_vector(draws: Mapping[str, ArrayLike], name: str) -> Array:
-    """``draws[name]`` as a finite float vector, shape (ndraws,), or an error naming it."""
-    try:
-        raw = draws[name]
-    except KeyError:
-        raise KeyError(f"posterior draws have no {name!r}; present: {sorted(draws)}") from None
-    values = np.atleast_1d(np.asarray(raw, dtype=float))
-    if values.ndim != 1:
-        raise ValueError(f"draws[{name!r}] has shape {values.shape}; expected (ndraws,)")
-    if values.size == 0:
-        raise ValueError(f"draws[{name!r}] is empty")
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise ValueError(f"draws[{name!r}][{bad[0]}] = {values[bad[0]]!r} is not finite")
-    return values
+class Draws(Mapping[str, Array]):
+    """Posterior draws, SI units, validated once: a read-only mapping of name to array.
 
-
-def n_draws(draws: Mapping[str, ArrayLike]) -> int:
-    """Return the number of draws, checking that every entry has the same length.
+    Parameters
+    ----------
+    values : mapping of str to array_like, shape (ndraws,) or (ndraws, k)
+    model : bool
+        Require the forward model's parameters: ``mu0`` (or ``C1`` and ``C2``, or
+        ``C10`` and ``C01``), ``q`` (or ``q_eps_r``) and ``gamma``. False for a subset
+        of the parameters (``Run.draws(["C1", "C2"])``).
 
     Raises
     ------
     ValueError
-        Entries of different lengths, naming two of them.
+        No entries, an empty or non-finite entry, entries of different lengths, a
+        non-positive value of a positive parameter (``q``, the noise scales ...); the
+        message names the entry and the value.
+    KeyError
+        With ``model``, a parameter of the forward model missing (naming those present).
     """
-    sizes = {name: np.atleast_1d(np.asarray(value)).shape[0] for name, value in draws.items()}
-    if not sizes:
-        raise ValueError("posterior draws are empty")
-    distinct = sorted(set(sizes.values()))
-    if len(distinct) > 1:
-        a = next(k for k, v in sizes.items() if v == distinct[0])
-        b = next(k for k, v in sizes.items() if v == distinct[-1])
-        raise ValueError(
-            f"posterior draws differ in length: {a!r} has {distinct[0]}, {b!r} has {distinct[-1]}"
+
+    def __init__(self, values: Mapping[str, ArrayLike], *, model: bool = True) -> None:
+        arrays: dict[str, Array] = {}
+        for name, raw in values.items():
+            array = np.array(raw, dtype=float, ndmin=1)  # a copy: the caller's stays theirs
+            if array.size == 0:
+                raise ValueError(f"draws[{name!r}] is empty")
+            bad, what = ~np.isfinite(array), "is not finite"
+            row = parameters.get(name)
+            if not bad.any() and row is not None and row.positive:
+                bad, what = ~(array > 0), "is not positive"
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"draws[{name!r}][{i}] = {float(array.flat[i])!r} {what}")
+            array.flags.writeable = False
+            arrays[str(name)] = array
+        if not arrays:
+            raise ValueError("posterior draws are empty")
+        sizes = {name: a.shape[0] for name, a in arrays.items()}
+        if len(set(sizes.values())) > 1:
+            (a, na), (b, nb) = min(sizes.items(), key=_second), max(sizes.items(), key=_second)
+            raise ValueError(f"posterior draws differ in length: {a!r} has {na}, {b!r} has {nb}")
+        self._arrays = arrays
+        self.size: int = next(iter(sizes.values()))
+        self._q_eps_r: dict[float, Array] = {}
+        if model:
+            self.mu0, self.gamma  # noqa: B018 (computed once, here: a missing one is named now)
+            if "q" not in arrays and "q_eps_r" not in arrays:
+                raise KeyError(f"posterior draws need 'q' or 'q_eps_r'; present: {sorted(self)}")
+
+    @classmethod
+    def of(cls, draws: Mapping[str, ArrayLike], *, model: bool = True) -> Draws:
+        """``draws`` itself if it is a :class:`Draws` (checked already), else one made of it."""
+        return draws if isinstance(draws, Draws) else cls(draws, model=model)
+
+    # -- the mapping --------------------------------------------------------------
+    def __getitem__(self, name: str) -> Array:
+        try:
+            return self._arrays[name]
+        except KeyError:
+            raise KeyError(f"posterior draws have no {name!r}; present: {sorted(self)}") from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._arrays
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._arrays)
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+    def __repr__(self) -> str:
+        return f"Draws({self.size} draws of {', '.join(self._arrays)})"
+
+    # -- what the forward model needs ---------------------------------------------
+    @functools.cached_property
+    def mu0(self) -> Array:
+        """The initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15).
+
+        Taken from ``mu0``, else from ``C1`` and ``C2``, else from ``C10`` and ``C01``.
+        """
+        a = self._arrays
+        if "mu0" in a:
+            return a["mu0"]
+        if "C1" in a and "C2" in a:
+            return _frozen(a["C1"] - a["C2"])
+        if "C10" in a and "C01" in a:
+            return _frozen(2.0 * (a["C10"] + a["C01"]))
+        raise KeyError(
+            "posterior draws need 'mu0', or 'C1' and 'C2', or 'C10' and 'C01'; "
+            f"present: {sorted(self)}"
         )
-    return distinct[0]
+
+    @functools.cached_property
+    def gamma(self) -> Array:
+        """The capacitance correction exponent of eq. 12, shape (ndraws,)."""
+        if "gamma" not in self._arrays:
+            raise KeyError(f"posterior draws need 'gamma'; present: {sorted(self)}")
+        return self._arrays["gamma"]
+
+    def q_eps_r(self, design: SensorDesign) -> Array:
+        """The identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
+
+        ``q_eps_r`` itself, else ``q * design.eps_r`` (kept per ``eps_r``).
+        """
+        eps_r = float(design.eps_r)
+        if eps_r not in self._q_eps_r:
+            a = self._arrays
+            if "q_eps_r" in a:
+                if "q" in a and not np.allclose(a["q"] * eps_r, a["q_eps_r"], rtol=1e-9, atol=0):
+                    raise ValueError(
+                        f"draws 'q' and 'q_eps_r' disagree with the design's eps_r = {eps_r:g}"
+                    )
+                self._q_eps_r[eps_r] = a["q_eps_r"]
+            else:
+                self._q_eps_r[eps_r] = _frozen(self["q"] * eps_r)
+        return self._q_eps_r[eps_r]
+
+    # -- the ecosystem's form -----------------------------------------------------
+    def to_xarray(self) -> Any:
+        """The draws as an ``xarray.Dataset``: dimension ``draw``, ``attrs["units"]`` SI.
+
+        The units are those of :data:`bayes_tactile.physics.parameters.SI_UNITS`
+        (``"1"`` for a dimensionless one); a name the table does not hold has none.
+        A second axis (a per-test ``C0``) is ``{name}_dim_0``.
+        """
+        import xarray as xr
+
+        units = parameters.SI_UNITS
+        return xr.Dataset(
+            {
+                name: (
+                    ("draw", *(f"{name}_dim_{i}" for i in range(a.ndim - 1))),
+                    a,
+                    {"units": units[name]} if name in units else {},
+                )
+                for name, a in self._arrays.items()
+            },
+            coords={"draw": np.arange(self.size)},
+        )
 
 
-def mu0_draws(draws: Mapping[str, ArrayLike]) -> Array:
-    """Return the initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15).
-
-    Taken from ``mu0``, else from ``C1`` and ``C2``, else from ``C10`` and ``C01``.
-    """
-    if "mu0" in draws:
-        return draw_vector(draws, "mu0")
-    if "C1" in draws and "C2" in draws:
-        return draw_vector(draws, "C1") - draw_vector(draws, "C2")
-    if "C10" in draws and "C01" in draws:
-        return 2.0 * (draw_vector(draws, "C10") + draw_vector(draws, "C01"))
-    raise KeyError(
-        "posterior draws need 'mu0', or 'C1' and 'C2', or 'C10' and 'C01'; "
-        f"present: {sorted(draws)}"
-    )
+def _second(item: tuple[str, int]) -> int:
+    return item[1]
 
 
-def q_eps_r_draws(draws: Mapping[str, ArrayLike], design: SensorDesign) -> Array:
-    """Return the identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
-
-    Taken from ``q_eps_r``, else ``q * design.eps_r``.
-
-    Raises
-    ------
-    ValueError
-        If both ``q`` and ``q_eps_r`` are given and disagree with ``design.eps_r``.
-    """
-    if "q_eps_r" in draws:
-        product = draw_vector(draws, "q_eps_r")
-        if "q" in draws and not np.allclose(
-            draw_vector(draws, "q") * design.eps_r, product, rtol=1e-9, atol=0.0
-        ):
-            raise ValueError(
-                f"draws 'q' and 'q_eps_r' disagree with the design's eps_r = {design.eps_r:g}"
-            )
-        return product
-    if "q" in draws:
-        return draw_vector(draws, "q") * design.eps_r
-    raise KeyError(f"posterior draws need 'q' or 'q_eps_r'; present: {sorted(draws)}")
+def _frozen(array: Array) -> Array:
+    array.flags.writeable = False
+    return array

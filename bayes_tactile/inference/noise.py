@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special, stats
 
-from bayes_tactile.inference.draws import draw_vector, n_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.priors.distributions import student_t_log_normaliser
 from bayes_tactile.io.errors import UserError
 
@@ -314,19 +314,19 @@ class NoiseModel:
         ValueError
             A scale or shape that is not positive and finite.
         """
-        size = n_draws(draws)
+        draws = Draws.of(draws, model=False)
         if self.sigma is not None:
-            sigma = np.full(size, float(self.sigma))
+            sigma = np.full(draws.size, float(self.sigma))
+            check_positive(sigma, self.sigma_name)
         else:
-            sigma = draw_vector(draws, self.sigma_name)
-        check_positive(sigma, self.sigma_name)
+            sigma = draws[self.sigma_name]
         if self.dist.shape is None:
             return sigma, None
         if self.nu is not None:
-            nu = np.full(size, float(self.nu))
+            nu = np.full(draws.size, float(self.nu))
+            check_positive(nu, self.nu_name)
         else:
-            nu = draw_vector(draws, self.nu_name)
-        check_positive(nu, self.nu_name)
+            nu = draws[self.nu_name]
         return sigma, nu
 
     def scale(self, mean: Any, sigma: Any) -> Any:

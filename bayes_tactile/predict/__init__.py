@@ -10,6 +10,7 @@ from bayes_tactile.predict.core import (
     DEFAULT_PROBS,
     PAPER_PARAMETERS,
     DisplacementBands,
+    Draws,
     FixedForceBands,
     NoiseModel,
     Predictive,
@@ -20,14 +21,11 @@ from bayes_tactile.predict.core import (
     default_U_grid,
     displacement_bands,
     interpolate_to_force,
-    mu0_draws,
-    n_draws,
     nan_bands,
     noise_parameters,
     observation_noise,
     predict_dC_from_force,
     predict_force_from_dC,
-    q_eps_r_draws,
 )
 
 __all__ = [
@@ -37,9 +35,7 @@ __all__ = [
     "Predictive",
     "FixedForceBands",
     "DisplacementBands",
-    "n_draws",
-    "mu0_draws",
-    "q_eps_r_draws",
+    "Draws",
     "noise_parameters",
     "default_U_grid",
     "curves",

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from bayes_tactile.inference.draws import mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
@@ -123,13 +123,13 @@ class ForceReadout:
         self.U_max = 0.5 * design.H if U_max is None else float(U_max)
         if not 0 < self.U_max < U_OVER_H_MAX * design.H:
             raise ValueError(f"U_max = {self.U_max!r} m: must lie in (0, {U_OVER_H_MAX:.4f} H)")
-        self.size = n_draws(draws)
+        draws = Draws.of(draws)
+        self.size = draws.size
         self.draws, self.likelihood = draws, likelihood
         self.per_draw, self.widen = int(per_draw), float(widen)
         self.noise, self.sigma, self.nu = noise_parameters(draws, "dC", likelihood)
-        self.mu0 = mu0_draws(draws)
-        self.log_q = np.log(q_eps_r_draws(draws, design))
-        self.gamma = np.asarray(draws["gamma"], dtype=float)
+        self.mu0, self.gamma = draws.mu0, draws.gamma
+        self.log_q = np.log(draws.q_eps_r(design))
         U = np.geomspace(U_MIN_OVER_H * design.H, self.U_max, _TABLE)
         plate, log_ratio = model.capacitance_basis(U, design)
         self.table_U, self.table_K = U, model.force_per_mu0(U, design)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.curves import curves
@@ -102,6 +103,7 @@ def predictive_checks(
     if not 0.0 < level < 1.0:
         raise ValueError(f"level = {level!r}: must lie strictly between 0 and 1")
     observables = tuple(observables) if observables is not None else dataset.observables()
+    draws = Draws.of(draws)
     F, dC = curves(draws, design, dataset.U)
     out = []
     for name in observables:

@@ -12,7 +12,7 @@ A re-export of the modules that hold them, for the importers of this path
 Posterior draws, units and sign conventions are described in :mod:`.curves`.
 """
 
-from bayes_tactile.inference.draws import mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import NoiseModel, noise_parameters, observation_noise
 from bayes_tactile.predict.bands import (
     DEFAULT_PROBS,
@@ -46,9 +46,7 @@ __all__ = [
     "Predictive",
     "FixedForceBands",
     "DisplacementBands",
-    "n_draws",
-    "mu0_draws",
-    "q_eps_r_draws",
+    "Draws",
     "noise_parameters",
     "default_U_grid",
     "curves",

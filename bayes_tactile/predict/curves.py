@@ -1,10 +1,10 @@
 """Mean curves of the posterior draws: force and capacitance change against displacement.
 
 Everything in :mod:`bayes_tactile.predict` is a pure function of arrays (numpy only;
-no files, no plotting). Posterior draws are a mapping ``name -> ndarray, shape
-(ndraws,)`` in SI units:
-
-Posterior draws are a mapping ``name -> ndarray, shape (ndraws,)`` in SI units:
+no files, no plotting). Posterior draws are a
+:class:`~bayes_tactile.inference.draws.Draws` (as ``Run.draws()`` gives them; a
+mapping ``name -> ndarray, shape (ndraws,)`` in SI units is checked into one once,
+at the function's door):
 
 * ``mu0`` (Pa); if absent, ``C1 - C2`` or ``2 (C10 + C01)`` (eq. 15).
 * ``q`` (dimensionless; multiplied by the design's ``eps_r``) or ``q_eps_r``; only
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import SensorDesign
 
@@ -122,8 +122,7 @@ def curves(
         raise ValueError(f"U_grid has shape {U.shape}; expected (nU,)")
     K = model.force_per_mu0(U, design)
     basis = model.capacitance_basis(U, design)
-    n_draws(draws)
-    mu0 = mu0_draws(draws)[:, None]
-    q_eps_r = q_eps_r_draws(draws, design)[:, None]
-    gamma = draw_vector(draws, "gamma")[:, None]
-    return mu0 * K, model.capacitance_from_basis(basis, q_eps_r, gamma)
+    draws = Draws.of(draws)
+    return draws.mu0[:, None] * K, model.capacitance_from_basis(
+        basis, draws.q_eps_r(design)[:, None], draws.gamma[:, None]
+    )

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayes_tactile.inference.draws import draw_vector, mu0_draws, n_draws, q_eps_r_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import NoiseModel, noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
@@ -205,10 +205,9 @@ def predict_force_from_dC(
     if not np.isfinite(y):
         raise ValueError(f"dC_obs = {dC_obs!r} F is not finite")
     U_max = check_U_max(U_max, design)
-    size = n_draws(draws)
-    mu0 = mu0_draws(draws)
-    q_eps_r = q_eps_r_draws(draws, design)[:, None]
-    gamma = draw_vector(draws, "gamma")[:, None]
+    draws = Draws.of(draws)
+    size, mu0 = draws.size, draws.mu0
+    q_eps_r, gamma = draws.q_eps_r(design)[:, None], draws.gamma[:, None]
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
 
     U_lo = U_MIN_OVER_H * design.H
@@ -363,6 +362,7 @@ def predict_measured_force_from_dC(
     Predictive
         ``quantity = "F"``, samples of the measured force in newtons.
     """
+    draws = Draws.of(draws)
     applied = predict_force_from_dC(draws, design, dC_obs, rng, likelihood, level=level, **kwargs)
     noise, sigma, nu = noise_parameters(draws, "F", likelihood)
     index = applied.draw_index
@@ -441,10 +441,8 @@ def predict_dC_from_force(
     if not np.isfinite(F_value):
         raise ValueError(f"F_value = {F_value!r} N is not finite")
     U_max = check_U_max(U_max, design)
-    size = n_draws(draws)
-    mu0 = mu0_draws(draws)
-    q_eps_r = q_eps_r_draws(draws, design)
-    gamma = draw_vector(draws, "gamma")
+    draws = Draws.of(draws)
+    size, mu0, q_eps_r, gamma = draws.size, draws.mu0, draws.q_eps_r(design), draws.gamma
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
 
     U_lo = U_MIN_OVER_H * design.H

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import OBSERVABLES, NoiseModel, noise_parameters
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.bands import (
@@ -89,6 +90,7 @@ def displacement_bands(
     -------
     DisplacementBands
     """
+    draws = Draws.of(draws)
     F, dC = curves(draws, design, U_grid)
     F_noise, F_sigma, F_nu = noise_parameters(draws, "F", likelihood)
     dC_noise, dC_sigma, dC_nu = noise_parameters(draws, "dC", likelihood)
@@ -141,6 +143,7 @@ def dC_bands_at_fixed_force(
         Quantiles in farads (``C - C0``).
     """
     U = default_U_grid(design, n=400) if U_grid is None else np.asarray(U_grid, dtype=float)
+    draws = Draws.of(draws)
     F, dC = curves(draws, design, U)
     noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
     at_force = interpolate_to_force(F, dC, F_grid)
@@ -194,6 +197,7 @@ def calibration_curve_bands(
         Quantiles in farads (``C - C0``) on the grid ``mean.F``, shape (n_force,).
     """
     U = default_U_grid(design, U_max, n=400)
+    draws = Draws.of(draws)
     F, _ = curves(draws, design, U)
     F_lo = float(np.quantile(F[:, 0], 0.995))
     F_hi = min(float(np.quantile(F[:, -1], 0.005)), float(F_max))
@@ -260,6 +264,7 @@ def residual_bands(
     if observable not in OBSERVABLES:
         raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
     U = np.asarray(U, dtype=float)
+    draws = Draws.of(draws)
     F, dC = curves(draws, design, U)
     mean = F if observable == "F" else dC
     noise, sigma, nu = noise_parameters(draws, observable, likelihood)

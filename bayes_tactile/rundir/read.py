@@ -7,7 +7,8 @@ a notebook::
 
     from bayes_tactile.rundir.read import load_run
     run = load_run("runs/paper-table1")
-    draws = run.draws()              # {"mu0": (ndraws,), "q": ..., ...}, SI units
+    draws = run.draws()              # Draws: draws["mu0"], shape (ndraws,), SI units
+    draws.to_xarray()                # an xarray.Dataset, dim "draw", attrs["units"]
 
 Everything is in SI units and ``dC`` is ``C - C0`` (negative for this sensor), as in
 the run directory.
@@ -43,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io import inference_data
@@ -185,10 +187,12 @@ class Run:
         fixed = fixed_parameters(self.posterior_file)
         return tuple(names + [n for n in fixed if n not in names])
 
-    def draws(
-        self, names: Sequence[str] | None = None, max_draws: int | None = None
-    ) -> dict[str, np.ndarray]:
-        """Posterior draws, flattened over ensembles: ``{name: ndarray, shape (ndraws,)}``, SI.
+    def draws(self, names: Sequence[str] | None = None, max_draws: int | None = None) -> Draws:
+        """Posterior draws, flattened over ensembles: a :class:`Draws`, ``name -> (ndraws,)``, SI.
+
+        Checked once (one length, finite, positive where the parameter must be, and
+        for every name, the forward model's parameters present); the predictions take
+        it as it is. ``draws.to_xarray()`` gives the labelled arrays with their units.
 
         Parameters
         ----------
@@ -199,9 +203,18 @@ class Run:
             ensemble contributes alike; deterministic, no random generator needed).
 
         A fixed parameter (stored in ``constant_data``) comes as its value repeated.
+        Every draw of every name is read and checked once, then shared (it is immutable).
         """
+        if names is None and max_draws is None:
+            return self._all_draws
         posterior = self.posterior_file
-        return _flatten(posterior.posterior, names, max_draws, fixed_parameters(posterior))
+        flat = _flatten(posterior.posterior, names, max_draws, fixed_parameters(posterior))
+        return Draws(flat, model=names is None)
+
+    @functools.cached_property
+    def _all_draws(self) -> Draws:
+        posterior = self.posterior_file
+        return Draws(_flatten(posterior.posterior, None, None, fixed_parameters(posterior)))
 
     def prior_draws(self, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Draws of the prior stored with the run, ``{name: ndarray, shape (ndraws,)}``, SI."""

@@ -55,6 +55,7 @@ __all__ = [
     "iter_forces_from_capacitances",
     "iter_capacitances_from_forces",
     "STREAM_CHUNK",
+    "COLUMNS",
     "ExtrapolationWarning",
     "CAPACITANCE_UNITS",
     "FORCE_UNITS",
@@ -236,7 +237,7 @@ def _check_coverage(p: predict.Predictive, shown: str, run: Run) -> float:
             "(a larger U_max extends it, if the sensor was pressed that deep)"
         )
     else:
-        mu0 = predict.mu0_draws(run.draws())
+        mu0 = run.draws().mu0
         F0 = float(np.median(mu0)) * float(
             model.force_per_mu0(np.array([1e-6 * run.design.H]), run.design)[0]
         )
@@ -575,6 +576,50 @@ def _row(value: float, unit: str, level: float) -> dict[str, Any]:
     return {"value": value, "unit": unit, "level": level, "status": "ok", "reason": ""}
 
 
+#: The columns of a batch of predictions, in order: the table's and the rows' of
+#: ``bayes-tactile predict --dC-file/--force-file`` (its CSV).
+COLUMNS = (
+    "value",
+    "unit",
+    "convention",
+    "median",
+    "lower",
+    "upper",
+    "level",
+    "coverage",
+    "median_U_um",
+    "extrapolated",
+    "method",
+    "ess",
+    "status",
+    "reason",
+)
+#: The columns of a batch of forces the capacitance direction has not.
+_FORCE_ONLY = ("convention", "method", "ess")
+
+
+def _table(rows: Iterable[dict[str, Any]], unit: str, predicted: str) -> Any:
+    """The rows as a ``pandas.DataFrame``, index ``reading``, units in ``attrs["units"]``.
+
+    ``unit``: that of the given values; ``predicted``: that of the predictions (N, fF).
+
+    A refused reading has NaN where the predicted ones have numbers.
+    """
+    import pandas as pd
+
+    columns = [c for c in COLUMNS if predicted == "N" or c not in _FORCE_ONLY]
+    table = pd.DataFrame.from_records(list(rows), columns=columns)
+    table.index.name = "reading"
+    table.attrs["units"] = {
+        "value": unit,
+        "median": predicted,
+        "lower": predicted,
+        "upper": predicted,
+        "median_U_um": "um",
+    }
+    return table
+
+
 def forces_from_capacitances(
     run: Run | str | os.PathLike[str],
     values: Iterable[float],
@@ -583,8 +628,8 @@ def forces_from_capacitances(
     signed: bool = False,
     level: float = 0.90,
     seed: int | None = None,
-) -> list[dict[str, Any]]:
-    """The force behind each of many capacitance readings, one row each.
+) -> Any:
+    """The force behind each of many capacitance readings: a table, one row each.
 
     Uses :class:`bayes_tactile.predict.batch.ForceReadout` (the grid method of
     :func:`force_from_capacitance` where its importance weights are too few). A
@@ -594,14 +639,18 @@ def forces_from_capacitances(
 
     Returns
     -------
-    list of dict
-        ``value``, ``unit``, ``convention``, ``median``, ``lower``, ``upper`` (N),
-        ``level``, ``coverage``, ``median_U_um``, ``extrapolated``, ``ess``,
-        ``method``, ``status``, ``reason``.
+    pandas.DataFrame
+        One row per reading, in order (index ``reading``), the columns of
+        :data:`COLUMNS`: ``value`` and ``unit`` as given, ``convention``, ``median``,
+        ``lower``, ``upper`` (N), ``level``, ``coverage``, ``median_U_um``,
+        ``extrapolated``, ``method``, ``ess``, ``status``, ``reason``; each column's
+        unit in ``attrs["units"]``. ``table.to_dict("records")`` gives the rows of
+        :func:`iter_forces_from_capacitances` (NaN for a refused reading's numbers).
     """
-    return list(
-        iter_forces_from_capacitances(run, values, unit=unit, signed=signed, level=level, seed=seed)
+    rows = iter_forces_from_capacitances(
+        run, values, unit=unit, signed=signed, level=level, seed=seed
     )
+    return _table(rows, unit, "N")
 
 
 #: Readings predicted together by the streaming read-outs (their rows are then given).
@@ -690,9 +739,14 @@ def capacitances_from_forces(
     unit: str = "N",
     level: float = 0.90,
     seed: int | None = None,
-) -> list[dict[str, Any]]:
-    """The capacitance decrease ``C0 - C`` (fF) expected at each of many forces, one row each."""
-    return list(iter_capacitances_from_forces(run, values, unit=unit, level=level, seed=seed))
+) -> Any:
+    """The capacitance decrease ``C0 - C`` (fF) expected at each of many forces: a table.
+
+    A ``pandas.DataFrame`` as :func:`forces_from_capacitances` gives, one row per force
+    (``median``, ``lower``, ``upper`` in fF; no ``convention``, ``method``, ``ess``).
+    """
+    rows = iter_capacitances_from_forces(run, values, unit=unit, level=level, seed=seed)
+    return _table(rows, unit, "fF")
 
 
 def iter_capacitances_from_forces(

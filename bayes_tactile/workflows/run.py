@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -101,6 +102,8 @@ from bayes_tactile.rundir.posterior_file import (
 )
 from bayes_tactile.rundir.read import (
     FAILED,
+    Run,
+    RunDirectoryError,
     load_run,
     non_finite_entries,
     resolved_config_hash,
@@ -151,7 +154,12 @@ class RunFailedError(UserError, ValueError):
 
 @dataclasses.dataclass
 class RunOutcome:
-    """What :func:`run` did: the directory, the status and (when finished) the summary."""
+    """What :func:`run` did: the directory, the status and (when finished) the summary.
+
+    A finished run is also there as the ecosystem reads it: :attr:`idata`, the
+    posterior as the installed ArviZ's type, and :attr:`run`, the directory read back
+    (:func:`~bayes_tactile.rundir.read.load_run`: ``outcome.run.draws()``, the data).
+    """
 
     directory: Path
     status: str
@@ -165,6 +173,31 @@ class RunOutcome:
             fields["converged"] = bool(self.summary.get("converged"))
         fields["messages"] = len(self.messages)
         return fields, display.parameter_rows(self.summary)
+
+    @functools.cached_property
+    def run(self) -> Run:
+        """The finished run directory, read back and verified (:func:`load_run`).
+
+        Raises
+        ------
+        RunDirectoryError
+            The run did not finish (``status`` says how it stopped): no posterior yet.
+        """
+        if self.summary is None:
+            raise RunDirectoryError(
+                f"{self.directory}: the run is {self.status}, not finished: no posterior to "
+                "read (run it again to resume)"
+            )
+        return load_run(self.directory)
+
+    @property
+    def idata(self) -> Any:
+        """``posterior.nc`` as the installed ArviZ's type: :attr:`Run.idata` of :attr:`run`.
+
+        ``arviz.InferenceData`` on ArviZ 0.23, ``xarray.DataTree`` on 1.x; for
+        ``arviz.summary``, ``arviz.plot_trace`` and the other ArviZ functions.
+        """
+        return self.run.idata
 
     def __repr__(self) -> str:
         return display.headline_repr("RunOutcome", *self._headline())
@@ -449,6 +482,14 @@ def run(
     on_message : callable, optional
         Called with each message (checkpoint fallback, resume, moved results) when it
         arises; the messages are also returned and stored in ``summary.json``.
+
+    Returns
+    -------
+    RunOutcome
+        ``directory``, ``status``, ``summary`` (``summary.json``), ``messages``; for a
+        finished run ``outcome.idata``, the posterior as the installed ArviZ's type
+        (``arviz.summary(outcome.idata)``), and ``outcome.run``, the directory read
+        back (:func:`bayes_tactile.load_run`: ``outcome.run.draws()``).
 
     Raises
     ------

@@ -102,19 +102,33 @@ for name in ("mu0", "q", "gamma", "sigma_F", "sigma_dC"):
     )
 
 # %%
+# The same posterior as ArviZ reads it: ``outcome.idata`` is ``posterior.nc`` as the
+# installed ArviZ's type (``arviz.InferenceData`` on 0.23, a ``DataTree`` on 1.x), and
+# the draws of ``outcome.run`` (the run directory read back, ``load_run``) come as
+# labelled arrays with their SI units.
+
+posterior = outcome.idata.posterior
+print(sorted(posterior.data_vars)[:6], dict(posterior.sizes))
+labelled = outcome.run.draws().to_xarray()
+print(labelled["mu0"].attrs["units"], labelled.sizes["draw"])
+
+# %%
 # A prediction: the force behind a reading
 # ----------------------------------------
 # ``bayes-tactile predict RUN_DIR --dC 3`` (here
 # :func:`bayes_tactile.forces_from_capacitances`): the force behind a capacitance
 # decrease of 1, 3 and 4.5 fF, each with its 90% predictive interval (parameter and
-# measurement noise).
+# measurement noise). The answer is a ``pandas.DataFrame``, one row per reading,
+# each column's unit in ``table.attrs["units"]``.
 
 calibrated = bayes_tactile.load_run(run_dir)
-for row in bayes_tactile.forces_from_capacitances(calibrated, [1.0, 3.0, 4.5], unit="fF"):
-    beyond = " (beyond the calibration depths)" if row["extrapolated"] else ""
+table = bayes_tactile.forces_from_capacitances(calibrated, [1.0, 3.0, 4.5], unit="fF")
+print(table[["value", "median", "lower", "upper", "extrapolated"]])
+for row in table.itertuples():
+    beyond = " (beyond the calibration depths)" if row.extrapolated else ""
     print(
-        f"C0 - C = {row['value']:g} fF -> F = {row['median']:.3f} N "
-        f"(90%: {row['lower']:.3f} to {row['upper']:.3f} N){beyond}"
+        f"C0 - C = {row.value:g} fF -> F = {row.median:.3f} N "
+        f"(90%: {row.lower:.3f} to {row.upper:.3f} N){beyond}"
     )
 
 # %%

@@ -18,6 +18,7 @@ import numpy as np
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.physics import parameters, units
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.reporting.html import Number, Section, write_table_csv
@@ -219,7 +220,7 @@ class ReportContext:
     run: Run
     figures: Path
     tables: Path
-    draws: dict[str, np.ndarray]
+    draws: Draws
     rng: np.random.Generator
     fit: BaselineFit | None
     suspicious: list[int]

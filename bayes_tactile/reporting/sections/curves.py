@@ -167,7 +167,7 @@ def calibration_figure(ctx: ReportContext, section: Section) -> None:
         unloading=d.unloading,
     )
     K0 = float(model.force_per_mu0(np.array([1e-6 * design.H]), design)[0])
-    F0 = float(np.median(predict.mu0_draws(ctx.draws))) * K0
+    F0 = float(np.median(ctx.draws.mu0)) * K0
     ctx.figure(
         section,
         "dC_force",

@@ -10,7 +10,6 @@ import numpy as np
 
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.units import TO_KPA
-from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, eps_r_statement
 
@@ -26,7 +25,7 @@ def discrepancies(ctx: ReportContext, section: Section) -> Section:
     if ctx.paper_data:
         mu0, whose = paper.VALUES["mu0"], "the paper's μ0"
     else:
-        mu0, whose = float(np.median(predict.mu0_draws(ctx.draws))), "the posterior median μ0"
+        mu0, whose = float(np.median(ctx.draws.mu0)), "the posterior median μ0"
     items = [
         f"The empirical α of eq. 4 does not put the top surface at H − U: at U/H = 0.03, "
         f"g(H)/H = {top:.4f}, not {1 - 0.03:.2f} (docs/paper.md §9). The kinematics are "

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -172,14 +173,14 @@ def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
     return cfg
 
 
-def run_draws(run: Run) -> dict[str, np.ndarray]:
-    """The posterior draws of ``run`` the metrics use, ``{name: (ndraws,)}``, SI."""
+def run_draws(run: Run) -> Mapping[str, np.ndarray]:
+    """The posterior draws of ``run`` the metrics use, ``name -> (ndraws,)``, SI."""
     names = [n for n in POSTERIOR_NAMES if n in run.parameter_names]
     return run.draws(names)
 
 
 def subsample_draws(
-    draws: dict[str, np.ndarray], n: int, rng: np.random.Generator
+    draws: Mapping[str, np.ndarray], n: int, rng: np.random.Generator
 ) -> dict[str, np.ndarray]:
     """At most ``n`` of the draws, the same random subset of every parameter."""
     size = next(iter(draws.values())).size

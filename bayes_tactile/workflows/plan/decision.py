@@ -66,7 +66,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from bayes_tactile.inference.draws import mu0_draws
+from bayes_tactile.inference.draws import Draws
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
@@ -252,7 +252,7 @@ def check_force_interval(
             f"likelihood has only {list(likelihood.names())}; allowed: a run fitting dC"
         )
     K_lo, K_hi = model.force_per_mu0(np.array([U_MIN_OVER_H, 0.5]) * design.H, design)
-    mu0 = mu0_draws(draws)
+    mu0 = Draws.of(draws).mu0
     low, high = mu0 * K_lo, mu0 * K_hi
     # The forces every draw but the 1% can produce: [99th pct of F(0+), 1st pct of F(U_max)].
     least = float(np.quantile(low, MIN_REACHING))
