@@ -190,9 +190,11 @@ class Run:
     def draws(self, names: Sequence[str] | None = None, max_draws: int | None = None) -> Draws:
         """Posterior draws, flattened over ensembles: a :class:`Draws`, ``name -> (ndraws,)``, SI.
 
-        Checked once (one length, finite, positive where the parameter must be, and
-        for every name, the forward model's parameters present); the predictions take
-        it as it is. ``draws.to_xarray()`` gives the labelled arrays with their units.
+        A fixed parameter (stored in ``constant_data``) comes as its value repeated.
+        Checked once: one length, finite, positive where the parameter must be and
+        (all names) the forward model's parameters present; all names and draws are
+        read once and shared (the draws are immutable). The predictions take it as it
+        is; ``draws.to_xarray()`` gives the labelled arrays with their units.
 
         Parameters
         ----------
@@ -201,9 +203,6 @@ class Run:
         max_draws : int, optional
             Keep at most this many, evenly spaced through the ensembles (every
             ensemble contributes alike; deterministic, no random generator needed).
-
-        A fixed parameter (stored in ``constant_data``) comes as its value repeated.
-        Every draw of every name is read and checked once, then shared (it is immutable).
         """
         if names is None and max_draws is None:
             return self._all_draws
