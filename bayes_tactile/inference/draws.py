@@ -10,6 +10,7 @@ the forward model needs (``mu0``, ``q * eps_r``) are computed once and kept.
 from __future__ import annotations
 
 import functools
+import operator
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -22,6 +23,7 @@ from bayes_tactile.physics.design import SensorDesign
 __all__ = ["Draws"]
 
 Array = NDArray[np.float64]
+_size = operator.itemgetter(1)
 
 
 class Draws(Mapping[str, Array]):
@@ -64,7 +66,7 @@ class Draws(Mapping[str, Array]):
             raise ValueError("posterior draws are empty")
         sizes = {name: a.shape[0] for name, a in arrays.items()}
         if len(set(sizes.values())) > 1:
-            (a, na), (b, nb) = min(sizes.items(), key=_second), max(sizes.items(), key=_second)
+            (a, na), (b, nb) = min(sizes.items(), key=_size), max(sizes.items(), key=_size)
             raise ValueError(f"posterior draws differ in length: {a!r} has {na}, {b!r} has {nb}")
         self._arrays = arrays
         self.size: int = next(iter(sizes.values()))
@@ -127,7 +129,8 @@ class Draws(Mapping[str, Array]):
     def q_eps_r(self, design: SensorDesign) -> Array:
         """The identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
 
-        ``q_eps_r`` itself, else ``q * design.eps_r`` (kept per ``eps_r``).
+        ``q_eps_r`` itself (which must then agree with ``q``, if given, at this
+        ``eps_r``), else ``q * design.eps_r``; computed once per ``eps_r``.
         """
         eps_r = float(design.eps_r)
         if eps_r not in self._q_eps_r:
@@ -148,7 +151,7 @@ class Draws(Mapping[str, Array]):
 
         The units are those of :data:`bayes_tactile.physics.parameters.SI_UNITS`
         (``"1"`` for a dimensionless one); a name the table does not hold has none.
-        A second axis (a per-test ``C0``) is ``{name}_dim_0``.
+        A second axis (a per-test ``C0``) is ``{name}_dim_0``, as ArviZ names one.
         """
         import xarray as xr
 
@@ -164,10 +167,6 @@ class Draws(Mapping[str, Array]):
             },
             coords={"draw": np.arange(self.size)},
         )
-
-
-def _second(item: tuple[str, int]) -> int:
-    return item[1]
 
 
 def _frozen(array: Array) -> Array:
