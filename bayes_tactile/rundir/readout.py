@@ -30,7 +30,7 @@ import re
 import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,6 +42,9 @@ from bayes_tactile.predict import core as predict
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.rundir import display
 from bayes_tactile.rundir.read import Run, load_run
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "EXTRAPOLATION_MARGIN",
@@ -598,7 +601,7 @@ COLUMNS = (
 _FORCE_ONLY = ("convention", "method", "ess")
 
 
-def _table(rows: Iterable[dict[str, Any]], unit: str, predicted: str) -> Any:
+def _table(rows: Iterable[dict[str, Any]], unit: str, predicted: str) -> pd.DataFrame:
     """The rows as a ``pandas.DataFrame``, index ``reading``, units in ``attrs["units"]``.
 
     ``unit``: that of the given values; ``predicted``: that of the predictions (N, fF).
@@ -628,7 +631,7 @@ def forces_from_capacitances(
     signed: bool = False,
     level: float = 0.90,
     seed: int | None = None,
-) -> Any:
+) -> pd.DataFrame:
     """The force behind each of many capacitance readings: a table, one row each.
 
     Uses :class:`bayes_tactile.predict.batch.ForceReadout` (the grid method of
@@ -739,7 +742,7 @@ def capacitances_from_forces(
     unit: str = "N",
     level: float = 0.90,
     seed: int | None = None,
-) -> Any:
+) -> pd.DataFrame:
     """The capacitance decrease ``C0 - C`` (fF) expected at each of many forces: a table.
 
     A ``pandas.DataFrame`` as :func:`forces_from_capacitances` gives, one row per force
