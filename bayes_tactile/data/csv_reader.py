@@ -324,6 +324,7 @@ def _baselines(
     Returns ``({test: mean}, {test: readings}, {test: reading order})``.
     """
     C = columns["C"]
+    assert C.unit is not None  # a measured column has a unit (the header reader's rule)
     scale = COLUMN_UNITS["C"][C.unit]
     order = _reading_order(labels)
     readings: dict[int, list[float]] = {t: [] for t in dict.fromkeys(labels["test"])}
@@ -370,7 +371,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
     if not linenos:
         raise DataError(f"{source}: no data rows after the header")
     n = len(linenos)
-    defaults = {"test": 1, "repeat": 1, "direction": "loading"}
+    defaults: dict[str, Any] = {"test": 1, "repeat": 1, "direction": "loading"}
     labels = {
         name: columns[name].values if name in columns else [value] * n
         for name, value in defaults.items()
@@ -399,7 +400,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
         capacitance = "C"
     elif "dC" in columns:
         convention = metadata.get("dC_convention")
-        if convention not in units.CONVENTIONS:
+        if convention is None or convention not in units.CONVENTIONS:
             raise DataError(
                 f"{source}: metadata 'dC_convention' = {convention!r}; a dC column needs "
                 f"'# dC_convention: C - C0' or '# dC_convention: C0 - C'"
@@ -408,7 +409,7 @@ def _parse(text: str, *, source: str, sha256: str) -> Dataset:
 
     U = si["U"]
     direction = np.array(labels["direction"])
-    common = {
+    common: dict[str, Any] = {
         "name": metadata.get("name", Path(source).stem),
         "metadata": metadata,
         "source": source,

@@ -261,7 +261,7 @@ def capacitance_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
     if dataset.metadata.get("simulated") == "true":
         return []
     fit = _q_from_capacitance(dataset, design)
-    if fit is None:
+    if fit is None or dataset.dC is None:  # no fit without a dC column
         return []
     q_low, q_high, gammas = fit
     low, high = Q_RANGE

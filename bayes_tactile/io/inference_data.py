@@ -293,7 +293,10 @@ def compare(datas: Mapping[str, Any], var_name: str) -> Any:
     if not _arviz_1():
         data = {n: to_arviz(t) for n, t in datas.items()}
         return az.compare(data, ic="loo", var_name=var_name)
-    table = az.compare(dict(datas), var_name=var_name, round_to=None)
+    # ArviZ 1.x's compare; mypy sees the 0.23 signature on the default line.
+    table = az.compare(  # type: ignore[call-arg, unused-ignore]
+        dict(datas), var_name=var_name, round_to=None
+    )
     table = table.rename(columns={"elpd": "elpd_loo", "p": "p_loo"})
     table["warning"] = table["diag_elpd"].astype(str).str.strip().ne("")
     return table

@@ -65,7 +65,7 @@ _FIELD_DOC = {
 }
 
 
-def _rule_problem(d: SensorDesign, q: Callable[[float], str]) -> str | None:
+def _rule_problem(d: SensorDesign | _Unchecked, q: Callable[[float], str]) -> str | None:
     """The first broken physical rule of ``d``, lengths formatted by ``q``, or None."""
     if d.eps_r < 1.0:
         return f"eps_r = {d.eps_r!r}: a dielectric has eps_r >= 1"
@@ -250,7 +250,7 @@ def plausibility_problem(d: SensorDesign, units: str = "um") -> str | None:
 
 
 def _lengths(
-    table: dict[str, Any], units: str | None, *, source: str, table_name: str
+    table: dict[str, Any], units: str, *, source: str, table_name: str
 ) -> dict[str, float]:
     """SI fields from a table: numbers checked as written, lengths divided by the unit."""
     changes: dict[str, float] = {}
@@ -381,6 +381,7 @@ def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:
         error=DesignError,
     )
     units = _units(table, source=source, table_name="sensor", needed=True)
+    assert units is not None  # needed: a missing unit raised
     eps_r_source = get_str(table, "eps_r_source", source=source, table="sensor", error=DesignError)
     name = get_str(
         table, "name", source=source, table="sensor", default=Path(source).stem, error=DesignError

@@ -372,7 +372,13 @@ class _Problem:
 
 
 def _newton(
-    problem: _Problem, x: Array, fixed: Array, values: Array, *, tol: float, max_iter: int
+    problem: _Problem,
+    x: Array,
+    fixed: NDArray[np.intp],
+    values: Array,
+    *,
+    tol: float,
+    max_iter: int,
 ) -> tuple[Array, int]:
     """Newton's method from the converged state ``x`` to the Dirichlet values ``values``.
 
@@ -391,7 +397,7 @@ def _newton(
     r = problem.residual(x)
     u_scale = max(float(np.max(np.abs(values))), 1e-300)
     for iteration in range(max_iter + 1):
-        scale = max(np.linalg.norm(r[fixed]), 1e-300)
+        scale = max(float(np.linalg.norm(r[fixed])), 1e-300)
         dx_c = values - x[fixed]
         imposed = np.max(np.abs(dx_c)) <= 1e-12 * u_scale
         if imposed and iteration > 0 and np.linalg.norm((weight * r)[free]) <= tol * scale:
@@ -459,7 +465,7 @@ class FECurve:
     bulk_over_mu0: float
 
 
-def _components(basis: Basis) -> tuple[Array, Array]:
+def _components(basis: Basis) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Global dof numbers of ``u1`` and ``u2`` (scikit-fem interleaves them)."""
     n = basis.N
     return np.arange(0, n, 2), np.arange(1, n, 2)
@@ -567,7 +573,7 @@ def solve_indentation(
 
     rise2, rise1 = rise(X[0, top2]), rise(X[0, top1])
 
-    def dirichlet(depth: float) -> tuple[Array, Array]:
+    def dirichlet(depth: float) -> tuple[NDArray[np.intp], Array]:
         # The material under the punch's face and corner sticks to it.
         push2 = depth - rise2
         pressed2 = push2 > 0.0
@@ -661,7 +667,7 @@ def solve_homogeneous(
     right = c1[np.abs(X[0, c1] - 1.0) < 1e-12] if confined else c1[:0]
     held = np.unique(np.concatenate([bottom, left, right]))
 
-    def dirichlet(depth: float) -> tuple[Array, Array]:
+    def dirichlet(depth: float) -> tuple[NDArray[np.intp], Array]:
         dofs = np.concatenate([held, top])
         values = np.concatenate([np.zeros(held.size), np.full(top.size, -depth)])
         order = np.argsort(dofs)

@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import types
 from collections.abc import Mapping
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 __all__ = [
     "LENGTH",
@@ -87,7 +91,8 @@ DISPLAY: Mapping[str, tuple[str, float]] = types.MappingProxyType(
 #: turns each into ``C - C0``.
 CONVENTIONS: Mapping[str, float] = types.MappingProxyType({"C - C0": 1.0, "C0 - C": -1.0})
 
-_T = TypeVar("_T")
+#: A value or an array of values (what the sign and display helpers take and give).
+_T = TypeVar("_T", float, "NDArray[np.float64]")
 
 
 def unit_problem(quantity: str, unit: str) -> str | None:
@@ -118,12 +123,12 @@ def signed_change(value: _T, convention: str = "C0 - C") -> _T:
     factor is +-1, so the same call gives ``C - C0`` from a value written in
     ``convention`` and the value in ``convention`` from ``C - C0``.
     """
-    return value * CONVENTIONS[convention]  # type: ignore[operator,no-any-return]
+    return value * CONVENTIONS[convention]
 
 
 def decrease(dC: _T) -> _T:
     """The capacitance decrease ``C0 - C`` from ``dC = C - C0`` (same unit)."""
-    return -dC  # type: ignore[operator,no-any-return]
+    return -dC
 
 
 #: Display unit of each observable as :func:`shown` gives it.
@@ -137,7 +142,7 @@ def shown(observable: str, value: _T) -> _T:
     at ``p`` of ``C - C0`` is the one at ``1 - p`` of ``C0 - C``.
     """
     if observable == "dC":
-        return decrease(value) * TO_FF  # type: ignore[operator,no-any-return]
+        return decrease(value) * TO_FF
     return value
 
 
