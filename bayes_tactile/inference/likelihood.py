@@ -56,7 +56,7 @@ class LikelihoodConfig:
 
     def names(self) -> tuple[str, ...]:
         """Return the observables used, in order."""
-        return tuple(o.observable for o in self.observables)
+        return tuple(o._observable() for o in self.observables)
 
     def get(self, observable: str) -> NoiseModel | None:
         """Return the model of ``observable``, or None when it is not used."""
@@ -72,7 +72,7 @@ class LikelihoodConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict, keyed by observable."""
-        return {o.observable: o.to_dict() for o in self.observables}
+        return {o._observable(): o.to_dict() for o in self.observables}
 
 
 #: The default for the paper's five points (README, "Why this likelihood"): the force
@@ -153,6 +153,7 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
         if name not in observables:
             continue
         default = DEFAULT_LIKELIHOOD.get(name)
+        assert default is not None  # every observable has a default model
         family = sub.get("family", default.family)
         noise = sub.get("noise", default.noise)
         sigma = _sigma_from_table(sub, name, noise, source)
@@ -263,7 +264,7 @@ def _baseline_from_table(sub: Any, source: str) -> BaselineConfig:
                 f"{source}: likelihood.baseline.{key} = {value!r}; "
                 f"allowed: {default!r} or a positive number with {unit_key}"
             )
-        if unit not in _UNITS["dC"]:
+        if unit is None or unit not in _UNITS["dC"]:
             raise LikelihoodError(
                 f"{source}: likelihood.baseline.{unit_key} = {unit!r}; "
                 f"a number for {key} needs one of {list(_UNITS['dC'])}"
@@ -296,7 +297,7 @@ def _sigma_from_table(sub: Mapping[str, Any], name: str, noise: str, source: str
         )
     if noise == "absolute":
         unit = sub.get("sigma_unit")
-        if unit not in _UNITS[name]:
+        if unit is None or unit not in _UNITS[name]:
             raise LikelihoodError(
                 f"{source}: likelihood.{name}.sigma_unit = {unit!r}; "
                 f"a fixed absolute sigma needs one of {list(_UNITS[name])}"

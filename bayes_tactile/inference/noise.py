@@ -334,7 +334,7 @@ class NoiseModel:
         return sigma * np.abs(mean) if self.proportional else sigma
 
     def log_density(
-        self, y: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: ArrayLike | None = None
+        self, y: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: Array | float | None = None
     ) -> Array:
         """Log density of observations ``y`` given the model ``mean``, broadcast.
 
@@ -504,6 +504,7 @@ class PreparedLogDensity:
         """
         if self.fixed_sigma is not None:
             sigma = self.fixed_sigma
+        assert sigma is not None  # given unless the model fixes it
         # The scale is taken before ``out`` (possibly ``mean``) is written.
         if self.absolute:
             scale = sigma
@@ -529,11 +530,9 @@ class PreparedLogDensity:
                 y = np.ascontiguousarray(np.broadcast_to(self.y, mean.shape))
                 self._y_full[mean.shape] = y
         if out is None:
-            out = np.empty(
-                np.broadcast_shapes(
-                    y.shape, mean.shape, np.shape(scale), np.shape(log_scale), np.shape(nu)
-                )
-            )
+            factors = (scale, log_scale, nu)
+            shapes = [np.shape(f) for f in factors if f is not None]
+            out = np.empty(np.broadcast_shapes(y.shape, mean.shape, *shapes))
         # z = (y - mean) / scale, in ``out``.
         z = np.subtract(y, mean, out=out)
         np.divide(z, scale, out=z)
@@ -780,16 +779,16 @@ class BaselineDensity:
             sz = config.zero_noise
             self._fixed_zeros = -0.5 * self._ZZ / sz**2 - k * math.log(sz)
 
-    def _system(self, f: Array, sigma: Any) -> tuple[Array, Array, Array]:
+    def _system(self, f: Array, sigma: Any) -> tuple[Array, Array, Array | float]:
         """``M`` (walkers, T, p, p), ``b`` (walkers, T, p) and the zero readings' sd."""
         sigma = np.asarray(sigma, dtype=float).reshape(-1, 1)
         sigma_z = sigma if self.config.zero_noise is None else self.config.zero_noise
         w, wz = 1.0 / (sigma * sigma), 1.0 / (sigma_z * sigma_z)
         T, p = len(self.tests), self.p
         w4 = w[:, :, None, None]
-        wz4 = wz[:, :, None, None] if np.ndim(wz) else wz
+        wz4 = wz[:, :, None, None] if isinstance(wz, np.ndarray) else wz
         M = w4 * self._GL + wz4 * self._GZ + self._prior_precision
-        wz3 = wz[:, :, None] if np.ndim(wz) else wz
+        wz3 = wz[:, :, None] if isinstance(wz, np.ndarray) else wz
         b = (w * (self._yG - f @ self._G)).reshape(-1, T, p) + wz3 * self._Zb
         return M, b, sigma_z
 

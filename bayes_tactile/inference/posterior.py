@@ -140,8 +140,8 @@ class LogPosterior:
         fixed: dict[str, float] = {k: float(v) for k, v in prior.fixed_values.items()}
         names = [p for p in MATERIAL_PARAMETERS if p in prior_free]
         names += [p for p in _NOISE_ORDER if p in needed and p in prior_free]
-        for obs in likelihood.observables:
-            fixed.update(obs.fixed_parameters())
+        for noise in likelihood.observables:
+            fixed.update(noise.fixed_parameters())
         self.names: tuple[str, ...] = tuple(names)
         self.fixed = fixed
         self.ndim = len(self.names)
@@ -163,7 +163,7 @@ class LogPosterior:
             (
                 obs,
                 obs.prepare(
-                    self._y[obs.observable],
+                    self._y[obs._observable()],
                     sigma=self.fixed.get(obs.sigma_name),
                     nu=self.fixed.get(obs.nu_name) if obs.dist.shape is not None else None,
                 ),
@@ -175,7 +175,7 @@ class LogPosterior:
         # absolute scale's positivity is checked), parameters as rows or fixed values.
         self._plan = [
             (
-                obs.observable,
+                obs._observable(),
                 density,
                 self._ref(obs.sigma_name),
                 self._ref(obs.nu_name) if obs.dist.shape is not None else None,
@@ -187,6 +187,7 @@ class LogPosterior:
         self.baseline: BaselineDensity | None = None
         if "dC" in self._y and dataset.capacitance == "C":
             dC = likelihood.get("dC")
+            assert dC is not None  # the likelihood uses dC
             self.baseline = BaselineDensity(dC, dataset, likelihood.baseline)
             self._baseline_sigma = self._ref(dC.sigma_name)
         self._model_refs = {
@@ -221,7 +222,7 @@ class LogPosterior:
         return columns[i][:, None] if i is not None else self.fixed[name]
 
     def _predictions(
-        self, get, buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self, get, buffers: tuple[np.ndarray, ...] | None = None
     ) -> dict[str, np.ndarray]:
         """Model ``F`` and ``dC``; with ``buffers`` (F, dC, scratch) written into them.
 
@@ -266,7 +267,8 @@ class LogPosterior:
         out = {}
         for obs, density in self._densities:
             nu = get(obs.nu_name) if obs.dist.shape is not None else None
-            out[obs.observable] = density(pred[obs.observable], get(obs.sigma_name), nu)
+            name = obs._observable()
+            out[name] = density(pred[name], get(obs.sigma_name), nu)
         return out
 
     def _log_likelihood_columns(self, columns: np.ndarray) -> np.ndarray:
@@ -313,6 +315,7 @@ class LogPosterior:
                 else:
                     values, scale = density.unmasked(mean, sigma, nu, out=mean, scratch=buffers[2])
                 if check_scale:
+                    assert isinstance(scale, np.ndarray)  # a sampled absolute scale
                     positive = scale[:, 0] > 0
                     ok = positive if ok is None else ok & positive
             else:

@@ -100,7 +100,7 @@ def _layout(prior: Prior, names: tuple[str, ...]) -> _Layout:
         )
     scale, lower, upper = np.ones(len(names)), np.empty(len(names)), np.empty(len(names))
     x_lower, x_upper = np.empty(len(names)), np.empty(len(names))
-    groups: dict[type, tuple[list[int], list[Distribution]]] = {}
+    groups: dict[type[Distribution], tuple[list[int], list[Distribution]]] = {}
     for i, name in enumerate(names):
         dist = prior.parameters[name]
         base = dist.base if isinstance(dist, Affine) else dist

@@ -10,6 +10,7 @@
 * :mod:`.settings`: :class:`SamplerSettings`, checked against the machine's memory.
 """
 
+import importlib
 from typing import Any
 
 #: Where each public name lives. Loaded on first use (PEP 562), so importing
@@ -47,13 +48,7 @@ _HOME = {
 def __getattr__(name: str) -> Any:
     if name not in _HOME:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    if _HOME[name] == "checkpoint":
-        from bayes_tactile.inference.sampler import checkpoint as module
-    elif _HOME[name] == "driver":
-        from bayes_tactile.inference.sampler import driver as module
-    else:
-        from bayes_tactile.inference.sampler import settings as module
-    return getattr(module, name)
+    return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
 
 
 __all__ = [

@@ -206,10 +206,11 @@ def fit_proposals(
     fits = [
         fit_independence_move(c[adapt_steps // 2 : adapt_steps].reshape(-1, ndim)) for c in chains
     ]
-    if any(f is None for f in fits):
+    pairs = [f for f in fits if f is not None]
+    if len(pairs) < len(fits):
         return None
     return IndependenceMove(
-        np.stack([m for m, _ in fits]), np.stack([c for _, c in fits]), accepted=accepted
+        np.stack([m for m, _ in pairs]), np.stack([c for _, c in pairs]), accepted=accepted
     )
 
 

@@ -36,7 +36,7 @@ import io
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import emcee
 import h5py
@@ -363,13 +363,21 @@ def checkpoint_steps(path: Path) -> int:
 # -- before a resume: verify, recover -------------------------------------------------
 
 
+class _Density(Protocol):
+    """A vectorised log-posterior in sampler coordinates, named by ``sampler_names``."""
+
+    sampler_names: tuple[str, ...]
+
+    def __call__(self, u: np.ndarray) -> np.ndarray: ...
+
+
 class _ForeignCheckpoint(CheckpointError):
     """A readable checkpoint of another configuration."""
 
 
 def verify_checkpoint(
     path: str | Path,
-    log_posterior: Callable[[np.ndarray], np.ndarray],
+    log_posterior: _Density,
     settings: Any,
     fingerprint: str,
 ) -> int:
@@ -478,7 +486,7 @@ def verify_checkpoint(
 
 def recover_checkpoint(
     out_dir: Path,
-    log_posterior: Callable[[np.ndarray], np.ndarray],
+    log_posterior: _Density,
     settings: Any,
     fingerprint: str,
     note: Callable[[str], None],
@@ -521,6 +529,7 @@ def recover_checkpoint(
         return 0
     except CheckpointError as err:
         bad = move_aside(out_dir, [CHECKPOINT])
+        assert bad is not None  # the checkpoint found untrustworthy exists
         if not previous.exists():
             note(
                 f"checkpoint not trusted ({err}); moved to {bad}; no earlier checkpoint: "

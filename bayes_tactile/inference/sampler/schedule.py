@@ -103,7 +103,7 @@ class CheckSchedule:
         long_enough = finite and bool(np.all(n - self.origin > s.tau_factor * tau))
         if long_enough:
             self.last_ess = ess()
-        converged = long_enough and self.last_ess >= s.ess_target
+        converged = long_enough and self.last_ess is not None and self.last_ess >= s.ess_target
         self.next_check = n + s.check_every
         if finite:
             expected = self.origin + s.tau_factor * float(np.max(tau))
