@@ -283,7 +283,7 @@ class ForceReadout:
         few effective samples, in the order of the readings.
         """
         ys = np.atleast_1d(np.asarray(ys, dtype=float))
-        out = []
+        out: list[BatchForce] = []
         for start in range(0, ys.size, _CHUNK):
             chunk = ys[start : start + _CHUNK]
             rising, falling = self._steps(np.log(-chunk))

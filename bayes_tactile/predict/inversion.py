@@ -235,7 +235,7 @@ def predict_force_from_dC(
     density = np.exp(log_like - log_like.max(axis=1, keepdims=True))
     K_sample, U_sample = _sample_linear_density(rng, K, grid, density, m)
     index = np.repeat(np.arange(size), m)
-    reaching = np.count_nonzero((dC_coarse.min(axis=1) <= y) & (y <= dC_coarse.max(axis=1)))
+    reaching = int(np.count_nonzero((dC_coarse.min(axis=1) <= y) & (y <= dC_coarse.max(axis=1))))
     return _predictive(
         "F", (mu0[:, None] * K_sample).ravel(), U_sample.ravel(), index, level, size, reaching
     )

@@ -510,7 +510,6 @@ def _check_integrity(summary: Mapping[str, Any], root: Path) -> None:
                 f"summary.json records {seal[name][:12]}...); run again with --force"
             )
     sealed_file(summary, root, "config.toml")
-    return True
 
 
 def sealed_file(summary: Mapping[str, Any], root: Path, name: str) -> Path | None:

@@ -28,7 +28,7 @@ import math
 import os
 import re
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -213,7 +213,7 @@ class Prediction:
 
 
 def _as_run(run: Run | str | os.PathLike[str]) -> Run:
-    return run if isinstance(run, Run) else load_run(run)
+    return run if isinstance(run, Run) else load_run(Path(run))
 
 
 def calibrated_depths(run: Run) -> tuple[float, float]:
@@ -297,7 +297,7 @@ def _finish(prediction: Prediction, run: Run, p: predict.Predictive, shown: str)
     return out
 
 
-def _factor(unit: str, table: dict[str, float], what: str) -> float:
+def _factor(unit: str, table: Mapping[str, float], what: str) -> float:
     try:
         return table[unit]
     except KeyError:
@@ -694,7 +694,7 @@ def _force_rows(
     readout: ForceReadout,
     rng: np.random.Generator,
     calibrated: Any,
-    floor: float,
+    floor: float | None,
     values: list[float],
     unit: str,
     signed: bool,
