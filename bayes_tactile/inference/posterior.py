@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, discrepancy_name
@@ -57,7 +58,7 @@ _CACHED_BUFFERS = 16
 REPORTED_PARAMETERS = parameters.REPORTED
 
 
-def derived_quantities(values: Mapping[str, np.ndarray], eps_r: float) -> dict[str, np.ndarray]:
+def derived_quantities(values: Mapping[str, ArrayLike], eps_r: float) -> dict[str, np.ndarray]:
     """``mu0 = C1 - C2``, ``C10 = C1/2``, ``C01 = -C2/2`` (eq. 15) and ``q * eps_r``."""
     C1 = np.asarray(values["C1"], dtype=float)
     C2 = np.asarray(values["C2"], dtype=float)

@@ -138,7 +138,8 @@ def _group(
     import xarray as xr
 
     lead = ["chain", "draw"] if sampled else []
-    variables, values = {}, {}
+    variables: dict[str, Any] = {}
+    values: dict[str, Any] = {}
     for name, raw in data.items():
         array = np.atleast_2d(raw) if sampled else np.atleast_1d(raw)
         given = list(dims.get(name, []))
@@ -254,7 +255,9 @@ def build_inference_data(
     for name, value in fixed.items():
         values[name] = np.full(K * S, value)
     values.update(derived_quantities(values, eps_r))
-    posterior = {n: v.reshape(K, S) for n, v in values.items() if n not in fixed}
+    posterior: dict[str, np.ndarray] = {
+        n: v.reshape(K, S) for n, v in values.items() if n not in fixed
+    }
 
     lp = np.stack([c.log_prob[burn::thin].reshape(-1) for c in result.chains])
 
@@ -288,13 +291,14 @@ def build_inference_data(
     constant.update({name: np.asarray(float(v)) for name, v in fixed.items()})
     coords: dict[str, Any] = {"obs_id": np.arange(dataset.n)}
     if baseline is not None:
+        assert dataset.zero_readings is not None  # an absolute C column has them
         coords["test"] = np.array(baseline.tests)
         constant["C0_zero_mean"] = baseline.means
         constant["C_zero"] = np.concatenate([dataset.zero_readings[t] for t in baseline.tests])
         constant["C_zero_test"] = np.repeat(
             baseline.tests, [dataset.zero_readings[t].size for t in baseline.tests]
         )
-    shape = {"coords": coords, "dims": _DIMS}
+    shape: dict[str, Any] = {"coords": coords, "dims": _DIMS}
     groups = {
         "posterior": _group(_to_file(posterior), **shape),
         "posterior_predictive": _group(predictive, **shape),
@@ -368,7 +372,7 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 QUANTILES = (0.05, 0.5, 0.95)
 
 
-def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str, float]]:
+def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str, Any]]:
     """ESS and Monte Carlo SE of each reported quantile of one quantity's kept draws.
 
     ``draws`` (ensembles, steps * walkers), step-major as in ``posterior.nc``: each
@@ -525,7 +529,7 @@ def summarise(
     parameters = {}
     for name in names:
         x = post[name]
-        entry = _stats(x.ravel())
+        entry: dict[str, Any] = _stats(x.ravel())
         is_fixed = name not in varying
         if is_fixed:
             ess_mean = ess_bulk = ess_tail = None
@@ -537,7 +541,7 @@ def summarise(
                 "ess_bulk": ess_bulk,
                 "ess_tail": ess_tail,
                 "ess_mean": ess_mean,
-                "mcse_mean": None if is_fixed else entry["sd"] / float(np.sqrt(ess_mean)),
+                "mcse_mean": None if ess_mean is None else entry["sd"] / float(np.sqrt(ess_mean)),
                 "tau": tau_of(name),
                 "unit": UNITS.get(name, "1"),
                 "fixed": is_fixed,
@@ -610,6 +614,7 @@ def _baseline_summary(log_posterior: LogPosterior) -> dict[str, Any]:
     if baseline is None:
         return {}
     dataset = log_posterior.dataset
+    assert dataset.zero_readings is not None  # an absolute C column has them
     return {
         "baseline": {
             "treatment": baseline.config.describe(),
@@ -635,7 +640,7 @@ def _per_test_entries(variable: Any, walkers: int, thin: int) -> dict[str, dict[
     values = to_si(variable)
     K, S = values.shape[:2]
     for j, test in enumerate(np.asarray(variable["test"].values)):
-        entry = _stats(values[..., j].ravel())
+        entry: dict[str, Any] = _stats(values[..., j].ravel())
         # A baseline of ~pF known to ~0.01 fF: its diagnostics (shift invariant) on the
         # offset from its mean, whose spread is not lost beside the value.
         x = values[..., j] - entry["mean"]
@@ -647,14 +652,14 @@ def _per_test_entries(variable: Any, walkers: int, thin: int) -> dict[str, dict[
             value = float(value)
             return value if np.isfinite(value) else None
 
-        mean = finite(mean)
+        ess_mean = finite(mean)
         entry.update(
             {
                 "r_hat": finite(rank_rhat(x)),
                 "ess_bulk": finite(bulk),
                 "ess_tail": finite(tail),
-                "ess_mean": mean,
-                "mcse_mean": None if mean is None else entry["sd"] / float(np.sqrt(mean)),
+                "ess_mean": ess_mean,
+                "mcse_mean": None if ess_mean is None else entry["sd"] / float(np.sqrt(ess_mean)),
                 "tau": finite(_tau(x.reshape(K, S // walkers, walkers)) * thin),
                 "unit": UNITS.get(variable.name, "1"),
                 "fixed": False,
@@ -670,7 +675,7 @@ def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
     ratios = [e / n for e in ess if e is not None and np.isfinite(e)]
     if not ratios:
         return None
-    return float(min(1.0, np.mean(ratios))), float(min(1.0, np.min(ratios)))
+    return min(1.0, float(np.mean(ratios))), min(1.0, float(np.min(ratios)))
 
 
 def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
