@@ -130,7 +130,7 @@ def _parameter_table(summary: dict) -> str:
     return display.text_table(rows, (*display.HEADER, "r_hat", "ess_bulk"))
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: object) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
@@ -283,10 +283,11 @@ def _interruptible(argv: list[str], line: str, signals: Signals) -> int:
     try:
         status = _dispatch(argv)
     except KeyboardInterrupt as err:
-        signum = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
+        signum: int = signal.SIGTERM if isinstance(err, Terminated) else signal.SIGINT
     else:
-        if (signum := signals.received()) is None:
+        if (received := signals.received()) is None:
             return status
+        signum = received
     print(line.format(what=WHAT[signum]), file=sys.stderr)
     status = EXIT_SIGNAL[signum]
     # The interrupted frames are released now: their half-built objects are

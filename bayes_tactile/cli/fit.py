@@ -173,13 +173,13 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = 
 def _table(fit: Any, design: Any, paper_column: bool) -> str:
     from bayes_tactile.physics import paper
 
-    rows = [
+    rows: list[tuple[str, ...]] = [
         ("mu0 = C1 - C2", f"{fit.mu0_Pa / 1e3:.2f}", f"{fit.mu0_Pa_se / 1e3:.2f}", "kPa"),
         ("q * eps_r", f"{fit.q_eps_r:.4f}", f"{fit.q_eps_r_se:.4f}", "-"),
         (f"q (eps_r = {design.eps_r:g})", f"{fit.q:.4f}", f"{fit.q_se:.4f}", "-"),
         ("gamma", f"{fit.gamma:.4f}", f"{fit.gamma_se:.4f}", "-"),
     ]
-    header = ("parameter", "estimate", "std. error", "unit")
+    header: tuple[str, ...] = ("parameter", "estimate", "std. error", "unit")
     if paper_column:
         header += ("paper",)
         values = (

@@ -38,9 +38,9 @@ from typing import Any
 __all__ = ["EXIT_SIGNAL", "WHAT", "Signals", "Terminated", "exit_now"]
 
 #: 128 + the signal's number, as a shell reports a process the signal ended.
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+EXIT_SIGNAL: dict[int, int] = {signal.SIGINT: 130, signal.SIGTERM: 143}
 #: How the one line names each signal.
-WHAT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)"}
+WHAT: dict[int, str] = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)"}
 
 
 class Terminated(KeyboardInterrupt):

@@ -54,7 +54,9 @@ def _range(dataset: Dataset, column: str, values: np.ndarray) -> str:
 
 def _capacitance_as_written(dataset: Dataset) -> str:
     """The capacitance column's range as the file wrote it (sign convention undone)."""
+    assert dataset.dC is not None  # called for data with a capacitance column
     if dataset.capacitance == "C":
+        assert dataset.baseline is not None  # an absolute C column has its baselines
         tests = dataset.test if dataset.test is not None else np.ones(dataset.n, dtype=int)
         C = dataset.dC + np.array([dataset.baseline[int(t)] for t in tests])
         return "C " + _range(dataset, "dC", C) + " as written (loading, U > 0)"
@@ -65,7 +67,9 @@ def _capacitance_as_written(dataset: Dataset) -> str:
 
 
 def _sign_line(dataset: Dataset) -> str:
+    assert dataset.dC is not None  # called for data with a capacitance column
     if dataset.capacitance == "C":
+        assert dataset.zero_readings is not None  # an absolute C column has them
         baselines = ", ".join(
             f"test {test}: {dataset.quote('dC', c0)}"
             + (f" (mean of {n} readings)" if (n := dataset.zero_readings[test].size) > 1 else "")

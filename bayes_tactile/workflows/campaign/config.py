@@ -321,7 +321,7 @@ def campaign_from_mapping(
                                 base=base,
                             )
                         )
-    axes = {
+    axes: dict[str, list[Any]] = {
         "dataset": dataset_labels,
         "design": list(grid.designs),
         "prior": prior_labels,

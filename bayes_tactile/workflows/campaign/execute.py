@@ -303,7 +303,12 @@ def _end_with_parent() -> None:
     """
     parent = multiprocessing.parent_process()
     if parent is not None:
-        threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
+
+        def exit_after_parent() -> None:
+            parent.join()
+            os._exit(1)
+
+        threading.Thread(target=exit_after_parent, daemon=True).start()
 
 
 def local_pool(workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:

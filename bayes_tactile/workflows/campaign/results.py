@@ -231,7 +231,7 @@ def compare_likelihoods(
         Per group: ``group`` (label), ``rows`` (per likelihood: rank, elpd_loo, p_loo,
         elpd_diff, dse, weight, se, warning) or ``note``.
     """
-    out = []
+    out: list[dict[str, Any]] = []
     for key, group in _groups(members, "likelihood").items():
         if len(group) < 2:
             continue

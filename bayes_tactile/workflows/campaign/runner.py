@@ -73,13 +73,13 @@ class CampaignResult:
         return out
 
     def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
-        fields = {
+        fields: dict[str, Any] = {
             "name": self.campaign.name,
             "members": len(self.statuses),
             "counts": ", ".join(f"{n} {s}" for s, n in self.counts.items()),
             "table": str(self.table),
         }
-        rows = [(name, status) for name, status in self.statuses.items()]
+        rows: list[tuple[str, ...]] = [(name, status) for name, status in self.statuses.items()]
         return fields, rows, ("member", "status")
 
     def __repr__(self) -> str:

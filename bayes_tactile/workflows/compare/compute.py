@@ -88,13 +88,17 @@ def _joint_inputs(cfg: CompareConfig) -> tuple[Any, str]:
     from bayes_tactile.inference.multi_design import JointLogPosterior
     from bayes_tactile.inference.priors import load_prior
 
+    assert cfg.joint_prior is not None and cfg.joint_sampler is not None  # joint mode has both
     prior = load_prior(cfg.joint_prior)
     likelihood = (
         likelihood_from_mapping(cfg.joint_likelihood, source=f"{cfg.source} [joint.likelihood]")
         if cfg.joint_likelihood
         else DEFAULT_LIKELIHOOD
     )
-    members = [(load_dataset(spec.data), spec.design) for spec in cfg.designs]
+    members = []
+    for spec in cfg.designs:
+        assert spec.data is not None  # each joint-mode design has its data
+        members.append((load_dataset(spec.data), spec.resolved()))
     target = JointLogPosterior(members, prior, likelihood, pooling=cfg.joint_pooling)
     fingerprint = json.dumps(
         {
@@ -121,12 +125,14 @@ def read_inputs(cfg: CompareConfig) -> ComparisonInputs:
         the comparison file that points at it), or joint-mode data, prior or
         likelihood that cannot be used.
     """
+    runs: dict[str, Run] = {}
     if cfg.mode == "transfer":
-        runs = {cfg.calibration_run: _load(cfg, cfg.calibration_run, "calibration.run")}
+        assert cfg.calibration_run is not None  # the transfer mode's run
+        runs[cfg.calibration_run] = _load(cfg, cfg.calibration_run, "calibration.run")
         return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
     if cfg.mode == "separate":
-        runs: dict[str, Run] = {}
         for i, spec in enumerate(cfg.designs):
+            assert spec.run is not None  # each separate-mode design has its run
             if spec.run not in runs:
                 runs[spec.run] = _load(cfg, spec.run, f"designs[{i}].run ({spec.label!r})")
         return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
@@ -153,9 +159,11 @@ def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
     base = None
     for i, spec in enumerate(cfg.designs):
         if cfg.mode == "transfer":
+            assert cfg.calibration_run is not None  # the transfer mode's run
             base = runs[cfg.calibration_run].sensor
             design = spec.changes.on(base)
         elif cfg.mode == "separate":
+            assert spec.run is not None  # each separate-mode design has its run
             run = runs[spec.run]
             design = spec.changes.on(run.sensor)
             if design != run.design:
@@ -169,6 +177,7 @@ def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
         designs.append(dataclasses.replace(spec, design=design))
     cfg = dataclasses.replace(cfg, designs=tuple(designs), base=base)
     for v in cfg.sweep_values:  # every swept design must be physical on the base
+        assert cfg.sweep_field is not None  # values come with their field
         sweep_design(cfg.sweep_field, v, cfg.sweep_units, source=f"{cfg.source} [sweep]", base=base)
     return cfg
 
@@ -365,6 +374,7 @@ def sweep_summary(cfg: CompareConfig, draws: dict[str, np.ndarray]) -> dict[str,
     """
     rows: dict[str, list[np.ndarray]] = {name: [] for name in METRIC_INFO}
     for v in cfg.sweep_values:
+        assert cfg.sweep_field is not None  # values come with their field
         design = sweep_design(
             cfg.sweep_field,
             v,
@@ -425,7 +435,7 @@ def compute_comparison(
             raise ValueError("joint mode needs out_dir for the joint fit's checkpoint")
         per_design = _joint_draws(cfg, inputs, out_dir, rng, messages, provenance)
     metrics = {
-        spec.label: design_metrics(per_design[spec.label], spec.design, cfg.metrics, spec.label)
+        spec.label: design_metrics(per_design[spec.label], spec.resolved(), cfg.metrics, spec.label)
         for spec in cfg.designs
     }
     labels = [spec.label for spec in cfg.designs]

@@ -146,6 +146,12 @@ class DesignSpec:
     data: str | None = None
     design: SensorDesign | None = None
 
+    def resolved(self) -> SensorDesign:
+        """:attr:`design`, which ``resolve_designs`` has set (ValueError before)."""
+        if self.design is None:
+            raise ValueError(f"design {self.label!r}: its base sensor is not resolved yet")
+        return self.design
+
 
 @dataclasses.dataclass(frozen=True)
 class CompareConfig:
@@ -497,7 +503,7 @@ def sweep_changes(field: str, value: float, units: str, *, source: str) -> Desig
 
 
 def sweep_design(
-    field: str, value: float, units: str, *, source: str, base: SensorSpec
+    field: str, value: float, units: str, *, source: str, base: SensorSpec | None
 ) -> SensorDesign:
     """The design ``base`` with ``field`` set to ``value`` (in ``units``; ``"1"`` for eps_r).
 

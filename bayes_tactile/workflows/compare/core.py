@@ -129,7 +129,7 @@ class CompareResult:
     HEADER = ("rank", "design", "mean sensitivity", "90% interval", "unit", "P(best)")
 
     def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
-        fields = {
+        fields: dict[str, Any] = {
             "name": self.summary.get("name"),
             "directory": str(self.directory),
             "mode": self.mode,
@@ -137,7 +137,7 @@ class CompareResult:
             "messages": len(self.messages),
         }
         table = self.summary.get("metrics", {})
-        rows = []
+        rows: list[tuple[str, ...]] = []
         for r in self.summary.get("ranking", []):
             q = table.get(r["design"], {}).get("sensitivity_mean", {})
             interval = f"[{q['q05'] * 1e15:.4g}, {q['q95'] * 1e15:.4g}]" if "q05" in q else "-"
@@ -163,7 +163,9 @@ class CompareResult:
 def _posterior_line(cfg: CompareConfig, spec: DesignSpec, inputs: ComparisonInputs) -> str:
     if cfg.mode == "joint":
         return f"joint fit (shared C1, C2; q, gamma of its own) with data {spec.data}"
-    run = inputs.runs[cfg.calibration_run if cfg.mode == "transfer" else spec.run]
+    key = cfg.calibration_run if cfg.mode == "transfer" else spec.run
+    assert key is not None  # the transfer mode's run, or a separate-mode design's
+    run = inputs.runs[key]
     line = f"run {run.name} ({run.path})"
     if cfg.mode == "transfer":
         line += f", calibrated with D_e {run.design.D_e * 1e6:.6g} um; q, gamma carried over"
@@ -181,7 +183,7 @@ def understood_comparison(cfg: CompareConfig, inputs: ComparisonInputs) -> dict[
     out = {"comparison": f"{cfg.name}, mode {cfg.mode} ({cfg.source})"}
     for i, spec in enumerate(cfg.designs, start=1):
         out[f"design {i}"] = (
-            f"{spec.label!r}: {geometry_line(spec.design)}; eps_r {spec.design.eps_r:.6g}"
+            f"{spec.label!r}: {geometry_line(spec.resolved())}; eps_r {spec.resolved().eps_r:.6g}"
         )
         out[f"posterior {i}"] = _posterior_line(cfg, spec, inputs)
     if cfg.sweep_field:

@@ -26,7 +26,8 @@ TITLES = {name: title for name, (title, _, _) in METRIC_INFO.items()}
 
 def _bands_by_design(cfg: CompareConfig, per_design: dict[str, dict[str, np.ndarray]]):
     curves = {
-        spec.label: curve_on_grid(per_design[spec.label], spec.design, 400) for spec in cfg.designs
+        spec.label: curve_on_grid(per_design[spec.label], spec.resolved(), 400)
+        for spec in cfg.designs
     }
     F_lo = max(float(np.max(F[:, 0])) for _, F, _ in curves.values())
     F_hi = min(float(np.min(F[:, -1])) for _, F, _ in curves.values())

@@ -317,7 +317,7 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
         if len(set(values)) != len(values):
             raise _err(source, f"{where}.depths = {raw!r} {units}: repeats a depth")
     else:
-        kw = {"source": source, "table": where, "error": PlanConfigError}
+        kw: dict[str, Any] = {"source": source, "table": where, "error": PlanConfigError}
         start = get_float(table, "start", minimum=0.0, **kw)
         stop = get_float(table, "stop", **kw)
         count = get_int(table, "count", minimum=1, maximum=1000, **kw)
@@ -338,7 +338,7 @@ def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float
         table="monte_carlo",
         error=PlanConfigError,
     )
-    kw = {"source": source, "table": "monte_carlo", "error": PlanConfigError}
+    kw: dict[str, Any] = {"source": source, "table": "monte_carlo", "error": PlanConfigError}
     outer = get_int(table, "outer", default=1000, minimum=10, maximum=100_000, **kw)
     inner = get_int(table, "inner", default=1000, minimum=10, maximum=100_000, **kw)
     max_outer = get_int(table, "max_outer", default=2 * outer, minimum=outer, maximum=400_000, **kw)
@@ -386,7 +386,8 @@ def load_plan_config(path: str | Path) -> PlanConfig:
     run, prior, sensor, likelihood = _belief(doc, source, path.resolve().parent)
     designs = _designs(doc, source, path)
     if designs is not None and not set(doc) & {"candidates", "budget"}:
-        depths, units, readings = (), "um", 0  # the next sensor only
+        depths: tuple[float, ...] = ()  # the next sensor only
+        units, readings = "um", 0
     else:
         depths, units = _depths(doc, source)
         readings = _readings(doc, source)
@@ -419,7 +420,7 @@ def load_plan_config(path: str | Path) -> PlanConfig:
 def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
     """``[target]``: the parameters (EIG) or a force interval (None for the parameters)."""
     target = get_table(doc, "target", source=source, error=PlanConfigError)
-    kw = {"source": source, "table": "target", "error": PlanConfigError}
+    kw: dict[str, Any] = {"source": source, "table": "target", "error": PlanConfigError}
     check_keys(target, {"parameters", "force_interval"}, **kw)
     if "force_interval" not in target:
         params = target.get("parameters", list(TARGETS))
@@ -453,7 +454,7 @@ def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
 
 def _readings(doc: dict[str, Any], source: str) -> int:
     budget = get_table(doc, "budget", source=source, error=PlanConfigError)
-    kw = {"source": source, "table": "budget", "error": PlanConfigError}
+    kw: dict[str, Any] = {"source": source, "table": "budget", "error": PlanConfigError}
     check_keys(budget, {"readings"}, required=("readings",), **kw)
     return get_int(budget, "readings", minimum=1, maximum=MAX_READINGS, **kw)
 
@@ -466,7 +467,7 @@ def _designs(doc: dict[str, Any], source: str, path: Path) -> DesignsConfig | No
         given, missing = ("designs", "spec") if "designs" in doc else ("spec", "designs")
         raise _err(source, f"[{given}] needs [{missing}]: designs are ranked against a spec")
     table = get_table(doc, "designs", source=source, error=PlanConfigError)
-    kw = {"source": source, "table": "designs", "error": PlanConfigError}
+    kw: dict[str, Any] = {"source": source, "table": "designs", "error": PlanConfigError}
     check_keys(
         table,
         {"assumptions", "trend_sd", "outer", "inner", "list", "sweep", "calibration"},
@@ -574,7 +575,7 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
     """``[spec]``: forces in N, the capacitance noise in fF (stored in F)."""
     table = get_table(doc, "spec", source=source, error=PlanConfigError)
     keys = ("force_range", "resolution", "capacitance_noise", "dynamic_range")
-    kw = {"source": source, "table": "spec", "error": PlanConfigError}
+    kw: dict[str, Any] = {"source": source, "table": "spec", "error": PlanConfigError}
     check_keys(table, {*keys, "sensitivity_fraction"}, required=keys, **kw)
     pair = _force_pair(table["force_range"], source, "spec.force_range")
     resolution = get_float(table, "resolution", **kw)

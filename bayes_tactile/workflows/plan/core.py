@@ -96,7 +96,7 @@ PLAN_FILES = [
 class PlanResult:
     """What :func:`plan` wrote: the output directory and the summary (as in ``plan.json``)."""
 
-    directory: Path | None
+    directory: Path
     summary: dict[str, Any]
     messages: tuple[str, ...]
 
@@ -108,14 +108,14 @@ class PlanResult:
         unit = s.get("utility", {}).get("unit", "nats")
         fields: dict[str, Any] = {
             "name": s.get("name"),
-            "directory": None if self.directory is None else str(self.directory),
+            "directory": str(self.directory),
         }
         if "plan" in s:
             fields["value"] = f"{s['plan']['value']:.4g} +/- {s['plan']['se']:.2g} {unit}"
         if "designs" in s:
             fields["designs"] = len(s["designs"].get("rows", []))
         fields["messages"] = len(self.messages)
-        rows = [
+        rows: list[tuple[str, ...]] = [
             (
                 str(step["reading"]),
                 f"{step['depth_um']:g}",
@@ -153,7 +153,7 @@ def outer_needed(steps, n: int, max_se_fraction: float) -> int:
     return n
 
 
-def _estimate_row(est) -> dict[str, float]:
+def _estimate_row(est) -> dict[str, Any]:
     """JSON fields of an estimate: ``value`` and ``se`` (the utility) and its own details."""
     if isinstance(est, WidthEstimate):
         return {
@@ -481,7 +481,7 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
 
         run = load_run(cfg.run)
         draws = run.draws()
-        info = {
+        info: dict[str, Any] = {
             "kind": "posterior",
             "run": str(run.path),
             "converged": run.converged,
@@ -503,6 +503,7 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.physics.design import load_sensor_spec
 
+    assert cfg.prior is not None and cfg.sensor is not None  # a belief without a run has both
     prior = load_prior(cfg.prior)
     design = load_sensor_spec(cfg.sensor).design
     prior.require(cfg.likelihood.sampled_parameters(), f"{cfg.source} [belief.likelihood]")

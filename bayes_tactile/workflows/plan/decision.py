@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayes_tactile.inference.draws import Draws
+from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
@@ -222,7 +223,10 @@ def readout_arrays(
 
 
 def check_force_interval(
-    cfg: PlanConfig, draws: Mapping[str, np.ndarray], design: SensorDesign, likelihood: object
+    cfg: PlanConfig,
+    draws: Mapping[str, np.ndarray],
+    design: SensorDesign,
+    likelihood: LikelihoodConfig,
 ) -> None:
     """Refuse a force-interval target the belief cannot read back.
 
@@ -358,7 +362,7 @@ class ForceWidthMC(NestedMC):
             raise ValueError(f"readout arrays for (J, N, M) = {self.readout.shape}; need {shape}")
         self._rows = np.arange(self.N)
         # Index of (outer n, inner draw) in the flattened (N, M) weights, per sample.
-        index = np.int32 if self.N * self.M < 2**31 else np.int64
+        index = np.dtype(np.int32 if self.N * self.M < 2**31 else np.int64)
         self._flat = (
             self.readout.draw.astype(index) + (self._rows * self.M).astype(index)[None, :, None]
         )
@@ -402,7 +406,7 @@ class ForceWidthMC(NestedMC):
             out[j] = r.value[j][self._rows, hi] - r.value[j][self._rows, lo]
         return out, ess
 
-    def _estimate(self, marg: Array, cond: Array | None, own: Array) -> WidthEstimate:
+    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> WidthEstimate:
         after, ess = self.widths(marg)
         return WidthEstimate(
             np.mean(self.before - after, axis=0),

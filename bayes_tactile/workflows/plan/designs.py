@@ -46,7 +46,7 @@ from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.config import ASSUMPTIONS, DesignsConfig, PlanConfigError, Spec
-from bayes_tactile.workflows.plan.eig import NestedMC, observable_arrays
+from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arrays
 
 __all__ = [
     "FIG12",
@@ -128,7 +128,9 @@ def meets_spec(draws: Mapping[str, np.ndarray], design: SensorDesign, spec: Spec
     return ok
 
 
-def proportion_se(ok: np.ndarray, layout: tuple[int, ...] | None) -> tuple[float, float]:
+def proportion_se(
+    ok: np.ndarray, layout: tuple[int, int] | tuple[int, int, float] | None
+) -> tuple[float, float]:
     """Monte Carlo SE of the share of draws with ``ok``, and the effective size behind it.
 
     Parameters
@@ -181,7 +183,7 @@ def rank_designs(
     inner: int = 500,
     trend_sd: float = 1.0,
     seed: int = 2027,
-    layout: tuple[int, int] | None = None,
+    layout: tuple[int, int] | tuple[int, int, float] | None = None,
 ) -> list[dict[str, Any]]:
     """Rank designs by P(meets spec), then by the EIG of their own calibration.
 
@@ -197,7 +199,7 @@ def rank_designs(
     outer, inner, seed : nested Monte Carlo of each calibration's EIG
     trend_sd : float
         ``"trend"``: sd of each draw's slope as a fraction of the fitted one.
-    layout : (ensembles, walkers), optional
+    layout : (ensembles, walkers) or (ensembles, walkers, ess_fraction), optional
         Of the run the draws come from (all its draws, in order), for the effective
         sample size behind ``P_se`` (:func:`proportion_se`); None: independent draws.
 
@@ -209,11 +211,13 @@ def rank_designs(
     ``eig``, ``eig_se``, ``eig_lower`` (nats, about q*eps_r and gamma) and
     ``eig_saturated`` (the EIG is beyond what ``inner`` draws can measure).
     """
-    dC_only = LikelihoodConfig(observables=(likelihood.get("dC"),))
+    dC = likelihood.get("dC")
+    assert dC is not None  # a plan's likelihood has the dC model (ASSUMPTIONS)
+    dC_only = LikelihoodConfig(observables=(dC,))
     depths = np.asarray(plan_depths, dtype=float)
     rows = []
     for assumption in assumptions:
-        block = []
+        block: list[dict[str, Any]] = []
         for label, design in designs.items():
             d = design_draws(draws, calibrated, design, assumption, trend_sd=trend_sd, seed=seed)
             ok = meets_spec(d, design, spec)
@@ -221,6 +225,7 @@ def rank_designs(
             p_se, ess = proportion_se(ok, layout)
             arrays = observable_arrays(d, depths, design, dC_only)
             est = NestedMC(arrays, outer, inner, seed).evaluate(range(depths.size))
+            assert isinstance(est, Estimate)  # NestedMC's utility is the EIG
             block.append(
                 {
                     "label": label,
@@ -294,7 +299,7 @@ def compute_designs(
     *,
     seed: int,
     source: str,
-    layout: tuple[int, int] | None = None,
+    layout: tuple[int, int] | tuple[int, int, float] | None = None,
 ) -> dict[str, Any]:
     """The ``designs`` part of ``plan.json``: the ranking under each assumption.
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -182,6 +183,18 @@ class Estimate:
         """Paired difference ``self - other`` and its SE (common random numbers), nats."""
         d = self.values - other.values
         return float(np.mean(d)), standard_error(d)
+
+
+class Utility(Protocol):
+    """What greedy selection reads of an estimate (:class:`Estimate` or a width one)."""
+
+    @property
+    def value(self) -> float: ...
+
+    @property
+    def se(self) -> float: ...
+
+    def minus(self, other: Any) -> tuple[float, float]: ...
 
 
 def standard_error(values: Array) -> float:
@@ -412,7 +425,7 @@ class NestedMC:
             out += _log_mean_exp_rows(terms) + np.log(terms.shape[0])
         return out
 
-    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> Estimate:
+    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> Utility:
         """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten.
 
         ``marg[m, n]`` is ``log p(y_n | theta_m, eta_m)`` of the plan's simulated
@@ -432,16 +445,17 @@ class NestedMC:
             )
         return Estimate(values, lower)
 
-    def current(self) -> Estimate:
+    def current(self) -> Utility:
         """EIG of the committed readings."""
         cond = None if self._cond is None else [c.copy() for c in self._cond]
         return self._estimate(self._marg.copy(), cond, self._own)
 
-    def with_candidate(self, c: int) -> Estimate:
+    def with_candidate(self, c: int) -> Utility:
         """EIG of the committed readings plus one reading at candidate ``c``."""
         marg, cond, own = self._terms(c, len(self.plan))
         marg += self._marg
         if cond is not None:
+            assert self._cond is not None  # both kept when the conditional is
             for mine, committed in zip(cond, self._cond, strict=True):
                 mine += committed
         return self._estimate(marg, cond, self._own + own)
@@ -451,12 +465,13 @@ class NestedMC:
         marg, cond, own = self._terms(c, len(self.plan))
         self._marg += marg
         if cond is not None:
+            assert self._cond is not None  # both kept when the conditional is
             for committed, new in zip(self._cond, cond, strict=True):
                 committed += new
         self._own += own
         self.plan.append(int(c))
 
-    def evaluate(self, plan: Sequence[int]) -> Estimate:
+    def evaluate(self, plan: Sequence[int]) -> Utility:
         """EIG of a whole plan (candidate indices, one per reading), from scratch.
 
         The committed plan is restored afterwards.

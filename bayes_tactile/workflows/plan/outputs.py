@@ -152,7 +152,7 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
     depths = np.array(summary["candidates_um"])
     gains = np.array([s["gains"] for s in summary["steps"]])
     gains_se = np.array([s["gains_se"] for s in summary["steps"]])
-    labels = {} if eig else _width_labels(u)
+    labels: dict[str, Any] = {} if eig else _width_labels(u)
     fig = eig_depth_figure(
         depths,
         gains,

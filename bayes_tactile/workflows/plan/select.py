@@ -26,7 +26,7 @@ from concurrent.futures import Executor, ThreadPoolExecutor
 
 import numpy as np
 
-from bayes_tactile.workflows.plan.eig import Estimate, NestedMC
+from bayes_tactile.workflows.plan.eig import NestedMC, Utility
 
 __all__ = ["Step", "greedy", "exhaustive", "count_plans", "plan_counts"]
 
@@ -41,7 +41,7 @@ class Step:
         Reading number, 1-based.
     choice : int
         Candidate index chosen.
-    totals : tuple of Estimate
+    totals : tuple of estimates
         Utility (EIG, nats; or width reduction, N) of the plan so far plus one
         reading at each candidate.
     gains : ndarray, shape (ncandidates,)
@@ -58,7 +58,7 @@ class Step:
 
     index: int
     choice: int
-    totals: tuple[Estimate, ...]
+    totals: tuple[Utility, ...]
     gains: np.ndarray
     gain_se: np.ndarray
     runner_up: int | None
@@ -67,7 +67,7 @@ class Step:
     resolved: bool
 
     @property
-    def total(self) -> Estimate:
+    def total(self) -> Utility:
         """Utility of the plan up to and including this step."""
         return self.totals[self.choice]
 
@@ -133,7 +133,7 @@ def count_plans(ncandidates: int, budget: int) -> int:
     return math.comb(ncandidates + budget - 1, budget)
 
 
-def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Estimate]]:
+def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Utility]]:
     """Utility of every plan of ``budget`` readings (repeats allowed), best first.
 
     Each plan is evaluated in sorted order with the same outer draws and reading-slot

@@ -261,7 +261,7 @@ def sbc_config_from_mapping(
     if not isinstance(description, str):
         raise SBCError(f"{source}: description = {description!r}: must be a string")
     run_doc, run_cfg = _run_under_test(document, source=source, base=base)
-    ints = {"source": source, "error": SBCError}
+    ints: dict[str, Any] = {"source": source, "error": SBCError}
     where = f"{source}: replicates"
     if replicates is None:
         replicates = get_int(

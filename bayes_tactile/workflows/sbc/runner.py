@@ -116,13 +116,13 @@ class SBCResult:
 
     def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
         u = self.report
-        fields = {
+        fields: dict[str, Any] = {
             "name": self.config.name,
             "replicates": self.config.replicates,
             "counts": ", ".join(f"{n} {s}" for s, n in self.counts.items()),
             "verdict": None if u is None else u["verdict"],
         }
-        rows = [
+        rows: list[tuple[str, ...]] = [
             (
                 str(name),
                 f"{v['chi2']:.3g}",

@@ -63,10 +63,11 @@ def simulate_observations(
     }
     out = {}
     for obs in likelihood.observables:
-        mean = np.asarray(means[obs.observable](), dtype=float)
+        name = obs._observable()
+        mean = np.asarray(means[name](), dtype=float)
         values = {**truth, **obs.fixed_parameters()}
         nu = values[obs.nu_name] if obs.dist.shape is not None else None
-        out[obs.observable] = obs.rvs(rng, mean, values[obs.sigma_name], nu)
+        out[name] = obs.rvs(rng, mean, values[obs.sigma_name], nu)
     return out
 
 
@@ -103,6 +104,7 @@ def absolute_dataset_csv(
     where the depth falls (a new loading cycle); forces of the zero rows 0.
     """
     noise = likelihood.get("dC")
+    assert noise is not None  # an absolute C column is simulated for a dC likelihood
     baseline = likelihood.baseline
     values = {**truth, **noise.fixed_parameters()}
     sigma_z = baseline.zero_noise if baseline.zero_noise is not None else values[noise.sigma_name]
@@ -132,7 +134,8 @@ def absolute_dataset_csv(
     lines.append("# simulated: true")
     has_F = F is not None
     lines.append("test,repeat,U [m]," + ("F [N]," if has_F else "") + "C [F]")
-    cycle, last = {}, {}
+    cycle: dict[int, int] = {}
+    last: dict[int, float] = {}
     for t, _, u, f, c in rows:
         if t not in cycle or u < last[t]:
             cycle[t] = cycle.get(t, 0) + 1
@@ -215,13 +218,17 @@ def plan_replicates(cfg: SBCConfig) -> list[Replicate]:
             {"replicate": n, "seed": [cfg.seed, n], "sampler_seed": sampler_seed, "truth": truth},
             indent=2,
         ).encode()
+
+        def named(_cfg: Any, _key: str, name: str = directory_name) -> str:
+            return name
+
         member = build_member(
             document,
             root=root,
             settings={"replicate": n, "sampler_seed": sampler_seed},
             source=f"{cfg.source} (replicate {n})",
             base=root,
-            directory_name=lambda _cfg, _key, name=directory_name: name,
+            directory_name=named,
             files=(("data.csv", data), ("truth.json", truth_json)),
             data_sha256=data_sha,
         )
