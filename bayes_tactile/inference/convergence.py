@@ -503,7 +503,7 @@ def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
 
 
 def tau_against_length(
-    chains: Sequence[np.ndarray], lengths: Sequence[int], start: int = 0
+    chains: Sequence[np.ndarray], lengths: Sequence[int] | np.ndarray, start: int = 0
 ) -> np.ndarray:
     """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``.
 

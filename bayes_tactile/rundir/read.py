@@ -37,6 +37,7 @@ import functools
 import hashlib
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -701,7 +702,7 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
     return summary, config, posterior, messages
 
 
-def load_run(path: str | Path) -> Run:
+def load_run(path: str | os.PathLike[str]) -> Run:
     """Read and verify a finished run directory (:func:`verify_run`).
 
     Parameters

@@ -213,7 +213,7 @@ class Prediction:
 
 
 def _as_run(run: Run | str | os.PathLike[str]) -> Run:
-    return run if isinstance(run, Run) else load_run(Path(run))
+    return run if isinstance(run, Run) else load_run(run)
 
 
 def calibrated_depths(run: Run) -> tuple[float, float]:

@@ -17,6 +17,7 @@ from bayes_tactile.reporting.plots.style import (
     PALETTE,
     ROLE_COLORS,
     figure_legend,
+    figure_of,
     new_figure,
     parameter_label,
     parameter_scale,
@@ -138,7 +139,7 @@ def sensitivity_plot(
     if ax is None:
         fig, ax = new_figure((6.0, 0.35 * p + 1.6))
     else:
-        fig = ax.get_figure(root=True)
+        fig = figure_of(ax)
     y = np.arange(p)[::-1]
     ax.axvspan(-1.0, 1.0, color=tint(ROLE_COLORS["posterior"], 0.15), label="|shift| < 1 sd")
     ax.axvline(0.0, color=ROLE_COLORS["reference"], lw=1.0)

@@ -32,6 +32,7 @@ from bayes_tactile.reporting.plots.style import (
     contain_points,
     data_groups,
     figure_legend,
+    figure_of,
     new_figure,
     styled,
     tint,
@@ -65,7 +66,7 @@ def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Fig
     if ax is None:
         fig, ax = new_figure(figsize)
         return fig, ax
-    return ax.get_figure(root=True), ax
+    return figure_of(ax), ax
 
 
 def _indices(highlight: Highlight, n: int, observable: str | None = None) -> list[int]:
@@ -74,7 +75,7 @@ def _indices(highlight: Highlight, n: int, observable: str | None = None) -> lis
         highlight = highlight.get(observable) if observable is not None else None
     if highlight is None:
         return []
-    chosen = [int(highlight)] if np.ndim(highlight) == 0 else [int(i) for i in highlight]
+    chosen = [int(i) for i in np.atleast_1d(highlight)]
     for i in chosen:
         if not -n <= i < n:
             raise IndexError(f"highlight index {i} is out of range for {n} data points")
@@ -383,11 +384,12 @@ def dC_force_bands(
         F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
         keep = F_r <= F_hi
         _reference_line(ax, (F_r[keep], units.shown("dC", dC_r[keep])), reference_label)
-    shown_unloading = unloading is not None and unloading.F is not None and unloading.dC is not None
-    if shown_unloading:
-        ux, uy = unloading.F, units.shown("dC", unloading.dC)
-        _draw_unloading(ax, ux, uy)
+    unloading_points = None
+    if unloading is not None and unloading.F is not None and unloading.dC is not None:
+        unloading_points = (unloading.F, units.shown("dC", unloading.dC))
+        _draw_unloading(ax, *unloading_points)
     if dataset is not None:
+        assert dataset.F is not None and dataset.dC is not None  # checked above
         x, y = dataset.F, units.shown("dC", dataset.dC)
         _draw_data(ax, x, y, dataset, _indices(highlight, dataset.n, "F"), highlight_note)
         _frame(
@@ -397,8 +399,8 @@ def dC_force_bands(
             F_grid,
             [_at(shown_observed, observed.probs, p) for p in (0.05, 0.95)],
         )
-        if shown_unloading:
-            contain_points(ax, ux, uy)
+        if unloading_points is not None:
+            contain_points(ax, *unloading_points)
         contain_points(ax, x, y)
         _mark_extrapolation(ax, float(np.max(x)))
         _label_depths(ax, x, y, dataset.U)

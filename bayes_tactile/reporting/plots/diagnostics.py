@@ -13,11 +13,13 @@ from matplotlib import patheffects, ticker
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 from bayes_tactile.reporting.plots.style import (
     PALETTE,
     ROLE_COLORS,
     figure_legend,
+    figure_of,
     new_figure,
     parameter_label,
     parameter_scale,
@@ -194,7 +196,7 @@ def tau_plot(
     if ax is None:
         fig, ax = new_figure((6.0, 4.2))
     else:
-        fig = ax.get_figure(root=True)
+        fig = figure_of(ax)
     markers = "osD^vP*X"
     for j, name in enumerate(names):
         ax.plot(
@@ -227,7 +229,7 @@ def tau_plot(
 
 @styled
 def pareto_k_plot(
-    khat: np.ndarray,
+    khat: ArrayLike,
     labels: Sequence[str] | None = None,
     *,
     threshold: float = 0.7,
@@ -262,7 +264,7 @@ def pareto_k_plot(
     if ax is None:
         fig, ax = new_figure((max(4.5, 0.45 * khat.size + 2.0), 3.6))
     else:
-        fig = ax.get_figure(root=True)
+        fig = figure_of(ax)
     x = np.arange(khat.size)
     classes = [
         (khat <= threshold, f"k \u2264 {threshold:.2f}: good", ROLE_COLORS["mean"], "o"),

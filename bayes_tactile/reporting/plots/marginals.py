@@ -122,7 +122,7 @@ def prior_posterior_marginals(
             counts, _ = np.histogram(prior_draws, bins=edges)
             density = counts / (prior_draws.size * np.diff(edges))
             ax.stairs(density, edges, color=ROLE_COLORS["prior"], lw=1.6, label="prior")
-        elif spec is not None:
+        elif callable(spec):
             x = np.linspace(x_lo, x_hi, 300)
             ax.plot(
                 x,

@@ -13,15 +13,18 @@ import contextlib
 import dataclasses
 import functools
 from collections.abc import Callable, Iterator
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import matplotlib as mpl
 import numpy as np
-from matplotlib import cycler
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.rcsetup import cycler
 
 from bayes_tactile.physics import parameters
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 __all__ = [
     "OKABE_ITO",
@@ -31,6 +34,7 @@ __all__ = [
     "style_context",
     "styled",
     "new_figure",
+    "figure_of",
     "parameter_label",
     "parameter_scale",
     "parameter_symbol",
@@ -145,7 +149,7 @@ def data_groups(test: np.ndarray | None, repeat: np.ndarray | None, n: int) -> l
 MICRO = "\u00b5"
 
 #: rcParams of the style (fonts readable at print size: 9-10 pt on a 6-7 inch figure).
-RC_PARAMS: dict[str, Any] = {
+RC_PARAMS: dict[RcKeyType, Any] = {
     "font.family": "DejaVu Sans",
     "mathtext.fontset": "dejavusans",
     "font.size": 10.0,
@@ -229,6 +233,13 @@ def styled(func: F) -> F:
             return func(*args, **kwargs)
 
     return wrapper  # type: ignore[return-value]
+
+
+def figure_of(ax: Axes) -> Figure:
+    """The figure ``ax`` is drawn on."""
+    fig = ax.get_figure(root=True)
+    assert fig is not None  # an Axes is always on a figure
+    return fig
 
 
 def new_figure(

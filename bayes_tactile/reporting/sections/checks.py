@@ -14,7 +14,7 @@ calibration. The LOO numbers themselves come from
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -49,7 +49,7 @@ def k_category(k: float, threshold: float) -> str:
     return "good" if k <= threshold else "bad" if k <= 1.0 else "very bad"
 
 
-def k_counts(pareto_k: Sequence[float], threshold: float) -> dict[str, int]:
+def k_counts(pareto_k: Iterable[float], threshold: float) -> dict[str, int]:
     """Counts of ``pareto_k`` per category of :func:`k_category`, in ArviZ's order."""
     words = [k_category(float(k), threshold) for k in pareto_k]
     return {c: words.count(c) for c in ("good", "bad", "very bad")}
@@ -300,7 +300,7 @@ def _loo_table(
             _point(ctx, o, i) + f" (k = {r.pareto_k[j]:.2f}; {spread.shape[0]} ensembles alone "
             f"{np.nanmin(spread[:, j]):.2f}–{np.nanmax(spread[:, j]):.2f})"
             for j, (o, i) in enumerate(r.observations)
-            if r.unsettled(threshold)[j]
+            if spread is not None and r.unsettled(threshold)[j]
         ]
         unsettled_any += [f"{r.label}: {u}" for u in unsettled]
         flagged = [

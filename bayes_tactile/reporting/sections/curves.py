@@ -14,6 +14,7 @@ paper's deterministic curve is drawn for the paper's own data only.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -278,7 +279,7 @@ def curves(ctx: ReportContext) -> Section:
         "here are the curves against displacement, the calibration table, the read-back "
         "of every reading and the data."
     )
-    common = {"dataset": d, "highlight": highlight, "highlight_note": note}
+    common: dict[str, Any] = {"dataset": d, "highlight": highlight, "highlight_note": note}
     U_max, _ = _plot_range(ctx)
     U_ref = predict.default_U_grid(design, U_max, n=200)
     ref = predict.curves(paper.PARAMETERS, design, U_ref) if ctx.paper_data else None
@@ -337,6 +338,7 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
     U = predict.default_U_grid(ctx.design, U_max, n=400)
     F, _ = predict.curves(ctx.draws, ctx.design, U)
     F_lo, F_reach = float(np.quantile(F[:, 0], 0.995)), float(np.quantile(F[:, -1], 0.005))
+    assert ctx.dataset.F is not None  # the table is drawn for data with forces
     F_min, F_max = float(ctx.dataset.F.min()), float(ctx.dataset.F.max())
     step = _nice_step(F_max - F_min)
     start = max(F_lo, F_min - step)
@@ -402,6 +404,7 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
     if back is None:
         return
     d = ctx.dataset
+    assert d.dC is not None  # a read-back exists for data with dC
     labels = _labels(ctx)
     rows, csv_rows = [], []
     for k, i in enumerate(back.index):

@@ -11,7 +11,7 @@ the numbers a reader acts on come first and the sampler's details later.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from bayes_tactile.inference import convergence, identifiability
@@ -249,6 +249,7 @@ def _facts(ctx: ReportContext) -> list[str]:
     )
     d = ctx.dataset
     for i in ctx.suspicious:
+        assert d.F is not None  # a suspicious force is one of the data's forces
         shallower = float(d.U[d.U < d.U[i]].max())
         items.append(
             f"data: the force at U = {d.U[i] * TO_UM:g} µm ({d.F[i]:.4g} N) is below the force "
@@ -338,7 +339,7 @@ def headline(ctx: ReportContext) -> Section:
     section.paragraph(verdict(ctx))
     rows = headline_rows(s, ctx.design.eps_r, ctx.fit, paper_data=ctx.paper_data)
     identified, prior = split_rows(rows)
-    columns = [
+    columns: list[tuple[str, str, Callable[[Any], Any]]] = [
         ("quantity", "symbol", str),
         ("unit", "unit", str),
         ("median", "median", num),
