@@ -56,7 +56,7 @@ class LikelihoodConfig:
 
     def names(self) -> tuple[str, ...]:
         """Return the observables used, in order."""
-        return tuple(o._observable() for o in self.observables)
+        return tuple(o.observable_name for o in self.observables)
 
     def get(self, observable: str) -> NoiseModel | None:
         """Return the model of ``observable``, or None when it is not used."""
@@ -72,7 +72,7 @@ class LikelihoodConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict, keyed by observable."""
-        return {o._observable(): o.to_dict() for o in self.observables}
+        return {o.observable_name: o.to_dict() for o in self.observables}
 
 
 #: The default for the paper's five points (README, "Why this likelihood"): the force

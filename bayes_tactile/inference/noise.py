@@ -261,14 +261,16 @@ class NoiseModel:
     @property
     def sigma_name(self) -> str:
         """Name of the noise-scale parameter (``sigma_F``, ``sigma_dC_rel``, ...)."""
-        return f"sigma_{self._observable()}" + ("_rel" if self.proportional else "")
+        return f"sigma_{self.observable_name}" + ("_rel" if self.proportional else "")
 
     @property
     def nu_name(self) -> str:
         """Name of the shape parameter (``nu_F`` or ``nu_dC``), for families with one."""
-        return f"{self.dist.shape or 'nu'}_{self._observable()}"
+        return f"{self.dist.shape or 'nu'}_{self.observable_name}"
 
-    def _observable(self) -> str:
+    @property
+    def observable_name(self) -> str:
+        """:attr:`observable`, which a model of a likelihood has (ValueError without one)."""
         if self.observable is None:
             raise ValueError("this noise model has no observable: its parameters have no name")
         return self.observable

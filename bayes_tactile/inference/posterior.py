@@ -164,7 +164,7 @@ class LogPosterior:
             (
                 obs,
                 obs.prepare(
-                    self._y[obs._observable()],
+                    self._y[obs.observable_name],
                     sigma=self.fixed.get(obs.sigma_name),
                     nu=self.fixed.get(obs.nu_name) if obs.dist.shape is not None else None,
                 ),
@@ -176,7 +176,7 @@ class LogPosterior:
         # absolute scale's positivity is checked), parameters as rows or fixed values.
         self._plan = [
             (
-                obs._observable(),
+                obs.observable_name,
                 density,
                 self._ref(obs.sigma_name),
                 self._ref(obs.nu_name) if obs.dist.shape is not None else None,
@@ -268,7 +268,7 @@ class LogPosterior:
         out = {}
         for obs, density in self._densities:
             nu = get(obs.nu_name) if obs.dist.shape is not None else None
-            name = obs._observable()
+            name = obs.observable_name
             out[name] = density(pred[name], get(obs.sigma_name), nu)
         return out
 

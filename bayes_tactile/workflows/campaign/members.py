@@ -214,7 +214,7 @@ def _likelihood_table(config: RunConfig) -> dict[str, Any]:
             )
         if obs.family == "student_t":
             entry["nu"] = "sampled" if obs.nu_sampled else obs.nu
-        table[obs._observable()] = entry
+        table[obs.observable_name] = entry
     return table
 
 

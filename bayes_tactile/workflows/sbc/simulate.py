@@ -63,7 +63,7 @@ def simulate_observations(
     }
     out = {}
     for obs in likelihood.observables:
-        name = obs._observable()
+        name = obs.observable_name
         mean = np.asarray(means[name](), dtype=float)
         values = {**truth, **obs.fixed_parameters()}
         nu = values[obs.nu_name] if obs.dist.shape is not None else None
