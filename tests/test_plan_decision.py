@@ -197,6 +197,8 @@ inner = 200
             "inner = 200\nmin_ess = 500",
             ["monte_carlo.min_ess", "500", "inner = 200"],
         ),
+        # The default min_ess (100) above a small inner: refused, not an internal error.
+        ("inner = 200", "inner = 50", ["monte_carlo.min_ess = 100 (the default)", "inner = 50"]),
     ],
 )
 def test_bad_force_interval_refused_naming_file_key_value(tmp_path, old, new, fragments):

@@ -9,6 +9,7 @@ independent draws against the binomial sqrt(p (1 - p) / n) exactly.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,6 +97,21 @@ def test_designs_without_spec_and_calibration_depth_outside_domain_refused(tmp_p
         load_plan_config(write_plan(tmp_path, text))
     path = write_plan(tmp_path, GOOD.replace("depths = [40, 100]", "depths = [40, 950]"))
     assert main(["plan", str(path), "--out", str(tmp_path / "out")]) == 2
+
+
+def test_designs_of_a_belief_without_dC_refused_before_any_output(tmp_path, capsys):
+    """A design is ranked by its capacitance calibration: a force-only belief cannot."""
+    sensor = Path(__file__).resolve().parents[1] / "sensors" / "paper-20um.toml"
+    belief = (
+        f'prior = "weakly-informative"\nsensor = {json.dumps(str(sensor))}\n'
+        '[belief.likelihood]\nobservables = ["F"]'
+    )
+    path = write_plan(tmp_path, GOOD.replace('run = "run"', belief))
+    out = tmp_path / "out"
+    assert main(["plan", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "[designs]" in err and "only ['F']" in err
+    assert not out.exists()
 
 
 def test_proportion_se_uses_the_ensemble_ess_of_the_indicator(tmp_path_factory):

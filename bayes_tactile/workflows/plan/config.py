@@ -358,9 +358,10 @@ def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float
     )
     min_ess = get_float(table, "min_ess", default=100.0, minimum=1.0, **kw)
     if min_ess > inner:
+        given = "" if "min_ess" in table else " (the default)"
         raise _err(
             source,
-            f"monte_carlo.min_ess = {table['min_ess']!r}: must be at most inner = {inner} (the "
+            f"monte_carlo.min_ess = {min_ess:g}{given}: must be at most inner = {inner} (the "
             "ESS of M reweighted draws is at most M)",
         )
     return outer, inner, max_outer, fraction, seed, threads, min_ess

@@ -62,7 +62,7 @@ from bayes_tactile.workflows.plan.decision import (
     force_nodes,
     readout_arrays,
 )
-from bayes_tactile.workflows.plan.designs import compute_designs
+from bayes_tactile.workflows.plan.designs import check_designs_likelihood, compute_designs
 from bayes_tactile.workflows.plan.eig import (
     NestedMC,
     observable_arrays,
@@ -591,6 +591,8 @@ def plan(
     check_design_depths(cfg)
     if cfg.force_interval is not None and cfg.readings:
         check_force_interval(cfg, draws, design, likelihood)
+    if cfg.designs is not None:
+        check_designs_likelihood(likelihood, cfg.source)
     out_dir = Path(out) if out is not None else Path(cfg.source).resolve().parent / cfg.name
     with output_directory(out_dir, PLAN_KIND, what="plan folder", recognise=_is_plan_of_0_7):
         if (out_dir / "plan.json").exists():

@@ -50,6 +50,7 @@ from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arra
 
 __all__ = [
     "FIG12",
+    "check_designs_likelihood",
     "compute_designs",
     "design_draws",
     "meets_spec",
@@ -212,7 +213,7 @@ def rank_designs(
     ``eig_saturated`` (the EIG is beyond what ``inner`` draws can measure).
     """
     dC = likelihood.get("dC")
-    assert dC is not None  # a plan's likelihood has the dC model (ASSUMPTIONS)
+    assert dC is not None  # refused before: check_designs_likelihood
     dC_only = LikelihoodConfig(observables=(dC,))
     depths = np.asarray(plan_depths, dtype=float)
     rows = []
@@ -291,6 +292,22 @@ def ranking_changes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
+def check_designs_likelihood(likelihood: LikelihoodConfig, source: str) -> None:
+    """Refuse a belief without a ``dC`` model: a design is ranked by its capacitance calibration.
+
+    Raises
+    ------
+    PlanConfigError
+        Naming the plan file, ``[designs]`` and the likelihood's observables.
+    """
+    if likelihood.get("dC") is None:
+        raise PlanConfigError(
+            f"{source}: [designs] ranks designs by their capacitance calibration, and the "
+            f"belief's likelihood has only {list(likelihood.names())}; allowed: a belief "
+            "whose likelihood uses dC"
+        )
+
+
 def compute_designs(
     cfg: DesignsConfig,
     draws: Mapping[str, np.ndarray],
@@ -326,9 +343,11 @@ def compute_designs(
     Raises
     ------
     PlanConfigError
-        The spec's forces leave the model's domain for a design (naming the design,
-        ``spec.force_range`` and the attainable force).
+        The belief's likelihood has no ``dC`` model (a design is ranked by its
+        capacitance calibration), or the spec's forces leave the model's domain for a
+        design (naming the design, ``spec.force_range`` and the attainable force).
     """
+    check_designs_likelihood(likelihood, source)
     start = time.perf_counter()
     spec = cfg.spec
     try:
