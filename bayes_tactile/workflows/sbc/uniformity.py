@@ -373,7 +373,7 @@ def uniformity_report(
     needed = minimum_replicates(L, alpha=alpha, n_parameters=len(names), bins=bins)
     bins = bins or default_bins(n, L)
     band = simultaneous_band(n, L, alpha, rng, simulations=simulations)
-    per = {}
+    per: dict[str, dict[str, Any]] = {}
     for name in names:
         r = np.asarray(ranks[name], dtype=int)
         chi2, df, p = chi_square_uniformity(r, L, bins)
