@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 PY_LINE := $(shell $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 LOCK := requirements/py$(PY_LINE).lock
 
-.PHONY: run test test-all test-fast bench bench-peers bench-peers-venv lint clean-venv fit docs
+.PHONY: run test test-all test-fast bench bench-peers bench-peers-venv lint typecheck clean-venv fit docs
 
 $(STAMP): $(LOCK) pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -73,6 +73,10 @@ bench-peers: $(PEERS_STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check bayes_tactile tests benchmarks
 	$(BIN)/ruff format --check bayes_tactile tests benchmarks
+
+# The package type-checked by mypy ([tool.mypy] in pyproject.toml): no error allowed.
+typecheck: $(STAMP)
+	$(BIN)/python -m mypy
 
 # The documentation site (docs/_build/html/index.html), offline: warnings are errors
 # and every cross-reference must resolve (-n),
