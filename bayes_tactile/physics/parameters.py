@@ -100,9 +100,15 @@ class Parameter:
 
 
 def _p(
-    name: str, quantity: str, kind: Kind, scale: str, latex: str, text: str, what: str
+    name: str,
+    quantity: str,
+    kind: Kind,
+    scale: Literal["linear", "log"],
+    latex: str,
+    text: str,
+    what: str,
 ) -> Parameter:
-    return Parameter(name, quantity, kind, scale, latex, text, what)  # type: ignore[arg-type]
+    return Parameter(name, quantity, kind, scale, latex, text, what)
 
 
 _ROWS = (

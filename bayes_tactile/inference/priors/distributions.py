@@ -532,7 +532,7 @@ class Affine(Distribution):
         return (float(lo), float(hi))
 
     @property
-    def lower_open(self) -> bool:  # type: ignore[override]
+    def lower_open(self) -> bool:  # type: ignore[override]  # the families' ClassVar, computed here
         """Whether the mapped lower end is excluded."""
         return self.base.lower_open and self.scale > 0
 
