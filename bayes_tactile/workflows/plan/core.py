@@ -469,7 +469,9 @@ def belief_sensor(belief: dict[str, Any], design: SensorDesign) -> SensorSpec:
     return SensorSpec(design, Path(belief["sensor"]).stem, "um", "", belief["sensor"])
 
 
-def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, Any, dict, Any]:
+def load_belief(
+    cfg: PlanConfig,
+) -> tuple[Mapping[str, np.ndarray], SensorDesign, Any, dict, Any]:
     """Draws, design and likelihood of the plan's belief, a description, and its log-posterior.
 
     The log-posterior is the run's (None for a prior belief): the EIG integrates the
@@ -507,10 +509,10 @@ def load_belief(cfg: PlanConfig) -> tuple[dict[str, np.ndarray], SensorDesign, A
     prior = load_prior(cfg.prior)
     design = load_sensor_spec(cfg.sensor).design
     prior.require(cfg.likelihood.sampled_parameters(), f"{cfg.source} [belief.likelihood]")
-    draws = prior.sample(np.random.default_rng([cfg.seed, 7]), cfg.max_outer + cfg.inner)
-    draws["mu0"] = draws["C1"] - draws["C2"]
+    sampled = prior.sample(np.random.default_rng([cfg.seed, 7]), cfg.max_outer + cfg.inner)
+    sampled["mu0"] = sampled["C1"] - sampled["C2"]
     return (
-        draws,
+        sampled,
         design,
         cfg.likelihood,
         {"kind": "prior", "prior": cfg.prior, "sensor": cfg.sensor},
