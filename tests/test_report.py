@@ -86,13 +86,23 @@ def test_page_is_well_formed_and_self_contained(built):
         assert (index.parent / href).is_file(), href
 
 
-def test_every_figure_is_written_as_png_and_pdf(built):
-    index = built[0]
+#: The figures written as PDF too (of the sensor and its posterior); the diagnostics
+#: are PNG only.
+PDF_FIGURES = FIGURES[:6]
+
+
+def test_every_figure_is_written_as_png_and_those_of_the_sensor_as_pdf(built):
+    index, _, page, _ = built
+    linked = {attrs["href"] for tag, attrs in page.tags if tag == "a" and "href" in attrs}
     for stem in FIGURES:
         png = index.parent / "figures" / f"{stem}.png"
         pdf = index.parent / "figures" / f"{stem}.pdf"
         assert png.read_bytes().startswith(b"\x89PNG\r\n\x1a\n"), stem
-        assert pdf.read_bytes().startswith(b"%PDF"), stem
+        if stem in PDF_FIGURES:
+            assert pdf.read_bytes().startswith(b"%PDF"), stem
+            assert f"figures/{stem}.pdf" in linked, stem
+        else:
+            assert not pdf.exists() and f"figures/{stem}.pdf" not in linked, stem
 
 
 def test_every_table_has_its_csv_with_the_same_rows(built):

@@ -46,7 +46,8 @@ def register(subparsers: Any) -> None:
         "calibration curve and the F-U and dC-U curves with posterior predictive bands, the "
         "corner plot and prior-vs-posterior marginals, what the data determine, sampler "
         "diagnostics, model checks (PSIS-LOO) and what is needed to reproduce the run. Every "
-        "figure is also written as PNG and PDF, every table as CSV.",
+        "figure is also written as PNG (those of the sensor and the posterior also as PDF), "
+        "every table as CSV.",
     )
     parser.add_argument("run_dir", metavar="RUN_DIR", help="run directory (holds summary.json)")
     parser.add_argument(

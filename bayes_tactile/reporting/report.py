@@ -1,4 +1,4 @@
-"""The calibration report of a run: one HTML page, every figure as PNG and PDF, every table as CSV.
+"""The calibration report of a run: one HTML page, its figures as PNG (and PDF), its tables as CSV.
 
 ::
 
@@ -7,7 +7,9 @@
 writes, by default into ``reports/<run name>/`` under the current working directory,
 
 * ``index.html``: self-contained (figures embedded, style inline), opens offline;
-* ``figures/<name>.png`` and ``figures/<name>.pdf``;
+* ``figures/<name>.png``, and ``figures/<name>.pdf`` for the figures of the sensor and
+  its posterior (sections 1 to 3; the sampler's and the model check's diagnostics are
+  read on the page);
 * ``tables/<name>.csv`` (numbers in full precision, in the units named in the header).
 
 The page follows the order of a reader's questions: the calibrated sensor in
@@ -63,9 +65,11 @@ __all__ = [
 #: The paper's values (SI), shown for the paper's data only: physics/paper.py's.
 PAPER_VALUES: Mapping[str, float] = paper.VALUES
 #: Posterior draws used for bands and predictive checks (evenly spaced through the
-#: ensembles); quantiles of 4000 draws have a Monte Carlo error of about 1% of the
-#: interval width at the 5% and 95% levels.
-MAX_DRAWS = 4000
+#: ensembles, so nearly independent). The 5% and 95% quantiles of 2000 draws have a
+#: Monte Carlo error of about 1.5% of the 90% interval's width (sqrt(0.05 * 0.95 / n)
+#: over the normal density there); a band's edge moves by that share of the band's
+#: width, under a line's width on the figures (the bands fill a fraction of the axis).
+MAX_DRAWS = 2000
 
 #: The page's sections in the order of a reader's questions.
 SECTIONS: tuple[Callable[[ReportContext], Section], ...] = (
@@ -179,7 +183,7 @@ def _write_report(run: Run, out: Path, max_draws: int) -> Path:
         footer=(
             f"bayes_tactile {__version__}; run directory {run.path.resolve()}; config hash "
             f"{run.summary.get('config_hash', '?')}. Figures: PNG embedded, PDF linked "
-            "(figures/); tables as CSV (tables/)."
+            "(figures/) where a figure has one; tables as CSV (tables/)."
         ),
     )
     for message, title, level in headline.banners(ctx):

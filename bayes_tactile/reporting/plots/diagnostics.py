@@ -227,6 +227,11 @@ def tau_plot(
     return fig
 
 
+#: Observations named one by one on the axis of :func:`pareto_k_plot`; beyond this
+#: many they are numbered and only those above the good-k threshold are named.
+PARETO_LABELLED = 40
+
+
 @styled
 def pareto_k_plot(
     khat: ArrayLike,
@@ -246,7 +251,9 @@ def pareto_k_plot(
     ----------
     khat : ndarray, shape (n,)
     labels : sequence of str, optional
-        One per observation, e.g. ``"F, 90 µm"``.
+        One per observation, e.g. ``"F, 90 µm"``: the axis's tick labels for up to
+        :data:`PARETO_LABELLED` observations; beyond, the axis numbers them and only
+        the points above ``threshold`` are labelled.
     threshold : float
         The good-k threshold.
     ax : Axes, optional
@@ -261,8 +268,10 @@ def pareto_k_plot(
     labels = list(labels) if labels is not None else [str(i) for i in range(khat.size)]
     if len(labels) != khat.size:
         raise ValueError(f"{len(labels)} labels for {khat.size} observations")
+    labelled = khat.size <= PARETO_LABELLED
     if ax is None:
-        fig, ax = new_figure((max(4.5, 0.45 * khat.size + 2.0), 3.6))
+        width = 0.45 * khat.size + 2.0 if labelled else 9.0
+        fig, ax = new_figure((max(4.5, width), 3.6))
     else:
         fig = figure_of(ax)
     x = np.arange(khat.size)
@@ -278,12 +287,30 @@ def pareto_k_plot(
     ]
     for mask, label, color, marker in classes:
         if mask.any():
-            ax.plot(x[mask], khat[mask], ls="none", marker=marker, ms=7, color=color, label=label)
+            ax.plot(
+                x[mask],
+                khat[mask],
+                ls="none",
+                marker=marker,
+                ms=7 if labelled else 4,
+                color=color,
+                label=label,
+            )
     ax.axhline(threshold, color=ROLE_COLORS["observation"], ls="--", lw=1.0)
     ax.axhline(1.0, color=ROLE_COLORS["highlight"], ls="-.", lw=1.0)
-    ax.set_xticks(x, labels, rotation=45 if max(map(len, labels)) > 3 else 0, ha="right")
+    if labelled:
+        ax.set_xticks(x, labels, rotation=45 if max(map(len, labels)) > 3 else 0, ha="right")
+        ax.set_xlabel("observation")
+    else:
+        # Too many to name on the axis: numbered, and those beyond "good" named by
+        # their label beside the point.
+        ax.set_xlabel("observation (number, from 0)")
+        for i in np.flatnonzero(khat > threshold)[:PARETO_LABELLED]:
+            ax.annotate(
+                labels[i], (x[i], khat[i]), xytext=(3, 3), textcoords="offset points", fontsize=6.5
+            )
+        ax.set_xlim(-0.5, khat.size - 0.5)
     ax.set_ylim(min(-0.1, float(np.nanmin(khat)) - 0.1), max(1.1, float(np.nanmax(khat)) + 0.1))
-    ax.set_xlabel("observation")
     ax.set_ylabel("Pareto shape k (PSIS-LOO, dimensionless)")
     # Outside the axes: a legend inside could hide the very point that matters.
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5)

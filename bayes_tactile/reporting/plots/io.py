@@ -10,7 +10,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import matplotlib as mpl
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.transforms import Bbox
 
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.reporting.plots.style import style_context
@@ -61,13 +64,32 @@ def save_figure(
         "png": {"Software": "bayes_tactile (matplotlib)"},
         "pdf": {"Creator": "bayes_tactile (matplotlib)", "CreationDate": None},
     }
-    # A figure with a layout engine is laid out to its edges; cropping it ("tight")
-    # would draw it once more only to measure it.
-    crop = None if fig.get_layout_engine() is not None else "tight"
+    engine = fig.get_layout_engine()
+    # A figure with a layout engine is laid out to its edges and needs no crop. One
+    # without is cropped to its artists ("tight"), measured here once for every
+    # format: savefig's own "tight" would draw the figure once more per format.
+    crop = None if engine is not None else _tight_box(fig)
     written: dict[str, Path] = {}
-    for fmt in formats:
-        target = stem.with_name(f"{stem.name}.{fmt}")
-        with atomic_path(target) as tmp, open(tmp, "wb") as stream, style_context():
-            fig.savefig(stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt), bbox_inches=crop)
-        written[fmt] = target
+    try:
+        for k, fmt in enumerate(formats):
+            target = stem.with_name(f"{stem.name}.{fmt}")
+            with atomic_path(target) as tmp, open(tmp, "wb") as stream, style_context():
+                fig.savefig(
+                    stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt), bbox_inches=crop
+                )
+            written[fmt] = target
+            if k == 0 and engine is not None:
+                # The first format's draw has laid the figure out (in figure
+                # coordinates, the same for every format): the others keep it.
+                fig.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return written
+
+
+def _tight_box(fig: Figure) -> Bbox:
+    """The box, inches, around everything drawn on ``fig``, padded as savefig pads it."""
+    with style_context():
+        box = fig.get_tightbbox(FigureCanvasAgg(fig).get_renderer())
+        return box.padded(mpl.rcParams["savefig.pad_inches"])

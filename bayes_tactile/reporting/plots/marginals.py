@@ -113,6 +113,7 @@ def prior_posterior_marginals(
             post,
             bins=post_edges,
             density=True,
+            histtype="stepfilled",  # one polygon per panel, not a patch per bin
             color=ROLE_COLORS["posterior"],
             alpha=0.45,
             label="posterior",

@@ -97,6 +97,7 @@ def checking(ctx: ReportContext) -> Section:
         "Residual of each observation (observed minus the posterior median of the mean "
         "curve) with the 50% (thick) and 90% (thin) intervals of a new observation at the "
         "same displacement. A point outside its thin bar is unusual under the fitted model.",
+        pdf=False,
     )
     results = model_checking.loo(ctx.run.idata)
     threshold = good_k(_n_samples(ctx))
@@ -121,6 +122,7 @@ def checking(ctx: ReportContext) -> Section:
         "Pareto k of every measured value (PSIS-LOO of its observable), in ArviZ's categories: "
         f"good up to {threshold:.2f} (min(1 − 1/log10 S, 0.7) for S = {_n_samples(ctx)} draws), "
         "bad up to 1, very bad above.",
+        pdf=False,
     )
     section.bullets(_sentences(ctx, checks, k_of, threshold))
     _loo_table(ctx, section, results, threshold)

@@ -250,16 +250,27 @@ class ReportContext:
         return self.run.likelihood
 
     def figure(
-        self, section: Section, stem: str, fig: Any, caption: str, *, dpi: float = 200.0
+        self,
+        section: Section,
+        stem: str,
+        fig: Any,
+        caption: str,
+        *,
+        dpi: float = 200.0,
+        pdf: bool = True,
     ) -> None:
-        """Write ``fig`` as ``figures/<stem>.png`` and ``.pdf`` and add it to ``section``.
+        """Write ``fig`` as ``figures/<stem>.png`` (and ``.pdf``) and add it to ``section``.
 
-        ``dpi``: resolution of the PNG (and of any raster part of the PDF).
+        ``dpi``: resolution of the PNG (and of any raster part of the PDF). ``pdf``:
+        whether a PDF is written and linked; the figures of the sensor and its
+        posterior are, the sampler's and the model check's diagnostics are read on
+        the page only (PNG).
         """
         from bayes_tactile.reporting.plots import save_figure  # matplotlib only when drawing
 
-        written = save_figure(fig, self.figures / stem, dpi=dpi)
-        section.figure(written["png"], pdf=written["pdf"], caption=caption, alt=caption)
+        formats = ("png", "pdf") if pdf else ("png",)
+        written = save_figure(fig, self.figures / stem, formats=formats, dpi=dpi)
+        section.figure(written["png"], pdf=written.get("pdf"), caption=caption, alt=caption)
 
     def table(
         self,

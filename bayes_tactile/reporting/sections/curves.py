@@ -41,10 +41,13 @@ __all__ = [
 ]
 
 #: Posterior draws for the force read-back: each inversion builds a (draws, 768)
-#: grid; with 2000 draws the intervals' Monte Carlo error stays near 1% of their width.
-READ_BACK_DRAWS = 2000
-#: At most this many readings are read back (evenly chosen through the data set).
-READ_BACK_READINGS = 100
+#: grid. With 1000 draws (4 samples each) an interval's width varies by about 2% from
+#: one seed to another (1-3% over eight seeds of the paper run's five readings): for
+#: a 2 N interval 0.05 N, under the diameter of a marker of the read-back figure.
+READ_BACK_DRAWS = 1000
+#: At most this many readings are read back (evenly chosen through the data set):
+#: each is one inversion of the grid above.
+READ_BACK_READINGS = 60
 _PLACEHOLDER_SIGMA = {"F": 1e-3, "dC": 1e-18}
 
 

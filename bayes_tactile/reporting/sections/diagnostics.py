@@ -118,6 +118,7 @@ def diagnostics(ctx: ReportContext) -> Section:
         # Thousands of overlapping translucent lines compress poorly: at 200 dpi the
         # image alone is megabytes and most of the figure's writing time.
         dpi=TRACE_DPI,
+        pdf=False,
     )
     start = int(s.get("first_phase_steps", 0))
     lengths = convergence.length_grid(chains[0].shape[0] - start)
@@ -137,6 +138,7 @@ def diagnostics(ctx: ReportContext) -> Section:
         "(the largest over the ensembles; natural scale of each parameter) against N. The "
         "estimate is reliable, and the chain long enough, below the dashed N/50 line; it "
         "should level off as N grows.",
+        pdf=False,
     )
     rows = [
         [str(int(n)), *[num(t, 3) for t in tau_row]]
