@@ -4,11 +4,14 @@ Both runs are made once (``runs/paper-table1.toml``, and the 500-point synthetic
 problem of section k.); then the whole ``report`` command is timed in a fresh
 interpreter (wall and CPU of the child, as a user waits for it), for this tree and,
 in the same session, for a reference commit unpacked into a temporary folder
-(``git archive`` of :data:`BEFORE`, the report before its first-screen redesign), so the two
-are measured under the same load. Where the time goes is split by section in this
-process (CPU seconds of each section function and of writing the figures).
+(``git archive`` of :data:`BEFORE`, the report before its figures were written once
+per format and its bands drawn from fewer draws), the two alternated, so they are
+measured under the same load; the load average is recorded before and after. Where
+the time goes is split by section in this process (CPU seconds of each section
+function and of writing the figures).
 
-Target: the paper run's report in at most 5 s (wall, fresh interpreter).
+Target: the paper run's report in at most 5 s (wall, fresh interpreter). On a
+machine shared with other jobs the CPU time is the figure to compare.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ from typing import Any
 from benchmarks.common import ROOT, RUN_FILE, fmt, spread
 from benchmarks.runscale import write_problem
 
-#: The commit the report is compared with (the last one before the redesign).
-BEFORE = "497a678"
+#: The commit the report is compared with (before the figure-writing speed-ups).
+BEFORE = "c0cca7c"
 TARGET_S = 5.0
 POINTS = 500
 
@@ -111,29 +114,35 @@ def bench_report_time(repeats: int, before: str | None = BEFORE) -> dict[str, An
             ).directory,
         }
         trees = {"after": ROOT}
+        result["load_before"] = os.getloadavg()[0]
         with contextlib.ExitStack() as stack:
             if before:
                 trees["before"] = stack.enter_context(_reference_tree(before))
             for label, run_dir in runs.items():
+                times: dict[str, list[dict[str, float]]] = {which: [] for which in trees}
+                # Alternated, so a change of the machine's load falls on both trees.
+                for i in range(repeats):
+                    for which, tree in trees.items():
+                        out = folder / f"rep-{which}-{label}-{i}"
+                        times[which].append(_command(tree, run_dir, out))
                 row: dict[str, Any] = {}
-                for which, tree in trees.items():
-                    times = [
-                        _command(tree, run_dir, folder / f"rep-{which}-{label}-{i}")
-                        for i in range(repeats)
-                    ]
-                    row[f"{which}_wall_s"] = spread([t["wall"] for t in times])
-                    row[f"{which}_cpu_s"] = spread([t["cpu"] for t in times])
+                for which, measured in times.items():
+                    row[f"{which}_wall_s"] = spread([t["wall"] for t in measured])
+                    row[f"{which}_cpu_s"] = spread([t["cpu"] for t in measured])
                 row["sections_cpu_s"] = _sections(run_dir, folder / f"sections-{label}")
                 result[label] = row
+        result["load_after"] = os.getloadavg()[0]
     return result
 
 
 def report_time_lines(r: dict[str, Any]) -> list[str]:
     """Markdown lines of :func:`bench_report_time`'s results."""
     lines = [
-        "## o. bayes-tactile report, fresh interpreter (wall, CPU)",
+        "## p. bayes-tactile report, fresh interpreter (wall, CPU)",
         "",
-        f"this tree against {r['before']} (before the first-screen redesign), same session",
+        f"this tree against {r['before']} (before the figure-writing speed-ups), same "
+        f"session, alternated; load average {r['load_before']:.1f} before, "
+        f"{r['load_after']:.1f} after",
         "",
         "| run | before | after | after: CPU by part |",
         "|---|---|---|---|",
@@ -149,6 +158,12 @@ def report_time_lines(r: dict[str, Any]) -> list[str]:
         parts = ", ".join(f"{k} {v:.2f}" for k, v in row["sections_cpu_s"].items())
         lines.append(f"| {label} | {before} | {after} | {parts} |")
     paper = r["paper"]["after_wall_s"]["median"]
+    cpu = r["paper"]["after_cpu_s"]["median"]
     verdict = "met" if paper <= r["target_s"] else "MISSED"
-    lines += ["", f"target: paper run at most {r['target_s']:g} s (wall): {verdict}", ""]
+    lines += [
+        "",
+        f"target: paper run at most {r['target_s']:g} s (wall): {verdict} "
+        f"(CPU {cpu:.3g} s: {'met' if cpu <= r['target_s'] else 'missed'} on an idle machine)",
+        "",
+    ]
     return lines
