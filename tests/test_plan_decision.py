@@ -21,6 +21,9 @@ toy's read-back samples) must agree within
 
 from __future__ import annotations
 
+import contextlib
+import html
+import io
 import json
 from statistics import NormalDist
 
@@ -37,6 +40,7 @@ from bayes_tactile.workflows.plan.decision import (
     force_nodes,
 )
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays
+from bayes_tactile.workflows.plan.outputs import plan_notes
 from bayes_tactile.workflows.plan.select import greedy
 
 from .plan_helpers import assert_refused, write_plan
@@ -223,12 +227,21 @@ def test_force_range_the_belief_cannot_read_back_refused(tmp_path_factory, tmp_p
     assert "allowed: a range within" in err and str(path) in err
 
 
-def test_cli_force_interval_end_to_end(tmp_path_factory, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def force_plan(tmp_path_factory):
+    """A finished force-interval plan of the small run: its folder, plan file and console."""
+    folder = tmp_path_factory.mktemp("force-plan")
     run_dir = small_run(tmp_path_factory)
-    path = write_plan(tmp_path, GOOD.replace('run = "run"', f"run = {json.dumps(str(run_dir))}"))
-    out = tmp_path / "out"
-    assert main(["plan", str(path), "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
+    path = write_plan(folder, GOOD.replace('run = "run"', f"run = {json.dumps(str(run_dir))}"))
+    out = folder / "out"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["plan", str(path), "--out", str(out)]) == 0
+    return out, path, printed.getvalue()
+
+
+def test_cli_force_interval_end_to_end(force_plan):
+    out, _, printed = force_plan
     assert "target: expected reduction of the width of the 90% force interval" in printed
     assert "read-back width" in printed and "median ESS" in printed
     for name in ("plan.json", "width.csv", "steps.csv", "plan.csv", "index.html"):
@@ -241,9 +254,49 @@ def test_cli_force_interval_end_to_end(tmp_path_factory, tmp_path, capsys):
     header = (out / "width.csv").read_text().splitlines()[0]
     assert header.startswith("depth (um),width reduction of one reading (N),SE (N)")
     assert (out / "steps.csv").read_text().startswith("reading,depth (um),width reduction (N)")
-    page = parse((out / "index.html").read_text())
+    text = (out / "index.html").read_text()
+    page = parse(text)
     assert not page.errors
     assert page.h2[:3] == ["The plan", "Width reduction against depth", "What the answer hangs on"]
+    # The console flags what the page flags, in the same words.
+    for note in plan_notes(summary):
+        assert note in summary["messages"] and note in printed and html.escape(note) in text
+    for title in ("AT THE NOISE FLOOR", "EXTRAPOLATED"):
+        assert (title in printed) == (title in page.top_banners), title
+
+
+def test_a_plan_at_the_noise_floor_says_so_on_the_console_and_the_page(
+    force_plan, tmp_path, capsys, monkeypatch
+):
+    """A width reduction within its Monte Carlo error of zero: 'AT THE NOISE FLOOR' in both.
+
+    The summary of the finished plan with its reduction set to 0.2 +/- 0.3 mN of a
+    1 N width: printed in significant digits (not as 0.000 +/- 0.000) and flagged by
+    the console and the page alike, in the same words.
+    """
+    from bayes_tactile.workflows.plan import core
+    from bayes_tactile.workflows.plan.outputs import write_plan_outputs
+
+    out, path, _ = force_plan
+    summary = json.loads((out / "plan.json").read_text())
+    floor = {**summary, "plan": {**summary["plan"], "value": 2e-4, "se": 3e-4}}
+    floor["utility"] = {**summary["utility"], "width_before": 1.0}
+    kept = [m for m in summary["messages"] if not m.startswith("AT THE NOISE FLOOR")]
+    floor["messages"] = kept + [n for n in plan_notes(floor) if n not in kept]
+    (note,) = [n for n in plan_notes(floor) if n.startswith("AT THE NOISE FLOOR")]
+    assert "by 0.0002 \u00b1 0.0003 N of 1 N today" in note
+    page_dir = tmp_path / "page"
+    page_dir.mkdir()
+    write_plan_outputs(floor, page_dir)
+    text = (page_dir / "index.html").read_text()
+    assert "AT THE NOISE FLOOR" in parse(text).top_banners and html.escape(note) in text
+    monkeypatch.setattr(
+        core, "plan", lambda *a, **k: core.PlanResult(page_dir, floor, tuple(floor["messages"]))
+    )
+    assert main(["plan", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert note in printed
+    assert "width reduction 0.0002 +/- 0.0003 N" in printed
 
 
 def test_shipped_plan_file_parses():

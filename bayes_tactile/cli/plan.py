@@ -41,6 +41,8 @@ def _handler(args: argparse.Namespace) -> int:
 
 
 def _print_plan(s: dict[str, Any]) -> None:
+    from bayes_tactile.workflows.plan.outputs import beyond_data
+
     p, even, mc = s["plan"], s["even_plan"], s["monte_carlo"]
     u = s.get("utility", {"kind": "eig", "unit": "nats", "label": "EIG"})
     unit, label = u["unit"], u["label"]
@@ -49,14 +51,16 @@ def _print_plan(s: dict[str, Any]) -> None:
         print(f"target: {u['what']}")
     for step in s["steps"]:
         flag = "" if step["resolved"] else "  (not resolved)"
+        # The page's word for a depth beyond the calibration data.
+        flag += "  (extrapolated)" if beyond_data(s, step["depth_um"]) else ""
         print(
-            f"  {step['reading']}. {step['depth_um']:g} um: gain {step['gain']:.3f} "
-            f"+/- {step['gain_se']:.3f} {unit}, plan {label} {step['total']:.3f}{flag}"
+            f"  {step['reading']}. {step['depth_um']:g} um: gain {step['gain']:.3g} "
+            f"+/- {step['gain_se']:.2g} {unit}, plan {label} {step['total']:.3g}{flag}"
         )
     print(
-        f"{label} {p['value']:.3f} +/- {p['se']:.3f} {unit}; evenly spaced plan "
-        f"{even['value']:.3f} +/- {even['se']:.3f} (difference {even['advantage']:.3f} "
-        f"+/- {even['advantage_se']:.3f}); {s['seconds']:.1f} s"
+        f"{label} {p['value']:.3g} +/- {p['se']:.2g} {unit}; evenly spaced plan "
+        f"{even['value']:.3g} +/- {even['se']:.2g} (difference {even['advantage']:.3g} "
+        f"+/- {even['advantage_se']:.2g}); {s['seconds']:.1f} s"
     )
     if u["kind"] != "eig":
         print(

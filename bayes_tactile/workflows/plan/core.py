@@ -661,7 +661,10 @@ def plan(
                 "NOT CONVERGED: the run's chains did not converge; the posterior draws, and "
                 "so this plan, are not to be trusted",
             )
-        from bayes_tactile.workflows.plan.outputs import write_plan_outputs
+        from bayes_tactile.workflows.plan.outputs import plan_notes, write_plan_outputs
+
+        # Flagged once, in the messages: the page's banners and the console alike.
+        summary["messages"] += plan_notes(summary)
 
         # Staged and moved into place at the end, plan.json last: a failure or a kill
         # leaves no partial plan (and a --force leaves the previous one where it was).

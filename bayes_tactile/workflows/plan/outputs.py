@@ -18,14 +18,70 @@ import numpy as np
 
 from bayes_tactile.reporting.html import Report, write_table_csv
 
-__all__ = ["write_plan_outputs"]
+__all__ = ["write_plan_outputs", "plan_notes", "beyond_data"]
 
 #: Messages shown as banners at the top of the page, not again among the assumptions.
-_BANNERS = ("NOT CONVERGED", "NOT RESOLVED", "SATURATED", "COLLAPSED", "EDGE")
+_BANNERS = (
+    "NOT CONVERGED",
+    "NOT RESOLVED",
+    "SATURATED",
+    "COLLAPSED",
+    "EDGE",
+    "AT THE NOISE FLOOR",
+    "EXTRAPOLATED",
+)
+
+#: A force-width plan narrowing the read-back by less than this share of today's
+#: width (or by less than two Monte Carlo SEs) is at the noise floor.
+FLOOR_SHARE = 0.01
 
 
 def _fmt(value: float, se: float) -> str:
-    return f"{value:.3f} \u00b1 {se:.3f}"
+    # Significant digits: a width of a few mN or an EIG of thousands of nats alike.
+    return f"{value:.3g} \u00b1 {se:.2g}"
+
+
+def beyond_data(summary: dict[str, Any], depth_um: float) -> bool:
+    """Whether a depth lies beyond the deepest depth of the belief's calibration data."""
+    data = summary.get("belief", {}).get("data") or {}
+    return "U_max_um" in data and depth_um > data["U_max_um"]
+
+
+def plan_notes(summary: dict[str, Any]) -> list[str]:
+    """The plan's "AT THE NOISE FLOOR" and "EXTRAPOLATED" messages (page and console alike).
+
+    At the noise floor: a force-interval plan whose width reduction is within two
+    Monte Carlo SEs of zero or under :data:`FLOOR_SHARE` of today's width; what is
+    left of the width is the reading's own noise through the curve's slope, which no
+    calibration reading narrows. Extrapolated: readings deeper than the calibration
+    data, where the belief's curve is the model's, not the data's.
+    """
+    if "plan" not in summary:
+        return []
+    notes = []
+    u, p = summary.get("utility", _EIG), summary["plan"]
+    if u["kind"] != "eig":
+        value, se, before = p["value"], p["se"], u["width_before"]
+        if value <= 2 * se or value < FLOOR_SHARE * before:
+            notes.append(
+                f"AT THE NOISE FLOOR: the {summary['readings']} planned readings narrow the "
+                f"{100 * u['level']:g}% force read-back by {_fmt(value, se)} N of "
+                f"{before:.3g} N today (within two Monte Carlo SEs of zero or under "
+                f"{100 * FLOOR_SHARE:g}% of it): what is left is the capacitance noise through "
+                "the calibration curve's slope, which more calibration readings do not narrow; "
+                "no reading is worth taking for this target"
+            )
+    order = p["order_um"]
+    beyond = [d for d in order if beyond_data(summary, d)]
+    if beyond:
+        deepest = summary["belief"]["data"]["U_max_um"]
+        depths = ", ".join(f"{d:g}" for d in dict.fromkeys(beyond))
+        notes.append(
+            f"EXTRAPOLATED: {len(beyond)} of the {len(order)} planned readings ({depths} um) "
+            f"lie beyond the calibration data, which end at {deepest:.4g} um: the belief's "
+            "curve there is the model's extrapolation, not the data's"
+        )
+    return notes
 
 
 #: The EIG target, for a summary written before the width target existed.
@@ -130,6 +186,10 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
             report.banner(message, title="NOT RESOLVED", level="warning")
         elif message.startswith("EDGE"):
             report.banner(message, title="AT THE EDGE OF THE CANDIDATES", level="warning")
+        elif message.startswith("AT THE NOISE FLOOR"):
+            report.banner(message, title="AT THE NOISE FLOOR", level="warning")
+        elif message.startswith("EXTRAPOLATED"):
+            report.banner(message, title="EXTRAPOLATED", level="warning")
     if "plan" in summary:
         _measurement_sections(report, summary, out_dir)
     if "designs" in summary:
