@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import html
 import json
 
 import numpy as np
@@ -269,6 +270,13 @@ def test_cli_echoes_designs_runs_and_metrics_before_it_computes(synthetic_runs, 
     assert "'wide': H 1000," in echo and "D_e 60," in echo  # the file's mm shown in um
     assert f"run run20 ({runs[20].directory})" in echo
     assert "mean over 0.5-3 N" in echo and "at 2 N" in echo
+    # What the page flags at its top (READ FIRST) the console prints, in the same words.
+    summary = json.loads((tmp / "echo" / "comparison.json").read_text())
+    page = (tmp / "echo" / "index.html").read_text()
+    flagged = [m for m in summary["messages"] if m.startswith(("ASSUMPTION", "EXTRAPOLATED"))]
+    assert flagged  # the transfer assumption at least
+    for message in flagged:
+        assert message in captured.out and html.escape(message) in page
 
 
 def test_joint_posterior_refusals_are_user_errors_not_bugs():
