@@ -163,7 +163,8 @@ def report_time_lines(r: dict[str, Any]) -> list[str]:
     lines += [
         "",
         f"target: paper run at most {r['target_s']:g} s (wall): {verdict} "
-        f"(CPU {cpu:.3g} s: {'met' if cpu <= r['target_s'] else 'missed'} on an idle machine)",
+        f"(CPU {cpu:.3g} s, {'within' if cpu <= r['target_s'] else 'above'} the target "
+        "whatever the load)",
         "",
     ]
     return lines
