@@ -64,3 +64,27 @@ def test_a_power_of_two_multiple_has_the_same_tau_bit_for_bit():
     tau = integrated_time(chain)
     assert np.array_equal(integrated_time(0.5 * chain), tau)
     assert np.array_equal(integrated_time(-0.5 * chain), tau)
+
+
+@pytest.mark.parametrize("batch_bytes", [None, 1])
+def test_equals_emcee_integrated_time_to_rounding(monkeypatch, batch_bytes):
+    # The batched transforms compute emcee's statistic: only the summation order and
+    # the real FFT in place of the complex one differ, a few ulp of tau. Lengths on
+    # and off a power of two, several walkers and parameters, a slow and a fast series;
+    # all parameters in one batch, and one parameter per batch.
+    import emcee
+
+    from bayes_tactile.inference import autocorr
+
+    if batch_bytes is not None:
+        monkeypatch.setattr(autocorr, "BATCH_BYTES", batch_bytes)
+
+    rng = np.random.default_rng(8)
+    for steps, walkers, a in ((1000, 8, 0.9), (777, 5, 0.5), (64, 3, 0.98)):
+        chain = ar1(rng, a, steps, walkers, 3) * np.array([1.0, 1e5, 1e-9])
+        expected = emcee.autocorr.integrated_time(chain, tol=0)
+        np.testing.assert_allclose(integrated_time(chain), expected, rtol=1e-12)
+        one = chain[:, :, 1]
+        np.testing.assert_allclose(
+            integrated_time(one), emcee.autocorr.integrated_time(one, tol=0), rtol=1e-12
+        )

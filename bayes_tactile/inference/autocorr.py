@@ -1,16 +1,57 @@
-"""Integrated autocorrelation time: emcee's estimator (``emcee.autocorr.integrated_time``).
+"""Integrated autocorrelation time: emcee's estimator, batched over walkers and parameters.
 
-Sokal's estimator with the automatic window (c = 5) over the walker-averaged
-autocorrelation. No minimum chain length is enforced here (``tol=0``): the driver
-applies the 50-tau rule itself (:mod:`bayes_tactile.inference.sampler.schedule`).
+The statistic of ``emcee.autocorr.integrated_time``: each walker's normalised
+autocorrelation function (FFT of the centred series, zero-padded to twice the next
+power of two), averaged over the walkers, summed to ``tau(M) = 2 sum_{t <= M} rho(t) -
+1``, and read at Sokal's automatic window (the first ``M`` with ``M >= c tau(M)``, c =
+5). The transforms of every walker and parameter are one numpy FFT along the steps
+(in batches of at most :data:`BATCH_BYTES`), where emcee transforms one series per
+call; the values equal emcee's to rounding (tests/test_autocorr.py). No minimum chain
+length is enforced here (emcee's ``tol=0``): the driver applies the 50-tau rule
+itself (:mod:`bayes_tactile.inference.sampler.schedule`).
 """
 
 from __future__ import annotations
 
-import emcee
 import numpy as np
 
-__all__ = ["integrated_time", "integrated_time_ensembles"]
+__all__ = ["BATCH_BYTES", "integrated_time", "integrated_time_ensembles"]
+
+#: Most memory one batch of transforms takes (its complex spectra).
+BATCH_BYTES = 1 << 26
+
+
+def _walker_mean_acf(x: np.ndarray, n_fft: int) -> np.ndarray:
+    """Walker-averaged normalised autocorrelation of ``x`` (steps, walkers, m): (steps, m)."""
+    centred = x - x.mean(axis=0)
+    spectrum = np.fft.rfft(centred, n=n_fft, axis=0)
+    acf = np.fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft, axis=0)[: x.shape[0]]
+    acf /= acf[0]
+    return acf.mean(axis=1)
+
+
+def _windowed_tau(rho: np.ndarray, c: float) -> np.ndarray:
+    """The tau at Sokal's automatic window of each column of ``rho`` (steps, m)."""
+    steps = rho.shape[0]
+    taus = 2.0 * np.cumsum(rho, axis=0) - 1.0
+    inside = np.arange(steps)[:, None] < c * taus
+    window = np.where(inside.any(axis=0), np.argmin(inside, axis=0), steps - 1)
+    return taus[window, np.arange(taus.shape[1])]
+
+
+def _tau(chain: np.ndarray, c: float) -> np.ndarray:
+    """The tau of each parameter of ``chain`` (steps, walkers, ndim), in batches of parameters."""
+    steps, walkers, ndim = chain.shape
+    n_fft = 2 * (1 << max(steps - 1, 0).bit_length())
+    per_parameter = walkers * (n_fft // 2 + 1) * 16
+    batch = max(1, BATCH_BYTES // per_parameter)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.concatenate(
+            [
+                _windowed_tau(_walker_mean_acf(chain[..., j : j + batch], n_fft), c)
+                for j in range(0, ndim, batch)
+            ]
+        )
 
 
 def integrated_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
@@ -30,8 +71,7 @@ def integrated_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
     chain = np.asarray(chain, dtype=float)
     if chain.ndim not in (2, 3):
         raise ValueError(f"chain must be (steps, walkers[, ndim]), got shape {chain.shape}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.atleast_1d(emcee.autocorr.integrated_time(chain, c=c, tol=0))
+    return _tau(chain if chain.ndim == 3 else chain[..., None], c)
 
 
 def integrated_time_ensembles(chains: np.ndarray, c: float = 5.0) -> np.ndarray:
@@ -41,4 +81,5 @@ def integrated_time_ensembles(chains: np.ndarray, c: float = 5.0) -> np.ndarray:
     -------
     ndarray, shape (ensembles, ndim)
     """
-    return np.array([integrated_time(chain, c) for chain in np.asarray(chains, dtype=float)])
+    chains = np.asarray(chains, dtype=float)
+    return np.stack([_tau(chain, c) for chain in chains])

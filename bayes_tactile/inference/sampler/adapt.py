@@ -2,7 +2,7 @@
 
 ``sampler.moves = "adaptive"`` (the default) runs each ensemble in two phases:
 
-1. **Steps 1 to** ``adapt_steps``: emcee's differential-evolution mixture
+1. **Steps 1 to** ``adapt_steps``: the differential-evolution mixture
    (:func:`~bayes_tactile.inference.sampler.moves.make_moves` ``("de-snooker")``),
    which needs no knowledge of the posterior's scale. This phase is burn-in: it is
    never kept, and the convergence checks ignore it.
@@ -12,18 +12,19 @@
    (:class:`IndependenceMove`, an ``emcee.moves.MHMove``), a multivariate Student-t
    (:data:`DEGREES_OF_FREEDOM`) with the mean and covariance of the ensemble's own
    second half of phase 1 (:func:`fit_independence_move`), mixed with a wider copy of
-   itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); otherwise emcee's
-   differential-evolution move or its snooker move, which keep the chain irreducible
+   itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); otherwise the
+   differential-evolution move or the snooker move, which keep the chain irreducible
    however the fit turned out.
 
 Why it is exact: the proposal is frozen at the end of phase 1, a function of that
 phase alone, and every move of the mixture leaves the posterior invariant: the
 independence step accepts with ``min(1, p(y) q(x) / (p(x) q(y)))`` (``factor = log
 q(x) - log q(y)`` in emcee's convention), the differential-evolution steps are
-emcee's. A mixture of invariant kernels chosen independently of the state is
-invariant, so phase 2 samples the posterior. Each ensemble fits its own proposal,
-from its own walkers, so the ensembles stay independent and R-hat across them keeps
-its meaning.
+symmetric and the snooker steps carry their Jacobian
+(:mod:`~bayes_tactile.inference.sampler.moves`). A mixture of invariant kernels chosen
+independently of the state is invariant, so phase 2 samples the posterior. Each
+ensemble fits its own proposal, from its own walkers, so the ensembles stay
+independent and R-hat across them keeps its meaning.
 
 Why it is faster: on the paper's posterior the integrated autocorrelation time of
 phase 2 is a fraction of the de-snooker mixture's (benchmarks/RESULTS.md, section
@@ -42,7 +43,7 @@ measures it before phase 2: PSIS's Pareto k of ``log p(x) - log q(x)`` over the
 draws the proposal was fitted to (Vehtari et al. 2024: above 0.7 the weights' tail is
 too heavy for importance sampling; above 0.5 they have no finite variance). Above
 :data:`PROPOSAL_K_MAX` for any ensemble, phase 2 keeps differential evolution and
-snooker alone (emcee's moves, which need no fitted tail); between
+snooker alone (which need no fitted tail); between
 :data:`PROPOSAL_K_GOOD` and it, half of phase 2's steps are differential evolution
 (:data:`MIXED_WEIGHTS`); the run says which (:func:`proposal_mode`).
 
@@ -53,9 +54,9 @@ run refits the same proposal from the stored chain and continues the same chain.
 from __future__ import annotations
 
 import numpy as np
-from emcee.moves import DEMove, DESnookerMove, MHMove, Move
+from emcee.moves import MHMove, Move
 
-from bayes_tactile.inference.sampler.moves import EnsembleBlocks
+from bayes_tactile.inference.sampler.moves import DEBlocks, SnookerBlocks
 
 __all__ = [
     "PHASE_2_WEIGHTS",
@@ -76,13 +77,15 @@ __all__ = [
 #: Pareto k of the proposal's importance weights above which phase 2 does without it.
 PROPOSAL_K_MAX = 0.7
 #: Pareto k above which the proposal's weights have no finite variance (k >= 1/2):
-#: phase 2 then mixes in more of emcee's moves, :data:`MIXED_WEIGHTS`.
+#: phase 2 then mixes in more differential evolution, :data:`MIXED_WEIGHTS`.
 PROPOSAL_K_GOOD = 0.5
 #: Phase 2's weights when ``PROPOSAL_K_GOOD < k <= PROPOSAL_K_MAX``: the
 #: differential-evolution moves, which follow the walkers into a tail, half the steps.
 MIXED_WEIGHTS = {"t": 0.4, "de": 0.5, "snooker": 0.1}
 
-#: Weights of phase 2's moves: the independence step, emcee's DEMove, its DESnookerMove.
+#: Weights of phase 2's moves: the independence step, differential evolution
+#: (:class:`~bayes_tactile.inference.sampler.moves.DEBlocks`) and snooker
+#: (:class:`~bayes_tactile.inference.sampler.moves.SnookerBlocks`).
 PHASE_2_WEIGHTS = {"t": 0.75, "de": 0.2, "snooker": 0.05}
 #: Degrees of freedom of the Student-t proposal: tails heavier than a Gaussian's, so
 #: the proposal covers a posterior somewhat wider or more skewed than its fit.
@@ -266,8 +269,8 @@ def second_phase_moves(
     ``mode`` is :func:`proposal_mode`'s. Differential evolution and snooker alone
     (0.8, 0.2) when ``proposal`` is None or ``mode`` is ``"differential evolution"``.
     """
-    de = EnsembleBlocks(DEMove(), ensembles, accepted)
-    snooker = EnsembleBlocks(DESnookerMove(), ensembles, accepted)
+    de = DEBlocks(ensembles, accepted=accepted)
+    snooker = SnookerBlocks(ensembles, accepted=accepted)
     if proposal is None or mode == "differential evolution":
         return [(de, 0.8), (snooker, 0.2)]
     w = MIXED_WEIGHTS if mode == "mixed" else PHASE_2_WEIGHTS

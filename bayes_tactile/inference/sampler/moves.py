@@ -1,83 +1,228 @@
-"""emcee moves confined to blocks of walkers: K independent ensembles in one sampler.
+"""Red-blue moves confined to blocks of walkers: K independent ensembles in one sampler.
 
 The driver runs one ``emcee.EnsembleSampler`` (``vectorize=True``) over ``K * W``
-walkers, walker ``k * W + i`` being walker ``i`` of ensemble ``k``. Its moves are
-:class:`EnsembleBlocks` (a subclass of emcee's documented extension point,
-``emcee.moves.Move``), which applies one of emcee's red-blue moves (``StretchMove``,
-``DEMove``, ``DESnookerMove``, through their ``get_proposal``) within each ensemble's
-block of walkers only: a walker's proposal is built from the walkers of its own
-ensemble, so the ensembles never see each other and stay independent chains (R-hat
-across them keeps its meaning). The proposals of all K ensembles of one half-step go
-to the vectorised log-posterior in one call.
+walkers, walker ``k * W + i`` being walker ``i`` of ensemble ``k``. Its red-blue moves
+are subclasses of ``emcee.moves.RedBlueMove`` (emcee's documented extension point;
+emcee's sampler, state and Metropolis bookkeeping are used as they are) whose
+``propose`` splits each ensemble's block of walkers into sets and builds a walker's
+proposal from the other sets of its own block only: the ensembles never see each other
+and stay independent chains (R-hat across them keeps its meaning). The proposals of all
+K ensembles of one half-step go to the vectorised log-posterior in one call.
+
+* :class:`DEBlocks`: differential evolution, the proposal of ``emcee.moves.DEMove``;
+* :class:`SnookerBlocks`: the differential-evolution snooker update of ter Braak and
+  Vrugt (2008), the proposal ``emcee.moves.DESnookerMove`` intends;
+* :class:`EnsembleBlocks`: any other emcee red-blue move (``StretchMove``), its own
+  ``get_proposal`` applied block by block.
+
+:class:`DEBlocks` and :class:`SnookerBlocks` draw the proposals of every walker of
+every block in one numpy operation (``get_proposal`` on arrays of shape
+``(K, walkers of the set, ndim)``).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from emcee.moves import DEMove, DESnookerMove, Move, RedBlueMove, StretchMove
+from emcee.moves import Move, RedBlueMove, StretchMove
 from emcee.state import State
 
-__all__ = ["EnsembleBlocks", "make_moves"]
+__all__ = ["BlockRedBlueMove", "DEBlocks", "SnookerBlocks", "EnsembleBlocks", "make_moves"]
 
 
-class EnsembleBlocks(Move):
-    """emcee's red-blue ``move`` applied within each of ``ensembles`` blocks of walkers.
+class BlockRedBlueMove(RedBlueMove):
+    """A red-blue move within each of ``ensembles`` blocks of walkers (abstract).
 
     As ``RedBlueMove.propose`` for every block: split each block's walkers into
-    ``move.nsplits`` sets (shuffled when ``move.randomize_split``), then per set the
-    proposal from the block's other sets, one log-posterior call for the set of every
+    ``nsplits`` sets of equal size (shuffled when ``randomize_split``), then per set the
+    proposal from the block's other sets, one log-posterior call for that set of every
     block together, and the Metropolis test ``factor + lp_new - lp_old > log(u)``.
+
+    Subclasses implement ``get_proposal(s, c, random)`` with ``s`` of shape
+    ``(K, Ns, ndim)`` (the set of every block) and ``c`` a list of the ``nsplits - 1``
+    complementary sets, each ``(K, Nc, ndim)``; it returns the proposals ``(K, Ns,
+    ndim)`` and the log Metropolis factors ``(K, Ns)``.
 
     Parameters
     ----------
-    move : emcee.moves.RedBlueMove
     ensembles : int
         Blocks; the sampler's walkers must be a multiple of it.
+    nsplits : int
+    randomize_split : bool
     accepted : ndarray, shape (walkers,), optional
         Acceptance counts, incremented by every step of this move.
     """
 
     def __init__(
-        self, move: RedBlueMove, ensembles: int, accepted: np.ndarray | None = None
+        self,
+        ensembles: int,
+        *,
+        nsplits: int = 2,
+        randomize_split: bool = True,
+        accepted: np.ndarray | None = None,
     ) -> None:
-        self.move = move
+        super().__init__(nsplits=nsplits, randomize_split=randomize_split)
         self.ensembles = int(ensembles)
         self.accepted = accepted
 
     def propose(self, model, state):
         """One step of every block; returns emcee's ``(state, accepted)``."""
-        move, K = self.move, self.ensembles
+        K, nsplits = self.ensembles, self.nsplits
         n, ndim = state.coords.shape
         W = n // K
-        move.setup(state.coords)
-        labels = np.tile(np.arange(W) % move.nsplits, (K, 1))
-        if move.randomize_split:
+        if W < 2 * ndim and not self.live_dangerously:
+            raise RuntimeError(
+                f"{W} walkers per ensemble: a red-blue move needs at least 2 * ndim = {2 * ndim}"
+            )
+        self.setup(state.coords)
+        labels = np.tile(np.arange(W) % nsplits, (K, 1))
+        if self.randomize_split:
             for row in labels:
                 model.random.shuffle(row)
+        # Each block's walkers grouped by set, ascending within a set; every row holds
+        # the same number of each label, so set j is the same columns of every row.
+        order = np.argsort(labels, axis=1, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(labels[0], minlength=nsplits))])
+        columns = [order[:, bounds[j] : bounds[j + 1]] for j in range(nsplits)]
         accepted = np.zeros(n, dtype=bool)
-        for split in range(move.nsplits):
+        for split in range(nsplits):
             blocks = state.coords.reshape(K, W, ndim)
-            proposals, factors, rows = [], [], []
-            for k in range(K):
-                sets = [blocks[k][labels[k] == j] for j in range(move.nsplits)]
-                q, f = move.get_proposal(
-                    sets[split], sets[:split] + sets[split + 1 :], model.random
-                )
-                proposals.append(q)
-                factors.append(f)
-                rows.append(k * W + np.flatnonzero(labels[k] == split))
-            q, factor, idx = map(np.concatenate, (proposals, factors, rows))
+            sets = [np.take_along_axis(blocks, cols[..., None], axis=1) for cols in columns]
+            q, factor = self.get_proposal(
+                sets[split], sets[:split] + sets[split + 1 :], model.random
+            )
+            # Rows of the set in the sampler's walker order (ascending, as q is laid out).
+            idx = (np.arange(K)[:, None] * W + columns[split]).ravel()
+            q = q.reshape(-1, ndim)
             new_log_prob, new_blobs = model.compute_log_prob_fn(q)
             log_u = np.log(model.random.rand(idx.size))
-            accepted[idx] = factor + new_log_prob - state.log_prob[idx] > log_u
+            accepted[idx] = factor.ravel() + new_log_prob - state.log_prob[idx] > log_u
             subset = np.zeros(n, dtype=bool)
-            subset[idx] = True  # idx ascends, the order of q
+            subset[idx] = True
             state = self.update(
                 state, State(q, log_prob=new_log_prob, blobs=new_blobs), accepted, subset
             )
         if self.accepted is not None:
             self.accepted += accepted
         return state, accepted
+
+
+class EnsembleBlocks(BlockRedBlueMove):
+    """An emcee red-blue ``move`` applied within each of ``ensembles`` blocks of walkers.
+
+    The move's own ``get_proposal`` is called for each block's set in turn.
+
+    Parameters
+    ----------
+    move : emcee.moves.RedBlueMove
+    ensembles : int
+    accepted : ndarray, shape (walkers,), optional
+    """
+
+    def __init__(
+        self, move: RedBlueMove, ensembles: int, accepted: np.ndarray | None = None
+    ) -> None:
+        super().__init__(
+            ensembles,
+            nsplits=move.nsplits,
+            randomize_split=move.randomize_split,
+            accepted=accepted,
+        )
+        self.move = move
+
+    def setup(self, coords):
+        """The wrapped move's ``setup``."""
+        self.move.setup(coords)
+
+    def get_proposal(self, s, c, random):
+        """``move.get_proposal`` block by block."""
+        out = [self.move.get_proposal(s[k], [ck[k] for ck in c], random) for k in range(s.shape[0])]
+        return np.stack([q for q, _ in out]), np.stack([f for _, f in out])
+
+
+class DEBlocks(BlockRedBlueMove):
+    """Differential evolution within blocks: ``emcee.moves.DEMove``'s proposal, vectorised.
+
+    Walker ``x`` of a set moves to ``x + gamma (c_b - c_a)``, ``(a, b)`` an ordered pair
+    of distinct walkers of its block's complementary set drawn uniformly, ``gamma =
+    gamma0 (1 + sigma N(0, 1))`` (Nelson et al. 2013; ``gamma0 = 2.38 / sqrt(2 ndim)``
+    by default). The proposal is symmetric: the Metropolis factor is 0.
+
+    Parameters
+    ----------
+    ensembles : int
+    sigma : float
+        Relative spread of ``gamma``.
+    gamma0 : float, optional
+    accepted : ndarray, optional
+    """
+
+    def __init__(
+        self,
+        ensembles: int,
+        sigma: float = 1.0e-5,
+        gamma0: float | None = None,
+        accepted: np.ndarray | None = None,
+    ) -> None:
+        super().__init__(ensembles, nsplits=2, accepted=accepted)
+        self.sigma, self.gamma0 = float(sigma), gamma0
+
+    def setup(self, coords):
+        """``gamma0`` for ``coords`` (walkers, ndim), when not given."""
+        ndim = coords.shape[1]
+        self.g0 = self.gamma0 if self.gamma0 is not None else 2.38 / np.sqrt(2 * ndim)
+
+    def get_proposal(self, s, c, random):
+        """Proposals (K, Ns, ndim) for the sets ``s`` from the complement ``c``; factors 0."""
+        c = np.concatenate(c, axis=1)
+        K, ns, _ = s.shape
+        nc = c.shape[1]
+        a = random.randint(nc, size=(K, ns))
+        b = random.randint(nc - 1, size=(K, ns))
+        b += b >= a  # uniform over the walkers other than a
+        rows = np.arange(K)[:, None]
+        gamma = self.g0 * (1.0 + self.sigma * random.randn(K, ns, 1))
+        return s + gamma * (c[rows, b] - c[rows, a]), np.zeros((K, ns))
+
+
+class SnookerBlocks(BlockRedBlueMove):
+    """The snooker update within blocks (ter Braak and Vrugt 2008), vectorised.
+
+    Three walkers, one from each of the block's three complementary sets, are assigned
+    at random to ``z``, ``z1`` and ``z2``; walker ``x`` moves along the line through
+    ``z``: ``y = x + gammas ((z1 - z2) . e) e``, ``e = (x - z) / |x - z|``. The
+    Metropolis factor is ``(ndim - 1) log(|y - z| / |x - z|)``, the Jacobian of the
+    move in polar coordinates about ``z`` (the reference's eq. 4). emcee 3.1.6's
+    ``DESnookerMove`` scales ``e`` by ``|x - z|^(-1/2)`` instead of ``|x - z|^(-1)`` and
+    halves this factor; emcee's later releases correct both, as here.
+
+    Parameters
+    ----------
+    ensembles : int
+    gammas : float
+        The step's scale, 1.7 (the reference's recommendation, emcee's default).
+    accepted : ndarray, optional
+    """
+
+    def __init__(
+        self, ensembles: int, gammas: float = 1.7, accepted: np.ndarray | None = None
+    ) -> None:
+        super().__init__(ensembles, nsplits=4, accepted=accepted)
+        self.gammas = float(gammas)
+
+    def get_proposal(self, s, c, random):
+        """Proposals (K, Ns, ndim) for the sets ``s`` from ``c``; log factors (K, Ns)."""
+        K, ns, ndim = s.shape
+        rows = np.arange(K)[:, None]
+        w = np.stack([cj[rows, random.randint(cj.shape[1], size=(K, ns))] for cj in c])
+        # A random assignment of the three to (z, z1, z2), as a shuffle of the triple.
+        roles = np.argsort(random.rand(K, ns, 3), axis=-1)
+        z, z1, z2 = (np.take_along_axis(w, roles[None, ..., j, None], axis=0)[0] for j in range(3))
+        delta = s - z
+        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
+        e = delta / norm
+        q = s + self.gammas * np.sum(e * (z1 - z2), axis=-1, keepdims=True) * e
+        factor = (ndim - 1.0) * (np.log(np.linalg.norm(q - z, axis=-1)) - np.log(norm[..., 0]))
+        return q, factor
 
 
 def make_moves(
@@ -94,6 +239,6 @@ def make_moves(
     if name not in ("de-snooker", "adaptive"):
         raise ValueError(f"unknown moves {name!r}")
     return [
-        (EnsembleBlocks(DEMove(), ensembles, accepted), 0.8),
-        (EnsembleBlocks(DESnookerMove(), ensembles, accepted), 0.2),
+        (DEBlocks(ensembles, accepted=accepted), 0.8),
+        (SnookerBlocks(ensembles, accepted=accepted), 0.2),
     ]
