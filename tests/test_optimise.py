@@ -1,4 +1,4 @@
-"""The MAP search (bayes_tactile.inference.sampler.find_map, scipy's Nelder-Mead)."""
+"""The MAP search (bayes_tactile.inference.sampler.find_map, scipy's BFGS)."""
 
 import numpy as np
 import pytest
@@ -19,7 +19,8 @@ def test_find_map_finds_a_known_mode():
 
     prior_samples = np.random.default_rng(5).normal(size=(2000, 4)) * scale * 20 + mode
     found = find_map(log_posterior, prior_samples)
-    # The stopping test is xatol 1e-8 in prior-scaled units (about 20 scale here).
+    # BFGS stops at a gradient norm of 1e-5 in prior-scaled units (about 20 scale
+    # here), where the curvature is at least 400: within about 3e-8 of the mode.
     np.testing.assert_allclose((found - mode) / scale, 0.0, atol=1e-5)
 
 

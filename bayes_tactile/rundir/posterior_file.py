@@ -128,8 +128,10 @@ def _group(
 ) -> Any:
     """One group as an ``xarray.Dataset`` in ArviZ's layout (``az.from_dict``'s).
 
-    Sampled groups: dims ``(chain, draw, *rest)``; others at least one dim. ``rest``
-    dims are named by ``dims[var]``, else ``{var}_dim_{i}``; every dim has a
+    Sampled groups: dims ``(chain, draw, *rest)``; in the others a scalar is a 0-d
+    variable (no dim of size 1, each of which would be one more dimension scale to
+    write and read). ``rest`` dims are named by ``dims[var]``, else ``{var}_dim_{i}``;
+    every dim has a
     coordinate, ``coords[dim]`` where given, else ``0 .. n - 1``. The attributes
     ``created_at`` (UTC, ISO 8601), ``arviz_version``, ``inference_library`` and
     ``inference_library_version`` (bayes_tactile and its version), as ArviZ's
@@ -141,7 +143,7 @@ def _group(
     variables: dict[str, Any] = {}
     values: dict[str, Any] = {}
     for name, raw in data.items():
-        array = np.atleast_2d(raw) if sampled else np.atleast_1d(raw)
+        array = np.atleast_2d(raw) if sampled else np.asarray(raw)
         given = list(dims.get(name, []))
         names = (
             lead + given + [f"{name}_dim_{i}" for i in range(len(given), array.ndim - len(lead))]

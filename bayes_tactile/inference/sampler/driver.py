@@ -1,7 +1,7 @@
 """The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
 
-* Start: the MAP (``scipy.optimize.minimize``, Nelder-Mead in prior-scaled
-  coordinates from the best of many prior draws), then a small Gaussian ball per
+* Start: the MAP (``scipy.optimize.minimize``, BFGS in prior-scaled coordinates
+  from the best of many prior draws), then a small Gaussian ball per
   ensemble; every walker must start with a finite log-posterior.
 * K independent ensembles in one ``emcee.EnsembleSampler`` (``vectorize=True``) of
   ``K * W`` walkers, whose moves act within each ensemble's block of W walkers
@@ -131,16 +131,25 @@ def _prior_scale(prior_samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return centre, scale
 
 
+#: Step of the central differences of :func:`find_map`'s gradient, prior-scaled units.
+GRADIENT_STEP = 1e-6
+
+
 def find_map(
     log_posterior: Callable[[np.ndarray], np.ndarray],
     prior_samples: np.ndarray,
     *,
     n_starts: int = 4,
 ) -> np.ndarray:
-    """Maximum a-posteriori point: scipy's Nelder-Mead from the best prior draws.
+    """Maximum a-posteriori point: scipy's BFGS from the best prior draws.
 
     The search runs in prior-scaled coordinates (centre and spread of the prior draws)
     from each of the ``n_starts`` draws of highest log-posterior; the best result wins.
+    The gradient is by central differences (:data:`GRADIENT_STEP`), its ``2 ndim``
+    points and the value in one call of the vectorised ``log_posterior``; where a
+    neighbour lies outside the support (a non-finite value) the one-sided difference of
+    the other is used, and a point outside it counts as 1e300 (a step BFGS's line search
+    rejects).
 
     Parameters
     ----------
@@ -164,17 +173,24 @@ def find_map(
             "value the data allow (check the prior file's bounds)"
         )
     order = finite[np.argsort(lp[finite])[::-1][:n_starts]]
+    h = GRADIENT_STEP
+    steps = h * np.eye(prior_samples.shape[1])
 
-    def objective(z: np.ndarray) -> float:
-        value = float(log_posterior((centre + scale * z)[None])[0])
-        return -value if np.isfinite(value) else 1e300
+    def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
+        values = log_posterior(centre + scale * np.vstack([z, z + steps, z - steps]))
+        value, up, down = values[0], *np.split(values[1:], 2)
+        if not np.isfinite(value):
+            return 1e300, np.zeros(z.size)
+        gradient = np.where(
+            np.isfinite(up) & np.isfinite(down),
+            (up - down) / (2 * h),
+            np.where(np.isfinite(up), (up - value) / h, (value - down) / h),
+        )
+        return -float(value), -np.where(np.isfinite(gradient), gradient, 0.0)
 
     results = [
         scipy.optimize.minimize(
-            objective,
-            (prior_samples[i] - centre) / scale,
-            method="Nelder-Mead",
-            options={"xatol": 1e-8, "fatol": 1e-10},
+            objective, (prior_samples[i] - centre) / scale, method="BFGS", jac=True
         )
         for i in order
     ]
