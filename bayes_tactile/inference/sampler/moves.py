@@ -85,8 +85,8 @@ class BlockRedBlueMove(RedBlueMove):
         columns = [order[:, bounds[j] : bounds[j + 1]] for j in range(nsplits)]
         accepted = np.zeros(n, dtype=bool)
         for split in range(nsplits):
-            blocks = state.coords.reshape(K, W, ndim)
-            sets = [np.take_along_axis(blocks, cols[..., None], axis=1) for cols in columns]
+            grouped = np.take_along_axis(state.coords.reshape(K, W, ndim), order[..., None], 1)
+            sets = [grouped[:, bounds[j] : bounds[j + 1]] for j in range(nsplits)]
             q, factor = self.get_proposal(
                 sets[split], sets[:split] + sets[split + 1 :], model.random
             )
