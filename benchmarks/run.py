@@ -70,6 +70,11 @@ p. the report (section ``report``, ``benchmarks/report_time.py``): ``bayes-tacti
    report`` of the paper run and of a 500-point run, fresh interpreter, this tree and
    the commit before the report's redesign in the same session, with the CPU of each
    report section. Target: the paper run's report <= 5 s.
+q. this checkout against others (``python -m benchmarks.versions --other
+   NAME=PATH``, not run by this driver: it needs the other checkouts): the paper run
+   from a fresh interpreter, and the warm-process time to quality (min bulk ESS per
+   CPU second) on the paper data and 50 and 500 points. Targets: fresh < 3 s; warm
+   >= 0.75x the last release at each size.
 
 One module per section (``benchmarks/<section>.py``, its ``bench_<section>``), the
 shared helpers in ``benchmarks/common.py`` and the text report in
