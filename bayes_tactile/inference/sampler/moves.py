@@ -2,8 +2,9 @@
 
 The driver runs one ``emcee.EnsembleSampler`` (``vectorize=True``) over ``K * W``
 walkers, walker ``k * W + i`` being walker ``i`` of ensemble ``k``. Its red-blue moves
-are subclasses of ``emcee.moves.RedBlueMove`` (emcee's documented extension point;
-emcee's sampler, state and Metropolis bookkeeping are used as they are) whose
+are subclasses of ``emcee.moves.RedBlueMove`` through emcee's documented extension
+point (``propose`` and ``get_proposal``), not a copy of emcee's sampler: emcee's
+``EnsembleSampler``, its ``State`` and ``Move.update`` are used as they are. Their
 ``propose`` splits each ensemble's block of walkers into sets and builds a walker's
 proposal from the other sets of its own block only: the ensembles never see each other
 and stay independent chains (R-hat across them keeps its meaning). The proposals of all
