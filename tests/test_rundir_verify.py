@@ -304,12 +304,12 @@ def test_a_check_with_a_walker_that_never_moved_is_recorded_without_a_tau(tmp_pa
     """emcee's tau estimator is NaN when one walker's parameter is constant over the
     window (each walker's autocorrelation is normalised by its variance); such a check
     is not converged, and summary.json (strict JSON) records its tau_max as null.
-    Seed 5005 of the paper run (the first of benchmarks/ess_spread.py's seeds with
-    one) has a walker that never moves between the end of the adaptive moves' first
-    phase and its first check; every entry is checked against the chain."""
+    Seed 5018 of the paper run (one of benchmarks/ess_spread.py's seeds) has a
+    walker that never moves between the end of the adaptive moves' first phase and
+    its first check; every entry is checked against the chain."""
     from bayes_tactile.workflows.config import load_run_config
 
-    cfg = load_run_config(ROOT / "runs" / "paper-table1.toml", {"seed": 5005, "progress": False})
+    cfg = load_run_config(ROOT / "runs" / "paper-table1.toml", {"seed": 5018, "progress": False})
     outcome = run(cfg, out=tmp_path / "run", progress=False, command=[])
     result = outcome.sampling
     chains = np.stack([c.chain for c in result.chains])
