@@ -1,8 +1,9 @@
 """Small calibration runs per test session, shared by the report and prediction tests.
 
-The runs are deliberately short (4 ensembles x 16 walkers x 1500 steps): they take
-seconds and do not converge (tau is about 70 steps, the rule needs the chain
-longer than 50 tau), which is what the report's NOT CONVERGED banner is for.
+The runs are deliberately short (4 ensembles x 16 walkers x 1000 steps): they take
+seconds and do not converge (tau is about 18-20 steps after the adaptive moves'
+300-step first phase, so the rule needs 1,300 steps or more), which is what the
+report's NOT CONVERGED banner is for.
 :func:`small_run` fits Table 1; :func:`own_sensor_run` fits data simulated from the
 model for another sensor (D_e = 50 um, eight depths), as a user's own would be.
 """
@@ -24,8 +25,8 @@ from .calib_helpers import write_csv, write_run
 SMALL_SAMPLER = {
     "ensembles": 4,
     "walkers": 16,
-    "max_steps": 1500,
-    "stop_early": False,  # the full 1500 steps, not converged
+    "max_steps": 1000,
+    "stop_early": False,  # the full 1000 steps, not converged
     "check_every": 100,
     "chunk": 500,
     "prior_draws": 1000,

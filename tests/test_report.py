@@ -186,7 +186,7 @@ def test_headline_shows_paper_values_and_the_baseline(built):
 
 def test_non_converged_run_carries_the_banner_at_the_top(built, run_dir):
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["converged"] is False  # 1500 steps with tau near 70: by construction
+    assert summary["converged"] is False  # 1000 steps, tau near 20: by construction
     _, text, page, _ = built
     assert "NOT CONVERGED" in page.top_banners
     assert text.index("NOT CONVERGED") < text.index("<section")
@@ -318,7 +318,7 @@ def test_load_run_checks_the_chain_against_the_posterior(run_dir, tmp_path):
     run = load_run(copy)
     chains, names = run.chains()
     assert names == tuple(run.summary["sampled"])
-    assert len(chains) == 4 and chains[0].shape == (1500, 16, len(names))
+    assert len(chains) == 4 and chains[0].shape == (1000, 16, len(names))
     # The natural scale: q is positive although the sampler stores log q.
     assert np.all(chains[0][..., names.index("q")] > 0)
     (copy / "chain.h5").unlink()
