@@ -125,9 +125,120 @@ def test_force_depends_on_mu0_alone_in_the_incompressible_limit():
     assert change[1] < change[0] < 2e-3, change
 
 
+DEPTHS = np.arange(30.0, 151.0, 30.0) * 1e-6
+
+
+@pytest.fixture(scope="module")
+def frictionless():
+    """The frictionless punch on the paper's sensor, level 1, with its contact states."""
+    return fe._solve(
+        PAPER,
+        MATERIAL,
+        DEPTHS,
+        contact="frictionless",
+        level=1,
+        corner_radius=None,
+        length_over_H=10.0,
+        length=None,
+        max_step_over_H=0.03,
+        tol=1e-9,
+        max_iter=25,
+        fem=None,
+        base="bonded",
+    )
+
+
+def test_frictionless_force_lies_below_the_bonded_force(frictionless):
+    # The two bounding interfaces: a punch that lets the layer slide carries less.
+    curve = frictionless[0]
+    bonded = fe.solve_indentation(PAPER, MATERIAL, DEPTHS, contact="bonded", level=1)
+    assert curve.contact == "frictionless"
+    assert np.all(curve.force > 0.0)
+    assert np.all(curve.force < bonded.force), (curve.force, bonded.force)
+
+
+def test_frictionless_contact_conditions_hold_at_every_depth(frictionless):
+    curve, problem, surface, states = frictionless
+    for depth, (x, active) in zip(curve.U / PAPER.H, states, strict=True):
+        r = problem.residual(x)
+        x1 = surface.X1 + x[surface.u1]
+        rise, slope = surface.sliding_face(x1)
+        above = x[surface.u2] - (rise - depth)
+        f2 = r[surface.u2]
+        scale = np.max(np.abs(f2))
+        # Nodes in contact lie on the punch's face (Newton's round-off, 1e-12 U)...
+        assert np.max(np.abs(above[active])) <= 1e-11 * depth
+        # ... and the punch pushes on every one of them: no tensile reaction beyond
+        # the active set's tolerance (1e-5 of the largest reaction).
+        assert np.all(f2[active] <= 1e-5 * scale)
+        # No free node inside the punch (beyond the set's tolerance of 1e-8 H).
+        assert np.all(above[~active] <= 1e-8)
+        # Frictionless: the reaction is normal to the face, r1 + rise' r2 = 0 at every
+        # node in contact off the symmetry plane, to Newton's tolerance (1e-9 of the
+        # reactions' norm; 1e-7 of the largest leaves two orders).
+        sliding = active & (surface.X1 > 0.0)
+        tangential = r[surface.u1[sliding]] + slope[sliding] * f2[sliding]
+        assert np.max(np.abs(tangential)) <= 1e-7 * scale
+        # The material slides outward under the punch.
+        assert np.all(x1[active & (surface.X1 > 0.0)] > surface.X1[active & (surface.X1 > 0.0)])
+
+
+def test_wide_frictionless_punch_on_rollers_is_uniform_compression():
+    # A frictionless punch wider than the layer (L_p = 3 H over a layer H wide) on a
+    # base on rollers: plane-strain uniaxial compression, homogeneous, in the element
+    # space, so exact to Newton's tolerance: P22 = mu0 (lambda - lambda^-3) and the
+    # force 2 w_p H |P22| for the half layer of width H.
+    from skfem import Basis, ElementQuad1, ElementQuad2, ElementVector, MeshQuad
+
+    design = dataclasses.replace(PAPER, L_p=3.0 * PAPER.H)
+    mesh = MeshQuad.init_tensor(np.linspace(0.0, 1.0, 3), np.linspace(0.0, 1.0, 3))
+    basis_u = Basis(mesh, ElementVector(ElementQuad2()), intorder=4)
+    fem = fe.FEMesh(1, PAPER.H, mesh, basis_u, basis_u.with_element(ElementQuad1()))
+    U = np.array([0.05, 0.15, 0.3]) * PAPER.H
+    curve = fe.solve_indentation(
+        design, MATERIAL, U, contact="frictionless", base="frictionless", fem=fem
+    )
+    lam = 1.0 - U / PAPER.H
+    exact = 2.0 * design.w_p * PAPER.H * MATERIAL.mu0 * (lam**-3 - lam)
+    np.testing.assert_allclose(curve.force, exact, rtol=1e-8)
+    # The top slides out to x1 = H / lambda at the layer's edge.
+    np.testing.assert_allclose(curve.contact_edge, PAPER.H / lam, rtol=1e-9)
+
+
+def test_thin_layer_limit_of_the_frictionless_punch():
+    # A frictionless rigid punch on a thin incompressible layer bonded to its base
+    # (lubrication limit, L_p >> H): the flow under the punch is half a Poiseuille
+    # profile, flux -p' H^3 / (3 mu) = U x, so p = 3 mu U (L_p^2 - x^2) / (2 H^3) and
+    # F / w_p = 2 mu0 U L_p^3 / H^3, a quarter of the bonded punch's. The edge adds a
+    # series in H / L_p: from L_p / H = 10, 20, 40, Richardson's extrapolation with
+    # the observed order (as mesh_convergence) must give 1.
+    ratios = []
+    for lp_over_h in (10.0, 20.0, 40.0):
+        design = dataclasses.replace(PAPER, L_p=lp_over_h * PAPER.H)
+        U = 1e-5 * PAPER.H
+        curve = fe.solve_indentation(
+            design,
+            MATERIAL,
+            [U],
+            contact="frictionless",
+            level=1,
+            corner_radius=0.0,
+            length=design.L_p + 6 * PAPER.H,
+        )
+        ratios.append(curve.force[0] / (2 * MATERIAL.mu0 * U * lp_over_h**3 * design.w_p))
+    d1, d2 = ratios[0] - ratios[1], ratios[1] - ratios[2]
+    assert d1 > d2 > 0.0, ratios
+    order = np.log2(d1 / d2)
+    limit = ratios[2] - d2 / (2.0**order - 1.0)
+    # The level-1 mesh and the next term of the series: 2 %, as for the bonded punch.
+    assert abs(limit - 1.0) < 0.02, (ratios, limit)
+
+
 def test_bad_options_are_refused():
     with pytest.raises(ValueError, match="contact"):
-        fe.solve_indentation(PAPER, MATERIAL, [30e-6], contact="frictionless")
+        fe.solve_indentation(PAPER, MATERIAL, [30e-6], contact="sliding")
+    with pytest.raises(ValueError, match="base"):
+        fe.solve_indentation(PAPER, MATERIAL, [30e-6], base="glued")
     with pytest.raises(ValueError, match="ascending"):
         fe.solve_indentation(PAPER, MATERIAL, [60e-6, 30e-6])
     with pytest.raises(ValueError, match="shear modulus"):

@@ -22,20 +22,32 @@ Formulation
 Punch contact
 -------------
 The paper does not say how the punch meets the layer; the two bounding cases are
-bonded (no slip) and frictionless. Solved here: **bonded**, the material under the
-punch sticks to it, ``u = (0, -U)`` on the reference surface ``0 <= X1 <= L_p``, the
-stiffer bound. The rounded corner of radius ``r`` (Fig. 6; the paper gives no
-radius, default ``H / 20``) is approximated by prescribing the punch's profile on the
-reference surface: on ``L_p - r < X1 <= L_p`` the surface is pushed down by
-``U - r + sqrt(r^2 - (X1 - L_p + r)^2)`` where that is positive and left free
-elsewhere (no material rolls onto the corner, no contact beyond ``L_p``). The
-stick-to-free transition at the punch edge stays singular, so the force converges
-slowly under refinement (observed order well below the elements' 2); the error is
-estimated from three meshes by :func:`mesh_convergence`, not assumed.
+solved (``contact``):
 
-The frictionless bound needs contact with the current configuration (material slides
-out from under the punch: eq. 9's ``L_eff = cos(alpha H) L_p`` is about 0.8 L_p at
-150 um), which this module does not solve.
+* **bonded**, the stiffer bound: the material under the punch sticks to it,
+  ``u = (0, -U)`` on the reference surface ``0 <= X1 <= L_p``. The rounded corner of
+  radius ``r`` (Fig. 6; the paper gives no radius, default ``H / 20``) is
+  approximated by prescribing the punch's profile on the reference surface: on
+  ``L_p - r < X1 <= L_p`` the surface is pushed down by
+  ``U - r + sqrt(r^2 - (X1 - L_p + r)^2)`` where that is positive and left free
+  elsewhere (no material rolls onto the corner, no contact beyond ``L_p``).
+* **frictionless**: contact in the current configuration, no tangential traction.
+  A top node in contact lies on the punch's face, ``u2 = rise(X1 + u1) - U`` with
+  ``u1`` free; the constraint is linearised and ``u2`` eliminated in each Newton
+  iteration, so its reaction is normal to the face. The face is the flat, the
+  corner's circle up to 45 degrees, and its 45-degree tangent beyond (a chamfer:
+  its slope stays bounded, so Newton converges on the nodes that slide around the
+  corner; a punch with a vertical side has no face beyond ``L_p``, and the material
+  that climbs the chamfer past ``L_p`` makes this force an upper estimate of that
+  punch's frictionless force: :attr:`FECurve.contact_edge` says how far it climbs).
+  The contact set is found by an active set over the load steps: each step starts
+  from the last step's set; Newton's method with the set fixed; then the nodes the
+  punch pulls are freed and the free nodes inside the punch added, until the set
+  stops changing; a step that does not settle is halved.
+
+Both edges are singular (stick next to free surface; a set that moves by whole
+nodes), so the force converges slowly and irregularly under refinement; the error
+is estimated from three meshes by :func:`mesh_convergence`, not assumed.
 
 Outputs
 -------
@@ -92,9 +104,9 @@ __all__ = [
     "CONTACTS",
 ]
 
-Contact = Literal["bonded"]
-#: The punch-layer interfaces solved (module docstring: the frictionless bound is not).
-CONTACTS: tuple[Contact, ...] = ("bonded",)
+Contact = Literal["bonded", "frictionless"]
+#: The punch-layer interfaces solved, the two bounding cases (module docstring).
+CONTACTS: tuple[Contact, ...] = ("bonded", "frictionless")
 Array = NDArray[np.float64]
 
 #: The mesh level the model-check uses: its force is within 0.1 % of the
@@ -445,8 +457,11 @@ class FECurve:
         Displacement ``(u1, u2)`` at the electrode's lower and upper inner corners
         ``(D_p/2 + D_e, S_b)``, ``(D_p/2 + D_e, S_b + T_e)`` and the pillar face
         ``(D_p/2, S_b)``.
+    contact_edge : ndarray, metres
+        Current abscissa ``x1 = X1 + u1`` of the outermost surface node in contact
+        (eq. 9's ``L_eff`` is the analytical model's).
     newton : tuple of int
-        Newton iterations per load step.
+        Newton iterations per load step (summed over the active-set sweeps).
     contact, level, elements, dofs, corner_radius, bulk_over_mu0 :
         What was solved.
     """
@@ -456,6 +471,7 @@ class FECurve:
     t_e: Array
     d_e: Array
     u_points: Array
+    contact_edge: Array
     newton: tuple[int, ...]
     contact: str
     level: int
@@ -495,6 +511,252 @@ def _march(problem: _Problem, path: Array, dirichlet, *, tol: float, max_iter: i
         yield U, x, iterations
 
 
+#: Active-set sweeps per load step before the step is split (frictionless contact).
+#: Active-set sweeps per load step before the step is split (frictionless contact).
+MAX_SWEEPS = 16
+#: Halvings of a load step whose active set or Newton iterations do not converge.
+MAX_SPLITS = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class _Surface:
+    """The top surface's nodes and the punch, in units of ``H``.
+
+    ``u1``, ``u2``: the dofs of each top node; ``X1`` its reference abscissa; ``lp`` the
+    punch's half-width; ``r`` its corner radius.
+    """
+
+    u1: Array
+    u2: Array
+    X1: Array
+    lp: float
+    r: float
+
+    def rise(self, x1: Array) -> Array:
+        """Height of the punch's rounded face above its flat part at abscissa ``x1``."""
+        if self.r == 0.0:
+            return np.zeros_like(x1)
+        s = np.clip(x1 - (self.lp - self.r), 0.0, self.r)
+        return self.r - np.sqrt(self.r * self.r - s * s)
+
+    def sliding_face(self, x1: Array) -> tuple[Array, Array]:
+        """Rise and slope of the face a frictionless contact slides on, at ``x1``.
+
+        The flat face, the corner's circle up to its 45-degree point
+        (``x1 = L_p - r (1 - 1/sqrt 2)``) and the circle's tangent beyond: a punch
+        with a rounded corner and a 45-degree chamfer. Smooth, with a bounded slope,
+        so that Newton's method converges on the nodes that slide around the corner.
+        """
+        r = self.r
+        s = np.clip(x1 - (self.lp - r), 0.0, None)
+        s_edge = r * math.sqrt(0.5)
+        sc = np.minimum(s, s_edge)
+        c = np.sqrt(r * r - sc * sc)
+        circle = s <= s_edge
+        rise = np.where(circle, r - c, r - c + (s - s_edge))
+        slope = np.where(circle, sc / np.where(c > 0.0, c, 1.0), 1.0)
+        return rise, slope
+
+
+@dataclasses.dataclass(frozen=True)
+class _ContactState:
+    """The frictionless contact conditions of one converged state, units of ``H``.
+
+    ``active``: the top nodes in contact; ``x1`` their current abscissa; ``force``
+    the punch's vertical force on each node (its nodal reaction, ``<= 0`` pushes
+    down); ``above`` how far each lies above the punch's face (``> 0``: inside the
+    punch); ``tensile``: nodes in contact the punch pulls; ``penetrating``: free nodes
+    inside the punch.
+    """
+
+    active: Array
+    x1: Array
+    force: Array
+    above: Array
+    tensile: Array
+    penetrating: Array
+
+    @property
+    def settled(self) -> bool:
+        return not (self.tensile.any() or self.penetrating.any())
+
+
+def _contact_state(
+    problem: _Problem, surface: _Surface, x: Array, active: Array, depth: float, tol: float
+) -> _ContactState:
+    """Check the contact conditions of the converged state ``x`` with the set ``active``."""
+    x1 = surface.X1 + x[surface.u1]
+    above = x[surface.u2] - (surface.sliding_face(x1)[0] - depth)
+    force = problem.residual(x)[surface.u2]
+    # Tolerances: the reactions are converged to tol times their norm, the
+    # positions of the nodes in contact to round-off (units of H).
+    f_tol = 1e3 * tol * max(float(np.max(np.abs(force))), 1e-300)
+    return _ContactState(
+        active=active,
+        x1=x1,
+        force=force,
+        above=above,
+        tensile=active & (force > f_tol),
+        penetrating=~active & (above > tol),
+    )
+
+
+def _newton_on_face(
+    problem: _Problem,
+    surface: _Surface,
+    held: Array,
+    active: Array,
+    x: Array,
+    depth: float,
+    *,
+    tol: float,
+    max_iter: int,
+) -> tuple[Array, int]:
+    """Newton's method with the top nodes ``active`` on the punch's face, sliding freely.
+
+    The dofs ``held`` are zero. A node in contact satisfies
+    ``g = u2 - (rise(X1 + u1) - depth) = 0`` with ``u1`` free (no tangential
+    traction); the linearisation ``du2 = rise' du1 - g`` eliminates ``u2``
+    (``x = x + T dy - g``), so the reaction is normal to the face. The tangent is
+    ``T^T K T`` (the face's curvature is left out of it: quasi-Newton on the
+    corner, Newton on the flat part). Converged when the reduced residual ``T^T r``
+    (pressure rows scaled by mu0) is below ``tol`` times the norm of the contact
+    reactions and ``g`` vanishes to round-off. A step that would invert an element,
+    or (once on the face) not lower the reduced residual, is halved.
+    """
+    x = x.copy()
+    n = x.size
+    u1, u2 = surface.u1[active], surface.u2[active]
+    X1 = surface.X1[active]
+    keep = np.setdiff1d(np.arange(n), np.concatenate([held, u2]))
+    # The u1 of a node in contact is an unknown unless held (the symmetry node,
+    # on the flat part: slope 0).
+    sliding = np.isin(u1, keep)
+    column = np.searchsorted(keep, u1[sliding])
+    weight = np.ones(n)
+    weight[problem.nu :] = problem.material.mu0
+    eye = coo_matrix((np.ones(keep.size), (keep, np.arange(keep.size))), shape=(n, keep.size))
+
+    def reduced(r: Array, slope: Array) -> Array:
+        rr = weight * r
+        rr[u1[sliding]] += slope[sliding] * r[u2[sliding]]
+        return rr[keep]
+
+    def state(x: Array) -> tuple[Array, Array, Array]:
+        rise, slope = surface.sliding_face(X1 + x[u1])
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            r = problem.residual(x)
+        return r, x[u2] - (rise - depth), slope
+
+    r, g, slope = state(x)
+    round_off = 1e-12 * max(depth, 1e-300)
+    for iteration in range(max_iter + 1):
+        scale = max(float(np.linalg.norm(r[u2])), 1e-300)
+        current = float(np.linalg.norm(reduced(r, slope)))
+        misfit = float(np.max(np.abs(g), initial=0.0))
+        if iteration > 0 and misfit <= round_off and current <= tol * scale:
+            return x, iteration
+        if iteration == max_iter:
+            break
+        _, K = problem.residual_and_tangent(x)
+        T = (
+            eye + coo_matrix((slope[sliding], (u2[sliding], column)), shape=(n, keep.size))
+        ).tocsc()
+        d = np.zeros(n)
+        d[u2] = -g
+        dx = T @ spsolve((T.T @ (K @ T)).tocsc(), -(T.T @ (r + K @ d)))
+        for _ in range(12):
+            trial = x + dx + d
+            r_t, g_t, slope_t = state(trial)
+            norm = float(np.linalg.norm(reduced(r_t, slope_t)))
+            if np.isfinite(norm) and (misfit > 1e-6 * depth or norm < current):
+                break
+            dx *= 0.5
+        x, r, g, slope = trial, r_t, g_t, slope_t
+    raise RuntimeError(
+        f"Newton did not converge in {max_iter} iterations (reduced residual "
+        f"{np.linalg.norm(reduced(r, slope)):.3e} against reactions {scale:.3e}, "
+        f"largest distance to the face {misfit:.3e} H)"
+    )
+
+
+def _frictionless_step(
+    problem: _Problem,
+    surface: _Surface,
+    held: Array,
+    x: Array,
+    active: Array,
+    depth: float,
+    *,
+    tol: float,
+    max_iter: int,
+) -> tuple[Array, Array, int]:
+    """One load step of the frictionless punch: Newton inside an active-set loop.
+
+    From the last converged state and its contact set: solve with the set fixed,
+    free the nodes the punch pulls and add the free nodes inside the punch; repeat
+    until the set stops changing.
+    """
+    history = []
+    iterations = 0
+    for _ in range(MAX_SWEEPS):
+        x, n = _newton_on_face(problem, surface, held, active, x, depth, tol=tol, max_iter=max_iter)
+        iterations += n
+        state = _contact_state(problem, surface, x, active, depth, 10.0 * tol)
+        history.append(
+            f"{int(active.sum())} in contact, {int(state.tensile.sum())} pulled, "
+            f"{int(state.penetrating.sum())} penetrating"
+        )
+        if state.settled:
+            return x, active, iterations
+        active = (active & ~state.tensile) | state.penetrating
+    raise RuntimeError(
+        f"the frictionless contact set did not settle in {MAX_SWEEPS} sweeps at U = "
+        f"{depth:.4g} H: " + "; ".join(history)
+    )
+
+
+def _frictionless_march(
+    problem: _Problem,
+    surface: _Surface,
+    held: Array,
+    path: Array,
+    *,
+    tol: float,
+    max_iter: int,
+):
+    """Solve the frictionless punch along ``path``; yield ``(U, x, iterations, active)``.
+
+    A step whose Newton iterations or active set fail is halved (at most
+    :data:`MAX_SPLITS` times) from the last converged state.
+    """
+    x = np.zeros(problem.nu + problem.np)
+    # The first step's set: the nodes under the punch's face as it reaches the surface.
+    active = surface.sliding_face(surface.X1)[0] < path[0]
+    previous = 0.0
+    for target in path:
+        pending = [target]
+        iterations = 0
+        while pending:
+            depth = pending[-1]
+            try:
+                x_new, active_new, n = _frictionless_step(
+                    problem, surface, held, x, active, depth, tol=tol, max_iter=max_iter
+                )
+            except RuntimeError as error:
+                if len(pending) > MAX_SPLITS:
+                    raise RuntimeError(
+                        f"frictionless punch: no convergence from U = {previous:.4g} H to "
+                        f"{depth:.4g} H after {MAX_SPLITS} step halvings ({error})"
+                    ) from None
+                pending.append(0.5 * (previous + depth))
+                continue
+            x, active, previous = x_new, active_new, depth
+            iterations += n
+            pending.pop()
+        yield target, x, iterations, active
+
+
 def solve_indentation(
     design: SensorDesign,
     material: Material,
@@ -509,6 +771,7 @@ def solve_indentation(
     tol: float = 1e-9,
     max_iter: int = 25,
     fem: FEMesh | None = None,
+    base: Contact = "bonded",
 ) -> FECurve:
     """Indent the layer of ``design`` with the rigid flat punch to the depths ``U``.
 
@@ -518,7 +781,7 @@ def solve_indentation(
     material : Material
     U : array_like, metres
         Depths, positive, ascending.
-    contact : {"bonded"}
+    contact : {"bonded", "frictionless"}
         The punch-layer interface (module docstring).
     level : int
         Mesh level (:func:`build_mesh`).
@@ -533,13 +796,55 @@ def solve_indentation(
         Newton tolerance on the residual relative to the reactions.
     fem : FEMesh, optional
         A mesh to reuse (built from the other arguments otherwise).
+    base : {"bonded", "frictionless"}
+        The layer's base: bonded (the sensor), or on rollers (``u2 = 0`` only, for
+        the uniform-compression check).
 
     Returns
     -------
     FECurve
     """
-    if contact not in CONTACTS:
-        raise ValueError(f"contact = {contact!r}; allowed: {list(CONTACTS)}")
+    return _solve(
+        design,
+        material,
+        U,
+        contact=contact,
+        level=level,
+        corner_radius=corner_radius,
+        length_over_H=length_over_H,
+        length=length,
+        max_step_over_H=max_step_over_H,
+        tol=tol,
+        max_iter=max_iter,
+        fem=fem,
+        base=base,
+    )[0]
+
+
+def _solve(
+    design: SensorDesign,
+    material: Material,
+    U: ArrayLike,
+    *,
+    contact: Contact,
+    level: int,
+    corner_radius: float | None,
+    length_over_H: float,
+    length: float | None,
+    max_step_over_H: float,
+    tol: float,
+    max_iter: int,
+    fem: FEMesh | None,
+    base: Contact,
+) -> tuple[FECurve, _Problem, _Surface, list[tuple[Array, Array]]]:
+    """:func:`solve_indentation`, and the problem, the surface and the states.
+
+    The states: at each requested depth, the solution and the set of top nodes in
+    contact (the tests check the contact conditions on them).
+    """
+    for name, value in (("contact", contact), ("base", base)):
+        if value not in CONTACTS:
+            raise ValueError(f"{name} = {value!r}; allowed: {list(CONTACTS)}")
     targets = np.asarray(U, dtype=float).ravel()
     if (
         targets.size == 0
@@ -557,37 +862,40 @@ def solve_indentation(
     problem = _Problem(fem, material)
     bu = fem.basis_u
     c1, c2 = _components(bu)
-    X = bu.doflocs * H
-    atol = 1e-12 * H
-    base = np.flatnonzero(np.abs(X[1]) < atol)
-    symmetry = c1[np.abs(X[0, c1]) < atol]
-    top2 = c2[(np.abs(X[1, c2] - H) < atol) & (X[0, c2] <= L_p + atol)]
-    top1 = c1[(np.abs(X[1, c1] - H) < atol) & (X[0, c1] <= L_p + atol)]
+    X = bu.doflocs  # units of H
+    atol = 1e-12
+    bottom = c2 if base == "frictionless" else np.arange(bu.N)
+    held = np.union1d(bottom[np.abs(X[1, bottom]) < atol], c1[np.abs(X[0, c1]) < atol])
+    # scikit-fem interleaves the components: node k has dofs 2k (u1) and 2k + 1 (u2).
+    top_u2 = c2[np.abs(X[1, c2] - 1.0) < atol]
+    surface = _Surface(u1=top_u2 - 1, u2=top_u2, X1=X[0, top_u2], lp=L_p / H, r=r / H)
 
-    # Height of the punch's face above its flat part, at each top dof (rounded corner).
-    def rise(x1: Array) -> Array:
-        if r == 0.0:
-            return np.zeros_like(x1)
-        s = np.clip(x1 - (L_p - r), 0.0, r)
-        return r - np.sqrt(r * r - s * s)
+    path = _steps(targets / H, max_step_over_H)
+    if contact == "bonded":
+        under = surface.X1 <= surface.lp + atol
+        rise = surface.rise(surface.X1)
 
-    rise2, rise1 = rise(X[0, top2]), rise(X[0, top1])
+        def dirichlet(depth: float) -> tuple[NDArray[np.intp], Array]:
+            # The material under the punch's face and corner sticks to it: on the
+            # reference surface, pushed down to the punch's profile where it reaches.
+            pressed = under & (depth - rise > 0.0)
+            dofs = np.concatenate([held, surface.u2[pressed], surface.u1[pressed]])
+            vals = np.concatenate(
+                [np.zeros(held.size), rise[pressed] - depth, np.zeros(int(pressed.sum()))]
+            )
+            dofs, first = np.unique(dofs, return_index=True)
+            return dofs, vals[first]
 
-    def dirichlet(depth: float) -> tuple[NDArray[np.intp], Array]:
-        # The material under the punch's face and corner sticks to it.
-        push2 = depth - rise2
-        pressed2 = push2 > 0.0
-        pressed1 = depth - rise1 > 0.0
-        parts = [
-            (base, np.zeros(base.size)),
-            (symmetry, np.zeros(symmetry.size)),
-            (top2[pressed2], -push2[pressed2]),
-            (top1[pressed1], np.zeros(int(pressed1.sum()))),
-        ]
-        dofs = np.concatenate([d for d, _ in parts])
-        vals = np.concatenate([v for _, v in parts])
-        dofs, first = np.unique(dofs, return_index=True)
-        return dofs, vals[first] / H
+        def states():
+            for depth, x, iterations in _march(
+                problem, path, dirichlet, tol=tol, max_iter=max_iter
+            ):
+                yield depth, x, iterations, under & (depth - rise > 0.0)
+
+    else:
+
+        def states():
+            yield from _frictionless_march(problem, surface, held, path, tol=tol, max_iter=max_iter)
 
     points = np.array(
         [
@@ -596,29 +904,29 @@ def solve_indentation(
         ]
     )
     probe = bu.probes(points / H)
-    forces, t_e, d_e, u_pts, newton = [], [], [], [], []
-    path = _steps(targets / H, max_step_over_H)
-    for depth_over_H, x, iterations in _march(
-        problem, path, lambda d: dirichlet(d * H), tol=tol, max_iter=max_iter
-    ):
+    forces, t_e, d_e, u_pts, newton, edges, kept = [], [], [], [], [], [], []
+    for depth_over_H, x, iterations, active in states():
         depth = depth_over_H * H
         newton.append(iterations)
         if not np.any(np.isclose(depth, targets, rtol=1e-12, atol=0.0)):
             continue
-        # The consistent reactions of the bonded nodes, per unit width of the half
+        # The consistent reactions of the nodes in contact, per unit width of the half
         # model in units of mu0 H.
-        half = -float(np.sum(problem.residual(x)[top2]))
+        half = -float(np.sum(problem.residual(x)[surface.u2[active]]))
         forces.append(2.0 * design.w_p * material.mu0 * H * half)
         u = (probe @ x[: problem.nu]).reshape(2, 3).T * H
         u_pts.append(u)
         t_e.append(design.T_e + u[1, 1] - u[0, 1])
         d_e.append(design.D_e + u[0, 0] - u[2, 0])
-    return FECurve(
+        edges.append(float(np.max(surface.X1[active] + x[surface.u1[active]])) * H)
+        kept.append((x, active))
+    curve = FECurve(
         U=targets,
         force=np.asarray(forces),
         t_e=np.asarray(t_e),
         d_e=np.asarray(d_e),
         u_points=np.asarray(u_pts),
+        contact_edge=np.asarray(edges),
         newton=tuple(newton),
         contact=contact,
         level=fem.level,
@@ -627,6 +935,7 @@ def solve_indentation(
         corner_radius=r,
         bulk_over_mu0=material.bulk / material.mu0,
     )
+    return curve, problem, surface, kept
 
 
 def solve_homogeneous(
