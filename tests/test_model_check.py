@@ -37,13 +37,15 @@ def test_one_depth_table_page_and_no_silent_overwrite(tmp_path):
     # eq. 10's column is the package's own model, to the CSV's six digits.
     F10 = float(model.contact_force(30e-6, C1 - C2, PAPER))
     assert row["F eq10 [N]"] == pytest.approx(F10, rel=1e-5)
-    assert row["eq10 relative error [-]"] == pytest.approx(
-        F10 / row["F FE bonded [N]"] - 1, rel=1e-4
-    )
+    for contact in ("bonded", "frictionless"):
+        assert row[f"eq10 relative error {contact} [-]"] == pytest.approx(
+            F10 / row[f"F FE {contact} [N]"] - 1, rel=1e-4
+        )
+        assert np.isfinite(row[f"F FE {contact} mesh error [N]"])
     # The bonded punch is the stiffer bound: eq. 10 (whose kinematics have a
-    # frictionless top, f'(H) = 0) lies below it.
-    assert row["eq10 relative error [-]"] < 0
-    assert np.isfinite(row["F FE bonded mesh error [N]"])
+    # frictionless top, f'(H) = 0) lies below it; the frictionless punch below that.
+    assert row["eq10 relative error bonded [-]"] < 0
+    assert row["F FE frictionless [N]"] < row["F FE bonded [N]"]
     assert (out / "index.html").is_file() and (out / "figures" / "model_check.png").is_file()
     assert result.summary.startswith("eq. 10 is")
     with pytest.raises(ValueError, match="--force"):

@@ -1,9 +1,10 @@
 """How far the analytical model is from the finite-element reference (``model-check``).
 
 For one sensor and one material (C1, C2 given, or the posterior median of a finished
-run), the bonded-punch FE force (:mod:`bayes_tactile.physics.fe`) on three meshes,
-its Richardson extrapolation and mesh-error bar, against eq. 10's force, at each
-depth; and the electrode thickness and gap of the FE field against eqs. 13-14. The
+run), the FE force (:mod:`bayes_tactile.physics.fe`) of each contact case, bonded and
+frictionless punch, on three meshes, its Richardson extrapolation and mesh-error bar,
+against eq. 10's force, at each depth; the frictionless contact's edge against eq. 9's
+``L_eff``; and the electrode thickness and gap of the FE field against eqs. 13-14. The
 result is a folder: ``model_check.csv`` (one row per depth, units in the headers as
 the data files have them), ``figures/model_check.png`` and ``.pdf``, and
 ``index.html`` with the figure and the table.
@@ -60,14 +61,22 @@ HEADER = (
     "F FE bonded [N]",
     "F FE bonded mesh error [N]",
     "F FE bonded extrapolated [N]",
+    "F FE frictionless [N]",
+    "F FE frictionless mesh error [N]",
+    "F FE frictionless extrapolated [N]",
     "F eq10 [N]",
-    "eq10 relative error [-]",
-    "eq10 relative error mesh bar [-]",
+    "eq10 relative error bonded [-]",
+    "eq10 relative error bonded mesh bar [-]",
+    "eq10 relative error frictionless [-]",
+    "eq10 relative error frictionless mesh bar [-]",
+    "contact edge FE frictionless [um]",
+    "L_eff eq9 [um]",
     "t_e FE [um]",
     "t_e eq13 [um]",
     "d_e FE [um]",
     "d_e eq14 [um]",
-    "observed mesh order [-]",
+    "observed mesh order bonded [-]",
+    "observed mesh order frictionless [-]",
 )
 
 
@@ -162,39 +171,54 @@ def model_check(
     say(
         f"model-check: sensor {spec.name} ({spec.source}), C1 = {C1 / 1e3:.4g} kPa, "
         f"C2 = {C2 / 1e3:.4g} kPa ({source}), depths {np.round(U * 1e6, 2).tolist()} um; "
-        f"bonded punch on meshes {BASE_LEVEL}, {2 * BASE_LEVEL}, {4 * BASE_LEVEL}"
+        f"bonded and frictionless punch on meshes {BASE_LEVEL}, {2 * BASE_LEVEL}, "
+        f"{4 * BASE_LEVEL}"
     )
     design = spec.design
     material = fe.Material(C1, C2)
-    study = fe.mesh_convergence(design, material, U, level=BASE_LEVEL)
-    finest = study.finest
+    studies = {
+        contact: fe.mesh_convergence(design, material, U, level=BASE_LEVEL, contact=contact)
+        for contact in fe.CONTACTS
+    }
+    bonded, frictionless = studies["bonded"], studies["frictionless"]
+    finest = bonded.finest
     F_model = model.contact_force(U, material.mu0, design)
+    L_eff = model.L_eff(model.alpha(U, design.H), design.H, design.L_p)
     t_e, d_e = model.electrode_geometry(U, design)
     rows = []
     for i in range(U.size):
-        F = float(study.forces[-1, i])
-        rows.append(
-            {
-                HEADER[0]: U[i] * 1e6,
-                HEADER[1]: F,
-                HEADER[2]: float(study.error[i]),
-                HEADER[3]: float(study.extrapolated[i]),
-                HEADER[4]: float(F_model[i]),
-                HEADER[5]: float(F_model[i]) / F - 1.0,
-                HEADER[6]: float(F_model[i]) * float(study.error[i]) / F**2,
-                HEADER[7]: float(finest.t_e[i]) * 1e6,
-                HEADER[8]: float(t_e[i]) * 1e6,
-                HEADER[9]: float(finest.d_e[i]) * 1e6,
-                HEADER[10]: float(d_e[i]) * 1e6,
-                HEADER[11]: float(study.order[i]),
-            }
+        F10 = float(F_model[i])
+        row = {HEADER[0]: U[i] * 1e6}
+        for k, study in enumerate((bonded, frictionless)):
+            F = float(study.forces[-1, i])
+            error = float(study.error[i])
+            row[HEADER[1 + 3 * k]] = F
+            row[HEADER[2 + 3 * k]] = error
+            row[HEADER[3 + 3 * k]] = float(study.extrapolated[i])
+            row[HEADER[8 + 2 * k]] = F10 / F - 1.0
+            row[HEADER[9 + 2 * k]] = F10 * error / F**2
+            row[HEADER[18 + k]] = float(study.order[i])
+        row[HEADER[7]] = F10
+        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6
+        row[HEADER[13]] = float(L_eff[i]) * 1e6
+        row[HEADER[14]] = float(finest.t_e[i]) * 1e6
+        row[HEADER[15]] = float(t_e[i]) * 1e6
+        row[HEADER[16]] = float(finest.d_e[i]) * 1e6
+        row[HEADER[17]] = float(d_e[i]) * 1e6
+        rows.append({h: row[h] for h in HEADER})
+
+    def span(column: str, bar: str, what: str) -> str:
+        worst = max(rows, key=lambda r: abs(r[column]))
+        return (
+            f"{100 * min(r[column] for r in rows):+.1f}% to "
+            f"{100 * max(r[column] for r in rows):+.1f}% from the {what} FE force (largest "
+            f"at {worst[HEADER[0]]:.0f} um, mesh bar +-{100 * worst[bar]:.1f}%)"
         )
-    worst = max(rows, key=lambda r: abs(r[HEADER[5]]))
+
     summary = (
-        f"eq. 10 is {100 * min(r[HEADER[5]] for r in rows):+.1f}% to "
-        f"{100 * max(r[HEADER[5]] for r in rows):+.1f}% from the bonded-punch FE force over "
-        f"{U[0] * 1e6:.0f}-{U[-1] * 1e6:.0f} um (largest at {worst[HEADER[0]]:.0f} um, mesh bar "
-        f"+-{100 * worst[HEADER[6]]:.1f}%)."
+        f"eq. 10 is {span(HEADER[8], HEADER[9], 'bonded-punch')} and "
+        f"{span(HEADER[10], HEADER[11], 'frictionless-punch')} over "
+        f"{U[0] * 1e6:.0f}-{U[-1] * 1e6:.0f} um."
     )
     with output_directory(directory, KIND, what="model-check folder"):
         _write(directory, rows, spec, C1, C2, source, summary, finest)
@@ -221,7 +245,8 @@ def _write(
         f"Model check: {spec.name}",
         subtitle=(
             f"The semi-analytical model (eqs. 10, 13, 14) against a finite-element "
-            f"reference of the same indentation (bonded rigid punch, plane strain, "
+            f"reference of the same indentation (bonded and frictionless rigid punch, plane "
+            f"strain, "
             f"two-term Mooney-Rivlin, C1 = {C1 / 1e3:.4g} kPa, C2 = {C2 / 1e3:.4g} kPa, "
             f"{source})."
         ),
@@ -234,8 +259,10 @@ def _write(
         f"(finest of three meshes), layer half-length 10 H or more, corner radius "
         f"{finest.corner_radius * 1e6:.0f} um. The mesh bar is the larger of the distance "
         "of the finest force to its Richardson extrapolation and to the middle mesh's "
-        "force. The bonded punch is the stiffer bound of the contact; the frictionless "
-        "bound is not computed."
+        "force. The bonded punch is the stiffer bound of the contact, the frictionless "
+        "one the softer (its face is the corner's circle to 45 degrees and a 45-degree "
+        "chamfer beyond; the contact edge column says how far past L_p the material "
+        "climbs it)."
     )
     section.figure(
         written["png"],
@@ -270,30 +297,38 @@ def _figure(rows: list[dict[str, float]], stem: Path) -> dict[str, Path]:
     col = {h: np.array([r[h] for r in rows]) for h in HEADER}
     fig, axes = new_figure((10.0, 3.4), 1, 3)
     ax = axes[0]
-    ax.errorbar(
-        U, col[HEADER[1]], yerr=col[HEADER[2]], marker="o", capsize=3, label="FE, bonded punch"
-    )
-    ax.plot(U, col[HEADER[4]], marker="s", label="eq. 10")
+    for k, name in enumerate(("bonded", "frictionless")):
+        ax.errorbar(
+            U,
+            col[HEADER[1 + 3 * k]],
+            yerr=col[HEADER[2 + 3 * k]],
+            marker="o",
+            capsize=3,
+            color=f"C{3 * k}",
+            label=f"FE, {name} punch",
+        )
+    ax.plot(U, col[HEADER[7]], marker="s", color="C1", label="eq. 10")
     ax.set_xlabel("U (um)")
     ax.set_ylabel("F (N)")
     ax = axes[1]
-    ax.errorbar(
-        U,
-        100 * col[HEADER[5]],
-        yerr=100 * col[HEADER[6]],
-        marker="o",
-        capsize=3,
-        color="C3",
-        label="eq. 10 / FE - 1",
-    )
+    for k, name in enumerate(("bonded", "frictionless")):
+        ax.errorbar(
+            U,
+            100 * col[HEADER[8 + 2 * k]],
+            yerr=100 * col[HEADER[9 + 2 * k]],
+            marker="o",
+            capsize=3,
+            color=f"C{3 * k}",
+            label=f"eq. 10 / FE {name} - 1",
+        )
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_xlabel("U (um)")
     ax.set_ylabel("relative error of eq. 10 (%)")
     ax = axes[2]
-    ax.plot(U, col[HEADER[7]], marker="o", color="C0", label="t_e FE")
-    ax.plot(U, col[HEADER[8]], ls="--", color="C0", label="t_e eq. 13")
-    ax.plot(U, col[HEADER[9]], marker="o", color="C2", label="d_e FE")
-    ax.plot(U, col[HEADER[10]], ls="--", color="C2", label="d_e eq. 14")
+    ax.plot(U, col[HEADER[14]], marker="o", color="C2", label="t_e FE")
+    ax.plot(U, col[HEADER[15]], ls="--", color="C2", label="t_e eq. 13")
+    ax.plot(U, col[HEADER[16]], marker="o", color="C4", label="d_e FE")
+    ax.plot(U, col[HEADER[17]], ls="--", color="C4", label="d_e eq. 14")
     ax.set_xlabel("U (um)")
     ax.set_ylabel("length (um)")
     figure_legend(fig, axes, ncols=4)
