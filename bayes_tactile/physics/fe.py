@@ -21,8 +21,8 @@ Formulation
 
 Punch contact
 -------------
-The paper does not say how the punch meets the layer; the two bounding cases are
-solved (``contact``):
+The two bounding cases are solved (``contact``); the paper's own FE model took the
+frictionless one (its section 4.1):
 
 * **bonded**, the stiffer bound: the material under the punch sticks to it,
   ``u = (0, -U)`` on the reference surface ``0 <= X1 <= L_p``. The rounded corner of
