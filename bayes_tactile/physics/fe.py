@@ -108,6 +108,8 @@ Contact = Literal["bonded", "frictionless"]
 #: The punch-layer interfaces solved, the two bounding cases (module docstring).
 CONTACTS: tuple[Contact, ...] = ("bonded", "frictionless")
 Array = NDArray[np.float64]
+Index = NDArray[np.intp]
+Mask = NDArray[np.bool_]
 
 #: The mesh level the model-check uses: its force is within 0.1 % of the
 #: Richardson-extrapolated force on the paper's sensor (benchmarks/RESULTS.md).
@@ -526,8 +528,8 @@ class _Surface:
     punch's half-width; ``r`` its corner radius.
     """
 
-    u1: Array
-    u2: Array
+    u1: Index
+    u2: Index
     X1: Array
     lp: float
     r: float
@@ -569,12 +571,12 @@ class _ContactState:
     inside the punch.
     """
 
-    active: Array
+    active: Mask
     x1: Array
     force: Array
     above: Array
-    tensile: Array
-    penetrating: Array
+    tensile: Mask
+    penetrating: Mask
 
     @property
     def settled(self) -> bool:
@@ -582,7 +584,7 @@ class _ContactState:
 
 
 def _contact_state(
-    problem: _Problem, surface: _Surface, x: Array, active: Array, depth: float, tol: float
+    problem: _Problem, surface: _Surface, x: Array, active: Mask, depth: float, tol: float
 ) -> _ContactState:
     """Check the contact conditions of the converged state ``x`` with the set ``active``."""
     x1 = surface.X1 + x[surface.u1]
@@ -604,8 +606,8 @@ def _contact_state(
 def _newton_on_face(
     problem: _Problem,
     surface: _Surface,
-    held: Array,
-    active: Array,
+    held: Index,
+    active: Mask,
     x: Array,
     depth: float,
     *,
@@ -683,14 +685,14 @@ def _newton_on_face(
 def _frictionless_step(
     problem: _Problem,
     surface: _Surface,
-    held: Array,
+    held: Index,
     x: Array,
-    active: Array,
+    active: Mask,
     depth: float,
     *,
     tol: float,
     max_iter: int,
-) -> tuple[Array, Array, int]:
+) -> tuple[Array, Mask, int]:
     """One load step of the frictionless punch: Newton inside an active-set loop.
 
     From the last converged state and its contact set: solve with the set fixed,
@@ -719,7 +721,7 @@ def _frictionless_step(
 def _frictionless_march(
     problem: _Problem,
     surface: _Surface,
-    held: Array,
+    held: Index,
     path: Array,
     *,
     tol: float,
