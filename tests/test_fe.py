@@ -169,17 +169,16 @@ def test_frictionless_contact_conditions_hold_at_every_depth(frictionless):
         # Nodes in contact lie on the punch's face (Newton's round-off, 1e-12 U)...
         assert np.max(np.abs(above[active])) <= 1e-11 * depth
         # ... and the punch pushes on every one of them: no tensile reaction beyond
-        # the active set's tolerance (1e4 times Newton's, of the largest reaction).
-        assert np.all(f2[active] <= 1e4 * fe.FRICTIONLESS_TOL * scale)
-        # No free node inside the punch (beyond the set's tolerance, 10 times
-        # Newton's, in units of H).
-        assert np.all(above[~active] <= 10 * fe.FRICTIONLESS_TOL)
+        # the active set's tolerance (1e-5 of the largest reaction).
+        assert np.all(f2[active] <= 1e-5 * scale)
+        # No free node inside the punch (beyond the set's tolerance of 1e-8 H).
+        assert np.all(above[~active] <= 1e-8)
         # Frictionless: the reaction is normal to the face, r1 + rise' r2 = 0 at every
-        # node in contact off the symmetry plane, to Newton's tolerance (relative to
-        # the norm of the contact reactions).
+        # node in contact off the symmetry plane, to Newton's tolerance (1e-9 of the
+        # reactions' norm; 1e-7 of the largest leaves two orders).
         sliding = active & (surface.X1 > 0.0)
         tangential = r[surface.u1[sliding]] + slope[sliding] * f2[sliding]
-        assert np.max(np.abs(tangential)) <= fe.FRICTIONLESS_TOL * np.linalg.norm(f2[active])
+        assert np.max(np.abs(tangential)) <= 1e-7 * scale
         # The material slides outward under the punch.
         assert np.all(x1[active & (surface.X1 > 0.0)] > surface.X1[active & (surface.X1 > 0.0)])
 

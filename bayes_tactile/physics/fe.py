@@ -518,10 +518,6 @@ def _march(problem: _Problem, path: Array, dirichlet, *, tol: float, max_iter: i
 MAX_SWEEPS = 16
 #: Halvings of a load step whose active set or Newton iterations do not converge.
 MAX_SPLITS = 4
-#: The frictionless contact's Newton tolerance is at least this: on fine meshes its
-#: iterations stall at about 5e-8 of the reactions (round-off through the distorted
-#: elements at the contact edge), far below the force's mesh error (1e-3 or more).
-FRICTIONLESS_TOL = 1e-7
 
 
 @dataclasses.dataclass(frozen=True)
@@ -799,8 +795,7 @@ def solve_indentation(
     max_step_over_H : float
         Largest load increment, as a fraction of ``H``.
     tol : float
-        Newton tolerance on the residual relative to the reactions (at least
-        :data:`FRICTIONLESS_TOL` for the frictionless punch).
+        Newton tolerance on the residual relative to the reactions.
     fem : FEMesh, optional
         A mesh to reuse (built from the other arguments otherwise).
     base : {"bonded", "frictionless"}
@@ -902,9 +897,7 @@ def _solve(
     else:
 
         def states():
-            yield from _frictionless_march(
-                problem, surface, held, path, tol=max(tol, FRICTIONLESS_TOL), max_iter=max_iter
-            )
+            yield from _frictionless_march(problem, surface, held, path, tol=tol, max_iter=max_iter)
 
     points = np.array(
         [
