@@ -176,12 +176,20 @@ def model_check(
     )
     design = spec.design
     material = fe.Material(C1, C2)
-    studies = {
-        contact: fe.mesh_convergence(design, material, U, level=BASE_LEVEL, contact=contact)
-        for contact in fe.CONTACTS
-    }
-    bonded, frictionless = studies["bonded"], studies["frictionless"]
+    bonded = fe.mesh_convergence(design, material, U, level=BASE_LEVEL, contact="bonded")
     finest = bonded.finest
+    try:
+        frictionless = fe.mesh_convergence(
+            design, material, U, level=BASE_LEVEL, contact="frictionless"
+        )
+    except RuntimeError as error:
+        # The frictionless active set can fail on the finest mesh: its columns are
+        # then empty (NaN) and the page says why; the bonded bound stands.
+        failed = f"The frictionless punch did not converge: {error}."
+        say(failed)
+        frictionless = _failed_study(bonded)
+    else:
+        failed = ""
     F_model = model.contact_force(U, material.mu0, design)
     L_eff = model.L_eff(model.alpha(U, design.H), design.H, design.L_p)
     t_e, d_e = model.electrode_geometry(U, design)
@@ -191,15 +199,15 @@ def model_check(
         row = {HEADER[0]: U[i] * 1e6}
         for k, study in enumerate((bonded, frictionless)):
             F = float(study.forces[-1, i])
-            error = float(study.error[i])
+            bar = float(study.error[i])
             row[HEADER[1 + 3 * k]] = F
-            row[HEADER[2 + 3 * k]] = error
+            row[HEADER[2 + 3 * k]] = bar
             row[HEADER[3 + 3 * k]] = float(study.extrapolated[i])
             row[HEADER[8 + 2 * k]] = F10 / F - 1.0
-            row[HEADER[9 + 2 * k]] = F10 * error / F**2
+            row[HEADER[9 + 2 * k]] = F10 * bar / F**2
             row[HEADER[18 + k]] = float(study.order[i])
         row[HEADER[7]] = F10
-        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6
+        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6 if not failed else np.nan
         row[HEADER[13]] = float(L_eff[i]) * 1e6
         row[HEADER[14]] = float(finest.t_e[i]) * 1e6
         row[HEADER[15]] = float(t_e[i]) * 1e6
@@ -208,6 +216,8 @@ def model_check(
         rows.append({h: row[h] for h in HEADER})
 
     def span(column: str, bar: str, what: str) -> str:
+        if not all(np.isfinite(r[column]) for r in rows):
+            return f"not compared with the {what} FE force"
         worst = max(rows, key=lambda r: abs(r[column]))
         return (
             f"{100 * min(r[column] for r in rows):+.1f}% to "
@@ -218,11 +228,19 @@ def model_check(
     summary = (
         f"eq. 10 is {span(HEADER[8], HEADER[9], 'bonded-punch')} and "
         f"{span(HEADER[10], HEADER[11], 'frictionless-punch')} over "
-        f"{U[0] * 1e6:.0f}-{U[-1] * 1e6:.0f} um."
+        f"{U[0] * 1e6:.0f}-{U[-1] * 1e6:.0f} um." + (f" {failed}" if failed else "")
     )
     with output_directory(directory, KIND, what="model-check folder"):
         _write(directory, rows, spec, C1, C2, source, summary, finest)
     return ModelCheck(directory=directory, rows=rows, C1=C1, C2=C2, source=source, summary=summary)
+
+
+def _failed_study(like: Any) -> Any:
+    """A mesh study of NaN forces shaped as ``like`` (a contact case that failed)."""
+    nan = np.full_like(like.extrapolated, np.nan)
+    return dataclasses.replace(
+        like, forces=np.full_like(like.forces, np.nan), order=nan, extrapolated=nan, error=nan
+    )
 
 
 def _write(
