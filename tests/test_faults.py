@@ -20,8 +20,9 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.inference.sampler import CheckpointError
+from bayes_tactile.inference.sampler.checkpoint import verify_checkpoint
 from bayes_tactile.io.files import MARKER
-from bayes_tactile.workflows.run import mark_run_directory, run, verify_checkpoint
+from bayes_tactile.workflows.run import mark_run_directory, run
 
 from .fault_helpers import (
     assert_same_chain,

@@ -38,8 +38,6 @@ from bayes_tactile.cli.output import add_json_argument, add_quiet_argument
 from bayes_tactile.cli.signals import EXIT_SIGNAL, WHAT, Signals, Terminated, exit_now
 from bayes_tactile.io.errors import UserError
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES"]
-
 EXIT_OK = 0
 EXIT_BUG = 1
 EXIT_USAGE = 2

@@ -11,8 +11,6 @@ from typing import Any
 
 from bayes_tactile.cli.output import add_json_argument
 
-__all__ = ["positive_int", "add_executor_arguments", "register"]
-
 
 def positive_int(text: str) -> int:
     """An argparse type: a positive integer, else an error naming the value."""

@@ -11,8 +11,6 @@ from typing import Any
 
 from bayes_tactile.cli.output import add_json_argument
 
-__all__ = ["register"]
-
 
 def _handler(args: argparse.Namespace) -> int:
     from bayes_tactile.cli.output import notes, print_json

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from bayes_tactile.io.errors import UserError
 
-__all__ = ["UsageError"]
-
 
 class UsageError(UserError, ValueError):
     """Arguments that each parse but do not go together (``--unit fF`` with ``--force``)."""

@@ -9,8 +9,6 @@ from typing import Any
 from bayes_tactile.cli.output import add_json_argument, print_json
 from bayes_tactile.io.shipped import EXAMPLES, copy_example
 
-__all__ = ["register"]
-
 
 def _files(folder: str) -> set[str]:
     return {str(p) for p in Path(folder).rglob("*") if p.is_file()}

@@ -21,8 +21,6 @@ import numpy as np
 from bayes_tactile.data.dataset import BUILTIN_DATASETS, DataError, Dataset
 from bayes_tactile.physics.units import FORCE, LENGTH
 
-__all__ = ["run_fit", "non_increasing_forces", "is_paper_table1", "column_units"]
-
 #: The dataset name of the paper's Table 1 (data/datasets/table1.csv).
 PAPER_DATASET = "paper-table1"
 #: A column header, ``NAME [UNIT]``, as the data loader accepts it.

@@ -17,15 +17,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = [
-    "add_json_argument",
-    "add_quiet_argument",
-    "notes",
-    "note",
-    "print_json",
-    "jsonable",
-]
-
 
 def add_json_argument(parser: Any, what: str) -> None:
     """Add ``--json``: print ``what`` as one JSON document on stdout instead of text."""

@@ -24,8 +24,6 @@ from bayes_tactile.cli.errors import UsageError
 from bayes_tactile.physics.units import CAPACITANCE as CAPACITANCE_UNITS
 from bayes_tactile.physics.units import FORCE as FORCE_UNITS
 
-__all__ = ["register"]
-
 
 def _number(text: str) -> float:
     """A number argument, read as a data file reads one (``read_number``).

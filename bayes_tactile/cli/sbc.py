@@ -8,8 +8,6 @@ from typing import Any
 from bayes_tactile.cli.campaign import add_executor_arguments, positive_int
 from bayes_tactile.cli.output import add_json_argument
 
-__all__ = ["register"]
-
 
 def _cmd_sbc(args: argparse.Namespace) -> int:
     """Run the SBC; exit status 0 only when complete and calibrated."""

@@ -35,8 +35,6 @@ import threading
 from types import FrameType
 from typing import Any
 
-__all__ = ["EXIT_SIGNAL", "WHAT", "Signals", "Terminated", "exit_now"]
-
 #: 128 + the signal's number, as a shell reports a process the signal ended.
 EXIT_SIGNAL: dict[int, int] = {signal.SIGINT: 130, signal.SIGTERM: 143}
 #: How the one line names each signal.

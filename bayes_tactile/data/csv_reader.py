@@ -78,8 +78,6 @@ from bayes_tactile.io.limits import DATA_ROW_BYTES, DATA_ROW_PEAK, check_memory
 from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import units
 
-__all__ = ["load_dataset", "read_number", "BUILTIN_DATASETS", "MAX_BYTES"]
-
 #: Datasets shipped inside the package, by name.
 BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
 

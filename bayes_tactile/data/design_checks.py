@@ -22,23 +22,6 @@ import numpy as np
 from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics import model
 
-__all__ = [
-    "check_domain",
-    "check_depth_scale",
-    "check_sign",
-    "check_against_design",
-    "force_scale_warnings",
-    "capacitance_scale_warnings",
-    "depth_scale_warnings",
-    "scale_warnings",
-    "fitted_warnings",
-    "MIN_DEEPEST_OVER_H",
-    "WARN_DEEPEST_OVER_H",
-    "MU0_RANGE",
-    "Q_RANGE",
-    "GAMMA_RANGE",
-]
-
 #: The deepest loading displacement must reach this fraction of the layer thickness
 #: H (0.1 um for the paper's 1 mm layer): shallower, a flat punch on an elastomer
 #: measures its surface roughness, not the layer; a whole U column that shallow is a

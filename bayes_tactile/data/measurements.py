@@ -15,8 +15,6 @@ from numpy.typing import NDArray
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import units
 
-__all__ = ["Dataset", "DataError", "dataset_from_arrays", "COLUMN_UNITS", "LABEL_COLUMNS"]
-
 #: Unit scales of the measured columns, to SI.
 # One multiplication by the scale per value (Table 1's U = 30 * 1e-6 exactly as before).
 COLUMN_UNITS = {

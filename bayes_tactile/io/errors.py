@@ -8,8 +8,6 @@ traceback and exit status 1.
 
 from __future__ import annotations
 
-__all__ = ["UserError", "ConfigError"]
-
 
 class UserError(Exception):
     """An input the package refuses, with a message naming file, key, value and what is allowed.

@@ -44,28 +44,6 @@ from typing import Any
 
 from bayes_tactile.io.errors import UserError
 
-__all__ = [
-    "written_json_holds",
-    "OutputError",
-    "atomic_write_bytes",
-    "atomic_write_text",
-    "atomic_write_json",
-    "atomic_path",
-    "temporary_name",
-    "MARKER",
-    "ForeignDirectoryError",
-    "check_output_directory",
-    "output_directory",
-    "marker_kind",
-    "write_marker",
-    "directory_lock",
-    "LockedError",
-    "move_aside",
-    "safe_child",
-    "remove_stale_temporaries",
-    "staged_outputs",
-]
-
 #: Name of a temporary file beside ``target`` (see :func:`temporary_name`).
 _TMP_INFIX = ".tmp-"
 #: The marker file of a folder this package created for its results.

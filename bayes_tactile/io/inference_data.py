@@ -35,18 +35,6 @@ from typing import Any
 
 import numpy as np
 
-__all__ = [
-    "arviz_version",
-    "group_names",
-    "read",
-    "write",
-    "to_arviz",
-    "loo",
-    "quantile_ess_mcse",
-    "pareto_k",
-    "compare",
-]
-
 
 @functools.cache
 def arviz_version() -> str:

@@ -25,18 +25,6 @@ import os
 
 from bayes_tactile.io.errors import UserError
 
-__all__ = [
-    "machine_memory",
-    "check_memory",
-    "check_time",
-    "TIME_BUDGET_S",
-    "RUN_MEMBER_BYTES",
-    "DATA_ROW_BYTES",
-    "DATA_ROW_PEAK",
-    "CURVE_POINT_S",
-    "NESTED_MC_BYTES",
-]
-
 #: CPU time a command that is not a campaign may take by its sizes alone: one hour.
 TIME_BUDGET_S = 3600.0
 #: Memory a planned campaign member or SBC replicate holds (its run configuration, its

@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-__all__ = ["progress_bar"]
-
 
 def progress_bar(**kwargs: Any) -> Any:
     """A ``tqdm`` bar (its keyword arguments): ``tqdm.auto``'s under a Jupyter kernel.

@@ -32,20 +32,6 @@ from typing import Any
 
 from bayes_tactile.io.errors import UserError
 
-__all__ = [
-    "TomlError",
-    "DEFAULT_MAX_BYTES",
-    "read_toml",
-    "parse_toml",
-    "check_keys",
-    "get_table",
-    "get_str",
-    "get_int",
-    "get_float",
-    "get_bool",
-    "dumps_toml",
-]
-
 #: TOML inputs are short hand-written files; anything larger cannot be one.
 DEFAULT_MAX_BYTES = 1_000_000
 

@@ -56,15 +56,6 @@ from bayes_tactile.physics.design import (
 )
 from bayes_tactile.rundir.read import resolved_config_hash
 
-__all__ = [
-    "ConfigError",
-    "SamplerSettings",
-    "RunConfig",
-    "load_run_config",
-    "run_config_from_mapping",
-    "check_run_name",
-]
-
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:

@@ -29,16 +29,6 @@ from bayes_tactile.physics.design import SensorDesign, SensorSpec
 if TYPE_CHECKING:
     from bayes_tactile.workflows.config import RunConfig
 
-__all__ = [
-    "understood",
-    "understood_inputs",
-    "geometry_line",
-    "echo_lines",
-    "echo_run_file",
-    "GEOMETRY_ORDER",
-    "ECHO_HEADING",
-]
-
 #: The echo's first line.
 ECHO_HEADING = "This is what I understood:"
 

@@ -30,8 +30,6 @@ from bayes_tactile.io.files import atomic_path, output_directory
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorSpec, load_sensor_spec
 
-__all__ = ["ModelCheck", "model_check", "KIND", "CSV_NAME"]
-
 KIND = "model-check"
 CSV_NAME = "model_check.csv"
 #: Default depths as fractions of H: the paper's 30-150 um on its 1 mm layer.

@@ -76,7 +76,6 @@ from bayes_tactile.inference.sampler.checkpoint import (
     PREVIOUS,
     keep_previous,
     recover_checkpoint,
-    verify_checkpoint,
     write_failure,
 )
 from bayes_tactile.io.errors import UserError
@@ -112,21 +111,6 @@ from bayes_tactile.rundir.read import (
 )
 from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
-
-__all__ = [
-    "run",
-    "run_directory",
-    "load_finished",
-    "verify_checkpoint",
-    "RunOutcome",
-    "ResultExistsError",
-    "RunFailedError",
-    "build_inference_data",
-    "summarise",
-    "RUN_FILES",
-    "RUN_KIND",
-    "mark_run_directory",
-]
 
 RUN_FILES = [
     "summary.json",

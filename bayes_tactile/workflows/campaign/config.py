@@ -39,8 +39,6 @@ from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_table, read_toml
 from bayes_tactile.workflows.campaign.members import CampaignError, Member, build_member
 
-__all__ = ["Campaign", "load_campaign", "campaign_from_mapping", "read_run_document"]
-
 _TOP_KEYS = {
     "name",
     "description",

@@ -42,17 +42,6 @@ from bayes_tactile.io.files import (
 )
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
 
-__all__ = [
-    "MemberTask",
-    "available_cores",
-    "execute_member",
-    "local_pool",
-    "member_status",
-    "now",
-    "require_distributed",
-    "run_members",
-]
-
 
 def require_distributed(scheduler: str) -> type:
     """``distributed.Client``, or a :class:`UserError` saying how to install it.

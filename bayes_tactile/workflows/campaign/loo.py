@@ -24,8 +24,6 @@ import numpy as np
 from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.io import inference_data
 
-__all__ = ["member_loo", "joint_loo_data", "arviz_messages"]
-
 
 def joint_loo_data(directory: Path):
     """A run's ``posterior.nc`` (a DataTree) with the joint log-likelihood ``log_likelihood.joint``.

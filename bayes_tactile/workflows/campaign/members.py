@@ -24,16 +24,6 @@ from bayes_tactile.io.files import safe_child
 from bayes_tactile.io.toml import dumps_toml
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
 
-__all__ = [
-    "CampaignError",
-    "FINISHED",
-    "Member",
-    "build_member",
-    "input_sha256",
-    "member_key",
-    "finished_summary",
-]
-
 #: Statuses of a member whose run directory holds a final result.
 FINISHED = ("converged", "not_converged")
 

@@ -25,8 +25,6 @@ from bayes_tactile.workflows.campaign.results import (
     prior_sensitivity,
 )
 
-__all__ = ["write_campaign_report"]
-
 
 def _short_labels(members: Sequence[Member]) -> list[str]:
     """Row labels from the settings that differ between ``members`` (the name if none do)."""

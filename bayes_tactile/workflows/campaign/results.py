@@ -18,15 +18,6 @@ from bayes_tactile.workflows.campaign.execute import member_status
 from bayes_tactile.workflows.campaign.loo import arviz_messages, joint_loo_data, member_loo
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
 
-__all__ = [
-    "parameter_order",
-    "member_details",
-    "campaign_table",
-    "compare_likelihoods",
-    "prior_sensitivity",
-    "write_table",
-]
-
 
 def parameter_order(names: Iterable[str]) -> list[str]:
     """``names`` without repeats, in the order tables and figures show parameters."""

@@ -36,8 +36,6 @@ from bayes_tactile.workflows.campaign.execute import (
 from bayes_tactile.workflows.campaign.report import write_campaign_report
 from bayes_tactile.workflows.campaign.results import campaign_table, write_table
 
-__all__ = ["CampaignResult", "run_campaign"]
-
 
 @dataclasses.dataclass
 class CampaignResult:

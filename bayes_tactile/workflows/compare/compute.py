@@ -27,19 +27,6 @@ from bayes_tactile.rundir import Run, RunDirectoryError, load_run
 from bayes_tactile.workflows.compare.config import CompareConfig, sweep_design
 from bayes_tactile.workflows.compare.metrics import METRIC_INFO, DesignMetrics, design_metrics
 
-__all__ = [
-    "ComparisonInputs",
-    "read_inputs",
-    "resolve_designs",
-    "run_draws",
-    "subsample_draws",
-    "summarise_metrics",
-    "sweep_summary",
-    "compute_comparison",
-    "POSTERIOR_NAMES",
-    "TRANSFER_ASSUMPTION",
-]
-
 #: The parameters the metrics need from a calibration run's posterior.
 POSTERIOR_NAMES = (*parameters.MATERIAL, "mu0")
 TRANSFER_ASSUMPTION = (

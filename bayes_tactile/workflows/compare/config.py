@@ -42,19 +42,6 @@ from bayes_tactile.physics.units import capacitance_noise_problem
 from bayes_tactile.workflows.compare.metrics import MetricSettings
 from bayes_tactile.workflows.echo import geometry_line
 
-__all__ = [
-    "CompareConfig",
-    "DesignChanges",
-    "DesignSpec",
-    "MODES",
-    "load_compare_config",
-    "read_designs",
-    "read_sweep",
-    "sweep_changes",
-    "sweep_design",
-    "sweep_label",
-]
-
 MODES = ("transfer", "separate", "joint")
 _TOP = {
     "name",

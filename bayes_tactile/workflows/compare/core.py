@@ -74,21 +74,9 @@ from bayes_tactile.workflows.compare.config import (
     DesignSpec,
     load_compare_config,
 )
-from bayes_tactile.workflows.compare.metrics import METRIC_INFO, DesignMetrics
+from bayes_tactile.workflows.compare.metrics import DesignMetrics
 from bayes_tactile.workflows.compare.report import write_comparison_outputs
 from bayes_tactile.workflows.echo import echo_lines, geometry_line
-
-__all__ = [
-    "CompareConfig",
-    "DesignSpec",
-    "load_compare_config",
-    "compute_comparison",
-    "understood_comparison",
-    "compare",
-    "CompareResult",
-    "COMPARE_FILES",
-    "METRIC_INFO",
-]
 
 COMPARE_FILES = [
     "comparison.json",

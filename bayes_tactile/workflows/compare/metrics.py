@@ -26,16 +26,6 @@ import numpy as np
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 
-__all__ = [
-    "METRIC_INFO",
-    "MetricSettings",
-    "DesignMetrics",
-    "design_metrics",
-    "curve_on_grid",
-    "force_range_check",
-]
-
-
 #: Every metric of :class:`DesignMetrics`: (title, factor from SI to the shown unit, unit).
 METRIC_INFO = {
     "sensitivity_low": ("sensitivity dC/dF at low force", 1e15, "fF/N"),

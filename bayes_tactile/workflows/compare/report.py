@@ -14,8 +14,6 @@ from bayes_tactile.workflows.compare.config import CompareConfig
 from bayes_tactile.workflows.compare.metrics import METRIC_INFO, curve_on_grid
 from bayes_tactile.workflows.echo import GEOMETRY_ORDER as GEOMETRY_FIELDS
 
-__all__ = ["write_comparison_outputs"]
-
 PAIR_HEADER = ["design A", "design B", "P(A more sensitive than B)"]
 RANK_HEADER = ["rank", "design", "median mean sensitivity (fF/N)", "P(most sensitive)"]
 SWEEP_HEADER = ["field", "value", "field unit", "metric", "unit", "q05", "q25", "q50", "q75", "q95"]

@@ -91,20 +91,6 @@ from bayes_tactile.workflows.compare.config import (
     sweep_label,
 )
 
-__all__ = [
-    "PlanConfigError",
-    "PlanConfig",
-    "ForceInterval",
-    "DesignsConfig",
-    "Spec",
-    "ASSUMPTIONS",
-    "load_plan_config",
-    "resolve_designs",
-    "check_depths",
-    "check_design_depths",
-    "TARGETS",
-]
-
 #: The target parameters an EIG can be about: the identifiable combinations
 #: (docs/paper.md §5, §6): mu0 = C1 - C2 from the force, q*eps_r and gamma from eq. 12.
 TARGETS = ("mu0", "q_eps_r", "gamma")

@@ -70,16 +70,6 @@ from bayes_tactile.workflows.plan.eig import (
 )
 from bayes_tactile.workflows.plan.select import greedy, plan_counts
 
-__all__ = [
-    "PlanResult",
-    "outer_needed",
-    "compute_plan",
-    "even_plan",
-    "load_belief",
-    "plan",
-    "PLAN_FILES",
-]
-
 PLAN_FILES = [
     "plan.json",
     "eig.csv",

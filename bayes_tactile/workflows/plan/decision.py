@@ -73,15 +73,6 @@ from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
 from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays, standard_error
 
-__all__ = [
-    "ReadoutArrays",
-    "readout_arrays",
-    "WidthEstimate",
-    "ForceWidthMC",
-    "force_nodes",
-    "check_force_interval",
-]
-
 Array = NDArray[np.float64]
 
 

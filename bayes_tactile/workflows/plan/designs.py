@@ -48,17 +48,6 @@ from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metri
 from bayes_tactile.workflows.plan.config import ASSUMPTIONS, DesignsConfig, PlanConfigError, Spec
 from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arrays
 
-__all__ = [
-    "FIG12",
-    "check_designs_likelihood",
-    "compute_designs",
-    "design_draws",
-    "meets_spec",
-    "proportion_se",
-    "rank_designs",
-    "ranking_changes",
-]
-
 #: The paper's Fig. 12 fits as arrays (from :data:`bayes_tactile.physics.paper.FIG12`):
 #: D_e [m], q, gamma.
 FIG12 = {

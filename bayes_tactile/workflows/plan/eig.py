@@ -54,17 +54,6 @@ from bayes_tactile.inference.noise import NoiseModel, noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = [
-    "standard_error",
-    "ObservableArrays",
-    "observable_arrays",
-    "Estimate",
-    "NestedMC",
-    "log_mean_exp",
-    "NoiseNodes",
-    "posterior_noise_nodes",
-]
-
 Array = NDArray[np.float64]
 
 
@@ -189,12 +178,15 @@ class Utility(Protocol):
     """What greedy selection reads of an estimate (:class:`Estimate` or a width one)."""
 
     @property
-    def value(self) -> float: ...
+    def value(self) -> float:
+        """The utility greedy selection maximises."""
 
     @property
-    def se(self) -> float: ...
+    def se(self) -> float:
+        """Outer Monte Carlo SE of :attr:`value`."""
 
-    def minus(self, other: Any) -> tuple[float, float]: ...
+    def minus(self, other: Any) -> tuple[float, float]:
+        """Paired difference ``self - other`` and its SE."""
 
 
 def standard_error(values: Array) -> float:

@@ -18,8 +18,6 @@ import numpy as np
 
 from bayes_tactile.reporting.html import Report, write_table_csv
 
-__all__ = ["write_plan_outputs", "plan_notes", "beyond_data"]
-
 #: Messages shown as banners at the top of the page, not again among the assumptions.
 _BANNERS = (
     "NOT CONVERGED",

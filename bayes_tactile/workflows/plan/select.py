@@ -28,8 +28,6 @@ import numpy as np
 
 from bayes_tactile.workflows.plan.eig import NestedMC, Utility
 
-__all__ = ["Step", "greedy", "exhaustive", "count_plans", "plan_counts"]
-
 
 @dataclasses.dataclass(frozen=True)
 class Step:

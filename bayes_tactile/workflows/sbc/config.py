@@ -38,8 +38,6 @@ from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign import read_run_document
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
 
-__all__ = ["SBCError", "SBCConfig", "load_sbc_config", "sbc_config_from_mapping"]
-
 _KEYS = {
     "name",
     "description",

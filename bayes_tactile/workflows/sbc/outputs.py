@@ -18,8 +18,6 @@ from typing import Any
 
 from bayes_tactile import __version__
 
-__all__ = ["write_sbc_outputs", "verdict_text", "git_commit"]
-
 
 def git_commit(path: Path) -> str | None:
     """The commit checked out at ``path`` (None outside a git work tree or without git)."""

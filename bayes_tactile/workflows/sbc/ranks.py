@@ -7,8 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["thin_evenly", "rank_of_truth", "replicate_ranks"]
-
 
 def thin_evenly(draws: np.ndarray, L: int) -> np.ndarray:
     """``L`` draws evenly spaced through ``draws`` (the first and the last included).

@@ -37,9 +37,6 @@ from bayes_tactile.workflows.sbc.ranks import replicate_ranks
 from bayes_tactile.workflows.sbc.simulate import Replicate, plan_replicates
 from bayes_tactile.workflows.sbc.uniformity import uniformity_report
 
-__all__ = ["SBCResult", "run_sbc", "fit_span"]
-
-
 #: The marker kinds of an SBC's folder (its replicates are run directories) and of
 #: its results folder (``ranks.csv``, ``sbc.json``, the page; default ``<out>/report``).
 SBC_KIND = "sbc"

@@ -22,14 +22,6 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.workflows.campaign import Member, build_member, input_sha256
 from bayes_tactile.workflows.sbc.config import SBCConfig
 
-__all__ = [
-    "simulate_observations",
-    "dataset_csv",
-    "absolute_dataset_csv",
-    "Replicate",
-    "plan_replicates",
-]
-
 
 def simulate_observations(
     rng: np.random.Generator,

@@ -35,21 +35,6 @@ from typing import Any
 import numpy as np
 from scipy import special, stats
 
-__all__ = [
-    "default_bins",
-    "chi_square_uniformity",
-    "holm",
-    "SimultaneousBand",
-    "simultaneous_band",
-    "ecdf_band_test",
-    "MISCALIBRATION_SD_RATIO",
-    "MINIMUM_POWER",
-    "narrow_posterior_rank_probabilities",
-    "chi_square_power",
-    "minimum_replicates",
-    "uniformity_report",
-]
-
 #: The miscalibration the fewest replicates are sized against: a posterior whose
 #: sd is this many times too small.
 MISCALIBRATION_SD_RATIO = 1.5
