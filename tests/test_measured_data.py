@@ -17,11 +17,12 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.data.dataset import DataError, check_against_design, load_dataset
+from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, DesignError, load_sensor
 from bayes_tactile.reporting.sections.common import eps_r_statement
 from bayes_tactile.workflows.config import load_run_config
-from bayes_tactile.workflows.echo import echo_lines, echo_run_file, understood
+from bayes_tactile.workflows.echo import echo_lines, understood
 
 ROOT = Path(__file__).resolve().parents[1]
 ULP = np.finfo(float).eps
@@ -241,7 +242,8 @@ def test_paper_run_file_uses_the_shipped_sensor_file_and_keeps_its_hash():
 
 
 def test_echo_of_the_paper_run():
-    text = echo_run_file(ROOT / "runs" / "paper-table1.toml")
+    cfg = load_run_config(ROOT / "runs" / "paper-table1.toml")
+    text = "\n".join(echo_lines(understood(cfg, load_dataset(cfg.dataset), load_prior(cfg.prior))))
     assert text.startswith("This is what I understood:")
     for fragment in (
         "H 1000, L_p 1500, w_p 3000, T_e 100, T_p 300, S_b 600, D_e 20, D_p 1000, w_e 1000 um",

@@ -8,11 +8,10 @@ tests, points and unloading rows, how dC's sign was read, and the likelihood and
 the prior in one line each.
 
 :func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
-report to render as a table; :func:`echo_lines` formats it; :func:`echo_run_file`
-loads a run file, checks the data against the sensor and returns the text.
+report to render as a table; :func:`echo_lines` formats it.
 
-The run-file reader and the log-posterior (with them scipy.stats) are imported only by
-the functions that use it: ``bayes-tactile fit`` prints the echo without it.
+The log-posterior module (with it scipy.stats) is imported only when a prior is given:
+``bayes-tactile fit`` prints the echo without it.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
+from bayes_tactile.data.dataset import Dataset
 from bayes_tactile.physics import units
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
 
@@ -169,28 +168,3 @@ def echo_lines(info: dict[str, str]) -> list[str]:
     """The echo as aligned ``label: text`` lines under a heading."""
     width = max(len(label) for label in info)
     return [ECHO_HEADING] + [f"  {label.ljust(width)}  {text}" for label, text in info.items()]
-
-
-def echo_run_file(path: str | Path) -> str:
-    """Load a run file and its data, check them against the sensor, return the echo.
-
-    Raises
-    ------
-    bayes_tactile.io.errors.UserError
-        Any invalid input (run file, sensor, data, prior), before anything runs.
-    """
-    from bayes_tactile.inference.data_requirements import check_enough_data
-    from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
-    from bayes_tactile.workflows.config import load_run_config
-
-    cfg = load_run_config(path)
-    dataset = load_dataset(cfg.dataset)
-    check_against_design(dataset, cfg.design)
-    prior = load_prior(cfg.prior)
-    # The log-posterior's own checks (an observable the data lack, a noise scale the
-    # prior does not define) and the count of points refuse here too, so a refusal
-    # never follows the echo.
-    log_posterior = LogPosterior(dataset, cfg.design, prior, cfg.likelihood)
-    check_enough_data(dataset, log_posterior.names, cfg.likelihood)
-    return "\n".join(echo_lines(understood(cfg, dataset, prior)))

@@ -210,11 +210,6 @@ class PlanConfig:
     force_interval: ForceInterval | None = None
     min_ess: float = 100.0
 
-    @property
-    def depths_in_units(self) -> tuple[float, ...]:
-        """The candidate depths in the file's unit."""
-        return tuple(d / _UNITS[self.units] for d in self.depths)
-
 
 def _err(source: str, message: str) -> PlanConfigError:
     return PlanConfigError(f"{source}: {message}")

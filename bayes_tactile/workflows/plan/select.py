@@ -126,11 +126,6 @@ def _step(nmc: NestedMC, k: int, max_se_fraction: float, pool: Executor | None) 
     return Step(k + 1, best, totals, gains, gain_se, runner, margin, margin_se, bool(resolved))
 
 
-def count_plans(ncandidates: int, budget: int) -> int:
-    """Number of plans with repeats (multisets of size ``budget``): C(n + b - 1, b)."""
-    return math.comb(ncandidates + budget - 1, budget)
-
-
 def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Utility]]:
     """Utility of every plan of ``budget`` readings (repeats allowed), best first.
 
