@@ -22,7 +22,7 @@ def _sbc_wall(replicates: int, workers: int, out: Path) -> dict[str, Any]:
     last end, from the members' records: start times to the second, durations to the
     microsecond).
     """
-    from bayes_tactile.workflows.sbc import fit_span, run_sbc
+    from bayes_tactile.workflows.sbc.runner import fit_span, run_sbc
 
     with stopwatch() as t:
         result = run_sbc(

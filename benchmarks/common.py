@@ -119,7 +119,7 @@ def machine() -> dict[str, Any]:
 
 def paper_problem():
     """(run config, LogPosterior) of runs/paper-table1.toml."""
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.workflows.config import load_run_config

@@ -56,12 +56,13 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
     file (the stopping rule switched off), then every rule is replayed on the same
     chain, so the rules are compared on identical draws.
     """
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
     from bayes_tactile.inference.sampler import run_ensembles
     from bayes_tactile.workflows.config import load_run_config
-    from bayes_tactile.workflows.sbc import load_sbc_config, plan_replicates
+    from bayes_tactile.workflows.sbc.config import load_sbc_config
+    from bayes_tactile.workflows.sbc.simulate import plan_replicates
 
     rows = []
     with tempfile.TemporaryDirectory() as d:

@@ -314,7 +314,7 @@ def _text(path: Path) -> str:
 
 
 def _table1_csv() -> str:
-    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
 
     return (
         ROOT / "bayes_tactile" / "data" / "datasets" / BUILTIN_DATASETS["paper-table1"]
@@ -396,7 +396,7 @@ def _read_sensor(path: Path, ctx: Context) -> None:
 
 def _read_data(design_file: str) -> Callable[[Path, Context], None]:
     def read(path: Path, ctx: Context) -> None:
-        from bayes_tactile.data.dataset import load_dataset
+        from bayes_tactile.data.csv_reader import load_dataset
         from bayes_tactile.data.design_checks import check_against_design
         from bayes_tactile.physics.design import load_sensor
 
@@ -539,7 +539,7 @@ def _prepare_campaign_folder(folder: Path) -> None:
 
 
 def _read_campaign(path: Path, ctx: Context) -> None:
-    from bayes_tactile.workflows.campaign import load_campaign
+    from bayes_tactile.workflows.campaign.config import load_campaign
 
     campaign = load_campaign(path, out=path.parent / "out")
     if not campaign.members:

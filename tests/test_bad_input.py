@@ -28,7 +28,8 @@ from hypothesis import strategies as st
 
 import bayes_tactile
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import DataError, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import DataError
 from bayes_tactile.workflows.config import ConfigError, load_run_config
 from bayes_tactile.workflows.run import run_directory
 
@@ -723,7 +724,7 @@ def test_every_accepted_name_is_a_child_of_the_run_files_folder(tmp_path_factory
 
 
 def test_campaign_names_and_labels_stay_inside_the_output_folder(tmp_path):
-    from bayes_tactile.workflows.campaign import load_campaign
+    from bayes_tactile.workflows.campaign.config import load_campaign
 
     for bad in (
         'name = "../x"',

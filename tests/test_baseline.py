@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference.baseline import fit_baseline, fit_capacitance, fit_force
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER

@@ -20,14 +20,10 @@ from pathlib import Path
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.workflows.campaign import (
-    FINISHED,
-    finished_summary,
-    load_campaign,
-    local_pool,
-    member_status,
-    run_campaign,
-)
+from bayes_tactile.workflows.campaign.config import load_campaign
+from bayes_tactile.workflows.campaign.execute import local_pool, member_status
+from bayes_tactile.workflows.campaign.members import FINISHED, finished_summary
+from bayes_tactile.workflows.campaign.runner import run_campaign
 from bayes_tactile.workflows.config import ConfigError
 
 from .calib_helpers import FIXED_C2_Q_GAMMA

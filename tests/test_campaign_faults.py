@@ -24,14 +24,14 @@ from pathlib import Path
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.io.files import directory_lock, write_marker
-from bayes_tactile.workflows.campaign import (
-    FINISHED,
+from bayes_tactile.workflows.campaign.config import load_campaign
+from bayes_tactile.workflows.campaign.execute import (
     MemberTask,
     execute_member,
-    load_campaign,
     member_status,
     run_members,
 )
+from bayes_tactile.workflows.campaign.members import FINISHED
 from bayes_tactile.workflows.campaign.runner import CAMPAIGN_KIND
 
 from .test_campaign import _campaign_file, _prior
@@ -197,7 +197,7 @@ def test_workers_of_a_killed_campaign_end_instead_of_waiting_forever(tmp_path):
     instead of holding their memory (and the forkserver) until the machine reboots."""
     code = (
         "import os, signal\n"
-        "from bayes_tactile.workflows.campaign import local_pool\n"
+        "from bayes_tactile.workflows.campaign.execute import local_pool\n"
         "from tests.test_campaign_faults import _busy, _worker_pid\n"
         "pool = local_pool(2)\n"
         "pids = set(pool.map(_worker_pid, range(8)))\n"

@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import DataError
+from bayes_tactile.data.measurements import DataError
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import LockedError, OutputError
 from bayes_tactile.physics import model

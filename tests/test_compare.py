@@ -282,7 +282,7 @@ def test_cli_echoes_designs_runs_and_metrics_before_it_computes(synthetic_runs, 
 def test_joint_posterior_refusals_are_user_errors_not_bugs():
     # A prior that fixes q, one design only, an unknown pooling: the user's input, so a
     # ConfigError (one line, exit 2), not a ValueError shown as an internal error.
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
     from bayes_tactile.inference.multi_design import JointLogPosterior
     from bayes_tactile.inference.priors import load_prior

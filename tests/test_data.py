@@ -1,4 +1,4 @@
-"""Tests of the dataset loader, bayes_tactile.data.dataset (Table 1 and user CSV files)."""
+"""Tests of the dataset loader, bayes_tactile.data.csv_reader (Table 1 and user CSV files)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bayes_tactile.data import csv_reader as data
-from bayes_tactile.data.dataset import DataError, dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import DataError, dataset_from_arrays
 
 # Table 1 as printed: U [um], F [N], |dC| [fF].
 TABLE1_U_UM = [30.0, 60.0, 90.0, 120.0, 150.0]

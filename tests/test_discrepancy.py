@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodError, likelihood_from_mapping
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior

@@ -18,7 +18,8 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,
     LikelihoodConfig,

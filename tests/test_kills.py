@@ -527,7 +527,9 @@ def _member_work_since(campaign, launched: float) -> bool:
 
 
 def test_a_campaign_killed_at_random_moments_runs_every_member_exactly_once(tmp_path):
-    from bayes_tactile.workflows.campaign import FINISHED, load_campaign, run_campaign
+    from bayes_tactile.workflows.campaign.config import load_campaign
+    from bayes_tactile.workflows.campaign.members import FINISHED
+    from bayes_tactile.workflows.campaign.runner import run_campaign
 
     config = _campaign(tmp_path)
     out = tmp_path / "out"

@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import DataError, check_against_design, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.design_checks import check_against_design
+from bayes_tactile.data.measurements import DataError
 from bayes_tactile.inference.priors import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, DesignError, load_sensor
@@ -167,7 +169,7 @@ def test_the_model_sign_is_accepted_and_one_noisy_point_is_not_a_refusal():
     U = np.array([30e-6, 60e-6, 90e-6])
     dC = model.capacitance_change(U, 0.25, -0.27, PAPER)
     dC[0] = -dC[0]  # noise may flip a small reading: the majority decides
-    from bayes_tactile.data.dataset import dataset_from_arrays
+    from bayes_tactile.data.measurements import dataset_from_arrays
 
     check_against_design(dataset_from_arrays(U, dC=dC), PAPER)
 

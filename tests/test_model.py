@@ -449,7 +449,8 @@ def test_core_imports_without_matplotlib_and_h5py(tmp_path):
 
         import bayes_tactile.physics.model
         import bayes_tactile.physics.design
-        import bayes_tactile.data.dataset
+        import bayes_tactile.data.csv_reader
+        import bayes_tactile.data.design_checks
         import bayes_tactile.inference.baseline
 
         leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_tactile.data.dataset import dataset_from_arrays
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.rundir import load_run

@@ -13,7 +13,8 @@ import pytest
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
-from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import core as predict

@@ -16,7 +16,7 @@ import matplotlib
 import numpy as np
 import pytest
 
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
 from bayes_tactile.inference.posterior import LogPosterior

@@ -91,7 +91,8 @@ def test_own_suspicious_point_found_by_the_general_check(own):
 
 
 def test_paper_data_is_recognised_by_name_or_declared_source(tmp_path):
-    from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
+    from bayes_tactile.data.measurements import dataset_from_arrays
 
     assert is_paper_data(load_dataset("paper-table1"))
     U, F = np.array([30e-6, 60e-6]), np.array([1.0, 2.0])
@@ -103,7 +104,7 @@ def test_paper_data_is_recognised_by_name_or_declared_source(tmp_path):
 
 
 def test_suspicious_forces_compares_with_the_shallower_depth():
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
 
     assert suspicious_forces(load_dataset("paper-table1")) == [2]  # 90 um, docs/paper.md §8
 

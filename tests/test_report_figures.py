@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from matplotlib.lines import Line2D
 
-from bayes_tactile.data.dataset import dataset_from_arrays
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.physics import model, paper

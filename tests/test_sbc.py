@@ -19,32 +19,27 @@ import pytest
 from scipy import stats
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
-from bayes_tactile.workflows.campaign import run_members
+from bayes_tactile.workflows.campaign.execute import run_members
 from bayes_tactile.workflows.config import ConfigError
-from bayes_tactile.workflows.sbc import (
-    chi_square_uniformity,
-    dataset_csv,
-    default_bins,
-    ecdf_band_test,
-    holm,
-    load_sbc_config,
-    minimum_replicates,
-    plan_replicates,
-    rank_of_truth,
-    run_sbc,
-    simulate_observations,
-    simultaneous_band,
-    thin_evenly,
-    uniformity_report,
-)
+from bayes_tactile.workflows.sbc.config import load_sbc_config
+from bayes_tactile.workflows.sbc.ranks import rank_of_truth, thin_evenly
+from bayes_tactile.workflows.sbc.runner import run_sbc
+from bayes_tactile.workflows.sbc.simulate import dataset_csv, plan_replicates, simulate_observations
 from bayes_tactile.workflows.sbc.uniformity import (
     MISCALIBRATION_SD_RATIO,
     chi_square_power,
+    chi_square_uniformity,
+    default_bins,
+    ecdf_band_test,
+    holm,
+    minimum_replicates,
     narrow_posterior_rank_probabilities,
+    simultaneous_band,
+    uniformity_report,
 )
 
 from .calib_helpers import FIXED_C2_Q_GAMMA

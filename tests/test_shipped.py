@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.priors.files import PRIORS_DIR
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.shipped import EXAMPLES, copy_example, shipped_dir

@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 from scipy import special
 
-from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference import sampler
 from bayes_tactile.inference.likelihood import (
     DEFAULT_LIKELIHOOD,

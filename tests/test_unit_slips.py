@@ -18,8 +18,9 @@ from pathlib import Path
 import pytest
 
 from bayes_tactile.cli.app import main
-from bayes_tactile.data.dataset import DataError, check_against_design, load_dataset
-from bayes_tactile.data.design_checks import fitted_warnings, scale_warnings
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.design_checks import check_against_design, fitted_warnings, scale_warnings
+from bayes_tactile.data.measurements import DataError
 from bayes_tactile.physics.design import load_sensor
 
 from .fault_helpers import FAULT_SAMPLER

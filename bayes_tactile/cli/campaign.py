@@ -43,7 +43,8 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     """Run the campaign; exit status 1 if a member failed."""
     from bayes_tactile.cli.output import print_json
-    from bayes_tactile.workflows.campaign import member_status, run_campaign
+    from bayes_tactile.workflows.campaign.execute import member_status
+    from bayes_tactile.workflows.campaign.runner import run_campaign
 
     result = run_campaign(
         args.config,

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import BUILTIN_DATASETS, DataError, Dataset
+from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
+from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics.units import FORCE, LENGTH
 
 #: The dataset name of the paper's Table 1 (data/datasets/table1.csv).
@@ -130,7 +131,8 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = 
     The echo of the inputs goes to stderr (unless ``quiet``), before the fit; stdout
     carries the table, or with ``as_json`` only the JSON object.
     """
-    from bayes_tactile.data.dataset import check_against_design, load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
+    from bayes_tactile.data.design_checks import check_against_design
     from bayes_tactile.inference.baseline import fit_baseline
     from bayes_tactile.physics.design import PAPER_SPEC, load_sensor_spec
     from bayes_tactile.workflows.echo import echo_lines, understood_inputs

@@ -12,8 +12,8 @@ from bayes_tactile.cli.output import add_json_argument
 def _cmd_sbc(args: argparse.Namespace) -> int:
     """Run the SBC; exit status 0 only when complete and calibrated."""
     from bayes_tactile.cli.output import print_json
-    from bayes_tactile.workflows.sbc import run_sbc
     from bayes_tactile.workflows.sbc.outputs import verdict_text
+    from bayes_tactile.workflows.sbc.runner import run_sbc
 
     command = ["bayes-tactile", "sbc", args.config]
     for flag, value in (

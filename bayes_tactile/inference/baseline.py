@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from bayes_tactile.data.dataset import DataError, Dataset
+from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 

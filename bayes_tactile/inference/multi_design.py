@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.posterior import LogPosterior, natural_to_sampler, sampler_to_natural
 from bayes_tactile.inference.priors import HalfNormal, LogNormal, Normal

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, discrepancy_name
 from bayes_tactile.inference.noise import BaselineDensity
 from bayes_tactile.physics import model, parameters

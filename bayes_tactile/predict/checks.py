@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics.design import SensorDesign

@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import Dataset, dataset_from_arrays, load_dataset
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.measurements import Dataset, dataset_from_arrays
 from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
 from bayes_tactile.inference.sampler.settings import SamplerSettings

@@ -146,7 +146,7 @@ def run_config_from_mapping(
     ConfigError
         Unknown or ill-typed keys, naming ``source``.
     """
-    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors import SHIPPED_PRIORS
 
     check_keys(document, _TOP_KEYS, source=source, error=ConfigError)

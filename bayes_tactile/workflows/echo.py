@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.physics import units
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
 

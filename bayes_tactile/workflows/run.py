@@ -60,8 +60,9 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
-from bayes_tactile.data.dataset import Dataset, check_against_design, load_dataset
-from bayes_tactile.data.design_checks import fitted_warnings, scale_warnings
+from bayes_tactile.data.csv_reader import load_dataset
+from bayes_tactile.data.design_checks import check_against_design, fitted_warnings, scale_warnings
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.data_requirements import check_enough_data
 from bayes_tactile.inference.posterior import LogPosterior
 from bayes_tactile.inference.priors import load_prior

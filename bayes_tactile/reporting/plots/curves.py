@@ -23,7 +23,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from bayes_tactile.data.dataset import Dataset
+from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.physics import units
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting.plots.style import (

@@ -18,7 +18,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from bayes_tactile.data.dataset import dataset_from_arrays
+from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.physics import units
 from bayes_tactile.predict import checks as predictive

@@ -46,7 +46,7 @@ def input_sha256(kind: str, value: str) -> str | None:
     str or None
         None when the file cannot be read (the run itself then reports why).
     """
-    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors import PRIORS_DIR, SHIPPED_PRIORS
 
     try:

@@ -70,7 +70,7 @@ def _load(cfg: CompareConfig, run_dir: str, key: str) -> Run:
 
 
 def _joint_inputs(cfg: CompareConfig) -> tuple[Any, str]:
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD, likelihood_from_mapping
     from bayes_tactile.inference.multi_design import JointLogPosterior
     from bayes_tactile.inference.priors import load_prior

@@ -39,7 +39,7 @@ def _bands_by_design(cfg: CompareConfig, per_design: dict[str, dict[str, np.ndar
 
 
 def _design_data(cfg: CompareConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    from bayes_tactile.data.dataset import load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
 
     out = {}
     for spec in cfg.designs:

@@ -17,7 +17,7 @@ algorithms with simulation-based calibration", arXiv:1804.06788. For replicate
 If the pipeline samples the posterior its model implies, every rank is uniform on
 ``0..L``; :mod:`.uniformity` tests it, and says when there are too few replicates
 for the test to mean anything. The replicates run as campaign members
-(:func:`bayes_tactile.workflows.campaign.run_members`; :mod:`.runner`). The SBC file
+(:func:`bayes_tactile.workflows.campaign.execute.run_members`; :mod:`.runner`). The SBC file
 is described in :mod:`.config`.
 
 Outputs (:mod:`.outputs`): replicate run directories under ``<out>/replicates/``
@@ -26,57 +26,3 @@ and in the report folder ``ranks.csv``, ``sbc.json``, ``rank_histograms.png/pdf`
 ``ecdf_difference.png/pdf``, ``index.html`` and ``README.md`` (a summary with the run
 time).
 """
-
-from bayes_tactile.workflows.sbc.config import (
-    SBCConfig,
-    SBCError,
-    load_sbc_config,
-    sbc_config_from_mapping,
-)
-from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
-from bayes_tactile.workflows.sbc.ranks import rank_of_truth, replicate_ranks, thin_evenly
-from bayes_tactile.workflows.sbc.runner import SBCResult, fit_span, run_sbc
-from bayes_tactile.workflows.sbc.simulate import (
-    Replicate,
-    dataset_csv,
-    plan_replicates,
-    simulate_observations,
-)
-from bayes_tactile.workflows.sbc.uniformity import (
-    SimultaneousBand,
-    chi_square_power,
-    chi_square_uniformity,
-    default_bins,
-    ecdf_band_test,
-    holm,
-    minimum_replicates,
-    simultaneous_band,
-    uniformity_report,
-)
-
-__all__ = [
-    "Replicate",
-    "SBCConfig",
-    "SBCError",
-    "SBCResult",
-    "SimultaneousBand",
-    "chi_square_power",
-    "chi_square_uniformity",
-    "dataset_csv",
-    "default_bins",
-    "ecdf_band_test",
-    "fit_span",
-    "holm",
-    "load_sbc_config",
-    "minimum_replicates",
-    "plan_replicates",
-    "rank_of_truth",
-    "replicate_ranks",
-    "run_sbc",
-    "sbc_config_from_mapping",
-    "simulate_observations",
-    "simultaneous_band",
-    "thin_evenly",
-    "uniformity_report",
-    "write_sbc_outputs",
-]

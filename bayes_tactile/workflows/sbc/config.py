@@ -35,7 +35,7 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from
 from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
 from bayes_tactile.physics.parameters import DERIVED
-from bayes_tactile.workflows.campaign import read_run_document
+from bayes_tactile.workflows.campaign.config import read_run_document
 from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
 
 _KEYS = {
@@ -129,7 +129,7 @@ def _run_under_test(
     document: Mapping[str, Any], *, source: str, base: Path
 ) -> tuple[dict[str, Any], RunConfig]:
     """The run file named by ``run``, its paths resolved and ``[sampler]`` overrides applied."""
-    from bayes_tactile.data.dataset import BUILTIN_DATASETS
+    from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors import SHIPPED_PRIORS
 
     run_file = document.get("run")
@@ -156,7 +156,8 @@ def _run_under_test(
 
 def _displacements(document: Mapping[str, Any], run_cfg: RunConfig, source: str) -> np.ndarray:
     """``displacements_um`` in metres (default: the run's dataset's), inside the model's domain."""
-    from bayes_tactile.data.dataset import dataset_from_arrays, load_dataset
+    from bayes_tactile.data.csv_reader import load_dataset
+    from bayes_tactile.data.measurements import dataset_from_arrays
     from bayes_tactile.physics import model
 
     if "displacements_um" in document:
@@ -201,7 +202,7 @@ def _parameters(
     document: Mapping[str, Any], run_cfg: RunConfig, U: np.ndarray, sim: LikelihoodConfig, source
 ) -> tuple[str, ...]:
     """The parameters whose ranks are tested (default: the sampled ones and mu0)."""
-    from bayes_tactile.data.dataset import dataset_from_arrays
+    from bayes_tactile.data.measurements import dataset_from_arrays
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors import load_prior
 
@@ -294,7 +295,7 @@ def sbc_config_from_mapping(
     sim_likelihood = _simulation_likelihood(document, run_cfg, source)
     layout = None
     if "displacements_um" not in document and "dC" in run_cfg.likelihood.names():
-        from bayes_tactile.data.dataset import load_dataset
+        from bayes_tactile.data.csv_reader import load_dataset
 
         dataset = load_dataset(run_cfg.dataset)
         if dataset.capacitance == "C":

@@ -1,6 +1,6 @@
 """Running an SBC: its replicates as campaign members, then the ranks and their tests.
 
-The replicates run through :func:`bayes_tactile.workflows.campaign.run_members`: in
+The replicates run through :func:`bayes_tactile.workflows.campaign.execute.run_members`: in
 parallel, on a local pool or a Dask cluster, resumable, a failing replicate recorded
 and the others finished. Each finished replicate's posterior draws are thinned to
 ``L`` evenly spaced ones, and the rank of each true value among them is recorded
@@ -29,8 +29,8 @@ from bayes_tactile.io.files import (
     written_json_holds,
 )
 from bayes_tactile.rundir import display
-from bayes_tactile.workflows.campaign import FINISHED, member_status, run_members
-from bayes_tactile.workflows.campaign.execute import require_distributed
+from bayes_tactile.workflows.campaign.execute import member_status, require_distributed, run_members
+from bayes_tactile.workflows.campaign.members import FINISHED
 from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
 from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
 from bayes_tactile.workflows.sbc.ranks import replicate_ranks
@@ -205,7 +205,7 @@ def run_sbc(
     report_dir : path, optional
         Where the result files go (default ``<out>/report``).
     executor, scheduler, workers, progress, max_members
-        See :func:`bayes_tactile.workflows.campaign.run_members`.
+        See :func:`bayes_tactile.workflows.campaign.execute.run_members`.
     command : sequence of str, optional
         The command line to record in the summary.
     run : bool

@@ -19,7 +19,7 @@ import numpy as np
 
 from bayes_tactile import __version__
 from bayes_tactile.inference.likelihood import LikelihoodConfig
-from bayes_tactile.workflows.campaign import Member, build_member, input_sha256
+from bayes_tactile.workflows.campaign.members import Member, build_member, input_sha256
 from bayes_tactile.workflows.sbc.config import SBCConfig
 
 
@@ -71,7 +71,7 @@ def dataset_csv(
     names = [n for n in ("F", "dC") if n in observations]
     lines = [f"# {k}: {v}" for k, v in metadata.items()]
     lines.append("# dC_convention: C - C0")
-    lines.append("# simulated: true")  # noise may make a force negative (data/dataset.py)
+    lines.append("# simulated: true")  # noise may make a force negative (data/csv_reader.py)
     lines.append(",".join(["U [m]", *(f"{n} [{units[n]}]" for n in names)]))
     for i, u in enumerate(U):
         lines.append(",".join([repr(float(u)), *(repr(float(observations[n][i])) for n in names)]))
