@@ -121,7 +121,7 @@ def paper_problem():
     """(run config, LogPosterior) of runs/paper-table1.toml."""
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.workflows.config import load_run_config
 
     cfg = load_run_config(RUN_FILE, overrides={"progress": False})

@@ -87,7 +87,7 @@ def build_problem(size: Any, workdir: Path) -> tuple[Path, Any, dict[str, Any]]:
     """(run file for bayes_tactile, its LogPosterior, the peers' problem dict) at ``size``."""
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.physics import model
     from bayes_tactile.workflows.config import load_run_config
 

@@ -18,7 +18,7 @@ from benchmarks.common import (
 def bench_scaling(repeats: int) -> dict[str, Any]:
     from bayes_tactile.data.measurements import dataset_from_arrays
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
 
     cfg, _ = paper_problem()
     prior = load_prior(cfg.prior)

@@ -58,7 +58,7 @@ def bench_stopping(datasets: int, steps: int) -> dict[str, Any]:
     """
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.inference.sampler import run_ensembles
     from bayes_tactile.workflows.config import load_run_config
     from bayes_tactile.workflows.sbc.config import load_sbc_config

@@ -22,7 +22,7 @@ from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.data.measurements import dataset_from_arrays
 from bayes_tactile.inference.likelihood import likelihood_from_mapping
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.inference.sampler import run_ensembles
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.physics import model

@@ -370,7 +370,7 @@ def _prepare_run_folder(folder: Path) -> None:
 
 
 def _read_prior(path: Path, ctx: Context) -> None:
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.workflows.config import load_run_config
     from bayes_tactile.workflows.run import _inputs
 

@@ -21,7 +21,7 @@ from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodError, likelihood_from_mapping
 from bayes_tactile.inference.noise import BaselineConfig
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.rundir import load_run
 
 from .baseline_helpers import CHECKED, DESIGN, ROOT, TRUTH, absolute_c_csv, interval_hits

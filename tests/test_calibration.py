@@ -17,7 +17,7 @@ import pytest
 from scipy import stats
 
 from bayes_tactile.data.csv_reader import load_dataset
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.run import ResultExistsError, run

@@ -285,7 +285,7 @@ def test_joint_posterior_refusals_are_user_errors_not_bugs():
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD
     from bayes_tactile.inference.multi_design import JointLogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.io.errors import UserError
 
     data = load_dataset("paper-table1")

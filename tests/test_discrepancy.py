@@ -8,7 +8,7 @@ import pytest
 from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodError, likelihood_from_mapping
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.physics.design import PAPER
 
 TABLE1 = load_dataset("paper-table1")

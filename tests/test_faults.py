@@ -186,7 +186,7 @@ def verify(run_file):
     """``verify_checkpoint`` with the run's log-posterior, settings and fingerprint."""
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.workflows.config import load_run_config
     from bayes_tactile.workflows.run import _fingerprint
 

@@ -26,7 +26,7 @@ from bayes_tactile.inference.likelihood import (
     ObservableLikelihood,
 )
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, U_OVER_H_MAX, DesignError, SensorDesign
 

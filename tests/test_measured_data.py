@@ -19,7 +19,7 @@ from bayes_tactile.cli.app import main
 from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.data.design_checks import check_against_design
 from bayes_tactile.data.measurements import DataError
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER, DesignError, load_sensor
 from bayes_tactile.reporting.sections.common import eps_r_statement

@@ -145,7 +145,7 @@ def test_prior_belief_gains_more_than_posterior(tmp_path_factory):
     prior-contrastive lower estimate of the prior's EIG must still exceed the
     posterior's nested (upper) estimate by more than 4 SE.
     """
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
 
     run = load_run(small_run(tmp_path_factory))
     depths = np.array([40.0, 80.0, 120.0]) * 1e-6

@@ -20,7 +20,7 @@ from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference import loo as model_checking
 from bayes_tactile.inference.convergence import ESS_METHOD, ensemble_ess, ensemble_mcse
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.io import inference_data
 from bayes_tactile.rundir.read import load_run
 

@@ -21,27 +21,28 @@ from hypothesis.extra import numpy as hnp
 from scipy import integrate, stats
 
 from bayes_tactile.inference import priors
-from bayes_tactile.inference.priors import (
+from bayes_tactile.inference.priors.distributions import (
     DISTRIBUTIONS,
-    MIN_CONSTRAINT_PROBABILITY,
-    PARAMETERS,
-    PRIORS_DIR,
-    SHIPPED_PRIORS,
     Affine,
     Fixed,
     HalfNormal,
     LogNormal,
     Normal,
-    Prior,
     PriorError,
     StudentT,
     TruncNormal,
     Uniform,
     affine,
+)
+from bayes_tactile.inference.priors.files import (
+    PRIORS_DIR,
+    SHIPPED_PRIORS,
     load_prior,
     prior_from_mapping,
     prior_from_toml,
 )
+from bayes_tactile.inference.priors.joint import MIN_CONSTRAINT_PROBABILITY, Prior
+from bayes_tactile.inference.priors.registry import PARAMETERS
 from bayes_tactile.io.errors import UserError
 
 # --------------------------------------------------------------------------------------

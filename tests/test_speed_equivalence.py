@@ -36,13 +36,9 @@ from bayes_tactile.inference.likelihood import (
 )
 from bayes_tactile.inference.noise import NoiseModel
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import (
-    Affine,
-    Prior,
-    StudentT,
-    load_prior,
-    prior_from_toml,
-)
+from bayes_tactile.inference.priors.distributions import Affine, StudentT
+from bayes_tactile.inference.priors.files import load_prior, prior_from_toml
+from bayes_tactile.inference.priors.joint import Prior
 from bayes_tactile.inference.sampler import SamplerSettings
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER

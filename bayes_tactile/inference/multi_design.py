@@ -16,7 +16,7 @@ capacitance-noise scale. Two priors on ``(q_d, gamma_d)``:
 Every density is that of the prior package's distribution families
 (:mod:`bayes_tactile.inference.priors`): the hyperpriors are the families'
 ``logpdf``, the per-design conditionals call their
-:meth:`~bayes_tactile.inference.priors.Distribution.log_density` with per-walker
+:meth:`~bayes_tactile.inference.priors.distributions.Distribution.log_density` with per-walker
 parameters (the log-normal one of ``q_d`` as the normal density of ``log q_d``
 minus ``log q_d``).
 
@@ -35,7 +35,7 @@ import numpy as np
 from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.posterior import LogPosterior, natural_to_sampler, sampler_to_natural
-from bayes_tactile.inference.priors import HalfNormal, LogNormal, Normal
+from bayes_tactile.inference.priors.distributions import HalfNormal, LogNormal, Normal
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics.design import SensorDesign
 
@@ -54,7 +54,7 @@ class JointLogPosterior:
     Parameters
     ----------
     members : sequence of (Dataset, SensorDesign)
-    prior : bayes_tactile.inference.priors.Prior
+    prior : bayes_tactile.inference.priors.joint.Prior
         Supplies C1, C2, the noise priors, and the marginals of q and gamma.
     likelihood : LikelihoodConfig
         The same measurement model for every design.

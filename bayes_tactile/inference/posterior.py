@@ -14,7 +14,7 @@ affine invariant, so sampling ``(mu0, C1 + C2)`` would give the same chain.
 Results are always reported on the natural scale.
 
 Speed: the prior is the joint prior's one vectorised density over the parameter
-columns (:meth:`bayes_tactile.inference.priors.Prior.log_density`), each observable's
+columns (:meth:`bayes_tactile.inference.priors.joint.Prior.log_density`), each observable's
 log density is prepared once with its fixed
 constants (:meth:`bayes_tactile.inference.noise.NoiseModel.prepare`), and the
 parameters are handled as one contiguous ``(ndim, walkers)`` array. The predictions
@@ -95,7 +95,7 @@ class LogPosterior:
     dataset : Dataset
         Measurements; must hold every observable the likelihood uses.
     design : SensorDesign
-    prior : bayes_tactile.inference.priors.Prior
+    prior : bayes_tactile.inference.priors.joint.Prior
         Must define every sampled noise parameter the likelihood needs.
     likelihood : LikelihoodConfig
 

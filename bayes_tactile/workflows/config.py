@@ -147,7 +147,7 @@ def run_config_from_mapping(
         Unknown or ill-typed keys, naming ``source``.
     """
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
-    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+    from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
     check_keys(document, _TOP_KEYS, source=source, error=ConfigError)
     name = check_run_name(document.get("name"), source)

@@ -138,7 +138,7 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
     ----------
     cfg : RunConfig
     dataset : Dataset
-    prior : bayes_tactile.inference.priors.Prior, optional
+    prior : bayes_tactile.inference.priors.joint.Prior, optional
         When given, the prior's line names its title and the sampled parameters.
     """
     used = [obs.describe() for obs in cfg.likelihood.observables]

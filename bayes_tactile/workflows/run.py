@@ -65,7 +65,7 @@ from bayes_tactile.data.design_checks import check_against_design, fitted_warnin
 from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.data_requirements import check_enough_data
 from bayes_tactile.inference.posterior import LogPosterior
-from bayes_tactile.inference.priors import load_prior
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.inference.sampler import (
     CheckpointError,
     SamplingResult,

@@ -7,7 +7,7 @@ its own: :meth:`HalfNormal.ppf`). What a family writes itself is
 :meth:`Distribution.log_density`: its log density as one numpy expression of the values
 and of the parameters, vectorised over both; ``logpdf`` is that density on the
 support (tests/test_priors.py checks it against scipy.stats). The joint prior
-(:meth:`~bayes_tactile.inference.priors.Prior.log_density`) evaluates it on whole
+(:meth:`~bayes_tactile.inference.priors.joint.Prior.log_density`) evaluates it on whole
 blocks of sampler columns, where one scipy.stats call would cost more than the
 likelihood; the hierarchical prior of :mod:`bayes_tactile.inference.multi_design`
 calls it with per-walker parameters.

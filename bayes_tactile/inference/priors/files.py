@@ -1,4 +1,4 @@
-"""Prior files: the TOML parser that builds a :class:`~bayes_tactile.inference.priors.Prior`.
+"""Prior files: the TOML parser that builds a :class:`~bayes_tactile.inference.priors.joint.Prior`.
 
 A prior file has one table per parameter and optional top-level ``title`` and
 ``description`` strings::
@@ -20,10 +20,10 @@ A prior file has one table per parameter and optional top-level ``title`` and
 Files are read through :mod:`bayes_tactile.io.toml` (regular files of bounded size,
 UTF-8, valid TOML; unknown keys refused by :func:`~bayes_tactile.io.toml.check_keys`,
 strings and numbers through its typed getters), and every refusal is a
-:class:`~bayes_tactile.inference.priors.PriorError` naming the file, the table or key,
+:class:`~bayes_tactile.inference.priors.distributions.PriorError` naming the file, the table or key,
 the value as written and what is allowed. Nothing here evaluates text from a file:
 the distributions come from the fixed registry
-:data:`~bayes_tactile.inference.priors.DISTRIBUTIONS`.
+:data:`~bayes_tactile.inference.priors.distributions.DISTRIBUTIONS`.
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ def load_prior(path_or_name: str | os.PathLike[str]) -> Prior:
         (``lower >= upper``, ``sigma <= 0``, ``nu <= 0``), both ``[C1]`` and ``[C10]``
         (or ``[C2]`` and ``[C01]``), a missing required parameter, a positive parameter
         whose prior reaches ``<= 0``, or a prior with ``P(C1 - C2 > 0)`` below
-        :data:`~bayes_tactile.inference.priors.MIN_CONSTRAINT_PROBABILITY`.
+        :data:`~bayes_tactile.inference.priors.joint.MIN_CONSTRAINT_PROBABILITY`.
     """
     if isinstance(path_or_name, str) and path_or_name in SHIPPED_PRIORS:
         path = PRIORS_DIR / f"{path_or_name}.toml"

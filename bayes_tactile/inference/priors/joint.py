@@ -8,7 +8,7 @@ constrain only ``q * eps_r`` and ``gamma`` (docs/paper.md §5 and §6), so ``C1`
 
 :meth:`Prior.log_density` is the one joint density, vectorised over an ``(n, ndim)``
 array: per family, one call of the family's
-:meth:`~bayes_tactile.inference.priors.Distribution.log_density` on the block of
+:meth:`~bayes_tactile.inference.priors.distributions.Distribution.log_density` on the block of
 columns of that family, with the marginals' parameters as rows; one comparison of the
 array with per-column bounds for the supports and positivity. :meth:`Prior.log_prob`
 (a mapping of arrays) and the log-posterior call it.

@@ -170,7 +170,7 @@ class _Grid:
 def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> _Grid:
     """Every axis of the grid, the base run file's values where the campaign leaves one out."""
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
-    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+    from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
     base_doc: dict[str, Any] = {}
     base_dir = base

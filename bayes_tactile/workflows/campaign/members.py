@@ -47,7 +47,7 @@ def input_sha256(kind: str, value: str) -> str | None:
         None when the file cannot be read (the run itself then reports why).
     """
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
-    from bayes_tactile.inference.priors import PRIORS_DIR, SHIPPED_PRIORS
+    from bayes_tactile.inference.priors.files import PRIORS_DIR, SHIPPED_PRIORS
 
     try:
         if kind == "data" and value in BUILTIN_DATASETS:

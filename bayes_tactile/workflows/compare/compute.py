@@ -73,7 +73,7 @@ def _joint_inputs(cfg: CompareConfig) -> tuple[Any, str]:
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.inference.likelihood import DEFAULT_LIKELIHOOD, likelihood_from_mapping
     from bayes_tactile.inference.multi_design import JointLogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
 
     assert cfg.joint_prior is not None and cfg.joint_sampler is not None  # joint mode has both
     prior = load_prior(cfg.joint_prior)

@@ -237,7 +237,7 @@ def _belief(doc: dict[str, Any], source: str, base: Path) -> tuple[Any, ...]:
             raise _err(source, f"[belief] {bad} only go with prior = (a run has its own)")
         run = get_str(table, "run", source=source, table="belief", error=PlanConfigError)
         return str((base / run).resolve()), None, None, DEFAULT_LIKELIHOOD
-    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+    from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
     prior = get_str(table, "prior", source=source, table="belief", error=PlanConfigError)
     if prior not in SHIPPED_PRIORS:

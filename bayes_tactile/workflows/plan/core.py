@@ -492,7 +492,7 @@ def load_belief(
         if run.dataset.F is not None:
             info["data"]["F_max_N"] = float(np.max(run.dataset.F))
         return draws, run.design, run.likelihood, info, _run_log_posterior(run)
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.physics.design import load_sensor_spec
 
     assert cfg.prior is not None and cfg.sensor is not None  # a belief without a run has both
@@ -519,7 +519,8 @@ def _run_log_posterior(run) -> Any:
         The run's prior file is gone or changed since the run (its SHA-256 differs).
     """
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import PriorError, load_prior
+    from bayes_tactile.inference.priors.distributions import PriorError
+    from bayes_tactile.inference.priors.files import load_prior
     from bayes_tactile.workflows.plan.config import PlanConfigError
 
     where = run.summary.get("prior", run.config.get("prior"))

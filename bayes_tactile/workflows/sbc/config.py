@@ -130,7 +130,7 @@ def _run_under_test(
 ) -> tuple[dict[str, Any], RunConfig]:
     """The run file named by ``run``, its paths resolved and ``[sampler]`` overrides applied."""
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
-    from bayes_tactile.inference.priors import SHIPPED_PRIORS
+    from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
     run_file = document.get("run")
     if not isinstance(run_file, str) or not run_file:
@@ -204,7 +204,7 @@ def _parameters(
     """The parameters whose ranks are tested (default: the sampled ones and mu0)."""
     from bayes_tactile.data.measurements import dataset_from_arrays
     from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
 
     prior = load_prior(run_cfg.prior)
     prior.require(sim.sampled_parameters(), f"{source} [simulate.likelihood]")

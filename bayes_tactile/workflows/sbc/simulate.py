@@ -154,7 +154,7 @@ def plan_replicates(cfg: SBCConfig) -> list[Replicate]:
     one another and of how many there are.
     """
     from bayes_tactile.inference.posterior import derived_quantities
-    from bayes_tactile.inference.priors import load_prior
+    from bayes_tactile.inference.priors.files import load_prior
 
     prior = load_prior(cfg.run.prior)
     prior_sha = input_sha256("prior", cfg.run.prior)
