@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BATCH_BYTES", "integrated_time", "integrated_time_ensembles"]
-
 #: Most memory one batch of transforms takes (its complex spectra).
 BATCH_BYTES = 1 << 26
 

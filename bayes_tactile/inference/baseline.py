@@ -24,8 +24,6 @@ from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["BaselineFit", "fit_force", "fit_capacitance", "fit_baseline", "levenberg_marquardt"]
-
 
 @dataclasses.dataclass(frozen=True)
 class BaselineFit:

@@ -20,8 +20,6 @@ from typing import Any
 
 from bayes_tactile.physics import parameters
 
-__all__ = ["SI_UNITS", "describe_ensemble"]
-
 #: SI unit of every parameter and derived quantity of a run.
 SI_UNITS: Mapping[str, str] = parameters.SI_UNITS
 

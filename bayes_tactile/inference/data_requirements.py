@@ -25,8 +25,6 @@ import numpy as np
 
 from bayes_tactile.data.measurements import DataError
 
-__all__ = ["fitted_parameters", "check_enough_data"]
-
 #: The material parameters each observable's mean sees (eqs. 10, 12), by the sampled
 #: names that carry them: the force's mu0 = C1 - C2 is one parameter however many of
 #: C1 and C2 are sampled.

@@ -20,8 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 from bayes_tactile.physics import parameters
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["Draws"]
-
 Array = NDArray[np.float64]
 _size = operator.itemgetter(1)
 

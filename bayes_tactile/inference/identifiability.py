@@ -27,16 +27,6 @@ from scipy import linalg
 
 from bayes_tactile.physics import parameters
 
-__all__ = [
-    "DIRECTION_PARAMETERS",
-    "DATA_DETERMINED",
-    "PRIOR_DETERMINED",
-    "contraction",
-    "determined_by",
-    "Directions",
-    "constrained_directions",
-]
-
 #: The material parameters of the eigen-analysis; q on the log scale (it is positive,
 #: log-normal under the shipped priors, and only the product q * eps_r is seen, so
 #: log q differs from log(q * eps_r) by a constant).

@@ -24,16 +24,6 @@ from bayes_tactile.inference.noise import (
 )
 from bayes_tactile.physics import units
 
-__all__ = [
-    "ObservableLikelihood",
-    "LikelihoodConfig",
-    "LikelihoodError",
-    "likelihood_from_mapping",
-    "discrepancy_name",
-    "DEFAULT_LIKELIHOOD",
-    "BaselineConfig",
-]
-
 _UNITS = {"F": units.FORCE, "dC": units.CAPACITANCE}
 
 #: One observable's part of the likelihood: its noise model (the name the run

@@ -38,15 +38,6 @@ import numpy as np
 
 from bayes_tactile.io import inference_data
 
-__all__ = [
-    "PARETO_K_MAX",
-    "LooResult",
-    "loo",
-    "joint_loo",
-    "joint_log_likelihood",
-    "relative_ess",
-]
-
 #: Pareto k above which a leave-one-out estimate is unreliable (Vehtari et al. 2017;
 #: ArviZ uses min(1 - 1/log10(S), 0.7), which is 0.7 for S >= 2200 draws).
 PARETO_K_MAX = 0.7

@@ -39,8 +39,6 @@ from bayes_tactile.inference.priors.distributions import HalfNormal, LogNormal, 
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = ["JointLogPosterior", "TAU_LOGQ_PRIOR", "TAU_GAMMA_PRIOR"]
-
 #: Hyperprior of the between-design sd of ``log q_d`` (partial pooling): q varies by
 #: a factor of about 6 across the designs of Fig. 12, log(6) = 1.8, within 2 sd.
 TAU_LOGQ_PRIOR = HalfNormal(1.0)

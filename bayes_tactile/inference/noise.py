@@ -32,22 +32,6 @@ from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.priors.distributions import student_t_log_normaliser
 from bayes_tactile.io.errors import UserError
 
-__all__ = [
-    "FAMILIES",
-    "NOISE_KINDS",
-    "OBSERVABLES",
-    "Family",
-    "LikelihoodError",
-    "NoiseModel",
-    "PreparedLogDensity",
-    "BaselineConfig",
-    "BaselineDensity",
-    "resolve_noise_model",
-    "noise_parameters",
-    "observation_noise",
-    "check_positive",
-]
-
 Array = NDArray[np.float64]
 
 NOISE_KINDS = ("absolute", "proportional")

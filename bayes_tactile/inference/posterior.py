@@ -38,15 +38,6 @@ from bayes_tactile.inference.noise import BaselineDensity
 from bayes_tactile.physics import model, parameters
 from bayes_tactile.physics.design import SensorDesign
 
-__all__ = [
-    "LogPosterior",
-    "derived_quantities",
-    "sampler_to_natural",
-    "natural_to_sampler",
-    "MATERIAL_PARAMETERS",
-    "REPORTED_PARAMETERS",
-]
-
 MATERIAL_PARAMETERS = parameters.MATERIAL
 _NOISE_ORDER = parameters.NOISE
 #: Walkers x data points per block of the log-posterior: (walkers, n) temporaries of

@@ -26,20 +26,6 @@ from bayes_tactile.io.toml import check_keys, get_str, get_table, read_toml
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.units import LENGTH
 
-__all__ = [
-    "SensorDesign",
-    "SensorSpec",
-    "PAPER",
-    "PAPER_SPEC",
-    "design_changes",
-    "design_from_mapping",
-    "load_design",
-    "load_sensor",
-    "load_sensor_spec",
-    "plausibility_problem",
-    "DesignError",
-]
-
 #: Largest admissible U/H: eq. 4 gives alpha*H = 1.6718 (U/H)^0.5313 and eq. 2 needs
 #: tan(alpha*H), so alpha*H < pi/2, that is U/H < (pi / 2 / 1.6718)^(1 / 0.5313).
 U_OVER_H_MAX = (math.pi / 2.0 / paper.ALPHA_COEFF) ** (1.0 / paper.ALPHA_EXPONENT)

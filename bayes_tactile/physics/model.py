@@ -29,28 +29,6 @@ from numpy.typing import ArrayLike, NDArray
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
 from bayes_tactile.physics.paper import ALPHA_COEFF, ALPHA_EXPONENT
 
-__all__ = [
-    "EPS_0",
-    "U_OVER_H_MAX",
-    "alpha",
-    "f",
-    "f_prime",
-    "g",
-    "u1",
-    "u2",
-    "stretch",
-    "L_eff",
-    "pi_over_mu0",
-    "force_per_mu0",
-    "contact_force",
-    "electrode_geometry",
-    "capacitance_basis",
-    "capacitance_from_basis",
-    "capacitance_change",
-    "in_domain",
-    "check_displacement",
-]
-
 #: Vacuum permittivity, F/m (CODATA 2018).
 EPS_0 = 8.8541878128e-12
 

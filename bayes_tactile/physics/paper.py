@@ -11,22 +11,6 @@ from __future__ import annotations
 import types
 from collections.abc import Mapping
 
-__all__ = [
-    "ALPHA_COEFF",
-    "ALPHA_EXPONENT",
-    "GEOMETRY_UM",
-    "EPS_R_CHOSEN",
-    "C10",
-    "C01",
-    "MU0_PRINTED",
-    "Q",
-    "GAMMA",
-    "PARAMETERS",
-    "VALUES",
-    "FIG12",
-    "TABLE1_SUSPICIOUS_U_UM",
-]
-
 #: Eq. 4: alpha H = ALPHA_COEFF (U/H)^ALPHA_EXPONENT, an empirical fit to FE results.
 ALPHA_COEFF = 1.6718
 ALPHA_EXPONENT = 0.5313

@@ -19,22 +19,6 @@ from typing import Literal
 
 from bayes_tactile.physics import units
 
-__all__ = [
-    "Parameter",
-    "TABLE",
-    "MATERIAL",
-    "DERIVED",
-    "NOISE",
-    "BASELINE",
-    "SAMPLED",
-    "REPORTED",
-    "LINEAR",
-    "POSITIVE",
-    "SI_UNITS",
-    "get",
-    "order",
-]
-
 Kind = Literal["material", "derived", "noise", "baseline"]
 
 

@@ -23,29 +23,6 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
-__all__ = [
-    "LENGTH",
-    "FORCE",
-    "CAPACITANCE",
-    "PRESSURE",
-    "DIMENSIONLESS",
-    "QUANTITIES",
-    "DISPLAY",
-    "TO_UM",
-    "TO_FF",
-    "TO_KPA",
-    "CONVENTIONS",
-    "factor",
-    "unit_problem",
-    "display",
-    "signed_change",
-    "decrease",
-    "SHOWN_UNITS",
-    "shown",
-    "CAPACITANCE_NOISE_RANGE",
-    "capacitance_noise_problem",
-]
-
 #: Lengths (displacements, geometry), to metres.
 LENGTH: Mapping[str, float] = types.MappingProxyType({"m": 1.0, "mm": 1e-3, "um": 1e-6})
 #: Forces, to newtons.

@@ -35,23 +35,6 @@ from scipy import special, stats
 
 from bayes_tactile.io.errors import UserError
 
-__all__ = [
-    "PriorError",
-    "Distribution",
-    "Uniform",
-    "Normal",
-    "LogNormal",
-    "TruncNormal",
-    "HalfNormal",
-    "StudentT",
-    "Fixed",
-    "Affine",
-    "affine",
-    "DISTRIBUTIONS",
-    "check_rng",
-    "student_t_log_normaliser",
-]
-
 Array = NDArray[np.float64]
 
 #: ``log(2 pi) / 2``, the normal density's constant.

@@ -48,15 +48,6 @@ from bayes_tactile.inference.priors.registry import ALIASES, PARAMETERS, UNITS
 from bayes_tactile.io.shipped import shipped_dir
 from bayes_tactile.io.toml import check_keys, get_float, get_str, parse_toml, read_bounded
 
-__all__ = [
-    "PRIORS_DIR",
-    "SHIPPED_PRIORS",
-    "MAX_BYTES",
-    "prior_from_mapping",
-    "prior_from_toml",
-    "load_prior",
-]
-
 #: Folder of the shipped prior files (the repository's ``priors/``, package data).
 PRIORS_DIR = shipped_dir("priors")
 #: Names accepted by :func:`load_prior` in place of a path.

@@ -47,8 +47,6 @@ from bayes_tactile.inference.priors.registry import (
     UNITS,
 )
 
-__all__ = ["MIN_CONSTRAINT_PROBABILITY", "PriorEntry", "Prior"]
-
 #: Below this prior probability of mu0 = C1 - C2 > 0 a prior is refused: sampling by
 #: rejection would be hopeless, and such a prior contradicts the physics it encodes.
 MIN_CONSTRAINT_PROBABILITY = 1e-4

@@ -14,18 +14,6 @@ from types import MappingProxyType
 
 from bayes_tactile.physics import parameters, units
 
-__all__ = [
-    "PARAMETERS",
-    "REQUIRED",
-    "NOISE_PARAMETERS",
-    "POSITIVE_PARAMETERS",
-    "ALIASES",
-    "UNITS",
-    "SI_UNITS",
-    "DESCRIPTIONS",
-]
-
-
 #: Canonical parameter order (internal names, SI units): the table's sampled parameters.
 PARAMETERS = parameters.SAMPLED
 #: Parameters every prior must define (``C1`` may come as ``C10``, ``C2`` as ``C01``).
