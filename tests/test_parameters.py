@@ -63,12 +63,10 @@ def test_order_keeps_the_table_order_then_unknown_names_as_given():
 def test_the_former_lists_are_the_tables():
     assert registry.PARAMETERS == parameters.SAMPLED
     assert registry.REQUIRED == parameters.MATERIAL
-    assert registry.NOISE_PARAMETERS == parameters.NOISE
     assert registry.POSITIVE_PARAMETERS == parameters.POSITIVE
     for name, allowed in registry.UNITS.items():
         assert allowed is units.QUANTITIES[parameters.TABLE[name].quantity]
     assert posterior.MATERIAL_PARAMETERS == parameters.MATERIAL
-    assert posterior.REPORTED_PARAMETERS == parameters.REPORTED
     assert read.LINEAR_PARAMETERS == parameters.LINEAR
     assert identifiability.DIRECTION_PARAMETERS == parameters.MATERIAL
     assert headline.HEADLINE_ORDER == parameters.REPORTED

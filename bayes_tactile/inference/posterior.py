@@ -45,8 +45,6 @@ _NOISE_ORDER = parameters.NOISE
 _BLOCK_ELEMENTS = 1 << 15
 #: Sets of (walkers, n) buffers kept per LogPosterior (each at most 3 x 256 KiB).
 _CACHED_BUFFERS = 16
-#: Parameters every result reports (the noise scales are appended per run).
-REPORTED_PARAMETERS = parameters.REPORTED
 
 
 def derived_quantities(values: Mapping[str, ArrayLike], eps_r: float) -> dict[str, np.ndarray]:

@@ -153,8 +153,6 @@ PAPER = SensorDesign(
     eps_r=PAPER_EPS_R,
 )
 
-_SENSOR_NOTE = "the fabricated sensor of section 3.1 (docs/paper.md); eps_r chosen, see §5"
-
 
 @dataclasses.dataclass(frozen=True)
 class SensorSpec:

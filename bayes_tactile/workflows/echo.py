@@ -9,9 +9,6 @@ the prior in one line each.
 
 :func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
 report to render as a table; :func:`echo_lines` formats it.
-
-The log-posterior module (with it scipy.stats) is imported only when a prior is given:
-``bayes-tactile fit`` prints the echo without it.
 """
 
 from __future__ import annotations
@@ -22,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bayes_tactile.data.measurements import Dataset
-from bayes_tactile.physics import units
+from bayes_tactile.physics import parameters, units
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
 
 if TYPE_CHECKING:
@@ -146,10 +143,8 @@ def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> di
     prior_line = Path(cfg.prior).stem
     if prior is not None:
         title = prior.metadata.get("title") if prior.metadata else None
-        from bayes_tactile.inference.posterior import MATERIAL_PARAMETERS
-
         free = set(prior.free_names)
-        sampled = [p for p in MATERIAL_PARAMETERS if p in free]
+        sampled = [p for p in parameters.MATERIAL if p in free]
         sampled += [p for p in cfg.likelihood.sampled_parameters() if p in free]
         fixed = sorted(set(prior.fixed_values))
         prior_line = f"{title or prior_line}; sampled: {', '.join(sampled)}"

@@ -18,8 +18,6 @@ from bayes_tactile.physics import parameters, units
 PARAMETERS = parameters.SAMPLED
 #: Parameters every prior must define (``C1`` may come as ``C10``, ``C2`` as ``C01``).
 REQUIRED = parameters.MATERIAL
-#: Optional noise parameters; a likelihood asks for its own with :meth:`Prior.require`.
-NOISE_PARAMETERS = parameters.NOISE
 #: Parameters that must be strictly positive: the prior's support may not reach below 0.
 POSITIVE_PARAMETERS = parameters.POSITIVE
 #: Alternative tables: name -> (canonical name, factor) with canonical = factor * name
