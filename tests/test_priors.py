@@ -20,7 +20,6 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import integrate, stats
 
-from bayes_tactile.inference import priors
 from bayes_tactile.inference.priors.distributions import (
     DISTRIBUTIONS,
     Affine,
@@ -42,7 +41,7 @@ from bayes_tactile.inference.priors.files import (
     prior_from_toml,
 )
 from bayes_tactile.inference.priors.joint import MIN_CONSTRAINT_PROBABILITY, Prior
-from bayes_tactile.inference.priors.registry import PARAMETERS
+from bayes_tactile.inference.priors.registry import PARAMETERS, POSITIVE_PARAMETERS
 from bayes_tactile.io.errors import UserError
 
 # --------------------------------------------------------------------------------------
@@ -555,7 +554,7 @@ def test_shipped_prior_loads_and_its_samples_have_finite_log_prob(name):
     assert all(v.shape == (4000,) for v in samples.values())
     assert np.all(np.isfinite(prior.log_prob(samples)))
     assert np.all(samples["C1"] - samples["C2"] > 0)
-    for p in priors.POSITIVE_PARAMETERS:
+    for p in POSITIVE_PARAMETERS:
         assert np.all(samples[p] > 0)
     json.dumps(prior.to_dict(), allow_nan=False)
 
