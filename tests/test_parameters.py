@@ -16,7 +16,6 @@ from bayes_tactile.physics import parameters, units
 from bayes_tactile.reporting.plots import style
 from bayes_tactile.reporting.sections import common, headline, marginals
 from bayes_tactile.rundir import load_run, posterior_file, read
-from bayes_tactile.workflows.campaign import results
 
 from .report_helpers import small_run
 
@@ -73,8 +72,6 @@ def test_the_former_lists_are_the_tables():
     assert set(marginals.CORNER) <= set(parameters.REPORTED)
     assert dict(chain_metadata.SI_UNITS) == dict(parameters.SI_UNITS)
     assert posterior_file.UNITS is chain_metadata.SI_UNITS
-    names = ["nu_dC", "q_eps_r", "C2", "mu0"]
-    assert results.parameter_order(names) == parameters.order(names)
 
 
 @pytest.mark.parametrize("name", list(parameters.TABLE))

@@ -16,12 +16,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
+from bayes_tactile.physics import parameters
 from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign.config import Campaign
 from bayes_tactile.workflows.campaign.members import Member
 from bayes_tactile.workflows.campaign.results import (
     compare_likelihoods,
-    parameter_order,
     prior_sensitivity,
 )
 
@@ -137,7 +137,7 @@ def _forest_section(
 
     finished = [m for m in members if details[m.name]["summary"] is not None]
     if finished:
-        names = parameter_order(
+        names = parameters.order(
             n
             for m in finished
             for n, e in details[m.name]["summary"]["parameters"].items()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +17,6 @@ from bayes_tactile.physics import parameters as parameter_table
 from bayes_tactile.workflows.campaign.execute import member_status
 from bayes_tactile.workflows.campaign.loo import arviz_messages, joint_loo_data, member_loo
 from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_summary
-
-
-def parameter_order(names: Iterable[str]) -> list[str]:
-    """``names`` without repeats, in the order tables and figures show parameters."""
-    return parameter_table.order(names)
 
 
 def member_details(
@@ -187,7 +182,7 @@ def campaign_table(
         for name, entry in (summary or {}).get("parameters", {}).items():
             parameters.append(name)
             units.setdefault(name, entry.get("unit", "1"))
-    parameters = parameter_order(parameters)
+    parameters = parameter_table.order(parameters)
     header = _header(setting_keys, parameters, units)
     rows = [_row(m, details[m.name], setting_keys, parameters, root) for m in members]
     return header, rows, details
@@ -303,7 +298,7 @@ def prior_sensitivity(
             continue
         reference, others = order[0], order[1:]
         ref = finished[reference]["parameters"]
-        names = parameter_order(n for s in finished.values() for n in s["parameters"])
+        names = parameter_table.order(n for s in finished.values() for n in s["parameters"])
         shifts: dict[str, list[float | None]] = {}
         shifts_own: dict[str, list[float | None]] = {}
         for name in names:
