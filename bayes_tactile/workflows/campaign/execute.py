@@ -28,6 +28,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import Any
 
 from bayes_tactile.io.errors import UserError
@@ -89,13 +90,16 @@ def now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def _attempts(member: Member) -> list[dict[str, Any]]:
-    """The attempts on record for this member (none for another key or no readable file)."""
+def recorded_attempts(directory: Path, key: str | None = None) -> list[dict[str, Any]]:
+    """The attempts ``directory / member.json`` records.
+
+    None when the file cannot be read, or (``key`` given) records another member's key.
+    """
     try:
-        record = json.loads((member.directory / "member.json").read_text(encoding="utf-8"))
+        record = json.loads((directory / "member.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return []
-    if not isinstance(record, dict) or record.get("key") != member.key:
+    if not isinstance(record, dict) or key is not None and record.get("key") != key:
         return []
     return list(record.get("attempts", []))
 
@@ -107,7 +111,7 @@ def _record_attempt(member: Member, attempt: Mapping[str, Any]) -> None:
             "name": member.name,
             "key": member.key,
             "settings": dict(member.settings),
-            "attempts": [*_attempts(member), dict(attempt)],
+            "attempts": [*recorded_attempts(member.directory, member.key), dict(attempt)],
         },
     )
 
@@ -130,7 +134,9 @@ def _already_finished(member: Member, summary: Mapping[str, Any], started: str, 
     worker that died after finishing it and before reporting, so Dask ran it
     again) is one finished attempt, not two.
     """
-    finished = [a for a in _attempts(member) if a.get("status") in FINISHED]
+    finished = [
+        a for a in recorded_attempts(member.directory, member.key) if a.get("status") in FINISHED
+    ]
     if finished:
         return {"name": member.name, **finished[-1]}
     attempt = _attempt(started, t0, summary["status"], "finished by another process")
@@ -250,7 +256,7 @@ def member_status(
         This call's attempt (from :func:`run_members`), used when nothing is on disk
         because the member's directory could not be written.
     """
-    attempts = _attempts(member)
+    attempts = recorded_attempts(member.directory, member.key)
     if not attempts and record is not None:
         attempts = [dict(record)]
     wall = float(sum(a.get("wall_time_s", 0.0) for a in attempts))

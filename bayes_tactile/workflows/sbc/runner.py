@@ -12,7 +12,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import datetime as _dt
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -29,7 +28,12 @@ from bayes_tactile.io.files import (
     written_json_holds,
 )
 from bayes_tactile.rundir import display
-from bayes_tactile.workflows.campaign.execute import member_status, require_distributed, run_members
+from bayes_tactile.workflows.campaign.execute import (
+    member_status,
+    recorded_attempts,
+    require_distributed,
+    run_members,
+)
 from bayes_tactile.workflows.campaign.members import FINISHED
 from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
 from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
@@ -299,13 +303,7 @@ def fit_span(directories: Sequence[Path]) -> tuple[str | None, str | None, float
     """First start, last end and elapsed seconds of the fits (all calls), from ``member.json``."""
     starts, ends = [], []
     for directory in directories:
-        try:
-            attempts = json.loads((directory / "member.json").read_text(encoding="utf-8"))[
-                "attempts"
-            ]
-        except (OSError, ValueError, KeyError):
-            continue
-        for a in attempts:
+        for a in recorded_attempts(directory):
             start = _dt.datetime.fromisoformat(a["started"])
             starts.append(start)
             ends.append(start + _dt.timedelta(seconds=float(a.get("wall_time_s", 0.0))))
