@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -158,29 +159,22 @@ def run_config_from_mapping(
     def table(key: str) -> dict[str, Any]:
         return get_table(document, key, source=source, error=ConfigError)
 
-    data = table("data")
-    check_keys(data, {"dataset"}, source=source, table="data", error=ConfigError)
-    if "dataset" not in data:
-        raise ConfigError(
-            f"{source}: [data] needs 'dataset' "
-            f"(a shipped name {sorted(BUILTIN_DATASETS)} or a CSV path)"
+    def input_file(name: str, key: str, shipped: Iterable[str], kind: str) -> str:
+        """``[name] key``: a shipped name or a path, resolved against ``base``."""
+        entries = table(name)
+        check_keys(entries, {key}, source=source, table=name, error=ConfigError)
+        if key not in entries:
+            raise ConfigError(
+                f"{source}: [{name}] needs '{key}' "
+                f"(a shipped name {sorted(shipped)} or a {kind} path)"
+            )
+        return _resolve(
+            entries[key], base, builtin=set(shipped), source=source, key=f"{name}.{key}"
         )
-    dataset = _resolve(
-        data["dataset"], base, builtin=set(BUILTIN_DATASETS), source=source, key="data.dataset"
-    )
 
+    dataset = input_file("data", "dataset", BUILTIN_DATASETS, "CSV")
     sensor, design_table = _sensor(document, table, source=source, base=base)
-
-    prior_table = table("prior")
-    check_keys(prior_table, {"file"}, source=source, table="prior", error=ConfigError)
-    if "file" not in prior_table:
-        raise ConfigError(
-            f"{source}: [prior] needs 'file' "
-            f"(a shipped name {sorted(SHIPPED_PRIORS)} or a TOML path)"
-        )
-    prior = _resolve(
-        prior_table["file"], base, builtin=set(SHIPPED_PRIORS), source=source, key="prior.file"
-    )
+    prior = input_file("prior", "file", SHIPPED_PRIORS, "TOML")
 
     likelihood_table = table("likelihood")
     likelihood = (
