@@ -185,24 +185,19 @@ def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> _Grid:
             get_table(base_doc, key, source=f"{source}: base run file", error=CampaignError)
         )
 
-    datasets = _string_list(document, "datasets", source)
-    if datasets is None:
-        if "dataset" not in base_table("data"):
+    def inputs(axis: str, name: str, key: str, shipped: Iterable[str]) -> list[str]:
+        """The ``axis`` list of the file, else the base run file's ``[name] key``."""
+        given = _string_list(document, axis, source)
+        if given is not None:
+            return [_resolve_input(v, base, shipped) for v in given]
+        if key not in base_table(name):
             raise CampaignError(
-                f"{source}: give datasets = [...] (or a base run file with [data] dataset)"
+                f"{source}: give {axis} = [...] (or a base run file with [{name}] {key})"
             )
-        datasets = [_resolve_input(base_table("data")["dataset"], base_dir, BUILTIN_DATASETS)]
-    else:
-        datasets = [_resolve_input(d, base, BUILTIN_DATASETS) for d in datasets]
-    priors = _string_list(document, "priors", source)
-    if priors is None:
-        if "file" not in base_table("prior"):
-            raise CampaignError(
-                f"{source}: give priors = [...] (or a base run file with [prior] file)"
-            )
-        priors = [_resolve_input(base_table("prior")["file"], base_dir, SHIPPED_PRIORS)]
-    else:
-        priors = [_resolve_input(p, base, SHIPPED_PRIORS) for p in priors]
+        return [_resolve_input(base_table(name)[key], base_dir, shipped)]
+
+    datasets = inputs("datasets", "data", "dataset", BUILTIN_DATASETS)
+    priors = inputs("priors", "prior", "file", SHIPPED_PRIORS)
 
     seeds = document.get("seeds")
     if seeds is None:
