@@ -20,8 +20,11 @@ def positive_int(text: str) -> int:
     return value
 
 
-def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``--scheduler``, ``--workers`` and ``--no-progress`` options (campaign, sbc)."""
+def add_executor_arguments(parser: argparse.ArgumentParser, max_members: str) -> None:
+    """Add ``--scheduler``, ``--workers``, ``--no-progress`` and ``--max-members`` (campaign, sbc).
+
+    ``max_members`` is the help of ``--max-members``.
+    """
     parser.add_argument(
         "--scheduler",
         default=None,
@@ -38,6 +41,9 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
         "the most members in flight at once",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--max-members", type=positive_int, default=None, metavar="N", help=max_members
+    )
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
@@ -108,13 +114,8 @@ def register(subparsers: Any) -> None:
         metavar="DIR",
         help="output folder (default: beside the campaign file, named after the campaign)",
     )
-    add_executor_arguments(parser)
-    parser.add_argument(
-        "--max-members",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help="start at most N unfinished members now (the rest wait for the next call)",
+    add_executor_arguments(
+        parser, "start at most N unfinished members now (the rest wait for the next call)"
     )
     add_json_argument(parser, "every member's status and the paths of the table and report")
     parser.set_defaults(handler=_cmd_campaign)

@@ -113,14 +113,7 @@ def register(subparsers: Any) -> None:
         metavar="DIR",
         help="folder of the result files (default: OUT/report), e.g. reports/sbc",
     )
-    add_executor_arguments(parser)
-    parser.add_argument(
-        "--max-members",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help="start at most N unfinished replicates now",
-    )
+    add_executor_arguments(parser, "start at most N unfinished replicates now")
     parser.add_argument(
         "--no-run",
         action="store_true",
