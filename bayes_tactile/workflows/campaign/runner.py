@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Mapping
@@ -24,6 +23,7 @@ from bayes_tactile.io.files import (
     marker_kind,
     output_directory,
     staged_outputs,
+    written_json_holds,
 )
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
@@ -100,12 +100,8 @@ def _is_campaign_of_0_7(folder: Path) -> bool:
     campaign writes, or (a first call interrupted before writing it) a ``members/``
     folder holding a run directory of ours.
     """
-    try:
-        state = json.loads((folder / "campaign.json").read_text(encoding="utf-8"))
-        if isinstance(state, dict) and _STATE_KEYS <= set(state):
-            return True
-    except (OSError, ValueError):
-        pass
+    if written_json_holds(folder, "campaign.json", _STATE_KEYS):
+        return True
     members = folder / "members"
     try:
         return (
