@@ -500,7 +500,8 @@ def _read_plan(path: Path, ctx: Context) -> None:
         check_design_depths,
         load_plan_config,
     )
-    from bayes_tactile.workflows.plan.core import check_force_interval, load_belief
+    from bayes_tactile.workflows.plan.core import load_belief
+    from bayes_tactile.workflows.plan.decision import check_force_interval
 
     cfg = load_plan_config(path)
     if cfg.max_outer + cfg.inner > 10**6:

@@ -30,7 +30,8 @@ import bayes_tactile
 from bayes_tactile.cli.app import main
 from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.data.measurements import DataError
-from bayes_tactile.workflows.config import ConfigError, load_run_config
+from bayes_tactile.io.errors import ConfigError
+from bayes_tactile.workflows.config import load_run_config
 from bayes_tactile.workflows.run import run_directory
 
 from .calib_helpers import toml_value

@@ -20,11 +20,11 @@ from pathlib import Path
 import pytest
 
 from bayes_tactile.cli.app import main
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.workflows.campaign.config import load_campaign
 from bayes_tactile.workflows.campaign.execute import local_pool, member_status
 from bayes_tactile.workflows.campaign.members import FINISHED, finished_summary
 from bayes_tactile.workflows.campaign.runner import run_campaign
-from bayes_tactile.workflows.config import ConfigError
 
 from .calib_helpers import FIXED_C2_Q_GAMMA
 

@@ -25,12 +25,11 @@ import pytest
 
 from bayes_tactile.cli.app import main
 from bayes_tactile.data.measurements import DataError
-from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.errors import ConfigError, UserError
 from bayes_tactile.io.files import LockedError, OutputError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import DesignError
 from bayes_tactile.rundir.read import RunDirectoryError
-from bayes_tactile.workflows.config import ConfigError
 from bayes_tactile.workflows.run import ResultExistsError
 
 from .fault_helpers import one_line, write_fault_run

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 from bayes_tactile.cli.app import main
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.rundir import RunDirectoryError
-from bayes_tactile.workflows.compare.core import compare, load_compare_config
+from bayes_tactile.workflows.compare.config import load_compare_config
+from bayes_tactile.workflows.compare.core import compare
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
-from bayes_tactile.workflows.config import ConfigError
 from bayes_tactile.workflows.run import ResultExistsError, run
 
 from .calib_helpers import write_csv, write_run

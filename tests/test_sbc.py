@@ -21,10 +21,10 @@ from scipy import stats
 from bayes_tactile.cli.app import main
 from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.workflows.campaign.execute import run_members
-from bayes_tactile.workflows.config import ConfigError
 from bayes_tactile.workflows.sbc.config import load_sbc_config
 from bayes_tactile.workflows.sbc.ranks import rank_of_truth, thin_evenly
 from bayes_tactile.workflows.sbc.runner import run_sbc

@@ -79,7 +79,7 @@ from bayes_tactile.inference.sampler.checkpoint import (
     recover_checkpoint,
     write_failure,
 )
-from bayes_tactile.io.errors import UserError
+from bayes_tactile.io.errors import ConfigError, UserError
 from bayes_tactile.io.files import (
     MARKER,
     OutputError,
@@ -110,7 +110,7 @@ from bayes_tactile.rundir.read import (
     seal_summary,
     without_non_finite,
 )
-from bayes_tactile.workflows.config import ConfigError, RunConfig, check_run_name, load_run_config
+from bayes_tactile.workflows.config import RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
 
 RUN_FILES = [

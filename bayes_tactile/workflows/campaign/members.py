@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from bayes_tactile import __version__
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.files import safe_child
 from bayes_tactile.io.toml import dumps_toml
-from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
+from bayes_tactile.workflows.config import RunConfig, run_config_from_mapping
 
 #: Statuses of a member whose run directory holds a final result.
 FINISHED = ("converged", "not_converged")

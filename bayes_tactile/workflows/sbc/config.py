@@ -32,11 +32,12 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.inference.likelihood import LikelihoodConfig, likelihood_from_mapping
+from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
 from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign.config import read_run_document
-from bayes_tactile.workflows.config import ConfigError, RunConfig, run_config_from_mapping
+from bayes_tactile.workflows.config import RunConfig, run_config_from_mapping
 
 _KEYS = {
     "name",
