@@ -8,28 +8,16 @@ values stand beside the estimates only when the data are the paper's Table 1.
 
 from __future__ import annotations
 
-import csv
 import json
-import re
 import sys
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
 from bayes_tactile.data.measurements import DataError, Dataset
-from bayes_tactile.physics.units import FORCE, LENGTH
 
 #: The dataset name of the paper's Table 1 (data/datasets/table1.csv).
 PAPER_DATASET = "paper-table1"
-#: A column header, ``NAME [UNIT]``, as the data loader accepts it.
-_HEADER_CELL = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
-#: SI value of one unit of each unit a data file may use for U and F.
-_SCALE = {**LENGTH, **FORCE}
-
-
 #: The fit's "likelihood" line of the echo ("This is what I understood").
 FIT_METHOD = "least squares: eq. 10 for mu0, eq. 12 for q * eps_r and gamma (unweighted)"
 
@@ -44,32 +32,6 @@ def is_paper_table1(dataset: Dataset) -> bool:
         return True
     source = dataset.metadata.get("source", "")
     return "Kalayeh" in source and "Charalambides" in source and "Table 1" in source
-
-
-def column_units(dataset: Dataset) -> dict[str, str]:
-    """The units of the data file's columns as its header writes them (``{"U": "um", ...}``).
-
-    The loader has accepted the header already; a dataset built from arrays (no file)
-    is shown in um and N.
-    """
-    default = {"U": "um", "F": "N", "dC": "fF"}
-    source = dataset.source
-    try:
-        if source.startswith("builtin:"):
-            name = BUILTIN_DATASETS[source.removeprefix("builtin:")]
-            text = resources.files("bayes_tactile.data.datasets").joinpath(name).read_text("utf-8")
-        else:
-            text = Path(source).read_text(encoding="utf-8")
-    except (OSError, KeyError, UnicodeDecodeError):
-        return default
-    lines = (line for line in text.removeprefix("\ufeff").splitlines() if line.strip())
-    header = next((line for line in lines if not line.strip().startswith("#")), "")
-    units = dict(default)
-    for cell in next(csv.reader([header]), []):
-        match = _HEADER_CELL.match(cell)
-        if match:
-            units[match["name"]] = match["unit"].strip()
-    return units
 
 
 def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
@@ -90,24 +52,19 @@ def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
     return [(int(i) - 1, int(i)) for i in np.flatnonzero(falling) + 1]
 
 
-def _in_unit(value_si: float, unit: str) -> str:
-    return f"{value_si / _SCALE.get(unit, 1.0):.10g} {unit}"
-
-
 def force_notes(dataset: Dataset) -> list[str]:
     """One line per force that does not exceed the force one step shallower."""
     pairs = non_increasing_forces(dataset)
     if not pairs or dataset.F is None:
         return []
-    units = column_units(dataset)
-    u, f = units["U"], units["F"]
+    U, F = dataset.U, dataset.F
     notes = []
     for before, at in pairs:
-        relation = "equals" if dataset.F[at] == dataset.F[before] else "lies below"
+        relation = "equals" if F[at] == F[before] else "lies below"
         notes.append(
-            f"note: the {_in_unit(dataset.U[at], u)} force ({_in_unit(dataset.F[at], f)}) "
-            f"{relation} the {_in_unit(dataset.U[before], u)} force "
-            f"({_in_unit(dataset.F[before], f)}), although force grows with depth (eq. 10); "
+            f"note: the {dataset.quote('U', U[at])} force ({dataset.quote('F', F[at])}) "
+            f"{relation} the {dataset.quote('U', U[before])} force "
+            f"({dataset.quote('F', F[before])}), although force grows with depth (eq. 10); "
             "the fit uses it as measured"
             + ("; see the data file's note" if "note" in dataset.metadata else "")
         )
