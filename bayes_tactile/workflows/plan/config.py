@@ -94,7 +94,6 @@ from bayes_tactile.workflows.compare.config import (
 #: The target parameters an EIG can be about: the identifiable combinations
 #: (docs/paper.md §5, §6): mu0 = C1 - C2 from the force, q*eps_r and gamma from eq. 12.
 TARGETS = ("mu0", "q_eps_r", "gamma")
-_UNITS = LENGTH
 _TOP = {
     "name",
     "description",
@@ -275,7 +274,7 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
         error=PlanConfigError,
     )
     units = get_str(
-        table, "units", source=source, table=where, choices=_UNITS, error=PlanConfigError
+        table, "units", source=source, table=where, choices=LENGTH, error=PlanConfigError
     )
     if "depths" in table:
         if set(table) & {"start", "stop", "count"}:
@@ -307,7 +306,7 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
                 source, f"{where}.start = {start!r}, stop = {stop!r} {units}: need 0 < start < stop"
             )
         values = list(np.linspace(start, stop, count))
-    return tuple(sorted(v * _UNITS[units] for v in values)), units
+    return tuple(sorted(v * LENGTH[units] for v in values)), units
 
 
 def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float, int, int, float]:
@@ -615,7 +614,7 @@ def check_design_depths(cfg: PlanConfig) -> None:
 
 
 def _check_domain(source, where, depths, units, design, what) -> None:
-    scale = _UNITS[units]
+    scale = LENGTH[units]
     limit = U_OVER_H_MAX * design.H
     for i, depth in enumerate(depths):
         if not depth < limit:
