@@ -71,7 +71,12 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
-from bayes_tactile.workflows.plan.eig import NestedMC, ObservableArrays, standard_error
+from bayes_tactile.workflows.plan.eig import (
+    NestedMC,
+    ObservableArrays,
+    PairedEstimate,
+    standard_error,
+)
 
 Array = NDArray[np.float64]
 
@@ -270,7 +275,7 @@ def check_force_interval(
 
 
 @dataclasses.dataclass(frozen=True)
-class WidthEstimate:
+class WidthEstimate(PairedEstimate):
     """The expected reduction of the read-back width of a plan, from per-outer-draw values.
 
     Attributes
@@ -285,20 +290,9 @@ class WidthEstimate:
         Expected width after the plan at each force.
     """
 
-    values: Array
     after: Array
     ess: Array
     by_force: Array
-
-    @property
-    def value(self) -> float:
-        """The expected width reduction, N (what greedy selection maximises)."""
-        return float(np.mean(self.values))
-
-    @property
-    def se(self) -> float:
-        """Outer Monte Carlo SE of :attr:`value`, N."""
-        return standard_error(self.values)
 
     @property
     def width(self) -> float:
@@ -309,11 +303,6 @@ class WidthEstimate:
     def width_se(self) -> float:
         """Outer Monte Carlo SE of :attr:`width`, N."""
         return standard_error(self.after)
-
-    def minus(self, other: WidthEstimate) -> tuple[float, float]:
-        """Paired difference ``self - other`` and its SE (common random numbers), N."""
-        d = self.values - other.values
-        return float(np.mean(d)), standard_error(d)
 
 
 class ForceWidthMC(NestedMC):

@@ -134,7 +134,33 @@ def observable_arrays(
 
 
 @dataclasses.dataclass(frozen=True)
-class Estimate:
+class PairedEstimate:
+    """A plan's utility as the mean of per-outer-draw ``values`` (in the utility's unit).
+
+    Plans evaluated with the same outer draws and noise are paired (common random
+    numbers): :meth:`minus` gives their difference with its SE.
+    """
+
+    values: Array
+
+    @property
+    def value(self) -> float:
+        """The utility greedy selection maximises: the mean of :attr:`values`."""
+        return float(np.mean(self.values))
+
+    @property
+    def se(self) -> float:
+        """Outer Monte Carlo standard error of :attr:`value`."""
+        return standard_error(self.values)
+
+    def minus(self, other: PairedEstimate) -> tuple[float, float]:
+        """Paired difference ``self - other`` and its SE (common random numbers)."""
+        d = self.values - other.values
+        return float(np.mean(d)), standard_error(d)
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate(PairedEstimate):
     """An EIG estimate from per-outer-sample values (nats).
 
     Attributes
@@ -145,33 +171,17 @@ class Estimate:
         The prior-contrastive counterpart (own draw in the inner sum).
     """
 
-    values: Array
     lower: Array
 
     @property
     def eig(self) -> float:
-        """The NMC estimate, nats."""
-        return float(np.mean(self.values))
-
-    @property
-    def value(self) -> float:
-        """The utility greedy selection maximises: :attr:`eig`, nats."""
-        return self.eig
-
-    @property
-    def se(self) -> float:
-        """Outer Monte Carlo standard error of :attr:`eig`, nats."""
-        return standard_error(self.values)
+        """The NMC estimate, nats: :attr:`value`."""
+        return self.value
 
     @property
     def eig_lower(self) -> float:
         """The prior-contrastive estimate, nats (a lower bound when the noise is fixed)."""
         return float(np.mean(self.lower))
-
-    def minus(self, other: Estimate) -> tuple[float, float]:
-        """Paired difference ``self - other`` and its SE (common random numbers), nats."""
-        d = self.values - other.values
-        return float(np.mean(d)), standard_error(d)
 
 
 class Utility(Protocol):
