@@ -361,16 +361,21 @@ class ForeignDirectoryError(UserError, ValueError):
     """An output folder that holds files and is not a folder of ours (no marker)."""
 
 
+def json_or_none(path: Path) -> Any:
+    """The JSON document in ``path``, or None when it cannot be read or parsed."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
 def written_json_holds(folder: Path, name: str, keys: set[str]) -> bool:
     """Whether ``folder / name`` is a JSON object with every key of ``keys``.
 
     How a folder written before folders carried a marker is known by its content: the
     summary file its command writes, with that command's keys.
     """
-    try:
-        summary = json.loads((folder / name).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
+    summary = json_or_none(folder / name)
     return isinstance(summary, dict) and keys <= set(summary)
 
 

@@ -87,6 +87,7 @@ from bayes_tactile.io.files import (
     atomic_write_text,
     check_output_directory,
     directory_lock,
+    json_or_none,
     marker_kind,
     move_aside,
     remove_stale_temporaries,
@@ -389,10 +390,7 @@ def _take_over(out_dir: Path, state: str, force: bool, note: Callable[[str], Non
 
 def _recorded_failure(path: Path) -> str | None:
     """The ``failure`` a failed run's summary.json records, or None for any other file."""
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+    summary = json_or_none(path)
     if isinstance(summary, dict) and summary.get("status") == FAILED:
         return str(summary.get("failure", "no reason recorded"))
     return None

@@ -19,7 +19,6 @@ import concurrent.futures
 import contextlib
 import dataclasses
 import datetime as _dt
-import json
 import multiprocessing
 import os
 import socket
@@ -38,6 +37,7 @@ from bayes_tactile.io.files import (
     atomic_write_json,
     atomic_write_text,
     directory_lock,
+    json_or_none,
     remove_stale_temporaries,
     safe_child,
 )
@@ -95,10 +95,7 @@ def recorded_attempts(directory: Path, key: str | None = None) -> list[dict[str,
 
     None when the file cannot be read, or (``key`` given) records another member's key.
     """
-    try:
-        record = json.loads((directory / "member.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
+    record = json_or_none(directory / "member.json")
     if not isinstance(record, dict) or key is not None and record.get("key") != key:
         return []
     return list(record.get("attempts", []))

@@ -21,7 +21,7 @@ from typing import Any
 
 from bayes_tactile import __version__
 from bayes_tactile.io.errors import ConfigError
-from bayes_tactile.io.files import safe_child
+from bayes_tactile.io.files import json_or_none, safe_child
 from bayes_tactile.io.toml import dumps_toml
 from bayes_tactile.workflows.config import RunConfig, run_config_from_mapping
 
@@ -212,9 +212,8 @@ def _likelihood_table(config: RunConfig) -> dict[str, Any]:
 def finished_summary(member: Member) -> dict[str, Any] | None:
     """Return the member's ``summary.json`` if it is a finished result of exactly this member."""
     path = member.directory / "summary.json"
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    summary = json_or_none(path)
+    if not isinstance(summary, dict):
         return None
     matches = (
         summary.get("config_hash") == member.config.config_hash()
