@@ -845,9 +845,10 @@ def test_the_package_never_evaluates_or_unpickles():
                 if isinstance(func, ast.Name) and func.id in _FORBIDDEN_CALLS:
                     problems.append(f"{where}: {func.id}()")
                 if isinstance(func, ast.Attribute) and func.attr == "import_module":
-                    # Only the CLI (its own fixed feature modules) and the package face
-                    # (the fixed homes of the public names) import by name.
-                    if path.relative_to(root).as_posix() not in ("cli/app.py", "__init__.py"):
+                    # Only the CLI (its own fixed feature modules), the package face and
+                    # the sampler package (each a fixed table of homes) import by name.
+                    fixed_homes = ("cli/app.py", "__init__.py", "inference/sampler/__init__.py")
+                    if path.relative_to(root).as_posix() not in fixed_homes:
                         problems.append(f"{where}: import_module()")
                 if any(
                     k.arg == "allow_pickle"
