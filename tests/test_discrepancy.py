@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,34 @@ def test_delta_scales_the_model_exactly():
 def test_bad_declarations_are_refused(table, message):
     with pytest.raises(LikelihoodError, match=message):
         likelihood_from_mapping(table, source="t.toml")
+
+
+def test_discrepancy_and_baseline_are_part_of_the_configuration(tmp_path):
+    # config.json's likelihood (and so the configuration hash) carries the discrepancy
+    # term and a baseline treatment other than the default, a loaded run reads them
+    # back, and a campaign member's run file states them.
+    from bayes_tactile.inference.likelihood import LikelihoodConfig
+    from bayes_tactile.workflows.campaign.members import _likelihood_table
+    from bayes_tactile.workflows.config import load_run_config
+
+    runs = Path(__file__).resolve().parents[1] / "runs"
+    text = (runs / "paper-table1.toml").read_text().replace("../sensors/", f"{runs}/../sensors/")
+
+    def variant(name: str, line: str):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(
+            text.replace('observables = ["F", "dC"]', f'observables = ["F", "dC"]\n{line}')
+        )
+        return load_run_config(path)
+
+    plain = variant("plain", "")
+    with_delta = variant("delta", 'discrepancy = ["F"]')
+    drifting = variant("drift", "baseline = { drift = true }")
+    hashes = {plain.config_hash(), with_delta.config_hash(), drifting.config_hash()}
+    assert len(hashes) == 3
+    for cfg in (plain, with_delta, drifting):
+        table = cfg.likelihood.to_dict()
+        assert LikelihoodConfig.from_dict(table) == cfg.likelihood
+        again = likelihood_from_mapping(_likelihood_table(cfg), source="member")
+        assert again == cfg.likelihood
+    assert "discrepancy" not in plain.likelihood.to_dict()

@@ -61,8 +61,26 @@ class LikelihoodConfig:
         return noise + tuple(discrepancy_name(o) for o in self.discrepancy)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain dict, keyed by observable."""
-        return {o.observable_name: o.to_dict() for o in self.observables}
+        """Plain dict, keyed by observable; ``discrepancy`` and ``baseline`` (SI) when set.
+
+        This is config.json's ``likelihood`` and so part of the configuration hash: a
+        discrepancy term or a baseline treatment other than the default changes it.
+        """
+        out: dict[str, Any] = {o.observable_name: o.to_dict() for o in self.observables}
+        if self.discrepancy:
+            out["discrepancy"] = list(self.discrepancy)
+        if self.baseline != BaselineConfig():
+            out["baseline"] = dataclasses.asdict(self.baseline)
+        return out
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any]) -> LikelihoodConfig:
+        """The configuration :meth:`to_dict` wrote."""
+        rest = dict(table)
+        discrepancy = tuple(str(o) for o in rest.pop("discrepancy", ()))
+        baseline = BaselineConfig(**dict(rest.pop("baseline", {})))
+        observables = tuple(NoiseModel(**dict(spec)) for spec in rest.values())
+        return cls(observables=observables, discrepancy=discrepancy, baseline=baseline)
 
 
 #: The default for the paper's five points (README, "Why this likelihood"): the force

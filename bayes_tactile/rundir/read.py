@@ -47,7 +47,7 @@ import numpy as np
 from bayes_tactile.data.csv_reader import load_dataset
 from bayes_tactile.data.measurements import Dataset, dataset_from_arrays
 from bayes_tactile.inference.draws import Draws
-from bayes_tactile.inference.likelihood import LikelihoodConfig, ObservableLikelihood
+from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 from bayes_tactile.io import inference_data
 from bayes_tactile.io.errors import UserError
@@ -619,9 +619,7 @@ def _read_posterior(path: Path) -> Any:
 
 def _likelihood(table: Mapping[str, Any], source: Path) -> LikelihoodConfig:
     try:
-        return LikelihoodConfig(
-            observables=tuple(ObservableLikelihood(**dict(spec)) for spec in table.values())
-        )
+        return LikelihoodConfig.from_dict(table)
     except (TypeError, ValueError) as err:
         raise RunDirectoryError(
             f"{source}: likelihood is not in the run writer's format ({err})"

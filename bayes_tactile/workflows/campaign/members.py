@@ -206,6 +206,16 @@ def _likelihood_table(config: RunConfig) -> dict[str, Any]:
         if obs.family == "student_t":
             entry["nu"] = "sampled" if obs.nu_sampled else obs.nu
         table[obs.observable_name] = entry
+    if config.likelihood.discrepancy:
+        table["discrepancy"] = list(config.likelihood.discrepancy)
+    baseline = config.likelihood.baseline
+    stated: dict[str, Any] = {"drift": baseline.drift}
+    # SI values, farads, as the noise scales above.
+    if baseline.zero_noise is not None:
+        stated.update(zero_noise=baseline.zero_noise, zero_noise_unit="F")
+    if baseline.prior_sd is not None:
+        stated.update(prior_sd=baseline.prior_sd, prior_unit="F")
+    table["baseline"] = stated
     return table
 
 
