@@ -209,9 +209,13 @@ def test_the_installed_script_gives_the_same_statuses(tmp_path, ctx):
 
 
 def test_a_reader_that_never_returns_is_a_hang_and_the_worker_recovers(ctx):
+    # The hanging reader never answers, so any wait detects it: a short one. The fresh
+    # worker that replaces it is then given the suite's own per-case wait, so a loaded
+    # host (its start-up and imports slower) cannot turn an answer into a "hang".
     w = fuzz_inputs.Worker(ctx, timeout=1.0)
     try:
         assert w.run("hang", b"")[0] == "hang"
+        w.timeout = fuzz_inputs.CASE_TIMEOUT
         assert w.run("sensor", b"[sensor]\n")[0] == "refused"  # a fresh worker answers
     finally:
         w.close()
