@@ -54,7 +54,9 @@ def _huge_prior_scale(folder: Path) -> Path:
 
 @pytest.mark.parametrize(
     "make, named",
-    [(_short_chain, "parameters.C1.ess_bulk"), (_huge_prior_scale, "parameters.sigma_F.prior")],
+    # The entries named: the short chain's ESS of C1; with the 1e308 scale, sigma_F's
+    # (which of its statistics overflow first depends on where the chain wanders).
+    [(_short_chain, "parameters.C1.ess_bulk"), (_huge_prior_scale, "parameters.sigma_F.")],
     ids=["check_every = chunk = 1", "half-normal scale 1e308"],
 )
 def test_a_run_with_non_finite_results_fails_once_and_is_not_resumed(make, named, tmp_path, capsys):

@@ -628,16 +628,20 @@ def _finish(
     rng = np.random.default_rng(np.random.SeedSequence([cfg.sampler.seed, 1]))
     # The ESS of the file and of the summary are estimated on every post-burn-in step.
     every_step = post_burn_values(result, log_posterior, burn)
-    groups = build_inference_data(
-        result,
-        log_posterior,
-        prior,
-        burn=burn,
-        thin=thin,
-        prior_draws=cfg.sampler.prior_draws,
-        rng=rng,
-        every_step=every_step,
-    )
+    # Draws near the float range (a noise prior of scale 1e308) overflow while their
+    # groups and summary are computed; the infinities and NaNs that result are what
+    # the check of non-finite results below reports, failing the run once.
+    with np.errstate(over="ignore", invalid="ignore"):
+        groups = build_inference_data(
+            result,
+            log_posterior,
+            prior,
+            burn=burn,
+            thin=thin,
+            prior_draws=cfg.sampler.prior_draws,
+            rng=rng,
+            every_step=every_step,
+        )
     rerun = (
         f"{CHECKPOINT} holds the complete chain: free space or make the directory writable and run "
         "again to write the results (nothing is sampled again)"
@@ -646,7 +650,10 @@ def _finish(
         write_posterior_file(groups, out_dir / "posterior.nc")
     except OutputError as err:
         raise OutputError(err.filename, err, rerun) from err
-    summary = summarise(groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step)
+    with np.errstate(over="ignore", invalid="ignore"):
+        summary = summarise(
+            groups, result, log_posterior, burn=burn, thin=thin, every_step=every_step
+        )
     if result.proposal_k is not None and result.proposal_mode != "independence":
         k = np.asarray(result.proposal_k, dtype=float)
         # A k that is not finite: weights too uneven for their tail to be fitted.
