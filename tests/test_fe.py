@@ -243,3 +243,43 @@ def test_bad_options_are_refused():
         fe.solve_indentation(PAPER, MATERIAL, [60e-6, 30e-6])
     with pytest.raises(ValueError, match="shear modulus"):
         fe.Material(1e3, 2e3)
+
+
+def test_mesh_study_falls_back_to_two_meshes_when_the_finest_fails(monkeypatch):
+    # The study's construction from given level forces: levels 1 and 2 converge,
+    # level 4 raises the solver's error; the study is the finer force with the
+    # difference of the two as its error, no extrapolation and no order.
+    forces = {1: np.array([1.0, 5.054]), 2: np.array([0.9, 4.845])}
+
+    def solve(design, material, U, *, level, **options):
+        if level not in forces:
+            raise RuntimeError("Newton stalled")
+        nan = np.full(2, np.nan)
+        return fe.FECurve(
+            U=np.asarray(U),
+            force=forces[level],
+            t_e=nan,
+            d_e=nan,
+            u_points=np.full((2, 3, 2), np.nan),
+            contact_edge=nan,
+            newton=(1, 1),
+            contact="frictionless",
+            level=level,
+            elements=level,
+            dofs=level,
+            corner_radius=0.0,
+            bulk_over_mu0=float("inf"),
+        )
+
+    monkeypatch.setattr(fe, "solve_indentation", solve)
+    study = fe.mesh_convergence(PAPER, MATERIAL, [1e-5, 2e-5], level=1, contact="frictionless")
+    assert study.levels == (1, 2)
+    assert study.finest.level == 2
+    assert "mesh level 4" in study.failure and "Newton stalled" in study.failure
+    np.testing.assert_array_equal(study.forces, [forces[1], forces[2]])
+    np.testing.assert_allclose(study.error, [0.1, 0.209], rtol=1e-12)
+    assert np.all(np.isnan(study.extrapolated)) and np.all(np.isnan(study.order))
+    # A coarser mesh that fails is the study's error.
+    del forces[2]
+    with pytest.raises(RuntimeError, match="Newton stalled"):
+        fe.mesh_convergence(PAPER, MATERIAL, [1e-5, 2e-5], level=1, contact="frictionless")

@@ -514,8 +514,12 @@ def _march(problem: _Problem, path: Array, dirichlet, *, tol: float, max_iter: i
 
 
 #: Active-set sweeps per load step before the step is split (frictionless contact).
-#: Active-set sweeps per load step before the step is split (frictionless contact).
 MAX_SWEEPS = 16
+#: A frictionless Newton solve has stalled (its step is halved at once rather than
+#: after the iteration cap) when, once on the punch's face, its reduced residual is
+#: still above ``STALL_RATIO`` of its value ``STALL_WINDOW`` iterations before.
+STALL_WINDOW = 5
+STALL_RATIO = 0.5
 #: Halvings of a load step whose active set or Newton iterations do not converge.
 MAX_SPLITS = 4
 
@@ -652,6 +656,7 @@ def _newton_on_face(
 
     r, g, slope = state(x)
     round_off = 1e-12 * max(depth, 1e-300)
+    on_face: list[float] = []
     for iteration in range(max_iter + 1):
         scale = max(float(np.linalg.norm(r[u2])), 1e-300)
         current = float(np.linalg.norm(reduced(r, slope)))
@@ -660,6 +665,14 @@ def _newton_on_face(
             return x, iteration
         if iteration == max_iter:
             break
+        if misfit <= 1e-6 * depth:
+            on_face.append(current)
+            if len(on_face) > STALL_WINDOW and current > STALL_RATIO * on_face[-1 - STALL_WINDOW]:
+                raise RuntimeError(
+                    f"Newton stalled after {iteration} iterations (reduced residual "
+                    f"{current:.3e} against reactions {scale:.3e}, above "
+                    f"{STALL_RATIO:g} of its value {STALL_WINDOW} iterations before)"
+                )
         _, K = problem.residual_and_tangent(x)
         T = (
             eye + coo_matrix((slope[sliding], (u2[sliding], column)), shape=(n, keep.size))
@@ -995,42 +1008,59 @@ def solve_homogeneous(
 
 @dataclasses.dataclass(frozen=True)
 class MeshStudy:
-    """Forces on three meshes, each halving the last's elements, and their extrapolation.
+    """Forces on meshes each halving the last's elements, and their extrapolation.
+
+    Three meshes, or two when the finest did not converge (``failure`` says why):
+    a two-mesh estimate, the finer force with the difference of the two as its
+    error and no extrapolation.
 
     Attributes
     ----------
     U : ndarray, metres
     levels : tuple of int
-        ``(k, 2k, 4k)``.
-    forces : ndarray, shape (3, n), newtons
+        ``(k, 2k, 4k)``, or ``(k, 2k)``.
+    forces : ndarray, shape (len(levels), n), newtons
     order : ndarray, shape (n,)
         Observed order of convergence ``log2((F_k - F_2k) / (F_2k - F_4k))`` (NaN where
-        the differences change sign: no asymptotic range).
+        the differences change sign: no asymptotic range; NaN for two meshes).
     extrapolated : ndarray, newtons
         Richardson's extrapolation from the two finer meshes with the observed order
-        (the finest force where the order is NaN or below 0.1).
+        (the finest force where the order is NaN or below 0.1; NaN for two meshes).
     error : ndarray, newtons
         Estimated discretisation error of the finest mesh's force: its distance to the
-        extrapolation or to the middle mesh's force, whichever is larger.
+        extrapolation or to the middle mesh's force, whichever is larger (for two
+        meshes, the difference of their forces).
     finest : FECurve
-        The finest mesh's solution (its electrode geometry and iterations).
+        The finest converged mesh's solution (its electrode geometry and iterations).
+    failure : str
+        Why the finest of the three meshes failed ("" when all three converged).
     """
 
     U: Array
-    levels: tuple[int, int, int]
+    levels: tuple[int, ...]
     forces: Array
     order: Array
     extrapolated: Array
     error: Array
     finest: FECurve
+    failure: str = ""
 
 
 def mesh_convergence(
     design: SensorDesign, material: Material, U: ArrayLike, *, level: int = 1, **options
 ) -> MeshStudy:
-    """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson)."""
+    """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson).
+
+    If the finest mesh does not converge (a :class:`RuntimeError` of the solver), the
+    study is the two-mesh estimate of the coarser two (:class:`MeshStudy`); if a
+    coarser one fails, its error is raised.
+    """
     levels = (level, 2 * level, 4 * level)
-    curves = [solve_indentation(design, material, U, level=k, **options) for k in levels]
+    curves = [solve_indentation(design, material, U, level=k, **options) for k in levels[:2]]
+    try:
+        curves.append(solve_indentation(design, material, U, level=levels[2], **options))
+    except RuntimeError as failure:
+        return _two_mesh_study(U, curves, f"mesh level {levels[2]}: {failure}")
     forces = np.array([curve.force for curve in curves])
     d1, d2 = forces[0] - forces[1], forces[1] - forces[2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -1046,4 +1076,20 @@ def mesh_convergence(
         extrapolated=extrapolated,
         error=error,
         finest=curves[-1],
+    )
+
+
+def _two_mesh_study(U: ArrayLike, curves: list[FECurve], failure: str) -> MeshStudy:
+    """The two-mesh estimate of :class:`MeshStudy` from the converged ``curves``."""
+    forces = np.array([curve.force for curve in curves])
+    nan = np.full(forces.shape[1], np.nan)
+    return MeshStudy(
+        U=np.asarray(U, dtype=float),
+        levels=tuple(curve.level for curve in curves),
+        forces=forces,
+        order=nan,
+        extrapolated=nan.copy(),
+        error=np.abs(forces[1] - forces[0]),
+        finest=curves[-1],
+        failure=failure,
     )

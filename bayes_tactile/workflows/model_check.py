@@ -2,7 +2,9 @@
 
 For one sensor and one material (C1, C2 given, or the posterior median of a finished
 run), the FE force (:mod:`bayes_tactile.physics.fe`) of each contact case, bonded and
-frictionless punch, on three meshes, its Richardson extrapolation and mesh-error bar,
+frictionless punch, on three meshes, its Richardson extrapolation and mesh-error bar
+(a two-mesh estimate, without extrapolation, when the finest frictionless mesh does
+not converge),
 against eq. 10's force, at each depth; the frictionless contact's edge against eq. 9's
 ``L_eff``; and the electrode thickness and gap of the FE field against eqs. 13-14. The
 result is a folder: ``model_check.csv`` (one row per depth, units in the headers as
@@ -181,13 +183,22 @@ def model_check(
             design, material, U, level=BASE_LEVEL, contact="frictionless"
         )
     except RuntimeError as error:
-        # The frictionless active set can fail on the finest mesh: its columns are
-        # then empty (NaN) and the page says why; the bonded bound stands.
+        # The frictionless active set failed on a coarser mesh as well: its columns
+        # are then empty (NaN) and the page says why; the bonded bound stands.
         failed = f"The frictionless punch did not converge: {error}."
         say(failed)
         frictionless = _failed_study(bonded)
     else:
         failed = ""
+        if frictionless.failure:
+            # The finest mesh failed: the two coarser give the bound.
+            failed = (
+                f"The frictionless force is a two-mesh estimate (meshes "
+                f"{frictionless.levels[0]} and {frictionless.levels[1]}: the finer force, "
+                f"its mesh bar the difference of the two, no extrapolation and no observed "
+                f"order) because the finest mesh did not converge: {frictionless.failure}."
+            )
+            say(failed)
     F_model = model.contact_force(U, material.mu0, design)
     L_eff = model.L_eff(model.alpha(U, design.H), design.H, design.L_p)
     t_e, d_e = model.electrode_geometry(U, design)
@@ -205,7 +216,7 @@ def model_check(
             row[HEADER[9 + 2 * k]] = F10 * bar / F**2
             row[HEADER[18 + k]] = float(study.order[i])
         row[HEADER[7]] = F10
-        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6 if not failed else np.nan
+        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6
         row[HEADER[13]] = float(L_eff[i]) * 1e6
         row[HEADER[14]] = float(finest.t_e[i]) * 1e6
         row[HEADER[15]] = float(t_e[i]) * 1e6
@@ -236,8 +247,14 @@ def model_check(
 def _failed_study(like: Any) -> Any:
     """A mesh study of NaN forces shaped as ``like`` (a contact case that failed)."""
     nan = np.full_like(like.extrapolated, np.nan)
+    finest = dataclasses.replace(like.finest, contact_edge=nan)
     return dataclasses.replace(
-        like, forces=np.full_like(like.forces, np.nan), order=nan, extrapolated=nan, error=nan
+        like,
+        forces=np.full_like(like.forces, np.nan),
+        order=nan,
+        extrapolated=nan,
+        error=nan,
+        finest=finest,
     )
 
 
