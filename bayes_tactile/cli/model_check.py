@@ -62,8 +62,8 @@ def register(subparsers: Any) -> None:
         help="the analytical model against a finite-element reference (needs the fe extra)",
         description="Solve the sensor's indentation by finite elements (bonded and "
         "frictionless rigid punch, the two bounds of the contact; plane strain, two-term "
-        "Mooney-Rivlin, three meshes, or two for a frictionless punch whose finest mesh "
-        "does not converge) and compare eq. 10's force and "
+        "Mooney-Rivlin, three meshes for the bonded punch and two for the frictionless) "
+        "and compare eq. 10's force and "
         "eqs. 13-14's electrode thickness and gap with it at each depth: a CSV (one row per "
         "depth) and a page with a figure and the table. Needs pip install 'bayes_tactile[fe]'.",
     )

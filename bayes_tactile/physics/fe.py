@@ -1010,7 +1010,8 @@ def solve_homogeneous(
 class MeshStudy:
     """Forces on meshes each halving the last's elements, and their extrapolation.
 
-    Three meshes, or two when the finest did not converge (``failure`` says why):
+    Three meshes, or two when only two were asked for or the finest did not converge
+    (``failure`` says why):
     a two-mesh estimate, the finer force with the difference of the two as its
     error and no extrapolation.
 
@@ -1033,7 +1034,8 @@ class MeshStudy:
     finest : FECurve
         The finest converged mesh's solution (its electrode geometry and iterations).
     failure : str
-        Why the finest of the three meshes failed ("" when all three converged).
+        Why the finest of the three meshes failed ("" when it converged or was not
+        asked for).
     """
 
     U: Array
@@ -1047,16 +1049,27 @@ class MeshStudy:
 
 
 def mesh_convergence(
-    design: SensorDesign, material: Material, U: ArrayLike, *, level: int = 1, **options
+    design: SensorDesign,
+    material: Material,
+    U: ArrayLike,
+    *,
+    level: int = 1,
+    meshes: int = 3,
+    **options,
 ) -> MeshStudy:
     """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson).
 
-    If the finest mesh does not converge (a :class:`RuntimeError` of the solver), the
-    study is the two-mesh estimate of the coarser two (:class:`MeshStudy`); if a
-    coarser one fails, its error is raised.
+    ``meshes = 2`` solves only the coarser two: the two-mesh estimate of
+    :class:`MeshStudy`. If the finest mesh does not converge (a :class:`RuntimeError`
+    of the solver), the study is that two-mesh estimate too, ``failure`` saying why;
+    if a coarser one fails, its error is raised.
     """
+    if meshes not in (2, 3):
+        raise ValueError(f"meshes = {meshes!r}; allowed: 2 or 3")
     levels = (level, 2 * level, 4 * level)
     curves = [solve_indentation(design, material, U, level=k, **options) for k in levels[:2]]
+    if meshes == 2:
+        return _two_mesh_study(U, curves, "")
     try:
         curves.append(solve_indentation(design, material, U, level=levels[2], **options))
     except RuntimeError as failure:
