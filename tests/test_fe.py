@@ -25,6 +25,25 @@ from bayes_tactile.physics.design import PAPER  # noqa: E402
 MATERIAL = fe.Material(paper.VALUES["C1"], paper.VALUES["C2"])
 
 
+def _thin_layer_ratios(contact: str, lp_over_h: tuple[float, ...], coefficient: float):
+    """FE force over the lubrication limit ``coefficient mu0 U L_p^3 / H^3`` (times w_p)."""
+    ratios = []
+    for ratio in lp_over_h:
+        design = dataclasses.replace(PAPER, L_p=ratio * PAPER.H)
+        U = 1e-5 * PAPER.H
+        curve = fe.solve_indentation(
+            design,
+            MATERIAL,
+            [U],
+            contact=contact,
+            level=1,
+            corner_radius=0.0,
+            length=design.L_p + 6 * PAPER.H,
+        )
+        ratios.append(curve.force[0] / (coefficient * MATERIAL.mu0 * U * ratio**3 * design.w_p))
+    return ratios
+
+
 def test_tangent_is_the_derivative_of_the_stress():
     rng = np.random.default_rng(3)
     F = np.eye(2)[:, :, None, None] + 0.2 * rng.normal(size=(2, 2, 3, 1))
@@ -90,20 +109,7 @@ def test_thin_layer_limit_of_the_bonded_punch():
     # lubrication limit, L_p >> H): the pressure is parabolic, p'' = -12 mu U / H^3,
     # so F / w_p = 8 mu0 U L_p^3 / H^3. The layer's free edges add O(H / L_p):
     # extrapolated linearly in H / L_p from L_p / H = 10 and 20, the ratio must be 1.
-    ratios = []
-    for lp_over_h in (10.0, 20.0):
-        design = dataclasses.replace(PAPER, L_p=lp_over_h * PAPER.H)
-        U = 1e-5 * PAPER.H
-        curve = fe.solve_indentation(
-            design,
-            MATERIAL,
-            [U],
-            contact="bonded",
-            level=1,
-            corner_radius=0.0,
-            length=design.L_p + 6 * PAPER.H,
-        )
-        ratios.append(curve.force[0] / (8 * MATERIAL.mu0 * U * lp_over_h**3 * design.w_p))
+    ratios = _thin_layer_ratios("bonded", (10.0, 20.0), 8.0)
     limit = 2 * ratios[1] - ratios[0]
     assert ratios[0] > ratios[1] > 1.0
     # The O((H / L_p)^2) remainder at L_p / H = 10-20 and the level-1 mesh: 2 %.
@@ -212,20 +218,7 @@ def test_thin_layer_limit_of_the_frictionless_punch():
     # F / w_p = 2 mu0 U L_p^3 / H^3, a quarter of the bonded punch's. The edge adds a
     # series in H / L_p: from L_p / H = 10, 20, 40, Richardson's extrapolation with
     # the observed order (as mesh_convergence) must give 1.
-    ratios = []
-    for lp_over_h in (10.0, 20.0, 40.0):
-        design = dataclasses.replace(PAPER, L_p=lp_over_h * PAPER.H)
-        U = 1e-5 * PAPER.H
-        curve = fe.solve_indentation(
-            design,
-            MATERIAL,
-            [U],
-            contact="frictionless",
-            level=1,
-            corner_radius=0.0,
-            length=design.L_p + 6 * PAPER.H,
-        )
-        ratios.append(curve.force[0] / (2 * MATERIAL.mu0 * U * lp_over_h**3 * design.w_p))
+    ratios = _thin_layer_ratios("frictionless", (10.0, 20.0, 40.0), 2.0)
     d1, d2 = ratios[0] - ratios[1], ratios[1] - ratios[2]
     assert d1 > d2 > 0.0, ratios
     order = np.log2(d1 / d2)
