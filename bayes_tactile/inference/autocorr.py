@@ -6,7 +6,9 @@ power of two), averaged over the walkers, summed to ``tau(M) = 2 sum_{t <= M} rh
 1``, and read at Sokal's automatic window (the first ``M`` with ``M >= c tau(M)``, c =
 5). The transforms of every walker and parameter are one numpy FFT along the steps
 (in batches of at most :data:`BATCH_BYTES`), where emcee transforms one series per
-call; the values equal emcee's to rounding (tests/test_autocorr.py). No minimum chain
+call; the values equal emcee's to rounding (tests/test_autocorr.py). Why not emcee's
+function itself: its loop over series was a measurable share of a paper run's
+sampling (benchmarks/RESULTS.md, "Today: 0.8.0 against 0.7.1"). No minimum chain
 length is enforced here (emcee's ``tol=0``): the driver applies the 50-tau rule
 itself (:mod:`bayes_tactile.inference.sampler.schedule`).
 """

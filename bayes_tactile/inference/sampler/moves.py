@@ -18,7 +18,10 @@ K ensembles of one half-step go to the vectorised log-posterior in one call.
 
 :class:`DEBlocks` and :class:`SnookerBlocks` draw the proposals of every walker of
 every block in one numpy operation (``get_proposal`` on arrays of shape
-``(K, walkers of the set, ndim)``).
+``(K, walkers of the set, ndim)``): emcee's own proposals loop over walkers in
+Python, a measurable share of a paper run's sampling (benchmarks/RESULTS.md, "Today:
+0.8.0 against 0.7.1"), and its ``DESnookerMove`` of the pinned release has a wrong
+unit direction and Metropolis factor (tests/test_sampler_moves.py shows the bias).
 """
 
 from __future__ import annotations
