@@ -11,11 +11,11 @@ stderr is warnings and errors.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
+
+from bayes_tactile.io.files import jsonable
 
 
 def add_json_argument(parser: Any, what: str) -> None:
@@ -23,6 +23,13 @@ def add_json_argument(parser: Any, what: str) -> None:
     parser.add_argument(
         "--json", action="store_true", help=f"print {what} as one JSON document on stdout"
     )
+
+
+def add_out_argument(parser: Any, help: str, *, force: str | None = None, **kwargs: Any) -> None:
+    """Add ``--out`` (default None) and, given its help, ``--force``."""
+    parser.add_argument("--out", default=None, help=help, **kwargs)
+    if force is not None:
+        parser.add_argument("--force", action="store_true", help=force)
 
 
 def add_quiet_argument(parser: Any, *, default: Any) -> None:
@@ -56,21 +63,6 @@ def notes(args: Any) -> Callable[[str], None]:
         note(message)
 
     return show
-
-
-def jsonable(obj: Any) -> Any:
-    """``obj`` with paths as strings, numpy values as Python's and non-finite floats as None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy scalars and arrays
-        return jsonable(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def print_json(document: Any) -> None:

@@ -34,6 +34,7 @@ import datetime as _dt
 import errno
 import fcntl
 import json
+import math
 import os
 import re
 import shutil
@@ -166,6 +167,21 @@ def atomic_write_text(target: str | Path, text: str) -> None:
 def atomic_write_json(target: str | Path, obj: Any) -> None:
     """Write ``obj`` as indented JSON atomically (NaN and inf are refused: JSON has none)."""
     atomic_write_text(target, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with paths as strings, numpy values as Python's and non-finite floats as None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy scalars and arrays
+        return jsonable(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 #: Largest lock file of ours: a process id and nothing else.

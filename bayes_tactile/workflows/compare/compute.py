@@ -1,12 +1,9 @@
 """The computation of a design comparison: posterior draws per design, metrics, summary.
 
-Two steps, so that everything a user can get wrong is refused before anything runs:
-:func:`~bayes_tactile.workflows.compare.compute.read_inputs` reads and verifies what
-the comparison takes its posterior from (finished run directories through
-:func:`bayes_tactile.rundir.load_run`, or the data, prior and likelihood of a joint
-fit); :func:`compute_comparison` draws,
-computes the metrics and summarises them. No files are written except the joint
-fit's checkpoint.
+:func:`read_inputs` reads and verifies what the posterior comes from (finished run
+directories, or the data, prior and likelihood of a joint fit), so that every input
+error is refused before anything runs; :func:`compute_comparison` draws, computes the
+metrics and summarises them (no file is written but the joint fit's checkpoint).
 """
 
 from __future__ import annotations
@@ -41,19 +38,9 @@ TRANSFER_ASSUMPTION = (
 class ComparisonInputs:
     """What a comparison takes its posterior from, read and verified.
 
-    Attributes
-    ----------
-    runs : dict of str to Run
-        Finished runs by the resolved directory the comparison file names
-        (transfer: the calibration run; separate: one per design).
-    joint : JointLogPosterior or None
-        The joint mode's posterior over every design's data.
-    joint_fingerprint : str
-        What the joint checkpoint is valid for (data, designs, prior, likelihood,
-        sampler, version), hashed.
-    config : CompareConfig or None
-        The comparison with every design's geometry on its base sensor
-        (:func:`resolve_designs`).
+    ``runs``: finished runs by the resolved directory the file names; ``joint``: the
+    joint mode's JointLogPosterior, and the hash of what its checkpoint is valid for;
+    ``config``: the comparison with its designs resolved (:func:`resolve_designs`).
     """
 
     runs: dict[str, Run]
@@ -132,15 +119,9 @@ def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
     """``cfg`` with every design's geometry on the sensor of the run it starts from.
 
     ``transfer``: the calibration run's sensor (also the sweep's); ``separate``: each
-    design's own run's sensor, which the design must be; ``joint``: the paper's
-    sensor, or the sensor file a design names as ``base``.
-
-    Raises
-    ------
-    ConfigError
-        A design (or swept design) that is not physical on its base, a ``base`` that
-        contradicts the run's sensor, or a separate-mode design other than its run's
-        sensor.
+    design's own run's sensor, which the design must be; ``joint``: the paper's sensor
+    or a design's ``base``. ConfigError for a design that is not physical on its base
+    or contradicts its run's sensor.
     """
     designs = []
     base = None
@@ -184,11 +165,6 @@ def subsample_draws(
     return {k: v[idx] for k, v in draws.items()}
 
 
-def _run_notes(run: Run) -> list[str]:
-    """What the run loader noticed (a data file changed since the run, ...)."""
-    return [f"{run.path}: {message}" for message in run.messages]
-
-
 def _transfer_draws(cfg, inputs, rng, messages, provenance):
     run = inputs.runs[cfg.calibration_run]
     draws = subsample_draws(run_draws(run), cfg.draws, rng)
@@ -199,7 +175,7 @@ def _transfer_draws(cfg, inputs, rng, messages, provenance):
         "prior_sha256": summary.get("prior_sha256"),
         "converged": summary.get("converged"),
     }
-    messages.extend(_run_notes(run))
+    messages.extend(f"{run.path}: {note}" for note in run.messages)
     if not summary.get("converged", False):
         messages.append(f"the calibration run {cfg.calibration_run} did NOT converge")
     messages.append(TRANSFER_ASSUMPTION)
@@ -207,35 +183,31 @@ def _transfer_draws(cfg, inputs, rng, messages, provenance):
 
 
 def _separate_draws(cfg, inputs, rng, messages, provenance):
-    loaded = {spec.label: inputs.runs[spec.run] for spec in cfg.designs}
-    all_draws = {label: run_draws(run) for label, run in loaded.items()}
+    runs = {spec.label: inputs.runs[spec.run] for spec in cfg.designs}
+    all_draws = {label: run_draws(run) for label, run in runs.items()}
     # The same number of draws for every design, so draws can be paired.
     n = min([cfg.draws] + [next(iter(d.values())).size for d in all_draws.values()])
-    per_design, hashes = {}, {}
+    per_design = {}
     for spec in cfg.designs:
-        summary = loaded[spec.label].summary
+        run = runs[spec.label]
         per_design[spec.label] = subsample_draws(all_draws[spec.label], n, rng)
-        hashes[spec.label] = (
-            summary.get("data_sha256"),
-            summary.get("prior_sha256"),
-            summary.get("likelihood"),
-        )
-        messages.extend(_run_notes(loaded[spec.label]))
-        if not summary.get("converged", False):
+        messages.extend(f"{run.path}: {note}" for note in run.messages)
+        if not run.summary.get("converged", False):
             messages.append(f"the run of {spec.label!r} ({spec.run}) did NOT converge")
         provenance[spec.label] = {
             "run": spec.run,
-            "data_sha256": hashes[spec.label][0],
-            "prior_sha256": hashes[spec.label][1],
+            "data_sha256": run.summary.get("data_sha256"),
+            "prior_sha256": run.summary.get("prior_sha256"),
         }
-    if len({h[1] for h in hashes.values()}) > 1:
+    summaries = [run.summary for run in runs.values()]
+    if len({s.get("prior_sha256") for s in summaries}) > 1:
         messages.append(
             "the designs were calibrated under DIFFERENT prior files; "
             "differences may reflect the priors"
         )
-    if len({json.dumps(h[2], sort_keys=True) for h in hashes.values()}) > 1:
+    if len({json.dumps(s.get("likelihood"), sort_keys=True) for s in summaries}) > 1:
         messages.append("the designs were calibrated under DIFFERENT likelihoods")
-    if len({h[0] for h in hashes.values()}) < len(hashes):
+    if len({s.get("data_sha256") for s in summaries}) < len(summaries):
         messages.append("two or more designs were calibrated on the SAME data set")
     messages.append(
         "separate mode: each design calibrated on its own data; "
@@ -261,27 +233,20 @@ def _joint_fit(cfg, inputs, out_dir: Path, messages) -> tuple[list[dict[str, np.
     kept = np.concatenate([c.chain[burn::thin].reshape(-1, target.ndim) for c in result.chains])
     theta = target.to_natural(kept)
     col = {n: theta[:, i] for i, n in enumerate(target.names)}
-    per_design = []
-    for d in range(target.n_designs):
-        draws = {"C1": col["C1"], "C2": col["C2"], "mu0": col["C1"] - col["C2"]}
-        for name in ("q", "gamma"):
-            draws[name] = col[f"{name}[{d}]"]
-        per_design.append(draws)
+    shared = {"C1": col["C1"], "C2": col["C2"], "mu0": col["C1"] - col["C2"]}
+    per_design = [
+        {**shared, "q": col[f"q[{d}]"], "gamma": col[f"gamma[{d}]"]}
+        for d in range(target.n_designs)
+    ]
     info = {
         "converged": bool(result.converged),
         "steps": int(result.steps),
         "tau_max": float(np.max(result.tau)),
         "pooling": cfg.joint_pooling,
         "parameters": {
-            n: {
-                "q05": float(np.quantile(col[n], 0.05)),
-                "q50": float(np.median(col[n])),
-                "q95": float(np.quantile(col[n], 0.95)),
-                "sd": float(np.std(col[n], ddof=1)),
-            }
-            for n in target.names
+            n: {**_quantiles(col[n]), "sd": float(np.std(col[n], ddof=1))} for n in target.names
         },
-        "mu0_sd": float(np.std(col["C1"] - col["C2"], ddof=1)),
+        "mu0_sd": float(np.std(shared["mu0"], ddof=1)),
     }
     if not result.converged:
         messages.append(
@@ -303,25 +268,19 @@ def _joint_draws(cfg, inputs, out_dir, rng, messages, provenance):
     return per_design
 
 
-def _quantiles(x: np.ndarray) -> tuple[float, float, float]:
-    return float(np.quantile(x, 0.05)), float(np.median(x)), float(np.quantile(x, 0.95))
+def _quantiles(x: np.ndarray) -> dict[str, float]:
+    q05, q95 = np.quantile(x, [0.05, 0.95])
+    return {"q05": float(q05), "q50": float(np.median(x)), "q95": float(q95)}
 
 
 def summarise_metrics(labels: list[str], metrics: dict[str, DesignMetrics]) -> dict[str, Any]:
     """Quantiles of every metric, pairwise probabilities and the ranking.
 
-    Returns
-    -------
-    dict
-        ``metrics`` (``{design: {metric: {q05, q50, q95}}}``, SI), ``pairwise``
-        (``{A: {B: P(A more sensitive than B)}}``) and ``ranking`` (by the median mean
-        sensitivity, with P(most sensitive)).
+    ``metrics``: ``{design: {metric: {q05, q50, q95}}}``, SI; ``pairwise``: ``{A: {B:
+    P(A more sensitive than B)}}``; ``ranking``: by the median mean sensitivity.
     """
     table = {
-        label: {
-            name: dict(zip(("q05", "q50", "q95"), _quantiles(v), strict=True))
-            for name, v in m.as_dict().items()
-        }
+        label: {name: _quantiles(v) for name, v in m.as_dict().items()}
         for label, m in metrics.items()
     }
     for label, m in metrics.items():
@@ -385,28 +344,12 @@ def sweep_summary(cfg: CompareConfig, draws: dict[str, np.ndarray]) -> dict[str,
 def compute_comparison(
     cfg: CompareConfig, out_dir: Path | None = None, inputs: ComparisonInputs | None = None
 ) -> tuple[dict[str, DesignMetrics], dict, list[str], dict]:
-    """Draws per design, their metrics and the summary.
+    """``(metrics, summary, messages, per_design)``: each design's metrics and draws (SI).
 
-    Parameters
-    ----------
-    cfg : CompareConfig
-    out_dir : Path, optional
-        Where the joint fit keeps its checkpoint (needed in joint mode).
-    inputs : ComparisonInputs, optional
-        From :func:`~bayes_tactile.workflows.compare.compute.read_inputs` (read here when
-        not given).
-
-    Returns
-    -------
-    metrics : dict of str to DesignMetrics
-    summary : dict
-        :func:`~bayes_tactile.workflows.compare.compute.summarise_metrics`, ``sweep``
-        (:func:`~bayes_tactile.workflows.compare.compute.sweep_summary`, with a sweep)
-        and ``provenance`` (the runs or the joint fit the draws come from).
-    messages : list of str
-        Assumptions and warnings, for every output.
-    per_design : dict of str to dict
-        The draws of every design, ``{label: {name: (ndraws,)}}``, SI.
+    ``summary`` holds :func:`summarise_metrics`, the ``sweep`` (:func:`sweep_summary`),
+    the ``provenance`` of the draws, the designs' geometry and where the data end;
+    ``messages`` the assumptions and warnings. ``out_dir`` keeps the joint fit's
+    checkpoint (needed in joint mode); ``inputs`` are read here when not given.
     """
     inputs = read_inputs(cfg) if inputs is None else inputs
     cfg = inputs.config or cfg

@@ -1,21 +1,12 @@
 """The comparison file (TOML, e.g. ``runs/compare-gaps.toml``) read and validated.
 
-The file is read by :func:`bayes_tactile.io.toml.read_toml` (a regular UTF-8 file of
-bounded size) and checked with its key check and typed getters; every refusal is a
-:class:`~bayes_tactile.io.errors.ConfigError` naming the file, the key, the value
-as written and what is allowed. The format is described in
-:mod:`bayes_tactile.workflows.compare.core`.
-
-Lengths are never assumed to be in some unit: a design table that gives a length
-needs ``units`` (:func:`~bayes_tactile.physics.design.design_from_mapping`), and so
-does a ``[sweep]`` over a length.
-
-A design (and every swept design) changes the fields it names of the sensor of the run
-it starts from (:class:`DesignChanges`): the calibration run in mode ``transfer``, the
-design's own run in mode ``separate`` (where the design is that run's sensor), and, in
-mode ``joint``, which has no run, the paper's sensor or a sensor file named by
-``base``. The run's sensor wins: a ``base`` that names another sensor than the run's
-is refused, naming both.
+Every refusal is a :class:`~bayes_tactile.io.errors.ConfigError` naming the file, the
+key, the value as written and what is allowed; the format is described in
+:mod:`bayes_tactile.workflows.compare.core`. A length (in a design or a ``[sweep]``)
+needs ``units``. A design changes the fields it names of the sensor of the run it
+starts from (:class:`DesignChanges`): the calibration run (``transfer``), the design's
+own run (``separate``), or the paper's sensor or a ``base`` sensor file (``joint``);
+a ``base`` that names another sensor than the run's is refused, naming both.
 """
 
 from __future__ import annotations
@@ -43,18 +34,7 @@ from bayes_tactile.workflows.compare.metrics import MetricSettings
 from bayes_tactile.workflows.echo import geometry_line
 
 MODES = ("transfer", "separate", "joint")
-_TOP = {
-    "name",
-    "description",
-    "mode",
-    "calibration",
-    "metrics",
-    "designs",
-    "sweep",
-    "joint",
-    "draws",
-    "seed",
-}
+_TOP = set("name description mode calibration metrics designs sweep joint draws seed".split())
 _JOINT_KEYS = {"prior", "pooling", "likelihood", "sampler"}
 #: Keys of [metrics] read as numbers, in the file's units (capacitance_noise in fF).
 _METRIC_FLOATS = ("low_force", "sensitivity_fraction", "force_at", "capacitance_noise")
@@ -62,20 +42,17 @@ _METRIC_FLOATS = ("low_force", "sensitivity_fraction", "force_at", "capacitance_
 MAX_BYTES = 1_000_000
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 @dataclasses.dataclass(frozen=True)
 class DesignChanges:
     """A design as a comparison or plan file states it: fields changed from a base sensor.
 
-    Attributes
-    ----------
-    table : mapping
-        ``units`` and the :class:`~bayes_tactile.physics.design.SensorDesign` fields
-        as written.
-    base : str or None
-        None: the sensor of the run the file starts from; ``"paper"`` or a sensor
-        file (resolved path) named explicitly, which must be that run's sensor.
-    source : str
-        The file and table, for messages.
+    ``table`` holds ``units`` and the SensorDesign fields as written; ``base`` is None
+    (the sensor of the run the file starts from), ``"paper"`` or a resolved sensor
+    file, which must be that run's sensor; ``source`` names the file and table.
     """
 
     table: dict[str, Any]
@@ -96,11 +73,8 @@ class DesignChanges:
     def on(self, sensor: SensorSpec | None) -> SensorDesign:
         """The design: these changes of ``sensor`` (the run's; None: no run, ``base``).
 
-        Raises
-        ------
-        ConfigError
-            ``base`` names a sensor other than ``sensor`` (both named, with their
-            geometries), or the design is not physical or plausible (in the file's unit).
+        ConfigError when ``base`` names another sensor than ``sensor`` (both named) or
+        the design is not physical or plausible.
         """
         stated = self.stated_base()
         if sensor is None:
@@ -177,28 +151,87 @@ def load_compare_config(path: str | Path) -> CompareConfig:
     path = Path(path)
     source = str(path)
     doc = read_toml(path, what="comparison file", max_bytes=MAX_BYTES, error=ConfigError)
-    base = path.resolve().parent
+    folder = path.resolve().parent
     check_keys(doc, _TOP, source=source, error=ConfigError)
-    name = _name(doc, source)
+    name = doc.get("name")
+    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+        raise ConfigError(
+            f"{source}: name = {name!r}: a plain name is needed (it names the output directory)"
+        )
     mode = doc.get("mode", "transfer")
     if mode not in MODES:
         raise ConfigError(f"{source}: mode = {mode!r}; allowed: {list(MODES)}")
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{source}: description = {description!r}: must be a string")
-    draws = _raw_int(doc.get("draws"), 4000)
-    metrics_table = doc.get("metrics")
-    U_points = _raw_int(
-        metrics_table.get("U_points") if isinstance(metrics_table, dict) else None,
-        MetricSettings.U_points,
+    limit = _time_limit(doc, source)
+    limit(0)
+    sweep_field: str | None = None
+    sweep_values: tuple[float, ...] = ()
+    sweep_units = "m"
+    if "sweep" in doc:
+        sweep = get_table(doc, "sweep", source=source, error=ConfigError)
+        if mode != "transfer":
+            raise ConfigError(
+                f"{source}: [sweep] needs mode 'transfer': swept designs have no data of their own"
+            )
+        sweep_field, sweep_values, sweep_units = read_sweep(sweep, source, limit=limit)
+    joint = get_table(doc, "joint", source=source, error=ConfigError)
+    if mode == "joint":
+        check_keys(joint, _JOINT_KEYS, source=source, table="joint", error=ConfigError)
+    calibration_run = _calibration_run(doc, mode, source, folder)
+    designs = _designs(doc, mode, source, folder)
+    metrics = _metrics(doc, source)
+
+    def joint_str(key: str, default: str, choices: tuple[str, ...] | None = None) -> str:
+        return get_str(
+            joint,
+            key,
+            source=source,
+            table="joint",
+            default=default,
+            choices=choices,
+            error=ConfigError,
+        )
+
+    return CompareConfig(
+        name=name,
+        description=description,
+        mode=mode,
+        source=source,
+        calibration_run=calibration_run,
+        designs=designs,
+        metrics=metrics,
+        sweep_field=sweep_field,
+        sweep_values=sweep_values,
+        sweep_units=sweep_units,
+        joint_prior=joint_str("prior", "weakly-informative") if mode == "joint" else None,
+        joint_pooling=joint_str("pooling", "none", ("none", "partial")),
+        joint_likelihood=dict(get_table(joint, "likelihood", source=source, error=ConfigError)),
+        joint_sampler=_joint_sampler(joint, source) if mode == "joint" else None,
+        draws=get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError),
+        seed=get_int(doc, "seed", source=source, default=2018, minimum=0, error=ConfigError),
+    )
+
+
+def _time_limit(doc: dict[str, Any], source: str) -> Callable[[int], None]:
+    """The bound on the designs and swept values (each evaluates every draw and point).
+
+    Read from the values as written (a bad one is refused by its own check later).
+    """
+
+    def raw_int(value: Any, default: int) -> int:
+        return value if isinstance(value, int) and _is_number(value) and value > 0 else default
+
+    draws = raw_int(doc.get("draws"), 4000)
+    metrics = doc.get("metrics")
+    U_points = raw_int(
+        metrics.get("U_points") if isinstance(metrics, dict) else None, MetricSettings.U_points
     )
     designs = doc.get("designs")
     count = len(designs) if isinstance(designs, list) else 0
 
     def limit(swept: int) -> None:
-        # Each design and swept value evaluates the model at every draw and grid point;
-        # checked before the swept designs are (with the values as written: a bad one
-        # is refused by its own check below).
         check_time(
             f"{source}: designs and [sweep] values",
             count + swept,
@@ -208,55 +241,7 @@ def load_compare_config(path: str | Path) -> CompareConfig:
             error=ConfigError,
         )
 
-    limit(0)
-    sweep_field, sweep_values, sweep_units = _sweep(doc, mode, source, limit)
-    joint = _joint_table(doc, mode, source)
-    return CompareConfig(
-        name=name,
-        description=description,
-        mode=mode,
-        source=source,
-        calibration_run=_calibration_run(doc, mode, source, base),
-        designs=_designs(doc, mode, source, base),
-        metrics=_metrics(doc, source),
-        sweep_field=sweep_field,
-        sweep_values=sweep_values,
-        sweep_units=sweep_units,
-        joint_prior=(
-            get_str(
-                joint,
-                "prior",
-                source=source,
-                table="joint",
-                default="weakly-informative",
-                error=ConfigError,
-            )
-            if mode == "joint"
-            else None
-        ),
-        joint_pooling=get_str(
-            joint,
-            "pooling",
-            source=source,
-            table="joint",
-            default="none",
-            choices=("none", "partial"),
-            error=ConfigError,
-        ),
-        joint_likelihood=dict(get_table(joint, "likelihood", source=source, error=ConfigError)),
-        joint_sampler=_joint_sampler(joint, source) if mode == "joint" else None,
-        draws=get_int(doc, "draws", source=source, default=4000, minimum=100, error=ConfigError),
-        seed=get_int(doc, "seed", source=source, default=2018, minimum=0, error=ConfigError),
-    )
-
-
-def _name(doc: dict[str, Any], source: str) -> str:
-    name = doc.get("name")
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise ConfigError(
-            f"{source}: name = {name!r}: a plain name is needed (it names the output directory)"
-        )
-    return name
+    return limit
 
 
 def _path(value: Any, base: Path, source: str, key: str) -> str | None:
@@ -291,11 +276,7 @@ def _metrics(doc: dict[str, Any], source: str) -> MetricSettings:
         )
     if "force_range" in table:
         pair = table["force_range"]
-        if not (
-            isinstance(pair, list)
-            and len(pair) == 2
-            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair)
-        ):
+        if not (isinstance(pair, list) and len(pair) == 2 and all(map(_is_number, pair))):
             raise ConfigError(
                 f"{source}: metrics.force_range = {pair!r}: must be two forces [F_a, F_b] in N"
             )
@@ -316,20 +297,11 @@ def read_designs(
 ) -> list[tuple[str, DesignChanges, dict[str, Any]]]:
     """Labelled designs of an array of tables (``[[designs]]``), as changes of a base.
 
-    Parameters
-    ----------
-    tables : the TOML value at ``where`` (a non-empty list of tables is needed)
-    source : the file, for messages
-    folder : the file's folder (a ``base`` sensor file is relative to it)
-    where : the key as the user wrote it (``designs``, ``designs.list``)
-    extra : keys of a table that are not design fields (besides ``label``); returned
-
-    Returns
-    -------
-    list of (label, DesignChanges, extras)
-        ``label`` defaults to ``"design i"``; ``extras`` holds the ``extra`` keys given.
-        Each table is checked against the paper's sensor for keys, types and units
-        here; as a design, once its base sensor is known (:meth:`DesignChanges.on`).
+    ``where`` is the key as written (``designs``, ``designs.list``), ``folder`` the
+    file's folder (for a ``base`` sensor file), ``extra`` the keys of a table that are
+    not design fields besides ``label``. Returns ``(label, changes, extras)`` per table
+    (``label`` defaults to ``"design i"``); keys, types and units are checked here,
+    each design once its base sensor is known (:meth:`DesignChanges.on`).
 
     Raises
     ------
@@ -356,13 +328,18 @@ def read_designs(
                     f"{source}: {at}.base = {base!r}: allowed: 'paper' or a sensor file"
                 )
             base = base if base == "paper" else str((folder / base).resolve())
-        try:  # keys, types and units; the design itself once its base is known
-            design_changes(geometry, source=f"{source} {at}")
-        except ValueError as err:
-            raise ConfigError(str(err)) from None
+        _check_changes(geometry, f"{source} {at}")
         changes = DesignChanges(geometry, base, f"{source} {at}")
         out.append((label, changes, {k: v for k, v in table.items() if k in extra}))
     return out
+
+
+def _check_changes(table: dict[str, Any], source: str) -> None:
+    """Keys, types and units of a design's changes (the design once its base is known)."""
+    try:
+        design_changes(table, source=source)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 def _designs(doc: dict[str, Any], mode: str, source: str, base: Path) -> tuple[DesignSpec, ...]:
@@ -405,26 +382,6 @@ def _calibration_run(doc: dict[str, Any], mode: str, source: str, base: Path) ->
     return str((base / calibration["run"]).resolve())
 
 
-def _raw_int(value: Any, default: int) -> int:
-    """``value`` if it is a positive integer as written, else ``default`` (for a bound)."""
-    ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
-    return value if ok else default
-
-
-def _sweep(
-    doc: dict[str, Any], mode: str, source: str, limit: Callable[[int], None] | None = None
-) -> tuple[str | None, tuple[float, ...], str]:
-    """``(field, values, units)`` of ``[sweep]``; ``(None, (), "m")`` without one."""
-    if "sweep" not in doc:
-        return None, (), "m"
-    sweep = get_table(doc, "sweep", source=source, error=ConfigError)
-    if mode != "transfer":
-        raise ConfigError(
-            f"{source}: [sweep] needs mode 'transfer': swept designs have no data of their own"
-        )
-    return read_sweep(sweep, source, limit=limit)
-
-
 def read_sweep(
     sweep: dict[str, Any],
     source: str,
@@ -434,9 +391,8 @@ def read_sweep(
 ) -> tuple[str, tuple[float, ...], str]:
     """``(field, values, units)`` of a sweep table (``field``, ``values``, ``units``).
 
-    ``units`` is ``"1"`` for ``eps_r`` and required for a length; every swept design
-    is checked as a design once its base sensor is known (:func:`sweep_design`), after
-    ``limit(number of values)`` (a bound that raises) when given.
+    ``units`` is ``"1"`` for ``eps_r`` and required for a length. ``limit(number of
+    values)``, a bound that raises, runs before the values are checked as designs.
 
     Raises
     ------
@@ -450,15 +406,13 @@ def read_sweep(
     if field not in fields:
         raise ConfigError(f"{source}: {where}.field = {field!r}; allowed: {fields}")
     raw = sweep.get("values", [])
-    if not isinstance(raw, list) or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in raw
-    ):
+    if not isinstance(raw, list) or not all(map(_is_number, raw)):
         raise ConfigError(f"{source}: {where}.values = {raw!r}: must be a list of numbers")
     values = tuple(float(v) for v in raw)
     if len(values) < 2:
         raise ConfigError(f"{source}: {where}.values needs at least two values")
     if limit is not None:
-        limit(len(values))  # the bound on the count, before each value is checked
+        limit(len(values))
     units = "1"
     if "units" in sweep:
         units = get_str(sweep, "units", source=source, table=where, error=ConfigError)
@@ -468,13 +422,8 @@ def read_sweep(
             'units = "um" (or "mm", "m"); nothing is assumed'
         )
     units = "1" if field == "eps_r" else units
-    for v in values:  # keys, types and units; each design once its base is known
-        try:
-            design_changes(
-                sweep_changes(field, v, units, source="").table, source=f"{source} [{where}]"
-            )
-        except ValueError as err:
-            raise ConfigError(str(err)) from None
+    for v in values:
+        _check_changes(sweep_changes(field, v, units, source="").table, f"{source} [{where}]")
     return field, values, units
 
 
@@ -492,21 +441,8 @@ def sweep_changes(field: str, value: float, units: str, *, source: str) -> Desig
 def sweep_design(
     field: str, value: float, units: str, *, source: str, base: SensorSpec | None
 ) -> SensorDesign:
-    """The design ``base`` with ``field`` set to ``value`` (in ``units``; ``"1"`` for eps_r).
-
-    Raises
-    ------
-    ConfigError
-        The design is not physical or not plausible, naming ``source`` and ``base``.
-    """
+    """The design ``base`` with ``field`` set to ``value`` (ConfigError if not physical)."""
     return sweep_changes(field, value, units, source=source).on(base)
-
-
-def _joint_table(doc: dict[str, Any], mode: str, source: str) -> dict[str, Any]:
-    joint = get_table(doc, "joint", source=source, error=ConfigError)
-    if mode == "joint":
-        check_keys(joint, _JOINT_KEYS, source=source, table="joint", error=ConfigError)
-    return joint
 
 
 def _joint_sampler(joint: dict[str, Any], source: str) -> SamplerSettings:

@@ -1,63 +1,33 @@
 """Compare sensor designs under posterior uncertainty: which sensor should be built next.
 
-A comparison file (TOML, e.g. ``runs/compare-gaps.toml``)::
+The comparison file (``runs/compare-gaps.toml``; its keys in
+docs/reference/compare-campaign-sbc.md) names what transfers between designs, and so
+does every output:
 
-    name = "compare-gaps"
-    mode = "transfer"                 # "transfer", "separate" or "joint"
-    [calibration]
-    run = "paper-table1"              # transfer: a run directory, relative to this file
-    [metrics]
-    low_force = 0.5                   # N
-    force_range = [0.5, 4.0]          # N
-    sensitivity_fraction = 0.5
-    force_at = 2.0                    # N
-    capacitance_noise = 0.05          # fF
-    [[designs]]
-    label = "D_e = 20 um"
-    units = "um"                      # lengths below in um
-    D_e = 20                          # any SensorDesign field; the rest from the run's sensor
-    # base = "paper"                  # optional: a statement of that sensor (or a sensor
-                                      # file); naming another sensor is refused
-    run = "..."                       # separate mode: this design's calibrated run directory
-    data = "..."                      # joint mode: this design's dataset
-    [sweep]                           # optional, transfer mode only
-    field = "D_e"
-    units = "um"
-    values = [10, 20, 50, 100]
-    [joint]                           # joint mode only
-    prior = "weakly-informative"
-    pooling = "none"                  # or "partial"
-    [joint.sampler]                   # SamplerSettings keys
-
-What transfers between designs, named in every output:
-
-* ``transfer``: the material (C1, C2) and the capacitance correction (q, gamma) are
-  carried over from one calibrated design. The paper's Fig. 12 shows q and gamma
-  change with the gap, so this is an assumption, flagged as such.
-* ``separate``: each design has its own calibration run; nothing is shared.
+* ``transfer``: C1, C2, q and gamma carried over from one calibrated design; the
+  paper's Fig. 12 shows q and gamma change with the gap, so this is an assumption,
+  flagged as such;
+* ``separate``: each design has its own calibration run; nothing is shared;
 * ``joint``: one fit over the designs' data with shared C1, C2 and design-specific
   q, gamma (optionally partially pooled), :mod:`bayes_tactile.inference.multi_design`.
 
-The file is read by :mod:`bayes_tactile.workflows.compare.config`, the draws and
-metrics computed by :mod:`bayes_tactile.workflows.compare.compute`, the tables, figures
-and page written by :mod:`bayes_tactile.workflows.compare.report`; this module runs the three
-in order (outputs depend on the computation, never the other way) and prints what it
-understood before the computation starts.
+The file is read by :mod:`~bayes_tactile.workflows.compare.config`, the metrics
+computed by :mod:`~bayes_tactile.workflows.compare.compute` and the tables, figures
+and page written by :mod:`~bayes_tactile.workflows.compare.report`; :func:`compare`
+runs the three in order and prints what it understood before computing.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bayes_tactile import __version__
 from bayes_tactile.io.files import (
     atomic_write_json,
+    jsonable,
     move_aside,
     output_directory,
     staged_outputs,
@@ -78,29 +48,19 @@ from bayes_tactile.workflows.compare.metrics import DesignMetrics
 from bayes_tactile.workflows.compare.report import write_comparison_outputs
 from bayes_tactile.workflows.echo import echo_lines, geometry_line
 
-COMPARE_FILES = [
-    "comparison.json",
-    "index.html",
-    "metrics.csv",
-    "pairwise.csv",
-    "ranking.csv",
-    "sweep.csv",
-    "figures",
-]
-
-
+#: What a comparison writes into its folder (moved aside together by --force).
+COMPARE_FILES = (
+    "comparison.json index.html metrics.csv pairwise.csv ranking.csv sweep.csv figures"
+).split()
 #: The marker kind of a comparison's output folder.
 COMPARE_KIND = "comparison"
-#: Keys of every comparison.json (0.7 and later): how a folder without a marker is known.
-_COMPARISON_KEYS = {"name", "mode", "messages", "source", "version"}
 
 
 def _is_comparison_of_0_7(folder: Path) -> bool:
-    """Whether ``folder`` is a comparison written before its folder carried a marker.
-
-    Judged by its ``comparison.json``: a JSON object with every key a comparison writes.
-    """
-    return written_json_holds(folder, "comparison.json", _COMPARISON_KEYS)
+    """Whether ``folder`` holds a comparison.json with every key a comparison writes."""
+    return written_json_holds(
+        folder, "comparison.json", {"name", "mode", "messages", "source", "version"}
+    )
 
 
 @dataclasses.dataclass
@@ -255,20 +215,8 @@ def compare(
         # Staged and moved into place at the end, comparison.json last: a failure or a
         # kill leaves no partial comparison (and a --force the previous one in place).
         with staged_outputs(out_dir, last=("comparison.json",)) as stage:
-            write_comparison_outputs(cfg, stage, metrics, summary, per_design)
-            atomic_write_json(stage / "comparison.json", _jsonable(summary))
+            write_comparison_outputs(cfg, stage, summary, per_design)
+            atomic_write_json(stage / "comparison.json", jsonable(summary))
             if (out_dir / "comparison.json").exists():
                 move_aside(out_dir, COMPARE_FILES)
     return CompareResult(out_dir, cfg.mode, metrics, summary, messages)
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    return obj

@@ -44,20 +44,10 @@ METRIC_INFO = {
 class MetricSettings:
     """What to compute (forces in N, capacitance noise in F).
 
-    Attributes
-    ----------
-    low_force : float
-        Force at which the initial sensitivity is read, N.
-    force_range : tuple of float
-        ``(F_a, F_b)`` for the mean sensitivity, N.
-    sensitivity_fraction : float
-        Dynamic range: the force where S falls to this fraction of S(low_force).
-    force_at : float
-        Force at which ``|dC|`` and the force resolution are reported, N.
-    capacitance_noise : float
-        sd of a capacitance reading, F, for the force resolution.
-    U_points : int
-        Grid points in U per draw.
+    The force of the initial sensitivity, the range ``(F_a, F_b)`` of the mean
+    sensitivity, the fraction of S(low_force) that ends the dynamic range, the force
+    of ``|dC|`` and the force resolution, the sd of a capacitance reading, and the
+    grid points in U per draw.
     """
 
     low_force: float = 0.5
@@ -118,11 +108,7 @@ def curve_on_grid(draws: Mapping[str, np.ndarray], design: SensorDesign, n: int 
 
 
 def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
-    """Row-wise linear interpolation of ``fp(xp)`` at the points ``x`` (m,); NaN outside.
-
-    Each row of ``xp`` increases (force grows with U), so ``np.interp`` applies per
-    draw; the loop is over draws, each a C-level interpolation.
-    """
+    """Row-wise ``np.interp`` of ``fp(xp)`` at ``x`` (each row of ``xp`` increases); NaN outside."""
     x = np.asarray(x, dtype=float)
     out = np.empty((xp.shape[0], x.size))
     for i in range(xp.shape[0]):
@@ -131,13 +117,7 @@ def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
 
 
 def force_range_check(F: np.ndarray, settings: MetricSettings, label: str) -> None:
-    """Refuse a design whose force range leaves the model's domain or starts below F(0+).
-
-    Raises
-    ------
-    ValueError
-        Naming the design, the force asked for and the attainable range.
-    """
+    """Refuse forces beyond the model's domain or below F(0+) (ValueError naming both)."""
     F_lo = float(np.max(F[:, 0]))
     F_hi = float(np.min(F[:, -1]))
     if settings.F_max > F_hi:
@@ -168,14 +148,8 @@ class DesignMetrics:
     force_resolution: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
-        """The metric arrays by name."""
-        return {
-            "sensitivity_low": self.sensitivity_low,
-            "sensitivity_mean": self.sensitivity_mean,
-            "dynamic_range_force": self.dynamic_range_force,
-            "dC_at_force": self.dC_at_force,
-            "force_resolution": self.force_resolution,
-        }
+        """The metric arrays by name, in the order of :data:`METRIC_INFO`."""
+        return {name: getattr(self, name) for name in METRIC_INFO}
 
 
 def design_metrics(
@@ -186,10 +160,7 @@ def design_metrics(
 ) -> DesignMetrics:
     """Metrics of ``design`` for every draw (``mu0`` [Pa], ``q``, ``gamma``).
 
-    Raises
-    ------
-    ValueError
-        The force range leaves the model's domain (see :func:`force_range_check`).
+    ValueError when the forces leave the model's domain (:func:`force_range_check`).
     """
     U, F, mag = curve_on_grid(draws, design, settings.U_points)
     force_range_check(F, settings, label)

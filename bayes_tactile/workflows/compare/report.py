@@ -31,10 +31,10 @@ def _bands_by_design(cfg: CompareConfig, per_design: dict[str, dict[str, np.ndar
     F_hi = min(float(np.min(F[:, -1])) for _, F, _ in curves.values())
     F_hi = min(F_hi, 2.0 * cfg.metrics.F_max)
     F_grid = np.linspace(F_lo, F_hi, 300)
-    bands = {}
-    for label, (_, F, mag) in curves.items():
-        q, _count = nan_bands(interpolate_to_force(F, mag, F_grid))
-        bands[label] = q
+    bands = {  # the quantile bands (nan_bands' first value) per design
+        label: nan_bands(interpolate_to_force(F, mag, F_grid))[0]
+        for label, (_, F, mag) in curves.items()
+    }
     return F_grid, bands
 
 
@@ -92,10 +92,7 @@ def _figures(
     )
     files = {"curves": save_figure(fig, figures / "dC_force_by_design")}
     intervals = {
-        name: {
-            lab: (table[lab][name]["q05"], table[lab][name]["q50"], table[lab][name]["q95"])
-            for lab in labels
-        }
+        name: {lab: tuple(table[lab][name][q] for q in ("q05", "q50", "q95")) for lab in labels}
         for name in METRIC_INFO
     }
     fig = metric_intervals_figure(intervals, UNITS, TITLES, mode=cfg.mode)
@@ -250,24 +247,11 @@ def _page(
 
 
 def write_comparison_outputs(
-    cfg: CompareConfig, out_dir: Path, metrics, summary: dict[str, Any], per_design
+    cfg: CompareConfig, out_dir: Path, summary: dict[str, Any], per_design
 ) -> None:
-    """Write the comparison's tables, figures and report.
+    """Write the tables (``metrics``, ``pairwise``, ``ranking``, ``sweep`` .csv), figures, page.
 
-    The tables are ``metrics.csv``, ``pairwise.csv``, ``ranking.csv`` and ``sweep.csv``;
-    the report is ``index.html``.
-
-    Parameters
-    ----------
-    cfg : CompareConfig
-    out_dir : Path
-    metrics : dict of str to DesignMetrics
-        Unused beyond what ``summary`` holds; kept for the caller's signature.
-    summary : dict
-        :func:`~bayes_tactile.workflows.compare.compute.compute_comparison`'s summary
-        with ``messages`` and ``version`` added.
-    per_design : dict of str to dict
-        Posterior draws per design, ``{label: {name: (ndraws,)}}``, SI.
+    From the summary (with ``messages`` and ``version``) and the draws per design.
     """
     figures = out_dir / "figures"
     figures.mkdir(parents=True, exist_ok=True)
