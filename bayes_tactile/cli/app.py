@@ -4,22 +4,13 @@ Exit statuses:
 
 * 0: done; also when the reader of stdout goes away first (``bayes-tactile fit |
   head -1``): nothing more is written and nothing is said.
-* 2: the input is refused (a :class:`~bayes_tactile.io.errors.UserError`: a bad file,
-  key or value, a finished result in the way, another process on the directory, a
-  file that cannot be written) or a bad argument: one line on stderr naming the file,
-  the key or line and what is allowed (argparse's usage block only with ``--help``).
-  An ``OSError`` the package did not name (a file system failing under it) is also
-  one line and 2: the machine's trouble, not the user's input, but not a bug either.
+* 2: the input is refused (a :class:`~bayes_tactile.io.errors.UserError`), a bad
+  argument, or an ``OSError`` the package did not name: one line on stderr naming the
+  file, the key or line and what is allowed.
 * 1: anything else is a bug in this package: Python's traceback, kept whole.
-* 130 (Ctrl-C, SIGINT) and 143 (SIGTERM), from the moment :func:`main` starts (before
-  any subcommand's imports) until the process exits: one line; every ``finally``
-  and cleanup has run, so a run resumes from its last checkpoint, and the one file an
-  interrupt may leave (a checkpoint copy cut short, ``chain.h5.tmp``) is cleared by
-  the next run. A signal landing inside an import is raised once that import is
-  done (see :mod:`bayes_tactile.cli.signals`). Before
-  ``main``, while the interpreter itself starts (tens of milliseconds, no package code
-  yet, nothing written), SIGINT is Python's own KeyboardInterrupt and SIGTERM ends the
-  process as the signal does (a shell reports 143 too).
+* 130 (SIGINT) and 143 (SIGTERM), from the moment :func:`main` starts until the
+  process exits: one line; every cleanup has run, so a run resumes from its last
+  checkpoint (see :mod:`bayes_tactile.cli.signals`).
 
 Only the subcommand that runs is imported: ``--help`` and ``fit`` load neither the
 sampler, nor ArviZ, h5py, matplotlib or dask.
@@ -27,6 +18,7 @@ sampler, nor ArviZ, h5py, matplotlib or dask.
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import sys
@@ -34,7 +26,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from bayes_tactile import __version__
-from bayes_tactile.cli.output import add_json_argument, add_quiet_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument, add_quiet_argument
 from bayes_tactile.cli.signals import EXIT_SIGNAL, WHAT, Signals, Terminated, exit_now
 from bayes_tactile.io.errors import UserError
 
@@ -45,8 +37,8 @@ EXIT_USAGE = 2
 #: The commands this module defines itself (no feature module needed to run them).
 OWN_COMMANDS = ("fit", "run")
 
-#: Modules under bayes_tactile that add a subcommand through ``register(subparsers)``.
-#: Each imports its workflow inside the handler, so building the parser stays cheap.
+#: Modules under bayes_tactile that add a subcommand through ``register(subparsers)``
+#: (each imports its workflow inside the handler).
 COMMAND_MODULES: tuple[str, ...] = (
     "cli.compare",
     "cli.report",
@@ -71,7 +63,6 @@ def _cmd_run(args: Any) -> int:
 
     show = notes(args)
     try:
-        # --no-progress (or --quiet) turns the bar off; else the run file's setting holds.
         outcome = run(
             args.config,
             out=args.out,
@@ -132,40 +123,29 @@ def _one_line(text: object) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
-def _parser_class() -> type:
-    import argparse
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (subparsers inherit the class).
 
-    class Parser(argparse.ArgumentParser):
-        """An argument parser whose errors are one line (subparsers inherit the class).
+    Abbreviated options are refused: ``--dat`` silently meaning ``--data`` would
+    change meaning the day another option starts with the same letters.
+    """
 
-        Abbreviated options are refused: ``--dat`` silently meaning ``--data`` would
-        change meaning the day another option starts with the same letters.
-        """
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
-        def __init__(self, *args, **kwargs) -> None:
-            kwargs.setdefault("allow_abbrev", False)
-            super().__init__(*args, **kwargs)
-
-        def error(self, message: str):  # noqa: D102 - argparse's hook
-            line = f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)"
-            self.exit(EXIT_USAGE, line + "\n")
-
-    return Parser
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        line = f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)"
+        self.exit(EXIT_USAGE, line + "\n")
 
 
 def build_parser(command: str | None = None) -> Any:
     """The argument parser with one subparser per job.
 
-    Parameters
-    ----------
-    command : str, optional
-        The subcommand about to run. One of :data:`OWN_COMMANDS` needs none of the
-        feature modules, which are then not imported; any other value (or None) builds
-        the whole parser, as ``--help`` shows it.
+    ``command`` is the subcommand about to run: one of :data:`OWN_COMMANDS` imports
+    none of the feature modules; any other value (or None) builds the whole parser.
     """
-    import argparse
-
-    parser = _parser_class()(
+    parser = _Parser(
         prog="bayes-tactile",
         description="Bayesian uncertainty quantification for the all-elastomer in-plane "
         "capacitive tactile sensor of Kalayeh & Charalambides (Sensors 2018).",
@@ -206,13 +186,10 @@ def build_parser(command: str | None = None) -> Any:
         "'Your own sensor'. Before sampling it prints what it understood.",
     )
     run.add_argument("config", help="run file (TOML)")
-    run.add_argument(
-        "--out",
-        default=None,
-        help="run directory (default: beside the run file, named after the run)",
-    )
-    run.add_argument(
-        "--force", action="store_true", help="move a finished result aside and run again"
+    add_out_argument(
+        run,
+        "run directory (default: beside the run file, named after the run)",
+        force="move a finished result aside and run again",
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
@@ -226,9 +203,7 @@ def build_parser(command: str | None = None) -> Any:
     run.set_defaults(handler=_cmd_run)
 
     if command not in OWN_COMMANDS:
-        # Each feature module registers its own subcommand: register(subparsers) adds a
-        # parser whose defaults carry handler=callable(args) -> exit status.
-        import importlib
+        import importlib  # each register(sub) sets handler=callable(args) -> exit status
 
         for module in COMMAND_MODULES:
             importlib.import_module(f"bayes_tactile.{module}").register(sub)
@@ -246,10 +221,9 @@ def _command_word(argv: Sequence[str]) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module's docstring).
 
-    With ``argv`` None (the process entry point) the process ends here, once stdout
-    and stderr are flushed, without the interpreter's shutdown: every file is written
-    and closed and every thread and pool joined by then, and a signal during a
-    shutdown would find Python's handlers gone (status -15, no message).
+    With ``argv`` None (the process entry point) the process ends here once stdout and
+    stderr are flushed, without the interpreter's shutdown (where a signal would find
+    Python's handlers gone): every file is closed and every pool joined by then.
     """
     entry_point = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -273,11 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _interruptible(argv: list[str], line: str, signals: Signals) -> int:
-    """:func:`_dispatch`, with SIGINT and SIGTERM as the one line and 130 / 143.
-
-    A signal whose exception a library swallowed, or that was still waiting to be
-    raised when the command ended, ends the command the same way.
-    """
+    """:func:`_dispatch`, with SIGINT and SIGTERM (even one a library swallowed) as 130 / 143."""
     try:
         status = _dispatch(argv)
     except KeyboardInterrupt as err:
@@ -288,9 +258,7 @@ def _interruptible(argv: list[str], line: str, signals: Signals) -> int:
         signum = received
     print(line.format(what=WHAT[signum]), file=sys.stderr)
     status = EXIT_SIGNAL[signum]
-    # The interrupted frames are released now: their half-built objects are
-    # collected while the unraisable hook still drops what they report.
-    import gc
+    import gc  # half-built objects collected while the unraisable hook drops their reports
 
     gc.collect()
     return status
@@ -310,11 +278,9 @@ def _reader_gone() -> bool:
 
 
 def _pipe_closed() -> int:
-    """The reader of stdout went away (``| head``): a quiet exit 0.
+    """The reader of stdout went away (``| head``): stdout to devnull, a quiet exit 0.
 
-    The reader has what it wanted. As the Python documentation advises (signal
-    module, "Note on SIGPIPE"), stdout is pointed at devnull, so the flush at exit
-    finds no closed pipe to complain about.
+    As the signal module's "Note on SIGPIPE" advises: the flush at exit finds no pipe.
     """
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
@@ -335,7 +301,6 @@ def _dispatch(argv: list[str]) -> int:
         return stop.code if isinstance(stop.code, int) else EXIT_USAGE
     prog = f"bayes-tactile {args.command}"
     if extra:
-        # Reported by the subcommand, whose --help lists what it takes.
         print(
             f"{prog}: error: unrecognized arguments: {' '.join(extra)} (see {prog} --help)",
             file=sys.stderr,

@@ -1,7 +1,4 @@
-"""``bayes-tactile campaign``: a grid of runs in parallel (:mod:`bayes_tactile.workflows.campaign`).
-
-Also the executor options that ``bayes-tactile sbc`` shares (:func:`add_executor_arguments`).
-"""
+"""``bayes-tactile campaign``: a grid of runs in parallel; the executor options sbc shares."""
 
 from __future__ import annotations
 
@@ -9,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def positive_int(text: str) -> int:
@@ -21,10 +18,7 @@ def positive_int(text: str) -> int:
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser, max_members: str) -> None:
-    """Add ``--scheduler``, ``--workers``, ``--no-progress`` and ``--max-members`` (campaign, sbc).
-
-    ``max_members`` is the help of ``--max-members``.
-    """
+    """Add ``--scheduler``, ``--workers``, ``--no-progress``, ``--max-members`` (its help)."""
     parser.add_argument(
         "--scheduler",
         default=None,
@@ -100,19 +94,16 @@ def register(subparsers: Any) -> None:
         "campaign",
         help="a grid of runs (datasets x designs x priors x likelihoods x seeds), in parallel",
         description="Run every member of a campaign file (TOML, see runs/campaign-priors.toml) "
-        "as an "
-        "ordinary run, on a local process pool or a dask.distributed cluster. Running it again "
-        "skips "
-        "finished members, resumes interrupted ones and retries failed ones. Writes campaign.csv, "
-        "campaign.json and report/index.html into the output folder. Exit status 1 if a member "
-        "failed.",
+        "as an ordinary run, on a local process pool or a dask.distributed cluster. Running it "
+        "again skips finished members, resumes interrupted ones and retries failed ones. Writes "
+        "campaign.csv, campaign.json and report/index.html into the output folder. Exit status 1 "
+        "if a member failed.",
     )
     parser.add_argument("config", help="campaign file (TOML)")
-    parser.add_argument(
-        "--out",
-        default=None,
+    add_out_argument(
+        parser,
+        "output folder (default: beside the campaign file, named after the campaign)",
         metavar="DIR",
-        help="output folder (default: beside the campaign file, named after the campaign)",
     )
     add_executor_arguments(
         parser, "start at most N unfinished members now (the rest wait for the next call)"

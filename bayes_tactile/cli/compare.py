@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _handler(args: argparse.Namespace) -> int:
@@ -50,11 +50,10 @@ def register(subparsers: Any) -> None:
         "design), joint (one fit with shared C1, C2).",
     )
     p.add_argument("config", help="comparison file (TOML), e.g. runs/compare-gaps.toml")
-    p.add_argument(
-        "--out", default=None, help="output directory (default: beside the file, named after it)"
-    )
-    p.add_argument(
-        "--force", action="store_true", help="move a finished comparison aside and run again"
+    add_out_argument(
+        p,
+        "output directory (default: beside the file, named after it)",
+        force="move a finished comparison aside and run again",
     )
     add_json_argument(p, "comparison.json (ranking, metrics, messages) and the report's path")
     p.set_defaults(handler=_handler)

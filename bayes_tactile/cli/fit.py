@@ -1,9 +1,7 @@
 """``bayes-tactile fit``: the deterministic least-squares baseline as a table or JSON.
 
-Two checks of the data and the fit are printed with the table, each only where it
-applies: forces that do not increase with depth (named by depth and force in the data
-file's own units) and a fitted ``q * eps_r`` that is not positive. The paper's
-values stand beside the estimates only when the data are the paper's Table 1.
+With the table, where they apply: forces that do not increase with depth, a fitted
+``q * eps_r`` that is not positive, and the paper's values for the paper's Table 1.
 """
 
 from __future__ import annotations
@@ -23,11 +21,7 @@ FIT_METHOD = "least squares: eq. 10 for mu0, eq. 12 for q * eps_r and gamma (unw
 
 
 def is_paper_table1(dataset: Dataset) -> bool:
-    """Whether ``dataset`` is the paper's Table 1: by its name, or by its declared source.
-
-    A file declares the paper as its source with a ``# source:`` line naming the
-    authors and Table 1, as the shipped ``table1.csv`` does.
-    """
+    """Whether ``dataset`` is the paper's Table 1: by name, or a ``# source:`` line naming it."""
     if dataset.name == PAPER_DATASET:
         return True
     source = dataset.metadata.get("source", "")
@@ -35,12 +29,9 @@ def is_paper_table1(dataset: Dataset) -> bool:
 
 
 def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
-    """Pairs ``(i - 1, i)`` of data rows (0-based) whose force does not grow with depth.
+    """Pairs ``(i - 1, i)`` of rows of one test and repeat, ``i`` deeper, with ``F[i] <= F[i - 1]``.
 
-    Consecutive rows of one test and repeat with a deeper displacement (the loader
-    allows repeated depths, and a new test starts over): the model's force grows with
-    indentation (eq. 10), so ``F[i] <= F[i - 1]`` there is a measurement the model
-    cannot follow.
+    The model's force grows with indentation (eq. 10): the model cannot follow these.
     """
     if dataset.F is None:
         return []
@@ -83,11 +74,7 @@ def q_warning(fit: Any, source: str) -> str | None:
 
 
 def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = False) -> int:
-    """Fit, print the table (or JSON) and the checks; the exit status (0).
-
-    The echo of the inputs goes to stderr (unless ``quiet``), before the fit; stdout
-    carries the table, or with ``as_json`` only the JSON object.
-    """
+    """Fit, print the table (or JSON) on stdout and the echo (unless ``quiet``) on stderr."""
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.data.design_checks import check_against_design
     from bayes_tactile.inference.baseline import fit_baseline
@@ -99,7 +86,6 @@ def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = 
     design = spec.design
     check_against_design(dataset, design)
     if dataset.F is None or dataset.dC is None:
-        # The baseline's own refusal is a plain ValueError; the data are what is wrong.
         raise DataError(
             f"{dataset.source}: the baseline needs both F and dC columns, "
             f"found {dataset.observables()}"

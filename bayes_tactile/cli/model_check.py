@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _depths(text: str) -> list[float]:
@@ -77,9 +77,10 @@ def register(subparsers: Any) -> None:
         default=None,
         help="depths in um, comma-separated (default 0.03 H to 0.15 H, 5 steps)",
     )
-    p.add_argument(
-        "--out", default=None, help="output folder (default: reports/model-check-<sensor name>)"
+    add_out_argument(
+        p,
+        "output folder (default: reports/model-check-<sensor name>)",
+        force="replace a finished check in --out",
     )
-    p.add_argument("--force", action="store_true", help="replace a finished check in --out")
     add_json_argument(p, "the summary, the material, the rows and the paths")
     p.set_defaults(handler=_handler)

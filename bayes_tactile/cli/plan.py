@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _handler(args: argparse.Namespace) -> int:
@@ -107,9 +107,10 @@ def register(subparsers: Any) -> None:
         "plan.csv, steps.csv, designs.csv, plan.json, figures/ and index.html.",
     )
     p.add_argument("config", help="plan file (TOML), e.g. runs/plan-next.toml")
-    p.add_argument(
-        "--out", default=None, help="output directory (default: beside the file, named after it)"
+    add_out_argument(
+        p,
+        "output directory (default: beside the file, named after it)",
+        force="move a finished plan aside and run again",
     )
-    p.add_argument("--force", action="store_true", help="move a finished plan aside and run again")
     add_json_argument(p, "plan.json (steps, plan, designs, messages) and the report's path")
     p.set_defaults(handler=_handler)

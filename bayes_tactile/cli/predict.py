@@ -20,16 +20,17 @@ import sys
 import warnings
 from typing import Any
 
-from bayes_tactile.cli.errors import UsageError
+from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics.units import CAPACITANCE as CAPACITANCE_UNITS
 from bayes_tactile.physics.units import FORCE as FORCE_UNITS
 
 
-def _number(text: str) -> float:
-    """A number argument, read as a data file reads one (``read_number``).
+class UsageError(UserError, ValueError):
+    """Arguments that each parse but do not go together (``--unit fF`` with ``--force``)."""
 
-    Not ``1_0``, ``0x10`` or full-width digits, which ``float`` would take; nor NaN or inf.
-    """
+
+def _number(text: str) -> float:
+    """A number argument, read as a data file reads one (no ``1_0``, ``0x10``, NaN or inf)."""
     from bayes_tactile.data.csv_reader import read_number
 
     try:
@@ -56,9 +57,7 @@ def _batch(args: argparse.Namespace) -> int:
         raise readout.ReadoutError(
             f"{path}: header names {quantity!r}, but {option} expects {wanted!r}"
         )
-    # A first pass checks every line (nothing kept), so a bad line is refused before any
-    # row is printed; the second streams the values into the predictions.
-    for _ in values:
+    for _ in values:  # every line checked before any row is printed
         pass
     quantity, unit, values = readout.iter_values_csv(path)
     if wanted == "dC":
@@ -69,8 +68,7 @@ def _batch(args: argparse.Namespace) -> int:
         rows = readout.iter_capacitances_from_forces(
             args.run_dir, values, unit=unit, level=args.level, seed=args.seed
         )
-    # Streamed: each chunk's rows are printed as they are predicted (any number of readings
-    # in bounded memory); the counts are told at the end.
+    # Streamed (bounded memory); the counts are told at the end.
     total = outside = refused = 0
     writer = None
     for row in rows:

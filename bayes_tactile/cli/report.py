@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _handler(args: argparse.Namespace) -> int:
@@ -48,10 +48,8 @@ def register(subparsers: Any) -> None:
         "every table as CSV.",
     )
     parser.add_argument("run_dir", metavar="RUN_DIR", help="run directory (holds summary.json)")
-    parser.add_argument(
-        "--out",
-        default=None,
-        help="output folder (default: reports/<run name>/ under the current directory)",
+    add_out_argument(
+        parser, "output folder (default: reports/<run name>/ under the current directory)"
     )
     add_json_argument(parser, "where the report went and whether the run converged")
     parser.set_defaults(handler=_handler)

@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from bayes_tactile.cli.campaign import add_executor_arguments, positive_int
-from bayes_tactile.cli.output import add_json_argument
+from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _cmd_sbc(args: argparse.Namespace) -> int:
@@ -85,13 +85,10 @@ def register(subparsers: Any) -> None:
         "sbc",
         help="simulation-based calibration of the whole pipeline (Talts et al. 2018)",
         description="Draw parameters from the prior of a run file, simulate datasets with its "
-        "likelihood, fit "
-        "each with the full sampler and test the ranks of the true values for uniformity "
-        "(chi-square with "
-        "Holm's correction; ECDF bands of Säilynoja et al. 2022). Replicates run as a resumable "
-        "campaign. "
-        "Exit status 0 when every replicate finished, there are enough of them to test and no "
-        "parameter is rejected, else 1.",
+        "likelihood, fit each with the full sampler and test the ranks of the true values for "
+        "uniformity (chi-square with Holm's correction; ECDF bands of Säilynoja et al. 2022). "
+        "Replicates run as a resumable campaign. Exit status 0 when every replicate finished, "
+        "there are enough of them to test and no parameter is rejected, else 1.",
     )
     parser.add_argument("config", help="SBC file (TOML, see runs/sbc-default.toml)")
     parser.add_argument(
@@ -101,11 +98,10 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="number of replicates (default: the file's)",
     )
-    parser.add_argument(
-        "--out",
-        default=None,
+    add_out_argument(
+        parser,
+        "folder of the replicate runs (default: beside the SBC file, named after it)",
         metavar="DIR",
-        help="folder of the replicate runs (default: beside the SBC file, named after it)",
     )
     parser.add_argument(
         "--report",

@@ -2,27 +2,14 @@
 
 While :func:`bayes_tactile.cli.app.main` runs, the first SIGINT raises
 :class:`KeyboardInterrupt` and the first SIGTERM :class:`Terminated` (a
-``KeyboardInterrupt``, so every ``finally`` and cleanup runs); later ones are ignored,
-so the cleanup the first set off is not cut short. Two places cannot take the
-exception where the signal lands, and there it is raised again a little later, by
-SIGALRM, in whatever the main thread runs then:
-
-* **an import.** A library's import-time fallback (``try: import x`` / ``except
-  ImportError``) or a C extension's initialisation turns an exception raised inside
-  it into an ImportError or SystemError, or swallows it, and the command would go on
-  as if nothing had been asked (or report a bug). The interrupt waits until the
-  outermost import has finished (a second at most, while a subcommand loads).
-* **a finalizer** (``__del__``), where Python reports an exception ("Exception
-  ignored in ...") instead of raising it.
-* **emcee's call of the log-posterior** (``emcee.ensemble._FunctionWrapper``), which
-  prints the parameters and a traceback of any exception raised inside it before
-  passing it on. The interrupt waits until the call returns (well under a
-  millisecond), so it lands between two evaluations.
-
-Once interrupted, errors Python can only report as "Exception ignored in ..." (the
-``__del__`` of an object the interrupt left half-built) are dropped: they are
-consequences of the interrupt, not news. :meth:`Signals.received` tells the command
-line a signal arrived even if a library swallowed its exception anyway.
+``KeyboardInterrupt``, so every ``finally`` runs); later ones are ignored, so the
+cleanup is not cut short. Where the exception cannot be raised, it is raised again by
+SIGALRM a moment later: inside an import (an import-time fallback or a C extension
+would turn it into an ImportError or swallow it), inside a finalizer (Python only
+reports it), and inside emcee's call of the log-posterior (which prints a traceback
+of any exception before passing it on). Once interrupted, "Exception ignored in ..."
+reports are dropped: they are consequences of the interrupt. :meth:`Signals.received`
+tells whether a signal arrived even if a library swallowed its exception.
 """
 
 from __future__ import annotations
