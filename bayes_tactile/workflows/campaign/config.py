@@ -28,6 +28,7 @@ Relative paths are relative to the file that names them. Every member is built a
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -56,17 +57,9 @@ _NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
 
 @dataclasses.dataclass(frozen=True)
 class Campaign:
-    """A parsed campaign: its members and where its outputs go.
+    """A parsed campaign: its members (under ``out / "members"``) and the labels of each axis.
 
-    Attributes
-    ----------
-    name, description, source : str
-    out : Path
-        Output folder (members under ``out / "members"``).
-    members : tuple of Member
-    axes : dict of str to list
-        The labels of every grid axis in file order (``prior``, ``likelihood``, ...);
-        the first prior is the reference of the sensitivity table.
+    ``axes`` keeps file order; the first prior is the reference of the sensitivity table.
     """
 
     name: str
@@ -108,21 +101,7 @@ def _labelled_tables(document: Mapping[str, Any], key: str, source: str) -> dict
 def read_run_document(
     path: str | Path, *, source: str = "", error: type[Exception] = CampaignError
 ) -> tuple[dict[str, Any], Path]:
-    """Parse a run file as plain data; return it and its folder (for relative paths).
-
-    Parameters
-    ----------
-    path : path
-    source : str
-        The file that names this one, prefixed to messages.
-    error : exception type
-        Raised for every failure (a :class:`~bayes_tactile.io.errors.UserError`).
-
-    Raises
-    ------
-    error
-        Missing or unreadable file, not a regular file, invalid TOML.
-    """
+    """A run file as plain data and its folder; ``error`` (prefixed by ``source``) if unreadable."""
     path = Path(path).resolve()
     try:
         document = read_toml(path, what="run file", error=error)
@@ -155,20 +134,8 @@ def _unique_labels(labels: list[str]) -> list[str]:
     return out
 
 
-@dataclasses.dataclass(frozen=True)
-class _Grid:
-    """The axes of a campaign, resolved (paths absolute) and labelled."""
-
-    datasets: list[str]
-    priors: list[str]
-    seeds: list[int]
-    designs: dict[str, dict]
-    likelihoods: dict[str, dict]
-    sampler: dict[str, Any]
-
-
-def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> _Grid:
-    """Every axis of the grid, the base run file's values where the campaign leaves one out."""
+def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> tuple:
+    """The grid axes and sampler table, the base run file's where the campaign leaves one out."""
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
@@ -222,31 +189,16 @@ def _grid(document: Mapping[str, Any], *, source: str, base: Path) -> _Grid:
         )
     sampler = base_table("sampler")
     sampler.update(get_table(document, "sampler", source=source, error=CampaignError))
-    return _Grid(datasets, priors, seeds, designs, likelihoods, sampler)
+    return datasets, designs, priors, likelihoods, seeds, sampler
 
 
 def campaign_from_mapping(
     document: Mapping[str, Any], *, source: str, base: Path, out: str | Path | None = None
 ) -> Campaign:
-    """Validate a parsed campaign file and build its members.
+    """Validate a parsed campaign file (relative paths from ``base``) and build its members.
 
-    Parameters
-    ----------
-    document : mapping
-        The parsed TOML.
-    source : str
-        The file, for messages.
-    base : Path
-        Folder of the campaign file (relative paths).
-    out : path, optional
-        Output folder; default ``base / name``.
-
-    Raises
-    ------
-    CampaignError
-        Unknown or ill-typed keys.
-    bayes_tactile.workflows.config.ConfigError
-        An invalid member (the member and key named).
+    ``out`` defaults to ``base / name``. Raises :class:`CampaignError` for an invalid
+    key, :class:`~bayes_tactile.workflows.config.ConfigError` for an invalid member.
     """
     check_keys(document, _TOP_KEYS, source=source, error=CampaignError)
     name = document.get("name")
@@ -258,82 +210,66 @@ def campaign_from_mapping(
     description = document.get("description", "")
     if not isinstance(description, str):
         raise CampaignError(f"{source}: description = {description!r}: must be a string")
-    grid = _grid(document, source=source, base=base)
-    # Every member is built (its run configuration and data) before any runs.
-    count = math.prod(
-        len(axis)
-        for axis in (grid.datasets, grid.designs, grid.priors, grid.likelihoods, grid.seeds)
+    datasets, designs, priors, likelihoods, seeds, sampler = _grid(
+        document, source=source, base=base
     )
+    # Every member is built (its run configuration and data) before any runs.
     check_memory(
         f"{source}: members (datasets x designs x priors x likelihoods x seeds)",
-        count,
+        math.prod(map(len, (datasets, designs, priors, likelihoods, seeds))),
         bytes_each=RUN_MEMBER_BYTES,
         what="planned members",
         error=CampaignError,
     )
     out_dir = Path(out) if out is not None else base / name
-    dataset_labels = _unique_labels([_input_label(d) for d in grid.datasets])
-    prior_labels = _unique_labels([_input_label(p) for p in grid.priors])
+    axes: dict[str, list[Any]] = {
+        "dataset": _unique_labels([_input_label(d) for d in datasets]),
+        "design": list(designs),
+        "prior": _unique_labels([_input_label(p) for p in priors]),
+        "likelihood": list(likelihoods),
+        "seed": list(seeds),
+    }
     members = []
     used_names: set[str] = set()
-    for dataset, dataset_label in zip(grid.datasets, dataset_labels, strict=True):
-        for design_label, design in grid.designs.items():
-            for prior, prior_label in zip(grid.priors, prior_labels, strict=True):
-                for likelihood_label, likelihood in grid.likelihoods.items():
-                    for seed in grid.seeds:
-                        settings = {
-                            "dataset": dataset_label,
-                            "design": design_label,
-                            "prior": prior_label,
-                            "likelihood": likelihood_label,
-                            "seed": seed,
-                        }
-                        member_name = _member_name(
-                            [dataset_label, design_label, prior_label, likelihood_label, f"s{seed}"]
-                        )
-                        while member_name in used_names:
-                            member_name = _member_name([member_name, "x"])
-                        used_names.add(member_name)
-                        run_doc: dict[str, Any] = {
-                            "name": member_name,
-                            "description": f"member of campaign {name}",
-                            "data": {"dataset": dataset},
-                            "prior": {"file": prior},
-                            "sampler": {**grid.sampler, "seed": seed},
-                        }
-                        if design:
-                            run_doc["design"] = design
-                        if likelihood:
-                            run_doc["likelihood"] = likelihood
-                        members.append(
-                            build_member(
-                                run_doc,
-                                root=out_dir / "members",
-                                settings=settings,
-                                source=f"{source} (member {member_name})",
-                                base=base,
-                            )
-                        )
-    axes: dict[str, list[Any]] = {
-        "dataset": dataset_labels,
-        "design": list(grid.designs),
-        "prior": prior_labels,
-        "likelihood": list(grid.likelihoods),
-        "seed": list(grid.seeds),
-    }
+    for point in itertools.product(
+        zip(datasets, axes["dataset"], strict=True),
+        designs.items(),
+        zip(priors, axes["prior"], strict=True),
+        likelihoods.items(),
+        seeds,
+    ):
+        (dataset, dataset_label), (design_label, design), (prior, prior_label) = point[:3]
+        (likelihood_label, likelihood), seed = point[3:]
+        labels = [dataset_label, design_label, prior_label, likelihood_label]
+        member_name = _member_name([*labels, f"s{seed}"])
+        while member_name in used_names:
+            member_name = _member_name([member_name, "x"])
+        used_names.add(member_name)
+        run_doc: dict[str, Any] = {
+            "name": member_name,
+            "description": f"member of campaign {name}",
+            "data": {"dataset": dataset},
+            "prior": {"file": prior},
+            "sampler": {**sampler, "seed": seed},
+        }
+        if design:
+            run_doc["design"] = design
+        if likelihood:
+            run_doc["likelihood"] = likelihood
+        members.append(
+            build_member(
+                run_doc,
+                root=out_dir / "members",
+                settings=dict(zip(axes, [*labels, seed], strict=True)),
+                source=f"{source} (member {member_name})",
+                base=base,
+            )
+        )
     return Campaign(name, description, source, out_dir.resolve(), tuple(members), axes)
 
 
 def load_campaign(path: str | Path, *, out: str | Path | None = None) -> Campaign:
-    """Read and validate a campaign file.
-
-    Raises
-    ------
-    CampaignError
-        Missing file, not a regular file, invalid TOML, or any invalid key.
-    bayes_tactile.workflows.config.ConfigError
-        An invalid member.
-    """
+    """Read and validate a campaign file (errors as :func:`campaign_from_mapping`)."""
     path = Path(path)
     document = read_toml(path, what="campaign file", error=CampaignError)
     return campaign_from_mapping(document, source=str(path), base=path.resolve().parent, out=out)

@@ -2,14 +2,13 @@
 
 :func:`run_members` hands the members to a :mod:`concurrent.futures` executor: a
 ``ProcessPoolExecutor`` on this machine (:func:`local_pool`) or the executor of a
-``dask.distributed`` client (``Client(address).get_executor()``; Dask is imported only
-then). Each member's directory keeps ``member.json``, one entry per attempt (time,
-wall time, status, host, message). A member that fails, whatever the cause (an
-invalid prior, a directory that cannot be created, a worker process killed under
-it), is recorded with its error and the others carry on. A member that already has
-a finished result of exactly its configuration is never run again, also when Dask
-reruns a task whose worker died after the run had finished: the finished attempt is
-recorded once.
+``dask.distributed`` client (Dask is imported only then). Each member's directory
+keeps ``member.json``, one entry per attempt (time, wall time, status, host,
+message). A member that fails, whatever the cause (an invalid prior, a directory
+that cannot be created, a worker process killed under it), is recorded with its
+error and the others carry on. A member with a finished result of exactly its
+configuration is never run again, also when Dask reruns a task whose worker died
+after the run had finished: the finished attempt is recorded once.
 """
 
 from __future__ import annotations
@@ -45,10 +44,7 @@ from bayes_tactile.workflows.campaign.members import FINISHED, Member, finished_
 
 
 def require_distributed(scheduler: str) -> type:
-    """``distributed.Client``, or a :class:`UserError` saying how to install it.
-
-    Campaigns on a cluster need the optional ``dask`` extra; local campaigns do not.
-    """
+    """``distributed.Client``, or a :class:`UserError` saying how to install the ``dask`` extra."""
     try:
         from distributed import Client
     except ImportError as error:
@@ -65,17 +61,10 @@ def require_distributed(scheduler: str) -> type:
 class MemberTask:
     """What a worker needs to run one member.
 
-    Attributes
-    ----------
-    member : Member
-    force : bool
-        Move a stale result aside first (a ``summary.json`` that is not this member's).
-    stop_after_chunks : int or None
-        Passed to :func:`bayes_tactile.workflows.run.run` (interruption tests).
-    command : tuple of str
-        Recorded in ``summary.json``; the same for every executor.
-    keep_checkpoint : bool
-        Keep ``chain.h5`` once the run has finished (False saves disk in SBC).
+    ``force`` moves a stale result (a ``summary.json`` not this member's) aside first;
+    ``stop_after_chunks`` is passed to :func:`bayes_tactile.workflows.run.run`;
+    ``command`` is recorded in ``summary.json``; ``keep_checkpoint`` False deletes
+    ``chain.h5`` once the run has finished.
     """
 
     member: Member
@@ -91,10 +80,7 @@ def now() -> str:
 
 
 def recorded_attempts(directory: Path, key: str | None = None) -> list[dict[str, Any]]:
-    """The attempts ``directory / member.json`` records.
-
-    None when the file cannot be read, or (``key`` given) records another member's key.
-    """
+    """The attempts ``directory / member.json`` records (none if unreadable or of another key)."""
     record = json_or_none(directory / "member.json")
     if not isinstance(record, dict) or key is not None and record.get("key") != key:
         return []
@@ -124,12 +110,21 @@ def _attempt(started: str, t0: float, status: str, message: str) -> dict[str, An
     }
 
 
+def _recorded(member: Member, attempt: dict[str, Any]) -> dict[str, Any]:
+    """Append ``attempt`` to ``member.json`` (or say in its message why not); return the record."""
+    try:
+        member.directory.mkdir(parents=True, exist_ok=True)
+        _record_attempt(member, attempt)
+    except OSError as err:  # the directory itself is unusable: the caller keeps the record
+        attempt["message"] += f" (member.json not written: {err})"
+    return {"name": member.name, **attempt}
+
+
 def _already_finished(member: Member, summary: Mapping[str, Any], started: str, t0: float):
     """The attempt that finished ``member``: the one on record, else one recorded now.
 
-    A run finished elsewhere (another campaign process; the same task on a Dask
-    worker that died after finishing it and before reporting, so Dask ran it
-    again) is one finished attempt, not two.
+    A run finished elsewhere (another campaign process, or a Dask worker that died
+    after finishing and before reporting) is one finished attempt, not two.
     """
     finished = [
         a for a in recorded_attempts(member.directory, member.key) if a.get("status") in FINISHED
@@ -142,10 +137,9 @@ def _already_finished(member: Member, summary: Mapping[str, Any], started: str, 
 
 
 def _write_member_files(member: Member) -> None:
-    """Write the member's input files and ``run.toml``, under the directory's lock.
+    """Write the member's input files and ``run.toml`` under the directory's lock.
 
-    The lock (released before the run takes it) makes it safe to remove what a writer
-    killed here left: the temporaries of these files and of ``member.json``.
+    The lock makes it safe to remove the temporaries a writer killed here left.
     """
     directory = member.directory
     with directory_lock(directory):
@@ -165,8 +159,7 @@ def _run_in_directory(task: MemberTask) -> tuple[str, str]:
     from bayes_tactile.workflows.run import mark_run_directory, run
 
     member, directory = task.member, task.member.directory
-    # The campaign made this run directory and puts the member's files in it: mark it
-    # as a run directory first, or run() refuses a folder holding files not its own.
+    # Marked first, or run() refuses a folder holding files not its own.
     mark_run_directory(directory)
     _write_member_files(member)
     outcome = run(
@@ -189,17 +182,12 @@ def _run_in_directory(task: MemberTask) -> tuple[str, str]:
 
 
 def execute_member(task: MemberTask) -> dict[str, Any]:
-    """Run one member into its directory; never raises for a failing run.
+    """Run one member into its directory and record the attempt; never raises for a failing run.
 
-    Returns
-    -------
-    dict
-        ``name``, ``status`` (``converged``, ``not_converged``, ``interrupted`` or
-        ``failed``), ``message``, ``wall_time_s``, ``host``, ``pid``; the same entry
-        is appended to the directory's ``member.json`` (when the directory can be
-        written: a member whose directory cannot be created is returned as failed
-        and recorded by the caller's table only). A member whose directory another
-        process holds is returned as ``interrupted``, not run and not recorded there.
+    Returns ``name``, ``status`` (``converged``, ``not_converged``, ``interrupted`` or
+    ``failed``), ``message``, ``wall_time_s``, ``host`` and ``pid``. A member whose
+    directory another process holds is returned as ``interrupted``, not run and not
+    recorded.
     """
     from bayes_tactile.workflows.run import ResultExistsError
 
@@ -212,16 +200,12 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
         if summary is not None and not task.force:
             return _already_finished(member, summary, started, t0)
         status, message = _run_in_directory(task)
-    except ResultExistsError:
-        # Another process finished it meanwhile: nothing was run here.
+    except ResultExistsError:  # another process finished it meanwhile
         summary = finished_summary(member)
         if summary is not None:
             return _already_finished(member, summary, started, t0)
         status, message = "failed", "a result of another configuration is in the way"
-    except LockedError as err:
-        # Another process runs this member (a worker of a campaign killed a moment ago,
-        # not yet gone): nothing was attempted here, and its member.json is that
-        # process's to write.
+    except LockedError as err:  # another process runs it; its member.json is that one's
         message = f"not run in this call: {err}, then run the campaign again"
         return {"name": member.name, **_attempt(started, t0, "interrupted", message)}
     except Exception as err:  # a failing member is recorded, the campaign carries on
@@ -230,11 +214,7 @@ def execute_member(task: MemberTask) -> dict[str, Any]:
     attempt = _attempt(started, t0, status, message)
     if trace:
         attempt["traceback"] = trace
-    try:
-        _record_attempt(member, attempt)
-    except OSError as err:  # the directory itself is unusable: the caller keeps the record
-        attempt["message"] = f"{message} (member.json not written: {err})"
-    return {"name": member.name, **attempt}
+    return _recorded(member, attempt)
 
 
 def member_status(
@@ -242,16 +222,9 @@ def member_status(
 ) -> tuple[str, str, float, int]:
     """State of a member on disk: (status, message, total wall time s, attempts).
 
-    ``converged`` / ``not_converged`` for a finished result of this member; otherwise
-    the last attempt's status (``failed``, ``interrupted``), or ``pending`` (never run).
-    The wall time adds up every attempt (an interrupted member's parts).
-
-    Parameters
-    ----------
-    member : Member
-    record : mapping, optional
-        This call's attempt (from :func:`run_members`), used when nothing is on disk
-        because the member's directory could not be written.
+    The status is the finished result's, else the last attempt's, else ``pending``;
+    the wall time adds up every attempt. ``record`` (this call's attempt) stands in
+    when the member's directory could not be written.
     """
     attempts = recorded_attempts(member.directory, member.key)
     if not attempts and record is not None:
@@ -266,18 +239,6 @@ def member_status(
     return "pending", "", wall, 0
 
 
-def _worker_lost(member: Member, error: BaseException) -> dict[str, Any]:
-    """Record (here, not in the dead worker) that the process running ``member`` died."""
-    attempt = _attempt(now(), time.perf_counter(), "failed", "")
-    attempt["message"] = f"worker lost: {type(error).__name__}: {error}"
-    try:
-        member.directory.mkdir(parents=True, exist_ok=True)
-        _record_attempt(member, attempt)
-    except OSError as err:
-        attempt["message"] += f" (member.json not written: {err})"
-    return {"name": member.name, **attempt}
-
-
 def available_cores() -> int:
     """Cores this process may run on (its CPU affinity; ``os.cpu_count()`` where unknown)."""
     try:
@@ -289,9 +250,8 @@ def available_cores() -> int:
 def _end_with_parent() -> None:
     """A local worker's initialiser: exit once the process that started the pool has ended.
 
-    A pool's workers would otherwise wait for tasks forever when its owner is killed
-    (SIGKILL, out of memory), each holding its memory. A member cut short here is
-    resumed from its checkpoint by the next call, as after any kill.
+    Otherwise a killed owner's workers would wait for tasks for ever, each holding
+    its memory; a member cut short resumes from its checkpoint on the next call.
     """
     parent = multiprocessing.parent_process()
     if parent is not None:
@@ -304,45 +264,16 @@ def _end_with_parent() -> None:
 
 
 def local_pool(workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:
-    """The local process pool campaigns run on.
+    """The local process pool campaigns run on: ``workers`` processes (default every core).
 
-    ``workers`` processes (default :func:`available_cores`), started by a ``forkserver``
-    (never forked from the caller, which may hold threads, open HDF5 files or a Dask
-    client); each exits when the process that made the pool ends.
+    Started by a ``forkserver`` (never forked from the caller, which may hold threads,
+    open HDF5 files or a Dask client); each exits when the process that made it ends.
     """
     return concurrent.futures.ProcessPoolExecutor(
         max_workers=workers or available_cores(),
         mp_context=multiprocessing.get_context("forkserver"),
         initializer=_end_with_parent,
     )
-
-
-def _tasks(
-    members: Sequence[Member],
-    max_members: int | None,
-    stop_after_chunks: int | None,
-    command: Sequence[str],
-    keep_checkpoint: bool,
-) -> list[MemberTask]:
-    """Tasks of the members without a finished result (at most ``max_members``)."""
-    todo = []
-    for member in members:
-        if finished_summary(member) is not None:
-            continue
-        try:
-            stale = (member.directory / "summary.json").exists()
-        except OSError:
-            stale = False
-        todo.append(
-            MemberTask(
-                member,
-                force=stale,
-                stop_after_chunks=stop_after_chunks,
-                command=tuple(command),
-                keep_checkpoint=keep_checkpoint,
-            )
-        )
-    return todo if max_members is None else todo[: max(0, int(max_members))]
 
 
 def _outcome(future: concurrent.futures.Future) -> Any:
@@ -360,16 +291,14 @@ def _outcomes(
     tasks: Sequence[MemberTask],
     window: int,
 ) -> Iterator[tuple[MemberTask, Any]]:
-    """Run ``execute`` on every task, at most ``window`` at once; yield (task, outcome).
+    """Run ``execute`` on every task, at most ``window`` at once; yield (task, result or error).
 
-    The outcome is ``execute``'s return value or the exception it raised. A worker
-    process that dies (SIGKILL, out of memory, a segmentation fault) breaks a local
-    pool and every task in flight with it. ``renew`` then makes a new pool, and the
-    tasks that were in flight run again one at a time, each alone in it: one that
-    breaks the pool again, alone, comes back as a ``BrokenProcessPool`` error that
-    says so; the others finish. A task is thus run at most twice and never blamed for another's
-    death. Without ``renew`` (a pool the caller made) the error is raised. Tasks not
-    yet started when the consumer stops early are cancelled.
+    A worker process that dies breaks a local pool and every task in flight with it.
+    ``renew`` then makes a new pool and the tasks that were in flight run again one
+    at a time, each alone: one that breaks the pool again, alone, comes back as a
+    ``BrokenProcessPool`` error that says so. A task thus runs at most twice and is
+    never blamed for another's death. Without ``renew`` the error is raised. Tasks
+    not yet started when the consumer stops early are cancelled.
     """
     queue = collections.deque(tasks)
     suspects: collections.deque[MemberTask] = collections.deque()
@@ -401,8 +330,7 @@ def _outcomes(
             if broken:
                 if renew is None:
                     raise broken[0]
-                # Every task in flight fails with the pool, shortly.
-                done, _ = concurrent.futures.wait(running)
+                done, _ = concurrent.futures.wait(running)  # all in flight fail with the pool
                 pool.shutdown(wait=True, cancel_futures=True)
                 pool = renew()
             for future in done:
@@ -438,21 +366,19 @@ def run_members(
     ----------
     members : sequence of Member
     executor : concurrent.futures.Executor, optional
-        Run on this executor (left open): a ``ProcessPoolExecutor`` (see
-        :func:`local_pool`) or a ``dask.distributed`` client's
-        ``client.get_executor(pure=False)``. A process pool passed here is not
-        replaced if a worker dies: the ``BrokenProcessPool`` error is raised.
-        Otherwise an executor is made only if something is left to run, and closed
-        after: a client of the scheduler at ``scheduler``, else :func:`local_pool`.
+        Run on this executor (left open), e.g. :func:`local_pool` or a
+        ``dask.distributed`` client's ``get_executor(pure=False)``; a process pool
+        passed here is not replaced when a worker dies (``BrokenProcessPool`` is
+        raised). Otherwise, if anything is left to run, a client of ``scheduler``
+        or a :func:`local_pool` is made and closed after.
     scheduler : str, optional
-        Address of a dask.distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
-        Every worker must see the members' directories at the same path.
+        Address of a dask.distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``;
+        every worker must see the members' directories at the same path.
     workers : int, optional
-        Local processes (default :func:`available_cores`); with a scheduler or an
-        executor, the most members in flight at once (default: the cluster's
-        threads; with an executor, every member).
+        Local processes (default every core); with a scheduler or an executor, the
+        most members in flight (default: the cluster's threads; every member).
     progress : bool
-        A progress bar over members (tqdm).
+        A progress bar over members.
     max_members : int, optional
         Start at most this many members in this call (the rest stay pending).
     stop_after_chunks : int, optional
@@ -464,17 +390,28 @@ def run_members(
     description : str
         Progress bar label.
     execute : callable
-        What a worker runs per member: :func:`execute_member`, or a module-level
-        function that wraps it (the fault tests pass one that kills its own process).
+        What a worker runs per member: :func:`execute_member` or a module-level
+        function wrapping it.
 
     Raises
     ------
     KeyboardInterrupt
-        Propagated after cancelling the members not yet started.
+        After cancelling the members not yet started.
     OSError
         No scheduler answers at ``scheduler`` within 30 s.
     """
-    todo = _tasks(members, max_members, stop_after_chunks, command, keep_checkpoint)
+    todo = []
+    for member in members:
+        if finished_summary(member) is None:
+            try:
+                stale = (member.directory / "summary.json").exists()
+            except OSError:
+                stale = False
+            todo.append(
+                MemberTask(member, stale, stop_after_chunks, tuple(command), keep_checkpoint)
+            )
+    if max_members is not None:
+        todo = todo[: max(0, int(max_members))]
     records: dict[str, dict[str, Any]] = {}
     if not todo:
         return records
@@ -514,9 +451,11 @@ def run_members(
         for task, result in _outcomes(pool, renew, execute, todo, window):
             if isinstance(result, KeyboardInterrupt):
                 raise result
-            if isinstance(result, BaseException):
-                # The worker itself died (killed process, lost Dask worker): record it here.
-                result = _worker_lost(task.member, result)
+            if isinstance(result, BaseException):  # the worker itself died: recorded here
+                message = f"worker lost: {type(result).__name__}: {result}"
+                result = _recorded(
+                    task.member, _attempt(now(), time.perf_counter(), "failed", message)
+                )
             records[task.member.name] = result
             failed += result["status"] == "failed"
             bar.update(1)

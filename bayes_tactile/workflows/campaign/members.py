@@ -1,12 +1,8 @@
-"""Campaign members: one run each, its identity (hash of everything it depends on) and state.
+"""Campaign members: one run each, in ``<root>/<name>-<key[:12]>``.
 
-A :class:`Member` is a validated run configuration placed in its own directory,
-``<root>/<name>-<key[:12]>``, where ``key`` (:func:`member_key`) hashes the resolved
-configuration, the SHA-256 of the data and prior files and the package version, so
-a changed input never reuses a stale result (:func:`finished_summary` accepts a
-``summary.json`` only when every hash matches). Campaigns build members from their
-grid, simulation-based calibration from its replicates; both through
-:func:`build_member`.
+``key`` (:func:`member_key`) hashes the resolved configuration, the data and prior
+files and the package version, so a changed input never reuses a stale result.
+Campaigns and simulation-based calibration both build members with :func:`build_member`.
 """
 
 from __future__ import annotations
@@ -14,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -34,18 +30,9 @@ class CampaignError(ConfigError):
 
 
 def input_sha256(kind: str, value: str) -> str | None:
-    """SHA-256 of the bytes of a dataset or prior file, as the loaders compute it.
+    """SHA-256 of a dataset or prior file (``kind`` "data" or "prior": a shipped name or a path).
 
-    Parameters
-    ----------
-    kind : {"data", "prior"}
-    value : str
-        A shipped name or an absolute path (as in a resolved :class:`RunConfig`).
-
-    Returns
-    -------
-    str or None
-        None when the file cannot be read (the run itself then reports why).
+    None when the file cannot be read (the run itself then reports why).
     """
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors.files import PRIORS_DIR, SHIPPED_PRIORS
@@ -84,25 +71,10 @@ def member_key(config: RunConfig, data_sha256: str | None, prior_sha256: str | N
 class Member:
     """One run of a campaign (or one replicate of a simulation-based calibration).
 
-    Attributes
-    ----------
-    name : str
-        The run's name (also the row label).
-    config : RunConfig
-        The resolved run; ``config.source`` is ``directory / "run.toml"``.
-    directory : Path
-        The run directory.
-    key : str
-        :func:`member_key` of the run: a finished result is reused only when it matches.
-    data_sha256, prior_sha256 : str or None
-        Hashes of the input files (None: unreadable; the run reports the error).
-    settings : dict
-        Labels of the grid point (``dataset``, ``design``, ``prior``, ``likelihood``,
-        ``seed``, ...), the table's first columns.
-    run_file : str
-        Text of ``run.toml``.
-    files : tuple of (str, bytes)
-        Extra files written into the directory before the run (a simulated dataset).
+    ``config.source`` is ``directory / "run.toml"`` and ``run_file`` its text; a
+    finished result is reused only when ``key`` (:func:`member_key`) matches;
+    ``settings`` label the grid point (the table's first columns); ``files`` are
+    written into the directory before the run (a simulated dataset).
     """
 
     name: str
@@ -123,41 +95,21 @@ def build_member(
     settings: Mapping[str, Any],
     source: str,
     base: Path,
-    directory_name: Callable[[RunConfig, str], str] | None = None,
+    directory_name: str | None = None,
     files: tuple[tuple[str, bytes], ...] = (),
     data_sha256: str | None = None,
 ) -> Member:
-    """Validate a run document and place it in ``root``.
+    """Validate a run document (paths relative to ``base``) and place it in ``root``.
 
-    Parameters
-    ----------
-    document : mapping
-        A run file's content (``name``, ``data``, ``prior``, ...).
-    root : Path
-        Folder of the member directories.
-    settings : mapping
-        Table columns of this member.
-    source : str
-        Where the document came from, for error messages.
-    base : Path
-        Folder relative paths in ``document`` are relative to.
-    directory_name : callable, optional
-        ``(config, key) -> name`` of the directory; default ``"<name>-<key[:12]>"``.
-    files : tuple of (str, bytes)
-        Written into the directory before the run.
-    data_sha256 : str, optional
-        Hash of the data when they are among ``files`` (otherwise read from the file).
-
-    Raises
-    ------
-    ConfigError
-        An invalid document (``source`` named), or a directory name that would leave ``root``.
+    The directory is ``directory_name``, default ``"<name>-<key[:12]>"``;
+    ``data_sha256`` is the data's hash when they are among ``files``. Raises
+    :class:`ConfigError` for an invalid document or a directory outside ``root``.
     """
     config = run_config_from_mapping(dict(document), source=source, base=base)
     data_sha = data_sha256 if data_sha256 is not None else input_sha256("data", config.dataset)
     prior_sha = input_sha256("prior", config.prior)
     key = member_key(config, data_sha, prior_sha)
-    name = directory_name(config, key) if directory_name else f"{config.name}-{key[:12]}"
+    name = directory_name or f"{config.name}-{key[:12]}"
     try:
         directory = safe_child(root, name)
     except ValueError as err:
@@ -178,7 +130,7 @@ def build_member(
 
 
 def _run_document(config: RunConfig) -> dict[str, Any]:
-    """Return the resolved run as a run file (absolute paths), for ``run.toml``."""
+    """The resolved run as a run file (absolute paths), for ``run.toml``."""
     document: dict[str, Any] = {"name": config.name}
     if config.description:
         document["description"] = config.description

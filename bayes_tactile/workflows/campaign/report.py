@@ -23,6 +23,7 @@ from bayes_tactile.workflows.campaign.members import Member
 from bayes_tactile.workflows.campaign.results import (
     compare_likelihoods,
     prior_sensitivity,
+    worst_diagnostics,
 )
 
 
@@ -88,23 +89,15 @@ def _overview(
         d = details[m.name]
         s = d["summary"]
         mu0 = s["parameters"].get("mu0") if s else None
-        rhat = ess = None
-        if s:
-            rh = [e["r_hat"] for e in s["parameters"].values() if e.get("r_hat") is not None]
-            es = [e["ess_bulk"] for e in s["parameters"].values() if e.get("ess_bulk") is not None]
-            rhat, ess = (max(rh) if rh else None), (min(es) if es else None)
+        interval = [_display(mu0[k], "mu0") for k in ("q50", "q05", "q95")] if mu0 else []
         loo_result = d["loo"] or {}
         table_rows.append(
             [
                 m.name,
                 d["status"],
                 round(d["wall_time_s"], 1),
-                f"{_display(mu0['q50'], 'mu0')} [{_display(mu0['q05'], 'mu0')}, "
-                f"{_display(mu0['q95'], 'mu0')}]"
-                if mu0
-                else "",
-                rhat,
-                ess,
+                "{} [{}, {}]".format(*interval) if interval else "",
+                *(worst_diagnostics(s) if s else (None, None)),
                 loo_result.get("elpd_loo"),
                 loo_result.get("pareto_k_max"),
                 d["message"][:200],
@@ -170,11 +163,9 @@ def _forest_section(
             pdf=files["pdf"],
             caption=(
                 "Posterior median (marker) and 90% interval (5th-95th percentile, line) of each "
-                "sampled "
-                "parameter and mu0 = C1 - C2, one row per finished member, colour and marker by "
-                "likelihood. "
-                "C1 and C2 one by one are fixed by the prior, not the data (only mu0 is; "
-                "docs/paper.md §6)."
+                "sampled parameter and mu0 = C1 - C2, one row per finished member, colour and "
+                "marker by likelihood. C1 and C2 one by one are fixed by the prior, not the data "
+                "(only mu0 is; docs/paper.md §6)."
             ),
         )
 
@@ -186,8 +177,7 @@ def _loo_section(report: Any, members: Sequence[Member], details: Mapping[str, A
         "PSIS-LOO with one displacement left out at a time: the pointwise log-likelihood of a draw "
         "is the sum over the observables measured at that displacement (force and capacitance). "
         "Members are compared only when they share dataset, design, prior and seed. elpd_diff is "
-        "the "
-        "difference to the best model and dse its standard error; with five data points a "
+        "the difference to the best model and dse its standard error; with five data points a "
         "difference below about 2 dse says little. Pareto k above 0.7 marks a LOO estimate that "
         "cannot be trusted (often the 90 um force, docs/paper.md §8)."
     )
@@ -198,32 +188,10 @@ def _loo_section(report: Any, members: Sequence[Member], details: Mapping[str, A
         if "note" in comp:
             section.paragraph(comp["note"])
             continue
+        columns = ("likelihood", "rank", "elpd_loo", "se", "p_loo", "elpd_diff", "dse", "weight")
         section.table(
-            [
-                [
-                    r["likelihood"],
-                    r["rank"],
-                    r["elpd_loo"],
-                    r["se"],
-                    r["p_loo"],
-                    r["elpd_diff"],
-                    r["dse"],
-                    r["weight"],
-                    "yes" if r["warning"] else "no",
-                ]
-                for r in comp["rows"]
-            ],
-            header=[
-                "likelihood",
-                "rank",
-                "elpd_loo",
-                "se",
-                "p_loo",
-                "elpd_diff",
-                "dse",
-                "weight",
-                "Pareto k warning",
-            ],
+            [[*(r[c] for c in columns), "yes" if r["warning"] else "no"] for r in comp["rows"]],
+            header=[*columns, "Pareto k warning"],
         )
         if comp["warnings"]:
             section.bullets(f"ArviZ: {w}." for w in comp["warnings"])
@@ -291,8 +259,7 @@ def _sensitivity_section(
                 pdf=files["pdf"],
                 caption=(
                     f"Posterior median shift from the {sens['reference']} prior, in units of the "
-                    "reference "
-                    "posterior sd; the shaded band marks |shift| < 1."
+                    "reference posterior sd; the shaded band marks |shift| < 1."
                 ),
             )
 
@@ -304,23 +271,7 @@ def write_campaign_report(
     *,
     executor: str = "",
 ) -> Path:
-    """Write ``folder/index.html`` (and its figures) for a campaign's current state.
-
-    Parameters
-    ----------
-    campaign : Campaign
-    details : mapping
-        The third return value of :func:`campaign_table`.
-    folder : Path
-        Created if missing.
-    executor : str
-        Where the members ran, for the text.
-
-    Returns
-    -------
-    Path
-        The page.
-    """
+    """Write ``folder/index.html`` and its figures; ``details`` as from :func:`campaign_table`."""
     from bayes_tactile.reporting.html import Report
 
     folder.mkdir(parents=True, exist_ok=True)

@@ -9,6 +9,7 @@ every member stands.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import os
@@ -25,6 +26,7 @@ from bayes_tactile.io.files import (
     staged_outputs,
     written_json_holds,
 )
+from bayes_tactile.reporting.html import write_table_csv
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.config import Campaign, load_campaign
 from bayes_tactile.workflows.campaign.execute import (
@@ -34,25 +36,16 @@ from bayes_tactile.workflows.campaign.execute import (
     run_members,
 )
 from bayes_tactile.workflows.campaign.report import write_campaign_report
-from bayes_tactile.workflows.campaign.results import campaign_table, write_table
+from bayes_tactile.workflows.campaign.results import campaign_table
 
 
 @dataclasses.dataclass
 class CampaignResult:
     """What :func:`run_campaign` did and wrote.
 
-    Attributes
-    ----------
-    campaign : Campaign
-    statuses : dict of str to str
-        Status of every member (by name) after this call.
-    records : dict
-        This call's attempts by member name (members skipped as finished are absent).
-    table : Path
-        ``campaign.csv``.
-    report : Path or None
-        ``report/index.html``.
-    wall_time_s : float
+    ``statuses``: every member's status after this call, by name; ``records``: this
+    call's attempts (members skipped as finished are absent); ``table``:
+    ``campaign.csv``; ``report``: ``report/index.html`` (or None).
     """
 
     campaign: Campaign
@@ -65,10 +58,7 @@ class CampaignResult:
     @property
     def counts(self) -> dict[str, int]:
         """Number of members per status."""
-        out: dict[str, int] = {}
-        for status in self.statuses.values():
-            out[status] = out.get(status, 0) + 1
-        return out
+        return dict(collections.Counter(self.statuses.values()))
 
     def _headline(self) -> tuple[dict[str, Any], list[tuple[str, ...]], tuple[str, ...]]:
         fields: dict[str, Any] = {
@@ -89,28 +79,29 @@ class CampaignResult:
 
 #: The marker kind of a campaign's folder (its members are run directories, kind "run").
 CAMPAIGN_KIND = "campaign"
-#: Keys of every campaign.json (0.7 and later).
-_STATE_KEYS = {"name", "source", "version", "members"}
 
 
-def _is_campaign_of_0_7(folder: Path) -> bool:
-    """Whether ``folder`` is a campaign folder written before it carried a marker.
-
-    Judged by content: a ``campaign.json`` holding a JSON object with every key a
-    campaign writes, or (a first call interrupted before writing it) a ``members/``
-    folder holding a run directory of ours.
-    """
-    if written_json_holds(folder, "campaign.json", _STATE_KEYS):
-        return True
-    members = folder / "members"
+def holds_run_directory(folder: Path) -> bool:
+    """Whether ``folder`` (not a link) holds a run directory of ours."""
     try:
         return (
-            members.is_dir()
-            and not members.is_symlink()
-            and any(marker_kind(entry) == "run" for entry in members.iterdir() if entry.is_dir())
+            folder.is_dir()
+            and not folder.is_symlink()
+            and any(marker_kind(entry) == "run" for entry in folder.iterdir() if entry.is_dir())
         )
     except OSError:
         return False
+
+
+def _is_campaign_of_0_7(folder: Path) -> bool:
+    """Whether ``folder`` is a campaign folder without a marker, judged by its content.
+
+    A ``campaign.json`` with every key a campaign writes, or a ``members/`` folder
+    holding a run directory of ours (a first call interrupted before writing it).
+    """
+    return written_json_holds(
+        folder, "campaign.json", {"name", "source", "version", "members"}
+    ) or holds_run_directory(folder / "members")
 
 
 def _write_state(
@@ -120,12 +111,11 @@ def _write_state(
     started: str,
     wall_time_s: float,
     executor: str,
-    folder: Path | None = None,
-) -> Path:
-    """``campaign.json`` (in ``folder``, default the campaign's): where every member stands."""
-    path = (campaign.out if folder is None else folder) / "campaign.json"
+    folder: Path,
+) -> None:
+    """Write ``folder / "campaign.json"``: where every member stands."""
     atomic_write_json(
-        path,
+        folder / "campaign.json",
         {
             "name": campaign.name,
             "source": campaign.source,
@@ -146,7 +136,6 @@ def _write_state(
             ],
         },
     )
-    return path
 
 
 def run_campaign(
@@ -217,7 +206,7 @@ def run_campaign(
             header, rows, details = campaign_table(
                 campaign.members, root=campaign.out, loo=loo, records=records
             )
-            table = write_table(header, rows, campaign.out / "campaign.csv")
+            table = write_table_csv(rows, header, campaign.out / "campaign.csv")
         description = (
             f"the caller's {type(executor).__name__}"
             if executor is not None

@@ -15,14 +15,8 @@ algorithms with simulation-based calibration", arXiv:1804.06788. For replicate
    continuous parameters do not have, broken at random; :mod:`.ranks`).
 
 If the pipeline samples the posterior its model implies, every rank is uniform on
-``0..L``; :mod:`.uniformity` tests it, and says when there are too few replicates
-for the test to mean anything. The replicates run as campaign members
-(:func:`bayes_tactile.workflows.campaign.execute.run_members`; :mod:`.runner`). The SBC file
-is described in :mod:`.config`.
-
-Outputs (:mod:`.outputs`): replicate run directories under ``<out>/replicates/``
-(each an ordinary run plus ``data.csv``, the simulated dataset, and ``truth.json``),
-and in the report folder ``ranks.csv``, ``sbc.json``, ``rank_histograms.png/pdf``,
-``ecdf_difference.png/pdf``, ``index.html`` and ``README.md`` (a summary with the run
-time).
+``0..L`` (:mod:`.uniformity`). The replicates run as campaign members, in
+``<out>/replicates/`` (each an ordinary run plus ``data.csv`` and ``truth.json``);
+the report folder holds ``ranks.csv``, ``sbc.json``, the figures, ``index.html`` and
+``README.md`` (:mod:`.outputs`).
 """

@@ -25,6 +25,7 @@ it is detected.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -39,26 +40,12 @@ from bayes_tactile.physics.parameters import DERIVED
 from bayes_tactile.workflows.campaign.config import read_run_document
 from bayes_tactile.workflows.config import RunConfig, run_config_from_mapping
 
-_KEYS = {
-    "name",
-    "description",
-    "run",
-    "replicates",
-    "draws",
-    "seed",
-    "parameters",
-    "displacements_um",
-    "bins",
-    "alpha",
-    "keep_checkpoints",
-    "sampler",
-    "simulate",
-}
+_KEYS = {"name", "description", "run", "replicates", "draws", "seed", "parameters"}
+_KEYS |= {"displacements_um", "bins", "alpha", "keep_checkpoints", "sampler", "simulate"}
+_NAME = re.compile(r"[^\W_][\w.-]{0,59}")  # as str.isalnum, and "_", "-", "."
 
-
-#: The most replicates an SBC file may ask for: each is a full calibration, and the
-#: replicates are planned (truth and data drawn) before any runs, so a count beyond
-#: any study (10^9) would keep the command busy for ever before it said a word.
+#: The most replicates an SBC file may ask for: every replicate is planned (truth
+#: and data drawn) before any runs.
 MAX_REPLICATES = 100_000
 
 
@@ -70,36 +57,14 @@ class SBCError(ConfigError):
 class SBCConfig:
     """A parsed SBC file.
 
-    Attributes
-    ----------
-    name, description, source : str
-    run_document : dict
-        The run file under test (paths resolved), sampler overrides applied.
-    run_file : str
-        Its path.
-    run : RunConfig
-        Its validated configuration (the data are the run's own dataset).
-    replicates : int
-    draws : int
-        ``L``, posterior draws the rank is computed among.
-    seed : int
-        Root of the replicates' streams (``SeedSequence([seed, n])``).
-    parameters : tuple of str
-    U : ndarray, shape (m,), metres
-        Displacements of the simulated datasets.
-    bins : int or None
-    alpha : float
-    keep_checkpoints : bool
-    simulate_likelihood : LikelihoodConfig
-        The noise model of the simulation (the fit's unless ``[simulate.likelihood]``).
-    out : Path
-        Output folder.
-    layout : Dataset or None
-        The run's dataset when it has an absolute ``C`` column (and no
-        ``displacements_um``): the simulated files are then absolute ``C`` with its
-        tests, zero readings and reading order, and each test's true ``C0`` the mean
-        of its zero readings (under ``C0``'s flat prior the other parameters'
-        posterior does not depend on ``C0``'s value, so it is not ranked).
+    ``run_document`` is the run file under test (paths resolved, sampler overrides
+    applied) and ``run`` its configuration; ``draws`` is ``L``; replicate ``n`` uses
+    ``SeedSequence([seed, n])``; ``U`` (metres) are the simulated displacements.
+    ``layout`` is the run's dataset when it has an absolute ``C`` column (and no
+    ``displacements_um``): the simulated files then have its tests, zero readings
+    and reading order, each test's true ``C0`` the mean of its zero readings (under
+    ``C0``'s flat prior the other parameters' posterior does not depend on it, so
+    it is not ranked).
     """
 
     name: str
@@ -234,25 +199,15 @@ def sbc_config_from_mapping(
     replicates: int | None = None,
     out: str | Path | None = None,
 ) -> SBCConfig:
-    """Validate a parsed SBC file.
+    """Validate a parsed SBC file (``replicates`` overrides the file's).
 
-    Raises
-    ------
-    SBCError
-        Unknown or ill-typed keys, displacements outside the model's domain,
-        unknown parameters, a simulation with other observables.
-    bayes_tactile.workflows.config.ConfigError
-        An invalid run file.
+    Raises :class:`SBCError` for an invalid key, displacements outside the model's
+    domain, unknown parameters or a simulation with other observables;
+    :class:`~bayes_tactile.io.errors.ConfigError` for an invalid run file.
     """
     check_keys(document, _KEYS, source=source, error=SBCError)
     name = document.get("name")
-    if (
-        not isinstance(name, str)
-        or not name
-        or not name[0].isalnum()
-        or not all(c.isalnum() or c in "_-." for c in name)
-        or len(name) > 60
-    ):
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise SBCError(
             f"{source}: name = {name!r}: 1-60 letters, digits, '_', '-', '.', starting with "
             "a letter or digit (it names the output folder)"
@@ -332,15 +287,7 @@ def sbc_config_from_mapping(
 def load_sbc_config(
     path: str | Path, *, replicates: int | None = None, out: str | Path | None = None
 ) -> SBCConfig:
-    """Read and validate an SBC file (``replicates`` overrides the file's).
-
-    Raises
-    ------
-    SBCError
-        Missing file, not a regular file, invalid TOML, or any invalid key.
-    bayes_tactile.workflows.config.ConfigError
-        An invalid run file.
-    """
+    """Read and validate an SBC file (errors as :func:`sbc_config_from_mapping`)."""
     path = Path(path)
     document = read_toml(path, what="SBC file", error=SBCError)
     return sbc_config_from_mapping(

@@ -261,21 +261,8 @@ def write_sbc_outputs(
 ) -> dict[str, Path]:
     """Write ``ranks.csv``, ``sbc.json``, the figures, ``index.html`` and ``README.md``.
 
-    Parameters
-    ----------
-    result : SBCResult
-    folder : path
-    started : str
-        When this call started (ISO 8601).
-    replicate_wall_time_s : float
-        Wall time of every fit, added up over calls and workers.
-    command : sequence of str
-    span : (str, str, float)
-        First fit's start, last fit's end and the seconds between (all calls).
-
-    Returns
-    -------
-    dict of str to Path
+    ``replicate_wall_time_s`` adds up every fit over calls and workers; ``span`` is
+    the first fit's start, the last one's end and the seconds between.
     """
     from bayes_tactile.io.files import atomic_write_json, atomic_write_text
     from bayes_tactile.reporting.html import Report

@@ -9,21 +9,7 @@ import numpy as np
 
 
 def thin_evenly(draws: np.ndarray, L: int) -> np.ndarray:
-    """``L`` draws evenly spaced through ``draws`` (the first and the last included).
-
-    Parameters
-    ----------
-    draws : ndarray, shape (n,)
-        Posterior draws of one quantity, chains concatenated (``posterior.nc`` order:
-        ensemble, then step, then walker).
-    L : int
-        Draws to keep, ``1 <= L <= n``.
-
-    Raises
-    ------
-    ValueError
-        Fewer than ``L`` draws.
-    """
+    """``L`` draws evenly spaced through ``draws``, the first and last included (``L <= n``)."""
     draws = np.asarray(draws, dtype=float).ravel()
     if L < 1 or draws.size < L:
         raise ValueError(f"{draws.size} posterior draws, fewer than the L = {L} the ranks need")
@@ -46,25 +32,15 @@ def replicate_ranks(
     L: int,
     rng: np.random.Generator,
 ) -> tuple[dict[str, int], int]:
-    """Ranks of the true values among ``L`` evenly thinned posterior draws of a finished replicate.
+    """Ranks of the truths among ``L`` evenly thinned draws of a finished replicate.
 
-    Returns
-    -------
-    ranks : dict of str to int
-    available : int
-        Posterior draws in ``posterior.nc`` before the thinning to ``L``.
-
-    Raises
-    ------
-    ValueError
-        Fewer than ``L`` draws.
+    Returns the ranks by parameter and the number of draws in ``posterior.nc``.
     """
     import h5py
 
-    # posterior.nc is netCDF-4, that is HDF5: one dataset (chain, draw) per variable in
-    # the group "posterior". Reading it with h5py is ten times faster than xarray.
+    # posterior.nc is netCDF-4 (HDF5): one (chain, draw) dataset per variable of the
+    # group "posterior", read directly; a variable not in SI (sigma_dC in fF) says its factor.
     with h5py.File(directory / "posterior.nc", "r") as f:
-        # A variable stored in another unit than SI (sigma_dC in fF) says its factor.
         values = {
             p: np.asarray(f["posterior"][p][()], dtype=float).ravel()
             * float(np.ravel(f["posterior"][p].attrs.get("si_factor", 1.0))[0])

@@ -22,7 +22,6 @@ import numpy as np
 
 from bayes_tactile.io.files import (
     check_output_directory,
-    marker_kind,
     output_directory,
     staged_outputs,
     written_json_holds,
@@ -30,11 +29,13 @@ from bayes_tactile.io.files import (
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.campaign.execute import (
     member_status,
+    now,
     recorded_attempts,
     require_distributed,
     run_members,
 )
 from bayes_tactile.workflows.campaign.members import FINISHED
+from bayes_tactile.workflows.campaign.runner import holds_run_directory
 from bayes_tactile.workflows.sbc.config import SBCConfig, load_sbc_config
 from bayes_tactile.workflows.sbc.outputs import write_sbc_outputs
 from bayes_tactile.workflows.sbc.ranks import replicate_ranks
@@ -47,53 +48,27 @@ SBC_KIND = "sbc"
 RESULTS_KIND = "sbc-results"
 _WHAT = "simulation-based calibration folder"
 _WHAT_RESULTS = "simulation-based calibration results folder"
-#: Keys of every sbc.json (0.7 and later).
 _SUMMARY_KEYS = {"name", "source", "replicates", "draws_L", "counts", "uniformity"}
 
 
 def _is_sbc_results_of_0_7(folder: Path) -> bool:
-    """Whether ``folder`` holds SBC results written before the folder carried a marker.
-
-    Judged by its ``sbc.json``: a JSON object with every key an SBC writes.
-    """
+    """Whether ``folder`` holds SBC results without a marker: an ``sbc.json`` with every key."""
     return written_json_holds(folder, "sbc.json", _SUMMARY_KEYS)
 
 
 def _is_sbc_of_0_7(folder: Path) -> bool:
-    """Whether ``folder`` is an SBC folder written before it carried a marker.
-
-    Judged by content: a ``replicates/`` folder holding a run directory of ours, or
-    SBC results in ``report/``.
-    """
-    replicates = folder / "replicates"
-    try:
-        if replicates.is_dir() and not replicates.is_symlink():
-            if any(marker_kind(e) == "run" for e in replicates.iterdir() if e.is_dir()):
-                return True
-    except OSError:
-        return False
-    return _is_sbc_results_of_0_7(folder / "report")
+    """Whether ``folder`` is an SBC folder without a marker: replicates or results of ours."""
+    return holds_run_directory(folder / "replicates") or _is_sbc_results_of_0_7(folder / "report")
 
 
 @dataclasses.dataclass
 class SBCResult:
     """What :func:`run_sbc` found.
 
-    Attributes
-    ----------
-    config : SBCConfig
-    rows : list of dict
-        Per replicate: index, status, wall time, draws available, truth and rank per parameter.
-    ranks : dict of str to ndarray
-        Ranks of the finished replicates, per parameter.
-    report : dict or None
-        :func:`uniformity_report` (None when no replicate has finished).
-    wall_time_s : float
-        This call.
-    counts : dict of str to int
-        Replicates per status.
-    outputs : dict of str to Path
-        Files written.
+    ``rows``: per replicate, its index, status, wall time, draws available, truth and
+    rank per parameter; ``ranks``: those of the finished replicates per parameter;
+    ``report``: :func:`uniformity_report` (None before any replicate has finished);
+    ``wall_time_s``: this call; ``counts``: replicates per status; ``outputs``: files.
     """
 
     config: SBCConfig
@@ -107,10 +82,7 @@ class SBCResult:
     @property
     def complete(self) -> bool:
         """Every replicate has a finished fit."""
-        return (
-            self.counts.get("converged", 0) + self.counts.get("not_converged", 0)
-            == self.config.replicates
-        )
+        return sum(self.counts.get(s, 0) for s in FINISHED) == self.config.replicates
 
     #: The columns of the headline table (one row per tested parameter).
     HEADER = ("parameter", "chi2", "df", "Holm p", "decision")
@@ -236,7 +208,7 @@ def run_sbc(
         else load_sbc_config(config, replicates=replicates, out=out)
     )
     t0 = time.perf_counter()
-    started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    started = now()
     folder = Path(report_dir) if report_dir is not None else cfg.out / "report"
     # Both folders are judged before anything is written (a results folder of the
     # user's is refused now, not after the replicates have run).

@@ -1,10 +1,7 @@
 """SBC replicates: a truth drawn from the prior, a dataset simulated from it, a member to fit.
 
-For replicate ``n``: draw ``theta_n`` from the prior of the run file under test;
-simulate a dataset at the configured displacements with the likelihood's noise
-model (:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`, the forward model of
-:mod:`bayes_tactile.physics.model`); and build the campaign member that fits it with
-the full pipeline (:func:`bayes_tactile.workflows.run.run`).
+The data are the forward model of :mod:`bayes_tactile.physics.model` plus the
+likelihood's noise (:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`).
 """
 
 from __future__ import annotations
@@ -32,20 +29,9 @@ def simulate_observations(
 ) -> dict[str, np.ndarray]:
     """One dataset from the generative model: forward model plus the likelihood's noise.
 
-    Parameters
-    ----------
-    rng : numpy.random.Generator
-    truth : mapping of str to float, SI
-        ``C1``, ``C2``, ``q``, ``gamma`` and the noise parameters the likelihood samples.
-    U : ndarray, shape (m,), metres
-    design : SensorDesign
-    likelihood : LikelihoodConfig
-        Noise model per observable (fixed sigma and nu are taken from it).
-
-    Returns
-    -------
-    dict of str to ndarray, shape (m,)
-        ``F`` in newtons (eq. 10) and ``dC = C - C0`` in farads (eq. 12), as used.
+    ``truth`` (SI) holds ``C1``, ``C2``, ``q``, ``gamma`` and the sampled noise
+    parameters. Returns ``F`` in newtons (eq. 10) and ``dC = C - C0`` in farads
+    (eq. 12), the observables the likelihood uses.
     """
     from bayes_tactile.physics import model
 
@@ -88,12 +74,10 @@ def absolute_dataset_csv(
 ) -> bytes:
     """An absolute-``C`` file in ``layout``'s tests, zero readings and reading order.
 
-    The loading readings are ``C0 + dC`` (``observations["dC"]``, already noisy); the
-    zero readings ``C0`` plus the dC noise model's noise with the zero readings' sd
-    (``[likelihood.baseline] zero_noise``, else the true ``sigma_dC``), drawn from
-    ``rng`` after the observations. ``C0`` of each test: the mean of its zero
-    readings in ``layout``. Rows in reading order per test, a new ``repeat`` label
-    where the depth falls (a new loading cycle); forces of the zero rows 0.
+    Loading readings are ``C0 + dC`` (already noisy); zero readings are ``C0`` plus
+    the dC noise model's noise with sd ``[likelihood.baseline] zero_noise`` (else the
+    true ``sigma_dC``), drawn after the observations. ``C0`` of each test is the mean
+    of its zero readings in ``layout``. A new ``repeat`` starts where the depth falls.
     """
     noise = likelihood.get("dC")
     assert noise is not None  # an absolute C column is simulated for a dC likelihood
@@ -139,7 +123,7 @@ def absolute_dataset_csv(
 
 @dataclasses.dataclass(frozen=True)
 class Replicate:
-    """One SBC replicate: its campaign member, the true values and the tie-break seed."""
+    """One SBC replicate: its index, campaign member and true values."""
 
     index: int
     member: Member
@@ -211,16 +195,13 @@ def plan_replicates(cfg: SBCConfig) -> list[Replicate]:
             indent=2,
         ).encode()
 
-        def named(_cfg: Any, _key: str, name: str = directory_name) -> str:
-            return name
-
         member = build_member(
             document,
             root=root,
             settings={"replicate": n, "sampler_seed": sampler_seed},
             source=f"{cfg.source} (replicate {n})",
             base=root,
-            directory_name=named,
+            directory_name=directory_name,
             files=(("data.csv", data), ("truth.json", truth_json)),
             data_sha256=data_sha,
         )

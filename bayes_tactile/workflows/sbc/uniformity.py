@@ -1,28 +1,16 @@
 """Tests of the uniformity of SBC ranks, and the fewest replicates that can test it.
 
-Per parameter:
+Per parameter, Pearson's chi-square on ``B`` equal-probability bins (``B`` divides
+``L + 1``), the p-values Holm-corrected (Holm 1979: the family-wise error under any
+dependence between the parameters of one replicate), a parameter rejected below
+``alpha``; and as a second opinion the simultaneous ``1 - alpha`` ECDF band of
+Säilynoja, Bürkner & Vehtari (2022), Statistics and Computing 32, 32, by their
+simulation method for discrete ranks.
 
-* the primary test: Pearson's chi-square on ``B`` bins of equal probability (``B``
-  divides ``L + 1``, so each bin holds the same number of rank values, and the
-  expected count ``N / B`` is at least 5, Cochran's rule), ``B - 1`` degrees of
-  freedom; the p-values of the parameters are Holm-corrected (Holm 1979: controls
-  the family-wise error for any dependence between the tests, which the parameters
-  of one replicate certainly have), and a parameter is rejected when its
-  corrected p-value is below ``alpha`` (1%);
-* the picture: the ECDF of the fractional ranks minus the uniform CDF, with the
-  simultaneous ``1 - alpha`` band of Säilynoja, Bürkner & Vehtari (2022),
-  "Graphical test for discrete uniformity and its applications in goodness-of-fit
-  evaluation and multiple sample comparison", Statistics and Computing 32, 32,
-  computed by their simulation method for discrete ranks; an ECDF that leaves the
-  band is rejected by their test at level ``alpha`` (also reported, with its
-  p-value, as a second opinion).
-
-A test that does not reject says nothing when it could not have rejected: with 30
-replicates the chi-square test finds a posterior 1.5 times too narrow about one
-time in ten. :func:`minimum_replicates` is the smallest number of replicates at
-which the test used here has at least 50% power against that miscalibration;
-below it no parameter is called uniform and the SBC is not called calibrated (a
-rejection still counts: the test's level holds for any number of replicates).
+A test that does not reject says nothing when it could not have rejected (30
+replicates find a posterior 1.5 times too narrow about one time in ten): below
+:func:`minimum_replicates` no parameter is called uniform and the SBC is not called
+calibrated; a rejection still counts.
 """
 
 from __future__ import annotations
@@ -33,7 +21,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy import special, stats
+from scipy import stats
 
 #: The miscalibration the fewest replicates are sized against: a posterior whose
 #: sd is this many times too small.
@@ -45,9 +33,7 @@ MINIMUM_POWER = 0.5
 def default_bins(n_replicates: int, L: int, *, max_bins: int = 20) -> int:
     """Bins of the chi-square test: the largest divisor of ``L + 1`` with ``N / B >= 5``, <= 20.
 
-    Equal bins of whole rank values have equal probability under uniformity;
-    an expected count of at least 5 per bin keeps the chi-square approximation
-    good (Cochran 1954). At least 2 bins.
+    At least 5 expected per bin keeps the chi-square approximation good (Cochran 1954).
     """
     limit = max(2, min(max_bins, n_replicates // 5))
     divisors = [b for b in range(2, L + 2) if (L + 1) % b == 0 and b <= limit]
@@ -55,23 +41,10 @@ def default_bins(n_replicates: int, L: int, *, max_bins: int = 20) -> int:
 
 
 def chi_square_uniformity(ranks: np.ndarray, L: int, bins: int) -> tuple[float, int, float]:
-    """Pearson's chi-square test of discrete uniformity of ``ranks`` on ``0..L``.
+    """Pearson's chi-square test of uniformity of ``ranks`` on ``0..L``: (statistic, df, p).
 
-    Parameters
-    ----------
-    ranks : ndarray of int, shape (N,)
-    L : int
-    bins : int
-        Must divide ``L + 1`` (equal-probability bins).
-
-    Returns
-    -------
-    (statistic, degrees of freedom, p-value)
-
-    Raises
-    ------
-    ValueError
-        ``bins`` does not divide ``L + 1``, or a rank outside ``0..L``.
+    ``bins`` must divide ``L + 1`` (equal-probability bins), else ValueError, as for a
+    rank outside ``0..L``.
     """
     ranks = np.asarray(ranks)
     if (L + 1) % bins:
@@ -108,20 +81,10 @@ def _min_two_sided(counts: np.ndarray, n: int, z: np.ndarray) -> np.ndarray:
 class SimultaneousBand:
     """A simultaneous ``1 - alpha`` band for the ECDF of ``n`` uniform ranks on ``0..L``.
 
-    Attributes
-    ----------
-    z : ndarray, shape (L,)
-        Evaluation points ``i / (L + 1)``.
-    lower, upper : ndarray, shape (L,)
-        Band on the count of ranks below ``i`` (divide by ``n`` for the ECDF).
-    gamma : float
-        The adjusted pointwise level: the band is the central ``1 - gamma`` binomial
-        interval at every point.
-    simulated : ndarray
-        The smallest pointwise two-sided tail probability of each simulated sample
-        (the null distribution of the test statistic).
-    n, L : int
-    alpha : float
+    ``lower`` and ``upper`` bound the count of ranks below ``i`` at ``z = i / (L + 1)``:
+    the central ``1 - gamma`` binomial interval at every point. ``simulated`` holds the
+    smallest pointwise two-sided tail probability of each simulated uniform sample
+    (the null distribution of the test statistic).
     """
 
     z: np.ndarray
@@ -137,16 +100,12 @@ class SimultaneousBand:
 def simultaneous_band(
     n: int, L: int, alpha: float, rng: np.random.Generator, *, simulations: int = 10_000
 ) -> SimultaneousBand:
-    """Compute the simultaneous ECDF band of Säilynoja, Bürkner & Vehtari (2022) by simulation.
+    """The simultaneous ECDF band of Säilynoja, Bürkner & Vehtari (2022), by simulation.
 
-    Draw ``simulations`` samples of ``n`` ranks uniform on ``0..L``; for each, the
-    smallest over ``z_i`` of the two-sided binomial tail probability of its ECDF,
-    ``2 min(F(k_i), 1 - F(k_i - 1))`` with ``F`` the Binomial(n, z_i) CDF. The
-    ``alpha`` quantile of those minima is the adjusted level ``gamma`` (the larger
-    neighbouring value when ties make the quantile ambiguous, as in their
-    reference implementation); the band is then the central ``1 - gamma`` binomial
-    interval at every point, and a uniform sample leaves it with probability about
-    ``alpha``.
+    For each of ``simulations`` uniform samples, the smallest over ``z_i`` of the
+    two-sided binomial tail probability ``2 min(F(k_i), 1 - F(k_i - 1))`` of its
+    ECDF; their ``alpha`` quantile is the pointwise level ``gamma`` (the neighbouring
+    value below when ties make the quantile ambiguous, as in their reference code).
     """
     K = L + 1
     z = np.arange(1, K) / K
@@ -163,11 +122,7 @@ def simultaneous_band(
 
 
 def ecdf_band_test(ranks: np.ndarray, band: SimultaneousBand) -> tuple[bool, float]:
-    """Whether the ECDF of ``ranks`` stays inside ``band``, and the test's simulated p-value.
-
-    The p-value is the fraction of simulated uniform samples whose smallest pointwise
-    tail probability is at most that of ``ranks``.
-    """
+    """Whether the ECDF of ``ranks`` stays inside ``band``, and the test's simulated p-value."""
     ranks = np.asarray(ranks)
     counts = np.cumsum(np.bincount(ranks, minlength=band.L + 1))[:-1]
     inside = bool(np.all((counts >= band.lower) & (counts <= band.upper)))
@@ -178,28 +133,16 @@ def ecdf_band_test(ranks: np.ndarray, band: SimultaneousBand) -> tuple[bool, flo
 def narrow_posterior_rank_probabilities(L: int, ratio: float) -> np.ndarray:
     """Law of the rank of the truth among ``L`` draws of a posterior ``ratio`` times too narrow.
 
-    Let the correct posterior of a quantity be Normal(m, s^2), so that the truth is
-    ``m + s Z`` with ``Z ~ N(0, 1)`` (SBC's premise), and let the fit draw from
-    Normal(m, (s / ratio)^2). A fitted draw falls below the truth with probability
-    ``u = Phi(ratio Z)``, so the rank is Binomial(L, u) given ``Z``, and
-
-        P(rank = j) = E_Z[ Binomial(j; L, Phi(ratio Z)) ],
-
-    computed here by quadrature over ``Z`` (4001 points on [-8, 8]; the mass outside
-    is below 1e-15). ``ratio = 1`` gives the uniform law ``1 / (L + 1)``.
-
-    Returns
-    -------
-    ndarray, shape (L + 1,)
+    With the correct posterior Normal(m, s^2), the truth is ``m + s Z``, ``Z ~ N(0, 1)``;
+    a draw of Normal(m, (s / ratio)^2) falls below it with probability
+    ``Phi(ratio Z)``, so ``P(rank = j) = E_Z[Binomial(j; L, Phi(ratio Z))]``, here by
+    quadrature over ``Z`` (4001 points on [-8, 8]; the mass outside is below 1e-15).
     """
     z = np.linspace(-8.0, 8.0, 4001)
     weight = stats.norm.pdf(z)
     weight /= weight.sum()
-    log_u = stats.norm.logcdf(ratio * z)
-    log_1mu = stats.norm.logcdf(-ratio * z)
     j = np.arange(L + 1)[:, None]
-    log_choose = special.gammaln(L + 1) - special.gammaln(j + 1) - special.gammaln(L - j + 1)
-    return np.exp(log_choose + j * log_u[None, :] + (L - j) * log_1mu[None, :]) @ weight
+    return stats.binom.pmf(j, L, stats.norm.cdf(ratio * z)[None, :]) @ weight
 
 
 def _bin_probabilities(L: int, bins: int, ratio: float) -> np.ndarray:
@@ -216,28 +159,13 @@ def chi_square_power(
     simulations: int = 20_000,
     seed: int = 0,
 ) -> float:
-    """Power of :func:`chi_square_uniformity` against a posterior ``ratio`` times too narrow.
+    """Power of :func:`chi_square_uniformity` at ``level`` against a too narrow posterior.
 
-    Pearson's statistic depends on the ranks only through the bin counts, which
-    are Multinomial(n, p) with ``p_b`` the probability of bin ``b``
-    (:func:`narrow_posterior_rank_probabilities` summed over its ``(L + 1) / B``
-    rank values). The power is the fraction of ``simulations`` such count vectors
-    whose p-value is below ``level`` (Monte Carlo error at most
-    ``0.5 / sqrt(simulations)``, 0.0035 by default; a fixed ``seed`` makes it
-    reproducible). The large-sample non-central chi-square law overstates it
-    here (51% where the simulation finds 46%, at 69 replicates, L = 19, 10 bins).
-
-    Parameters
-    ----------
-    n : int
-        Replicates.
-    L : int
-    bins : int
-        ``B``, a divisor of ``L + 1``.
-    level : float
-        The p-value threshold.
-    ratio : float
-        How many times too narrow the posterior is.
+    ``n`` replicates, a posterior ``ratio`` times too narrow. The bin counts are
+    Multinomial(n, p), ``p`` from :func:`narrow_posterior_rank_probabilities`; the
+    power is the fraction of ``simulations`` count vectors rejected (Monte Carlo error
+    at most ``0.5 / sqrt(simulations)``). The non-central chi-square law overstates it here
+    (51% where the simulation finds 46%, at 69 replicates, L = 19, 10 bins).
     """
     return _simulated_power(n, _bin_probabilities(L, bins, ratio), level, simulations, seed)
 
@@ -275,25 +203,13 @@ def minimum_replicates(
 ) -> int | None:
     """The fewest replicates at which the SBC's test can tell a too narrow posterior.
 
-    Derivation. The decision rejects a parameter when its Holm-corrected chi-square
-    p-value is below ``alpha``. When one of ``P = n_parameters`` parameters is
-    miscalibrated and the others are not, Holm's procedure rejects it when its
-    p-value is below ``alpha / P`` (its corrected value is ``P p``; the others'
-    p-values, near-uniform, are larger with high probability). So the power of the
-    test actually used against a posterior ``ratio`` times too narrow is
-    :func:`chi_square_power` at level ``alpha / P``, with the bins the report uses
-    for ``n`` replicates (``bins``, else :func:`default_bins`). This is the
-    smallest ``n`` at which that power reaches ``power``.
-
-    For the defaults (``ratio`` 1.5, 50%) and alpha = 1%: L = 19, one parameter: 72
-    replicates (30 give 11%); L = 99, seven parameters: 84 (200 give over 99%).
-
-    Returns
-    -------
-    int or None
-        None when no number of replicates up to ``limit`` suffices (``bins = 2``
-        cannot see a symmetric miscalibration at all; ``L + 1`` without a divisor
-        up to 20 has no equal-probability bins).
+    When one of ``P = n_parameters`` parameters is miscalibrated, Holm's procedure
+    rejects it when its p-value is below ``alpha / P`` (the others', near-uniform,
+    are larger with high probability), so this is the smallest ``n`` at which
+    :func:`chi_square_power` at level ``alpha / P``, with the report's bins, reaches
+    ``power``. For the defaults and alpha = 1%: L = 19, one parameter: 72; L = 99,
+    seven parameters: 84. None when no ``n`` up to ``limit`` suffices (two bins
+    cannot see a symmetric miscalibration; ``L + 1`` may have no divisor up to 20).
     """
     level = alpha / max(1, n_parameters)
     ranks = narrow_posterior_rank_probabilities(L, ratio)
@@ -324,31 +240,15 @@ def uniformity_report(
     rng: np.random.Generator,
     simulations: int = 10_000,
 ) -> dict[str, Any]:
-    """Every test of every parameter, and the decision, as plain data.
+    """Every test of every parameter and the decision, as plain data.
 
-    Parameters
-    ----------
-    ranks : mapping of str to ndarray of int, each shape (N,)
-    L : int
-    alpha : float
-        Family-wise level of the decision (after Holm's correction), and the level of
-        the simultaneous ECDF band.
-    bins : int, optional
-        Chi-square bins (default :func:`default_bins`).
-    rng : numpy.random.Generator
-        For the band's simulation.
-    simulations : int
-
-    Returns
-    -------
-    dict
-        ``n``, ``L``, ``bins``, ``alpha``, ``min_replicates`` (:func:`minimum_replicates`),
-        ``enough_replicates``, ``verdict`` (``"calibrated"``, ``"miscalibrated"`` or
-        ``"too few replicates"``), ``calibrated`` (enough replicates and no parameter
-        rejected), ``band`` (z, lower, upper counts, gamma) and per parameter:
-        ``chi2``, ``df``, ``p``, ``p_holm``, ``rejected``, ``decision``
-        (``"rejected"``, ``"uniform"`` or ``"too few to test"``),
-        ``ecdf_inside_band``, ``ecdf_p``, ``counts`` (per bin).
+    ``alpha`` is the family-wise level (after Holm's correction) and the band's.
+    Returns ``n``, ``L``, ``bins``, ``alpha``, ``min_replicates``,
+    ``enough_replicates``, ``verdict`` (``"calibrated"``, ``"miscalibrated"`` or
+    ``"too few replicates"``), ``calibrated``, ``band`` and per parameter ``chi2``,
+    ``df``, ``p``, ``p_holm``, ``rejected``, ``decision`` (``"rejected"``,
+    ``"uniform"`` or ``"too few to test"``), ``ecdf_inside_band``, ``ecdf_p`` and
+    ``counts`` (per bin).
     """
     names = list(ranks)
     n = len(next(iter(ranks.values()))) if names else 0
