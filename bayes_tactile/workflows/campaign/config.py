@@ -98,6 +98,23 @@ def _labelled_tables(document: Mapping[str, Any], key: str, source: str) -> dict
     return {label: dict(table) for label, table in value.items()}
 
 
+def name_and_description(
+    document: Mapping[str, Any], longest: int, *, source: str, error: type[Exception]
+) -> tuple[str, str]:
+    """The ``name`` of a campaign or SBC file (it names the output folder) and ``description``."""
+    name = document.get("name")
+    # Letters and digits as str.isalnum has them, then also "_", "-" and ".".
+    if not isinstance(name, str) or not re.fullmatch(rf"[^\W_][\w.-]{{0,{longest - 1}}}", name):
+        raise error(
+            f"{source}: name = {name!r}: must be 1-{longest} letters, digits, '_', '-' or '.', "
+            "starting with a letter or digit (it names the output folder)"
+        )
+    description = document.get("description", "")
+    if not isinstance(description, str):
+        raise error(f"{source}: description = {description!r}: must be a string")
+    return name, description
+
+
 def read_run_document(
     path: str | Path, *, source: str = "", error: type[Exception] = CampaignError
 ) -> tuple[dict[str, Any], Path]:
@@ -201,15 +218,7 @@ def campaign_from_mapping(
     key, :class:`~bayes_tactile.workflows.config.ConfigError` for an invalid member.
     """
     check_keys(document, _TOP_KEYS, source=source, error=CampaignError)
-    name = document.get("name")
-    if not isinstance(name, str) or not _LABEL.match(name.replace(".", "-")):
-        raise CampaignError(
-            f"{source}: name = {name!r}: must be 1-40 letters, digits, '_', '-' or '.', starting "
-            "with a letter or digit (it names the output folder)"
-        )
-    description = document.get("description", "")
-    if not isinstance(description, str):
-        raise CampaignError(f"{source}: description = {description!r}: must be a string")
+    name, description = name_and_description(document, 40, source=source, error=CampaignError)
     datasets, designs, priors, likelihoods, seeds, sampler = _grid(
         document, source=source, base=base
     )

@@ -370,25 +370,17 @@ def run_members(
         ``dask.distributed`` client's ``get_executor(pure=False)``; a process pool
         passed here is not replaced when a worker dies (``BrokenProcessPool`` is
         raised). Otherwise, if anything is left to run, a client of ``scheduler``
-        or a :func:`local_pool` is made and closed after.
-    scheduler : str, optional
-        Address of a dask.distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``;
-        every worker must see the members' directories at the same path.
+        (every worker must see the members' directories at the same path) or a
+        :func:`local_pool` is made and closed after.
     workers : int, optional
         Local processes (default every core); with a scheduler or an executor, the
         most members in flight (default: the cluster's threads; every member).
-    progress : bool
-        A progress bar over members.
-    max_members : int, optional
-        Start at most this many members in this call (the rest stay pending).
-    stop_after_chunks : int, optional
-        Interrupt every member after this many chunks (tests of resuming).
-    command : sequence of str
-        Recorded in each summary.
-    keep_checkpoint : bool
-        Keep ``chain.h5`` after a member finishes.
-    description : str
-        Progress bar label.
+    max_members, stop_after_chunks : int, optional
+        Start at most this many members in this call; interrupt each after this many
+        chunks (tests of resuming).
+    command, keep_checkpoint, description
+        Recorded in each summary; keep ``chain.h5`` after a member finishes; the
+        progress bar's label (shown if ``progress``).
     execute : callable
         What a worker runs per member: :func:`execute_member` or a module-level
         function wrapping it.

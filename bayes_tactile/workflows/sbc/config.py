@@ -25,7 +25,6 @@ it is detected.
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -37,12 +36,11 @@ from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import RUN_MEMBER_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_bool, get_float, get_int, get_table, read_toml
 from bayes_tactile.physics.parameters import DERIVED
-from bayes_tactile.workflows.campaign.config import read_run_document
+from bayes_tactile.workflows.campaign.config import name_and_description, read_run_document
 from bayes_tactile.workflows.config import RunConfig, run_config_from_mapping
 
 _KEYS = {"name", "description", "run", "replicates", "draws", "seed", "parameters"}
 _KEYS |= {"displacements_um", "bins", "alpha", "keep_checkpoints", "sampler", "simulate"}
-_NAME = re.compile(r"[^\W_][\w.-]{0,59}")  # as str.isalnum, and "_", "-", "."
 
 #: The most replicates an SBC file may ask for: every replicate is planned (truth
 #: and data drawn) before any runs.
@@ -206,15 +204,7 @@ def sbc_config_from_mapping(
     :class:`~bayes_tactile.io.errors.ConfigError` for an invalid run file.
     """
     check_keys(document, _KEYS, source=source, error=SBCError)
-    name = document.get("name")
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
-        raise SBCError(
-            f"{source}: name = {name!r}: 1-60 letters, digits, '_', '-', '.', starting with "
-            "a letter or digit (it names the output folder)"
-        )
-    description = document.get("description", "")
-    if not isinstance(description, str):
-        raise SBCError(f"{source}: description = {description!r}: must be a string")
+    name, description = name_and_description(document, 60, source=source, error=SBCError)
     run_doc, run_cfg = _run_under_test(document, source=source, base=base)
     ints: dict[str, Any] = {"source": source, "error": SBCError}
     where = f"{source}: replicates"
