@@ -218,30 +218,14 @@ def _sensitivity_section(
         section.paragraph("No group of finished members differs in the prior alone.")
     for sens in sensitivities:
         section.subheading(f"{sens['group']} (reference prior: {sens['reference']})")
-        section.table(
-            [
-                [
-                    n,
-                    *(
-                        x
-                        for v, w in zip(sens["shifts"][n], sens["shifts_own"][n], strict=True)
-                        for x in (
-                            "" if v is None else round(v, 3),
-                            "" if w is None else round(w, 3),
-                        )
-                    ),
-                ]
-                for n in sens["parameters"]
-            ],
-            header=[
-                "parameter",
-                *(
-                    h
-                    for p in sens["priors"]
-                    for h in (f"shift under {p} (reference sd)", f"shift under {p} (its sd)")
-                ),
-            ],
-        )
+        rows = []
+        for n in sens["parameters"]:
+            pairs = zip(sens["shifts"][n], sens["shifts_own"][n], strict=True)
+            rows.append([n, *("" if x is None else round(x, 3) for pair in pairs for x in pair)])
+        header = ["parameter"]
+        for p in sens["priors"]:
+            header += [f"shift under {p} (reference sd)", f"shift under {p} (its sd)"]
+        section.table(rows, header=header)
         shown = [n for n in sens["parameters"] if any(v is not None for v in sens["shifts"][n])]
         if shown:
             fig = sensitivity_plot(

@@ -175,32 +175,24 @@ def _tests_section(report: Any, result: Any, folder: Path, outputs: dict[str, Pa
         ],
         header=["parameter", "chi-square", "df", "p", "p (Holm)", "decision", "ECDF inside band"],
     )
-    files = save_figure(
-        rank_histograms(result.ranks, cfg.draws, u["bins"]), folder / "rank_histograms"
-    )
-    outputs["rank_histograms"] = files["png"]
-    tests.figure(
-        files["png"],
-        pdf=files["pdf"],
-        caption=(
+    figures = {
+        "rank_histograms": (
+            rank_histograms(result.ranks, cfg.draws, u["bins"]),
             f"Rank histograms ({u['bins']} bins). Grey band: the pointwise 99% interval of a "
             "bin count under uniformity, Binomial(N, 1/B) (Talts et al. 2018). A U shape means "
-            "too narrow posteriors, a hump too wide ones, a slope a bias."
+            "too narrow posteriors, a hump too wide ones, a slope a bias.",
         ),
-    )
-    files = save_figure(
-        ecdf_difference_plot(result.ranks, cfg.draws, u["band"]), folder / "ecdf_difference"
-    )
-    outputs["ecdf_difference"] = files["png"]
-    tests.figure(
-        files["png"],
-        pdf=files["pdf"],
-        caption=(
+        "ecdf_difference": (
+            ecdf_difference_plot(result.ranks, cfg.draws, u["band"]),
             "ECDF of the fractional ranks minus the uniform CDF, with the simultaneous "
             f"{1 - u['alpha']:.0%} band (Säilynoja, Bürkner & Vehtari 2022): a uniform sample "
-            f"stays inside everywhere with probability {1 - u['alpha']:.0%}."
+            f"stays inside everywhere with probability {1 - u['alpha']:.0%}.",
         ),
-    )
+    }
+    for name, (fig, caption) in figures.items():
+        files = save_figure(fig, folder / name)
+        outputs[name] = files["png"]
+        tests.figure(files["png"], pdf=files["pdf"], caption=caption)
 
 
 def _readme(result: Any, command: Sequence[str], times: Mapping[str, Any]) -> str:
