@@ -207,18 +207,12 @@ def sbc_config_from_mapping(
     name, description = name_and_description(document, 60, source=source, error=SBCError)
     run_doc, run_cfg = _run_under_test(document, source=source, base=base)
     ints: dict[str, Any] = {"source": source, "error": SBCError}
-    where = f"{source}: replicates"
+    where = f"{source}: replicates" if replicates is None else f"--replicates (over {source})"
     if replicates is None:
         replicates = get_int(
             document, "replicates", default=100, minimum=1, maximum=MAX_REPLICATES, **ints
         )
-    else:
-        where = f"--replicates (over {source})"
-    if (
-        isinstance(replicates, bool)
-        or not isinstance(replicates, int)
-        or not 1 <= replicates <= MAX_REPLICATES
-    ):
+    elif type(replicates) is not int or not 1 <= replicates <= MAX_REPLICATES:
         raise SBCError(f"{where} = {replicates!r}: must be an integer in [1, {MAX_REPLICATES}]")
     # Every replicate is planned (its truth, data and run configuration) before any runs.
     check_memory(

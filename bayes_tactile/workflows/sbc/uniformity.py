@@ -60,13 +60,11 @@ def chi_square_uniformity(ranks: np.ndarray, L: int, bins: int) -> tuple[float, 
 def holm(p_values: Sequence[float]) -> np.ndarray:
     """Holm's step-down adjusted p-values (family-wise error control under any dependence)."""
     p = np.asarray(p_values, dtype=float)
-    m = p.size
     order = np.argsort(p)
-    adjusted = np.empty(m)
-    running = 0.0
-    for k, i in enumerate(order):
-        running = max(running, (m - k) * p[i])
-        adjusted[i] = min(1.0, running)
+    adjusted = np.empty(p.size)
+    adjusted[order] = np.minimum(
+        1.0, np.maximum.accumulate((p.size - np.arange(p.size)) * p[order])
+    )
     return adjusted
 
 
