@@ -13,7 +13,7 @@ from scipy import optimize, stats
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import core as predict
-from bayes_tactile.predict import predictive_bands
+from bayes_tactile.predict.bands import new_observations
 
 TRUTH = {"mu0": 219.56e3, "q": 0.2469, "gamma": -0.2720}
 
@@ -505,9 +505,7 @@ def test_new_observations_equal_those_of_repeated_arrays(family, kind, per_draw)
     sigma = rng.uniform(0.1, 1.0, 20)
     nu = rng.uniform(2.5, 9.0, 20) if family == "student_t" else None
     noise = predict.NoiseModel(family=family, noise=kind)
-    new = predictive_bands._new_observations(
-        np.random.default_rng(10), mean, noise, sigma, nu, per_draw
-    )
+    new = new_observations(np.random.default_rng(10), mean, noise, sigma, nu, per_draw)
     expected = reference_observations(np.random.default_rng(10), mean, noise, sigma, nu, per_draw)
     assert new.shape == (20 * per_draw, 7)
     np.testing.assert_array_equal(new, expected)  # bit for bit, NaN where the mean is NaN

@@ -1,7 +1,7 @@
 """Predictions from a posterior: curves, bands, and readings turned into forces.
 
-:mod:`.curves` holds the mean curves, :mod:`.bands` the quantiles over draws,
-:mod:`.predictive_bands` the bands of new observations, :mod:`.inversion` the force
+:mod:`.curves` holds the mean curves, :mod:`.bands` the quantiles over draws and the
+bands of new observations, :mod:`.inversion` the force
 behind a reading and the reading at a force (all re-exported by :mod:`.core`);
 :mod:`.batch` many readings at once, :mod:`.checks` the posterior predictive checks.
 """

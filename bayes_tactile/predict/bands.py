@@ -1,17 +1,25 @@
-"""Quantiles over posterior draws: bands, NaN-aware bands, and bands at fixed forces.
+"""Quantiles over posterior draws: bands of the mean curves and of new observations.
 
 A draw's curve is parametric in the displacement; :func:`interpolate_to_force` puts
 every draw on a common force grid (NaN where a draw does not reach), and
-:func:`nan_bands` takes the quantiles over the draws present at each point.
+:func:`nan_bands` takes the quantiles over the draws present at each point. New
+observations add each draw's noise (:meth:`~bayes_tactile.inference.noise.NoiseModel.rvs`):
+bands against displacement, at fixed forces (the calibration curve) and as residuals.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from bayes_tactile.inference.draws import Draws
+from bayes_tactile.inference.noise import OBSERVABLES, NoiseModel, noise_parameters
+from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.predict.curves import curves, default_U_grid
 
 __all__ = [
     "DEFAULT_PROBS",
@@ -19,6 +27,7 @@ __all__ = [
     "check_probs",
     "check_count",
     "check_coverage",
+    "check_level",
     "bands",
     "nan_bands",
     "count_nodes_le",
@@ -26,6 +35,13 @@ __all__ = [
     "prob_index",
     "bands_at_fixed_force",
     "fixed_force_bands",
+    "DisplacementBands",
+    "ResidualBands",
+    "displacement_bands",
+    "dC_bands_at_fixed_force",
+    "calibration_curve_bands",
+    "residual_bands",
+    "new_observations",
 ]
 
 Array = NDArray[np.float64]
@@ -49,23 +65,15 @@ def check_count(value: int, name: str) -> int:
     return int(value)
 
 
+def check_level(level: float) -> float:
+    """Return ``level`` as a float, refusing anything outside (0, 1)."""
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level = {level!r}: must lie strictly between 0 and 1")
+    return float(level)
+
+
 def bands(values: ArrayLike, probs: Sequence[float] = DEFAULT_PROBS) -> Array:
-    """Quantiles over draws (axis 0), as ``numpy.quantile(values, probs, axis=0)``.
-
-    Parameters
-    ----------
-    values : array_like, shape (ndraws, ...)
-    probs : sequence of float in [0, 1]
-
-    Returns
-    -------
-    ndarray, shape (nprobs, ...)
-
-    Raises
-    ------
-    ValueError
-        NaN in ``values`` (use :func:`nan_bands`, which also counts the draws).
-    """
+    """Quantiles over draws (axis 0), shape (nprobs, ...); NaN is refused (:func:`nan_bands`)."""
     values = np.asarray(values, dtype=float)
     if np.isnan(values).any():
         raise ValueError("values contain NaN; use nan_bands, which counts the draws per point")
@@ -75,35 +83,10 @@ def bands(values: ArrayLike, probs: Sequence[float] = DEFAULT_PROBS) -> Array:
 def nan_bands(
     values: ArrayLike, probs: Sequence[float] = DEFAULT_PROBS
 ) -> tuple[Array, NDArray[np.int_]]:
-    """Quantiles over the non-NaN draws at each point, and how many there are.
+    """Quantiles (nprobs, n) over the non-NaN draws of ``values`` (ndraws, n), and their count.
 
-    Parameters
-    ----------
-    values : array_like, shape (ndraws, n)
-        NaN marks a draw that does not reach a point.
-    probs : sequence of float in [0, 1]
-
-    Returns
-    -------
-    quantiles : ndarray, shape (nprobs, n)
-        ``numpy.nanquantile`` (its default, linear method) where at least one draw
-        is present, NaN elsewhere.
-    count : ndarray of int, shape (n,)
-        Number of non-NaN draws at each point.
-
-    Raises
-    ------
-    ValueError
-        Infinite values, or ``values`` not two-dimensional.
-
-    Notes
-    -----
-    One sort of every column (NaN sorts last), then numpy's own linear rule on the
-    ``count`` finite values of each column: virtual index ``(count - 1) p``, its floor
-    and the next order statistic, and numpy's two-sided ``_lerp``. The values are
-    those of ``numpy.nanquantile`` (tested equal), without its per-column
-    ``apply_along_axis``; a column's zeros of either sign may come out as the
-    other sign's zero.
+    The values of ``numpy.nanquantile`` (linear method; NaN where no draw is present)
+    from one sort of every column, without its per-column ``apply_along_axis``.
     """
     values = np.asarray(values, dtype=float)
     if values.ndim != 2:
@@ -139,12 +122,7 @@ def nan_bands(
 
 
 def _transpose(values: Array) -> Array:
-    """A C-contiguous copy of ``values.T``, copied in blocks of rows.
-
-    A plain ``ascontiguousarray(values.T)`` strides over the whole array for every
-    output row; 64 input rows at a time stay in cache, about 2.5x faster for the
-    16,000 x 500 readings of the predictive bands.
-    """
+    """A C-contiguous copy of ``values.T``, copied 64 rows at a time (they stay in cache)."""
     out = np.empty(values.shape[::-1])
     for start in range(0, values.shape[0], 64):
         out[:, start : start + 64] = values[start : start + 64].T
@@ -152,13 +130,7 @@ def _transpose(values: Array) -> Array:
 
 
 def count_nodes_le(nodes: Array, x: Array) -> NDArray[np.int_]:
-    """Per row ``r``, the number of ``nodes[r]`` that are <= each ``x[r, j]``.
-
-    Rows of ``nodes`` must be sorted. A loop over rows of ``searchsorted`` (each a
-    C-level binary search) is 30x faster here than one global lexsort of all rows
-    (benchmarks/RESULTS.md, predictive bands); NaN queries count every node, as
-    a sort would place them last.
-    """
+    """Per row ``r``, the number of ``nodes[r]`` (sorted) that are <= each ``x[r, j]``."""
     out = np.empty(x.shape, dtype=np.int_)
     for r in range(nodes.shape[0]):
         out[r] = np.searchsorted(nodes[r], x[r], side="right")
@@ -166,29 +138,10 @@ def count_nodes_le(nodes: Array, x: Array) -> NDArray[np.int_]:
 
 
 def interpolate_to_force(F_curves: ArrayLike, y_curves: ArrayLike, F_grid: ArrayLike) -> Array:
-    """Each draw's ``y`` at common forces, by linear interpolation along its curve.
+    """Each draw's ``y`` (ndraws, nU) at the forces ``F_grid``, linear along its curve.
 
-    Each draw's curve ``(F(U), y(U))`` is parametric in U and its force is strictly
-    increasing in U, so ``y`` is a function of the force along the curve.
-
-    Parameters
-    ----------
-    F_curves : array_like, shape (ndraws, nU), newtons
-        Strictly increasing along axis 1.
-    y_curves : array_like, shape (ndraws, nU)
-        Any quantity on the same displacement grid.
-    F_grid : array_like, shape (nF,), newtons
-
-    Returns
-    -------
-    ndarray, shape (ndraws, nF)
-        NaN where ``F_grid`` lies outside a draw's force range ``[F[0], F[-1]]``.
-
-    Raises
-    ------
-    ValueError
-        Mismatched shapes, fewer than two nodes, a force curve that is not strictly
-        increasing (naming the draw), or a non-finite force.
+    ``F_curves`` (ndraws, nU) must rise strictly along axis 1. Returns (ndraws, nF),
+    NaN outside a draw's force range.
     """
     F = np.asarray(F_curves, dtype=float)
     y = np.asarray(y_curves, dtype=float)
@@ -211,8 +164,7 @@ def interpolate_to_force(F_curves: ArrayLike, y_curves: ArrayLike, F_grid: Array
     n_draws_, n_nodes = F.shape
     queries = np.broadcast_to(x, (n_draws_, x.size))
     right = np.clip(count_nodes_le(F, queries), 1, n_nodes - 1)
-    # Flat indices into the raveled curves: take() gathers about 2x faster than
-    # indexing with (rows, right) pairs.
+    # Flat indices into the raveled curves (take() gathers faster than pairs).
     right += np.arange(0, n_draws_ * n_nodes, n_nodes)[:, None]
     F_flat, y_flat = F.ravel(), y.ravel()
     F0, F1 = F_flat.take(right - 1), F_flat.take(right)
@@ -224,19 +176,10 @@ def interpolate_to_force(F_curves: ArrayLike, y_curves: ArrayLike, F_grid: Array
 
 @dataclasses.dataclass(frozen=True)
 class FixedForceBands:
-    """Quantiles of a quantity at fixed applied forces.
+    """Quantiles (nprobs, nF) of a quantity at fixed forces ``F`` (N).
 
-    Attributes
-    ----------
-    F : ndarray, shape (nF,), newtons
-    probs : ndarray, shape (nprobs,)
-    quantiles : ndarray, shape (nprobs, nF)
-        Over the draws that reach each force; NaN where fewer than
-        ``min_coverage * n_draws`` do.
-    n_covering : ndarray of int, shape (nF,)
-        Number of draws whose force range contains each force.
-    n_draws : int
-    min_coverage : float
+    Over the draws that reach each force (``n_covering``); NaN where fewer than
+    ``min_coverage * n_draws`` do.
     """
 
     F: Array
@@ -252,13 +195,7 @@ class FixedForceBands:
 
 
 def prob_index(probs: ArrayLike, p: float) -> int:
-    """Return the row of ``probs`` that holds probability ``p`` (to 1e-12).
-
-    Raises
-    ------
-    KeyError
-        ``p`` is not among ``probs``.
-    """
+    """Return the row of ``probs`` that holds probability ``p`` (to 1e-12), else KeyError."""
     probs = np.asarray(probs, dtype=float)
     hits = np.flatnonzero(np.isclose(probs, p, rtol=0, atol=1e-12))
     if hits.size == 0:
@@ -275,22 +212,8 @@ def bands_at_fixed_force(
 ) -> FixedForceBands:
     """Bands of ``y`` at fixed forces: :func:`interpolate_to_force`, then :func:`nan_bands`.
 
-    Where some draws cannot reach a force, the quantiles are conditional on the draws
-    that can, which biases them (only stiff draws reach the largest forces); they are
-    therefore masked where fewer than ``min_coverage`` of the draws reach the force.
-
-    Parameters
-    ----------
-    F_curves, y_curves : array_like, shape (ndraws, nU)
-    F_grid : array_like, shape (nF,), newtons
-    probs : sequence of float
-    min_coverage : float in [0, 1]
-        Fraction of draws needed for a quantile to be reported (0 reports wherever
-        one draw reaches).
-
-    Returns
-    -------
-    FixedForceBands
+    Quantiles over the draws that reach a force are biased (only stiff draws reach
+    the largest), so they are masked where fewer than ``min_coverage`` of them do.
     """
     check_coverage(min_coverage)
     return fixed_force_bands(
@@ -319,3 +242,172 @@ def fixed_force_bands(
         n_draws=size,
         min_coverage=float(min_coverage),
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class DisplacementBands:
+    """Quantiles (nprobs, nU) of the mean curves and of new observations against U (SI).
+
+    ``F_mean``, ``F_obs`` in newtons; ``dC_mean``, ``dC_obs`` of ``C - C0`` in farads.
+    """
+
+    U: Array
+    probs: Array
+    F_mean: Array
+    F_obs: Array
+    dC_mean: Array
+    dC_obs: Array
+
+    def get(self, name: str, p: float) -> Array:
+        """Band ``name`` (``"F_mean"``, ``"F_obs"``, ``"dC_mean"``, ``"dC_obs"``) at ``p``."""
+        return getattr(self, name)[prob_index(self.probs, p)]
+
+
+def displacement_bands(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    U_grid: ArrayLike,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    probs: Sequence[float] = DEFAULT_PROBS,
+    new_per_draw: int = 4,
+) -> DisplacementBands:
+    """Bands of the mean curves and of ``new_per_draw`` new observations per draw and U."""
+    draws = Draws.of(draws)
+    F, dC = curves(draws, design, U_grid)
+    F_noise, F_sigma, F_nu = noise_parameters(draws, "F", likelihood)
+    dC_noise, dC_sigma, dC_nu = noise_parameters(draws, "dC", likelihood)
+    F_new = new_observations(rng, F, F_noise, F_sigma, F_nu, new_per_draw)
+    dC_new = new_observations(rng, dC, dC_noise, dC_sigma, dC_nu, new_per_draw)
+    return DisplacementBands(
+        U=np.asarray(U_grid, dtype=float),
+        probs=check_probs(probs),
+        F_mean=bands(F, probs),
+        F_obs=bands(F_new, probs),
+        dC_mean=bands(dC, probs),
+        dC_obs=bands(dC_new, probs),
+    )
+
+
+def dC_bands_at_fixed_force(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    F_grid: ArrayLike,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    U_grid: ArrayLike | None = None,
+    probs: Sequence[float] = DEFAULT_PROBS,
+    min_coverage: float = 0.99,
+    new_per_draw: int = 4,
+) -> tuple[FixedForceBands, FixedForceBands]:
+    """Bands (mean, observed) of the mean ``C - C0`` and of a new reading at fixed forces.
+
+    Each draw's curve (on ``U_grid``, default 400 points) is interpolated to
+    ``F_grid``, then ``new_per_draw`` readings add that draw's noise.
+    """
+    U = default_U_grid(design, n=400) if U_grid is None else np.asarray(U_grid, dtype=float)
+    draws = Draws.of(draws)
+    F, dC = curves(draws, design, U)
+    noise, sigma, nu = noise_parameters(draws, "dC", likelihood)
+    at_force = interpolate_to_force(F, dC, F_grid)
+    new = new_observations(rng, at_force, noise, sigma, nu, new_per_draw)
+    # The mean band from the same interpolated curves; checked after the noise is drawn.
+    check_coverage(min_coverage)
+    mean_bands = fixed_force_bands(at_force, F_grid, probs, min_coverage)
+    quantiles, _ = nan_bands(new, probs)
+    quantiles[:, np.isnan(mean_bands.quantiles[0])] = np.nan
+    observed = dataclasses.replace(mean_bands, quantiles=quantiles)
+    return mean_bands, observed
+
+
+def calibration_curve_bands(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    *,
+    U_max: float | None = None,
+    F_max: float = np.inf,
+    n_force: int = 300,
+    min_coverage: float = 0.99,
+) -> tuple[FixedForceBands, FixedForceBands]:
+    """Bands of the calibration curve ``C - C0`` against force on the range the draws reach.
+
+    :func:`dC_bands_at_fixed_force` on ``n_force`` forces from where 99.5% of the
+    draws' curves have started (``F(0+)``, eq. 7) to where 99.5% still reach at
+    ``U_max`` (default ``0.5 H``), cut at ``F_max``.
+    """
+    U = default_U_grid(design, U_max, n=400)
+    draws = Draws.of(draws)
+    F, _ = curves(draws, design, U)
+    F_lo = float(np.quantile(F[:, 0], 0.995))
+    F_hi = min(float(np.quantile(F[:, -1], 0.005)), float(F_max))
+    F_grid = np.linspace(F_lo, F_hi, check_count(n_force, "n_force"))
+    return dC_bands_at_fixed_force(
+        draws, design, F_grid, rng, likelihood, U_grid=U, min_coverage=min_coverage
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualBands:
+    """Residuals of one observable's data against the posterior median curve (N or F).
+
+    ``quantiles`` (nprobs, n): of a new observation minus the same median.
+    """
+
+    observable: str
+    U: Array
+    residual: Array
+    probs: Array
+    quantiles: Array
+
+    def quantile(self, p: float) -> Array:
+        """Return the interval edge at probability ``p`` (one of ``probs``), shape (n,)."""
+        return self.quantiles[prob_index(self.probs, p)]
+
+
+def residual_bands(
+    draws: Mapping[str, ArrayLike],
+    design: SensorDesign,
+    U: ArrayLike,
+    observed: ArrayLike,
+    observable: str,
+    rng: np.random.Generator,
+    likelihood: Any = None,
+    probs: Sequence[float] = (0.05, 0.25, 0.75, 0.95),
+) -> ResidualBands:
+    """Residuals of ``observed`` (N, or ``C - C0`` in F) against the posterior median curve."""
+    if observable not in OBSERVABLES:
+        raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
+    U = np.asarray(U, dtype=float)
+    draws = Draws.of(draws)
+    F, dC = curves(draws, design, U)
+    mean = F if observable == "F" else dC
+    noise, sigma, nu = noise_parameters(draws, observable, likelihood)
+    new = noise.rvs(rng, mean, sigma, nu)
+    centre = np.median(mean, axis=0)
+    return ResidualBands(
+        observable=observable,
+        U=U,
+        residual=np.asarray(observed, dtype=float) - centre,
+        probs=check_probs(probs),
+        quantiles=np.quantile(new - centre, check_probs(probs), axis=0),
+    )
+
+
+def new_observations(
+    rng: np.random.Generator,
+    mean: Array,
+    noise: NoiseModel,
+    sigma: Array,
+    nu: Array | None,
+    per_draw: int,
+) -> Array:
+    """``per_draw`` new observations per draw, shape (ndraws * per_draw, n), draw-major."""
+    per_draw = check_count(per_draw, "new_per_draw")
+    mean = np.asarray(mean, dtype=float)
+    if mean.ndim != 2:
+        raise ValueError(f"mean has shape {mean.shape}; expected (ndraws, n)")
+    size, n = mean.shape
+    new = noise.rvs(rng, np.broadcast_to(mean[:, None, :], (size, per_draw, n)), sigma, nu)
+    return new.reshape(size * per_draw, n)

@@ -1,33 +1,15 @@
 """Many readings at once: the force behind each of a batch of capacitance readings.
 
-:func:`bayes_tactile.predict.inversion.predict_force_from_dC` integrates each reading on
-a grid per posterior draw (exact to the grid, about a second per reading for 6,500
-draws). A lab turning a recorded trace into forces has thousands of readings, so
-this module does per reading only what depends on the reading, for all draws at once:
-
-* the force prior is uniform in force, hence uniform in ``K = F / mu0`` on
-  ``[K(U_lo), K(U_max)]`` for every draw (eq. 10; ``K`` depends on the design only),
-  and the draws are mixed with equal weights, as in the grid method;
-* the model is read from 1-D tables of the data-only factors of eq. 12 (``log|plate|``
-  and ``log(U/D_e)``, so ``log|dC| = log(q eps_r) + log|plate| + gamma log(U/D_e)``)
-  and of ``K`` and ``U``, on geometric nodes in ``U``, at a fractional node index
-  ``s`` (linear between nodes: no search per sample);
-* per draw, the step where the mean curve meets the reading is found for a chunk of
-  readings at once (one sorted search per draw);
-* ``per_draw`` values of ``s`` per draw are drawn from a Student-t proposal around
-  that root, scaled by the linearised posterior's width, and weighted by exact
-  density (prior ``dK/ds`` times the reading's likelihood) over proposal density.
-  Each draw's weights are divided by its evidence under the linearised curve (with
-  the prior range's truncation), so each draw weighs 1 in the mixture without the
-  small-sample bias of normalising a draw by its own few samples; the weights then
-  average 1 per sample (``balance``), and are normalised over all samples.
-
-The effective sample size is reported; below ``min_ess``, or when the weights' mean
-departs from 1 by more than 5 % (the linearisation failing: a curve bent over the
-noise width), the reading falls back to the grid method, so precision is never
-silently lost. The two methods agree within the Monte Carlo error of the quantiles
-(``tests/test_predict_batch.py``); with 2 samples per draw the effective sample size
-is about 0.93 of the samples (12,000 for the paper run's 6,528 draws).
+The grid method (:func:`bayes_tactile.predict.inversion.predict_force_from_dC`) costs
+about a second per reading; here each reading costs only what depends on it, for all
+draws at once. The force prior is uniform in ``K = F / mu0`` (eq. 10); the model is
+read from 1-D tables in ``U`` of ``K``, ``log|plate|`` and ``log(U/D_e)`` (eq. 12:
+``log|dC| = log(q eps_r) + log|plate| + gamma log(U/D_e)``) at a fractional node index
+``s``; per draw, ``per_draw`` values of ``s`` come from a Student-t proposal around the
+root of its mean curve, weighted by exact over proposal density and divided by the
+draw's evidence under the linearised curve, so each draw weighs 1 in the mixture.
+Below ``min_ess``, or when the mean weight departs from 1 by more than 5 %, a reading
+falls back to the grid method.
 """
 
 from __future__ import annotations
@@ -51,28 +33,17 @@ __all__ = ["BatchForce", "ForceReadout"]
 
 Array = NDArray[np.float64]
 
-#: Points of the 1-D tables of K(U), log|plate| and log(U/D_e): geometric nodes
-#: 1.3% apart in U, so linear interpolation errs by ~2e-5 relative, a thousandth of
-#: a typical capacitance noise.
+#: Points of the 1-D tables: geometric nodes 1.3% apart in U (interpolation errs by
+#: ~2e-5 relative).
 _TABLE = 1025
 
 
 @dataclasses.dataclass(frozen=True)
 class BatchForce:
-    """The force behind one reading of a batch, newtons, with its diagnostics.
+    """The force behind one reading of a batch (N), its median displacement (m) and diagnostics.
 
-    Attributes
-    ----------
-    median, lower, upper : float
-        Median and central ``level`` interval, N.
-    median_U : float
-        Weighted median displacement, metres.
-    coverage : float
-        Share of draws whose mean curve reaches the reading on ``(0, U_max]``.
-    ess : float
-        Effective sample size of the importance weights (``nan`` if the grid method
-        was used).
-    method : {"importance", "grid"}
+    ``coverage``: share of draws reaching the reading; ``ess``: of the importance
+    weights (``nan`` for the grid method); ``method``: ``"importance"`` or ``"grid"``.
     """
 
     median: float
@@ -87,25 +58,9 @@ class BatchForce:
 class ForceReadout:
     """Posterior-predictive force for many capacitance readings of one calibrated sensor.
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        Posterior draws (``mu0`` or ``C1``/``C2``, ``q`` or ``q_eps_r``, ``gamma``,
-        the capacitance noise).
-    design : SensorDesign
-    likelihood : optional
-        Capacitance noise model, see :func:`bayes_tactile.inference.noise.noise_parameters`.
-    rng : numpy.random.Generator
-        For the proposal draws (made once, shared by every reading).
-    U_max : float, metres, optional
-        Upper end of the force prior's range, default ``0.5 H``.
-    per_draw : int
-        Importance samples per draw and reading (2: about 0.93 effective samples
-        each; the Monte Carlo error of a quantile falls as ``1 / sqrt(per_draw)``).
-    widen : float
-        Proposal scale over the linearised posterior's (heavier than needed is safe).
-        The proposal is a Student-t of ``PROPOSAL_NU`` degrees of freedom (or the
-        noise's, if fewer).
+    ``rng`` makes the proposal draws once, shared by every reading; ``per_draw``
+    importance samples per draw and reading; ``widen`` the proposal scale over the
+    linearised posterior's.
     """
 
     def __init__(
@@ -134,28 +89,20 @@ class ForceReadout:
         plate, log_ratio = model.capacitance_basis(U, design)
         self.table_U, self.table_K = U, model.force_per_mu0(U, design)
         self.table_A, self.table_B = np.log(np.abs(plate)), log_ratio
-        # Steps between nodes: the tables are read at a fractional index s by
-        # table[i] + (s - i) step[i], i = floor(s), with no search.
+        # A table at fractional index s: table[i] + (s - i) step[i], i = floor(s).
         self.step_U, self.step_K = np.diff(self.table_U), np.diff(self.table_K)
         self.step_A, self.step_B = np.diff(self.table_A), np.diff(self.table_B)
         self.log_step_K = np.log(self.step_K)
         g = self.table_A[None, :] + self.gamma[:, None] * self.table_B[None, :]
-        # |dC| rises with U up to a peak (inside (0, U_max] only for strongly negative
-        # gamma); the root search looks at the rising part, and a reading above a
-        # draw's value at U_max also meets the falling part: a two-root proposal then.
+        # |dC| may peak inside (0, U_max] (strongly negative gamma): a reading above
+        # the draw's value at U_max then meets the curve twice.
         self.peak = np.argmax(g, axis=1)
         self.second_root_above = np.where(self.peak < _TABLE - 1, g[:, -1] + self.log_q, np.inf)
         self.reach = (g[:, 0] + self.log_q, g[np.arange(self.size), self.peak] + self.log_q)
         #: The draws whose ``|dC|`` peaks inside the range (a reading can meet them twice).
         self.two_root_draws = np.flatnonzero(np.isfinite(self.second_root_above))
-        # Standardised proposal draws, made once and shared by every reading (common
-        # random numbers: a batch's readings differ only by what the reading changes).
-        # Stored sample-major, shape (per_draw, ndraws): the per-draw sums and maxima
-        # then run over the short outer axis, vectorised along the draws.
-        # The proposal is a Student-t of PROPOSAL_NU degrees of freedom (fewer if the
-        # noise has fewer): the curve bends over the noise width, so the posterior's
-        # tails are heavier than the linearised noise's, and a lighter-tailed proposal
-        # would give rare huge weights.
+        # Standardised proposal draws shared by every reading, (per_draw, ndraws): a
+        # Student-t of PROPOSAL_NU degrees of freedom, fewer if the noise has fewer.
         nu_noise = self.nu if self.nu is not None else np.full(self.size, np.inf)
         self.proposal_nu = np.minimum(nu_noise, PROPOSAL_NU)
         shape = (self.size, self.per_draw)
@@ -178,12 +125,9 @@ class ForceReadout:
         return self.table_A[node] + gamma * self.table_B[node] + log_q
 
     def _steps(self, log_y: Array) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Per draw and reading, the table step holding the mean curve's root(s).
+        """Per draw and reading ``log|y|``, the table step of the root before the peak and after.
 
-        ``log_y``, shape (nreadings,): ``log|y|``. Returns ``rising`` and ``falling``,
-        shape (ndraws, nreadings): the lower node of the step where ``|dC|`` meets the
-        reading before its peak; and after it, for the draws ``two_root_draws`` only,
-        shape (len(two_root_draws), nreadings).
+        ``falling`` has a row per draw of ``two_root_draws`` only.
         """
         size, n = self.size, log_y.size
         everyone = np.arange(size)
@@ -194,8 +138,7 @@ class ForceReadout:
         falling = np.empty((0, n), dtype=np.intp)
         rows = self.two_root_draws
         if np.any(self.second_root_above[rows] < log_y.max()):
-            # After the peak |dC| falls: searched negated. Used only where the reading
-            # lies above the draw's |dC(U_max)| (see _importance).
+            # After the peak |dC| falls: searched negated.
             low = np.minimum(self.peak[rows], _TABLE - 2)
             last = np.full(rows.size, _TABLE - 1)
             first = self._first_at_least(-log_y, rows, low, last, -1.0)
@@ -212,10 +155,8 @@ class ForceReadout:
     ) -> NDArray[np.intp]:
         """Per draw of ``rows``: the first node of ``lo..hi`` where ``sign log|dC| >= key``.
 
-        ``sign log|dC|`` must increase over ``lo..hi``. ``key``, shape (n,); ``rows``,
-        ``lo``, ``hi``, shape (nrows,). Returns node indices, shape (nrows, n), ``hi + 1``
-        where every node is below. A few keys: bisection of every draw at once; many:
-        one sorted search per draw (fewer operations per key). The same nodes either way.
+        ``hi + 1`` where every node is below. A few keys: bisection of every draw at
+        once; many: one sorted search per draw. The same nodes either way.
         """
         if key.size <= _SEARCH_PER_DRAW:
             shape = (rows.size, key.size)
@@ -238,11 +179,9 @@ class ForceReadout:
         return out
 
     def _root(self, log_y: float, step: NDArray[np.intp], rows: Any) -> tuple[Array, Array]:
-        """Fractional node ``s`` where the draws ``rows`` meet the reading within ``step``.
+        """Fractional node ``s`` (clipped to ``step``) where the draws ``rows`` meet the reading.
 
-        Returns ``s`` and ``d|dC|/ds`` there (farads per table step), shape of ``step``;
-        ``log|dC|`` is linear within a step, and ``s`` is clipped to the step's ends when
-        the reading lies beyond them.
+        Also ``d|dC|/ds`` there (farads per table step).
         """
         at_lo, at_hi = self._log_dC(step, rows), self._log_dC(step + 1, rows)
         rise = at_hi - at_lo
@@ -260,10 +199,7 @@ class ForceReadout:
         level: float = 0.90,
         min_ess: float = 1000.0,
     ) -> BatchForce:
-        """The force behind one reading ``y = C - C0`` (farads, negative for this sensor).
-
-        The same numbers as the reading's row of :meth:`predict_many`.
-        """
+        """The force behind one reading ``y = C - C0`` (farads): a row of :meth:`predict_many`."""
         return self.predict_many([y], rng, level=level, min_ess=min_ess)[0]
 
     def predict_many(
@@ -274,13 +210,10 @@ class ForceReadout:
         level: float = 0.90,
         min_ess: float = 1000.0,
     ) -> list[BatchForce]:
-        """The force behind each reading of ``ys = C - C0``, shape (nreadings,), farads.
+        """The force behind each reading of ``ys = C - C0`` (farads).
 
-        The roots' table steps are found for a chunk of readings at once; each
-        reading's importance weights and quantiles depend on that reading only (and on
-        the proposal draws shared by all), so a reading's result does not depend on
-        the others in the batch. ``rng`` serves the grid method of a reading with too
-        few effective samples, in the order of the readings.
+        A reading's result does not depend on the others in the batch; ``rng`` serves
+        the grid method of a reading with too few effective samples.
         """
         ys = np.atleast_1d(np.asarray(ys, dtype=float))
         out: list[BatchForce] = []
@@ -302,16 +235,11 @@ class ForceReadout:
         level: float,
         min_ess: float,
     ) -> BatchForce:
-        """One reading: self-normalised importance sampling within each draw.
-
-        ``rising``, ``falling``: the steps of the roots, per draw, shape (ndraws,).
-        Samples are (per_draw, ndraws).
-        """
+        """One reading: self-normalised importance sampling within each draw."""
         s, K, w = self._weights(y, rising, falling, self.eps, self.pick, self.log_kernel_eps)
         total = float(w.sum())
         ess = total**2 / float(np.sum(w * w)) if total > 0 else 0.0
-        # The weights average 1 per sample when the linearised evidence is right; far
-        # from it (a curve too bent over the noise width), the grid method instead.
+        # The weights average 1 per sample when the linearised evidence is right.
         balance = total / w.size
         if ess < min_ess or not 1 - _BALANCE <= balance <= 1 + _BALANCE:
             return self._grid(y, rng, level)
@@ -335,10 +263,7 @@ class ForceReadout:
         pick: NDArray[np.bool_],
         log_kernel_eps: Array,
     ) -> tuple[Array, Array, Array]:
-        """Samples ``s`` and ``K`` behind one reading and their weights, (per_draw, ndraws).
-
-        From the standardised proposal draws ``eps``, ``pick`` and ``eps``'s log kernel.
-        """
+        """Samples ``s`` and ``K`` behind one reading and their weights, (per_draw, ndraws)."""
         log_y = float(np.log(-y))
         s1, slope1 = self._root(log_y, rising, slice(None))
         scale = self.noise.scale(y, self.sigma)
@@ -349,8 +274,7 @@ class ForceReadout:
         log_Z = self._log_evidence(s1, slope1, scale, slice(None))
         two = np.flatnonzero(log_y > self.second_root_above)
         if two.size:
-            # Draws whose |dC| peaks inside the range and falls back below the reading
-            # by U_max meet it twice: their proposal is an equal mixture around both.
+            # Draws meeting the reading twice: an equal mixture around both roots.
             slot = np.searchsorted(self.two_root_draws, two)  # its row of `falling`
             s2, slope2 = self._root(log_y, falling[slot], two)
             width2 = self.widen * scale[two] / slope2
@@ -371,13 +295,10 @@ class ForceReadout:
         # The noise's density wants the draws first, (ndraws, n): the transposed view.
         nu = None if self.nu is None else self.nu[:, None]
         log_p = self.noise.log_density(y, mean.T, self.sigma[:, None], nu).T
-        # The force prior is uniform in K, so its density per table step is dK/ds,
-        # constant within a step.
+        # The force prior is uniform in K: its density per table step is dK/ds.
         log_u = np.where(inside, log_p + self.log_step_K[node] - log_q, -np.inf)
-        # Each draw has weight 1 in the mixture: its samples' weights are divided by
-        # its evidence, which the linearisation gives (unbiased for any per_draw, where
-        # dividing by the samples' own sum is not). A draw that does not reach the
-        # reading has no root to linearise about: its own samples' sum, then.
+        # Each draw weighs 1: divided by its linearised evidence, or by its samples'
+        # own mean where the draw does not reach the reading.
         reaching = (self.reach[0] <= log_y) & (log_y <= self.reach[1])
         if not reaching.all():
             top = np.max(log_u, axis=0)  # -inf: no sample inside, the draw weighs 0
@@ -392,26 +313,10 @@ class ForceReadout:
     def importance_samples(
         self, y: float, rng: np.random.Generator | None = None
     ) -> tuple[Array, Array]:
-        """Importance samples of ``K = F / mu0`` behind one reading, per draw.
+        """Importance samples of ``K = F / mu0`` behind one reading and their weights.
 
-        The samples and weights :meth:`predict` takes its quantiles from (module
-        docstring): per draw, ``per_draw`` values of ``K`` around the root(s) of its
-        mean curve, weighted by exact over proposal density and divided by the draw's
-        evidence, so each draw weighs about 1 in the mixture (0 if it cannot produce
-        the reading inside the force prior's range).
-
-        Parameters
-        ----------
-        y : float
-            The reading ``C - C0``, farads (negative).
-        rng : numpy.random.Generator, optional
-            Fresh standardised proposal draws for this reading; default the shared
-            ones (common random numbers across readings, as :meth:`predict` uses).
-
-        Returns
-        -------
-        K : ndarray, shape (ndraws, per_draw), square metres (``F / mu0``, eq. 10)
-        w : ndarray, shape (ndraws, per_draw)
+        Shape (ndraws, per_draw) each; ``rng`` draws fresh proposal draws instead of
+        the shared ones.
         """
         rising, falling = self._steps(np.log(-np.array([float(y)])))
         if rng is None:
@@ -425,24 +330,14 @@ class ForceReadout:
         return K.T, w.T
 
     def mean_reading(self, K: ArrayLike) -> Array:
-        """Mean reading ``C - C0`` (farads) of every draw at ``K = F / mu0``.
-
-        ``K`` has shape (..., ndraws), the draws along the last axis; read from the
-        tables linearly between nodes, as the importance weights read them.
-        """
+        """Mean reading ``C - C0`` (farads) of every draw at ``K``, shape (..., ndraws)."""
         K = np.asarray(K, dtype=float)
         A = np.interp(K, self.table_K, self.table_A)
         B = np.interp(K, self.table_K, self.table_B)
         return -np.exp(self.log_q + A + self.gamma * B)
 
     def _log_evidence(self, s: Array, slope: Array, scale: Array, rows: Any) -> Array:
-        """Log of each draw's evidence for the reading under the linearised curve.
-
-        ``integral of p(y | K) dK`` over the prior's range when the mean curve is
-        linear through the root ``s`` with ``slope`` (farads per table step): ``dK/ds``
-        over the slope, times the noise distribution's mass inside the range.
-        Shape (len(rows),).
-        """
+        """Log of each draw's evidence ``integral p(y | K) dK`` under the linearised curve."""
         width = scale / slope
         ends = (np.array([0.0, _TABLE - 1])[:, None] - s) / width
         nu = None if self.nu is None else self.nu[rows]
@@ -466,16 +361,12 @@ class ForceReadout:
 
 #: Degrees of freedom of the Student-t proposal (or the noise's, if fewer).
 PROPOSAL_NU = 4.0
-
-
 #: Readings above which the root search goes draw by draw (ForceReadout._first_at_least).
 _SEARCH_PER_DRAW = 16
 #: Largest departure of the mean importance weight from 1 before the grid method is used.
 _BALANCE = 0.05
 #: Readings whose root steps are found together (memory: ndraws x _CHUNK indices).
 _CHUNK = 1024
-
-
 #: Bins of the first pass of :func:`_weighted_quantiles`.
 _BINS = 1024
 
@@ -483,12 +374,9 @@ _BINS = 1024
 def _weighted_quantiles(
     values: Array, weights: Array, probs: tuple[float, ...]
 ) -> tuple[float, ...]:
-    """The sample at each weighted quantile ``p`` of ``probs``.
+    """The first sample, in sorted order, whose cumulative weight reaches each ``p``.
 
-    That is the first sample, in sorted order, whose cumulative weight reaches ``p``
-    of the total. ``values`` and ``weights`` have shape (n,). The same samples as
-    sorting all ``n``, found faster: a weighted histogram of ``_BINS`` equal bins
-    finds the bin holding each quantile, and only those bins' samples are sorted.
+    A weighted histogram finds the bin of each quantile; only those bins are sorted.
     """
     lo, hi = float(values.min()), float(values.max())
     if not hi > lo:

@@ -20,24 +20,14 @@ from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import noise_parameters
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.predict.bands import check_level, new_observations
 from bayes_tactile.predict.curves import curves
 
 __all__ = ["ObservationCheck", "predictive_checks", "tail_probability"]
 
 
 def tail_probability(samples: np.ndarray, observed: np.ndarray) -> np.ndarray:
-    """Two-sided tail probability of each observation under its predictive samples.
-
-    Parameters
-    ----------
-    samples : ndarray, shape (nsamples, n)
-    observed : ndarray, shape (n,)
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        ``min(1, 2 min(P(y_rep <= y), P(y_rep >= y)))``.
-    """
+    """Two-sided tail probability ``min(1, 2 min(P(y_rep <= y), P(y_rep >= y)))`` per column."""
     samples = np.asarray(samples, dtype=float)
     observed = np.asarray(observed, dtype=float)
     below = np.mean(samples <= observed, axis=0)
@@ -77,31 +67,12 @@ def predictive_checks(
     level: float = 0.90,
     new_per_draw: int = 4,
 ) -> list[ObservationCheck]:
-    """Posterior predictive check of every measured value.
+    """Posterior predictive check of every measured value, observable by observable.
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        Posterior draws with the noise parameters (see :mod:`bayes_tactile.predict.core`).
-    design : SensorDesign
-    dataset : Dataset
-    rng : numpy.random.Generator
-    likelihood : optional
-        Noise models, see :func:`bayes_tactile.predict.core.noise_parameters`.
-    observables : sequence of str, optional
-        Default: those the dataset has.
-    level : float
-        Probability of the central predictive interval.
-    new_per_draw : int
-        New observations per draw (smooths the tail probabilities).
-
-    Returns
-    -------
-    list of ObservationCheck
-        Observable by observable, in data order.
+    ``observables``: default those the dataset has; ``new_per_draw`` new observations
+    per draw smooth the tail probabilities.
     """
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level = {level!r}: must lie strictly between 0 and 1")
+    level = check_level(level)
     observables = tuple(observables) if observables is not None else dataset.observables()
     draws = Draws.of(draws)
     F, dC = curves(draws, design, dataset.U)
@@ -112,13 +83,7 @@ def predictive_checks(
             raise ValueError(f"{dataset.name}: no {name} data to check")
         mean = F if name == "F" else dC
         noise, sigma, nu = noise_parameters(draws, name, likelihood)
-        repeats = np.repeat(mean, new_per_draw, axis=0)
-        new = noise.rvs(
-            rng,
-            repeats,
-            np.repeat(sigma, new_per_draw),
-            None if nu is None else np.repeat(nu, new_per_draw),
-        )
+        new = new_observations(rng, mean, noise, sigma, nu, new_per_draw)
         lo, med, hi = np.quantile(new, [0.5 - level / 2, 0.5, 0.5 + level / 2], axis=0)
         centre = np.median(mean, axis=0)
         p = tail_probability(new, y)

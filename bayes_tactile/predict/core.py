@@ -4,9 +4,8 @@ A re-export of the modules that hold them, for the importers of this path
 (``from bayes_tactile.predict import core as predict``):
 
 * :mod:`.curves`: mean force and capacitance curves, displacement grids;
-* :mod:`.bands`: quantiles over draws, interpolation to force, fixed-force bands;
-* :mod:`.predictive_bands`: bands of new observations (against displacement, the
-  calibration curve, residuals);
+* :mod:`.bands`: quantiles over draws, interpolation to force, fixed-force bands,
+  bands of new observations (against displacement, the calibration curve, residuals);
 * :mod:`.inversion`: the force behind a reading and the reading at a force.
 
 Posterior draws, units and sign conventions are described in :mod:`.curves`.
@@ -16,12 +15,18 @@ from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import NoiseModel, noise_parameters, observation_noise
 from bayes_tactile.predict.bands import (
     DEFAULT_PROBS,
+    DisplacementBands,
     FixedForceBands,
+    ResidualBands,
     bands,
     bands_at_fixed_force,
+    calibration_curve_bands,
+    dC_bands_at_fixed_force,
+    displacement_bands,
     interpolate_to_force,
     nan_bands,
     prob_index,
+    residual_bands,
 )
 from bayes_tactile.predict.curves import PAPER_PARAMETERS, curves, default_U_grid
 from bayes_tactile.predict.inversion import (
@@ -29,14 +34,6 @@ from bayes_tactile.predict.inversion import (
     predict_dC_from_force,
     predict_force_from_dC,
     predict_measured_force_from_dC,
-)
-from bayes_tactile.predict.predictive_bands import (
-    DisplacementBands,
-    ResidualBands,
-    calibration_curve_bands,
-    dC_bands_at_fixed_force,
-    displacement_bands,
-    residual_bands,
 )
 
 __all__ = [

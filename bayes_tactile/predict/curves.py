@@ -10,18 +10,12 @@ at the function's door):
 * ``q`` (dimensionless; multiplied by the design's ``eps_r``) or ``q_eps_r``; only
   the product enters eq. 12 (docs/paper.md §5).
 * ``gamma`` (dimensionless).
-* Noise, per observable ``X`` in ``("F", "dC")``: ``sigma_X`` (absolute, in the
-  observable's SI unit) or ``sigma_X_rel`` (a fraction of the model value), and
-  ``nu_X`` (Student-t degrees of freedom) when the noise is Student-t.
+* Noise, per observable ``X`` in ``("F", "dC")``: ``sigma_X`` (absolute) or
+  ``sigma_X_rel`` (relative), and ``nu_X`` when the noise is Student-t.
 
-
-Sign conventions follow :mod:`bayes_tactile.physics.model`: the force is positive in
-compression and ``dC`` is ``C - C0`` in farads, negative for this sensor.
-
-The model's force does not vanish as ``U -> 0``: eq. 7's hydrostatic term leaves
-``F(0+) = mu0 K(0+)`` with ``K(0+) = 2 w_p L_p (2 zeta Pi_0 - 1/2)``, about 0.195 N
-for the paper's sensor. Forces below that are outside the model's range, and the
-inverse predictions say so.
+The force is positive in compression and ``dC`` is ``C - C0`` in farads, negative
+for this sensor. The force does not vanish as ``U -> 0`` (eq. 7: ``F(0+) = mu0
+K(0+)``, about 0.195 N for the paper's sensor); smaller forces are outside the model.
 """
 
 from __future__ import annotations
@@ -51,9 +45,7 @@ Array = NDArray[np.float64]
 PAPER_PARAMETERS: Mapping[str, float] = paper.PARAMETERS
 
 
-#: Lower end of the displacement grids, as a fraction of H: the model is singular
-#: only at U = 0 itself, and the force and capacitance change there are within
-#: 1e-4 relative of their U -> 0 limits.
+#: Lower end of the displacement grids, as a fraction of H (the model is singular at 0).
 U_MIN_OVER_H = 1e-6
 
 
@@ -68,15 +60,7 @@ def check_rng(rng: Any) -> np.random.Generator:
 
 
 def default_U_grid(design: SensorDesign, U_max: float | None = None, n: int = 200) -> Array:
-    """Displacement grid for curves, metres, shape (n,): ``U_max / n`` to ``U_max``.
-
-    Parameters
-    ----------
-    design : SensorDesign
-    U_max : float, metres, optional
-        Default ``0.5 H``, the range the paper plots (Fig. 11: U up to 500 um).
-    n : int
-    """
+    """Displacement grid, metres, shape (n,): ``U_max / n`` to ``U_max`` (default ``0.5 H``)."""
     U_max = check_U_max(U_max, design)
     return np.linspace(U_max / n, U_max, n)
 
@@ -92,31 +76,7 @@ def check_U_max(U_max: float | None, design: SensorDesign) -> float:
 def curves(
     draws: Mapping[str, ArrayLike], design: SensorDesign, U_grid: ArrayLike
 ) -> tuple[Array, Array]:
-    """Mean force and capacitance-change curves of every draw (eqs. 10, 12).
-
-    The data-only factors ``K = F / mu0`` and ``(plate, log_ratio)`` are computed
-    once on the grid; the draws enter by broadcasting.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        ``mu0`` (Pa; or ``C1``, ``C2``), ``q`` or ``q_eps_r``, ``gamma``.
-    design : SensorDesign
-    U_grid : array_like, shape (nU,), metres
-        Displacements, ``0 < U < 0.8893 H``.
-
-    Returns
-    -------
-    F : ndarray, shape (ndraws, nU), newtons
-        Contact force, positive in compression.
-    dC : ndarray, shape (ndraws, nU), farads
-        ``C - C0``, negative for this sensor.
-
-    Raises
-    ------
-    ValueError
-        A displacement outside the model's domain, or malformed draws.
-    """
+    """Mean force (N) and ``C - C0`` (F) of every draw, each (ndraws, nU) (eqs. 10, 12)."""
     U = np.asarray(U_grid, dtype=float)
     if U.ndim != 1:
         raise ValueError(f"U_grid has shape {U.shape}; expected (nU,)")

@@ -19,7 +19,7 @@ from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.noise import NoiseModel, noise_parameters
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign
-from bayes_tactile.predict.bands import check_count, count_nodes_le
+from bayes_tactile.predict.bands import check_count, check_level, count_nodes_le
 from bayes_tactile.predict.curves import U_MIN_OVER_H, check_rng, check_U_max
 
 __all__ = [
@@ -38,28 +38,11 @@ _SI_UNIT = {"F": "N", "dC": "F"}
 class Predictive:
     """Posterior predictive samples of one quantity, with their summary.
 
-    Attributes
-    ----------
-    quantity : str
-        ``"F"`` (applied force, newtons) or ``"dC"`` (a new ``C - C0`` reading, farads).
-    unit : str
-        SI unit of ``samples``.
-    samples : ndarray, shape (nsamples,)
-    U : ndarray, shape (nsamples,), metres
-        The displacement behind each sample.
-    draw_index : ndarray of int, shape (nsamples,)
-        The posterior draw behind each sample.
-    level : float
-        Probability of the central interval.
-    median, lower, upper : float
-        Median and central ``level`` interval of ``samples``.
-    n_draws : int
-        Posterior draws given.
-    n_draws_reaching : int
-        Draws whose mean curve reaches the input within ``0 < U <= U_max``. A force
-        prediction mixes every draw (one that cannot reach the reading puts its force
-        near the top of the prior's range); a capacitance prediction leaves out the
-        draws that cannot reach the force.
+    ``quantity`` is ``"F"`` (applied force, N) or ``"dC"`` (a new ``C - C0`` reading,
+    F); ``U`` and ``draw_index`` the displacement and posterior draw behind each sample;
+    ``median``, ``lower``, ``upper`` the median and central ``level`` interval;
+    ``n_draws_reaching`` the draws whose mean curve reaches the input within
+    ``0 < U <= U_max`` (a force prediction still mixes every draw).
     """
 
     quantity: str
@@ -119,12 +102,6 @@ def _predictive(
     )
 
 
-def _check_level(level: float) -> float:
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level = {level!r}: must lie strictly between 0 and 1")
-    return float(level)
-
-
 def _fC(value: float) -> str:
     return f"{value * 1e15:.4g} fF"
 
@@ -164,40 +141,12 @@ def predict_force_from_dC(
     posterior unimodal; beyond that ``|dC|`` peaks (near 0.75 H for the paper's
     values) and a second, narrow mode is resolved only by the coarse grid.
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        ``mu0``, ``q`` (or ``q_eps_r``), ``gamma`` and the capacitance noise.
-    design : SensorDesign
-    dC_obs : float, farads
-        The reading as ``C - C0`` (negative for this sensor: a decrease of 3 fF is
-        ``-3e-15``).
-    rng : numpy.random.Generator
-    likelihood : NoiseModel, mapping or None
-        Capacitance noise; see :func:`noise_parameters`.
-    U_max : float, metres, optional
-        Upper end of the force prior's range, default ``0.5 H`` (the paper's plotted
-        range); must lie inside the model's domain ``U < 0.8893 H``.
-    level : float
-        Probability of the central interval (default 0.90).
-    samples_per_draw : int
-    n_grid, n_refine : int
-        Grid sizes (see above).
-
-    Returns
-    -------
-    Predictive
-        ``quantity = "F"``, samples in newtons.
-
-    Raises
-    ------
-    ValueError
-        ``dC_obs`` positive (the model cannot produce a capacitance increase) or
-        beyond the range the draws' mean curves reach on ``(0, U_max]``; the message
-        names the value and the attainable range.
+    ``dC_obs`` is ``C - C0`` in farads (negative); ``U_max`` defaults to ``0.5 H``.
+    A positive ``dC_obs``, or one beyond the draws' mean curves on ``(0, U_max]``, is
+    refused (ValueError naming the attainable range).
     """
     rng = check_rng(rng)
-    level = _check_level(level)
+    level = check_level(level)
     m = check_count(samples_per_draw, "samples_per_draw")
     if n_grid < 8 or n_refine < 8:
         raise ValueError(f"n_grid = {n_grid}, n_refine = {n_refine}: need at least 8 each")
@@ -218,9 +167,8 @@ def predict_force_from_dC(
     fine, log_like_coarse = _refined_points(
         y, coarse, dC_coarse, noise, sigma, nu, (U_lo, U_max), n_refine
     )
-    # The model is evaluated on the common coarse grid once and on each draw's own
-    # refinement points only (a third of the nodes), then both are merged in order:
-    # the same values, node for node, as evaluating it on the sorted joint grid.
+    # The model on the common coarse grid once and on each draw's refinement points,
+    # merged in order: the values of the sorted joint grid.
     order = np.argsort(np.concatenate([np.broadcast_to(coarse, (size, n_grid)), fine], axis=1))
 
     def merged(on_coarse: Array, on_fine: Array) -> Array:
@@ -242,10 +190,7 @@ def predict_force_from_dC(
 
 
 def _check_reading(y: float, dC_coarse: Array, U_max: float, design: SensorDesign) -> None:
-    """Refuse a reading of the wrong sign, or beyond what the draws' mean curves reach.
-
-    ``dC_coarse``, shape (ndraws, n_grid), farads: the mean curves on ``(0, U_max]``.
-    """
+    """Refuse a reading of the wrong sign, or beyond the mean curves ``dC_coarse`` reach."""
     lowest, highest = float(dC_coarse.min()), float(dC_coarse.max())
     if y > 0:
         raise ValueError(
@@ -270,13 +215,9 @@ def _refined_points(
     U_range: tuple[float, float],
     n_refine: int,
 ) -> tuple[Array, Array]:
-    """Each draw's refinement displacements, metres, shape (ndraws, n_refine), sorted.
+    """Each draw's ``n_refine`` displacements within ten noise widths of its most likely one.
 
-    ``n_refine`` points within ten noise widths (noise / slope of the mean curve
-    ``dC_coarse``, shape (ndraws, n_grid)) of the draw's most likely displacement on the
-    common ``coarse`` grid, shape (n_grid,), clipped to ``U_range``; the draw's grid is
-    both sets of points together, in order. Also returns the reading's log density on
-    the coarse grid, shape (ndraws, n_grid).
+    Also the reading's log density on the ``coarse`` grid, shape (ndraws, n_grid).
     """
     U_lo, U_max = U_range
     log_like = noise.log_density(y, dC_coarse, *_per_row(sigma, nu))
@@ -298,13 +239,7 @@ def _per_row(sigma: Array, nu: Array | None) -> tuple[Array, Array | None]:
 def _sample_linear_density(
     rng: np.random.Generator, K: Array, grid: Array, density: Array, m: int
 ) -> tuple[Array, Array]:
-    """``m`` samples per row of a density linear in ``K`` between the nodes.
-
-    ``K``, ``grid`` (metres) and ``density`` (unnormalised) have shape (ndraws, n);
-    the row's trapezoid CDF picks an interval, then the linear density is sampled
-    exactly within it. Returns ``K`` and the displacement of each sample, shape
-    (ndraws, m); two ``rng.random((ndraws, m))`` calls, in that order.
-    """
+    """``m`` exact samples per row of a density linear in ``K`` between the nodes, with their U."""
     size = K.shape[0]
     mass = 0.5 * (density[:, 1:] + density[:, :-1]) * np.diff(K, axis=1)
     cdf = np.cumsum(mass, axis=1)
@@ -336,31 +271,9 @@ def predict_measured_force_from_dC(
 ) -> Predictive:
     """Posterior predictive of a force *measurement* made with one capacitance reading.
 
-    :func:`predict_force_from_dC` gives the applied force behind the reading (its
-    uncertainty is the parameters' and the capacitance noise's); a force gauge
-    reading the same load adds its own noise. Each sample of the applied force
-    gets one draw of the force noise of the same posterior draw
-    (:meth:`NoiseModel.rvs`), so the interval is the one a measured force
-    should fall in, at the stated level, when the model holds.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        As for :func:`predict_force_from_dC`, plus the force noise
-        (``sigma_F`` or ``sigma_F_rel``, ``nu_F`` unless fixed by ``likelihood``).
-    design : SensorDesign
-    dC_obs : float, farads
-        The reading as ``C - C0``.
-    rng : numpy.random.Generator
-    likelihood : see :func:`noise_parameters` (both observables)
-    level : float
-    **kwargs
-        Passed to :func:`predict_force_from_dC` (``U_max``, ``samples_per_draw``, ...).
-
-    Returns
-    -------
-    Predictive
-        ``quantity = "F"``, samples of the measured force in newtons.
+    :func:`predict_force_from_dC` (``kwargs`` go to it), each sample plus one draw of
+    the force noise of its posterior draw: the interval a force gauge's reading of the
+    same load should fall in.
     """
     draws = Draws.of(draws)
     applied = predict_force_from_dC(draws, design, dC_obs, rng, likelihood, level=level, **kwargs)
@@ -370,15 +283,8 @@ def predict_measured_force_from_dC(
     samples = noise.rvs(
         rng, applied.samples[:, None], sigma[index], None if nu is None else nu[index]
     )[:, 0]
-    return _predictive(
-        "F",
-        samples,
-        applied.U,
-        index,
-        level,
-        applied.n_draws,
-        applied.n_draws_reaching,
-    )
+    reaching = applied.n_draws_reaching
+    return _predictive("F", samples, applied.U, index, level, applied.n_draws, reaching)
 
 
 def _invert_force(kappa: Array, design: SensorDesign, U_lo: float, U_max: float) -> Array:
@@ -410,32 +316,11 @@ def predict_dC_from_force(
     Per draw, ``U`` solves ``mu0 K(U) = F_value`` (eq. 10, monotone in U, by
     bisection), then the reading is ``dC(U; theta)`` (eq. 12) plus that draw's noise.
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-    design : SensorDesign
-    F_value : float, newtons
-    rng : numpy.random.Generator
-    likelihood : see :func:`noise_parameters` (capacitance noise).
-    U_max : float, metres, optional
-        Largest displacement considered, default ``0.5 H``.
-    level : float
-    samples_per_draw : int
-
-    Returns
-    -------
-    Predictive
-        ``quantity = "dC"``, samples in farads (``C - C0``). Draws that cannot reach
-        ``F_value`` within ``(0, U_max]`` are left out (``n_draws_reaching``).
-
-    Raises
-    ------
-    ValueError
-        ``F_value`` outside every draw's force range ``[mu0 K(0+), mu0 K(U_max)]``;
-        the message names the value and the attainable range.
+    Draws that cannot reach ``F_value`` within ``(0, U_max]`` are left out; a force
+    outside every draw's range is refused (ValueError naming the range).
     """
     rng = check_rng(rng)
-    level = _check_level(level)
+    level = check_level(level)
     m = check_count(samples_per_draw, "samples_per_draw")
     F_value = float(F_value)
     if not np.isfinite(F_value):

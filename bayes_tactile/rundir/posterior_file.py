@@ -18,25 +18,11 @@ The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
   attribute ``fixed_parameter`` marks them).
 
 ESS and MCSE are the ensemble sampler's
-(:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step
-of chain.h5, read at the thinning; the attribute ``relative_ess`` of ``posterior`` is
-the run's ESS per kept draw): ArviZ's own ESS on this layout sees the walkers
-interleaved in one chain and overstates it 1.2-1.7x. R-hat is ArviZ's
-rank-normalised split R-hat across the independent ensembles.
-
-The two groups of one value per draw and observation (``log_likelihood``,
-``posterior_predictive``) are most of the file at many data points (at 500 points
-and 11,000 draws, 178 of the file's 180 MB in float64), so they are stored in
-float32 and uncompressed: their values are noise to zlib (it saved 9 % for 4.7 s
-of CPU at 500 points, more than the sampling). float32 rounds each value to
-2**-24 = 6e-8 relative: a pointwise log-likelihood of magnitude 40 (the
-capacitance's, in log(1/F)) moves by at most 2.4e-6, so ``elpd_loo`` moves by at
-most about the sum of those over the observations (1e-3 at 500 points; 1e-8 to
-3e-7 observed) against a standard error of order 10, and Pareto k by 0.003 (a fit
-to the largest ratios; the threshold is 0.7). The predictive draws move by 6e-8 of
-a value whose noise is a few per cent. :func:`bayes_tactile.inference.loo.loo`
-computes in float64 from the stored values; plain ``az.loo`` on the file computes
-in float32 and agrees with it to 1e-7 relative in ``elpd_loo``.
+(:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step;
+ArviZ's own ESS sees the walkers interleaved in one chain and overstates it); R-hat is
+ArviZ's rank-normalised split R-hat across the ensembles. ``log_likelihood`` and
+``posterior_predictive`` are most of the file, noise to zlib: float32 and uncompressed
+(``elpd_loo`` moves by about 1e-3 at 500 points against a standard error of order 10).
 """
 
 from __future__ import annotations
@@ -104,12 +90,10 @@ _DIMS = {
     "C_zero_test": ["zero_id"],
 }
 #: Derived quantities that are affine images of one parameter (eq. 15, q * eps_r): the
-#: same ranks up to order and the same autocorrelation, so the same ESS (the tail's
-#: two quantiles swap for C01 = -C2 / 2, and the tail ESS is the smaller of the two).
+#: same ESS as their source.
 _AFFINE_IMAGES = {"C10": "C1", "C01": "C2", "q_eps_r": "q"}
-#: Derived quantities that are a parameter times +-1/2 (eq. 15): scaling by a power of
-#: two and negation commute with every rounding of the autocorrelation estimate (sums,
-#: the FFT, the normalisation), so their tau is their source's exactly.
+#: Derived quantities that are a parameter times +-1/2 (eq. 15): their tau is their
+#: source's exactly (a power of two commutes with every rounding).
 _HALVES = {"C10": "C1", "C01": "C2"}
 
 
@@ -126,16 +110,11 @@ def _to_file(group: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 def _group(
     data: Mapping[str, Any], *, sampled: bool = True, coords: Mapping[str, Any], dims: Mapping
 ) -> Any:
-    """One group as an ``xarray.Dataset`` in ArviZ's layout (``az.from_dict``'s).
+    """One group as an ``xarray.Dataset`` in ``az.from_dict``'s layout and attributes.
 
-    Sampled groups: dims ``(chain, draw, *rest)``; in the others a scalar is a 0-d
-    variable (no dim of size 1, each of which would be one more dimension scale to
-    write and read). ``rest`` dims are named by ``dims[var]``, else ``{var}_dim_{i}``;
-    every dim has a
-    coordinate, ``coords[dim]`` where given, else ``0 .. n - 1``. The attributes
-    ``created_at`` (UTC, ISO 8601), ``arviz_version``, ``inference_library`` and
-    ``inference_library_version`` (bayes_tactile and its version), as ArviZ's
-    converters set them.
+    Sampled groups have dims ``(chain, draw, *rest)``; in the others a scalar is 0-d.
+    ``rest`` dims are ``dims[var]``, else ``{var}_dim_{i}``, with coordinates
+    ``coords[dim]`` or ``0 .. n - 1``.
     """
     import xarray as xr
 
@@ -177,25 +156,10 @@ def _pointwise_groups(
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """``log_likelihood`` and ``posterior_predictive`` of every draw, float32, SI.
 
-    ``offsets`` (draws, n): each draw's baseline term of an absolute-``C`` file
-    (:meth:`~bayes_tactile.inference.posterior.LogPosterior.baseline_draws`), so that
-    both groups are those given the draw's ``C0``.
-
-    ``flat``: the natural parameters of the draws (draws, ndim); ``values``: the same
-    draws by name. The log-likelihood is ``log_posterior.pointwise_log_likelihood``
-    of every draw; the predictive a new observation of every observable at the
-    data's U for every draw, drawn around the same model means
-    (:meth:`~bayes_tactile.inference.posterior.LogPosterior.pointwise_into`: the
-    values of ``predict.curves`` of the draws, bit for bit), one observable after the
-    other: the random stream is that of one draw of every value of the first (``F``),
-    then of the next (``dC``). The log-likelihood is computed in the first
-    observable's pass (it draws nothing), from the same predictions.
-
-    In blocks of draws (``block_walkers``: the (draws, n) float64 temporaries of a
-    block, 256 KiB, stay in cache and are reused instead of being freshly mapped and
-    page-faulted; each value depends on its own draw and observation only, so the
-    blocks change no value), each block's float64 values rounded once to float32 as
-    they are written into the output.
+    ``flat``: the draws' natural parameters (draws, ndim), ``values`` the same by name;
+    ``offsets`` (draws, n) each draw's baseline term of an absolute-``C`` file. One
+    observable after the other (the random stream: every value of ``F``, then of
+    ``dC``), the log-likelihood in the first pass, in cache-sized blocks of draws.
     """
     dataset = log_posterior.dataset
     size, n = len(flat), dataset.n
@@ -238,10 +202,8 @@ def build_inference_data(
 ) -> Any:
     """The groups of a run's ``posterior.nc`` (module docstring) as an ``xarray.DataTree``.
 
-    In ArviZ's layout, in file order: ArviZ 1.x works on the tree as it is, ArviZ 0.23
-    through ``az.from_datatree``. ``rng`` draws the prior first, then the posterior
-    predictive. ``every_step``: :func:`post_burn_values` of the run, when the caller
-    has it (computed here otherwise).
+    ``rng`` draws the prior first, then the posterior predictive. ``every_step``:
+    :func:`post_burn_values` of the run, when the caller has it.
     """
     import xarray as xr
 
@@ -265,8 +227,7 @@ def build_inference_data(
 
     prior_values = prior.sample(rng, prior_draws)
     prior_values = {k: np.asarray(v, dtype=float) for k, v in prior_values.items()}
-    # Fixed values are the fixed values: the prior file's distribution of a parameter
-    # the run fixes (nu_F = 4) is not what the run assumed.
+    # A parameter the run fixes is fixed in the prior group too.
     for name, value in fixed.items():
         prior_values[name] = np.full(prior_draws, value)
     prior_values.update(derived_quantities(prior_values, eps_r))
@@ -375,14 +336,10 @@ QUANTILES = (0.05, 0.5, 0.95)
 
 
 def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str, Any]]:
-    """ESS and Monte Carlo SE of each reported quantile of one quantity's kept draws.
+    """``{"q05": {"ess", "mcse"}, ...}`` of one quantity's kept draws (ensembles, steps * walkers).
 
-    ``draws`` (ensembles, steps * walkers), step-major as in ``posterior.nc``: each
-    walker's series is one chain for ArviZ (the interleaved walkers of one ensemble
-    are not one chain's successive draws). Keyed ``q05``, ``q50``, ``q95``: ``ess``
-    (draws) and ``mcse`` (the draws' unit), through
-    :func:`bayes_tactile.io.inference_data.quantile_ess_mcse`. Draws of shape
-    (quantities, ensembles, steps * walkers) give arrays, one value per quantity.
+    Each walker's series is one chain for ArviZ. Draws of shape (quantities,
+    ensembles, steps * walkers) give arrays, one value per quantity.
     """
     x = np.asarray(draws, dtype=float)
     if x.ndim == 3:
@@ -407,14 +364,9 @@ def post_burn_values(
 ) -> dict[str, np.ndarray]:
     """Every post-burn-in step of every quantity, (ensembles, steps, walkers), SI.
 
-    The sampled parameters, the fixed ones (constant) and the derived quantities. The
-    kept draws of ``posterior.nc`` are every ``thin``-th step of these from the first;
-    the ESS and tau of the run are estimated on them. :func:`build_inference_data`
-    and :func:`summarise` both need them: computed once by the caller, given to both.
+    Sampled, fixed and derived quantities: what the run's ESS and tau are estimated on.
     """
-    # One ensemble at a time (the transform is elementwise: the same numbers and the
-    # same (ensembles, steps, walkers, ndim) array): its temporaries are a quarter of
-    # the size, so the run does not wait on the system for tens of MB of fresh pages.
+    # One ensemble at a time: smaller temporaries, the same numbers.
     natural = np.stack([log_posterior.to_natural(c.chain[burn:]) for c in result.chains])
     values = {n: natural[..., i] for i, n in enumerate(log_posterior.names)}
     for name, value in log_posterior.fixed.items():
@@ -474,13 +426,9 @@ def summarise(
 ) -> dict[str, Any]:
     """Per-parameter statistics, diagnostics and identifiability, as plain data (SI).
 
-    ``ess_bulk``, ``ess_tail`` and ``mcse_mean`` are the ensemble sampler's, of the
-    kept draws, with the autocorrelation estimated on every post-burn-in step
-    (``ess_method`` in the result says how); ``r_hat`` is across the ensembles
-    (:func:`~bayes_tactile.inference.convergence.rank_rhat`). ``idata``: what
-    :func:`build_inference_data` returns, its ``xarray.DataTree`` or an ArviZ
-    ``InferenceData``. ``every_step``: :func:`post_burn_values` of the run, when the
-    caller has it (computed here otherwise).
+    The ESS and MCSE are the ensemble sampler's, estimated on every post-burn-in step;
+    ``r_hat`` is across the ensembles. ``idata``: :func:`build_inference_data`'s tree or
+    an ArviZ ``InferenceData``; ``every_step``: :func:`post_burn_values`, if at hand.
     """
     post_group, prior_group = _dataset(idata, "posterior"), _dataset(idata, "prior")
     K, S = post_group.sizes["chain"], post_group.sizes["draw"]
@@ -576,13 +524,9 @@ def summarise(
         "ensembles": len(result.chains),
         "walkers": walkers,
         "burn_in": int(burn),
-        # The adaptive moves' first phase (0 for other moves): tau, the 50-tau length
-        # and the tau history are those of the chain after it.
+        # The adaptive moves' first phase (0 for other moves).
         "first_phase_steps": int(result.origin),
-        # The independence proposal's Pareto k per ensemble, and phase 2's moves
-        # (inference.sampler.adapt.proposal_pareto_k, proposal_mode).
-        # A k that could not be estimated (not finite) is null; its ensemble counted
-        # the proposal as untrusted (adapt.proposal_mode).
+        # The independence proposal's Pareto k per ensemble (null if not estimated).
         "proposal_pareto_k": None
         if result.proposal_k is None
         else [float(k) if np.isfinite(k) else None for k in result.proposal_k],
@@ -590,8 +534,7 @@ def summarise(
         "thin": int(thin),
         "draws_per_ensemble": int(S),
         "tau_max": float(np.max(result.tau)),
-        # A check whose window holds a walker that never moved has no tau (emcee's
-        # estimator normalises each walker's autocorrelation by its variance): null.
+        # A check whose window holds a walker that never moved has no tau: null.
         "tau_history": [
             {"steps": int(n), "tau_max": float(np.max(t)) if np.all(np.isfinite(t)) else None}
             for n, t in result.tau_history
@@ -633,18 +576,13 @@ _PER_TEST = parameters.BASELINE
 
 
 def _per_test_entries(variable: Any, walkers: int, thin: int) -> dict[str, dict[str, Any]]:
-    """``{"C0[t]": statistics}`` of a per-test variable, SI.
-
-    Drawn from its conditional per kept draw (not a chain of its own), so its ESS and
-    tau are estimated on the kept draws (``thin`` steps apart: tau in steps).
-    """
+    """``{"C0[t]": statistics}`` of a per-test variable, SI, diagnosed on the kept draws."""
     out = {}
     values = to_si(variable)
     K, S = values.shape[:2]
     for j, test in enumerate(np.asarray(variable["test"].values)):
         entry: dict[str, Any] = _stats(values[..., j].ravel())
-        # A baseline of ~pF known to ~0.01 fF: its diagnostics (shift invariant) on the
-        # offset from its mean, whose spread is not lost beside the value.
+        # Diagnostics (shift invariant) on the offset from the mean: no precision lost.
         x = values[..., j] - entry["mean"]
         bulk, tail = ensemble_bulk_tail_ess(x, walkers, thin=1)
         mean = ensemble_ess(x, walkers, "mean", thin=1)
@@ -681,11 +619,7 @@ def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
 
 
 def ess_per_draw(summary: Mapping[str, Any]) -> tuple[float, float] | None:
-    """The run's ESS of the mean per kept draw: (mean, smallest) over sampled parameters.
-
-    From ``summary.json`` (:func:`summarise`), whose ESS uses every post-burn-in step;
-    each capped at 1. None when the summary has no ESS (a run that did not vary).
-    """
+    """The run's ESS of the mean per kept draw from ``summary.json``: (mean, smallest), or None."""
     n = summary["ensembles"] * summary["draws_per_ensemble"]
     return _per_draw(
         [
@@ -702,16 +636,12 @@ def _store_ess(
 ) -> None:
     """Each varying variable's ``ess_mean`` attribute, and the group's ``relative_ess``.
 
-    The ESS of the mean of the kept draws, from every post-burn-in step
-    (:func:`~bayes_tactile.inference.convergence.ensemble_ess` with ``thin``); the kept
-    draws alone cannot give it as well. ``relative_ess`` is the mean over the
-    variables of ``ess_mean / draws`` (PSIS's ``r_eff``, as ArviZ defines it) and
+    ``relative_ess`` is the mean of ``ess_mean / draws`` (PSIS's ``r_eff``),
     ``relative_ess_min`` the smallest.
     """
     ess = {}
     for name, var in posterior.data_vars.items():
-        # The baselines are drawn per kept draw, not chained: the sampled parameters'
-        # ESS is the draws' (summarise gives each test's C0 its own).
+        # The baselines are drawn per kept draw, not chained.
         if name not in _PER_TEST and np.ptp(var.values) > 0:
             ess[name] = ensemble_ess(every_step[name].reshape(K, -1), walkers, "mean", thin=thin)
             var.attrs["ess_mean"] = float(ess[name])
@@ -721,16 +651,10 @@ def _store_ess(
 
 
 def write_posterior_file(tree: Any, path: Path) -> None:
-    """Write the tree of :func:`build_inference_data` to ``path`` (``posterior.nc``), atomically.
+    """Write the tree of :func:`build_inference_data` to ``path`` atomically.
 
-    netCDF-4 through xarray (:func:`bayes_tactile.io.inference_data.write`), compressed
-    with zlib except ``log_likelihood`` and ``posterior_predictive`` (module docstring:
-    incompressible).
-
-    The file is built in memory and written with one plain write: HDF5 never writes
-    to the disk itself, so a full disk is an ordinary ``OSError`` (an
-    :class:`~bayes_tactile.io.files.OutputError` naming the file) instead of an HDF5 error with an
-    unflushed file left open.
+    Built in memory and written in one plain write, so a full disk is an
+    :class:`~bayes_tactile.io.files.OutputError` naming the file.
     """
     groups = {name: tree[name].to_dataset() for name in inference_data.group_names(tree)}
     data = inference_data.write(groups, uncompressed=_UNCOMPRESSED)
@@ -749,10 +673,7 @@ def to_si(variable: Any) -> np.ndarray:
 
 
 def fixed_parameters(posterior: Any) -> dict[str, float]:
-    """The fixed parameters stored in ``constant_data`` (SI).
-
-    ``posterior``: a ``posterior.nc`` as a ``DataTree`` or an ``arviz.InferenceData``.
-    """
+    """The fixed parameters stored in ``constant_data`` of a ``posterior.nc`` (SI)."""
     if "constant_data" not in inference_data.group_names(posterior):
         return {}
     group = posterior["constant_data"]

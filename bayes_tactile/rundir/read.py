@@ -1,33 +1,9 @@
-"""A finished run directory read back: summary, configuration, posterior, chains.
+"""A finished run directory read back: summary, configuration, posterior, chains (SI).
 
-:func:`load_run` is the one place that reads what :func:`bayes_tactile.workflows.run.run`
-wrote (``summary.json``, ``config.json``, ``posterior.nc``, ``chain.h5``); the
-report and the prediction commands work on the :class:`Run` it returns, and so can
-a notebook::
-
-    from bayes_tactile.rundir.read import load_run
-    run = load_run("runs/paper-table1")
-    draws = run.draws()              # Draws: draws["mu0"], shape (ndraws,), SI units
-    draws.to_xarray()                # an xarray.Dataset, dim "draw", attrs["units"]
-
-Everything is in SI units and ``dC`` is ``C - C0`` (negative for this sensor), as in
-the run directory.
-
-A run directory is verified when it is loaded, so a damaged or edited file is
-refused with one line naming it instead of a traceback or a silently different
-answer:
-
-* every file is checked against the schema its writer produces (``summary.json`` a
-  JSON object with the statistics of every parameter, ``config.json`` a design,
-  likelihood and sampler the package accepts, ``posterior.nc`` readable in full, with
-  every sampled parameter, one chain per ensemble, the data and displacements);
-* ``summary.json`` carries ``integrity`` (written by :func:`seal_summary` at the end of
-  a run): the SHA-256 of the bytes of ``posterior.nc`` and ``config.json`` and of the
-  summary's own content, so an edited median, posterior or design is found.
-
-A run directory of a layout this version does not read (bayes_tactile 0.6 and
-earlier: no file hashes, no stop rule, no ``relative_ess``) is refused with the
-version it comes from and the command that makes a new one.
+:func:`load_run` is the one reader of what :func:`bayes_tactile.workflows.run.run`
+wrote. It verifies every file against its writer's format and against the SHA-256
+seal in ``summary.json`` (:func:`seal_summary`), so a damaged, edited or older-layout
+file is refused with one line naming it.
 """
 
 from __future__ import annotations
@@ -61,7 +37,6 @@ __all__ = [
     "RunDirectoryError",
     "ChangedFileError",
     "load_run",
-    "verify_run",
     "seal_summary",
     "resolved_config_hash",
     "file_sha256",
@@ -106,22 +81,10 @@ class ChangedFileError(RunDirectoryError):
 class Run:
     """A finished calibration run.
 
-    Attributes
-    ----------
-    path : Path
-        The run directory.
-    summary : mapping
-        ``summary.json``.
-    config : mapping
-        ``config.json`` (the resolved configuration).
-    design : SensorDesign
-    likelihood : LikelihoodConfig
-    dataset : Dataset
-        The data the run was fitted to (SI; ``dC`` as ``C - C0``).
-    posterior_file : xarray.DataTree
-        ``posterior.nc``, read into memory (the draws come from here).
-    messages : tuple of str
-        What the loader noticed (a data or prior file changed since the run, ...).
+    ``summary`` and ``config`` are ``summary.json`` and ``config.json``; ``dataset`` the
+    data the run was fitted to (SI, ``dC`` as ``C - C0``); ``posterior_file``
+    ``posterior.nc`` read into memory (an ``xarray.DataTree``); ``messages`` what the
+    loader noticed (a data file changed since the run, ...).
     """
 
     path: Path
@@ -153,11 +116,7 @@ class Run:
 
     @functools.cached_property
     def idata(self) -> Any:
-        """``posterior.nc`` as the installed ArviZ's type (InferenceData on 0.23, DataTree on 1.x).
-
-        The same arrays as :attr:`posterior_file`
-        (:func:`bayes_tactile.io.inference_data.to_arviz`).
-        """
+        """``posterior.nc`` as the installed ArviZ's type (InferenceData 0.23, DataTree 1.x)."""
         return inference_data.to_arviz(self.posterior_file)
 
     @property
@@ -192,19 +151,8 @@ class Run:
     def draws(self, names: Sequence[str] | None = None, max_draws: int | None = None) -> Draws:
         """Posterior draws, flattened over ensembles: a :class:`Draws`, ``name -> (ndraws,)``, SI.
 
-        A fixed parameter (stored in ``constant_data``) comes as its value repeated.
-        Checked once: one length, finite, positive where the parameter must be and
-        (all names) the forward model's parameters present; all names and draws are
-        read once and shared (the draws are immutable). The predictions take it as it
-        is; ``draws.to_xarray()`` gives the labelled arrays with their units.
-
-        Parameters
-        ----------
-        names : sequence of str, optional
-            Default: every variable of the posterior group.
-        max_draws : int, optional
-            Keep at most this many, evenly spaced through the ensembles (every
-            ensemble contributes alike; deterministic, no random generator needed).
+        A fixed parameter comes as its value repeated. ``names``: default every
+        variable; ``max_draws``: keep at most this many, evenly spaced.
         """
         if names is None and max_draws is None:
             return self._all_draws
@@ -225,23 +173,10 @@ class Run:
         return _flatten(posterior.prior, names, None, fixed_parameters(posterior))
 
     def chains(self) -> tuple[list[np.ndarray], tuple[str, ...]]:
-        """Every step of every ensemble from ``chain.h5``, on the natural scale (SI).
+        """Every step (steps, walkers, ndim) of every ensemble in ``chain.h5``, SI, and the names.
 
-        Returns
-        -------
-        chains : list of ndarray, shape (steps, walkers, ndim)
-            One per ensemble, burn-in included.
-        names : tuple of str
-            The sampled parameters (columns).
-
-        Raises
-        ------
-        ChangedFileError
-            ``chain.h5`` is not the file the run sealed (edited, or a link).
-        RunDirectoryError
-            ``chain.h5`` missing, not sealed, unreadable, of another shape, or not the
-            chain behind ``posterior.nc`` (checked on the first kept draw of each
-            ensemble).
+        Refused (:class:`RunDirectoryError`) when the file is missing, unsealed, edited,
+        unreadable or not the chain behind ``posterior.nc``.
         """
         import emcee
 
@@ -300,10 +235,7 @@ def _flatten(
     max_draws: int | None,
     fixed: Mapping[str, float] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Draws of ``group`` in SI (``si_factor`` applied), fixed parameters repeated.
-
-    A per-test variable (an absolute-C run's ``C0``) comes as (ndraws, tests).
-    """
+    """Draws of ``group`` in SI, fixed parameters repeated; a per-test variable (ndraws, tests)."""
     fixed = dict(fixed or {})
     present = [str(n) for n in group.data_vars]
     if names is None:
@@ -341,12 +273,9 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def file_sha256(path: Path) -> str:
-    """SHA-256 (hex) of the bytes of ``path``, read in blocks."""
-    digest = hashlib.sha256()
+    """SHA-256 (hex) of the bytes of ``path``."""
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def _content_sha256(summary: Mapping[str, Any]) -> str:
@@ -357,13 +286,7 @@ def _content_sha256(summary: Mapping[str, Any]) -> str:
 
 
 def seal_summary(summary: Mapping[str, Any], directory: str | Path) -> dict[str, Any]:
-    """``summary`` with ``integrity``: hashes of posterior.nc, config.json and itself.
-
-    Called by the run just before it writes ``summary.json`` (after ``posterior.nc``
-    and ``config.json`` are final); the file bytes are hashed, not their content, so
-    the hash does not depend on what posterior.nc holds. ``chain.h5`` and
-    ``config.toml`` are hashed too when the run wrote them (:data:`SEALED_IF_PRESENT`).
-    """
+    """``summary`` with ``integrity``: the SHA-256 of the sealed files' bytes and of itself."""
     directory = Path(directory)
     out = {k: v for k, v in summary.items() if k != INTEGRITY}
     seal = {name: file_sha256(directory / name) for name in SEALED_FILES}
@@ -405,13 +328,7 @@ def without_non_finite(value: Any) -> Any:
 
 
 def resolved_config_hash(config: Mapping[str, Any]) -> str:
-    """The configuration hash of a ``config.json`` (as ``RunConfig.config_hash`` computes it).
-
-    Raises
-    ------
-    TypeError, KeyError, AttributeError
-        ``config`` is not a configuration (no ``sampler`` table, ...).
-    """
+    """The configuration hash of a ``config.json`` (as ``RunConfig.config_hash`` computes it)."""
     skip = (*_ADDED_CONFIG_KEYS, *_COSMETIC_CONFIG_KEYS)
     data = {k: v for k, v in config.items() if k not in skip}
     data["sampler"] = {k: v for k, v in data["sampler"].items() if k != "progress"}
@@ -420,6 +337,10 @@ def resolved_config_hash(config: Mapping[str, Any]) -> str:
 
 def _is_int(value: Any, low: int) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
+def _is_strings(value: Any) -> bool:
+    return isinstance(value, list) and all(isinstance(item, str) for item in value)
 
 
 def _is_number(value: Any) -> bool:
@@ -446,8 +367,7 @@ def _check_summary(summary: Mapping[str, Any], path: Path) -> None:
     for key, low in (("ensembles", 1), ("walkers", 2), ("steps", 1), ("burn_in", 0), ("thin", 1)):
         if not _is_int(summary.get(key), low):
             raise bad(key, f"an integer >= {low}")
-    sampled = summary.get("sampled")
-    if not (isinstance(sampled, list) and sampled and all(isinstance(n, str) for n in sampled)):
+    if not (_is_strings(summary.get("sampled")) and summary["sampled"]):
         raise bad("sampled", "a list of parameter names")
     for key in ("name", "config_hash"):
         if not isinstance(summary.get(key), str):
@@ -468,13 +388,10 @@ def _check_summary(summary: Mapping[str, Any], path: Path) -> None:
                 )
         if not isinstance(entry.get("unit"), str):
             raise RunDirectoryError(f"{path}: parameters.{name}.unit is not a string")
-    missing = [n for n in sampled if n not in parameters]
+    missing = [n for n in summary["sampled"] if n not in parameters]
     if missing:
         raise RunDirectoryError(f"{path}: sampled parameters {missing} have no statistics")
-    if "messages" in summary and not (
-        isinstance(summary["messages"], list)
-        and all(isinstance(m, str) for m in summary["messages"])
-    ):
+    if "messages" in summary and not _is_strings(summary["messages"]):
         raise bad("messages", "a list of strings")
 
 
@@ -517,16 +434,7 @@ def _check_integrity(summary: Mapping[str, Any], root: Path) -> None:
 def sealed_file(summary: Mapping[str, Any], root: Path, name: str) -> Path | None:
     """``root / name`` if it is the file the run sealed; None if it is absent or unsealed.
 
-    For the files of :data:`SEALED_IF_PRESENT`, which a reader uses only through this:
-    a file the seal does not cover (absent when the run finished, or a run sealed
-    before they were) is not read, so an edited or foreign file is never shown as the
-    run's.
-
-    Raises
-    ------
-    ChangedFileError
-        ``name`` is a symbolic link (whatever it points to), or its bytes are not those
-        the run sealed.
+    Raises :class:`ChangedFileError` for a symbolic link or bytes the run did not seal.
     """
     path = root / name
     if path.is_symlink():
@@ -568,9 +476,7 @@ def _check_config(config: Mapping[str, Any], path: Path) -> tuple[SensorDesign, 
     likelihood = _likelihood(tables["likelihood"], path)
     if "stop" not in tables["sampler"]:
         raise _old_layout(path, "[sampler] records no stop rule", "0.6 or earlier")
-    # A finished run of 0.7 may record the retired stop = "tau-stable" with its keys
-    # tau_rtol and tau_stability: nothing is sampled from a finished run, so its other
-    # settings are checked under the ess rule.
+    # A retired stop = "tau-stable" (and its keys): the other settings checked under "ess".
     sampler = {k: v for k, v in tables["sampler"].items() if k not in _RETIRED_SAMPLER_KEYS}
     if sampler["stop"] == "tau-stable":
         sampler["stop"] = "ess"
@@ -651,23 +557,16 @@ def _dataset(
     return dataset_from_arrays(U, columns.get("F"), columns.get("dC"), name=Path(name).stem)
 
 
-def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, list[str]]:
-    """Read and verify a finished run directory's files (see the module docstring).
-
-    Returns
-    -------
-    summary, config : dict
-        ``summary.json`` and ``config.json``.
-    posterior : xarray.DataTree
-        ``posterior.nc``, read into memory.
-    messages : list of str
-        What the loader noticed (empty here; :func:`load_run` adds to it).
+def load_run(path: str | os.PathLike[str]) -> Run:
+    """Read and verify a finished run directory written by ``bayes-tactile run``.
 
     Raises
     ------
     RunDirectoryError
-        (a ``ValueError``) a missing, damaged, edited or inconsistent file; one line
-        naming it, the key and what the run writes.
+        (a ``ValueError``) the directory does not exist or lacks ``summary.json``,
+        ``config.json`` or ``posterior.nc`` (an unfinished run has no summary), or a
+        file is unreadable, not in its writer's format, or edited since the run (its
+        hash); the message names the file.
     """
     root = Path(path)
     if not root.is_dir():
@@ -680,12 +579,11 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
                 else ""
             )
             raise RunDirectoryError(f"{root}: missing {name}{hint}")
-    messages: list[str] = []
     summary = _read_json(root / "summary.json")
     _check_summary(summary, root / "summary.json")
     _check_integrity(summary, root)
     config = _read_json(root / "config.json")
-    _check_config(config, root / "config.json")
+    design, likelihood = _check_config(config, root / "config.json")
     try:
         recomputed = resolved_config_hash(config)
     except (TypeError, KeyError, AttributeError, ValueError):
@@ -698,32 +596,7 @@ def verify_run(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], Any, l
         )
     posterior = _read_posterior(root / "posterior.nc")
     _check_posterior(posterior, summary, root / "posterior.nc")
-    return summary, config, posterior, messages
-
-
-def load_run(path: str | os.PathLike[str]) -> Run:
-    """Read and verify a finished run directory (:func:`verify_run`).
-
-    Parameters
-    ----------
-    path : path
-        A directory written by ``bayes-tactile run`` (it holds ``summary.json``).
-
-    Returns
-    -------
-    Run
-
-    Raises
-    ------
-    RunDirectoryError
-        (a ``ValueError``) the directory does not exist or lacks ``summary.json``,
-        ``config.json`` or ``posterior.nc`` (an unfinished run has no summary), or a
-        file is unreadable, not in its writer's format, or edited since the run (its
-        hash); the message names the file.
-    """
-    root = Path(path)
-    summary, config, posterior, messages = verify_run(root)
-    design, likelihood = _check_config(config, root / "config.json")
+    messages: list[str] = []
     dataset = _dataset(config, summary, posterior, messages)
     return Run(
         path=root,

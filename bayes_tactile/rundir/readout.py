@@ -1,23 +1,10 @@
 """Using a calibrated sensor: the force behind a capacitance reading, and the reading at a force.
 
-These are :func:`bayes_tactile.predict.core.predict_force_from_dC` and
-:func:`~bayes_tactile.predict.core.predict_dC_from_force` applied to a run directory, with
-units and the sign convention handled at the door. For a notebook::
-
-    from bayes_tactile.rundir.readout import force_from_capacitance
-    p = force_from_capacitance("runs/paper-table1", 3.0)          # C0 - C = 3 fF
-    p.median, p.interval                                          # newtons
-    force_from_capacitance("runs/paper-table1", -3.0, signed=True)  # the same reading
-
-Sign convention
----------------
-This in-plane sensor *loses* capacitance under load (eq. 12 gives ``C - C0 < 0``;
-docs/paper.md §4). A reading is given, by default, as the size of the change, the
-decrease ``C0 - C``, a positive number, as Table 1 lists it. With ``signed=True`` it
-is ``C - C0`` (negative). A negative value without ``signed=True``, or a positive one
-with it, would be a capacitance increase the model cannot produce; it is refused
-with a message that shows both ways of writing the reading, never silently flipped.
-Capacitance outputs are always the decrease ``C0 - C``.
+:mod:`bayes_tactile.predict.core` applied to a run directory, with units and the sign
+convention handled at the door. The sensor loses capacitance under load (eq. 12); a
+reading is by default the decrease ``C0 - C`` (positive, as Table 1), with
+``signed=True`` it is ``C - C0``. A sign that would mean an increase is refused, never
+flipped. Capacitance outputs are always the decrease ``C0 - C``.
 """
 
 from __future__ import annotations
@@ -75,12 +62,8 @@ FORCE_UNITS = units.FORCE
 _DISPLAY = {"force": units.display("N"), "capacitance": units.display("F")}
 
 #: Least share of the posterior draws whose mean curve must reach the given value
-#: (a reading or a force) within 0 < U <= U_max, in both directions: a prediction
-#: from the rest alone would be conditional on, say, only the softest sensors, or
-#: (for a reading) mixes in draws that put the force at the top of the prior's range.
+#: (a reading or a force) within 0 < U <= U_max, in both directions.
 MIN_REACHING = 0.99
-
-
 #: A prediction is flagged as extrapolated when its median displacement lies outside
 #: the calibration data's depths by more than this share of their span.
 EXTRAPOLATION_MARGIN = 0.05
@@ -98,34 +81,12 @@ class ExtrapolationWarning(UserWarning):
 class Prediction:
     """A posterior predictive of one quantity from a run, in display units.
 
-    Attributes
-    ----------
-    quantity : {"force", "capacitance"}
-        The predicted quantity: the applied force (N), or the capacitance decrease
-        ``C0 - C`` of a new reading (fF).
-    unit : str
-        ``"N"`` or ``"fF"``.
-    median, lower, upper : float
-        Median and central ``level`` interval, in ``unit``.
-    level : float
-    given : dict
-        What was given: ``quantity``, ``value`` and ``unit`` as typed, the
-        ``convention`` of a capacitance, and ``value_si`` (newtons, or ``C - C0`` in
-        farads).
-    predictive : bayes_tactile.predict.core.Predictive
-        The samples behind it, SI units (a capacitance as ``C - C0``).
-    run_name : str
-    converged : bool
-        Whether the run's sampler converged; predictions from a run that did not
-        are not trustworthy.
-    seed : int
-    coverage : float
-        Share of the posterior draws whose mean curve reaches the given value.
-    calibrated_U : tuple of float, metres
-        Smallest and largest depth of the calibration data.
-    extrapolated : bool
-        The prediction's median displacement lies outside ``calibrated_U``: the
-        model is used beyond the data that calibrated it.
+    ``quantity`` is ``"force"`` (N) or ``"capacitance"`` (the decrease ``C0 - C``, fF);
+    ``median``, ``lower``, ``upper`` the median and central ``level`` interval in
+    ``unit``; ``given`` what was given (as typed, and ``value_si``); ``predictive`` the
+    SI samples behind it; ``coverage`` the share of draws reaching the given value;
+    ``calibrated_U`` the calibration data's depth range (m); ``extrapolated`` whether
+    the median displacement lies outside it.
     """
 
     quantity: str
@@ -259,9 +220,8 @@ def _check_coverage(p: predict.Predictive, shown: str, run: Run) -> float:
 def noise_floor(run: Run, level: float = 0.90) -> float | None:
     """Half-width (F) of the central ``level`` interval of a reading at zero change.
 
-    The run's capacitance noise model at a mean change of 0, per posterior draw, its
-    median over the draws. None when the noise is proportional to the change (no
-    floor) or the run has no capacitance likelihood.
+    The posterior median over the draws; None when the noise is proportional to the
+    change or the run has no capacitance likelihood.
     """
     noise = run.likelihood.get("dC")
     if noise is None or noise.proportional:
@@ -317,19 +277,9 @@ def _rng(run: Run, seed: int | None) -> tuple[np.random.Generator, int]:
 
 
 def reading_to_si(value: float, unit: str = "fF", *, signed: bool = False) -> float:
-    """Convert a capacitance reading to ``C - C0`` in farads, refusing an ambiguous sign.
+    """A reading (``C0 - C``, or ``C - C0`` if ``signed``) as ``C - C0`` in farads.
 
-    Parameters
-    ----------
-    value : float
-        The decrease ``C0 - C`` (default, positive) or, with ``signed``, ``C - C0``.
-    unit : {"F", "pF", "fF", "aF"}
-    signed : bool
-
-    Raises
-    ------
-    ValueError
-        A value of the sign that would mean a capacitance increase, or zero.
+    Zero, and a sign that would mean an increase, are refused.
     """
     value = _finite(value, "capacitance change")
     factor = _factor(unit, CAPACITANCE_UNITS, "capacitance change")
@@ -367,62 +317,35 @@ def force_from_capacitance(
 ) -> Prediction:
     """Posterior predictive of the applied force behind one capacitance reading.
 
-    Parameters
-    ----------
-    run : Run or path
-        A run directory or a loaded :class:`~bayes_tactile.rundir.read.Run`.
-    value : float
-        The reading: the decrease ``C0 - C`` (positive), or ``C - C0`` with ``signed``.
-    unit : {"fF", "pF", "aF", "F"}
-    signed : bool
-        Read ``value`` as ``C - C0``.
-    level : float
-        Probability of the central interval.
-    seed : int, optional
-        Default: the run's seed (so the same call gives the same numbers).
-    U_max : float, metres, optional
-        Upper end of the force prior's range (default ``0.5 H``, see
-        :func:`bayes_tactile.predict.core.predict_force_from_dC`).
-
-    Returns
-    -------
-    Prediction
-        ``quantity = "force"``, newtons.
-
-    Raises
-    ------
-    ValueError
-        Ambiguous sign, unknown unit, a reading outside the calibrated curves' range, or
-        a reading within the capacitance noise of zero change (:func:`noise_floor`).
+    ``value``: the decrease ``C0 - C`` (positive), or ``C - C0`` with ``signed``;
+    ``level``: of the central interval; ``seed``: default the run's; ``U_max``: upper
+    end of the force prior's range (default ``0.5 H``). Raises :class:`ReadoutError`
+    for an ambiguous sign, an unknown unit, a reading outside the calibrated curves'
+    range or within the noise of zero change (:func:`noise_floor`).
     """
     run = _as_run(run)
     dC = reading_to_si(value, unit, signed=signed)
-    _check_above_noise(
-        noise_floor(run, level),
-        dC,
-        level,
-        f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}",
-    )
+    convention = "C - C0" if signed else "C0 - C"
+    shown = f"reading {convention} = {value:g} {unit}"
+    _check_above_noise(noise_floor(run, level), dC, level, shown)
     rng, seed = _rng(run, seed)
     try:
         p = predict.predict_force_from_dC(
             run.draws(), run.design, dC, rng, run.likelihood, U_max=U_max, level=level
         )
     except ValueError as err:
-        shown = f"C - C0 = {value:g}" if signed else f"C0 - C = {value:g}"
-        raise ReadoutError(f"reading {shown} {unit}: {err}") from None
+        raise ReadoutError(f"{shown}: {err}") from None
     given = {
         "quantity": "capacitance change",
         "value": float(value),
         "unit": unit,
-        "convention": "C - C0" if signed else "C0 - C",
+        "convention": convention,
         "value_si": dC,
         "unit_si": "F (C - C0)",
     }
     prediction = Prediction(
         "force", "N", p.median, p.lower, p.upper, p.level, given, p, run.name, run.converged, seed
     )
-    shown = f"reading {'C - C0' if signed else 'C0 - C'} = {value:g} {unit}"
     return _finish(prediction, run, p, shown)
 
 
@@ -437,27 +360,9 @@ def capacitance_from_force(
 ) -> Prediction:
     """Posterior predictive of a new capacitance reading at a known applied force.
 
-    Parameters
-    ----------
-    run : Run or path
-    value : float
-        Applied force, compression positive.
-    unit : {"N", "mN"}
-    level, seed, U_max
-        As :func:`force_from_capacitance`.
-
-    Returns
-    -------
-    Prediction
-        ``quantity = "capacitance"``: the decrease ``C0 - C`` in fF (the quantiles
-        of ``C - C0`` flipped).
-
-    Raises
-    ------
-    ValueError
-        Unknown unit, or a force that fewer than ``MIN_REACHING`` (99 %) of the draws
-        can produce within ``0 < U <= U_max`` (the force does not vanish as U -> 0,
-        eq. 7).
+    ``value``: compression positive; the rest as :func:`force_from_capacitance`. The
+    prediction is the decrease ``C0 - C`` in fF. Raises :class:`ReadoutError` for an
+    unknown unit or a force fewer than ``MIN_REACHING`` of the draws produce.
     """
     run = _as_run(run)
     force = _finite(value, "force") * _factor(unit, FORCE_UNITS, "force")
@@ -497,21 +402,9 @@ def capacitance_from_force(
 
 
 def read_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, list[float]]:
-    """Read a file of readings: one column headed ``dC [UNIT]`` or ``F [UNIT]``.
+    """``(quantity, unit, values)`` of a file of readings headed ``dC [UNIT]`` or ``F [UNIT]``.
 
-    Lines starting with ``#`` and blank lines are skipped; every other line holds one
-    finite number. :func:`iter_values_csv` gives the values one at a time.
-
-    Returns
-    -------
-    quantity : {"dC", "F"}
-    unit : str
-    values : list of float
-
-    Raises
-    ------
-    ReadoutError
-        Naming the file, the line and what is allowed.
+    ``#`` lines and blank lines are skipped; every other line holds one finite number.
     """
     quantity, unit, values = iter_values_csv(path)
     return quantity, unit, list(values)
@@ -533,12 +426,7 @@ def _lines(text: str) -> Iterator[tuple[int, str]]:
 
 
 def iter_values_csv(path: str | os.PathLike[str]) -> tuple[str, str, Iterator[float]]:
-    """:func:`read_values_csv` with the values given one at a time, as they are read.
-
-    The header is read and checked at once; a bad value further down raises
-    :class:`ReadoutError` when the iterator reaches it. Memory stays that of the file's
-    text, however many readings it holds.
-    """
+    """:func:`read_values_csv` with the values given one at a time (the header checked at once)."""
     data = read_bounded(Path(path), MAX_READINGS_BYTES, what="readings file", error=ReadoutError)
     try:
         text = data.decode("utf-8")
@@ -602,12 +490,7 @@ _FORCE_ONLY = ("convention", "method", "ess")
 
 
 def _table(rows: Iterable[dict[str, Any]], unit: str, predicted: str) -> pd.DataFrame:
-    """The rows as a ``pandas.DataFrame``, index ``reading``, units in ``attrs["units"]``.
-
-    ``unit``: that of the given values; ``predicted``: that of the predictions (N, fF).
-
-    A refused reading has NaN where the predicted ones have numbers.
-    """
+    """The rows as a ``pandas.DataFrame``, index ``reading``, units in ``attrs["units"]``."""
     import pandas as pd
 
     columns = [c for c in COLUMNS if predicted == "N" or c not in _FORCE_ONLY]
@@ -669,12 +552,7 @@ def iter_forces_from_capacitances(
     level: float = 0.90,
     seed: int | None = None,
 ) -> Iterator[dict[str, Any]]:
-    """:func:`forces_from_capacitances` one row at a time, :data:`STREAM_CHUNK` readings at once.
-
-    The rows are those of :func:`forces_from_capacitances` (a reading's result does
-    not depend on the others in its chunk, and the random streams run in the
-    readings' order), so any number of readings is predicted in bounded memory.
-    """
+    """:func:`forces_from_capacitances` one row at a time, :data:`STREAM_CHUNK` readings at once."""
     run = _as_run(run)
     rng, _ = _rng(run, seed)
     readout = ForceReadout(run.draws(), run.design, run.likelihood, rng)
@@ -700,7 +578,6 @@ def _force_rows(
     signed: bool,
     level: float,
 ) -> list[dict[str, Any]]:
-    """The rows of one chunk of readings (see :func:`iter_forces_from_capacitances`)."""
     rows: list[dict[str, Any]] = []
     accepted: dict[int, float] = {}  # row -> C - C0 of each reading the coverage rule keeps
     for value in values:
@@ -720,7 +597,6 @@ def _force_rows(
         else:
             accepted[len(rows)] = y
         rows.append(row)
-    # Every accepted reading at once (the roots of all readings found together).
     predicted = readout.predict_many(list(accepted.values()), rng, level=level)
     for index, b in zip(accepted, predicted, strict=True):
         rows[index] |= {
