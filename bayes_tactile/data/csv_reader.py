@@ -4,60 +4,27 @@ A dataset is a CSV file with a ``#`` metadata block and a header naming each
 column's unit, for example (the paper's Table 1)::
 
     # name: paper-table1
-    # source: Kalayeh & Charalambides 2018, Table 1
     # dC_convention: C0 - C
     U [um],F [N],dC [fF]
     30,0.9021,1.3710
 
-Measured columns (``NAME [UNIT]``):
+Measured columns (``NAME [UNIT]``, units in
+:data:`~bayes_tactile.data.measurements.COLUMN_UNITS`): ``U`` (required, positive),
+``F`` (not negative, except at ``U = 0``: a baseline row that is not fitted), ``dC``
+(with ``# dC_convention: C - C0`` or ``C0 - C``; stored as ``C - C0``, the sign of
+eq. 12) or ``C``, an absolute capacitance, whose tests each need a zero-displacement
+loading row: the test's baseline ``C0`` is a likelihood parameter observed by those
+readings, and :attr:`Dataset.dC` holds ``C`` minus their mean. At least one of ``F``
+and a capacitance column. Optional labels (no unit): ``test`` and ``repeat``
+(positive integers: a mounting, with its own ``C0``, and a loading cycle within it)
+and ``direction`` (``loading`` or ``unloading``; only loading rows are fitted, the
+others kept in :attr:`Dataset.unloading`).
 
-* ``U`` (``m``, ``mm``, ``um``), required: punch displacement, positive;
-* ``F`` (``N``, ``mN``): contact force, not negative (except at ``U = 0``, a
-  baseline row that is not fitted: a tared load cell's reading a little below zero
-  there is accepted with a note, :attr:`Dataset.notes`);
-* ``dC`` (``F``, ``pF``, ``fF``): capacitance change, with ``# dC_convention:``
-  ``C - C0`` or ``C0 - C`` in the metadata; the loader converts to ``C - C0``, the
-  sign of eq. 12, so the model and the data are compared like with like;
-* ``C`` (``F``, ``nF``, ``pF``, ``fF``): absolute capacitance as an LCR meter
-  exports it, instead of ``dC``. Each test needs a zero-displacement reading
-  (a loading row with ``U = 0``). The test's baseline ``C0`` is a parameter of the
-  likelihood, one per test, and its zero reading(s) are observations of it with
-  the capacitance noise (:class:`~bayes_tactile.inference.noise.BaselineDensity`):
-  every point of a test shares ``C0``'s uncertainty. :attr:`Dataset.dC` holds
-  ``C`` minus the mean of the test's zero readings (the frame ``C0`` is measured
-  from); :attr:`Dataset.zero_readings` the readings themselves.
-
-At least one of ``F`` and a capacitance column must be present. Label columns
-(no unit), all optional:
-
-* ``test``: a positive integer naming the test (a mounting of the sensor; each has
-  its own baseline ``C0``);
-* ``repeat``: a positive integer naming a loading cycle within a test (the same
-  mounting, so the same ``C0``: a repeat's zero readings are further readings of
-  its test's baseline, and a drift between them is the run file's
-  ``[likelihood.baseline] drift``);
-* ``direction``: ``loading`` or ``unloading``. The fit uses the loading rows only
-  (the model has no hysteresis); the unloading rows are kept in
-  :attr:`Dataset.unloading` for a report to show beside them.
-
-Repeated depths are allowed and every row is an independent observation in the
-likelihood, never averaged. Within one test and repeat the loading rows must not
-decrease in ``U`` and the unloading rows must not increase: a decrease in a file
-without a ``direction`` column is an unmarked unloading branch or a new cycle, and
-is refused with that hint rather than fitted as loading.
-
-A file generated from the model with noise (simulation-based calibration) says so
-with ``# simulated: true``: its forces may then be negative and its capacitance
-changes (or absolute capacitances) of either sign, as noise around a small mean, or
-a large simulated change, makes them; the refusals of a negative force, a
-non-positive ``C`` and the wrong sign
-(:func:`~bayes_tactile.data.design_checks.check_sign`) are for measurements.
-
-Numbers are plain ASCII decimals (``30``, ``0.9021``, ``1e-6``): Python's ``float``
-would also read ``1_0`` as 10 and non-ASCII digits, which in a measurement file are
-typing errors. A UTF-8 byte-order mark (a spreadsheet's export) is ignored. Every
-refusal names the file, the line and the value as written, in the file's unit.
-Published values are never corrected: a suspicious point is the analysis' business.
+Every row is an independent observation, never averaged. Within one test and repeat
+loading rows must not decrease in ``U`` and unloading rows must not increase. A file
+with ``# simulated: true`` may hold negative forces and capacitances of either sign.
+Numbers are plain ASCII decimals; a UTF-8 byte-order mark is ignored. Every refusal
+names the file, the line and the value as written.
 """
 
 from __future__ import annotations
@@ -83,9 +50,7 @@ BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
 
 _DIRECTIONS = ("loading", "unloading")
 _HEADER = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
-# A decimal number in ASCII, as a CSV holds it. Python's float() also takes "1_000",
-# non-ASCII digits ("\uff13\uff10") and surrounding whitespace of any kind; a
-# measurement file should not.
+# A decimal number in ASCII (float() would also take "1_000" and non-ASCII digits).
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 _LABEL_NUMBER = re.compile(r"[1-9][0-9]{0,8}")
@@ -181,17 +146,7 @@ def _read_cell(column: _Column, cell: str, lineno: int, source: str) -> Any:
 
 
 def read_number(text: str) -> float:
-    """A finite number as a data file writes one.
-
-    ASCII digits, an optional '.', an optional exponent (``30``, ``1.5``, ``-2e-3``);
-    not ``1_000``, ``0x10``, full-width or other scripts' digits, which Python's
-    ``float`` would take.
-
-    Raises
-    ------
-    ValueError
-        "is not a finite number" (NaN, infinities, overflow) or "is not a number (...)".
-    """
+    """A finite number in ASCII decimals (``30``, ``1.5``, ``-2e-3``), else ValueError."""
     if _NON_FINITE.fullmatch(text):
         raise ValueError("is not a finite number")
     if not _NUMBER.fullmatch(text):
@@ -226,12 +181,7 @@ def _split(text: str) -> tuple[dict[str, str], dict[str, int], list[tuple[int, s
 def _check_values(
     columns: dict[str, _Column], linenos: list[int], source: str, *, simulated: bool
 ) -> list[str]:
-    """Signs: U > 0 (U = 0 only as a baseline reading of a C file), F >= 0, C > 0.
-
-    A negative force at ``U = 0`` (a load cell tared with the punch resting on the
-    surface reads a little below zero) is not fitted, so it is accepted; the returned
-    notes say so, one per such row.
-    """
+    """Signs: U > 0 (U = 0 only in a C file), F >= 0, C > 0; notes of negative forces at U = 0."""
     notes: list[str] = []
     has_C = "C" in columns
     for i, u in enumerate(columns["U"].values):
@@ -260,8 +210,6 @@ def _check_values(
                     "not negative (compression is positive)"
                 )
     if has_C and not simulated:
-        # A simulated file's readings are C0 plus the model's change and noise, which a
-        # large simulated change takes below zero; a measured capacitance is positive.
         for i, c in enumerate(columns["C"].values):
             if c <= 0:
                 raise DataError(
@@ -317,10 +265,7 @@ def _reading_order(labels: dict[str, list[Any]]) -> np.ndarray:
 def _baselines(
     columns: dict[str, _Column], labels: dict[str, list[Any]], source: str
 ) -> tuple[dict[int, float], dict[int, np.ndarray], dict[int, np.ndarray]]:
-    """Each test's zero-displacement loading readings (farads): their mean, values and order.
-
-    Returns ``({test: mean}, {test: readings}, {test: reading order})``.
-    """
+    """Each test's zero-displacement loading readings (farads): ``{test: mean}``, values, order."""
     C = columns["C"]
     assert C.unit is not None  # a measured column has a unit (the header reader's rule)
     scale = COLUMN_UNITS["C"][C.unit]

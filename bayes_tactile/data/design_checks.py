@@ -22,41 +22,20 @@ import numpy as np
 from bayes_tactile.data.measurements import DataError, Dataset
 from bayes_tactile.physics import model
 
-#: The deepest loading displacement must reach this fraction of the layer thickness
-#: H (0.1 um for the paper's 1 mm layer): shallower, a flat punch on an elastomer
-#: measures its surface roughness, not the layer; a whole U column that shallow is a
-#: unit slip (metres or millimetres written under 'U [um]'), which would otherwise
-#: "converge" to a q thousands of times too large.
+#: The deepest loading displacement must reach this fraction of H: shallower, a flat
+#: punch measures surface roughness; a whole U column that shallow is a unit slip.
 MIN_DEEPEST_OVER_H = 1e-4
-
-#: A deepest loading displacement below this fraction of H is warned about: a depth
-#: inside the model's domain (U < 0.8893 H, eq. 4) written in millimetres under a
-#: 'U [um]' header reads 1000 times too shallow, below 0.8893e-3 H; so every such
-#: column lies under this bound (1 um for the paper's 1 mm layer), and a measured
-#: calibration rarely stays that shallow.
+#: A deepest loading displacement below this fraction of H is warned about: any depth
+#: of the model's domain written in mm under 'U [um]' lies below it.
 WARN_DEEPEST_OVER_H = 1e-3
-
-
-#: The initial shear moduli mu0 = C1 - C2 (Pa) that a sensor's elastomer can have,
-#: from the softest silicone gels (about 1 kPa) to the stiffest polyurethane
-#: elastomers (tens of MPa); PDMS lies near 0.1-1 MPa. Forces that imply a mu0
-#: outside it are most likely in the wrong unit: mN written under 'F [N]' make mu0
-#: 1000 times too large, N under 'F [mN]' 1000 times too small (the paper's forces so
-#: read imply about 220 Pa).
+#: The shear moduli mu0 = C1 - C2 (Pa) an elastomer can have, from the softest
+#: silicone gels to the stiffest polyurethanes; outside, the forces' unit is suspect.
 MU0_RANGE = (1e3, 50e6)
-
-#: The correction factors q of eq. 12 this sensor can plausibly have: two decades
-#: either side of q = 1, where eq. 12 is the parallel-plate change of the electrode
-#: itself. A change 100 times the parallel-plate one would need the fringe field of
-#: an electrode 100 times wider; one 100 times smaller, 99% of the change lost. The
-#: paper's values, 0.2469 (section 5.2) to 2.52 (Fig. 12), lie within one decade of
-#: 1; a capacitance 1000 times off (fF values under 'C [pF]', pF under 'C [fF]')
-#: moves them outside (247 to 2520, 2.5e-4 to 2.5e-3).
+#: The plausible correction factors q of eq. 12: two decades either side of the
+#: parallel-plate q = 1 (the paper's lie within one decade).
 Q_RANGE = (0.01, 100.0)
-
-#: The exponents gamma of eq. 12's correction (U/D_e)^gamma searched when the data
-#: alone are fitted: the paper's -0.27 to 0.13 (section 5.2, Fig. 12) widened to the
-#: weakly-informative prior's one standard deviation (priors/weakly-informative.toml).
+#: The exponents gamma searched when the data alone are fitted: the paper's -0.27 to
+#: 0.13 widened to the weakly-informative prior's one standard deviation.
 GAMMA_RANGE = (-1.0, 1.0)
 #: Grid of gamma over :data:`GAMMA_RANGE` (steps of 0.01).
 _GAMMA_GRID = np.linspace(*GAMMA_RANGE, 201)
@@ -69,13 +48,7 @@ def _rounded(quoted: str) -> str:
 
 
 def check_domain(dataset: Dataset, H: float) -> None:
-    """Refuse displacements outside the model's domain, pointing at the units of the U column.
-
-    Raises
-    ------
-    DataError
-        Naming the data file, the line, the value in the file's unit and the allowed range.
-    """
+    """Refuse displacements outside the model's domain, pointing at the units of the U column."""
     for part in (dataset, dataset.unloading):
         if part is None:
             continue
@@ -93,14 +66,7 @@ def check_domain(dataset: Dataset, H: float) -> None:
 
 
 def check_depth_scale(dataset: Dataset, H: float) -> None:
-    """Refuse a U column whose deepest loading displacement is below ``MIN_DEEPEST_OVER_H H``.
-
-    Raises
-    ------
-    DataError
-        Naming the data file, the deepest value in the file's unit, the least allowed
-        and the header to check.
-    """
+    """Refuse a U column whose deepest loading displacement is below ``MIN_DEEPEST_OVER_H H``."""
     if dataset.U.size == 0:
         return
     i = int(np.argmax(dataset.U))
@@ -119,15 +85,8 @@ def check_depth_scale(dataset: Dataset, H: float) -> None:
 def check_sign(dataset: Dataset, design: Any) -> None:
     """Refuse a capacitance change of the sign the model cannot produce at most points.
 
-    Eq. 12 gives ``C - C0 = q eps_r plate(U) (U/D_e)^gamma`` with ``q > 0``: the sign
-    of ``plate`` (negative for this in-plane sensor) is the only one the model has. A
-    majority of points of the other sign is a flipped ``dC_convention`` (or a C
-    column of another electrode pair), which would otherwise "converge" to nonsense.
-
-    Raises
-    ------
-    DataError
-        Naming the ``dC_convention`` line and the convention to write instead.
+    Eq. 12 with ``q > 0`` has the sign of ``plate`` only: a majority of the other sign
+    is a flipped ``dC_convention`` (or a C column of another electrode pair).
     """
     if dataset.dC is None or dataset.metadata.get("simulated") == "true":
         return
@@ -156,30 +115,14 @@ def check_sign(dataset: Dataset, design: Any) -> None:
 
 
 def check_against_design(dataset: Dataset, design: Any) -> None:
-    """:func:`check_domain`, :func:`check_depth_scale` and :func:`check_sign`.
-
-    The data fit this sensor before a fit starts.
-    """
+    """:func:`check_domain`, :func:`check_depth_scale` and :func:`check_sign`."""
     check_domain(dataset, design.H)
     check_depth_scale(dataset, design.H)
     check_sign(dataset, design)
 
 
 def force_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
-    """Warnings when the forces imply a shear modulus outside :data:`MU0_RANGE`.
-
-    The force is linear in mu0, ``F = mu0 K(U)``
-    (:func:`~bayes_tactile.physics.model.force_per_mu0`), so the data alone give the
-    least-squares ``mu0 = sum(F K) / sum(K^2)``, before any prior. A stiffness that far
-    outside elastomers' is possible in principle, so this warns (the run goes on)
-    rather than refuses. Simulated data are not checked.
-
-    Returns
-    -------
-    list of str
-        One line per problem (none or one), naming the data file, the estimate, the
-        range and the header to check.
-    """
+    """Warnings when the forces' least-squares mu0 (``F = mu0 K(U)``) is outside its range."""
     if dataset.F is None or dataset.metadata.get("simulated") == "true":
         return []
     K = model.force_per_mu0(dataset.U, design)
@@ -205,12 +148,8 @@ def force_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
 def _q_from_capacitance(dataset: Dataset, design: Any) -> tuple[float, float, np.ndarray] | None:
     """Least-squares q of eq. 12 from the data's dC alone: ``(q_low, q_high, gammas)``.
 
-    q is linear in eq. 12 (``dC = q b(U, gamma)``, ``b = eps_r plate (U/D_e)^gamma``),
-    so for each gamma of the grid over :data:`GAMMA_RANGE` it is
-    ``sum(dC b) / sum(b^2)``. With two or more distinct depths the gamma of the
-    smallest residual is taken (``q_low == q_high``, ``gammas`` that one gamma); at
-    one depth gamma and q trade off exactly, and the whole grid's q range is
-    returned. None without capacitance data.
+    For each gamma of the grid q is linear; with two or more depths the best gamma is
+    taken, at one depth the whole grid's q range is returned. None without dC.
     """
     if dataset.dC is None or dataset.dC.size == 0:
         return None
@@ -225,22 +164,7 @@ def _q_from_capacitance(dataset: Dataset, design: Any) -> tuple[float, float, np
 
 
 def capacitance_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
-    """Warnings when the capacitance changes imply a q of eq. 12 outside :data:`Q_RANGE`.
-
-    Like :func:`force_scale_warnings` for the force: q from the data alone
-    (:func:`_q_from_capacitance`), before any prior, compared with the q this
-    sensor's eq. 12 can plausibly have. A capacitance column 1000 times off (fF
-    values under 'C [pF]', pF under 'C [fF]') lands far outside; so do depths in mm
-    under 'U [um]'. A warning, not a refusal: such a q is not impossible. Simulated
-    data are not checked; a change of the wrong sign is :func:`check_sign`'s.
-
-    Returns
-    -------
-    list of str
-        One line per problem (none or one), naming the data file, the column, the
-        largest change as written with its line, the changes eq. 12 gives there for
-        q in :data:`Q_RANGE`, the implied q and the header to check.
-    """
+    """Warnings when the capacitance changes alone imply a q of eq. 12 outside :data:`Q_RANGE`."""
     if dataset.metadata.get("simulated") == "true":
         return []
     fit = _q_from_capacitance(dataset, design)
@@ -290,17 +214,7 @@ def capacitance_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
 
 
 def depth_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
-    """A warning when the deepest loading displacement is below ``WARN_DEEPEST_OVER_H H``.
-
-    Depths in millimetres under a 'U [um]' header (:data:`WARN_DEEPEST_OVER_H`).
-    Shallower still, below ``MIN_DEEPEST_OVER_H H``, :func:`check_depth_scale` refuses.
-
-    Returns
-    -------
-    list of str
-        One line per problem (none or one), naming the data file, the line, the
-        deepest value as written, the bound for this sensor and the header to check.
-    """
+    """A warning when the deepest loading displacement is below ``WARN_DEEPEST_OVER_H H``."""
     if dataset.U.size == 0:
         return []
     i = int(np.argmax(dataset.U))
@@ -319,11 +233,7 @@ def depth_scale_warnings(dataset: Dataset, design: Any) -> list[str]:
 
 
 def scale_warnings(dataset: Dataset, design: Any) -> list[str]:
-    """Every scale warning of ``dataset`` against ``design``, one line each.
-
-    :func:`force_scale_warnings`, :func:`depth_scale_warnings` and
-    :func:`capacitance_scale_warnings`, in that order.
-    """
+    """Every scale warning of ``dataset`` against ``design`` (force, depth, capacitance)."""
     return [
         *force_scale_warnings(dataset, design),
         *depth_scale_warnings(dataset, design),
@@ -334,23 +244,7 @@ def scale_warnings(dataset: Dataset, design: Any) -> list[str]:
 def fitted_warnings(parameters: Mapping[str, Mapping[str, Any]], source: str) -> list[str]:
     """Warnings when a run's posterior median of q or mu0 lies outside its plausible range.
 
-    The same ranges as the data's checks (:data:`Q_RANGE`, :data:`MU0_RANGE`): a run
-    can pass them with a prior that pulls the data's estimate back, or come out
-    beyond them where the data alone were inside. Either way the calibration is not
-    of an elastomer sensor of this kind and the message says so.
-
-    Parameters
-    ----------
-    parameters : mapping
-        ``summary.json``'s ``parameters``: per name ``q05``, ``q50``, ``q95`` (SI).
-    source : str
-        The data file, named in the message.
-
-    Returns
-    -------
-    list of str
-        One line per parameter outside its range: the median, the 90% interval, the
-        range and the headers to check.
+    ``parameters``: ``summary.json``'s; ``source``: the data file, named in the message.
     """
     out = []
     checks = (

@@ -16,7 +16,6 @@ from bayes_tactile.io.errors import UserError
 from bayes_tactile.physics import units
 
 #: Unit scales of the measured columns, to SI.
-# One multiplication by the scale per value (Table 1's U = 30 * 1e-6 exactly as before).
 COLUMN_UNITS = {
     "U": units.LENGTH,
     "F": units.FORCE,
@@ -35,52 +34,16 @@ class DataError(UserError, ValueError):
 class Dataset:
     """Measurements in SI units: the rows the fit uses, and what the file said around them.
 
-    Attributes
-    ----------
-    name : str
-    U : ndarray, shape (n,), metres
-        Punch displacements of the fitted (loading, ``U > 0``) rows, positive;
-        repeated depths allowed, in file order.
-    F : ndarray, shape (n,), newtons, or None
-        Contact force, positive in compression.
-    dC : ndarray, shape (n,), farads, or None
-        Capacitance change ``C - C0`` (eq. 12's sign, negative for this sensor); for
-        an absolute ``C`` column, ``C`` minus the test's zero-displacement reading.
-    metadata : dict
-        The file's ``#`` block (source, conventions, notes).
-    source : str
-        Where the data came from (a path or ``builtin:NAME``).
-    sha256 : str
-        Hash of the file's bytes (reproducibility).
-    test, repeat : ndarray of int, shape (n,), or None
-        The label columns of the fitted rows (None: the file has no such column).
-    lines : tuple of int, length n, or None
-        File line of each fitted row (None for arrays), for messages.
-    units : dict
-        Each column's unit as the file wrote it (``{"U": "um", "C": "pF"}``).
-    capacitance : {"dC", "C", None}
-        Which capacitance column the file had.
-    baseline : dict or None
-        ``{test: C0}`` in farads, the mean of each test's zero-displacement readings,
-        subtracted from an absolute ``C`` column to give :attr:`dC` (None otherwise);
-        test 1 when there is no test column. The likelihood treats ``C0`` as unknown
-        (:class:`~bayes_tactile.inference.noise.BaselineDensity`):
-        this mean only fixes the frame its offset is measured from.
-    zero_readings : dict or None
-        ``{test: ndarray}`` in farads, each test's zero-displacement loading readings
-        of an absolute ``C`` column, in file order (None otherwise).
-    order : ndarray of int, shape (n,), or None
-        Reading order of each fitted row within its test (0 for the test's first
-        row in the file, every direction counted), for a baseline drift; with
-        ``zero_order`` (``{test: ndarray}``) the same for the zero readings. None
-        without an absolute ``C`` column.
-    unloading : Dataset or None
-        The unloading rows (``direction = unloading``, ``U > 0``), for reports only.
-    metadata_lines : dict
-        File line of each metadata key (a message can point at ``dC_convention``).
-    notes : tuple of str
-        What the loader accepted but a user should know (a negative force at
-        ``U = 0``, which is not fitted), one line each naming the file and line.
+    ``U`` (m), ``F`` (N, compression positive) and ``dC`` (``C - C0`` in F, negative
+    for this sensor; an absolute ``C`` column minus its test's zero reading) of the
+    fitted rows (loading, ``U > 0``), in file order; ``test`` and ``repeat`` their
+    labels, ``lines`` their file lines. ``metadata`` is the file's ``#`` block, ``units``
+    each column's unit as written, ``sha256`` the hash of its bytes. For an absolute
+    ``C`` column: ``baseline`` ``{test: mean zero reading}`` (the frame ``C0`` is
+    measured from; ``C0`` itself is a likelihood parameter), ``zero_readings`` the
+    readings, and ``order`` / ``zero_order`` each reading's position within its test.
+    ``unloading`` holds the unloading rows, for reports; ``notes`` what the loader
+    accepted but a user should know.
     """
 
     name: str

@@ -5,21 +5,9 @@ InferenceData group: what ArviZ 0.23 (``az.from_netcdf`` gives an ``InferenceDat
 and ArviZ 1.x (``az.from_netcdf`` gives the ``DataTree``) both read. :func:`write` and
 :func:`read` use xarray alone, so the file is the same whichever ArviZ is installed.
 
-Where the two ArviZ lines differ, this module is the one place that knows it:
-
-* :func:`to_arviz`: the tree as the installed ArviZ's own type (an ``InferenceData``
-  on 0.23, the ``DataTree`` itself on 1.x);
-* :func:`loo`: PSIS-LOO (0.23: ``az.loo`` on an ``InferenceData``, its result keyed
-  ``elpd_loo``, ``p_loo``, ``loo_i``; 1.x: ``arviz_stats.loo`` on a ``DataTree``, its
-  result with the attributes ``elpd``, ``p``, ``elpd_i``);
-* :func:`quantile_ess_mcse`: the ESS and Monte Carlo SE of quantiles (0.23:
-  ``az.ess`` and ``az.mcse`` with ``method="quantile"``; 1.x: ``arviz_stats.ess`` and
-  ``arviz_stats.mcse``, the same arguments);
-* :func:`pareto_k`: the Pareto k of importance log-weights (0.23: ``az.psislw`` of
-  the log-weights; 1.x: the ``azstats.psislw`` accessor of an ``xarray.DataArray``,
-  which takes a log-likelihood, the log-weights' negative, as LOO's ratios are);
-* :func:`compare`: ``az.compare`` (0.23: ``ic="loo"``, ``var_name``; 1.x: the
-  log-likelihood variable is the only one of its group).
+Where the two ArviZ lines differ (:func:`to_arviz`, :func:`loo`,
+:func:`quantile_ess_mcse`, :func:`pareto_k`, :func:`compare`), this module is the one
+place that knows it.
 """
 
 from __future__ import annotations
@@ -72,9 +60,7 @@ def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> b
     }
     with _local_write_lock():
         view = tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
-    # xarray returns a view of its in-memory file; copied out and released here, so the
-    # buffer is not finalised later with the view still open (a BufferError that the
-    # garbage collector would report as an unraisable exception).
+    # A view of xarray's in-memory file: copied out and released (no BufferError later).
     data = bytes(view)
     if isinstance(view, memoryview):
         view.release()
@@ -84,11 +70,9 @@ def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> b
 def _local_write_lock() -> contextlib.AbstractContextManager:
     """Make xarray lock the write with a lock of this process.
 
-    Inside a dask.distributed worker, xarray takes a cluster-wide lock named after the
-    file it writes; here that is an in-memory buffer, which the scheduler cannot name
-    (the write fails with "Semaphore or Lock ... not known"). The bytes belong to this
-    process alone, so Dask's synchronous scheduler, whose lock is a local one, is the
-    right setting for the duration of the write.
+    Inside a dask.distributed worker xarray would take a cluster-wide lock named after
+    the file, which an in-memory buffer has not; Dask's synchronous scheduler locks
+    locally.
     """
     dask = sys.modules.get("dask")
     if dask is None:
@@ -97,13 +81,7 @@ def _local_write_lock() -> contextlib.AbstractContextManager:
 
 
 def read(path: str | Path) -> Any:
-    """``path`` as an ``xarray.DataTree``, every group loaded into memory, the file closed.
-
-    Raises
-    ------
-    OSError, ValueError, RuntimeError, KeyError
-        A file that is not netCDF-4 or a dataset that cannot be read (a damaged chunk).
-    """
+    """``path`` as an ``xarray.DataTree``, every group loaded into memory, the file closed."""
     import xarray as xr
 
     with xr.open_datatree(path, engine="h5netcdf") as tree:
@@ -131,47 +109,25 @@ def loo(
 ) -> dict[str, Any]:
     """PSIS-LOO of ``log_likelihood[var_name]`` with the installed ArviZ.
 
-    Parameters
-    ----------
-    posterior, log_likelihood : xarray.Dataset (or DataTree nodes)
-        The two groups the computation needs.
-    var_name : str
-    reff : float, optional
-        PSIS's relative efficiency; ArviZ's own estimate when None.
-
-    Returns
-    -------
-    dict
-        ``elpd``, ``se``, ``p_loo`` (floats), ``elpd_i``, ``pareto_k`` (arrays) and
-        ``warnings``: the first sentences of what ArviZ warned about, and one for
-        observations whose Pareto k ArviZ could not estimate (NaN).
+    ``reff``: PSIS's relative efficiency (ArviZ's estimate when None). Returns
+    ``elpd``, ``se``, ``p_loo``, ``elpd_i``, ``pareto_k`` and ``warnings`` (the first
+    sentences of ArviZ's, and one for Pareto k that could not be estimated).
     """
     import arviz as az
     import xarray as xr
 
     posterior, log_likelihood = _dataset(posterior), _dataset(log_likelihood)
+    groups = {"posterior": posterior, "log_likelihood": log_likelihood}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if _arviz_1():
-            tree = xr.DataTree.from_dict({"posterior": posterior, "log_likelihood": log_likelihood})
-            result = az.loo(tree, pointwise=True, var_name=var_name, reff=reff)
-            out = {
-                "elpd": result.elpd,
-                "se": result.se,
-                "p_loo": result.p,
-                "elpd_i": result.elpd_i,
-                "pareto_k": result.pareto_k,
-            }
+            data, names = xr.DataTree.from_dict(groups), ("elpd", "p", "elpd_i")
         else:
-            idata = az.InferenceData(posterior=posterior, log_likelihood=log_likelihood)
-            result = az.loo(idata, pointwise=True, var_name=var_name, reff=reff)
-            out = {
-                "elpd": result["elpd_loo"],
-                "se": result["se"],
-                "p_loo": result["p_loo"],
-                "elpd_i": result["loo_i"],
-                "pareto_k": result["pareto_k"],
-            }
+            data, names = az.InferenceData(**groups), ("elpd_loo", "p_loo", "loo_i")
+        result = az.loo(data, pointwise=True, var_name=var_name, reff=reff)
+    elpd, p_loo, elpd_i = (getattr(result, name) for name in names)
+    out = {"elpd": elpd, "se": result.se, "p_loo": p_loo, "elpd_i": elpd_i}
+    out["pareto_k"] = result.pareto_k
     messages = tuple(
         dict.fromkeys(
             str(w.message).split(". ")[0]
@@ -182,8 +138,7 @@ def loo(
     pareto_k = np.asarray(out["pareto_k"]).ravel()
     unestimated = int(np.isnan(pareto_k).sum())
     if unestimated:
-        # ArviZ 1.x gives NaN, without a warning, where the largest importance ratios
-        # overflow; ArviZ 0.23 estimates a high k there and warns.
+        # ArviZ 1.x gives NaN, without a warning, where the largest ratios overflow.
         messages += (
             f"Estimated shape parameter of Pareto distribution could not be computed for "
             f"{unestimated} of {pareto_k.size} observations (their importance ratios "
@@ -200,13 +155,9 @@ def loo(
 
 
 def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
-    """ArviZ's ESS and Monte Carlo SE of each quantile ``prob`` of ``chains`` (chain, draw, ...).
+    """ArviZ's ``(ess, mcse)`` of each quantile ``prob`` of ``chains`` (chain, draw, ...).
 
-    ``ess(method="quantile", prob=p)``: the ESS of the indicator ``x <= q_p`` on split
-    chains; ``mcse(method="quantile", prob=p)``: half the width of the central 68%
-    interval of the quantile from that ESS (Vehtari et al. 2021, section 4.3). Same
-    units as the draws. One ``(ess, mcse)`` per ``prob``, floats for (chain, draw)
-    input, arrays of the trailing shape otherwise (one ArviZ call for them all).
+    Floats for (chain, draw) input, arrays of the trailing shape otherwise.
     """
     x = np.asarray(chains, dtype=float)
     if _arviz_1():
@@ -223,8 +174,7 @@ def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
         return float(out) if out.ndim == 0 else out
 
     with warnings.catch_warnings():
-        # Each walker is a chain: more chains than kept draws per walker is the layout,
-        # not a transposed array (what ArviZ's converter warns about).
+        # Each walker is a chain: more chains than draws is the layout, not a mistake.
         warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
         if not _arviz_1():
             data = az.convert_to_dataset({"x": x})
@@ -240,16 +190,11 @@ def quantile_ess_mcse(chains: np.ndarray, probs) -> list[tuple[Any, Any]]:
 def pareto_k(log_weights: np.ndarray, reff: float = 1.0) -> float:
     """PSIS's Pareto k of the importance weights ``exp(log_weights)`` (one set, 1-D).
 
-    ``reff``: the relative efficiency of the draws (1 for independent ones). Above
-    0.7 the weights' tail is too heavy for importance sampling to be trusted
-    (Vehtari et al. 2024, "Pareto smoothed importance sampling"). Weights so uneven
-    that their tail cannot be fitted give a k that is not finite (ArviZ 0.23: inf,
-    1.x: NaN); a caller counts it as above 0.7.
+    Above 0.7 the weights cannot be trusted; a tail that cannot be fitted gives a k
+    that is not finite, which a caller counts as above 0.7.
     """
     x = np.asarray(log_weights, dtype=float).ravel()
-    # k is that of the weights' tail shape, the same for any constant factor: shifted
-    # to a largest log-weight of 0, the weights cannot overflow (ArviZ 1.x's psislw
-    # gives a k of NaN where they do).
+    # Shifted to a largest log-weight of 0 (the same k): the weights cannot overflow.
     x = x - np.max(x)
     if _arviz_1():
         import arviz_stats  # noqa: F401  (registers the azstats accessor)
@@ -270,11 +215,8 @@ def pareto_k(log_weights: np.ndarray, reff: float = 1.0) -> float:
 def compare(datas: Mapping[str, Any], var_name: str) -> Any:
     """``az.compare`` of the runs ``datas`` (name -> tree) on ``log_likelihood[var_name]``.
 
-    Returns ArviZ's table (a ``pandas.DataFrame`` indexed by name, best first) with
-    0.23's columns whatever the ArviZ: ``rank``, ``elpd_loo``, ``p_loo``,
-    ``elpd_diff``, ``dse``, ``se``, ``weight``, ``warning`` (1.x names the first two
-    ``elpd`` and ``p`` and gives its warnings as the text ``diag_elpd``; it is asked
-    for unrounded values).
+    ArviZ's table with 0.23's columns (``elpd_loo``, ``p_loo``, ``warning``, ...)
+    whatever the ArviZ.
     """
     import arviz as az
 
