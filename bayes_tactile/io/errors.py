@@ -12,15 +12,9 @@ from __future__ import annotations
 class UserError(Exception):
     """An input the package refuses, with a message naming file, key, value and what is allowed.
 
-    A mixin base: concrete errors also derive from :class:`ValueError` (bad values) or
-    :class:`OSError` (files that cannot be written), so ``except ValueError`` keeps
-    working for callers that used it before.
+    A mixin base: concrete errors also derive from :class:`ValueError` or :class:`OSError`.
     """
 
 
 class ConfigError(UserError, ValueError):
-    """An invalid run, comparison or campaign file or sampler setting.
-
-    The message names the file (where there is one), the key, the value and what is
-    allowed.
-    """
+    """An invalid run, comparison or campaign file or sampler setting."""

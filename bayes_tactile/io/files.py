@@ -1,30 +1,12 @@
 """Safe file handling: atomic writes, a per-directory lock, our folders' marker.
 
-This module is the one home of atomic writes: :func:`atomic_path` is the primitive
-(every other writer of the package, text, bytes, JSON, HDF5, netCDF, figures, goes
-through it). A result is written to ``.NAME.tmp-PID`` beside ``NAME`` (the one
-temporary name the package uses), flushed to disk and renamed over the target
-(``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one,
-never half of one; the directory is flushed after the rename, so the new name
-survives a power cut. Files are created like any other file of the user: mode
-``0666`` minus the umask (never the ``0600`` of ``mkstemp``).
-
-A folder the package creates for its results (a run directory, a report folder)
-carries a marker file, :data:`MARKER`, naming its kind. :func:`check_output_directory`
-refuses to write into a folder that is neither new, empty nor marked (so a user's
-files are never overwritten, moved or deleted), and :func:`remove_stale_temporaries`
-only clears temporaries inside a marked folder.
-
-Every folder the package writes (a run directory, a report, a plan, a comparison, a
-campaign, an SBC) is locked with ``fcntl.flock`` on its ``.lock`` file for as long
-as a process writes it; a second process is refused, and a killed process releases
-the lock with its file descriptor. The lock file is never followed: a ``.lock`` that
-is a symbolic link, not a regular file, or holds anything but a process id is not a
-lock of ours and is refused untouched.
-
-A write that fails (disk full, read-only file system, no permission) raises
-:class:`OutputError`, an ``OSError`` whose message names the file and what is
-still intact; the temporary file is removed and the target keeps its old content.
+Every writer of the package goes through :func:`atomic_path`: ``.NAME.tmp-PID`` beside
+``NAME``, flushed and renamed over it, the folder flushed after, so a reader sees the
+old file or the new one. A folder the package creates for its results carries
+:data:`MARKER` naming its kind, and :func:`check_output_directory` refuses a folder
+that is neither new, empty nor marked. Every folder being written is locked with
+``fcntl.flock`` on its ``.lock`` (never followed through a link). A failed write
+raises :class:`OutputError` naming the file and what is still intact.
 """
 
 from __future__ import annotations
@@ -55,9 +37,7 @@ LOCK_NAME = ".lock"
 _MARKER_MAX_BYTES = 4096
 #: Name of the folder in which a command stages its outputs (:func:`staged_outputs`).
 _STAGE = ".staging"
-#: Temporary names of bayes_tactile 0.2.0 that :func:`remove_stale_temporaries` still
-#: knows: ``NAME.tmp`` (the checkpoint's copy) and ``.NAME.XXXXXXXX.tmp``
-#: (``tempfile.mkstemp`` of the report and figure writers).
+#: The ``.NAME.XXXXXXXX.tmp`` temporaries of older writers (``tempfile.mkstemp``).
 _MKSTEMP_NAME = re.compile(r"^\.(?P<base>.+)\.[A-Za-z0-9_]{8}\.tmp$")
 
 
@@ -66,11 +46,7 @@ class LockedError(UserError, RuntimeError):
 
 
 class OutputError(UserError, OSError):
-    """A file could not be written (disk full, read-only, no permission).
-
-    ``errno`` and ``strerror`` are those of the underlying error; ``filename`` is
-    the file; ``note`` says what is still intact and what to do.
-    """
+    """A file could not be written; ``note`` says what is still intact and what to do."""
 
     def __init__(self, path: str | Path, error: OSError, note: str = "") -> None:
         reason = error.strerror or str(error) or type(error).__name__
@@ -83,8 +59,7 @@ class OutputError(UserError, OSError):
 
 
 def _fsync_directory(directory: Path) -> None:
-    # Makes a rename durable; some file systems cannot open a directory, which only
-    # costs durability, never correctness.
+    # Makes a rename durable, where the file system can open a directory.
     try:
         fd = os.open(directory, os.O_RDONLY)
     except OSError:
@@ -98,11 +73,7 @@ def _fsync_directory(directory: Path) -> None:
 
 
 def temporary_name(target: str | Path) -> Path:
-    """The temporary file of an atomic write of ``target``: ``.NAME.tmp-PID`` beside it.
-
-    One process writes one target at a time (a run directory is locked; a report is
-    written by one process), so the process id makes the name unique.
-    """
+    """The temporary file of an atomic write of ``target``: ``.NAME.tmp-PID`` beside it."""
     target = Path(target)
     return target.with_name(f".{target.name}{_TMP_INFIX}{os.getpid()}")
 
@@ -111,22 +82,9 @@ def temporary_name(target: str | Path) -> Path:
 def atomic_path(target: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it over ``target`` on success.
 
-    The path does not exist when it is yielded: the body creates it with any writer
-    that takes a file name (``h5py.File(tmp, "w")``, ``idata.to_netcdf(tmp)``,
-    ``fig.savefig(tmp)``, ``shutil.copyfile(target, tmp)`` then ``h5py.File(tmp, "a")``),
-    with the user's umask. On leaving, the file is flushed to disk, renamed over
-    ``target`` and the folder flushed. On an exception (or a KeyboardInterrupt) the
-    temporary file is removed and ``target`` is untouched. A process killed inside
-    leaves only the temporary file (:func:`temporary_name`), which
-    :func:`remove_stale_temporaries` clears.
-
-    Raises
-    ------
-    FileNotFoundError
-        The folder of ``target`` does not exist (nothing is created).
-    OutputError
-        The temporary file could not be written, flushed or renamed; ``target``
-        keeps its previous content.
+    The body creates the path with any writer that takes a file name. On an exception
+    the temporary file is removed and ``target`` is untouched; a failed write, flush or
+    rename is an :class:`OutputError`, a missing folder a ``FileNotFoundError``.
     """
     target = Path(target)
     if not target.parent.is_dir():
@@ -186,18 +144,13 @@ def jsonable(obj: Any) -> Any:
 
 #: Largest lock file of ours: a process id and nothing else.
 _LOCK_MAX_BYTES = 32
-#: How the lock file is opened: never through a symbolic link (O_NOFOLLOW), never
-#: waiting on a FIFO put in its place (O_NONBLOCK), created if missing but never
-#: truncated on opening (no O_TRUNC: what it holds is judged first).
+#: How the lock file is opened: never through a link, never waiting on a FIFO, never
+#: truncated before what it holds is judged.
 _LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
 
 
 def _lock_content(fd: int) -> str | None:
-    """What the open lock file holds, if it is a lock of ours (else None).
-
-    A lock of ours is a regular file holding a process id, or nothing (just created,
-    or its writer stopped before writing the id).
-    """
+    """What the open lock file holds if it is ours (a regular file of a process id or nothing)."""
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode) or info.st_size > _LOCK_MAX_BYTES:
         return None
@@ -252,22 +205,10 @@ def _open_lock(directory: Path) -> int:
 
 @contextlib.contextmanager
 def directory_lock(directory: str | Path) -> Iterator[Path]:
-    """Hold an exclusive lock on ``directory`` (created if missing).
+    """Hold an exclusive lock on ``directory`` (created if missing); ``.lock`` holds our pid.
 
-    The lock is ``directory/.lock``, opened without following a symbolic link and
-    without truncating it; it holds the process id of the holder once locked.
-
-    Raises
-    ------
-    LockedError
-        Another process holds the lock.
-    ForeignDirectoryError
-        ``.lock`` is not a lock file of ours (a symbolic link, a folder, a FIFO, a
-        file holding anything but a process id); it is left as it is and nothing
-        was written.
-    OutputError
-        The directory cannot be created or locked (read-only, no permission, a file
-        in the way); nothing was written.
+    Raises :class:`LockedError` (another process holds it),
+    :class:`ForeignDirectoryError` (``.lock`` is not ours) or :class:`OutputError`.
     """
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
@@ -327,13 +268,7 @@ def move_aside(directory: Path, names: list[str]) -> Path | None:
 
 
 def safe_child(root: Path, name: str) -> Path:
-    """``root / name``, refusing names that would leave ``root`` (``..``, absolute paths).
-
-    Raises
-    ------
-    ValueError
-        If the resolved path is not inside ``root``.
-    """
+    """``root / name``; ValueError for a name that would leave ``root`` (``..``, absolute)."""
     root = Path(root).resolve()
     candidate = (root / name).resolve()
     if candidate != root and root not in candidate.parents:
@@ -344,12 +279,8 @@ def safe_child(root: Path, name: str) -> Path:
 def remove_stale_temporaries(directory: Path, names: list[str]) -> list[str]:
     """Remove temporary files that killed writers of ``names`` left in ``directory``.
 
-    Only call this while holding :func:`directory_lock`: then no live process
-    writes these files. Nothing is removed from a folder without :data:`MARKER`
-    (a folder that is not ours holds no temporary of ours). Covers
-    ``.NAME.tmp-PID`` (:func:`temporary_name`, every writer of the package) and the
-    names of 0.2.0, ``NAME.tmp`` (its checkpoint copy) and ``.NAME.XXXXXXXX.tmp``
-    (its report and figure writers). Returns the names removed.
+    Call holding :func:`directory_lock`; nothing is removed from a folder without
+    :data:`MARKER`. Returns the names removed.
     """
     if marker_kind(directory) is None:
         return []
@@ -386,21 +317,13 @@ def json_or_none(path: Path) -> Any:
 
 
 def written_json_holds(folder: Path, name: str, keys: set[str]) -> bool:
-    """Whether ``folder / name`` is a JSON object with every key of ``keys``.
-
-    How a folder written before folders carried a marker is known by its content: the
-    summary file its command writes, with that command's keys.
-    """
+    """Whether ``folder / name`` is a JSON object with every key of ``keys``."""
     summary = json_or_none(folder / name)
     return isinstance(summary, dict) and keys <= set(summary)
 
 
 def marker_kind(directory: str | Path) -> str | None:
-    """The kind (``"run"``, ``"report"``) in the :data:`MARKER` of ``directory``, or None.
-
-    None when there is no marker, or it is not a small regular file holding a JSON
-    object with a string ``kind`` (a damaged marker does not make a folder ours).
-    """
+    """The kind (``"run"``, ``"report"``) in the :data:`MARKER` of ``directory``, or None."""
     path = Path(directory) / MARKER
     try:
         if not path.is_file() or path.is_symlink() or path.stat().st_size > _MARKER_MAX_BYTES:
@@ -420,11 +343,7 @@ def write_marker(directory: str | Path, kind: str, **info: Any) -> Path:
 
 
 def _starting_entry(entry: os.DirEntry[str]) -> bool:
-    """The lock, or the marker's temporary: what a folder of ours holds while it starts.
-
-    A ``.lock`` counts only if it is a lock file of ours (a regular file holding a
-    process id or nothing); a symbolic link or a file of the user's named so does not.
-    """
+    """Our lock, or the marker's temporary: what a folder of ours holds while it starts."""
     name = entry.name
     if name == LOCK_NAME:
         return _is_our_lock(Path(entry.path))
@@ -447,11 +366,7 @@ def _describe(path: Path) -> str:
 
 
 def _never_an_output_folder(directory: Path) -> str | None:
-    """Why ``directory`` (a folder, maybe through a link) may never hold results, or None.
-
-    The root folder and the user's home folder (``$HOME``) are refused whatever they
-    hold, also when reached through a symbolic link.
-    """
+    """Why ``directory`` may never hold results (the root or home folder), or None."""
     resolved = directory.resolve()
     if resolved == Path(resolved.anchor):
         return "the root folder"
@@ -471,38 +386,10 @@ def check_output_directory(
 ) -> str:
     """Say whether results of ``kind`` may be written into ``directory``; refuse otherwise.
 
-    Parameters
-    ----------
-    directory : path
-    kind : str
-        The marker kind of the folder, e.g. ``"run"``.
-    what : str
-        What the folder is, for the message, e.g. ``"run directory"``.
-    recognise : callable, optional
-        ``recognise(directory)`` is true for a folder of ours written before markers
-        existed (judged by the content of its files, not their names alone).
-
-    Returns
-    -------
-    str
-        ``"new"`` (does not exist), ``"empty"``, ``"ours"`` (carries the marker of
-        ``kind``) or ``"unmarked"`` (recognised by ``recognise``); the caller writes
-        the marker (:func:`write_marker`) in every case but ``"ours"``.
-
-    Raises
-    ------
-    ForeignDirectoryError
-        A folder that holds files and is not ours, or is ours of another kind; a path
-        that is a file (or a link to nothing); the root folder or the home folder,
-        whatever they hold. Nothing was written.
-    OutputError
-        The folder cannot be listed.
-
-    Notes
-    -----
-    A symbolic link to a folder is judged by the folder it points to, as ``cp`` and
-    ``git`` treat a link given as a destination: a link to a folder of ours (or an
-    empty one) is used, a link to a folder of the user's is refused.
+    Returns ``"new"``, ``"empty"``, ``"ours"`` (marked ``kind``) or ``"unmarked"``
+    (``recognise(directory)`` is true: a folder of ours from before markers). Raises
+    :class:`ForeignDirectoryError` for anything else (``what`` names the folder in the
+    message). A link to a folder is judged by the folder it points to.
     """
     directory = Path(directory)
     if os.path.lexists(directory) and not directory.is_dir():
@@ -527,9 +414,7 @@ def check_output_directory(
             "empty folder (nothing was written)"
         )
     try:
-        # A folder holding only the lock (and the marker being written) is one of ours
-        # being started by another process (it locks, then marks): not refused here,
-        # so that its lock gives the right message ("another process is writing").
+        # Only a lock (and the marker being written): ours, being started elsewhere.
         with os.scandir(directory) as entries:
             empty = all(_starting_entry(entry) for entry in entries)
     except OSError as err:
@@ -555,15 +440,8 @@ def output_directory(
 ) -> Iterator[str]:
     """Claim ``directory`` for results of ``kind``, lock it and mark it, for the body.
 
-    :func:`check_output_directory` first (a folder that is not ours is refused before
-    anything is written, the folder not even created), then :func:`directory_lock`
-    (which creates it), then :func:`write_marker` unless the folder is already ours.
-    Yields the state of :func:`check_output_directory`.
-
-    Raises
-    ------
-    ForeignDirectoryError, LockedError, OutputError
-        As :func:`check_output_directory` and :func:`directory_lock`.
+    :func:`check_output_directory`, then :func:`directory_lock`, then
+    :func:`write_marker`; yields the state of :func:`check_output_directory`.
     """
     from bayes_tactile import __version__
 
@@ -604,10 +482,8 @@ def _remove_stale_stages(directory: Path) -> None:
 def _put_back(directory: Path, *, remove: bool) -> None:
     """After a failure, take back what claiming a new or empty folder put into it.
 
-    Only when the folder holds nothing but the lock, the marker and temporaries of
-    ours (outputs are staged, so a failure leaves no other file): they are removed,
-    and the folder too when it was new. A folder holding anything else (the finished
-    members of an interrupted campaign) is kept as it is, to be resumed.
+    Only a folder holding nothing but the lock, the marker and our temporaries; any
+    other file (an interrupted campaign's members) keeps it as it is, to be resumed.
     """
     try:
         with os.scandir(directory) as entries:
@@ -636,19 +512,10 @@ def _put_back(directory: Path, *, remove: bool) -> None:
 def staged_outputs(directory: str | Path, *, last: tuple[str, ...] = ()) -> Iterator[Path]:
     """Yield a folder in which a command writes its outputs; move them into ``directory``.
 
-    The folder is ``directory/.staging.tmp-PID`` (same file system, so every move is
-    a rename). On success each entry is renamed into ``directory``, those named in
-    ``last`` (the file that marks the result finished, such as ``plan.json``) after
-    the others; an output folder (``figures/``) replaces the previous one whole. On
-    an exception the staging folder is removed and ``directory`` holds no new output;
-    a process killed inside leaves only the staging folder, which the next command
-    on the folder removes (:func:`output_directory`). Call inside
-    :func:`output_directory` (the folder is locked and ours).
-
-    Raises
-    ------
-    OutputError
-        The staging folder cannot be made, or an output cannot be moved into place.
+    The folder is ``directory/.staging.tmp-PID``; on success each entry is renamed
+    into ``directory``, those in ``last`` after the others, an output folder replacing
+    the previous one whole. On an exception ``directory`` holds no new output. Call
+    inside :func:`output_directory`.
     """
     directory = Path(directory)
     stage = _stage_of(directory)

@@ -1,13 +1,7 @@
 """The files that ship inside the package: priors, sensors, example run files and data.
 
-They live in the repository's top-level ``priors/``, ``sensors/``, ``runs/`` and
-``data/`` folders; ``bayes_tactile/shipped/`` links to them, so a wheel carries them
-as package data and :func:`importlib.resources.files` finds them both in a checkout
-and in an installed package.
-
-:func:`copy_example` copies a worked example (its run file and the sensor, data and
-prior files it names by relative path) into a folder of the user's, keeping the
-layout, so the example's relative paths still resolve there.
+``bayes_tactile/shipped/`` links to the repository's ``priors/``, ``sensors/``,
+``runs/`` and ``data/``, so a wheel carries them as package data.
 """
 
 from __future__ import annotations
@@ -52,16 +46,8 @@ def _relative_files(run_file: Path) -> list[str]:
 def copy_example(name: str, dest: str | Path) -> Path:
     """Copy the worked example ``name`` into ``dest``; returns the copied run file.
 
-    ``dest`` receives ``runs/NAME.toml`` and, beside it, the ``sensors/`` and
-    ``data/`` files that run file names, so ``bayes-tactile run DEST/runs/NAME.toml``
-    runs the example. Shipped priors are named in the run file (``file =
-    "weakly-informative"``) and resolve from the package, so they are not copied.
-
-    Raises
-    ------
-    UserError
-        An unknown example (the message lists :data:`EXAMPLES`), or a file of the
-        example already in ``dest`` (nothing is overwritten; nothing is copied).
+    ``dest`` receives ``runs/NAME.toml`` and the ``sensors/`` and ``data/`` files it
+    names, keeping the layout; nothing is copied if any of them is already there.
     """
     if name not in EXAMPLES:
         raise UserError(f"no example {name!r}; the examples are {', '.join(EXAMPLES)}")

@@ -1,23 +1,9 @@
 """The one TOML reader of bayes_tactile, its key check and typed getters, and the writer.
 
-Every TOML file the package reads (run, prior, sensor, compare, campaign and SBC
-files) goes through :func:`read_toml`, so each one has the same protection:
-
-* only a regular file is read (a FIFO would block for ever, ``/dev/zero`` would
-  never end), and at most ``max_bytes`` of it, counted while reading, not from
-  ``stat`` (which says 0 for device files);
-* text must be UTF-8 and valid TOML; a document nested so deep that the parser
-  recurses out is refused like any other invalid file, and so is an integer outside
-  64 bits (TOML 1.0: "if an integer cannot be represented losslessly, an error must
-  be thrown"; ``tomllib`` reads any size) and a NUL character in a key or string
-  (valid TOML, but no name, label or path of the package can hold one: the
-  operating system ends a path there);
-* every message starts with the file's path.
-
-:func:`check_keys` refuses unknown keys with the allowed ones named;
-:func:`get_table`, :func:`get_str`, :func:`get_int`, :func:`get_float` and
-:func:`get_bool` return a typed value or raise naming file, key and value.
-:func:`dumps_toml` writes TOML (via ``tomli_w``) and checks the text reads back equal.
+Every TOML file the package reads goes through :func:`read_toml`: only a regular file
+of at most ``max_bytes`` (counted while reading), UTF-8 and valid TOML, without an
+integer outside 64 bits (TOML 1.0) or a NUL character; every message starts with the
+file's path. :func:`check_keys` and the ``get_*`` getters name file, key and value.
 """
 
 from __future__ import annotations
@@ -41,12 +27,7 @@ class TomlError(UserError, ValueError):
 
 
 def read_bounded(path: Path, max_bytes: int, *, what: str, error: type[Exception]) -> bytes:
-    """The bytes of a regular file of at most ``max_bytes``, else ``error`` naming the file.
-
-    Refuses before reading anything that is not a regular file (a directory, a FIFO, a
-    device such as ``/dev/zero``), and counts the bytes while reading, so a file that
-    grows, or one whose size ``stat`` does not know, cannot exhaust memory.
-    """
+    """The bytes of a regular file of at most ``max_bytes``, else ``error`` naming the file."""
     try:
         info = path.stat()
     except FileNotFoundError:
@@ -95,11 +76,7 @@ INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
 def _unrepresentable(node: Any, where: str) -> str | None:
-    """Where TOML holds what the package refuses to read, and why; None if nowhere.
-
-    The first key (dotted, with list indices) holding an integer outside 64 bits or a
-    NUL character, with its value and what is wrong with it.
-    """
+    """The first key holding an integer outside 64 bits or a NUL character, and why; or None."""
     if isinstance(node, dict):
         for key, value in node.items():
             name = f"{where}.{key}" if where else str(key)
@@ -131,23 +108,7 @@ def read_toml(
     max_bytes: int = DEFAULT_MAX_BYTES,
     error: type[Exception] = TomlError,
 ) -> dict[str, Any]:
-    """Read a TOML file with the protections of this module.
-
-    Parameters
-    ----------
-    path : path-like
-    what : str
-        What the file is ("run file", "prior file"), used in messages.
-    max_bytes : int
-        Refuse files larger than this.
-    error : exception type
-        Raised (with a one-line message starting with the path) for every failure.
-
-    Raises
-    ------
-    error
-        Missing, not a regular file, too large, not UTF-8, or not valid TOML.
-    """
+    """Read a TOML file (``what``: "run file", ... for messages); every failure raises ``error``."""
     path = Path(path)
     data = read_bounded(path, max_bytes, what=what, error=error)
     try:
@@ -170,10 +131,7 @@ def check_keys(
     required: Iterable[str] = (),
     error: type[Exception] = TomlError,
 ) -> None:
-    """Refuse keys of ``mapping`` not in ``allowed``, and missing ``required`` ones.
-
-    Messages read ``FILE: [TABLE] unknown key(s) ['x']; allowed: [...]``.
-    """
+    """Refuse keys of ``mapping`` not in ``allowed``, and missing ``required`` ones."""
     allowed = sorted(set(allowed))
     unknown = sorted(set(mapping) - set(allowed))
     if unknown:
@@ -297,13 +255,7 @@ def _check_range(value, minimum, maximum, source, key, error):
 
 
 def dumps_toml(document: Mapping[str, Any]) -> str:
-    """TOML text of ``document`` (``tomli_w``), checked to read back equal.
-
-    Raises
-    ------
-    ValueError
-        The document holds something TOML cannot represent faithfully.
-    """
+    """TOML text of ``document`` (``tomli_w``); ValueError unless it reads back equal."""
     import tomli_w
 
     text = tomli_w.dumps(dict(document))
