@@ -1,14 +1,8 @@
 """Posterior predictions in one namespace: curves, bands, and the calibration curve inverted.
 
-A re-export of the modules that hold them, for the importers of this path
-(``from bayes_tactile.predict import core as predict``):
-
-* :mod:`.curves`: mean force and capacitance curves, displacement grids;
-* :mod:`.bands`: quantiles over draws, interpolation to force, fixed-force bands,
-  bands of new observations (against displacement, the calibration curve, residuals);
-* :mod:`.inversion`: the force behind a reading and the reading at a force.
-
-Posterior draws, units and sign conventions are described in :mod:`.curves`.
+A re-export of :mod:`.curves`, :mod:`.bands` and :mod:`.inversion` for the importers
+of this path (``from bayes_tactile.predict import core as predict``); posterior draws,
+units and sign conventions are described in :mod:`.curves`.
 """
 
 from bayes_tactile.inference.draws import Draws

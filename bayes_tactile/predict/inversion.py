@@ -121,25 +121,11 @@ def predict_force_from_dC(
 ) -> Predictive:
     """Posterior predictive of the applied force behind one capacitance reading.
 
-    The calibration curve inverted with its parameter and noise uncertainty. For
-    each draw ``theta``, the displacement has the grid posterior
-
-        p(U | dC_obs, theta)  proportional to  p(dC_obs | dC(U; theta), sigma) p(U | theta),
-
-    and the force is ``F = mu0 K(U)`` (eq. 10). The prior is **uniform in force**
-    over the model's range, ``F in [mu0 K(0+), mu0 K(U_max)]``; since
-    ``F = mu0 K(U)``, that is uniform in ``K`` on the same interval for every draw.
-    The draws are mixed with equal weights: the one reading is not used to update
-    the calibration parameters (its information about them is negligible next to
-    the calibration data, and this keeps the force prior out of the parameters).
-
-    The grid per draw is ``n_grid`` displacements spread over ``(0, U_max]`` (which
-    carry heavy Student-t tails) joined with ``n_refine`` points within ten noise
-    widths of the draw's most likely displacement; the density is integrated by the
-    trapezoid rule in ``K`` and sampled exactly within each interval. For
-    ``U_max <= 0.5 H`` and plausible parameters the mean curve is monotone and the
-    posterior unimodal; beyond that ``|dC|`` peaks (near 0.75 H for the paper's
-    values) and a second, narrow mode is resolved only by the coarse grid.
+    Per draw ``theta``, ``p(U | dC_obs, theta)`` on a grid (``n_grid`` displacements
+    over ``(0, U_max]`` and ``n_refine`` within ten noise widths of the most likely
+    one), with a prior uniform in force ``F = mu0 K(U)`` (eq. 10) over the model's
+    range; the draws are mixed with equal weights (the reading does not update the
+    calibration parameters).
 
     ``dC_obs`` is ``C - C0`` in farads (negative); ``U_max`` defaults to ``0.5 H``.
     A positive ``dC_obs``, or one beyond the draws' mean curves on ``(0, U_max]``, is

@@ -1,21 +1,8 @@
 """``posterior.nc`` and the statistics of ``summary.json``, as the ecosystem reads them.
 
-The file is ArviZ InferenceData (netCDF-4), readable with plain ArviZ calls
-(``az.summary``, ``az.plot_trace``, ``az.plot_ppc``, ``az.loo(idata, var_name="F")``):
-
-* ``posterior``: chain = ensemble, draw = kept step x walker (step-major: draw
-  ``s * walkers + w``; the group's attribute ``walkers`` says how many). Sampled and
-  derived quantities only, in SI units except where :data:`FILE_UNITS` says
-  otherwise (``sigma_dC`` in fF, so that ``az.summary`` shows it): each variable's
-  ``units`` attribute names its unit and ``si_factor`` the factor to SI.
-* ``posterior_predictive``: a new observation at every measured displacement for
-  every draw (with that draw's noise), in the units of ``observed_data``; float32.
-* ``log_likelihood``: per observable and displacement; float32 (:data:`POINTWISE_DTYPE`).
-* ``observed_data``: ``F`` [N] and ``dC`` = ``C - C0`` [F], with ``U`` [m] as the
-  coordinate of ``obs_id``.
-* ``prior``: draws of the prior, with every fixed parameter at its fixed value.
-* ``constant_data``: ``U``, the design, and the fixed parameters (e.g. ``nu_F``; the
-  attribute ``fixed_parameter`` marks them).
+The file is ArviZ InferenceData (netCDF-4; docs/reference/run-directory.md): chain =
+ensemble, draw = kept step x walker (step-major). Values are SI except where
+:data:`FILE_UNITS` says (each variable's ``units`` and ``si_factor`` attributes).
 
 ESS and MCSE are the ensemble sampler's
 (:func:`~bayes_tactile.inference.convergence.ensemble_ess`, on every post-burn-in step;

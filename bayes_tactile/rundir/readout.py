@@ -517,21 +517,10 @@ def forces_from_capacitances(
 ) -> pd.DataFrame:
     """The force behind each of many capacitance readings: a table, one row each.
 
-    Uses :class:`bayes_tactile.predict.batch.ForceReadout` (the grid method of
-    :func:`force_from_capacitance` where its importance weights are too few). A
-    reading that the coverage rule refuses, or one within the capacitance noise of zero
-    (:func:`noise_floor`), becomes a row with ``status = "refused"`` and the reason; the
-    others are predicted.
-
-    Returns
-    -------
-    pandas.DataFrame
-        One row per reading, in order (index ``reading``), the columns of
-        :data:`COLUMNS`: ``value`` and ``unit`` as given, ``convention``, ``median``,
-        ``lower``, ``upper`` (N), ``level``, ``coverage``, ``median_U_um``,
-        ``extrapolated``, ``method``, ``ess``, ``status``, ``reason``; each column's
-        unit in ``attrs["units"]``. ``table.to_dict("records")`` gives the rows of
-        :func:`iter_forces_from_capacitances` (NaN for a refused reading's numbers).
+    A ``pandas.DataFrame`` of the :data:`COLUMNS` (index ``reading``; units in
+    ``attrs["units"]``), from :class:`bayes_tactile.predict.batch.ForceReadout`. A
+    reading the coverage rule refuses, or one within the noise of zero
+    (:func:`noise_floor`), has ``status = "refused"`` and the reason.
     """
     rows = iter_forces_from_capacitances(
         run, values, unit=unit, signed=signed, level=level, seed=seed
