@@ -97,7 +97,7 @@ def to_arviz(tree: Any) -> Any:
     return az.from_datatree(tree)
 
 
-def _dataset(group: Any) -> Any:
+def as_dataset(group: Any) -> Any:
     """A DataTree node as its ``xarray.Dataset``; a Dataset as it is."""
     import xarray as xr
 
@@ -116,7 +116,7 @@ def loo(
     import arviz as az
     import xarray as xr
 
-    posterior, log_likelihood = _dataset(posterior), _dataset(log_likelihood)
+    posterior, log_likelihood = as_dataset(posterior), as_dataset(log_likelihood)
     groups = {"posterior": posterior, "log_likelihood": log_likelihood}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

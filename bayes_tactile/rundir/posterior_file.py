@@ -396,12 +396,6 @@ def _identifiability(post: Mapping[str, np.ndarray], prior: Mapping[str, np.ndar
     return out
 
 
-def _dataset(idata: Any, name: str) -> Any:
-    """Group ``name`` of the groups, a DataTree or an InferenceData (``.data_vars``, ``[n]``)."""
-    node = idata[name]
-    return node.to_dataset() if hasattr(node, "subtree") else node
-
-
 def summarise(
     idata,
     result: SamplingResult,
@@ -417,7 +411,8 @@ def summarise(
     ``r_hat`` is across the ensembles. ``idata``: :func:`build_inference_data`'s tree or
     an ArviZ ``InferenceData``; ``every_step``: :func:`post_burn_values`, if at hand.
     """
-    post_group, prior_group = _dataset(idata, "posterior"), _dataset(idata, "prior")
+    post_group = inference_data.as_dataset(idata["posterior"])
+    prior_group = inference_data.as_dataset(idata["prior"])
     K, S = post_group.sizes["chain"], post_group.sizes["draw"]
     walkers = int(result.chains[0].chain.shape[1])
     fixed = {k: float(v) for k, v in log_posterior.fixed.items()}
