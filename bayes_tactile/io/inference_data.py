@@ -118,6 +118,7 @@ def loo(
 
     posterior, log_likelihood = as_dataset(posterior), as_dataset(log_likelihood)
     groups = {"posterior": posterior, "log_likelihood": log_likelihood}
+    data: Any
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if _arviz_1():
@@ -126,8 +127,6 @@ def loo(
             data, names = az.InferenceData(**groups), ("elpd_loo", "p_loo", "loo_i")
         result = az.loo(data, pointwise=True, var_name=var_name, reff=reff)
     elpd, p_loo, elpd_i = (getattr(result, name) for name in names)
-    out = {"elpd": elpd, "se": result.se, "p_loo": p_loo, "elpd_i": elpd_i}
-    out["pareto_k"] = result.pareto_k
     messages = tuple(
         dict.fromkeys(
             str(w.message).split(". ")[0]
@@ -135,7 +134,7 @@ def loo(
             if not issubclass(w.category, (DeprecationWarning, FutureWarning))
         )
     )
-    pareto_k = np.asarray(out["pareto_k"]).ravel()
+    pareto_k = np.asarray(result.pareto_k).ravel()
     unestimated = int(np.isnan(pareto_k).sum())
     if unestimated:
         # ArviZ 1.x gives NaN, without a warning, where the largest ratios overflow.
@@ -145,10 +144,10 @@ def loo(
             "overflow): their LOO estimates are unreliable",
         )
     return {
-        "elpd": float(out["elpd"]),
-        "se": float(out["se"]),
-        "p_loo": float(out["p_loo"]),
-        "elpd_i": np.asarray(out["elpd_i"]).ravel(),
+        "elpd": float(elpd),
+        "se": float(result.se),
+        "p_loo": float(p_loo),
+        "elpd_i": np.asarray(elpd_i).ravel(),
         "pareto_k": pareto_k,
         "warnings": messages,
     }
