@@ -99,13 +99,11 @@ def nan_bands(
     present = np.flatnonzero(count > 0)
     if present.size == 0:
         return out, count
-    # Each column's draws as one contiguous row, sorted: NaN last, so a column's
-    # finite values are the first count[j] entries of its row.
+    # Each column as one sorted row: its finite values first (NaN sorts last).
     rows = _transpose(values)
     rows.sort(axis=1)
     last = count[present] - 1
-    # numpy's "linear" method (numpy.lib._function_base_impl._quantile, _get_indexes,
-    # _get_gamma and _lerp), with each column's count as its sample size.
+    # numpy's "linear" method, with each column's count as its sample size.
     virtual = last * p[:, None]
     previous = np.floor(virtual)
     above = virtual >= last

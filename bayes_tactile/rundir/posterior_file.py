@@ -306,8 +306,7 @@ def _annotate(
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
-    # Draws near the float range overflow to inf or NaN here, without a warning: the
-    # run then fails, naming the statistic (workflows.run).
+    # An overflow gives inf or NaN silently: the run then fails naming the statistic.
     with np.errstate(over="ignore", invalid="ignore"):
         return {
             "mean": float(np.mean(x)),
