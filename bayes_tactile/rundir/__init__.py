@@ -1,13 +1,7 @@
 """A finished run directory: its files' formats, reading and verifying them, and using them.
 
-* :mod:`.posterior_file`: ``posterior.nc`` (ArviZ InferenceData) built from a
-  sampling result and read back in SI units;
-* :mod:`.read`: :func:`load_run`, a run directory verified on load (schemas and the
-  hashes tying summary, posterior and configuration together);
-* :mod:`.readout`: the calibrated sensor in use: the force behind a reading, the
-  reading at a force, one at a time or in batches.
-
-``bayes_tactile.rundir.load_run`` is the documented import path.
+:mod:`.posterior_file` builds and reads ``posterior.nc``, :mod:`.read` holds
+:func:`load_run` (verified on load), :mod:`.readout` the calibrated sensor in use.
 """
 
 from bayes_tactile.rundir.read import Run, RunDirectoryError, load_run

@@ -1,10 +1,7 @@
 """Short views of results for a notebook: a ``repr`` of a dozen lines, an HTML table.
 
-A notebook shows a result by its ``_repr_html_`` (or its ``repr``). The results
-carry posteriors, datasets and sample arrays whose full repr runs to tens of
-thousands of characters; these functions write the headline only: what the object
-is, its status, and per parameter the median and the 90% interval in a display unit.
-Each text is shorter than :data:`MAX_REPR` characters (a long name is cut).
+The headline only: what the object is, its status, and per parameter the median and
+the 90% interval in a display unit, shorter than :data:`MAX_REPR` characters.
 """
 
 from __future__ import annotations
