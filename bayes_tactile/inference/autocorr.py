@@ -1,17 +1,4 @@
-"""Integrated autocorrelation time: emcee's estimator, batched over walkers and parameters.
-
-The statistic of ``emcee.autocorr.integrated_time``: each walker's normalised
-autocorrelation function (FFT of the centred series, zero-padded to twice the next
-power of two), averaged over the walkers, summed to ``tau(M) = 2 sum_{t <= M} rho(t) -
-1``, and read at Sokal's automatic window (the first ``M`` with ``M >= c tau(M)``, c =
-5). The transforms of every walker and parameter are one numpy FFT along the steps
-(in batches of at most :data:`BATCH_BYTES`), where emcee transforms one series per
-call; the values equal emcee's to rounding (tests/test_autocorr.py). Why not emcee's
-function itself: its loop over series was a measurable share of a paper run's
-sampling (benchmarks/RESULTS.md, "Today: 0.8.0 against 0.7.1"). No minimum chain
-length is enforced here (emcee's ``tol=0``): the driver applies the 50-tau rule
-itself (:mod:`bayes_tactile.inference.sampler.schedule`).
-"""
+"""Integrated autocorrelation time: emcee's estimator, batched over walkers and parameters."""
 
 from __future__ import annotations
 
@@ -55,19 +42,7 @@ def _tau(chain: np.ndarray, c: float) -> np.ndarray:
 
 
 def integrated_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
-    """Integrated autocorrelation time of each parameter, in steps.
-
-    Parameters
-    ----------
-    chain : ndarray, shape (steps, walkers, ndim) or (steps, walkers)
-    c : float
-        Window constant of Sokal's automatic windowing (emcee's default, 5).
-
-    Returns
-    -------
-    ndarray, shape (ndim,)
-        NaN for a parameter with a walker that never moves.
-    """
+    """Integrated autocorrelation time of each parameter, in steps."""
     chain = np.asarray(chain, dtype=float)
     if chain.ndim not in (2, 3):
         raise ValueError(f"chain must be (steps, walkers[, ndim]), got shape {chain.shape}")
@@ -75,11 +50,6 @@ def integrated_time(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
 
 
 def integrated_time_ensembles(chains: np.ndarray, c: float = 5.0) -> np.ndarray:
-    """:func:`integrated_time` of each ensemble of ``chains`` (ensembles, steps, walkers, ndim).
-
-    Returns
-    -------
-    ndarray, shape (ensembles, ndim)
-    """
+    """:func:`integrated_time` of each ensemble of ``chains`` (ensembles, steps, walkers, ndim)."""
     chains = np.asarray(chains, dtype=float)
     return np.stack([_tau(chain, c) for chain in chains])

@@ -1,17 +1,4 @@
-"""Deterministic baseline: the paper's own least-squares fits (docs/paper.md §12).
-
-* mu0 from the force data: eq. 10 is linear in mu0, so the least-squares estimate
-  is closed-form, ``mu0 = sum(K F) / sum(K^2)`` with ``K = F/mu0`` from the model.
-* ``q * eps_r`` and gamma from the capacitance data: non-linear least squares of
-  eq. 12 (the product is all the data can determine, docs/paper.md §5).
-
-Standard errors are the usual ``s^2 (J^T J)^-1`` with ``s^2 = RSS / (n - p)``.
-A Bayesian posterior with flat priors and Gaussian noise has its mode here.
-
-The two-parameter non-linear fit is a Levenberg-Marquardt iteration in numpy with
-the model's analytic Jacobian (:func:`levenberg_marquardt`), not scipy.optimize:
-``bayes-tactile fit`` then starts without importing scipy (0.4 s of CPU).
-"""
+"""Deterministic baseline: the paper's own least-squares fits (docs/paper.md §12)."""
 
 from __future__ import annotations
 
@@ -49,19 +36,7 @@ class BaselineFit:
 
 
 def fit_force(U: np.ndarray, F: np.ndarray, design: SensorDesign) -> tuple[float, float, float]:
-    """Least squares of eq. 10 for mu0.
-
-    Parameters
-    ----------
-    U : ndarray, shape (n,), metres
-    F : ndarray, shape (n,), newtons (compression positive)
-    design : SensorDesign
-
-    Returns
-    -------
-    mu0, se, rms : float
-        Estimate (Pa), its standard error (Pa) and the residual rms (N).
-    """
+    """Least squares of eq. 10 for mu0."""
     K = model.force_per_mu0(U, design)
     mu0 = float(K @ F / (K @ K))
     resid = F - mu0 * K
@@ -73,21 +48,7 @@ def fit_force(U: np.ndarray, F: np.ndarray, design: SensorDesign) -> tuple[float
 def fit_capacitance(
     U: np.ndarray, dC: np.ndarray, design: SensorDesign
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Non-linear least squares of eq. 12 for ``(q * eps_r, gamma)``.
-
-    Parameters
-    ----------
-    U : ndarray, shape (n,), metres
-    dC : ndarray, shape (n,), farads, ``C - C0``
-    design : SensorDesign
-
-    Returns
-    -------
-    estimate, se : ndarray, shape (2,)
-        ``(q * eps_r, gamma)`` and standard errors.
-    rms : float
-        Residual rms, farads.
-    """
+    """Non-linear least squares of eq. 12 for ``(q * eps_r, gamma)``."""
     plate, log_ratio = model.capacitance_basis(U, design)
     # Work in femtofarads so the problem is well scaled.
     y = dC * 1e15
@@ -135,30 +96,7 @@ def levenberg_marquardt(
     rtol: float = 1e-15,
     max_iterations: int = 500,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Minimise ``|r(x)|^2`` by Levenberg-Marquardt with Marquardt's diagonal scaling.
-
-    Parameters
-    ----------
-    residual_and_jacobian : callable
-        ``x (p,) -> (r (n,), J (n, p))``, the residuals and their analytic Jacobian.
-    start : ndarray, shape (p,)
-    rtol : float
-        Stop when an accepted step changes no coordinate by more than ``rtol``
-        relative (plus ``rtol`` absolute), or the sum of squares is zero, or no step
-        lowers it any more (the damping grew past 1e16). Not on a small change of the
-        sum of squares: near the minimum it changes with the square of the step, so
-        ``x`` would be only ``sqrt(rtol)`` accurate.
-    max_iterations : int
-        Accepted and rejected steps together.
-
-    Returns
-    -------
-    x : ndarray, shape (p,)
-    r : ndarray, shape (n,)
-        Residuals at ``x``.
-    J : ndarray, shape (n, p)
-        Jacobian at ``x``.
-    """
+    """Minimise ``|r(x)|^2`` by Levenberg-Marquardt with Marquardt's diagonal scaling."""
     x = np.asarray(start, dtype=float).copy()
     r, J = residual_and_jacobian(x)
     cost = float(r @ r)

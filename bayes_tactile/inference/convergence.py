@@ -1,25 +1,8 @@
 """Convergence checks of a finished run, each with its threshold and a pass/fail verdict.
 
-Pure functions of the summary's numbers and of chain arrays (numpy; ArviZ's ESS of one
-series in :func:`ensemble_ess`).
-
-Thresholds, and where they come from:
-
-* **R-hat < 1.01**: rank-normalised split R-hat across the independent ensembles
-  (Vehtari, Gelman, Simpson, Carpenter & Buerkner 2021, Bayesian Analysis 16, 667).
-* **Bulk and tail ESS >= 400**: the same paper's recommendation (100 per chain with
-  four chains), enough for stable 5% and 95% quantiles. The ESS is the ensemble
-  sampler's (:func:`ensemble_ess`, method :data:`ESS_METHOD`), not ArviZ's on the
-  stored layout, which overstates it 1.2-1.7x on the paper's posterior
-  (docs/explanation/convergence.md).
-* **Chain length >= tau_factor x tau** (50 by default): emcee's guidance that the
-  autocorrelation-time estimate is reliable, and the chain long enough, once it is
-  longer than about 50 tau (emcee documentation, "Autocorrelation analysis").
-* **Acceptance fraction in [0.1, 0.7]**: the stretch move's rule of thumb is 0.2-0.5
-  (Foreman-Mackey, Hogg, Lang & Goodman 2013, PASP 125, 306); the default moves here
-  are differential evolution with snooker updates, which accept less often at the
-  same efficiency, so the band is widened. Outside it an ensemble barely moves (below)
-  or takes tiny steps (above); the R-hat, ESS and tau checks are the binding ones.
+R-hat < 1.01 and bulk and tail ESS >= 400 (Vehtari et al. 2021), chain length >=
+50 tau (emcee's guidance), acceptance in [0.1, 0.7]; their sources and why the ESS is
+the ensemble sampler's own: docs/explanation/convergence.md.
 """
 
 from __future__ import annotations
@@ -67,21 +50,7 @@ ESS_METHOD = (
 
 
 def _geyer_autocorrelation(chains: np.ndarray) -> tuple[np.ndarray, int]:
-    """Autocorrelation of several chains of one quantity, as ArviZ's ESS estimates it.
-
-    ``chains`` has shape (M, n). The autocovariance of each chain is averaged over the
-    chains and combined with the between-chain variance (the ``var+`` of Vehtari,
-    Gelman, Simpson, Carpenter & Buerkner 2021, eq. 10), so chains that have not mixed
-    lower the ESS; then Geyer's initial positive and initial monotone sequences, step
-    for step as in ArviZ 0.23's ``_ess``.
-
-    Returns
-    -------
-    rho : ndarray, shape (n,)
-        The adjusted autocorrelation, zero beyond the truncation.
-    max_t : int
-        The truncation lag: ``tau = -1 + 2 sum(rho[:max_t + 1]) + rho[max_t + 1]``.
-    """
+    """Autocorrelation of several chains of one quantity, as ArviZ's ESS estimates it."""
     M, n = chains.shape
     x = chains - chains.mean(axis=1, keepdims=True)
     f = np.fft.rfft(x, n=2 * n)
@@ -111,23 +80,7 @@ def _geyer_autocorrelation(chains: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
-    """ESS of the mean of ``values[:, ::thin]`` over every kept draw.
-
-    ``values`` has shape (ensembles, steps, walkers) and holds every post-burn-in
-    step; the kept draws are every ``thin``-th step from the first.
-
-    The walkers of one ensemble are neither independent chains nor interchangeable
-    draws of one chain. The walker average ``g(t)`` of each step carries all of the
-    ensemble's information about the mean (its variance includes any correlation
-    between walkers), and its steps are a proper chain: ``Var(mean) = var(g) /
-    ESS_g``, so ``ESS = ESS_g var(values) / var(g)``. ``g`` has slow modes, with an
-    autocorrelation time up to several times a walker's, so its autocorrelation is
-    estimated on every step (thousands, not the few dozen kept ones, on which
-    Geyer's estimate is biased high) and read at lags ``k * thin``:
-    ``ESS_g = K n_kept / (1 + 2 sum_k rho(k thin))``, which for ``thin = 1`` is
-    ArviZ's ``ess(method="mean")`` of ``g`` (for an odd number of steps ArviZ counts
-    the draws of its split halves, one per ensemble fewer than the mean uses).
-    """
+    """ESS of the mean of ``values[:, ::thin]`` over every kept draw."""
     K, S, _ = values.shape
     g = values.mean(axis=2)
     var_g, var_x = float(np.var(g)), float(np.var(values))
@@ -148,18 +101,7 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
 
 
 def _count_below(ordered: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``searchsorted(ordered, x, "left") + searchsorted(ordered, x, "right")``, shape of ``x``.
-
-    Twice the average rank of each value of ``x`` among ``ordered`` (sorted), less one:
-    the values of ``ordered`` below it counted twice and those equal once. With ``x``
-    sorted (``ascending``), ``ordered[j] < ascending[i]`` exactly when ``i`` is at or
-    past ``searchsorted(ascending, ordered[j], "right")``, and ``<=`` when past the
-    ``"left"`` position: so the counts are running sums of where each value of
-    ``ordered`` falls in ``ascending``, one argsort of ``x`` and two searches of the
-    few kept draws instead of a binary search per value of ``x`` (370,000 steps among
-    6,500 kept draws: 12 ms instead of 70). Exact integers, so the same counts.
-    Also returns ``x`` sorted (flat).
-    """
+    """``searchsorted(ordered, x, "left") + searchsorted(ordered, x, "right")``, shape of ``x``."""
     flat = x.ravel()
     order = np.argsort(flat)
     ascending = flat[order]
@@ -182,32 +124,7 @@ def _by_walker(draws: np.ndarray, walkers: int) -> np.ndarray:
 
 
 def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1) -> float:
-    """Effective sample size of draws of K independent ensembles of an ensemble sampler.
-
-    Parameters
-    ----------
-    draws : ndarray, shape (ensembles, steps * walkers)
-        Draws of one quantity, step-major within an ensemble (draw ``s * walkers + w``
-        is walker ``w`` at step ``s``, as in ``posterior.nc``).
-    walkers : int
-        Walkers per ensemble.
-    thin : int
-        The draws are every post-burn-in step, of which every ``thin``-th (from the
-        first) is kept: the result is the ESS of the kept draws, with the
-        autocorrelation estimated on every step. ``thin = 1`` (the default) for draws
-        that are all there is, e.g. those of ``posterior.nc``; on a short series of
-        kept steps the estimate is biased high (see the module docstring).
-    method : {"bulk", "tail", "mean"}
-        ``"mean"``: ESS of the posterior mean (MCSE = sd / sqrt(ESS)); ``"bulk"``: of
-        the rank-normalised draws (Vehtari et al. 2021); ``"tail"``: the smaller of
-        the ESS of the indicators of the 5% and 95% quantiles.
-
-    Returns
-    -------
-    float
-        Draws; NaN for a quantity that does not vary or a chain too short (fewer
-        than 4 kept steps).
-    """
+    """Effective sample size of draws of K independent ensembles of an ensemble sampler."""
     x = _by_walker(draws, walkers)
     if method == "mean":
         return _walker_ess(x, thin)
@@ -258,15 +175,7 @@ def _horner(coefficients: tuple[float, ...], r: np.ndarray) -> np.ndarray:
 
 
 def _ndtri(p: np.ndarray) -> np.ndarray:
-    """Standard normal quantile ``Phi^-1(p)``, elementwise: Wichura's AS241 (PPND16).
-
-    The algorithm of Python's ``statistics.NormalDist.inv_cdf``, its three branches
-    (``|p - 1/2| <= 0.425``; ``r = sqrt(-log(min(p, 1 - p))) <= 5``; beyond) taken
-    with numpy over the array. Wichura states a relative accuracy of about 1e-16; it
-    agrees with ``scipy.special.ndtri`` to about 1e-15 from ``p = 1e-300`` to
-    ``1 - 1e-16`` (tests/test_convergence_checks.py). ``-inf`` at 0, ``inf`` at 1,
-    NaN outside ``[0, 1]`` and for NaN.
-    """
+    """Standard normal quantile ``Phi^-1(p)``, elementwise: Wichura's AS241 (PPND16)."""
     p = np.asarray(p, dtype=float)
     q = p - 0.5
     # Each branch on its own values only (the central one holds most of them).
@@ -313,12 +222,7 @@ def _tail(x: np.ndarray, quantiles: np.ndarray, thin: int) -> float:
 def ensemble_bulk_tail_ess(
     draws: np.ndarray, walkers: int, *, thin: int = 1
 ) -> tuple[float, float]:
-    """``ensemble_ess(draws, walkers, "bulk")`` and ``"tail"``, the same numbers, from one sort.
-
-    The bulk ESS sorts every value; the tail's quantiles are taken of the sorted
-    values (``np.quantile`` depends on the values only, so the same quantiles, at a
-    third of the cost). Parameters as :func:`ensemble_ess`.
-    """
+    """``ensemble_ess(draws, walkers, "bulk")`` and ``"tail"``, the same numbers, from one sort."""
     x = _by_walker(draws, walkers)
     bulk, ascending = _bulk(x, thin)
     return bulk, _tail(x, np.quantile(ascending, [0.05, 0.95]), thin)
@@ -348,14 +252,7 @@ def _rhat_of(x: np.ndarray) -> float:
 
 
 def rank_rhat(chains: np.ndarray) -> float:
-    """Rank-normalised split R-hat of one quantity across independent chains.
-
-    ``chains`` has shape (chains, draws): here the ensembles, each one chain of its
-    draws. The larger of the bulk and the folded (tail) R-hat of the split,
-    rank-normalised chains (Vehtari et al. 2021), step for step as ArviZ 0.23's
-    ``rhat(method="rank")``; NaN for fewer than 2 chains or 4 draws, or a quantity
-    that does not vary.
-    """
+    """Rank-normalised split R-hat of one quantity across independent chains."""
     x = np.asarray(chains, dtype=float)
     if x.ndim != 2 or x.shape[0] < 2 or x.shape[1] < 4 or not np.all(np.isfinite(x)):
         return float("nan")
@@ -368,10 +265,7 @@ def rank_rhat(chains: np.ndarray) -> float:
 
 
 def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
-    """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``.
-
-    Same arguments and units as the draws; see :func:`ensemble_ess`.
-    """
+    """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``."""
     x = np.asarray(draws, dtype=float)
     K = x.shape[0]
     kept = x.reshape(K, -1, walkers)[:, ::thin]
@@ -380,21 +274,7 @@ def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Check:
-    """One diagnostic of one quantity.
-
-    Attributes
-    ----------
-    quantity : str
-        Parameter name or ``"ensemble 1"``.
-    diagnostic : str
-        ``"R-hat"``, ``"ESS bulk"``, ``"ESS tail"``, ``"steps / tau"``, ``"acceptance"``.
-    value : float or None
-        None when not applicable (a fixed parameter).
-    threshold : str
-        The rule, e.g. ``"< 1.01"``.
-    passed : bool or None
-        None when not applicable.
-    """
+    """One diagnostic of one quantity."""
 
     quantity: str
     diagnostic: str
@@ -413,22 +293,7 @@ def _number(value: Any) -> float | None:
 def parameter_checks(
     summary: Mapping[str, Any], tau_factor: float = DEFAULT_TAU_FACTOR
 ) -> list[list[Check]]:
-    """R-hat, bulk and tail ESS and steps / tau of every parameter in a run summary.
-
-    Parameters
-    ----------
-    summary : mapping
-        ``summary.json`` of a run: ``parameters[NAME]`` with ``r_hat``, ``ess_bulk``,
-        ``ess_tail``, ``tau`` and ``fixed``; ``steps``.
-    tau_factor : float
-        Required chain length in units of tau.
-
-    Returns
-    -------
-    list of list of Check
-        One row (R-hat, ESS bulk, ESS tail, steps / tau) per parameter; every entry
-        of a fixed parameter is not applicable.
-    """
+    """R-hat, bulk and tail ESS and steps / tau of every parameter in a run summary."""
     steps = float(summary["steps"])
     rows = []
     for name, p in summary["parameters"].items():
@@ -489,13 +354,7 @@ def acceptance_checks(
 
 
 def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
-    """Chain lengths for a tau-against-length plot: geometric from ``first`` to ``steps``.
-
-    Returns
-    -------
-    ndarray of int, shape (m,)
-        Distinct, increasing, ending at ``steps``; just ``[steps]`` for a short chain.
-    """
+    """Chain lengths for a tau-against-length plot: geometric from ``first`` to ``steps``."""
     if steps <= first:
         return np.array([int(steps)])
     grid = np.geomspace(first, steps, points).round().astype(int)
@@ -505,31 +364,7 @@ def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
 def tau_against_length(
     chains: Sequence[np.ndarray], lengths: Sequence[int] | np.ndarray, start: int = 0
 ) -> np.ndarray:
-    """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``.
-
-    Parameters
-    ----------
-    chains : sequence of ndarray, shape (steps, walkers, ndim)
-        One per ensemble.
-    lengths : sequence of int
-        Chain lengths N (steps per walker), each at most the shortest chain less
-        ``start``.
-    start : int
-        First step of the chain judged: the adaptive moves' first phase
-        (``summary.json``'s ``first_phase_steps``) is left out, as the run's own
-        convergence checks leave it out.
-
-    Returns
-    -------
-    ndarray, shape (m, ndim), steps
-        The largest estimate over the ensembles at each length (emcee's estimator,
-        :func:`bayes_tactile.inference.autocorr.integrated_time`).
-
-    Raises
-    ------
-    ValueError
-        A length beyond the chains or below 2.
-    """
+    """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``."""
     shortest = min(c.shape[0] for c in chains) - int(start)
     out = []
     for n in lengths:

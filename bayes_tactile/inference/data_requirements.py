@@ -1,20 +1,4 @@
-"""How many loading points a likelihood needs: too little data refused before sampling.
-
-Each observable's likelihood fits its own parameters: the force sees the material
-only through mu0 = C1 - C2 (eq. 10, one parameter), the capacitance through q and
-gamma (eq. 12, two), and each adds the noise parameters it samples (``sigma_X``,
-``nu_X``). Counting them is the least a fit needs:
-
-* at least as many loading points (U > 0) as the parameters the observable fits:
-  with one point per mean parameter and a sampled sigma, the mean fits every point
-  exactly and the likelihood grows without bound as sigma -> 0, so the sampler
-  wanders down that funnel until its step cap (a 2-point file sampled for 12
-  minutes to NOT CONVERGED, writing a 289 MB chain);
-* for the capacitance with gamma sampled, two distinct depths: at one depth
-  (U/D_e)^gamma is a constant and q and gamma trade off exactly.
-
-A parameter the prior fixes, or a noise scale the run file fixes, is not counted.
-"""
+"""How many loading points a likelihood needs: too little data refused before sampling."""
 
 from __future__ import annotations
 
@@ -32,15 +16,7 @@ _MEAN = {"F": (("mu0", ("C1", "C2")),), "dC": (("q", ("q",)), ("gamma", ("gamma"
 
 
 def fitted_parameters(observable: Any, sampled: Sequence[str]) -> list[str]:
-    """The parameters the likelihood of ``observable`` fits from its points.
-
-    Parameters
-    ----------
-    observable : bayes_tactile.inference.noise.NoiseModel
-        One observable's likelihood.
-    sampled : sequence of str
-        The sampled parameters of the run (the prior's free ones the likelihood uses).
-    """
+    """The parameters the likelihood of ``observable`` fits from its points."""
     names = [
         label
         for label, carriers in _MEAN[observable.observable]
@@ -51,22 +27,7 @@ def fitted_parameters(observable: Any, sampled: Sequence[str]) -> list[str]:
 
 
 def check_enough_data(dataset: Any, sampled: Sequence[str], likelihood: Any) -> None:
-    """Refuse data with fewer loading points (or depths) than the likelihood fits parameters.
-
-    Parameters
-    ----------
-    dataset : bayes_tactile.data.measurements.Dataset
-        The fitted (loading, U > 0) rows.
-    sampled : sequence of str
-        The sampled parameters (``LogPosterior.names``).
-    likelihood : bayes_tactile.inference.likelihood.LikelihoodConfig
-
-    Raises
-    ------
-    DataError
-        Naming the data file, the observable, the count of points and depths, the
-        parameters counted and the least the likelihood needs, with what to change.
-    """
+    """Refuse data with fewer loading points (or depths) than the likelihood fits parameters."""
     n = dataset.n
     depths = int(np.unique(dataset.U).size)
     for observable in likelihood.observables:

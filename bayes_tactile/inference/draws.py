@@ -1,11 +1,4 @@
-"""Posterior draws as the predictions and checks read them: one validated, immutable type.
-
-:class:`Draws` is a read-only mapping ``name -> ndarray, shape (ndraws,)`` (a per-test
-baseline ``C0``: ``(ndraws, tests)``) in SI units, checked once when it is made: every
-entry finite, of one length, positive where :mod:`bayes_tactile.physics.parameters`
-says it must be, and the forward model's parameters present. The derived quantities
-the forward model needs (``mu0``, ``q * eps_r``) are computed once and kept.
-"""
+"""Posterior draws as the predictions and checks read them: one validated, immutable type."""
 
 from __future__ import annotations
 
@@ -25,25 +18,7 @@ _size = operator.itemgetter(1)
 
 
 class Draws(Mapping[str, Array]):
-    """Posterior draws, SI units, validated once: a read-only mapping of name to array.
-
-    Parameters
-    ----------
-    values : mapping of str to array_like, shape (ndraws,) or (ndraws, k)
-    model : bool
-        Require the forward model's parameters: ``mu0`` (or ``C1`` and ``C2``, or
-        ``C10`` and ``C01``), ``q`` (or ``q_eps_r``) and ``gamma``. False for a subset
-        of the parameters (``Run.draws(["C1", "C2"])``).
-
-    Raises
-    ------
-    ValueError
-        No entries, an empty or non-finite entry, entries of different lengths, a
-        non-positive value of a positive parameter (``q``, the noise scales ...); the
-        message names the entry and the value.
-    KeyError
-        With ``model``, a parameter of the forward model missing (naming those present).
-    """
+    """Posterior draws, SI units, validated once: a read-only mapping of name to array."""
 
     def __init__(self, values: Mapping[str, ArrayLike], *, model: bool = True) -> None:
         arrays: dict[str, Array] = {}
@@ -101,10 +76,7 @@ class Draws(Mapping[str, Array]):
     # -- what the forward model needs ---------------------------------------------
     @functools.cached_property
     def mu0(self) -> Array:
-        """The initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15).
-
-        Taken from ``mu0``, else from ``C1`` and ``C2``, else from ``C10`` and ``C01``.
-        """
+        """The initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15)."""
         a = self._arrays
         if "mu0" in a:
             return a["mu0"]
@@ -125,11 +97,7 @@ class Draws(Mapping[str, Array]):
         return self._arrays["gamma"]
 
     def q_eps_r(self, design: SensorDesign) -> Array:
-        """The identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5).
-
-        ``q_eps_r`` itself (which must then agree with ``q``, if given, at this
-        ``eps_r``), else ``q * design.eps_r``; computed once per ``eps_r``.
-        """
+        """The identifiable product ``q * eps_r``, shape (ndraws,) (eq. 12; docs/paper.md §5)."""
         eps_r = float(design.eps_r)
         if eps_r not in self._q_eps_r:
             a = self._arrays
@@ -145,12 +113,7 @@ class Draws(Mapping[str, Array]):
 
     # -- the ecosystem's form -----------------------------------------------------
     def to_xarray(self) -> Any:
-        """The draws as an ``xarray.Dataset``: dimension ``draw``, ``attrs["units"]`` SI.
-
-        The units are those of :data:`bayes_tactile.physics.parameters.SI_UNITS`
-        (``"1"`` for a dimensionless one); a name the table does not hold has none.
-        A second axis (a per-test ``C0``) is ``{name}_dim_0``, as ArviZ names one.
-        """
+        """The draws as an ``xarray.Dataset``: dimension ``draw``, ``attrs["units"]`` SI."""
         import xarray as xr
 
         units = parameters.SI_UNITS

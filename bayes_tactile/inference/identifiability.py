@@ -1,20 +1,4 @@
-"""What the data determine: prior-to-posterior contraction and constrained directions.
-
-Pure functions of arrays (numpy and scipy only). The model sees the Mooney-Rivlin
-constants only through ``mu0 = C1 - C2`` (eq. 10) and the capacitance only through
-``q * eps_r`` and ``gamma`` (eq. 12), so of the four material parameters the data
-can fix at most three combinations (docs/paper.md §5, §6); the fourth,
-``C1 + C2``, stays where the prior puts it. The functions here measure that from
-the draws instead of assuming it:
-
-* :func:`contraction`: ``1 - var_posterior / var_prior`` per parameter (1: fixed by
-  the data, 0: the prior's spread unchanged; negative values are Monte Carlo noise
-  or a posterior pushed into a wide prior tail);
-* :func:`constrained_directions`: the generalised eigenproblem
-  ``Sigma_post a = lambda Sigma_prior a`` on standardised parameters. Each
-  eigenvector ``a`` is a linear combination whose posterior variance is ``lambda``
-  times its prior variance; small ``lambda`` are the directions the data constrain.
-"""
+"""What the data determine: prior-to-posterior contraction and constrained directions."""
 
 from __future__ import annotations
 
@@ -41,13 +25,7 @@ Array = NDArray[np.float64]
 
 
 def contraction(posterior_sd: float, prior_sd: float) -> float:
-    """Return ``1 - var_post / var_prior``; NaN when either is not positive and finite.
-
-    Parameters
-    ----------
-    posterior_sd, prior_sd : float
-        Standard deviations in the same unit.
-    """
+    """Return ``1 - var_post / var_prior``; NaN when either is not positive and finite."""
     if (
         not (np.isfinite(posterior_sd) and np.isfinite(prior_sd))
         or prior_sd <= 0
@@ -70,23 +48,7 @@ def determined_by(value: float) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Directions:
-    """Eigen-directions of the posterior covariance against the prior's.
-
-    Attributes
-    ----------
-    names : tuple of str
-        The parameters, e.g. ``("C1", "C2", "q", "gamma")``.
-    coordinates : tuple of str
-        How each enters: ``"C1"`` or ``"log q"``, standardised by the prior's mean
-        and sd of that coordinate.
-    prior_mean, prior_sd : ndarray, shape (k,)
-        Of each coordinate (SI, or log of SI).
-    variance_ratio : ndarray, shape (k,)
-        ``lambda``, ascending: posterior over prior variance along each direction.
-    vectors : ndarray, shape (k, k)
-        Column ``j`` is the unit-length direction ``a_j`` in standardised
-        coordinates, its largest component positive.
-    """
+    """Eigen-directions of the posterior covariance against the prior's."""
 
     names: tuple[str, ...]
     coordinates: tuple[str, ...]
@@ -101,11 +63,7 @@ class Directions:
         return 1.0 - self.variance_ratio
 
     def describe(self, j: int, min_weight: float = 0.1) -> str:
-        """Direction ``j`` as a combination, e.g. ``"0.71 C1* \u2212 0.71 C2*"``.
-
-        A star marks a coordinate standardised by its prior (``C1* = (C1 - m) / s``).
-        Components smaller than ``min_weight`` in size are left out.
-        """
+        """Direction ``j`` as a combination, e.g. ``"0.71 C1* \u2212 0.71 C2*"``."""
         a = self.vectors[:, j]
         terms = []
         for weight, coordinate in zip(a, self.coordinates, strict=True):
@@ -119,12 +77,7 @@ class Directions:
         return text[2:] if text.startswith("+ ") else "\u2212" + text[2:]
 
     def name(self, j: int) -> str:
-        """Name direction ``j`` physically when one pair of parameters dominates it.
-
-        ``"C1 - C2 (mu0)"`` or ``"C1 + C2"`` when C1 and C2 carry at least 90% of the
-        squared weight, ``"log q and gamma (the capacitance curve)"`` when q and gamma
-        do; an empty string otherwise.
-        """
+        """Name direction ``j`` physically when one pair of parameters dominates it."""
         a = self.vectors[:, j]
         index = {n: i for i, n in enumerate(self.names)}
         if "C1" in index and "C2" in index:
@@ -156,34 +109,7 @@ def constrained_directions(
     names: Sequence[str] = DIRECTION_PARAMETERS,
     log: Sequence[str] = ("q",),
 ) -> Directions:
-    """Directions the data constrain: ``Sigma_post a = lambda Sigma_prior a``.
-
-    Both covariances are of the coordinates standardised by the prior draws
-    (``(x - prior mean) / prior sd``, ``x = log q`` for names in ``log``), so the
-    components of ``a`` compare parameters of different units. ``lambda`` is
-    invariant to that scaling: it is the posterior-to-prior variance ratio of the
-    linear combination ``a . x*``, the smallest and largest possible ones being the
-    smallest and largest eigenvalues.
-
-    Parameters
-    ----------
-    posterior, prior : mapping of str to ndarray, shape (ndraws,)
-        Draws in SI units (prior draws as stored with the run).
-    names : sequence of str
-        Parameters, each with spread under the prior.
-    log : sequence of str
-        Names analysed on the log scale.
-
-    Returns
-    -------
-    Directions
-
-    Raises
-    ------
-    ValueError
-        A parameter without spread in the prior or the posterior (fixed in the run),
-        or a singular prior covariance.
-    """
+    """Directions the data constrain: ``Sigma_post a = lambda Sigma_prior a``."""
     names = tuple(names)
     post = _columns(posterior, names, log)
     pri = _columns(prior, names, log)

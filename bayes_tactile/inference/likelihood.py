@@ -1,12 +1,4 @@
-"""The likelihood's configuration: which observables are used, each with its noise model.
-
-Each observable (``F``, ``dC``) has its own
-:class:`~bayes_tactile.inference.noise.NoiseModel` (family, absolute or proportional
-noise, sampled or fixed ``sigma`` and ``nu``), which owns the densities; this module
-parses a run file's ``[likelihood]`` table into a :class:`LikelihoodConfig` of them.
-Noise-parameter names: ``sigma_F`` [N] / ``sigma_F_rel`` [-], ``nu_F``;
-``sigma_dC`` [F] / ``sigma_dC_rel`` [-], ``nu_dC``.
-"""
+"""The likelihood's configuration: which observables are used, each with its noise model."""
 
 from __future__ import annotations
 
@@ -33,11 +25,7 @@ ObservableLikelihood = NoiseModel
 
 @dataclasses.dataclass(frozen=True)
 class LikelihoodConfig:
-    """The joint likelihood: one noise model per observable used.
-
-    An empty ``observables`` switches the likelihood off (the posterior is the prior).
-    ``baseline``: how an absolute-``C`` file's baselines enter (unused for ``dC`` data).
-    """
+    """The joint likelihood: one noise model per observable used."""
 
     observables: tuple[NoiseModel, ...]
     #: Observables whose model carries a relative discrepancy ``delta_<obs>``.
@@ -61,11 +49,7 @@ class LikelihoodConfig:
         return noise + tuple(discrepancy_name(o) for o in self.discrepancy)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain dict, keyed by observable; ``discrepancy`` and ``baseline`` (SI) when set.
-
-        This is config.json's ``likelihood`` and so part of the configuration hash: a
-        discrepancy term or a baseline treatment other than the default changes it.
-        """
+        """Plain dict, keyed by observable; ``discrepancy`` and ``baseline`` (SI) when set."""
         out: dict[str, Any] = {o.observable_name: o.to_dict() for o in self.observables}
         if self.discrepancy:
             out["discrepancy"] = list(self.discrepancy)
@@ -100,21 +84,7 @@ _OBS_KEYS = {"family", "noise", "sigma", "sigma_unit", "nu"}
 
 
 def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> LikelihoodConfig:
-    """Parse a run file's ``[likelihood]`` table.
-
-    ``[likelihood] observables = ["F", "dC"]`` (default: both) selects what is used
-    (``[]`` is refused: a run without a likelihood silently fits the prior, unless
-    ``prior_only = true`` says that sampling the prior is the point, a check of the
-    sampler); ``[likelihood.F]`` and ``[likelihood.dC]``
-    set ``family``, ``noise``, ``sigma`` (``"sampled"`` or a number in ``sigma_unit``;
-    proportional noise takes a fraction), ``sigma_unit`` and ``nu`` (a number or
-    ``"sampled"``). Unspecified keys take :data:`DEFAULT_LIKELIHOOD`'s values.
-
-    Raises
-    ------
-    LikelihoodError
-        Unknown keys or values, naming ``source`` and what is allowed.
-    """
+    """Parse a run file's ``[likelihood]`` table."""
     allowed_top = {"observables", "prior_only", "discrepancy", "baseline", *OBSERVABLES}
     unknown = sorted(set(table) - allowed_top)
     if unknown:
@@ -239,14 +209,7 @@ _BASELINE_KEYS = {"zero_noise", "zero_noise_unit", "drift", "prior_sd", "prior_u
 
 
 def _baseline_from_table(sub: Any, source: str) -> BaselineConfig:
-    """``[likelihood.baseline]``: the zero readings' noise, a drift, a prior on ``C0``.
-
-    ``zero_noise`` is ``"same"`` (the default: the capacitance noise, sigma_dC) or a
-    positive number in ``zero_noise_unit`` (a meter's stated settling noise);
-    ``drift`` true adds a linear drift per test in reading order (default false);
-    ``prior_sd`` is ``"flat"`` (the default) or a positive number in ``prior_unit``:
-    a Gaussian prior on each ``C0`` about its zero readings.
-    """
+    """``[likelihood.baseline]``: the zero readings' noise, a drift, a prior on ``C0``."""
     if not isinstance(sub, Mapping):
         raise LikelihoodError(f"{source}: likelihood.baseline must be a table")
     bad = sorted(set(sub) - _BASELINE_KEYS)
@@ -290,11 +253,7 @@ def _baseline_from_table(sub: Any, source: str) -> BaselineConfig:
 
 
 def _sigma_from_table(sub: Mapping[str, Any], name: str, noise: str, source: str) -> float | None:
-    """A ``[likelihood.NAME]`` table's fixed noise scale in SI (or a fraction); None if sampled.
-
-    ``sigma`` is ``"sampled"`` (the default) or a positive number: in ``sigma_unit``
-    for absolute noise, a fraction of the model (unit ``"1"``) for proportional noise.
-    """
+    """A ``[likelihood.NAME]`` table's fixed noise scale in SI (or a fraction); None if sampled."""
     sigma_raw = sub.get("sigma", "sampled")
     if sigma_raw == "sampled":
         return None

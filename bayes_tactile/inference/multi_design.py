@@ -1,28 +1,4 @@
-"""Joint calibration of several sensor designs: shared material, design-specific correction.
-
-The PDMS is the same in every design, so C1 and C2 (and the force-noise scale) are
-shared; the capacitance correction q (U/D_e)^gamma of eq. 12 is design-dependent in
-the paper (Fig. 12), so each design d has its own ``q_d``, ``gamma_d`` and
-capacitance-noise scale. Two priors on ``(q_d, gamma_d)``:
-
-* ``pooling = "none"``: each design independently from the prior file's marginals;
-* ``pooling = "partial"``: a hierarchical prior, ``q_d ~ LogNormal(exp(mu_logq),
-  tau_logq)`` (that is, ``log q_d ~ N(mu_logq, tau_logq)``) and
-  ``gamma_d ~ N(mu_gamma, tau_gamma)``, with ``mu_logq ~ N(log median, sigma)`` and
-  ``mu_gamma ~ N(mu, sigma)`` from the prior file's q (log-normal) and gamma (normal)
-  marginals and the stated half-normal hyperpriors :data:`TAU_LOGQ_PRIOR` (scale 1)
-  and :data:`TAU_GAMMA_PRIOR` (scale 0.5).
-
-Every density is that of the prior package's distribution families
-(:mod:`bayes_tactile.inference.priors`): the hyperpriors are the families'
-``logpdf``, the per-design conditionals call their
-:meth:`~bayes_tactile.inference.priors.distributions.Distribution.log_density` with per-walker
-parameters (the log-normal one of ``q_d`` as the normal density of ``log q_d``
-minus ``log q_d``).
-
-The object has the interface the emcee driver needs (``__call__`` on sampler
-coordinates, ``mode_objective``, ``to_natural``/``to_sampler``, ``names``).
-"""
+"""Joint calibration of several sensor designs: shared material, design-specific correction."""
 
 from __future__ import annotations
 
@@ -47,23 +23,7 @@ TAU_GAMMA_PRIOR = HalfNormal(0.5)
 
 
 class JointLogPosterior:
-    """Log-posterior over several (dataset, design) pairs with shared C1, C2.
-
-    Parameters
-    ----------
-    members : sequence of (Dataset, SensorDesign)
-    prior : bayes_tactile.inference.priors.joint.Prior
-        Supplies C1, C2, the noise priors, and the marginals of q and gamma.
-    likelihood : LikelihoodConfig
-        The same measurement model for every design.
-    pooling : {"none", "partial"}
-
-    Raises
-    ------
-    ValueError
-        Fewer than two designs, an unknown pooling, a fixed q or gamma in the prior,
-        or data the likelihood cannot use.
-    """
+    """Log-posterior over several (dataset, design) pairs with shared C1, C2."""
 
     def __init__(
         self,
@@ -169,11 +129,7 @@ class JointLogPosterior:
         return out
 
     def _hierarchical(self, theta: np.ndarray) -> np.ndarray:
-        """Hyperpriors plus the per-design conditionals of q_d and gamma_d, (walkers,).
-
-        -inf (or NaN, dropped by the caller) outside the supports: ``tau <= 0``,
-        ``q_d <= 0``.
-        """
+        """Hyperpriors plus the per-design conditionals of q_d and gamma_d, (walkers,)."""
 
         def col(name: str) -> np.ndarray:
             return theta[:, self._index[name]]

@@ -1,18 +1,6 @@
 """The observation-noise model: one type for the likelihood, predictions, SBC and plan.
 
-An observable ``X`` in ``("F", "dC")`` is measured as ``model + sd * eps`` with
-``eps`` from a standardised noise *family* (standard normal, or standard Student-t
-with ``nu`` degrees of freedom) and ``sd = sigma`` (absolute, the observable's SI
-unit) or ``sd = sigma * |model|`` (proportional). :class:`NoiseModel` holds one
-observable's choice and owns, through its family, the three things every user of
-the noise needs: the log density (the calibration likelihood, the inversion of a
-reading, the plan's EIG), simulation (SBC datasets, predictive bands, posterior
-predictive checks) and the predictive distribution of a new observation (its cdf
-and quantiles per draw).
-
-A new family is one subclass of :class:`Family` registered in :data:`FAMILIES`
-below; nothing else branches on the family's name.
-
+A new family is one subclass of :class:`Family` registered in :data:`FAMILIES`.
 Noise-parameter names: ``sigma_F`` [N] / ``sigma_F_rel`` [-], ``nu_F``;
 ``sigma_dC`` [F] / ``sigma_dC_rel`` [-], ``nu_dC``.
 """
@@ -55,12 +43,7 @@ def check_positive(values: Array, name: str) -> None:
 
 
 class Family:
-    """A standardised noise distribution ``eps`` (location 0, scale 1).
-
-    A subclass gives at least its ``scipy.stats`` distribution; the methods below
-    default to it. ``shape`` names the family's shape parameter (its per-draw values
-    are ``{shape}_X`` in the draws), None for none.
-    """
+    """A standardised noise distribution ``eps`` (location 0, scale 1)."""
 
     name = ""
     label = ""  # for reports: "Gaussian", "Student-t"
@@ -81,11 +64,7 @@ class Family:
     def log_pdf_into(
         self, z: Array, log_scale: Any, shape: Any, log_norm: Any, scratch: Array | None
     ) -> Array:
-        """``log pdf(z) - log_scale`` written into ``z`` (``log_norm``: the normaliser).
-
-        The families below write it in place, the likelihood's hot path; by default
-        it is the scipy distribution's ``logpdf``.
-        """
+        """``log pdf(z) - log_scale`` written into ``z`` (``log_norm``: the normaliser)."""
         z[...] = self.distribution(shape).logpdf(z) - log_scale
         return z
 
@@ -171,32 +150,7 @@ def _allowed(values: Any) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class NoiseModel:
-    """Observation noise of one observable: family, scale kind and fixed values.
-
-    Parameters
-    ----------
-    observable : {"F", "dC"}, optional
-        The observable (names the parameters ``sigma_X``, ``nu_X``); None for a model
-        not yet attached to one (:func:`resolve_noise_model` attaches it).
-    family : str
-        A key of :data:`FAMILIES`: ``"normal"`` or ``"student_t"`` (location the model
-        value, scale ``sd``, ``nu`` degrees of freedom: ``scipy.stats.t(df=nu,
-        scale=sd)``, standard deviation ``sd * sqrt(nu / (nu - 2))`` for ``nu > 2``).
-    noise : {"absolute", "proportional"}
-        ``sd = sigma`` (the observable's SI unit) or ``sd = sigma * |model|``.
-    sigma : float, optional
-        A fixed noise scale; None takes ``sigma_X`` / ``sigma_X_rel`` from the draws.
-    nu : float, optional
-        Fixed degrees of freedom (Student-t); None takes ``nu_X`` from the draws.
-    nu_sampled : bool
-        Whether ``nu`` is a sampled parameter: set for a Student-t whose ``nu`` is None.
-
-    Raises
-    ------
-    LikelihoodError
-        Unknown observable, family or noise kind; non-positive ``sigma`` or ``nu``;
-        ``nu`` given to a family without it.
-    """
+    """Observation noise of one observable: family, scale kind and fixed values."""
 
     observable: str | None = None
     family: str = "normal"
@@ -291,15 +245,7 @@ class NoiseModel:
 
     # -- per draw -----------------------------------------------------------------
     def parameters(self, draws: Mapping[str, ArrayLike]) -> tuple[Array, Array | None]:
-        """Per-draw scale and shape, shape (ndraws,) each: fixed values or the draws'.
-
-        Raises
-        ------
-        KeyError
-            A needed noise parameter is missing from the draws.
-        ValueError
-            A scale or shape that is not positive and finite.
-        """
+        """Per-draw scale and shape, shape (ndraws,) each: fixed values or the draws'."""
         draws = Draws.of(draws, model=False)
         if self.sigma is not None:
             sigma = np.full(draws.size, float(self.sigma))
@@ -322,12 +268,7 @@ class NoiseModel:
     def log_density(
         self, y: ArrayLike, mean: ArrayLike, sigma: ArrayLike, nu: Array | float | None = None
     ) -> Array:
-        """Log density of observations ``y`` given the model ``mean``, broadcast.
-
-        ``sigma`` and ``nu`` broadcast against ``mean`` (``(walkers, 1)`` with
-        ``(walkers, n)``); the result is finite or ``-inf`` (a non-positive scale),
-        never NaN.
-        """
+        """Log density of observations ``y`` given the model ``mean``, broadcast."""
         mean = np.asarray(mean, dtype=float)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             return self.prepare(y)(mean, np.asarray(sigma, dtype=float), nu)
@@ -335,11 +276,7 @@ class NoiseModel:
     def prepare(
         self, y: ArrayLike, *, sigma: float | None = None, nu: float | None = None
     ) -> PreparedLogDensity:
-        """:meth:`log_density` of fixed observations ``y``, the fixed constants computed once.
-
-        ``sigma`` and ``nu`` fix values the model leaves to the draws (a prior that
-        fixes them); the model's own fixed values come first.
-        """
+        """:meth:`log_density` of fixed observations ``y``, the fixed constants computed once."""
         return PreparedLogDensity(self, y, sigma=sigma, nu=nu)
 
     def rvs(
@@ -351,25 +288,7 @@ class NoiseModel:
         *,
         out: Array | None = None,
     ) -> Array:
-        """New observations around ``mean``: ``mean + sd * eps``.
-
-        Parameters
-        ----------
-        rng : numpy.random.Generator
-        mean : array_like, shape (ndraws, ...)
-            Model values (any unit); NaN entries stay NaN.
-        sigma, nu : array_like, shape (ndraws,) or scalar
-            Per-draw scale (unit of ``mean`` if absolute, a fraction if proportional)
-            and shape (Student-t; None takes the model's fixed ``nu``).
-        out : ndarray, optional
-            A float64 C-contiguous array of ``mean``'s shape, not ``mean``, which a
-            family that can (the normal) draws into; the result is then ``out``.
-
-        Raises
-        ------
-        ValueError
-            Shapes that do not match, a non-positive scale or shape, a missing shape.
-        """
+        """New observations around ``mean``: ``mean + sd * eps``."""
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         mean = np.asarray(mean, dtype=float)
@@ -423,13 +342,7 @@ def _per_draw(values: ArrayLike, mean: Array, name: str) -> Array:
 
 
 class PreparedLogDensity:
-    """A noise model's log density of fixed observations, its fixed constants computed once.
-
-    At construction: the family's normaliser of a fixed ``nu`` and the ``log sigma``
-    of a fixed absolute scale. For absolute noise the division and the logarithm are
-    taken per walker, ``(walkers, 1)``, not per observation. Calls set no
-    floating-point error state (a caller in a hot loop sets it once).
-    """
+    """A noise model's log density of fixed observations, its fixed constants computed once."""
 
     def __init__(
         self,
@@ -467,27 +380,7 @@ class PreparedLogDensity:
         out: np.ndarray | None = None,
         scratch: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | float]:
-        """Pointwise values before invalid ones are set to ``-inf``, and the scale.
-
-        Where the scale is positive the values are finite, ``-inf`` or NaN (never
-        ``+inf``), so a sum over observations is finite exactly when every term is.
-
-        Parameters
-        ----------
-        mean : ndarray, shape (walkers, n)
-        sigma, nu : ndarray, shape (walkers, 1), or scalar
-            Ignored when the model fixes them.
-        out : ndarray, optional
-            Written with the values and returned; it must have the values' shape and
-            may be ``mean`` itself (whose values are then lost).
-        scratch : ndarray, optional
-            An array of the values' shape, not ``out``, for a family's temporary.
-
-        Returns
-        -------
-        values : ndarray, shape (walkers, n)
-        scale : ndarray or float
-        """
+        """Pointwise values before invalid ones are set to ``-inf``, and the scale."""
         if self.fixed_sigma is not None:
             sigma = self.fixed_sigma
         assert sigma is not None  # given unless the model fixes it
@@ -538,14 +431,7 @@ class PreparedLogDensity:
 def resolve_noise_model(
     draws: Mapping[str, ArrayLike], observable: str, likelihood: Any
 ) -> NoiseModel:
-    """The :class:`NoiseModel` of ``observable``, attached to it.
-
-    ``likelihood`` is a :class:`NoiseModel`, a mapping of its fields, a mapping
-    ``{"F": ..., "dC": ...}`` of those, a configuration with ``get(observable)``
-    (:class:`~bayes_tactile.inference.likelihood.LikelihoodConfig`), or None to infer
-    the model from the names in the draws (``sigma_X_rel`` means proportional, a
-    family's shape parameter such as ``nu_X`` means that family).
-    """
+    """The :class:`NoiseModel` of ``observable``, attached to it."""
     if observable not in OBSERVABLES:
         raise ValueError(f"observable {observable!r}; allowed: {list(OBSERVABLES)}")
     spec = likelihood
@@ -589,18 +475,7 @@ def resolve_noise_model(
 def noise_parameters(
     draws: Mapping[str, ArrayLike], observable: str, likelihood: Any = None
 ) -> tuple[NoiseModel, Array, Array | None]:
-    """Noise model of one observable and its per-draw scale and shape.
-
-    See :func:`resolve_noise_model` for ``likelihood`` and :meth:`NoiseModel.parameters`.
-
-    Returns
-    -------
-    noise : NoiseModel
-    sigma : ndarray, shape (ndraws,)
-        Newtons or farads (absolute), or a fraction (proportional).
-    nu : ndarray, shape (ndraws,), or None
-        Degrees of freedom (Student-t only).
-    """
+    """Noise model of one observable and its per-draw scale and shape."""
     noise = resolve_noise_model(draws, observable, likelihood)
     return (noise, *noise.parameters(draws))
 
@@ -623,22 +498,7 @@ def observation_noise(
 
 @dataclasses.dataclass(frozen=True)
 class BaselineConfig:
-    """How the baseline ``C0`` of an absolute-capacitance file enters the likelihood.
-
-    Attributes
-    ----------
-    zero_noise : float or None
-        Standard deviation of a zero-displacement reading, farads; None: the same
-        noise as every other capacitance reading (the ``dC`` noise model's sigma).
-    drift : bool
-        A linear drift per test in reading order, ``C0 + b * s`` with ``s`` the
-        reading's position among the test's rows counted from its first zero
-        reading; ``b`` (farads per reading) has a flat prior.
-    prior_sd : float or None
-        A Gaussian prior on each ``C0``, centred on the mean of its test's zero
-        readings, with this standard deviation in farads; None: a flat prior, the
-        zero readings being the information about ``C0``.
-    """
+    """How the baseline ``C0`` of an absolute-capacitance file enters the likelihood."""
 
     zero_noise: float | None = None
     drift: bool = False
@@ -670,30 +530,8 @@ class BaselineConfig:
 class BaselineDensity:
     """The unknown baselines of an absolute-``C`` dataset, integrated out of the likelihood.
 
-    For test ``t`` with linear baseline parameters ``beta_t`` (``C0_t``'s offset
-    from the mean of its zero readings, and a drift per reading with
-    :attr:`BaselineConfig.drift`), the loading readings are ``y_i = f_i + a_i .
-    beta_t + sigma * eps_i`` (``f``: the model's ``dC``; ``a_i = (1, s_i)``) and the
-    zero readings ``z_k = a_k . beta_t + sigma_z * eps_k``: Gaussian and linear in
-    ``beta``. With a flat (or Gaussian) prior on ``beta`` the integral over ``beta``
-    is closed-form, so the marginal likelihood of the other parameters is exact:
-
-        log L = sum_i log N(y_i; f_i, sigma) + sum_k log N(z_k; 0, sigma_z)
-                + sum_t [b_t' M_t^-1 b_t / 2 - log det(M_t / 2 pi) / 2] (+ the prior's normaliser)
-
-    with ``M_t = sum a a' / sd^2`` (plus the prior's precision) and
-    ``b_t = sum a r / sd^2`` (``r``: ``y - f`` or ``z``). Given the other parameters
-    ``beta_t`` is Gaussian, mean ``M_t^-1 b_t`` and covariance ``M_t^-1``
-    (:meth:`conditional`), which is how the baselines' posterior draws are made.
-
-    Parameters
-    ----------
-    model : NoiseModel
-        The ``dC`` noise model: Gaussian with absolute noise (the only family for which
-        the integral is Gaussian).
-    dataset : Dataset
-        With ``capacitance == "C"``: its ``dC``, ``zero_readings``, ``order``.
-    config : BaselineConfig
+    Gaussian and linear in each test's baseline parameters, so the marginal likelihood
+    is closed-form (docs/explanation/likelihood.md); :meth:`conditional` draws them.
     """
 
     def __init__(self, model: NoiseModel, dataset: Any, config: BaselineConfig) -> None:
@@ -790,20 +628,7 @@ class BaselineDensity:
         return np.einsum("...ij,...j->...i", inv, b), inv, np.log(det)
 
     def log_correction(self, f: Array, sigma: Any) -> Array:
-        """What the baselines add to the loading points' summed log density, per walker.
-
-        ``f``: the model's ``dC`` at the loading points (walkers, n); ``sigma``: the
-        ``dC`` noise sd, (walkers, 1) or a scalar. The zero readings' own density, and
-        the Gaussian integral over each test's ``beta``.
-
-        The zero readings' Gaussian density enters through its sufficient statistics
-        (their count and sum of squares, with the normal family's normaliser), and one
-        baseline per test (no drift, the usual case) is solved as scalars; with the
-        zero readings' noise that of the others and a flat prior, ``M_t = N_t / sigma^2``
-        and the whole correction is ``(T - k) log sigma + (sum_t c_t^2 / N_t - Z) /
-        (2 sigma^2)`` plus a constant (``c_t``: the test's residual and zero-reading sum,
-        ``Z``: the zero readings' sum of squares, ``k`` their count).
-        """
+        """What the baselines add to the loading points' summed log density, per walker."""
         sigma = np.asarray(sigma, dtype=float).reshape(-1, 1)
         if self.p == 2:
             return self._log_correction_drift(f, sigma)

@@ -1,26 +1,8 @@
 """The log-posterior: prior + joint likelihood, vectorised over walkers.
 
-Everything that depends only on the data displacements (the force factor
-``F/mu0`` of eq. 10 and the two factors of eq. 12) is computed once, when the
-:class:`LogPosterior` is built; a call is a handful of array operations on a
-``(walkers, n_parameters)`` array, which is what emcee's ``vectorize=True`` passes.
-
-Parametrisation: the sampler sees ``u = (C1, C2, log q, gamma, log sigma..., log nu...)``:
-parameters that must be positive are sampled on the log scale (with the Jacobian in
-the density), which makes their heavy right tails (five data points say little
-about a noise scale) far easier for emcee and shortens the autocorrelation time.
-C1 and C2 stay linear: the force only sees ``mu0 = C1 - C2`` and emcee's moves are
-affine invariant, so sampling ``(mu0, C1 + C2)`` would give the same chain.
-Results are always reported on the natural scale.
-
-Speed: the prior is the joint prior's one vectorised density over the parameter
-columns (:meth:`bayes_tactile.inference.priors.joint.Prior.log_density`), each observable's
-log density is prepared once with its fixed
-constants (:meth:`bayes_tactile.inference.noise.NoiseModel.prepare`), and the
-parameters are handled as one contiguous ``(ndim, walkers)`` array. The predictions
-and the densities' elementwise passes write into ``(walkers, n)`` buffers kept per
-thread and walker count (at hundreds of data points a fresh temporary costs more in
-page faults than its arithmetic).
+The sampler sees ``u = (C1, C2, log q, gamma, log sigma..., log nu...)``: positive
+parameters on the log scale, with the Jacobian in the density; results are reported
+on the natural scale.
 """
 
 from __future__ import annotations
@@ -60,10 +42,7 @@ def derived_quantities(values: Mapping[str, ArrayLike], eps_r: float) -> dict[st
 
 
 def sampler_to_natural(u: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
-    """Sampler coordinates (..., ndim) to natural parameters: ``exp`` where ``log_scale``.
-
-    The one coordinate transform of the single- and multi-design posteriors.
-    """
+    """Sampler coordinates (..., ndim) to natural parameters: ``exp`` where ``log_scale``."""
     u = np.asarray(u, dtype=float)
     with np.errstate(over="ignore"):
         return np.where(log_scale, np.exp(np.where(log_scale, u, 0.0)), u)
@@ -77,34 +56,7 @@ def natural_to_sampler(theta: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
 
 
 class LogPosterior:
-    """Unnormalised log-posterior of the calibration problem.
-
-    Parameters
-    ----------
-    dataset : Dataset
-        Measurements; must hold every observable the likelihood uses.
-    design : SensorDesign
-    prior : bayes_tactile.inference.priors.joint.Prior
-        Must define every sampled noise parameter the likelihood needs.
-    likelihood : LikelihoodConfig
-
-    Attributes
-    ----------
-    names : tuple of str
-        Order of the sampled parameters (columns of ``theta``).
-    fixed : dict
-        Parameters held fixed (by the prior file or the likelihood), SI.
-    baseline : BaselineDensity or None
-        For an absolute ``C`` column with ``dC`` in the likelihood: each test's
-        baseline ``C0``, integrated out of the likelihood exactly (its draws are made
-        afterwards from its conditional, :meth:`baseline_draws`); None otherwise.
-
-    Raises
-    ------
-    ValueError
-        A displacement outside the model's domain, an observable missing from the
-        data, or a noise parameter missing from the prior.
-    """
+    """Unnormalised log-posterior of the calibration problem."""
 
     def __init__(
         self,
@@ -214,13 +166,7 @@ class LogPosterior:
     def _predictions(
         self, get, buffers: tuple[np.ndarray, ...] | None = None
     ) -> dict[str, np.ndarray]:
-        """Model ``F`` and ``dC``; with ``buffers`` (F, dC, scratch) written into them.
-
-        The buffers are ``(walkers, n)`` and the caller's until it calls again: every
-        parameter is ``(walkers, 1)`` or a scalar, so each prediction broadcasts into
-        them (a scalar's row repeated: the same values). The operations are those of
-        the formulas in the same order either way.
-        """
+        """Model ``F`` and ``dC``; with ``buffers`` (F, dC, scratch) written into them."""
         # No error state here: callers set it (overflow ends as -inf downstream).
         out = {}
         if "F" in self._y:
@@ -273,17 +219,7 @@ class LogPosterior:
         return total
 
     def _summed_log_likelihood(self, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Joint log-likelihood per walker before invalid rows are set to -inf.
-
-        For absolute noise the pointwise values are summed unmasked: with a positive
-        scale they are finite, -inf or NaN, so a row's sum is finite exactly when
-        every term is, and then equals the sum of the masked values. Returns the sums
-        and a mask of walkers whose sampled absolute scale is positive (None when no
-        scale is sampled); the caller drops non-finite sums.
-
-        The parameters are found through ``_plan`` and ``_model_refs`` (a row or a
-        fixed value per name, made once), not looked up by name per call.
-        """
+        """Joint log-likelihood per walker before invalid rows are set to -inf."""
         refs, param = self._model_refs, self._param
         buffers = self._buffers(columns.shape[1])
         pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
@@ -320,18 +256,7 @@ class LogPosterior:
         return total, ok
 
     def _buffers(self, m: int) -> tuple[np.ndarray, ...] | None:
-        """Four ``(m, n)`` arrays kept per thread and number of walkers, or None.
-
-        A fresh 256 KiB array costs more in page faults (the allocator hands freed
-        memory back) than the elementwise pass that fills it; these are reused by
-        :meth:`_summed_log_likelihood` (the first three: predictions and scratch),
-        which consumes them before it returns, and by :meth:`pointwise_into` (all
-        four: the fourth holds the pointwise values; never touched, so never paged
-        in, by the sampler). Per thread, so concurrent calls never share one; at most
-        ``_CACHED_BUFFERS`` sets (a run sends a few numbers of walkers: one point in
-        the MAP search, a sub-step's split of every ensemble, all walkers), then None
-        (fresh arrays).
-        """
+        """Four ``(m, n)`` arrays kept per thread and number of walkers, or None."""
         key = (threading.get_ident(), m)
         found = self._buffer_cache.get(key)
         if found is None and len(self._buffer_cache) < _CACHED_BUFFERS:
@@ -351,32 +276,7 @@ class LogPosterior:
         log_likelihood: Mapping[str, np.ndarray] | None = None,
         offsets: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
-        """Model predictions of ``theta`` and, into ``log_likelihood``, the pointwise values.
-
-        The values of :meth:`predictions` and :meth:`pointwise_log_likelihood`, bit for
-        bit (the same operations in the same order; the mask set in place), without
-        their fresh ``(walkers, n)`` arrays: for converting thousands of draws at
-        hundreds of data points in blocks of :attr:`block_walkers`.
-
-        Parameters
-        ----------
-        theta : ndarray, shape (walkers, ndim)
-            Natural parameters.
-        log_likelihood : mapping of str to ndarray, shape (walkers, n), optional
-            One array per observable of the likelihood, any float dtype: written with
-            each observation's log-likelihood (-inf, never NaN) as assignment casts
-            (float32: the float64 value rounded once).
-        offsets : ndarray, shape (walkers, n), optional
-            The baseline term of each draw at each point (:meth:`baseline_draws`),
-            added to the model's ``dC``: the values are then those given the draw's
-            ``C0``.
-
-        Returns
-        -------
-        dict of str to ndarray, shape (walkers, n)
-            ``F`` (N) and ``dC`` (F) of the likelihood's observables, in buffers kept
-            per thread: the caller's until its next call on this LogPosterior.
-        """
+        """Model predictions of ``theta`` and, into ``log_likelihood``, the pointwise values."""
         with np.errstate(all="ignore"):
             columns = self._columns(theta)
             refs, param = self._model_refs, self._param
@@ -423,24 +323,14 @@ class LogPosterior:
     def pointwise_log_likelihood(
         self, theta: np.ndarray, offsets: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
-        """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN.
-
-        ``offsets`` (walkers, n): the baseline term added to the model's ``dC``
-        (:meth:`baseline_draws`); the values are then those given each draw's ``C0``.
-        """
+        """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN."""
         with np.errstate(all="ignore"):
             return self._pointwise(self._columns(theta), offsets)
 
     def baseline_draws(
         self, theta: np.ndarray, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray]:
-        """One draw of each test's baseline parameters per row of natural ``theta``.
-
-        Returns ``beta`` (walkers, tests, p): ``C0``'s offset from the mean of the
-        test's zero readings (and the drift per reading when the run has one), drawn
-        from its Gaussian conditional given the row's other parameters; and the
-        baseline term at every data point, (walkers, n).
-        """
+        """One draw of each test's baseline parameters per row of natural ``theta``."""
         if self.baseline is None:
             raise ValueError(
                 f"{self.dataset.source}: no baseline parameters (not an absolute C file)"
@@ -479,10 +369,7 @@ class LogPosterior:
             raise ValueError(f"theta has {x.shape[-1]} columns, expected {self.ndim} {self.names}")
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
-        """Log-posterior density of the sampler coordinates ``u`` (walkers, ndim) or (ndim,).
-
-        Includes the Jacobian of the log transform; -inf, never NaN.
-        """
+        """Log-posterior density of the sampler coordinates ``u`` (walkers, ndim) or (ndim,)."""
         u = np.asarray(u, dtype=float)
         single = u.ndim == 1
         u = np.atleast_2d(u)
@@ -493,23 +380,14 @@ class LogPosterior:
         return out[0] if single else out
 
     def _sampler_columns(self, u: np.ndarray) -> np.ndarray:
-        """Natural ``(ndim, walkers)`` columns of sampler coordinates ``u`` (walkers, ndim).
-
-        ``to_natural`` in the layout the model uses: ``exp`` of every entry of one
-        contiguous copy (as ``to_natural`` takes it of one contiguous array, so the
-        same numpy loop computes it), the linear rows copied back over theirs.
-        """
+        """Natural ``(ndim, walkers)`` columns of sampler coordinates ``u`` (walkers, ndim)."""
         columns = np.ascontiguousarray(u.T)
         theta = np.exp(columns)
         np.copyto(theta, columns, where=self._linear_rows)
         return theta
 
     def mode_objective(self, u: np.ndarray) -> np.ndarray:
-        """Log-posterior density of the natural parameters at ``to_natural(u)`` (no Jacobian).
-
-        Maximising this finds the MAP of the natural parametrisation, which with flat
-        priors and Gaussian noise is the least-squares baseline.
-        """
+        """Log-posterior density of the natural parameters at ``to_natural(u)`` (no Jacobian)."""
         u = np.atleast_2d(np.asarray(u, dtype=float))
         self._check_columns(u)
         with np.errstate(all="ignore"):

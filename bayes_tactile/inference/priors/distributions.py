@@ -1,23 +1,4 @@
-"""The distribution families of prior files: one small class per family.
-
-Each family is a frozen dataclass holding its parameters in SI units. Its ``cdf``,
-``ppf``, moments and draws are those of :attr:`Distribution.frozen`, the same
-distribution as a frozen ``scipy.stats`` distribution (the half-normal's quantile is
-its own: :meth:`HalfNormal.ppf`). What a family writes itself is
-:meth:`Distribution.log_density`: its log density as one numpy expression of the values
-and of the parameters, vectorised over both; ``logpdf`` is that density on the
-support (tests/test_priors.py checks it against scipy.stats). The joint prior
-(:meth:`~bayes_tactile.inference.priors.joint.Prior.log_density`) evaluates it on whole
-blocks of sampler columns, where one scipy.stats call would cost more than the
-likelihood; the hierarchical prior of :mod:`bayes_tactile.inference.multi_design`
-calls it with per-walker parameters.
-
-A new family is one class in this file and its entry in :data:`DISTRIBUTIONS` (the
-names a prior file may use): its parameters as fields, ``kind``, ``required``,
-``optional``, ``scaled``, ``_validate``, ``support`` where scipy's is not exact,
-``_scipy`` and ``log_density``. The prior-file reader (:mod:`.files`) and the joint
-density read everything else from these. Nothing here evaluates text from a file.
-"""
+"""The distribution families of prior files: one small class per family."""
 
 from __future__ import annotations
 
@@ -42,10 +23,7 @@ HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class PriorError(UserError, ValueError):
-    """A prior that cannot be used.
-
-    The message names the file, the table or key, the bad value and what is allowed.
-    """
+    """A prior that cannot be used."""
 
 
 def _real(kind: str, name: str, value: Any, *, allow_infinite: bool = False) -> float:
@@ -84,14 +62,7 @@ def check_rng(rng: Any) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Distribution:
-    """Base class of the families: a frozen univariate distribution in SI units.
-
-    Class attributes: ``kind`` (the name in prior files), ``required`` and
-    ``optional`` (parameter names), ``scaled`` (the parameters that carry the physical
-    unit, converted to SI by the reader) and ``lower_open`` (whether the lower end of
-    the support is excluded). All methods are vectorised over float arrays of any
-    shape; ``logpdf`` is ``-inf`` (never NaN) outside the support and for NaN input.
-    """
+    """Base class of the families: a frozen univariate distribution in SI units."""
 
     kind: ClassVar[str] = ""
     required: ClassVar[tuple[str, ...]] = ()
@@ -115,15 +86,7 @@ class Distribution:
 
     @staticmethod
     def log_density(x: Any, *args: Any, **parameters: Any) -> Array:
-        """The family's log density at ``x`` inside the support.
-
-        Parameters
-        ----------
-        x : ndarray of float, SI units
-            Values inside the support (elsewhere the result has no meaning).
-        **parameters : float or ndarray
-            The family's parameters (its dataclass fields), broadcasting with ``x``.
-        """
+        """The family's log density at ``x`` inside the support."""
         raise NotImplementedError
 
     @functools.cached_property
@@ -167,11 +130,7 @@ class Distribution:
             return _scalar_or_array(np.clip(self.frozen.ppf(u), *self.support))
 
     def sample(self, rng: np.random.Generator, size: int | tuple[int, ...] | None = None) -> Any:
-        """Independent draws of shape ``size`` (``None``: one value), SI units.
-
-        A draw beyond the float range (a scale near 1e308) is infinite, without a
-        warning: a run whose results hold one fails, naming the value.
-        """
+        """Independent draws of shape ``size`` (``None``: one value), SI units."""
         check_rng(rng)
         with np.errstate(over="ignore"):
             return _scalar_or_array(self.frozen.rvs(size=size, random_state=rng))
@@ -260,10 +219,7 @@ class Normal(Distribution):
 
 @dataclasses.dataclass(frozen=True)
 class LogNormal(Distribution):
-    """Log-normal: ``log X`` is normal with mean ``log(median)`` and sd ``sigma``.
-
-    ``sigma`` is dimensionless (not scaled by the unit).
-    """
+    """Log-normal: ``log X`` is normal with mean ``log(median)`` and sd ``sigma``."""
 
     median: float
     sigma: float
@@ -362,11 +318,7 @@ class HalfNormal(Distribution):
         return -0.5 * z * z - (np.log(sigma) + (HALF_LOG_2PI - math.log(2.0)))
 
     def ppf(self, u: ArrayLike) -> Any:
-        """``sigma sqrt(2) erfinv(u)``; NaN outside ``[0, 1]``.
-
-        scipy's ``halfnorm.ppf(u) = ndtri((1 + u) / 2)`` rounds to 0 below u ~ 1e-16;
-        erfinv keeps the relative precision of small quantiles.
-        """
+        """``sigma sqrt(2) erfinv(u)``; NaN outside ``[0, 1]`` (scipy's rounds to 0 below 1e-16)."""
         u = np.asarray(u, dtype=float)
         with np.errstate(invalid="ignore"):
             inside = (u >= 0.0) & (u <= 1.0)
@@ -398,10 +350,7 @@ class StudentT(Distribution):
 
     @staticmethod
     def log_density(x, nu, mu, sigma):
-        """The Student-t log density, ``t = (x - mu) / sigma``.
-
-        ``student_t_log_normaliser(nu) - log(sigma) - (nu + 1) / 2 log(1 + t^2 / nu)``.
-        """
+        """The Student-t log density, ``t = (x - mu) / sigma``."""
         t = np.abs(x - mu) / sigma
         # log(1 + t^2 / nu) without overflow of t^2 for huge |t| (1 is then below an ulp).
         log1p_t2 = np.where(t > 1e150, 2.0 * np.log(t) - np.log(nu), np.log1p(t * t / nu))
@@ -412,22 +361,15 @@ class StudentT(Distribution):
 def student_t_log_normaliser(nu: Any) -> Any:
     """``log Gamma((nu + 1) / 2) - log Gamma(nu / 2) - log(pi nu) / 2``, vectorised.
 
-    The log density at 0 of the standard Student-t with ``nu`` degrees of freedom:
-    the one normaliser of the prior family :class:`StudentT` and of the Student-t
-    observation noise (:mod:`bayes_tactile.inference.noise`). The ratio of the gamma
-    functions is ``poch(nu / 2, 1 / 2)``, as scipy.stats.t writes it: the difference
-    of two ``gammaln`` of about ``(nu / 2) log(nu / 2)`` each loses that times the
-    double's epsilon (4e-10 at ``nu = 1e6``), the Pochhammer symbol does not.
+    The gamma ratio as ``poch(nu / 2, 1 / 2)``, as scipy.stats.t writes it: exact at large
+    ``nu``, where the difference of two ``gammaln`` loses digits.
     """
     return np.log(special.poch(0.5 * nu, 0.5)) - 0.5 * (np.log(nu) + math.log(math.pi))
 
 
 @dataclasses.dataclass(frozen=True)
 class Fixed(Distribution):
-    """A point mass at a finite ``value``: the parameter is not sampled.
-
-    ``logpdf`` is the log probability *mass*: 0 at ``value``, ``-inf`` elsewhere.
-    """
+    """A point mass at a finite ``value``: the parameter is not sampled."""
 
     value: float
     kind: ClassVar[str] = "fixed"
@@ -481,13 +423,7 @@ class Fixed(Distribution):
 
 @dataclasses.dataclass(frozen=True)
 class Affine(Distribution):
-    """``X = scale * Y`` for a continuous ``Y`` and any non-zero finite scale.
-
-    The Mooney-Rivlin conventions of eq. 15: ``C1 = 2 C10`` (scale 2) and
-    ``C2 = -2 C01`` (scale -2). ``logpdf_X(x) = logpdf_Y(x / scale) - log|scale|``; for
-    a negative scale ``cdf_X(x) = sf_Y(x / scale)`` and ``ppf_X(u) = scale isf_Y(u)``.
-    An affine of an affine is one affine of the inner base.
-    """
+    """``X = scale * Y`` for a continuous ``Y`` and any non-zero finite scale."""
 
     base: Distribution
     scale: float
@@ -560,13 +496,7 @@ class Affine(Distribution):
 
 
 def affine(base: Distribution, scale: float) -> Distribution:
-    """The distribution of ``scale * Y``: :class:`Affine`, or :class:`Fixed` for a fixed ``Y``.
-
-    Raises
-    ------
-    PriorError
-        For a zero or non-finite scale.
-    """
+    """The distribution of ``scale * Y``: :class:`Affine`, or :class:`Fixed` for a fixed ``Y``."""
     if isinstance(base, Fixed):
         scale = _real("affine", "scale", scale)
         if scale == 0.0:

@@ -1,30 +1,4 @@
-"""Prior files: the TOML parser that builds a :class:`~bayes_tactile.inference.priors.joint.Prior`.
-
-A prior file has one table per parameter and optional top-level ``title`` and
-``description`` strings::
-
-    title = "My prior"
-
-    [C10]                      # or [C1]; C1 = 2 C10 (eq. 15)
-    distribution = "normal"
-    mu = 70.25                 # in the table's unit
-    sigma = 14.05
-    unit = "kPa"
-    rationale = "why this distribution"
-    source = "where the numbers come from"
-
-    [q]
-    fixed = 0.25               # shorthand for distribution = "fixed", value = 0.25
-    unit = "1"
-
-Files are read through :mod:`bayes_tactile.io.toml` (regular files of bounded size,
-UTF-8, valid TOML; unknown keys refused by :func:`~bayes_tactile.io.toml.check_keys`,
-strings and numbers through its typed getters), and every refusal is a
-:class:`~bayes_tactile.inference.priors.distributions.PriorError` naming the file, the table or key,
-the value as written and what is allowed. Nothing here evaluates text from a file:
-the distributions come from the fixed registry
-:data:`~bayes_tactile.inference.priors.distributions.DISTRIBUTIONS`.
-"""
+"""Prior files: the TOML parser that builds a :class:`~.joint.Prior`."""
 
 from __future__ import annotations
 
@@ -175,20 +149,7 @@ def _build(document: Mapping[str, Any], *, source: str, sha256: str) -> Prior:
 
 
 def prior_from_mapping(document: Mapping[str, Any], *, source: str = "<mapping>") -> Prior:
-    """Build a prior from a parsed TOML document (a dict of tables).
-
-    Parameters
-    ----------
-    document : mapping
-        As :func:`tomllib.loads` returns it.
-    source : str
-        Named in every error message.
-
-    Raises
-    ------
-    PriorError
-        As :func:`load_prior`.
-    """
+    """Build a prior from a parsed TOML document (a dict of tables)."""
     try:
         canonical = json.dumps(document, sort_keys=True, default=str).encode()
     except (TypeError, ValueError):
@@ -197,44 +158,13 @@ def prior_from_mapping(document: Mapping[str, Any], *, source: str = "<mapping>"
 
 
 def prior_from_toml(text: str, *, source: str = "<string>") -> Prior:
-    """Build a prior from TOML text; ``sha256`` is that of the UTF-8 bytes.
-
-    Raises
-    ------
-    PriorError
-        Invalid TOML, or anything :func:`load_prior` refuses.
-    """
+    """Build a prior from TOML text; ``sha256`` is that of the UTF-8 bytes."""
     document = parse_toml(text, source=source, error=PriorError)
     return _build(document, source=source, sha256=hashlib.sha256(text.encode()).hexdigest())
 
 
 def load_prior(path_or_name: str | os.PathLike[str]) -> Prior:
-    """Load a prior file, or a shipped prior by name.
-
-    Parameters
-    ----------
-    path_or_name : str or path-like
-        A path to a TOML file, or one of :data:`SHIPPED_PRIORS`
-        (``"weakly-informative"``, ``"pdms-literature"``, ``"paper-fe"``), resolved to
-        ``PRIORS_DIR / f"{name}.toml"``, shipped inside the package.
-
-    Returns
-    -------
-    Prior
-
-    Raises
-    ------
-    PriorError
-        (a ``UserError`` and ``ValueError``) naming the file, the table or key, the bad
-        value and what is allowed: missing file, not a regular file, larger than
-        :data:`MAX_BYTES`, not UTF-8, invalid TOML, unknown top-level key, parameter,
-        table key, distribution or unit, a missing distribution parameter or unit, a
-        string where a number belongs, non-finite numbers, impossible bounds
-        (``lower >= upper``, ``sigma <= 0``, ``nu <= 0``), both ``[C1]`` and ``[C10]``
-        (or ``[C2]`` and ``[C01]``), a missing required parameter, a positive parameter
-        whose prior reaches ``<= 0``, or a prior with ``P(C1 - C2 > 0)`` below
-        :data:`~bayes_tactile.inference.priors.joint.MIN_CONSTRAINT_PROBABILITY`.
-    """
+    """Load a prior file, or a shipped prior by name."""
     if isinstance(path_or_name, str) and path_or_name in SHIPPED_PRIORS:
         path = PRIORS_DIR / f"{path_or_name}.toml"
     else:

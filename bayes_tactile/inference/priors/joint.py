@@ -1,18 +1,4 @@
-"""The joint prior: the product of the marginals restricted to the physical region.
-
-The joint prior is the product of the marginals restricted to ``mu0 = C1 - C2 > 0``
-(the initial shear modulus, eq. 6) and to strictly positive ``q``, ``sigma_*`` and
-``nu_*``. The force data constrain only ``C1 - C2`` and the capacitance data
-constrain only ``q * eps_r`` and ``gamma`` (docs/paper.md §5 and §6), so ``C1`` and
-``C2`` one by one are known only through this prior.
-
-:meth:`Prior.log_density` is the one joint density, vectorised over an ``(n, ndim)``
-array: per family, one call of the family's
-:meth:`~bayes_tactile.inference.priors.distributions.Distribution.log_density` on the block of
-columns of that family, with the marginals' parameters as rows; one comparison of the
-array with per-column bounds for the supports and positivity. :meth:`Prior.log_prob`
-(a mapping of arrays) and the log-posterior call it.
-"""
+"""The joint prior: the product of the marginals restricted to the physical region."""
 
 from __future__ import annotations
 
@@ -68,15 +54,7 @@ def _quadrature_probability(c1: Distribution, c2: Distribution) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
-    """How :meth:`Prior.log_density` reads the columns ``names`` of an ``(n, ndim)`` array.
-
-    A column holds ``x = scale * y`` with ``y`` of the family's distribution (scale 1
-    off the eq. 15 affine marginals). ``y`` must lie in ``[lower, upper]`` per column:
-    the family's support, an open end as the next double, positivity as ``y >= TINY``
-    (or ``y <= -TINY`` for a negative scale). With a scale, ``x`` must also lie in the
-    mapped support ``[x_lower, x_upper]``: ``x / scale`` can underflow onto an end of
-    the base's support from outside the marginal's (``5e-324 / -2 = -0.0``).
-    """
+    """How :meth:`Prior.log_density` reads the columns ``names`` of an ``(n, ndim)`` array."""
 
     scale: NDArray[np.float64] | None  # None: every scale is 1
     log_jacobian: float  # -sum log|scale|
@@ -147,26 +125,7 @@ def _layout(prior: Prior, names: tuple[str, ...]) -> _Layout:
 
 @dataclasses.dataclass(frozen=True)
 class PriorEntry:
-    """One parameter table as written in the file, for reports.
-
-    Attributes
-    ----------
-    name : str
-        Canonical parameter (``C1``, ..., ``nu_dC``).
-    table : str
-        The table as written (``C10`` for a ``C1`` given through eq. 15).
-    distribution : str
-        Registry name.
-    unit : str
-        The table's unit.
-    parameters_file : dict
-        Distribution parameters as written, in ``unit``.
-    parameters_si : dict
-        The same parameters in SI units (still for ``table``).
-    factor : float
-        ``name = factor * table``: 1, or 2 for ``C10``, -2 for ``C01``.
-    rationale, source : str
-    """
+    """One parameter table as written in the file, for reports."""
 
     name: str
     table: str
@@ -181,34 +140,7 @@ class PriorEntry:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Prior:
-    """The joint prior: independent marginals restricted to ``mu0 = C1 - C2 > 0``.
-
-    Parameters
-    ----------
-    source : str
-        Where the prior came from (a file path).
-    parameters : mapping of str to Distribution
-        Canonical name -> marginal in SI units, fixed parameters included.
-    metadata : mapping of str to str, optional
-        ``title`` and ``description`` from the file.
-    entries : mapping of str to PriorEntry, optional
-        Per parameter: the table as written, its unit, rationale and source.
-    sha256 : str, optional
-        Hash of the file's bytes.
-
-    Raises
-    ------
-    PriorError
-        On construction: an unknown or missing required parameter, a positive
-        parameter whose prior reaches below zero, or ``P(C1 - C2 > 0)`` below
-        :data:`MIN_CONSTRAINT_PROBABILITY`.
-
-    Notes
-    -----
-    :meth:`log_prob` is not renormalised by :attr:`constraint_probability`, and
-    :meth:`marginal` returns the marginal before the ``mu0 > 0`` restriction; the
-    two agree with the restricted prior exactly when the probability is 1.
-    """
+    """The joint prior: independent marginals restricted to ``mu0 = C1 - C2 > 0``."""
 
     source: str
     parameters: Mapping[str, Distribution]
@@ -290,20 +222,7 @@ class Prior:
         return {n: d.value for n, d in self.parameters.items() if isinstance(d, Fixed)}
 
     def require(self, names: Iterable[str], source: str) -> None:
-        """Check that the prior defines every parameter in ``names``.
-
-        Parameters
-        ----------
-        names : iterable of str
-            Canonical parameter names (for example ``("sigma_F", "nu_F")``).
-        source : str
-            Who needs them, for the message (for example ``"student-t force likelihood"``).
-
-        Raises
-        ------
-        PriorError
-            Naming the prior file and the missing parameter table(s).
-        """
+        """Check that the prior defines every parameter in ``names``."""
         names = tuple(names)
         unknown = [n for n in names if n not in PARAMETERS]
         if unknown:
@@ -324,14 +243,7 @@ class Prior:
     # -- densities and draws -------------------------------------------------------
     @functools.cached_property
     def constraint_probability(self) -> float:
-        """``P(C1 - C2 > 0)`` under the product of the two marginals.
-
-        For two normals ``C1 - C2`` is normal, and the probability is the closed form
-        ``Phi((mu1 - mu2) / sqrt(sigma1^2 + sigma2^2))``; for any other pair,
-        ``integral_0^1 (1 - cdf_C1(ppf_C2(u))) du`` by adaptive quadrature, a bounded
-        monotone integrand on the unit interval. This is the acceptance rate of
-        :meth:`sample`.
-        """
+        """``P(C1 - C2 > 0)`` under the product of the two marginals."""
         c1, c2 = self.parameters["C1"], self.parameters["C2"]
         with np.errstate(all="ignore"):
             if isinstance(c2, Fixed):
@@ -346,11 +258,7 @@ class Prior:
         return float(min(max(value, 0.0), 1.0)) if math.isfinite(value) else math.nan
 
     def admissible(self, values: Mapping[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
-        """Where ``values`` lie in the physical region, a boolean array.
-
-        Finite values, positive ``q``, ``sigma_*`` and ``nu_*``, and
-        ``mu0 = C1 - C2 > 0`` (a fixed ``C1`` or ``C2`` filling in for a missing one).
-        """
+        """Where ``values`` lie in the physical region, a boolean array."""
         with np.errstate(all="ignore"):
             shape = np.broadcast_shapes(*(np.shape(v) for v in values.values()))
             ok = np.ones(shape, dtype=bool)
@@ -365,29 +273,7 @@ class Prior:
         return ok
 
     def log_density(self, x: ArrayLike, names: Sequence[str] | None = None) -> NDArray[np.float64]:
-        """The joint log prior density (up to the constant ``-log P(mu0 > 0)``).
-
-        Parameters
-        ----------
-        x : array_like, shape (..., ndim), SI units
-            One parameter per column.
-        names : sequence of str, optional
-            The parameters of the columns, any of the prior's (fixed ones included);
-            the default is :attr:`names`. A fixed ``C1`` or ``C2`` that is not a
-            column takes its value in ``mu0 = C1 - C2 > 0``.
-
-        Returns
-        -------
-        ndarray, shape (...)
-            The sum of the marginal log densities; ``-inf`` where a value is outside
-            its support, NaN or infinite, where a positive parameter is not > 0, or
-            where ``mu0 <= 0``; never NaN.
-
-        Raises
-        ------
-        PriorError
-            For a name this prior does not define.
-        """
+        """The joint log prior density (up to the constant ``-log P(mu0 > 0)``)."""
         names = self.names if names is None else tuple(names)
         layout = self._layouts.get(names)
         if layout is None:
@@ -411,16 +297,7 @@ class Prior:
             return np.where(ok, total, -np.inf)
 
     def log_prob(self, values: Mapping[str, ArrayLike]) -> NDArray[np.float64]:
-        """:meth:`log_density` of a mapping of names to arrays that broadcast together.
-
-        Every parameter present contributes its marginal log density (a fixed one 0 at
-        its value and ``-inf`` elsewhere); parameters left out contribute nothing.
-
-        Raises
-        ------
-        PriorError
-            For a name this prior does not define, or values that do not broadcast.
-        """
+        """:meth:`log_density` of a mapping of names to arrays that broadcast together."""
         unknown = sorted(set(values) - set(self.parameters))
         if unknown:
             raise PriorError(
@@ -440,24 +317,7 @@ class Prior:
         return self.log_density(np.stack(arrays, axis=-1), names)
 
     def sample(self, rng: np.random.Generator, n: int) -> dict[str, NDArray[np.float64]]:
-        """Draw ``n`` independent samples from the restricted prior, by rejection.
-
-        Parameters
-        ----------
-        rng : numpy.random.Generator
-        n : int, >= 0
-
-        Returns
-        -------
-        dict of str to ndarray, shape (n,), SI units
-            Every parameter in canonical order; fixed ones as constant arrays.
-
-        Raises
-        ------
-        PriorError
-            If the acceptance turns out hopeless (below
-            :data:`MIN_CONSTRAINT_PROBABILITY`).
-        """
+        """Draw ``n`` independent samples from the restricted prior, by rejection."""
         check_rng(rng)
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
             raise ValueError(f"n = {n!r}: must be a non-negative integer")
@@ -489,15 +349,7 @@ class Prior:
         }
 
     def marginal(self, name: str) -> Distribution:
-        """Return one parameter's marginal before the ``mu0 > 0`` restriction, SI units.
-
-        ``"C10"`` and ``"C01"`` are accepted too and give ``C1 / 2`` and ``-C2 / 2``.
-
-        Raises
-        ------
-        PriorError
-            For a parameter this prior does not define.
-        """
+        """Return one parameter's marginal before the ``mu0 > 0`` restriction, SI units."""
         if name in ALIASES:
             canonical, factor = ALIASES[name]
             return affine(self.parameters[canonical], 1.0 / factor)
@@ -510,18 +362,7 @@ class Prior:
 
     # -- reports -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """Describe the prior for reports, JSON-ready.
-
-        Returns
-        -------
-        dict
-            ``source``, ``sha256``, ``title``, ``description``, ``constraint``,
-            ``constraint_probability`` and ``parameters``: per canonical name the
-            table as written, distribution, unit, parameters in the file's unit and in
-            SI, the eq. 15 transform (if any), the SI mean, sd and support of the
-            canonical marginal (``None`` for an infinite or undefined value), whether
-            it is fixed, rationale and source.
-        """
+        """Describe the prior for reports, JSON-ready."""
 
         def finite_or_none(value: float) -> float | None:
             value = float(value)

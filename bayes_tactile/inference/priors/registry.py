@@ -1,11 +1,4 @@
-"""The parameter registry: names, order, units and conventions of the model parameters.
-
-:data:`PARAMETERS` is the one canonical parameter order: the joint prior orders its
-marginals by it, adds their log densities in it, and the log-posterior's sampled
-columns follow it. Every distribution is on these canonical parameters in SI units;
-a ``[C10]`` or ``[C01]`` table of a prior file becomes ``C1 = 2 C10`` or
-``C2 = -2 C01`` (:data:`ALIASES`, eq. 15 and docs/paper.md §7).
-"""
+"""The parameter registry: names, order, units and conventions of the model parameters."""
 
 from __future__ import annotations
 

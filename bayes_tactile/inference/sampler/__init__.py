@@ -1,14 +1,4 @@
-"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
-
-* :mod:`.driver`: :func:`run_ensembles` (the MAP start or the resume, then the run in
-  one ``emcee.EnsembleSampler``), :func:`burn_and_thin`;
-* :mod:`.moves`: emcee's red-blue moves within each ensemble's block of walkers;
-* :mod:`.adapt`: the default ``"adaptive"`` moves' second phase, an independence
-  Student-t proposal fitted to each ensemble's first phase (an ``emcee.moves.MHMove``);
-* :mod:`.schedule`: when tau is estimated and the stopping rule;
-* :mod:`.checkpoint`: ``chain.h5``, written, read, verified and recovered;
-* :mod:`.settings`: :class:`SamplerSettings`, checked against the machine's memory.
-"""
+"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume."""
 
 import importlib
 from typing import Any

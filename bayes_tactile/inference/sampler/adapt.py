@@ -1,54 +1,11 @@
 """The adaptive moves: differential evolution first, then an independence proposal fitted once.
 
-``sampler.moves = "adaptive"`` (the default) runs each ensemble in two phases:
-
-1. **Steps 1 to** ``adapt_steps``: the differential-evolution mixture
-   (:func:`~bayes_tactile.inference.sampler.moves.make_moves` ``("de-snooker")``),
-   which needs no knowledge of the posterior's scale. This phase is burn-in: it is
-   never kept, and the convergence checks ignore it.
-2. **From then on** the moves of :func:`second_phase_moves`, chosen at random each
-   step by emcee's sampler with the weights :data:`PHASE_2_WEIGHTS`: mostly an
-   independence Metropolis-Hastings proposal for every walker
-   (:class:`IndependenceMove`, an ``emcee.moves.MHMove``), a multivariate Student-t
-   (:data:`DEGREES_OF_FREEDOM`) with the mean and covariance of the ensemble's own
-   second half of phase 1 (:func:`fit_independence_move`), mixed with a wider copy of
-   itself (:data:`WIDE_WEIGHT`, :data:`WIDE_SCALE`); otherwise the
-   differential-evolution move or the snooker move, which keep the chain irreducible
-   however the fit turned out.
-
-Why it is exact: the proposal is frozen at the end of phase 1, a function of that
-phase alone, and every move of the mixture leaves the posterior invariant: the
-independence step accepts with ``min(1, p(y) q(x) / (p(x) q(y)))`` (``factor = log
-q(x) - log q(y)`` in emcee's convention), the differential-evolution steps are
-symmetric and the snooker steps carry their Jacobian
-(:mod:`~bayes_tactile.inference.sampler.moves`). A mixture of invariant kernels chosen
-independently of the state is invariant, so phase 2 samples the posterior. Each
-ensemble fits its own proposal, from its own walkers, so the ensembles stay
-independent and R-hat across them keeps its meaning.
-
-Why it is faster: on the paper's posterior the integrated autocorrelation time of
-phase 2 is a fraction of the de-snooker mixture's (benchmarks/RESULTS.md, section
-n.); and an independence step costs one log-posterior call for all
-ensembles' walkers together, against two (four for snooker) for the red-blue moves.
-Where the Student-t is a poor description of the posterior (several modes, a
-boundary), the independence steps are mostly rejected, tau is longer and the
-convergence rule waits longer: the answer stays right, only slower.
-
-When the proposal cannot be trusted: an independence proposal is only as good as
-its tails. Where the posterior's tail is heavier than the proposal's (a funnel's wide
-end, a heavy-tailed marginal), the importance weight ``p(x) / q(x)`` is unbounded
-there, walkers that reach it stay for long runs of rejections, and the tail is
-under-sampled in a way R-hat and the ESS do not see. :func:`proposal_pareto_k`
-measures it before phase 2: PSIS's Pareto k of ``log p(x) - log q(x)`` over the
-draws the proposal was fitted to (Vehtari et al. 2024: above 0.7 the weights' tail is
-too heavy for importance sampling; above 0.5 they have no finite variance). Above
-:data:`PROPOSAL_K_MAX` for any ensemble, phase 2 keeps differential evolution and
-snooker alone (which need no fitted tail); between
-:data:`PROPOSAL_K_GOOD` and it, half of phase 2's steps are differential evolution
-(:data:`MIXED_WEIGHTS`); the run says which (:func:`proposal_mode`).
-
-The draws come from the sampler's stream, stored in every checkpoint, so a resumed
-run refits the same proposal from the stored chain and continues the same chain.
+Phase 1 (burn-in, never kept) runs differential evolution with snooker; phase 2 mixes
+an independence Student-t proposal per ensemble, frozen at the end of phase 1, with
+differential evolution and snooker. Every kernel of the mixture leaves the posterior
+invariant, so phase 2 samples it exactly. Where the proposal's Pareto k
+(:func:`proposal_pareto_k`) shows tails lighter than the posterior's, phase 2 gives
+more weight, or all of it, to differential evolution (:func:`proposal_mode`).
 """
 
 from __future__ import annotations
@@ -106,22 +63,7 @@ WIDE_SCALE = 2.5
 
 
 class IndependenceMove(MHMove):
-    """Independence Metropolis-Hastings from a defensive Student-t mixture per ensemble.
-
-    An ``emcee.moves.MHMove`` over ``K`` blocks of walkers (walker ``k * W + i`` is
-    walker ``i`` of ensemble ``k``): every walker proposes from its own ensemble's
-    proposal, independently of its position.
-
-    Parameters
-    ----------
-    mean : ndarray, shape (K, ndim) or (ndim,)
-    chol : ndarray, shape (K, ndim, ndim) or (ndim, ndim)
-        Lower Cholesky factors of the proposals' scale matrices.
-    df : float
-        Degrees of freedom.
-    accepted : ndarray, shape (K * W,), optional
-        Acceptance counts, incremented by every step of this move.
-    """
+    """Independence Metropolis-Hastings from a defensive Student-t mixture per ensemble."""
 
     def __init__(
         self,
@@ -142,11 +84,7 @@ class IndependenceMove(MHMove):
         return x.reshape(self.mean.shape[0], -1, self.mean.shape[1])
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
-        """Log-density, up to a constant, of each walker's proposal at ``x`` (K * W, ndim).
-
-        The mixture ``(1 - WIDE_WEIGHT) t(x) + WIDE_WEIGHT t_wide(x)``, both Student-t
-        with the fitted mean, the wide one with its scale times :data:`WIDE_SCALE`.
-        """
+        """Log-density, up to a constant, of each walker's proposal at ``x`` (K * W, ndim)."""
         z = (self._blocks(x) - self.mean[:, None]) @ self.inverse_t
         r2 = np.einsum("...i,...i->...", z, z) / self.df
         ndim = self.mean.shape[-1]
@@ -178,11 +116,7 @@ class IndependenceMove(MHMove):
 
 
 def fit_independence_move(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Mean and Cholesky factor of the covariance of ``draws`` (m, ndim).
-
-    Returns None when the covariance is not positive definite (walkers that have not
-    spread in some direction).
-    """
+    """Mean and Cholesky factor of the covariance of ``draws`` (m, ndim)."""
     draws = np.asarray(draws, dtype=float)
     if draws.shape[0] <= draws.shape[1] or not np.all(np.isfinite(draws)):
         return None
@@ -199,12 +133,7 @@ def fit_independence_move(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray] | 
 def fit_proposals(
     chains: np.ndarray, adapt_steps: int, accepted: np.ndarray | None = None
 ) -> IndependenceMove | None:
-    """Each ensemble's proposal, from its chain (ensembles, steps >= adapt_steps, walkers, ndim).
-
-    Fitted to steps ``adapt_steps // 2`` to ``adapt_steps`` of every walker. None when
-    any ensemble's fit fails (:func:`fit_independence_move`): phase 2 then keeps
-    differential evolution alone, which is right, only slower.
-    """
+    """Each ensemble's proposal, from its chain (ensembles, steps >= adapt_steps, walkers, ndim)."""
     ndim = chains.shape[-1]
     fits = [
         fit_independence_move(c[adapt_steps // 2 : adapt_steps].reshape(-1, ndim)) for c in chains
@@ -220,24 +149,7 @@ def fit_proposals(
 def proposal_pareto_k(
     proposal: IndependenceMove, chains: np.ndarray, log_prob: np.ndarray, adapt_steps: int
 ) -> np.ndarray:
-    """Each ensemble's Pareto k of ``log p(x) - log q(x)`` over the draws its proposal fits.
-
-    Parameters
-    ----------
-    proposal : IndependenceMove
-        From :func:`fit_proposals` on the same ``chains`` and ``adapt_steps``.
-    chains : ndarray, shape (ensembles, steps >= adapt_steps, walkers, ndim)
-    log_prob : ndarray, shape (ensembles, steps >= adapt_steps, walkers)
-        The log-posterior of every stored walker (sampler coordinates).
-    adapt_steps : int
-
-    Returns
-    -------
-    ndarray, shape (ensembles,)
-        PSIS's k (:func:`bayes_tactile.io.inference_data.pareto_k`, the draws taken as
-        independent); above :data:`PROPOSAL_K_MAX` the proposal's tails are lighter
-        than the posterior's where the posterior has mass.
-    """
+    """Each ensemble's Pareto k of ``log p(x) - log q(x)`` over the draws its proposal fits."""
     from bayes_tactile.io.inference_data import pareto_k
 
     K, _, W, ndim = chains.shape
@@ -249,10 +161,7 @@ def proposal_pareto_k(
 
 
 def proposal_mode(k: np.ndarray | None) -> str:
-    """``"independence"``, ``"mixed"`` or ``"differential evolution"`` for the largest ``k``.
-
-    None (no proposal fitted): differential evolution.
-    """
+    """``"independence"``, ``"mixed"`` or ``"differential evolution"`` for the largest ``k``."""
     if k is None or np.any(~(k <= PROPOSAL_K_MAX)):
         return "differential evolution"
     return "mixed" if np.any(k > PROPOSAL_K_GOOD) else "independence"
@@ -264,11 +173,7 @@ def second_phase_moves(
     accepted: np.ndarray | None = None,
     mode: str = "independence",
 ) -> list[tuple[Move, float]]:
-    """Phase 2's ``(move, weight)`` list: :data:`PHASE_2_WEIGHTS`, or :data:`MIXED_WEIGHTS`.
-
-    ``mode`` is :func:`proposal_mode`'s. Differential evolution and snooker alone
-    (0.8, 0.2) when ``proposal`` is None or ``mode`` is ``"differential evolution"``.
-    """
+    """Phase 2's ``(move, weight)`` list: :data:`PHASE_2_WEIGHTS`, or :data:`MIXED_WEIGHTS`."""
     de = DEBlocks(ensembles, accepted=accepted)
     snooker = SnookerBlocks(ensembles, accepted=accepted)
     if proposal is None or mode == "differential evolution":

@@ -1,30 +1,8 @@
 """The HDF5 checkpoint ``chain.h5``: write, read, verify and recover.
 
-Layout: emcee's HDF5 backend, one group per ensemble (created by emcee's
-``HDFBackend.reset``, readable with ``emcee.backends.HDFBackend(path,
-name="ensemble_0")``), plus the run's fingerprint on the file and a SHA-256 over
-everything a resume reads on every group. Each group stores the sampler's random
-state (the K ensembles share one ``EnsembleSampler``, so the states are equal).
-emcee's backend itself opens the file on every step; this writer adds the steps of a
-whole chunk at once, atomically.
-
-* Write (:func:`write_checkpoint`): once per chunk, the whole file is built in
-  memory (the last checkpoint's bytes, extended by the new steps) and then written
-  with plain file I/O through :func:`bayes_tactile.io.files.atomic_path` (a
-  temporary beside it, flushed, renamed over it). HDF5 never writes to the disk, so
-  a full disk is an ordinary ``OSError`` of one ``write``: no HDF5 object is left
-  open with unflushed data (the cause of the crash at interpreter exit, exit 139,
-  that writing in place gave), the temporary is removed, and the previous
-  checkpoint is intact. The failure is raised as :class:`~bayes_tactile.io.files.OutputError`
-  naming the file and the step the intact checkpoint holds.
-* Read (:func:`read_checkpoint`): shapes, finite values, a random state, the
-  checksum.
-* Verify (:func:`verify_checkpoint`): additionally every stored log-posterior is
-  recomputed, before a run resumes.
-* Recover (:func:`recover_checkpoint`): an untrusted ``chain.h5`` is moved to
-  ``replaced-<time>/`` and the run falls back to ``chain.h5.prev`` (a hard link to
-  the checkpoint this run last resumed from, :func:`keep_previous`) when that one
-  verifies, or starts clean.
+emcee's HDF5 backend layout, one group per ensemble, with the run's fingerprint and a
+SHA-256 per group. The file is built in memory and written through an atomic rename,
+so a failed write leaves the previous checkpoint intact.
 """
 
 from __future__ import annotations
@@ -124,19 +102,7 @@ def read_checkpoint(
     fingerprint: str,
     verify_checksum: bool = True,
 ) -> list[EnsembleChain] | None:
-    """Load a checkpoint, or None when there is none.
-
-    Every ensemble's group must carry the SHA-256 of :func:`ensemble_checksum`
-    written with it; with ``verify_checksum`` (the default) it is recomputed and
-    compared. A caller that makes more specific checks first (naming the step and
-    walker of an altered value) passes False and calls :func:`check_checksum` last.
-
-    Raises
-    ------
-    CheckpointError
-        The file is unreadable, truncated, altered (checksum), or belongs to another
-        configuration.
-    """
+    """Load a checkpoint, or None when there is none."""
     if not path.exists():
         return None
     try:
@@ -210,14 +176,7 @@ def ensemble_checksum(
     accepted: np.ndarray,
     random_state: Any,
 ) -> str:
-    """SHA-256 of everything a resume reads from one ensemble's checkpoint group.
-
-    Covers the step count, ``chain[:iteration]`` and ``log_prob[:iteration]``
-    (float64, C order), the acceptance counts and the five parts of the MT19937 state
-    (name, 624 keys, position, has-gauss flag, cached Gaussian). A byte changed in
-    any of them, including bits that leave the numbers plausible (a random-state key,
-    the low bits of a float), changes the digest.
-    """
+    """SHA-256 of everything a resume reads from one ensemble's checkpoint group."""
     h = hashlib.sha256()
     h.update(f"iteration={int(iteration)};".encode())
     for name, array in (
@@ -258,12 +217,7 @@ def _image(
     ndim: int,
     names: tuple[str, ...] = (),
 ) -> io.BytesIO:
-    """The checkpoint file extended by the new steps of ``chains``, built in memory.
-
-    The groups are created as emcee's ``HDFBackend.reset`` creates them (its layout
-    and attributes, :func:`_reset_group`); every ensemble's steps beyond those
-    stored are appended.
-    """
+    """The checkpoint file extended by the new steps of ``chains``, built in memory."""
     buf = io.BytesIO(path.read_bytes() if path.exists() else b"")
     with h5py.File(buf, "a") as f:
         f.attrs["fingerprint"] = fingerprint
@@ -301,33 +255,7 @@ def write_checkpoint(
     ndim: int,
     names: tuple[str, ...] = (),
 ) -> None:
-    """Write (or extend) the checkpoint ``path`` atomically.
-
-    The new file is built in memory (``_image``, the previous checkpoint plus the
-    steps of ``chains`` beyond it) and written by :func:`~bayes_tactile.io.files.atomic_path`:
-    a kill or a failed write leaves the previous checkpoint, and HDF5 never holds
-    a file on disk open for writing.
-
-    Parameters
-    ----------
-    path : Path
-        ``chain.h5``.
-    chains : list of EnsembleChain
-        Every ensemble's chain from step 0 (steps already stored are not rewritten).
-    fingerprint : str
-        The configuration the checkpoint belongs to.
-    walkers, ndim : int
-        Shape of one step of one ensemble.
-    names : tuple of str
-        The columns (sampler coordinates), written as each group's attributes by
-        :func:`~bayes_tactile.inference.chain_metadata.describe_ensemble`.
-
-    Raises
-    ------
-    OutputError
-        The file could not be written (disk full, read-only, no permission): names
-        ``path`` and the step of the checkpoint left intact; no temporary is left.
-    """
+    """Write (or extend) the checkpoint ``path`` atomically."""
     path = Path(path)
     try:
         buf = _image(path, chains, fingerprint, walkers, ndim, names)
@@ -381,38 +309,7 @@ def verify_checkpoint(
     settings: Any,
     fingerprint: str,
 ) -> int:
-    """Check a checkpoint before a run resumes from it; return its steps per ensemble.
-
-    Beyond :func:`read_checkpoint` (readable, this
-    configuration's fingerprint, shapes, finite values, a random state), every stored
-    log-posterior must equal the log-posterior recomputed at the stored parameters,
-    and the acceptance counts must lie in ``0..steps``: a chain or log-probability
-    altered on disk is found even where HDF5 itself sees nothing wrong, and named by
-    ensemble, step and walker. Last, the SHA-256 stored with each ensemble is
-    recomputed (:func:`ensemble_checksum`), which finds what
-    those checks cannot: a changed byte of the random state, or of a float below
-    their margin.
-
-    Parameters
-    ----------
-    path : path
-        ``chain.h5``; a missing file gives 0.
-    log_posterior : callable with ``sampler_names``
-        The run's vectorised log-posterior (sampler coordinates), e.g.
-        :class:`~bayes_tactile.inference.posterior.LogPosterior`.
-    settings : SamplerSettings
-    fingerprint : str
-
-    Returns
-    -------
-    int
-        Steps per ensemble (0: nothing to resume from).
-
-    Raises
-    ------
-    CheckpointError
-        The file cannot be trusted; the message says why.
-    """
+    """Check a checkpoint before a run resumes from it; return its steps per ensemble."""
     path = Path(path)
     if not path.exists():
         return 0
@@ -493,25 +390,7 @@ def recover_checkpoint(
     *,
     configuration: tuple[str, ...] = (),
 ) -> int:
-    """Verify ``chain.h5`` (or fall back to ``chain.h5.prev``); return the steps to resume from.
-
-    Parameters
-    ----------
-    out_dir : Path
-        The run directory (holds ``chain.h5`` and perhaps ``chain.h5.prev``).
-    log_posterior, settings, fingerprint
-        As for :func:`verify_checkpoint`.
-    note : callable
-        Receives one message for every file moved or fallen back to.
-    configuration : tuple of str
-        Files of ``out_dir`` that describe the configuration a checkpoint belongs to;
-        moved aside with a checkpoint of another configuration.
-
-    Returns
-    -------
-    int
-        Steps per ensemble to resume from (0: start clean).
-    """
+    """Verify ``chain.h5`` (or fall back to ``chain.h5.prev``); return the steps to resume from."""
     checkpoint, previous = out_dir / CHECKPOINT, out_dir / PREVIOUS
     if not checkpoint.exists() and previous.exists():
         os.replace(previous, checkpoint)
@@ -554,11 +433,7 @@ def recover_checkpoint(
 
 
 def keep_previous(out_dir: Path) -> None:
-    """Hard-link the verified ``chain.h5`` as ``chain.h5.prev``, the run's fallback.
-
-    The sampler replaces ``chain.h5`` by a rename, never in place, so the link keeps
-    this state intact: no copy, and no extra space until the next checkpoint.
-    """
+    """Hard-link the verified ``chain.h5`` as ``chain.h5.prev``, the run's fallback."""
     tmp = out_dir / f".{PREVIOUS}.tmp-{os.getpid()}"
     try:
         os.link(out_dir / CHECKPOINT, tmp)

@@ -1,27 +1,4 @@
-"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
-
-* Start: the MAP (``scipy.optimize.minimize``, BFGS in prior-scaled coordinates
-  from the best of many prior draws), then a small Gaussian ball per
-  ensemble; every walker must start with a finite log-posterior.
-* K independent ensembles in one ``emcee.EnsembleSampler`` (``vectorize=True``) of
-  ``K * W`` walkers, whose moves act within each ensemble's block of W walkers
-  (:mod:`bayes_tactile.inference.sampler.moves`), so the proposals of all K go to the
-  log-posterior in one call per half-step and the ensembles stay independent; R-hat
-  is computed across ensembles, never across the walkers of one ensemble.
-* Run in blocks of ``check_every`` steps; after each, estimate the integrated
-  autocorrelation time tau of every parameter in every ensemble (emcee's estimator).
-  Converged when every ensemble is longer than ``tau_factor * tau`` (50) of its own
-  tau and the bulk and tail ESS of every sampled parameter, over the draws the run
-  would keep, reach ``ess_target`` (400)
-  (:mod:`bayes_tactile.inference.sampler.schedule`). A cap on steps ends in status
-  ``not_converged``; so does a run whose estimates show the rule cannot be met
-  within the cap, stopped early with the reason (``stop_reason``) and its chain kept.
-* Checkpoint: emcee's HDF5 backend layout (``chain.h5``, one group per ensemble),
-  written once per chunk, through a temporary and an atomic rename
-  (:mod:`bayes_tactile.inference.sampler.checkpoint`), with the sampler's random
-  state, so a resumed run continues the same stream and equals an uninterrupted run
-  step for step.
-"""
+"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume."""
 
 from __future__ import annotations
 
@@ -60,36 +37,7 @@ __all__ = [
 
 @dataclasses.dataclass
 class SamplingResult:
-    """Everything the driver produced.
-
-    Attributes
-    ----------
-    names : tuple of str
-    chains : list of EnsembleChain, one per ensemble
-    converged : bool
-    status : str
-        ``"converged"`` or ``"not_converged"``.
-    tau : ndarray, shape (ensembles, ndim)
-        Last autocorrelation-time estimates, steps.
-    tau_history : list of (steps, ndarray (ensembles, ndim))
-    theta_map : ndarray, shape (ndim,)
-    resumed_from : int
-        Steps per ensemble found in the checkpoint (0 for a fresh run).
-    origin : int
-        First step of the chain the convergence checks judged (the adaptive moves'
-        ``adapt_steps``, else 0); steps before it are burn-in.
-    stop_reason : str or None
-        Why the run stopped before ``max_steps`` without converging (the rule cannot
-        be met within it, :mod:`~bayes_tactile.inference.sampler.schedule`); None otherwise.
-    proposal_k : ndarray, shape (ensembles,), or None
-        The independence proposal's Pareto k per ensemble
-        (:func:`~bayes_tactile.inference.sampler.adapt.proposal_pareto_k`); None when
-        phase 2 was not reached or no proposal could be fitted.
-    proposal_mode : str or None
-        Phase 2's moves (:func:`~bayes_tactile.inference.sampler.adapt.proposal_mode`):
-        ``"independence"``, ``"mixed"`` (more differential evolution, k above 0.5) or
-        ``"differential evolution"`` (k above 0.7, or no fit); None without phase 2.
-    """
+    """Everything the driver produced."""
 
     names: tuple[str, ...]
     chains: list[EnsembleChain]
@@ -110,11 +58,7 @@ class SamplingResult:
         return self.chains[0].steps
 
     def burn_and_thin(self) -> tuple[int, int]:
-        """Burn-in and thinning of this result.
-
-        :func:`burn_and_thin` with its origin, the thinning raised where needed to keep
-        at most :data:`MAX_KEPT_DRAWS` draws.
-        """
+        """Burn-in and thinning of this result."""
         walkers = self.chains[0].chain.shape[1] if self.chains else 0
         return kept_steps(self.tau, self.origin, self.steps, len(self.chains), walkers)
 
@@ -141,29 +85,7 @@ def find_map(
     *,
     n_starts: int = 4,
 ) -> np.ndarray:
-    """Maximum a-posteriori point: scipy's BFGS from the best prior draws.
-
-    The search runs in prior-scaled coordinates (centre and spread of the prior draws)
-    from each of the ``n_starts`` draws of highest log-posterior; the best result wins.
-    The gradient is by central differences (:data:`GRADIENT_STEP`), its ``2 ndim``
-    points and the value in one call of the vectorised ``log_posterior``; where a
-    neighbour lies outside the support (a non-finite value) the one-sided difference of
-    the other is used, and a point outside it counts as 1e300 (a step BFGS's line search
-    rejects).
-
-    Parameters
-    ----------
-    log_posterior : callable
-        Vectorised, ``(m, ndim) -> (m,)``.
-    prior_samples : ndarray, shape (m, ndim)
-        Draws from the prior (starting candidates and the coordinate scale).
-    n_starts : int
-
-    Raises
-    ------
-    RuntimeError
-        If no candidate has a finite log-posterior.
-    """
+    """Maximum a-posteriori point: scipy's BFGS from the best prior draws."""
     centre, scale = _prior_scale(prior_samples)
     lp = log_posterior(prior_samples)
     finite = np.flatnonzero(np.isfinite(lp))
@@ -206,13 +128,7 @@ def initial_ball(
     *,
     max_tries: int = 100,
 ) -> np.ndarray:
-    """Walkers in a small Gaussian ball ``centre + scale * N(0, 1)``, all with finite log-posterior.
-
-    Raises
-    ------
-    RuntimeError
-        If a finite start cannot be found for every walker.
-    """
+    """Walkers in a Gaussian ball ``centre + scale * N(0, 1)``, all with finite log-posterior."""
     positions = centre + scale * rng.standard_normal((walkers, centre.size))
     for _ in range(max_tries):
         lp = log_posterior(positions)
@@ -226,27 +142,12 @@ def initial_ball(
 
 
 def autocorr_times(chain: np.ndarray) -> np.ndarray:
-    """Integrated autocorrelation time of each parameter, steps (emcee's estimator).
-
-    Parameters
-    ----------
-    chain : ndarray, shape (steps, walkers, ndim)
-
-    Returns
-    -------
-    ndarray, shape (ndim,)
-        emcee's estimator (see :mod:`bayes_tactile.inference.autocorr`); no exception for
-        short chains, the 50-tau rule is applied by the caller.
-    """
+    """Integrated autocorrelation time of each parameter, steps (emcee's estimator)."""
     return integrated_time(chain)
 
 
 class ChainStore:
-    """Chains of K ensembles in one preallocated array, doubled when full.
-
-    ``chain[k, :steps]`` is ensemble k's chain, shape (steps, walkers, ndim);
-    appending a step is a copy into place, never a concatenation of the whole chain.
-    """
+    """Chains of K ensembles in one preallocated array, doubled when full."""
 
     def __init__(self, K: int, W: int, ndim: int, capacity: int) -> None:
         capacity = max(int(capacity), 1)
@@ -360,11 +261,7 @@ class _Run:
         return self.schedule.update(n, tau, lambda: kept_ess(store.chain, n, tau, origin))
 
     def replay_checks(self, resumed_from: int) -> bool:
-        """Make the checks of the steps already done; True if one converged.
-
-        A resumed run thus makes exactly the decisions an uninterrupted one would:
-        at multiples of check_every and at the step cap, up to an early stop.
-        """
+        """Make the checks of the steps already done; True if one converged."""
         every, cap = self.settings.check_every, self.settings.max_steps
         ends = list(range(every, resumed_from + 1, every))
         if resumed_from >= cap and ends[-1:] != [resumed_from]:
@@ -399,10 +296,7 @@ def _start(
     checkpoint: Path | None,
     fingerprint: str,
 ) -> tuple[_Run, np.ndarray, int]:
-    """The start: the MAP, then a ball around it per ensemble, or the checkpoint's walkers.
-
-    Returns the run, the MAP (ndim,) and the steps per ensemble resumed from.
-    """
+    """The start: the MAP, then a ball around it per ensemble, or the checkpoint's walkers."""
     K, W, ndim = settings.ensembles, settings.walkers, len(names)
     init_seq, stream_seq, *ball_seqs = np.random.SeedSequence(settings.seed).spawn(K + 2)
     prior_samples = prior_sampler(np.random.default_rng(init_seq), 2000)
@@ -455,48 +349,7 @@ def run_ensembles(
     stop_after_chunks: int | None = None,
     progress_bar: Any = None,
 ) -> SamplingResult:
-    """Sample until converged, the step cap or an early stop, checkpointing every chunk.
-
-    The chain of a run stopped early (the rule cannot be met within the cap) is
-    checkpointed at that step, so a rerun replays the checks and stops there again.
-
-    Parameters
-    ----------
-    log_posterior : callable
-        Vectorised log-density of the sampler coordinates, ``(walkers, ndim) -> (walkers,)``.
-        Its value for a walker must not depend on the other rows of the call (the
-        ensembles' proposals are evaluated together).
-    names : tuple of str
-        Parameter names (columns).
-    prior_sampler : callable
-        ``(rng, n) -> (n, ndim)`` draws from the prior in sampler coordinates (MAP
-        candidates and scales).
-    settings : SamplerSettings
-    mode_objective : callable, optional
-        What the MAP search maximises (default ``log_posterior``); the natural-scale
-        density, so the start is the MAP of the natural parametrisation.
-    checkpoint : Path, optional
-        HDF5 checkpoint; resumed from when it exists and matches ``fingerprint``.
-        None runs without one.
-    fingerprint : str
-        Identifies the configuration the checkpoint belongs to.
-    stop_after_chunks : int, optional
-        Stop (unconverged) after this many chunks in this call; for interruption tests.
-    progress_bar : tqdm, optional
-        Counts the steps per ensemble. Its total is what the stopping rule expects
-        (the length condition on the last tau estimate; the step cap at most), none
-        before the first estimate; its postfix says what the rule waits for.
-
-    Raises
-    ------
-    CheckpointError
-        The checkpoint is corrupt or from another configuration.
-    bayes_tactile.io.errors.ConfigError
-        The chain of these settings with ``len(names)`` parameters would not fit in
-        this machine's memory.
-    bayes_tactile.io.files.OutputError
-        A checkpoint could not be written; names the file and the step left intact.
-    """
+    """Sample until converged, the step cap or an early stop, checkpointing every chunk."""
     ndim = len(names)
     settings.check_memory(ndim)
     W = settings.walkers

@@ -1,11 +1,4 @@
-"""Which steps of a run are kept: the burn-in, the thinning, and the cap on kept draws.
-
-One place for the layout of the stored posterior, used by the finished run
-(:meth:`bayes_tactile.inference.sampler.driver.SamplingResult.burn_and_thin`) and by the
-convergence check of ``sampler.stop = "ess"``
-(:class:`bayes_tactile.inference.sampler.schedule.CheckSchedule`), which judges the ESS of
-exactly the draws the run would keep if it stopped there.
-"""
+"""Which steps of a run are kept: the burn-in, the thinning, and the cap on kept draws."""
 
 from __future__ import annotations
 
@@ -24,29 +17,7 @@ MAX_KEPT_DRAWS = 8000
 
 
 def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
-    """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps.
-
-    Parameters
-    ----------
-    tau : ndarray, shape (ensembles, ndim)
-        Autocorrelation times, steps.
-    origin : int
-        Steps before the chain the checks judged (:attr:`SamplingResult.origin`: the
-        adaptive moves' first phase, else 0). Required: forgetting it would keep the
-        adaptive moves' first phase as draws.
-
-    Returns
-    -------
-    burn, thin : int
-        Steps dropped from the start of each ensemble; keep every ``thin``-th step.
-
-    Thinning only keeps the stored posterior small: the kept steps of a walker still
-    correlate (rho(1) about exp(-2)) and the walkers of one ensemble are not
-    independent, so the ESS is not that of independent draws. What accounts for the
-    correlation is the ensemble ESS of
-    :func:`bayes_tactile.inference.convergence.ensemble_ess`, computed on the walker
-    average of each kept step.
-    """
+    """Burn-in ``origin + 2 max(tau)`` and thinning ``ceil(max(tau))`` steps."""
     tau_max = float(np.max(tau))
     return int(origin) + int(np.ceil(2.0 * tau_max)), max(1, int(np.ceil(tau_max)))
 
@@ -54,11 +25,7 @@ def burn_and_thin(tau: np.ndarray, origin: int) -> tuple[int, int]:
 def kept_steps(
     tau: np.ndarray, origin: int, steps: int, ensembles: int, walkers: int
 ) -> tuple[int, int]:
-    """Burn-in and thinning of a chain of ``steps`` steps: :func:`burn_and_thin`, capped.
-
-    The thinning is raised where needed to keep at most :data:`MAX_KEPT_DRAWS` draws of
-    all ``ensembles`` with ``walkers`` walkers each.
-    """
+    """Burn-in and thinning of a chain of ``steps`` steps: :func:`burn_and_thin`, capped."""
     burn, thin = burn_and_thin(tau, origin)
     after = steps - burn
     if after > 0 and walkers and ensembles:

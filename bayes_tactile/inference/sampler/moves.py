@@ -1,28 +1,4 @@
-"""Red-blue moves confined to blocks of walkers: K independent ensembles in one sampler.
-
-The driver runs one ``emcee.EnsembleSampler`` (``vectorize=True``) over ``K * W``
-walkers, walker ``k * W + i`` being walker ``i`` of ensemble ``k``. Its red-blue moves
-are subclasses of ``emcee.moves.RedBlueMove`` through emcee's documented extension
-point (``propose`` and ``get_proposal``), not a copy of emcee's sampler: emcee's
-``EnsembleSampler``, its ``State`` and ``Move.update`` are used as they are. Their
-``propose`` splits each ensemble's block of walkers into sets and builds a walker's
-proposal from the other sets of its own block only: the ensembles never see each other
-and stay independent chains (R-hat across them keeps its meaning). The proposals of all
-K ensembles of one half-step go to the vectorised log-posterior in one call.
-
-* :class:`DEBlocks`: differential evolution, the proposal of ``emcee.moves.DEMove``;
-* :class:`SnookerBlocks`: the differential-evolution snooker update of ter Braak and
-  Vrugt (2008), the proposal ``emcee.moves.DESnookerMove`` intends;
-* :class:`EnsembleBlocks`: any other emcee red-blue move (``StretchMove``), its own
-  ``get_proposal`` applied block by block.
-
-:class:`DEBlocks` and :class:`SnookerBlocks` draw the proposals of every walker of
-every block in one numpy operation (``get_proposal`` on arrays of shape
-``(K, walkers of the set, ndim)``): emcee's own proposals loop over walkers in
-Python, a measurable share of a paper run's sampling (benchmarks/RESULTS.md, "Today:
-0.8.0 against 0.7.1"), and its ``DESnookerMove`` of the pinned release has a wrong
-unit direction and Metropolis factor (tests/test_sampler_moves.py shows the bias).
-"""
+"""Red-blue moves confined to blocks of walkers: K independent ensembles in one sampler."""
 
 from __future__ import annotations
 
@@ -34,27 +10,7 @@ __all__ = ["BlockRedBlueMove", "DEBlocks", "SnookerBlocks", "EnsembleBlocks", "m
 
 
 class BlockRedBlueMove(RedBlueMove):
-    """A red-blue move within each of ``ensembles`` blocks of walkers (abstract).
-
-    As ``RedBlueMove.propose`` for every block: split each block's walkers into
-    ``nsplits`` sets of equal size (shuffled when ``randomize_split``), then per set the
-    proposal from the block's other sets, one log-posterior call for that set of every
-    block together, and the Metropolis test ``factor + lp_new - lp_old > log(u)``.
-
-    Subclasses implement ``get_proposal(s, c, random)`` with ``s`` of shape
-    ``(K, Ns, ndim)`` (the set of every block) and ``c`` a list of the ``nsplits - 1``
-    complementary sets, each ``(K, Nc, ndim)``; it returns the proposals ``(K, Ns,
-    ndim)`` and the log Metropolis factors ``(K, Ns)``.
-
-    Parameters
-    ----------
-    ensembles : int
-        Blocks; the sampler's walkers must be a multiple of it.
-    nsplits : int
-    randomize_split : bool
-    accepted : ndarray, shape (walkers,), optional
-        Acceptance counts, incremented by every step of this move.
-    """
+    """A red-blue move within each of ``ensembles`` blocks of walkers (abstract)."""
 
     def __init__(
         self,
@@ -111,16 +67,7 @@ class BlockRedBlueMove(RedBlueMove):
 
 
 class EnsembleBlocks(BlockRedBlueMove):
-    """An emcee red-blue ``move`` applied within each of ``ensembles`` blocks of walkers.
-
-    The move's own ``get_proposal`` is called for each block's set in turn.
-
-    Parameters
-    ----------
-    move : emcee.moves.RedBlueMove
-    ensembles : int
-    accepted : ndarray, shape (walkers,), optional
-    """
+    """An emcee red-blue ``move`` applied within each of ``ensembles`` blocks of walkers."""
 
     def __init__(
         self, move: RedBlueMove, ensembles: int, accepted: np.ndarray | None = None
@@ -144,21 +91,7 @@ class EnsembleBlocks(BlockRedBlueMove):
 
 
 class DEBlocks(BlockRedBlueMove):
-    """Differential evolution within blocks: ``emcee.moves.DEMove``'s proposal, vectorised.
-
-    Walker ``x`` of a set moves to ``x + gamma (c_b - c_a)``, ``(a, b)`` an ordered pair
-    of distinct walkers of its block's complementary set drawn uniformly, ``gamma =
-    gamma0 (1 + sigma N(0, 1))`` (Nelson et al. 2013; ``gamma0 = 2.38 / sqrt(2 ndim)``
-    by default). The proposal is symmetric: the Metropolis factor is 0.
-
-    Parameters
-    ----------
-    ensembles : int
-    sigma : float
-        Relative spread of ``gamma``.
-    gamma0 : float, optional
-    accepted : ndarray, optional
-    """
+    """Differential evolution within blocks: ``emcee.moves.DEMove``'s proposal, vectorised."""
 
     def __init__(
         self,
@@ -189,23 +122,7 @@ class DEBlocks(BlockRedBlueMove):
 
 
 class SnookerBlocks(BlockRedBlueMove):
-    """The snooker update within blocks (ter Braak and Vrugt 2008), vectorised.
-
-    Three walkers, one from each of the block's three complementary sets, are assigned
-    at random to ``z``, ``z1`` and ``z2``; walker ``x`` moves along the line through
-    ``z``: ``y = x + gammas ((z1 - z2) . e) e``, ``e = (x - z) / |x - z|``. The
-    Metropolis factor is ``(ndim - 1) log(|y - z| / |x - z|)``, the Jacobian of the
-    move in polar coordinates about ``z`` (the reference's eq. 4). emcee 3.1.6's
-    ``DESnookerMove`` scales ``e`` by ``|x - z|^(-1/2)`` instead of ``|x - z|^(-1)`` and
-    halves this factor; emcee's later releases correct both, as here.
-
-    Parameters
-    ----------
-    ensembles : int
-    gammas : float
-        The step's scale, 1.7 (the reference's recommendation, emcee's default).
-    accepted : ndarray, optional
-    """
+    """The snooker update within blocks (ter Braak and Vrugt 2008), vectorised."""
 
     def __init__(
         self, ensembles: int, gammas: float = 1.7, accepted: np.ndarray | None = None
@@ -232,12 +149,7 @@ class SnookerBlocks(BlockRedBlueMove):
 def make_moves(
     name: str, ensembles: int, accepted: np.ndarray | None = None
 ) -> list[tuple[Move, float]]:
-    """The ``(move, weight)`` list of ``sampler.moves`` (phase 1 of ``"adaptive"``).
-
-    ``"stretch"``: emcee's stretch move; ``"de-snooker"`` and ``"adaptive"``:
-    differential evolution (80%) with snooker updates (20%), emcee documentation's
-    mixture for correlated, non-Gaussian targets.
-    """
+    """The ``(move, weight)`` list of ``sampler.moves`` (phase 1 of ``"adaptive"``)."""
     if name == "stretch":
         return [(EnsembleBlocks(StretchMove(), ensembles, accepted), 1.0)]
     if name not in ("de-snooker", "adaptive"):

@@ -1,37 +1,4 @@
-"""When the convergence checks are made, and whether a run has converged.
-
-The rule (``sampler.stop = "ess"``), judged on the chain after ``origin`` (the adaptive
-moves' first phase is burn-in, not part of the chain judged): every ensemble is
-longer than ``tau_factor`` (50) times its integrated autocorrelation time, for every
-parameter, the condition under which that estimate is reliable (emcee's
-documentation); and the bulk and the tail ESS of every sampled parameter, over
-exactly the draws the run would keep if it stopped here
-(:func:`~bayes_tactile.inference.sampler.kept.kept_steps`), is at least
-``ess_target`` (400). The ESS is the one ``summary.json`` reports
-(:func:`~bayes_tactile.inference.convergence.ensemble_bulk_tail_ess`; both are
-rank-based, so the same for ``q`` as for the sampled ``log q``). How the reported
-ESS compares with the spread of independent ensembles: benchmarks/RESULTS.md,
-section o.
-
-A run that cannot meet the rule within ``max_steps`` is stopped early
-(``sampler.stop_early``, on by default), its chain kept and marked not converged,
-with the reason (:attr:`CheckSchedule.stop_reason`). Either projection must fall
-short at :data:`SHORT_CHECKS` consecutive checks (after a first shortfall the next
-check is the next block, not skipped):
-
-* **tau.** The length condition needs ``origin + tau_factor * max(tau)`` steps, beyond
-  ``max_steps``. An estimate from a chain shorter than ``tau_factor`` tau errs low (the
-  automatic window cuts the autocorrelation sum short, emcee's documentation), so a
-  projection past the budget from it is conservative. A parameter the data do not
-  identify wanders through its prior and its tau grows with the chain: this is how a
-  two-point data file or forces in the wrong unit show.
-* **ESS.** Once the length condition holds, the ESS of the kept draws grows in
-  proportion to the chain after the burn-in ``burn`` (``origin + 2 max(tau)``); the ESS
-  now times ``(max_steps - burn) / (n - burn)`` is below ``ess_target``.
-
-The schedule depends on the chain alone, so a resumed run replays it exactly (a run
-stopped early stops again at the same step, without sampling).
-"""
+"""When the convergence checks are made, and whether a run has converged."""
 
 from __future__ import annotations
 
@@ -51,14 +18,7 @@ SHORT_CHECKS = 2
 
 
 class CheckSchedule:
-    """When to estimate tau, and whether the run has converged (the module's rules).
-
-    tau is estimated every ``check_every`` steps (emcee's documented practice is
-    every 100), except that while the chain is clearly shorter than ``tau_factor``
-    times the last estimate, the estimate (an FFT over the whole chain) is skipped
-    until the chain could pass. ``steps`` count from ``origin``; checks are made at
-    multiples of ``check_every``.
-    """
+    """When to estimate tau, and whether the run has converged (the module's rules)."""
 
     def __init__(self, settings: SamplerSettings, origin: int = 0) -> None:
         self.settings = settings
@@ -92,12 +52,7 @@ class CheckSchedule:
         return n >= self.next_check
 
     def update(self, n: int, tau: np.ndarray, ess: Callable[[], float]) -> bool:
-        """Record the estimates after step n, set the next check; True if converged.
-
-        ``tau`` is each ensemble's (ensembles, ndim); ``ess`` gives the smallest bulk or
-        tail ESS of the draws kept at step n (:func:`kept_ess`), called only when the
-        length condition holds.
-        """
+        """Record the estimates after step n, set the next check; True if converged."""
         s = self.settings
         finite = bool(np.all(np.isfinite(tau)))
         long_enough = finite and bool(np.all(n - self.origin > s.tau_factor * tau))
@@ -148,23 +103,7 @@ class CheckSchedule:
 
 
 def kept_ess(chain: np.ndarray, n: int, tau: np.ndarray, origin: int) -> float:
-    """Smallest bulk or tail ESS, over the parameters, of the draws kept at step ``n``.
-
-    Parameters
-    ----------
-    chain : ndarray, shape (ensembles, >= n, walkers, ndim)
-        The chains (steps beyond ``n`` are ignored).
-    tau : ndarray, shape (ensembles, ndim)
-        The tau estimates at step ``n``: they set the burn-in and the thinning
-        (:func:`~bayes_tactile.inference.sampler.kept.kept_steps`).
-    origin : int
-        The first step of the chain judged.
-
-    Returns
-    -------
-    float
-        NaN when nothing would be kept or a parameter does not vary.
-    """
+    """Smallest bulk or tail ESS, over the parameters, of the draws kept at step ``n``."""
     K, _, W, ndim = chain.shape
     burn, thin = kept_steps(tau, origin, n, K, W)
     if n - burn < 4 * thin:

@@ -1,22 +1,4 @@
-"""Settings of the emcee driver (the ``[sampler]`` table of a run file), checked on creation.
-
-Besides types and the relations between keys, the settings are refused when a run
-could not possibly complete on this machine, before any work is done:
-
-* **Memory.** The chain of a run is ``walkers x max_steps x parameters x 8 bytes x
-  ensembles`` (float64), and a run holds about :data:`PEAK_FACTOR` times that at its
-  peak: the chain store (doubled when full), the convergence check's transform over
-  the whole chain (zero-padded to twice its length, complex) and the checkpoint's
-  file image, built in memory before it is written. The settings are refused when
-  ``PEAK_FACTOR`` times the smallest chain they can give (one parameter) exceeds the
-  machine's physical memory (``os.sysconf``); the driver repeats the check with the
-  actual number of parameters before it starts (:meth:`SamplerSettings.check_memory`).
-  ``prior_draws`` is bounded the same way: every draw stores every parameter and
-  derived quantity (:data:`PRIOR_DRAW_VALUES` float64 values).
-* **R-hat.** ``ensembles >= 2``: the convergence diagnostics and the summary's
-  ``r_hat`` compare independent ensembles, which needs two (a run with one sampled and
-  then failed when the summary was written). There is no switch to disable R-hat.
-"""
+"""Settings of the emcee driver (the ``[sampler]`` table of a run file), checked on creation."""
 
 from __future__ import annotations
 
@@ -50,57 +32,7 @@ STOP_RULES = ("ess",)
 
 @dataclasses.dataclass(frozen=True)
 class SamplerSettings:
-    """Settings of the emcee driver.
-
-    Attributes
-    ----------
-    ensembles : int
-        Independent emcee ensembles (at least 2, for R-hat across them; 4 or more
-        for a meaningful one).
-    walkers : int
-        Walkers per ensemble (even, at least twice the number of parameters).
-    chunk : int
-        Steps between checkpoints (a multiple of ``check_every``).
-    check_every : int
-        Steps between convergence checks (emcee's documentation checks every 100).
-    max_steps : int
-        Cap on steps per ensemble; reaching it ends with status "not_converged".
-    stop : {"ess"}
-        The convergence rule: every ensemble (after the adaptive moves' first phase)
-        longer than ``tau_factor`` times its integrated autocorrelation time, the
-        condition under which that estimate is reliable, and the bulk and the tail
-        ESS of every sampled parameter, over the draws the run would keep, at least
-        ``ess_target``.
-    stop_early : bool
-        Stop a run, not converged and with the reason, once its estimates show the rule
-        cannot be met within ``max_steps`` (:mod:`~bayes_tactile.inference.sampler.schedule`);
-        false samples to ``max_steps`` whatever the estimates (a run of a fixed length).
-    tau_factor : float
-        The length condition: every ensemble longer than ``tau_factor`` times its
-        integrated autocorrelation time (emcee's guidance: 50).
-    ess_target : float
-        The smallest bulk and tail ESS accepted (default 400, the threshold of the
-        convergence checks, ``convergence.ESS_MIN``).
-    seed : int
-        Root of every random stream of the run (numpy SeedSequence).
-    init_scale : float
-        Radius of the initial ball around the MAP, in units of the prior's scale.
-    prior_draws : int
-        Draws from the prior stored in ``posterior.nc``.
-    moves : {"adaptive", "de-snooker", "stretch"}
-        Proposal. ``"adaptive"`` (default): differential evolution with snooker for
-        ``adapt_steps`` steps (burn-in), then mostly an independence Student-t
-        proposal fitted to each ensemble's own walkers
-        (:mod:`bayes_tactile.inference.sampler.adapt`). ``"de-snooker"``: emcee's
-        differential evolution (80%) with snooker updates (20%) throughout;
-        ``"stretch"``: emcee's default stretch move.
-    adapt_steps : int
-        Length of the adaptive moves' first phase (not kept, not judged by the
-        convergence checks); ignored by the other moves, and by a run whose
-        ``max_steps`` is below ``adapt_steps + check_every`` (:attr:`adapt_at`).
-    progress : bool
-        Show a progress bar.
-    """
+    """Settings of the emcee driver."""
 
     ensembles: int = 4
     walkers: int = 32
@@ -187,13 +119,7 @@ class SamplerSettings:
 
     @property
     def adapt_at(self) -> int:
-        """The step at which the adaptive moves fit their proposal; 0 when they do not.
-
-        ``adapt_steps`` with ``moves = "adaptive"``, unless the step cap leaves no
-        ``check_every`` steps after it: so short a run keeps differential evolution
-        with snooker throughout (``"de-snooker"``), as it would have no chain left to
-        judge.
-        """
+        """The step at which the adaptive moves fit their proposal; 0 when they do not."""
         if self.moves != "adaptive" or self.max_steps < self.adapt_steps + self.check_every:
             return 0
         return self.adapt_steps
@@ -203,21 +129,7 @@ class SamplerSettings:
         return self.walkers * self.max_steps * parameters * 8 * self.ensembles
 
     def check_memory(self, parameters: int, memory: int | None = None) -> None:
-        """Refuse settings whose run would not fit in memory with ``parameters`` sampled.
-
-        Parameters
-        ----------
-        parameters : int
-            Sampled parameters (ndim); 1 gives the smallest chain the settings allow.
-        memory : int, optional
-            Bytes available (default: :func:`machine_memory`; no check when unknown).
-
-        Raises
-        ------
-        ConfigError
-            Names the key furthest above its default, its value, the bytes needed and
-            the allowed range of that key with the other settings as given.
-        """
+        """Refuse settings whose run would not fit in memory with ``parameters`` sampled."""
         memory = machine_memory() if memory is None else memory
         if memory is None:
             return
