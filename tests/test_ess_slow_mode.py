@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.signal import lfilter
+from scipy.special import ndtri
 
-from bayes_tactile.inference.convergence import _ndtri, ensemble_bulk_tail_ess, ensemble_ess
+from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess, ensemble_ess
 
 K, STEPS, WALKERS, THIN, R = 4, 2500, 32, 50, 400
 SLOW_TAU, SLOW_VAR, FAST_TAU = 1500.0, 0.01, 50.0
@@ -88,7 +89,7 @@ def test_bulk_ranks_are_the_kept_draws_ranks_of_every_step_exactly():
     for thin in (1, 7):
         kept = np.sort(x[:, ::thin], axis=None)
         ranks = (np.searchsorted(kept, x, "left") + np.searchsorted(kept, x, "right") + 1) / 2
-        z = _ndtri((ranks - 0.375) / (kept.size + 0.25))  # the module's normal quantile
+        z = ndtri((ranks - 0.375) / (kept.size + 0.25))
         direct = ensemble_ess(z.reshape(K, -1), 8, "mean", thin=thin)
         assert ensemble_ess(x.reshape(K, -1), 8, "bulk", thin=thin) == direct
 

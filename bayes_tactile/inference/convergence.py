@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from scipy import special, stats
 
 from bayes_tactile.inference.autocorr import integrated_time
 
@@ -135,67 +136,6 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
     raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
 
 
-# Wichura's AS241 (PPND16) coefficients (Applied Statistics 37, 477, 1988), as in
-# CPython's statistics.NormalDist.inv_cdf: (numerator, denominator) of each branch's
-# rational function, highest power first.
-_AS241_CENTRAL = (
-    (2.50908_09287_30122_6727e3, 3.34305_75583_58812_8105e4, 6.72657_70927_00870_0853e4,
-     4.59219_53931_54987_1457e4, 1.37316_93765_50946_1125e4, 1.97159_09503_06551_4427e3,
-     1.33141_66789_17843_7745e2, 3.38713_28727_96366_6080e0),
-    (5.22649_52788_52854_5610e3, 2.87290_85735_72194_2674e4, 3.93078_95800_09271_0610e4,
-     2.12137_94301_58659_5867e4, 5.39419_60214_24751_1077e3, 6.87187_00749_20579_0830e2,
-     4.23133_30701_60091_1252e1, 1.0),
-)  # fmt: skip
-_AS241_INTERMEDIATE = (
-    (7.74545_01427_83414_07640e-4, 2.27238_44989_26918_45833e-2, 2.41780_72517_74506_11770e-1,
-     1.27045_82524_52368_38258e0, 3.64784_83247_63204_60504e0, 5.76949_72214_60691_40550e0,
-     4.63033_78461_56545_29590e0, 1.42343_71107_49683_57734e0),
-    (1.05075_00716_44416_84324e-9, 5.47593_80849_95344_94600e-4, 1.51986_66563_61645_71966e-2,
-     1.48103_97642_74800_74590e-1, 6.89767_33498_51000_04550e-1, 1.67638_48301_83803_84940e0,
-     2.05319_16266_37758_82187e0, 1.0),
-)  # fmt: skip
-_AS241_TAIL = (
-    (2.01033_43992_92288_13265e-7, 2.71155_55687_43487_57815e-5, 1.24266_09473_88078_43860e-3,
-     2.65321_89526_57612_30930e-2, 2.96560_57182_85048_91230e-1, 1.78482_65399_17291_33580e0,
-     5.46378_49111_64114_36990e0, 6.65790_46435_01103_77720e0),
-    (2.04426_31033_89939_78564e-15, 1.42151_17583_16445_88870e-7, 1.84631_83175_10054_68180e-5,
-     7.86869_13114_56132_59100e-4, 1.48753_61290_85061_48525e-2, 1.36929_88092_27358_05310e-1,
-     5.99832_20655_58879_37690e-1, 1.0),
-)  # fmt: skip
-
-
-def _horner(coefficients: tuple[float, ...], r: np.ndarray) -> np.ndarray:
-    """``(((c0 r + c1) r + c2) ...) r + c7``, as AS241 evaluates its polynomials."""
-    out = coefficients[0] * r
-    for c in coefficients[1:-1]:
-        out += c
-        out *= r
-    out += coefficients[-1]
-    return out
-
-
-def _ndtri(p: np.ndarray) -> np.ndarray:
-    """Standard normal quantile ``Phi^-1(p)``, elementwise: Wichura's AS241 (PPND16)."""
-    p = np.asarray(p, dtype=float)
-    q = p - 0.5
-    # Each branch on its own values only (the central one holds most of them).
-    x = np.where(p == 0.0, -np.inf, np.where(p == 1.0, np.inf, np.nan))
-    central = np.abs(q) <= 0.425
-    qc = q[central]
-    r = 0.180625 - qc * qc
-    x[central] = _horner(_AS241_CENTRAL[0], r) * qc / _horner(_AS241_CENTRAL[1], r)
-    outer = ~central & (p > 0.0) & (p < 1.0)
-    po, qo = p[outer], q[outer]
-    r = np.sqrt(-np.log(np.where(qo <= 0.0, po, 1.0 - po)))
-    mid = r <= 5.0
-    xo = np.empty_like(r)
-    rm, rt = r[mid] - 1.6, r[~mid] - 5.0
-    xo[mid] = _horner(_AS241_INTERMEDIATE[0], rm) / _horner(_AS241_INTERMEDIATE[1], rm)
-    xo[~mid] = _horner(_AS241_TAIL[0], rt) / _horner(_AS241_TAIL[1], rt)
-    x[outer] = np.where(qo < 0.0, -xo, xo)
-    return x
-
-
 def _bulk(x: np.ndarray, thin: int) -> tuple[float, np.ndarray]:
     """Bulk ESS of ``x`` (ensembles, steps, walkers), and ``x`` sorted (flat)."""
     # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
@@ -206,7 +146,7 @@ def _bulk(x: np.ndarray, thin: int) -> tuple[float, np.ndarray]:
     # A rank is one of 2 * kept.size + 1 half-integers: the normal quantile of
     # each, looked up, is the same number as computed per value, at 1/28 the cost.
     counts = np.arange(2 * kept.size + 1)
-    quantiles = _ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
+    quantiles = special.ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
     below, ascending = _count_below(kept, x)
     return _walker_ess(quantiles[below], thin), ascending
 
@@ -228,20 +168,8 @@ def ensemble_bulk_tail_ess(
     return bulk, _tail(x, np.quantile(ascending, [0.05, 0.95]), thin)
 
 
-def _average_ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks 1..n of every value of ``x`` (ties share their mean rank), shape of ``x``."""
-    flat = x.ravel()
-    order = np.argsort(flat, kind="stable")
-    ordered = flat[order]
-    starts = np.flatnonzero(np.concatenate(([True], ordered[1:] != ordered[:-1])))
-    counts = np.diff(np.append(starts, flat.size))
-    ranks = np.empty(flat.size)
-    ranks[order] = np.repeat(starts + (counts + 1) / 2.0, counts)
-    return ranks.reshape(x.shape)
-
-
 def _z_scale(x: np.ndarray) -> np.ndarray:
-    return _ndtri((_average_ranks(x) - 0.375) / (x.size + 0.25))
+    return special.ndtri((stats.rankdata(x, axis=None).reshape(x.shape) - 0.375) / (x.size + 0.25))
 
 
 def _rhat_of(x: np.ndarray) -> float:
