@@ -147,7 +147,8 @@ def test_thinning_keeps_at_most_max_kept_draws():
     """A short tau would keep 4 x 32 x (3000 - 340) / 17 = 20,000 draws: the thinning is
     raised to keep at most MAX_KEPT_DRAWS; a long tau keeps its own thinning."""
     from bayes_tactile.inference.sampler.checkpoint import EnsembleChain
-    from bayes_tactile.inference.sampler.driver import MAX_KEPT_DRAWS, SamplingResult
+    from bayes_tactile.inference.sampler.driver import SamplingResult
+    from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS
 
     chains = [EnsembleChain(np.zeros((3000, 32, 2)), np.zeros((3000, 32)), np.zeros(32), None)]
     for tau, expected_thin in ((17.0, None), (80.0, 80)):

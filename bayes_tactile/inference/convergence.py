@@ -16,23 +16,6 @@ from scipy import special, stats
 
 from bayes_tactile.inference.autocorr import integrated_time
 
-__all__ = [
-    "ESS_METHOD",
-    "ensemble_ess",
-    "ensemble_bulk_tail_ess",
-    "ensemble_mcse",
-    "rank_rhat",
-    "RHAT_MAX",
-    "ESS_MIN",
-    "ACCEPTANCE_RANGE",
-    "DEFAULT_TAU_FACTOR",
-    "Check",
-    "parameter_checks",
-    "acceptance_checks",
-    "tau_against_length",
-    "length_grid",
-]
-
 RHAT_MAX = 1.01
 ESS_MIN = 400.0
 ACCEPTANCE_RANGE = (0.1, 0.7)
@@ -138,13 +121,10 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
 
 def _bulk(x: np.ndarray, thin: int) -> tuple[float, np.ndarray]:
     """Bulk ESS of ``x`` (ensembles, steps, walkers), and ``x`` sorted (flat)."""
-    # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
-    # within the kept draws (the stored sample; every draw without thinning, and
-    # then this is exactly ArviZ's), the steps in between placed among them: one
-    # sort of the kept draws instead of one of every step.
+    # ArviZ's rank normalisation, the ranks within the kept draws (exactly ArviZ's
+    # without thinning), the steps in between placed among them.
     kept = np.sort(x[:, ::thin], axis=None)
-    # A rank is one of 2 * kept.size + 1 half-integers: the normal quantile of
-    # each, looked up, is the same number as computed per value, at 1/28 the cost.
+    # A rank is one of 2 * kept.size + 1 half-integers: their quantiles, looked up.
     counts = np.arange(2 * kept.size + 1)
     quantiles = special.ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
     below, ascending = _count_below(kept, x)

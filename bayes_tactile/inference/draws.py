@@ -54,7 +54,6 @@ class Draws(Mapping[str, Array]):
         """``draws`` itself if it is a :class:`Draws` (checked already), else one made of it."""
         return draws if isinstance(draws, Draws) else cls(draws, model=model)
 
-    # -- the mapping --------------------------------------------------------------
     def __getitem__(self, name: str) -> Array:
         try:
             return self._arrays[name]
@@ -73,7 +72,6 @@ class Draws(Mapping[str, Array]):
     def __repr__(self) -> str:
         return f"Draws({self.size} draws of {', '.join(self._arrays)})"
 
-    # -- what the forward model needs ---------------------------------------------
     @functools.cached_property
     def mu0(self) -> Array:
         """The initial shear modulus ``mu0 = C1 - C2 = 2 (C10 + C01)``, Pa (eq. 15)."""
@@ -111,7 +109,6 @@ class Draws(Mapping[str, Array]):
                 self._q_eps_r[eps_r] = _frozen(self["q"] * eps_r)
         return self._q_eps_r[eps_r]
 
-    # -- the ecosystem's form -----------------------------------------------------
     def to_xarray(self) -> Any:
         """The draws as an ``xarray.Dataset``: dimension ``draw``, ``attrs["units"]`` SI."""
         import xarray as xr

@@ -67,12 +67,9 @@ class LikelihoodConfig:
         return cls(observables=observables, discrepancy=discrepancy, baseline=baseline)
 
 
-#: The default for the paper's five points (README, "Why this likelihood"): the force
-#: has one suspicious point (90 um, docs/paper.md §8), so a Student-t with nu = 4
-#: (finite variance, heavy tails) keeps it from dragging mu0; nu is fixed because five
-#: points cannot determine a tail weight. The capacitance points sit on a smooth trend
-#: and are modelled as Gaussian. Both noise scales are unknown and sampled; absolute
-#: noise, since the instrument's error is not known to scale with the signal.
+#: The default for the paper's five points (README, "Why this likelihood"): a Student-t
+#: of fixed nu = 4 for the force (one suspicious point, docs/paper.md §8), Gaussian
+#: capacitance noise, both scales absolute and sampled.
 DEFAULT_LIKELIHOOD = LikelihoodConfig(
     observables=(
         NoiseModel("F", family="student_t", noise="absolute", nu=4.0),
@@ -169,13 +166,8 @@ def likelihood_from_mapping(table: Mapping[str, Any], *, source: str) -> Likelih
     )
 
 
-# -- model discrepancy ---------------------------------------------------------------
-# ``[likelihood] discrepancy = ["F"]`` (default ``[]``): the analytical model of that
-# observable is taken to be wrong by a systematic relative error ``delta_<obs>``,
-# one number for the whole data set (the model's error is smooth in U, not noise), so
-# the likelihood sees ``model (1 + delta_<obs>)``. ``delta_<obs>`` is sampled; its
-# prior (a table in the prior file, e.g. a normal of sd 0.1) states how wrong the
-# model may be, which ``bayes-tactile model-check`` can inform.
+# ``[likelihood] discrepancy = ["F"]``: the likelihood sees ``model (1 + delta_<obs>)``,
+# one sampled relative error per observable, its prior from the prior file.
 
 
 def discrepancy_name(observable: str) -> str:

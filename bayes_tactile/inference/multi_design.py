@@ -84,7 +84,6 @@ class JointLogPosterior:
         )
         self._index = {n: i for i, n in enumerate(names)}
 
-    # -- coordinates --------------------------------------------------------------------
     def to_natural(self, u: np.ndarray) -> np.ndarray:
         """Sampler coordinates to natural parameters."""
         return sampler_to_natural(u, self.log_scale)
@@ -101,7 +100,6 @@ class JointLogPosterior:
             cols.append(theta[:, self._index[key]])
         return np.column_stack(cols)
 
-    # -- densities ----------------------------------------------------------------------
     def natural_log_posterior(self, theta: np.ndarray) -> np.ndarray:
         """Log-posterior of natural parameters, (walkers,); -inf, never NaN."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))

@@ -243,7 +243,6 @@ class NoiseModel:
         """Plain dict (for configs and reports)."""
         return dataclasses.asdict(self)
 
-    # -- per draw -----------------------------------------------------------------
     def parameters(self, draws: Mapping[str, ArrayLike]) -> tuple[Array, Array | None]:
         """Per-draw scale and shape, shape (ndraws,) each: fixed values or the draws'."""
         draws = Draws.of(draws, model=False)

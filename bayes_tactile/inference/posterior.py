@@ -142,7 +142,6 @@ class LogPosterior:
         for name in self._discrepancy.values():
             self._model_refs[name] = self._ref(name)
 
-    # -- parameter handling -------------------------------------------------------
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """Split ``theta`` (walkers, ndim) into ``{name: (walkers, 1)}``, fixed ones as scalars."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -157,7 +156,6 @@ class LogPosterior:
             [np.asarray(values[name], dtype=float).ravel() for name in self.names]
         )
 
-    # -- model ----------------------------------------------------------------------
     def _get(self, columns: np.ndarray, name: str) -> Any:
         """Return ``name`` from ``(ndim, walkers)`` columns as ``(walkers, 1)``, or its value."""
         i = self._column.get(name)
@@ -355,7 +353,6 @@ class LogPosterior:
         with np.errstate(all="ignore"):
             return self._log_prior_columns(self._columns(theta))
 
-    # -- sampler coordinates -----------------------------------------------------------
     def to_natural(self, u: np.ndarray) -> np.ndarray:
         """Sampler coordinates ``u`` (..., ndim) to natural parameters (SI)."""
         return sampler_to_natural(u, self.log_scale)
@@ -399,9 +396,7 @@ class LogPosterior:
         rows = self.block_walkers
         if m <= rows:
             return self._natural_columns(columns, jacobian)
-        # Many walkers times many data points: blocks of walkers keep the (walkers, n)
-        # temporaries in cache. Every walker's value is computed alone, so blocking
-        # changes no value.
+        # Blocks of walkers keep the (walkers, n) temporaries in cache; no value changes.
         return np.concatenate(
             [
                 self._natural_columns(
@@ -415,14 +410,8 @@ class LogPosterior:
     def _natural_columns(
         self, columns: np.ndarray, jacobian: np.ndarray | None = None
     ) -> np.ndarray:
-        # The likelihood is evaluated on every row and masked afterwards (values are
-        # per row, so this equals evaluating on the admissible rows only). A finite
-        # prior implies finite parameters; prior and likelihood are -inf or
-        # NaN where invalid, so one finiteness test of the sum drops both.
-        # The Jacobian is added after that test: where the sum is finite the
-        # parameters are, so it is finite or -inf (exp(u) finite: u < inf, not NaN)
-        # and the value is never NaN; elsewhere the value is -inf, as it was when the
-        # Jacobian was added to the masked value and NaN set to -inf.
+        # Every row is evaluated, then masked: one finiteness test of the sum drops an
+        # invalid prior or likelihood; the Jacobian, added after it, is finite or -inf.
         lp = self._log_prior_columns(columns)
         ll, ok_scale = self._summed_log_likelihood(columns)
         total = lp + ll

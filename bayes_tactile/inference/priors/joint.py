@@ -205,7 +205,6 @@ class Prior:
                 "lower >= 0, lognormal, halfnormal, truncnormal with lower >= 0, or fixed > 0"
             )
 
-    # -- names ---------------------------------------------------------------------
     @property
     def names(self) -> tuple[str, ...]:
         """All parameters, fixed ones included, in canonical order."""
@@ -240,7 +239,6 @@ class Prior:
                 f'"halfnormal", sigma = ..., unit = "{units}" ({DESCRIPTIONS[first]})'
             )
 
-    # -- densities and draws -------------------------------------------------------
     @functools.cached_property
     def constraint_probability(self) -> float:
         """``P(C1 - C2 > 0)`` under the product of the two marginals."""
@@ -360,7 +358,6 @@ class Prior:
             )
         return self.parameters[name]
 
-    # -- reports -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """Describe the prior for reports, JSON-ready."""
 

@@ -24,7 +24,6 @@ _HOME = {
         (
             "SamplingResult",
             "autocorr_times",
-            "burn_and_thin",
             "find_map",
             "initial_ball",
             "run_ensembles",
@@ -32,6 +31,7 @@ _HOME = {
         "driver",
     ),
     "SamplerSettings": "settings",
+    "burn_and_thin": "kept",
 }
 
 
@@ -41,21 +41,4 @@ def __getattr__(name: str) -> Any:
     return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
 
 
-__all__ = [
-    "SamplingResult",
-    "SamplerSettings",
-    "CheckpointError",
-    "EnsembleChain",
-    "CHECKSUM_ATTR",
-    "find_map",
-    "initial_ball",
-    "run_ensembles",
-    "autocorr_times",
-    "read_checkpoint",
-    "write_checkpoint",
-    "verify_checkpoint",
-    "recover_checkpoint",
-    "ensemble_checksum",
-    "check_checksum",
-    "burn_and_thin",
-]
+__all__ = list(_HOME)

@@ -15,22 +15,6 @@ from emcee.moves import MHMove, Move
 
 from bayes_tactile.inference.sampler.moves import DEBlocks, SnookerBlocks
 
-__all__ = [
-    "PHASE_2_WEIGHTS",
-    "DEGREES_OF_FREEDOM",
-    "WIDE_WEIGHT",
-    "WIDE_SCALE",
-    "IndependenceMove",
-    "fit_independence_move",
-    "fit_proposals",
-    "PROPOSAL_K_MAX",
-    "proposal_pareto_k",
-    "PROPOSAL_K_GOOD",
-    "MIXED_WEIGHTS",
-    "proposal_mode",
-    "second_phase_moves",
-]
-
 #: Pareto k of the proposal's importance weights above which phase 2 does without it.
 PROPOSAL_K_MAX = 0.7
 #: Pareto k above which the proposal's weights have no finite variance (k >= 1/2):
@@ -49,13 +33,7 @@ PHASE_2_WEIGHTS = {"t": 0.75, "de": 0.2, "snooker": 0.05}
 DEGREES_OF_FREEDOM = 5.0
 #: The proposal is a defensive mixture (Hesterberg 1995): with probability
 #: :data:`WIDE_WEIGHT` the draw comes from the same Student-t :data:`WIDE_SCALE` times
-#: as wide. That bounds the importance weight p/q in the posterior's tails, where a
-#: single fitted t leaves walkers stuck for hundreds of steps (on the paper's
-#: posterior, a curved (q, gamma, sigma_dC) tail): such rare long stays are what the
-#: ESS estimate cannot see. Without the wide part the reported ESS of q and gamma was
-#: 1.14-1.59 times the one measured over the 192 independent ensembles of 48 seeds
-#: (two sets of seeds); with it 0.88-1.25 times for every quantity checked (two sets),
-#: as with the de-snooker moves (0.93-1.16; benchmarks/RESULTS.md, sections l., n.).
+#: as wide, which bounds the importance weight p/q in the posterior's tails.
 WIDE_WEIGHT = 0.3
 #: How much wider the wide component of the proposal is than the fitted t (its scale
 #: matrix times the square of this).

@@ -25,23 +25,6 @@ from bayes_tactile.inference.chain_metadata import describe_ensemble
 from bayes_tactile.io.errors import UserError
 from bayes_tactile.io.files import OutputError, atomic_path, move_aside
 
-__all__ = [
-    "CHECKPOINT",
-    "PREVIOUS",
-    "CHECKSUM_ATTR",
-    "CheckpointError",
-    "EnsembleChain",
-    "read_checkpoint",
-    "ensemble_checksum",
-    "check_checksum",
-    "write_checkpoint",
-    "write_failure",
-    "checkpoint_steps",
-    "verify_checkpoint",
-    "recover_checkpoint",
-    "keep_previous",
-]
-
 #: The checkpoint's name in a run directory.
 CHECKPOINT = "chain.h5"
 #: The checkpoint an unfinished run last resumed from (a hard link; its fallback).
@@ -288,9 +271,6 @@ def checkpoint_steps(path: Path) -> int:
         return 0
 
 
-# -- before a resume: verify, recover -------------------------------------------------
-
-
 class _Density(Protocol):
     """A vectorised log-posterior in sampler coordinates, named by ``sampler_names``."""
 
@@ -363,9 +343,7 @@ def verify_checkpoint(
             stop = min(start + 65536, n * W)
             recomputed = np.asarray(log_posterior(flat[start:stop]), dtype=float)
             expected = flat_lp[start:stop]
-            # The values are equal bit for bit (the log-posterior of a walker does not
-            # depend on the other rows); the margin only absorbs a change of summation
-            # order, far below what an altered byte of a float produces.
+            # The margin absorbs a change of summation order, not an altered byte.
             bad = ~(np.abs(recomputed - expected) <= 1e-11 * np.maximum(1.0, np.abs(expected)))
             if bad.any():
                 i = start + int(np.flatnonzero(bad)[0])
@@ -375,8 +353,7 @@ def verify_checkpoint(
                     f"{float(recomputed[i - start])!r} of the stored parameters "
                     "(the file was altered)"
                 )
-        # Last, what the checks above cannot see: a byte of the random state, or a
-        # change in a float below their margin.
+        # Last, what the checks above cannot see (the random state, the low bits).
         check_checksum(path, k, c)
     return chains[0].steps
 

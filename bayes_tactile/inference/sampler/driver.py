@@ -19,20 +19,10 @@ from bayes_tactile.inference.sampler.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS, burn_and_thin, kept_steps
+from bayes_tactile.inference.sampler.kept import kept_steps
 from bayes_tactile.inference.sampler.moves import make_moves
 from bayes_tactile.inference.sampler.schedule import CheckSchedule, kept_ess
 from bayes_tactile.inference.sampler.settings import SamplerSettings
-
-__all__ = [
-    "SamplingResult",
-    "find_map",
-    "initial_ball",
-    "run_ensembles",
-    "autocorr_times",
-    "burn_and_thin",
-    "MAX_KEPT_DRAWS",
-]
 
 
 @dataclasses.dataclass

@@ -6,13 +6,8 @@ import math
 
 import numpy as np
 
-__all__ = ["MAX_KEPT_DRAWS", "burn_and_thin", "kept_steps"]
-
-#: Most draws ``posterior.nc`` keeps (all ensembles): thinning by tau alone would keep
-#: 13,000 on the paper's posterior with the adaptive moves (tau about 18) and 30,000
-#: at 500 data points, where the pointwise log-likelihood and the predictive make
-#: the file 270 MB; the ESS of what is kept is reported either way (estimated on
-#: every step, read at the thinning, :func:`~bayes_tactile.inference.convergence.ensemble_ess`).
+#: Most draws ``posterior.nc`` keeps (all ensembles), which bounds the file's size; the
+#: ESS of what is kept is reported either way.
 MAX_KEPT_DRAWS = 8000
 
 

@@ -6,8 +6,6 @@ import numpy as np
 from emcee.moves import Move, RedBlueMove, StretchMove
 from emcee.state import State
 
-__all__ = ["BlockRedBlueMove", "DEBlocks", "SnookerBlocks", "EnsembleBlocks", "make_moves"]
-
 
 class BlockRedBlueMove(RedBlueMove):
     """A red-blue move within each of ``ensembles`` blocks of walkers (abstract)."""

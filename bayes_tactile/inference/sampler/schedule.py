@@ -10,8 +10,6 @@ from bayes_tactile.inference.convergence import ensemble_bulk_tail_ess
 from bayes_tactile.inference.sampler.kept import burn_and_thin, kept_steps
 from bayes_tactile.inference.sampler.settings import SamplerSettings
 
-__all__ = ["CheckSchedule", "SHORT_CHECKS", "kept_ess"]
-
 #: Consecutive checks whose projection must fall short of the rule before a run is
 #: stopped early (one estimate may be a transient of the walkers' spread).
 SHORT_CHECKS = 2

@@ -11,14 +11,6 @@ from bayes_tactile.inference.sampler.kept import MAX_KEPT_DRAWS
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import machine_memory
 
-__all__ = [
-    "SamplerSettings",
-    "STOP_RULES",
-    "PEAK_FACTOR",
-    "PRIOR_DRAW_VALUES",
-    "machine_memory",
-]
-
 #: Memory a run holds at its peak, in units of its chain's bytes (see the module docstring).
 PEAK_FACTOR = 8
 #: float64 values stored per prior draw: every parameter and the four derived quantities
