@@ -203,46 +203,26 @@ def parameter_checks(
 ) -> list[list[Check]]:
     """R-hat, bulk and tail ESS and steps / tau of every parameter in a run summary."""
     steps = float(summary["steps"])
+    rules = (
+        ("R-hat", f"< {RHAT_MAX:g}", lambda v: v < RHAT_MAX),
+        ("ESS bulk", f">= {ESS_MIN:g}", lambda v: v >= ESS_MIN),
+        ("ESS tail", f">= {ESS_MIN:g}", lambda v: v >= ESS_MIN),
+        ("steps / tau", f">= {tau_factor:g}", lambda v: v >= tau_factor),
+    )
     rows = []
     for name, p in summary["parameters"].items():
         fixed = bool(p.get("fixed", False))
-        rhat, bulk, tail = (_number(p.get(k)) for k in ("r_hat", "ess_bulk", "ess_tail"))
-        tau = _number(p.get("tau"))
+        rhat, bulk, tail, tau = (
+            _number(p.get(k)) for k in ("r_hat", "ess_bulk", "ess_tail", "tau")
+        )
         ratio = steps / tau if tau and tau > 0 and not fixed else None
-
-        def verdict(value: float | None, ok: bool, fixed: bool = fixed) -> bool | None:
-            return None if fixed or value is None else bool(ok)
-
+        values = (None if fixed else rhat, None if fixed else bulk, None if fixed else tail, ratio)
         rows.append(
             [
                 Check(
-                    name,
-                    "R-hat",
-                    None if fixed else rhat,
-                    f"< {RHAT_MAX:g}",
-                    verdict(rhat, rhat is not None and rhat < RHAT_MAX),
-                ),
-                Check(
-                    name,
-                    "ESS bulk",
-                    None if fixed else bulk,
-                    f">= {ESS_MIN:g}",
-                    verdict(bulk, bulk is not None and bulk >= ESS_MIN),
-                ),
-                Check(
-                    name,
-                    "ESS tail",
-                    None if fixed else tail,
-                    f">= {ESS_MIN:g}",
-                    verdict(tail, tail is not None and tail >= ESS_MIN),
-                ),
-                Check(
-                    name,
-                    "steps / tau",
-                    ratio,
-                    f">= {tau_factor:g}",
-                    verdict(ratio, ratio is not None and ratio >= tau_factor),
-                ),
+                    name, diagnostic, value, threshold, None if value is None else bool(ok(value))
+                )
+                for (diagnostic, threshold, ok), value in zip(rules, values, strict=True)
             ]
         )
     return rows

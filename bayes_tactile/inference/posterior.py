@@ -156,11 +156,6 @@ class LogPosterior:
             [np.asarray(values[name], dtype=float).ravel() for name in self.names]
         )
 
-    def _get(self, columns: np.ndarray, name: str) -> Any:
-        """Return ``name`` from ``(ndim, walkers)`` columns as ``(walkers, 1)``, or its value."""
-        i = self._column.get(name)
-        return columns[i][:, None] if i is not None else self.fixed[name]
-
     def _predictions(
         self, get, buffers: tuple[np.ndarray, ...] | None = None
     ) -> dict[str, np.ndarray]:
@@ -189,38 +184,10 @@ class LogPosterior:
         with np.errstate(over="ignore", invalid="ignore"):
             return self._predictions(values.__getitem__)
 
-    def _pointwise(
-        self, columns: np.ndarray, offsets: np.ndarray | None = None
-    ) -> dict[str, np.ndarray]:
-        def get(name: str) -> Any:
-            return self._get(columns, name)
-
-        pred = self._predictions(get)
-        if offsets is not None and "dC" in pred:
-            pred["dC"] = pred["dC"] + offsets
-        out = {}
-        for obs, density in self._densities:
-            nu = get(obs.nu_name) if obs.dist.shape is not None else None
-            name = obs.observable_name
-            out[name] = density(pred[name], get(obs.sigma_name), nu)
-        return out
-
-    def _log_likelihood_columns(self, columns: np.ndarray) -> np.ndarray:
-        total = np.zeros(columns.shape[1])
-        for values in self._pointwise(columns).values():
-            total = total + values.sum(axis=1)
-        if self.baseline is not None:
-            f = self._predictions(lambda name: self._get(columns, name))["dC"]
-            total = total + self.baseline.log_correction(
-                f, self._param(columns, self._baseline_sigma)
-            )
-        return total
-
     def _summed_log_likelihood(self, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Joint log-likelihood per walker before invalid rows are set to -inf."""
-        refs, param = self._model_refs, self._param
         buffers = self._buffers(columns.shape[1])
-        pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
+        pred = self._predictions(self._getter(columns), buffers)
         total = None
         ok = None
         for observable, density, sigma_ref, nu_ref, check_scale in self._plan:
@@ -277,9 +244,9 @@ class LogPosterior:
         """Model predictions of ``theta`` and, into ``log_likelihood``, the pointwise values."""
         with np.errstate(all="ignore"):
             columns = self._columns(theta)
-            refs, param = self._model_refs, self._param
+            param = self._param
             buffers = self._buffers(columns.shape[1])
-            pred = self._predictions(lambda name: param(columns, refs[name]), buffers)
+            pred = self._predictions(self._getter(columns), buffers)
             if offsets is not None and "dC" in pred:
                 pred["dC"] += offsets
             if log_likelihood is None:
@@ -302,6 +269,11 @@ class LogPosterior:
                 log_likelihood[observable][...] = values
             return pred
 
+    def _getter(self, columns: np.ndarray) -> Any:
+        """The model parameters of ``(ndim, walkers)`` columns by name, for :meth:`_predictions`."""
+        refs = self._model_refs
+        return lambda name: self._param(columns, refs[name])
+
     @staticmethod
     def _param(columns: np.ndarray, ref: tuple[int | None, Any]) -> Any:
         """``_get`` of a planned parameter: ``(walkers, 1)`` view of its row, or its value."""
@@ -322,8 +294,10 @@ class LogPosterior:
         self, theta: np.ndarray, offsets: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
         """Log-likelihood of each observation, ``{observable: (walkers, n)}``; -inf, never NaN."""
-        with np.errstate(all="ignore"):
-            return self._pointwise(self._columns(theta), offsets)
+        n = (np.atleast_2d(theta).shape[0], self.U.size)
+        out = {name: np.empty(n) for name in self._y}
+        self.pointwise_into(theta, out, offsets)
+        return out
 
     def baseline_draws(
         self, theta: np.ndarray, rng: np.random.Generator
@@ -335,7 +309,7 @@ class LogPosterior:
             )
         with np.errstate(all="ignore"):
             columns = self._columns(theta)
-            f = self._predictions(lambda name: self._get(columns, name))["dC"]
+            f = self._predictions(self._getter(columns))["dC"]
             sigma = self._param(columns, self._baseline_sigma)
         beta = self.baseline.draw(rng, f, sigma)
         return beta, self.baseline.offsets(beta)
@@ -343,7 +317,9 @@ class LogPosterior:
     def log_likelihood(self, theta: np.ndarray) -> np.ndarray:
         """Joint log-likelihood, shape (walkers,)."""
         with np.errstate(all="ignore"):
-            return self._log_likelihood_columns(self._columns(theta))
+            total, ok = self._summed_log_likelihood(self._columns(theta))
+            ok = np.isfinite(total) if ok is None else ok & np.isfinite(total)
+        return np.where(ok, total, -np.inf)
 
     def _log_prior_columns(self, columns: np.ndarray) -> np.ndarray:
         return self.prior.log_density(columns.T, self.names)
