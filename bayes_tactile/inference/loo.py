@@ -77,10 +77,14 @@ def _loo_one(
     )
 
 
+def _names(group: Any, observables: Sequence[str] | None) -> list[str]:
+    return list(observables) if observables is not None else [str(v) for v in group.data_vars]
+
+
 def joint_log_likelihood(idata: Any, observables: Sequence[str] | None = None):
     """Pointwise joint log-likelihood per displacement, ``sum_obs log p(y_obs,i | theta)``."""
     group = idata.log_likelihood
-    names = list(observables) if observables is not None else [str(v) for v in group.data_vars]
+    names = _names(group, observables)
     joint = group[names[0]].astype(np.float64)
     for name in names[1:]:
         joint = joint + group[name].astype(np.float64)
@@ -91,31 +95,23 @@ def joint_loo(
     idata: Any, observables: Sequence[str] | None = None, reff: float | None = None
 ) -> LooResult:
     """PSIS-LOO with one displacement (every observable measured there) left out at a time."""
-    names = (
-        list(observables)
-        if observables is not None
-        else [str(v) for v in idata.log_likelihood.data_vars]
-    )
+    names = _names(idata.log_likelihood, observables)
     joint = joint_log_likelihood(idata, names).to_dataset(name="joint")
-    n = joint.sizes["obs_id"]
     label = "+".join(names)
     reff = relative_ess(idata) if reff is None else reff
-    observations = [(label, i) for i in range(n)]
+    observations = [(label, i) for i in range(joint.sizes["obs_id"])]
     return _loo_one(idata.posterior, joint, "joint", "joint", observations, reff)
 
 
 def loo(idata: Any, observables: Sequence[str] | None = None) -> list[LooResult]:
     """PSIS-LOO per observable, then jointly per displacement (:func:`joint_loo`)."""
     group = idata.log_likelihood
-    observables = (
-        list(observables) if observables is not None else [str(v) for v in group.data_vars]
-    )
+    observables = _names(group, observables)
     reff = relative_ess(idata)
     results = []
     for name in observables:
         one = group[name].astype(np.float64).to_dataset(name=name)
-        n = one.sizes["obs_id"]
-        observations = [(name, i) for i in range(n)]
+        observations = [(name, i) for i in range(one.sizes["obs_id"])]
         results.append(_loo_one(idata.posterior, one, name, name, observations, reff))
     if len(observables) > 1:
         results.append(joint_loo(idata, observables, reff))

@@ -490,8 +490,6 @@ def observation_noise(
     out: Array | None = None,
 ) -> Array:
     """:meth:`NoiseModel.rvs` of the model ``NoiseModel(family=family, noise=noise)``."""
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     return NoiseModel(family=family, noise=noise).rvs(rng, mean, sigma, nu, out=out)
 
 
