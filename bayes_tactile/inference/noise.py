@@ -588,17 +588,6 @@ class BaselineDensity:
             + self._prior_norm
             + k * float(model.dist.log_normaliser(None))
         )
-        # Without a drift: the counts and sums of each test, (T,).
-        self._nL, self._nZ = self._GL[:, 0, 0], GZ[:, 0, 0]
-        self._Zb1 = Zb[:, 0]
-        self._same_flat = p == 1 and config.zero_noise is None and config.prior_sd is None
-        if self._same_flat:
-            N = self._nL + self._nZ
-            self._c, self._inv_N, self._T_minus_k = self._yG + self._Zb1, 1.0 / N, T - k
-            self._constant -= 0.5 * float(np.log(N).sum())
-        if config.zero_noise is not None:
-            sz = config.zero_noise
-            self._fixed_zeros = -0.5 * self._ZZ / sz**2 - k * math.log(sz)
 
     def _system(self, f: Array, sigma: Any) -> tuple[Array, Array, Array | float]:
         """``M`` (walkers, T, p, p), ``b`` (walkers, T, p) and the zero readings' sd."""
@@ -626,33 +615,6 @@ class BaselineDensity:
 
     def log_correction(self, f: Array, sigma: Any) -> Array:
         """What the baselines add to the loading points' summed log density, per walker."""
-        sigma = np.asarray(sigma, dtype=float).reshape(-1, 1)
-        if self.p == 2:
-            return self._log_correction_drift(f, sigma)
-        fG = f @ self._G
-        if self._same_flat:
-            c = self._c - fG
-            quad = (c * c) @ self._inv_N
-            return (
-                self._T_minus_k * np.log(sigma[:, 0])
-                + 0.5 * (quad - self._ZZ) / (sigma[:, 0] * sigma[:, 0])
-                + self._constant
-            )
-        w = 1.0 / (sigma * sigma)
-        if self.config.zero_noise is None:
-            wz = w
-            zeros = -0.5 * self._ZZ * w[:, 0] - self.zeros.size * np.log(sigma[:, 0])
-        else:
-            wz = 1.0 / self.config.zero_noise**2
-            zeros = self._fixed_zeros
-        M = w * self._nL + (wz * self._nZ + self._prior_precision[0, 0])
-        b = w * (self._yG - fG) + wz * self._Zb1
-        quad = np.add.reduce(b * b / M, axis=1)
-        log_det = np.add.reduce(np.log(M), axis=1)
-        return zeros + 0.5 * quad - 0.5 * log_det + self._constant
-
-    def _log_correction_drift(self, f: Array, sigma: Array) -> Array:
-        """:meth:`log_correction` with a drift: 2 x 2 systems per test and walker."""
         M, b, sigma_z = self._system(f, sigma)
         mean, _, log_det_t = self._solve(M, b)
         quad = np.einsum("wti,wti->w", b, mean)
