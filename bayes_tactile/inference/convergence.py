@@ -1,25 +1,8 @@
 """Convergence checks of a finished run, each with its threshold and a pass/fail verdict.
 
-Pure functions of the summary's numbers and of chain arrays (numpy; ArviZ's ESS of one
-series in :func:`ensemble_ess`).
-
-Thresholds, and where they come from:
-
-* **R-hat < 1.01**: rank-normalised split R-hat across the independent ensembles
-  (Vehtari, Gelman, Simpson, Carpenter & Buerkner 2021, Bayesian Analysis 16, 667).
-* **Bulk and tail ESS >= 400**: the same paper's recommendation (100 per chain with
-  four chains), enough for stable 5% and 95% quantiles. The ESS is the ensemble
-  sampler's (:func:`ensemble_ess`, method :data:`ESS_METHOD`), not ArviZ's on the
-  stored layout, which overstates it 1.2-1.7x on the paper's posterior
-  (docs/explanation/convergence.md).
-* **Chain length >= tau_factor x tau** (50 by default): emcee's guidance that the
-  autocorrelation-time estimate is reliable, and the chain long enough, once it is
-  longer than about 50 tau (emcee documentation, "Autocorrelation analysis").
-* **Acceptance fraction in [0.1, 0.7]**: the stretch move's rule of thumb is 0.2-0.5
-  (Foreman-Mackey, Hogg, Lang & Goodman 2013, PASP 125, 306); the default moves here
-  are differential evolution with snooker updates, which accept less often at the
-  same efficiency, so the band is widened. Outside it an ensemble barely moves (below)
-  or takes tiny steps (above); the R-hat, ESS and tau checks are the binding ones.
+R-hat < 1.01 and bulk and tail ESS >= 400 (Vehtari et al. 2021), chain length >=
+50 tau (emcee's guidance), acceptance in [0.1, 0.7]; their sources and why the ESS is
+the ensemble sampler's own: docs/explanation/convergence.md.
 """
 
 from __future__ import annotations
@@ -29,25 +12,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from scipy import special, stats
 
 from bayes_tactile.inference.autocorr import integrated_time
-
-__all__ = [
-    "ESS_METHOD",
-    "ensemble_ess",
-    "ensemble_bulk_tail_ess",
-    "ensemble_mcse",
-    "rank_rhat",
-    "RHAT_MAX",
-    "ESS_MIN",
-    "ACCEPTANCE_RANGE",
-    "DEFAULT_TAU_FACTOR",
-    "Check",
-    "parameter_checks",
-    "acceptance_checks",
-    "tau_against_length",
-    "length_grid",
-]
 
 RHAT_MAX = 1.01
 ESS_MIN = 400.0
@@ -67,21 +34,7 @@ ESS_METHOD = (
 
 
 def _geyer_autocorrelation(chains: np.ndarray) -> tuple[np.ndarray, int]:
-    """Autocorrelation of several chains of one quantity, as ArviZ's ESS estimates it.
-
-    ``chains`` has shape (M, n). The autocovariance of each chain is averaged over the
-    chains and combined with the between-chain variance (the ``var+`` of Vehtari,
-    Gelman, Simpson, Carpenter & Buerkner 2021, eq. 10), so chains that have not mixed
-    lower the ESS; then Geyer's initial positive and initial monotone sequences, step
-    for step as in ArviZ 0.23's ``_ess``.
-
-    Returns
-    -------
-    rho : ndarray, shape (n,)
-        The adjusted autocorrelation, zero beyond the truncation.
-    max_t : int
-        The truncation lag: ``tau = -1 + 2 sum(rho[:max_t + 1]) + rho[max_t + 1]``.
-    """
+    """Autocorrelation of several chains of one quantity, as ArviZ's ESS estimates it."""
     M, n = chains.shape
     x = chains - chains.mean(axis=1, keepdims=True)
     f = np.fft.rfft(x, n=2 * n)
@@ -111,23 +64,7 @@ def _geyer_autocorrelation(chains: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
-    """ESS of the mean of ``values[:, ::thin]`` over every kept draw.
-
-    ``values`` has shape (ensembles, steps, walkers) and holds every post-burn-in
-    step; the kept draws are every ``thin``-th step from the first.
-
-    The walkers of one ensemble are neither independent chains nor interchangeable
-    draws of one chain. The walker average ``g(t)`` of each step carries all of the
-    ensemble's information about the mean (its variance includes any correlation
-    between walkers), and its steps are a proper chain: ``Var(mean) = var(g) /
-    ESS_g``, so ``ESS = ESS_g var(values) / var(g)``. ``g`` has slow modes, with an
-    autocorrelation time up to several times a walker's, so its autocorrelation is
-    estimated on every step (thousands, not the few dozen kept ones, on which
-    Geyer's estimate is biased high) and read at lags ``k * thin``:
-    ``ESS_g = K n_kept / (1 + 2 sum_k rho(k thin))``, which for ``thin = 1`` is
-    ArviZ's ``ess(method="mean")`` of ``g`` (for an odd number of steps ArviZ counts
-    the draws of its split halves, one per ensemble fewer than the mean uses).
-    """
+    """ESS of the mean of ``values[:, ::thin]`` over every kept draw."""
     K, S, _ = values.shape
     g = values.mean(axis=2)
     var_g, var_x = float(np.var(g)), float(np.var(values))
@@ -148,18 +85,7 @@ def _walker_ess(values: np.ndarray, thin: int = 1) -> float:
 
 
 def _count_below(ordered: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``searchsorted(ordered, x, "left") + searchsorted(ordered, x, "right")``, shape of ``x``.
-
-    Twice the average rank of each value of ``x`` among ``ordered`` (sorted), less one:
-    the values of ``ordered`` below it counted twice and those equal once. With ``x``
-    sorted (``ascending``), ``ordered[j] < ascending[i]`` exactly when ``i`` is at or
-    past ``searchsorted(ascending, ordered[j], "right")``, and ``<=`` when past the
-    ``"left"`` position: so the counts are running sums of where each value of
-    ``ordered`` falls in ``ascending``, one argsort of ``x`` and two searches of the
-    few kept draws instead of a binary search per value of ``x`` (370,000 steps among
-    6,500 kept draws: 12 ms instead of 70). Exact integers, so the same counts.
-    Also returns ``x`` sorted (flat).
-    """
+    """``searchsorted(ordered, x, "left") + searchsorted(ordered, x, "right")``, shape of ``x``."""
     flat = x.ravel()
     order = np.argsort(flat)
     ascending = flat[order]
@@ -182,32 +108,7 @@ def _by_walker(draws: np.ndarray, walkers: int) -> np.ndarray:
 
 
 def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin: int = 1) -> float:
-    """Effective sample size of draws of K independent ensembles of an ensemble sampler.
-
-    Parameters
-    ----------
-    draws : ndarray, shape (ensembles, steps * walkers)
-        Draws of one quantity, step-major within an ensemble (draw ``s * walkers + w``
-        is walker ``w`` at step ``s``, as in ``posterior.nc``).
-    walkers : int
-        Walkers per ensemble.
-    thin : int
-        The draws are every post-burn-in step, of which every ``thin``-th (from the
-        first) is kept: the result is the ESS of the kept draws, with the
-        autocorrelation estimated on every step. ``thin = 1`` (the default) for draws
-        that are all there is, e.g. those of ``posterior.nc``; on a short series of
-        kept steps the estimate is biased high (see the module docstring).
-    method : {"bulk", "tail", "mean"}
-        ``"mean"``: ESS of the posterior mean (MCSE = sd / sqrt(ESS)); ``"bulk"``: of
-        the rank-normalised draws (Vehtari et al. 2021); ``"tail"``: the smaller of
-        the ESS of the indicators of the 5% and 95% quantiles.
-
-    Returns
-    -------
-    float
-        Draws; NaN for a quantity that does not vary or a chain too short (fewer
-        than 4 kept steps).
-    """
+    """Effective sample size of draws of K independent ensembles of an ensemble sampler."""
     x = _by_walker(draws, walkers)
     if method == "mean":
         return _walker_ess(x, thin)
@@ -218,86 +119,14 @@ def ensemble_ess(draws: np.ndarray, walkers: int, method: str = "bulk", *, thin:
     raise ValueError(f"method = {method!r}: must be 'bulk', 'tail' or 'mean'")
 
 
-# Wichura's AS241 (PPND16) coefficients (Applied Statistics 37, 477, 1988), as in
-# CPython's statistics.NormalDist.inv_cdf: (numerator, denominator) of each branch's
-# rational function, highest power first.
-_AS241_CENTRAL = (
-    (2.50908_09287_30122_6727e3, 3.34305_75583_58812_8105e4, 6.72657_70927_00870_0853e4,
-     4.59219_53931_54987_1457e4, 1.37316_93765_50946_1125e4, 1.97159_09503_06551_4427e3,
-     1.33141_66789_17843_7745e2, 3.38713_28727_96366_6080e0),
-    (5.22649_52788_52854_5610e3, 2.87290_85735_72194_2674e4, 3.93078_95800_09271_0610e4,
-     2.12137_94301_58659_5867e4, 5.39419_60214_24751_1077e3, 6.87187_00749_20579_0830e2,
-     4.23133_30701_60091_1252e1, 1.0),
-)  # fmt: skip
-_AS241_INTERMEDIATE = (
-    (7.74545_01427_83414_07640e-4, 2.27238_44989_26918_45833e-2, 2.41780_72517_74506_11770e-1,
-     1.27045_82524_52368_38258e0, 3.64784_83247_63204_60504e0, 5.76949_72214_60691_40550e0,
-     4.63033_78461_56545_29590e0, 1.42343_71107_49683_57734e0),
-    (1.05075_00716_44416_84324e-9, 5.47593_80849_95344_94600e-4, 1.51986_66563_61645_71966e-2,
-     1.48103_97642_74800_74590e-1, 6.89767_33498_51000_04550e-1, 1.67638_48301_83803_84940e0,
-     2.05319_16266_37758_82187e0, 1.0),
-)  # fmt: skip
-_AS241_TAIL = (
-    (2.01033_43992_92288_13265e-7, 2.71155_55687_43487_57815e-5, 1.24266_09473_88078_43860e-3,
-     2.65321_89526_57612_30930e-2, 2.96560_57182_85048_91230e-1, 1.78482_65399_17291_33580e0,
-     5.46378_49111_64114_36990e0, 6.65790_46435_01103_77720e0),
-    (2.04426_31033_89939_78564e-15, 1.42151_17583_16445_88870e-7, 1.84631_83175_10054_68180e-5,
-     7.86869_13114_56132_59100e-4, 1.48753_61290_85061_48525e-2, 1.36929_88092_27358_05310e-1,
-     5.99832_20655_58879_37690e-1, 1.0),
-)  # fmt: skip
-
-
-def _horner(coefficients: tuple[float, ...], r: np.ndarray) -> np.ndarray:
-    """``(((c0 r + c1) r + c2) ...) r + c7``, as AS241 evaluates its polynomials."""
-    out = coefficients[0] * r
-    for c in coefficients[1:-1]:
-        out += c
-        out *= r
-    out += coefficients[-1]
-    return out
-
-
-def _ndtri(p: np.ndarray) -> np.ndarray:
-    """Standard normal quantile ``Phi^-1(p)``, elementwise: Wichura's AS241 (PPND16).
-
-    The algorithm of Python's ``statistics.NormalDist.inv_cdf``, its three branches
-    (``|p - 1/2| <= 0.425``; ``r = sqrt(-log(min(p, 1 - p))) <= 5``; beyond) taken
-    with numpy over the array. Wichura states a relative accuracy of about 1e-16; it
-    agrees with ``scipy.special.ndtri`` to about 1e-15 from ``p = 1e-300`` to
-    ``1 - 1e-16`` (tests/test_convergence_checks.py). ``-inf`` at 0, ``inf`` at 1,
-    NaN outside ``[0, 1]`` and for NaN.
-    """
-    p = np.asarray(p, dtype=float)
-    q = p - 0.5
-    # Each branch on its own values only (the central one holds most of them).
-    x = np.where(p == 0.0, -np.inf, np.where(p == 1.0, np.inf, np.nan))
-    central = np.abs(q) <= 0.425
-    qc = q[central]
-    r = 0.180625 - qc * qc
-    x[central] = _horner(_AS241_CENTRAL[0], r) * qc / _horner(_AS241_CENTRAL[1], r)
-    outer = ~central & (p > 0.0) & (p < 1.0)
-    po, qo = p[outer], q[outer]
-    r = np.sqrt(-np.log(np.where(qo <= 0.0, po, 1.0 - po)))
-    mid = r <= 5.0
-    xo = np.empty_like(r)
-    rm, rt = r[mid] - 1.6, r[~mid] - 5.0
-    xo[mid] = _horner(_AS241_INTERMEDIATE[0], rm) / _horner(_AS241_INTERMEDIATE[1], rm)
-    xo[~mid] = _horner(_AS241_TAIL[0], rt) / _horner(_AS241_TAIL[1], rt)
-    x[outer] = np.where(qo < 0.0, -xo, xo)
-    return x
-
-
 def _bulk(x: np.ndarray, thin: int) -> tuple[float, np.ndarray]:
     """Bulk ESS of ``x`` (ensembles, steps, walkers), and ``x`` sorted (flat)."""
-    # ArviZ's rank normalisation: average ranks, normal quantiles. The ranks are
-    # within the kept draws (the stored sample; every draw without thinning, and
-    # then this is exactly ArviZ's), the steps in between placed among them: one
-    # sort of the kept draws instead of one of every step.
+    # ArviZ's rank normalisation, the ranks within the kept draws (exactly ArviZ's
+    # without thinning), the steps in between placed among them.
     kept = np.sort(x[:, ::thin], axis=None)
-    # A rank is one of 2 * kept.size + 1 half-integers: the normal quantile of
-    # each, looked up, is the same number as computed per value, at 1/28 the cost.
+    # A rank is one of 2 * kept.size + 1 half-integers: their quantiles, looked up.
     counts = np.arange(2 * kept.size + 1)
-    quantiles = _ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
+    quantiles = special.ndtri(((counts + 1) / 2 - 0.375) / (kept.size + 0.25))
     below, ascending = _count_below(kept, x)
     return _walker_ess(quantiles[below], thin), ascending
 
@@ -313,31 +142,14 @@ def _tail(x: np.ndarray, quantiles: np.ndarray, thin: int) -> float:
 def ensemble_bulk_tail_ess(
     draws: np.ndarray, walkers: int, *, thin: int = 1
 ) -> tuple[float, float]:
-    """``ensemble_ess(draws, walkers, "bulk")`` and ``"tail"``, the same numbers, from one sort.
-
-    The bulk ESS sorts every value; the tail's quantiles are taken of the sorted
-    values (``np.quantile`` depends on the values only, so the same quantiles, at a
-    third of the cost). Parameters as :func:`ensemble_ess`.
-    """
+    """``ensemble_ess(draws, walkers, "bulk")`` and ``"tail"``, the same numbers, from one sort."""
     x = _by_walker(draws, walkers)
     bulk, ascending = _bulk(x, thin)
     return bulk, _tail(x, np.quantile(ascending, [0.05, 0.95]), thin)
 
 
-def _average_ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks 1..n of every value of ``x`` (ties share their mean rank), shape of ``x``."""
-    flat = x.ravel()
-    order = np.argsort(flat, kind="stable")
-    ordered = flat[order]
-    starts = np.flatnonzero(np.concatenate(([True], ordered[1:] != ordered[:-1])))
-    counts = np.diff(np.append(starts, flat.size))
-    ranks = np.empty(flat.size)
-    ranks[order] = np.repeat(starts + (counts + 1) / 2.0, counts)
-    return ranks.reshape(x.shape)
-
-
 def _z_scale(x: np.ndarray) -> np.ndarray:
-    return _ndtri((_average_ranks(x) - 0.375) / (x.size + 0.25))
+    return special.ndtri((stats.rankdata(x, axis=None).reshape(x.shape) - 0.375) / (x.size + 0.25))
 
 
 def _rhat_of(x: np.ndarray) -> float:
@@ -348,14 +160,7 @@ def _rhat_of(x: np.ndarray) -> float:
 
 
 def rank_rhat(chains: np.ndarray) -> float:
-    """Rank-normalised split R-hat of one quantity across independent chains.
-
-    ``chains`` has shape (chains, draws): here the ensembles, each one chain of its
-    draws. The larger of the bulk and the folded (tail) R-hat of the split,
-    rank-normalised chains (Vehtari et al. 2021), step for step as ArviZ 0.23's
-    ``rhat(method="rank")``; NaN for fewer than 2 chains or 4 draws, or a quantity
-    that does not vary.
-    """
+    """Rank-normalised split R-hat of one quantity across independent chains."""
     x = np.asarray(chains, dtype=float)
     if x.ndim != 2 or x.shape[0] < 2 or x.shape[1] < 4 or not np.all(np.isfinite(x)):
         return float("nan")
@@ -368,10 +173,7 @@ def rank_rhat(chains: np.ndarray) -> float:
 
 
 def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
-    """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``.
-
-    Same arguments and units as the draws; see :func:`ensemble_ess`.
-    """
+    """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``."""
     x = np.asarray(draws, dtype=float)
     K = x.shape[0]
     kept = x.reshape(K, -1, walkers)[:, ::thin]
@@ -380,21 +182,7 @@ def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Check:
-    """One diagnostic of one quantity.
-
-    Attributes
-    ----------
-    quantity : str
-        Parameter name or ``"ensemble 1"``.
-    diagnostic : str
-        ``"R-hat"``, ``"ESS bulk"``, ``"ESS tail"``, ``"steps / tau"``, ``"acceptance"``.
-    value : float or None
-        None when not applicable (a fixed parameter).
-    threshold : str
-        The rule, e.g. ``"< 1.01"``.
-    passed : bool or None
-        None when not applicable.
-    """
+    """One diagnostic of one quantity."""
 
     quantity: str
     diagnostic: str
@@ -413,63 +201,28 @@ def _number(value: Any) -> float | None:
 def parameter_checks(
     summary: Mapping[str, Any], tau_factor: float = DEFAULT_TAU_FACTOR
 ) -> list[list[Check]]:
-    """R-hat, bulk and tail ESS and steps / tau of every parameter in a run summary.
-
-    Parameters
-    ----------
-    summary : mapping
-        ``summary.json`` of a run: ``parameters[NAME]`` with ``r_hat``, ``ess_bulk``,
-        ``ess_tail``, ``tau`` and ``fixed``; ``steps``.
-    tau_factor : float
-        Required chain length in units of tau.
-
-    Returns
-    -------
-    list of list of Check
-        One row (R-hat, ESS bulk, ESS tail, steps / tau) per parameter; every entry
-        of a fixed parameter is not applicable.
-    """
+    """R-hat, bulk and tail ESS and steps / tau of every parameter in a run summary."""
     steps = float(summary["steps"])
+    rules = (
+        ("R-hat", f"< {RHAT_MAX:g}", lambda v: v < RHAT_MAX),
+        ("ESS bulk", f">= {ESS_MIN:g}", lambda v: v >= ESS_MIN),
+        ("ESS tail", f">= {ESS_MIN:g}", lambda v: v >= ESS_MIN),
+        ("steps / tau", f">= {tau_factor:g}", lambda v: v >= tau_factor),
+    )
     rows = []
     for name, p in summary["parameters"].items():
         fixed = bool(p.get("fixed", False))
-        rhat, bulk, tail = (_number(p.get(k)) for k in ("r_hat", "ess_bulk", "ess_tail"))
-        tau = _number(p.get("tau"))
+        rhat, bulk, tail, tau = (
+            _number(p.get(k)) for k in ("r_hat", "ess_bulk", "ess_tail", "tau")
+        )
         ratio = steps / tau if tau and tau > 0 and not fixed else None
-
-        def verdict(value: float | None, ok: bool, fixed: bool = fixed) -> bool | None:
-            return None if fixed or value is None else bool(ok)
-
+        values = (None if fixed else rhat, None if fixed else bulk, None if fixed else tail, ratio)
         rows.append(
             [
                 Check(
-                    name,
-                    "R-hat",
-                    None if fixed else rhat,
-                    f"< {RHAT_MAX:g}",
-                    verdict(rhat, rhat is not None and rhat < RHAT_MAX),
-                ),
-                Check(
-                    name,
-                    "ESS bulk",
-                    None if fixed else bulk,
-                    f">= {ESS_MIN:g}",
-                    verdict(bulk, bulk is not None and bulk >= ESS_MIN),
-                ),
-                Check(
-                    name,
-                    "ESS tail",
-                    None if fixed else tail,
-                    f">= {ESS_MIN:g}",
-                    verdict(tail, tail is not None and tail >= ESS_MIN),
-                ),
-                Check(
-                    name,
-                    "steps / tau",
-                    ratio,
-                    f">= {tau_factor:g}",
-                    verdict(ratio, ratio is not None and ratio >= tau_factor),
-                ),
+                    name, diagnostic, value, threshold, None if value is None else bool(ok(value))
+                )
+                for (diagnostic, threshold, ok), value in zip(rules, values, strict=True)
             ]
         )
     return rows
@@ -489,13 +242,7 @@ def acceptance_checks(
 
 
 def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
-    """Chain lengths for a tau-against-length plot: geometric from ``first`` to ``steps``.
-
-    Returns
-    -------
-    ndarray of int, shape (m,)
-        Distinct, increasing, ending at ``steps``; just ``[steps]`` for a short chain.
-    """
+    """Chain lengths for a tau-against-length plot: geometric from ``first`` to ``steps``."""
     if steps <= first:
         return np.array([int(steps)])
     grid = np.geomspace(first, steps, points).round().astype(int)
@@ -505,31 +252,7 @@ def length_grid(steps: int, first: int = 100, points: int = 12) -> np.ndarray:
 def tau_against_length(
     chains: Sequence[np.ndarray], lengths: Sequence[int] | np.ndarray, start: int = 0
 ) -> np.ndarray:
-    """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``.
-
-    Parameters
-    ----------
-    chains : sequence of ndarray, shape (steps, walkers, ndim)
-        One per ensemble.
-    lengths : sequence of int
-        Chain lengths N (steps per walker), each at most the shortest chain less
-        ``start``.
-    start : int
-        First step of the chain judged: the adaptive moves' first phase
-        (``summary.json``'s ``first_phase_steps``) is left out, as the run's own
-        convergence checks leave it out.
-
-    Returns
-    -------
-    ndarray, shape (m, ndim), steps
-        The largest estimate over the ensembles at each length (emcee's estimator,
-        :func:`bayes_tactile.inference.autocorr.integrated_time`).
-
-    Raises
-    ------
-    ValueError
-        A length beyond the chains or below 2.
-    """
+    """Integrated autocorrelation time on the first ``N`` steps from ``start``, for each ``N``."""
     shortest = min(c.shape[0] for c in chains) - int(start)
     out = []
     for n in lengths:

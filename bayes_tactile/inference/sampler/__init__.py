@@ -1,14 +1,4 @@
-"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume.
-
-* :mod:`.driver`: :func:`run_ensembles` (the MAP start or the resume, then the run in
-  one ``emcee.EnsembleSampler``), :func:`burn_and_thin`;
-* :mod:`.moves`: emcee's red-blue moves within each ensemble's block of walkers;
-* :mod:`.adapt`: the default ``"adaptive"`` moves' second phase, an independence
-  Student-t proposal fitted to each ensemble's first phase (an ``emcee.moves.MHMove``);
-* :mod:`.schedule`: when tau is estimated and the stopping rule;
-* :mod:`.checkpoint`: ``chain.h5``, written, read, verified and recovered;
-* :mod:`.settings`: :class:`SamplerSettings`, checked against the machine's memory.
-"""
+"""The emcee driver: MAP start, K independent ensembles, run-until-converged, exact resume."""
 
 import importlib
 from typing import Any
@@ -34,7 +24,6 @@ _HOME = {
         (
             "SamplingResult",
             "autocorr_times",
-            "burn_and_thin",
             "find_map",
             "initial_ball",
             "run_ensembles",
@@ -42,6 +31,7 @@ _HOME = {
         "driver",
     ),
     "SamplerSettings": "settings",
+    "burn_and_thin": "kept",
 }
 
 
@@ -51,21 +41,4 @@ def __getattr__(name: str) -> Any:
     return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
 
 
-__all__ = [
-    "SamplingResult",
-    "SamplerSettings",
-    "CheckpointError",
-    "EnsembleChain",
-    "CHECKSUM_ATTR",
-    "find_map",
-    "initial_ball",
-    "run_ensembles",
-    "autocorr_times",
-    "read_checkpoint",
-    "write_checkpoint",
-    "verify_checkpoint",
-    "recover_checkpoint",
-    "ensemble_checksum",
-    "check_checksum",
-    "burn_and_thin",
-]
+__all__ = list(_HOME)
