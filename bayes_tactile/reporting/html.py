@@ -40,8 +40,6 @@ from typing import Any
 
 from bayes_tactile.io.files import atomic_write_text
 
-__all__ = ["Mark", "Number", "Report", "Section", "write_table_csv"]
-
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _BANNER_LEVELS = ("danger", "warning", "info")
 

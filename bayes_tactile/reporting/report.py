@@ -32,12 +32,11 @@ them in order. The paper's values and curves appear only for the paper's own dat
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 
 from bayes_tactile import __version__
 from bayes_tactile.io.files import output_directory, staged_outputs
-from bayes_tactile.physics import paper
 from bayes_tactile.reporting.html import Report, Section
 from bayes_tactile.reporting.sections import (
     checks,
@@ -48,22 +47,12 @@ from bayes_tactile.reporting.sections import (
     marginals,
     provenance,
 )
-from bayes_tactile.reporting.sections.common import DISPLAY_UNITS, ReportContext, make_context
+from bayes_tactile.reporting.sections.common import ReportContext, make_context
 from bayes_tactile.reporting.sections.headline import convergence_warning, headline_rows
 from bayes_tactile.rundir.read import Run, load_run, sealed_file
 
-__all__ = [
-    "build_report",
-    "convergence_warning",
-    "default_out_dir",
-    "headline_rows",
-    "PAPER_VALUES",
-    "DISPLAY_UNITS",
-    "SECTIONS",
-]
+__all__ = ["build_report", "convergence_warning", "default_out_dir", "headline_rows"]
 
-#: The paper's values (SI), shown for the paper's data only: physics/paper.py's.
-PAPER_VALUES: Mapping[str, float] = paper.VALUES
 #: Posterior draws used for bands and predictive checks (evenly spaced through the
 #: ensembles, so nearly independent). The 5% and 95% quantiles of 2000 draws have a
 #: Monte Carlo error of about 1.5% of the 90% interval's width (sqrt(0.05 * 0.95 / n)

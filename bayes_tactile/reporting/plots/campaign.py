@@ -26,8 +26,6 @@ from bayes_tactile.reporting.plots.style import (
     tint,
 )
 
-__all__ = ["forest_plot", "sensitivity_plot"]
-
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<")
 
 

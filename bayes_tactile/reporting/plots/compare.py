@@ -13,8 +13,6 @@ from matplotlib.figure import Figure
 from bayes_tactile.physics.units import TO_FF
 from bayes_tactile.reporting.plots.style import PALETTE, contain_points, new_figure, styled
 
-__all__ = ["design_curves_figure", "metric_intervals_figure", "sweep_figure"]
-
 
 def _grid(fig: Figure | None, n: int, height: float) -> list:
     """``n`` axes in rows of three (unused cells removed)."""

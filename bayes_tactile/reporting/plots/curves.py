@@ -1,23 +1,16 @@
 """Figures of the sensor's response: posterior bands against force and displacement.
 
-Each function takes bands already computed by :mod:`bayes_tactile.predict.core`
-(:class:`~bayes_tactile.predict.core.FixedForceBands`,
-:class:`~bayes_tactile.predict.core.DisplacementBands`,
-:class:`~bayes_tactile.predict.core.ResidualBands`, SI units), draws them on ``ax``
-(or a new Figure) and returns the Figure; none computes a prediction, draws a
-random number or writes a file. Every data point lies inside the axes, wherever
-it is (a capacitance of the wrong sign shows below zero instead of vanishing).
-Capacitance is shown as the decrease ``C0 - C`` in femtofarads, the positive
-number Table 1 lists (eq. 12 gives ``C - C0 < 0``, docs/paper.md §4). Bands are
-central intervals, 50% (darker) and 90% (lighter): of the mean curve in blue, and
-of a new reading in orange with dashed edges. The fills are opaque tints, so where
-bands overlap they keep the colours their legend shows; a new reading's band always
-contains the mean's.
+Each function draws bands already computed by :mod:`bayes_tactile.predict.core`
+(SI units) and returns the Figure. Capacitance is shown as the decrease
+``C0 - C`` in femtofarads (eq. 12 gives ``C - C0 < 0``, docs/paper.md §4). Bands
+are central 50% and 90% intervals: of the mean curve in blue (opaque tints, so
+overlaps keep their legend's colours), of a new reading in orange lines.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -38,34 +31,25 @@ from bayes_tactile.reporting.plots.style import (
     tint,
 )
 
-__all__ = [
-    "FORCE_LABEL",
-    "DISPLACEMENT_LABEL",
-    "CAPACITANCE_LABEL",
-    "dC_force_bands",
-    "force_displacement_bands",
-    "dC_displacement_bands",
-    "residual_plot",
-    "read_back_plot",
-    "data_limits",
-    "EXTRAPOLATED_SHARE",
-]
-
 Reference = tuple[np.ndarray, np.ndarray] | None
+Highlight = int | Sequence[int] | Mapping[str, int | Sequence[int]] | None
 
 FORCE_LABEL = "applied force F (N)"
 DISPLACEMENT_LABEL = f"punch displacement U ({MICRO}m)"
 CAPACITANCE_LABEL = "capacitance decrease C0 \u2212 C (fF)"
-
-_TO_UM = units.TO_UM
-
-Highlight = int | Sequence[int] | Mapping[str, int | Sequence[int]] | None
+#: Shown beyond the largest measured value, as a share of the data's span.
+EXTRAPOLATED_SHARE = 0.25
+#: Margin around the data, as a share of the axis span.
+MARGIN = 0.06
+#: A data point (its marker and colour per group) and the ring around a suspicious one.
+_POINT: dict[str, Any] = {"ls": "none", "ms": 6, "mfc": "white", "mew": 1.5, "zorder": 5}
+_RING: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 13, "mfc": "none", "mew": 2.0}
+_RING.update(mec=ROLE_COLORS["highlight"], zorder=6)
 
 
 def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
     if ax is None:
-        fig, ax = new_figure(figsize)
-        return fig, ax
+        return new_figure(figsize)
     return figure_of(ax), ax
 
 
@@ -94,47 +78,25 @@ def _draw_bands(
     probs: np.ndarray,
     legend: bool = True,
 ) -> None:
-    """Draw the bands of the mean curve (fills) and of a new reading (lines on top).
-
-    The new reading's band contains the mean's; drawn as a fill it would hide under
-    it wherever parameter uncertainty dominates, so its edges are lines drawn last
-    (dashed: 90%, dotted: 50%) over a pale fill of its 90% band.
-    """
+    """The mean curve's bands as fills, a new reading's as lines drawn last (never hidden)."""
     obs, mu = ROLE_COLORS["observation"], ROLE_COLORS["mean"]
-
-    def label(text: str) -> str | None:
-        return text if legend else None
-
-    ax.fill_between(
-        x, _at(observed, probs, 0.05), _at(observed, probs, 0.95), color=tint(obs, 0.3), lw=0
+    fills = (
+        (observed, 0.05, tint(obs, 0.3), None),
+        (mean, 0.05, tint(mu, 0.35), "mean curve, 90%"),
+        (mean, 0.25, tint(mu, 0.65), "mean curve, 50%"),
     )
-    ax.fill_between(
-        x,
-        _at(mean, probs, 0.05),
-        _at(mean, probs, 0.95),
-        color=tint(mu, 0.35),
-        lw=0,
-        label=label("mean curve, 90%"),
+    for bands, p, color, text in fills:
+        label = text if legend else None
+        ax.fill_between(
+            x, _at(bands, probs, p), _at(bands, probs, 1.0 - p), color=color, lw=0, label=label
+        )
+    ax.plot(
+        x, _at(mean, probs, 0.5), color=mu, lw=1.6, label="posterior median" if legend else None
     )
-    ax.fill_between(
-        x,
-        _at(mean, probs, 0.25),
-        _at(mean, probs, 0.75),
-        color=tint(mu, 0.65),
-        lw=0,
-        label=label("mean curve, 50%"),
-    )
-    ax.plot(x, _at(mean, probs, 0.5), color=mu, lw=1.6, label=label("posterior median"))
     for p, style, text in ((0.05, "--", "new reading, 90%"), (0.25, ":", "new reading, 50%")):
         for q, name in ((p, text), (1.0 - p, None)):
-            ax.plot(
-                x,
-                _at(observed, probs, q),
-                color=obs,
-                lw=1.3,
-                ls=style,
-                label=label(name) if name else None,
-            )
+            label = name if legend else None
+            ax.plot(x, _at(observed, probs, q), color=obs, lw=1.3, ls=style, label=label)
 
 
 def _draw_data(
@@ -150,11 +112,7 @@ def _draw_data(
     repeat: np.ndarray | None = None,
     label: str | None = None,
 ) -> None:
-    """Draw the data as open markers: a colour per test, a marker per repeat.
-
-    The groups come from ``dataset`` or, without one, from ``test`` and ``repeat``;
-    ``label`` names what the points are, the group in brackets after it.
-    """
+    """The data as open markers (a colour per test, a marker per repeat), suspicious ones ringed."""
     if dataset is not None:
         test, repeat = dataset.test, dataset.repeat
     for group in data_groups(test, repeat, np.asarray(x).size):
@@ -164,32 +122,18 @@ def _draw_data(
         ax.plot(
             x[group.index],
             y[group.index],
-            ls="none",
             marker=group.marker,
-            ms=6,
-            mfc="white",
             mec=group.color,
-            mew=1.5,
             label=name if legend else None,
-            zorder=5,
+            **_POINT,
         )
     if highlight:
-        ax.plot(
-            x[highlight],
-            y[highlight],
-            ls="none",
-            marker="o",
-            ms=13,
-            mfc="none",
-            mec=ROLE_COLORS["highlight"],
-            mew=2.0,
-            zorder=6,
-            label=(highlight_note or "suspicious point") if legend else None,
-        )
+        note = (highlight_note or "suspicious point") if legend else None
+        ax.plot(x[highlight], y[highlight], label=note, **_RING)
 
 
 def _draw_unloading(ax: Axes, x: np.ndarray, y: np.ndarray) -> None:
-    """Draw unloading readings as grey triangles: shown, not fitted (no hysteresis in the model)."""
+    """Unloading readings as grey triangles: shown, not fitted (no hysteresis in the model)."""
     ax.plot(
         x,
         y,
@@ -204,18 +148,10 @@ def _draw_unloading(ax: Axes, x: np.ndarray, y: np.ndarray) -> None:
     )
 
 
-#: Shown beyond the largest measured value, as a share of the data's span: enough to
-#: see where the curve goes, marked as extrapolation.
-EXTRAPOLATED_SHARE = 0.25
-#: Margin around the data, as a share of the axis span.
-MARGIN = 0.06
-
-
 def data_limits(values: np.ndarray, *, beyond: float = 0.0) -> tuple[float, float]:
     """Axis limits that follow ``values``: their range plus a margin (and ``beyond`` more above).
 
-    The axis starts at zero when the data start within a third of their span of it
-    (a calibration read from no load), else just below the smallest value.
+    The axis starts at zero when the data start within a third of their span of it.
     """
     values = np.asarray(values, dtype=float)
     values = values[np.isfinite(values)]
@@ -228,31 +164,17 @@ def data_limits(values: np.ndarray, *, beyond: float = 0.0) -> tuple[float, floa
     return bottom, top
 
 
-def _frame(
-    ax: Axes,
-    x_data: np.ndarray,
-    y_data: np.ndarray,
-    x_curve: np.ndarray,
-    y_curves: Sequence[np.ndarray],
-) -> None:
-    """Limit the axes to the data plus a margin and the extrapolated share beyond them.
-
-    The y range also holds the bands where they are visible (over the x range shown).
-    """
+def _frame(ax: Axes, x_data, y_data, x_curve: np.ndarray, y_curves: Sequence[np.ndarray]) -> None:
+    """Limit the axes to the data, the extrapolated share and the bands visible over them."""
     x_lo, x_hi = data_limits(x_data, beyond=EXTRAPOLATED_SHARE)
     visible = (x_curve >= x_lo) & (x_curve <= x_hi)
     band = np.concatenate([np.asarray(c, dtype=float)[visible] for c in y_curves])
-    y_lo, y_hi = data_limits(np.concatenate([np.asarray(y_data, dtype=float), band]))
     ax.set_xlim(x_lo, x_hi)
-    ax.set_ylim(y_lo, y_hi)
+    ax.set_ylim(*data_limits(np.concatenate([np.asarray(y_data, dtype=float), band])))
 
 
 def _label_depths(ax: Axes, x: np.ndarray, y: np.ndarray, U: np.ndarray) -> None:
-    """Label points with their displacement, one label per depth, never two overlapping.
-
-    A depth's label goes at its first point; a label closer than about two label
-    heights to one already placed (in axes coordinates) is left out.
-    """
+    """Label a depth's first point with its displacement, leaving out labels that would overlap."""
     _, first = np.unique(np.asarray(U), return_index=True)
     to_axes = ax.transData + ax.transAxes.inverted()
     placed: list[np.ndarray] = []
@@ -262,7 +184,7 @@ def _label_depths(ax: Axes, x: np.ndarray, y: np.ndarray, U: np.ndarray) -> None
             continue
         placed.append(at)
         ax.annotate(
-            f"{U[i] * _TO_UM:g} {MICRO}m",
+            f"{U[i] * units.TO_UM:g} {MICRO}m",
             (x[i], y[i]),
             xytext=(7, -11),
             textcoords="offset points",
@@ -287,13 +209,8 @@ def _finish(ax: Axes, xlabel: str, ylabel: str, title: str | None) -> None:
     )
 
 
-def _reference_line(
-    ax: Axes, reference: tuple[np.ndarray, np.ndarray] | None, label: str | None
-) -> None:
-    """Draw a deterministic reference curve (e.g. the paper's fit) as a dash-dot line."""
-    if reference is None:
-        return
-    x, y = (np.asarray(v, dtype=float) for v in reference)
+def _reference_line(ax: Axes, x: np.ndarray, y: np.ndarray, label: str | None) -> None:
+    """A deterministic reference curve (e.g. the paper's fit) as a dash-dot line."""
     ax.plot(x, y, color=ROLE_COLORS["paper"], lw=1.4, ls="-.", label=label or "reference")
 
 
@@ -333,57 +250,28 @@ def dC_force_bands(
 ) -> Figure:
     """Capacitance decrease against applied force: the calibration curve (cf. Fig. 11).
 
-    Bands at fixed force of the mean curve and of a new reading (from
-    :func:`bayes_tactile.predict.core.calibration_curve_bands`), the data labelled
-    with their displacement, an optional reference curve and ringed data points.
-    The reading's band is at a known force; a data point also carries force noise,
-    so it may sit off the band horizontally.
-
-    Parameters
-    ----------
-    mean, observed : FixedForceBands
-        ``C - C0`` in farads on the force grid ``mean.F`` (newtons).
-    dataset : Dataset, optional
-        Points ``(F, C0 - C)`` to overlay (needs both columns).
-    reference : (ndarray, ndarray), optional
-        A deterministic curve ``(F in newtons, C - C0 in farads)``, e.g. the paper's fit.
-    reference_label : str, optional
-        Its legend text.
-    highlight : int, sequence of int, or mapping, optional
-        Indices of data points to ring (e.g. a suspicious one); a mapping
-        ``{"F": 2}`` is read for the force.
-    highlight_note : str, optional
-        Legend text of the ring.
-    title : str, optional
-    ax : matplotlib Axes, optional
-    unloading : Dataset, optional
-        Unloading readings (not fitted: the model has no hysteresis), drawn as grey
-        triangles beside the loading data.
-
-    Returns
-    -------
-    Figure
+    ``mean``, ``observed``: ``C - C0`` (F) on the force grid ``mean.F`` (N);
+    ``reference``: ``(F in N, C - C0 in F)``; ``highlight``: indices to ring (or
+    ``{"F": indices}``). With a dataset and no ``ax``, a lower panel shows the bands
+    and data minus the posterior median.
     """
     if dataset is not None and (dataset.F is None or dataset.dC is None):
         raise ValueError(f"{dataset.name}: the dC-force figure needs both F and dC data")
     low = None
     if ax is None and dataset is not None:
-        # Below the curve, the same bands and data minus the posterior median: a
-        # calibration precise to a line's width still shows its bands there.
         fig, (ax, low) = new_figure(
             (6.6, 6.6), 2, 1, sharex=True, gridspec_kw={"height_ratios": [3.0, 1.3]}
         )
     else:
         fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     F_grid = np.asarray(mean.F, dtype=float)
-    F_hi = float(F_grid[-1])
     shown_mean = units.shown("dC", mean.quantiles)
     shown_observed = units.shown("dC", observed.quantiles)
     _draw_bands(ax, F_grid, shown_mean, shown_observed, mean.probs)
     if reference is not None:
         F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
-        keep = F_r <= F_hi
-        _reference_line(ax, (F_r[keep], units.shown("dC", dC_r[keep])), reference_label)
+        keep = F_r <= F_grid[-1]
+        _reference_line(ax, F_r[keep], units.shown("dC", dC_r[keep]), reference_label)
     unloading_points = None
     if unloading is not None and unloading.F is not None and unloading.dC is not None:
         unloading_points = (unloading.F, units.shown("dC", unloading.dC))
@@ -391,14 +279,10 @@ def dC_force_bands(
     if dataset is not None:
         assert dataset.F is not None and dataset.dC is not None  # checked above
         x, y = dataset.F, units.shown("dC", dataset.dC)
-        _draw_data(ax, x, y, dataset, _indices(highlight, dataset.n, "F"), highlight_note)
-        _frame(
-            ax,
-            x,
-            y,
-            F_grid,
-            [_at(shown_observed, observed.probs, p) for p in (0.05, 0.95)],
-        )
+        ringed = _indices(highlight, dataset.n, "F")
+        _draw_data(ax, x, y, dataset, ringed, highlight_note)
+        edges = [_at(shown_observed, observed.probs, p) for p in (0.05, 0.95)]
+        _frame(ax, x, y, F_grid, edges)
         if unloading_points is not None:
             contain_points(ax, *unloading_points)
         contain_points(ax, x, y)
@@ -406,18 +290,10 @@ def dC_force_bands(
         _label_depths(ax, x, y, dataset.U)
         if low is not None:
             _draw_about_median(
-                low,
-                F_grid,
-                shown_mean,
-                shown_observed,
-                mean.probs,
-                x,
-                y,
-                dataset,
-                _indices(highlight, dataset.n, "F"),
+                low, F_grid, shown_mean, shown_observed, mean.probs, x, y, dataset, ringed
             )
     else:
-        ax.set_xlim(0.0, F_hi * 1.02)
+        ax.set_xlim(0.0, float(F_grid[-1]) * 1.02)
         ax.set_ylim(bottom=0.0)
     _finish(ax, FORCE_LABEL if low is None else "", CAPACITANCE_LABEL, title)
     if low is not None:
@@ -460,38 +336,42 @@ def _draw_about_median(
 def _displacement_figure(
     observable: str,
     bands: predict.DisplacementBands,
-    dataset: Dataset | None,
-    reference: Reference,
-    reference_label: str | None,
-    highlight: Highlight,
-    highlight_note: str | None,
-    title: str | None,
-    ax: Axes | None,
+    *,
+    dataset: Dataset | None = None,
+    reference: Reference = None,
+    reference_label: str | None = None,
+    highlight: Highlight = None,
+    highlight_note: str | None = None,
+    title: str | None = None,
+    ax: Axes | None = None,
 ) -> Figure:
     fig, ax = _figure_and_axes(ax, (6.6, 5.4))
     mean = bands.F_mean if observable == "F" else bands.dC_mean
     observed = units.shown(observable, bands.F_obs if observable == "F" else bands.dC_obs)
-    x = bands.U * _TO_UM
+    x = bands.U * units.TO_UM
     _draw_bands(ax, x, units.shown(observable, mean), observed, bands.probs)
     if reference is not None:
         U_r, y_r = (np.asarray(v, dtype=float) for v in reference)
-        _reference_line(ax, (U_r * _TO_UM, units.shown(observable, y_r)), reference_label)
+        _reference_line(ax, U_r * units.TO_UM, units.shown(observable, y_r), reference_label)
     unloading = None if dataset is None else dataset.unloading
     if unloading is not None and getattr(unloading, observable) is not None:
-        _draw_unloading(
-            ax, unloading.U * _TO_UM, units.shown(observable, getattr(unloading, observable))
+        unloading_points = (
+            unloading.U * units.TO_UM,
+            units.shown(observable, getattr(unloading, observable)),
         )
+        _draw_unloading(ax, *unloading_points)
+    else:
+        unloading_points = None
     if dataset is not None:
         values = dataset.F if observable == "F" else dataset.dC
         if values is None:
             raise ValueError(f"{dataset.name}: no {observable} data to overlay")
-        xd, yd = dataset.U * _TO_UM, units.shown(observable, values)
-        _draw_data(ax, xd, yd, dataset, _indices(highlight, dataset.n, observable), highlight_note)
+        xd, yd = dataset.U * units.TO_UM, units.shown(observable, values)
+        ringed = _indices(highlight, dataset.n, observable)
+        _draw_data(ax, xd, yd, dataset, ringed, highlight_note)
         _frame(ax, xd, yd, x, [_at(observed, bands.probs, p) for p in (0.05, 0.95)])
-        if unloading is not None and getattr(unloading, observable) is not None:
-            contain_points(
-                ax, unloading.U * _TO_UM, units.shown(observable, getattr(unloading, observable))
-            )
+        if unloading_points is not None:
+            contain_points(ax, *unloading_points)
         contain_points(ax, xd, yd)
         _mark_extrapolation(ax, float(np.max(xd)))
     else:
@@ -503,62 +383,22 @@ def _displacement_figure(
 
 
 @styled
-def force_displacement_bands(
-    bands: predict.DisplacementBands,
-    *,
-    dataset: Dataset | None = None,
-    reference: Reference = None,
-    reference_label: str | None = None,
-    highlight: Highlight = None,
-    highlight_note: str | None = None,
-    title: str | None = None,
-    ax: Axes | None = None,
-) -> Figure:
+def force_displacement_bands(bands: predict.DisplacementBands, **options: Any) -> Figure:
     """Contact force against displacement (eq. 10, cf. Fig. 10) with posterior bands.
 
-    Parameters
-    ----------
-    bands : DisplacementBands
-        From :func:`bayes_tactile.predict.core.displacement_bands`.
-    dataset : Dataset, optional
-    reference : (ndarray, ndarray), optional
-        A deterministic curve ``(U in metres, F in newtons)``.
-    reference_label, highlight, highlight_note, title, ax
-        As for :func:`dC_force_bands`.
-
-    Returns
-    -------
-    Figure
+    The options are :func:`dC_force_bands`'s but ``unloading`` (the dataset's own is
+    drawn); ``reference`` is ``(U in m, F in N)``.
     """
-    return _displacement_figure(
-        "F", bands, dataset, reference, reference_label, highlight, highlight_note, title, ax
-    )
+    return _displacement_figure("F", bands, **options)
 
 
 @styled
-def dC_displacement_bands(
-    bands: predict.DisplacementBands,
-    *,
-    dataset: Dataset | None = None,
-    reference: Reference = None,
-    reference_label: str | None = None,
-    highlight: Highlight = None,
-    highlight_note: str | None = None,
-    title: str | None = None,
-    ax: Axes | None = None,
-) -> Figure:
+def dC_displacement_bands(bands: predict.DisplacementBands, **options: Any) -> Figure:
     """Capacitance decrease ``C0 - C`` against displacement (eq. 12) with posterior bands.
 
-    Parameters are those of :func:`force_displacement_bands`; ``reference`` is
-    ``(U in metres, C - C0 in farads)``.
-
-    Returns
-    -------
-    Figure
+    As :func:`force_displacement_bands`; ``reference`` is ``(U in m, C - C0 in F)``.
     """
-    return _displacement_figure(
-        "dC", bands, dataset, reference, reference_label, highlight, highlight_note, title, ax
-    )
+    return _displacement_figure("dC", bands, **options)
 
 
 @styled
@@ -571,30 +411,10 @@ def residual_plot(
     test: np.ndarray | None = None,
     repeat: np.ndarray | None = None,
 ) -> Figure:
-    """Residual of each observation with the posterior predictive interval of a new one.
+    """Residual of each observation with the 50% and 90% intervals of a new one, a panel each.
 
-    Residual = observation minus the posterior median of the mean curve at its
-    displacement; the bars are the 50% (thick) and 90% (thin) central intervals of
-    a new observation minus the same median. A point outside its thin bar is
-    unusual under the fitted model. One panel per observable; the capacitance is
-    shown as ``C0 - C``.
-
-    Parameters
-    ----------
-    panels : sequence of ResidualBands
-        From :func:`bayes_tactile.predict.core.residual_bands`, one per observable,
-        with probabilities 0.05, 0.25, 0.75 and 0.95.
-    highlight : int, sequence of int, or mapping, optional
-        Points to ring in every panel, or per observable (``{"F": 2}``).
-    highlight_note : str, optional
-    fig : Figure, optional
-        An empty figure to draw into.
-    test, repeat : ndarray of int, optional
-        The data's test and repeat labels: a colour per test, a marker per repeat.
-
-    Returns
-    -------
-    Figure
+    Residual: observation minus the posterior median of the mean curve at its
+    displacement; ``panels`` hold the probabilities 0.05, 0.25, 0.75 and 0.95.
     """
     if fig is None:
         fig, axes = new_figure((6.6, 2.5 * len(panels) + 0.9), len(panels), 1, sharex=True)
@@ -603,25 +423,20 @@ def residual_plot(
     axes = np.atleast_1d(axes)
     for ax, panel in zip(axes, panels, strict=True):
         name = panel.observable
-        unit = units.SHOWN_UNITS[name]
         # C0 - C = -(C - C0): the quantile p of the one is minus the 1 - p of the other.
         q05, q25, q75, q95 = sorted(
             (units.shown(name, panel.quantile(p)) for p in (0.05, 0.25, 0.75, 0.95)),
             key=lambda edge: float(np.nanmean(edge)),
         )
-        residual = units.shown(name, panel.residual)
-        x = panel.U * _TO_UM
+        x = panel.U * units.TO_UM
+        color = ROLE_COLORS["observation"]
         ax.axhline(0.0, color=ROLE_COLORS["reference"], lw=0.8)
-        ax.vlines(
-            x, q05, q95, color=ROLE_COLORS["observation"], lw=1.5, label="new observation, 90%"
-        )
-        ax.vlines(
-            x, q25, q75, color=ROLE_COLORS["observation"], lw=6.0, label="new observation, 50%"
-        )
+        ax.vlines(x, q05, q95, color=color, lw=1.5, label="new observation, 90%")
+        ax.vlines(x, q25, q75, color=color, lw=6.0, label="new observation, 50%")
         _draw_data(
             ax,
             x,
-            residual,
+            units.shown(name, panel.residual),
             None,
             _indices(highlight, x.size, name),
             highlight_note,
@@ -630,7 +445,7 @@ def residual_plot(
             label="observed \u2212 posterior median",
         )
         quantity = "force F" if name == "F" else "C0 \u2212 C"
-        ax.set_ylabel(f"residual of {quantity} ({unit})")
+        ax.set_ylabel(f"residual of {quantity} ({units.SHOWN_UNITS[name]})")
         ax.margins(y=0.12)  # room for the ring of a point at the edge
     figure_legend(fig, axes, ncols=2)
     axes[-1].set_xlabel(DISPLACEMENT_LABEL)
@@ -652,25 +467,8 @@ def read_back_plot(
 ) -> Figure:
     """The accuracy of a force read from a capacitance reading, at the calibration's readings.
 
-    Left: the width of the 90% interval of the force read back from each reading,
-    against the measured force (how precisely the sensor reads a force there).
-    Right: measured minus predicted force (median) with the 90% interval around it
-    (a point whose bar misses zero lies outside its interval); a colour per test and
-    a marker per repeat, so a per-test offset shows as a group off zero.
-
-    Parameters
-    ----------
-    F_measured, median, lower, upper : ndarray, shape (n,), newtons
-        Measured force and the read-back's median and 90% interval of each reading.
-    test, repeat : ndarray of int, optional
-    highlight : sequence of int
-        Rows to ring (a suspicious force).
-    highlight_note : str, optional
-    fig : Figure, optional
-
-    Returns
-    -------
-    Figure
+    Left: the width of each read-back's 90% interval against the measured force (N).
+    Right: measured minus read-back median, with the 90% interval around it.
     """
     F, med, lo, hi = (np.asarray(v, dtype=float) for v in (F_measured, median, lower, upper))
     if fig is None:
@@ -678,7 +476,7 @@ def read_back_plot(
     else:
         axes = fig.subplots(1, 2, squeeze=True)
     width_ax, diff_ax = axes
-    diff = F - med
+    width, diff = hi - lo, F - med
     for ax in axes:
         ax.set_xlim(*data_limits(F))
         ax.set_xlabel("measured force F (N)")
@@ -687,42 +485,17 @@ def read_back_plot(
         F, lo - med, hi - med, color=ROLE_COLORS["observation"], lw=1.5, label="read-back, 90%"
     )
     for group in data_groups(test, repeat, F.size):
-        i = group.index
-        style = {
-            "ls": "none",
-            "marker": group.marker,
-            "ms": 6,
-            "mfc": "white",
-            "mec": group.color,
-            "mew": 1.5,
-            "zorder": 5,
-        }
-        width_ax.plot(F[i], (hi - lo)[i], label=group.label, **style)
+        i, style = group.index, {"marker": group.marker, "mec": group.color, **_POINT}
+        width_ax.plot(F[i], width[i], label=group.label, **style)
         diff_ax.plot(F[i], diff[i], **style)
     chosen = list(highlight)
     if chosen:
-        ring = {
-            "ls": "none",
-            "marker": "o",
-            "ms": 13,
-            "mfc": "none",
-            "mec": ROLE_COLORS["highlight"],
-            "mew": 2.0,
-            "zorder": 6,
-        }
-        width_ax.plot(
-            F[chosen], (hi - lo)[chosen], label=highlight_note or "suspicious point", **ring
-        )
-        diff_ax.plot(F[chosen], diff[chosen], **ring)
-    width_ax.set_ylim(*data_limits(np.concatenate([[0.0], hi - lo])))
+        width_ax.plot(F[chosen], width[chosen], label=highlight_note or "suspicious point", **_RING)
+        diff_ax.plot(F[chosen], diff[chosen], **_RING)
+    width_ax.set_ylim(*data_limits(np.concatenate([[0.0], width])))
     width_ax.set_ylabel("read-back 90% interval width (N)")
-    diff_ax.set_ylim(*_symmetric(np.concatenate([diff, lo - med, hi - med])))
+    top = float(np.nanmax(np.abs(np.concatenate([diff, lo - med, hi - med])))) * (1 + 2 * MARGIN)
+    diff_ax.set_ylim(-top, top)
     diff_ax.set_ylabel("measured \u2212 read-back median (N)")
     figure_legend(fig, axes, ncols=4)
     return fig
-
-
-def _symmetric(values: np.ndarray) -> tuple[float, float]:
-    """Limits symmetric about zero holding ``values`` with a margin."""
-    top = float(np.nanmax(np.abs(values))) * (1.0 + 2.0 * MARGIN)
-    return -top, top

@@ -27,8 +27,6 @@ from bayes_tactile.reporting.plots.style import (
     styled,
 )
 
-__all__ = ["trace_plot", "tau_plot", "pareto_k_plot"]
-
 
 def _as_ensembles(chains: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
     if isinstance(chains, np.ndarray):

@@ -18,8 +18,6 @@ from matplotlib.transforms import Bbox
 from bayes_tactile.io.files import atomic_path
 from bayes_tactile.reporting.plots.style import style_context
 
-__all__ = ["save_figure"]
-
 
 def save_figure(
     fig: Figure,

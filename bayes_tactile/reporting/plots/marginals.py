@@ -23,8 +23,6 @@ from bayes_tactile.reporting.plots.style import (
     styled,
 )
 
-__all__ = ["CORNER_LEVELS", "CORNER_CAPTION", "prior_posterior_marginals", "corner_plot"]
-
 #: Contour levels of :func:`corner_plot`: the mass inside 1 and 2 "sigma" of a 2-D
 #: normal, 1 - exp(-1/2) = 39.3% and 1 - exp(-2) = 86.5% (not 68% and 95%, which are
 #: the 1-D intervals and would mislead on a 2-D plot).

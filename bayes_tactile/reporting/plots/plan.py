@@ -16,8 +16,6 @@ from bayes_tactile.reporting.plots.style import (
     tint,
 )
 
-__all__ = ["eig_depth_figure"]
-
 
 @styled
 def eig_depth_figure(

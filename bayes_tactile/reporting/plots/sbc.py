@@ -21,8 +21,6 @@ from bayes_tactile.reporting.plots.style import (
     tint,
 )
 
-__all__ = ["rank_histograms", "ecdf_difference_plot"]
-
 
 def _panels(n: int, ncols: int, fig: Figure | None, size: tuple[float, float]):
     ncols = max(1, min(ncols, n))

@@ -26,26 +26,6 @@ from bayes_tactile.physics import parameters
 if TYPE_CHECKING:
     from matplotlib.typing import RcKeyType
 
-__all__ = [
-    "OKABE_ITO",
-    "PALETTE",
-    "ROLE_COLORS",
-    "RC_PARAMS",
-    "style_context",
-    "styled",
-    "new_figure",
-    "figure_of",
-    "parameter_label",
-    "parameter_scale",
-    "parameter_symbol",
-    "tint",
-    "figure_legend",
-    "contain_points",
-    "data_groups",
-    "DataGroup",
-    "MICRO",
-]
-
 #: The eight Okabe-Ito colours.
 OKABE_ITO = {
     "black": "#000000",

@@ -34,8 +34,6 @@ from bayes_tactile.reporting.sections.common import (
 )
 from bayes_tactile.reporting.sections.discrepancies import discrepancies
 
-__all__ = ["good_k", "k_category", "k_counts", "checking"]
-
 
 def good_k(n_samples: int) -> float:
     """ArviZ 0.23's good-k threshold for ``n_samples`` draws: ``min(1 - 1/log10 S, 0.7)``."""

@@ -24,26 +24,6 @@ from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.reporting.html import Number, Section, write_table_csv
 from bayes_tactile.rundir.read import Run
 
-__all__ = [
-    "DISPLAY_UNITS",
-    "PAPER_DATASET",
-    "ReportContext",
-    "make_context",
-    "symbol",
-    "display",
-    "fmt",
-    "num",
-    "fixed3",
-    "um",
-    "is_paper_data",
-    "eps_r_statement",
-    "suspicious_forces",
-    "binomial_range",
-    "unusual_statement",
-    "predictive_checks",
-    "COLLAPSE_ROWS",
-]
-
 #: Tables longer than this are collapsed under a summary line (the CSV has every row).
 COLLAPSE_ROWS = 12
 #: Tail probability below which an observation is called unusual.

@@ -29,17 +29,6 @@ from bayes_tactile.reporting.sections.common import (
     um,
 )
 
-__all__ = [
-    "READ_BACK_DRAWS",
-    "READ_BACK_READINGS",
-    "ReadBack",
-    "read_back",
-    "calibration_figure",
-    "read_back_figure",
-    "paper_label",
-    "curves",
-]
-
 #: Posterior draws for the force read-back: each inversion builds a (draws, 768)
 #: grid. With 1000 draws (4 samples each) an interval's width varies by about 2% from
 #: one seed to another (1-3% over eight seeds of the paper run's five readings): for

@@ -14,8 +14,6 @@ from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fixed3, fmt, num
 from bayes_tactile.reporting.sections.headline import headline_rows
 
-__all__ = ["determined"]
-
 
 def determined(ctx: ReportContext) -> Section:
     """Section 4: contraction per parameter, the constrained directions, in words."""

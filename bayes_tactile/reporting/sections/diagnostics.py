@@ -11,8 +11,6 @@ from bayes_tactile.reporting.html import Mark, Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fmt, num, symbol
 from bayes_tactile.rundir.read import ChangedFileError
 
-__all__ = ["TRACE_POINTS", "TRACE_DPI", "diagnostics"]
-
 #: At most this many steps per walker are drawn in the traces: the figure is about
 #: 800 px wide on the page, so more steps than pixels only cost drawing time.
 TRACE_POINTS = 600

@@ -13,8 +13,6 @@ from bayes_tactile.physics.units import TO_KPA
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext, eps_r_statement
 
-__all__ = ["discrepancies"]
-
 
 def discrepancies(ctx: ReportContext, section: Section) -> Section:
     """Add the list of known model discrepancies to ``section`` and return it."""

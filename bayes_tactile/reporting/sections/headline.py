@@ -37,17 +37,6 @@ from bayes_tactile.reporting.sections.curves import (
     read_back_figure,
 )
 
-__all__ = [
-    "HEADLINE_ORDER",
-    "RIDGE",
-    "headline_rows",
-    "split_rows",
-    "verdict",
-    "convergence_warning",
-    "banners",
-    "headline",
-]
-
 HEADLINE_ORDER = parameters.REPORTED
 _CSV_HEADER = [
     "name",

@@ -12,8 +12,6 @@ from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext
 from bayes_tactile.reporting.sections.headline import headline_rows, paper_value
 
-__all__ = ["CORNER", "posterior"]
-
 CORNER = (*parameters.MATERIAL, "mu0")
 
 

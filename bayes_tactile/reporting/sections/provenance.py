@@ -12,8 +12,6 @@ from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import ReportContext
 from bayes_tactile.rundir.read import sealed_file
 
-__all__ = ["reproducibility"]
-
 
 def reproducibility(ctx: ReportContext) -> Section:
     """Section 7: hashes, versions, the run file as given and the resolved configuration."""
