@@ -1,14 +1,7 @@
 """Section 2, the calibration curve: bands, calibration table, force read-back, data.
 
-The calibration curve against force and the read-back figure are drawn here for
-section 1 (:func:`calibration_figure`, :func:`read_back_figure`); section 2 has the
-curves against displacement, the calibration table, the force read back from each
-reading, and the data. Every axis follows the data (plus a margin and a shaded
-strip of extrapolation beyond them), not the model's whole range.
-
-Every prediction is computed here with :mod:`bayes_tactile.predict.core` and handed
-to the figures in :mod:`bayes_tactile.reporting.plots`, which only draw. The
-paper's deterministic curve is drawn for the paper's own data only.
+Also the calibration curve against force and the read-back figure of section 1.
+The predictions come from :mod:`bayes_tactile.predict.core`; the figures only draw.
 """
 
 from __future__ import annotations
@@ -29,13 +22,10 @@ from bayes_tactile.reporting.sections.common import (
     um,
 )
 
-#: Posterior draws for the force read-back: each inversion builds a (draws, 768)
-#: grid. With 1000 draws (4 samples each) an interval's width varies by about 2% from
-#: one seed to another (1-3% over eight seeds of the paper run's five readings): for
-#: a 2 N interval 0.05 N, under the diameter of a marker of the read-back figure.
+#: Posterior draws for the force read-back: an interval's width then varies by about
+#: 2% from one seed to another, under a marker's diameter on the read-back figure.
 READ_BACK_DRAWS = 1000
-#: At most this many readings are read back (evenly chosen through the data set):
-#: each is one inversion of the grid above.
+#: At most this many readings are read back (evenly chosen through the data set).
 READ_BACK_READINGS = 60
 _PLACEHOLDER_SIGMA = {"F": 1e-3, "dC": 1e-18}
 
@@ -48,30 +38,20 @@ def paper_label() -> str:
 
 
 def _plot_likelihood(ctx: ReportContext) -> dict[str, object]:
-    # The band functions draw new readings of both observables; one the likelihood
-    # leaves out gets a placeholder noise (its bands are not shown).
+    """The likelihood, with a placeholder noise for an observable it leaves out (not drawn)."""
     return {
         obs: ctx.likelihood.get(obs) or predict.NoiseModel(sigma=_PLACEHOLDER_SIGMA[obs])
         for obs in ("F", "dC")
     }
 
 
-#: The curves reach this far beyond the data (a share of the largest measured value),
-#: enough to fill the axes' extrapolated strip.
+#: The curves reach this far beyond the data (a share of the largest measured value).
 _REACH = 1.4
 
 
 @dataclasses.dataclass(frozen=True)
 class ReadBack:
-    """The force read back from each calibration reading, beside the force measured.
-
-    Attributes
-    ----------
-    index : ndarray of int
-        Rows of the data set read back (a reading outside the curve's range is left out).
-    F, median, lower, upper : ndarray, newtons
-        Measured force; the read-back's median and 90% interval.
-    """
+    """The force read back (median, 90% interval; N) from the readings ``index``, measured ``F``."""
 
     index: np.ndarray
     F: np.ndarray
@@ -104,8 +84,6 @@ def read_back(ctx: ReportContext) -> ReadBack | None:
     if {"F", "dC"} <= set(ctx.likelihood.names()) and d.F is not None and d.dC is not None:
         draws = {k: v[:: max(1, v.size // READ_BACK_DRAWS)] for k, v in ctx.draws.items()}
         rows = []
-        # Every reading up to READ_BACK_READINGS, else that many evenly through the file:
-        # each inversion costs a (draws, 768) grid.
         chosen = np.unique(np.linspace(0, d.n - 1, min(d.n, READ_BACK_READINGS)).round())
         for i in chosen.astype(int):
             try:
@@ -282,33 +260,21 @@ def curves(ctx: ReportContext) -> Section:
     bands = predict.displacement_bands(
         ctx.draws, design, predict.default_U_grid(design, U_max, n=200), ctx.rng, likelihood
     )
-    if "F" in used:
-        fig = plots.force_displacement_bands(
-            bands,
-            reference=None if ref is None else (U_ref, ref[0][0]),
-            reference_label=ref_label,
-            **common,
-        )
+    figures = (
+        ("F", plots.force_displacement_bands, "Contact force", " (eq. 10, cf. Fig. 10)"),
+        ("dC", plots.dC_displacement_bands, "Capacitance decrease", " (eq. 12)"),
+    )
+    for k, (observable, plot, what, where) in enumerate(figures):
+        if observable not in used:
+            continue
+        reference = None if ref is None else (U_ref, ref[k][0])
+        fig = plot(bands, reference=reference, reference_label=ref_label, **common)
         ctx.figure(
             section,
-            "force_displacement",
+            "force_displacement" if observable == "F" else "dC_displacement",
             fig,
-            "Contact force against punch displacement (eq. 10, cf. Fig. 10); grey strip: "
-            "extrapolated beyond the data. " + _bands_caption(ctx) + _unloading_note(ctx),
-        )
-    if "dC" in used:
-        fig = plots.dC_displacement_bands(
-            bands,
-            reference=None if ref is None else (U_ref, ref[1][0]),
-            reference_label=ref_label,
-            **common,
-        )
-        ctx.figure(
-            section,
-            "dC_displacement",
-            fig,
-            "Capacitance decrease against punch displacement (eq. 12); grey strip: "
-            "extrapolated beyond the data. " + _bands_caption(ctx) + _unloading_note(ctx),
+            f"{what} against punch displacement{where}; grey strip: extrapolated beyond the "
+            "data. " + _bands_caption(ctx) + _unloading_note(ctx),
         )
     _data_table(ctx, section)
     return section
@@ -374,18 +340,8 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
             "force range",
         ],
         shown,
-        csv_header=[
-            "F_N",
-            "mean_q05_fF",
-            "mean_q25_fF",
-            "mean_q50_fF",
-            "mean_q75_fF",
-            "mean_q95_fF",
-            "new_q05_fF",
-            "new_q50_fF",
-            "new_q95_fF",
-            "range",
-        ],
+        csv_header="F_N mean_q05_fF mean_q25_fF mean_q50_fF mean_q75_fF mean_q95_fF new_q05_fF "
+        "new_q50_fF new_q95_fF range".split(),
         csv_rows=csv_rows,
     )
 
@@ -446,15 +402,7 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
         ],
         rows,
         csv_header=header
-        + [
-            "U_um",
-            "C0_minus_C_fF",
-            "F_measured_N",
-            "F_median_N",
-            "F_q05_N",
-            "F_q95_N",
-            "inside_90",
-        ],
+        + "U_um C0_minus_C_fF F_measured_N F_median_N F_q05_N F_q95_N inside_90".split(),
         csv_rows=csv_rows,
         summary=f"Read-back of every reading ({back.n_inside} of {back.n} inside 90%)",
     )
@@ -462,14 +410,12 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
 
 def _label_header(ctx: ReportContext) -> list[str]:
     """The label columns the data have: test, repeat."""
-    d = ctx.dataset
-    return [name for name in ("test", "repeat") if getattr(d, name) is not None]
+    return [name for name in ("test", "repeat") if getattr(ctx.dataset, name) is not None]
 
 
 def _labels(ctx: ReportContext):
     """A function of a row giving its label cells (test, repeat), as the data have them."""
-    d = ctx.dataset
-    columns = [getattr(d, name) for name in ("test", "repeat") if getattr(d, name) is not None]
+    columns = [getattr(ctx.dataset, name) for name in _label_header(ctx)]
     return lambda i: [int(c[i]) for c in columns]
 
 

@@ -1,11 +1,7 @@
 """Section 1, what the calibration says about the sensor, and the banners at the top of the page.
 
-The first screen of the report: a one-line verdict of the checks, the quantities the
-data determine (median and 90% interval beside the least-squares baseline and, for
-the paper's own data only, the paper's values), the calibration curve over the
-data's range, the accuracy of a force read back from a reading, then the quantities
-the prior sets, each with the reason. Like the summary of an ArviZ or bilby result,
-the numbers a reader acts on come first and the sampler's details later.
+The numbers a reader acts on come first: a verdict of the checks, the quantities the
+data determine, the calibration curve, the read-back accuracy, then what the prior sets.
 """
 
 from __future__ import annotations
@@ -17,7 +13,7 @@ from typing import Any
 from bayes_tactile.inference import convergence, identifiability
 from bayes_tactile.inference.baseline import BaselineFit
 from bayes_tactile.inference.noise import FAMILIES
-from bayes_tactile.physics import paper, parameters
+from bayes_tactile.physics import paper, parameters, units
 from bayes_tactile.physics.units import TO_KPA, TO_UM
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import (
@@ -38,19 +34,7 @@ from bayes_tactile.reporting.sections.curves import (
 )
 
 HEADLINE_ORDER = parameters.REPORTED
-_CSV_HEADER = [
-    "name",
-    "symbol",
-    "unit",
-    "median",
-    "q05",
-    "q95",
-    "paper",
-    "least_squares",
-    "contraction",
-    "set_by",
-    "note",
-]
+_CSV_HEADER = "name symbol unit median q05 q95 paper least_squares contraction set_by note".split()
 
 
 def paper_value(name: str, eps_r: float) -> float | None:
@@ -170,6 +154,12 @@ def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) ->
     )
 
 
+def _failing(ctx: ReportContext) -> list[convergence.Check]:
+    """The failed convergence checks of the parameters."""
+    checks = convergence.parameter_checks(ctx.summary, ctx.tau_factor)
+    return [c for row in checks for c in row if c.passed is False]
+
+
 def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
     """The page's top banners as ``(message, title, level)``."""
     s = ctx.summary
@@ -177,12 +167,7 @@ def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
     warning = convergence_warning(s, ctx.tau_factor)
     if warning is not None:
         out.append((warning, "NOT CONVERGED", "danger"))
-    failing = [
-        f"{c.quantity} {c.diagnostic}"
-        for row in convergence.parameter_checks(s, ctx.tau_factor)
-        for c in row
-        if c.passed is False
-    ]
+    failing = [f"{c.quantity} {c.diagnostic}" for c in _failing(ctx)]
     if failing and s.get("converged", False):
         out.append(
             (
@@ -193,8 +178,7 @@ def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
                 "warning",
             )
         )
-    # The run's own warnings (data in an implausible unit, a fitted q or mu0 outside
-    # what this kind of sensor can have) as loud as a failed convergence.
+    # The run's own warnings (an implausible unit, q or mu0) as loud as a failed convergence.
     out += [
         (message.removeprefix("WARNING: "), "WARNING", "danger")
         for message in s.get("messages", [])
@@ -287,12 +271,7 @@ def verdict(ctx: ReportContext) -> str:
     """One line on the checks: convergence, the read-back coverage, unusual observations."""
     s = ctx.summary
     parts = []
-    failing = [
-        c
-        for row in convergence.parameter_checks(s, ctx.tau_factor)
-        for c in row
-        if c.passed is False
-    ]
+    failing = _failing(ctx)
     if s.get("converged", False) is not True:
         parts.append("the sampler did NOT converge (banner above)")
     elif failing:
@@ -316,13 +295,7 @@ def verdict(ctx: ReportContext) -> str:
 
 
 def headline(ctx: ReportContext) -> Section:
-    """Section 1: what the calibration says about the sensor, on the page's first screen.
-
-    The verdict of the checks in one line; the identified quantities with their
-    intervals; the calibration curve over the data's range; the accuracy of a force
-    read from a reading; then the quantities the prior sets, with the reason, and
-    the run's facts (collapsed).
-    """
+    """Section 1: what the calibration says about the sensor, on the page's first screen."""
     s = ctx.summary
     section = Section("1. What the calibration says about your sensor")
     section.paragraph(verdict(ctx))
@@ -354,8 +327,6 @@ def headline(ctx: ReportContext) -> Section:
         csv_rows=[[r[k] for k in csv_header] for r in identified],
         caption="What the data determine: posterior median and 90% credible interval",
     )
-    # The calibration curve and the read-back accuracy: the figures a user reads the
-    # sensor with (section 2 has their tables and the curves against displacement).
     calibration_figure(ctx, section)
     read_back_figure(ctx, section)
     prior_columns = [c for c in columns if c[1] not in ("least_squares", "set_by", "note")]
@@ -394,16 +365,17 @@ def _baseline_table(ctx: ReportContext, section: Section) -> None:
         "shares its C0's uncertainty."
     )
     params = ctx.summary["parameters"]
+    to_pF = 1.0 / units.CAPACITANCE["pF"]
     rows, csv_rows = [], []
     for test, readings in baseline["zero_readings"].items():
         p = params.get(f"C0[{test}]")
         if p is None:
             continue
-        sd = p["sd"] * 1e12
+        sd = p["sd"] * to_pF
         digits = max(0, min(12, 1 - math.floor(math.log10(sd)))) if sd > 0 else 6
 
         def pf(x: float, digits: int = digits) -> str:
-            return f"{x * 1e12:.{digits}f}"
+            return f"{x * to_pF:.{digits}f}"
 
         rows.append(
             [
@@ -412,19 +384,12 @@ def _baseline_table(ctx: ReportContext, section: Section) -> None:
                 pf(math.fsum(readings) / len(readings)),
                 pf(p["q50"]),
                 f"[{pf(p['q05'])}, {pf(p['q95'])}]",
-                f"{p['sd'] * 1e15:.3g}",
+                f"{p['sd'] * units.TO_FF:.3g}",
             ]
         )
-        csv_rows.append(
-            [
-                test,
-                ";".join(repr(c * 1e12) for c in readings),
-                p["q50"] * 1e12,
-                p["q05"] * 1e12,
-                p["q95"] * 1e12,
-                p["sd"] * 1e15,
-            ]
-        )
+        quantiles = [p[key] * to_pF for key in ("q50", "q05", "q95")]
+        zeros = ";".join(repr(c * to_pF) for c in readings)
+        csv_rows.append([test, zeros, *quantiles, p["sd"] * units.TO_FF])
     ctx.table(
         section,
         "baselines",
