@@ -1,25 +1,9 @@
 """Self-contained HTML reports, with the standard library only.
 
-A :class:`Report` is a title, optional warning banners and a list of sections; a
-:class:`Section` holds paragraphs, tables, figures, lists, preformatted text and
-banners, in order. The page needs nothing from the network: the style sheet is
-inline, every PNG is embedded as base64 when it is added (so the page survives
-the PNG being deleted), and a figure's PDF is linked by a path relative to the
-page. Every piece of text is HTML-escaped, so a hostile string (``<script>``) in
-a parameter name, a file name or a message shows as text and never runs.
-
-Writes (:meth:`Report.write`, :func:`write_table_csv`) go through
-:func:`bayes_tactile.io.files.atomic_write_text` (a temporary file in the target
-folder renamed over the target), so a reader never sees half a file.
-
-Example::
-
-    report = Report("Calibration of the paper's sensor")
-    report.banner("Force at U = 90 um is below the force at 60 um.")
-    section = report.section("Posterior")
-    section.table([["mu0", "220 kPa", Mark(True, "inside the prior")]],
-                  header=["parameter", "median", "check"])
-    report.write("reports/paper/index.html")
+A :class:`Report` is a title, banners and sections; a :class:`Section` holds
+paragraphs, tables, figures, lists and banners in order. The style sheet is inline,
+every PNG embedded, a figure's PDF linked relative to the page; every text is
+HTML-escaped. Files are written atomically (:func:`~bayes_tactile.io.files.atomic_write_text`).
 """
 
 from __future__ import annotations
@@ -46,17 +30,7 @@ _BANNER_LEVELS = ("danger", "warning", "info")
 
 @dataclasses.dataclass(frozen=True)
 class Mark:
-    """A pass/fail mark for a table cell.
-
-    Shown as a symbol and a word (not colour alone): "✔ PASS", "✘ FAIL" or, for
-    ``passed=None``, "– N/A" (not checked), followed by ``text``.
-
-    Parameters
-    ----------
-    passed : bool or None
-    text : str
-        A short reason or value, e.g. ``"R-hat = 1.002"``.
-    """
+    """A pass/fail mark for a table cell: "✔ PASS", "✘ FAIL" or "– N/A" (None), then ``text``."""
 
     passed: bool | None
     text: str = ""
@@ -72,17 +46,9 @@ class Mark:
 
 @dataclasses.dataclass(frozen=True)
 class Number:
-    """A number for a table cell, shown rounded and right-aligned.
+    """A right-aligned table number: ``digits`` significant digits ("g") or decimals ("f").
 
-    A CSV written by :func:`write_table_csv` gets the full-precision value.
-
-    Parameters
-    ----------
-    value : float
-    digits : int
-        Significant digits (``style="g"``) or decimals (``style="f"``) shown; NaN
-        shows as an en dash.
-    style : {"g", "f"}
+    NaN shows as an en dash; a CSV gets the full-precision value.
     """
 
     value: float
@@ -123,6 +89,8 @@ def _slug(text: str, used: set[str]) -> str:
 
 
 def _banner_html(title: str, message: str, level: str) -> str:
+    if level not in _BANNER_LEVELS:
+        raise ValueError(f"banner level {level!r}; allowed: {list(_BANNER_LEVELS)}")
     return (
         f'<div class="banner banner-{level}" role="alert">'
         f'<div class="banner-title">{_e(title)}</div>'
@@ -139,51 +107,41 @@ class _Figure:
 
 
 class Section:
-    """A section of a :class:`Report`: a heading and blocks in the order added.
-
-    Create through :meth:`Report.section`, or standalone (``Section("Posterior")``)
-    and add with :meth:`Report.add`, which gives it its anchor.
-    """
+    """A section of a :class:`Report`: a heading and blocks in the order added."""
 
     def __init__(self, heading: str, anchor: str = "") -> None:
         self.heading = str(heading)
         self.anchor = anchor
         self._blocks: list[Any] = []
 
+    def _add(self, kind: str, content: Any) -> Section:
+        self._blocks.append((kind, content))
+        return self
+
     def paragraph(self, text: str) -> Section:
         """Add a paragraph of plain text (escaped)."""
-        self._blocks.append(("p", str(text)))
-        return self
+        return self._add("html", f"<p>{_e(text)}</p>")
 
     def subheading(self, text: str) -> Section:
         """Add a sub-heading (``<h3>``)."""
-        self._blocks.append(("h3", str(text)))
-        return self
+        return self._add("html", f"<h3>{_e(text)}</h3>")
 
     def bullets(self, items: Iterable[str]) -> Section:
         """Add a bulleted list of plain-text items."""
-        self._blocks.append(("ul", [str(item) for item in items]))
-        return self
+        return self._add("html", "<ul>" + "".join(f"<li>{_e(i)}</li>" for i in items) + "</ul>")
 
     def link(self, path: str | os.PathLike[str], text: str | None = None) -> Section:
-        """Add a paragraph linking a file written beside the page (a CSV table, a PDF).
-
-        The link is made relative to the page's folder and the file must exist when
-        the report is written, like a figure's PDF.
-        """
+        """Add a paragraph linking a file beside the page (it must exist when written)."""
         target = Path(path)
-        self._blocks.append(("link", (target, str(text if text is not None else target.name))))
-        return self
+        return self._add("link", (target, str(text if text is not None else target.name)))
 
     def preformatted(self, text: str) -> Section:
         """Add monospaced text (a command line, a configuration file)."""
-        self._blocks.append(("pre", str(text)))
-        return self
+        return self._add("html", f"<pre>{_e(text)}</pre>")
 
     def banner(self, message: str, *, title: str = "WARNING", level: str = "danger") -> Section:
         """Add a warning banner inside this section (see :meth:`Report.banner`)."""
-        self._blocks.append(("banner", _check_banner(title, message, level)))
-        return self
+        return self._add("banner", _banner_html(title, message, level))
 
     def table(
         self,
@@ -193,42 +151,28 @@ class Section:
         caption: str | None = None,
         collapsed: str | None = None,
     ) -> Section:
-        """Add a table.
+        """Add a table of text, numbers, None (empty) or :class:`Mark` cells.
 
-        Parameters
-        ----------
-        rows : iterable of sequences
-            Cells are text, numbers (floats shown with 6 significant digits), None
-            (empty) or :class:`Mark`.
-        header : sequence of str, optional
-        caption : str, optional
-        collapsed : str, optional
-            Show the table collapsed (``<details>``) under this summary line.
-
-        Raises
-        ------
-        ValueError
-            Rows of different lengths, or a header of another length.
+        ``collapsed``: show it collapsed (``<details>``) under this summary line.
+        Rows and header of different lengths raise ValueError.
         """
         rows = [list(row) for row in rows]
         widths = {len(row) for row in rows} | ({len(header)} if header is not None else set())
         if len(widths) > 1:
             raise ValueError(f"table rows and header differ in length: {sorted(widths)}")
-        if collapsed is not None:
-            self._blocks.append(("details", str(collapsed)))
-        self._blocks.append(("table", (rows, list(header) if header else None, caption)))
-        if collapsed is not None:
-            self._blocks.append(("/details", None))
-        return self
+        if collapsed is None:
+            return self._add("html", _table_html(rows, header, caption))
+        with self.details(collapsed):
+            return self._add("html", _table_html(rows, header, caption))
 
     @contextlib.contextmanager
     def details(self, summary: str) -> Iterator[Section]:
         """Collapse what is added inside the ``with`` block under the line ``summary``."""
-        self._blocks.append(("details", str(summary)))
+        self._add("html", f"<details><summary>{_e(summary)}</summary>")
         try:
             yield self
         finally:
-            self._blocks.append(("/details", None))
+            self._add("html", "</details>")
 
     def figure(
         self,
@@ -238,71 +182,34 @@ class Section:
         caption: str = "",
         alt: str | None = None,
     ) -> Section:
-        """Add a figure: the PNG embedded (read now), with a link to its PDF.
+        """Add a figure: the PNG (a file or bytes) embedded now, with a link to its PDF.
 
-        Parameters
-        ----------
-        png : path or bytes
-            The PNG file, or its bytes.
-        pdf : path, optional
-            The vector version, linked next to the image; it must exist when the
-            report is written.
-        caption : str
-        alt : str, optional
-            Text alternative (default: the caption).
-
-        Raises
-        ------
-        FileNotFoundError
-            The PNG file does not exist.
-        ValueError
-            The bytes are not a PNG.
+        ``alt`` defaults to the caption; bytes that are not a PNG raise ValueError.
         """
         data = png if isinstance(png, bytes) else Path(png).read_bytes()
         if not data.startswith(_PNG_SIGNATURE):
             where = "the bytes" if isinstance(png, bytes) else str(png)
             raise ValueError(f"{where}: not a PNG image (bad signature)")
-        self._blocks.append(
-            (
-                "figure",
-                _Figure(
-                    png_base64=base64.b64encode(data).decode("ascii"),
-                    pdf=Path(pdf) if pdf is not None else None,
-                    caption=str(caption),
-                    alt=str(alt if alt is not None else caption or "figure"),
-                ),
-            )
+        figure = _Figure(
+            png_base64=base64.b64encode(data).decode("ascii"),
+            pdf=Path(pdf) if pdf is not None else None,
+            caption=str(caption),
+            alt=str(alt if alt is not None else caption or "figure"),
         )
-        return self
+        return self._add("figure", figure)
 
     def _render(self, base_dir: Path | None) -> str:
         parts = [f'<section id="{_e(self.anchor)}"><h2>{_e(self.heading)}</h2>']
         for kind, content in self._blocks:
-            if kind in ("p", "h3", "pre"):
-                parts.append(f"<{kind}>{_e(content)}</{kind}>")
-            elif kind == "ul":
-                parts.append("<ul>" + "".join(f"<li>{_e(i)}</li>" for i in content) + "</ul>")
-            elif kind == "banner":
-                parts.append(_banner_html(*content))
-            elif kind == "details":
-                parts.append(f"<details><summary>{_e(content)}</summary>")
-            elif kind == "/details":
-                parts.append("</details>")
-            elif kind == "table":
-                parts.append(_table_html(*content))
-            elif kind == "figure":
+            if kind == "figure":
                 parts.append(_figure_html(content, base_dir))
             elif kind == "link":
                 href = _relative_href(content[0], base_dir)
                 parts.append(f'<p class="file"><a href="{_e(href)}">{_e(content[1])}</a></p>')
+            else:
+                parts.append(content)
         parts.append("</section>")
         return "\n".join(parts)
-
-
-def _check_banner(title: str, message: str, level: str) -> tuple[str, str, str]:
-    if level not in _BANNER_LEVELS:
-        raise ValueError(f"banner level {level!r}; allowed: {list(_BANNER_LEVELS)}")
-    return str(title), str(message), level
 
 
 def _cell_html(value: Any, tag: str) -> str:
@@ -321,7 +228,7 @@ def _cell_html(value: Any, tag: str) -> str:
     return f"<{tag}{css}>{_e(_cell_text(value))}</{tag}>"
 
 
-def _table_html(rows: list[list[Any]], header: list[str] | None, caption: str | None) -> str:
+def _table_html(rows: list[list[Any]], header: Sequence[str] | None, caption: str | None) -> str:
     parts = ["<table>"]
     if caption:
         parts.append(f"<caption>{_e(caption)}</caption>")
@@ -392,41 +299,19 @@ footer { margin-top: 3em; font-size: 0.85em; color: #666; }
 
 
 class Report:
-    """A self-contained HTML page: title, banners, a table of contents and sections.
-
-    Parameters
-    ----------
-    title : str
-    subtitle : str, optional
-    footer : str, optional
-        Small print at the bottom (e.g. the package version and the run's hash).
-    """
+    """A self-contained HTML page: title, banners, a table of contents, sections, a footer."""
 
     def __init__(self, title: str, *, subtitle: str | None = None, footer: str | None = None):
         self.title = str(title)
         self.subtitle = subtitle
         self.footer = footer
-        self._banners: list[tuple[str, str, str]] = []
+        self._banners: list[str] = []
         self._sections: list[Section] = []
         self._anchors: set[str] = set()
 
     def banner(self, message: str, *, title: str = "WARNING", level: str = "danger") -> Report:
-        """Add a big warning banner at the top of the page, under the title.
-
-        Parameters
-        ----------
-        message : str
-        title : str
-            Bold first line, default ``"WARNING"``.
-        level : {"danger", "warning", "info"}
-            Red, amber or blue; all carry ``role="alert"``.
-
-        Raises
-        ------
-        ValueError
-            Unknown level.
-        """
-        self._banners.append(_check_banner(title, message, level))
+        """Add a banner under the title; ``level``: "danger", "warning" or "info"."""
+        self._banners.append(_banner_html(title, message, level))
         return self
 
     @property
@@ -449,14 +334,7 @@ class Report:
         return section
 
     def render(self, base_dir: str | os.PathLike[str] | None = None) -> str:
-        """Return the page as a string.
-
-        Parameters
-        ----------
-        base_dir : path, optional
-            Folder the page will live in: PDF links are made relative to it and must
-            exist. None leaves the links as given.
-        """
+        """Return the page; links are made relative to ``base_dir`` (and checked) when given."""
         base = Path(base_dir) if base_dir is not None else None
         parts = [
             "<!DOCTYPE html>",
@@ -471,7 +349,7 @@ class Report:
         if self.subtitle:
             parts.append(f'<p class="subtitle">{_e(self.subtitle)}</p>')
         parts.append("</header>")
-        parts.extend(_banner_html(*b) for b in self._banners)
+        parts.extend(self._banners)
         if len(self._sections) > 1:
             items = "".join(
                 f'<li><a href="#{_e(s.anchor)}">{_e(s.heading)}</a></li>' for s in self._sections
@@ -484,13 +362,7 @@ class Report:
         return "\n".join(parts) + "\n"
 
     def write(self, path: str | os.PathLike[str]) -> Path:
-        """Write the page to ``path`` atomically and return the path.
-
-        Raises
-        ------
-        FileNotFoundError
-            The folder or a linked PDF does not exist.
-        """
+        """Write the page to ``path`` atomically and return the path."""
         path = Path(path)
         text = self.render(base_dir=path.parent)
         atomic_write_text(path, text)
@@ -511,15 +383,8 @@ def write_table_csv(
 ) -> Path:
     """Write a table as CSV (RFC 4180, UTF-8), atomically; the same rows as :meth:`Section.table`.
 
-    Numbers (and :class:`Number` cells) are written in full precision (``repr``), a :class:`Mark` as
-    ``"PASS"``, ``"FAIL"`` or ``"N/A"`` with its text after a colon, None as empty.
-
-    Raises
-    ------
-    ValueError
-        A row whose length differs from the header's.
-    FileNotFoundError
-        The folder does not exist.
+    Numbers in full precision (``repr``), a :class:`Mark` as "PASS", "FAIL" or "N/A"
+    with its text after a colon, None as empty; a row of another length raises ValueError.
     """
     header = [str(h) for h in header]
     buffer = io.StringIO()

@@ -52,10 +52,6 @@ def forest_plot(
     ncols : int
         Panels per row.
     fig : Figure, optional
-
-    Returns
-    -------
-    Figure
     """
     labels = list(labels)
     m = len(labels)
@@ -125,10 +121,6 @@ def sensitivity_plot(
     shifts : ndarray, shape (p, r)
         ``(median - median_ref) / sd_ref``; NaN where undefined.
     ax : Axes, optional
-
-    Returns
-    -------
-    Figure
     """
     shifts = np.asarray(shifts, dtype=float)
     p, r = len(parameters), len(priors)

@@ -1,8 +1,4 @@
-"""Sampler diagnostics figures: walker traces, autocorrelation times, Pareto k.
-
-Each function takes arrays, draws on ``ax`` or ``fig`` (or a new Figure) and returns
-the Figure; none writes a file.
-"""
+"""Sampler diagnostics figures: walker traces, autocorrelation times, Pareto k."""
 
 from __future__ import annotations
 
@@ -47,9 +43,7 @@ def _as_ensembles(chains: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]
     return ensembles
 
 
-#: z-order of the walker lines in a trace panel. In a PDF everything below it plus a
-#: half (the walkers, the burn-in shading, the grid) is one raster image per panel;
-#: the ensemble medians, the axes and the text stay vectors.
+#: z-order of the walker lines; in a PDF they and what lies below are one raster image.
 _WALKER_ZORDER = 1.0
 
 
@@ -65,28 +59,9 @@ def trace_plot(
 ) -> Figure:
     """Walker traces, one panel per parameter, one colour per ensemble.
 
-    Each ensemble's walkers are thin lines (at most ``max_walkers``, evenly chosen)
-    and its median over walkers a thick line, so a stuck walker or an ensemble that
-    disagrees with the others stands out.
-
-    Parameters
-    ----------
-    chains : ndarray, shape (nsteps, nwalkers, ndim), or a sequence of them
-        One array per independent ensemble, in SI units (shown in display units:
-        kPa, fF).
-    names : sequence of str, length ndim
-    burn_in : int
-        Steps discarded as burn-in, shaded grey.
-    max_walkers : int
-    stride : int
-        The chains hold every ``stride``-th step (a long chain thinned for drawing);
-        the axis shows the original step numbers.
-    fig : Figure, optional
-        An empty figure to draw into.
-
-    Returns
-    -------
-    Figure
+    ``chains``: one array (nsteps, nwalkers, ndim) per ensemble, SI. At most
+    ``max_walkers`` walkers are thin lines, the ensemble's median a thick one; the
+    burn-in is shaded; ``stride``: the chains hold every stride-th step.
     """
     if isinstance(stride, bool) or int(stride) != stride or stride < 1:
         raise ValueError(f"stride = {stride!r}: must be a positive integer")
@@ -126,7 +101,6 @@ def trace_plot(
                 # Thousands of walker segments: raster in a PDF (megabytes as vectors).
                 zorder=_WALKER_ZORDER,
             )
-            # Inside the axes by construction: the layout need not measure every segment.
             walkers.set_in_layout(False)
             ax.add_collection(walkers)
         for e, chain in enumerate(ensembles):
@@ -162,23 +136,9 @@ def tau_plot(
     *,
     ax: Axes | None = None,
 ) -> Figure:
-    """Integrated autocorrelation time estimates against chain length, with ``N / 50``.
+    """Autocorrelation time estimates ``tau`` (m, ndim) against chain length ``N`` (m,).
 
-    emcee's rule of thumb: an estimate ``tau`` is trustworthy once the chain is
-    longer than about 50 tau, that is once the curve lies below the ``N / 50`` line,
-    and it should flatten as N grows.
-
-    Parameters
-    ----------
-    N : ndarray, shape (m,)
-        Chain lengths (steps per walker) at which tau was estimated.
-    tau : ndarray, shape (m,) or (m, ndim), steps
-    names : sequence of str, optional
-    ax : Axes, optional
-
-    Returns
-    -------
-    Figure
+    An estimate is trustworthy below the ``N / 50`` line (emcee's rule of thumb).
     """
     N = np.asarray(N, dtype=float)
     tau = np.asarray(tau, dtype=float)
@@ -225,8 +185,7 @@ def tau_plot(
     return fig
 
 
-#: Observations named one by one on the axis of :func:`pareto_k_plot`; beyond this
-#: many they are numbered and only those above the good-k threshold are named.
+#: Observations named on the axis of :func:`pareto_k_plot`; beyond, only those above the threshold.
 PARETO_LABELLED = 40
 
 
@@ -238,27 +197,10 @@ def pareto_k_plot(
     threshold: float = 0.7,
     ax: Axes | None = None,
 ) -> Figure:
-    """Pareto shape ``k`` of each observation's PSIS-LOO importance weights.
+    """Pareto shape ``k`` of each observation's PSIS-LOO weights, in ArviZ's categories.
 
-    In ArviZ 0.23's categories: good up to ``threshold`` (ArviZ's sample-size
-    dependent ``min(1 - 1/log10(S), 0.7)``), bad up to 1, very bad above; a bad or
-    very bad observation's leave-one-out estimate is unreliable (the observation
-    is highly influential, often an outlier).
-
-    Parameters
-    ----------
-    khat : ndarray, shape (n,)
-    labels : sequence of str, optional
-        One per observation, e.g. ``"F, 90 µm"``: the axis's tick labels for up to
-        :data:`PARETO_LABELLED` observations; beyond, the axis numbers them and only
-        the points above ``threshold`` are labelled.
-    threshold : float
-        The good-k threshold.
-    ax : Axes, optional
-
-    Returns
-    -------
-    Figure
+    Good up to ``threshold``, bad up to 1, very bad above; ``labels`` name the
+    observations (e.g. ``"F, 90 µm"``).
     """
     khat = np.asarray(khat, dtype=float)
     if khat.ndim != 1:

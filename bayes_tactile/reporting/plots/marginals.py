@@ -1,9 +1,6 @@
 """Figures of the parameter posterior: prior-versus-posterior marginals and a corner plot.
 
-Parameters are given in SI units and shown in display units (kPa, fF). With this
-model C1 and C2 are known one by one only through the prior (the force fixes
-mu0 = C1 - C2, docs/paper.md §6): their marginals stay close to the prior and the
-corner plot shows the ridge. Neither function writes a file.
+Parameters are given in SI units and shown in display units (kPa, fF).
 """
 
 from __future__ import annotations
@@ -55,31 +52,10 @@ def prior_posterior_marginals(
     reference_label: str = "reference",
     fig: Figure | None = None,
 ) -> Figure:
-    """Marginal posterior of each parameter against its prior.
+    """Marginal posterior of each parameter (filled histogram) against its prior (a line).
 
-    The posterior is a filled histogram (density); the prior is a line, from prior
-    draws (histogram) or a density function. Where the prior is far wider than the
-    posterior the axis is cut at six posterior widths and the panel says so.
-
-    Parameters
-    ----------
-    posterior : mapping of str to ndarray, shape (ndraws,), SI units
-    prior : mapping of str to ndarray or callable, optional
-        Per parameter, prior draws (SI) or a density ``pdf(x_SI) -> 1/SI``.
-    names : sequence of str, optional
-        Parameters to show (default: all of ``posterior``).
-    bins : int
-    ncols : int
-    reference : mapping of str to float, optional
-        Values to mark with a vertical line (e.g. the least-squares baseline), SI.
-    reference_label : str
-        Legend text of those lines.
-    fig : Figure, optional
-        An empty figure to draw into.
-
-    Returns
-    -------
-    Figure
+    ``prior``: per parameter, prior draws or a density ``pdf(x_SI) -> 1/SI``;
+    ``reference``: values to mark (SI). An axis is cut at six posterior widths.
     """
     names = list(names) if names is not None else list(posterior)
     if not names:
@@ -170,34 +146,10 @@ def corner_plot(
     span: float = 0.995,
     fig: Figure | None = None,
 ) -> Figure:
-    """Corner plot of the posterior with 39% and 86% contours (:data:`CORNER_LEVELS`).
+    """Corner plot (``corner.corner``) with 39% and 86% contours (:data:`CORNER_LEVELS`).
 
-    Uses ``corner.corner`` on a figure made here (no pyplot state). Parameters
-    without spread (fixed in the run) are left out. The contour levels are stated
-    in the title; :data:`CORNER_CAPTION` is a caption to print with it.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,), SI units
-    names : sequence of str, optional
-        Default: every entry of ``draws`` with spread.
-    truths : mapping of str to float, optional
-        Values to mark (e.g. the paper's fit), SI.
-    bins : int
-    span : float in (0, 1]
-        Central fraction of the draws each axis spans (corner's ``range``): a few
-        far-tail draws would otherwise squeeze the contours into a corner.
-    fig : Figure, optional
-        An empty figure to draw into.
-
-    Returns
-    -------
-    Figure
-
-    Raises
-    ------
-    ValueError
-        Fewer than two parameters with spread, or ``span`` outside (0, 1].
+    Parameters without spread are left out; ``span``: the central fraction of the
+    draws each axis spans; ``truths``: values to mark (SI).
     """
     import corner  # imported here: it pulls in pyplot, which the rest of the package avoids
 

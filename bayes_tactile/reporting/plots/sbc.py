@@ -58,10 +58,6 @@ def rank_histograms(
         Coverage of the band of each bin count, Binomial(N, 1/bins) (Talts et al. 2018).
     ncols : int
     fig : Figure, optional
-
-    Returns
-    -------
-    Figure
     """
     if (L + 1) % bins:
         raise ValueError(f"bins = {bins} does not divide L + 1 = {L + 1}")
@@ -118,10 +114,6 @@ def ecdf_difference_plot(
         :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
     ncols : int
     fig : Figure, optional
-
-    Returns
-    -------
-    Figure
     """
     names = list(ranks)
     fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
