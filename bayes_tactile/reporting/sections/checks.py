@@ -1,15 +1,7 @@
 """Section 6, whether the model fits: residuals, tail probabilities, PSIS-LOO, discrepancies.
 
-Residuals and posterior predictive tail probabilities per value, PSIS-LOO with
-its Pareto k diagnostics, and (from :mod:`.discrepancies`) the model's known
-shortcomings.
-
-Pareto k is reported as ArviZ 0.23 reports it (``ELPDData.__str__``): counts per
-category, good ``k <= good_k`` with ``good_k = min(1 - 1/log10(S), 0.7)`` for S
-posterior draws, bad ``good_k < k <= 1``, very bad ``k > 1``. A high k is a
-warning about one point's leave-one-out estimate, naming the point, not a failed
-calibration. The LOO numbers themselves come from
-:func:`bayes_tactile.inference.loo.loo`.
+Pareto k is put in ArviZ 0.23's categories: good up to ``min(1 - 1/log10(S), 0.7)``
+for S draws, bad up to 1, very bad above.
 """
 
 from __future__ import annotations
@@ -143,35 +135,13 @@ def _observation_table(
         lo, hi = sorted(ends)
         k = k_of.get((c.observable, c.index), float("nan"))
         suspicious = c.observable == "F" and c.index in ctx.suspicious
-        usual = c.tail_probability >= 0.05
-        rows.append(
-            [
-                _point(ctx, c.observable, c.index) + (" (suspicious)" if suspicious else ""),
-                unit,
-                num(observed, 5),
-                num(residual, 3),
-                f"{fmt(lo)} – {fmt(hi)}",
-                num(c.tail_probability, 2),
-                "" if usual else "unusual",
-                num(k, 2),
-                k_category(k, threshold),
-            ]
-        )
-        csv_rows.append(
-            [
-                c.observable,
-                c.index,
-                um(c.U),
-                unit,
-                observed,
-                residual,
-                lo,
-                hi,
-                c.tail_probability,
-                k,
-                k_category(k, threshold),
-            ]
-        )
+        point = _point(ctx, c.observable, c.index) + (" (suspicious)" if suspicious else "")
+        p, category = c.tail_probability, k_category(k, threshold)
+        shown = [num(observed, 5), num(residual, 3), f"{fmt(lo)} – {fmt(hi)}", num(p, 2)]
+        flag = "" if p >= 0.05 else "unusual"
+        rows.append([point, unit, *shown, flag, num(k, 2), category])
+        values = [observed, residual, lo, hi, p, k, category]
+        csv_rows.append([c.observable, c.index, um(c.U), unit, *values])
     section.paragraph(
         "Per observation: the residual, the 90% interval of a new observation, the two-sided "
         "posterior predictive tail probability 2 min(P(y_rep ≤ y), P(y_rep ≥ y)) "
@@ -185,31 +155,11 @@ def _observation_table(
     ctx.table(
         section,
         "observation_checks",
-        [
-            "observation",
-            "unit",
-            "observed",
-            "residual",
-            "new observation, 90%",
-            "tail prob.",
-            "p < 0.05",
-            "Pareto k",
-            "k category",
-        ],
+        ["observation", "unit", "observed", "residual", "new observation, 90%", "tail prob."]
+        + ["p < 0.05", "Pareto k", "k category"],
         rows,
-        csv_header=[
-            "observable",
-            "index",
-            "U_um",
-            "unit",
-            "observed",
-            "residual",
-            "new_q05",
-            "new_q95",
-            "tail_probability",
-            "pareto_k",
-            "k_category",
-        ],
+        csv_header="observable index U_um unit observed residual new_q05 new_q95 "
+        "tail_probability pareto_k k_category".split(),
         csv_rows=csv_rows,
         summary="Every observation's check",
     )
@@ -309,32 +259,15 @@ def _loo_table(
             if np.isfinite(k) and k > threshold
         ]
         flagged_any += [f for f in flagged if f not in flagged_any]
-        text = ", ".join(f"{n} {c}" for c, n in counts.items() if n)
-        rows.append(
-            [
-                r.label,
-                len(r.observations),
-                num(r.elpd, 5),
-                num(r.se, 3),
-                num(r.p_loo, 3),
-                text
-                + ("; " + ", ".join(flagged) if flagged else "")
-                + ("; label not settled: " + ", ".join(unsettled) if unsettled else ""),
-            ]
+        text = (
+            ", ".join(f"{n} {c}" for c, n in counts.items() if n)
+            + ("; " + ", ".join(flagged) if flagged else "")
+            + ("; label not settled: " + ", ".join(unsettled) if unsettled else "")
         )
+        n = len(r.observations)
+        rows.append([r.label, n, num(r.elpd, 5), num(r.se, 3), num(r.p_loo, 3), text])
         csv_rows.append(
-            [
-                r.label,
-                len(r.observations),
-                r.elpd,
-                r.se,
-                r.p_loo,
-                threshold,
-                counts["good"],
-                counts["bad"],
-                counts["very bad"],
-                len(unsettled),
-            ]
+            [r.label, n, r.elpd, r.se, r.p_loo, threshold, *counts.values(), len(unsettled)]
         )
     section.subheading("PSIS-LOO")
     section.paragraph(
@@ -372,17 +305,7 @@ def _loo_table(
         "loo",
         ["observations", "n", "elpd_loo", "se", "p_loo", "Pareto k"],
         rows,
-        csv_header=[
-            "observations",
-            "n",
-            "elpd_loo",
-            "se",
-            "p_loo",
-            "good_k",
-            "n_good",
-            "n_bad",
-            "n_very_bad",
-            "n_unsettled",
-        ],
+        csv_header="observations n elpd_loo se p_loo good_k n_good n_bad n_very_bad "
+        "n_unsettled".split(),
         csv_rows=csv_rows,
     )

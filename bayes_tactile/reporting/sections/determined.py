@@ -1,8 +1,4 @@
-"""Section 4, what the data determine.
-
-Prior-to-posterior contraction of every parameter and of C1 ± C2, the directions
-the data constrain, and the same in words.
-"""
+"""Section 4, what the data determine: contractions, constrained directions, in words."""
 
 from __future__ import annotations
 
@@ -20,57 +16,26 @@ def determined(ctx: ReportContext) -> Section:
     section = Section("4. What the data determine")
     s = ctx.summary
     rows, csv_rows = [], []
+
+    def add(label: str, name: str, unit: str, prior_sd: float, sd: float, c: float, by: str):
+        shown_unit = "–" if unit == "1" else unit
+        rows.append([label, shown_unit, num(prior_sd), num(sd), fixed3(c), by])
+        csv_rows.append([name, unit, prior_sd, sd, c, by])
+
     for r in headline_rows(s, ctx.design.eps_r, None):
         p = s["parameters"][r["name"]]
-        if not p.get("prior"):
-            continue
-        unit, factor = display(r["name"], s)
-        rows.append(
-            [
-                r["symbol"],
-                "–" if unit == "1" else unit,
-                num(p["prior"]["sd"] * factor),
-                num(p["sd"] * factor),
-                fixed3(r["contraction"]),
-                r["set_by"],
-            ]
-        )
-        csv_rows.append(
-            [
-                r["name"],
-                unit,
-                p["prior"]["sd"] * factor,
-                p["sd"] * factor,
-                r["contraction"],
-                r["set_by"],
-            ]
-        )
+        if p.get("prior"):
+            unit, factor = display(r["name"], s)
+            prior_sd, sd = p["prior"]["sd"] * factor, p["sd"] * factor
+            add(r["symbol"], r["name"], unit, prior_sd, sd, r["contraction"], r["set_by"])
     ident = s.get("identifiability", {})
     for key, label in (("C1_minus_C2", "C1 − C2"), ("C1_plus_C2", "C1 + C2")):
         entry = ident.get(key)
         if entry:
             c = entry.get("contraction")
             c = float("nan") if c is None else float(c)
-            rows.append(
-                [
-                    label,
-                    "kPa",
-                    num(entry["prior_sd"] * TO_KPA),
-                    num(entry["posterior_sd"] * TO_KPA),
-                    fixed3(c),
-                    identifiability.determined_by(c),
-                ]
-            )
-            csv_rows.append(
-                [
-                    key,
-                    "kPa",
-                    entry["prior_sd"] * TO_KPA,
-                    entry["posterior_sd"] * TO_KPA,
-                    c,
-                    identifiability.determined_by(c),
-                ]
-            )
+            prior_sd, sd = entry["prior_sd"] * TO_KPA, entry["posterior_sd"] * TO_KPA
+            add(label, key, "kPa", prior_sd, sd, c, identifiability.determined_by(c))
     section.paragraph(
         "Contraction = 1 − var(posterior) / var(prior): 1 when the data fix a quantity, 0 "
         "when it stays as uncertain as the prior made it. 'The data' means at least "
@@ -109,28 +74,16 @@ def _directions(ctx: ReportContext, section: Section) -> identifiability.Directi
     rows, csv_rows = [], []
     for j in range(d.variance_ratio.size):
         lam = float(d.variance_ratio[j])
+        sd_ratio = np.sqrt(max(lam, 0.0))
         rows.append(
-            [
-                j + 1,
-                d.describe(j),
-                d.name(j) or "–",
-                num(lam, 3),
-                num(np.sqrt(max(lam, 0.0)), 3),
-                fixed3(1.0 - lam),
-            ]
+            [j + 1, d.describe(j), d.name(j) or "–", num(lam, 3), num(sd_ratio, 3), fixed3(1 - lam)]
         )
         csv_rows.append([j + 1, *d.vectors[:, j].tolist(), lam, 1.0 - lam, d.name(j)])
+    header = ["direction", "combination", "reading", "λ (variance ratio)", "sd ratio √λ"]
     ctx.table(
         section,
         "constrained_directions",
-        [
-            "direction",
-            "combination",
-            "reading",
-            "λ (variance ratio)",
-            "sd ratio √λ",
-            "contraction 1 − λ",
-        ],
+        [*header, "contraction 1 − λ"],
         rows,
         csv_header=[
             "direction",
