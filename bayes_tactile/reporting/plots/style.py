@@ -1,10 +1,7 @@
 """The one figure style of bayes_tactile: fonts, sizes, a colour-blind-safe palette.
 
-Colours are the Okabe-Ito palette (Okabe & Ito 2008, "Color Universal Design"),
-which stays distinguishable under the common colour-vision deficiencies; every
-figure also separates its elements by line style or fill, not by colour alone.
-The style is applied with :func:`style_context` (a :func:`matplotlib.rc_context`),
-so the global ``rcParams`` are restored when a figure function returns.
+Colours are the Okabe-Ito palette (Okabe & Ito 2008, "Color Universal Design"); the
+style is applied in a :func:`matplotlib.rc_context` (:func:`style_context`).
 """
 
 from __future__ import annotations
@@ -39,19 +36,8 @@ OKABE_ITO = {
 }
 
 #: Colour cycle, most distinguishable first (yellow last: weak on white).
-PALETTE = tuple(
-    OKABE_ITO[name]
-    for name in (
-        "blue",
-        "orange",
-        "bluish_green",
-        "vermillion",
-        "reddish_purple",
-        "sky_blue",
-        "black",
-        "yellow",
-    )
-)
+_ORDER = "blue orange bluish_green vermillion reddish_purple sky_blue black yellow"
+PALETTE = tuple(OKABE_ITO[name] for name in _ORDER.split())
 
 #: What each colour means, the same in every figure.
 ROLE_COLORS = {
@@ -76,16 +62,7 @@ REPEAT_MARKERS = ("o", "s", "D", "v", "P", "X", "^", "<")
 
 @dataclasses.dataclass(frozen=True)
 class DataGroup:
-    """The data points of one test and repeat, and how every figure draws them.
-
-    Attributes
-    ----------
-    label : str
-        ``"test 2, repeat 1"`` (only the labels the data have), or ``"data"``.
-    index : ndarray of int
-        Rows of the data set in the group.
-    color, marker : str
-    """
+    """The data points (rows ``index``) of one test and repeat, ``label`` "test 2, repeat 1"."""
 
     label: str
     index: np.ndarray
@@ -96,9 +73,8 @@ class DataGroup:
 def data_groups(test: np.ndarray | None, repeat: np.ndarray | None, n: int) -> list[DataGroup]:
     """Split ``n`` data points by their test and repeat labels (None: the column is absent).
 
-    A data set without either column is one group labelled ``"data"`` (black circles);
-    otherwise each test gets a colour of :data:`TEST_COLORS` and each repeat a marker
-    of :data:`REPEAT_MARKERS`, the same in every figure of a report.
+    Each test gets a colour of :data:`TEST_COLORS`, each repeat a marker of
+    :data:`REPEAT_MARKERS`; without either column the points are one group, "data".
     """
     tests = np.ones(n, dtype=int) if test is None else np.asarray(test)
     repeats = np.ones(n, dtype=int) if repeat is None else np.asarray(repeat)
@@ -154,13 +130,8 @@ RC_PARAMS: dict[RcKeyType, Any] = {
     "hatch.linewidth": 0.8,
     "figure.dpi": 100,
     "savefig.dpi": 200,
-    # Constrained layout already fits labels and outside legends into the figure;
-    # save_figure crops only figures drawn without a layout engine.
-    "savefig.bbox": None,
-    # Type 3 glyphs (matplotlib's default): the PDF's text stays text (searchable,
-    # copyable); Type 42 would subset the TrueType font into every file, the largest
-    # single cost of writing a report's figures.
-    "pdf.fonttype": 3,
+    "savefig.bbox": None,  # save_figure crops a figure without a layout engine
+    "pdf.fonttype": 3,  # text stays text, without the font embedded in every file
 }
 
 
@@ -179,11 +150,7 @@ def parameter_symbol(name: str) -> str:
 
 
 def tint(color: str, amount: float) -> str:
-    """Return ``color`` mixed with white, as an opaque hex colour.
-
-    ``amount`` is the share of the colour (1: the colour, 0: white). Opaque tints
-    keep overlapping bands the colours their legend shows (transparent fills mix).
-    """
+    """``color`` mixed with white (``amount``: the colour's share), as an opaque hex colour."""
     rgb = np.asarray(mpl.colors.to_rgb(color))
     return mpl.colors.to_hex(1.0 - amount * (1.0 - rgb))
 
@@ -226,25 +193,13 @@ def figure_of(ax: Axes) -> Figure:
 def new_figure(
     figsize: tuple[float, float], nrows: int = 1, ncols: int = 1, **subplot_kw: Any
 ) -> tuple[Figure, Any]:
-    """Create a :class:`matplotlib.figure.Figure` (no pyplot) with constrained layout and axes.
-
-    Returns
-    -------
-    fig : Figure
-    axes : Axes or ndarray of Axes
-        As from ``Figure.subplots(nrows, ncols, squeeze=True)``.
-    """
+    """A :class:`matplotlib.figure.Figure` (no pyplot) with constrained layout, and its axes."""
     fig = Figure(figsize=figsize, layout="constrained")
     return fig, fig.subplots(nrows, ncols, squeeze=True, **subplot_kw)
 
 
 def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None:
-    """One legend for all ``axes``, above them, with each label once.
-
-    With constrained layout the legend sits outside the axes (``loc``, default
-    "outside upper center"), where it can hide no data; otherwise it goes on the
-    first axes.
-    """
+    """One legend for all ``axes``, each label once, outside them under constrained layout."""
     handles: dict[str, Any] = {}
     for ax in np.atleast_1d(axes).ravel():
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -261,10 +216,7 @@ def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None
 
 
 def contain_points(ax: Axes, x: np.ndarray, y: np.ndarray, pad: float = 0.05) -> None:
-    """Widen the axes limits (never narrow them) so every finite point ``(x, y)`` is inside.
-
-    The padding is ``pad`` of the axis span, so a marker at the edge is not cut.
-    """
+    """Widen the axes limits (never narrow them) so every finite point is inside, ``pad`` clear."""
     for values, get, put in ((x, ax.get_xlim, ax.set_xlim), (y, ax.get_ylim, ax.set_ylim)):
         values = np.asarray(values, dtype=float)
         values = values[np.isfinite(values)]

@@ -1,8 +1,4 @@
-"""Section 5, whether the sampler can be trusted.
-
-Convergence checks with their thresholds, acceptance fractions, walker traces and
-tau against chain length.
-"""
+"""Section 5, whether the sampler can be trusted: convergence checks, acceptance, traces, tau."""
 
 from __future__ import annotations
 
@@ -11,8 +7,7 @@ from bayes_tactile.reporting.html import Mark, Section
 from bayes_tactile.reporting.sections.common import ReportContext, display, fmt, num, symbol
 from bayes_tactile.rundir.read import ChangedFileError
 
-#: At most this many steps per walker are drawn in the traces: the figure is about
-#: 800 px wide on the page, so more steps than pixels only cost drawing time.
+#: At most this many steps per walker are drawn in the traces (about 800 px wide).
 TRACE_POINTS = 600
 #: Resolution of the trace figure (the others are 200 dpi).
 TRACE_DPI = 110.0
@@ -67,17 +62,8 @@ def diagnostics(ctx: ReportContext) -> Section:
             f"steps / τ (≥ {ctx.tau_factor:g})",
         ],
         rows,
-        csv_header=[
-            "name",
-            "r_hat",
-            "r_hat_pass",
-            "ess_bulk",
-            "ess_bulk_pass",
-            "ess_tail",
-            "ess_tail_pass",
-            "steps_over_tau",
-            "steps_over_tau_pass",
-        ],
+        csv_header="name r_hat r_hat_pass ess_bulk ess_bulk_pass ess_tail ess_tail_pass "
+        "steps_over_tau steps_over_tau_pass".split(),
         csv_rows=csv_rows,
     )
     section.paragraph(
@@ -97,8 +83,8 @@ def diagnostics(ctx: ReportContext) -> Section:
     )
     try:
         chains, names = ctx.run.chains()
-    except ChangedFileError:
-        raise  # an edited checkpoint is refused, not drawn from
+    except ChangedFileError:  # an edited checkpoint is refused, not drawn from
+        raise
     except ValueError as err:
         section.banner(str(err), title="NO TRACES", level="warning")
         return section
@@ -113,8 +99,6 @@ def diagnostics(ctx: ReportContext) -> Section:
         "Walker traces, one colour per ensemble: thin lines are walkers, thick lines the "
         "ensemble's median. Grey: burn-in, discarded. Well-mixed ensembles overlap and show "
         "no trend after the burn-in." + (f" One step in {stride} is drawn." if stride > 1 else ""),
-        # Thousands of overlapping translucent lines compress poorly: at 200 dpi the
-        # image alone is megabytes and most of the figure's writing time.
         dpi=TRACE_DPI,
         pdf=False,
     )
