@@ -1,11 +1,4 @@
-"""What every report section shares: the loaded run with its precomputed draws, and formatting.
-
-A section is a function ``section(ctx, ...) -> html.Section`` (or a list of them);
-:class:`ReportContext` holds what they all read (the run, the posterior draws for
-bands, the generator, the least-squares baseline, the data's suspicious points,
-whether the data are the paper's) and writes their figures and tables into the
-report's ``figures/`` and ``tables/`` folders.
-"""
+"""What every report section shares: the run's :class:`ReportContext`, number formats."""
 
 from __future__ import annotations
 
@@ -38,13 +31,7 @@ def binomial_range(n: int, p: float) -> tuple[int, int]:
 
 
 def unusual_statement(tail_probabilities: Sequence[float], level: float = UNUSUAL) -> str:
-    """How unusual the unusual observations are, given how many there are.
-
-    Under a correct model a two-sided predictive tail probability is about uniform,
-    so of ``m`` observations a binomial(m, ``level``) count falls below ``level`` by
-    chance; the sentence gives the count, the number expected and the chance of at
-    least that many.
-    """
+    """How many observations are unusual, against the binomial(m, ``level``) count of chance."""
     from scipy import stats
 
     p = np.asarray(tail_probabilities, dtype=float)
@@ -98,18 +85,16 @@ def fmt(value: float | None, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def num(value: float | None, digits: int = 4) -> Number | str:
+def num(value: float | None, digits: int = 4, style: str = "g") -> Number | str:
     """Return a right-aligned table number with ``digits`` significant digits (or an en dash)."""
     if value is None or not np.isfinite(value):
         return "–"
-    return Number(float(value), digits)
+    return Number(float(value), digits, style)
 
 
 def fixed3(value: float | None) -> Number | str:
     """Show a contraction with three decimals (0.99998 as 1.000, not 1)."""
-    if value is None or not np.isfinite(value):
-        return "–"
-    return Number(float(value), 3, "f")
+    return num(value, 3, "f")
 
 
 def um(U: float) -> float:
@@ -118,12 +103,7 @@ def um(U: float) -> float:
 
 
 def is_paper_data(dataset: Dataset) -> bool:
-    """Whether ``dataset`` is the paper's Table 1.
-
-    True for the shipped data set (name ``paper-table1``) and for a data file whose
-    ``# source:`` line declares the paper's Table 1 (names Kalayeh and "Table 1").
-    Only then does the report compare with the paper's numbers and curves.
-    """
+    """Whether ``dataset`` is the paper's Table 1: the shipped one, or a source naming it."""
     if dataset.name == PAPER_DATASET:
         return True
     source = str(dataset.metadata.get("source", "")).lower()
@@ -142,12 +122,7 @@ def _find_key(table: Any, key: str) -> Any:
 
 
 def eps_r_statement(config: Mapping[str, Any], eps_r: float, paper_data: bool) -> str:
-    """One phrase on where the run's relative permittivity comes from.
-
-    For the paper's data: the paper does not give it (docs/paper.md §5). Otherwise the
-    run's own value, with its source when the configuration states one
-    (an ``eps_r_source`` key anywhere in ``config.json``).
-    """
+    """Where the run's εr comes from: assumed (paper), or its ``eps_r_source`` in config.json."""
     if paper_data:
         return f"εr = {eps_r:g}, assumed (not given in the paper; docs/paper.md §5)"
     source = _find_key(config, "eps_r_source")
@@ -156,12 +131,7 @@ def eps_r_statement(config: Mapping[str, Any], eps_r: float, paper_data: bool) -
 
 
 def suspicious_forces(dataset: Dataset) -> list[int]:
-    """Indices of forces below the mean force at the next shallower depth.
-
-    Force must grow with indentation; a value below the one measured at a smaller
-    displacement is a suspicious point, whatever the data set. Depths are taken in
-    increasing order, repeats at one depth compared with the shallower depth's mean.
-    """
+    """Indices of forces below the mean force at the next shallower depth (force grows with U)."""
     if dataset.F is None:
         return []
     U = np.asarray(dataset.U, dtype=float)
@@ -178,23 +148,9 @@ def suspicious_forces(dataset: Dataset) -> list[int]:
 class ReportContext:
     """What the sections of one run's report read, and where they write.
 
-    Attributes
-    ----------
-    run : Run
-    figures, tables : Path
-        The report's ``figures/`` and ``tables/`` folders (created).
-    draws : dict of str to ndarray, shape (ndraws,)
-        At most ``max_draws`` posterior draws (SI) for bands and predictive checks.
-    rng : numpy.random.Generator
-        Seeded from the run's seed: the report of a run is reproducible.
-    fit : BaselineFit or None
-        The least-squares baseline (None where it does not apply).
-    suspicious : list of int
-        :func:`suspicious_forces` of the data.
-    paper_data : bool
-        :func:`is_paper_data`: only then the paper's values and curves are shown.
-    tau_factor : float
-        The run's convergence rule (chain longer than ``tau_factor`` tau).
+    ``draws``: at most ``max_draws`` posterior draws for bands and predictive checks;
+    ``rng``: seeded from the run's seed; ``fit``: the least-squares baseline or None;
+    ``tau_factor``: the run's convergence rule (chain longer than tau_factor tau).
     """
 
     run: Run
@@ -211,22 +167,22 @@ class ReportContext:
 
     @property
     def design(self) -> SensorDesign:
-        """The run's design (shortcut for ``run.design``)."""
+        """``run.design``."""
         return self.run.design
 
     @property
     def dataset(self) -> Dataset:
-        """The run's dataset (shortcut for ``run.dataset``)."""
+        """``run.dataset``."""
         return self.run.dataset
 
     @property
     def summary(self) -> Mapping[str, Any]:
-        """The run's summary (shortcut for ``run.summary``)."""
+        """``run.summary``."""
         return self.run.summary
 
     @property
     def likelihood(self) -> Any:
-        """The run's likelihood (shortcut for ``run.likelihood``)."""
+        """``run.likelihood``."""
         return self.run.likelihood
 
     def figure(
@@ -239,13 +195,7 @@ class ReportContext:
         dpi: float = 200.0,
         pdf: bool = True,
     ) -> None:
-        """Write ``fig`` as ``figures/<stem>.png`` (and ``.pdf``) and add it to ``section``.
-
-        ``dpi``: resolution of the PNG (and of any raster part of the PDF). ``pdf``:
-        whether a PDF is written and linked; the figures of the sensor and its
-        posterior are, the sampler's and the model check's diagnostics are read on
-        the page only (PNG).
-        """
+        """Write ``fig`` as ``figures/<stem>.png`` (and ``.pdf``) and add it to ``section``."""
         from bayes_tactile.reporting.plots import save_figure  # matplotlib only when drawing
 
         formats = ("png", "pdf") if pdf else ("png",)
@@ -264,12 +214,9 @@ class ReportContext:
         caption: str | None = None,
         summary: str | None = None,
     ) -> None:
-        """Add a table to ``section`` and write it as ``tables/<stem>.csv``.
+        """Add a table to ``section`` and write it (or ``csv_rows``) as ``tables/<stem>.csv``.
 
-        The CSV gets ``csv_rows`` (full-precision numbers) when given, else the rows
-        shown. A table of more than :data:`COLLAPSE_ROWS` rows is collapsed under
-        ``summary`` (default: its caption and row count), as ArviZ's and bilby's
-        result pages keep per-sample tables out of the way of the summary.
+        A table of more than :data:`COLLAPSE_ROWS` rows is collapsed under ``summary``.
         """
         collapsed = None
         if len(rows) > COLLAPSE_ROWS:
