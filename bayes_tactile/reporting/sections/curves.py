@@ -313,15 +313,8 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
         o = [units.shown("dC", observed.quantile(p)[j]) for p in (0.95, 0.5, 0.05)]
         where = "measured" if F_min <= force <= F_max else "extrapolated"
         csv_rows.append([float(force), *m, *o, where])
-        shown.append(
-            [
-                num(force, 3),
-                num(m[2]),
-                f"{fmt(m[0])} – {fmt(m[4])}",
-                f"{fmt(o[0])} – {fmt(o[2])}",
-                where,
-            ]
-        )
+        bands = [f"{fmt(m[0])} – {fmt(m[4])}", f"{fmt(o[0])} – {fmt(o[2])}"]
+        shown.append([num(force, 3), num(m[2]), *bands, where])
     section.subheading("Calibration table")
     section.paragraph(
         "Capacitance decrease C0 − C expected at a given applied force: median and 90% "
@@ -332,13 +325,8 @@ def _calibration_table(ctx: ReportContext, section: Section) -> None:
     ctx.table(
         section,
         "calibration_table",
-        [
-            "force F (N)",
-            "C0 − C median (fF)",
-            "mean curve, 90% (fF)",
-            "new reading, 90% (fF)",
-            "force range",
-        ],
+        ["force F (N)", "C0 − C median (fF)", "mean curve, 90% (fF)", "new reading, 90% (fF)"]
+        + ["force range"],
         shown,
         csv_header="F_N mean_q05_fF mean_q25_fF mean_q50_fF mean_q75_fF mean_q95_fF new_q05_fF "
         "new_q50_fF new_q95_fF range".split(),
@@ -358,21 +346,11 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
     for k, i in enumerate(back.index):
         dC = units.shown("dC", float(d.dC[i]))
         inside = bool(back.inside[k])
-        rows.append(
-            labels(i)
-            + [
-                num(d.U[i] * units.TO_UM, 4),
-                num(dC, 5),
-                num(back.F[k], 5),
-                num(back.median[k]),
-                f"{fmt(back.lower[k])} – {fmt(back.upper[k])}",
-                "inside" if inside else "outside",
-            ]
-        )
-        csv_rows.append(
-            labels(i)
-            + [um(d.U[i]), dC, back.F[k], back.median[k], back.lower[k], back.upper[k], inside]
-        )
+        F, median, lower, upper = back.F[k], back.median[k], back.lower[k], back.upper[k]
+        measured = [num(d.U[i] * units.TO_UM, 4), num(dC, 5), num(F, 5)]
+        where = "inside" if inside else "outside"
+        rows.append(labels(i) + [*measured, num(median), f"{fmt(lower)} – {fmt(upper)}", where])
+        csv_rows.append(labels(i) + [um(d.U[i]), dC, F, median, lower, upper, inside])
     lo, hi = binomial_range(back.n, 0.9)
     section.subheading("The force read back from each measured capacitance change")
     section.paragraph(
@@ -392,14 +370,8 @@ def _read_back_table(ctx: ReportContext, section: Section) -> None:
         section,
         "force_read_back",
         header
-        + [
-            "U (µm)",
-            "measured C0 − C (fF)",
-            "measured F (N)",
-            "predicted F median (N)",
-            "predicted F measurement, 90% (N)",
-            "measured F in interval",
-        ],
+        + ["U (µm)", "measured C0 − C (fF)", "measured F (N)", "predicted F median (N)"]
+        + ["predicted F measurement, 90% (N)", "measured F in interval"],
         rows,
         csv_header=header
         + "U_um C0_minus_C_fF F_measured_N F_median_N F_q05_N F_q95_N inside_90".split(),
@@ -439,18 +411,9 @@ def _data_table(ctx: ReportContext, section: Section) -> None:
         F = None if d.F is None else float(d.F[i])
         dC = None if d.dC is None else float(d.dC[i])
         flag = "force below a shallower one" if i in ctx.suspicious else ""
-        rows.append(
-            labels(i)
-            + [
-                num(d.U[i] * units.TO_UM),
-                num(F, 5),
-                num(None if dC is None else units.shown("dC", dC), 5),
-                flag,
-            ]
-        )
-        csv_rows.append(
-            labels(i) + [um(d.U[i]), F, None if dC is None else units.shown("dC", dC), flag]
-        )
+        decrease = None if dC is None else units.shown("dC", dC)
+        rows.append(labels(i) + [num(d.U[i] * units.TO_UM), num(F, 5), num(decrease, 5), flag])
+        csv_rows.append(labels(i) + [um(d.U[i]), F, decrease, flag])
     source = d.metadata.get("source", d.source)
     header = _label_header(ctx)
     ctx.table(
