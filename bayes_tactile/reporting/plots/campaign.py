@@ -1,8 +1,4 @@
-"""Campaign figures: each parameter across members, and the prior sensitivity.
-
-Each function takes arrays, draws on ``fig`` or ``ax`` (or a new Figure) and returns
-the Figure; none writes a file.
-"""
+"""Campaign figures: each parameter across members, and the prior sensitivity."""
 
 from __future__ import annotations
 
@@ -38,20 +34,10 @@ def forest_plot(
     ncols: int = 3,
     fig: Figure | None = None,
 ) -> Figure:
-    """One panel per parameter: median and 90% interval of every member.
+    """One panel per parameter: median and 90% interval of every member (rows ``labels``).
 
-    Parameters
-    ----------
-    labels : sequence of str, length m
-        Member names (rows, top to bottom).
-    intervals : mapping of str to ndarray, shape (m, 3), SI units
-        Per parameter the 5th percentile, median and 95th percentile of each member
-        (NaN where a member lacks the parameter); shown in display units.
-    groups : sequence of str, length m, optional
-        A label per member (for example its likelihood) that sets colour and marker.
-    ncols : int
-        Panels per row.
-    fig : Figure, optional
+    ``intervals``: per parameter an (m, 3) array of q05, q50, q95 (SI; NaN where a
+    member lacks it); ``groups``: a label per member that sets colour and marker.
     """
     labels = list(labels)
     m = len(labels)
@@ -113,14 +99,7 @@ def sensitivity_plot(
 ) -> Figure:
     """Shift of each posterior median between priors, in posterior sd (a dot per prior).
 
-    Parameters
-    ----------
-    parameters : sequence of str, length p
-    priors : sequence of str, length r
-        The priors compared with the reference.
-    shifts : ndarray, shape (p, r)
-        ``(median - median_ref) / sd_ref``; NaN where undefined.
-    ax : Axes, optional
+    ``shifts``: (parameters, priors) array of ``(median - median_ref) / sd_ref``.
     """
     shifts = np.asarray(shifts, dtype=float)
     p, r = len(parameters), len(priors)

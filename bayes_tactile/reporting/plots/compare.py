@@ -40,18 +40,8 @@ def design_curves_figure(
 ) -> Figure:
     """Capacitance decrease against force, median and 50%/90% bands, one colour per design.
 
-    Parameters
-    ----------
-    F_grid : ndarray, shape (m,), newtons
-    bands : mapping label -> ndarray, shape (5, m), farads
-        Quantiles 5, 25, 50, 75, 95% of ``C0 - C`` at each force (NaN where masked).
-    mode : str
-        The comparison mode, named in the title.
-    data : mapping label -> (F [N], C0 - C [F]), optional
-        Measured points of a design.
-    data_end : float, optional
-        The largest force of the calibration data, N: marked (the curves beyond it
-        are extrapolated), or named in the legend when beyond the axis.
+    ``bands``: per design the (5, m) quantiles 5-95% of ``C0 - C`` (F) on ``F_grid``
+    (N); ``data``: measured (F, C0 - C) points; ``data_end``: the data's largest force.
     """
     if fig is None:
         fig, ax = new_figure((7.0, 4.6))
@@ -98,14 +88,7 @@ def metric_intervals_figure(
     mode: str,
     fig: Figure | None = None,
 ) -> Figure:
-    """One panel per metric: median and 90% interval of every design.
-
-    Parameters
-    ----------
-    intervals : mapping metric -> mapping design label -> (q05, q50, q95), SI
-    units : mapping metric -> (scale, unit label)
-    titles : mapping metric -> panel title
-    """
+    """One panel per metric: median and 90% interval (SI, shown times ``units``' scale)."""
     metrics = list(intervals)
     axes = _grid(fig, len(metrics), height=2.6)
     fig = axes[0].figure
@@ -139,16 +122,7 @@ def sweep_figure(
     calibrated: float | None = None,
     fig: Figure | None = None,
 ) -> Figure:
-    """Each metric against the swept field: median with 50% and 90% bands.
-
-    Parameters
-    ----------
-    values : ndarray, shape (k,)
-        Swept values in the axis unit of ``field_label``.
-    quantiles : mapping metric -> ndarray, shape (5, k), SI
-    calibrated : float, optional
-        The calibrated sensor's value of the field (where the data are), marked.
-    """
+    """Each metric's (5, k) quantiles against the swept ``values``; ``calibrated`` is marked."""
     metrics: Sequence[str] = list(quantiles)
     axes = _grid(fig, len(metrics), height=3.0)
     fig = axes[0].figure

@@ -1,9 +1,4 @@
-"""Saving figures: the only file I/O of :mod:`bayes_tactile.reporting.plots`.
-
-Each file is written through :func:`bayes_tactile.io.files.atomic_path` (a temporary
-file in the target folder, renamed over the target), so a crash or a full disk never
-leaves a truncated figure where a good one was.
-"""
+"""Saving figures atomically: the only file I/O of :mod:`bayes_tactile.reporting.plots`."""
 
 from __future__ import annotations
 
@@ -26,29 +21,9 @@ def save_figure(
     formats: tuple[str, ...] = ("png", "pdf"),
     dpi: float = 200.0,
 ) -> dict[str, Path]:
-    """Write ``fig`` as ``<path_stem>.png`` and ``<path_stem>.pdf``, atomically.
+    """Write ``fig`` as ``<path_stem>.<format>`` for each of ``formats``, atomically.
 
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-    path_stem : str or path
-        Target without suffix; its folder must exist.
-    formats : tuple of str
-        Matplotlib output formats, default PNG and PDF.
-    dpi : float
-        Resolution of raster formats, dots per inch.
-
-    Returns
-    -------
-    dict of str to Path
-        The written file of each format.
-
-    Raises
-    ------
-    FileNotFoundError
-        The target folder does not exist.
-    ValueError
-        An empty ``formats`` or a suffix already on ``path_stem``.
+    Returns the file written for each format; the folder must exist.
     """
     stem = Path(path_stem)
     if not formats:
@@ -63,9 +38,7 @@ def save_figure(
         "pdf": {"Creator": "bayes_tactile (matplotlib)", "CreationDate": None},
     }
     engine = fig.get_layout_engine()
-    # A figure with a layout engine is laid out to its edges and needs no crop. One
-    # without is cropped to its artists ("tight"), measured here once for every
-    # format: savefig's own "tight" would draw the figure once more per format.
+    # A figure without a layout engine is cropped to its artists, measured once.
     crop = None if engine is not None else _tight_box(fig)
     written: dict[str, Path] = {}
     try:
@@ -76,9 +49,7 @@ def save_figure(
                     stream, format=fmt, dpi=dpi, metadata=metadata.get(fmt), bbox_inches=crop
                 )
             written[fmt] = target
-            if k == 0 and engine is not None:
-                # The first format's draw has laid the figure out (in figure
-                # coordinates, the same for every format): the others keep it.
+            if k == 0 and engine is not None:  # laid out once, for every format
                 fig.set_layout_engine("none")
     finally:
         if engine is not None:

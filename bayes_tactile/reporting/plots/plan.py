@@ -34,22 +34,9 @@ def eig_depth_figure(
 ) -> Figure:
     """Gain of one more reading against depth at each greedy step; readings per depth.
 
-    Parameters
-    ----------
-    depths_um : ndarray, shape (ncandidates,), micrometres
-    gains : ndarray, shape (readings, ncandidates), nats (or the utility's unit)
-        Gain of one more reading at each depth, at each greedy step (row 0: the first
-        reading, i.e. the EIG of a single reading).
-    gains_se : ndarray, shape (readings, ncandidates), as ``gains``
-        Monte Carlo standard errors of ``gains``.
-    chosen_um, even_um : sequence of float, micrometres
-        Depth of each reading of the chosen plan and of the evenly spaced plan.
-    z : float
-        Half-width of the error band in SE.
-    ylabel, title, chosen_label : str
-        What the gain is (default: the EIG, nats; the width target passes its own).
-    data_end_um : float, optional
-        The deepest depth of the calibration data the belief comes from, marked.
+    ``gains``, ``gains_se``: (readings, depths) gain and its Monte Carlo SE at each
+    step (row 0: the EIG of one reading), banded at ``z`` SE; ``chosen_um``,
+    ``even_um``: the depths of the chosen and the evenly spaced plans.
     """
     if fig is None:
         fig, (top, bottom) = new_figure((7.0, 6.0), 2, 1, sharex=True, height_ratios=[2.2, 1.0])

@@ -1,8 +1,4 @@
-"""Simulation-based calibration figures: rank histograms and ECDF differences.
-
-Each function takes arrays, draws on ``fig`` (or a new Figure) and returns the
-Figure; none writes a file.
-"""
+"""Simulation-based calibration figures: rank histograms and ECDF differences."""
 
 from __future__ import annotations
 
@@ -45,19 +41,10 @@ def rank_histograms(
     ncols: int = 4,
     fig: Figure | None = None,
 ) -> Figure:
-    """One histogram of the SBC ranks per parameter, with the pointwise binomial band.
+    """One histogram of the SBC ranks (``0..L``) per parameter, with the binomial band.
 
-    Parameters
-    ----------
-    ranks : mapping of str to ndarray of int, shape (N,)
-        Ranks in ``0..L``.
-    L : int
-    bins : int
-        Divides ``L + 1`` (equal-probability bins).
-    level : float
-        Coverage of the band of each bin count, Binomial(N, 1/bins) (Talts et al. 2018).
-    ncols : int
-    fig : Figure, optional
+    ``bins`` divides ``L + 1``; ``level``: coverage of the band of each bin count,
+    Binomial(N, 1/bins) (Talts et al. 2018).
     """
     if (L + 1) % bins:
         raise ValueError(f"bins = {bins} does not divide L + 1 = {L + 1}")
@@ -104,16 +91,8 @@ def ecdf_difference_plot(
 ) -> Figure:
     """ECDF of the fractional ranks minus the uniform CDF, with a simultaneous band.
 
-    Parameters
-    ----------
-    ranks : mapping of str to ndarray of int, shape (N,)
-    L : int
-    band : mapping
-        ``z`` (evaluation points ``i / (L + 1)``), ``lower`` and ``upper`` (band on
-        the count of ranks below ``i``), as in
-        :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
-    ncols : int
-    fig : Figure, optional
+    ``band``: ``z``, ``lower``, ``upper`` as from
+    :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
     """
     names = list(ranks)
     fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
