@@ -267,31 +267,26 @@ def dC_force_bands(
     F_grid = np.asarray(mean.F, dtype=float)
     shown_mean = units.shown("dC", mean.quantiles)
     shown_observed = units.shown("dC", observed.quantiles)
-    _draw_bands(ax, F_grid, shown_mean, shown_observed, mean.probs)
+    curve = None
     if reference is not None:
         F_r, dC_r = (np.asarray(v, dtype=float) for v in reference)
         keep = F_r <= F_grid[-1]
-        _reference_line(ax, F_r[keep], units.shown("dC", dC_r[keep]), reference_label)
+        curve = (F_r[keep], units.shown("dC", dC_r[keep]))
     unloading_points = None
     if unloading is not None and unloading.F is not None and unloading.dC is not None:
         unloading_points = (unloading.F, units.shown("dC", unloading.dC))
-        _draw_unloading(ax, *unloading_points)
+    points = None
     if dataset is not None:
         assert dataset.F is not None and dataset.dC is not None  # checked above
         x, y = dataset.F, units.shown("dC", dataset.dC)
         ringed = _indices(highlight, dataset.n, "F")
-        _draw_data(ax, x, y, dataset, ringed, highlight_note)
-        edges = [_at(shown_observed, observed.probs, p) for p in (0.05, 0.95)]
-        _frame(ax, x, y, F_grid, edges)
-        if unloading_points is not None:
-            contain_points(ax, *unloading_points)
-        contain_points(ax, x, y)
-        _mark_extrapolation(ax, float(np.max(x)))
+        points = (x, y, dataset, ringed, highlight_note)
+    bands = (shown_mean, shown_observed, mean.probs)
+    _draw_curves(ax, F_grid, *bands, curve, reference_label, unloading_points, points)
+    if dataset is not None:
         _label_depths(ax, x, y, dataset.U)
         if low is not None:
-            _draw_about_median(
-                low, F_grid, shown_mean, shown_observed, mean.probs, x, y, dataset, ringed
-            )
+            _draw_about_median(low, F_grid, *bands, x, y, dataset, ringed)
     else:
         ax.set_xlim(0.0, float(F_grid[-1]) * 1.02)
         ax.set_ylim(bottom=0.0)
@@ -304,6 +299,34 @@ def dC_force_bands(
             legend.remove()
         figure_legend(fig, [ax, low], ncols=3, loc="outside lower center")
     return fig
+
+
+def _draw_curves(
+    ax: Axes,
+    x: np.ndarray,
+    mean: np.ndarray,
+    observed: np.ndarray,
+    probs: np.ndarray,
+    reference: Reference,
+    reference_label: str | None,
+    unloading: Reference,
+    points: tuple[np.ndarray, np.ndarray, Dataset, list[int], str | None] | None,
+) -> None:
+    """The bands, a reference curve, unloading points and the data, the axes framing them."""
+    _draw_bands(ax, x, mean, observed, probs)
+    if reference is not None:
+        _reference_line(ax, *reference, reference_label)
+    if unloading is not None:
+        _draw_unloading(ax, *unloading)
+    if points is None:
+        return
+    xd, yd, dataset, ringed, note = points
+    _draw_data(ax, xd, yd, dataset, ringed, note)
+    _frame(ax, xd, yd, x, [_at(observed, probs, p) for p in (0.05, 0.95)])
+    if unloading is not None:
+        contain_points(ax, *unloading)
+    contain_points(ax, xd, yd)
+    _mark_extrapolation(ax, float(np.max(xd)))
 
 
 def _draw_about_median(
@@ -349,32 +372,27 @@ def _displacement_figure(
     mean = bands.F_mean if observable == "F" else bands.dC_mean
     observed = units.shown(observable, bands.F_obs if observable == "F" else bands.dC_obs)
     x = bands.U * units.TO_UM
-    _draw_bands(ax, x, units.shown(observable, mean), observed, bands.probs)
+    curve = None
     if reference is not None:
         U_r, y_r = (np.asarray(v, dtype=float) for v in reference)
-        _reference_line(ax, U_r * units.TO_UM, units.shown(observable, y_r), reference_label)
+        curve = (U_r * units.TO_UM, units.shown(observable, y_r))
     unloading = None if dataset is None else dataset.unloading
+    unloading_points = None
     if unloading is not None and getattr(unloading, observable) is not None:
-        unloading_points = (
-            unloading.U * units.TO_UM,
-            units.shown(observable, getattr(unloading, observable)),
-        )
-        _draw_unloading(ax, *unloading_points)
-    else:
-        unloading_points = None
+        y_unloading = units.shown(observable, getattr(unloading, observable))
+        unloading_points = (unloading.U * units.TO_UM, y_unloading)
+    points = None
     if dataset is not None:
         values = dataset.F if observable == "F" else dataset.dC
         if values is None:
             raise ValueError(f"{dataset.name}: no {observable} data to overlay")
         xd, yd = dataset.U * units.TO_UM, units.shown(observable, values)
-        ringed = _indices(highlight, dataset.n, observable)
-        _draw_data(ax, xd, yd, dataset, ringed, highlight_note)
-        _frame(ax, xd, yd, x, [_at(observed, bands.probs, p) for p in (0.05, 0.95)])
-        if unloading_points is not None:
-            contain_points(ax, *unloading_points)
-        contain_points(ax, xd, yd)
-        _mark_extrapolation(ax, float(np.max(xd)))
-    else:
+        points = (xd, yd, dataset, _indices(highlight, dataset.n, observable), highlight_note)
+    shown_mean = units.shown(observable, mean)
+    _draw_curves(
+        ax, x, shown_mean, observed, bands.probs, curve, reference_label, unloading_points, points
+    )
+    if dataset is None:
         ax.set_xlim(left=0.0)
         ax.set_ylim(bottom=0.0)
     ylabel = "contact force F (N)" if observable == "F" else CAPACITANCE_LABEL

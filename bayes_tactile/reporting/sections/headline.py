@@ -34,6 +34,9 @@ from bayes_tactile.reporting.sections.curves import (
 )
 
 HEADLINE_ORDER = parameters.REPORTED
+#: The parameters the model sees only through μ0 = C1 − C2 = 2 (C10 + C01) (eq. 10):
+#: whatever the data, their individual intervals are the prior's.
+RIDGE = ("C1", "C2", "C10", "C01")
 _CSV_HEADER = "name symbol unit median q05 q95 paper least_squares contraction set_by note".split()
 
 
@@ -59,7 +62,7 @@ def _baseline_value(name: str, fit: BaselineFit | None) -> float | None:
 
 def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool) -> str:
     likelihood = summary.get("likelihood", {})
-    if name in ("C1", "C2", "C10", "C01"):
+    if name in RIDGE:
         return "the model sees only C1 − C2: this interval is the prior's"
     if name == "mu0" and paper_data:
         return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED * TO_KPA:.2f} kPa"
@@ -89,10 +92,7 @@ def headline_rows(
 ) -> list[dict[str, Any]]:
     """Return the headline table as plain data, one dict per parameter, display units.
 
-    Keys: ``name``, ``symbol``, ``unit``, ``median``, ``q05``, ``q95``, ``paper``,
-    ``least_squares``, ``contraction``, ``set_by``, ``note``. ``median``, ``q05`` and
-    ``q95`` are summary.json's ``q50``, ``q05``, ``q95`` times the display factor;
-    ``paper`` is None unless ``paper_data`` (the data are the paper's Table 1).
+    The keys are the CSV's columns; ``paper`` is None unless ``paper_data``.
     """
     params = summary["parameters"]
     names = parameters.order(params)
@@ -107,7 +107,7 @@ def headline_rows(
         ref = paper_value(name, eps_r) if paper_data else None
         base = _baseline_value(name, fit)
         set_by = "fixed" if p.get("fixed") else identifiability.determined_by(shrink)
-        if name in ("C1", "C2", "C10", "C01"):
+        if name in RIDGE:
             set_by = "the prior (individually)"
         rows.append(
             {
@@ -128,15 +128,7 @@ def headline_rows(
 
 
 def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) -> str | None:
-    """Return the text of the NOT CONVERGED banner, or None for a converged run.
-
-    Parameters
-    ----------
-    summary : mapping
-        ``summary.json``; a missing ``converged`` counts as not converged.
-    tau_factor : float
-        The run's convergence rule (chain longer than ``tau_factor`` tau).
-    """
+    """Return the text of the NOT CONVERGED banner, or None for a converged run."""
     if summary.get("converged", False) is True:
         return None
     if summary.get("stop_reason"):
@@ -232,9 +224,6 @@ def _facts(ctx: ReportContext) -> list[str]:
     return items
 
 
-#: The parameters the model sees only through μ0 = C1 − C2 = 2 (C10 + C01) (eq. 10):
-#: whatever the data, their individual intervals are the prior's.
-RIDGE = ("C1", "C2", "C10", "C01")
 #: The identified quantities in the order a reader asks for them: the stiffness, the
 #: capacitance response, then the noise. Parameters not named here (a per-test
 #: offset, a baseline C0 of each test when it is sampled) follow the noise.
@@ -242,12 +231,7 @@ IDENTIFIED_FIRST = ("mu0", "q_eps_r", "gamma", "q", "sigma_F", "sigma_dC")
 
 
 def split_rows(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """The headline rows as (identified, set by the prior), each in reading order.
-
-    Set by the prior: the ridge parameters (:data:`RIDGE`) and any quantity whose
-    prior-to-posterior contraction says the prior determines it; the rest are
-    identified, :data:`IDENTIFIED_FIRST` first.
-    """
+    """The headline rows as (identified, set by the prior: :data:`RIDGE` and low contraction)."""
     prior = [r for r in rows if r["name"] in RIDGE or r["set_by"] == "the prior"]
     identified = [r for r in rows if r not in prior]
     rank = {name: k for k, name in enumerate(IDENTIFIED_FIRST)}
