@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -15,6 +14,7 @@ from bayes_tactile.reporting.plots.style import (
     figure_legend,
     figure_of,
     new_figure,
+    panel_grid,
     parameter_label,
     parameter_scale,
     parameter_symbol,
@@ -54,16 +54,10 @@ def forest_plot(
         g: (PALETTE[i % len(PALETTE)], _MARKERS[i % len(_MARKERS)])
         for i, g in enumerate(dict.fromkeys(groups))
     }
-    ncols = max(1, min(ncols, len(names)))
-    nrows = math.ceil(len(names) / ncols)
-    height = max(2.2, 0.28 * m + 1.2)
-    if fig is None:
-        fig, axes = new_figure((3.2 * ncols + 1.8, height * nrows), nrows, ncols, sharey=True)
-    else:
-        axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
-    axes = np.atleast_1d(axes).ravel()
+    size = (3.2, max(2.2, 0.28 * m + 1.2))
+    fig, axes = panel_grid(len(names), ncols, size, fig, pad=(1.8, 0.0), sharey=True)
     y = np.arange(m)[::-1]
-    for ax, name in zip(axes, names, strict=False):  # spare axes are hidden
+    for ax, name in zip(axes, names, strict=True):
         values = np.asarray(intervals[name], dtype=float) * parameter_scale(name)
         for i in range(m):
             color, marker = styles[groups[i]]
@@ -82,10 +76,8 @@ def forest_plot(
         ax.set_xlabel(parameter_label(name))
         ax.set_yticks(y, labels)
         ax.tick_params(axis="y", labelsize=7.5, labelleft=ax.get_subplotspec().is_first_col())
-    for ax in axes[len(names) :]:
-        ax.set_visible(False)
     if any(groups):
-        figure_legend(fig, axes[: len(names)], ncols=len(styles))
+        figure_legend(fig, axes, ncols=len(styles))
     return fig
 
 

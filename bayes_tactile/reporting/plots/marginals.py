@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 from bayes_tactile.reporting.plots.style import (
     ROLE_COLORS,
     figure_legend,
+    panel_grid,
     parameter_label,
     parameter_scale,
     styled,
@@ -33,11 +34,6 @@ CORNER_CAPTION = (
 )
 
 Prior = np.ndarray | Callable[[np.ndarray], np.ndarray]
-
-
-def _grid_shape(n: int, ncols: int) -> tuple[int, int]:
-    ncols = min(ncols, n)
-    return math.ceil(n / ncols), ncols
 
 
 @styled
@@ -61,11 +57,8 @@ def prior_posterior_marginals(
     if not names:
         raise ValueError("no parameters to show")
     prior = prior or {}
-    nrows, ncols = _grid_shape(len(names), ncols)
-    if fig is None:
-        fig = Figure(figsize=(2.6 * ncols + 0.4, 2.2 * nrows + 0.5), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
-    for ax, name in zip(axes, names, strict=False):  # spare axes are hidden below
+    fig, axes = panel_grid(len(names), ncols, (2.6, 2.2), fig, pad=(0.4, 0.5))
+    for ax, name in zip(axes, names, strict=True):
         scale = parameter_scale(name)
         post = np.asarray(posterior[name], dtype=float).ravel() * scale
         lo, hi = np.quantile(post, [0.005, 0.995])
@@ -129,8 +122,6 @@ def prior_posterior_marginals(
         ax.set_xlabel(parameter_label(name))
         ax.set_yticks([])
         ax.grid(False, axis="y")
-    for ax in axes[len(names) :]:
-        ax.set_visible(False)
     axes[0].set_ylabel("density")
     figure_legend(fig, axes)
     return fig

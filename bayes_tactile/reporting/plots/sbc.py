@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -11,24 +10,11 @@ from scipy import stats
 
 from bayes_tactile.reporting.plots.style import (
     ROLE_COLORS,
-    new_figure,
+    panel_grid,
     parameter_symbol,
     styled,
     tint,
 )
-
-
-def _panels(n: int, ncols: int, fig: Figure | None, size: tuple[float, float]):
-    ncols = max(1, min(ncols, n))
-    nrows = math.ceil(n / ncols)
-    if fig is None:
-        fig, axes = new_figure((size[0] * ncols, size[1] * nrows), nrows, ncols)
-    else:
-        axes = fig.subplots(nrows, ncols, squeeze=False)
-    axes = np.atleast_1d(axes).ravel()
-    for ax in axes[n:]:
-        ax.set_visible(False)
-    return fig, axes[:n]
 
 
 @styled
@@ -49,7 +35,7 @@ def rank_histograms(
     if (L + 1) % bins:
         raise ValueError(f"bins = {bins} does not divide L + 1 = {L + 1}")
     names = list(ranks)
-    fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
+    fig, axes = panel_grid(len(names), ncols, (2.7, 2.3), fig)
     width = (L + 1) // bins
     for ax, name in zip(axes, names, strict=True):
         r = np.asarray(ranks[name], dtype=int)
@@ -95,7 +81,7 @@ def ecdf_difference_plot(
     :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
     """
     names = list(ranks)
-    fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
+    fig, axes = panel_grid(len(names), ncols, (2.7, 2.3), fig)
     z = np.asarray(band["z"], dtype=float)
     for ax, name in zip(axes, names, strict=True):
         r = np.asarray(ranks[name], dtype=int)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import math
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, ParamSpec, TypeVar
 
@@ -196,6 +197,26 @@ def new_figure(
     """A :class:`matplotlib.figure.Figure` (no pyplot) with constrained layout, and its axes."""
     fig = Figure(figsize=figsize, layout="constrained")
     return fig, fig.subplots(nrows, ncols, squeeze=True, **subplot_kw)
+
+
+def panel_grid(
+    n: int,
+    ncols: int,
+    size: tuple[float, float],
+    fig: Figure | None = None,
+    pad: tuple[float, float] = (0.0, 0.0),
+    **subplot_kw: Any,
+) -> tuple[Figure, np.ndarray]:
+    """``n`` axes in rows of ``ncols``, each ``size`` inches (plus ``pad``); spare cells hidden."""
+    ncols = max(1, min(ncols, n))
+    nrows = math.ceil(n / ncols)
+    if fig is None:
+        figsize = (size[0] * ncols + pad[0], size[1] * nrows + pad[1])
+        fig = Figure(figsize=figsize, layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig, axes[:n]
 
 
 def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None:
