@@ -1,12 +1,7 @@
-"""Campaign figures: each parameter across members, and the prior sensitivity.
-
-Each function takes arrays, draws on ``fig`` or ``ax`` (or a new Figure) and returns
-the Figure; none writes a file.
-"""
+"""Campaign figures: each parameter across members, and the prior sensitivity."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -19,14 +14,13 @@ from bayes_tactile.reporting.plots.style import (
     figure_legend,
     figure_of,
     new_figure,
+    panel_grid,
     parameter_label,
     parameter_scale,
     parameter_symbol,
     styled,
     tint,
 )
-
-__all__ = ["forest_plot", "sensitivity_plot"]
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<")
 
@@ -40,24 +34,10 @@ def forest_plot(
     ncols: int = 3,
     fig: Figure | None = None,
 ) -> Figure:
-    """One panel per parameter: median and 90% interval of every member.
+    """One panel per parameter: median and 90% interval of every member (rows ``labels``).
 
-    Parameters
-    ----------
-    labels : sequence of str, length m
-        Member names (rows, top to bottom).
-    intervals : mapping of str to ndarray, shape (m, 3), SI units
-        Per parameter the 5th percentile, median and 95th percentile of each member
-        (NaN where a member lacks the parameter); shown in display units.
-    groups : sequence of str, length m, optional
-        A label per member (for example its likelihood) that sets colour and marker.
-    ncols : int
-        Panels per row.
-    fig : Figure, optional
-
-    Returns
-    -------
-    Figure
+    ``intervals``: per parameter an (m, 3) array of q05, q50, q95 (SI; NaN where a
+    member lacks it); ``groups``: a label per member that sets colour and marker.
     """
     labels = list(labels)
     m = len(labels)
@@ -74,16 +54,10 @@ def forest_plot(
         g: (PALETTE[i % len(PALETTE)], _MARKERS[i % len(_MARKERS)])
         for i, g in enumerate(dict.fromkeys(groups))
     }
-    ncols = max(1, min(ncols, len(names)))
-    nrows = math.ceil(len(names) / ncols)
-    height = max(2.2, 0.28 * m + 1.2)
-    if fig is None:
-        fig, axes = new_figure((3.2 * ncols + 1.8, height * nrows), nrows, ncols, sharey=True)
-    else:
-        axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
-    axes = np.atleast_1d(axes).ravel()
+    size = (3.2, max(2.2, 0.28 * m + 1.2))
+    fig, axes = panel_grid(len(names), ncols, size, fig, pad=(1.8, 0.0), sharey=True)
     y = np.arange(m)[::-1]
-    for ax, name in zip(axes, names, strict=False):  # spare axes are hidden
+    for ax, name in zip(axes, names, strict=True):
         values = np.asarray(intervals[name], dtype=float) * parameter_scale(name)
         for i in range(m):
             color, marker = styles[groups[i]]
@@ -102,10 +76,8 @@ def forest_plot(
         ax.set_xlabel(parameter_label(name))
         ax.set_yticks(y, labels)
         ax.tick_params(axis="y", labelsize=7.5, labelleft=ax.get_subplotspec().is_first_col())
-    for ax in axes[len(names) :]:
-        ax.set_visible(False)
     if any(groups):
-        figure_legend(fig, axes[: len(names)], ncols=len(styles))
+        figure_legend(fig, axes, ncols=len(styles))
     return fig
 
 
@@ -119,18 +91,7 @@ def sensitivity_plot(
 ) -> Figure:
     """Shift of each posterior median between priors, in posterior sd (a dot per prior).
 
-    Parameters
-    ----------
-    parameters : sequence of str, length p
-    priors : sequence of str, length r
-        The priors compared with the reference.
-    shifts : ndarray, shape (p, r)
-        ``(median - median_ref) / sd_ref``; NaN where undefined.
-    ax : Axes, optional
-
-    Returns
-    -------
-    Figure
+    ``shifts``: (parameters, priors) array of ``(median - median_ref) / sd_ref``.
     """
     shifts = np.asarray(shifts, dtype=float)
     p, r = len(parameters), len(priors)

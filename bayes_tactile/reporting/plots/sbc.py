@@ -1,12 +1,7 @@
-"""Simulation-based calibration figures: rank histograms and ECDF differences.
-
-Each function takes arrays, draws on ``fig`` (or a new Figure) and returns the
-Figure; none writes a file.
-"""
+"""Simulation-based calibration figures: rank histograms and ECDF differences."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -15,26 +10,11 @@ from scipy import stats
 
 from bayes_tactile.reporting.plots.style import (
     ROLE_COLORS,
-    new_figure,
+    panel_grid,
     parameter_symbol,
     styled,
     tint,
 )
-
-__all__ = ["rank_histograms", "ecdf_difference_plot"]
-
-
-def _panels(n: int, ncols: int, fig: Figure | None, size: tuple[float, float]):
-    ncols = max(1, min(ncols, n))
-    nrows = math.ceil(n / ncols)
-    if fig is None:
-        fig, axes = new_figure((size[0] * ncols, size[1] * nrows), nrows, ncols)
-    else:
-        axes = fig.subplots(nrows, ncols, squeeze=False)
-    axes = np.atleast_1d(axes).ravel()
-    for ax in axes[n:]:
-        ax.set_visible(False)
-    return fig, axes[:n]
 
 
 @styled
@@ -47,28 +27,15 @@ def rank_histograms(
     ncols: int = 4,
     fig: Figure | None = None,
 ) -> Figure:
-    """One histogram of the SBC ranks per parameter, with the pointwise binomial band.
+    """One histogram of the SBC ranks (``0..L``) per parameter, with the binomial band.
 
-    Parameters
-    ----------
-    ranks : mapping of str to ndarray of int, shape (N,)
-        Ranks in ``0..L``.
-    L : int
-    bins : int
-        Divides ``L + 1`` (equal-probability bins).
-    level : float
-        Coverage of the band of each bin count, Binomial(N, 1/bins) (Talts et al. 2018).
-    ncols : int
-    fig : Figure, optional
-
-    Returns
-    -------
-    Figure
+    ``bins`` divides ``L + 1``; ``level``: coverage of the band of each bin count,
+    Binomial(N, 1/bins) (Talts et al. 2018).
     """
     if (L + 1) % bins:
         raise ValueError(f"bins = {bins} does not divide L + 1 = {L + 1}")
     names = list(ranks)
-    fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
+    fig, axes = panel_grid(len(names), ncols, (2.7, 2.3), fig)
     width = (L + 1) // bins
     for ax, name in zip(axes, names, strict=True):
         r = np.asarray(ranks[name], dtype=int)
@@ -110,23 +77,11 @@ def ecdf_difference_plot(
 ) -> Figure:
     """ECDF of the fractional ranks minus the uniform CDF, with a simultaneous band.
 
-    Parameters
-    ----------
-    ranks : mapping of str to ndarray of int, shape (N,)
-    L : int
-    band : mapping
-        ``z`` (evaluation points ``i / (L + 1)``), ``lower`` and ``upper`` (band on
-        the count of ranks below ``i``), as in
-        :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
-    ncols : int
-    fig : Figure, optional
-
-    Returns
-    -------
-    Figure
+    ``band``: ``z``, ``lower``, ``upper`` as from
+    :func:`bayes_tactile.workflows.sbc.uniformity.uniformity_report`.
     """
     names = list(ranks)
-    fig, axes = _panels(len(names), ncols, fig, (2.7, 2.3))
+    fig, axes = panel_grid(len(names), ncols, (2.7, 2.3), fig)
     z = np.asarray(band["z"], dtype=float)
     for ax, name in zip(axes, names, strict=True):
         r = np.asarray(ranks[name], dtype=int)

@@ -1,10 +1,7 @@
 """The one figure style of bayes_tactile: fonts, sizes, a colour-blind-safe palette.
 
-Colours are the Okabe-Ito palette (Okabe & Ito 2008, "Color Universal Design"),
-which stays distinguishable under the common colour-vision deficiencies; every
-figure also separates its elements by line style or fill, not by colour alone.
-The style is applied with :func:`style_context` (a :func:`matplotlib.rc_context`),
-so the global ``rcParams`` are restored when a figure function returns.
+Colours are the Okabe-Ito palette (Okabe & Ito 2008, "Color Universal Design"); the
+style is applied in a :func:`matplotlib.rc_context` (:func:`style_context`).
 """
 
 from __future__ import annotations
@@ -12,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import math
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, ParamSpec, TypeVar
 
@@ -26,26 +24,6 @@ from bayes_tactile.physics import parameters
 if TYPE_CHECKING:
     from matplotlib.typing import RcKeyType
 
-__all__ = [
-    "OKABE_ITO",
-    "PALETTE",
-    "ROLE_COLORS",
-    "RC_PARAMS",
-    "style_context",
-    "styled",
-    "new_figure",
-    "figure_of",
-    "parameter_label",
-    "parameter_scale",
-    "parameter_symbol",
-    "tint",
-    "figure_legend",
-    "contain_points",
-    "data_groups",
-    "DataGroup",
-    "MICRO",
-]
-
 #: The eight Okabe-Ito colours.
 OKABE_ITO = {
     "black": "#000000",
@@ -59,19 +37,8 @@ OKABE_ITO = {
 }
 
 #: Colour cycle, most distinguishable first (yellow last: weak on white).
-PALETTE = tuple(
-    OKABE_ITO[name]
-    for name in (
-        "blue",
-        "orange",
-        "bluish_green",
-        "vermillion",
-        "reddish_purple",
-        "sky_blue",
-        "black",
-        "yellow",
-    )
-)
+_ORDER = "blue orange bluish_green vermillion reddish_purple sky_blue black yellow"
+PALETTE = tuple(OKABE_ITO[name] for name in _ORDER.split())
 
 #: What each colour means, the same in every figure.
 ROLE_COLORS = {
@@ -96,16 +63,7 @@ REPEAT_MARKERS = ("o", "s", "D", "v", "P", "X", "^", "<")
 
 @dataclasses.dataclass(frozen=True)
 class DataGroup:
-    """The data points of one test and repeat, and how every figure draws them.
-
-    Attributes
-    ----------
-    label : str
-        ``"test 2, repeat 1"`` (only the labels the data have), or ``"data"``.
-    index : ndarray of int
-        Rows of the data set in the group.
-    color, marker : str
-    """
+    """The data points (rows ``index``) of one test and repeat, ``label`` "test 2, repeat 1"."""
 
     label: str
     index: np.ndarray
@@ -116,9 +74,8 @@ class DataGroup:
 def data_groups(test: np.ndarray | None, repeat: np.ndarray | None, n: int) -> list[DataGroup]:
     """Split ``n`` data points by their test and repeat labels (None: the column is absent).
 
-    A data set without either column is one group labelled ``"data"`` (black circles);
-    otherwise each test gets a colour of :data:`TEST_COLORS` and each repeat a marker
-    of :data:`REPEAT_MARKERS`, the same in every figure of a report.
+    Each test gets a colour of :data:`TEST_COLORS`, each repeat a marker of
+    :data:`REPEAT_MARKERS`; without either column the points are one group, "data".
     """
     tests = np.ones(n, dtype=int) if test is None else np.asarray(test)
     repeats = np.ones(n, dtype=int) if repeat is None else np.asarray(repeat)
@@ -174,13 +131,8 @@ RC_PARAMS: dict[RcKeyType, Any] = {
     "hatch.linewidth": 0.8,
     "figure.dpi": 100,
     "savefig.dpi": 200,
-    # Constrained layout already fits labels and outside legends into the figure;
-    # save_figure crops only figures drawn without a layout engine.
-    "savefig.bbox": None,
-    # Type 3 glyphs (matplotlib's default): the PDF's text stays text (searchable,
-    # copyable); Type 42 would subset the TrueType font into every file, the largest
-    # single cost of writing a report's figures.
-    "pdf.fonttype": 3,
+    "savefig.bbox": None,  # save_figure crops a figure without a layout engine
+    "pdf.fonttype": 3,  # text stays text, without the font embedded in every file
 }
 
 
@@ -199,11 +151,7 @@ def parameter_symbol(name: str) -> str:
 
 
 def tint(color: str, amount: float) -> str:
-    """Return ``color`` mixed with white, as an opaque hex colour.
-
-    ``amount`` is the share of the colour (1: the colour, 0: white). Opaque tints
-    keep overlapping bands the colours their legend shows (transparent fills mix).
-    """
+    """``color`` mixed with white (``amount``: the colour's share), as an opaque hex colour."""
     rgb = np.asarray(mpl.colors.to_rgb(color))
     return mpl.colors.to_hex(1.0 - amount * (1.0 - rgb))
 
@@ -246,25 +194,33 @@ def figure_of(ax: Axes) -> Figure:
 def new_figure(
     figsize: tuple[float, float], nrows: int = 1, ncols: int = 1, **subplot_kw: Any
 ) -> tuple[Figure, Any]:
-    """Create a :class:`matplotlib.figure.Figure` (no pyplot) with constrained layout and axes.
-
-    Returns
-    -------
-    fig : Figure
-    axes : Axes or ndarray of Axes
-        As from ``Figure.subplots(nrows, ncols, squeeze=True)``.
-    """
+    """A :class:`matplotlib.figure.Figure` (no pyplot) with constrained layout, and its axes."""
     fig = Figure(figsize=figsize, layout="constrained")
     return fig, fig.subplots(nrows, ncols, squeeze=True, **subplot_kw)
 
 
-def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None:
-    """One legend for all ``axes``, above them, with each label once.
+def panel_grid(
+    n: int,
+    ncols: int,
+    size: tuple[float, float],
+    fig: Figure | None = None,
+    pad: tuple[float, float] = (0.0, 0.0),
+    **subplot_kw: Any,
+) -> tuple[Figure, np.ndarray]:
+    """``n`` axes in rows of ``ncols``, each ``size`` inches (plus ``pad``); spare cells hidden."""
+    ncols = max(1, min(ncols, n))
+    nrows = math.ceil(n / ncols)
+    if fig is None:
+        figsize = (size[0] * ncols + pad[0], size[1] * nrows + pad[1])
+        fig = Figure(figsize=figsize, layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig, axes[:n]
 
-    With constrained layout the legend sits outside the axes (``loc``, default
-    "outside upper center"), where it can hide no data; otherwise it goes on the
-    first axes.
-    """
+
+def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None:
+    """One legend for all ``axes``, each label once, outside them under constrained layout."""
     handles: dict[str, Any] = {}
     for ax in np.atleast_1d(axes).ravel():
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -281,10 +237,7 @@ def figure_legend(fig: Figure, axes: Any, ncols: int = 3, **kwargs: Any) -> None
 
 
 def contain_points(ax: Axes, x: np.ndarray, y: np.ndarray, pad: float = 0.05) -> None:
-    """Widen the axes limits (never narrow them) so every finite point ``(x, y)`` is inside.
-
-    The padding is ``pad`` of the axis span, so a marker at the edge is not cut.
-    """
+    """Widen the axes limits (never narrow them) so every finite point is inside, ``pad`` clear."""
     for values, get, put in ((x, ax.get_xlim, ax.set_xlim), (y, ax.get_ylim, ax.set_ylim)):
         values = np.asarray(values, dtype=float)
         values = values[np.isfinite(values)]

@@ -1,11 +1,7 @@
 """Section 1, what the calibration says about the sensor, and the banners at the top of the page.
 
-The first screen of the report: a one-line verdict of the checks, the quantities the
-data determine (median and 90% interval beside the least-squares baseline and, for
-the paper's own data only, the paper's values), the calibration curve over the
-data's range, the accuracy of a force read back from a reading, then the quantities
-the prior sets, each with the reason. Like the summary of an ArviZ or bilby result,
-the numbers a reader acts on come first and the sampler's details later.
+The numbers a reader acts on come first: a verdict of the checks, the quantities the
+data determine, the calibration curve, the read-back accuracy, then what the prior sets.
 """
 
 from __future__ import annotations
@@ -17,7 +13,7 @@ from typing import Any
 from bayes_tactile.inference import convergence, identifiability
 from bayes_tactile.inference.baseline import BaselineFit
 from bayes_tactile.inference.noise import FAMILIES
-from bayes_tactile.physics import paper, parameters
+from bayes_tactile.physics import paper, parameters, units
 from bayes_tactile.physics.units import TO_KPA, TO_UM
 from bayes_tactile.reporting.html import Section
 from bayes_tactile.reporting.sections.common import (
@@ -37,31 +33,11 @@ from bayes_tactile.reporting.sections.curves import (
     read_back_figure,
 )
 
-__all__ = [
-    "HEADLINE_ORDER",
-    "RIDGE",
-    "headline_rows",
-    "split_rows",
-    "verdict",
-    "convergence_warning",
-    "banners",
-    "headline",
-]
-
 HEADLINE_ORDER = parameters.REPORTED
-_CSV_HEADER = [
-    "name",
-    "symbol",
-    "unit",
-    "median",
-    "q05",
-    "q95",
-    "paper",
-    "least_squares",
-    "contraction",
-    "set_by",
-    "note",
-]
+#: The parameters the model sees only through μ0 = C1 − C2 = 2 (C10 + C01) (eq. 10):
+#: whatever the data, their individual intervals are the prior's.
+RIDGE = ("C1", "C2", "C10", "C01")
+_CSV_HEADER = "name symbol unit median q05 q95 paper least_squares contraction set_by note".split()
 
 
 def paper_value(name: str, eps_r: float) -> float | None:
@@ -86,7 +62,7 @@ def _baseline_value(name: str, fit: BaselineFit | None) -> float | None:
 
 def _note(name: str, summary: Mapping[str, Any], eps_r: float, paper_data: bool) -> str:
     likelihood = summary.get("likelihood", {})
-    if name in ("C1", "C2", "C10", "C01"):
+    if name in RIDGE:
         return "the model sees only C1 − C2: this interval is the prior's"
     if name == "mu0" and paper_data:
         return f"paper: from its C10, C01 (eq. 15); it prints {paper.MU0_PRINTED * TO_KPA:.2f} kPa"
@@ -116,10 +92,7 @@ def headline_rows(
 ) -> list[dict[str, Any]]:
     """Return the headline table as plain data, one dict per parameter, display units.
 
-    Keys: ``name``, ``symbol``, ``unit``, ``median``, ``q05``, ``q95``, ``paper``,
-    ``least_squares``, ``contraction``, ``set_by``, ``note``. ``median``, ``q05`` and
-    ``q95`` are summary.json's ``q50``, ``q05``, ``q95`` times the display factor;
-    ``paper`` is None unless ``paper_data`` (the data are the paper's Table 1).
+    The keys are the CSV's columns; ``paper`` is None unless ``paper_data``.
     """
     params = summary["parameters"]
     names = parameters.order(params)
@@ -134,7 +107,7 @@ def headline_rows(
         ref = paper_value(name, eps_r) if paper_data else None
         base = _baseline_value(name, fit)
         set_by = "fixed" if p.get("fixed") else identifiability.determined_by(shrink)
-        if name in ("C1", "C2", "C10", "C01"):
+        if name in RIDGE:
             set_by = "the prior (individually)"
         rows.append(
             {
@@ -155,15 +128,7 @@ def headline_rows(
 
 
 def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) -> str | None:
-    """Return the text of the NOT CONVERGED banner, or None for a converged run.
-
-    Parameters
-    ----------
-    summary : mapping
-        ``summary.json``; a missing ``converged`` counts as not converged.
-    tau_factor : float
-        The run's convergence rule (chain longer than ``tau_factor`` tau).
-    """
+    """Return the text of the NOT CONVERGED banner, or None for a converged run."""
     if summary.get("converged", False) is True:
         return None
     if summary.get("stop_reason"):
@@ -181,6 +146,12 @@ def convergence_warning(summary: Mapping[str, Any], tau_factor: float = 50.0) ->
     )
 
 
+def _failing(ctx: ReportContext) -> list[convergence.Check]:
+    """The failed convergence checks of the parameters."""
+    checks = convergence.parameter_checks(ctx.summary, ctx.tau_factor)
+    return [c for row in checks for c in row if c.passed is False]
+
+
 def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
     """The page's top banners as ``(message, title, level)``."""
     s = ctx.summary
@@ -188,12 +159,7 @@ def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
     warning = convergence_warning(s, ctx.tau_factor)
     if warning is not None:
         out.append((warning, "NOT CONVERGED", "danger"))
-    failing = [
-        f"{c.quantity} {c.diagnostic}"
-        for row in convergence.parameter_checks(s, ctx.tau_factor)
-        for c in row
-        if c.passed is False
-    ]
+    failing = [f"{c.quantity} {c.diagnostic}" for c in _failing(ctx)]
     if failing and s.get("converged", False):
         out.append(
             (
@@ -204,8 +170,7 @@ def banners(ctx: ReportContext) -> list[tuple[str, str, str]]:
                 "warning",
             )
         )
-    # The run's own warnings (data in an implausible unit, a fitted q or mu0 outside
-    # what this kind of sensor can have) as loud as a failed convergence.
+    # The run's own warnings (an implausible unit, q or mu0) as loud as a failed convergence.
     out += [
         (message.removeprefix("WARNING: "), "WARNING", "danger")
         for message in s.get("messages", [])
@@ -259,9 +224,6 @@ def _facts(ctx: ReportContext) -> list[str]:
     return items
 
 
-#: The parameters the model sees only through μ0 = C1 − C2 = 2 (C10 + C01) (eq. 10):
-#: whatever the data, their individual intervals are the prior's.
-RIDGE = ("C1", "C2", "C10", "C01")
 #: The identified quantities in the order a reader asks for them: the stiffness, the
 #: capacitance response, then the noise. Parameters not named here (a per-test
 #: offset, a baseline C0 of each test when it is sampled) follow the noise.
@@ -269,12 +231,7 @@ IDENTIFIED_FIRST = ("mu0", "q_eps_r", "gamma", "q", "sigma_F", "sigma_dC")
 
 
 def split_rows(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """The headline rows as (identified, set by the prior), each in reading order.
-
-    Set by the prior: the ridge parameters (:data:`RIDGE`) and any quantity whose
-    prior-to-posterior contraction says the prior determines it; the rest are
-    identified, :data:`IDENTIFIED_FIRST` first.
-    """
+    """The headline rows as (identified, set by the prior: :data:`RIDGE` and low contraction)."""
     prior = [r for r in rows if r["name"] in RIDGE or r["set_by"] == "the prior"]
     identified = [r for r in rows if r not in prior]
     rank = {name: k for k, name in enumerate(IDENTIFIED_FIRST)}
@@ -298,12 +255,7 @@ def verdict(ctx: ReportContext) -> str:
     """One line on the checks: convergence, the read-back coverage, unusual observations."""
     s = ctx.summary
     parts = []
-    failing = [
-        c
-        for row in convergence.parameter_checks(s, ctx.tau_factor)
-        for c in row
-        if c.passed is False
-    ]
+    failing = _failing(ctx)
     if s.get("converged", False) is not True:
         parts.append("the sampler did NOT converge (banner above)")
     elif failing:
@@ -327,13 +279,7 @@ def verdict(ctx: ReportContext) -> str:
 
 
 def headline(ctx: ReportContext) -> Section:
-    """Section 1: what the calibration says about the sensor, on the page's first screen.
-
-    The verdict of the checks in one line; the identified quantities with their
-    intervals; the calibration curve over the data's range; the accuracy of a force
-    read from a reading; then the quantities the prior sets, with the reason, and
-    the run's facts (collapsed).
-    """
+    """Section 1: what the calibration says about the sensor, on the page's first screen."""
     s = ctx.summary
     section = Section("1. What the calibration says about your sensor")
     section.paragraph(verdict(ctx))
@@ -365,8 +311,6 @@ def headline(ctx: ReportContext) -> Section:
         csv_rows=[[r[k] for k in csv_header] for r in identified],
         caption="What the data determine: posterior median and 90% credible interval",
     )
-    # The calibration curve and the read-back accuracy: the figures a user reads the
-    # sensor with (section 2 has their tables and the curves against displacement).
     calibration_figure(ctx, section)
     read_back_figure(ctx, section)
     prior_columns = [c for c in columns if c[1] not in ("least_squares", "set_by", "note")]
@@ -405,16 +349,17 @@ def _baseline_table(ctx: ReportContext, section: Section) -> None:
         "shares its C0's uncertainty."
     )
     params = ctx.summary["parameters"]
+    to_pF = 1.0 / units.CAPACITANCE["pF"]
     rows, csv_rows = [], []
     for test, readings in baseline["zero_readings"].items():
         p = params.get(f"C0[{test}]")
         if p is None:
             continue
-        sd = p["sd"] * 1e12
+        sd = p["sd"] * to_pF
         digits = max(0, min(12, 1 - math.floor(math.log10(sd)))) if sd > 0 else 6
 
         def pf(x: float, digits: int = digits) -> str:
-            return f"{x * 1e12:.{digits}f}"
+            return f"{x * to_pF:.{digits}f}"
 
         rows.append(
             [
@@ -423,19 +368,12 @@ def _baseline_table(ctx: ReportContext, section: Section) -> None:
                 pf(math.fsum(readings) / len(readings)),
                 pf(p["q50"]),
                 f"[{pf(p['q05'])}, {pf(p['q95'])}]",
-                f"{p['sd'] * 1e15:.3g}",
+                f"{p['sd'] * units.TO_FF:.3g}",
             ]
         )
-        csv_rows.append(
-            [
-                test,
-                ";".join(repr(c * 1e12) for c in readings),
-                p["q50"] * 1e12,
-                p["q05"] * 1e12,
-                p["q95"] * 1e12,
-                p["sd"] * 1e15,
-            ]
-        )
+        quantiles = [p[key] * to_pF for key in ("q50", "q05", "q95")]
+        zeros = ";".join(repr(c * to_pF) for c in readings)
+        csv_rows.append([test, zeros, *quantiles, p["sd"] * units.TO_FF])
     ctx.table(
         section,
         "baselines",
