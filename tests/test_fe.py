@@ -168,7 +168,7 @@ def test_frictionless_contact_conditions_hold_at_every_depth(frictionless):
     for depth, (x, active) in zip(curve.U / PAPER.H, states, strict=True):
         r = problem.residual(x)
         x1 = surface.X1 + x[surface.u1]
-        rise, slope = surface.sliding_face(x1)
+        rise, slope, _ = surface.sliding_face(x1)
         above = x[surface.u2] - (rise - depth)
         f2 = r[surface.u2]
         scale = np.max(np.abs(f2))

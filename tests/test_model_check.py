@@ -46,10 +46,10 @@ def test_one_depth_table_page_and_no_silent_overwrite(tmp_path):
     # frictionless top, f'(H) = 0) lies below it; the frictionless punch below that.
     assert row["eq10 relative error bonded [-]"] < 0
     assert row["F FE frictionless [N]"] < row["F FE bonded [N]"]
-    # The frictionless bound is the two-mesh estimate: no extrapolation, and the page
-    # says so and why.
-    assert np.isnan(row["F FE frictionless extrapolated [N]"])
-    assert "two-mesh estimate" in (out / "index.html").read_text()
+    # Both bounds come from the three meshes: an extrapolated force, no two-mesh
+    # fallback on the page.
+    assert np.isfinite(row["F FE frictionless extrapolated [N]"])
+    assert "two-mesh estimate" not in (out / "index.html").read_text()
     assert (out / "index.html").is_file() and (out / "figures" / "model_check.png").is_file()
     assert result.summary.startswith("eq. 10 is")
     with pytest.raises(ValueError, match="--force"):

@@ -43,7 +43,11 @@ frictionless one (its section 4.1):
   The contact set is found by an active set over the load steps: each step starts
   from the last step's set; Newton's method with the set fixed; then the nodes the
   punch pulls are freed and the free nodes inside the punch added, until the set
-  stops changing; a step that does not settle is halved.
+  stops changing. Newton's tangent includes the face's curvature (without it the
+  nodes on the corner converge linearly, and on the finest mesh too slowly to reach
+  the tolerance); where that term makes the tangent indefinite and a step stalls,
+  the step is solved again without it, and a step that still does not settle is
+  halved.
 
 Both edges are singular (stick next to free surface; a set that moves by whole
 nodes), so the force converges slowly and irregularly under refinement; the error
@@ -545,8 +549,8 @@ class _Surface:
         s = np.clip(x1 - (self.lp - self.r), 0.0, self.r)
         return self.r - np.sqrt(self.r * self.r - s * s)
 
-    def sliding_face(self, x1: Array) -> tuple[Array, Array]:
-        """Rise and slope of the face a frictionless contact slides on, at ``x1``.
+    def sliding_face(self, x1: Array) -> tuple[Array, Array, Array]:
+        """Rise, slope and curvature of the face a frictionless contact slides on.
 
         The flat face, the corner's circle up to its 45-degree point
         (``x1 = L_p - r (1 - 1/sqrt 2)``) and the circle's tangent beyond: a punch
@@ -559,9 +563,11 @@ class _Surface:
         sc = np.minimum(s, s_edge)
         c = np.sqrt(r * r - sc * sc)
         circle = s <= s_edge
+        c_safe = np.where(c > 0.0, c, 1.0)
         rise = np.where(circle, r - c, r - c + (s - s_edge))
-        slope = np.where(circle, sc / np.where(c > 0.0, c, 1.0), 1.0)
-        return rise, slope
+        slope = np.where(circle, sc / c_safe, 1.0)
+        curvature = np.where(circle & (s > 0.0), r * r / c_safe**3, 0.0)
+        return rise, slope, curvature
 
 
 @dataclasses.dataclass(frozen=True)
@@ -617,6 +623,7 @@ def _newton_on_face(
     *,
     tol: float,
     max_iter: int,
+    bending: float = 1.0,
 ) -> tuple[Array, int]:
     """Newton's method with the top nodes ``active`` on the punch's face, sliding freely.
 
@@ -624,11 +631,12 @@ def _newton_on_face(
     ``g = u2 - (rise(X1 + u1) - depth) = 0`` with ``u1`` free (no tangential
     traction); the linearisation ``du2 = rise' du1 - g`` eliminates ``u2``
     (``x = x + T dy - g``), so the reaction is normal to the face. The tangent is
-    ``T^T K T`` (the face's curvature is left out of it: quasi-Newton on the
-    corner, Newton on the flat part). Converged when the reduced residual ``T^T r``
-    (pressure rows scaled by mu0) is below ``tol`` times the norm of the contact
-    reactions and ``g`` vanishes to round-off. A step that would invert an element,
-    or (once on the face) not lower the reduced residual, is halved.
+    ``T^T K T`` plus the face's curvature times the contact reaction on the sliding
+    ``u1`` (times ``bending``; ``0``: quasi-Newton on the corner). Converged when the
+    reduced residual ``T^T r`` (pressure rows scaled by mu0) is below ``tol`` times
+    the norm of the contact reactions and ``g`` vanishes to round-off. A step that
+    would invert an element, or (once on the face) not lower the reduced residual,
+    is halved.
     """
     x = x.copy()
     n = x.size
@@ -648,13 +656,13 @@ def _newton_on_face(
         rr[u1[sliding]] += slope[sliding] * r[u2[sliding]]
         return rr[keep]
 
-    def state(x: Array) -> tuple[Array, Array, Array]:
-        rise, slope = surface.sliding_face(X1 + x[u1])
+    def state(x: Array) -> tuple[Array, Array, Array, Array]:
+        rise, slope, curvature = surface.sliding_face(X1 + x[u1])
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             r = problem.residual(x)
-        return r, x[u2] - (rise - depth), slope
+        return r, x[u2] - (rise - depth), slope, curvature
 
-    r, g, slope = state(x)
+    r, g, slope, curvature = state(x)
     round_off = 1e-12 * max(depth, 1e-300)
     on_face: list[float] = []
     for iteration in range(max_iter + 1):
@@ -679,15 +687,18 @@ def _newton_on_face(
         ).tocsc()
         d = np.zeros(n)
         d[u2] = -g
-        dx = T @ spsolve((T.T @ (K @ T)).tocsc(), -(T.T @ (r + K @ d)))
+        # The face's curvature: d(slope r_u2)/du1 = curvature r_u2 on the sliding u1.
+        bend = bending * curvature[sliding] * r[u2[sliding]]
+        bend = coo_matrix((bend, (column, column)), shape=(keep.size,) * 2)
+        dx = T @ spsolve((T.T @ (K @ T) + bend).tocsc(), -(T.T @ (r + K @ d)))
         for _ in range(12):
             trial = x + dx + d
-            r_t, g_t, slope_t = state(trial)
+            r_t, g_t, slope_t, curvature_t = state(trial)
             norm = float(np.linalg.norm(reduced(r_t, slope_t)))
             if np.isfinite(norm) and (misfit > 1e-6 * depth or norm < current):
                 break
             dx *= 0.5
-        x, r, g, slope = trial, r_t, g_t, slope_t
+        x, r, g, slope, curvature = trial, r_t, g_t, slope_t, curvature_t
     raise RuntimeError(
         f"Newton did not converge in {max_iter} iterations (reduced residual "
         f"{np.linalg.norm(reduced(r, slope)):.3e} against reactions {scale:.3e}, "
@@ -705,6 +716,7 @@ def _frictionless_step(
     *,
     tol: float,
     max_iter: int,
+    bending: float = 1.0,
 ) -> tuple[Array, Mask, int]:
     """One load step of the frictionless punch: Newton inside an active-set loop.
 
@@ -715,7 +727,9 @@ def _frictionless_step(
     history = []
     iterations = 0
     for _ in range(MAX_SWEEPS):
-        x, n = _newton_on_face(problem, surface, held, active, x, depth, tol=tol, max_iter=max_iter)
+        x, n = _newton_on_face(
+            problem, surface, held, active, x, depth, tol=tol, max_iter=max_iter, bending=bending
+        )
         iterations += n
         state = _contact_state(problem, surface, x, active, depth, 10.0 * tol)
         history.append(
@@ -755,9 +769,24 @@ def _frictionless_march(
         while pending:
             depth = pending[-1]
             try:
-                x_new, active_new, n = _frictionless_step(
-                    problem, surface, held, x, active, depth, tol=tol, max_iter=max_iter
-                )
+                try:
+                    x_new, active_new, n = _frictionless_step(
+                        problem, surface, held, x, active, depth, tol=tol, max_iter=max_iter
+                    )
+                except RuntimeError:
+                    # The face's curvature makes the tangent indefinite where the
+                    # punch presses hard on the corner: the step again without it.
+                    x_new, active_new, n = _frictionless_step(
+                        problem,
+                        surface,
+                        held,
+                        x,
+                        active,
+                        depth,
+                        tol=tol,
+                        max_iter=max_iter,
+                        bending=0.0,
+                    )
             except RuntimeError as error:
                 if len(pending) > MAX_SPLITS:
                     raise RuntimeError(
@@ -1010,8 +1039,7 @@ def solve_homogeneous(
 class MeshStudy:
     """Forces on meshes each halving the last's elements, and their extrapolation.
 
-    Three meshes, or two when only two were asked for or the finest did not converge
-    (``failure`` says why):
+    Three meshes, or two when the finest did not converge (``failure`` says why):
     a two-mesh estimate, the finer force with the difference of the two as its
     error and no extrapolation.
 
@@ -1054,22 +1082,16 @@ def mesh_convergence(
     U: ArrayLike,
     *,
     level: int = 1,
-    meshes: int = 3,
     **options,
 ) -> MeshStudy:
     """Solve on the meshes ``level``, ``2 level``, ``4 level`` and extrapolate (Richardson).
 
-    ``meshes = 2`` solves only the coarser two: the two-mesh estimate of
-    :class:`MeshStudy`. If the finest mesh does not converge (a :class:`RuntimeError`
-    of the solver), the study is that two-mesh estimate too, ``failure`` saying why;
-    if a coarser one fails, its error is raised.
+    If the finest mesh does not converge (a :class:`RuntimeError` of the solver), the
+    study is the two-mesh estimate of :class:`MeshStudy`, ``failure`` saying why; if a
+    coarser one fails, its error is raised.
     """
-    if meshes not in (2, 3):
-        raise ValueError(f"meshes = {meshes!r}; allowed: 2 or 3")
     levels = (level, 2 * level, 4 * level)
     curves = [solve_indentation(design, material, U, level=k, **options) for k in levels[:2]]
-    if meshes == 2:
-        return _two_mesh_study(U, curves, "")
     try:
         curves.append(solve_indentation(design, material, U, level=levels[2], **options))
     except RuntimeError as failure:

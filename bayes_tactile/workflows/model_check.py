@@ -2,9 +2,7 @@
 
 For one sensor and one material (C1, C2 given, or the posterior median of a finished
 run), the FE force (:mod:`bayes_tactile.physics.fe`) of each contact case, bonded and
-punch on three meshes, its Richardson extrapolation and mesh-error bar, and the
-frictionless punch's two-mesh estimate (the coarser two, without extrapolation: see
-:data:`FRICTIONLESS_MESHES`),
+frictionless punch, on three meshes, its Richardson extrapolation and mesh-error bar,
 against eq. 10's force, at each depth; the frictionless contact's edge against eq. 9's
 ``L_eff``; and the electrode thickness and gap of the FE field against eqs. 13-14. The
 result is a folder: ``model_check.csv`` (one row per depth, units in the headers as
@@ -36,12 +34,6 @@ KIND = "model-check"
 CSV_NAME = "model_check.csv"
 #: Default depths as fractions of H: the paper's 30-150 um on its 1 mm layer.
 DEFAULT_DEPTHS_OVER_H = np.arange(0.03, 0.151, 0.03)
-#: The frictionless punch's meshes: the coarser two of the three. On the finest its
-#: active set does not settle beyond about 60 um on the paper's sensor (Newton's
-#: residual stalls near 1e-8 of the reactions), and the failed attempt, with its
-#: halved steps, is most of the command's time.
-FRICTIONLESS_MESHES = 2
-
 #: The three meshes: levels 1, 2, 4 (each halves the last's elements).
 BASE_LEVEL = 1
 
@@ -177,8 +169,8 @@ def model_check(
     say(
         f"model-check: sensor {spec.name} ({spec.source}), C1 = {C1 / 1e3:.4g} kPa, "
         f"C2 = {C2 / 1e3:.4g} kPa ({source}), depths {np.round(U * 1e6, 2).tolist()} um; "
-        f"bonded punch on meshes {BASE_LEVEL}, {2 * BASE_LEVEL}, "
-        f"{4 * BASE_LEVEL}, frictionless on {BASE_LEVEL}, {2 * BASE_LEVEL}"
+        f"bonded and frictionless punch on meshes {BASE_LEVEL}, {2 * BASE_LEVEL}, "
+        f"{4 * BASE_LEVEL}"
     )
     design = spec.design
     material = fe.Material(C1, C2)
@@ -186,12 +178,7 @@ def model_check(
     finest = bonded.finest
     try:
         frictionless = fe.mesh_convergence(
-            design,
-            material,
-            U,
-            level=BASE_LEVEL,
-            meshes=FRICTIONLESS_MESHES,
-            contact="frictionless",
+            design, material, U, level=BASE_LEVEL, contact="frictionless"
         )
     except RuntimeError as error:
         # The frictionless active set failed on a coarser mesh as well: its columns
@@ -201,18 +188,12 @@ def model_check(
         frictionless = _failed_study(bonded)
     else:
         failed = ""
-        if len(frictionless.levels) == 2:
-            why = (
-                f"the finest mesh did not converge: {frictionless.failure}"
-                if frictionless.failure
-                else "its active set does not settle on the finest mesh beyond about 60 um "
-                "on the paper's sensor, and trying costs minutes"
-            )
+        if frictionless.failure:
             failed = (
                 f"The frictionless force is a two-mesh estimate (meshes "
                 f"{frictionless.levels[0]} and {frictionless.levels[1]}: the finer force, "
                 f"its mesh bar the difference of the two, no extrapolation and no observed "
-                f"order): {why}."
+                f"order): the finest mesh did not converge: {frictionless.failure}."
             )
             say(failed)
     F_model = model.contact_force(U, material.mu0, design)
