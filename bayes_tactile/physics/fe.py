@@ -698,6 +698,11 @@ def _newton_on_face(
             if np.isfinite(norm) and (misfit > 1e-6 * depth or norm < current):
                 break
             dx *= 0.5
+        else:
+            raise RuntimeError(
+                f"Newton's line search failed after {iteration} iterations (reduced "
+                f"residual {current:.3e} against reactions {scale:.3e})"
+            )
         x, r, g, slope, curvature = trial, r_t, g_t, slope_t, curvature_t
     raise RuntimeError(
         f"Newton did not converge in {max_iter} iterations (reduced residual "
