@@ -1,19 +1,22 @@
 """Coverage of mu0 when the data come from the finite-element model, not eq. 10.
 
-Force data simulated from the bonded-punch FE force of the paper's sensor
-(tests/data/fe-paper-bonded.csv, precomputed: an FE solve is seconds, the suite
-calibrates many data sets) plus Gaussian noise, calibrated with the analytical model
-(eq. 10) through the package's LogPosterior and emcee. Over SEEDS data sets, the
-fraction of 90% intervals of mu0 that hold the generating mu0:
+Force data simulated from the FE force of the paper's sensor, bonded and frictionless
+punch (tests/data/fe-paper-<contact>.csv, written by scripts/fe_curves.py: an FE solve
+is seconds, the suite calibrates many data sets) plus Gaussian noise, calibrated with
+the analytical model (eq. 10) through the package's LogPosterior and emcee. Over SEEDS
+data sets, the fraction of 90% intervals of mu0 that hold the generating mu0:
 
 * without the discrepancy term, and with it under the shipped prior delta_F ~ N(0,
-  0.1): the analytical force is 33-54% below the FE force (``model-check``), far more
-  than the noise, so the intervals miss;
-* with the discrepancy term and a prior informed by ``model-check`` (delta_F = FE /
-  eq. 10 - 1 ranges over 0.49-1.20 on 30-150 um: N(0.85, 0.35)).
+  0.1);
+* with the discrepancy term and a prior informed by ``model-check``: delta_F = FE /
+  eq. 10 - 1 over 30-150 um, its midpoint and half-range (bonded 0.49-1.20: N(0.85,
+  0.35); frictionless -0.01-0.26: N(0.12, 0.14)).
 
-The coverage table of benchmarks/RESULTS.md and docs/explanation/model-error.md is
-this test's output (``pytest -s``).
+The bonded error (33-54% of the FE force) is far beyond the noise: the intervals
+without the term, or under the shipped prior, miss. The frictionless error (+1% to
+-20%) is smaller; its rows are reported (``pytest -s``) and the model-check-informed
+one is checked against the binomial band. The coverage table of benchmarks/RESULTS.md
+and docs/explanation/model-error.md is this test's output.
 """
 
 from __future__ import annotations
@@ -34,15 +37,19 @@ from bayes_tactile.inference.priors.files import prior_from_mapping
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import PAPER
 
-FE_CURVE = Path(__file__).with_name("data") / "fe-paper-bonded.csv"
+DATA = Path(__file__).with_name("data")
 SEEDS = 20
 MU0 = paper.PARAMETERS["mu0"]
 SIGMA_F = 0.05  # N, known to the likelihood
 REPEATS = 2
+#: emcee steps per data set and the burn-in left out: a two-parameter posterior started
+#: on its ridge; every row's hits are within one of those of 1000 steps with 400 left
+#: out (benchmarks/RESULTS.md), at half the cost.
+STEPS, BURN = 500, 200
 
 
-def _fe_curve():
-    rows = np.loadtxt(FE_CURVE, delimiter=",", comments="#", skiprows=5)
+def _fe_curve(contact):
+    rows = np.loadtxt(DATA / f"fe-paper-{contact}.csv", delimiter=",", skiprows=5)
     return rows[:, 0] * 1e-6, rows[:, 1]
 
 
@@ -88,24 +95,34 @@ def _interval(U, F, prior, likelihood, seed, delta_start):
         moves=[(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)],
     )
     sampler.random_state = np.random.RandomState(seed).get_state()
-    sampler.run_mcmc(p0, 1000, progress=False)
-    draws = lp.to_natural(sampler.get_chain(discard=400, flat=True))
+    sampler.run_mcmc(p0, STEPS, progress=False)
+    draws = lp.to_natural(sampler.get_chain(discard=BURN, flat=True))
     mu0 = draws[:, lp.names.index("C1")] - lp.fixed["C2"]
     return np.quantile(mu0, [0.05, 0.95])
 
 
-def coverage_table():
-    """``{variant: (hits, seeds, median interval width / mu0)}``."""
-    U1, K = _fe_curve()
-    U = np.repeat(U1, REPEATS)
-    F_true = MU0 * np.repeat(K, REPEATS)
-    variants = {
+#: Per contact case: the variants, (delta_F's prior (mu, sigma), discrepancy term).
+VARIANTS = {
+    "bonded": {
         "no discrepancy": ((0.0, 0.1), False),
         "delta_F ~ N(0, 0.1) (shipped prior)": ((0.0, 0.1), True),
         "delta_F ~ N(0.85, 0.35) (from model-check)": ((0.85, 0.35), True),
-    }
+    },
+    "frictionless": {
+        "no discrepancy": ((0.0, 0.1), False),
+        "delta_F ~ N(0, 0.1) (shipped prior)": ((0.0, 0.1), True),
+        "delta_F ~ N(0.12, 0.14) (from model-check)": ((0.12, 0.14), True),
+    },
+}
+
+
+def coverage_table(contact):
+    """``{variant: (hits, seeds, median interval width / mu0)}`` for one contact case."""
+    U1, K = _fe_curve(contact)
+    U = np.repeat(U1, REPEATS)
+    F_true = MU0 * np.repeat(K, REPEATS)
     out = {}
-    for name, (delta_prior, discrepancy) in variants.items():
+    for name, (delta_prior, discrepancy) in VARIANTS[contact].items():
         prior = _prior(delta_prior[1], delta_prior[0])
         likelihood = _likelihood(discrepancy)
         hits, widths = 0, []
@@ -118,17 +135,32 @@ def coverage_table():
     return out
 
 
-@pytest.mark.slow
-def test_coverage_of_mu0_under_fe_data():
-    table = coverage_table()
+def _report(contact, table):
     # The 95% band of the number of hits of a calibrated 90% interval over SEEDS
     # independent data sets: binomial(SEEDS, 0.9) quantiles.
     low, high = stats.binom.ppf([0.025, 0.975], SEEDS, 0.9)
     for name, (hits, n, width) in table.items():
         print(
-            f"{name}: {hits}/{n} ({hits / n:.2f}), median width {100 * width:.1f}% of mu0; "
-            f"band {low:.0f}-{high:.0f}"
+            f"{contact}, {name}: {hits}/{n} ({hits / n:.2f}), median width "
+            f"{100 * width:.1f}% of mu0; band {low:.0f}-{high:.0f}"
         )
+    return low, high
+
+
+@pytest.mark.slow
+def test_coverage_of_mu0_under_bonded_fe_data():
+    table = coverage_table("bonded")
+    low, high = _report("bonded", table)
     assert table["no discrepancy"][0] < low
     assert table["delta_F ~ N(0, 0.1) (shipped prior)"][0] < low
     assert low <= table["delta_F ~ N(0.85, 0.35) (from model-check)"][0] <= high
+
+
+@pytest.mark.slow
+def test_coverage_of_mu0_under_frictionless_fe_data():
+    table = coverage_table("frictionless")
+    low, high = _report("frictionless", table)
+    # Eq. 10 is up to 20% from this FE force, far more than the noise (0.05 N on
+    # 0.9-4.9 N): without the term the intervals (about 2% of mu0 wide) miss.
+    assert table["no discrepancy"][0] < low
+    assert low <= table["delta_F ~ N(0.12, 0.14) (from model-check)"][0] <= high
