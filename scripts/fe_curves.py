@@ -25,9 +25,7 @@ LEVEL = 4
 def write_curve(contact: str) -> Path:
     """Solve ``contact`` on the level-4 mesh and write its CSV; returns the path."""
     material = fe.Material(paper.VALUES["C1"], paper.VALUES["C2"])
-    curve = fe.solve_indentation(
-        PAPER, material, DEPTHS_UM * 1e-6, contact=contact, level=LEVEL
-    )
+    curve = fe.solve_indentation(PAPER, material, DEPTHS_UM * 1e-6, contact=contact, level=LEVEL)
     mu0 = material.mu0
     path = DATA / f"fe-paper-{contact}.csv"
     lines = [

@@ -30,7 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     version = subprocess.run(
         [args.python, "-c", "import sys; print('%d.%d' % sys.version_info[:2])"],
-        check=True, capture_output=True, text=True,
+        check=True,
+        capture_output=True,
+        text=True,
     ).stdout.strip()
     lock = ROOT / "requirements" / f"py{version}.lock"
     with tempfile.TemporaryDirectory() as tmp:
@@ -43,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run([*pip, f"{ROOT}[test,docs]"], check=True)
         frozen = subprocess.run(
             [str(venv / "bin" / "python"), "-m", "pip", "freeze", "--exclude", "bayes_tactile"],
-            check=True, capture_output=True, text=True,
+            check=True,
+            capture_output=True,
+            text=True,
         ).stdout
     lock.parent.mkdir(exist_ok=True)
     header = (

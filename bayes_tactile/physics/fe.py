@@ -43,11 +43,9 @@ frictionless one (its section 4.1):
   The contact set is found by an active set over the load steps: each step starts
   from the last step's set; Newton's method with the set fixed; then the nodes the
   punch pulls are freed and the free nodes inside the punch added, until the set
-  stops changing. Newton's tangent includes the face's curvature (without it the
-  nodes on the corner converge linearly, and on the finest mesh too slowly to reach
-  the tolerance); where that term makes the tangent indefinite and a step stalls,
-  the step is solved again without it, and a step that still does not settle is
-  halved.
+  stops changing. Newton's tangent includes the face's curvature (the corner's nodes
+  converge linearly without it); a step that stalls with it (an indefinite tangent)
+  is solved again without it, and one that still does not settle is halved.
 
 Both edges are singular (stick next to free surface; a set that moves by whole
 nodes), so the force converges slowly and irregularly under refinement; the error
@@ -698,10 +696,10 @@ def _newton_on_face(
             if np.isfinite(norm) and (misfit > 1e-6 * depth or norm < current):
                 break
             dx *= 0.5
-        else:
+        if not np.isfinite(norm):
             raise RuntimeError(
-                f"Newton's line search failed after {iteration} iterations (reduced "
-                f"residual {current:.3e} against reactions {scale:.3e})"
+                f"Newton's line search found no admissible state after {iteration} "
+                f"iterations (reduced residual {current:.3e} against reactions {scale:.3e})"
             )
         x, r, g, slope, curvature = trial, r_t, g_t, slope_t, curvature_t
     raise RuntimeError(
@@ -806,7 +804,46 @@ def _frictionless_march(
         yield target, x, iterations, active
 
 
-def solve_indentation(
+def solve_indentation(design: SensorDesign, material: Material, U: ArrayLike, **options) -> FECurve:
+    """Indent the layer of ``design`` with the rigid flat punch to the depths ``U``.
+
+    Parameters
+    ----------
+    design : SensorDesign
+    material : Material
+    U : array_like, metres
+        Depths, positive, ascending.
+    **options
+        Keyword options (defaults in :func:`_solve`):
+    contact : {"bonded", "frictionless"}
+        The punch-layer interface (module docstring).
+    level : int
+        Mesh level (:func:`build_mesh`).
+    corner_radius : float, metres, optional
+        Radius of the punch's rounded corner; default ``H / 20`` (the paper gives
+        none). ``0`` is a sharp punch.
+    length_over_H, length :
+        The modelled half-length (:func:`build_mesh`).
+    max_step_over_H : float
+        Largest load increment, as a fraction of ``H``.
+    tol : float
+        Newton tolerance on the residual relative to the reactions.
+    max_iter : int
+        Newton iterations per solve before a step is halved or fails.
+    fem : FEMesh, optional
+        A mesh to reuse (built from the other arguments otherwise).
+    base : {"bonded", "frictionless"}
+        The layer's base: bonded (the sensor), or on rollers (``u2 = 0`` only, for
+        the uniform-compression check).
+
+    Returns
+    -------
+    FECurve
+    """
+    return _solve(design, material, U, **options)[0]
+
+
+def _solve(
     design: SensorDesign,
     material: Material,
     U: ArrayLike,
@@ -821,70 +858,6 @@ def solve_indentation(
     max_iter: int = 25,
     fem: FEMesh | None = None,
     base: Contact = "bonded",
-) -> FECurve:
-    """Indent the layer of ``design`` with the rigid flat punch to the depths ``U``.
-
-    Parameters
-    ----------
-    design : SensorDesign
-    material : Material
-    U : array_like, metres
-        Depths, positive, ascending.
-    contact : {"bonded", "frictionless"}
-        The punch-layer interface (module docstring).
-    level : int
-        Mesh level (:func:`build_mesh`).
-    corner_radius : float, metres, optional
-        Radius of the punch's rounded corner; default ``H / 20`` (the paper gives
-        none). ``0`` is a sharp punch.
-    length_over_H, length :
-        The modelled half-length (:func:`build_mesh`).
-    max_step_over_H : float
-        Largest load increment, as a fraction of ``H``.
-    tol : float
-        Newton tolerance on the residual relative to the reactions.
-    fem : FEMesh, optional
-        A mesh to reuse (built from the other arguments otherwise).
-    base : {"bonded", "frictionless"}
-        The layer's base: bonded (the sensor), or on rollers (``u2 = 0`` only, for
-        the uniform-compression check).
-
-    Returns
-    -------
-    FECurve
-    """
-    return _solve(
-        design,
-        material,
-        U,
-        contact=contact,
-        level=level,
-        corner_radius=corner_radius,
-        length_over_H=length_over_H,
-        length=length,
-        max_step_over_H=max_step_over_H,
-        tol=tol,
-        max_iter=max_iter,
-        fem=fem,
-        base=base,
-    )[0]
-
-
-def _solve(
-    design: SensorDesign,
-    material: Material,
-    U: ArrayLike,
-    *,
-    contact: Contact,
-    level: int,
-    corner_radius: float | None,
-    length_over_H: float,
-    length: float | None,
-    max_step_over_H: float,
-    tol: float,
-    max_iter: int,
-    fem: FEMesh | None,
-    base: Contact,
 ) -> tuple[FECurve, _Problem, _Surface, list[tuple[Array, Array]]]:
     """:func:`solve_indentation`, and the problem, the surface and the states.
 
