@@ -172,6 +172,16 @@ def rank_rhat(chains: np.ndarray) -> float:
     return max(_rhat_of(_z_scale(split)), _rhat_of(_z_scale(folded)))
 
 
+def ensemble_quantile_ess(draws: np.ndarray, walkers: int, value: float, *, thin: int = 1) -> float:
+    """ESS of the quantile at ``value``: :func:`ensemble_ess` of the indicator ``draws <= value``.
+
+    The ESS of the ``p`` quantile is that of the mean of its indicator (Vehtari et al.
+    2021, section 4.3); the tail ESS is the smaller of the 5% and 95% quantiles'.
+    Arguments as :func:`ensemble_ess`.
+    """
+    return _walker_ess((_by_walker(draws, walkers) <= value).astype(float), thin)
+
+
 def ensemble_mcse(draws: np.ndarray, walkers: int, *, thin: int = 1) -> float:
     """Monte Carlo standard error of the mean of the kept draws, ``sd / sqrt(ESS_mean)``."""
     x = np.asarray(draws, dtype=float)

@@ -27,6 +27,7 @@ from bayes_tactile.inference.convergence import (
     ESS_METHOD,
     ensemble_bulk_tail_ess,
     ensemble_ess,
+    ensemble_quantile_ess,
     rank_rhat,
 )
 from bayes_tactile.inference.posterior import LogPosterior, derived_quantities
@@ -321,21 +322,31 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 QUANTILES = (0.05, 0.5, 0.95)
 
 
-def quantile_diagnostics(draws: np.ndarray, walkers: int) -> dict[str, dict[str, Any]]:
-    """``{"q05": {"ess", "mcse"}, ...}`` of one quantity's kept draws (ensembles, steps * walkers).
+def quantile_diagnostics(
+    draws: np.ndarray, walkers: int, *, thin: int = 1
+) -> dict[str, dict[str, Any]]:
+    """``{"q05": {"ess", "mcse"}, ...}`` of one quantity's every post-burn-in step.
 
-    Each walker's series is one chain for ArviZ. Draws of shape (quantities,
-    ensembles, steps * walkers) give arrays, one value per quantity.
+    ``draws`` (ensembles, steps * walkers), of which every ``thin``-th step is kept (as
+    in ``posterior.nc``). ``ess``: the ensemble sampler's ESS of the indicator below the
+    kept draws' quantile; ``mcse``: ArviZ's quantile MCSE of the kept draws (each walker
+    a chain) scaled by ``sqrt(ess_arviz / ess)``, as ArviZ's ESS counts an ensemble's
+    walkers as independent. Draws of shape (quantities, ensembles, steps * walkers)
+    give arrays, one value per quantity.
     """
     x = np.asarray(draws, dtype=float)
-    if x.ndim == 3:
-        x = np.stack([_by_walker_chains(q, walkers) for q in x], axis=-1)
-    else:
-        x = _by_walker_chains(x, walkers)
+    steps = x[None] if x.ndim == 2 else x
+    kept = steps.reshape(*steps.shape[:2], -1, walkers)[:, :, ::thin]
+    chains = np.stack([_by_walker_chains(q.reshape(q.shape[0], -1), walkers) for q in kept], -1)
     out = {}
-    results = inference_data.quantile_ess_mcse(x, QUANTILES)
-    for p, (ess, mcse) in zip(QUANTILES, results, strict=True):
-        out[f"q{round(100 * p):02d}"] = {"ess": ess, "mcse": mcse}
+    results = inference_data.quantile_ess_mcse(chains, QUANTILES)
+    for p, (arviz_ess, arviz_mcse) in zip(QUANTILES, results, strict=True):
+        values = np.quantile(kept.reshape(len(kept), -1), p, axis=1)
+        pairs = zip(steps, values, strict=True)
+        ess = np.array([ensemble_quantile_ess(q, walkers, v, thin=thin) for q, v in pairs])
+        mcse = np.asarray(arviz_mcse) * np.sqrt(np.asarray(arviz_ess) / ess)
+        key = f"q{round(100 * p):02d}"
+        out[key] = {"ess": ess, "mcse": mcse} if x.ndim == 3 else {"ess": ess[0], "mcse": mcse[0]}
     return out
 
 
@@ -455,7 +466,11 @@ def summarise(
 
     # Every varying quantity's quantile ESS and MCSE in one ArviZ call per quantile (SI).
     quantiles = (
-        quantile_diagnostics(np.stack([post[n] for n in varying]), walkers) if varying else {}
+        quantile_diagnostics(
+            np.stack([every_step[n].reshape(K, -1) for n in varying]), walkers, thin=thin
+        )
+        if varying
+        else {}
     )
     parameters = {}
     for name in names:

@@ -165,10 +165,10 @@ def _quantile_table(ctx: ReportContext, section: Section, sampled: set[str]) -> 
         header += [f"{label} quantile ± MCSE", f"ESS {label}"]
         csv_header += [key, f"{key}_mcse", f"{key}_ess"]
     section.paragraph(
-        "Monte Carlo error of each reported quantile: ArviZ's quantile ESS (of the "
-        "indicator below the quantile, so each tail has its own) and MCSE (Vehtari et al. "
-        "2021, §4.3), each walker one chain. A tail ESS far below the bulk's means that "
-        "tail's quantile is the least certain figure of the row."
+        "Monte Carlo error of each reported quantile: the ensemble sampler's ESS of the "
+        "indicator below the quantile (so each tail has its own) and ArviZ's quantile "
+        "MCSE (Vehtari et al. 2021, §4.3) scaled to it. A tail ESS far below the bulk's "
+        "means that tail's quantile is the least certain figure of the row."
     )
     ctx.table(section, "quantile_mcse", header, rows, csv_header=csv_header, csv_rows=csv_rows)
 
