@@ -12,9 +12,9 @@ place that knows it.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import sys
+import io
+import threading
 import warnings
 from collections.abc import Collection, Mapping
 from importlib import metadata
@@ -48,36 +48,24 @@ def write(groups: Mapping[str, Any], *, uncompressed: Collection[str] = ()) -> b
     """The netCDF-4 bytes of ``groups`` (name -> ``xarray.Dataset``), in the order given.
 
     Every numeric variable is compressed with zlib, but those of the groups named in
-    ``uncompressed``; floats have NaN as their fill value (xarray's default).
+    ``uncompressed``; floats have NaN as their fill value (xarray's default). Written
+    through ``H5NetCDFStore`` under a lock of this process, so xarray looks up no
+    scheduler's lock (a dask.distributed one cannot name an in-memory file).
     """
     import xarray as xr
 
-    tree = xr.DataTree.from_dict(dict(groups))
-    encoding = {
-        f"/{name}": {var: {"zlib": True} for var in group.variables}
-        for name, group in groups.items()
-        if name not in uncompressed
-    }
-    with _local_write_lock():
-        view = tree.to_netcdf(None, engine="h5netcdf", encoding=encoding)
-    # A view of xarray's in-memory file: copied out and released (no BufferError later).
-    data = bytes(view)
-    if isinstance(view, memoryview):
-        view.release()
-    return data
-
-
-def _local_write_lock() -> contextlib.AbstractContextManager:
-    """Make xarray lock the write with a lock of this process.
-
-    Inside a dask.distributed worker xarray would take a cluster-wide lock named after
-    the file, which an in-memory buffer has not; Dask's synchronous scheduler locks
-    locally.
-    """
-    dask = sys.modules.get("dask")
-    if dask is None:
-        return contextlib.nullcontext()
-    return dask.config.set(scheduler="synchronous")
+    buffer = io.BytesIO()
+    root = xr.backends.H5NetCDFStore.open(buffer, mode="w", lock=threading.Lock())
+    try:
+        xr.Dataset().dump_to_store(root)
+        for name, group in groups.items():
+            encoding = None
+            if name not in uncompressed:
+                encoding = {var: {"zlib": True} for var in group.variables}
+            group.dump_to_store(root.get_child_store(name), encoding=encoding)
+    finally:
+        root.close()
+    return buffer.getvalue()
 
 
 def read(path: str | Path) -> Any:
