@@ -1,35 +1,12 @@
 """Run files (TOML) parsed into frozen dataclasses, validated key by key.
 
-A run file::
-
-    name = "paper-table1"
-    description = "..."
-    [data]
-    dataset = "paper-table1"         # a shipped name or a CSV path (relative to this file)
-    [sensor]
-    file = "../sensors/paper-20um.toml"   # the sensor file (relative to this file)
-    [prior]
-    file = "weakly-informative"       # a shipped name or a TOML path (relative to this file)
-    [likelihood.F]                    # see bayes_tactile.inference.likelihood
-    family = "student_t"
-    nu = 4
-    [sampler]
-    ensembles = 4
-    walkers = 32
-    seed = 1430
-
-The sensor is stated once, in a sensor file (``sensors/*.toml``, see
-:func:`bayes_tactile.physics.design.load_sensor`), which ``[sensor] file`` points
-at. An inline ``[design]`` table (changes from the paper's sensor, ``units``
-required as soon as it gives a length) is the alternative; giving both is refused,
-and giving neither means the paper's sensor of section 3.1.
-
-Unknown keys are refused with the file, the key and the allowed keys. No value is
-ever evaluated as code. The file is read by :func:`bayes_tactile.io.toml.read_toml`
-(a regular file of at most 1 MB). The ``[sampler]`` table becomes
-:class:`~bayes_tactile.inference.sampler.settings.SamplerSettings` (re-exported here),
-which checks its own values; :class:`~bayes_tactile.io.errors.ConfigError` is
-re-exported too.
+A run file names its data (``[data] dataset``), its sensor (``[sensor] file``, a
+sensor file, or an inline ``[design]``: never both; neither is the paper's sensor),
+its prior (``[prior] file``), its likelihood (:mod:`bayes_tactile.inference.likelihood`)
+and its ``[sampler]`` settings (:class:`~bayes_tactile.inference.sampler.settings.SamplerSettings`,
+which checks its own values); shipped names or paths relative to the file. Unknown
+keys are refused with the file, the key and the allowed keys; no value is evaluated
+as code. ``runs/paper-table1.toml`` is the example.
 """
 
 from __future__ import annotations
@@ -75,11 +52,7 @@ class RunConfig:
     sensor: SensorSpec = PAPER_SPEC
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved configuration as plain data (what ``config.json`` holds).
-
-        ``sensor``: the sensor's name and where its ``eps_r`` comes from, as stated
-        (the report quotes ``eps_r_source``).
-        """
+        """The resolved configuration as plain data (what ``config.json`` holds)."""
         return {
             "name": self.name,
             "description": self.description,
@@ -92,10 +65,7 @@ class RunConfig:
         }
 
     def config_hash(self) -> str:
-        """SHA-256 of the resolved configuration, excluding cosmetic fields.
-
-        :func:`bayes_tactile.rundir.read.resolved_config_hash` of :meth:`to_dict`.
-        """
+        """SHA-256 of the resolved configuration, excluding cosmetic fields (:meth:`to_dict`)."""
         return resolved_config_hash(self.to_dict())
 
 
@@ -108,17 +78,7 @@ MAX_BYTES = 1_000_000
 
 
 def check_run_name(name: Any, source: str) -> str:
-    """Return ``name`` if it can name a run directory, else raise.
-
-    A run name is 1-100 ASCII letters, digits, ``_``, ``-`` and ``.``, starting with
-    a letter or digit: no ``/``, no ``..``, no absolute path, so the run directory
-    is always a child of the run file's folder.
-
-    Raises
-    ------
-    ConfigError
-        Naming ``source`` and what is allowed.
-    """
+    """Return ``name`` if it can name a run directory (a child of the run file's folder)."""
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise ConfigError(
             f"{source}: name = {name!r}: must be 1-100 characters of letters, digits, '_', '-', "
@@ -140,13 +100,7 @@ def _resolve(value: str, base: Path, *, builtin: set[str], source: str, key: str
 def run_config_from_mapping(
     document: dict[str, Any], *, source: str, base: Path, overrides: dict[str, Any] | None = None
 ) -> RunConfig:
-    """Validate a parsed run file (``base`` resolves relative paths).
-
-    Raises
-    ------
-    ConfigError
-        Unknown or ill-typed keys, naming ``source``.
-    """
+    """Validate a parsed run file (``base`` resolves relative paths)."""
     from bayes_tactile.data.csv_reader import BUILTIN_DATASETS
     from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
@@ -209,11 +163,7 @@ def run_config_from_mapping(
 
 
 def _sensor(document, table, *, source: str, base: Path) -> tuple[SensorSpec, dict[str, Any]]:
-    """The run's sensor: ``[sensor] file`` or an inline ``[design]``, never both.
-
-    Returns the spec and the equivalent ``[design]`` table (the sensor file's values
-    as written, so a campaign's copy of the run reads back the same design).
-    """
+    """The run's sensor and its ``[design]`` table (a sensor file's values as written)."""
     sensor_table = table("sensor")
     design_table = table("design")
     if sensor_table and design_table:
@@ -251,13 +201,7 @@ def _sensor(document, table, *, source: str, base: Path) -> tuple[SensorSpec, di
 
 
 def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -> RunConfig:
-    """Read and validate a run file.
-
-    Raises
-    ------
-    ConfigError
-        Missing file, invalid TOML, or any invalid key (file, key and allowed values named).
-    """
+    """Read and validate a run file (a ConfigError names the file, the key and what is allowed)."""
     path = Path(path)
     document = read_toml(path, what="run file", max_bytes=MAX_BYTES, error=ConfigError)
     return run_config_from_mapping(

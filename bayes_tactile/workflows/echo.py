@@ -1,14 +1,11 @@
 """What the package understood of a run's inputs: the short echo printed before it starts.
 
-A new user's mistakes (lengths in the wrong unit, a flipped sign convention, the
-wrong data file) are visible in a dozen lines read before the sampler runs. The echo
-states the sensor's geometry in micrometres and its eps_r with the source, the
-data's depth, force and capacitance ranges in the file's own units, the number of
-tests, points and unloading rows, how dC's sign was read, and the likelihood and
-the prior in one line each.
-
-:func:`understood` returns the same as a dict of ``{label: text}`` (ordered) for a
-report to render as a table; :func:`echo_lines` formats it.
+The sensor's geometry in micrometres and its eps_r with the source, the data's ranges
+in the file's own units, the tests, points and unloading rows, how dC's sign was read,
+and the likelihood and the prior in one line each: a new user's mistakes (a wrong
+unit, a flipped sign, the wrong file) show before the sampler runs.
+:func:`understood` gives it as ``{label: text}`` for a report; :func:`echo_lines`
+formats it.
 """
 
 from __future__ import annotations
@@ -89,19 +86,8 @@ def understood_inputs(
 ) -> dict[str, str]:
     """What a fit of ``dataset`` with ``sensor`` will use, as ``{label: one line}``.
 
-    Parameters
-    ----------
-    sensor : SensorSpec
-    dataset : Dataset
-        The data as loaded (fitted loading rows, unloading kept aside).
-    likelihood, prior : str
-        One line each (a least-squares baseline says so in ``likelihood``).
-
-    Returns
-    -------
-    dict of str to str
-        Keys: sensor, geometry, eps_r, data, points, depth, force, capacitance,
-        dC sign, likelihood, prior (force/capacitance only when present).
+    ``likelihood`` and ``prior`` are one line each; force and capacitance lines only
+    when the data have them.
     """
     design = sensor.design
     out: dict[str, str] = {
@@ -129,15 +115,7 @@ def understood_inputs(
 
 
 def understood(cfg: RunConfig, dataset: Dataset, prior: Any | None = None) -> dict[str, str]:
-    """:func:`understood_inputs` of a run: its sensor, likelihood and prior.
-
-    Parameters
-    ----------
-    cfg : RunConfig
-    dataset : Dataset
-    prior : bayes_tactile.inference.priors.joint.Prior, optional
-        When given, the prior's line names its title and the sampled parameters.
-    """
+    """:func:`understood_inputs` of a run; with ``prior``, its title and sampled parameters."""
     used = [obs.describe() for obs in cfg.likelihood.observables]
     likelihood = "; ".join(used) if used else "none: the prior is sampled (prior_only)"
     prior_line = Path(cfg.prior).stem

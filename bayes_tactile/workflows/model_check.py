@@ -1,20 +1,13 @@
 """How far the analytical model is from the finite-element reference (``model-check``).
 
-For one sensor and one material (C1, C2 given, or the posterior median of a finished
-run), the FE force (:mod:`bayes_tactile.physics.fe`) of each contact case, bonded and
-punch on three meshes, its Richardson extrapolation and mesh-error bar, and the
-frictionless punch's two-mesh estimate (the coarser two, without extrapolation: see
-:data:`FRICTIONLESS_MESHES`),
-against eq. 10's force, at each depth; the frictionless contact's edge against eq. 9's
-``L_eff``; and the electrode thickness and gap of the FE field against eqs. 13-14. The
-result is a folder: ``model_check.csv`` (one row per depth, units in the headers as
-the data files have them), ``figures/model_check.png`` and ``.pdf``, and
-``index.html`` with the figure and the table.
-
-The FE force of an incompressible plane-strain Mooney-Rivlin layer depends on
-``mu0 = C1 - C2`` alone, as eq. 10 does (``tests/test_fe.py``), so the relative
-error of eq. 10 is a function of the geometry and the depth only: one check per
-sensor serves every material.
+For one sensor and one material (C1, C2 given, or a finished run's posterior medians):
+the FE force (:mod:`bayes_tactile.physics.fe`) of the bonded punch on three meshes with
+its Richardson extrapolation and mesh-error bar, and of the frictionless punch on
+the coarser two (:data:`FRICTIONLESS_MESHES`), against eq. 10 at each depth; the
+frictionless contact's edge against eq. 9's ``L_eff``; the FE electrode thickness and
+gap against eqs. 13-14. The folder holds ``model_check.csv`` (one row per depth),
+``figures/model_check.png`` and ``.pdf``, and ``index.html``. The FE force depends on
+``mu0 = C1 - C2`` alone, as eq. 10 does, so one check per sensor serves every material.
 """
 
 from __future__ import annotations
@@ -133,27 +126,10 @@ def model_check(
 ) -> ModelCheck:
     """FE against eq. 10 for the sensor file ``sensor``; write the folder ``out``.
 
-    Parameters
-    ----------
-    sensor : path
-        A sensor file (``sensors/*.toml``).
-    run : path, optional
-        A finished run: its posterior medians of C1 and C2.
-    C1, C2 : float, Pa, optional
-        The material, if no run is given.
-    depths_um : sequence of float, optional
-        Depths in micrometres (default ``0.03 H`` to ``0.15 H`` in five steps).
-    out : path, optional
-        The folder (default ``reports/model-check-<sensor name>`` under the current
-        directory).
-    force : bool
-        Replace a finished check in ``out``.
-
-    Raises
-    ------
-    ModelCheckError
-        Bad options, the ``fe`` extra missing, or a finished check in ``out``
-        without ``force``.
+    The material is ``run``'s posterior medians or ``C1``, ``C2`` (Pa); depths in
+    micrometres (default 0.03 H to 0.15 H); ``out`` defaults to
+    ``reports/model-check-<sensor name>``. Raises :class:`ModelCheckError` for bad
+    options, the ``fe`` extra missing, or a finished check in ``out`` without ``force``.
     """
     try:
         from bayes_tactile.physics import fe

@@ -1,45 +1,20 @@
 """One calibration run: a run file in, a run directory out.
 
-The run directory holds
+The run directory holds ``chain.h5`` (the emcee HDF5 backend, one group per ensemble:
+the checkpoint), ``posterior.nc`` (:mod:`bayes_tactile.rundir.posterior_file`),
+``config.json`` and ``config.toml``, and ``summary.json``, written last and sealed with
+the hashes of the files (:func:`bayes_tactile.rundir.read.seal_summary`): its presence
+marks a finished run. The directory carries the marker ``.bayes_tactile.json`` (kind
+``run``); a folder of files without it is refused before anything is written, but a
+run directory of bayes_tactile 0.2.0, recognised by its ``config.json``, is marked.
 
-* ``chain.h5``: the emcee HDF5 backend, one group per ensemble (the checkpoint);
-* ``posterior.nc``: ArviZ InferenceData (posterior with chain = ensemble,
-  posterior_predictive, sample_stats, log_likelihood per observation and observable,
-  observed_data, prior, constant_data; :mod:`bayes_tactile.rundir.posterior_file`);
-* ``summary.json``: convergence status and per-parameter statistics; written
-  last, so its presence marks a finished run;
-* ``config.json`` (the resolved configuration) and ``config.toml`` (the file as given).
-
-A finished run is never overwritten without ``force`` (which moves the old files to
-``replaced-<time>/``); a second process on the same directory is refused; an
-interrupted run resumes from ``chain.h5``.
-
-The run directory carries the marker ``.bayes_tactile.json`` (kind ``run``), written
-when the run creates or first uses it. A folder that holds files and carries no
-marker is refused before anything is written (so ``--out`` at a folder of the
-user's, or at ``/``, overwrites, moves and deletes nothing); a run directory of
-bayes_tactile 0.2.0, which has no marker, is recognised by its ``config.json`` (the
-run writer's keys, and a ``config_hash`` that is the hash of its content) and marked
-on first use. ``summary.json`` carries the SHA-256 of ``posterior.nc``,
-``config.json`` and itself (:func:`bayes_tactile.rundir.read.seal_summary`),
-verified whenever a finished run is loaded.
-
-Faults (docs/faults.md lists each with the test that shows it):
-
-* Everything that can be refused from the inputs (files, keys, walkers against the
-  number of parameters, a posterior that is zero wherever the prior has mass) is
-  refused before the run directory is touched. A run that fails before its first
-  checkpoint leaves the directory as it found it.
-* A process killed at any moment leaves the last complete checkpoint; temporary
-  files of killed writers are removed by the next process (under the lock).
-* Before resuming, the checkpoint is verified: readable, of this configuration, and
-  every stored log-posterior equal to the log-posterior recomputed at the stored
-  parameters (a file altered on disk is not trusted). An untrusted ``chain.h5`` is
-  moved to ``replaced-<time>/`` and the run falls back to ``chain.h5.prev`` (the
-  checkpoint this run last resumed from, a hard link kept while the run is
-  unfinished) when that one verifies, or starts clean; the message says which.
-* A write that fails (disk full, read-only) raises
-  :class:`~bayes_tactile.io.files.OutputError` naming the file and what is intact.
+Faults (docs/faults.md lists each with the test that shows it): every input that can
+be refused is refused before the directory is touched, and a run that fails before
+its first checkpoint leaves the directory as it found it; a finished run is never
+overwritten without ``force`` (``replaced-<time>/``); a second process is refused;
+an interrupted run resumes from a checkpoint verified against the log-posterior,
+else from ``chain.h5.prev``, else clean; a failed write raises
+:class:`~bayes_tactile.io.files.OutputError` naming the file and what is intact.
 """
 
 from __future__ import annotations
@@ -114,20 +89,15 @@ from bayes_tactile.rundir.read import (
 from bayes_tactile.workflows.config import RunConfig, check_run_name, load_run_config
 from bayes_tactile.workflows.echo import echo_lines, understood
 
-RUN_FILES = [
-    "summary.json",
-    "posterior.nc",
-    "chain.h5",
-    "chain.h5.prev",
-    "config.json",
-    "config.toml",
-]
+RUN_FILES = ["summary.json", "posterior.nc", CHECKPOINT, PREVIOUS, "config.json", "config.toml"]
 #: Marker kind of a run directory (:data:`bayes_tactile.io.files.MARKER`).
 RUN_KIND = "run"
 #: Keys of the config.json the run writes (RunConfig.to_dict() and three hashes).
 _CONFIG_KEYS = {"name", "dataset", "design", "prior", "likelihood", "sampler", "config_hash"}
 #: Prior draws at which the log-posterior must be finite somewhere before a run starts.
 START_DRAWS = 2000
+#: The dependencies whose versions summary.json records.
+_VERSIONED = "numpy scipy emcee arviz h5py h5netcdf xarray corner matplotlib".split()
 
 
 class ResultExistsError(UserError, ValueError):
@@ -192,20 +162,37 @@ class RunOutcome:
         return display.headline_html("RunOutcome", *self._headline())
 
 
+@dataclasses.dataclass
+class _Job:
+    """A run's checked inputs, its directory and its messages, shared by its steps."""
+
+    cfg: RunConfig
+    dataset: Dataset
+    prior: Any
+    log_posterior: LogPosterior
+    fingerprint: str
+    out_dir: Path
+    on_message: Callable[[str], None] | None
+    messages: list[str] = dataclasses.field(default_factory=list)
+
+    def hashes(self) -> dict[str, str]:
+        """The hashes of the configuration, the data and the prior, as config.json has them."""
+        return {
+            "config_hash": self.cfg.config_hash(),
+            "data_sha256": self.dataset.sha256,
+            "prior_sha256": self.prior.sha256,
+        }
+
+    def note(self, message: str) -> None:
+        self.messages.append(message)
+        if self.on_message is not None:
+            self.on_message(message)
+
+
 def versions() -> dict[str, str]:
     """Versions of Python, bayes_tactile and its numerical dependencies."""
     out = {"python": platform.python_version(), "bayes_tactile": __version__}
-    for name in (
-        "numpy",
-        "scipy",
-        "emcee",
-        "arviz",
-        "h5py",
-        "h5netcdf",
-        "xarray",
-        "corner",
-        "matplotlib",
-    ):
+    for name in _VERSIONED:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:  # pragma: no cover
@@ -214,15 +201,8 @@ def versions() -> dict[str, str]:
 
 
 def _fingerprint(cfg: RunConfig, dataset: Dataset, prior: Any) -> str:
-    text = json.dumps(
-        {
-            "config": cfg.config_hash(),
-            "data": dataset.sha256,
-            "prior": prior.sha256,
-            "version": __version__,
-        },
-        sort_keys=True,
-    )
+    inputs = {"config": cfg.config_hash(), "data": dataset.sha256, "prior": prior.sha256}
+    text = json.dumps({**inputs, "version": __version__}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -257,12 +237,7 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
 
 
 def _is_run_directory_of_0_2_0(directory: Path) -> bool:
-    """Whether ``directory`` is a run directory written before the marker existed.
-
-    Judged by content: ``config.json`` is a JSON object with the run writer's keys
-    whose ``config_hash`` is the hash of its own content (a file of the user's that
-    happens to be called config.json is not one).
-    """
+    """Whether ``directory`` holds a config.json of the run writer's, hashed as it hashes it."""
     try:
         config = json.loads((directory / "config.json").read_text(encoding="utf-8"))
         return (
@@ -275,23 +250,9 @@ def _is_run_directory_of_0_2_0(directory: Path) -> bool:
 
 
 def mark_run_directory(directory: str | Path) -> None:
-    """Mark ``directory`` (which exists) as a run directory, if it is not marked yet.
-
-    For a caller that creates the run directory itself and puts its own files in it
-    before the run (a campaign member's run file and data).
-    """
+    """Mark ``directory`` (which exists) as a run directory, if it is not marked yet."""
     if marker_kind(directory) != RUN_KIND:
         write_marker(directory, RUN_KIND, written_by=f"bayes_tactile {__version__}")
-
-
-def _claim_run_directory(out_dir: Path) -> str:
-    """Refuse a run directory that is not ours, before anything is written.
-
-    Returns the state of :func:`bayes_tactile.io.files.check_output_directory`.
-    """
-    return check_output_directory(
-        out_dir, RUN_KIND, what="run directory", recognise=_is_run_directory_of_0_2_0
-    )
 
 
 def _check_startable(cfg: RunConfig, log_posterior: LogPosterior, prior: Any) -> None:
@@ -335,11 +296,7 @@ def _undo(out_dir: Path, existed: bool, before: set[str], moved: Path | None) ->
 
 
 def _inputs(cfg: RunConfig) -> tuple[Dataset, Any, LogPosterior]:
-    """Read and check the data and prior of a run, before its directory is touched.
-
-    Returns the dataset, the prior and the log-posterior; raises the ValueError of
-    the first input refused (data against the design, prior, a run that cannot start).
-    """
+    """The data, prior and log-posterior of a run, checked before its directory is touched."""
     dataset = load_dataset(cfg.dataset)
     check_against_design(dataset, cfg.design)
     prior = load_prior(cfg.prior)
@@ -361,16 +318,7 @@ def _lock(stack: contextlib.ExitStack, out_dir: Path, existed: bool) -> None:
 
 
 def _take_over(out_dir: Path, state: str, force: bool, note: Callable[[str], None]) -> None:
-    """Mark the locked run directory, clear dead temporaries, refuse a finished run.
-
-    ``state`` is :func:`_claim_run_directory`'s. A finished result is moved aside
-    (``force``) by the caller, which undoes the move if the run fails early.
-
-    Raises
-    ------
-    ResultExistsError
-        A finished result exists and ``force`` is false.
-    """
+    """Mark the locked run directory, clear dead temporaries, refuse a finished run."""
     if state != "ours":
         mark_run_directory(out_dir)
     if state == "unmarked":
@@ -396,44 +344,24 @@ def _recorded_failure(path: Path) -> str | None:
     return None
 
 
-def _resume_point(
-    out_dir: Path,
-    cfg: RunConfig,
-    dataset: Dataset,
-    prior: Any,
-    log_posterior: LogPosterior,
-    fingerprint: str,
-    note: Callable[[str], None],
-) -> int:
-    """Find the checkpoint to resume from, then write config.json and config.toml.
-
-    Returns the steps per ensemble of a trusted checkpoint (0: start clean); a
-    checkpoint resumed from is kept as ``chain.h5.prev`` until the run finishes.
-    """
+def _resume_point(job: _Job) -> None:
+    """Find the checkpoint to resume from (kept as chain.h5.prev), then write the config files."""
+    cfg, out_dir = job.cfg, job.out_dir
     resume_from = recover_checkpoint(
         out_dir,
-        log_posterior,
+        job.log_posterior,
         cfg.sampler,
-        fingerprint,
-        note,
+        job.fingerprint,
+        job.note,
         configuration=("config.json", "config.toml"),
     )
-    resolved = cfg.to_dict()
-    resolved.update(
-        {
-            "config_hash": cfg.config_hash(),
-            "data_sha256": dataset.sha256,
-            "prior_sha256": prior.sha256,
-            "written_by": f"bayes_tactile {__version__}",
-        }
-    )
+    resolved = {**cfg.to_dict(), **job.hashes(), "written_by": f"bayes_tactile {__version__}"}
     atomic_write_json(out_dir / "config.json", resolved)
     if Path(cfg.source).is_file():
         atomic_write_text(out_dir / "config.toml", Path(cfg.source).read_text(encoding="utf-8"))
     if resume_from:
         keep_previous(out_dir)
-        note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
-    return resume_from
+        job.note(f"resumed from the checkpoint at step {resume_from} of each ensemble")
 
 
 def run(
@@ -495,15 +423,12 @@ def run(
     out_dir = run_directory(cfg, out)
     dataset, prior, log_posterior = _inputs(cfg)
     fingerprint = _fingerprint(cfg, dataset, prior)
-    messages: list[str] = []
+    job = _Job(cfg, dataset, prior, log_posterior, fingerprint, out_dir, on_message)
+    note = job.note
     show_progress = cfg.sampler.progress if progress is None else progress
-
-    def note(message: str) -> None:
-        messages.append(message)
-        if on_message is not None:
-            on_message(message)
-
-    state = _claim_run_directory(out_dir)
+    state = check_output_directory(
+        out_dir, RUN_KIND, what="run directory", recognise=_is_run_directory_of_0_2_0
+    )
     existed = out_dir.is_dir()
     before = set(os.listdir(out_dir)) if existed else set()
     checkpoint = out_dir / CHECKPOINT
@@ -516,7 +441,7 @@ def run(
                 moved = move_aside(out_dir, RUN_FILES)
                 if moved is not None:
                     note(f"moved the previous result to {moved}")
-            _resume_point(out_dir, cfg, dataset, prior, log_posterior, fingerprint, note)
+            _resume_point(job)
             for text in dataset.notes:
                 note(f"note: {text}")
             for warning in scale_warnings(dataset, cfg.design):
@@ -525,31 +450,11 @@ def run(
             # not kept among the run's messages (a report rebuilds it with understood()).
             if on_message is not None:
                 on_message("\n".join(echo_lines(understood(cfg, dataset, prior))))
-            result = _sample(
-                cfg,
-                log_posterior,
-                prior,
-                checkpoint,
-                fingerprint,
-                stop_after_chunks,
-                show_progress,
-                note,
-            )
+            result = _sample(job, stop_after_chunks, show_progress)
             done = result.steps >= cfg.sampler.max_steps or result.stop_reason is not None
             if not (result.converged or done):
-                return RunOutcome(out_dir, "interrupted", None, result, messages)
-            outcome = _finish(
-                cfg,
-                result,
-                log_posterior,
-                prior,
-                dataset,
-                fingerprint,
-                out_dir,
-                command,
-                messages,
-                note,
-            )
+                return RunOutcome(out_dir, "interrupted", None, result, job.messages)
+            outcome = _finish(job, result, command)
         except BaseException:
             if not checkpoint.exists():
                 _undo(out_dir, existed, before, moved)
@@ -560,18 +465,10 @@ def run(
         return outcome
 
 
-def _sample(
-    cfg: RunConfig,
-    log_posterior: LogPosterior,
-    prior: Any,
-    checkpoint: Path,
-    fingerprint: str,
-    stop_after_chunks: int | None,
-    show_progress: bool,
-    note: Callable[[str], None],
-) -> SamplingResult:
+def _sample(job: _Job, stop_after_chunks: int | None, show_progress: bool) -> SamplingResult:
     """Run or resume the sampler; a checkpoint the sampler itself refuses is moved aside."""
-    out_dir = checkpoint.parent
+    cfg, log_posterior, prior = job.cfg, job.log_posterior, job.prior
+    checkpoint = job.out_dir / CHECKPOINT
     bar = None
     if show_progress:
         from bayes_tactile.io.progress import progress_bar
@@ -588,7 +485,7 @@ def _sample(
             cfg.sampler,
             mode_objective=log_posterior.mode_objective,
             checkpoint=checkpoint,
-            fingerprint=fingerprint,
+            fingerprint=job.fingerprint,
             stop_after_chunks=stop_after_chunks,
             progress_bar=bar,
         )
@@ -597,8 +494,8 @@ def _sample(
         try:
             return sample()
         except CheckpointError as err:
-            bad = move_aside(out_dir, [CHECKPOINT, PREVIOUS])
-            note(f"checkpoint not trusted ({err}); moved to {bad}; starting clean")
+            bad = move_aside(job.out_dir, [CHECKPOINT, PREVIOUS])
+            job.note(f"checkpoint not trusted ({err}); moved to {bad}; starting clean")
             return sample()
     except OSError as err:
         # The checkpoint writer removes its temporary; chain.h5 is the last complete one.
@@ -608,19 +505,10 @@ def _sample(
             bar.close()
 
 
-def _finish(
-    cfg: RunConfig,
-    result: SamplingResult,
-    log_posterior: LogPosterior,
-    prior: Any,
-    dataset: Dataset,
-    fingerprint: str,
-    out_dir: Path,
-    command: list[str] | None,
-    messages: list[str],
-    note: Callable[[str], None],
-) -> RunOutcome:
+def _finish(job: _Job, result: SamplingResult, command: list[str] | None) -> RunOutcome:
     """Write posterior.nc, then summary.json (whose presence marks a finished run)."""
+    cfg, dataset, prior, log_posterior = job.cfg, job.dataset, job.prior, job.log_posterior
+    out_dir, fingerprint, messages, note = job.out_dir, job.fingerprint, job.messages, job.note
     burn, thin = result.burn_and_thin()
     if burn >= result.steps:
         burn, thin = result.steps // 2, 1
@@ -678,9 +566,7 @@ def _finish(
             "name": cfg.name,
             "seed": cfg.sampler.seed,
             "versions": versions(),
-            "config_hash": cfg.config_hash(),
-            "data_sha256": dataset.sha256,
-            "prior_sha256": prior.sha256,
+            **job.hashes(),
             "fingerprint": fingerprint,
             "dataset": cfg.dataset,
             "prior": cfg.prior,
