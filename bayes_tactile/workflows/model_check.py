@@ -350,10 +350,9 @@ def _figure(rows: list[dict[str, float]], stem: Path) -> dict[str, Path]:
     ax.set_xlabel("U (um)")
     ax.set_ylabel("relative error of eq. 10 (%)")
     ax = axes[2]
-    ax.plot(U, col[HEADER[14]], marker="o", color="C2", label="t_e FE")
-    ax.plot(U, col[HEADER[15]], ls="--", color="C2", label="t_e eq. 13")
-    ax.plot(U, col[HEADER[16]], marker="o", color="C4", label="d_e FE")
-    ax.plot(U, col[HEADER[17]], ls="--", color="C4", label="d_e eq. 14")
+    for i, (name, eq, color) in enumerate((("t_e", 13, "C2"), ("d_e", 14, "C4"))):
+        ax.plot(U, col[HEADER[14 + 2 * i]], marker="o", color=color, label=f"{name} FE")
+        ax.plot(U, col[HEADER[15 + 2 * i]], ls="--", color=color, label=f"{name} eq. {eq}")
     ax.set_xlabel("U (um)")
     ax.set_ylabel("length (um)")
     figure_legend(fig, axes, ncols=4)

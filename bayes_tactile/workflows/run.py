@@ -132,13 +132,7 @@ class RunOutcome:
 
     @functools.cached_property
     def run(self) -> Run:
-        """The finished run directory, read back and verified (:func:`load_run`).
-
-        Raises
-        ------
-        RunDirectoryError
-            The run did not finish (``status`` says how it stopped): no posterior yet.
-        """
+        """The finished run directory, read back and verified (:func:`load_run`)."""
         if self.summary is None:
             raise RunDirectoryError(
                 f"{self.directory}: the run is {self.status}, not finished: no posterior to "
@@ -148,11 +142,7 @@ class RunOutcome:
 
     @property
     def idata(self) -> Any:
-        """``posterior.nc`` as the installed ArviZ's type: :attr:`Run.idata` of :attr:`run`.
-
-        ``arviz.InferenceData`` on ArviZ 0.23, ``xarray.DataTree`` on 1.x; for
-        ``arviz.summary``, ``arviz.plot_trace`` and the other ArviZ functions.
-        """
+        """``posterior.nc`` as the installed ArviZ's type (InferenceData, or 1.x's DataTree)."""
         return self.run.idata
 
     def __repr__(self) -> str:
@@ -207,14 +197,7 @@ def _fingerprint(cfg: RunConfig, dataset: Dataset, prior: Any) -> str:
 
 
 def run_directory(cfg: RunConfig, out: str | Path | None = None) -> Path:
-    """The run directory of ``cfg``: ``out``, or ``<run file's folder>/<name>``.
-
-    Raises
-    ------
-    ConfigError
-        ``cfg.name`` is not a plain directory name (``/``, ``..``, an absolute
-        path): a name from a file never leads outside the run file's folder.
-    """
+    """The run directory of ``cfg``: ``out``, or ``<run file's folder>/<name>`` (checked)."""
     if out is not None:
         return Path(out)
     check_run_name(cfg.name, cfg.source)
@@ -222,13 +205,7 @@ def run_directory(cfg: RunConfig, out: str | Path | None = None) -> Path:
 
 
 def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = None) -> RunOutcome:
-    """The outcome of a finished run, read from its ``summary.json`` (nothing is sampled).
-
-    Raises
-    ------
-    FileNotFoundError
-        The run directory holds no finished run.
-    """
+    """The outcome of a finished run, read from its ``summary.json`` (nothing is sampled)."""
     cfg = config if isinstance(config, RunConfig) else load_run_config(config)
     directory = run_directory(cfg, out)
     finished = load_run(directory)  # verified: schema and the hashes of every file
