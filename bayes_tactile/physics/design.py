@@ -1,16 +1,11 @@
 """Sensor geometry: the in-plane capacitive unit sensor of Kalayeh & Charalambides (2018).
 
-All fields are SI (metres; ``eps_r`` is dimensionless). Field names follow the
-paper's symbols (section 3.1, Fig. 5) so a reader can look each one up.
-
-A sensor file (``sensors/*.toml``, see ``sensors/paper-20um.toml``) states one
-sensor once: a ``[sensor]`` table with ``units`` (``um``, ``mm`` or ``m``, required),
-every length, ``eps_r`` and ``eps_r_source`` (where the permittivity comes from).
-:func:`load_sensor` reads it; a run file points at it with ``[sensor] file = ...``.
-An inline ``[design]`` table (changes from the paper's sensor) needs ``units`` too
-as soon as it gives a length. Both are checked for plausibility before anything
-runs (:func:`plausibility_problem`: lengths between 1 um and 10 cm, the gap well
-below the layer, the electrode under the punch), with messages in the file's unit.
+Fields are SI (metres; ``eps_r`` is dimensionless) and named after the paper's symbols
+(section 3.1, Fig. 5). A sensor file (``sensors/*.toml``) has a ``[sensor]`` table with
+``units`` (``um``, ``mm`` or ``m``, required), every length, ``eps_r`` and
+``eps_r_source``; an inline ``[design]`` table (changes from the paper's sensor) needs
+``units`` as soon as it gives a length. Both are checked for plausibility
+(:func:`plausibility_problem`), with messages in the file's unit.
 """
 
 from __future__ import annotations
@@ -19,6 +14,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from bayes_tactile.io.errors import UserError
@@ -51,7 +47,12 @@ _FIELD_DOC = {
 }
 
 
-def _rule_problem(d: SensorDesign | _Unchecked, q: Callable[[float], str]) -> str | None:
+def _what(name: str) -> str:
+    """The field's description without its unit."""
+    return _FIELD_DOC[name].rsplit(" [", 1)[0]
+
+
+def _rule_problem(d: SensorDesign | SimpleNamespace, q: Callable[[float], str]) -> str | None:
     """The first broken physical rule of ``d``, lengths formatted by ``q``, or None."""
     if d.eps_r < 1.0:
         return f"eps_r = {d.eps_r!r}: a dielectric has eps_r >= 1"
@@ -63,8 +64,7 @@ def _rule_problem(d: SensorDesign | _Unchecked, q: Callable[[float], str]) -> st
     if d.T_p > d.H:
         return f"T_p = {q(d.T_p)}: the pillar must fit in the layer, T_p <= H = {q(d.H)}"
     if d.D_p / 2.0 + d.D_e >= d.L_p:
-        # The kinematics (eqs. 1-4) describe the region under the punch near the
-        # symmetry plane (Fig. 3b); an electrode outside the punch is not modelled.
+        # Eqs. 1-4 describe the region under the punch near the symmetry plane (Fig. 3b).
         return (
             f"D_p / 2 + D_e = {q(d.D_p / 2.0 + d.D_e)}: the electrode must sit under the "
             f"punch, D_p / 2 + D_e < L_p = {q(d.L_p)}"
@@ -122,15 +122,13 @@ class SensorDesign:
         for name in (*_LENGTH_FIELDS, "eps_r"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise DesignError(
-                    f"SensorDesign.{name} = {value!r}: must be a real number ({_FIELD_DOC[name]})"
-                )
-            if not math.isfinite(value) or value <= 0.0:
-                raise DesignError(
-                    f"SensorDesign.{name} = {value!r}: must be positive and finite "
-                    f"({_FIELD_DOC[name]})"
-                )
-            object.__setattr__(self, name, float(value))
+                problem = "must be a real number"
+            elif not math.isfinite(value) or value <= 0.0:
+                problem = "must be positive and finite"
+            else:
+                object.__setattr__(self, name, float(value))
+                continue
+            raise DesignError(f"SensorDesign.{name} = {value!r}: {problem} ({_FIELD_DOC[name]})")
         problem = _rule_problem(self, lambda x: f"{x!r} m")
         if problem is not None:
             raise DesignError(f"SensorDesign.{problem}")
@@ -140,17 +138,11 @@ class SensorDesign:
         return dataclasses.asdict(self)
 
 
-#: Relative permittivity chosen for the paper's PDMS. The paper does not state it;
-#: with eps_r = 2.48 its q = 0.2469, gamma = -0.272 reproduce Table 1's dC to a few
-#: per cent (docs/paper.md §5), and 2.48 lies inside the 2.3-2.8 usually quoted for PDMS.
-PAPER_EPS_R = paper.EPS_R_CHOSEN
-
-#: The fabricated sensor of section 3.1: H = 1000 um, 3 x 3 mm probe, T_e = 100 um,
-#: T_p = 300 um, S_b = 600 um, D_e = 20 um, D_p = 1000 um, w_e = 1000 um.
+#: The fabricated sensor of section 3.1 (value / 1e6 is the double nearest the decimal,
+#: as the literal 600e-6 would be); eps_r is the one chosen in docs/paper.md §5.
 PAPER = SensorDesign(
-    # value / 1e6 is the double nearest the decimal (as the literal 600e-6 would be).
     **{name: value / 1e6 for name, value in paper.GEOMETRY_UM.items()},
-    eps_r=PAPER_EPS_R,
+    eps_r=paper.EPS_R_CHOSEN,
 )
 
 
@@ -158,16 +150,9 @@ PAPER = SensorDesign(
 class SensorSpec:
     """A sensor as a file states it: the design and what a report says about it.
 
-    Attributes
-    ----------
-    design : SensorDesign
-    name : str
-    units : str
-        The length unit the file wrote (``um``, ``mm``, ``m``); messages and the echo use it.
-    eps_r_source : str
-        Where ``eps_r`` comes from (a datasheet, a measurement, "chosen").
-    source : str
-        The file (and table) it was read from, or ``builtin:paper``.
+    ``units`` is the length unit the file wrote (messages and the echo use it),
+    ``eps_r_source`` where ``eps_r`` comes from, ``source`` the file (and table) it
+    was read from, or ``builtin:paper``.
     """
 
     design: SensorDesign
@@ -182,13 +167,12 @@ PAPER_SPEC = SensorSpec(
     design=PAPER,
     name="paper-20um",
     units="um",
-    eps_r_source=f"not given in the paper: {PAPER_EPS_R} chosen (docs/paper.md §5)",
+    eps_r_source=f"not given in the paper: {paper.EPS_R_CHOSEN} chosen (docs/paper.md §5)",
     source="builtin:paper",
 )
 
-# Division by the decimal (value / 1e6) gives the double nearest the decimal, as the
-# literal 600e-6 would be, so sensors/paper-20um.toml reads back exactly PAPER. The
-# reciprocals of the length factors are these decimals exactly.
+# The reciprocals of the length factors are the decimals exactly, and value / 1e6 is
+# the double nearest the decimal, so sensors/paper-20um.toml reads back exactly PAPER.
 _UNIT_DIVISOR = {unit: 1.0 / factor for unit, factor in LENGTH.items()}
 #: Plausible lengths of a sensor of this kind (a layer, a punch, a gap), metres.
 LENGTH_RANGE = (1e-6, 0.1)
@@ -198,29 +182,26 @@ MAX_GAP_FRACTION = 0.2
 MAX_EPS_R = 100.0
 
 
+def _in_units(units: str) -> Callable[[float], str]:
+    """Format a length in metres in ``units``."""
+    return lambda x: f"{x * _UNIT_DIVISOR[units]:.6g} {units}"
+
+
 def plausibility_problem(d: SensorDesign, units: str = "um") -> str | None:
-    """The first implausible feature of a design read from a file, in ``units``, or None.
+    """The first implausible feature of a physical design, in ``units``, or None.
 
-    Beyond the physical rules of :class:`SensorDesign`: every length between 1 um and
-    10 cm (a layer in metres read as micrometres is a kilometre), ``D_e <= H / 5``,
-    the electrode no wider than the punch (``w_e <= w_p``), ``eps_r <= 100``.
+    Every length between 1 um and 10 cm (a layer in metres read as micrometres is a
+    kilometre), ``D_e <= H / 5``, ``w_e <= w_p``, ``eps_r <= 100``.
     """
-    divisor = _UNIT_DIVISOR[units]
-
-    def q(x: float) -> str:
-        return f"{x * divisor:.6g} {units}"
-
+    q = _in_units(units)
     low, high = LENGTH_RANGE
     for name in _LENGTH_FIELDS:
         value = getattr(d, name)
         if not low <= value <= high:
             return (
                 f"{name} = {q(value)}: outside the plausible 1 um to 10 cm of a "
-                f"{_FIELD_DOC[name].rsplit(' [', 1)[0]}; check 'units'"
+                f"{_what(name)}; check 'units'"
             )
-    problem = _rule_problem(d, q)
-    if problem is not None:
-        return problem
     if d.D_e > MAX_GAP_FRACTION * d.H:
         return (
             f"D_e = {q(d.D_e)}: the electrode-pillar gap must be well below the layer "
@@ -249,58 +230,37 @@ def _lengths(
         if not math.isfinite(value) or value <= 0:
             raise DesignError(
                 f"{source}: {table_name}.{key} = {value!r}{unit}: must be positive and finite "
-                f"({_FIELD_DOC[key].rsplit(' [', 1)[0]})"
+                f"({_what(key)})"
             )
         changes[key] = float(value) / _UNIT_DIVISOR[units] if is_length else float(value)
     return changes
 
 
-def _units(table: dict[str, Any], *, source: str, table_name: str, needed: bool) -> str | None:
+def _units(table: dict[str, Any], *, source: str, table_name: str, needed: bool) -> str:
+    """The table's length unit; ``um`` if it gives no length and states none."""
     if "units" not in table:
         if needed:
             raise DesignError(
                 f"{source}: {table_name}.units is missing; state the unit of the lengths: "
                 f'units = "um" (or "mm", "m"); nothing is assumed'
             )
-        return None
+        return "um"
     return get_str(
         table, "units", source=source, table=table_name, choices=_UNIT_DIVISOR, error=DesignError
     )
 
 
 def _checked(
-    design_changes: dict[str, float], units: str, *, source: str, base: SensorDesign = PAPER
+    changes: dict[str, float], units: str, *, source: str, base: SensorDesign = PAPER
 ) -> SensorDesign:
-    try:
-        design = dataclasses.replace(base, **design_changes)
-    except DesignError:
-        design = None
-    if design is None:
-        # A broken cross-field rule: say it in the file's unit (the SI message is for code).
-        fields = {**base.to_dict(), **design_changes}
-        probe = _Unchecked(**fields)
-        problem = _rule_problem(probe, lambda x: f"{x * _UNIT_DIVISOR[units]:.6g} {units}")
-        raise DesignError(f"{source}: {problem}")
-    problem = plausibility_problem(design, units)
-    if problem is not None:
-        raise DesignError(f"{source}: {problem}")
-    return design
-
-
-@dataclasses.dataclass(frozen=True)
-class _Unchecked:
-    """The fields of a design that failed its rules (to word the message)."""
-
-    H: float
-    L_p: float
-    w_p: float
-    T_e: float
-    T_p: float
-    S_b: float
-    D_e: float
-    D_p: float
-    w_e: float
-    eps_r: float
+    """``base`` with ``changes``, its broken rule or implausibility worded in ``units``."""
+    problem = _rule_problem(SimpleNamespace(**{**base.to_dict(), **changes}), _in_units(units))
+    if problem is None:
+        design = dataclasses.replace(base, **changes)
+        problem = plausibility_problem(design, units)
+        if problem is None:
+            return design
+    raise DesignError(f"{source}: {problem}")
 
 
 def design_from_mapping(
@@ -310,10 +270,8 @@ def design_from_mapping(
 
     ``base`` is :data:`PAPER` for a run file's ``[design]``; a comparison or plan
     file's designs change the sensor of the run they start from. The table may set
-    ``base = "paper"`` (for a run file, the only value), ``name`` and any
-    :class:`SensorDesign` field; ``units`` (``um``, ``mm`` or ``m``) is required as
-    soon as a length is given (a missing unit once read metres: a 1.2 km sensor).
-    The result is checked by :func:`plausibility_problem`.
+    ``base = "paper"``, ``name`` and any :class:`SensorDesign` field; ``units``
+    (``um``, ``mm`` or ``m``) is required as soon as a length is given.
 
     Raises
     ------
@@ -326,14 +284,7 @@ def design_from_mapping(
 
 
 def design_changes(table: dict[str, Any], *, source: str) -> tuple[dict[str, float], str]:
-    """The SI changes of a ``[design]`` table and its unit, keys, types and units checked.
-
-    Raises
-    ------
-    DesignError
-        Unknown key, ``base`` other than ``"paper"``, a length without ``units``, a
-        value that is not a positive finite number.
-    """
+    """The SI changes of a ``[design]`` table and its unit, keys, types and units checked."""
     allowed = {"base", "units", "name", *_LENGTH_FIELDS, "eps_r"}
     unknown = sorted(set(table) - allowed)
     if unknown:
@@ -342,19 +293,12 @@ def design_changes(table: dict[str, Any], *, source: str) -> tuple[dict[str, flo
     if base != "paper":
         raise DesignError(f"{source}: design.base = {base!r}; allowed: 'paper'")
     has_length = any(key in table for key in _LENGTH_FIELDS)
-    units = _units(table, source=source, table_name="design", needed=has_length) or "um"
+    units = _units(table, source=source, table_name="design", needed=has_length)
     return _lengths(table, units, source=source, table_name="design"), units
 
 
 def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:
-    """Build a :class:`SensorSpec` from a sensor file's ``[sensor]`` table (all stated).
-
-    Raises
-    ------
-    DesignError
-        Unknown or missing key (``units``, every length, ``eps_r``, ``eps_r_source``),
-        a non-physical or implausible design, naming ``source``.
-    """
+    """Build a :class:`SensorSpec` from a sensor file's ``[sensor]`` table (all stated)."""
     required = ("units", *_LENGTH_FIELDS, "eps_r", "eps_r_source")
     check_keys(
         table,
@@ -365,7 +309,6 @@ def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:
         error=DesignError,
     )
     units = _units(table, source=source, table_name="sensor", needed=True)
-    assert units is not None  # needed: a missing unit raised
     eps_r_source = get_str(table, "eps_r_source", source=source, table="sensor", error=DesignError)
     name = get_str(
         table, "name", source=source, table="sensor", default=Path(source).stem, error=DesignError
@@ -377,41 +320,42 @@ def sensor_from_mapping(table: dict[str, Any], *, source: str) -> SensorSpec:
     )
 
 
-def load_sensor(path: str | Path) -> SensorSpec:
-    """Read a sensor file (``sensors/*.toml``): a ``[sensor]`` table stating every field.
+def _is_sensor_file(document: dict[str, Any]) -> bool:
+    return "sensor" in document and "design" not in document
 
-    Raises
-    ------
-    DesignError
-        Missing or unreadable file, invalid TOML, no ``[sensor]`` table, or an invalid sensor.
-    """
-    path = Path(path)
-    document = read_toml(path, what="sensor file", error=DesignError)
+
+def _sensor(document: dict[str, Any], path: Path) -> SensorSpec:
+    """The ``[sensor]`` table of a sensor file read into ``document``."""
     check_keys(document, {"sensor"}, source=str(path), required=("sensor",), error=DesignError)
     table = get_table(document, "sensor", source=str(path), error=DesignError)
     return sensor_from_mapping(table, source=str(path))
 
 
-def load_sensor_spec(path: str | Path) -> SensorSpec:
-    """A sensor file (``[sensor]``) or a file with a ``[design]`` table, as a :class:`SensorSpec`.
+def _table(document: dict[str, Any], path: Path, name: str) -> dict[str, Any]:
+    table = document.get(name)
+    if not isinstance(table, dict):
+        raise DesignError(f"{path}: no [{name}] table")
+    return table
 
-    Raises
-    ------
-    DesignError
-        As :func:`load_sensor` or :func:`load_design`.
-    """
+
+def load_sensor(path: str | Path) -> SensorSpec:
+    """Read a sensor file (``sensors/*.toml``): a ``[sensor]`` table stating every field."""
+    path = Path(path)
+    return _sensor(read_toml(path, what="sensor file", error=DesignError), path)
+
+
+def load_sensor_spec(path: str | Path) -> SensorSpec:
+    """A sensor file (``[sensor]``) or a file's ``[design]`` table, as a :class:`SensorSpec`."""
     path = Path(path)
     document = read_toml(path, what="sensor file", error=DesignError)
-    if "sensor" in document and "design" not in document:
-        return load_sensor(path)
-    table = document.get("design")
-    design = load_design(path)
-    eps = "eps_r from [design]" if isinstance(table, dict) and "eps_r" in table else None
+    if _is_sensor_file(document):
+        return _sensor(document, path)
+    table = _table(document, path, "design")
     return SensorSpec(
-        design=design,
-        name=str(table.get("name", path.stem)) if isinstance(table, dict) else path.stem,
-        units=str(table.get("units", "um")) if isinstance(table, dict) else "um",
-        eps_r_source=eps or PAPER_SPEC.eps_r_source,
+        design=design_from_mapping(table, source=f"{path} [design]"),
+        name=str(table.get("name", path.stem)),
+        units=str(table.get("units", "um")),
+        eps_r_source="eps_r from [design]" if "eps_r" in table else PAPER_SPEC.eps_r_source,
         source=f"{path} [design]",
     )
 
@@ -426,8 +370,6 @@ def load_design(path: str | Path, table: str = "design") -> SensorDesign:
     """
     path = Path(path)
     document = read_toml(path, what="design file", error=DesignError)
-    if table == "design" and "sensor" in document and "design" not in document:
-        return load_sensor(path).design
-    if table not in document or not isinstance(document[table], dict):
-        raise DesignError(f"{path}: no [{table}] table")
-    return design_from_mapping(document[table], source=f"{path} [{table}]")
+    if table == "design" and _is_sensor_file(document):
+        return _sensor(document, path).design
+    return design_from_mapping(_table(document, path, table), source=f"{path} [{table}]")
