@@ -3,22 +3,12 @@
 Finite flat-punch indentation of an incompressible Mooney-Rivlin layer (eqs. 1-10)
 and a parallel-plate capacitance with the empirical correction q (U/D_e)^gamma
 (eqs. 12-14). Every function broadcasts: a ``(walkers, 1)`` parameter array against
-``(n,)`` displacements gives ``(walkers, n)``. Nothing here reads files or plots.
+``(n,)`` displacements gives ``(walkers, n)``.
 
-Sign conventions
-----------------
-* ``U > 0`` is the indentation depth of the punch (compression), metres.
-* :func:`contact_force` is positive in compression. Eq. 10 as printed is the
-  x2-component of the traction, which is negative in compression, so the force
-  returned here is minus eq. 10.
-* :func:`capacitance_change` is ``C - C0`` of eq. 12, negative for this sensor
-  (docs/paper.md §4): the gap widens and the electrode thins under load.
-
-Errata relied on (docs/paper.md)
---------------------------------
-* Eq. 13 has the wrong sign; the physical reading
-  ``t_e = g(S_b + T_e) - g(S_b)`` is used (point 2).
-* In eq. 7, ``mu`` means ``mu0`` (point 11).
+``U > 0`` is the indentation depth (compression), metres. :func:`contact_force` is
+positive in compression (minus eq. 10, the x2-traction). :func:`capacitance_change`
+is ``C - C0`` of eq. 12, negative for this sensor (docs/paper.md §4). Errata relied
+on (docs/paper.md): eq. 13's sign (point 2) and ``mu`` meaning ``mu0`` in eq. 7 (point 11).
 """
 
 from __future__ import annotations
@@ -41,34 +31,14 @@ Array = NDArray[np.float64]
 
 
 def in_domain(U: ArrayLike, H: float) -> NDArray[np.bool_]:
-    """Validity mask of the model's domain, ``0 < U/H < 0.8893`` and finite.
-
-    Parameters
-    ----------
-    U : array_like, metres
-        Punch displacements.
-    H : float, metres
-        Layer thickness.
-
-    Returns
-    -------
-    ndarray of bool, shape of ``U``
-        True where eq. 4 gives ``alpha * H < pi / 2`` (eq. 2 needs ``tan(alpha H)``).
-    """
+    """Where ``U`` (m) lies in the model's domain, ``0 < U/H < 0.8893`` and finite (eq. 4)."""
     ratio = np.asarray(U, dtype=float) / H
     with np.errstate(invalid="ignore"):
         return np.isfinite(ratio) & (ratio > 0.0) & (ratio < U_OVER_H_MAX)
 
 
 def check_displacement(U: ArrayLike, H: float, name: str = "U") -> Array:
-    """Return ``U`` as a float array, or refuse values outside the model's domain.
-
-    Raises
-    ------
-    ValueError
-        If any value is NaN, infinite, ``<= 0`` or ``>= 0.8893 H``; the message names
-        the input, the first offending value and the valid range.
-    """
+    """``U`` as a float array; ``ValueError`` naming the first value outside the domain."""
     U = np.asarray(U, dtype=float)
     ok = in_domain(U, H)
     if not np.all(ok):
@@ -82,23 +52,14 @@ def check_displacement(U: ArrayLike, H: float, name: str = "U") -> Array:
 
 
 def alpha(U: ArrayLike, H: float) -> Array:
-    """Deformation parameter alpha, 1/m (eq. 4: alpha H = 1.6718 (U/H)^0.5313).
-
-    Parameters
-    ----------
-    U : array_like, metres
-        Punch displacement, ``0 < U/H < 0.8893``.
-    H : float, metres
-        Layer thickness.
-    """
+    """Deformation parameter alpha, 1/m (eq. 4: alpha H = 1.6718 (U/H)^0.5313)."""
     return ALPHA_COEFF * (np.asarray(U, dtype=float) / H) ** ALPHA_EXPONENT / H
 
 
 def f(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
-    """Lateral stretch profile f(x2), dimensionless (eq. 2).
+    """Lateral stretch profile ``f = cos(alpha x2) + tan(alpha H) sin(alpha x2)`` (eq. 2).
 
-    ``f = cos(alpha x2) + tan(alpha H) sin(alpha x2)``; ``f(0) = 1`` at the bonded
-    base and ``u1 = x1 (f - 1)`` (eq. 1a).
+    ``f(0) = 1`` at the bonded base and ``u1 = x1 (f - 1)`` (eq. 1a).
     """
     a = np.asarray(alpha_, dtype=float)
     x2 = np.asarray(x2, dtype=float)
@@ -115,14 +76,10 @@ def f_prime(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
 def g(x2: ArrayLike, alpha_: ArrayLike, H: float) -> Array:
     """Current height g(x2) of the material at reference height x2, metres (eq. 3).
 
-    Eq. 3 written as one logarithm,
-    ``g = cos(aH)/a * log1p(2 t (1 + s) / (c (1 + s - c t)))`` with ``s = sin(aH)``,
-    ``c = cos(aH)``, ``t = tan(a x2 / 2)``, which is algebraically identical to the
-    printed difference of two logarithms but keeps full precision as ``a -> 0``.
-    ``c / (1 - s)`` is written as ``(1 + s) / c`` (``c^2 = 1 - s^2``): ``1 - s``
-    cancels catastrophically as ``aH -> pi/2`` (relative error ~1e-5 at
-    ``U/H = 0.8893 (1 - 1e-6)``, division by zero closer still), ``c`` does not.
-    Plane-strain incompressibility gives ``f g' = 1`` (docs/paper.md §1).
+    Eq. 3 as one logarithm, ``g = c/a log1p(2 t (1 + s) / (c (1 + s - c t)))`` with
+    ``s = sin(aH)``, ``c = cos(aH)``, ``t = tan(a x2 / 2)``: identical to the printed
+    difference of logarithms, exact as ``a -> 0``, and free of the cancellation of
+    ``1 - s`` as ``aH -> pi/2``. Incompressibility gives ``f g' = 1`` (docs/paper.md §1).
     """
     a = np.asarray(alpha_, dtype=float)
     x2 = np.asarray(x2, dtype=float)
@@ -162,34 +119,20 @@ def pi_over_mu0(U: ArrayLike, H: float, L_p: float) -> Array:
     return ((_ZETA + lh) * np.exp(_XI * r) + (_ZETA - lh) * np.exp(-_XI * r)) * _PI_0
 
 
-def _force_per_mu0_unchecked(U: Array, design: SensorDesign) -> Array:
+def force_per_mu0(U: ArrayLike, design: SensorDesign) -> Array:
+    """Contact force per unit shear modulus, F / mu0, m^2 (eq. 10 with its sign flipped).
+
+    The force is linear in mu0 = C1 - C2 (docs/paper.md §6), so a likelihood computes
+    this factor of the displacements and the geometry once. ``ValueError`` outside the
+    model's domain.
+    """
+    U = check_displacement(U, design.H)
     a = alpha(U, design.H)
     lam = stretch(a, design.H)
     le = L_eff(a, design.H, design.L_p)
     bracket = a**2 * le**2 * lam**2 / 6.0 + 0.5 / lam**2 - pi_over_mu0(U, design.H, design.L_p)
-    # Eq. 10 is the x2-traction resultant, negative in compression; report the
-    # compressive force as a positive number.
+    # Eq. 10 is the x2-traction resultant, negative in compression.
     return -2.0 * design.w_p * le * lam * bracket
-
-
-def force_per_mu0(U: ArrayLike, design: SensorDesign) -> Array:
-    """Contact force per unit shear modulus, F / mu0, m^2 (eq. 10 with its sign flipped).
-
-    The force is linear in mu0 = C1 - C2 (docs/paper.md §6); this factor depends on
-    the displacements and the geometry only, so a likelihood computes it once.
-
-    Parameters
-    ----------
-    U : array_like, metres
-        Displacements, ``0 < U < 0.8893 H``.
-    design : SensorDesign
-
-    Raises
-    ------
-    ValueError
-        Displacement outside the model's domain.
-    """
-    return _force_per_mu0_unchecked(check_displacement(U, design.H), design)
 
 
 def contact_force(U: ArrayLike, mu0: ArrayLike, design: SensorDesign) -> Array:
@@ -216,15 +159,6 @@ def contact_force(U: ArrayLike, mu0: ArrayLike, design: SensorDesign) -> Array:
     return np.asarray(mu0, dtype=float) * force_per_mu0(U, design)
 
 
-def _electrode_geometry_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
-    a = alpha(U, design.H)
-    # Eq. 13 read physically (docs/paper.md §2): t_e = T_e + u2(S_b + T_e) - u2(S_b).
-    t_e = g(design.S_b + design.T_e, a, design.H) - g(design.S_b, a, design.H)
-    # Eq. 14: d_e = D_e - u1(D_p/2, S_b) + u1(D_p/2 + D_e, S_b) = D_e f(S_b).
-    d_e = design.D_e * f(design.S_b, a, design.H)
-    return t_e, d_e
-
-
 def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
     """Current electrode thickness and gap ``(t_e, d_e)``, metres (eqs. 13, 14).
 
@@ -246,22 +180,15 @@ def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array
     ValueError
         Displacement outside the model's domain.
     """
-    return _electrode_geometry_unchecked(check_displacement(U, design.H), design)
-
-
-def _capacitance_basis_unchecked(U: Array, design: SensorDesign) -> tuple[Array, Array]:
-    t_e, d_e = _electrode_geometry_unchecked(U, design)
-    plate = EPS_0 * design.w_e * (t_e / d_e - design.T_e / design.D_e)
-    return plate, _log_ratio(U, design.D_e)
+    a = alpha(check_displacement(U, design.H), design.H)
+    t_e = g(design.S_b + design.T_e, a, design.H) - g(design.S_b, a, design.H)
+    # Eq. 14: d_e = D_e - u1(D_p/2, S_b) + u1(D_p/2 + D_e, S_b) = D_e f(S_b).
+    d_e = design.D_e * f(design.S_b, a, design.H)
+    return t_e, d_e
 
 
 def _log_ratio(U: Array, D: float) -> Array:
-    """``log(U / D)``; ``log(U) - log(D)`` where the quotient over- or underflows.
-
-    The quotient is the usual (and bit-for-bit unchanged) form; only at extreme
-    scales (U / D beyond the float range, e.g. a 1e308 m layer) would it overflow to
-    inf or underflow to 0, and the difference of logarithms is then exact enough.
-    """
+    """``log(U / D)``; ``log(U) - log(D)`` where the quotient over- or underflows."""
     with np.errstate(over="ignore", under="ignore"):
         ratio = np.asarray(U, dtype=float) / D
     representable = np.isfinite(ratio) & (ratio > 0.0)
@@ -278,22 +205,14 @@ def _log_ratio(U: Array, D: float) -> Array:
 def capacitance_basis(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
     """Data-only factors of eq. 12: ``(eps0 w_e (t_e/d_e - T_e/D_e), log(U/D_e))``.
 
-    ``capacitance_change = q * eps_r * plate * exp(gamma * log_ratio)``; the two
-    factors depend on the displacements and the geometry only, so a likelihood
-    computes them once per dataset.
-
-    Returns
-    -------
-    plate : ndarray, farads
-        Negative for this sensor.
-    log_ratio : ndarray, dimensionless
-
-    Raises
-    ------
-    ValueError
-        Displacement outside the model's domain.
+    ``capacitance_change = q * eps_r * plate * exp(gamma * log_ratio)``; a likelihood
+    computes the two factors once per dataset. ``plate`` (farads) is negative for this
+    sensor. ``ValueError`` outside the model's domain.
     """
-    return _capacitance_basis_unchecked(check_displacement(U, design.H), design)
+    U = check_displacement(U, design.H)
+    t_e, d_e = electrode_geometry(U, design)
+    plate = EPS_0 * design.w_e * (t_e / d_e - design.T_e / design.D_e)
+    return plate, _log_ratio(U, design.D_e)
 
 
 def capacitance_change(U: ArrayLike, q: ArrayLike, gamma: ArrayLike, design: SensorDesign) -> Array:
@@ -333,28 +252,13 @@ def capacitance_from_basis(
     out: Array | None = None,
     scratch: Array | None = None,
 ) -> Array:
-    """Eq. 12 from its data-only factors and the draws: ``q_eps_r * plate * (U/D_e)^gamma``.
+    """Eq. 12 from its data-only factors: ``(q_eps_r * plate) * exp(gamma * log_ratio)``.
 
-    The one place eq. 12 is composed; every prediction of ``C - C0`` calls it.
-
-    Parameters
-    ----------
-    basis : (plate, log_ratio)
-        What :func:`capacitance_basis` returns at the displacements, shape (n,).
-    q_eps_r : array_like
-        ``q * eps_r`` (only the product enters, docs/paper.md §5); broadcasts against
-        the basis (``(ndraws, 1)`` with ``(n,)`` gives ``(ndraws, n)``).
-    gamma : array_like
-        Correction exponent; broadcasts as ``q_eps_r``.
-    out, scratch : ndarray, optional
-        Two distinct arrays of the result's shape: the amplitude is written into
-        ``out`` (the result) and ``(U/D_e)^gamma`` into ``scratch``, instead of into
-        fresh temporaries; the same operations in the same order either way.
-
-    Returns
-    -------
-    ndarray, farads
-        ``(q_eps_r * plate) * exp(gamma * log_ratio)``.
+    The one place eq. 12 is composed. ``basis`` is what :func:`capacitance_basis`
+    returns, shape (n,); ``q_eps_r`` (only the product enters, docs/paper.md §5) and
+    ``gamma`` broadcast against it. ``out`` and ``scratch``, two distinct arrays of the
+    result's shape, take the amplitude (the result) and ``(U/D_e)^gamma`` instead of
+    fresh temporaries, with the same operations in the same order.
     """
     plate, log_ratio = basis
     q_eps_r = np.asarray(q_eps_r, dtype=float)
