@@ -1,9 +1,7 @@
 """Every number the paper gives, once (Kalayeh & Charalambides, Sensors 2018).
 
-Equation and section numbers are the paper's; docs/paper.md explains each number
-and the checks behind the ones the code corrects. Nothing here is derived from
-data: the least-squares and Bayesian fits live in :mod:`bayes_tactile.inference`.
-Values are SI unless the name says otherwise.
+Equation and section numbers are the paper's; docs/paper.md explains each number and
+the checks behind the ones the code corrects. SI unless the name says otherwise.
 """
 
 from __future__ import annotations
@@ -15,8 +13,7 @@ from collections.abc import Mapping
 ALPHA_COEFF = 1.6718
 ALPHA_EXPONENT = 0.5313
 
-#: The fabricated sensor of section 3.1, in micrometres: a 3 x 3 mm probe
-#: (L_p = 1.5 mm, w_p = 3 mm) on a 1 mm PDMS layer, 20 um electrode gap.
+#: The fabricated sensor of section 3.1, in micrometres: a 3 x 3 mm probe on a 1 mm layer.
 GEOMETRY_UM: Mapping[str, float] = types.MappingProxyType(
     {
         "H": 1000.0,
@@ -69,6 +66,3 @@ FIG12: Mapping[float, Mapping[str, float]] = types.MappingProxyType(
         100.0: types.MappingProxyType({"q": 0.42, "gamma": 0.13}),
     }
 )
-
-#: Table 1's force at this depth lies below the force one step shallower (docs/paper.md §8).
-TABLE1_SUSPICIOUS_U_UM = 90.0

@@ -1,15 +1,13 @@
 """Units: those a user may write per quantity, their factors to SI and display, the dC sign.
 
-One table per quantity (:data:`QUANTITIES`), used by every reader (data files, sensor
-and plan files, prior files, likelihood tables, readings given to ``predict``), so a
-unit accepted in one place is accepted everywhere: ``value_SI = value x factor``.
-
-The report shows each SI unit in one display unit (:data:`DISPLAY`, ``display =
-SI x factor``); code that writes a number for a reader multiplies by the named factors
-:data:`TO_UM`, :data:`TO_FF`, :data:`TO_KPA` rather than by a literal.
+Every reader (data, sensor, plan and prior files, likelihood tables, ``predict``)
+takes a quantity's units from :data:`QUANTITIES`: ``value_SI = value x factor``. The
+report shows each SI unit in one display unit (:data:`DISPLAY`, ``display = SI x
+factor``); code writing a number for a reader multiplies by :data:`TO_UM`,
+:data:`TO_FF`, :data:`TO_KPA`, never by a literal.
 
 The capacitance change is fitted as ``dC = C - C0`` (eq. 12's sign, negative for this
-in-plane sensor); Table 1, the report and ``predict`` show the decrease ``C0 - C``.
+sensor); Table 1, the report and ``predict`` show the decrease ``C0 - C``.
 :func:`signed_change` and :func:`decrease` are the one place that sign is turned.
 """
 
@@ -23,35 +21,25 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
-#: Lengths (displacements, geometry), to metres.
 LENGTH: Mapping[str, float] = types.MappingProxyType({"m": 1.0, "mm": 1e-3, "um": 1e-6})
-#: Forces, to newtons.
 FORCE: Mapping[str, float] = types.MappingProxyType({"N": 1.0, "mN": 1e-3})
-#: Capacitances and capacitance changes, to farads.
 CAPACITANCE: Mapping[str, float] = types.MappingProxyType(
     {"F": 1.0, "nF": 1e-9, "pF": 1e-12, "fF": 1e-15, "aF": 1e-18}
 )
-#: Pressures and moduli (the Mooney-Rivlin constants), to pascals.
-PRESSURE: Mapping[str, float] = types.MappingProxyType({"Pa": 1.0, "kPa": 1e3, "MPa": 1e6})
-#: Dimensionless quantities.
-DIMENSIONLESS: Mapping[str, float] = types.MappingProxyType({"1": 1.0})
-
-#: The allowed units of each quantity, by the quantity's name.
+#: The allowed units of each quantity and their factors to SI.
 QUANTITIES: Mapping[str, Mapping[str, float]] = types.MappingProxyType(
     {
         "length": LENGTH,
         "force": FORCE,
         "capacitance": CAPACITANCE,
-        "pressure": PRESSURE,
-        "dimensionless": DIMENSIONLESS,
+        "pressure": types.MappingProxyType({"Pa": 1.0, "kPa": 1e3, "MPa": 1e6}),
+        "dimensionless": types.MappingProxyType({"1": 1.0}),
     }
 )
 
-#: Factor from metres to micrometres, the display unit of lengths.
+#: Factors from SI to the display units of lengths (um), capacitances (fF), moduli (kPa).
 TO_UM = 1e6
-#: Factor from farads to femtofarads, the display unit of capacitances.
 TO_FF = 1e15
-#: Factor from pascals to kilopascals, the display unit of moduli.
 TO_KPA = 1e-3
 #: Display unit and factor (display = SI x factor) of each SI unit.
 DISPLAY: Mapping[str, tuple[str, float]] = types.MappingProxyType(
@@ -68,24 +56,7 @@ DISPLAY: Mapping[str, tuple[str, float]] = types.MappingProxyType(
 #: turns each into ``C - C0``.
 CONVENTIONS: Mapping[str, float] = types.MappingProxyType({"C - C0": 1.0, "C0 - C": -1.0})
 
-#: A value or an array of values (what the sign and display helpers take and give).
 _T = TypeVar("_T", float, "NDArray[np.float64]")
-
-
-def unit_problem(quantity: str, unit: str) -> str | None:
-    """Why ``unit`` is not a unit of ``quantity`` (listing the allowed ones); None if it is."""
-    table = QUANTITIES[quantity]
-    if unit in table:
-        return None
-    return f"unit {unit!r} is not a {quantity} unit; allowed: {list(table)}"
-
-
-def factor(quantity: str, unit: str) -> float:
-    """Factor from ``unit`` to SI for ``quantity`` (``KeyError`` with the allowed units)."""
-    problem = unit_problem(quantity, unit)
-    if problem is not None:
-        raise KeyError(problem)
-    return QUANTITIES[quantity][unit]
 
 
 def display(si_unit: str) -> tuple[str, float]:
@@ -94,12 +65,7 @@ def display(si_unit: str) -> tuple[str, float]:
 
 
 def signed_change(value: _T, convention: str = "C0 - C") -> _T:
-    """Turn a capacitance change between ``C - C0`` and ``convention`` (either way).
-
-    ``convention`` is ``"C0 - C"`` (the decrease, Table 1's sign) or ``"C - C0"``; the
-    factor is +-1, so the same call gives ``C - C0`` from a value written in
-    ``convention`` and the value in ``convention`` from ``C - C0``.
-    """
+    """Turn a capacitance change between ``C - C0`` and ``convention`` (either way: +-1)."""
     return value * CONVENTIONS[convention]
 
 
@@ -113,10 +79,10 @@ SHOWN_UNITS: Mapping[str, str] = types.MappingProxyType({"F": "N", "dC": "fF"})
 
 
 def shown(observable: str, value: _T) -> _T:
-    """An observable as shown: ``F`` in N; ``dC`` as the decrease ``C0 - C`` in fF.
+    """An observable (SI, ``dC`` as ``C - C0``) as shown: ``F`` in N, ``dC`` as ``C0 - C`` in fF.
 
-    ``value`` is SI (``dC`` as ``C - C0``). The decrease reverses order: the quantile
-    at ``p`` of ``C - C0`` is the one at ``1 - p`` of ``C0 - C``.
+    The decrease reverses order: the quantile at ``p`` of ``C - C0`` is the one at
+    ``1 - p`` of ``C0 - C``.
     """
     if observable == "dC":
         return decrease(value) * TO_FF
@@ -124,8 +90,7 @@ def shown(observable: str, value: _T) -> _T:
 
 
 #: Plausible sd of one capacitance reading, F: from 1 zF (far below any readout's
-#: resolution) to 1 pF (more than a sensor's whole signal). Outside it the value was
-#: most likely written in another unit than the file's fF.
+#: resolution) to 1 pF (more than a sensor's whole signal).
 CAPACITANCE_NOISE_RANGE = (1e-21, 1e-12)
 
 
