@@ -209,10 +209,9 @@ def capacitance_basis(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]
     computes the two factors once per dataset. ``plate`` (farads) is negative for this
     sensor. ``ValueError`` outside the model's domain.
     """
-    U = check_displacement(U, design.H)
     t_e, d_e = electrode_geometry(U, design)
     plate = EPS_0 * design.w_e * (t_e / d_e - design.T_e / design.D_e)
-    return plate, _log_ratio(U, design.D_e)
+    return plate, _log_ratio(np.asarray(U, dtype=float), design.D_e)
 
 
 def capacitance_change(U: ArrayLike, q: ArrayLike, gamma: ArrayLike, design: SensorDesign) -> Array:
