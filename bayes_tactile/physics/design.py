@@ -129,9 +129,9 @@ class SensorDesign:
                 object.__setattr__(self, name, float(value))
                 continue
             raise DesignError(f"SensorDesign.{name} = {value!r}: {problem} ({_FIELD_DOC[name]})")
-        problem = _rule_problem(self, lambda x: f"{x!r} m")
-        if problem is not None:
-            raise DesignError(f"SensorDesign.{problem}")
+        broken = _rule_problem(self, lambda x: f"{x!r} m")
+        if broken is not None:
+            raise DesignError(f"SensorDesign.{broken}")
 
     def to_dict(self) -> dict[str, float]:
         """Return the fields as a plain ``{name: value}`` dict (SI units)."""

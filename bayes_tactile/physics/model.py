@@ -138,47 +138,20 @@ def force_per_mu0(U: ArrayLike, design: SensorDesign) -> Array:
 def contact_force(U: ArrayLike, mu0: ArrayLike, design: SensorDesign) -> Array:
     """Contact force on the punch, newtons, positive in compression (eq. 10).
 
-    Parameters
-    ----------
-    U : array_like, shape (n,), metres
-        Punch displacements, ``0 < U < 0.8893 H``.
-    mu0 : array_like, pascals
-        Initial shear modulus ``C1 - C2``; broadcasts against ``U``
-        (``(walkers, 1)`` with ``(n,)`` gives ``(walkers, n)``).
-    design : SensorDesign
-
-    Returns
-    -------
-    ndarray, newtons
-
-    Raises
-    ------
-    ValueError
-        Displacement outside the model's domain.
+    ``U`` are punch displacements in metres, ``0 < U < 0.8893 H`` (else ``ValueError``);
+    ``mu0 = C1 - C2`` in pascals broadcasts against them (``(walkers, 1)`` with ``(n,)``
+    gives ``(walkers, n)``).
     """
     return np.asarray(mu0, dtype=float) * force_per_mu0(U, design)
 
 
 def electrode_geometry(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]:
-    """Current electrode thickness and gap ``(t_e, d_e)``, metres (eqs. 13, 14).
+    """Current electrode thickness and gap ``(t_e, d_e)``, metres, shape of ``U`` (eqs. 13, 14).
 
     Eq. 13 is printed with the wrong sign (docs/paper.md §2); the physical reading
     ``t_e = g(S_b + T_e) - g(S_b)`` is used, so the electrode thins under load.
-    Eq. 14 reduces to ``d_e = D_e f(S_b)``, so the gap widens.
-
-    Parameters
-    ----------
-    U : array_like, shape (n,), metres
-    design : SensorDesign
-
-    Returns
-    -------
-    t_e, d_e : ndarray, shape of ``U``, metres
-
-    Raises
-    ------
-    ValueError
-        Displacement outside the model's domain.
+    Eq. 14 reduces to ``d_e = D_e f(S_b)``, so the gap widens. ``ValueError`` for a
+    displacement outside the model's domain.
     """
     a = alpha(check_displacement(U, design.H), design.H)
     t_e = g(design.S_b + design.T_e, a, design.H) - g(design.S_b, a, design.H)
@@ -217,27 +190,9 @@ def capacitance_basis(U: ArrayLike, design: SensorDesign) -> tuple[Array, Array]
 def capacitance_change(U: ArrayLike, q: ArrayLike, gamma: ArrayLike, design: SensorDesign) -> Array:
     """Capacitance change ``C - C0``, farads (eq. 12; negative for this sensor).
 
-    ``dC = q eps_r eps0 w_e (t_e/d_e - T_e/D_e) (U/D_e)^gamma`` with ``eps_r`` from
-    the design.
-
-    Parameters
-    ----------
-    U : array_like, shape (n,), metres
-        Displacements, ``0 < U < 0.8893 H``.
-    q : array_like, dimensionless
-        Correction amplitude; broadcasts against ``U``.
-    gamma : array_like, dimensionless
-        Correction exponent; broadcasts against ``U``.
-    design : SensorDesign
-
-    Returns
-    -------
-    ndarray, farads
-
-    Raises
-    ------
-    ValueError
-        Displacement outside the model's domain.
+    ``dC = q eps_r eps0 w_e (t_e/d_e - T_e/D_e) (U/D_e)^gamma`` with ``eps_r`` from the
+    design. ``U`` in metres, ``0 < U < 0.8893 H`` (else ``ValueError``); the
+    dimensionless ``q`` and ``gamma`` broadcast against it.
     """
     q = np.asarray(q, dtype=float)
     return capacitance_from_basis(capacitance_basis(U, design), q * design.eps_r, gamma)
