@@ -4,7 +4,7 @@
 package writes (run files, the report page, its CSV tables and figures) is created
 with the user's umask; a folder that holds files and carries no marker of ours is
 refused by ``run --out`` and ``report --out`` before anything is written, with or
-without ``--force``; a run directory of 0.2.0 (no marker) keeps working.
+without ``--force``, a run directory whose marker is gone included.
 """
 
 from __future__ import annotations
@@ -21,10 +21,8 @@ from matplotlib.figure import Figure
 from bayes_tactile.cli.app import main
 from bayes_tactile.io.files import (
     MARKER,
-    ForeignDirectoryError,
     atomic_path,
     atomic_write_json,
-    check_output_directory,
     marker_kind,
     remove_stale_temporaries,
     temporary_name,
@@ -185,7 +183,7 @@ def test_run_refuses_the_root_folder(run_file, capsys):
     assert sorted(os.listdir("/")) == before
 
 
-def test_a_folder_that_only_looks_like_a_0_2_0_run_is_refused(run_file, tmp_path, capsys):
+def test_a_folder_that_only_looks_like_a_run_directory_is_refused(run_file, tmp_path, capsys):
     """config.json with the run writer's keys, but whose config_hash is not its own."""
     folder = tmp_path / "mine"
     folder.mkdir()
@@ -240,20 +238,6 @@ def test_report_refuses_a_folder_of_the_users_and_a_run_directory(run_file, tmp_
     assert tree(tmp_path) == before
 
 
-def test_a_report_of_0_2_0_is_recognised_by_its_page(tmp_path):
-    folder = tmp_path / "report"
-    folder.mkdir()
-    page = Report("Calibration report: paper", footer="bayes_tactile 0.2.0; run directory x")
-    page.write(folder / "index.html")
-    assert report._is_report_of_0_2_0(folder)
-    (folder / "index.html").write_text("<h1>Calibration report: mine</h1>")
-    assert not report._is_report_of_0_2_0(folder)
-    with pytest.raises(ForeignDirectoryError):
-        check_output_directory(
-            folder, "report", what="report folder", recognise=report._is_report_of_0_2_0
-        )
-
-
 # --------------------------------------------------------------------------------------
 # Leftovers are cleared only inside a folder of ours
 # --------------------------------------------------------------------------------------
@@ -271,52 +255,16 @@ def test_stale_temporaries_are_cleared_only_in_a_marked_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*kept, MARKER])
 
 
-# --------------------------------------------------------------------------------------
-# A run directory of 0.2.0 (no marker, no hashes): resumed if interrupted, refused if finished
-# --------------------------------------------------------------------------------------
-
-
-def _as_0_2_0(directory):
-    """Strip what 0.3 adds: the marker and the summary's hashes."""
-    (directory / MARKER).unlink()
-    path = directory / "summary.json"
-    if path.exists():
-        summary = json.loads(path.read_text())
-        summary.pop("integrity")
-        path.write_text(json.dumps(summary, indent=2) + "\n")
-
-
-def test_an_interrupted_run_of_0_2_0_resumes_and_is_marked(run_file, tmp_path, capsys):
+def test_a_run_directory_without_its_marker_is_refused_and_kept(run_file, tmp_path, capsys):
+    """As 0.2.0 wrote them (no marker): refused like any folder of files, with --force too."""
     directory = tmp_path / "run"
     run(run_file, out=directory, stop_after_chunks=2)
-    _as_0_2_0(directory)
-    assert main(["run", str(run_file), "--out", str(directory), "--no-progress"]) == 0
-    out = capsys.readouterr().err
-    assert "a run directory of bayes_tactile 0.2.0 (recognised by its config.json)" in out
-    assert "resumed from the checkpoint at step 100" in out
-    assert marker_kind(directory) == "run"
-    assert "integrity" in json.loads((directory / "summary.json").read_text())
-
-
-def test_a_finished_run_of_0_2_0_is_refused_and_kept_then_replaced_with_force(
-    run_file, tmp_path, capsys
-):
-    """Its files are not read (no file hashes); it is kept until --force moves it aside."""
-    directory = tmp_path / "run"
-    run(run_file, out=directory)
-    _as_0_2_0(directory)
-    summary = (directory / "summary.json").read_bytes()
-    args = ["run", str(run_file), "--out", str(directory), "--no-progress"]
-    assert main([*args, "--if-finished", "skip", "--quiet"]) == 2
-    err = one_line(capsys.readouterr().err)
-    assert "a run directory of bayes_tactile 0.2, whose layout this version does not read" in err
-    assert "(bayes-tactile run RUN_FILE --force)" in err
-    assert (directory / "summary.json").read_bytes() == summary
-    assert main([*args, "--force"]) == 0
-    (moved,) = directory.glob("replaced-*")
-    assert (moved / "summary.json").read_bytes() == summary
-    assert marker_kind(directory) == "run"
-    assert "integrity" in json.loads((directory / "summary.json").read_text())
+    (directory / MARKER).unlink()
+    before = tree(tmp_path)
+    for extra in ([], ["--force"]):
+        assert main(["run", str(run_file), "--out", str(directory), "--no-progress", *extra]) == 2
+        assert "not empty and not a run directory" in one_line(capsys.readouterr().err)
+        assert tree(tmp_path) == before
 
 
 def test_every_file_of_a_run_names_the_version_that_wrote_it(run_file, tmp_path):

@@ -67,20 +67,6 @@ def _subtitle(run: Run) -> str:
 
 #: Marker kind of a report folder (:data:`bayes_tactile.io.files.MARKER`).
 REPORT_KIND = "report"
-#: Largest index.html read to recognise a report of 0.2.0 (its pages are a few MB).
-_LEGACY_INDEX_MAX_BYTES = 64 * 1024 * 1024
-
-
-def _is_report_of_0_2_0(folder: Path) -> bool:
-    """Whether ``folder`` holds a report of 0.2.0 (no marker): its index.html is this builder's."""
-    index = folder / "index.html"
-    try:
-        if not index.is_file() or index.stat().st_size > _LEGACY_INDEX_MAX_BYTES:
-            return False
-        text = index.read_text(encoding="utf-8")
-    except (OSError, ValueError):
-        return False
-    return "<h1>Calibration report: " in text and "<footer>bayes_tactile " in text
 
 
 def build_report(
@@ -102,7 +88,7 @@ def build_report(
     out = Path(out_dir) if out_dir is not None else default_out_dir(run.name)
     # Staged and moved into place at the end, the page last: a failure or a kill
     # leaves the previous report (or none), never half of one.
-    with output_directory(out, REPORT_KIND, what="report folder", recognise=_is_report_of_0_2_0):
+    with output_directory(out, REPORT_KIND, what="report folder"):
         with staged_outputs(out, last=("index.html",)) as stage:
             _write_report(run, stage, max_draws)
         return out / "index.html"

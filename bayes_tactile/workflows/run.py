@@ -5,8 +5,7 @@ the checkpoint), ``posterior.nc`` (:mod:`bayes_tactile.rundir.posterior_file`),
 ``config.json`` and ``config.toml``, and ``summary.json``, written last and sealed with
 the hashes of the files (:func:`bayes_tactile.rundir.read.seal_summary`): its presence
 marks a finished run. The directory carries the marker ``.bayes_tactile.json`` (kind
-``run``); a folder of files without it is refused before anything is written, but a
-run directory of bayes_tactile 0.2.0, recognised by its ``config.json``, is marked.
+``run``); a folder of files without it is refused before anything is written.
 
 Faults (docs/faults.md lists each with the test that shows it): every input that can
 be refused is refused before the directory is touched, and a run that fails before
@@ -82,7 +81,6 @@ from bayes_tactile.rundir.read import (
     RunDirectoryError,
     load_run,
     non_finite_entries,
-    resolved_config_hash,
     seal_summary,
     without_non_finite,
 )
@@ -92,8 +90,6 @@ from bayes_tactile.workflows.echo import echo_lines, understood
 RUN_FILES = ["summary.json", "posterior.nc", CHECKPOINT, PREVIOUS, "config.json", "config.toml"]
 #: Marker kind of a run directory (:data:`bayes_tactile.io.files.MARKER`).
 RUN_KIND = "run"
-#: Keys of the config.json the run writes (RunConfig.to_dict() and three hashes).
-_CONFIG_KEYS = {"name", "dataset", "design", "prior", "likelihood", "sampler", "config_hash"}
 #: Prior draws at which the log-posterior must be finite somewhere before a run starts.
 START_DRAWS = 2000
 #: The dependencies whose versions summary.json records.
@@ -213,19 +209,6 @@ def load_finished(config: str | Path | RunConfig, *, out: str | Path | None = No
     return RunOutcome(directory, summary["status"], summary, None, list(finished.messages))
 
 
-def _is_run_directory_of_0_2_0(directory: Path) -> bool:
-    """Whether ``directory`` holds a config.json of the run writer's, hashed as it hashes it."""
-    try:
-        config = json.loads((directory / "config.json").read_text(encoding="utf-8"))
-        return (
-            isinstance(config, dict)
-            and _CONFIG_KEYS <= set(config)
-            and config["config_hash"] == resolved_config_hash(config)
-        )
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
-        return False
-
-
 def mark_run_directory(directory: str | Path) -> None:
     """Mark ``directory`` (which exists) as a run directory, if it is not marked yet."""
     if marker_kind(directory) != RUN_KIND:
@@ -298,11 +281,6 @@ def _take_over(out_dir: Path, state: str, force: bool, note: Callable[[str], Non
     """Mark the locked run directory, clear dead temporaries, refuse a finished run."""
     if state != "ours":
         mark_run_directory(out_dir)
-    if state == "unmarked":
-        note(
-            f"{out_dir}: a run directory of bayes_tactile 0.2.0 (recognised by its "
-            "config.json); marked it as a run directory"
-        )
     remove_stale_temporaries(out_dir, [*RUN_FILES, MARKER])
     if (out_dir / "summary.json").exists() and not force:
         failure = _recorded_failure(out_dir / "summary.json")
@@ -384,7 +362,7 @@ def run(
     ResultExistsError
         A finished result exists and ``force`` is false.
     bayes_tactile.io.files.ForeignDirectoryError
-        ``out`` holds files and is not a run directory (no marker, not one of 0.2.0);
+        ``out`` holds files and is not a run directory (no marker);
         nothing is written, moved or deleted.
     bayes_tactile.io.files.LockedError
         Another process writes the directory.
@@ -403,9 +381,7 @@ def run(
     job = _Job(cfg, dataset, prior, log_posterior, fingerprint, out_dir, on_message)
     note = job.note
     show_progress = cfg.sampler.progress if progress is None else progress
-    state = check_output_directory(
-        out_dir, RUN_KIND, what="run directory", recognise=_is_run_directory_of_0_2_0
-    )
+    state = check_output_directory(out_dir, RUN_KIND, what="run directory")
     existed = out_dir.is_dir()
     before = set(os.listdir(out_dir)) if existed else set()
     checkpoint = out_dir / CHECKPOINT
