@@ -1,61 +1,31 @@
-"""The plan file (TOML, e.g. ``runs/plan-next.toml``): what is known, what may be measured.
+"""The plan file (TOML, e.g. ``runs/plan-next.toml``; docs/howto/plan-next-measurement.md).
 
 ::
 
     name = "plan-next"
-    description = "..."
-    [belief]                        # what is known now: exactly one of run / prior
-    run = "paper-table1"            # a finished run directory, relative to this file
-    # prior = "weakly-informative"  # a sensor not yet measured: a prior file or name,
-    # sensor = "../sensors/paper-20um.toml"   # with its sensor file
-    # [belief.likelihood]           # prior only: the run file's [likelihood] keys
-    [candidates]
-    units = "um"                    # "um", "mm" or "m"
-    depths = [10, 20, 30]           # or start = 10, stop = 200, count = 20
+    [belief]                        # exactly one of run = "DIR" / prior = "FILE or name"
+    run = "paper-table1"            # (prior = with sensor = and optional [belief.likelihood])
+    [candidates]                    # units "um", "mm" or "m"; depths = [...] or
+    units = "um"                    # start, stop, count
+    depths = [10, 20, 30]
     [budget]
     readings = 8                    # repeats of a depth allowed
-    [target]                        # one of:
-    parameters = ["mu0", "q_eps_r", "gamma"]      # EIG about the parameters (default)
-    # force_interval = {range = [0.5, 4.0], forces = 4, level = 0.90}
-    #                               # a decision quantity: the expected reduction of the
-    #                               # width of the force read back from a capacitance
-    #                               # reading, averaged over [a, b] N (plan/decision.py)
-    [monte_carlo]
-    outer = 1000                    # N, outer draws
-    inner = 1000                    # M, inner draws
-    max_outer = 2000                # N doubles up to this while a step is unresolved
-    max_se_fraction = 0.25          # resolved: SE(best - runner-up) <= 0.25 (best - runner-up)
-    seed = 2027
-    threads = 2                     # candidates evaluated in parallel (the result is the same)
-    min_ess = 100                   # force_interval: warn (COLLAPSED) below this median ESS
+    [target]                        # parameters = ["mu0", "q_eps_r", "gamma"] (EIG), or
+    # force_interval = {range = [0.5, 4.0], forces = 4, level = 0.90}   (plan/decision.py)
+    [monte_carlo]                   # outer, inner, max_outer, max_se_fraction, seed,
+    outer = 1000                    # threads, min_ess
+    [designs]                       # the next sensor (plan/designs.py): assumptions,
+    assumptions = ["transfer", "trend"]   # trend_sd, outer, inner, [[designs.list]],
+    [designs.calibration]           # [designs.sweep] as compare's, [designs.calibration]
+    units = "um"                    # as [candidates]
+    depths = [30, 60, 90]
+    [spec]                          # forces in N, capacitance_noise in fF
+    force_range = [0.5, 4.0]        # resolution, capacitance_noise, dynamic_range,
+    resolution = 0.05               # sensitivity_fraction
 
-The next sensor (optional; a file may hold it alone, without [candidates] and [budget])::
-
-    [designs]                       # candidate designs, ranked against [spec]
-    assumptions = ["transfer", "trend"]   # how q, gamma reach an uncalibrated design
-    trend_sd = 1.0                  # "trend": sd of each draw's slope / Fig. 12's slope
-    outer = 500                     # nested MC of each design's calibration EIG
-    inner = 500
-    [[designs.list]]                # as compare's [[designs]]: label, units, any field
-    label = "paper"
-    units = "um"
-    D_e = 20
-    [designs.sweep]                 # and/or a sweep, as compare's [sweep]
-    field = "D_e"
-    units = "um"
-    values = [10, 30, 50, 100]
-    [designs.calibration]           # the calibration plan whose EIG is reported
-    units = "um"                    # as [candidates]: depths = [...] or start/stop/count,
-    depths = [30, 60, 90, 120, 150] # one reading (capacitance) at each
-    [spec]                          # forces in N, capacitance in fF
-    force_range = [0.5, 4.0]        # N: the resolution must hold over [a, b]
-    resolution = 0.05               # N: largest acceptable sigma_C / |dC/dF|
-    capacitance_noise = 0.05        # fF: sd of one capacitance reading
-    dynamic_range = 3.0             # N: smallest acceptable dynamic-range force
-    sensitivity_fraction = 0.5      # dynamic range: where the sensitivity has fallen to this
-
-Every refusal is a :class:`PlanConfigError` naming the file, the key, the value as
-written (depths in the file's unit) and what is allowed.
+A file may hold [designs] and [spec] alone, without [candidates] and [budget]. Every
+refusal is a :class:`PlanConfigError` naming the file, the key, the value as written
+(depths in the file's unit) and what is allowed.
 """
 
 from __future__ import annotations
@@ -73,16 +43,9 @@ from bayes_tactile.inference.likelihood import (
 )
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import NESTED_MC_BYTES, check_memory
-from bayes_tactile.io.toml import (
-    check_keys,
-    get_float,
-    get_int,
-    get_str,
-    get_table,
-    read_toml,
-)
+from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign, SensorSpec
-from bayes_tactile.physics.units import LENGTH, capacitance_noise_problem
+from bayes_tactile.physics.units import LENGTH, capacitance_noise_problem, factor
 from bayes_tactile.workflows.compare.config import (
     DesignChanges,
     read_designs,
@@ -91,23 +54,11 @@ from bayes_tactile.workflows.compare.config import (
     sweep_label,
 )
 
-#: The target parameters an EIG can be about: the identifiable combinations
-#: (docs/paper.md §5, §6): mu0 = C1 - C2 from the force, q*eps_r and gamma from eq. 12.
+#: The identifiable combinations an EIG is about (docs/paper.md §5, §6).
 TARGETS = ("mu0", "q_eps_r", "gamma")
-_TOP = {
-    "name",
-    "description",
-    "belief",
-    "candidates",
-    "budget",
-    "target",
-    "monte_carlo",
-    "designs",
-    "spec",
-}
-#: How q and gamma reach a design that was not calibrated: carried over unchanged
-#: (``"transfer"``), or shifted along the paper's Fig. 12 trend with an uncertain slope
-#: (``"trend"``); see :mod:`bayes_tactile.workflows.plan.designs`.
+_TOP = {"name", "description", "belief", "candidates", "budget", "target", "monte_carlo"}
+_TOP |= {"designs", "spec"}
+#: How q and gamma reach an uncalibrated design (:mod:`bayes_tactile.workflows.plan.designs`).
 ASSUMPTIONS = ("transfer", "trend")
 #: Readings beyond this make the O(budget x candidates x N x M) cost a mistake, not a plan.
 MAX_READINGS = 200
@@ -119,17 +70,7 @@ class PlanConfigError(ConfigError):
 
 @dataclasses.dataclass(frozen=True)
 class ForceInterval:
-    """The decision target: the width of the force read back over a force range.
-
-    Attributes
-    ----------
-    force_range : (float, float)
-        ``[a, b]``, N.
-    forces : int
-        Forces at the midpoints of equal cells of ``[a, b]`` (the average over it).
-    level : float
-        Probability of the central interval whose width is the target.
-    """
+    """The decision target: the mean width of the ``level`` force read-back over a range, N."""
 
     force_range: tuple[float, float]
     forces: int = 4
@@ -138,21 +79,7 @@ class ForceInterval:
 
 @dataclasses.dataclass(frozen=True)
 class Spec:
-    """A sensor specification (SI: newtons, farads).
-
-    Attributes
-    ----------
-    force_range : (float, float)
-        ``[a, b]``, N, over which the resolution must hold.
-    resolution : float
-        Largest acceptable force resolution ``sigma_C / (d|dC|/dF)``, N.
-    capacitance_noise : float
-        sd of one capacitance reading, F.
-    dynamic_range : float
-        Smallest acceptable dynamic-range force, N (the force where the sensitivity
-        has fallen to ``sensitivity_fraction`` of its value at ``a``).
-    sensitivity_fraction : float
-    """
+    """A sensor specification in SI (N, F): ``[spec]`` of docs/howto/plan-next-measurement.md."""
 
     force_range: tuple[float, float]
     resolution: float
@@ -163,14 +90,7 @@ class Spec:
 
 @dataclasses.dataclass(frozen=True)
 class DesignsConfig:
-    """The next-sensor part of a plan file: designs, specification, calibration plan.
-
-    ``changes`` are ``(label, DesignChanges)``, the list's first, then the sweep's:
-    changes of the sensor of the plan's belief (the run's, or the prior's sensor
-    file); ``designs`` are ``(label, SensorDesign)`` once that sensor is known
-    (:func:`resolve_designs`, empty before), ``base`` that sensor.
-    ``calibration_depths`` are metres (``calibration_units`` as written).
-    """
+    """``[designs]`` and ``[spec]``; ``designs`` and ``base`` set by :func:`resolve_designs`."""
 
     changes: tuple[tuple[str, DesignChanges], ...]
     spec: Spec
@@ -186,7 +106,7 @@ class DesignsConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PlanConfig:
-    """A validated plan file; depths in SI (metres), the unit as written kept for messages."""
+    """A validated plan file; depths in metres, the unit as written kept for messages."""
 
     name: str
     description: str
@@ -214,34 +134,40 @@ def _err(source: str, message: str) -> PlanConfigError:
     return PlanConfigError(f"{source}: {message}")
 
 
+def _table(
+    parent: dict[str, Any], key: str, source: str, where: str, allowed, required=()
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Table ``key`` of ``parent`` with its keys checked, and the getters' keywords."""
+    table = get_table(parent, key, source=source, error=PlanConfigError)
+    kw: dict[str, Any] = {"source": source, "table": where, "error": PlanConfigError}
+    check_keys(table, allowed, required=required, **kw)
+    return table, kw
+
+
+def _within(source: str, key: str, value: Any, ok: bool, allowed: str) -> None:
+    if not ok:
+        raise _err(source, f"{key} = {value!r}: must lie in {allowed}")
+
+
 def _belief(doc: dict[str, Any], source: str, base: Path) -> tuple[Any, ...]:
-    table = get_table(doc, "belief", source=source, error=PlanConfigError)
-    check_keys(
-        table,
-        {"run", "prior", "sensor", "likelihood"},
-        source=source,
-        table="belief",
-        error=PlanConfigError,
-    )
-    has_run, has_prior = "run" in table, "prior" in table
-    if has_run == has_prior:
+    table, kw = _table(doc, "belief", source, "belief", {"run", "prior", "sensor", "likelihood"})
+    if ("run" in table) == ("prior" in table):
         raise _err(
             source,
             "[belief] needs exactly one of run = (a finished run directory) or prior = (a prior "
             f"file or name, with sensor =); got {sorted({'run', 'prior'} & set(table))}",
         )
-    if has_run:
+    if "run" in table:
         bad = sorted(set(table) & {"sensor", "likelihood"})
         if bad:
             raise _err(source, f"[belief] {bad} only go with prior = (a run has its own)")
-        run = get_str(table, "run", source=source, table="belief", error=PlanConfigError)
-        return str((base / run).resolve()), None, None, DEFAULT_LIKELIHOOD
+        return str((base / get_str(table, "run", **kw)).resolve()), None, None, DEFAULT_LIKELIHOOD
     from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 
-    prior = get_str(table, "prior", source=source, table="belief", error=PlanConfigError)
+    prior = get_str(table, "prior", **kw)
     if prior not in SHIPPED_PRIORS:
         prior = str((base / prior).resolve())
-    sensor = get_str(table, "sensor", source=source, table="belief", error=PlanConfigError)
+    sensor = get_str(table, "sensor", **kw)
     likelihood_table = get_table(table, "likelihood", source=source, error=PlanConfigError)
     try:
         likelihood = (
@@ -254,35 +180,18 @@ def _belief(doc: dict[str, Any], source: str, base: Path) -> tuple[Any, ...]:
     return None, prior, str((base / sensor).resolve()), likelihood
 
 
-def _depths(doc: dict[str, Any], source: str) -> tuple[tuple[float, ...], str]:
-    table = get_table(doc, "candidates", source=source, error=PlanConfigError)
-    return depth_list(table, source, "candidates")
-
-
 def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[float, ...], str]:
-    """Sorted depths (metres) and their unit as written, of a ``[candidates]``-like table.
-
-    ``units`` ("um", "mm" or "m") and either ``depths = [...]`` or ``start``, ``stop``,
-    ``count``; ``where`` is the table's name as the user wrote it.
-    """
-    check_keys(
-        table,
-        {"units", "depths", "start", "stop", "count"},
-        source=source,
-        table=where,
-        required=("units",),
-        error=PlanConfigError,
-    )
-    units = get_str(
-        table, "units", source=source, table=where, choices=LENGTH, error=PlanConfigError
-    )
+    """Sorted depths (metres) and their unit as written, of a ``[candidates]``-like table."""
+    kw: dict[str, Any] = {"source": source, "table": where, "error": PlanConfigError}
+    allowed = {"units", "depths", "start", "stop", "count"}
+    check_keys(table, allowed, required=("units",), **kw)
+    units = get_str(table, "units", choices=LENGTH, **kw)
     if "depths" in table:
         if set(table) & {"start", "stop", "count"}:
             raise _err(source, f"[{where}] give depths = [...] or start/stop/count, not both")
         raw = table["depths"]
         if not isinstance(raw, list) or not raw:
             raise _err(source, f"{where}.depths = {raw!r}: must be a non-empty list of numbers")
-        values = []
         for i, v in enumerate(raw):
             if (
                 isinstance(v, bool)
@@ -293,11 +202,10 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
                 raise _err(
                     source, f"{where}.depths[{i}] = {v!r} {units}: must be a positive number"
                 )
-            values.append(float(v))
+        values = [float(v) for v in raw]
         if len(set(values)) != len(values):
             raise _err(source, f"{where}.depths = {raw!r} {units}: repeats a depth")
     else:
-        kw: dict[str, Any] = {"source": source, "table": where, "error": PlanConfigError}
         start = get_float(table, "start", minimum=0.0, **kw)
         stop = get_float(table, "stop", **kw)
         count = get_int(table, "count", minimum=1, maximum=1000, **kw)
@@ -309,22 +217,14 @@ def depth_list(table: dict[str, Any], source: str, where: str) -> tuple[tuple[fl
     return tuple(sorted(v * LENGTH[units] for v in values)), units
 
 
-def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float, int, int, float]:
-    table = get_table(doc, "monte_carlo", source=source, error=PlanConfigError)
-    check_keys(
-        table,
-        {"outer", "inner", "max_outer", "max_se_fraction", "seed", "threads", "min_ess"},
-        source=source,
-        table="monte_carlo",
-        error=PlanConfigError,
-    )
-    kw: dict[str, Any] = {"source": source, "table": "monte_carlo", "error": PlanConfigError}
+def _monte_carlo(doc: dict[str, Any], source: str) -> dict[str, Any]:
+    allowed = {"outer", "inner", "max_outer", "max_se_fraction", "seed", "threads", "min_ess"}
+    table, kw = _table(doc, "monte_carlo", source, "monte_carlo", allowed)
     outer = get_int(table, "outer", default=1000, minimum=10, maximum=100_000, **kw)
     inner = get_int(table, "inner", default=1000, minimum=10, maximum=100_000, **kw)
     max_outer = get_int(table, "max_outer", default=2 * outer, minimum=outer, maximum=400_000, **kw)
     fraction = get_float(table, "max_se_fraction", default=0.25, **kw)
-    if not 0 < fraction <= 1:
-        raise _err(source, f"monte_carlo.max_se_fraction = {fraction!r}: must lie in (0, 1]")
+    _within(source, "monte_carlo.max_se_fraction", fraction, 0 < fraction <= 1, "(0, 1]")
     seed = get_int(table, "seed", default=2027, minimum=0, **kw)
     threads = get_int(table, "threads", default=2, minimum=1, maximum=64, **kw)
     # Each thread evaluates a candidate over inner x outer pairs of draws (up to max_outer).
@@ -344,18 +244,19 @@ def _monte_carlo(doc: dict[str, Any], source: str) -> tuple[int, int, int, float
             f"monte_carlo.min_ess = {min_ess:g}{given}: must be at most inner = {inner} (the "
             "ESS of M reweighted draws is at most M)",
         )
-    return outer, inner, max_outer, fraction, seed, threads, min_ess
+    return {
+        "outer": outer,
+        "inner": inner,
+        "max_outer": max_outer,
+        "max_se_fraction": fraction,
+        "seed": seed,
+        "threads": threads,
+        "min_ess": min_ess,
+    }
 
 
 def load_plan_config(path: str | Path) -> PlanConfig:
-    """Read and validate a plan file.
-
-    Raises
-    ------
-    PlanConfigError
-        Unreadable file, unknown key, a value of the wrong type or range, both or
-        neither of run/prior, an unsupported target.
-    """
+    """Read and validate a plan file (:class:`PlanConfigError` for any fault)."""
     path = Path(path)
     source = str(path)
     doc = read_toml(path, what="plan file", error=PlanConfigError)
@@ -363,20 +264,19 @@ def load_plan_config(path: str | Path) -> PlanConfig:
     name = get_str(doc, "name", source=source, error=PlanConfigError)
     if "/" in name or name.startswith("."):
         raise _err(source, f"name = {name!r}: a plain name is needed (it names the output folder)")
-    description = str(doc.get("description", ""))
     run, prior, sensor, likelihood = _belief(doc, source, path.resolve().parent)
     designs = _designs(doc, source, path)
     if designs is not None and not set(doc) & {"candidates", "budget"}:
         depths: tuple[float, ...] = ()  # the next sensor only
         units, readings = "um", 0
     else:
-        depths, units = _depths(doc, source)
-        readings = _readings(doc, source)
-    force_interval = _target(doc, source)
-    outer, inner, max_outer, fraction, seed, threads, min_ess = _monte_carlo(doc, source)
+        candidates = get_table(doc, "candidates", source=source, error=PlanConfigError)
+        depths, units = depth_list(candidates, source, "candidates")
+        budget, kw = _table(doc, "budget", source, "budget", {"readings"}, ("readings",))
+        readings = get_int(budget, "readings", minimum=1, maximum=MAX_READINGS, **kw)
     return PlanConfig(
         name=name,
-        description=description,
+        description=str(doc.get("description", "")),
         source=source,
         run=run,
         prior=prior,
@@ -386,23 +286,15 @@ def load_plan_config(path: str | Path) -> PlanConfig:
         units=units,
         readings=readings,
         targets=TARGETS,
-        outer=outer,
-        inner=inner,
-        max_outer=max_outer,
-        max_se_fraction=fraction,
-        seed=seed,
-        threads=threads,
         designs=designs,
-        force_interval=force_interval,
-        min_ess=min_ess,
+        force_interval=_target(doc, source),
+        **_monte_carlo(doc, source),
     )
 
 
 def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
-    """``[target]``: the parameters (EIG) or a force interval (None for the parameters)."""
-    target = get_table(doc, "target", source=source, error=PlanConfigError)
-    kw: dict[str, Any] = {"source": source, "table": "target", "error": PlanConfigError}
-    check_keys(target, {"parameters", "force_interval"}, **kw)
+    """``[target]``: None for the parameters (EIG), else the force interval."""
+    target, _ = _table(doc, "target", source, "target", {"parameters", "force_interval"})
     if "force_interval" not in target:
         params = target.get("parameters", list(TARGETS))
         if (
@@ -411,7 +303,7 @@ def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
             or sorted(params) != sorted(TARGETS)
         ):
             # A subset would make the others nuisance parameters entering the mean, an
-            # O(N M candidates) forward evaluation per step; not supported yet.
+            # O(N M candidates) forward evaluation per step; not supported.
             raise _err(
                 source, f"target.parameters = {params!r}: allowed: {list(TARGETS)} (all three)"
             )
@@ -422,39 +314,25 @@ def _target(doc: dict[str, Any], source: str) -> ForceInterval | None:
             "[target] give parameters = [...] (EIG) or force_interval = {...} (the read-back "
             "width), not both: greedy selection maximises one utility",
         )
-    table = get_table(target, "force_interval", source=source, error=PlanConfigError)
-    kw = {"source": source, "table": "target.force_interval", "error": PlanConfigError}
-    check_keys(table, {"range", "forces", "level"}, required=("range",), **kw)
-    pair = _force_pair(table["range"], source, "target.force_interval.range")
+    where = "target.force_interval"
+    allowed = {"range", "forces", "level"}
+    table, kw = _table(target, "force_interval", source, where, allowed, ("range",))
+    pair = _force_pair(table["range"], source, f"{where}.range")
     forces = get_int(table, "forces", default=4, minimum=1, maximum=50, **kw)
     level = get_float(table, "level", default=0.90, **kw)
-    if not 0.5 <= level < 1:
-        raise _err(source, f"target.force_interval.level = {level!r}: must lie in [0.5, 1)")
+    _within(source, f"{where}.level", level, 0.5 <= level < 1, "[0.5, 1)")
     return ForceInterval(pair, forces, level)
 
 
-def _readings(doc: dict[str, Any], source: str) -> int:
-    budget = get_table(doc, "budget", source=source, error=PlanConfigError)
-    kw: dict[str, Any] = {"source": source, "table": "budget", "error": PlanConfigError}
-    check_keys(budget, {"readings"}, required=("readings",), **kw)
-    return get_int(budget, "readings", minimum=1, maximum=MAX_READINGS, **kw)
-
-
 def _designs(doc: dict[str, Any], source: str, path: Path) -> DesignsConfig | None:
-    """The ``[designs]`` and ``[spec]`` tables (both or neither), validated."""
+    """``[designs]`` and ``[spec]`` (both or neither)."""
     if "designs" not in doc and "spec" not in doc:
         return None
     if "designs" not in doc or "spec" not in doc:
         given, missing = ("designs", "spec") if "designs" in doc else ("spec", "designs")
         raise _err(source, f"[{given}] needs [{missing}]: designs are ranked against a spec")
-    table = get_table(doc, "designs", source=source, error=PlanConfigError)
-    kw: dict[str, Any] = {"source": source, "table": "designs", "error": PlanConfigError}
-    check_keys(
-        table,
-        {"assumptions", "trend_sd", "outer", "inner", "list", "sweep", "calibration"},
-        required=("calibration",),
-        **kw,
-    )
+    allowed = {"assumptions", "trend_sd", "outer", "inner", "list", "sweep", "calibration"}
+    table, kw = _table(doc, "designs", source, "designs", allowed, ("calibration",))
     if not set(table) & {"list", "sweep"}:
         raise _err(source, "[designs] needs [[designs.list]] tables, a [designs.sweep], or both")
     try:
@@ -481,15 +359,9 @@ def _designs(doc: dict[str, Any], source: str, path: Path) -> DesignsConfig | No
     inner = get_int(table, "inner", default=500, minimum=10, maximum=100_000, **kw)
     calibration = get_table(table, "calibration", source=source, error=PlanConfigError)
     depths, units = depth_list(calibration, source, "designs.calibration")
+    spec = _spec(doc, source)
     return DesignsConfig(
-        changes=tuple(designs),
-        spec=_spec(doc, source),
-        calibration_depths=depths,
-        calibration_units=units,
-        assumptions=tuple(assumptions),
-        trend_sd=trend_sd,
-        outer=outer,
-        inner=inner,
+        tuple(designs), spec, depths, units, tuple(assumptions), trend_sd, outer, inner
     )
 
 
@@ -499,12 +371,8 @@ def _design_list(
     """``[[designs.list]]`` then ``[designs.sweep]``, by compare's readers."""
     designs: list[tuple[str, DesignChanges]] = []
     if "list" in table:
-        designs += [
-            (lab, d)
-            for lab, d, _ in read_designs(
-                table["list"], source, folder=folder, where="designs.list"
-            )
-        ]
+        listed = read_designs(table["list"], source, folder=folder, where="designs.list")
+        designs += [(label, changes) for label, changes, _ in listed]
     if "sweep" in table:
         sweep = get_table(table, "sweep", source=source, error=PlanConfigError)
         field, values, units = read_sweep(sweep, source, where="designs.sweep")
@@ -522,13 +390,7 @@ def _design_list(
 
 
 def resolve_designs(cfg: PlanConfig, sensor: SensorSpec) -> PlanConfig:
-    """``cfg`` with every design of ``[designs]`` on ``sensor``, the belief's sensor.
-
-    Raises
-    ------
-    PlanConfigError
-        A design not physical on ``sensor``, or a ``base`` naming another sensor.
-    """
+    """``cfg`` with every design of ``[designs]`` on ``sensor``, the belief's sensor."""
     if cfg.designs is None:
         return cfg
     try:
@@ -554,10 +416,8 @@ def _force_pair(pair: Any, source: str, key: str) -> tuple[float, float]:
 
 def _spec(doc: dict[str, Any], source: str) -> Spec:
     """``[spec]``: forces in N, the capacitance noise in fF (stored in F)."""
-    table = get_table(doc, "spec", source=source, error=PlanConfigError)
     keys = ("force_range", "resolution", "capacitance_noise", "dynamic_range")
-    kw: dict[str, Any] = {"source": source, "table": "spec", "error": PlanConfigError}
-    check_keys(table, {*keys, "sensitivity_fraction"}, required=keys, **kw)
+    table, kw = _table(doc, "spec", source, "spec", {*keys, "sensitivity_fraction"}, keys)
     pair = _force_pair(table["force_range"], source, "spec.force_range")
     resolution = get_float(table, "resolution", **kw)
     noise = get_float(table, "capacitance_noise", **kw)
@@ -568,49 +428,23 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
     problem = capacitance_noise_problem(noise)
     if problem:
         raise _err(source, f"spec.capacitance_noise = {table['capacitance_noise']!r} fF: {problem}")
-    if not 0 < fraction < 1:
-        raise _err(source, f"spec.sensitivity_fraction = {fraction!r}: must lie in (0, 1)")
-    return Spec(
-        force_range=pair,
-        resolution=resolution,
-        capacitance_noise=noise * 1e-15,  # fF -> F
-        dynamic_range=dynamic,
-        sensitivity_fraction=fraction,
-    )
+    _within(source, "spec.sensitivity_fraction", fraction, 0 < fraction < 1, "(0, 1)")
+    return Spec(pair, resolution, noise * factor("capacitance", "fF"), dynamic, fraction)
 
 
 def check_depths(cfg: PlanConfig, design: SensorDesign) -> None:
-    """Refuse candidate depths outside the model's domain ``0 < U < 0.8893 H`` of ``design``.
-
-    Raises
-    ------
-    PlanConfigError
-        Naming the file, the depth as written and the largest allowed, in the file's unit.
-    """
+    """Refuse candidate depths outside the model's domain ``0 < U < 0.8893 H`` of ``design``."""
     _check_domain(cfg.source, "candidates", cfg.depths, cfg.units, design, "this sensor")
 
 
 def check_design_depths(cfg: PlanConfig) -> None:
-    """Refuse calibration depths of ``[designs.calibration]`` outside any design's domain.
-
-    Raises
-    ------
-    PlanConfigError
-        As :func:`check_depths`, naming the design.
-    """
+    """Refuse calibration depths of ``[designs.calibration]`` outside any design's domain."""
     if cfg.designs is None:
         return
     d = cfg.designs
     for label, design in d.designs:
-        where = f"design {label!r}"
-        _check_domain(
-            cfg.source,
-            "designs.calibration",
-            d.calibration_depths,
-            d.calibration_units,
-            design,
-            where,
-        )
+        depths, units = d.calibration_depths, d.calibration_units
+        _check_domain(cfg.source, "designs.calibration", depths, units, design, f"design {label!r}")
 
 
 def _check_domain(source, where, depths, units, design, what) -> None:

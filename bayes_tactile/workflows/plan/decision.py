@@ -1,61 +1,37 @@
 """A decision quantity as the target: the width of the force read back from a reading.
 
-A calibrated sensor is used to read forces: a capacitance reading ``y`` at an unknown
-force ``F`` is turned into the posterior predictive of ``F`` (the readout of
-:mod:`bayes_tactile.rundir.readout` and :class:`bayes_tactile.predict.batch.ForceReadout`).
-What a designer of the next calibration readings wants is that this read-back be
-narrow over the forces the sensor will see. The utility of a plan ``d`` is::
+A calibrated sensor turns a capacitance reading ``y`` at an unknown force ``F`` into the
+posterior predictive of ``F`` (the readout, :class:`bayes_tactile.predict.batch.ForceReadout`).
+The utility of a calibration plan ``d`` is::
 
     u(d) = E_{theta_n, y_d} [ 1/J sum_j ( W_j(belief) - W_j(belief | y_d) ) ]
 
 the expected reduction of the width ``W_j`` of the central ``level`` interval of the
-force read back from a reading at ``F_j``, averaged over ``J`` forces at the midpoints
-of ``J`` equal cells of ``[a, b]`` (the force range, uniform weight in force). It is in
-newtons; 0 for the empty plan; larger is better (a Bayes risk reduction, the
-decision-theoretic counterpart of the EIG, Lindley 1972; Chaloner & Verdinelli 1995).
+force read back from a reading at ``F_j``, the midpoints of ``J`` equal cells of
+``[a, b]``: newtons, 0 for the empty plan, a Bayes risk reduction (Lindley 1972;
+Chaloner & Verdinelli 1995). Estimated by preposterior simulation:
 
-Estimator (every choice where the issue is silent):
-
-* preposterior simulation: for each outer draw ``theta_n`` of the belief, the plan's
-  readings ``y_d`` are simulated (the same simulated readings, noise and common random
-  numbers as :class:`~bayes_tactile.workflows.plan.eig.NestedMC`, of which
-  :class:`ForceWidthMC` is a subclass), and so is one use-time reading ``y_nj`` at each
-  force ``F_j`` (the truth is ``theta_n``; its own noise, from the likelihood's
-  capacitance noise model);
+* for each outer draw ``theta_n`` the plan's readings ``y_d`` are simulated as for the
+  EIG (:class:`ForceWidthMC` subclasses :class:`~bayes_tactile.workflows.plan.eig.NestedMC`:
+  the same noise, common random numbers), and one use-time reading ``y_nj`` per force;
 * the posterior after ``y_d`` is the M inner draws reweighted by ``p(y_d | theta_m)``
-  (self-normalised importance sampling with the belief as proposal). Its effective
-  sample size ``(sum w)^2 / sum w^2`` per outer draw is reported; when its median falls
-  below ``min_ess`` (default 100) the weights have collapsed onto a few draws, the
-  widths carry an O(1/ESS) bias (of quantiles of a weighted sample; a few percent of
-  the width at ESS 100) and the planner says so (``COLLAPSED``);
-* the read-back of ``y_nj`` is the readout's own
-  (:meth:`bayes_tactile.predict.batch.ForceReadout.importance_samples`: per inner draw,
-  ``per_draw`` forces around the root of its mean curve, importance-weighted by the
-  exact reading density; no second forward model), with the readout's conventions
-  (force prior uniform in ``K = F / mu0``, the draws mixed with equal weights before
-  the plan's data; a draw whose evidence-normalised weights are far from 1, where the
-  readout itself would use its grid method, is normalised within itself, and the
-  share of (reading, draw) pairs so treated is reported). The plan changes only the draws'
-  weights: the width is the
-  distance between the weighted ``(1 - level)/2`` and ``(1 + level)/2`` quantiles of
-  those samples, computed as the readout computes them (weighted CDF of the sorted
-  samples). The samples and their order do not depend on the plan, so they are
-  drawn and sorted once; fresh proposal draws per reading, so the readout's own
-  sampling error differs between outer draws and is inside the outer SE;
-* Monte Carlo SE: ``sd / sqrt(N)`` over the outer draws of the per-draw reduction;
-  differences between plans are paired (common random numbers), as for the EIG. The
-  inner draws are shared by every outer draw (as for the EIG), so their own error is
-  not in it; it is small against the outer SE when the ESS is large;
-* tests/test_plan_decision.py checks the estimator on a linear-Gaussian toy where
-  the read-back is normal and its width after ``n`` readings is closed form.
+  (self-normalised importance sampling); a median effective sample size below
+  ``min_ess`` is flagged ``COLLAPSED`` (weighted quantiles carry an O(1/ESS) bias);
+* the read-back of ``y_nj`` is the readout's own importance samples
+  (:meth:`~bayes_tactile.predict.batch.ForceReadout.importance_samples`, force prior
+  uniform in ``K = F / mu0``, the draws mixed with equal weights; a draw whose weights
+  are far from 1, where the readout would use its grid method, is normalised within
+  itself). The plan changes only the draws' weights, so the samples are drawn and
+  sorted once; the width is the distance between the weighted ``(1 - level)/2`` and
+  ``(1 + level)/2`` quantiles, as the readout computes them;
+* the SE is ``sd / sqrt(N)`` over the outer draws, paired between plans; the shared
+  inner draws' own error is not in it.
 
-The width of the readout interval has two parts, the reading's own noise through the
-slope of the calibration curve and the spread of the curves between draws; only the
-second shrinks with calibration data, so ``W(belief | y_d)`` tends to the noise floor,
-not to 0. A quantile interval, as the readout reports, not ``3.29 sd``: a few draws
-whose curve is flat near the reading put heavy tails on the read-back, and a variance
-would make them the whole story (for a short run of Table 1, 8-19 N against the
-readout's 1-1.5 N at 2-4 N).
+Only the part of the width from the calibration's uncertainty shrinks; the reading's
+own noise through the curve's slope stays, so ``W(belief | y_d)`` tends to that floor.
+A quantile interval, not ``3.29 sd``: a few draws whose curve is flat near the reading
+put heavy tails on the read-back. tests/test_plan_decision.py checks the estimator on a
+linear-Gaussian toy where the width after ``n`` readings is closed form.
 """
 
 from __future__ import annotations
@@ -91,25 +67,10 @@ def force_nodes(force_range: tuple[float, float], count: int) -> Array:
 class ReadoutArrays:
     """The read-back of one use-time reading per (force, outer draw), as weighted samples.
 
-    Plan-independent, computed once; a plan changes only the weights of the inner
-    draws. Per ``(j, n)`` the samples are sorted by force.
-
-    Attributes
-    ----------
-    forces : ndarray, shape (J,), newtons
-        The true forces of the use-time readings.
-    value : ndarray of float32, shape (J, N, S), newtons
-        Read-back force samples of the reading at ``F_j`` made under outer draw ``n``,
-        minus ``F_j``, ascending along the last axis.
-    draw : ndarray of int32, shape (J, N, S)
-        The inner draw (0 to M - 1) behind each sample.
-    weight : ndarray of float32, shape (J, N, S)
-        The sample's weight within its draw (before the plan's data).
-    level : float
-        Probability of the central interval whose width is the target.
-    renormalised : float
-        Share of the (reading, inner draw) pairs whose weights were normalised within
-        the draw (:func:`readout_arrays`).
+    ``value`` (J, N, S), float32: read-back force samples of the reading at ``forces[j]``
+    under outer draw ``n``, minus ``forces[j]``, ascending; ``draw`` the inner draw behind
+    each sample, ``weight`` its weight within the draw; ``renormalised`` the share of
+    (reading, inner draw) pairs normalised within the draw (:func:`readout_arrays`).
     """
 
     forces: Array
@@ -158,32 +119,13 @@ def readout_arrays(
     seed: int,
     level: float = 0.90,
 ) -> ReadoutArrays:
-    """The sensor's read-back samples (module docstring) for the given draws.
-
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        The belief, SI (``mu0`` or ``C1``/``C2``, ``q``, ``gamma``, capacitance noise).
-    design, likelihood : SensorDesign, LikelihoodConfig
-    forces : ndarray, shape (J,), newtons
-    outer, inner : ndarray of int, shapes (N,), (M,)
-        Indices of the outer (truth) and inner (posterior) draws.
-    seed : int
-        Seeds the noise of the use-time readings and the readout's proposal.
-    level : float
-
-    Returns
-    -------
-    ReadoutArrays
-    """
+    """The sensor's read-back samples (module docstring) of the outer and inner draws."""
 
     def pick(idx: np.ndarray) -> dict[str, np.ndarray]:
         return {k: np.asarray(v)[idx] for k, v in draws.items()}
 
     rng = np.random.default_rng([seed, 3])
     truth = ForceReadout(pick(outer), design, likelihood, rng, per_draw=1)
-    # The readout's own settings (per_draw, widen), as validated against its grid
-    # method in tests/test_predict_batch.py.
     read = ForceReadout(pick(inner), design, likelihood, rng)
     per_draw = read.per_draw
     forces = np.asarray(forces, dtype=float)
@@ -194,19 +136,14 @@ def readout_arrays(
     J, N, M = forces.size, outer.size, inner.size
     samples = np.empty((J, N, M, per_draw))
     weight = np.empty((J, N, M, per_draw))
-    # Fresh proposal draws per reading: the readout's sampling error then differs
-    # between outer draws and is inside the outer SE (shared draws would bias every
-    # outer draw alike).
+    # Fresh proposal draws per reading: the readout's error is then inside the outer SE.
     proposal = np.random.default_rng([seed, 5])
     refit = 0
     for j in range(J):
         for n in range(N):
             K, w = read.importance_samples(float(y[j, n]), proposal)
-            # Each draw should weigh 1 in the mixture; its evidence-normalised weights
-            # do on average (they sum to per_draw), but where the linearised evidence
-            # is far off (a curve bent over the noise width: the readout then uses its
-            # grid method) one sample can carry half the mixture. Those draws are
-            # normalised within themselves instead.
+            # Each draw weighs 1 in the mixture; where its evidence-normalised weights are
+            # far off (a curve bent over the noise width) it is normalised within itself.
             total = w.sum(axis=1)
             off = (total > 0) & ((total > 2 * per_draw) | (total < per_draw / 2))
             if off.any():
@@ -226,16 +163,10 @@ def check_force_interval(
 ) -> None:
     """Refuse a force-interval target the belief cannot read back.
 
-    The readout needs the capacitance observable, and (its coverage rule,
-    :data:`bayes_tactile.rundir.readout.MIN_REACHING`) at least 99% of the draws must
-    produce both ends of the range within the readout's force prior, ``mu0 K(U_lo)`` to
-    ``mu0 K(U_max = 0.5 H)`` per draw: the model's force does not vanish as ``U -> 0``
-    (eq. 7).
-
-    Raises
-    ------
-    PlanConfigError
-        Naming the file, ``target.force_interval.range`` as written and what is allowed.
+    The readout needs the capacitance observable, and at least
+    :data:`~bayes_tactile.rundir.readout.MIN_REACHING` of the draws must produce both ends
+    of the range within ``mu0 K(U_lo)`` to ``mu0 K(0.5 H)`` (the force does not vanish as
+    ``U -> 0``, eq. 7).
     """
     from bayes_tactile.physics import model
     from bayes_tactile.predict.curves import U_MIN_OVER_H
@@ -276,18 +207,10 @@ def check_force_interval(
 
 @dataclasses.dataclass(frozen=True)
 class WidthEstimate(PairedEstimate):
-    """The expected reduction of the read-back width of a plan, from per-outer-draw values.
+    """The expected reduction of the read-back width (N), per outer draw in ``values``.
 
-    Attributes
-    ----------
-    values : ndarray, shape (N,), newtons
-        ``1/J sum_j (W_nj(before) - W_nj(after))`` per outer draw.
-    after : ndarray, shape (N,), newtons
-        ``1/J sum_j W_nj(after)``.
-    ess : ndarray, shape (N,)
-        Effective sample size of the inner draws' importance weights after the plan.
-    by_force : ndarray, shape (J,), newtons
-        Expected width after the plan at each force.
+    ``after`` the width after the plan per outer draw, ``ess`` the inner weights' effective
+    sample size, ``by_force`` the expected width after the plan at each force.
     """
 
     after: Array
@@ -308,21 +231,9 @@ class WidthEstimate(PairedEstimate):
 class ForceWidthMC(NestedMC):
     """Expected reduction of the force read-back width of plans of readings.
 
-    Parameters
-    ----------
-    observables : sequence of ObservableArrays
-        The calibration readings' observables, as for :class:`NestedMC`.
-    outer, inner, seed
-        As for :class:`NestedMC` (the same draws and noise for the same seed).
-    readout : callable
-        ``readout(outer_indices, inner_indices) -> ReadoutArrays``: the use-time
-        read-back (:func:`readout_arrays` for the sensor, a closed form for a toy).
-
-    Notes
-    -----
-    Time per candidate evaluation: O(N M) per observable, as the EIG, plus
-    O(J N M per_draw) for the widths; memory 12 J N M per_draw bytes for the
-    read-back samples.
+    As :class:`NestedMC`, with ``readout(outer_indices, inner_indices) -> ReadoutArrays``
+    the use-time read-back (:func:`readout_arrays`, or a closed form for a toy). Memory:
+    12 J N M per_draw bytes for the read-back samples.
     """
 
     uses_conditional = False
@@ -349,18 +260,7 @@ class ForceWidthMC(NestedMC):
         self.before = self.widths(np.zeros((self.M, self.N)))[0]
 
     def widths(self, log_lik: Array) -> tuple[Array, Array]:
-        """Read-back widths per force and outer draw, and the ESS, for given log weights.
-
-        Parameters
-        ----------
-        log_lik : ndarray, shape (M, N)
-            Log importance weight of inner draw ``m`` given outer draw ``n``'s data.
-
-        Returns
-        -------
-        widths : ndarray, shape (J, N), newtons
-        ess : ndarray, shape (N,)
-        """
+        """Widths (J, N) and ESS (N,) for the log weights ``log_lik[m, n]`` of the inner draws."""
         top = np.max(log_lik, axis=0)
         if not np.all(np.isfinite(top)):
             raise FloatingPointError(
@@ -376,8 +276,6 @@ class ForceWidthMC(NestedMC):
         last = r.value.shape[2] - 1
         for j in range(r.forces.size):
             # The readout's quantiles: the first sample whose weighted CDF reaches p.
-            # float32 sums: a relative error ~1e-7 per term moves a quantile by far
-            # less than one sample.
             cdf = np.take(by_outer, self._flat[j]) * r.weight[j]
             np.cumsum(cdf, axis=1, out=cdf)
             total = cdf[:, -1:]

@@ -1,35 +1,22 @@
 """The next sensor: designs against a specification.
 
-For candidate designs (any :class:`SensorDesign` field changed, D_e typically) and a
-specification -- force resolution better than ``resolution`` N over ``[a, b]`` N at a
-stated capacitance noise, and a dynamic range above ``dynamic_range`` N -- each design
-is given
+Each candidate design (any :class:`SensorDesign` field changed, D_e typically) gets
 
-* ``P(meets)``: the posterior probability that it meets the specification, with the
-  binomial Monte Carlo SE ``sqrt(p (1 - p) / ESS)``. The run's draws are thinned but
-  still correlated (a walker's consecutive kept steps, and the walkers of one
-  ensemble), so ``ESS`` is the effective sample size of the indicator "this draw
-  meets the spec" by the ensemble sampler's estimator
-  (:func:`~bayes_tactile.inference.convergence.ensemble_ess`, method ``"mean"``,
-  with the run's walkers per ensemble), at most ``ndraws`` times the run's smallest
-  ESS per draw over its parameters (the kept draws alone overstate a slow ensemble
-  mode's correlation, docs/explanation/convergence.md); for independent draws
-  (a prior) it is ``ndraws``;
-* the EIG about its own (q*eps_r, gamma) that a calibration of that design with a
-  stated plan of depths would give (capacitance readings only: the force depends on
-  mu0 alone, which the designs share), by :class:`~.eig.NestedMC`.
+* ``P(meets)``: the posterior probability that it meets the specification (a force
+  resolution over ``[a, b]`` N at a stated capacitance noise, and a dynamic range), with
+  the binomial SE ``sqrt(p (1 - p) / ESS)``, ``ESS`` that of the indicator by
+  :func:`~bayes_tactile.inference.convergence.ensemble_ess` (method ``"mean"``, the run's
+  walkers per ensemble), capped by the run's smallest ESS per draw (the kept draws alone
+  overstate a slow mode's, docs/explanation/convergence.md); ``ndraws`` for a prior;
+* the EIG about its own (q*eps_r, gamma) of a calibration at stated depths (capacitance
+  readings only: the force depends on mu0 alone, shared by the designs), by
+  :class:`~.eig.NestedMC`.
 
-q and gamma of a design that was never calibrated must come from somewhere; the
-assumption is explicit (``assumption``):
-
-* ``"transfer"``: carried over unchanged from the calibrated design;
-* ``"trend"``: shifted along the trend of the paper's Fig. 12 fits
-  (docs/paper.md, ``q = 2.52, 2.10, 0.42`` and ``gamma = -0.27, -0.07, 0.13`` at
-  ``D_e = 20, 50, 100 um``), a least-squares slope of ``log q`` and ``gamma`` in
-  ``log D_e``, treated as weak: each draw takes its own slope from a normal with sd
-  ``trend_sd`` times the fitted slope (1: a 100% uncertain trend).
-
-Both are reported side by side, so what the ranking hangs on is visible.
+q and gamma of a design never calibrated come by an explicit ``assumption``:
+``"transfer"`` carries them over unchanged; ``"trend"`` shifts them along the paper's
+Fig. 12 fits (docs/paper.md: a least-squares slope of ``log q`` and ``gamma`` in
+``log D_e``), each draw with its own slope, normal with sd ``trend_sd`` times the fitted
+one. Both are reported side by side, so what the ranking hangs on is visible.
 """
 
 from __future__ import annotations
@@ -44,12 +31,12 @@ from bayes_tactile.inference.convergence import ensemble_ess
 from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
+from bayes_tactile.physics.units import TO_FF, TO_UM
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.config import ASSUMPTIONS, DesignsConfig, PlanConfigError, Spec
 from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arrays
 
-#: The paper's Fig. 12 fits as arrays (from :data:`bayes_tactile.physics.paper.FIG12`):
-#: D_e [m], q, gamma.
+#: The paper's Fig. 12 fits (:data:`bayes_tactile.physics.paper.FIG12`): D_e [m], q, gamma.
 FIG12 = {
     "D_e": np.array([gap / 1e6 for gap in paper.FIG12]),
     "q": np.array([fit["q"] for fit in paper.FIG12.values()]),
@@ -73,12 +60,7 @@ def design_draws(
     trend_sd: float = 1.0,
     seed: int = 0,
 ) -> dict[str, np.ndarray]:
-    """Draws of (mu0, q, gamma, noise) for ``design`` under ``assumption``.
-
-    ``q`` is the design's own (its ``eps_r`` applies); under ``"trend"``
-    ``log q`` and ``gamma`` move by ``slope * log(D_e / D_e_calibrated)``, each draw
-    with its own slope (see the module docstring).
-    """
+    """Draws of (mu0, q, gamma, noise) for ``design`` under ``assumption`` (module docstring)."""
     if assumption not in ASSUMPTIONS:
         raise ValueError(f"assumption {assumption!r}; allowed: {list(ASSUMPTIONS)}")
     out = {k: np.asarray(v, dtype=float) for k, v in draws.items()}
@@ -96,11 +78,7 @@ def design_draws(
 
 
 def meets_spec(draws: Mapping[str, np.ndarray], design: SensorDesign, spec: Spec) -> np.ndarray:
-    """Whether each draw's sensor meets ``spec``: bool, shape (ndraws,).
-
-    The resolution is checked at five forces evenly over ``[a, b]`` (it worsens as
-    the sensitivity saturates, so the worst is usually at ``b``).
-    """
+    """Whether each draw's sensor meets ``spec`` (the resolution at five forces over [a, b])."""
     a, b = spec.force_range
     ok = np.ones(np.asarray(draws["mu0"]).size, dtype=bool)
     for i, force in enumerate(np.linspace(a, b, 5)):
@@ -123,30 +101,11 @@ def proportion_se(
 ) -> tuple[float, float]:
     """Monte Carlo SE of the share of draws with ``ok``, and the effective size behind it.
 
-    Parameters
-    ----------
-    ok : ndarray of bool, shape (ndraws,)
-        The indicator, draws in ``posterior.nc`` order flattened over ensembles
-        (as :meth:`bayes_tactile.rundir.read.Run.draws` gives them, all of them).
-    layout : (ensembles, walkers) or (ensembles, walkers, ess_fraction) or None
-        The run's ensembles and walkers per ensemble, and optionally the run's
-        smallest ESS per kept draw over its parameters (``relative_ess_min`` of
-        ``posterior.nc``, estimated on every post-burn-in step); None for
-        independent draws.
-
-    Returns
-    -------
-    se : float
-        ``sqrt(p (1 - p) / ESS)``; 0 when every draw or none has ``ok`` (the SE of
-        a share that never varied is not estimable from the draws: 0 by convention).
-    ess : float
-        :func:`~bayes_tactile.inference.convergence.ensemble_ess` of the indicator,
-        method ``"mean"``, capped at ``ndraws`` (an ESS above it, from negative
-        autocorrelation, would claim more than the draws hold) and at
-        ``ess_fraction * ndraws`` when given (the kept draws alone overstate the ESS
-        of the ensemble's slow modes, docs/explanation/convergence.md); ``ndraws`` without a
-        layout or when ``ok`` does not vary; NaN when the chains are too short to
-        estimate it (fewer than 4 kept steps), and then the SE is NaN too.
+    ``ok`` in ``posterior.nc`` order flattened over ensembles; ``layout`` the run's
+    ``(ensembles, walkers[, ess_fraction])``, None for independent draws. The ESS is
+    capped at ``ndraws`` (times ``ess_fraction``); it is ``ndraws`` without a layout or
+    when ``ok`` does not vary (the SE is then 0), NaN (and the SE too) when the chains
+    are too short to estimate it.
     """
     x = np.asarray(ok, dtype=float)
     n = x.size
@@ -177,29 +136,10 @@ def rank_designs(
 ) -> list[dict[str, Any]]:
     """Rank designs by P(meets spec), then by the EIG of their own calibration.
 
-    Parameters
-    ----------
-    draws : posterior draws of the calibrated design (``mu0``, ``q``, ``gamma``, noise)
-    calibrated : SensorDesign the draws belong to
-    likelihood : its LikelihoodConfig (the ``dC`` noise model is used)
-    designs : label -> SensorDesign
-    spec : Spec
-    plan_depths : metres, one reading each, of the calibration whose EIG is reported
-    assumptions : subset of :data:`~bayes_tactile.workflows.plan.config.ASSUMPTIONS`
-    outer, inner, seed : nested Monte Carlo of each calibration's EIG
-    trend_sd : float
-        ``"trend"``: sd of each draw's slope as a fraction of the fitted one.
-    layout : (ensembles, walkers) or (ensembles, walkers, ess_fraction), optional
-        Of the run the draws come from (all its draws, in order), for the effective
-        sample size behind ``P_se`` (:func:`proportion_se`); None: independent draws.
-
-    Returns
-    -------
-    list of dict, best first within each assumption: ``label``, ``assumption``,
-    ``P_meets``, ``P_se`` (``sqrt(p (1 - p) / P_ess)``, 0 when no draw or every draw
-    meets it), ``P_ess``, ``ndraws``,
-    ``eig``, ``eig_se``, ``eig_lower`` (nats, about q*eps_r and gamma) and
-    ``eig_saturated`` (the EIG is beyond what ``inner`` draws can measure).
+    One row per (assumption, design), best first within each assumption: ``label``,
+    ``assumption``, ``rank``, ``D_e_um``, ``P_meets``, ``P_se``, ``P_ess``
+    (:func:`proportion_se`), ``ndraws``, ``eig``, ``eig_se``, ``eig_lower`` (nats) and
+    ``eig_saturated``. ``plan_depths`` are metres, one reading each.
     """
     dC = likelihood.get("dC")
     assert dC is not None  # refused before: check_designs_likelihood
@@ -220,7 +160,7 @@ def rank_designs(
                 {
                     "label": label,
                     "assumption": assumption,
-                    "D_e_um": design.D_e * 1e6,
+                    "D_e_um": design.D_e * TO_UM,
                     "P_meets": p,
                     "P_se": p_se,
                     "P_ess": ess,
@@ -244,18 +184,9 @@ def rank_designs(
 def ranking_changes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Whether the order of the designs differs between the assumptions of ``rows``.
 
-    Parameters
-    ----------
-    rows : the output of :func:`rank_designs`
-
-    Returns
-    -------
-    dict
-        ``orders`` (assumption -> labels, best first), ``changes`` (bool: the orders
-        differ), ``best`` (assumption -> the first label) and ``best_resolved``
-        (assumption -> whether the first design's P(meets) exceeds the second's by
-        more than 2 combined SEs, or its EIG does when the two P(meets) are equal;
-        True with a single design).
+    ``orders`` (best first), ``changes``, ``best`` and ``best_resolved`` per assumption:
+    the first design's P(meets) above the second's by over 2 combined SEs (its EIG when
+    the two are equal; True with one design).
     """
     orders: dict[str, list[str]] = {}
     resolved: dict[str, bool] = {}
@@ -282,13 +213,7 @@ def ranking_changes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def check_designs_likelihood(likelihood: LikelihoodConfig, source: str) -> None:
-    """Refuse a belief without a ``dC`` model: a design is ranked by its capacitance calibration.
-
-    Raises
-    ------
-    PlanConfigError
-        Naming the plan file, ``[designs]`` and the likelihood's observables.
-    """
+    """Refuse a belief without a ``dC`` model: a design is ranked by its capacitance calibration."""
     if likelihood.get("dC") is None:
         raise PlanConfigError(
             f"{source}: [designs] ranks designs by their capacitance calibration, and the "
@@ -309,32 +234,8 @@ def compute_designs(
 ) -> dict[str, Any]:
     """The ``designs`` part of ``plan.json``: the ranking under each assumption.
 
-    Parameters
-    ----------
-    cfg : DesignsConfig
-        The plan file's ``[designs]`` and ``[spec]``.
-    draws, calibrated, likelihood : the belief (see :func:`rank_designs`)
-    seed : int
-        ``[monte_carlo] seed``.
-    source : str
-        The plan file, for messages.
-    layout : (ensembles, walkers), optional
-        See :func:`proportion_se`.
-
-    Returns
-    -------
-    dict
-        JSON-ready: ``rows`` (:func:`rank_designs`), ``ranking``
-        (:func:`ranking_changes`), ``spec`` in the file's units (N, fF),
-        ``calibration_um``, ``assumptions``, ``trend_sd``, ``outer``, ``inner``,
-        ``ess_layout``, ``seconds``.
-
-    Raises
-    ------
-    PlanConfigError
-        The belief's likelihood has no ``dC`` model (a design is ranked by its
-        capacitance calibration), or the spec's forces leave the model's domain for a
-        design (naming the design, ``spec.force_range`` and the attainable force).
+    :class:`PlanConfigError` for a belief without ``dC``, or a spec's force outside the
+    model's domain for a design.
     """
     check_designs_likelihood(likelihood, source)
     start = time.perf_counter()
@@ -379,11 +280,11 @@ def compute_designs(
         "spec": {
             "force_range_N": list(spec.force_range),
             "resolution_N": spec.resolution,
-            "capacitance_noise_fF": spec.capacitance_noise * 1e15,
+            "capacitance_noise_fF": spec.capacitance_noise * TO_FF,
             "dynamic_range_N": spec.dynamic_range,
             "sensitivity_fraction": spec.sensitivity_fraction,
         },
-        "calibration_um": [d * 1e6 for d in cfg.calibration_depths],
+        "calibration_um": [d * TO_UM for d in cfg.calibration_depths],
         "assumptions": list(cfg.assumptions),
         "trend_sd": cfg.trend_sd,
         "outer": cfg.outer,

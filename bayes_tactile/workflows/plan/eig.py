@@ -1,44 +1,26 @@
-"""Expected information gain of a measurement plan by nested Monte Carlo, pure numpy.
+"""Expected information gain of a measurement plan by nested Monte Carlo.
 
 The estimator of Rainforth et al. (2018, "On nesting Monte Carlo estimators", ICML),
-as ``pyro.contrib.oed.eig.nmc_eig`` writes it, for a plan of readings
-``d = (u_1, ..., u_k)`` (each reading one indentation depth giving the force and the
-capacitance the likelihood uses)::
+as ``pyro.contrib.oed.eig.nmc_eig`` writes it, for a plan of readings ``d`` (each one
+indentation depth giving the observables the likelihood uses)::
 
     EIG(d) ~ 1/N sum_n [ log p(y_n | theta_n, d) - log 1/M sum_m p(y_n | theta_m, eta_m, d) ]
 
-with ``(theta_n, eta_n)`` the N outer draws of the current belief (a posterior or a
-prior), ``y_n`` simulated from them with the package's noise model
-(:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`), and the M inner draws
-``(theta_m, eta_m)`` independent of the outer ones. ``theta`` is the target, ``eta``
-the noise parameters (nuisance), so the conditional term is the noise marginalised
-given the target::
+with N outer draws ``(theta_n, eta_n)`` of the belief, ``y_n`` simulated from them by
+:meth:`bayes_tactile.inference.noise.NoiseModel.rvs`, and M inner draws independent of
+the outer ones. ``theta`` is the target, ``eta`` the noise, so the conditional term is
+``p(y_n | theta_n) = integral p(y_n | theta_n, eta) p(eta | theta_n) d eta``. Under a
+posterior the noise depends on the target, and each observable's noise is integrated on
+a grid of its conditional posterior ``p(eta | theta_n, D)`` (:class:`NoiseNodes`,
+:func:`posterior_noise_nodes`; the observables' noise is conditionally independent given
+the target). An observable without nodes takes the inner draws' noise, exact when the
+noise is independent of the target (a prior belief); a fixed noise needs neither.
 
-    p(y_n | theta_n) = integral p(y_n | theta_n, eta) p(eta | theta_n) d eta.
-
-Under a posterior the noise depends on the target (a draw far from the centre fits
-the data worse and carries a larger noise scale), so ``p(eta | theta_n)`` is the
-conditional noise posterior ``p(eta | theta_n, D) ~ p(D | theta_n, eta) p(eta)``.
-Each observable's noise parameters (a scale, and the degrees of freedom when those
-are sampled) are integrated on a grid, :class:`NoiseNodes`: the log-posterior of
-the draw's own parameters with its noise replaced by each node, normalised over the
-nodes (:func:`posterior_noise_nodes`). The observables' noise parameters are
-conditionally independent given the target (separate likelihood factors, a product
-prior), so each has its own grid. An observable without nodes takes the inner
-draws' noise ``eta_m``, which is exact when the noise is independent of the target,
-as under a product prior (a plan from the prior); a fixed noise needs neither.
-
-What is reported and why:
-
-* ``eig``: the NMC estimate; its inner bias is positive and O(1/M) (Jensen's
-  inequality on the marginal).
-* ``se``: the outer Monte Carlo standard error, ``sd(v_n) / sqrt(N)``.
-* ``eig_lower``: the prior-contrastive estimate (Foster et al. 2020), the own draw
-  added to the inner sum; a lower bound in expectation when the noise is fixed, so
-  ``eig - eig_lower`` bounds the inner bias.
-* differences between plans use common random numbers (the same outer draws and the
-  same standard noise for reading slot ``j`` whatever its depth), so their paired SE is
-  much smaller than the SEs of the two estimates.
+Reported: ``eig`` (its inner bias is positive, O(1/M)); ``se``, ``sd(v_n) / sqrt(N)``;
+``eig_lower``, the prior-contrastive estimate (Foster et al. 2020, the own draw added to
+the inner sum; a lower bound in expectation for a fixed noise). Plans are compared with
+common random numbers (the same outer draws and the same standard noise for reading
+slot ``j`` whatever its depth), so their paired SE is much smaller than either SE.
 """
 
 from __future__ import annotations
@@ -59,23 +41,11 @@ Array = NDArray[np.float64]
 
 @dataclasses.dataclass(frozen=True)
 class ObservableArrays:
-    """One observable's model values at the candidates and its noise, per draw.
+    """One observable (``"F"``, ``"dC"``) at the candidates and its noise, per draw.
 
-    Attributes
-    ----------
-    name : str
-        ``"F"`` or ``"dC"`` (any label for a toy model).
-    mean : ndarray, shape (ndraws, ncandidates)
-        Model value of each draw at each candidate (SI: newtons, farads).
-    model : NoiseModel
-        The observable's noise (its density and simulation).
-    sigma : ndarray, shape (ndraws,)
-        Noise scale per draw (SI, or a fraction for proportional noise).
-    nu : ndarray, shape (ndraws,), or None
-        Student-t degrees of freedom per draw.
-    nodes : NoiseNodes, optional
-        The noise integrated given each draw's target (a posterior belief); None: the
-        inner draws' noise stands for it (noise independent of the target, or fixed).
+    ``mean`` (ndraws, ncandidates) in SI; ``sigma`` and ``nu`` (ndraws,) the noise scale
+    and Student-t degrees of freedom; ``nodes`` the noise given each draw's target (a
+    posterior belief), else None: the inner draws' noise stands for it.
     """
 
     name: str
@@ -99,30 +69,15 @@ def observable_arrays(
     likelihood,
     nodes: Mapping[str, NoiseNodes] | None = None,
 ) -> list[ObservableArrays]:
-    """Model values of every draw at every candidate depth, with each observable's noise.
+    """Model values of every draw at every candidate depth (N; F as ``C - C0``), per observable.
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        ``mu0`` [Pa], ``q``, ``gamma`` and the likelihood's noise parameters (SI).
-    depths : ndarray, shape (ncandidates,), metres
-    design : SensorDesign
-    likelihood : LikelihoodConfig
-    nodes : mapping of str to NoiseNodes, optional
-        Each observable's noise given the draws' targets
-        (:func:`posterior_noise_nodes`); an observable not in it takes the inner
-        draws' noise.
-
-    Returns
-    -------
-    list of ObservableArrays, one per observable of the likelihood, means of shape
-    (ndraws, ncandidates) in newtons (F) and farads (dC, ``C - C0``).
+    ``draws`` hold ``mu0``, ``q``, ``gamma`` and the noise parameters (SI); an observable
+    not in ``nodes`` (:func:`posterior_noise_nodes`) takes the inner draws' noise.
     """
     out = []
     for name in likelihood.names():
         noise, sigma, nu = noise_parameters(draws, name, likelihood)
         if name == "F":
-            # Force is linear in mu0; its data-only factor is computed once.
             mean = np.asarray(draws["mu0"])[:, None] * model.force_per_mu0(depths, design)[None, :]
         else:
             amp = np.asarray(draws["q"]) * design.eps_r
@@ -161,15 +116,7 @@ class PairedEstimate:
 
 @dataclasses.dataclass(frozen=True)
 class Estimate(PairedEstimate):
-    """An EIG estimate from per-outer-sample values (nats).
-
-    Attributes
-    ----------
-    values : ndarray, shape (N,)
-        ``log p(y_n | theta_n) - log p(y_n)`` per outer sample.
-    lower : ndarray, shape (N,)
-        The prior-contrastive counterpart (own draw in the inner sum).
-    """
+    """An EIG estimate (nats): ``values`` per outer draw, ``lower`` prior-contrastive."""
 
     lower: Array
 
@@ -204,28 +151,12 @@ def standard_error(values: Array) -> float:
     return float(np.std(values, ddof=1) / np.sqrt(values.size))
 
 
-def log_mean_exp(x: Array, axis: int = -1) -> Array:
-    """``log mean exp(x)`` along ``axis``, stable; ``-inf`` where every entry is ``-inf``."""
-    top = np.max(x, axis=axis, keepdims=True)
-    safe = np.where(np.isfinite(top), top, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.mean(np.exp(x - safe), axis=axis)) + np.squeeze(safe, axis=axis)
-    return out
-
-
 @dataclasses.dataclass(frozen=True)
 class NoiseNodes:
-    """One observable's noise integrated on a grid, given each draw's target.
+    """One observable's noise on a grid of G nodes, given each draw's target.
 
-    Attributes
-    ----------
-    sigma : ndarray, shape (G,)
-        The noise scale at each node (as :attr:`ObservableArrays.sigma`).
-    nu : ndarray, shape (G,), or None
-        Degrees of freedom at each node (sampled ``nu``), else None.
-    log_weight : ndarray, shape (ndraws, G)
-        ``log`` of the quadrature weight times ``p(eta_g | theta_n, D)`` per draw,
-        normalised over the nodes (each row's ``logsumexp`` is 0).
+    ``sigma`` and ``nu`` (or None) at each node; ``log_weight`` (ndraws, G), the quadrature
+    weight times ``p(eta_g | theta_n, D)``, normalised over the nodes.
     """
 
     sigma: Array
@@ -248,23 +179,10 @@ def _log_grid(values: Array, size: int, widen: float) -> Array:
 def posterior_noise_nodes(log_posterior, draws: Mapping[str, np.ndarray]) -> dict[str, NoiseNodes]:
     """The conditional noise posterior of every observable with sampled noise, on a grid.
 
-    For draw ``n`` and node ``g`` of an observable's noise: the log-posterior of the
-    draw's parameters with that observable's noise replaced by the node, plus the
-    log Jacobian of the log-spaced grid, normalised over the nodes. The other
-    observables' noise cancels in the normalisation (separate likelihood factors and
-    prior terms), so this is ``p(eta_g | theta_n, D)`` times the node's weight.
-
-    Parameters
-    ----------
-    log_posterior : LogPosterior
-        The belief's: the run's data, design, prior and likelihood.
-    draws : mapping of str to ndarray, shape (ndraws,)
-        The posterior draws (natural scale, SI), every sampled parameter.
-
-    Returns
-    -------
-    dict
-        Observable name to :class:`NoiseNodes`; observables with fixed noise absent.
+    For draw ``n`` and node ``g``: the log-posterior (``log_posterior``, the run's) of the
+    draw's parameters with that observable's noise replaced by the node, plus the log
+    Jacobian of the log-spaced grid, normalised over the nodes. The other observables'
+    noise cancels in the normalisation (separate likelihood factors and prior terms).
     """
     names = log_posterior.names
     theta = np.column_stack([np.asarray(draws[n], dtype=float) for n in names])
@@ -289,7 +207,7 @@ def posterior_noise_nodes(log_posterior, draws: Mapping[str, np.ndarray]) -> dic
                 t[:, names.index(p)] = v[g]
                 jac += np.log(v[g])
             log_w[:, g] = log_posterior.natural_log_posterior(t) + jac
-        log_w -= log_mean_exp(log_w, axis=1)[:, None] + np.log(G)
+        log_w -= _log_mean_exp(log_w.copy(), axis=1)[:, None] + np.log(G)
         fixed = log_posterior.fixed
         sigma = nodes.get(obs.sigma_name)
         if sigma is None:
@@ -301,36 +219,24 @@ def posterior_noise_nodes(log_posterior, draws: Mapping[str, np.ndarray]) -> dic
     return out
 
 
-def _log_mean_exp_rows(x: Array) -> Array:
-    """``log mean exp`` over axis 0 of ``x`` (M, N), computed in place (``x`` is overwritten)."""
-    top = np.max(x, axis=0)
+def _log_mean_exp(x: Array, axis: int = 0) -> Array:
+    """``log mean exp(x)`` along ``axis``, stable, in place (``x`` is overwritten)."""
+    top = np.max(x, axis=axis, keepdims=True)
     safe = np.where(np.isfinite(top), top, 0.0)
     x -= safe
     np.exp(x, out=x)
     with np.errstate(divide="ignore"):
-        return np.log(np.mean(x, axis=0)) + safe
+        return np.log(np.mean(x, axis=axis)) + np.squeeze(safe, axis=axis)
 
 
 class NestedMC:
     """Nested Monte Carlo EIG of plans of readings, with a growing plan cached.
 
-    Parameters
-    ----------
-    observables : sequence of ObservableArrays
-        Every observable a reading gives; all with the same ``ndraws`` and candidates.
-    outer, inner : int
-        N and M. Drawn without replacement from the ``ndraws`` draws, disjoint when
-        ``ndraws >= N + M``; otherwise each set independently with replacement (the
-        belief is then the empirical distribution of the draws).
-    seed : int
-        Seeds the choice of draws and the standard noise of each reading slot.
-
-    Notes
-    -----
-    Memory and time per candidate evaluation are O(N M) per observable.
-    Subclasses replace ``_estimate`` to turn the summed log densities into
-    another utility (:class:`bayes_tactile.workflows.plan.decision.ForceWidthMC`);
-    one that needs no ``log p(y | theta)`` sets :attr:`uses_conditional` false.
+    The N outer and M inner draws are disjoint when there are ``N + M`` draws, else each
+    set is drawn with replacement; ``seed`` seeds them and each reading slot's standard
+    noise. Time and memory are O(N M) per observable and candidate. A subclass replaces
+    ``_estimate`` to turn the summed log densities into another utility
+    (:class:`bayes_tactile.workflows.plan.decision.ForceWidthMC`).
     """
 
     #: Whether ``_estimate`` needs the conditional term (sampled noise only).
@@ -381,12 +287,9 @@ class NestedMC:
     def _terms(self, c: int, slot: int) -> tuple[Array, list[Array] | None, Array]:
         """Log densities of a reading at candidate ``c`` in reading slot ``slot``.
 
-        Returns ``(marginal (M, N), conditional or None, own (N,))``, inner draws
-        along the rows (the ``(walkers, n)`` layout of the likelihood). The
-        conditional is a list: ``(M, N)`` under the inner draws' noise (observables
-        without nodes), then ``(G, N)`` at each observable's noise nodes. The noise
-        of slot ``slot`` comes from a generator seeded by the slot alone, so every
-        candidate sees the same standard noise (common random numbers).
+        ``(marginal (M, N), conditional or None, own (N,))``; the conditional is ``(M, N)``
+        under the inner draws' noise, then ``(G, N)`` at each observable's noise nodes. The
+        slot's noise comes from a generator seeded by the slot alone (common random numbers).
         """
         rng = np.random.default_rng([self.seed, 1, slot])
         o_idx, i_idx = self.outer, self.inner
@@ -419,22 +322,17 @@ class NestedMC:
 
     def _log_conditional(self, cond: list[Array]) -> Array:
         """``log p(y_n | theta_n)`` from the conditional terms (overwritten), shape (N,)."""
-        out = _log_mean_exp_rows(cond[0])
+        out = _log_mean_exp(cond[0])
         with_nodes = [o.nodes for o in self.observables if o.nodes is not None]
         for nodes, terms in zip(with_nodes, cond[1:], strict=True):
             terms += nodes.log_weight[self.outer].T
             # The weights are normalised: log sum exp = log mean exp + log G.
-            out += _log_mean_exp_rows(terms) + np.log(terms.shape[0])
+            out += _log_mean_exp(terms) + np.log(terms.shape[0])
         return out
 
     def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> Utility:
-        """Estimate from the summed log densities; ``marg`` and ``cond`` are overwritten.
-
-        ``marg[m, n]`` is ``log p(y_n | theta_m, eta_m)`` of the plan's simulated
-        readings under inner draw ``m``: also the log importance weight of that draw
-        in the posterior after ``y_n``.
-        """
-        log_marginal = _log_mean_exp_rows(marg)
+        """Estimate from the summed log densities (``marg`` and ``cond`` are overwritten)."""
+        log_marginal = _log_mean_exp(marg)
         log_cond = own if cond is None else self._log_conditional(cond)
         values = log_cond - log_marginal
         # Prior-contrastive: the own draw joins the M inner ones.
@@ -449,35 +347,33 @@ class NestedMC:
 
     def current(self) -> Utility:
         """EIG of the committed readings."""
-        cond = None if self._cond is None else [c.copy() for c in self._cond]
+        cond = None if self._cond is None else [t.copy() for t in self._cond]
         return self._estimate(self._marg.copy(), cond, self._own)
+
+    def _add(self, c: int, into: tuple[Array, list[Array] | None, Array]) -> None:
+        """Add the terms of a reading at candidate ``c`` in the next slot to ``into``."""
+        marg, cond, own = self._terms(c, len(self.plan))
+        total_marg, total_cond, total_own = into
+        total_marg += marg
+        if cond is not None and total_cond is not None:
+            for total, new in zip(total_cond, cond, strict=True):
+                total += new
+        total_own += own
 
     def with_candidate(self, c: int) -> Utility:
         """EIG of the committed readings plus one reading at candidate ``c``."""
-        marg, cond, own = self._terms(c, len(self.plan))
-        marg += self._marg
-        if cond is not None:
-            assert self._cond is not None  # both kept when the conditional is
-            for mine, committed in zip(cond, self._cond, strict=True):
-                mine += committed
-        return self._estimate(marg, cond, self._own + own)
+        cond = None if self._cond is None else [t.copy() for t in self._cond]
+        terms = (self._marg.copy(), cond, self._own.copy())
+        self._add(c, terms)
+        return self._estimate(*terms)
 
     def commit(self, c: int) -> None:
         """Add a reading at candidate ``c`` to the plan."""
-        marg, cond, own = self._terms(c, len(self.plan))
-        self._marg += marg
-        if cond is not None:
-            assert self._cond is not None  # both kept when the conditional is
-            for committed, new in zip(self._cond, cond, strict=True):
-                committed += new
-        self._own += own
+        self._add(c, (self._marg, self._cond, self._own))
         self.plan.append(int(c))
 
     def evaluate(self, plan: Sequence[int]) -> Utility:
-        """EIG of a whole plan (candidate indices, one per reading), from scratch.
-
-        The committed plan is restored afterwards.
-        """
+        """EIG of a whole plan (candidate indices), from scratch; the committed plan is kept."""
         saved = (list(self.plan), self._marg, self._cond, self._own)
         self.reset()
         try:

@@ -18,16 +18,17 @@ import numpy as np
 
 from bayes_tactile.reporting.html import Report, write_table_csv
 
-#: Messages shown as banners at the top of the page, not again among the assumptions.
-_BANNERS = (
-    "NOT CONVERGED",
-    "NOT RESOLVED",
-    "SATURATED",
-    "COLLAPSED",
-    "EDGE",
-    "AT THE NOISE FLOOR",
-    "EXTRAPOLATED",
-)
+#: Messages shown as banners at the top of the page (prefix: title, level), not again
+#: among the assumptions.
+_BANNERS = {
+    "NOT CONVERGED": ("NOT CONVERGED", "danger"),
+    "SATURATED": ("EIG NOT MEASURABLE WITH THESE SAMPLES", "danger"),
+    "COLLAPSED": ("IMPORTANCE WEIGHTS COLLAPSED", "danger"),
+    "NOT RESOLVED": ("NOT RESOLVED", "warning"),
+    "EDGE": ("AT THE EDGE OF THE CANDIDATES", "warning"),
+    "AT THE NOISE FLOOR": ("AT THE NOISE FLOOR", "warning"),
+    "EXTRAPOLATED": ("EXTRAPOLATED", "warning"),
+}
 
 #: A force-width plan narrowing the read-back by less than this share of today's
 #: width (or by less than two Monte Carlo SEs) is at the noise floor.
@@ -86,83 +87,60 @@ def plan_notes(summary: dict[str, Any]) -> list[str]:
 _EIG = {"kind": "eig", "unit": "nats", "label": "EIG"}
 
 
-def _per_candidate_table(summary: dict[str, Any], out_dir: Path) -> tuple[list, list]:
-    """``eig.csv`` (the EIG target) or ``width.csv`` (the force-interval target)."""
-    if summary.get("utility", _EIG)["kind"] == "eig":
-        header = [
-            "depth (um)",
-            "EIG of one reading (nats)",
-            "SE (nats)",
-            "prior-contrastive (nats)",
-        ]
-        rows = [
-            [r["depth_um"], r["eig"], r["se"], r["eig_lower"]] for r in summary["per_candidate"]
-        ]
-        write_table_csv(rows, header, out_dir / "eig.csv")
-        return rows, header
-    header = [
-        "depth (um)",
-        "width reduction of one reading (N)",
-        "SE (N)",
-        "width after (N)",
-        "width after SE (N)",
-        "median ESS",
-    ]
-    rows = [
-        [r["depth_um"], r["value"], r["se"], r["width"], r["width_se"], r["ess_median"]]
-        for r in summary["per_candidate"]
-    ]
-    write_table_csv(rows, header, out_dir / "width.csv")
+def _write_csv(records, columns, path: Path) -> tuple[list, list]:
+    """Write ``records`` as the CSV ``path``; ``columns`` are (header, key or function)."""
+    header = [h for h, _ in columns]
+    rows = [[get(r) if callable(get) else r[get] for _, get in columns] for r in records]
+    write_table_csv(rows, header, path)
     return rows, header
 
 
 def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, list]:
+    """``eig.csv`` (or ``width.csv`` for the force-interval target), ``steps.csv``, ``plan.csv``."""
     u = summary.get("utility", _EIG)
-    unit, label = u["unit"], u["label"]
-    gain = "EIG gain" if u["kind"] == "eig" else "width reduction"
-    first_rows, first_header = _per_candidate_table(summary, out_dir)
+    unit, label, eig = u["unit"], u["label"], u["kind"] == "eig"
+    per_candidate = (
+        [
+            ("depth (um)", "depth_um"),
+            ("EIG of one reading (nats)", "eig"),
+            ("SE (nats)", "se"),
+            ("prior-contrastive (nats)", "eig_lower"),
+        ]
+        if eig
+        else [
+            ("depth (um)", "depth_um"),
+            ("width reduction of one reading (N)", "value"),
+            ("SE (N)", "se"),
+            ("width after (N)", "width"),
+            ("width after SE (N)", "width_se"),
+            ("median ESS", "ess_median"),
+        ]
+    )
+    name = "eig.csv" if eig else "width.csv"
+    first_rows, first_header = _write_csv(summary["per_candidate"], per_candidate, out_dir / name)
     steps_rows = [
         [s["reading"], d, g, se]
         for s in summary["steps"]
         for d, g, se in zip(summary["candidates_um"], s["gains"], s["gains_se"], strict=True)
     ]
-    write_table_csv(
-        steps_rows,
-        ["reading", "depth (um)", f"{gain} ({unit})", f"SE ({unit})"],
-        out_dir / "steps.csv",
-    )
-    plan_header = [
-        "reading",
-        "depth (um)",
-        f"gain ({unit})",
-        "gain SE",
-        f"plan {label} ({unit})",
-        f"plan {label} SE",
-        "runner-up (um)",
-        f"margin ({unit})",
-        "margin SE",
-        "resolved",
+    gain = "EIG gain" if eig else "width reduction"
+    steps_header = ["reading", "depth (um)", f"{gain} ({unit})", f"SE ({unit})"]
+    write_table_csv(steps_rows, steps_header, out_dir / "steps.csv")
+    columns = [
+        ("reading", "reading"),
+        ("depth (um)", "depth_um"),
+        (f"gain ({unit})", "gain"),
+        ("gain SE", "gain_se"),
+        (f"plan {label} ({unit})", "total"),
+        (f"plan {label} SE", "total_se"),
+        ("runner-up (um)", "runner_up_um"),
+        (f"margin ({unit})", "margin"),
+        ("margin SE", "margin_se"),
+        ("resolved", lambda s: "yes" if s["resolved"] else "no"),
     ]
-    plan_rows = [
-        [
-            s["reading"],
-            s["depth_um"],
-            s["gain"],
-            s["gain_se"],
-            s["total"],
-            s["total_se"],
-            s["runner_up_um"],
-            s["margin"],
-            s["margin_se"],
-            "yes" if s["resolved"] else "no",
-        ]
-        for s in summary["steps"]
-    ]
-    if u["kind"] != "eig":
-        plan_header.append("median ESS")
-        for row, s in zip(plan_rows, summary["steps"], strict=True):
-            row.append(f"{s['ess_median']:.0f}")
-    write_table_csv(plan_rows, plan_header, out_dir / "plan.csv")
+    if not eig:
+        columns.append(("median ESS", lambda s: f"{s['ess_median']:.0f}"))
+    plan_rows, plan_header = _write_csv(summary["steps"], columns, out_dir / "plan.csv")
     return first_rows, first_header, plan_rows, plan_header
 
 
@@ -174,20 +152,10 @@ def write_plan_outputs(summary: dict[str, Any], out_dir: Path) -> None:
         subtitle=f"belief: {belief['kind']} | bayes_tactile {summary['version']}",
     )
     for message in summary["messages"]:
-        if message.startswith("NOT CONVERGED"):
-            report.banner(message, title="NOT CONVERGED", level="danger")
-        elif message.startswith("SATURATED"):
-            report.banner(message, title="EIG NOT MEASURABLE WITH THESE SAMPLES", level="danger")
-        elif message.startswith("COLLAPSED"):
-            report.banner(message, title="IMPORTANCE WEIGHTS COLLAPSED", level="danger")
-        elif message.startswith("NOT RESOLVED"):
-            report.banner(message, title="NOT RESOLVED", level="warning")
-        elif message.startswith("EDGE"):
-            report.banner(message, title="AT THE EDGE OF THE CANDIDATES", level="warning")
-        elif message.startswith("AT THE NOISE FLOOR"):
-            report.banner(message, title="AT THE NOISE FLOOR", level="warning")
-        elif message.startswith("EXTRAPOLATED"):
-            report.banner(message, title="EXTRAPOLATED", level="warning")
+        for prefix, (title, level) in _BANNERS.items():
+            if message.startswith(prefix):
+                report.banner(message, title=title, level=level)
+                break
     if "plan" in summary:
         _measurement_sections(report, summary, out_dir)
     if "designs" in summary:
@@ -315,36 +283,20 @@ def _designs_section(report: Report, d: dict[str, Any], out_dir: Path) -> None:
     rows, assumptions = d["rows"], d["assumptions"]
     by = {(r["label"], r["assumption"]): r for r in rows}
     labels = list(dict.fromkeys(r["label"] for r in rows))
-    csv_header = [
-        "assumption",
-        "rank",
-        "design",
-        "D_e (um)",
-        "P(meets spec)",
-        "P SE",
-        "P ESS (draws)",
-        "calibration EIG (nats)",
-        "EIG SE (nats)",
-        "EIG prior-contrastive (nats)",
-        "EIG saturated",
+    columns = [
+        ("assumption", "assumption"),
+        ("rank", "rank"),
+        ("design", "label"),
+        ("D_e (um)", "D_e_um"),
+        ("P(meets spec)", "P_meets"),
+        ("P SE", "P_se"),
+        ("P ESS (draws)", "P_ess"),
+        ("calibration EIG (nats)", "eig"),
+        ("EIG SE (nats)", "eig_se"),
+        ("EIG prior-contrastive (nats)", "eig_lower"),
+        ("EIG saturated", lambda r: "yes" if r["eig_saturated"] else "no"),
     ]
-    csv_rows = [
-        [
-            r["assumption"],
-            r["rank"],
-            r["label"],
-            r["D_e_um"],
-            r["P_meets"],
-            r["P_se"],
-            r["P_ess"],
-            r["eig"],
-            r["eig_se"],
-            r["eig_lower"],
-            "yes" if r["eig_saturated"] else "no",
-        ]
-        for r in rows
-    ]
-    write_table_csv(csv_rows, csv_header, out_dir / "designs.csv")
+    _write_csv(rows, columns, out_dir / "designs.csv")
     header = ["design", "D_e (um)"]
     for a in assumptions:
         header += [f"{a}: rank", f"{a}: P(meets) ± SE", f"{a}: EIG (nats) ± SE"]
@@ -520,5 +472,5 @@ def _assumptions(summary: dict[str, Any]) -> list[str]:
                 "the prior-contrastive one in designs.csv differ by over a nat); the ranking by "
                 "EIG among those is not reliable. Raise designs.inner well above exp(EIG)."
             )
-    items += [m for m in summary["messages"] if not m.startswith(_BANNERS)]
+    items += [m for m in summary["messages"] if not m.startswith(tuple(_BANNERS))]
     return items
