@@ -1,34 +1,24 @@
-"""The next measurements for a sensor: the plan of readings with the largest EIG.
+"""The next measurements for a sensor: the plan of readings with the largest utility.
 
-From Python::
+``plan("runs/plan-next.toml")`` writes ``runs/plan-next/``; :func:`compute_plan` works
+on draws, a design and a likelihood without files. In the conventions of
+pyro.contrib.oed / BoTorch:
 
-    from bayes_tactile.workflows.plan.core import plan
-    result = plan("runs/plan-next.toml")          # writes runs/plan-next/
-    result.summary["plan"]["depths_um"]           # the chosen depths, one per reading
-
-or, without files, :func:`compute_plan` on draws, a design and a likelihood.
-
-Choices (where the issue is silent, in the conventions of pyro.contrib.oed / BoTorch):
-
-* the belief is the empirical distribution of the run's posterior draws (or of
-  draws from the prior); EIG is about the target (mu0, q*eps_r, gamma), in nats,
-  with the noise parameters marginalised given the target: under a posterior by
-  quadrature of the conditional noise posterior (the run's data and prior), under a
-  prior by its own noise draws (see :mod:`.eig`);
-* one reading is one indentation at a candidate depth giving every observable the
-  likelihood uses (force and capacitance), with the likelihood's noise model;
-* greedy sequential selection (:mod:`.select`), repeats allowed;
-* when a greedy step is not resolved, the outer sample size is doubled as often as
-  the SE's ``1 / sqrt(N)`` decay says it takes to resolve it, and the plan recomputed,
-  if that stays within ``max_outer``; what stays unresolved (near-ties of neighbouring
-  depths, typically) is reported, with the EIG it may cost;
-* an evenly spaced plan of the same size over the candidate range is evaluated on the
-  same draws as the baseline a designer would otherwise use.
+* the belief is the empirical distribution of the run's posterior draws (or of prior
+  draws); the EIG is about (mu0, q*eps_r, gamma), in nats, the noise marginalised given
+  the target (:mod:`.eig`), or the target is the force read-back width (:mod:`.decision`);
+* one reading is one indentation at a candidate depth giving every observable of the
+  likelihood; greedy sequential selection, repeats allowed (:mod:`.select`);
+* an unresolved greedy step doubles the outer sample size as often as the SE's
+  ``1 / sqrt(N)`` decay says it takes, within ``max_outer``; what stays unresolved is
+  reported with the utility it may cost;
+* an evenly spaced plan of the same size, on the same draws, is the baseline.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -46,6 +36,7 @@ from bayes_tactile.io.files import (
 )
 from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign, SensorSpec
+from bayes_tactile.physics.units import TO_UM
 from bayes_tactile.rundir import display
 from bayes_tactile.workflows.plan.config import (
     ForceInterval,
@@ -127,9 +118,8 @@ class PlanResult:
 def outer_needed(steps, n: int, max_se_fraction: float) -> int:
     """Outer sample size at which every unresolved step would be resolved, doubling ``n``.
 
-    The paired SE falls as ``1 / sqrt(N)``: a step with margin ``m`` and SE ``s`` at
-    ``N = n`` is resolved at ``N >= n (s / (f m))^2``. Returns ``n`` when all are
-    resolved; a margin that is not positive needs an unbounded ``N``.
+    A step with margin ``m`` and paired SE ``s`` at ``N = n`` is resolved at
+    ``N >= n (s / (f m))^2``; a margin that is not positive needs an unbounded ``N``.
     """
     target = n
     for s in steps:
@@ -168,19 +158,10 @@ def _estimator(arrays, draws, design, likelihood, inner, seed, force_interval):
     if force_interval is None:
         return lambda n: NestedMC(arrays, n, inner, seed)
     forces = force_nodes(force_interval.force_range, force_interval.forces)
-
-    def readout(outer_idx, inner_idx):
-        return readout_arrays(
-            draws,
-            design,
-            likelihood,
-            forces,
-            outer_idx,
-            inner_idx,
-            seed=seed,
-            level=force_interval.level,
-        )
-
+    level = force_interval.level
+    readout = functools.partial(
+        readout_arrays, draws, design, likelihood, forces, seed=seed, level=level
+    )
     return lambda n: ForceWidthMC(arrays, n, inner, seed, readout)
 
 
@@ -226,31 +207,11 @@ def compute_plan(
 ) -> dict[str, Any]:
     """The greedy plan and the utility of every candidate, with Monte Carlo errors (no files).
 
-    Parameters
-    ----------
-    draws : mapping of str to ndarray, shape (ndraws,)
-        The belief (posterior or prior draws), SI; ``mu0``, ``q``, ``gamma`` and noise.
-    design, likelihood : SensorDesign, LikelihoodConfig
-    depths : ndarray, shape (ncandidates,), metres
-    readings : int
-        The budget.
-    outer, inner, max_outer, max_se_fraction, seed, workers, min_ess
-        See :mod:`bayes_tactile.workflows.plan.config`.
-    force_interval : ForceInterval, optional
-        The target: None for the EIG about the parameters, else the expected reduction
-        of the force read-back width (:mod:`bayes_tactile.workflows.plan.decision`).
-    log_posterior : LogPosterior, optional
-        The posterior the draws come from (its data, prior and likelihood): the noise
-        is then integrated given each draw's target
-        (:func:`~bayes_tactile.workflows.plan.eig.posterior_noise_nodes`). None: draws
-        of a product prior, whose noise is independent of the target.
-
-    Returns
-    -------
-    dict
-        JSON-ready summary (depths in um; the utility's ``value`` and ``se`` in the
-        unit of ``utility``: nats, or N): ``utility``, ``per_candidate``, ``steps``,
-        ``plan``, ``even_plan``, ``monte_carlo``, ``messages``.
+    ``draws`` are the belief (SI), ``depths`` metres; the keywords are the plan file's
+    (:mod:`bayes_tactile.workflows.plan.config`). With ``log_posterior`` (the run's) the
+    noise is integrated given each draw's target
+    (:func:`~bayes_tactile.workflows.plan.eig.posterior_noise_nodes`); without it the
+    draws are of a product prior. Returns the JSON-ready summary (depths in um).
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=float)
@@ -267,13 +228,11 @@ def compute_plan(
         nmc = make(n)
         steps = greedy(nmc, readings, max_se_fraction, workers)
         needed = outer_needed(steps, n, max_se_fraction)
-        if needed <= n or needed > max_outer:
-            # Resolved, or a near-tie more outer draws within max_outer cannot settle:
-            # reported as not resolved, with the utility it may cost.
+        if needed <= n or needed > max_outer:  # resolved, or a near-tie max_outer cannot settle
             break
         n = needed
     utility = _utility(force_interval)
-    um = depths * 1e6
+    um = depths * TO_UM
     chosen = [s.choice for s in steps]
     final = steps[-1].total
     even = even_plan(depths.size, readings)
@@ -393,7 +352,7 @@ def _edge_messages(chosen: list[int], um: np.ndarray, readings: int, design) -> 
                 f"EDGE: {chosen.count(edge)} of the {readings} readings are at the {word} "
                 f"candidate ({um[edge]:g} um): depths beyond the candidate range may be more "
                 f"informative still; widen [candidates] if the sensor and the model's domain "
-                f"(U < {model.U_OVER_H_MAX:.4f} H = {model.U_OVER_H_MAX * design.H * 1e6:g} um) "
+                f"(U < {model.U_OVER_H_MAX:.4f} H = {model.U_OVER_H_MAX * design.H * TO_UM:g} um) "
                 "allow"
             )
     return out
@@ -462,11 +421,7 @@ def belief_sensor(belief: dict[str, Any], design: SensorDesign) -> SensorSpec:
 def load_belief(
     cfg: PlanConfig,
 ) -> tuple[Mapping[str, np.ndarray], SensorDesign, Any, dict, Any]:
-    """Draws, design and likelihood of the plan's belief, a description, and its log-posterior.
-
-    The log-posterior is the run's (None for a prior belief): the EIG integrates the
-    noise given the target under it.
-    """
+    """Draws, design, likelihood and description of the belief, and the run's log-posterior."""
     if cfg.run is not None:
         from bayes_tactile.rundir import load_run
         from bayes_tactile.rundir.posterior_file import ess_per_draw
@@ -477,17 +432,14 @@ def load_belief(
             "kind": "posterior",
             "run": str(run.path),
             "converged": run.converged,
-            # All draws, in posterior.nc order: the layout behind an ensemble ESS.
             "ensembles": int(run.summary["ensembles"]),
             "walkers": int(run.summary["walkers"]),
-            # The kept draws alone overstate an ensemble's ESS: the run's own caps it.
             "ess_fraction": (ess_per_draw(run.summary) or (1.0, 1.0))[1],
+            "sensor_name": run.sensor.name,
         }
-        info["sensor_name"] = run.sensor.name
-        # Where the calibration data end (the designs' page marks it).
         info["data"] = {
-            "U_min_um": float(np.min(run.dataset.U)) * 1e6,
-            "U_max_um": float(np.max(run.dataset.U)) * 1e6,
+            "U_min_um": float(np.min(run.dataset.U)) * TO_UM,
+            "U_max_um": float(np.max(run.dataset.U)) * TO_UM,
         }
         if run.dataset.F is not None:
             info["data"]["F_max_N"] = float(np.max(run.dataset.F))
@@ -511,13 +463,7 @@ def load_belief(
 
 
 def _run_log_posterior(run) -> Any:
-    """The run's log-posterior (data, design, prior, likelihood): the noise given the target.
-
-    Raises
-    ------
-    PlanConfigError
-        The run's prior file is gone or changed since the run (its SHA-256 differs).
-    """
+    """The run's log-posterior; :class:`PlanConfigError` if its prior file is gone or changed."""
     from bayes_tactile.inference.posterior import LogPosterior
     from bayes_tactile.inference.priors.distributions import PriorError
     from bayes_tactile.inference.priors.files import load_prior
@@ -547,10 +493,7 @@ _PLAN_KEYS = {"name", "source", "belief", "design", "version", "targets", "messa
 
 
 def _is_plan_of_0_7(folder: Path) -> bool:
-    """Whether ``folder`` is a plan folder written before plan folders carried a marker.
-
-    Judged by its ``plan.json``: a JSON object with every key a plan writes.
-    """
+    """Whether ``folder`` is a plan folder written before they carried a marker (by plan.json)."""
     return written_json_holds(folder, "plan.json", _PLAN_KEYS)
 
 
@@ -654,11 +597,9 @@ def plan(
             )
         from bayes_tactile.workflows.plan.outputs import plan_notes, write_plan_outputs
 
-        # Flagged once, in the messages: the page's banners and the console alike.
         summary["messages"] += plan_notes(summary)
 
-        # Staged and moved into place at the end, plan.json last: a failure or a kill
-        # leaves no partial plan (and a --force leaves the previous one where it was).
+        # Staged, plan.json last: a failure or a kill leaves no partial plan.
         with staged_outputs(out_dir, last=("plan.json",)) as stage:
             write_plan_outputs(summary, stage)
             atomic_write_json(stage / "plan.json", summary)

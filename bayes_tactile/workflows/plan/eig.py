@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,21 +128,6 @@ class Estimate(PairedEstimate):
     def eig_lower(self) -> float:
         """The prior-contrastive estimate, nats (a lower bound when the noise is fixed)."""
         return float(np.mean(self.lower))
-
-
-class Utility(Protocol):
-    """What greedy selection reads of an estimate (:class:`Estimate` or a width one)."""
-
-    @property
-    def value(self) -> float:
-        """The utility greedy selection maximises."""
-
-    @property
-    def se(self) -> float:
-        """Outer Monte Carlo SE of :attr:`value`."""
-
-    def minus(self, other: Any) -> tuple[float, float]:
-        """Paired difference ``self - other`` and its SE."""
 
 
 def standard_error(values: Array) -> float:
@@ -330,7 +314,7 @@ class NestedMC:
             out += _log_mean_exp(terms) + np.log(terms.shape[0])
         return out
 
-    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> Utility:
+    def _estimate(self, marg: Array, cond: list[Array] | None, own: Array) -> PairedEstimate:
         """Estimate from the summed log densities (``marg`` and ``cond`` are overwritten)."""
         log_marginal = _log_mean_exp(marg)
         log_cond = own if cond is None else self._log_conditional(cond)
@@ -345,7 +329,7 @@ class NestedMC:
             )
         return Estimate(values, lower)
 
-    def current(self) -> Utility:
+    def current(self) -> PairedEstimate:
         """EIG of the committed readings."""
         cond = None if self._cond is None else [t.copy() for t in self._cond]
         return self._estimate(self._marg.copy(), cond, self._own)
@@ -360,7 +344,7 @@ class NestedMC:
                 total += new
         total_own += own
 
-    def with_candidate(self, c: int) -> Utility:
+    def with_candidate(self, c: int) -> PairedEstimate:
         """EIG of the committed readings plus one reading at candidate ``c``."""
         cond = None if self._cond is None else [t.copy() for t in self._cond]
         terms = (self._marg.copy(), cond, self._own.copy())
@@ -372,7 +356,7 @@ class NestedMC:
         self._add(c, (self._marg, self._cond, self._own))
         self.plan.append(int(c))
 
-    def evaluate(self, plan: Sequence[int]) -> Utility:
+    def evaluate(self, plan: Sequence[int]) -> PairedEstimate:
         """EIG of a whole plan (candidate indices), from scratch; the committed plan is kept."""
         saved = (list(self.plan), self._marg, self._cond, self._own)
         self.reset()

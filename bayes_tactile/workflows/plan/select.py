@@ -1,19 +1,15 @@
 """Choosing the readings: greedy sequential selection, and exhaustive search to judge it.
 
-Greedy selection adds, one reading at a time, the candidate depth whose reading
-raises the plan's utility most (repeats allowed): the EIG of
-:class:`~bayes_tactile.workflows.plan.eig.NestedMC`, or the expected reduction of the
-force read-back width of :class:`~bayes_tactile.workflows.plan.decision.ForceWidthMC`
-(any estimator with the same methods, whose estimates have ``value`` and ``minus``).
-Neither is submodular in general for a non-linear model, so greedy is not guaranteed
-within ``1 - 1/e`` of the optimum; its loss against exhaustive search over every
-multiset is what :func:`exhaustive` measures on a small case (tests/test_plan.py).
+Greedy selection adds, one reading at a time, the candidate depth that raises the
+plan's utility most (repeats allowed): the EIG of
+:class:`~bayes_tactile.workflows.plan.eig.NestedMC` or the width reduction of
+:class:`~bayes_tactile.workflows.plan.decision.ForceWidthMC`. Neither is submodular in
+general for a non-linear model, so greedy is not guaranteed within ``1 - 1/e`` of the
+optimum; :func:`exhaustive` measures its loss on a small case (tests/test_plan.py).
 
-A step is *resolved* when the SE of the paired difference between the best and the
-runner-up candidate is at most ``max_se_fraction`` of that difference: the Monte
-Carlo error cannot then have swapped them. An unresolved step is reported as such;
-the utility lost by picking the wrong one of the two is then at most the difference plus
-a few SE, and :attr:`Step.loss_bound` states it.
+A step is *resolved* when the paired SE of best minus runner-up is at most
+``max_se_fraction`` of that difference; an unresolved step may lose at most the
+difference plus a few SE (:meth:`Step.loss_bound`).
 """
 
 from __future__ import annotations
@@ -26,37 +22,21 @@ from concurrent.futures import Executor, ThreadPoolExecutor
 
 import numpy as np
 
-from bayes_tactile.workflows.plan.eig import NestedMC, Utility
+from bayes_tactile.workflows.plan.eig import NestedMC, PairedEstimate
 
 
 @dataclasses.dataclass(frozen=True)
 class Step:
-    """One greedy step.
+    """One greedy step: reading ``index`` (1-based) at candidate ``choice``.
 
-    Attributes
-    ----------
-    index : int
-        Reading number, 1-based.
-    choice : int
-        Candidate index chosen.
-    totals : tuple of estimates
-        Utility (EIG, nats; or width reduction, N) of the plan so far plus one
-        reading at each candidate.
-    gains : ndarray, shape (ncandidates,)
-        Gain of each candidate over the plan before this step, nats.
-    gain_se : ndarray, shape (ncandidates,)
-        Paired SE of each gain, nats.
-    runner_up : int or None
-        The second-best candidate (None with one candidate).
-    margin, margin_se : float
-        Utility of best minus runner-up and its paired SE.
-    resolved : bool
-        ``margin_se <= max_se_fraction * margin``.
+    ``totals``: the utility of the plan plus one reading at each candidate; ``gains`` and
+    ``gain_se`` over the plan before; ``margin`` and ``margin_se`` of the choice over the
+    ``runner_up`` (None with one candidate).
     """
 
     index: int
     choice: int
-    totals: tuple[Utility, ...]
+    totals: tuple[PairedEstimate, ...]
     gains: np.ndarray
     gain_se: np.ndarray
     runner_up: int | None
@@ -65,7 +45,7 @@ class Step:
     resolved: bool
 
     @property
-    def total(self) -> Utility:
+    def total(self) -> PairedEstimate:
         """Utility of the plan up to and including this step."""
         return self.totals[self.choice]
 
@@ -77,21 +57,8 @@ class Step:
 def greedy(nmc: NestedMC, budget: int, max_se_fraction: float, workers: int = 1) -> list[Step]:
     """Choose ``budget`` readings greedily; ``nmc`` ends holding the chosen plan.
 
-    Parameters
-    ----------
-    nmc : NestedMC
-        Its committed plan is reset first.
-    budget : int, >= 1
-        Number of readings.
-    max_se_fraction : float, > 0
-        Resolution criterion of a step (see the module docstring).
-    workers : int
-        Threads evaluating the candidates of a step (numpy releases the GIL in the
-        O(N M) array work; the result does not depend on it).
-
-    Returns
-    -------
-    list of Step, one per reading
+    ``workers`` threads evaluate a step's candidates (numpy releases the GIL in the
+    O(N M) array work; the result does not depend on it).
     """
     nmc.reset()
     steps = []
@@ -126,13 +93,8 @@ def _step(nmc: NestedMC, k: int, max_se_fraction: float, pool: Executor | None) 
     return Step(k + 1, best, totals, gains, gain_se, runner, margin, margin_se, bool(resolved))
 
 
-def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], Utility]]:
-    """Utility of every plan of ``budget`` readings (repeats allowed), best first.
-
-    Each plan is evaluated in sorted order with the same outer draws and reading-slot
-    noise, so differences between plans are paired. The committed plan of ``nmc``
-    is left as it was.
-    """
+def exhaustive(nmc: NestedMC, budget: int) -> list[tuple[tuple[int, ...], PairedEstimate]]:
+    """Utility of every plan of ``budget`` readings (repeats allowed, paired), best first."""
     rows = [
         (plan, nmc.evaluate(plan))
         for plan in itertools.combinations_with_replacement(range(nmc.ncandidates), budget)
