@@ -36,6 +36,8 @@ from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 
 Array = NDArray[np.float64]
+#: Summed log densities of readings: marginal (M, N), conditional (or None), own (N,).
+Terms = tuple[Array, list[Array] | None, Array]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,16 +261,22 @@ class NestedMC:
     def reset(self) -> None:
         """Forget the committed readings (an empty plan)."""
         self.plan: list[int] = []
-        self._marg = np.zeros((self.M, self.N))
-        self._cond = self._zero_cond() if self._with_cond else None
-        self._own = np.zeros(self.N)
+        self._committed = self._zero_terms()
 
-    def _zero_cond(self) -> list[Array]:
-        """Empty conditional terms: the inner draws' noise first, then each observable's nodes."""
-        rows = [self.M] + [o.nodes.sigma.size for o in self.observables if o.nodes is not None]
-        return [np.zeros((r, self.N)) for r in rows]
+    def _zero_terms(self) -> Terms:
+        """Zero terms; the conditional is the inner draws' noise, then each observable's nodes."""
+        cond = None
+        if self._with_cond:
+            rows = [self.M] + [o.nodes.sigma.size for o in self.observables if o.nodes is not None]
+            cond = [np.zeros((r, self.N)) for r in rows]
+        return np.zeros((self.M, self.N)), cond, np.zeros(self.N)
 
-    def _terms(self, c: int, slot: int) -> tuple[Array, list[Array] | None, Array]:
+    @staticmethod
+    def _copy(terms: Terms) -> Terms:
+        marg, cond, own = terms
+        return marg.copy(), None if cond is None else [t.copy() for t in cond], own.copy()
+
+    def _terms(self, c: int, slot: int) -> Terms:
         """Log densities of a reading at candidate ``c`` in reading slot ``slot``.
 
         ``(marginal (M, N), conditional or None, own (N,))``; the conditional is ``(M, N)``
@@ -277,9 +285,7 @@ class NestedMC:
         """
         rng = np.random.default_rng([self.seed, 1, slot])
         o_idx, i_idx = self.outer, self.inner
-        marg = np.zeros((self.M, self.N))
-        cond = self._zero_cond() if self._with_cond else None
-        own = np.zeros(self.N)
+        marg, cond, own = self._zero_terms()
         k = 0
         for obs in self.observables:
             nu_o = None if obs.nu is None else obs.nu[o_idx]
@@ -331,10 +337,9 @@ class NestedMC:
 
     def current(self) -> PairedEstimate:
         """EIG of the committed readings."""
-        cond = None if self._cond is None else [t.copy() for t in self._cond]
-        return self._estimate(self._marg.copy(), cond, self._own)
+        return self._estimate(*self._copy(self._committed))
 
-    def _add(self, c: int, into: tuple[Array, list[Array] | None, Array]) -> None:
+    def _add(self, c: int, into: Terms) -> None:
         """Add the terms of a reading at candidate ``c`` in the next slot to ``into``."""
         marg, cond, own = self._terms(c, len(self.plan))
         total_marg, total_cond, total_own = into
@@ -346,23 +351,22 @@ class NestedMC:
 
     def with_candidate(self, c: int) -> PairedEstimate:
         """EIG of the committed readings plus one reading at candidate ``c``."""
-        cond = None if self._cond is None else [t.copy() for t in self._cond]
-        terms = (self._marg.copy(), cond, self._own.copy())
+        terms = self._copy(self._committed)
         self._add(c, terms)
         return self._estimate(*terms)
 
     def commit(self, c: int) -> None:
         """Add a reading at candidate ``c`` to the plan."""
-        self._add(c, (self._marg, self._cond, self._own))
+        self._add(c, self._committed)
         self.plan.append(int(c))
 
     def evaluate(self, plan: Sequence[int]) -> PairedEstimate:
         """EIG of a whole plan (candidate indices), from scratch; the committed plan is kept."""
-        saved = (list(self.plan), self._marg, self._cond, self._own)
+        saved = (list(self.plan), self._committed)
         self.reset()
         try:
             for c in plan:
                 self.commit(c)
             return self.current()
         finally:
-            self.plan, self._marg, self._cond, self._own = saved
+            self.plan, self._committed = saved
