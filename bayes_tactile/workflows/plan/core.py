@@ -392,10 +392,7 @@ def _saturation_messages(nmc, final) -> list[str]:
     out = []
     ceiling = float(np.log(nmc.M + 1.0))
     gap = final.eig - final.eig_lower
-    if gap > 1.0 or final.eig_lower > ceiling - 1.0:
-        # The true EIG lies (in expectation, fixed noise) between the two estimates; a
-        # bracket wider than a nat, or a contrastive estimate near its ceiling
-        # log(M + 1), means the inner draws rarely explain a simulated reading.
+    if final.saturated(nmc.M):
         out.append(
             f"SATURATED: the plan's EIG is beyond what M = {nmc.M} inner draws can measure "
             f"(prior-contrastive estimate {final.eig_lower:.3g} nats, ceiling log(M + 1) = "

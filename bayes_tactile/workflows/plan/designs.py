@@ -168,10 +168,7 @@ def rank_designs(
                     "eig": est.eig,
                     "eig_se": est.se,
                     "eig_lower": est.eig_lower,
-                    # As the plan's SATURATED message: the bracket is over a nat wide.
-                    "eig_saturated": bool(
-                        est.eig - est.eig_lower > 1.0 or est.eig_lower > np.log(inner + 1.0) - 1.0
-                    ),
+                    "eig_saturated": est.saturated(inner),
                 }
             )
         block.sort(key=lambda r: (-r["P_meets"], -r["eig"]))

@@ -131,6 +131,15 @@ class Estimate(PairedEstimate):
         """The prior-contrastive estimate, nats (a lower bound when the noise is fixed)."""
         return float(np.mean(self.lower))
 
+    def saturated(self, inner: int) -> bool:
+        """Whether the EIG is beyond what ``inner`` draws can measure.
+
+        The true EIG lies (in expectation, fixed noise) between the two estimates; a
+        bracket over a nat wide, or a contrastive estimate within a nat of its ceiling
+        ``log(M + 1)``, means the inner draws rarely explain a simulated reading.
+        """
+        return bool(self.eig - self.eig_lower > 1.0 or self.eig_lower > np.log(inner + 1.0) - 1.0)
+
 
 def standard_error(values: Array) -> float:
     """Monte Carlo SE of the mean of independent outer draws: ``sd / sqrt(n)``."""
