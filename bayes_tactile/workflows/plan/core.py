@@ -552,22 +552,8 @@ def plan(
                 log_posterior=log_posterior,
             )
         if cfg.designs is not None:
-            layout = (
-                (belief["ensembles"], belief["walkers"], belief["ess_fraction"])
-                if "walkers" in belief
-                else None
-            )
-            summary["designs"] = compute_designs(
-                cfg.designs,
-                draws,
-                design,
-                likelihood,
-                seed=cfg.seed,
-                source=cfg.source,
-                layout=layout,
-            )
+            summary["designs"] = compute_designs(cfg, draws, design, likelihood, belief)
             data = belief.get("data")
-            summary["designs"]["calibration_data"] = data
             spec = cfg.designs.spec
             top = max(spec.force_range[1], spec.dynamic_range)
             if data and "F_max_N" in data and top > data["F_max_N"]:

@@ -33,7 +33,7 @@ from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.physics.units import TO_FF, TO_UM
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
-from bayes_tactile.workflows.plan.config import ASSUMPTIONS, DesignsConfig, PlanConfigError, Spec
+from bayes_tactile.workflows.plan.config import ASSUMPTIONS, PlanConfig, PlanConfigError, Spec
 from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arrays
 
 #: The paper's Fig. 12 fits (:data:`bayes_tactile.physics.paper.FIG12`): D_e [m], q, gamma.
@@ -220,23 +220,29 @@ def check_designs_likelihood(likelihood: LikelihoodConfig, source: str) -> None:
 
 
 def compute_designs(
-    cfg: DesignsConfig,
+    plan: PlanConfig,
     draws: Mapping[str, np.ndarray],
     calibrated: SensorDesign,
     likelihood: LikelihoodConfig,
-    *,
-    seed: int,
-    source: str,
-    layout: tuple[int, int] | tuple[int, int, float] | None = None,
+    belief: Mapping[str, Any],
 ) -> dict[str, Any]:
     """The ``designs`` part of ``plan.json``: the ranking under each assumption.
 
+    ``belief`` is the plan's (:func:`~bayes_tactile.workflows.plan.core.load_belief`): a
+    run's gives the layout of its draws (:func:`proportion_se`) and where its data end.
     :class:`PlanConfigError` for a belief without ``dC``, or a spec's force outside the
     model's domain for a design.
     """
+    assert plan.designs is not None  # a plan without [designs] has no designs to rank
+    cfg, seed, source = plan.designs, plan.seed, plan.source
     check_designs_likelihood(likelihood, source)
     start = time.perf_counter()
     spec = cfg.spec
+    layout = (
+        (belief["ensembles"], belief["walkers"], belief["ess_fraction"])
+        if "walkers" in belief
+        else None
+    )
     try:
         rows = rank_designs(
             draws,
@@ -288,4 +294,5 @@ def compute_designs(
         "inner": cfg.inner,
         "ess_layout": None if layout is None else {"ensembles": layout[0], "walkers": layout[1]},
         "seconds": time.perf_counter() - start,
+        "calibration_data": belief.get("data"),
     }
