@@ -41,6 +41,7 @@ from bayes_tactile.inference.likelihood import (
     LikelihoodConfig,
     likelihood_from_mapping,
 )
+from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
 from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import NESTED_MC_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
@@ -162,8 +163,6 @@ def _belief(doc: dict[str, Any], source: str, base: Path) -> tuple[Any, ...]:
         if bad:
             raise _err(source, f"[belief] {bad} only go with prior = (a run has its own)")
         return str((base / get_str(table, "run", **kw)).resolve()), None, None, DEFAULT_LIKELIHOOD
-    from bayes_tactile.inference.priors.files import SHIPPED_PRIORS
-
     prior = get_str(table, "prior", **kw)
     if prior not in SHIPPED_PRIORS:
         prior = str((base / prior).resolve())

@@ -27,6 +27,9 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile import __version__
+from bayes_tactile.inference.posterior import LogPosterior
+from bayes_tactile.inference.priors.distributions import PriorError
+from bayes_tactile.inference.priors.files import load_prior
 from bayes_tactile.io.files import (
     atomic_write_json,
     move_aside,
@@ -35,12 +38,14 @@ from bayes_tactile.io.files import (
     written_json_holds,
 )
 from bayes_tactile.physics import model
-from bayes_tactile.physics.design import SensorDesign, SensorSpec
+from bayes_tactile.physics.design import SensorDesign, SensorSpec, load_sensor_spec
 from bayes_tactile.physics.units import TO_UM
-from bayes_tactile.rundir import display
+from bayes_tactile.rundir import display, load_run
+from bayes_tactile.rundir.posterior_file import ess_per_draw
 from bayes_tactile.workflows.plan.config import (
     ForceInterval,
     PlanConfig,
+    PlanConfigError,
     check_depths,
     check_design_depths,
     load_plan_config,
@@ -59,7 +64,9 @@ from bayes_tactile.workflows.plan.eig import (
     observable_arrays,
     posterior_noise_nodes,
 )
+from bayes_tactile.workflows.plan.outputs import plan_notes, write_plan_outputs
 from bayes_tactile.workflows.plan.select import greedy, plan_counts
+from bayes_tactile.workflows.run import ResultExistsError
 
 PLAN_FILES = [
     "plan.json",
@@ -420,9 +427,6 @@ def load_belief(
 ) -> tuple[Mapping[str, np.ndarray], SensorDesign, Any, dict, Any]:
     """Draws, design, likelihood and description of the belief, and the run's log-posterior."""
     if cfg.run is not None:
-        from bayes_tactile.rundir import load_run
-        from bayes_tactile.rundir.posterior_file import ess_per_draw
-
         run = load_run(cfg.run)
         draws = run.draws()
         info: dict[str, Any] = {
@@ -441,9 +445,6 @@ def load_belief(
         if run.dataset.F is not None:
             info["data"]["F_max_N"] = float(np.max(run.dataset.F))
         return draws, run.design, run.likelihood, info, _run_log_posterior(run)
-    from bayes_tactile.inference.priors.files import load_prior
-    from bayes_tactile.physics.design import load_sensor_spec
-
     assert cfg.prior is not None and cfg.sensor is not None  # a belief without a run has both
     prior = load_prior(cfg.prior)
     design = load_sensor_spec(cfg.sensor).design
@@ -461,11 +462,6 @@ def load_belief(
 
 def _run_log_posterior(run) -> Any:
     """The run's log-posterior; :class:`PlanConfigError` if its prior file is gone or changed."""
-    from bayes_tactile.inference.posterior import LogPosterior
-    from bayes_tactile.inference.priors.distributions import PriorError
-    from bayes_tactile.inference.priors.files import load_prior
-    from bayes_tactile.workflows.plan.config import PlanConfigError
-
     where = run.summary.get("prior", run.config.get("prior"))
     try:
         prior = load_prior(where)
@@ -515,8 +511,6 @@ def plan(
     PlanConfigError, RunDirectoryError, PriorError, DesignError
         Invalid inputs (each a UserError naming the file).
     """
-    from bayes_tactile.workflows.run import ResultExistsError
-
     cfg = config if isinstance(config, PlanConfig) else load_plan_config(config)
     draws, design, likelihood, belief, log_posterior = load_belief(cfg)
     cfg = resolve_designs(cfg, belief_sensor(belief, design))
@@ -578,8 +572,6 @@ def plan(
                 "NOT CONVERGED: the run's chains did not converge; the posterior draws, and "
                 "so this plan, are not to be trusted",
             )
-        from bayes_tactile.workflows.plan.outputs import plan_notes, write_plan_outputs
-
         summary["messages"] += plan_notes(summary)
 
         # Staged, plan.json last: a failure or a kill leaves no partial plan.

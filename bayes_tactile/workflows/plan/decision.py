@@ -44,8 +44,11 @@ from numpy.typing import NDArray
 
 from bayes_tactile.inference.draws import Draws
 from bayes_tactile.inference.likelihood import LikelihoodConfig
+from bayes_tactile.physics import model
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.predict.batch import ForceReadout
+from bayes_tactile.predict.curves import U_MIN_OVER_H
+from bayes_tactile.rundir.readout import MIN_REACHING
 from bayes_tactile.workflows.plan.config import PlanConfig, PlanConfigError
 from bayes_tactile.workflows.plan.eig import (
     NestedMC,
@@ -168,10 +171,6 @@ def check_force_interval(
     of the range within ``mu0 K(U_lo)`` to ``mu0 K(0.5 H)`` (the force does not vanish as
     ``U -> 0``, eq. 7).
     """
-    from bayes_tactile.physics import model
-    from bayes_tactile.predict.curves import U_MIN_OVER_H
-    from bayes_tactile.rundir.readout import MIN_REACHING
-
     fi = cfg.force_interval
     if fi is None:
         return

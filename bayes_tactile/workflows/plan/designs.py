@@ -32,6 +32,7 @@ from bayes_tactile.inference.likelihood import LikelihoodConfig
 from bayes_tactile.physics import paper
 from bayes_tactile.physics.design import SensorDesign
 from bayes_tactile.physics.units import TO_FF, TO_UM
+from bayes_tactile.workflows.compare.compute import design_geometry
 from bayes_tactile.workflows.compare.metrics import MetricSettings, design_metrics
 from bayes_tactile.workflows.plan.config import ASSUMPTIONS, PlanConfig, PlanConfigError, Spec
 from bayes_tactile.workflows.plan.eig import Estimate, NestedMC, observable_arrays
@@ -269,8 +270,6 @@ def compute_designs(
         for key in ("P_se", "P_ess"):
             if not np.isfinite(row[key]):
                 row[key] = None
-    from bayes_tactile.workflows.compare.compute import design_geometry
-
     base = cfg.base
     return {
         "rows": rows,

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from bayes_tactile.reporting.html import Report, write_table_csv
+from bayes_tactile.workflows.echo import GEOMETRY_ORDER
 
 #: Messages shown as banners at the top of the page (prefix: title, level), not again
 #: among the assumptions.
@@ -340,8 +341,6 @@ def _designs_section(report: Report, d: dict[str, Any], out_dir: Path) -> None:
 
 def _geometry_table(s: Any, d: dict[str, Any]) -> None:
     """Every design's full geometry; the sensor they change; where the data end."""
-    from bayes_tactile.workflows.echo import GEOMETRY_ORDER
-
     geometry = d.get("geometry") or {}
     header = ["design", *(f"{f} (um)" for f in GEOMETRY_ORDER), "eps_r"]
     rows = [
