@@ -59,7 +59,7 @@ def plan_notes(summary: dict[str, Any]) -> list[str]:
     if "plan" not in summary:
         return []
     notes = []
-    u, p = summary.get("utility", _EIG), summary["plan"]
+    u, p = summary["utility"], summary["plan"]
     if u["kind"] != "eig":
         value, se, before = p["value"], p["se"], u["width_before"]
         if value <= 2 * se or value < FLOOR_SHARE * before:
@@ -84,10 +84,6 @@ def plan_notes(summary: dict[str, Any]) -> list[str]:
     return notes
 
 
-#: The EIG target, for a summary written before the width target existed.
-_EIG = {"kind": "eig", "unit": "nats", "label": "EIG"}
-
-
 def _write_csv(records, columns, path: Path) -> tuple[list, list]:
     """Write ``records`` as the CSV ``path``; ``columns`` are (header, key or function)."""
     header = [h for h, _ in columns]
@@ -98,7 +94,7 @@ def _write_csv(records, columns, path: Path) -> tuple[list, list]:
 
 def _tables(summary: dict[str, Any], out_dir: Path) -> tuple[list, list, list, list]:
     """``eig.csv`` (or ``width.csv`` for the force-interval target), ``steps.csv``, ``plan.csv``."""
-    u = summary.get("utility", _EIG)
+    u = summary["utility"]
     unit, label, eig = u["unit"], u["label"], u["kind"] == "eig"
     per_candidate = (
         [
@@ -173,7 +169,7 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
     figures = out_dir / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     first_rows, first_header, plan_rows, plan_header = _tables(summary, out_dir)
-    u = summary.get("utility", _EIG)
+    u = summary["utility"]
     eig = u["kind"] == "eig"
     unit = u["unit"]
     depths = np.array(summary["candidates_um"])
@@ -196,7 +192,7 @@ def _measurement_sections(report: Report, summary: dict[str, Any], out_dir: Path
         f"{d:g} um" + (f" x {k}" if k > 1 else "")
         for d, k in zip(p["depths_um"], p["repeats"], strict=True)
     )
-    what = u.get("what", "expected information gain about (mu0, q*eps_r, gamma)")
+    what = u["what"]
     s.paragraph(
         f"Take {summary['readings']} readings (force and capacitance at each): {readings}. "
         f"{what[0].upper() + what[1:]}: {_fmt(p['value'], p['se'])} {unit} "
@@ -395,7 +391,7 @@ def _decision_sentence(d: dict[str, Any]) -> str:
 
 def _plan_assumptions(summary: dict[str, Any], belief: dict, source: str) -> list[str]:
     mc = summary["monte_carlo"]
-    u = summary.get("utility", _EIG)
+    u = summary["utility"]
     items = [
         f"The belief is the {belief['kind']} ({source}) as {mc['ndraws']} draws: the plan "
         "is only as good as that belief and the model (eqs. 10, 12) behind it.",
@@ -426,7 +422,7 @@ def _plan_assumptions(summary: dict[str, Any], belief: dict, source: str) -> lis
             "The read-back is the readout's (importance samples of the force behind a reading "
             "per draw, force prior uniform in F/mu0 up to U = 0.5 H, the draws mixed with equal "
             "weights; for "
-            f"{100 * u.get('renormalised_share', 0.0):.2g}% of the (reading, draw) pairs the "
+            f"{100 * u['renormalised_share']:.2g}% of the (reading, draw) pairs the "
             "weights were far from 1, where the readout would use its grid method, and were "
             "normalised within the draw); the forces are the midpoints of "
             f"{len(u['forces_N'])} equal cells of [{u['range_N'][0]:g}, {u['range_N'][1]:g}] N, "
