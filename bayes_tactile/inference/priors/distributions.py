@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 import numbers
 from collections.abc import Mapping
@@ -39,12 +40,6 @@ def _real(kind: str, name: str, value: Any, *, allow_infinite: bool = False) -> 
     return value
 
 
-def _positive(kind: str, **values: float) -> None:
-    for name, value in values.items():
-        if not value > 0:
-            raise PriorError(f"{kind}: {name} = {value!r}: must be > 0")
-
-
 def _scalar_or_array(out: Any) -> Any:
     # A 0-d input gives a numpy scalar, as numpy's own ufuncs do.
     out = np.asarray(out, dtype=float)
@@ -62,13 +57,36 @@ def check_rng(rng: Any) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Distribution:
-    """Base class of the families: a frozen univariate distribution in SI units."""
+    """Base class of the families: a frozen univariate distribution in SI units.
+
+    A family declares its fields (those with a default are the optional ones, which may be
+    infinite) and, in its class statement, its ``kind`` (the name in a prior file), the
+    fields that must be ``> 0``, those ``scaled`` by the unit (all unless given) and
+    whether the lower end of the support is open.
+    """
 
     kind: ClassVar[str] = ""
     required: ClassVar[tuple[str, ...]] = ()
     optional: ClassVar[tuple[str, ...]] = ()
+    positive: ClassVar[tuple[str, ...]] = ()
     scaled: ClassVar[tuple[str, ...]] = ()
     lower_open: ClassVar[bool] = False
+
+    def __init_subclass__(
+        cls,
+        kind: str | None = None,
+        positive: tuple[str, ...] = (),
+        scaled: tuple[str, ...] | None = None,
+        lower_open: bool = False,
+    ) -> None:
+        super().__init_subclass__()
+        if kind is None:  # a subclass of a family is that family
+            return
+        fields = tuple(inspect.get_annotations(cls))
+        cls.kind, cls.positive, cls.lower_open = kind, positive, lower_open
+        cls.required = tuple(f for f in fields if not hasattr(cls, f))
+        cls.optional = tuple(f for f in fields if hasattr(cls, f))
+        cls.scaled = fields if scaled is None else scaled
 
     def __post_init__(self) -> None:
         for name in (*self.required, *self.optional):
@@ -76,6 +94,9 @@ class Distribution:
                 self.kind, name, getattr(self, name), allow_infinite=name in self.optional
             )
             object.__setattr__(self, name, value)
+        for name in self.positive:
+            if not getattr(self, name) > 0:
+                raise PriorError(f"{self.kind}: {name} = {getattr(self, name)!r}: must be > 0")
         self._validate()
 
     def _validate(self) -> None:
@@ -160,14 +181,11 @@ class Distribution:
 
 
 @dataclasses.dataclass(frozen=True)
-class Uniform(Distribution):
+class Uniform(Distribution, kind="uniform"):
     """Uniform on ``[lower, upper]``, both finite, ``lower < upper``."""
 
     lower: float
     upper: float
-    kind: ClassVar[str] = "uniform"
-    required: ClassVar[tuple[str, ...]] = ("lower", "upper")
-    scaled: ClassVar[tuple[str, ...]] = ("lower", "upper")
 
     def _validate(self) -> None:
         if not self.lower < self.upper:
@@ -195,17 +213,11 @@ class Uniform(Distribution):
 
 
 @dataclasses.dataclass(frozen=True)
-class Normal(Distribution):
+class Normal(Distribution, kind="normal", positive=("sigma",)):
     """Normal with mean ``mu`` and standard deviation ``sigma > 0``."""
 
     mu: float
     sigma: float
-    kind: ClassVar[str] = "normal"
-    required: ClassVar[tuple[str, ...]] = ("mu", "sigma")
-    scaled: ClassVar[tuple[str, ...]] = ("mu", "sigma")
-
-    def _validate(self) -> None:
-        _positive(self.kind, sigma=self.sigma)
 
     def _scipy(self) -> Any:
         return stats.norm(loc=self.mu, scale=self.sigma)
@@ -218,18 +230,17 @@ class Normal(Distribution):
 
 
 @dataclasses.dataclass(frozen=True)
-class LogNormal(Distribution):
+class LogNormal(
+    Distribution,
+    kind="lognormal",
+    positive=("median", "sigma"),
+    scaled=("median",),
+    lower_open=True,
+):
     """Log-normal: ``log X`` is normal with mean ``log(median)`` and sd ``sigma``."""
 
     median: float
     sigma: float
-    kind: ClassVar[str] = "lognormal"
-    required: ClassVar[tuple[str, ...]] = ("median", "sigma")
-    scaled: ClassVar[tuple[str, ...]] = ("median",)
-    lower_open: ClassVar[bool] = True
-
-    def _validate(self) -> None:
-        _positive(self.kind, median=self.median, sigma=self.sigma)
 
     def _scipy(self) -> Any:
         return stats.lognorm(self.sigma, scale=self.median)
@@ -251,20 +262,15 @@ def _log_normal_mass(a: Any, b: Any) -> Any:
 
 
 @dataclasses.dataclass(frozen=True)
-class TruncNormal(Distribution):
+class TruncNormal(Distribution, kind="truncnormal", positive=("sigma",)):
     """Normal ``(mu, sigma)`` truncated to ``[lower, upper]``; either bound may be infinite."""
 
     mu: float
     sigma: float
     lower: float = -math.inf
     upper: float = math.inf
-    kind: ClassVar[str] = "truncnormal"
-    required: ClassVar[tuple[str, ...]] = ("mu", "sigma")
-    optional: ClassVar[tuple[str, ...]] = ("lower", "upper")
-    scaled: ClassVar[tuple[str, ...]] = ("mu", "sigma", "lower", "upper")
 
     def _validate(self) -> None:
-        _positive(self.kind, sigma=self.sigma)
         if not self.lower < self.upper:
             raise PriorError(
                 f"truncnormal: lower = {self.lower!r} >= upper = {self.upper!r}: need lower < upper"
@@ -297,16 +303,10 @@ class TruncNormal(Distribution):
 
 
 @dataclasses.dataclass(frozen=True)
-class HalfNormal(Distribution):
+class HalfNormal(Distribution, kind="halfnormal", positive=("sigma",)):
     """Half-normal on ``[0, inf)``: ``|Z| sigma`` with ``Z`` standard normal."""
 
     sigma: float
-    kind: ClassVar[str] = "halfnormal"
-    required: ClassVar[tuple[str, ...]] = ("sigma",)
-    scaled: ClassVar[tuple[str, ...]] = ("sigma",)
-
-    def _validate(self) -> None:
-        _positive(self.kind, sigma=self.sigma)
 
     def _scipy(self) -> Any:
         return stats.halfnorm(scale=self.sigma)
@@ -327,18 +327,12 @@ class HalfNormal(Distribution):
 
 
 @dataclasses.dataclass(frozen=True)
-class StudentT(Distribution):
+class StudentT(Distribution, kind="student_t", positive=("nu", "sigma"), scaled=("mu", "sigma")):
     """Student's t: ``nu > 0`` degrees of freedom (not scaled), location ``mu``, scale ``sigma``."""
 
     nu: float
     mu: float
     sigma: float
-    kind: ClassVar[str] = "student_t"
-    required: ClassVar[tuple[str, ...]] = ("nu", "mu", "sigma")
-    scaled: ClassVar[tuple[str, ...]] = ("mu", "sigma")
-
-    def _validate(self) -> None:
-        _positive(self.kind, nu=self.nu, sigma=self.sigma)
 
     def _scipy(self) -> Any:
         return stats.t(self.nu, loc=self.mu, scale=self.sigma)
@@ -368,13 +362,10 @@ def student_t_log_normaliser(nu: Any) -> Any:
 
 
 @dataclasses.dataclass(frozen=True)
-class Fixed(Distribution):
+class Fixed(Distribution, kind="fixed"):
     """A point mass at a finite ``value``: the parameter is not sampled."""
 
     value: float
-    kind: ClassVar[str] = "fixed"
-    required: ClassVar[tuple[str, ...]] = ("value",)
-    scaled: ClassVar[tuple[str, ...]] = ("value",)
 
     def _scipy(self) -> None:
         return None  # scipy.stats has no point mass
@@ -435,9 +426,7 @@ class Affine(Distribution):
                 f"affine: base = {self.base!r}: must be a continuous registry distribution "
                 "(use affine() for a fixed value)"
             )
-        scale = _real(self.kind, "scale", self.scale)
-        if scale == 0.0:
-            raise PriorError("affine: scale = 0.0: must be non-zero")
+        scale = _nonzero_scale(self.scale)
         if isinstance(self.base, Affine):
             scale *= self.base.scale
             object.__setattr__(self, "base", self.base.base)
@@ -495,13 +484,17 @@ class Affine(Distribution):
         return f"{self.scale:g} * {self.base}"
 
 
+def _nonzero_scale(scale: Any) -> float:
+    scale = _real("affine", "scale", scale)
+    if scale == 0.0:
+        raise PriorError("affine: scale = 0.0: must be non-zero")
+    return scale
+
+
 def affine(base: Distribution, scale: float) -> Distribution:
     """The distribution of ``scale * Y``: :class:`Affine`, or :class:`Fixed` for a fixed ``Y``."""
     if isinstance(base, Fixed):
-        scale = _real("affine", "scale", scale)
-        if scale == 0.0:
-            raise PriorError("affine: scale = 0.0: must be non-zero")
-        return Fixed(scale * base.value)
+        return Fixed(_nonzero_scale(scale) * base.value)
     return Affine(base, scale)
 
 
