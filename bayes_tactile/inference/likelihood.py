@@ -220,7 +220,7 @@ def _baseline_from_table(sub: Any, source: str) -> BaselineConfig:
         value = sub.get(key, default)
         if value == default:
             return None
-        unit_key = key.replace("_sd", "") + "_unit" if key == "prior_sd" else key + "_unit"
+        unit_key = "prior_unit" if key == "prior_sd" else key + "_unit"
         unit = sub.get(unit_key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise LikelihoodError(

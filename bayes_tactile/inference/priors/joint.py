@@ -322,8 +322,7 @@ class Prior:
         n = int(n)
         free = self.free_names
         out = {name: np.empty(n) for name in free}
-        filled = 0
-        drawn = accepted = 0
+        filled = drawn = accepted = 0
         p = max(self.constraint_probability, MIN_CONSTRAINT_PROBABILITY)
         while filled < n:
             batch = min(int(math.ceil((n - filled) / p * 1.1)) + 16, 10_000_000)
@@ -368,16 +367,10 @@ class Prior:
         parameters: dict[str, Any] = {}
         for name, dist in self.parameters.items():
             entry = self.entries.get(name)
-            if entry is None:
+            if entry is None:  # a prior built in code: its SI parameters as written
                 base = dist.base if isinstance(dist, Affine) else dist
-                entry = PriorEntry(
-                    name=name,
-                    table=name,
-                    distribution=base.kind,
-                    unit=SI_UNITS.get(name, "1"),
-                    parameters_file=base.parameters() if not isinstance(dist, Affine) else {},
-                    parameters_si=base.parameters() if not isinstance(dist, Affine) else {},
-                )
+                written = {} if isinstance(dist, Affine) else dist.parameters()
+                entry = PriorEntry(name, name, base.kind, SI_UNITS.get(name, "1"), written, written)
             lo, hi = dist.support
             parameters[name] = {
                 "name": name,
