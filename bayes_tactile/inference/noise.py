@@ -292,12 +292,8 @@ class NoiseModel:
             raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         mean = np.asarray(mean, dtype=float)
         scale = self.scale(mean, _per_draw(sigma, mean, "sigma"))
-        shape = None
-        if self.dist.shape is not None:
-            nu = self.nu if nu is None else nu
-            if nu is None:
-                raise ValueError(f"family {self.family!r} needs nu (degrees of freedom)")
-            shape = _per_draw(nu, mean, "nu")
+        nu = self._nu(nu)
+        shape = None if nu is None else _per_draw(nu, mean, "nu")
         eps = self.dist.rvs(rng, mean.shape, shape, out)
         if not (isinstance(eps, np.ndarray) and eps.ndim):
             return mean + scale * eps
