@@ -1,28 +1,11 @@
 """Campaign files: a grid of ordinary calibration runs, parsed and validated.
 
-A campaign file (TOML, see ``runs/campaign-priors.toml``) declares a grid::
-
-    name = "campaign-priors"
-    description = "..."
-    base = "paper-table1.toml"           # optional: a run file giving every default
-    datasets = ["paper-table1"]          # shipped names or CSV paths
-    priors = ["weakly-informative", "pdms-literature", "paper-fe"]
-    seeds = [1430]
-
-    [designs.paper]                      # label -> a run file's [design] table
-    [likelihoods.student_t]              # label -> a run file's [likelihood] table
-    F = { family = "student_t", nu = 4 }
-    [likelihoods.normal]
-    F = { family = "normal" }
-    [sampler]                            # overrides of the base's [sampler], every member
-    progress = false
-
-Members are the product datasets x designs x priors x likelihoods x seeds, in that
-order. Left out, ``datasets``, ``priors`` and ``seeds`` take the base run file's
-value, ``designs`` and ``likelihoods`` its table (label ``"base"``; without a base
-the paper's sensor, label ``"paper"``, and the default likelihood, ``"default"``).
-Relative paths are relative to the file that names them. Every member is built as a
-:class:`~bayes_tactile.workflows.config.RunConfig` and validated before anything runs.
+The format is described in docs/reference/compare-campaign-sbc.md. Members are the
+product datasets x designs x priors x likelihoods x seeds, in that order; a missing
+``designs`` or ``likelihoods`` is one label, ``"base"`` (the base run file's table), or
+without a base ``"paper"`` (the paper's sensor) and ``"default"``. Relative paths are
+relative to the file that names them; every member is validated as a
+:class:`~bayes_tactile.workflows.config.RunConfig` before anything runs.
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
 """SBC files: which run's pipeline is checked, how many replicates, how they are tested.
 
-An SBC file (TOML, see ``runs/sbc-default.toml``)::
-
-    name = "sbc-default"
-    run = "paper-table1.toml"        # the run file whose pipeline is checked
-    replicates = 200
-    draws = 99                        # L
-    seed = 2018
-    # parameters = [...]              # default: the sampled parameters and mu0
-    # displacements_um = [...]        # default: the run's dataset's displacements
-    # bins = 20                       # default: see default_bins
-    # alpha = 0.01
-    # keep_checkpoints = false        # delete chain.h5 once a replicate is finished
-    [sampler]                         # overrides of the run file's [sampler]
-    progress = false
-    [simulate.likelihood]             # optional: simulate with another noise model
-    F = { family = "normal", sigma = 0.3, sigma_unit = "N" }   # (a deliberate mismatch)
-
-``[simulate.likelihood]`` makes the simulation differ from the fit on purpose: an
-SBC that is blind to such a mismatch would be worthless, so the tests check that
-it is detected.
+The format is described in docs/reference/compare-campaign-sbc.md. Its
+``[simulate.likelihood]`` makes the simulation differ from the fit on purpose: the
+tests check that SBC detects such a mismatch.
 """
 
 from __future__ import annotations
