@@ -46,7 +46,7 @@ from bayes_tactile.io.errors import ConfigError
 from bayes_tactile.io.limits import NESTED_MC_BYTES, check_memory
 from bayes_tactile.io.toml import check_keys, get_float, get_int, get_str, get_table, read_toml
 from bayes_tactile.physics.design import U_OVER_H_MAX, SensorDesign, SensorSpec
-from bayes_tactile.physics.units import LENGTH, capacitance_noise_problem, factor
+from bayes_tactile.physics.units import LENGTH, QUANTITIES, capacitance_noise_problem
 from bayes_tactile.workflows.compare.config import (
     DesignChanges,
     read_designs,
@@ -428,7 +428,7 @@ def _spec(doc: dict[str, Any], source: str) -> Spec:
     if problem:
         raise _err(source, f"spec.capacitance_noise = {table['capacitance_noise']!r} fF: {problem}")
     _within(source, "spec.sensitivity_fraction", fraction, 0 < fraction < 1, "(0, 1)")
-    return Spec(pair, resolution, noise * factor("capacitance", "fF"), dynamic, fraction)
+    return Spec(pair, resolution, noise * QUANTITIES["capacitance"]["fF"], dynamic, fraction)
 
 
 def check_depths(cfg: PlanConfig, design: SensorDesign) -> None:
