@@ -7,35 +7,29 @@ the command runs, not when the parser is built.
 from __future__ import annotations
 
 import argparse
+import itertools
 from typing import Any
 
 from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from bayes_tactile.cli.output import notes, print_json
+    from bayes_tactile.cli.output import notes, print_folder_result
     from bayes_tactile.workflows.compare.core import compare
 
     # "This is what I understood" on stderr once the inputs are verified, before
     # anything is computed.
     result = compare(args.config, out=args.out, force=args.force, on_message=notes(args))
-    report = result.directory / "index.html"
-    if args.json:
-        # comparison.json's content (ranking, metrics, pairwise, messages) and the paths.
-        print_json({**result.summary, "directory": result.directory, "report": report})
-        return 0
-    for message in result.messages:
-        print(message)
-    print(f"mode: {result.mode}")
-    print("ranking by mean sensitivity over the force range:")
-    for row in result.summary["ranking"]:
-        print(
-            f"  {row['rank']}. {row['design']}: "
-            f"median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, "
-            f"P(best) = {row['P_best']:.3f}"
-        )
-    print(f"report: {report}")
-    return 0
+    ranking = (
+        f"  {row['rank']}. {row['design']}: "
+        f"median {row['sensitivity_mean_q50_fF_per_N']:.3f} fF/N, "
+        f"P(best) = {row['P_best']:.3f}"
+        for row in result.summary["ranking"]
+    )
+    heading = [f"mode: {result.mode}", "ranking by mean sensitivity over the force range:"]
+    lines = itertools.chain(result.messages, heading, ranking)
+    # With --json: comparison.json's content (ranking, metrics, pairwise, messages).
+    return print_folder_result(args, result.directory, result.summary, lines)
 
 
 def register(subparsers: Any) -> None:

@@ -22,7 +22,7 @@ def _depths(text: str) -> list[float]:
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from bayes_tactile.cli.output import notes, print_json
+    from bayes_tactile.cli.output import notes, print_folder_result
     from bayes_tactile.workflows.model_check import model_check
 
     result = model_check(
@@ -35,24 +35,15 @@ def _handler(args: argparse.Namespace) -> int:
         force=args.force,
         on_message=notes(args),
     )
-    report = result.directory / "index.html"
-    if args.json:
-        print_json(
-            {
-                "summary": result.summary,
-                "C1_Pa": result.C1,
-                "C2_Pa": result.C2,
-                "material": result.source,
-                "rows": result.rows,
-                "directory": result.directory,
-                "report": report,
-            }
-        )
-        return 0
-    print(result.summary)
-    print(f"table: {result.directory / 'model_check.csv'}")
-    print(f"report: {report}")
-    return 0
+    document = {
+        "summary": result.summary,
+        "C1_Pa": result.C1,
+        "C2_Pa": result.C2,
+        "material": result.source,
+        "rows": result.rows,
+    }
+    lines = [result.summary, f"table: {result.directory / 'model_check.csv'}"]
+    return print_folder_result(args, result.directory, document, lines)
 
 
 def register(subparsers: Any) -> None:

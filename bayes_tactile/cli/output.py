@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from bayes_tactile.io.files import jsonable
@@ -68,3 +69,21 @@ def notes(args: Any) -> Callable[[str], None]:
 def print_json(document: Any) -> None:
     """Print ``document`` as one JSON document on stdout (strict JSON: no NaN)."""
     print(json.dumps(jsonable(document), indent=2, allow_nan=False))
+
+
+def print_folder_result(
+    args: Any, directory: Path, document: Mapping[str, Any], lines: Iterable[str]
+) -> int:
+    """Print the result of a command that fills a folder with a page; return 0.
+
+    With ``--json``: ``document`` with the folder (``directory``) and its page
+    (``report``); otherwise ``lines`` and ``report: PATH``.
+    """
+    report = directory / "index.html"
+    if args.json:
+        print_json({**document, "directory": directory, "report": report})
+        return 0
+    for line in lines:
+        print(line)
+    print(f"report: {report}")
+    return 0

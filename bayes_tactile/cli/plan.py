@@ -7,69 +7,60 @@ command runs, not when the parser is built.
 from __future__ import annotations
 
 import argparse
+import itertools
+from collections.abc import Iterator
 from typing import Any
 
 from bayes_tactile.cli.output import add_json_argument, add_out_argument
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from bayes_tactile.cli.output import print_json
+    from bayes_tactile.cli.output import print_folder_result
     from bayes_tactile.workflows.plan.core import plan
 
     result = plan(args.config, out=args.out, force=args.force)
-    if args.json:
-        # plan.json's content (steps, plan, designs, messages) and the paths.
-        print_json(
-            {
-                **result.summary,
-                "directory": result.directory,
-                "report": result.directory / "index.html",
-            }
-        )
-        return 0
-    for message in result.messages:
-        print(message)
     s = result.summary
-    if "plan" in s:
-        _print_plan(s)
-    if "designs" in s:
-        _print_designs(s["designs"])
-    print(f"report: {result.directory / 'index.html'}")
-    return 0
+    lines = itertools.chain(
+        result.messages,
+        _plan_lines(s) if "plan" in s else (),
+        _design_lines(s["designs"]) if "designs" in s else (),
+    )
+    # With --json: plan.json's content (steps, plan, designs, messages).
+    return print_folder_result(args, result.directory, s, lines)
 
 
-def _print_plan(s: dict[str, Any]) -> None:
+def _plan_lines(s: dict[str, Any]) -> Iterator[str]:
     from bayes_tactile.workflows.plan.outputs import beyond_data
 
     p, even, mc = s["plan"], s["even_plan"], s["monte_carlo"]
     u = s.get("utility", {"kind": "eig", "unit": "nats", "label": "EIG"})
     unit, label = u["unit"], u["label"]
-    print(f"plan of {s['readings']} readings (N = {mc['outer']}, M = {mc['inner']} draws):")
+    yield f"plan of {s['readings']} readings (N = {mc['outer']}, M = {mc['inner']} draws):"
     if u["kind"] != "eig":
-        print(f"target: {u['what']}")
+        yield f"target: {u['what']}"
     for step in s["steps"]:
         flag = "" if step["resolved"] else "  (not resolved)"
         # The page's word for a depth beyond the calibration data.
         flag += "  (extrapolated)" if beyond_data(s, step["depth_um"]) else ""
-        print(
+        yield (
             f"  {step['reading']}. {step['depth_um']:g} um: gain {step['gain']:.3g} "
             f"+/- {step['gain_se']:.2g} {unit}, plan {label} {step['total']:.3g}{flag}"
         )
-    print(
+    yield (
         f"{label} {p['value']:.3g} +/- {p['se']:.2g} {unit}; evenly spaced plan "
         f"{even['value']:.3g} +/- {even['se']:.2g} (difference {even['advantage']:.3g} "
         f"+/- {even['advantage_se']:.2g}); {s['seconds']:.1f} s"
     )
     if u["kind"] != "eig":
-        print(
+        yield (
             f"read-back width {u['width_before']:.3g} N today, {p['width']:.3g} +/- "
             f"{p['width_se']:.2g} N after the plan (median ESS {p['ess_median']:.0f})"
         )
 
 
-def _print_designs(d: dict[str, Any]) -> None:
+def _design_lines(d: dict[str, Any]) -> Iterator[str]:
     for assumption in d["assumptions"]:
-        print(f"designs under '{assumption}' (P(meets spec) +/- SE; calibration EIG, nats):")
+        yield f"designs under '{assumption}' (P(meets spec) +/- SE; calibration EIG, nats):"
         for r in (r for r in d["rows"] if r["assumption"] == assumption):
             se = "n/a" if r["P_se"] is None else f"{r['P_se']:.3f}"
             # The report's word for an EIG beyond what the inner draws can measure.
@@ -78,16 +69,16 @@ def _print_designs(d: dict[str, Any]) -> None:
                 if r.get("eig_saturated")
                 else f"EIG {r['eig']:.3f} +/- {r['eig_se']:.3f}"
             )
-            print(f"  {r['rank']}. {r['label']}: P {r['P_meets']:.3f} +/- {se}, {eig}")
+            yield f"  {r['rank']}. {r['label']}: P {r['P_meets']:.3f} +/- {se}, {eig}"
     changes = d["ranking"]["changes"]
-    print("the ranking " + ("changes" if changes else "is the same") + " between assumptions")
+    yield "the ranking " + ("changes" if changes else "is the same") + " between assumptions"
     from bayes_tactile.workflows.echo import GEOMETRY_ORDER
 
     base = d.get("base_sensor")
-    print("geometry of every design" + (f" (changes of sensor {base['name']}):" if base else ":"))
+    yield "geometry of every design" + (f" (changes of sensor {base['name']}):" if base else ":")
     for label, g in (d.get("geometry") or {}).items():
         lengths = ", ".join(f"{f} {g[f + '_um']:.6g}" for f in GEOMETRY_ORDER)
-        print(f"  {label}: {lengths} um; eps_r {g['eps_r']:.6g}")
+        yield f"  {label}: {lengths} um; eps_r {g['eps_r']:.6g}"
 
 
 def register(subparsers: Any) -> None:
