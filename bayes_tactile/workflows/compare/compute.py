@@ -99,20 +99,20 @@ def read_inputs(cfg: CompareConfig) -> ComparisonInputs:
         the comparison file that points at it), or joint-mode data, prior or
         likelihood that cannot be used.
     """
-    runs: dict[str, Run] = {}
+    if cfg.mode == "joint":
+        cfg = resolve_designs(cfg, {})
+        target, fingerprint = _joint_inputs(cfg)
+        return ComparisonInputs({}, target, fingerprint, config=cfg)
     if cfg.mode == "transfer":
-        assert cfg.calibration_run is not None  # the transfer mode's run
-        runs[cfg.calibration_run] = _load(cfg, cfg.calibration_run, "calibration.run")
-        return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
-    if cfg.mode == "separate":
-        for i, spec in enumerate(cfg.designs):
-            assert spec.run is not None  # each separate-mode design has its run
-            if spec.run not in runs:
-                runs[spec.run] = _load(cfg, spec.run, f"designs[{i}].run ({spec.label!r})")
-        return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
-    cfg = resolve_designs(cfg, {})
-    target, fingerprint = _joint_inputs(cfg)
-    return ComparisonInputs({}, target, fingerprint, config=cfg)
+        named = [(cfg.calibration_run, "calibration.run")]
+    else:
+        named = [(d.run, f"designs[{i}].run ({d.label!r})") for i, d in enumerate(cfg.designs)]
+    runs: dict[str, Run] = {}
+    for path, key in named:
+        assert path is not None  # the transfer mode's run, each separate-mode design's run
+        if path not in runs:
+            runs[path] = _load(cfg, path, key)
+    return ComparisonInputs(runs, config=resolve_designs(cfg, runs))
 
 
 def resolve_designs(cfg: CompareConfig, runs: dict[str, Run]) -> CompareConfig:
