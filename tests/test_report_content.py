@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from bayes_tactile.data.csv_reader import is_paper_table1
 from bayes_tactile.physics import model, paper
 from bayes_tactile.physics.design import PAPER
 from bayes_tactile.predict import core as predict
 from bayes_tactile.reporting import report
 from bayes_tactile.reporting.sections import checks
-from bayes_tactile.reporting.sections.common import is_paper_data, suspicious_forces
+from bayes_tactile.reporting.sections.common import suspicious_forces
 
 from .report_helpers import OWN_DESIGN_UM, OWN_SUSPICIOUS_UM, own_sensor_run, parse, small_run
 
@@ -94,13 +95,13 @@ def test_paper_data_is_recognised_by_name_or_declared_source(tmp_path):
     from bayes_tactile.data.csv_reader import load_dataset
     from bayes_tactile.data.measurements import dataset_from_arrays
 
-    assert is_paper_data(load_dataset("paper-table1"))
+    assert is_paper_table1(load_dataset("paper-table1"))
     U, F = np.array([30e-6, 60e-6]), np.array([1.0, 2.0])
-    assert not is_paper_data(dataset_from_arrays(U, F, None, name="mine"))
+    assert not is_paper_table1(dataset_from_arrays(U, F, None, name="mine"))
     declared = dataset_from_arrays(
         U, F, None, name="copy", metadata={"source": "Kalayeh & Charalambides 2018, Table 1"}
     )
-    assert is_paper_data(declared)
+    assert is_paper_table1(declared)
 
 
 def test_suspicious_forces_compares_with_the_shallower_depth():

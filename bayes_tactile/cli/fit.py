@@ -14,18 +14,8 @@ import numpy as np
 
 from bayes_tactile.data.measurements import DataError, Dataset
 
-#: The dataset name of the paper's Table 1 (data/datasets/table1.csv).
-PAPER_DATASET = "paper-table1"
 #: The fit's "likelihood" line of the echo ("This is what I understood").
 FIT_METHOD = "least squares: eq. 10 for mu0, eq. 12 for q * eps_r and gamma (unweighted)"
-
-
-def is_paper_table1(dataset: Dataset) -> bool:
-    """Whether ``dataset`` is the paper's Table 1: by name, or a ``# source:`` line naming it."""
-    if dataset.name == PAPER_DATASET:
-        return True
-    source = dataset.metadata.get("source", "")
-    return "Kalayeh" in source and "Charalambides" in source and "Table 1" in source
 
 
 def non_increasing_forces(dataset: Dataset) -> list[tuple[int, int]]:
@@ -75,7 +65,7 @@ def q_warning(fit: Any, source: str) -> str | None:
 
 def run_fit(data: str, design_file: str | None, *, as_json: bool, quiet: bool = False) -> int:
     """Fit, print the table (or JSON) on stdout and the echo (unless ``quiet``) on stderr."""
-    from bayes_tactile.data.csv_reader import load_dataset
+    from bayes_tactile.data.csv_reader import is_paper_table1, load_dataset
     from bayes_tactile.data.design_checks import check_against_design
     from bayes_tactile.inference.baseline import fit_baseline
     from bayes_tactile.physics.design import PAPER_SPEC, load_sensor_spec

@@ -45,8 +45,10 @@ from bayes_tactile.io.limits import DATA_ROW_BYTES, DATA_ROW_PEAK, check_memory
 from bayes_tactile.io.toml import read_bounded
 from bayes_tactile.physics import units
 
+#: The dataset name of the paper's Table 1 (docs/paper.md §8).
+PAPER_DATASET = "paper-table1"
 #: Datasets shipped inside the package, by name.
-BUILTIN_DATASETS = {"paper-table1": "table1.csv"}
+BUILTIN_DATASETS = {PAPER_DATASET: "table1.csv"}
 
 _DIRECTIONS = ("loading", "unloading")
 _HEADER = re.compile(r"^\s*(?P<name>[A-Za-z_]+)\s*\[(?P<unit>[^\]]*)\]\s*$")
@@ -448,3 +450,14 @@ def load_dataset(name_or_path: str | Path) -> Dataset:
     except UnicodeDecodeError as err:
         raise DataError(f"{source}: not UTF-8 text ({err})") from None
     return _parse(text, source=source, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def is_paper_table1(dataset: Dataset) -> bool:
+    """Whether ``dataset`` is the paper's Table 1: the shipped one, or a ``# source:`` naming it.
+
+    A source names it when it contains "Kalayeh" and "Table 1", in any case.
+    """
+    if dataset.name == PAPER_DATASET:
+        return True
+    source = str(dataset.metadata.get("source", "")).lower()
+    return "kalayeh" in source and "table 1" in source

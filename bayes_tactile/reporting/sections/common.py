@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from bayes_tactile.data.csv_reader import is_paper_table1
 from bayes_tactile.data.measurements import Dataset
 from bayes_tactile.inference.baseline import BaselineFit, fit_baseline
 from bayes_tactile.inference.draws import Draws
@@ -62,8 +63,6 @@ def predictive_checks(ctx: ReportContext) -> list[Any]:
 
 #: Display unit and factor (display = SI x factor) of each SI unit in summary.json.
 DISPLAY_UNITS = units.DISPLAY
-#: Name of the shipped Table 1 data set (docs/paper.md §8).
-PAPER_DATASET = "paper-table1"
 
 
 def symbol(name: str) -> str:
@@ -100,14 +99,6 @@ def fixed3(value: float | None) -> Number | str:
 def um(U: float) -> float:
     """Metres to micrometres, rounded to 12 digits (90e-6 m is 90, not 89.99999999999999)."""
     return float(f"{U * units.TO_UM:.12g}")
-
-
-def is_paper_data(dataset: Dataset) -> bool:
-    """Whether ``dataset`` is the paper's Table 1: the shipped one, or a source naming it."""
-    if dataset.name == PAPER_DATASET:
-        return True
-    source = str(dataset.metadata.get("source", "")).lower()
-    return "kalayeh" in source and "table 1" in source
 
 
 def _find_key(table: Any, key: str) -> Any:
@@ -260,6 +251,6 @@ def make_context(run: Run, out_dir: Path, max_draws: int) -> ReportContext:
         rng=np.random.default_rng(np.random.SeedSequence([seed, 4])),
         fit=fit,
         suspicious=suspicious_forces(run.dataset),
-        paper_data=is_paper_data(run.dataset),
+        paper_data=is_paper_table1(run.dataset),
         tau_factor=float(run.config.get("sampler", {}).get("tau_factor", 50.0)),
     )
