@@ -177,27 +177,23 @@ def model_check(
     F_model = model.contact_force(U, material.mu0, design)
     L_eff = model.L_eff(model.alpha(U, design.H), design.H, design.L_p)
     t_e, d_e = model.electrode_geometry(U, design)
-    rows = []
-    for i in range(U.size):
-        F10 = float(F_model[i])
-        row = {HEADER[0]: U[i] * 1e6}
-        for k, study in enumerate((bonded, frictionless)):
-            F = float(study.forces[-1, i])
-            bar = float(study.error[i])
-            row[HEADER[1 + 3 * k]] = F
-            row[HEADER[2 + 3 * k]] = bar
-            row[HEADER[3 + 3 * k]] = float(study.extrapolated[i])
-            row[HEADER[8 + 2 * k]] = F10 / F - 1.0
-            row[HEADER[9 + 2 * k]] = F10 * bar / F**2
-            row[HEADER[18 + k]] = float(study.order[i])
-        row[HEADER[7]] = F10
-        row[HEADER[12]] = float(frictionless.finest.contact_edge[i]) * 1e6
-        row[HEADER[13]] = float(L_eff[i]) * 1e6
-        row[HEADER[14]] = float(finest.t_e[i]) * 1e6
-        row[HEADER[15]] = float(t_e[i]) * 1e6
-        row[HEADER[16]] = float(finest.d_e[i]) * 1e6
-        row[HEADER[17]] = float(d_e[i]) * 1e6
-        rows.append({h: row[h] for h in HEADER})
+    # One column per HEADER entry, a value per depth: the CSV's, the page's and the figure's.
+    columns = {HEADER[0]: U * 1e6, HEADER[7]: F_model}
+    for k, study in enumerate((bonded, frictionless)):
+        F, bar = study.forces[-1], study.error
+        columns[HEADER[1 + 3 * k]] = F
+        columns[HEADER[2 + 3 * k]] = bar
+        columns[HEADER[3 + 3 * k]] = study.extrapolated
+        columns[HEADER[8 + 2 * k]] = F_model / F - 1.0
+        columns[HEADER[9 + 2 * k]] = F_model * bar / F**2
+        columns[HEADER[18 + k]] = study.order
+    columns[HEADER[12]] = frictionless.finest.contact_edge * 1e6
+    columns[HEADER[13]] = L_eff * 1e6
+    columns[HEADER[14]] = finest.t_e * 1e6
+    columns[HEADER[15]] = t_e * 1e6
+    columns[HEADER[16]] = finest.d_e * 1e6
+    columns[HEADER[17]] = d_e * 1e6
+    rows = [{h: float(columns[h][i]) for h in HEADER} for i in range(U.size)]
 
     def span(column: str, bar: str, what: str) -> str:
         if not all(np.isfinite(r[column]) for r in rows):
@@ -215,7 +211,7 @@ def model_check(
         f"{U[0] * 1e6:.0f}-{U[-1] * 1e6:.0f} um." + (f" {failed}" if failed else "")
     )
     with output_directory(directory, KIND, what="model-check folder"):
-        _write(directory, rows, spec, C1, C2, source, summary, finest)
+        _write(directory, rows, columns, spec, C1, C2, source, summary, finest)
     return ModelCheck(directory=directory, rows=rows, C1=C1, C2=C2, source=source, summary=summary)
 
 
@@ -236,6 +232,7 @@ def _failed_study(like: Any) -> Any:
 def _write(
     directory: Path,
     rows: list[dict[str, float]],
+    columns: dict[str, np.ndarray],
     spec: SensorSpec,
     C1: float,
     C2: float,
@@ -248,7 +245,7 @@ def _write(
 
     figures = directory / "figures"
     figures.mkdir(exist_ok=True)
-    written = _figure(rows, figures / "model_check")
+    written = _figure(columns, figures / "model_check")
     page = Report(
         f"Model check: {spec.name}",
         subtitle=(
@@ -297,12 +294,11 @@ def _write(
             writer.writerow({k: f"{v:.6g}" for k, v in row.items()})
 
 
-def _figure(rows: list[dict[str, float]], stem: Path) -> dict[str, Path]:
+def _figure(col: dict[str, np.ndarray], stem: Path) -> dict[str, Path]:
     from bayes_tactile.reporting.plots.io import save_figure
     from bayes_tactile.reporting.plots.style import figure_legend, new_figure
 
-    U = np.array([r[HEADER[0]] for r in rows])
-    col = {h: np.array([r[h] for r in rows]) for h in HEADER}
+    U = col[HEADER[0]]
     fig, axes = new_figure((10.0, 3.4), 1, 3)
     ax = axes[0]
     for k, name in enumerate(("bonded", "frictionless")):
