@@ -20,6 +20,7 @@ __all__ = [
     "text_table",
     "headline_repr",
     "headline_html",
+    "Headline",
 ]
 
 #: The longest repr these functions write (characters).
@@ -133,3 +134,16 @@ def headline_html(
         parts.append("</tbody></table>")
     parts.append("</div>")
     return "".join(parts)
+
+
+class Headline:
+    """A result shown as its class name and :meth:`_headline`: ``(fields, rows[, header])``."""
+
+    def _headline(self) -> tuple[Any, ...]:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return headline_repr(type(self).__name__, *self._headline())
+
+    def _repr_html_(self) -> str:
+        return headline_html(type(self).__name__, *self._headline())

@@ -77,8 +77,8 @@ class ChangedFileError(RunDirectoryError):
     """A file of a finished run that is not the one the run sealed (edited, or a link)."""
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class Run:
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class Run(display.Headline):
     """A finished calibration run.
 
     ``summary`` and ``config`` are ``summary.json`` and ``config.json``; ``dataset`` the
@@ -107,12 +107,6 @@ class Run:
             f"{s.get('steps')} steps",
         }
         return fields, display.parameter_rows(s)
-
-    def __repr__(self) -> str:
-        return display.headline_repr("Run", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("Run", *self._headline())
 
     @functools.cached_property
     def idata(self) -> Any:

@@ -77,8 +77,8 @@ class ExtrapolationWarning(UserWarning):
     """A prediction whose displacement lies outside the depths the run was calibrated on."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Prediction:
+@dataclasses.dataclass(frozen=True, repr=False)
+class Prediction(display.Headline):
     """A posterior predictive of one quantity from a run, in display units.
 
     ``quantity`` is ``"force"`` (N) or ``"capacitance"`` (the decrease ``C0 - C``, fF);
@@ -119,12 +119,6 @@ class Prediction:
         row = (quantity, f"{self.median:.4g}", f"[{self.lower:.4g}, {self.upper:.4g}]", self.unit)
         header = ("quantity", "median", f"{100 * self.level:g}% interval", "unit")
         return fields, [row], header
-
-    def __repr__(self) -> str:
-        return display.headline_repr("Prediction", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("Prediction", *self._headline())
 
     @property
     def interval(self) -> tuple[float, float]:

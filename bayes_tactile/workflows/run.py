@@ -104,8 +104,8 @@ class RunFailedError(UserError, ValueError):
     """The run's results hold a non-finite value: recorded as a failed run, stated once."""
 
 
-@dataclasses.dataclass
-class RunOutcome:
+@dataclasses.dataclass(repr=False)
+class RunOutcome(display.Headline):
     """What :func:`run` did: the directory, the status and (when finished) the summary.
 
     A finished run is also there as the ecosystem reads it: :attr:`idata`, the
@@ -140,12 +140,6 @@ class RunOutcome:
     def idata(self) -> Any:
         """``posterior.nc`` as the installed ArviZ's type (InferenceData, or 1.x's DataTree)."""
         return self.run.idata
-
-    def __repr__(self) -> str:
-        return display.headline_repr("RunOutcome", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("RunOutcome", *self._headline())
 
 
 @dataclasses.dataclass

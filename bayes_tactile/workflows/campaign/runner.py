@@ -39,8 +39,8 @@ from bayes_tactile.workflows.campaign.report import write_campaign_report
 from bayes_tactile.workflows.campaign.results import campaign_table
 
 
-@dataclasses.dataclass
-class CampaignResult:
+@dataclasses.dataclass(repr=False)
+class CampaignResult(display.Headline):
     """What :func:`run_campaign` did and wrote.
 
     ``statuses``: every member's status after this call, by name; ``records``: this
@@ -69,12 +69,6 @@ class CampaignResult:
         }
         rows: list[tuple[str, ...]] = [(name, status) for name, status in self.statuses.items()]
         return fields, rows, ("member", "status")
-
-    def __repr__(self) -> str:
-        return display.headline_repr("CampaignResult", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("CampaignResult", *self._headline())
 
 
 #: The marker kind of a campaign's folder (its members are run directories, kind "run").

@@ -63,8 +63,8 @@ def _is_comparison_of_0_7(folder: Path) -> bool:
     )
 
 
-@dataclasses.dataclass
-class CompareResult:
+@dataclasses.dataclass(repr=False)
+class CompareResult(display.Headline):
     """What :func:`compare` computed and where it wrote it."""
 
     directory: Path
@@ -100,12 +100,6 @@ class CompareResult:
                 )
             )
         return fields, rows, self.HEADER
-
-    def __repr__(self) -> str:
-        return display.headline_repr("CompareResult", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("CompareResult", *self._headline())
 
 
 def _posterior_line(cfg: CompareConfig, spec: DesignSpec, inputs: ComparisonInputs) -> str:

@@ -80,8 +80,8 @@ PLAN_FILES = [
 ]
 
 
-@dataclasses.dataclass(frozen=True)
-class PlanResult:
+@dataclasses.dataclass(frozen=True, repr=False)
+class PlanResult(display.Headline):
     """What :func:`plan` wrote: the output directory and the summary (as in ``plan.json``)."""
 
     directory: Path
@@ -114,12 +114,6 @@ class PlanResult:
             for step in s.get("steps", [])
         ]
         return fields, rows, self.HEADER
-
-    def __repr__(self) -> str:
-        return display.headline_repr("PlanResult", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("PlanResult", *self._headline())
 
 
 def outer_needed(steps, n: int, max_se_fraction: float) -> int:

@@ -61,8 +61,8 @@ def _is_sbc_of_0_7(folder: Path) -> bool:
     return holds_run_directory(folder / "replicates") or _is_sbc_results_of_0_7(folder / "report")
 
 
-@dataclasses.dataclass
-class SBCResult:
+@dataclasses.dataclass(repr=False)
+class SBCResult(display.Headline):
     """What :func:`run_sbc` found.
 
     ``rows``: per replicate, its index, status, wall time, draws available, truth and
@@ -106,12 +106,6 @@ class SBCResult:
             for name, v in ({} if u is None else u["parameters"]).items()
         ]
         return fields, rows, self.HEADER
-
-    def __repr__(self) -> str:
-        return display.headline_repr("SBCResult", *self._headline())
-
-    def _repr_html_(self) -> str:
-        return display.headline_html("SBCResult", *self._headline())
 
 
 def _analyse(cfg: SBCConfig, plan: Sequence[Replicate]):
