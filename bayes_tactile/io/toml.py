@@ -3,16 +3,18 @@
 Every TOML file the package reads goes through :func:`read_toml`: only a regular file
 of at most ``max_bytes`` (counted while reading), UTF-8 and valid TOML, without an
 integer outside 64 bits (TOML 1.0) or a NUL character; every message starts with the
-file's path. :func:`check_keys` and the ``get_*`` getters name file, key and value.
+file's path. :func:`check_keys` and the typed getters (:func:`get_value`) name file, key
+and value.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import stat
 import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -162,96 +164,58 @@ def get_table(
     return value
 
 
-def get_str(
+#: What each type a getter reads accepts (booleans are not numbers), and its message.
+_TYPES: dict[type, tuple[Callable[[Any], bool], str]] = {
+    str: (lambda v: isinstance(v, str) and v != "", "a non-empty string"),
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    float: (lambda v: isinstance(v, int | float) and not isinstance(v, bool), "a number"),
+    bool: (lambda v: isinstance(v, bool), "true or false"),
+}
+
+
+def get_value(
     mapping: Mapping[str, Any],
     key: str,
+    kind: type,
     *,
     source: str,
     table: str | None = None,
     default: Any = _MISSING,
     choices: Iterable[str] | None = None,
-    error: type[Exception] = TomlError,
-) -> str:
-    """``mapping[key]`` as a non-empty string (one of ``choices`` if given)."""
-    value = _value(mapping, key, default, source, table, error)
-    if not isinstance(value, str) or not value:
-        raise error(f"{source}: {_key(table, key)} = {value!r}: must be a non-empty string")
-    if choices is not None and value not in set(choices):
-        raise error(
-            f"{source}: {_key(table, key)} = {value!r}: must be one of {sorted(set(choices))}"
-        )
-    return value
-
-
-def get_int(
-    mapping: Mapping[str, Any],
-    key: str,
-    *,
-    source: str,
-    table: str | None = None,
-    default: Any = _MISSING,
-    minimum: int | None = None,
-    maximum: int | None = None,
-    error: type[Exception] = TomlError,
-) -> int:
-    """``mapping[key]`` as an integer in ``[minimum, maximum]`` (booleans refused)."""
-    value = _value(mapping, key, default, source, table, error)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise error(f"{source}: {_key(table, key)} = {value!r}: must be an integer")
-    _check_range(value, minimum, maximum, source, _key(table, key), error)
-    return value
-
-
-def get_float(
-    mapping: Mapping[str, Any],
-    key: str,
-    *,
-    source: str,
-    table: str | None = None,
-    default: Any = _MISSING,
     minimum: float | None = None,
     maximum: float | None = None,
     error: type[Exception] = TomlError,
-) -> float:
-    """``mapping[key]`` as a finite float in ``[minimum, maximum]`` (ints accepted)."""
-    value = _value(mapping, key, default, source, table, error)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise error(f"{source}: {_key(table, key)} = {value!r}: must be a number")
-    if not math.isfinite(value):
-        raise error(f"{source}: {_key(table, key)} = {value!r}: must be finite")
-    _check_range(value, minimum, maximum, source, _key(table, key), error)
-    return float(value)
+) -> Any:
+    """``mapping[key]`` as ``kind`` (a float finite), one of ``choices``, in ``[minimum, maximum]``.
 
-
-def get_bool(
-    mapping: Mapping[str, Any],
-    key: str,
-    *,
-    source: str,
-    table: str | None = None,
-    default: Any = _MISSING,
-    error: type[Exception] = TomlError,
-) -> bool:
-    """``mapping[key]`` as a boolean (``true``/``false``, not 0/1)."""
-    value = _value(mapping, key, default, source, table, error)
-    if not isinstance(value, bool):
-        raise error(f"{source}: {_key(table, key)} = {value!r}: must be true or false")
-    return value
-
-
-def _value(mapping, key, default, source, table, error):
+    ``default`` stands for an absent key (and is checked the same way); without one, an
+    absent key is an error.
+    """
     if key in mapping:
-        return mapping[key]
-    if default is _MISSING:
+        value = mapping[key]
+    elif default is _MISSING:
         raise error(f"{_where(source, table)} missing key {key!r}")
-    return default
-
-
-def _check_range(value, minimum, maximum, source, key, error):
+    else:
+        value = default
+    where = f"{source}: {_key(table, key)} = {value!r}"
+    accepts, allowed = _TYPES[kind]
+    if not accepts(value):
+        raise error(f"{where}: must be {allowed}")
+    if kind is float and not math.isfinite(value):
+        raise error(f"{where}: must be finite")
+    if choices is not None and value not in set(choices):
+        raise error(f"{where}: must be one of {sorted(set(choices))}")
     if minimum is not None and value < minimum or maximum is not None and value > maximum:
         low = "-inf" if minimum is None else minimum
         high = "inf" if maximum is None else maximum
-        raise error(f"{source}: {key} = {value!r}: must lie in [{low}, {high}]")
+        raise error(f"{where}: must lie in [{low}, {high}]")
+    return float(value) if kind is float else value
+
+
+get_str = functools.partial(get_value, kind=str)
+get_int = functools.partial(get_value, kind=int)
+get_float = functools.partial(get_value, kind=float)
+get_bool = functools.partial(get_value, kind=bool)
 
 
 def dumps_toml(document: Mapping[str, Any]) -> str:
