@@ -474,25 +474,11 @@ def summarise(
     )
     parameters = {}
     for name in names:
-        x = post[name]
-        entry: dict[str, Any] = _stats(x.ravel())
         is_fixed = name not in varying
-        if is_fixed:
-            ess_mean = ess_bulk = ess_tail = None
-        else:
-            ess_bulk, ess_tail, ess_mean = ess_of(name)
-        entry.update(
-            {
-                "r_hat": None if is_fixed else float(rhat[name]),
-                "ess_bulk": ess_bulk,
-                "ess_tail": ess_tail,
-                "ess_mean": ess_mean,
-                "mcse_mean": None if ess_mean is None else entry["sd"] / float(np.sqrt(ess_mean)),
-                "tau": tau_of(name),
-                "unit": UNITS.get(name, "1"),
-                "fixed": is_fixed,
-            }
-        )
+        r_hat = None if is_fixed else float(rhat[name])
+        ess = (None, None, None) if is_fixed else ess_of(name)
+        unit = UNITS.get(name, "1")
+        entry = _entry(_stats(post[name].ravel()), r_hat, ess, tau_of(name), unit, is_fixed)
         if not is_fixed:
             j = varying.index(name)
             entry["quantile_mcse"] = {
@@ -577,33 +563,30 @@ def _per_test_entries(variable: Any, walkers: int, thin: int) -> dict[str, dict[
     values = to_si(variable)
     K, S = values.shape[:2]
     for j, test in enumerate(np.asarray(variable["test"].values)):
-        entry: dict[str, Any] = _stats(values[..., j].ravel())
+        stats = _stats(values[..., j].ravel())
         # Diagnostics (shift invariant) on the offset from the mean: no precision lost.
-        x = values[..., j] - entry["mean"]
+        x = values[..., j] - stats["mean"]
         bulk, tail = ensemble_bulk_tail_ess(x, walkers, thin=1)
         mean = ensemble_ess(x, walkers, "mean", thin=1)
-
-        def finite(value: float) -> float | None:
-            # Too few kept steps (a short run) give no estimate: null, as in JSON.
-            value = float(value)
-            return value if np.isfinite(value) else None
-
-        ess_mean = finite(mean)
-        entry.update(
-            {
-                "r_hat": finite(rank_rhat(x)),
-                "ess_bulk": finite(bulk),
-                "ess_tail": finite(tail),
-                "ess_mean": ess_mean,
-                "mcse_mean": None if ess_mean is None else entry["sd"] / float(np.sqrt(ess_mean)),
-                "tau": finite(_tau(x.reshape(K, S // walkers, walkers)) * thin),
-                "unit": UNITS.get(variable.name, "1"),
-                "fixed": False,
-                "test": int(test),
-            }
-        )
-        out[f"{variable.name}[{int(test)}]"] = entry
+        ess = (_finite(bulk), _finite(tail), _finite(mean))
+        tau = _finite(_tau(x.reshape(K, S // walkers, walkers)) * thin)
+        entry = _entry(stats, _finite(rank_rhat(x)), ess, tau, UNITS.get(variable.name, "1"), False)
+        out[f"{variable.name}[{int(test)}]"] = {**entry, "test": int(test)}
     return out
+
+
+def _finite(value: float) -> float | None:
+    # Too few kept steps (a short run) give no estimate: null, as in JSON.
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _entry(stats: dict[str, float], r_hat, ess, tau, unit: str, fixed: bool) -> dict[str, Any]:
+    """A ``summary.json`` entry: ``stats``, then the diagnostics (``ess``: bulk, tail, mean)."""
+    bulk, tail, mean = ess
+    mcse = None if mean is None else stats["sd"] / float(np.sqrt(mean))
+    diagnostics = {"r_hat": r_hat, "ess_bulk": bulk, "ess_tail": tail, "ess_mean": mean}
+    return {**stats, **diagnostics, "mcse_mean": mcse, "tau": tau, "unit": unit, "fixed": fixed}
 
 
 def _per_draw(ess: Sequence[float], n: int) -> tuple[float, float] | None:
