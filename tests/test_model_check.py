@@ -69,3 +69,18 @@ def test_bad_options_exit_2_with_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_bonded_solve_that_does_not_converge_is_one_line_and_writes_nothing(tmp_path, capsys):
+    # C2 = 10 kPa > 0 (C01 < 0): Newton fails on the coarsest mesh on the way to 90 um.
+    out = tmp_path / "x"
+    argv = ["model-check", str(SENSOR), "--out", str(out), "--C1", "30", "--C2", "10"]
+    code = app.main([*argv, "--depths", "30,90"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    # The echo of the inputs, then the refusal on one line.
+    echo, refusal = err.strip().splitlines()
+    assert echo.startswith("model-check: sensor paper-20um")
+    assert "error: the FE solve of the bonded punch did not converge" in refusal
+    assert "C01 = -C2/2 negative" in refusal
+    assert not out.exists()

@@ -430,7 +430,8 @@ def _newton(
         current = np.linalg.norm((weight * r)[free])
         for _ in range(12):
             trial = x + dx
-            r_trial = problem.residual(trial)
+            with np.errstate(invalid="ignore"):  # an inverted element: NaN, judged below
+                r_trial = problem.residual(trial)
             norm = np.linalg.norm((weight * r_trial)[free])
             if np.isfinite(norm) and (iteration == 0 or norm < current):
                 break

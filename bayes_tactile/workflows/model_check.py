@@ -152,7 +152,20 @@ def model_check(
     )
     design = spec.design
     material = fe.Material(C1, C2)
-    bonded = fe.mesh_convergence(design, material, U, level=BASE_LEVEL, contact="bonded")
+    try:
+        bonded = fe.mesh_convergence(design, material, U, level=BASE_LEVEL, contact="bonded")
+    except RuntimeError as error:
+        # The bonded punch is the check's reference: without it there is nothing to show.
+        hint = (
+            " (C2 > 0 makes C01 = -C2/2 negative: the Mooney-Rivlin energy may then lose "
+            "ellipticity at the punch's strains)"
+            if C2 > 0
+            else ""
+        )
+        raise ModelCheckError(
+            f"the FE solve of the bonded punch did not converge for C1 = {C1 / 1e3:.4g} kPa, "
+            f"C2 = {C2 / 1e3:.4g} kPa{hint}: {error}; nothing was written"
+        ) from None
     finest = bonded.finest
     try:
         frictionless = fe.mesh_convergence(
