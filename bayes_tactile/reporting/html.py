@@ -64,12 +64,15 @@ class Number:
         return "\u2013" if not math.isfinite(value) else f"{value:.{self.digits}{self.style}}"
 
 
-def _cell_text(value: Any) -> str:
-    """Plain text of a table cell (floats with 6 significant digits)."""
+def _cell_text(value: Any, csv: bool = False) -> str:
+    """A cell's text: a float to 6 significant digits on the page, in full (repr) in a CSV."""
     if value is None:
         return ""
     if isinstance(value, Number):
-        return str(value)
+        return repr(float(value.value)) if csv else str(value)
+    if csv:
+        # float() first: repr of a numpy float64 (a float subclass) is "np.float64(...)".
+        return repr(float(value)) if isinstance(value, float) else str(value)
     if isinstance(value, numbers.Real) and not isinstance(value, (bool, numbers.Integral)):
         return "" if math.isnan(value) else f"{float(value):.6g}"
     return str(value)
@@ -369,15 +372,6 @@ class Report:
         return path
 
 
-def _csv_cell(cell: Any) -> str:
-    if cell is None:
-        return ""
-    if isinstance(cell, Number):
-        cell = float(cell.value)
-    # float() first: repr of a numpy float64 (a float subclass) is "np.float64(...)".
-    return repr(float(cell)) if isinstance(cell, float) else str(cell)
-
-
 def write_table_csv(
     rows: Iterable[Sequence[Any]], header: Sequence[str], path: str | os.PathLike[str]
 ) -> Path:
@@ -394,7 +388,7 @@ def write_table_csv(
         row = list(row)
         if len(row) != len(header):
             raise ValueError(f"row {i} has {len(row)} cells, the header {len(header)}")
-        writer.writerow(_csv_cell(cell) for cell in row)
+        writer.writerow(_cell_text(cell, csv=True) for cell in row)
     path = Path(path)
     atomic_write_text(path, buffer.getvalue())  # written as is: the rows end in CRLF
     return path
