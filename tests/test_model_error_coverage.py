@@ -9,8 +9,8 @@ data sets, the fraction of 90% intervals of mu0 that hold the generating mu0:
 * without the discrepancy term, and with it under the shipped prior delta_F ~ N(0,
   0.1);
 * with the discrepancy term and a prior informed by ``model-check``: delta_F = FE /
-  eq. 10 - 1 over 30-150 um, its midpoint and half-range (bonded 0.49-1.20: N(0.85,
-  0.35); frictionless -0.01-0.26: N(0.12, 0.14)).
+  eq. 10 - 1 over 30-150 um, its midpoint and half-range (``model_check_prior``: bonded
+  0.49-1.20, N(0.84, 0.35); frictionless -0.01-0.26, N(0.12, 0.13)).
 
 The bonded error (33-54% of the FE force) is far beyond the noise: the intervals
 without the term, or under the shipped prior, miss. The frictionless error (+1% to
@@ -101,19 +101,19 @@ def _interval(U, F, prior, likelihood, seed, delta_start):
     return np.quantile(mu0, [0.05, 0.95])
 
 
-#: Per contact case: the variants, (delta_F's prior (mu, sigma), discrepancy term).
+#: The variants: (delta_F's prior (mu, sigma), or None for the model-check prior;
+#: discrepancy term).
 VARIANTS = {
-    "bonded": {
-        "no discrepancy": ((0.0, 0.1), False),
-        "delta_F ~ N(0, 0.1) (shipped prior)": ((0.0, 0.1), True),
-        "delta_F ~ N(0.85, 0.35) (from model-check)": ((0.85, 0.35), True),
-    },
-    "frictionless": {
-        "no discrepancy": ((0.0, 0.1), False),
-        "delta_F ~ N(0, 0.1) (shipped prior)": ((0.0, 0.1), True),
-        "delta_F ~ N(0.12, 0.14) (from model-check)": ((0.12, 0.14), True),
-    },
+    "no discrepancy": ((0.0, 0.1), False),
+    "delta_F ~ N(0, 0.1) (shipped prior)": ((0.0, 0.1), True),
+    "prior from model-check": (None, True),
 }
+
+
+def model_check_prior(U, K):
+    """delta_F's prior from the FE curve: the midpoint and half-range of FE / eq. 10 - 1."""
+    delta = K / model.force_per_mu0(U, PAPER) - 1.0
+    return 0.5 * (delta.max() + delta.min()), 0.5 * (delta.max() - delta.min())
 
 
 def coverage_table(contact):
@@ -122,7 +122,10 @@ def coverage_table(contact):
     U = np.repeat(U1, REPEATS)
     F_true = MU0 * np.repeat(K, REPEATS)
     out = {}
-    for name, (delta_prior, discrepancy) in VARIANTS[contact].items():
+    for name, (delta_prior, discrepancy) in VARIANTS.items():
+        if delta_prior is None:
+            delta_prior = model_check_prior(U1, K)
+            name = f"{name} N({delta_prior[0]:.2f}, {delta_prior[1]:.2f})"
         prior = _prior(delta_prior[1], delta_prior[0])
         likelihood = _likelihood(discrepancy)
         hits, widths = 0, []
@@ -147,13 +150,18 @@ def _report(contact, table):
     return low, high
 
 
+def _model_check_row(table):
+    (row,) = (v for k, v in table.items() if k.startswith("prior from model-check"))
+    return row
+
+
 @pytest.mark.slow
 def test_coverage_of_mu0_under_bonded_fe_data():
     table = coverage_table("bonded")
     low, high = _report("bonded", table)
     assert table["no discrepancy"][0] < low
     assert table["delta_F ~ N(0, 0.1) (shipped prior)"][0] < low
-    assert low <= table["delta_F ~ N(0.85, 0.35) (from model-check)"][0] <= high
+    assert low <= _model_check_row(table)[0] <= high
 
 
 @pytest.mark.slow
@@ -163,4 +171,4 @@ def test_coverage_of_mu0_under_frictionless_fe_data():
     # Eq. 10 is up to 20% from this FE force, far more than the noise (0.05 N on
     # 0.9-4.9 N): without the term the intervals (about 2% of mu0 wide) miss.
     assert table["no discrepancy"][0] < low
-    assert low <= table["delta_F ~ N(0.12, 0.14) (from model-check)"][0] <= high
+    assert low <= _model_check_row(table)[0] <= high
